@@ -1,0 +1,98 @@
+// Tiled matrix multiply with fused bias and ReLU: Y[M, N] = X[M, K] * B + bias.
+// B is W^T for a PyTorch Linear weight W[N, K] (TRANS_B) or a plain [K, N] matrix.
+//
+// Prepended by the Rust wrapper (src/kernels/matmul.rs): TM, TN, TK (tile sizes), WG_X, WG_Y
+// (workgroup shape), RM = TM / WG_Y and RN = TN / WG_X (outputs per thread), TRANS_B,
+// HAS_BIAS, RELU.
+
+struct Params {
+    m: u32,
+    n: u32,
+    k: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<f32>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+
+var<workgroup> a_tile: array<f32, TK * TM>; // [k][m]
+var<workgroup> b_tile: array<f32, TK * TN>; // [k][n]
+
+@compute @workgroup_size(WG_X, WG_Y)
+fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let row0 = wid.y * TM;
+    let col0 = wid.x * TN;
+    let tid = lid.y * WG_X + lid.x;
+    var acc: array<f32, RM * RN>;
+    for (var i = 0u; i < RM * RN; i++) {
+        acc[i] = 0.0;
+    }
+    for (var k0 = 0u; k0 < p.k; k0 += TK) {
+        // Consecutive threads read consecutive k of one X row.
+        for (var i = tid; i < TM * TK; i += WG_X * WG_Y) {
+            let m = i / TK;
+            let kk = i % TK;
+            let gm = row0 + m;
+            let gk = k0 + kk;
+            var v = 0.0;
+            if (gm < p.m && gk < p.k) {
+                v = x[gm * p.k + gk];
+            }
+            a_tile[kk * TM + m] = v;
+        }
+        for (var i = tid; i < TN * TK; i += WG_X * WG_Y) {
+            var n: u32;
+            var kk: u32;
+            if (TRANS_B) {
+                n = i / TK;
+                kk = i % TK;
+            } else {
+                kk = i / TN;
+                n = i % TN;
+            }
+            let gn = col0 + n;
+            let gk = k0 + kk;
+            var v = 0.0;
+            if (gn < p.n && gk < p.k) {
+                if (TRANS_B) {
+                    v = w[gn * p.k + gk];
+                } else {
+                    v = w[gk * p.n + gn];
+                }
+            }
+            b_tile[kk * TN + n] = v;
+        }
+        workgroupBarrier();
+        for (var kk = 0u; kk < TK; kk++) {
+            var b: array<f32, RN>;
+            for (var c = 0u; c < RN; c++) {
+                b[c] = b_tile[kk * TN + lid.x + c * WG_X];
+            }
+            for (var r = 0u; r < RM; r++) {
+                let a = a_tile[kk * TM + lid.y + r * WG_Y];
+                for (var c = 0u; c < RN; c++) {
+                    acc[r * RN + c] = fma(a, b[c], acc[r * RN + c]);
+                }
+            }
+        }
+        workgroupBarrier();
+    }
+    for (var r = 0u; r < RM; r++) {
+        let gm = row0 + lid.y + r * WG_Y;
+        for (var c = 0u; c < RN; c++) {
+            let gn = col0 + lid.x + c * WG_X;
+            if (gm < p.m && gn < p.n) {
+                var v = acc[r * RN + c];
+                if (HAS_BIAS) {
+                    v += bias[gn];
+                }
+                if (RELU) {
+                    v = max(v, 0.0);
+                }
+                y[gm * p.n + gn] = v;
+            }
+        }
+    }
+}

@@ -1,0 +1,201 @@
+//! Kernel micro-benchmarks: one representative MRG-Net-sized shape per kernel family, timed
+//! on the current adapter. Medians over several runs (this machine's timings swing), with the
+//! FLOPs taken from the kernels' own counters.
+
+use std::time::Instant;
+
+use crate::error::Result;
+use crate::gpu::{Context, Recorder, Tensor};
+use crate::kernels::conv::{self, ConvGeometry, TemporalPadding};
+use crate::kernels::lstm::{self, LstmWeights};
+use crate::kernels::rgcn::{self, RelGraph};
+use crate::kernels::{head, matmul, pool, tcn};
+use crate::rng::Rng;
+
+/// One row of the benchmark table.
+#[derive(Debug, Clone)]
+pub struct BenchRow {
+    pub family: &'static str,
+    pub shape: String,
+    pub flops: u64,
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+}
+
+impl BenchRow {
+    pub fn gflops(&self) -> f64 {
+        self.flops as f64 / (self.median_ms * 1e6)
+    }
+}
+
+struct Setup {
+    family: &'static str,
+    shape: String,
+    run: Box<dyn Fn(&mut Recorder) -> Result<()>>,
+}
+
+fn rand_tensor(ctx: &Context, rng: &mut Rng, name: &str, shape: &[usize]) -> Result<Tensor> {
+    let n = shape.iter().product();
+    ctx.upload(name, shape, &rng.vec_scaled(n, 0.5))
+}
+
+fn setups(ctx: &Context) -> Result<Vec<Setup>> {
+    let mut rng = Rng::new(7);
+    let mut v = Vec::new();
+
+    let (m, k, n) = (256, 256, 256);
+    let (x, w, b, y) = (
+        rand_tensor(ctx, &mut rng, "x", &[m, k])?,
+        rand_tensor(ctx, &mut rng, "w", &[n, k])?,
+        rand_tensor(ctx, &mut rng, "b", &[n])?,
+        ctx.zeros("y", &[m, n])?,
+    );
+    v.push(Setup {
+        family: "linear",
+        shape: format!("{m}x{k} * {k}x{n}"),
+        run: Box::new(move |r| matmul::linear(r, &x, &w, Some(&b), true, &y)),
+    });
+
+    let g = ConvGeometry::conv2d([1, 64, 28, 28], 64, [3, 3], 1, 1)?;
+    let (x, w, y) = (
+        rand_tensor(ctx, &mut rng, "x", &g.input_shape())?,
+        rand_tensor(ctx, &mut rng, "w", &g.weight_shape())?,
+        ctx.zeros("y", &g.output_shape())?,
+    );
+    v.push(Setup {
+        family: "conv2d",
+        shape: "64->64 3x3/1 on 28x28".into(),
+        run: Box::new(move |r| conv::conv2d(r, &g, &x, &w, None, None, true, &y)),
+    });
+
+    let t = 200;
+    let (x, w, b, y) = (
+        rand_tensor(ctx, &mut rng, "x", &[1, 64, t])?,
+        rand_tensor(ctx, &mut rng, "w", &[96, 64, 51])?,
+        rand_tensor(ctx, &mut rng, "b", &[96])?,
+        ctx.zeros("y", &[1, 96, t])?,
+    );
+    v.push(Setup {
+        family: "conv1d",
+        shape: format!("64->96 k51 same, T={t}"),
+        run: Box::new(move |r| conv::conv1d(r, TemporalPadding::Same, &x, &w, Some(&b), false, &y)),
+    });
+
+    let (x, y) = (
+        rand_tensor(ctx, &mut rng, "x", &[1, 64, 112, 112])?,
+        ctx.zeros("y", &[1, 64, 56, 56])?,
+    );
+    v.push(Setup {
+        family: "max_pool2d",
+        shape: "64x112x112 3x3/2".into(),
+        run: Box::new(move |r| pool::max_pool2d(r, &x, 3, 2, 1, &y)),
+    });
+
+    let t = 2000;
+    let (x, y) = (
+        rand_tensor(ctx, &mut rng, "x", &[1, 128, t])?,
+        ctx.zeros("y", &[1, 128, t])?,
+    );
+    v.push(Setup {
+        family: "channel_norm",
+        shape: format!("128 x T={t}"),
+        run: Box::new(move |r| tcn::channel_norm(r, &x, &y)),
+    });
+
+    let (t, hid) = (500, 64);
+    let lw = LstmWeights::upload(
+        ctx,
+        "lstm",
+        13,
+        hid,
+        &rng.vec_scaled(4 * hid * 13, 0.3),
+        &rng.vec_scaled(4 * hid * hid, 0.3),
+        &rng.vec(4 * hid),
+        &rng.vec(4 * hid),
+    )?;
+    let x = rand_tensor(ctx, &mut rng, "x", &[t, 1, 13])?;
+    let (gates, y, hn, cn) = (
+        ctx.zeros("gates", &[t, 1, 4 * hid])?,
+        ctx.zeros("y", &[t, 1, hid])?,
+        ctx.zeros("hn", &[1, hid])?,
+        ctx.zeros("cn", &[1, hid])?,
+    );
+    v.push(Setup {
+        family: "lstm",
+        shape: format!("13->{hid}, T={t}"),
+        run: Box::new(move |r| lstm::lstm(r, &lw, &x, None, &gates, &y, &hn, &cn)),
+    });
+
+    let (t, f) = (1000, 64);
+    let graph = RelGraph::mrg_net().upload(ctx)?;
+    let (x, bases, coeff, bias) = (
+        rand_tensor(ctx, &mut rng, "x", &[t, 3, f])?,
+        rand_tensor(ctx, &mut rng, "bases", &[2, f, f])?,
+        rand_tensor(ctx, &mut rng, "coeff", &[3, 2])?,
+        rand_tensor(ctx, &mut rng, "bias", &[f])?,
+    );
+    let (w_all, msgs, y) = (
+        ctx.zeros("w_all", &[f, 3 * f])?,
+        ctx.zeros("msgs", &[3 * t, 3 * f])?,
+        ctx.zeros("y", &[t, 3, f])?,
+    );
+    v.push(Setup {
+        family: "rgcn",
+        shape: format!("{t} graphs x 3 nodes, {f}->{f}, 3 relations"),
+        run: Box::new(move |r| {
+            rgcn::rgcn_basis(r, &bases, &coeff, &w_all)?;
+            rgcn::rgcn_layer(r, &graph, &x, &w_all, Some(&bias), true, &msgs, &y)
+        }),
+    });
+
+    let (rows, c) = (5000, 10);
+    let (x, p, l) = (
+        rand_tensor(ctx, &mut rng, "logits", &[rows, c])?,
+        ctx.zeros("p", &[rows, c])?,
+        ctx.zeros_u32("l", &[rows])?,
+    );
+    v.push(Setup {
+        family: "softmax_argmax",
+        shape: format!("{rows}x{c}"),
+        run: Box::new(move |r| head::softmax_argmax(r, &x, &p, &l)),
+    });
+    Ok(v)
+}
+
+/// Time every family `runs` times after one warm-up run (which also compiles the pipelines).
+/// `progress` is told each family as it starts.
+pub fn bench_kernels(
+    ctx: &Context,
+    runs: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<BenchRow>> {
+    let mut rows = Vec::new();
+    for s in setups(ctx)? {
+        progress(s.family);
+        let mut rec = Recorder::new(ctx);
+        (s.run)(&mut rec)?;
+        rec.submit()?;
+        let mut times = Vec::with_capacity(runs);
+        let mut flops = 0;
+        for _ in 0..runs.max(1) {
+            let before = ctx.counters.snapshot();
+            let start = Instant::now();
+            let mut rec = Recorder::new(ctx);
+            (s.run)(&mut rec)?;
+            rec.submit()?;
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+            flops = ctx.counters.snapshot().since(&before).flops;
+        }
+        times.sort_by(f64::total_cmp);
+        rows.push(BenchRow {
+            family: s.family,
+            shape: s.shape,
+            flops,
+            median_ms: times[times.len() / 2],
+            min_ms: times[0],
+            max_ms: times[times.len() - 1],
+        });
+    }
+    Ok(rows)
+}

@@ -1,0 +1,80 @@
+//! One error type for the whole library. Every variant carries enough context (file, tensor,
+//! adapter, limit) for the message alone to tell a user what to fix.
+
+use std::fmt;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// No adapter could be found at all (or none on the requested backend).
+    NoAdapter { backends: String },
+    /// `--adapter NAME` / `MRGNET_ADAPTER` matched none of the adapters found.
+    AdapterNotFound { wanted: String, found: Vec<String> },
+    /// A backend name that is not one of vulkan, gl, metal, dx12.
+    UnknownBackend(String),
+    /// The adapter refused to create a device.
+    RequestDevice(String),
+    /// A tensor or dispatch larger than the adapter allows.
+    TooLarge {
+        what: String,
+        size: u64,
+        limit: u64,
+        limit_name: &'static str,
+    },
+    /// Tensor shapes that do not fit together for an operation.
+    Shape { op: &'static str, message: String },
+    /// A validation or out-of-memory error reported by wgpu.
+    Gpu(String),
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    pub(crate) fn shape(op: &'static str, message: impl Into<String>) -> Self {
+        Error::Shape {
+            op,
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::NoAdapter { backends } => write!(
+                f,
+                "no GPU or software adapter found (backends tried: {backends}). Install a Vulkan \
+                 driver: on Debian/Ubuntu `apt-get install mesa-vulkan-drivers libvulkan1` gives \
+                 the lavapipe software adapter; on Windows WARP (DX12) is built in"
+            ),
+            Error::AdapterNotFound { wanted, found } => {
+                write!(f, "no adapter matches '{wanted}'; adapters found:")?;
+                if found.is_empty() {
+                    write!(f, " none")?;
+                }
+                for name in found {
+                    write!(f, "\n  - {name}")?;
+                }
+                Ok(())
+            }
+            Error::UnknownBackend(name) => write!(
+                f,
+                "unknown backend '{name}': expected one of vulkan, gl, metal, dx12"
+            ),
+            Error::RequestDevice(msg) => write!(f, "the adapter refused to create a device: {msg}"),
+            Error::TooLarge {
+                what,
+                size,
+                limit,
+                limit_name,
+            } => write!(
+                f,
+                "{what} needs {size} but the adapter's {limit_name} is {limit}; use smaller inputs \
+                 (fewer frames or a smaller batch) or an adapter with larger limits"
+            ),
+            Error::Shape { op, message } => write!(f, "{op}: {message}"),
+            Error::Gpu(msg) => write!(f, "GPU error: {msg}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}

@@ -1,0 +1,306 @@
+//! Adapter selection and the device. A hardware adapter is preferred; the software adapter
+//! (lavapipe/llvmpipe, WARP, SwiftShader) is the fallback, so the engine runs everywhere.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+use crate::gpu::pipeline::PipelineKey;
+
+/// How the user wants the adapter chosen. Empty fields mean "pick the best one".
+#[derive(Debug, Clone, Default)]
+pub struct ContextOptions {
+    /// Case-insensitive substring of the adapter name (`--adapter`, `MRGNET_ADAPTER`).
+    pub adapter: Option<String>,
+    /// One backend name: vulkan, gl, metal, dx12 (`--backend`, `MRGNET_BACKEND`).
+    pub backend: Option<String>,
+    /// Lower the storage-binding limit below the adapter's (tests use it to reach the limit
+    /// without allocating hundreds of MiB).
+    pub max_storage_binding: Option<u64>,
+}
+
+impl ContextOptions {
+    /// Options from `MRGNET_ADAPTER` and `MRGNET_BACKEND`; empty values count as unset.
+    pub fn from_env() -> Self {
+        let get = |k: &str| std::env::var(k).ok().filter(|v| !v.trim().is_empty());
+        ContextOptions {
+            adapter: get("MRGNET_ADAPTER"),
+            backend: get("MRGNET_BACKEND"),
+            max_storage_binding: None,
+        }
+    }
+}
+
+/// Parse a backend name as the CLI and the environment spell it.
+pub fn parse_backend(name: &str) -> Result<wgpu::Backends> {
+    match name.trim().to_ascii_lowercase().as_str() {
+        "vulkan" | "vk" => Ok(wgpu::Backends::VULKAN),
+        "gl" | "gles" | "opengl" => Ok(wgpu::Backends::GL),
+        "metal" => Ok(wgpu::Backends::METAL),
+        "dx12" | "d3d12" => Ok(wgpu::Backends::DX12),
+        other => Err(Error::UnknownBackend(other.to_string())),
+    }
+}
+
+/// What `mrgnet info` prints about one adapter.
+#[derive(Debug, Clone)]
+pub struct AdapterSummary {
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+}
+
+impl AdapterSummary {
+    /// "name (backend, device type)": how adapters are listed in messages.
+    pub fn label(&self) -> String {
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
+    }
+}
+
+/// Counters that do not depend on machine noise: what an inference asked of the GPU.
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub dispatches: AtomicU64,
+    pub submits: AtomicU64,
+    pub bytes_uploaded: AtomicU64,
+    pub bytes_read_back: AtomicU64,
+    pub read_backs: AtomicU64,
+    pub flops: AtomicU64,
+}
+
+/// A snapshot of [`Counters`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CounterSnapshot {
+    pub dispatches: u64,
+    pub submits: u64,
+    pub bytes_uploaded: u64,
+    pub bytes_read_back: u64,
+    pub read_backs: u64,
+    pub flops: u64,
+}
+
+impl Counters {
+    pub fn snapshot(&self) -> CounterSnapshot {
+        let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        CounterSnapshot {
+            dispatches: g(&self.dispatches),
+            submits: g(&self.submits),
+            bytes_uploaded: g(&self.bytes_uploaded),
+            bytes_read_back: g(&self.bytes_read_back),
+            read_backs: g(&self.read_backs),
+            flops: g(&self.flops),
+        }
+    }
+    pub(crate) fn add(a: &AtomicU64, v: u64) {
+        a.fetch_add(v, Ordering::Relaxed);
+    }
+}
+
+impl CounterSnapshot {
+    /// What happened between `earlier` and `self`.
+    pub fn since(&self, earlier: &CounterSnapshot) -> CounterSnapshot {
+        CounterSnapshot {
+            dispatches: self.dispatches - earlier.dispatches,
+            submits: self.submits - earlier.submits,
+            bytes_uploaded: self.bytes_uploaded - earlier.bytes_uploaded,
+            bytes_read_back: self.bytes_read_back - earlier.bytes_read_back,
+            read_backs: self.read_backs - earlier.read_backs,
+            flops: self.flops - earlier.flops,
+        }
+    }
+}
+
+/// The device, its queue, and the caches that live as long as it does.
+pub struct Context {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub adapter: AdapterSummary,
+    /// Limits of the created device (may be lower than the adapter's, see [`ContextOptions`]).
+    pub limits: wgpu::Limits,
+    /// Why this adapter was taken, in one sentence, for the log.
+    pub selection: String,
+    pub counters: Counters,
+    pub(crate) pipelines: Mutex<HashMap<PipelineKey, Arc<wgpu::ComputePipeline>>>,
+    /// Errors that escaped every error scope (wgpu's default would panic).
+    pub(crate) uncaptured: Arc<Mutex<Vec<String>>>,
+    /// Bound in place of an optional input a specialisation does not read (no bias, no
+    /// residual, no initial state): layouts stay fixed per kernel.
+    pub(crate) unused: std::sync::OnceLock<crate::gpu::Tensor>,
+}
+
+fn rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+// Vulkan/Metal/DX12 before GL: GL lacks some compute limits and is slower to validate.
+fn backend_rank(b: wgpu::Backend) -> u8 {
+    match b {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+        wgpu::Backend::BrowserWebGpu => 0,
+        _ => 1,
+    }
+}
+
+fn instance_for(backends: wgpu::Backends) -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = backends;
+    wgpu::Instance::new(desc)
+}
+
+fn requested_backends(opts: &ContextOptions) -> Result<wgpu::Backends> {
+    match &opts.backend {
+        Some(name) => parse_backend(name),
+        None => Ok(wgpu::Backends::all()),
+    }
+}
+
+/// Every adapter the requested backends offer, best first.
+pub fn list_adapters(opts: &ContextOptions) -> Result<Vec<AdapterSummary>> {
+    let backends = requested_backends(opts)?;
+    let instance = instance_for(backends);
+    let mut adapters: Vec<AdapterSummary> =
+        pollster::block_on(instance.enumerate_adapters(backends))
+            .into_iter()
+            .map(|a| AdapterSummary {
+                info: a.get_info(),
+                limits: a.limits(),
+            })
+            .collect();
+    adapters.sort_by_key(|a| (rank(a.info.device_type), backend_rank(a.info.backend)));
+    Ok(adapters)
+}
+
+impl Context {
+    /// Pick an adapter as `opts` says and create the device.
+    pub fn new(opts: &ContextOptions) -> Result<Context> {
+        let backends = requested_backends(opts)?;
+        let instance = instance_for(backends);
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        adapters.sort_by_key(|a| {
+            let i = a.get_info();
+            (rank(i.device_type), backend_rank(i.backend))
+        });
+        if adapters.is_empty() {
+            return Err(Error::NoAdapter {
+                backends: format!("{backends:?}"),
+            });
+        }
+        let (adapter, selection) = match &opts.adapter {
+            Some(wanted) => {
+                let needle = wanted.to_lowercase();
+                let pos = adapters
+                    .iter()
+                    .position(|a| a.get_info().name.to_lowercase().contains(&needle));
+                match pos {
+                    Some(i) => {
+                        let a = adapters.swap_remove(i);
+                        let why = format!("it matches the requested name '{wanted}'");
+                        (a, why)
+                    }
+                    None => {
+                        let found = adapters
+                            .iter()
+                            .map(|a| {
+                                AdapterSummary {
+                                    info: a.get_info(),
+                                    limits: a.limits(),
+                                }
+                                .label()
+                            })
+                            .collect();
+                        return Err(Error::AdapterNotFound {
+                            wanted: wanted.clone(),
+                            found,
+                        });
+                    }
+                }
+            }
+            None => {
+                let a = adapters.remove(0);
+                let t = a.get_info().device_type;
+                let why = if t == wgpu::DeviceType::Cpu {
+                    "no hardware GPU adapter was found, so the software adapter is used (slow)"
+                        .to_string()
+                } else {
+                    format!("it is the best hardware adapter found ({t:?})")
+                };
+                (a, why)
+            }
+        };
+        Self::from_adapter(adapter, selection, opts)
+    }
+
+    fn from_adapter(
+        adapter: wgpu::Adapter,
+        selection: String,
+        opts: &ContextOptions,
+    ) -> Result<Context> {
+        let summary = AdapterSummary {
+            info: adapter.get_info(),
+            limits: adapter.limits(),
+        };
+        let mut limits = summary.limits.clone();
+        if let Some(cap) = opts.max_storage_binding {
+            limits.max_storage_buffer_binding_size =
+                limits.max_storage_buffer_binding_size.min(cap);
+        }
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("mrgnet"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::RequestDevice(e.to_string()))?;
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let sink = uncaptured.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap().push(e.to_string());
+        }));
+        Ok(Context {
+            device,
+            queue,
+            adapter: summary,
+            limits,
+            selection,
+            counters: Counters::default(),
+            pipelines: Mutex::new(HashMap::new()),
+            uncaptured,
+            unused: std::sync::OnceLock::new(),
+        })
+    }
+
+    /// "Using adapter X (backend, type): reason" for the log.
+    pub fn describe(&self) -> String {
+        format!("using adapter {}: {}", self.adapter.label(), self.selection)
+    }
+
+    /// A one-element tensor to bind where a kernel's optional input is switched off.
+    pub(crate) fn unused(&self) -> &crate::gpu::Tensor {
+        self.unused.get_or_init(|| {
+            self.zeros("unused", &[4])
+                .expect("a 16-byte buffer always fits")
+        })
+    }
+
+    /// Fail with the first error wgpu reported outside an error scope, if any.
+    pub(crate) fn take_uncaptured(&self) -> Result<()> {
+        let mut errs = self.uncaptured.lock().unwrap();
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Gpu(errs.drain(..).collect::<Vec<_>>().join("; ")))
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! Records the dispatches of one piece of work into a single command encoder, then submits once
+//! and reads every requested output back through one staging buffer and one map.
+
+use wgpu::util::DeviceExt;
+
+use crate::error::{Error, Result};
+use crate::gpu::context::{Context, Counters};
+use crate::gpu::pipeline::KernelSpec;
+use crate::gpu::tensor::Tensor;
+
+pub struct Recorder<'a> {
+    ctx: &'a Context,
+    encoder: wgpu::CommandEncoder,
+}
+
+/// A 1-D count of workgroups folded into a 2-D grid when it exceeds the per-dimension limit.
+/// Shaders recover the linear workgroup index as `wid.x + wid.y * nwg.x` and skip the tail.
+pub fn grid_1d(ctx: &Context, workgroups: u64) -> Result<[u32; 3]> {
+    let max = ctx.limits.max_compute_workgroups_per_dimension as u64;
+    if workgroups <= max {
+        return Ok([workgroups.max(1) as u32, 1, 1]);
+    }
+    let y = workgroups.div_ceil(max);
+    if y > max {
+        return Err(Error::TooLarge {
+            what: format!("a dispatch of {workgroups} workgroups"),
+            size: workgroups,
+            limit: max * max,
+            limit_name: "max_compute_workgroups_per_dimension squared",
+        });
+    }
+    Ok([max as u32, y as u32, 1])
+}
+
+/// Ceiling division for workgroup counts.
+pub fn groups(n: usize, per_group: u32) -> u64 {
+    (n as u64).div_ceil(per_group as u64)
+}
+
+impl<'a> Recorder<'a> {
+    pub fn new(ctx: &'a Context) -> Self {
+        let encoder = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("mrgnet"),
+            });
+        Recorder { ctx, encoder }
+    }
+
+    pub fn ctx(&self) -> &'a Context {
+        self.ctx
+    }
+
+    /// Record one dispatch. `params` become the uniform at binding 0; `buffers` are bound at the
+    /// binding numbers of `spec.bindings`, in order. `flops` is the useful work, for the counters.
+    pub fn dispatch(
+        &mut self,
+        spec: &KernelSpec,
+        params: &[u32],
+        buffers: &[&Tensor],
+        grid: [u32; 3],
+        flops: u64,
+    ) -> Result<()> {
+        assert_eq!(
+            buffers.len(),
+            spec.bindings.len(),
+            "{}::{}: binding count",
+            spec.shader.name,
+            spec.entry
+        );
+        let max = self.ctx.limits.max_compute_workgroups_per_dimension;
+        if let Some(&g) = grid.iter().find(|&&g| g > max) {
+            return Err(Error::TooLarge {
+                what: format!(
+                    "kernel {}::{} dispatch grid {grid:?}",
+                    spec.shader.name, spec.entry
+                ),
+                size: g as u64,
+                limit: max as u64,
+                limit_name: "max_compute_workgroups_per_dimension",
+            });
+        }
+        let pipeline = self.ctx.pipeline(spec)?;
+        // Uniform buffers are sized in 16-byte steps.
+        let mut words = params.to_vec();
+        words.resize(params.len().div_ceil(4).max(1) * 4, 0);
+        let uniform = self
+            .ctx
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("params"),
+                contents: bytemuck::cast_slice(&words),
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+        Counters::add(&self.ctx.counters.bytes_uploaded, words.len() as u64 * 4);
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: uniform.as_entire_binding(),
+        }];
+        for (t, &(binding, _)) in buffers.iter().zip(spec.bindings) {
+            entries.push(wgpu::BindGroupEntry {
+                binding,
+                resource: t.buffer.as_entire_binding(),
+            });
+        }
+        let bind_group = self
+            .ctx
+            .device
+            .create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(spec.entry),
+                layout: &pipeline.get_bind_group_layout(0),
+                entries: &entries,
+            });
+        let mut pass = self
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(spec.entry),
+                timestamp_writes: None,
+            });
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &bind_group, &[]);
+        pass.dispatch_workgroups(grid[0], grid[1], grid[2]);
+        drop(pass);
+        Counters::add(&self.ctx.counters.dispatches, 1);
+        Counters::add(&self.ctx.counters.flops, flops);
+        Ok(())
+    }
+
+    /// Record a buffer-to-buffer copy of a whole tensor.
+    pub fn copy(&mut self, src: &Tensor, dst: &Tensor) -> Result<()> {
+        if src.len() != dst.len() {
+            return Err(Error::shape(
+                "copy",
+                format!(
+                    "'{}' {:?} into '{}' {:?}",
+                    src.name(),
+                    src.shape(),
+                    dst.name(),
+                    dst.shape()
+                ),
+            ));
+        }
+        self.encoder
+            .copy_buffer_to_buffer(&src.buffer, 0, &dst.buffer, 0, src.bytes());
+        Ok(())
+    }
+
+    /// Submit without reading anything back.
+    pub fn submit(self) -> Result<()> {
+        let ctx = self.ctx;
+        let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        ctx.queue.submit([self.encoder.finish()]);
+        Counters::add(&ctx.counters.submits, 1);
+        if let Some(err) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu(err.to_string()));
+        }
+        ctx.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        ctx.take_uncaptured()
+    }
+
+    /// Submit and read `outputs` back as raw 32-bit words in f32 (u32 tensors: use `to_bits`).
+    pub fn finish_read(mut self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
+        let ctx = self.ctx;
+        let total: u64 = outputs.iter().map(|t| t.bytes()).sum();
+        if total > ctx.limits.max_buffer_size {
+            return Err(Error::TooLarge {
+                what: "the read-back of all outputs".into(),
+                size: total,
+                limit: ctx.limits.max_buffer_size,
+                limit_name: "max_buffer_size",
+            });
+        }
+        let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read-back"),
+            size: total.max(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut offset = 0;
+        for t in outputs {
+            self.encoder
+                .copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
+            offset += t.bytes();
+        }
+        self.submit()?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        ctx.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| Error::Gpu(e.to_string()))?
+            .map_err(|e| Error::Gpu(format!("mapping the read-back buffer: {e}")))?;
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+        let all: &[f32] = bytemuck::cast_slice(&view);
+        let mut out = Vec::with_capacity(outputs.len());
+        let mut at = 0;
+        for t in outputs {
+            out.push(all[at..at + t.len()].to_vec());
+            at += t.len();
+        }
+        drop(view);
+        staging.unmap();
+        Counters::add(&ctx.counters.read_backs, 1);
+        Counters::add(&ctx.counters.bytes_read_back, total);
+        Ok(out)
+    }
+}

@@ -1,0 +1,215 @@
+//! A tensor is a storage buffer plus its shape and a name used in error messages. Row-major,
+//! f32 unless it holds indices (u32: argmax results, graph edges).
+
+use std::sync::Arc;
+
+use wgpu::util::DeviceExt;
+
+use crate::error::{Error, Result};
+use crate::gpu::context::{Context, Counters};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DType {
+    F32,
+    U32,
+}
+
+#[derive(Debug, Clone)]
+pub struct Tensor {
+    pub(crate) buffer: wgpu::Buffer,
+    shape: Vec<usize>,
+    dtype: DType,
+    name: Arc<str>,
+}
+
+impl Tensor {
+    pub fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+    pub fn dtype(&self) -> DType {
+        self.dtype
+    }
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.shape.iter().product()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn bytes(&self) -> u64 {
+        self.len() as u64 * 4
+    }
+    /// The same buffer viewed with another shape of the same size.
+    pub fn reshaped(&self, shape: &[usize]) -> Result<Tensor> {
+        if shape.iter().product::<usize>() != self.len() {
+            return Err(Error::shape(
+                "reshape",
+                format!(
+                    "tensor '{}' {:?} cannot be viewed as {:?}",
+                    self.name, self.shape, shape
+                ),
+            ));
+        }
+        Ok(Tensor {
+            shape: shape.to_vec(),
+            ..self.clone()
+        })
+    }
+
+    /// Error unless the shape is exactly `want`.
+    pub fn expect_shape(&self, op: &'static str, want: &[usize]) -> Result<()> {
+        if self.shape != want {
+            return Err(Error::shape(
+                op,
+                format!(
+                    "tensor '{}' has shape {:?}, expected {:?}",
+                    self.name, self.shape, want
+                ),
+            ));
+        }
+        Ok(())
+    }
+    /// Error unless the tensor has `rank` dimensions; returns them.
+    pub fn dims<const R: usize>(&self, op: &'static str) -> Result<[usize; R]> {
+        self.shape.as_slice().try_into().map_err(|_| {
+            Error::shape(
+                op,
+                format!(
+                    "tensor '{}' has shape {:?}, expected {} dimensions",
+                    self.name, self.shape, R
+                ),
+            )
+        })
+    }
+}
+
+impl Context {
+    fn check_size(&self, name: &str, shape: &[usize]) -> Result<u64> {
+        let len: usize = shape.iter().product();
+        if len == 0 {
+            return Err(Error::shape(
+                "tensor",
+                format!("tensor '{name}' with shape {shape:?} is empty"),
+            ));
+        }
+        let bytes = len as u64 * 4;
+        let what = format!("tensor '{name}' {shape:?}");
+        if bytes > self.limits.max_buffer_size {
+            return Err(Error::TooLarge {
+                what,
+                size: bytes,
+                limit: self.limits.max_buffer_size,
+                limit_name: "max_buffer_size",
+            });
+        }
+        // Every tensor is bound whole to a shader, so it must fit one storage binding.
+        if bytes > self.limits.max_storage_buffer_binding_size {
+            return Err(Error::TooLarge {
+                what,
+                size: bytes,
+                limit: self.limits.max_storage_buffer_binding_size,
+                limit_name: "max_storage_buffer_binding_size",
+            });
+        }
+        Ok(bytes)
+    }
+
+    fn make(
+        &self,
+        name: &str,
+        shape: &[usize],
+        dtype: DType,
+        contents: Option<&[u8]>,
+    ) -> Result<Tensor> {
+        let bytes = self.check_size(name, shape)?;
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
+        let buffer = match contents {
+            Some(data) => {
+                debug_assert_eq!(data.len() as u64, bytes);
+                Counters::add(&self.counters.bytes_uploaded, bytes);
+                self.device
+                    .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some(name),
+                        contents: data,
+                        usage,
+                    })
+            }
+            None => self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(name),
+                size: bytes,
+                usage,
+                mapped_at_creation: false,
+            }),
+        };
+        Ok(Tensor {
+            buffer,
+            shape: shape.to_vec(),
+            dtype,
+            name: name.into(),
+        })
+    }
+
+    fn check_len(name: &str, shape: &[usize], got: usize) -> Result<()> {
+        let want: usize = shape.iter().product();
+        if got != want {
+            return Err(Error::shape(
+                "tensor",
+                format!("tensor '{name}' of shape {shape:?} needs {want} values, got {got}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// A zero-filled f32 tensor (wgpu zero-initialises new buffers).
+    pub fn zeros(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        self.make(name, shape, DType::F32, None)
+    }
+
+    /// An f32 tensor holding `data`.
+    pub fn upload(&self, name: &str, shape: &[usize], data: &[f32]) -> Result<Tensor> {
+        Self::check_len(name, shape, data.len())?;
+        self.make(name, shape, DType::F32, Some(bytemuck::cast_slice(data)))
+    }
+
+    /// A u32 tensor holding `data`.
+    pub fn upload_u32(&self, name: &str, shape: &[usize], data: &[u32]) -> Result<Tensor> {
+        Self::check_len(name, shape, data.len())?;
+        self.make(name, shape, DType::U32, Some(bytemuck::cast_slice(data)))
+    }
+
+    /// A u32 tensor of zeros, for kernels that write indices.
+    pub fn zeros_u32(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        self.make(name, shape, DType::U32, None)
+    }
+
+    /// An f32 tensor with every element `value`; tests poison outputs with NaN this way so an
+    /// element a kernel forgets to write shows up.
+    pub fn filled(&self, name: &str, shape: &[usize], value: f32) -> Result<Tensor> {
+        let len = shape.iter().product();
+        self.upload(name, shape, &vec![value; len])
+    }
+
+    /// A u32 tensor with every element `value`.
+    pub fn filled_u32(&self, name: &str, shape: &[usize], value: u32) -> Result<Tensor> {
+        let len = shape.iter().product();
+        self.upload_u32(name, shape, &vec![value; len])
+    }
+
+    /// Read one tensor back (one submit, one map). For many outputs use
+    /// [`crate::gpu::Recorder::finish_read`], which reads them all at once.
+    pub fn read(&self, t: &Tensor) -> Result<Vec<f32>> {
+        let rec = crate::gpu::Recorder::new(self);
+        Ok(rec.finish_read(&[t])?.remove(0))
+    }
+
+    /// Read a u32 tensor back.
+    pub fn read_u32(&self, t: &Tensor) -> Result<Vec<u32>> {
+        let v = self.read(t)?;
+        Ok(v.iter().map(|x| x.to_bits()).collect())
+    }
+}

@@ -1,0 +1,140 @@
+//! A unidirectional LSTM layer over a whole sequence: the input projection for all steps as one
+//! matmul, then every recurrent step in a single dispatch (`shaders/lstm.wgsl`).
+
+use super::{dim, expect, matmul, LSTM};
+use crate::error::{Error, Result};
+use crate::gpu::{Binding, Context, KernelSpec, Recorder, Tensor};
+
+const BINDINGS: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (2, Binding::Read),
+    (3, Binding::Read),
+    (4, Binding::Read),
+    (5, Binding::ReadWrite),
+    (6, Binding::ReadWrite),
+    (7, Binding::ReadWrite),
+];
+
+/// Threads of the recurrent workgroup (one workgroup per sequence in the batch).
+pub const RECURRENT_WG: u32 = 256;
+
+/// One layer's weights in PyTorch's layout, gates ordered i, f, g, o.
+#[derive(Debug, Clone)]
+pub struct LstmWeights {
+    pub input: usize,
+    pub hidden: usize,
+    /// `[4H, I]`
+    pub w_ih: Tensor,
+    /// `[4H, H]`
+    pub w_hh: Tensor,
+    /// `[4H]`: `b_ih + b_hh`, summed once at upload since both are added to every step.
+    pub bias: Tensor,
+}
+
+impl LstmWeights {
+    /// Upload PyTorch's `weight_ih_l0`, `weight_hh_l0`, `bias_ih_l0`, `bias_hh_l0`.
+    pub fn upload(
+        ctx: &Context,
+        name: &str,
+        input: usize,
+        hidden: usize,
+        w_ih: &[f32],
+        w_hh: &[f32],
+        b_ih: &[f32],
+        b_hh: &[f32],
+    ) -> Result<Self> {
+        let g = 4 * hidden;
+        for (what, len, want) in [("bias_ih", b_ih.len(), g), ("bias_hh", b_hh.len(), g)] {
+            if len != want {
+                return Err(Error::shape(
+                    "lstm",
+                    format!("{name}.{what} has {len} values, expected {want}"),
+                ));
+            }
+        }
+        let bias: Vec<f32> = b_ih.iter().zip(b_hh).map(|(a, b)| a + b).collect();
+        Ok(LstmWeights {
+            input,
+            hidden,
+            w_ih: ctx.upload(&format!("{name}.weight_ih"), &[g, input], w_ih)?,
+            w_hh: ctx.upload(&format!("{name}.weight_hh"), &[g, hidden], w_hh)?,
+            bias: ctx.upload(&format!("{name}.bias"), &[g], &bias)?,
+        })
+    }
+}
+
+/// Run the layer on `x [T, B, I]` from `init = (h0, c0)` (`[B, H]` each) or zeros.
+/// `gates [T, B, 4H]` is scratch; outputs: `y [T, B, H]`, final `h_n`, `c_n` `[B, H]`.
+#[allow(clippy::too_many_arguments)]
+pub fn lstm(
+    rec: &mut Recorder,
+    w: &LstmWeights,
+    x: &Tensor,
+    init: Option<(&Tensor, &Tensor)>,
+    gates: &Tensor,
+    y: &Tensor,
+    h_n: &Tensor,
+    c_n: &Tensor,
+) -> Result<()> {
+    let op = "lstm";
+    let [t, b, i] = x.dims::<3>(op)?;
+    if i != w.input {
+        return Err(Error::shape(
+            op,
+            format!(
+                "input '{}' has {i} features, the layer expects {}",
+                x.name(),
+                w.input
+            ),
+        ));
+    }
+    let h = w.hidden;
+    expect(op, gates, &[t, b, 4 * h])?;
+    expect(op, y, &[t, b, h])?;
+    expect(op, h_n, &[b, h])?;
+    expect(op, c_n, &[b, h])?;
+    if let Some((h0, c0)) = init {
+        expect(op, h0, &[b, h])?;
+        expect(op, c0, &[b, h])?;
+    }
+    let limits = &rec.ctx().limits;
+    let shared = (6 * h * 4) as u64;
+    if shared > limits.max_compute_workgroup_storage_size as u64 {
+        return Err(Error::TooLarge {
+            what: format!("an LSTM with hidden size {h} (its state lives in workgroup memory)"),
+            size: shared,
+            limit: limits.max_compute_workgroup_storage_size as u64,
+            limit_name: "max_compute_workgroup_storage_size",
+        });
+    }
+    if b as u64 > limits.max_compute_workgroups_per_dimension as u64 {
+        return Err(Error::TooLarge {
+            what: format!("an LSTM batch of {b}"),
+            size: b as u64,
+            limit: limits.max_compute_workgroups_per_dimension as u64,
+            limit_name: "max_compute_workgroups_per_dimension",
+        });
+    }
+    matmul::linear(
+        rec,
+        &x.reshaped(&[t * b, i])?,
+        &w.w_ih,
+        Some(&w.bias),
+        false,
+        &gates.reshaped(&[t * b, 4 * h])?,
+    )?;
+    let spec = KernelSpec::new(&LSTM, "main", BINDINGS)
+        .with_u32("HID", dim(op, h)?)
+        .with_u32("WG", RECURRENT_WG)
+        .with_bool("HAS_INIT", init.is_some());
+    let unused = rec.ctx().unused().clone();
+    let (h0, c0) = init.unwrap_or((&unused, &unused));
+    let flops = (t * b * (2 * 4 * h * h + 10 * h)) as u64;
+    rec.dispatch(
+        &spec,
+        &[dim(op, t)?, dim(op, b)?],
+        &[gates, &w.w_hh, h0, c0, y, h_n, c_n],
+        [b as u32, 1, 1],
+        flops,
+    )
+}
