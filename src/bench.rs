@@ -29,10 +29,12 @@ impl BenchRow {
     }
 }
 
+type RecordFn = Box<dyn Fn(&mut Recorder) -> Result<()>>;
+
 struct Setup {
     family: &'static str,
     shape: String,
-    run: Box<dyn Fn(&mut Recorder) -> Result<()>>,
+    run: RecordFn,
 }
 
 fn rand_tensor(ctx: &Context, rng: &mut Rng, name: &str, shape: &[usize]) -> Result<Tensor> {
@@ -142,7 +144,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
     );
     v.push(Setup {
         family: "rgcn",
-        shape: format!("{t} graphs x 3 nodes, {f}->{f}, 3 relations"),
+        shape: format!("{t} graphs x 3 nodes, {f}->{f}, R=3"),
         run: Box::new(move |r| {
             rgcn::rgcn_basis(r, &bases, &coeff, &w_all)?;
             rgcn::rgcn_layer(r, &graph, &x, &w_all, Some(&bias), true, &msgs, &y)

@@ -5,7 +5,6 @@ use crate::kernels::conv::ConvGeometry;
 use crate::kernels::rgcn::RelGraph;
 
 /// `y[M, N] = x[M, K] B (+ bias) (ReLU)`, `B = W^T` for `w [N, K]` when `trans_b`, else `w [K, N]`.
-#[allow(clippy::too_many_arguments)]
 pub fn matmul(
     x: &[f32],
     m: usize,
@@ -178,7 +177,6 @@ fn sigmoid(x: f64) -> f64 {
 
 /// A PyTorch LSTM layer on `x [T, B, I]`, gates (i, f, g, o), from `(h0, c0)` or zeros.
 /// Returns `(y [T, B, H], h_n [B, H], c_n [B, H])`.
-#[allow(clippy::too_many_arguments)]
 pub fn lstm(
     x: &[f32],
     t: usize,

@@ -167,7 +167,6 @@ impl ConvGeometry {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn run(
     rec: &mut Recorder,
     op: &'static str,
@@ -218,7 +217,6 @@ fn run(
 
 /// `out = relu?(conv2d(input, weight) + bias + residual)` with PyTorch layouts: input
 /// `[B, Cin, H, W]`, weight `[Cout, Cin, KH, KW]`, out `[B, Cout, OH, OW]`.
-#[allow(clippy::too_many_arguments)]
 pub fn conv2d(
     rec: &mut Recorder,
     g: &ConvGeometry,

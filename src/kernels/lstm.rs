@@ -65,7 +65,6 @@ impl LstmWeights {
 
 /// Run the layer on `x [T, B, I]` from `init = (h0, c0)` (`[B, H]` each) or zeros.
 /// `gates [T, B, 4H]` is scratch; outputs: `y [T, B, H]`, final `h_n`, `c_n` `[B, H]`.
-#[allow(clippy::too_many_arguments)]
 pub fn lstm(
     rec: &mut Recorder,
     w: &LstmWeights,

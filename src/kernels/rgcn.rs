@@ -173,7 +173,6 @@ pub fn rgcn_basis(rec: &mut Recorder, bases: &Tensor, coeff: &Tensor, out: &Tens
 /// `w_all [F_in, R * F_out]` from [`rgcn_basis`]:
 /// `out[g, i] = relu?(bias + sum_r sum_{j in N_i^r} h_j W_r / |N_i^r|)`, no self-loop.
 /// `messages [G * N, R * F_out]` is scratch.
-#[allow(clippy::too_many_arguments)]
 pub fn rgcn_layer(
     rec: &mut Recorder,
     graph: &GraphBuffers,

@@ -1,0 +1,53 @@
+//! Shared by the integration tests: one device per test binary, and the comparison every
+//! kernel test uses.
+
+#![allow(dead_code)] // each test binary uses a different part of this module
+
+use std::sync::OnceLock;
+
+use mrgnet::{Context, ContextOptions, Tensor};
+
+pub fn ctx() -> &'static Context {
+    static CTX: OnceLock<Context> = OnceLock::new();
+    CTX.get_or_init(|| {
+        let ctx = Context::new(&ContextOptions::from_env())
+            .expect("an adapter (install mesa-vulkan-drivers)");
+        eprintln!("{}", ctx.describe());
+        ctx
+    })
+}
+
+/// An output tensor filled with NaN, so any element the kernel does not write fails the test.
+pub fn poisoned(name: &str, shape: &[usize]) -> Tensor {
+    ctx().filled(name, shape, f32::NAN).unwrap()
+}
+
+pub fn poisoned_u32(name: &str, shape: &[usize]) -> Tensor {
+    ctx().filled_u32(name, shape, u32::MAX).unwrap()
+}
+
+/// ||got - want|| / ||want|| <= tol, no NaN anywhere, same length.
+pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f64) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    if let Some(i) = got.iter().position(|v| !v.is_finite()) {
+        panic!(
+            "{what}: element {i} is {} (unwritten or overflowed)",
+            got[i]
+        );
+    }
+    let diff: f64 = got
+        .iter()
+        .zip(want)
+        .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let norm: f64 = want.iter().map(|b| (*b as f64).powi(2)).sum::<f64>().sqrt();
+    let rel = if norm > 0.0 { diff / norm } else { diff };
+    assert!(
+        rel <= tol,
+        "{what}: relative error {rel:.3e} > {tol:.0e} (|diff| {diff:.3e}, |ref| {norm:.3e})"
+    );
+}
+
+/// The tolerance the kernel tests hold to (f32 against f64-accumulated references).
+pub const TOL: f64 = 1e-5;

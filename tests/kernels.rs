@@ -1,0 +1,512 @@
+//! Every kernel family against its CPU reference on seeded random inputs, over several shapes
+//! including awkward ones (not multiples of the tile, T = 1, C = 13, batch 3, stride 2 on odd
+//! sizes). Outputs are poisoned with NaN before each dispatch.
+
+mod common;
+
+use common::{assert_close, ctx, poisoned, poisoned_u32, TOL};
+use mrgnet::kernels::conv::{self, ConvGeometry, TemporalPadding};
+use mrgnet::kernels::lstm::{self, LstmWeights};
+use mrgnet::kernels::rgcn::{self, Edge, RelGraph};
+use mrgnet::kernels::{head, layout, matmul, pool, tcn};
+use mrgnet::reference;
+use mrgnet::rng::Rng;
+use mrgnet::{Recorder, Tensor};
+
+fn upload(name: &str, shape: &[usize], data: &[f32]) -> Tensor {
+    ctx().upload(name, shape, data).unwrap()
+}
+
+fn read_all(rec: Recorder, outs: &[&Tensor]) -> Vec<Vec<f32>> {
+    rec.finish_read(outs).unwrap()
+}
+
+#[test]
+fn linear_and_matmul_match_reference() {
+    let mut rng = Rng::new(1);
+    // (M, K, N): tiny, awkward (not multiples of 64 / 16), and a few tiles in each direction.
+    for &(m, k, n) in &[
+        (1, 1, 1),
+        (3, 13, 5),
+        (65, 70, 129),
+        (130, 64, 256),
+        (1000, 13, 256),
+    ] {
+        for &(bias, relu) in &[(true, false), (false, true)] {
+            let x = rng.vec(m * k);
+            let w = rng.vec(n * k);
+            let b = rng.vec(n);
+            let want = reference::matmul(&x, m, k, &w, n, true, bias.then_some(&b[..]), relu);
+            let (tx, tw, tb) = (
+                upload("x", &[m, k], &x),
+                upload("w", &[n, k], &w),
+                upload("b", &[n], &b),
+            );
+            let out = poisoned("y", &[m, n]);
+            let mut rec = Recorder::new(ctx());
+            matmul::linear(&mut rec, &tx, &tw, bias.then_some(&tb), relu, &out).unwrap();
+            assert_close(
+                &format!("linear {m}x{k}x{n} bias={bias} relu={relu}"),
+                &read_all(rec, &[&out])[0],
+                &want,
+                TOL,
+            );
+        }
+    }
+    for &(m, k, n) in &[(5, 17, 33), (67, 64, 192)] {
+        let a = rng.vec(m * k);
+        let b = rng.vec(k * n);
+        let want = reference::matmul(&a, m, k, &b, n, false, None, false);
+        let out = poisoned("y", &[m, n]);
+        let mut rec = Recorder::new(ctx());
+        matmul::matmul(
+            &mut rec,
+            &upload("a", &[m, k], &a),
+            &upload("b", &[k, n], &b),
+            None,
+            false,
+            &out,
+        )
+        .unwrap();
+        assert_close(
+            &format!("matmul {m}x{k}x{n}"),
+            &read_all(rec, &[&out])[0],
+            &want,
+            TOL,
+        );
+    }
+}
+
+fn check_conv2d(
+    rng: &mut Rng,
+    input: [usize; 4],
+    cout: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    residual: bool,
+    relu: bool,
+) {
+    let g = ConvGeometry::conv2d(input, cout, [k, k], stride, pad).unwrap();
+    let x = rng.vec(g.input_shape().iter().product());
+    let w = rng.vec_scaled(g.weight_shape().iter().product(), 0.2);
+    let b = rng.vec(cout);
+    let out_len: usize = g.output_shape().iter().product();
+    let res = rng.vec(out_len);
+    let want = reference::conv(&g, &x, &w, Some(&b), residual.then_some(&res[..]), relu);
+    let (tx, tw, tb, tr) = (
+        upload("x", &g.input_shape(), &x),
+        upload("w", &g.weight_shape(), &w),
+        upload("b", &[cout], &b),
+        upload("res", &g.output_shape(), &res),
+    );
+    let out = poisoned("y", &g.output_shape());
+    let mut rec = Recorder::new(ctx());
+    conv::conv2d(
+        &mut rec,
+        &g,
+        &tx,
+        &tw,
+        Some(&tb),
+        residual.then_some(&tr),
+        relu,
+        &out,
+    )
+    .unwrap();
+    assert_close(
+        &format!("conv2d {input:?} -> {cout} k{k}/{stride} pad {pad}"),
+        &read_all(rec, &[&out])[0],
+        &want,
+        TOL,
+    );
+}
+
+#[test]
+fn conv2d_resnet_shapes_match_reference() {
+    let mut rng = Rng::new(2);
+    check_conv2d(&mut rng, [3, 3, 33, 31], 8, 7, 2, 3, false, true); // stem, batch 3, odd sizes
+    check_conv2d(&mut rng, [1, 16, 9, 9], 16, 3, 1, 1, true, true); // basic block, fused residual
+    check_conv2d(&mut rng, [2, 16, 15, 17], 70, 3, 2, 1, false, true); // stride 2 on odd sizes
+    check_conv2d(&mut rng, [3, 16, 15, 17], 32, 1, 2, 0, false, false); // 1x1/2 downsample
+    check_conv2d(&mut rng, [1, 13, 1, 1], 5, 1, 1, 0, false, false); // a single pixel
+}
+
+#[test]
+fn conv2d_full_size_stem_matches_reference() {
+    // The one full-size check: ResNet-18's 7x7/2 stem on a 224x224 frame.
+    let mut rng = Rng::new(3);
+    check_conv2d(&mut rng, [1, 3, 224, 224], 64, 7, 2, 3, false, true);
+}
+
+#[test]
+fn conv1d_same_and_causal_match_reference() {
+    let mut rng = Rng::new(4);
+    // (B, Cin, T, Cout, K): C = 13 kinematics, the ED-TCN's 51-tap kernels, T = 1, even K.
+    for &(b, cin, t, cout, k) in &[
+        (1, 13, 37, 64, 51),
+        (1, 64, 100, 96, 51),
+        (3, 13, 1, 7, 51),
+        (2, 128, 20, 64, 4),
+        (1, 96, 8, 128, 3),
+    ] {
+        for padding in [TemporalPadding::Same, TemporalPadding::Causal] {
+            let g = ConvGeometry::temporal(b, cin, t, cout, k, padding).unwrap();
+            let x = rng.vec(b * cin * t);
+            let w = rng.vec_scaled(cout * cin * k, 0.1);
+            let bias = rng.vec(cout);
+            let want = reference::conv(&g, &x, &w, Some(&bias), None, true);
+            let out = poisoned("y", &[b, cout, t]);
+            let mut rec = Recorder::new(ctx());
+            let (tx, tw, tb) = (
+                upload("x", &[b, cin, t], &x),
+                upload("w", &[cout, cin, k], &w),
+                upload("b", &[cout], &bias),
+            );
+            conv::conv1d(&mut rec, padding, &tx, &tw, Some(&tb), true, &out).unwrap();
+            assert_close(
+                &format!("conv1d {b}x{cin}x{t} -> {cout} k{k} {padding:?}"),
+                &read_all(rec, &[&out])[0],
+                &want,
+                TOL,
+            );
+        }
+    }
+}
+
+#[test]
+fn causal_conv1d_does_not_see_the_future() {
+    // Changing the last input step must leave every earlier output step unchanged.
+    let mut rng = Rng::new(5);
+    let (cin, t, cout, k) = (13, 30, 8, 51);
+    let w = upload("w", &[cout, cin, k], &rng.vec(cout * cin * k));
+    let mut x = rng.vec(cin * t);
+    let run = |x: &[f32]| {
+        let out = poisoned("y", &[1, cout, t]);
+        let mut rec = Recorder::new(ctx());
+        conv::conv1d(
+            &mut rec,
+            TemporalPadding::Causal,
+            &upload("x", &[1, cin, t], x),
+            &w,
+            None,
+            false,
+            &out,
+        )
+        .unwrap();
+        read_all(rec, &[&out]).remove(0)
+    };
+    let before = run(&x);
+    for c in 0..cin {
+        x[c * t + t - 1] += 1.0;
+    }
+    let after = run(&x);
+    for co in 0..cout {
+        assert_eq!(
+            before[co * t..co * t + t - 1],
+            after[co * t..co * t + t - 1],
+            "channel {co}"
+        );
+        assert_ne!(before[co * t + t - 1], after[co * t + t - 1]);
+    }
+}
+
+#[test]
+fn pools_match_reference() {
+    let mut rng = Rng::new(6);
+    for &(b, c, h, w) in &[
+        (1, 64, 112, 112),
+        (3, 5, 15, 17),
+        (1, 1, 1, 1),
+        (2, 3, 2, 3),
+    ] {
+        let x = rng.vec(b * c * h * w);
+        let (oh, ow) = (
+            pool::max_pool_out(h, 3, 2, 1).unwrap(),
+            pool::max_pool_out(w, 3, 2, 1).unwrap(),
+        );
+        let want = reference::max_pool2d(&x, b * c, h, w, 3, 2, 1);
+        let tx = upload("x", &[b, c, h, w], &x);
+        let out = poisoned("y", &[b, c, oh, ow]);
+        let avg = poisoned("avg", &[b, c]);
+        let mut rec = Recorder::new(ctx());
+        pool::max_pool2d(&mut rec, &tx, 3, 2, 1, &out).unwrap();
+        pool::global_avg_pool(&mut rec, &tx, &avg).unwrap();
+        let got = read_all(rec, &[&out, &avg]);
+        assert_close(&format!("max_pool2d {b}x{c}x{h}x{w}"), &got[0], &want, 0.0);
+        assert_close(
+            &format!("global_avg_pool {b}x{c}x{h}x{w}"),
+            &got[1],
+            &reference::global_avg_pool(&x, b * c, h * w),
+            TOL,
+        );
+    }
+}
+
+#[test]
+fn tcn_ops_match_reference() {
+    let mut rng = Rng::new(7);
+    for &(b, c, t) in &[(1, 64, 100), (3, 13, 1), (2, 96, 37), (1, 128, 1001)] {
+        let x = rng.vec(b * c * t);
+        let tx = upload("x", &[b, c, t], &x);
+        let norm = poisoned("norm", &[b, c, t]);
+        let up = poisoned("up", &[b, c, 2 * t]);
+        let mut outs = vec![&norm, &up];
+        let pooled = (t >= 2).then(|| poisoned("pool", &[b, c, t / 2]));
+        let mut rec = Recorder::new(ctx());
+        tcn::channel_norm(&mut rec, &tx, &norm).unwrap();
+        tcn::upsample_time(&mut rec, &tx, 2, &up).unwrap();
+        if let Some(p) = &pooled {
+            tcn::max_pool_time(&mut rec, &tx, 2, p).unwrap();
+            outs.push(p);
+        }
+        let got = read_all(rec, &outs);
+        assert_close(
+            &format!("channel_norm {b}x{c}x{t}"),
+            &got[0],
+            &reference::channel_norm(&x, b, c, t),
+            TOL,
+        );
+        assert_close(
+            &format!("upsample {b}x{c}x{t}"),
+            &got[1],
+            &reference::upsample_time(&x, b * c, t, 2),
+            0.0,
+        );
+        if pooled.is_some() {
+            assert_close(
+                &format!("max_pool_time {b}x{c}x{t}"),
+                &got[2],
+                &reference::max_pool_time(&x, b * c, t, 2),
+                0.0,
+            );
+        }
+    }
+}
+
+#[allow(clippy::type_complexity)]
+fn run_lstm(
+    t: usize,
+    b: usize,
+    i: usize,
+    h: usize,
+    x: &[f32],
+    w: (&[f32], &[f32], &[f32], &[f32]),
+    init: Option<(&[f32], &[f32])>,
+) -> Vec<Vec<f32>> {
+    let lw = LstmWeights::upload(ctx(), "lstm", i, h, w.0, w.1, w.2, w.3).unwrap();
+    let init_t = init.map(|(h0, c0)| (upload("h0", &[b, h], h0), upload("c0", &[b, h], c0)));
+    let (gates, y, hn, cn) = (
+        poisoned("gates", &[t, b, 4 * h]),
+        poisoned("y", &[t, b, h]),
+        poisoned("hn", &[b, h]),
+        poisoned("cn", &[b, h]),
+    );
+    let mut rec = Recorder::new(ctx());
+    lstm::lstm(
+        &mut rec,
+        &lw,
+        &upload("x", &[t, b, i], x),
+        init_t.as_ref().map(|(a, c)| (a, c)),
+        &gates,
+        &y,
+        &hn,
+        &cn,
+    )
+    .unwrap();
+    read_all(rec, &[&y, &hn, &cn])
+}
+
+#[test]
+fn lstm_matches_reference() {
+    let mut rng = Rng::new(8);
+    // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3 with a given state, odd H.
+    for &(t, b, i, h, with_init) in &[
+        (40, 1, 13, 64, false),
+        (1, 3, 13, 64, true),
+        (25, 3, 7, 5, true),
+        (9, 2, 64, 130, false),
+    ] {
+        let x = rng.vec(t * b * i);
+        let (w_ih, w_hh, b_ih, b_hh) = (
+            rng.vec_scaled(4 * h * i, 0.4),
+            rng.vec_scaled(4 * h * h, 0.4),
+            rng.vec(4 * h),
+            rng.vec(4 * h),
+        );
+        let (h0, c0) = (rng.vec(b * h), rng.vec(b * h));
+        let init = with_init.then_some((&h0[..], &c0[..]));
+        let (y, hn, cn) = reference::lstm(&x, t, b, i, h, &w_ih, &w_hh, &b_ih, &b_hh, init);
+        let got = run_lstm(t, b, i, h, &x, (&w_ih, &w_hh, &b_ih, &b_hh), init);
+        let what = format!("lstm T={t} B={b} I={i} H={h}");
+        assert_close(&format!("{what} y"), &got[0], &y, TOL);
+        assert_close(&format!("{what} h_n"), &got[1], &hn, TOL);
+        assert_close(&format!("{what} c_n"), &got[2], &cn, TOL);
+    }
+}
+
+#[test]
+fn lstm_hand_computed_on_gpu() {
+    // i = f = o = sigmoid(0) = 0.5, g = tanh(ln(3)/2) = 0.5: c = 0.25, h = 0.5 tanh(0.25).
+    let g_pre = (3.0f32).ln() / 2.0;
+    let got = run_lstm(
+        1,
+        1,
+        1,
+        1,
+        &[1.0],
+        (&[0.0, 0.0, g_pre, 0.0], &[0.0; 4], &[0.0; 4], &[0.0; 4]),
+        None,
+    );
+    assert!((got[2][0] - 0.25).abs() < 1e-6, "c = {}", got[2][0]);
+    assert!(
+        (got[1][0] - 0.5 * 0.25f32.tanh()).abs() < 1e-6,
+        "h = {}",
+        got[1][0]
+    );
+}
+
+fn run_rgcn(
+    graph: &RelGraph,
+    x: &[f32],
+    g: usize,
+    fin: usize,
+    w_all: &[f32],
+    fout: usize,
+    bias: Option<&[f32]>,
+    relu: bool,
+) -> Vec<f32> {
+    let n = graph.nodes;
+    let gb = graph.upload(ctx()).unwrap();
+    let tb = bias.map(|b| upload("bias", &[fout], b));
+    let msgs = poisoned("msgs", &[g * n, graph.relations * fout]);
+    let out = poisoned("y", &[g, n, fout]);
+    let mut rec = Recorder::new(ctx());
+    let tw = upload("w_all", &[fin, graph.relations * fout], w_all);
+    rgcn::rgcn_layer(
+        &mut rec,
+        &gb,
+        &upload("x", &[g, n, fin], x),
+        &tw,
+        tb.as_ref(),
+        relu,
+        &msgs,
+        &out,
+    )
+    .unwrap();
+    read_all(rec, &[&out]).remove(0)
+}
+
+#[test]
+fn rgcn_matches_reference() {
+    let mut rng = Rng::new(9);
+    let e = |src, dst, rel| Edge { src, dst, rel };
+    // A different graph: 4 nodes, 2 relations, node 3 without in-edges, node 2 with two.
+    let other = RelGraph::new(
+        4,
+        2,
+        vec![e(0, 1, 0), e(1, 2, 0), e(3, 2, 0), e(2, 0, 1), e(0, 2, 1)],
+    )
+    .unwrap();
+    for (graph, g, fin, fout, nb) in [
+        (RelGraph::mrg_net(), 37, 64, 64, 2),
+        (RelGraph::mrg_net(), 1, 13, 7, 3),
+        (other, 5, 9, 70, 1),
+    ] {
+        let (bases, coeff) = (rng.vec(nb * fin * fout), rng.vec(graph.relations * nb));
+        let w_all = reference::rgcn_basis(&bases, &coeff, nb, fin, fout, graph.relations);
+        // The basis kernel against its reference.
+        let out = poisoned("w_all", &[fin, graph.relations * fout]);
+        let mut rec = Recorder::new(ctx());
+        rgcn::rgcn_basis(
+            &mut rec,
+            &upload("bases", &[nb, fin, fout], &bases),
+            &upload("coeff", &[graph.relations, nb], &coeff),
+            &out,
+        )
+        .unwrap();
+        assert_close(
+            &format!("rgcn_basis {nb}x{fin}x{fout}"),
+            &read_all(rec, &[&out])[0],
+            &w_all,
+            TOL,
+        );
+        let x = rng.vec(g * graph.nodes * fin);
+        let bias = rng.vec(fout);
+        for relu in [false, true] {
+            let want = reference::rgcn_layer(&graph, &x, g, fin, &w_all, fout, Some(&bias), relu);
+            let got = run_rgcn(&graph, &x, g, fin, &w_all, fout, Some(&bias), relu);
+            assert_close(
+                &format!(
+                    "rgcn {} nodes, G={g}, {fin}->{fout}, relu={relu}",
+                    graph.nodes
+                ),
+                &got,
+                &want,
+                TOL,
+            );
+        }
+    }
+}
+
+#[test]
+fn rgcn_hand_computed_on_gpu() {
+    // Same case as the reference's unit test: W_0 = 2, W_1 = 10, bias 0.5, x = [1, 3, 5].
+    let e = |src, dst, rel| Edge { src, dst, rel };
+    let graph = RelGraph::new(3, 2, vec![e(0, 2, 0), e(1, 2, 0), e(0, 1, 1)]).unwrap();
+    let got = run_rgcn(
+        &graph,
+        &[1.0, 3.0, 5.0],
+        1,
+        1,
+        &[2.0, 10.0],
+        1,
+        Some(&[0.5]),
+        false,
+    );
+    assert_eq!(got, vec![0.5, 10.5, 4.5]);
+}
+
+#[test]
+fn layout_and_head_match_reference() {
+    let mut rng = Rng::new(10);
+    for &(b, r, c) in &[(1, 1000, 128), (3, 13, 1), (2, 7, 65)] {
+        let x = rng.vec(b * r * c);
+        let out = poisoned("t", &[b, c, r]);
+        let mut rec = Recorder::new(ctx());
+        layout::transpose(&mut rec, &upload("x", &[b, r, c], &x), &out).unwrap();
+        assert_close(
+            &format!("transpose {b}x{r}x{c}"),
+            &read_all(rec, &[&out])[0],
+            &reference::transpose(&x, b, r, c),
+            0.0,
+        );
+    }
+    let rows = 37;
+    let (a, bb, c) = (rng.vec(rows * 64), rng.vec(rows * 64), rng.vec(rows * 13));
+    let out = poisoned("cat", &[rows, 141]);
+    let mut rec = Recorder::new(ctx());
+    let parts = [
+        upload("a", &[rows, 64], &a),
+        upload("b", &[rows, 64], &bb),
+        upload("c", &[rows, 13], &c),
+    ];
+    layout::concat_cols(&mut rec, &[&parts[0], &parts[1], &parts[2]], &out).unwrap();
+    let want = reference::concat_cols(&[(&a, 64), (&bb, 64), (&c, 13)], rows);
+    assert_close("concat", &read_all(rec, &[&out])[0], &want, 0.0);
+
+    for &(rows, c) in &[(1, 1), (1001, 10), (5, 17)] {
+        let mut x = rng.vec_scaled(rows * c, 20.0);
+        if c > 2 {
+            x[1] = x[0].max(x[2]) + 1.0;
+            x[2] = x[1]; // a tie: the first maximum must win
+        }
+        let (want_p, want_l) = reference::softmax_argmax(&x, rows, c);
+        let (probs, labels) = (poisoned("p", &[rows, c]), poisoned_u32("l", &[rows]));
+        let mut rec = Recorder::new(ctx());
+        head::softmax_argmax(&mut rec, &upload("logits", &[rows, c], &x), &probs, &labels).unwrap();
+        let got = read_all(rec, &[&probs, &labels]);
+        assert_close(&format!("softmax {rows}x{c}"), &got[0], &want_p, TOL);
+        let got_l: Vec<u32> = got[1].iter().map(|v| v.to_bits()).collect();
+        assert_eq!(got_l, want_l, "argmax {rows}x{c}");
+    }
+}
