@@ -1,0 +1,5 @@
+"""mrgnet's training tool: the PyTorch reference model of MRG-Net, JIGSAWS loading, LOUO
+training, and export of weights and golden test vectors for the engine.
+
+Run it as ``python -m tools <command>``; ``python -m tools --help`` lists the commands.
+"""

@@ -1,0 +1,106 @@
+"""python -m tools {train, evaluate, export, golden, results}."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import jigsaws
+
+
+def parse_splits(s: str) -> list[int]:
+    out = []
+    for part in s.split(","):
+        if "-" in part:
+            a, b = part.split("-")
+            out += range(int(a), int(b) + 1)
+        else:
+            out.append(int(part))
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools", description="MRG-Net training tool (PyTorch reference for the mrgnet engine)")
+    p.add_argument("--data", type=Path, default=jigsaws.DEFAULT_ROOT, help="JIGSAWS root (default: ../shared/jigsaws)")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    t = sub.add_parser("train", help="LOUO training; one results JSON per finished fold")
+    t.add_argument("--variant", default="mrgnet")
+    t.add_argument("--splits", default="1-8", help="e.g. 1-8 or 1,3")
+    t.add_argument("--seeds", default="0", help="e.g. 0-2")
+    t.add_argument("--epochs", type=int, default=100)
+    t.add_argument("--causal", action="store_true")
+    t.add_argument("--results", type=Path, default=Path("results"))
+    t.add_argument("--runs", type=Path, default=Path("runs"), help="where fold weights go (not committed)")
+    t.add_argument("--all-trials", type=Path, metavar="OUT", help="instead of LOUO: train on every trial and write the default weights to OUT")
+
+    e = sub.add_parser("evaluate", help="metrics of a weights file on a fold's test trials")
+    e.add_argument("weights", type=Path)
+    e.add_argument("--split", type=int, required=True)
+
+    g = sub.add_parser("golden", help="write golden test vectors for the engine under tests/fixtures")
+    g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
+
+    r = sub.add_parser("results", help="rebuild docs/results.md from results/")
+    r.add_argument("--results", type=Path, default=Path("results"))
+    r.add_argument("--out", type=Path, default=Path("docs/results.md"))
+
+    a = p.parse_args(argv)
+    try:
+        return run(a)
+    except jigsaws.DataError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def run(a) -> int:
+    from . import train as tr
+
+    if a.cmd == "train":
+        device = tr.pick_device(a.device)
+        if a.all_trials:
+            tr.train_all_trials(a.data, a.all_trials, a.epochs, parse_splits(a.seeds)[0], device, log=tr.log_stderr)
+            return 0
+        for seed in parse_splits(a.seeds):
+            for k in parse_splits(a.splits):
+                tr.log_stderr(f"{a.variant} seed {seed} split {k} on {device}")
+                tr.run_fold(a.data, k, a.variant, seed, a.epochs, device, a.results, a.runs, a.causal, log=tr.log_stderr)
+        return 0
+    if a.cmd == "evaluate":
+        from . import export
+        from .metrics import mean_std, trial_metrics
+
+        device = tr.pick_device(a.device)
+        model, cfg = export.load(a.weights)
+        model.to(device)
+        vocab = cfg["gestures"]
+        _, test, skipped = jigsaws.load_fold(a.data, a.split, vocab)
+        rows = []
+        print(f"{'trial':<16} {'accuracy':>8} {'edit':>6} {'F1@10':>6} {'F1@25':>6} {'F1@50':>6}")
+        for t in test:
+            pred, _ = tr.predict(model, t, cfg["normalisation"] if model.cfg.uses_kinematics else None, device)
+            m = trial_metrics(pred, t.labels)
+            rows.append(m)
+            print(f"{t.name:<16} {m['accuracy']:8.2f} {m['edit']:6.2f} {m['f1_10']:6.2f} {m['f1_25']:6.2f} {m['f1_50']:6.2f}")
+        ms = mean_std(rows)
+        print("mean ± std       " + " ".join(f"{ms[k][0]:.2f}±{ms[k][1]:.2f}" for k in ms))
+        if skipped:
+            print(f"(no kinematics, skipped: {', '.join(skipped)})")
+        return 0
+    if a.cmd == "golden":
+        from . import golden
+
+        golden.write_all(a.out)
+        return 0
+    if a.cmd == "results":
+        from . import results
+
+        results.write(a.results, a.out)
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

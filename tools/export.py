@@ -1,0 +1,73 @@
+"""Weights as safetensors: PyTorch state_dict names, float32, and a versioned JSON config in
+the `__metadata__` (specified in docs/weights.md)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from .model import ModelConfig, MRGNet
+
+FORMAT = "mrgnet-weights"
+FORMAT_VERSION = 1
+
+
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None) -> dict:
+    config = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "model": cfg.to_dict(),
+        "gestures": gestures,
+        "sample_rate_hz": 10,
+        "source_rate_hz": 30,
+        "kinematics": {
+            "columns_total": 76,
+            "left_first_column": 38,
+            "right_first_column": 57,
+            "layout": "position(3) rotation_matrix_row_major(9) linear_velocity(3) rotational_velocity(3) gripper(1)",
+            "inputs": "position(3) euler_zyx_roll_pitch_yaw(3) linear_velocity(3) rotational_velocity(3) gripper(1)",
+        },
+        "normalisation": norm,
+        "time_multiple": 8,
+    }
+    if extra:
+        config.update(extra)
+    return {"mrgnet": json.dumps(config)}
+
+
+def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None) -> None:
+    if len(gestures) != model.cfg.num_classes:
+        raise ValueError(f"{len(gestures)} gesture names for {model.cfg.num_classes} classes")
+    tensors = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
+    # BatchNorm's step counter is training state the engine does not need.
+    tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra))
+
+
+def read_config(path: Path) -> dict:
+    from safetensors import safe_open
+
+    with safe_open(str(path), "pt") as f:
+        meta = f.metadata() or {}
+    if "mrgnet" not in meta:
+        raise ValueError(f"{path}: no 'mrgnet' entry in the safetensors metadata")
+    cfg = json.loads(meta["mrgnet"])
+    if cfg.get("format") != FORMAT or cfg.get("version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{FORMAT_VERSION}")
+    return cfg
+
+
+def load(path: Path) -> tuple[MRGNet, dict]:
+    cfg = read_config(path)
+    model = MRGNet(ModelConfig(**cfg["model"]))
+    state = load_file(str(path))
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    missing = [m for m in missing if not m.endswith("num_batches_tracked")]
+    if missing or unexpected:
+        raise ValueError(f"{path}: missing tensors {missing}, unexpected {unexpected}")
+    model.eval()
+    return model, cfg

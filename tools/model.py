@@ -1,0 +1,271 @@
+"""MRG-Net (Long et al., ICRA 2021) and the ablations of its Table III, in PyTorch.
+
+Every choice the paper leaves open is documented in docs/model.md. Layouts and parameter
+names are what the engine loads (docs/weights.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+VARIANTS = ("mrgnet", "gcn_kv", "tcn_kv", "tcn_kv_nosplit", "pure_kin", "pure_vis")
+# Video node 0, left arm 1, right arm 2; relations 0 vision->motion, 1 motion->vision,
+# 2 between the arms. GCN-KV puts all six edges in one relation.
+MRG_EDGES = ((0, 1, 0), (0, 2, 0), (1, 0, 1), (2, 0, 1), (1, 2, 2), (2, 1, 2))
+# ED-TCN pools 3 times by 2: inputs are padded to a multiple of 8.
+TIME_MULTIPLE = 8
+
+
+@dataclass
+class ModelConfig:
+    variant: str = "mrgnet"
+    num_classes: int = 10
+    causal: bool = False
+    input_mode: str = "features"  # "features": precomputed u_t; "frames": ResNet-18 on images
+    feature_dim: int = 128
+    arm_dim: int = 13
+    hidden: int = 64
+    kernel: int = 51
+    encoder: list = field(default_factory=lambda: [64, 96, 128])
+    decoder: list = field(default_factory=lambda: [96, 64, 64])
+    gcn_layers: int = 2
+    num_bases: int = 2
+    dropout: float = 0.2
+    resnet_width: int = 64  # channels of ResNet-18's first stage (torchvision: 64)
+    image_size: int = 224
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; expected one of {', '.join(VARIANTS)}")
+        if self.input_mode not in ("features", "frames"):
+            raise ValueError(f"input_mode must be 'features' or 'frames', got {self.input_mode!r}")
+        if len(self.encoder) != len(self.decoder):
+            raise ValueError("encoder and decoder need the same number of levels")
+
+    @property
+    def uses_video(self) -> bool:
+        return self.variant != "pure_kin"
+
+    @property
+    def uses_kinematics(self) -> bool:
+        return self.variant != "pure_vis"
+
+    @property
+    def relations(self) -> int:
+        return {"mrgnet": 3, "gcn_kv": 1}.get(self.variant, 0)
+
+    def edges(self):
+        if self.variant == "mrgnet":
+            return MRG_EDGES
+        if self.variant == "gcn_kv":
+            return tuple((s, d, 0) for s, d, _ in MRG_EDGES)
+        return ()
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def channel_norm(x: torch.Tensor) -> torch.Tensor:
+    """Lea's normalised ReLU: per time step, divide by the max over channels (+ 1e-5)."""
+    x = F.relu(x)
+    return x / (x.amax(dim=1, keepdim=True) + 1e-5)
+
+
+class TemporalConv(nn.Conv1d):
+    """Conv1d over time keeping length T: 'same' (centred) or causal (left) zero padding."""
+
+    def __init__(self, cin: int, cout: int, k: int, causal: bool):
+        super().__init__(cin, cout, k, padding=0)
+        self.pad = (k - 1, 0) if causal else ((k - 1) // 2, k - 1 - (k - 1) // 2)
+
+    def forward(self, x):
+        return super().forward(F.pad(x, self.pad))
+
+
+class EDTCN(nn.Module):
+    """Lea's encoder-decoder TCN on [B, C, T] with T a multiple of 2^levels.
+
+    `mask [B, 1, T]` marks real steps. Steps past a trial's end are zeroed before every
+    convolution, so a trial's output does not depend on how far it was padded: the same as
+    running it alone with zero padding at its end (what the engine does).
+    """
+
+    def __init__(self, cin: int, cfg: ModelConfig):
+        super().__init__()
+        self.enc = nn.ModuleList()
+        c = cin
+        for w in cfg.encoder:
+            self.enc.append(TemporalConv(c, w, cfg.kernel, cfg.causal))
+            c = w
+        self.dec = nn.ModuleList()
+        for w in cfg.decoder:
+            self.dec.append(TemporalConv(c, w, cfg.kernel, cfg.causal))
+            c = w
+        self.drop = nn.Dropout(cfg.dropout)
+        self.out_dim = c
+
+    def forward(self, x, mask):
+        masks = [mask]
+        h = x * mask
+        for conv in self.enc:
+            h = channel_norm(self.drop(conv(h))) * masks[-1]
+            h = F.max_pool1d(h, 2)
+            masks.append(F.max_pool1d(masks[-1], 2))
+        for i, conv in enumerate(self.dec):
+            m = masks[len(self.enc) - 1 - i]
+            h = F.interpolate(h, scale_factor=2, mode="nearest") * m
+            h = channel_norm(self.drop(conv(h))) * m
+        return h
+
+
+class ArmBranch(nn.Module):
+    """One arm's kinematics: an ED-TCN and a unidirectional LSTM in parallel, averaged."""
+
+    def __init__(self, cin: int, cfg: ModelConfig):
+        super().__init__()
+        self.tcn = EDTCN(cin, cfg)
+        self.lstm = nn.LSTM(cin, cfg.hidden, batch_first=True)
+        if self.tcn.out_dim != cfg.hidden:
+            raise ValueError("the kinematic TCN's last decoder width must equal the LSTM hidden size")
+
+    def forward(self, x, mask):  # x [B, T, C]
+        tcn = self.tcn(x.transpose(1, 2), mask).transpose(1, 2)
+        lstm, _ = self.lstm(x)
+        return (tcn + lstm) / 2
+
+
+class RGCNLayer(nn.Module):
+    """Relational graph convolution with basis decomposition, no self-loop:
+    h_i' = bias + sum_r sum_{j in N_i^r} h_j W_r / |N_i^r|, W_r = sum_b coeff[r, b] bases[b]."""
+
+    def __init__(self, fin: int, fout: int, edges, num_nodes: int, num_rel: int, num_bases: int):
+        super().__init__()
+        self.bases = nn.Parameter(torch.empty(num_bases, fin, fout))
+        self.coeff = nn.Parameter(torch.empty(num_rel, num_bases))
+        self.bias = nn.Parameter(torch.zeros(fout))
+        nn.init.xavier_uniform_(self.bases)
+        nn.init.xavier_uniform_(self.coeff)
+        adj = torch.zeros(num_rel, num_nodes, num_nodes)
+        for s, d, r in edges:
+            adj[r, d, s] = 1.0
+        deg = adj.sum(dim=2, keepdim=True)
+        self.register_buffer("adj", adj / deg.clamp(min=1.0), persistent=False)
+
+    def forward(self, h):  # h [G, N, F_in]
+        w = torch.einsum("rb,bio->rio", self.coeff, self.bases)
+        msgs = torch.einsum("gnf,rfo->grno", h, w)
+        return torch.einsum("rds,grso->gdo", self.adj, msgs) + self.bias
+
+
+class BasicBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, stride: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.downsample = None
+        if stride != 1 or cin != cout:
+            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x):
+        idt = x if self.downsample is None else self.downsample(x)
+        h = F.relu(self.bn1(self.conv1(x)))
+        return F.relu(self.bn2(self.conv2(h)) + idt)
+
+
+class ResNet18(nn.Module):
+    """torchvision's ResNet-18 architecture and parameter names, `width` channels in the first
+    stage (torchvision: 64), fc -> `out_dim`. No pretrained weights are downloaded."""
+
+    def __init__(self, out_dim: int, width: int = 64):
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(width)
+        c = width
+        for i, (w, s) in enumerate([(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)], 1):
+            setattr(self, f"layer{i}", nn.Sequential(BasicBlock(c, w, s), BasicBlock(w, w, 1)))
+            c = w
+        self.fc = nn.Linear(c, out_dim)
+
+    def forward(self, x):  # [N, 3, H, W]
+        h = F.max_pool2d(F.relu(self.bn1(self.conv1(x))), 3, 2, 1)
+        for i in range(1, 5):
+            h = getattr(self, f"layer{i}")(h)
+        return self.fc(h.mean(dim=(2, 3)))
+
+
+class MRGNet(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        if cfg.input_mode == "frames" and cfg.uses_video:
+            self.resnet = ResNet18(cfg.feature_dim, cfg.resnet_width)
+        if cfg.uses_video:
+            self.video_tcn = EDTCN(cfg.feature_dim, cfg)
+        if cfg.uses_kinematics:
+            if cfg.variant == "tcn_kv_nosplit":
+                self.kin = ArmBranch(2 * cfg.arm_dim, cfg)
+            else:
+                self.left = ArmBranch(cfg.arm_dim, cfg)
+                self.right = ArmBranch(cfg.arm_dim, cfg)
+        if cfg.relations:
+            self.gcn = nn.ModuleList(
+                RGCNLayer(cfg.hidden, cfg.hidden, cfg.edges(), 3, cfg.relations, cfg.num_bases) for _ in range(cfg.gcn_layers)
+            )
+        self.drop = nn.Dropout(cfg.dropout)
+        head_in = {"pure_vis": 1, "pure_kin": 2, "tcn_kv_nosplit": 2}.get(cfg.variant, 3) * cfg.hidden
+        if cfg.uses_video and self.video_tcn.out_dim != cfg.hidden:
+            raise ValueError("the video TCN's last decoder width must equal hidden")
+        self.fc = nn.Linear(head_in, cfg.num_classes)
+
+    def forward(self, video=None, left=None, right=None, lengths=None, intermediates: bool = False):
+        """video: [B, T, feature_dim] features or [B, T, 3, H, W] frames; left/right:
+        [B, T, arm_dim] normalised arm inputs; lengths: [B] real lengths (default: all T).
+        Returns logits [B, T, classes] (and a dict of intermediates if asked)."""
+        x = video if video is not None else left
+        b, t = x.shape[0], x.shape[1]
+        if lengths is None:
+            lengths = torch.full((b,), t, dtype=torch.long, device=x.device)
+        t8 = -(-t // TIME_MULTIPLE) * TIME_MULTIPLE
+        mask = (torch.arange(t8, device=x.device)[None, :] < lengths[:, None]).to(x.dtype)[:, None, :]
+
+        def pad(v):
+            return F.pad(v, (0, 0, 0, t8 - t)) if v is not None and t8 != t else v
+
+        out = {}
+        nodes = []
+        if self.cfg.uses_video:
+            if self.cfg.input_mode == "frames":
+                u = self.resnet(video.flatten(0, 1)).view(b, t, -1)
+            else:
+                u = video
+            out["u"] = u
+            s = self.video_tcn(pad(u).transpose(1, 2), mask).transpose(1, 2)
+            out["s"] = s[:, :t]
+            nodes.append(s)
+        if self.cfg.uses_kinematics:
+            if self.cfg.variant == "tcn_kv_nosplit":
+                k = self.kin(pad(torch.cat([left, right], dim=2)), mask)
+                out["k"] = k[:, :t]
+                nodes.append(k)
+            else:
+                kl, kr = self.left(pad(left), mask), self.right(pad(right), mask)
+                out["k_left"], out["k_right"] = kl[:, :t], kr[:, :t]
+                nodes += [kl, kr]
+        if self.cfg.relations:
+            h = torch.stack(nodes, dim=2).flatten(0, 1)  # [B*T8, 3, hidden]
+            for i, layer in enumerate(self.gcn):
+                h = self.drop(F.relu(layer(h)))
+                out[f"gcn{i}"] = h.view(b, t8, 3, -1)[:, :t]
+            feat = h.flatten(1).view(b, t8, -1)
+        else:
+            feat = torch.cat(nodes, dim=2)
+        logits = self.fc(feat)[:, :t]
+        out["logits"] = logits
+        return (logits, out) if intermediates else logits
