@@ -1,0 +1,78 @@
+"""Golden test vectors for the engine: small models with random weights, their inputs, every
+intermediate and the logits, so the engine's tests check parity with PyTorch without it.
+
+For each case NAME, tests/fixtures holds NAME.weights.safetensors (exactly what `export.save`
+writes) and NAME.golden.safetensors: `input.video` ([T, feature_dim] features, or
+[T, 3, H, W] frames already normalised), `input.left`, `input.right` ([T, 13], already
+z-scored), and `out.u`, `out.s`, `out.k_left`, `out.k_right` (or `out.k`), `out.gcn<i>`
+([T, 3, hidden]), `out.logits` ([T, classes]), `out.labels` (argmax, as float32). T is not a
+multiple of 8, so the model's padding is exercised.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from safetensors.torch import save_file
+
+from . import export
+from .model import VARIANTS, ModelConfig, MRGNet
+
+SMALL = dict(hidden=16, kernel=9, encoder=[8, 12, 16], decoder=[12, 16, 16], num_classes=10)
+GESTURES = ["G1", "G2", "G3", "G4", "G5", "G6", "G8", "G9", "G10", "G11"]
+
+
+def cases():
+    yield "features_mrgnet_seed0", ModelConfig(**SMALL), 0, 21
+    yield "features_mrgnet_seed1", ModelConfig(**SMALL), 1, 45
+    yield "features_mrgnet_causal", ModelConfig(causal=True, **SMALL), 2, 21
+    for v in VARIANTS[1:]:
+        yield f"features_{v}", ModelConfig(variant=v, **SMALL), 3, 19
+    yield "frames_mrgnet", ModelConfig(input_mode="frames", resnet_width=8, image_size=64, **SMALL), 4, 5
+
+
+def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:
+    """Fresh BatchNorms are the identity; random statistics make the engine's folding count."""
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.copy_(torch.randn(m.num_features, generator=g) * 0.1)
+            m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+            m.weight.data.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+            m.bias.data.copy_(torch.randn(m.num_features, generator=g) * 0.1)
+
+
+def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> None:
+    torch.manual_seed(seed)
+    g = torch.Generator().manual_seed(seed)
+    model = MRGNet(cfg)
+    # Biases start at zero; random ones test that the engine adds them.
+    with torch.no_grad():
+        for pname, p in model.named_parameters():
+            if pname.endswith("bias"):
+                p.copy_(torch.randn(p.shape, generator=g) * 0.1)
+        randomise_batchnorm(model, g)
+    model.eval()
+    if cfg.input_mode == "frames":
+        video = torch.randn(t, 3, cfg.image_size, cfg.image_size, generator=g)
+    else:
+        video = torch.randn(t, cfg.feature_dim, generator=g)
+    left, right = torch.randn(t, 13, generator=g), torch.randn(t, 13, generator=g)
+    with torch.inference_mode():
+        logits, inter = model(video[None], left[None], right[None], intermediates=True)
+    tensors = {"input.video": video, "input.left": left, "input.right": right}
+    for k, v in inter.items():
+        tensors[f"out.{k}"] = v[0]
+    tensors["out.labels"] = logits[0].argmax(dim=1).to(torch.float32)
+    norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * 13 for a in ("left", "right") for s in ("mean", "std")}
+    export.save(model, out / f"{name}.weights.safetensors", GESTURES, norm, {"golden_seed": seed})
+    save_file({k: v.float().contiguous().clone() for k, v in tensors.items()}, str(out / f"{name}.golden.safetensors"), metadata={"case": name, "T": str(t)})
+
+
+def write_all(out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for name, cfg, seed, t in cases():
+        write_case(out, name, cfg, seed, t)
+        print(f"wrote {name} (T={t})")
+    total = sum(p.stat().st_size for p in out.glob("*.safetensors"))
+    print(f"{total / 1e6:.2f} MB in {out}")

@@ -1,0 +1,68 @@
+"""Loading the real JIGSAWS files, and clear errors on malformed ones."""
+
+import gzip
+
+import numpy as np
+import pytest
+
+from tools import jigsaws
+
+ROOT = jigsaws.DEFAULT_ROOT
+needs_data = pytest.mark.skipif(not (ROOT / "Suturing").is_dir(), reason="no JIGSAWS data at ../shared/jigsaws")
+
+
+@needs_data
+def test_vocabulary_comes_from_the_data():
+    assert jigsaws.vocabulary(ROOT) == ["G1", "G2", "G3", "G4", "G5", "G6", "G8", "G9", "G10", "G11"]
+
+
+@needs_data
+def test_fold_1_loads_aligned_modalities():
+    vocab = jigsaws.vocabulary(ROOT)
+    train, test, skipped = jigsaws.load_fold(ROOT, 1, vocab)
+    assert skipped == ["Suturing_G001"]
+    assert len(train) + len(test) == 38 and {t.name[:10] for t in test} == {"Suturing_B"}
+    t = test[0]
+    assert t.video.shape == (len(t.labels), 128) and t.left.shape == (len(t.labels), 13)
+    assert (np.diff(t.frames) == 3).all()
+    # The first sample is the first transcribed frame (B001 starts at 80, gesture G1).
+    assert t.frames[0] == 80 and vocab[t.labels[0]] == "G1"
+
+
+def test_euler_angles_of_known_rotations():
+    c, s = np.cos(0.3), np.sin(0.3)
+    rz = np.array([c, -s, 0, s, c, 0, 0, 0, 1.0])
+    np.testing.assert_allclose(jigsaws.rotation_to_euler(rz), [0, 0, 0.3], atol=1e-12)
+    rx = np.array([1, 0, 0, 0, c, -s, 0, s, c])
+    np.testing.assert_allclose(jigsaws.rotation_to_euler(rx), [0.3, 0, 0], atol=1e-12)
+
+
+def test_kinematics_errors_name_file_and_line(tmp_path):
+    good = " ".join(["0.5"] * 76)
+    p = tmp_path / "k.txt.gz"
+    with gzip.open(p, "wt") as f:
+        f.write(good + "\n" + " ".join(["0.5"] * 75) + "\n")
+    with pytest.raises(jigsaws.DataError, match=r"k.txt.gz:2: 75 columns, expected 76"):
+        jigsaws.read_kinematics(p)
+    p = tmp_path / "n.txt"
+    p.write_text(good + "\n" + good.replace("0.5", "nan", 1) + "\n")
+    with pytest.raises(jigsaws.DataError, match=r"n.txt:2: NaN"):
+        jigsaws.read_kinematics(p)
+    p.write_text("")
+    with pytest.raises(jigsaws.DataError, match="no kinematics rows"):
+        jigsaws.read_kinematics(p)
+
+
+def test_transcription_errors(tmp_path):
+    p = tmp_path / "t.txt"
+    p.write_text("10 20 G1\n15 30 G2\n")
+    with pytest.raises(jigsaws.DataError, match=r"t.txt:2: .*overlaps"):
+        jigsaws.read_transcription(p)
+    p.write_text("10 x G1\n")
+    with pytest.raises(jigsaws.DataError, match=r"t.txt:1: frame numbers"):
+        jigsaws.read_transcription(p)
+
+
+def test_missing_data_folder_says_what_is_expected(tmp_path):
+    with pytest.raises(jigsaws.DataError, match="JIGSAWS download"):
+        jigsaws.vocabulary(tmp_path)

@@ -1,0 +1,69 @@
+"""The reference model: shapes of every variant, the R-GCN against a hand-computed case,
+padding independence, causality."""
+
+import pytest
+import torch
+
+from tools.model import VARIANTS, ModelConfig, MRGNet, RGCNLayer
+
+SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
+
+
+def inputs(b, t, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(b, t, 12, generator=g), torch.randn(b, t, 13, generator=g), torch.randn(b, t, 13, generator=g)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_every_variant_runs_at_awkward_lengths(variant):
+    m = MRGNet(ModelConfig(variant=variant, **SMALL)).eval()
+    for t in (1, 13, 37):
+        logits, inter = m(*inputs(2, t), intermediates=True)
+        assert logits.shape == (2, t, 5)
+        assert all(v.shape[1] == t for v in inter.values())
+
+
+def test_full_size_parameter_count():
+    n = sum(p.numel() for p in MRGNet(ModelConfig()).parameters())
+    assert 6_500_000 < n < 7_200_000, n
+
+
+def test_rgcn_hand_computed():
+    # 3 nodes, 2 relations, 1 feature: W_0 = 2, W_1 = 10, bias 0.5; edges 0-r0->2, 1-r0->2,
+    # 0-r1->1; x = [1, 3, 5]. Node 0: 0.5; node 1: 10 * 1 + 0.5; node 2: 2 * (1 + 3) / 2 + 0.5.
+    layer = RGCNLayer(1, 1, [(0, 2, 0), (1, 2, 0), (0, 1, 1)], 3, 2, 2)
+    with torch.no_grad():
+        layer.bases.copy_(torch.tensor([1.0, 2.0]).view(2, 1, 1))
+        layer.coeff.copy_(torch.tensor([[0.0, 1.0], [2.0, 4.0]]))
+        layer.bias.fill_(0.5)
+    out = layer(torch.tensor([1.0, 3.0, 5.0]).view(1, 3, 1))
+    assert out.flatten().tolist() == [0.5, 10.5, 4.5]
+
+
+def test_output_does_not_depend_on_padding():
+    # A trial alone and the same trial padded inside a batch give the same logits.
+    m = MRGNet(ModelConfig(**SMALL)).eval()
+    v, l, r = inputs(1, 21)
+    alone = m(v, l, r)
+    vb, lb, rb = inputs(1, 40, seed=1)
+    vb[:, :21], lb[:, :21], rb[:, :21] = v, l, r
+    both = m(vb, lb, rb, lengths=torch.tensor([21]))
+    torch.testing.assert_close(both[:, :21], alone, rtol=1e-5, atol=1e-5)
+
+
+def test_causal_model_does_not_see_the_future():
+    m = MRGNet(ModelConfig(causal=True, **SMALL)).eval()
+    v, l, r = inputs(1, 24)
+    a = m(v, l, r)
+    v2, l2, r2 = v.clone(), l.clone(), r.clone()
+    v2[:, 20:] += 5
+    l2[:, 20:] += 5
+    b = m(v2, l2, r2)
+    # Pooling groups steps by 8 at the deepest level: steps before the group of 16..23 only.
+    torch.testing.assert_close(a[:, :16], b[:, :16])
+    assert not torch.allclose(a[:, 20:], b[:, 20:])
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ValueError, match="unknown variant"):
+        ModelConfig(variant="mrg")
