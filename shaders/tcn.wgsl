@@ -1,6 +1,8 @@
 // The small ops of Lea's ED-TCN on [B, C, T] tensors: channel normalisation (ReLU, then divide
-// each time step's vector by its max over channels + 1e-5), max-pool over time by a factor
-// (floor of T / factor, as torch.nn.MaxPool1d) and nearest upsampling by a factor.
+// each time step's vector by its max over channels + 1e-5), max-pool over time by a factor in
+// ceil mode (a last, partial window keeps what it has: the model runs each level at its real
+// length, see docs/model.md) and nearest upsampling by a factor to an explicit length (the
+// next level's real length, at most T * factor).
 //
 // Prepended by src/kernels/tcn.rs: WG.
 
@@ -49,8 +51,9 @@ fn max_pool_time(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let row = idx / p.t_out;
     let t = idx % p.t_out;
     var best = -3.402823e38;
-    for (var j = 0u; j < p.factor; j++) {
-        best = max(best, input[row * p.t_in + t * p.factor + j]);
+    let end = min(t * p.factor + p.factor, p.t_in);
+    for (var j = t * p.factor; j < end; j++) {
+        best = max(best, input[row * p.t_in + j]);
     }
     output[idx] = best;
 }

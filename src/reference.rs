@@ -143,32 +143,34 @@ pub fn channel_norm(x: &[f32], b: usize, c: usize, t: usize) -> Vec<f32> {
     y
 }
 
-/// Max over windows of `factor` steps on `[rows, T]`, floor(T / factor) outputs per row.
+/// Max over windows of `factor` steps on `[rows, T]`, ceil(T / factor) outputs per row (the
+/// last window may be partial).
 pub fn max_pool_time(x: &[f32], rows: usize, t: usize, factor: usize) -> Vec<f32> {
-    let to = t / factor;
+    let to = t.div_ceil(factor);
     let mut y = Vec::with_capacity(rows * to);
     for r in 0..rows {
         for i in 0..to {
-            y.push(
-                x[r * t + i * factor..r * t + (i + 1) * factor]
-                    .iter()
-                    .copied()
-                    .fold(f32::NEG_INFINITY, f32::max),
-            );
+            let window = &x[r * t + i * factor..r * t + ((i + 1) * factor).min(t)];
+            y.push(window.iter().copied().fold(f32::NEG_INFINITY, f32::max));
         }
     }
     y
 }
 
-/// Each step of `[rows, T]` repeated `factor` times.
-pub fn upsample_time(x: &[f32], rows: usize, t: usize, factor: usize) -> Vec<f32> {
-    let mut y = Vec::with_capacity(rows * t * factor);
+/// `[rows, T]` -> `[rows, t_out]`, output step i = input step i / factor.
+pub fn upsample_time(x: &[f32], rows: usize, t: usize, factor: usize, t_out: usize) -> Vec<f32> {
+    let mut y = Vec::with_capacity(rows * t_out);
     for r in 0..rows {
-        for i in 0..t * factor {
+        for i in 0..t_out {
             y.push(x[r * t + i / factor]);
         }
     }
     y
+}
+
+/// `(a + b) / 2` element-wise.
+pub fn average(a: &[f32], b: &[f32]) -> Vec<f32> {
+    a.iter().zip(b).map(|(x, y)| (x + y) / 2.0).collect()
 }
 
 fn sigmoid(x: f64) -> f64 {

@@ -8,7 +8,7 @@ use common::{assert_close, ctx, poisoned, poisoned_u32, TOL};
 use mrgnet::kernels::conv::{self, ConvGeometry, TemporalPadding};
 use mrgnet::kernels::lstm::{self, LstmWeights};
 use mrgnet::kernels::rgcn::{self, Edge, RelGraph};
-use mrgnet::kernels::{head, layout, matmul, pool, tcn};
+use mrgnet::kernels::{elementwise, head, layout, matmul, pool, tcn};
 use mrgnet::reference;
 use mrgnet::rng::Rng;
 use mrgnet::{Recorder, Tensor};
@@ -245,21 +245,21 @@ fn pools_match_reference() {
 #[test]
 fn tcn_ops_match_reference() {
     let mut rng = Rng::new(7);
+    // Odd T: the pooled window at the end is partial; the upsample crops to an odd length.
     for &(b, c, t) in &[(1, 64, 100), (3, 13, 1), (2, 96, 37), (1, 128, 1001)] {
         let x = rng.vec(b * c * t);
         let tx = upload("x", &[b, c, t], &x);
-        let norm = poisoned("norm", &[b, c, t]);
-        let up = poisoned("up", &[b, c, 2 * t]);
-        let mut outs = vec![&norm, &up];
-        let pooled = (t >= 2).then(|| poisoned("pool", &[b, c, t / 2]));
+        let up_len = (2 * t).saturating_sub(1).max(1);
+        let (norm, up, pooled) = (
+            poisoned("norm", &[b, c, t]),
+            poisoned("up", &[b, c, up_len]),
+            poisoned("pool", &[b, c, t.div_ceil(2)]),
+        );
         let mut rec = Recorder::new(ctx());
         tcn::channel_norm(&mut rec, &tx, &norm).unwrap();
         tcn::upsample_time(&mut rec, &tx, 2, &up).unwrap();
-        if let Some(p) = &pooled {
-            tcn::max_pool_time(&mut rec, &tx, 2, p).unwrap();
-            outs.push(p);
-        }
-        let got = read_all(rec, &outs);
+        tcn::max_pool_time(&mut rec, &tx, 2, &pooled).unwrap();
+        let got = read_all(rec, &[&norm, &up, &pooled]);
         assert_close(
             &format!("channel_norm {b}x{c}x{t}"),
             &got[0],
@@ -269,17 +269,50 @@ fn tcn_ops_match_reference() {
         assert_close(
             &format!("upsample {b}x{c}x{t}"),
             &got[1],
-            &reference::upsample_time(&x, b * c, t, 2),
+            &reference::upsample_time(&x, b * c, t, 2, up_len),
             0.0,
         );
-        if pooled.is_some() {
-            assert_close(
-                &format!("max_pool_time {b}x{c}x{t}"),
-                &got[2],
-                &reference::max_pool_time(&x, b * c, t, 2),
-                0.0,
-            );
-        }
+        assert_close(
+            &format!("max_pool_time {b}x{c}x{t}"),
+            &got[2],
+            &reference::max_pool_time(&x, b * c, t, 2),
+            0.0,
+        );
+    }
+}
+
+#[test]
+fn upsample_to_a_length_that_does_not_fit_is_refused() {
+    let x = upload("x", &[1, 4, 5], &[0.0; 20]);
+    let mut rec = Recorder::new(ctx());
+    let err = tcn::upsample_time(&mut rec, &x, 2, &poisoned("y", &[1, 4, 8])).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("cannot upsample 'x' [1, 4, 5] by 2"),
+        "{err}"
+    );
+}
+
+#[test]
+fn average_matches_reference() {
+    let mut rng = Rng::new(11);
+    for n in [1, 257, 64 * 1001] {
+        let (a, b) = (rng.vec(n), rng.vec(n));
+        let out = poisoned("avg", &[n]);
+        let mut rec = Recorder::new(ctx());
+        elementwise::average(
+            &mut rec,
+            &upload("a", &[n], &a),
+            &upload("b", &[n], &b),
+            &out,
+        )
+        .unwrap();
+        assert_close(
+            &format!("average {n}"),
+            &read_all(rec, &[&out])[0],
+            &reference::average(&a, &b),
+            0.0,
+        );
     }
 }
 

@@ -4,6 +4,7 @@
 //! passed in (destination style) so callers can reuse buffers and tests can poison them.
 
 pub mod conv;
+pub mod elementwise;
 pub mod head;
 pub mod layout;
 pub mod lstm;
@@ -24,6 +25,7 @@ macro_rules! shader {
 }
 
 pub static CONV: Shader = shader!("conv");
+pub static ELEMENTWISE: Shader = shader!("elementwise");
 pub static HEAD: Shader = shader!("head");
 pub static LAYOUT: Shader = shader!("layout");
 pub static LSTM: Shader = shader!("lstm");
@@ -34,11 +36,6 @@ pub static TCN: Shader = shader!("tcn");
 
 /// Threads per workgroup of the one-thread-per-element kernels.
 pub const ELEMENTWISE_WG: u32 = 256;
-
-/// Every shader, for `mrgnet info`-style listings and the compile-everything test.
-pub fn all_shaders() -> [&'static Shader; 8] {
-    [&CONV, &HEAD, &LAYOUT, &LSTM, &MATMUL, &POOL, &RGCN, &TCN]
-}
 
 /// The register-blocked GEMM tiling shared by matmul and conv: a TM x TN output tile per
 /// workgroup of WG_X x WG_Y threads, each thread computing RM x RN outputs, stepping TK along K.

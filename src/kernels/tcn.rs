@@ -1,5 +1,5 @@
 //! The ED-TCN's small ops on `[B, C, T]` (`shaders/tcn.wgsl`): Lea's channel normalisation,
-//! max-pool over time, nearest upsampling over time.
+//! max-pool over time (ceil mode), nearest upsampling over time to an explicit length.
 
 use super::{dim, expect, ELEMENTWISE_WG, TCN};
 use crate::error::{Error, Result};
@@ -31,7 +31,7 @@ pub fn channel_norm(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Result<
     )
 }
 
-/// `[B, C, T]` -> `[B, C, T / factor]` (floor), the max of each window.
+/// `[B, C, T]` -> `[B, C, ceil(T / factor)]`, the max of each window (the last may be partial).
 pub fn max_pool_time(
     rec: &mut Recorder,
     input: &Tensor,
@@ -40,18 +40,16 @@ pub fn max_pool_time(
 ) -> Result<()> {
     let op = "max_pool_time";
     let [b, c, t] = input.dims::<3>(op)?;
-    if factor == 0 || t / factor == 0 {
-        return Err(Error::shape(
-            op,
-            format!("cannot pool {t} time steps by {factor}"),
-        ));
+    if factor == 0 {
+        return Err(Error::shape(op, "factor must be at least 1"));
     }
-    expect(op, out, &[b, c, t / factor])?;
+    let t_out = t.div_ceil(factor);
+    expect(op, out, &[b, c, t_out])?;
     let params = [
         dim(op, b)?,
         dim(op, c)?,
         dim(op, t)?,
-        dim(op, t / factor)?,
+        dim(op, t_out)?,
         dim(op, factor)?,
     ];
     let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
@@ -64,7 +62,9 @@ pub fn max_pool_time(
     )
 }
 
-/// `[B, C, T]` -> `[B, C, T * factor]`, each step repeated.
+/// `[B, C, T]` -> `[B, C, T_out]`: output step `t` is input step `t / factor`. `T_out` is the
+/// output's length, any with `ceil(T_out / factor) == T` (at most `T * factor`): the decoder
+/// upsamples to the next level's real length.
 pub fn upsample_time(
     rec: &mut Recorder,
     input: &Tensor,
@@ -73,15 +73,24 @@ pub fn upsample_time(
 ) -> Result<()> {
     let op = "upsample_time";
     let [b, c, t] = input.dims::<3>(op)?;
-    if factor == 0 {
-        return Err(Error::shape(op, "factor must be at least 1"));
+    let [ob, oc, t_out] = out.dims::<3>(op)?;
+    if factor == 0 || ob != b || oc != c || t_out.div_ceil(factor) != t {
+        return Err(Error::shape(
+            op,
+            format!(
+                "cannot upsample '{}' {:?} by {factor} into '{}' {:?}",
+                input.name(),
+                input.shape(),
+                out.name(),
+                out.shape()
+            ),
+        ));
     }
-    expect(op, out, &[b, c, t * factor])?;
     let params = [
         dim(op, b)?,
         dim(op, c)?,
         dim(op, t)?,
-        dim(op, t * factor)?,
+        dim(op, t_out)?,
         dim(op, factor)?,
     ];
     let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
