@@ -24,11 +24,21 @@ pub enum Error {
     Shape { op: &'static str, message: String },
     /// A validation or out-of-memory error reported by wgpu.
     Gpu(String),
+    /// An input or weights file that is missing, unreadable or malformed. `path` may carry a
+    /// `:line` or a tensor name.
+    File { path: String, message: String },
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
+    pub fn file(path: impl std::fmt::Display, message: impl Into<String>) -> Self {
+        Error::File {
+            path: path.to_string(),
+            message: message.into(),
+        }
+    }
+
     pub(crate) fn shape(op: &'static str, message: impl Into<String>) -> Self {
         Error::Shape {
             op,
@@ -73,6 +83,7 @@ impl fmt::Display for Error {
             ),
             Error::Shape { op, message } => write!(f, "{op}: {message}"),
             Error::Gpu(msg) => write!(f, "GPU error: {msg}"),
+            Error::File { path, message } => write!(f, "{path}: {message}"),
         }
     }
 }

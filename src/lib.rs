@@ -7,7 +7,9 @@
 pub mod bench;
 pub mod error;
 pub mod gpu;
+pub mod io;
 pub mod kernels;
+pub mod model;
 pub mod reference;
 pub mod rng;
 

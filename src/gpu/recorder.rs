@@ -126,22 +126,26 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
-    /// Record a buffer-to-buffer copy of a whole tensor.
-    pub fn copy(&mut self, src: &Tensor, dst: &Tensor) -> Result<()> {
-        if src.len() != dst.len() {
+    /// Record a copy of all of `src` into `dst` starting at element `offset`.
+    pub fn copy_into(&mut self, src: &Tensor, dst: &Tensor, offset: usize) -> Result<()> {
+        if offset + src.len() > dst.len() {
             return Err(Error::shape(
                 "copy",
                 format!(
-                    "'{}' {:?} into '{}' {:?}",
+                    "'{}' ({} values) does not fit '{}' at {offset}",
                     src.name(),
-                    src.shape(),
-                    dst.name(),
-                    dst.shape()
+                    src.len(),
+                    dst.name()
                 ),
             ));
         }
-        self.encoder
-            .copy_buffer_to_buffer(&src.buffer, 0, &dst.buffer, 0, src.bytes());
+        self.encoder.copy_buffer_to_buffer(
+            &src.buffer,
+            0,
+            &dst.buffer,
+            offset as u64 * 4,
+            src.bytes(),
+        );
         Ok(())
     }
 

@@ -1,0 +1,247 @@
+//! Reading tensors out of safetensors and .npy files, with errors that name the file and the
+//! tensor. f16 and i32 are converted to what the engine computes with (f32, i64).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use safetensors::{Dtype, SafeTensors};
+
+use crate::error::{Error, Result};
+
+/// A host tensor read from a file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// A whole safetensors file: its metadata and tensors, as f32 (or raw i32 for integer tensors).
+pub struct TensorFile {
+    pub path: String,
+    pub metadata: HashMap<String, String>,
+    tensors: HashMap<String, (Dtype, Vec<usize>, Vec<u8>)>,
+}
+
+pub(crate) fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h >> 15) as u32) << 31;
+    let exp = ((h >> 10) & 0x1f) as u32;
+    let frac = (h & 0x3ff) as u32;
+    let bits = match exp {
+        0 if frac == 0 => sign,
+        0 => {
+            // Subnormal: normalise the fraction.
+            let mut e = 127 - 15 + 1;
+            let mut f = frac;
+            while f & 0x400 == 0 {
+                f <<= 1;
+                e -= 1;
+            }
+            sign | (e << 23) | ((f & 0x3ff) << 13)
+        }
+        0x1f => sign | 0x7f80_0000 | (frac << 13),
+        _ => sign | ((exp + 127 - 15) << 23) | (frac << 13),
+    };
+    f32::from_bits(bits)
+}
+
+impl TensorFile {
+    pub fn open(path: &Path) -> Result<TensorFile> {
+        let shown = path.display().to_string();
+        let bytes =
+            std::fs::read(path).map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+        Self::from_bytes(&shown, &bytes)
+    }
+
+    pub fn from_bytes(path: &str, bytes: &[u8]) -> Result<TensorFile> {
+        let corrupt = |e: safetensors::SafeTensorError| {
+            Error::file(
+                path,
+                format!("not a valid safetensors file (truncated or corrupt?): {e}"),
+            )
+        };
+        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
+        let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
+        let mut tensors = HashMap::new();
+        for (name, view) in st.iter() {
+            tensors.insert(
+                name.to_string(),
+                (view.dtype(), view.shape().to_vec(), view.data().to_vec()),
+            );
+        }
+        Ok(TensorFile {
+            path: path.to_string(),
+            metadata: meta.metadata().clone().unwrap_or_default(),
+            tensors,
+        })
+    }
+
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.tensors.keys().map(|s| s.as_str())
+    }
+
+    pub fn contains(&self, name: &str) -> bool {
+        self.tensors.contains_key(name)
+    }
+
+    pub fn shape(&self, name: &str) -> Option<&[usize]> {
+        self.tensors.get(name).map(|(_, s, _)| s.as_slice())
+    }
+
+    fn raw(&self, name: &str) -> Result<&(Dtype, Vec<usize>, Vec<u8>)> {
+        self.tensors
+            .get(name)
+            .ok_or_else(|| Error::file(&self.path, format!("tensor '{name}' is missing")))
+    }
+
+    /// A float tensor (f32, f16 or bf16) as f32; NaN or infinity is an error.
+    pub fn f32(&self, name: &str) -> Result<HostTensor> {
+        let (dtype, shape, bytes) = self.raw(name)?;
+        let data: Vec<f32> = match dtype {
+            Dtype::F32 => bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            Dtype::F16 => bytes
+                .chunks_exact(2)
+                .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+                .collect(),
+            Dtype::BF16 => bytes
+                .chunks_exact(2)
+                .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
+                .collect(),
+            other => {
+                return Err(Error::file(
+                    &self.path,
+                    format!("tensor '{name}' is {other:?}, expected a float type"),
+                ))
+            }
+        };
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::file(
+                &self.path,
+                format!(
+                    "tensor '{name}' has a non-finite value ({}) at element {i}",
+                    data[i]
+                ),
+            ));
+        }
+        Ok(HostTensor {
+            shape: shape.clone(),
+            data,
+        })
+    }
+
+    /// An integer tensor (i32 or i64) as i64.
+    pub fn i64(&self, name: &str) -> Result<(Vec<usize>, Vec<i64>)> {
+        let (dtype, shape, bytes) = self.raw(name)?;
+        let data = match dtype {
+            Dtype::I32 => bytes
+                .chunks_exact(4)
+                .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as i64)
+                .collect(),
+            Dtype::I64 => bytes
+                .chunks_exact(8)
+                .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+                .collect(),
+            other => {
+                return Err(Error::file(
+                    &self.path,
+                    format!("tensor '{name}' is {other:?}, expected i32 or i64"),
+                ))
+            }
+        };
+        Ok((shape.clone(), data))
+    }
+
+    /// Is the tensor stored as f32 exactly (weights must be).
+    pub fn is_f32(&self, name: &str) -> bool {
+        matches!(self.tensors.get(name), Some((Dtype::F32, _, _)))
+    }
+}
+
+/// A 2-D little-endian float array from a `.npy` file (`<f4` or `<f2`, C order).
+pub fn read_npy(path: &Path) -> Result<HostTensor> {
+    let shown = path.display().to_string();
+    let bytes =
+        std::fs::read(path).map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+    let bad = |m: &str| Error::file(&shown, format!("not a supported .npy file: {m}"));
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(bad("missing the NUMPY magic"));
+    }
+    let (header_len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        _ => return Err(bad("unknown version")),
+    };
+    let header = bytes
+        .get(start..start + header_len)
+        .ok_or_else(|| bad("truncated header"))?;
+    let header = String::from_utf8_lossy(header);
+    let descr = if header.contains("'<f4'") {
+        4
+    } else if header.contains("'<f2'") {
+        2
+    } else {
+        return Err(bad("dtype must be little-endian float32 or float16"));
+    };
+    if header.contains("'fortran_order': True") {
+        return Err(bad("Fortran order is not supported"));
+    }
+    let shape_txt = header
+        .split("'shape':")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .ok_or_else(|| bad("no shape"))?;
+    let shape: Vec<usize> = shape_txt
+        .trim()
+        .trim_start_matches('(')
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().parse().map_err(|_| bad("bad shape")))
+        .collect::<Result<_>>()?;
+    let n: usize = shape.iter().product();
+    let body = &bytes[start + header_len..];
+    if body.len() != n * descr {
+        return Err(Error::file(
+            &shown,
+            format!(
+                "shape {shape:?} needs {} bytes of data, the file has {} (truncated?)",
+                n * descr,
+                body.len()
+            ),
+        ));
+    }
+    let data: Vec<f32> = if descr == 4 {
+        body.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    } else {
+        body.chunks_exact(2)
+            .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+            .collect()
+    };
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(Error::file(
+            &shown,
+            format!("non-finite value at element {i}"),
+        ));
+    }
+    Ok(HostTensor { shape, data })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::f16_to_f32;
+
+    #[test]
+    fn f16_conversion() {
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
+        assert_eq!(f16_to_f32(0x0001), 5.960_464_5e-8); // smallest subnormal
+        assert!(f16_to_f32(0x7c00).is_infinite());
+    }
+}

@@ -1,0 +1,392 @@
+//! The weights' metadata (docs/weights.md): model config, gesture names, kinematic columns and
+//! normalisation, and the list of tensors a config needs.
+
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+pub const FORMAT: &str = "mrgnet-weights";
+pub const FORMAT_VERSION: u64 = 1;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    MrgNet,
+    GcnKv,
+    TcnKv,
+    TcnKvNoSplit,
+    PureKin,
+    PureVis,
+}
+
+impl Variant {
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "mrgnet" => Variant::MrgNet,
+            "gcn_kv" => Variant::GcnKv,
+            "tcn_kv" => Variant::TcnKv,
+            "tcn_kv_nosplit" => Variant::TcnKvNoSplit,
+            "pure_kin" => Variant::PureKin,
+            "pure_vis" => Variant::PureVis,
+            _ => return None,
+        })
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::MrgNet => "mrgnet",
+            Variant::GcnKv => "gcn_kv",
+            Variant::TcnKv => "tcn_kv",
+            Variant::TcnKvNoSplit => "tcn_kv_nosplit",
+            Variant::PureKin => "pure_kin",
+            Variant::PureVis => "pure_vis",
+        }
+    }
+    pub fn uses_video(self) -> bool {
+        self != Variant::PureKin
+    }
+    pub fn uses_kinematics(self) -> bool {
+        self != Variant::PureVis
+    }
+    /// Relations of the graph network (0: no graph).
+    pub fn relations(self) -> usize {
+        match self {
+            Variant::MrgNet => 3,
+            Variant::GcnKv => 1,
+            _ => 0,
+        }
+    }
+    /// Node vectors concatenated before the linear head.
+    pub fn head_nodes(self) -> usize {
+        match self {
+            Variant::PureVis => 1,
+            Variant::PureKin | Variant::TcnKvNoSplit => 2,
+            _ => 3,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputMode {
+    Features,
+    Frames,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelConfig {
+    pub variant: Variant,
+    pub num_classes: usize,
+    pub causal: bool,
+    pub input_mode: InputMode,
+    pub feature_dim: usize,
+    pub arm_dim: usize,
+    pub hidden: usize,
+    pub kernel: usize,
+    pub encoder: Vec<usize>,
+    pub decoder: Vec<usize>,
+    pub gcn_layers: usize,
+    pub num_bases: usize,
+    pub resnet_width: usize,
+    pub image_size: usize,
+}
+
+/// Per-arm z-scoring of the 13 kinematic inputs, from the training data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalisation {
+    pub left_mean: Vec<f32>,
+    pub left_std: Vec<f32>,
+    pub right_mean: Vec<f32>,
+    pub right_std: Vec<f32>,
+}
+
+/// Everything in the `mrgnet` metadata entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightsMeta {
+    pub model: ModelConfig,
+    pub gestures: Vec<String>,
+    pub normalisation: Option<Normalisation>,
+    /// One sample every `source_rate / sample_rate` rows (3 for 30 Hz -> 10 Hz).
+    pub sample_rate_hz: f64,
+    pub source_rate_hz: f64,
+    pub kin_columns: usize,
+    pub left_first_column: usize,
+    pub right_first_column: usize,
+    pub time_multiple: usize,
+    pub trained_on: Option<String>,
+}
+
+struct Reader<'a> {
+    file: &'a str,
+}
+
+impl Reader<'_> {
+    fn err(&self, m: String) -> Error {
+        Error::file(self.file, format!("metadata: {m}"))
+    }
+    fn get<'v>(&self, v: &'v Value, key: &str) -> Result<&'v Value> {
+        v.get(key)
+            .ok_or_else(|| self.err(format!("missing '{key}'")))
+    }
+    fn usize(&self, v: &Value, key: &str) -> Result<usize> {
+        self.get(v, key)?
+            .as_u64()
+            .map(|x| x as usize)
+            .ok_or_else(|| self.err(format!("'{key}' must be a non-negative integer")))
+    }
+    fn f64(&self, v: &Value, key: &str) -> Result<f64> {
+        self.get(v, key)?
+            .as_f64()
+            .ok_or_else(|| self.err(format!("'{key}' must be a number")))
+    }
+    fn bool(&self, v: &Value, key: &str) -> Result<bool> {
+        self.get(v, key)?
+            .as_bool()
+            .ok_or_else(|| self.err(format!("'{key}' must be true or false")))
+    }
+    fn str<'v>(&self, v: &'v Value, key: &str) -> Result<&'v str> {
+        self.get(v, key)?
+            .as_str()
+            .ok_or_else(|| self.err(format!("'{key}' must be a string")))
+    }
+    fn usizes(&self, v: &Value, key: &str) -> Result<Vec<usize>> {
+        let arr = self
+            .get(v, key)?
+            .as_array()
+            .ok_or_else(|| self.err(format!("'{key}' must be a list")))?;
+        arr.iter()
+            .map(|x| {
+                x.as_u64()
+                    .map(|x| x as usize)
+                    .ok_or_else(|| self.err(format!("'{key}' must hold integers")))
+            })
+            .collect()
+    }
+    fn floats(&self, v: &Value, key: &str, n: usize) -> Result<Vec<f32>> {
+        let arr = self
+            .get(v, key)?
+            .as_array()
+            .ok_or_else(|| self.err(format!("'{key}' must be a list")))?;
+        let out: Vec<f32> = arr
+            .iter()
+            .map(|x| {
+                x.as_f64()
+                    .map(|x| x as f32)
+                    .ok_or_else(|| self.err(format!("'{key}' must hold numbers")))
+            })
+            .collect::<Result<_>>()?;
+        if out.len() != n || out.iter().any(|x| !x.is_finite()) {
+            return Err(self.err(format!(
+                "'{key}' must hold {n} finite numbers, has {}",
+                out.len()
+            )));
+        }
+        Ok(out)
+    }
+}
+
+impl WeightsMeta {
+    /// Parse and check the JSON of the `mrgnet` metadata entry of `file`.
+    pub fn parse(file: &str, json: &str) -> Result<WeightsMeta> {
+        let r = Reader { file };
+        let v: Value =
+            serde_json::from_str(json).map_err(|e| r.err(format!("not valid JSON: {e}")))?;
+        let format = r.str(&v, "format")?;
+        let version = r.usize(&v, "version")? as u64;
+        if format != FORMAT || version != FORMAT_VERSION {
+            return Err(r.err(format!("format '{format}' version {version}; this engine reads '{FORMAT}' version {FORMAT_VERSION}")));
+        }
+        let m = r.get(&v, "model")?;
+        let variant_name = r.str(m, "variant")?;
+        let variant = Variant::parse(variant_name)
+            .ok_or_else(|| r.err(format!("unknown variant '{variant_name}'")))?;
+        let input_mode = match r.str(m, "input_mode")? {
+            "features" => InputMode::Features,
+            "frames" => InputMode::Frames,
+            other => return Err(r.err(format!("unknown input_mode '{other}'"))),
+        };
+        let model = ModelConfig {
+            variant,
+            num_classes: r.usize(m, "num_classes")?,
+            causal: r.bool(m, "causal")?,
+            input_mode,
+            feature_dim: r.usize(m, "feature_dim")?,
+            arm_dim: r.usize(m, "arm_dim")?,
+            hidden: r.usize(m, "hidden")?,
+            kernel: r.usize(m, "kernel")?,
+            encoder: r.usizes(m, "encoder")?,
+            decoder: r.usizes(m, "decoder")?,
+            gcn_layers: r.usize(m, "gcn_layers")?,
+            num_bases: r.usize(m, "num_bases")?,
+            resnet_width: r.usize(m, "resnet_width")?,
+            image_size: r.usize(m, "image_size")?,
+        };
+        if model.encoder.len() != model.decoder.len() || model.encoder.is_empty() {
+            return Err(
+                r.err("encoder and decoder need the same, non-zero number of levels".into())
+            );
+        }
+        if model.decoder.last() != Some(&model.hidden)
+            || model.num_classes == 0
+            || model.kernel == 0
+        {
+            return Err(r.err(format!(
+                "inconsistent dims: decoder {:?} must end in hidden {}, classes and kernel > 0",
+                model.decoder, model.hidden
+            )));
+        }
+        if model.arm_dim != 13 {
+            return Err(r.err(format!(
+                "arm_dim {} is not supported: the kinematic inputs are 13 per arm",
+                model.arm_dim
+            )));
+        }
+        let gestures: Vec<String> = r
+            .get(&v, "gestures")?
+            .as_array()
+            .ok_or_else(|| r.err("'gestures' must be a list".into()))?
+            .iter()
+            .map(|g| {
+                g.as_str()
+                    .map(String::from)
+                    .ok_or_else(|| r.err("'gestures' must hold strings".into()))
+            })
+            .collect::<Result<_>>()?;
+        if gestures.len() != model.num_classes {
+            return Err(r.err(format!(
+                "{} gesture names for {} classes",
+                gestures.len(),
+                model.num_classes
+            )));
+        }
+        let normalisation = match v.get("normalisation") {
+            None | Some(Value::Null) => None,
+            Some(n) => Some(Normalisation {
+                left_mean: r.floats(n, "left_mean", 13)?,
+                left_std: r.floats(n, "left_std", 13)?,
+                right_mean: r.floats(n, "right_mean", 13)?,
+                right_std: r.floats(n, "right_std", 13)?,
+            }),
+        };
+        if variant.uses_kinematics() && normalisation.is_none() {
+            return Err(r.err("a kinematic model needs 'normalisation'".into()));
+        }
+        if let Some(n) = &normalisation {
+            if n.left_std.iter().chain(&n.right_std).any(|s| *s <= 0.0) {
+                return Err(r.err("normalisation std must be positive".into()));
+            }
+        }
+        let kin = r.get(&v, "kinematics")?;
+        let meta = WeightsMeta {
+            model,
+            gestures,
+            normalisation,
+            sample_rate_hz: r.f64(&v, "sample_rate_hz")?,
+            source_rate_hz: r.f64(&v, "source_rate_hz")?,
+            kin_columns: r.usize(kin, "columns_total")?,
+            left_first_column: r.usize(kin, "left_first_column")?,
+            right_first_column: r.usize(kin, "right_first_column")?,
+            time_multiple: r.usize(&v, "time_multiple")?,
+            trained_on: v
+                .get("trained_on")
+                .and_then(|t| t.as_str())
+                .map(String::from),
+        };
+        if meta.left_first_column + 19 > meta.kin_columns
+            || meta.right_first_column + 19 > meta.kin_columns
+        {
+            return Err(r.err("kinematic columns outside the row".into()));
+        }
+        let levels = meta.model.encoder.len();
+        if meta.time_multiple != 1 << levels {
+            return Err(r.err(format!(
+                "time_multiple {} does not match {levels} pooling levels",
+                meta.time_multiple
+            )));
+        }
+        Ok(meta)
+    }
+
+    /// Rows of the 30 Hz source per sample (3 for the shipped model).
+    pub fn sample_stride(&self) -> usize {
+        (self.source_rate_hz / self.sample_rate_hz).round().max(1.0) as usize
+    }
+}
+
+fn tcn_tensors(out: &mut Vec<(String, Vec<usize>)>, prefix: &str, cin: usize, cfg: &ModelConfig) {
+    let mut c = cin;
+    for (part, widths) in [("enc", &cfg.encoder), ("dec", &cfg.decoder)] {
+        for (i, &w) in widths.iter().enumerate() {
+            out.push((
+                format!("{prefix}.{part}.{i}.weight"),
+                vec![w, c, cfg.kernel],
+            ));
+            out.push((format!("{prefix}.{part}.{i}.bias"), vec![w]));
+            c = w;
+        }
+    }
+}
+
+fn arm_tensors(out: &mut Vec<(String, Vec<usize>)>, prefix: &str, cin: usize, cfg: &ModelConfig) {
+    tcn_tensors(out, &format!("{prefix}.tcn"), cin, cfg);
+    let h = cfg.hidden;
+    out.push((format!("{prefix}.lstm.weight_ih_l0"), vec![4 * h, cin]));
+    out.push((format!("{prefix}.lstm.weight_hh_l0"), vec![4 * h, h]));
+    out.push((format!("{prefix}.lstm.bias_ih_l0"), vec![4 * h]));
+    out.push((format!("{prefix}.lstm.bias_hh_l0"), vec![4 * h]));
+}
+
+fn bn_tensors(out: &mut Vec<(String, Vec<usize>)>, prefix: &str, c: usize) {
+    for p in ["weight", "bias", "running_mean", "running_var"] {
+        out.push((format!("{prefix}.{p}"), vec![c]));
+    }
+}
+
+/// (name, shape) of every tensor a model with this config has, in PyTorch's names.
+pub fn expected_tensors(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
+    let mut out = Vec::new();
+    let v = cfg.variant;
+    if v.uses_video() && cfg.input_mode == InputMode::Frames {
+        let w = cfg.resnet_width;
+        out.push(("resnet.conv1.weight".into(), vec![w, 3, 7, 7]));
+        bn_tensors(&mut out, "resnet.bn1", w);
+        let mut c = w;
+        for (layer, width) in [(1, w), (2, 2 * w), (3, 4 * w), (4, 8 * w)] {
+            for block in 0..2 {
+                let p = format!("resnet.layer{layer}.{block}");
+                let cin = if block == 0 { c } else { width };
+                out.push((format!("{p}.conv1.weight"), vec![width, cin, 3, 3]));
+                bn_tensors(&mut out, &format!("{p}.bn1"), width);
+                out.push((format!("{p}.conv2.weight"), vec![width, width, 3, 3]));
+                bn_tensors(&mut out, &format!("{p}.bn2"), width);
+                if block == 0 && layer > 1 {
+                    out.push((format!("{p}.downsample.0.weight"), vec![width, cin, 1, 1]));
+                    bn_tensors(&mut out, &format!("{p}.downsample.1"), width);
+                }
+            }
+            c = width;
+        }
+        out.push(("resnet.fc.weight".into(), vec![cfg.feature_dim, 8 * w]));
+        out.push(("resnet.fc.bias".into(), vec![cfg.feature_dim]));
+    }
+    if v.uses_video() {
+        tcn_tensors(&mut out, "video_tcn", cfg.feature_dim, cfg);
+    }
+    if v == Variant::TcnKvNoSplit {
+        arm_tensors(&mut out, "kin", 2 * cfg.arm_dim, cfg);
+    } else if v.uses_kinematics() {
+        arm_tensors(&mut out, "left", cfg.arm_dim, cfg);
+        arm_tensors(&mut out, "right", cfg.arm_dim, cfg);
+    }
+    for l in 0..if v.relations() > 0 { cfg.gcn_layers } else { 0 } {
+        out.push((
+            format!("gcn.{l}.bases"),
+            vec![cfg.num_bases, cfg.hidden, cfg.hidden],
+        ));
+        out.push((format!("gcn.{l}.coeff"), vec![v.relations(), cfg.num_bases]));
+        out.push((format!("gcn.{l}.bias"), vec![cfg.hidden]));
+    }
+    out.push((
+        "fc.weight".into(),
+        vec![cfg.num_classes, v.head_nodes() * cfg.hidden],
+    ));
+    out.push(("fc.bias".into(), vec![cfg.num_classes]));
+    out
+}

@@ -1,0 +1,94 @@
+//! Parity with PyTorch: the training tool's golden vectors (tests/fixtures, written by
+//! `python -m tools golden`) run through the engine; every intermediate and the logits within
+//! relative error 1e-4, the same argmax on every sample.
+
+mod common;
+
+use std::path::PathBuf;
+
+use common::assert_close;
+use mrgnet::io::tensors::TensorFile;
+use mrgnet::model::{Inputs, Session, Video, Weights};
+use mrgnet::{Context, ContextOptions};
+
+const CASES: &[&str] = &[
+    "features_mrgnet_seed0",
+    "features_mrgnet_seed1",
+    "features_mrgnet_causal",
+    "features_gcn_kv",
+    "features_tcn_kv",
+    "features_tcn_kv_nosplit",
+    "features_pure_kin",
+    "features_pure_vis",
+    "frames_mrgnet",
+];
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn check(case: &str) {
+    let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
+    let video = golden.f32("input.video").unwrap();
+    let t = video.shape[0];
+    let video = if video.shape.len() == 4 {
+        Video::Frames(video.data)
+    } else {
+        Video::Features(video.data)
+    };
+    let inputs = Inputs {
+        t,
+        video: Some(video),
+        left: Some(golden.f32("input.left").unwrap().data),
+        right: Some(golden.f32("input.right").unwrap().data),
+    };
+    let session =
+        Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &weights).unwrap();
+    let out = session.run_with_intermediates(&inputs).unwrap();
+    let mut compared = 0;
+    for name in golden
+        .names()
+        .filter_map(|n| n.strip_prefix("out."))
+        .collect::<Vec<_>>()
+    {
+        let want = golden.f32(&format!("out.{name}")).unwrap().data;
+        match name {
+            "labels" => {
+                let want: Vec<usize> = want.iter().map(|v| *v as usize).collect();
+                assert_eq!(out.labels, want, "{case}: argmax");
+            }
+            "logits" => assert_close(&format!("{case}: logits"), &out.logits, &want, 1e-4),
+            other => {
+                let got = out
+                    .intermediates
+                    .get(other)
+                    .unwrap_or_else(|| panic!("{case}: engine has no intermediate '{other}'"));
+                assert_close(&format!("{case}: {other}"), got, &want, 1e-4);
+            }
+        }
+        compared += 1;
+    }
+    assert!(compared >= 3, "{case}: only {compared} outputs compared");
+}
+
+#[test]
+fn golden_features_mrgnet() {
+    for case in &CASES[..3] {
+        check(case);
+    }
+}
+
+#[test]
+fn golden_ablations() {
+    for case in &CASES[3..8] {
+        check(case);
+    }
+}
+
+#[test]
+fn golden_frames_mode_resnet18() {
+    check(CASES[8]);
+}
