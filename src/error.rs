@@ -27,6 +27,8 @@ pub enum Error {
     /// An input or weights file that is missing, unreadable or malformed. `path` may carry a
     /// `:line` or a tensor name.
     File { path: String, message: String },
+    /// A request that cannot be served as asked (missing input, conflicting options).
+    Usage(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -37,6 +39,10 @@ impl Error {
             path: path.to_string(),
             message: message.into(),
         }
+    }
+
+    pub fn usage(message: impl Into<String>) -> Self {
+        Error::Usage(message.into())
     }
 
     pub(crate) fn shape(op: &'static str, message: impl Into<String>) -> Self {
@@ -84,6 +90,7 @@ impl fmt::Display for Error {
             Error::Shape { op, message } => write!(f, "{op}: {message}"),
             Error::Gpu(msg) => write!(f, "GPU error: {msg}"),
             Error::File { path, message } => write!(f, "{path}: {message}"),
+            Error::Usage(msg) => write!(f, "{msg}"),
         }
     }
 }

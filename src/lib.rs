@@ -9,8 +9,10 @@ pub mod error;
 pub mod gpu;
 pub mod io;
 pub mod kernels;
+pub mod metrics;
 pub mod model;
 pub mod reference;
+pub mod report;
 pub mod rng;
 
 pub use error::{Error, Result};

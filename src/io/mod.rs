@@ -1,4 +1,11 @@
 //! File formats: tensors (safetensors, npy), JIGSAWS kinematics, transcriptions and features,
-//! video frames, and the outputs (CSV, JSON, transcription, ribbon PNG).
+//! the dataset layout, video frames, and the outputs (CSV, JSON, transcription, ribbon PNG).
 
+pub mod features;
+pub mod frames;
+pub mod jigsaws;
+pub mod kinematics;
+pub mod outputs;
+pub mod ribbon;
 pub mod tensors;
+pub mod transcription;

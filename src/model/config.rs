@@ -111,6 +111,8 @@ pub struct WeightsMeta {
     pub right_first_column: usize,
     pub time_multiple: usize,
     pub trained_on: Option<String>,
+    /// The LOUO fold whose features the model was trained with (`"features": "split_1"`).
+    pub features_split: Option<usize>,
 }
 
 struct Reader<'a> {
@@ -288,6 +290,11 @@ impl WeightsMeta {
                 .get("trained_on")
                 .and_then(|t| t.as_str())
                 .map(String::from),
+            features_split: v
+                .get("features")
+                .and_then(|t| t.as_str())
+                .and_then(|s| s.strip_prefix("split_"))
+                .and_then(|k| k.parse().ok()),
         };
         if meta.left_first_column + 19 > meta.kin_columns
             || meta.right_first_column + 19 > meta.kin_columns

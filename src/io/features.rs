@@ -1,0 +1,96 @@
+//! Precomputed per-sample video features: the shared data's `split_k.safetensors` (one
+//! `[T, 128]` float16 tensor per trial plus its `.frames`), a plain safetensors file with one
+//! `[T, D]` tensor, or a `.npy` array.
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::io::tensors::{read_npy, TensorFile};
+
+/// Features of one trial and, where the file says, the 30 Hz frame number of each sample.
+#[derive(Debug, Clone)]
+pub struct Features {
+    pub path: String,
+    pub t: usize,
+    pub dim: usize,
+    pub data: Vec<f32>,
+    pub frames: Option<Vec<usize>>,
+}
+
+/// Read `trial`'s features from a split file, or the only tensor of a plain file.
+pub fn read_features(path: &Path, trial: Option<&str>) -> Result<Features> {
+    let shown = path.display().to_string();
+    if path.extension().is_some_and(|e| e == "npy") {
+        let t = read_npy(path)?;
+        return from_host(&shown, t.shape, t.data, None);
+    }
+    let file = TensorFile::open(path)?;
+    let mut names: Vec<&str> = file.names().filter(|n| !n.ends_with(".frames")).collect();
+    names.sort();
+    let name = match trial {
+        Some(tr) if file.contains(tr) => tr.to_string(),
+        Some(tr) => {
+            return Err(Error::file(
+                &shown,
+                format!(
+                    "no features for trial '{tr}' (it has {} trials, e.g. {})",
+                    names.len(),
+                    names.first().unwrap_or(&"none")
+                ),
+            ))
+        }
+        None if names.len() == 1 => names[0].to_string(),
+        None => {
+            return Err(Error::file(
+                &shown,
+                format!("holds {} tensors; name the trial (--trial)", names.len()),
+            ))
+        }
+    };
+    let t = file.f32(&name)?;
+    let frames = if file.contains(&format!("{name}.frames")) {
+        let (_, f) = file.i64(&format!("{name}.frames"))?;
+        if f.iter().any(|&v| v < 0) || f.windows(2).any(|w| w[1] <= w[0]) {
+            return Err(Error::file(
+                &shown,
+                format!("'{name}.frames' must be increasing, non-negative frame numbers"),
+            ));
+        }
+        Some(f.into_iter().map(|v| v as usize).collect())
+    } else {
+        None
+    };
+    from_host(&shown, t.shape, t.data, frames)
+}
+
+fn from_host(
+    path: &str,
+    shape: Vec<usize>,
+    data: Vec<f32>,
+    frames: Option<Vec<usize>>,
+) -> Result<Features> {
+    let [t, dim] = shape[..] else {
+        return Err(Error::file(
+            path,
+            format!("features must be [T, D], got shape {shape:?}"),
+        ));
+    };
+    if t == 0 {
+        return Err(Error::file(path, "features have no samples"));
+    }
+    if let Some(f) = &frames {
+        if f.len() != t {
+            return Err(Error::file(
+                path,
+                format!("{} frame numbers for {t} feature rows", f.len()),
+            ));
+        }
+    }
+    Ok(Features {
+        path: path.to_string(),
+        t,
+        dim,
+        data,
+        frames,
+    })
+}

@@ -1,0 +1,179 @@
+//! JIGSAWS transcriptions: `start end G#` per line, 30 Hz frame numbers, inclusive.
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Segment {
+    pub start: usize,
+    pub end: usize,
+    pub gesture: String,
+}
+
+pub fn parse_transcription(path: &str, text: &str) -> Result<Vec<Segment>> {
+    let mut segs: Vec<Segment> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let at = || format!("{path}:{}", n + 1);
+        let parts: Vec<&str> = line.split_whitespace().collect();
+        if parts.is_empty() {
+            continue;
+        }
+        if parts.len() < 3 {
+            return Err(Error::file(
+                at(),
+                format!("expected 'start end gesture', got '{}'", line.trim()),
+            ));
+        }
+        let (Ok(start), Ok(end)) = (parts[0].parse::<usize>(), parts[1].parse::<usize>()) else {
+            return Err(Error::file(
+                at(),
+                format!(
+                    "frame numbers must be non-negative integers, got '{}'",
+                    line.trim()
+                ),
+            ));
+        };
+        if end < start {
+            return Err(Error::file(
+                at(),
+                format!("segment ends ({end}) before it starts ({start})"),
+            ));
+        }
+        if let Some(prev) = segs.last() {
+            if start <= prev.end {
+                return Err(Error::file(
+                    at(),
+                    format!(
+                        "segment starting at {start} overlaps the previous one (ends at {})",
+                        prev.end
+                    ),
+                ));
+            }
+        }
+        segs.push(Segment {
+            start,
+            end,
+            gesture: parts[2].to_string(),
+        });
+    }
+    if segs.is_empty() {
+        return Err(Error::file(path, "no segments"));
+    }
+    Ok(segs)
+}
+
+pub fn read_transcription(path: &Path) -> Result<Vec<Segment>> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+    parse_transcription(&shown, &text)
+}
+
+/// The class index of each sample frame; a frame in no segment, or a gesture the model does not
+/// know, is an error.
+pub fn labels_at(
+    path: &str,
+    segs: &[Segment],
+    frames: &[usize],
+    gestures: &[String],
+) -> Result<Vec<usize>> {
+    frames
+        .iter()
+        .map(|&f| {
+            let i = segs.partition_point(|s| s.start <= f);
+            let seg = i
+                .checked_sub(1)
+                .map(|i| &segs[i])
+                .filter(|s| f <= s.end)
+                .ok_or_else(|| {
+                    Error::file(path, format!("frame {f} lies in no transcribed segment"))
+                })?;
+            gestures
+                .iter()
+                .position(|g| *g == seg.gesture)
+                .ok_or_else(|| {
+                    Error::file(
+                        path,
+                        format!(
+                            "gesture '{}' is not one of the model's {}",
+                            seg.gesture,
+                            gestures.join(" ")
+                        ),
+                    )
+                })
+        })
+        .collect()
+}
+
+/// Per-sample labels back to a transcription. A sample at frame `f` stands for the frames up to
+/// the next sample; the last one for `stride` frames.
+pub fn segments_from_labels(
+    labels: &[usize],
+    frames: &[usize],
+    gestures: &[String],
+    stride: usize,
+) -> Vec<Segment> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < labels.len() {
+        let mut j = i;
+        while j + 1 < labels.len() && labels[j + 1] == labels[i] {
+            j += 1;
+        }
+        let end = if j + 1 < frames.len() {
+            frames[j + 1] - 1
+        } else {
+            frames[j] + stride - 1
+        };
+        out.push(Segment {
+            start: frames[i],
+            end,
+            gesture: gestures[labels[i]].clone(),
+        });
+        i = j + 1;
+    }
+    out
+}
+
+pub fn format_transcription(segs: &[Segment]) -> String {
+    segs.iter()
+        .map(|s| format!("{} {} {}\n", s.start, s.end, s.gesture))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_errors() {
+        let g: Vec<String> = ["G1", "G2"].iter().map(|s| s.to_string()).collect();
+        let segs = parse_transcription("t.txt", "10 15 G1\n16 30 G2\n").unwrap();
+        let frames = [10, 13, 16, 19, 22];
+        let labels = labels_at("t.txt", &segs, &frames, &g).unwrap();
+        assert_eq!(labels, vec![0, 0, 1, 1, 1]);
+        let back = segments_from_labels(&labels, &frames, &g, 3);
+        assert_eq!(format_transcription(&back), "10 15 G1\n16 24 G2\n");
+        assert!(labels_at("t.txt", &segs, &[31], &g)
+            .unwrap_err()
+            .to_string()
+            .contains("frame 31 lies in no"));
+        let e = parse_transcription("t.txt", "10 15 G1\n12 30 G2\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("t.txt:2:") && e.contains("overlaps"), "{e}");
+        let e = labels_at(
+            "t.txt",
+            &parse_transcription("t.txt", "0 9 G7\n").unwrap(),
+            &[0],
+            &g,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("gesture 'G7' is not one of the model's G1 G2"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,275 @@
+//! Bad inputs get clear errors naming the file, tensor or line: truncated, corrupt or
+//! mismatched weights; wrong kinematics; NaN; mismatched lengths; empty inputs.
+
+mod common;
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+use common::ctx;
+use mrgnet::io::features::read_features;
+use mrgnet::io::kinematics::{model_inputs, parse_kinematics};
+use mrgnet::model::{Inputs, Session, Video, Weights};
+use mrgnet::{Context, ContextOptions};
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+type Entry = (String, Dtype, Vec<usize>, Vec<u8>);
+
+/// The seed-0 golden weights, edited by `edit`, serialised again.
+fn edited(edit: impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>)) -> Vec<u8> {
+    let bytes = std::fs::read(fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let mut entries: Vec<Entry> = st
+        .iter()
+        .map(|(n, v)| {
+            (
+                n.to_string(),
+                v.dtype(),
+                v.shape().to_vec(),
+                v.data().to_vec(),
+            )
+        })
+        .collect();
+    let mut metadata = meta.metadata().clone().unwrap();
+    edit(&mut entries, &mut metadata);
+    let views: Vec<(String, TensorView)> = entries
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
+        .collect();
+    safetensors::serialize(views, Some(metadata)).unwrap()
+}
+
+fn load_err(bytes: &[u8]) -> String {
+    Weights::from_bytes("w.safetensors", bytes)
+        .err()
+        .expect("must be refused")
+        .to_string()
+}
+
+#[test]
+fn truncated_and_corrupt_weights_are_refused() {
+    let bytes = std::fs::read(fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    let e = load_err(&bytes[..bytes.len() / 2]);
+    assert!(
+        e.starts_with("w.safetensors: not a valid safetensors file (truncated or corrupt?)"),
+        "{e}"
+    );
+    let e = load_err(b"this is not a weights file at all");
+    assert!(e.contains("not a valid safetensors file"), "{e}");
+    let e = Weights::load(&PathBuf::from("no/such/weights.safetensors"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.starts_with("no/such/weights.safetensors: cannot read"),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_misshapen_and_unexpected_tensors_are_named() {
+    let e = load_err(&edited(|t, _| {
+        t.retain(|x| x.0 != "left.lstm.weight_hh_l0")
+    }));
+    assert!(
+        e.contains("tensor 'left.lstm.weight_hh_l0' is missing"),
+        "{e}"
+    );
+    let e = load_err(&edited(|t, _| {
+        let x = t.iter_mut().find(|x| x.0 == "fc.bias").unwrap();
+        x.2 = vec![5];
+        x.3.truncate(20);
+    }));
+    assert!(
+        e.contains("tensor 'fc.bias' has shape [5], the config implies [10]"),
+        "{e}"
+    );
+    let e = load_err(&edited(|t, _| {
+        t.push(("extra.weight".into(), Dtype::F32, vec![1], vec![0; 4]))
+    }));
+    assert!(
+        e.contains("unexpected tensors for variant mrgnet: extra.weight"),
+        "{e}"
+    );
+    let e = load_err(&edited(|t, _| {
+        let x = t.iter_mut().find(|x| x.0 == "fc.bias").unwrap();
+        x.1 = Dtype::F16;
+        x.3.truncate(20);
+    }));
+    assert!(e.contains("tensor 'fc.bias' must be float32"), "{e}");
+}
+
+#[test]
+fn bad_metadata_is_refused() {
+    let e = load_err(&edited(|_, m| {
+        m.remove("mrgnet");
+    }));
+    assert!(
+        e.contains("no 'mrgnet' entry in the safetensors metadata"),
+        "{e}"
+    );
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 7");
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.contains("version 7; this engine reads 'mrgnet-weights' version 1"),
+        "{e}"
+    );
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace("\"mrgnet\", \"num_classes\"", "\"mrg\", \"num_classes\"");
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(e.contains("unknown variant 'mrg'"), "{e}");
+    // NaN in a weight shows up when it is read (at session creation), naming the tensor.
+    let w = Weights::from_bytes(
+        "w.safetensors",
+        &edited(|t, _| {
+            let x = t.iter_mut().find(|x| x.0 == "fc.bias").unwrap();
+            x.3[0..4].copy_from_slice(&f32::NAN.to_le_bytes());
+        }),
+    )
+    .unwrap();
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(s.contains("tensor 'fc.bias' has a non-finite value"), "{s}");
+}
+
+fn session() -> (Session, Weights) {
+    let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    let _ = ctx();
+    (
+        Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap(),
+        w,
+    )
+}
+
+#[test]
+fn inputs_that_do_not_fit_the_model_are_refused() {
+    let (s, _) = session();
+    let ok = |t: usize| Inputs {
+        t,
+        video: Some(Video::Features(vec![0.1; t * 128])),
+        left: Some(vec![0.1; t * 13]),
+        right: Some(vec![0.1; t * 13]),
+    };
+    s.run(&ok(3)).unwrap();
+    let e = s
+        .run(&Inputs {
+            t: 0,
+            video: Some(Video::Features(vec![])),
+            left: Some(vec![]),
+            right: Some(vec![]),
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("the trial has no samples"), "{e}");
+    let mut x = ok(5);
+    x.left = Some(vec![0.1; 4 * 13]);
+    let e = s.run(&x).unwrap_err().to_string();
+    assert!(
+        e.contains("left-arm kinematics has 52 values, expected 5 samples x 13"),
+        "{e}"
+    );
+    let mut x = ok(5);
+    x.video = Some(Video::Features(vec![f32::NAN; 5 * 128]));
+    assert!(s
+        .run(&x)
+        .unwrap_err()
+        .to_string()
+        .contains("video features contains NaN"));
+    let mut x = ok(5);
+    x.right = None;
+    assert!(s
+        .run(&x)
+        .unwrap_err()
+        .to_string()
+        .contains("variant mrgnet needs right-arm kinematics"));
+    let mut x = ok(5);
+    x.video = Some(Video::Frames(vec![0.0; 5 * 3 * 64 * 64]));
+    assert!(s
+        .run(&x)
+        .unwrap_err()
+        .to_string()
+        .contains("this model takes video as Features"));
+}
+
+#[test]
+fn kinematics_shorter_than_the_video_is_refused() {
+    let (_, w) = session();
+    let row = vec!["0.25"; 76].join(" ");
+    let kin = parse_kinematics("k.txt", &format!("{row}\n{row}\n{row}\n"), 76).unwrap();
+    let e = model_inputs(&kin, &[0, 3], &w.meta)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("k.txt: has 3 rows (frames), but sample frame 3 is needed"),
+        "{e}"
+    );
+    let kin = parse_kinematics("k.txt", &format!("{}\n", vec!["0.25"; 70].join(" ")), 70).unwrap();
+    let e = model_inputs(&kin, &[0], &w.meta).unwrap_err().to_string();
+    assert!(e.contains("k.txt: 70 columns, the model expects 76"), "{e}");
+}
+
+#[test]
+fn features_files_are_checked() {
+    let dir = std::env::temp_dir().join(format!("mrgnet-feat-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str, tensors: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)>| {
+        let views: Vec<(String, TensorView)> = tensors
+            .iter()
+            .map(|(n, d, s, b)| (n.to_string(), TensorView::new(*d, s.clone(), b).unwrap()))
+            .collect();
+        let p = dir.join(name);
+        std::fs::write(&p, safetensors::serialize(views, None).unwrap()).unwrap();
+        p
+    };
+    let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    // A split file: the trial's frames must be increasing.
+    let p = write(
+        "split.safetensors",
+        vec![
+            ("T1", Dtype::F32, vec![2, 3], f32s(&[0.0; 6])),
+            (
+                "T1.frames",
+                Dtype::I32,
+                vec![2],
+                [9i32, 3].iter().flat_map(|x| x.to_le_bytes()).collect(),
+            ),
+        ],
+    );
+    let e = read_features(&p, Some("T1")).unwrap_err().to_string();
+    assert!(e.contains("'T1.frames' must be increasing"), "{e}");
+    let e = read_features(&p, Some("T2")).unwrap_err().to_string();
+    assert!(e.contains("no features for trial 'T2'"), "{e}");
+    let p = write(
+        "nan.safetensors",
+        vec![(
+            "x",
+            Dtype::F32,
+            vec![2, 3],
+            f32s(&[0.0, 1.0, f32::NAN, 0.0, 0.0, 0.0]),
+        )],
+    );
+    let e = read_features(&p, None).unwrap_err().to_string();
+    assert!(e.contains("tensor 'x' has a non-finite value"), "{e}");
+    let p = write(
+        "rank.safetensors",
+        vec![("x", Dtype::F32, vec![6], f32s(&[0.0; 6]))],
+    );
+    assert!(read_features(&p, None)
+        .unwrap_err()
+        .to_string()
+        .contains("features must be [T, D], got shape [6]"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
