@@ -102,9 +102,10 @@ enum Command {
         /// Ground truth (`start end G#`), for metrics and the ribbon's top band.
         #[arg(long)]
         transcription: Option<PathBuf>,
-        /// 30 Hz frame of the first sample when the features carry no frame numbers.
-        #[arg(long, default_value_t = 0)]
-        start_frame: usize,
+        /// 30 Hz frame of the first sample when the features carry no frame numbers (default: the
+        /// transcription's first frame, else 0).
+        #[arg(long)]
+        start_frame: Option<usize>,
         /// Output folder (default out/<trial>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -300,7 +301,7 @@ fn predict_cmd(
     features: Option<&Path>,
     frames_dir: Option<&Path>,
     transcription: Option<&Path>,
-    start_frame: usize,
+    start_frame: Option<usize>,
     out: Option<&Path>,
 ) -> Result<()> {
     let (s, w) = session(opts, weights)?;
@@ -320,86 +321,132 @@ fn predict_cmd(
                 .map(|s| s.to_string_lossy().trim_end_matches(".txt").to_string())
                 .unwrap_or_else(|| "trial".into())
         });
-        let stride = meta.sample_stride();
-        let (video, mut sample_frames) = match (meta.model.input_mode, features, frames_dir) {
-            (_, _, _) if !meta.model.variant.uses_video() => (None, None),
-            (InputMode::Features, Some(f), _) => {
-                let feats = read_features(f, trial)?;
-                if feats.dim != meta.model.feature_dim {
-                    return Err(Error::file(
-                        &feats.path,
-                        format!(
-                            "features are {}-d, the model takes {}",
-                            feats.dim, meta.model.feature_dim
-                        ),
-                    ));
-                }
-                let fr = feats
-                    .frames
-                    .clone()
-                    .unwrap_or_else(|| (0..feats.t).map(|i| start_frame + i * stride).collect());
-                (Some(Video::Features(feats.data)), Some(fr))
-            }
-            (InputMode::Frames, _, Some(dir)) => {
-                let n = list_frames(dir)?.len();
-                let fr: Vec<usize> = (start_frame..n).step_by(stride).collect();
-                (
-                    Some(Video::Frames(load_frames(dir, &fr, meta.model.image_size)?)),
-                    Some(fr),
-                )
-            }
-            (InputMode::Features, None, _) => {
-                return Err(Error::usage("this model needs video features: --features"))
-            }
-            (InputMode::Frames, _, None) => {
-                return Err(Error::usage("this frames-mode model needs --frames DIR"))
-            }
+        let files = OwnFiles {
+            trial,
+            kinematics,
+            features,
+            frames_dir,
+            transcription,
+            start_frame,
         };
-        let (mut left, mut right) = (None, None);
-        if meta.model.variant.uses_kinematics() {
-            let kp = kinematics.ok_or_else(|| {
-                Error::usage("this model needs the robot's kinematics: --kinematics FILE")
-            })?;
-            let kin = read_kinematics(kp, meta.kin_columns)?;
-            let fr = sample_frames
-                .get_or_insert_with(|| (start_frame..kin.len()).step_by(stride).collect());
-            let (l, r) = model_inputs(&kin, fr, meta)?;
-            left = Some(l);
-            right = Some(r);
-        }
-        let frames = sample_frames.unwrap_or_default();
-        let (truth, segments) = match transcription {
-            Some(tp) => {
-                let segs = read_transcription(tp)?;
-                (
-                    Some(labels_at(
-                        &tp.display().to_string(),
-                        &segs,
-                        &frames,
-                        &meta.gestures,
-                    )?),
-                    Some(segs),
-                )
-            }
-            None => (None, None),
-        };
-        Trial {
-            name,
-            inputs: Inputs {
-                t: frames.len(),
-                video,
-                left,
-                right,
-            },
-            frames,
-            truth,
-            segments,
-        }
+        trial_from_files(meta, name, &files)?
     };
     let out = out
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("out").join(&t.name));
     run_and_write(&s, &w, &t, &data.data, &out)
+}
+
+/// A user's own input files for `predict`.
+struct OwnFiles<'a> {
+    trial: Option<&'a str>,
+    kinematics: Option<&'a Path>,
+    features: Option<&'a Path>,
+    frames_dir: Option<&'a Path>,
+    transcription: Option<&'a Path>,
+    start_frame: Option<usize>,
+}
+
+/// Align a user's files at the model's sample rate. Without frame numbers in the features,
+/// samples start at --start-frame (default: the transcription's first frame, else 0) and stop at
+/// the transcription's last frame, as JIGSAWS annotates only part of each recording.
+fn trial_from_files(
+    meta: &mrgnet::model::WeightsMeta,
+    name: String,
+    f: &OwnFiles,
+) -> Result<Trial> {
+    let segs = f.transcription.map(read_transcription).transpose()?;
+    let first = f
+        .start_frame
+        .or_else(|| segs.as_ref().map(|s| s[0].start))
+        .unwrap_or(0);
+    let last = segs.as_ref().map(|s| s[s.len() - 1].end);
+    let within = |fr: &usize| last.is_none_or(|e| *fr <= e);
+    let stride = meta.sample_stride();
+    let (video, mut sample_frames) = match (meta.model.input_mode, f.features, f.frames_dir) {
+        _ if !meta.model.variant.uses_video() => (None, None),
+        (InputMode::Features, Some(p), _) => {
+            let mut feats = read_features(p, f.trial)?;
+            if feats.dim != meta.model.feature_dim {
+                return Err(Error::file(
+                    &feats.path,
+                    format!(
+                        "features are {}-d, the model takes {}",
+                        feats.dim, meta.model.feature_dim
+                    ),
+                ));
+            }
+            let fr = match feats.frames.take() {
+                Some(fr) => fr,
+                None => {
+                    let fr: Vec<usize> = (0..feats.t)
+                        .map(|i| first + i * stride)
+                        .take_while(within)
+                        .collect();
+                    feats.data.truncate(fr.len() * feats.dim);
+                    fr
+                }
+            };
+            (Some(Video::Features(feats.data)), Some(fr))
+        }
+        (InputMode::Frames, _, Some(dir)) => {
+            let n = list_frames(dir)?.len();
+            let fr: Vec<usize> = (first..n).step_by(stride).take_while(within).collect();
+            (
+                Some(Video::Frames(load_frames(dir, &fr, meta.model.image_size)?)),
+                Some(fr),
+            )
+        }
+        (InputMode::Features, None, _) => {
+            return Err(Error::usage("this model needs video features: --features"))
+        }
+        (InputMode::Frames, _, None) => {
+            return Err(Error::usage("this frames-mode model needs --frames DIR"))
+        }
+    };
+    let (mut left, mut right) = (None, None);
+    if meta.model.variant.uses_kinematics() {
+        let kp = f.kinematics.ok_or_else(|| {
+            Error::usage("this model needs the robot's kinematics: --kinematics FILE")
+        })?;
+        let kin = read_kinematics(kp, meta.kin_columns)?;
+        let fr = sample_frames.get_or_insert_with(|| {
+            (first..kin.len())
+                .step_by(stride)
+                .take_while(within)
+                .collect()
+        });
+        let (l, r) = model_inputs(&kin, fr, meta)?;
+        left = Some(l);
+        right = Some(r);
+    }
+    let frames = sample_frames.unwrap_or_default();
+    if frames.is_empty() {
+        return Err(Error::usage(format!(
+            "no samples: nothing between frame {first} and the end of the inputs"
+        )));
+    }
+    let truth = match (&segs, f.transcription) {
+        (Some(segs), Some(tp)) => Some(labels_at(
+            &tp.display().to_string(),
+            segs,
+            &frames,
+            &meta.gestures,
+        )?),
+        _ => None,
+    };
+    Ok(Trial {
+        name,
+        inputs: Inputs {
+            t: frames.len(),
+            video,
+            left,
+            right,
+        },
+        frames,
+        truth,
+        segments: segs,
+    })
 }
 
 fn progress(done: usize, total: usize, what: &str) {
@@ -425,13 +472,18 @@ fn eval_cmd(
     csv: Option<&Path>,
 ) -> Result<()> {
     let ds = Dataset::open(&data.data, &data.task)?;
-    let (s, _) = session(opts, weights)?;
+    let (s, w) = session(opts, weights)?;
+    // The same rule as predict: the features the weights were trained with, else the fold's.
     let jobs: Vec<(String, usize)> = match (split, all) {
-        (Some(k), _) => ds.test_trials(k)?.into_iter().map(|t| (t, k)).collect(),
+        (Some(k), _) => ds
+            .test_trials(k)?
+            .into_iter()
+            .map(|t| (t, w.meta.features_split.unwrap_or(k)))
+            .collect(),
         (None, true) => ds
             .all_trials()?
             .into_iter()
-            .filter_map(|t| ds.split_of(&t).ok().map(|k| (t, k)))
+            .filter_map(|t| features_split(&ds, &w, &t, None).ok().map(|k| (t, k)))
             .collect(),
         (None, false) => return Err(Error::usage("choose --split K (a LOUO fold) or --all")),
     };

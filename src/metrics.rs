@@ -14,8 +14,9 @@ pub fn segments(seq: &[usize]) -> Vec<(usize, usize, usize)> {
     out
 }
 
+/// Frame accuracy in %. The caller ensures equal, non-empty lengths ([`TrialMetrics::compute`]
+/// checks).
 pub fn accuracy(pred: &[usize], truth: &[usize]) -> f64 {
-    assert_eq!(pred.len(), truth.len(), "accuracy: lengths differ");
     pred.iter().zip(truth).filter(|(a, b)| a == b).count() as f64 / pred.len() as f64 * 100.0
 }
 
@@ -91,14 +92,22 @@ pub struct TrialMetrics {
 }
 
 impl TrialMetrics {
-    pub fn compute(pred: &[usize], truth: &[usize]) -> Self {
-        TrialMetrics {
+    /// All five metrics; the sequences must be equally long and non-empty.
+    pub fn compute(pred: &[usize], truth: &[usize]) -> crate::Result<Self> {
+        if pred.len() != truth.len() || pred.is_empty() {
+            return Err(crate::Error::usage(format!(
+                "metrics need equally long, non-empty sequences: {} predictions, {} labels",
+                pred.len(),
+                truth.len()
+            )));
+        }
+        Ok(TrialMetrics {
             accuracy: accuracy(pred, truth),
             edit: edit_score(pred, truth),
             f1_10: f1_at(pred, truth, 0.10),
             f1_25: f1_at(pred, truth, 0.25),
             f1_50: f1_at(pred, truth, 0.50),
-        }
+        })
     }
     pub fn as_array(&self) -> [f64; 5] {
         [self.accuracy, self.edit, self.f1_10, self.f1_25, self.f1_50]

@@ -29,11 +29,12 @@ pub fn predict(session: &Session, trial: &Trial) -> Result<Prediction> {
         &trial.frames,
         &meta.gestures,
         meta.sample_stride(),
-    );
+    )?;
     let metrics = trial
         .truth
         .as_ref()
-        .map(|t| TrialMetrics::compute(&outputs.labels, t));
+        .map(|t| TrialMetrics::compute(&outputs.labels, t))
+        .transpose()?;
     Ok(Prediction {
         trial: trial.name.clone(),
         frames: trial.frames.clone(),

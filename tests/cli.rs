@@ -54,3 +54,136 @@ fn backend_from_the_environment() {
         "{stderr}"
     );
 }
+
+fn root() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn data() -> std::path::PathBuf {
+    root().join("../shared/jigsaws")
+}
+
+const GOLDEN_WEIGHTS: &str = "tests/fixtures/features_mrgnet_seed0.weights.safetensors";
+
+fn has_data() -> bool {
+    let ok = data().join("Suturing/transcriptions").is_dir();
+    if !ok {
+        eprintln!("skipped: no JIGSAWS data at {}", data().display());
+    }
+    ok
+}
+
+#[test]
+fn demo_runs_the_shipped_model_on_a_real_trial() {
+    if !has_data() {
+        return;
+    }
+    let out = std::env::temp_dir().join(format!("mrgnet-demo-{}", std::process::id()));
+    let (ok, stdout, stderr) = mrgnet(&["demo", "--out", out.to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("Suturing_B001: 1852 samples"), "{stdout}");
+    assert!(
+        stdout.contains("accuracy") && stdout.contains("edit"),
+        "{stdout}"
+    );
+    let png = image::open(out.join("ribbon.png")).expect("a readable ribbon PNG");
+    assert!(png.width() >= 1200 && png.height() > 150);
+    for f in ["predictions.csv", "predictions.json", "transcription.txt"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn demo_without_data_says_where_jigsaws_comes_from() {
+    let (ok, _, stderr) = mrgnet(&["demo", "--data", "/nonexistent/jigsaws"]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("no JIGSAWS Suturing data here") && stderr.contains("official layout"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn predict_from_explicit_files_writes_every_output() {
+    if !has_data() {
+        return;
+    }
+    let s = data().join("Suturing");
+    let out = std::env::temp_dir().join(format!("mrgnet-predict-{}", std::process::id()));
+    let kin = s.join("kinematics/AllGestures/Suturing_C001.txt.gz");
+    let feats = s.join("features/split_2.safetensors");
+    let tr = s.join("transcriptions/Suturing_C001.txt");
+    let w = root().join(GOLDEN_WEIGHTS);
+    let args = [
+        "predict",
+        "--weights",
+        w.to_str().unwrap(),
+        "--trial",
+        "Suturing_C001",
+        "--kinematics",
+        kin.to_str().unwrap(),
+        "--features",
+        feats.to_str().unwrap(),
+        "--transcription",
+        tr.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (ok, stdout, stderr) = mrgnet(&args);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("Suturing_C001:") && stdout.contains("accuracy"),
+        "{stdout}"
+    );
+    let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.starts_with("sample,frame,time_s,gesture,truth,p_G1"),
+        "{header}"
+    );
+    let transcription = std::fs::read_to_string(out.join("transcription.txt")).unwrap();
+    assert!(
+        transcription
+            .lines()
+            .all(|l| l.split_whitespace().count() == 3 && l.contains(" G")),
+        "{transcription}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn predict_names_a_missing_kinematics_file() {
+    let w = root().join(GOLDEN_WEIGHTS);
+    let f = root().join("tests/fixtures/features_mrgnet_seed0.golden.safetensors");
+    let (ok, _, stderr) = mrgnet(&[
+        "predict",
+        "--weights",
+        w.to_str().unwrap(),
+        "--features",
+        f.to_str().unwrap(),
+        "--trial",
+        "input.video",
+        "--kinematics",
+        "/nonexistent/k.txt",
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("/nonexistent/k.txt: cannot read"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn eval_prints_a_table_for_a_fold() {
+    if !has_data() {
+        return;
+    }
+    let w = root().join(GOLDEN_WEIGHTS);
+    let (ok, stdout, stderr) = mrgnet(&["eval", "--weights", w.to_str().unwrap(), "--split", "1"]);
+    assert!(ok, "{stderr}");
+    for t in ["Suturing_B001", "Suturing_B005", "mean ± std", "5 trials"] {
+        assert!(stdout.contains(t), "missing {t} in\n{stdout}");
+    }
+    assert!(stderr.contains("5/5"), "progress: {stderr}");
+}

@@ -92,3 +92,34 @@ fn golden_ablations() {
 fn golden_frames_mode_resnet18() {
     check(CASES[8]);
 }
+
+#[test]
+fn one_inference_is_one_submit_and_one_read_back() {
+    let weights = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    let session =
+        Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &weights).unwrap();
+    let t = 50;
+    let inputs = Inputs {
+        t,
+        video: Some(Video::Features(vec![0.5; t * 128])),
+        left: Some(vec![0.1; t * 13]),
+        right: Some(vec![-0.1; t * 13]),
+    };
+    session.run(&inputs).unwrap();
+    let pipelines = session.ctx().pipeline_count();
+    let before = session.ctx().counters.snapshot();
+    let out = session.run(&inputs).unwrap();
+    let d = session.ctx().counters.snapshot().since(&before);
+    assert_eq!((d.submits, d.read_backs), (1, 1));
+    // Logits, probabilities and labels come back, nothing else.
+    assert_eq!(d.bytes_read_back, (2 * t * 10 + t) as u64 * 4);
+    // Only the inputs go up on a second run: weights stay on the GPU, buffers are reused.
+    let params = d.dispatches * 16;
+    assert!(
+        d.bytes_uploaded <= ((128 + 26) * t * 4) as u64 + params * 4,
+        "uploaded {} bytes",
+        d.bytes_uploaded
+    );
+    assert_eq!(session.ctx().pipeline_count(), pipelines);
+    assert_eq!(out.labels.len(), t);
+}

@@ -40,6 +40,11 @@ def main(argv=None) -> int:
     e.add_argument("weights", type=Path)
     e.add_argument("--split", type=int, required=True)
 
+    q = sub.add_parser("parity", help="compare the engine's predictions with PyTorch's on real trials")
+    q.add_argument("weights", type=Path)
+    q.add_argument("--split", type=int, required=True)
+    q.add_argument("--engine", type=Path, default=Path("target/release/mrgnet"))
+
     g = sub.add_parser("golden", help="write golden test vectors for the engine under tests/fixtures")
     g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
 
@@ -76,7 +81,8 @@ def run(a) -> int:
         model, cfg = export.load(a.weights)
         model.to(device)
         vocab = cfg["gestures"]
-        _, test, skipped = jigsaws.load_fold(a.data, a.split, vocab)
+        # The engine's rule too: the weights' own features if recorded, else the fold's.
+        _, test, skipped = jigsaws.load_fold(a.data, a.split, vocab, features_split=jigsaws.features_split_of(cfg))
         rows = []
         print(f"{'trial':<16} {'accuracy':>8} {'edit':>6} {'F1@10':>6} {'F1@25':>6} {'F1@50':>6}")
         for t in test:
@@ -89,6 +95,11 @@ def run(a) -> int:
         if skipped:
             print(f"(no kinematics, skipped: {', '.join(skipped)})")
         return 0
+    if a.cmd == "parity":
+        from . import parity
+
+        res = parity.compare(a.weights, a.data, a.split, a.engine, a.device)
+        return 0 if res["same"] >= 0.999 * res["total"] else 1
     if a.cmd == "golden":
         from . import golden
 

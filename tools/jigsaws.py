@@ -223,10 +223,11 @@ def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str =
     return Trial(name, frames, video, left, right, labels)
 
 
-def load_fold(root: Path, k: int, vocab: list[str], task: str = "Suturing", need_kinematics: bool = True):
-    """(train trials, test trials, skipped names) of fold k, all from fold k's features."""
+def load_fold(root: Path, k: int, vocab: list[str], task: str = "Suturing", need_kinematics: bool = True, features_split: int | None = None):
+    """(train trials, test trials, skipped names) of fold k, all from fold k's features (or those
+    of `features_split`, for a model trained with another fold's features)."""
     train_names, test_names = read_split(root, k, task)
-    feats = load_features(root, k, task)
+    feats = load_features(root, features_split or k, task)
     skipped = []
 
     def load(names):
@@ -251,3 +252,9 @@ def normalisation(trials: list[Trial]) -> dict[str, list[float]]:
         stats[f"{arm}_mean"] = x.mean(axis=0).tolist()
         stats[f"{arm}_std"] = np.where(std > 1e-8, std, 1.0).tolist()
     return stats
+
+
+def features_split_of(config: dict) -> int | None:
+    """The fold whose features a weights file was trained with (its `"features": "split_k"`)."""
+    f = config.get("features")
+    return int(f.split("_")[1]) if isinstance(f, str) and f.startswith("split_") else None

@@ -1,5 +1,5 @@
 """Frame accuracy, edit score and segmental F1@k, per trial. The engine computes the same
-(src/metrics, once inference lands) and both are tested on the same hand-made sequences."""
+(src/metrics.rs) and both are tested on the same hand-made sequences."""
 
 from __future__ import annotations
 

@@ -152,7 +152,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, epochs: int, devic
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1) + "\n")
     runs.mkdir(parents=True, exist_ok=True)
-    export.save(model, runs / f"{out.parent.parent.name}_seed{seed}_split{split}.safetensors", vocab, norm, {"trained_on": f"split {split} train"})
+    export.save(model, runs / f"{out.parent.parent.name}_seed{seed}_split{split}.safetensors", vocab, norm, {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": epochs, "seed": seed})
     m = record["mean"]
     log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({train_s:.0f} s)")
     return record

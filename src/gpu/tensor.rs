@@ -206,10 +206,4 @@ impl Context {
         let rec = crate::gpu::Recorder::new(self);
         Ok(rec.finish_read(&[t])?.remove(0))
     }
-
-    /// Read a u32 tensor back.
-    pub fn read_u32(&self, t: &Tensor) -> Result<Vec<u32>> {
-        let v = self.read(t)?;
-        Ok(v.iter().map(|x| x.to_bits()).collect())
-    }
 }

@@ -202,7 +202,11 @@ pub fn read_npy(path: &Path) -> Result<HostTensor> {
         .filter(|s| !s.trim().is_empty())
         .map(|s| s.trim().parse().map_err(|_| bad("bad shape")))
         .collect::<Result<_>>()?;
-    let n: usize = shape.iter().product();
+    let n = shape
+        .iter()
+        .try_fold(descr as usize, |acc: usize, &d| acc.checked_mul(d))
+        .ok_or_else(|| bad("shape too large"))?
+        / descr;
     let body = &bytes[start + header_len..];
     if body.len() != n * descr {
         return Err(Error::file(

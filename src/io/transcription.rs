@@ -113,7 +113,18 @@ pub fn segments_from_labels(
     frames: &[usize],
     gestures: &[String],
     stride: usize,
-) -> Vec<Segment> {
+) -> Result<Vec<Segment>> {
+    if labels.len() != frames.len()
+        || frames.windows(2).any(|w| w[1] <= w[0])
+        || labels.iter().any(|&l| l >= gestures.len())
+    {
+        return Err(Error::usage(format!(
+            "segments need one increasing frame number per label and labels below {}: {} labels, {} frames",
+            gestures.len(),
+            labels.len(),
+            frames.len()
+        )));
+    }
     let mut out = Vec::new();
     let mut i = 0;
     while i < labels.len() {
@@ -133,7 +144,7 @@ pub fn segments_from_labels(
         });
         i = j + 1;
     }
-    out
+    Ok(out)
 }
 
 pub fn format_transcription(segs: &[Segment]) -> String {
@@ -153,7 +164,8 @@ mod tests {
         let frames = [10, 13, 16, 19, 22];
         let labels = labels_at("t.txt", &segs, &frames, &g).unwrap();
         assert_eq!(labels, vec![0, 0, 1, 1, 1]);
-        let back = segments_from_labels(&labels, &frames, &g, 3);
+        let back = segments_from_labels(&labels, &frames, &g, 3).unwrap();
+        assert!(segments_from_labels(&labels, &[10, 13], &g, 3).is_err());
         assert_eq!(format_transcription(&back), "10 15 G1\n16 24 G2\n");
         assert!(labels_at("t.txt", &segs, &[31], &g)
             .unwrap_err()

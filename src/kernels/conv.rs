@@ -36,7 +36,8 @@ pub struct ConvGeometry {
 pub enum TemporalPadding {
     /// Centred: `(k - 1) / 2` on the left, the rest on the right (PyTorch's `padding='same'`).
     Same,
-    /// Left only (`k - 1`): the output at t sees inputs up to t, for online use.
+    /// Left only (`k - 1`): this convolution's output at t sees inputs up to t (the whole
+    /// model still sees up to 8 samples ahead through pooling, see docs/model.md).
     Causal,
 }
 
@@ -49,6 +50,9 @@ impl ConvGeometry {
         stride: usize,
         pad: usize,
     ) -> Result<Self> {
+        if stride == 0 {
+            return Err(Error::shape("conv2d", "stride must be at least 1"));
+        }
         let [batch, cin, h, w] = input;
         let out_size = |n: usize, k: usize| (n + 2 * pad).checked_sub(k).map(|v| v / stride + 1);
         let (Some(oh), Some(ow)) = (out_size(h, kernel[0]), out_size(w, kernel[1])) else {
@@ -57,9 +61,6 @@ impl ConvGeometry {
                 format!("kernel {kernel:?} larger than padded input {h}x{w} (padding {pad})"),
             ));
         };
-        if stride == 0 {
-            return Err(Error::shape("conv2d", "stride must be at least 1"));
-        }
         let g = ConvGeometry {
             batch,
             cin,

@@ -8,9 +8,6 @@ use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 const BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (2, Binding::ReadWrite)];
 
-/// The constant Lea's normalisation adds to the per-step maximum.
-pub const CHANNEL_NORM_EPS: f32 = 1e-5;
-
 fn spec(entry: &'static str) -> KernelSpec {
     KernelSpec::new(&TCN, entry, BINDINGS).with_u32("WG", ELEMENTWISE_WG)
 }

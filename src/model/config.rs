@@ -301,6 +301,13 @@ impl WeightsMeta {
         {
             return Err(r.err("kinematic columns outside the row".into()));
         }
+        let rates_ok = meta.sample_rate_hz.is_finite()
+            && meta.sample_rate_hz > 0.0
+            && meta.source_rate_hz.is_finite()
+            && meta.source_rate_hz >= meta.sample_rate_hz;
+        if !rates_ok {
+            return Err(r.err(format!("sample_rate_hz {} and source_rate_hz {} must be positive, the source at least the sample rate", meta.sample_rate_hz, meta.source_rate_hz)));
+        }
         let levels = meta.model.encoder.len();
         if meta.time_multiple != 1 << levels {
             return Err(r.err(format!(

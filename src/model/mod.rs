@@ -439,7 +439,7 @@ impl Session {
         let cfg = &self.meta.model;
         let (t, h) = (x.t, cfg.hidden);
         let mut pool = self.pool.lock().unwrap();
-        let mut kept: Vec<(&'static str, Tensor)> = Vec::new();
+        let mut kept: Vec<(String, Tensor)> = Vec::new();
         let mut nodes: Vec<Tensor> = Vec::new();
 
         // Frames mode runs ResNet-18 chunk by chunk, each in its own submit: the frames of a
@@ -448,7 +448,7 @@ impl Session {
             (Some(Video::Frames(frames)), Some(net)) => {
                 Some(self.resnet_features(&mut pool, net, frames, t)?)
             }
-            (Some(Video::Features(f)), None) => {
+            (Some(Video::Features(f)), None) if self.video_tcn.is_some() => {
                 let u = pool.get(ctx, "input.video", &[t, cfg.feature_dim])?;
                 self.write(&u, f);
                 Some(u)
@@ -458,24 +458,25 @@ impl Session {
         let mut rec = Recorder::new(ctx);
         if let (Some(u), Some(vt)) = (&u, &self.video_tcn) {
             let s = self.tcn_branch(&mut rec, &mut pool, "video", vt, u, t, cfg.feature_dim)?;
-            kept.push(("u", u.clone()));
-            kept.push(("s", s.clone()));
+            kept.push(("u".into(), u.clone()));
+            kept.push(("s".into(), s.clone()));
             nodes.push(s);
         }
         if let Some(arm) = &self.kin {
             let (l, r) = (x.left.as_ref().unwrap(), x.right.as_ref().unwrap());
             let both: Vec<f32> = (0..t)
                 .flat_map(|i| {
-                    l[i * 13..(i + 1) * 13]
+                    let a = cfg.arm_dim;
+                    l[i * a..(i + 1) * a]
                         .iter()
-                        .chain(&r[i * 13..(i + 1) * 13])
+                        .chain(&r[i * a..(i + 1) * a])
                         .copied()
                 })
                 .collect();
-            let input = pool.get(ctx, "input.kin", &[t, 26])?;
+            let input = pool.get(ctx, "input.kin", &[t, 2 * cfg.arm_dim])?;
             self.write(&input, &both);
             let k = self.arm_branch(&mut rec, &mut pool, "kin", arm, &input, t)?;
-            kept.push(("k", k.clone()));
+            kept.push(("k".into(), k.clone()));
             nodes.push(k);
         }
         for (name, arm, data) in [
@@ -486,7 +487,7 @@ impl Session {
                 let input = pool.get(ctx, &format!("input.{name}"), &[t, cfg.arm_dim])?;
                 self.write(&input, data);
                 let k = self.arm_branch(&mut rec, &mut pool, name, arm, &input, t)?;
-                kept.push((name, k.clone()));
+                kept.push((name.into(), k.clone()));
                 nodes.push(k);
             }
         }
@@ -499,23 +500,11 @@ impl Session {
             cat
         };
         if let Some(graph) = &self.graph {
-            const GCN_NAMES: [&str; 8] = [
-                "gcn0", "gcn1", "gcn2", "gcn3", "gcn4", "gcn5", "gcn6", "gcn7",
-            ];
-            if self.gcn.len() > GCN_NAMES.len() {
-                return Err(Error::shape(
-                    "model",
-                    format!(
-                        "{} graph layers; at most {} are supported",
-                        self.gcn.len(),
-                        GCN_NAMES.len()
-                    ),
-                ));
-            }
             let mut hcur = feat.reshaped(&[t, 3, h])?;
             for (i, layer) in self.gcn.iter().enumerate() {
                 let msgs = pool.get(ctx, "gcn.messages", &[3 * t, graph.relations * h])?;
-                let out = pool.get(ctx, GCN_NAMES[i], &[t, 3, h])?;
+                let name = format!("gcn{i}");
+                let out = pool.get(ctx, &name, &[t, 3, h])?;
                 rgcn::rgcn_layer(
                     &mut rec,
                     graph,
@@ -526,7 +515,7 @@ impl Session {
                     &msgs,
                     &out,
                 )?;
-                kept.push((GCN_NAMES[i], out.clone()));
+                kept.push((name, out.clone()));
                 hcur = out;
             }
             feat = hcur.reshaped(&[t, 3 * h])?;
@@ -544,7 +533,6 @@ impl Session {
         let probs = pool.get(ctx, "probs", &[t, c])?;
         let labels = pool.get_u32(ctx, "labels", &[t])?;
         head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;
-        drop(pool);
 
         let mut read: Vec<&Tensor> = vec![&logits, &probs, &labels];
         if keep {
@@ -555,7 +543,7 @@ impl Session {
         let mut intermediates = HashMap::new();
         if keep {
             for ((name, _), data) in kept.iter().zip(back.drain(3..)) {
-                intermediates.insert(name.to_string(), data);
+                intermediates.insert(name.clone(), data);
             }
         }
         let probs = back.remove(1);
@@ -685,8 +673,9 @@ impl Session {
         let cfg = &self.meta.model;
         let s = cfg.image_size;
         let frame_len = 3 * s * s;
-        // The largest activation is the stem's output: width x (S/2)^2 per frame.
-        let per_frame = (cfg.resnet_width * s.div_ceil(2) * s.div_ceil(2) * 4) as u64;
+        // The largest tensor per frame: the input (3 x S^2) or the stem's output (width x (S/2)^2).
+        let per_frame =
+            ((3 * s * s).max(cfg.resnet_width * s.div_ceil(2) * s.div_ceil(2)) * 4) as u64;
         let chunk =
             (ctx.limits.max_storage_buffer_binding_size / per_frame.max(1)).clamp(1, 32) as usize;
         let u = pool.get(ctx, "resnet.u", &[t, cfg.feature_dim])?;

@@ -1,0 +1,52 @@
+"""Engine vs PyTorch on real data: run `mrgnet predict` and the reference model on the same
+trials with the same weights, and compare sample by sample."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import export, jigsaws
+from .metrics import trial_metrics
+from .train import pick_device, predict
+
+
+def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
+    model, cfg = export.load(weights)
+    dev = pick_device(device)
+    model.to(dev)
+    vocab = cfg["gestures"]
+    _, test, skipped = jigsaws.load_fold(root, split, vocab, features_split=jigsaws.features_split_of(cfg))
+    norm = cfg["normalisation"] if model.cfg.uses_kinematics else None
+    total = same = 0
+    max_prob_diff = 0.0
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for t in test:
+            out = Path(tmp) / t.name
+            cmd = [str(engine), "predict", "--weights", str(weights), "--data", str(root), "--trial", t.name, "--split", str(split), "--out", str(out)]
+            subprocess.run(cmd, check=True, capture_output=True, text=True)
+            with open(out / "predictions.csv") as f:
+                rec = list(csv.DictReader(f))
+            engine_labels = np.array([vocab.index(r["gesture"]) for r in rec])
+            engine_probs = np.array([[float(r[f"p_{g}"]) for g in vocab] for r in rec])
+            torch_labels, logits = predict(model, t, norm, dev)
+            torch_probs = np.exp(logits - logits.max(axis=1, keepdims=True))
+            torch_probs /= torch_probs.sum(axis=1, keepdims=True)
+            n_same = int((engine_labels == torch_labels).sum())
+            total += len(torch_labels)
+            same += n_same
+            max_prob_diff = max(max_prob_diff, float(np.abs(engine_probs - torch_probs).max()))
+            me, mt = trial_metrics(engine_labels, t.labels), trial_metrics(torch_labels, t.labels)
+            rows.append((t.name, me, mt, n_same, len(torch_labels)))
+    log(f"{'trial':<16} {'engine acc':>10} {'torch acc':>10} {'engine edit':>11} {'torch edit':>10} {'same labels':>14}")
+    for name, me, mt, n, tot in rows:
+        log(f"{name:<16} {me['accuracy']:10.2f} {mt['accuracy']:10.2f} {me['edit']:11.2f} {mt['edit']:10.2f} {n:>7}/{tot:<6}")
+    log(f"identical predictions: {same}/{total} = {100 * same / total:.3f}%; max |prob difference| {max_prob_diff:.2e}")
+    if skipped:
+        log(f"(no kinematics, skipped: {', '.join(skipped)})")
+    return {"same": same, "total": total, "max_prob_diff": max_prob_diff}
