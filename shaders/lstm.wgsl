@@ -1,13 +1,16 @@
-// The recurrent part of an LSTM layer over a whole sequence, in one dispatch: one workgroup per
-// batch element walks all T steps, keeping h and c in workgroup memory. The input projection
+// The recurrent part of an LSTM layer: one workgroup per batch element walks a chunk of steps
+// [t0, t0 + steps), keeping h and c in workgroup memory. Long sequences are split into chunks
+// (one dispatch each, see src/kernels/lstm.rs): a chunk starts from the state the previous one
+// left, h from y[t0 - 1] and c from c_n. The input projection
 // gx[t, b, :] = x[t, b, :] W_ih^T + b_ih + b_hh is computed before, for all steps at once, by
 // the matmul kernel. Gate order is PyTorch's: i, f, g, o.
 //
 // Prepended by src/kernels/lstm.rs: HID (hidden size), WG (threads), HAS_INIT.
 
 struct Params {
-    steps: u32,
+    steps: u32, // in this chunk
     batch: u32,
+    t0: u32,    // first step of this chunk
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -38,7 +41,10 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     let b = wid.x;
     let tid = lid.x;
     for (var j = tid; j < HID; j += WG) {
-        if (HAS_INIT) {
+        if (p.t0 > 0u) {
+            h[j] = y[((p.t0 - 1u) * p.batch + b) * HID + j];
+            c[j] = c_n[b * HID + j];
+        } else if (HAS_INIT) {
             h[j] = h0[b * HID + j];
             c[j] = c0[b * HID + j];
         } else {
@@ -47,7 +53,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         }
     }
     workgroupBarrier();
-    for (var t = 0u; t < p.steps; t++) {
+    for (var t = p.t0; t < p.t0 + p.steps; t++) {
         let g_base = (t * p.batch + b) * 4u * HID;
         for (var r = tid; r < 4u * HID; r += WG) {
             var acc = gx[g_base + r];

@@ -352,12 +352,14 @@ fn run_lstm(
 #[test]
 fn lstm_matches_reference() {
     let mut rng = Rng::new(8);
-    // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3 with a given state, odd H.
+    // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3 with a given state, odd H, and
+    // T = 1100, which spans several recurrent dispatches (steps_per_dispatch(64) = 227).
     for &(t, b, i, h, with_init) in &[
         (40, 1, 13, 64, false),
         (1, 3, 13, 64, true),
         (25, 3, 7, 5, true),
         (9, 2, 64, 130, false),
+        (1100, 2, 13, 64, true),
     ] {
         let x = rng.vec(t * b * i);
         let (w_ih, w_hh, b_ih, b_hh) = (

@@ -1,5 +1,5 @@
 //! A unidirectional LSTM layer over a whole sequence: the input projection for all steps as one
-//! matmul, then every recurrent step in a single dispatch (`shaders/lstm.wgsl`).
+//! matmul, then the recurrent steps in chunks, one dispatch per chunk (`shaders/lstm.wgsl`).
 
 use super::{dim, expect, matmul, LSTM};
 use crate::error::{Error, Result};
@@ -17,6 +17,18 @@ const BINDINGS: &[(u32, Binding)] = &[
 
 /// Threads of the recurrent workgroup (one workgroup per sequence in the batch).
 pub const RECURRENT_WG: u32 = 256;
+
+/// Loop iterations one invocation may run per dispatch. Drivers bound how long a single
+/// invocation runs: on lavapipe an invocation silently stopped after about 65,000 loop
+/// iterations (step 923 of a 64-unit LSTM), and Windows resets a GPU whose dispatch takes over
+/// ~2 s. A quarter of what lavapipe allowed leaves a margin.
+pub const ITERATIONS_PER_DISPATCH: usize = 16_384;
+
+/// Steps per recurrent dispatch for hidden size `h`: each step runs about `h + 8` iterations
+/// (the gate dot products plus the loops around them).
+pub fn steps_per_dispatch(h: usize) -> usize {
+    (ITERATIONS_PER_DISPATCH / (h + 8)).max(1)
+}
 
 /// One layer's weights in PyTorch's layout, gates ordered i, f, g, o.
 #[derive(Debug, Clone)]
@@ -128,12 +140,18 @@ pub fn lstm(
         .with_bool("HAS_INIT", init.is_some());
     let unused = rec.ctx().unused().clone();
     let (h0, c0) = init.unwrap_or((&unused, &unused));
-    let flops = (t * b * (2 * 4 * h * h + 10 * h)) as u64;
-    rec.dispatch(
-        &spec,
-        &[dim(op, t)?, dim(op, b)?],
-        &[gates, &w.w_hh, h0, c0, y, h_n, c_n],
-        [b as u32, 1, 1],
-        flops,
-    )
+    let chunk = steps_per_dispatch(h);
+    for t0 in (0..t).step_by(chunk) {
+        let steps = chunk.min(t - t0);
+        let flops = (steps * b * (2 * 4 * h * h + 10 * h)) as u64;
+        let params = [dim(op, steps)?, dim(op, b)?, dim(op, t0)?];
+        rec.dispatch(
+            &spec,
+            &params,
+            &[gates, &w.w_hh, h0, c0, y, h_n, c_n],
+            [b as u32, 1, 1],
+            flops,
+        )?;
+    }
+    Ok(())
 }
