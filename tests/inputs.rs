@@ -273,3 +273,85 @@ fn features_files_are_checked() {
         .contains("features must be [T, D], got shape [6]"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_folder_of_frames_runs_a_frames_mode_model() {
+    use mrgnet::io::frames::load_frames;
+    let dir = std::env::temp_dir().join(format!("mrgnet-frames-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for i in 0..7u8 {
+        let img = image::RgbImage::from_fn(80, 60, |x, y| {
+            image::Rgb([(x as u8).wrapping_mul(3), (y as u8).wrapping_mul(4), i * 30])
+        });
+        img.save(dir.join(format!("frame_{i:04}.png"))).unwrap();
+    }
+    std::fs::write(dir.join("notes.txt"), "not a frame").unwrap();
+    // Every 3rd frame, resized to 64x64, normalised with the ImageNet statistics.
+    let frames = load_frames(&dir, &[0, 3, 6], 64).unwrap();
+    assert_eq!(frames.len(), 3 * 3 * 64 * 64);
+    let blue_of_frame_6 = frames[2 * 3 * 64 * 64 + 2 * 64 * 64];
+    assert!(
+        (blue_of_frame_6 - (180.0 / 255.0 - 0.406) / 0.225).abs() < 1e-5,
+        "{blue_of_frame_6}"
+    );
+    let e = load_frames(&dir, &[9], 64).unwrap_err().to_string();
+    assert!(e.contains("has 7 frames, sample frame 9 is needed"), "{e}");
+
+    let w = Weights::load(&fixture("frames_mrgnet.weights.safetensors")).unwrap();
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap();
+    let out = s
+        .run(&Inputs {
+            t: 3,
+            video: Some(Video::Frames(frames)),
+            left: Some(vec![0.0; 39]),
+            right: Some(vec![0.0; 39]),
+        })
+        .unwrap();
+    assert_eq!(out.labels.len(), 3);
+    assert!(out.probs.iter().all(|p| p.is_finite()));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn npy_features_are_read_and_checked() {
+    use mrgnet::io::tensors::read_npy;
+    let dir = std::env::temp_dir().join(format!("mrgnet-npy-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let npy = |descr: &str, shape: &str, body: &[u8]| {
+        let mut header =
+            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend((header.len() as u16).to_le_bytes());
+        b.extend(header.as_bytes());
+        b.extend(body);
+        b
+    };
+    let vals: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let p = dir.join("f.npy");
+    std::fs::write(&p, npy("<f4", "(3, 2)", &vals)).unwrap();
+    let t = read_npy(&p).unwrap();
+    assert_eq!(
+        (t.shape.clone(), t.data.clone()),
+        (vec![3, 2], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    );
+    let f = read_features(&p, None).unwrap();
+    assert_eq!((f.t, f.dim, f.frames), (3, 2, None));
+    std::fs::write(&p, npy("<f4", "(3, 2)", &vals[..20])).unwrap();
+    assert!(read_npy(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("needs 24 bytes of data, the file has 20 (truncated?)"));
+    std::fs::write(&p, npy("<i8", "(3,)", &[0; 24])).unwrap();
+    assert!(read_npy(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("dtype must be little-endian float32 or float16"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
