@@ -201,3 +201,31 @@ pub fn bench_kernels(
     }
     Ok(rows)
 }
+
+/// Timings of one benchmark stage and the counters of its last run.
+#[derive(Debug, Clone)]
+pub struct StageRun {
+    pub times_ms: Vec<f64>,
+    pub counters: crate::gpu::context::CounterSnapshot,
+}
+
+/// Run `f` once to warm up (pipelines compile, buffers are allocated), then `runs` times,
+/// timing each; the counters (and peak memory) are those of the last run.
+pub fn time_stage(
+    ctx: &Context,
+    runs: usize,
+    mut f: impl FnMut() -> Result<()>,
+) -> Result<StageRun> {
+    f()?;
+    let mut times_ms = Vec::with_capacity(runs);
+    let mut counters = ctx.counters.snapshot();
+    for _ in 0..runs.max(1) {
+        ctx.counters.reset_peak();
+        let before = ctx.counters.snapshot();
+        let start = Instant::now();
+        f()?;
+        times_ms.push(start.elapsed().as_secs_f64() * 1e3);
+        counters = ctx.counters.snapshot().since(&before);
+    }
+    Ok(StageRun { times_ms, counters })
+}

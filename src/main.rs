@@ -140,6 +140,28 @@ enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         runs: usize,
     },
+    /// Time one stage of the model and print JSON (tools/bench.py calls this, alternating the
+    /// engine with PyTorch and ONNX Runtime).
+    Stage {
+        #[command(flatten)]
+        model: ModelArgs,
+        /// resnet (frames-mode weights), temporal (T samples of random inputs) or trial (a real
+        /// trial read from the data folder, end to end).
+        #[arg(long)]
+        stage: String,
+        /// Frames per ResNet-18 batch.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        /// Samples for the temporal stage.
+        #[arg(long, default_value_t = 1000)]
+        t: usize,
+        #[command(flatten)]
+        data: DataArgs,
+        #[arg(long, default_value = DEFAULT_TRIAL)]
+        trial: String,
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+    },
 }
 
 fn options(cli: &Cli) -> ContextOptions {
@@ -217,6 +239,64 @@ fn bench_kernels(opts: &ContextOptions, runs: usize) -> Result<()> {
             r.gflops()
         );
     }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn bench_stage(
+    opts: &ContextOptions,
+    weights: &Path,
+    stage: &str,
+    batch: usize,
+    t: usize,
+    data: &DataArgs,
+    trial: &str,
+    runs: usize,
+) -> Result<()> {
+    let (s, w) = session(opts, weights)?;
+    let cfg = &s.meta.model;
+    let mut rng = mrgnet::rng::Rng::new(3);
+    let run = match stage {
+        "resnet" => {
+            let frames = rng.vec(batch * 3 * cfg.image_size * cfg.image_size);
+            mrgnet::bench::time_stage(s.ctx(), runs, || {
+                s.frame_features(&frames, batch).map(|_| ())
+            })?
+        }
+        "temporal" => {
+            let x = Inputs {
+                t,
+                video: Some(Video::Features(rng.vec(t * cfg.feature_dim))),
+                left: Some(rng.vec(t * 13)),
+                right: Some(rng.vec(t * 13)),
+            };
+            mrgnet::bench::time_stage(s.ctx(), runs, || s.run(&x).map(|_| ()))?
+        }
+        "trial" => {
+            let ds = Dataset::open(&data.data, &data.task)?;
+            let k = features_split(&ds, &w, trial, None)?;
+            mrgnet::bench::time_stage(s.ctx(), runs, || {
+                predict(&s, &ds.load_trial(trial, k, &s.meta)?).map(|_| ())
+            })?
+        }
+        other => {
+            return Err(Error::usage(format!(
+                "unknown stage '{other}': resnet, temporal or trial"
+            )))
+        }
+    };
+    let c = run.counters;
+    let v = serde_json::json!({
+        "stage": stage, "batch": batch, "t": t, "trial": trial,
+        "adapter": s.ctx().adapter.label(),
+        "times_ms": run.times_ms,
+        "counters": {
+            "dispatches": c.dispatches, "submits": c.submits, "read_backs": c.read_backs,
+            "bytes_uploaded": c.bytes_uploaded, "bytes_read_back": c.bytes_read_back,
+            "flops_necessary": c.flops, "flops_executed": c.flops_executed, "peak_gpu_bytes": c.peak_bytes,
+        },
+    });
+    println!("{v}");
     Ok(())
 }
 
@@ -561,6 +641,18 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchWhat::Kernels { runs },
         } => bench_kernels(&opts, *runs),
+        Command::Bench {
+            what:
+                BenchWhat::Stage {
+                    model,
+                    stage,
+                    batch,
+                    t,
+                    data,
+                    trial,
+                    runs,
+                },
+        } => bench_stage(&opts, &model.weights, stage, *batch, *t, data, trial, *runs),
         Command::Demo {
             model,
             data,

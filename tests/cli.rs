@@ -187,3 +187,37 @@ fn eval_prints_a_table_for_a_fold() {
     }
     assert!(stderr.contains("5/5"), "progress: {stderr}");
 }
+
+#[test]
+fn bench_stage_reports_one_submit_and_one_read_back_per_inference() {
+    let w = root().join(GOLDEN_WEIGHTS);
+    let (ok, stdout, stderr) = mrgnet(&[
+        "bench",
+        "stage",
+        "--weights",
+        w.to_str().unwrap(),
+        "--stage",
+        "temporal",
+        "--t",
+        "300",
+        "--runs",
+        "2",
+    ]);
+    assert!(ok, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let c = &v["counters"];
+    assert_eq!(
+        (c["submits"].as_u64(), c["read_backs"].as_u64()),
+        (Some(1), Some(1)),
+        "{v}"
+    );
+    // Logits, probabilities (10 classes) and labels of 300 samples: nothing else comes back.
+    assert_eq!(
+        c["bytes_read_back"].as_u64(),
+        Some((300 * 10 * 2 + 300) * 4)
+    );
+    // Tiles past the matrix edges add work, but never less than what is needed.
+    assert!(c["flops_executed"].as_u64() >= c["flops_necessary"].as_u64());
+    assert!(c["peak_gpu_bytes"].as_u64().unwrap() > 0);
+    assert_eq!(v["times_ms"].as_array().map(|a| a.len()), Some(2));
+}

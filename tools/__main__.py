@@ -45,6 +45,13 @@ def main(argv=None) -> int:
     q.add_argument("--split", type=int, required=True)
     q.add_argument("--engine", type=Path, default=Path("target/release/mrgnet"))
 
+    b = sub.add_parser("bench", help="engine vs PyTorch vs ONNX Runtime, alternating, one run")
+    b.add_argument("--weights", type=Path, default=Path("weights/mrgnet_suturing_features.safetensors"))
+    b.add_argument("--engine", type=Path, default=Path("target/release/mrgnet"))
+    b.add_argument("--rounds", type=int, default=5)
+    b.add_argument("--trial", default="Suturing_B001")
+    b.add_argument("--json", type=Path, default=Path("results/bench/latest.json"))
+
     g = sub.add_parser("golden", help="write golden test vectors for the engine under tests/fixtures")
     g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
 
@@ -100,6 +107,11 @@ def run(a) -> int:
 
         res = parity.compare(a.weights, a.data, a.split, a.engine, a.device)
         return 0 if res["same"] >= 0.999 * res["total"] else 1
+    if a.cmd == "bench":
+        from . import bench
+
+        bench.bench(a.weights, a.data, a.engine, a.json, a.rounds, a.device, a.trial)
+        return 0
     if a.cmd == "golden":
         from . import golden
 

@@ -69,6 +69,11 @@ pub struct Counters {
     pub bytes_read_back: AtomicU64,
     pub read_backs: AtomicU64,
     pub flops: AtomicU64,
+    /// Work including what tiling pads (GEMM tiles past the matrix edge).
+    pub flops_executed: AtomicU64,
+    /// Bytes of tensors alive now, and the most alive at once since the last `reset_peak`.
+    pub live_bytes: Arc<AtomicU64>,
+    pub peak_bytes: Arc<AtomicU64>,
 }
 
 /// A snapshot of [`Counters`].
@@ -80,6 +85,8 @@ pub struct CounterSnapshot {
     pub bytes_read_back: u64,
     pub read_backs: u64,
     pub flops: u64,
+    pub flops_executed: u64,
+    pub peak_bytes: u64,
 }
 
 impl Counters {
@@ -92,10 +99,18 @@ impl Counters {
             bytes_read_back: g(&self.bytes_read_back),
             read_backs: g(&self.read_backs),
             flops: g(&self.flops),
+            flops_executed: g(&self.flops_executed),
+            peak_bytes: self.peak_bytes.load(Ordering::Relaxed),
         }
     }
     pub(crate) fn add(a: &AtomicU64, v: u64) {
         a.fetch_add(v, Ordering::Relaxed);
+    }
+
+    /// Start a new peak-memory measurement from what is alive now.
+    pub fn reset_peak(&self) {
+        self.peak_bytes
+            .store(self.live_bytes.load(Ordering::Relaxed), Ordering::Relaxed);
     }
 }
 
@@ -109,6 +124,8 @@ impl CounterSnapshot {
             bytes_read_back: self.bytes_read_back - earlier.bytes_read_back,
             read_backs: self.read_backs - earlier.read_backs,
             flops: self.flops - earlier.flops,
+            flops_executed: self.flops_executed - earlier.flops_executed,
+            peak_bytes: self.peak_bytes,
         }
     }
 }

@@ -8,6 +8,23 @@ use crate::gpu::context::{Context, Counters};
 use crate::gpu::pipeline::KernelSpec;
 use crate::gpu::tensor::Tensor;
 
+/// FLOPs of one dispatch: what the operation needs, and what the kernel executes (more where
+/// tiles run past the edge of a matrix).
+#[derive(Debug, Clone, Copy)]
+pub struct Work {
+    pub necessary: u64,
+    pub executed: u64,
+}
+
+impl From<u64> for Work {
+    fn from(n: u64) -> Work {
+        Work {
+            necessary: n,
+            executed: n,
+        }
+    }
+}
+
 pub struct Recorder<'a> {
     ctx: &'a Context,
     encoder: wgpu::CommandEncoder,
@@ -59,8 +76,9 @@ impl<'a> Recorder<'a> {
         params: &[u32],
         buffers: &[&Tensor],
         grid: [u32; 3],
-        flops: u64,
+        work: impl Into<Work>,
     ) -> Result<()> {
+        let work = work.into();
         assert_eq!(
             buffers.len(),
             spec.bindings.len(),
@@ -122,7 +140,8 @@ impl<'a> Recorder<'a> {
         pass.dispatch_workgroups(grid[0], grid[1], grid[2]);
         drop(pass);
         Counters::add(&self.ctx.counters.dispatches, 1);
-        Counters::add(&self.ctx.counters.flops, flops);
+        Counters::add(&self.ctx.counters.flops, work.necessary);
+        Counters::add(&self.ctx.counters.flops_executed, work.executed);
         Ok(())
     }
 

@@ -1,6 +1,7 @@
 //! A tensor is a storage buffer plus its shape and a name used in error messages. Row-major,
 //! f32 unless it holds indices (u32: argmax results, graph edges).
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use wgpu::util::DeviceExt;
@@ -14,8 +15,22 @@ pub enum DType {
     U32,
 }
 
+/// Counts a buffer's bytes as alive until its last view is dropped.
+#[derive(Debug)]
+struct Allocation {
+    bytes: u64,
+    live: Arc<AtomicU64>,
+}
+
+impl Drop for Allocation {
+    fn drop(&mut self) {
+        self.live.fetch_sub(self.bytes, Ordering::Relaxed);
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Tensor {
+    _alloc: Arc<Allocation>,
     pub(crate) buffer: wgpu::Buffer,
     shape: Vec<usize>,
     dtype: DType,
@@ -146,7 +161,14 @@ impl Context {
                 mapped_at_creation: false,
             }),
         };
+        let c = &self.counters;
+        let live = c.live_bytes.fetch_add(bytes, Ordering::Relaxed) + bytes;
+        c.peak_bytes.fetch_max(live, Ordering::Relaxed);
         Ok(Tensor {
+            _alloc: Arc::new(Allocation {
+                bytes,
+                live: c.live_bytes.clone(),
+            }),
             buffer,
             shape: shape.to_vec(),
             dtype,

@@ -213,7 +213,8 @@ fn run(
         residual.unwrap_or(&unused),
         out,
     ];
-    rec.dispatch(&spec, &g.params(op)?, &buffers, grid, g.flops())
+    let work = gemm_tile::work(g.cout, columns, g.cin * g.kh * g.kw);
+    rec.dispatch(&spec, &g.params(op)?, &buffers, grid, work)
 }
 
 /// `out = relu?(conv2d(input, weight) + bias + residual)` with PyTorch layouts: input

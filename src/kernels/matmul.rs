@@ -57,7 +57,7 @@ fn run(
         &params,
         &[x, w, bias.unwrap_or(&unused), out],
         grid,
-        2 * (m * n * k) as u64,
+        gemm_tile::work(m, n, k),
     )
 }
 

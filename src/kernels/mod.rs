@@ -49,6 +49,15 @@ pub(crate) mod gemm_tile {
     pub const RN: u32 = TN / WG_X;
     const _: () = assert!(TM % WG_Y == 0 && TN % WG_X == 0);
 
+    /// FLOPs of an M x N x K GEMM: necessary, and executed over whole tiles.
+    pub fn work(m: usize, n: usize, k: usize) -> crate::gpu::recorder::Work {
+        let up = |v: usize, t: u32| (v as u64).div_ceil(t as u64) * t as u64;
+        crate::gpu::recorder::Work {
+            necessary: 2 * (m * n * k) as u64,
+            executed: 2 * up(m, TM) * up(n, TN) * up(k, TK),
+        }
+    }
+
     pub fn apply(spec: crate::gpu::KernelSpec) -> crate::gpu::KernelSpec {
         spec.with_u32("TM", TM)
             .with_u32("TN", TN)

@@ -426,6 +426,24 @@ impl Session {
         Ok(())
     }
 
+    /// ResNet-18 features u_t of `t` frames (`[t, 3, S, S]`, normalised) of a frames-mode
+    /// model, read back as `[t, feature_dim]`.
+    pub fn frame_features(&self, frames: &[f32], t: usize) -> Result<Vec<f32>> {
+        let net = self.resnet.as_ref().ok_or_else(|| {
+            Error::usage("this model has no ResNet-18 (it is not a frames-mode model)")
+        })?;
+        let s = self.meta.model.image_size;
+        if t == 0 || frames.len() != t * 3 * s * s {
+            return Err(Error::usage(format!(
+                "{} frame values for {t} frames of 3x{s}x{s}",
+                frames.len()
+            )));
+        }
+        let mut pool = self.pool.lock().unwrap();
+        let u = self.resnet_features(&mut pool, net, frames, t)?;
+        self.ctx.read(&u)
+    }
+
     fn write(&self, t: &Tensor, data: &[f32]) {
         self.ctx
             .queue
