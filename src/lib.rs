@@ -4,6 +4,7 @@
 //! recorder), [`kernels`] (one module per WGSL kernel family), [`reference`] (plain CPU versions
 //! of every kernel, the ground truth for tests).
 
+#[cfg(not(target_arch = "wasm32"))]
 pub mod bench;
 pub mod error;
 pub mod gpu;

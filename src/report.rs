@@ -21,8 +21,14 @@ pub struct Prediction {
     pub metrics: Option<TrialMetrics>,
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 pub fn predict(session: &Session, trial: &Trial) -> Result<Prediction> {
-    let outputs = session.run(&trial.inputs)?;
+    pollster::block_on(predict_async(session, trial))
+}
+
+/// [`predict`] as a future (browsers).
+pub async fn predict_async(session: &Session, trial: &Trial) -> Result<Prediction> {
+    let outputs = session.run_async(&trial.inputs).await?;
     let meta = &session.meta;
     let segments = segments_from_labels(
         &outputs.labels,

@@ -53,9 +53,15 @@ pub struct AdapterSummary {
 impl AdapterSummary {
     /// "name (backend, device type)": how adapters are listed in messages.
     pub fn label(&self) -> String {
+        // Browsers may hide the adapter's name.
+        let name = if self.info.name.is_empty() {
+            "unnamed adapter"
+        } else {
+            self.info.name.as_str()
+        };
         format!(
-            "{} ({:?}, {:?})",
-            self.info.name, self.info.backend, self.info.device_type
+            "{name} ({:?}, {:?})",
+            self.info.backend, self.info.device_type
         )
     }
 }
@@ -181,6 +187,7 @@ fn requested_backends(opts: &ContextOptions) -> Result<wgpu::Backends> {
 }
 
 /// Every adapter the requested backends offer, best first.
+#[cfg(not(target_arch = "wasm32"))]
 pub fn list_adapters(opts: &ContextOptions) -> Result<Vec<AdapterSummary>> {
     let backends = requested_backends(opts)?;
     let instance = instance_for(backends);
@@ -197,11 +204,17 @@ pub fn list_adapters(opts: &ContextOptions) -> Result<Vec<AdapterSummary>> {
 }
 
 impl Context {
-    /// Pick an adapter as `opts` says and create the device.
+    /// Pick an adapter as `opts` says and create the device (blocking; native only).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn new(opts: &ContextOptions) -> Result<Context> {
+        pollster::block_on(Self::new_async(opts))
+    }
+
+    /// Pick an adapter as `opts` says and create the device; in a browser this is the only way.
+    pub async fn new_async(opts: &ContextOptions) -> Result<Context> {
         let backends = requested_backends(opts)?;
         let instance = instance_for(backends);
-        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        let mut adapters = instance.enumerate_adapters(backends).await;
         adapters.sort_by_key(|a| {
             let i = a.get_info();
             (rank(i.device_type), backend_rank(i.backend))
@@ -253,10 +266,10 @@ impl Context {
                 (a, why)
             }
         };
-        Self::from_adapter(adapter, selection, opts)
+        Self::from_adapter(adapter, selection, opts).await
     }
 
-    fn from_adapter(
+    async fn from_adapter(
         adapter: wgpu::Adapter,
         selection: String,
         opts: &ContextOptions,
@@ -278,7 +291,9 @@ impl Context {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+        let (device, queue) = adapter
+            .request_device(&desc)
+            .await
             .map_err(|e| Error::RequestDevice(e.to_string()))?;
         let uncaptured = Arc::new(Mutex::new(Vec::new()));
         let sink = uncaptured.clone();

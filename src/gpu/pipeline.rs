@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gpu::context::Context;
 
 /// One `.wgsl` file under `shaders/`.
@@ -97,6 +97,9 @@ impl Context {
         if let Some(p) = self.pipelines.lock().unwrap().get(&key) {
             return Ok(p.clone());
         }
+        // Native: catch a compile error here, naming the kernel. In a browser the scope cannot
+        // be awaited from this synchronous call; errors surface at submit instead.
+        #[cfg(not(target_arch = "wasm32"))]
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self
             .device
@@ -151,8 +154,9 @@ impl Context {
                 compilation_options: Default::default(),
                 cache: None,
             });
+        #[cfg(not(target_arch = "wasm32"))]
         if let Some(err) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!(
+            return Err(crate::error::Error::Gpu(format!(
                 "compiling {}::{} failed: {err}",
                 spec.shader.name, spec.entry
             )));

@@ -1,6 +1,11 @@
 //! Records the dispatches of one piece of work into a single command encoder, then submits once
 //! and reads every requested output back through one staging buffer and one map.
 
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::task::{Poll, Waker};
+
 use wgpu::util::DeviceExt;
 
 use crate::error::{Error, Result};
@@ -171,20 +176,31 @@ impl<'a> Recorder<'a> {
     /// Submit without reading anything back.
     pub fn submit(self) -> Result<()> {
         let ctx = self.ctx;
+        #[cfg(not(target_arch = "wasm32"))]
         let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
         ctx.queue.submit([self.encoder.finish()]);
         Counters::add(&ctx.counters.submits, 1);
-        if let Some(err) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(err.to_string()));
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            if let Some(err) = pollster::block_on(scope.pop()) {
+                return Err(Error::Gpu(err.to_string()));
+            }
+            ctx.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| Error::Gpu(e.to_string()))?;
         }
-        ctx.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(e.to_string()))?;
         ctx.take_uncaptured()
     }
 
     /// Submit and read `outputs` back as raw 32-bit words in f32 (u32 tensors: use `to_bits`).
-    pub fn finish_read(mut self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn finish_read(self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
+        pollster::block_on(self.finish_read_async(outputs))
+    }
+
+    /// [`Recorder::finish_read`] as a future: the only way in a browser, where mapping a buffer
+    /// completes on the event loop.
+    pub async fn finish_read_async(mut self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
         let ctx = self.ctx;
         let total: u64 = outputs.iter().map(|t| t.bytes()).sum();
         if total > ctx.limits.max_buffer_size {
@@ -208,15 +224,14 @@ impl<'a> Recorder<'a> {
             offset += t.bytes();
         }
         self.submit()?;
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
+        let (send, mapped) = oneshot();
+        staging.map_async(wgpu::MapMode::Read, .., send);
+        #[cfg(not(target_arch = "wasm32"))]
         ctx.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu(e.to_string()))?;
-        rx.recv()
-            .map_err(|e| Error::Gpu(e.to_string()))?
+        mapped
+            .await
             .map_err(|e| Error::Gpu(format!("mapping the read-back buffer: {e}")))?;
         let view = staging
             .get_mapped_range(..)
@@ -233,5 +248,37 @@ impl<'a> Recorder<'a> {
         Counters::add(&ctx.counters.read_backs, 1);
         Counters::add(&ctx.counters.bytes_read_back, total);
         Ok(out)
+    }
+}
+
+/// A one-value channel whose receiving end is a future: what `map_async`'s callback sends.
+fn oneshot<T: Send + 'static>() -> (impl FnOnce(T) + Send + 'static, OneShot<T>) {
+    let shared = Arc::new(Mutex::new((None, None::<Waker>)));
+    let tx = shared.clone();
+    let send = move |v: T| {
+        let mut s = tx.lock().unwrap();
+        s.0 = Some(v);
+        if let Some(w) = s.1.take() {
+            w.wake();
+        }
+    };
+    (send, OneShot(shared))
+}
+
+type Slot<T> = Arc<Mutex<(Option<T>, Option<Waker>)>>;
+
+struct OneShot<T>(Slot<T>);
+
+impl<T> Future for OneShot<T> {
+    type Output = T;
+    fn poll(self: Pin<&mut Self>, cx: &mut std::task::Context<'_>) -> Poll<T> {
+        let mut s = self.0.lock().unwrap();
+        match s.0.take() {
+            Some(v) => Poll::Ready(v),
+            None => {
+                s.1 = Some(cx.waker().clone());
+                Poll::Pending
+            }
+        }
     }
 }

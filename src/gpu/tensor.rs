@@ -224,8 +224,14 @@ impl Context {
 
     /// Read one tensor back (one submit, one map). For many outputs use
     /// [`crate::gpu::Recorder::finish_read`], which reads them all at once.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn read(&self, t: &Tensor) -> Result<Vec<f32>> {
+        pollster::block_on(self.read_async(t))
+    }
+
+    /// [`Context::read`] as a future (browsers).
+    pub async fn read_async(&self, t: &Tensor) -> Result<Vec<f32>> {
         let rec = crate::gpu::Recorder::new(self);
-        Ok(rec.finish_read(&[t])?.remove(0))
+        Ok(rec.finish_read_async(&[t]).await?.remove(0))
     }
 }

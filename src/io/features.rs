@@ -24,7 +24,16 @@ pub fn read_features(path: &Path, trial: Option<&str>) -> Result<Features> {
         let t = read_npy(path)?;
         return from_host(&shown, t.shape, t.data, None);
     }
-    let file = TensorFile::open(path)?;
+    from_tensor_file(&TensorFile::open(path)?, trial)
+}
+
+/// Features from the bytes of a safetensors file (what a browser has); `shown` names it.
+pub fn features_from_bytes(shown: &str, bytes: &[u8], trial: Option<&str>) -> Result<Features> {
+    from_tensor_file(&TensorFile::from_bytes(shown, bytes)?, trial)
+}
+
+fn from_tensor_file(file: &TensorFile, trial: Option<&str>) -> Result<Features> {
+    let shown = file.path.clone();
     let mut names: Vec<&str> = file.names().filter(|n| !n.ends_with(".frames")).collect();
     names.sort();
     let name = match trial {

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::io::features::read_features;
-use crate::io::kinematics::{model_inputs, read_kinematics};
+use crate::io::features::{read_features, Features};
+use crate::io::kinematics::{model_inputs, read_kinematics, Kinematics};
 use crate::io::transcription::{labels_at, read_transcription, Segment};
 use crate::model::{Inputs, Video, WeightsMeta};
 
@@ -130,59 +130,24 @@ impl Dataset {
     /// Load `trial` for a features-mode model, using the features of fold `split`.
     pub fn load_trial(&self, trial: &str, split: usize, meta: &WeightsMeta) -> Result<Trial> {
         let feats = read_features(&self.features_path(split), Some(trial))?;
-        let frames = feats
-            .frames
-            .clone()
-            .ok_or_else(|| Error::file(&feats.path, format!("'{trial}.frames' is missing")))?;
-        if feats.dim != meta.model.feature_dim {
-            return Err(Error::file(
-                &feats.path,
-                format!(
-                    "features of '{trial}' are {}-d, the model takes {}",
-                    feats.dim, meta.model.feature_dim
-                ),
-            ));
-        }
-        let (left, right) = if meta.model.variant.uses_kinematics() {
+        let kin = if meta.model.variant.uses_kinematics() {
             let kp = self.kinematics_path(trial).ok_or_else(|| {
                 Error::file(
                     self.dir().join("kinematics/AllGestures").display(),
                     format!("no kinematics for '{trial}' (.txt or .txt.gz); this model needs them"),
                 )
             })?;
-            let kin = read_kinematics(&kp, meta.kin_columns)?;
-            let (l, r) = model_inputs(&kin, &frames, meta)?;
-            (Some(l), Some(r))
+            Some(read_kinematics(&kp, meta.kin_columns)?)
         } else {
-            (None, None)
+            None
         };
         let tp = self.transcription_path(trial);
-        let (truth, segments) = if tp.exists() {
-            let segs = read_transcription(&tp)?;
-            (
-                Some(labels_at(
-                    &tp.display().to_string(),
-                    &segs,
-                    &frames,
-                    &meta.gestures,
-                )?),
-                Some(segs),
-            )
+        let truth = if tp.exists() {
+            Some((tp.display().to_string(), read_transcription(&tp)?))
         } else {
-            (None, None)
+            None
         };
-        Ok(Trial {
-            name: trial.to_string(),
-            inputs: Inputs {
-                t: frames.len(),
-                video: Some(Video::Features(feats.data)),
-                left,
-                right,
-            },
-            frames,
-            truth,
-            segments,
-        })
+        trial_from_parts(trial, feats, kin.as_ref(), truth, meta)
     }
 }
 
@@ -199,4 +164,59 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
             Some((code.to_string(), name.to_string()))
         })
         .collect()
+}
+
+/// A trial from what was read: features (with their frame numbers), kinematics when the model
+/// takes them, and optionally the transcription (named for errors). Native and browser share it.
+pub fn trial_from_parts(
+    trial: &str,
+    feats: Features,
+    kin: Option<&Kinematics>,
+    truth: Option<(String, Vec<Segment>)>,
+    meta: &WeightsMeta,
+) -> Result<Trial> {
+    let frames = feats
+        .frames
+        .clone()
+        .ok_or_else(|| Error::file(&feats.path, format!("'{trial}.frames' is missing")))?;
+    if feats.dim != meta.model.feature_dim {
+        return Err(Error::file(
+            &feats.path,
+            format!(
+                "features of '{trial}' are {}-d, the model takes {}",
+                feats.dim, meta.model.feature_dim
+            ),
+        ));
+    }
+    let (left, right) = match (meta.model.variant.uses_kinematics(), kin) {
+        (true, Some(k)) => {
+            let (l, r) = model_inputs(k, &frames, meta)?;
+            (Some(l), Some(r))
+        }
+        (true, None) => {
+            return Err(Error::usage(format!(
+                "'{trial}': this model needs the robot's kinematics"
+            )))
+        }
+        (false, _) => (None, None),
+    };
+    let (truth, segments) = match truth {
+        Some((path, segs)) => (
+            Some(labels_at(&path, &segs, &frames, &meta.gestures)?),
+            Some(segs),
+        ),
+        None => (None, None),
+    };
+    Ok(Trial {
+        name: trial.to_string(),
+        inputs: Inputs {
+            t: frames.len(),
+            video: Some(Video::Features(feats.data)),
+            left,
+            right,
+        },
+        frames,
+        truth,
+        segments,
+    })
 }

@@ -33,14 +33,19 @@ pub fn read_text(path: &Path) -> Result<String> {
     let shown = path.display().to_string();
     let bytes =
         std::fs::read(path).map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+    decode_text(&shown, bytes)
+}
+
+/// A file's bytes as text, gunzipped when they start with the gzip magic; `shown` names it.
+pub fn decode_text(shown: &str, bytes: Vec<u8>) -> Result<String> {
     if bytes.starts_with(&[0x1f, 0x8b]) {
         let mut s = String::new();
         flate2::read::MultiGzDecoder::new(&bytes[..])
             .read_to_string(&mut s)
-            .map_err(|e| Error::file(&shown, format!("not a valid gzip text file: {e}")))?;
+            .map_err(|e| Error::file(shown, format!("not a valid gzip text file: {e}")))?;
         Ok(s)
     } else {
-        String::from_utf8(bytes).map_err(|_| Error::file(&shown, "not a text file"))
+        String::from_utf8(bytes).map_err(|_| Error::file(shown, "not a text file"))
     }
 }
 

@@ -73,7 +73,7 @@ pub fn predictions_json(
     metrics: Option<&TrialMetrics>,
 ) -> String {
     let samples: Vec<_> = (0..out.t)
-        .map(|i| json!({"frame": frames[i], "gesture": gestures[out.labels[i]], "probs": &out.probs[i * out.classes..(i + 1) * out.classes]}))
+        .map(|i| json!({"frame": frames[i], "gesture": gestures[out.labels[i]], "label": out.labels[i], "probs": &out.probs[i * out.classes..(i + 1) * out.classes], "logits": &out.logits[i * out.classes..(i + 1) * out.classes]}))
         .collect();
     let segs: Vec<_> = segments
         .iter()

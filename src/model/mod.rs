@@ -361,14 +361,23 @@ impl Session {
         &self.ctx
     }
 
+    /// Run one trial (blocking; native only).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn run(&self, inputs: &Inputs) -> Result<Outputs> {
-        self.run_inner(inputs, false)
+        pollster::block_on(self.run_inner(inputs, false))
     }
 
     /// As [`Session::run`], also reading back every intermediate (for parity tests); still one
     /// read-back.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn run_with_intermediates(&self, inputs: &Inputs) -> Result<Outputs> {
-        self.run_inner(inputs, true)
+        pollster::block_on(self.run_inner(inputs, true))
+    }
+
+    /// [`Session::run`] as a future: the way to run in a browser. Runs of one session must not
+    /// overlap (the page waits for one before starting the next).
+    pub async fn run_async(&self, inputs: &Inputs) -> Result<Outputs> {
+        self.run_inner(inputs, false).await
     }
 
     fn check_inputs(&self, x: &Inputs) -> Result<()> {
@@ -426,6 +435,7 @@ impl Session {
         Ok(())
     }
 
+    #[cfg(not(target_arch = "wasm32"))]
     /// ResNet-18 features u_t of `t` frames (`[t, 3, S, S]`, normalised) of a frames-mode
     /// model, read back as `[t, feature_dim]`.
     pub fn frame_features(&self, frames: &[f32], t: usize) -> Result<Vec<f32>> {
@@ -451,7 +461,9 @@ impl Session {
         crate::gpu::context::Counters::add(&self.ctx.counters.bytes_uploaded, t.bytes());
     }
 
-    fn run_inner(&self, x: &Inputs, keep: bool) -> Result<Outputs> {
+    // The pool's guard is held across the read-back so that two runs never share buffers.
+    #[allow(clippy::await_holding_lock)]
+    async fn run_inner(&self, x: &Inputs, keep: bool) -> Result<Outputs> {
         self.check_inputs(x)?;
         let ctx = &self.ctx;
         let cfg = &self.meta.model;
@@ -556,7 +568,7 @@ impl Session {
         if keep {
             read.extend(kept.iter().map(|(_, t)| t));
         }
-        let mut back = rec.finish_read(&read)?;
+        let mut back = rec.finish_read_async(&read).await?;
         let labels = back[2].iter().map(|v| v.to_bits() as usize).collect();
         let mut intermediates = HashMap::new();
         if keep {

@@ -1,0 +1,184 @@
+// The browser demo: fetch the weights, run trials with the wasm engine, draw the results.
+// Query parameters: data=URL of a JIGSAWS folder (default ../../shared/jigsaws, the data served
+// next to the repository), weights=URL, trial=NAME, autorun=1 (runs that trial at once).
+import init, { load_weights, run_trial } from './pkg/mrgnet_web.js';
+
+const params = new URLSearchParams(location.search);
+const DATA = (params.get('data') || '../../shared/jigsaws').replace(/\/$/, '');
+const WEIGHTS = params.get('weights') || '../weights/mrgnet_suturing_features.safetensors';
+const PALETTE = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22', '#17becf',
+  '#aec7e8', '#ffbb78', '#98df8a', '#ff9896', '#c5b0d5', '#c49c94'];
+const $ = (id) => document.getElementById(id);
+let info = null;
+let descriptions = {};
+let busy = false;
+
+function status(text, fraction) {
+  $('status').textContent = text;
+  if (fraction !== undefined) $('progress').value = fraction;
+}
+
+function fail(text) {
+  window.mrgnetError = text;
+  status('Error: ' + text, 0);
+  $('status').classList.add('error');
+}
+
+function noWebGpu(reason) {
+  const m = $('message');
+  m.hidden = false;
+  m.innerHTML = `<b>This browser cannot run the engine: ${reason}.</b><br>
+    mrgnet runs on WebGPU compute shaders (WebGL has no compute, so there is no fallback).
+    Use a browser with WebGPU: Chrome or Edge 113 or newer (on Linux, start it with
+    <code>--enable-unsafe-webgpu</code> or enable <code>chrome://flags/#enable-unsafe-webgpu</code>),
+    Safari 18 or newer, or Firefox with <code>dom.webgpu.enabled</code>. Without a GPU, Chrome's
+    software adapter (SwiftShader) works too, slowly.`;
+  $('controls').hidden = true;
+  window.mrgnetNoWebGpu = reason;
+}
+
+async function fetchBytes(url, what, from, to) {
+  const r = await fetch(url);
+  if (!r.ok) throw new Error(`${what}: ${url} answered ${r.status}`);
+  const total = Number(r.headers.get('content-length')) || 0;
+  if (!r.body || !total) return new Uint8Array(await r.arrayBuffer());
+  const reader = r.body.getReader();
+  const out = new Uint8Array(total);
+  let got = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    out.set(value, got);
+    got += value.length;
+    status(`Loading ${what}… ${(got / 1e6).toFixed(1)} of ${(total / 1e6).toFixed(1)} MB`, from + (to - from) * got / total);
+  }
+  return out;
+}
+
+async function fetchText(url) {
+  const r = await fetch(url);
+  return r.ok ? r.text() : null;
+}
+
+function drawRibbon(result) {
+  const c = $('ribbon');
+  const rows = [];
+  if (result.truth) rows.push(['Ground truth', result.truth]);
+  rows.push(['Prediction', result.samples.map((s) => s.label)]);
+  c.height = 30 + rows.length * 52;
+  const g = c.getContext('2d');
+  g.fillStyle = '#fff';
+  g.fillRect(0, 0, c.width, c.height);
+  const left = 120, width = c.width - left - 10, n = result.samples.length;
+  g.font = '14px system-ui';
+  rows.forEach(([name, labels], r) => {
+    const y = 8 + r * 52;
+    g.fillStyle = '#222';
+    g.fillText(name, 8, y + 27);
+    for (let px = 0; px < width; px++) {
+      g.fillStyle = PALETTE[labels[Math.floor(px * n / width)] % PALETTE.length];
+      g.fillRect(left + px, y, 1, 42);
+    }
+  });
+  const seconds = n / 10, step = seconds > 300 ? 60 : 10, y = 8 + rows.length * 52;
+  g.fillStyle = '#222';
+  g.font = '12px system-ui';
+  for (let s = 0; s <= seconds; s += step) {
+    const x = left + s / seconds * width;
+    g.fillRect(x, y, 1, 5);
+    g.fillText(String(s), x - 4, y + 17);
+  }
+  g.fillText('time (s)', 8, y + 17);
+}
+
+function render(result, ms) {
+  window.mrgnetResult = result;
+  $('results').hidden = false;
+  $('title').textContent = result.trial;
+  const m = result.metrics;
+  $('summary').innerHTML = (m ? `accuracy <b>${m.accuracy.toFixed(1)}%</b> · edit <b>${m.edit.toFixed(1)}</b> · F1@10/25/50 ${m.f1_10.toFixed(1)} / ${m.f1_25.toFixed(1)} / ${m.f1_50.toFixed(1)} · ` : '')
+    + `${result.samples.length} samples in ${(ms / 1000).toFixed(1)} s on ${result.adapter}`;
+  drawRibbon(result);
+  $('legend').innerHTML = result.gestures.map((g, i) => `<span><i style="background:${PALETTE[i % PALETTE.length]}"></i>${g} ${descriptions[g] || ''}</span>`).join('');
+  $('segments').querySelector('tbody').innerHTML = result.segments.map((s) =>
+    `<tr><td>${s.start}</td><td>${s.end}</td><td>${((s.end + 1 - s.start) / 30).toFixed(1)}</td><td>${s.gesture} ${descriptions[s.gesture] || ''}</td></tr>`).join('');
+}
+
+async function run(trial, kinName, kin, featName, feat, transcription) {
+  if (busy) return;
+  busy = true;
+  document.querySelectorAll('button').forEach((b) => (b.disabled = true));
+  try {
+    status(`Running ${trial} on ${info.adapter}…`, 0.9);
+    const start = performance.now();
+    const result = JSON.parse(await run_trial(trial, kinName, kin, featName, feat, transcription));
+    const ms = performance.now() - start;
+    render(result, ms);
+    status(`Done: ${trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
+  } catch (e) {
+    fail(String(e.message || e));
+  } finally {
+    busy = false;
+    document.querySelectorAll('button').forEach((b) => (b.disabled = false));
+  }
+}
+
+async function runDataTrial(name) {
+  const entry = trials.find((t) => t.name === name);
+  const split = info.features_split || entry.test_split;
+  try {
+    const kinUrl = `${DATA}/Suturing/kinematics/AllGestures/${name}.txt.gz`;
+    const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
+    const [kin, feat, tr] = [await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6), await fetchBytes(featUrl, 'features', 0.6, 0.85),
+      await fetchText(`${DATA}/Suturing/transcriptions/${name}.txt`)];
+    await run(name, kinUrl, kin, featUrl, feat, tr ?? undefined);
+  } catch (e) {
+    fail(String(e.message || e));
+  }
+}
+
+async function runFiles() {
+  const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
+  if (!k || !f) return fail('choose a kinematics file and a features file');
+  const name = $('f-name').value.trim() || f.name.replace(/\.safetensors$/, '');
+  await run(name, k.name, new Uint8Array(await k.arrayBuffer()), f.name, new Uint8Array(await f.arrayBuffer()), t ? await t.text() : undefined);
+}
+
+let trials = [];
+
+async function main() {
+  if (!navigator.gpu) return noWebGpu('navigator.gpu is missing (no WebGPU)');
+  const adapter = await navigator.gpu.requestAdapter();
+  if (!adapter) return noWebGpu('WebGPU is present but offered no adapter');
+  status('Loading the engine…', 0.05);
+  await init();
+  const weights = await fetchBytes(WEIGHTS, 'weights', 0.05, 0.45);
+  status('Uploading the weights to the GPU…', 0.45);
+  info = JSON.parse(await load_weights(WEIGHTS, weights));
+  $('adapter').textContent = `${info.adapter} — ${info.selection}`;
+  const defs = await fetchText(`${DATA}/gestures_definitions.txt`);
+  if (defs) for (const m of defs.matchAll(/"([^"]+)"\s*:\s*"(G\d+)"/g)) descriptions[m[2]] = m[1];
+  trials = (await (await fetch('trials.json')).json()).trials;
+  $('trial').innerHTML = trials.map((t) => `<option>${t.name}</option>`).join('');
+  const wanted = params.get('trial');
+  if (wanted) $('trial').value = wanted;
+  $('run-trial').onclick = () => runDataTrial($('trial').value);
+  $('run-files').onclick = runFiles;
+  const drop = $('drop');
+  drop.ondragover = (e) => { e.preventDefault(); drop.classList.add('over'); };
+  drop.ondragleave = () => drop.classList.remove('over');
+  drop.ondrop = (e) => {
+    e.preventDefault();
+    drop.classList.remove('over');
+    for (const file of e.dataTransfer.files) {
+      const id = /safetensors|npy/.test(file.name) ? 'f-feat' : /\.txt\.gz$|kinematics/i.test(file.name) || file.size > 200000 ? 'f-kin' : 'f-tr';
+      const dt = new DataTransfer();
+      dt.items.add(file);
+      $(id).files = dt.files;
+    }
+  };
+  status(`Ready: ${info.variant} model, ${info.gestures.length} gestures, on ${info.adapter}.`, 0.5);
+  if (params.get('autorun')) await runDataTrial($('trial').value);
+}
+
+main().catch((e) => fail(String(e.message || e)));

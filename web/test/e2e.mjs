@@ -1,0 +1,85 @@
+// End-to-end test of the browser demo: serve the page on 127.0.0.1 (next to the data, as a user
+// would), run a real trial in headless Chromium on WebGPU (SwiftShader), and check that every
+// sample's label equals the native engine's and the logits agree within 1e-4. Then check that a
+// browser without WebGPU gets the explanation instead of a blank page.
+import { spawn, execFileSync } from 'node:child_process';
+import { mkdtempSync, readFileSync, mkdirSync, existsSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const repo = path.resolve(here, '../..');
+const parent = path.dirname(repo);
+const trial = process.env.MRGNET_WEB_TRIAL || 'Suturing_B001';
+const port = 8000 + Math.floor(Math.random() * 1000);
+const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+const engine = process.env.MRGNET_BIN
+  || [path.join(repo, 'target/release/mrgnet'), path.join(repo, 'target/debug/mrgnet')].find(existsSync);
+const baseArgs = ['--no-sandbox', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync', '--disable-quic'];
+let passed = 0, failed = 0;
+
+function check(name, ok, detail = '') {
+  if (ok) { passed++; console.log(`ok   ${name}`); } else { failed++; console.log(`FAIL ${name} ${detail}`); }
+}
+
+if (!existsSync(path.join(parent, 'shared/jigsaws/Suturing'))) {
+  console.log(`no JIGSAWS data at ${path.join(parent, 'shared/jigsaws')}: the browser test needs it`);
+  process.exit(1);
+}
+if (!engine) { console.log('build the native engine first (cargo build)'); process.exit(1); }
+
+// The native engine's answer for the same input.
+const out = mkdtempSync(path.join(tmpdir(), 'mrgnet-web-'));
+execFileSync(engine, ['predict', '--trial', trial, '--data', path.join(parent, 'shared/jigsaws'), '--out', out], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+const native = JSON.parse(readFileSync(path.join(out, 'predictions.json'), 'utf8'));
+
+const server = spawn('python3', ['-m', 'http.server', String(port), '--bind', '127.0.0.1', '--directory', parent], { stdio: 'ignore' });
+const url = `http://127.0.0.1:${port}/${path.basename(repo)}/web/index.html`;
+try {
+  for (let i = 0; i < 50; i++) {
+    try { if ((await fetch(url)).ok) break; } catch { await new Promise((r) => setTimeout(r, 200)); }
+  }
+  const browser = await chromium.launch({ executablePath: chromiumPath, headless: true, args: [...baseArgs, '--enable-unsafe-webgpu'] });
+  const page = await browser.newPage({ viewport: { width: 1300, height: 1000 } });
+  page.on('console', (m) => { if (m.type() === 'error') console.log('  page:', m.text()); });
+  const start = Date.now();
+  await page.goto(`${url}?trial=${trial}&autorun=1`);
+  await page.waitForFunction(() => window.mrgnetResult || window.mrgnetError || window.mrgnetNoWebGpu, null, { timeout: 15 * 60 * 1000 });
+  const state = await page.evaluate(() => ({ result: window.mrgnetResult, error: window.mrgnetError, noGpu: window.mrgnetNoWebGpu }));
+  check('the page ran the trial on WebGPU', !!state.result, state.error || state.noGpu || '');
+  if (state.result) {
+    const web = state.result;
+    console.log(`     ${trial}: ${web.samples.length} samples in ${((Date.now() - start) / 1000).toFixed(0)} s (page load included) on ${web.adapter}`);
+    check('same number of samples as the native engine', web.samples.length === native.samples.length, `${web.samples.length} vs ${native.samples.length}`);
+    const n = Math.min(web.samples.length, native.samples.length);
+    let sameLabels = 0, maxDiff = 0;
+    for (let i = 0; i < n; i++) {
+      if (web.samples[i].label === native.samples[i].label) sameLabels++;
+      web.samples[i].logits.forEach((v, j) => { maxDiff = Math.max(maxDiff, Math.abs(v - native.samples[i].logits[j]) / Math.max(1, Math.abs(native.samples[i].logits[j]))); });
+    }
+    check('every sample has the native label', sameLabels === n, `${sameLabels}/${n}`);
+    check('logits within 1e-4 of the native engine', maxDiff <= 1e-4, `max relative difference ${maxDiff.toExponential(2)}`);
+    console.log(`     labels ${sameLabels}/${n} identical, max logit difference ${maxDiff.toExponential(2)}`);
+    check('metrics shown match the native engine', Math.abs(web.metrics.accuracy - native.metrics.accuracy) < 1e-9, `${web.metrics.accuracy} vs ${native.metrics.accuracy}`);
+    const shown = await page.textContent('#summary');
+    check('the page shows accuracy, edit and the adapter', /accuracy/.test(shown) && /edit/.test(shown) && shown.includes(web.adapter), shown);
+    mkdirSync(path.join(repo, 'out'), { recursive: true });
+    await page.screenshot({ path: path.join(repo, 'out/web-demo.png'), fullPage: true });
+  }
+  await browser.close();
+
+  const plain = await chromium.launch({ executablePath: chromiumPath, headless: true, args: baseArgs });
+  const p2 = await plain.newPage();
+  await p2.goto(url);
+  await p2.waitForFunction(() => window.mrgnetNoWebGpu || window.mrgnetResult !== undefined || window.mrgnetError, null, { timeout: 60000 });
+  const msg = await p2.textContent('#message');
+  check('without WebGPU the page says so and how to enable it', /cannot run the engine/.test(msg) && /enable-unsafe-webgpu/.test(msg), msg);
+  await p2.screenshot({ path: path.join(repo, 'out/web-no-webgpu.png') });
+  await plain.close();
+} finally {
+  server.kill();
+}
+console.log(`${passed} passed, ${failed} failed`);
+process.exit(failed ? 1 : 0);
