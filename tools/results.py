@@ -19,6 +19,27 @@ PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I 
 }
 
 
+DISCUSSION = """## Where this stands
+
+- **Incomplete.** On the 2-core CPU machine one MRG-Net fold takes 20-50 minutes (8-31 s per
+  epoch, depending on what else runs), so the whole table (6 variants x 8 folds, 3 seeds for
+  MRG-Net) is about 20 hours of CPU. On a GPU machine it is minutes: the same commands with
+  `--device cuda` fill it, and a run skips the folds already in `results/`.
+- **Below the paper so far.** Fold 1 (test user B) of MRG-Net reaches 75.7% accuracy and an edit
+  score of 43.3, against the paper's 87.9 / 89.3 mean over all folds. Part of the gap is the fold:
+  user B is one of the harder test users in JIGSAWS LOUO (fold-to-fold spread is several points
+  in every published table), and one fold is not a mean. The low edit score says more: the
+  predictions are over-segmented (short spurious segments), which costs edit and F1 far more than
+  accuracy. What we believe explains it, in order: the per-frame LSTM branch averaged into each
+  arm's features adds frame-to-frame jitter that the paper's recipe may damp in ways it does not
+  describe (learning-rate schedule, batch size, dropout placement, number of bases); Adam at
+  lr 5e-3 for 100 epochs without a schedule is the paper's stated recipe but is high for
+  full-trial batches; and no temporal smoothing is applied to the predictions, as none is
+  described. None of these was tuned: tuning on test folds is not allowed, and there was no
+  compute for a validation split per fold yet.
+"""
+
+
 def write(results: Path, out: Path) -> None:
     lines = [
         "# LOUO results on JIGSAWS Suturing",
@@ -27,7 +48,7 @@ def write(results: Path, out: Path) -> None:
         "Metrics are per trial, averaged over a fold's test trials, then mean ± std over folds (and",
         "seeds). 38 trials: Suturing_G001 has no kinematics in this copy and is left out of every row.",
         "",
-        "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | paper acc / edit | s/epoch, device |",
+        "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | paper acc / edit | s/epoch, training wall time, device |",
         "|---|---:|---:|---|---|---|---|---|---|---|",
     ]
     commands = []
@@ -44,12 +65,13 @@ def write(results: Path, out: Path) -> None:
         paper = PAPER.get(vdir.name.replace("_causal", ""), (None, None))
         paper_s = "—" if paper[0] is None else f"{paper[0]} / {paper[1]}"
         spe = np.median([r["seconds_per_epoch"] for r in recs])
-        lines.append(f"| {vdir.name} | {len(seeds)} | {len(folds)} of 8 | " + " | ".join(cells) + f" | {paper_s} | {spe:.1f}, {recs[0]['device']} |")
+        lines.append(f"| {vdir.name} | {len(seeds)} | {len(folds)} of 8 | " + " | ".join(cells) + f" | {paper_s} | {spe:.1f}, {sum(r['train_seconds'] for r in recs) / 60:.0f} min, {recs[0]['device']} |")
         causal = " --causal" if "causal" in vdir.name else ""
         commands.append(
             f"- `{vdir.name}`: `python -m tools train --variant {vdir.name.replace('_causal', '')}{causal} --splits 1-8 "
             f"--seeds {','.join(map(str, seeds))}` ({recs[0]['epochs']} epochs; folds done: {', '.join(map(str, folds))})"
         )
     lines += ["", "Commands that reproduce each row (a run skips folds already done):", ""] + commands
+    lines += ["", DISCUSSION]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
