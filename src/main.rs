@@ -447,15 +447,7 @@ fn trial_from_files(
         _ if !meta.model.variant.uses_video() => (None, None),
         (InputMode::Features, Some(p), _) => {
             let mut feats = read_features(p, f.trial)?;
-            if feats.dim != meta.model.feature_dim {
-                return Err(Error::file(
-                    &feats.path,
-                    format!(
-                        "features are {}-d, the model takes {}",
-                        feats.dim, meta.model.feature_dim
-                    ),
-                ));
-            }
+            feats.expect_dim(meta.model.feature_dim)?;
             let fr = match feats.frames.take() {
                 Some(fr) => fr,
                 None => {

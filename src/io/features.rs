@@ -17,6 +17,19 @@ pub struct Features {
     pub frames: Option<Vec<usize>>,
 }
 
+impl Features {
+    /// Error unless each sample has `dim` values (the model's feature size).
+    pub fn expect_dim(&self, dim: usize) -> Result<()> {
+        if self.dim != dim {
+            return Err(Error::file(
+                &self.path,
+                format!("features are {}-d, the model takes {dim}", self.dim),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Read `trial`'s features from a split file, or the only tensor of a plain file.
 pub fn read_features(path: &Path, trial: Option<&str>) -> Result<Features> {
     let shown = path.display().to_string();

@@ -179,15 +179,7 @@ pub fn trial_from_parts(
         .frames
         .clone()
         .ok_or_else(|| Error::file(&feats.path, format!("'{trial}.frames' is missing")))?;
-    if feats.dim != meta.model.feature_dim {
-        return Err(Error::file(
-            &feats.path,
-            format!(
-                "features of '{trial}' are {}-d, the model takes {}",
-                feats.dim, meta.model.feature_dim
-            ),
-        ));
-    }
+    feats.expect_dim(meta.model.feature_dim)?;
     let (left, right) = match (meta.model.variant.uses_kinematics(), kin) {
         (true, Some(k)) => {
             let (l, r) = model_inputs(k, &frames, meta)?;

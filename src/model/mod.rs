@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
+use crate::gpu::tensor::DType;
 use crate::gpu::{Context, Recorder, Tensor};
 use crate::kernels::conv::{self, ConvGeometry, TemporalPadding};
 use crate::kernels::lstm::{self, LstmWeights};
@@ -253,22 +254,27 @@ struct BufferPool {
 
 impl BufferPool {
     fn get(&mut self, ctx: &Context, name: &str, shape: &[usize]) -> Result<Tensor> {
-        if let Some(t) = self.buffers.get(name) {
-            if t.shape() == shape {
-                return Ok(t.clone());
-            }
-        }
-        let t = ctx.zeros(name, shape)?;
-        self.buffers.insert(name.to_string(), t.clone());
-        Ok(t)
+        self.get_typed(ctx, name, shape, DType::F32)
     }
     fn get_u32(&mut self, ctx: &Context, name: &str, shape: &[usize]) -> Result<Tensor> {
+        self.get_typed(ctx, name, shape, DType::U32)
+    }
+    fn get_typed(
+        &mut self,
+        ctx: &Context,
+        name: &str,
+        shape: &[usize],
+        dtype: DType,
+    ) -> Result<Tensor> {
         if let Some(t) = self.buffers.get(name) {
-            if t.shape() == shape {
+            if t.shape() == shape && t.dtype() == dtype {
                 return Ok(t.clone());
             }
         }
-        let t = ctx.zeros_u32(name, shape)?;
+        let t = match dtype {
+            DType::F32 => ctx.zeros(name, shape)?,
+            DType::U32 => ctx.zeros_u32(name, shape)?,
+        };
         self.buffers.insert(name.to_string(), t.clone());
         Ok(t)
     }
