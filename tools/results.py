@@ -25,18 +25,18 @@ DISCUSSION = """## Where this stands
   epoch, depending on what else runs), so the whole table (6 variants x 8 folds, 3 seeds for
   MRG-Net) is about 20 hours of CPU. On a GPU machine it is minutes: the same commands with
   `--device cuda` fill it, and a run skips the folds already in `results/`.
-- **Below the paper so far.** Fold 1 (test user B) of MRG-Net reaches 75.7% accuracy and an edit
-  score of 43.3, against the paper's 87.9 / 89.3 mean over all folds. Part of the gap is the fold:
-  user B is one of the harder test users in JIGSAWS LOUO (fold-to-fold spread is several points
-  in every published table), and one fold is not a mean. The low edit score says more: the
-  predictions are over-segmented (short spurious segments), which costs edit and F1 far more than
-  accuracy. What we believe explains it, in order: the per-frame LSTM branch averaged into each
-  arm's features adds frame-to-frame jitter that the paper's recipe may damp in ways it does not
-  describe (learning-rate schedule, batch size, dropout placement, number of bases); Adam at
-  lr 5e-3 for 100 epochs without a schedule is the paper's stated recipe but is high for
-  full-trial batches; and no temporal smoothing is applied to the predictions, as none is
-  described. None of these was tuned: tuning on test folds is not allowed, and there was no
-  compute for a validation split per fold yet.
+- **Below the paper so far, mostly in edit score.** Per fold (see the JSON files): fold 1 (test
+  user B) 75.7% accuracy / 43.3 edit, fold 2 (user C) 88.4 / 66.8, against the paper's 87.9 /
+  89.3 mean over all folds. Accuracy is in the paper's range on fold 2; user B is one of the
+  harder test users in JIGSAWS LOUO (fold-to-fold spread is several points in every published
+  table). The edit score is the clear gap: the predictions are over-segmented (short spurious
+  segments), which costs edit and F1 far more than accuracy. What we believe explains it, in
+  order: the per-frame LSTM branch averaged into each arm's features adds frame-to-frame jitter
+  that the paper's recipe may damp in ways it does not describe (learning-rate schedule, batch
+  size, dropout placement, number of bases); Adam at lr 5e-3 for 100 epochs without a schedule
+  is the paper's stated recipe but is high for full-trial batches; and no temporal smoothing is
+  applied to the predictions, as none is described. None of these was tuned: tuning on test
+  folds is not allowed, and there was no compute for a validation split per fold yet.
 """
 
 
