@@ -26,10 +26,10 @@ DISCUSSION = """## Where this stands
   MRG-Net) is about 20 hours of CPU. On a GPU machine it is minutes: the same commands with
   `--device cuda` fill it, and a run skips the folds already in `results/`.
 - **Below the paper so far, mostly in edit score.** Per fold (see the JSON files): fold 1 (test
-  user B) 75.7% accuracy / 43.3 edit, fold 2 (user C) 88.4 / 66.8, against the paper's 87.9 /
-  89.3 mean over all folds. Accuracy is in the paper's range on fold 2; user B is one of the
-  harder test users in JIGSAWS LOUO (fold-to-fold spread is several points in every published
-  table). The edit score is the clear gap: the predictions are over-segmented (short spurious
+  user B) 75.7% accuracy / 43.3 edit, fold 2 (user C) 88.4 / 66.8, fold 3 (user D) 66.6 / 53.1,
+  against the paper's 87.9 / 89.3 mean over all folds. Accuracy reaches the paper's range on
+  fold 2 only; folds differ a lot (users differ in skill and style; the spread is several points
+  in every published LOUO table), and three folds are not the mean of eight. The edit score is the clear gap: the predictions are over-segmented (short spurious
   segments), which costs edit and F1 far more than accuracy. What we believe explains it, in
   order: the per-frame LSTM branch averaged into each arm's features adds frame-to-frame jitter
   that the paper's recipe may damp in ways it does not describe (learning-rate schedule, batch
