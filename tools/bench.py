@@ -137,7 +137,6 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
 
     vocab = cfg["gestures"]
     split = jigsaws.features_split_of(cfg) or 1
-    feats = jigsaws.load_features(root, split)
 
     def sync():
         if device.type == "cuda":
@@ -181,17 +180,16 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
         mask = (torch.arange(b["video"].shape[1]) < t).float().view(1, 1, -1)
         ort_t.run(None, {"video": b["video"].numpy(), "left": b["left"].numpy(), "right": b["right"].numpy(), "mask": mask.numpy()})
 
-    del feats
     fw = str(frames_weights)
     stages = [
-        ("resnet18 batch 1 (224x224)", torch_resnet(1), ort_resnet(1), ["--weights", fw, "--stage", "resnet", "--batch", "1"], 1),
-        ("resnet18 batch 32 (224x224)", torch_resnet(32), ort_resnet(32), ["--weights", fw, "--stage", "resnet", "--batch", "32"], 32),
-        ("temporal+graph T=1000", torch_temporal(1000), ort_temporal(1000), ["--weights", str(weights), "--stage", "temporal", "--t", "1000"], 1000),
-        ("temporal+graph T=5000", torch_temporal(5000), ort_temporal(5000), ["--weights", str(weights), "--stage", "temporal", "--t", "5000"], 5000),
-        (f"whole trial {trial}", torch_trial, ort_trial, ["--weights", str(weights), "--stage", "trial", "--trial", trial, "--data", str(root)], 1),
+        ("resnet18 batch 1 (224x224)", torch_resnet(1), ort_resnet(1), ["--weights", fw, "--stage", "resnet", "--batch", "1"]),
+        ("resnet18 batch 32 (224x224)", torch_resnet(32), ort_resnet(32), ["--weights", fw, "--stage", "resnet", "--batch", "32"]),
+        ("temporal+graph T=1000", torch_temporal(1000), ort_temporal(1000), ["--weights", str(weights), "--stage", "temporal", "--t", "1000"]),
+        ("temporal+graph T=5000", torch_temporal(5000), ort_temporal(5000), ["--weights", str(weights), "--stage", "temporal", "--t", "5000"]),
+        (f"whole trial {trial}", torch_trial, ort_trial, ["--weights", str(weights), "--stage", "trial", "--trial", trial, "--data", str(root)]),
     ]
     results = []
-    for name, tf, of, eargs, _ in stages:
+    for name, tf, of, eargs in stages:
         log(f"{name}: warm-up")
         tf()
         of()

@@ -186,21 +186,29 @@ fn requested_backends(opts: &ContextOptions) -> Result<wgpu::Backends> {
     }
 }
 
+/// The adapters the requested backends offer, best first (discrete, integrated, virtual,
+/// other, CPU; Vulkan/Metal/DX12 before GL).
+async fn ranked_adapters(opts: &ContextOptions) -> Result<(wgpu::Backends, Vec<wgpu::Adapter>)> {
+    let backends = requested_backends(opts)?;
+    let mut adapters = instance_for(backends).enumerate_adapters(backends).await;
+    adapters.sort_by_key(|a| {
+        let i = a.get_info();
+        (rank(i.device_type), backend_rank(i.backend))
+    });
+    Ok((backends, adapters))
+}
+
 /// Every adapter the requested backends offer, best first.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn list_adapters(opts: &ContextOptions) -> Result<Vec<AdapterSummary>> {
-    let backends = requested_backends(opts)?;
-    let instance = instance_for(backends);
-    let mut adapters: Vec<AdapterSummary> =
-        pollster::block_on(instance.enumerate_adapters(backends))
-            .into_iter()
-            .map(|a| AdapterSummary {
-                info: a.get_info(),
-                limits: a.limits(),
-            })
-            .collect();
-    adapters.sort_by_key(|a| (rank(a.info.device_type), backend_rank(a.info.backend)));
-    Ok(adapters)
+    let (_, adapters) = pollster::block_on(ranked_adapters(opts))?;
+    Ok(adapters
+        .iter()
+        .map(|a| AdapterSummary {
+            info: a.get_info(),
+            limits: a.limits(),
+        })
+        .collect())
 }
 
 impl Context {
@@ -212,13 +220,7 @@ impl Context {
 
     /// Pick an adapter as `opts` says and create the device; in a browser this is the only way.
     pub async fn new_async(opts: &ContextOptions) -> Result<Context> {
-        let backends = requested_backends(opts)?;
-        let instance = instance_for(backends);
-        let mut adapters = instance.enumerate_adapters(backends).await;
-        adapters.sort_by_key(|a| {
-            let i = a.get_info();
-            (rank(i.device_type), backend_rank(i.backend))
-        });
+        let (backends, mut adapters) = ranked_adapters(opts).await?;
         if adapters.is_empty() {
             return Err(Error::NoAdapter {
                 backends: format!("{backends:?}"),

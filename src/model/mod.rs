@@ -224,24 +224,14 @@ fn load_resnet(ctx: &Context, w: &Weights) -> Result<ResNet> {
 
 /// The graph of a variant (docs/model.md): video 0, left 1, right 2.
 pub fn variant_graph(v: Variant) -> Option<RelGraph> {
-    let e = |src, dst, rel| Edge { src, dst, rel };
+    let mrg = RelGraph::mrg_net();
     match v {
-        Variant::MrgNet => Some(RelGraph::mrg_net()),
-        Variant::GcnKv => Some(
-            RelGraph::new(
-                3,
-                1,
-                vec![
-                    e(0, 1, 0),
-                    e(0, 2, 0),
-                    e(1, 0, 0),
-                    e(2, 0, 0),
-                    e(1, 2, 0),
-                    e(2, 1, 0),
-                ],
-            )
-            .expect("valid graph"),
-        ),
+        Variant::MrgNet => Some(mrg),
+        // GCN-KV: the same six edges, all in one relation (a plain GCN).
+        Variant::GcnKv => {
+            let edges = mrg.edges.iter().map(|e| Edge { rel: 0, ..*e }).collect();
+            Some(RelGraph::new(mrg.nodes, 1, edges).expect("valid graph"))
+        }
         _ => None,
     }
 }
@@ -720,7 +710,8 @@ impl Session {
             let input = pool.get(ctx, "resnet.input", &[n, 3, s, s])?;
             self.write(&input, &frames[start * frame_len..(start + n) * frame_len]);
             let mut rec = Recorder::new(ctx);
-            let mut h = self.folded(&mut rec, pool, "resnet.stem", &net.stem, &input, None)?;
+            let mut h =
+                self.folded(&mut rec, pool, "resnet.stem", &net.stem, &input, None, true)?;
             let [b, c, hh, ww] = h.dims::<4>("resnet")?;
             let (ph, pw) = (
                 pool::max_pool_out(hh, 3, 2, 1).unwrap_or(1),
@@ -737,10 +728,12 @@ impl Session {
                     &blk.conv1,
                     &h,
                     None,
+                    true,
                 )?;
                 let idt = match &blk.downsample {
                     Some(ds) => {
-                        self.folded_plain(&mut rec, pool, &format!("resnet.block{i}.ds"), ds, &h)?
+                        let name = format!("resnet.block{i}.ds");
+                        self.folded(&mut rec, pool, &name, ds, &h, None, false)?
                     }
                     None => h.clone(),
                 };
@@ -751,6 +744,7 @@ impl Session {
                     &blk.conv2,
                     &mid,
                     Some(&idt),
+                    true,
                 )?;
             }
             let [b, c, _, _] = h.dims::<4>("resnet")?;
@@ -764,19 +758,7 @@ impl Session {
         Ok(u)
     }
 
-    fn conv_out(
-        &self,
-        pool: &mut BufferPool,
-        name: &str,
-        f: &FoldedConv,
-        x: &Tensor,
-    ) -> Result<(ConvGeometry, Tensor)> {
-        let g = ConvGeometry::conv2d(x.dims::<4>("resnet")?, f.cout, [f.k, f.k], f.stride, f.pad)?;
-        let out = pool.get(&self.ctx, name, &g.output_shape())?;
-        Ok((g, out))
-    }
-
-    /// conv + folded BN + ReLU (+ residual before the ReLU).
+    /// conv + folded BN, then the residual (if any) and ReLU (if `relu`), as the block wants.
     fn folded(
         &self,
         rec: &mut Recorder,
@@ -785,8 +767,10 @@ impl Session {
         f: &FoldedConv,
         x: &Tensor,
         residual: Option<&Tensor>,
+        relu: bool,
     ) -> Result<Tensor> {
-        let (g, out) = self.conv_out(pool, name, f, x)?;
+        let g = ConvGeometry::conv2d(x.dims::<4>("resnet")?, f.cout, [f.k, f.k], f.stride, f.pad)?;
+        let out = pool.get(&self.ctx, name, &g.output_shape())?;
         conv::conv2d(
             rec,
             &g,
@@ -794,30 +778,7 @@ impl Session {
             &f.conv.weight,
             Some(&f.conv.bias),
             residual,
-            true,
-            &out,
-        )?;
-        Ok(out)
-    }
-
-    /// conv + folded BN, no activation (the downsample path).
-    fn folded_plain(
-        &self,
-        rec: &mut Recorder,
-        pool: &mut BufferPool,
-        name: &str,
-        f: &FoldedConv,
-        x: &Tensor,
-    ) -> Result<Tensor> {
-        let (g, out) = self.conv_out(pool, name, f, x)?;
-        conv::conv2d(
-            rec,
-            &g,
-            x,
-            &f.conv.weight,
-            Some(&f.conv.bias),
-            None,
-            false,
+            relu,
             &out,
         )?;
         Ok(out)
