@@ -1,10 +1,12 @@
 """The reference model: shapes of every variant, the R-GCN against a hand-computed case,
-padding independence, causality."""
+padding independence, causality, the CPU training convolution against conv1d."""
 
 import pytest
 import torch
 
-from tools.model import VARIANTS, ModelConfig, MRGNet, RGCNLayer
+import torch.nn.functional as F
+
+from tools.model import VARIANTS, ModelConfig, MRGNet, RGCNLayer, TemporalConv
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 
@@ -67,3 +69,20 @@ def test_causal_model_does_not_see_the_future():
 def test_bad_config_is_refused():
     with pytest.raises(ValueError, match="unknown variant"):
         ModelConfig(variant="mrg")
+
+
+@pytest.mark.parametrize("cin,cout,k,t,causal", [(5, 7, 51, 60, False), (13, 4, 5, 9, True), (3, 3, 1, 4, False), (8, 2, 51, 30, True)])
+def test_training_convolution_matches_conv1d(cin, cout, k, t, causal):
+    # Training on CPU takes its own weight-gradient path; its outputs and all three gradients
+    # must be conv1d's.
+    g = torch.Generator().manual_seed(cin * 100 + t)
+    conv = TemporalConv(cin, cout, k, causal)
+    x = torch.randn(3, cin, t, generator=g, requires_grad=True)
+    grad_out = torch.randn(3, cout, t, generator=g)
+    out = conv(x)
+    got = torch.autograd.grad(out, (x, conv.weight, conv.bias), grad_out)
+    ref_out = F.conv1d(F.pad(x, conv.pad), conv.weight, conv.bias)
+    want = torch.autograd.grad(ref_out, (x, conv.weight, conv.bias), grad_out)
+    torch.testing.assert_close(out, ref_out)
+    for a, b in zip(got, want):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
