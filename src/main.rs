@@ -9,9 +9,9 @@ use clap::{Args, Parser, Subcommand};
 use mrgnet::gpu::context::list_adapters;
 use mrgnet::io::features::read_features;
 use mrgnet::io::frames::{list_frames, load_frames};
-use mrgnet::io::jigsaws::{gesture_names, Dataset, Trial, DEFAULT_TASK};
-use mrgnet::io::kinematics::{model_inputs, read_kinematics};
-use mrgnet::io::transcription::{labels_at, read_transcription};
+use mrgnet::io::jigsaws::{assemble_trial, gesture_names, Dataset, Trial, DEFAULT_TASK};
+use mrgnet::io::kinematics::read_kinematics;
+use mrgnet::io::transcription::read_transcription;
 use mrgnet::metrics::{mean_std, TrialMetrics, METRIC_NAMES};
 use mrgnet::model::{InputMode, Inputs, Session, Video, Weights};
 use mrgnet::report::{predict, Prediction};
@@ -443,7 +443,7 @@ fn trial_from_files(
     let last = segs.as_ref().map(|s| s[s.len() - 1].end);
     let within = |fr: &usize| last.is_none_or(|e| *fr <= e);
     let stride = meta.sample_stride();
-    let (video, mut sample_frames) = match (meta.model.input_mode, f.features, f.frames_dir) {
+    let (video, sample_frames) = match (meta.model.input_mode, f.features, f.frames_dir) {
         _ if !meta.model.variant.uses_video() => (None, None),
         (InputMode::Features, Some(p), _) => {
             let mut feats = read_features(p, f.trial)?;
@@ -476,49 +476,32 @@ fn trial_from_files(
             return Err(Error::usage("this frames-mode model needs --frames DIR"))
         }
     };
-    let (mut left, mut right) = (None, None);
-    if meta.model.variant.uses_kinematics() {
+    let kin = if meta.model.variant.uses_kinematics() {
         let kp = f.kinematics.ok_or_else(|| {
             Error::usage("this model needs the robot's kinematics: --kinematics FILE")
         })?;
-        let kin = read_kinematics(kp, meta.kin_columns)?;
-        let fr = sample_frames.get_or_insert_with(|| {
-            (first..kin.len())
-                .step_by(stride)
-                .take_while(within)
-                .collect()
-        });
-        let (l, r) = model_inputs(&kin, fr, meta)?;
-        left = Some(l);
-        right = Some(r);
-    }
-    let frames = sample_frames.unwrap_or_default();
+        Some(read_kinematics(kp, meta.kin_columns)?)
+    } else {
+        None
+    };
+    // Without video, the kinematics set the sample frames.
+    let frames = match (sample_frames, &kin) {
+        (Some(fr), _) => fr,
+        (None, Some(k)) => (first..k.len())
+            .step_by(stride)
+            .take_while(within)
+            .collect(),
+        (None, None) => Vec::new(),
+    };
     if frames.is_empty() {
         return Err(Error::usage(format!(
             "no samples: nothing between frame {first} and the end of the inputs"
         )));
     }
-    let truth = match (&segs, f.transcription) {
-        (Some(segs), Some(tp)) => Some(labels_at(
-            &tp.display().to_string(),
-            segs,
-            &frames,
-            &meta.gestures,
-        )?),
-        _ => None,
-    };
-    Ok(Trial {
-        name,
-        inputs: Inputs {
-            t: frames.len(),
-            video,
-            left,
-            right,
-        },
-        frames,
-        truth,
-        segments: segs,
-    })
+    let truth = segs
+        .zip(f.transcription)
+        .map(|(segs, tp)| (tp.display().to_string(), segs));
+    assemble_trial(name, frames, video, kin.as_ref(), truth, meta)
 }
 
 fn progress(done: usize, total: usize, what: &str) {

@@ -153,6 +153,47 @@ fn predict_from_explicit_files_writes_every_output() {
 }
 
 #[test]
+fn predict_kinematics_only_samples_the_transcribed_frames() {
+    // Without video the kinematics set the sample frames: every stride-th frame from the first
+    // transcribed one to the last.
+    if !has_data() {
+        return;
+    }
+    let s = data().join("Suturing");
+    let out = std::env::temp_dir().join(format!("mrgnet-kin-only-{}", std::process::id()));
+    let kin = s.join("kinematics/AllGestures/Suturing_C001.txt.gz");
+    let tr = s.join("transcriptions/Suturing_C001.txt");
+    let w = root().join("tests/fixtures/features_pure_kin.weights.safetensors");
+    let (ok, _, stderr) = mrgnet(&[
+        "predict",
+        "--weights",
+        w.to_str().unwrap(),
+        "--kinematics",
+        kin.to_str().unwrap(),
+        "--transcription",
+        tr.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let text = std::fs::read_to_string(&tr).unwrap();
+    let bounds: Vec<usize> = text
+        .split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect();
+    let (first, last) = (bounds[0], *bounds.last().unwrap());
+    let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
+    let frames: Vec<usize> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let want: Vec<usize> = (first..=last).step_by(3).collect();
+    assert_eq!(frames, want);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
 fn predict_names_a_missing_kinematics_file() {
     let w = root().join(GOLDEN_WEIGHTS);
     let f = root().join("tests/fixtures/features_mrgnet_seed0.golden.safetensors");

@@ -180,6 +180,20 @@ pub fn trial_from_parts(
         .clone()
         .ok_or_else(|| Error::file(&feats.path, format!("'{trial}.frames' is missing")))?;
     feats.expect_dim(meta.model.feature_dim)?;
+    let video = Some(Video::Features(feats.data));
+    assemble_trial(trial.to_string(), frames, video, kin, truth, meta)
+}
+
+/// What every way of reading a trial shares once its sample frames are known: the arms' model
+/// inputs and the labels at those frames.
+pub fn assemble_trial(
+    name: String,
+    frames: Vec<usize>,
+    video: Option<Video>,
+    kin: Option<&Kinematics>,
+    truth: Option<(String, Vec<Segment>)>,
+    meta: &WeightsMeta,
+) -> Result<Trial> {
     let (left, right) = match (meta.model.variant.uses_kinematics(), kin) {
         (true, Some(k)) => {
             let (l, r) = model_inputs(k, &frames, meta)?;
@@ -187,7 +201,7 @@ pub fn trial_from_parts(
         }
         (true, None) => {
             return Err(Error::usage(format!(
-                "'{trial}': this model needs the robot's kinematics"
+                "'{name}': this model needs the robot's kinematics"
             )))
         }
         (false, _) => (None, None),
@@ -200,10 +214,10 @@ pub fn trial_from_parts(
         None => (None, None),
     };
     Ok(Trial {
-        name: trial.to_string(),
+        name,
         inputs: Inputs {
             t: frames.len(),
-            video: Some(Video::Features(feats.data)),
+            video,
             left,
             right,
         },
