@@ -119,21 +119,20 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
     device = pick_device(device_name)
     torch.set_num_threads(os.cpu_count() or 1)
     model, cfg = export.load(weights)
-    model.to(device).eval()
+    model.eval()
     torch.manual_seed(0)
     frames_model = MRGNet(ModelConfig(input_mode="frames", num_classes=cfg["model"]["num_classes"])).eval()
     work = Path("runs/bench")
     frames_weights = work / "frames_random.safetensors"
     export.save(frames_model, frames_weights, cfg["gestures"], cfg["normalisation"], {"trained_on": "random init (benchmark only)"})
-    frames_model.to(device)
-    tpath, rpath = export_onnx(model.cpu(), frames_model.cpu(), work, log)
-    model.to(device)
-    frames_model.to(device)
+    # The ONNX export and its check against PyTorch run on CPU, before the models move to the
+    # benchmark's device.
+    tpath, rpath = export_onnx(model, frames_model, work, log)
     ort_t, ort_r = ort_session(tpath), ort_session(rpath)
-    tg = TemporalGraph(model).eval()
-    onnx_check = check_onnx(TemporalGraph(model.cpu()).eval(), frames_model.resnet.cpu(), ort_t, ort_r, log)
+    onnx_check = check_onnx(TemporalGraph(model).eval(), frames_model.resnet, ort_t, ort_r, log)
     model.to(device)
     frames_model.to(device)
+    tg = TemporalGraph(model).eval()
 
     vocab = cfg["gestures"]
     split = jigsaws.features_split_of(cfg) or 1

@@ -114,7 +114,7 @@ class TemporalConv(nn.Conv1d):
 
     def forward(self, x):
         x = F.pad(x, self.pad)
-        if x.device.type == "cpu" and torch.is_grad_enabled():
+        if self.training and x.device.type == "cpu" and torch.is_grad_enabled():
             return _CpuConv1d.apply(x, self.weight, self.bias)
         return super().forward(x)
 
