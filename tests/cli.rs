@@ -155,7 +155,7 @@ fn predict_from_explicit_files_writes_every_output() {
 #[test]
 fn predict_kinematics_only_samples_the_transcribed_frames() {
     // Without video the kinematics set the sample frames: every stride-th frame from the first
-    // transcribed one to the last.
+    // transcribed one to the last that has a kinematics row.
     if !has_data() {
         return;
     }
@@ -181,7 +181,14 @@ fn predict_kinematics_only_samples_the_transcribed_frames() {
         .split_whitespace()
         .filter_map(|t| t.parse().ok())
         .collect();
-    let (first, last) = (bounds[0], *bounds.last().unwrap());
+    let mut rows = String::new();
+    std::io::Read::read_to_string(
+        &mut flate2::read::GzDecoder::new(std::fs::File::open(&kin).unwrap()),
+        &mut rows,
+    )
+    .unwrap();
+    let rows = rows.lines().filter(|l| !l.trim().is_empty()).count();
+    let (first, last) = (bounds[0], (*bounds.last().unwrap()).min(rows - 1));
     let csv = std::fs::read_to_string(out.join("predictions.csv")).unwrap();
     let frames: Vec<usize> = csv
         .lines()

@@ -114,7 +114,8 @@ class TemporalConv(nn.Conv1d):
 
     def forward(self, x):
         x = F.pad(x, self.pad)
-        if self.training and x.device.type == "cpu" and torch.is_grad_enabled():
+        # Autocast would hand the custom backward mixed dtypes; it keeps the stock path.
+        if self.training and x.device.type == "cpu" and torch.is_grad_enabled() and not torch.is_autocast_enabled("cpu"):
             return _CpuConv1d.apply(x, self.weight, self.bias)
         return super().forward(x)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -112,6 +113,15 @@ def train_model(cfg: ModelConfig, trials, norm, epochs: int, seed: int, device, 
     return model
 
 
+def tool_commit() -> str:
+    """The repository's commit (with -dirty for local changes), so a record names its code."""
+    try:
+        p = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    return p.stdout.strip() if p.returncode == 0 and p.stdout.strip() else "unknown"
+
+
 def result_path(results: Path, variant: str, seed: int, split: int, causal: bool) -> Path:
     name = variant + ("_causal" if causal else "")
     return Path(results) / name / f"seed{seed}" / f"split_{split}.json"
@@ -143,6 +153,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, epochs: int, devic
         "epochs": epochs,
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)",
         "torch": torch.__version__,
+        "commit": tool_commit(),
         "train_seconds": round(train_s, 1),
         "seconds_per_epoch": round(train_s / max(epochs, 1), 2),
         "skipped_trials": skipped,

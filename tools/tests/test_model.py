@@ -80,9 +80,18 @@ def test_training_convolution_matches_conv1d(cin, cout, k, t, causal):
     x = torch.randn(3, cin, t, generator=g, requires_grad=True)
     grad_out = torch.randn(3, cout, t, generator=g)
     out = conv(x)
+    assert type(out.grad_fn).__name__ == "_CpuConv1dBackward"
     got = torch.autograd.grad(out, (x, conv.weight, conv.bias), grad_out)
     ref_out = F.conv1d(F.pad(x, conv.pad), conv.weight, conv.bias)
     want = torch.autograd.grad(ref_out, (x, conv.weight, conv.bias), grad_out)
     torch.testing.assert_close(out, ref_out)
     for a, b in zip(got, want):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_inference_keeps_the_stock_convolution():
+    conv = TemporalConv(3, 2, 5, False)
+    x = torch.randn(1, 3, 8, requires_grad=True)
+    assert type(conv.eval()(x).grad_fn).__name__ == "ConvolutionBackward0"
+    with torch.no_grad():
+        assert conv.train()(x).grad_fn is None
