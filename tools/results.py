@@ -42,7 +42,9 @@ DISCUSSION = """## What explains the gap
   that the paper's recipe may damp in ways it does not describe (learning-rate schedule, batch
   size, dropout placement, number of bases); Adam at lr 5e-3 for 100 epochs without a schedule
   is the paper's stated recipe but is high for full-trial batches; and no temporal smoothing is
-  applied to the predictions, as none is described.
+  applied to the predictions, as none is described. The comparison on the same folds above is
+  a clue: where Pure-Kin (no video) has the higher edit score, the per-frame video features are
+  a source of the spurious segments too.
 - **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
   8.
@@ -77,6 +79,41 @@ def load(results: Path) -> dict[str, list[dict]]:
 def order_key(name: str):
     base = name.replace("_causal", "")
     return (ORDER.index(base) if base in ORDER else len(ORDER), name)
+
+
+def fold_means(recs: list[dict], key: str) -> dict[int, float]:
+    """A metric per fold, averaged over the seeds run on it."""
+    folds = sorted({r["split"] for r in recs})
+    return {f: float(np.mean([r["mean"][key] for r in recs if r["split"] == f])) for f in folds}
+
+
+def paired(runs: dict[str, list[dict]]) -> list[str]:
+    """Each other row against MRG-Net on the folds both have, so unfinished rows compare."""
+    if "mrgnet" not in runs:
+        return []
+    out = []
+    for name in sorted(runs, key=order_key):
+        if name == "mrgnet":
+            continue
+        cells = []
+        for key in ("accuracy", "edit", "f1_50"):
+            mine, ref = fold_means(runs[name], key), fold_means(runs["mrgnet"], key)
+            common = sorted(set(mine) & set(ref))
+            if not common:
+                break
+            a, b = np.mean([mine[f] for f in common]), np.mean([ref[f] for f in common])
+            cells.append(f"{a:.1f} vs {b:.1f} ({a - b:+.1f})")
+        if cells:
+            out.append(f"| {name} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |")
+    if not out:
+        return []
+    return [
+        "",
+        "## Each variant against MRG-Net on the same folds",
+        "",
+        "| variant | folds | accuracy | edit | F1@50 |",
+        "|---|---|---|---|---|",
+    ] + out
 
 
 def write(results: Path, out: Path) -> None:
@@ -127,6 +164,7 @@ def write(results: Path, out: Path) -> None:
     if (out.parent / FIGURE_PNG).exists() and fig_run and "Suturing_B001" in fig_run["trials"]:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
+    lines += paired(runs)
     lines += ["", DISCUSSION, "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

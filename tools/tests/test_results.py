@@ -51,3 +51,17 @@ def test_figure_caption_reads_its_numbers_from_the_fold_record(tmp_path):
     text = out.read_text()
     assert f"]({results.FIGURE_PNG})" in text
     assert "79.6% accuracy and edit 30.4 (the fold's mean edit: 43.3)" in text
+
+
+def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
+    write_records(tmp_path / "results", [
+        record("mrgnet", 0, 1, 80.0, 50.0),
+        record("mrgnet", 0, 2, 90.0, 70.0),
+        record("mrgnet", 0, 3, 60.0, 40.0),
+        record("pure_kin", 0, 2, 85.0, 80.0),
+        record("pure_kin", 0, 3, 75.0, 60.0),
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    # Folds 2 and 3 only: MRG-Net's fold 1 does not count against Pure-Kin.
+    assert "| pure_kin | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in out.read_text()
