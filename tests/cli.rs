@@ -104,16 +104,34 @@ fn demo_without_data_says_where_jigsaws_comes_from() {
     );
 }
 
+/// Trial C001's kinematics and transcription in the data folder, and a fresh output folder
+/// named by `tag` for one test.
+struct C001 {
+    kinematics: std::path::PathBuf,
+    transcription: std::path::PathBuf,
+    out: std::path::PathBuf,
+}
+
+fn c001(tag: &str) -> C001 {
+    let s = data().join("Suturing");
+    C001 {
+        kinematics: s.join("kinematics/AllGestures/Suturing_C001.txt.gz"),
+        transcription: s.join("transcriptions/Suturing_C001.txt"),
+        out: std::env::temp_dir().join(format!("mrgnet-{tag}-{}", std::process::id())),
+    }
+}
+
 #[test]
 fn predict_from_explicit_files_writes_every_output() {
     if !has_data() {
         return;
     }
-    let s = data().join("Suturing");
-    let out = std::env::temp_dir().join(format!("mrgnet-predict-{}", std::process::id()));
-    let kin = s.join("kinematics/AllGestures/Suturing_C001.txt.gz");
-    let feats = s.join("features/split_2.safetensors");
-    let tr = s.join("transcriptions/Suturing_C001.txt");
+    let C001 {
+        kinematics: kin,
+        transcription: tr,
+        out,
+    } = c001("predict");
+    let feats = data().join("Suturing/features/split_2.safetensors");
     let w = root().join(GOLDEN_WEIGHTS);
     let args = [
         "predict",
@@ -159,10 +177,11 @@ fn predict_kinematics_only_samples_the_transcribed_frames() {
     if !has_data() {
         return;
     }
-    let s = data().join("Suturing");
-    let out = std::env::temp_dir().join(format!("mrgnet-kin-only-{}", std::process::id()));
-    let kin = s.join("kinematics/AllGestures/Suturing_C001.txt.gz");
-    let tr = s.join("transcriptions/Suturing_C001.txt");
+    let C001 {
+        kinematics: kin,
+        transcription: tr,
+        out,
+    } = c001("kin-only");
     let w = root().join("tests/fixtures/features_pure_kin.weights.safetensors");
     let (ok, _, stderr) = mrgnet(&[
         "predict",
