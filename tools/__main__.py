@@ -1,4 +1,4 @@
-"""python -m tools {train, evaluate, export, golden, results}."""
+"""python -m tools {train, evaluate, parity, bench, golden, results, diagnose}."""
 
 from __future__ import annotations
 
@@ -59,6 +59,11 @@ def main(argv=None) -> int:
     r.add_argument("--results", type=Path, default=Path("results"))
     r.add_argument("--out", type=Path, default=Path("docs/results.md"))
 
+    d = sub.add_parser("diagnose", help="probe the LOUO fold weights in runs/ for what causes spurious segments")
+    d.add_argument("--runs", type=Path, default=Path("runs"))
+    d.add_argument("--json", type=Path, default=Path("results/diagnosis.json"))
+    d.add_argument("--docs", type=Path, default=Path("docs"), help="where the picture goes (under img/)")
+
     a = p.parse_args(argv)
     try:
         return run(a)
@@ -116,6 +121,11 @@ def run(a) -> int:
         from . import golden
 
         golden.write_all(a.out)
+        return 0
+    if a.cmd == "diagnose":
+        from . import diagnose
+
+        diagnose.diagnose(a.data, a.runs, a.json, a.docs / diagnose.FIGURE_PNG, log=tr.log_stderr)
         return 0
     if a.cmd == "results":
         from . import results

@@ -36,15 +36,16 @@ To redraw: `mrgnet predict --weights runs/mrgnet_seed0_split1.safetensors --tria
 DISCUSSION = """## What explains the gap
 
 - **Edit score is the clear gap, more than accuracy.** The predictions are over-segmented: short
-  spurious segments inside long gestures. A few wrong frames cost
-  little accuracy but each spurious segment costs edit and F1. What we believe explains it, in
-  order: the per-frame LSTM branch averaged into each arm's features adds frame-to-frame jitter
-  that the paper's recipe may damp in ways it does not describe (learning-rate schedule, batch
-  size, dropout placement, number of bases); Adam at lr 5e-3 for 100 epochs without a schedule
-  is the paper's stated recipe but is high for full-trial batches; and no temporal smoothing is
-  applied to the predictions, as none is described. The comparison on the same folds above is
-  a clue: where Pure-Kin (no video) has the higher edit score, the per-frame video features are
-  a source of the spurious segments too.
+  spurious segments inside long gestures. A few wrong frames cost little accuracy, but each
+  spurious segment costs edit and F1. "Where the spurious segments come from" (above) locates
+  the cause: the LSTM half of each arm's features changes far more from one sample to the next
+  than the ED-TCN halves; the variant without an LSTM (Pure-Vis) predicts about as many segments
+  as the truth has; and smoothing only the trained model's LSTM outputs recovers most of the
+  edit score while the accuracy holds. What damps this in the paper's recipe is not in the
+  paper. Candidates: a bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at
+  5e-3 for 100 epochs without a schedule is high for full-trial batches), dropout on the LSTM.
+  None was tried: the shipped recipe is the paper's as written, and no choice may be tuned on
+  test folds.
 - **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
   8.
@@ -59,6 +60,65 @@ DISCUSSION = """## What explains the gap
   sums in another order (e.g. folds trained before and after the faster convolution backward)
   start training on a different path. Records written since carry the tool's git commit.
 """
+
+
+DIAGNOSIS_HEAD = """## Where the spurious segments come from
+
+Generated from `results/diagnosis.json`, which `python -m tools diagnose` writes by probing the
+fold weights that training leaves in `runs/` (commit {commit}). Per variant, over all the test
+trials of the folds probed: segments per trial, and how much each branch's features change
+from one 10 Hz sample to the next (mean absolute change over mean absolute value).
+
+| variant | seeds | folds | trials | segments per trial, predicted / true | change per sample: video ED-TCN | arm ED-TCN | arm LSTM |
+|---|---|---|---:|---|---:|---:|---:|"""
+
+PROBE_HEAD = """
+**Probe without retraining**: each arm LSTM's output is replaced by its centred moving average
+over a window, the trained weights unchanged (window 1 is the model as trained).
+
+| variant | window (samples) | accuracy | edit | F1@50 | segments per trial |
+|---|---:|---:|---:|---:|---:|"""
+
+PROBE_FIGURE = """
+![Suturing_B001: ground truth, MRG-Net as trained, MRG-Net with its LSTM outputs smoothed]({png})
+
+Suturing_B001 (split 1 test trial, MRG-Net seed 0), top to bottom: ground truth, the prediction
+as trained, and the same weights with the arm LSTMs' outputs smoothed over {window} samples
+({seconds:.1f} s). Colours as in the picture above."""
+
+
+def diagnosis(path: Path, docs: Path) -> list[str]:
+    """The diagnosis section, if `python -m tools diagnose` has written its record."""
+    if not path.is_file():
+        return []
+    from .diagnose import FIGURE_PNG, FIGURE_TRIAL, FIGURE_WINDOW
+
+    d = json.loads(path.read_text())
+    lines = ["", DIAGNOSIS_HEAD.format(commit=d["commit"])]
+    probes = []
+    for name in sorted(d["variants"], key=order_key):
+        v = d["variants"][name]
+        jit = " | ".join(f"{v['jitter'][k]:.3f}" if k in v["jitter"] else "—" for k in ("video_tcn", "arm_tcn", "arm_lstm"))
+        lines.append(
+            f"| {name} | {', '.join(map(str, v['seeds']))} | {', '.join(map(str, v['folds']))} | {v['trials']} | "
+            f"{v['segments_pred']:.1f} / {v['segments_true']:.1f} | {jit} |"
+        )
+        for w, m in v.get("lstm_smoothing", {}).items():
+            probes.append(f"| {name} | {w} | {m['accuracy']:.1f} | {m['edit']:.1f} | {m['f1_50']:.1f} | {m['segments']:.1f} |")
+    if probes:
+        lines += [PROBE_HEAD] + probes
+    mrg = d["variants"].get("mrgnet", {}).get("lstm_smoothing", {})
+    if "1" in mrg and str(FIGURE_WINDOW) in mrg:
+        a, b = mrg["1"], mrg[str(FIGURE_WINDOW)]
+        lines += [
+            "",
+            f"In MRG-Net, smoothing the LSTM outputs over {FIGURE_WINDOW} samples moves the edit score from "
+            f"{a['edit']:.1f} to {b['edit']:.1f} and F1@50 from {a['f1_50']:.1f} to {b['f1_50']:.1f}, while accuracy "
+            f"goes from {a['accuracy']:.1f} to {b['accuracy']:.1f}.",
+        ]
+    if (docs / FIGURE_PNG).exists() and FIGURE_TRIAL[0] in d["variants"]:
+        lines.append(PROBE_FIGURE.format(png=FIGURE_PNG, window=FIGURE_WINDOW, seconds=FIGURE_WINDOW / 10))
+    return lines
 
 
 def fmt(vals) -> str:
@@ -165,6 +225,7 @@ def write(results: Path, out: Path) -> None:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
     lines += paired(runs)
+    lines += diagnosis(Path(results) / "diagnosis.json", out.parent)
     lines += ["", DISCUSSION, "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
