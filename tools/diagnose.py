@@ -133,27 +133,28 @@ def fold_weights(runs: Path) -> dict[str, list[tuple[int, int, Path]]]:
     return found
 
 
-def mean_of(rows: list[dict], path: tuple[str, ...]) -> float:
-    vals = []
-    for r in rows:
+def mean_of(rows: list[tuple[int, dict]], path: tuple[str, ...]) -> float:
+    """Mean over folds of the per-fold mean over (split, probe) rows, as the results table
+    weighs folds: every fold counts once, however many trials or seeds it has."""
+    by_fold: dict[int, list[float]] = {}
+    for split, r in rows:
         for key in path:
             r = r[key]
-        vals.append(r)
-    return float(np.mean(vals))
+        by_fold.setdefault(split, []).append(r)
+    return float(np.mean([np.mean(v) for v in by_fold.values()]))
 
 
-def summarise(per_trial: list[dict]) -> dict:
-    """Means over the probed trials (every fold's test trials, so every fold weighs by its trials)."""
+def summarise(rows: list[tuple[int, dict]]) -> dict:
+    """The probes of one variant's (split, trial) rows, summarised as the results table does."""
+    first = rows[0][1]
     out = {
-        "trials": len(per_trial),
-        "segments_true": mean_of(per_trial, ("segments_true",)),
-        "segments_pred": mean_of(per_trial, ("segments_pred",)),
-        "jitter": {k: mean_of(per_trial, ("jitter", k)) for k in per_trial[0]["jitter"]},
+        "trials": len(rows),
+        "segments_true": mean_of(rows, ("segments_true",)),
+        "segments_pred": mean_of(rows, ("segments_pred",)),
+        "jitter": {k: mean_of(rows, ("jitter", k)) for k in first["jitter"]},
     }
-    if "lstm_smoothing" in per_trial[0]:
-        out["lstm_smoothing"] = {
-            w: {k: mean_of(per_trial, ("lstm_smoothing", w, k)) for k in per_trial[0]["lstm_smoothing"][w]} for w in per_trial[0]["lstm_smoothing"]
-        }
+    if "lstm_smoothing" in first:
+        out["lstm_smoothing"] = {w: {k: mean_of(rows, ("lstm_smoothing", w, k)) for k in first["lstm_smoothing"][w]} for w in first["lstm_smoothing"]}
     return out
 
 
@@ -191,7 +192,7 @@ def diagnose(root: Path, runs: Path, out_json: Path, figure: Path | None, log=pr
                 folds_cache[split] = test
             norm = cfg["normalisation"] if model.cfg.uses_kinematics else None
             for t in folds_cache[split]:
-                per_trial.append(probe_trial(model, t, norm))
+                per_trial.append((split, probe_trial(model, t, norm)))
                 if figure is not None and (variant, seed, split, t.name) == FIGURE_TRIAL:
                     with smoothed_lstms(model, FIGURE_WINDOW):
                         smooth, _ = predict(model, t, norm, "cpu")

@@ -140,3 +140,12 @@ def test_results_page_renders_the_diagnosis(tmp_path):
     assert "| mrgnet | 21 | 80.0 | 79.5 | 74.5 | 24.6 |" in text
     assert "moves the edit score from 55.0 to 79.5 and F1@50 from 50.0 to 74.5, while accuracy goes from 80.0 to 80.0" in text
     assert diagnose.FIGURE_PNG not in text  # no picture drawn yet
+
+
+def test_summary_weighs_every_fold_once():
+    def row(v):
+        return {"segments_true": v, "segments_pred": 2 * v, "jitter": {"arm_lstm": v}}
+
+    s = diagnose.summarise([(1, row(1.0)), (1, row(1.0)), (1, row(1.0)), (2, row(5.0))])
+    assert s["trials"] == 4
+    assert s["segments_true"] == 3.0 and s["segments_pred"] == 6.0 and s["jitter"] == {"arm_lstm": 3.0}
