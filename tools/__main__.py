@@ -92,13 +92,11 @@ def run(a) -> int:
         device = tr.pick_device(a.device)
         model, cfg = export.load(a.weights)
         model.to(device)
-        vocab = cfg["gestures"]
-        # The engine's rule too: the weights' own features if recorded, else the fold's.
-        _, test, skipped = jigsaws.load_fold(a.data, a.split, vocab, features_split=jigsaws.features_split_of(cfg))
+        test, skipped = tr.weights_test_trials(a.data, a.split, cfg)
         rows = []
         print(f"{'trial':<16} {'accuracy':>8} {'edit':>6} {'F1@10':>6} {'F1@25':>6} {'F1@50':>6}")
         for t in test:
-            pred, _ = tr.predict(model, t, cfg["normalisation"] if model.cfg.uses_kinematics else None, device)
+            pred, _ = tr.predict(model, t, tr.weights_norm(model, cfg), device)
             m = trial_metrics(pred, t.labels)
             rows.append(m)
             print(f"{t.name:<16} {m['accuracy']:8.2f} {m['edit']:6.2f} {m['f1_10']:6.2f} {m['f1_25']:6.2f} {m['f1_50']:6.2f}")
@@ -125,7 +123,7 @@ def run(a) -> int:
     if a.cmd == "diagnose":
         from . import diagnose
 
-        diagnose.diagnose(a.data, a.runs, a.json, a.docs / diagnose.FIGURE_PNG, log=tr.log_stderr)
+        diagnose.diagnose(a.data, a.runs, a.json, a.docs, tr.pick_device(a.device), log=tr.log_stderr)
         return 0
     if a.cmd == "results":
         from . import results

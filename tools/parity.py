@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import export, jigsaws
+from . import export
 from .metrics import trial_metrics
-from .train import pick_device, predict
+from .train import pick_device, predict, weights_norm, weights_test_trials
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
@@ -20,8 +20,8 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
     dev = pick_device(device)
     model.to(dev)
     vocab = cfg["gestures"]
-    _, test, skipped = jigsaws.load_fold(root, split, vocab, features_split=jigsaws.features_split_of(cfg))
-    norm = cfg["normalisation"] if model.cfg.uses_kinematics else None
+    test, skipped = weights_test_trials(root, split, cfg)
+    norm = weights_norm(model, cfg)
     total = same = 0
     max_prob_diff = 0.0
     rows = []

@@ -37,15 +37,7 @@ DISCUSSION = """## What explains the gap
 
 - **Edit score is the clear gap, more than accuracy.** The predictions are over-segmented: short
   spurious segments inside long gestures. A few wrong frames cost little accuracy, but each
-  spurious segment costs edit and F1. "Where the spurious segments come from" (above) locates
-  the cause: the LSTM half of each arm's features changes far more from one sample to the next
-  than the ED-TCN halves; the variant without an LSTM (Pure-Vis) predicts about as many segments
-  as the truth has; and smoothing only the trained model's LSTM outputs recovers most of the
-  edit score while the accuracy holds. What damps this in the paper's recipe is not in the
-  paper. Candidates: a bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at
-  5e-3 for 100 epochs without a schedule is high for full-trial batches), dropout on the LSTM.
-  None was tried: the shipped recipe is the paper's as written, and no choice may be tuned on
-  test folds.
+  spurious segment costs edit and F1. {cause}
 - **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
   8.
@@ -60,64 +52,91 @@ DISCUSSION = """## What explains the gap
   sums in another order (e.g. folds trained before and after the faster convolution backward)
   start training on a different path. Records written since carry the tool's git commit.
 """
-
+CAUSE_UNPROBED = """`python -m tools diagnose` probes the fold weights for where the spurious
+  segments enter; it has not been run on these results."""
+# Written from the probes as of the diagnosis committed with this page; rendered only with it.
+CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) show where
+  they enter: through the arm LSTMs. Smoothing their outputs alone does about what smoothing
+  the final logits does, smoothing the ED-TCNs' outputs does next to nothing, and the only
+  variant without kinematics, hence without an LSTM (Pure-Vis), predicts about as many segments
+  as the truth has. Smoothing recovers only part of the gap to the paper's edit score, so it is
+  not the whole story. What damps the jitter in the paper's recipe is not in the paper.
+  Candidates: a bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at 5e-3 for
+  100 epochs without a schedule is high for full-trial batches), dropout on the LSTM, or
+  smoothing the predictions afterwards, which the paper does not describe. None was tried: the
+  shipped recipe is the paper's as written, and no choice may be tuned on test folds."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
 
 Generated from `results/diagnosis.json`, which `python -m tools diagnose` writes by probing the
-fold weights that training leaves in `runs/` (commit {commit}). Per variant, over all the test
-trials of the folds probed: segments per trial, and how much each branch's features change
-from one 10 Hz sample to the next (mean absolute change over mean absolute value).
+fold weights that training leaves in `runs/` (tool commit {commit}); means over folds, as above.
+Per branch, "change" is the mean absolute change of its output from one 10 Hz sample to the
+next and "spread" its standard deviation over the trial, both over its mean absolute value: a
+smooth, working branch has a small change and a large spread, a collapsed one a small spread.
 
-| variant | seeds | folds | trials | segments per trial, predicted / true | change per sample: video ED-TCN | arm ED-TCN | arm LSTM |
-|---|---|---|---:|---|---:|---:|---:|"""
+| variant | seeds | folds | trials | segments per trial, predicted / true | video ED-TCN change / spread | arm ED-TCN change / spread | arm LSTM change / spread |
+|---|---|---|---:|---|---|---|---|"""
 
 PROBE_HEAD = """
-**Probe without retraining**: each arm LSTM's output is replaced by its centred moving average
-over a window, the trained weights unchanged (window 1 is the model as trained).
+**Probes without retraining**: one part's output is replaced by its centred moving average over
+a window of samples, the trained weights unchanged: the arm LSTMs over several windows, and as
+controls the arm ED-TCNs, the video ED-TCN and the logits over {window} samples. Mean ± std over
+folds.
 
-| variant | window (samples) | accuracy | edit | F1@50 | segments per trial |
-|---|---:|---:|---:|---:|---:|"""
+| variant | smoothed | window (samples) | accuracy | edit | F1@50 | segments per trial |
+|---|---|---:|---|---|---|---:|"""
 
 PROBE_FIGURE = """
-![Suturing_B001: ground truth, MRG-Net as trained, MRG-Net with its LSTM outputs smoothed]({png})
+![{trial}: ground truth, {variant} as trained, {variant} with its LSTM outputs smoothed]({png})
 
-Suturing_B001 (split 1 test trial, MRG-Net seed 0), top to bottom: ground truth, the prediction
-as trained, and the same weights with the arm LSTMs' outputs smoothed over {window} samples
-({seconds:.1f} s). Colours as in the picture above."""
+{trial} (split {split} test trial, {variant} seed {seed}), top to bottom: ground truth, the
+prediction as trained, and the same weights with the arm LSTMs' outputs smoothed over {window}
+samples ({seconds:.1f} s); one pixel column per sample at least. Colours as in the picture
+above."""
+PART_NAMES = {"arm_lstm": "arm LSTMs", "arm_tcn": "arm ED-TCNs", "video_tcn": "video ED-TCN", "logits": "logits"}
 
 
-def diagnosis(path: Path, docs: Path) -> list[str]:
-    """The diagnosis section, if `python -m tools diagnose` has written its record."""
-    if not path.is_file():
+def pm(v, digits: int = 1) -> str:
+    return f"{v[0]:.{digits}f} ± {v[1]:.{digits}f}"
+
+
+def diagnosis(d: dict | None, docs: Path) -> list[str]:
+    """The diagnosis section from `python -m tools diagnose`'s record (nothing without one)."""
+    if d is None:
         return []
-    from .diagnose import FIGURE_PNG, FIGURE_TRIAL, FIGURE_WINDOW
-
-    d = json.loads(path.read_text())
     lines = ["", DIAGNOSIS_HEAD.format(commit=d["commit"])]
     probes = []
     for name in sorted(d["variants"], key=order_key):
         v = d["variants"][name]
-        jit = " | ".join(f"{v['jitter'][k]:.3f}" if k in v["jitter"] else "—" for k in ("video_tcn", "arm_tcn", "arm_lstm"))
+        br = v["branches"]
+        cells = " | ".join(f"{br[k]['change'][0]:.3f} / {br[k]['spread'][0]:.3f}" if k in br else "—" for k in ("video_tcn", "arm_tcn", "arm_lstm"))
         lines.append(
             f"| {name} | {', '.join(map(str, v['seeds']))} | {', '.join(map(str, v['folds']))} | {v['trials']} | "
-            f"{v['segments_pred']:.1f} / {v['segments_true']:.1f} | {jit} |"
+            f"{pm(v['segments_pred'])} / {v['segments_true'][0]:.1f} | {cells} |"
         )
-        for w, m in v.get("lstm_smoothing", {}).items():
-            probes.append(f"| {name} | {w} | {m['accuracy']:.1f} | {m['edit']:.1f} | {m['f1_50']:.1f} | {m['segments']:.1f} |")
+        rows = [("as trained", "—", v["as_trained"])]
+        rows += [(PART_NAMES[part], w, m) for part, by_w in v["smoothed"].items() for w, m in by_w.items()]
+        for what, w, m in rows:
+            probes.append(f"| {name} | {what} | {w} | {pm(m['accuracy'])} | {pm(m['edit'])} | {pm(m['f1_50'])} | {m['segments'][0]:.1f} |")
     if probes:
-        lines += [PROBE_HEAD] + probes
-    mrg = d["variants"].get("mrgnet", {}).get("lstm_smoothing", {})
-    if "1" in mrg and str(FIGURE_WINDOW) in mrg:
-        a, b = mrg["1"], mrg[str(FIGURE_WINDOW)]
+        lines += [PROBE_HEAD.format(window=d["window"])] + probes
+    mrg = d["variants"].get("mrgnet")
+    w = str(d["window"])
+    if mrg and all(w in mrg["smoothed"].get(p, {}) for p in PART_NAMES):
+        a, sm = mrg["as_trained"], {p: mrg["smoothed"][p][w] for p in PART_NAMES}
+        vis = d["variants"].get("pure_vis")
         lines += [
             "",
-            f"In MRG-Net, smoothing the LSTM outputs over {FIGURE_WINDOW} samples moves the edit score from "
-            f"{a['edit']:.1f} to {b['edit']:.1f} and F1@50 from {a['f1_50']:.1f} to {b['f1_50']:.1f}, while accuracy "
-            f"goes from {a['accuracy']:.1f} to {b['accuracy']:.1f}.",
+            f"MRG-Net predicts {mrg['segments_pred'][0]:.1f} segments per trial where the truth has {mrg['segments_true'][0]:.1f}"
+            + (f"; Pure-Vis, the only variant without kinematics and so without an LSTM, predicts {vis['segments_pred'][0]:.1f}" if vis else "")
+            + f". Smoothing only the arm LSTMs' outputs over {w} samples moves MRG-Net's edit score from {a['edit'][0]:.1f} to "
+            f"{sm['arm_lstm']['edit'][0]:.1f} (the paper: {PAPER['mrgnet'][1]}), F1@50 from {a['f1_50'][0]:.1f} to {sm['arm_lstm']['f1_50'][0]:.1f} "
+            f"and accuracy from {a['accuracy'][0]:.1f} to {sm['arm_lstm']['accuracy'][0]:.1f}. Smoothing the logits themselves gives edit "
+            f"{sm['logits']['edit'][0]:.1f}; the arm ED-TCNs, {sm['arm_tcn']['edit'][0]:.1f}; the video ED-TCN, {sm['video_tcn']['edit'][0]:.1f}.",
         ]
-    if (docs / FIGURE_PNG).exists() and FIGURE_TRIAL[0] in d["variants"]:
-        lines.append(PROBE_FIGURE.format(png=FIGURE_PNG, window=FIGURE_WINDOW, seconds=FIGURE_WINDOW / 10))
+    fig = d.get("figure")
+    if fig and (docs / fig["png"]).exists():
+        lines.append(PROBE_FIGURE.format(**fig, seconds=fig["window"] / 10))
     return lines
 
 
@@ -225,7 +244,9 @@ def write(results: Path, out: Path) -> None:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
     lines += paired(runs)
-    lines += diagnosis(Path(results) / "diagnosis.json", out.parent)
-    lines += ["", DISCUSSION, "## Per fold"] + per_fold
+    diag_path = Path(results) / "diagnosis.json"
+    diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
+    lines += diagnosis(diag, out.parent)
+    lines += ["", DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED), "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -122,6 +123,27 @@ def tool_commit() -> str:
     return p.stdout.strip() if p.returncode == 0 and p.stdout.strip() else "unknown"
 
 
+# Fold weights of a LOUO run, runs/<variant>_seed<s>_split<k>.safetensors (not committed).
+FOLD_WEIGHTS = re.compile(r"^(?P<variant>[a-z_]+)_seed(?P<seed>\d+)_split(?P<split>\d+)\.safetensors$")
+
+
+def fold_weights_path(runs: Path, name: str, seed: int, split: int) -> Path:
+    return Path(runs) / f"{name}_seed{seed}_split{split}.safetensors"
+
+
+def weights_test_trials(root: Path, split: int, cfg: dict) -> tuple[list[jigsaws.Trial], list[str]]:
+    """Fold `split`'s test trials for a weights file (and the names skipped), read by the
+    engine's rule: the weights' own features if recorded, else the fold's; labels in the
+    weights' gesture order."""
+    _, test, skipped = jigsaws.load_fold(root, split, cfg["gestures"], features_split=jigsaws.features_split_of(cfg))
+    return test, skipped
+
+
+def weights_norm(model: MRGNet, cfg: dict) -> dict | None:
+    """The arm-input normalisation a loaded model needs (None without kinematics)."""
+    return cfg["normalisation"] if model.cfg.uses_kinematics else None
+
+
 def result_path(results: Path, variant: str, seed: int, split: int, causal: bool) -> Path:
     name = variant + ("_causal" if causal else "")
     return Path(results) / name / f"seed{seed}" / f"split_{split}.json"
@@ -163,7 +185,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, epochs: int, devic
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1) + "\n")
     runs.mkdir(parents=True, exist_ok=True)
-    export.save(model, runs / f"{out.parent.parent.name}_seed{seed}_split{split}.safetensors", vocab, norm, {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": epochs, "seed": seed})
+    export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": epochs, "seed": seed})
     m = record["mean"]
     log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({train_s:.0f} s)")
     return record

@@ -10,20 +10,20 @@ import numpy as np
 import pytest
 import torch
 
-from tools import diagnose, jigsaws, results
+from tools import diagnose, export, jigsaws, results, train
 from tools.metrics import segments, trial_metrics
 from tools.model import ModelConfig, MRGNet
-from tools.train import arm_inputs, predict
+from tools.train import arm_inputs, batch_tensors, predict
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 NORM = {f"{arm}_{s}": [v] * 13 for arm in ("left", "right") for s, v in (("mean", 0.1), ("std", 2.0))}
 
 
-def trial(t=45, seed=0):
+def trial(t=45, seed=0, name="Suturing_X001"):
     rng = np.random.default_rng(seed)
     labels = np.repeat(rng.integers(0, 5, size=5), 9)[:t]
     video, left, right = (rng.standard_normal((t, c)).astype(np.float32) for c in (12, 13, 13))
-    return jigsaws.Trial("Suturing_X001", np.arange(t) * 3, video, left, right, labels)
+    return jigsaws.Trial(name, np.arange(t) * 3, video, left, right, labels)
 
 
 def model(variant="mrgnet"):
@@ -31,9 +31,10 @@ def model(variant="mrgnet"):
     return MRGNet(ModelConfig(variant=variant, **SMALL)).eval()
 
 
-def test_jitter_and_moving_average():
-    assert diagnose.jitter(torch.ones(10, 3)) == 0.0
-    assert diagnose.jitter(torch.tensor([[1.0], [-1.0], [1.0], [-1.0]])) == pytest.approx(2.0)
+def test_change_spread_and_moving_average():
+    assert diagnose.change(torch.ones(10, 3)) == 0.0 and diagnose.spread(torch.ones(10, 3)) == 0.0
+    alternating = torch.tensor([[1.0], [-1.0], [1.0], [-1.0]])
+    assert diagnose.change(alternating) == pytest.approx(2.0) and diagnose.spread(alternating) == pytest.approx(1.0)
     ramp = torch.arange(20.0).view(1, 20, 1).repeat(1, 1, 2)
     smooth = diagnose.moving_average(ramp, 5)
     assert smooth.shape == ramp.shape
@@ -44,37 +45,59 @@ def test_jitter_and_moving_average():
         diagnose.moving_average(ramp, 4)
 
 
-def test_smoothing_changes_only_while_active_and_only_through_the_lstm():
+def test_smoothing_changes_only_while_active():
     m, t = model(), trial()
     _, plain = predict(m, t, NORM, "cpu")
-    with diagnose.smoothed_lstms(m, 1):
+    with diagnose.smoothed(m, "arm_lstm", 1, len(t.labels)):
         assert np.array_equal(predict(m, t, NORM, "cpu")[1], plain)
-    with diagnose.smoothed_lstms(m, 9):
-        smoothed = predict(m, t, NORM, "cpu")[1]
-    assert not np.allclose(smoothed, plain)
+    for part in ("arm_lstm", "arm_tcn", "video_tcn", "logits"):
+        with diagnose.smoothed(m, part, 9, len(t.labels)):
+            assert not np.allclose(predict(m, t, NORM, "cpu")[1], plain), part
     assert np.array_equal(predict(m, t, NORM, "cpu")[1], plain)  # hooks removed on exit
-    # Without arms there is nothing to smooth.
-    v = model("pure_vis")
-    _, vis = predict(v, t, None, "cpu")
-    with diagnose.smoothed_lstms(v, 9):
-        assert np.array_equal(predict(v, t, None, "cpu")[1], vis)
+    with pytest.raises(ValueError, match="unknown part"):
+        diagnose.parts(m, "gcn")
+
+
+def test_smoothing_averages_the_real_steps_only():
+    # 45 samples pad to 48: the LSTM also runs over 3 zero steps, which must stay out of the
+    # average. The LSTM is causal, so run alone on the real steps it gives the real outputs.
+    m, t = model(), trial(t=45)
+    store = {}
+    with diagnose.smoothed(m, "arm_lstm", 9, 45), diagnose.captured(m, store):
+        predict(m, t, NORM, "cpu")
+    left, _ = arm_inputs(t, NORM)
+    with torch.inference_mode():
+        want = diagnose.moving_average(m.left.lstm(torch.from_numpy(left)[None])[0], 9)[0]
+    assert store["arm_lstm"][0].shape[1] == 48
+    torch.testing.assert_close(store["arm_lstm"][0][0, :45], want, rtol=1e-5, atol=1e-6)
 
 
 def test_probe_trial_measures_the_branches_it_names():
     m, t = model(), trial()
-    p = diagnose.probe_trial(m, t, NORM, windows=(1, 9))
+    n = len(t.labels)
+    p, preds = diagnose.probe_trial(m, t, NORM, lstm_windows=(5, 9), window=9)
     pred, _ = predict(m, t, NORM, "cpu")
+    assert np.array_equal(preds["as_trained"], pred)
     assert p["segments_true"] == len(segments(t.labels)) and p["segments_pred"] == len(segments(pred))
-    assert p["lstm_smoothing"]["1"]["accuracy"] == trial_metrics(pred, t.labels)["accuracy"]
-    assert set(p["lstm_smoothing"]) == {"1", "9"}
-    # The captured LSTM outputs are the arm LSTMs' own on the normalised inputs.
-    left, right = arm_inputs(t, NORM)
+    assert p["as_trained"]["accuracy"] == trial_metrics(pred, t.labels)["accuracy"]
+    assert {k: set(v) for k, v in p["smoothed"].items()} == {"arm_lstm": {"5", "9"}, "arm_tcn": {"9"}, "video_tcn": {"9"}, "logits": {"9"}}
+    with diagnose.smoothed(m, "logits", 9, n):
+        assert np.array_equal(preds["logits_9"], predict(m, t, NORM, "cpu")[0])
+    # Each captured branch is the model's own: the video ED-TCN is the intermediate s, each arm's
+    # LSTM runs alone on its normalised inputs, and its ED-TCN is then 2 k - LSTM.
+    b = batch_tensors([t], NORM, "cpu")
     with torch.inference_mode():
-        direct = [diagnose.jitter(arm.lstm(torch.from_numpy(x)[None])[0][0]) for arm, x in ((m.left, left), (m.right, right))]
-    assert p["jitter"]["arm_lstm"] == pytest.approx(np.mean(direct), rel=1e-5)
-    assert set(p["jitter"]) == {"video_tcn", "arm_tcn", "arm_lstm"}
-    vis = diagnose.probe_trial(model("pure_vis"), t, None)
-    assert set(vis["jitter"]) == {"video_tcn"} and "lstm_smoothing" not in vis
+        _, inter = m(b["video"][:, :n], b["left"][:, :n], b["right"][:, :n], intermediates=True)
+        left, right = arm_inputs(t, NORM)
+        lstm = {arm: getattr(m, arm).lstm(torch.from_numpy(x)[None])[0][0] for arm, x in (("left", left), ("right", right))}
+    tcn = {arm: 2 * inter[f"k_{arm}"][0] - lstm[arm] for arm in lstm}
+    assert p["branches"]["video_tcn"]["change"] == pytest.approx(diagnose.change(inter["s"][0]), rel=1e-5)
+    for kind, xs in (("arm_lstm", lstm), ("arm_tcn", tcn)):
+        for stat in ("change", "spread"):
+            want = np.mean([getattr(diagnose, stat)(x) for x in xs.values()])
+            assert p["branches"][kind][stat] == pytest.approx(want, rel=1e-4, abs=1e-6), (kind, stat)
+    vis, _ = diagnose.probe_trial(model("pure_vis"), t, None, window=9)
+    assert set(vis["branches"]) == {"video_tcn"} and set(vis["smoothed"]) == {"video_tcn", "logits"}
 
 
 def read_png(path: Path) -> np.ndarray:
@@ -95,12 +118,18 @@ def read_png(path: Path) -> np.ndarray:
 
 def test_png_draws_one_band_per_row(tmp_path):
     path = tmp_path / "img" / "r.png"
-    diagnose.png(path, [np.array([0, 0, 1, 1]), np.array([3, 3, 3, 2])], width=40, band=6, gap=2)
+    diagnose.png(path, [np.array([0, 0, 1, 1]), np.array([3, 3, 3, 2])], min_width=40, band=6, gap=2)
     img = read_png(path)
     assert img.shape == (2 * 6 + 3 * 2, 40 + 2 * 2, 3)
     assert tuple(img[2, 2]) == diagnose.PALETTE[0] and tuple(img[2, 41]) == diagnose.PALETTE[1]
     assert tuple(img[10, 2]) == diagnose.PALETTE[3] and tuple(img[10, 41]) == diagnose.PALETTE[2]
     assert tuple(img[0, 0]) == (255, 255, 255)
+    # Longer than the minimum width: one pixel column per sample, so a one-sample segment shows.
+    long = np.zeros(50, int)
+    long[17] = 4
+    diagnose.png(path, [long], min_width=40, band=6, gap=2)
+    img = read_png(path)
+    assert img.shape[1] == 50 + 2 * 2 and tuple(img[2, 2 + 17]) == diagnose.PALETTE[4]
 
 
 def test_palette_is_the_engines():
@@ -111,41 +140,57 @@ def test_palette_is_the_engines():
     assert engine == diagnose.PALETTE
 
 
-def test_fold_weights_by_name_and_a_clear_error_without_any(tmp_path):
+def test_fold_weights_by_name_and_clear_errors(tmp_path):
     for n in ("mrgnet_seed0_split2.safetensors", "pure_kin_seed1_split8.safetensors", "other.safetensors"):
         (tmp_path / n).write_bytes(b"")
     found = diagnose.fold_weights(tmp_path)
     assert found == {"mrgnet": [(0, 2, tmp_path / "mrgnet_seed0_split2.safetensors")], "pure_kin": [(1, 8, tmp_path / "pure_kin_seed1_split8.safetensors")]}
+    with pytest.raises(jigsaws.DataError, match="no such folder"):
+        diagnose.fold_weights(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
     with pytest.raises(jigsaws.DataError, match="no fold weights"):
-        diagnose.diagnose(tmp_path, tmp_path / "empty", tmp_path / "d.json", None)
-
-
-def test_results_page_renders_the_diagnosis(tmp_path):
-    probe = {w: {"accuracy": 80.0, "edit": e, "f1_50": e - 5, "segments": s} for w, e, s in (("1", 55.0, 38.0), ("21", 79.5, 24.6))}
-    d = {"commit": "abc123", "windows": [1, 21], "variants": {
-        "mrgnet": {"trials": 38, "segments_true": 19.9, "segments_pred": 38.3, "folds": [1, 2], "seeds": [0],
-                   "jitter": {"video_tcn": 0.012, "arm_tcn": 0.008, "arm_lstm": 0.135}, "lstm_smoothing": probe},
-        "pure_vis": {"trials": 10, "segments_true": 19.8, "segments_pred": 20.8, "folds": [1], "seeds": [0], "jitter": {"video_tcn": 0.022}},
-    }}
-    (tmp_path / "results").mkdir()
-    out = tmp_path / "docs" / "results.md"
-    results.write(tmp_path / "results", out)
-    assert "Where the spurious segments come from\n" not in out.read_text()
-    (tmp_path / "results" / "diagnosis.json").write_text(json.dumps(d))
-    results.write(tmp_path / "results", out)
-    text = out.read_text()
-    assert "(commit abc123)" in text
-    assert "| mrgnet | 0 | 1, 2 | 38 | 38.3 / 19.9 | 0.012 | 0.008 | 0.135 |" in text
-    assert "| pure_vis | 0 | 1 | 10 | 20.8 / 19.8 | 0.022 | — | — |" in text
-    assert "| mrgnet | 21 | 80.0 | 79.5 | 74.5 | 24.6 |" in text
-    assert "moves the edit score from 55.0 to 79.5 and F1@50 from 50.0 to 74.5, while accuracy goes from 80.0 to 80.0" in text
-    assert diagnose.FIGURE_PNG not in text  # no picture drawn yet
+        diagnose.fold_weights(tmp_path / "empty")
 
 
 def test_summary_weighs_every_fold_once():
     def row(v):
-        return {"segments_true": v, "segments_pred": 2 * v, "jitter": {"arm_lstm": v}}
+        return {"segments_true": v, "smoothed": {"arm_lstm": {"5": {"edit": 2 * v}}}}
 
-    s = diagnose.summarise([(1, row(1.0)), (1, row(1.0)), (1, row(1.0)), (2, row(5.0))])
-    assert s["trials"] == 4
-    assert s["segments_true"] == 3.0 and s["segments_pred"] == 6.0 and s["jitter"] == {"arm_lstm": 3.0}
+    s = diagnose.summarise([(1, "a", row(1.0)), (1, "b", row(1.0)), (1, "b", row(1.0)), (2, "c", row(5.0))])
+    assert s["trials"] == 3  # trial b of fold 1 under two seeds is one trial
+    assert s["segments_true"] == [3.0, 2.0] and s["smoothed"]["arm_lstm"]["5"]["edit"] == [6.0, 4.0]
+
+
+def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monkeypatch):
+    runs, vocab = tmp_path / "runs", ["G1", "G2", "G3", "G4", "G5"]
+    for name, split in (("mrgnet", 1), ("mrgnet", 2), ("pure_vis", 1)):
+        export.save(model(name), train.fold_weights_path(runs, name, 0, split), vocab, NORM, {"features": f"split_{split}"})
+    folds = {1: [trial(seed=1, name="Suturing_B001"), trial(seed=2)], 2: [trial(seed=3)]}
+    monkeypatch.setattr(diagnose, "weights_test_trials", lambda root, split, cfg: (folds[split], []))
+    d = diagnose.diagnose(tmp_path / "data", runs, tmp_path / "results" / "diagnosis.json", tmp_path / "docs")
+    assert d["variants"]["mrgnet"]["trials"] == 3 and d["variants"]["pure_vis"]["trials"] == 2
+    assert d["variants"]["mrgnet"]["folds"] == [1, 2] and d["variants"]["pure_vis"]["seeds"] == [0]
+    assert d["figure"] == {"variant": "mrgnet", "seed": 0, "split": 1, "trial": "Suturing_B001", "window": 21, "png": diagnose.FIGURE_PNG}
+    assert read_png(tmp_path / "docs" / diagnose.FIGURE_PNG).shape[1] == 1200 + 20
+
+    out = tmp_path / "docs" / "results.md"
+    results.write(tmp_path / "results", out)
+    text = out.read_text()
+    mrg = d["variants"]["mrgnet"]
+    assert f"| mrgnet | 0 | 1, 2 | 3 | {mrg['segments_pred'][0]:.1f} ± {mrg['segments_pred'][1]:.1f} / {mrg['segments_true'][0]:.1f} |" in text
+    assert "| pure_vis | 0 | 1 | 2 |" in text and "| — | — |" in text
+    lstm21 = mrg["smoothed"]["arm_lstm"]["21"]
+    assert f"| mrgnet | arm LSTMs | 21 | {lstm21['accuracy'][0]:.1f} ± {lstm21['accuracy'][1]:.1f} |" in text
+    assert f"moves MRG-Net's edit score from {mrg['as_trained']['edit'][0]:.1f} to {lstm21['edit'][0]:.1f} (the paper: 89.3)" in text
+    assert "Pure-Vis, the only variant without kinematics" in text
+    assert f"]({diagnose.FIGURE_PNG})" in text and "Suturing_B001 (split 1 test trial, mrgnet seed 0)" in text
+    assert results.CAUSE_PROBED.split()[0] in text
+
+
+def test_results_page_without_a_diagnosis_says_so(tmp_path):
+    (tmp_path / "results").mkdir()
+    out = tmp_path / "docs" / "results.md"
+    results.write(tmp_path / "results", out)
+    text = out.read_text()
+    assert "## Where the spurious segments come from" not in text
+    assert "it has not been run on these results" in text
