@@ -59,7 +59,8 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   they enter: through the arm LSTMs. Smoothing their outputs alone does about what smoothing
   the final logits does, smoothing the ED-TCNs' outputs does next to nothing, and the only
   variant without kinematics, hence without an LSTM (Pure-Vis), predicts about as many segments
-  as the truth has. Smoothing recovers only part of the gap to the paper's edit score, so it is
+  as the truth has. In MRG-Net the arm ED-TCNs are also much less active than in Pure-Kin, so
+  the arm features lean on the LSTMs more, which fits MRG-Net segmenting worse than Pure-Kin. Smoothing recovers only part of the gap to the paper's edit score, so it is
   not the whole story. What damps the jitter in the paper's recipe is not in the paper.
   Candidates: a bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at 5e-3 for
   100 epochs without a schedule is high for full-trial batches), dropout on the LSTM, or
@@ -132,7 +133,14 @@ def diagnosis(d: dict | None, docs: Path) -> list[str]:
             + f". Smoothing only the arm LSTMs' outputs over {w} samples moves MRG-Net's edit score from {a['edit'][0]:.1f} to "
             f"{sm['arm_lstm']['edit'][0]:.1f} (the paper: {PAPER['mrgnet'][1]}), F1@50 from {a['f1_50'][0]:.1f} to {sm['arm_lstm']['f1_50'][0]:.1f} "
             f"and accuracy from {a['accuracy'][0]:.1f} to {sm['arm_lstm']['accuracy'][0]:.1f}. Smoothing the logits themselves gives edit "
-            f"{sm['logits']['edit'][0]:.1f}; the arm ED-TCNs, {sm['arm_tcn']['edit'][0]:.1f}; the video ED-TCN, {sm['video_tcn']['edit'][0]:.1f}.",
+            f"{sm['logits']['edit'][0]:.1f}; the arm ED-TCNs, {sm['arm_tcn']['edit'][0]:.1f}; the video ED-TCN, {sm['video_tcn']['edit'][0]:.1f}."
+            + (
+                f" The arm ED-TCNs' spread is {mrg['branches']['arm_tcn']['spread'][0]:.2f} in MRG-Net against "
+                f"{kin['branches']['arm_tcn']['spread'][0]:.2f} in Pure-Kin: with video beside them they vary far less over a trial, "
+                "so more of each arm's features comes from its LSTM."
+                if (kin := d["variants"].get("pure_kin"))
+                else ""
+            ),
         ]
     fig = d.get("figure")
     if fig and (docs / fig["png"]).exists():

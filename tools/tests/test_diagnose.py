@@ -163,7 +163,7 @@ def test_summary_weighs_every_fold_once():
 
 def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monkeypatch):
     runs, vocab = tmp_path / "runs", ["G1", "G2", "G3", "G4", "G5"]
-    for name, split in (("mrgnet", 1), ("mrgnet", 2), ("pure_vis", 1)):
+    for name, split in (("mrgnet", 1), ("mrgnet", 2), ("pure_vis", 1), ("pure_kin", 2)):
         export.save(model(name), train.fold_weights_path(runs, name, 0, split), vocab, NORM, {"features": f"split_{split}"})
     folds = {1: [trial(seed=1, name="Suturing_B001"), trial(seed=2)], 2: [trial(seed=3)]}
     monkeypatch.setattr(diagnose, "weights_test_trials", lambda root, split, cfg: (folds[split], []))
@@ -183,6 +183,8 @@ def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monke
     assert f"| mrgnet | arm LSTMs | 21 | {lstm21['accuracy'][0]:.1f} ± {lstm21['accuracy'][1]:.1f} |" in text
     assert f"moves MRG-Net's edit score from {mrg['as_trained']['edit'][0]:.1f} to {lstm21['edit'][0]:.1f} (the paper: 89.3)" in text
     assert "Pure-Vis, the only variant without kinematics" in text
+    kin = d["variants"]["pure_kin"]
+    assert f"spread is {mrg['branches']['arm_tcn']['spread'][0]:.2f} in MRG-Net against {kin['branches']['arm_tcn']['spread'][0]:.2f} in Pure-Kin" in text
     assert f"]({diagnose.FIGURE_PNG})" in text and "Suturing_B001 (split 1 test trial, mrgnet seed 0)" in text
     assert results.CAUSE_PROBED.split()[0] in text
 
