@@ -37,7 +37,8 @@ DISCUSSION = """## What explains the gap
 
 - **Edit score is the clear gap, more than accuracy.** The predictions are over-segmented: short
   spurious segments inside long gestures. A few wrong frames cost little accuracy, but each
-  spurious segment costs edit and F1. {cause}
+  spurious segment costs edit and F1.
+  {cause}
 - **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
   8.
@@ -52,20 +53,21 @@ DISCUSSION = """## What explains the gap
   sums in another order (e.g. folds trained before and after the faster convolution backward)
   start training on a different path. Records written since carry the tool's git commit.
 """
-CAUSE_UNPROBED = """`python -m tools diagnose` probes the fold weights for where the spurious
-  segments enter; it has not been run on these results."""
+CAUSE_UNPROBED = """`python -m tools diagnose` probes the fold weights for where the spurious segments enter; it
+  has not been run on these results."""
 # Written from the probes as of the diagnosis committed with this page; rendered only with it.
-CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) show where
-  they enter: through the arm LSTMs. Smoothing their outputs alone does about what smoothing
-  the final logits does, smoothing the ED-TCNs' outputs does next to nothing, and the only
-  variant without kinematics, hence without an LSTM (Pure-Vis), predicts about as many segments
-  as the truth has. In MRG-Net the arm ED-TCNs are also much less active than in Pure-Kin, so
-  the arm features lean on the LSTMs more, which fits MRG-Net segmenting worse than Pure-Kin. Smoothing recovers only part of the gap to the paper's edit score, so it is
-  not the whole story. What damps the jitter in the paper's recipe is not in the paper.
-  Candidates: a bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at 5e-3 for
-  100 epochs without a schedule is high for full-trial batches), dropout on the LSTM, or
-  smoothing the predictions afterwards, which the paper does not describe. None was tried: the
-  shipped recipe is the paper's as written, and no choice may be tuned on test folds."""
+CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) show where they enter: through the
+  arm LSTMs. Smoothing their outputs alone does about what smoothing the final logits does,
+  smoothing the ED-TCNs' outputs does next to nothing, and the only variant without
+  kinematics, hence without an LSTM (Pure-Vis), predicts about as many segments as the truth
+  has. In MRG-Net the arm ED-TCNs are also much less active than in Pure-Kin, so the arm
+  features lean on the LSTMs more, which fits MRG-Net segmenting worse than Pure-Kin.
+  Smoothing recovers only part of the gap to the paper's edit score, so it is not the whole
+  story. What damps the jitter in the paper's recipe is not in the paper. Candidates: a
+  bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at 5e-3 for 100 epochs
+  without a schedule is high for full-trial batches), dropout on the LSTM, or smoothing the
+  predictions afterwards, which the paper does not describe. None was tried: the shipped
+  recipe is the paper's as written, and no choice may be tuned on test folds."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
 
