@@ -195,4 +195,4 @@ def test_results_page_without_a_diagnosis_says_so(tmp_path):
     results.write(tmp_path / "results", out)
     text = out.read_text()
     assert "## Where the spurious segments come from" not in text
-    assert "it has not been run on these results" in text
+    assert "it has not been run on these results" in " ".join(text.split())
