@@ -148,7 +148,6 @@ def probe_trial(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device="
         pred, _ = predict(model, trial, norm, device)
     out = {
         "segments_true": len(segments(trial.labels)),
-        "segments_pred": len(segments(pred)),
         # The arms' branches average into one figure per kind.
         "branches": {
             k: {"change": float(np.mean([change(x[0, :t]) for x in xs])), "spread": float(np.mean([spread(x[0, :t]) for x in xs]))}
@@ -244,7 +243,7 @@ def diagnose(root: Path, runs: Path, out_json: Path, docs: Path | None, device="
                     png(Path(docs) / FIGURE_PNG, [t.labels, preds["as_trained"], preds[f"arm_lstm_{WINDOW}"]])
                     report["figure"] = here | {"window": WINDOW, "png": FIGURE_PNG}
         v = report["variants"][variant] = summarise(rows) | {"folds": sorted({s for _, s, _ in files}), "seeds": sorted({s for s, _, _ in files})}
-        log(f"{variant}: {v['trials']} trials, segments {v['segments_pred'][0]:.1f} predicted vs {v['segments_true'][0]:.1f} true")
+        log(f"{variant}: {v['trials']} trials, segments {v['as_trained']['segments'][0]:.1f} predicted vs {v['segments_true'][0]:.1f} true")
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(report, indent=1) + "\n")
     return report

@@ -115,7 +115,7 @@ def diagnosis(d: dict | None, docs: Path) -> list[str]:
         cells = " | ".join(f"{br[k]['change'][0]:.3f} / {br[k]['spread'][0]:.3f}" if k in br else "—" for k in ("video_tcn", "arm_tcn", "arm_lstm"))
         lines.append(
             f"| {name} | {', '.join(map(str, v['seeds']))} | {', '.join(map(str, v['folds']))} | {v['trials']} | "
-            f"{pm(v['segments_pred'])} / {v['segments_true'][0]:.1f} | {cells} |"
+            f"{pm(v['as_trained']['segments'])} / {v['segments_true'][0]:.1f} | {cells} |"
         )
         rows = [("as trained", "—", v["as_trained"])]
         rows += [(PART_NAMES[part], w, m) for part, by_w in v["smoothed"].items() for w, m in by_w.items()]
@@ -130,8 +130,8 @@ def diagnosis(d: dict | None, docs: Path) -> list[str]:
         vis = d["variants"].get("pure_vis")
         lines += [
             "",
-            f"MRG-Net predicts {mrg['segments_pred'][0]:.1f} segments per trial where the truth has {mrg['segments_true'][0]:.1f}"
-            + (f"; Pure-Vis, the only variant without kinematics and so without an LSTM, predicts {vis['segments_pred'][0]:.1f}" if vis else "")
+            f"MRG-Net predicts {a['segments'][0]:.1f} segments per trial where the truth has {mrg['segments_true'][0]:.1f}"
+            + (f"; Pure-Vis, the only variant without kinematics and so without an LSTM, predicts {vis['as_trained']['segments'][0]:.1f}" if vis else "")
             + f". Smoothing only the arm LSTMs' outputs over {w} samples moves MRG-Net's edit score from {a['edit'][0]:.1f} to "
             f"{sm['arm_lstm']['edit'][0]:.1f} (the paper: {PAPER['mrgnet'][1]}), F1@50 from {a['f1_50'][0]:.1f} to {sm['arm_lstm']['f1_50'][0]:.1f} "
             f"and accuracy from {a['accuracy'][0]:.1f} to {sm['arm_lstm']['accuracy'][0]:.1f}. Smoothing the logits themselves gives edit "
@@ -181,19 +181,17 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
     if "mrgnet" not in runs:
         return []
     out = []
+    ref_folds = {r["split"] for r in runs["mrgnet"]}
     for name in sorted(runs, key=order_key):
-        if name == "mrgnet":
+        common = sorted({r["split"] for r in runs[name]} & ref_folds)
+        if name == "mrgnet" or not common:
             continue
         cells = []
         for key in ("accuracy", "edit", "f1_50"):
             mine, ref = fold_means(runs[name], key), fold_means(runs["mrgnet"], key)
-            common = sorted(set(mine) & set(ref))
-            if not common:
-                break
             a, b = np.mean([mine[f] for f in common]), np.mean([ref[f] for f in common])
             cells.append(f"{a:.1f} vs {b:.1f} ({a - b:+.1f})")
-        if cells:
-            out.append(f"| {name} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |")
+        out.append(f"| {name} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |")
     if not out:
         return []
     return [
@@ -227,7 +225,7 @@ def write(results: Path, out: Path) -> None:
         seeds = sorted({r["seed"] for r in recs})
         folds = sorted({r["split"] for r in recs})
         # Seeds are averaged within a fold first, so a fold run with more seeds weighs no more.
-        means = {k: [np.mean([r["mean"][k] for r in recs if r["split"] == f]) for f in folds] for k in METRICS}
+        means = {k: list(fold_means(recs, k).values()) for k in METRICS}
         paper = PAPER.get(name.replace("_causal", ""), (None, None))
         if paper[0] is None:
             paper_s = gap_s = "—"

@@ -78,7 +78,7 @@ def test_probe_trial_measures_the_branches_it_names():
     p, preds = diagnose.probe_trial(m, t, NORM, lstm_windows=(5, 9), window=9)
     pred, _ = predict(m, t, NORM, "cpu")
     assert np.array_equal(preds["as_trained"], pred)
-    assert p["segments_true"] == len(segments(t.labels)) and p["segments_pred"] == len(segments(pred))
+    assert p["segments_true"] == len(segments(t.labels)) and p["as_trained"]["segments"] == len(segments(pred))
     assert p["as_trained"]["accuracy"] == trial_metrics(pred, t.labels)["accuracy"]
     assert {k: set(v) for k, v in p["smoothed"].items()} == {"arm_lstm": {"5", "9"}, "arm_tcn": {"9"}, "video_tcn": {"9"}, "logits": {"9"}}
     with diagnose.smoothed(m, "logits", 9, n):
@@ -177,7 +177,7 @@ def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monke
     results.write(tmp_path / "results", out)
     text = out.read_text()
     mrg = d["variants"]["mrgnet"]
-    assert f"| mrgnet | 0 | 1, 2 | 3 | {mrg['segments_pred'][0]:.1f} ± {mrg['segments_pred'][1]:.1f} / {mrg['segments_true'][0]:.1f} |" in text
+    assert f"| mrgnet | 0 | 1, 2 | 3 | {mrg['as_trained']['segments'][0]:.1f} ± {mrg['as_trained']['segments'][1]:.1f} / {mrg['segments_true'][0]:.1f} |" in text
     assert "| pure_vis | 0 | 1 | 2 |" in text and "| — | — |" in text
     lstm21 = mrg["smoothed"]["arm_lstm"]["21"]
     assert f"| mrgnet | arm LSTMs | 21 | {lstm21['accuracy'][0]:.1f} ± {lstm21['accuracy'][1]:.1f} |" in text
