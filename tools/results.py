@@ -206,6 +206,7 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
 def write(results: Path, out: Path) -> None:
     out = Path(out)
     runs = load(results)
+    untranscribed = ", ".join(f"`{name}`" for name, (acc, _) in PAPER.items() if acc is None)
     lines = [
         "# LOUO results on JIGSAWS Suturing",
         "",
@@ -214,7 +215,7 @@ def write(results: Path, out: Path) -> None:
         "then mean ± std over folds (population std). 38 trials: Suturing_G001 has no kinematics in",
         "this copy and is left out of every row.",
         "The gap is ours minus the paper's, in points; it compares means over different fold sets",
-        "while a row has fewer than 8 folds. The `tcn_kv_nosplit` row shows no paper figures: they were",
+        f"while a row has fewer than 8 folds. The {untranscribed} row shows no paper figures: they were",
         "not transcribed from the paper when this tool was written, and none is guessed.",
         "",
         "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
