@@ -10,5 +10,8 @@ if [ "$have" != "$want" ]; then
     exit 1
 fi
 (cd engine && cargo build --release --target wasm32-unknown-unknown)
-wasm-bindgen --target web --no-typescript --out-dir pkg engine/target/wasm32-unknown-unknown/release/mrgnet_web.wasm
+# Where cargo put the wasm: CARGO_TARGET_DIR if set (a relative one is relative to engine/).
+target=${CARGO_TARGET_DIR:-target}
+case $target in /*) ;; *) target=engine/$target ;; esac
+wasm-bindgen --target web --no-typescript --out-dir pkg "$target/wasm32-unknown-unknown/release/mrgnet_web.wasm"
 echo "built web/pkg ($(du -h pkg/mrgnet_web_bg.wasm | cut -f1) of wasm)"

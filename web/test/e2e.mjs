@@ -15,8 +15,10 @@ const parent = path.dirname(repo);
 const trial = process.env.MRGNET_WEB_TRIAL || 'Suturing_B001';
 const port = 8000 + Math.floor(Math.random() * 1000);
 const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+// Cargo's output folder: CARGO_TARGET_DIR when set, as cargo run from the repo root uses it.
+const cargoTarget = path.resolve(repo, process.env.CARGO_TARGET_DIR || 'target');
 const engine = process.env.MRGNET_BIN
-  || [path.join(repo, 'target/release/mrgnet'), path.join(repo, 'target/debug/mrgnet')].find(existsSync);
+  || [path.join(cargoTarget, 'release/mrgnet'), path.join(cargoTarget, 'debug/mrgnet')].find(existsSync);
 const baseArgs = ['--no-sandbox', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync', '--disable-quic'];
 let passed = 0, failed = 0;
 
