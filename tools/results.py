@@ -203,6 +203,30 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
     ] + out
 
 
+def per_seed(runs: dict[str, list[dict]]) -> list[str]:
+    """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
+    out = []
+    for name in sorted(runs, key=order_key):
+        seeds = sorted({r["seed"] for r in runs[name]})
+        if len(seeds) < 2:
+            continue
+        for s in seeds:
+            recs = [r for r in runs[name] if r["seed"] == s]
+            cells = " | ".join(fmt([r["mean"][k] for r in recs]) for k in ("accuracy", "edit", "f1_50"))
+            out.append(f"| {name} | {s} | {', '.join(str(r['split']) for r in recs)} | {cells} |")
+    if not out:
+        return []
+    return [
+        "",
+        "## Each seed on its own",
+        "",
+        "Mean ± std over the folds that seed has run; the row above averages seeds within a fold first.",
+        "",
+        "| variant | seed | folds | accuracy | edit | F1@50 |",
+        "|---|---:|---|---|---|---|",
+    ] + out
+
+
 def write(results: Path, out: Path) -> None:
     out = Path(out)
     runs = load(results)
@@ -238,7 +262,10 @@ def write(results: Path, out: Path) -> None:
         wall = sum(r["train_seconds"] for r in recs) / 60
         devices = ", ".join(sorted({r["device"] for r in recs}))
         cells = " | ".join(fmt(means[k]) for k in METRICS)
-        lines.append(f"| {name} | {len(seeds)} | {len(folds)} of 8 | {cells} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
+        folds_per_seed = [len({r["split"] for r in recs if r["seed"] == s}) for s in seeds]
+        # A seed still running covers fewer folds; say so rather than count it as a full seed.
+        seeds_s = str(len(seeds)) if len(set(folds_per_seed)) == 1 else f"{len(seeds)} (folds per seed: {', '.join(map(str, folds_per_seed))})"
+        lines.append(f"| {name} | {seeds_s} | {len(folds)} of 8 | {cells} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
         causal = " --causal" if name.endswith("_causal") else ""
         commands.append(
             f"- `{name}`: `python -m tools train --variant {name.replace('_causal', '')}{causal} --splits 1-8 "
@@ -253,6 +280,7 @@ def write(results: Path, out: Path) -> None:
     if (out.parent / FIGURE_PNG).exists() and fig_run and "Suturing_B001" in fig_run["trials"]:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
+    lines += per_seed(runs)
     lines += paired(runs)
     diag_path = Path(results) / "diagnosis.json"
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None

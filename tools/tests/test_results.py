@@ -33,9 +33,13 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     rows = [line for line in text.splitlines() if line.startswith("| mrgnet") or line.startswith("| pure_kin")]
     # MRG-Net first (the paper's model), then the ablations in their run order. Seeds average
     # within fold 1 (82 / 54) before the mean over folds, so its two seeds weigh as one fold.
-    assert rows[0].startswith("| mrgnet | 2 | 2 of 8 | 86.0 ± 4.0 | 62.0 ± 8.0 |")
+    assert rows[0].startswith("| mrgnet | 2 (folds per seed: 2, 1) | 2 of 8 | 86.0 ± 4.0 | 62.0 ± 8.0 |")
     assert "87.9 / 89.3 | -1.9 / -27.3 | 6.0, 30 min, NVIDIA H100, cpu (x86_64, 2 threads) |" in rows[0]
     assert rows[1].startswith("| pure_kin | 1 | 1 of 8 | 80.0 ± 0.0 |")
+    # Each seed on its own: seed 0 over folds 1 and 2, seed 1 over fold 1; one-seed rows have none.
+    assert rows[2] == "| mrgnet | 0 | 1, 2 | 85.0 ± 5.0 | 60.0 ± 10.0 | 50.0 ± 0.0 |"
+    assert rows[3] == "| mrgnet | 1 | 1 | 84.0 ± 0.0 | 58.0 ± 0.0 | 50.0 ± 0.0 |"
+    assert rows[4].startswith("| pure_kin | 1 | 80.0 vs 82.0")  # the paired comparison follows
     assert "--variant mrgnet --splits 1-8 --seeds 0,1` (100 epochs; folds done: 1, 2)" in text
     assert "| 1 | 1 (B) | 84.0 | 58.0 | 50.0 | 50.0 | 50.0 | 10 min |" in text
     assert "| 0 | 2 (C) | 90.0 | 70.0 |" in text
