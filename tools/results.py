@@ -47,7 +47,9 @@ DISCUSSION = """## What explains the gap
 - **Compute.** On the 2-core CPU machine an MRG-Net fold took 17-53 minutes with the stock
   convolution backward, depending on what else ran, and about 15 with the faster one
   (docs/model.md), so the whole table (6 variants x 8 folds, 3 seeds for MRG-Net) is more than a
-  day of CPU. On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
+  day of CPU. Later folds ran as two training processes of one thread each (the records say
+  "1 threads"): about 20 minutes a fold each, against 14-15 for one process of two threads, so
+  more folds an hour. On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
   skips the folds already in `results/`.
 - **Reproducibility.** A rerun gives other numbers in the last digits, not the same ones: float
   sums in another order (e.g. folds trained before and after the faster convolution backward)
