@@ -172,6 +172,14 @@ def order_key(name: str):
     return (ORDER.index(base) if base in ORDER else len(ORDER), name)
 
 
+def by_seed(recs: list[dict]) -> dict[int, list[dict]]:
+    """A row's records per seed, seeds in order (records come sorted by seed, then split)."""
+    out = {}
+    for r in recs:
+        out.setdefault(r["seed"], []).append(r)
+    return out
+
+
 def fold_means(recs: list[dict], key: str) -> dict[int, float]:
     """A metric per fold, averaged over the seeds run on it."""
     folds = sorted({r["split"] for r in recs})
@@ -209,11 +217,10 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
     out = []
     for name in sorted(runs, key=order_key):
-        seeds = sorted({r["seed"] for r in runs[name]})
-        if len(seeds) < 2:
+        seed_recs = by_seed(runs[name])
+        if len(seed_recs) < 2:
             continue
-        for s in seeds:
-            recs = [r for r in runs[name] if r["seed"] == s]
+        for s, recs in seed_recs.items():
             cells = " | ".join(fmt([r["mean"][k] for r in recs]) for k in ("accuracy", "edit", "f1_50"))
             out.append(f"| {name} | {s} | {', '.join(str(r['split']) for r in recs)} | {cells} |")
     if not out:
@@ -250,7 +257,8 @@ def write(results: Path, out: Path) -> None:
     commands, per_fold = [], []
     for name in sorted(runs, key=order_key):
         recs = runs[name]
-        seeds = sorted({r["seed"] for r in recs})
+        seed_recs = by_seed(recs)
+        seeds = list(seed_recs)
         folds = sorted({r["split"] for r in recs})
         # Seeds are averaged within a fold first, so a fold run with more seeds weighs no more.
         means = {k: list(fold_means(recs, k).values()) for k in METRICS}
@@ -264,7 +272,7 @@ def write(results: Path, out: Path) -> None:
         wall = sum(r["train_seconds"] for r in recs) / 60
         devices = ", ".join(sorted({r["device"] for r in recs}))
         cells = " | ".join(fmt(means[k]) for k in METRICS)
-        folds_per_seed = [len({r["split"] for r in recs if r["seed"] == s}) for s in seeds]
+        folds_per_seed = [len(v) for v in seed_recs.values()]  # one record per seed and split
         # A seed still running covers fewer folds; say so rather than count it as a full seed.
         seeds_s = str(len(seeds)) if len(set(folds_per_seed)) == 1 else f"{len(seeds)} (folds per seed: {', '.join(map(str, folds_per_seed))})"
         lines.append(f"| {name} | {seeds_s} | {len(folds)} of 8 | {cells} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
