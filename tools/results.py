@@ -41,7 +41,8 @@ DISCUSSION = """## What explains the gap
   {cause}
 - **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
-  8.
+  8. Seeds differ much less than folds ("Each seed on its own", above): the gap to the paper is
+  not the luck of one initialisation.
 - **Nothing was tuned.** Tuning on test folds is not allowed, and there was no compute for a
   validation split per fold.
 - **Compute.** On the 2-core CPU machine an MRG-Net fold took 17-53 minutes with the stock
@@ -215,7 +216,7 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
 
 def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
-    out = []
+    out, spans = [], []
     for name in sorted(runs, key=order_key):
         seed_recs = by_seed(runs[name])
         if len(seed_recs) < 2:
@@ -223,8 +224,17 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
         for s, recs in seed_recs.items():
             cells = " | ".join(fmt([r["mean"][k] for r in recs]) for k in ("accuracy", "edit", "f1_50"))
             out.append(f"| {name} | {s} | {', '.join(str(r['split']) for r in recs)} | {cells} |")
+        # Seed means are comparable only over the same folds; a seed still running has fewer.
+        if len({tuple(r["split"] for r in recs) for recs in seed_recs.values()}) == 1:
+            ranges = []
+            for k in ("accuracy", "edit"):
+                # Rounded first, so the stated spread is the difference of the printed means.
+                m = [round(float(np.mean([r["mean"][k] for r in recs])), 1) for recs in seed_recs.values()]
+                ranges.append(f"{k} {min(m):.1f} to {max(m):.1f} ({max(m) - min(m):.1f} points)")
+            spans.append(f"Over the same folds, {name}'s seeds span {' and '.join(ranges)}.")
     if not out:
         return []
+    tail = ["", " ".join(spans)] if spans else []
     return [
         "",
         "## Each seed on its own",
@@ -233,7 +243,7 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
         "",
         "| variant | seed | folds | accuracy | edit | F1@50 |",
         "|---|---:|---|---|---|---|",
-    ] + out
+    ] + out + tail
 
 
 def write(results: Path, out: Path) -> None:

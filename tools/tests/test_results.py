@@ -39,11 +39,23 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     # Each seed on its own: seed 0 over folds 1 and 2, seed 1 over fold 1; one-seed rows have none.
     assert rows[2] == "| mrgnet | 0 | 1, 2 | 85.0 ± 5.0 | 60.0 ± 10.0 | 50.0 ± 0.0 |"
     assert rows[3] == "| mrgnet | 1 | 1 | 84.0 ± 0.0 | 58.0 ± 0.0 | 50.0 ± 0.0 |"
+    assert "seeds span" not in text  # seed 1 lacks fold 2, so the seed means are not compared
     assert rows[4].startswith("| pure_kin | 1 | 80.0 vs 82.0")  # the paired comparison follows
     assert "--variant mrgnet --splits 1-8 --seeds 0,1` (100 epochs; folds done: 1, 2)" in text
     assert "| 1 | 1 (B) | 84.0 | 58.0 | 50.0 | 50.0 | 50.0 | 10 min |" in text
     assert "| 0 | 2 (C) | 90.0 | 70.0 |" in text
     assert "img/" not in text  # no figure unless it exists next to the page
+
+
+def test_seed_spread_is_stated_once_every_seed_has_the_same_folds(tmp_path):
+    write_records(tmp_path / "results", [
+        record("mrgnet", 0, 1, 80.0, 50.0), record("mrgnet", 0, 2, 90.0, 70.0),
+        record("mrgnet", 1, 1, 84.0, 58.0), record("mrgnet", 1, 2, 82.0, 56.0),
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    # Seed means: 85.0 / 60.0 and 83.0 / 57.0.
+    assert "mrgnet's seeds span accuracy 83.0 to 85.0 (2.0 points) and edit 57.0 to 60.0 (3.0 points)." in out.read_text()
 
 
 def test_figure_caption_reads_its_numbers_from_the_fold_record(tmp_path):
