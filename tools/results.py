@@ -221,16 +221,17 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
         seed_recs = by_seed(runs[name])
         if len(seed_recs) < 2:
             continue
+        seed_means = {"accuracy": [], "edit": []}
         for s, recs in seed_recs.items():
-            cells = " | ".join(fmt([r["mean"][k] for r in recs]) for k in ("accuracy", "edit", "f1_50"))
+            vals = {k: [r["mean"][k] for r in recs] for k in ("accuracy", "edit", "f1_50")}
+            cells = " | ".join(fmt(v) for v in vals.values())
             out.append(f"| {name} | {s} | {', '.join(str(r['split']) for r in recs)} | {cells} |")
+            # Rounded as printed, so the stated spread is the difference of the printed means.
+            for k, m in seed_means.items():
+                m.append(round(float(np.mean(vals[k])), 1))
         # Seed means are comparable only over the same folds; a seed still running has fewer.
         if len({tuple(r["split"] for r in recs) for recs in seed_recs.values()}) == 1:
-            ranges = []
-            for k in ("accuracy", "edit"):
-                # Rounded first, so the stated spread is the difference of the printed means.
-                m = [round(float(np.mean([r["mean"][k] for r in recs])), 1) for recs in seed_recs.values()]
-                ranges.append(f"{k} {min(m):.1f} to {max(m):.1f} ({max(m) - min(m):.1f} points)")
+            ranges = [f"{k} {min(m):.1f} to {max(m):.1f} ({max(m) - min(m):.1f} points)" for k, m in seed_means.items()]
             spans.append(f"Over the same folds, {name}'s seeds span {' and '.join(ranges)}.")
     if not out:
         return []
