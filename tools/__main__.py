@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from . import jigsaws
+from .recipe import RECIPES, TUNE_FOLDS
 
 
 def parse_splits(s: str) -> list[int]:
@@ -30,11 +31,18 @@ def main(argv=None) -> int:
     t.add_argument("--variant", default="mrgnet")
     t.add_argument("--splits", default="1-8", help="e.g. 1-8 or 1,3")
     t.add_argument("--seeds", default="0", help="e.g. 0-2")
-    t.add_argument("--epochs", type=int, default=100)
+    t.add_argument("--recipe", default="paper", choices=list(RECIPES), help="training recipe (tools/recipe.py; default: the paper's)")
     t.add_argument("--causal", action="store_true")
     t.add_argument("--results", type=Path, default=Path("results"))
     t.add_argument("--runs", type=Path, default=Path("runs"), help="where fold weights go (not committed)")
     t.add_argument("--all-trials", type=Path, metavar="OUT", help="instead of LOUO: train on every trial and write the default weights to OUT")
+
+    u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
+    u.add_argument("--variant", default="mrgnet")
+    u.add_argument("--recipes", default="all", help="comma-separated names, or all")
+    u.add_argument("--splits", default=",".join(map(str, TUNE_FOLDS)), help="outer folds (default: the protocol's)")
+    u.add_argument("--seeds", default="0")
+    u.add_argument("--results", type=Path, default=Path("results"))
 
     e = sub.add_parser("evaluate", help="metrics of a weights file on a fold's test trials")
     e.add_argument("weights", type=Path)
@@ -76,14 +84,32 @@ def run(a) -> int:
     from . import train as tr
 
     if a.cmd == "train":
+        from .recipe import get
+
         device = tr.pick_device(a.device)
+        recipe = get(a.recipe)
         if a.all_trials:
-            tr.train_all_trials(a.data, a.all_trials, a.epochs, parse_splits(a.seeds)[0], device, log=tr.log_stderr)
+            tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, a.causal, log=tr.log_stderr)
             return 0
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
-                tr.log_stderr(f"{a.variant} seed {seed} split {k} on {device}")
-                tr.run_fold(a.data, k, a.variant, seed, a.epochs, device, a.results, a.runs, a.causal, log=tr.log_stderr)
+                tr.log_stderr(f"{tr.row_name(a.variant, a.causal, recipe)} seed {seed} split {k} on {device}")
+                tr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, a.causal, recipe, log=tr.log_stderr)
+        return 0
+    if a.cmd == "tune":
+        from .recipe import get
+
+        device = tr.pick_device(a.device)
+        names = list(RECIPES) if a.recipes == "all" else a.recipes.split(",")
+        unknown = [n for n in names if n not in RECIPES]
+        if unknown:
+            print(f"error: unknown recipe(s) {', '.join(unknown)}; expected: {', '.join(RECIPES)}", file=sys.stderr)
+            return 2
+        recipes = [get(n) for n in names]
+        for seed in parse_splits(a.seeds):
+            for k in parse_splits(a.splits):
+                for r in recipes:
+                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, log=tr.log_stderr)
         return 0
     if a.cmd == "evaluate":
         from . import export

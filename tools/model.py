@@ -36,6 +36,8 @@ class ModelConfig:
     gcn_layers: int = 2
     num_bases: int = 2
     dropout: float = 0.2
+    # Dropout on each arm LSTM's output, training only like `dropout` (set by the recipe).
+    lstm_dropout: float = 0.0
     resnet_width: int = 64  # channels of ResNet-18's first stage (torchvision: 64)
     image_size: int = 224
 
@@ -163,13 +165,14 @@ class ArmBranch(nn.Module):
         super().__init__()
         self.tcn = EDTCN(cin, cfg)
         self.lstm = nn.LSTM(cin, cfg.hidden, batch_first=True)
+        self.lstm_drop = nn.Dropout(cfg.lstm_dropout)
         if self.tcn.out_dim != cfg.hidden:
             raise ValueError("the kinematic TCN's last decoder width must equal the LSTM hidden size")
 
     def forward(self, x, mask):  # x [B, T, C]
         tcn = self.tcn(x.transpose(1, 2), mask).transpose(1, 2)
         lstm, _ = self.lstm(x)
-        return (tcn + lstm) / 2
+        return (tcn + self.lstm_drop(lstm)) / 2
 
 
 class RGCNLayer(nn.Module):

@@ -7,6 +7,7 @@ several runs. Fold weights go to runs/ (not committed).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import platform
 import re
@@ -22,6 +23,7 @@ import torch.nn.functional as F
 from . import export, jigsaws
 from .metrics import mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
+from .recipe import PAPER, Recipe, smoothing_loss, user_of, validation_user
 
 IGNORE = -100
 
@@ -87,24 +89,31 @@ def predict(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device) -> t
     return logits.argmax(axis=1), logits
 
 
-def train_model(cfg: ModelConfig, trials, norm, epochs: int, seed: int, device, batch_size: int = 8, lr: float = 5e-3, weight_decay: float = 5e-4, log=print) -> MRGNet:
+def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print) -> MRGNet:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = MRGNet(cfg).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout)).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     weights = class_weights(trials, cfg.num_classes).to(device)
     use_norm = norm if cfg.uses_kinematics else None
+    epochs = recipe.epochs
     for epoch in range(1, epochs + 1):
         start = time.perf_counter()
+        for group in opt.param_groups:
+            group["lr"] = recipe.lr_at(epoch - 1)
         model.train()
         order = rng.permutation(len(trials))
         total, frames = 0.0, 0
-        for i in range(0, len(order), batch_size):
-            b = batch_tensors([trials[j] for j in order[i : i + batch_size]], use_norm, device)
+        for i in range(0, len(order), recipe.batch_size):
+            b = batch_tensors([trials[j] for j in order[i : i + recipe.batch_size]], use_norm, device)
             logits = model(b["video"], b["left"], b["right"], b["lengths"])
             loss = F.cross_entropy(logits.flatten(0, 1), b["labels"].flatten(), weight=weights, ignore_index=IGNORE)
+            if recipe.smooth_weight:
+                loss = loss + recipe.smooth_weight * smoothing_loss(logits, b["lengths"], recipe.smooth_tau)
             opt.zero_grad()
             loss.backward()
+            if recipe.clip_norm:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), recipe.clip_norm)
             opt.step()
             n = int((b["labels"] != IGNORE).sum())
             total += float(loss.detach()) * n
@@ -123,8 +132,9 @@ def tool_commit() -> str:
     return p.stdout.strip() if p.returncode == 0 and p.stdout.strip() else "unknown"
 
 
-# Fold weights of a LOUO run, runs/<variant>_seed<s>_split<k>.safetensors (not committed).
-FOLD_WEIGHTS = re.compile(r"^(?P<variant>[a-z_]+)_seed(?P<seed>\d+)_split(?P<split>\d+)\.safetensors$")
+# Fold weights of a LOUO run, runs/<row>_seed<s>_split<k>.safetensors (not committed), where
+# <row> is the results folder's name: variant, "_causal", "@recipe" unless the paper's.
+FOLD_WEIGHTS = re.compile(r"^(?P<variant>[a-z_]+(?:@[a-z0-9_]+)?)_seed(?P<seed>\d+)_split(?P<split>\d+)\.safetensors$")
 
 
 def fold_weights_path(runs: Path, name: str, seed: int, split: int) -> Path:
@@ -144,13 +154,26 @@ def weights_norm(model: MRGNet, cfg: dict) -> dict | None:
     return cfg["normalisation"] if model.cfg.uses_kinematics else None
 
 
-def result_path(results: Path, variant: str, seed: int, split: int, causal: bool) -> Path:
-    name = variant + ("_causal" if causal else "")
-    return Path(results) / name / f"seed{seed}" / f"split_{split}.json"
+def row_name(variant: str, causal: bool, recipe: Recipe = PAPER) -> str:
+    """A results row's folder: the variant, `_causal`, and `@recipe` for any recipe but the paper's."""
+    return variant + ("_causal" if causal else "") + ("" if recipe.name == PAPER.name else f"@{recipe.name}")
 
 
-def run_fold(root: Path, split: int, variant: str, seed: int, epochs: int, device, results: Path, runs: Path, causal: bool = False, log=print) -> dict | None:
-    out = result_path(results, variant, seed, split, causal)
+def result_path(results: Path, variant: str, seed: int, split: int, causal: bool, recipe: Recipe = PAPER) -> Path:
+    return Path(results) / row_name(variant, causal, recipe) / f"seed{seed}" / f"split_{split}.json"
+
+
+def device_name(device) -> str:
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
+
+
+def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device) -> dict:
+    """Metrics per trial, each run alone as the engine runs it."""
+    return {t.name: trial_metrics(predict(model, t, norm if model.cfg.uses_kinematics else None, device)[0], t.labels) for t in trials}
+
+
+def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, log=print) -> dict | None:
+    out = result_path(results, variant, seed, split, causal, recipe)
     if out.exists():
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
@@ -159,25 +182,23 @@ def run_fold(root: Path, split: int, variant: str, seed: int, epochs: int, devic
     # Every variant trains and tests on the trials with both modalities, so rows compare.
     train, test, skipped = jigsaws.load_fold(root, split, vocab)
     norm = jigsaws.normalisation(train)
-    log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'})")
+    log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
     start = time.perf_counter()
-    model = train_model(cfg, train, norm, epochs, seed, device, log=log)
+    model = train_model(cfg, train, norm, seed, device, recipe, log=log)
     train_s = time.perf_counter() - start
-    per_trial = {}
-    for t in test:
-        pred, _ = predict(model, t, norm if cfg.uses_kinematics else None, device)
-        per_trial[t.name] = trial_metrics(pred, t.labels)
+    per_trial = score(model, test, norm, device)
     record = {
         "variant": variant,
         "causal": causal,
+        "recipe": recipe.to_dict(),
         "split": split,
         "seed": seed,
-        "epochs": epochs,
-        "device": torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)",
+        "epochs": recipe.epochs,
+        "device": device_name(device),
         "torch": torch.__version__,
         "commit": tool_commit(),
         "train_seconds": round(train_s, 1),
-        "seconds_per_epoch": round(train_s / max(epochs, 1), 2),
+        "seconds_per_epoch": round(train_s / recipe.epochs, 2),
         "skipped_trials": skipped,
         "trials": per_trial,
         "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
@@ -185,24 +206,81 @@ def run_fold(root: Path, split: int, variant: str, seed: int, epochs: int, devic
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1) + "\n")
     runs.mkdir(parents=True, exist_ok=True)
-    export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": epochs, "seed": seed})
+    provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
+    export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, provenance)
     m = record["mean"]
     log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({train_s:.0f} s)")
     return record
 
 
-def train_all_trials(root: Path, out: Path, epochs: int, seed: int, device, features_split: int = 1, log=print) -> None:
-    """The shipped default: MRG-Net trained on every trial with both modalities."""
+def split_validation(pool: list[jigsaws.Trial], split: int) -> tuple[list[jigsaws.Trial], list[jigsaws.Trial]]:
+    """Fold `split`'s training trials as (training, validation): the validation user's apart."""
+    val_user = validation_user(split)
+    train = [t for t in pool if user_of(t.name) != val_user]
+    val = [t for t in pool if user_of(t.name) == val_user]
+    if not val or not train:
+        raise jigsaws.DataError(f"split {split}: validation user {val_user} leaves {len(train)} training and {len(val)} validation trials")
+    return train, val
+
+
+def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int) -> Path:
+    return Path(results) / "tuning" / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
+
+
+def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, log=print) -> dict:
+    """Train `recipe` without fold `split`'s test user and its validation user; score the latter."""
+    out = tune_path(results, variant, recipe, split, seed)
+    if out.exists():
+        log(f"  {recipe.name} split {split}: done already ({out}), skipped")
+        return json.loads(out.read_text())
+    vocab = jigsaws.vocabulary(root)
+    cfg = ModelConfig(variant=variant, num_classes=len(vocab))
+    # load_fold's "test" list is the test user's; only the training list is used.
+    pool, _, skipped = jigsaws.load_fold(root, split, vocab)
+    train, val = split_validation(pool, split)
+    val_user = validation_user(split)
+    norm = jigsaws.normalisation(train)
+    log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials)")
+    start = time.perf_counter()
+    model = train_model(cfg, train, norm, seed, device, recipe, log=log)
+    train_s = time.perf_counter() - start
+    per_trial = score(model, val, norm, device)
+    record = {
+        "variant": variant,
+        "recipe": recipe.to_dict(),
+        "split": split,
+        "validation_user": val_user,
+        "training_users": sorted({user_of(t.name) for t in train}),
+        "seed": seed,
+        "device": device_name(device),
+        "torch": torch.__version__,
+        "commit": tool_commit(),
+        "train_seconds": round(train_s, 1),
+        "seconds_per_epoch": round(train_s / recipe.epochs, 2),
+        "skipped_trials": skipped,
+        "trials": per_trial,
+        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=1) + "\n")
+    m = record["mean"]
+    log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({train_s:.0f} s)")
+    return record
+
+
+def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, features_split: int = 1, log=print) -> None:
+    """A shipped default: the model trained on every trial with both modalities."""
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab) for n in sorted(feats)]
     skipped = [t.name for t in trials if not t.has_kinematics]
     trials = [t for t in trials if t.has_kinematics]
     norm = jigsaws.normalisation(trials)
-    cfg = ModelConfig(num_classes=len(vocab))
-    log(f"training on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
-    model = train_model(cfg, trials, norm, epochs, seed, device, log=log)
-    export.save(model, out, vocab, norm, {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": epochs, "seed": seed})
+    cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal)
+    log(f"training {row_name(variant, causal, recipe)} on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
+    model = train_model(cfg, trials, norm, seed, device, recipe, log=log)
+    provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
+    export.save(model, out, vocab, norm, provenance)
     log(f"wrote {out}")
 
 

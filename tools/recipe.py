@@ -1,0 +1,109 @@
+"""Training recipes: every choice of how a model is trained that leaves its inference graph alone.
+
+`paper` is the recipe as the paper states it (Adam 5e-3, 100 epochs, batch 8, no schedule).
+The other named recipes are the candidates compared on validation users (`python -m tools
+tune`, protocol in docs/results.md); they were declared here before any of them was run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+SCHEDULES = ("constant", "cosine")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str = "paper"
+    epochs: int = 100
+    batch_size: int = 8
+    lr: float = 5e-3
+    weight_decay: float = 5e-4
+    # "cosine": the rate falls from `lr` to 0 over the epochs (one step per epoch).
+    schedule: str = "constant"
+    # Largest gradient norm before a step (0: no clipping).
+    clip_norm: float = 0.0
+    # MS-TCN's truncated MSE over frame-to-frame log-probabilities (Farha & Gall, CVPR 2019):
+    # weight lambda (0: off) and truncation tau.
+    smooth_weight: float = 0.0
+    smooth_tau: float = 4.0
+    # Dropout on each arm LSTM's output while training (the inference graph has none).
+    lstm_dropout: float = 0.0
+
+    def __post_init__(self):
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"recipe {self.name}: schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ValueError(f"recipe {self.name}: epochs and batch_size must be at least 1")
+        if not (self.lr > 0 and self.weight_decay >= 0 and self.clip_norm >= 0 and self.smooth_weight >= 0 and self.smooth_tau > 0):
+            raise ValueError(f"recipe {self.name}: lr and smooth_tau must be positive; weight_decay, clip_norm, smooth_weight non-negative")
+        if not 0 <= self.lstm_dropout < 1:
+            raise ValueError(f"recipe {self.name}: lstm_dropout must be in [0, 1), got {self.lstm_dropout}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def lr_at(self, epoch: int) -> float:
+        """The learning rate of 0-based `epoch`."""
+        if self.schedule == "cosine":
+            return self.lr * 0.5 * (1 + math.cos(math.pi * epoch / self.epochs))
+        return self.lr
+
+
+PAPER = Recipe()
+# Stage 1 of the validation search, declared before any run. Each adds one idea to the last:
+# the smoothing loss; then a decaying rate and clipping (Adam at a constant 5e-3 on full-trial
+# batches is high); then dropout on the LSTM, the branch the diagnosis blames; and a cheaper
+# schedule of half the epochs.
+CANDIDATES = (
+    PAPER,
+    Recipe(name="smooth", smooth_weight=0.15),
+    Recipe(name="smooth_cosine", smooth_weight=0.15, schedule="cosine", clip_norm=1.0),
+    Recipe(name="smooth_cosine_lstmdrop", smooth_weight=0.15, schedule="cosine", clip_norm=1.0, lstm_dropout=0.5),
+    Recipe(name="smooth_cosine_50ep", epochs=50, smooth_weight=0.15, schedule="cosine", clip_norm=1.0),
+)
+RECIPES = {r.name: r for r in CANDIDATES}
+
+
+# The validation protocol (docs/results.md), fixed before any candidate ran: outer folds 1, 4
+# and 7 (test users B, E, H); in each, the user after the test user (C, F, I) is the
+# validation user and the other six train. The test user's trials are neither trained on nor scored.
+TUNE_FOLDS = (1, 4, 7)
+USERS = "BCDEFGHI"  # LOUO split k leaves out the k-th
+
+
+def user_of(trial: str) -> str:
+    """`Suturing_C003` -> `C`."""
+    return trial.rsplit("_", 1)[-1][:1]
+
+
+def validation_user(split: int) -> str:
+    return USERS[split % len(USERS)]
+
+
+def get(name: str) -> Recipe:
+    if name not in RECIPES:
+        raise ValueError(f"unknown recipe {name!r}; expected one of {', '.join(RECIPES)}")
+    return RECIPES[name]
+
+
+def smoothing_loss(logits: torch.Tensor, lengths: torch.Tensor, tau: float) -> torch.Tensor:
+    """Mean over real neighbouring steps and classes of min((log p_t - log p_{t-1})^2, tau^2).
+
+    logits [B, T, C]. The earlier step is detached, as in MS-TCN, so the loss pulls each step
+    towards its past. Pairs reaching past a trial's length are left out.
+    """
+    logp = F.log_softmax(logits, dim=2)
+    diff = (logp[:, 1:] - logp[:, :-1].detach()) ** 2
+    diff = diff.clamp(max=tau * tau)
+    t = logits.shape[1]
+    valid = (torch.arange(1, t, device=logits.device)[None, :] < lengths[:, None]).to(logits.dtype)
+    pairs = valid.sum() * logits.shape[2]
+    if pairs == 0:
+        return logits.sum() * 0
+    return (diff * valid[:, :, None]).sum() / pairs

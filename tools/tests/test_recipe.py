@@ -1,0 +1,140 @@
+"""Training recipes: each option does what it says, and the validation protocol keeps the test
+user out."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from tools import jigsaws
+from tools.model import ModelConfig, MRGNet
+from tools.recipe import CANDIDATES, PAPER, RECIPES, Recipe, get, smoothing_loss, user_of, validation_user
+from tools.train import row_name, split_validation, train_model
+
+SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
+
+
+def test_paper_recipe_is_the_papers():
+    assert (PAPER.epochs, PAPER.batch_size, PAPER.lr, PAPER.schedule) == (100, 8, 5e-3, "constant")
+    assert PAPER.smooth_weight == PAPER.clip_norm == PAPER.lstm_dropout == 0
+    assert CANDIDATES[0] is PAPER and len(RECIPES) == len(CANDIDATES)
+
+
+@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1)])
+def test_bad_recipe_is_refused(bad):
+    with pytest.raises(ValueError, match="recipe"):
+        Recipe(name="x", **bad)
+
+
+def test_unknown_recipe_names_the_choices():
+    with pytest.raises(ValueError, match="paper"):
+        get("nope")
+
+
+def test_cosine_schedule_falls_to_zero():
+    r = Recipe(name="c", schedule="cosine", epochs=10, lr=1.0)
+    rates = [r.lr_at(e) for e in range(10)]
+    assert rates[0] == 1.0 and all(a > b for a, b in zip(rates, rates[1:]))
+    assert rates[5] == pytest.approx(0.5) and rates[-1] == pytest.approx(0.5 * (1 + math.cos(math.pi * 0.9)))
+    assert PAPER.lr_at(99) == PAPER.lr
+
+
+def test_smoothing_loss_by_hand():
+    # Two classes; the log-probabilities change by log(3) between the two steps (0.5/0.5 ->
+    # 0.75/0.25 in class 0, 0.25 in class 1): ((log 1.5)^2 + (log 0.5)^2) / 2.
+    logits = torch.tensor([[[0.0, 0.0], [math.log(3.0), 0.0]]])
+    got = smoothing_loss(logits, torch.tensor([2]), tau=4.0)
+    assert got.item() == pytest.approx((math.log(1.5) ** 2 + math.log(0.5) ** 2) / 2, rel=1e-6)
+
+
+def test_smoothing_loss_truncates_and_ignores_padding():
+    logits = torch.zeros(1, 4, 3)
+    logits[0, 1, 0] = 50.0  # a huge jump: each class's squared change is capped at tau^2
+    assert smoothing_loss(logits[:, :2], torch.tensor([2]), tau=1.0).item() == pytest.approx(1.0)
+    # Constant logits cost nothing; steps past the length do not count, wherever they jump.
+    flat = torch.zeros(1, 4, 3)
+    flat[0, 3, 0] = 9.0
+    assert smoothing_loss(flat, torch.tensor([3]), tau=4.0).item() == 0.0
+    assert smoothing_loss(flat, torch.tensor([4]), tau=4.0).item() > 0
+
+
+def test_smoothing_loss_pulls_towards_the_past_only():
+    logits = torch.randn(1, 5, 3, requires_grad=True)
+    smoothing_loss(logits, torch.tensor([5]), tau=4.0).backward()
+    # The last step's gradient comes only from its own (non-detached) term.
+    assert logits.grad[0, 0].abs().sum() == 0
+    assert logits.grad[0, 4].abs().sum() > 0
+
+
+def test_lstm_dropout_acts_in_training_only():
+    m = MRGNet(ModelConfig(**SMALL, lstm_dropout=0.5, dropout=0.0))
+    x = torch.randn(1, 16, 13)
+    branch = m.left
+    branch.train()
+    torch.manual_seed(0)
+    a = branch(x, torch.ones(1, 1, 16))
+    branch.eval()
+    b, c = branch(x, torch.ones(1, 1, 16)), branch(x, torch.ones(1, 1, 16))
+    torch.testing.assert_close(b, c)
+    assert not torch.allclose(a, b)
+
+
+def synthetic_trials(n=4, t=24, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        out.append(
+            jigsaws.Trial(
+                f"Suturing_{'BCDE'[i % 4]}00{i}",
+                np.arange(t) * 3,
+                rng.standard_normal((t, 12)).astype(np.float32),
+                rng.standard_normal((t, 13)),
+                rng.standard_normal((t, 13)),
+                np.repeat(np.arange(4), t // 4),
+            )
+        )
+    return out
+
+
+def test_every_option_trains_and_repeats():
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    cfg = ModelConfig(**SMALL)
+    r = Recipe(name="all", epochs=2, batch_size=2, schedule="cosine", clip_norm=0.5, smooth_weight=0.15, lstm_dropout=0.3)
+    torch.set_num_threads(1)
+    a = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
+    b = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
+    assert a.cfg.lstm_dropout == 0.3
+    for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(p, q), name
+    plain = train_model(cfg, trials, norm, 3, torch.device("cpu"), Recipe(name="p", epochs=2, batch_size=2), log=lambda _: None)
+    assert not torch.equal(plain.fc.weight, a.fc.weight)
+
+
+def test_clipping_bounds_the_first_step():
+    # Adam's first step is nearly scale-free (m / sqrt(v) = sign(g)), but its weight decay is
+    # added after clipping: clipped to a tiny norm, the decay dominates and the step changes.
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    cfg = ModelConfig(**SMALL)
+    base = dict(epochs=1, batch_size=4, lr=1e-2)
+    clipped = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="c", clip_norm=1e-6, **base), log=lambda _: None)
+    free = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="f", **base), log=lambda _: None)
+    assert all(torch.isfinite(p).all() for p in clipped.parameters())
+    assert not torch.equal(clipped.fc.weight, free.fc.weight)
+
+
+def test_validation_protocol_keeps_users_apart():
+    assert [validation_user(k) for k in (1, 4, 7, 8)] == ["C", "F", "I", "B"]
+    assert user_of("Suturing_C003") == "C"
+    pool = synthetic_trials()  # users B, C, D, E
+    train, val = split_validation(pool, 1)  # split 1 tests B; C validates
+    assert {user_of(t.name) for t in val} == {"C"} and "C" not in {user_of(t.name) for t in train}
+    with pytest.raises(jigsaws.DataError, match="validation user F"):
+        split_validation(pool, 4)
+
+
+def test_row_names():
+    assert row_name("mrgnet", False) == "mrgnet"
+    assert row_name("pure_kin", True, get("smooth")) == "pure_kin_causal@smooth"
