@@ -92,8 +92,9 @@ def get(name: str) -> Recipe:
     return RECIPES[name]
 
 
-def smoothing_loss(logits: torch.Tensor, lengths: torch.Tensor, tau: float) -> torch.Tensor:
-    """Mean over real neighbouring steps and classes of min((log p_t - log p_{t-1})^2, tau^2).
+def smoothing_loss(logits: torch.Tensor, lengths: torch.Tensor, tau: float, reduction: str = "mean") -> torch.Tensor:
+    """min((log p_t - log p_{t-1})^2, tau^2) over real neighbouring steps and classes: their
+    mean, or (reduction "sum") their sum, for a caller that divides by a larger count.
 
     logits [B, T, C]. The earlier step is detached, as in MS-TCN, so the loss pulls each step
     towards its past. Pairs reaching past a trial's length are left out.
@@ -103,7 +104,13 @@ def smoothing_loss(logits: torch.Tensor, lengths: torch.Tensor, tau: float) -> t
     diff = diff.clamp(max=tau * tau)
     t = logits.shape[1]
     valid = (torch.arange(1, t, device=logits.device)[None, :] < lengths[:, None]).to(logits.dtype)
+    total = (diff * valid[:, :, None]).sum()
+    if reduction == "sum":
+        return total
     pairs = valid.sum() * logits.shape[2]
-    if pairs == 0:
-        return logits.sum() * 0
-    return (diff * valid[:, :, None]).sum() / pairs
+    return total / pairs if pairs > 0 else total
+
+
+def smoothing_pairs(lengths: torch.Tensor, classes: int) -> int:
+    """How many terms `smoothing_loss` averages over."""
+    return int((lengths - 1).clamp(min=0).sum()) * classes

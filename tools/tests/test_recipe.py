@@ -10,7 +10,7 @@ import torch
 from tools import jigsaws
 from tools.model import ModelConfig, MRGNet
 from tools.recipe import CANDIDATES, PAPER, RECIPES, Recipe, get, smoothing_loss, user_of, validation_user
-from tools.train import row_name, split_validation, train_model
+from tools.train import IGNORE, accumulate_batch, batch_tensors, row_name, split_validation, train_model
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 
@@ -138,3 +138,24 @@ def test_validation_protocol_keeps_users_apart():
 def test_row_names():
     assert row_name("mrgnet", False) == "mrgnet"
     assert row_name("pure_kin", True, get("smooth")) == "pure_kin_causal@smooth"
+
+
+def test_trial_by_trial_gradient_is_the_padded_batchs():
+    trials = synthetic_trials(n=3, t=24)
+    trials[1] = jigsaws.Trial(trials[1].name, trials[1].frames[:13], trials[1].video[:13], trials[1].left[:13], trials[1].right[:13], trials[1].labels[:13])
+    norm = jigsaws.normalisation(trials)
+    model = MRGNet(ModelConfig(**SMALL, dropout=0.0))
+    weights = torch.tensor([0.5, 1.0, 2.0, 1.5, 0.0])
+    r = Recipe(name="s", smooth_weight=0.15)
+    model.zero_grad()
+    got_loss = accumulate_batch(model, trials, weights, r, norm, "cpu")
+    got = [p.grad.clone() for p in model.parameters()]
+    model.zero_grad()
+    b = batch_tensors(trials, norm, "cpu")
+    logits = model(b["video"], b["left"], b["right"], b["lengths"])
+    want_loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), b["labels"].flatten(), weight=weights, ignore_index=IGNORE)
+    want_loss = want_loss + 0.15 * smoothing_loss(logits, b["lengths"], 4.0)
+    want_loss.backward()
+    assert got_loss == pytest.approx(want_loss.item(), rel=1e-5)
+    for g, p in zip(got, model.parameters()):
+        torch.testing.assert_close(g, p.grad, rtol=1e-4, atol=1e-6)
