@@ -12,7 +12,9 @@ from safetensors.torch import load_file, save_file
 from .model import ModelConfig, MRGNet
 
 FORMAT = "mrgnet-weights"
-FORMAT_VERSION = 1
+# 2 added model.zero_delay; a version-1 file is read as zero_delay false.
+FORMAT_VERSION = 2
+READS = (1, 2)
 
 
 def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None) -> dict:
@@ -56,8 +58,8 @@ def read_config(path: Path) -> dict:
     if "mrgnet" not in meta:
         raise ValueError(f"{path}: no 'mrgnet' entry in the safetensors metadata")
     cfg = json.loads(meta["mrgnet"])
-    if cfg.get("format") != FORMAT or cfg.get("version") != FORMAT_VERSION:
-        raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{FORMAT_VERSION}")
+    if cfg.get("format") != FORMAT or cfg.get("version") not in READS:
+        raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{' or v'.join(map(str, READS))}")
     return cfg
 
 

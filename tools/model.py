@@ -26,6 +26,10 @@ class ModelConfig:
     variant: str = "mrgnet"
     num_classes: int = 10
     causal: bool = False
+    # Causal only: each pooling window ends at its own step (it pools the step before and
+    # itself) instead of starting there, so no output depends on a later input (decision
+    # delay 0). Without it a causal ED-TCN waits for the rest of its group of 8.
+    zero_delay: bool = False
     input_mode: str = "features"  # "features": precomputed u_t; "frames": ResNet-18 on images
     feature_dim: int = 128
     arm_dim: int = 13
@@ -48,6 +52,8 @@ class ModelConfig:
             raise ValueError(f"input_mode must be 'features' or 'frames', got {self.input_mode!r}")
         if len(self.encoder) != len(self.decoder):
             raise ValueError("encoder and decoder need the same number of levels")
+        if self.zero_delay and not self.causal:
+            raise ValueError("zero_delay applies to causal models only")
 
     @property
     def uses_video(self) -> bool:
@@ -132,6 +138,7 @@ class EDTCN(nn.Module):
 
     def __init__(self, cin: int, cfg: ModelConfig):
         super().__init__()
+        self.zero_delay = cfg.zero_delay
         self.enc = nn.ModuleList()
         c = cin
         for w in cfg.encoder:
@@ -149,8 +156,13 @@ class EDTCN(nn.Module):
         h = x * mask
         for conv in self.enc:
             h = channel_norm(self.drop(conv(h))) * masks[-1]
+            h, m = h, masks[-1]
+            if self.zero_delay:
+                # Windows (2i - 1, 2i): the pooled step i needs nothing after step 2i. A zero
+                # before step 0 pools as nothing, since channel-normed values are >= 0.
+                h, m = F.pad(h, (1, 0)), F.pad(m, (1, 0))
             h = F.max_pool1d(h, 2)
-            masks.append(F.max_pool1d(masks[-1], 2))
+            masks.append(F.max_pool1d(m, 2))
         for i, conv in enumerate(self.dec):
             m = masks[len(self.enc) - 1 - i]
             h = F.interpolate(h, scale_factor=2, mode="nearest") * m

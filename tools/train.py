@@ -200,6 +200,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     train, test, skipped = jigsaws.load_fold(root, split, vocab)
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
+    commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
     start = time.perf_counter()
     model = train_model(cfg, train, norm, seed, device, recipe, log=log)
     train_s = time.perf_counter() - start
@@ -213,7 +214,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
         "epochs": recipe.epochs,
         "device": device_name(device),
         "torch": torch.__version__,
-        "commit": tool_commit(),
+        "commit": commit,
         "train_seconds": round(train_s, 1),
         "seconds_per_epoch": round(train_s / recipe.epochs, 2),
         "skipped_trials": skipped,
@@ -258,6 +259,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     val_user = validation_user(split)
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials)")
+    commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
     start = time.perf_counter()
     model = train_model(cfg, train, norm, seed, device, recipe, log=log)
     train_s = time.perf_counter() - start
@@ -271,7 +273,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
         "seed": seed,
         "device": device_name(device),
         "torch": torch.__version__,
-        "commit": tool_commit(),
+        "commit": commit,
         "train_seconds": round(train_s, 1),
         "seconds_per_epoch": round(train_s / recipe.epochs, 2),
         "skipped_trials": skipped,

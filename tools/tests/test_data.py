@@ -1,6 +1,7 @@
 """Loading the real JIGSAWS files, and clear errors on malformed ones."""
 
 import gzip
+import os
 
 import numpy as np
 import pytest
@@ -8,7 +9,10 @@ import pytest
 from tools import jigsaws
 
 ROOT = jigsaws.DEFAULT_ROOT
-needs_data = pytest.mark.skipif(not (ROOT / "Suturing").is_dir(), reason="no JIGSAWS data at ../shared/jigsaws")
+# Skipped where the data is missing, except in CI (`CI` set), which must have it: there the
+# tests run and fail on the missing folder.
+IN_CI = os.environ.get("CI", "") not in ("", "false")
+needs_data = pytest.mark.skipif(not (ROOT / "Suturing").is_dir() and not IN_CI, reason="no JIGSAWS data at ../shared/jigsaws")
 
 
 @needs_data

@@ -12,6 +12,6 @@ def test_round_trip(tmp_path):
     p = tmp_path / "w.safetensors"
     export.save(m, p, ["G1", "G2", "G3"], {"left_mean": [0.0] * 13})
     m2, meta = export.load(p)
-    assert meta["gestures"] == ["G1", "G2", "G3"] and meta["version"] == 1 and meta["model"]["hidden"] == 8
+    assert meta["gestures"] == ["G1", "G2", "G3"] and meta["version"] == 2 and meta["model"]["hidden"] == 8
     x = torch.randn(1, 11, 12), torch.randn(1, 11, 13), torch.randn(1, 11, 13)
     torch.testing.assert_close(m(*x), m2(*x), rtol=0, atol=0)

@@ -66,9 +66,37 @@ def test_causal_model_does_not_see_the_future():
     assert not torch.allclose(a[:, 20:], b[:, 20:])
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_zero_delay_output_depends_on_no_later_input(variant):
+    # Every step t, not only group boundaries: changing inputs from t + 1 on leaves steps <= t.
+    torch.manual_seed(VARIANTS.index(variant))  # a fixed model: a random one may be flat there
+    m = MRGNet(ModelConfig(variant=variant, causal=True, zero_delay=True, **SMALL)).eval()
+    v, l, r = inputs(1, 29)
+    a = m(v, l, r)
+    for t in (0, 3, 8, 15, 22):
+        v2, l2, r2 = v.clone(), l.clone(), r.clone()
+        v2[:, t + 1 :] += 5
+        l2[:, t + 1 :] -= 3
+        r2[:, t + 1 :] += 2
+        b = m(v2, l2, r2)
+        torch.testing.assert_close(a[:, : t + 1], b[:, : t + 1])
+        assert not torch.allclose(a[:, t + 1 :], b[:, t + 1 :])
+
+
+def test_zero_delay_output_does_not_depend_on_padding():
+    m = MRGNet(ModelConfig(causal=True, zero_delay=True, **SMALL)).eval()
+    v, l, r = inputs(1, 21)
+    alone = m(v, l, r)
+    vb, lb, rb = inputs(1, 40, seed=1)
+    vb[:, :21], lb[:, :21], rb[:, :21] = v, l, r
+    torch.testing.assert_close(m(vb, lb, rb, lengths=torch.tensor([21]))[:, :21], alone, rtol=1e-5, atol=1e-5)
+
+
 def test_bad_config_is_refused():
     with pytest.raises(ValueError, match="unknown variant"):
         ModelConfig(variant="mrg")
+    with pytest.raises(ValueError, match="causal models only"):
+        ModelConfig(zero_delay=True)
 
 
 @pytest.mark.parametrize("cin,cout,k,t,causal", [(5, 7, 51, 60, False), (13, 4, 5, 9, True), (3, 3, 1, 4, False), (8, 2, 51, 30, True)])
