@@ -5,25 +5,8 @@
 // [Cout, Cin, KH, KW] as PyTorch stores them. 1-D temporal convolution is the case H = 1;
 // causal padding is PW = KW - 1 with the output length given explicitly.
 //
-// Prepended by src/kernels/conv.rs: TM, TN, TK, WG_X, WG_Y, RM, RN, HAS_BIAS, HAS_RESIDUAL, RELU.
-
-struct Params {
-    batch: u32,
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
-}
+// Prepended by src/kernels/conv.rs: TM, TN, TK, WG_X, WG_Y, RM, RN, HAS_BIAS, HAS_RESIDUAL, RELU,
+// and `struct Params` (ConvParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> input: array<f32>;

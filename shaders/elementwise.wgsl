@@ -1,11 +1,7 @@
 // Element-wise arithmetic on same-shaped tensors. average: out = (a + b) / 2 (MRG-Net averages
 // each arm's TCN and LSTM outputs).
 //
-// Prepended by src/kernels/elementwise.rs: WG.
-
-struct Params {
-    n: u32,
-}
+// Prepended by src/kernels/elementwise.rs: WG, and `struct Params` (ElementwiseParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;

@@ -1,12 +1,7 @@
 // The classifier's tail on [R, C] logits, fused: row softmax (max-subtracted) and row argmax
 // (first maximum wins, as torch.argmax). One thread per row: C is the number of gestures.
 //
-// Prepended by src/kernels/head.rs: WG.
-
-struct Params {
-    rows: u32,
-    cols: u32,
-}
+// Prepended by src/kernels/head.rs: WG, and `struct Params` (HeadParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> logits: array<f32>;

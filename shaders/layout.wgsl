@@ -2,15 +2,7 @@
 // channel-major [C, T] that temporal convolution reads) and column concatenation (copy
 // X[R, C_i] into Y[R, C_total] at a column offset; one dispatch per input).
 //
-// Prepended by src/kernels/layout.rs: WG.
-
-struct Params {
-    batch: u32,
-    rows: u32,
-    cols: u32,
-    out_cols: u32,
-    col_offset: u32,
-}
+// Prepended by src/kernels/layout.rs: WG, and `struct Params` (LayoutParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> input: array<f32>;

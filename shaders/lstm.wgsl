@@ -5,13 +5,8 @@
 // gx[t, b, :] = x[t, b, :] W_ih^T + b_ih + b_hh is computed before, for all steps at once, by
 // the matmul kernel. Gate order is PyTorch's: i, f, g, o.
 //
-// Prepended by src/kernels/lstm.rs: HID (hidden size), WG (threads), HAS_INIT.
-
-struct Params {
-    steps: u32, // in this chunk
-    batch: u32,
-    t0: u32,    // first step of this chunk
-}
+// Prepended by src/kernels/lstm.rs: HID (hidden size), WG (threads), HAS_INIT, and
+// `struct Params` (LstmParams: steps in this chunk, batch, t0 the chunk's first step).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gx: array<f32>;    // [T, B, 4H]

@@ -3,13 +3,7 @@
 //
 // Prepended by the Rust wrapper (src/kernels/matmul.rs): TM, TN, TK (tile sizes), WG_X, WG_Y
 // (workgroup shape), RM = TM / WG_Y and RN = TN / WG_X (outputs per thread), TRANS_B,
-// HAS_BIAS, RELU.
-
-struct Params {
-    m: u32,
-    n: u32,
-    k: u32,
-}
+// HAS_BIAS, RELU, and `struct Params` (MatmulParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;

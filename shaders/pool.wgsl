@@ -1,18 +1,8 @@
 // 2-D pooling over NCHW tensors: max-pool (any window, stride, padding; padded cells never win)
 // and global average pool ([B, C, H, W] -> [B, C]). One thread per output element.
 //
-// Prepended by src/kernels/pool.rs: WG (threads per workgroup).
-
-struct Params {
-    planes: u32, // batch * channels
-    h: u32,
-    w: u32,
-    oh: u32,
-    ow: u32,
-    k: u32,
-    s: u32,
-    pad: u32,
-}
+// Prepended by src/kernels/pool.rs: WG (threads per workgroup), and `struct Params`
+// (PoolParams; planes = batch * channels).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> input: array<f32>;

@@ -6,14 +6,7 @@
 // aggregate: out[g, i, o] = bias[o] + sum over edges j -r-> i of norm * XW[g*N + j, r*F_out + o]
 //            with norm = 1 / |N_i^r|, edges sorted by destination (CSR), optional ReLU.
 //
-// Prepended by src/kernels/rgcn.rs: WG, HAS_BIAS, RELU.
-
-struct Params {
-    a: u32, // basis: relations | aggregate: graphs
-    b: u32, // basis: bases     | aggregate: nodes per graph
-    c: u32, // basis: F_in      | aggregate: relations
-    d: u32, // F_out
-}
+// Prepended by src/kernels/rgcn.rs: WG, HAS_BIAS, RELU, and `struct Params` (RgcnParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 
@@ -31,10 +24,10 @@ fn linear_id(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
 @compute @workgroup_size(WG)
 fn basis(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let idx = linear_id(gid, nwg);
-    let rels = p.a;
-    let nb = p.b;
-    let fin = p.c;
-    let fout = p.d;
+    let rels = p.relations;
+    let nb = p.bases;
+    let fin = p.fin;
+    let fout = p.fout;
     if (idx >= fin * rels * fout) {
         return;
     }
@@ -53,10 +46,10 @@ fn basis(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
 @compute @workgroup_size(WG)
 fn aggregate(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let idx = linear_id(gid, nwg);
-    let graphs = p.a;
-    let nodes = p.b;
-    let rels = p.c;
-    let fout = p.d;
+    let graphs = p.graphs;
+    let nodes = p.nodes;
+    let rels = p.relations;
+    let fout = p.fout;
     if (idx >= graphs * nodes * fout) {
         return;
     }

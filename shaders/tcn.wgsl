@@ -4,15 +4,7 @@
 // length, see docs/model.md) and nearest upsampling by a factor to an explicit length (the
 // next level's real length, at most T * factor).
 //
-// Prepended by src/kernels/tcn.rs: WG.
-
-struct Params {
-    batch: u32,
-    c: u32,
-    t_in: u32,
-    t_out: u32,
-    factor: u32,
-}
+// Prepended by src/kernels/tcn.rs: WG, and `struct Params` (TcnParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> input: array<f32>;
@@ -51,8 +43,10 @@ fn max_pool_time(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let row = idx / p.t_out;
     let t = idx % p.t_out;
     var best = -3.402823e38;
-    let end = min(t * p.factor + p.factor, p.t_in);
-    for (var j = t * p.factor; j < end; j++) {
+    // Window t starts at t * factor - shift, clipped to the row.
+    let start = max(t * p.factor, p.shift) - p.shift;
+    let end = min(t * p.factor + p.factor - p.shift, p.t_in);
+    for (var j = start; j < end; j++) {
         best = max(best, input[row * p.t_in + j]);
     }
     output[idx] = best;

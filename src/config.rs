@@ -1,12 +1,14 @@
 //! The weights' metadata (docs/weights.md): model config, gesture names, kinematic columns and
-//! normalisation, and the list of tensors a config needs.
+//! normalisation. A leaf: the model and the readers of input files both depend on it.
 
 use serde_json::Value;
 
 use crate::error::{Error, Result};
 
 pub const FORMAT: &str = "mrgnet-weights";
-pub const FORMAT_VERSION: u64 = 1;
+/// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
+/// are read as `zero_delay: false`).
+pub const FORMAT_VERSION: u64 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -75,6 +77,9 @@ pub struct ModelConfig {
     pub variant: Variant,
     pub num_classes: usize,
     pub causal: bool,
+    /// Causal only: each pooling window ends at its own step, so no output waits for a later
+    /// input (docs/model.md).
+    pub zero_delay: bool,
     pub input_mode: InputMode,
     pub feature_dim: usize,
     pub arm_dim: usize,
@@ -192,8 +197,8 @@ impl WeightsMeta {
             serde_json::from_str(json).map_err(|e| r.err(format!("not valid JSON: {e}")))?;
         let format = r.str(&v, "format")?;
         let version = r.usize(&v, "version")? as u64;
-        if format != FORMAT || version != FORMAT_VERSION {
-            return Err(r.err(format!("format '{format}' version {version}; this engine reads '{FORMAT}' version {FORMAT_VERSION}")));
+        if format != FORMAT || !(1..=FORMAT_VERSION).contains(&version) {
+            return Err(r.err(format!("format '{format}' version {version}; this engine reads '{FORMAT}' versions 1 to {FORMAT_VERSION}")));
         }
         let m = r.get(&v, "model")?;
         let variant_name = r.str(m, "variant")?;
@@ -208,6 +213,11 @@ impl WeightsMeta {
             variant,
             num_classes: r.usize(m, "num_classes")?,
             causal: r.bool(m, "causal")?,
+            zero_delay: if version >= 2 {
+                r.bool(m, "zero_delay")?
+            } else {
+                false
+            },
             input_mode,
             feature_dim: r.usize(m, "feature_dim")?,
             arm_dim: r.usize(m, "arm_dim")?,
@@ -220,6 +230,9 @@ impl WeightsMeta {
             resnet_width: r.usize(m, "resnet_width")?,
             image_size: r.usize(m, "image_size")?,
         };
+        if model.zero_delay && !model.causal {
+            return Err(r.err("zero_delay applies to causal models only".into()));
+        }
         if model.encoder.len() != model.decoder.len() || model.encoder.is_empty() {
             return Err(
                 r.err("encoder and decoder need the same, non-zero number of levels".into())
@@ -322,85 +335,4 @@ impl WeightsMeta {
     pub fn sample_stride(&self) -> usize {
         (self.source_rate_hz / self.sample_rate_hz).round().max(1.0) as usize
     }
-}
-
-fn tcn_tensors(out: &mut Vec<(String, Vec<usize>)>, prefix: &str, cin: usize, cfg: &ModelConfig) {
-    let mut c = cin;
-    for (part, widths) in [("enc", &cfg.encoder), ("dec", &cfg.decoder)] {
-        for (i, &w) in widths.iter().enumerate() {
-            out.push((
-                format!("{prefix}.{part}.{i}.weight"),
-                vec![w, c, cfg.kernel],
-            ));
-            out.push((format!("{prefix}.{part}.{i}.bias"), vec![w]));
-            c = w;
-        }
-    }
-}
-
-fn arm_tensors(out: &mut Vec<(String, Vec<usize>)>, prefix: &str, cin: usize, cfg: &ModelConfig) {
-    tcn_tensors(out, &format!("{prefix}.tcn"), cin, cfg);
-    let h = cfg.hidden;
-    out.push((format!("{prefix}.lstm.weight_ih_l0"), vec![4 * h, cin]));
-    out.push((format!("{prefix}.lstm.weight_hh_l0"), vec![4 * h, h]));
-    out.push((format!("{prefix}.lstm.bias_ih_l0"), vec![4 * h]));
-    out.push((format!("{prefix}.lstm.bias_hh_l0"), vec![4 * h]));
-}
-
-fn bn_tensors(out: &mut Vec<(String, Vec<usize>)>, prefix: &str, c: usize) {
-    for p in ["weight", "bias", "running_mean", "running_var"] {
-        out.push((format!("{prefix}.{p}"), vec![c]));
-    }
-}
-
-/// (name, shape) of every tensor a model with this config has, in PyTorch's names.
-pub fn expected_tensors(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
-    let mut out = Vec::new();
-    let v = cfg.variant;
-    if v.uses_video() && cfg.input_mode == InputMode::Frames {
-        let w = cfg.resnet_width;
-        out.push(("resnet.conv1.weight".into(), vec![w, 3, 7, 7]));
-        bn_tensors(&mut out, "resnet.bn1", w);
-        let mut c = w;
-        for (layer, width) in [(1, w), (2, 2 * w), (3, 4 * w), (4, 8 * w)] {
-            for block in 0..2 {
-                let p = format!("resnet.layer{layer}.{block}");
-                let cin = if block == 0 { c } else { width };
-                out.push((format!("{p}.conv1.weight"), vec![width, cin, 3, 3]));
-                bn_tensors(&mut out, &format!("{p}.bn1"), width);
-                out.push((format!("{p}.conv2.weight"), vec![width, width, 3, 3]));
-                bn_tensors(&mut out, &format!("{p}.bn2"), width);
-                if block == 0 && layer > 1 {
-                    out.push((format!("{p}.downsample.0.weight"), vec![width, cin, 1, 1]));
-                    bn_tensors(&mut out, &format!("{p}.downsample.1"), width);
-                }
-            }
-            c = width;
-        }
-        out.push(("resnet.fc.weight".into(), vec![cfg.feature_dim, 8 * w]));
-        out.push(("resnet.fc.bias".into(), vec![cfg.feature_dim]));
-    }
-    if v.uses_video() {
-        tcn_tensors(&mut out, "video_tcn", cfg.feature_dim, cfg);
-    }
-    if v == Variant::TcnKvNoSplit {
-        arm_tensors(&mut out, "kin", 2 * cfg.arm_dim, cfg);
-    } else if v.uses_kinematics() {
-        arm_tensors(&mut out, "left", cfg.arm_dim, cfg);
-        arm_tensors(&mut out, "right", cfg.arm_dim, cfg);
-    }
-    for l in 0..if v.relations() > 0 { cfg.gcn_layers } else { 0 } {
-        out.push((
-            format!("gcn.{l}.bases"),
-            vec![cfg.num_bases, cfg.hidden, cfg.hidden],
-        ));
-        out.push((format!("gcn.{l}.coeff"), vec![v.relations(), cfg.num_bases]));
-        out.push((format!("gcn.{l}.bias"), vec![cfg.hidden]));
-    }
-    out.push((
-        "fc.weight".into(),
-        vec![cfg.num_classes, v.head_nodes() * cfg.hidden],
-    ));
-    out.push(("fc.bias".into(), vec![cfg.num_classes]));
-    out
 }

@@ -24,9 +24,16 @@ pub enum Error {
     Shape { op: &'static str, message: String },
     /// A validation or out-of-memory error reported by wgpu.
     Gpu(String),
-    /// An input or weights file that is missing, unreadable or malformed. `path` may carry a
-    /// `:line` or a tensor name.
+    /// An input or weights file that is malformed. `path` may carry a `:line` or a tensor name.
     File { path: String, message: String },
+    /// A file or folder the system could not read, write or create: `action` says which,
+    /// `kind` what the system reported (callers match on it, never on the message).
+    Io {
+        path: String,
+        action: &'static str,
+        kind: std::io::ErrorKind,
+        message: String,
+    },
     /// A request that cannot be served as asked (missing input, conflicting options).
     Usage(String),
 }
@@ -38,6 +45,16 @@ impl Error {
         Error::File {
             path: path.to_string(),
             message: message.into(),
+        }
+    }
+
+    /// `path: cannot {action}: {err}`.
+    pub fn io(path: impl std::fmt::Display, action: &'static str, err: &std::io::Error) -> Self {
+        Error::Io {
+            path: path.to_string(),
+            action,
+            kind: err.kind(),
+            message: err.to_string(),
         }
     }
 
@@ -90,6 +107,12 @@ impl fmt::Display for Error {
             Error::Shape { op, message } => write!(f, "{op}: {message}"),
             Error::Gpu(msg) => write!(f, "GPU error: {msg}"),
             Error::File { path, message } => write!(f, "{path}: {message}"),
+            Error::Io {
+                path,
+                action,
+                message,
+                ..
+            } => write!(f, "{path}: cannot {action}: {message}"),
             Error::Usage(msg) => write!(f, "{msg}"),
         }
     }

@@ -143,14 +143,18 @@ pub fn channel_norm(x: &[f32], b: usize, c: usize, t: usize) -> Vec<f32> {
     y
 }
 
-/// Max over windows of `factor` steps on `[rows, T]`, ceil(T / factor) outputs per row (the
-/// last window may be partial).
-pub fn max_pool_time(x: &[f32], rows: usize, t: usize, factor: usize) -> Vec<f32> {
+/// Max over windows of `factor` steps on `[rows, T]`, ceil(T / factor) outputs per row; window
+/// i starts at `i * factor - shift`, clipped to the row (the first or last may be partial).
+pub fn max_pool_time(x: &[f32], rows: usize, t: usize, factor: usize, shift: usize) -> Vec<f32> {
     let to = t.div_ceil(factor);
     let mut y = Vec::with_capacity(rows * to);
     for r in 0..rows {
         for i in 0..to {
-            let window = &x[r * t + i * factor..r * t + ((i + 1) * factor).min(t)];
+            let (start, end) = (
+                (i * factor).saturating_sub(shift),
+                ((i + 1) * factor - shift).min(t),
+            );
+            let window = &x[r * t + start..r * t + end];
             y.push(window.iter().copied().fold(f32::NEG_INFINITY, f32::max));
         }
     }
@@ -348,6 +352,14 @@ mod tests {
     // Step 1 from zeros, x = 1: every gate pre-activation is w_ih * 1 + biases.
     //   i = sigmoid(0) = 0.5, f = sigmoid(0) = 0.5, g = tanh(ln 3 / 2) = 0.5, o = sigmoid(0) = 0.5
     //   c1 = 0.5 * 0 + 0.5 * 0.5 = 0.25, h1 = 0.5 * tanh(0.25)
+    #[test]
+    fn max_pool_time_windows_by_hand() {
+        let x = [1.0, 5.0, 2.0, 3.0, 4.0];
+        assert_eq!(max_pool_time(&x, 1, 5, 2, 0), vec![5.0, 3.0, 4.0]);
+        // Shifted by one: (-, 0), (1, 2), (3, 4).
+        assert_eq!(max_pool_time(&x, 1, 5, 2, 1), vec![1.0, 5.0, 4.0]);
+    }
+
     #[test]
     fn lstm_hand_computed_step() {
         let g_pre = (3.0f64).ln() / 2.0; // tanh(ln(3)/2) = 0.5

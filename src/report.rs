@@ -4,11 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::Result;
+#[cfg(not(target_arch = "wasm32"))]
+use crate::io::jigsaws::Dataset;
 use crate::io::jigsaws::Trial;
-use crate::io::outputs::{predictions_csv, predictions_json, write_file};
+use crate::io::outputs::{predictions_csv, predictions_value, write_file};
 use crate::io::ribbon::Ribbon;
 use crate::io::transcription::{format_transcription, segments_from_labels, Segment};
-use crate::metrics::TrialMetrics;
+use crate::metrics::{mean_std, TrialMetrics, METRIC_NAMES};
 use crate::model::{Outputs, Session};
 
 pub struct Prediction {
@@ -84,7 +86,7 @@ impl Prediction {
         )?;
         write_file(
             &paths[1],
-            &predictions_json(
+            &serde_json::to_string_pretty(&predictions_value(
                 &self.trial,
                 weights_name,
                 &adapter,
@@ -93,7 +95,8 @@ impl Prediction {
                 g,
                 &self.segments,
                 self.metrics.as_ref(),
-            ),
+            ))
+            .expect("JSON of plain values"),
         )?;
         write_file(&paths[2], &format_transcription(&self.segments))?;
         let mut rows: Vec<(&str, &[usize])> = Vec::new();
@@ -117,5 +120,126 @@ impl Prediction {
         }
         .save(&paths[3])?;
         Ok(paths)
+    }
+}
+
+/// What `mrgnet eval` gathers: each scored trial's metrics, and each trial left out with why.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EvalTable {
+    pub rows: Vec<(String, TrialMetrics)>,
+    pub skipped: Vec<(String, String)>,
+}
+
+impl EvalTable {
+    /// The per-trial table, then mean ± std over the scored trials.
+    pub fn text(&self) -> String {
+        let n = METRIC_NAMES;
+        let mut out = format!(
+            "{:<16} {:>9} {:>7} {:>7} {:>7} {:>7}\n",
+            "trial", n[0], n[1], n[2], n[3], n[4]
+        );
+        for (name, m) in &self.rows {
+            let v = m.as_array();
+            out.push_str(&format!(
+                "{name:<16} {:>9.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}\n",
+                v[0], v[1], v[2], v[3], v[4]
+            ));
+        }
+        if !self.rows.is_empty() {
+            out.push_str(&format!("{:<16}", "mean ± std"));
+            for (m, sd) in mean_std(&self.rows.iter().map(|r| r.1).collect::<Vec<_>>()) {
+                out.push_str(&format!(" {m:.2}±{sd:.2}"));
+            }
+            out.push('\n');
+        }
+        out
+    }
+
+    /// One row per scored trial, then one per skipped trial with its reason.
+    pub fn csv(&self) -> String {
+        let mut out = String::from("trial,accuracy,edit,f1_10,f1_25,f1_50,skipped\n");
+        for (name, m) in &self.rows {
+            let v = m.as_array();
+            out.push_str(&format!(
+                "{name},{:.4},{:.4},{:.4},{:.4},{:.4},\n",
+                v[0], v[1], v[2], v[3], v[4]
+            ));
+        }
+        for (name, why) in &self.skipped {
+            out.push_str(&format!("{name},,,,,,\"{}\"\n", why.replace('"', "\"\"")));
+        }
+        out
+    }
+}
+
+/// Run `jobs` (trial, its features' fold or why there is none), `progress(done, total, name)`
+/// before each. A trial that cannot be scored is skipped with its reason, or with `fail_fast`
+/// ends the run; either way the table holds every trial finished before, and the error (if
+/// any) comes beside it.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn evaluate(
+    session: &Session,
+    ds: &Dataset,
+    jobs: Vec<(String, Result<usize>)>,
+    fail_fast: bool,
+    mut progress: impl FnMut(usize, usize, &str),
+) -> (EvalTable, Option<crate::Error>) {
+    let mut table = EvalTable::default();
+    let total = jobs.len();
+    for (i, (name, split)) in jobs.into_iter().enumerate() {
+        progress(i, total, &name);
+        let scored = split
+            .and_then(|k| ds.load_trial(&name, k, &session.meta))
+            .and_then(|t| predict(session, &t));
+        match scored {
+            Ok(p) => match p.metrics {
+                Some(m) => table.rows.push((name, m)),
+                None => table.skipped.push((name, "no transcription".into())),
+            },
+            Err(e) if fail_fast => {
+                progress(total, total, "stopped");
+                return (table, Some(e));
+            }
+            Err(e) => table.skipped.push((name, e.to_string())),
+        }
+    }
+    progress(total, total, "done");
+    (table, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(a: f64) -> TrialMetrics {
+        TrialMetrics {
+            accuracy: a,
+            edit: 50.0,
+            f1_10: 1.0,
+            f1_25: 2.0,
+            f1_50: 3.0,
+        }
+    }
+
+    #[test]
+    fn eval_table_lists_rows_mean_and_skipped() {
+        let t = EvalTable {
+            rows: vec![("A".into(), m(80.0)), ("B".into(), m(90.0))],
+            skipped: vec![("C".into(), "no \"kinematics\"".into())],
+        };
+        let text = t.text();
+        assert!(text.lines().nth(1).unwrap().starts_with("A "), "{text}");
+        assert!(
+            text.contains("mean ± std       85.00±5.00 50.00±0.00"),
+            "{text}"
+        );
+        let csv = t.csv();
+        assert_eq!(csv.lines().count(), 4, "{csv}");
+        assert!(
+            csv.contains("A,80.0000,50.0000,1.0000,2.0000,3.0000,\n"),
+            "{csv}"
+        );
+        assert!(csv.ends_with("C,,,,,,\"no \"\"kinematics\"\"\"\n"), "{csv}");
+        assert!(!EvalTable::default().text().contains("mean"));
     }
 }

@@ -65,9 +65,17 @@ fn data() -> std::path::PathBuf {
 
 const GOLDEN_WEIGHTS: &str = "tests/fixtures/features_mrgnet_seed0.weights.safetensors";
 
+/// Whether the JIGSAWS data is there. A developer without it gets the data tests skipped;
+/// CI (`CI` set) must have it, so there a missing folder fails the test instead.
 fn has_data() -> bool {
     let ok = data().join("Suturing/transcriptions").is_dir();
     if !ok {
+        let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
+        assert!(
+            !ci,
+            "CI is set but there is no JIGSAWS data at {}",
+            data().display()
+        );
         eprintln!("skipped: no JIGSAWS data at {}", data().display());
     }
     ok

@@ -1,12 +1,14 @@
 //! The recorder's promises, checked with the counters: everything recorded goes out in one
-//! submit and comes back in one read-back; pipelines are compiled once per specialisation.
+//! submit and comes back in one read-back; pipelines are compiled once per specialisation; a
+//! repeated inference of one shape creates no buffer and no bind group.
 
 mod common;
 
 use common::ctx;
 use mrgnet::gpu::context::CounterSnapshot;
 use mrgnet::kernels::{conv, head, tcn};
-use mrgnet::Recorder;
+use mrgnet::model::{Inputs, Session, Video, Weights};
+use mrgnet::{Context, ContextOptions, Recorder};
 
 #[test]
 fn one_submit_and_one_read_back_for_a_chain_of_kernels() {
@@ -54,6 +56,48 @@ fn one_submit_and_one_read_back_for_a_chain_of_kernels() {
                 pipelines,
                 "no recompilation on the second round"
             );
+            assert_eq!(d.buffers_created, 0, "the second round reuses every buffer");
+            assert_eq!(d.bind_groups_created, 0, "and every bind group");
         }
     }
+}
+
+#[test]
+fn a_second_inference_of_the_same_shape_creates_nothing() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/features_mrgnet_seed0.weights.safetensors");
+    let w = Weights::load(&path).unwrap();
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap();
+    let cfg = &s.meta.model;
+    let t = 37;
+    let inputs = Inputs {
+        t,
+        video: Some(Video::Features(vec![0.1; t * cfg.feature_dim])),
+        left: Some(vec![0.2; t * cfg.arm_dim]),
+        right: Some(vec![-0.3; t * cfg.arm_dim]),
+    };
+    let c = s.ctx();
+    let before = c.counters.snapshot();
+    let first = s.run(&inputs).unwrap();
+    let one = c.counters.snapshot().since(&before);
+    assert!(one.buffers_created > 0 && one.bind_groups_created > 0);
+    let before = c.counters.snapshot();
+    let second = s.run(&inputs).unwrap();
+    let two = c.counters.snapshot().since(&before);
+    assert_eq!(first.labels, second.labels);
+    assert_eq!((two.buffers_created, two.bind_groups_created), (0, 0));
+    assert_eq!((two.submits, two.read_backs), (1, 1));
+    assert_eq!(two.dispatches, one.dispatches);
+    // A new length makes new buffers; the old ones' bind groups go with them.
+    let shorter = Inputs {
+        t: 20,
+        video: Some(Video::Features(vec![0.1; 20 * cfg.feature_dim])),
+        left: Some(vec![0.2; 20 * cfg.arm_dim]),
+        right: Some(vec![-0.3; 20 * cfg.arm_dim]),
+    };
+    s.run(&shorter).unwrap();
+    let before = c.counters.snapshot();
+    s.run(&shorter).unwrap();
+    let d = c.counters.snapshot().since(&before);
+    assert_eq!((d.buffers_created, d.bind_groups_created), (0, 0));
 }

@@ -47,11 +47,16 @@ fn edited(edit: impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>)) -> V
     safetensors::serialize(views, Some(metadata)).unwrap()
 }
 
+/// The error of loading `bytes` as weights: the metadata is checked when the file is read,
+/// each tensor when the session takes it.
 fn load_err(bytes: &[u8]) -> String {
-    Weights::from_bytes("w.safetensors", bytes)
-        .err()
-        .expect("must be refused")
-        .to_string()
+    let e = match Weights::from_bytes("w.safetensors", bytes) {
+        Err(e) => e,
+        Ok(w) => Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w)
+            .err()
+            .expect("must be refused"),
+    };
+    e.to_string()
 }
 
 #[test]
@@ -121,7 +126,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7; this engine reads 'mrgnet-weights' version 1"),
+        e.contains("version 7; this engine reads 'mrgnet-weights' versions 1 to 2"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {

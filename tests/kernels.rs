@@ -250,16 +250,18 @@ fn tcn_ops_match_reference() {
         let x = rng.vec(b * c * t);
         let tx = upload("x", &[b, c, t], &x);
         let up_len = (2 * t).saturating_sub(1).max(1);
-        let (norm, up, pooled) = (
+        let (norm, up, pooled, shifted) = (
             poisoned("norm", &[b, c, t]),
             poisoned("up", &[b, c, up_len]),
             poisoned("pool", &[b, c, t.div_ceil(2)]),
+            poisoned("pool_shifted", &[b, c, t.div_ceil(2)]),
         );
         let mut rec = Recorder::new(ctx());
         tcn::channel_norm(&mut rec, &tx, &norm).unwrap();
         tcn::upsample_time(&mut rec, &tx, 2, &up).unwrap();
-        tcn::max_pool_time(&mut rec, &tx, 2, &pooled).unwrap();
-        let got = read_all(rec, &[&norm, &up, &pooled]);
+        tcn::max_pool_time(&mut rec, &tx, 2, 0, &pooled).unwrap();
+        tcn::max_pool_time(&mut rec, &tx, 2, 1, &shifted).unwrap();
+        let got = read_all(rec, &[&norm, &up, &pooled, &shifted]);
         assert_close(
             &format!("channel_norm {b}x{c}x{t}"),
             &got[0],
@@ -275,7 +277,13 @@ fn tcn_ops_match_reference() {
         assert_close(
             &format!("max_pool_time {b}x{c}x{t}"),
             &got[2],
-            &reference::max_pool_time(&x, b * c, t, 2),
+            &reference::max_pool_time(&x, b * c, t, 2, 0),
+            0.0,
+        );
+        assert_close(
+            &format!("max_pool_time shifted {b}x{c}x{t}"),
+            &got[3],
+            &reference::max_pool_time(&x, b * c, t, 2, 1),
             0.0,
         );
     }

@@ -111,7 +111,7 @@ async function run(trial, kinName, kin, featName, feat, transcription) {
   try {
     status(`Running ${trial} on ${info.adapter}…`, 0.9);
     const start = performance.now();
-    const result = JSON.parse(await run_trial(trial, kinName, kin, featName, feat, transcription));
+    const result = await run_trial(trial, kinName, kin, featName, feat, transcription);
     const ms = performance.now() - start;
     render(result, ms);
     status(`Done: ${trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
@@ -154,7 +154,7 @@ async function main() {
   await init();
   const weights = await fetchBytes(WEIGHTS, 'weights', 0.05, 0.45);
   status('Uploading the weights to the GPU…', 0.45);
-  info = JSON.parse(await load_weights(WEIGHTS, weights));
+  info = await load_weights(WEIGHTS, weights);
   $('adapter').textContent = `${info.adapter} — ${info.selection}`;
   const defs = await fetchText(`${DATA}/gestures_definitions.txt`);
   if (defs) for (const m of defs.matchAll(/"([^"]+)"\s*:\s*"(G\d+)"/g)) descriptions[m[2]] = m[1];

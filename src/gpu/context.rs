@@ -6,7 +6,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
-use crate::gpu::pipeline::PipelineKey;
+use crate::gpu::pipeline::{Kernel, PipelineKey};
+use crate::gpu::recorder::{BindGroupCache, UniformArena};
 
 /// How the user wants the adapter chosen. Empty fields mean "pick the best one".
 #[derive(Debug, Clone, Default)]
@@ -77,6 +78,10 @@ pub struct Counters {
     pub flops: AtomicU64,
     /// Work including what tiling pads (GEMM tiles past the matrix edge).
     pub flops_executed: AtomicU64,
+    /// GPU buffers (tensors, uniform arena, read-back staging) and bind groups created: a
+    /// repeated inference of one shape creates none.
+    pub buffers_created: AtomicU64,
+    pub bind_groups_created: AtomicU64,
     /// Bytes of tensors alive now, and the most alive at once since the last `reset_peak`.
     pub live_bytes: Arc<AtomicU64>,
     pub peak_bytes: Arc<AtomicU64>,
@@ -92,6 +97,8 @@ pub struct CounterSnapshot {
     pub read_backs: u64,
     pub flops: u64,
     pub flops_executed: u64,
+    pub buffers_created: u64,
+    pub bind_groups_created: u64,
     pub peak_bytes: u64,
 }
 
@@ -106,6 +113,8 @@ impl Counters {
             read_backs: g(&self.read_backs),
             flops: g(&self.flops),
             flops_executed: g(&self.flops_executed),
+            buffers_created: g(&self.buffers_created),
+            bind_groups_created: g(&self.bind_groups_created),
             peak_bytes: self.peak_bytes.load(Ordering::Relaxed),
         }
     }
@@ -131,6 +140,8 @@ impl CounterSnapshot {
             read_backs: self.read_backs - earlier.read_backs,
             flops: self.flops - earlier.flops,
             flops_executed: self.flops_executed - earlier.flops_executed,
+            buffers_created: self.buffers_created - earlier.buffers_created,
+            bind_groups_created: self.bind_groups_created - earlier.bind_groups_created,
             peak_bytes: self.peak_bytes,
         }
     }
@@ -146,7 +157,12 @@ pub struct Context {
     /// Why this adapter was taken, in one sentence, for the log.
     pub selection: String,
     pub counters: Counters,
-    pub(crate) pipelines: Mutex<HashMap<PipelineKey, Arc<wgpu::ComputePipeline>>>,
+    pub(crate) pipelines: Mutex<HashMap<PipelineKey, Arc<Kernel>>>,
+    /// Every recorder's parameters, one slot per dispatch (see `gpu::recorder`).
+    pub(crate) uniforms: Mutex<UniformArena>,
+    pub(crate) bind_groups: Mutex<BindGroupCache>,
+    /// Read-back buffers not in use, reused by the next read-back that fits.
+    pub(crate) staging: Mutex<Vec<wgpu::Buffer>>,
     /// Errors that escaped every error scope (wgpu's default would panic).
     pub(crate) uncaptured: Arc<Mutex<Vec<String>>>,
     /// Bound in place of an optional input a specialisation does not read (no bias, no
@@ -310,6 +326,9 @@ impl Context {
             selection,
             counters: Counters::default(),
             pipelines: Mutex::new(HashMap::new()),
+            uniforms: Mutex::new(UniformArena::default()),
+            bind_groups: Mutex::new(BindGroupCache::default()),
+            staging: Mutex::new(Vec::new()),
             uncaptured,
             unused: std::sync::OnceLock::new(),
         })

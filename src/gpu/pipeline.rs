@@ -1,8 +1,11 @@
 //! Compute pipelines, specialised and cached. A kernel's WGSL file does not define its tile
-//! sizes or fused-op switches: the Rust wrapper owns them and prepends them as WGSL `const`
-//! declarations, so the dispatch geometry computed in Rust and the shader's tiling come from the
-//! same numbers and cannot drift. The cache key is (shader, entry point, constants).
+//! sizes, fused-op switches or uniform parameters: the Rust wrapper owns them and prepends them
+//! as WGSL `const` declarations and a `struct Params` written from the Rust parameter type
+//! ([`KernelParams`]), so the dispatch geometry computed in Rust, the shader's tiling and the
+//! uniform's field order come from one definition each and cannot drift. The cache key is
+//! (shader, entry point, constants).
 
+use std::marker::PhantomData;
 use std::sync::Arc;
 
 use crate::error::Result;
@@ -23,6 +26,30 @@ pub enum Binding {
     ReadWrite,
 }
 
+/// A kernel's uniform parameters (binding 0): a `#[repr(C)]` struct of `u32` fields declared
+/// with [`kernel_params!`](crate::kernel_params), which writes the WGSL `struct Params` from the
+/// same field list. A field added, removed or reordered in Rust changes the shader with it.
+pub trait KernelParams: bytemuck::Pod {
+    /// `struct Params { ... }` in WGSL, the fields in declaration order.
+    const WGSL: &'static str;
+}
+
+/// Declare a kernel's uniform parameters once: the Rust struct (`#[repr(C)]`, `Pod`) and, as
+/// [`KernelParams::WGSL`], the WGSL struct the shader reads as `p`.
+#[macro_export]
+macro_rules! kernel_params {
+    ($(#[$meta:meta])* $vis:vis struct $name:ident { $($(#[$fmeta:meta])* $field:ident),+ $(,)? }) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+        $vis struct $name { $($(#[$fmeta])* pub $field: u32),+ }
+        impl $crate::gpu::KernelParams for $name {
+            const WGSL: &'static str =
+                concat!("struct Params {\n", $("    ", stringify!($field), ": u32,\n",)+ "}\n");
+        }
+    };
+}
+
 /// A value of a specialisation constant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Const {
@@ -30,13 +57,24 @@ pub enum Const {
     Bool(bool),
 }
 
-/// Everything that identifies one compiled pipeline.
-#[derive(Debug, Clone)]
-pub struct KernelSpec {
+/// Everything that identifies one compiled pipeline, typed by its uniform parameters `P`: a
+/// dispatch must pass a `P`.
+#[derive(Debug)]
+pub struct KernelSpec<P: KernelParams> {
     pub shader: &'static Shader,
     pub entry: &'static str,
     pub consts: Vec<(&'static str, Const)>,
     pub bindings: &'static [(u32, Binding)],
+    params: PhantomData<P>,
+}
+
+impl<P: KernelParams> Clone for KernelSpec<P> {
+    fn clone(&self) -> Self {
+        KernelSpec {
+            consts: self.consts.clone(),
+            ..*self
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -46,7 +84,7 @@ pub(crate) struct PipelineKey {
     consts: Vec<(&'static str, Const)>,
 }
 
-impl KernelSpec {
+impl<P: KernelParams> KernelSpec<P> {
     pub fn new(
         shader: &'static Shader,
         entry: &'static str,
@@ -57,6 +95,7 @@ impl KernelSpec {
             entry,
             consts: Vec::new(),
             bindings,
+            params: PhantomData,
         }
     }
     pub fn with_u32(mut self, name: &'static str, v: u32) -> Self {
@@ -68,7 +107,7 @@ impl KernelSpec {
         self
     }
 
-    /// The shader source with the constants prepended.
+    /// The shader source with the constants and the parameter struct prepended.
     pub fn source(&self) -> String {
         let mut s = String::new();
         for (name, v) in &self.consts {
@@ -77,11 +116,12 @@ impl KernelSpec {
                 Const::Bool(b) => s.push_str(&format!("const {name}: bool = {b};\n")),
             }
         }
+        s.push_str(P::WGSL);
         s.push_str(self.shader.source);
         s
     }
 
-    fn key(&self) -> PipelineKey {
+    pub(crate) fn key(&self) -> PipelineKey {
         PipelineKey {
             shader: self.shader.name,
             entry: self.entry,
@@ -90,9 +130,19 @@ impl KernelSpec {
     }
 }
 
+/// A compiled pipeline and its bind group layout (binding 0: the parameters, at a dynamic
+/// offset into the context's uniform arena).
+#[derive(Debug)]
+pub struct Kernel {
+    pub(crate) pipeline: wgpu::ComputePipeline,
+    pub(crate) layout: wgpu::BindGroupLayout,
+    /// Distinguishes kernels in the bind group cache.
+    pub(crate) id: u64,
+}
+
 impl Context {
     /// The pipeline for `spec`, compiled on first use and cached after.
-    pub fn pipeline(&self, spec: &KernelSpec) -> Result<Arc<wgpu::ComputePipeline>> {
+    pub fn pipeline<P: KernelParams>(&self, spec: &KernelSpec<P>) -> Result<Arc<Kernel>> {
         let key = spec.key();
         if let Some(p) = self.pipelines.lock().unwrap().get(&key) {
             return Ok(p.clone());
@@ -112,8 +162,11 @@ impl Context {
             visibility: wgpu::ShaderStages::COMPUTE,
             ty: wgpu::BindingType::Buffer {
                 ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: None,
+                has_dynamic_offset: true,
+                // WGSL rounds a uniform struct up to 16 bytes.
+                min_binding_size: wgpu::BufferSize::new(
+                    (std::mem::size_of::<P>() as u64).next_multiple_of(16),
+                ),
             },
             count: None,
         }];
@@ -161,9 +214,14 @@ impl Context {
                 spec.shader.name, spec.entry
             )));
         }
-        let pipeline = Arc::new(pipeline);
-        self.pipelines.lock().unwrap().insert(key, pipeline.clone());
-        Ok(pipeline)
+        let kernel = Arc::new(Kernel {
+            pipeline,
+            layout: bgl,
+            id: crate::gpu::tensor::next_id(),
+        });
+        // Another thread may have compiled the same spec meanwhile; keep the first.
+        let mut cache = self.pipelines.lock().unwrap();
+        Ok(cache.entry(key).or_insert(kernel).clone())
     }
 
     /// Number of distinct pipelines compiled so far.

@@ -1,18 +1,21 @@
-//! Records the dispatches of one piece of work into a single command encoder, then submits once
-//! and reads every requested output back through one staging buffer and one map.
+//! Records the dispatches of one piece of work, then encodes them into one command encoder
+//! and one compute pass (split only around buffer copies), submits once and reads every
+//! requested output back through one staging buffer and one map.
+//!
+//! Parameters of all dispatches go into one uniform buffer owned by the context (the arena),
+//! one slot each, bound at a dynamic offset; bind groups are cached by (kernel, buffers), so a
+//! repeated inference over pooled buffers creates no GPU objects at all.
 
+use std::collections::HashMap;
 use std::future::Future;
 use std::pin::Pin;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, Weak};
 use std::task::{Poll, Waker};
-
-use wgpu::util::DeviceExt;
 
 use crate::error::{Error, Result};
 use crate::gpu::context::{Context, Counters};
-use crate::gpu::pipeline::KernelSpec;
-use crate::gpu::tensor::Tensor;
-
+use crate::gpu::pipeline::{Kernel, KernelParams, KernelSpec};
+use crate::gpu::tensor::{Allocation, Tensor};
 /// FLOPs of one dispatch: what the operation needs, and what the kernel executes (more where
 /// tiles run past the edge of a matrix).
 #[derive(Debug, Clone, Copy)]
@@ -30,9 +33,51 @@ impl From<u64> for Work {
     }
 }
 
+/// The context's uniform buffer: grown (doubling) when a recorder needs more slots; each
+/// growth starts a new generation, and bind groups of older ones are dropped.
+#[derive(Default)]
+pub(crate) struct UniformArena {
+    buffer: Option<wgpu::Buffer>,
+    generation: u64,
+}
+
+/// Bind groups by (kernel, arena generation, buffer ids), each with the liveness of its buffers:
+/// an entry whose tensor was dropped everywhere is evicted at the next encode, so the cache
+/// never keeps a freed tensor's memory alive for long.
+#[derive(Default)]
+pub(crate) struct BindGroupCache {
+    entries: HashMap<Vec<u64>, (wgpu::BindGroup, Vec<Weak<Allocation>>)>,
+}
+
+/// The largest parameter struct a kernel may declare (checked at compile time per kernel).
+const MAX_PARAMS_BYTES: usize = 64;
+
+/// Bytes per dispatch in the arena: the largest parameter struct, rounded up to the offset
+/// alignment dynamic offsets need.
+fn slot_size(ctx: &Context) -> u64 {
+    (MAX_PARAMS_BYTES as u64)
+        .next_multiple_of(ctx.limits.min_uniform_buffer_offset_alignment.max(16) as u64)
+}
+
+enum Op {
+    Dispatch {
+        kernel: Arc<Kernel>,
+        buffers: Vec<(u32, Tensor)>,
+        slot: u32,
+        grid: [u32; 3],
+    },
+    Copy {
+        src: Tensor,
+        dst: Tensor,
+        dst_offset: u64,
+    },
+}
+
 pub struct Recorder<'a> {
     ctx: &'a Context,
-    encoder: wgpu::CommandEncoder,
+    ops: Vec<Op>,
+    /// One slot of `slot_size` bytes per dispatch, in order.
+    params: Vec<u8>,
 }
 
 /// A 1-D count of workgroups folded into a 2-D grid when it exceeds the per-dimension limit.
@@ -61,12 +106,11 @@ pub fn groups(n: usize, per_group: u32) -> u64 {
 
 impl<'a> Recorder<'a> {
     pub fn new(ctx: &'a Context) -> Self {
-        let encoder = ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("mrgnet"),
-            });
-        Recorder { ctx, encoder }
+        Recorder {
+            ctx,
+            ops: Vec::new(),
+            params: Vec::new(),
+        }
     }
 
     pub fn ctx(&self) -> &'a Context {
@@ -74,15 +118,16 @@ impl<'a> Recorder<'a> {
     }
 
     /// Record one dispatch. `params` become the uniform at binding 0; `buffers` are bound at the
-    /// binding numbers of `spec.bindings`, in order. `flops` is the useful work, for the counters.
-    pub fn dispatch(
+    /// binding numbers of `spec.bindings`, in order. `work` is the useful work, for the counters.
+    pub fn dispatch<P: KernelParams>(
         &mut self,
-        spec: &KernelSpec,
-        params: &[u32],
+        spec: &KernelSpec<P>,
+        params: &P,
         buffers: &[&Tensor],
         grid: [u32; 3],
         work: impl Into<Work>,
     ) -> Result<()> {
+        const { assert!(std::mem::size_of::<P>() <= MAX_PARAMS_BYTES) };
         let work = work.into();
         assert_eq!(
             buffers.len(),
@@ -103,50 +148,26 @@ impl<'a> Recorder<'a> {
                 limit_name: "max_compute_workgroups_per_dimension",
             });
         }
-        let pipeline = self.ctx.pipeline(spec)?;
-        // Uniform buffers are sized in 16-byte steps.
-        let mut words = params.to_vec();
-        words.resize(params.len().div_ceil(4).max(1) * 4, 0);
-        let uniform = self
-            .ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("params"),
-                contents: bytemuck::cast_slice(&words),
-                usage: wgpu::BufferUsages::UNIFORM,
-            });
-        Counters::add(&self.ctx.counters.bytes_uploaded, words.len() as u64 * 4);
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: uniform.as_entire_binding(),
-        }];
-        for (t, &(binding, _)) in buffers.iter().zip(spec.bindings) {
-            entries.push(wgpu::BindGroupEntry {
-                binding,
-                resource: t.buffer.as_entire_binding(),
-            });
-        }
-        let bind_group = self
-            .ctx
-            .device
-            .create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some(spec.entry),
-                layout: &pipeline.get_bind_group_layout(0),
-                entries: &entries,
-            });
-        let mut pass = self
-            .encoder
-            .begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(spec.entry),
-                timestamp_writes: None,
-            });
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &bind_group, &[]);
-        pass.dispatch_workgroups(grid[0], grid[1], grid[2]);
-        drop(pass);
-        Counters::add(&self.ctx.counters.dispatches, 1);
-        Counters::add(&self.ctx.counters.flops, work.necessary);
-        Counters::add(&self.ctx.counters.flops_executed, work.executed);
+        let kernel = self.ctx.pipeline(spec)?;
+        let slot_bytes = slot_size(self.ctx) as usize;
+        let slot = (self.params.len() / slot_bytes) as u32;
+        self.params.extend_from_slice(bytemuck::bytes_of(params));
+        self.params.resize((slot as usize + 1) * slot_bytes, 0);
+        let buffers = buffers
+            .iter()
+            .zip(spec.bindings)
+            .map(|(t, &(binding, _))| (binding, (*t).clone()))
+            .collect();
+        self.ops.push(Op::Dispatch {
+            kernel,
+            buffers,
+            slot,
+            grid,
+        });
+        let c = &self.ctx.counters;
+        Counters::add(&c.dispatches, 1);
+        Counters::add(&c.flops, work.necessary);
+        Counters::add(&c.flops_executed, work.executed);
         Ok(())
     }
 
@@ -163,33 +184,144 @@ impl<'a> Recorder<'a> {
                 ),
             ));
         }
-        self.encoder.copy_buffer_to_buffer(
-            &src.buffer,
-            0,
-            &dst.buffer,
-            offset as u64 * 4,
-            src.bytes(),
-        );
+        self.ops.push(Op::Copy {
+            src: src.clone(),
+            dst: dst.clone(),
+            dst_offset: offset as u64 * 4,
+        });
         Ok(())
+    }
+
+    /// The arena buffer holding this recorder's parameters (written for the next submit) and
+    /// its generation.
+    fn write_params(&self) -> (wgpu::Buffer, u64) {
+        let ctx = self.ctx;
+        let mut arena = ctx.uniforms.lock().unwrap();
+        let need = (self.params.len() as u64).max(slot_size(ctx));
+        let fits = arena.buffer.as_ref().is_some_and(|b| b.size() >= need);
+        if !fits {
+            let size = need.next_power_of_two().max(16 * slot_size(ctx));
+            arena.buffer = Some(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("params"),
+                size,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }));
+            arena.generation += 1;
+            Counters::add(&ctx.counters.buffers_created, 1);
+        }
+        let buffer = arena.buffer.clone().expect("created above");
+        if !self.params.is_empty() {
+            // Queue writes land before the next submit and after every earlier one, so each
+            // recorder's commands read its own parameters.
+            ctx.queue.write_buffer(&buffer, 0, &self.params);
+            Counters::add(&ctx.counters.bytes_uploaded, self.params.len() as u64);
+        }
+        (buffer, arena.generation)
+    }
+
+    /// The cached bind group of one dispatch, created on first use.
+    fn bind_group(
+        &self,
+        cache: &mut BindGroupCache,
+        kernel: &Kernel,
+        arena: &(wgpu::Buffer, u64),
+        buffers: &[(u32, Tensor)],
+    ) -> wgpu::BindGroup {
+        let mut key = vec![kernel.id, arena.1];
+        key.extend(buffers.iter().map(|(_, t)| t.buffer_id()));
+        if let Some((bg, _)) = cache.entries.get(&key) {
+            return bg.clone();
+        }
+        let ctx = self.ctx;
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &arena.0,
+                offset: 0,
+                size: wgpu::BufferSize::new(slot_size(ctx)),
+            }),
+        }];
+        for (binding, t) in buffers {
+            entries.push(wgpu::BindGroupEntry {
+                binding: *binding,
+                resource: t.buffer.as_entire_binding(),
+            });
+        }
+        let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &kernel.layout,
+            entries: &entries,
+        });
+        Counters::add(&ctx.counters.bind_groups_created, 1);
+        let alive = buffers.iter().map(|(_, t)| t.liveness()).collect();
+        cache.entries.insert(key, (bg.clone(), alive));
+        bg
+    }
+
+    /// Everything recorded, in one encoder: one compute pass per run of dispatches between
+    /// copies.
+    fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
+        let ctx = self.ctx;
+        let arena = self.write_params();
+        let mut cache = ctx.bind_groups.lock().unwrap();
+        cache.entries.retain(|key, (_, alive)| {
+            key[1] == arena.1 && alive.iter().all(|w| w.strong_count() > 0)
+        });
+        let slot_bytes = slot_size(ctx);
+        let mut pass: Option<wgpu::ComputePass<'_>> = None;
+        for op in &self.ops {
+            match op {
+                Op::Dispatch {
+                    kernel,
+                    buffers,
+                    slot,
+                    grid,
+                } => {
+                    let bg = self.bind_group(&mut cache, kernel, &arena, buffers);
+                    let p = pass.get_or_insert_with(|| {
+                        encoder
+                            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                                label: Some("mrgnet"),
+                                timestamp_writes: None,
+                            })
+                            .forget_lifetime()
+                    });
+                    p.set_pipeline(&kernel.pipeline);
+                    p.set_bind_group(0, &bg, &[(*slot as u64 * slot_bytes) as u32]);
+                    p.dispatch_workgroups(grid[0], grid[1], grid[2]);
+                }
+                Op::Copy {
+                    src,
+                    dst,
+                    dst_offset,
+                } => {
+                    drop(pass.take());
+                    encoder.copy_buffer_to_buffer(
+                        &src.buffer,
+                        0,
+                        &dst.buffer,
+                        *dst_offset,
+                        src.bytes(),
+                    );
+                }
+            }
+        }
+    }
+
+    fn new_encoder(&self) -> wgpu::CommandEncoder {
+        self.ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("mrgnet"),
+            })
     }
 
     /// Submit without reading anything back.
     pub fn submit(self) -> Result<()> {
-        let ctx = self.ctx;
-        #[cfg(not(target_arch = "wasm32"))]
-        let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        ctx.queue.submit([self.encoder.finish()]);
-        Counters::add(&ctx.counters.submits, 1);
-        #[cfg(not(target_arch = "wasm32"))]
-        {
-            if let Some(err) = pollster::block_on(scope.pop()) {
-                return Err(Error::Gpu(err.to_string()));
-            }
-            ctx.device
-                .poll(wgpu::PollType::wait_indefinitely())
-                .map_err(|e| Error::Gpu(e.to_string()))?;
-        }
-        ctx.take_uncaptured()
+        let mut encoder = self.new_encoder();
+        self.encode(&mut encoder);
+        submit_encoder(self.ctx, encoder)
     }
 
     /// Submit and read `outputs` back as raw 32-bit words in f32 (u32 tensors: use `to_bits`).
@@ -200,7 +332,7 @@ impl<'a> Recorder<'a> {
 
     /// [`Recorder::finish_read`] as a future: the only way in a browser, where mapping a buffer
     /// completes on the event loop.
-    pub async fn finish_read_async(mut self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
+    pub async fn finish_read_async(self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
         let ctx = self.ctx;
         let total: u64 = outputs.iter().map(|t| t.bytes()).sum();
         if total > ctx.limits.max_buffer_size {
@@ -211,21 +343,18 @@ impl<'a> Recorder<'a> {
                 limit_name: "max_buffer_size",
             });
         }
-        let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("read-back"),
-            size: total.max(4),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let staging = take_staging(ctx, total.max(4));
+        let mut encoder = self.new_encoder();
+        self.encode(&mut encoder);
         let mut offset = 0;
         for t in outputs {
-            self.encoder
-                .copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
+            encoder.copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
             offset += t.bytes();
         }
-        self.submit()?;
+        drop(self);
+        submit_encoder(ctx, encoder)?;
         let (send, mapped) = oneshot();
-        staging.map_async(wgpu::MapMode::Read, .., send);
+        staging.map_async(wgpu::MapMode::Read, ..total.max(4), send);
         #[cfg(not(target_arch = "wasm32"))]
         ctx.device
             .poll(wgpu::PollType::wait_indefinitely())
@@ -234,7 +363,7 @@ impl<'a> Recorder<'a> {
             .await
             .map_err(|e| Error::Gpu(format!("mapping the read-back buffer: {e}")))?;
         let view = staging
-            .get_mapped_range(..)
+            .get_mapped_range(..total.max(4))
             .map_err(|e| Error::Gpu(e.to_string()))?;
         let all: &[f32] = bytemuck::cast_slice(&view);
         let mut out = Vec::with_capacity(outputs.len());
@@ -245,9 +374,57 @@ impl<'a> Recorder<'a> {
         }
         drop(view);
         staging.unmap();
+        give_back_staging(ctx, staging);
         Counters::add(&ctx.counters.read_backs, 1);
         Counters::add(&ctx.counters.bytes_read_back, total);
         Ok(out)
+    }
+}
+
+fn submit_encoder(ctx: &Context, encoder: wgpu::CommandEncoder) -> Result<()> {
+    #[cfg(not(target_arch = "wasm32"))]
+    let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+    ctx.queue.submit([encoder.finish()]);
+    Counters::add(&ctx.counters.submits, 1);
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        if let Some(err) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu(err.to_string()));
+        }
+        ctx.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(e.to_string()))?;
+    }
+    ctx.take_uncaptured()
+}
+
+/// Read-back buffers kept for reuse: a few, the largest.
+const STAGING_KEPT: usize = 4;
+
+/// A free staging buffer of at least `bytes` (the smallest that fits), or a new one.
+fn take_staging(ctx: &Context, bytes: u64) -> wgpu::Buffer {
+    let mut free = ctx.staging.lock().unwrap();
+    let best = (0..free.len())
+        .filter(|&i| free[i].size() >= bytes)
+        .min_by_key(|&i| free[i].size());
+    if let Some(i) = best {
+        return free.swap_remove(i);
+    }
+    Counters::add(&ctx.counters.buffers_created, 1);
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("read-back"),
+        size: bytes.next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+fn give_back_staging(ctx: &Context, buffer: wgpu::Buffer) {
+    let mut free = ctx.staging.lock().unwrap();
+    free.push(buffer);
+    if free.len() > STAGING_KEPT {
+        let smallest = (0..free.len()).min_by_key(|&i| free[i].size()).unwrap();
+        free.swap_remove(smallest);
     }
 }
 

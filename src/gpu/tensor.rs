@@ -2,7 +2,7 @@
 //! f32 unless it holds indices (u32: argmax results, graph edges).
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 
 use wgpu::util::DeviceExt;
 
@@ -15,9 +15,17 @@ pub enum DType {
     U32,
 }
 
+/// A process-wide unique id (buffers, kernels): never reused, so a cache keyed by ids cannot
+/// mistake a new buffer for a freed one.
+pub(crate) fn next_id() -> u64 {
+    static NEXT: AtomicU64 = AtomicU64::new(1);
+    NEXT.fetch_add(1, Ordering::Relaxed)
+}
+
 /// Counts a buffer's bytes as alive until its last view is dropped.
 #[derive(Debug)]
-struct Allocation {
+pub(crate) struct Allocation {
+    id: u64,
     bytes: u64,
     live: Arc<AtomicU64>,
 }
@@ -57,6 +65,14 @@ impl Tensor {
     pub fn bytes(&self) -> u64 {
         self.len() as u64 * 4
     }
+    /// The buffer's id, shared by every view of it.
+    pub(crate) fn buffer_id(&self) -> u64 {
+        self._alloc.id
+    }
+    /// Dead once every view of the buffer is dropped (the bind group cache evicts on it).
+    pub(crate) fn liveness(&self) -> Weak<Allocation> {
+        Arc::downgrade(&self._alloc)
+    }
     /// The same buffer viewed with another shape of the same size.
     pub fn reshaped(&self, shape: &[usize]) -> Result<Tensor> {
         if shape.iter().product::<usize>() != self.len() {
@@ -82,6 +98,19 @@ impl Tensor {
                 format!(
                     "tensor '{}' has shape {:?}, expected {:?}",
                     self.name, self.shape, want
+                ),
+            ));
+        }
+        Ok(())
+    }
+    /// Error unless the element type is `want`.
+    pub fn expect_dtype(&self, op: &'static str, want: DType) -> Result<()> {
+        if self.dtype != want {
+            return Err(Error::shape(
+                op,
+                format!(
+                    "tensor '{}' holds {:?}, expected {want:?}",
+                    self.name, self.dtype
                 ),
             ));
         }
@@ -162,10 +191,12 @@ impl Context {
             }),
         };
         let c = &self.counters;
+        Counters::add(&c.buffers_created, 1);
         let live = c.live_bytes.fetch_add(bytes, Ordering::Relaxed) + bytes;
         c.peak_bytes.fetch_max(live, Ordering::Relaxed);
         Ok(Tensor {
             _alloc: Arc::new(Allocation {
+                id: next_id(),
                 bytes,
                 live: c.live_bytes.clone(),
             }),
@@ -220,6 +251,16 @@ impl Context {
     pub fn filled_u32(&self, name: &str, shape: &[usize], value: u32) -> Result<Tensor> {
         let len = shape.iter().product();
         self.upload_u32(name, shape, &vec![value; len])
+    }
+
+    /// Overwrite all of `t` with `data` (queued before the next submit; no new buffer).
+    pub fn write(&self, t: &Tensor, data: &[f32]) -> Result<()> {
+        Self::check_len(t.name(), t.shape(), data.len())?;
+        t.expect_dtype("write", DType::F32)?;
+        self.queue
+            .write_buffer(&t.buffer, 0, bytemuck::cast_slice(data));
+        Counters::add(&self.counters.bytes_uploaded, t.bytes());
+        Ok(())
     }
 
     /// Read one tensor back (one submit, one map). For many outputs use

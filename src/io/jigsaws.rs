@@ -4,11 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::config::{InputMode, WeightsMeta};
 use crate::error::{Error, Result};
 use crate::io::features::{read_features, Features};
+use crate::io::frames::{list_frames, load_frames};
 use crate::io::kinematics::{model_inputs, read_kinematics, Kinematics};
 use crate::io::transcription::{labels_at, read_transcription, Segment};
-use crate::model::{Inputs, Video, WeightsMeta};
+use crate::trial::{Inputs, Video};
 
 pub const DEFAULT_TASK: &str = "Suturing";
 
@@ -79,12 +81,8 @@ impl Dataset {
     /// The test trials of LOUO fold `split`.
     pub fn test_trials(&self, split: usize) -> Result<Vec<String>> {
         let p = self.dir().join(format!("splits/split_{split}/test.txt"));
-        let text = std::fs::read_to_string(&p).map_err(|e| {
-            Error::file(
-                p.display(),
-                format!("cannot read the fold's test list: {e}"),
-            )
-        })?;
+        let text = std::fs::read_to_string(&p)
+            .map_err(|e| Error::io(p.display(), "read the fold's test list", &e))?;
         Ok(text
             .lines()
             .map(str::trim)
@@ -127,6 +125,46 @@ impl Dataset {
             })
     }
 
+    /// The fold whose features `trial` runs with: `split` if given, else the one the weights
+    /// were trained with, if recorded, else the fold that tests the trial.
+    pub fn features_split(
+        &self,
+        meta: &WeightsMeta,
+        trial: &str,
+        split: Option<usize>,
+    ) -> Result<usize> {
+        match split.or(meta.features_split) {
+            Some(k) => Ok(k),
+            None => self.split_of(trial),
+        }
+    }
+
+    /// The trials `mrgnet eval` runs, each with its features' fold (or why it has none): the
+    /// test trials of fold `split`, or with `all` every transcribed trial.
+    pub fn eval_jobs(
+        &self,
+        meta: &WeightsMeta,
+        split: Option<usize>,
+        all: bool,
+    ) -> Result<Vec<(String, Result<usize>)>> {
+        match (split, all) {
+            (Some(k), _) => Ok(self
+                .test_trials(k)?
+                .into_iter()
+                .map(|t| (t, Ok(meta.features_split.unwrap_or(k))))
+                .collect()),
+            (None, true) => Ok(self
+                .all_trials()?
+                .into_iter()
+                .map(|t| {
+                    let k = self.features_split(meta, &t, None);
+                    (t, k)
+                })
+                .collect()),
+            (None, false) => Err(Error::usage("choose --split K (a LOUO fold) or --all")),
+        }
+    }
+
     /// Load `trial` for a features-mode model, using the features of fold `split`.
     pub fn load_trial(&self, trial: &str, split: usize, meta: &WeightsMeta) -> Result<Trial> {
         let feats = read_features(&self.features_path(split), Some(trial))?;
@@ -148,6 +186,122 @@ impl Dataset {
             None
         };
         trial_from_parts(trial, feats, kin.as_ref(), truth, meta)
+    }
+}
+
+/// A user's own input files for `predict`: kinematics and features (or frames), optionally the
+/// ground truth.
+#[derive(Debug, Clone, Default)]
+pub struct OwnFiles {
+    /// The trial's name (also the tensor to take from a split features file).
+    pub trial: Option<String>,
+    /// A JIGSAWS kinematics file (76 columns, .txt or .txt.gz).
+    pub kinematics: Option<PathBuf>,
+    /// A split features file (with `trial`), a `[T, D]` safetensors or .npy.
+    pub features: Option<PathBuf>,
+    /// A folder of frames (png/jpg, one per 30 Hz frame) for a frames-mode model.
+    pub frames_dir: Option<PathBuf>,
+    /// `start end G#` lines.
+    pub transcription: Option<PathBuf>,
+    /// The 30 Hz frame of the first sample when the features carry no frame numbers.
+    pub start_frame: Option<usize>,
+}
+
+impl OwnFiles {
+    /// True when no input file is given (the trial then comes from a data folder).
+    pub fn is_empty(&self) -> bool {
+        self.kinematics.is_none() && self.features.is_none() && self.frames_dir.is_none()
+    }
+
+    /// The trial's name: as given, else the first input file's name without `.txt`/`.gz`.
+    pub fn trial_name(&self) -> String {
+        if let Some(t) = &self.trial {
+            return t.clone();
+        }
+        [&self.kinematics, &self.features, &self.frames_dir]
+            .into_iter()
+            .flatten()
+            .next()
+            .and_then(|p| p.file_stem())
+            .map(|s| s.to_string_lossy().trim_end_matches(".txt").to_string())
+            .unwrap_or_else(|| "trial".into())
+    }
+
+    /// Align the files at the model's sample rate. Without frame numbers in the features,
+    /// samples start at `start_frame` (default: the transcription's first frame, else 0) and
+    /// stop at the transcription's last frame, as JIGSAWS annotates only part of each
+    /// recording.
+    pub fn load(&self, meta: &WeightsMeta) -> Result<Trial> {
+        let segs = self
+            .transcription
+            .as_deref()
+            .map(read_transcription)
+            .transpose()?;
+        let first = self
+            .start_frame
+            .or_else(|| segs.as_ref().map(|s| s[0].start))
+            .unwrap_or(0);
+        let last = segs.as_ref().map(|s| s[s.len() - 1].end);
+        let within = |fr: &usize| last.is_none_or(|e| *fr <= e);
+        let stride = meta.sample_stride();
+        let mode = meta.model.input_mode;
+        let (video, sample_frames) = match (mode, &self.features, &self.frames_dir) {
+            _ if !meta.model.variant.uses_video() => (None, None),
+            (InputMode::Features, Some(p), _) => {
+                let mut feats = read_features(p, self.trial.as_deref())?;
+                feats.expect_dim(meta.model.feature_dim)?;
+                let fr = match feats.frames.take() {
+                    Some(fr) => fr,
+                    None => {
+                        let fr: Vec<usize> = (0..feats.t)
+                            .map(|i| first + i * stride)
+                            .take_while(within)
+                            .collect();
+                        feats.data.truncate(fr.len() * feats.dim);
+                        fr
+                    }
+                };
+                (Some(Video::Features(feats.data)), Some(fr))
+            }
+            (InputMode::Frames, _, Some(dir)) => {
+                let n = list_frames(dir)?.len();
+                let fr: Vec<usize> = (first..n).step_by(stride).take_while(within).collect();
+                let frames = load_frames(dir, &fr, meta.model.image_size)?;
+                (Some(Video::Frames(frames)), Some(fr))
+            }
+            (InputMode::Features, None, _) => {
+                return Err(Error::usage("this model needs video features: --features"))
+            }
+            (InputMode::Frames, _, None) => {
+                return Err(Error::usage("this frames-mode model needs --frames DIR"))
+            }
+        };
+        let kin = if meta.model.variant.uses_kinematics() {
+            let kp = self.kinematics.as_deref().ok_or_else(|| {
+                Error::usage("this model needs the robot's kinematics: --kinematics FILE")
+            })?;
+            Some(read_kinematics(kp, meta.kin_columns)?)
+        } else {
+            None
+        };
+        // Without video, the kinematics set the sample frames.
+        let frames = match (sample_frames, &kin) {
+            (Some(fr), _) => fr,
+            (None, Some(k)) => (first..k.len())
+                .step_by(stride)
+                .take_while(within)
+                .collect(),
+            (None, None) => Vec::new(),
+        };
+        if frames.is_empty() {
+            return Err(Error::usage(format!(
+                "no samples: nothing between frame {first} and the end of the inputs"
+            )));
+        }
+        let truth = segs
+            .zip(self.transcription.as_ref())
+            .map(|(segs, tp)| (tp.display().to_string(), segs));
+        assemble_trial(self.trial_name(), frames, video, kin.as_ref(), truth, meta)
     }
 }
 
@@ -225,4 +379,79 @@ pub fn assemble_trial(
         truth,
         segments,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Weights;
+
+    fn pure_kin_meta() -> WeightsMeta {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/features_pure_kin.weights.safetensors");
+        Weights::load(&p).unwrap().meta
+    }
+
+    fn scratch(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("mrgnet-own-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn own_files_name_the_trial_after_the_first_input() {
+        let f = OwnFiles {
+            kinematics: Some("x/Suturing_B001.txt.gz".into()),
+            features: Some("y/feats.npy".into()),
+            ..Default::default()
+        };
+        assert!(!f.is_empty());
+        assert_eq!(f.trial_name(), "Suturing_B001");
+        let named = OwnFiles {
+            trial: Some("mine".into()),
+            ..f
+        };
+        assert_eq!(named.trial_name(), "mine");
+        assert!(OwnFiles::default().is_empty());
+        assert_eq!(OwnFiles::default().trial_name(), "trial");
+    }
+
+    #[test]
+    fn own_files_sample_the_transcribed_span_at_the_model_rate() {
+        let d = scratch("span");
+        let row = vec!["0.5"; 76].join(" ");
+        let kin = d.join("k.txt");
+        std::fs::write(&kin, vec![row; 40].join("\n")).unwrap();
+        let tr = d.join("t.txt");
+        std::fs::write(&tr, "4 20 G1\n21 30 G2\n").unwrap();
+        let meta = pure_kin_meta();
+        let files = OwnFiles {
+            kinematics: Some(kin.clone()),
+            transcription: Some(tr),
+            ..Default::default()
+        };
+        let t = files.load(&meta).unwrap();
+        // Every third row from the first transcribed frame to the last.
+        assert_eq!(t.frames, vec![4, 7, 10, 13, 16, 19, 22, 25, 28]);
+        assert_eq!(t.inputs.t, 9);
+        let g1 = meta.gestures.iter().position(|g| g == "G1").unwrap();
+        assert_eq!(t.truth.as_ref().unwrap()[..6], [g1; 6]);
+        // --start-frame moves the first sample; without a transcription the rows set the end.
+        let later = OwnFiles {
+            kinematics: Some(kin),
+            start_frame: Some(30),
+            ..Default::default()
+        };
+        assert_eq!(later.load(&meta).unwrap().frames, vec![30, 33, 36, 39]);
+        let none = OwnFiles {
+            transcription: files.transcription.clone(),
+            ..Default::default()
+        };
+        let e = none.load(&meta).unwrap_err().to_string();
+        assert!(
+            e.contains("needs the robot's kinematics: --kinematics"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(d).ok();
+    }
 }

@@ -5,8 +5,8 @@
 use std::io::Read;
 use std::path::Path;
 
+use crate::config::WeightsMeta;
 use crate::error::{Error, Result};
-use crate::model::config::WeightsMeta;
 
 /// Rows of a kinematics file, `columns` values each.
 #[derive(Debug, Clone)]
@@ -31,8 +31,7 @@ impl Kinematics {
 /// Read the whole file as text, gunzipping when it starts with the gzip magic.
 pub fn read_text(path: &Path) -> Result<String> {
     let shown = path.display().to_string();
-    let bytes =
-        std::fs::read(path).map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, "read", &e))?;
     decode_text(&shown, bytes)
 }
 

@@ -7,20 +7,15 @@ use serde_json::json;
 use crate::error::{Error, Result};
 use crate::io::transcription::Segment;
 use crate::metrics::TrialMetrics;
-use crate::model::Outputs;
+use crate::trial::Outputs;
 
 /// Write `text` to `path`, creating folders.
 pub fn write_file(path: &Path, text: &str) -> Result<()> {
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| {
-            Error::file(
-                dir.display(),
-                format!("cannot create the output folder: {e}"),
-            )
-        })?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::io(dir.display(), "create the output folder", &e))?;
     }
-    std::fs::write(path, text)
-        .map_err(|e| Error::file(path.display(), format!("cannot write: {e}")))
+    std::fs::write(path, text).map_err(|e| Error::io(path.display(), "write", &e))
 }
 
 /// `sample,frame,time_s,gesture[,truth],p_<gesture>...`
@@ -61,8 +56,10 @@ pub fn metrics_json(m: &TrialMetrics) -> serde_json::Value {
     json!({"accuracy": m.accuracy, "edit": m.edit, "f1_10": m.f1_10, "f1_25": m.f1_25, "f1_50": m.f1_50})
 }
 
+/// predictions.json as a value: trial, weights, adapter, gestures, per-sample labels,
+/// probabilities and logits, segments and metrics.
 #[allow(clippy::too_many_arguments)] // a report: each field is its own input
-pub fn predictions_json(
+pub fn predictions_value(
     trial: &str,
     weights: &str,
     adapter: &str,
@@ -71,7 +68,7 @@ pub fn predictions_json(
     gestures: &[String],
     segments: &[Segment],
     metrics: Option<&TrialMetrics>,
-) -> String {
+) -> serde_json::Value {
     let samples: Vec<_> = (0..out.t)
         .map(|i| json!({"frame": frames[i], "gesture": gestures[out.labels[i]], "label": out.labels[i], "probs": &out.probs[i * out.classes..(i + 1) * out.classes], "logits": &out.logits[i * out.classes..(i + 1) * out.classes]}))
         .collect();
@@ -79,7 +76,7 @@ pub fn predictions_json(
         .iter()
         .map(|s| json!({"start": s.start, "end": s.end, "gesture": s.gesture}))
         .collect();
-    let v = json!({
+    json!({
         "trial": trial,
         "weights": weights,
         "adapter": adapter,
@@ -87,6 +84,5 @@ pub fn predictions_json(
         "samples": samples,
         "segments": segs,
         "metrics": metrics.map(metrics_json),
-    });
-    serde_json::to_string_pretty(&v).expect("JSON of plain values")
+    })
 }

@@ -47,8 +47,7 @@ pub(crate) fn f16_to_f32(h: u16) -> f32 {
 impl TensorFile {
     pub fn open(path: &Path) -> Result<TensorFile> {
         let shown = path.display().to_string();
-        let bytes =
-            std::fs::read(path).map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+        let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, "read", &e))?;
         Self::from_bytes(&shown, &bytes)
     }
 
@@ -162,8 +161,7 @@ impl TensorFile {
 /// A 2-D little-endian float array from a `.npy` file (`<f4` or `<f2`, C order).
 pub fn read_npy(path: &Path) -> Result<HostTensor> {
     let shown = path.display().to_string();
-    let bytes =
-        std::fs::read(path).map_err(|e| Error::file(&shown, format!("cannot read: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, "read", &e))?;
     let bad = |m: &str| Error::file(&shown, format!("not a supported .npy file: {m}"));
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(bad("missing the NUMPY magic"));

@@ -2,9 +2,17 @@
 //! stride, padding, dilation; fused bias, residual add and ReLU) and 1-D over time for the
 //! TCNs ('same' or causal padding), which is the 2-D kernel with H = 1.
 
-use super::{dim, expect, gemm_tile, CONV};
+use super::{dim, expect, f32_dims, gemm_tile, CONV};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/conv.wgsl`'s parameters: input, output and kernel sizes, stride, top/left
+    /// padding, dilation.
+    pub struct ConvParams {
+        batch, cin, h, w, cout, oh, ow, kh, kw, sh, sw, ph, pw, dh, dw,
+    }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -144,27 +152,25 @@ impl ConvGeometry {
             as u64
     }
 
-    fn params(&self, op: &'static str) -> Result<Vec<u32>> {
-        [
-            self.batch,
-            self.cin,
-            self.h,
-            self.w,
-            self.cout,
-            self.out[0],
-            self.out[1],
-            self.kh,
-            self.kw,
-            self.stride[0],
-            self.stride[1],
-            self.pad[0],
-            self.pad[1],
-            self.dilation[0],
-            self.dilation[1],
-        ]
-        .iter()
-        .map(|&v| dim(op, v))
-        .collect()
+    fn params(&self, op: &'static str) -> Result<ConvParams> {
+        let d = |v| dim(op, v);
+        Ok(ConvParams {
+            batch: d(self.batch)?,
+            cin: d(self.cin)?,
+            h: d(self.h)?,
+            w: d(self.w)?,
+            cout: d(self.cout)?,
+            oh: d(self.out[0])?,
+            ow: d(self.out[1])?,
+            kh: d(self.kh)?,
+            kw: d(self.kw)?,
+            sh: d(self.stride[0])?,
+            sw: d(self.stride[1])?,
+            ph: d(self.pad[0])?,
+            pw: d(self.pad[1])?,
+            dh: d(self.dilation[0])?,
+            dw: d(self.dilation[1])?,
+        })
     }
 }
 
@@ -195,7 +201,7 @@ fn run(
             ));
         }
     }
-    let spec = gemm_tile::apply(KernelSpec::new(&CONV, "main", BINDINGS))
+    let spec = gemm_tile::apply(KernelSpec::<ConvParams>::new(&CONV, "main", BINDINGS))
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("HAS_RESIDUAL", residual.is_some())
         .with_bool("RELU", relu);
@@ -245,8 +251,8 @@ pub fn conv1d(
     relu: bool,
     out: &Tensor,
 ) -> Result<()> {
-    let [b, cin, t] = input.dims::<3>("conv1d")?;
-    let [cout, wcin, k] = weight.dims::<3>("conv1d")?;
+    let [b, cin, t] = f32_dims::<3>("conv1d", input)?;
+    let [cout, wcin, k] = f32_dims::<3>("conv1d", weight)?;
     if wcin != cin {
         return Err(Error::shape(
             "conv1d",

@@ -1,10 +1,14 @@
 //! The classifier's tail (`shaders/head.wgsl`): row softmax and argmax, fused.
 
-use super::{dim, expect, ELEMENTWISE_WG, HEAD};
-use crate::error::{Error, Result};
+use super::{dim, expect, expect_u32, f32_dims, ELEMENTWISE_WG, HEAD};
+use crate::error::Result;
 use crate::gpu::recorder::{grid_1d, groups};
-use crate::gpu::tensor::DType;
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/head.wgsl`'s parameters.
+    pub struct HeadParams { rows, cols }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -21,20 +25,18 @@ pub fn softmax_argmax(
     labels: &Tensor,
 ) -> Result<()> {
     let op = "softmax_argmax";
-    let [r, c] = logits.dims::<2>(op)?;
+    let [r, c] = f32_dims::<2>(op, logits)?;
     expect(op, probs, &[r, c])?;
-    expect(op, labels, &[r])?;
-    if labels.dtype() != DType::U32 {
-        return Err(Error::shape(
-            op,
-            format!("labels '{}' must be a u32 tensor", labels.name()),
-        ));
-    }
-    let spec = KernelSpec::new(&HEAD, "softmax_argmax", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
+    expect_u32(op, labels, &[r])?;
+    let spec = KernelSpec::<HeadParams>::new(&HEAD, "softmax_argmax", BINDINGS)
+        .with_u32("WG", ELEMENTWISE_WG);
     let grid = grid_1d(rec.ctx(), groups(r, ELEMENTWISE_WG))?;
     rec.dispatch(
         &spec,
-        &[dim(op, r)?, dim(op, c)?],
+        &HeadParams {
+            rows: dim(op, r)?,
+            cols: dim(op, c)?,
+        },
         &[logits, probs, labels],
         grid,
         (4 * r * c) as u64,

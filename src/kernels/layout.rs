@@ -1,15 +1,23 @@
 //! Data movement (`shaders/layout.wgsl`): batched transpose and column concatenation.
 
-use super::{dim, expect, ELEMENTWISE_WG, LAYOUT};
+use super::{dim, expect, f32_dims, ELEMENTWISE_WG, LAYOUT};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
+use crate::gpu::tensor::DType;
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/layout.wgsl`'s parameters: transpose reads `batch`, `rows`, `cols`; concat
+    /// writes `rows x cols` into columns `col_offset..` of a `rows x out_cols` output.
+    pub struct LayoutParams { batch, rows, cols, out_cols, col_offset }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (2, Binding::ReadWrite)];
 
 /// `[B, R, C]` -> `[B, C, R]` (a 2-D input is B = 1).
 pub fn transpose(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Result<()> {
     let op = "transpose";
+    input.expect_dtype(op, DType::F32)?;
     let (b, r, c) = match input.shape() {
         [r, c] => (1, *r, *c),
         [b, r, c] => (*b, *r, *c),
@@ -29,11 +37,17 @@ pub fn transpose(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Result<()>
         vec![b, c, r]
     };
     expect(op, out, &want)?;
-    let spec = KernelSpec::new(&LAYOUT, "transpose", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
+    let spec = KernelSpec::<LayoutParams>::new(&LAYOUT, "transpose", BINDINGS)
+        .with_u32("WG", ELEMENTWISE_WG);
     let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
     rec.dispatch(
         &spec,
-        &[dim(op, b)?, dim(op, r)?, dim(op, c)?, 0, 0],
+        &LayoutParams {
+            batch: dim(op, b)?,
+            rows: dim(op, r)?,
+            cols: dim(op, c)?,
+            ..Default::default()
+        },
         &[input, out],
         grid,
         0,
@@ -43,10 +57,10 @@ pub fn transpose(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Result<()>
 /// Concatenate `[R, C_i]` inputs along columns into `out [R, sum C_i]`.
 pub fn concat_cols(rec: &mut Recorder, inputs: &[&Tensor], out: &Tensor) -> Result<()> {
     let op = "concat";
-    let [rows, total] = out.dims::<2>(op)?;
+    let [rows, total] = f32_dims::<2>(op, out)?;
     let mut offset = 0;
     for t in inputs {
-        let [r, c] = t.dims::<2>(op)?;
+        let [r, c] = f32_dims::<2>(op, t)?;
         if r != rows {
             return Err(Error::shape(
                 op,
@@ -68,20 +82,21 @@ pub fn concat_cols(rec: &mut Recorder, inputs: &[&Tensor], out: &Tensor) -> Resu
             ),
         ));
     }
-    let spec = KernelSpec::new(&LAYOUT, "concat_cols", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
+    let spec = KernelSpec::<LayoutParams>::new(&LAYOUT, "concat_cols", BINDINGS)
+        .with_u32("WG", ELEMENTWISE_WG);
     let mut offset = 0;
     for t in inputs {
         let c = t.shape()[1];
         let grid = grid_1d(rec.ctx(), groups(t.len(), ELEMENTWISE_WG))?;
         rec.dispatch(
             &spec,
-            &[
-                1,
-                dim(op, rows)?,
-                dim(op, c)?,
-                dim(op, total)?,
-                dim(op, offset)?,
-            ],
+            &LayoutParams {
+                batch: 1,
+                rows: dim(op, rows)?,
+                cols: dim(op, c)?,
+                out_cols: dim(op, total)?,
+                col_offset: dim(op, offset)?,
+            },
             &[t, out],
             grid,
             0,

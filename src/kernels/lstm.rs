@@ -1,9 +1,15 @@
 //! A unidirectional LSTM layer over a whole sequence: the input projection for all steps as one
 //! matmul, then the recurrent steps in chunks, one dispatch per chunk (`shaders/lstm.wgsl`).
 
-use super::{dim, expect, matmul, LSTM};
+use super::{dim, expect, f32_dims, matmul, LSTM};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Context, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/lstm.wgsl`'s parameters: the steps of this chunk, the batch, and the chunk's
+    /// first step.
+    pub struct LstmParams { steps, batch, t0 }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -88,7 +94,7 @@ pub fn lstm(
     c_n: &Tensor,
 ) -> Result<()> {
     let op = "lstm";
-    let [t, b, i] = x.dims::<3>(op)?;
+    let [t, b, i] = f32_dims::<3>(op, x)?;
     if i != w.input {
         return Err(Error::shape(
             op,
@@ -134,7 +140,7 @@ pub fn lstm(
         false,
         &gates.reshaped(&[t * b, 4 * h])?,
     )?;
-    let spec = KernelSpec::new(&LSTM, "main", BINDINGS)
+    let spec = KernelSpec::<LstmParams>::new(&LSTM, "main", BINDINGS)
         .with_u32("HID", dim(op, h)?)
         .with_u32("WG", RECURRENT_WG)
         .with_bool("HAS_INIT", init.is_some());
@@ -144,7 +150,11 @@ pub fn lstm(
     for t0 in (0..t).step_by(chunk) {
         let steps = chunk.min(t - t0);
         let flops = (steps * b * (2 * 4 * h * h + 10 * h)) as u64;
-        let params = [dim(op, steps)?, dim(op, b)?, dim(op, t0)?];
+        let params = LstmParams {
+            steps: dim(op, steps)?,
+            batch: dim(op, b)?,
+            t0: dim(op, t0)?,
+        };
         rec.dispatch(
             &spec,
             &params,

@@ -1,9 +1,14 @@
 //! Matrix multiply with fused bias and ReLU (`shaders/matmul.wgsl`): PyTorch `Linear`
 //! (`y = x W^T + b`, W as `[out, in]`) and the plain `[K, N]` form.
 
-use super::{dim, expect, gemm_tile, MATMUL};
+use super::{dim, expect, f32_dims, gemm_tile, MATMUL};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/matmul.wgsl`'s parameters: `Y[m, n] = X[m, k] B`.
+    pub struct MatmulParams { m, n, k }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -22,8 +27,8 @@ fn run(
     out: &Tensor,
     op: &'static str,
 ) -> Result<()> {
-    let [m, k] = x.dims::<2>(op)?;
-    let [w0, w1] = w.dims::<2>(op)?;
+    let [m, k] = f32_dims::<2>(op, x)?;
+    let [w0, w1] = f32_dims::<2>(op, w)?;
     let (wk, n) = if trans_b { (w1, w0) } else { (w0, w1) };
     if wk != k {
         return Err(Error::shape(
@@ -41,7 +46,7 @@ fn run(
         expect(op, b, &[n])?;
     }
     expect(op, out, &[m, n])?;
-    let spec = gemm_tile::apply(KernelSpec::new(&MATMUL, "main", BINDINGS))
+    let spec = gemm_tile::apply(KernelSpec::<MatmulParams>::new(&MATMUL, "main", BINDINGS))
         .with_bool("TRANS_B", trans_b)
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("RELU", relu);
@@ -51,7 +56,11 @@ fn run(
         dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
         1,
     ];
-    let params = [dim(op, m)?, dim(op, n)?, dim(op, k)?];
+    let params = MatmulParams {
+        m: dim(op, m)?,
+        n: dim(op, n)?,
+        k: dim(op, k)?,
+    };
     rec.dispatch(
         &spec,
         &params,

@@ -13,6 +13,7 @@ pub mod pool;
 pub mod rgcn;
 pub mod tcn;
 
+use crate::gpu::tensor::DType;
 use crate::gpu::Shader;
 
 macro_rules! shader {
@@ -58,7 +59,9 @@ pub(crate) mod gemm_tile {
         }
     }
 
-    pub fn apply(spec: crate::gpu::KernelSpec) -> crate::gpu::KernelSpec {
+    pub fn apply<P: crate::gpu::KernelParams>(
+        spec: crate::gpu::KernelSpec<P>,
+    ) -> crate::gpu::KernelSpec<P> {
         spec.with_u32("TM", TM)
             .with_u32("TN", TN)
             .with_u32("TK", TK)
@@ -71,6 +74,26 @@ pub(crate) mod gemm_tile {
 
 /// Check a tensor is f32 with exactly `shape`.
 pub(crate) fn expect(op: &'static str, t: &crate::Tensor, shape: &[usize]) -> crate::Result<()> {
+    t.expect_dtype(op, DType::F32)?;
+    t.expect_shape(op, shape)
+}
+
+/// An f32 tensor's dimensions, refusing another rank or element type.
+pub(crate) fn f32_dims<const R: usize>(
+    op: &'static str,
+    t: &crate::Tensor,
+) -> crate::Result<[usize; R]> {
+    t.expect_dtype(op, DType::F32)?;
+    t.dims::<R>(op)
+}
+
+/// Check a tensor is u32 (indices) with exactly `shape`.
+pub(crate) fn expect_u32(
+    op: &'static str,
+    t: &crate::Tensor,
+    shape: &[usize],
+) -> crate::Result<()> {
+    t.expect_dtype(op, DType::U32)?;
     t.expect_shape(op, shape)
 }
 

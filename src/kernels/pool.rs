@@ -1,9 +1,15 @@
 //! 2-D max-pool and global average pool (`shaders/pool.wgsl`), NCHW.
 
-use super::{dim, expect, ELEMENTWISE_WG, POOL};
+use super::{dim, expect, f32_dims, ELEMENTWISE_WG, POOL};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/pool.wgsl`'s parameters: `planes = batch * channels` of `h x w`; the max-pool
+    /// also reads its output size, window `k`, stride `s` and padding.
+    pub struct PoolParams { planes, h, w, oh, ow, k, s, pad }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (2, Binding::ReadWrite)];
 
@@ -25,7 +31,7 @@ pub fn max_pool2d(
     out: &Tensor,
 ) -> Result<()> {
     let op = "max_pool2d";
-    let [b, c, h, w] = input.dims::<4>(op)?;
+    let [b, c, h, w] = f32_dims::<4>(op, input)?;
     let (Some(oh), Some(ow)) = (max_pool_out(h, k, s, pad), max_pool_out(w, k, s, pad)) else {
         return Err(Error::shape(
             op,
@@ -33,9 +39,18 @@ pub fn max_pool2d(
         ));
     };
     expect(op, out, &[b, c, oh, ow])?;
-    let spec = KernelSpec::new(&POOL, "max_pool", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
-    let params = [b * c, h, w, oh, ow, k, s, pad].map(|v| dim(op, v));
-    let params: Vec<u32> = params.into_iter().collect::<Result<_>>()?;
+    let spec =
+        KernelSpec::<PoolParams>::new(&POOL, "max_pool", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
+    let params = PoolParams {
+        planes: dim(op, b * c)?,
+        h: dim(op, h)?,
+        w: dim(op, w)?,
+        oh: dim(op, oh)?,
+        ow: dim(op, ow)?,
+        k: dim(op, k)?,
+        s: dim(op, s)?,
+        pad: dim(op, pad)?,
+    };
     let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
     rec.dispatch(
         &spec,
@@ -49,10 +64,16 @@ pub fn max_pool2d(
 /// `[B, C, H, W]` -> `[B, C]`, the mean over each plane.
 pub fn global_avg_pool(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Result<()> {
     let op = "global_avg_pool";
-    let [b, c, h, w] = input.dims::<4>(op)?;
+    let [b, c, h, w] = f32_dims::<4>(op, input)?;
     expect(op, out, &[b, c])?;
-    let spec = KernelSpec::new(&POOL, "global_avg_pool", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
-    let params = [dim(op, b * c)?, dim(op, h)?, dim(op, w)?, 0, 0, 0, 0, 0];
+    let spec = KernelSpec::<PoolParams>::new(&POOL, "global_avg_pool", BINDINGS)
+        .with_u32("WG", ELEMENTWISE_WG);
+    let params = PoolParams {
+        planes: dim(op, b * c)?,
+        h: dim(op, h)?,
+        w: dim(op, w)?,
+        ..Default::default()
+    };
     let grid = grid_1d(rec.ctx(), groups(b * c, ELEMENTWISE_WG))?;
     rec.dispatch(&spec, &params, &[input, out], grid, input.len() as u64)
 }

@@ -2,10 +2,16 @@
 //! small graphs that share one structure. The graph is data ([`RelGraph`]); MRG-Net's is
 //! [`RelGraph::mrg_net`].
 
-use super::{dim, expect, matmul, ELEMENTWISE_WG, RGCN};
+use super::{dim, expect, f32_dims, matmul, ELEMENTWISE_WG, RGCN};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, Context, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/rgcn.wgsl`'s parameters: the basis entry reads `relations`, `bases`, `fin` and
+    /// `fout`; the aggregate entry `graphs`, `nodes`, `relations` and `fout`.
+    pub struct RgcnParams { graphs, nodes, relations, bases, fin, fout }
+}
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -141,8 +147,8 @@ pub struct GraphBuffers {
 /// `out [F_in, R * F_out]` with `out[k, r*F_out + o] = W_r[k, o] = sum_b coeff[r, b] bases[b, k, o]`.
 pub fn rgcn_basis(rec: &mut Recorder, bases: &Tensor, coeff: &Tensor, out: &Tensor) -> Result<()> {
     let op = "rgcn_basis";
-    let [nb, fin, fout] = bases.dims::<3>(op)?;
-    let [r, cb] = coeff.dims::<2>(op)?;
+    let [nb, fin, fout] = f32_dims::<3>(op, bases)?;
+    let [r, cb] = f32_dims::<2>(op, coeff)?;
     if cb != nb {
         return Err(Error::shape(
             op,
@@ -154,11 +160,17 @@ pub fn rgcn_basis(rec: &mut Recorder, bases: &Tensor, coeff: &Tensor, out: &Tens
         ));
     }
     expect(op, out, &[fin, r * fout])?;
-    let spec = KernelSpec::new(&RGCN, "basis", BASIS_BINDINGS)
+    let spec = KernelSpec::<RgcnParams>::new(&RGCN, "basis", BASIS_BINDINGS)
         .with_u32("WG", ELEMENTWISE_WG)
         .with_bool("HAS_BIAS", false)
         .with_bool("RELU", false);
-    let params = [dim(op, r)?, dim(op, nb)?, dim(op, fin)?, dim(op, fout)?];
+    let params = RgcnParams {
+        relations: dim(op, r)?,
+        bases: dim(op, nb)?,
+        fin: dim(op, fin)?,
+        fout: dim(op, fout)?,
+        ..Default::default()
+    };
     let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
     rec.dispatch(
         &spec,
@@ -184,7 +196,7 @@ pub fn rgcn_layer(
     out: &Tensor,
 ) -> Result<()> {
     let op = "rgcn_layer";
-    let [g, n, fin] = x.dims::<3>(op)?;
+    let [g, n, fin] = f32_dims::<3>(op, x)?;
     if n != graph.nodes {
         return Err(Error::shape(
             op,
@@ -195,7 +207,7 @@ pub fn rgcn_layer(
             ),
         ));
     }
-    let [wk, rf] = w_all.dims::<2>(op)?;
+    let [wk, rf] = f32_dims::<2>(op, w_all)?;
     if wk != fin || rf % graph.relations != 0 {
         return Err(Error::shape(
             op,
@@ -221,17 +233,18 @@ pub fn rgcn_layer(
         false,
         messages,
     )?;
-    let spec = KernelSpec::new(&RGCN, "aggregate", BINDINGS)
+    let spec = KernelSpec::<RgcnParams>::new(&RGCN, "aggregate", BINDINGS)
         .with_u32("WG", ELEMENTWISE_WG)
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("RELU", relu);
     let unused = rec.ctx().unused().clone();
-    let params = [
-        dim(op, g)?,
-        dim(op, n)?,
-        dim(op, graph.relations)?,
-        dim(op, fout)?,
-    ];
+    let params = RgcnParams {
+        graphs: dim(op, g)?,
+        nodes: dim(op, n)?,
+        relations: dim(op, graph.relations)?,
+        fout: dim(op, fout)?,
+        ..Default::default()
+    };
     let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
     let flops = (2 * g * fout * graph.edge_count) as u64;
     rec.dispatch(

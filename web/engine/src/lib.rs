@@ -1,6 +1,6 @@
 //! The engine in a web page: load weights, then run trials, all through the `mrgnet` library
 //! (same model code, same WGSL kernels) on the browser's WebGPU adapter. Results cross to
-//! JavaScript as JSON strings.
+//! JavaScript as plain objects.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -8,7 +8,7 @@ use std::rc::Rc;
 use mrgnet::io::features::features_from_bytes;
 use mrgnet::io::jigsaws::trial_from_parts;
 use mrgnet::io::kinematics::{decode_text, parse_kinematics};
-use mrgnet::io::outputs::predictions_json;
+use mrgnet::io::outputs::predictions_value;
 use mrgnet::io::transcription::parse_transcription;
 use mrgnet::model::{Session, Weights};
 use mrgnet::report::predict_async;
@@ -23,10 +23,17 @@ fn js(e: mrgnet::Error) -> JsError {
     JsError::new(&e.to_string())
 }
 
-/// Create the device and upload `weights` (a training-tool safetensors file). Returns JSON:
-/// adapter, gestures, variant, the features split the weights were trained with.
+/// A JSON value as a JavaScript object (maps become objects, not `Map`s).
+fn to_js(v: &serde_json::Value) -> Result<JsValue, JsError> {
+    use serde::Serialize;
+    v.serialize(&serde_wasm_bindgen::Serializer::json_compatible())
+        .map_err(|e| JsError::new(&e.to_string()))
+}
+
+/// Create the device and upload `weights` (a training-tool safetensors file). Returns an
+/// object: adapter, gestures, variant, the features split the weights were trained with.
 #[wasm_bindgen]
-pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<String, JsError> {
+pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let w = Weights::from_bytes(&name, &weights).map_err(js)?;
     let ctx = Context::new_async(&ContextOptions::default())
         .await
@@ -41,12 +48,13 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<String, JsEr
         "trained_on": session.meta.trained_on,
     });
     SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
-    Ok(info.to_string())
+    to_js(&info)
 }
 
 /// Run one trial: a JIGSAWS kinematics file (text or gzip), a features file (split layout or
-/// one `[T, D]` tensor) and optionally the transcription text. Returns the same JSON as
-/// `mrgnet predict`'s predictions.json, plus `metrics` when a transcription is given.
+/// one `[T, D]` tensor) and optionally the transcription text. Returns what `mrgnet predict`
+/// writes to predictions.json (with `metrics` when a transcription is given), plus `truth`.
+/// Runs that overlap take turns.
 #[wasm_bindgen]
 pub async fn run_trial(
     trial: String,
@@ -55,7 +63,7 @@ pub async fn run_trial(
     features_name: String,
     features: Vec<u8>,
     transcription: Option<String>,
-) -> Result<String, JsError> {
+) -> Result<JsValue, JsError> {
     let (session, weights_name) = SESSION
         .with(|s| s.borrow().clone())
         .ok_or_else(|| JsError::new("load weights first"))?;
@@ -78,7 +86,7 @@ pub async fn run_trial(
     let t = trial_from_parts(&trial, feats, kin.as_ref(), truth, meta).map_err(js)?;
     let p = predict_async(&session, &t).await.map_err(js)?;
     let adapter = session.ctx().adapter.label();
-    let report = predictions_json(
+    let mut v = predictions_value(
         &trial,
         &weights_name,
         &adapter,
@@ -89,8 +97,6 @@ pub async fn run_trial(
         p.metrics.as_ref(),
     );
     // The page draws the ground truth above the prediction: send the per-sample labels too.
-    let mut v: serde_json::Value =
-        serde_json::from_str(&report).map_err(|e| JsError::new(&e.to_string()))?;
     v["truth"] = serde_json::json!(p.truth);
-    Ok(v.to_string())
+    to_js(&v)
 }

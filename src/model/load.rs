@@ -1,0 +1,86 @@
+//! Taking the weights' tensors as the model graph needs them, in the style of candle's
+//! `VarBuilder`: each `take` names a tensor and the shape the config implies, checks it and
+//! marks it used; `finish` refuses a file with tensors nothing took. The loaders of each part
+//! (`temporal`, `resnet`, `graph`) are thus the only description of what a config needs.
+
+use std::cell::RefCell;
+use std::collections::BTreeSet;
+
+use crate::error::{Error, Result};
+use crate::gpu::{Context, Tensor};
+use crate::io::tensors::HostTensor;
+use crate::model::Weights;
+
+pub(crate) struct TensorLoader<'a> {
+    pub ctx: &'a Context,
+    weights: &'a Weights,
+    used: RefCell<BTreeSet<String>>,
+}
+
+impl<'a> TensorLoader<'a> {
+    pub fn new(ctx: &'a Context, weights: &'a Weights) -> Self {
+        TensorLoader {
+            ctx,
+            weights,
+            used: RefCell::new(BTreeSet::new()),
+        }
+    }
+
+    fn err(&self, m: String) -> Error {
+        Error::file(&self.weights.path, m)
+    }
+
+    /// Tensor `name`, which must be float32 with `shape` and finite, read to the host.
+    pub fn take(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
+        let file = &self.weights.file;
+        let variant = self.weights.meta.model.variant.name();
+        match file.shape(name) {
+            None => {
+                return Err(self.err(format!(
+                    "tensor '{name}' is missing (variant {variant}, shape {shape:?} expected)"
+                )))
+            }
+            Some(s) if s != shape => {
+                return Err(self.err(format!(
+                    "tensor '{name}' has shape {s:?}, the config implies {shape:?}"
+                )))
+            }
+            Some(_) if !file.is_f32(name) => {
+                return Err(self.err(format!("tensor '{name}' must be float32")))
+            }
+            Some(_) => {}
+        }
+        self.used.borrow_mut().insert(name.to_string());
+        file.f32(name)
+    }
+
+    /// [`TensorLoader::take`], uploaded as it is.
+    pub fn upload(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        let t = self.take(name, shape)?;
+        self.ctx.upload(name, &t.shape, &t.data)
+    }
+
+    /// Fail on any tensor of the file that no part took.
+    pub fn finish(self) -> Result<()> {
+        let used = self.used.into_inner();
+        let unexpected: Vec<&str> = self
+            .weights
+            .file
+            .names()
+            .filter(|n| !used.contains(*n))
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        if unexpected.is_empty() {
+            return Ok(());
+        }
+        Err(Error::file(
+            &self.weights.path,
+            format!(
+                "unexpected tensors for variant {}: {}",
+                self.weights.meta.model.variant.name(),
+                unexpected.join(", ")
+            ),
+        ))
+    }
+}

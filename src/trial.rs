@@ -1,0 +1,39 @@
+//! One trial as the model sees it: its inputs at the model's sample rate, and what an inference
+//! returns. A leaf, so the readers in `io` and the model in `model` share it without
+//! depending on each other.
+
+use std::collections::HashMap;
+
+/// The video input of one trial.
+#[derive(Debug, Clone)]
+pub enum Video {
+    /// `[T, feature_dim]` precomputed per-sample features.
+    Features(Vec<f32>),
+    /// `[T, 3, S, S]` frames, resized and normalised (see `io::frames`).
+    Frames(Vec<f32>),
+}
+
+/// One trial's inputs at the model's sample rate, already aligned: `t` samples of each.
+#[derive(Debug, Clone)]
+pub struct Inputs {
+    pub t: usize,
+    pub video: Option<Video>,
+    /// `[T, 13]` z-scored arm inputs (see `io::kinematics`).
+    pub left: Option<Vec<f32>>,
+    pub right: Option<Vec<f32>>,
+}
+
+/// What one inference returns.
+#[derive(Debug, Clone)]
+pub struct Outputs {
+    pub t: usize,
+    pub classes: usize,
+    /// `[T, classes]`
+    pub logits: Vec<f32>,
+    /// `[T, classes]`, softmax of the logits.
+    pub probs: Vec<f32>,
+    pub labels: Vec<usize>,
+    /// Filled by `Session::run_with_intermediates`: `u`, `s`, `k_left`, `k_right` or `k`,
+    /// `gcn<i>`, named as in the training tool's golden vectors.
+    pub intermediates: HashMap<String, Vec<f32>>,
+}
