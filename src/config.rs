@@ -3,7 +3,7 @@
 
 use serde_json::Value;
 
-use crate::error::{Error, Result};
+use crate::error::{shown, Error, Result};
 
 pub const FORMAT: &str = "mrgnet-weights";
 /// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
@@ -120,6 +120,35 @@ pub struct WeightsMeta {
     pub features_split: Option<usize>,
 }
 
+/// The range each integer of the metadata must lie in (docs/weights.md lists the same): wide
+/// enough for any sensible model, narrow enough that no size arithmetic can overflow and no
+/// run can be asked to do absurd work.
+pub const RANGES: &[(&str, u64, u64)] = &[
+    ("version", 1, FORMAT_VERSION),
+    ("num_classes", 1, 1000),
+    ("feature_dim", 1, 65_536),
+    ("arm_dim", 13, 13),
+    ("hidden", 1, 4096),
+    ("kernel", 1, 1025),
+    ("encoder", 1, 4096),
+    ("decoder", 1, 4096),
+    ("gcn_layers", 0, 16),
+    ("num_bases", 1, 64),
+    ("resnet_width", 1, 512),
+    ("image_size", 16, 1024),
+    ("columns_total", 19, 10_000),
+    ("left_first_column", 0, 10_000),
+    ("right_first_column", 0, 10_000),
+    ("time_multiple", 2, 256),
+];
+/// Encoder (and decoder) levels.
+pub const MAX_LEVELS: usize = 8;
+/// The largest sample rate, and the largest ratio of source rate to sample rate.
+pub const MAX_SAMPLE_RATE_HZ: f64 = 1000.0;
+pub const MAX_SAMPLE_STRIDE: f64 = 1000.0;
+/// Gesture names: at most this many characters, none of them invisible.
+pub const MAX_GESTURE_NAME: usize = 32;
+
 struct Reader<'a> {
     file: &'a str,
 }
@@ -132,11 +161,22 @@ impl Reader<'_> {
         v.get(key)
             .ok_or_else(|| self.err(format!("missing '{key}'")))
     }
+    /// An integer within its range from [`RANGES`].
     fn usize(&self, v: &Value, key: &str) -> Result<usize> {
-        self.get(v, key)?
-            .as_u64()
-            .map(|x| x as usize)
-            .ok_or_else(|| self.err(format!("'{key}' must be a non-negative integer")))
+        self.int(self.get(v, key)?, key)
+    }
+    fn int(&self, x: &Value, key: &str) -> Result<usize> {
+        let &(_, lo, hi) = RANGES
+            .iter()
+            .find(|(k, _, _)| *k == key)
+            .expect("every integer key has a range");
+        match x.as_u64() {
+            Some(n) if (lo..=hi).contains(&n) => Ok(n as usize),
+            _ => Err(self.err(format!(
+                "'{key}' must be an integer from {lo} to {hi}, got {}",
+                shown(&x.to_string())
+            ))),
+        }
     }
     fn f64(&self, v: &Value, key: &str) -> Result<f64> {
         self.get(v, key)?
@@ -153,18 +193,19 @@ impl Reader<'_> {
             .as_str()
             .ok_or_else(|| self.err(format!("'{key}' must be a string")))
     }
+    /// A list of 1 to [`MAX_LEVELS`] integers, each within the range of `key`.
     fn usizes(&self, v: &Value, key: &str) -> Result<Vec<usize>> {
         let arr = self
             .get(v, key)?
             .as_array()
             .ok_or_else(|| self.err(format!("'{key}' must be a list")))?;
-        arr.iter()
-            .map(|x| {
-                x.as_u64()
-                    .map(|x| x as usize)
-                    .ok_or_else(|| self.err(format!("'{key}' must hold integers")))
-            })
-            .collect()
+        if arr.is_empty() || arr.len() > MAX_LEVELS {
+            return Err(self.err(format!(
+                "'{key}' must list 1 to {MAX_LEVELS} widths, has {}",
+                arr.len()
+            )));
+        }
+        arr.iter().map(|x| self.int(x, key)).collect()
     }
     fn floats(&self, v: &Value, key: &str, n: usize) -> Result<Vec<f32>> {
         let arr = self
@@ -196,18 +237,24 @@ impl WeightsMeta {
         let v: Value =
             serde_json::from_str(json).map_err(|e| r.err(format!("not valid JSON: {e}")))?;
         let format = r.str(&v, "format")?;
-        let version = r.usize(&v, "version")? as u64;
-        if format != FORMAT || !(1..=FORMAT_VERSION).contains(&version) {
-            return Err(r.err(format!("format '{format}' version {version}; this engine reads '{FORMAT}' versions 1 to {FORMAT_VERSION}")));
-        }
+        let version = r.get(&v, "version")?.as_u64();
+        let version = match version {
+            Some(n) if format == FORMAT && (1..=FORMAT_VERSION).contains(&n) => n,
+            _ => {
+                let got = shown(&r.get(&v, "version")?.to_string());
+                return Err(r.err(format!("format '{}' version {got}; this engine reads '{FORMAT}' versions 1 to {FORMAT_VERSION}", shown(format))));
+            }
+        };
         let m = r.get(&v, "model")?;
         let variant_name = r.str(m, "variant")?;
         let variant = Variant::parse(variant_name)
-            .ok_or_else(|| r.err(format!("unknown variant '{variant_name}'")))?;
+            .ok_or_else(|| r.err(format!("unknown variant '{}'", shown(variant_name))))?;
         let input_mode = match r.str(m, "input_mode")? {
             "features" => InputMode::Features,
             "frames" => InputMode::Frames,
-            other => return Err(r.err(format!("unknown input_mode '{other}'"))),
+            other => {
+                return Err(r.err(format!("unknown input_mode '{}'", shown(other))));
+            }
         };
         let model = ModelConfig {
             variant,
@@ -233,18 +280,19 @@ impl WeightsMeta {
         if model.zero_delay && !model.causal {
             return Err(r.err("zero_delay applies to causal models only".into()));
         }
-        if model.encoder.len() != model.decoder.len() || model.encoder.is_empty() {
-            return Err(
-                r.err("encoder and decoder need the same, non-zero number of levels".into())
-            );
+        if model.encoder.len() != model.decoder.len() {
+            return Err(r.err("encoder and decoder need the same number of levels".into()));
         }
-        if model.decoder.last() != Some(&model.hidden)
-            || model.num_classes == 0
-            || model.kernel == 0
-        {
+        if model.decoder.last() != Some(&model.hidden) {
             return Err(r.err(format!(
-                "inconsistent dims: decoder {:?} must end in hidden {}, classes and kernel > 0",
+                "inconsistent dims: decoder {:?} must end in hidden {}",
                 model.decoder, model.hidden
+            )));
+        }
+        if variant.relations() > 0 && model.gcn_layers == 0 {
+            return Err(r.err(format!(
+                "variant {} needs at least one graph layer (gcn_layers)",
+                variant.name()
             )));
         }
         if model.arm_dim != 13 {
@@ -264,6 +312,19 @@ impl WeightsMeta {
                     .ok_or_else(|| r.err("'gestures' must hold strings".into()))
             })
             .collect::<Result<_>>()?;
+        for (i, g) in gestures.iter().enumerate() {
+            let bad_char = g.chars().any(|c| c.is_control() || c == '\u{feff}');
+            if g.is_empty() || g.chars().count() > MAX_GESTURE_NAME || bad_char {
+                return Err(r.err(format!(
+                    "gesture name {} '{}' must be 1 to {MAX_GESTURE_NAME} visible characters",
+                    i + 1,
+                    shown(g)
+                )));
+            }
+            if gestures[..i].contains(g) {
+                return Err(r.err(format!("gesture '{g}' is listed twice")));
+            }
+        }
         if gestures.len() != model.num_classes {
             return Err(r.err(format!(
                 "{} gesture names for {} classes",
@@ -309,17 +370,29 @@ impl WeightsMeta {
                 .and_then(|s| s.strip_prefix("split_"))
                 .and_then(|k| k.parse().ok()),
         };
+        // Ranges bound both terms, so these sums cannot overflow.
         if meta.left_first_column + 19 > meta.kin_columns
             || meta.right_first_column + 19 > meta.kin_columns
         {
-            return Err(r.err("kinematic columns outside the row".into()));
+            return Err(r.err(format!(
+                "kinematic columns outside the row: each arm's 19 columns from {} and {} in a row of {}",
+                meta.left_first_column, meta.right_first_column, meta.kin_columns
+            )));
         }
-        let rates_ok = meta.sample_rate_hz.is_finite()
-            && meta.sample_rate_hz > 0.0
-            && meta.source_rate_hz.is_finite()
-            && meta.source_rate_hz >= meta.sample_rate_hz;
+        let (sample, source) = (meta.sample_rate_hz, meta.source_rate_hz);
+        let stride = source / sample;
+        let rates_ok = sample.is_finite()
+            && sample > 0.0
+            && sample <= MAX_SAMPLE_RATE_HZ
+            && source.is_finite()
+            && (1.0..=MAX_SAMPLE_STRIDE).contains(&stride)
+            && (stride - stride.round()).abs() <= 1e-6 * stride;
         if !rates_ok {
-            return Err(r.err(format!("sample_rate_hz {} and source_rate_hz {} must be positive, the source at least the sample rate", meta.sample_rate_hz, meta.source_rate_hz)));
+            return Err(r.err(format!(
+                "sample_rate_hz {sample} and source_rate_hz {source}: the sample rate must be in \
+                 (0, {MAX_SAMPLE_RATE_HZ}] Hz and the source rate a whole multiple of it, at most \
+                 {MAX_SAMPLE_STRIDE} times"
+            )));
         }
         let levels = meta.model.encoder.len();
         if meta.time_multiple != 1 << levels {
@@ -331,8 +404,9 @@ impl WeightsMeta {
         Ok(meta)
     }
 
-    /// Rows of the 30 Hz source per sample (3 for the shipped model).
+    /// Rows of the 30 Hz source per sample (3 for the shipped model); a whole number from 1 to
+    /// [`MAX_SAMPLE_STRIDE`], checked at load.
     pub fn sample_stride(&self) -> usize {
-        (self.source_rate_hz / self.sample_rate_hz).round().max(1.0) as usize
+        (self.source_rate_hz / self.sample_rate_hz).round() as usize
     }
 }

@@ -40,6 +40,29 @@ pub enum Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// `s` as it can be shown in a message: control and invisible characters escaped, long text cut.
+pub fn shown(s: &str) -> String {
+    const MAX: usize = 60;
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i == MAX {
+            out.push('…');
+            break;
+        }
+        let invisible = c.is_control()
+            || matches!(
+                c,
+                '\u{feff}' | '\u{200b}'..='\u{200f}' | '\u{2028}' | '\u{2029}'
+            );
+        if invisible {
+            out.extend(c.escape_unicode());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 impl Error {
     pub fn file(path: impl std::fmt::Display, message: impl Into<String>) -> Self {
         Error::File {
@@ -119,3 +142,15 @@ impl fmt::Display for Error {
 }
 
 impl std::error::Error for Error {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn invisible_characters_are_escaped() {
+        assert_eq!(shown("G1\u{feff}"), "G1\\u{feff}");
+        assert_eq!(shown("a\tb"), "a\\u{9}b");
+        assert_eq!(shown(&"x".repeat(100)).chars().count(), 61);
+    }
+}

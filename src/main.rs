@@ -8,6 +8,7 @@ use std::time::Instant;
 use clap::{Args, Parser, Subcommand};
 use mrgnet::gpu::context::list_adapters;
 use mrgnet::io::jigsaws::{gesture_names, Dataset, OwnFiles, Trial, DEFAULT_TASK};
+use mrgnet::io::outputs::OutputDir;
 use mrgnet::model::{Inputs, Session, Video, Weights};
 use mrgnet::report::{evaluate, predict, Prediction};
 use mrgnet::{Context, ContextOptions, Error, Result};
@@ -33,6 +34,11 @@ struct Cli {
     /// Restrict to one backend: vulkan, gl, metal or dx12.
     #[arg(long, global = true, env = "MRGNET_BACKEND", value_name = "BACKEND")]
     backend: Option<String>,
+    /// Refuse any input file (or decompressed text) larger than this many MiB.
+    #[arg(long, global = true, env = mrgnet::io::read::MAX_INPUT_ENV, value_name = "MIB",
+          default_value_t = mrgnet::io::read::DEFAULT_MAX_INPUT_MIB,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    max_input_mib: u64,
     #[command(subcommand)]
     command: Command,
 }
@@ -353,13 +359,13 @@ fn print_prediction(p: &Prediction, gestures_desc: &[(String, String)], rate: f6
     }
 }
 
-fn run_and_write(s: &Session, trial: &Trial, root: &Path, out: &Path) -> Result<()> {
+fn run_and_write(s: &Session, trial: &Trial, root: &Path, out: &OutputDir) -> Result<()> {
     let start = Instant::now();
     let p = predict(s, trial)?;
     let secs = start.elapsed().as_secs_f64();
     let desc = gesture_names(root);
     print_prediction(&p, &desc, s.meta.source_rate_hz);
-    let files = p.write(s, &s.weights_path, out, &desc)?;
+    let files = p.write(s, out, &desc)?;
     println!("  inference {secs:.2} s on {}", s.ctx().adapter.label());
     for f in files {
         println!("  wrote {}", f.display());
@@ -368,6 +374,7 @@ fn run_and_write(s: &Session, trial: &Trial, root: &Path, out: &Path) -> Result<
 }
 
 fn demo_cmd(opts: &ContextOptions, a: &DemoArgs) -> Result<()> {
+    let out = OutputDir::prepare(&a.out)?;
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
     let s = session(opts, &a.model.weights)?;
     let k = ds.features_split(&s.meta, &a.trial, None)?;
@@ -376,11 +383,10 @@ fn demo_cmd(opts: &ContextOptions, a: &DemoArgs) -> Result<()> {
         let variant = s.meta.model.variant.name();
         println!("model: {} ({variant}, trained on {on})", s.weights_path);
     }
-    run_and_write(&s, &t, &a.data.data, &a.out)
+    run_and_write(&s, &t, &a.data.data, &out)
 }
 
 fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
-    let s = session(opts, &a.model.weights)?;
     let files = OwnFiles {
         trial: a.trial.clone(),
         kinematics: a.kinematics.clone(),
@@ -389,20 +395,26 @@ fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
         transcription: a.transcription.clone(),
         start_frame: a.start_frame,
     };
+    if files.is_empty() && a.trial.is_none() {
+        return Err(Error::usage(
+            "name a --trial of the data folder, or give --kinematics with --features or --frames",
+        ));
+    }
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(files.trial_name()));
+    let out = OutputDir::prepare(&out)?;
+    let s = session(opts, &a.model.weights)?;
     let t = if files.is_empty() {
-        let name = a.trial.as_deref().ok_or_else(|| {
-            Error::usage("name a --trial of the data folder, or give --kinematics with --features or --frames")
-        })?;
+        let name = files.trial_name();
+        let name = name.as_str();
         let ds = Dataset::open(&a.data.data, &a.data.task)?;
         let k = ds.features_split(&s.meta, name, a.split)?;
         ds.load_trial(name, k, &s.meta)?
     } else {
         files.load(&s.meta)?
     };
-    let out = a
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&t.name));
     run_and_write(&s, &t, &a.data.data, &out)
 }
 
@@ -421,6 +433,10 @@ fn progress(done: usize, total: usize, what: &str) {
 }
 
 fn eval_cmd(opts: &ContextOptions, a: &EvalArgs) -> Result<()> {
+    if let Some(p) = &a.csv {
+        // Checked before any trial runs, so a bad path does not waste the evaluation.
+        mrgnet::io::outputs::prepare_file(p)?;
+    }
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
     let s = session(opts, &a.model.weights)?;
     let jobs = ds.eval_jobs(&s.meta, a.split, a.all)?;
@@ -452,6 +468,7 @@ fn eval_cmd(opts: &ContextOptions, a: &EvalArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    mrgnet::io::read::set_max_input_mib(cli.max_input_mib);
     let opts = options(&cli);
     let result = match &cli.command {
         Command::Info => info(&opts),

@@ -1,13 +1,13 @@
 //! One trial through a session to everything a user looks at: labels, segments, metrics
 //! against the ground truth, and the output files.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use crate::error::Result;
 #[cfg(not(target_arch = "wasm32"))]
 use crate::io::jigsaws::Dataset;
 use crate::io::jigsaws::Trial;
-use crate::io::outputs::{predictions_csv, predictions_value, write_file};
+use crate::io::outputs::{predictions_csv, predictions_value, OutputDir};
 use crate::io::ribbon::Ribbon;
 use crate::io::transcription::{format_transcription, segments_from_labels, Segment};
 use crate::metrics::{mean_std, TrialMetrics, METRIC_NAMES};
@@ -54,51 +54,35 @@ pub async fn predict_async(session: &Session, trial: &Trial) -> Result<Predictio
 }
 
 impl Prediction {
-    /// predictions.csv, predictions.json, transcription.txt and ribbon.png under `dir`.
+    /// predictions.csv, predictions.json, transcription.txt and ribbon.png in `dir` (prepared
+    /// before the inference), all four or none.
     pub fn write(
         &self,
         session: &Session,
-        weights_name: &str,
-        dir: &Path,
+        dir: &OutputDir,
         descriptions: &[(String, String)],
     ) -> Result<Vec<PathBuf>> {
         let meta = &session.meta;
         let g = &meta.gestures;
         let adapter = session.ctx().adapter.label();
-        let paths: Vec<PathBuf> = [
-            "predictions.csv",
-            "predictions.json",
-            "transcription.txt",
-            "ribbon.png",
-        ]
-        .iter()
-        .map(|f| dir.join(f))
-        .collect();
-        write_file(
-            &paths[0],
-            &predictions_csv(
-                &self.outputs,
-                &self.frames,
-                g,
-                self.truth.as_deref(),
-                meta.source_rate_hz,
-            ),
-        )?;
-        write_file(
-            &paths[1],
-            &serde_json::to_string_pretty(&predictions_value(
-                &self.trial,
-                weights_name,
-                &adapter,
-                &self.outputs,
-                &self.frames,
-                g,
-                &self.segments,
-                self.metrics.as_ref(),
-            ))
-            .expect("JSON of plain values"),
-        )?;
-        write_file(&paths[2], &format_transcription(&self.segments))?;
+        let csv = predictions_csv(
+            &self.outputs,
+            &self.frames,
+            g,
+            self.truth.as_deref(),
+            meta.source_rate_hz,
+        );
+        let json = predictions_value(
+            &self.trial,
+            &session.weights_path,
+            &adapter,
+            &self.outputs,
+            &self.frames,
+            g,
+            &self.segments,
+            self.metrics.as_ref(),
+        );
+        let json = serde_json::to_string_pretty(&json).expect("JSON of plain values");
         let mut rows: Vec<(&str, &[usize])> = Vec::new();
         if let Some(t) = &self.truth {
             rows.push(("Ground truth", t));
@@ -111,15 +95,23 @@ impl Prediction {
             ),
             None => self.trial.clone(),
         };
-        Ribbon {
+        let ribbon = Ribbon {
             title,
             rows,
             classes: g,
             descriptions,
             sample_rate_hz: meta.sample_rate_hz,
-        }
-        .save(&paths[3])?;
-        Ok(paths)
+        };
+        let png = ribbon.png(&dir.path.join("ribbon.png").display().to_string())?;
+        dir.write_all(&[
+            ("predictions.csv", csv.into_bytes()),
+            ("predictions.json", json.into_bytes()),
+            (
+                "transcription.txt",
+                format_transcription(&self.segments).into_bytes(),
+            ),
+            ("ribbon.png", png),
+        ])
     }
 }
 

@@ -264,6 +264,65 @@ fn eval_prints_a_table_for_a_fold() {
 }
 
 #[test]
+fn eval_names_each_skipped_trial_and_keeps_the_finished_ones() {
+    if !has_data() {
+        return;
+    }
+    // Suturing_G001 has no kinematics in the data: skipped and named, the other four scored.
+    let w = root().join(GOLDEN_WEIGHTS);
+    let dir = std::env::temp_dir().join(format!("mrgnet-eval-{}", std::process::id()));
+    let csv = dir.join("t.csv");
+    let args = ["eval", "--weights", w.to_str().unwrap(), "--split", "6"];
+    let (ok, stdout, stderr) = mrgnet(&[&args[..], &["--csv", csv.to_str().unwrap()]].concat());
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("4 trials scored, 1 skipped"), "{stdout}");
+    assert!(
+        stdout.contains("skipped Suturing_G001: ") && stdout.contains("no kinematics"),
+        "{stdout}"
+    );
+    let table = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(table.lines().count(), 6, "{table}");
+    assert!(table.contains("\nSuturing_G001,,,,,,\""), "{table}");
+    // --fail-fast stops at the first bad trial, with its error, after printing what it has.
+    let (ok, stdout, stderr) = mrgnet(&[&args[..], &["--fail-fast"]].concat());
+    assert!(
+        !ok && stderr.contains("no kinematics for 'Suturing_G001'"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("0 trials scored"), "{stdout}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn outputs_are_checked_before_any_work() {
+    // The output folder would be under a file: refused at once, naming it.
+    let file = std::env::temp_dir().join(format!("mrgnet-notadir-{}", std::process::id()));
+    std::fs::write(&file, "x").unwrap();
+    let out = file.join("sub");
+    let w = root().join(GOLDEN_WEIGHTS);
+    let (ok, _, stderr) = mrgnet(&[
+        "predict",
+        "--weights",
+        w.to_str().unwrap(),
+        "--kinematics",
+        "/nonexistent/k.txt",
+        "--features",
+        "/nonexistent/f.npy",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains(&format!(
+            "{}: cannot create the output folder",
+            out.display()
+        )),
+        "{stderr}"
+    );
+    std::fs::remove_file(&file).ok();
+}
+
+#[test]
 fn bench_stage_reports_one_submit_and_one_read_back_per_inference() {
     let w = root().join(GOLDEN_WEIGHTS);
     let (ok, stdout, stderr) = mrgnet(&[

@@ -23,6 +23,16 @@ const CASES: &[&str] = &[
     "frames_mrgnet",
 ];
 
+/// Zero-delay causal models (weights format 2), the ones `Stream` runs.
+pub const ZERO_DELAY: &[&str] = &[
+    "features_mrgnet_zero_delay",
+    "features_gcn_kv_zero_delay",
+    "features_tcn_kv_zero_delay",
+    "features_tcn_kv_nosplit_zero_delay",
+    "features_pure_kin_zero_delay",
+    "features_pure_vis_zero_delay",
+];
+
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures")
@@ -89,6 +99,13 @@ fn golden_ablations() {
 }
 
 #[test]
+fn golden_zero_delay_causal() {
+    for case in ZERO_DELAY {
+        check(case);
+    }
+}
+
+#[test]
 fn golden_frames_mode_resnet18() {
     check(CASES[8]);
 }
@@ -113,10 +130,11 @@ fn one_inference_is_one_submit_and_one_read_back() {
     assert_eq!((d.submits, d.read_backs), (1, 1));
     // Logits, probabilities and labels come back, nothing else.
     assert_eq!(d.bytes_read_back, (2 * t * 10 + t) as u64 * 4);
-    // Only the inputs go up on a second run: weights stay on the GPU, buffers are reused.
-    let params = d.dispatches * 16;
+    // Only the inputs go up on a second run, and one parameter slot (at most 256 bytes) per
+    // dispatch: weights stay on the GPU, buffers are reused.
+    let params = d.dispatches * 256;
     assert!(
-        d.bytes_uploaded <= ((128 + 26) * t * 4) as u64 + params * 4,
+        d.bytes_uploaded <= ((128 + 26) * t * 4) as u64 + params,
         "uploaded {} bytes",
         d.bytes_uploaded
     );

@@ -150,6 +150,65 @@ fn bad_metadata_is_refused() {
     assert!(s.contains("tensor 'fc.bias' has a non-finite value"), "{s}");
 }
 
+#[test]
+fn metadata_integers_outside_their_range_are_refused_by_name() {
+    // Once a panic (an index past usize::MAX overflowed), now a range from docs/weights.md.
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace(
+            "\"left_first_column\": 38",
+            "\"left_first_column\": 18446744073709551615",
+        );
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.contains(
+            "'left_first_column' must be an integer from 0 to 10000, got 18446744073709551615"
+        ),
+        "{e}"
+    );
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace("\"source_rate_hz\": 30", "\"source_rate_hz\": 31");
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(e.contains("the source rate a whole multiple of it"), "{e}");
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace("\"G1\"", "\"G1\u{feff}\"");
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(e.contains("gesture name 1 'G1\\u{feff}'"), "{e}");
+}
+
+#[test]
+fn weights_that_overflow_are_an_error_not_a_result() {
+    // Finite weights whose logits overflow float32: every probability would be NaN.
+    let w = Weights::from_bytes(
+        "w.safetensors",
+        &edited(|t, _| {
+            let x = t.iter_mut().find(|x| x.0 == "fc.weight").unwrap();
+            for c in x.3.chunks_mut(4) {
+                let v = f32::from_le_bytes(c.try_into().unwrap());
+                c.copy_from_slice(&(v.signum() * 3e38).to_le_bytes());
+            }
+        }),
+    )
+    .unwrap();
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap();
+    let e = s
+        .run(&Inputs {
+            t: 5,
+            video: Some(Video::Features(vec![0.5; 5 * 128])),
+            left: Some(vec![0.5; 5 * 13]),
+            right: Some(vec![0.5; 5 * 13]),
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("w.safetensors: the model's outputs are not finite")
+            && e.contains("first appear in 'logits' at sample 0"),
+        "{e}"
+    );
+}
+
 fn session() -> (Session, Weights) {
     let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
     let _ = ctx();

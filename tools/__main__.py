@@ -62,6 +62,7 @@ def main(argv=None) -> int:
 
     g = sub.add_parser("golden", help="write golden test vectors for the engine under tests/fixtures")
     g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
+    g.add_argument("--only", help="comma-separated case names (default: all)")
 
     r = sub.add_parser("results", help="rebuild docs/results.md from results/")
     r.add_argument("--results", type=Path, default=Path("results"))
@@ -144,7 +145,7 @@ def run(a) -> int:
     if a.cmd == "golden":
         from . import golden
 
-        golden.write_all(a.out)
+        golden.write_all(a.out, a.only.split(",") if a.only else None)
         return 0
     if a.cmd == "diagnose":
         from . import diagnose

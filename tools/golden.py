@@ -30,6 +30,9 @@ def cases():
     for v in VARIANTS[1:]:
         yield f"features_{v}", ModelConfig(variant=v, **SMALL), 3, 19
     yield "frames_mrgnet", ModelConfig(input_mode="frames", resnet_width=8, image_size=64, **SMALL), 4, 5
+    # Zero-delay causal models, the ones the engine streams: every variant, T not a multiple of 8.
+    for v in VARIANTS:
+        yield f"features_{v}_zero_delay", ModelConfig(variant=v, causal=True, zero_delay=True, **SMALL), 5, 45 if v == "mrgnet" else 21
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:
@@ -69,9 +72,13 @@ def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> Non
     save_file({k: v.float().contiguous().clone() for k, v in tensors.items()}, str(out / f"{name}.golden.safetensors"), metadata={"case": name, "T": str(t)})
 
 
-def write_all(out: Path) -> None:
+def write_all(out: Path, only: list[str] | None = None) -> None:
+    """Every case, or those named in `only` (the other files stay as they are: cases written
+    by an older format version keep testing that the engine still reads it)."""
     out.mkdir(parents=True, exist_ok=True)
     for name, cfg, seed, t in cases():
+        if only and name not in only:
+            continue
         write_case(out, name, cfg, seed, t)
         print(f"wrote {name} (T={t})")
     total = sum(p.stat().st_size for p in out.glob("*.safetensors"))

@@ -44,6 +44,27 @@ pub fn parse_backend(name: &str) -> Result<wgpu::Backends> {
     }
 }
 
+/// "vulkan, gl, metal, dx12": backends as the CLI spells them, for messages.
+pub fn backend_names(b: wgpu::Backends) -> String {
+    let names = [
+        (wgpu::Backends::VULKAN, "vulkan"),
+        (wgpu::Backends::GL, "gl"),
+        (wgpu::Backends::METAL, "metal"),
+        (wgpu::Backends::DX12, "dx12"),
+        (wgpu::Backends::BROWSER_WEBGPU, "browser WebGPU"),
+    ];
+    let found: Vec<&str> = names
+        .iter()
+        .filter(|(flag, _)| b.contains(*flag))
+        .map(|(_, n)| *n)
+        .collect();
+    if found.is_empty() {
+        "none".into()
+    } else {
+        found.join(", ")
+    }
+}
+
 /// What `mrgnet info` prints about one adapter.
 #[derive(Debug, Clone)]
 pub struct AdapterSummary {
@@ -239,7 +260,7 @@ impl Context {
         let (backends, mut adapters) = ranked_adapters(opts).await?;
         if adapters.is_empty() {
             return Err(Error::NoAdapter {
-                backends: format!("{backends:?}"),
+                backends: backend_names(backends),
             });
         }
         let (adapter, selection) = match &opts.adapter {

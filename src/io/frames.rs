@@ -31,6 +31,20 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
 /// `[T, 3, size, size]` for the given frame numbers (indices into the sorted files).
 pub fn load_frames(dir: &Path, frames: &[usize], size: usize) -> Result<Vec<f32>> {
     let files = list_frames(dir)?;
+    let cap = crate::io::read::max_input_bytes();
+    let bytes = (frames.len() as u64).saturating_mul((3 * size * size * 4) as u64);
+    if bytes > cap {
+        return Err(Error::file(
+            dir.display(),
+            format!(
+                "{} frames of 3x{size}x{size} take {} MiB, more than the input cap of {} MiB; raise it with --max-input-mib N or {}=N",
+                frames.len(),
+                bytes >> 20,
+                cap >> 20,
+                crate::io::read::MAX_INPUT_ENV
+            ),
+        ));
+    }
     let mut out = Vec::with_capacity(frames.len() * 3 * size * size);
     for &f in frames {
         let path = files.get(f).ok_or_else(|| {
@@ -39,8 +53,17 @@ pub fn load_frames(dir: &Path, frames: &[usize], size: usize) -> Result<Vec<f32>
                 format!("has {} frames, sample frame {f} is needed", files.len()),
             )
         })?;
-        let img = image::open(path)
-            .map_err(|e| Error::file(path.display(), format!("cannot decode image: {e}")))?;
+        let bad =
+            |e: image::ImageError| Error::file(path.display(), format!("cannot decode image: {e}"));
+        let bytes = crate::io::read::read_file(path)?;
+        let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| Error::io(path.display(), "read", &e))?;
+        // A small file may declare a huge image: bound what decoding may allocate.
+        let mut limits = image::Limits::default();
+        limits.max_alloc = Some(cap);
+        reader.limits(limits);
+        let img = reader.decode().map_err(bad)?;
         let rgb = img
             .resize_exact(
                 size as u32,

@@ -2,7 +2,6 @@
 //! plain `.txt` or gzip-compressed. Turned into the model's 13 inputs per arm as the weights'
 //! metadata says: position, rotation matrix -> ZYX Euler angles, velocities, gripper; z-scored.
 
-use std::io::Read;
 use std::path::Path;
 
 use crate::config::WeightsMeta;
@@ -28,25 +27,7 @@ impl Kinematics {
     }
 }
 
-/// Read the whole file as text, gunzipping when it starts with the gzip magic.
-pub fn read_text(path: &Path) -> Result<String> {
-    let shown = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, "read", &e))?;
-    decode_text(&shown, bytes)
-}
-
-/// A file's bytes as text, gunzipped when they start with the gzip magic; `shown` names it.
-pub fn decode_text(shown: &str, bytes: Vec<u8>) -> Result<String> {
-    if bytes.starts_with(&[0x1f, 0x8b]) {
-        let mut s = String::new();
-        flate2::read::MultiGzDecoder::new(&bytes[..])
-            .read_to_string(&mut s)
-            .map_err(|e| Error::file(shown, format!("not a valid gzip text file: {e}")))?;
-        Ok(s)
-    } else {
-        String::from_utf8(bytes).map_err(|_| Error::file(shown, "not a text file"))
-    }
-}
+pub use crate::io::read::{decode_text, read_text};
 
 /// Parse kinematics text; every row must have `columns` finite numbers.
 pub fn parse_kinematics(path: &str, text: &str, columns: usize) -> Result<Kinematics> {

@@ -1,6 +1,7 @@
-//! Per-sample predictions as CSV and JSON, and the recognised transcription.
+//! Per-sample predictions as CSV and JSON, and the recognised transcription; writing them so
+//! that a folder never mixes the files of two runs.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
@@ -9,13 +10,77 @@ use crate::io::transcription::Segment;
 use crate::metrics::TrialMetrics;
 use crate::trial::Outputs;
 
-/// Write `text` to `path`, creating folders.
-pub fn write_file(path: &Path, text: &str) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Error::io(dir.display(), "create the output folder", &e))?;
+/// An output folder, created and checked writable before any work is done for it.
+#[derive(Debug, Clone)]
+pub struct OutputDir {
+    pub path: PathBuf,
+}
+
+/// `name` beside its final place, hidden, unique to this process.
+fn temporary(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
+}
+
+impl OutputDir {
+    /// Create `path` if needed and check a file can be written there.
+    pub fn prepare(path: &Path) -> Result<OutputDir> {
+        std::fs::create_dir_all(path)
+            .map_err(|e| Error::io(path.display(), "create the output folder", &e))?;
+        let probe = temporary(&path.join("probe"));
+        std::fs::write(&probe, b"")
+            .map_err(|e| Error::io(path.display(), "write in the output folder", &e))?;
+        std::fs::remove_file(&probe).map_err(|e| Error::io(probe.display(), "remove", &e))?;
+        Ok(OutputDir {
+            path: path.to_path_buf(),
+        })
     }
-    std::fs::write(path, text).map_err(|e| Error::io(path.display(), "write", &e))
+
+    /// Write every file under a temporary name first, then rename each into place: when a write
+    /// fails, the temporaries go and the folder keeps the previous run's files untouched.
+    pub fn write_all(&self, files: &[(&str, Vec<u8>)]) -> Result<Vec<PathBuf>> {
+        let finals: Vec<PathBuf> = files.iter().map(|(n, _)| self.path.join(n)).collect();
+        let temps: Vec<PathBuf> = finals.iter().map(|p| temporary(p)).collect();
+        for (i, (_, bytes)) in files.iter().enumerate() {
+            if let Err(e) = std::fs::write(&temps[i], bytes) {
+                for t in &temps[..=i] {
+                    let _ = std::fs::remove_file(t);
+                }
+                return Err(Error::io(finals[i].display(), "write", &e));
+            }
+        }
+        for (t, f) in temps.iter().zip(&finals) {
+            std::fs::rename(t, f).map_err(|e| Error::io(f.display(), "write", &e))?;
+        }
+        Ok(finals)
+    }
+}
+
+/// The folder `path` will be written in, prepared, and the file's name; the file itself is
+/// left as it is. Callers check an output file this way before any work for it.
+pub fn prepare_file(path: &Path) -> Result<(OutputDir, String)> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .filter(|_| !path.is_dir())
+        .ok_or_else(|| Error::usage(format!("{}: not a file name (a folder?)", path.display())))?;
+    Ok((
+        OutputDir::prepare(dir)?,
+        name.to_string_lossy().into_owned(),
+    ))
+}
+
+/// Write `text` to `path` (a temporary file renamed into place), creating folders.
+pub fn write_file(path: &Path, text: &str) -> Result<()> {
+    let (dir, name) = prepare_file(path)?;
+    dir.write_all(&[(&name, text.as_bytes().to_vec())])?;
+    Ok(())
 }
 
 /// `sample,frame,time_s,gesture[,truth],p_<gesture>...`
@@ -85,4 +150,30 @@ pub fn predictions_value(
         "segments": segs,
         "metrics": metrics.map(metrics_json),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_write_leaves_the_previous_files() {
+        let d = std::env::temp_dir().join(format!("mrgnet-out-{}", std::process::id()));
+        let out = OutputDir::prepare(&d).unwrap();
+        out.write_all(&[("a.txt", b"old a".to_vec()), ("b.txt", b"old b".to_vec())])
+            .unwrap();
+        // "b.txt/x" cannot be written (b.txt is a file): nothing of the new run may land.
+        let e = out
+            .write_all(&[("a.txt", b"new a".to_vec()), ("b.txt/x", b"new".to_vec())])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("b.txt/x: cannot write"), "{e}");
+        assert_eq!(std::fs::read(d.join("a.txt")).unwrap(), b"old a");
+        let left: Vec<_> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left.len(), 2, "temporaries removed: {left:?}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }

@@ -2,8 +2,6 @@
 //! time (ground truth above prediction), a time axis and a legend of gesture names. Text is
 //! drawn with an 8x8 bitmap font so the picture needs no font files.
 
-use std::path::Path;
-
 use font8x8::{UnicodeFonts, BASIC_FONTS};
 use image::{Rgb, RgbImage};
 
@@ -146,9 +144,12 @@ impl Ribbon<'_> {
         img
     }
 
-    pub fn save(&self, path: &Path) -> Result<()> {
+    /// The ribbon as PNG bytes; `name` names it in errors.
+    pub fn png(&self, name: &str) -> Result<Vec<u8>> {
+        let mut out = std::io::Cursor::new(Vec::new());
         self.render()
-            .save(path)
-            .map_err(|e| Error::file(path.display(), format!("cannot write the ribbon PNG: {e}")))
+            .write_to(&mut out, image::ImageFormat::Png)
+            .map_err(|e| Error::file(name, format!("cannot encode the ribbon PNG: {e}")))?;
+        Ok(out.into_inner())
     }
 }

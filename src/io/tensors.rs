@@ -47,8 +47,7 @@ pub(crate) fn f16_to_f32(h: u16) -> f32 {
 impl TensorFile {
     pub fn open(path: &Path) -> Result<TensorFile> {
         let shown = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, "read", &e))?;
-        Self::from_bytes(&shown, &bytes)
+        Self::from_bytes(&shown, &crate::io::read::read_file(path)?)
     }
 
     pub fn from_bytes(path: &str, bytes: &[u8]) -> Result<TensorFile> {
@@ -158,15 +157,21 @@ impl TensorFile {
     }
 }
 
-/// A 2-D little-endian float array from a `.npy` file (`<f4` or `<f2`, C order).
+/// A little-endian float array from a `.npy` file (`<f4` or `<f2`, C order).
 pub fn read_npy(path: &Path) -> Result<HostTensor> {
-    let shown = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, "read", &e))?;
-    let bad = |m: &str| Error::file(&shown, format!("not a supported .npy file: {m}"));
+    npy_from_bytes(
+        &path.display().to_string(),
+        &crate::io::read::read_file(path)?,
+    )
+}
+
+/// [`read_npy`] on bytes already read; `shown` names the file.
+pub fn npy_from_bytes(shown: &str, bytes: &[u8]) -> Result<HostTensor> {
+    let bad = |m: &str| Error::file(shown, format!("not a supported .npy file: {m}"));
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(bad("missing the NUMPY magic"));
     }
-    let (header_len, start) = match bytes[6] {
+    let (header_len, start): (usize, usize) = match bytes[6] {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
         2 | 3 if bytes.len() >= 12 => (
             u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
@@ -174,8 +179,9 @@ pub fn read_npy(path: &Path) -> Result<HostTensor> {
         ),
         _ => return Err(bad("unknown version")),
     };
-    let header = bytes
-        .get(start..start + header_len)
+    let header = start
+        .checked_add(header_len)
+        .and_then(|end| bytes.get(start..end))
         .ok_or_else(|| bad("truncated header"))?;
     let header = String::from_utf8_lossy(header);
     let descr = if header.contains("'<f4'") {
@@ -202,13 +208,13 @@ pub fn read_npy(path: &Path) -> Result<HostTensor> {
         .collect::<Result<_>>()?;
     let n = shape
         .iter()
-        .try_fold(descr as usize, |acc: usize, &d| acc.checked_mul(d))
+        .try_fold(descr, |acc: usize, &d| acc.checked_mul(d))
         .ok_or_else(|| bad("shape too large"))?
         / descr;
     let body = &bytes[start + header_len..];
     if body.len() != n * descr {
         return Err(Error::file(
-            &shown,
+            shown,
             format!(
                 "shape {shape:?} needs {} bytes of data, the file has {} (truncated?)",
                 n * descr,
@@ -227,7 +233,7 @@ pub fn read_npy(path: &Path) -> Result<HostTensor> {
     };
     if let Some(i) = data.iter().position(|v| !v.is_finite()) {
         return Err(Error::file(
-            &shown,
+            shown,
             format!("non-finite value at element {i}"),
         ));
     }

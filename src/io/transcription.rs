@@ -65,7 +65,7 @@ pub fn parse_transcription(path: &str, text: &str) -> Result<Vec<Segment>> {
 
 pub fn read_transcription(path: &Path) -> Result<Vec<Segment>> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(&shown, "read", &e))?;
+    let text = crate::io::read::read_text(path)?;
     parse_transcription(&shown, &text)
 }
 

@@ -194,8 +194,38 @@ impl Session {
         self.ctx.read(&u)
     }
 
+    /// One inference; non-finite logits or probabilities are an error naming the first
+    /// intermediate (in graph order) and sample where they appear, found by running again with
+    /// every intermediate read back, which costs nothing unless the outputs are bad.
     async fn run_inner(&self, x: &Inputs, keep_all: bool) -> Result<Outputs> {
         self.check_inputs(x)?;
+        let (out, first) = self.infer(x, keep_all).await?;
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        if finite(&out.logits) && finite(&out.probs) {
+            return Ok(out);
+        }
+        let first = if keep_all {
+            first
+        } else {
+            self.infer(x, true).await?.1
+        };
+        let (name, sample) = first.unwrap_or(("logits".into(), 0));
+        Err(Error::file(
+            &self.weights_path,
+            format!(
+                "the model's outputs are not finite (NaN or infinity): they first appear in \
+                 '{name}' at sample {sample}, where the weights overflow float32 on these inputs"
+            ),
+        ))
+    }
+
+    /// The inference itself, and the first of what it read back (intermediates with
+    /// `keep_all`, in graph order, then the logits) holding a non-finite value, with its sample.
+    async fn infer(
+        &self,
+        x: &Inputs,
+        keep_all: bool,
+    ) -> Result<(Outputs, Option<(String, usize)>)> {
         // Held until the read-back is done, so that two runs never share buffers.
         let mut pool = self.pool.lock().await;
         let inputs = self.upload_inputs(&mut pool, x)?;
@@ -209,19 +239,29 @@ impl Session {
             read.extend(keep.iter().map(|(_, t)| t));
         }
         let mut back = rec.finish_read_async(&read).await?;
-        let intermediates = keep.iter().map(|(n, _)| n.clone()).zip(back.drain(3..));
-        let intermediates = intermediates.collect();
+        let kept: Vec<(String, Vec<f32>)> = keep
+            .iter()
+            .map(|(n, _)| n.clone())
+            .zip(back.drain(3..))
+            .collect();
+        let in_order = kept.iter().map(|(n, v)| (n.as_str(), v.as_slice()));
+        let first_bad = std::iter::once(("logits", back[0].as_slice()));
+        let first_bad = in_order.chain(first_bad).find_map(|(name, v)| {
+            let i = v.iter().position(|x| !x.is_finite())?;
+            Some((name.to_string(), i / (v.len() / x.t).max(1)))
+        });
         let labels = back[2].iter().map(|v| v.to_bits() as usize).collect();
         let probs = back.remove(1);
         let logits = back.remove(0);
-        Ok(Outputs {
+        let out = Outputs {
             t: x.t,
             classes: self.meta.model.num_classes,
             logits,
             probs,
             labels,
-            intermediates,
-        })
+            intermediates: kept.into_iter().collect(),
+        };
+        Ok((out, first_bad))
     }
 
     /// The trial's inputs in pooled buffers: the video features `[T, D]` (frames mode: from
