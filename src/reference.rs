@@ -161,6 +161,43 @@ pub fn max_pool_time(x: &[f32], rows: usize, t: usize, factor: usize, shift: usi
     y
 }
 
+/// One output of a causal temporal convolution read from a ring of its source stream:
+/// `ring [ring_len, cin]` holds source index i at slot `i % ring_len`, the convolution's input
+/// at j is source `j / up`, taps before index 0 are zero; channel-normalised if `norm`.
+#[allow(clippy::too_many_arguments)]
+pub fn conv_step(
+    ring: &[f32],
+    ring_len: usize,
+    cin: usize,
+    weight: &[f32],
+    bias: &[f32],
+    k: usize,
+    newest: usize,
+    up: usize,
+    norm: bool,
+) -> Vec<f32> {
+    let cout = bias.len();
+    let mut y: Vec<f32> = (0..cout)
+        .map(|o| {
+            let mut acc = bias[o] as f64;
+            for tap in 0..k {
+                let Some(j) = (newest + tap + 1).checked_sub(k) else {
+                    continue;
+                };
+                let row = (j / up) % ring_len * cin;
+                for i in 0..cin {
+                    acc += weight[(o * cin + i) * k + tap] as f64 * ring[row + i] as f64;
+                }
+            }
+            acc as f32
+        })
+        .collect();
+    if norm {
+        y = channel_norm(&y, 1, cout, 1);
+    }
+    y
+}
+
 /// `[rows, T]` -> `[rows, t_out]`, output step i = input step i / factor.
 pub fn upsample_time(x: &[f32], rows: usize, t: usize, factor: usize, t_out: usize) -> Vec<f32> {
     let mut y = Vec::with_capacity(rows * t_out);

@@ -8,7 +8,7 @@ use common::{assert_close, ctx, poisoned, poisoned_u32, TOL};
 use mrgnet::kernels::conv::{self, ConvGeometry, TemporalPadding};
 use mrgnet::kernels::lstm::{self, LstmWeights};
 use mrgnet::kernels::rgcn::{self, Edge, RelGraph};
-use mrgnet::kernels::{elementwise, head, layout, matmul, pool, tcn};
+use mrgnet::kernels::{elementwise, head, layout, matmul, pool, stream, tcn};
 use mrgnet::reference;
 use mrgnet::rng::Rng;
 use mrgnet::{Recorder, Tensor};
@@ -287,6 +287,84 @@ fn tcn_ops_match_reference() {
             0.0,
         );
     }
+}
+
+#[test]
+fn stream_steps_match_reference() {
+    let mut rng = Rng::new(11);
+    // Kernel 1, 5 and 51; an encoder ring (up 1) and a decoder ring (up 2); outputs beyond one
+    // workgroup's threads; steps at the stream's start (taps before it are padding).
+    for &(cin, cout, k, up, newest, norm) in &[
+        (13, 64, 51, 1, 0, true),
+        (13, 64, 51, 1, 70, true),
+        (96, 130, 5, 2, 3, true),
+        (8, 3, 1, 1, 9, false),
+        (64, 64, 51, 2, 200, true),
+    ] {
+        let ring_len = stream::ring_slots(k, up) + 1;
+        let ring = rng.vec(ring_len * cin);
+        let w = rng.vec_scaled(cout * cin * k, 0.2);
+        let b = rng.vec(cout);
+        let out = poisoned("out", &[2 * cout + 3]);
+        let mut rec = Recorder::new(ctx());
+        let window = stream::RingWindow { newest, up };
+        let (tr, tw, tb) = (
+            upload("ring", &[ring_len, cin], &ring),
+            upload("w", &[cout, cin, k], &w),
+            upload("b", &[cout], &b),
+        );
+        stream::conv_step(&mut rec, &tr, window, &tw, &tb, norm, &out, cout + 3).unwrap();
+        let got = read_all(rec, &[&out]).remove(0);
+        assert!(
+            got[..cout + 3].iter().all(|v| v.is_nan()),
+            "wrote outside its place"
+        );
+        let want = reference::conv_step(&ring, ring_len, cin, &w, &b, k, newest, up, norm);
+        assert_close(
+            &format!("conv_step {cin}->{cout} k{k} up{up} at {newest}"),
+            &got[cout + 3..],
+            &want,
+            TOL,
+        );
+    }
+    let pair = rng.vec(2 * 70);
+    let out = poisoned("pooled", &[3 * 70]);
+    let mut rec = Recorder::new(ctx());
+    stream::pool_step(
+        &mut rec,
+        &upload("pair", &[2, 70], &pair),
+        70,
+        0,
+        70,
+        &out,
+        140,
+    )
+    .unwrap();
+    let got = read_all(rec, &[&out]).remove(0);
+    let want: Vec<f32> = (0..70).map(|c| pair[c].max(pair[70 + c])).collect();
+    assert!(got[..140].iter().all(|v| v.is_nan()));
+    assert_close("pool_step", &got[140..], &want, 0.0);
+}
+
+#[test]
+fn a_ring_too_short_for_its_kernel_is_refused() {
+    let mut rec = Recorder::new(ctx());
+    let e = stream::conv_step(
+        &mut rec,
+        &upload("ring", &[25, 4], &[0.0; 100]),
+        stream::RingWindow { newest: 0, up: 1 },
+        &upload("w", &[2, 4, 51], &[0.0; 408]),
+        &upload("b", &[2], &[0.0; 2]),
+        true,
+        &poisoned("out", &[2]),
+        0,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("ring 'ring' of 25 slots is too short for kernel 51"),
+        "{e}"
+    );
 }
 
 #[test]

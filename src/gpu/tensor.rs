@@ -263,6 +263,26 @@ impl Context {
         Ok(())
     }
 
+    /// Overwrite `data.len()` elements of `t` from element `offset` (a ring buffer's slot).
+    pub fn write_at(&self, t: &Tensor, offset: usize, data: &[f32]) -> Result<()> {
+        t.expect_dtype("write", DType::F32)?;
+        if offset + data.len() > t.len() {
+            return Err(Error::shape(
+                "write",
+                format!(
+                    "{} values at {offset} do not fit tensor '{}' {:?}",
+                    data.len(),
+                    t.name,
+                    t.shape
+                ),
+            ));
+        }
+        self.queue
+            .write_buffer(&t.buffer, offset as u64 * 4, bytemuck::cast_slice(data));
+        Counters::add(&self.counters.bytes_uploaded, data.len() as u64 * 4);
+        Ok(())
+    }
+
     /// Read one tensor back (one submit, one map). For many outputs use
     /// [`crate::gpu::Recorder::finish_read`], which reads them all at once.
     #[cfg(not(target_arch = "wasm32"))]

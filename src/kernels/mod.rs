@@ -11,6 +11,7 @@ pub mod lstm;
 pub mod matmul;
 pub mod pool;
 pub mod rgcn;
+pub mod stream;
 pub mod tcn;
 
 use crate::gpu::tensor::DType;
@@ -33,6 +34,7 @@ pub static LSTM: Shader = shader!("lstm");
 pub static MATMUL: Shader = shader!("matmul");
 pub static POOL: Shader = shader!("pool");
 pub static RGCN: Shader = shader!("rgcn");
+pub static STREAM: Shader = shader!("stream");
 pub static TCN: Shader = shader!("tcn");
 
 /// Threads per workgroup of the one-thread-per-element kernels.

@@ -8,6 +8,7 @@
 mod graph;
 mod load;
 mod resnet;
+pub mod stream;
 mod temporal;
 pub mod weights;
 
@@ -31,6 +32,8 @@ pub struct Session {
     pub meta: WeightsMeta,
     /// The weights file, as named when loaded (for outputs and messages).
     pub weights_path: String,
+    /// Tells this session's streams from another's.
+    id: u64,
     video_tcn: Option<Tcn>,
     resnet: Option<ResNet>,
     /// Each arm, or (`tcn_kv_nosplit`) one branch over both arms' inputs side by side.
@@ -87,6 +90,7 @@ impl Session {
             ctx,
             meta,
             weights_path: weights.path.clone(),
+            id: crate::gpu::tensor::next_id(),
             video_tcn,
             resnet,
             arms,

@@ -17,14 +17,14 @@ pub(crate) struct ConvW {
 /// One ED-TCN: encoder levels (conv, channel norm, pool by 2), then decoder levels (upsample by
 /// 2, conv, channel norm).
 pub(crate) struct Tcn {
-    enc: Vec<ConvW>,
-    dec: Vec<ConvW>,
+    pub enc: Vec<ConvW>,
+    pub dec: Vec<ConvW>,
 }
 
 /// One arm (or both arms together, `tcn_kv_nosplit`): an ED-TCN and an LSTM on the same input.
 pub(crate) struct Arm {
-    tcn: Tcn,
-    lstm: LstmWeights,
+    pub tcn: Tcn,
+    pub lstm: LstmWeights,
 }
 
 impl Tcn {

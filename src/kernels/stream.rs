@@ -1,0 +1,142 @@
+//! Streaming steps of a causal ED-TCN (`shaders/stream.wgsl`): one new output of a temporal
+//! convolution from a ring buffer of its recent inputs (channel normalisation fused), and the
+//! pooling of two consecutive outputs. `model::stream` drives them one sample at a time.
+
+use super::{dim, expect, f32_dims, STREAM};
+use crate::error::{Error, Result};
+use crate::gpu::recorder::{grid_1d, groups};
+use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// `shaders/stream.wgsl`'s parameters. conv_step: sizes, the input stream's newest index,
+    /// the upsampling factor, the ring's length and where the output goes. pool_step: `cout`
+    /// channels of the pair at offsets `a` and `b` into `out_offset`.
+    pub struct StreamParams { cin, cout, k, newest, up, ring_len, out_offset, a, b }
+}
+
+/// Threads of the one workgroup that computes a step; the outputs a step may have.
+pub const WG: u32 = 128;
+pub const MAX_C: u32 = 1024;
+const _: () = assert!(WG.is_power_of_two());
+
+const CONV_BINDINGS: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (2, Binding::Read),
+    (3, Binding::Read),
+    (4, Binding::ReadWrite),
+];
+const POOL_BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (4, Binding::ReadWrite)];
+
+/// Where a convolution step reads: `ring [ring_len, cin]` holds the source stream by
+/// `index % ring_len`; the convolution's input at `j` is source `j / up`; `newest` is the
+/// input index this step ends at.
+#[derive(Debug, Clone, Copy)]
+pub struct RingWindow {
+    pub newest: usize,
+    pub up: usize,
+}
+
+/// Slots a ring needs for a kernel of `k` taps reading each source value `up` times.
+pub fn ring_slots(k: usize, up: usize) -> usize {
+    (k - 1).div_ceil(up) + 1
+}
+
+/// `out[out_offset..out_offset + Cout] = norm?(conv over the window ending at `newest`)` with
+/// `weight [Cout, Cin, K]`, `bias [Cout]`: PyTorch's causal `Conv1d` at one output step.
+pub fn conv_step(
+    rec: &mut Recorder,
+    ring: &Tensor,
+    window: RingWindow,
+    weight: &Tensor,
+    bias: &Tensor,
+    norm: bool,
+    out: &Tensor,
+    out_offset: usize,
+) -> Result<()> {
+    let op = "conv_step";
+    let [ring_len, cin] = f32_dims::<2>(op, ring)?;
+    let [cout, wcin, k] = f32_dims::<3>(op, weight)?;
+    expect(op, bias, &[cout])?;
+    if wcin != cin || cout as u32 > MAX_C || window.up == 0 || out_offset + cout > out.len() {
+        return Err(Error::shape(
+            op,
+            format!(
+                "ring '{}' {:?}, weight '{}' {:?} (at most {MAX_C} outputs), up {}, into '{}' {:?} at {out_offset}",
+                ring.name(),
+                ring.shape(),
+                weight.name(),
+                weight.shape(),
+                window.up,
+                out.name(),
+                out.shape()
+            ),
+        ));
+    }
+    // The ring must hold every source value the window reads, the newest just written.
+    if ring_slots(k, window.up) > ring_len {
+        return Err(Error::shape(
+            op,
+            format!(
+                "ring '{}' of {ring_len} slots is too short for kernel {k} with up {}",
+                ring.name(),
+                window.up
+            ),
+        ));
+    }
+    let spec = KernelSpec::<StreamParams>::new(&STREAM, "conv_step", CONV_BINDINGS)
+        .with_u32("WG", WG)
+        .with_u32("MAX_C", MAX_C)
+        .with_bool("NORM", norm);
+    let params = StreamParams {
+        cin: dim(op, cin)?,
+        cout: dim(op, cout)?,
+        k: dim(op, k)?,
+        newest: dim(op, window.newest)?,
+        up: dim(op, window.up)?,
+        ring_len: dim(op, ring_len)?,
+        out_offset: dim(op, out_offset)?,
+        ..Default::default()
+    };
+    let flops = (2 * cout * cin * k + if norm { 3 * cout } else { 0 }) as u64;
+    rec.dispatch(&spec, &params, &[ring, weight, bias, out], [1, 1, 1], flops)
+}
+
+/// `out[out_offset + c] = max(pair[a + c], pair[b + c])` for `c < channels`: the max-pool over
+/// two consecutive outputs kept in `pair`.
+pub fn pool_step(
+    rec: &mut Recorder,
+    pair: &Tensor,
+    a: usize,
+    b: usize,
+    channels: usize,
+    out: &Tensor,
+    out_offset: usize,
+) -> Result<()> {
+    let op = "pool_step";
+    pair.expect_dtype(op, crate::gpu::tensor::DType::F32)?;
+    if a.max(b) + channels > pair.len() || out_offset + channels > out.len() {
+        return Err(Error::shape(
+            op,
+            format!(
+                "{channels} channels at {a} and {b} of '{}' {:?} into '{}' {:?} at {out_offset}",
+                pair.name(),
+                pair.shape(),
+                out.name(),
+                out.shape()
+            ),
+        ));
+    }
+    let spec = KernelSpec::<StreamParams>::new(&STREAM, "pool_step", POOL_BINDINGS)
+        .with_u32("WG", WG)
+        .with_u32("MAX_C", MAX_C)
+        .with_bool("NORM", false);
+    let params = StreamParams {
+        cout: dim(op, channels)?,
+        out_offset: dim(op, out_offset)?,
+        a: dim(op, a)?,
+        b: dim(op, b)?,
+        ..Default::default()
+    };
+    let grid = grid_1d(rec.ctx(), groups(channels, WG))?;
+    rec.dispatch(&spec, &params, &[pair, out], grid, channels as u64)
+}

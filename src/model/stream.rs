@@ -1,0 +1,411 @@
+//! Online recognition: a [`Stream`] takes one sample at a time (the video feature vector or
+//! frame and both arms' kinematics at that time) and returns the samples whose labels became
+//! final. It runs zero-delay causal models, whose output at t depends on no later input, so
+//! every push returns its own sample's label, equal to what [`Session::run`] gives for it.
+//!
+//! The model's state lives on the GPU: each temporal convolution keeps a ring buffer of the
+//! recent inputs it reads (at its level's rate; a decoder level reads its source at half its
+//! rate, which is the nearest upsampling), each encoder level the last two outputs it pools,
+//! and each LSTM its h and c. A push records only the steps due at that time (level l of an
+//! encoder runs every 2^l samples), so its work is the model's per-sample cost, its dispatches
+//! are bounded, and it reads back only the new sample's logits, probabilities and label.
+
+use crate::config::InputMode;
+use crate::error::{Error, Result};
+use crate::gpu::{BufferPool, Context, Recorder, Tensor};
+use crate::kernels::stream::{self, RingWindow};
+use crate::kernels::{elementwise, head, layout, lstm, matmul};
+use crate::model::temporal::{Arm, ConvW, Tcn};
+use crate::model::{Session, Video};
+
+/// One sample pushed into a stream, at the model's sample rate, inputs as in
+/// [`crate::trial::Inputs`]: the video feature vector `[feature_dim]` (or frame `[3, S, S]`),
+/// each arm's z-scored inputs `[13]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<'a> {
+    pub video: Option<&'a [f32]>,
+    pub left: Option<&'a [f32]>,
+    pub right: Option<&'a [f32]>,
+}
+
+/// A sample whose label is final.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Final {
+    /// Index of the sample in the stream (since the last reset).
+    pub sample: usize,
+    pub label: usize,
+    pub logits: Vec<f32>,
+    pub probs: Vec<f32>,
+}
+
+/// One convolution's ring of its source stream, `[slots, cin]`.
+struct Ring {
+    buf: Tensor,
+    slots: usize,
+}
+
+/// The streaming state of one ED-TCN: a ring per convolution, the last two outputs of each
+/// encoder level, the branch's output.
+struct TcnState {
+    enc_rings: Vec<Ring>,
+    /// `[2, width]`: the outputs at even and odd level steps.
+    enc_pairs: Vec<Tensor>,
+    dec_rings: Vec<Ring>,
+    /// `[1, hidden]`
+    out: Tensor,
+}
+
+struct ArmState {
+    tcn: TcnState,
+    /// `[1, 1, C]`, the arm's input at this sample (the LSTM's).
+    x: Tensor,
+    /// h and c, twice: a step reads one copy and writes the other.
+    h: [Tensor; 2],
+    c: [Tensor; 2],
+    gates: Tensor,
+    y: Tensor,
+    k: Tensor,
+}
+
+/// A streaming recognition over one [`Session`]: its state on the GPU, the count of samples.
+pub struct Stream {
+    /// Which session's weights this state belongs to.
+    session: u64,
+    t: usize,
+    video: Option<TcnState>,
+    arms: Vec<ArmState>,
+    pool: BufferPool,
+}
+
+fn ring(ctx: &Context, name: &str, slots: usize, c: usize) -> Result<Ring> {
+    Ok(Ring {
+        buf: ctx.zeros(name, &[slots, c])?,
+        slots,
+    })
+}
+
+impl TcnState {
+    fn new(ctx: &Context, name: &str, net: &Tcn, cin: usize, k: usize) -> Result<TcnState> {
+        let (mut enc_rings, mut enc_pairs, mut dec_rings) = (Vec::new(), Vec::new(), Vec::new());
+        let mut c = cin;
+        for (i, conv) in net.enc.iter().enumerate() {
+            enc_rings.push(ring(
+                ctx,
+                &format!("{name}.enc{i}.ring"),
+                stream::ring_slots(k, 1),
+                c,
+            )?);
+            c = conv.bias.len();
+            enc_pairs.push(ctx.zeros(&format!("{name}.enc{i}.pair"), &[2, c])?);
+        }
+        for (i, conv) in net.dec.iter().enumerate() {
+            dec_rings.push(ring(
+                ctx,
+                &format!("{name}.dec{i}.ring"),
+                stream::ring_slots(k, 2),
+                c,
+            )?);
+            c = conv.bias.len();
+        }
+        Ok(TcnState {
+            enc_rings,
+            enc_pairs,
+            dec_rings,
+            out: ctx.zeros(&format!("{name}.out"), &[1, c])?,
+        })
+    }
+
+    /// The steps of sample `t` (its input already in the first ring's slot): encoder level l
+    /// runs when 2^l divides t and pools every second step; decoder level m runs when
+    /// 2^(levels - 1 - m) divides t; the last writes the branch's output.
+    fn encode(&self, rec: &mut Recorder, net: &Tcn, t: usize) -> Result<()> {
+        let levels = net.enc.len();
+        let step = |rec: &mut Recorder, conv: &ConvW, ring: &Ring, window, out: &Tensor, at| {
+            stream::conv_step(
+                rec,
+                &ring.buf,
+                window,
+                &conv.weight,
+                &conv.bias,
+                true,
+                out,
+                at,
+            )
+        };
+        for (l, conv) in net.enc.iter().enumerate() {
+            if t % (1 << l) != 0 {
+                break;
+            }
+            let n = t >> l;
+            let w = conv.bias.len();
+            let pair = &self.enc_pairs[l];
+            let window = RingWindow { newest: n, up: 1 };
+            step(rec, conv, &self.enc_rings[l], window, pair, (n % 2) * w)?;
+            // Zero delay: pooled step i is max(y[2i - 1], y[2i]), due at the even step.
+            if n % 2 == 0 {
+                let i = n / 2;
+                let target = match self.enc_rings.get(l + 1) {
+                    Some(r) => r,
+                    None => &self.dec_rings[0],
+                };
+                let prev = if n == 0 { 0 } else { w };
+                stream::pool_step(rec, pair, prev, 0, w, &target.buf, (i % target.slots) * w)?;
+            }
+        }
+        for (m, conv) in net.dec.iter().enumerate() {
+            let shift = levels - 1 - m;
+            if t % (1 << shift) != 0 {
+                continue;
+            }
+            let j = t >> shift;
+            let window = RingWindow { newest: j, up: 2 };
+            match self.dec_rings.get(m + 1) {
+                Some(next) => {
+                    let at = (j % next.slots) * conv.bias.len();
+                    step(rec, conv, &self.dec_rings[m], window, &next.buf, at)?
+                }
+                None => step(rec, conv, &self.dec_rings[m], window, &self.out, 0)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// Write sample `t`'s input into the first ring.
+    fn input(&self, ctx: &Context, t: usize, x: &[f32]) -> Result<()> {
+        let r = &self.enc_rings[0];
+        ctx.write_at(&r.buf, (t % r.slots) * x.len(), x)
+    }
+}
+
+impl Session {
+    /// A new stream over this session's weights. The model must be causal with zero delay
+    /// (`zero_delay`): a causal ED-TCN without it waits for the rest of each group of 8
+    /// samples, and a 'same' one sees about 35 s ahead.
+    pub fn stream(&self) -> Result<Stream> {
+        let cfg = &self.meta.model;
+        if !(cfg.causal && cfg.zero_delay) {
+            let what = if cfg.causal {
+                "a causal model whose output waits for the rest of each group of 8 samples (decision delay up to 7)"
+            } else {
+                "an offline model (its 'same' convolutions see into the future)"
+            };
+            return Err(Error::usage(format!(
+                "{}: streaming needs a zero-delay causal model, this is {what}; train one with \
+                 `python -m tools train --causal --zero-delay`",
+                self.weights_path
+            )));
+        }
+        let ctx = &self.ctx;
+        let video = match &self.video_tcn {
+            Some(net) => Some(TcnState::new(
+                ctx,
+                "stream.video",
+                net,
+                cfg.feature_dim,
+                cfg.kernel,
+            )?),
+            None => None,
+        };
+        let mut arms = Vec::new();
+        for (name, arm) in &self.arms {
+            let (cin, h) = (arm.lstm.input, cfg.hidden);
+            let n = |s: &str| format!("stream.{name}.{s}");
+            arms.push(ArmState {
+                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, cin, cfg.kernel)?,
+                x: ctx.zeros(&n("x"), &[1, 1, cin])?,
+                h: [ctx.zeros(&n("h0"), &[1, h])?, ctx.zeros(&n("h1"), &[1, h])?],
+                c: [ctx.zeros(&n("c0"), &[1, h])?, ctx.zeros(&n("c1"), &[1, h])?],
+                gates: ctx.zeros(&n("gates"), &[1, 1, 4 * h])?,
+                y: ctx.zeros(&n("y"), &[1, 1, h])?,
+                k: ctx.zeros(&n("k"), &[1, h])?,
+            });
+        }
+        Ok(Stream {
+            session: self.id,
+            t: 0,
+            video,
+            arms,
+            pool: BufferPool::default(),
+        })
+    }
+}
+
+impl Stream {
+    /// Samples pushed since the stream began or was last reset.
+    pub fn samples(&self) -> usize {
+        self.t
+    }
+
+    /// Samples after sample t that its label waits for: 0 for the models a stream runs.
+    pub fn decision_delay(&self) -> usize {
+        0
+    }
+
+    /// Start again at sample 0, as if the stream were new (the rings' old contents are never
+    /// read: a step reads only what was written since).
+    pub fn reset(&mut self) {
+        self.t = 0;
+    }
+
+    fn check(&self, s: &Session, x: &Sample) -> Result<()> {
+        let cfg = &s.meta.model;
+        if self.session != s.id {
+            return Err(Error::usage("this stream belongs to another session"));
+        }
+        let want = |what: &str, v: Option<&[f32]>, n: usize| -> Result<()> {
+            match v {
+                None => Err(Error::usage(format!(
+                    "sample {}: variant {} needs {what}",
+                    self.t,
+                    cfg.variant.name()
+                ))),
+                Some(v) if v.len() != n => Err(Error::usage(format!(
+                    "sample {}: {what} has {} values, expected {n}",
+                    self.t,
+                    v.len()
+                ))),
+                Some(v) if v.iter().any(|x| !x.is_finite()) => Err(Error::usage(format!(
+                    "sample {}: {what} contains NaN or infinity",
+                    self.t
+                ))),
+                Some(_) => Ok(()),
+            }
+        };
+        if cfg.variant.uses_video() {
+            let n = match cfg.input_mode {
+                InputMode::Features => cfg.feature_dim,
+                InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
+            };
+            want("video", x.video, n)?;
+        }
+        if cfg.variant.uses_kinematics() {
+            want("left-arm kinematics", x.left, cfg.arm_dim)?;
+            want("right-arm kinematics", x.right, cfg.arm_dim)?;
+        }
+        Ok(())
+    }
+
+    /// Push the next sample (blocking; native only).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn push(&mut self, s: &Session, x: &Sample) -> Result<Vec<Final>> {
+        pollster::block_on(self.push_async(s, x))
+    }
+
+    /// Push the next sample: one submit (plus one per ResNet-18 frame in frames mode) and one
+    /// read-back of the new sample's outputs. Returns the samples whose labels became final.
+    pub async fn push_async(&mut self, s: &Session, x: &Sample<'_>) -> Result<Vec<Final>> {
+        self.check(s, x)?;
+        let (ctx, cfg, t) = (&s.ctx, &s.meta.model, self.t);
+        let mut rec = Recorder::new(ctx);
+        let mut nodes = Vec::new();
+        if let (Some(state), Some(net)) = (&self.video, &s.video_tcn) {
+            let v = x.video.expect("checked");
+            match (&s.resnet, cfg.input_mode) {
+                (Some(resnet), InputMode::Frames) => {
+                    let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
+                    let r = &state.enc_rings[0];
+                    rec.copy_into(&u, &r.buf, (t % r.slots) * cfg.feature_dim)?;
+                }
+                _ => state.input(ctx, t, v)?,
+            }
+            state.encode(&mut rec, net, t)?;
+            nodes.push(state.out.clone());
+        }
+        for ((name, arm), state) in s.arms.iter().zip(&self.arms) {
+            let input = match (*name, x.left, x.right) {
+                ("k", Some(l), Some(r)) => [l, r].concat(),
+                ("k_left", Some(l), _) => l.to_vec(),
+                (_, _, Some(r)) => r.to_vec(),
+                _ => return Err(Error::usage(format!("no kinematics for branch {name}"))),
+            };
+            state.tcn.input(ctx, t, &input)?;
+            ctx.write(&state.x, &input)?;
+            state.tcn.encode(&mut rec, &arm.tcn, t)?;
+            step_lstm(&mut rec, arm, state, t)?;
+            elementwise::average(
+                &mut rec,
+                &state.tcn.out,
+                &state.y.reshaped(&[1, cfg.hidden])?,
+                &state.k,
+            )?;
+            nodes.push(state.k.clone());
+        }
+        let h = cfg.hidden;
+        let feat = if nodes.len() == 1 {
+            nodes[0].clone()
+        } else {
+            let cat = self.pool.get(ctx, "stream.nodes", &[1, nodes.len() * h])?;
+            layout::concat_cols(&mut rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
+            cat
+        };
+        let feat = match &s.graph {
+            Some(g) => g.encode(&mut rec, &mut self.pool, &feat, &mut Vec::new())?,
+            None => feat,
+        };
+        let c = cfg.num_classes;
+        let logits = self.pool.get(ctx, "stream.logits", &[1, c])?;
+        matmul::linear(&mut rec, &feat, &s.fc_w, Some(&s.fc_b), false, &logits)?;
+        let probs = self.pool.get(ctx, "stream.probs", &[1, c])?;
+        let labels = self.pool.get_u32(ctx, "stream.labels", &[1])?;
+        head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;
+        let mut back = rec.finish_read_async(&[&logits, &probs, &labels]).await?;
+        self.t += 1;
+        let label = back[2][0].to_bits() as usize;
+        let probs = back.remove(1);
+        let logits = back.remove(0);
+        if !logits.iter().chain(&probs).all(|v| v.is_finite()) {
+            return Err(Error::file(
+                &s.weights_path,
+                format!("the model's outputs at sample {t} are not finite (NaN or infinity)"),
+            ));
+        }
+        Ok(vec![Final {
+            sample: t,
+            label,
+            logits,
+            probs,
+        }])
+    }
+}
+
+/// One LSTM step from the state the last step left (zeros at the stream's start).
+fn step_lstm(rec: &mut Recorder, arm: &Arm, s: &ArmState, t: usize) -> Result<()> {
+    let (read, write) = (t % 2, (t + 1) % 2);
+    let init = (t > 0).then(|| (&s.h[read], &s.c[read]));
+    lstm::lstm(
+        rec,
+        &arm.lstm,
+        &s.x,
+        init,
+        &s.gates,
+        &s.y,
+        &s.h[write],
+        &s.c[write],
+    )
+}
+
+/// A whole trial through a fresh stream, sample by sample: what a live run would have given.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn stream_trial(s: &Session, inputs: &crate::trial::Inputs) -> Result<Vec<Final>> {
+    let mut st = s.stream()?;
+    let cfg = &s.meta.model;
+    let mut out = Vec::with_capacity(inputs.t);
+    let (a, d) = (cfg.arm_dim, cfg.feature_dim);
+    for t in 0..inputs.t {
+        let video = match &inputs.video {
+            Some(Video::Features(f)) => Some(&f[t * d..(t + 1) * d]),
+            Some(Video::Frames(f)) => {
+                let n = 3 * cfg.image_size * cfg.image_size;
+                Some(&f[t * n..(t + 1) * n])
+            }
+            None => None,
+        };
+        let sample = Sample {
+            video,
+            left: inputs.left.as_deref().map(|l| &l[t * a..(t + 1) * a]),
+            right: inputs.right.as_deref().map(|r| &r[t * a..(t + 1) * a]),
+        };
+        out.extend(pollster::block_on(st.push_async(s, &sample))?);
+    }
+    Ok(out)
+}

@@ -1,0 +1,199 @@
+//! Online recognition: a stream fed one sample at a time gives exactly the offline result
+//! (`Session::run`, and PyTorch's golden vectors) on zero-delay causal models of every variant,
+//! with O(1) work, a bounded number of dispatches and a read-back of only the new sample.
+
+mod common;
+
+use std::path::PathBuf;
+
+use common::assert_close;
+use mrgnet::io::tensors::TensorFile;
+use mrgnet::model::stream::{stream_trial, Sample};
+use mrgnet::model::{Inputs, Session, Video, Weights};
+use mrgnet::{Context, ContextOptions};
+
+const ZERO_DELAY: &[&str] = &[
+    "features_mrgnet_zero_delay",
+    "features_gcn_kv_zero_delay",
+    "features_tcn_kv_zero_delay",
+    "features_tcn_kv_nosplit_zero_delay",
+    "features_pure_kin_zero_delay",
+    "features_pure_vis_zero_delay",
+];
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn session(case: &str) -> Session {
+    let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
+}
+
+/// The golden inputs, and PyTorch's logits and labels for them.
+fn golden(case: &str) -> (Inputs, Vec<f32>, Vec<usize>) {
+    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
+    let video = g.f32("input.video").unwrap();
+    let inputs = Inputs {
+        t: video.shape[0],
+        video: Some(Video::Features(video.data)),
+        left: Some(g.f32("input.left").unwrap().data),
+        right: Some(g.f32("input.right").unwrap().data),
+    };
+    let labels = g.f32("out.labels").unwrap().data;
+    let labels = labels.iter().map(|v| *v as usize).collect();
+    (inputs, g.f32("out.logits").unwrap().data, labels)
+}
+
+fn prefix(x: &Inputs, n: usize) -> Inputs {
+    let cut = |v: &Option<Vec<f32>>, per: usize| v.as_ref().map(|v| v[..n * per].to_vec());
+    let Some(Video::Features(f)) = &x.video else {
+        panic!("features")
+    };
+    Inputs {
+        t: n,
+        video: Some(Video::Features(f[..n * (f.len() / x.t)].to_vec())),
+        left: cut(&x.left, 13),
+        right: cut(&x.right, 13),
+    }
+}
+
+fn logits_of(finals: &[mrgnet::model::stream::Final]) -> Vec<f32> {
+    finals.iter().flat_map(|f| f.logits.clone()).collect()
+}
+
+#[test]
+fn streaming_a_trial_is_the_offline_result_for_every_variant() {
+    for case in ZERO_DELAY {
+        let s = session(case);
+        let (inputs, want_logits, want_labels) = golden(case);
+        let finals = stream_trial(&s, &inputs).unwrap();
+        assert_eq!(finals.len(), inputs.t, "{case}: one final label per sample");
+        assert!(finals.iter().enumerate().all(|(i, f)| f.sample == i));
+        let labels: Vec<usize> = finals.iter().map(|f| f.label).collect();
+        assert_eq!(labels, want_labels, "{case}: labels against PyTorch");
+        assert_close(
+            &format!("{case}: logits vs PyTorch"),
+            &logits_of(&finals),
+            &want_logits,
+            1e-4,
+        );
+        let offline = s.run(&inputs).unwrap();
+        assert_eq!(
+            labels, offline.labels,
+            "{case}: labels against Session::run"
+        );
+        assert_close(
+            &format!("{case}: logits vs run"),
+            &logits_of(&finals),
+            &offline.logits,
+            1e-4,
+        );
+    }
+}
+
+#[test]
+fn a_stream_of_one_sample_and_a_reset_mid_trial() {
+    let case = "features_mrgnet_zero_delay";
+    let s = session(case);
+    let (inputs, _, _) = golden(case);
+    // T = 1: the first sample alone, as the offline run of that one sample.
+    let one = stream_trial(&s, &prefix(&inputs, 1)).unwrap();
+    let offline = s.run(&prefix(&inputs, 1)).unwrap();
+    assert_eq!(one[0].label, offline.labels[0]);
+    assert_close("T = 1", &one[0].logits, &offline.logits, 1e-4);
+    // 13 samples, a reset, then the whole trial: as a fresh stream.
+    let fresh = stream_trial(&s, &inputs).unwrap();
+    let mut st = s.stream().unwrap();
+    let sample = |t: usize| Sample {
+        video: match &inputs.video {
+            Some(Video::Features(f)) => Some(&f[t * 128..(t + 1) * 128]),
+            _ => None,
+        },
+        left: inputs.left.as_deref().map(|l| &l[t * 13..(t + 1) * 13]),
+        right: inputs.right.as_deref().map(|r| &r[t * 13..(t + 1) * 13]),
+    };
+    for t in 0..13 {
+        st.push(&s, &sample(t)).unwrap();
+    }
+    st.reset();
+    assert_eq!(st.samples(), 0);
+    let mut again = Vec::new();
+    for t in 0..inputs.t {
+        again.extend(st.push(&s, &sample(t)).unwrap());
+    }
+    assert_eq!(again.len(), fresh.len());
+    for (a, f) in again.iter().zip(&fresh) {
+        assert_eq!((a.sample, a.label), (f.sample, f.label));
+        assert_close("after a reset", &a.logits, &f.logits, 1e-6);
+    }
+}
+
+#[test]
+fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
+    let case = "features_mrgnet_zero_delay";
+    let s = session(case);
+    let (inputs, _, _) = golden(case);
+    let ctx = s.ctx();
+    let before = ctx.counters.snapshot();
+    s.run(&inputs).unwrap();
+    let offline = ctx.counters.snapshot().since(&before);
+    let mut st = s.stream().unwrap();
+    let classes = s.meta.model.num_classes as u64;
+    let (mut flops, mut most_dispatches) = (0, 0);
+    for t in 0..inputs.t {
+        let x = Sample {
+            video: match &inputs.video {
+                Some(Video::Features(f)) => Some(&f[t * 128..(t + 1) * 128]),
+                _ => None,
+            },
+            left: inputs.left.as_deref().map(|l| &l[t * 13..(t + 1) * 13]),
+            right: inputs.right.as_deref().map(|r| &r[t * 13..(t + 1) * 13]),
+        };
+        let before = ctx.counters.snapshot();
+        st.push(&s, &x).unwrap();
+        let d = ctx.counters.snapshot().since(&before);
+        assert_eq!((d.submits, d.read_backs), (1, 1), "sample {t}");
+        assert_eq!(
+            d.bytes_read_back,
+            (2 * classes + 1) * 4,
+            "sample {t}: the new label only"
+        );
+        // After one full cycle of the 8-sample schedule, a push creates nothing.
+        if t >= 16 {
+            assert_eq!(
+                (d.buffers_created, d.bind_groups_created),
+                (0, 0),
+                "sample {t}"
+            );
+        }
+        flops += d.flops;
+        most_dispatches = most_dispatches.max(d.dispatches);
+    }
+    // The model's per-sample cost, not a recomputed window.
+    let ratio = flops as f64 / offline.flops as f64;
+    assert!(
+        (0.95..1.10).contains(&ratio),
+        "streamed / offline FLOPs = {ratio:.3}"
+    );
+    assert!(
+        most_dispatches <= 48,
+        "{most_dispatches} dispatches in one push"
+    );
+}
+
+#[test]
+fn models_that_see_ahead_are_refused() {
+    for (case, why) in [
+        ("features_mrgnet_causal", "decision delay up to 7"),
+        ("features_mrgnet_seed0", "an offline model"),
+    ] {
+        let e = session(case).stream().err().unwrap().to_string();
+        assert!(
+            e.contains("streaming needs a zero-delay causal model") && e.contains(why),
+            "{e}"
+        );
+    }
+}
