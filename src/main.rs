@@ -10,10 +10,12 @@ use mrgnet::gpu::context::list_adapters;
 use mrgnet::io::jigsaws::{gesture_names, Dataset, OwnFiles, Trial, DEFAULT_TASK};
 use mrgnet::io::outputs::OutputDir;
 use mrgnet::model::{Inputs, Session, Video, Weights};
-use mrgnet::report::{evaluate, predict, Prediction};
+use mrgnet::report::{evaluate, predict, quantile, Prediction};
 use mrgnet::{Context, ContextOptions, Error, Result};
 
 const DEFAULT_WEIGHTS: &str = "weights/mrgnet_suturing_features.safetensors";
+/// The zero-delay causal model `stream` runs by default.
+const DEFAULT_STREAM_WEIGHTS: &str = "weights/mrgnet_suturing_causal_features.safetensors";
 const DEFAULT_DATA: &str = "../shared/jigsaws";
 const DEFAULT_TRIAL: &str = "Suturing_B001";
 
@@ -77,6 +79,17 @@ enum Command {
     /// and named with its reason, and the run goes on; --fail-fast stops at the first. The
     /// trials finished are printed (and written with --csv) either way.
     Eval(EvalArgs),
+    /// Recognise gestures online, one sample at a time, with a zero-delay causal model.
+    ///
+    /// --trial replays a trial of the data folder at real time (10 Hz samples; --speed 4 is
+    /// four times as fast, --fast as fast as the adapter goes) and prints each gesture change as
+    /// it is recognised, with its sample, time and delay; --out writes the same files as
+    /// predict. --stdin reads live frames from standard input: one 30 Hz kinematics row per
+    /// line (76 numbers, as in the JIGSAWS files), followed for video models by that frame's
+    /// feature vector; every 3rd frame is a sample, and each final label is written to standard
+    /// output as one JSON line. A malformed line STOPS the stream with an error naming the line
+    /// (exit code 1); every label recognised before it has already been written.
+    Stream(StreamArgs),
     /// Benchmarks on the chosen adapter.
     Bench {
         #[command(subcommand)]
@@ -150,6 +163,47 @@ struct EvalArgs {
     fail_fast: bool,
 }
 
+#[derive(Args)]
+struct StreamArgs {
+    /// Weights of a zero-delay causal model (`python -m tools train --causal --zero-delay`).
+    #[arg(long, default_value = DEFAULT_STREAM_WEIGHTS)]
+    weights: PathBuf,
+    #[command(flatten)]
+    data: DataArgs,
+    /// A trial of the data folder to replay.
+    #[arg(long, required_unless_present = "stdin", conflicts_with = "stdin")]
+    trial: Option<String>,
+    /// Features of which LOUO fold (default: the weights' own, else the fold testing the trial).
+    #[arg(long)]
+    split: Option<usize>,
+    /// Read live frames from standard input instead of replaying a trial.
+    #[arg(long)]
+    stdin: bool,
+    /// Replay this many times faster than real time.
+    #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
+    speed: f64,
+    /// Replay as fast as the adapter goes.
+    #[arg(long)]
+    fast: bool,
+    /// Also write predictions.csv, predictions.json, transcription.txt and ribbon.png here.
+    #[arg(long, conflicts_with = "stdin")]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct BenchStreamArgs {
+    /// Weights of a zero-delay causal model.
+    #[arg(long, default_value = DEFAULT_STREAM_WEIGHTS)]
+    weights: PathBuf,
+    #[command(flatten)]
+    data: DataArgs,
+    #[arg(long, default_value = DEFAULT_TRIAL)]
+    trial: String,
+    /// Print the figures as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(Subcommand)]
 enum BenchWhat {
     /// GFLOP/s of each kernel family on one MRG-Net-sized shape (median of --runs).
@@ -160,6 +214,8 @@ enum BenchWhat {
     /// Time one stage of the model and print JSON (tools/bench.py calls this, alternating the
     /// engine with PyTorch and ONNX Runtime).
     Stage(StageArgs),
+    /// Per-sample latency of a stream over a real trial (p50, p99, max) and samples per second.
+    Stream(BenchStreamArgs),
 }
 
 #[derive(Args)]
@@ -466,6 +522,185 @@ fn eval_cmd(opts: &ContextOptions, a: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
+fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
+    if !(a.speed.is_finite() && a.speed > 0.0) {
+        return Err(Error::usage(format!(
+            "--speed must be above 0, got {}",
+            a.speed
+        )));
+    }
+    let out = a.out.as_deref().map(OutputDir::prepare).transpose()?;
+    let s = session(opts, &a.weights)?;
+    if a.stdin {
+        return stream_stdin(&s);
+    }
+    let name = a
+        .trial
+        .as_deref()
+        .expect("clap requires --trial without --stdin");
+    let ds = Dataset::open(&a.data.data, &a.data.task)?;
+    let k = ds.features_split(&s.meta, name, a.split)?;
+    let trial = ds.load_trial(name, k, &s.meta)?;
+    let rate = s.meta.sample_rate_hz;
+    let period = (!a.fast).then(|| std::time::Duration::from_secs_f64(1.0 / (rate * a.speed)));
+    let pace = if a.fast {
+        "as fast as possible".to_string()
+    } else {
+        format!("{}x real time", a.speed)
+    };
+    println!(
+        "streaming {name}: {} samples at {rate} Hz, {pace}, on {}",
+        trial.inputs.t,
+        s.ctx().adapter.label()
+    );
+    let desc = gesture_names(&a.data.data);
+    let name_of = |g: &str| {
+        desc.iter()
+            .find(|(c, _)| c == g)
+            .map(|(_, d)| d.clone())
+            .unwrap_or_default()
+    };
+    println!(
+        "  {:>7} {:>8}  {:<36} {:>14}",
+        "sample", "time", "gesture recognised", "delay"
+    );
+    let mut last = None;
+    let replay = mrgnet::report::replay(&s, &trial, period, |f, ms| {
+        if last != Some(f.label) {
+            last = Some(f.label);
+            let g = &s.meta.gestures[f.label];
+            let label = format!("{g} {}", name_of(g));
+            println!(
+                "  {:>7} {:>7.1}s  {label:<36.36} {:>3} + {ms:>5.1} ms",
+                f.sample,
+                trial.frames[f.sample] as f64 / s.meta.source_rate_hz,
+                0
+            );
+        }
+    })?;
+    let p = Prediction::from_outputs(&s, &trial, replay.outputs(s.meta.model.num_classes))?;
+    let lat = &replay.latency_ms;
+    print!(
+        "done: {} samples, {} segments",
+        p.outputs.t,
+        p.segments.len()
+    );
+    if let Some(m) = &p.metrics {
+        print!(
+            "; accuracy {:.2}%  edit {:.2}  F1@50 {:.2}",
+            m.accuracy, m.edit, m.f1_50
+        );
+    }
+    println!(
+        "\n  decision delay 0 samples; latency per sample p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        quantile(lat, 0.5),
+        quantile(lat, 0.99),
+        quantile(lat, 1.0)
+    );
+    if let Some(dir) = &out {
+        for f in p.write(&s, dir, &desc)? {
+            println!("  wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+/// Live frames from standard input, one JSON line per final label on standard output.
+fn stream_stdin(s: &Session) -> Result<()> {
+    use std::io::BufRead;
+    let meta = &s.meta;
+    let mut st = s.stream()?;
+    let stride = meta.sample_stride();
+    let stdout = std::io::stdout();
+    let mut w = stdout.lock();
+    eprintln!(
+        "reading frames from standard input: {} numbers per line, one sample every {stride} lines",
+        mrgnet::io::live::columns(meta)
+    );
+    let (mut frame, mut lines) = (0usize, 0usize);
+    for line in std::io::stdin().lock().lines() {
+        lines += 1;
+        let line = line.map_err(|e| Error::io(format!("stdin:{lines}"), "read", &e))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f = mrgnet::io::live::parse_line("stdin", lines, &line, meta)?;
+        let this = frame;
+        frame += 1;
+        if this % stride != 0 {
+            continue;
+        }
+        let sample = mrgnet::model::stream::Sample {
+            video: f.features.as_deref(),
+            left: f.arms.as_ref().map(|a| &a.0[..]),
+            right: f.arms.as_ref().map(|a| &a.1[..]),
+        };
+        for fin in st.push(s, &sample)? {
+            let v = serde_json::json!({
+                "sample": fin.sample,
+                "frame": fin.sample * stride,
+                "time_s": (fin.sample * stride) as f64 / meta.source_rate_hz,
+                "gesture": meta.gestures[fin.label],
+                "label": fin.label,
+                "probs": fin.probs,
+            });
+            writeln!(w, "{v}")
+                .and_then(|_| w.flush())
+                .map_err(|e| Error::io("stdout", "write", &e))?;
+        }
+    }
+    eprintln!("end of input: {} frames, {} samples", frame, st.samples());
+    Ok(())
+}
+
+fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
+    let s = session(opts, &a.weights)?;
+    let ds = Dataset::open(&a.data.data, &a.data.task)?;
+    let k = ds.features_split(&s.meta, &a.trial, None)?;
+    let trial = ds.load_trial(&a.trial, k, &s.meta)?;
+    let before = s.ctx().counters.snapshot();
+    let start = Instant::now();
+    let r = mrgnet::report::replay(&s, &trial, None, |_, _| {})?;
+    let secs = start.elapsed().as_secs_f64();
+    let c = s.ctx().counters.snapshot().since(&before);
+    let n = r.latency_ms.len();
+    let lat = &r.latency_ms;
+    let v = serde_json::json!({
+        "trial": a.trial, "samples": n, "adapter": s.ctx().adapter.label(),
+        "weights": s.weights_path,
+        "latency_ms": {"p50": quantile(lat, 0.5), "p99": quantile(lat, 0.99), "max": quantile(lat, 1.0)},
+        "samples_per_s": n as f64 / secs,
+        "per_sample": {
+            "dispatches": c.dispatches as f64 / n as f64, "submits": c.submits as f64 / n as f64,
+            "bytes_read_back": c.bytes_read_back as f64 / n as f64, "flops": c.flops as f64 / n as f64,
+        },
+    });
+    if a.json {
+        println!("{v}");
+        return Ok(());
+    }
+    println!(
+        "stream over {} ({n} samples) on {}",
+        a.trial,
+        s.ctx().adapter.label()
+    );
+    println!(
+        "  latency per sample: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        quantile(lat, 0.5),
+        quantile(lat, 0.99),
+        quantile(lat, 1.0)
+    );
+    println!(
+        "  {:.0} samples/s ({:.1}x the 10 Hz a live trial needs); per sample {:.1} dispatches, {:.0} KFLOP, {} bytes read back",
+        n as f64 / secs,
+        n as f64 / secs / s.meta.sample_rate_hz,
+        c.dispatches as f64 / n as f64,
+        c.flops as f64 / n as f64 / 1e3,
+        c.bytes_read_back / n as u64
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     mrgnet::io::read::set_max_input_mib(cli.max_input_mib);
@@ -478,6 +713,10 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchWhat::Stage(a),
         } => bench_stage(&opts, a),
+        Command::Bench {
+            what: BenchWhat::Stream(a),
+        } => bench_stream(&opts, a),
+        Command::Stream(a) => stream_cmd(&opts, a),
         Command::Demo(a) => demo_cmd(&opts, a),
         Command::Predict(a) => predict_cmd(&opts, a),
         Command::Eval(a) => eval_cmd(&opts, a),

@@ -11,6 +11,8 @@ use crate::io::outputs::{predictions_csv, predictions_value, OutputDir};
 use crate::io::ribbon::Ribbon;
 use crate::io::transcription::{format_transcription, segments_from_labels, Segment};
 use crate::metrics::{mean_std, TrialMetrics, METRIC_NAMES};
+#[cfg(not(target_arch = "wasm32"))]
+use crate::model::stream::{Final, Sample};
 use crate::model::{Outputs, Session};
 
 pub struct Prediction {
@@ -31,29 +33,34 @@ pub fn predict(session: &Session, trial: &Trial) -> Result<Prediction> {
 /// [`predict`] as a future (browsers).
 pub async fn predict_async(session: &Session, trial: &Trial) -> Result<Prediction> {
     let outputs = session.run_async(&trial.inputs).await?;
-    let meta = &session.meta;
-    let segments = segments_from_labels(
-        &outputs.labels,
-        &trial.frames,
-        &meta.gestures,
-        meta.sample_stride(),
-    )?;
-    let metrics = trial
-        .truth
-        .as_ref()
-        .map(|t| TrialMetrics::compute(&outputs.labels, t))
-        .transpose()?;
-    Ok(Prediction {
-        trial: trial.name.clone(),
-        frames: trial.frames.clone(),
-        outputs,
-        segments,
-        truth: trial.truth.clone(),
-        metrics,
-    })
+    Prediction::from_outputs(session, trial, outputs)
 }
 
 impl Prediction {
+    /// What a user looks at, from a trial's outputs (an offline run's or a stream's).
+    pub fn from_outputs(session: &Session, trial: &Trial, outputs: Outputs) -> Result<Prediction> {
+        let meta = &session.meta;
+        let segments = segments_from_labels(
+            &outputs.labels,
+            &trial.frames,
+            &meta.gestures,
+            meta.sample_stride(),
+        )?;
+        let metrics = trial
+            .truth
+            .as_ref()
+            .map(|t| TrialMetrics::compute(&outputs.labels, t))
+            .transpose()?;
+        Ok(Prediction {
+            trial: trial.name.clone(),
+            frames: trial.frames.clone(),
+            outputs,
+            segments,
+            truth: trial.truth.clone(),
+            metrics,
+        })
+    }
+
     /// predictions.csv, predictions.json, transcription.txt and ribbon.png in `dir` (prepared
     /// before the inference), all four or none.
     pub fn write(
@@ -199,6 +206,91 @@ pub fn evaluate(
     (table, None)
 }
 
+/// A trial replayed through a stream: every final label, and how long each push took.
+#[cfg(not(target_arch = "wasm32"))]
+pub struct Replay {
+    pub finals: Vec<Final>,
+    /// Wall time of each push, milliseconds (GPU work and read-back included).
+    pub latency_ms: Vec<f64>,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl Replay {
+    /// The finals as one trial's outputs, for [`Prediction::from_outputs`].
+    pub fn outputs(&self, classes: usize) -> Outputs {
+        Outputs {
+            t: self.finals.len(),
+            classes,
+            logits: self.finals.iter().flat_map(|f| f.logits.clone()).collect(),
+            probs: self.finals.iter().flat_map(|f| f.probs.clone()).collect(),
+            labels: self.finals.iter().map(|f| f.label).collect(),
+            intermediates: Default::default(),
+        }
+    }
+}
+
+/// The `q`-quantile (0..=1) of `v` by the nearest rank, e.g. 0.99 for p99.
+pub fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+}
+
+/// Replay `trial` through a fresh stream, one sample each `period` (real time divided by the
+/// speed; `None`: as fast as the adapter goes). `each(final, latency_ms)` sees every label as
+/// it becomes final.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn replay(
+    session: &Session,
+    trial: &Trial,
+    period: Option<std::time::Duration>,
+    mut each: impl FnMut(&Final, f64),
+) -> Result<Replay> {
+    use crate::trial::Video;
+    let mut st = session.stream()?;
+    let cfg = &session.meta.model;
+    let x = &trial.inputs;
+    let (a, d) = (cfg.arm_dim, cfg.feature_dim);
+    let start = std::time::Instant::now();
+    let mut out = Replay {
+        finals: Vec::with_capacity(x.t),
+        latency_ms: Vec::with_capacity(x.t),
+    };
+    for t in 0..x.t {
+        if let Some(p) = period {
+            // Sample t arrives at t * period after the start.
+            if let Some(wait) = (p * t as u32).checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        let video = match &x.video {
+            Some(Video::Features(f)) => Some(&f[t * d..(t + 1) * d]),
+            Some(Video::Frames(f)) => {
+                let n = f.len() / x.t;
+                Some(&f[t * n..(t + 1) * n])
+            }
+            None => None,
+        };
+        let sample = Sample {
+            video,
+            left: x.left.as_deref().map(|l| &l[t * a..(t + 1) * a]),
+            right: x.right.as_deref().map(|r| &r[t * a..(t + 1) * a]),
+        };
+        let pushed = std::time::Instant::now();
+        let finals = st.push(session, &sample)?;
+        let ms = pushed.elapsed().as_secs_f64() * 1e3;
+        for f in &finals {
+            each(f, ms);
+        }
+        out.finals.extend(finals);
+        out.latency_ms.push(ms);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -211,6 +303,17 @@ mod tests {
             f1_25: 2.0,
             f1_50: 3.0,
         }
+    }
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(
+            (quantile(&v, 0.5), quantile(&v, 0.99), quantile(&v, 1.0)),
+            (50.0, 99.0, 100.0)
+        );
+        assert_eq!(quantile(&[3.0], 0.99), 3.0);
+        assert!(quantile(&[], 0.5).is_nan());
     }
 
     #[test]

@@ -293,6 +293,124 @@ fn eval_names_each_skipped_trial_and_keeps_the_finished_ones() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+const STREAM_WEIGHTS: &str = "tests/fixtures/features_pure_kin_zero_delay.weights.safetensors";
+
+#[test]
+fn stream_replays_a_trial_and_writes_what_predict_writes() {
+    if !has_data() {
+        return;
+    }
+    let C001 { out, .. } = c001("stream");
+    let w = root().join("tests/fixtures/features_mrgnet_zero_delay.weights.safetensors");
+    let (ok, stdout, stderr) = mrgnet(&[
+        "stream",
+        "--weights",
+        w.to_str().unwrap(),
+        "--trial",
+        "Suturing_C001",
+        "--fast",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("streaming Suturing_C001: ") && stdout.contains("as fast as possible"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("decision delay 0 samples; latency per sample p50"),
+        "{stdout}"
+    );
+    // The stream's labels are the offline run's: the same transcription as predict writes.
+    let streamed = std::fs::read_to_string(out.join("transcription.txt")).unwrap();
+    let offline = out.with_extension("offline");
+    let (ok, _, stderr) = mrgnet(&[
+        "predict",
+        "--weights",
+        w.to_str().unwrap(),
+        "--trial",
+        "Suturing_C001",
+        "--out",
+        offline.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert_eq!(
+        streamed,
+        std::fs::read_to_string(offline.join("transcription.txt")).unwrap()
+    );
+    for f in ["predictions.csv", "predictions.json", "ribbon.png"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    std::fs::remove_dir_all(&out).ok();
+    std::fs::remove_dir_all(&offline).ok();
+}
+
+/// The first `n` rows of C001's kinematics, one line each, as a logger would write them.
+fn kinematics_lines(n: usize) -> Vec<String> {
+    let text = mrgnet::io::read::read_text(&c001("lines").kinematics).unwrap();
+    text.lines().take(n).map(String::from).collect()
+}
+
+fn stream_stdin(input: &str) -> (bool, String, String) {
+    use std::io::Write;
+    let w = root().join(STREAM_WEIGHTS);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+        .args(["stream", "--stdin", "--weights", w.to_str().unwrap()])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A stream that stops at a bad line closes its input early: the rest may not go in.
+    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
+    let o = child.wait_with_output().unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn stream_from_stdin_writes_a_json_line_per_label_and_stops_at_a_bad_line() {
+    if !has_data() {
+        return;
+    }
+    let lines = kinematics_lines(300);
+    let (ok, stdout, stderr) = stream_stdin(&(lines.join("\n") + "\n"));
+    assert!(ok, "{stderr}");
+    // One sample every third frame: frames 0, 3, ..., 297.
+    let labels: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(labels.len(), 100, "{stdout}");
+    assert_eq!(
+        (labels[99]["sample"].as_u64(), labels[99]["frame"].as_u64()),
+        (Some(99), Some(297))
+    );
+    assert!(labels[0]["gesture"].as_str().unwrap().starts_with('G'));
+    assert_eq!(labels[0]["probs"].as_array().unwrap().len(), 10);
+    // Line 151 is cut short: the error names it, and the 50 labels before it were written.
+    let mut bad = lines.clone();
+    bad[150] = bad[150]
+        .split_whitespace()
+        .take(40)
+        .collect::<Vec<_>>()
+        .join(" ");
+    let (ok, stdout, stderr) = stream_stdin(&(bad.join("\n") + "\n"));
+    assert!(!ok);
+    assert!(
+        stderr.contains("stdin:151: 40 numbers, expected 76: 76 kinematic columns"),
+        "{stderr}"
+    );
+    assert_eq!(
+        stdout.lines().count(),
+        50,
+        "the labels of frames 0, 3, ..., 147 kept"
+    );
+}
+
 #[test]
 fn outputs_are_checked_before_any_work() {
     // The output folder would be under a file: refused at once, naming it.

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::config::WeightsMeta;
+use crate::config::{Normalisation, WeightsMeta};
 use crate::error::{Error, Result};
 
 /// Rows of a kinematics file, `columns` values each.
@@ -110,26 +110,24 @@ pub fn model_inputs(
     let mut left = Vec::with_capacity(frames.len() * 13);
     let mut right = Vec::with_capacity(frames.len() * 13);
     for &f in frames {
-        let row = kin.row(f);
-        for (out, first, mean, std) in [
-            (
-                &mut left,
-                meta.left_first_column,
-                &norm.left_mean,
-                &norm.left_std,
-            ),
-            (
-                &mut right,
-                meta.right_first_column,
-                &norm.right_mean,
-                &norm.right_std,
-            ),
-        ] {
-            let x = arm_inputs(row, first);
-            out.extend((0..13).map(|j| ((x[j] - mean[j] as f64) / std[j] as f64) as f32));
-        }
+        let (l, r) = row_inputs(kin.row(f), meta, norm);
+        left.extend(l);
+        right.extend(r);
     }
     Ok((left, right))
+}
+
+/// Both arms' 13 z-scored inputs from one row of `meta.kin_columns` values (a live stream's
+/// row; `model_inputs` applies the same to every sample of a file).
+pub fn row_inputs(row: &[f64], meta: &WeightsMeta, norm: &Normalisation) -> ([f32; 13], [f32; 13]) {
+    let z = |first: usize, mean: &[f32], std: &[f32]| {
+        let x = arm_inputs(row, first);
+        std::array::from_fn(|j| ((x[j] - mean[j] as f64) / std[j] as f64) as f32)
+    };
+    (
+        z(meta.left_first_column, &norm.left_mean, &norm.left_std),
+        z(meta.right_first_column, &norm.right_mean, &norm.right_std),
+    )
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ pub mod features;
 pub mod frames;
 pub mod jigsaws;
 pub mod kinematics;
+pub mod live;
 pub mod outputs;
 pub mod read;
 pub mod ribbon;

@@ -16,7 +16,7 @@ use crate::gpu::{BufferPool, Context, Recorder, Tensor};
 use crate::kernels::stream::{self, RingWindow};
 use crate::kernels::{elementwise, head, layout, lstm, matmul};
 use crate::model::temporal::{Arm, ConvW, Tcn};
-use crate::model::{Session, Video};
+use crate::model::Session;
 
 /// One sample pushed into a stream, at the model's sample rate, inputs as in
 /// [`crate::trial::Inputs`]: the video feature vector `[feature_dim]` (or frame `[3, S, S]`),
@@ -220,13 +220,15 @@ impl Session {
                 k: ctx.zeros(&n("k"), &[1, h])?,
             });
         }
-        Ok(Stream {
+        let mut st = Stream {
             session: self.id,
             t: 0,
             video,
             arms,
             pool: BufferPool::default(),
-        })
+        };
+        st.warm_up(self)?;
+        Ok(st)
     }
 }
 
@@ -239,6 +241,35 @@ impl Stream {
     /// Samples after sample t that its label waits for: 0 for the models a stream runs.
     pub fn decision_delay(&self) -> usize {
         0
+    }
+
+    /// Two pushes of zeros (the first step and a resumed one), then a reset: every pipeline
+    /// is compiled before the first real sample, whose latency then is a sample's, not a
+    /// compiler's.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn warm_up(&mut self, s: &Session) -> Result<()> {
+        let cfg = &s.meta.model;
+        let n = match cfg.input_mode {
+            InputMode::Features => cfg.feature_dim,
+            InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
+        };
+        let (video, arm) = (vec![0.0; n], vec![0.0; cfg.arm_dim]);
+        let zero = Sample {
+            video: Some(&video),
+            left: Some(&arm),
+            right: Some(&arm),
+        };
+        for _ in 0..2 {
+            self.push(s, &zero)?;
+        }
+        self.reset();
+        Ok(())
+    }
+
+    /// In a browser the pipelines compile on the first pushes instead.
+    #[cfg(target_arch = "wasm32")]
+    fn warm_up(&mut self, _: &Session) -> Result<()> {
+        Ok(())
     }
 
     /// Start again at sample 0, as if the stream were new (the rings' old contents are never
@@ -392,6 +423,7 @@ pub fn stream_trial(s: &Session, inputs: &crate::trial::Inputs) -> Result<Vec<Fi
     let mut out = Vec::with_capacity(inputs.t);
     let (a, d) = (cfg.arm_dim, cfg.feature_dim);
     for t in 0..inputs.t {
+        use crate::trial::Video;
         let video = match &inputs.video {
             Some(Video::Features(f)) => Some(&f[t * d..(t + 1) * d]),
             Some(Video::Frames(f)) => {
