@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     b.add_argument("--rounds", type=int, default=5)
     b.add_argument("--trial", default="Suturing_B001")
     b.add_argument("--json", type=Path, default=Path("results/bench/latest.json"))
+    b.add_argument("--stream", action="store_true", help="instead: per-sample latency of streaming the trial (engine and PyTorch stepping)")
+    b.add_argument("--stream-weights", type=Path, help="a zero-delay causal model (default: a full-size one with random weights)")
 
     g = sub.add_parser("golden", help="write golden test vectors for the engine under tests/fixtures")
     g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
@@ -140,6 +142,10 @@ def run(a) -> int:
     if a.cmd == "bench":
         from . import bench
 
+        if a.stream:
+            out = a.json if a.json != Path("results/bench/latest.json") else Path("results/bench/stream-latest.json")
+            bench.bench_stream(a.stream_weights, a.data, a.engine, out, a.trial)
+            return 0
         bench.bench(a.weights, a.data, a.engine, a.json, a.rounds, a.device, a.trial)
         return 0
     if a.cmd == "golden":

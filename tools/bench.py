@@ -236,3 +236,162 @@ def table(report: dict) -> str:
         lines.append(f"| {s['stage']} | {c['dispatches']} | {c['submits']} | {c['read_backs']} | {c['bytes_uploaded'] / 1e6:.2f} | {c['bytes_read_back'] / 1e6:.2f} | "
                      f"{c['flops_necessary'] / 1e9:.2f} | {c['flops_executed'] / max(c['flops_necessary'], 1):.2f} | {c['peak_gpu_bytes'] / 1e6:.1f} |")
     return "\n".join(lines)
+
+
+class TorchStream:
+    """PyTorch stepping a zero-delay causal model one sample at a time, its state carried over:
+    the engine's scheme (src/model/stream.rs), the honest anchor for its per-sample latency.
+    Each convolution keeps the last K inputs of its level, each encoder level its previous
+    output, each LSTM its (h, c); a push runs only the levels due at that sample."""
+
+    def __init__(self, model: MRGNet):
+        cfg = model.cfg
+        if not (cfg.causal and cfg.zero_delay):
+            raise ValueError("TorchStream steps zero-delay causal models only")
+        self.m, self.k, self.t = model, cfg.kernel, 0
+        self.tcns = ([model.video_tcn] if cfg.uses_video else []) + [a.tcn for a in self.arms()]
+        self.state = [self.fresh(tcn) for tcn in self.tcns]
+        self.lstm = [None for _ in self.arms()]
+
+    def arms(self):
+        if not self.m.cfg.uses_kinematics:
+            return []
+        return [self.m.kin] if self.m.cfg.variant == "tcn_kv_nosplit" else [self.m.left, self.m.right]
+
+    def fresh(self, tcn):
+        return {"enc": [[] for _ in tcn.enc], "prev": [None] * len(tcn.enc), "dec": [[] for _ in tcn.dec], "src": [None] * len(tcn.dec)}
+
+    def conv(self, conv, window: list) -> torch.Tensor:
+        """The newest output of a causal conv over its input history `window` ([C] each)."""
+        x = torch.stack(window[-self.k:], dim=1)  # [C, <=K]
+        x = F.pad(x, (self.k - x.shape[1], 0))
+        y = (conv.weight * x[None]).sum(dim=(1, 2)) + conv.bias
+        y = F.relu(y)
+        return y / (y.max() + 1e-5)
+
+    def step_tcn(self, tcn, st, x: torch.Tensor, t: int) -> torch.Tensor:
+        levels = len(tcn.enc)
+        for l, conv in enumerate(tcn.enc):
+            if t % (1 << l):
+                break
+            st["enc"][l].append(x)
+            del st["enc"][l][: -self.k]
+            y = self.conv(conv, st["enc"][l])
+            n = t >> l
+            if n % 2 == 0:
+                pooled = y if n == 0 else torch.maximum(st["prev"][l], y)
+                if l + 1 < levels:
+                    x = pooled
+                else:
+                    st["src"][0] = pooled
+            st["prev"][l] = y
+            if n % 2:
+                break
+        for m, conv in enumerate(tcn.dec):
+            shift = levels - 1 - m
+            if t % (1 << shift):
+                continue
+            st["dec"][m].append(st["src"][m])  # nearest upsampling: the latest source value
+            del st["dec"][m][: -self.k]
+            d = self.conv(conv, st["dec"][m])
+            if m + 1 < len(tcn.dec):
+                st["src"][m + 1] = d
+            else:
+                out = d
+        return out
+
+    @torch.inference_mode()
+    def push(self, video, left, right) -> torch.Tensor:
+        cfg, t, nodes = self.m.cfg, self.t, []
+        i = 0
+        if cfg.uses_video:
+            nodes.append(self.step_tcn(self.tcns[0], self.state[0], video, t))
+            i = 1
+        inputs = [torch.cat([left, right])] if cfg.variant == "tcn_kv_nosplit" else [left, right]
+        for a, (arm, x) in enumerate(zip(self.arms(), inputs)):
+            tcn_out = self.step_tcn(self.tcns[i + a], self.state[i + a], x, t)
+            y, self.lstm[a] = arm.lstm(x[None, None], self.lstm[a])
+            nodes.append((tcn_out + y[0, 0]) / 2)
+        if self.m.cfg.relations:
+            h = torch.stack(nodes)[None]
+            for layer in self.m.gcn:
+                h = F.relu(layer(h))
+            feat = h.flatten()
+        else:
+            feat = torch.cat(nodes)
+        self.t += 1
+        return self.m.fc(feat)
+
+
+def stream_model(weights: Path | None, num_classes: int, log) -> tuple[MRGNet, dict, Path]:
+    """The zero-delay causal model to stream: `weights`, or a full-size one with random weights
+    (latency does not depend on the values), written for the engine to load too."""
+    if weights is not None:
+        m, cfg = export.load(weights)
+        return m, cfg, weights
+    torch.manual_seed(0)
+    m = MRGNet(ModelConfig(causal=True, zero_delay=True, num_classes=num_classes)).eval()
+    path = Path("runs/bench/stream_random.safetensors")
+    norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * 13 for a in ("left", "right") for s in ("mean", "std")}
+    gestures = [f"G{i}" for i in range(1, num_classes + 1)]
+    export.save(m, path, gestures, norm, {"trained_on": "random init (benchmark only)"})
+    log(f"wrote {path} (full-size zero-delay causal MRG-Net, random weights)")
+    m, cfg = export.load(path)
+    return m, cfg, path
+
+
+def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path, trial: str, num_classes: int = 10, log=print) -> dict:
+    """Per-sample latency of streaming one real trial: the engine (`mrgnet bench stream`) and
+    PyTorch stepping the same model with the same state, in one run; PyTorch's stepped logits
+    are checked against its own offline run first."""
+    torch.set_num_threads(os.cpu_count() or 1)
+    model, cfg, path = stream_model(weights, num_classes, log)
+    split = jigsaws.features_split_of(cfg) or 1
+    tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), cfg["gestures"] if weights else jigsaws.vocabulary(root))
+    b = batch_tensors([tr], cfg["normalisation"], "cpu")
+    t = len(tr.labels)
+    video, left, right = b["video"][0, :t], b["left"][0, :t], b["right"][0, :t]
+    with torch.inference_mode():
+        offline = model(video[None], left[None], right[None])[0]
+    st = TorchStream(model)
+    times, stepped = [], []
+    for i in range(t):
+        start = time.perf_counter()
+        stepped.append(st.push(video[i], left[i], right[i]))
+        times.append((time.perf_counter() - start) * 1e3)
+    err = rel_err(torch.stack(stepped).numpy(), offline.numpy())
+    log(f"PyTorch stepped vs offline logits: relative error {err:.1e}")
+    if err > 1e-4:
+        raise SystemExit(f"the PyTorch stream disagrees with its offline run: {err:.1e}")
+    env = dict(os.environ)
+    env.setdefault("XDG_RUNTIME_DIR", "/tmp")
+    p = subprocess.run([str(engine), "bench", "stream", "--json", "--weights", str(path), "--trial", trial, "--data", str(root)], capture_output=True, text=True, env=env)
+    if p.returncode != 0:
+        raise SystemExit(f"engine failed: {p.stderr.strip()}")
+    e = json.loads(p.stdout.strip().splitlines()[-1])
+    q = lambda v, x: float(np.percentile(v, x, method="inverted_cdf"))
+    total_s = sum(times) / 1e3
+    report = {
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
+        "trial": trial,
+        "samples": t,
+        "weights": str(path),
+        "engine": e,
+        "pytorch": {"version": torch.__version__, "threads": torch.get_num_threads(), "latency_ms": {"p50": q(times, 50), "p99": q(times, 99), "max": max(times)}, "samples_per_s": t / total_s},
+        "pytorch_stepped_vs_offline_rel_err": err,
+    }
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    out_json.write_text(json.dumps(report, indent=1) + "\n")
+    log(stream_table(report))
+    log(f"wrote {out_json}")
+    return report
+
+
+def stream_table(r: dict) -> str:
+    e, p = r["engine"], r["pytorch"]
+    rows = [("engine", e["adapter"], e["latency_ms"], e["samples_per_s"]), ("PyTorch stepping", f"{p['version']} CPU, {p['threads']} threads", p["latency_ms"], p["samples_per_s"])]
+    lines = [f"{r['trial']}, {r['samples']} samples, streamed one at a time", "", "| contestant | on | p50 ms | p99 ms | max ms | samples/s | x 10 Hz |", "|---|---|---:|---:|---:|---:|---:|"]
+    for name, on, lat, sps in rows:
+        lines.append(f"| {name} | {on} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | {sps:.0f} | {sps / 10:.0f}x |")
+    return "\n".join(lines)
