@@ -3,6 +3,13 @@
 `paper` is the recipe as the paper states it (Adam 5e-3, 100 epochs, batch 8, no schedule).
 The other named recipes are the candidates compared on validation users (`python -m tools
 tune`, protocol in docs/results.md); they were declared here before any of them was run.
+
+Selection, on validation users only: the criterion is the mean of validation accuracy and edit
+score over the protocol's folds; the highest wins, ties to the cheaper recipe. Successive
+halving (declared after the first fold of `smooth` and `smooth_cosine`, before any other
+result, because a run took about 90 minutes on the 2-core machine): after a fold, a candidate
+whose mean criterion so far trails the best by more than HALVING_MARGIN points is dropped; the
+paper's recipe runs on the first fold only, as the reference.
 """
 
 from __future__ import annotations
@@ -68,6 +75,7 @@ CANDIDATES = (
     Recipe(name="smooth_cosine_50ep", epochs=50, smooth_weight=0.15, schedule="cosine", clip_norm=1.0),
 )
 RECIPES = {r.name: r for r in CANDIDATES}
+HALVING_MARGIN = 10.0
 
 
 # The validation protocol (docs/results.md), fixed before any candidate ran: outer folds 1, 4
