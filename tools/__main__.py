@@ -33,6 +33,7 @@ def main(argv=None) -> int:
     t.add_argument("--seeds", default="0", help="e.g. 0-2")
     t.add_argument("--recipe", default="paper", choices=list(RECIPES), help="training recipe (tools/recipe.py; default: the paper's)")
     t.add_argument("--causal", action="store_true")
+    t.add_argument("--zero-delay", action="store_true", help="causal with zero decision delay (implies --causal; what `mrgnet stream` runs)")
     t.add_argument("--results", type=Path, default=Path("results"))
     t.add_argument("--runs", type=Path, default=Path("runs"), help="where fold weights go (not committed)")
     t.add_argument("--all-trials", type=Path, metavar="OUT", help="instead of LOUO: train on every trial and write the default weights to OUT")
@@ -91,13 +92,14 @@ def run(a) -> int:
 
         device = tr.pick_device(a.device)
         recipe = get(a.recipe)
+        causal = a.causal or a.zero_delay
         if a.all_trials:
-            tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, a.causal, log=tr.log_stderr)
+            tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, causal, a.zero_delay, log=tr.log_stderr)
             return 0
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
-                tr.log_stderr(f"{tr.row_name(a.variant, a.causal, recipe)} seed {seed} split {k} on {device}")
-                tr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, a.causal, recipe, log=tr.log_stderr)
+                tr.log_stderr(f"{tr.row_name(a.variant, causal, recipe, a.zero_delay)} seed {seed} split {k} on {device}")
+                tr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, causal, recipe, a.zero_delay, log=tr.log_stderr)
         return 0
     if a.cmd == "tune":
         from .recipe import get

@@ -43,8 +43,8 @@ DISCUSSION = """## What explains the gap
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
   8. Seeds differ much less than folds ("Each seed on its own", above): the gap to the paper is
   not the luck of one initialisation.
-- **Nothing was tuned.** Tuning on test folds is not allowed, and there was no compute for a
-  validation split per fold.
+- **Tuning is on validation users only** ("Choosing a recipe on validation users", above): the
+  paper-as-written rows stay as they are, as the honest baseline; a tuned recipe gets its own rows.
 - **Compute.** On the 2-core CPU machine an MRG-Net fold took 17-53 minutes with the stock
   convolution backward, depending on what else ran, and about 15 with the faster one
   (docs/model.md), so the whole table (6 variants x 8 folds, 3 seeds for MRG-Net) is more than a
@@ -158,18 +158,24 @@ def fmt(vals) -> str:
 
 
 def load(results: Path) -> dict[str, list[dict]]:
-    """Fold records per variant directory (e.g. `mrgnet`, `mrgnet_causal`), by seed and split."""
+    """Fold records per row directory (e.g. `mrgnet`, `mrgnet_causal`, `mrgnet@smooth_cosine`),
+    by seed and split; `tuning/` holds validation runs, not rows."""
     out = {}
     root = Path(results)
-    for vdir in sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []:
+    for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "tuning") if root.is_dir() else []:
         recs = [json.loads(f.read_text()) for f in sorted(vdir.glob("seed*/split_*.json"))]
         if recs:
             out[vdir.name] = sorted(recs, key=lambda r: (r["seed"], r["split"]))
     return out
 
 
+def base_variant(name: str) -> str:
+    """`mrgnet_causal@smooth_cosine` -> `mrgnet`."""
+    return name.split("@")[0].replace("_causal", "").replace("_zero_delay", "")
+
+
 def order_key(name: str):
-    base = name.replace("_causal", "")
+    base = base_variant(name)
     return (ORDER.index(base) if base in ORDER else len(ORDER), name)
 
 
@@ -247,6 +253,65 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     ] + out + tail
 
 
+TUNING_HEAD = """## Choosing a recipe on validation users
+
+The recipe as the paper states it over-segments (the rows above). Candidate recipes, declared in
+`tools/recipe.py` before any was run, are compared on **validation users only**: in outer folds
+{folds} (test users {tests}), the user after the test user ({vals}) is held out and scored, the
+other six train; the test user's trials are neither trained on nor scored. The criterion, fixed in
+advance: the mean of validation accuracy and edit over the folds; ties go to the cheaper recipe.
+Runs took about 90 minutes each on the 2-core machine, so the search uses successive halving,
+declared after the first fold of two candidates and before any other result: a candidate whose
+mean criterion trails the best by more than {margin:.0f} points after a fold is dropped, and the
+paper's recipe runs on the first fold only, as the reference. The features of fold k come from a
+CNN trained without fold k's test user but with its validation user, so validation scores of
+video models are optimistic; the comparison between recipes is what counts.
+Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/`)."""
+
+
+def tuning(results: Path) -> list[str]:
+    """The validation search: each candidate's scores per fold, its criterion, its state."""
+    from .recipe import CANDIDATES, HALVING_MARGIN, TUNE_FOLDS, validation_user
+
+    root = Path(results) / "tuning"
+    recs = {}
+    for f in sorted(root.glob("*/seed*/split_*.json")) if root.is_dir() else []:
+        r = json.loads(f.read_text())
+        recs.setdefault(r["recipe"]["name"], []).append(r)
+    if not recs:
+        return []
+    lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
+                                    vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN), "",
+             "| recipe | what it changes | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |", "|---|---|---|---:|---|"]
+    crit = {}
+    for c in CANDIDATES:
+        rs = sorted(recs.get(c.name, []), key=lambda r: r["split"])
+        if rs:
+            crit[c.name] = float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs]))
+    best = max(crit.values()) if crit else None
+    for c in CANDIDATES:
+        rs = sorted(recs.get(c.name, []), key=lambda r: r["split"])
+        changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(CANDIDATES[0], k)]
+        what = ", ".join(changed) or "the paper's recipe"
+        folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run"
+        if c.name in crit:
+            n = len(rs)
+            state = "" if c.name == CANDIDATES[0].name else (" (dropped)" if best - crit[c.name] > HALVING_MARGIN else "")
+            cell = f"{crit[c.name]:.1f} over {n} fold{'s' if n > 1 else ''}{state}"
+            time_s = f"{sum(r['train_seconds'] for r in rs) / 60:.0f} min, {np.median([r['seconds_per_epoch'] for r in rs]):.1f}"
+        else:
+            cell, time_s = "—", "—"
+        lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
+    done = {n: len(recs.get(n, [])) for n in crit}
+    full = [n for n in crit if done[n] == len(TUNE_FOLDS) and best - crit[n] <= HALVING_MARGIN]
+    if full and all(done[n] == len(TUNE_FOLDS) or best - crit[n] > HALVING_MARGIN or n == CANDIDATES[0].name for n in crit):
+        winner = max(full, key=lambda n: crit[n])
+        lines += ["", f"**Winner: `{winner}`** (criterion {crit[winner]:.1f}). Its LOUO rows are the `@{winner}` rows of the table above."]
+    else:
+        lines += ["", "The search is still running: no winner yet, and no LOUO row uses a tuned recipe."]
+    return lines
+
+
 def write(results: Path, out: Path) -> None:
     out = Path(out)
     runs = load(results)
@@ -273,7 +338,7 @@ def write(results: Path, out: Path) -> None:
         folds = sorted({r["split"] for r in recs})
         # Seeds are averaged within a fold first, so a fold run with more seeds weighs no more.
         means = {k: list(fold_means(recs, k).values()) for k in METRICS}
-        paper = PAPER.get(name.replace("_causal", ""), (None, None))
+        paper = PAPER.get(base_variant(name), (None, None))
         if paper[0] is None:
             paper_s = gap_s = "—"
         else:
@@ -287,9 +352,10 @@ def write(results: Path, out: Path) -> None:
         # A seed still running covers fewer folds; say so rather than count it as a full seed.
         seeds_s = str(len(seeds)) if len(set(folds_per_seed)) == 1 else f"{len(seeds)} (folds per seed: {', '.join(map(str, folds_per_seed))})"
         lines.append(f"| {name} | {seeds_s} | {len(folds)} of 8 | {cells} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
-        causal = " --causal" if name.endswith("_causal") else ""
+        flags = " --causal" if "_causal" in name else " --zero-delay" if "_zero_delay" in name else ""
+        flags += f" --recipe {name.split('@')[1]}" if "@" in name else ""
         commands.append(
-            f"- `{name}`: `python -m tools train --variant {name.replace('_causal', '')}{causal} --splits 1-8 "
+            f"- `{name}`: `python -m tools train --variant {base_variant(name)}{flags} --splits 1-8 "
             f"--seeds {','.join(map(str, seeds))}` ({recs[0]['epochs']} epochs; folds done: {', '.join(map(str, folds))})"
         )
         per_fold += ["", f"### {name}", "", "| seed | split (test user) | accuracy | edit | F1@10 | F1@25 | F1@50 | training |", "|---:|---|---:|---:|---:|---:|---:|---:|"]
@@ -301,6 +367,7 @@ def write(results: Path, out: Path) -> None:
     if (out.parent / FIGURE_PNG).exists() and fig_run and "Suturing_B001" in fig_run["trials"]:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
+    lines += tuning(results)
     lines += per_seed(runs)
     lines += paired(runs)
     diag_path = Path(results) / "diagnosis.json"

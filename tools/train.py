@@ -171,13 +171,15 @@ def weights_norm(model: MRGNet, cfg: dict) -> dict | None:
     return cfg["normalisation"] if model.cfg.uses_kinematics else None
 
 
-def row_name(variant: str, causal: bool, recipe: Recipe = PAPER) -> str:
-    """A results row's folder: the variant, `_causal`, and `@recipe` for any recipe but the paper's."""
-    return variant + ("_causal" if causal else "") + ("" if recipe.name == PAPER.name else f"@{recipe.name}")
+def row_name(variant: str, causal: bool, recipe: Recipe = PAPER, zero_delay: bool = False) -> str:
+    """A results row's folder: the variant, `_causal` (or `_zero_delay`, causal with zero
+    decision delay), and `@recipe` for any recipe but the paper's."""
+    timing = "_zero_delay" if zero_delay else "_causal" if causal else ""
+    return variant + timing + ("" if recipe.name == PAPER.name else f"@{recipe.name}")
 
 
-def result_path(results: Path, variant: str, seed: int, split: int, causal: bool, recipe: Recipe = PAPER) -> Path:
-    return Path(results) / row_name(variant, causal, recipe) / f"seed{seed}" / f"split_{split}.json"
+def result_path(results: Path, variant: str, seed: int, split: int, causal: bool, recipe: Recipe = PAPER, zero_delay: bool = False) -> Path:
+    return Path(results) / row_name(variant, causal, recipe, zero_delay) / f"seed{seed}" / f"split_{split}.json"
 
 
 def device_name(device) -> str:
@@ -189,13 +191,13 @@ def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device)
     return {t.name: trial_metrics(predict(model, t, norm if model.cfg.uses_kinematics else None, device)[0], t.labels) for t in trials}
 
 
-def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, log=print) -> dict | None:
-    out = result_path(results, variant, seed, split, causal, recipe)
+def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print) -> dict | None:
+    out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     if out.exists():
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
-    cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal)
+    cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
     # Every variant trains and tests on the trials with both modalities, so rows compare.
     train, test, skipped = jigsaws.load_fold(root, split, vocab)
     norm = jigsaws.normalisation(train)
@@ -208,6 +210,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     record = {
         "variant": variant,
         "causal": causal,
+        "zero_delay": zero_delay,
         "recipe": recipe.to_dict(),
         "split": split,
         "seed": seed,
@@ -287,7 +290,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     return record
 
 
-def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, features_split: int = 1, log=print) -> None:
+def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, log=print) -> None:
     """A shipped default: the model trained on every trial with both modalities."""
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
@@ -295,8 +298,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     skipped = [t.name for t in trials if not t.has_kinematics]
     trials = [t for t in trials if t.has_kinematics]
     norm = jigsaws.normalisation(trials)
-    cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal)
-    log(f"training {row_name(variant, causal, recipe)} on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
+    cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
+    log(f"training {row_name(variant, causal, recipe, zero_delay)} on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
     model = train_model(cfg, trials, norm, seed, device, recipe, log=log)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
     export.save(model, out, vocab, norm, provenance)

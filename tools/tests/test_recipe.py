@@ -138,6 +138,7 @@ def test_validation_protocol_keeps_users_apart():
 def test_row_names():
     assert row_name("mrgnet", False) == "mrgnet"
     assert row_name("pure_kin", True, get("smooth")) == "pure_kin_causal@smooth"
+    assert row_name("mrgnet", True, zero_delay=True) == "mrgnet_zero_delay"
 
 
 def test_trial_by_trial_gradient_is_the_padded_batchs():

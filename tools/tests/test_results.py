@@ -81,3 +81,37 @@ def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
     results.write(tmp_path / "results", out)
     # Folds 2 and 3 only: MRG-Net's fold 1 does not count against Pure-Kin.
     assert "| pure_kin | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in out.read_text()
+
+
+def tuning_record(recipe, split, acc, edit):
+    from tools.recipe import RECIPES, validation_user
+
+    mean = {k: 50.0 for k in METRICS} | {"accuracy": acc, "edit": edit}
+    return {"recipe": RECIPES[recipe].to_dict(), "split": split, "validation_user": validation_user(split), "seed": 0,
+            "train_seconds": 600.0, "seconds_per_epoch": 6.0, "trials": {}, "mean": mean}
+
+
+def write_tuning(root, recs):
+    for r in recs:
+        p = root / "tuning" / f"mrgnet@{r['recipe']['name']}" / "seed0" / f"split_{r['split']}.json"
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(r))
+
+
+def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tmp_path):
+    root = tmp_path / "results"
+    write_records(root, [record("mrgnet", 0, 1, 80.0, 50.0)])
+    write_tuning(root, [tuning_record("paper", 1, 80.0, 50.0), tuning_record("smooth", 1, 85.0, 55.0), tuning_record("smooth_cosine", 1, 88.0, 84.0)])
+    out = tmp_path / "results.md"
+    results.write(root, out)
+    text = out.read_text()
+    # Criterion (acc + edit) / 2: smooth 70 trails 86 by 16 > 10, dropped; the paper is the reference.
+    assert "| `smooth` | smooth_weight 0.15 | 1 (C): 85.0 / 55.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
+    assert "| `paper` | the paper's recipe | 1 (C): 80.0 / 50.0 / 50.0 | 65.0 over 1 fold |" in text
+    assert "no winner yet" in text and "Winner" not in text
+    assert "tuning" not in [line.split(" | ")[0] for line in text.splitlines() if line.startswith("| ")]
+    # Every candidate still in the race done on all three folds: the best is named.
+    recs = [tuning_record(n, k, 88.0 + (n == "smooth_cosine_50ep"), 84.0) for n in ("smooth_cosine", "smooth_cosine_lstmdrop", "smooth_cosine_50ep") for k in (1, 4, 7)]
+    write_tuning(root, recs)
+    results.write(root, out)
+    assert "**Winner: `smooth_cosine_50ep`** (criterion 86.5)" in out.read_text()
