@@ -1,11 +1,14 @@
 // The browser demo: fetch the weights, run trials with the wasm engine, draw the results.
 // Query parameters: data=URL of a JIGSAWS folder (default ../../shared/jigsaws, the data served
-// next to the repository), weights=URL, trial=NAME, autorun=1 (runs that trial at once).
-import init, { load_weights, run_trial } from './pkg/mrgnet_web.js';
+// next to the repository), weights=URL, trial=NAME, autorun=1 (runs that trial at once);
+// live_weights=URL (a zero-delay causal model for live mode), live=1 (replays the trial live at
+// once), speed=N or max, live_samples=N (stop after N samples).
+import init, { load_weights, run_trial, load_live_weights, live_start, live_step } from './pkg/mrgnet_web.js';
 
 const params = new URLSearchParams(location.search);
 const DATA = (params.get('data') || '../../shared/jigsaws').replace(/\/$/, '');
 const WEIGHTS = params.get('weights') || '../weights/mrgnet_suturing_features.safetensors';
+const LIVE_WEIGHTS = params.get('live_weights') || '../weights/mrgnet_suturing_causal_features.safetensors';
 const PALETTE = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22', '#17becf',
   '#aec7e8', '#ffbb78', '#98df8a', '#ff9896', '#c5b0d5', '#c49c94'];
 const $ = (id) => document.getElementById(id);
@@ -76,7 +79,8 @@ function drawRibbon(result) {
     g.fillStyle = '#222';
     g.fillText(name, 8, y + 27);
     for (let px = 0; px < width; px++) {
-      g.fillStyle = PALETTE[labels[Math.floor(px * n / width)] % PALETTE.length];
+      const l = labels[Math.floor(px * n / width)];
+      g.fillStyle = l === undefined ? '#eee' : PALETTE[l % PALETTE.length];
       g.fillRect(left + px, y, 1, 42);
     }
   });
@@ -123,6 +127,53 @@ async function run(trial, kinName, kin, featName, feat, transcription) {
   }
 }
 
+// Live mode: the trial's samples arrive at 10 Hz (or faster), each pushed into the engine's
+// stream; the prediction row of the ribbon grows as the labels come back.
+async function runLive(name) {
+  if (busy) return;
+  busy = true;
+  document.querySelectorAll('button').forEach((b) => (b.disabled = true));
+  const entry = trials.find((t) => t.name === name);
+  const split = info.features_split || entry.test_split;
+  try {
+    const kinUrl = `${DATA}/Suturing/kinematics/AllGestures/${name}.txt.gz`;
+    const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
+    const [kin, feat, tr] = [await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6), await fetchBytes(featUrl, 'features', 0.6, 0.85),
+      await fetchText(`${DATA}/Suturing/transcriptions/${name}.txt`)];
+    const limit = Number(params.get('live_samples')) || undefined;
+    const trial = live_start(name, kinUrl, kin, featUrl, feat, tr ?? undefined, limit);
+    const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
+    const labels = [], period = 1000 / (10 * speed), start = performance.now();
+    const result = { trial: name, truth: trial.truth, gestures: trial.gestures, samples: [], adapter: info.adapter, metrics: null, segments: [] };
+    $('results').hidden = false;
+    $('title').textContent = `${name} (live)`;
+    let worst = 0;
+    for (let t = 0; t < trial.samples; t++) {
+      // Sample t arrives t periods after the start, not earlier.
+      const wait = start + t * period - performance.now();
+      if (wait > 0) await new Promise((r) => setTimeout(r, wait));
+      const pushed = performance.now();
+      for (const f of await live_step()) labels[f.sample] = f.label;
+      worst = Math.max(worst, performance.now() - pushed);
+      result.samples = labels.map((label) => ({ label }));
+      if (t % 5 === 0 || t + 1 === trial.samples) {
+        drawRibbon({ ...result, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) });
+        const g = trial.gestures[labels[t]];
+        $('summary').innerHTML = `sample ${t + 1} of ${trial.samples} · now <b>${g} ${descriptions[g] || ''}</b> · slowest push ${worst.toFixed(0)} ms`;
+        status(`Live: ${name}, ${speed === Infinity ? 'as fast as possible' : speed + 'x real time'}…`, (t + 1) / trial.samples);
+      }
+    }
+    window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst };
+    status(`Live replay of ${name} done: ${labels.length} labels, slowest push ${worst.toFixed(0)} ms.`, 1);
+  } catch (e) {
+    fail(String(e.message || e));
+  } finally {
+    busy = false;
+    document.querySelectorAll('button').forEach((b) => (b.disabled = false));
+    if (!window.liveReady) $('run-live').disabled = true;
+  }
+}
+
 async function runDataTrial(name) {
   const entry = trials.find((t) => t.name === name);
   const split = info.features_split || entry.test_split;
@@ -163,6 +214,17 @@ async function main() {
   const wanted = params.get('trial');
   if (wanted) $('trial').value = wanted;
   $('run-trial').onclick = () => runDataTrial($('trial').value);
+  $('run-live').onclick = () => runLive($('trial').value);
+  if (params.get('speed')) $('speed').value = params.get('speed');
+  try {
+    const lw = await fetch(LIVE_WEIGHTS);
+    if (!lw.ok) throw new Error(`${LIVE_WEIGHTS} answered ${lw.status}`);
+    await load_live_weights(LIVE_WEIGHTS, new Uint8Array(await lw.arrayBuffer()));
+    window.liveReady = true;
+  } catch (e) {
+    $('run-live').disabled = true;
+    $('run-live').title = `live mode needs a zero-delay causal model: ${e.message || e}`;
+  }
   $('run-files').onclick = runFiles;
   const drop = $('drop');
   drop.ondragover = (e) => { e.preventDefault(); drop.classList.add('over'); };
@@ -179,6 +241,7 @@ async function main() {
   };
   status(`Ready: ${info.variant} model, ${info.gestures.length} gestures, on ${info.adapter}.`, 0.5);
   if (params.get('autorun')) await runDataTrial($('trial').value);
+  if (params.get('live')) await runLive($('trial').value);
 }
 
 main().catch((e) => fail(String(e.message || e)));

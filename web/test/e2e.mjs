@@ -70,6 +70,27 @@ try {
     mkdirSync(path.join(repo, 'out'), { recursive: true });
     await page.screenshot({ path: path.join(repo, 'out/web-demo.png'), fullPage: true });
   }
+  // Live mode: a zero-delay causal model streams the trial sample by sample; its labels must be
+  // the native stream's (the first LIVE_SAMPLES samples: SwiftShader is slow).
+  const liveWeights = 'tests/fixtures/features_mrgnet_zero_delay.weights.safetensors';
+  const liveOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-live-'));
+  execFileSync(engine, ['stream', '--weights', liveWeights, '--trial', trial, '--fast', '--data', path.join(parent, 'shared/jigsaws'), '--out', liveOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+  const nativeLive = JSON.parse(readFileSync(path.join(liveOut, 'predictions.json'), 'utf8'));
+  const liveSamples = Number(process.env.MRGNET_WEB_LIVE_SAMPLES || 300);
+  const p3 = await browser.newPage({ viewport: { width: 1300, height: 1000 } });
+  p3.on('console', (m) => { if (m.type() === 'error') console.log('  page:', m.text()); });
+  const liveStart = Date.now();
+  await p3.goto(`${url}?trial=${trial}&live=1&speed=max&live_samples=${liveSamples}&live_weights=../${liveWeights}`);
+  await p3.waitForFunction(() => window.mrgnetLive || window.mrgnetError, null, { timeout: 15 * 60 * 1000 });
+  const live = await p3.evaluate(() => ({ live: window.mrgnetLive, error: window.mrgnetError }));
+  check('the page replayed the trial live', !!live.live, live.error || '');
+  if (live.live) {
+    const want = nativeLive.samples.slice(0, liveSamples).map((s) => s.label);
+    const same = live.live.labels.filter((l, i) => l === want[i]).length;
+    check('every live label is the native stream\'s', live.live.labels.length === liveSamples && same === liveSamples, `${same}/${liveSamples} of ${live.live.labels.length}`);
+    console.log(`     live: ${liveSamples} samples in ${((Date.now() - liveStart) / 1000).toFixed(0)} s, slowest push ${live.live.slowestMs.toFixed(0)} ms`);
+    await p3.screenshot({ path: path.join(repo, 'out/web-live.png'), fullPage: true });
+  }
   await browser.close();
 
   const plain = await chromium.launch({ executablePath: chromiumPath, headless: true, args: baseArgs });

@@ -10,6 +10,7 @@ use mrgnet::io::jigsaws::trial_from_parts;
 use mrgnet::io::kinematics::{decode_text, parse_kinematics};
 use mrgnet::io::outputs::predictions_value;
 use mrgnet::io::transcription::parse_transcription;
+use mrgnet::model::stream::{Sample, Stream};
 use mrgnet::model::{Session, Weights};
 use mrgnet::report::predict_async;
 use mrgnet::{Context, ContextOptions};
@@ -99,4 +100,146 @@ pub async fn run_trial(
     // The page draws the ground truth above the prediction: send the per-sample labels too.
     v["truth"] = serde_json::json!(p.truth);
     to_js(&v)
+}
+
+/// A live replay: the session of a zero-delay causal model, its stream, the trial's inputs.
+struct Live {
+    /// Which replay this is: a step that ends after a new replay started gives its stream back
+    /// only to its own.
+    id: u32,
+    session: Rc<Session>,
+    stream: Option<Stream>,
+    inputs: mrgnet::trial::Inputs,
+}
+
+thread_local! {
+    static LIVE_SESSION: RefCell<Option<Rc<Session>>> = const { RefCell::new(None) };
+    static LIVE: RefCell<Option<Live>> = const { RefCell::new(None) };
+}
+
+/// Load the weights of a zero-delay causal model for live mode (its own device). Returns the
+/// same object as `load_weights`.
+#[wasm_bindgen]
+pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
+    let w = Weights::from_bytes(&name, &weights).map_err(js)?;
+    let ctx = Context::new_async(&ContextOptions::default())
+        .await
+        .map_err(js)?;
+    let session = Session::new(ctx, &w).map_err(js)?;
+    // Refused here, not at the first sample, if the model cannot stream.
+    session.stream().map_err(js)?;
+    let info = serde_json::json!({
+        "variant": session.meta.model.variant.name(),
+        "gestures": session.meta.gestures,
+        "sample_rate_hz": session.meta.sample_rate_hz,
+    });
+    LIVE_SESSION.with(|s| *s.borrow_mut() = Some(Rc::new(session)));
+    to_js(&info)
+}
+
+/// Prepare a live replay of one trial (the same files as `run_trial`), samples 0 to `limit`
+/// (all without one). Returns the sample count, the ground truth and the gestures.
+#[wasm_bindgen]
+pub fn live_start(
+    trial: String,
+    kinematics_name: String,
+    kinematics: Vec<u8>,
+    features_name: String,
+    features: Vec<u8>,
+    transcription: Option<String>,
+    limit: Option<usize>,
+) -> Result<JsValue, JsError> {
+    let session = LIVE_SESSION
+        .with(|s| s.borrow().clone())
+        .ok_or_else(|| JsError::new("load live weights first"))?;
+    let meta = &session.meta;
+    let feats = features_from_bytes(&features_name, &features, Some(&trial)).map_err(js)?;
+    let text = decode_text(&kinematics_name, kinematics).map_err(js)?;
+    let kin = parse_kinematics(&kinematics_name, &text, meta.kin_columns).map_err(js)?;
+    let truth = match transcription {
+        Some(text) => {
+            let name = format!("{trial}.txt");
+            Some((name.clone(), parse_transcription(&name, &text).map_err(js)?))
+        }
+        None => None,
+    };
+    let t = trial_from_parts(&trial, feats, Some(&kin), truth, meta).map_err(js)?;
+    let samples = limit.unwrap_or(t.inputs.t).min(t.inputs.t);
+    let info = serde_json::json!({
+        "trial": trial,
+        "samples": samples,
+        "frames": &t.frames[..samples],
+        "truth": t.truth.as_ref().map(|v| &v[..samples]),
+        "gestures": meta.gestures,
+    });
+    let mut inputs = t.inputs;
+    inputs.t = samples;
+    let stream = session.stream().map_err(js)?;
+    LIVE.with(|l| {
+        let mut l = l.borrow_mut();
+        let id = l.as_ref().map_or(0, |old| old.id.wrapping_add(1));
+        *l = Some(Live {
+            id,
+            session,
+            stream: Some(stream),
+            inputs,
+        })
+    });
+    to_js(&info)
+}
+
+/// Push the next sample of the live replay. Returns `{sample, label, probs}` for each label
+/// that became final (one per sample), or null once every sample has been pushed. A second
+/// call while one is running is an error, not a deadlock.
+#[wasm_bindgen]
+pub async fn live_step() -> Result<JsValue, JsError> {
+    let (id, session, mut stream, sample) = LIVE.with(|l| {
+        let mut l = l.borrow_mut();
+        let live = l
+            .as_mut()
+            .ok_or_else(|| JsError::new("start a live replay first"))?;
+        let stream = live
+            .stream
+            .take()
+            .ok_or_else(|| JsError::new("a live step is already running"))?;
+        let t = stream.samples();
+        let x = &live.inputs;
+        let cfg = &live.session.meta.model;
+        let (a, d) = (cfg.arm_dim, cfg.feature_dim);
+        let part =
+            |v: &Option<Vec<f32>>, n: usize| v.as_ref().map(|v| v[t * n..(t + 1) * n].to_vec());
+        let video = match &x.video {
+            Some(mrgnet::trial::Video::Features(f)) if t < x.t => {
+                Some(f[t * d..(t + 1) * d].to_vec())
+            }
+            _ => None,
+        };
+        let sample = (t < x.t).then(|| (video, part(&x.left, a), part(&x.right, a)));
+        Ok::<_, JsError>((live.id, live.session.clone(), stream, sample))
+    })?;
+    let result = match &sample {
+        None => Ok(JsValue::NULL),
+        Some((v, l, r)) => {
+            let x = Sample {
+                video: v.as_deref(),
+                left: l.as_deref(),
+                right: r.as_deref(),
+            };
+            match stream.push_async(&session, &x).await {
+                Ok(finals) => {
+                    let v: Vec<_> = finals
+                        .iter()
+                        .map(|f| serde_json::json!({"sample": f.sample, "label": f.label, "probs": f.probs}))
+                        .collect();
+                    to_js(&serde_json::json!(v))
+                }
+                Err(e) => Err(js(e)),
+            }
+        }
+    };
+    LIVE.with(|l| match l.borrow_mut().as_mut() {
+        Some(live) if live.id == id => live.stream = Some(stream),
+        _ => {}
+    });
+    result
 }
