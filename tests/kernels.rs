@@ -631,3 +631,32 @@ fn layout_and_head_match_reference() {
         assert_eq!(got_l, want_l, "argmax {rows}x{c}");
     }
 }
+
+#[test]
+fn recorders_on_several_threads_keep_their_own_parameters() {
+    // Each recorder's parameters share the context's uniform buffer: one written between
+    // another's write and its submit would overwrite them (lengths here differ per thread, so
+    // a wrong `n` leaves elements unwritten, NaN).
+    std::thread::scope(|s| {
+        for th in 0..4usize {
+            s.spawn(move || {
+                let n = 100 + 37 * th;
+                let a: Vec<f32> = (0..n).map(|i| i as f32).collect();
+                let b: Vec<f32> = (0..n).map(|i| (th * 1000) as f32 - i as f32).collect();
+                let (ta, tb) = (upload("a", &[n], &a), upload("b", &[n], &b));
+                for _ in 0..15 {
+                    let out = poisoned("out", &[n]);
+                    let mut rec = Recorder::new(ctx());
+                    elementwise::average(&mut rec, &ta, &tb, &out).unwrap();
+                    let got = read_all(rec, &[&out]).remove(0);
+                    assert_close(
+                        &format!("thread {th}"),
+                        &got,
+                        &reference::average(&a, &b),
+                        0.0,
+                    );
+                }
+            });
+        }
+    });
+}

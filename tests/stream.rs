@@ -95,6 +95,26 @@ fn streaming_a_trial_is_the_offline_result_for_every_variant() {
 }
 
 #[test]
+fn frames_mode_streams_resnet18_one_frame_at_a_time() {
+    let case = "frames_mrgnet_zero_delay";
+    let s = session(case);
+    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
+    let video = g.f32("input.video").unwrap();
+    let inputs = Inputs {
+        t: video.shape[0],
+        video: Some(Video::Frames(video.data)),
+        left: Some(g.f32("input.left").unwrap().data),
+        right: Some(g.f32("input.right").unwrap().data),
+    };
+    let finals = stream_trial(&s, &inputs).unwrap();
+    let want = g.f32("out.logits").unwrap().data;
+    assert_close("frames stream vs PyTorch", &logits_of(&finals), &want, 1e-4);
+    let offline = s.run(&inputs).unwrap();
+    let labels: Vec<usize> = finals.iter().map(|f| f.label).collect();
+    assert_eq!(labels, offline.labels);
+}
+
+#[test]
 fn a_stream_of_one_sample_and_a_reset_mid_trial() {
     let case = "features_mrgnet_zero_delay";
     let s = session(case);

@@ -33,6 +33,7 @@ def cases():
     # Zero-delay causal models, the ones the engine streams: every variant, T not a multiple of 8.
     for v in VARIANTS:
         yield f"features_{v}_zero_delay", ModelConfig(variant=v, causal=True, zero_delay=True, **SMALL), 5, 45 if v == "mrgnet" else 21
+    yield "frames_mrgnet_zero_delay", ModelConfig(input_mode="frames", resnet_width=8, image_size=64, causal=True, zero_delay=True, **SMALL), 6, 11
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:

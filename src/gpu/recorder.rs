@@ -9,7 +9,7 @@
 use std::collections::HashMap;
 use std::future::Future;
 use std::pin::Pin;
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::{Arc, Mutex, MutexGuard, Weak};
 use std::task::{Poll, Waker};
 
 use crate::error::{Error, Result};
@@ -192,9 +192,11 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
-    /// The arena buffer holding this recorder's parameters (written for the next submit) and
-    /// its generation.
-    fn write_params(&self) -> (wgpu::Buffer, u64) {
+    /// The arena buffer holding this recorder's parameters (written for the next submit), its
+    /// generation, and the arena's lock, which the caller holds until its submit: another
+    /// recorder's write in between would land before this submit too and overwrite these
+    /// parameters.
+    fn write_params(&self) -> (wgpu::Buffer, u64, MutexGuard<'a, UniformArena>) {
         let ctx = self.ctx;
         let mut arena = ctx.uniforms.lock().unwrap();
         let need = (self.params.len() as u64).max(slot_size(ctx));
@@ -217,7 +219,8 @@ impl<'a> Recorder<'a> {
             ctx.queue.write_buffer(&buffer, 0, &self.params);
             Counters::add(&ctx.counters.bytes_uploaded, self.params.len() as u64);
         }
-        (buffer, arena.generation)
+        let generation = arena.generation;
+        (buffer, generation, arena)
     }
 
     /// The cached bind group of one dispatch, created on first use.
@@ -260,10 +263,11 @@ impl<'a> Recorder<'a> {
     }
 
     /// Everything recorded, in one encoder: one compute pass per run of dispatches between
-    /// copies.
-    fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
+    /// copies. Returns the arena's lock, to hold until the submit.
+    fn encode(&self, encoder: &mut wgpu::CommandEncoder) -> MutexGuard<'a, UniformArena> {
         let ctx = self.ctx;
-        let arena = self.write_params();
+        let (buffer, generation, guard) = self.write_params();
+        let arena = (buffer, generation);
         let mut cache = ctx.bind_groups.lock().unwrap();
         cache.entries.retain(|key, (_, alive)| {
             key[1] == arena.1 && alive.iter().all(|w| w.strong_count() > 0)
@@ -307,6 +311,8 @@ impl<'a> Recorder<'a> {
                 }
             }
         }
+        drop(pass);
+        guard
     }
 
     fn new_encoder(&self) -> wgpu::CommandEncoder {
@@ -320,8 +326,8 @@ impl<'a> Recorder<'a> {
     /// Submit without reading anything back.
     pub fn submit(self) -> Result<()> {
         let mut encoder = self.new_encoder();
-        self.encode(&mut encoder);
-        submit_encoder(self.ctx, encoder)
+        let arena = self.encode(&mut encoder);
+        submit_encoder(self.ctx, encoder, arena)
     }
 
     /// Submit and read `outputs` back as raw 32-bit words in f32 (u32 tensors: use `to_bits`).
@@ -345,14 +351,14 @@ impl<'a> Recorder<'a> {
         }
         let staging = take_staging(ctx, total.max(4));
         let mut encoder = self.new_encoder();
-        self.encode(&mut encoder);
+        let arena = self.encode(&mut encoder);
         let mut offset = 0;
         for t in outputs {
             encoder.copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
             offset += t.bytes();
         }
+        submit_encoder(ctx, encoder, arena)?;
         drop(self);
-        submit_encoder(ctx, encoder)?;
         let (send, mapped) = oneshot();
         staging.map_async(wgpu::MapMode::Read, ..total.max(4), send);
         #[cfg(not(target_arch = "wasm32"))]
@@ -381,10 +387,17 @@ impl<'a> Recorder<'a> {
     }
 }
 
-fn submit_encoder(ctx: &Context, encoder: wgpu::CommandEncoder) -> Result<()> {
+/// Submit `encoder`, releasing the arena's lock (held since its parameters were written) once
+/// the submit is queued, then wait for the device (native).
+fn submit_encoder(
+    ctx: &Context,
+    encoder: wgpu::CommandEncoder,
+    arena: MutexGuard<'_, UniformArena>,
+) -> Result<()> {
     #[cfg(not(target_arch = "wasm32"))]
     let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
     ctx.queue.submit([encoder.finish()]);
+    drop(arena);
     Counters::add(&ctx.counters.submits, 1);
     #[cfg(not(target_arch = "wasm32"))]
     {
