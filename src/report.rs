@@ -249,11 +249,8 @@ pub fn replay(
     period: Option<std::time::Duration>,
     mut each: impl FnMut(&Final, f64),
 ) -> Result<Replay> {
-    use crate::trial::Video;
     let mut st = session.stream()?;
-    let cfg = &session.meta.model;
     let x = &trial.inputs;
-    let (a, d) = (cfg.arm_dim, cfg.feature_dim);
     let start = std::time::Instant::now();
     let mut out = Replay {
         finals: Vec::with_capacity(x.t),
@@ -266,19 +263,7 @@ pub fn replay(
                 std::thread::sleep(wait);
             }
         }
-        let video = match &x.video {
-            Some(Video::Features(f)) => Some(&f[t * d..(t + 1) * d]),
-            Some(Video::Frames(f)) => {
-                let n = f.len() / x.t;
-                Some(&f[t * n..(t + 1) * n])
-            }
-            None => None,
-        };
-        let sample = Sample {
-            video,
-            left: x.left.as_deref().map(|l| &l[t * a..(t + 1) * a]),
-            right: x.right.as_deref().map(|r| &r[t * a..(t + 1) * a]),
-        };
+        let sample = Sample::of(x, t);
         let pushed = std::time::Instant::now();
         let finals = st.push(session, &sample)?;
         let ms = pushed.elapsed().as_secs_f64() * 1e3;

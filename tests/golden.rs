@@ -4,9 +4,7 @@
 
 mod common;
 
-use std::path::PathBuf;
-
-use common::assert_close;
+use common::{assert_close, fixture};
 use mrgnet::io::tensors::TensorFile;
 use mrgnet::model::{Inputs, Session, Video, Weights};
 use mrgnet::{Context, ContextOptions};
@@ -32,12 +30,6 @@ pub const ZERO_DELAY: &[&str] = &[
     "features_pure_kin_zero_delay",
     "features_pure_vis_zero_delay",
 ];
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
-}
 
 fn check(case: &str) {
     let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();

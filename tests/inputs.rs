@@ -6,19 +6,13 @@ mod common;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-use common::ctx;
+use common::{ctx, fixture};
 use mrgnet::io::features::read_features;
 use mrgnet::io::kinematics::{model_inputs, parse_kinematics};
 use mrgnet::model::{Inputs, Session, Video, Weights};
 use mrgnet::{Context, ContextOptions};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
-}
 
 type Entry = (String, Dtype, Vec<usize>, Vec<u8>);
 

@@ -4,13 +4,10 @@
 
 mod common;
 
-use std::path::PathBuf;
-
-use common::assert_close;
+use common::{assert_close, fixture, session};
 use mrgnet::io::tensors::TensorFile;
 use mrgnet::model::stream::{stream_trial, Sample};
-use mrgnet::model::{Inputs, Session, Video, Weights};
-use mrgnet::{Context, ContextOptions};
+use mrgnet::model::{Inputs, Video};
 
 const ZERO_DELAY: &[&str] = &[
     "features_mrgnet_zero_delay",
@@ -20,17 +17,6 @@ const ZERO_DELAY: &[&str] = &[
     "features_pure_kin_zero_delay",
     "features_pure_vis_zero_delay",
 ];
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
-}
-
-fn session(case: &str) -> Session {
-    let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
-    Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
-}
 
 /// The golden inputs, and PyTorch's logits and labels for them.
 fn golden(case: &str) -> (Inputs, Vec<f32>, Vec<usize>) {
@@ -127,14 +113,7 @@ fn a_stream_of_one_sample_and_a_reset_mid_trial() {
     // 13 samples, a reset, then the whole trial: as a fresh stream.
     let fresh = stream_trial(&s, &inputs).unwrap();
     let mut st = s.stream().unwrap();
-    let sample = |t: usize| Sample {
-        video: match &inputs.video {
-            Some(Video::Features(f)) => Some(&f[t * 128..(t + 1) * 128]),
-            _ => None,
-        },
-        left: inputs.left.as_deref().map(|l| &l[t * 13..(t + 1) * 13]),
-        right: inputs.right.as_deref().map(|r| &r[t * 13..(t + 1) * 13]),
-    };
+    let sample = |t: usize| Sample::of(&inputs, t);
     for t in 0..13 {
         st.push(&s, &sample(t)).unwrap();
     }
@@ -164,14 +143,7 @@ fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
     let classes = s.meta.model.num_classes as u64;
     let (mut flops, mut most_dispatches) = (0, 0);
     for t in 0..inputs.t {
-        let x = Sample {
-            video: match &inputs.video {
-                Some(Video::Features(f)) => Some(&f[t * 128..(t + 1) * 128]),
-                _ => None,
-            },
-            left: inputs.left.as_deref().map(|l| &l[t * 13..(t + 1) * 13]),
-            right: inputs.right.as_deref().map(|r| &r[t * 13..(t + 1) * 13]),
-        };
+        let x = Sample::of(&inputs, t);
         let before = ctx.counters.snapshot();
         st.push(&s, &x).unwrap();
         let d = ctx.counters.snapshot().since(&before);

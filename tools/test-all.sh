@@ -17,7 +17,8 @@ apt_install() {
 }
 
 # The software Vulkan adapter (lavapipe), so the kernels run without a GPU.
-if [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || ! ldconfig -p | grep -q 'libvulkan.so.1 '; then
+# (grep without -q reads all of ldconfig's output: under pipefail an early exit would fail it.)
+if [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || ! ldconfig -p | grep 'libvulkan.so.1 ' > /dev/null; then
     apt_install mesa-vulkan-drivers libvulkan1
 fi
 # Debian's Chromium for the browser test (WebGPU on SwiftShader).

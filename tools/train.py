@@ -191,6 +191,32 @@ def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device)
     return {t.name: trial_metrics(predict(model, t, norm if model.cfg.uses_kinematics else None, device)[0], t.labels) for t in trials}
 
 
+def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log) -> tuple[MRGNet, dict]:
+    """Train on `train`, score `scored`: the model and the fields every run record has."""
+    commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
+    start = time.perf_counter()
+    model = train_model(cfg, train, norm, seed, device, recipe, log=log)
+    train_s = time.perf_counter() - start
+    per_trial = score(model, scored, norm, device)
+    return model, {
+        "recipe": recipe.to_dict(),
+        "seed": seed,
+        "device": device_name(device),
+        "torch": torch.__version__,
+        "commit": commit,
+        "train_seconds": round(train_s, 1),
+        "seconds_per_epoch": round(train_s / recipe.epochs, 2),
+        "skipped_trials": skipped,
+        "trials": per_trial,
+        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
+    }
+
+
+def write_record(out: Path, record: dict) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=1) + "\n")
+
+
 def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print) -> dict | None:
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     if out.exists():
@@ -202,35 +228,14 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     train, test, skipped = jigsaws.load_fold(root, split, vocab)
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
-    commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
-    start = time.perf_counter()
-    model = train_model(cfg, train, norm, seed, device, recipe, log=log)
-    train_s = time.perf_counter() - start
-    per_trial = score(model, test, norm, device)
-    record = {
-        "variant": variant,
-        "causal": causal,
-        "zero_delay": zero_delay,
-        "recipe": recipe.to_dict(),
-        "split": split,
-        "seed": seed,
-        "epochs": recipe.epochs,
-        "device": device_name(device),
-        "torch": torch.__version__,
-        "commit": commit,
-        "train_seconds": round(train_s, 1),
-        "seconds_per_epoch": round(train_s / recipe.epochs, 2),
-        "skipped_trials": skipped,
-        "trials": per_trial,
-        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
-    }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=1) + "\n")
+    model, run = train_and_score(cfg, train, test, norm, seed, device, recipe, skipped, log)
+    record = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs} | run
+    write_record(out, record)
     runs.mkdir(parents=True, exist_ok=True)
     provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
     export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, provenance)
     m = record["mean"]
-    log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({train_s:.0f} s)")
+    log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
     return record
 
 
@@ -262,31 +267,12 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     val_user = validation_user(split)
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials)")
-    commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
-    start = time.perf_counter()
-    model = train_model(cfg, train, norm, seed, device, recipe, log=log)
-    train_s = time.perf_counter() - start
-    per_trial = score(model, val, norm, device)
-    record = {
-        "variant": variant,
-        "recipe": recipe.to_dict(),
-        "split": split,
-        "validation_user": val_user,
-        "training_users": sorted({user_of(t.name) for t in train}),
-        "seed": seed,
-        "device": device_name(device),
-        "torch": torch.__version__,
-        "commit": commit,
-        "train_seconds": round(train_s, 1),
-        "seconds_per_epoch": round(train_s / recipe.epochs, 2),
-        "skipped_trials": skipped,
-        "trials": per_trial,
-        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
-    }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=1) + "\n")
+    _, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log)
+    users = sorted({user_of(t.name) for t in train})
+    record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users} | run
+    write_record(out, record)
     m = record["mean"]
-    log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({train_s:.0f} s)")
+    log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
     return record
 
 

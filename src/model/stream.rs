@@ -28,6 +28,25 @@ pub struct Sample<'a> {
     pub right: Option<&'a [f32]>,
 }
 
+impl<'a> Sample<'a> {
+    /// Sample `t` of a whole trial's inputs.
+    pub fn of(x: &'a crate::trial::Inputs, t: usize) -> Sample<'a> {
+        use crate::trial::Video;
+        let part = |v: &'a [f32]| {
+            let n = v.len() / x.t.max(1);
+            &v[t * n..(t + 1) * n]
+        };
+        Sample {
+            video: match &x.video {
+                Some(Video::Features(f)) | Some(Video::Frames(f)) => Some(part(f)),
+                None => None,
+            },
+            left: x.left.as_deref().map(part),
+            right: x.right.as_deref().map(part),
+        }
+    }
+}
+
 /// A sample whose label is final.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Final {
@@ -419,25 +438,9 @@ fn step_lstm(rec: &mut Recorder, arm: &Arm, s: &ArmState, t: usize) -> Result<()
 #[cfg(not(target_arch = "wasm32"))]
 pub fn stream_trial(s: &Session, inputs: &crate::trial::Inputs) -> Result<Vec<Final>> {
     let mut st = s.stream()?;
-    let cfg = &s.meta.model;
     let mut out = Vec::with_capacity(inputs.t);
-    let (a, d) = (cfg.arm_dim, cfg.feature_dim);
     for t in 0..inputs.t {
-        use crate::trial::Video;
-        let video = match &inputs.video {
-            Some(Video::Features(f)) => Some(&f[t * d..(t + 1) * d]),
-            Some(Video::Frames(f)) => {
-                let n = 3 * cfg.image_size * cfg.image_size;
-                Some(&f[t * n..(t + 1) * n])
-            }
-            None => None,
-        };
-        let sample = Sample {
-            video,
-            left: inputs.left.as_deref().map(|l| &l[t * a..(t + 1) * a]),
-            right: inputs.right.as_deref().map(|r| &r[t * a..(t + 1) * a]),
-        };
-        out.extend(pollster::block_on(st.push_async(s, &sample))?);
+        out.extend(st.push(s, &Sample::of(inputs, t))?);
     }
     Ok(out)
 }

@@ -3,9 +3,24 @@
 
 #![allow(dead_code)] // each test binary uses a different part of this module
 
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
+use mrgnet::model::{Session, Weights};
 use mrgnet::{Context, ContextOptions, Tensor};
+
+/// A file under tests/fixtures (written by `python -m tools golden`).
+pub fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+/// A session, on a device of its own, over the fixture weights of golden case `case`.
+pub fn session(case: &str) -> Session {
+    let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
+}
 
 pub fn ctx() -> &'static Context {
     static CTX: OnceLock<Context> = OnceLock::new();

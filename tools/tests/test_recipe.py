@@ -160,3 +160,16 @@ def test_trial_by_trial_gradient_is_the_padded_batchs():
     assert got_loss == pytest.approx(want_loss.item(), rel=1e-5)
     for g, p in zip(got, model.parameters()):
         torch.testing.assert_close(g, p.grad, rtol=1e-4, atol=1e-6)
+
+
+def test_a_run_record_names_its_recipe_code_and_scores(tmp_path):
+    from tools.train import train_and_score, write_record
+
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    r = Recipe(name="tiny", epochs=1, batch_size=2)
+    _, rec = train_and_score(ModelConfig(**SMALL), trials[:3], trials[3:], norm, 0, torch.device("cpu"), r, [], lambda _: None)
+    assert rec["recipe"]["name"] == "tiny" and rec["commit"] and set(rec["trials"]) == {trials[3].name}
+    assert set(rec["mean"]) >= {"accuracy", "edit", "f1_50"} and rec["seconds_per_epoch"] > 0
+    write_record(tmp_path / "a" / "b.json", rec)
+    assert (tmp_path / "a" / "b.json").read_text().endswith("}\n")
