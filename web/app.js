@@ -133,13 +133,8 @@ async function runLive(name) {
   if (busy) return;
   busy = true;
   document.querySelectorAll('button').forEach((b) => (b.disabled = true));
-  const entry = trials.find((t) => t.name === name);
-  const split = info.features_split || entry.test_split;
   try {
-    const kinUrl = `${DATA}/Suturing/kinematics/AllGestures/${name}.txt.gz`;
-    const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
-    const [kin, feat, tr] = [await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6), await fetchBytes(featUrl, 'features', 0.6, 0.85),
-      await fetchText(`${DATA}/Suturing/transcriptions/${name}.txt`)];
+    const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name);
     const limit = Number(params.get('live_samples')) || undefined;
     const trial = live_start(name, kinUrl, kin, featUrl, feat, tr ?? undefined, limit);
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
@@ -174,14 +169,22 @@ async function runLive(name) {
   }
 }
 
-async function runDataTrial(name) {
+// A data-folder trial's kinematics, features (of the weights' fold, else the one testing it)
+// and transcription.
+async function trialFiles(name) {
   const entry = trials.find((t) => t.name === name);
   const split = info.features_split || entry.test_split;
+  const kinUrl = `${DATA}/Suturing/kinematics/AllGestures/${name}.txt.gz`;
+  const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
+  const kin = await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6);
+  const feat = await fetchBytes(featUrl, 'features', 0.6, 0.85);
+  const tr = await fetchText(`${DATA}/Suturing/transcriptions/${name}.txt`);
+  return { kinUrl, kin, featUrl, feat, tr };
+}
+
+async function runDataTrial(name) {
   try {
-    const kinUrl = `${DATA}/Suturing/kinematics/AllGestures/${name}.txt.gz`;
-    const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
-    const [kin, feat, tr] = [await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6), await fetchBytes(featUrl, 'features', 0.6, 0.85),
-      await fetchText(`${DATA}/Suturing/transcriptions/${name}.txt`)];
+    const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name);
     await run(name, kinUrl, kin, featUrl, feat, tr ?? undefined);
   } catch (e) {
     fail(String(e.message || e));

@@ -31,15 +31,20 @@ fn to_js(v: &serde_json::Value) -> Result<JsValue, JsError> {
         .map_err(|e| JsError::new(&e.to_string()))
 }
 
-/// Create the device and upload `weights` (a training-tool safetensors file). Returns an
-/// object: adapter, gestures, variant, the features split the weights were trained with.
-#[wasm_bindgen]
-pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
-    let w = Weights::from_bytes(&name, &weights).map_err(js)?;
+/// A session over `weights` (a training-tool safetensors file) on a device of its own.
+async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
+    let w = Weights::from_bytes(name, weights).map_err(js)?;
     let ctx = Context::new_async(&ContextOptions::default())
         .await
         .map_err(js)?;
-    let session = Session::new(ctx, &w).map_err(js)?;
+    Session::new(ctx, &w).map_err(js)
+}
+
+/// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, the
+/// features split the weights were trained with.
+#[wasm_bindgen]
+pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
+    let session = new_session(&name, &weights).await?;
     let info = serde_json::json!({
         "adapter": session.ctx().adapter.label(),
         "selection": session.ctx().selection,
@@ -121,11 +126,7 @@ thread_local! {
 /// same object as `load_weights`.
 #[wasm_bindgen]
 pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
-    let w = Weights::from_bytes(&name, &weights).map_err(js)?;
-    let ctx = Context::new_async(&ContextOptions::default())
-        .await
-        .map_err(js)?;
-    let session = Session::new(ctx, &w).map_err(js)?;
+    let session = new_session(&name, &weights).await?;
     // Refused here, not at the first sample, if the model cannot stream.
     session.stream().map_err(js)?;
     let info = serde_json::json!({
