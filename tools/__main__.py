@@ -44,6 +44,7 @@ def main(argv=None) -> int:
     u.add_argument("--splits", default=",".join(map(str, TUNE_FOLDS)), help="outer folds (default: the protocol's)")
     u.add_argument("--seeds", default="0")
     u.add_argument("--results", type=Path, default=Path("results"))
+    u.add_argument("--runs", type=Path, default=Path("runs"), help="where checkpoints go (not committed)")
 
     e = sub.add_parser("evaluate", help="metrics of a weights file on a fold's test trials")
     e.add_argument("weights", type=Path)
@@ -94,7 +95,7 @@ def run(a) -> int:
         recipe = get(a.recipe)
         causal = a.causal or a.zero_delay
         if a.all_trials:
-            tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, causal, a.zero_delay, log=tr.log_stderr)
+            tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, causal, a.zero_delay, runs=a.runs, log=tr.log_stderr)
             return 0
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
@@ -114,7 +115,7 @@ def run(a) -> int:
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
                 for r in recipes:
-                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, log=tr.log_stderr)
+                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr)
         return 0
     if a.cmd == "evaluate":
         from . import export

@@ -266,7 +266,7 @@ mean criterion trails the best by more than {margin:.0f} points after a fold is 
 paper's recipe runs on the first fold only, as the reference. The features of fold k come from a
 CNN trained without fold k's test user but with its validation user, so validation scores of
 video models are optimistic; the comparison between recipes is what counts.
-Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/`)."""
+Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/`, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
 def tuning(results: Path) -> list[str]:
@@ -362,7 +362,7 @@ def write(results: Path, out: Path) -> None:
         for r in recs:
             vals = " | ".join(f"{r['mean'][k]:.1f}" for k in METRICS)
             per_fold.append(f"| {r['seed']} | {r['split']} ({TEST_USER.get(r['split'], '?')}) | {vals} | {r['train_seconds'] / 60:.0f} min |")
-    lines += ["", "Commands that reproduce each row (a run skips folds already done):", ""] + commands
+    lines += ["", "Commands that reproduce each row (a run skips folds already done; a fold cut off goes on from its checkpoint, saved every 5 epochs in `runs/checkpoints/`):", ""] + commands
     fig_run = next((r for r in runs.get("mrgnet", []) if r["seed"] == 0 and r["split"] == 1), None)
     if (out.parent / FIGURE_PNG).exists() and fig_run and "Suturing_B001" in fig_run["trials"]:
         b001 = fig_run["trials"]["Suturing_B001"]

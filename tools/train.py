@@ -2,13 +2,15 @@
 
 Each finished fold writes results/<variant>/seed<s>/split_<k>.json (metrics per trial, wall
 time, device, epochs, seed); a run skips folds whose file exists, so a table can be built over
-several runs. Fold weights go to runs/ (not committed).
+several runs. Fold weights go to runs/ (not committed), and so do checkpoints: a fold cut off
+goes on from its last one (CHECKPOINT_EVERY) with the same result as an unbroken run.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import platform
 import re
 import subprocess
@@ -110,7 +112,40 @@ def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.T
     return total
 
 
-def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print) -> MRGNet:
+# A run saves its state every CHECKPOINT_EVERY epochs, so a run cut off (a session's end) goes on
+# from there: model, optimiser, both random generators and the seconds spent, so that the
+# resumed run gives the same numbers as one that was never stopped.
+CHECKPOINT_EVERY = 5
+
+
+def checkpoint_path(runs: Path, name: str) -> Path:
+    return Path(runs) / "checkpoints" / f"{name}.pt"
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path | None, key: dict, log) -> dict | None:
+    """The saved state of the same run (same model, recipe, seed and trials), or None."""
+    if path is None or not path.exists():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # a torn or foreign file: start over rather than fail the queue
+        log(f"    checkpoint {path} unreadable ({err}); starting from epoch 1")
+        return None
+    if state.get("key") != key:
+        log(f"    checkpoint {path} is of another run; starting from epoch 1")
+        return None
+    return state
+
+
+def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None) -> tuple[MRGNet, float]:
+    """The trained model and the seconds its training took (over every resumed part)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout)).to(device)
@@ -118,7 +153,17 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     weights = class_weights(trials, cfg.num_classes).to(device)
     use_norm = norm if cfg.uses_kinematics else None
     epochs = recipe.epochs
-    for epoch in range(1, epochs + 1):
+    key = {"config": cfg.to_dict(), "recipe": recipe.to_dict(), "seed": seed, "trials": [t.name for t in trials]}
+    first, spent = 1, 0.0
+    state = load_checkpoint(checkpoint, key, log)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        first, spent = state["epoch"] + 1, state["seconds"]
+        log(f"    resumed from {checkpoint} after epoch {state['epoch']}")
+    for epoch in range(first, epochs + 1):
         start = time.perf_counter()
         for group in opt.param_groups:
             group["lr"] = recipe.lr_at(epoch - 1)
@@ -135,9 +180,23 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
             n = sum(len(t.labels) for t in batch)
             total += batch_loss * n
             frames += n
+        spent += time.perf_counter() - start
         if epoch == 1 or epoch % 10 == 0 or epoch == epochs:
             log(f"    epoch {epoch:3d}/{epochs}  loss {total / frames:.4f}  {time.perf_counter() - start:.1f} s/epoch")
-    return model
+        if checkpoint is not None and epoch % CHECKPOINT_EVERY == 0 and epoch < epochs:
+            save_checkpoint(
+                checkpoint,
+                {
+                    "key": key,
+                    "epoch": epoch,
+                    "seconds": spent,
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "numpy_rng": rng.bit_generator.state,
+                    "torch_rng": torch.get_rng_state(),
+                },
+            )
+    return model, spent
 
 
 def tool_commit() -> str:
@@ -191,12 +250,10 @@ def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device)
     return {t.name: trial_metrics(predict(model, t, norm if model.cfg.uses_kinematics else None, device)[0], t.labels) for t in trials}
 
 
-def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log) -> tuple[MRGNet, dict]:
+def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
     """Train on `train`, score `scored`: the model and the fields every run record has."""
     commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
-    start = time.perf_counter()
-    model = train_model(cfg, train, norm, seed, device, recipe, log=log)
-    train_s = time.perf_counter() - start
+    model, train_s = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint)
     per_trial = score(model, scored, norm, device)
     return model, {
         "recipe": recipe.to_dict(),
@@ -228,9 +285,11 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     train, test, skipped = jigsaws.load_fold(root, split, vocab)
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
-    model, run = train_and_score(cfg, train, test, norm, seed, device, recipe, skipped, log)
+    checkpoint = checkpoint_path(runs, f"{out.parent.parent.name}_seed{seed}_split{split}")
+    model, run = train_and_score(cfg, train, test, norm, seed, device, recipe, skipped, log, checkpoint)
     record = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs} | run
     write_record(out, record)
+    checkpoint.unlink(missing_ok=True)
     runs.mkdir(parents=True, exist_ok=True)
     provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
     export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, provenance)
@@ -253,7 +312,7 @@ def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int
     return Path(results) / "tuning" / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
 
 
-def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, log=print) -> dict:
+def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print) -> dict:
     """Train `recipe` without fold `split`'s test user and its validation user; score the latter."""
     out = tune_path(results, variant, recipe, split, seed)
     if out.exists():
@@ -267,16 +326,18 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     val_user = validation_user(split)
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials)")
-    _, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log)
+    checkpoint = checkpoint_path(runs, f"tuning_{variant}@{recipe.name}_seed{seed}_split{split}")
+    _, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
     users = sorted({user_of(t.name) for t in train})
     record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users} | run
     write_record(out, record)
+    checkpoint.unlink(missing_ok=True)
     m = record["mean"]
     log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
     return record
 
 
-def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, log=print) -> None:
+def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
     """A shipped default: the model trained on every trial with both modalities."""
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
@@ -286,10 +347,12 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     norm = jigsaws.normalisation(trials)
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
     log(f"training {row_name(variant, causal, recipe, zero_delay)} on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
-    model = train_model(cfg, trials, norm, seed, device, recipe, log=log)
+    checkpoint = checkpoint_path(runs, f"all_trials_{row_name(variant, causal, recipe, zero_delay)}_seed{seed}")
+    model, seconds = train_model(cfg, trials, norm, seed, device, recipe, log=log, checkpoint=checkpoint)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
     export.save(model, out, vocab, norm, provenance)
-    log(f"wrote {out}")
+    checkpoint.unlink(missing_ok=True)
+    log(f"wrote {out} ({seconds:.0f} s of training)")
 
 
 def log_stderr(msg: str) -> None:

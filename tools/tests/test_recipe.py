@@ -103,13 +103,50 @@ def test_every_option_trains_and_repeats():
     cfg = ModelConfig(**SMALL)
     r = Recipe(name="all", epochs=2, batch_size=2, schedule="cosine", clip_norm=0.5, smooth_weight=0.15, lstm_dropout=0.3)
     torch.set_num_threads(1)
-    a = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
-    b = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
+    a, _ = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
+    b, _ = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
     assert a.cfg.lstm_dropout == 0.3
     for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
         assert torch.equal(p, q), name
-    plain = train_model(cfg, trials, norm, 3, torch.device("cpu"), Recipe(name="p", epochs=2, batch_size=2), log=lambda _: None)
+    plain, _ = train_model(cfg, trials, norm, 3, torch.device("cpu"), Recipe(name="p", epochs=2, batch_size=2), log=lambda _: None)
     assert not torch.equal(plain.fc.weight, a.fc.weight)
+
+
+def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch):
+    import tools.train as tr
+
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    cfg = ModelConfig(**SMALL)
+    # Dropout and shuffling both draw random numbers, so both generators must be restored.
+    r = Recipe(name="r", epochs=4, batch_size=2, schedule="cosine", lstm_dropout=0.3)
+    monkeypatch.setattr(tr, "CHECKPOINT_EVERY", 2)
+    torch.set_num_threads(1)
+    whole, _ = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None)
+
+    ckpt = tmp_path / "run.pt"
+    saves = []
+
+    def save_then_stop(path, state):
+        tr_save(path, state)
+        saves.append(state["epoch"])
+        raise KeyboardInterrupt  # the session ends right after the first checkpoint
+
+    tr_save = tr.save_checkpoint
+    monkeypatch.setattr(tr, "save_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None, checkpoint=ckpt)
+    assert saves == [2] and ckpt.exists()
+    monkeypatch.setattr(tr, "save_checkpoint", tr_save)
+    logs = []
+    resumed, seconds = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=logs.append, checkpoint=ckpt)
+    assert any("resumed" in m and "epoch 2" in m for m in logs) and seconds > 0
+    for (name, p), q in zip(whole.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(p, q), name
+    # Another run's checkpoint (here: another seed) is not taken for this one's.
+    logs.clear()
+    train_model(cfg, trials, norm, 6, torch.device("cpu"), r, log=logs.append, checkpoint=ckpt)
+    assert any("another run" in m for m in logs)
 
 
 def test_clipping_bounds_the_first_step():
@@ -119,8 +156,8 @@ def test_clipping_bounds_the_first_step():
     norm = jigsaws.normalisation(trials)
     cfg = ModelConfig(**SMALL)
     base = dict(epochs=1, batch_size=4, lr=1e-2)
-    clipped = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="c", clip_norm=1e-6, **base), log=lambda _: None)
-    free = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="f", **base), log=lambda _: None)
+    clipped, _ = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="c", clip_norm=1e-6, **base), log=lambda _: None)
+    free, _ = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="f", **base), log=lambda _: None)
     assert all(torch.isfinite(p).all() for p in clipped.parameters())
     assert not torch.equal(clipped.fc.weight, free.fc.weight)
 
