@@ -1,15 +1,20 @@
 // One step of a causal ED-TCN level, for streaming: one new output of a temporal convolution
-// from a ring buffer of its recent inputs, and the pooling of two consecutive outputs.
+// from a ring buffer of its recent inputs, its channel normalisation, and the pooling of two
+// consecutive outputs.
 //
-// conv_step: out[out_offset + o] = norm?(bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i]) with
+// conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
 //   j_k = newest - (K - 1) + k the input stream's index under tap k (taps before the stream's
 //   start are the causal zero padding). The ring holds the *source* stream at slots
 //   (index mod ring_len); `up` = 2 reads each source value twice (the decoder's nearest
-//   upsampling): in[j] = source[j / up]. With NORM, Lea's channel normalisation follows
-//   (ReLU, then divide by the max over channels + 1e-5), so one workgroup computes every output.
+//   upsampling): in[j] = source[j / up]. One invocation per output, in workgroups of WG, so
+//   that a step's outputs spread over a device's cores (one workgroup for them all ran 1.3 to
+//   1.6x slower on a 2-core software adapter; a workgroup per output, its threads splitting
+//   the sum, slower still for 13 input channels).
+// norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
+//   divide by the max over channels + 1e-5), in one workgroup.
 // pool_step: out[out_offset + c] = max(pair[a + c], pair[b + c]).
 //
-// Prepended by src/kernels/stream.rs: WG, MAX_C, NORM, and `struct Params` (StreamParams).
+// Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> ring: array<f32>;   // [ring_len, cin] | pool: pairs
@@ -17,51 +22,49 @@
 @group(0) @binding(3) var<storage, read> bias: array<f32>;   // [cout]
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
 
-var<workgroup> vals: array<f32, MAX_C>;
 var<workgroup> red: array<f32, WG>;
 
 @compute @workgroup_size(WG)
-fn conv_step(@builtin(local_invocation_id) lid: vec3<u32>) {
+fn conv_step(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let o = gid.x;
+    if (o >= p.cout) {
+        return;
+    }
+    var acc = bias[o];
+    for (var k = 0u; k < p.k; k++) {
+        // j = newest + k - (k_size - 1), skipped while negative (before the stream began).
+        if (p.newest + k + 1u < p.k) {
+            continue;
+        }
+        let j = p.newest + k + 1u - p.k;
+        let row = ((j / p.up) % p.ring_len) * p.cin;
+        let w0 = o * p.cin * p.k + k;
+        for (var i = 0u; i < p.cin; i++) {
+            acc += weight[w0 + i * p.k] * ring[row + i];
+        }
+    }
+    out[p.out_offset + o] = acc;
+}
+
+@compute @workgroup_size(WG)
+fn norm_step(@builtin(local_invocation_id) lid: vec3<u32>) {
     let tid = lid.x;
+    var m = 0.0;
     for (var o = tid; o < p.cout; o += WG) {
-        var acc = bias[o];
-        for (var k = 0u; k < p.k; k++) {
-            // j = newest + k - (k_size - 1), skipped while negative (before the stream began).
-            if (p.newest + k + 1u < p.k) {
-                continue;
-            }
-            let j = p.newest + k + 1u - p.k;
-            let row = ((j / p.up) % p.ring_len) * p.cin;
-            let w0 = o * p.cin * p.k + k;
-            for (var i = 0u; i < p.cin; i++) {
-                acc += weight[w0 + i * p.k] * ring[row + i];
-            }
-        }
-        vals[o] = acc;
+        m = max(m, out[p.out_offset + o]);
     }
+    red[tid] = m;
     workgroupBarrier();
-    var inv = 1.0;
-    if (NORM) {
-        var m = 0.0;
-        for (var o = tid; o < p.cout; o += WG) {
-            m = max(m, vals[o]);
+    for (var s = WG / 2u; s > 0u; s = s / 2u) {
+        if (tid < s) {
+            red[tid] = max(red[tid], red[tid + s]);
         }
-        red[tid] = m;
         workgroupBarrier();
-        for (var s = WG / 2u; s > 0u; s = s / 2u) {
-            if (tid < s) {
-                red[tid] = max(red[tid], red[tid + s]);
-            }
-            workgroupBarrier();
-        }
-        inv = 1.0 / (red[0] + 1e-5);
     }
+    let inv = 1.0 / (red[0] + 1e-5);
     for (var o = tid; o < p.cout; o += WG) {
-        var v = vals[o];
-        if (NORM) {
-            v = max(v, 0.0) * inv;
-        }
-        out[p.out_offset + o] = v;
+        let at = p.out_offset + o;
+        out[at] = max(out[at], 0.0) * inv;
     }
 }
 

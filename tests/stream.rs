@@ -170,9 +170,13 @@ fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
         (0.95..1.10).contains(&ratio),
         "streamed / offline FLOPs = {ratio:.3}"
     );
+    // Where every level is due (t a multiple of 8): per ED-TCN branch 6 convolution steps,
+    // each with its normalisation, and 3 pools; 15 for the rest (LSTM steps, averages,
+    // concatenation, graph, head).
+    let bound = 3 * (6 * 2 + 3) + 15;
     assert!(
-        most_dispatches <= 48,
-        "{most_dispatches} dispatches in one push"
+        most_dispatches <= bound,
+        "{most_dispatches} dispatches in one push, expected at most {bound}"
     );
 }
 

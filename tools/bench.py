@@ -323,31 +323,30 @@ class TorchStream:
         return self.m.fc(feat)
 
 
-def stream_model(weights: Path | None, num_classes: int, log) -> tuple[MRGNet, dict, Path]:
+def stream_model(weights: Path | None, gestures: list[str], log, path: Path = Path("runs/bench/stream_random.safetensors")) -> tuple[MRGNet, dict, Path]:
     """The zero-delay causal model to stream: `weights`, or a full-size one with random weights
-    (latency does not depend on the values), written for the engine to load too."""
+    (latency does not depend on the values) over the data's `gestures`, written for the engine
+    to load too (it checks a trial's transcription against them)."""
     if weights is not None:
         m, cfg = export.load(weights)
         return m, cfg, weights
     torch.manual_seed(0)
-    m = MRGNet(ModelConfig(causal=True, zero_delay=True, num_classes=num_classes)).eval()
-    path = Path("runs/bench/stream_random.safetensors")
+    m = MRGNet(ModelConfig(causal=True, zero_delay=True, num_classes=len(gestures))).eval()
     norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * 13 for a in ("left", "right") for s in ("mean", "std")}
-    gestures = [f"G{i}" for i in range(1, num_classes + 1)]
     export.save(m, path, gestures, norm, {"trained_on": "random init (benchmark only)"})
     log(f"wrote {path} (full-size zero-delay causal MRG-Net, random weights)")
     m, cfg = export.load(path)
     return m, cfg, path
 
 
-def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path, trial: str, num_classes: int = 10, log=print) -> dict:
+def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path, trial: str, log=print) -> dict:
     """Per-sample latency of streaming one real trial: the engine (`mrgnet bench stream`) and
     PyTorch stepping the same model with the same state, in one run; PyTorch's stepped logits
     are checked against its own offline run first."""
     torch.set_num_threads(os.cpu_count() or 1)
-    model, cfg, path = stream_model(weights, num_classes, log)
+    model, cfg, path = stream_model(weights, jigsaws.vocabulary(root), log)
     split = jigsaws.features_split_of(cfg) or 1
-    tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), cfg["gestures"] if weights else jigsaws.vocabulary(root))
+    tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), cfg["gestures"])
     b = batch_tensors([tr], cfg["normalisation"], "cpu")
     t = len(tr.labels)
     video, left, right = b["video"][0, :t], b["left"][0, :t], b["right"][0, :t]

@@ -1,5 +1,5 @@
 //! Streaming steps of a causal ED-TCN (`shaders/stream.wgsl`): one new output of a temporal
-//! convolution from a ring buffer of its recent inputs (channel normalisation fused), and the
+//! convolution from a ring buffer of its recent inputs (and its channel normalisation), and the
 //! pooling of two consecutive outputs. `model::stream` drives them one sample at a time.
 
 use super::{dim, expect, f32_dims, STREAM};
@@ -14,9 +14,10 @@ crate::kernel_params! {
     pub struct StreamParams { cin, cout, k, newest, up, ring_len, out_offset, a, b }
 }
 
-/// Threads of the one workgroup that computes a step; the outputs a step may have.
-pub const WG: u32 = 128;
-pub const MAX_C: u32 = 1024;
+/// Threads of a workgroup: outputs of `conv_step` (a 2-core software adapter ran 64 outputs
+/// fastest in 2 to 8 workgroups), a whole step's outputs in `norm_step` (its tree reduction
+/// needs a power of two).
+pub const WG: u32 = 32;
 const _: () = assert!(WG.is_power_of_two());
 
 const CONV_BINDINGS: &[(u32, Binding)] = &[
@@ -26,6 +27,7 @@ const CONV_BINDINGS: &[(u32, Binding)] = &[
     (4, Binding::ReadWrite),
 ];
 const POOL_BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (4, Binding::ReadWrite)];
+const NORM_BINDINGS: &[(u32, Binding)] = &[(4, Binding::ReadWrite)];
 
 /// Where a convolution step reads: `ring [ring_len, cin]` holds the source stream by
 /// `index % ring_len`; the convolution's input at `j` is source `j / up`; `newest` is the
@@ -42,7 +44,8 @@ pub fn ring_slots(k: usize, up: usize) -> usize {
 }
 
 /// `out[out_offset..out_offset + Cout] = norm?(conv over the window ending at `newest`)` with
-/// `weight [Cout, Cin, K]`, `bias [Cout]`: PyTorch's causal `Conv1d` at one output step.
+/// `weight [Cout, Cin, K]`, `bias [Cout]`: PyTorch's causal `Conv1d` at one output step; with
+/// `norm`, Lea's channel normalisation of it after.
 pub fn conv_step(
     rec: &mut Recorder,
     ring: &Tensor,
@@ -57,11 +60,11 @@ pub fn conv_step(
     let [ring_len, cin] = f32_dims::<2>(op, ring)?;
     let [cout, wcin, k] = f32_dims::<3>(op, weight)?;
     expect(op, bias, &[cout])?;
-    if wcin != cin || cout as u32 > MAX_C || window.up == 0 || out_offset + cout > out.len() {
+    if wcin != cin || window.up == 0 || out_offset + cout > out.len() {
         return Err(Error::shape(
             op,
             format!(
-                "ring '{}' {:?}, weight '{}' {:?} (at most {MAX_C} outputs), up {}, into '{}' {:?} at {out_offset}",
+                "ring '{}' {:?}, weight '{}' {:?}, up {}, into '{}' {:?} at {out_offset}",
                 ring.name(),
                 ring.shape(),
                 weight.name(),
@@ -83,10 +86,8 @@ pub fn conv_step(
             ),
         ));
     }
-    let spec = KernelSpec::<StreamParams>::new(&STREAM, "conv_step", CONV_BINDINGS)
-        .with_u32("WG", WG)
-        .with_u32("MAX_C", MAX_C)
-        .with_bool("NORM", norm);
+    let spec =
+        KernelSpec::<StreamParams>::new(&STREAM, "conv_step", CONV_BINDINGS).with_u32("WG", WG);
     let params = StreamParams {
         cin: dim(op, cin)?,
         cout: dim(op, cout)?,
@@ -97,8 +98,20 @@ pub fn conv_step(
         out_offset: dim(op, out_offset)?,
         ..Default::default()
     };
-    let flops = (2 * cout * cin * k + if norm { 3 * cout } else { 0 }) as u64;
-    rec.dispatch(&spec, &params, &[ring, weight, bias, out], [1, 1, 1], flops)
+    let grid = grid_1d(rec.ctx(), groups(cout, WG))?;
+    rec.dispatch(
+        &spec,
+        &params,
+        &[ring, weight, bias, out],
+        grid,
+        (2 * cout * cin * k) as u64,
+    )?;
+    if norm {
+        let spec =
+            KernelSpec::<StreamParams>::new(&STREAM, "norm_step", NORM_BINDINGS).with_u32("WG", WG);
+        rec.dispatch(&spec, &params, &[out], [1, 1, 1], 3 * cout as u64)?;
+    }
+    Ok(())
 }
 
 /// `out[out_offset + c] = max(pair[a + c], pair[b + c])` for `c < channels`: the max-pool over
@@ -126,10 +139,8 @@ pub fn pool_step(
             ),
         ));
     }
-    let spec = KernelSpec::<StreamParams>::new(&STREAM, "pool_step", POOL_BINDINGS)
-        .with_u32("WG", WG)
-        .with_u32("MAX_C", MAX_C)
-        .with_bool("NORM", false);
+    let spec =
+        KernelSpec::<StreamParams>::new(&STREAM, "pool_step", POOL_BINDINGS).with_u32("WG", WG);
     let params = StreamParams {
         cout: dim(op, channels)?,
         out_offset: dim(op, out_offset)?,

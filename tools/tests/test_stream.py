@@ -27,3 +27,13 @@ def test_stepping_is_the_offline_model(variant):
 def test_only_zero_delay_models_step():
     with pytest.raises(ValueError, match="zero-delay"):
         TorchStream(MRGNet(ModelConfig(causal=True, **SMALL)))
+
+
+def test_the_benchmarks_random_model_has_the_datas_gestures(tmp_path):
+    # The engine checks a trial's transcription against the model's gestures, so a stand-in
+    # model with made-up names (G7 for G11) could not stream a real trial.
+    from tools.bench import stream_model
+
+    gestures = ["G1", "G2", "G3", "G4", "G5", "G6", "G8", "G9", "G10", "G11"]
+    m, cfg, path = stream_model(None, gestures, lambda _: None, tmp_path / "random.safetensors")
+    assert cfg["gestures"] == gestures and m.cfg.num_classes == 10 and m.cfg.zero_delay and path.exists()
