@@ -373,10 +373,19 @@ fn session(opts: &ContextOptions, weights: &Path) -> Result<Session> {
             action,
             kind: std::io::ErrorKind::NotFound,
             message,
-        } => Error::usage(format!(
-            "{path}: cannot {action}: {message}. Pass --weights FILE, or train weights with \
-             `python -m tools train` (the default model ships in {DEFAULT_WEIGHTS})"
-        )),
+        } => Error::usage(if weights == Path::new(DEFAULT_STREAM_WEIGHTS) {
+            // The usual hint would point to the offline default, which cannot stream.
+            format!(
+                "{path}: cannot {action}: {message}. Pass --weights FILE with a zero-delay \
+                 causal model, or train this one with `python -m tools train --all-trials \
+                 {DEFAULT_STREAM_WEIGHTS} --zero-delay`"
+            )
+        } else {
+            format!(
+                "{path}: cannot {action}: {message}. Pass --weights FILE, or train weights with \
+                 `python -m tools train` (the default model ships in {DEFAULT_WEIGHTS})"
+            )
+        }),
         other => other,
     })?;
     let ctx = Context::new(opts)?;

@@ -293,6 +293,27 @@ fn eval_names_each_skipped_trial_and_keeps_the_finished_ones() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+#[test]
+fn stream_without_its_default_weights_says_how_to_train_them() {
+    // Run where weights/ is not, so the default path is missing whether or not it ships.
+    let dir = std::env::temp_dir().join(format!("mrgnet-stream-default-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+        .args(["stream", "--trial", "Suturing_B001", "--fast"])
+        .current_dir(&dir)
+        .output()
+        .expect("run mrgnet");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("mrgnet_suturing_causal_features.safetensors: cannot read")
+            && stderr.contains("zero-delay causal model")
+            && stderr.contains("--zero-delay`"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 const STREAM_WEIGHTS: &str = "tests/fixtures/features_pure_kin_zero_delay.weights.safetensors";
 
 #[test]
