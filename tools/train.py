@@ -144,8 +144,18 @@ def load_checkpoint(path: Path | None, key: dict, log) -> dict | None:
     return state
 
 
-def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None) -> tuple[MRGNet, float]:
-    """The trained model and the seconds its training took (over every resumed part)."""
+@dataclasses.dataclass
+class Trained:
+    model: MRGNet
+    # Training time over every part of a resumed run.
+    seconds: float
+    # None, or the epoch it went on after and the commit of the code that began it.
+    resumed: dict | None = None
+
+
+def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None, commit: str = "") -> Trained:
+    """Train from `seed`, or go on from `checkpoint` if it holds this same run; `commit` (the
+    code's) is kept in the checkpoint so that a record can name both parts' code."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout)).to(device)
@@ -154,7 +164,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     use_norm = norm if cfg.uses_kinematics else None
     epochs = recipe.epochs
     key = {"config": cfg.to_dict(), "recipe": recipe.to_dict(), "seed": seed, "trials": [t.name for t in trials]}
-    first, spent = 1, 0.0
+    first, spent, resumed = 1, 0.0, None
     state = load_checkpoint(checkpoint, key, log)
     if state is not None:
         model.load_state_dict(state["model"])
@@ -162,6 +172,8 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
         rng.bit_generator.state = state["numpy_rng"]
         torch.set_rng_state(state["torch_rng"])
         first, spent = state["epoch"] + 1, state["seconds"]
+        resumed = {"after_epoch": state["epoch"], "begun_by_commit": state["commit"]}
+        commit = state["commit"]
         log(f"    resumed from {checkpoint} after epoch {state['epoch']}")
     for epoch in range(first, epochs + 1):
         start = time.perf_counter()
@@ -190,13 +202,14 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
                     "key": key,
                     "epoch": epoch,
                     "seconds": spent,
+                    "commit": commit,
                     "model": model.state_dict(),
                     "optimizer": opt.state_dict(),
                     "numpy_rng": rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(),
                 },
             )
-    return model, spent
+    return Trained(model, spent, resumed)
 
 
 def tool_commit() -> str:
@@ -253,7 +266,8 @@ def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device)
 def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
     """Train on `train`, score `scored`: the model and the fields every run record has."""
     commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
-    model, train_s = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint)
+    trained = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=commit)
+    model, train_s = trained.model, trained.seconds
     per_trial = score(model, scored, norm, device)
     return model, {
         "recipe": recipe.to_dict(),
@@ -261,6 +275,7 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
         "device": device_name(device),
         "torch": torch.__version__,
         "commit": commit,
+        "resumed": trained.resumed,
         "train_seconds": round(train_s, 1),
         "seconds_per_epoch": round(train_s / recipe.epochs, 2),
         "skipped_trials": skipped,
@@ -348,7 +363,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
     log(f"training {row_name(variant, causal, recipe, zero_delay)} on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
     checkpoint = checkpoint_path(runs, f"all_trials_{row_name(variant, causal, recipe, zero_delay)}_seed{seed}")
-    model, seconds = train_model(cfg, trials, norm, seed, device, recipe, log=log, checkpoint=checkpoint)
+    trained = train_model(cfg, trials, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
+    model, seconds = trained.model, trained.seconds
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
     export.save(model, out, vocab, norm, provenance)
     checkpoint.unlink(missing_ok=True)

@@ -103,12 +103,12 @@ def test_every_option_trains_and_repeats():
     cfg = ModelConfig(**SMALL)
     r = Recipe(name="all", epochs=2, batch_size=2, schedule="cosine", clip_norm=0.5, smooth_weight=0.15, lstm_dropout=0.3)
     torch.set_num_threads(1)
-    a, _ = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
-    b, _ = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None)
+    a = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None).model
+    b = train_model(cfg, trials, norm, 3, torch.device("cpu"), r, log=lambda _: None).model
     assert a.cfg.lstm_dropout == 0.3
     for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
         assert torch.equal(p, q), name
-    plain, _ = train_model(cfg, trials, norm, 3, torch.device("cpu"), Recipe(name="p", epochs=2, batch_size=2), log=lambda _: None)
+    plain = train_model(cfg, trials, norm, 3, torch.device("cpu"), Recipe(name="p", epochs=2, batch_size=2), log=lambda _: None).model
     assert not torch.equal(plain.fc.weight, a.fc.weight)
 
 
@@ -122,7 +122,7 @@ def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch):
     r = Recipe(name="r", epochs=4, batch_size=2, schedule="cosine", lstm_dropout=0.3)
     monkeypatch.setattr(tr, "CHECKPOINT_EVERY", 2)
     torch.set_num_threads(1)
-    whole, _ = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None)
+    whole = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None).model
 
     ckpt = tmp_path / "run.pt"
     saves = []
@@ -135,13 +135,15 @@ def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch):
     tr_save = tr.save_checkpoint
     monkeypatch.setattr(tr, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
-        train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None, checkpoint=ckpt)
+        train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None, checkpoint=ckpt, commit="first")
     assert saves == [2] and ckpt.exists()
     monkeypatch.setattr(tr, "save_checkpoint", tr_save)
     logs = []
-    resumed, seconds = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=logs.append, checkpoint=ckpt)
-    assert any("resumed" in m and "epoch 2" in m for m in logs) and seconds > 0
-    for (name, p), q in zip(whole.state_dict().items(), resumed.state_dict().values()):
+    resumed = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=logs.append, checkpoint=ckpt, commit="second")
+    assert any("resumed" in m and "epoch 2" in m for m in logs) and resumed.seconds > 0
+    # The record names the code that began the run, not only the code that finished it.
+    assert resumed.resumed == {"after_epoch": 2, "begun_by_commit": "first"}
+    for (name, p), q in zip(whole.state_dict().items(), resumed.model.state_dict().values()):
         assert torch.equal(p, q), name
     # Another run's checkpoint (here: another seed) is not taken for this one's.
     logs.clear()
@@ -156,8 +158,8 @@ def test_clipping_bounds_the_first_step():
     norm = jigsaws.normalisation(trials)
     cfg = ModelConfig(**SMALL)
     base = dict(epochs=1, batch_size=4, lr=1e-2)
-    clipped, _ = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="c", clip_norm=1e-6, **base), log=lambda _: None)
-    free, _ = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="f", **base), log=lambda _: None)
+    clipped = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="c", clip_norm=1e-6, **base), log=lambda _: None).model
+    free = train_model(cfg, trials, norm, 0, torch.device("cpu"), Recipe(name="f", **base), log=lambda _: None).model
     assert all(torch.isfinite(p).all() for p in clipped.parameters())
     assert not torch.equal(clipped.fc.weight, free.fc.weight)
 
