@@ -1,8 +1,12 @@
-// Tiled matrix multiply with fused bias and ReLU: Y[M, N] = X[M, K] * B + bias.
+// Matrix multiply with fused bias and ReLU: Y[M, N] = X[M, K] * B + bias.
 // B is W^T for a PyTorch Linear weight W[N, K] (TRANS_B) or a plain [K, N] matrix.
 //
+// main: tiled, a TM x TN output tile per workgroup. gemv: one invocation per output, for the
+// few-row products of a stream (M = 1 to 3), where a 64-row tile would compute 64 rows to keep
+// one (on a software adapter, 4.8 ms for a 1 x 192 x 10 head).
+//
 // Prepended by the Rust wrapper (src/kernels/matmul.rs): TM, TN, TK (tile sizes), WG_X, WG_Y
-// (workgroup shape), RM = TM / WG_Y and RN = TN / WG_X (outputs per thread), TRANS_B,
+// (workgroup shape), RM = TM / WG_Y and RN = TN / WG_X (outputs per thread), GEMV_WG, TRANS_B,
 // HAS_BIAS, RELU, and `struct Params` (MatmulParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -89,4 +93,31 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             }
         }
     }
+}
+
+@compute @workgroup_size(GEMV_WG)
+fn gemv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let idx = gid.x + gid.y * nwg.x * GEMV_WG;
+    if (idx >= p.m * p.n) {
+        return;
+    }
+    let m = idx / p.n;
+    let n = idx % p.n;
+    var acc = 0.0;
+    for (var k = 0u; k < p.k; k++) {
+        var b: f32;
+        if (TRANS_B) {
+            b = w[n * p.k + k];
+        } else {
+            b = w[k * p.n + n];
+        }
+        acc = fma(x[m * p.k + k], b, acc);
+    }
+    if (HAS_BIAS) {
+        acc += bias[n];
+    }
+    if (RELU) {
+        acc = max(acc, 0.0);
+    }
+    y[idx] = acc;
 }

@@ -7,9 +7,12 @@
 //   start are the causal zero padding). The ring holds the *source* stream at slots
 //   (index mod ring_len); `up` = 2 reads each source value twice (the decoder's nearest
 //   upsampling): in[j] = source[j / up]. One invocation per output, in workgroups of WG, so
-//   that a step's outputs spread over a device's cores (one workgroup for them all ran 1.3 to
-//   1.6x slower on a 2-core software adapter; a workgroup per output, its threads splitting
-//   the sum, slower still for 13 input channels).
+//   that a step's outputs spread over a device's cores, each reading vec4s: the weights in step
+//   layout [cout, k, cin_padded] (made by step_layout), ring rows of cin_padded, channels
+//   padded with zeros to a multiple of 4. On a 2-core software adapter this ran 2 to 2.3x
+//   faster than scalar loads, and a workgroup for all outputs, or a workgroup per output with
+//   its threads splitting the sum, slower than either.
+// step_layout: W [cout, cin, k] (PyTorch's) -> [cout, k, cin_padded], the padding zeros.
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
 //   divide by the max over channels + 1e-5), in one workgroup.
 // pool_step: out[out_offset + c] = max(pair[a + c], pair[b + c]).
@@ -17,10 +20,12 @@
 // Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> ring: array<f32>;   // [ring_len, cin] | pool: pairs
-@group(0) @binding(2) var<storage, read> weight: array<f32>; // [cout, cin, k]
-@group(0) @binding(3) var<storage, read> bias: array<f32>;   // [cout]
+@group(0) @binding(1) var<storage, read> pair: array<f32>;         // pool_step: [2, C]
+@group(0) @binding(2) var<storage, read> weight: array<f32>;       // step_layout: [cout, cin, k]
+@group(0) @binding(3) var<storage, read> bias: array<f32>;         // [cout]
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
+@group(0) @binding(5) var<storage, read> ring: array<vec4<f32>>;   // [ring_len, cin_padded / 4]
+@group(0) @binding(6) var<storage, read> step_w: array<vec4<f32>>; // [cout, k, cin_padded / 4]
 
 var<workgroup> red: array<f32, WG>;
 
@@ -30,6 +35,7 @@ fn conv_step(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (o >= p.cout) {
         return;
     }
+    let c4 = p.cin_padded / 4u;
     var acc = bias[o];
     for (var k = 0u; k < p.k; k++) {
         // j = newest + k - (k_size - 1), skipped while negative (before the stream began).
@@ -37,13 +43,29 @@ fn conv_step(@builtin(global_invocation_id) gid: vec3<u32>) {
             continue;
         }
         let j = p.newest + k + 1u - p.k;
-        let row = ((j / p.up) % p.ring_len) * p.cin;
-        let w0 = o * p.cin * p.k + k;
-        for (var i = 0u; i < p.cin; i++) {
-            acc += weight[w0 + i * p.k] * ring[row + i];
+        let row = ((j / p.up) % p.ring_len) * c4;
+        let w0 = (o * p.k + k) * c4;
+        for (var i = 0u; i < c4; i++) {
+            acc += dot(step_w[w0 + i], ring[row + i]);
         }
     }
     out[p.out_offset + o] = acc;
+}
+
+@compute @workgroup_size(WG)
+fn step_layout(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let idx = gid.x + gid.y * nwg.x * WG;
+    if (idx >= p.cout * p.k * p.cin_padded) {
+        return;
+    }
+    let i = idx % p.cin_padded;
+    let k = (idx / p.cin_padded) % p.k;
+    let o = idx / (p.cin_padded * p.k);
+    var v = 0.0;
+    if (i < p.cin) {
+        v = weight[(o * p.cin + i) * p.k + k];
+    }
+    out[idx] = v;
 }
 
 @compute @workgroup_size(WG)
@@ -74,5 +96,5 @@ fn pool_step(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (c >= p.cout) {
         return;
     }
-    out[p.out_offset + c] = max(ring[p.a + c], ring[p.b + c]);
+    out[p.out_offset + c] = max(pair[p.a + c], pair[p.b + c]);
 }

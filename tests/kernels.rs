@@ -24,10 +24,14 @@ fn read_all(rec: Recorder, outs: &[&Tensor]) -> Vec<Vec<f32>> {
 #[test]
 fn linear_and_matmul_match_reference() {
     let mut rng = Rng::new(1);
-    // (M, K, N): tiny, awkward (not multiples of 64 / 16), and a few tiles in each direction.
+    // (M, K, N): tiny, awkward (not multiples of 64 / 16), and a few tiles in each direction;
+    // up to GEMV_MAX_ROWS rows take the one-invocation-per-output kernel, beyond it the tiles.
     for &(m, k, n) in &[
         (1, 1, 1),
+        (1, 192, 10),
         (3, 13, 5),
+        (4, 64, 300),
+        (5, 64, 70),
         (65, 70, 129),
         (130, 64, 256),
         (1000, 13, 256),
@@ -53,7 +57,7 @@ fn linear_and_matmul_match_reference() {
             );
         }
     }
-    for &(m, k, n) in &[(5, 17, 33), (67, 64, 192)] {
+    for &(m, k, n) in &[(3, 64, 128), (5, 17, 33), (67, 64, 192)] {
         let a = rng.vec(m * k);
         let b = rng.vec(k * n);
         let want = reference::matmul(&a, m, k, &b, n, false, None, false);
@@ -308,12 +312,20 @@ fn stream_steps_match_reference() {
         let out = poisoned("out", &[2 * cout + 3]);
         let mut rec = Recorder::new(ctx());
         let window = stream::RingWindow { newest, up };
+        // The GPU's ring has rows padded to a multiple of 4 (zeros), and the step reads the
+        // weights in its own layout, made on the GPU from PyTorch's.
+        let row = stream::padded(cin);
+        let mut padded_ring = vec![0.0; ring_len * row];
+        for (slot, values) in ring.chunks(cin).enumerate() {
+            padded_ring[slot * row..slot * row + cin].copy_from_slice(values);
+        }
         let (tr, tw, tb) = (
-            upload("ring", &[ring_len, cin], &ring),
+            upload("ring", &[ring_len, row], &padded_ring),
             upload("w", &[cout, cin, k], &w),
             upload("b", &[cout], &b),
         );
-        stream::conv_step(&mut rec, &tr, window, &tw, &tb, norm, &out, cout + 3).unwrap();
+        let step_w = stream::step_weight(&mut rec, &tw, "w_step").unwrap();
+        stream::conv_step(&mut rec, &tr, window, &step_w, &tb, norm, &out, cout + 3).unwrap();
         let got = read_all(rec, &[&out]).remove(0);
         assert!(
             got[..cout + 3].iter().all(|v| v.is_nan()),
@@ -349,11 +361,12 @@ fn stream_steps_match_reference() {
 #[test]
 fn a_ring_too_short_for_its_kernel_is_refused() {
     let mut rec = Recorder::new(ctx());
+    let w = stream::step_weight(&mut rec, &upload("w", &[2, 4, 51], &[0.0; 408]), "w").unwrap();
     let e = stream::conv_step(
         &mut rec,
         &upload("ring", &[25, 4], &[0.0; 100]),
         stream::RingWindow { newest: 0, up: 1 },
-        &upload("w", &[2, 4, 51], &[0.0; 408]),
+        &w,
         &upload("b", &[2], &[0.0; 2]),
         true,
         &poisoned("out", &[2]),

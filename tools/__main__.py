@@ -147,7 +147,7 @@ def run(a) -> int:
 
         if a.stream:
             out = a.json if a.json != Path("results/bench/latest.json") else Path("results/bench/stream-latest.json")
-            bench.bench_stream(a.stream_weights, a.data, a.engine, out, a.trial)
+            bench.bench_stream(a.stream_weights, a.data, a.engine, out, a.trial, a.rounds)
             return 0
         bench.bench(a.weights, a.data, a.engine, a.json, a.rounds, a.device, a.trial)
         return 0

@@ -339,9 +339,19 @@ def stream_model(weights: Path | None, gestures: list[str], log, path: Path = Pa
     return m, cfg, path
 
 
-def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path, trial: str, log=print) -> dict:
+def round_medians(runs: list[dict]) -> dict:
+    """Each latency statistic and the rate as the median over rounds, with every round kept."""
+    return {
+        "latency_ms": {k: statistics.median(r["latency_ms"][k] for r in runs) for k in ("p50", "p99", "max")},
+        "samples_per_s": statistics.median(r["samples_per_s"] for r in runs),
+        "runs": runs,
+    }
+
+
+def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path, trial: str, rounds: int = 3, log=print) -> dict:
     """Per-sample latency of streaming one real trial: the engine (`mrgnet bench stream`) and
-    PyTorch stepping the same model with the same state, in one run; PyTorch's stepped logits
+    PyTorch stepping the same model with the same state, alternating round by round so that a
+    noisy machine's slow phases hit both; medians over the rounds. PyTorch's stepped logits
     are checked against its own offline run first."""
     torch.set_num_threads(os.cpu_count() or 1)
     model, cfg, path = stream_model(weights, jigsaws.vocabulary(root), log)
@@ -352,32 +362,38 @@ def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path,
     video, left, right = b["video"][0, :t], b["left"][0, :t], b["right"][0, :t]
     with torch.inference_mode():
         offline = model(video[None], left[None], right[None])[0]
-    st = TorchStream(model)
-    times, stepped = [], []
-    for i in range(t):
-        start = time.perf_counter()
-        stepped.append(st.push(video[i], left[i], right[i]))
-        times.append((time.perf_counter() - start) * 1e3)
-    err = rel_err(torch.stack(stepped).numpy(), offline.numpy())
-    log(f"PyTorch stepped vs offline logits: relative error {err:.1e}")
-    if err > 1e-4:
-        raise SystemExit(f"the PyTorch stream disagrees with its offline run: {err:.1e}")
     env = dict(os.environ)
     env.setdefault("XDG_RUNTIME_DIR", "/tmp")
-    p = subprocess.run([str(engine), "bench", "stream", "--json", "--weights", str(path), "--trial", trial, "--data", str(root)], capture_output=True, text=True, env=env)
-    if p.returncode != 0:
-        raise SystemExit(f"engine failed: {p.stderr.strip()}")
-    e = json.loads(p.stdout.strip().splitlines()[-1])
     q = lambda v, x: float(np.percentile(v, x, method="inverted_cdf"))
-    total_s = sum(times) / 1e3
+    engine_runs, torch_runs, err = [], [], 0.0
+    for r in range(rounds):
+        st = TorchStream(model)
+        times, stepped = [], []
+        for i in range(t):
+            start = time.perf_counter()
+            stepped.append(st.push(video[i], left[i], right[i]))
+            times.append((time.perf_counter() - start) * 1e3)
+        err = max(err, rel_err(torch.stack(stepped).numpy(), offline.numpy()))
+        if err > 1e-4:
+            raise SystemExit(f"the PyTorch stream disagrees with its offline run: {err:.1e}")
+        torch_runs.append({"latency_ms": {"p50": q(times, 50), "p99": q(times, 99), "max": max(times)}, "samples_per_s": t / (sum(times) / 1e3)})
+        p = subprocess.run([str(engine), "bench", "stream", "--json", "--weights", str(path), "--trial", trial, "--data", str(root)], capture_output=True, text=True, env=env)
+        if p.returncode != 0:
+            raise SystemExit(f"engine failed: {p.stderr.strip()}")
+        engine_runs.append(json.loads(p.stdout.strip().splitlines()[-1]))
+        log(f"round {r + 1}/{rounds}: engine p50 {engine_runs[-1]['latency_ms']['p50']:.1f} ms, PyTorch p50 {torch_runs[-1]['latency_ms']['p50']:.1f} ms")
+    log(f"PyTorch stepped vs offline logits: relative error {err:.1e}")
+
+    e = engine_runs[-1]
     report = {
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
         "trial": trial,
         "samples": t,
         "weights": str(path),
-        "engine": e,
-        "pytorch": {"version": torch.__version__, "threads": torch.get_num_threads(), "latency_ms": {"p50": q(times, 50), "p99": q(times, 99), "max": max(times)}, "samples_per_s": t / total_s},
+        "rounds": rounds,
+        "engine": {"adapter": e["adapter"], "per_sample": e["per_sample"]} | round_medians(engine_runs),
+        "pytorch": {"version": torch.__version__, "threads": torch.get_num_threads()} | round_medians(torch_runs),
         "pytorch_stepped_vs_offline_rel_err": err,
     }
     out_json.parent.mkdir(parents=True, exist_ok=True)
@@ -390,7 +406,7 @@ def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path,
 def stream_table(r: dict) -> str:
     e, p = r["engine"], r["pytorch"]
     rows = [("engine", e["adapter"], e["latency_ms"], e["samples_per_s"]), ("PyTorch stepping", f"{p['version']} CPU, {p['threads']} threads", p["latency_ms"], p["samples_per_s"])]
-    lines = [f"{r['trial']}, {r['samples']} samples, streamed one at a time", "", "| contestant | on | p50 ms | p99 ms | max ms | samples/s | x 10 Hz |", "|---|---|---:|---:|---:|---:|---:|"]
+    lines = [f"{r['trial']}, {r['samples']} samples, streamed one at a time; medians of {r['rounds']} alternating rounds", "", "| contestant | on | p50 ms | p99 ms | max ms | samples/s | x 10 Hz |", "|---|---|---:|---:|---:|---:|---:|"]
     for name, on, lat, sps in rows:
         lines.append(f"| {name} | {on} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | {sps:.0f} | {sps / 10:.0f}x |")
     return "\n".join(lines)

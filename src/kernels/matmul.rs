@@ -3,7 +3,14 @@
 
 use super::{dim, expect, f32_dims, gemm_tile, MATMUL};
 use crate::error::{Error, Result};
+use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+
+/// Products of at most this many rows take `gemv` (an invocation per output), the rest the
+/// tiled kernel: a stream's head, LSTM input and graph messages have 1 to 3 rows, and a
+/// 1 x 192 x 10 head ran 4.8 ms tiled on a software adapter.
+pub const GEMV_MAX_ROWS: usize = 4;
+const GEMV_WG: u32 = 64;
 
 crate::kernel_params! {
     /// `shaders/matmul.wgsl`'s parameters: `Y[m, n] = X[m, k] B`.
@@ -46,28 +53,31 @@ fn run(
         expect(op, b, &[n])?;
     }
     expect(op, out, &[m, n])?;
-    let spec = gemm_tile::apply(KernelSpec::<MatmulParams>::new(&MATMUL, "main", BINDINGS))
+    let gemv = m <= GEMV_MAX_ROWS;
+    let spec =
+        KernelSpec::<MatmulParams>::new(&MATMUL, if gemv { "gemv" } else { "main" }, BINDINGS);
+    let spec = gemm_tile::apply(spec)
+        .with_u32("GEMV_WG", GEMV_WG)
         .with_bool("TRANS_B", trans_b)
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("RELU", relu);
     let unused = rec.ctx().unused().clone();
-    let grid = [
-        dim(op, (n as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
-        dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
-        1,
-    ];
     let params = MatmulParams {
         m: dim(op, m)?,
         n: dim(op, n)?,
         k: dim(op, k)?,
     };
-    rec.dispatch(
-        &spec,
-        &params,
-        &[x, w, bias.unwrap_or(&unused), out],
-        grid,
-        gemm_tile::work(m, n, k),
-    )
+    let buffers = [x, w, bias.unwrap_or(&unused), out];
+    if gemv {
+        let grid = grid_1d(rec.ctx(), groups(m * n, GEMV_WG))?;
+        return rec.dispatch(&spec, &params, &buffers, grid, 2 * (m * n * k) as u64);
+    }
+    let grid = [
+        dim(op, (n as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
+        dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
+        1,
+    ];
+    rec.dispatch(&spec, &params, &buffers, grid, gemm_tile::work(m, n, k))
 }
 
 /// `out[M, N] = x[M, K] W^T (+ bias) (ReLU)`, with `W` a `[N, K]` Linear weight.

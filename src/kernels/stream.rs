@@ -8,10 +8,11 @@ use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
-    /// `shaders/stream.wgsl`'s parameters. conv_step: sizes, the input stream's newest index,
-    /// the upsampling factor, the ring's length and where the output goes. pool_step: `cout`
+    /// `shaders/stream.wgsl`'s parameters. conv_step: sizes (`cin_padded` the channels of a ring
+    /// row), the input stream's newest index, the upsampling factor, the ring's length and where
+    /// the output goes. step_layout: `cin`, `cin_padded`, `cout`, `k`. pool_step: `cout`
     /// channels of the pair at offsets `a` and `b` into `out_offset`.
-    pub struct StreamParams { cin, cout, k, newest, up, ring_len, out_offset, a, b }
+    pub struct StreamParams { cin, cin_padded, cout, k, newest, up, ring_len, out_offset, a, b }
 }
 
 /// Threads of a workgroup: outputs of `conv_step` (a 2-core software adapter ran 64 outputs
@@ -21,15 +22,50 @@ pub const WG: u32 = 32;
 const _: () = assert!(WG.is_power_of_two());
 
 const CONV_BINDINGS: &[(u32, Binding)] = &[
-    (1, Binding::Read),
-    (2, Binding::Read),
     (3, Binding::Read),
     (4, Binding::ReadWrite),
+    (5, Binding::Read),
+    (6, Binding::Read),
 ];
+const LAYOUT_BINDINGS: &[(u32, Binding)] = &[(2, Binding::Read), (4, Binding::ReadWrite)];
 const POOL_BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (4, Binding::ReadWrite)];
 const NORM_BINDINGS: &[(u32, Binding)] = &[(4, Binding::ReadWrite)];
 
-/// Where a convolution step reads: `ring [ring_len, cin]` holds the source stream by
+/// Channels of a ring row and of a step weight's input: `c` padded with zeros to a multiple of
+/// 4, so a step reads vec4s.
+pub fn padded(c: usize) -> usize {
+    c.next_multiple_of(4)
+}
+
+/// A convolution's weights as [`conv_step`] reads them: `[Cout, K, padded(Cin)]`.
+pub struct StepWeight {
+    pub tensor: Tensor,
+    /// The real input channels (the rest of a row is padding).
+    pub cin: usize,
+}
+
+/// A convolution's `weight [Cout, Cin, K]` (PyTorch's layout) in step layout, made on the GPU
+/// (done once, when a stream starts).
+pub fn step_weight(rec: &mut Recorder, weight: &Tensor, name: &str) -> Result<StepWeight> {
+    let op = "step_layout";
+    let [cout, cin, k] = f32_dims::<3>(op, weight)?;
+    let cin_padded = padded(cin);
+    let tensor = rec.ctx().zeros(name, &[cout, k, cin_padded])?;
+    let spec =
+        KernelSpec::<StreamParams>::new(&STREAM, "step_layout", LAYOUT_BINDINGS).with_u32("WG", WG);
+    let params = StreamParams {
+        cin: dim(op, cin)?,
+        cin_padded: dim(op, cin_padded)?,
+        cout: dim(op, cout)?,
+        k: dim(op, k)?,
+        ..Default::default()
+    };
+    let grid = grid_1d(rec.ctx(), groups(tensor.len(), WG))?;
+    rec.dispatch(&spec, &params, &[weight, &tensor], grid, 0)?;
+    Ok(StepWeight { tensor, cin })
+}
+
+/// Where a convolution step reads: `ring [ring_len, padded(cin)]` holds the source stream by
 /// `index % ring_len`; the convolution's input at `j` is source `j / up`; `newest` is the
 /// input index this step ends at.
 #[derive(Debug, Clone, Copy)]
@@ -44,31 +80,37 @@ pub fn ring_slots(k: usize, up: usize) -> usize {
 }
 
 /// `out[out_offset..out_offset + Cout] = norm?(conv over the window ending at `newest`)` with
-/// `weight [Cout, Cin, K]`, `bias [Cout]`: PyTorch's causal `Conv1d` at one output step; with
-/// `norm`, Lea's channel normalisation of it after.
+/// `weight` (PyTorch's `[Cout, Cin, K]` in step layout), `bias [Cout]`: PyTorch's causal
+/// `Conv1d` at one output step; with `norm`, Lea's channel normalisation of it after.
 pub fn conv_step(
     rec: &mut Recorder,
     ring: &Tensor,
     window: RingWindow,
-    weight: &Tensor,
+    weight: &StepWeight,
     bias: &Tensor,
     norm: bool,
     out: &Tensor,
     out_offset: usize,
 ) -> Result<()> {
     let op = "conv_step";
-    let [ring_len, cin] = f32_dims::<2>(op, ring)?;
-    let [cout, wcin, k] = f32_dims::<3>(op, weight)?;
+    let [ring_len, row] = f32_dims::<2>(op, ring)?;
+    let [cout, k, cin_padded] = f32_dims::<3>(op, &weight.tensor)?;
+    let cin = weight.cin;
     expect(op, bias, &[cout])?;
-    if wcin != cin || window.up == 0 || out_offset + cout > out.len() {
+    if row != cin_padded
+        || cin_padded != padded(cin)
+        || window.up == 0
+        || out_offset + cout > out.len()
+    {
         return Err(Error::shape(
             op,
             format!(
-                "ring '{}' {:?}, weight '{}' {:?}, up {}, into '{}' {:?} at {out_offset}",
+                "ring '{}' {:?} (rows of {} for {cin} input channels), weight '{}' {:?}, up {}, into '{}' {:?} at {out_offset}",
                 ring.name(),
                 ring.shape(),
-                weight.name(),
-                weight.shape(),
+                padded(cin),
+                weight.tensor.name(),
+                weight.tensor.shape(),
                 window.up,
                 out.name(),
                 out.shape()
@@ -90,6 +132,7 @@ pub fn conv_step(
         KernelSpec::<StreamParams>::new(&STREAM, "conv_step", CONV_BINDINGS).with_u32("WG", WG);
     let params = StreamParams {
         cin: dim(op, cin)?,
+        cin_padded: dim(op, cin_padded)?,
         cout: dim(op, cout)?,
         k: dim(op, k)?,
         newest: dim(op, window.newest)?,
@@ -102,7 +145,7 @@ pub fn conv_step(
     rec.dispatch(
         &spec,
         &params,
-        &[ring, weight, bias, out],
+        &[bias, out, ring, &weight.tensor],
         grid,
         (2 * cout * cin * k) as u64,
     )?;

@@ -13,7 +13,7 @@
 use crate::config::InputMode;
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Context, Recorder, Tensor};
-use crate::kernels::stream::{self, RingWindow};
+use crate::kernels::stream::{self, RingWindow, StepWeight};
 use crate::kernels::{elementwise, head, layout, lstm, matmul};
 use crate::model::temporal::{Arm, ConvW, Tcn};
 use crate::model::Session;
@@ -57,15 +57,27 @@ pub struct Final {
     pub probs: Vec<f32>,
 }
 
-/// One convolution's ring of its source stream, `[slots, cin]`.
+/// One convolution's ring of its source stream, `[slots, stride]`: rows of `stream::padded(cin)`,
+/// the padding zeros, never written.
 struct Ring {
     buf: Tensor,
     slots: usize,
+    stride: usize,
+}
+
+impl Ring {
+    /// Where the source value of index `i` starts.
+    fn row(&self, i: usize) -> usize {
+        (i % self.slots) * self.stride
+    }
 }
 
 /// The streaming state of one ED-TCN: a ring per convolution, the last two outputs of each
-/// encoder level, the branch's output.
+/// encoder level, the branch's output; and each convolution's weights in the layout a step
+/// reads (a copy: the session keeps PyTorch's, which its offline kernels read).
 struct TcnState {
+    enc_w: Vec<StepWeight>,
+    dec_w: Vec<StepWeight>,
     enc_rings: Vec<Ring>,
     /// `[2, width]`: the outputs at even and odd level steps.
     enc_pairs: Vec<Tensor>,
@@ -97,14 +109,32 @@ pub struct Stream {
 }
 
 fn ring(ctx: &Context, name: &str, slots: usize, c: usize) -> Result<Ring> {
+    let stride = stream::padded(c);
     Ok(Ring {
-        buf: ctx.zeros(name, &[slots, c])?,
+        buf: ctx.zeros(name, &[slots, stride])?,
         slots,
+        stride,
     })
 }
 
 impl TcnState {
-    fn new(ctx: &Context, name: &str, net: &Tcn, cin: usize, k: usize) -> Result<TcnState> {
+    fn new(rec: &mut Recorder, name: &str, net: &Tcn, cin: usize, k: usize) -> Result<TcnState> {
+        let ctx = rec.ctx();
+        let (mut enc_w, mut dec_w) = (Vec::new(), Vec::new());
+        for (i, conv) in net.enc.iter().enumerate() {
+            enc_w.push(stream::step_weight(
+                rec,
+                &conv.weight,
+                &format!("{name}.enc{i}.step_weight"),
+            )?);
+        }
+        for (i, conv) in net.dec.iter().enumerate() {
+            dec_w.push(stream::step_weight(
+                rec,
+                &conv.weight,
+                &format!("{name}.dec{i}.step_weight"),
+            )?);
+        }
         let (mut enc_rings, mut enc_pairs, mut dec_rings) = (Vec::new(), Vec::new(), Vec::new());
         let mut c = cin;
         for (i, conv) in net.enc.iter().enumerate() {
@@ -127,6 +157,8 @@ impl TcnState {
             c = conv.bias.len();
         }
         Ok(TcnState {
+            enc_w,
+            dec_w,
             enc_rings,
             enc_pairs,
             dec_rings,
@@ -139,19 +171,10 @@ impl TcnState {
     /// 2^(levels - 1 - m) divides t; the last writes the branch's output.
     fn encode(&self, rec: &mut Recorder, net: &Tcn, t: usize) -> Result<()> {
         let levels = net.enc.len();
-        let step = |rec: &mut Recorder, conv: &ConvW, ring: &Ring, window, out: &Tensor, at| {
-            stream::conv_step(
-                rec,
-                &ring.buf,
-                window,
-                &conv.weight,
-                &conv.bias,
-                true,
-                out,
-                at,
-            )
+        let step = |rec: &mut Recorder, w, conv: &ConvW, ring: &Ring, window, out: &Tensor, at| {
+            stream::conv_step(rec, &ring.buf, window, w, &conv.bias, true, out, at)
         };
-        for (l, conv) in net.enc.iter().enumerate() {
+        for (l, (conv, w_step)) in net.enc.iter().zip(&self.enc_w).enumerate() {
             if t % (1 << l) != 0 {
                 break;
             }
@@ -159,7 +182,15 @@ impl TcnState {
             let w = conv.bias.len();
             let pair = &self.enc_pairs[l];
             let window = RingWindow { newest: n, up: 1 };
-            step(rec, conv, &self.enc_rings[l], window, pair, (n % 2) * w)?;
+            step(
+                rec,
+                w_step,
+                conv,
+                &self.enc_rings[l],
+                window,
+                pair,
+                (n % 2) * w,
+            )?;
             // Zero delay: pooled step i is max(y[2i - 1], y[2i]), due at the even step.
             if n % 2 == 0 {
                 let i = n / 2;
@@ -168,10 +199,10 @@ impl TcnState {
                     None => &self.dec_rings[0],
                 };
                 let prev = if n == 0 { 0 } else { w };
-                stream::pool_step(rec, pair, prev, 0, w, &target.buf, (i % target.slots) * w)?;
+                stream::pool_step(rec, pair, prev, 0, w, &target.buf, target.row(i))?;
             }
         }
-        for (m, conv) in net.dec.iter().enumerate() {
+        for (m, (conv, w_step)) in net.dec.iter().zip(&self.dec_w).enumerate() {
             let shift = levels - 1 - m;
             if t % (1 << shift) != 0 {
                 continue;
@@ -179,11 +210,16 @@ impl TcnState {
             let j = t >> shift;
             let window = RingWindow { newest: j, up: 2 };
             match self.dec_rings.get(m + 1) {
-                Some(next) => {
-                    let at = (j % next.slots) * conv.bias.len();
-                    step(rec, conv, &self.dec_rings[m], window, &next.buf, at)?
-                }
-                None => step(rec, conv, &self.dec_rings[m], window, &self.out, 0)?,
+                Some(next) => step(
+                    rec,
+                    w_step,
+                    conv,
+                    &self.dec_rings[m],
+                    window,
+                    &next.buf,
+                    next.row(j),
+                )?,
+                None => step(rec, w_step, conv, &self.dec_rings[m], window, &self.out, 0)?,
             }
         }
         Ok(())
@@ -192,7 +228,7 @@ impl TcnState {
     /// Write sample `t`'s input into the first ring.
     fn input(&self, ctx: &Context, t: usize, x: &[f32]) -> Result<()> {
         let r = &self.enc_rings[0];
-        ctx.write_at(&r.buf, (t % r.slots) * x.len(), x)
+        ctx.write_at(&r.buf, r.row(t), x)
     }
 }
 
@@ -215,9 +251,11 @@ impl Session {
             )));
         }
         let ctx = &self.ctx;
+        // The step-layout weights, made once on the GPU.
+        let mut rec = Recorder::new(ctx);
         let video = match &self.video_tcn {
             Some(net) => Some(TcnState::new(
-                ctx,
+                &mut rec,
                 "stream.video",
                 net,
                 cfg.feature_dim,
@@ -230,7 +268,7 @@ impl Session {
             let (cin, h) = (arm.lstm.input, cfg.hidden);
             let n = |s: &str| format!("stream.{name}.{s}");
             arms.push(ArmState {
-                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, cin, cfg.kernel)?,
+                tcn: TcnState::new(&mut rec, &n("tcn"), &arm.tcn, cin, cfg.kernel)?,
                 x: ctx.zeros(&n("x"), &[1, 1, cin])?,
                 h: [ctx.zeros(&n("h0"), &[1, h])?, ctx.zeros(&n("h1"), &[1, h])?],
                 c: [ctx.zeros(&n("c0"), &[1, h])?, ctx.zeros(&n("c1"), &[1, h])?],
@@ -239,6 +277,7 @@ impl Session {
                 k: ctx.zeros(&n("k"), &[1, h])?,
             });
         }
+        rec.submit()?;
         let mut st = Stream {
             session: self.id,
             t: 0,
@@ -354,7 +393,7 @@ impl Stream {
                 (Some(resnet), InputMode::Frames) => {
                     let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
                     let r = &state.enc_rings[0];
-                    rec.copy_into(&u, &r.buf, (t % r.slots) * cfg.feature_dim)?;
+                    rec.copy_into(&u, &r.buf, r.row(t))?;
                 }
                 _ => state.input(ctx, t, v)?,
             }

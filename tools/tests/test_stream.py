@@ -37,3 +37,14 @@ def test_the_benchmarks_random_model_has_the_datas_gestures(tmp_path):
     gestures = ["G1", "G2", "G3", "G4", "G5", "G6", "G8", "G9", "G10", "G11"]
     m, cfg, path = stream_model(None, gestures, lambda _: None, tmp_path / "random.safetensors")
     assert cfg["gestures"] == gestures and m.cfg.num_classes == 10 and m.cfg.zero_delay and path.exists()
+
+
+def test_stream_rounds_report_each_statistics_median():
+    from tools.bench import round_medians, stream_table
+
+    runs = [{"latency_ms": {"p50": p50, "p99": 10 * p50, "max": 20 * p50}, "samples_per_s": 100 / p50} for p50 in (3.0, 1.0, 2.0)]
+    m = round_medians(runs)
+    assert m["latency_ms"] == {"p50": 2.0, "p99": 20.0, "max": 40.0} and m["samples_per_s"] == 50.0 and m["runs"] == runs
+    report = {"trial": "T", "samples": 9, "rounds": 3, "engine": {"adapter": "gpu"} | m, "pytorch": {"version": "v", "threads": 2} | m}
+    table = stream_table(report)
+    assert "medians of 3 alternating rounds" in table and "| engine | gpu | 2.00 | 20.00 | 40.00 | 50 | 5x |" in table
