@@ -220,6 +220,40 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
     ] + out
 
 
+DELAY_HEAD = """## What zero decision delay costs
+
+A causal ED-TCN pools windows (2i, 2i + 1), so its labels wait for the rest of each group of 8
+samples (a decision delay of up to 7 samples, 0.7 s at 10 Hz); zero-delay pooling, windows
+(2i - 1, 2i), makes every label final when its sample arrives (docs/model.md). Each zero-delay
+row against the causal row of the same variant and recipe, on the folds both have. The budget,
+set before the runs: zero delay may cost at most 1 point of accuracy."""
+
+
+def delay_cost(runs: dict[str, list[dict]]) -> list[str]:
+    """Each `*_zero_delay*` row against its `*_causal*` twin on their common folds."""
+    out = []
+    for name in sorted(runs, key=order_key):
+        twin = name.replace("_zero_delay", "_causal")
+        if "_zero_delay" not in name or twin not in runs:
+            continue
+        common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[twin]})
+        if not common:
+            continue
+        cells, diff = [], {}
+        for key in ("accuracy", "edit", "f1_50"):
+            mine, ref = fold_means(runs[name], key), fold_means(runs[twin], key)
+            a, b = np.mean([mine[f] for f in common]), np.mean([ref[f] for f in common])
+            diff[key] = round(round(a, 1) - round(b, 1), 1)  # the difference of the printed figures
+            cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
+        verdict = "within the budget" if diff["accuracy"] >= -1.0 else f"over the budget by {-diff['accuracy'] - 1.0:.1f}"
+        if len(common) < 8:
+            verdict += f" so far ({len(common)} of 8 folds)"
+        out.append(f"| {name} vs {twin} | {', '.join(map(str, common))} | " + " | ".join(cells) + f" | {verdict} |")
+    if not out:
+        return []
+    return ["", DELAY_HEAD, "", "| rows | folds | accuracy | edit | F1@50 | zero delay's accuracy cost |", "|---|---|---|---|---|---|"] + out
+
+
 def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
     out, spans = [], []
@@ -370,6 +404,7 @@ def write(results: Path, out: Path) -> None:
     lines += tuning(results)
     lines += per_seed(runs)
     lines += paired(runs)
+    lines += delay_cost(runs)
     diag_path = Path(results) / "diagnosis.json"
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
     lines += diagnosis(diag, out.parent)

@@ -115,3 +115,22 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     write_tuning(root, recs)
     results.write(root, out)
     assert "**Winner: `smooth_cosine_50ep`** (criterion 86.5)" in out.read_text()
+
+
+def test_zero_delay_is_compared_with_its_causal_twin_on_common_folds(tmp_path):
+    zd, causal = "pure_kin_zero_delay@smooth_cosine", "pure_kin_causal@smooth_cosine"
+    write_records(tmp_path / "results", [
+        record(zd, 0, 1, 80.0, 70.0),
+        record(zd, 0, 2, 78.0, 66.0),
+        record(causal, 0, 1, 81.0, 71.0),
+        record(causal, 0, 2, 79.5, 69.0),
+        record(causal, 0, 3, 50.0, 10.0),  # no zero-delay twin yet: left out
+        record("mrgnet_zero_delay", 0, 1, 70.0, 60.0),  # no causal row at all: not compared
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    text = out.read_text()
+    assert "## What zero decision delay costs" in text
+    assert (f"| {zd} vs {causal} | 1, 2 | 79.0 vs 80.2 (-1.2) | 68.0 vs 70.0 (-2.0) | 50.0 vs 50.0 (+0.0) "
+            "| over the budget by 0.2 so far (2 of 8 folds) |") in text
+    assert "| mrgnet_zero_delay vs" not in text
