@@ -198,6 +198,26 @@ pub fn conv_step(
     y
 }
 
+/// A convolution's `weight [cout, cin, k]` as a stream step reads it: `[cout, k, cin_padded]`,
+/// the channels past `cin` zero.
+pub fn step_layout(
+    weight: &[f32],
+    cout: usize,
+    cin: usize,
+    k: usize,
+    cin_padded: usize,
+) -> Vec<f32> {
+    let mut y = vec![0.0; cout * k * cin_padded];
+    for o in 0..cout {
+        for i in 0..cin {
+            for tap in 0..k {
+                y[(o * k + tap) * cin_padded + i] = weight[(o * cin + i) * k + tap];
+            }
+        }
+    }
+    y
+}
+
 /// `[rows, T]` -> `[rows, t_out]`, output step i = input step i / factor.
 pub fn upsample_time(x: &[f32], rows: usize, t: usize, factor: usize, t_out: usize) -> Vec<f32> {
     let mut y = Vec::with_capacity(rows * t_out);

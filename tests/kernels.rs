@@ -326,7 +326,14 @@ fn stream_steps_match_reference() {
         );
         let step_w = stream::step_weight(&mut rec, &tw, "w_step").unwrap();
         stream::conv_step(&mut rec, &tr, window, &step_w, &tb, norm, &out, cout + 3).unwrap();
-        let got = read_all(rec, &[&out]).remove(0);
+        let [got, got_w]: [Vec<f32>; 2] =
+            read_all(rec, &[&out, &step_w.tensor]).try_into().unwrap();
+        assert_close(
+            &format!("step_layout {cout}x{cin}x{k}"),
+            &got_w,
+            &reference::step_layout(&w, cout, cin, k, row),
+            0.0,
+        );
         assert!(
             got[..cout + 3].iter().all(|v| v.is_nan()),
             "wrote outside its place"
