@@ -120,21 +120,15 @@ fn ring(ctx: &Context, name: &str, slots: usize, c: usize) -> Result<Ring> {
 impl TcnState {
     fn new(rec: &mut Recorder, name: &str, net: &Tcn, cin: usize, k: usize) -> Result<TcnState> {
         let ctx = rec.ctx();
-        let (mut enc_w, mut dec_w) = (Vec::new(), Vec::new());
-        for (i, conv) in net.enc.iter().enumerate() {
-            enc_w.push(stream::step_weight(
-                rec,
-                &conv.weight,
-                &format!("{name}.enc{i}.step_weight"),
-            )?);
-        }
-        for (i, conv) in net.dec.iter().enumerate() {
-            dec_w.push(stream::step_weight(
-                rec,
-                &conv.weight,
-                &format!("{name}.dec{i}.step_weight"),
-            )?);
-        }
+        let mut step_weights = |part: &str, convs: &[ConvW]| -> Result<Vec<StepWeight>> {
+            (convs.iter().enumerate())
+                .map(|(i, c)| {
+                    stream::step_weight(rec, &c.weight, &format!("{name}.{part}{i}.step_weight"))
+                })
+                .collect()
+        };
+        let enc_w = step_weights("enc", &net.enc)?;
+        let dec_w = step_weights("dec", &net.dec)?;
         let (mut enc_rings, mut enc_pairs, mut dec_rings) = (Vec::new(), Vec::new(), Vec::new());
         let mut c = cin;
         for (i, conv) in net.enc.iter().enumerate() {
