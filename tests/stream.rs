@@ -193,3 +193,33 @@ fn models_that_see_ahead_are_refused() {
         );
     }
 }
+
+#[test]
+fn streams_of_one_session_share_its_step_layout_weights() {
+    let case = "features_mrgnet_zero_delay";
+    let s = session(case);
+    let (inputs, _, _) = golden(case);
+    let live = || {
+        s.ctx()
+            .counters
+            .live_bytes
+            .load(std::sync::atomic::Ordering::Relaxed)
+    };
+    let at_start = live();
+    let mut first = s.stream().unwrap();
+    let first_bytes = live() - at_start;
+    let mut second = s.stream().unwrap();
+    let second_bytes = live() - at_start - first_bytes;
+    // The first stream made the session's step-layout weights; the second, only its state
+    // (a ninth of the first's here; a stream copying the weights again took as much).
+    assert!(
+        4 * second_bytes < first_bytes,
+        "a second stream took {second_bytes} bytes, the first {first_bytes}"
+    );
+    // Both read the one set of weights, and each keeps its own state.
+    for t in 0..inputs.t {
+        let x = Sample::of(&inputs, t);
+        let (a, b) = (first.push(&s, &x).unwrap(), second.push(&s, &x).unwrap());
+        assert_eq!(a, b, "sample {t}");
+    }
+}

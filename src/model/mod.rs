@@ -44,6 +44,8 @@ pub struct Session {
     /// An async lock: a run holds the pool across its read-back, and a second run started
     /// meanwhile (a browser's event loop allows it) waits for it instead of deadlocking.
     pool: async_lock::Mutex<BufferPool>,
+    /// What every stream of this session reads, made by the first.
+    step_weights: std::sync::OnceLock<stream::StepWeights>,
 }
 
 /// What the head reads back: logits, probabilities, labels.
@@ -98,6 +100,7 @@ impl Session {
             fc_w,
             fc_b,
             pool: async_lock::Mutex::new(BufferPool::default()),
+            step_weights: std::sync::OnceLock::new(),
         })
     }
 

@@ -72,12 +72,54 @@ impl Ring {
     }
 }
 
+/// One ED-TCN's convolution weights in the layout a step reads (a copy: the session keeps
+/// PyTorch's, which its offline kernels read).
+struct TcnSteps {
+    enc: Vec<StepWeight>,
+    dec: Vec<StepWeight>,
+}
+
+impl TcnSteps {
+    fn new(rec: &mut Recorder, name: &str, net: &Tcn) -> Result<TcnSteps> {
+        let mut steps = |part: &str, convs: &[ConvW]| -> Result<Vec<StepWeight>> {
+            (convs.iter().enumerate())
+                .map(|(i, c)| {
+                    stream::step_weight(rec, &c.weight, &format!("{name}.{part}{i}.step_weight"))
+                })
+                .collect()
+        };
+        Ok(TcnSteps {
+            enc: steps("enc", &net.enc)?,
+            dec: steps("dec", &net.dec)?,
+        })
+    }
+}
+
+/// The step-layout weights of a session's ED-TCNs (video, then each arm's), made on its first
+/// stream and shared by every stream after: they are most of a stream's memory.
+pub(crate) struct StepWeights {
+    video: Option<TcnSteps>,
+    arms: Vec<TcnSteps>,
+}
+
+impl StepWeights {
+    fn new(s: &Session) -> Result<StepWeights> {
+        let mut rec = Recorder::new(&s.ctx);
+        let video = match &s.video_tcn {
+            Some(net) => Some(TcnSteps::new(&mut rec, "stream.video", net)?),
+            None => None,
+        };
+        let arms = (s.arms.iter())
+            .map(|(name, arm)| TcnSteps::new(&mut rec, &format!("stream.{name}.tcn"), &arm.tcn))
+            .collect::<Result<Vec<_>>>()?;
+        rec.submit()?;
+        Ok(StepWeights { video, arms })
+    }
+}
+
 /// The streaming state of one ED-TCN: a ring per convolution, the last two outputs of each
-/// encoder level, the branch's output; and each convolution's weights in the layout a step
-/// reads (a copy: the session keeps PyTorch's, which its offline kernels read).
+/// encoder level, the branch's output.
 struct TcnState {
-    enc_w: Vec<StepWeight>,
-    dec_w: Vec<StepWeight>,
     enc_rings: Vec<Ring>,
     /// `[2, width]`: the outputs at even and odd level steps.
     enc_pairs: Vec<Tensor>,
@@ -118,17 +160,7 @@ fn ring(ctx: &Context, name: &str, slots: usize, c: usize) -> Result<Ring> {
 }
 
 impl TcnState {
-    fn new(rec: &mut Recorder, name: &str, net: &Tcn, cin: usize, k: usize) -> Result<TcnState> {
-        let ctx = rec.ctx();
-        let mut step_weights = |part: &str, convs: &[ConvW]| -> Result<Vec<StepWeight>> {
-            (convs.iter().enumerate())
-                .map(|(i, c)| {
-                    stream::step_weight(rec, &c.weight, &format!("{name}.{part}{i}.step_weight"))
-                })
-                .collect()
-        };
-        let enc_w = step_weights("enc", &net.enc)?;
-        let dec_w = step_weights("dec", &net.dec)?;
+    fn new(ctx: &Context, name: &str, net: &Tcn, cin: usize, k: usize) -> Result<TcnState> {
         let (mut enc_rings, mut enc_pairs, mut dec_rings) = (Vec::new(), Vec::new(), Vec::new());
         let mut c = cin;
         for (i, conv) in net.enc.iter().enumerate() {
@@ -151,8 +183,6 @@ impl TcnState {
             c = conv.bias.len();
         }
         Ok(TcnState {
-            enc_w,
-            dec_w,
             enc_rings,
             enc_pairs,
             dec_rings,
@@ -163,12 +193,12 @@ impl TcnState {
     /// The steps of sample `t` (its input already in the first ring's slot): encoder level l
     /// runs when 2^l divides t and pools every second step; decoder level m runs when
     /// 2^(levels - 1 - m) divides t; the last writes the branch's output.
-    fn encode(&self, rec: &mut Recorder, net: &Tcn, t: usize) -> Result<()> {
+    fn encode(&self, rec: &mut Recorder, net: &Tcn, w: &TcnSteps, t: usize) -> Result<()> {
         let levels = net.enc.len();
         let step = |rec: &mut Recorder, w, conv: &ConvW, ring: &Ring, window, out: &Tensor, at| {
             stream::conv_step(rec, &ring.buf, window, w, &conv.bias, true, out, at)
         };
-        for (l, (conv, w_step)) in net.enc.iter().zip(&self.enc_w).enumerate() {
+        for (l, (conv, w_step)) in net.enc.iter().zip(&w.enc).enumerate() {
             if t % (1 << l) != 0 {
                 break;
             }
@@ -196,7 +226,7 @@ impl TcnState {
                 stream::pool_step(rec, pair, prev, 0, w, &target.buf, target.row(i))?;
             }
         }
-        for (m, (conv, w_step)) in net.dec.iter().zip(&self.dec_w).enumerate() {
+        for (m, (conv, w_step)) in net.dec.iter().zip(&w.dec).enumerate() {
             let shift = levels - 1 - m;
             if t % (1 << shift) != 0 {
                 continue;
@@ -244,12 +274,14 @@ impl Session {
                 self.weights_path
             )));
         }
+        if self.step_weights.get().is_none() {
+            // Two threads may both build them: one set is kept, the other dropped.
+            let _ = self.step_weights.set(StepWeights::new(self)?);
+        }
         let ctx = &self.ctx;
-        // The step-layout weights, made once on the GPU.
-        let mut rec = Recorder::new(ctx);
         let video = match &self.video_tcn {
             Some(net) => Some(TcnState::new(
-                &mut rec,
+                ctx,
                 "stream.video",
                 net,
                 cfg.feature_dim,
@@ -262,7 +294,7 @@ impl Session {
             let (cin, h) = (arm.lstm.input, cfg.hidden);
             let n = |s: &str| format!("stream.{name}.{s}");
             arms.push(ArmState {
-                tcn: TcnState::new(&mut rec, &n("tcn"), &arm.tcn, cin, cfg.kernel)?,
+                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, cin, cfg.kernel)?,
                 x: ctx.zeros(&n("x"), &[1, 1, cin])?,
                 h: [ctx.zeros(&n("h0"), &[1, h])?, ctx.zeros(&n("h1"), &[1, h])?],
                 c: [ctx.zeros(&n("c0"), &[1, h])?, ctx.zeros(&n("c1"), &[1, h])?],
@@ -271,7 +303,6 @@ impl Session {
                 k: ctx.zeros(&n("k"), &[1, h])?,
             });
         }
-        rec.submit()?;
         let mut st = Stream {
             session: self.id,
             t: 0,
@@ -379,9 +410,10 @@ impl Stream {
     pub async fn push_async(&mut self, s: &Session, x: &Sample<'_>) -> Result<Vec<Final>> {
         self.check(s, x)?;
         let (ctx, cfg, t) = (&s.ctx, &s.meta.model, self.t);
+        let steps = s.step_weights.get().expect("made by Session::stream");
         let mut rec = Recorder::new(ctx);
         let mut nodes = Vec::new();
-        if let (Some(state), Some(net)) = (&self.video, &s.video_tcn) {
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.video_tcn, &steps.video) {
             let v = x.video.expect("checked");
             match (&s.resnet, cfg.input_mode) {
                 (Some(resnet), InputMode::Frames) => {
@@ -391,10 +423,10 @@ impl Stream {
                 }
                 _ => state.input(ctx, t, v)?,
             }
-            state.encode(&mut rec, net, t)?;
+            state.encode(&mut rec, net, w, t)?;
             nodes.push(state.out.clone());
         }
-        for ((name, arm), state) in s.arms.iter().zip(&self.arms) {
+        for (((name, arm), state), w) in s.arms.iter().zip(&self.arms).zip(&steps.arms) {
             let input = match (*name, x.left, x.right) {
                 ("k", Some(l), Some(r)) => [l, r].concat(),
                 ("k_left", Some(l), _) => l.to_vec(),
@@ -403,7 +435,7 @@ impl Stream {
             };
             state.tcn.input(ctx, t, &input)?;
             ctx.write(&state.x, &input)?;
-            state.tcn.encode(&mut rec, &arm.tcn, t)?;
+            state.tcn.encode(&mut rec, &arm.tcn, w, t)?;
             step_lstm(&mut rec, arm, state, t)?;
             elementwise::average(
                 &mut rec,
