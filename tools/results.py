@@ -193,31 +193,54 @@ def fold_means(recs: list[dict], key: str) -> dict[int, float]:
     return {f: float(np.mean([r["mean"][key] for r in recs if r["split"] == f])) for f in folds}
 
 
+def reference_row(name: str) -> str:
+    """The MRG-Net row another row is compared with: the same delay setting and recipe
+    (`pure_kin_causal@smooth_cosine` -> `mrgnet_causal@smooth_cosine`)."""
+    return "mrgnet" + name[len(base_variant(name)):]
+
+
+PAIRED_HEAD = """## Each variant against MRG-Net on the same folds
+
+Each row against the MRG-Net row of the same recipe and delay setting, on the folds both have.
+The paper's Table III has MRG-Net above every ablation in accuracy and in edit; the lines under
+the table say whether that holds here, and by how much it fails where it does not."""
+
+
 def paired(runs: dict[str, list[dict]]) -> list[str]:
-    """Each other row against MRG-Net on the folds both have, so unfinished rows compare."""
-    if "mrgnet" not in runs:
-        return []
-    out = []
-    ref_folds = {r["split"] for r in runs["mrgnet"]}
+    """Each other row against its MRG-Net row on the folds both have, so unfinished rows compare."""
+    groups: dict[str, list] = {}
     for name in sorted(runs, key=order_key):
-        common = sorted({r["split"] for r in runs[name]} & ref_folds)
-        if name == "mrgnet" or not common:
+        ref = reference_row(name)
+        if name == ref or ref not in runs:
             continue
-        cells = []
+        common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[ref]})
+        if not common:
+            continue
+        cells, diff = [], {}
         for key in ("accuracy", "edit", "f1_50"):
-            mine, ref = fold_means(runs[name], key), fold_means(runs["mrgnet"], key)
-            a, b = np.mean([mine[f] for f in common]), np.mean([ref[f] for f in common])
-            cells.append(f"{a:.1f} vs {b:.1f} ({a - b:+.1f})")
-        out.append(f"| {name} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |")
-    if not out:
+            mine, theirs = fold_means(runs[name], key), fold_means(runs[ref], key)
+            a, b = np.mean([mine[f] for f in common]), np.mean([theirs[f] for f in common])
+            diff[key] = round(round(a, 1) - round(b, 1), 1)  # the difference of the printed figures
+            cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
+        groups.setdefault(ref, []).append((name, common, cells, diff))
+    if not groups:
         return []
-    return [
-        "",
-        "## Each variant against MRG-Net on the same folds",
-        "",
-        "| variant | folds | accuracy | edit | F1@50 |",
-        "|---|---|---|---|---|",
-    ] + out
+    out = ["", PAIRED_HEAD, "", "| variant | against | folds | accuracy | edit | F1@50 |", "|---|---|---|---|---|---|"]
+    for ref, rows in groups.items():
+        out += [f"| {name} | {ref} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |" for name, common, cells, _ in rows]
+    out.append("")
+    for ref, rows in groups.items():
+        ahead = []
+        for name, common, _, diff in rows:
+            parts = [f"ahead by {diff[key]:.1f} in {key}" if diff[key] > 0 else f"level in {key}" for key in ("accuracy", "edit") if diff[key] >= 0]
+            if parts:
+                ahead.append(f"{name} is {' and '.join(parts)}" + (f" ({len(common)} of 8 folds)" if len(common) < 8 else ""))
+        if ahead:
+            out.append(f"- `{ref}`: Table III's ordering does not hold. " + "; ".join(ahead) + ".")
+        else:
+            folds = min(len(c) for _, c, _, _ in rows)
+            out.append(f"- `{ref}`: above every ablation here in accuracy and edit, as in Table III" + (f" (so far: at least {folds} of 8 folds)." if folds < 8 else "."))
+    return out
 
 
 DELAY_HEAD = """## What zero decision delay costs

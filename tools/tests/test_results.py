@@ -40,7 +40,7 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     assert rows[2] == "| mrgnet | 0 | 1, 2 | 85.0 ± 5.0 | 60.0 ± 10.0 | 50.0 ± 0.0 |"
     assert rows[3] == "| mrgnet | 1 | 1 | 84.0 ± 0.0 | 58.0 ± 0.0 | 50.0 ± 0.0 |"
     assert "seeds span" not in text  # seed 1 lacks fold 2, so the seed means are not compared
-    assert rows[4].startswith("| pure_kin | 1 | 80.0 vs 82.0")  # the paired comparison follows
+    assert rows[4].startswith("| pure_kin | mrgnet | 1 | 80.0 vs 82.0")  # the paired comparison follows
     assert "--variant mrgnet --splits 1-8 --seeds 0,1` (100 epochs; folds done: 1, 2)" in text
     assert "| 1 | 1 (B) | 84.0 | 58.0 | 50.0 | 50.0 | 50.0 | 10 min |" in text
     assert "| 0 | 2 (C) | 90.0 | 70.0 |" in text
@@ -79,8 +79,32 @@ def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
+    text = out.read_text()
     # Folds 2 and 3 only: MRG-Net's fold 1 does not count against Pure-Kin.
-    assert "| pure_kin | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in out.read_text()
+    assert "| pure_kin | mrgnet | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in text
+    assert "- `mrgnet`: Table III's ordering does not hold. pure_kin is ahead by 5.0 in accuracy and ahead by 15.0 in edit (2 of 8 folds)." in text
+
+
+def test_each_recipe_and_delay_setting_compares_with_its_own_mrgnet_row(tmp_path):
+    write_records(tmp_path / "results", [
+        record("mrgnet", 0, 1, 80.0, 50.0),
+        record("gcn_kv", 0, 1, 81.0, 60.0),
+        record("mrgnet@smooth_cosine", 0, 1, 88.0, 86.0),
+        record("gcn_kv@smooth_cosine", 0, 1, 86.0, 86.0),
+        record("tcn_kv@smooth_cosine", 0, 1, 85.0, 84.0),
+        record("pure_kin_causal@smooth_cosine", 0, 1, 70.0, 60.0),  # no causal MRG-Net row: not compared
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    text = out.read_text()
+    assert "| gcn_kv@smooth_cosine | mrgnet@smooth_cosine | 1 | 86.0 vs 88.0 (-2.0) | 86.0 vs 86.0 (+0.0) |" in text
+    assert "| gcn_kv | mrgnet | 1 | 81.0 vs 80.0 (+1.0) |" in text
+    assert "| pure_kin_causal@smooth_cosine |" not in text.split("## Each variant against")[1].split("##")[0]
+    assert "- `mrgnet@smooth_cosine`: Table III's ordering does not hold. gcn_kv@smooth_cosine is level in edit (1 of 8 folds)." in text
+    # Once MRG-Net is ahead of every ablation in both, the page says the ordering holds.
+    write_records(tmp_path / "results", [record("gcn_kv@smooth_cosine", 0, 1, 86.0, 85.0)])
+    results.write(tmp_path / "results", out)
+    assert "- `mrgnet@smooth_cosine`: above every ablation here in accuracy and edit, as in Table III (so far: at least 1 of 8 folds)." in out.read_text()
 
 
 def tuning_record(recipe, split, acc, edit):
