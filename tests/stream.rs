@@ -211,15 +211,29 @@ fn streams_of_one_session_share_its_step_layout_weights() {
     let mut second = s.stream().unwrap();
     let second_bytes = live() - at_start - first_bytes;
     // The first stream made the session's step-layout weights; the second, only its state
-    // (a ninth of the first's here; a stream copying the weights again took as much).
+    // (an eleventh of the first's here; a stream copying the weights again took as much).
     assert!(
         4 * second_bytes < first_bytes,
         "a second stream took {second_bytes} bytes, the first {first_bytes}"
     );
-    // Both read the one set of weights, and each keeps its own state.
-    for t in 0..inputs.t {
-        let x = Sample::of(&inputs, t);
-        let (a, b) = (first.push(&s, &x).unwrap(), second.push(&s, &x).unwrap());
-        assert_eq!(a, b, "sample {t}");
+    // Each keeps its own state: the second runs 3 samples behind the first (so their ring slots
+    // and LSTM halves differ at each push), and both give what a stream alone gives.
+    let alone = stream_trial(&s, &inputs).unwrap();
+    let lag = 3;
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for t in 0..inputs.t + lag {
+        if t < inputs.t {
+            a.extend(first.push(&s, &Sample::of(&inputs, t)).unwrap());
+        }
+        if t >= lag {
+            b.extend(second.push(&s, &Sample::of(&inputs, t - lag)).unwrap());
+        }
+    }
+    for (name, got) in [("first", &a), ("second", &b)] {
+        assert_eq!(got.len(), alone.len(), "{name}");
+        for (g, w) in got.iter().zip(&alone) {
+            assert_eq!((g.sample, g.label), (w.sample, w.label), "{name}");
+            assert_close(name, &g.logits, &w.logits, 1e-6);
+        }
     }
 }

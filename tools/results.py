@@ -21,6 +21,7 @@ PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I 
 TEST_USER = dict(enumerate("BCDEFGHI", 1))
 # Table order: the paper's model first, then the ablations in the order they are run.
 ORDER = ("mrgnet", "pure_kin", "pure_vis", "tcn_kv", "tcn_kv_nosplit", "gcn_kv")
+ABLATIONS = ORDER[1:]
 
 FIGURE_PNG = "img/louo_mrgnet_split1_B001.png"
 FIGURE = """![Suturing_B001: ground truth above, MRG-Net's LOUO prediction below]({png})
@@ -203,7 +204,8 @@ PAIRED_HEAD = """## Each variant against MRG-Net on the same folds
 
 Each row against the MRG-Net row of the same recipe and delay setting, on the folds both have.
 The paper's Table III has MRG-Net above every ablation in accuracy and in edit; the lines under
-the table say whether that holds here, and by how much it fails where it does not."""
+the table say whether that holds here, and by how much it fails where it does not (a tie in the
+printed figures counts as not above)."""
 
 
 def paired(runs: dict[str, list[dict]]) -> list[str]:
@@ -211,7 +213,7 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
     groups: dict[str, list] = {}
     for name in sorted(runs, key=order_key):
         ref = reference_row(name)
-        if name == ref or ref not in runs:
+        if base_variant(name) not in ABLATIONS or ref not in runs:
             continue
         common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[ref]})
         if not common:
@@ -239,7 +241,8 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
             out.append(f"- `{ref}`: Table III's ordering does not hold. " + "; ".join(ahead) + ".")
         else:
             folds = min(len(c) for _, c, _, _ in rows)
-            out.append(f"- `{ref}`: above every ablation here in accuracy and edit, as in Table III" + (f" (so far: at least {folds} of 8 folds)." if folds < 8 else "."))
+            which = "every ablation" if len(rows) == len(ABLATIONS) else f"the {len(rows)} of {len(ABLATIONS)} ablations run"
+            out.append(f"- `{ref}`: above {which} here in accuracy and edit, as in Table III" + (f" (so far: at least {folds} of 8 folds)." if folds < 8 else "."))
     return out
 
 

@@ -101,10 +101,29 @@ def test_each_recipe_and_delay_setting_compares_with_its_own_mrgnet_row(tmp_path
     assert "| gcn_kv | mrgnet | 1 | 81.0 vs 80.0 (+1.0) |" in text
     assert "| pure_kin_causal@smooth_cosine |" not in text.split("## Each variant against")[1].split("##")[0]
     assert "- `mrgnet@smooth_cosine`: Table III's ordering does not hold. gcn_kv@smooth_cosine is level in edit (1 of 8 folds)." in text
-    # Once MRG-Net is ahead of every ablation in both, the page says the ordering holds.
+    # Once MRG-Net is ahead of the ablations in both, the page says the ordering holds, and of how many.
     write_records(tmp_path / "results", [record("gcn_kv@smooth_cosine", 0, 1, 86.0, 85.0)])
     results.write(tmp_path / "results", out)
-    assert "- `mrgnet@smooth_cosine`: above every ablation here in accuracy and edit, as in Table III (so far: at least 1 of 8 folds)." in out.read_text()
+    assert "- `mrgnet@smooth_cosine`: above the 2 of 5 ablations run here in accuracy and edit, as in Table III (so far: at least 1 of 8 folds)." in out.read_text()
+
+
+def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
+    assert results.reference_row("tcn_kv_nosplit") == "mrgnet"
+    assert results.reference_row("gcn_kv_causal@smooth_cosine") == "mrgnet_causal@smooth_cosine"
+    assert results.reference_row("pure_kin_zero_delay@smooth_cosine") == "mrgnet_zero_delay@smooth_cosine"
+    write_records(tmp_path / "results", [
+        record("mrgnet", 0, 1, 80.0, 50.0),
+        record("mrgnet_causal", 0, 1, 78.0, 48.0),  # MRG-Net rows are references, never ablations
+        record("mrgnet@smooth_cosine", 0, 1, 88.0, 86.0),
+        record("pure_kin_causal", 0, 1, 78.0, 47.0),  # a tie in accuracy counts as not above
+        record("pure_kin_zero_delay", 0, 1, 70.0, 60.0),  # no zero-delay MRG-Net row: left out
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    section = out.read_text().split("## Each variant against")[1].split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| variant")]
+    assert rows == ["| pure_kin_causal | mrgnet_causal | 1 | 78.0 vs 78.0 (+0.0) | 47.0 vs 48.0 (-1.0) | 50.0 vs 50.0 (+0.0) |"]
+    assert "- `mrgnet_causal`: Table III's ordering does not hold. pure_kin_causal is level in accuracy (1 of 8 folds)." in section
 
 
 def tuning_record(recipe, split, acc, edit):
