@@ -4,6 +4,7 @@ the `__metadata__` (specified in docs/weights.md)."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import torch
@@ -48,6 +49,11 @@ def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extr
     tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra))
+    # safetensors creates the file private (0600); a weights file is for sharing, so it gets
+    # the mode any new file gets under the user's umask.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
 
 
 def read_config(path: Path) -> dict:

@@ -1,5 +1,8 @@
 """Weights round-trip through safetensors with their config."""
 
+import os
+import stat
+
 import torch
 
 from tools import export
@@ -15,3 +18,14 @@ def test_round_trip(tmp_path):
     assert meta["gestures"] == ["G1", "G2", "G3"] and meta["version"] == 2 and meta["model"]["hidden"] == 8
     x = torch.randn(1, 11, 12), torch.randn(1, 11, 13), torch.randn(1, 11, 13)
     torch.testing.assert_close(m(*x), m2(*x), rtol=0, atol=0)
+
+
+def test_weights_file_gets_the_umask_mode_not_a_private_one(tmp_path):
+    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3)
+    p = tmp_path / "w.safetensors"
+    old = os.umask(0o022)
+    try:
+        export.save(MRGNet(cfg), p, ["G1", "G2", "G3"], None)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644
