@@ -129,11 +129,32 @@ async function run(trial, kinName, kin, featName, feat, transcription) {
 
 // Live mode: the trial's samples arrive at 10 Hz (or faster), each pushed into the engine's
 // stream; the prediction row of the ribbon grows as the labels come back.
+// 'none' (no zero-delay model to stream), 'available' (not fetched yet) or 'loaded'.
+let liveState = 'none';
+
+function noLive(e) {
+  liveState = 'none';
+  $('run-live').disabled = true;
+  $('run-live').title = `live mode needs a zero-delay causal model: ${e.message || e}`;
+}
+
 async function runLive(name) {
   if (busy) return;
   busy = true;
   document.querySelectorAll('button').forEach((b) => (b.disabled = true));
   try {
+    if (liveState === 'none') throw new Error($('run-live').title || 'live mode needs a zero-delay causal model');
+    if (liveState === 'available') {
+      const bytes = await fetchBytes(LIVE_WEIGHTS, 'the live model', 0, 0.5);
+      status('Uploading the live model to the GPU…', 0.5);
+      try {
+        await load_live_weights(LIVE_WEIGHTS, bytes);
+      } catch (e) {
+        noLive(e);
+        throw e;
+      }
+      liveState = 'loaded';
+    }
     const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name);
     const limit = Number(params.get('live_samples')) || undefined;
     const trial = live_start(name, kinUrl, kin, featUrl, feat, tr ?? undefined, limit);
@@ -165,7 +186,7 @@ async function runLive(name) {
   } finally {
     busy = false;
     document.querySelectorAll('button').forEach((b) => (b.disabled = false));
-    if (!window.liveReady) $('run-live').disabled = true;
+    if (liveState === 'none') $('run-live').disabled = true;
   }
 }
 
@@ -219,14 +240,13 @@ async function main() {
   $('run-trial').onclick = () => runDataTrial($('trial').value);
   $('run-live').onclick = () => runLive($('trial').value);
   if (params.get('speed')) $('speed').value = params.get('speed');
+  // Live mode's model (27 MB) is fetched on its first use; here, only whether it is there.
   try {
-    const lw = await fetch(LIVE_WEIGHTS);
-    if (!lw.ok) throw new Error(`${LIVE_WEIGHTS} answered ${lw.status}`);
-    await load_live_weights(LIVE_WEIGHTS, new Uint8Array(await lw.arrayBuffer()));
-    window.liveReady = true;
+    const head = await fetch(LIVE_WEIGHTS, { method: 'HEAD' });
+    if (!head.ok) throw new Error(`${LIVE_WEIGHTS} answered ${head.status}`);
+    liveState = 'available';
   } catch (e) {
-    $('run-live').disabled = true;
-    $('run-live').title = `live mode needs a zero-delay causal model: ${e.message || e}`;
+    noLive(e);
   }
   $('run-files').onclick = runFiles;
   const drop = $('drop');
