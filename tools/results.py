@@ -67,11 +67,13 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   has. In MRG-Net the arm ED-TCNs are also much less active than in Pure-Kin, so the arm
   features lean on the LSTMs more, which fits MRG-Net segmenting worse than Pure-Kin.
   Smoothing recovers only part of the gap to the paper's edit score, so it is not the whole
-  story. What damps the jitter in the paper's recipe is not in the paper. Candidates: a
-  bidirectional LSTM, a learning-rate schedule or a smaller rate (Adam at 5e-3 for 100 epochs
-  without a schedule is high for full-trial batches), dropout on the LSTM, or smoothing the
-  predictions afterwards, which the paper does not describe. None was tried: the shipped
-  recipe is the paper's as written, and no choice may be tuned on test folds."""
+  story. What damps the jitter in the paper's recipe is not in the paper. The recipe search
+  ("Choosing a recipe on validation users", above) tried a smoothing loss, a decaying rate with
+  clipping (Adam at 5e-3 for 100 epochs without a schedule is high for full-trial batches),
+  dropout on the LSTM and half the epochs, on validation users only; its winner gets its own
+  rows, and the paper-as-written rows stay as the baseline. Not tried yet: a bidirectional or
+  bottleneck-rate LSTM (an inference-graph change) and smoothing the predictions afterwards,
+  which the paper does not describe."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
 
