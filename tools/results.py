@@ -328,6 +328,10 @@ mean criterion trails the best by more than {margin:.0f} points after a fold is 
 paper's recipe runs on the first fold only, as the reference. The features of fold k come from a
 CNN trained without fold k's test user but with its validation user, so validation scores of
 video models are optimistic; the comparison between recipes is what counts.
+This is the cheaper design, and it has a cost: the validation users {vals} are also the test
+users of LOUO folds {val_folds}, so the choice of recipe saw them, and a tuned row's scores on
+those folds are not of users unseen by every choice. The test users of folds {clean_folds}
+({clean}) were seen by no choice.
 Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/`, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
@@ -342,8 +346,13 @@ def tuning(results: Path) -> list[str]:
         recs.setdefault(r["recipe"]["name"], []).append(r)
     if not recs:
         return []
+    # The outer folds whose test user was a validation user of the search.
+    seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
+    clean = sorted(k for k in TEST_USER if k not in seen)
     lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
-                                    vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN), "",
+                                    vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN,
+                                    val_folds=", ".join(map(str, seen)), clean_folds=", ".join(map(str, clean)),
+                                    clean=", ".join(TEST_USER[k] for k in clean)), "",
              "| recipe | what it changes | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |", "|---|---|---|---:|---|"]
     crit = {}
     for c in CANDIDATES:

@@ -152,6 +152,9 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     assert "| `smooth` | smooth_weight 0.15 | 1 (C): 85.0 / 55.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
     assert "| `paper` | the paper's recipe | 1 (C): 80.0 / 50.0 / 50.0 | 65.0 over 1 fold |" in text
     assert "no winner yet" in text and "Winner" not in text
+    # The validation users are test users of other LOUO folds, and the page says which.
+    assert "users of LOUO folds 2, 5, 8, so the choice of recipe saw them" in text
+    assert "The test users of folds 1, 3, 4, 6, 7\n(B, D, E, G, H) were seen by no choice." in text
     assert "tuning" not in [line.split(" | ")[0] for line in text.splitlines() if line.startswith("| ")]
     # Every candidate still in the race done on all three folds: the best is named.
     recs = [tuning_record(n, k, 88.0 + (n == "smooth_cosine_50ep"), 84.0) for n in ("smooth_cosine", "smooth_cosine_lstmdrop", "smooth_cosine_50ep") for k in (1, 4, 7)]
