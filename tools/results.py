@@ -196,6 +196,21 @@ def fold_means(recs: list[dict], key: str) -> dict[int, float]:
     return {f: float(np.mean([r["mean"][key] for r in recs if r["split"] == f])) for f in folds}
 
 
+def compare(runs: dict[str, list[dict]], name: str, other: str):
+    """Row `name` against row `other` on the folds both have: those folds, the table cells
+    ("a vs b (diff)") for accuracy, edit and F1@50, and the differences of the printed figures."""
+    common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[other]})
+    cells, diff = [], {}
+    if not common:
+        return common, cells, diff
+    for key in ("accuracy", "edit", "f1_50"):
+        mine, theirs = fold_means(runs[name], key), fold_means(runs[other], key)
+        a, b = np.mean([mine[f] for f in common]), np.mean([theirs[f] for f in common])
+        diff[key] = round(round(a, 1) - round(b, 1), 1)
+        cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
+    return common, cells, diff
+
+
 def reference_row(name: str) -> str:
     """The MRG-Net row another row is compared with: the same delay setting and recipe
     (`pure_kin_causal@smooth_cosine` -> `mrgnet_causal@smooth_cosine`)."""
@@ -217,15 +232,9 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
         ref = reference_row(name)
         if base_variant(name) not in ABLATIONS or ref not in runs:
             continue
-        common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[ref]})
+        common, cells, diff = compare(runs, name, ref)
         if not common:
             continue
-        cells, diff = [], {}
-        for key in ("accuracy", "edit", "f1_50"):
-            mine, theirs = fold_means(runs[name], key), fold_means(runs[ref], key)
-            a, b = np.mean([mine[f] for f in common]), np.mean([theirs[f] for f in common])
-            diff[key] = round(round(a, 1) - round(b, 1), 1)  # the difference of the printed figures
-            cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
         groups.setdefault(ref, []).append((name, common, cells, diff))
     if not groups:
         return []
@@ -264,15 +273,9 @@ def delay_cost(runs: dict[str, list[dict]]) -> list[str]:
         twin = name.replace("_zero_delay", "_causal")
         if "_zero_delay" not in name or twin not in runs:
             continue
-        common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[twin]})
+        common, cells, diff = compare(runs, name, twin)
         if not common:
             continue
-        cells, diff = [], {}
-        for key in ("accuracy", "edit", "f1_50"):
-            mine, ref = fold_means(runs[name], key), fold_means(runs[twin], key)
-            a, b = np.mean([mine[f] for f in common]), np.mean([ref[f] for f in common])
-            diff[key] = round(round(a, 1) - round(b, 1), 1)  # the difference of the printed figures
-            cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
         verdict = "within the budget" if diff["accuracy"] >= -1.0 else f"over the budget by {-diff['accuracy'] - 1.0:.1f}"
         if len(common) < 8:
             verdict += f" so far ({len(common)} of 8 folds)"

@@ -127,9 +127,8 @@ async function run(trial, kinName, kin, featName, feat, transcription) {
   }
 }
 
-// Live mode: the trial's samples arrive at 10 Hz (or faster), each pushed into the engine's
-// stream; the prediction row of the ribbon grows as the labels come back.
-// 'none' (no zero-delay model to stream), 'available' (not fetched yet) or 'loaded'.
+// Live mode's model: 'none' (no zero-delay model to stream), 'available' (not fetched yet) or
+// 'loaded'.
 let liveState = 'none';
 
 function noLive(e) {
@@ -138,6 +137,8 @@ function noLive(e) {
   $('run-live').title = `live mode needs a zero-delay causal model: ${e.message || e}`;
 }
 
+// Live mode: the trial's samples arrive at 10 Hz (or faster), each pushed into the engine's
+// stream; the prediction row of the ribbon grows as the labels come back.
 async function runLive(name) {
   if (busy) return;
   busy = true;
