@@ -256,6 +256,18 @@ impl WeightsMeta {
                 return Err(r.err(format!("unknown input_mode '{}'", shown(other))));
             }
         };
+        // Where each arm's LSTM sits (tools/model.py); files from before the option lack it.
+        // This engine runs the paper's place only, so another is refused, not misread.
+        match m.get("arm_lstm").map(Value::as_str) {
+            None | Some(Some("parallel")) => {}
+            Some(Some(other)) => {
+                return Err(r.err(format!(
+                    "arm_lstm '{}' is not supported: this engine runs the paper's arm LSTM ('parallel') only",
+                    shown(other)
+                )));
+            }
+            Some(None) => return Err(r.err("'arm_lstm' must be a string".into())),
+        }
         let model = ModelConfig {
             variant,
             num_classes: r.usize(m, "num_classes")?,

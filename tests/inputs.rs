@@ -128,6 +128,15 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(e.contains("unknown variant 'mrg'"), "{e}");
+    // A graph this engine does not run is refused by name, not loaded with other tensors.
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace(
+            "\"variant\": \"mrgnet\",",
+            "\"variant\": \"mrgnet\", \"arm_lstm\": \"bottleneck\",",
+        );
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(e.contains("arm_lstm 'bottleneck' is not supported"), "{e}");
     // NaN in a weight shows up when it is read (at session creation), naming the tensor.
     let w = Weights::from_bytes(
         "w.safetensors",

@@ -19,6 +19,10 @@ VARIANTS = ("mrgnet", "gcn_kv", "tcn_kv", "tcn_kv_nosplit", "pure_kin", "pure_vi
 MRG_EDGES = ((0, 1, 0), (0, 2, 0), (1, 0, 1), (2, 0, 1), (1, 2, 2), (2, 1, 2))
 # ED-TCN pools 3 times by 2: inputs are padded to a multiple of 8.
 TIME_MULTIPLE = 8
+# Where each arm's LSTM sits. "parallel" (the paper): beside the arm's ED-TCN at the full rate,
+# the two outputs averaged. "bottleneck" (Liu & Jiang, MICCAI 2018): inside the ED-TCN, between
+# encoder and decoder, at 1/8 of the rate; the ED-TCN's output is the branch's.
+ARM_LSTMS = ("parallel", "bottleneck")
 
 
 @dataclass
@@ -42,6 +46,7 @@ class ModelConfig:
     dropout: float = 0.2
     # Dropout on each arm LSTM's output, training only like `dropout` (set by the recipe).
     lstm_dropout: float = 0.0
+    arm_lstm: str = "parallel"
     resnet_width: int = 64  # channels of ResNet-18's first stage (torchvision: 64)
     image_size: int = 224
 
@@ -54,6 +59,8 @@ class ModelConfig:
             raise ValueError("encoder and decoder need the same number of levels")
         if self.zero_delay and not self.causal:
             raise ValueError("zero_delay applies to causal models only")
+        if self.arm_lstm not in ARM_LSTMS:
+            raise ValueError(f"arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
 
     @property
     def uses_video(self) -> bool:
@@ -136,7 +143,7 @@ class EDTCN(nn.Module):
     running it alone with zero padding at its end (what the engine does).
     """
 
-    def __init__(self, cin: int, cfg: ModelConfig):
+    def __init__(self, cin: int, cfg: ModelConfig, mid_lstm: bool = False):
         super().__init__()
         self.zero_delay = cfg.zero_delay
         self.enc = nn.ModuleList()
@@ -144,6 +151,10 @@ class EDTCN(nn.Module):
         for w in cfg.encoder:
             self.enc.append(TemporalConv(c, w, cfg.kernel, cfg.causal))
             c = w
+        # An LSTM over the pooled sequence, as wide as the encoder's output, so the decoder's
+        # shapes do not change. Unidirectional, so it keeps a causal model causal.
+        self.mid_lstm = nn.LSTM(c, c, batch_first=True) if mid_lstm else None
+        self.mid_drop = nn.Dropout(cfg.lstm_dropout)
         self.dec = nn.ModuleList()
         for w in cfg.decoder:
             self.dec.append(TemporalConv(c, w, cfg.kernel, cfg.causal))
@@ -163,6 +174,9 @@ class EDTCN(nn.Module):
                 h, m = F.pad(h, (1, 0)), F.pad(m, (1, 0))
             h = F.max_pool1d(h, 2)
             masks.append(F.max_pool1d(m, 2))
+        if self.mid_lstm is not None:
+            # Steps past a trial's end come after its real ones: they cannot reach them.
+            h = self.mid_drop(self.mid_lstm(h.transpose(1, 2))[0]).transpose(1, 2) * masks[-1]
         for i, conv in enumerate(self.dec):
             m = masks[len(self.enc) - 1 - i]
             h = F.interpolate(h, scale_factor=2, mode="nearest") * m
@@ -171,18 +185,22 @@ class EDTCN(nn.Module):
 
 
 class ArmBranch(nn.Module):
-    """One arm's kinematics: an ED-TCN and a unidirectional LSTM in parallel, averaged."""
+    """One arm's kinematics: an ED-TCN and a unidirectional LSTM in parallel, averaged; or
+    (arm_lstm "bottleneck") an ED-TCN with the LSTM inside it."""
 
     def __init__(self, cin: int, cfg: ModelConfig):
         super().__init__()
-        self.tcn = EDTCN(cin, cfg)
-        self.lstm = nn.LSTM(cin, cfg.hidden, batch_first=True)
+        bottleneck = cfg.arm_lstm == "bottleneck"
+        self.tcn = EDTCN(cin, cfg, mid_lstm=bottleneck)
+        self.lstm = None if bottleneck else nn.LSTM(cin, cfg.hidden, batch_first=True)
         self.lstm_drop = nn.Dropout(cfg.lstm_dropout)
         if self.tcn.out_dim != cfg.hidden:
             raise ValueError("the kinematic TCN's last decoder width must equal the LSTM hidden size")
 
     def forward(self, x, mask):  # x [B, T, C]
         tcn = self.tcn(x.transpose(1, 2), mask).transpose(1, 2)
+        if self.lstm is None:
+            return tcn
         lstm, _ = self.lstm(x)
         return (tcn + self.lstm_drop(lstm)) / 2
 

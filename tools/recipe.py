@@ -1,4 +1,6 @@
-"""Training recipes: every choice of how a model is trained that leaves its inference graph alone.
+"""Training recipes: every choice of how a model is trained, and the one graph option the
+validation search compares (where each arm's LSTM sits, `arm_lstm`; the engine must run a
+graph before weights of it ship).
 
 `paper` is the recipe as the paper states it (Adam 5e-3, 100 epochs, batch 8, no schedule).
 The other named recipes are the candidates compared on validation users (`python -m tools
@@ -21,6 +23,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from .model import ARM_LSTMS
+
 SCHEDULES = ("constant", "cosine")
 
 
@@ -41,6 +45,8 @@ class Recipe:
     smooth_tau: float = 4.0
     # Dropout on each arm LSTM's output while training (the inference graph has none).
     lstm_dropout: float = 0.0
+    # The model's arm_lstm (tools/model.py): "parallel" as in the paper, or "bottleneck".
+    arm_lstm: str = "parallel"
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -51,6 +57,8 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: lr and smooth_tau must be positive; weight_decay, clip_norm, smooth_weight non-negative")
         if not 0 <= self.lstm_dropout < 1:
             raise ValueError(f"recipe {self.name}: lstm_dropout must be in [0, 1), got {self.lstm_dropout}")
+        if self.arm_lstm not in ARM_LSTMS:
+            raise ValueError(f"recipe {self.name}: arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -67,13 +75,27 @@ PAPER = Recipe()
 # the smoothing loss; then a decaying rate and clipping (Adam at a constant 5e-3 on full-trial
 # batches is high); then dropout on the LSTM, the branch the diagnosis blames; and a cheaper
 # schedule of half the epochs.
-CANDIDATES = (
+WINNER_1 = Recipe(name="smooth_cosine_lstmdrop", smooth_weight=0.15, schedule="cosine", clip_norm=1.0, lstm_dropout=0.5)
+STAGE_1 = (
     PAPER,
     Recipe(name="smooth", smooth_weight=0.15),
     Recipe(name="smooth_cosine", smooth_weight=0.15, schedule="cosine", clip_norm=1.0),
-    Recipe(name="smooth_cosine_lstmdrop", smooth_weight=0.15, schedule="cosine", clip_norm=1.0, lstm_dropout=0.5),
+    WINNER_1,
     Recipe(name="smooth_cosine_50ep", epochs=50, smooth_weight=0.15, schedule="cosine", clip_norm=1.0),
 )
+# Stage 2, declared after stage 1 had its winner and before any stage-2 run, because that
+# winner's mean validation edit (79.0) is short of the goal's 85, with user I at 69.9: it still
+# over-segments. Each candidate changes one thing of the winner, which is the incumbent (its
+# stage-1 runs are reused; same folds, seed and criterion): a stronger smoothing term; and the
+# arm LSTM, where the diagnosis found the jitter, moved to the ED-TCN's 1/8-rate bottleneck,
+# whose output the decoder's wide convolutions smooth. Halving as in stage 1.
+STAGE_2 = (
+    dataclasses.replace(WINNER_1, name="smooth05_cosine_lstmdrop", smooth_weight=0.5),
+    dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_mid", arm_lstm="bottleneck"),
+)
+# Each stage: (its incumbent, or None, and its candidates).
+STAGES = ((None, STAGE_1), (WINNER_1, STAGE_2))
+CANDIDATES = STAGE_1 + STAGE_2
 RECIPES = {r.name: r for r in CANDIDATES}
 HALVING_MARGIN = 10.0
 

@@ -71,9 +71,10 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   ("Choosing a recipe on validation users", above) tried a smoothing loss, a decaying rate with
   clipping (Adam at 5e-3 for 100 epochs without a schedule is high for full-trial batches),
   dropout on the LSTM and half the epochs, on validation users only; its winner gets its own
-  rows, and the paper-as-written rows stay as the baseline. Not tried yet: a bidirectional or
-  bottleneck-rate LSTM (an inference-graph change) and smoothing the predictions afterwards,
-  which the paper does not describe."""
+  rows, and the paper-as-written rows stay as the baseline. Its second stage moves the arm LSTM
+  to the ED-TCN's bottleneck rate (an inference-graph change). Not tried: a bidirectional LSTM
+  (it would make the model offline only) and smoothing the predictions afterwards, which the
+  paper does not describe."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
 
@@ -328,7 +329,8 @@ advance: the mean of validation accuracy and edit over the folds; ties go to the
 Runs took about 90 minutes each on the 2-core machine, so the search uses successive halving,
 declared after the first fold of two candidates and before any other result: a candidate whose
 mean criterion trails the best by more than {margin:.0f} points after a fold is dropped, and the
-paper's recipe runs on the first fold only, as the reference. The features of fold k come from a
+paper's recipe runs on the first fold only, as the reference. A later stage is declared, like the
+first, before any of its runs. The features of fold k come from a
 CNN trained without fold k's test user but with its validation user, so validation scores of
 video models are optimistic; the comparison between recipes is what counts.
 This is the cheaper design, and it has a cost: the validation users {vals} are also the test
@@ -338,9 +340,21 @@ those folds are not of users unseen by every choice. The test users of folds {cl
 Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/`, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
+STAGE_TEXT = {
+    1: "Each candidate adds one idea to the last (`tools/recipe.py`).",
+    2: """Declared after stage 1 named its winner and before any stage-2 run, because that winner still
+over-segments on validation users (mean edit {edit:.1f} against the goal's 85; {low_edit:.1f} on user {low_user}). Each
+candidate changes one thing of stage 1's winner, the incumbent, whose stage-1 runs are reused
+(same folds, seed and criterion): a stronger smoothing term, or each arm's LSTM moved from
+beside its ED-TCN at the full rate to the ED-TCN's 1/8-rate bottleneck (an inference-graph
+change: the engine must run it before weights of it ship).""",
+}
+
+
 def tuning(results: Path) -> list[str]:
-    """The validation search: each candidate's scores per fold, its criterion, its state."""
-    from .recipe import CANDIDATES, HALVING_MARGIN, TUNE_FOLDS, validation_user
+    """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
+    state, and the stage's winner once every entrant has run all folds or been dropped."""
+    from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, validation_user
 
     root = Path(results) / "tuning"
     recs = {}
@@ -355,34 +369,47 @@ def tuning(results: Path) -> list[str]:
     lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
                                     vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN,
                                     val_folds=", ".join(map(str, seen)), clean_folds=", ".join(map(str, clean)),
-                                    clean=", ".join(TEST_USER[k] for k in clean)), "",
-             "| recipe | what it changes | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |", "|---|---|---|---:|---|"]
-    crit = {}
-    for c in CANDIDATES:
-        rs = sorted(recs.get(c.name, []), key=lambda r: r["split"])
-        if rs:
-            crit[c.name] = float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs]))
-    best = max(crit.values()) if crit else None
-    for c in CANDIDATES:
-        rs = sorted(recs.get(c.name, []), key=lambda r: r["split"])
-        changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(CANDIDATES[0], k)]
-        what = ", ".join(changed) or "the paper's recipe"
-        folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run"
-        if c.name in crit:
-            n = len(rs)
-            state = "" if c.name == CANDIDATES[0].name else (" (dropped)" if best - crit[c.name] > HALVING_MARGIN else "")
-            cell = f"{crit[c.name]:.1f} over {n} fold{'s' if n > 1 else ''}{state}"
-            time_s = f"{sum(r['train_seconds'] for r in rs) / 60:.0f} min, {np.median([r['seconds_per_epoch'] for r in rs]):.1f}"
+                                    clean=", ".join(TEST_USER[k] for k in clean))]
+    standing = None  # the winner of the last stage decided
+    for number, (incumbent, candidates) in enumerate(STAGES, 1):
+        entrants = ((incumbent,) if incumbent else ()) + candidates
+        base = incumbent or PAPER
+        runs = {c.name: sorted(recs.get(c.name, []), key=lambda r: r["split"]) for c in entrants}
+        text = STAGE_TEXT[number]
+        if incumbent:
+            if not runs[incumbent.name]:
+                break  # a stage is judged against its incumbent's runs
+            low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
+            text = text.format(edit=np.mean([r["mean"]["edit"] for r in runs[incumbent.name]]), low_edit=low["mean"]["edit"], low_user=low["validation_user"])
+        lines += ["", f"### Stage {number}", "", text, "",
+                  f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
+                  "|---|---|---|---:|---|"]
+        crit = {n: float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs])) for n, rs in runs.items() if rs}
+        best = max(crit.values()) if crit else None
+        dropped = {n for n in crit if best - crit[n] > HALVING_MARGIN and n != PAPER.name}
+        for c in entrants:
+            rs = runs[c.name]
+            changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]
+            what = "the incumbent, stage 1's winner" if c is incumbent else ", ".join(changed) or "the paper's recipe"
+            folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
+            if rs:
+                cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
+                time_s = f"{sum(r['train_seconds'] for r in rs) / 60:.0f} min, {np.median([r['seconds_per_epoch'] for r in rs]):.1f}"
+            else:
+                cell, time_s = "—", "—"
+            lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
+        # The paper's recipe is the reference, run on the first fold only.
+        racing = [c.name for c in entrants if c.name not in dropped and c.name != PAPER.name]
+        if all(len(runs[n]) == len(TUNE_FOLDS) for n in racing):
+            standing = max(racing, key=lambda n: crit[n])
+            lines += ["", f"**Stage {number} winner: `{standing}`** (criterion {crit[standing]:.1f})."]
         else:
-            cell, time_s = "—", "—"
-        lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
-    done = {n: len(recs.get(n, [])) for n in crit}
-    full = [n for n in crit if done[n] == len(TUNE_FOLDS) and best - crit[n] <= HALVING_MARGIN]
-    if full and all(done[n] == len(TUNE_FOLDS) or best - crit[n] > HALVING_MARGIN or n == CANDIDATES[0].name for n in crit):
-        winner = max(full, key=lambda n: crit[n])
-        lines += ["", f"**Winner: `{winner}`** (criterion {crit[winner]:.1f}). Its LOUO rows are the `@{winner}` rows of the table above."]
+            lines += ["", f"Stage {number} has not finished: no winner yet."]
+            break
+    if standing:
+        lines += ["", f"The recipe in use is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above."]
     else:
-        lines += ["", "The search is still running: no winner yet, and no LOUO row uses a tuned recipe."]
+        lines += ["", "No LOUO row uses a tuned recipe yet."]
     return lines
 
 

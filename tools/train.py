@@ -129,6 +129,15 @@ def save_checkpoint(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
+def normalised_key(key) -> dict | None:
+    """A checkpoint's key with the fields added to the config and recipe since it was written
+    at their defaults, which is what the code that wrote it ran."""
+    try:
+        return key | {"config": ModelConfig(**key["config"]).to_dict(), "recipe": Recipe(**key["recipe"]).to_dict()}
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
 def load_checkpoint(path: Path | None, key: dict, log) -> dict | None:
     """The saved state of the same run (same model, recipe, seed and trials), or None."""
     if path is None or not path.exists():
@@ -138,7 +147,7 @@ def load_checkpoint(path: Path | None, key: dict, log) -> dict | None:
     except Exception as err:  # a torn or foreign file: start over rather than fail the queue
         log(f"    checkpoint {path} unreadable ({err}); starting from epoch 1")
         return None
-    if state.get("key") != key:
+    if normalised_key(state.get("key")) != key:
         log(f"    checkpoint {path} is of another run; starting from epoch 1")
         return None
     return state
@@ -158,7 +167,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     code's) is kept in the checkpoint so that a record can name both parts' code."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout)).to(device)
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     weights = class_weights(trials, cfg.num_classes).to(device)
     use_norm = norm if cfg.uses_kinematics else None

@@ -6,7 +6,7 @@ import torch
 
 import torch.nn.functional as F
 
-from tools.model import VARIANTS, ModelConfig, MRGNet, RGCNLayer, TemporalConv
+from tools.model import ARM_LSTMS, VARIANTS, ModelConfig, MRGNet, RGCNLayer, TemporalConv
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 
@@ -16,9 +16,10 @@ def inputs(b, t, seed=0):
     return torch.randn(b, t, 12, generator=g), torch.randn(b, t, 13, generator=g), torch.randn(b, t, 13, generator=g)
 
 
+@pytest.mark.parametrize("arm_lstm", ARM_LSTMS)
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_every_variant_runs_at_awkward_lengths(variant):
-    m = MRGNet(ModelConfig(variant=variant, **SMALL)).eval()
+def test_every_variant_runs_at_awkward_lengths(variant, arm_lstm):
+    m = MRGNet(ModelConfig(variant=variant, arm_lstm=arm_lstm, **SMALL)).eval()
     for t in (1, 13, 37):
         logits, inter = m(*inputs(2, t), intermediates=True)
         assert logits.shape == (2, t, 5)
@@ -42,9 +43,10 @@ def test_rgcn_hand_computed():
     assert out.flatten().tolist() == [0.5, 10.5, 4.5]
 
 
-def test_output_does_not_depend_on_padding():
+@pytest.mark.parametrize("arm_lstm", ARM_LSTMS)
+def test_output_does_not_depend_on_padding(arm_lstm):
     # A trial alone and the same trial padded inside a batch give the same logits.
-    m = MRGNet(ModelConfig(**SMALL)).eval()
+    m = MRGNet(ModelConfig(arm_lstm=arm_lstm, **SMALL)).eval()
     v, l, r = inputs(1, 21)
     alone = m(v, l, r)
     vb, lb, rb = inputs(1, 40, seed=1)
@@ -66,11 +68,12 @@ def test_causal_model_does_not_see_the_future():
     assert not torch.allclose(a[:, 20:], b[:, 20:])
 
 
+@pytest.mark.parametrize("arm_lstm", ARM_LSTMS)
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_zero_delay_output_depends_on_no_later_input(variant):
+def test_zero_delay_output_depends_on_no_later_input(variant, arm_lstm):
     # Every step t, not only group boundaries: changing inputs from t + 1 on leaves steps <= t.
     torch.manual_seed(VARIANTS.index(variant))  # a fixed model: a random one may be flat there
-    m = MRGNet(ModelConfig(variant=variant, causal=True, zero_delay=True, **SMALL)).eval()
+    m = MRGNet(ModelConfig(variant=variant, causal=True, zero_delay=True, arm_lstm=arm_lstm, **SMALL)).eval()
     v, l, r = inputs(1, 29)
     a = m(v, l, r)
     for t in (0, 3, 8, 15, 22):
@@ -92,11 +95,27 @@ def test_zero_delay_output_does_not_depend_on_padding():
     torch.testing.assert_close(m(vb, lb, rb, lengths=torch.tensor([21]))[:, :21], alone, rtol=1e-5, atol=1e-5)
 
 
+def test_bottleneck_lstm_runs_at_an_eighth_of_the_rate_inside_the_arm_tcn():
+    m = MRGNet(ModelConfig(arm_lstm="bottleneck", **SMALL)).eval()
+    names = {k for k in m.state_dict() if k.startswith("left.")}
+    assert not any(k.startswith("left.lstm.") for k in names)
+    # As wide as the encoder's output (8), so the decoder is unchanged.
+    assert m.left.tcn.mid_lstm.weight_ih_l0.shape == (4 * 8, 8)
+    assert m.video_tcn.mid_lstm is None
+    steps = []
+    hook = m.left.tcn.mid_lstm.register_forward_hook(lambda mod, args, out: steps.append(args[0].shape[1]))
+    m(*inputs(1, 37))
+    hook.remove()
+    assert steps == [40 // 8]
+
+
 def test_bad_config_is_refused():
     with pytest.raises(ValueError, match="unknown variant"):
         ModelConfig(variant="mrg")
     with pytest.raises(ValueError, match="causal models only"):
         ModelConfig(zero_delay=True)
+    with pytest.raises(ValueError, match="arm_lstm must be one of parallel, bottleneck"):
+        ModelConfig(arm_lstm="middle")
 
 
 @pytest.mark.parametrize("cin,cout,k,t,causal", [(5, 7, 51, 60, False), (13, 4, 5, 9, True), (3, 3, 1, 4, False), (8, 2, 51, 30, True)])

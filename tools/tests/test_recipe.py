@@ -1,6 +1,7 @@
 """Training recipes: each option does what it says, and the validation protocol keeps the test
 user out."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ import torch
 
 from tools import jigsaws
 from tools.model import ModelConfig, MRGNet
-from tools.recipe import CANDIDATES, PAPER, RECIPES, Recipe, get, smoothing_loss, user_of, validation_user
+from tools.recipe import CANDIDATES, PAPER, RECIPES, STAGES, WINNER_1, Recipe, get, smoothing_loss, user_of, validation_user
 from tools.train import IGNORE, accumulate_batch, batch_tensors, row_name, split_validation, train_model
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
@@ -21,7 +22,17 @@ def test_paper_recipe_is_the_papers():
     assert CANDIDATES[0] is PAPER and len(RECIPES) == len(CANDIDATES)
 
 
-@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1)])
+def test_each_stage_two_candidate_changes_one_thing_of_stage_ones_winner():
+    (first_incumbent, first), (incumbent, second) = STAGES
+    assert first_incumbent is None and first[0] is PAPER and WINNER_1 in first and incumbent is WINNER_1
+    for c in second:
+        changed = {k for k, v in c.to_dict().items() if v != getattr(WINNER_1, k)}
+        assert len(changed - {"name"}) == 1, c
+    assert {c.arm_lstm for c in second} == {"parallel", "bottleneck"}
+    assert len({c.name for c in CANDIDATES}) == len(CANDIDATES)
+
+
+@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1), dict(arm_lstm="mid")])
 def test_bad_recipe_is_refused(bad):
     with pytest.raises(ValueError, match="recipe"):
         Recipe(name="x", **bad)
@@ -110,6 +121,9 @@ def test_every_option_trains_and_repeats():
         assert torch.equal(p, q), name
     plain = train_model(cfg, trials, norm, 3, torch.device("cpu"), Recipe(name="p", epochs=2, batch_size=2), log=lambda _: None).model
     assert not torch.equal(plain.fc.weight, a.fc.weight)
+    # The recipe's graph option reaches the model it trains.
+    mid = train_model(cfg, trials, norm, 3, torch.device("cpu"), dataclasses.replace(r, arm_lstm="bottleneck"), log=lambda _: None).model
+    assert mid.cfg.arm_lstm == "bottleneck" and mid.left.lstm is None and mid.left.tcn.mid_lstm is not None
 
 
 def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch):
@@ -145,6 +159,13 @@ def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch):
     assert resumed.resumed == {"after_epoch": 2, "begun_by_commit": "first"}
     for (name, p), q in zip(whole.state_dict().items(), resumed.model.state_dict().values()):
         assert torch.equal(p, q), name
+    # A checkpoint written before a config or recipe field existed holds that field's default.
+    state = torch.load(ckpt, weights_only=True)
+    del state["key"]["config"]["arm_lstm"], state["key"]["recipe"]["arm_lstm"]
+    torch.save(state, ckpt)
+    logs.clear()
+    again = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=logs.append, checkpoint=ckpt)
+    assert any("resumed" in m for m in logs) and torch.equal(again.model.fc.weight, whole.fc.weight)
     # Another run's checkpoint (here: another seed) is not taken for this one's.
     logs.clear()
     train_model(cfg, trials, norm, 6, torch.device("cpu"), r, log=logs.append, checkpoint=ckpt)

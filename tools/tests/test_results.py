@@ -151,7 +151,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     # Criterion (acc + edit) / 2: smooth 70 trails 86 by 16 > 10, dropped; the paper is the reference.
     assert "| `smooth` | smooth_weight 0.15 | 1 (C): 85.0 / 55.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
     assert "| `paper` | the paper's recipe | 1 (C): 80.0 / 50.0 / 50.0 | 65.0 over 1 fold |" in text
-    assert "no winner yet" in text and "Winner" not in text
+    assert "Stage 1 has not finished: no winner yet." in text and "winner:" not in text and "Stage 2" not in text
     # The validation users are test users of other LOUO folds, and the page says which.
     assert "users of LOUO folds 2, 5, 8, so the choice of recipe saw them" in text
     assert "The test users of folds 1, 3, 4, 6, 7\n(B, D, E, G, H) were seen by no choice." in text
@@ -160,7 +160,20 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     recs = [tuning_record(n, k, 88.0 + (n == "smooth_cosine_50ep"), 84.0) for n in ("smooth_cosine", "smooth_cosine_lstmdrop", "smooth_cosine_50ep") for k in (1, 4, 7)]
     write_tuning(root, recs)
     results.write(root, out)
-    assert "**Winner: `smooth_cosine_50ep`** (criterion 86.5)" in out.read_text()
+    text = out.read_text()
+    assert "**Stage 1 winner: `smooth_cosine_50ep`** (criterion 86.5)" in text
+    # Stage 2 is judged against its incumbent, with what each candidate changes from it.
+    assert "| `smooth_cosine_lstmdrop_mid` | arm_lstm bottleneck | not run yet | — | — |" in text
+    assert "Stage 2 has not finished: no winner yet." in text and "The recipe in use is `smooth_cosine_50ep`" in text
+    assert "(mean edit 84.0 against the goal's 85; 84.0 on user C)" in text
+    # One candidate dropped after a fold, the other done on all three and ahead: it wins.
+    write_tuning(root, [tuning_record("smooth05_cosine_lstmdrop", 1, 80.0, 60.0)]
+                 + [tuning_record("smooth_cosine_lstmdrop_mid", k, 90.0, 88.0) for k in (1, 4, 7)])
+    results.write(root, out)
+    text = out.read_text()
+    assert "| `smooth05_cosine_lstmdrop` | smooth_weight 0.5 | 1 (C): 80.0 / 60.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
+    assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`** (criterion 89.0)" in text
+    assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
 
 
 def test_zero_delay_is_compared_with_its_causal_twin_on_common_folds(tmp_path):
