@@ -7,8 +7,9 @@ use crate::error::{shown, Error, Result};
 
 pub const FORMAT: &str = "mrgnet-weights";
 /// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
-/// are read as `zero_delay: false`).
-pub const FORMAT_VERSION: u64 = 2;
+/// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
+/// field: `parallel`).
+pub const FORMAT_VERSION: u64 = 3;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -66,6 +67,15 @@ impl Variant {
     }
 }
 
+/// Where each arm's LSTM sits (docs/model.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmLstm {
+    /// The paper's: beside the arm's ED-TCN at the full rate, the two outputs averaged.
+    Parallel,
+    /// Inside the arm's ED-TCN, between encoder and decoder, at the bottleneck's rate.
+    Bottleneck,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InputMode {
     Features,
@@ -80,6 +90,7 @@ pub struct ModelConfig {
     /// Causal only: each pooling window ends at its own step, so no output waits for a later
     /// input (docs/model.md).
     pub zero_delay: bool,
+    pub arm_lstm: ArmLstm,
     pub input_mode: InputMode,
     pub feature_dim: usize,
     pub arm_dim: usize,
@@ -256,18 +267,21 @@ impl WeightsMeta {
                 return Err(r.err(format!("unknown input_mode '{}'", shown(other))));
             }
         };
-        // Where each arm's LSTM sits (tools/model.py); files from before the option lack it.
-        // This engine runs the paper's place only, so another is refused, not misread.
-        match m.get("arm_lstm").map(Value::as_str) {
-            None | Some(Some("parallel")) => {}
-            Some(Some(other)) => {
-                return Err(r.err(format!(
-                    "arm_lstm '{}' is not supported: this engine runs the paper's arm LSTM ('parallel') only",
-                    shown(other)
-                )));
-            }
-            Some(None) => return Err(r.err("'arm_lstm' must be a string".into())),
-        }
+        // Version 3 made `bottleneck` possible; version-2 files written since the option
+        // exists carry `parallel`, older ones nothing.
+        let arm_lstm = match m.get("arm_lstm") {
+            None => ArmLstm::Parallel,
+            Some(_) => match r.str(m, "arm_lstm")? {
+                "parallel" => ArmLstm::Parallel,
+                "bottleneck" if version >= 3 => ArmLstm::Bottleneck,
+                other => {
+                    return Err(r.err(format!(
+                        "unknown arm_lstm '{}' for version {version} (versions 3 on: 'parallel' or 'bottleneck')",
+                        shown(other)
+                    )));
+                }
+            },
+        };
         let model = ModelConfig {
             variant,
             num_classes: r.usize(m, "num_classes")?,
@@ -277,6 +291,7 @@ impl WeightsMeta {
             } else {
                 false
             },
+            arm_lstm,
             input_mode,
             feature_dim: r.usize(m, "feature_dim")?,
             arm_dim: r.usize(m, "arm_dim")?,

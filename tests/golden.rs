@@ -31,6 +31,14 @@ pub const ZERO_DELAY: &[&str] = &[
     "features_pure_vis_zero_delay",
 ];
 
+/// The arm LSTM at the ED-TCN's bottleneck (weights format 3): offline, and zero-delay models
+/// with the arms apart and together.
+pub const BOTTLENECK: &[&str] = &[
+    "features_mrgnet_bottleneck",
+    "features_mrgnet_bottleneck_zero_delay",
+    "features_tcn_kv_nosplit_bottleneck_zero_delay",
+];
+
 fn check(case: &str) {
     let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
     let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
@@ -93,6 +101,13 @@ fn golden_ablations() {
 #[test]
 fn golden_zero_delay_causal() {
     for case in ZERO_DELAY {
+        check(case);
+    }
+}
+
+#[test]
+fn golden_bottleneck_arm_lstm() {
+    for case in BOTTLENECK {
         check(case);
     }
 }

@@ -120,7 +120,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7; this engine reads 'mrgnet-weights' versions 1 to 2"),
+        e.contains("version 7; this engine reads 'mrgnet-weights' versions 1 to 3"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -128,15 +128,19 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(e.contains("unknown variant 'mrg'"), "{e}");
-    // A graph this engine does not run is refused by name, not loaded with other tensors.
-    let e = load_err(&edited(|_, m| {
-        let v = m["mrgnet"].replace(
-            "\"variant\": \"mrgnet\",",
-            "\"variant\": \"mrgnet\", \"arm_lstm\": \"bottleneck\",",
-        );
-        m.insert("mrgnet".into(), v);
-    }));
-    assert!(e.contains("arm_lstm 'bottleneck' is not supported"), "{e}");
+    // An arm LSTM placement the format does not know is refused by name; an older file
+    // (the fixture is version 1) cannot hold the bottleneck, which version 3 added.
+    for (place, want) in [
+        ("middle", "unknown arm_lstm 'middle'"),
+        ("bottleneck", "unknown arm_lstm 'bottleneck' for version 1"),
+    ] {
+        let e = load_err(&edited(|_, m| {
+            let with = format!("\"variant\": \"mrgnet\", \"arm_lstm\": \"{place}\",");
+            let v = m["mrgnet"].replace("\"variant\": \"mrgnet\",", &with);
+            m.insert("mrgnet".into(), v);
+        }));
+        assert!(e.contains(want), "{e}");
+    }
     // NaN in a weight shows up when it is read (at session creation), naming the tensor.
     let w = Weights::from_bytes(
         "w.safetensors",

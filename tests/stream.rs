@@ -16,6 +16,9 @@ const ZERO_DELAY: &[&str] = &[
     "features_tcn_kv_nosplit_zero_delay",
     "features_pure_kin_zero_delay",
     "features_pure_vis_zero_delay",
+    // The arm LSTM at the bottleneck steps once every 8 samples.
+    "features_mrgnet_bottleneck_zero_delay",
+    "features_tcn_kv_nosplit_bottleneck_zero_delay",
 ];
 
 /// The golden inputs, and PyTorch's logits and labels for them.

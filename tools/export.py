@@ -13,15 +13,21 @@ from safetensors.torch import load_file, save_file
 from .model import ModelConfig, MRGNet
 
 FORMAT = "mrgnet-weights"
-# 2 added model.zero_delay; a version-1 file is read as zero_delay false.
-FORMAT_VERSION = 2
-READS = (1, 2)
+# 2 added model.zero_delay; a version-1 file is read as zero_delay false. 3 added
+# model.arm_lstm "bottleneck"; a file without arm_lstm is read as "parallel". A file gets the
+# lowest version that holds it, so engines that read only 2 still read the paper's graph.
+FORMAT_VERSION = 3
+READS = (1, 2, 3)
+
+
+def version_for(cfg: ModelConfig) -> int:
+    return FORMAT_VERSION if cfg.arm_lstm != "parallel" else 2
 
 
 def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None) -> dict:
     config = {
         "format": FORMAT,
-        "version": FORMAT_VERSION,
+        "version": version_for(cfg),
         "model": cfg.to_dict(),
         "gestures": gestures,
         "sample_rate_hz": 10,

@@ -34,6 +34,11 @@ def cases():
     for v in VARIANTS:
         yield f"features_{v}_zero_delay", ModelConfig(variant=v, causal=True, zero_delay=True, **SMALL), 5, 45 if v == "mrgnet" else 21
     yield "frames_mrgnet_zero_delay", ModelConfig(input_mode="frames", resnet_width=8, image_size=64, causal=True, zero_delay=True, **SMALL), 6, 11
+    # The arm LSTM at the ED-TCN's bottleneck (format 3): offline, and streamed, with the arms
+    # apart and together.
+    yield "features_mrgnet_bottleneck", ModelConfig(arm_lstm="bottleneck", **SMALL), 7, 45
+    yield "features_mrgnet_bottleneck_zero_delay", ModelConfig(arm_lstm="bottleneck", causal=True, zero_delay=True, **SMALL), 8, 45
+    yield "features_tcn_kv_nosplit_bottleneck_zero_delay", ModelConfig(variant="tcn_kv_nosplit", arm_lstm="bottleneck", causal=True, zero_delay=True, **SMALL), 9, 21
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:

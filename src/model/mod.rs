@@ -64,7 +64,7 @@ impl Session {
         let v = cfg.variant;
         let l = TensorLoader::new(&ctx, weights);
         let video_tcn = if v.uses_video() {
-            Some(Tcn::load(&l, "video_tcn", cfg.feature_dim, cfg)?)
+            Some(Tcn::load(&l, "video_tcn", cfg.feature_dim, cfg, false)?)
         } else {
             None
         };

@@ -6,16 +6,17 @@
 //! The model's state lives on the GPU: each temporal convolution keeps a ring buffer of the
 //! recent inputs it reads (at its level's rate; a decoder level reads its source at half its
 //! rate, which is the nearest upsampling), each encoder level the last two outputs it pools,
-//! and each LSTM its h and c. A push records only the steps due at that time (level l of an
+//! and each LSTM its h and c (an LSTM at an ED-TCN's bottleneck steps at the bottleneck's rate). A push records only the steps due at that time (level l of an
 //! encoder runs every 2^l samples), so its work is the model's per-sample cost, its dispatches
 //! are bounded, and it reads back only the new sample's logits, probabilities and label.
 
 use crate::config::InputMode;
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Context, Recorder, Tensor};
+use crate::kernels::lstm::{self, LstmWeights};
 use crate::kernels::stream::{self, RingWindow, StepWeight};
-use crate::kernels::{elementwise, head, layout, lstm, matmul};
-use crate::model::temporal::{Arm, ConvW, Tcn};
+use crate::kernels::{elementwise, head, layout, matmul};
+use crate::model::temporal::{ConvW, Tcn};
 use crate::model::Session;
 
 /// One sample pushed into a stream, at the model's sample rate, inputs as in
@@ -117,12 +118,54 @@ impl StepWeights {
     }
 }
 
+/// One LSTM's streaming state: its input at this step, h and c twice (a step reads one copy and
+/// writes the other), its gates and output.
+struct LstmState {
+    /// `[1, 1, I]`
+    x: Tensor,
+    h: [Tensor; 2],
+    c: [Tensor; 2],
+    gates: Tensor,
+    /// `[1, 1, H]`
+    y: Tensor,
+}
+
+impl LstmState {
+    fn new(ctx: &Context, name: &str, input: usize, hidden: usize) -> Result<LstmState> {
+        let z = |s: &str, shape: &[usize]| ctx.zeros(&format!("{name}.{s}"), shape);
+        Ok(LstmState {
+            x: z("x", &[1, 1, input])?,
+            h: [z("h0", &[1, hidden])?, z("h1", &[1, hidden])?],
+            c: [z("c0", &[1, hidden])?, z("c1", &[1, hidden])?],
+            gates: z("gates", &[1, 1, 4 * hidden])?,
+            y: z("y", &[1, 1, hidden])?,
+        })
+    }
+
+    /// Step `n` from the state step n - 1 left (zeros at step 0).
+    fn step(&self, rec: &mut Recorder, w: &LstmWeights, n: usize) -> Result<()> {
+        let (read, write) = (n % 2, (n + 1) % 2);
+        let init = (n > 0).then(|| (&self.h[read], &self.c[read]));
+        lstm::lstm(
+            rec,
+            w,
+            &self.x,
+            init,
+            &self.gates,
+            &self.y,
+            &self.h[write],
+            &self.c[write],
+        )
+    }
+}
+
 /// The streaming state of one ED-TCN: a ring per convolution, the last two outputs of each
-/// encoder level, the branch's output.
+/// encoder level, the bottleneck LSTM's state if it has one, the branch's output.
 struct TcnState {
     enc_rings: Vec<Ring>,
     /// `[2, width]`: the outputs at even and odd level steps.
     enc_pairs: Vec<Tensor>,
+    mid: Option<LstmState>,
     dec_rings: Vec<Ring>,
     /// `[1, hidden]`
     out: Tensor,
@@ -130,14 +173,8 @@ struct TcnState {
 
 struct ArmState {
     tcn: TcnState,
-    /// `[1, 1, C]`, the arm's input at this sample (the LSTM's).
-    x: Tensor,
-    /// h and c, twice: a step reads one copy and writes the other.
-    h: [Tensor; 2],
-    c: [Tensor; 2],
-    gates: Tensor,
-    y: Tensor,
-    k: Tensor,
+    /// The LSTM beside the ED-TCN (none where it sits inside), and the average of the two.
+    lstm: Option<(LstmState, Tensor)>,
 }
 
 /// A streaming recognition over one [`Session`]: its state on the GPU, the count of samples.
@@ -173,6 +210,10 @@ impl TcnState {
             c = conv.bias.len();
             enc_pairs.push(ctx.zeros(&format!("{name}.enc{i}.pair"), &[2, c])?);
         }
+        let mid = match &net.mid {
+            Some(w) => Some(LstmState::new(ctx, &format!("{name}.mid"), c, w.hidden)?),
+            None => None,
+        };
         for (i, conv) in net.dec.iter().enumerate() {
             dec_rings.push(ring(
                 ctx,
@@ -185,14 +226,16 @@ impl TcnState {
         Ok(TcnState {
             enc_rings,
             enc_pairs,
+            mid,
             dec_rings,
             out: ctx.zeros(&format!("{name}.out"), &[1, c])?,
         })
     }
 
     /// The steps of sample `t` (its input already in the first ring's slot): encoder level l
-    /// runs when 2^l divides t and pools every second step; decoder level m runs when
-    /// 2^(levels - 1 - m) divides t; the last writes the branch's output.
+    /// runs when 2^l divides t and pools every second step (the deepest level's pooled step
+    /// goes through the bottleneck LSTM, if any, on its way to the decoder); decoder level m
+    /// runs when 2^(levels - 1 - m) divides t; the last writes the branch's output.
     fn encode(&self, rec: &mut Recorder, net: &Tcn, w: &TcnSteps, t: usize) -> Result<()> {
         let levels = net.enc.len();
         let step = |rec: &mut Recorder, w, conv: &ConvW, ring: &Ring, window, out: &Tensor, at| {
@@ -223,7 +266,14 @@ impl TcnState {
                     None => &self.dec_rings[0],
                 };
                 let prev = if n == 0 { 0 } else { w };
-                stream::pool_step(rec, pair, prev, 0, w, &target.buf, target.row(i))?;
+                match (&self.mid, &net.mid, l + 1 == levels) {
+                    (Some(state), Some(lstm_w), true) => {
+                        stream::pool_step(rec, pair, prev, 0, w, &state.x, 0)?;
+                        state.step(rec, lstm_w, i)?;
+                        rec.copy_into(&state.y, &target.buf, target.row(i))?;
+                    }
+                    _ => stream::pool_step(rec, pair, prev, 0, w, &target.buf, target.row(i))?,
+                }
             }
         }
         for (m, (conv, w_step)) in net.dec.iter().zip(&w.dec).enumerate() {
@@ -291,16 +341,17 @@ impl Session {
         };
         let mut arms = Vec::new();
         for (name, arm) in &self.arms {
-            let (cin, h) = (arm.lstm.input, cfg.hidden);
             let n = |s: &str| format!("stream.{name}.{s}");
+            let lstm = match &arm.lstm {
+                Some(w) => Some((
+                    LstmState::new(ctx, &n("lstm"), arm.input, w.hidden)?,
+                    ctx.zeros(&n("k"), &[1, cfg.hidden])?,
+                )),
+                None => None,
+            };
             arms.push(ArmState {
-                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, cin, cfg.kernel)?,
-                x: ctx.zeros(&n("x"), &[1, 1, cin])?,
-                h: [ctx.zeros(&n("h0"), &[1, h])?, ctx.zeros(&n("h1"), &[1, h])?],
-                c: [ctx.zeros(&n("c0"), &[1, h])?, ctx.zeros(&n("c1"), &[1, h])?],
-                gates: ctx.zeros(&n("gates"), &[1, 1, 4 * h])?,
-                y: ctx.zeros(&n("y"), &[1, 1, h])?,
-                k: ctx.zeros(&n("k"), &[1, h])?,
+                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel)?,
+                lstm,
             });
         }
         let mut st = Stream {
@@ -434,16 +485,17 @@ impl Stream {
                 _ => return Err(Error::usage(format!("no kinematics for branch {name}"))),
             };
             state.tcn.input(ctx, t, &input)?;
-            ctx.write(&state.x, &input)?;
             state.tcn.encode(&mut rec, &arm.tcn, w, t)?;
-            step_lstm(&mut rec, arm, state, t)?;
-            elementwise::average(
-                &mut rec,
-                &state.tcn.out,
-                &state.y.reshaped(&[1, cfg.hidden])?,
-                &state.k,
-            )?;
-            nodes.push(state.k.clone());
+            match (&state.lstm, &arm.lstm) {
+                (Some((lstm_state, k)), Some(lstm_w)) => {
+                    ctx.write(&lstm_state.x, &input)?;
+                    lstm_state.step(&mut rec, lstm_w, t)?;
+                    let y = lstm_state.y.reshaped(&[1, cfg.hidden])?;
+                    elementwise::average(&mut rec, &state.tcn.out, &y, k)?;
+                    nodes.push(k.clone());
+                }
+                _ => nodes.push(state.tcn.out.clone()),
+            }
         }
         let h = cfg.hidden;
         let feat = if nodes.len() == 1 {
@@ -481,22 +533,6 @@ impl Stream {
             probs,
         }])
     }
-}
-
-/// One LSTM step from the state the last step left (zeros at the stream's start).
-fn step_lstm(rec: &mut Recorder, arm: &Arm, s: &ArmState, t: usize) -> Result<()> {
-    let (read, write) = (t % 2, (t + 1) % 2);
-    let init = (t > 0).then(|| (&s.h[read], &s.c[read]));
-    lstm::lstm(
-        rec,
-        &arm.lstm,
-        &s.x,
-        init,
-        &s.gates,
-        &s.y,
-        &s.h[write],
-        &s.c[write],
-    )
 }
 
 /// A whole trial through a fresh stream, sample by sample: what a live run would have given.

@@ -1,7 +1,7 @@
 //! The temporal branches: Lea's ED-TCN (video and each arm) and each arm's LSTM, averaged with
-//! its ED-TCN.
+//! its ED-TCN, or (`arm_lstm: bottleneck`) inside it, between encoder and decoder.
 
-use crate::config::ModelConfig;
+use crate::config::{ArmLstm, ModelConfig};
 use crate::error::Result;
 use crate::gpu::{BufferPool, Recorder, Tensor};
 use crate::kernels::conv::{self, TemporalPadding};
@@ -14,22 +14,50 @@ pub(crate) struct ConvW {
     pub bias: Tensor,
 }
 
-/// One ED-TCN: encoder levels (conv, channel norm, pool by 2), then decoder levels (upsample by
+/// One ED-TCN: encoder levels (conv, channel norm, pool by 2), an LSTM over the pooled
+/// sequence if it has one (as wide as the encoder's output), then decoder levels (upsample by
 /// 2, conv, channel norm).
 pub(crate) struct Tcn {
     pub enc: Vec<ConvW>,
+    pub mid: Option<LstmWeights>,
     pub dec: Vec<ConvW>,
 }
 
-/// One arm (or both arms together, `tcn_kv_nosplit`): an ED-TCN and an LSTM on the same input.
+/// One arm (or both arms together, `tcn_kv_nosplit`): an ED-TCN and, beside it on the same
+/// input, an LSTM (none where the LSTM sits in the ED-TCN).
 pub(crate) struct Arm {
     pub tcn: Tcn,
-    pub lstm: LstmWeights,
+    pub lstm: Option<LstmWeights>,
+    /// Inputs per sample.
+    pub input: usize,
+}
+
+/// PyTorch's `{prefix}.weight_ih_l0`, ... of a one-layer LSTM.
+fn load_lstm(l: &TensorLoader, prefix: &str, cin: usize, hidden: usize) -> Result<LstmWeights> {
+    let g = 4 * hidden;
+    let t = |n: &str, shape: &[usize]| l.take(&format!("{prefix}.{n}"), shape).map(|t| t.data);
+    LstmWeights::upload(
+        l.ctx,
+        prefix,
+        cin,
+        hidden,
+        &t("weight_ih_l0", &[g, cin])?,
+        &t("weight_hh_l0", &[g, hidden])?,
+        &t("bias_ih_l0", &[g])?,
+        &t("bias_hh_l0", &[g])?,
+    )
 }
 
 impl Tcn {
-    /// `{prefix}.{enc,dec}.{i}.{weight,bias}` for an input of `cin` channels.
-    pub fn load(l: &TensorLoader, prefix: &str, cin: usize, cfg: &ModelConfig) -> Result<Tcn> {
+    /// `{prefix}.{enc,dec}.{i}.{weight,bias}` (and `{prefix}.mid_lstm.*` with `mid_lstm`) for
+    /// an input of `cin` channels.
+    pub fn load(
+        l: &TensorLoader,
+        prefix: &str,
+        cin: usize,
+        cfg: &ModelConfig,
+        mid_lstm: bool,
+    ) -> Result<Tcn> {
         let mut c = cin;
         let mut levels = |part: &str, widths: &[usize]| -> Result<Vec<ConvW>> {
             let mut out = Vec::new();
@@ -45,7 +73,12 @@ impl Tcn {
         };
         let enc = levels("enc", &cfg.encoder)?;
         let dec = levels("dec", &cfg.decoder)?;
-        Ok(Tcn { enc, dec })
+        let width = *cfg.encoder.last().expect("the config has levels");
+        let mid = match mid_lstm {
+            true => Some(load_lstm(l, &format!("{prefix}.mid_lstm"), width, width)?),
+            false => None,
+        };
+        Ok(Tcn { enc, mid, dec })
     }
 
     /// The ED-TCN on a time-major `[T, C]` input; returns time-major `[T, hidden]`.
@@ -101,6 +134,9 @@ impl Tcn {
             h = p;
         }
         let levels = self.enc.len();
+        if let Some(w) = &self.mid {
+            h = self.encode_mid(rec, pool, name, w, &h)?;
+        }
         for (i, c) in self.dec.iter().enumerate() {
             let len = lens[levels - 1 - i];
             let cin = h.shape()[1];
@@ -115,31 +151,59 @@ impl Tcn {
         }
         Ok(h)
     }
+
+    /// The bottleneck LSTM over the pooled `[1, C, L]`; returns `[1, C, L]`. It runs at the
+    /// real pooled length, as the training tool's LSTM does before its padded steps.
+    fn encode_mid(
+        &self,
+        rec: &mut Recorder,
+        pool: &mut BufferPool,
+        name: &str,
+        w: &LstmWeights,
+        h: &Tensor,
+    ) -> Result<Tensor> {
+        let ctx = rec.ctx();
+        let [_, c, len] = h.dims::<3>("bottleneck lstm")?;
+        let x = pool.get(ctx, &format!("{name}.mid.x"), &[1, len, c])?;
+        layout::transpose(rec, h, &x)?;
+        let gates = pool.get(ctx, &format!("{name}.mid.gates"), &[len, 1, 4 * c])?;
+        let y = pool.get(ctx, &format!("{name}.mid.y"), &[len, 1, c])?;
+        let hn = pool.get(ctx, &format!("{name}.mid.h_n"), &[1, c])?;
+        let cn = pool.get(ctx, &format!("{name}.mid.c_n"), &[1, c])?;
+        lstm::lstm(
+            rec,
+            w,
+            &x.reshaped(&[len, 1, c])?,
+            None,
+            &gates,
+            &y,
+            &hn,
+            &cn,
+        )?;
+        let out = pool.get(ctx, &format!("{name}.mid.out"), &[1, c, len])?;
+        layout::transpose(rec, &y.reshaped(&[1, len, c])?, &out)?;
+        Ok(out)
+    }
 }
 
 impl Arm {
-    /// `{prefix}.tcn.*` and `{prefix}.lstm.*` (PyTorch's `weight_ih_l0`, ...) for `cin` inputs.
+    /// `{prefix}.tcn.*` and `{prefix}.lstm.*` (PyTorch's `weight_ih_l0`, ...; in the ED-TCN,
+    /// `{prefix}.tcn.mid_lstm.*`) for `cin` inputs.
     pub fn load(l: &TensorLoader, prefix: &str, cin: usize, cfg: &ModelConfig) -> Result<Arm> {
-        let g = 4 * cfg.hidden;
-        let t =
-            |n: &str, shape: &[usize]| l.take(&format!("{prefix}.lstm.{n}"), shape).map(|t| t.data);
-        let lstm = LstmWeights::upload(
-            l.ctx,
-            &format!("{prefix}.lstm"),
-            cin,
-            cfg.hidden,
-            &t("weight_ih_l0", &[g, cin])?,
-            &t("weight_hh_l0", &[g, cfg.hidden])?,
-            &t("bias_ih_l0", &[g])?,
-            &t("bias_hh_l0", &[g])?,
-        )?;
+        let inside = cfg.arm_lstm == ArmLstm::Bottleneck;
+        let lstm = match inside {
+            true => None,
+            false => Some(load_lstm(l, &format!("{prefix}.lstm"), cin, cfg.hidden)?),
+        };
         Ok(Arm {
-            tcn: Tcn::load(l, &format!("{prefix}.tcn"), cin, cfg)?,
+            tcn: Tcn::load(l, &format!("{prefix}.tcn"), cin, cfg, inside)?,
             lstm,
+            input: cin,
         })
     }
 
-    /// ED-TCN and LSTM on `[T, C]`, averaged -> `[T, hidden]`.
+    /// ED-TCN and LSTM on `[T, C]`, averaged (or the ED-TCN alone, its LSTM inside) ->
+    /// `[T, hidden]`.
     pub fn encode(
         &self,
         rec: &mut Recorder,
@@ -152,13 +216,16 @@ impl Arm {
         let [t, c] = x_tc.dims::<2>("arm")?;
         let h = cfg.hidden;
         let tcn_out = self.tcn.encode_time_major(rec, pool, name, x_tc, cfg)?;
+        let Some(w) = &self.lstm else {
+            return Ok(tcn_out);
+        };
         let gates = pool.get(ctx, &format!("{name}.lstm.gates"), &[t, 1, 4 * h])?;
         let y = pool.get(ctx, &format!("{name}.lstm.y"), &[t, 1, h])?;
         let hn = pool.get(ctx, &format!("{name}.lstm.h_n"), &[1, h])?;
         let cn = pool.get(ctx, &format!("{name}.lstm.c_n"), &[1, h])?;
         lstm::lstm(
             rec,
-            &self.lstm,
+            w,
             &x_tc.reshaped(&[t, 1, c])?,
             None,
             &gates,

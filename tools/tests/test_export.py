@@ -3,19 +3,23 @@
 import os
 import stat
 
+import pytest
 import torch
 
 from tools import export
 from tools.model import ModelConfig, MRGNet
 
 
-def test_round_trip(tmp_path):
-    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3)
+@pytest.mark.parametrize("arm_lstm, version", [("parallel", 2), ("bottleneck", 3)])
+def test_round_trip(tmp_path, arm_lstm, version):
+    # A file gets the lowest format version that holds its graph.
+    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3, arm_lstm=arm_lstm)
     m = MRGNet(cfg).eval()
     p = tmp_path / "w.safetensors"
     export.save(m, p, ["G1", "G2", "G3"], {"left_mean": [0.0] * 13})
     m2, meta = export.load(p)
-    assert meta["gestures"] == ["G1", "G2", "G3"] and meta["version"] == 2 and meta["model"]["hidden"] == 8
+    assert meta["gestures"] == ["G1", "G2", "G3"] and meta["version"] == version and meta["model"]["hidden"] == 8
+    assert meta["model"]["arm_lstm"] == arm_lstm
     x = torch.randn(1, 11, 12), torch.randn(1, 11, 13), torch.randn(1, 11, 13)
     torch.testing.assert_close(m(*x), m2(*x), rtol=0, atol=0)
 
