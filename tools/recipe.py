@@ -1,6 +1,5 @@
 """Training recipes: every choice of how a model is trained, and the one graph option the
-validation search compares (where each arm's LSTM sits, `arm_lstm`; the engine must run a
-graph before weights of it ship).
+validation search compares (where each arm's LSTM sits, `arm_lstm`, which the engine runs too).
 
 `paper` is the recipe as the paper states it (Adam 5e-3, 100 epochs, batch 8, no schedule).
 The other named recipes are the candidates compared on validation users (`python -m tools

@@ -347,7 +347,7 @@ over-segments on validation users (mean edit {edit:.1f} against the goal's 85; {
 candidate changes one thing of stage 1's winner, the incumbent, whose stage-1 runs are reused
 (same folds, seed and criterion): a stronger smoothing term, or each arm's LSTM moved from
 beside its ED-TCN at the full rate to the ED-TCN's 1/8-rate bottleneck (an inference-graph
-change: the engine must run it before weights of it ship).""",
+change, which the engine runs offline and streamed: weights format 3).""",
 }
 
 
