@@ -77,6 +77,10 @@ def main(argv=None) -> int:
     d.add_argument("--json", type=Path, default=Path("results/diagnosis.json"))
     d.add_argument("--docs", type=Path, default=Path("docs"), help="where the picture goes (under img/)")
 
+    c = sub.add_parser("count-segments", help="add segment counts to LOUO records written before they were recorded (scores the fold weights in runs/ again)")
+    c.add_argument("--results", type=Path, default=Path("results"))
+    c.add_argument("--runs", type=Path, default=Path("runs"))
+
     a = p.parse_args(argv)
     try:
         return run(a)
@@ -160,6 +164,10 @@ def run(a) -> int:
         from . import diagnose
 
         diagnose.diagnose(a.data, a.runs, a.json, a.docs, tr.pick_device(a.device), log=tr.log_stderr)
+        return 0
+    if a.cmd == "count-segments":
+        n = tr.add_segment_counts(a.results, a.runs, a.data, tr.pick_device(a.device), log=tr.log_stderr)
+        tr.log_stderr(f"{n} records completed")
         return 0
     if a.cmd == "results":
         from . import results

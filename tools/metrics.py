@@ -71,12 +71,16 @@ def f1_at(pred, true, overlap: float) -> float:
 
 
 def trial_metrics(pred, true) -> dict[str, float]:
+    """The metrics, and how many segments the prediction and the truth have (over-segmentation
+    shows there before it is read off the edit score)."""
     return {
         "accuracy": accuracy(pred, true),
         "edit": edit_score(pred, true),
         "f1_10": f1_at(pred, true, 0.10),
         "f1_25": f1_at(pred, true, 0.25),
         "f1_50": f1_at(pred, true, 0.50),
+        "segments": len(segments(pred)),
+        "true_segments": len(segments(true)),
     }
 
 

@@ -413,6 +413,18 @@ def tuning(results: Path) -> list[str]:
     return lines
 
 
+def segment_counts(recs: list[dict]) -> str:
+    """Predicted and true segments per trial, over the runs whose records count them (records
+    written before the counts were have none: `python -m tools count-segments` adds them from
+    the fold weights, where those still exist)."""
+    counted = [r for r in recs if r["trials"] and all("segments" in m for m in r["trials"].values())]
+    if not counted:
+        return "—"
+    trials = [m for r in counted for m in r["trials"].values()]
+    cell = f"{np.mean([m['segments'] for m in trials]):.1f} / {np.mean([m['true_segments'] for m in trials]):.1f}"
+    return cell if len(counted) == len(recs) else f"{cell} ({len(counted)} of {len(recs)} runs)"
+
+
 def write(results: Path, out: Path) -> None:
     out = Path(out)
     runs = load(results)
@@ -427,9 +439,11 @@ def write(results: Path, out: Path) -> None:
         "The gap is ours minus the paper's, in points; it compares means over different fold sets",
         f"while a row has fewer than 8 folds. The {untranscribed} row shows no paper figures: they were",
         "not transcribed from the paper when this tool was written, and none is guessed.",
+        "Segments per trial are over every test trial of the runs that count them; runs recorded before",
+        "the counts were show —, and for those the diagnosis below counts them from the fold weights.",
         "",
-        "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
-        "|---|---:|---:|---|---|---|---|---|---|---|---|",
+        "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | segments per trial, predicted / true | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
+        "|---|---:|---:|---|---|---|---|---|---|---|---|---|",
     ]
     commands, per_fold = [], []
     for name in sorted(runs, key=order_key):
@@ -452,7 +466,7 @@ def write(results: Path, out: Path) -> None:
         folds_per_seed = [len(v) for v in seed_recs.values()]  # one record per seed and split
         # A seed still running covers fewer folds; say so rather than count it as a full seed.
         seeds_s = str(len(seeds)) if len(set(folds_per_seed)) == 1 else f"{len(seeds)} (folds per seed: {', '.join(map(str, folds_per_seed))})"
-        lines.append(f"| {name} | {seeds_s} | {len(folds)} of 8 | {cells} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
+        lines.append(f"| {name} | {seeds_s} | {len(folds)} of 8 | {cells} | {segment_counts(recs)} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
         flags = " --causal" if "_causal" in name else " --zero-delay" if "_zero_delay" in name else ""
         flags += f" --recipe {name.split('@')[1]}" if "@" in name else ""
         commands.append(

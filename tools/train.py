@@ -293,6 +293,40 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
     }
 
 
+def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print) -> int:
+    """Give the LOUO records written before segment counts were recorded their counts, from the
+    fold weights the run wrote to runs/, scored again on the fold's test trials. Every metric the
+    record has must come out the same, or the weights are not that run's and the record is left
+    as it is. Returns how many records were completed."""
+    done, missing = 0, {}
+    for f in sorted(Path(results).glob("*/seed*/split_*.json")):
+        rec = json.loads(f.read_text())
+        if all("segments" in m for m in rec["trials"].values()):
+            continue
+        weights = fold_weights_path(runs, f.parent.parent.name, rec["seed"], rec["split"])
+        if not weights.exists():
+            missing[f.parent.parent.name] = missing.get(f.parent.parent.name, 0) + 1
+            continue
+        model, cfg = export.load(weights)
+        model.to(device)
+        test, _ = weights_test_trials(root, rec["split"], cfg)
+        fresh = score(model, test, weights_norm(model, cfg), device)
+        same = set(fresh) == set(rec["trials"]) and all(
+            abs(fresh[n][k] - v) < 1e-9 for n, m in rec["trials"].items() for k, v in m.items() if k in fresh[n]
+        )
+        if not same:
+            log(f"  {f}: {weights} does not reproduce the record's scores; left as it is")
+            continue
+        for n, m in rec["trials"].items():
+            m.update(segments=fresh[n]["segments"], true_segments=fresh[n]["true_segments"])
+        write_record(f, rec)
+        done += 1
+        log(f"  {f}: segment counts added")
+    for row, n in missing.items():
+        log(f"  {row}: {n} record(s) without segment counts and without fold weights in {runs}")
+    return done
+
+
 def write_record(out: Path, record: dict) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1) + "\n")

@@ -70,3 +70,37 @@ def test_transcription_errors(tmp_path):
 def test_missing_data_folder_says_what_is_expected(tmp_path):
     with pytest.raises(jigsaws.DataError, match="JIGSAWS download"):
         jigsaws.vocabulary(tmp_path)
+
+
+@needs_data
+def test_segment_counts_are_added_only_where_the_fold_weights_reproduce_the_record(tmp_path):
+    import json
+
+    import torch
+
+    from tools import export
+    from tools.model import ModelConfig, MRGNet
+    from tools.train import add_segment_counts, fold_weights_path, score, write_record
+
+    vocab = jigsaws.vocabulary(ROOT)
+    _, test, _ = jigsaws.load_fold(ROOT, 1, vocab)
+    norm = jigsaws.normalisation(test)
+    torch.manual_seed(0)
+    model = MRGNet(ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], num_classes=len(vocab))).eval()
+    runs, results = tmp_path / "runs", tmp_path / "results"
+    export.save(model, fold_weights_path(runs, "mrgnet", 0, 1), vocab, norm, {"features": "split_1"})
+    scored = score(model, test, norm, torch.device("cpu"))
+    old = {n: {k: v for k, v in m.items() if "segments" not in k} for n, m in scored.items()}
+    good, bad = results / "mrgnet" / "seed0" / "split_1.json", results / "mrgnet" / "seed1" / "split_1.json"
+    write_record(good, {"seed": 0, "split": 1, "trials": old})
+    # A record its fold's weights do not reproduce.
+    export.save(model, fold_weights_path(runs, "mrgnet", 1, 1), vocab, norm, {"features": "split_1"})
+    tampered = {n: m | {"accuracy": m["accuracy"] + 1} for n, m in old.items()}
+    write_record(bad, {"seed": 1, "split": 1, "trials": tampered})
+    logs = []
+    assert add_segment_counts(results, runs, ROOT, torch.device("cpu"), log=logs.append) == 1
+    assert json.loads(good.read_text())["trials"] == scored
+    assert json.loads(bad.read_text())["trials"] == tampered
+    assert any("does not reproduce" in m for m in logs)
+    # A record already counted is not scored again.
+    assert add_segment_counts(results, runs, ROOT, torch.device("cpu"), log=logs.append) == 0

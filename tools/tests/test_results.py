@@ -34,7 +34,7 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     # MRG-Net first (the paper's model), then the ablations in their run order. Seeds average
     # within fold 1 (82 / 54) before the mean over folds, so its two seeds weigh as one fold.
     assert rows[0].startswith("| mrgnet | 2 (folds per seed: 2, 1) | 2 of 8 | 86.0 ± 4.0 | 62.0 ± 8.0 |")
-    assert "87.9 / 89.3 | -1.9 / -27.3 | 6.0, 30 min, NVIDIA H100, cpu (x86_64, 2 threads) |" in rows[0]
+    assert "| — | 87.9 / 89.3 | -1.9 / -27.3 | 6.0, 30 min, NVIDIA H100, cpu (x86_64, 2 threads) |" in rows[0]
     assert rows[1].startswith("| pure_kin | 1 | 1 of 8 | 80.0 ± 0.0 |")
     # Each seed on its own: seed 0 over folds 1 and 2, seed 1 over fold 1; one-seed rows have none.
     assert rows[2] == "| mrgnet | 0 | 1, 2 | 85.0 ± 5.0 | 60.0 ± 10.0 | 50.0 ± 0.0 |"
@@ -45,6 +45,22 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     assert "| 1 | 1 (B) | 84.0 | 58.0 | 50.0 | 50.0 | 50.0 | 10 min |" in text
     assert "| 0 | 2 (C) | 90.0 | 70.0 |" in text
     assert "img/" not in text  # no figure unless it exists next to the page
+
+
+def test_segment_counts_are_over_the_runs_that_count_them(tmp_path):
+    counted = {"Suturing_B001": {"accuracy": 80.0, "edit": 50.0, "segments": 30, "true_segments": 20},
+               "Suturing_B002": {"accuracy": 80.0, "edit": 50.0, "segments": 20, "true_segments": 18}}
+    write_records(tmp_path / "results", [
+        record("mrgnet", 0, 1, 80.0, 50.0, trials=counted),
+        record("mrgnet", 0, 2, 80.0, 50.0, trials={"Suturing_C001": {"accuracy": 80.0, "edit": 50.0}}),
+        record("pure_kin", 0, 1, 80.0, 50.0, trials=counted),
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    table = out.read_text().split("| variant | seeds | folds |")[1].split("\n\n")[0].splitlines()  # the main table
+    rows = {line.split(" | ")[0]: line for line in table if line.startswith("| mrgnet |") or line.startswith("| pure_kin |")}
+    assert "| 25.0 / 19.0 (1 of 2 runs) |" in rows["| mrgnet"]
+    assert "| 25.0 / 19.0 |" in rows["| pure_kin"]
 
 
 def test_seed_spread_is_stated_once_every_seed_has_the_same_folds(tmp_path):
