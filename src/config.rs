@@ -274,9 +274,14 @@ impl WeightsMeta {
             Some(_) => match r.str(m, "arm_lstm")? {
                 "parallel" => ArmLstm::Parallel,
                 "bottleneck" if version >= 3 => ArmLstm::Bottleneck,
+                "bottleneck" => {
+                    return Err(r.err(format!(
+                        "arm_lstm 'bottleneck' needs format version 3; this file is version {version}"
+                    )));
+                }
                 other => {
                     return Err(r.err(format!(
-                        "unknown arm_lstm '{}' for version {version} (versions 3 on: 'parallel' or 'bottleneck')",
+                        "unknown arm_lstm '{}' (expected 'parallel' or, from version 3, 'bottleneck')",
                         shown(other)
                     )));
                 }

@@ -132,7 +132,10 @@ fn bad_metadata_is_refused() {
     // (the fixture is version 1) cannot hold the bottleneck, which version 3 added.
     for (place, want) in [
         ("middle", "unknown arm_lstm 'middle'"),
-        ("bottleneck", "unknown arm_lstm 'bottleneck' for version 1"),
+        (
+            "bottleneck",
+            "arm_lstm 'bottleneck' needs format version 3; this file is version 1",
+        ),
     ] {
         let e = load_err(&edited(|_, m| {
             let with = format!("\"variant\": \"mrgnet\", \"arm_lstm\": \"{place}\",");

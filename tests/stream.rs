@@ -103,9 +103,20 @@ fn frames_mode_streams_resnet18_one_frame_at_a_time() {
     assert_eq!(labels, offline.labels);
 }
 
+/// The paper's graph, and the arm LSTM at the bottleneck, whose state steps every 8 samples.
+const STATEFUL: &[&str] = &[
+    "features_mrgnet_zero_delay",
+    "features_mrgnet_bottleneck_zero_delay",
+];
+
 #[test]
 fn a_stream_of_one_sample_and_a_reset_mid_trial() {
-    let case = "features_mrgnet_zero_delay";
+    for case in STATEFUL {
+        one_sample_and_a_reset(case);
+    }
+}
+
+fn one_sample_and_a_reset(case: &str) {
     let s = session(case);
     let (inputs, _, _) = golden(case);
     // T = 1: the first sample alone, as the offline run of that one sample.
@@ -113,7 +124,8 @@ fn a_stream_of_one_sample_and_a_reset_mid_trial() {
     let offline = s.run(&prefix(&inputs, 1)).unwrap();
     assert_eq!(one[0].label, offline.labels[0]);
     assert_close("T = 1", &one[0].logits, &offline.logits, 1e-4);
-    // 13 samples, a reset, then the whole trial: as a fresh stream.
+    // 13 samples (past the bottleneck LSTM's second step), a reset, then the whole trial: as
+    // a fresh stream.
     let fresh = stream_trial(&s, &inputs).unwrap();
     let mut st = s.stream().unwrap();
     let sample = |t: usize| Sample::of(&inputs, t);
@@ -129,13 +141,23 @@ fn a_stream_of_one_sample_and_a_reset_mid_trial() {
     assert_eq!(again.len(), fresh.len());
     for (a, f) in again.iter().zip(&fresh) {
         assert_eq!((a.sample, a.label), (f.sample, f.label));
-        assert_close("after a reset", &a.logits, &f.logits, 1e-6);
+        assert_close(
+            &format!("{case}: after a reset"),
+            &a.logits,
+            &f.logits,
+            1e-6,
+        );
     }
 }
 
 #[test]
 fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
-    let case = "features_mrgnet_zero_delay";
+    for case in STATEFUL {
+        bounded_work(case);
+    }
+}
+
+fn bounded_work(case: &str) {
     let s = session(case);
     let (inputs, _, _) = golden(case);
     let ctx = s.ctx();
@@ -154,16 +176,14 @@ fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
         assert_eq!(
             d.bytes_read_back,
             (2 * classes + 1) * 4,
-            "sample {t}: the new label only"
+            "{case} sample {t}: the new label only"
         );
-        // After one full cycle of the 8-sample schedule, a push creates nothing.
-        if t >= 16 {
-            assert_eq!(
-                (d.buffers_created, d.bind_groups_created),
-                (0, 0),
-                "sample {t}"
-            );
-        }
+        // After the warm-up, a push creates nothing.
+        assert_eq!(
+            (d.buffers_created, d.bind_groups_created),
+            (0, 0),
+            "{case} sample {t}"
+        );
         flops += d.flops;
         most_dispatches = most_dispatches.max(d.dispatches);
     }
@@ -171,7 +191,7 @@ fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
     let ratio = flops as f64 / offline.flops as f64;
     assert!(
         (0.95..1.10).contains(&ratio),
-        "streamed / offline FLOPs = {ratio:.3}"
+        "{case}: streamed / offline FLOPs = {ratio:.3}"
     );
     // Where every level is due (t a multiple of 8): per ED-TCN branch 6 convolution steps,
     // each with its normalisation, and 3 pools; 15 for the rest (LSTM steps, averages,
@@ -179,7 +199,7 @@ fn each_push_is_bounded_work_one_submit_and_the_new_labels_only() {
     let bound = 3 * (6 * 2 + 3) + 15;
     assert!(
         most_dispatches <= bound,
-        "{most_dispatches} dispatches in one push, expected at most {bound}"
+        "{case}: {most_dispatches} dispatches in one push, expected at most {bound}"
     );
 }
 

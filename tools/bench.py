@@ -242,7 +242,8 @@ class TorchStream:
     """PyTorch stepping a zero-delay causal model one sample at a time, its state carried over:
     the engine's scheme (src/model/stream.rs), the honest anchor for its per-sample latency.
     Each convolution keeps the last K inputs of its level, each encoder level its previous
-    output, each LSTM its (h, c); a push runs only the levels due at that sample."""
+    output, each LSTM its (h, c) (one at an ED-TCN's bottleneck steps with its deepest
+    pooling); a push runs only the levels due at that sample."""
 
     def __init__(self, model: MRGNet):
         cfg = model.cfg
@@ -259,7 +260,7 @@ class TorchStream:
         return [self.m.kin] if self.m.cfg.variant == "tcn_kv_nosplit" else [self.m.left, self.m.right]
 
     def fresh(self, tcn):
-        return {"enc": [[] for _ in tcn.enc], "prev": [None] * len(tcn.enc), "dec": [[] for _ in tcn.dec], "src": [None] * len(tcn.dec)}
+        return {"enc": [[] for _ in tcn.enc], "prev": [None] * len(tcn.enc), "mid": None, "dec": [[] for _ in tcn.dec], "src": [None] * len(tcn.dec)}
 
     def conv(self, conv, window: list) -> torch.Tensor:
         """The newest output of a causal conv over its input history `window` ([C] each)."""
@@ -282,6 +283,9 @@ class TorchStream:
                 pooled = y if n == 0 else torch.maximum(st["prev"][l], y)
                 if l + 1 < levels:
                     x = pooled
+                elif tcn.mid_lstm is not None:
+                    y_mid, st["mid"] = tcn.mid_lstm(pooled[None, None], st["mid"])
+                    st["src"][0] = y_mid[0, 0]
                 else:
                     st["src"][0] = pooled
             st["prev"][l] = y
@@ -310,6 +314,9 @@ class TorchStream:
         inputs = [torch.cat([left, right])] if cfg.variant == "tcn_kv_nosplit" else [left, right]
         for a, (arm, x) in enumerate(zip(self.arms(), inputs)):
             tcn_out = self.step_tcn(self.tcns[i + a], self.state[i + a], x, t)
+            if arm.lstm is None:  # the LSTM sits in the ED-TCN
+                nodes.append(tcn_out)
+                continue
             y, self.lstm[a] = arm.lstm(x[None, None], self.lstm[a])
             nodes.append((tcn_out + y[0, 0]) / 2)
         if self.m.cfg.relations:

@@ -72,6 +72,9 @@ def read_config(path: Path) -> dict:
     cfg = json.loads(meta["mrgnet"])
     if cfg.get("format") != FORMAT or cfg.get("version") not in READS:
         raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{' or v'.join(map(str, READS))}")
+    # As the engine reads it: the bottleneck came with version 3.
+    if cfg.get("model", {}).get("arm_lstm", "parallel") != "parallel" and cfg["version"] < 3:
+        raise ValueError(f"{path}: arm_lstm {cfg['model']['arm_lstm']!r} needs format version 3; this file is version {cfg['version']}")
     return cfg
 
 

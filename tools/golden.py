@@ -35,10 +35,12 @@ def cases():
         yield f"features_{v}_zero_delay", ModelConfig(variant=v, causal=True, zero_delay=True, **SMALL), 5, 45 if v == "mrgnet" else 21
     yield "frames_mrgnet_zero_delay", ModelConfig(input_mode="frames", resnet_width=8, image_size=64, causal=True, zero_delay=True, **SMALL), 6, 11
     # The arm LSTM at the ED-TCN's bottleneck (format 3): offline, and streamed, with the arms
-    # apart and together.
-    yield "features_mrgnet_bottleneck", ModelConfig(arm_lstm="bottleneck", **SMALL), 7, 45
-    yield "features_mrgnet_bottleneck_zero_delay", ModelConfig(arm_lstm="bottleneck", causal=True, zero_delay=True, **SMALL), 8, 45
-    yield "features_tcn_kv_nosplit_bottleneck_zero_delay", ModelConfig(variant="tcn_kv_nosplit", arm_lstm="bottleneck", causal=True, zero_delay=True, **SMALL), 9, 21
+    # apart and together. Its width is the encoder's last, here unlike hidden, so that neither
+    # can stand in for the other.
+    mid = dict(SMALL, encoder=[8, 12, 20], arm_lstm="bottleneck")
+    yield "features_mrgnet_bottleneck", ModelConfig(**mid), 7, 45
+    yield "features_mrgnet_bottleneck_zero_delay", ModelConfig(causal=True, zero_delay=True, **mid), 8, 45
+    yield "features_tcn_kv_nosplit_bottleneck_zero_delay", ModelConfig(variant="tcn_kv_nosplit", causal=True, zero_delay=True, **mid), 9, 21
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:

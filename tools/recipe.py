@@ -87,7 +87,9 @@ STAGE_1 = (
 # over-segments. Each candidate changes one thing of the winner, which is the incumbent (its
 # stage-1 runs are reused; same folds, seed and criterion): a stronger smoothing term; and the
 # arm LSTM, where the diagnosis found the jitter, moved to the ED-TCN's 1/8-rate bottleneck,
-# whose output the decoder's wide convolutions smooth. Halving as in stage 1.
+# whose output the decoder's wide convolutions smooth (it keeps the winner's dropout of 0.5,
+# which there is on the arm's only path to its decoder: the two are tested together). Halving
+# as in stage 1.
 STAGE_2 = (
     dataclasses.replace(WINNER_1, name="smooth05_cosine_lstmdrop", smooth_weight=0.5),
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_mid", arm_lstm="bottleneck"),

@@ -341,13 +341,16 @@ Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `
 
 
 STAGE_TEXT = {
-    1: "Each candidate adds one idea to the last (`tools/recipe.py`).",
+    1: "Each candidate adds one idea to an earlier one (`tools/recipe.py`).",
     2: """Declared after stage 1 named its winner and before any stage-2 run, because that winner still
 over-segments on validation users (mean edit {edit:.1f} against the goal's 85; {low_edit:.1f} on user {low_user}). Each
 candidate changes one thing of stage 1's winner, the incumbent, whose stage-1 runs are reused
 (same folds, seed and criterion): a stronger smoothing term, or each arm's LSTM moved from
 beside its ED-TCN at the full rate to the ED-TCN's 1/8-rate bottleneck (an inference-graph
-change, which the engine runs offline and streamed: weights format 3).""",
+change, which the engine runs offline and streamed: weights format 3). The moved LSTM keeps
+the winner's output dropout of 0.5, which there acts on the arm's only path into its decoder
+rather than on one half of an average: a stronger regulariser, so that candidate tests the
+place and this dropout together.""",
 }
 
 
@@ -372,25 +375,35 @@ def tuning(results: Path) -> list[str]:
                                     clean=", ".join(TEST_USER[k] for k in clean))]
     standing = None  # the winner of the last stage decided
     for number, (incumbent, candidates) in enumerate(STAGES, 1):
+        if incumbent and incumbent.name != standing:
+            # A stage was declared against the winner the last one had then.
+            lines += ["", f"Stage {number} is declared against `{incumbent.name}`, which is not stage {number - 1}'s winner on these records: it is not judged."]
+            break
         entrants = ((incumbent,) if incumbent else ()) + candidates
         base = incumbent or PAPER
-        runs = {c.name: sorted(recs.get(c.name, []), key=lambda r: r["split"]) for c in entrants}
+        # The protocol's runs: MRG-Net, seed 0, one per fold.
+        runs = {c.name: sorted({r["split"]: r for r in recs.get(c.name, []) if r["variant"] == "mrgnet" and r["seed"] == 0 and r["split"] in TUNE_FOLDS}.values(),
+                               key=lambda r: TUNE_FOLDS.index(r["split"])) for c in entrants}
         text = STAGE_TEXT[number]
         if incumbent:
-            if not runs[incumbent.name]:
-                break  # a stage is judged against its incumbent's runs
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
             text = text.format(edit=np.mean([r["mean"]["edit"] for r in runs[incumbent.name]]), low_edit=low["mean"]["edit"], low_user=low["validation_user"])
         lines += ["", f"### Stage {number}", "", text, "",
                   f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
                   "|---|---|---|---:|---|"]
-        crit = {n: float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs])) for n, rs in runs.items() if rs}
-        best = max(crit.values()) if crit else None
-        dropped = {n for n in crit if best - crit[n] > HALVING_MARGIN and n != PAPER.name}
+        criterion = lambda rs: float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs]))
+        crit = {n: criterion(rs) for n, rs in runs.items() if rs}
+        # Halving, fold by fold in the protocol's order: once dropped, a candidate stays so.
+        dropped = set()
+        for j in range(1, len(TUNE_FOLDS) + 1):
+            so_far = {n: criterion(f) for n, rs in runs.items() if n not in dropped and (f := [r for r in rs if r["split"] in TUNE_FOLDS[:j]])}
+            if so_far:
+                top = max(so_far.values())
+                dropped |= {n for n, v in so_far.items() if top - v > HALVING_MARGIN and n != PAPER.name}
         for c in entrants:
             rs = runs[c.name]
             changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]
-            what = "the incumbent, stage 1's winner" if c is incumbent else ", ".join(changed) or "the paper's recipe"
+            what = f"the incumbent, stage {number - 1}'s winner" if c is incumbent else ", ".join(changed) or "the paper's recipe"
             folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
             if rs:
                 cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
@@ -400,6 +413,9 @@ def tuning(results: Path) -> list[str]:
             lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
         # The paper's recipe is the reference, run on the first fold only.
         racing = [c.name for c in entrants if c.name not in dropped and c.name != PAPER.name]
+        if not racing:
+            lines += ["", f"Stage {number}: every candidate was dropped; no winner."]
+            break
         if all(len(runs[n]) == len(TUNE_FOLDS) for n in racing):
             standing = max(racing, key=lambda n: crit[n])
             lines += ["", f"**Stage {number} winner: `{standing}`** (criterion {crit[standing]:.1f})."]

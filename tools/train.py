@@ -164,7 +164,9 @@ class Trained:
 
 def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None, commit: str = "") -> Trained:
     """Train from `seed`, or go on from `checkpoint` if it holds this same run; `commit` (the
-    code's) is kept in the checkpoint so that a record can name both parts' code."""
+    code's) is kept in the checkpoint so that a record can name both parts' code. The recipe
+    sets the model's `lstm_dropout` and `arm_lstm` (the checkpoint's key holds them in its
+    recipe part)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm)).to(device)

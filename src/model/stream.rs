@@ -377,12 +377,15 @@ impl Stream {
         0
     }
 
-    /// Two pushes of zeros (the first step and a resumed one), then a reset: every pipeline
-    /// is compiled before the first real sample, whose latency then is a sample's, not a
-    /// compiler's.
+    /// Pushes of zeros up to t = 2^(levels + 1), then a reset: every pipeline is compiled and
+    /// every bind group made before the first real sample, whose latency then is a sample's,
+    /// not a compiler's. By then each level has run at every phase it has, and each LSTM
+    /// (even one at the bottleneck, which steps every 2^levels samples) has taken its first
+    /// step and read each copy of its state.
     #[cfg(not(target_arch = "wasm32"))]
     fn warm_up(&mut self, s: &Session) -> Result<()> {
         let cfg = &s.meta.model;
+        let pushes = (2 << cfg.encoder.len()) + 1;
         let n = match cfg.input_mode {
             InputMode::Features => cfg.feature_dim,
             InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
@@ -393,7 +396,7 @@ impl Stream {
             left: Some(&arm),
             right: Some(&arm),
         };
-        for _ in 0..2 {
+        for _ in 0..pushes {
             self.push(s, &zero)?;
         }
         self.reset();

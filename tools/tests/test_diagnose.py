@@ -165,9 +165,14 @@ def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monke
     runs, vocab = tmp_path / "runs", ["G1", "G2", "G3", "G4", "G5"]
     for name, split in (("mrgnet", 1), ("mrgnet", 2), ("pure_vis", 1), ("pure_kin", 2)):
         export.save(model(name), train.fold_weights_path(runs, name, 0, split), vocab, NORM, {"features": f"split_{split}"})
+    # A model with the LSTM in its ED-TCN has none of the parts probed: left out, said so.
+    mid = MRGNet(ModelConfig(arm_lstm="bottleneck", **SMALL)).eval()
+    export.save(mid, train.fold_weights_path(runs, "mrgnet@mid", 0, 1), vocab, NORM, {"features": "split_1"})
     folds = {1: [trial(seed=1, name="Suturing_B001"), trial(seed=2)], 2: [trial(seed=3)]}
     monkeypatch.setattr(diagnose, "weights_test_trials", lambda root, split, cfg: (folds[split], []))
-    d = diagnose.diagnose(tmp_path / "data", runs, tmp_path / "results" / "diagnosis.json", tmp_path / "docs")
+    logs = []
+    d = diagnose.diagnose(tmp_path / "data", runs, tmp_path / "results" / "diagnosis.json", tmp_path / "docs", log=logs.append)
+    assert "mrgnet@mid" not in d["variants"] and any(m.startswith("mrgnet@mid: skipped") for m in logs)
     assert d["variants"]["mrgnet"]["trials"] == 3 and d["variants"]["pure_vis"]["trials"] == 2
     assert d["variants"]["mrgnet"]["folds"] == [1, 2] and d["variants"]["pure_vis"]["seeds"] == [0]
     assert d["figure"] == {"variant": "mrgnet", "seed": 0, "split": 1, "trial": "Suturing_B001", "window": 21, "png": diagnose.FIGURE_PNG}

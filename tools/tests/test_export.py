@@ -33,3 +33,17 @@ def test_weights_file_gets_the_umask_mode_not_a_private_one(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(p.stat().st_mode) == 0o644
+
+
+def test_a_bottleneck_model_under_an_older_version_is_refused(tmp_path):
+    import json
+
+    from safetensors.torch import load_file, save_file
+
+    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3, arm_lstm="bottleneck")
+    p = tmp_path / "w.safetensors"
+    export.save(MRGNet(cfg), p, ["G1", "G2", "G3"], None)
+    meta = json.loads(export.metadata(cfg, ["G1", "G2", "G3"], None)["mrgnet"]) | {"version": 2}
+    save_file(load_file(str(p)), str(p), metadata={"mrgnet": json.dumps(meta)})
+    with pytest.raises(ValueError, match="needs format version 3; this file is version 2"):
+        export.read_config(p)

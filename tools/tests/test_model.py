@@ -86,8 +86,9 @@ def test_zero_delay_output_depends_on_no_later_input(variant, arm_lstm):
         assert not torch.allclose(a[:, t + 1 :], b[:, t + 1 :])
 
 
-def test_zero_delay_output_does_not_depend_on_padding():
-    m = MRGNet(ModelConfig(causal=True, zero_delay=True, **SMALL)).eval()
+@pytest.mark.parametrize("arm_lstm", ARM_LSTMS)
+def test_zero_delay_output_does_not_depend_on_padding(arm_lstm):
+    m = MRGNet(ModelConfig(causal=True, zero_delay=True, arm_lstm=arm_lstm, **SMALL)).eval()
     v, l, r = inputs(1, 21)
     alone = m(v, l, r)
     vb, lb, rb = inputs(1, 40, seed=1)

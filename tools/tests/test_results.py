@@ -146,7 +146,7 @@ def tuning_record(recipe, split, acc, edit):
     from tools.recipe import RECIPES, validation_user
 
     mean = {k: 50.0 for k in METRICS} | {"accuracy": acc, "edit": edit}
-    return {"recipe": RECIPES[recipe].to_dict(), "split": split, "validation_user": validation_user(split), "seed": 0,
+    return {"recipe": RECIPES[recipe].to_dict(), "variant": "mrgnet", "split": split, "validation_user": validation_user(split), "seed": 0,
             "train_seconds": 600.0, "seconds_per_epoch": 6.0, "trials": {}, "mean": mean}
 
 
@@ -172,24 +172,57 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     assert "users of LOUO folds 2, 5, 8, so the choice of recipe saw them" in text
     assert "The test users of folds 1, 3, 4, 6, 7\n(B, D, E, G, H) were seen by no choice." in text
     assert "tuning" not in [line.split(" | ")[0] for line in text.splitlines() if line.startswith("| ")]
-    # Every candidate still in the race done on all three folds: the best is named.
+    # Every candidate still in the race done on all three folds: the best is named. Stage 2
+    # was declared against another winner, so it is not judged on these records.
     recs = [tuning_record(n, k, 88.0 + (n == "smooth_cosine_50ep"), 84.0) for n in ("smooth_cosine", "smooth_cosine_lstmdrop", "smooth_cosine_50ep") for k in (1, 4, 7)]
     write_tuning(root, recs)
     results.write(root, out)
     text = out.read_text()
     assert "**Stage 1 winner: `smooth_cosine_50ep`** (criterion 86.5)" in text
-    # Stage 2 is judged against its incumbent, with what each candidate changes from it.
+    assert "Stage 2 is declared against `smooth_cosine_lstmdrop`, which is not stage 1's winner on these records" in text
+    assert "The recipe in use is `smooth_cosine_50ep`" in text
+    # The declared incumbent wins stage 1: stage 2 is judged against it, with what each
+    # candidate changes from it.
+    write_tuning(root, [tuning_record("smooth_cosine_lstmdrop", k, 90.0, 84.0) for k in (1, 4, 7)])
+    results.write(root, out)
+    text = out.read_text()
     assert "| `smooth_cosine_lstmdrop_mid` | arm_lstm bottleneck | not run yet | — | — |" in text
-    assert "Stage 2 has not finished: no winner yet." in text and "The recipe in use is `smooth_cosine_50ep`" in text
+    assert "Stage 2 has not finished: no winner yet." in text and "The recipe in use is `smooth_cosine_lstmdrop`" in text
     assert "(mean edit 84.0 against the goal's 85; 84.0 on user C)" in text
-    # One candidate dropped after a fold, the other done on all three and ahead: it wins.
+    # One candidate dropped after a fold, the other done on all three and ahead: it wins. A
+    # second seed's run of a fold is not a fold more.
     write_tuning(root, [tuning_record("smooth05_cosine_lstmdrop", 1, 80.0, 60.0)]
-                 + [tuning_record("smooth_cosine_lstmdrop_mid", k, 90.0, 88.0) for k in (1, 4, 7)])
+                 + [tuning_record("smooth_cosine_lstmdrop_mid", k, 90.0, 88.0) for k in (1, 4)])
+    extra = tuning_record("smooth_cosine_lstmdrop_mid", 1, 10.0, 10.0) | {"seed": 1}
+    p = root / "tuning" / "mrgnet@smooth_cosine_lstmdrop_mid" / "seed1" / "split_1.json"
+    p.parent.mkdir(parents=True)
+    p.write_text(json.dumps(extra))
     results.write(root, out)
     text = out.read_text()
     assert "| `smooth05_cosine_lstmdrop` | smooth_weight 0.5 | 1 (C): 80.0 / 60.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
+    assert "Stage 2 has not finished" in text
+    write_tuning(root, [tuning_record("smooth_cosine_lstmdrop_mid", 7, 90.0, 88.0)])
+    results.write(root, out)
+    text = out.read_text()
     assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`** (criterion 89.0)" in text
     assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
+
+
+def test_halving_drops_for_good_and_a_stage_without_candidates_has_no_winner(tmp_path):
+    root, out = tmp_path / "results", tmp_path / "results.md"
+    # After fold 1, smooth trails smooth_cosine by 12 and is dropped; smooth_cosine then falls
+    # on folds 4 and 7, but smooth stays dropped.
+    write_tuning(root, [tuning_record("smooth", 1, 80.0, 60.0), tuning_record("smooth_cosine", 1, 90.0, 74.0),
+                        tuning_record("smooth_cosine", 4, 70.0, 60.0), tuning_record("smooth_cosine", 7, 70.0, 60.0)])
+    results.write(root, out)
+    text = out.read_text()
+    assert "| `smooth` | smooth_weight 0.15 | 1 (C): 80.0 / 60.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
+    # The paper leading by more than the margin drops every candidate.
+    from tools.recipe import STAGE_1
+
+    write_tuning(tmp_path / "r2", [tuning_record("paper", 1, 95.0, 95.0)] + [tuning_record(c.name, 1, 60.0, 60.0) for c in STAGE_1[1:]])
+    results.write(tmp_path / "r2", out)
+    assert "Stage 1: every candidate was dropped; no winner." in out.read_text()
 
 
 def test_zero_delay_is_compared_with_its_causal_twin_on_common_folds(tmp_path):

@@ -5,15 +5,16 @@ import pytest
 import torch
 
 from tools.bench import TorchStream
-from tools.model import VARIANTS, ModelConfig, MRGNet
+from tools.model import ARM_LSTMS, VARIANTS, ModelConfig, MRGNet
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 
 
+@pytest.mark.parametrize("arm_lstm", ARM_LSTMS)
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_stepping_is_the_offline_model(variant):
+def test_stepping_is_the_offline_model(variant, arm_lstm):
     torch.manual_seed(VARIANTS.index(variant))
-    m = MRGNet(ModelConfig(variant=variant, causal=True, zero_delay=True, **SMALL)).eval()
+    m = MRGNet(ModelConfig(variant=variant, causal=True, zero_delay=True, arm_lstm=arm_lstm, **SMALL)).eval()
     g = torch.Generator().manual_seed(1)
     t = 29
     v, l, r = torch.randn(t, 12, generator=g), torch.randn(t, 13, generator=g), torch.randn(t, 13, generator=g)
