@@ -107,6 +107,44 @@ fn missing_misshapen_and_unexpected_tensors_are_named() {
 }
 
 #[test]
+fn an_arm_lstm_in_the_other_place_is_named() {
+    fn to_bottleneck(m: &mut HashMap<String, String>) {
+        let v = m["mrgnet"]
+            .replace("\"version\": 1", "\"version\": 3")
+            .replace(
+                "\"variant\": \"mrgnet\",",
+                "\"variant\": \"mrgnet\", \"arm_lstm\": \"bottleneck\", \"zero_delay\": false,",
+            );
+        m.insert("mrgnet".into(), v);
+    }
+    // The paper's tensors under a bottleneck config: the bottleneck LSTM is missing.
+    let e = load_err(&edited(|_, m| to_bottleneck(m)));
+    assert!(
+        e.contains("tensor 'left.tcn.mid_lstm.weight_ih_l0' is missing"),
+        "{e}"
+    );
+    // Both LSTMs (the fixture's encoder ends at 16 wide): the one beside is unexpected.
+    let e = load_err(&edited(|t, m| {
+        to_bottleneck(m);
+        for arm in ["left", "right"] {
+            for (n, shape) in [
+                ("weight_ih_l0", vec![64, 16]),
+                ("weight_hh_l0", vec![64, 16]),
+                ("bias_ih_l0", vec![64]),
+                ("bias_hh_l0", vec![64]),
+            ] {
+                let bytes = vec![0; 4 * shape.iter().product::<usize>()];
+                t.push((format!("{arm}.tcn.mid_lstm.{n}"), Dtype::F32, shape, bytes));
+            }
+        }
+    }));
+    assert!(
+        e.contains("unexpected tensors for variant mrgnet") && e.contains("left.lstm.weight_ih_l0"),
+        "{e}"
+    );
+}
+
+#[test]
 fn bad_metadata_is_refused() {
     let e = load_err(&edited(|_, m| {
         m.remove("mrgnet");
