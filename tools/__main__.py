@@ -115,10 +115,19 @@ def run(a) -> int:
         if unknown:
             print(f"error: unknown recipe(s) {', '.join(unknown)}; expected: {', '.join(RECIPES)}", file=sys.stderr)
             return 2
+        from .recipe import stage_of
+        from .results import halving, protocol_runs, tuning_records
+
         recipes = [get(n) for n in names]
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
                 for r in recipes:
+                    # The declared halving, applied before each run rather than by hand.
+                    incumbent, candidates = stage_of(r)
+                    entrants = ((incumbent,) if incumbent else ()) + candidates
+                    if r.name in halving(protocol_runs(tuning_records(a.results), entrants)):
+                        tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
+                        continue
                     tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr)
         return 0
     if a.cmd == "evaluate":

@@ -117,6 +117,11 @@ def validation_user(split: int) -> str:
     return USERS[split % len(USERS)]
 
 
+def stage_of(recipe: Recipe) -> tuple[Recipe | None, tuple[Recipe, ...]]:
+    """The stage (incumbent, candidates) that declared `recipe` as a candidate."""
+    return next(st for st in STAGES if recipe in st[1])
+
+
 def get(name: str) -> Recipe:
     if name not in RECIPES:
         raise ValueError(f"unknown recipe {name!r}; expected one of {', '.join(RECIPES)}")

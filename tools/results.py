@@ -337,7 +337,7 @@ This is the cheaper design, and it has a cost: the validation users {vals} are a
 users of LOUO folds {val_folds}, so the choice of recipe saw them, and a tuned row's scores on
 those folds are not of users unseen by every choice. The test users of folds {clean_folds}
 ({clean}) were seen by no choice.
-Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/`, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
+Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/` and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
 STAGE_TEXT = {
@@ -354,16 +354,51 @@ place and this dropout together.""",
 }
 
 
-def tuning(results: Path) -> list[str]:
-    """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
-    state, and the stage's winner once every entrant has run all folds or been dropped."""
-    from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, validation_user
-
+def tuning_records(results: Path) -> dict[str, list[dict]]:
+    """The validation runs under results/tuning, by recipe name."""
     root = Path(results) / "tuning"
     recs = {}
     for f in sorted(root.glob("*/seed*/split_*.json")) if root.is_dir() else []:
         r = json.loads(f.read_text())
         recs.setdefault(r["recipe"]["name"], []).append(r)
+    return recs
+
+
+def protocol_runs(recs: dict[str, list[dict]], entrants) -> dict[str, list[dict]]:
+    """Each entrant's runs that the protocol counts: MRG-Net, seed 0, one per fold, in the
+    protocol's order of folds."""
+    from .recipe import TUNE_FOLDS
+
+    return {c.name: sorted({r["split"]: r for r in recs.get(c.name, []) if r["variant"] == "mrgnet" and r["seed"] == 0 and r["split"] in TUNE_FOLDS}.values(),
+                           key=lambda r: TUNE_FOLDS.index(r["split"])) for c in entrants}
+
+
+def criterion(rs: list[dict]) -> float:
+    """The declared criterion: the mean of validation accuracy and edit over the runs."""
+    return float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs]))
+
+
+def halving(runs: dict[str, list[dict]]) -> set[str]:
+    """The entrants successive halving has dropped, fold by fold in the protocol's order: after
+    each fold, those whose criterion so far trails the best by more than the margin (never the
+    paper's recipe, the reference). Once dropped, an entrant stays so."""
+    from .recipe import HALVING_MARGIN, PAPER, TUNE_FOLDS
+
+    dropped = set()
+    for j in range(1, len(TUNE_FOLDS) + 1):
+        so_far = {n: criterion(f) for n, rs in runs.items() if n not in dropped and (f := [r for r in rs if r["split"] in TUNE_FOLDS[:j]])}
+        if so_far:
+            top = max(so_far.values())
+            dropped |= {n for n, v in so_far.items() if top - v > HALVING_MARGIN and n != PAPER.name}
+    return dropped
+
+
+def tuning(results: Path) -> list[str]:
+    """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
+    state, and the stage's winner once every entrant has run all folds or been dropped."""
+    from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, validation_user
+
+    recs = tuning_records(results)
     if not recs:
         return []
     # The outer folds whose test user was a validation user of the search.
@@ -381,9 +416,7 @@ def tuning(results: Path) -> list[str]:
             break
         entrants = ((incumbent,) if incumbent else ()) + candidates
         base = incumbent or PAPER
-        # The protocol's runs: MRG-Net, seed 0, one per fold.
-        runs = {c.name: sorted({r["split"]: r for r in recs.get(c.name, []) if r["variant"] == "mrgnet" and r["seed"] == 0 and r["split"] in TUNE_FOLDS}.values(),
-                               key=lambda r: TUNE_FOLDS.index(r["split"])) for c in entrants}
+        runs = protocol_runs(recs, entrants)
         text = STAGE_TEXT[number]
         if incumbent:
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
@@ -391,15 +424,8 @@ def tuning(results: Path) -> list[str]:
         lines += ["", f"### Stage {number}", "", text, "",
                   f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
                   "|---|---|---|---:|---|"]
-        criterion = lambda rs: float(np.mean([(r["mean"]["accuracy"] + r["mean"]["edit"]) / 2 for r in rs]))
         crit = {n: criterion(rs) for n, rs in runs.items() if rs}
-        # Halving, fold by fold in the protocol's order: once dropped, a candidate stays so.
-        dropped = set()
-        for j in range(1, len(TUNE_FOLDS) + 1):
-            so_far = {n: criterion(f) for n, rs in runs.items() if n not in dropped and (f := [r for r in rs if r["split"] in TUNE_FOLDS[:j]])}
-            if so_far:
-                top = max(so_far.values())
-                dropped |= {n for n, v in so_far.items() if top - v > HALVING_MARGIN and n != PAPER.name}
+        dropped = halving(runs)
         for c in entrants:
             rs = runs[c.name]
             changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]

@@ -233,3 +233,25 @@ def test_a_run_record_names_its_recipe_code_and_scores(tmp_path):
     assert set(rec["mean"]) >= {"accuracy", "edit", "f1_50"} and rec["seconds_per_epoch"] > 0
     write_record(tmp_path / "a" / "b.json", rec)
     assert (tmp_path / "a" / "b.json").read_text().endswith("}\n")
+
+
+def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
+    import json
+
+    import tools.train as tr
+    from tools.__main__ import main
+
+    def record(name, split, acc, edit):
+        p = tmp_path / "tuning" / f"mrgnet@{name}" / "seed0" / f"split_{split}.json"
+        p.parent.mkdir(parents=True, exist_ok=True)
+        rec = {"recipe": RECIPES[name].to_dict(), "variant": "mrgnet", "seed": 0, "split": split, "mean": {"accuracy": acc, "edit": edit}}
+        p.write_text(json.dumps(rec))
+
+    # After fold 1, smooth (70) trails smooth_cosine (86) by more than the margin.
+    record("smooth", 1, 80.0, 60.0)
+    record("smooth_cosine", 1, 88.0, 84.0)
+    ran = []
+    monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, **kw: ran.append((r.name, k)))
+    assert main(["tune", "--recipes", "smooth,smooth_cosine", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert ran == [("smooth_cosine", 4)]
+    assert "smooth split 4: dropped by successive halving" in capsys.readouterr().err
