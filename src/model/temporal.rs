@@ -48,6 +48,24 @@ fn load_lstm(l: &TensorLoader, prefix: &str, cin: usize, hidden: usize) -> Resul
     )
 }
 
+/// A one-layer LSTM over a whole sequence `x [T, 1, I]` from zeros; returns `y [T, 1, H]`.
+fn sequence_lstm(
+    rec: &mut Recorder,
+    pool: &mut BufferPool,
+    name: &str,
+    w: &LstmWeights,
+    x: &Tensor,
+) -> Result<Tensor> {
+    let ctx = rec.ctx();
+    let (t, h) = (x.dims::<3>("lstm")?[0], w.hidden);
+    let gates = pool.get(ctx, &format!("{name}.gates"), &[t, 1, 4 * h])?;
+    let y = pool.get(ctx, &format!("{name}.y"), &[t, 1, h])?;
+    let hn = pool.get(ctx, &format!("{name}.h_n"), &[1, h])?;
+    let cn = pool.get(ctx, &format!("{name}.c_n"), &[1, h])?;
+    lstm::lstm(rec, w, x, None, &gates, &y, &hn, &cn)?;
+    Ok(y)
+}
+
 impl Tcn {
     /// `{prefix}.{enc,dec}.{i}.{weight,bias}` (and `{prefix}.mid_lstm.*` with `mid_lstm`) for
     /// an input of `cin` channels.
@@ -166,19 +184,12 @@ impl Tcn {
         let [_, c, len] = h.dims::<3>("bottleneck lstm")?;
         let x = pool.get(ctx, &format!("{name}.mid.x"), &[1, len, c])?;
         layout::transpose(rec, h, &x)?;
-        let gates = pool.get(ctx, &format!("{name}.mid.gates"), &[len, 1, 4 * c])?;
-        let y = pool.get(ctx, &format!("{name}.mid.y"), &[len, 1, c])?;
-        let hn = pool.get(ctx, &format!("{name}.mid.h_n"), &[1, c])?;
-        let cn = pool.get(ctx, &format!("{name}.mid.c_n"), &[1, c])?;
-        lstm::lstm(
+        let y = sequence_lstm(
             rec,
+            pool,
+            &format!("{name}.mid"),
             w,
             &x.reshaped(&[len, 1, c])?,
-            None,
-            &gates,
-            &y,
-            &hn,
-            &cn,
         )?;
         let out = pool.get(ctx, &format!("{name}.mid.out"), &[1, c, len])?;
         layout::transpose(rec, &y.reshaped(&[1, len, c])?, &out)?;
@@ -219,19 +230,12 @@ impl Arm {
         let Some(w) = &self.lstm else {
             return Ok(tcn_out);
         };
-        let gates = pool.get(ctx, &format!("{name}.lstm.gates"), &[t, 1, 4 * h])?;
-        let y = pool.get(ctx, &format!("{name}.lstm.y"), &[t, 1, h])?;
-        let hn = pool.get(ctx, &format!("{name}.lstm.h_n"), &[1, h])?;
-        let cn = pool.get(ctx, &format!("{name}.lstm.c_n"), &[1, h])?;
-        lstm::lstm(
+        let y = sequence_lstm(
             rec,
+            pool,
+            &format!("{name}.lstm"),
             w,
             &x_tc.reshaped(&[t, 1, c])?,
-            None,
-            &gates,
-            &y,
-            &hn,
-            &cn,
         )?;
         let k = pool.get(ctx, &format!("{name}.k"), &[t, h])?;
         elementwise::average(rec, &tcn_out, &y, &k)?;
