@@ -1,4 +1,4 @@
-"""python -m tools {train, evaluate, parity, bench, golden, results, diagnose}."""
+"""python -m tools {train, tune, evaluate, parity, bench, golden, results, diagnose, count-segments}."""
 
 from __future__ import annotations
 
@@ -115,19 +115,25 @@ def run(a) -> int:
         if unknown:
             print(f"error: unknown recipe(s) {', '.join(unknown)}; expected: {', '.join(RECIPES)}", file=sys.stderr)
             return 2
-        from .recipe import stage_of
+        from .recipe import PAPER, stage_of
         from .results import halving, protocol_runs, tuning_records
 
         recipes = [get(n) for n in names]
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
                 for r in recipes:
-                    # The declared halving, applied before each run rather than by hand.
-                    incumbent, candidates = stage_of(r)
-                    entrants = ((incumbent,) if incumbent else ()) + candidates
-                    if r.name in halving(protocol_runs(tuning_records(a.results), entrants)):
-                        tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
-                        continue
+                    # The declared protocol (MRG-Net, seed 0), applied before each run rather
+                    # than by hand: the paper's recipe on the first fold only, no fold for a
+                    # candidate the halving has dropped. A fold done already says so itself.
+                    if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed).exists():
+                        incumbent, candidates = stage_of(r)
+                        entrants = ((incumbent,) if incumbent else ()) + candidates
+                        if r is PAPER and k != TUNE_FOLDS[0]:
+                            tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
+                            continue
+                        if r.name in halving(protocol_runs(tuning_records(a.results), entrants)):
+                            tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
+                            continue
                     tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr)
         return 0
     if a.cmd == "evaluate":

@@ -65,15 +65,18 @@ def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extr
 def read_config(path: Path) -> dict:
     from safetensors import safe_open
 
-    with safe_open(str(path), "pt") as f:
-        meta = f.metadata() or {}
+    try:
+        with safe_open(str(path), "pt") as f:
+            meta = f.metadata() or {}
+    except Exception as err:  # safetensors' own error type: a torn or foreign file
+        raise ValueError(f"{path}: not a readable safetensors file ({err})") from err
     if "mrgnet" not in meta:
         raise ValueError(f"{path}: no 'mrgnet' entry in the safetensors metadata")
     cfg = json.loads(meta["mrgnet"])
     if cfg.get("format") != FORMAT or cfg.get("version") not in READS:
         raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{' or v'.join(map(str, READS))}")
     # As the engine reads it: the bottleneck came with version 3.
-    if cfg.get("model", {}).get("arm_lstm", "parallel") != "parallel" and cfg["version"] < 3:
+    if cfg.get("model", {}).get("arm_lstm") == "bottleneck" and cfg["version"] < 3:
         raise ValueError(f"{path}: arm_lstm {cfg['model']['arm_lstm']!r} needs format version 3; this file is version {cfg['version']}")
     return cfg
 

@@ -9,8 +9,8 @@ Selection, on validation users only: the criterion is the mean of validation acc
 score over the protocol's folds; the highest wins, ties to the cheaper recipe. Successive
 halving (declared after the first fold of `smooth` and `smooth_cosine`, before any other
 result, because a run took about 90 minutes on the 2-core machine): after a fold, a candidate
-whose mean criterion so far trails the best by more than HALVING_MARGIN points is dropped; the
-paper's recipe runs on the first fold only, as the reference.
+whose mean criterion so far trails the best by more than HALVING_MARGIN points, over the same
+folds, is dropped; the paper's recipe runs on the first fold only, as the reference.
 """
 
 from __future__ import annotations
@@ -119,7 +119,10 @@ def validation_user(split: int) -> str:
 
 def stage_of(recipe: Recipe) -> tuple[Recipe | None, tuple[Recipe, ...]]:
     """The stage (incumbent, candidates) that declared `recipe` as a candidate."""
-    return next(st for st in STAGES if recipe in st[1])
+    for st in STAGES:
+        if recipe in st[1]:
+            return st
+    raise ValueError(f"recipe {recipe.name!r} is a candidate of no stage of the search")
 
 
 def get(name: str) -> Recipe:

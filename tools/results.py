@@ -328,7 +328,8 @@ other six train; the test user's trials are neither trained on nor scored. The c
 advance: the mean of validation accuracy and edit over the folds; ties go to the cheaper recipe.
 Runs took about 90 minutes each on the 2-core machine, so the search uses successive halving,
 declared after the first fold of two candidates and before any other result: a candidate whose
-mean criterion trails the best by more than {margin:.0f} points after a fold is dropped, and the
+criterion trails the best by more than {margin:.0f} points, over the same folds, after a fold is
+dropped, and the
 paper's recipe runs on the first fold only, as the reference. A later stage is declared, like the
 first, before any of its runs. The features of fold k come from a
 CNN trained without fold k's test user but with its validation user, so validation scores of
@@ -380,13 +381,15 @@ def criterion(rs: list[dict]) -> float:
 
 def halving(runs: dict[str, list[dict]]) -> set[str]:
     """The entrants successive halving has dropped, fold by fold in the protocol's order: after
-    each fold, those whose criterion so far trails the best by more than the margin (never the
-    paper's recipe, the reference). Once dropped, an entrant stays so."""
+    the first j folds, among the entrants that have run all of them, those whose criterion over
+    exactly those folds trails the best by more than the margin (never the paper's recipe, the
+    reference). Once dropped, an entrant stays so."""
     from .recipe import HALVING_MARGIN, PAPER, TUNE_FOLDS
 
     dropped = set()
     for j in range(1, len(TUNE_FOLDS) + 1):
-        so_far = {n: criterion(f) for n, rs in runs.items() if n not in dropped and (f := [r for r in rs if r["split"] in TUNE_FOLDS[:j]])}
+        folds = set(TUNE_FOLDS[:j])
+        so_far = {n: criterion([r for r in rs if r["split"] in folds]) for n, rs in runs.items() if n not in dropped and folds <= {r["split"] for r in rs}}
         if so_far:
             top = max(so_far.values())
             dropped |= {n for n, v in so_far.items() if top - v > HALVING_MARGIN and n != PAPER.name}
@@ -426,6 +429,10 @@ def tuning(results: Path) -> list[str]:
                   "|---|---|---|---:|---|"]
         crit = {n: criterion(rs) for n, rs in runs.items() if rs}
         dropped = halving(runs)
+        # The folds every candidate that has run shares, for a like-for-like look at the
+        # incumbent while they catch up.
+        ran = [{r["split"] for r in runs[c.name]} for c in candidates if runs[c.name] and c is not PAPER]
+        common = sorted(set.intersection(*ran), key=TUNE_FOLDS.index) if ran else []
         for c in entrants:
             rs = runs[c.name]
             changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]
@@ -433,6 +440,9 @@ def tuning(results: Path) -> list[str]:
             folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
             if rs:
                 cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
+                if c is incumbent and common and len(common) < len(rs):
+                    same = criterion([r for r in rs if r["split"] in common])
+                    cell += f"; {same:.1f} over fold{'s' if len(common) > 1 else ''} {', '.join(map(str, common))}"
                 time_s = f"{sum(r['train_seconds'] for r in rs) / 60:.0f} min, {np.median([r['seconds_per_epoch'] for r in rs]):.1f}"
             else:
                 cell, time_s = "—", "—"
@@ -443,7 +453,9 @@ def tuning(results: Path) -> list[str]:
             lines += ["", f"Stage {number}: every candidate was dropped; no winner."]
             break
         if all(len(runs[n]) == len(TUNE_FOLDS) for n in racing):
-            standing = max(racing, key=lambda n: crit[n])
+            # Ties go to the cheaper recipe (fewer epochs).
+            epochs = {c.name: c.epochs for c in entrants}
+            standing = max(racing, key=lambda n: (crit[n], -epochs[n]))
             lines += ["", f"**Stage {number} winner: `{standing}`** (criterion {crit[standing]:.1f})."]
         else:
             lines += ["", f"Stage {number} has not finished: no winner yet."]
@@ -459,12 +471,13 @@ def segment_counts(recs: list[dict]) -> str:
     """Predicted and true segments per trial, over the runs whose records count them (records
     written before the counts were have none: `python -m tools count-segments` adds them from
     the fold weights, where those still exist)."""
-    counted = [r for r in recs if r["trials"] and all("segments" in m for m in r["trials"].values())]
+    scored = [r for r in recs if r["trials"]]
+    counted = [r for r in scored if all("segments" in m for m in r["trials"].values())]
     if not counted:
         return "—"
     trials = [m for r in counted for m in r["trials"].values()]
     cell = f"{np.mean([m['segments'] for m in trials]):.1f} / {np.mean([m['true_segments'] for m in trials]):.1f}"
-    return cell if len(counted) == len(recs) else f"{cell} ({len(counted)} of {len(recs)} runs)"
+    return cell if len(counted) == len(scored) else f"{cell} ({len(counted)} of {len(scored)} runs)"
 
 
 def write(results: Path, out: Path) -> None:
@@ -481,8 +494,9 @@ def write(results: Path, out: Path) -> None:
         "The gap is ours minus the paper's, in points; it compares means over different fold sets",
         f"while a row has fewer than 8 folds. The {untranscribed} row shows no paper figures: they were",
         "not transcribed from the paper when this tool was written, and none is guessed.",
-        "Segments per trial are over every test trial of the runs that count them; runs recorded before",
-        "the counts were show —, and for those the diagnosis below counts them from the fold weights.",
+        "Segments per trial are the mean over every test trial of the runs whose records count them",
+        "(\"k of n runs\" where some do not); a row none of whose records do shows —, and for those the",
+        "diagnosis below counts them from the fold weights of that time (as mean ± std over folds).",
         "",
         "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | segments per trial, predicted / true | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
         "|---|---:|---:|---|---|---|---|---|---|---|---|---|",

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from . import export, jigsaws
-from .metrics import mean_std, trial_metrics
+from .metrics import METRICS, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
 from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, user_of, validation_user
 
@@ -309,7 +309,15 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
         if not weights.exists():
             missing[f.parent.parent.name] = missing.get(f.parent.parent.name, 0) + 1
             continue
-        model, cfg = export.load(weights)
+        # Every recorded trial must have every metric, and each must come out the same.
+        if not rec["trials"] or any(set(METRICS) - set(m) for m in rec["trials"].values()):
+            log(f"  {f}: its trials do not all record {', '.join(METRICS)}; left as it is")
+            continue
+        try:
+            model, cfg = export.load(weights)
+        except ValueError as err:
+            log(f"  {f}: {err}; left as it is")
+            continue
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
         fresh = score(model, test, weights_norm(model, cfg), device)
@@ -330,8 +338,11 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
 
 
 def write_record(out: Path, record: dict) -> None:
+    """Written whole or not at all (a record may be rewritten, by count-segments)."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(record, indent=1) + "\n")
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, out)
 
 
 def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print) -> dict | None:

@@ -104,3 +104,14 @@ def test_segment_counts_are_added_only_where_the_fold_weights_reproduce_the_reco
     assert any("does not reproduce" in m for m in logs)
     # A record already counted is not scored again.
     assert add_segment_counts(results, runs, ROOT, torch.device("cpu"), log=logs.append) == 0
+    # Nothing recorded to compare, or weights that do not load: left as they are, the rest go on.
+    bare = results / "mrgnet" / "seed2" / "split_1.json"
+    write_record(bare, {"seed": 2, "split": 1, "trials": {n: {} for n in old}})
+    export.save(model, fold_weights_path(runs, "mrgnet", 2, 1), vocab, norm, {"features": "split_1"})
+    foreign = results / "mrgnet" / "seed3" / "split_1.json"
+    write_record(foreign, {"seed": 3, "split": 1, "trials": old})
+    fold_weights_path(runs, "mrgnet", 3, 1).write_bytes(b"not a weights file")
+    logs.clear()
+    assert add_segment_counts(results, runs, ROOT, torch.device("cpu"), log=logs.append) == 0
+    assert json.loads(bare.read_text())["trials"] == {n: {} for n in old} and json.loads(foreign.read_text())["trials"] == old
+    assert any("do not all record" in m for m in logs) and any(str(foreign) in m and "left as it is" in m for m in logs)

@@ -255,3 +255,12 @@ def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
     assert main(["tune", "--recipes", "smooth,smooth_cosine", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [("smooth_cosine", 4)]
     assert "smooth split 4: dropped by successive halving" in capsys.readouterr().err
+    # The paper's recipe is the reference on the first fold only.
+    ran.clear()
+    assert main(["tune", "--recipes", "paper", "--splits", "1,4", "--results", str(tmp_path)]) == 0
+    assert ran == [("paper", 1)]
+    # The halving is the protocol's (MRG-Net, seed 0): other variants and seeds are not skipped.
+    ran.clear()
+    assert main(["tune", "--recipes", "smooth", "--splits", "4", "--seeds", "1", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--recipes", "smooth", "--splits", "4", "--variant", "pure_kin", "--results", str(tmp_path)]) == 0
+    assert ran == [("smooth", 4), ("smooth", 4)]

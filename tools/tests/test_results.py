@@ -208,6 +208,19 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
 
 
+def test_halving_compares_entrants_over_the_same_folds():
+    from tools.results import halving
+
+    def runs(*crits):
+        return [{"split": k, "mean": {"accuracy": c, "edit": c}} for k, c in zip((1, 4, 7), crits)]
+
+    # The incumbent has all three folds; the candidate only fold 1, 4 points behind there: not
+    # dropped, though it trails the incumbent's 3-fold mean (91.7) by more than 10.
+    assert halving({"incumbent": runs(80.0, 100.0, 95.0), "candidate": runs(76.0)}) == set()
+    # Over fold 1 alone it is 11 behind: dropped.
+    assert halving({"incumbent": runs(87.0, 95.0, 80.0), "candidate": runs(76.0)}) == {"candidate"}
+
+
 def test_halving_drops_for_good_and_a_stage_without_candidates_has_no_winner(tmp_path):
     root, out = tmp_path / "results", tmp_path / "results.md"
     # After fold 1, smooth trails smooth_cosine by 12 and is dropped; smooth_cosine then falls
