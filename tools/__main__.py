@@ -115,7 +115,7 @@ def run(a) -> int:
         if unknown:
             print(f"error: unknown recipe(s) {', '.join(unknown)}; expected: {', '.join(RECIPES)}", file=sys.stderr)
             return 2
-        from .recipe import PAPER, stage_of
+        from .recipe import PAPER, entrants, stage_of
         from .results import halving, protocol_runs, tuning_records
 
         recipes = [get(n) for n in names]
@@ -126,12 +126,10 @@ def run(a) -> int:
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
                     if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed).exists():
-                        incumbent, candidates = stage_of(r)
-                        entrants = ((incumbent,) if incumbent else ()) + candidates
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
-                        if r.name in halving(protocol_runs(tuning_records(a.results), entrants)):
+                        if r.name in halving(protocol_runs(tuning_records(a.results), entrants(stage_of(r)))):
                             tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
                             continue
                     tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr)

@@ -154,7 +154,7 @@ class EDTCN(nn.Module):
         # An LSTM over the pooled sequence, as wide as the encoder's output, so the decoder's
         # shapes do not change. Unidirectional, so it keeps a causal model causal.
         self.mid_lstm = nn.LSTM(c, c, batch_first=True) if mid_lstm else None
-        self.mid_drop = nn.Dropout(cfg.lstm_dropout)
+        self.mid_drop = nn.Dropout(cfg.lstm_dropout) if mid_lstm else None
         self.dec = nn.ModuleList()
         for w in cfg.decoder:
             self.dec.append(TemporalConv(c, w, cfg.kernel, cfg.causal))
@@ -193,7 +193,7 @@ class ArmBranch(nn.Module):
         bottleneck = cfg.arm_lstm == "bottleneck"
         self.tcn = EDTCN(cin, cfg, mid_lstm=bottleneck)
         self.lstm = None if bottleneck else nn.LSTM(cin, cfg.hidden, batch_first=True)
-        self.lstm_drop = nn.Dropout(cfg.lstm_dropout)
+        self.lstm_drop = None if bottleneck else nn.Dropout(cfg.lstm_dropout)
         if self.tcn.out_dim != cfg.hidden:
             raise ValueError("the kinematic TCN's last decoder width must equal the LSTM hidden size")
 

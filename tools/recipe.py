@@ -117,6 +117,12 @@ def validation_user(split: int) -> str:
     return USERS[split % len(USERS)]
 
 
+def entrants(stage: tuple[Recipe | None, tuple[Recipe, ...]]) -> tuple[Recipe, ...]:
+    """Whom a stage compares: its incumbent, if it has one, then its candidates."""
+    incumbent, candidates = stage
+    return ((incumbent,) if incumbent else ()) + candidates
+
+
 def stage_of(recipe: Recipe) -> tuple[Recipe | None, tuple[Recipe, ...]]:
     """The stage (incumbent, candidates) that declared `recipe` as a candidate."""
     for st in STAGES:

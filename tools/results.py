@@ -327,12 +327,11 @@ The recipe as the paper states it over-segments (the rows above). Candidate reci
 other six train; the test user's trials are neither trained on nor scored. The criterion, fixed in
 advance: the mean of validation accuracy and edit over the folds; ties go to the cheaper recipe.
 Runs took about 90 minutes each on the 2-core machine, so the search uses successive halving,
-declared after the first fold of two candidates and before any other result: a candidate whose
-criterion trails the best by more than {margin:.0f} points, over the same folds, after a fold is
-dropped, and the
-paper's recipe runs on the first fold only, as the reference. A later stage is declared, like the
-first, before any of its runs. The features of fold k come from a
-CNN trained without fold k's test user but with its validation user, so validation scores of
+declared after the first fold of two candidates and before any other result: after a fold, a
+candidate whose criterion trails the best by more than {margin:.0f} points over the same folds is
+dropped, and the paper's recipe runs on the first fold only, as the reference. A later stage is
+declared, like the first, before any of its runs. The features of fold k come from a CNN
+trained without fold k's test user but with its validation user, so validation scores of
 video models are optimistic; the comparison between recipes is what counts.
 This is the cheaper design, and it has a cost: the validation users {vals} are also the test
 users of LOUO folds {val_folds}, so the choice of recipe saw them, and a tuned row's scores on
@@ -399,7 +398,7 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
 def tuning(results: Path) -> list[str]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped."""
-    from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, validation_user
+    from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, entrants, validation_user
 
     recs = tuning_records(results)
     if not recs:
@@ -412,14 +411,14 @@ def tuning(results: Path) -> list[str]:
                                     val_folds=", ".join(map(str, seen)), clean_folds=", ".join(map(str, clean)),
                                     clean=", ".join(TEST_USER[k] for k in clean))]
     standing = None  # the winner of the last stage decided
-    for number, (incumbent, candidates) in enumerate(STAGES, 1):
+    for number, stage in enumerate(STAGES, 1):
+        incumbent, candidates = stage
         if incumbent and incumbent.name != standing:
             # A stage was declared against the winner the last one had then.
             lines += ["", f"Stage {number} is declared against `{incumbent.name}`, which is not stage {number - 1}'s winner on these records: it is not judged."]
             break
-        entrants = ((incumbent,) if incumbent else ()) + candidates
-        base = incumbent or PAPER
-        runs = protocol_runs(recs, entrants)
+        base, competing = incumbent or PAPER, entrants(stage)
+        runs = protocol_runs(recs, competing)
         text = STAGE_TEXT[number]
         if incumbent:
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
@@ -433,7 +432,7 @@ def tuning(results: Path) -> list[str]:
         # incumbent while they catch up.
         ran = [{r["split"] for r in runs[c.name]} for c in candidates if runs[c.name] and c is not PAPER]
         common = sorted(set.intersection(*ran), key=TUNE_FOLDS.index) if ran else []
-        for c in entrants:
+        for c in competing:
             rs = runs[c.name]
             changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]
             what = f"the incumbent, stage {number - 1}'s winner" if c is incumbent else ", ".join(changed) or "the paper's recipe"
@@ -448,13 +447,13 @@ def tuning(results: Path) -> list[str]:
                 cell, time_s = "—", "—"
             lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
         # The paper's recipe is the reference, run on the first fold only.
-        racing = [c.name for c in entrants if c.name not in dropped and c.name != PAPER.name]
+        racing = [c.name for c in competing if c.name not in dropped and c.name != PAPER.name]
         if not racing:
             lines += ["", f"Stage {number}: every candidate was dropped; no winner."]
             break
         if all(len(runs[n]) == len(TUNE_FOLDS) for n in racing):
             # Ties go to the cheaper recipe (fewer epochs).
-            epochs = {c.name: c.epochs for c in entrants}
+            epochs = {c.name: c.epochs for c in competing}
             standing = max(racing, key=lambda n: (crit[n], -epochs[n]))
             lines += ["", f"**Stage {number} winner: `{standing}`** (criterion {crit[standing]:.1f})."]
         else:

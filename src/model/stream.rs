@@ -6,9 +6,10 @@
 //! The model's state lives on the GPU: each temporal convolution keeps a ring buffer of the
 //! recent inputs it reads (at its level's rate; a decoder level reads its source at half its
 //! rate, which is the nearest upsampling), each encoder level the last two outputs it pools,
-//! and each LSTM its h and c (an LSTM at an ED-TCN's bottleneck steps at the bottleneck's rate). A push records only the steps due at that time (level l of an
-//! encoder runs every 2^l samples), so its work is the model's per-sample cost, its dispatches
-//! are bounded, and it reads back only the new sample's logits, probabilities and label.
+//! and each LSTM its h and c (an LSTM at an ED-TCN's bottleneck steps at the bottleneck's
+//! rate). A push records only the steps due at that time (level l of an encoder runs every 2^l
+//! samples), so its work is the model's per-sample cost, its dispatches are bounded, and it
+//! reads back only the new sample's logits, probabilities and label.
 
 use crate::config::InputMode;
 use crate::error::{Error, Result};
