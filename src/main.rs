@@ -10,7 +10,7 @@ use mrgnet::gpu::context::list_adapters;
 use mrgnet::io::jigsaws::{gesture_names, Dataset, OwnFiles, Trial, DEFAULT_TASK};
 use mrgnet::io::outputs::OutputDir;
 use mrgnet::model::{Inputs, Session, Video, Weights};
-use mrgnet::report::{evaluate, predict, quantile, Prediction};
+use mrgnet::report::{comparison_png, evaluate, predict, quantile, Compared, Prediction};
 use mrgnet::{Context, ContextOptions, Error, Result};
 
 const DEFAULT_WEIGHTS: &str = "weights/mrgnet_suturing_features.safetensors";
@@ -79,6 +79,11 @@ enum Command {
     /// and named with its reason, and the run goes on; --fail-fast stops at the first. The
     /// trials finished are printed (and written with --csv) either way.
     Eval(EvalArgs),
+    /// Draw several models' predictions of one trial in one ribbon, under the ground truth.
+    ///
+    /// Each --model is NAME=WEIGHTS, or WEIGHTS alone (named by its file stem); each model
+    /// reads the features it would in `predict`. Prints every model's metrics.
+    Compare(CompareArgs),
     /// Recognise gestures online, one sample at a time, with a zero-delay causal model.
     ///
     /// --trial replays a trial of the data folder at real time (10 Hz samples; --speed 4 is
@@ -141,6 +146,21 @@ struct PredictArgs {
     /// Output folder (default out/<trial>).
     #[arg(long)]
     out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct CompareArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    /// A trial of the data folder, e.g. Suturing_B001.
+    #[arg(long, default_value = DEFAULT_TRIAL)]
+    trial: String,
+    /// A model to draw, top to bottom in the order given: NAME=WEIGHTS or WEIGHTS.
+    #[arg(long = "model", required = true, value_name = "NAME=WEIGHTS")]
+    models: Vec<String>,
+    /// The picture (PNG).
+    #[arg(long, default_value = "out/compare.png")]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -483,6 +503,58 @@ fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
     run_and_write(&s, &t, &a.data.data, &out)
 }
 
+/// `NAME=WEIGHTS`, or `WEIGHTS` named by its file stem.
+fn model_spec(spec: &str) -> (String, PathBuf) {
+    match spec.split_once('=') {
+        Some((name, path)) if !name.is_empty() && !path.is_empty() => {
+            (name.to_string(), PathBuf::from(path))
+        }
+        _ => {
+            let path = PathBuf::from(spec);
+            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+            (stem.unwrap_or_else(|| spec.to_string()), path)
+        }
+    }
+}
+
+fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
+    // Checked before any model runs, so a bad path does not waste the inferences.
+    let (dir, file) = mrgnet::io::outputs::prepare_file(&a.out)?;
+    let ds = Dataset::open(&a.data.data, &a.data.task)?;
+    let desc = gesture_names(&a.data.data);
+    let mut models = Vec::new();
+    let mut rate = None;
+    for spec in &a.models {
+        let (name, path) = model_spec(spec);
+        let s = session(opts, &path)?;
+        let k = ds.features_split(&s.meta, &a.trial, None)?;
+        let p = predict(&s, &ds.load_trial(&a.trial, k, &s.meta)?)?;
+        match &p.metrics {
+            Some(m) => println!(
+                "{name}: {} segments, accuracy {:.2}%  edit {:.2}  F1@10 {:.2}  F1@25 {:.2}  F1@50 {:.2}",
+                p.segments.len(),
+                m.accuracy,
+                m.edit,
+                m.f1_10,
+                m.f1_25,
+                m.f1_50
+            ),
+            None => println!("{name}: {} segments", p.segments.len()),
+        }
+        rate.get_or_insert(s.meta.sample_rate_hz);
+        models.push(Compared {
+            name,
+            gestures: s.meta.gestures.clone(),
+            prediction: p,
+        });
+    }
+    let shown = a.out.display().to_string();
+    let png = comparison_png(&models, &desc, rate.unwrap_or(10.0), &shown)?;
+    dir.write_all(&[(&file, png)])?;
+    println!("wrote {shown}");
+    Ok(())
+}
+
 fn progress(done: usize, total: usize, what: &str) {
     let width = 30;
     let filled = done * width / total.max(1);
@@ -729,6 +801,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo_cmd(&opts, a),
         Command::Predict(a) => predict_cmd(&opts, a),
         Command::Eval(a) => eval_cmd(&opts, a),
+        Command::Compare(a) => compare_cmd(&opts, a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -122,6 +122,80 @@ impl Prediction {
     }
 }
 
+/// One model's prediction of a trial, for [`comparison_png`]: its name in the picture and the
+/// gesture names its class indices stand for.
+pub struct Compared {
+    pub name: String,
+    pub gestures: Vec<String>,
+    pub prediction: Prediction,
+}
+
+/// Several models' predictions of one trial as one ribbon, under the ground truth the first
+/// model read (what `mrgnet compare` draws). Labels are drawn by gesture name, so models whose
+/// gesture lists are ordered differently share one legend; each row's name carries its
+/// accuracy and edit score. `png_name` names the picture in errors.
+pub fn comparison_png(
+    models: &[Compared],
+    descriptions: &[(String, String)],
+    sample_rate_hz: f64,
+    png_name: &str,
+) -> Result<Vec<u8>> {
+    let first = models
+        .first()
+        .ok_or_else(|| crate::Error::usage("a comparison needs at least one model"))?;
+    let trial = &first.prediction.trial;
+    // The first model's legend, then any gesture only a later model knows.
+    let mut classes = first.gestures.clone();
+    let mut by_name = |g: &String| match classes.iter().position(|c| c == g) {
+        Some(i) => i,
+        None => {
+            classes.push(g.clone());
+            classes.len() - 1
+        }
+    };
+    let mut rows: Vec<(String, Vec<usize>)> = Vec::new();
+    if let Some(truth) = &first.prediction.truth {
+        let labels = truth.iter().map(|&c| by_name(&first.gestures[c])).collect();
+        rows.push(("Ground truth".into(), labels));
+    }
+    for m in models {
+        let p = &m.prediction;
+        if p.outputs.t != first.prediction.outputs.t {
+            return Err(crate::Error::usage(format!(
+                "{}: {} samples of {trial}, but {} has {}: models compared must sample the trial \
+                 alike",
+                m.name, p.outputs.t, first.name, first.prediction.outputs.t
+            )));
+        }
+        let name = match &p.metrics {
+            Some(x) => format!("{}  {:.1}% / {:.1}", m.name, x.accuracy, x.edit),
+            None => m.name.clone(),
+        };
+        let labels = p
+            .outputs
+            .labels
+            .iter()
+            .map(|&c| by_name(&m.gestures[c]))
+            .collect();
+        rows.push((name, labels));
+    }
+    let title = match first.prediction.metrics {
+        Some(_) => format!("{trial}   (after each name: accuracy % / edit)"),
+        None => trial.clone(),
+    };
+    Ribbon {
+        title,
+        rows: rows
+            .iter()
+            .map(|(n, l)| (n.as_str(), l.as_slice()))
+            .collect(),
+        classes: &classes,
+        descriptions,
+        sample_rate_hz,
+    }
+    .png(png_name)
+}
+
 /// What `mrgnet eval` gathers: each scored trial's metrics, and each trial left out with why.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct EvalTable {

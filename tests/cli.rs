@@ -294,6 +294,70 @@ fn eval_names_each_skipped_trial_and_keeps_the_finished_ones() {
 }
 
 #[test]
+fn compare_draws_each_model_under_the_truth_with_predicts_metrics() {
+    if !has_data() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("mrgnet-compare-{}", std::process::id()));
+    let a = root().join(GOLDEN_WEIGHTS);
+    let b = root().join("tests/fixtures/features_mrgnet_bottleneck.weights.safetensors");
+    let png = dir.join("compare.png");
+    let (ok, stdout, stderr) = mrgnet(&[
+        "compare",
+        "--trial",
+        "Suturing_C001",
+        "--model",
+        &format!("paper graph={}", a.display()),
+        "--model",
+        b.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    // Each model's metrics are predict's for the same weights and trial.
+    for (name, w) in [
+        ("paper graph", &a),
+        ("features_mrgnet_bottleneck.weights", &b),
+    ] {
+        let out = dir.join(name.replace(' ', "_"));
+        let (ok, p, stderr) = mrgnet(&[
+            "predict",
+            "--weights",
+            w.to_str().unwrap(),
+            "--trial",
+            "Suturing_C001",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{stderr}");
+        let metrics = p.lines().find(|l| l.contains("accuracy")).unwrap().trim();
+        assert!(
+            stdout.contains(&format!("{name}: ")) && stdout.contains(metrics),
+            "{name}: '{metrics}' not in\n{stdout}"
+        );
+    }
+    // Ground truth and two models: one band more than predict's ribbon.
+    let single = image::open(dir.join("paper_graph/ribbon.png")).unwrap();
+    let both = image::open(&png).expect("a readable PNG");
+    assert_eq!(both.height(), single.height() + 54);
+    // A model that cannot be read is named, and no picture is written.
+    let png2 = dir.join("none.png");
+    let (ok, _, stderr) = mrgnet(&[
+        "compare",
+        "--model",
+        "x=/nonexistent/w.safetensors",
+        "--out",
+        png2.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && stderr.contains("/nonexistent/w.safetensors: cannot"),
+        "{stderr}"
+    );
+    assert!(!png2.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn stream_without_its_default_weights_says_how_to_train_them() {
     // Run where weights/ is not, so the default path is missing whether or not it ships.
     let dir = std::env::temp_dir().join(format!("mrgnet-stream-default-{}", std::process::id()));

@@ -80,7 +80,9 @@ pub struct Ribbon<'a> {
 
 impl Ribbon<'_> {
     pub fn render(&self) -> RgbImage {
-        let label_w = 14 * CHAR_W;
+        // Row names left of the bands: room for 14 characters, more if a name is longer.
+        let longest = self.rows.iter().map(|r| r.0.chars().count()).max();
+        let label_w = (longest.unwrap_or(0) as u32 + 2).max(14) * CHAR_W;
         let plot_w = 1200u32;
         let band_h = 44u32;
         let pad = 16u32;
