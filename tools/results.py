@@ -34,6 +34,18 @@ To redraw: `mrgnet predict --weights runs/mrgnet_seed0_split1.safetensors --tria
 --out out/` (the fold weights are written by the training run, not committed).
 """
 
+# The two search winners' fold-1 models on the same trial as FIGURE (drawn by the engine).
+RECIPE_FIGURE_PNG = "img/recipes_split1_B001.png"
+RECIPE_FIGURE_ROWS = (("stage 1 winner", "mrgnet@smooth_cosine_lstmdrop"), ("stage 2 winner", "mrgnet@smooth_cosine_lstmdrop_mid"))
+RECIPE_FIGURE = """![Suturing_B001: ground truth, then the LOUO predictions of the two search winners]({png})
+
+The same trial, test trial of split 1 (user B, seen by no choice of the search), recognised by
+the engine with fold 1's seed-0 weights of each winner of the validation search; top to bottom:
+ground truth, {rows}. The training tool scores B001 {scores} (the paper's recipe, picture
+above: {paper}), and the engine prints the same figures beside each name.
+To redraw: `mrgnet compare --trial Suturing_B001 {models} --out docs/{png}`
+"""
+
 DISCUSSION = """## What explains the gap
 
 - **Edit score is the clear gap, more than accuracy.** The predictions are over-segmented: short
@@ -479,6 +491,21 @@ def segment_counts(recs: list[dict]) -> str:
     return cell if len(counted) == len(scored) else f"{cell} ({len(counted)} of {len(scored)} runs)"
 
 
+def recipe_figure(runs: dict[str, list[dict]], docs: Path, paper_run: dict | None) -> list[str]:
+    """The picture of the search winners on Suturing_B001, when it and every record it cites exist."""
+    recs = [next((r for r in runs.get(row, []) if r["seed"] == 0 and r["split"] == 1), None) for _, row in RECIPE_FIGURE_ROWS]
+    if not (docs / RECIPE_FIGURE_PNG).exists() or not all(r and "Suturing_B001" in r["trials"] for r in recs + [paper_run]):
+        return []
+
+    def score(r: dict) -> str:
+        m = r["trials"]["Suturing_B001"]
+        return f"{m['accuracy']:.1f}% / edit {m['edit']:.1f}"
+
+    names = [f"{label} (`{row.split('@')[1]}`)" for label, row in RECIPE_FIGURE_ROWS]
+    models = " ".join(f'--model "{label}=runs/{row}_seed0_split1.safetensors"' for label, row in RECIPE_FIGURE_ROWS)
+    return ["", RECIPE_FIGURE.format(png=RECIPE_FIGURE_PNG, rows=", then ".join(names), scores=" and ".join(score(r) for r in recs), paper=score(paper_run), models=models)]
+
+
 def write(results: Path, out: Path) -> None:
     out = Path(out)
     runs = load(results)
@@ -537,6 +564,7 @@ def write(results: Path, out: Path) -> None:
     if (out.parent / FIGURE_PNG).exists() and fig_run and "Suturing_B001" in fig_run["trials"]:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
+    lines += recipe_figure(runs, out.parent, fig_run)
     lines += tuning(results)
     lines += per_seed(runs)
     lines += paired(runs)

@@ -85,6 +85,24 @@ def test_figure_caption_reads_its_numbers_from_the_fold_record(tmp_path):
     assert "79.6% accuracy and edit 30.4 (the fold's mean edit: 43.3)" in text
 
 
+def test_recipe_figure_needs_its_picture_and_every_record_it_cites(tmp_path):
+    b001 = {"Suturing_B001": {"accuracy": 79.59, "edit": 30.43}}
+    recs = [record("mrgnet", 0, 1, 80.0, 43.3, trials=b001),
+            record("mrgnet@smooth_cosine_lstmdrop", 0, 1, 81.0, 67.7, trials={"Suturing_B001": {"accuracy": 77.05, "edit": 43.33}})]
+    write_records(tmp_path / "results", recs)
+    out = tmp_path / "docs" / "results.md"
+    (out.parent / "img").mkdir(parents=True)
+    (out.parent / results.RECIPE_FIGURE_PNG).write_bytes(b"png")
+    results.write(tmp_path / "results", out)
+    assert results.RECIPE_FIGURE_PNG not in out.read_text()  # the stage-2 record is missing
+    write_records(tmp_path / "results", [record("mrgnet@smooth_cosine_lstmdrop_mid", 0, 1, 85.0, 80.0, trials={"Suturing_B001": {"accuracy": 90.0, "edit": 85.54}})])
+    results.write(tmp_path / "results", out)
+    text = out.read_text()
+    assert f"]({results.RECIPE_FIGURE_PNG})" in text
+    assert "B001 77.0% / edit 43.3 and 90.0% / edit 85.5 (the paper's recipe, picture\nabove: 79.6% / edit 30.4)" in text
+    assert '--model "stage 2 winner=runs/mrgnet@smooth_cosine_lstmdrop_mid_seed0_split1.safetensors"' in text
+
+
 def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
     write_records(tmp_path / "results", [
         record("mrgnet", 0, 1, 80.0, 50.0),
