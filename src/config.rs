@@ -251,6 +251,9 @@ impl WeightsMeta {
         let version = r.get(&v, "version")?.as_u64();
         let version = match version {
             Some(n) if format == FORMAT && (1..=FORMAT_VERSION).contains(&n) => n,
+            Some(n) if format == FORMAT && n > FORMAT_VERSION => {
+                return Err(r.err(format!("format '{FORMAT}' version {n}, newer than this engine reads (versions 1 to {FORMAT_VERSION}): update mrgnet")));
+            }
             _ => {
                 let got = shown(&r.get(&v, "version")?.to_string());
                 return Err(r.err(format!("format '{}' version {got}; this engine reads '{FORMAT}' versions 1 to {FORMAT_VERSION}", shown(format))));

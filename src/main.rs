@@ -339,7 +339,12 @@ fn bench_kernels(opts: &ContextOptions, runs: usize) -> Result<()> {
 }
 
 fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
-    let (s, batch, t, trial) = (session(opts, &a.model.weights)?, a.batch, a.t, &a.trial);
+    let (s, batch, t, trial) = (
+        session(opts, &a.model.weights, "--weights")?,
+        a.batch,
+        a.t,
+        &a.trial,
+    );
     let cfg = &s.meta.model;
     let mut rng = mrgnet::rng::Rng::new(3);
     let run = match a.stage.as_str() {
@@ -386,7 +391,9 @@ fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
     Ok(())
 }
 
-fn session(opts: &ContextOptions, weights: &Path) -> Result<Session> {
+/// A session of `weights`; `flag` is the option that names the file, for the hint when it is
+/// missing.
+fn session(opts: &ContextOptions, weights: &Path, flag: &str) -> Result<Session> {
     let w = Weights::load(weights).map_err(|e| match e {
         Error::Io {
             path,
@@ -396,13 +403,13 @@ fn session(opts: &ContextOptions, weights: &Path) -> Result<Session> {
         } => Error::usage(if weights == Path::new(DEFAULT_STREAM_WEIGHTS) {
             // The usual hint would point to the offline default, which cannot stream.
             format!(
-                "{path}: cannot {action}: {message}. Pass --weights FILE with a zero-delay \
+                "{path}: cannot {action}: {message}. Pass {flag} FILE with a zero-delay \
                  causal model, or train this one with `python -m tools train --all-trials \
                  {DEFAULT_STREAM_WEIGHTS} --zero-delay`"
             )
         } else {
             format!(
-                "{path}: cannot {action}: {message}. Pass --weights FILE, or train weights with \
+                "{path}: cannot {action}: {message}. Pass {flag} FILE, or train weights with \
                  `python -m tools train` (the default model ships in {DEFAULT_WEIGHTS})"
             )
         }),
@@ -461,7 +468,7 @@ fn run_and_write(s: &Session, trial: &Trial, root: &Path, out: &OutputDir) -> Re
 fn demo_cmd(opts: &ContextOptions, a: &DemoArgs) -> Result<()> {
     let out = OutputDir::prepare(&a.out)?;
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
-    let s = session(opts, &a.model.weights)?;
+    let s = session(opts, &a.model.weights, "--weights")?;
     let k = ds.features_split(&s.meta, &a.trial, None)?;
     let t = ds.load_trial(&a.trial, k, &s.meta)?;
     if let Some(on) = &s.meta.trained_on {
@@ -490,7 +497,7 @@ fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(files.trial_name()));
     let out = OutputDir::prepare(&out)?;
-    let s = session(opts, &a.model.weights)?;
+    let s = session(opts, &a.model.weights, "--weights")?;
     let t = if files.is_empty() {
         let name = files.trial_name();
         let name = name.as_str();
@@ -503,10 +510,16 @@ fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
     run_and_write(&s, &t, &a.data.data, &out)
 }
 
-/// `NAME=WEIGHTS`, or `WEIGHTS` named by its file stem.
+/// `NAME=WEIGHTS`, or `WEIGHTS` named by its file stem: an existing file's path is never
+/// split, nor one whose part before the first `=` looks like a folder.
 fn model_spec(spec: &str) -> (String, PathBuf) {
     match spec.split_once('=') {
-        Some((name, path)) if !name.is_empty() && !path.is_empty() => {
+        Some((name, path))
+            if !name.is_empty()
+                && !path.is_empty()
+                && !name.contains(std::path::is_separator)
+                && !Path::new(spec).is_file() =>
+        {
             (name.to_string(), PathBuf::from(path))
         }
         _ => {
@@ -526,7 +539,7 @@ fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
     let mut rate = None;
     for spec in &a.models {
         let (name, path) = model_spec(spec);
-        let s = session(opts, &path)?;
+        let s = session(opts, &path, "--model")?;
         let k = ds.features_split(&s.meta, &a.trial, None)?;
         let p = predict(&s, &ds.load_trial(&a.trial, k, &s.meta)?)?;
         match &p.metrics {
@@ -575,7 +588,7 @@ fn eval_cmd(opts: &ContextOptions, a: &EvalArgs) -> Result<()> {
         mrgnet::io::outputs::prepare_file(p)?;
     }
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
-    let s = session(opts, &a.model.weights)?;
+    let s = session(opts, &a.model.weights, "--weights")?;
     let jobs = ds.eval_jobs(&s.meta, a.split, a.all)?;
     let start = Instant::now();
     let (table, stopped) = evaluate(&s, &ds, jobs, a.fail_fast, progress);
@@ -611,7 +624,7 @@ fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
         )));
     }
     let out = a.out.as_deref().map(OutputDir::prepare).transpose()?;
-    let s = session(opts, &a.weights)?;
+    let s = session(opts, &a.weights, "--weights")?;
     if a.stdin {
         return stream_stdin(&s);
     }
@@ -735,7 +748,7 @@ fn stream_stdin(s: &Session) -> Result<()> {
 }
 
 fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
-    let s = session(opts, &a.weights)?;
+    let s = session(opts, &a.weights, "--weights")?;
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
     let k = ds.features_split(&s.meta, &a.trial, None)?;
     let trial = ds.load_trial(&a.trial, k, &s.meta)?;

@@ -160,11 +160,17 @@ pub fn comparison_png(
     }
     for m in models {
         let p = &m.prediction;
-        if p.outputs.t != first.prediction.outputs.t {
+        // The same samples (30 Hz frames) in every row, or the bands would not line up.
+        if p.frames != first.prediction.frames {
             return Err(crate::Error::usage(format!(
-                "{}: {} samples of {trial}, but {} has {}: models compared must sample the trial \
-                 alike",
-                m.name, p.outputs.t, first.name, first.prediction.outputs.t
+                "{}: {} samples of {trial} from frame {}, but {} has {} from frame {}: models \
+                 compared must sample the trial alike",
+                m.name,
+                p.frames.len(),
+                p.frames.first().map_or(0, |f| *f),
+                first.name,
+                first.prediction.frames.len(),
+                first.prediction.frames.first().map_or(0, |f| *f),
             )));
         }
         let name = match &p.metrics {

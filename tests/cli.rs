@@ -350,7 +350,8 @@ fn compare_draws_each_model_under_the_truth_with_predicts_metrics() {
         png2.to_str().unwrap(),
     ]);
     assert!(
-        !ok && stderr.contains("/nonexistent/w.safetensors: cannot"),
+        !ok && stderr.contains("/nonexistent/w.safetensors: cannot")
+            && stderr.contains("Pass --model FILE"),
         "{stderr}"
     );
     assert!(!png2.exists());

@@ -120,7 +120,7 @@ fn an_arm_lstm_in_the_other_place_is_named() {
     // The paper's tensors under a bottleneck config: the bottleneck LSTM is missing.
     let e = load_err(&edited(|_, m| to_bottleneck(m)));
     assert!(
-        e.contains("tensor 'left.tcn.mid_lstm.weight_ih_l0' is missing"),
+        e.contains("tensor 'left.tcn.mid_lstm.weight_ih_l0' is missing (variant mrgnet, arm_lstm bottleneck"),
         "{e}"
     );
     // Both LSTMs (the fixture's encoder ends at 16 wide): the one beside is unexpected.
@@ -139,7 +139,8 @@ fn an_arm_lstm_in_the_other_place_is_named() {
         }
     }));
     assert!(
-        e.contains("unexpected tensors for variant mrgnet") && e.contains("left.lstm.weight_ih_l0"),
+        e.contains("unexpected tensors for variant mrgnet, arm_lstm bottleneck: ")
+            && e.contains("left.lstm.weight_ih_l0"),
         "{e}"
     );
 }
@@ -158,7 +159,16 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7; this engine reads 'mrgnet-weights' versions 1 to 3"),
+        e.contains("version 7, newer than this engine reads (versions 1 to 3): update mrgnet"),
+        "{e}"
+    );
+    // A version that is not a plain integer is refused too.
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 1.0");
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 3"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {

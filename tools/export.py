@@ -73,7 +73,8 @@ def read_config(path: Path) -> dict:
     if "mrgnet" not in meta:
         raise ValueError(f"{path}: no 'mrgnet' entry in the safetensors metadata")
     cfg = json.loads(meta["mrgnet"])
-    if cfg.get("format") != FORMAT or cfg.get("version") not in READS:
+    # `type is int`: JSON's true or 1.0 equal 1 in Python, but the engine refuses them.
+    if cfg.get("format") != FORMAT or type(cfg.get("version")) is not int or cfg["version"] not in READS:
         raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{' or v'.join(map(str, READS))}")
     # As the engine reads it: the bottleneck came with version 3.
     if cfg.get("model", {}).get("arm_lstm") == "bottleneck" and cfg["version"] < 3:

@@ -42,7 +42,8 @@ RECIPE_FIGURE = """![Suturing_B001: ground truth, then the LOUO predictions of t
 The same trial, test trial of split 1 (user B, seen by no choice of the search), recognised by
 the engine with fold 1's seed-0 weights of each winner of the validation search; top to bottom:
 ground truth, {rows}. The training tool scores B001 {scores} (the paper's recipe, picture
-above: {paper}), and the engine prints the same figures beside each name.
+above: {paper}); the engine's figures beside each name were the same to the digits printed
+when the picture was drawn.
 To redraw: `mrgnet compare --trial Suturing_B001 {models} --out docs/{png}`
 """
 
@@ -494,7 +495,8 @@ def segment_counts(recs: list[dict]) -> str:
 def recipe_figure(runs: dict[str, list[dict]], docs: Path, paper_run: dict | None) -> list[str]:
     """The picture of the search winners on Suturing_B001, when it and every record it cites exist."""
     recs = [next((r for r in runs.get(row, []) if r["seed"] == 0 and r["split"] == 1), None) for _, row in RECIPE_FIGURE_ROWS]
-    if not (docs / RECIPE_FIGURE_PNG).exists() or not all(r and "Suturing_B001" in r["trials"] for r in recs + [paper_run]):
+    pictures = (docs / RECIPE_FIGURE_PNG).exists() and (docs / FIGURE_PNG).exists()  # it points to the first
+    if not pictures or not all(r and "Suturing_B001" in r["trials"] for r in recs + [paper_run]):
         return []
 
     def score(r: dict) -> str:

@@ -80,7 +80,7 @@ pub struct Ribbon<'a> {
 
 impl Ribbon<'_> {
     pub fn render(&self) -> RgbImage {
-        // Row names left of the bands: room for 14 characters, more if a name is longer.
+        // Row names left of the bands, two characters clear of them; at least 14 wide.
         let longest = self.rows.iter().map(|r| r.0.chars().count()).max();
         let label_w = (longest.unwrap_or(0) as u32 + 2).max(14) * CHAR_W;
         let plot_w = 1200u32;

@@ -6,6 +6,7 @@
 use std::cell::RefCell;
 use std::collections::BTreeSet;
 
+use crate::config::ArmLstm;
 use crate::error::{Error, Result};
 use crate::gpu::{Context, Tensor};
 use crate::io::tensors::HostTensor;
@@ -30,14 +31,24 @@ impl<'a> TensorLoader<'a> {
         Error::file(&self.weights.path, m)
     }
 
+    /// The config that decides which tensors a file needs: the variant, and where the arm
+    /// LSTMs sit when that is not the paper's place.
+    fn model_desc(&self) -> String {
+        let m = &self.weights.meta.model;
+        match m.arm_lstm {
+            ArmLstm::Parallel => format!("variant {}", m.variant.name()),
+            ArmLstm::Bottleneck => format!("variant {}, arm_lstm bottleneck", m.variant.name()),
+        }
+    }
+
     /// Tensor `name`, which must be float32 with `shape` and finite, read to the host.
     pub fn take(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
         let file = &self.weights.file;
-        let variant = self.weights.meta.model.variant.name();
         match file.shape(name) {
             None => {
                 return Err(self.err(format!(
-                    "tensor '{name}' is missing (variant {variant}, shape {shape:?} expected)"
+                    "tensor '{name}' is missing ({}, shape {shape:?} expected)",
+                    self.model_desc()
                 )))
             }
             Some(s) if s != shape => {
@@ -62,6 +73,7 @@ impl<'a> TensorLoader<'a> {
 
     /// Fail on any tensor of the file that no part took.
     pub fn finish(self) -> Result<()> {
+        let desc = self.model_desc();
         let used = self.used.into_inner();
         let unexpected: Vec<&str> = self
             .weights
@@ -76,11 +88,7 @@ impl<'a> TensorLoader<'a> {
         }
         Err(Error::file(
             &self.weights.path,
-            format!(
-                "unexpected tensors for variant {}: {}",
-                self.weights.meta.model.variant.name(),
-                unexpected.join(", ")
-            ),
+            format!("unexpected tensors for {desc}: {}", unexpected.join(", ")),
         ))
     }
 }

@@ -93,6 +93,7 @@ def test_recipe_figure_needs_its_picture_and_every_record_it_cites(tmp_path):
     out = tmp_path / "docs" / "results.md"
     (out.parent / "img").mkdir(parents=True)
     (out.parent / results.RECIPE_FIGURE_PNG).write_bytes(b"png")
+    (out.parent / results.FIGURE_PNG).write_bytes(b"png")
     results.write(tmp_path / "results", out)
     assert results.RECIPE_FIGURE_PNG not in out.read_text()  # the stage-2 record is missing
     write_records(tmp_path / "results", [record("mrgnet@smooth_cosine_lstmdrop_mid", 0, 1, 85.0, 80.0, trials={"Suturing_B001": {"accuracy": 90.0, "edit": 85.54}})])
@@ -101,6 +102,9 @@ def test_recipe_figure_needs_its_picture_and_every_record_it_cites(tmp_path):
     assert f"]({results.RECIPE_FIGURE_PNG})" in text
     assert "B001 77.0% / edit 43.3 and 90.0% / edit 85.5 (the paper's recipe, picture\nabove: 79.6% / edit 30.4)" in text
     assert '--model "stage 2 winner=runs/mrgnet@smooth_cosine_lstmdrop_mid_seed0_split1.safetensors"' in text
+    (out.parent / results.FIGURE_PNG).unlink()  # the caption points to it
+    results.write(tmp_path / "results", out)
+    assert results.RECIPE_FIGURE_PNG not in out.read_text()
 
 
 def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
