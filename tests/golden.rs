@@ -31,11 +31,12 @@ pub const ZERO_DELAY: &[&str] = &[
     "features_pure_vis_zero_delay",
 ];
 
-/// The arm LSTM at the ED-TCN's bottleneck (weights format 3): offline, and zero-delay models
-/// with the arms apart and together.
+/// The arm LSTM at the ED-TCN's bottleneck (weights format 3): offline, causal with its delay
+/// of up to 7 samples, and zero-delay models with the arms apart and together.
 pub const BOTTLENECK: &[&str] = &[
     "features_mrgnet_bottleneck",
     "features_mrgnet_bottleneck_zero_delay",
+    "features_mrgnet_bottleneck_causal",
     "features_tcn_kv_nosplit_bottleneck_zero_delay",
 ];
 

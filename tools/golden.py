@@ -40,6 +40,7 @@ def cases():
     mid = dict(SMALL, encoder=[8, 12, 20], arm_lstm="bottleneck")
     yield "features_mrgnet_bottleneck", ModelConfig(**mid), 7, 45
     yield "features_mrgnet_bottleneck_zero_delay", ModelConfig(causal=True, zero_delay=True, **mid), 8, 45
+    yield "features_mrgnet_bottleneck_causal", ModelConfig(causal=True, **mid), 10, 21
     yield "features_tcn_kv_nosplit_bottleneck_zero_delay", ModelConfig(variant="tcn_kv_nosplit", causal=True, zero_delay=True, **mid), 9, 21
 
 
