@@ -70,17 +70,17 @@ try {
     mkdirSync(path.join(repo, 'out'), { recursive: true });
     await page.screenshot({ path: path.join(repo, 'out/web-demo.png'), fullPage: true });
   }
-  // Live mode: a zero-delay causal model streams the trial sample by sample; its labels must be
-  // the native stream's (the first LIVE_SAMPLES samples: SwiftShader is slow).
-  const liveWeights = 'tests/fixtures/features_mrgnet_zero_delay.weights.safetensors';
+  // Live mode: the shipped zero-delay causal model (both sides' default) streams the trial sample
+  // by sample; its labels must be the native stream's (the first LIVE_SAMPLES samples:
+  // SwiftShader is slow).
   const liveOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-live-'));
-  execFileSync(engine, ['stream', '--weights', liveWeights, '--trial', trial, '--fast', '--data', path.join(parent, 'shared/jigsaws'), '--out', liveOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+  execFileSync(engine, ['stream', '--trial', trial, '--fast', '--data', path.join(parent, 'shared/jigsaws'), '--out', liveOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
   const nativeLive = JSON.parse(readFileSync(path.join(liveOut, 'predictions.json'), 'utf8'));
   const liveSamples = Number(process.env.MRGNET_WEB_LIVE_SAMPLES || 300);
   const p3 = await browser.newPage({ viewport: { width: 1300, height: 1000 } });
   p3.on('console', (m) => { if (m.type() === 'error') console.log('  page:', m.text()); });
   const liveStart = Date.now();
-  await p3.goto(`${url}?trial=${trial}&live=1&speed=max&live_samples=${liveSamples}&live_weights=../${liveWeights}`);
+  await p3.goto(`${url}?trial=${trial}&live=1&speed=max&live_samples=${liveSamples}`);
   await p3.waitForFunction(() => window.mrgnetLive || window.mrgnetError, null, { timeout: 15 * 60 * 1000 });
   const live = await p3.evaluate(() => ({ live: window.mrgnetLive, error: window.mrgnetError }));
   check('the page replayed the trial live', !!live.live, live.error || '');
