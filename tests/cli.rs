@@ -129,6 +129,21 @@ fn c001(tag: &str) -> C001 {
     }
 }
 
+/// `mrgnet predict` of Suturing_C001 from the data folder with `weights` into `out`; its stdout.
+fn predict_c001(weights: &std::path::Path, out: &std::path::Path) -> String {
+    let (ok, stdout, stderr) = mrgnet(&[
+        "predict",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--trial",
+        "Suturing_C001",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    stdout
+}
+
 #[test]
 fn predict_from_explicit_files_writes_every_output() {
     if !has_data() {
@@ -320,16 +335,7 @@ fn compare_draws_each_model_under_the_truth_with_predicts_metrics() {
         ("features_mrgnet_bottleneck.weights", &b),
     ] {
         let out = dir.join(name.replace(' ', "_"));
-        let (ok, p, stderr) = mrgnet(&[
-            "predict",
-            "--weights",
-            w.to_str().unwrap(),
-            "--trial",
-            "Suturing_C001",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(ok, "{stderr}");
+        let p = predict_c001(w, &out);
         let metrics = p.lines().find(|l| l.contains("accuracy")).unwrap().trim();
         assert!(
             stdout.contains(&format!("{name}: ")) && stdout.contains(metrics),
@@ -410,16 +416,7 @@ fn stream_replays_a_trial_and_writes_what_predict_writes() {
     // The stream's labels are the offline run's: the same transcription as predict writes.
     let streamed = std::fs::read_to_string(out.join("transcription.txt")).unwrap();
     let offline = out.with_extension("offline");
-    let (ok, _, stderr) = mrgnet(&[
-        "predict",
-        "--weights",
-        w.to_str().unwrap(),
-        "--trial",
-        "Suturing_C001",
-        "--out",
-        offline.to_str().unwrap(),
-    ]);
-    assert!(ok, "{stderr}");
+    predict_c001(&w, &offline);
     assert_eq!(
         streamed,
         std::fs::read_to_string(offline.join("transcription.txt")).unwrap()
