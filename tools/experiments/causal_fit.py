@@ -11,8 +11,11 @@ bottleneck did not fit its training trials (weights/README.md):
     python -m tools.experiments.causal_fit zd_par     # 0.77 (the arm LSTMs beside, full rate)
     python -m tools.experiments.causal_fit vis_off    # 1.29 (video ED-TCN alone)
     python -m tools.experiments.causal_fit vis_zd     # 1.69
+    python -m tools.experiments.causal_fit vis_off_k9 # 1.19 (kernel 9 instead of 51)
+    python -m tools.experiments.causal_fit vis_zd_k9  # 1.21
 
-Each takes 2 to 7 minutes on one CPU thread.
+So the causal ED-TCN fits as the offline one does with kernel 9, not with the paper's 51.
+Each takes 1 to 7 minutes on one CPU thread.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ CONFIGS = {
     "zd_par": (ZERO_DELAY, PAR),
     "vis_off": (dict(variant="pure_vis"), PAR),
     "vis_zd": (dict(variant="pure_vis", **ZERO_DELAY), PAR),
+    "vis_off_k9": (dict(variant="pure_vis", kernel=9), PAR),
+    "vis_zd_k9": (dict(variant="pure_vis", kernel=9, **ZERO_DELAY), PAR),
 }
 
 
