@@ -11,6 +11,8 @@ bottleneck did not fit its training trials (weights/README.md):
     python -m tools.experiments.causal_fit zd_par     # 0.77 (the arm LSTMs beside, full rate)
     python -m tools.experiments.causal_fit vis_off    # 1.29 (video ED-TCN alone)
     python -m tools.experiments.causal_fit vis_zd     # 1.69
+    python -m tools.experiments.causal_fit vis_causal # 1.70 (delay up to 7 samples)
+    python -m tools.experiments.causal_fit vis_zd_paper # 1.63 (the paper's recipe: no smoothing, constant rate)
     python -m tools.experiments.causal_fit vis_off_k9 # 1.19 (kernel 9 instead of 51)
     python -m tools.experiments.causal_fit vis_zd_k9  # 1.21
 
@@ -28,7 +30,7 @@ import torch
 
 from .. import jigsaws
 from ..model import ModelConfig
-from ..recipe import get
+from ..recipe import PAPER, get
 from ..train import train_model
 
 EPOCHS = 60
@@ -42,6 +44,8 @@ CONFIGS = {
     "zd_par": (ZERO_DELAY, PAR),
     "vis_off": (dict(variant="pure_vis"), PAR),
     "vis_zd": (dict(variant="pure_vis", **ZERO_DELAY), PAR),
+    "vis_causal": (dict(variant="pure_vis", causal=True), PAR),
+    "vis_zd_paper": (dict(variant="pure_vis", **ZERO_DELAY), dataclasses.replace(PAPER, epochs=EPOCHS)),
     "vis_off_k9": (dict(variant="pure_vis", kernel=9), PAR),
     "vis_zd_k9": (dict(variant="pure_vis", kernel=9, **ZERO_DELAY), PAR),
 }
