@@ -9,6 +9,7 @@ use clap::{Args, Parser, Subcommand};
 use mrgnet::gpu::context::list_adapters;
 use mrgnet::io::jigsaws::{gesture_names, Dataset, OwnFiles, Trial, DEFAULT_TASK};
 use mrgnet::io::outputs::OutputDir;
+use mrgnet::metrics::TrialMetrics;
 use mrgnet::model::{Inputs, Session, Video, Weights};
 use mrgnet::report::{comparison_png, evaluate, predict, quantile, Compared, Prediction};
 use mrgnet::{Context, ContextOptions, Error, Result};
@@ -444,11 +445,16 @@ fn print_prediction(p: &Prediction, gestures_desc: &[(String, String)], rate: f6
         );
     }
     if let Some(m) = &p.metrics {
-        println!(
-            "  accuracy {:.2}%  edit {:.2}  F1@10 {:.2}  F1@25 {:.2}  F1@50 {:.2}",
-            m.accuracy, m.edit, m.f1_10, m.f1_25, m.f1_50
-        );
+        println!("  {}", metrics_line(m));
     }
+}
+
+/// A trial's metrics as `predict` and `compare` print them.
+fn metrics_line(m: &TrialMetrics) -> String {
+    format!(
+        "accuracy {:.2}%  edit {:.2}  F1@10 {:.2}  F1@25 {:.2}  F1@50 {:.2}",
+        m.accuracy, m.edit, m.f1_10, m.f1_25, m.f1_50
+    )
 }
 
 fn run_and_write(s: &Session, trial: &Trial, root: &Path, out: &OutputDir) -> Result<()> {
@@ -536,33 +542,24 @@ fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
     let desc = gesture_names(&a.data.data);
     let mut models = Vec::new();
-    let mut rate = None;
     for spec in &a.models {
         let (name, path) = model_spec(spec);
         let s = session(opts, &path, "--model")?;
         let k = ds.features_split(&s.meta, &a.trial, None)?;
         let p = predict(&s, &ds.load_trial(&a.trial, k, &s.meta)?)?;
         match &p.metrics {
-            Some(m) => println!(
-                "{name}: {} segments, accuracy {:.2}%  edit {:.2}  F1@10 {:.2}  F1@25 {:.2}  F1@50 {:.2}",
-                p.segments.len(),
-                m.accuracy,
-                m.edit,
-                m.f1_10,
-                m.f1_25,
-                m.f1_50
-            ),
+            Some(m) => println!("{name}: {} segments, {}", p.segments.len(), metrics_line(m)),
             None => println!("{name}: {} segments", p.segments.len()),
         }
-        rate.get_or_insert(s.meta.sample_rate_hz);
         models.push(Compared {
             name,
             gestures: s.meta.gestures.clone(),
+            sample_rate_hz: s.meta.sample_rate_hz,
             prediction: p,
         });
     }
     let shown = a.out.display().to_string();
-    let png = comparison_png(&models, &desc, rate.unwrap_or(10.0), &shown)?;
+    let png = comparison_png(&models, &desc, &shown)?;
     dir.write_all(&[(&file, png)])?;
     println!("wrote {shown}");
     Ok(())

@@ -122,11 +122,12 @@ impl Prediction {
     }
 }
 
-/// One model's prediction of a trial, for [`comparison_png`]: its name in the picture and the
-/// gesture names its class indices stand for.
+/// One model's prediction of a trial, for [`comparison_png`]: its name in the picture, the
+/// gesture names its class indices stand for, and its samples' rate.
 pub struct Compared {
     pub name: String,
     pub gestures: Vec<String>,
+    pub sample_rate_hz: f64,
     pub prediction: Prediction,
 }
 
@@ -137,7 +138,6 @@ pub struct Compared {
 pub fn comparison_png(
     models: &[Compared],
     descriptions: &[(String, String)],
-    sample_rate_hz: f64,
     png_name: &str,
 ) -> Result<Vec<u8>> {
     let first = models
@@ -197,7 +197,8 @@ pub fn comparison_png(
             .collect(),
         classes: &classes,
         descriptions,
-        sample_rate_hz,
+        // Every row samples the same frames (checked above), so the first model's rate is all's.
+        sample_rate_hz: first.sample_rate_hz,
     }
     .png(png_name)
 }
