@@ -48,7 +48,8 @@ struct Cli {
 
 #[derive(Args)]
 struct ModelArgs {
-    /// Weights file written by the training tool (`python -m tools train`).
+    /// Weights file written by the training tool (`python -m tools train --all-trials OUT`, or a
+    /// LOUO fold's `runs/<row>_seed<s>_split<k>.safetensors`).
     #[arg(long, default_value = DEFAULT_WEIGHTS)]
     weights: PathBuf,
 }
@@ -186,7 +187,8 @@ struct EvalArgs {
 
 #[derive(Args)]
 struct StreamArgs {
-    /// Weights of a zero-delay causal model (`python -m tools train --causal --zero-delay`).
+    /// Weights of a zero-delay causal model (`python -m tools train --all-trials OUT
+    /// --zero-delay`).
     #[arg(long, default_value = DEFAULT_STREAM_WEIGHTS)]
     weights: PathBuf,
     #[command(flatten)]
@@ -411,7 +413,8 @@ fn session(opts: &ContextOptions, weights: &Path, flag: &str) -> Result<Session>
         } else {
             format!(
                 "{path}: cannot {action}: {message}. Pass {flag} FILE, or train weights with \
-                 `python -m tools train` (the default model ships in {DEFAULT_WEIGHTS})"
+                 `python -m tools train --all-trials OUT` (the default model ships in \
+                 {DEFAULT_WEIGHTS})"
             )
         }),
         other => other,

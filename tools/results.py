@@ -271,6 +271,32 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
     return out
 
 
+RECIPES_HEAD = """## Recipes against each other on the same folds
+
+Each row trained with a recipe against every other row of the same variant and delay setting
+(the paper's recipe is the row without `@`), on the folds both have, so rows still running
+compare on equal terms."""
+
+
+def recipes(runs: dict[str, list[dict]]) -> list[str]:
+    """Each `variant@recipe` row against the rows of the same variant before it in the table."""
+    names = sorted(runs, key=order_key)
+    out = []
+    for i, name in enumerate(names):
+        if "@" not in name:
+            continue
+        stem = name.split("@")[0]
+        for other in names[:i]:
+            if other.split("@")[0] != stem:
+                continue
+            common, cells, _ = compare(runs, name, other)
+            if common:
+                out.append(f"| {name} | {other} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |")
+    if not out:
+        return []
+    return ["", RECIPES_HEAD, "", "| row | against | folds | accuracy | edit | F1@50 |", "|---|---|---|---|---|---|"] + out
+
+
 DELAY_HEAD = """## What zero decision delay costs
 
 A causal ED-TCN pools windows (2i, 2i + 1), so its labels wait for the rest of each group of 8
@@ -570,6 +596,7 @@ def write(results: Path, out: Path) -> None:
     lines += tuning(results)
     lines += per_seed(runs)
     lines += paired(runs)
+    lines += recipes(runs)
     lines += delay_cost(runs)
     diag_path = Path(results) / "diagnosis.json"
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None

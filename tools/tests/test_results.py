@@ -277,3 +277,25 @@ def test_zero_delay_is_compared_with_its_causal_twin_on_common_folds(tmp_path):
     assert (f"| {zd} vs {causal} | 1, 2 | 79.0 vs 80.2 (-1.2) | 68.0 vs 70.0 (-2.0) | 50.0 vs 50.0 (+0.0) "
             "| over the budget by 0.2 so far (2 of 8 folds) |") in text
     assert "| mrgnet_zero_delay vs" not in text
+
+
+def test_recipe_rows_are_compared_with_their_variants_other_rows_on_common_folds(tmp_path):
+    write_records(tmp_path / "results", [
+        record("mrgnet", 0, 1, 80.0, 50.0),
+        record("mrgnet", 0, 2, 82.0, 54.0),
+        record("mrgnet@a", 0, 1, 78.0, 80.0),
+        record("mrgnet@b", 0, 1, 76.0, 84.0),
+        record("mrgnet@b", 0, 2, 74.0, 86.0),
+        record("mrgnet_causal@a", 0, 1, 70.0, 70.0),  # another delay setting: not compared with mrgnet's
+        record("pure_kin@b", 0, 3, 70.0, 70.0),  # no pure_kin row shares a fold: left out
+        record("pure_kin", 0, 1, 70.0, 70.0),
+    ])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    section = out.read_text().split("## Recipes against each other on the same folds")[1].split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| row")]
+    assert rows == [
+        "| mrgnet@a | mrgnet | 1 | 78.0 vs 80.0 (-2.0) | 80.0 vs 50.0 (+30.0) | 50.0 vs 50.0 (+0.0) |",
+        "| mrgnet@b | mrgnet | 1, 2 | 75.0 vs 81.0 (-6.0) | 85.0 vs 52.0 (+33.0) | 50.0 vs 50.0 (+0.0) |",
+        "| mrgnet@b | mrgnet@a | 1 | 76.0 vs 78.0 (-2.0) | 84.0 vs 80.0 (+4.0) | 50.0 vs 50.0 (+0.0) |",
+    ]
