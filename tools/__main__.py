@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from . import jigsaws
-from .recipe import RECIPES, TUNE_FOLDS
+from .recipe import RECIPES, STAGES, TUNE_FOLDS
 
 
 def parse_splits(s: str) -> list[int]:
@@ -40,7 +40,8 @@ def main(argv=None) -> int:
 
     u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
     u.add_argument("--variant", default="mrgnet")
-    u.add_argument("--recipes", default="all", help="comma-separated names, or all")
+    u.add_argument("--stage", type=int, default=len(STAGES), help=f"the stage of the search whose protocol and entrants to run (1 to {len(STAGES)}; default: the last)")
+    u.add_argument("--recipes", default="all", help="comma-separated names, or all (the stage's entrants)")
     u.add_argument("--splits", default=",".join(map(str, TUNE_FOLDS)), help="outer folds (default: the protocol's)")
     u.add_argument("--seeds", default="0")
     u.add_argument("--results", type=Path, default=Path("results"))
@@ -107,17 +108,21 @@ def run(a) -> int:
                 tr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, causal, recipe, a.zero_delay, log=tr.log_stderr)
         return 0
     if a.cmd == "tune":
-        from .recipe import get
-
-        device = tr.pick_device(a.device)
-        names = list(RECIPES) if a.recipes == "all" else a.recipes.split(",")
-        unknown = [n for n in names if n not in RECIPES]
-        if unknown:
-            print(f"error: unknown recipe(s) {', '.join(unknown)}; expected: {', '.join(RECIPES)}", file=sys.stderr)
-            return 2
-        from .recipe import PAPER, entrants, stage_of
+        from .recipe import PAPER, entrants, get, stage_named
         from .results import halving, protocol_runs, tuning_records
 
+        device = tr.pick_device(a.device)
+        try:
+            stage = stage_named(a.stage)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        competing = entrants(stage)
+        names = [r.name for r in competing] if a.recipes == "all" else a.recipes.split(",")
+        foreign = [n for n in names if n not in {r.name for r in competing}]
+        if foreign:
+            print(f"error: not an entrant of stage {a.stage}: {', '.join(foreign)}; its entrants: {', '.join(r.name for r in competing)}", file=sys.stderr)
+            return 2
         recipes = [get(n) for n in names]
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
@@ -125,14 +130,14 @@ def run(a) -> int:
                     # The declared protocol (MRG-Net, seed 0), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
-                    if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed).exists():
+                    if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features).exists():
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
-                        if r.name in halving(protocol_runs(tuning_records(a.results), entrants(stage_of(r)))):
+                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features), competing)):
                             tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
                             continue
-                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr)
+                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features)
         return 0
     if a.cmd == "evaluate":
         from . import export

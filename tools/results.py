@@ -369,14 +369,16 @@ Runs took about 90 minutes each on the 2-core machine, so the search uses succes
 declared after the first fold of two candidates and before any other result: after a fold, a
 candidate whose criterion trails the best by more than {margin:.0f} points over the same folds is
 dropped, and the paper's recipe runs on the first fold only, as the reference. A later stage is
-declared, like the first, before any of its runs. The features of fold k come from a CNN
-trained without fold k's test user but with its validation user, so validation scores of
-video models are optimistic; the comparison between recipes is what counts.
+declared, like the first, before any of its runs. In stages 1 and 2 the features of fold k come
+from a CNN trained without fold k's test user but with its validation user, so validation
+scores of video models are optimistic; stage 3 takes features no CNN saw the validation user in.
 This is the cheaper design, and it has a cost: the validation users {vals} are also the test
 users of LOUO folds {val_folds}, so the choice of recipe saw them, and a tuned row's scores on
 those folds are not of users unseen by every choice. The test users of folds {clean_folds}
 ({clean}) were seen by no choice.
-Reproduce: `python -m tools tune --recipes NAME` (a run skips folds already in `results/tuning/` and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
+Reproduce: `python -m tools tune --stage N --recipes NAME` (without them: the last stage's
+entrants; a run skips folds already in `results/tuning/`, or `results/tuning-unseen/` for
+stage 3, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
 STAGE_TEXT = {
@@ -390,12 +392,43 @@ change, which the engine runs offline and streamed: weights format 3). The moved
 the winner's output dropout of 0.5, which there acts on the arm's only path into its decoder
 rather than on one half of an average: a stronger regulariser, so that candidate tests the
 place and this dropout together.""",
+    3: """Declared after stage 2 named its winner and after that winner's first LOUO folds had been
+seen, before any stage-3 run.{gaps} Validation runs of stages 1 and 2 take fold k's features,
+from a CNN that saw the validation user, so they reward leaning on video; stage 2's winner has
+its arm dropout of 0.5 on the arms' only path, which pushes it that way. Stage 3 changes the
+protocol, not the criterion: each validation run takes the features of the split whose test
+user is its validation user, from a CNN that never saw them (`results/tuning-unseen/`). No
+earlier run is reused, so the incumbent and stage 1's winner run again, and the candidates
+lower the incumbent's arm dropout to 0.2 and to none. The choice is still made on validation
+users only, but which candidates to declare was prompted by those test users' scores.""",
 }
 
 
-def tuning_records(results: Path) -> dict[str, list[dict]]:
-    """The validation runs under results/tuning, by recipe name."""
-    root = Path(results) / "tuning"
+def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[dict]], recipes) -> str:
+    """Each recipe's accuracy on a validation user (seed 0, outer-fold features) beside its LOUO
+    accuracy on the same user as a test user (seed 0), where both records exist."""
+    from .recipe import TUNE_FOLDS, USERS, validation_user
+
+    parts = []
+    for r in recipes:
+        row = louo.get(f"mrgnet@{r.name}", [])
+        for k in TUNE_FOLDS:
+            user = validation_user(k)
+            val = [x for x in recs.get(r.name, []) if x["split"] == k and x["seed"] == 0 and x["variant"] == "mrgnet"]
+            test = [x for x in row if x["split"] == USERS.index(user) + 1 and x["seed"] == 0]
+            if val and test:
+                parts.append(f"`{r.name}` on user {user}, {val[0]['mean']['accuracy']:.1f}% as a validation user and {test[0]['mean']['accuracy']:.1f}% as a test user")
+    if not parts:
+        return ""
+    return " Where a validation user is also a LOUO test user, the two winners' accuracy as one and as the other: " + "; ".join(parts) + "."
+
+
+def tuning_records(results: Path, features: str = "outer") -> dict[str, list[dict]]:
+    """The validation runs of one kind of features (results/tuning, results/tuning-unseen), by
+    recipe name."""
+    from .train import TUNING_DIRS
+
+    root = Path(results) / TUNING_DIRS[features]
     recs = {}
     for f in sorted(root.glob("*/seed*/split_*.json")) if root.is_dir() else []:
         r = json.loads(f.read_text())
@@ -434,13 +467,13 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
     return dropped
 
 
-def tuning(results: Path) -> list[str]:
+def tuning(results: Path, louo: dict[str, list[dict]]) -> list[str]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped."""
     from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, entrants, validation_user
 
-    recs = tuning_records(results)
-    if not recs:
+    recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}
+    if not any(recs.values()):
         return []
     # The outer folds whose test user was a validation user of the search.
     seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
@@ -451,17 +484,19 @@ def tuning(results: Path) -> list[str]:
                                     clean=", ".join(TEST_USER[k] for k in clean))]
     standing = None  # the winner of the last stage decided
     for number, stage in enumerate(STAGES, 1):
-        incumbent, candidates = stage
+        incumbent, candidates = stage.incumbent, stage.candidates
         if incumbent and incumbent.name != standing:
             # A stage was declared against the winner the last one had then.
             lines += ["", f"Stage {number} is declared against `{incumbent.name}`, which is not stage {number - 1}'s winner on these records: it is not judged."]
             break
         base, competing = incumbent or PAPER, entrants(stage)
-        runs = protocol_runs(recs, competing)
+        runs = protocol_runs(recs[stage.features], competing)
         text = STAGE_TEXT[number]
-        if incumbent:
+        if number == 2:
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
             text = text.format(edit=np.mean([r["mean"]["edit"] for r in runs[incumbent.name]]), low_edit=low["mean"]["edit"], low_user=low["validation_user"])
+        if number == 3:
+            text = text.format(gaps=validation_against_test(recs["outer"], louo, (stage.reentered[0], incumbent)))
         lines += ["", f"### Stage {number}", "", text, "",
                   f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
                   "|---|---|---|---:|---|"]
@@ -474,7 +509,12 @@ def tuning(results: Path) -> list[str]:
         for c in competing:
             rs = runs[c.name]
             changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]
-            what = f"the incumbent, stage {number - 1}'s winner" if c is incumbent else ", ".join(changed) or "the paper's recipe"
+            if c is incumbent:
+                what = f"the incumbent, stage {number - 1}'s winner" + (", run again" if c in stage.reentered or stage.features != STAGES[number - 2].features else "")
+            elif c in stage.reentered:
+                what = f"{', '.join(changed)}: stage {next(i for i, st in enumerate(STAGES, 1) if c in st.candidates)}'s winner, run again"
+            else:
+                what = ", ".join(changed) or "the paper's recipe"
             folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
             if rs:
                 cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
@@ -593,7 +633,7 @@ def write(results: Path, out: Path) -> None:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
     lines += recipe_figure(runs, out.parent, fig_run)
-    lines += tuning(results)
+    lines += tuning(results, runs)
     lines += per_seed(runs)
     lines += paired(runs)
     lines += recipes(runs)

@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from . import export, jigsaws
 from .metrics import METRICS, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
-from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, user_of, validation_user
+from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, unseen_features_split, user_of, validation_user
 
 IGNORE = -100
 
@@ -379,28 +379,35 @@ def split_validation(pool: list[jigsaws.Trial], split: int) -> tuple[list[jigsaw
     return train, val
 
 
-def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int) -> Path:
-    return Path(results) / "tuning" / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
+TUNING_DIRS = {"outer": "tuning", "unseen": "tuning-unseen"}
 
 
-def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print) -> dict:
-    """Train `recipe` without fold `split`'s test user and its validation user; score the latter."""
-    out = tune_path(results, variant, recipe, split, seed)
+def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer") -> Path:
+    return Path(results) / TUNING_DIRS[features] / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
+
+
+def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer") -> dict:
+    """Train `recipe` without fold `split`'s test user and its validation user; score the latter.
+    `features`: the outer fold's ("outer") or those of the split that tests the validation user
+    ("unseen"; tools/recipe.py, stage 3)."""
+    out = tune_path(results, variant, recipe, split, seed, features)
     if out.exists():
         log(f"  {recipe.name} split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
     cfg = ModelConfig(variant=variant, num_classes=len(vocab))
+    features_split = unseen_features_split(split) if features == "unseen" else split
     # load_fold's "test" list is the test user's; only the training list is used.
-    pool, _, skipped = jigsaws.load_fold(root, split, vocab)
+    pool, _, skipped = jigsaws.load_fold(root, split, vocab, features_split=features_split)
     train, val = split_validation(pool, split)
     val_user = validation_user(split)
     norm = jigsaws.normalisation(train)
-    log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials)")
-    checkpoint = checkpoint_path(runs, f"tuning_{variant}@{recipe.name}_seed{seed}_split{split}")
+    log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials), features of split {features_split}")
+    prefix = "tuning" if features == "outer" else f"tuning-{features}"
+    checkpoint = checkpoint_path(runs, f"{prefix}_{variant}@{recipe.name}_seed{seed}_split{split}")
     _, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
     users = sorted({user_of(t.name) for t in train})
-    record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users} | run
+    record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users, "features": f"split_{features_split}"} | run
     write_record(out, record)
     checkpoint.unlink(missing_ok=True)
     m = record["mean"]

@@ -10,7 +10,7 @@ import torch
 
 from tools import jigsaws
 from tools.model import ModelConfig, MRGNet
-from tools.recipe import CANDIDATES, PAPER, RECIPES, STAGES, WINNER_1, Recipe, get, smoothing_loss, user_of, validation_user
+from tools.recipe import CANDIDATES, PAPER, RECIPES, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, user_of, validation_user
 from tools.train import IGNORE, accumulate_batch, batch_tensors, row_name, split_validation, train_model
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
@@ -22,14 +22,27 @@ def test_paper_recipe_is_the_papers():
     assert CANDIDATES[0] is PAPER and len(RECIPES) == len(CANDIDATES)
 
 
-def test_each_stage_two_candidate_changes_one_thing_of_stage_ones_winner():
-    (first_incumbent, first), (incumbent, second) = STAGES
-    assert first_incumbent is None and first[0] is PAPER and WINNER_1 in first and incumbent is WINNER_1
-    for c in second:
-        changed = {k for k, v in c.to_dict().items() if v != getattr(WINNER_1, k)}
-        assert len(changed - {"name"}) == 1, c
-    assert {c.arm_lstm for c in second} == {"parallel", "bottleneck"}
+def test_each_later_candidate_changes_one_thing_of_its_incumbent():
+    first, second, third = STAGES
+    assert first.incumbent is None and first.candidates[0] is PAPER and WINNER_1 in first.candidates
+    assert second.incumbent is WINNER_1 and WINNER_2 in second.candidates and third.incumbent is WINNER_2
+    for stage in (second, third):
+        for c in stage.candidates:
+            changed = {k for k, v in c.to_dict().items() if v != getattr(stage.incumbent, k)}
+            assert len(changed - {"name"}) == 1, c
+    assert {c.arm_lstm for c in second.candidates} == {"parallel", "bottleneck"}
+    assert {c.lstm_dropout for c in third.candidates} == {0.2, 0.0}
     assert len({c.name for c in CANDIDATES}) == len(CANDIDATES)
+
+
+def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
+    assert [st.features for st in STAGES] == ["outer", "outer", "unseen"]
+    assert STAGES[2].reentered == (WINNER_1,)
+    # The split that tests the validation user: its CNN never saw them.
+    assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
+    assert all(validation_user(k) == "BCDEFGHI"[unseen_features_split(k) - 1] for k in range(1, 9))
+    with pytest.raises(ValueError, match="stage features must be one of outer, unseen"):
+        Stage(None, (PAPER,), features="all")
 
 
 @pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1), dict(arm_lstm="mid")])
@@ -252,15 +265,56 @@ def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
     record("smooth_cosine", 1, 88.0, 84.0)
     ran = []
     monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, **kw: ran.append((r.name, k)))
-    assert main(["tune", "--recipes", "smooth,smooth_cosine", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "1", "--recipes", "smooth,smooth_cosine", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [("smooth_cosine", 4)]
     assert "smooth split 4: dropped by successive halving" in capsys.readouterr().err
     # The paper's recipe is the reference on the first fold only.
     ran.clear()
-    assert main(["tune", "--recipes", "paper", "--splits", "1,4", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "1", "--recipes", "paper", "--splits", "1,4", "--results", str(tmp_path)]) == 0
     assert ran == [("paper", 1)]
     # The halving is the protocol's (MRG-Net, seed 0): other variants and seeds are not skipped.
     ran.clear()
-    assert main(["tune", "--recipes", "smooth", "--splits", "4", "--seeds", "1", "--results", str(tmp_path)]) == 0
-    assert main(["tune", "--recipes", "smooth", "--splits", "4", "--variant", "pure_kin", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "1", "--recipes", "smooth", "--splits", "4", "--seeds", "1", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "1", "--recipes", "smooth", "--splits", "4", "--variant", "pure_kin", "--results", str(tmp_path)]) == 0
     assert ran == [("smooth", 4), ("smooth", 4)]
+
+
+def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, capsys):
+    import tools.train as tr
+    from tools.__main__ import main
+
+    ran = []
+    monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, features, **kw: ran.append((r.name, k, features)))
+    assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
+    assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
+    ran.clear()
+    # A record of stage 2's features is no run of stage 3's: the incumbent runs again.
+    (tmp_path / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0").mkdir(parents=True)
+    (tmp_path / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").write_text("{}")
+    assert main(["tune", "--recipes", WINNER_2.name, "--splits", "1", "--results", str(tmp_path)]) == 0
+    assert ran == [(WINNER_2.name, 1, "unseen")]
+    assert main(["tune", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
+    assert "not an entrant of stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
+    assert main(["tune", "--stage", "4", "--results", str(tmp_path)]) == 2
+    assert "no stage 4: the search has stages 1 to 3" in capsys.readouterr().err
+
+
+def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
+    import tools.train as tr
+
+    asked = []
+    pool = synthetic_trials()  # users B, C, D, E: outer split 1 tests B, C validates
+
+    def load_fold(root, split, vocab, features_split=None):
+        asked.append((split, features_split))
+        return pool, [], []
+
+    monkeypatch.setattr(tr.jigsaws, "load_fold", load_fold)
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
+    monkeypatch.setattr(tr, "train_and_score", lambda cfg, train, val, *a, **kw: (None, {"recipe": {}, "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0, "scored": sorted(t.name for t in val)}))
+    rec = tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen")
+    assert asked == [(1, 2)] and rec["features"] == "split_2" and rec["validation_user"] == "C"
+    assert rec["scored"] == [t.name for t in pool if user_of(t.name) == "C"]
+    assert (tmp_path / "results" / "tuning-unseen" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
+    tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None)
+    assert asked[-1] == (1, 1) and (tmp_path / "results" / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()

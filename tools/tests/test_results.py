@@ -172,9 +172,9 @@ def tuning_record(recipe, split, acc, edit):
             "train_seconds": 600.0, "seconds_per_epoch": 6.0, "trials": {}, "mean": mean}
 
 
-def write_tuning(root, recs):
+def write_tuning(root, recs, kind="tuning"):
     for r in recs:
-        p = root / "tuning" / f"mrgnet@{r['recipe']['name']}" / "seed0" / f"split_{r['split']}.json"
+        p = root / kind / f"mrgnet@{r['recipe']['name']}" / "seed0" / f"split_{r['split']}.json"
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(json.dumps(r))
 
@@ -299,3 +299,29 @@ def test_recipe_rows_are_compared_with_their_variants_other_rows_on_common_folds
         "| mrgnet@b | mrgnet | 1, 2 | 75.0 vs 81.0 (-6.0) | 85.0 vs 52.0 (+33.0) | 50.0 vs 50.0 (+0.0) |",
         "| mrgnet@b | mrgnet@a | 1 | 76.0 vs 78.0 (-2.0) | 84.0 vs 80.0 (+4.0) | 50.0 vs 50.0 (+0.0) |",
     ]
+
+
+def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation_test_gap(tmp_path):
+    root, out = tmp_path / "results", tmp_path / "results.md"
+    w1, w2 = "smooth_cosine_lstmdrop", "smooth_cosine_lstmdrop_mid"
+    # Stages 1 and 2 decided on outer-fold features: w2 wins stage 2.
+    write_tuning(root, [tuning_record("paper", 1, 80.0, 50.0), tuning_record("smooth", 1, 50.0, 50.0)]
+                 + [tuning_record(n, k, 80.0, 70.0) for n in ("smooth_cosine", "smooth_cosine_50ep") for k in (1, 4, 7)]
+                 + [tuning_record(w1, k, 85.0, 80.0) for k in (1, 4, 7)] + [tuning_record(w2, k, 85.0, 90.0) for k in (1, 4, 7)]
+                 + [tuning_record("smooth05_cosine_lstmdrop", k, 85.0, 81.0) for k in (1, 4, 7)])
+    write_records(root, [record(f"mrgnet@{w2}", 0, 2, 70.0, 80.0), record(f"mrgnet@{w1}", 0, 2, 90.0, 95.0)])
+    results.write(root, out)
+    text = out.read_text()
+    assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`**" in text and "Stage 3 has not finished" in text
+    # Outer-feature records of stage 3's entrants are not stage 3's runs.
+    assert f"| `{w2}` | the incumbent, stage 2's winner, run again | not run yet | — | — |" in text
+    assert f"| `{w1}` | arm_lstm parallel: stage 1's winner, run again | not run yet | — | — |" in text
+    assert (f"`{w1}` on user C, 85.0% as a validation user and 90.0% as a test user; "
+            f"`{w2}` on user C, 85.0% as a validation user and 70.0% as a test user.") in text
+    assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
+    # Every entrant on unseen features, on all three folds: the best wins and is in use.
+    write_tuning(root, [tuning_record(n, k, 80.0 + 2 * (n == "smooth_cosine_mid"), 80.0) for n in (w2, w1, "smooth_cosine_lstmdrop02_mid", "smooth_cosine_mid") for k in (1, 4, 7)], kind="tuning-unseen")
+    results.write(root, out)
+    text = out.read_text()
+    assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
+    assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The recipe in use is `smooth_cosine_mid`" in text
