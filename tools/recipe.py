@@ -98,19 +98,23 @@ WINNER_2 = STAGE_2[1]
 # Stage 3, declared after stage 2 had its winner and after that winner's LOUO folds 1-6 had
 # been seen, before any stage-3 run. Those folds showed what stages 1 and 2 could not: on user
 # C, the stage-2 winner scored 84.3% as a validation user and 72.8% as a test user, where the
-# stage-1 winner went from 87.1 to 90.8. Validation runs took fold k's features, from a CNN that
-# had seen the validation user, so they rewarded leaning on video; the stage-2 winner's dropout
-# of 0.5 sits on its arms' only path, which pushes it that way. Stage 3 changes the protocol,
-# not the criterion: every validation run takes the features of the split whose test user is
-# its validation user, from a CNN that never saw them. No earlier record is reused, so the
-# incumbent and stage 1's winner run again; the candidates lower the arm dropout of the
-# incumbent (0.2, and none). Halving as before. The choice is still made on validation users
-# only, but which candidates to declare was prompted by test users' scores, and the page says so.
+# stage-1 winner went from 87.1 to 90.8 (on F: 84.9 to 79.2, and 88.1 to 84.7). Validation runs
+# took fold k's features, from a CNN that had seen the validation user, so they may reward
+# leaning on video; we suspect the stage-2 winner's dropout of 0.5, on its arms' only path,
+# pushes it that way. Stage 3 changes the protocol, not the criterion: every validation run
+# takes the features of the split whose test user is its validation user, from a CNN that never
+# saw them (but that saw the outer fold's test user, who is still never trained on or scored).
+# No earlier record is reused, so the incumbent and stage 1's winner run again; the candidates
+# lower the arm dropout of the incumbent (0.2, and none). Halving as before. The choice is
+# still made on validation users only, but the change of protocol and the candidates were
+# prompted by test users' scores, and the page says so.
 STAGE_3 = (
     dataclasses.replace(WINNER_2, name="smooth_cosine_lstmdrop02_mid", lstm_dropout=0.2),
     dataclasses.replace(WINNER_2, name="smooth_cosine_mid", lstm_dropout=0.0),
 )
 FEATURES = ("outer", "unseen")
+# The LOUO folds of the stage-2 winner seen when stage 3 was declared.
+STAGE_3_PROMPTED_BY = range(1, 7)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ RECIPE_FIGURE_PNG = "img/recipes_split1_B001.png"
 RECIPE_FIGURE_ROWS = (("stage 1 winner", "mrgnet@smooth_cosine_lstmdrop"), ("stage 2 winner", "mrgnet@smooth_cosine_lstmdrop_mid"))
 RECIPE_FIGURE = """![Suturing_B001: ground truth, then the LOUO predictions of the two search winners]({png})
 
-The same trial, test trial of split 1 (user B, seen by no choice of the search), recognised by
+The same trial, test trial of split 1 (user B, seen by no choice of stages 1 and 2), recognised by
 the engine with fold 1's seed-0 weights of each winner of the validation search; top to bottom:
 ground truth, {rows}. The training tool scores B001 {scores} (the paper's recipe, picture
 above: {paper}); the engine's figures beside each name were the same to the digits printed
@@ -176,10 +176,12 @@ def fmt(vals) -> str:
 
 def load(results: Path) -> dict[str, list[dict]]:
     """Fold records per row directory (e.g. `mrgnet`, `mrgnet_causal`, `mrgnet@smooth_cosine`),
-    by seed and split; `tuning/` holds validation runs, not rows."""
+    by seed and split; `tuning/` and `tuning-unseen/` hold validation runs, not rows."""
     out = {}
     root = Path(results)
-    for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "tuning") if root.is_dir() else []:
+    from .train import TUNING_DIRS
+
+    for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in TUNING_DIRS.values()) if root.is_dir() else []:
         recs = [json.loads(f.read_text()) for f in sorted(vdir.glob("seed*/split_*.json"))]
         if recs:
             out[vdir.name] = sorted(recs, key=lambda r: (r["seed"], r["split"]))
@@ -375,7 +377,10 @@ scores of video models are optimistic; stage 3 takes features no CNN saw the val
 This is the cheaper design, and it has a cost: the validation users {vals} are also the test
 users of LOUO folds {val_folds}, so the choice of recipe saw them, and a tuned row's scores on
 those folds are not of users unseen by every choice. The test users of folds {clean_folds}
-({clean}) were seen by no choice.
+({clean}) were seen by no choice of stages 1 and 2. Stage 3's features come from CNNs trained
+with the outer folds' test users ({tests}: never trained on or scored by a validation run, but
+their videos and labels shaped the features the runs were scored on), so for stage 3's choice
+only folds {clean3_folds} ({clean3}) are clean.
 Reproduce: `python -m tools tune --stage N --recipes NAME` (without them: the last stage's
 entrants; a run skips folds already in `results/tuning/`, or `results/tuning-unseen/` for
 stage 3, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
@@ -394,20 +399,22 @@ rather than on one half of an average: a stronger regulariser, so that candidate
 place and this dropout together.""",
     3: """Declared after stage 2 named its winner and after that winner's first LOUO folds had been
 seen, before any stage-3 run.{gaps} Validation runs of stages 1 and 2 take fold k's features,
-from a CNN that saw the validation user, so they reward leaning on video; stage 2's winner has
-its arm dropout of 0.5 on the arms' only path, which pushes it that way. Stage 3 changes the
+from a CNN that saw the validation user, so they may reward leaning on video; stage 2's winner
+has its arm dropout of 0.5 on the arms' only path, which we suspect pushes it that way. Stage 3 changes the
 protocol, not the criterion: each validation run takes the features of the split whose test
 user is its validation user, from a CNN that never saw them (`results/tuning-unseen/`). No
 earlier run is reused, so the incumbent and stage 1's winner run again, and the candidates
 lower the incumbent's arm dropout to 0.2 and to none. The choice is still made on validation
-users only, but which candidates to declare was prompted by those test users' scores.""",
+users only, but the change of protocol and which candidates to declare were both prompted by
+those test users' scores.""",
 }
 
 
 def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[dict]], recipes) -> str:
     """Each recipe's accuracy on a validation user (seed 0, outer-fold features) beside its LOUO
-    accuracy on the same user as a test user (seed 0), where both records exist."""
-    from .recipe import TUNE_FOLDS, USERS, validation_user
+    accuracy on the same user as a test user (seed 0), on the LOUO folds seen when stage 3 was
+    declared, where both records exist."""
+    from .recipe import STAGE_3_PROMPTED_BY, TUNE_FOLDS, USERS, validation_user
 
     parts = []
     for r in recipes:
@@ -415,7 +422,7 @@ def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[di
         for k in TUNE_FOLDS:
             user = validation_user(k)
             val = [x for x in recs.get(r.name, []) if x["split"] == k and x["seed"] == 0 and x["variant"] == "mrgnet"]
-            test = [x for x in row if x["split"] == USERS.index(user) + 1 and x["seed"] == 0]
+            test = [x for x in row if x["split"] == USERS.index(user) + 1 and x["split"] in STAGE_3_PROMPTED_BY and x["seed"] == 0]
             if val and test:
                 parts.append(f"`{r.name}` on user {user}, {val[0]['mean']['accuracy']:.1f}% as a validation user and {test[0]['mean']['accuracy']:.1f}% as a test user")
     if not parts:
@@ -478,10 +485,12 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> list[str]:
     # The outer folds whose test user was a validation user of the search.
     seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
     clean = sorted(k for k in TEST_USER if k not in seen)
+    clean3 = [k for k in clean if k not in TUNE_FOLDS]
     lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
                                     vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN,
                                     val_folds=", ".join(map(str, seen)), clean_folds=", ".join(map(str, clean)),
-                                    clean=", ".join(TEST_USER[k] for k in clean))]
+                                    clean=", ".join(TEST_USER[k] for k in clean), clean3_folds=", ".join(map(str, clean3)),
+                                    clean3=", ".join(TEST_USER[k] for k in clean3))]
     standing = None  # the winner of the last stage decided
     for number, stage in enumerate(STAGES, 1):
         incumbent, candidates = stage.incumbent, stage.candidates
@@ -504,7 +513,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> list[str]:
         dropped = halving(runs)
         # The folds every candidate that has run shares, for a like-for-like look at the
         # incumbent while they catch up.
-        ran = [{r["split"] for r in runs[c.name]} for c in candidates if runs[c.name] and c is not PAPER]
+        ran = [{r["split"] for r in runs[c.name]} for c in competing if runs[c.name] and c is not PAPER and c is not incumbent]
         common = sorted(set.intersection(*ran), key=TUNE_FOLDS.index) if ran else []
         for c in competing:
             rs = runs[c.name]

@@ -288,11 +288,24 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # A record of stage 2's features is no run of stage 3's: the incumbent runs again.
-    (tmp_path / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0").mkdir(parents=True)
-    (tmp_path / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").write_text("{}")
-    assert main(["tune", "--recipes", WINNER_2.name, "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(WINNER_2.name, 1, "unseen")]
+    # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
+    # smooth_cosine_mid after fold 1, but stage 3 runs it.
+    import json
+
+    def record(kind, name, acc):
+        p = tmp_path / kind / f"mrgnet@{name}" / "seed0" / "split_1.json"
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps({"recipe": RECIPES[name].to_dict(), "variant": "mrgnet", "seed": 0, "split": 1, "mean": {"accuracy": acc, "edit": acc}}))
+
+    record("tuning", WINNER_2.name, 95.0)
+    record("tuning", "smooth_cosine_mid", 50.0)
+    assert main(["tune", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert ran == [("smooth_cosine_mid", 4, "unseen")]
+    ran.clear()
+    record("tuning-unseen", WINNER_2.name, 95.0)
+    record("tuning-unseen", "smooth_cosine_mid", 50.0)
+    assert main(["tune", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
     assert main(["tune", "--stage", "4", "--results", str(tmp_path)]) == 2

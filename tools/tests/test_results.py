@@ -192,7 +192,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     assert "Stage 1 has not finished: no winner yet." in text and "winner:" not in text and "Stage 2" not in text
     # The validation users are test users of other LOUO folds, and the page says which.
     assert "users of LOUO folds 2, 5, 8, so the choice of recipe saw them" in text
-    assert "The test users of folds 1, 3, 4, 6, 7\n(B, D, E, G, H) were seen by no choice." in text
+    assert "The test users of folds 1, 3, 4, 6, 7\n(B, D, E, G, H) were seen by no choice of stages 1 and 2." in text
     assert "tuning" not in [line.split(" | ")[0] for line in text.splitlines() if line.startswith("| ")]
     # Every candidate still in the race done on all three folds: the best is named. Stage 2
     # was declared against another winner, so it is not judged on these records.
@@ -309,7 +309,8 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
                  + [tuning_record(n, k, 80.0, 70.0) for n in ("smooth_cosine", "smooth_cosine_50ep") for k in (1, 4, 7)]
                  + [tuning_record(w1, k, 85.0, 80.0) for k in (1, 4, 7)] + [tuning_record(w2, k, 85.0, 90.0) for k in (1, 4, 7)]
                  + [tuning_record("smooth05_cosine_lstmdrop", k, 85.0, 81.0) for k in (1, 4, 7)])
-    write_records(root, [record(f"mrgnet@{w2}", 0, 2, 70.0, 80.0), record(f"mrgnet@{w1}", 0, 2, 90.0, 95.0)])
+    # Fold 8 (user I) was not seen when stage 3 was declared: not quoted as what prompted it.
+    write_records(root, [record(f"mrgnet@{w2}", 0, 2, 70.0, 80.0), record(f"mrgnet@{w1}", 0, 2, 90.0, 95.0), record(f"mrgnet@{w2}", 0, 8, 60.0, 80.0)])
     results.write(root, out)
     text = out.read_text()
     assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`**" in text and "Stage 3 has not finished" in text
@@ -318,6 +319,8 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     assert f"| `{w1}` | arm_lstm parallel: stage 1's winner, run again | not run yet | — | — |" in text
     assert (f"`{w1}` on user C, 85.0% as a validation user and 90.0% as a test user; "
             f"`{w2}` on user C, 85.0% as a validation user and 70.0% as a test user.") in text
+    assert "on user I" not in text
+    assert "for stage 3's choice\nonly folds 3, 6 (D, G) are clean." in text
     assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
     # Every entrant on unseen features, on all three folds: the best wins and is in use.
     write_tuning(root, [tuning_record(n, k, 80.0 + 2 * (n == "smooth_cosine_mid"), 80.0) for n in (w2, w1, "smooth_cosine_lstmdrop02_mid", "smooth_cosine_mid") for k in (1, 4, 7)], kind="tuning-unseen")
