@@ -94,8 +94,8 @@ def predict(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device) -> t
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:
     """Backpropagate the batch's loss (class-weighted cross entropy, mean over its frames, plus
     the smoothing term, mean over its neighbouring pairs) trial by trial, adding up gradients.
-    The same gradient as one padded batch, without computing the padding: about 1.7x faster on
-    a CPU, where trials of 586 to 3,004 samples pad a batch of 8 by about half. Returns the loss."""
+    The same gradient as one padded batch, without computing the padding, which adds about half
+    to a random batch of 8: about 1.2x faster on one CPU thread (docs/model.md). Returns the loss."""
     lengths = torch.tensor([len(t.labels) for t in batch])
     labels = torch.from_numpy(np.concatenate([t.labels for t in batch]))
     ce_denominator = float(weights.cpu()[labels].sum())
