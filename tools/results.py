@@ -49,11 +49,11 @@ To redraw: `mrgnet compare --trial Suturing_B001 {models} --out docs/{png}`
 
 DISCUSSION = """## What explains the gap
 
-- **Edit score is the clear gap, more than accuracy.** The predictions are over-segmented: short
+- **With the paper's recipe, edit score is the clear gap, more than accuracy.** Its predictions are over-segmented: short
   spurious segments inside long gestures. A few wrong frames cost little accuracy, but each
   spurious segment costs edit and F1.
   {cause}
-- **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
+{in_use}- **Folds differ a lot.** Users differ in skill and style; every published LOUO table has a
   spread of several points between folds, and a mean over fewer than 8 folds is not the mean of
   8. Seeds differ much less than folds ("Each seed on its own", above): the gap to the paper is
   not the luck of one initialisation.
@@ -64,7 +64,7 @@ DISCUSSION = """## What explains the gap
   (docs/model.md), so the whole table (6 variants x 8 folds, 3 seeds for MRG-Net) is more than a
   day of CPU. Later folds ran as two training processes of one thread each (the records say
   "1 threads"): about 20 minutes a fold each, against 14-15 for one process of two threads, so
-  more folds an hour. On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
+  more folds an hour.{tuned_minutes} On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
   skips the folds already in `results/`.
 - **Reproducibility.** A rerun gives other numbers in the last digits, not the same ones: float
   sums in another order (e.g. folds trained before and after the faster convolution backward)
@@ -474,14 +474,15 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
     return dropped
 
 
-def tuning(results: Path, louo: dict[str, list[dict]]) -> list[str]:
+def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str | None]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
-    state, and the stage's winner once every entrant has run all folds or been dropped."""
+    state, and the stage's winner once every entrant has run all folds or been dropped. Also
+    returns the recipe in use, the last decided stage's winner (None before one)."""
     from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, entrants, validation_user
 
     recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}
     if not any(recs.values()):
-        return []
+        return [], None
     # The outer folds whose test user was a validation user of the search.
     seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
     clean = sorted(k for k in TEST_USER if k not in seen)
@@ -551,7 +552,35 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> list[str]:
         lines += ["", f"The recipe in use is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above."]
     else:
         lines += ["", "No LOUO row uses a tuned recipe yet."]
-    return lines
+    return lines, standing
+
+
+IN_USE = """- **With the recipe in use, the gap is accuracy.** `{row}` ({folds} of 8 folds, {seeds}):
+  edit {edit:.1f} against the paper's {paper_edit} ({gap_edit:+.1f}) and {segments} segments per
+  trial (predicted / true), but accuracy {acc:.1f} against {paper_acc} ({gap_acc:+.1f}).
+"""
+
+
+def in_use(runs: dict[str, list[dict]], recipe: str | None) -> str:
+    """The discussion's line on the tuned recipe's own row, once it has one."""
+    row = f"mrgnet@{recipe}"
+    if recipe is None or row not in runs:
+        return ""
+    recs = runs[row]
+    acc, edit = (float(np.mean(list(fold_means(recs, k).values()))) for k in ("accuracy", "edit"))
+    paper_acc, paper_edit = PAPER["mrgnet"]
+    seeds = len(by_seed(recs))
+    return IN_USE.format(row=row, folds=len({r["split"] for r in recs}), seeds=f"{seeds} seed{'s' if seeds > 1 else ''}", edit=edit,
+                         paper_edit=paper_edit, gap_edit=round(edit, 1) - paper_edit, segments=segment_counts(recs), acc=acc,
+                         paper_acc=paper_acc, gap_acc=round(acc, 1) - paper_acc)
+
+
+def tuned_minutes(runs: dict[str, list[dict]]) -> str:
+    """The range of fold training times of the tuned MRG-Net rows."""
+    minutes = [r["train_seconds"] / 60 for name, recs in runs.items() if name.startswith("mrgnet@") for r in recs]
+    if not minutes:
+        return ""
+    return f" Folds of the tuned MRG-Net rows took {min(minutes):.0f}-{max(minutes):.0f} minutes each, two such lanes sharing the machine with other work."
 
 
 def segment_counts(recs: list[dict]) -> str:
@@ -642,7 +671,8 @@ def write(results: Path, out: Path) -> None:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
     lines += recipe_figure(runs, out.parent, fig_run)
-    lines += tuning(results, runs)
+    tuning_lines, recipe = tuning(results, runs)
+    lines += tuning_lines
     lines += per_seed(runs)
     lines += paired(runs)
     lines += recipes(runs)
@@ -650,6 +680,7 @@ def write(results: Path, out: Path) -> None:
     diag_path = Path(results) / "diagnosis.json"
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
     lines += diagnosis(diag, out.parent)
-    lines += ["", DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED), "## Per fold"] + per_fold
+    discussion = DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED, in_use=in_use(runs, recipe), tuned_minutes=tuned_minutes(runs))
+    lines += ["", discussion, "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

@@ -320,6 +320,10 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     assert (f"`{w1}` on user C, 85.0% as a validation user and 90.0% as a test user; "
             f"`{w2}` on user C, 85.0% as a validation user and 70.0% as a test user.") in text
     assert "on user I" not in text
+    # The discussion quotes the row of the recipe in use, and the tuned folds' training times.
+    assert ("- **With the recipe in use, the gap is accuracy.** `mrgnet@smooth_cosine_lstmdrop_mid` (2 of 8 folds, 1 seed):\n"
+            "  edit 80.0 against the paper's 89.3 (-9.3) and — segments per\n  trial (predicted / true), but accuracy 65.0 against 87.9 (-22.9).") in text
+    assert "Folds of the tuned MRG-Net rows took 10-10 minutes each" in text
     assert "for stage 3's choice\nonly folds 3, 6 (D, G) are clean." in text
     assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
     # Every entrant on unseen features, on all three folds: the best wins and is in use.
@@ -328,3 +332,4 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     text = out.read_text()
     assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
     assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The recipe in use is `smooth_cosine_mid`" in text
+    assert "With the recipe in use" not in text  # it has no LOUO row yet
