@@ -94,11 +94,11 @@ def channel_norm(x: torch.Tensor) -> torch.Tensor:
 class _CpuConv1d(torch.autograd.Function):
     """conv1d with the same forward and gradients, but a faster weight gradient on CPU.
 
-    oneDNN's backward-weights kernel for kernel-51 convolutions runs at about a third of its
-    forward speed. The weight gradient is itself a correlation, dW[o, i, k] =
+    oneDNN's backward-weights kernel for kernel-51 convolutions runs well below its forward
+    speed. The weight gradient is itself a correlation, dW[o, i, k] =
     sum_{b,t} g[b, o, t] x[b, i, t + k], i.e. a forward conv1d with batch and channels swapped
-    (input x^T [Cin, B, L], filters g^T [Cout, B, T]); that takes about half the time and cuts an
-    MRG-Net training epoch by about a fifth. Same sums, other rounding order.
+    (input x^T [Cin, B, L], filters g^T [Cout, B, T]), which is faster; what it saves is measured
+    by `python -m tools.experiments.step_cost` (docs/model.md). Same sums, other rounding order.
     """
 
     @staticmethod

@@ -61,7 +61,7 @@ DISCUSSION = """## What explains the gap
   paper-as-written rows stay as they are, as the honest baseline; a tuned recipe gets its own rows.
 - **Compute.** On the 2-core CPU machine an MRG-Net fold took 17-53 minutes with the stock
   convolution backward, depending on what else ran, and about 15 with the faster one
-  (docs/model.md), so the whole table (6 variants x 8 folds, 3 seeds for MRG-Net) is more than a
+  (docs/model.md; each fold's time is in "Per fold", below), so the whole table (6 variants x 8 folds, 3 seeds for MRG-Net) is more than a
   day of CPU. Later folds ran as two training processes of one thread each (the records say
   "1 threads"): about 20 minutes a fold each, against 14-15 for one process of two threads, so
   more folds an hour.{tuned_minutes} On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
@@ -85,7 +85,8 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   clipping (Adam at 5e-3 for 100 epochs without a schedule is high for full-trial batches),
   dropout on the LSTM and half the epochs, on validation users only; its winner gets its own
   rows, and the paper-as-written rows stay as the baseline. Its second stage moves the arm LSTM
-  to the ED-TCN's bottleneck rate (an inference-graph change). Not tried: a bidirectional LSTM
+  to the ED-TCN's bottleneck rate (an inference-graph change); its third, on features no CNN saw
+  the validation users in, tests whether the earlier stages' features steered the choice. Not tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
@@ -277,7 +278,8 @@ RECIPES_HEAD = """## Recipes against each other on the same folds
 
 Each row trained with a recipe against every other row of the same variant and delay setting
 (the paper's recipe is the row without `@`), on the folds both have, so rows still running
-compare on equal terms."""
+compare on equal terms. Each side averages its own seeds within a fold first, as the table
+above does, so a one-seed row may meet a three-seed one."""
 
 
 def recipes(runs: dict[str, list[dict]]) -> list[str]:
@@ -379,8 +381,9 @@ users of LOUO folds {val_folds}, so the choice of recipe saw them, and a tuned r
 those folds are not of users unseen by every choice. The test users of folds {clean_folds}
 ({clean}) were seen by no choice of stages 1 and 2. Stage 3's features come from CNNs trained
 with the outer folds' test users ({tests}: never trained on or scored by a validation run, but
-their videos and labels shaped the features the runs were scored on), so for stage 3's choice
-only folds {clean3_folds} ({clean3}) are clean.
+their videos and labels shaped the features the runs were scored on), and it was declared
+after the stage-2 winner's LOUO folds {prompted} had been seen, so no fold is clean for stage
+3's choice.
 Reproduce: `python -m tools tune --stage N --recipes NAME` (without them: the last stage's
 entrants; a run skips folds already in `results/tuning/`, or `results/tuning-unseen/` for
 stage 3, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
@@ -398,7 +401,7 @@ the winner's output dropout of 0.5, which there acts on the arm's only path into
 rather than on one half of an average: a stronger regulariser, so that candidate tests the
 place and this dropout together.""",
     3: """Declared after stage 2 named its winner and after that winner's first LOUO folds had been
-seen, before any stage-3 run.{gaps} Validation runs of stages 1 and 2 take fold k's features,
+seen (folds {prompted}), before any stage-3 run.{gaps} Validation runs of stages 1 and 2 take fold k's features,
 from a CNN that saw the validation user, so they may reward leaning on video; stage 2's winner
 has its arm dropout of 0.5 on the arms' only path, which we suspect pushes it that way. Stage 3 changes the
 protocol, not the criterion: each validation run takes the features of the split whose test
@@ -427,7 +430,7 @@ def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[di
                 parts.append(f"`{r.name}` on user {user}, {val[0]['mean']['accuracy']:.1f}% as a validation user and {test[0]['mean']['accuracy']:.1f}% as a test user")
     if not parts:
         return ""
-    return " Where a validation user is also a LOUO test user, the two winners' accuracy as one and as the other: " + "; ".join(parts) + "."
+    return " Each earlier winner's accuracy on a user it was validated on (stage 1 and 2 runs) and on the same user as a LOUO test user: " + "; ".join(parts) + "."
 
 
 def tuning_records(results: Path, features: str = "outer") -> dict[str, list[dict]]:
@@ -477,8 +480,8 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
 def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str | None]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped. Also
-    returns the recipe in use, the last decided stage's winner (None before one)."""
-    from .recipe import HALVING_MARGIN, PAPER, STAGES, TUNE_FOLDS, entrants, validation_user
+    returns the search's current choice, the last decided stage's winner (None before one)."""
+    from .recipe import HALVING_MARGIN, PAPER, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
 
     recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}
     if not any(recs.values()):
@@ -486,12 +489,11 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
     # The outer folds whose test user was a validation user of the search.
     seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
     clean = sorted(k for k in TEST_USER if k not in seen)
-    clean3 = [k for k in clean if k not in TUNE_FOLDS]
     lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
                                     vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN,
                                     val_folds=", ".join(map(str, seen)), clean_folds=", ".join(map(str, clean)),
-                                    clean=", ".join(TEST_USER[k] for k in clean), clean3_folds=", ".join(map(str, clean3)),
-                                    clean3=", ".join(TEST_USER[k] for k in clean3))]
+                                    clean=", ".join(TEST_USER[k] for k in clean),
+                                    prompted=f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}")]
     standing = None  # the winner of the last stage decided
     for number, stage in enumerate(STAGES, 1):
         incumbent, candidates = stage.incumbent, stage.candidates
@@ -506,7 +508,8 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
             text = text.format(edit=np.mean([r["mean"]["edit"] for r in runs[incumbent.name]]), low_edit=low["mean"]["edit"], low_user=low["validation_user"])
         if number == 3:
-            text = text.format(gaps=validation_against_test(recs["outer"], louo, (stage.reentered[0], incumbent)))
+            text = text.format(gaps=validation_against_test(recs["outer"], louo, (stage.reentered[0], incumbent)),
+                               prompted=f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}")
         lines += ["", f"### Stage {number}", "", text, "",
                   f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
                   "|---|---|---|---:|---|"]
@@ -549,13 +552,13 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
             lines += ["", f"Stage {number} has not finished: no winner yet."]
             break
     if standing:
-        lines += ["", f"The recipe in use is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above."]
+        lines += ["", f"The search's current choice is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above."]
     else:
         lines += ["", "No LOUO row uses a tuned recipe yet."]
     return lines, standing
 
 
-IN_USE = """- **With the recipe in use, the gap is accuracy.** `{row}` ({folds} of 8 folds, {seeds}):
+IN_USE = """- **With the search's current choice, the gap is accuracy.** `{row}` ({folds} of 8 folds, {seeds}):
   edit {edit:.1f} against the paper's {paper_edit} ({gap_edit:+.1f}) and {segments} segments per
   trial (predicted / true), but accuracy {acc:.1f} against {paper_acc} ({gap_acc:+.1f}).
 """
@@ -577,10 +580,12 @@ def in_use(runs: dict[str, list[dict]], recipe: str | None) -> str:
 
 def tuned_minutes(runs: dict[str, list[dict]]) -> str:
     """The range of fold training times of the tuned MRG-Net rows."""
-    minutes = [r["train_seconds"] / 60 for name, recs in runs.items() if name.startswith("mrgnet@") for r in recs]
-    if not minutes:
+    recs = [r for name, rs in runs.items() if name.startswith("mrgnet@") for r in rs]
+    if not recs:
         return ""
-    return f" Folds of the tuned MRG-Net rows took {min(minutes):.0f}-{max(minutes):.0f} minutes each, two such lanes sharing the machine with other work."
+    lo, hi = (f"{f(r['train_seconds'] for r in recs) / 60:.0f}" for f in (min, max))
+    devices = ", ".join(sorted({r["device"] for r in recs}))
+    return f" Folds of the tuned MRG-Net rows took {lo if lo == hi else f'{lo}-{hi}'} minutes each ({devices})."
 
 
 def segment_counts(recs: list[dict]) -> str:

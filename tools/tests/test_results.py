@@ -202,14 +202,14 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     text = out.read_text()
     assert "**Stage 1 winner: `smooth_cosine_50ep`** (criterion 86.5)" in text
     assert "Stage 2 is declared against `smooth_cosine_lstmdrop`, which is not stage 1's winner on these records" in text
-    assert "The recipe in use is `smooth_cosine_50ep`" in text
+    assert "The search's current choice is `smooth_cosine_50ep`" in text
     # The declared incumbent wins stage 1: stage 2 is judged against it, with what each
     # candidate changes from it.
     write_tuning(root, [tuning_record("smooth_cosine_lstmdrop", k, 90.0, 84.0) for k in (1, 4, 7)])
     results.write(root, out)
     text = out.read_text()
     assert "| `smooth_cosine_lstmdrop_mid` | arm_lstm bottleneck | not run yet | — | — |" in text
-    assert "Stage 2 has not finished: no winner yet." in text and "The recipe in use is `smooth_cosine_lstmdrop`" in text
+    assert "Stage 2 has not finished: no winner yet." in text and "The search's current choice is `smooth_cosine_lstmdrop`" in text
     assert "(mean edit 84.0 against the goal's 85; 84.0 on user C)" in text
     # One candidate dropped after a fold, the other done on all three and ahead: it wins. A
     # second seed's run of a fold is not a fold more.
@@ -227,7 +227,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     results.write(root, out)
     text = out.read_text()
     assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`** (criterion 89.0)" in text
-    assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
+    assert "The search's current choice is `smooth_cosine_lstmdrop_mid`" in text
 
 
 def test_halving_compares_entrants_over_the_same_folds():
@@ -321,15 +321,15 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
             f"`{w2}` on user C, 85.0% as a validation user and 70.0% as a test user.") in text
     assert "on user I" not in text
     # The discussion quotes the row of the recipe in use, and the tuned folds' training times.
-    assert ("- **With the recipe in use, the gap is accuracy.** `mrgnet@smooth_cosine_lstmdrop_mid` (2 of 8 folds, 1 seed):\n"
+    assert ("- **With the search's current choice, the gap is accuracy.** `mrgnet@smooth_cosine_lstmdrop_mid` (2 of 8 folds, 1 seed):\n"
             "  edit 80.0 against the paper's 89.3 (-9.3) and — segments per\n  trial (predicted / true), but accuracy 65.0 against 87.9 (-22.9).") in text
-    assert "Folds of the tuned MRG-Net rows took 10-10 minutes each" in text
-    assert "for stage 3's choice\nonly folds 3, 6 (D, G) are clean." in text
-    assert "The recipe in use is `smooth_cosine_lstmdrop_mid`" in text
+    assert "Folds of the tuned MRG-Net rows took 10 minutes each (cpu (x86_64, 2 threads))." in text
+    assert "after the stage-2 winner's LOUO folds 1-6 had been seen, so no fold is clean for stage\n3's choice." in text
+    assert "The search's current choice is `smooth_cosine_lstmdrop_mid`" in text
     # Every entrant on unseen features, on all three folds: the best wins and is in use.
     write_tuning(root, [tuning_record(n, k, 80.0 + 2 * (n == "smooth_cosine_mid"), 80.0) for n in (w2, w1, "smooth_cosine_lstmdrop02_mid", "smooth_cosine_mid") for k in (1, 4, 7)], kind="tuning-unseen")
     results.write(root, out)
     text = out.read_text()
     assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
-    assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The recipe in use is `smooth_cosine_mid`" in text
-    assert "With the recipe in use" not in text  # it has no LOUO row yet
+    assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The search's current choice is `smooth_cosine_mid`" in text
+    assert "With the search's current choice" not in text  # it has no LOUO row yet
