@@ -477,11 +477,59 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
     return dropped
 
 
+def changes(recipe, base) -> str:
+    """What `recipe` sets otherwise than `base`, as "field value" pairs."""
+    return ", ".join(f"{k} {v}" for k, v in recipe.to_dict().items() if k != "name" and v != getattr(base, k))
+
+
+def stage_table(title: str, stage, runs: dict[str, list[dict]], text: str, labels: dict[str, str]) -> tuple[list[str], str | None]:
+    """One stage: its text, each entrant's scores per fold, criterion, state and training time
+    (what it changes from the incumbent, or the paper's recipe, unless `labels` names it), and
+    its winner once every entrant still racing has run all folds (None before, or if none is
+    left)."""
+    from .recipe import PAPER, TUNE_FOLDS, entrants
+
+    incumbent, competing = stage.incumbent, entrants(stage)
+    base = incumbent or PAPER
+    lines = ["", f"### {title}", "", text, "",
+             f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
+             "|---|---|---|---:|---|"]
+    crit = {n: criterion(rs) for n, rs in runs.items() if rs}
+    dropped = halving(runs)
+    # The folds every entrant other than the incumbent that has run shares, for a like-for-like
+    # look at the incumbent while they catch up.
+    ran = [{r["split"] for r in runs[c.name]} for c in competing if runs[c.name] and c is not PAPER and c is not incumbent]
+    common = sorted(set.intersection(*ran), key=TUNE_FOLDS.index) if ran else []
+    for c in competing:
+        rs = runs[c.name]
+        what = labels.get(c.name) or changes(c, base) or "the paper's recipe"
+        folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
+        if rs:
+            cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
+            if c is incumbent and common and len(common) < len(rs):
+                same = criterion([r for r in rs if r["split"] in common])
+                cell += f"; {same:.1f} over fold{'s' if len(common) > 1 else ''} {', '.join(map(str, common))}"
+            time_s = f"{sum(r['train_seconds'] for r in rs) / 60:.0f} min, {np.median([r['seconds_per_epoch'] for r in rs]):.1f}"
+        else:
+            cell, time_s = "—", "—"
+        lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
+    # The paper's recipe is the reference, run on the first fold only.
+    racing = [c.name for c in competing if c.name not in dropped and c.name != PAPER.name]
+    if not racing:
+        return lines + ["", f"{title}: every candidate was dropped; no winner."], None
+    if not all(len(runs[n]) == len(TUNE_FOLDS) for n in racing):
+        return lines + ["", f"{title} has not finished: no winner yet."], None
+    # Ties go to the cheaper recipe (fewer epochs).
+    epochs = {c.name: c.epochs for c in competing}
+    winner = max(racing, key=lambda n: (crit[n], -epochs[n]))
+    return lines + ["", f"**{title} winner: `{winner}`** (criterion {crit[winner]:.1f})."], winner
+
+
 def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str | None]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped. Also
     returns the search's current choice, the last decided stage's winner (None before one)."""
-    from .recipe import HALVING_MARGIN, PAPER, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
+    from .recipe import HALVING_MARGIN, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
 
     recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}
     if not any(recs.values()):
@@ -496,13 +544,12 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
                                     prompted=f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}")]
     standing = None  # the winner of the last stage decided
     for number, stage in enumerate(STAGES, 1):
-        incumbent, candidates = stage.incumbent, stage.candidates
+        incumbent = stage.incumbent
         if incumbent and incumbent.name != standing:
             # A stage was declared against the winner the last one had then.
             lines += ["", f"Stage {number} is declared against `{incumbent.name}`, which is not stage {number - 1}'s winner on these records: it is not judged."]
             break
-        base, competing = incumbent or PAPER, entrants(stage)
-        runs = protocol_runs(recs[stage.features], competing)
+        runs = protocol_runs(recs[stage.features], entrants(stage))
         text = STAGE_TEXT[number]
         if number == 2:
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])
@@ -510,47 +557,16 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
         if number == 3:
             text = text.format(gaps=validation_against_test(recs["outer"], louo, (stage.reentered[0], incumbent)),
                                prompted=f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}")
-        lines += ["", f"### Stage {number}", "", text, "",
-                  f"| recipe | what it changes from `{base.name}` | fold (validation user): accuracy / edit / F1@50 | criterion | training, s/epoch |",
-                  "|---|---|---|---:|---|"]
-        crit = {n: criterion(rs) for n, rs in runs.items() if rs}
-        dropped = halving(runs)
-        # The folds every candidate that has run shares, for a like-for-like look at the
-        # incumbent while they catch up.
-        ran = [{r["split"] for r in runs[c.name]} for c in competing if runs[c.name] and c is not PAPER and c is not incumbent]
-        common = sorted(set.intersection(*ran), key=TUNE_FOLDS.index) if ran else []
-        for c in competing:
-            rs = runs[c.name]
-            changed = [f"{k} {v}" for k, v in c.to_dict().items() if k != "name" and v != getattr(base, k)]
-            if c is incumbent:
-                what = f"the incumbent, stage {number - 1}'s winner" + (", run again" if c in stage.reentered or stage.features != STAGES[number - 2].features else "")
-            elif c in stage.reentered:
-                what = f"{', '.join(changed)}: stage {next(i for i, st in enumerate(STAGES, 1) if c in st.candidates)}'s winner, run again"
-            else:
-                what = ", ".join(changed) or "the paper's recipe"
-            folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
-            if rs:
-                cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
-                if c is incumbent and common and len(common) < len(rs):
-                    same = criterion([r for r in rs if r["split"] in common])
-                    cell += f"; {same:.1f} over fold{'s' if len(common) > 1 else ''} {', '.join(map(str, common))}"
-                time_s = f"{sum(r['train_seconds'] for r in rs) / 60:.0f} min, {np.median([r['seconds_per_epoch'] for r in rs]):.1f}"
-            else:
-                cell, time_s = "—", "—"
-            lines.append(f"| `{c.name}` | {what} | {folds} | {cell} | {time_s} |")
-        # The paper's recipe is the reference, run on the first fold only.
-        racing = [c.name for c in competing if c.name not in dropped and c.name != PAPER.name]
-        if not racing:
-            lines += ["", f"Stage {number}: every candidate was dropped; no winner."]
+        labels = {}
+        if incumbent:
+            labels[incumbent.name] = f"the incumbent, stage {number - 1}'s winner" + (", run again" if stage.features != STAGES[number - 2].features else "")
+        for c in stage.reentered:
+            labels[c.name] = f"{changes(c, incumbent)}: stage {next(i for i, st in enumerate(STAGES, 1) if c in st.candidates)}'s winner, run again"
+        table, winner = stage_table(f"Stage {number}", stage, runs, text, labels)
+        lines += table
+        if winner is None:
             break
-        if all(len(runs[n]) == len(TUNE_FOLDS) for n in racing):
-            # Ties go to the cheaper recipe (fewer epochs).
-            epochs = {c.name: c.epochs for c in competing}
-            standing = max(racing, key=lambda n: (crit[n], -epochs[n]))
-            lines += ["", f"**Stage {number} winner: `{standing}`** (criterion {crit[standing]:.1f})."]
-        else:
-            lines += ["", f"Stage {number} has not finished: no winner yet."]
-            break
+        standing = winner
     if standing:
         lines += ["", f"The search's current choice is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above."]
     else:
