@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from . import jigsaws
-from .recipe import RECIPES, STAGES, TUNE_FOLDS
+from .recipe import RECIPES, SEARCHES, TUNE_FOLDS
 
 
 def parse_splits(s: str) -> list[int]:
@@ -40,7 +40,8 @@ def main(argv=None) -> int:
 
     u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
     u.add_argument("--variant", default="mrgnet")
-    u.add_argument("--stage", type=int, default=len(STAGES), help=f"the stage of the search whose protocol and entrants to run (1 to {len(STAGES)}; default: the last)")
+    u.add_argument("--search", default="offline", choices=list(SEARCHES), help="the offline model's search, or the zero-delay model's (what `mrgnet stream` runs)")
+    u.add_argument("--stage", type=int, help="the stage of the search whose protocol and entrants to run (default: its last)")
     u.add_argument("--recipes", default="all", help="comma-separated names, or all (the stage's entrants)")
     u.add_argument("--splits", default=",".join(map(str, TUNE_FOLDS)), help="outer folds (default: the protocol's)")
     u.add_argument("--seeds", default="0")
@@ -113,7 +114,7 @@ def run(a) -> int:
 
         device = tr.pick_device(a.device)
         try:
-            stage = stage_named(a.stage)
+            stage = stage_named(a.stage or len(SEARCHES[a.search]), a.search)
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
@@ -121,7 +122,7 @@ def run(a) -> int:
         names = [r.name for r in competing] if a.recipes == "all" else a.recipes.split(",")
         foreign = [n for n in names if n not in {r.name for r in competing}]
         if foreign:
-            print(f"error: not an entrant of stage {a.stage}: {', '.join(foreign)}; its entrants: {', '.join(r.name for r in competing)}", file=sys.stderr)
+            print(f"error: not an entrant of the {a.search} search's stage {a.stage or len(SEARCHES[a.search])}: {', '.join(foreign)}; its entrants: {', '.join(r.name for r in competing)}", file=sys.stderr)
             return 2
         recipes = [get(n) for n in names]
         for seed in parse_splits(a.seeds):
@@ -130,14 +131,14 @@ def run(a) -> int:
                     # The declared protocol (MRG-Net, seed 0), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
-                    if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features).exists():
+                    if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
-                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features), competing)):
+                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing)):
                             tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
                             continue
-                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features)
+                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features, zero_delay=stage.zero_delay)
         return 0
     if a.cmd == "evaluate":
         from . import export

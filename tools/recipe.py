@@ -1,5 +1,6 @@
-"""Training recipes: every choice of how a model is trained, and the one graph option the
-validation search compares (where each arm's LSTM sits, `arm_lstm`, which the engine runs too).
+"""Training recipes: every choice of how a model is trained, and the graph options the
+validation searches compare (where each arm's LSTM sits, `arm_lstm`, and the ED-TCNs' kernel,
+`kernel`), which the engine runs too.
 
 `paper` is the recipe as the paper states it (Adam 5e-3, 100 epochs, batch 8, no schedule).
 The other named recipes are the candidates compared on validation users (`python -m tools
@@ -46,6 +47,8 @@ class Recipe:
     lstm_dropout: float = 0.0
     # The model's arm_lstm (tools/model.py): "parallel" as in the paper, or "bottleneck".
     arm_lstm: str = "parallel"
+    # The kernel of every ED-TCN convolution; None keeps the model's (the paper's 51).
+    kernel: int | None = None
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -58,6 +61,8 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: lstm_dropout must be in [0, 1), got {self.lstm_dropout}")
         if self.arm_lstm not in ARM_LSTMS:
             raise ValueError(f"recipe {self.name}: arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
+        if self.kernel is not None and self.kernel < 2:
+            raise ValueError(f"recipe {self.name}: kernel must be None or at least 2, got {self.kernel}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -127,6 +132,8 @@ class Stage:
     features: str = "outer"
     # Earlier stages' recipes that run again because this stage changed the protocol.
     reentered: tuple[Recipe, ...] = ()
+    # Whether the runs train MRG-Net causal with zero decision delay (what `mrgnet stream` runs).
+    zero_delay: bool = False
 
     def __post_init__(self):
         if self.features not in FEATURES:
@@ -134,7 +141,19 @@ class Stage:
 
 
 STAGES = (Stage(None, STAGE_1), Stage(WINNER_1, STAGE_2), Stage(WINNER_2, STAGE_3, features="unseen", reentered=(WINNER_1,)))
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3
+# A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
+# declared). Its incumbent is the shipped zero-delay default's recipe, stage 1's winner with the
+# LSTMs beside the ED-TCNs. The offline winner's graph, the LSTMs at the bottleneck, did not fit
+# its training trials zero-delay with the paper's kernel of 51, and on a small set the
+# zero-delay ED-TCN fits as the offline one does with kernel 9 (tools/experiments/causal_fit.py).
+# So the candidates take kernel 9: with the LSTMs at the bottleneck, and beside as the
+# incumbent. Protocol of stage 3 (unseen features, same folds, criterion and halving).
+ZERO_DELAY_1 = (
+    dataclasses.replace(WINNER_2, name="smooth_cosine_lstmdrop_mid_k9", kernel=9),
+    dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
+)
+SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 HALVING_MARGIN = 10.0
 
@@ -167,11 +186,12 @@ def entrants(stage: Stage) -> tuple[Recipe, ...]:
     return ((stage.incumbent,) if stage.incumbent else ()) + stage.reentered + stage.candidates
 
 
-def stage_named(number: int) -> Stage:
-    """Stage `number`, counted from 1."""
-    if not 1 <= number <= len(STAGES):
-        raise ValueError(f"no stage {number}: the search has stages 1 to {len(STAGES)}")
-    return STAGES[number - 1]
+def stage_named(number: int, search: str = "offline") -> Stage:
+    """Stage `number` of `search`, counted from 1."""
+    stages = SEARCHES[search]
+    if not 1 <= number <= len(stages):
+        raise ValueError(f"no stage {number}: the {search} search has stages 1 to {len(stages)}")
+    return stages[number - 1]
 
 
 def get(name: str) -> Recipe:

@@ -182,7 +182,7 @@ def load(results: Path) -> dict[str, list[dict]]:
     root = Path(results)
     from .train import TUNING_DIRS
 
-    for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in TUNING_DIRS.values()) if root.is_dir() else []:
+    for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in TUNING_DIRS) if root.is_dir() else []:
         recs = [json.loads(f.read_text()) for f in sorted(vdir.glob("seed*/split_*.json"))]
         if recs:
             out[vdir.name] = sorted(recs, key=lambda r: (r["seed"], r["split"]))
@@ -433,12 +433,12 @@ def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[di
     return " Each earlier winner's accuracy on a user it was validated on (stage 1 and 2 runs) and on the same user as a LOUO test user: " + "; ".join(parts) + "."
 
 
-def tuning_records(results: Path, features: str = "outer") -> dict[str, list[dict]]:
-    """The validation runs of one kind of features (results/tuning, results/tuning-unseen), by
-    recipe name."""
-    from .train import TUNING_DIRS
+def tuning_records(results: Path, features: str = "outer", zero_delay: bool = False) -> dict[str, list[dict]]:
+    """The validation runs of one kind (results/tuning, tuning-unseen, tuning-unseen-zero-delay),
+    by recipe name."""
+    from .train import tuning_dir
 
-    root = Path(results) / TUNING_DIRS[features]
+    root = Path(results) / tuning_dir(features, zero_delay)
     recs = {}
     for f in sorted(root.glob("*/seed*/split_*.json")) if root.is_dir() else []:
         r = json.loads(f.read_text())
@@ -529,10 +529,12 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped. Also
     returns the search's current choice, the last decided stage's winner (None before one)."""
-    from .recipe import HALVING_MARGIN, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
+    from .recipe import HALVING_MARGIN, SEARCHES, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
 
     recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}
-    if not any(recs.values()):
+    (zd_stage,) = SEARCHES["zero-delay"]
+    zd_recs = tuning_records(results, zd_stage.features, zero_delay=True)
+    if not any(recs.values()) and not zd_recs:
         return [], None
     # The outer folds whose test user was a validation user of the search.
     seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
@@ -571,7 +573,31 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
         lines += ["", f"The search's current choice is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above."]
     else:
         lines += ["", "No LOUO row uses a tuned recipe yet."]
+    table, zd_winner = stage_table("Zero-delay search, stage 1", zd_stage, protocol_runs(zd_recs, entrants(zd_stage)), ZERO_DELAY_TEXT,
+                                   {zd_stage.incumbent.name: "the incumbent, the shipped zero-delay default's recipe"})
+    lines += ["", ZERO_DELAY_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), vals=", ".join(validation_user(k) for k in TUNE_FOLDS))] + table
+    if zd_winner:
+        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows are the `_zero_delay@{zd_winner}` rows of the table above."]
     return lines, standing
+
+
+ZERO_DELAY_HEAD = """## Choosing a zero-delay recipe on validation users
+
+The model `mrgnet stream` runs is causal with zero decision delay, and a recipe chosen for the
+offline model need not suit it (`weights/README.md`: the offline winner's graph did not fit its
+training trials zero-delay). So it has a search of its own, with stage 3's protocol: outer folds
+{folds}, validation users {vals}, features from the split that tests the validation user, the
+same criterion and halving; records in `results/tuning-unseen-zero-delay/`. As there, the
+feature CNNs were trained with the outer folds' test users; no zero-delay MRG-Net had been
+tested on any LOUO fold when the search was declared. Reproduce:
+`python -m tools tune --search zero-delay --recipes NAME`."""
+
+ZERO_DELAY_TEXT = """Declared after the offline search's stage 3 and before any of its own runs. The incumbent is
+the shipped zero-delay default's recipe (stage 1's winner, the arm LSTMs beside the ED-TCNs at
+the full rate, kernel 51). On a small training set the zero-delay ED-TCN fitted as the offline
+one does with kernel 9 and not with 51 (`python -m tools.experiments.causal_fit`), so both
+candidates take kernel 9: with the arm LSTMs at the bottleneck (the offline winner's graph),
+and beside, as the incumbent."""
 
 
 IN_USE = """- **With the search's current choice, the gap is accuracy.** `{row}` ({folds} of 8 folds, {seeds}):

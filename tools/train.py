@@ -165,11 +165,11 @@ class Trained:
 def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None, commit: str = "") -> Trained:
     """Train from `seed`, or go on from `checkpoint` if it holds this same run; `commit` (the
     code's) is kept in the checkpoint so that a record can name both parts' code. The recipe
-    sets the model's `lstm_dropout` and `arm_lstm` (the checkpoint's key holds them in its
-    recipe part)."""
+    sets the model's `lstm_dropout`, `arm_lstm` and, if it names one, `kernel` (the checkpoint's
+    key holds them in its recipe part)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm)).to(device)
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     weights = class_weights(trials, cfg.num_classes).to(device)
     use_norm = norm if cfg.uses_kinematics else None
@@ -379,23 +379,28 @@ def split_validation(pool: list[jigsaws.Trial], split: int) -> tuple[list[jigsaw
     return train, val
 
 
-TUNING_DIRS = {"outer": "tuning", "unseen": "tuning-unseen"}
+def tuning_dir(features: str = "outer", zero_delay: bool = False) -> str:
+    """Where one kind of validation runs is kept: `tuning`, `tuning-unseen`, `tuning-unseen-zero-delay`."""
+    return "tuning" + ("-unseen" if features == "unseen" else "") + ("-zero-delay" if zero_delay else "")
 
 
-def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer") -> Path:
-    return Path(results) / TUNING_DIRS[features] / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
+TUNING_DIRS = {tuning_dir(f, z) for f in ("outer", "unseen") for z in (False, True)}
 
 
-def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer") -> dict:
+def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer", zero_delay: bool = False) -> Path:
+    return Path(results) / tuning_dir(features, zero_delay) / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
+
+
+def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer", zero_delay: bool = False) -> dict:
     """Train `recipe` without fold `split`'s test user and its validation user; score the latter.
     `features`: the outer fold's ("outer") or those of the split that tests the validation user
-    ("unseen"; tools/recipe.py, stage 3)."""
-    out = tune_path(results, variant, recipe, split, seed, features)
+    ("unseen"; tools/recipe.py, stage 3). `zero_delay`: the model causal with zero delay."""
+    out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
     if out.exists():
         log(f"  {recipe.name} split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
-    cfg = ModelConfig(variant=variant, num_classes=len(vocab))
+    cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=zero_delay, zero_delay=zero_delay)
     features_split = unseen_features_split(split) if features == "unseen" else split
     # load_fold's "test" list is the test user's; only the training list is used.
     pool, _, skipped = jigsaws.load_fold(root, split, vocab, features_split=features_split)
@@ -403,11 +408,10 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     val_user = validation_user(split)
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials), features of split {features_split}")
-    prefix = "tuning" if features == "outer" else f"tuning-{features}"
-    checkpoint = checkpoint_path(runs, f"{prefix}_{variant}@{recipe.name}_seed{seed}_split{split}")
+    checkpoint = checkpoint_path(runs, f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}_seed{seed}_split{split}")
     _, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
     users = sorted({user_of(t.name) for t in train})
-    record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users, "features": f"split_{features_split}"} | run
+    record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users, "features": f"split_{features_split}", "zero_delay": zero_delay} | run
     write_record(out, record)
     checkpoint.unlink(missing_ok=True)
     m = record["mean"]

@@ -45,7 +45,7 @@ def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
         Stage(None, (PAPER,), features="all")
 
 
-@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1), dict(arm_lstm="mid")])
+@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1), dict(arm_lstm="mid"), dict(kernel=1)])
 def test_bad_recipe_is_refused(bad):
     with pytest.raises(ValueError, match="recipe"):
         Recipe(name="x", **bad)
@@ -307,9 +307,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
-    assert "not an entrant of stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
+    assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
     assert main(["tune", "--stage", "4", "--results", str(tmp_path)]) == 2
-    assert "no stage 4: the search has stages 1 to 3" in capsys.readouterr().err
+    assert "no stage 4: the offline search has stages 1 to 3" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -331,3 +331,47 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
     assert (tmp_path / "results" / "tuning-unseen" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
     tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None)
     assert asked[-1] == (1, 1) and (tmp_path / "results" / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
+
+
+def test_a_recipes_kernel_sets_the_models_and_old_checkpoint_keys_still_match():
+    from tools.train import normalised_key
+
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    got = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name="k3", epochs=1, kernel=3), log=lambda _: None)
+    assert {m.kernel_size[0] for m in got.model.modules() if isinstance(m, torch.nn.Conv1d)} == {3}
+    kept = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name="same", epochs=1), log=lambda _: None)
+    assert {m.kernel_size[0] for m in kept.model.modules() if isinstance(m, torch.nn.Conv1d)} == {SMALL["kernel"]}
+    # A checkpoint written before recipes had a kernel resumes: its key reads as kernel None.
+    old = {"config": ModelConfig(**SMALL).to_dict(), "recipe": {k: v for k, v in WINNER_1.to_dict().items() if k != "kernel"}, "seed": 0, "trials": []}
+    assert normalised_key(old) == old | {"recipe": WINNER_1.to_dict()}
+
+
+def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_path, monkeypatch):
+    import tools.train as tr
+    from tools.__main__ import main
+    from tools.recipe import SEARCHES, ZERO_DELAY_1
+
+    (stage,) = SEARCHES["zero-delay"]
+    assert stage.incumbent is WINNER_1 and stage.zero_delay and stage.features == "unseen"
+    for c in ZERO_DELAY_1:
+        assert c.kernel == 9 and {k for k, v in c.to_dict().items() if v != getattr(WINNER_1, k)} - {"name"} <= {"kernel", "arm_lstm"}
+    ran = []
+    monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, features, zero_delay, **kw: ran.append((r.name, k, features, zero_delay)))
+    assert main(["tune", "--search", "zero-delay", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert ran == [(r.name, 4, "unseen", True) for r in (WINNER_1,) + ZERO_DELAY_1]
+    # tune_fold itself: a causal zero-delay model, its own records and checkpoints.
+    monkeypatch.undo()
+    seen = {}
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None: (synthetic_trials(), [], []))
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
+
+    def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint):
+        seen.update(cfg=cfg, checkpoint=checkpoint)
+        return None, {"recipe": recipe.to_dict(), "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0}
+
+    monkeypatch.setattr(tr, "train_and_score", train_and_score)
+    rec = tr.tune_fold(tmp_path, 1, "mrgnet", ZERO_DELAY_1[0], 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen", zero_delay=True)
+    assert seen["cfg"].causal and seen["cfg"].zero_delay and rec["zero_delay"] and rec["features"] == "split_2"
+    assert seen["checkpoint"].name.startswith("tuning-unseen-zero-delay_mrgnet@smooth_cosine_lstmdrop_mid_k9")
+    assert (tmp_path / "results" / "tuning-unseen-zero-delay" / "mrgnet@smooth_cosine_lstmdrop_mid_k9" / "seed0" / "split_1.json").is_file()

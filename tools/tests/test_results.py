@@ -333,3 +333,22 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
     assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The search's current choice is `smooth_cosine_mid`" in text
     assert "With the search's current choice" not in text  # it has no LOUO row yet
+
+
+def test_the_zero_delay_search_has_its_own_section_records_and_winner(tmp_path):
+    root, out = tmp_path / "results", tmp_path / "results.md"
+    write_tuning(root, [tuning_record("paper", 1, 80.0, 50.0)])
+    # A record of the offline search is no run of the zero-delay one.
+    write_tuning(root, [tuning_record("smooth_cosine_lstmdrop", k, 99.0, 99.0) for k in (1, 4, 7)], kind="tuning-unseen")
+    results.write(root, out)
+    section = out.read_text().split("## Choosing a zero-delay recipe on validation users")[1].split("\n## ")[0]
+    assert "| `smooth_cosine_lstmdrop` | the incumbent, the shipped zero-delay default's recipe | not run yet | — | — |" in section
+    assert "| `smooth_cosine_lstmdrop_mid_k9` | arm_lstm bottleneck, kernel 9 | not run yet | — | — |" in section
+    assert "Zero-delay search, stage 1 has not finished: no winner yet." in section
+    write_tuning(root, [tuning_record(n, k, 80.0 + (n == "smooth_cosine_lstmdrop_k9"), 70.0) for n in ("smooth_cosine_lstmdrop", "smooth_cosine_lstmdrop_mid_k9", "smooth_cosine_lstmdrop_k9") for k in (1, 4, 7)],
+                 kind="tuning-unseen-zero-delay")
+    results.write(root, out)
+    text = out.read_text()
+    assert "**Zero-delay search, stage 1 winner: `smooth_cosine_lstmdrop_k9`** (criterion 75.5)." in text
+    assert "The zero-delay search's current choice is `smooth_cosine_lstmdrop_k9`" in text
+    assert "tuning-unseen-zero-delay" not in [line.split(" | ")[0].strip("| ") for line in text.splitlines() if line.startswith("| ")]
