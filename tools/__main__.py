@@ -114,7 +114,8 @@ def run(a) -> int:
 
         device = tr.pick_device(a.device)
         try:
-            stage = stage_named(a.stage or len(SEARCHES[a.search]), a.search)
+            number = len(SEARCHES[a.search]) if a.stage is None else a.stage
+            stage = stage_named(number, a.search)
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
@@ -122,7 +123,7 @@ def run(a) -> int:
         names = [r.name for r in competing] if a.recipes == "all" else a.recipes.split(",")
         foreign = [n for n in names if n not in {r.name for r in competing}]
         if foreign:
-            print(f"error: not an entrant of the {a.search} search's stage {a.stage or len(SEARCHES[a.search])}: {', '.join(foreign)}; its entrants: {', '.join(r.name for r in competing)}", file=sys.stderr)
+            print(f"error: not an entrant of the {a.search} search's stage {number}: {', '.join(foreign)}; its entrants: {', '.join(r.name for r in competing)}", file=sys.stderr)
             return 2
         recipes = [get(n) for n in names]
         for seed in parse_splits(a.seeds):

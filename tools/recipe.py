@@ -61,8 +61,9 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: lstm_dropout must be in [0, 1), got {self.lstm_dropout}")
         if self.arm_lstm not in ARM_LSTMS:
             raise ValueError(f"recipe {self.name}: arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
-        if self.kernel is not None and self.kernel < 2:
-            raise ValueError(f"recipe {self.name}: kernel must be None or at least 2, got {self.kernel}")
+        # The engine takes kernels up to 1025 (src/config.rs).
+        if self.kernel is not None and not 2 <= self.kernel <= 1025:
+            raise ValueError(f"recipe {self.name}: kernel must be None or 2 to 1025, got {self.kernel}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -144,8 +145,9 @@ STAGES = (Stage(None, STAGE_1), Stage(WINNER_1, STAGE_2), Stage(WINNER_2, STAGE_
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the shipped zero-delay default's recipe, stage 1's winner with the
 # LSTMs beside the ED-TCNs. The offline winner's graph, the LSTMs at the bottleneck, did not fit
-# its training trials zero-delay with the paper's kernel of 51, and on a small set the
-# zero-delay ED-TCN fits as the offline one does with kernel 9 (tools/experiments/causal_fit.py).
+# its training trials zero-delay with the paper's kernel of 51, and on a small set the video
+# ED-TCN alone fits zero-delay as it does offline with kernel 9 (tools/experiments/causal_fit.py;
+# no kernel-9 MRG-Net was tried).
 # So the candidates take kernel 9: with the LSTMs at the bottleneck, and beside as the
 # incumbent. Protocol of stage 3 (unseen features, same folds, criterion and halving).
 ZERO_DELAY_1 = (

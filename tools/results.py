@@ -577,7 +577,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
                                    {zd_stage.incumbent.name: "the incumbent, the shipped zero-delay default's recipe"})
     lines += ["", ZERO_DELAY_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), vals=", ".join(validation_user(k) for k in TUNE_FOLDS))] + table
     if zd_winner:
-        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows are the `_zero_delay@{zd_winner}` rows of the table above."]
+        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows, once run, are `mrgnet_zero_delay@{zd_winner}` and `mrgnet_causal@{zd_winner}`."]
     return lines, standing
 
 
@@ -588,14 +588,16 @@ offline model need not suit it (`weights/README.md`: the offline winner's graph 
 training trials zero-delay). So it has a search of its own, with stage 3's protocol: outer folds
 {folds}, validation users {vals}, features from the split that tests the validation user, the
 same criterion and halving; records in `results/tuning-unseen-zero-delay/`. As there, the
-feature CNNs were trained with the outer folds' test users; no zero-delay MRG-Net had been
-tested on any LOUO fold when the search was declared. Reproduce:
+feature CNNs were trained with the outer folds' test users, and no fold is clean: no
+zero-delay MRG-Net had been tested on any LOUO fold when the search was declared, but the
+incumbent's offline LOUO folds 1-5 had been seen. Reproduce:
 `python -m tools tune --search zero-delay --recipes NAME`."""
 
 ZERO_DELAY_TEXT = """Declared after the offline search's stage 3 and before any of its own runs. The incumbent is
 the shipped zero-delay default's recipe (stage 1's winner, the arm LSTMs beside the ED-TCNs at
-the full rate, kernel 51). On a small training set the zero-delay ED-TCN fitted as the offline
-one does with kernel 9 and not with 51 (`python -m tools.experiments.causal_fit`), so both
+the full rate, kernel 51). On a small training set the video ED-TCN alone fitted zero-delay as
+it does offline with kernel 9, and not with 51 (`python -m tools.experiments.causal_fit`; no
+kernel-9 MRG-Net was tried), so both
 candidates take kernel 9: with the arm LSTMs at the bottleneck (the offline winner's graph),
 and beside, as the incumbent."""
 

@@ -45,7 +45,7 @@ def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
         Stage(None, (PAPER,), features="all")
 
 
-@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1), dict(arm_lstm="mid"), dict(kernel=1)])
+@pytest.mark.parametrize("bad", [dict(schedule="step"), dict(epochs=0), dict(lr=0), dict(lstm_dropout=1.0), dict(smooth_tau=0), dict(clip_norm=-1), dict(arm_lstm="mid"), dict(kernel=1), dict(kernel=1026)])
 def test_bad_recipe_is_refused(bad):
     with pytest.raises(ValueError, match="recipe"):
         Recipe(name="x", **bad)
@@ -310,6 +310,8 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
     assert main(["tune", "--stage", "4", "--results", str(tmp_path)]) == 2
     assert "no stage 4: the offline search has stages 1 to 3" in capsys.readouterr().err
+    assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
+    assert "no stage 0: the offline search has stages 1 to 3" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -324,22 +326,37 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
 
     monkeypatch.setattr(tr.jigsaws, "load_fold", load_fold)
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
-    monkeypatch.setattr(tr, "train_and_score", lambda cfg, train, val, *a, **kw: (None, {"recipe": {}, "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0, "scored": sorted(t.name for t in val)}))
+    checkpoints = []
+
+    def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint):
+        checkpoints.append(checkpoint.name)
+        return None, {"recipe": {}, "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0, "scored": sorted(t.name for t in val)}
+
+    monkeypatch.setattr(tr, "train_and_score", train_and_score)
     rec = tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen")
     assert asked == [(1, 2)] and rec["features"] == "split_2" and rec["validation_user"] == "C"
     assert rec["scored"] == [t.name for t in pool if user_of(t.name) == "C"]
     assert (tmp_path / "results" / "tuning-unseen" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
     tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None)
     assert asked[-1] == (1, 1) and (tmp_path / "results" / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
+    # The checkpoint names of stages 1 and 2 are the ones their cut-off runs left.
+    assert checkpoints == [f"tuning-unseen_mrgnet@{WINNER_2.name}_seed0_split1.pt", f"tuning_mrgnet@{WINNER_2.name}_seed0_split1.pt"]
 
 
-def test_a_recipes_kernel_sets_the_models_and_old_checkpoint_keys_still_match():
+def test_a_recipes_kernel_sets_the_models_and_old_checkpoint_keys_still_match(tmp_path):
+    from tools import export
     from tools.train import normalised_key
 
     trials = synthetic_trials()
     norm = jigsaws.normalisation(trials)
-    got = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name="k3", epochs=1, kernel=3), log=lambda _: None)
+    ck = tmp_path / "ck.pt"
+    got = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name="k3", epochs=6, kernel=3), log=lambda _: None, checkpoint=ck)
     assert {m.kernel_size[0] for m in got.model.modules() if isinstance(m, torch.nn.Conv1d)} == {3}
+    # The checkpoint's key holds the caller's config (the recipe part says what it overrides),
+    # so runs begun before a recipe field existed keep resuming.
+    assert torch.load(ck, weights_only=True)["key"]["config"] == ModelConfig(**SMALL).to_dict()
+    export.save(got.model, tmp_path / "k3.safetensors", ["G1", "G2", "G3", "G4", "G5"], norm)
+    assert export.load(tmp_path / "k3.safetensors")[1]["model"]["kernel"] == 3
     kept = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name="same", epochs=1), log=lambda _: None)
     assert {m.kernel_size[0] for m in kept.model.modules() if isinstance(m, torch.nn.Conv1d)} == {SMALL["kernel"]}
     # A checkpoint written before recipes had a kernel resumes: its key reads as kernel None.
