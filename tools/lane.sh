@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# A training lane: runs `python -m tools <line>` for each line of results/queue/pending.txt, one
+# at a time, on one thread. Several lanes can share the queue. The queue is committed with the
+# results, because a session can end without warning and a new one starts from a clean clone:
+# a lane's claim (results/queue/running-<lane>.txt) stays until its line has finished, so a
+# line cut off is run again by the next lane of that name (done folds are skipped, and a fold
+# cut off goes on from its checkpoint where runs/ survived). A line that fails moves to
+# failed.txt with its exit status; the log is runs/lane-<lane>.log. After each line the lane
+# commits results/ (records and queue) and nothing else, so one fold per line keeps each fold.
+#
+#   tools/lane.sh A &   tools/lane.sh B &
+set -uo pipefail
+cd "$(dirname "$0")/.."
+lane=${1:?usage: tools/lane.sh LANE_NAME}
+dir=results/queue
+claim=$dir/running-$lane.txt
+mkdir -p runs "$dir"
+touch "$dir/pending.txt"
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
+log=runs/lane-$lane.log
+
+while true; do
+    if [ ! -s "$claim" ]; then
+        # Take the head line under a lock, so two lanes never take the same one.
+        exec 9> runs/queue.lock
+        flock 9
+        line=$(grep -v '^[[:space:]]*\(#.*\)\?$' "$dir/pending.txt" | head -n 1)
+        if [ -n "$line" ]; then
+            printf '%s\n' "$line" > "$claim"
+            awk -v l="$line" 'done || $0 != l { print; next } { done = 1 }' "$dir/pending.txt" > "$dir/pending.tmp"
+            mv "$dir/pending.tmp" "$dir/pending.txt"
+        fi
+        flock -u 9
+        [ -n "$line" ] || { echo "$(date -u +%FT%TZ) lane $lane: queue empty" >> "$log"; exit 0; }
+    fi
+    line=$(cat "$claim")
+    echo "$(date -u +%FT%TZ) lane $lane: $line" >> "$log"
+    # shellcheck disable=SC2086  # a queue line is the tool's arguments, split on spaces
+    .venv/bin/python -m tools $line >> "$log" 2>&1
+    rc=$?
+    # Killed (by a signal, or the session's end): keep the claim, for the next lane of this name.
+    if [ "$rc" -ge 128 ]; then exit "$rc"; fi
+    if [ "$rc" -ne 0 ]; then
+        echo "$(date -u +%FT%TZ) exit $rc: $line" >> "$dir/failed.txt"
+    fi
+    exec 9> runs/queue.lock
+    flock 9
+    rm -f "$claim"
+    git add -A results
+    git commit -q -m "results: $line (lane $lane)" -- results >> "$log" 2>&1 || true
+    flock -u 9
+done
