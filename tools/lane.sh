@@ -47,6 +47,10 @@ while true; do
     flock 9
     rm -f "$claim"
     git add -A results
-    git commit -q -m "results: $line (lane $lane)" -- results >> "$log" 2>&1 || true
+    # A line that recorded nothing (a fold done already, a candidate the halving dropped, a
+    # failure) changes only the queue, and its commit says so.
+    what=results
+    if git diff --cached --quiet -- results ":(exclude)$dir"; then what=queue; fi
+    git commit -q -m "$what: $line (lane $lane)" -- results >> "$log" 2>&1 || true
     flock -u 9
 done

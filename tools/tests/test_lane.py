@@ -62,7 +62,7 @@ def test_lane_runs_the_queue_in_order_and_commits_only_results(repo: Path):
     assert "exit 3: tune fail --splits 4" in failed and "splits 2" not in failed
     # One commit per line, holding results/ only: the user's edit stays uncommitted.
     log = git(repo, "log", "--format=%s").splitlines()
-    assert log[:4] == [f"results: {c[len('-m tools '):]} (lane A)" for c in reversed(calls)]
+    assert log[:4] == [f"{'queue' if 'fail' in c else 'results'}: {c[len('-m tools '):]} (lane A)" for c in reversed(calls)]
     assert git(repo, "status", "--porcelain", "--", "notes.txt").startswith(" M")
     assert git(repo, "status", "--porcelain", "--", "results") == ""
 
