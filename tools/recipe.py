@@ -143,7 +143,7 @@ class Stage:
 
 STAGES = (Stage(None, STAGE_1), Stage(WINNER_1, STAGE_2), Stage(WINNER_2, STAGE_3, features="unseen", reentered=(WINNER_1,)))
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
-# declared). Its incumbent is the shipped zero-delay default's recipe, stage 1's winner with the
+# declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
 # LSTMs beside the ED-TCNs. The offline winner's graph, the LSTMs at the bottleneck, did not fit
 # its training trials zero-delay with the paper's kernel of 51, and on a small set the video
 # ED-TCN alone fits zero-delay as it does offline with kernel 9 (tools/experiments/causal_fit.py;

@@ -574,7 +574,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
     else:
         lines += ["", "No LOUO row uses a tuned recipe yet."]
     table, zd_winner = stage_table("Zero-delay search, stage 1", zd_stage, protocol_runs(zd_recs, entrants(zd_stage)), ZERO_DELAY_TEXT,
-                                   {zd_stage.incumbent.name: "the incumbent, the shipped zero-delay default's recipe"})
+                                   {zd_stage.incumbent.name: "the incumbent, the zero-delay default's recipe when the search was declared"})
     lines += ["", ZERO_DELAY_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), vals=", ".join(validation_user(k) for k in TUNE_FOLDS))] + table
     if zd_winner:
         lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows, once run, are `mrgnet_zero_delay@{zd_winner}` and `mrgnet_causal@{zd_winner}`."]
@@ -594,8 +594,8 @@ incumbent's offline LOUO folds 1-5 had been seen. Reproduce:
 `python -m tools tune --search zero-delay --recipes NAME`."""
 
 ZERO_DELAY_TEXT = """Declared after the offline search's stage 3 and before any of its own runs. The incumbent is
-the shipped zero-delay default's recipe (stage 1's winner, the arm LSTMs beside the ED-TCNs at
-the full rate, kernel 51). On a small training set the video ED-TCN alone fitted zero-delay as
+the recipe of the zero-delay default shipped then (stage 1's winner, the arm LSTMs beside the
+ED-TCNs at the full rate, kernel 51). On a small training set the video ED-TCN alone fitted zero-delay as
 it does offline with kernel 9, and not with 51 (`python -m tools.experiments.causal_fit`; no
 kernel-9 MRG-Net was tried), so both
 candidates take kernel 9: with the arm LSTMs at the bottleneck (the offline winner's graph),

@@ -342,7 +342,7 @@ def test_the_zero_delay_search_has_its_own_section_records_and_winner(tmp_path):
     write_tuning(root, [tuning_record("smooth_cosine_lstmdrop", k, 99.0, 99.0) for k in (1, 4, 7)], kind="tuning-unseen")
     results.write(root, out)
     section = out.read_text().split("## Choosing a zero-delay recipe on validation users")[1].split("\n## ")[0]
-    assert "| `smooth_cosine_lstmdrop` | the incumbent, the shipped zero-delay default's recipe | not run yet | — | — |" in section
+    assert "| `smooth_cosine_lstmdrop` | the incumbent, the zero-delay default's recipe when the search was declared | not run yet | — | — |" in section
     assert "| `smooth_cosine_lstmdrop_mid_k9` | arm_lstm bottleneck, kernel 9 | not run yet | — | — |" in section
     assert "Zero-delay search, stage 1 has not finished: no winner yet." in section
     write_tuning(root, [tuning_record(n, k, 80.0 + (n == "smooth_cosine_lstmdrop_k9"), 70.0) for n in ("smooth_cosine_lstmdrop", "smooth_cosine_lstmdrop_mid_k9", "smooth_cosine_lstmdrop_k9") for k in (1, 4, 7)],
