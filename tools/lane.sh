@@ -7,9 +7,14 @@
 # cut off goes on from its checkpoint where runs/ survived). A line that fails moves to
 # failed.txt with its exit status; the log is runs/lane-<lane>.log. After each line the lane
 # commits results/ (records and queue) and nothing else, so one fold per line keeps each fold.
+# A line cut off stays in the committed queue (taken lines leave it in the commit after its
+# own, or with the claim, whichever is committed first), so a clean clone runs it again.
+# Edit the queue by hand only under the lanes' lock: flock runs/queue.lock $EDITOR ....
 #
 #   tools/lane.sh A &   tools/lane.sh B &
 set -uo pipefail
+# A queue line is split into arguments but never globbed.
+set -f
 cd "$(dirname "$0")/.."
 lane=${1:?usage: tools/lane.sh LANE_NAME}
 dir=results/queue
@@ -27,7 +32,8 @@ while true; do
         line=$(grep -v '^[[:space:]]*\(#.*\)\?$' "$dir/pending.txt" | head -n 1)
         if [ -n "$line" ]; then
             printf '%s\n' "$line" > "$claim"
-            awk -v l="$line" 'done || $0 != l { print; next } { done = 1 }' "$dir/pending.txt" > "$dir/pending.tmp"
+            # Exactly one copy, compared as text (awk -v would read backslash escapes in it).
+            l="$line" awk 'done || $0 != ENVIRON["l"] { print; next } { done = 1 }' "$dir/pending.txt" > "$dir/pending.tmp"
             mv "$dir/pending.tmp" "$dir/pending.txt"
         fi
         flock -u 9
@@ -51,6 +57,12 @@ while true; do
     # failure) changes only the queue, and its commit says so.
     what=results
     if git diff --cached --quiet -- results ":(exclude)$dir"; then what=queue; fi
-    git commit -q -m "$what: $line (lane $lane)" -- results >> "$log" 2>&1 || true
+    # A commit that fails (another git command holding the index) leaves the record in the
+    # tree for the next line's commit; say so rather than stop the lane.
+    if git diff --cached --quiet -- results; then
+        :  # nothing to commit: another lane's commit took this line's queue change
+    elif ! git commit -q -m "$what: $line (lane $lane)" -- results >> "$log" 2>&1; then
+        echo "$(date -u +%FT%TZ) commit failed after: $line" >> "$dir/failed.txt"
+    fi
     flock -u 9
 done

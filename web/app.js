@@ -241,7 +241,7 @@ async function main() {
   $('run-trial').onclick = () => runDataTrial($('trial').value);
   $('run-live').onclick = () => runLive($('trial').value);
   if (params.get('speed')) $('speed').value = params.get('speed');
-  // Live mode's model (27 MB) is fetched on its first use; here, only whether it is there.
+  // Live mode's model (5 MB) is fetched on its first use; here, only whether it is there.
   try {
     const head = await fetch(LIVE_WEIGHTS, { method: 'HEAD' });
     if (!head.ok) throw new Error(`${LIVE_WEIGHTS} answered ${head.status}`);

@@ -51,7 +51,9 @@ def test_lane_runs_the_queue_in_order_and_commits_only_results(repo: Path):
     (queue / "pending.txt").write_text("# a comment\ntrain --splits 1\n\ntune fail --splits 4\ntrain --splits 2\n")
     # A claim left by a lane cut off: its line runs before the queue's.
     (queue / "running-A.txt").write_text("train --splits 9\n")
+    # The user's own change, staged: a lane's commit must leave it out.
     (repo / "notes.txt").write_text("edited, not to be committed by the lane\n")
+    git(repo, "add", "notes.txt")
     run_lane(repo)
 
     calls = (repo / "calls.txt").read_text().splitlines()
@@ -63,7 +65,8 @@ def test_lane_runs_the_queue_in_order_and_commits_only_results(repo: Path):
     # One commit per line, holding results/ only: the user's edit stays uncommitted.
     log = git(repo, "log", "--format=%s").splitlines()
     assert log[:4] == [f"{'queue' if 'fail' in c else 'results'}: {c[len('-m tools '):]} (lane A)" for c in reversed(calls)]
-    assert git(repo, "status", "--porcelain", "--", "notes.txt").startswith(" M")
+    assert git(repo, "status", "--porcelain", "--", "notes.txt").startswith("M ")
+    assert "notes.txt" not in git(repo, "log", "--name-only", "--format=", "-4")
     assert git(repo, "status", "--porcelain", "--", "results") == ""
 
 
@@ -77,4 +80,26 @@ def test_a_killed_line_keeps_its_claim(repo: Path):
     assert result.returncode >= 128
     assert (queue / "running-B.txt").read_text() == "train --splits 1\n"
     assert (queue / "pending.txt").read_text() == "train --splits 2\n"
+    assert not (queue / "failed.txt").exists()
+
+
+def test_two_lanes_run_each_queued_line_once_as_written(repo: Path):
+    queue = repo / "results" / "queue"
+    queue.mkdir(parents=True)
+    # A repeated line runs as often as it is queued; backslashes and glob characters reach the
+    # tool as written.
+    lines = [f"train --splits {k}" for k in range(1, 7)] + ["train --splits 1", "tune --recipes a\\b", "tune --recipes *"]
+    (queue / "pending.txt").write_text("\n".join(lines) + "\n")
+    (repo / "tools" / "lane.sh").touch()  # a file for the glob to match, were it expanded
+    python = repo / ".venv" / "bin" / "python"
+    python.write_text(FAKE_PYTHON.replace('echo "$*" >> calls.txt', 'sleep 0.2; echo "$*" >> calls.txt'))
+    lanes = [subprocess.Popen(["bash", str(repo / "tools" / "lane.sh"), name], cwd=repo) for name in "AB"]
+    try:
+        assert [p.wait(timeout=60) for p in lanes] == [0, 0]
+    finally:
+        for p in lanes:
+            p.kill()
+    calls = sorted((repo / "calls.txt").read_text().splitlines())
+    assert calls == sorted(f"-m tools {line}" for line in lines)
+    assert (queue / "pending.txt").read_text() == ""
     assert not (queue / "failed.txt").exists()
