@@ -23,11 +23,12 @@ mkdir -p runs "$dir"
 touch "$dir/pending.txt"
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
 log=runs/lane-$lane.log
+# The lanes' lock, held while a lane takes a line or commits.
+exec 9> runs/queue.lock
 
 while true; do
     if [ ! -s "$claim" ]; then
-        # Take the head line under a lock, so two lanes never take the same one.
-        exec 9> runs/queue.lock
+        # Take the head line under the lock, so two lanes never take the same one.
         flock 9
         line=$(grep -v '^[[:space:]]*\(#.*\)\?$' "$dir/pending.txt" | head -n 1)
         if [ -n "$line" ]; then
@@ -49,20 +50,19 @@ while true; do
     if [ "$rc" -ne 0 ]; then
         echo "$(date -u +%FT%TZ) exit $rc: $line" >> "$dir/failed.txt"
     fi
-    exec 9> runs/queue.lock
     flock 9
     rm -f "$claim"
     git add -A results
-    # A line that recorded nothing (a fold done already, a candidate the halving dropped, a
-    # failure) changes only the queue, and its commit says so.
-    what=results
-    if git diff --cached --quiet -- results ":(exclude)$dir"; then what=queue; fi
-    # A commit that fails (another git command holding the index) leaves the record in the
-    # tree for the next line's commit; say so rather than stop the lane.
-    if git diff --cached --quiet -- results; then
-        :  # nothing to commit: another lane's commit took this line's queue change
-    elif ! git commit -q -m "$what: $line (lane $lane)" -- results >> "$log" 2>&1; then
-        echo "$(date -u +%FT%TZ) commit failed after: $line" >> "$dir/failed.txt"
+    # Nothing staged: another lane's commit took this line's queue change. A line that recorded
+    # nothing (a fold done already, a candidate the halving dropped, a failure) changes only the
+    # queue, and its commit says so. A commit that fails (another git command holding the index)
+    # leaves the record in the tree for the next line's commit; say so rather than stop the lane.
+    if ! git diff --cached --quiet -- results; then
+        what=results
+        if git diff --cached --quiet -- results ":(exclude)$dir"; then what=queue; fi
+        if ! git commit -q -m "$what: $line (lane $lane)" -- results >> "$log" 2>&1; then
+            echo "$(date -u +%FT%TZ) commit failed after: $line" >> "$dir/failed.txt"
+        fi
     fi
     flock -u 9
 done

@@ -539,11 +539,12 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
     # The outer folds whose test user was a validation user of the search.
     seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
     clean = sorted(k for k in TEST_USER if k not in seen)
+    prompted = f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}"
     lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
                                     vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN,
                                     val_folds=", ".join(map(str, seen)), clean_folds=", ".join(map(str, clean)),
                                     clean=", ".join(TEST_USER[k] for k in clean),
-                                    prompted=f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}")]
+                                    prompted=prompted)]
     standing = None  # the winner of the last stage decided
     for number, stage in enumerate(STAGES, 1):
         incumbent = stage.incumbent
@@ -558,7 +559,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
             text = text.format(edit=np.mean([r["mean"]["edit"] for r in runs[incumbent.name]]), low_edit=low["mean"]["edit"], low_user=low["validation_user"])
         if number == 3:
             text = text.format(gaps=validation_against_test(recs["outer"], louo, (stage.reentered[0], incumbent)),
-                               prompted=f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}")
+                               prompted=prompted)
         labels = {}
         if incumbent:
             labels[incumbent.name] = f"the incumbent, stage {number - 1}'s winner" + (", run again" if stage.features != STAGES[number - 2].features else "")
