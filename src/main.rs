@@ -10,7 +10,7 @@ use mrgnet::gpu::context::list_adapters;
 use mrgnet::io::jigsaws::{gesture_names, Dataset, OwnFiles, Trial, DEFAULT_TASK};
 use mrgnet::io::outputs::OutputDir;
 use mrgnet::metrics::TrialMetrics;
-use mrgnet::model::{Inputs, Session, Video, Weights};
+use mrgnet::model::{InputMode, Inputs, Session, Video, Weights};
 use mrgnet::report::{comparison_png, evaluate, predict, quantile, Compared, Prediction};
 use mrgnet::{Context, ContextOptions, Error, Result};
 
@@ -93,9 +93,10 @@ enum Command {
     /// it is recognised, with its sample, time and delay; --out writes the same files as
     /// predict. --stdin reads live frames from standard input: one 30 Hz kinematics row per
     /// line (76 numbers, as in the JIGSAWS files), followed for video models by that frame's
-    /// feature vector; every 3rd frame is a sample, and each final label is written to standard
-    /// output as one JSON line. A malformed line STOPS the stream with an error naming the line
-    /// (exit code 1); every label recognised before it has already been written.
+    /// feature vector (features-mode models only); every 3rd frame is a sample, and each final
+    /// label is written to standard output as one JSON line. A malformed line (wrong count of
+    /// numbers, NaN or infinity, a value beyond f32, over 1 MiB) STOPS the stream with an error
+    /// naming the line (exit code 1); every label recognised before it has already been written.
     Stream(StreamArgs),
     /// Benchmarks on the chosen adapter.
     Bench {
@@ -197,13 +198,13 @@ struct StreamArgs {
     #[arg(long, required_unless_present = "stdin", conflicts_with = "stdin")]
     trial: Option<String>,
     /// Features of which LOUO fold (default: the weights' own, else the fold testing the trial).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "stdin")]
     split: Option<usize>,
     /// Read live frames from standard input instead of replaying a trial.
     #[arg(long)]
     stdin: bool,
-    /// Replay this many times faster than real time.
-    #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
+    /// Replay this many times faster than real time (live input comes at its own pace).
+    #[arg(long, default_value_t = 1.0, conflicts_with_all = ["fast", "stdin"])]
     speed: f64,
     /// Replay as fast as the adapter goes.
     #[arg(long)]
@@ -659,7 +660,9 @@ fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
         "sample", "time", "gesture recognised", "delay"
     );
     let mut last = None;
-    let replay = mrgnet::report::replay(&s, &trial, period, |f, ms| {
+    let mut delay = 0;
+    let replay = mrgnet::report::replay(&s, &trial, period, |f, d, ms| {
+        delay = delay.max(d);
         if last != Some(f.label) {
             last = Some(f.label);
             let g = &s.meta.gestures[f.label];
@@ -668,7 +671,7 @@ fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
                 "  {:>7} {:>7.1}s  {label:<36.36} {:>3} + {ms:>5.1} ms",
                 f.sample,
                 trial.frames[f.sample] as f64 / s.meta.source_rate_hz,
-                0
+                d
             );
         }
     })?;
@@ -686,7 +689,7 @@ fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
         );
     }
     println!(
-        "\n  decision delay 0 samples; latency per sample p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        "\n  decision delay {delay} samples; latency per sample p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
         quantile(lat, 0.5),
         quantile(lat, 0.99),
         quantile(lat, 1.0)
@@ -701,8 +704,14 @@ fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
 
 /// Live frames from standard input, one JSON line per final label on standard output.
 fn stream_stdin(s: &Session) -> Result<()> {
-    use std::io::BufRead;
     let meta = &s.meta;
+    if meta.model.variant.uses_video() && meta.model.input_mode == InputMode::Frames {
+        return Err(Error::usage(format!(
+            "{}: a frames-mode model takes images, and --stdin reads feature vectors; stream it \
+             with --trial, or give a features-mode model",
+            s.weights_path
+        )));
+    }
     let mut st = s.stream()?;
     let stride = meta.sample_stride();
     let stdout = std::io::stdout();
@@ -712,9 +721,9 @@ fn stream_stdin(s: &Session) -> Result<()> {
         mrgnet::io::live::columns(meta)
     );
     let (mut frame, mut lines) = (0usize, 0usize);
-    for line in std::io::stdin().lock().lines() {
+    let (mut input, mut line) = (std::io::stdin().lock(), String::new());
+    while mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line)? {
         lines += 1;
-        let line = line.map_err(|e| Error::io(format!("stdin:{lines}"), "read", &e))?;
         if line.trim().is_empty() {
             continue;
         }
@@ -754,7 +763,7 @@ fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
     let trial = ds.load_trial(&a.trial, k, &s.meta)?;
     let before = s.ctx().counters.snapshot();
     let start = Instant::now();
-    let r = mrgnet::report::replay(&s, &trial, None, |_, _| {})?;
+    let r = mrgnet::report::replay(&s, &trial, None, |_, _, _| {})?;
     let secs = start.elapsed().as_secs_f64();
     let c = s.ctx().counters.snapshot().since(&before);
     let n = r.latency_ms.len();

@@ -321,14 +321,14 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
 }
 
 /// Replay `trial` through a fresh stream, one sample each `period` (real time divided by the
-/// speed; `None`: as fast as the adapter goes). `each(final, latency_ms)` sees every label as
-/// it becomes final.
+/// speed; `None`: as fast as the adapter goes). `each(final, delay, latency_ms)` sees every
+/// label as it becomes final, `delay` samples after its own.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn replay(
     session: &Session,
     trial: &Trial,
     period: Option<std::time::Duration>,
-    mut each: impl FnMut(&Final, f64),
+    mut each: impl FnMut(&Final, usize, f64),
 ) -> Result<Replay> {
     let mut st = session.stream()?;
     let x = &trial.inputs;
@@ -349,7 +349,7 @@ pub fn replay(
         let finals = st.push(session, &sample)?;
         let ms = pushed.elapsed().as_secs_f64() * 1e3;
         for f in &finals {
-            each(f, ms);
+            each(f, t - f.sample, ms);
         }
         out.finals.extend(finals);
         out.latency_ms.push(ms);

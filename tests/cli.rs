@@ -421,6 +421,35 @@ fn stream_replays_a_trial_and_writes_what_predict_writes() {
         streamed,
         std::fs::read_to_string(offline.join("transcription.txt")).unwrap()
     );
+    // And its logits, sample by sample, on this real trial (the bound: 1e-4).
+    let samples = |dir: &std::path::Path| -> Vec<serde_json::Value> {
+        let text = std::fs::read_to_string(dir.join("predictions.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["samples"].as_array().unwrap().clone()
+    };
+    let (a, b) = (samples(&out), samples(&offline));
+    assert!(
+        a.len() > 1000 && a.len() == b.len(),
+        "{} {}",
+        a.len(),
+        b.len()
+    );
+    let mut worst = 0f64;
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x["label"], y["label"]);
+        for (p, q) in x["logits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(y["logits"].as_array().unwrap())
+        {
+            worst = worst.max((p.as_f64().unwrap() - q.as_f64().unwrap()).abs());
+        }
+    }
+    assert!(
+        worst < 1e-4,
+        "streamed logits differ from offline by {worst}"
+    );
     for f in ["predictions.csv", "predictions.json", "ribbon.png"] {
         assert!(out.join(f).exists(), "{f}");
     }
@@ -555,4 +584,31 @@ fn bench_stage_reports_one_submit_and_one_read_back_per_inference() {
     assert!(c["flops_executed"].as_u64() >= c["flops_necessary"].as_u64());
     assert!(c["peak_gpu_bytes"].as_u64().unwrap() > 0);
     assert_eq!(v["times_ms"].as_array().map(|a| a.len()), Some(2));
+}
+
+#[test]
+fn stream_refuses_models_that_see_ahead_and_options_live_input_cannot_use() {
+    let w = root().join(GOLDEN_WEIGHTS);
+    let (ok, _, stderr) = mrgnet(&["stream", "--stdin", "--weights", w.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("features_mrgnet_seed0.weights.safetensors: streaming needs a zero-delay causal model, this is an offline model"),
+        "{stderr}"
+    );
+    let s = root().join(STREAM_WEIGHTS);
+    for flag in [["--split", "2"], ["--speed", "4"]] {
+        let (ok, _, stderr) = mrgnet(&[
+            "stream",
+            "--stdin",
+            "--weights",
+            s.to_str().unwrap(),
+            flag[0],
+            flag[1],
+        ]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!("'{} <", flag[0])) && stderr.contains("cannot be used with"),
+            "{stderr}"
+        );
+    }
 }

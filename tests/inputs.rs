@@ -477,3 +477,64 @@ fn npy_features_are_read_and_checked() {
         .contains("dtype must be little-endian float32 or float16"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn live_lines_that_are_not_a_frame_name_their_line() {
+    use mrgnet::io::live::{parse_line, read_line, MAX_LINE_BYTES};
+    let mut meta = Weights::load(&fixture("features_mrgnet_zero_delay.weights.safetensors"))
+        .unwrap()
+        .meta;
+    // The fixture's normalisation is the identity; a real position's std is near 1 cm.
+    meta.normalisation.as_mut().unwrap().left_std[0] = 0.01;
+    let n = mrgnet::io::live::columns(&meta);
+    assert_eq!(n, 76 + 128);
+    let line = |v: &str, at: usize| {
+        let mut t = vec!["0.5"; n];
+        t[at] = v;
+        t.join(" ")
+    };
+    let f = parse_line("stdin", 3, &line("0.5", 0), &meta).unwrap();
+    assert_eq!(f.features.as_ref().map(Vec::len), Some(128));
+    assert!(f.arms.is_some());
+    let err = |l: &str| parse_line("stdin", 7, l, &meta).unwrap_err().to_string();
+    for (l, want) in [
+        (line("nan", 5), "stdin:7: NaN or infinite value 'nan'"),
+        (line("-inf", 80), "stdin:7: NaN or infinite value '-inf'"),
+        (line("x1", 2), "stdin:7: 'x1' is not a number"),
+        (
+            line("1e39", 100),
+            "stdin:7: '1e39' is beyond the range of f32",
+        ),
+        // Finite in f32, but not once z-scored.
+        (
+            line("3e38", meta.left_first_column),
+            "stdin:7: a kinematic value is too large",
+        ),
+        (
+            vec!["0.5"; 76].join(" "),
+            "stdin:7: 76 numbers, expected 204: 76 kinematic columns and 128 video features",
+        ),
+        (String::new(), "stdin:7: 0 numbers, expected 204"),
+    ] {
+        assert!(err(&l).contains(want), "{}", err(&l));
+    }
+
+    // Lines are read up to a cap, so input without newlines cannot grow memory without bound.
+    let text = format!("1 2\r\n3\n{}", "9".repeat(MAX_LINE_BYTES + 1));
+    let mut r = std::io::Cursor::new(text.into_bytes());
+    let mut buf = String::new();
+    assert!(read_line(&mut r, "stdin", 1, &mut buf).unwrap());
+    assert_eq!(buf, "1 2");
+    assert!(read_line(&mut r, "stdin", 2, &mut buf).unwrap());
+    assert_eq!(buf, "3");
+    let e = read_line(&mut r, "stdin", 3, &mut buf).unwrap_err();
+    assert!(
+        e.to_string().contains("stdin:3: line longer than 1 MiB"),
+        "{e}"
+    );
+    let mut r = std::io::Cursor::new(b"4 5\n\xff\n".to_vec());
+    assert!(read_line(&mut r, "stdin", 1, &mut buf).unwrap());
+    let e = read_line(&mut r, "stdin", 2, &mut buf).unwrap_err();
+    assert!(e.to_string().contains("stdin:2: not UTF-8 text"), "{e}");
+    assert!(!read_line(&mut r, "stdin", 3, &mut buf).unwrap());
+}

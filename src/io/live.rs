@@ -2,6 +2,8 @@
 //! frame's kinematics row as in the JIGSAWS files (76 numbers), then for video models that
 //! frame's feature vector. Every malformed line is an error naming its number.
 
+use std::io::BufRead;
+
 use crate::config::WeightsMeta;
 use crate::error::{shown, Error, Result};
 use crate::io::kinematics::row_inputs;
@@ -35,6 +37,13 @@ pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Res
                 format!("NaN or infinite value '{}'", shown(tok)),
             ));
         }
+        // The model computes in f32: a value past its range would reach the GPU as infinity.
+        if (v as f32).is_infinite() {
+            return Err(Error::file(
+                at(),
+                format!("'{}' is beyond the range of f32", shown(tok)),
+            ));
+        }
         vals.push(v);
     }
     if vals.len() != want {
@@ -57,10 +66,49 @@ pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Res
         (Some(norm), true) => Some(row_inputs(row, meta, norm)),
         _ => None,
     };
+    if let Some((l, r)) = &arms {
+        if l.iter().chain(r).any(|x| !x.is_finite()) {
+            return Err(Error::file(
+                at(),
+                "a kinematic value is too large: z-scored, it is beyond the range of f32",
+            ));
+        }
+    }
     let features = meta
         .model
         .variant
         .uses_video()
         .then(|| feats.iter().map(|&v| v as f32).collect());
     Ok(LiveFrame { arms, features })
+}
+
+/// The longest line a live stream takes. A line holds one frame, a few kilobytes of numbers; a
+/// cap keeps input without newlines from growing memory without bound.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// Read line `n` (1-based) of `source` into `buf`, without its line ending. `Ok(false)` at the
+/// end of input; an error for a line longer than [`MAX_LINE_BYTES`] or not UTF-8.
+pub fn read_line(r: &mut impl BufRead, source: &str, n: usize, buf: &mut String) -> Result<bool> {
+    let mut bytes = Vec::new();
+    let cap = MAX_LINE_BYTES as u64 + 1;
+    let got = std::io::Read::take(&mut *r, cap)
+        .read_until(b'\n', &mut bytes)
+        .map_err(|e| Error::io(format!("{source}:{n}"), "read", &e))?;
+    if got == 0 {
+        return Ok(false);
+    }
+    if bytes.last() == Some(&b'\n') {
+        bytes.pop();
+        if bytes.last() == Some(&b'\r') {
+            bytes.pop();
+        }
+    } else if got as u64 == cap {
+        return Err(Error::file(
+            format!("{source}:{n}"),
+            format!("line longer than {} MiB", MAX_LINE_BYTES >> 20),
+        ));
+    }
+    *buf = String::from_utf8(bytes)
+        .map_err(|_| Error::file(format!("{source}:{n}"), "not UTF-8 text"))?;
+    Ok(true)
 }
