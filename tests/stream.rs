@@ -260,3 +260,58 @@ fn streams_of_one_session_share_its_step_layout_weights() {
         }
     }
 }
+
+#[test]
+fn a_sample_that_does_not_fit_is_refused_and_the_stream_goes_on() {
+    let case = "features_mrgnet_zero_delay";
+    let s = session(case);
+    let (inputs, want_logits, _) = golden(case);
+    let mut st = s.stream().unwrap();
+    let mut got = Vec::new();
+    for t in 0..10 {
+        got.extend(st.push(&s, &Sample::of(&inputs, t)).unwrap());
+    }
+    let ok = Sample::of(&inputs, 10);
+    let (short, nan) = (vec![0.5; 12], vec![f32::NAN; 13]);
+    let other = session(case);
+    let refused =
+        |st: &mut mrgnet::model::stream::Stream, x: &Sample, s: &mrgnet::model::Session| {
+            st.push(s, x).unwrap_err().to_string()
+        };
+    for (x, want) in [
+        (
+            Sample {
+                left: Some(&short),
+                ..ok
+            },
+            "sample 10: left-arm kinematics has 12 values, expected 13",
+        ),
+        (
+            Sample {
+                right: Some(&nan),
+                ..ok
+            },
+            "sample 10: right-arm kinematics contains NaN or infinity",
+        ),
+        (
+            Sample { video: None, ..ok },
+            "sample 10: variant mrgnet needs video",
+        ),
+    ] {
+        let e = refused(&mut st, &x, &s);
+        assert!(e.contains(want), "{e}");
+    }
+    let e = refused(&mut st, &ok, &other);
+    assert!(e.contains("this stream belongs to another session"), "{e}");
+    // Nothing of a refused sample reached the state: the rest streams as if they never came.
+    assert_eq!(st.samples(), 10);
+    for t in 10..inputs.t {
+        got.extend(st.push(&s, &Sample::of(&inputs, t)).unwrap());
+    }
+    assert_close(
+        "after refused samples",
+        &logits_of(&got),
+        &want_logits,
+        1e-4,
+    );
+}
