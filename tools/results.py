@@ -329,6 +329,34 @@ def delay_cost(runs: dict[str, list[dict]]) -> list[str]:
     return ["", DELAY_HEAD, "", "| rows | folds | accuracy | edit | F1@50 | zero delay's accuracy cost |", "|---|---|---|---|---|---|"] + out
 
 
+LAG_HEAD = """## How late the online models recognise a gesture change
+
+Decision delay (above) is how long a label waits before it is final. Recognition lag is how many
+samples (at 10 Hz) after a true gesture change the prediction first names the new gesture: a model
+that sees nothing ahead must see some of a gesture before it can name it. Per row, over the
+gesture changes of every test trial of the folds listed (the fold weights in runs/ when the record
+was written; commit {commit}): the lag's median and mean, the share of changes missed (the new
+gesture predicted nowhere in its true segment), and the accuracy with every label moved k samples
+earlier, for the k in 0..{max_shift} that scores best. If moving the labels earlier gains little,
+the online models' accuracy is lost to wrong labels, not to late ones. Regenerate with `python -m
+tools.experiments.recognition_lag`, which writes `results/recognition_lag.json`."""
+
+
+def recognition_lag(rec: dict | None) -> list[str]:
+    """The recognition-lag section from `tools.experiments.recognition_lag`'s record."""
+    if not rec or not rec.get("rows"):
+        return []
+    out = ["", LAG_HEAD.format(commit=rec["commit"], max_shift=rec["max_shift"]), "",
+           "| row | folds | trials | gesture changes | lag median / mean | missed | accuracy | best k | accuracy moved k earlier |",
+           "|---|---|---:|---:|---|---:|---:|---:|---:|"]
+    for name in sorted(rec["rows"], key=order_key):
+        r = rec["rows"][name]
+        out.append(f"| {name} | {', '.join(map(str, r['folds']))} | {r['trials']} | {r['changes']} | "
+                   f"{r['lag_median']:.0f} / {r['lag_mean']:.1f} | {100 * r['missed']:.0f}% | {r['accuracy']:.1f} | "
+                   f"{r['best_shift']} | {r['accuracy_at_best_shift']:.1f} (+{r['accuracy_at_best_shift'] - r['accuracy']:.1f}) |")
+    return out
+
+
 def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
     out, spans = [], []
@@ -729,6 +757,8 @@ def write(results: Path, out: Path) -> None:
     lines += paired(runs)
     lines += recipes(runs)
     lines += delay_cost(runs)
+    lag_path = Path(results) / "recognition_lag.json"
+    lines += recognition_lag(json.loads(lag_path.read_text()) if lag_path.is_file() else None)
     diag_path = Path(results) / "diagnosis.json"
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
     lines += diagnosis(diag, out.parent)

@@ -8,7 +8,8 @@ has to see some of a gesture before it can name it, so its lag is above 0 even a
     python -m tools.experiments.recognition_lag [--runs runs] [--data ../shared/jigsaws] [ROW ...]
 
 reads the LOUO fold weights of each row in runs/ (default: the four kernel-9 online rows), runs
-every fold's test trials, and prints per row:
+every fold's test trials, writes `results/recognition_lag.json` (`--json`; `python -m tools
+results` renders it into docs/results.md) and prints per row:
 
 - the lag over the true gesture changes (the first of each trial is not a change): median and
   mean, in samples at 10 Hz, and the share missed, where the new gesture is not predicted
@@ -22,6 +23,7 @@ A few seconds per fold on one CPU thread.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -30,7 +32,7 @@ import numpy as np
 from .. import export
 from ..diagnose import fold_weights
 from ..metrics import segments
-from ..train import predict, weights_norm, weights_test_trials
+from ..train import predict, tool_commit, weights_norm, weights_test_trials
 
 ROWS = (
     "mrgnet_zero_delay@smooth_cosine_lstmdrop_k9",
@@ -105,20 +107,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("rows", nargs="*", default=list(ROWS), help="rows of the results page (default: the kernel-9 online rows)")
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--data", type=Path, default=Path("../shared/jigsaws"))
+    ap.add_argument("--json", type=Path, default=Path("results/recognition_lag.json"))
     a = ap.parse_args(argv)
     weights = fold_weights(a.runs)
+    record = {"commit": tool_commit(), "max_shift": MAX_SHIFT, "rows": {}}
     print("| row | folds | trials | changes | lag median / mean (samples) | missed | accuracy | best shift | accuracy moved earlier by it |")
     print("|---|---|---:|---:|---|---:|---:|---:|---:|")
     for row in a.rows:
         if row not in weights:
             print(f"{row}: no fold weights in {a.runs}", file=sys.stderr)
             continue
-        r = row_report(weights[row], a.data, log=lambda m: print(m, file=sys.stderr))
+        r = record["rows"][row] = row_report(weights[row], a.data, log=lambda m: print(m, file=sys.stderr))
         print(
             f"| {row} | {', '.join(map(str, r['folds']))} | {r['trials']} | {r['changes']} | "
             f"{r['lag_median']:.0f} / {r['lag_mean']:.1f} | {100 * r['missed']:.0f}% | {r['accuracy']:.1f} | "
             f"{r['best_shift']} | {r['accuracy_at_best_shift']:.1f} |"
         )
+    a.json.parent.mkdir(parents=True, exist_ok=True)
+    a.json.write_text(json.dumps(record, indent=1) + "\n")
+    print(f"wrote {a.json}", file=sys.stderr)
     return 0
 
 

@@ -352,3 +352,17 @@ def test_the_zero_delay_search_has_its_own_section_records_and_winner(tmp_path):
     assert "**Zero-delay search, stage 1 winner: `smooth_cosine_lstmdrop_k9`** (criterion 75.5)." in text
     assert "The zero-delay search's current choice is `smooth_cosine_lstmdrop_k9`" in text
     assert "tuning-unseen-zero-delay" not in [line.split(" | ")[0].strip("| ") for line in text.splitlines() if line.startswith("| ")]
+
+
+def test_the_recognition_lag_record_gets_its_section(tmp_path):
+    write_records(tmp_path / "results", [record("pure_kin_zero_delay@k9", 0, 1, 80.0, 70.0)])
+    out = tmp_path / "results.md"
+    results.write(tmp_path / "results", out)
+    assert "## How late the online models recognise" not in out.read_text()
+    row = {"folds": [1, 2], "trials": 10, "changes": 180, "lag_median": 2.0, "lag_mean": 3.25, "missed": 0.06,
+           "accuracy": 74.8, "best_shift": 1, "accuracy_at_best_shift": 75.3}
+    (tmp_path / "results" / "recognition_lag.json").write_text(json.dumps({"commit": "abc1234", "max_shift": 30, "rows": {"pure_kin_zero_delay@k9": row}}))
+    results.write(tmp_path / "results", out)
+    text = out.read_text()
+    assert "commit abc1234" in text and "for the k in 0..30" in text
+    assert "| pure_kin_zero_delay@k9 | 1, 2 | 10 | 180 | 2 / 3.2 | 6% | 74.8 | 1 | 75.3 (+0.5) |" in text
