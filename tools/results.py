@@ -336,8 +336,9 @@ samples (at 10 Hz) after a true gesture change the prediction first names the ne
 that sees nothing ahead must see some of a gesture before it can name it. Per row, over the
 gesture changes of every test trial of the folds listed (the fold weights in runs/ when the record
 was written; commit {commit}): the lag's median and mean, the share of changes missed (the new
-gesture predicted nowhere in its true segment), and the accuracy with every label moved k samples
-earlier, for the k in 0..{max_shift} that scores best. If moving the labels earlier gains little,
+gesture predicted nowhere in its true segment), the accuracy (a mean over trials, so it can differ
+from the table's mean over folds in the last digit), and the accuracy with every label moved k
+samples earlier, for the k in 0..{max_shift} that scores best. If moving the labels earlier gains little,
 the online models' accuracy is lost to wrong labels, not to late ones. Regenerate with `python -m
 tools.experiments.recognition_lag`, which writes `results/recognition_lag.json`."""
 
@@ -606,7 +607,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
                                    {zd_stage.incumbent.name: "the incumbent, the zero-delay default's recipe when the search was declared"})
     lines += ["", ZERO_DELAY_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), vals=", ".join(validation_user(k) for k in TUNE_FOLDS))] + table
     if zd_winner:
-        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows, once run, are `mrgnet_zero_delay@{zd_winner}` and `mrgnet_causal@{zd_winner}`."]
+        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows are `mrgnet_zero_delay@{zd_winner}` and `mrgnet_causal@{zd_winner}` in the table above (once run)."]
     return lines, standing
 
 
