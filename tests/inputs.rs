@@ -344,6 +344,50 @@ fn kinematics_shorter_than_the_video_is_refused() {
 }
 
 #[test]
+fn kinematics_past_the_range_of_f32_are_refused_by_line_or_frame() {
+    let (_, mut w) = session();
+    let row = vec!["0.25"; 76].join(" ");
+    let e = parse_kinematics(
+        "k.txt",
+        &format!(
+            "{row}
+{}
+",
+            row.replacen("0.25", "1e39", 1)
+        ),
+        76,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("k.txt:2: '1e39' is beyond the range of f32"),
+        "{e}"
+    );
+    // Finite in f32 as read, but not once z-scored by a small std.
+    w.meta.normalisation.as_mut().unwrap().left_std[0] = 0.01;
+    let mut big: Vec<&str> = vec!["0.25"; 76];
+    big[w.meta.left_first_column] = "3e38";
+    let kin = parse_kinematics(
+        "k.txt",
+        &format!(
+            "{row}
+{}
+",
+            big.join(" ")
+        ),
+        76,
+    )
+    .unwrap();
+    let e = model_inputs(&kin, &[0, 1], &w.meta)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("k.txt: frame 1: a kinematic value is too large"),
+        "{e}"
+    );
+}
+
+#[test]
 fn features_files_are_checked() {
     let dir = std::env::temp_dir().join(format!("mrgnet-feat-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

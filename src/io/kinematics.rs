@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use crate::config::{Normalisation, WeightsMeta};
-use crate::error::{Error, Result};
+use crate::error::{shown, Error, Result};
 
 /// Rows of a kinematics file, `columns` values each.
 #[derive(Debug, Clone)]
@@ -36,13 +36,7 @@ pub fn parse_kinematics(path: &str, text: &str, columns: usize) -> Result<Kinema
         let at = || format!("{path}:{}", n + 1);
         let before = rows.len();
         for tok in line.split_whitespace() {
-            let v: f64 = tok
-                .parse()
-                .map_err(|_| Error::file(at(), format!("'{tok}' is not a number")))?;
-            if !v.is_finite() {
-                return Err(Error::file(at(), format!("NaN or infinite value '{tok}'")));
-            }
-            rows.push(v);
+            rows.push(parse_value(tok, at)?);
         }
         let got = rows.len() - before;
         if got != 0 && got != columns {
@@ -61,6 +55,31 @@ pub fn parse_kinematics(path: &str, text: &str, columns: usize) -> Result<Kinema
         rows,
     })
 }
+
+/// One number of a kinematics row (a file's or a live stream's): finite, and within f32's
+/// range, since the model computes in f32 and a value past it would reach the GPU as infinity.
+pub fn parse_value(tok: &str, at: impl Fn() -> String) -> Result<f64> {
+    let v: f64 = tok
+        .parse()
+        .map_err(|_| Error::file(at(), format!("'{}' is not a number", shown(tok))))?;
+    if !v.is_finite() {
+        return Err(Error::file(
+            at(),
+            format!("NaN or infinite value '{}'", shown(tok)),
+        ));
+    }
+    if (v as f32).is_infinite() {
+        return Err(Error::file(
+            at(),
+            format!("'{}' is beyond the range of f32", shown(tok)),
+        ));
+    }
+    Ok(v)
+}
+
+/// What a row whose z-scored inputs overflow f32 is told.
+pub const Z_OVERFLOW: &str =
+    "a kinematic value is too large: z-scored, it is beyond the range of f32";
 
 pub fn read_kinematics(path: &Path, columns: usize) -> Result<Kinematics> {
     parse_kinematics(&path.display().to_string(), &read_text(path)?, columns)
@@ -110,7 +129,8 @@ pub fn model_inputs(
     let mut left = Vec::with_capacity(frames.len() * 13);
     let mut right = Vec::with_capacity(frames.len() * 13);
     for &f in frames {
-        let (l, r) = row_inputs(kin.row(f), meta, norm);
+        let (l, r) = row_inputs(kin.row(f), meta, norm)
+            .ok_or_else(|| Error::file(&kin.path, format!("frame {f}: {Z_OVERFLOW}")))?;
         left.extend(l);
         right.extend(r);
     }
@@ -118,16 +138,22 @@ pub fn model_inputs(
 }
 
 /// Both arms' 13 z-scored inputs from one row of `meta.kin_columns` values (a live stream's
-/// row; `model_inputs` applies the same to every sample of a file).
-pub fn row_inputs(row: &[f64], meta: &WeightsMeta, norm: &Normalisation) -> ([f32; 13], [f32; 13]) {
-    let z = |first: usize, mean: &[f32], std: &[f32]| {
+/// row; `model_inputs` applies the same to every sample of a file); `None` if one overflows.
+pub fn row_inputs(
+    row: &[f64],
+    meta: &WeightsMeta,
+    norm: &Normalisation,
+) -> Option<([f32; 13], [f32; 13])> {
+    let z = |first: usize, mean: &[f32], std: &[f32]| -> [f32; 13] {
         let x = arm_inputs(row, first);
         std::array::from_fn(|j| ((x[j] - mean[j] as f64) / std[j] as f64) as f32)
     };
-    (
+    let (l, r) = (
         z(meta.left_first_column, &norm.left_mean, &norm.left_std),
         z(meta.right_first_column, &norm.right_mean, &norm.right_std),
-    )
+    );
+    // None where a value, finite as read, overflows f32 once z-scored ([`Z_OVERFLOW`]).
+    l.iter().chain(&r).all(|x| x.is_finite()).then_some((l, r))
 }
 
 #[cfg(test)]

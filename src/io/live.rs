@@ -5,8 +5,8 @@
 use std::io::BufRead;
 
 use crate::config::WeightsMeta;
-use crate::error::{shown, Error, Result};
-use crate::io::kinematics::row_inputs;
+use crate::error::{Error, Result};
+use crate::io::kinematics::{parse_value, row_inputs, Z_OVERFLOW};
 
 /// One frame of a live stream: both arms' z-scored model inputs (for models that take
 /// kinematics) and the video features (for models that take video).
@@ -28,23 +28,7 @@ pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Res
     let want = columns(meta);
     let mut vals = Vec::with_capacity(want);
     for tok in line.split_whitespace() {
-        let v: f64 = tok
-            .parse()
-            .map_err(|_| Error::file(at(), format!("'{}' is not a number", shown(tok))))?;
-        if !v.is_finite() {
-            return Err(Error::file(
-                at(),
-                format!("NaN or infinite value '{}'", shown(tok)),
-            ));
-        }
-        // The model computes in f32: a value past its range would reach the GPU as infinity.
-        if (v as f32).is_infinite() {
-            return Err(Error::file(
-                at(),
-                format!("'{}' is beyond the range of f32", shown(tok)),
-            ));
-        }
-        vals.push(v);
+        vals.push(parse_value(tok, at)?);
     }
     if vals.len() != want {
         let video = if meta.model.variant.uses_video() {
@@ -63,17 +47,11 @@ pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Res
     }
     let (row, feats) = vals.split_at(meta.kin_columns);
     let arms = match (&meta.normalisation, meta.model.variant.uses_kinematics()) {
-        (Some(norm), true) => Some(row_inputs(row, meta, norm)),
+        (Some(norm), true) => {
+            Some(row_inputs(row, meta, norm).ok_or_else(|| Error::file(at(), Z_OVERFLOW))?)
+        }
         _ => None,
     };
-    if let Some((l, r)) = &arms {
-        if l.iter().chain(r).any(|x| !x.is_finite()) {
-            return Err(Error::file(
-                at(),
-                "a kinematic value is too large: z-scored, it is beyond the range of f32",
-            ));
-        }
-    }
     let features = meta
         .model
         .variant
@@ -89,11 +67,12 @@ pub const MAX_LINE_BYTES: usize = 1 << 20;
 /// Read line `n` (1-based) of `source` into `buf`, without its line ending. `Ok(false)` at the
 /// end of input; an error for a line longer than [`MAX_LINE_BYTES`] or not UTF-8.
 pub fn read_line(r: &mut impl BufRead, source: &str, n: usize, buf: &mut String) -> Result<bool> {
+    let at = format!("{source}:{n}");
     let mut bytes = Vec::new();
     let cap = MAX_LINE_BYTES as u64 + 1;
     let got = std::io::Read::take(&mut *r, cap)
         .read_until(b'\n', &mut bytes)
-        .map_err(|e| Error::io(format!("{source}:{n}"), "read", &e))?;
+        .map_err(|e| Error::io(&at, "read", &e))?;
     if got == 0 {
         return Ok(false);
     }
@@ -104,11 +83,10 @@ pub fn read_line(r: &mut impl BufRead, source: &str, n: usize, buf: &mut String)
         }
     } else if got as u64 == cap {
         return Err(Error::file(
-            format!("{source}:{n}"),
+            at,
             format!("line longer than {} MiB", MAX_LINE_BYTES >> 20),
         ));
     }
-    *buf = String::from_utf8(bytes)
-        .map_err(|_| Error::file(format!("{source}:{n}"), "not UTF-8 text"))?;
+    *buf = String::from_utf8(bytes).map_err(|_| Error::file(at, "not UTF-8 text"))?;
     Ok(true)
 }

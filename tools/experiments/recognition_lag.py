@@ -85,7 +85,7 @@ def row_report(files: list[tuple[int, int, Path]], root: Path, log=print) -> dic
             preds.append(pred)
             trues.append(true)
         log(f"  seed {seed} split {split}: {len(preds)} trials so far")
-    # Accuracy per trial, then the mean, as the results page averages trials.
+    # Accuracy per trial, then the mean over trials (the results page's table averages folds).
     acc = [[shifted_accuracy(p, t, k) for p, t in zip(preds, trues)] for k in range(MAX_SHIFT + 1)]
     means = [float(np.mean(a)) for a in acc]
     best = int(np.argmax(means))
