@@ -228,11 +228,11 @@ def diagnose(root: Path, runs: Path, out_json: Path, docs: Path | None, device="
     report = {"commit": tool_commit(), "lstm_windows": list(LSTM_WINDOWS), "window": WINDOW, "variants": {}}
     tests: dict[tuple, list] = {}  # test trials per (split, features, gestures)
     for variant, files in weights.items():
-        # The probes take apart the paper's arm branch (an ED-TCN beside an LSTM); a model with
-        # the LSTM inside its ED-TCN has no such parts.
-        files = [f for f in files if export.read_config(f[2])["model"].get("arm_lstm", "parallel") == "parallel"]
+        # The probes take apart the paper's arm branch (an ED-TCN beside an LSTM) at 10 Hz; a
+        # model with the LSTM inside its ED-TCN has no such parts.
+        files = [f for f in files if (c := export.read_config(f[2]))["model"].get("arm_lstm", "parallel") == "parallel" and export.sample_stride(c) == 1]
         if not files:
-            log(f"{variant}: skipped (its arm LSTM sits in the ED-TCN; the probes are of the paper's arm branch)")
+            log(f"{variant}: skipped (its arm LSTM sits in the ED-TCN, or it runs below 10 Hz; the probes are of the paper's arm branch at 10 Hz)")
             continue
         rows = []
         for seed, split, path in files:

@@ -10,7 +10,10 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from .jigsaws import FEATURE_FRAMES
 from .model import ModelConfig, MRGNet
+
+SOURCE_RATE_HZ = 30
 
 FORMAT = "mrgnet-weights"
 # 2 added model.zero_delay; a version-1 file is read as zero_delay false. 3 added
@@ -24,14 +27,22 @@ def version_for(cfg: ModelConfig) -> int:
     return FORMAT_VERSION if cfg.arm_lstm != "parallel" else 2
 
 
-def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None) -> dict:
+def sample_rate_hz(sample_stride: int) -> float | int:
+    """The rate of a model that takes every `sample_stride`-th 10 Hz sample; a whole rate is
+    written as an integer, as files had it before the stride."""
+    rate = SOURCE_RATE_HZ / (FEATURE_FRAMES * sample_stride)
+    return int(rate) if rate.is_integer() else rate
+
+
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1) -> dict:
     config = {
         "format": FORMAT,
         "version": version_for(cfg),
         "model": cfg.to_dict(),
         "gestures": gestures,
-        "sample_rate_hz": 10,
-        "source_rate_hz": 30,
+        # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
+        "sample_rate_hz": sample_rate_hz(sample_stride),
+        "source_rate_hz": SOURCE_RATE_HZ,
         "kinematics": {
             "columns_total": 76,
             "left_first_column": 38,
@@ -47,14 +58,14 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
     return {"mrgnet": json.dumps(config)}
 
 
-def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None) -> None:
+def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1) -> None:
     if len(gestures) != model.cfg.num_classes:
         raise ValueError(f"{len(gestures)} gesture names for {model.cfg.num_classes} classes")
     tensors = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
     # BatchNorm's step counter is training state the engine does not need.
     tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra))
+    save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra, sample_stride))
     # safetensors creates the file private (0600); a weights file is for sharing, so it gets
     # the mode any new file gets under the user's umask.
     umask = os.umask(0)
@@ -92,3 +103,12 @@ def load(path: Path) -> tuple[MRGNet, dict]:
         raise ValueError(f"{path}: missing tensors {missing}, unexpected {unexpected}")
     model.eval()
     return model, cfg
+
+
+def sample_stride(config: dict) -> int:
+    """How many of the features' 10 Hz samples a weights file's model steps per sample."""
+    frames = config["source_rate_hz"] / config["sample_rate_hz"]
+    stride = round(frames / FEATURE_FRAMES)
+    if stride < 1 or abs(frames - stride * FEATURE_FRAMES) > 1e-6 * frames:
+        raise ValueError(f"sample_rate_hz {config['sample_rate_hz']}: a model here takes every k-th sample of the {SOURCE_RATE_HZ / FEATURE_FRAMES:g} Hz features")
+    return stride

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 KIN_COLUMNS = 76
+# The features' samples are every 3rd 30 Hz frame (10 Hz).
+FEATURE_FRAMES = 3
 # 0-based first column of each arm's 19 patient-side (slave) variables.
 SLAVE_LEFT = 38
 SLAVE_RIGHT = 57
@@ -201,6 +203,15 @@ class Trial:
     @property
     def has_kinematics(self) -> bool:
         return self.left is not None
+
+    def every(self, stride: int) -> "Trial":
+        """Every `stride`-th sample from the first: the trial as a model at 1/stride of the
+        rate takes it (what the engine reads from the same features)."""
+        if stride == 1:
+            return self
+        pick = slice(None, None, stride)
+        arm = (lambda a: None if a is None else a[pick])
+        return Trial(self.name, self.frames[pick], self.video[pick], arm(self.left), arm(self.right), self.labels[pick])
 
 
 def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str = "Suturing") -> Trial:

@@ -26,7 +26,8 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
     max_prob_diff = 0.0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for t in test:
+        # The engine takes every stride-th sample of the features, as the model was trained.
+        for t in (t.every(export.sample_stride(cfg)) for t in test):
             out = Path(tmp) / t.name
             cmd = [str(engine), "predict", "--weights", str(weights), "--data", str(root), "--trial", t.name, "--split", str(split), "--out", str(out)]
             subprocess.run(cmd, check=True, capture_output=True, text=True)

@@ -26,6 +26,8 @@ import torch.nn.functional as F
 from .model import ARM_LSTMS
 
 SCHEDULES = ("constant", "cosine")
+# 10 Hz / 10 = 1 Hz, below which a gesture (about 5 s on average) spans a handful of samples.
+MAX_SAMPLE_STRIDE = 10
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,10 @@ class Recipe:
     arm_lstm: str = "parallel"
     # The kernel of every ED-TCN convolution; None keeps the model's (the paper's 51).
     kernel: int | None = None
+    # The model takes every `sample_stride`-th 10 Hz sample (3: 3.3 Hz), as Lea et al.'s ED-TCN
+    # runs below 10 Hz; each 10 Hz sample is scored with the label of the last one taken at or
+    # before it, so rows at any stride are scored on the same samples.
+    sample_stride: int = 1
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -64,6 +70,8 @@ class Recipe:
         # The engine takes kernels up to 1025 (src/config.rs).
         if self.kernel is not None and not 2 <= self.kernel <= 1025:
             raise ValueError(f"recipe {self.name}: kernel must be None or 2 to 1025, got {self.kernel}")
+        if not 1 <= self.sample_stride <= MAX_SAMPLE_STRIDE:
+            raise ValueError(f"recipe {self.name}: sample_stride must be 1 to {MAX_SAMPLE_STRIDE}, got {self.sample_stride}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -118,6 +126,20 @@ STAGE_3 = (
     dataclasses.replace(WINNER_2, name="smooth_cosine_lstmdrop02_mid", lstm_dropout=0.2),
     dataclasses.replace(WINNER_2, name="smooth_cosine_mid", lstm_dropout=0.0),
 )
+WINNER_3 = STAGE_3[1]
+# Stage 4, declared after stage 3 had its winner and before any stage-4 run, when none of that
+# winner's LOUO folds had finished. Lea et al.'s ED-TCN, whose committed predictions for these
+# folds reach 81-83% and edit 84-85 from either modality alone, runs at 2 to 3 Hz with a kernel
+# of 5 to 10 s, where ours runs at 10 Hz; docs/model.md, "How Lea's own ED-TCN differs". Each
+# candidate changes one thing of the incumbent, the sample rate, keeping the kernel's span in
+# seconds (51 samples at 10 Hz, 5.1 s): 3.3 Hz with kernel 17, and Lea's video rate, 2 Hz, with
+# kernel 11. The same number of optimiser steps at a third or a fifth of the samples. Stage 3's
+# protocol (unseen features, same folds, criterion and halving); the incumbent's stage-3 runs
+# are reused.
+STAGE_4 = (
+    dataclasses.replace(WINNER_3, name="smooth_cosine_mid_s3", sample_stride=3, kernel=17),
+    dataclasses.replace(WINNER_3, name="smooth_cosine_mid_s5", sample_stride=5, kernel=11),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -141,7 +163,12 @@ class Stage:
             raise ValueError(f"stage features must be one of {', '.join(FEATURES)}, got {self.features!r}")
 
 
-STAGES = (Stage(None, STAGE_1), Stage(WINNER_1, STAGE_2), Stage(WINNER_2, STAGE_3, features="unseen", reentered=(WINNER_1,)))
+STAGES = (
+    Stage(None, STAGE_1),
+    Stage(WINNER_1, STAGE_2),
+    Stage(WINNER_2, STAGE_3, features="unseen", reentered=(WINNER_1,)),
+    Stage(WINNER_3, STAGE_4, features="unseen"),
+)
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
 # LSTMs beside the ED-TCNs. The offline winner's graph, the LSTMs at the bottleneck, did not fit
@@ -155,7 +182,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 HALVING_MARGIN = 10.0
 

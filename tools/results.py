@@ -438,7 +438,7 @@ after the stage-2 winner's LOUO folds {prompted} had been seen, so no fold is cl
 3's choice.
 Reproduce: `python -m tools tune --stage N --recipes NAME` (without them: the last stage's
 entrants; a run skips folds already in `results/tuning/`, or `results/tuning-unseen/` for
-stage 3, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
+stages 3 and 4, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
 STAGE_TEXT = {
@@ -462,6 +462,16 @@ earlier run is reused, so the incumbent and stage 1's winner run again, and the 
 lower the incumbent's arm dropout to 0.2 and to none. The choice is still made on validation
 users only, but the change of protocol and which candidates to declare were both prompted by
 those test users' scores.""",
+    4: """Declared after stage 3 named its winner and before any stage-4 run, when none of that
+winner's LOUO folds had finished (stage 1's and stage 2's winners' LOUO rows had been seen).
+Lea et al.'s ED-TCN, whose committed predictions for these folds reach 81-83% accuracy and edit
+84-85 from either modality alone, runs at 2 to 3 Hz with a kernel of 5 to 10 s; ours runs at
+10 Hz (`docs/model.md`, "How Lea's own ED-TCN differs"). Each candidate changes one thing of
+the incumbent, the sample rate, and keeps the kernel's span in seconds (51 samples at 10 Hz,
+5.1 s): every 3rd 10 Hz sample (3.3 Hz) with kernel 17, and every 5th (2 Hz, Lea's video rate)
+with kernel 11. A 10 Hz sample the model skips is scored with the label of the last sample it
+took, so every stage scores the same samples. Stage 3's protocol; the incumbent's stage-3 runs
+are reused.""",
 }
 
 

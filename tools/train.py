@@ -91,6 +91,14 @@ def predict(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device) -> t
     return logits.argmax(axis=1), logits
 
 
+def predict_rows(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1) -> np.ndarray:
+    """A label for every sample of `trial` from a model that takes every `stride`-th: each
+    sample gets the label of the last one taken at or before it, as the engine's segments hold
+    a label until the next sample."""
+    labels, _ = predict(model, trial.every(stride), norm, device)
+    return np.repeat(labels, stride)[: len(trial.labels)]
+
+
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:
     """Backpropagate the batch's loss (class-weighted cross entropy, mean over its frames, plus
     the smoothing term, mean over its neighbouring pairs) trial by trial, adding up gradients.
@@ -169,6 +177,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     key holds them in its recipe part)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+    trials = [t.every(recipe.sample_stride) for t in trials]
     model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     weights = class_weights(trials, cfg.num_classes).to(device)
@@ -269,9 +278,10 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device) -> dict:
-    """Metrics per trial, each run alone as the engine runs it."""
-    return {t.name: trial_metrics(predict(model, t, norm if model.cfg.uses_kinematics else None, device)[0], t.labels) for t in trials}
+def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1) -> dict:
+    """Metrics per trial over all its 10 Hz samples, each trial run alone as the engine runs it
+    (taking every `stride`-th sample)."""
+    return {t.name: trial_metrics(predict_rows(model, t, norm if model.cfg.uses_kinematics else None, device, stride), t.labels) for t in trials}
 
 
 def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
@@ -279,7 +289,7 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
     commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
     trained = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=commit)
     model, train_s = trained.model, trained.seconds
-    per_trial = score(model, scored, norm, device)
+    per_trial = score(model, scored, norm, device, recipe.sample_stride)
     return model, {
         "recipe": recipe.to_dict(),
         "seed": seed,
@@ -320,7 +330,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
             continue
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
-        fresh = score(model, test, weights_norm(model, cfg), device)
+        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg))
         same = set(fresh) == set(rec["trials"]) and all(
             abs(fresh[n][k] - v) < 1e-9 for n, m in rec["trials"].items() for k, v in m.items() if k in fresh[n]
         )
@@ -363,7 +373,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     checkpoint.unlink(missing_ok=True)
     runs.mkdir(parents=True, exist_ok=True)
     provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, provenance)
+    export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, provenance, recipe.sample_stride)
     m = record["mean"]
     log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
     return record
@@ -433,7 +443,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     trained = train_model(cfg, trials, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
     model, seconds = trained.model, trained.seconds
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    export.save(model, out, vocab, norm, provenance)
+    export.save(model, out, vocab, norm, provenance, recipe.sample_stride)
     checkpoint.unlink(missing_ok=True)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 

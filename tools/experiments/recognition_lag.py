@@ -32,7 +32,7 @@ import numpy as np
 from .. import export
 from ..diagnose import fold_weights
 from ..metrics import segments
-from ..train import predict, tool_commit, weights_norm, weights_test_trials
+from ..train import predict_rows, tool_commit, weights_norm, weights_test_trials
 
 ROWS = (
     "mrgnet_zero_delay@smooth_cosine_lstmdrop_k9",
@@ -76,7 +76,8 @@ def row_report(files: list[tuple[int, int, Path]], root: Path, log=print) -> dic
     for seed, split, path in files:
         model, cfg = export.load(path)
         for trial in weights_test_trials(root, split, cfg)[0]:
-            pred, _ = predict(model, trial, weights_norm(model, cfg), "cpu")
+            # Lags in 10 Hz samples, whatever the model's rate.
+            pred = predict_rows(model, trial, weights_norm(model, cfg), "cpu", export.sample_stride(cfg))
             true = np.asarray(trial.labels)
             got, miss = change_lags(pred, true)
             lags += got

@@ -62,3 +62,20 @@ def test_a_version_that_is_not_an_integer_is_refused_as_the_engine_refuses_it(tm
     save_file(load_file(str(p)), str(p), metadata={"mrgnet": json.dumps(meta)})
     with pytest.raises(ValueError, match="expected mrgnet-weights v1 or v2 or v3"):
         export.read_config(p)
+
+
+@pytest.mark.parametrize("stride, rate", [(1, 10), (3, 10 / 3), (5, 2)])
+def test_a_models_sample_stride_is_its_sample_rate(tmp_path, stride, rate):
+    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3)
+    p = tmp_path / "w.safetensors"
+    export.save(MRGNet(cfg), p, ["G1", "G2", "G3"], None, sample_stride=stride)
+    meta = export.read_config(p)
+    # A whole rate stays an integer in the file, as before the stride.
+    assert meta["sample_rate_hz"] == rate and type(meta["sample_rate_hz"]) is type(rate)
+    assert meta["source_rate_hz"] == 30 and export.sample_stride(meta) == stride
+
+
+@pytest.mark.parametrize("rate", [7, 20, 0.5 * 10 / 3 * 1.01])
+def test_a_rate_that_is_no_whole_step_of_the_features_is_refused(rate):
+    with pytest.raises(ValueError, match="takes every k-th sample of the 10 Hz features"):
+        export.sample_stride({"sample_rate_hz": rate, "source_rate_hz": 30})

@@ -23,7 +23,7 @@ def test_paper_recipe_is_the_papers():
 
 
 def test_each_later_candidate_changes_one_thing_of_its_incumbent():
-    first, second, third = STAGES
+    first, second, third, _ = STAGES
     assert first.incumbent is None and first.candidates[0] is PAPER and WINNER_1 in first.candidates
     assert second.incumbent is WINNER_1 and WINNER_2 in second.candidates and third.incumbent is WINNER_2
     for stage in (second, third):
@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer", "unseen"]
+    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen"]
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -285,8 +285,12 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
 
     ran = []
     monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, features, **kw: ran.append((r.name, k, features)))
-    assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
+    ran.clear()
+    # Without --stage, the last stage: stage 4, whose incumbent is stage 3's winner.
+    assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[3].incumbent,) + STAGES[3].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -299,19 +303,19 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
 
     record("tuning", WINNER_2.name, 95.0)
     record("tuning", "smooth_cosine_mid", 50.0)
-    assert main(["tune", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "3", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [("smooth_cosine_mid", 4, "unseen")]
     ran.clear()
     record("tuning-unseen", WINNER_2.name, 95.0)
     record("tuning-unseen", "smooth_cosine_mid", 50.0)
-    assert main(["tune", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
+    assert main(["tune", "--stage", "3", "--recipes", "smooth_cosine_mid", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
-    assert main(["tune", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
+    assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "4", "--results", str(tmp_path)]) == 2
-    assert "no stage 4: the offline search has stages 1 to 3" in capsys.readouterr().err
+    assert main(["tune", "--stage", "5", "--results", str(tmp_path)]) == 2
+    assert "no stage 5: the offline search has stages 1 to 4" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 3" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 4" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -392,3 +396,46 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
     assert seen["cfg"].causal and seen["cfg"].zero_delay and rec["zero_delay"] and rec["features"] == "split_2"
     assert seen["checkpoint"].name.startswith("tuning-unseen-zero-delay_mrgnet@smooth_cosine_lstmdrop_mid_k9")
     assert (tmp_path / "results" / "tuning-unseen-zero-delay" / "mrgnet@smooth_cosine_lstmdrop_mid_k9" / "seed0" / "split_1.json").is_file()
+
+
+def test_a_sample_stride_trains_on_every_kth_sample_and_scores_every_sample():
+    from tools.metrics import trial_metrics
+    from tools.train import predict, predict_rows, score
+
+    trials = synthetic_trials(t=48)
+    norm = jigsaws.normalisation(trials)
+    cfg = ModelConfig(**SMALL)
+    r = Recipe(name="s3", epochs=2, batch_size=2, sample_stride=3)
+    torch.set_num_threads(1)
+    strided = train_model(cfg, trials, norm, 4, torch.device("cpu"), r, log=lambda _: None).model
+    # The same as training at the full rate on trials cut to every 3rd sample beforehand.
+    cut = [t.every(3) for t in trials]
+    assert [len(t.labels) for t in cut] == [16] * 4 and np.array_equal(cut[0].frames, np.arange(16) * 9)
+    direct = train_model(cfg, cut, norm, 4, torch.device("cpu"), dataclasses.replace(r, sample_stride=1), log=lambda _: None).model
+    for (name, p), q in zip(strided.state_dict().items(), direct.state_dict().values()):
+        assert torch.equal(p, q), name
+    # Every 10 Hz sample gets the label of the last sample the model took.
+    t = dataclasses.replace(trials[0], labels=trials[0].labels[:47], video=trials[0].video[:47], left=trials[0].left[:47], right=trials[0].right[:47], frames=trials[0].frames[:47])
+    rows = predict_rows(strided, t, norm, torch.device("cpu"), 3)
+    taken, _ = predict(strided, t.every(3), norm, torch.device("cpu"))
+    assert len(rows) == 47 and np.array_equal(rows, np.repeat(taken, 3)[:47])
+    assert score(strided, [t], norm, torch.device("cpu"), 3)[t.name] == trial_metrics(rows, t.labels)
+
+
+@pytest.mark.parametrize("stride", [0, 11])
+def test_a_sample_stride_out_of_range_is_refused(stride):
+    with pytest.raises(ValueError, match="sample_stride must be 1 to 10"):
+        Recipe(name="x", sample_stride=stride)
+
+
+def test_stage_four_lowers_the_rate_and_keeps_the_kernels_span_in_seconds():
+    from tools.recipe import STAGE_4, WINNER_3
+
+    fourth = STAGES[3]
+    assert fourth.incumbent is WINNER_3 and WINNER_3.name == "smooth_cosine_mid" and fourth.features == "unseen"
+    span = 51 / 10  # seconds of the incumbent's kernel at 10 Hz
+    for c in STAGE_4:
+        changed = {k for k, v in c.to_dict().items() if v != getattr(WINNER_3, k)}
+        assert changed == {"name", "sample_stride", "kernel"}, c
+        assert c.kernel % 2 == 1 and abs(c.kernel * c.sample_stride / 10 - span) <= c.sample_stride / 10, c
+    assert {c.sample_stride for c in STAGE_4} == {3, 5}
