@@ -448,10 +448,11 @@ fn features_files_are_checked() {
     let e = read_features(&p, Some("T2")).unwrap_err().to_string();
     assert!(e.contains("no features for trial 'T2'"), "{e}");
     let frames = |shape: Vec<usize>, v: &[i64]| {
+        let rows: Vec<f32> = (0..v.len() * 3).map(|x| x as f32).collect();
         let p = write(
             "frames.safetensors",
             vec![
-                ("T1", Dtype::F32, vec![2, 3], f32s(&[0.0; 6])),
+                ("T1", Dtype::F32, vec![v.len(), 3], f32s(&rows)),
                 (
                     "T1.frames",
                     Dtype::I64,
@@ -473,37 +474,65 @@ fn features_files_are_checked() {
         e.contains("must be increasing frame numbers from 0 to 1073741824"),
         "{e}"
     );
-    // Frames at another rate than the model's samples: 30 Hz rows for a 10 Hz model.
-    let f = frames(vec![2], &[80, 81]).unwrap();
-    let e = f.expect_stride(3).unwrap_err().to_string();
-    assert!(e.contains("frames.safetensors: its frame numbers (`.frames`) 80 and 81 of rows 0 and 1 are 1 apart; the model takes a sample every 3 frames"), "{e}");
-    assert!(frames(vec![2], &[80, 83]).unwrap().expect_stride(3).is_ok());
-    // A user's own files are checked so: 30 Hz frame numbers for a 10 Hz model are refused.
+    // Rows at a rate the model's cannot be taken from: 15 Hz rows for a 10 Hz model, and rows
+    // unevenly spaced.
+    for (fr, rows) in [
+        ([80, 82, 84], "80 and 82 of rows 0 and 1 are 2"),
+        ([80, 83, 85], "83 and 85 of rows 1 and 2 are 2"),
+    ] {
+        let e = frames(vec![3], &fr)
+            .unwrap()
+            .at_stride(3)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&format!("frames.safetensors: its frame numbers (`.frames`) {rows} apart; the model takes a sample every 3 frames, so the rows must be evenly spaced by 3 or a divisor of it")), "{e}");
+    }
+    // Rows at the model's rate are all taken; at a multiple of it, every k-th from the first.
+    let f = frames(vec![3], &[80, 83, 86])
+        .unwrap()
+        .at_stride(3)
+        .unwrap();
+    assert_eq!((f.t, f.frames.as_deref()), (3, Some(&[80, 83, 86][..])));
+    let f = frames(vec![3], &[80, 83, 86])
+        .unwrap()
+        .at_stride(6)
+        .unwrap();
+    assert_eq!((f.t, f.frames.as_deref()), (2, Some(&[80, 86][..])));
+    assert_eq!(f.data, [0.0, 1.0, 2.0, 6.0, 7.0, 8.0]);
+    // A user's own files are read so: 15 Hz frame numbers for a 10 Hz model are refused, and
+    // 30 Hz ones give every third row.
     let meta = Weights::load(&fixture("features_pure_vis.weights.safetensors"))
         .unwrap()
         .meta;
     let dim = meta.model.feature_dim;
-    let p = write(
-        "own.safetensors",
-        vec![
-            ("x", Dtype::F32, vec![3, dim], f32s(&vec![0.5; 3 * dim])),
-            (
-                "x.frames",
-                Dtype::I64,
-                vec![3],
-                [80i64, 81, 82]
-                    .iter()
-                    .flat_map(|x| x.to_le_bytes())
-                    .collect(),
-            ),
-        ],
-    );
-    let own = mrgnet::io::jigsaws::OwnFiles {
-        features: Some(p),
-        ..Default::default()
+    let own = |fr: &[i64]| {
+        let p = write(
+            "own.safetensors",
+            vec![
+                (
+                    "x",
+                    Dtype::F32,
+                    vec![fr.len(), dim],
+                    f32s(&vec![0.5; fr.len() * dim]),
+                ),
+                (
+                    "x.frames",
+                    Dtype::I64,
+                    vec![fr.len()],
+                    fr.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                ),
+            ],
+        );
+        mrgnet::io::jigsaws::OwnFiles {
+            features: Some(p),
+            ..Default::default()
+        }
+        .load(&meta)
     };
-    let e = own.load(&meta).unwrap_err().to_string();
-    assert!(e.contains("80 and 81 of rows 0 and 1 are 1 apart"), "{e}");
+    let e = own(&[80, 82, 84]).unwrap_err().to_string();
+    assert!(e.contains("80 and 82 of rows 0 and 1 are 2 apart"), "{e}");
+    let t = own(&[80, 81, 82, 83, 84, 85, 86]).unwrap();
+    assert_eq!((t.frames, t.inputs.t), (vec![80, 83, 86], 3));
     let p = write(
         "nan.safetensors",
         vec![(

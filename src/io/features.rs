@@ -30,27 +30,43 @@ impl Features {
         Ok(())
     }
 
-    /// Error unless the frame numbers, where the file has them, step by `stride` (the model
-    /// takes a sample every `stride` source frames): features at another rate would be read
-    /// against the kinematics and labels at the wrong times.
-    pub fn expect_stride(&self, stride: usize) -> Result<()> {
+    /// The rows the model takes: every row where the frame numbers step by the model's `stride`
+    /// (or the file has none), every (stride / step)-th from the first where they step by a
+    /// divisor of it (10 Hz features for a 3.3 Hz model). Error where the step varies or does
+    /// not divide the stride: features at another rate would be read against the kinematics and
+    /// labels at the wrong times.
+    pub fn at_stride(mut self, stride: usize) -> Result<Features> {
         let Some(f) = &self.frames else {
-            return Ok(());
+            return Ok(self);
         };
-        match f.windows(2).position(|w| w[1] - w[0] != stride) {
-            Some(i) => Err(Error::file(
+        let step = if f.len() > 1 { f[1] - f[0] } else { stride };
+        let uneven = f.windows(2).position(|w| w[1] - w[0] != step);
+        if let Some(i) = uneven.or((stride % step != 0).then_some(0)) {
+            return Err(Error::file(
                 &self.path,
                 format!(
                     "its frame numbers (`.frames`) {} and {} of rows {i} and {} are {} apart; \
-                     the model takes a sample every {stride} frames",
+                     the model takes a sample every {stride} frames, so the rows must be \
+                     evenly spaced by {stride} or a divisor of it",
                     f[i],
                     f[i + 1],
                     i + 1,
                     f[i + 1] - f[i]
                 ),
-            )),
-            None => Ok(()),
+            ));
         }
+        let every = stride / step;
+        if every > 1 {
+            let rows: Vec<usize> = (0..self.t).step_by(every).collect();
+            let dim = self.dim;
+            self.frames = Some(rows.iter().map(|&r| f[r]).collect());
+            self.data = rows
+                .iter()
+                .flat_map(|&r| self.data[r * dim..(r + 1) * dim].iter().copied())
+                .collect();
+            self.t = rows.len();
+        }
+        Ok(self)
     }
 }
 

@@ -314,19 +314,19 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
         .collect()
 }
 
-/// Features checked against the model (their size, and their frame numbers' step) and the
-/// frames of their samples: their own frame numbers, or without them every sample stride from
-/// `first`, none past `last` (the transcription's end; rows past it are dropped) nor past
-/// `MAX_FRAME`, so the frame arithmetic cannot overflow.
+/// Features checked against the model (their size, and their frame numbers' step), the rows it
+/// takes, and the frames of their samples: their own frame numbers, or without them every
+/// sample stride from `first`, none past `last` (the transcription's end; rows past it are
+/// dropped) nor past `MAX_FRAME`, so the frame arithmetic cannot overflow.
 fn features_at_samples(
-    mut feats: Features,
+    feats: Features,
     first: usize,
     last: Option<usize>,
     meta: &WeightsMeta,
 ) -> Result<(Video, Vec<usize>)> {
     let stride = meta.sample_stride();
     feats.expect_dim(meta.model.feature_dim)?;
-    feats.expect_stride(stride)?;
+    let mut feats = feats.at_stride(stride)?;
     if let Some(fr) = feats.frames.take() {
         return Ok((Video::Features(feats.data), fr));
     }
