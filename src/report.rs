@@ -46,11 +46,7 @@ impl Prediction {
             &meta.gestures,
             meta.sample_stride(),
         )?;
-        let metrics = trial
-            .truth
-            .as_ref()
-            .map(|t| TrialMetrics::compute(&outputs.labels, t))
-            .transpose()?;
+        let metrics = trial.score(&outputs.labels)?;
         Ok(Prediction {
             trial: trial.name.clone(),
             frames: trial.frames.clone(),

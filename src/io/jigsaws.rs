@@ -10,6 +10,7 @@ use crate::io::features::{read_features, Features};
 use crate::io::frames::{list_frames, load_frames};
 use crate::io::kinematics::{model_inputs, read_kinematics, Kinematics};
 use crate::io::transcription::{labels_at, read_transcription, Segment, MAX_FRAME};
+use crate::metrics::TrialMetrics;
 use crate::trial::{Inputs, Video};
 
 pub const DEFAULT_TASK: &str = "Suturing";
@@ -27,8 +28,37 @@ pub struct Trial {
     pub name: String,
     pub frames: Vec<usize>,
     pub inputs: Inputs,
+    /// The ground truth at each sample.
     pub truth: Option<Vec<usize>>,
     pub segments: Option<Vec<Segment>>,
+    /// Where the metrics are taken when the model takes only some rows of its features.
+    pub scored: Option<Scored>,
+}
+
+/// A model that takes every k-th row of its features is scored at every row, each with the
+/// label of the last sample at or before it, as the training tool scores it: so rows of the
+/// results page at any rate are scored on the same samples.
+#[derive(Debug, Clone)]
+pub struct Scored {
+    /// For each row of the features, the sample whose label it takes.
+    pub sample_of_row: Vec<usize>,
+    /// The ground truth at each row.
+    pub truth: Vec<usize>,
+}
+
+impl Trial {
+    /// The metrics of a prediction (a label per sample) against the ground truth, if the trial
+    /// has one: at the samples, or at every row of the features where the model took only some.
+    pub fn score(&self, labels: &[usize]) -> Result<Option<TrialMetrics>> {
+        match (&self.scored, &self.truth) {
+            (Some(s), _) => {
+                let held: Vec<usize> = s.sample_of_row.iter().map(|&i| labels[i]).collect();
+                TrialMetrics::compute(&held, &s.truth).map(Some)
+            }
+            (None, Some(t)) => TrialMetrics::compute(labels, t).map(Some),
+            (None, None) => Ok(None),
+        }
+    }
 }
 
 impl Dataset {
@@ -253,14 +283,14 @@ impl OwnFiles {
             _ if !meta.model.variant.uses_video() => (None, None),
             (InputMode::Features, Some(p), _) => {
                 let feats = read_features(p, self.trial.as_deref())?;
-                let (video, fr) = features_at_samples(feats, first, last, meta)?;
-                (Some(video), Some(fr))
+                let (video, fr, rows) = features_at_samples(feats, first, last, meta)?;
+                (Some(video), Some((fr, rows)))
             }
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
                 let fr: Vec<usize> = (first..n).step_by(stride).take_while(within).collect();
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
-                (Some(Video::Frames(frames)), Some(fr))
+                (Some(Video::Frames(frames)), Some((fr, None)))
             }
             (InputMode::Features, None, _) => {
                 return Err(Error::usage("this model needs video features: --features"))
@@ -278,13 +308,16 @@ impl OwnFiles {
             None
         };
         // Without video, the kinematics set the sample frames.
-        let frames = match (sample_frames, &kin) {
+        let (frames, rows) = match (sample_frames, &kin) {
             (Some(fr), _) => fr,
-            (None, Some(k)) => (first..k.len())
-                .step_by(stride)
-                .take_while(within)
-                .collect(),
-            (None, None) => Vec::new(),
+            (None, Some(k)) => (
+                (first..k.len())
+                    .step_by(stride)
+                    .take_while(within)
+                    .collect(),
+                None,
+            ),
+            (None, None) => (Vec::new(), None),
         };
         if frames.is_empty() {
             return Err(Error::usage(format!(
@@ -294,7 +327,14 @@ impl OwnFiles {
         let truth = segs
             .zip(self.transcription.as_ref())
             .map(|(segs, tp)| (tp.display().to_string(), segs));
-        assemble_trial(self.trial_name(), frames, video, kin.as_ref(), truth, meta)
+        assemble_trial(
+            self.trial_name(),
+            (frames, rows),
+            video,
+            kin.as_ref(),
+            truth,
+            meta,
+        )
     }
 }
 
@@ -317,18 +357,21 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
 /// takes, and the frames of their samples: their own frame numbers, or without them every
 /// sample stride from `first`, none past `last` (the transcription's end; rows past it are
-/// dropped) nor past `MAX_FRAME`, so the frame arithmetic cannot overflow.
+/// dropped) nor past `MAX_FRAME`, so the frame arithmetic cannot overflow. Where the model
+/// takes only some rows, also the frames of all of them, to score at.
 fn features_at_samples(
     feats: Features,
     first: usize,
     last: Option<usize>,
     meta: &WeightsMeta,
-) -> Result<(Video, Vec<usize>)> {
+) -> Result<(Video, Vec<usize>, Option<Vec<usize>>)> {
     let stride = meta.sample_stride();
     feats.expect_dim(meta.model.feature_dim)?;
+    let all = feats.frames.clone();
     let mut feats = feats.at_stride(stride)?;
     if let Some(fr) = feats.frames.take() {
-        return Ok((Video::Features(feats.data), fr));
+        let rows = all.filter(|a| a.len() != fr.len());
+        return Ok((Video::Features(feats.data), fr, rows));
     }
     // In u64: in a 32-bit usize the product itself could overflow.
     let end = first as u64 + (feats.t as u64 - 1) * stride as u64;
@@ -347,7 +390,7 @@ fn features_at_samples(
         .take_while(|f| last.is_none_or(|e| *f <= e))
         .collect();
     feats.data.truncate(fr.len() * feats.dim);
-    Ok((Video::Features(feats.data), fr))
+    Ok((Video::Features(feats.data), fr, None))
 }
 
 /// A trial from what was read: features (with their frame numbers), kinematics when the model
@@ -363,15 +406,23 @@ pub fn trial_from_parts(
     let segs = truth.as_ref().map(|(_, s)| s);
     let first = segs.map_or(0, |s| s[0].start);
     let last = segs.map(|s| s[s.len() - 1].end);
-    let (video, frames) = features_at_samples(feats, first, last, meta)?;
-    assemble_trial(trial.to_string(), frames, Some(video), kin, truth, meta)
+    let (video, frames, rows) = features_at_samples(feats, first, last, meta)?;
+    assemble_trial(
+        trial.to_string(),
+        (frames, rows),
+        Some(video),
+        kin,
+        truth,
+        meta,
+    )
 }
 
-/// What every way of reading a trial shares once its sample frames are known: the arms' model
-/// inputs and the labels at those frames.
+/// What every way of reading a trial shares once its sample frames (and, for a model that takes
+/// only some rows of its features, the frames of all rows) are known: the arms' model inputs
+/// and the labels at those frames.
 pub fn assemble_trial(
     name: String,
-    frames: Vec<usize>,
+    (frames, rows): (Vec<usize>, Option<Vec<usize>>),
     video: Option<Video>,
     kin: Option<&Kinematics>,
     truth: Option<(String, Vec<Segment>)>,
@@ -389,12 +440,23 @@ pub fn assemble_trial(
         }
         (false, _) => (None, None),
     };
-    let (truth, segments) = match truth {
-        Some((path, segs)) => (
-            Some(labels_at(&path, &segs, &frames, &meta.gestures)?),
-            Some(segs),
-        ),
-        None => (None, None),
+    let (truth, segments, scored) = match truth {
+        Some((path, segs)) => {
+            let scored = match rows {
+                Some(rows) => Some(Scored {
+                    // Rows come from the first sample on, so each has one at or before it.
+                    sample_of_row: rows
+                        .iter()
+                        .map(|r| frames.partition_point(|f| f <= r) - 1)
+                        .collect(),
+                    truth: labels_at(&path, &segs, &rows, &meta.gestures)?,
+                }),
+                None => None,
+            };
+            let truth = labels_at(&path, &segs, &frames, &meta.gestures)?;
+            (Some(truth), Some(segs), scored)
+        }
+        None => (None, None, None),
     };
     Ok(Trial {
         name,
@@ -407,6 +469,7 @@ pub fn assemble_trial(
         frames,
         truth,
         segments,
+        scored,
     })
 }
 
@@ -451,6 +514,54 @@ mod tests {
         // From the first transcribed frame, every third, the rows past frame 30 dropped.
         assert_eq!(t.frames, vec![4, 7, 10, 13, 16, 19, 22, 25, 28]);
         assert_eq!(t.inputs.t, 9);
+    }
+
+    #[test]
+    fn a_model_that_takes_every_third_row_is_scored_at_every_row() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/features_pure_vis.weights.safetensors");
+        let mut meta = Weights::load(&p).unwrap().meta;
+        // One sample every 9 frames (3.3 Hz) from features every 3 (10 Hz).
+        meta.sample_rate_hz = meta.source_rate_hz / 9.0;
+        let dim = meta.model.feature_dim;
+        let frames: Vec<usize> = (0..8).map(|i| 4 + 3 * i).collect();
+        let feats = Features {
+            path: "split.safetensors".into(),
+            t: 8,
+            dim,
+            data: (0..8 * dim).map(|x| x as f32).collect(),
+            frames: Some(frames),
+        };
+        let segs =
+            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
+        let t = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
+        assert_eq!(t.frames, vec![4, 13, 22]);
+        let Some(Video::Features(v)) = &t.inputs.video else {
+            panic!("features expected")
+        };
+        assert_eq!(
+            (v[0], v[dim], v[2 * dim]),
+            (0.0, 3.0 * dim as f32, 6.0 * dim as f32)
+        );
+        let s = t.scored.as_ref().unwrap();
+        assert_eq!(s.sample_of_row, [0, 0, 0, 1, 1, 1, 2, 2]);
+        assert_eq!(s.truth, [0, 0, 0, 1, 1, 1, 1, 1]);
+        // Sample 0 says G2 (1): the rows it holds are wrong, the others right.
+        let m = t.score(&[1, 1, 1]).unwrap().unwrap();
+        assert_eq!(m.accuracy, 5.0 / 8.0 * 100.0);
+        // A model at the features' rate is scored at its samples.
+        meta.sample_rate_hz = meta.source_rate_hz / 3.0;
+        let feats = Features {
+            path: "split.safetensors".into(),
+            t: 8,
+            dim,
+            data: vec![0.0; 8 * dim],
+            frames: Some((0..8).map(|i| 4 + 3 * i).collect()),
+        };
+        let segs =
+            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
+        let t = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
+        assert!(t.scored.is_none() && t.truth.as_deref() == Some(&[0, 0, 0, 1, 1, 1, 1, 1][..]));
     }
 
     #[test]
