@@ -204,12 +204,12 @@ class Trial:
     def has_kinematics(self) -> bool:
         return self.left is not None
 
-    def every(self, stride: int) -> "Trial":
-        """Every `stride`-th sample from the first: the trial as a model at 1/stride of the
-        rate takes it (what the engine reads from the same features)."""
+    def every(self, stride: int, offset: int = 0) -> "Trial":
+        """Every `stride`-th sample from sample `offset`: from the first, the trial as a model
+        at 1/stride of the rate takes it (what the engine reads from the same features)."""
         if stride == 1:
             return self
-        pick = slice(None, None, stride)
+        pick = slice(offset, None, stride)
         arm = (lambda a: None if a is None else a[pick])
         return Trial(self.name, self.frames[pick], self.video[pick], arm(self.left), arm(self.right), self.labels[pick])
 

@@ -46,6 +46,9 @@ class ModelConfig:
     dropout: float = 0.2
     # Dropout on each arm LSTM's output, training only like `dropout` (set by the recipe).
     lstm_dropout: float = 0.0
+    # Above 0: after each ED-TCN convolution, whole channels are dropped at this rate (Lea et
+    # al.'s spatial dropout) instead of single values at `dropout` (set by the recipe).
+    spatial_dropout: float = 0.0
     arm_lstm: str = "parallel"
     resnet_width: int = 64  # channels of ResNet-18's first stage (torchvision: 64)
     image_size: int = 224
@@ -159,7 +162,7 @@ class EDTCN(nn.Module):
         for w in cfg.decoder:
             self.dec.append(TemporalConv(c, w, cfg.kernel, cfg.causal))
             c = w
-        self.drop = nn.Dropout(cfg.dropout)
+        self.drop = nn.Dropout1d(cfg.spatial_dropout) if cfg.spatial_dropout else nn.Dropout(cfg.dropout)
         self.out_dim = c
 
     def forward(self, x, mask):

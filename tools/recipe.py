@@ -55,6 +55,13 @@ class Recipe:
     # runs below 10 Hz; each 10 Hz sample is scored with the label of the last one taken at or
     # before it, so rows at any stride are scored on the same samples.
     sample_stride: int = 1
+    # With a sample stride k: each epoch takes every k-th sample of each training trial from
+    # an offset drawn in [0, k), so every sample is trained on (inference starts at the first).
+    random_phase: bool = False
+    # The model's spatial_dropout (0: its element-wise dropout of 0.2).
+    spatial_dropout: float = 0.0
+    # Cross entropy weighted by inverse class frequency (False: unweighted, as Lea et al.).
+    class_weights: bool = True
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -70,6 +77,10 @@ class Recipe:
         # The engine takes kernels up to 1025 (src/config.rs).
         if self.kernel is not None and not 2 <= self.kernel <= 1025:
             raise ValueError(f"recipe {self.name}: kernel must be None or 2 to 1025, got {self.kernel}")
+        if not 0 <= self.spatial_dropout < 1:
+            raise ValueError(f"recipe {self.name}: spatial_dropout must be in [0, 1), got {self.spatial_dropout}")
+        if self.random_phase and self.sample_stride == 1:
+            raise ValueError(f"recipe {self.name}: random_phase needs a sample_stride above 1")
         if not 1 <= self.sample_stride <= MAX_SAMPLE_STRIDE:
             raise ValueError(f"recipe {self.name}: sample_stride must be 1 to {MAX_SAMPLE_STRIDE}, got {self.sample_stride}")
 

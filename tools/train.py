@@ -177,10 +177,13 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     key holds them in its recipe part)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+    # With a random phase each epoch draws its samples (below); the class weights and the
+    # checkpoint's key come from the trials from their first sample either way.
+    full = trials
     trials = [t.every(recipe.sample_stride) for t in trials]
-    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel)).to(device)
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
-    weights = class_weights(trials, cfg.num_classes).to(device)
+    weights = (class_weights(trials, cfg.num_classes) if recipe.class_weights else torch.ones(cfg.num_classes)).to(device)
     use_norm = norm if cfg.uses_kinematics else None
     epochs = recipe.epochs
     key = {"config": cfg.to_dict(), "recipe": recipe.to_dict(), "seed": seed, "trials": [t.name for t in trials]}
@@ -201,6 +204,9 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
             group["lr"] = recipe.lr_at(epoch - 1)
         model.train()
         order = rng.permutation(len(trials))
+        if recipe.random_phase:
+            phase = rng.integers(recipe.sample_stride, size=len(full))
+            trials = [t.every(recipe.sample_stride, int(p)) for t, p in zip(full, phase)]
         total, frames = 0.0, 0
         for i in range(0, len(order), recipe.batch_size):
             batch = [trials[j] for j in order[i : i + recipe.batch_size]]

@@ -439,3 +439,50 @@ def test_stage_four_lowers_the_rate_and_keeps_the_kernels_span_in_seconds():
         assert changed == {"name", "sample_stride", "kernel"}, c
         assert c.kernel % 2 == 1 and abs(c.kernel * c.sample_stride / 10 - span) <= c.sample_stride / 10, c
     assert {c.sample_stride for c in STAGE_4} == {3, 5}
+
+
+def test_a_random_phase_trains_on_every_offset_and_repeats(monkeypatch):
+    import tools.train as tr
+
+    trials = synthetic_trials(t=48)
+    norm = jigsaws.normalisation(trials)
+    cfg = ModelConfig(**SMALL)
+    r = Recipe(name="rp", epochs=4, batch_size=2, sample_stride=3, random_phase=True)
+    torch.set_num_threads(1)
+    seen = []
+    real = tr.accumulate_batch
+    monkeypatch.setattr(tr, "accumulate_batch", lambda model, batch, *a: seen.extend(int(t.frames[0]) // 3 for t in batch) or real(model, batch, *a))
+    a = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), r, log=lambda _: None).model
+    # Each trial's samples start at an offset in [0, 3), all three drawn over the epochs, and
+    # each batch holds every 3rd sample from there.
+    assert len(seen) == 16 and set(seen) == {0, 1, 2}
+    b = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), r, log=lambda _: None).model
+    for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(p, q), name
+    fixed = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), dataclasses.replace(r, random_phase=False), log=lambda _: None).model
+    assert not torch.equal(fixed.fc.weight, a.fc.weight)
+
+
+def test_spatial_dropout_drops_whole_channels_and_class_weights_can_be_off():
+    cfg = ModelConfig(**SMALL, spatial_dropout=0.5)
+    m = MRGNet(cfg).train()
+    out = m.video_tcn.drop(torch.ones(1, 16, 30))
+    # Every channel is all zeros or all 2 (scaled by 1 / (1 - 0.5)).
+    assert set(out[0].amax(dim=1).tolist()) <= {0.0, 2.0} and torch.equal(out[0].amax(dim=1), out[0].amin(dim=1))
+    assert isinstance(MRGNet(ModelConfig(**SMALL)).video_tcn.drop, torch.nn.Dropout)
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    r = Recipe(name="sd", epochs=1, batch_size=2, spatial_dropout=0.3)
+    got = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), r, log=lambda _: None).model
+    assert got.cfg.spatial_dropout == 0.3 and isinstance(got.left.tcn.drop, torch.nn.Dropout1d)
+    # Unweighted cross entropy trains another model than the class-weighted one.
+    imbalanced = [dataclasses.replace(t, labels=np.where(np.arange(len(t.labels)) < 20, 0, t.labels)) for t in trials]
+    w = train_model(ModelConfig(**SMALL), imbalanced, norm, 0, torch.device("cpu"), Recipe(name="w", epochs=1, batch_size=2), log=lambda _: None).model
+    u = train_model(ModelConfig(**SMALL), imbalanced, norm, 0, torch.device("cpu"), Recipe(name="u", epochs=1, batch_size=2, class_weights=False), log=lambda _: None).model
+    assert not torch.equal(w.fc.weight, u.fc.weight)
+
+
+@pytest.mark.parametrize("bad, message", [(dict(random_phase=True), "random_phase needs a sample_stride above 1"), (dict(spatial_dropout=1.0), "spatial_dropout must be in")])
+def test_lea_options_out_of_range_are_refused(bad, message):
+    with pytest.raises(ValueError, match=message):
+        Recipe(name="x", **bad)
