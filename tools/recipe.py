@@ -151,6 +151,18 @@ STAGE_4 = (
     dataclasses.replace(WINNER_3, name="smooth_cosine_mid_s3", sample_stride=3, kernel=17),
     dataclasses.replace(WINNER_3, name="smooth_cosine_mid_s5", sample_stride=5, kernel=11),
 )
+WINNER_4 = STAGE_4[0]
+# Stage 5, declared after stage 4 had its winner (3.3 Hz: criterion 82.7 against the
+# incumbent's 79.7) and before any stage-5 run. Each candidate changes one thing of that
+# winner: a random sample phase, so that a run trains on every sample rather than a third of
+# them; and two of Lea et al.'s choices it does not make, spatial dropout of 0.3 after each
+# ED-TCN convolution (in place of element-wise 0.2) and unweighted cross entropy. Stage 3's
+# protocol; the incumbent's stage-4 runs are reused.
+STAGE_5 = (
+    dataclasses.replace(WINNER_4, name="smooth_cosine_mid_s3_phase", random_phase=True),
+    dataclasses.replace(WINNER_4, name="smooth_cosine_mid_s3_sdrop", spatial_dropout=0.3),
+    dataclasses.replace(WINNER_4, name="smooth_cosine_mid_s3_unweighted", class_weights=False),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -179,6 +191,7 @@ STAGES = (
     Stage(WINNER_1, STAGE_2),
     Stage(WINNER_2, STAGE_3, features="unseen", reentered=(WINNER_1,)),
     Stage(WINNER_3, STAGE_4, features="unseen"),
+    Stage(WINNER_4, STAGE_5, features="unseen"),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -193,7 +206,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 HALVING_MARGIN = 10.0
 

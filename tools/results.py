@@ -437,8 +437,8 @@ their videos and labels shaped the features the runs were scored on), and it was
 after the stage-2 winner's LOUO folds {prompted} had been seen, so no fold is clean for stage
 3's choice.
 Reproduce: `python -m tools tune --stage N --recipes NAME` (without them: the last stage's
-entrants; a run skips folds already in `results/tuning/`, or `results/tuning-unseen/` for
-stages 3 and 4, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
+entrants; a run skips folds already in `results/tuning/`, or `results/tuning-unseen/` from
+stage 3 on, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
 STAGE_TEXT = {
@@ -472,6 +472,13 @@ the incumbent, the sample rate, and keeps the kernel's span in seconds (51 sampl
 with kernel 11. A 10 Hz sample the model skips is scored with the label of the last sample it
 took, so every stage scores the same samples. Stage 3's protocol; the incumbent's stage-3 runs
 are reused.""",
+    5: """Declared after stage 4 named its winner and before any stage-5 run. Each candidate changes
+one thing of that winner: a random sample phase (each epoch takes every 3rd sample of a trial
+from an offset drawn in 0 to 2, so that a run trains on every sample rather than on a third of
+them; inference still starts at the first), and two of Lea et al.'s choices it does not make:
+spatial dropout of 0.3 after each ED-TCN convolution (whole channels, in place of single values
+at 0.2) and unweighted cross entropy. Stage 3's protocol; the incumbent's stage-4 runs are
+reused.""",
 }
 
 
