@@ -100,7 +100,7 @@ def predict_rows(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device,
 
 
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:
-    """Backpropagate the batch's loss (class-weighted cross entropy, mean over its frames, plus
+    """Backpropagate the batch's loss (cross entropy with the given class weights, mean over its frames, plus
     the smoothing term, mean over its neighbouring pairs) trial by trial, adding up gradients.
     The same gradient as one padded batch, without computing the padding, which adds about half
     to a random batch of 8: about 1.2x faster on one CPU thread (docs/model.md). Returns the loss."""
@@ -173,8 +173,9 @@ class Trained:
 def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None, commit: str = "") -> Trained:
     """Train from `seed`, or go on from `checkpoint` if it holds this same run; `commit` (the
     code's) is kept in the checkpoint so that a record can name both parts' code. The recipe
-    sets the model's `lstm_dropout`, `arm_lstm` and, if it names one, `kernel` (the checkpoint's
-    key holds them in its recipe part)."""
+    sets the model's `lstm_dropout`, `arm_lstm`, `spatial_dropout` and, if it names one,
+    `kernel` (the checkpoint's key holds them in its recipe part), and which samples it trains
+    on (`sample_stride`, `random_phase`)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     # With a random phase each epoch draws its samples (below); the class weights and the
