@@ -153,7 +153,8 @@ STAGE_4 = (
 )
 WINNER_4 = STAGE_4[0]
 # Stage 5, declared after stage 4 had its winner (3.3 Hz: criterion 82.7 against the
-# incumbent's 79.7) and before any stage-5 run. Each candidate changes one thing of that
+# incumbent's 79.7) and before any stage-5 run, when no 3.3 Hz model had been tested on a LOUO
+# fold (stage 3's winner's LOUO fold 1 had finished). Each candidate changes one thing of that
 # winner: a random sample phase, so that a run trains on every sample rather than a third of
 # them; and two of Lea et al.'s choices it does not make, spatial dropout of 0.3 after each
 # ED-TCN convolution (in place of element-wise 0.2) and unweighted cross entropy. Stage 3's

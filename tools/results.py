@@ -472,7 +472,8 @@ the incumbent, the sample rate, and keeps the kernel's span in seconds (51 sampl
 with kernel 11. A 10 Hz sample the model skips is scored with the label of the last sample it
 took, so every stage scores the same samples. Stage 3's protocol; the incumbent's stage-3 runs
 are reused.""",
-    5: """Declared after stage 4 named its winner and before any stage-5 run. Each candidate changes
+    5: """Declared after stage 4 named its winner and before any stage-5 run, when no 3.3 Hz model
+had been tested on a LOUO fold (stage 3's winner's LOUO fold 1 had finished). Each candidate changes
 one thing of that winner: a random sample phase (each epoch takes every 3rd sample of a trial
 from an offset drawn in 0 to 2, so that a run trains on every sample rather than on a third of
 them; inference still starts at the first), and two of Lea et al.'s choices it does not make:
