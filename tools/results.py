@@ -86,7 +86,9 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   dropout on the LSTM and half the epochs, on validation users only; its winner gets its own
   rows, and the paper-as-written rows stay as the baseline. Its second stage moves the arm LSTM
   to the ED-TCN's bottleneck rate (an inference-graph change); its third, on features no CNN saw
-  the validation users in, tests whether the earlier stages' features steered the choice. Not tried: a bidirectional LSTM
+  the validation users in, tests whether the earlier stages' features steered the choice; its
+  fourth lowers the sample rate to 3.3 Hz (as Lea et al.'s ED-TCN runs at 2-3 Hz), and its
+  fifth drops the class weights of the cross entropy. Not tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
