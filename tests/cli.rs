@@ -89,7 +89,8 @@ fn demo_runs_the_shipped_model_on_a_real_trial() {
     let out = std::env::temp_dir().join(format!("mrgnet-demo-{}", std::process::id()));
     let (ok, stdout, stderr) = mrgnet(&["demo", "--out", out.to_str().unwrap()]);
     assert!(ok, "{stderr}");
-    assert!(stdout.contains("Suturing_B001: 1852 samples"), "{stdout}");
+    // The shipped model takes every 3rd of the 1852 10 Hz feature rows.
+    assert!(stdout.contains("Suturing_B001: 618 samples"), "{stdout}");
     assert!(
         stdout.contains("accuracy") && stdout.contains("edit"),
         "{stdout}"
