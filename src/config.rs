@@ -122,6 +122,11 @@ pub struct WeightsMeta {
     /// One sample every `source_rate / sample_rate` rows (3 for 30 Hz -> 10 Hz).
     pub sample_rate_hz: f64,
     pub source_rate_hz: f64,
+    /// The rate of the feature rows the model was trained from (10 Hz in JIGSAWS), a whole
+    /// multiple of `sample_rate_hz`: the model takes every (feature / sample rate)-th row.
+    /// Rows without frame numbers are read at this rate, and metrics are taken at it. Files
+    /// without it are read as features at the sample rate.
+    pub feature_rate_hz: f64,
     pub kin_columns: usize,
     pub left_first_column: usize,
     pub right_first_column: usize,
@@ -400,6 +405,10 @@ impl WeightsMeta {
             normalisation,
             sample_rate_hz: r.f64(&v, "sample_rate_hz")?,
             source_rate_hz: r.f64(&v, "source_rate_hz")?,
+            feature_rate_hz: match v.get("feature_rate_hz") {
+                Some(_) => r.f64(&v, "feature_rate_hz")?,
+                None => r.f64(&v, "sample_rate_hz")?,
+            },
             kin_columns: r.usize(kin, "columns_total")?,
             left_first_column: r.usize(kin, "left_first_column")?,
             right_first_column: r.usize(kin, "right_first_column")?,
@@ -437,6 +446,17 @@ impl WeightsMeta {
                  multiple of it, at most {MAX_SAMPLE_STRIDE} times"
             )));
         }
+        let feature = meta.feature_rate_hz;
+        let whole = |x: f64| (x - x.round()).abs() <= 1e-6 * x;
+        let (per_row, rows) = (source / feature, feature / sample);
+        if !(feature.is_finite() && per_row >= 1.0 && rows >= 1.0 && whole(per_row) && whole(rows))
+        {
+            return Err(r.err(format!(
+                "feature_rate_hz {feature}: it must lie from the sample rate ({sample} Hz) to the \
+                 source rate ({source} Hz), a whole multiple of the one and a whole divisor of \
+                 the other"
+            )));
+        }
         let levels = meta.model.encoder.len();
         if meta.time_multiple != 1 << levels {
             return Err(r.err(format!(
@@ -447,9 +467,15 @@ impl WeightsMeta {
         Ok(meta)
     }
 
-    /// Rows of the 30 Hz source per sample (3 for the shipped model); a whole number from 1 to
-    /// [`MAX_SAMPLE_STRIDE`], checked at load.
+    /// Rows of the 30 Hz source per sample (9 for the shipped offline model, 3 for the causal
+    /// one); a whole number from 1 to [`MAX_SAMPLE_STRIDE`], checked at load.
     pub fn sample_stride(&self) -> usize {
         (self.source_rate_hz / self.sample_rate_hz).round() as usize
+    }
+
+    /// Rows of the source per feature row (3 for 10 Hz features of 30 Hz video); it divides
+    /// [`WeightsMeta::sample_stride`], checked at load.
+    pub fn feature_stride(&self) -> usize {
+        (self.source_rate_hz / self.feature_rate_hz).round() as usize
     }
 }

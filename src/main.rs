@@ -140,8 +140,9 @@ struct PredictArgs {
     #[arg(long)]
     kinematics: Option<PathBuf>,
     /// Video features: a split_<k>.safetensors (with --trial), a [T, D] safetensors or .npy.
-    /// Frame numbers a file carries (`<trial>.frames`) must step by the model's sample stride
-    /// (3 source frames at 10 Hz of 30).
+    /// Frame numbers a file carries (`<trial>.frames`) must step evenly by the model's sample
+    /// stride or a divisor of it (the model then takes every k-th row); rows without them are
+    /// taken to be at the model's feature rate (10 Hz for the shipped models).
     #[arg(long)]
     features: Option<PathBuf>,
     /// A folder of video frames (png/jpg, one per 30 Hz frame) for a frames-mode model, in the
@@ -847,7 +848,7 @@ fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
         quantile(lat, 1.0)
     );
     println!(
-        "  {:.0} samples/s ({:.1}x the 10 Hz a live trial needs); per sample {:.1} dispatches, {:.0} KFLOP, {} bytes read back",
+        "  {:.0} samples/s ({:.1}x the model's rate, what a live trial needs); per sample {:.1} dispatches, {:.0} KFLOP, {} bytes read back",
         n as f64 / secs,
         n as f64 / secs / s.meta.sample_rate_hz,
         c.dispatches as f64 / n as f64,

@@ -127,10 +127,19 @@ pub struct Compared {
     pub prediction: Prediction,
 }
 
-/// Several models' predictions of one trial as one ribbon, under the ground truth the first
-/// model read (what `mrgnet compare` draws). Labels are drawn by gesture name, so models whose
-/// gesture lists are ordered differently share one legend; each row's name carries its
-/// accuracy and edit score. `png_name` names the picture in errors.
+/// Each of `grid`'s frames with the label of the last sample at or before it (samples at
+/// `frames`, starting no later than the grid).
+fn held_on(grid: &[usize], frames: &[usize], labels: &[usize]) -> Vec<usize> {
+    grid.iter()
+        .map(|g| labels[frames.partition_point(|f| f <= g).max(1) - 1])
+        .collect()
+}
+
+/// Several models' predictions of one trial as one ribbon, under the ground truth (what
+/// `mrgnet compare` draws). Models at different rates are drawn at the samples of the one with
+/// the most, each band holding a label until its model's next sample. Labels are drawn by
+/// gesture name, so models whose gesture lists are ordered differently share one legend; each
+/// row's name carries its accuracy and edit score. `png_name` names the picture in errors.
 pub fn comparison_png(
     models: &[Compared],
     descriptions: &[(String, String)],
@@ -149,33 +158,43 @@ pub fn comparison_png(
             classes.len() - 1
         }
     };
+    // The finest model's samples (30 Hz frames; the first such model's if several have as
+    // many) are every band's, so the bands line up.
+    let fine = models
+        .iter()
+        .rev()
+        .max_by_key(|m| m.prediction.frames.len())
+        .expect("at least one model");
+    let grid = &fine.prediction.frames;
     let mut rows: Vec<(String, Vec<usize>)> = Vec::new();
-    if let Some(truth) = &first.prediction.truth {
-        let labels = truth.iter().map(|&c| by_name(&first.gestures[c])).collect();
+    if let Some(truth) = &fine.prediction.truth {
+        let labels = truth.iter().map(|&c| by_name(&fine.gestures[c])).collect();
         rows.push(("Ground truth".into(), labels));
     }
     for m in models {
         let p = &m.prediction;
-        // The same samples (30 Hz frames) in every row, or the bands would not line up.
-        if p.frames != first.prediction.frames {
+        let (start, fine_start) = (p.frames.first(), grid.first());
+        let ends_within = p.frames.last() <= grid.last();
+        if start != fine_start
+            || !ends_within
+            || !p.frames.iter().all(|f| grid.binary_search(f).is_ok())
+        {
             return Err(crate::Error::usage(format!(
                 "{}: {} samples of {trial} from frame {}, but {} has {} from frame {}: models \
-                 compared must sample the trial alike",
+                 compared must take their samples from the same frames",
                 m.name,
                 p.frames.len(),
-                p.frames.first().map_or(0, |f| *f),
-                first.name,
-                first.prediction.frames.len(),
-                first.prediction.frames.first().map_or(0, |f| *f),
+                start.map_or(0, |f| *f),
+                fine.name,
+                grid.len(),
+                fine_start.map_or(0, |f| *f),
             )));
         }
         let name = match &p.metrics {
             Some(x) => format!("{}  {:.1}% / {:.1}", m.name, x.accuracy, x.edit),
             None => m.name.clone(),
         };
-        let labels = p
-            .outputs
-            .labels
+        let labels = held_on(grid, &p.frames, &p.outputs.labels)
             .iter()
             .map(|&c| by_name(&m.gestures[c]))
             .collect();
@@ -193,8 +212,8 @@ pub fn comparison_png(
             .collect(),
         classes: &classes,
         descriptions,
-        // Every row samples the same frames (checked above), so the first model's rate is all's.
-        sample_rate_hz: first.sample_rate_hz,
+        // Every band is drawn at the finest model's samples.
+        sample_rate_hz: fine.sample_rate_hz,
     }
     .png(png_name)
 }
@@ -384,6 +403,20 @@ mod tests {
             f1_25: 2.0,
             f1_50: 3.0,
         }
+    }
+
+    #[test]
+    fn a_slower_models_labels_are_held_on_the_finer_samples() {
+        // Samples every 9 frames held on samples every 3 from the same first frame.
+        let grid: Vec<usize> = (0..8).map(|i| 4 + 3 * i).collect();
+        assert_eq!(
+            held_on(&grid, &[4, 13, 22], &[5, 6, 7]),
+            [5, 5, 5, 6, 6, 6, 7, 7]
+        );
+        assert_eq!(
+            held_on(&grid, &grid, &[0, 1, 2, 3, 4, 5, 6, 7]),
+            [0, 1, 2, 3, 4, 5, 6, 7]
+        );
     }
 
     #[test]

@@ -263,6 +263,24 @@ fn metadata_integers_outside_their_range_are_refused_by_name() {
     assert!(Weights::from_bytes("w.safetensors", &rate("0.01")).is_ok());
     let e = load_err(&rate("0.001"));
     assert!(e.contains("the sample rate must be 0.01 to 1000 Hz"), "{e}");
+    // A feature rate the model's samples cannot be taken from, or that is no whole step of the
+    // source: refused; a whole multiple of the sample rate, dividing the source's, is read.
+    let feature = |hz: &str| {
+        edited(|_, m| {
+            let v = m["mrgnet"].replacen(
+                "\"sample_rate_hz\": 10",
+                &format!("\"feature_rate_hz\": {hz}, \"sample_rate_hz\": 10"),
+                1,
+            );
+            m.insert("mrgnet".into(), v);
+        })
+    };
+    for hz in ["5", "15", "20", "60", "\"10\""] {
+        let e = load_err(&feature(hz));
+        assert!(e.contains("feature_rate_hz"), "{hz}: {e}");
+    }
+    let w = Weights::from_bytes("w.safetensors", &feature("30")).unwrap();
+    assert_eq!((w.meta.feature_stride(), w.meta.sample_stride()), (1, 3));
 }
 
 #[test]

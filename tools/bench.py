@@ -399,6 +399,7 @@ def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path,
         "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
         "trial": trial,
         "samples": t,
+        "sample_rate_hz": cfg["sample_rate_hz"],
         "weights": str(path),
         "rounds": rounds,
         "engine": {"adapter": e["adapter"], "per_sample": e["per_sample"]} | round_medians(engine_runs),
@@ -415,7 +416,9 @@ def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path,
 def stream_table(r: dict) -> str:
     e, p = r["engine"], r["pytorch"]
     rows = [("engine", e["adapter"], e["latency_ms"], e["samples_per_s"]), ("PyTorch stepping", f"{p['version']} CPU, {p['threads']} threads", p["latency_ms"], p["samples_per_s"])]
-    lines = [f"{r['trial']}, {r['samples']} samples, streamed one at a time; medians of {r['rounds']} alternating rounds", "", "| contestant | on | p50 ms | p99 ms | max ms | samples/s | x 10 Hz |", "|---|---|---:|---:|---:|---:|---:|"]
+    # Records before the rate was kept are of 10 Hz models.
+    rate = r.get("sample_rate_hz", 10)
+    lines = [f"{r['trial']}, {r['samples']} samples, streamed one at a time; medians of {r['rounds']} alternating rounds", "", f"| contestant | on | p50 ms | p99 ms | max ms | samples/s | x {rate:g} Hz |", "|---|---|---:|---:|---:|---:|---:|"]
     for name, on, lat, sps in rows:
-        lines.append(f"| {name} | {on} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | {sps:.0f} | {sps / 10:.0f}x |")
+        lines.append(f"| {name} | {on} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | {sps:.0f} | {sps / rate:.0f}x |")
     return "\n".join(lines)

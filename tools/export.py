@@ -43,6 +43,8 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
         # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
         "sample_rate_hz": sample_rate_hz(sample_stride),
         "source_rate_hz": SOURCE_RATE_HZ,
+        # The features' rate: the engine reads rows without frame numbers at it, and scores at it.
+        "feature_rate_hz": sample_rate_hz(1),
         "kinematics": {
             "columns_total": 76,
             "left_first_column": 38,

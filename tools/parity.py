@@ -26,8 +26,11 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
     max_prob_diff = 0.0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        # The engine takes every stride-th sample of the features, as the model was trained.
-        for t in (t.every(export.sample_stride(cfg)) for t in test):
+        # The engine takes every stride-th sample of the features, as the model was trained;
+        # labels are compared there, metrics at every sample, as training scores them.
+        stride = export.sample_stride(cfg)
+        for full in test:
+            t = full.every(stride)
             out = Path(tmp) / t.name
             cmd = [str(engine), "predict", "--weights", str(weights), "--data", str(root), "--trial", t.name, "--split", str(split), "--out", str(out)]
             subprocess.run(cmd, check=True, capture_output=True, text=True)
@@ -42,7 +45,8 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
             total += len(torch_labels)
             same += n_same
             max_prob_diff = max(max_prob_diff, float(np.abs(engine_probs - torch_probs).max()))
-            me, mt = trial_metrics(engine_labels, t.labels), trial_metrics(torch_labels, t.labels)
+            held = lambda labels: np.repeat(labels, stride)[: len(full.labels)]
+            me, mt = trial_metrics(held(engine_labels), full.labels), trial_metrics(held(torch_labels), full.labels)
             rows.append((t.name, me, mt, n_same, len(torch_labels)))
     log(f"{'trial':<16} {'engine acc':>10} {'torch acc':>10} {'engine edit':>11} {'torch edit':>10} {'same labels':>14}")
     for name, me, mt, n, tot in rows:

@@ -77,7 +77,8 @@ async function fetchText(url) {
   return r.ok ? r.text() : null;
 }
 
-function drawRibbon(result) {
+// `rate`: the model's samples per second, for the time axis.
+function drawRibbon(result, rate) {
   const c = $('ribbon');
   const rows = [];
   if (result.truth) rows.push(['Ground truth', result.truth]);
@@ -98,7 +99,7 @@ function drawRibbon(result) {
       g.fillRect(left + px, y, 1, 42);
     }
   });
-  const seconds = n / 10, step = seconds > 300 ? 60 : 10, y = 8 + rows.length * 52;
+  const seconds = n / rate, step = seconds > 300 ? 60 : 10, y = 8 + rows.length * 52;
   g.fillStyle = '#222';
   g.font = '12px system-ui';
   for (let s = 0; s <= seconds; s += step) {
@@ -116,7 +117,7 @@ function render(result, ms) {
   const m = result.metrics;
   $('summary').innerHTML = (m ? `accuracy <b>${m.accuracy.toFixed(1)}%</b> · edit <b>${m.edit.toFixed(1)}</b> · F1@10/25/50 ${m.f1_10.toFixed(1)} / ${m.f1_25.toFixed(1)} / ${m.f1_50.toFixed(1)} · ` : '')
     + `${result.samples.length} samples in ${(ms / 1000).toFixed(1)} s on ${esc(result.adapter)}`;
-  drawRibbon(result);
+  drawRibbon(result, info.sample_rate_hz);
   $('legend').innerHTML = result.gestures.map((g, i) => `<span><i style="background:${PALETTE[i % PALETTE.length]}"></i>${esc(g)} ${esc(descriptions[g] || '')}</span>`).join('');
   $('segments').querySelector('tbody').innerHTML = result.segments.map((s) =>
     `<tr><td>${s.start}</td><td>${s.end}</td><td>${((s.end + 1 - s.start) / info.source_rate_hz).toFixed(1)}</td><td>${esc(s.gesture)} ${esc(descriptions[s.gesture] || '')}</td></tr>`).join('');
@@ -195,7 +196,7 @@ async function runLive(name) {
       worst = Math.max(worst, performance.now() - pushed);
       result.samples = labels.map((label) => ({ label }));
       if (t % 5 === 0 || finals.length > 1 || t + 1 === trial.samples) {
-        drawRibbon({ ...result, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) });
+        drawRibbon({ ...result, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) }, liveInfo.sample_rate_hz);
         const g = trial.gestures[labels[labels.length - 1]] ?? '…';
         const behind = labels.length ? t + 1 - labels.length : 0;
         const when = behind ? ` (${behind} sample${behind > 1 ? 's' : ''} ago)` : '';
@@ -205,7 +206,7 @@ async function runLive(name) {
     }
     // The end of the input: the labels a delayed model still owes (none at zero delay).
     for (const f of (await live_step()) ?? []) labels[f.sample] = f.label;
-    drawRibbon({ ...result, samples: labels.map((label) => ({ label })) });
+    drawRibbon({ ...result, samples: labels.map((label) => ({ label })) }, liveInfo.sample_rate_hz);
     window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst };
     status(`Live replay of ${name} done: ${labels.length} labels, slowest push ${worst.toFixed(0)} ms.`, 1);
   } catch (e) {

@@ -39,9 +39,17 @@ impl Features {
         let Some(f) = &self.frames else {
             return Ok(self);
         };
-        let step = if f.len() > 1 { f[1] - f[0] } else { stride };
-        let uneven = f.windows(2).position(|w| w[1] - w[0] != step);
-        if let Some(i) = uneven.or((stride % step != 0).then_some(0)) {
+        // Files' frame numbers increase (checked when read); checked here too, for callers
+        // that build features themselves.
+        let step = if f.len() > 1 {
+            f[1].saturating_sub(f[0])
+        } else {
+            stride
+        };
+        let uneven = f
+            .windows(2)
+            .position(|w| w[1].checked_sub(w[0]) != Some(step));
+        if let Some(i) = uneven.or((step == 0 || stride % step != 0).then_some(0)) {
             return Err(Error::file(
                 &self.path,
                 format!(
@@ -51,7 +59,7 @@ impl Features {
                     f[i],
                     f[i + 1],
                     i + 1,
-                    f[i + 1] - f[i]
+                    f[i + 1] as i64 - f[i] as i64
                 ),
             ));
         }

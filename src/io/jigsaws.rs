@@ -50,6 +50,14 @@ impl Trial {
     /// The metrics of a prediction (a label per sample) against the ground truth, if the trial
     /// has one: at the samples, or at every row of the features where the model took only some.
     pub fn score(&self, labels: &[usize]) -> Result<Option<TrialMetrics>> {
+        if labels.len() != self.frames.len() {
+            return Err(Error::usage(format!(
+                "'{}': {} labels for {} samples",
+                self.name,
+                labels.len(),
+                self.frames.len()
+            )));
+        }
         match (&self.scored, &self.truth) {
             (Some(s), _) => {
                 let held: Vec<usize> = s.sample_of_row.iter().map(|&i| labels[i]).collect();
@@ -276,8 +284,6 @@ impl OwnFiles {
             )));
         }
         let last = segs.as_ref().map(|s| s[s.len() - 1].end);
-        let within = |fr: &usize| last.is_none_or(|e| *fr <= e);
-        let stride = meta.sample_stride();
         let mode = meta.model.input_mode;
         let (video, sample_frames) = match (mode, &self.features, &self.frames_dir) {
             _ if !meta.model.variant.uses_video() => (None, None),
@@ -288,9 +294,9 @@ impl OwnFiles {
             }
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
-                let fr: Vec<usize> = (first..n).step_by(stride).take_while(within).collect();
+                let (fr, rows) = frames_at_samples(first, n, last, meta);
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
-                (Some(Video::Frames(frames)), Some((fr, None)))
+                (Some(Video::Frames(frames)), Some((fr, rows)))
             }
             (InputMode::Features, None, _) => {
                 return Err(Error::usage("this model needs video features: --features"))
@@ -310,13 +316,7 @@ impl OwnFiles {
         // Without video, the kinematics set the sample frames.
         let (frames, rows) = match (sample_frames, &kin) {
             (Some(fr), _) => fr,
-            (None, Some(k)) => (
-                (first..k.len())
-                    .step_by(stride)
-                    .take_while(within)
-                    .collect(),
-                None,
-            ),
+            (None, Some(k)) => frames_at_samples(first, k.len(), last, meta),
             (None, None) => (Vec::new(), None),
         };
         if frames.is_empty() {
@@ -355,42 +355,65 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
 }
 
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
-/// takes, and the frames of their samples: their own frame numbers, or without them every
-/// sample stride from `first`, none past `last` (the transcription's end; rows past it are
-/// dropped) nor past `MAX_FRAME`, so the frame arithmetic cannot overflow. Where the model
-/// takes only some rows, also the frames of all of them, to score at.
+/// takes, and the frames of their samples. Rows have their own frame numbers, or without them
+/// one every feature stride from `first` (the model's feature rate), none past `last` (the
+/// transcription's end; rows past it are dropped) nor past `MAX_FRAME`, so the frame arithmetic
+/// cannot overflow. Where the model takes only some rows, also the frames of all of them, to
+/// score at.
 fn features_at_samples(
-    feats: Features,
+    mut feats: Features,
     first: usize,
     last: Option<usize>,
     meta: &WeightsMeta,
 ) -> Result<(Video, Vec<usize>, Option<Vec<usize>>)> {
-    let stride = meta.sample_stride();
     feats.expect_dim(meta.model.feature_dim)?;
-    let all = feats.frames.clone();
-    let mut feats = feats.at_stride(stride)?;
-    if let Some(fr) = feats.frames.take() {
-        let rows = all.filter(|a| a.len() != fr.len());
-        return Ok((Video::Features(feats.data), fr, rows));
+    if feats.frames.is_none() {
+        let step = meta.feature_stride();
+        // In u64: in a 32-bit usize the product itself could overflow.
+        let end = first as u64 + (feats.t as u64 - 1) * step as u64;
+        if last.is_none() && end > MAX_FRAME as u64 {
+            return Err(Error::file(
+                &feats.path,
+                format!(
+                    "{} rows from frame {first}, one every {step} frames, run past the largest \
+                     frame number, {MAX_FRAME}",
+                    feats.t
+                ),
+            ));
+        }
+        let fr: Vec<usize> = (0..feats.t)
+            .map(|i| first + i * step)
+            .take_while(|f| last.is_none_or(|e| *f <= e))
+            .collect();
+        feats.data.truncate(fr.len() * feats.dim);
+        feats.t = fr.len();
+        feats.frames = Some(fr);
     }
-    // In u64: in a 32-bit usize the product itself could overflow.
-    let end = first as u64 + (feats.t as u64 - 1) * stride as u64;
-    if last.is_none() && end > MAX_FRAME as u64 {
-        return Err(Error::file(
-            &feats.path,
-            format!(
-                "{} rows from frame {first}, one every {stride} frames, run past the largest \
-                 frame number, {MAX_FRAME}",
-                feats.t
-            ),
-        ));
-    }
-    let fr: Vec<usize> = (0..feats.t)
-        .map(|i| first + i * stride)
+    let all = feats
+        .frames
+        .clone()
+        .expect("frame numbers, given or placed");
+    let mut feats = feats.at_stride(meta.sample_stride())?;
+    let fr = feats.frames.take().expect("at_stride keeps frame numbers");
+    let rows = (all.len() != fr.len()).then_some(all);
+    Ok((Video::Features(feats.data), fr, rows))
+}
+
+/// Sample frames from `first` to `end` (exclusive) at the model's rate, and where that is below
+/// its feature rate, the frames of every feature row too (to score at), none past `last`.
+fn frames_at_samples(
+    first: usize,
+    end: usize,
+    last: Option<usize>,
+    meta: &WeightsMeta,
+) -> (Vec<usize>, Option<Vec<usize>>) {
+    let rows: Vec<usize> = (first..end)
+        .step_by(meta.feature_stride())
         .take_while(|f| last.is_none_or(|e| *f <= e))
         .collect();
-    feats.data.truncate(fr.len() * feats.dim);
-    Ok((Video::Features(feats.data), fr, None))
+    let every = meta.sample_stride() / meta.feature_stride();
+    let samples: Vec<usize> = rows.iter().copied().step_by(every).collect();
+    (samples, (every > 1).then_some(rows))
 }
 
 /// A trial from what was read: features (with their frame numbers), kinematics when the model
@@ -514,6 +537,27 @@ mod tests {
         // From the first transcribed frame, every third, the rows past frame 30 dropped.
         assert_eq!(t.frames, vec![4, 7, 10, 13, 16, 19, 22, 25, 28]);
         assert_eq!(t.inputs.t, 9);
+        // A model at a third of the feature rate reads the same rows at 10 Hz and takes every
+        // third, rather than taking them as rows at its own rate.
+        let mut slow = meta.clone();
+        slow.sample_rate_hz = slow.source_rate_hz / 9.0;
+        let feats = Features {
+            path: "f.npy".into(),
+            t: 12,
+            dim,
+            data: (0..12 * dim).map(|x| x as f32).collect(),
+            frames: None,
+        };
+        let segs =
+            crate::io::transcription::parse_transcription("t.txt", "4 20 G1\n21 30 G2\n").unwrap();
+        let t =
+            trial_from_parts("T", feats, Some(&kin), Some(("t.txt".into(), segs)), &slow).unwrap();
+        assert_eq!(t.frames, vec![4, 13, 22]);
+        let Some(Video::Features(v)) = &t.inputs.video else {
+            panic!("features expected")
+        };
+        assert_eq!(v[dim], 3.0 * dim as f32);
+        assert_eq!(t.scored.unwrap().sample_of_row.len(), 9);
     }
 
     #[test]
@@ -549,6 +593,8 @@ mod tests {
         // Sample 0 says G2 (1): the rows it holds are wrong, the others right.
         let m = t.score(&[1, 1, 1]).unwrap().unwrap();
         assert_eq!(m.accuracy, 5.0 / 8.0 * 100.0);
+        let e = t.score(&[1, 1]).unwrap_err().to_string();
+        assert!(e.contains("'T': 2 labels for 3 samples"), "{e}");
         // A model at the features' rate is scored at its samples.
         meta.sample_rate_hz = meta.source_rate_hz / 3.0;
         let feats = Features {
@@ -602,6 +648,16 @@ mod tests {
         assert_eq!(t.inputs.t, 9);
         let g1 = meta.gestures.iter().position(|g| g == "G1").unwrap();
         assert_eq!(t.truth.as_ref().unwrap()[..6], [g1; 6]);
+        assert!(t.scored.is_none());
+        // A model below its 10 Hz feature rate takes every third of those rows and is scored at
+        // all of them, as when it reads features.
+        let mut slow = meta.clone();
+        slow.sample_rate_hz = slow.source_rate_hz / 9.0;
+        let t = files.load(&slow).unwrap();
+        assert_eq!(t.frames, vec![4, 13, 22]);
+        let s = t.scored.as_ref().unwrap();
+        assert_eq!(s.sample_of_row, [0, 0, 0, 1, 1, 1, 2, 2, 2]);
+        assert_eq!(s.truth.len(), 9);
         // --start-frame moves the first sample; without a transcription the rows set the end.
         let later = OwnFiles {
             kinematics: Some(kin),

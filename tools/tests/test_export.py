@@ -72,7 +72,7 @@ def test_a_models_sample_stride_is_its_sample_rate(tmp_path, stride, rate):
     meta = export.read_config(p)
     # A whole rate stays an integer in the file, as before the stride.
     assert meta["sample_rate_hz"] == rate and type(meta["sample_rate_hz"]) is type(rate)
-    assert meta["source_rate_hz"] == 30 and export.sample_stride(meta) == stride
+    assert meta["source_rate_hz"] == 30 and meta["feature_rate_hz"] == 10 and export.sample_stride(meta) == stride
 
 
 @pytest.mark.parametrize("rate", [7, 20, 0.5 * 10 / 3 * 1.01])
