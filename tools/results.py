@@ -703,13 +703,25 @@ def in_use(runs: dict[str, list[dict]], recipe: str | None) -> str:
 
 
 def tuned_minutes(runs: dict[str, list[dict]]) -> str:
-    """The range of fold training times of the tuned MRG-Net rows."""
+    """The range of fold training times of the tuned MRG-Net rows, by sample rate where they
+    differ (a lower rate is several times cheaper)."""
     recs = [r for name, rs in runs.items() if name.startswith("mrgnet@") for r in rs]
     if not recs:
         return ""
-    lo, hi = (f"{f(r['train_seconds'] for r in recs) / 60:.0f}" for f in (min, max))
+    by_stride: dict[int, list[dict]] = {}
+    for r in recs:
+        by_stride.setdefault(r.get("recipe", {}).get("sample_stride", 1), []).append(r)
+
+    def span(rs):
+        lo, hi = (f"{f(r['train_seconds'] for r in rs) / 60:.0f}" for f in (min, max))
+        return lo if lo == hi else f"{lo}-{hi}"
+
     devices = ", ".join(sorted({r["device"] for r in recs}))
-    return f" Folds of the tuned MRG-Net rows took {lo if lo == hi else f'{lo}-{hi}'} minutes each ({devices})."
+    if len(by_stride) == 1:
+        return f" Folds of the tuned MRG-Net rows took {span(recs)} minutes each ({devices})."
+    (k0, rs0), *rest = sorted(by_stride.items())
+    parts = f"{span(rs0)} minutes each at {10 / k0:.3g} Hz" + "".join(f" and {span(rs)} at {10 / k:.3g} Hz" for k, rs in rest)
+    return f" Folds of the tuned MRG-Net rows took {parts} ({devices})."
 
 
 def segment_counts(recs: list[dict]) -> str:

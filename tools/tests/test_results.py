@@ -377,3 +377,10 @@ def test_the_recognition_lag_record_gets_its_section(tmp_path):
     text = out.read_text()
     assert "commit abc1234" in text and "for the k in 0..30" in text
     assert "| pure_kin_zero_delay@k9 | 1, 2 | 10 | 180 | 2 / 3.2 | 6% | 74.8 | 1 | 75.3 (+0.5) |" in text
+
+
+def test_tuned_fold_times_are_given_per_sample_rate_where_they_differ():
+    rec = lambda stride, s: {"recipe": {"sample_stride": stride}, "train_seconds": s, "device": "cpu"}
+    assert results.tuned_minutes({"mrgnet@a": [rec(1, 1200), rec(1, 2400)], "mrgnet@b": [rec(3, 300)], "pure_kin@a": [rec(5, 60)]}) == (
+        " Folds of the tuned MRG-Net rows took 20-40 minutes each at 10 Hz and 5 at 3.33 Hz (cpu).")
+    assert results.tuned_minutes({"mrgnet@a": [rec(1, 600)]}) == " Folds of the tuned MRG-Net rows took 10 minutes each (cpu)."
