@@ -32,12 +32,15 @@ pub const ZERO_DELAY: &[&str] = &[
 ];
 
 /// The arm LSTM at the ED-TCN's bottleneck (weights format 3): offline, causal with its delay
-/// of up to 7 samples, and zero-delay models with the arms apart and together.
+/// of up to 7 samples, and zero-delay models with the arms apart and together; and with two
+/// ED-TCN levels, offline and zero-delay.
 pub const BOTTLENECK: &[&str] = &[
     "features_mrgnet_bottleneck",
     "features_mrgnet_bottleneck_zero_delay",
     "features_mrgnet_bottleneck_causal",
     "features_tcn_kv_nosplit_bottleneck_zero_delay",
+    "features_mrgnet_bottleneck_2levels",
+    "features_mrgnet_bottleneck_2levels_zero_delay",
 ];
 
 fn check(case: &str) {

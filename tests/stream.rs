@@ -20,6 +20,7 @@ const ZERO_DELAY: &[&str] = &[
     // The arm LSTM at the bottleneck steps once every 8 samples.
     "features_mrgnet_bottleneck_zero_delay",
     "features_tcn_kv_nosplit_bottleneck_zero_delay",
+    "features_mrgnet_bottleneck_2levels_zero_delay",
 ];
 
 /// The golden inputs, and PyTorch's logits and labels for them.

@@ -53,7 +53,8 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
             "inputs": "position(3) euler_zyx_roll_pitch_yaw(3) linear_velocity(3) rotational_velocity(3) gripper(1)",
         },
         "normalisation": norm,
-        "time_multiple": 8,
+        # The engine pads each trial to a multiple of 2^levels.
+        "time_multiple": 2 ** len(cfg.encoder),
     }
     if extra:
         config.update(extra)

@@ -42,6 +42,10 @@ def cases():
     yield "features_mrgnet_bottleneck_zero_delay", ModelConfig(causal=True, zero_delay=True, **mid), 8, 45
     yield "features_mrgnet_bottleneck_causal", ModelConfig(causal=True, **mid), 10, 21
     yield "features_tcn_kv_nosplit_bottleneck_zero_delay", ModelConfig(variant="tcn_kv_nosplit", causal=True, zero_delay=True, **mid), 9, 21
+    # Two levels, as Lea et al.'s ED-TCN (time_multiple 4), offline and streamed.
+    two = dict(mid, encoder=[8, 20], decoder=[12, 16])
+    yield "features_mrgnet_bottleneck_2levels", ModelConfig(**two), 11, 23
+    yield "features_mrgnet_bottleneck_2levels_zero_delay", ModelConfig(causal=True, zero_delay=True, **two), 12, 23
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:

@@ -60,6 +60,9 @@ class ModelConfig:
             raise ValueError(f"input_mode must be 'features' or 'frames', got {self.input_mode!r}")
         if len(self.encoder) != len(self.decoder):
             raise ValueError("encoder and decoder need the same number of levels")
+        # Inputs are padded to a multiple of TIME_MULTIPLE, which 2^levels must divide.
+        if not 1 <= len(self.encoder) <= 3:
+            raise ValueError(f"1 to 3 ED-TCN levels (inputs are padded to a multiple of {TIME_MULTIPLE}), got {len(self.encoder)}")
         if self.zero_delay and not self.causal:
             raise ValueError("zero_delay applies to causal models only")
         if self.arm_lstm not in ARM_LSTMS:

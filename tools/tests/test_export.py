@@ -79,3 +79,10 @@ def test_a_models_sample_stride_is_its_sample_rate(tmp_path, stride, rate):
 def test_a_rate_that_is_no_whole_step_of_the_features_is_refused(rate):
     with pytest.raises(ValueError, match="takes every k-th sample of the 10 Hz features"):
         export.sample_stride({"sample_rate_hz": rate, "source_rate_hz": 30})
+
+
+def test_the_padding_multiple_is_two_to_the_levels_and_at_most_three_levels_train():
+    two = ModelConfig(hidden=8, kernel=5, encoder=[4, 6], decoder=[6, 8], feature_dim=12, num_classes=3)
+    assert export.metadata(two, ["G1", "G2", "G3"], None)["mrgnet"].count('"time_multiple": 4') == 1
+    with pytest.raises(ValueError, match="1 to 3 ED-TCN levels"):
+        ModelConfig(encoder=[4, 6, 8, 8], decoder=[6, 8, 8, 8])
