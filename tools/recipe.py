@@ -62,6 +62,10 @@ class Recipe:
     spatial_dropout: float = 0.0
     # Cross entropy weighted by inverse class frequency (False: unweighted, as Lea et al.).
     class_weights: bool = True
+    # Every ED-TCN's widths, both or neither; None keeps the model's (64, 96, 128 / 96, 64, 64).
+    # Lea et al.'s two levels: (64, 96) / (96, 64).
+    encoder: tuple[int, ...] | None = None
+    decoder: tuple[int, ...] | None = None
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -79,6 +83,14 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: kernel must be None or 2 to 1025, got {self.kernel}")
         if not 0 <= self.spatial_dropout < 1:
             raise ValueError(f"recipe {self.name}: spatial_dropout must be in [0, 1), got {self.spatial_dropout}")
+        if (self.encoder is None) != (self.decoder is None):
+            raise ValueError(f"recipe {self.name}: encoder and decoder are set together")
+        if self.encoder is not None:
+            # Lists (a checkpoint's or record's JSON) read as the tuples they were written from.
+            object.__setattr__(self, "encoder", tuple(self.encoder))
+            object.__setattr__(self, "decoder", tuple(self.decoder))
+            if not (1 <= len(self.encoder) == len(self.decoder) <= 3 and all(w >= 1 for w in self.encoder + self.decoder)):
+                raise ValueError(f"recipe {self.name}: encoder and decoder need the same 1 to 3 levels of positive widths")
         if self.random_phase and self.sample_stride == 1:
             raise ValueError(f"recipe {self.name}: random_phase needs a sample_stride above 1")
         if not 1 <= self.sample_stride <= MAX_SAMPLE_STRIDE:

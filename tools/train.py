@@ -173,16 +173,17 @@ class Trained:
 def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None, commit: str = "") -> Trained:
     """Train from `seed`, or go on from `checkpoint` if it holds this same run; `commit` (the
     code's) is kept in the checkpoint so that a record can name both parts' code. The recipe
-    sets the model's `lstm_dropout`, `arm_lstm`, `spatial_dropout` and, if it names one,
-    `kernel` (the checkpoint's key holds them in its recipe part), and which samples it trains
-    on (`sample_stride`, `random_phase`)."""
+    sets the model's `lstm_dropout`, `arm_lstm`, `spatial_dropout` and, if it names them,
+    `kernel` and the ED-TCN widths (the checkpoint's key holds them in its recipe part), and
+    which samples it trains on (`sample_stride`, `random_phase`)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     # With a random phase each epoch draws its samples (below); the class weights and the
     # checkpoint's key come from the trials from their first sample either way.
     full = trials
     trials = [t.every(recipe.sample_stride) for t in trials]
-    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout)).to(device)
+    widths = {} if recipe.encoder is None else {"encoder": list(recipe.encoder), "decoder": list(recipe.decoder)}
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout, **widths)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     weights = (class_weights(trials, cfg.num_classes) if recipe.class_weights else torch.ones(cfg.num_classes)).to(device)
     use_norm = norm if cfg.uses_kinematics else None

@@ -494,3 +494,23 @@ def test_stage_five_changes_one_thing_of_stage_fours_winner():
     assert STAGES[4].incumbent is WINNER_4 and WINNER_4.name == "smooth_cosine_mid_s3" and STAGES[4].features == "unseen"
     changed = [{k for k, v in c.to_dict().items() if v != getattr(WINNER_4, k)} - {"name"} for c in STAGE_5]
     assert changed == [{"random_phase"}, {"spatial_dropout"}, {"class_weights"}]
+
+
+def test_a_recipes_widths_set_the_models_levels_and_resume_from_a_checkpoint(tmp_path):
+    from tools.train import normalised_key
+
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    r = Recipe(name="two", epochs=6, batch_size=2, encoder=[4, 8], decoder=(6, 8), arm_lstm="bottleneck")
+    assert r.encoder == (4, 8) and r.decoder == (6, 8)
+    ck = tmp_path / "ck.pt"
+    got = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), r, log=lambda _: None, checkpoint=ck).model
+    assert (got.cfg.encoder, got.cfg.decoder) == ([4, 8], [6, 8]) and len(got.video_tcn.enc) == 2
+    # A checkpoint's key, with the widths as JSON lists, is the same run's.
+    key = torch.load(ck, weights_only=True)["key"]
+    as_json = key | {"recipe": key["recipe"] | {"encoder": [4, 8], "decoder": [6, 8]}}
+    assert normalised_key(as_json) == normalised_key(key)
+    with pytest.raises(ValueError, match="encoder and decoder are set together"):
+        Recipe(name="x", encoder=(4, 8))
+    with pytest.raises(ValueError, match="same 1 to 3 levels"):
+        Recipe(name="x", encoder=(4, 8), decoder=(6,))
