@@ -434,11 +434,13 @@ impl WeightsMeta {
         }
         let (sample, source) = (meta.sample_rate_hz, meta.source_rate_hz);
         let stride = source / sample;
+        // A ratio of rates that is a whole number, to rounding.
+        let whole = |x: f64| (x - x.round()).abs() <= 1e-6 * x;
         let rates_ok = sample.is_finite()
             && (MIN_SAMPLE_RATE_HZ..=MAX_SAMPLE_RATE_HZ).contains(&sample)
             && source.is_finite()
             && (1.0..=MAX_SAMPLE_STRIDE).contains(&stride)
-            && (stride - stride.round()).abs() <= 1e-6 * stride;
+            && whole(stride);
         if !rates_ok {
             return Err(r.err(format!(
                 "sample_rate_hz {sample} and source_rate_hz {source}: the sample rate must be \
@@ -447,7 +449,6 @@ impl WeightsMeta {
             )));
         }
         let feature = meta.feature_rate_hz;
-        let whole = |x: f64| (x - x.round()).abs() <= 1e-6 * x;
         let (per_row, rows) = (source / feature, feature / sample);
         if !(feature.is_finite() && per_row >= 1.0 && rows >= 1.0 && whole(per_row) && whole(rows))
         {

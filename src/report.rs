@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use crate::error::Result;
 #[cfg(not(target_arch = "wasm32"))]
 use crate::io::jigsaws::Dataset;
-use crate::io::jigsaws::Trial;
+use crate::io::jigsaws::{holding_samples, Trial};
 use crate::io::outputs::{predictions_csv, predictions_value, OutputDir};
 use crate::io::ribbon::Ribbon;
 use crate::io::transcription::{format_transcription, segments_from_labels, Segment};
@@ -130,8 +130,9 @@ pub struct Compared {
 /// Each of `grid`'s frames with the label of the last sample at or before it (samples at
 /// `frames`, starting no later than the grid).
 fn held_on(grid: &[usize], frames: &[usize], labels: &[usize]) -> Vec<usize> {
-    grid.iter()
-        .map(|g| labels[frames.partition_point(|f| f <= g).max(1) - 1])
+    holding_samples(frames, grid)
+        .into_iter()
+        .map(|i| labels[i])
         .collect()
 }
 

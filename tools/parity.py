@@ -12,7 +12,7 @@ import numpy as np
 
 from . import export
 from .metrics import trial_metrics
-from .train import pick_device, predict, weights_norm, weights_test_trials
+from .train import held, pick_device, predict, weights_norm, weights_test_trials
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
@@ -45,8 +45,8 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
             total += len(torch_labels)
             same += n_same
             max_prob_diff = max(max_prob_diff, float(np.abs(engine_probs - torch_probs).max()))
-            held = lambda labels: np.repeat(labels, stride)[: len(full.labels)]
-            me, mt = trial_metrics(held(engine_labels), full.labels), trial_metrics(held(torch_labels), full.labels)
+            n = len(full.labels)
+            me, mt = trial_metrics(held(engine_labels, stride, n), full.labels), trial_metrics(held(torch_labels, stride, n), full.labels)
             rows.append((t.name, me, mt, n_same, len(torch_labels)))
     log(f"{'trial':<16} {'engine acc':>10} {'torch acc':>10} {'engine edit':>11} {'torch edit':>10} {'same labels':>14}")
     for name, me, mt, n, tot in rows:

@@ -91,12 +91,16 @@ def predict(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device) -> t
     return logits.argmax(axis=1), logits
 
 
+def held(labels: np.ndarray, stride: int, n: int) -> np.ndarray:
+    """`n` samples' labels from the labels of every `stride`-th: each sample gets the label of
+    the last one taken at or before it, as the engine's segments hold a label until the next."""
+    return np.repeat(labels, stride)[:n]
+
+
 def predict_rows(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1) -> np.ndarray:
-    """A label for every sample of `trial` from a model that takes every `stride`-th: each
-    sample gets the label of the last one taken at or before it, as the engine's segments hold
-    a label until the next sample."""
+    """A label for every sample of `trial` from a model that takes every `stride`-th (`held`)."""
     labels, _ = predict(model, trial.every(stride), norm, device)
-    return np.repeat(labels, stride)[: len(trial.labels)]
+    return held(labels, stride, len(trial.labels))
 
 
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:

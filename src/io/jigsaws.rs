@@ -381,10 +381,10 @@ fn features_at_samples(
                 ),
             ));
         }
-        let fr: Vec<usize> = (0..feats.t)
-            .map(|i| first + i * step)
-            .take_while(|f| last.is_none_or(|e| *f <= e))
-            .collect();
+        // To the last row's frame, or the transcription's end if that comes first: both fit a
+        // usize, being at most MAX_FRAME.
+        let stop = last.map_or(end, |e| end.min(e as u64)) as usize;
+        let fr = feature_rows(first, stop + 1, last, meta);
         feats.data.truncate(fr.len() * feats.dim);
         feats.t = fr.len();
         feats.frames = Some(fr);
@@ -399,6 +399,23 @@ fn features_at_samples(
     Ok((Video::Features(feats.data), fr, rows))
 }
 
+/// The frames of feature rows from `first` to `end` (exclusive), one every feature stride (the
+/// model's feature rate), none past `last`.
+fn feature_rows(first: usize, end: usize, last: Option<usize>, meta: &WeightsMeta) -> Vec<usize> {
+    (first..end)
+        .step_by(meta.feature_stride())
+        .take_while(|f| last.is_none_or(|e| *f <= e))
+        .collect()
+}
+
+/// For each of `rows` (frames, none before `samples[0]`), the index of the last of `samples`
+/// (frames, increasing) at or before it: the sample whose label it holds.
+pub fn holding_samples(samples: &[usize], rows: &[usize]) -> Vec<usize> {
+    rows.iter()
+        .map(|r| samples.partition_point(|f| f <= r).max(1) - 1)
+        .collect()
+}
+
 /// Sample frames from `first` to `end` (exclusive) at the model's rate, and where that is below
 /// its feature rate, the frames of every feature row too (to score at), none past `last`.
 fn frames_at_samples(
@@ -407,10 +424,7 @@ fn frames_at_samples(
     last: Option<usize>,
     meta: &WeightsMeta,
 ) -> (Vec<usize>, Option<Vec<usize>>) {
-    let rows: Vec<usize> = (first..end)
-        .step_by(meta.feature_stride())
-        .take_while(|f| last.is_none_or(|e| *f <= e))
-        .collect();
+    let rows = feature_rows(first, end, last, meta);
     let every = meta.sample_stride() / meta.feature_stride();
     let samples: Vec<usize> = rows.iter().copied().step_by(every).collect();
     (samples, (every > 1).then_some(rows))
@@ -468,10 +482,7 @@ pub fn assemble_trial(
             let scored = match rows {
                 Some(rows) => Some(Scored {
                     // Rows come from the first sample on, so each has one at or before it.
-                    sample_of_row: rows
-                        .iter()
-                        .map(|r| frames.partition_point(|f| f <= r) - 1)
-                        .collect(),
+                    sample_of_row: holding_samples(&frames, &rows),
                     truth: labels_at(&path, &segs, &rows, &meta.gestures)?,
                 }),
                 None => None,
