@@ -176,6 +176,18 @@ STAGE_5 = (
     dataclasses.replace(WINNER_4, name="smooth_cosine_mid_s3_sdrop", spatial_dropout=0.3),
     dataclasses.replace(WINNER_4, name="smooth_cosine_mid_s3_unweighted", class_weights=False),
 )
+WINNER_5 = STAGE_5[2]
+# Stage 6, declared after stage 5 had its winner and after that winner's LOUO rows (3 seeds x 8
+# folds: 78.8% / edit 84.5, accuracy short of the goal's 84), GCN-KV's (8 folds) and TCN-KV's
+# folds 1-3 had been seen, before any stage-6 run. Each candidate changes one thing of that
+# winner, and takes three more of Lea et al.'s choices it does not make: two levels (64, 96 /
+# 96, 64; the bottleneck at 1/4 of the rate), 200 epochs, and their optimiser's rate of 1e-3.
+# Stage 3's protocol; the incumbent's stage-5 runs are reused.
+STAGE_6 = (
+    dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_2lv", encoder=(64, 96), decoder=(96, 64)),
+    dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_200ep", epochs=200),
+    dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_lr1e3", lr=1e-3),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -205,6 +217,7 @@ STAGES = (
     Stage(WINNER_2, STAGE_3, features="unseen", reentered=(WINNER_1,)),
     Stage(WINNER_3, STAGE_4, features="unseen"),
     Stage(WINNER_4, STAGE_5, features="unseen"),
+    Stage(WINNER_5, STAGE_6, features="unseen"),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -219,7 +232,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 HALVING_MARGIN = 10.0
 
