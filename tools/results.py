@@ -482,6 +482,13 @@ them; inference still starts at the first), and two of Lea et al.'s choices it d
 spatial dropout of 0.3 after each ED-TCN convolution (whole channels, in place of single values
 at 0.2) and unweighted cross entropy. Stage 3's protocol; the incumbent's stage-4 runs are
 reused.""",
+    6: """Declared after stage 5 named its winner and after that winner's LOUO rows (3 seeds x 8 folds,
+accuracy short of the goal's 84), GCN-KV's and TCN-KV's first folds with it had been seen,
+before any stage-6 run. Each candidate changes one thing of that winner, taking three more of
+Lea et al.'s choices it does not make: two levels (encoder 64, 96; decoder 96, 64, so the
+arms' LSTMs run at 1/4 of the sample rate rather than 1/8), 200 epochs, and their optimiser's
+rate of 1e-3 (still Adam, cosine schedule). Stage 3's protocol; the incumbent's stage-5 runs are
+reused.""",
 }
 
 

@@ -23,7 +23,7 @@ def test_paper_recipe_is_the_papers():
 
 
 def test_each_later_candidate_changes_one_thing_of_its_incumbent():
-    first, second, third, _, _ = STAGES
+    first, second, third, *_ = STAGES
     assert first.incumbent is None and first.candidates[0] is PAPER and WINNER_1 in first.candidates
     assert second.incumbent is WINNER_1 and WINNER_2 in second.candidates and third.incumbent is WINNER_2
     for stage in (second, third):
@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen"]
+    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen"]
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 5, whose incumbent is stage 4's winner.
+    # Without --stage, the last stage: stage 6, whose incumbent is stage 5's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[4].incumbent,) + STAGES[4].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[5].incumbent,) + STAGES[5].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "6", "--results", str(tmp_path)]) == 2
-    assert "no stage 6: the offline search has stages 1 to 5" in capsys.readouterr().err
+    assert main(["tune", "--stage", "7", "--results", str(tmp_path)]) == 2
+    assert "no stage 7: the offline search has stages 1 to 6" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 5" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 6" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -494,6 +494,15 @@ def test_stage_five_changes_one_thing_of_stage_fours_winner():
     assert STAGES[4].incumbent is WINNER_4 and WINNER_4.name == "smooth_cosine_mid_s3" and STAGES[4].features == "unseen"
     changed = [{k for k, v in c.to_dict().items() if v != getattr(WINNER_4, k)} - {"name"} for c in STAGE_5]
     assert changed == [{"random_phase"}, {"spatial_dropout"}, {"class_weights"}]
+
+
+def test_stage_six_changes_one_thing_of_stage_fives_winner():
+    from tools.recipe import STAGE_6, WINNER_5
+
+    assert STAGES[5].incumbent is WINNER_5 and WINNER_5.name == "smooth_cosine_mid_s3_unweighted" and STAGES[5].features == "unseen"
+    changed = [{k for k, v in c.to_dict().items() if v != getattr(WINNER_5, k)} - {"name"} for c in STAGE_6]
+    assert changed == [{"encoder", "decoder"}, {"epochs"}, {"lr"}]
+    assert STAGE_6[0].encoder == (64, 96) and STAGE_6[0].decoder == (96, 64)
 
 
 def test_a_recipes_widths_set_the_models_levels_and_resume_from_a_checkpoint(tmp_path):
