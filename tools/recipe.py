@@ -188,6 +188,18 @@ STAGE_6 = (
     dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_200ep", epochs=200),
     dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_lr1e3", lr=1e-3),
 )
+# Stage 7, declared after stage 6 kept its incumbent (criterion 83.5; its runner-up, the rate of
+# 1e-3, 0.34 behind) and before any stage-7 run; LOUO rows seen as at stage 6, and TCN-KV's
+# folds 4-5. Each candidate changes one thing of the incumbent. Two are Lea et al.'s: no
+# smoothing term (chosen in stage 1 at 10 Hz against over-segmentation; at 3.3 Hz the
+# incumbent's LOUO segments are within 7% of the truth, and the term's pull at boundaries may
+# cost accuracy), and their video kernel's span of 10 s (kernel 33 at 3.3 Hz). The third is a
+# rate halfway to stage 6's runner-up, 2.5e-3. Stage 3's protocol; the incumbent's runs reused.
+STAGE_7 = (
+    dataclasses.replace(WINNER_5, name="cosine_mid_s3_unweighted", smooth_weight=0.0),
+    dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_k33", kernel=33),
+    dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_lr25e4", lr=2.5e-3),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -218,6 +230,7 @@ STAGES = (
     Stage(WINNER_3, STAGE_4, features="unseen"),
     Stage(WINNER_4, STAGE_5, features="unseen"),
     Stage(WINNER_5, STAGE_6, features="unseen"),
+    Stage(WINNER_5, STAGE_7, features="unseen"),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -232,7 +245,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 HALVING_MARGIN = 10.0
 

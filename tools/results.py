@@ -489,6 +489,14 @@ Lea et al.'s choices it does not make: two levels (encoder 64, 96; decoder 96, 6
 arms' LSTMs run at 1/4 of the sample rate rather than 1/8), 200 epochs, and their optimiser's
 rate of 1e-3 (still Adam, cosine schedule). Stage 3's protocol; the incumbent's stage-5 runs are
 reused.""",
+    7: """Declared after stage 6 kept its incumbent (its runner-up, the rate of 1e-3, close behind)
+and before any stage-7 run; the LOUO rows seen were stage 6's and TCN-KV's folds 4 and 5 with the
+incumbent. Each candidate changes one thing of the incumbent. Two are Lea et al.'s: no
+smoothing term (chosen in stage 1 at 10 Hz against over-segmentation; at 3.3 Hz the incumbent
+already predicts about as many segments as there are, and the term's pull at boundaries may
+cost accuracy), and their video kernel's span of 10 s (kernel 33 at 3.3 Hz). The third is a
+rate halfway to stage 6's runner-up, 2.5e-3. Stage 3's protocol; the incumbent's stage-5 runs are
+reused.""",
 }
 
 

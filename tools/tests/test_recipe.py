@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen"]
+    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen", "unseen"]
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 6, whose incumbent is stage 5's winner.
+    # Without --stage, the last stage: stage 7, whose incumbent is stage 6's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[5].incumbent,) + STAGES[5].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[6].incumbent,) + STAGES[6].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "7", "--results", str(tmp_path)]) == 2
-    assert "no stage 7: the offline search has stages 1 to 6" in capsys.readouterr().err
+    assert main(["tune", "--stage", "8", "--results", str(tmp_path)]) == 2
+    assert "no stage 8: the offline search has stages 1 to 7" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 6" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 7" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -503,6 +503,14 @@ def test_stage_six_changes_one_thing_of_stage_fives_winner():
     changed = [{k for k, v in c.to_dict().items() if v != getattr(WINNER_5, k)} - {"name"} for c in STAGE_6]
     assert changed == [{"encoder", "decoder"}, {"epochs"}, {"lr"}]
     assert STAGE_6[0].encoder == (64, 96) and STAGE_6[0].decoder == (96, 64)
+
+
+def test_stage_seven_changes_one_thing_of_the_incumbent_stage_six_kept():
+    from tools.recipe import STAGE_7, WINNER_5
+
+    assert STAGES[6].incumbent is WINNER_5 and STAGES[6].features == "unseen"
+    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_5, k) and k != "name"} for c in STAGE_7]
+    assert changed == [{"smooth_weight": 0.0}, {"kernel": 33}, {"lr": 2.5e-3}]
 
 
 def test_a_recipes_widths_set_the_models_levels_and_resume_from_a_checkpoint(tmp_path):
