@@ -26,6 +26,12 @@ import torch.nn.functional as F
 from .model import ARM_LSTMS
 
 SCHEDULES = ("constant", "cosine")
+# How a model at a sample stride k labels the 10 Hz samples (recipe field `upsample`):
+# "hold", each takes the label of the last sample the model took at or before it; "nearest",
+# of the nearest one taken (ties to the later); "phases", the model runs k times, from offsets
+# 0 to k - 1, so that every sample is one it took, and each sample's probabilities are the mean
+# of the k nearest samples' (itself and its neighbours, one per phase).
+UPSAMPLES = ("hold", "nearest", "phases")
 # 10 Hz / 10 = 1 Hz, below which a gesture (about 5 s on average) spans a handful of samples.
 MAX_SAMPLE_STRIDE = 10
 
@@ -66,6 +72,10 @@ class Recipe:
     # Lea et al.'s two levels: (64, 96) / (96, 64).
     encoder: tuple[int, ...] | None = None
     decoder: tuple[int, ...] | None = None
+    # How the 10 Hz samples a model at a stride above 1 skips are labelled (UPSAMPLES). Inference
+    # only: training is the same whatever it is, so a recipe that differs from another only here
+    # is scored from that one's weights (`training_twin`).
+    upsample: str = "hold"
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -95,9 +105,17 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: random_phase needs a sample_stride above 1")
         if not 1 <= self.sample_stride <= MAX_SAMPLE_STRIDE:
             raise ValueError(f"recipe {self.name}: sample_stride must be 1 to {MAX_SAMPLE_STRIDE}, got {self.sample_stride}")
+        if self.upsample not in UPSAMPLES:
+            raise ValueError(f"recipe {self.name}: upsample must be one of {', '.join(UPSAMPLES)}, got {self.upsample!r}")
+        if self.upsample != "hold" and self.sample_stride == 1:
+            raise ValueError(f"recipe {self.name}: upsample {self.upsample} needs a sample_stride above 1")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def training(self) -> dict:
+        """The fields that decide the trained weights: all but the name and `upsample`."""
+        return {k: v for k, v in self.to_dict().items() if k not in ("name", "upsample")}
 
     def lr_at(self, epoch: int) -> float:
         """The learning rate of 0-based `epoch`."""
@@ -200,6 +218,21 @@ STAGE_7 = (
     dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_k33", kernel=33),
     dataclasses.replace(WINNER_5, name="smooth_cosine_mid_s3_unweighted_lr25e4", lr=2.5e-3),
 )
+# Stage 8, declared after stage 7 had its winner and after that winner's LOUO rows (3 seeds x 8
+# folds: 76.8% / edit 86.3, accuracy 7.2 short of the goal's 84) and GCN-KV's folds 1-5 with it
+# had been seen, before any stage-8 run. A 3.3 Hz model labels each skipped 10 Hz sample with
+# the last label it took, so each gesture change it finds reaches the 10 Hz samples up to 2
+# samples late (1 on average); about 19 changes in about 1,100 samples make that worth up to
+# 1.7 points of accuracy. Each candidate changes only how the skipped samples are labelled, so
+# it is scored from the incumbent's weights (trained again where they were not kept, with the
+# same seed): from the nearest sample taken; or with the model run from each of the 3 phases and
+# the probabilities of the 3 nearest samples averaged, 3 times the work. The choice is still
+# made on validation users only; the stage was prompted by the LOUO rows' accuracy.
+WINNER_7 = STAGE_7[1]
+STAGE_8 = (
+    dataclasses.replace(WINNER_7, name="smooth_cosine_mid_s3_unweighted_k33_nearest", upsample="nearest"),
+    dataclasses.replace(WINNER_7, name="smooth_cosine_mid_s3_unweighted_k33_phases", upsample="phases"),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -231,6 +264,7 @@ STAGES = (
     Stage(WINNER_4, STAGE_5, features="unseen"),
     Stage(WINNER_5, STAGE_6, features="unseen"),
     Stage(WINNER_5, STAGE_7, features="unseen"),
+    Stage(WINNER_7, STAGE_8, features="unseen"),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -245,8 +279,19 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
+
+
+def training_twin(recipe: Recipe) -> Recipe:
+    """The declared recipe whose weights `recipe` is scored from: itself, or for one that
+    changes only `upsample`, the recipe that trains the same and holds labels."""
+    if recipe.upsample == "hold":
+        return recipe
+    twins = [r for r in CANDIDATES if r.upsample == "hold" and r.training() == recipe.training()]
+    if not twins:
+        raise ValueError(f"recipe {recipe.name}: no declared recipe trains as it does with upsample hold")
+    return twins[0]
 HALVING_MARGIN = 10.0
 
 

@@ -497,6 +497,17 @@ already predicts about as many segments as there are, and the term's pull at bou
 cost accuracy), and their video kernel's span of 10 s (kernel 33 at 3.3 Hz). The third is a
 rate halfway to stage 6's runner-up, 2.5e-3. Stage 3's protocol; the incumbent's stage-5 runs are
 reused.""",
+    8: """Declared after stage 7 named its winner and after that winner's LOUO rows (3 seeds x 8
+folds, accuracy 76.8 against the goal's 84) and GCN-KV's folds 1-5 with it had been seen, before
+any stage-8 run; the stage was prompted by that accuracy. A 3.3 Hz model labels each 10 Hz sample
+it skips with the last label it took, so a gesture change reaches the 10 Hz samples up to 2
+samples late (1 on average); about 19 changes in 1,100 samples make that worth up to 1.7 points
+of accuracy. Each candidate changes only how the skipped samples are labelled, so it is scored
+from the incumbent's weights (trained again with the same seed where they had not been kept;
+each record says whether they reproduce the incumbent's record): with the label of the nearest
+sample taken, or with the model run from each of the 3 phases and each sample's probabilities
+the mean of the 3 nearest samples' (3 times the work). Stage 3's protocol; the incumbent's
+stage-7 runs are reused.""",
 }
 
 

@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from . import export, jigsaws
 from .metrics import METRICS, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
-from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, unseen_features_split, user_of, validation_user
+from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, training_twin, unseen_features_split, user_of, validation_user
 
 IGNORE = -100
 
@@ -97,10 +97,35 @@ def held(labels: np.ndarray, stride: int, n: int) -> np.ndarray:
     return np.repeat(labels, stride)[:n]
 
 
-def predict_rows(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1) -> np.ndarray:
-    """A label for every sample of `trial` from a model that takes every `stride`-th (`held`)."""
+def nearest(labels: np.ndarray, stride: int, n: int) -> np.ndarray:
+    """`n` samples' labels from the labels of every `stride`-th: each sample gets the label of
+    the nearest one taken, the later of two as near."""
+    return labels[np.minimum((np.arange(n) + stride // 2) // stride, len(labels) - 1)]
+
+
+def phase_mean(probs: list[np.ndarray], k: int, n: int) -> np.ndarray:
+    """Labels of `n` samples from the class probabilities of a model at stride `k` run from each
+    phase: `probs[p][j]` is sample p + k j's (a trial shorter than k has fewer phases). Each
+    sample takes the mean over the k samples nearest it, one per phase: itself, (k - 1) // 2
+    before and k // 2 after, fewer at a trial's ends."""
+    every = np.empty((n, probs[0].shape[1]), dtype=np.float64)
+    for p, pr in enumerate(probs):
+        every[p::k] = pr
+    sums = np.concatenate([np.zeros((1, every.shape[1])), np.cumsum(every, axis=0)])
+    t = np.arange(n)
+    lo, hi = np.maximum(t - (k - 1) // 2, 0), np.minimum(t + k // 2 + 1, n)
+    return ((sums[hi] - sums[lo]) / (hi - lo)[:, None]).argmax(axis=1)
+
+
+def predict_rows(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> np.ndarray:
+    """A label for every sample of `trial` from a model that takes every `stride`-th, the
+    samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES)."""
+    n = len(trial.labels)
+    if upsample == "phases" and stride > 1:
+        runs = [predict(model, trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
+        return phase_mean([torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in runs], stride, n)
     labels, _ = predict(model, trial.every(stride), norm, device)
-    return held(labels, stride, len(trial.labels))
+    return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
 
 
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:
@@ -290,10 +315,10 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1) -> dict:
+def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> dict:
     """Metrics per trial over all its 10 Hz samples, each trial run alone as the engine runs it
-    (taking every `stride`-th sample)."""
-    return {t.name: trial_metrics(predict_rows(model, t, norm if model.cfg.uses_kinematics else None, device, stride), t.labels) for t in trials}
+    (taking every `stride`-th sample; `predict_rows`)."""
+    return {t.name: trial_metrics(predict_rows(model, t, norm if model.cfg.uses_kinematics else None, device, stride, upsample), t.labels) for t in trials}
 
 
 def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
@@ -301,7 +326,7 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
     commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
     trained = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=commit)
     model, train_s = trained.model, trained.seconds
-    per_trial = score(model, scored, norm, device, recipe.sample_stride)
+    per_trial = score(model, scored, norm, device, recipe.sample_stride, recipe.upsample)
     return model, {
         "recipe": recipe.to_dict(),
         "seed": seed,
@@ -367,26 +392,43 @@ def write_record(out: Path, record: dict) -> None:
     os.replace(tmp, out)
 
 
-def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print) -> dict | None:
+def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print, need_weights: bool = False) -> dict | None:
+    """One LOUO fold: train, score the test user, write the record and the fold weights. A
+    recipe that trains as another (`training_twin`) is scored from that one's fold weights,
+    trained again where they are missing (`need_weights`; the record stays as it was)."""
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
-    if out.exists():
+    weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
+    if out.exists() and (not need_weights or weights.exists()):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
     # Every variant trains and tests on the trials with both modalities, so rows compare.
     train, test, skipped = jigsaws.load_fold(root, split, vocab)
+    fields = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs}
+    twin = training_twin(recipe)
+    if twin.name != recipe.name:
+        twin_record = run_fold(root, split, variant, seed, device, results, runs, causal, twin, zero_delay, log, need_weights=True)
+        twin_weights = fold_weights_path(runs, row_name(variant, causal, twin, zero_delay), seed, split)
+        record = fields | scored_from_twin(recipe, twin, twin_record, twin_weights, test, device)
+        write_record(out, record)
+        m = record["mean"]
+        log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {twin_weights})")
+        return record
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
     checkpoint = checkpoint_path(runs, f"{out.parent.parent.name}_seed{seed}_split{split}")
     model, run = train_and_score(cfg, train, test, norm, seed, device, recipe, skipped, log, checkpoint)
-    record = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs} | run
-    write_record(out, record)
-    checkpoint.unlink(missing_ok=True)
     runs.mkdir(parents=True, exist_ok=True)
     provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    export.save(model, fold_weights_path(runs, out.parent.parent.name, seed, split), vocab, norm, provenance, recipe.sample_stride)
-    m = record["mean"]
+    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride)
+    checkpoint.unlink(missing_ok=True)
+    m = run["mean"]
+    if out.exists():
+        log(f"  split {split}: trained again for its weights ({weights}); accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}")
+        return json.loads(out.read_text())
+    record = fields | run
+    write_record(out, record)
     log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
     return record
 
@@ -413,12 +455,20 @@ def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int
     return Path(results) / tuning_dir(features, zero_delay) / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
 
 
-def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer", zero_delay: bool = False) -> dict:
+def validation_weights_path(runs: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer", zero_delay: bool = False) -> Path:
+    """Where a validation run's weights go (not committed), for recipes scored from them."""
+    return fold_weights_path(runs, f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}", seed, split)
+
+
+def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer", zero_delay: bool = False, need_weights: bool = False) -> dict:
     """Train `recipe` without fold `split`'s test user and its validation user; score the latter.
     `features`: the outer fold's ("outer") or those of the split that tests the validation user
-    ("unseen"; tools/recipe.py, stage 3). `zero_delay`: the model causal with zero delay."""
+    ("unseen"; tools/recipe.py, stage 3). `zero_delay`: the model causal with zero delay. A
+    recipe that trains as another (`training_twin`) is scored from that one's weights, which
+    are trained again where they were not kept (`need_weights`; the record stays as it was)."""
     out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
-    if out.exists():
+    weights = validation_weights_path(runs, variant, recipe, split, seed, features, zero_delay)
+    if out.exists() and (not need_weights or weights.exists()):
         log(f"  {recipe.name} split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
@@ -428,17 +478,55 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     pool, _, skipped = jigsaws.load_fold(root, split, vocab, features_split=features_split)
     train, val = split_validation(pool, split)
     val_user = validation_user(split)
+    fields = {"variant": variant, "split": split, "validation_user": val_user, "training_users": sorted({user_of(t.name) for t in train}),
+              "features": f"split_{features_split}", "zero_delay": zero_delay}
+    twin = training_twin(recipe)
+    if twin.name != recipe.name:
+        twin_record = tune_fold(root, split, variant, twin, seed, device, results, runs, log, features, zero_delay, need_weights=True)
+        twin_weights = validation_weights_path(runs, variant, twin, split, seed, features, zero_delay)
+        record = fields | scored_from_twin(recipe, twin, twin_record, twin_weights, val, device)
+        write_record(out, record)
+        m = record["mean"]
+        log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {twin_weights})")
+        return record
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials), features of split {features_split}")
     checkpoint = checkpoint_path(runs, f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}_seed{seed}_split{split}")
-    _, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
-    users = sorted({user_of(t.name) for t in train})
-    record = {"variant": variant, "split": split, "validation_user": val_user, "training_users": users, "features": f"split_{features_split}", "zero_delay": zero_delay} | run
-    write_record(out, record)
+    model, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
+    provenance = {"trained_on": f"split {split} train without validation user {val_user}", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
+    runs.mkdir(parents=True, exist_ok=True)
+    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride)
     checkpoint.unlink(missing_ok=True)
-    m = record["mean"]
+    m = run["mean"]
+    if out.exists():
+        # Trained again for its weights: the record stays; whether they reproduce it is checked
+        # where they are scored (`scored_from_twin`).
+        log(f"  {recipe.name} split {split}: trained again for its weights ({weights}); validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}")
+        return json.loads(out.read_text())
+    record = fields | run
+    write_record(out, record)
     log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
     return record
+
+
+def scored_from_twin(recipe: Recipe, twin: Recipe, twin_record: dict, weights: Path, trials: list[jigsaws.Trial], device) -> dict:
+    """The run fields of `recipe` scored on `trials` from `weights`, written by a run of its
+    training twin whose record is `twin_record`: the training fields are that run's. Whether
+    the weights reproduce the twin's record (scored as the twin scores) is recorded too."""
+    model, cfg = export.load(weights)
+    model.to(device)
+    norm = weights_norm(model, cfg)
+    as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample)
+    reproduces = set(as_twin) == set(twin_record["trials"]) and all(
+        abs(as_twin[n][k] - v) < 1e-9 for n, m in twin_record["trials"].items() for k, v in m.items() if k in as_twin[n])
+    per_trial = score(model, trials, norm, device, recipe.sample_stride, recipe.upsample)
+    kept = {k: twin_record[k] for k in ("seed", "device", "torch", "commit", "resumed", "train_seconds", "seconds_per_epoch", "skipped_trials")}
+    return {"recipe": recipe.to_dict()} | kept | {
+        "weights_of": {"recipe": twin.name, "file": weights.name, "reproduces_record": reproduces},
+        "scoring_commit": tool_commit(),
+        "trials": per_trial,
+        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
+    }
 
 
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:

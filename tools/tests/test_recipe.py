@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen", "unseen"]
+    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen", "unseen", "unseen"]
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 7, whose incumbent is stage 6's winner.
+    # Without --stage, the last stage: stage 8, whose incumbent is stage 7's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[6].incumbent,) + STAGES[6].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[7].incumbent,) + STAGES[7].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "8", "--results", str(tmp_path)]) == 2
-    assert "no stage 8: the offline search has stages 1 to 7" in capsys.readouterr().err
+    assert main(["tune", "--stage", "9", "--results", str(tmp_path)]) == 2
+    assert "no stage 9: the offline search has stages 1 to 8" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 7" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 8" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -337,6 +337,8 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
         return None, {"recipe": {}, "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0, "scored": sorted(t.name for t in val)}
 
     monkeypatch.setattr(tr, "train_and_score", train_and_score)
+    saved = []
+    monkeypatch.setattr(tr.export, "save", lambda model, path, *a, **kw: saved.append(path.name))
     rec = tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen")
     assert asked == [(1, 2)] and rec["features"] == "split_2" and rec["validation_user"] == "C"
     assert rec["scored"] == [t.name for t in pool if user_of(t.name) == "C"]
@@ -345,6 +347,8 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
     assert asked[-1] == (1, 1) and (tmp_path / "results" / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
     # The checkpoint names of stages 1 and 2 are the ones their cut-off runs left.
     assert checkpoints == [f"tuning-unseen_mrgnet@{WINNER_2.name}_seed0_split1.pt", f"tuning_mrgnet@{WINNER_2.name}_seed0_split1.pt"]
+    # Each run's weights are kept, for recipes scored from them.
+    assert saved == [f"tuning-unseen_mrgnet@{WINNER_2.name}_seed0_split1.safetensors", f"tuning_mrgnet@{WINNER_2.name}_seed0_split1.safetensors"]
 
 
 def test_a_recipes_kernel_sets_the_models_and_old_checkpoint_keys_still_match(tmp_path):
@@ -392,6 +396,7 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
         return None, {"recipe": recipe.to_dict(), "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0}
 
     monkeypatch.setattr(tr, "train_and_score", train_and_score)
+    monkeypatch.setattr(tr.export, "save", lambda *a, **kw: None)
     rec = tr.tune_fold(tmp_path, 1, "mrgnet", ZERO_DELAY_1[0], 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen", zero_delay=True)
     assert seen["cfg"].causal and seen["cfg"].zero_delay and rec["zero_delay"] and rec["features"] == "split_2"
     assert seen["checkpoint"].name.startswith("tuning-unseen-zero-delay_mrgnet@smooth_cosine_lstmdrop_mid_k9")
@@ -513,6 +518,59 @@ def test_stage_seven_changes_one_thing_of_the_incumbent_stage_six_kept():
     assert changed == [{"smooth_weight": 0.0}, {"kernel": 33}, {"lr": 2.5e-3}]
 
 
+def test_stage_eight_changes_only_how_skipped_samples_are_labelled():
+    from tools.recipe import STAGE_7, STAGE_8, WINNER_7, training_twin
+
+    assert WINNER_7 is STAGE_7[1] and STAGES[7].incumbent is WINNER_7 and STAGES[7].features == "unseen"
+    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_7, k) and k != "name"} for c in STAGE_8]
+    assert changed == [{"upsample": "nearest"}, {"upsample": "phases"}]
+    # Each is scored from the incumbent's weights; a recipe that trains otherwise is its own.
+    assert [training_twin(c) for c in STAGE_8] == [WINNER_7, WINNER_7] and training_twin(WINNER_7) is WINNER_7
+    with pytest.raises(ValueError, match="no declared recipe trains as it does"):
+        training_twin(Recipe(name="x", sample_stride=4, upsample="nearest"))
+    with pytest.raises(ValueError, match="upsample must be one of hold, nearest, phases"):
+        Recipe(name="x", sample_stride=3, upsample="linear")
+    with pytest.raises(ValueError, match="upsample nearest needs a sample_stride above 1"):
+        Recipe(name="x", upsample="nearest")
+
+
+def test_skipped_samples_by_hand():
+    from tools.train import held, nearest, phase_mean
+
+    labels = np.array([4, 5, 6])
+    assert held(labels, 3, 8).tolist() == [4, 4, 4, 5, 5, 5, 6, 6]
+    # Offsets 1 and 2 of stride 3 are nearer the sample before and the one after; past the last
+    # sample taken, the last. Stride 2's ties go to the later sample.
+    assert nearest(labels, 3, 8).tolist() == [4, 4, 5, 5, 5, 6, 6, 6]
+    assert nearest(labels, 2, 6).tolist() == [4, 5, 5, 6, 6, 6]
+    # Three phases of 8 samples (3, 3 and 2 of them); each sample averages itself and its two
+    # neighbours, one from each phase, and two at the ends.
+    one = np.eye(2)
+    probs = [one[[0, 0, 1]], one[[1, 1, 1]], one[[0, 0]]]
+    every = np.array([[1, 0], [0, 1], [1, 0], [1, 0], [0, 1], [1, 0], [0, 1], [0, 1]], dtype=float)
+    assert np.array_equal(np.concatenate([probs[t % 3][t // 3][None] for t in range(8)]), every)
+    want = [np.mean(every[max(t - 1, 0):t + 2], axis=0).argmax() for t in range(8)]
+    assert phase_mean(probs, 3, 8).tolist() == want == [0, 0, 0, 0, 0, 1, 1, 1]
+    # A trial shorter than the stride has fewer phases.
+    assert phase_mean([np.array([[0.2, 0.8]]), np.array([[0.6, 0.4]])], 3, 2).tolist() == [1, 1]
+
+
+def test_phases_run_the_model_from_every_offset():
+    from tools.train import phase_mean, predict, predict_rows
+
+    trials = synthetic_trials(t=48)
+    norm = jigsaws.normalisation(trials)
+    torch.manual_seed(0)
+    model = MRGNet(ModelConfig(**SMALL))
+    cpu = torch.device("cpu")
+    t = trials[0]
+    logits = [predict(model, t.every(3, p), norm, cpu)[1] for p in range(3)]
+    probs = [torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in logits]
+    assert np.array_equal(predict_rows(model, t, norm, cpu, 3, "phases"), phase_mean(probs, 3, 48))
+    taken, _ = predict(model, t.every(3), norm, cpu)
+    assert np.array_equal(predict_rows(model, t, norm, cpu, 3, "nearest"), taken[np.minimum((np.arange(48) + 1) // 3, 15)])
+
+
 def test_a_recipes_widths_set_the_models_levels_and_resume_from_a_checkpoint(tmp_path):
     from tools.train import normalised_key
 
@@ -531,3 +589,44 @@ def test_a_recipes_widths_set_the_models_levels_and_resume_from_a_checkpoint(tmp
         Recipe(name="x", encoder=(4, 8))
     with pytest.raises(ValueError, match="same 1 to 3 levels"):
         Recipe(name="x", encoder=(4, 8), decoder=(6,))
+
+
+def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, monkeypatch):
+    import json
+
+    import tools.train as tr
+    from tools.recipe import STAGE_8, WINNER_7
+
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None: (synthetic_trials(n=8, t=48), [], []))
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real = tr.train_and_score
+    trained = []
+
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+        # The full-size model would take minutes; a small one, one epoch, the same path.
+        trained.append(recipe.name)
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+
+    monkeypatch.setattr(tr, "train_and_score", small)
+    torch.set_num_threads(1)
+    args = (tmp_path, 1, "mrgnet")
+    kw = dict(results=tmp_path / "results", runs=tmp_path / "runs", log=lambda _: None, features="unseen")
+    cpu = torch.device("cpu")
+    nearest = tr.tune_fold(*args, STAGE_8[0], 0, cpu, **kw)
+    # The twin trained first, with its own record and kept weights; the candidate trained nothing.
+    assert trained == [WINNER_7.name]
+    twin = json.loads(tr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text())
+    assert tr.validation_weights_path(kw["runs"], "mrgnet", WINNER_7, 1, 0, "unseen").is_file()
+    assert nearest["weights_of"] == {"recipe": WINNER_7.name, "file": f"tuning-unseen_mrgnet@{WINNER_7.name}_seed0_split1.safetensors", "reproduces_record": True}
+    assert nearest["recipe"]["upsample"] == "nearest" and nearest["train_seconds"] == twin["train_seconds"]
+    assert sorted(nearest["trials"]) == sorted(twin["trials"]) and nearest["validation_user"] == "C"
+    # The second candidate loads the same weights.
+    tr.tune_fold(*args, STAGE_8[1], 0, cpu, **kw)
+    assert trained == [WINNER_7.name]
+    # Weights that were not kept are trained again (the same seed), and the twin's record stays.
+    tr.validation_weights_path(kw["runs"], "mrgnet", WINNER_7, 1, 0, "unseen").unlink()
+    tr.tune_path(kw["results"], "mrgnet", STAGE_8[0], 1, 0, "unseen").unlink()
+    again = tr.tune_fold(*args, STAGE_8[0], 0, cpu, **kw)
+    assert trained == [WINNER_7.name] * 2 and again["weights_of"]["reproduces_record"]
+    assert json.loads(tr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text()) == twin
+    assert again["trials"] == nearest["trials"]
