@@ -170,12 +170,12 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
         return lambda: ort_t.run(None, x)
 
     def torch_trial():
-        tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), vocab).every(stride)
+        tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), vocab, arm_inputs=cfg["model"].get("arm_inputs", "euler")).every(stride)
         predict(model, tr, cfg["normalisation"], device)
         sync()
 
     def ort_trial():
-        tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), vocab).every(stride)
+        tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), vocab, arm_inputs=cfg["model"].get("arm_inputs", "euler")).every(stride)
         b = batch_tensors([tr], cfg["normalisation"], "cpu")
         t = len(tr.labels)
         mask = (torch.arange(b["video"].shape[1]) < t).float().view(1, 1, -1)
@@ -365,7 +365,7 @@ def bench_stream(weights: Path | None, root: Path, engine: Path, out_json: Path,
     torch.set_num_threads(os.cpu_count() or 1)
     model, cfg, path = stream_model(weights, jigsaws.vocabulary(root), log)
     split = jigsaws.features_split_of(cfg) or 1
-    tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), cfg["gestures"]).every(export.sample_stride(cfg))
+    tr = jigsaws.load_trial(root, trial, jigsaws.load_features(root, split), cfg["gestures"], arm_inputs=cfg["model"].get("arm_inputs", "euler")).every(export.sample_stride(cfg))
     b = batch_tensors([tr], cfg["normalisation"], "cpu")
     t = len(tr.labels)
     video, left, right = b["video"][0, :t], b["left"][0, :t], b["right"][0, :t]

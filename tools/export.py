@@ -17,14 +17,25 @@ SOURCE_RATE_HZ = 30
 
 FORMAT = "mrgnet-weights"
 # 2 added model.zero_delay; a version-1 file is read as zero_delay false. 3 added
-# model.arm_lstm "bottleneck"; a file without arm_lstm is read as "parallel". A file gets the
-# lowest version that holds it, so engines that read only 2 still read the paper's graph.
-FORMAT_VERSION = 3
-READS = (1, 2, 3)
+# model.arm_lstm "bottleneck"; a file without arm_lstm is read as "parallel". 4 added
+# model.arm_inputs other than "euler" and `upsample` other than "hold" (files without them read
+# as those). A file gets the lowest version that holds it, so engines that read only 2 still
+# read the paper's graph, and one that reads only 3 refuses a file it would read wrong.
+FORMAT_VERSION = 4
+READS = (1, 2, 3, 4)
 
 
-def version_for(cfg: ModelConfig) -> int:
-    return FORMAT_VERSION if cfg.arm_lstm != "parallel" else 2
+def version_for(cfg: ModelConfig, upsample: str = "hold") -> int:
+    if cfg.arm_inputs != "euler" or upsample != "hold":
+        return 4
+    return 3 if cfg.arm_lstm != "parallel" else 2
+
+
+ARM_INPUTS_TEXT = {
+    "euler": "position(3) euler_zyx_roll_pitch_yaw(3) linear_velocity(3) rotational_velocity(3) gripper(1)",
+    "matrix": "position(3) rotation_matrix_row_major(9) linear_velocity(3) rotational_velocity(3) gripper(1)",
+    "no_rotation": "position(3) linear_velocity(3) gripper(1)",
+}
 
 
 def sample_rate_hz(sample_stride: int) -> float | int:
@@ -34,10 +45,10 @@ def sample_rate_hz(sample_stride: int) -> float | int:
     return int(rate) if rate.is_integer() else rate
 
 
-def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1) -> dict:
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> dict:
     config = {
         "format": FORMAT,
-        "version": version_for(cfg),
+        "version": version_for(cfg, upsample),
         "model": cfg.to_dict(),
         "gestures": gestures,
         # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
@@ -50,25 +61,28 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
             "left_first_column": 38,
             "right_first_column": 57,
             "layout": "position(3) rotation_matrix_row_major(9) linear_velocity(3) rotational_velocity(3) gripper(1)",
-            "inputs": "position(3) euler_zyx_roll_pitch_yaw(3) linear_velocity(3) rotational_velocity(3) gripper(1)",
+            "inputs": ARM_INPUTS_TEXT[cfg.arm_inputs],
         },
         "normalisation": norm,
         # The engine pads each trial to a multiple of 2^levels.
         "time_multiple": 2 ** len(cfg.encoder),
     }
+    if upsample != "hold":
+        # How the feature rows a model below their rate skips are labelled (tools/recipe.py).
+        config["upsample"] = upsample
     if extra:
         config.update(extra)
     return {"mrgnet": json.dumps(config)}
 
 
-def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1) -> None:
+def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> None:
     if len(gestures) != model.cfg.num_classes:
         raise ValueError(f"{len(gestures)} gesture names for {model.cfg.num_classes} classes")
     tensors = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
     # BatchNorm's step counter is training state the engine does not need.
     tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra, sample_stride))
+    save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra, sample_stride, upsample))
     # safetensors creates the file private (0600); a weights file is for sharing, so it gets
     # the mode any new file gets under the user's umask.
     umask = os.umask(0)
@@ -93,7 +107,15 @@ def read_config(path: Path) -> dict:
     # As the engine reads it: the bottleneck came with version 3.
     if cfg.get("model", {}).get("arm_lstm") == "bottleneck" and cfg["version"] < 3:
         raise ValueError(f"{path}: arm_lstm {cfg['model']['arm_lstm']!r} needs format version 3; this file is version {cfg['version']}")
+    for what, value, default in (("arm_inputs", cfg.get("model", {}).get("arm_inputs", "euler"), "euler"), ("upsample", cfg.get("upsample", "hold"), "hold")):
+        if value != default and cfg["version"] < 4:
+            raise ValueError(f"{path}: {what} {value!r} needs format version 4; this file is version {cfg['version']}")
     return cfg
+
+
+def upsample(config: dict) -> str:
+    """How a weights file's model labels the feature rows it skips (tools/recipe.py, UPSAMPLES)."""
+    return config.get("upsample", "hold")
 
 
 def load(path: Path) -> tuple[MRGNet, dict]:

@@ -20,8 +20,11 @@ FEATURE_FRAMES = 3
 SLAVE_LEFT = 38
 SLAVE_RIGHT = 57
 # Per arm: position (3), rotation matrix (9, row-major), linear velocity (3), rotational
-# velocity (3), gripper angle (1). The model's 13 inputs replace the matrix by 3 Euler angles.
-ARM_FEATURES = 13
+# velocity (3), gripper angle (1). What a model takes of them, and how many values
+# (`ModelConfig.arm_inputs`): "euler", the paper's 13, the matrix replaced by 3 Euler angles;
+# "matrix", the 19 as recorded (the angles jump by 2 pi where yaw wraps, the matrix does not);
+# "no_rotation", position, linear velocity and gripper angle (7).
+ARM_INPUTS = {"euler": 13, "matrix": 19, "no_rotation": 7}
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent.parent / "shared" / "jigsaws"
 
 
@@ -85,11 +88,16 @@ def rotation_to_euler(r: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
-def arm_features(kin: np.ndarray, first_col: int) -> np.ndarray:
-    """One arm's 13 model inputs from 76-column rows: position, Euler angles, linear and
-    rotational velocity, gripper angle."""
+def arm_features(kin: np.ndarray, first_col: int, kind: str = "euler") -> np.ndarray:
+    """One arm's model inputs (ARM_INPUTS[kind] of them) from 76-column rows."""
     a = kin[:, first_col : first_col + 19]
-    return np.concatenate([a[:, 0:3], rotation_to_euler(a[:, 3:12]), a[:, 12:15], a[:, 15:18], a[:, 18:19]], axis=1)
+    if kind == "euler":
+        return np.concatenate([a[:, 0:3], rotation_to_euler(a[:, 3:12]), a[:, 12:15], a[:, 15:18], a[:, 18:19]], axis=1)
+    if kind == "matrix":
+        return a.copy()
+    if kind == "no_rotation":
+        return np.concatenate([a[:, 0:3], a[:, 12:15], a[:, 18:19]], axis=1)
+    raise ValueError(f"arm inputs must be one of {', '.join(ARM_INPUTS)}, got {kind!r}")
 
 
 def read_transcription(path: Path) -> list[tuple[int, int, str]]:
@@ -196,7 +204,7 @@ class Trial:
     name: str
     frames: np.ndarray  # [T] 30 Hz frame numbers of the samples
     video: np.ndarray  # [T, 128] features
-    left: np.ndarray | None  # [T, 13] raw (not normalised) arm inputs
+    left: np.ndarray | None  # [T, ARM_INPUTS[kind]] raw (not normalised) arm inputs
     right: np.ndarray | None
     labels: np.ndarray  # [T] indices into the vocabulary
 
@@ -214,7 +222,7 @@ class Trial:
         return Trial(self.name, self.frames[pick], self.video[pick], arm(self.left), arm(self.right), self.labels[pick])
 
 
-def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str = "Suturing") -> Trial:
+def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str = "Suturing", arm_inputs: str = "euler") -> Trial:
     if name not in feats:
         raise DataError(f"trial {name}: not in this fold's features file")
     video, frames = feats[name]
@@ -230,13 +238,14 @@ def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str =
         if frames.max() >= kin.shape[0]:
             raise DataError(f"{kp}: {kin.shape[0]} rows, but sample frame {int(frames.max())} is needed")
         kin = kin[frames]
-        left, right = arm_features(kin, SLAVE_LEFT), arm_features(kin, SLAVE_RIGHT)
+        left, right = arm_features(kin, SLAVE_LEFT, arm_inputs), arm_features(kin, SLAVE_RIGHT, arm_inputs)
     return Trial(name, frames, video, left, right, labels)
 
 
-def load_fold(root: Path, k: int, vocab: list[str], task: str = "Suturing", need_kinematics: bool = True, features_split: int | None = None):
+def load_fold(root: Path, k: int, vocab: list[str], task: str = "Suturing", need_kinematics: bool = True, features_split: int | None = None, arm_inputs: str = "euler"):
     """(train trials, test trials, skipped names) of fold k, all from fold k's features (or those
-    of `features_split`, for a model trained with another fold's features)."""
+    of `features_split`, for a model trained with another fold's features), with the arm inputs
+    `arm_inputs` (ARM_INPUTS)."""
     train_names, test_names = read_split(root, k, task)
     feats = load_features(root, features_split or k, task)
     skipped = []
@@ -244,7 +253,7 @@ def load_fold(root: Path, k: int, vocab: list[str], task: str = "Suturing", need
     def load(names):
         out = []
         for n in names:
-            t = load_trial(root, n, feats, vocab, task)
+            t = load_trial(root, n, feats, vocab, task, arm_inputs)
             if need_kinematics and not t.has_kinematics:
                 skipped.append(n)
                 continue

@@ -13,6 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .jigsaws import ARM_INPUTS
+
 VARIANTS = ("mrgnet", "gcn_kv", "tcn_kv", "tcn_kv_nosplit", "pure_kin", "pure_vis")
 # Video node 0, left arm 1, right arm 2; relations 0 vision->motion, 1 motion->vision,
 # 2 between the arms. GCN-KV puts all six edges in one relation.
@@ -36,6 +38,9 @@ class ModelConfig:
     zero_delay: bool = False
     input_mode: str = "features"  # "features": precomputed u_t; "frames": ResNet-18 on images
     feature_dim: int = 128
+    # What each arm's branch takes of its 19 recorded variables (jigsaws.ARM_INPUTS), and how
+    # many values that is.
+    arm_inputs: str = "euler"
     arm_dim: int = 13
     hidden: int = 64
     kernel: int = 51
@@ -67,6 +72,8 @@ class ModelConfig:
             raise ValueError("zero_delay applies to causal models only")
         if self.arm_lstm not in ARM_LSTMS:
             raise ValueError(f"arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
+        if ARM_INPUTS.get(self.arm_inputs) != self.arm_dim:
+            raise ValueError(f"arm_inputs {self.arm_inputs!r} with arm_dim {self.arm_dim}: expected one of {', '.join(f'{k} ({v})' for k, v in ARM_INPUTS.items())}")
 
     @property
     def uses_video(self) -> bool:

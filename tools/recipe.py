@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from .jigsaws import ARM_INPUTS
 from .model import ARM_LSTMS
 
 SCHEDULES = ("constant", "cosine")
@@ -76,6 +77,8 @@ class Recipe:
     # only: training is the same whatever it is, so a recipe that differs from another only here
     # is scored from that one's weights (`training_twin`).
     upsample: str = "hold"
+    # What each arm's branch takes of its 19 recorded variables (tools/jigsaws.py, ARM_INPUTS).
+    arm_inputs: str = "euler"
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -107,6 +110,8 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: sample_stride must be 1 to {MAX_SAMPLE_STRIDE}, got {self.sample_stride}")
         if self.upsample not in UPSAMPLES:
             raise ValueError(f"recipe {self.name}: upsample must be one of {', '.join(UPSAMPLES)}, got {self.upsample!r}")
+        if self.arm_inputs not in ARM_INPUTS:
+            raise ValueError(f"recipe {self.name}: arm_inputs must be one of {', '.join(ARM_INPUTS)}, got {self.arm_inputs!r}")
         if self.upsample != "hold" and self.sample_stride == 1:
             raise ValueError(f"recipe {self.name}: upsample {self.upsample} needs a sample_stride above 1")
 
@@ -233,6 +238,20 @@ STAGE_8 = (
     dataclasses.replace(WINNER_7, name="smooth_cosine_mid_s3_unweighted_k33_nearest", upsample="nearest"),
     dataclasses.replace(WINNER_7, name="smooth_cosine_mid_s3_unweighted_k33_phases", upsample="phases"),
 )
+WINNER_8 = STAGE_8[0]
+# Stage 9, declared after stage 8 had its winner (criterion 83.8, 0.11 ahead of its incumbent)
+# and before any stage-9 run; LOUO rows seen as at stage 8, and GCN-KV's fold 8 with stage 7's
+# winner, glimpsed in a lane's log. The arms' inputs, the paper's 13 per
+# arm, have 3 Euler angles from each rotation matrix, and in fold 1's training trials the yaw
+# wraps (jumps by 2 pi) 588 times, in 35 of the 66 arm trials: a z-scored input that jumps by
+# several standard deviations between two samples where the arm barely turns. Each candidate
+# changes only the arms' inputs (a change of the engine's input path): the 19 variables as
+# recorded (the matrix, which does not wrap, in place of the angles), and no rotation at all
+# (position, linear velocity, gripper angle). Stage 3's protocol; the incumbent's runs reused.
+STAGE_9 = (
+    dataclasses.replace(WINNER_8, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix", arm_inputs="matrix"),
+    dataclasses.replace(WINNER_8, name="smooth_cosine_mid_s3_unweighted_k33_nearest_norot", arm_inputs="no_rotation"),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -265,6 +284,7 @@ STAGES = (
     Stage(WINNER_5, STAGE_6, features="unseen"),
     Stage(WINNER_5, STAGE_7, features="unseen"),
     Stage(WINNER_7, STAGE_8, features="unseen"),
+    Stage(WINNER_8, STAGE_9, features="unseen"),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -279,19 +299,15 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 
 def training_twin(recipe: Recipe) -> Recipe:
-    """The declared recipe whose weights `recipe` is scored from: itself, or for one that
-    changes only `upsample`, the recipe that trains the same and holds labels."""
-    if recipe.upsample == "hold":
-        return recipe
+    """The declared recipe whose weights `recipe` is scored from: for one that changes only
+    `upsample` of a declared recipe that holds labels, that one; else itself."""
     twins = [r for r in CANDIDATES if r.upsample == "hold" and r.training() == recipe.training()]
-    if not twins:
-        raise ValueError(f"recipe {recipe.name}: no declared recipe trains as it does with upsample hold")
-    return twins[0]
+    return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0
 
 

@@ -52,7 +52,7 @@ def batch_tensors(trials: list[jigsaws.Trial], norm: dict | None, device) -> dic
     labels = np.full((n, t_pad), IGNORE, np.int64)
     left = right = None
     if norm is not None:
-        left = np.zeros((n, t_pad, jigsaws.ARM_FEATURES), np.float32)
+        left = np.zeros((n, t_pad, trials[0].left.shape[1]), np.float32)
         right = np.zeros_like(left)
     for i, t in enumerate(trials):
         length = len(t.labels)
@@ -212,7 +212,8 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     full = trials
     trials = [t.every(recipe.sample_stride) for t in trials]
     widths = {} if recipe.encoder is None else {"encoder": list(recipe.encoder), "decoder": list(recipe.decoder)}
-    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout, **widths)).to(device)
+    arms = {"arm_inputs": recipe.arm_inputs, "arm_dim": jigsaws.ARM_INPUTS[recipe.arm_inputs]}
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout, **widths, **arms)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     weights = (class_weights(trials, cfg.num_classes) if recipe.class_weights else torch.ones(cfg.num_classes)).to(device)
     use_norm = norm if cfg.uses_kinematics else None
@@ -291,7 +292,7 @@ def weights_test_trials(root: Path, split: int, cfg: dict) -> tuple[list[jigsaws
     """Fold `split`'s test trials for a weights file (and the names skipped), read by the
     engine's rule: the weights' own features if recorded, else the fold's; labels in the
     weights' gesture order."""
-    _, test, skipped = jigsaws.load_fold(root, split, cfg["gestures"], features_split=jigsaws.features_split_of(cfg))
+    _, test, skipped = jigsaws.load_fold(root, split, cfg["gestures"], features_split=jigsaws.features_split_of(cfg), arm_inputs=cfg["model"].get("arm_inputs", "euler"))
     return test, skipped
 
 
@@ -367,7 +368,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
             continue
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
-        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg))
+        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg))
         same = set(fresh) == set(rec["trials"]) and all(
             abs(fresh[n][k] - v) < 1e-9 for n, m in rec["trials"].items() for k, v in m.items() if k in fresh[n]
         )
@@ -404,7 +405,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     vocab = jigsaws.vocabulary(root)
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
     # Every variant trains and tests on the trials with both modalities, so rows compare.
-    train, test, skipped = jigsaws.load_fold(root, split, vocab)
+    train, test, skipped = jigsaws.load_fold(root, split, vocab, arm_inputs=recipe.arm_inputs)
     fields = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs}
     twin = training_twin(recipe)
     if twin.name != recipe.name:
@@ -421,7 +422,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     model, run = train_and_score(cfg, train, test, norm, seed, device, recipe, skipped, log, checkpoint)
     runs.mkdir(parents=True, exist_ok=True)
     provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride)
+    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
     checkpoint.unlink(missing_ok=True)
     m = run["mean"]
     if out.exists():
@@ -475,7 +476,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=zero_delay, zero_delay=zero_delay)
     features_split = unseen_features_split(split) if features == "unseen" else split
     # load_fold's "test" list is the test user's; only the training list is used.
-    pool, _, skipped = jigsaws.load_fold(root, split, vocab, features_split=features_split)
+    pool, _, skipped = jigsaws.load_fold(root, split, vocab, features_split=features_split, arm_inputs=recipe.arm_inputs)
     train, val = split_validation(pool, split)
     val_user = validation_user(split)
     fields = {"variant": variant, "split": split, "validation_user": val_user, "training_users": sorted({user_of(t.name) for t in train}),
@@ -495,7 +496,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     model, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
     provenance = {"trained_on": f"split {split} train without validation user {val_user}", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
     runs.mkdir(parents=True, exist_ok=True)
-    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride)
+    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
     checkpoint.unlink(missing_ok=True)
     m = run["mean"]
     if out.exists():
@@ -533,7 +534,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     """A shipped default: the model trained on every trial with both modalities."""
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
-    trials = [jigsaws.load_trial(root, n, feats, vocab) for n in sorted(feats)]
+    trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]
     skipped = [t.name for t in trials if not t.has_kinematics]
     trials = [t for t in trials if t.has_kinematics]
     norm = jigsaws.normalisation(trials)
@@ -543,7 +544,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     trained = train_model(cfg, trials, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
     model, seconds = trained.model, trained.seconds
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    export.save(model, out, vocab, norm, provenance, recipe.sample_stride)
+    export.save(model, out, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
     checkpoint.unlink(missing_ok=True)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 

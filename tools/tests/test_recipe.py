@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen", "unseen", "unseen"]
+    assert [st.features for st in STAGES] == ["outer", "outer", "unseen", "unseen", "unseen", "unseen", "unseen", "unseen", "unseen"]
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 8, whose incumbent is stage 7's winner.
+    # Without --stage, the last stage: stage 9, whose incumbent is stage 8's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[7].incumbent,) + STAGES[7].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[8].incumbent,) + STAGES[8].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "9", "--results", str(tmp_path)]) == 2
-    assert "no stage 9: the offline search has stages 1 to 8" in capsys.readouterr().err
+    assert main(["tune", "--stage", "10", "--results", str(tmp_path)]) == 2
+    assert "no stage 10: the offline search has stages 1 to 9" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 8" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 9" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -324,7 +324,7 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
     asked = []
     pool = synthetic_trials()  # users B, C, D, E: outer split 1 tests B, C validates
 
-    def load_fold(root, split, vocab, features_split=None):
+    def load_fold(root, split, vocab, features_split=None, **kw):
         asked.append((split, features_split))
         return pool, [], []
 
@@ -388,7 +388,7 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
     # tune_fold itself: a causal zero-delay model, its own records and checkpoints.
     monkeypatch.undo()
     seen = {}
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None: (synthetic_trials(), [], []))
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(), [], []))
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
 
     def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint):
@@ -526,8 +526,9 @@ def test_stage_eight_changes_only_how_skipped_samples_are_labelled():
     assert changed == [{"upsample": "nearest"}, {"upsample": "phases"}]
     # Each is scored from the incumbent's weights; a recipe that trains otherwise is its own.
     assert [training_twin(c) for c in STAGE_8] == [WINNER_7, WINNER_7] and training_twin(WINNER_7) is WINNER_7
-    with pytest.raises(ValueError, match="no declared recipe trains as it does"):
-        training_twin(Recipe(name="x", sample_stride=4, upsample="nearest"))
+    # One no declared recipe trains as with labels held trains itself.
+    own = Recipe(name="x", sample_stride=4, upsample="nearest")
+    assert training_twin(own) is own
     with pytest.raises(ValueError, match="upsample must be one of hold, nearest, phases"):
         Recipe(name="x", sample_stride=3, upsample="linear")
     with pytest.raises(ValueError, match="upsample nearest needs a sample_stride above 1"):
@@ -597,7 +598,7 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
     import tools.train as tr
     from tools.recipe import STAGE_8, WINNER_7
 
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None: (synthetic_trials(n=8, t=48), [], []))
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
     real = tr.train_and_score
     trained = []
@@ -630,3 +631,46 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
     assert trained == [WINNER_7.name] * 2 and again["weights_of"]["reproduces_record"]
     assert json.loads(tr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text()) == twin
     assert again["trials"] == nearest["trials"]
+
+
+def test_stage_nine_changes_only_the_arms_inputs():
+    from tools.recipe import STAGE_8, STAGE_9, WINNER_8, training_twin
+
+    assert WINNER_8 is STAGE_8[0] and STAGES[8].incumbent is WINNER_8 and STAGES[8].features == "unseen"
+    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_8, k) and k != "name"} for c in STAGE_9]
+    assert changed == [{"arm_inputs": "matrix"}, {"arm_inputs": "no_rotation"}]
+    # They train as no earlier recipe does, so each trains its own weights.
+    assert [training_twin(c) for c in STAGE_9] == list(STAGE_9)
+    with pytest.raises(ValueError, match="arm_inputs must be one of euler, matrix, no_rotation"):
+        Recipe(name="x", arm_inputs="quaternion")
+
+
+def test_arm_inputs_by_hand(tmp_path):
+    from tools import export
+    from tools.train import arm_inputs
+
+    row = np.arange(76, dtype=np.float64)[None].repeat(2, axis=0)
+    # The identity rotation, so the Euler angles are 0.
+    row[:, 41:50] = np.eye(3).ravel()
+    a = jigsaws.arm_features(row, jigsaws.SLAVE_LEFT, "matrix")
+    assert a.shape == (2, 19) and np.array_equal(a[0], row[0, 38:57])
+    e = jigsaws.arm_features(row, jigsaws.SLAVE_LEFT, "euler")
+    assert e.shape == (2, 13) and np.array_equal(e[0], np.r_[38, 39, 40, 0, 0, 0, 50, 51, 52, 53, 54, 55, 56])
+    n = jigsaws.arm_features(row, jigsaws.SLAVE_RIGHT, "no_rotation")
+    assert n.shape == (2, 7) and n[0].tolist() == [57, 58, 59, 69, 70, 71, 75]
+    with pytest.raises(ValueError, match="arm inputs must be one of"):
+        jigsaws.arm_features(row, jigsaws.SLAVE_LEFT, "quaternion")
+    with pytest.raises(ValueError, match="arm_inputs 'matrix' with arm_dim 13"):
+        ModelConfig(arm_inputs="matrix")
+    # A recipe's arm inputs set the model's, and the weights file says so (format 4).
+    trials = [dataclasses.replace(t, left=np.tile(t.left, (1, 2))[:, :19], right=np.tile(t.right, (1, 2))[:, :19]) for t in synthetic_trials()]
+    norm = jigsaws.normalisation(trials)
+    assert len(norm["left_mean"]) == 19 and arm_inputs(trials[0], norm)[0].shape == (24, 19)
+    got = train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name="m", epochs=1, arm_inputs="matrix"), log=lambda _: None).model
+    assert got.cfg.arm_inputs == "matrix" and got.cfg.arm_dim == 19
+    export.save(got, tmp_path / "m.safetensors", ["G1", "G2", "G3", "G4", "G5"], norm, sample_stride=3, upsample="nearest")
+    cfg = export.read_config(tmp_path / "m.safetensors")
+    assert cfg["version"] == 4 and cfg["model"]["arm_inputs"] == "matrix" and export.upsample(cfg) == "nearest"
+    assert cfg["kinematics"]["inputs"].startswith("position(3) rotation_matrix_row_major(9)")
+    export.save(got, tmp_path / "h.safetensors", ["G1", "G2", "G3", "G4", "G5"], norm)
+    assert export.upsample(export.read_config(tmp_path / "h.safetensors")) == "hold"
