@@ -8,8 +8,9 @@ use crate::error::{shown, Error, Result};
 pub const FORMAT: &str = "mrgnet-weights";
 /// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
 /// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
-/// field: `parallel`).
-pub const FORMAT_VERSION: u64 = 3;
+/// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
+/// than `hold` (files without them: those).
+pub const FORMAT_VERSION: u64 = 4;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -76,6 +77,54 @@ pub enum ArmLstm {
     Bottleneck,
 }
 
+/// What each arm's branch takes of the arm's 19 recorded variables (position 3, rotation
+/// matrix 9, linear velocity 3, rotational velocity 3, gripper angle 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmInputs {
+    /// The paper's 13: the matrix replaced by ZYX Euler angles.
+    Euler,
+    /// All 19 as recorded.
+    Matrix,
+    /// Position, linear velocity and gripper angle (7).
+    NoRotation,
+}
+
+impl ArmInputs {
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "euler" => ArmInputs::Euler,
+            "matrix" => ArmInputs::Matrix,
+            "no_rotation" => ArmInputs::NoRotation,
+            _ => return None,
+        })
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmInputs::Euler => "euler",
+            ArmInputs::Matrix => "matrix",
+            ArmInputs::NoRotation => "no_rotation",
+        }
+    }
+    /// How many inputs per arm.
+    pub fn width(self) -> usize {
+        match self {
+            ArmInputs::Euler => 13,
+            ArmInputs::Matrix => 19,
+            ArmInputs::NoRotation => 7,
+        }
+    }
+}
+
+/// How a model below its features' rate labels the feature rows it skips (docs/weights.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Upsample {
+    /// Each row takes the label of the last sample at or before it.
+    Hold,
+    /// Each row takes the nearest sample's outputs (the later of two as near), and predictions
+    /// are given at every row.
+    Nearest,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InputMode {
     Features,
@@ -91,6 +140,7 @@ pub struct ModelConfig {
     /// input (docs/model.md).
     pub zero_delay: bool,
     pub arm_lstm: ArmLstm,
+    pub arm_inputs: ArmInputs,
     pub input_mode: InputMode,
     pub feature_dim: usize,
     pub arm_dim: usize,
@@ -104,7 +154,7 @@ pub struct ModelConfig {
     pub image_size: usize,
 }
 
-/// Per-arm z-scoring of the 13 kinematic inputs, from the training data.
+/// Per-arm z-scoring of the kinematic inputs (`arm_dim` of each), from the training data.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Normalisation {
     pub left_mean: Vec<f32>,
@@ -127,6 +177,7 @@ pub struct WeightsMeta {
     /// Rows without frame numbers are read at this rate, and metrics are taken at it. Files
     /// without it are read as features at the sample rate.
     pub feature_rate_hz: f64,
+    pub upsample: Upsample,
     pub kin_columns: usize,
     pub left_first_column: usize,
     pub right_first_column: usize,
@@ -143,7 +194,7 @@ pub const RANGES: &[(&str, u64, u64)] = &[
     ("version", 1, FORMAT_VERSION),
     ("num_classes", 1, 1000),
     ("feature_dim", 1, 65_536),
-    ("arm_dim", 13, 13),
+    ("arm_dim", 7, 19),
     ("hidden", 1, 4096),
     ("kernel", 1, 1025),
     ("encoder", 1, 4096),
@@ -303,6 +354,45 @@ impl WeightsMeta {
                 }
             },
         };
+        let arm_inputs = match m.get("arm_inputs") {
+            None => ArmInputs::Euler,
+            Some(_) => {
+                let name = r.str(m, "arm_inputs")?;
+                match ArmInputs::parse(name) {
+                    Some(ArmInputs::Euler) => ArmInputs::Euler,
+                    Some(_) if version < 4 => {
+                        return Err(r.err(format!(
+                            "arm_inputs '{name}' needs format version 4; this file is version {version}"
+                        )));
+                    }
+                    Some(a) => a,
+                    None => {
+                        return Err(r.err(format!(
+                            "unknown arm_inputs '{}' (expected 'euler', 'matrix' or 'no_rotation')",
+                            shown(name)
+                        )));
+                    }
+                }
+            }
+        };
+        let upsample = match v.get("upsample") {
+            None => Upsample::Hold,
+            Some(_) => match r.str(&v, "upsample")? {
+                "hold" => Upsample::Hold,
+                "nearest" if version >= 4 => Upsample::Nearest,
+                "nearest" => {
+                    return Err(r.err(format!(
+                        "upsample 'nearest' needs format version 4; this file is version {version}"
+                    )));
+                }
+                other => {
+                    return Err(r.err(format!(
+                        "unknown upsample '{}' (expected 'hold' or 'nearest')",
+                        shown(other)
+                    )));
+                }
+            },
+        };
         let model = ModelConfig {
             variant,
             num_classes: r.usize(m, "num_classes")?,
@@ -313,6 +403,7 @@ impl WeightsMeta {
                 false
             },
             arm_lstm,
+            arm_inputs,
             input_mode,
             feature_dim: r.usize(m, "feature_dim")?,
             arm_dim: r.usize(m, "arm_dim")?,
@@ -325,6 +416,12 @@ impl WeightsMeta {
             resnet_width: r.usize(m, "resnet_width")?,
             image_size: r.usize(m, "image_size")?,
         };
+        if upsample == Upsample::Nearest && model.causal {
+            return Err(r.err(
+                "upsample 'nearest' waits for the next sample, so it applies to offline models only; this one is causal"
+                    .into(),
+            ));
+        }
         if model.zero_delay && !model.causal {
             return Err(r.err("zero_delay applies to causal models only".into()));
         }
@@ -343,10 +440,12 @@ impl WeightsMeta {
                 variant.name()
             )));
         }
-        if model.arm_dim != 13 {
+        if model.arm_dim != arm_inputs.width() {
             return Err(r.err(format!(
-                "arm_dim {} is not supported: the kinematic inputs are 13 per arm",
-                model.arm_dim
+                "arm_dim {} does not match arm_inputs '{}', which has {} per arm",
+                model.arm_dim,
+                arm_inputs.name(),
+                arm_inputs.width()
             )));
         }
         let gestures: Vec<String> = r
@@ -384,10 +483,10 @@ impl WeightsMeta {
         let normalisation = match v.get("normalisation") {
             None | Some(Value::Null) => None,
             Some(n) => Some(Normalisation {
-                left_mean: r.floats(n, "left_mean", 13)?,
-                left_std: r.floats(n, "left_std", 13)?,
-                right_mean: r.floats(n, "right_mean", 13)?,
-                right_std: r.floats(n, "right_std", 13)?,
+                left_mean: r.floats(n, "left_mean", model.arm_dim)?,
+                left_std: r.floats(n, "left_std", model.arm_dim)?,
+                right_mean: r.floats(n, "right_mean", model.arm_dim)?,
+                right_std: r.floats(n, "right_std", model.arm_dim)?,
             }),
         };
         if variant.uses_kinematics() && normalisation.is_none() {
@@ -409,6 +508,7 @@ impl WeightsMeta {
                 Some(_) => r.f64(&v, "feature_rate_hz")?,
                 None => r.f64(&v, "sample_rate_hz")?,
             },
+            upsample,
             kin_columns: r.usize(kin, "columns_total")?,
             left_first_column: r.usize(kin, "left_first_column")?,
             right_first_column: r.usize(kin, "right_first_column")?,
@@ -478,5 +578,22 @@ impl WeightsMeta {
     /// [`WeightsMeta::sample_stride`], checked at load.
     pub fn feature_stride(&self) -> usize {
         (self.source_rate_hz / self.feature_rate_hz).round() as usize
+    }
+
+    /// Rows of the source per row of a prediction: the model's own samples where it holds
+    /// labels, every feature row where it gives the nearest sample's (`upsample: nearest`).
+    pub fn output_stride(&self) -> usize {
+        match self.upsample {
+            Upsample::Hold => self.sample_stride(),
+            Upsample::Nearest => self.feature_stride(),
+        }
+    }
+
+    /// The rate of a prediction's rows (see [`WeightsMeta::output_stride`]).
+    pub fn output_rate_hz(&self) -> f64 {
+        match self.upsample {
+            Upsample::Hold => self.sample_rate_hz,
+            Upsample::Nearest => self.feature_rate_hz,
+        }
     }
 }

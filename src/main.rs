@@ -569,7 +569,7 @@ fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
         models.push(Compared {
             name,
             gestures: s.meta.gestures.clone(),
-            sample_rate_hz: s.meta.sample_rate_hz,
+            sample_rate_hz: s.meta.output_rate_hz(),
             prediction: p,
         });
     }

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use crate::config::Upsample;
 use crate::error::Result;
 #[cfg(not(target_arch = "wasm32"))]
 use crate::io::jigsaws::Dataset;
@@ -37,22 +38,32 @@ pub async fn predict_async(session: &Session, trial: &Trial) -> Result<Predictio
 }
 
 impl Prediction {
-    /// What a user looks at, from a trial's outputs (an offline run's or a stream's).
+    /// What a user looks at, from a trial's outputs (an offline run's or a stream's). A model
+    /// that gives the nearest sample's outputs to the feature rows it skips
+    /// (`upsample: nearest`) is given at every feature row.
     pub fn from_outputs(session: &Session, trial: &Trial, outputs: Outputs) -> Result<Prediction> {
         let meta = &session.meta;
+        let metrics = trial.score(&outputs.labels)?;
+        let (frames, outputs, truth) = match (&trial.scored, meta.upsample) {
+            (Some(s), Upsample::Nearest) => (
+                s.rows.clone(),
+                at_rows(outputs, &s.sample_of_row),
+                Some(s.truth.clone()),
+            ),
+            _ => (trial.frames.clone(), outputs, trial.truth.clone()),
+        };
         let segments = segments_from_labels(
             &outputs.labels,
-            &trial.frames,
+            &frames,
             &meta.gestures,
-            meta.sample_stride(),
+            meta.output_stride(),
         )?;
-        let metrics = trial.score(&outputs.labels)?;
         Ok(Prediction {
             trial: trial.name.clone(),
-            frames: trial.frames.clone(),
+            frames,
             outputs,
             segments,
-            truth: trial.truth.clone(),
+            truth,
             metrics,
         })
     }
@@ -103,7 +114,7 @@ impl Prediction {
             rows,
             classes: g,
             descriptions,
-            sample_rate_hz: meta.sample_rate_hz,
+            sample_rate_hz: meta.output_rate_hz(),
         };
         let png = ribbon.png(&dir.path.join("ribbon.png").display().to_string())?;
         dir.write_all(&[
@@ -115,6 +126,25 @@ impl Prediction {
             ),
             ("ribbon.png", png),
         ])
+    }
+}
+
+/// Outputs at the model's samples as outputs at rows, row i taking sample `sample_of_row[i]`'s
+/// logits, probabilities and label (intermediates stay at the samples).
+fn at_rows(o: Outputs, sample_of_row: &[usize]) -> Outputs {
+    let c = o.classes;
+    let pick = |v: &[f32]| -> Vec<f32> {
+        (sample_of_row.iter())
+            .flat_map(|&i| v[i * c..(i + 1) * c].iter().copied())
+            .collect()
+    };
+    Outputs {
+        t: sample_of_row.len(),
+        classes: c,
+        logits: pick(&o.logits),
+        probs: pick(&o.probs),
+        labels: sample_of_row.iter().map(|&i| o.labels[i]).collect(),
+        intermediates: o.intermediates,
     }
 }
 
@@ -418,6 +448,23 @@ mod tests {
             held_on(&grid, &grid, &[0, 1, 2, 3, 4, 5, 6, 7]),
             [0, 1, 2, 3, 4, 5, 6, 7]
         );
+    }
+
+    #[test]
+    fn outputs_at_rows_take_their_samples_values() {
+        let o = Outputs {
+            t: 2,
+            classes: 2,
+            logits: vec![1.0, 2.0, 3.0, 4.0],
+            probs: vec![0.1, 0.9, 0.8, 0.2],
+            labels: vec![1, 0],
+            intermediates: Default::default(),
+        };
+        let r = at_rows(o, &[0, 1, 1]);
+        assert_eq!((r.t, r.classes), (3, 2));
+        assert_eq!(r.logits, [1.0, 2.0, 3.0, 4.0, 3.0, 4.0]);
+        assert_eq!(r.probs, [0.1, 0.9, 0.8, 0.2, 0.8, 0.2]);
+        assert_eq!(r.labels, [1, 0, 0]);
     }
 
     #[test]

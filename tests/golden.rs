@@ -43,6 +43,13 @@ pub const BOTTLENECK: &[&str] = &[
     "features_mrgnet_bottleneck_2levels_zero_delay",
 ];
 
+/// Arms that take their 19 recorded variables (with the LSTM at the bottleneck), or 7 without
+/// rotation (weights format 4).
+pub const ARM_INPUTS: &[&str] = &[
+    "features_mrgnet_bottleneck_matrix",
+    "features_tcn_kv_no_rotation",
+];
+
 fn check(case: &str) {
     let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
     let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
@@ -112,6 +119,13 @@ fn golden_zero_delay_causal() {
 #[test]
 fn golden_bottleneck_arm_lstm() {
     for case in BOTTLENECK {
+        check(case);
+    }
+}
+
+#[test]
+fn golden_arm_inputs() {
+    for case in ARM_INPUTS {
         check(case);
     }
 }

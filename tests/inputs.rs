@@ -159,7 +159,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7, newer than this engine reads (versions 1 to 3): update mrgnet"),
+        e.contains("version 7, newer than this engine reads (versions 1 to 4): update mrgnet"),
         "{e}"
     );
     // A version that is not a plain integer is refused too.
@@ -168,7 +168,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 3"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 4"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -192,6 +192,61 @@ fn bad_metadata_is_refused() {
         }));
         assert!(e.contains(want), "{e}");
     }
+    // Arm inputs and an upsampling the format does not know are refused by name, and a
+    // version-1 file cannot hold those that version 4 added.
+    for (field, want) in [
+        (
+            "\"arm_inputs\": \"quaternion\",",
+            "unknown arm_inputs 'quaternion'",
+        ),
+        (
+            "\"arm_inputs\": \"matrix\",",
+            "arm_inputs 'matrix' needs format version 4; this file is version 1",
+        ),
+    ] {
+        let e = load_err(&edited(|_, m| {
+            let with = format!("\"variant\": \"mrgnet\", {field}");
+            let v = m["mrgnet"].replace("\"variant\": \"mrgnet\",", &with);
+            m.insert("mrgnet".into(), v);
+        }));
+        assert!(e.contains(want), "{e}");
+    }
+    for (value, version, want) in [
+        (
+            "phases",
+            4,
+            "unknown upsample 'phases' (expected 'hold' or 'nearest')",
+        ),
+        (
+            "nearest",
+            1,
+            "upsample 'nearest' needs format version 4; this file is version 1",
+        ),
+    ] {
+        let e = load_err(&edited(|_, m| {
+            let v = m["mrgnet"].replace(
+                "\"version\": 1",
+                &format!("\"upsample\": \"{value}\", \"version\": {version}"),
+            );
+            m.insert("mrgnet".into(), v);
+        }));
+        assert!(e.contains(want), "{e}");
+    }
+    // The 19 recorded variables need 19 inputs per arm (a version-4 file, which must say
+    // whether it is zero-delay).
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"]
+            .replace("\"version\": 1", "\"version\": 4")
+            .replace(
+                "\"variant\": \"mrgnet\",",
+                "\"variant\": \"mrgnet\", \"arm_inputs\": \"matrix\", \"zero_delay\": false,",
+            );
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.contains("arm_dim 13 does not match arm_inputs 'matrix', which has 19 per arm"),
+        "{e}"
+    );
     // NaN in a weight shows up when it is read (at session creation), naming the tensor.
     let w = Weights::from_bytes(
         "w.safetensors",

@@ -78,6 +78,9 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
 def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> None:
     if len(gestures) != model.cfg.num_classes:
         raise ValueError(f"{len(gestures)} gesture names for {model.cfg.num_classes} classes")
+    # The engine runs a model once per trial; "phases" (a run per phase) is the tool's only.
+    if upsample not in ("hold", "nearest"):
+        raise ValueError(f"upsample {upsample!r}: the engine labels skipped rows by 'hold' or 'nearest' only")
     tensors = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
     # BatchNorm's step counter is training state the engine does not need.
     tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}

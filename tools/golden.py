@@ -3,7 +3,7 @@ intermediate and the logits, so the engine's tests check parity with PyTorch wit
 
 For each case NAME, tests/fixtures holds NAME.weights.safetensors (exactly what `export.save`
 writes) and NAME.golden.safetensors: `input.video` ([T, feature_dim] features, or
-[T, 3, H, W] frames already normalised), `input.left`, `input.right` ([T, 13], already
+[T, 3, H, W] frames already normalised), `input.left`, `input.right` ([T, arm_dim], already
 z-scored), and `out.u`, `out.s`, `out.k_left`, `out.k_right` (or `out.k`), `out.gcn<i>`
 ([T, 3, hidden]), `out.logits` ([T, classes]), `out.labels` (argmax, as float32). T is not a
 multiple of 8, so the model's padding is exercised.
@@ -46,6 +46,9 @@ def cases():
     two = dict(mid, encoder=[8, 20], decoder=[12, 16])
     yield "features_mrgnet_bottleneck_2levels", ModelConfig(**two), 11, 23
     yield "features_mrgnet_bottleneck_2levels_zero_delay", ModelConfig(causal=True, zero_delay=True, **two), 12, 23
+    # Arms that take their 19 recorded variables, or 7 without rotation (format 4).
+    yield "features_mrgnet_bottleneck_matrix", ModelConfig(arm_inputs="matrix", arm_dim=19, **mid), 13, 45
+    yield "features_tcn_kv_no_rotation", ModelConfig(variant="tcn_kv", arm_inputs="no_rotation", arm_dim=7, **SMALL), 14, 21
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:
@@ -73,14 +76,14 @@ def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> Non
         video = torch.randn(t, 3, cfg.image_size, cfg.image_size, generator=g)
     else:
         video = torch.randn(t, cfg.feature_dim, generator=g)
-    left, right = torch.randn(t, 13, generator=g), torch.randn(t, 13, generator=g)
+    left, right = torch.randn(t, cfg.arm_dim, generator=g), torch.randn(t, cfg.arm_dim, generator=g)
     with torch.inference_mode():
         logits, inter = model(video[None], left[None], right[None], intermediates=True)
     tensors = {"input.video": video, "input.left": left, "input.right": right}
     for k, v in inter.items():
         tensors[f"out.{k}"] = v[0]
     tensors["out.labels"] = logits[0].argmax(dim=1).to(torch.float32)
-    norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * 13 for a in ("left", "right") for s in ("mean", "std")}
+    norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * cfg.arm_dim for a in ("left", "right") for s in ("mean", "std")}
     export.save(model, out / f"{name}.weights.safetensors", GESTURES, norm, {"golden_seed": seed})
     save_file({k: v.float().contiguous().clone() for k, v in tensors.items()}, str(out / f"{name}.golden.safetensors"), metadata={"case": name, "T": str(t)})
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import export
 from .metrics import trial_metrics
-from .train import held, pick_device, predict, weights_norm, weights_test_trials
+from .train import held, nearest, pick_device, predict, weights_norm, weights_test_trials
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
@@ -27,8 +27,11 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         # The engine takes every stride-th sample of the features, as the model was trained;
-        # labels are compared there, metrics at every sample, as training scores them.
+        # labels are compared there (or at every row, below), metrics at every sample, as
+        # training scores them.
         stride = export.sample_stride(cfg)
+        # With upsample nearest the engine gives every row the nearest sample's outputs.
+        every_row = export.upsample(cfg) == "nearest"
         for full in test:
             t = full.every(stride)
             out = Path(tmp) / t.name
@@ -41,12 +44,18 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
             torch_labels, logits = predict(model, t, norm, dev)
             torch_probs = np.exp(logits - logits.max(axis=1, keepdims=True))
             torch_probs /= torch_probs.sum(axis=1, keepdims=True)
+            n = len(full.labels)
+            if every_row:
+                pick = nearest(np.arange(len(torch_labels)), stride, n)
+                torch_labels, torch_probs = torch_labels[pick], torch_probs[pick]
             n_same = int((engine_labels == torch_labels).sum())
             total += len(torch_labels)
             same += n_same
             max_prob_diff = max(max_prob_diff, float(np.abs(engine_probs - torch_probs).max()))
-            n = len(full.labels)
-            me, mt = trial_metrics(held(engine_labels, stride, n), full.labels), trial_metrics(held(torch_labels, stride, n), full.labels)
+            if every_row:
+                me, mt = trial_metrics(engine_labels, full.labels), trial_metrics(torch_labels, full.labels)
+            else:
+                me, mt = trial_metrics(held(engine_labels, stride, n), full.labels), trial_metrics(held(torch_labels, stride, n), full.labels)
             rows.append((t.name, me, mt, n_same, len(torch_labels)))
     log(f"{'trial':<16} {'engine acc':>10} {'torch acc':>10} {'engine edit':>11} {'torch edit':>10} {'same labels':>14}")
     for name, me, mt, n, tot in rows:

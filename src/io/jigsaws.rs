@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::config::{InputMode, WeightsMeta};
+use crate::config::{InputMode, Upsample, WeightsMeta};
 use crate::error::{Error, Result};
 use crate::io::features::{read_features, Features};
 use crate::io::frames::{list_frames, load_frames};
@@ -36,10 +36,13 @@ pub struct Trial {
 }
 
 /// A model that takes every k-th row of its features is scored at every row, each with the
-/// label of the last sample at or before it, as the training tool scores it: so rows of the
-/// results page at any rate are scored on the same samples.
+/// label of the last sample at or before it (or of the nearest sample, `upsample: nearest`),
+/// as the training tool scores it: so rows of the results page at any rate are scored on the
+/// same samples.
 #[derive(Debug, Clone)]
 pub struct Scored {
+    /// The 30 Hz frame of each row of the features.
+    pub rows: Vec<usize>,
     /// For each row of the features, the sample whose label it takes.
     pub sample_of_row: Vec<usize>,
     /// The ground truth at each row.
@@ -416,6 +419,21 @@ pub fn holding_samples(samples: &[usize], rows: &[usize]) -> Vec<usize> {
         .collect()
 }
 
+/// For each of `rows` (frames, none before `samples[0]`), the index of the nearest of `samples`
+/// (frames, increasing), the later of two as near, as the training tool's `nearest`.
+pub fn nearest_samples(samples: &[usize], rows: &[usize]) -> Vec<usize> {
+    rows.iter()
+        .map(|&r| {
+            let after = samples.partition_point(|&f| f <= r);
+            match (after.checked_sub(1), samples.get(after)) {
+                (Some(b), Some(&next)) if next - r > r - samples[b] => b,
+                (Some(b), None) => b,
+                _ => after,
+            }
+        })
+        .collect()
+}
+
 /// Sample frames from `first` to `end` (exclusive) at the model's rate, and where that is below
 /// its feature rate, the frames of every feature row too (to score at), none past `last`.
 fn frames_at_samples(
@@ -482,8 +500,12 @@ pub fn assemble_trial(
             let scored = match rows {
                 Some(rows) => Some(Scored {
                     // Rows come from the first sample on, so each has one at or before it.
-                    sample_of_row: holding_samples(&frames, &rows),
+                    sample_of_row: match meta.upsample {
+                        Upsample::Hold => holding_samples(&frames, &rows),
+                        Upsample::Nearest => nearest_samples(&frames, &rows),
+                    },
                     truth: labels_at(&path, &segs, &rows, &meta.gestures)?,
+                    rows,
                 }),
                 None => None,
             };
@@ -572,6 +594,15 @@ mod tests {
     }
 
     #[test]
+    fn nearest_samples_take_the_later_of_two_as_near() {
+        // As the training tool's `nearest`: strides 3 and 2, and rows past the last sample.
+        let rows: Vec<usize> = (0..8).collect();
+        assert_eq!(nearest_samples(&[0, 3, 6], &rows), [0, 0, 1, 1, 1, 2, 2, 2]);
+        assert_eq!(nearest_samples(&[0, 2, 4], &rows[..6]), [0, 1, 1, 2, 2, 2]);
+        assert_eq!(holding_samples(&[0, 3, 6], &rows), [0, 0, 0, 1, 1, 1, 2, 2]);
+    }
+
+    #[test]
     fn a_model_that_takes_every_third_row_is_scored_at_every_row() {
         let p = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/fixtures/features_pure_vis.weights.safetensors");
@@ -606,6 +637,29 @@ mod tests {
         assert_eq!(m.accuracy, 5.0 / 8.0 * 100.0);
         let e = t.score(&[1, 1]).unwrap_err().to_string();
         assert!(e.contains("'T': 2 labels for 3 samples"), "{e}");
+        assert_eq!(s.rows, (0..8).map(|i| 4 + 3 * i).collect::<Vec<_>>());
+        // With `upsample: nearest`, rows 1 and 2 after a sample are nearer it and the next.
+        meta.upsample = Upsample::Nearest;
+        let feats = Features {
+            path: "split.safetensors".into(),
+            t: 8,
+            dim,
+            data: vec![0.0; 8 * dim],
+            frames: Some((0..8).map(|i| 4 + 3 * i).collect()),
+        };
+        let segs =
+            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
+        let n = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
+        assert_eq!(
+            n.scored.as_ref().unwrap().sample_of_row,
+            [0, 0, 1, 1, 1, 2, 2, 2]
+        );
+        // Rows 2 (frame 10, G1) takes sample 1's G2: 7 of 8 right.
+        assert_eq!(
+            n.score(&[0, 1, 1]).unwrap().unwrap().accuracy,
+            7.0 / 8.0 * 100.0
+        );
+        meta.upsample = Upsample::Hold;
         // A model at the features' rate is scored at its samples.
         meta.sample_rate_hz = meta.source_rate_hz / 3.0;
         let feats = Features {

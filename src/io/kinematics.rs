@@ -1,10 +1,11 @@
 //! JIGSAWS kinematics: 76 whitespace-separated columns per row, one row per 30 Hz video frame,
-//! plain `.txt` or gzip-compressed. Turned into the model's 13 inputs per arm as the weights'
-//! metadata says: position, rotation matrix -> ZYX Euler angles, velocities, gripper; z-scored.
+//! plain `.txt` or gzip-compressed. Turned into the model's inputs per arm as the weights'
+//! metadata says (`model.arm_inputs`: the paper's 13, with the rotation matrix as ZYX Euler
+//! angles; the 19 as recorded; or 7 without rotation), then z-scored.
 
 use std::path::Path;
 
-use crate::config::{Normalisation, WeightsMeta};
+use crate::config::{ArmInputs, Normalisation, WeightsMeta};
 use crate::error::{shown, Error, Result};
 
 /// Rows of a kinematics file, `columns` values each.
@@ -95,16 +96,26 @@ pub fn rotation_to_euler(r: &[f64]) -> [f64; 3] {
     ]
 }
 
-/// One arm's 13 raw inputs from a row, the arm's 19 variables starting at `first`.
-pub fn arm_inputs(row: &[f64], first: usize) -> [f64; 13] {
+/// One arm's raw inputs from a row (`kind.width()` of them), the arm's 19 variables starting
+/// at `first`, appended to `out`.
+pub fn arm_inputs(row: &[f64], first: usize, kind: ArmInputs, out: &mut Vec<f64>) {
     let a = &row[first..first + 19];
-    let e = rotation_to_euler(&a[3..12]);
-    [
-        a[0], a[1], a[2], e[0], e[1], e[2], a[12], a[13], a[14], a[15], a[16], a[17], a[18],
-    ]
+    match kind {
+        ArmInputs::Euler => {
+            out.extend(&a[0..3]);
+            out.extend(rotation_to_euler(&a[3..12]));
+            out.extend(&a[12..19]);
+        }
+        ArmInputs::Matrix => out.extend(a),
+        ArmInputs::NoRotation => {
+            out.extend(&a[0..3]);
+            out.extend(&a[12..15]);
+            out.push(a[18]);
+        }
+    }
 }
 
-/// `[T, 13]` z-scored inputs of both arms at the given 30 Hz frame numbers.
+/// `[T, arm_dim]` z-scored inputs of both arms at the given 30 Hz frame numbers.
 pub fn model_inputs(
     kin: &Kinematics,
     frames: &[usize],
@@ -126,8 +137,8 @@ pub fn model_inputs(
     if let Some(&f) = frames.iter().find(|&&f| f >= kin.len()) {
         return Err(Error::file(&kin.path, format!("has {} rows (frames), but sample frame {f} is needed: video and kinematics lengths do not match", kin.len())));
     }
-    let mut left = Vec::with_capacity(frames.len() * 13);
-    let mut right = Vec::with_capacity(frames.len() * 13);
+    let n = frames.len() * meta.model.arm_dim;
+    let (mut left, mut right) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for &f in frames {
         let (l, r) = row_inputs(kin.row(f), meta, norm)
             .ok_or_else(|| Error::file(&kin.path, format!("frame {f}: {Z_OVERFLOW}")))?;
@@ -137,16 +148,22 @@ pub fn model_inputs(
     Ok((left, right))
 }
 
-/// Both arms' 13 z-scored inputs from one row of `meta.kin_columns` values (a live stream's
-/// row; `model_inputs` applies the same to every sample of a file); `None` if one overflows.
+/// Both arms' `arm_dim` z-scored inputs from one row of `meta.kin_columns` values (a live
+/// stream's row; `model_inputs` applies the same to every sample of a file); `None` if one
+/// overflows.
 pub fn row_inputs(
     row: &[f64],
     meta: &WeightsMeta,
     norm: &Normalisation,
-) -> Option<([f32; 13], [f32; 13])> {
-    let z = |first: usize, mean: &[f32], std: &[f32]| -> [f32; 13] {
-        let x = arm_inputs(row, first);
-        std::array::from_fn(|j| ((x[j] - mean[j] as f64) / std[j] as f64) as f32)
+) -> Option<(Vec<f32>, Vec<f32>)> {
+    let kind = meta.model.arm_inputs;
+    let z = |first: usize, mean: &[f32], std: &[f32]| -> Vec<f32> {
+        let mut x = Vec::with_capacity(kind.width());
+        arm_inputs(row, first, kind, &mut x);
+        x.iter()
+            .zip(mean.iter().zip(std))
+            .map(|(x, (m, s))| ((x - *m as f64) / *s as f64) as f32)
+            .collect()
     };
     let (l, r) = (
         z(meta.left_first_column, &norm.left_mean, &norm.left_std),
@@ -169,6 +186,30 @@ mod tests {
         let rx = [1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c];
         let e = rotation_to_euler(&rx);
         assert!((e[0] - 0.3).abs() < 1e-12 && e[1].abs() < 1e-12 && e[2].abs() < 1e-12);
+    }
+
+    #[test]
+    fn each_kind_of_arm_inputs_takes_its_columns() {
+        // Column j holds j, but for an identity rotation (Euler angles 0) of the arm at 38.
+        let mut row: Vec<f64> = (0..76).map(|j| j as f64).collect();
+        row[41..50].copy_from_slice(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+        let got = |kind| {
+            let mut x = Vec::new();
+            arm_inputs(&row, 38, kind, &mut x);
+            x
+        };
+        let euler = [
+            38.0, 39.0, 40.0, 0.0, 0.0, 0.0, 50.0, 51.0, 52.0, 53.0, 54.0, 55.0, 56.0,
+        ];
+        assert_eq!(got(ArmInputs::Euler), euler);
+        assert_eq!(got(ArmInputs::Matrix), row[38..57]);
+        assert_eq!(
+            got(ArmInputs::NoRotation),
+            [38.0, 39.0, 40.0, 50.0, 51.0, 52.0, 56.0]
+        );
+        for kind in [ArmInputs::Euler, ArmInputs::Matrix, ArmInputs::NoRotation] {
+            assert_eq!(got(kind).len(), kind.width());
+        }
     }
 
     #[test]

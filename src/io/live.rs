@@ -12,7 +12,7 @@ use crate::io::kinematics::{parse_value, row_inputs, Z_OVERFLOW};
 /// kinematics) and the video features (for models that take video).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LiveFrame {
-    pub arms: Option<([f32; 13], [f32; 13])>,
+    pub arms: Option<(Vec<f32>, Vec<f32>)>,
     pub features: Option<Vec<f32>>,
 }
 

@@ -27,7 +27,7 @@ use crate::model::Session;
 
 /// One sample pushed into a stream, at the model's sample rate, inputs as in
 /// [`crate::trial::Inputs`]: the video feature vector `[feature_dim]` (or frame `[3, S, S]`),
-/// each arm's z-scored inputs `[13]`.
+/// each arm's z-scored inputs `[arm_dim]`.
 #[derive(Debug, Clone, Copy)]
 pub struct Sample<'a> {
     pub video: Option<&'a [f32]>,

@@ -53,6 +53,8 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
         "features_split": session.meta.features_split,
         "trained_on": session.meta.trained_on,
         "sample_rate_hz": session.meta.sample_rate_hz,
+        // The rate of a prediction's rows (every feature row for `upsample: nearest`).
+        "output_rate_hz": session.meta.output_rate_hz(),
         "source_rate_hz": session.meta.source_rate_hz,
     });
     SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
