@@ -674,3 +674,30 @@ def test_arm_inputs_by_hand(tmp_path):
     assert cfg["kinematics"]["inputs"].startswith("position(3) rotation_matrix_row_major(9)")
     export.save(got, tmp_path / "h.safetensors", ["G1", "G2", "G3", "G4", "G5"], norm)
     assert export.upsample(export.read_config(tmp_path / "h.safetensors")) == "hold"
+
+
+def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_path, monkeypatch):
+    import json
+
+    import tools.train as tr
+    from tools.recipe import STAGE_8, WINNER_7
+
+    trials = synthetic_trials(n=8, t=48)
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real, trained = tr.train_and_score, []
+
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+        trained.append(recipe.name)
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+
+    monkeypatch.setattr(tr, "train_and_score", small)
+    torch.set_num_threads(1)
+    results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
+    rec = tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None)
+    twin = json.loads(tr.result_path(results, "tcn_kv", 0, 1, False, WINNER_7).read_text())
+    assert trained == [WINNER_7.name] and rec["weights_of"]["reproduces_record"]
+    assert rec["weights_of"]["file"] == f"tcn_kv@{WINNER_7.name}_seed0_split1.safetensors" and (runs / rec["weights_of"]["file"]).is_file()
+    assert rec["variant"] == "tcn_kv" and rec["recipe"]["upsample"] == "nearest" and sorted(rec["trials"]) == sorted(twin["trials"])
+    # Done already: nothing trains or is scored again.
+    assert tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None) == rec and trained == [WINNER_7.name]
