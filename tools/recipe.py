@@ -252,6 +252,17 @@ STAGE_9 = (
     dataclasses.replace(WINNER_8, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix", arm_inputs="matrix"),
     dataclasses.replace(WINNER_8, name="smooth_cosine_mid_s3_unweighted_k33_nearest_norot", arm_inputs="no_rotation"),
 )
+WINNER_9 = STAGE_9[0]
+# Stage 10, declared after stage 9 had its winner (criterion 84.4, 0.58 ahead of its incumbent:
+# up on user I, 77.9% / edit 86.6 against 75.1 / 79.8, down on C and F) and before any stage-10
+# run and any LOUO fold of that winner. Two choices of the paper's recipe no stage has
+# varied, each changed alone: one trial per batch (8 times the optimiser steps of batches of 8,
+# as many gradient evaluations), and no weight decay (the paper's 5e-4 is an L2 term that Adam
+# scales per parameter). Stage 3's protocol; the incumbent's stage-9 runs are reused.
+STAGE_10 = (
+    dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_b1", batch_size=1),
+    dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_wd0", weight_decay=0.0),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -285,6 +296,7 @@ STAGES = (
     Stage(WINNER_5, STAGE_7, features="unseen"),
     Stage(WINNER_7, STAGE_8, features="unseen"),
     Stage(WINNER_8, STAGE_9, features="unseen"),
+    Stage(WINNER_9, STAGE_10, features="unseen"),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -299,7 +311,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

@@ -517,6 +517,12 @@ candidate changes only what the arms take of their 19 recorded variables (a chan
 engine's input path, weights format 4): all 19 as recorded (the rotation matrix, which does not
 wrap, in place of the angles), or no rotation at all (position, linear velocity and gripper
 angle, 7). Stage 3's protocol; the incumbent's stage-8 runs are reused.""",
+    10: """Declared after stage 9 named its winner and before any stage-10 run and any LOUO fold of that
+winner (the LOUO rows seen were those seen at stage 9, and stage 8's winner's). Two choices of the
+paper's recipe that no stage had varied, each changed alone: one trial per batch (8 times the
+optimiser steps of batches of 8, from as many gradient evaluations), and no weight decay (the
+paper's 5e-4 is an L2 term, which Adam scales per parameter). Stage 3's protocol; the incumbent's
+stage-9 runs are reused.""",
 }
 
 
