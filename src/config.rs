@@ -579,21 +579,4 @@ impl WeightsMeta {
     pub fn feature_stride(&self) -> usize {
         (self.source_rate_hz / self.feature_rate_hz).round() as usize
     }
-
-    /// Rows of the source per row of a prediction: the model's own samples where it holds
-    /// labels, every feature row where it gives the nearest sample's (`upsample: nearest`).
-    pub fn output_stride(&self) -> usize {
-        match self.upsample {
-            Upsample::Hold => self.sample_stride(),
-            Upsample::Nearest => self.feature_stride(),
-        }
-    }
-
-    /// The rate of a prediction's rows (see [`WeightsMeta::output_stride`]).
-    pub fn output_rate_hz(&self) -> f64 {
-        match self.upsample {
-            Upsample::Hold => self.sample_rate_hz,
-            Upsample::Nearest => self.feature_rate_hz,
-        }
-    }
 }

@@ -373,8 +373,8 @@ fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
             let x = Inputs {
                 t,
                 video: Some(Video::Features(rng.vec(t * cfg.feature_dim))),
-                left: Some(rng.vec(t * 13)),
-                right: Some(rng.vec(t * 13)),
+                left: Some(rng.vec(t * cfg.arm_dim)),
+                right: Some(rng.vec(t * cfg.arm_dim)),
             };
             mrgnet::bench::time_stage(s.ctx(), a.runs, || s.run(&x).map(|_| ()))?
         }
@@ -569,7 +569,6 @@ fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
         models.push(Compared {
             name,
             gestures: s.meta.gestures.clone(),
-            sample_rate_hz: s.meta.output_rate_hz(),
             prediction: p,
         });
     }

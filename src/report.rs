@@ -18,7 +18,12 @@ use crate::model::{Outputs, Session};
 
 pub struct Prediction {
     pub trial: String,
+    /// The 30 Hz frame of each row: the model's samples, or every feature row for a model that
+    /// gives the rows it skips the nearest sample's outputs (`upsample: nearest`).
     pub frames: Vec<usize>,
+    /// Source frames per row, and rows per second.
+    pub stride: usize,
+    pub rate_hz: f64,
     pub outputs: Outputs,
     /// The recognised transcription, 30 Hz frame numbers.
     pub segments: Vec<Segment>,
@@ -44,23 +49,28 @@ impl Prediction {
     pub fn from_outputs(session: &Session, trial: &Trial, outputs: Outputs) -> Result<Prediction> {
         let meta = &session.meta;
         let metrics = trial.score(&outputs.labels)?;
-        let (frames, outputs, truth) = match (&trial.scored, meta.upsample) {
-            (Some(s), Upsample::Nearest) => (
-                s.rows.clone(),
-                at_rows(outputs, &s.sample_of_row),
-                Some(s.truth.clone()),
+        let (frames, outputs, truth, stride, rate_hz) = match (&trial.rows, meta.upsample) {
+            (Some(r), Upsample::Nearest) => (
+                r.frames.clone(),
+                at_rows(outputs, &r.sample_of_row),
+                r.truth.clone(),
+                meta.feature_stride(),
+                meta.feature_rate_hz,
             ),
-            _ => (trial.frames.clone(), outputs, trial.truth.clone()),
+            _ => (
+                trial.frames.clone(),
+                outputs,
+                trial.truth.clone(),
+                meta.sample_stride(),
+                meta.sample_rate_hz,
+            ),
         };
-        let segments = segments_from_labels(
-            &outputs.labels,
-            &frames,
-            &meta.gestures,
-            meta.output_stride(),
-        )?;
+        let segments = segments_from_labels(&outputs.labels, &frames, &meta.gestures, stride)?;
         Ok(Prediction {
             trial: trial.name.clone(),
             frames,
+            stride,
+            rate_hz,
             outputs,
             segments,
             truth,
@@ -114,7 +124,7 @@ impl Prediction {
             rows,
             classes: g,
             descriptions,
-            sample_rate_hz: meta.output_rate_hz(),
+            sample_rate_hz: self.rate_hz,
         };
         let png = ribbon.png(&dir.path.join("ribbon.png").display().to_string())?;
         dir.write_all(&[
@@ -148,12 +158,11 @@ fn at_rows(o: Outputs, sample_of_row: &[usize]) -> Outputs {
     }
 }
 
-/// One model's prediction of a trial, for [`comparison_png`]: its name in the picture, the
-/// gesture names its class indices stand for, and its samples' rate.
+/// One model's prediction of a trial, for [`comparison_png`]: its name in the picture and the
+/// gesture names its class indices stand for.
 pub struct Compared {
     pub name: String,
     pub gestures: Vec<String>,
-    pub sample_rate_hz: f64,
     pub prediction: Prediction,
 }
 
@@ -244,7 +253,7 @@ pub fn comparison_png(
         classes: &classes,
         descriptions,
         // Every band is drawn at the finest model's samples.
-        sample_rate_hz: fine.sample_rate_hz,
+        sample_rate_hz: fine.prediction.rate_hz,
     }
     .png(png_name)
 }

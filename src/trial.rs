@@ -18,7 +18,7 @@ pub enum Video {
 pub struct Inputs {
     pub t: usize,
     pub video: Option<Video>,
-    /// `[T, 13]` z-scored arm inputs (see `io::kinematics`).
+    /// `[T, arm_dim]` z-scored arm inputs (see `io::kinematics`).
     pub left: Option<Vec<f32>>,
     pub right: Option<Vec<f32>>,
 }

@@ -44,10 +44,10 @@ class TemporalGraph(torch.nn.Module):
         return m.fc(h.reshape(video.shape[0], video.shape[1], -1))
 
 
-def temporal_inputs(t: int, seed: int, device):
+def temporal_inputs(t: int, seed: int, device, arm_dim: int = 13):
     g = torch.Generator().manual_seed(seed)
     t8 = -(-t // TIME_MULTIPLE) * TIME_MULTIPLE
-    x = [torch.randn(1, t8, d, generator=g).to(device) for d in (128, 13, 13)]
+    x = [torch.randn(1, t8, d, generator=g).to(device) for d in (128, arm_dim, arm_dim)]
     mask = (torch.arange(t8) < t).float().view(1, 1, t8).to(device)
     for v in x:
         v[:, t:] = 0
@@ -60,7 +60,7 @@ def export_onnx(model: MRGNet, frames_model: MRGNet, out: Path, log) -> tuple[Pa
     tpath, rpath = out / "temporal.onnx", out / "resnet18.onnx"
     # Distinct example tensors (the exporter has merged aliased inputs before) of a length that
     # is not the benchmark's, with T marked dynamic.
-    ex = temporal_inputs(104, 1, "cpu")
+    ex = temporal_inputs(104, 1, "cpu", model.cfg.arm_dim)
     torch.onnx.export(tg, ex, str(tpath), input_names=["video", "left", "right", "mask"], output_names=["logits"],
                       dynamic_axes={"video": {1: "T"}, "left": {1: "T"}, "right": {1: "T"}, "mask": {2: "T"}, "logits": {1: "T"}}, dynamo=False)
     frames = torch.randn(2, 3, 224, 224)
@@ -87,7 +87,7 @@ def check_onnx(tg, resnet, ort_t, ort_r, log) -> dict:
     out = {}
     with torch.inference_mode():
         for t in (37, 1000):
-            x = temporal_inputs(t, 7, "cpu")
+            x = temporal_inputs(t, 7, "cpu", tg.m.cfg.arm_dim)
             ref = tg(*x).numpy()
             got = ort_t.run(None, {k: v.numpy() for k, v in zip(["video", "left", "right", "mask"], x)})[0]
             out[f"temporal_T{t}"] = rel_err(got[:, :t], ref[:, :t])
@@ -121,7 +121,8 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
     model, cfg = export.load(weights)
     model.eval()
     torch.manual_seed(0)
-    frames_model = MRGNet(ModelConfig(input_mode="frames", num_classes=cfg["model"]["num_classes"])).eval()
+    arms = {k: cfg["model"][k] for k in ("arm_inputs", "arm_dim") if k in cfg["model"]}
+    frames_model = MRGNet(ModelConfig(input_mode="frames", num_classes=cfg["model"]["num_classes"], **arms)).eval()
     work = Path("runs/bench")
     frames_weights = work / "frames_random.safetensors"
     export.save(frames_model, frames_weights, cfg["gestures"], cfg["normalisation"], {"trained_on": "random init (benchmark only)"})
@@ -157,7 +158,7 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
         return lambda: ort_r.run(None, {"frames": x})
 
     def torch_temporal(t):
-        x = [v.to(device) for v in temporal_inputs(t, 3, "cpu")]
+        x = [v.to(device) for v in temporal_inputs(t, 3, "cpu", model.cfg.arm_dim)]
 
         def f():
             with torch.inference_mode():
@@ -166,7 +167,7 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
         return f
 
     def ort_temporal(t):
-        x = {k: v.numpy() for k, v in zip(["video", "left", "right", "mask"], temporal_inputs(t, 3, "cpu"))}
+        x = {k: v.numpy() for k, v in zip(["video", "left", "right", "mask"], temporal_inputs(t, 3, "cpu", model.cfg.arm_dim))}
         return lambda: ort_t.run(None, x)
 
     def torch_trial():

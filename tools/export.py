@@ -23,6 +23,8 @@ FORMAT = "mrgnet-weights"
 # read the paper's graph, and one that reads only 3 refuses a file it would read wrong.
 FORMAT_VERSION = 4
 READS = (1, 2, 3, 4)
+# What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
+ENGINE_UPSAMPLES = ("hold", "nearest")
 
 
 def version_for(cfg: ModelConfig, upsample: str = "hold") -> int:
@@ -79,8 +81,10 @@ def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extr
     if len(gestures) != model.cfg.num_classes:
         raise ValueError(f"{len(gestures)} gesture names for {model.cfg.num_classes} classes")
     # The engine runs a model once per trial; "phases" (a run per phase) is the tool's only.
-    if upsample not in ("hold", "nearest"):
+    if upsample not in ENGINE_UPSAMPLES:
         raise ValueError(f"upsample {upsample!r}: the engine labels skipped rows by 'hold' or 'nearest' only")
+    if upsample != "hold" and model.cfg.causal:
+        raise ValueError(f"upsample {upsample!r} waits for the next sample: offline models only")
     tensors = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
     # BatchNorm's step counter is training state the engine does not need.
     tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}
@@ -113,6 +117,11 @@ def read_config(path: Path) -> dict:
     for what, value, default in (("arm_inputs", cfg.get("model", {}).get("arm_inputs", "euler"), "euler"), ("upsample", cfg.get("upsample", "hold"), "hold")):
         if value != default and cfg["version"] < 4:
             raise ValueError(f"{path}: {what} {value!r} needs format version 4; this file is version {cfg['version']}")
+    # As the engine refuses them.
+    if cfg.get("upsample", "hold") not in ENGINE_UPSAMPLES:
+        raise ValueError(f"{path}: unknown upsample {cfg['upsample']!r} (expected 'hold' or 'nearest')")
+    if cfg.get("upsample", "hold") != "hold" and cfg.get("model", {}).get("causal"):
+        raise ValueError(f"{path}: upsample {cfg['upsample']!r} applies to offline models only; this one is causal")
     return cfg
 
 

@@ -397,9 +397,13 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     """One LOUO fold: train, score the test user, write the record and the fold weights. A
     recipe that trains as another (`training_twin`) is scored from that one's fold weights,
     trained again where they are missing (`need_weights`; the record stays as it was)."""
+    if causal and recipe.upsample != "hold":
+        raise ValueError(f"recipe {recipe.name}: upsample {recipe.upsample} waits for later samples, so it applies to offline models only")
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
-    if out.exists() and (not need_weights or weights.exists()):
+    twin = training_twin(recipe)
+    # A row scored from its twin's weights gets its own file too, as the engine runs it.
+    if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or recipe.upsample == "phases"):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
@@ -407,12 +411,18 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     # Every variant trains and tests on the trials with both modalities, so rows compare.
     train, test, skipped = jigsaws.load_fold(root, split, vocab, arm_inputs=recipe.arm_inputs)
     fields = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs}
-    twin = training_twin(recipe)
     if twin.name != recipe.name:
         twin_record = run_fold(root, split, variant, seed, device, results, runs, causal, twin, zero_delay, log, need_weights=True)
         twin_weights = fold_weights_path(runs, row_name(variant, causal, twin, zero_delay), seed, split)
-        record = fields | scored_from_twin(recipe, twin, twin_record, twin_weights, test, device)
-        write_record(out, record)
+        if out.exists():
+            record = json.loads(out.read_text())
+        else:
+            record = fields | scored_from_twin(recipe, twin, twin_record, twin_weights, test, device)
+            write_record(out, record)
+        if recipe.upsample != "phases":
+            model, cfg = export.load(twin_weights)
+            provenance = {k: cfg[k] for k in ("trained_on", "features", "epochs", "seed") if k in cfg} | {"recipe": recipe.to_dict()}
+            export.save(model, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {twin_weights})")
         return record
@@ -457,8 +467,9 @@ def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int
 
 
 def validation_weights_path(runs: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer", zero_delay: bool = False) -> Path:
-    """Where a validation run's weights go (not committed), for recipes scored from them."""
-    return fold_weights_path(runs, f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}", seed, split)
+    """Where a validation run's weights go (not committed), for recipes scored from them: a
+    folder of their own, so that nothing takes them for a LOUO fold's (`FOLD_WEIGHTS`)."""
+    return fold_weights_path(Path(runs) / "validation", f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}", seed, split)
 
 
 def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer", zero_delay: bool = False, need_weights: bool = False) -> dict:
@@ -521,7 +532,7 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_record: dict, weights: P
     reproduces = set(as_twin) == set(twin_record["trials"]) and all(
         abs(as_twin[n][k] - v) < 1e-9 for n, m in twin_record["trials"].items() for k, v in m.items() if k in as_twin[n])
     per_trial = score(model, trials, norm, device, recipe.sample_stride, recipe.upsample)
-    kept = {k: twin_record[k] for k in ("seed", "device", "torch", "commit", "resumed", "train_seconds", "seconds_per_epoch", "skipped_trials")}
+    kept = {k: twin_record.get(k) for k in ("seed", "device", "torch", "commit", "resumed", "train_seconds", "seconds_per_epoch", "skipped_trials")}
     return {"recipe": recipe.to_dict()} | kept | {
         "weights_of": {"recipe": twin.name, "file": weights.name, "reproduces_record": reproduces},
         "scoring_commit": tool_commit(),
@@ -532,6 +543,8 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_record: dict, weights: P
 
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
     """A shipped default: the model trained on every trial with both modalities."""
+    if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
+        raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]

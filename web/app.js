@@ -117,7 +117,7 @@ function render(result, ms) {
   const m = result.metrics;
   $('summary').innerHTML = (m ? `accuracy <b>${m.accuracy.toFixed(1)}%</b> · edit <b>${m.edit.toFixed(1)}</b> · F1@10/25/50 ${m.f1_10.toFixed(1)} / ${m.f1_25.toFixed(1)} / ${m.f1_50.toFixed(1)} · ` : '')
     + `${result.samples.length} samples in ${(ms / 1000).toFixed(1)} s on ${esc(result.adapter)}`;
-  drawRibbon(result, info.output_rate_hz);
+  drawRibbon(result, result.rate_hz);
   $('legend').innerHTML = result.gestures.map((g, i) => `<span><i style="background:${PALETTE[i % PALETTE.length]}"></i>${esc(g)} ${esc(descriptions[g] || '')}</span>`).join('');
   $('segments').querySelector('tbody').innerHTML = result.segments.map((s) =>
     `<tr><td>${s.start}</td><td>${s.end}</td><td>${((s.end + 1 - s.start) / info.source_rate_hz).toFixed(1)}</td><td>${esc(s.gesture)} ${esc(descriptions[s.gesture] || '')}</td></tr>`).join('');

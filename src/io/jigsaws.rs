@@ -31,22 +31,22 @@ pub struct Trial {
     /// The ground truth at each sample.
     pub truth: Option<Vec<usize>>,
     pub segments: Option<Vec<Segment>>,
-    /// Where the metrics are taken when the model takes only some rows of its features.
-    pub scored: Option<Scored>,
+    /// Every row of the features, where the model takes only some.
+    pub rows: Option<Rows>,
 }
 
 /// A model that takes every k-th row of its features is scored at every row, each with the
-/// label of the last sample at or before it (or of the nearest sample, `upsample: nearest`),
-/// as the training tool scores it: so rows of the results page at any rate are scored on the
-/// same samples.
+/// label of the last sample at or before it (or of the nearest sample, `upsample: nearest`,
+/// whose predictions are then given at every row), as the training tool scores it: so rows of
+/// the results page at any rate are scored on the same samples.
 #[derive(Debug, Clone)]
-pub struct Scored {
+pub struct Rows {
     /// The 30 Hz frame of each row of the features.
-    pub rows: Vec<usize>,
-    /// For each row of the features, the sample whose label it takes.
+    pub frames: Vec<usize>,
+    /// For each row, the sample whose label it takes.
     pub sample_of_row: Vec<usize>,
-    /// The ground truth at each row.
-    pub truth: Vec<usize>,
+    /// The ground truth at each row, when the trial has one.
+    pub truth: Option<Vec<usize>>,
 }
 
 impl Trial {
@@ -61,11 +61,14 @@ impl Trial {
                 self.frames.len()
             )));
         }
-        match (&self.scored, &self.truth) {
-            (Some(s), _) => {
-                let held: Vec<usize> = s.sample_of_row.iter().map(|&i| labels[i]).collect();
-                TrialMetrics::compute(&held, &s.truth).map(Some)
-            }
+        match (&self.rows, &self.truth) {
+            (Some(r), _) => match &r.truth {
+                Some(t) => {
+                    let held: Vec<usize> = r.sample_of_row.iter().map(|&i| labels[i]).collect();
+                    TrialMetrics::compute(&held, t).map(Some)
+                }
+                None => Ok(None),
+            },
             (None, Some(t)) => TrialMetrics::compute(labels, t).map(Some),
             (None, None) => Ok(None),
         }
@@ -495,24 +498,27 @@ pub fn assemble_trial(
         }
         (false, _) => (None, None),
     };
-    let (truth, segments, scored) = match truth {
-        Some((path, segs)) => {
-            let scored = match rows {
-                Some(rows) => Some(Scored {
-                    // Rows come from the first sample on, so each has one at or before it.
-                    sample_of_row: match meta.upsample {
-                        Upsample::Hold => holding_samples(&frames, &rows),
-                        Upsample::Nearest => nearest_samples(&frames, &rows),
-                    },
-                    truth: labels_at(&path, &segs, &rows, &meta.gestures)?,
-                    rows,
-                }),
+    let rows = match rows {
+        Some(rows) => Some(Rows {
+            // Rows come from the first sample on, so each has one at or before it.
+            sample_of_row: match meta.upsample {
+                Upsample::Hold => holding_samples(&frames, &rows),
+                Upsample::Nearest => nearest_samples(&frames, &rows),
+            },
+            truth: match &truth {
+                Some((path, segs)) => Some(labels_at(path, segs, &rows, &meta.gestures)?),
                 None => None,
-            };
+            },
+            frames: rows,
+        }),
+        None => None,
+    };
+    let (truth, segments) = match truth {
+        Some((path, segs)) => {
             let truth = labels_at(&path, &segs, &frames, &meta.gestures)?;
-            (Some(truth), Some(segs), scored)
+            (Some(truth), Some(segs))
         }
-        None => (None, None, None),
+        None => (None, None),
     };
     Ok(Trial {
         name,
@@ -525,7 +531,7 @@ pub fn assemble_trial(
         frames,
         truth,
         segments,
-        scored,
+        rows,
     })
 }
 
@@ -590,7 +596,7 @@ mod tests {
             panic!("features expected")
         };
         assert_eq!(v[dim], 3.0 * dim as f32);
-        assert_eq!(t.scored.unwrap().sample_of_row.len(), 9);
+        assert_eq!(t.rows.unwrap().sample_of_row.len(), 9);
     }
 
     #[test]
@@ -629,15 +635,15 @@ mod tests {
             (v[0], v[dim], v[2 * dim]),
             (0.0, 3.0 * dim as f32, 6.0 * dim as f32)
         );
-        let s = t.scored.as_ref().unwrap();
+        let s = t.rows.as_ref().unwrap();
         assert_eq!(s.sample_of_row, [0, 0, 0, 1, 1, 1, 2, 2]);
-        assert_eq!(s.truth, [0, 0, 0, 1, 1, 1, 1, 1]);
+        assert_eq!(s.truth.as_deref(), Some(&[0, 0, 0, 1, 1, 1, 1, 1][..]));
         // Sample 0 says G2 (1): the rows it holds are wrong, the others right.
         let m = t.score(&[1, 1, 1]).unwrap().unwrap();
         assert_eq!(m.accuracy, 5.0 / 8.0 * 100.0);
         let e = t.score(&[1, 1]).unwrap_err().to_string();
         assert!(e.contains("'T': 2 labels for 3 samples"), "{e}");
-        assert_eq!(s.rows, (0..8).map(|i| 4 + 3 * i).collect::<Vec<_>>());
+        assert_eq!(s.frames, (0..8).map(|i| 4 + 3 * i).collect::<Vec<_>>());
         // With `upsample: nearest`, rows 1 and 2 after a sample are nearer it and the next.
         meta.upsample = Upsample::Nearest;
         let feats = Features {
@@ -651,7 +657,7 @@ mod tests {
             crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
         let n = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
         assert_eq!(
-            n.scored.as_ref().unwrap().sample_of_row,
+            n.rows.as_ref().unwrap().sample_of_row,
             [0, 0, 1, 1, 1, 2, 2, 2]
         );
         // Rows 2 (frame 10, G1) takes sample 1's G2: 7 of 8 right.
@@ -672,7 +678,7 @@ mod tests {
         let segs =
             crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
         let t = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
-        assert!(t.scored.is_none() && t.truth.as_deref() == Some(&[0, 0, 0, 1, 1, 1, 1, 1][..]));
+        assert!(t.rows.is_none() && t.truth.as_deref() == Some(&[0, 0, 0, 1, 1, 1, 1, 1][..]));
     }
 
     #[test]
@@ -713,16 +719,16 @@ mod tests {
         assert_eq!(t.inputs.t, 9);
         let g1 = meta.gestures.iter().position(|g| g == "G1").unwrap();
         assert_eq!(t.truth.as_ref().unwrap()[..6], [g1; 6]);
-        assert!(t.scored.is_none());
+        assert!(t.rows.is_none());
         // A model below its 10 Hz feature rate takes every third of those rows and is scored at
         // all of them, as when it reads features.
         let mut slow = meta.clone();
         slow.sample_rate_hz = slow.source_rate_hz / 9.0;
         let t = files.load(&slow).unwrap();
         assert_eq!(t.frames, vec![4, 13, 22]);
-        let s = t.scored.as_ref().unwrap();
+        let s = t.rows.as_ref().unwrap();
         assert_eq!(s.sample_of_row, [0, 0, 0, 1, 1, 1, 2, 2, 2]);
-        assert_eq!(s.truth.len(), 9);
+        assert_eq!(s.truth.as_ref().map(Vec::len), Some(9));
         // --start-frame moves the first sample; without a transcription the rows set the end.
         let later = OwnFiles {
             kinematics: Some(kin),

@@ -708,5 +708,14 @@ def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_p
     assert trained == [WINNER_7.name] and rec["weights_of"]["reproduces_record"]
     assert rec["weights_of"]["file"] == f"tcn_kv@{WINNER_7.name}_seed0_split1.safetensors" and (runs / rec["weights_of"]["file"]).is_file()
     assert rec["variant"] == "tcn_kv" and rec["recipe"]["upsample"] == "nearest" and sorted(rec["trials"]) == sorted(twin["trials"])
-    # Done already: nothing trains or is scored again.
+    # The row gets a weights file of its own, which says how the engine is to label the rows.
+    from tools import export
+
+    own = runs / f"tcn_kv@{STAGE_8[0].name}_seed0_split1.safetensors"
+    assert export.upsample(export.read_config(own)) == "nearest" and export.read_config(own)["recipe"]["name"] == STAGE_8[0].name
+    # Done already: nothing trains or is scored again; a missing file of its own is written again.
+    own.unlink()
     assert tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None) == rec and trained == [WINNER_7.name]
+    assert own.is_file()
+    with pytest.raises(ValueError, match="offline models only"):
+        tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, causal=True, recipe=STAGE_8[0], log=lambda _: None)

@@ -53,8 +53,6 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
         "features_split": session.meta.features_split,
         "trained_on": session.meta.trained_on,
         "sample_rate_hz": session.meta.sample_rate_hz,
-        // The rate of a prediction's rows (every feature row for `upsample: nearest`).
-        "output_rate_hz": session.meta.output_rate_hz(),
         "source_rate_hz": session.meta.source_rate_hz,
     });
     SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
@@ -106,8 +104,10 @@ pub async fn run_trial(
         &p.segments,
         p.metrics.as_ref(),
     );
-    // The page draws the ground truth above the prediction: send the per-sample labels too.
+    // The page draws the ground truth above the prediction: send the per-row labels too, and
+    // the rows' rate (every feature row for `upsample: nearest`, else the model's samples).
     v["truth"] = serde_json::json!(p.truth);
+    v["rate_hz"] = serde_json::json!(p.rate_hz);
     to_js(&v)
 }
 
