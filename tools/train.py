@@ -429,19 +429,25 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
     checkpoint = checkpoint_path(runs, f"{out.parent.parent.name}_seed{seed}_split{split}")
-    model, run = train_and_score(cfg, train, test, norm, seed, device, recipe, skipped, log, checkpoint)
-    runs.mkdir(parents=True, exist_ok=True)
     provenance = {"trained_on": f"split {split} train", "features": f"split_{split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
+    record, fresh = train_and_keep(cfg, train, test, norm, seed, device, recipe, skipped, log, checkpoint, weights, vocab, provenance, out, fields)
+    m = record["mean"]
+    log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  " + (f"({record['train_seconds']:.0f} s)" if fresh else f"(the record's; trained again for {weights})"))
+    return record
+
+
+def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path, weights: Path, vocab: list[str], provenance: dict, out: Path, fields: dict) -> tuple[dict, bool]:
+    """`train_and_score`, keeping the weights; the record, and whether it is new. Where `out`
+    exists the run was made again for its weights: the record stays as it is (whether the
+    weights reproduce it is checked where they are scored, `scored_from_twin`)."""
+    model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint)
     export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
     checkpoint.unlink(missing_ok=True)
-    m = run["mean"]
     if out.exists():
-        log(f"  split {split}: trained again for its weights ({weights}); accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}")
-        return json.loads(out.read_text())
+        return json.loads(out.read_text()), False
     record = fields | run
     write_record(out, record)
-    log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
-    return record
+    return record, True
 
 
 def split_validation(pool: list[jigsaws.Trial], split: int) -> tuple[list[jigsaws.Trial], list[jigsaws.Trial]]:
@@ -504,20 +510,10 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials), features of split {features_split}")
     checkpoint = checkpoint_path(runs, f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}_seed{seed}_split{split}")
-    model, run = train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint)
     provenance = {"trained_on": f"split {split} train without validation user {val_user}", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    runs.mkdir(parents=True, exist_ok=True)
-    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
-    checkpoint.unlink(missing_ok=True)
-    m = run["mean"]
-    if out.exists():
-        # Trained again for its weights: the record stays; whether they reproduce it is checked
-        # where they are scored (`scored_from_twin`).
-        log(f"  {recipe.name} split {split}: trained again for its weights ({weights}); validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}")
-        return json.loads(out.read_text())
-    record = fields | run
-    write_record(out, record)
-    log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  ({record['train_seconds']:.0f} s)")
+    record, fresh = train_and_keep(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint, weights, vocab, provenance, out, fields)
+    m = record["mean"]
+    log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  " + (f"({record['train_seconds']:.0f} s)" if fresh else f"(the record's; trained again for {weights})"))
     return record
 
 

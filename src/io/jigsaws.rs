@@ -644,18 +644,23 @@ mod tests {
         let e = t.score(&[1, 1]).unwrap_err().to_string();
         assert!(e.contains("'T': 2 labels for 3 samples"), "{e}");
         assert_eq!(s.frames, (0..8).map(|i| 4 + 3 * i).collect::<Vec<_>>());
+        // The same 8 rows and transcription, for another model.
+        let again = |meta: &WeightsMeta| {
+            let feats = Features {
+                path: "split.safetensors".into(),
+                t: 8,
+                dim,
+                data: vec![0.0; 8 * dim],
+                frames: Some((0..8).map(|i| 4 + 3 * i).collect()),
+            };
+            let segs =
+                crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n")
+                    .unwrap();
+            trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), meta).unwrap()
+        };
         // With `upsample: nearest`, rows 1 and 2 after a sample are nearer it and the next.
         meta.upsample = Upsample::Nearest;
-        let feats = Features {
-            path: "split.safetensors".into(),
-            t: 8,
-            dim,
-            data: vec![0.0; 8 * dim],
-            frames: Some((0..8).map(|i| 4 + 3 * i).collect()),
-        };
-        let segs =
-            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
-        let n = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
+        let n = again(&meta);
         assert_eq!(
             n.rows.as_ref().unwrap().sample_of_row,
             [0, 0, 1, 1, 1, 2, 2, 2]
@@ -668,16 +673,7 @@ mod tests {
         meta.upsample = Upsample::Hold;
         // A model at the features' rate is scored at its samples.
         meta.sample_rate_hz = meta.source_rate_hz / 3.0;
-        let feats = Features {
-            path: "split.safetensors".into(),
-            t: 8,
-            dim,
-            data: vec![0.0; 8 * dim],
-            frames: Some((0..8).map(|i| 4 + 3 * i).collect()),
-        };
-        let segs =
-            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
-        let t = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
+        let t = again(&meta);
         assert!(t.rows.is_none() && t.truth.as_deref() == Some(&[0, 0, 0, 1, 1, 1, 1, 1][..]));
     }
 
