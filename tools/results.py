@@ -87,8 +87,11 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   rows, and the paper-as-written rows stay as the baseline. Its second stage moves the arm LSTM
   to the ED-TCN's bottleneck rate (an inference-graph change); its third, on features no CNN saw
   the validation users in, tests whether the earlier stages' features steered the choice; its
-  fourth lowers the sample rate to 3.3 Hz (as Lea et al.'s ED-TCN runs at 2-3 Hz), and its
-  fifth drops the class weights of the cross entropy. Not tried: a bidirectional LSTM
+  fourth lowers the sample rate to 3.3 Hz (as Lea et al.'s ED-TCN runs at 2-3 Hz); its
+  fifth drops the class weights of the cross entropy; its seventh widens the kernel to 10 s; its
+  eighth labels the skipped 10 Hz samples by the nearest sample taken; and its ninth gives the
+  arms their recorded rotation matrices in place of Euler angles, whose yaw wraps by 2 pi
+  hundreds of times in the training trials. Not tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
