@@ -437,10 +437,14 @@ fn session(opts: &ContextOptions, weights: &Path, flag: &str) -> Result<Session>
 }
 
 fn print_prediction(p: &Prediction, gestures_desc: &[(String, String)], rate: f64) {
+    let rows = match p.outputs.t == p.samples {
+        true => String::new(),
+        false => format!(" (predictions at {} feature rows)", p.outputs.t),
+    };
     println!(
-        "{}: {} samples, {} segments recognised",
+        "{}: {} samples{rows}, {} segments recognised",
         p.trial,
-        p.outputs.t,
+        p.samples,
         p.segments.len()
     );
     println!("  {:>7} {:>7} {:>8}  gesture", "start", "end", "seconds");

@@ -24,6 +24,8 @@ pub struct Prediction {
     /// Source frames per row, and rows per second.
     pub stride: usize,
     pub rate_hz: f64,
+    /// How many samples the model took (fewer than the rows where it gives the nearest's).
+    pub samples: usize,
     pub outputs: Outputs,
     /// The recognised transcription, 30 Hz frame numbers.
     pub segments: Vec<Segment>,
@@ -71,6 +73,7 @@ impl Prediction {
             frames,
             stride,
             rate_hz,
+            samples: trial.frames.len(),
             outputs,
             segments,
             truth,
