@@ -136,7 +136,7 @@ def run(a) -> int:
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
-                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing)):
+                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing, stage.seeds)):
                             tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
                             continue
                     tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features, zero_delay=stage.zero_delay)

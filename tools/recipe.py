@@ -258,7 +258,13 @@ WINNER_9 = STAGE_9[0]
 # run and any LOUO fold of that winner. Two choices of the paper's recipe no stage has
 # varied, each changed alone: one trial per batch (8 times the optimiser steps of batches of 8,
 # as many gradient evaluations), and no weight decay (the paper's 5e-4 is an L2 term that Adam
-# scales per parameter). Stage 3's protocol; the incumbent's stage-9 runs are reused.
+# scales per parameter). Stage 3's protocol, but with seeds 0, 1 and 2 on every fold (the
+# incumbent's seed-0 runs reused, seeds 1 and 2 run), the criterion their mean: amended before
+# any stage-10 run, after stage 9's winner's LOUO seed 0 (8 folds) came out 2.0 points below
+# stage 8's in accuracy (75.2 against 77.2) and 2.5 in edit, where the validation users had put it ahead. Stages 5 to 9 were
+# decided by 0.1 to 0.8 points, under what a seed moves a fold, and two of their winners (7 and
+# 9) lost on the LOUO test users what they had gained on the validation users: one seed per
+# fold is too few to choose by.
 STAGE_10 = (
     dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_b1", batch_size=1),
     dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_wd0", weight_decay=0.0),
@@ -280,6 +286,8 @@ class Stage:
     reentered: tuple[Recipe, ...] = ()
     # Whether the runs train MRG-Net causal with zero decision delay (what `mrgnet stream` runs).
     zero_delay: bool = False
+    # The seeds each entrant runs on each fold; the criterion takes their mean (from stage 10).
+    seeds: tuple[int, ...] = (0,)
 
     def __post_init__(self):
         if self.features not in FEATURES:
@@ -296,7 +304,7 @@ STAGES = (
     Stage(WINNER_5, STAGE_7, features="unseen"),
     Stage(WINNER_7, STAGE_8, features="unseen"),
     Stage(WINNER_8, STAGE_9, features="unseen"),
-    Stage(WINNER_9, STAGE_10, features="unseen"),
+    Stage(WINNER_9, STAGE_10, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the

@@ -524,8 +524,14 @@ angle, 7). Stage 3's protocol; the incumbent's stage-8 runs are reused.""",
 winner (the LOUO rows seen were those seen at stage 9, and stage 8's winner's). Two choices of the
 paper's recipe that no stage had varied, each changed alone: one trial per batch (8 times the
 optimiser steps of batches of 8, from as many gradient evaluations), and no weight decay (the
-paper's 5e-4 is an L2 term, which Adam scales per parameter). Stage 3's protocol; the incumbent's
-stage-9 runs are reused.""",
+paper's 5e-4 is an L2 term, which Adam scales per parameter). Stage 3's protocol, but each
+entrant runs seeds 0, 1 and 2 on every fold and the criterion is their mean (the incumbent's
+seed-0 runs are reused, its seeds 1 and 2 run). That change was made before any stage-10 run
+and after stage 9's winner's first LOUO seed (8 folds) came out 2.0 points below stage 8's in
+accuracy (75.2 against 77.2) and 2.5 in edit, where the validation users had put it 0.6 ahead:
+stages 5 to 9 were decided by 0.1 to 0.8 points, less than a seed moves a fold ("Each seed on
+its own", below), and two of their winners (7 and 9) lost on the LOUO test users what they had
+gained on the validation users. So it was prompted by test users' scores, as stage 3's was.""",
 }
 
 
@@ -562,13 +568,27 @@ def tuning_records(results: Path, features: str = "outer", zero_delay: bool = Fa
     return recs
 
 
-def protocol_runs(recs: dict[str, list[dict]], entrants) -> dict[str, list[dict]]:
-    """Each entrant's runs that the protocol counts: MRG-Net, seed 0, one per fold, in the
-    protocol's order of folds."""
+def protocol_runs(recs: dict[str, list[dict]], entrants, seeds: tuple[int, ...] = (0,)) -> dict[str, list[dict]]:
+    """Each entrant's runs that the protocol counts: MRG-Net, one per fold, in the protocol's
+    order of folds. A stage with several seeds counts a fold once each of them has run, as one
+    run whose scores are their means (training time: their sum)."""
     from .recipe import TUNE_FOLDS
 
-    return {c.name: sorted({r["split"]: r for r in recs.get(c.name, []) if r["variant"] == "mrgnet" and r["seed"] == 0 and r["split"] in TUNE_FOLDS}.values(),
-                           key=lambda r: TUNE_FOLDS.index(r["split"])) for c in entrants}
+    def fold(rs: list[dict]) -> dict:
+        if len(rs) == 1:
+            return rs[0]
+        return rs[0] | {"seeds": len(rs), "train_seconds": sum(r["train_seconds"] for r in rs),
+                        "seconds_per_epoch": float(np.median([r["seconds_per_epoch"] for r in rs])),
+                        "mean": {k: float(np.mean([r["mean"][k] for r in rs])) for k in rs[0]["mean"]}}
+
+    out = {}
+    for c in entrants:
+        by_fold = {}
+        for r in recs.get(c.name, []):
+            if r["variant"] == "mrgnet" and r["seed"] in seeds and r["split"] in TUNE_FOLDS:
+                by_fold.setdefault(r["split"], {})[r["seed"]] = r
+        out[c.name] = [fold([by_fold[k][s] for s in seeds]) for k in TUNE_FOLDS if len(by_fold.get(k, {})) == len(seeds)]
+    return out
 
 
 def criterion(rs: list[dict]) -> float:
@@ -619,7 +639,8 @@ def stage_table(title: str, stage, runs: dict[str, list[dict]], text: str, label
     for c in competing:
         rs = runs[c.name]
         what = labels.get(c.name) or changes(c, base) or "the paper's recipe"
-        folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) or "not run yet"
+        seeds = f", mean of {rs[0]['seeds']} seeds" if rs and rs[0].get("seeds", 1) > 1 else ""
+        folds = "; ".join(f"{r['split']} ({r['validation_user']}): {r['mean']['accuracy']:.1f} / {r['mean']['edit']:.1f} / {r['mean']['f1_50']:.1f}" for r in rs) + seeds or "not run yet"
         if rs:
             cell = f"{crit[c.name]:.1f} over {len(rs)} fold{'s' if len(rs) > 1 else ''}{' (dropped)' if c.name in dropped else ''}"
             if c is incumbent and common and len(common) < len(rs):
@@ -674,7 +695,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
             # A stage was declared against the winner the last one had then.
             lines += ["", f"Stage {number} is declared against `{incumbent.name}`, which is not stage {number - 1}'s winner on these records: it is not judged."]
             break
-        runs = protocol_runs(recs[stage.features], entrants(stage))
+        runs = protocol_runs(recs[stage.features], entrants(stage), stage.seeds)
         text = STAGE_TEXT[number]
         if number == 2:
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])

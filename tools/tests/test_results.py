@@ -384,3 +384,23 @@ def test_tuned_fold_times_are_given_per_sample_rate_where_they_differ():
     assert results.tuned_minutes({"mrgnet@a": [rec(1, 1200), rec(1, 2400)], "mrgnet@b": [rec(3, 300)], "pure_kin@a": [rec(5, 60)]}) == (
         " Folds of the tuned MRG-Net rows took 20-40 minutes each at 10 Hz and 5 at 3.33 Hz (cpu).")
     assert results.tuned_minutes({"mrgnet@a": [rec(1, 600)]}) == " Folds of the tuned MRG-Net rows took 10 minutes each (cpu)."
+
+
+def test_a_stage_with_several_seeds_counts_a_fold_once_all_have_run():
+    from tools.recipe import STAGES
+    from tools.results import criterion, protocol_runs
+
+    def val(seed, split, acc):
+        return {"variant": "mrgnet", "seed": seed, "split": split, "validation_user": "CFI"[(split - 1) // 3], "train_seconds": 60.0,
+                "seconds_per_epoch": 0.6, "mean": {"accuracy": acc, "edit": acc + 10, "f1_50": acc}}
+
+    stage = STAGES[9]
+    assert stage.seeds == (0, 1, 2) and all(st.seeds == (0,) for st in STAGES[:9])
+    name = stage.incumbent.name
+    recs = {name: [val(0, 1, 70.0), val(1, 1, 80.0), val(2, 1, 90.0), val(0, 4, 50.0), val(1, 4, 60.0)]}
+    runs = protocol_runs(recs, [stage.incumbent], stage.seeds)[name]
+    # Fold 4 lacks seed 2, so only fold 1 counts, as the mean of its three seeds.
+    assert [r["split"] for r in runs] == [1] and runs[0]["seeds"] == 3 and runs[0]["train_seconds"] == 180.0
+    assert runs[0]["mean"]["accuracy"] == 80.0 and criterion(runs) == 85.0
+    # A one-seed stage counts seed 0 alone.
+    assert [r["mean"]["accuracy"] for r in protocol_runs(recs, [stage.incumbent])[name]] == [70.0, 50.0]
