@@ -129,10 +129,10 @@ def run(a) -> int:
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
                 for r in recipes:
-                    # The declared protocol (MRG-Net, seed 0), applied before each run rather
+                    # The declared protocol (MRG-Net, the stage's seeds), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
-                    if a.variant == "mrgnet" and seed == 0 and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
+                    if a.variant == "mrgnet" and seed in stage.seeds and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
