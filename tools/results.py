@@ -511,8 +511,9 @@ each record says whether they reproduce the incumbent's record): with the label 
 sample taken, or with the model run from each of the 3 phases and each sample's probabilities
 the mean of the 3 nearest samples' (3 times the work). Stage 3's protocol; the incumbent's
 stage-7 runs are reused.""",
-    9: """Declared after stage 8 named its winner and before any stage-9 run; the LOUO rows seen were
-stage 8's (and GCN-KV's fold 8 with stage 7's winner, glimpsed in a lane's log). Each arm's 13
+    9: """Declared after stage 8 named its winner and before any stage-9 run and any LOUO fold of that
+winner; the LOUO rows seen were those seen at stage 8 (and GCN-KV's fold 8 with stage 7's winner,
+glimpsed in a lane's log). Each arm's 13
 inputs (the paper's) hold 3 Euler angles from its rotation matrix, and in fold 1's training
 trials the yaw wraps, jumping by 2 pi between two samples, 588 times in 35 of the 66 arm trials:
 a jump of several standard deviations in a z-scored input where the arm barely turns. Each
