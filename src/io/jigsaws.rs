@@ -665,7 +665,7 @@ mod tests {
             n.rows.as_ref().unwrap().sample_of_row,
             [0, 0, 1, 1, 1, 2, 2, 2]
         );
-        // Rows 2 (frame 10, G1) takes sample 1's G2: 7 of 8 right.
+        // Row 2 (frame 10, G1) takes sample 1's G2: 7 of 8 right.
         assert_eq!(
             n.score(&[0, 1, 1]).unwrap().unwrap().accuracy,
             7.0 / 8.0 * 100.0
