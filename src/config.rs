@@ -90,14 +90,6 @@ pub enum ArmInputs {
 }
 
 impl ArmInputs {
-    pub fn parse(s: &str) -> Option<Self> {
-        Some(match s {
-            "euler" => ArmInputs::Euler,
-            "matrix" => ArmInputs::Matrix,
-            "no_rotation" => ArmInputs::NoRotation,
-            _ => return None,
-        })
-    }
     pub fn name(self) -> &'static str {
         match self {
             ArmInputs::Euler => "euler",
@@ -268,6 +260,28 @@ impl Reader<'_> {
             .as_str()
             .ok_or_else(|| self.err(format!("'{key}' must be a string")))
     }
+    /// An optional string naming one of `choices` (name, value, the format version that added
+    /// it); absent, the first. `expected` lists the names for the error.
+    fn choice<T: Copy>(
+        &self,
+        v: &Value,
+        key: &str,
+        version: u64,
+        choices: &[(&str, T, u64)],
+        expected: &str,
+    ) -> Result<T> {
+        if v.get(key).is_none() {
+            return Ok(choices[0].1);
+        }
+        let name = self.str(v, key)?;
+        match choices.iter().find(|c| c.0 == name) {
+            Some(&(_, value, since)) if version >= since => Ok(value),
+            Some(&(_, _, since)) => Err(self.err(format!(
+                "{key} '{name}' needs format version {since}; this file is version {version}"
+            ))),
+            None => Err(self.err(format!("unknown {key} '{}' ({expected})", shown(name)))),
+        }
+    }
     /// A list of 1 to [`MAX_LEVELS`] integers, each within the range of `key`.
     fn usizes(&self, v: &Value, key: &str) -> Result<Vec<usize>> {
         let arr = self
@@ -334,65 +348,39 @@ impl WeightsMeta {
                 return Err(r.err(format!("unknown input_mode '{}'", shown(other))));
             }
         };
-        // Version 3 made `bottleneck` possible; version-2 files written since the option
-        // exists carry `parallel`, older ones nothing.
-        let arm_lstm = match m.get("arm_lstm") {
-            None => ArmLstm::Parallel,
-            Some(_) => match r.str(m, "arm_lstm")? {
-                "parallel" => ArmLstm::Parallel,
-                "bottleneck" if version >= 3 => ArmLstm::Bottleneck,
-                "bottleneck" => {
-                    return Err(r.err(format!(
-                        "arm_lstm 'bottleneck' needs format version 3; this file is version {version}"
-                    )));
-                }
-                other => {
-                    return Err(r.err(format!(
-                        "unknown arm_lstm '{}' (expected 'parallel' or, from version 3, 'bottleneck')",
-                        shown(other)
-                    )));
-                }
-            },
-        };
-        let arm_inputs = match m.get("arm_inputs") {
-            None => ArmInputs::Euler,
-            Some(_) => {
-                let name = r.str(m, "arm_inputs")?;
-                match ArmInputs::parse(name) {
-                    Some(ArmInputs::Euler) => ArmInputs::Euler,
-                    Some(_) if version < 4 => {
-                        return Err(r.err(format!(
-                            "arm_inputs '{name}' needs format version 4; this file is version {version}"
-                        )));
-                    }
-                    Some(a) => a,
-                    None => {
-                        return Err(r.err(format!(
-                            "unknown arm_inputs '{}' (expected 'euler', 'matrix' or 'no_rotation')",
-                            shown(name)
-                        )));
-                    }
-                }
-            }
-        };
-        let upsample = match v.get("upsample") {
-            None => Upsample::Hold,
-            Some(_) => match r.str(&v, "upsample")? {
-                "hold" => Upsample::Hold,
-                "nearest" if version >= 4 => Upsample::Nearest,
-                "nearest" => {
-                    return Err(r.err(format!(
-                        "upsample 'nearest' needs format version 4; this file is version {version}"
-                    )));
-                }
-                other => {
-                    return Err(r.err(format!(
-                        "unknown upsample '{}' (expected 'hold' or 'nearest')",
-                        shown(other)
-                    )));
-                }
-            },
-        };
+        // Version 3 made `bottleneck` possible, version 4 the other arm inputs and `nearest`;
+        // files written before an option existed lack it and read as its first value.
+        let arm_lstm = r.choice(
+            m,
+            "arm_lstm",
+            version,
+            &[
+                ("parallel", ArmLstm::Parallel, 1),
+                ("bottleneck", ArmLstm::Bottleneck, 3),
+            ],
+            "expected 'parallel' or, from version 3, 'bottleneck'",
+        )?;
+        let arm_inputs = r.choice(
+            m,
+            "arm_inputs",
+            version,
+            &[
+                ("euler", ArmInputs::Euler, 1),
+                ("matrix", ArmInputs::Matrix, 4),
+                ("no_rotation", ArmInputs::NoRotation, 4),
+            ],
+            "expected 'euler', 'matrix' or 'no_rotation'",
+        )?;
+        let upsample = r.choice(
+            &v,
+            "upsample",
+            version,
+            &[
+                ("hold", Upsample::Hold, 1),
+                ("nearest", Upsample::Nearest, 4),
+            ],
+            "expected 'hold' or 'nearest'",
+        )?;
         let model = ModelConfig {
             variant,
             num_classes: r.usize(m, "num_classes")?,
