@@ -176,36 +176,29 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(e.contains("unknown variant 'mrg'"), "{e}");
-    // An arm LSTM placement the format does not know is refused by name; an older file
-    // (the fixture is version 1) cannot hold the bottleneck, which version 3 added.
-    for (place, want) in [
-        ("middle", "unknown arm_lstm 'middle'"),
+    // An arm LSTM placement or arm inputs the format does not know are refused by name; an
+    // older file (the fixture is version 1) cannot hold the bottleneck, which version 3 added,
+    // nor the arm inputs version 4 added.
+    for (key, value, want) in [
+        ("arm_lstm", "middle", "unknown arm_lstm 'middle'"),
         (
+            "arm_lstm",
             "bottleneck",
             "arm_lstm 'bottleneck' needs format version 3; this file is version 1",
         ),
-    ] {
-        let e = load_err(&edited(|_, m| {
-            let with = format!("\"variant\": \"mrgnet\", \"arm_lstm\": \"{place}\",");
-            let v = m["mrgnet"].replace("\"variant\": \"mrgnet\",", &with);
-            m.insert("mrgnet".into(), v);
-        }));
-        assert!(e.contains(want), "{e}");
-    }
-    // Arm inputs and an upsampling the format does not know are refused by name, and a
-    // version-1 file cannot hold those that version 4 added.
-    for (field, want) in [
         (
-            "\"arm_inputs\": \"quaternion\",",
+            "arm_inputs",
+            "quaternion",
             "unknown arm_inputs 'quaternion'",
         ),
         (
-            "\"arm_inputs\": \"matrix\",",
+            "arm_inputs",
+            "matrix",
             "arm_inputs 'matrix' needs format version 4; this file is version 1",
         ),
     ] {
         let e = load_err(&edited(|_, m| {
-            let with = format!("\"variant\": \"mrgnet\", {field}");
+            let with = format!("\"variant\": \"mrgnet\", \"{key}\": \"{value}\",");
             let v = m["mrgnet"].replace("\"variant\": \"mrgnet\",", &with);
             m.insert("mrgnet".into(), v);
         }));
