@@ -132,11 +132,11 @@ def run(a) -> int:
                     # The declared protocol (MRG-Net, the stage's seeds), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
-                    if a.variant == "mrgnet" and seed in stage.seeds and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
+                    if a.variant == "mrgnet" and seed in stage.seeds_of(r) and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
-                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing, stage.seeds)):
+                        if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing, stage)):
                             tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
                             continue
                     tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features, zero_delay=stage.zero_delay)

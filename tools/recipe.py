@@ -35,6 +35,8 @@ SCHEDULES = ("constant", "cosine")
 UPSAMPLES = ("hold", "nearest", "phases")
 # 10 Hz / 10 = 1 Hz, below which a gesture (about 5 s on average) spans a handful of samples.
 MAX_SAMPLE_STRIDE = 10
+# An ensemble's members: each is a whole model's work at inference.
+MAX_MEMBERS = 8
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,12 @@ class Recipe:
     upsample: str = "hold"
     # What each arm's branch takes of its 19 recorded variables (tools/jigsaws.py, ARM_INPUTS).
     arm_inputs: str = "euler"
+    # How many models, trained alike from consecutive seeds, the prediction is made by: each
+    # sample's class probabilities are the members' mean (before `upsample`). Inference only, as
+    # `upsample` is: a recipe that differs from another only here is scored from that one's
+    # weights (`training_twin`). Ensemble seed s takes the members' seeds s * members to
+    # s * members + members - 1, so that ensembles of one row share no member.
+    members: int = 1
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -114,13 +122,21 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: arm_inputs must be one of {', '.join(ARM_INPUTS)}, got {self.arm_inputs!r}")
         if self.upsample != "hold" and self.sample_stride == 1:
             raise ValueError(f"recipe {self.name}: upsample {self.upsample} needs a sample_stride above 1")
+        if not 1 <= self.members <= MAX_MEMBERS:
+            raise ValueError(f"recipe {self.name}: members must be 1 to {MAX_MEMBERS}, got {self.members}")
+        if self.members > 1 and self.upsample == "phases":
+            raise ValueError(f"recipe {self.name}: members and upsample phases both average runs; take one")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     def training(self) -> dict:
-        """The fields that decide the trained weights: all but the name and `upsample`."""
-        return {k: v for k, v in self.to_dict().items() if k not in ("name", "upsample")}
+        """The fields that decide the trained weights: all but the name, `upsample` and `members`."""
+        return {k: v for k, v in self.to_dict().items() if k not in ("name", "upsample", "members")}
+
+    def member_seeds(self, seed: int) -> list[int]:
+        """The seeds of ensemble seed `seed`'s members (`seed` itself for a single model)."""
+        return list(range(seed * self.members, (seed + 1) * self.members))
 
     def lr_at(self, epoch: int) -> float:
         """The learning rate of 0-based `epoch`."""
@@ -292,6 +308,16 @@ class Stage:
     def __post_init__(self):
         if self.features not in FEATURES:
             raise ValueError(f"stage features must be one of {', '.join(FEATURES)}, got {self.features!r}")
+        for r in self.candidates:
+            if not self.seeds_of(r):
+                raise ValueError(f"recipe {r.name}: no ensemble of {r.members} members takes only the stage's seeds {self.seeds}")
+
+    def seeds_of(self, recipe: Recipe) -> tuple[int, ...]:
+        """The seeds `recipe` runs on each fold: the stage's, or for an ensemble, the ensemble
+        seeds whose members take only the stage's seeds (with seeds 0 to 2 and 3 members: 0),
+        so that it is scored from the same trained runs the single models are."""
+        top = max(self.seeds) + 1
+        return tuple(s for s in range(top) if set(recipe.member_seeds(s)) <= set(self.seeds))
 
 
 STAGES = (
@@ -324,9 +350,15 @@ RECIPES = {r.name: r for r in CANDIDATES}
 
 
 def training_twin(recipe: Recipe) -> Recipe:
-    """The declared recipe whose weights `recipe` is scored from: for one that changes only
+    """The declared recipe whose weights `recipe` is scored from: for an ensemble, the declared
+    single model it averages (same training and `upsample`); for one that changes only
     `upsample` of a declared recipe that holds labels, that one; else itself."""
-    twins = [r for r in CANDIDATES if r.upsample == "hold" and r.training() == recipe.training()]
+    if recipe.members > 1:
+        singles = [r for r in CANDIDATES if r.members == 1 and r.upsample == recipe.upsample and r.training() == recipe.training()]
+        if not singles:
+            raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
+        return singles[0]
+    twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.training() == recipe.training()]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0
 

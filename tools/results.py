@@ -569,10 +569,10 @@ def tuning_records(results: Path, features: str = "outer", zero_delay: bool = Fa
     return recs
 
 
-def protocol_runs(recs: dict[str, list[dict]], entrants, seeds: tuple[int, ...] = (0,)) -> dict[str, list[dict]]:
+def protocol_runs(recs: dict[str, list[dict]], entrants, stage=None) -> dict[str, list[dict]]:
     """Each entrant's runs that the protocol counts: MRG-Net, one per fold, in the protocol's
-    order of folds. A stage with several seeds counts a fold once each of them has run, as one
-    run whose scores are their means (training time: their sum)."""
+    order of folds. A stage with several seeds (`Stage.seeds_of`; none: seed 0) counts a fold
+    once each of them has run, as one run whose scores are their means (training time: their sum)."""
     from .recipe import TUNE_FOLDS
 
     def fold(rs: list[dict]) -> dict:
@@ -584,6 +584,7 @@ def protocol_runs(recs: dict[str, list[dict]], entrants, seeds: tuple[int, ...] 
 
     out = {}
     for c in entrants:
+        seeds = stage.seeds_of(c) if stage else (0,)
         by_fold = {}
         for r in recs.get(c.name, []):
             if r["variant"] == "mrgnet" and r["seed"] in seeds and r["split"] in TUNE_FOLDS:
@@ -696,7 +697,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
             # A stage was declared against the winner the last one had then.
             lines += ["", f"Stage {number} is declared against `{incumbent.name}`, which is not stage {number - 1}'s winner on these records: it is not judged."]
             break
-        runs = protocol_runs(recs[stage.features], entrants(stage), stage.seeds)
+        runs = protocol_runs(recs[stage.features], entrants(stage), stage)
         text = STAGE_TEXT[number]
         if number == 2:
             low = min(runs[incumbent.name], key=lambda r: r["mean"]["edit"])

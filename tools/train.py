@@ -117,14 +117,22 @@ def phase_mean(probs: list[np.ndarray], k: int, n: int) -> np.ndarray:
     return ((sums[hi] - sums[lo]) / (hi - lo)[:, None]).argmax(axis=1)
 
 
-def predict_rows(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> np.ndarray:
+def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> np.ndarray:
     """A label for every sample of `trial` from a model that takes every `stride`-th, the
-    samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES)."""
+    samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES). A list of models
+    is an ensemble (recipe field `members`): each sample's class probabilities are their mean."""
+    members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
     if upsample == "phases" and stride > 1:
-        runs = [predict(model, trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
+        if len(members) > 1:
+            raise ValueError("an ensemble is run from the first phase only (upsample hold or nearest)")
+        runs = [predict(members[0], trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
         return phase_mean([torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in runs], stride, n)
-    labels, _ = predict(model, trial.every(stride), norm, device)
+    if len(members) == 1:
+        labels, _ = predict(members[0], trial.every(stride), norm, device)
+    else:
+        probs = [torch.softmax(torch.from_numpy(predict(m, trial.every(stride), norm, device)[1]).double(), dim=1) for m in members]
+        labels = torch.stack(probs).mean(dim=0).argmax(dim=1).numpy()
     return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
 
 
@@ -316,10 +324,11 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def score(model: MRGNet, trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> dict:
+def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> dict:
     """Metrics per trial over all its 10 Hz samples, each trial run alone as the engine runs it
-    (taking every `stride`-th sample; `predict_rows`)."""
-    return {t.name: trial_metrics(predict_rows(model, t, norm if model.cfg.uses_kinematics else None, device, stride, upsample), t.labels) for t in trials}
+    (taking every `stride`-th sample; `predict_rows`; a list of models is an ensemble)."""
+    kinematics = (model[0] if isinstance(model, list) else model).cfg.uses_kinematics
+    return {t.name: trial_metrics(predict_rows(model, t, norm if kinematics else None, device, stride, upsample), t.labels) for t in trials}
 
 
 def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
@@ -402,8 +411,10 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
-    # A row scored from its twin's weights gets its own file too, as the engine runs it.
-    if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or recipe.upsample == "phases"):
+    # A row scored from its twin's weights gets its own file too, as the engine runs it, but
+    # one the engine cannot run (phases, an ensemble) does not.
+    own_file = recipe.upsample != "phases" and recipe.members == 1
+    if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or not own_file):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
@@ -412,19 +423,20 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     train, test, skipped = jigsaws.load_fold(root, split, vocab, arm_inputs=recipe.arm_inputs)
     fields = {"variant": variant, "causal": causal, "zero_delay": zero_delay, "split": split, "epochs": recipe.epochs}
     if twin.name != recipe.name:
-        twin_record = run_fold(root, split, variant, seed, device, results, runs, causal, twin, zero_delay, log, need_weights=True)
-        twin_weights = fold_weights_path(runs, row_name(variant, causal, twin, zero_delay), seed, split)
+        seeds = recipe.member_seeds(seed)
+        twin_records = [run_fold(root, split, variant, s, device, results, runs, causal, twin, zero_delay, log, need_weights=True) for s in seeds]
+        twin_weights = [fold_weights_path(runs, row_name(variant, causal, twin, zero_delay), s, split) for s in seeds]
         if out.exists():
             record = json.loads(out.read_text())
         else:
-            record = fields | scored_from_twin(recipe, twin, twin_record, twin_weights, test, device)
+            record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed)
             write_record(out, record)
-        if recipe.upsample != "phases":
-            model, cfg = export.load(twin_weights)
+        if own_file:
+            model, cfg = export.load(twin_weights[0])
             provenance = {k: cfg[k] for k in ("trained_on", "features", "epochs", "seed") if k in cfg} | {"recipe": recipe.to_dict()}
             export.save(model, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
         m = record["mean"]
-        log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {twin_weights})")
+        log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
@@ -500,12 +512,15 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
               "features": f"split_{features_split}", "zero_delay": zero_delay}
     twin = training_twin(recipe)
     if twin.name != recipe.name:
-        twin_record = tune_fold(root, split, variant, twin, seed, device, results, runs, log, features, zero_delay, need_weights=True)
-        twin_weights = validation_weights_path(runs, variant, twin, split, seed, features, zero_delay)
-        record = fields | scored_from_twin(recipe, twin, twin_record, twin_weights, val, device)
+        seeds = recipe.member_seeds(seed)
+        twin_records = [tune_fold(root, split, variant, twin, s, device, results, runs, log, features, zero_delay, need_weights=True) for s in seeds]
+        # A validation run scored from another's weights keeps no file: the file is the trained one's.
+        trained = training_twin(twin)
+        twin_weights = [validation_weights_path(runs, variant, trained, split, s, features, zero_delay) for s in seeds]
+        record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, val, device, seed)
         write_record(out, record)
         m = record["mean"]
-        log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {twin_weights})")
+        log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials), features of split {features_split}")
@@ -517,20 +532,34 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     return record
 
 
-def scored_from_twin(recipe: Recipe, twin: Recipe, twin_record: dict, weights: Path, trials: list[jigsaws.Trial], device) -> dict:
-    """The run fields of `recipe` scored on `trials` from `weights`, written by a run of its
-    training twin whose record is `twin_record`: the training fields are that run's. Whether
-    the weights reproduce the twin's record (scored as the twin scores) is recorded too."""
-    model, cfg = export.load(weights)
-    model.to(device)
-    norm = weights_norm(model, cfg)
-    as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample)
-    reproduces = set(as_twin) == set(twin_record["trials"]) and all(
-        abs(as_twin[n][k] - v) < 1e-9 for n, m in twin_record["trials"].items() for k, v in m.items() if k in as_twin[n])
-    per_trial = score(model, trials, norm, device, recipe.sample_stride, recipe.upsample)
-    kept = {k: twin_record.get(k) for k in ("seed", "device", "torch", "commit", "resumed", "train_seconds", "seconds_per_epoch", "skipped_trials")}
-    return {"recipe": recipe.to_dict()} | kept | {
-        "weights_of": {"recipe": twin.name, "file": weights.name, "reproduces_record": reproduces},
+def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], weights: list[Path], trials: list[jigsaws.Trial], device, seed: int) -> dict:
+    """The run fields of `recipe` at `seed` scored on `trials` from `weights`, written by runs of
+    its training twin whose records are `twin_records` (one, or an ensemble's members, in
+    order): the training fields are theirs. Whether each file reproduces its twin's record
+    (scored as the twin scores) is recorded too."""
+    models, reproduces = [], []
+    for rec, w in zip(twin_records, weights, strict=True):
+        model, cfg = export.load(w)
+        model.to(device)
+        norm = weights_norm(model, cfg)
+        as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample)
+        reproduces.append(set(as_twin) == set(rec["trials"]) and all(
+            abs(as_twin[n][k] - v) < 1e-9 for n, m in rec["trials"].items() for k, v in m.items() if k in as_twin[n]))
+        models.append(model)
+    # The members were trained on the same trials, so their normalisations are the same.
+    per_trial = score(models if len(models) > 1 else models[0], trials, norm, device, recipe.sample_stride, recipe.upsample)
+    first = twin_records[0]
+    kept = {k: first.get(k) for k in ("device", "torch", "commit", "resumed", "skipped_trials")}
+    if len(twin_records) == 1:
+        kept |= {k: first.get(k) for k in ("train_seconds", "seconds_per_epoch")}
+        weights_of = {"recipe": twin.name, "file": weights[0].name, "reproduces_record": reproduces[0]}
+    else:
+        kept |= {"train_seconds": round(sum(r["train_seconds"] for r in twin_records), 1),
+                 "seconds_per_epoch": float(np.median([r["seconds_per_epoch"] for r in twin_records])),
+                 "resumed": next((r["resumed"] for r in twin_records if r.get("resumed")), None)}
+        weights_of = {"recipe": twin.name, "member_seeds": [r["seed"] for r in twin_records], "files": [w.name for w in weights], "reproduces_record": all(reproduces)}
+    return {"recipe": recipe.to_dict(), "seed": seed} | kept | {
+        "weights_of": weights_of,
         "scoring_commit": tool_commit(),
         "trials": per_trial,
         "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
@@ -541,6 +570,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     """A shipped default: the model trained on every trial with both modalities."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
+    if recipe.members > 1:
+        raise ValueError(f"recipe {recipe.name}: the engine runs one model per weights file, not an ensemble of {recipe.members}")
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]

@@ -633,6 +633,79 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
     assert again["trials"] == nearest["trials"]
 
 
+def test_an_ensemble_averages_its_members_probabilities():
+    from tools.train import nearest, predict, predict_rows
+
+    trials = synthetic_trials(t=48)
+    norm = jigsaws.normalisation(trials)
+    cpu, t = torch.device("cpu"), trials[0]
+    members = []
+    for seed in range(3):
+        torch.manual_seed(seed)
+        members.append(MRGNet(ModelConfig(**SMALL)))
+    probs = [torch.softmax(torch.from_numpy(predict(m, t.every(3), norm, cpu)[1]).double(), dim=1).numpy() for m in members]
+    mean = np.mean(probs, axis=0).argmax(axis=1)
+    assert np.array_equal(predict_rows(members, t, norm, cpu, 3, "nearest"), nearest(mean, 3, 48))
+    # Members that disagree: the mean decides, not a vote (and not the first member).
+    assert not all(np.array_equal(p.argmax(axis=1), mean) for p in probs)
+    # A list of one is the model alone.
+    assert np.array_equal(predict_rows(members[:1], t, norm, cpu, 3), predict_rows(members[0], t, norm, cpu, 3))
+    with pytest.raises(ValueError, match="first phase only"):
+        predict_rows(members, t, norm, cpu, 3, "phases")
+    with pytest.raises(ValueError, match="members must be 1 to 8"):
+        Recipe(name="x", members=0)
+    with pytest.raises(ValueError, match="take one"):
+        Recipe(name="x", sample_stride=3, upsample="phases", members=3)
+    assert Recipe(name="x", members=3).member_seeds(1) == [3, 4, 5] and PAPER.member_seeds(2) == [2]
+
+
+def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_path, monkeypatch):
+    import json
+
+    import tools.train as tr
+    from tools.recipe import STAGE_10, WINNER_7, WINNER_8, training_twin
+
+    # An ensemble of stage 8's winner, which is itself scored from stage 7's weights.
+    ensemble = dataclasses.replace(WINNER_8, name="x3", members=3)
+    assert training_twin(ensemble) is WINNER_8 and training_twin(WINNER_8) is WINNER_7
+    with pytest.raises(ValueError, match="no declared single model"):
+        training_twin(dataclasses.replace(ensemble, lr=1.0))
+    # With seeds 0 to 2 the ensemble is scored once a fold, from the single models' three runs.
+    stage = Stage(WINNER_8, (ensemble,), features="unseen", seeds=(0, 1, 2))
+    assert stage.seeds_of(WINNER_8) == (0, 1, 2) and stage.seeds_of(ensemble) == (0,)
+    with pytest.raises(ValueError, match="no ensemble of 3 members"):
+        Stage(WINNER_8, (ensemble,), features="unseen")
+    assert all(r.members == 1 for r in STAGE_10)
+
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real, trained = tr.train_and_score, []
+
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+        trained.append((recipe.name, seed))
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+
+    monkeypatch.setattr(tr, "train_and_score", small)
+    torch.set_num_threads(1)
+    results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
+    kw = dict(results=results, runs=runs, log=lambda _: None, features="unseen")
+    rec = tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)
+    assert trained == [(WINNER_7.name, s) for s in range(3)]
+    singles = [json.loads(tr.tune_path(results, "mrgnet", WINNER_8, 1, s, "unseen").read_text()) for s in range(3)]
+    assert rec["seed"] == 0 and rec["weights_of"]["member_seeds"] == [0, 1, 2] and rec["weights_of"]["reproduces_record"]
+    assert rec["train_seconds"] == round(sum(r["train_seconds"] for r in singles), 1) and rec["recipe"]["members"] == 3
+    # The members' weights, loaded again, give the record's scores; they differ from each member's.
+    loaded = [tr.export.load(runs / "validation" / f) for f in rec["weights_of"]["files"]]
+    val = [t for t in synthetic_trials(n=8, t=48) if user_of(t.name) == "C"]
+    assert tr.score([m for m, _ in loaded], val, loaded[0][1]["normalisation"], cpu, 3, "nearest") == rec["trials"]
+    assert any(r["trials"] != rec["trials"] for r in singles)
+    # Done already: nothing trains again.
+    tr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
+    assert tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
+    with pytest.raises(ValueError, match="one model per weights file"):
+        tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, ensemble)
+
+
 def test_stage_nine_changes_only_the_arms_inputs():
     from tools.recipe import STAGE_8, STAGE_9, WINNER_8, training_twin
 

@@ -398,7 +398,7 @@ def test_a_stage_with_several_seeds_counts_a_fold_once_all_have_run():
     assert stage.seeds == (0, 1, 2) and all(st.seeds == (0,) for st in STAGES[:9])
     name = stage.incumbent.name
     recs = {name: [val(0, 1, 70.0), val(1, 1, 80.0), val(2, 1, 90.0), val(0, 4, 50.0), val(1, 4, 60.0)]}
-    runs = protocol_runs(recs, [stage.incumbent], stage.seeds)[name]
+    runs = protocol_runs(recs, [stage.incumbent], stage)[name]
     # Fold 4 lacks seed 2, so only fold 1 counts, as the mean of its three seeds.
     assert [r["split"] for r in runs] == [1] and runs[0]["seeds"] == 3 and runs[0]["train_seconds"] == 180.0
     assert runs[0]["mean"]["accuracy"] == 80.0 and criterion(runs) == 85.0
