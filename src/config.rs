@@ -10,7 +10,7 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
 /// than `hold` (files without them: those).
-pub const FORMAT_VERSION: u64 = 4;
+pub const FORMAT_VERSION: u64 = 5;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -170,6 +170,9 @@ pub struct WeightsMeta {
     /// without it are read as features at the sample rate.
     pub feature_rate_hz: f64,
     pub upsample: Upsample,
+    /// How many models of this config, trained alike, the file holds (an ensemble; 1 for a
+    /// single model): the prediction is the mean of their class probabilities.
+    pub members: usize,
     pub kin_columns: usize,
     pub left_first_column: usize,
     pub right_first_column: usize,
@@ -199,6 +202,7 @@ pub const RANGES: &[(&str, u64, u64)] = &[
     ("left_first_column", 0, 10_000),
     ("right_first_column", 0, 10_000),
     ("time_multiple", 2, 256),
+    ("members", 1, 8),
 ];
 /// Encoder (and decoder) levels.
 pub const MAX_LEVELS: usize = 8;
@@ -404,6 +408,23 @@ impl WeightsMeta {
             resnet_width: r.usize(m, "resnet_width")?,
             image_size: r.usize(m, "image_size")?,
         };
+        // Version 5 added ensembles: offline features-mode models only, whose members' runs
+        // are recorded one after another into one inference.
+        let members = match v.get("members") {
+            None => 1,
+            Some(_) if version < 5 => {
+                return Err(r.err(format!(
+                    "'members' needs format version 5; this file is version {version}"
+                )))
+            }
+            Some(_) => r.usize(&v, "members")?,
+        };
+        if members > 1 && (model.causal || input_mode == InputMode::Frames) {
+            return Err(r.err(format!(
+                "an ensemble ({members} members) must be an offline model taking features; this one is {}",
+                if model.causal { "causal" } else { "in frames mode" }
+            )));
+        }
         if upsample == Upsample::Nearest && model.causal {
             return Err(r.err(
                 "upsample 'nearest' waits for the next sample, so it applies to offline models only; this one is causal"
@@ -497,6 +518,7 @@ impl WeightsMeta {
                 None => r.f64(&v, "sample_rate_hz")?,
             },
             upsample,
+            members,
             kin_columns: r.usize(kin, "columns_total")?,
             left_first_column: r.usize(kin, "left_first_column")?,
             right_first_column: r.usize(kin, "right_first_column")?,

@@ -498,7 +498,14 @@ fn demo_cmd(opts: &ContextOptions, a: &DemoArgs) -> Result<()> {
     let t = ds.load_trial(&a.trial, k, &s.meta)?;
     if let Some(on) = &s.meta.trained_on {
         let variant = s.meta.model.variant.name();
-        println!("model: {} ({variant}, trained on {on})", s.weights_path);
+        let members = match s.meta.members {
+            1 => String::new(),
+            k => format!(", an ensemble of {k}"),
+        };
+        println!(
+            "model: {} ({variant}{members}, trained on {on})",
+            s.weights_path
+        );
     }
     run_and_write(&s, &t, &a.data.data, &out)
 }

@@ -380,6 +380,25 @@ pub fn concat_cols(parts: &[(&[f32], usize)], rows: usize) -> Vec<f32> {
     y
 }
 
+/// An ensemble's logits `[rows, C]` from its `k` members' side by side, `[rows, k * C]`: the
+/// log of the members' mean softmax.
+pub fn ensemble_logits(x: &[f32], rows: usize, k: usize, c: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows * c);
+    for r in 0..rows {
+        let mut mean = vec![0.0f64; c];
+        for m in 0..k {
+            let row = &x[(r * k + m) * c..(r * k + m + 1) * c];
+            let top = row.iter().fold(f64::NEG_INFINITY, |a, &v| a.max(v as f64));
+            let sum: f64 = row.iter().map(|&v| (v as f64 - top).exp()).sum();
+            for (acc, &v) in mean.iter_mut().zip(row) {
+                *acc += (v as f64 - top).exp() / sum / k as f64;
+            }
+        }
+        out.extend(mean.iter().map(|&p| p.ln() as f32));
+    }
+    out
+}
+
 /// Row softmax and first-maximum argmax of `[rows, C]`.
 pub fn softmax_argmax(x: &[f32], rows: usize, c: usize) -> (Vec<f32>, Vec<u32>) {
     let mut probs = Vec::with_capacity(x.len());

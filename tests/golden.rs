@@ -50,6 +50,10 @@ pub const ARM_INPUTS: &[&str] = &[
     "features_tcn_kv_no_rotation",
 ];
 
+/// An ensemble of three (weights format 5): each member's intermediates and logits, and the
+/// ensemble's logits, the log of the members' mean probabilities.
+const ENSEMBLE: &str = "features_mrgnet_bottleneck_matrix_ensemble";
+
 fn check(case: &str) {
     let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
     let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
@@ -131,6 +135,11 @@ fn golden_arm_inputs() {
 }
 
 #[test]
+fn golden_ensemble() {
+    check(ENSEMBLE);
+}
+
+#[test]
 fn golden_frames_mode_resnet18() {
     check(CASES[8]);
 }
@@ -165,4 +174,28 @@ fn one_inference_is_one_submit_and_one_read_back() {
     );
     assert_eq!(session.ctx().pipeline_count(), pipelines);
     assert_eq!(out.labels.len(), t);
+}
+
+#[test]
+fn an_ensemble_is_one_submit_and_one_read_back_too() {
+    let weights = Weights::load(&fixture(&format!("{ENSEMBLE}.weights.safetensors"))).unwrap();
+    assert_eq!(weights.meta.members, 3);
+    let session =
+        Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &weights).unwrap();
+    let t = 50;
+    let inputs = Inputs {
+        t,
+        video: Some(Video::Features(vec![0.5; t * 128])),
+        left: Some(vec![0.1; t * 19]),
+        right: Some(vec![-0.1; t * 19]),
+    };
+    session.run(&inputs).unwrap();
+    let before = session.ctx().counters.snapshot();
+    let out = session.run(&inputs).unwrap();
+    let d = session.ctx().counters.snapshot().since(&before);
+    assert_eq!((d.submits, d.read_backs), (1, 1));
+    // The ensemble's logits, probabilities and labels, not its members'.
+    assert_eq!(d.bytes_read_back, (2 * t * 10 + t) as u64 * 4);
+    let sum: f32 = out.probs[..10].iter().sum();
+    assert!((sum - 1.0).abs() < 1e-5, "probabilities sum to {sum}");
 }

@@ -159,7 +159,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7, newer than this engine reads (versions 1 to 4): update mrgnet"),
+        e.contains("version 7, newer than this engine reads (versions 1 to 5): update mrgnet"),
         "{e}"
     );
     // A version that is not a plain integer is refused too.
@@ -168,7 +168,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 4"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 5"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -254,6 +254,61 @@ fn bad_metadata_is_refused() {
         .unwrap()
         .to_string();
     assert!(s.contains("tensor 'fc.bias' has a non-finite value"), "{s}");
+}
+
+#[test]
+fn an_ensemble_file_is_checked_member_by_member() {
+    let members = |k: &'static str, version: u32, causal: bool| {
+        move |_: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
+            let mut v = m["mrgnet"].replace(
+                "\"version\": 1",
+                &format!("\"members\": {k}, \"version\": {version}"),
+            );
+            v = v.replace(
+                "\"variant\": \"mrgnet\",",
+                "\"variant\": \"mrgnet\", \"zero_delay\": false,",
+            );
+            if causal {
+                v = v.replace("\"causal\": false", "\"causal\": true");
+            }
+            m.insert("mrgnet".into(), v);
+        }
+    };
+    for (k, version, causal, want) in [
+        (
+            "2",
+            4,
+            false,
+            "'members' needs format version 5; this file is version 4",
+        ),
+        (
+            "9",
+            5,
+            false,
+            "'members' must be an integer from 1 to 8, got 9",
+        ),
+        (
+            "2",
+            5,
+            true,
+            "an ensemble (2 members) must be an offline model taking features; this one is causal",
+        ),
+    ] {
+        let e = load_err(&edited(members(k, version, causal)));
+        assert!(e.contains(want), "{e}");
+    }
+    // A single model's tensors under an ensemble's config: member 0's are missing.
+    let two = edited(members("2", 5, false));
+    let w = Weights::from_bytes("w.safetensors", &two).unwrap();
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        s.contains("tensor 'member0.video_tcn.")
+            && s.contains("is missing (variant mrgnet, 2 members"),
+        "{s}"
+    );
 }
 
 #[test]

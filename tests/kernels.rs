@@ -650,6 +650,36 @@ fn layout_and_head_match_reference() {
         let got_l: Vec<u32> = got[1].iter().map(|v| v.to_bits()).collect();
         assert_eq!(got_l, want_l, "argmax {rows}x{c}");
     }
+
+    // Logits 300 apart underflow a member's float32 probabilities to 0: the ensemble's logits
+    // must stay finite (assert_close fails on any that is not) and right.
+    for &(rows, k, c, scale) in &[(1, 1, 1, 1.0), (1001, 3, 10, 20.0), (5, 2, 17, 300.0)] {
+        let x = rng.vec_scaled(rows * k * c, scale);
+        let want = reference::ensemble_logits(&x, rows, k, c);
+        let out = poisoned("ensemble", &[rows, c]);
+        let mut rec = Recorder::new(ctx());
+        head::ensemble_logits(&mut rec, &upload("members", &[rows, k * c], &x), k, &out).unwrap();
+        let got = &read_all(rec, &[&out])[0];
+        assert_close(
+            &format!("ensemble {rows}x{k}x{c}"),
+            got,
+            &want,
+            TOL * scale as f64,
+        );
+    }
+    let mut rec = Recorder::new(ctx());
+    let err = head::ensemble_logits(
+        &mut rec,
+        &upload("members", &[2, 9], &[0.0; 18]),
+        2,
+        &poisoned("e", &[2, 4]),
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("9 member columns for 2 members of 4 classes"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -20,14 +20,19 @@ FORMAT = "mrgnet-weights"
 # model.arm_lstm "bottleneck"; a file without arm_lstm is read as "parallel". 4 added
 # model.arm_inputs other than "euler" and `upsample` other than "hold" (files without them read
 # as those). A file gets the lowest version that holds it, so engines that read only 2 still
-# read the paper's graph, and one that reads only 3 refuses a file it would read wrong.
-FORMAT_VERSION = 4
-READS = (1, 2, 3, 4)
+# read the paper's graph, and one that reads only 3 refuses a file it would read wrong. 5 added
+# `members`, an ensemble's: member i's tensors are named "member{i}." and the state_dict name.
+FORMAT_VERSION = 5
+READS = (1, 2, 3, 4, 5)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
+# The most members an ensemble's file may hold (the engine's range, docs/weights.md).
+MAX_MEMBERS = 8
 
 
-def version_for(cfg: ModelConfig, upsample: str = "hold") -> int:
+def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1) -> int:
+    if members > 1:
+        return 5
     if cfg.arm_inputs != "euler" or upsample != "hold":
         return 4
     return 3 if cfg.arm_lstm != "parallel" else 2
@@ -47,10 +52,10 @@ def sample_rate_hz(sample_stride: int) -> float | int:
     return int(rate) if rate.is_integer() else rate
 
 
-def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> dict:
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1) -> dict:
     config = {
         "format": FORMAT,
-        "version": version_for(cfg, upsample),
+        "version": version_for(cfg, upsample, members),
         "model": cfg.to_dict(),
         "gestures": gestures,
         # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
@@ -72,24 +77,41 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
     if upsample != "hold":
         # How the feature rows a model below their rate skips are labelled (tools/recipe.py).
         config["upsample"] = upsample
+    if members > 1:
+        config["members"] = members
     if extra:
         config.update(extra)
     return {"mrgnet": json.dumps(config)}
 
 
-def save(model: MRGNet, path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> None:
-    if len(gestures) != model.cfg.num_classes:
-        raise ValueError(f"{len(gestures)} gesture names for {model.cfg.num_classes} classes")
+def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> None:
+    """One model, or (a list of several) an ensemble of models of one config, whose prediction
+    is the mean of their class probabilities (format 5)."""
+    members = model if isinstance(model, list) else [model]
+    cfg = members[0].cfg
+    if len(gestures) != cfg.num_classes:
+        raise ValueError(f"{len(gestures)} gesture names for {cfg.num_classes} classes")
     # The engine runs a model once per trial; "phases" (a run per phase) is the tool's only.
     if upsample not in ENGINE_UPSAMPLES:
         raise ValueError(f"upsample {upsample!r}: the engine labels skipped rows by 'hold' or 'nearest' only")
-    if upsample != "hold" and model.cfg.causal:
+    if upsample != "hold" and cfg.causal:
         raise ValueError(f"upsample {upsample!r} waits for the next sample: offline models only")
-    tensors = {k: v.detach().to(torch.float32).contiguous().cpu() for k, v in model.state_dict().items()}
-    # BatchNorm's step counter is training state the engine does not need.
-    tensors = {k: v for k, v in tensors.items() if not k.endswith("num_batches_tracked")}
+    if len(members) > 1:
+        if any(m.cfg != cfg for m in members):
+            raise ValueError("an ensemble's members must share one config")
+        if cfg.causal or cfg.input_mode != "features":
+            raise ValueError("an ensemble must be an offline model taking features")
+        if not 2 <= len(members) <= MAX_MEMBERS:
+            raise ValueError(f"an ensemble has 2 to {MAX_MEMBERS} members, not {len(members)}")
+    tensors = {}
+    for i, m in enumerate(members):
+        prefix = f"member{i}." if len(members) > 1 else ""
+        for k, v in m.state_dict().items():
+            # BatchNorm's step counter is training state the engine does not need.
+            if not k.endswith("num_batches_tracked"):
+                tensors[prefix + k] = v.detach().to(torch.float32).contiguous().cpu()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata=metadata(model.cfg, gestures, norm, extra, sample_stride, upsample))
+    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members)))
     # safetensors creates the file private (0600); a weights file is for sharing, so it gets
     # the mode any new file gets under the user's umask.
     umask = os.umask(0)
@@ -122,6 +144,13 @@ def read_config(path: Path) -> dict:
         raise ValueError(f"{path}: unknown upsample {cfg['upsample']!r} (expected 'hold' or 'nearest')")
     if cfg.get("upsample", "hold") != "hold" and cfg.get("model", {}).get("causal"):
         raise ValueError(f"{path}: upsample {cfg['upsample']!r} applies to offline models only; this one is causal")
+    if "members" in cfg and cfg["version"] < 5:
+        raise ValueError(f"{path}: 'members' needs format version 5; this file is version {cfg['version']}")
+    k = cfg.get("members", 1)
+    if type(k) is not int or not 1 <= k <= MAX_MEMBERS:
+        raise ValueError(f"{path}: 'members' must be an integer from 1 to {MAX_MEMBERS}, got {k!r}")
+    if k > 1 and (cfg.get("model", {}).get("causal") or cfg.get("model", {}).get("input_mode") != "features"):
+        raise ValueError(f"{path}: an ensemble ({k} members) must be an offline model taking features")
     return cfg
 
 
@@ -131,15 +160,34 @@ def upsample(config: dict) -> str:
 
 
 def load(path: Path) -> tuple[MRGNet, dict]:
+    """A file's one model (an ensemble's file: `load_members`)."""
+    models, cfg = load_members(path)
+    if len(models) > 1:
+        raise ValueError(f"{path}: an ensemble of {len(models)} models; load it with load_members")
+    return models[0], cfg
+
+
+def load_members(path: Path) -> tuple[list[MRGNet], dict]:
+    """A file's models: one, or an ensemble's members in order."""
     cfg = read_config(path)
-    model = MRGNet(ModelConfig(**cfg["model"]))
     state = load_file(str(path))
-    missing, unexpected = model.load_state_dict(state, strict=False)
-    missing = [m for m in missing if not m.endswith("num_batches_tracked")]
-    if missing or unexpected:
-        raise ValueError(f"{path}: missing tensors {missing}, unexpected {unexpected}")
-    model.eval()
-    return model, cfg
+    k = cfg.get("members", 1)
+    models = []
+    for i in range(k):
+        prefix = f"member{i}." if k > 1 else ""
+        model = MRGNet(ModelConfig(**cfg["model"]))
+        own = {n[len(prefix):]: v for n, v in state.items() if n.startswith(prefix)}
+        missing, unexpected = model.load_state_dict(own, strict=False)
+        missing = [m for m in missing if not m.endswith("num_batches_tracked")]
+        if missing or unexpected:
+            raise ValueError(f"{path}: {f'member {i}: ' if k > 1 else ''}missing tensors {missing}, unexpected {unexpected}")
+        model.eval()
+        models.append(model)
+    if k > 1:
+        foreign = [n for n in state if not any(n.startswith(f"member{i}.") for i in range(k))]
+        if foreign:
+            raise ValueError(f"{path}: tensors of no member: {foreign}")
+    return models, cfg
 
 
 def sample_stride(config: dict) -> int:

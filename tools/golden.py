@@ -6,7 +6,9 @@ writes) and NAME.golden.safetensors: `input.video` ([T, feature_dim] features, o
 [T, 3, H, W] frames already normalised), `input.left`, `input.right` ([T, arm_dim], already
 z-scored), and `out.u`, `out.s`, `out.k_left`, `out.k_right` (or `out.k`), `out.gcn<i>`
 ([T, 3, hidden]), `out.logits` ([T, classes]), `out.labels` (argmax, as float32). T is not a
-multiple of 8, so the model's padding is exercised.
+multiple of 8, so the model's padding is exercised. An ensemble's case (`ENSEMBLES`) has each
+member's intermediates and logits as `out.member<i>.<name>`, and as `out.logits` the log of the
+members' mean class probabilities.
 """
 
 from __future__ import annotations
@@ -49,6 +51,12 @@ def cases():
     # Arms that take their 19 recorded variables, or 7 without rotation (format 4).
     yield "features_mrgnet_bottleneck_matrix", ModelConfig(arm_inputs="matrix", arm_dim=19, **mid), 13, 45
     yield "features_tcn_kv_no_rotation", ModelConfig(variant="tcn_kv", arm_inputs="no_rotation", arm_dim=7, **SMALL), 14, 21
+    # An ensemble of the shipped model's kind (format 5).
+    yield "features_mrgnet_bottleneck_matrix_ensemble", ModelConfig(arm_inputs="matrix", arm_dim=19, **mid), 15, 45
+
+
+# Cases whose file is an ensemble (format 5), and how many members; member i is seeded seed + i.
+ENSEMBLES = {"features_mrgnet_bottleneck_matrix_ensemble": 3}
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:
@@ -61,9 +69,8 @@ def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:
             m.bias.data.copy_(torch.randn(m.num_features, generator=g) * 0.1)
 
 
-def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> None:
+def random_model(cfg: ModelConfig, seed: int, g: torch.Generator) -> MRGNet:
     torch.manual_seed(seed)
-    g = torch.Generator().manual_seed(seed)
     model = MRGNet(cfg)
     # Biases start at zero; random ones test that the engine adds them.
     with torch.no_grad():
@@ -71,20 +78,37 @@ def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> Non
             if pname.endswith("bias"):
                 p.copy_(torch.randn(p.shape, generator=g) * 0.1)
         randomise_batchnorm(model, g)
-    model.eval()
+    return model.eval()
+
+
+def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> None:
+    g = torch.Generator().manual_seed(seed)
+    models = [random_model(cfg, seed + i, g) for i in range(ENSEMBLES.get(name, 1))]
     if cfg.input_mode == "frames":
         video = torch.randn(t, 3, cfg.image_size, cfg.image_size, generator=g)
     else:
         video = torch.randn(t, cfg.feature_dim, generator=g)
     left, right = torch.randn(t, cfg.arm_dim, generator=g), torch.randn(t, cfg.arm_dim, generator=g)
-    with torch.inference_mode():
-        logits, inter = model(video[None], left[None], right[None], intermediates=True)
     tensors = {"input.video": video, "input.left": left, "input.right": right}
-    for k, v in inter.items():
-        tensors[f"out.{k}"] = v[0]
-    tensors["out.labels"] = logits[0].argmax(dim=1).to(torch.float32)
+    every = []
+    for i, model in enumerate(models):
+        with torch.inference_mode():
+            logits, inter = model(video[None], left[None], right[None], intermediates=True)
+        prefix = f"member{i}." if len(models) > 1 else ""
+        for k, v in inter.items():
+            tensors[f"out.{prefix}{k}"] = v[0]
+        every.append(logits[0])
+    if len(models) > 1:
+        for i, lg in enumerate(every):
+            tensors[f"out.member{i}.logits"] = lg
+        # The members' mean probabilities, as a logit (the engine's ensemble output).
+        logits = torch.stack([torch.softmax(lg.double(), dim=1) for lg in every]).mean(dim=0).log()
+    else:
+        logits = every[0]
+    tensors["out.logits"] = logits
+    tensors["out.labels"] = logits.argmax(dim=1).to(torch.float32)
     norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * cfg.arm_dim for a in ("left", "right") for s in ("mean", "std")}
-    export.save(model, out / f"{name}.weights.safetensors", GESTURES, norm, {"golden_seed": seed})
+    export.save(models if len(models) > 1 else models[0], out / f"{name}.weights.safetensors", GESTURES, norm, {"golden_seed": seed})
     save_file({k: v.float().contiguous().clone() for k, v in tensors.items()}, str(out / f"{name}.golden.safetensors"), metadata={"case": name, "T": str(t)})
 
 

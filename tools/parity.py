@@ -12,16 +12,19 @@ import numpy as np
 
 from . import export
 from .metrics import trial_metrics
-from .train import held, nearest, pick_device, predict, weights_norm, weights_test_trials
+from .train import held, nearest, pick_device, predict_ensemble, weights_norm, weights_test_trials
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
-    model, cfg = export.load(weights)
+    """The engine against PyTorch on fold `split`'s test trials (an ensemble's file: its
+    members' mean probabilities)."""
+    members, cfg = export.load_members(weights)
     dev = pick_device(device)
-    model.to(dev)
+    for m in members:
+        m.to(dev)
     vocab = cfg["gestures"]
     test, skipped = weights_test_trials(root, split, cfg)
-    norm = weights_norm(model, cfg)
+    norm = weights_norm(members[0], cfg)
     total = same = 0
     max_prob_diff = 0.0
     rows = []
@@ -41,9 +44,7 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
                 rec = list(csv.DictReader(f))
             engine_labels = np.array([vocab.index(r["gesture"]) for r in rec])
             engine_probs = np.array([[float(r[f"p_{g}"]) for g in vocab] for r in rec])
-            torch_labels, logits = predict(model, t, norm, dev)
-            torch_probs = np.exp(logits - logits.max(axis=1, keepdims=True))
-            torch_probs /= torch_probs.sum(axis=1, keepdims=True)
+            torch_labels, torch_probs = predict_ensemble(members, t, norm, dev)
             n = len(full.labels)
             if every_row:
                 pick = nearest(np.arange(len(torch_labels)), stride, n)

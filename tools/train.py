@@ -131,9 +131,15 @@ def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict 
     if len(members) == 1:
         labels, _ = predict(members[0], trial.every(stride), norm, device)
     else:
-        probs = [torch.softmax(torch.from_numpy(predict(m, trial.every(stride), norm, device)[1]).double(), dim=1) for m in members]
-        labels = torch.stack(probs).mean(dim=0).argmax(dim=1).numpy()
+        labels, _ = predict_ensemble(members, trial.every(stride), norm, device)
     return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
+
+
+def predict_ensemble(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device) -> tuple[np.ndarray, np.ndarray]:
+    """Labels and class probabilities of one trial from an ensemble: the members' mean."""
+    probs = [torch.softmax(torch.from_numpy(predict(m, trial, norm, device)[1]).double(), dim=1) for m in members]
+    mean = torch.stack(probs).mean(dim=0)
+    return mean.argmax(dim=1).numpy(), mean.numpy()
 
 
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:
@@ -411,9 +417,9 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
-    # A row scored from its twin's weights gets its own file too, as the engine runs it, but
-    # one the engine cannot run (phases, an ensemble) does not.
-    own_file = recipe.upsample != "phases" and recipe.members == 1
+    # A row scored from its twin's weights gets its own file too, as the engine runs it (an
+    # ensemble's holds its members), but one the engine cannot run (phases) does not.
+    own_file = recipe.upsample != "phases"
     if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or not own_file):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
@@ -432,9 +438,13 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed)
             write_record(out, record)
         if own_file:
-            model, cfg = export.load(twin_weights[0])
+            loaded = [export.load(w) for w in twin_weights]
+            cfg = loaded[0][1]
             provenance = {k: cfg[k] for k in ("trained_on", "features", "epochs", "seed") if k in cfg} | {"recipe": recipe.to_dict()}
-            export.save(model, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
+            if len(loaded) > 1:
+                provenance |= {"seed": seed, "member_seeds": seeds}
+            models = [m for m, _ in loaded]
+            export.save(models if len(models) > 1 else models[0], weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
@@ -567,11 +577,12 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
 
 
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
-    """A shipped default: the model trained on every trial with both modalities."""
+    """A shipped default: the model trained on every trial with both modalities (an ensemble,
+    `recipe.members`: each member so, from its seed, kept in `runs` as it finishes)."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
-    if recipe.members > 1:
-        raise ValueError(f"recipe {recipe.name}: the engine runs one model per weights file, not an ensemble of {recipe.members}")
+    if recipe.members > 1 and causal:
+        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]
@@ -579,13 +590,25 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     trials = [t for t in trials if t.has_kinematics]
     norm = jigsaws.normalisation(trials)
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
-    log(f"training {row_name(variant, causal, recipe, zero_delay)} on {len(trials)} trials (features of split {features_split}; skipped {skipped})")
-    checkpoint = checkpoint_path(runs, f"all_trials_{row_name(variant, causal, recipe, zero_delay)}_seed{seed}")
-    trained = train_model(cfg, trials, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
-    model, seconds = trained.model, trained.seconds
-    provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "seed": seed, "recipe": recipe.to_dict()}
-    export.save(model, out, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
-    checkpoint.unlink(missing_ok=True)
+    row = row_name(variant, causal, recipe, zero_delay)
+    provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
+    members, seconds = [], 0.0
+    for s in recipe.member_seeds(seed):
+        log(f"training {row} on {len(trials)} trials (features of split {features_split}; skipped {skipped}), seed {s}")
+        kept = Path(runs) / f"all_trials_{row}_member_seed{s}.safetensors"
+        if recipe.members > 1 and kept.exists():
+            members.append(export.load(kept)[0])
+            log(f"  seed {s}: trained already ({kept})")
+            continue
+        checkpoint = checkpoint_path(runs, f"all_trials_{row}_seed{s}")
+        trained = train_model(cfg, trials, norm, s, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
+        seconds += trained.seconds
+        if recipe.members > 1:
+            export.save(trained.model, kept, vocab, norm, provenance | {"seed": s}, recipe.sample_stride, recipe.upsample)
+        checkpoint.unlink(missing_ok=True)
+        members.append(trained.model)
+    seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}
+    export.save(members if len(members) > 1 else members[0], out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 
 

@@ -1,13 +1,14 @@
-//! The classifier's tail (`shaders/head.wgsl`): row softmax and argmax, fused.
+//! The classifier's tail (`shaders/head.wgsl`): row softmax and argmax, fused; an ensemble's
+//! logits from its members'.
 
 use super::{dim, expect, expect_u32, f32_dims, ELEMENTWISE_WG, HEAD};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
     /// `shaders/head.wgsl`'s parameters.
-    pub struct HeadParams { rows, cols }
+    pub struct HeadParams { rows, cols, members }
 }
 
 const BINDINGS: &[(u32, Binding)] = &[
@@ -36,9 +37,39 @@ pub fn softmax_argmax(
         &HeadParams {
             rows: dim(op, r)?,
             cols: dim(op, c)?,
+            members: 1,
         },
         &[logits, probs, labels],
         grid,
         (4 * r * c) as u64,
+    )
+}
+
+/// `members [R, K * C]`, each row the K members' logits side by side, -> `out [R, C]`: the log
+/// of the members' mean class probabilities (an ensemble's logits: their softmax is that mean).
+pub fn ensemble_logits(rec: &mut Recorder, members: &Tensor, k: usize, out: &Tensor) -> Result<()> {
+    let op = "ensemble_logits";
+    let [r, width] = f32_dims::<2>(op, members)?;
+    let c = out.shape().get(1).copied().unwrap_or(0);
+    if k == 0 || c == 0 || width != k * c {
+        return Err(Error::shape(
+            op,
+            format!("{width} member columns for {k} members of {c} classes"),
+        ));
+    }
+    expect(op, out, &[r, c])?;
+    let spec = KernelSpec::<HeadParams>::new(&HEAD, "ensemble_logits", &BINDINGS[..2]);
+    let spec = spec.with_u32("WG", ELEMENTWISE_WG);
+    let grid = grid_1d(rec.ctx(), groups(r, ELEMENTWISE_WG))?;
+    rec.dispatch(
+        &spec,
+        &HeadParams {
+            rows: dim(op, r)?,
+            cols: dim(op, c)?,
+            members: dim(op, k)?,
+        },
+        &[members, out],
+        grid,
+        (4 * r * width) as u64,
     )
 }

@@ -16,6 +16,8 @@ pub(crate) struct TensorLoader<'a> {
     pub ctx: &'a Context,
     weights: &'a Weights,
     used: RefCell<BTreeSet<String>>,
+    /// Put before every name taken: `member{i}.` while an ensemble's member i loads.
+    prefix: RefCell<String>,
 }
 
 impl<'a> TensorLoader<'a> {
@@ -24,6 +26,15 @@ impl<'a> TensorLoader<'a> {
             ctx,
             weights,
             used: RefCell::new(BTreeSet::new()),
+            prefix: RefCell::new(String::new()),
+        }
+    }
+
+    /// Take the tensors of member `i` of the file's ensemble from here on (nothing to do for
+    /// a single model, whose names have no prefix).
+    pub fn member(&self, i: usize) {
+        if self.weights.meta.members > 1 {
+            *self.prefix.borrow_mut() = format!("member{i}.");
         }
     }
 
@@ -34,15 +45,22 @@ impl<'a> TensorLoader<'a> {
     /// The config that decides which tensors a file needs: the variant, and where the arm
     /// LSTMs sit when that is not the paper's place.
     fn model_desc(&self) -> String {
-        let m = &self.weights.meta.model;
-        match m.arm_lstm {
+        let meta = &self.weights.meta;
+        let m = &meta.model;
+        let desc = match m.arm_lstm {
             ArmLstm::Parallel => format!("variant {}", m.variant.name()),
             ArmLstm::Bottleneck => format!("variant {}, arm_lstm bottleneck", m.variant.name()),
+        };
+        match meta.members {
+            1 => desc,
+            k => format!("{desc}, {k} members"),
         }
     }
 
-    /// Tensor `name`, which must be float32 with `shape` and finite, read to the host.
+    /// Tensor `name` (of the member loading), which must be float32 with `shape` and finite,
+    /// read to the host.
     pub fn take(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
+        let name = &format!("{}{name}", self.prefix.borrow());
         let file = &self.weights.file;
         match file.shape(name) {
             None => {
@@ -68,7 +86,11 @@ impl<'a> TensorLoader<'a> {
     /// [`TensorLoader::take`], uploaded as it is.
     pub fn upload(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
         let t = self.take(name, shape)?;
-        self.ctx.upload(name, &t.shape, &t.data)
+        self.ctx.upload(
+            &format!("{}{name}", self.prefix.borrow()),
+            &t.shape,
+            &t.data,
+        )
     }
 
     /// Fail on any tensor of the file that no part took.

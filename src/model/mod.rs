@@ -34,18 +34,26 @@ pub struct Session {
     pub weights_path: String,
     /// Tells this session's streams from another's.
     id: u64,
-    video_tcn: Option<Tcn>,
-    resnet: Option<ResNet>,
-    /// Each arm, or (`tcn_kv_nosplit`) one branch over both arms' inputs side by side.
-    arms: Vec<(&'static str, Arm)>,
-    graph: Option<Graph>,
-    fc_w: Tensor,
-    fc_b: Tensor,
-    /// An async lock: a run holds the pool across its read-back, and a second run started
-    /// meanwhile (a browser's event loop allows it) waits for it instead of deadlocking.
-    pool: async_lock::Mutex<BufferPool>,
+    /// One model, or an ensemble's members (`meta.members`), all of `meta.model`'s config.
+    members: Vec<Member>,
+    /// Each member's buffers (the first's also hold the inputs): members share names, so each
+    /// needs its own. An async lock: a run holds the pools across its read-back, and a second
+    /// run started meanwhile (a browser's event loop allows it) waits for it instead of
+    /// deadlocking.
+    pools: async_lock::Mutex<Vec<BufferPool>>,
     /// What every stream of this session reads, made by the first.
     step_weights: std::sync::OnceLock<stream::StepWeights>,
+}
+
+/// One trained model's parts on the GPU.
+pub(crate) struct Member {
+    pub video_tcn: Option<Tcn>,
+    pub resnet: Option<ResNet>,
+    /// Each arm, or (`tcn_kv_nosplit`) one branch over both arms' inputs side by side.
+    pub arms: Vec<(&'static str, Arm)>,
+    pub graph: Option<Graph>,
+    pub fc_w: Tensor,
+    pub fc_b: Tensor,
 }
 
 /// What the head reads back: logits, probabilities, labels.
@@ -55,53 +63,71 @@ struct Head {
     labels: Tensor,
 }
 
+impl Member {
+    fn load(l: &TensorLoader, cfg: &ModelConfig) -> Result<Member> {
+        let v = cfg.variant;
+        let video_tcn = if v.uses_video() {
+            Some(Tcn::load(l, "video_tcn", cfg.feature_dim, cfg, false)?)
+        } else {
+            None
+        };
+        let resnet = if v.uses_video() && cfg.input_mode == InputMode::Frames {
+            Some(ResNet::load(l, cfg)?)
+        } else {
+            None
+        };
+        let arms = if v == Variant::TcnKvNoSplit {
+            vec![("k", Arm::load(l, "kin", 2 * cfg.arm_dim, cfg)?)]
+        } else if v.uses_kinematics() {
+            vec![
+                ("k_left", Arm::load(l, "left", cfg.arm_dim, cfg)?),
+                ("k_right", Arm::load(l, "right", cfg.arm_dim, cfg)?),
+            ]
+        } else {
+            Vec::new()
+        };
+        let graph = Graph::load(l, cfg)?;
+        let head_in = v.head_nodes() * cfg.hidden;
+        Ok(Member {
+            video_tcn,
+            resnet,
+            arms,
+            graph,
+            fc_w: l.upload("fc.weight", &[cfg.num_classes, head_in])?,
+            fc_b: l.upload("fc.bias", &[cfg.num_classes])?,
+        })
+    }
+}
+
 impl Session {
     /// Upload `weights` to `ctx` (once), checking each tensor against the config as it is
     /// taken and refusing tensors nothing takes; build the relation weights from their bases.
     pub fn new(ctx: Context, weights: &Weights) -> Result<Session> {
         let meta = weights.meta.clone();
-        let cfg = &meta.model;
-        let v = cfg.variant;
         let l = TensorLoader::new(&ctx, weights);
-        let video_tcn = if v.uses_video() {
-            Some(Tcn::load(&l, "video_tcn", cfg.feature_dim, cfg, false)?)
-        } else {
-            None
-        };
-        let resnet = if v.uses_video() && cfg.input_mode == InputMode::Frames {
-            Some(ResNet::load(&l, cfg)?)
-        } else {
-            None
-        };
-        let arms = if v == Variant::TcnKvNoSplit {
-            vec![("k", Arm::load(&l, "kin", 2 * cfg.arm_dim, cfg)?)]
-        } else if v.uses_kinematics() {
-            vec![
-                ("k_left", Arm::load(&l, "left", cfg.arm_dim, cfg)?),
-                ("k_right", Arm::load(&l, "right", cfg.arm_dim, cfg)?),
-            ]
-        } else {
-            Vec::new()
-        };
-        let graph = Graph::load(&l, cfg)?;
-        let head_in = v.head_nodes() * cfg.hidden;
-        let fc_w = l.upload("fc.weight", &[cfg.num_classes, head_in])?;
-        let fc_b = l.upload("fc.bias", &[cfg.num_classes])?;
+        let members = (0..meta.members)
+            .map(|i| {
+                l.member(i);
+                Member::load(&l, &meta.model)
+            })
+            .collect::<Result<Vec<_>>>()?;
         l.finish()?;
+        let pools = (0..members.len()).map(|_| BufferPool::default()).collect();
         Ok(Session {
             ctx,
             meta,
             weights_path: weights.path.clone(),
             id: crate::gpu::tensor::next_id(),
-            video_tcn,
-            resnet,
-            arms,
-            graph,
-            fc_w,
-            fc_b,
-            pool: async_lock::Mutex::new(BufferPool::default()),
+            members,
+            pools: async_lock::Mutex::new(pools),
             step_weights: std::sync::OnceLock::new(),
         })
+    }
+
+    /// The model of a session that holds one (a stream's: ensembles are offline, refused by
+    /// streams before this is asked for).
+    pub(crate) fn only(&self) -> &Member {
+        &self.members[0]
     }
 
     pub fn ctx(&self) -> &Context {
@@ -186,7 +212,7 @@ impl Session {
     /// ResNet-18 features u_t of `t` frames (`[t, 3, S, S]`, normalised) of a frames-mode
     /// model, read back as `[t, feature_dim]`.
     pub fn frame_features(&self, frames: &[f32], t: usize) -> Result<Vec<f32>> {
-        let net = self.resnet.as_ref().ok_or_else(|| {
+        let net = self.only().resnet.as_ref().ok_or_else(|| {
             Error::usage("this model has no ResNet-18 (it is not a frames-mode model)")
         })?;
         let s = self.meta.model.image_size;
@@ -196,8 +222,8 @@ impl Session {
                 frames.len()
             )));
         }
-        let mut pool = pollster::block_on(self.pool.lock());
-        let u = net.features(&self.ctx, &mut pool, frames, t, &self.meta.model)?;
+        let mut pools = pollster::block_on(self.pools.lock());
+        let u = net.features(&self.ctx, &mut pools[0], frames, t, &self.meta.model)?;
         self.ctx.read(&u)
     }
 
@@ -234,13 +260,27 @@ impl Session {
         keep_all: bool,
     ) -> Result<(Outputs, Option<(String, usize)>)> {
         // Held until the read-back is done, so that two runs never share buffers.
-        let mut pool = self.pool.lock().await;
-        let inputs = self.upload_inputs(&mut pool, x)?;
+        let mut pools = self.pools.lock().await;
+        let inputs = self.upload_inputs(&mut pools[0], x)?;
         let mut rec = Recorder::new(&self.ctx);
-        let mut keep = Vec::new();
-        let nodes = self.encode_nodes(&mut rec, &mut pool, &inputs, &mut keep)?;
-        let feat = self.encode_graph(&mut rec, &mut pool, &nodes, &mut keep)?;
-        let head = self.encode_head(&mut rec, &mut pool, &feat)?;
+        let cfg = &self.meta.model;
+        let ensemble = self.members.len() > 1;
+        let (mut keep, mut member_logits) = (Vec::new(), Vec::new());
+        // Every member recorded into the one encoder, each in its own buffers.
+        for (i, (m, pool)) in self.members.iter().zip(pools.iter_mut()).enumerate() {
+            let mut kept = Vec::new();
+            let nodes = m.encode_nodes(&mut rec, pool, &inputs, cfg, &mut kept)?;
+            let feat = m.encode_graph(&mut rec, pool, &nodes, &mut kept)?;
+            let logits = m.encode_logits(&mut rec, pool, &feat, cfg)?;
+            if ensemble {
+                kept.push(("logits".into(), logits.clone()));
+                keep.extend(kept.into_iter().map(|(n, t)| (format!("member{i}.{n}"), t)));
+            } else {
+                keep.extend(kept);
+            }
+            member_logits.push(logits);
+        }
+        let head = self.encode_head(&mut rec, &mut pools[0], &member_logits)?;
         let mut read: Vec<&Tensor> = vec![&head.logits, &head.probs, &head.labels];
         if keep_all {
             read.extend(keep.iter().map(|(_, t)| t));
@@ -276,11 +316,13 @@ impl Session {
     /// storage binding) and each arm branch's input `[T, C]`.
     fn upload_inputs(&self, pool: &mut BufferPool, x: &Inputs) -> Result<NodeInputs> {
         let (ctx, cfg, t) = (&self.ctx, &self.meta.model, x.t);
-        let video = match (&x.video, &self.resnet) {
+        // Members share a config, so the first says what the inputs are.
+        let first = self.only();
+        let video = match (&x.video, &first.resnet) {
             (Some(Video::Frames(frames)), Some(net)) => {
                 Some(net.features(ctx, pool, frames, t, cfg)?)
             }
-            (Some(Video::Features(f)), None) if self.video_tcn.is_some() => {
+            (Some(Video::Features(f)), None) if first.video_tcn.is_some() => {
                 let u = pool.get(ctx, "input.video", &[t, cfg.feature_dim])?;
                 ctx.write(&u, f)?;
                 Some(u)
@@ -288,7 +330,7 @@ impl Session {
             _ => None,
         };
         let mut arms = Vec::new();
-        for (name, _) in &self.arms {
+        for (name, _) in &first.arms {
             let data = match (*name, &x.left, &x.right) {
                 ("k", Some(l), Some(r)) => side_by_side(l, r, cfg.arm_dim),
                 ("k_left", Some(l), _) => l.clone(),
@@ -302,6 +344,39 @@ impl Session {
         Ok(NodeInputs { video, arms })
     }
 
+    /// The head's outputs from each member's logits `[T, C]`: softmax and argmax per sample;
+    /// for an ensemble, of its logits (the log of the members' mean probabilities).
+    fn encode_head(
+        &self,
+        rec: &mut Recorder,
+        pool: &mut BufferPool,
+        member_logits: &[Tensor],
+    ) -> Result<Head> {
+        let ctx = rec.ctx();
+        let t = member_logits[0].shape()[0];
+        let c = self.meta.model.num_classes;
+        let logits = match member_logits {
+            [one] => one.clone(),
+            all => {
+                let side = pool.get(ctx, "ensemble.members", &[t, all.len() * c])?;
+                layout::concat_cols(rec, &all.iter().collect::<Vec<_>>(), &side)?;
+                let logits = pool.get(ctx, "ensemble.logits", &[t, c])?;
+                head::ensemble_logits(rec, &side, all.len(), &logits)?;
+                logits
+            }
+        };
+        let probs = pool.get(ctx, "probs", &[t, c])?;
+        let labels = pool.get_u32(ctx, "labels", &[t])?;
+        head::softmax_argmax(rec, &logits, &probs, &labels)?;
+        Ok(Head {
+            logits,
+            probs,
+            labels,
+        })
+    }
+}
+
+impl Member {
     /// The graph's node features, each `[T, hidden]`: video (the ED-TCN over u_t), then the
     /// arm branches.
     fn encode_nodes(
@@ -309,9 +384,9 @@ impl Session {
         rec: &mut Recorder,
         pool: &mut BufferPool,
         inputs: &NodeInputs,
+        cfg: &ModelConfig,
         keep: &mut Vec<(String, Tensor)>,
     ) -> Result<Vec<Tensor>> {
-        let cfg = &self.meta.model;
         let mut nodes = Vec::new();
         if let (Some(u), Some(vt)) = (&inputs.video, &self.video_tcn) {
             let s = vt.encode_time_major(rec, pool, "video", u, cfg)?;
@@ -355,26 +430,17 @@ impl Session {
         }
     }
 
-    /// The linear head, then softmax and argmax per sample.
-    fn encode_head(
+    /// The linear head's logits `[T, C]`.
+    fn encode_logits(
         &self,
         rec: &mut Recorder,
         pool: &mut BufferPool,
         feat: &Tensor,
-    ) -> Result<Head> {
-        let ctx = rec.ctx();
-        let t = feat.shape()[0];
-        let c = self.meta.model.num_classes;
-        let logits = pool.get(ctx, "logits", &[t, c])?;
+        cfg: &ModelConfig,
+    ) -> Result<Tensor> {
+        let logits = pool.get(rec.ctx(), "logits", &[feat.shape()[0], cfg.num_classes])?;
         matmul::linear(rec, feat, &self.fc_w, Some(&self.fc_b), false, &logits)?;
-        let probs = pool.get(ctx, "probs", &[t, c])?;
-        let labels = pool.get_u32(ctx, "labels", &[t])?;
-        head::softmax_argmax(rec, &logits, &probs, &labels)?;
-        Ok(Head {
-            logits,
-            probs,
-            labels,
-        })
+        Ok(logits)
     }
 }
 

@@ -112,11 +112,11 @@ pub(crate) struct StepWeights {
 impl StepWeights {
     fn new(s: &Session) -> Result<StepWeights> {
         let mut rec = Recorder::new(&s.ctx);
-        let video = match &s.video_tcn {
+        let video = match &s.only().video_tcn {
             Some(net) => Some(TcnSteps::new(&mut rec, "stream.video", net)?),
             None => None,
         };
-        let arms = (s.arms.iter())
+        let arms = (s.only().arms.iter())
             .map(|(name, arm)| TcnSteps::new(&mut rec, &format!("stream.{name}.tcn"), &arm.tcn))
             .collect::<Result<Vec<_>>>()?;
         rec.submit()?;
@@ -417,7 +417,7 @@ impl Session {
         } else {
             1 << cfg.encoder.len()
         };
-        let video = match &self.video_tcn {
+        let video = match &self.only().video_tcn {
             Some(net) => Some(TcnState::new(
                 ctx,
                 "stream.video",
@@ -429,7 +429,7 @@ impl Session {
             None => None,
         };
         let mut arms = Vec::new();
-        for (name, arm) in &self.arms {
+        for (name, arm) in &self.only().arms {
             let n = |s: &str| format!("stream.{name}.{s}");
             let lstm = match &arm.lstm {
                 Some(w) => Some(BesideLstm {
@@ -586,9 +586,10 @@ impl Stream {
             true => ((t + 1) % g == 0).then(|| t + 1 - g),
         };
         let mut rec = Recorder::new(ctx);
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.video_tcn, &steps.video) {
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
+        {
             let v = x.video.expect("checked");
-            match (&s.resnet, cfg.input_mode) {
+            match (&s.only().resnet, cfg.input_mode) {
                 (Some(resnet), InputMode::Frames) => {
                     let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
                     let r = &state.enc_rings[0];
@@ -598,7 +599,7 @@ impl Stream {
             }
             state.encode(&mut rec, net, w, t, delayed)?;
         }
-        for (((name, arm), state), w) in s.arms.iter().zip(&self.arms).zip(&steps.arms) {
+        for (((name, arm), state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
             let input = match (*name, x.left, x.right) {
                 ("k", Some(l), Some(r)) => [l, r].concat(),
                 ("k_left", Some(l), _) => l.to_vec(),
@@ -646,10 +647,11 @@ impl Stream {
         }
         let steps = s.step_weights.get().expect("made by Session::stream");
         let mut rec = Recorder::new(&s.ctx);
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.video_tcn, &steps.video) {
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
+        {
             state.encode_rest(&mut rec, net, w, t)?;
         }
-        for ((arm, state), w) in s.arms.iter().zip(&self.arms).zip(&steps.arms) {
+        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
             state.tcn.encode_rest(&mut rec, &arm.1.tcn, w, t)?;
         }
         self.finals(s, rec, t - t % g, t).await
@@ -669,13 +671,14 @@ impl Stream {
         let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
         let steps = s.step_weights.get().expect("made by Session::stream");
         let mut nodes = Vec::new();
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.video_tcn, &steps.video) {
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
+        {
             for t in first..end {
                 state.decode(&mut rec, net, w, t, t - first)?;
             }
             nodes.push(state.out.clone());
         }
-        for ((arm, state), w) in s.arms.iter().zip(&self.arms).zip(&steps.arms) {
+        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
             for t in first..end {
                 state.tcn.decode(&mut rec, &arm.1.tcn, w, t, t - first)?;
             }
@@ -699,13 +702,20 @@ impl Stream {
             layout::concat_cols(&mut rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
             cat
         };
-        let feat = match &s.graph {
+        let feat = match &s.only().graph {
             Some(graph) => graph.encode(&mut rec, &mut self.pool, &feat, &mut Vec::new())?,
             None => feat,
         };
         let c = cfg.num_classes;
         let logits = self.pool.get(ctx, "stream.logits", &[g, c])?;
-        matmul::linear(&mut rec, &feat, &s.fc_w, Some(&s.fc_b), false, &logits)?;
+        matmul::linear(
+            &mut rec,
+            &feat,
+            &s.only().fc_w,
+            Some(&s.only().fc_b),
+            false,
+            &logits,
+        )?;
         let probs = self.pool.get(ctx, "stream.probs", &[g, c])?;
         let labels = self.pool.get_u32(ctx, "stream.labels", &[g])?;
         head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;

@@ -86,3 +86,43 @@ def test_the_padding_multiple_is_two_to_the_levels_and_at_most_three_levels_trai
     assert export.metadata(two, ["G1", "G2", "G3"], None)["mrgnet"].count('"time_multiple": 4') == 1
     with pytest.raises(ValueError, match="1 to 3 ED-TCN levels"):
         ModelConfig(encoder=[4, 6, 8, 8], decoder=[6, 8, 8, 8])
+
+
+def test_an_ensemble_round_trips_and_is_refused_where_the_engine_refuses_it(tmp_path):
+    import json
+
+    from safetensors.torch import load_file, save_file
+
+    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3)
+    models = []
+    for s in range(3):
+        torch.manual_seed(s)
+        models.append(MRGNet(cfg).eval())
+    p = tmp_path / "e.safetensors"
+    export.save(models, p, ["G1", "G2", "G3"], None)
+    back, meta = export.load_members(p)
+    assert meta["version"] == 5 and meta["members"] == 3 and len(back) == 3
+    assert all(n.startswith(("member0.", "member1.", "member2.")) for n in load_file(str(p)))
+    x = torch.randn(1, 11, 12), torch.randn(1, 11, 13), torch.randn(1, 11, 13)
+    for m, b in zip(models, back):
+        torch.testing.assert_close(m(*x), b(*x), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="an ensemble of 3 models; load it with load_members"):
+        export.load(p)
+    # A single model's file reads as a list of one.
+    export.save(models[0], tmp_path / "one.safetensors", ["G1", "G2", "G3"], None)
+    assert len(export.load_members(tmp_path / "one.safetensors")[0]) == 1
+    with pytest.raises(ValueError, match="share one config"):
+        export.save([models[0], MRGNet(ModelConfig(hidden=8, kernel=3, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3))], p, ["G1", "G2", "G3"], None)
+    with pytest.raises(ValueError, match="offline model taking features"):
+        export.save([MRGNet(ModelConfig(**(cfg.to_dict() | {"causal": True})))] * 2, p, ["G1", "G2", "G3"], None)
+    # Metadata the engine refuses: members in an older version, out of range; a member's tensor gone.
+    tensors = load_file(str(p))
+    good = json.loads(export.metadata(cfg, ["G1", "G2", "G3"], None, members=3)["mrgnet"])
+    for meta, want in ((good | {"version": 4}, "'members' needs format version 5"), (good | {"members": 9}, "from 1 to 8, got 9")):
+        save_file(tensors, str(p), metadata={"mrgnet": json.dumps(meta)})
+        with pytest.raises(ValueError, match=want):
+            export.read_config(p)
+    gone = {k: v for k, v in tensors.items() if k != "member1.fc.bias"}
+    save_file(gone, str(p), metadata={"mrgnet": json.dumps(good)})
+    with pytest.raises(ValueError, match=r"member 1: missing tensors \['fc.bias'\]"):
+        export.load_members(p)

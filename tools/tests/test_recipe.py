@@ -702,8 +702,34 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
     # Done already: nothing trains again.
     tr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
     assert tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
-    with pytest.raises(ValueError, match="one model per weights file"):
-        tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, ensemble)
+    with pytest.raises(ValueError, match="an ensemble is an offline model"):
+        tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, dataclasses.replace(ensemble, upsample="hold"), causal=True)
+
+
+def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch):
+    import tools.train as tr
+    from tools import export
+    from tools.recipe import WINNER_7, WINNER_8
+
+    trials = synthetic_trials(n=8, t=48)
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real = tr.train_and_score
+
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+
+    monkeypatch.setattr(tr, "train_and_score", small)
+    torch.set_num_threads(1)
+    ensemble = dataclasses.replace(WINNER_8, name="x2", members=2)
+    results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
+    # Ensemble seed 1: members of seeds 2 and 3.
+    rec = tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, recipe=ensemble, log=lambda _: None)
+    assert rec["seed"] == 1 and rec["weights_of"]["member_seeds"] == [2, 3] and rec["weights_of"]["reproduces_record"]
+    assert [f.name for f in sorted(runs.glob(f"mrgnet@{WINNER_7.name}_seed*"))] == [f"mrgnet@{WINNER_7.name}_seed{s}_split1.safetensors" for s in (2, 3)]
+    members, cfg = export.load_members(runs / "mrgnet@x2_seed1_split1.safetensors")
+    assert len(members) == 2 and cfg["members"] == 2 and cfg["version"] == 5 and cfg["member_seeds"] == [2, 3]
+    assert export.upsample(cfg) == "nearest" and tr.score(members, trials[6:], cfg["normalisation"], cpu, 3, "nearest") == rec["trials"]
 
 
 def test_stage_nine_changes_only_the_arms_inputs():
