@@ -593,14 +593,22 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
     members, seconds = [], 0.0
+    # An ensemble's members are its single twin's models, kept under that one's name, so that a
+    # single model trained on all trials (one lane each: `--all-trials` on that path) is a member.
+    single = row_name(variant, causal, training_twin(recipe), zero_delay)
     for s in recipe.member_seeds(seed):
         log(f"training {row} on {len(trials)} trials (features of split {features_split}; skipped {skipped}), seed {s}")
-        kept = Path(runs) / f"all_trials_{row}_member_seed{s}.safetensors"
+        kept = Path(runs) / f"all_trials_{single}_seed{s}.safetensors"
         if recipe.members > 1 and kept.exists():
-            members.append(export.load(kept)[0])
+            model, kcfg = export.load(kept)
+            same = (kcfg.get("seed") == s and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]
+                    and Recipe(**kcfg["recipe"]).training() == recipe.training())
+            if not same:
+                raise ValueError(f"{kept}: not this member's training (seed {s}, recipe {recipe.name}'s fields, {provenance['trained_on']}); move it away")
+            members.append(model)
             log(f"  seed {s}: trained already ({kept})")
             continue
-        checkpoint = checkpoint_path(runs, f"all_trials_{row}_seed{s}")
+        checkpoint = checkpoint_path(runs, f"all_trials_{single if recipe.members > 1 else row}_seed{s}")
         trained = train_model(cfg, trials, norm, s, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
         seconds += trained.seconds
         if recipe.members > 1:

@@ -818,3 +818,36 @@ def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_p
     assert own.is_file()
     with pytest.raises(ValueError, match="offline models only"):
         tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, causal=True, recipe=STAGE_8[0], log=lambda _: None)
+
+
+def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_ones(tmp_path, monkeypatch):
+    import tools.train as tr
+    from tools import export
+    from tools.recipe import WINNER_8
+
+    trials = {t.name: t for t in synthetic_trials(n=6, t=48)}
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    monkeypatch.setattr(tr.jigsaws, "load_features", lambda root, split: dict.fromkeys(trials))
+    monkeypatch.setattr(tr.jigsaws, "load_trial", lambda root, name, feats, vocab, **kw: trials[name])
+    real, trained = tr.train_model, []
+
+    def small(cfg, trials, norm, seed, device, recipe, **kw):
+        trained.append(seed)
+        return real(ModelConfig(**SMALL), trials, norm, seed, device, dataclasses.replace(recipe, epochs=1), **kw)
+
+    monkeypatch.setattr(tr, "train_model", small)
+    torch.set_num_threads(1)
+    cpu, runs = torch.device("cpu"), tmp_path / "runs"
+    ensemble = dataclasses.replace(WINNER_8, name="x3", members=3)
+    # Seed 1 trained alone, as a lane would, on the member's path.
+    alone = runs / f"all_trials_{row_name('mrgnet', False, WINNER_8)}_seed1.safetensors"
+    tr.train_all_trials(tmp_path, alone, 1, cpu, WINNER_8, runs=runs, log=lambda _: None)
+    tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+    assert trained == [1, 0, 2]
+    members, cfg = export.load_members(tmp_path / "e.safetensors")
+    assert len(members) == 3 and cfg["member_seeds"] == [0, 1, 2] and cfg["recipe"]["members"] == 3
+    torch.testing.assert_close(members[1].state_dict(), export.load(alone)[0].state_dict(), rtol=0, atol=0)
+    # A file on a member's path trained otherwise is refused, not taken.
+    tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
+    with pytest.raises(ValueError, match="not this member's training"):
+        tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
