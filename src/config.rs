@@ -9,7 +9,7 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
 /// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
-/// than `hold` (files without them: those).
+/// than `hold` (files without them: those), version 5 `members` (files without it: one model).
 pub const FORMAT_VERSION: u64 = 5;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

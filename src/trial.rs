@@ -28,12 +28,13 @@ pub struct Inputs {
 pub struct Outputs {
     pub t: usize,
     pub classes: usize,
-    /// `[T, classes]`
+    /// `[T, classes]`; an ensemble's: the log of its members' mean probabilities.
     pub logits: Vec<f32>,
-    /// `[T, classes]`, softmax of the logits.
+    /// `[T, classes]`, softmax of the logits (an ensemble's: its members' mean).
     pub probs: Vec<f32>,
     pub labels: Vec<usize>,
     /// Filled by `Session::run_with_intermediates`: `u`, `s`, `k_left`, `k_right` or `k`,
-    /// `gcn<i>`, named as in the training tool's golden vectors.
+    /// `gcn<i>`, named as in the training tool's golden vectors; an ensemble's member i's as
+    /// `member<i>.u`, ..., with its logits, `member<i>.logits`.
     pub intermediates: HashMap<String, Vec<f32>>,
 }

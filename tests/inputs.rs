@@ -309,6 +309,14 @@ fn an_ensemble_file_is_checked_member_by_member() {
             && s.contains("is missing (variant mrgnet, 2 members"),
         "{s}"
     );
+    // Metadata built by hand rather than parsed is checked as well.
+    let mut w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    w.meta.members = 0;
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(s.contains("0 members: a file holds one model"), "{s}");
 }
 
 #[test]

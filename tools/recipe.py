@@ -308,7 +308,9 @@ class Stage:
     def __post_init__(self):
         if self.features not in FEATURES:
             raise ValueError(f"stage features must be one of {', '.join(FEATURES)}, got {self.features!r}")
-        for r in self.candidates:
+        for r in (self.incumbent,) * bool(self.incumbent) + self.reentered + self.candidates:
+            if r.members > 1 and self.zero_delay:
+                raise ValueError(f"recipe {r.name}: an ensemble is an offline model, not one for a zero-delay stage")
             if not self.seeds_of(r):
                 raise ValueError(f"recipe {r.name}: no ensemble of {r.members} members takes only the stage's seeds {self.seeds}")
 

@@ -414,6 +414,8 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     trained again where they are missing (`need_weights`; the record stays as it was)."""
     if causal and recipe.upsample != "hold":
         raise ValueError(f"recipe {recipe.name}: upsample {recipe.upsample} waits for later samples, so it applies to offline models only")
+    if causal and recipe.members > 1:
+        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
@@ -506,8 +508,12 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     ("unseen"; tools/recipe.py, stage 3). `zero_delay`: the model causal with zero delay. A
     recipe that trains as another (`training_twin`) is scored from that one's weights, which
     are trained again where they were not kept (`need_weights`; the record stays as it was)."""
+    if zero_delay and recipe.members > 1:
+        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
     out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
-    weights = validation_weights_path(runs, variant, recipe, split, seed, features, zero_delay)
+    # A validation run scored from another's weights keeps no file: the file is the trained one's.
+    trained = training_twin(recipe) if recipe.members == 1 else recipe
+    weights = validation_weights_path(runs, variant, trained, split, seed, features, zero_delay)
     if out.exists() and (not need_weights or weights.exists()):
         log(f"  {recipe.name} split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
@@ -524,9 +530,10 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     if twin.name != recipe.name:
         seeds = recipe.member_seeds(seed)
         twin_records = [tune_fold(root, split, variant, twin, s, device, results, runs, log, features, zero_delay, need_weights=True) for s in seeds]
-        # A validation run scored from another's weights keeps no file: the file is the trained one's.
-        trained = training_twin(twin)
-        twin_weights = [validation_weights_path(runs, variant, trained, split, s, features, zero_delay) for s in seeds]
+        twin_weights = [validation_weights_path(runs, variant, training_twin(twin), split, s, features, zero_delay) for s in seeds]
+        # Run again for its weights only (`need_weights`), a record stays as it was.
+        if out.exists():
+            return json.loads(out.read_text())
         record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, val, device, seed)
         write_record(out, record)
         m = record["mean"]
@@ -593,26 +600,30 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
     members, seconds = [], 0.0
-    # An ensemble's members are its single twin's models, kept under that one's name, so that a
-    # single model trained on all trials (one lane each: `--all-trials` on that path) is a member.
-    single = row_name(variant, causal, training_twin(recipe), zero_delay)
+    # An ensemble's members are its single twin's models, kept under that one's name and
+    # trained with its recipe, so that a single model trained on all trials (one lane each:
+    # `--all-trials` on that path) is a member, and a checkpoint of either run resumes in the other.
+    member = training_twin(recipe) if recipe.members > 1 else recipe
+    single = row_name(variant, causal, member, zero_delay)
     for s in recipe.member_seeds(seed):
         log(f"training {row} on {len(trials)} trials (features of split {features_split}; skipped {skipped}), seed {s}")
         kept = Path(runs) / f"all_trials_{single}_seed{s}.safetensors"
         if recipe.members > 1 and kept.exists():
             model, kcfg = export.load(kept)
-            same = (kcfg.get("seed") == s and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]
-                    and Recipe(**kcfg["recipe"]).training() == recipe.training())
-            if not same:
+            try:
+                same = Recipe(**kcfg["recipe"]).training() == recipe.training()
+            except (KeyError, TypeError, ValueError):
+                same = False
+            if not (same and kcfg.get("seed") == s and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]):
                 raise ValueError(f"{kept}: not this member's training (seed {s}, recipe {recipe.name}'s fields, {provenance['trained_on']}); move it away")
             members.append(model)
             log(f"  seed {s}: trained already ({kept})")
             continue
-        checkpoint = checkpoint_path(runs, f"all_trials_{single if recipe.members > 1 else row}_seed{s}")
-        trained = train_model(cfg, trials, norm, s, device, recipe, log=log, checkpoint=checkpoint, commit=tool_commit())
+        checkpoint = checkpoint_path(runs, f"all_trials_{single}_seed{s}")
+        trained = train_model(cfg, trials, norm, s, device, member, log=log, checkpoint=checkpoint, commit=tool_commit())
         seconds += trained.seconds
         if recipe.members > 1:
-            export.save(trained.model, kept, vocab, norm, provenance | {"seed": s}, recipe.sample_stride, recipe.upsample)
+            export.save(trained.model, kept, vocab, norm, provenance | {"seed": s, "recipe": member.to_dict()}, member.sample_stride, member.upsample)
         checkpoint.unlink(missing_ok=True)
         members.append(trained.model)
     seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}

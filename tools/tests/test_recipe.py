@@ -699,9 +699,15 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
     val = [t for t in synthetic_trials(n=8, t=48) if user_of(t.name) == "C"]
     assert tr.score([m for m, _ in loaded], val, loaded[0][1]["normalisation"], cpu, 3, "nearest") == rec["trials"]
     assert any(r["trials"] != rec["trials"] for r in singles)
-    # Done already: nothing trains again.
+    # Scored again: nothing trains again, and the members' own records stay as they were (a
+    # mark in one must survive), although they are scored from another's weights.
+    single = tr.tune_path(results, "mrgnet", WINNER_8, 1, 1, "unseen")
+    single.write_text(json.dumps(json.loads(single.read_text()) | {"mark": 1}))
     tr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
     assert tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
+    assert json.loads(single.read_text())["mark"] == 1
+    with pytest.raises(ValueError, match="an ensemble is an offline model"):
+        tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **(kw | {"zero_delay": True}))
     with pytest.raises(ValueError, match="an ensemble is an offline model"):
         tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, dataclasses.replace(ensemble, upsample="hold"), causal=True)
 
@@ -730,6 +736,8 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
     members, cfg = export.load_members(runs / "mrgnet@x2_seed1_split1.safetensors")
     assert len(members) == 2 and cfg["members"] == 2 and cfg["version"] == 5 and cfg["member_seeds"] == [2, 3]
     assert export.upsample(cfg) == "nearest" and tr.score(members, trials[6:], cfg["normalisation"], cpu, 3, "nearest") == rec["trials"]
+    with pytest.raises(ValueError, match="an ensemble is an offline model"):
+        tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, causal=True, recipe=dataclasses.replace(ensemble, upsample="hold"), log=lambda _: None)
 
 
 def test_stage_nine_changes_only_the_arms_inputs():
@@ -847,6 +855,9 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     members, cfg = export.load_members(tmp_path / "e.safetensors")
     assert len(members) == 3 and cfg["member_seeds"] == [0, 1, 2] and cfg["recipe"]["members"] == 3
     torch.testing.assert_close(members[1].state_dict(), export.load(alone)[0].state_dict(), rtol=0, atol=0)
+    # The members trained here are kept as the single model's, as a lane would have made them.
+    kept = export.read_config(runs / f"all_trials_{row_name('mrgnet', False, WINNER_8)}_seed2.safetensors")
+    assert kept["recipe"]["name"] == WINNER_8.name and kept["seed"] == 2 and "members" not in kept
     # A file on a member's path trained otherwise is refused, not taken.
     tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
     with pytest.raises(ValueError, match="not this member's training"):
