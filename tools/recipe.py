@@ -285,6 +285,20 @@ STAGE_10 = (
     dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_b1", batch_size=1),
     dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_wd0", weight_decay=0.0),
 )
+WINNER_10 = WINNER_9
+# Stage 11, declared after stage 10 kept its incumbent (criterion 83.0 over 3 seeds per fold;
+# the runner-up, no weight decay, 3.2 behind) and before any stage-11 run; the LOUO rows seen
+# were those seen at stage 10, and one fold of the candidate's, as a check of the engine's
+# ensemble path before the stage: LOUO fold 1 (test user B), the incumbent's three fold models
+# (seeds 0 to 2) averaged, 83.6% / edit 87.7 over B's 5 trials. Stage 10 measured what a seed
+# moves a validation fold: the incumbent's accuracy on C spans 68.6 to 81.3 over seeds 0 to 2.
+# The one candidate changes only inference: the incumbent as an ensemble of 3, each sample's
+# class probabilities the mean of 3 models trained alike from seeds 0, 1 and 2 (`members`; 3
+# times the work at inference, weights format 5). It is scored from the incumbent's own stage-10
+# runs, with no training, so both are judged on the same 9 trained models per stage: the
+# ensemble's criterion over one ensemble per fold, the incumbent's over the mean of its 3
+# single runs. Stage 3's protocol otherwise; ties go to the incumbent, the cheaper.
+STAGE_11 = (dataclasses.replace(WINNER_10, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_x3", members=3),)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -333,6 +347,7 @@ STAGES = (
     Stage(WINNER_7, STAGE_8, features="unseen"),
     Stage(WINNER_8, STAGE_9, features="unseen"),
     Stage(WINNER_9, STAGE_10, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_10, STAGE_11, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -347,7 +362,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

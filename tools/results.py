@@ -533,6 +533,18 @@ accuracy (75.2 against 77.2) and 2.5 in edit, where the validation users had put
 stages 5 to 9 were decided by 0.1 to 0.8 points, less than a seed moves a fold ("Each seed on
 its own", below), and two of their winners (7 and 9) lost on the LOUO test users what they had
 gained on the validation users. So it was prompted by test users' scores, as stage 3's was.""",
+    11: """Declared after stage 10 kept its incumbent and before any stage-11 run; the LOUO rows seen
+were those seen at stage 10, and one fold of the candidate's, run as a check of the engine's
+ensemble path before the stage was declared: LOUO fold 1 (test user B), the incumbent's three
+fold models (seeds 0 to 2) averaged, 83.6% / edit 87.7 over B's 5 trials. Stage 10 measured
+what a seed moves a validation fold: the incumbent's accuracy on C spans 68.6 to 81.3 over seeds
+0 to 2. The one candidate changes only inference: the incumbent as an ensemble of 3 (`members`,
+weights format 5), each sample's class probabilities the mean of 3 models trained alike from
+seeds 0, 1 and 2, 3 times the work at inference. It is scored from the incumbent's own stage-10
+runs, with no training, so both are judged on the same 9 trained models: the ensemble's
+criterion over one ensemble per fold, the incumbent's over the mean of its 3 single runs (its
+training time is the sum of its members'). Stage 3's protocol otherwise; ties go to the
+incumbent, the cheaper.""",
 }
 
 

@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 8
+    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 9
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 10, whose incumbent is stage 9's winner.
+    # Without --stage, the last stage: stage 11, whose incumbent is stage 10's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[9].incumbent,) + STAGES[9].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[10].incumbent,) + STAGES[10].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "11", "--results", str(tmp_path)]) == 2
-    assert "no stage 11: the offline search has stages 1 to 10" in capsys.readouterr().err
+    assert main(["tune", "--stage", "12", "--results", str(tmp_path)]) == 2
+    assert "no stage 12: the offline search has stages 1 to 11" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 10" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 11" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -759,6 +759,16 @@ def test_stage_ten_changes_one_choice_of_the_papers_recipe():
     changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_9, k) and k != "name"} for c in STAGE_10]
     assert changed == [{"batch_size": 1}, {"weight_decay": 0.0}]
     assert (PAPER.batch_size, PAPER.weight_decay) == (WINNER_9.batch_size, WINNER_9.weight_decay) == (8, 5e-4)
+
+
+def test_stage_eleven_changes_only_how_many_models_predict():
+    from tools.recipe import STAGE_10, STAGE_11, WINNER_10, WINNER_9, training_twin
+
+    assert WINNER_10 is WINNER_9 and WINNER_10 not in STAGE_10 and STAGES[10].incumbent is WINNER_10
+    (ensemble,) = STAGE_11
+    assert {k: v for k, v in ensemble.to_dict().items() if v != getattr(WINNER_10, k) and k != "name"} == {"members": 3}
+    # Scored from the incumbent's stage-10 runs: one ensemble of seeds 0 to 2 per fold.
+    assert training_twin(ensemble) is WINNER_10 and STAGES[10].seeds_of(ensemble) == (0,) and STAGES[10].seeds_of(WINNER_10) == (0, 1, 2)
 
 
 def test_arm_inputs_by_hand(tmp_path):
