@@ -296,7 +296,8 @@ async function main() {
       $(id).files = dt.files;
     }
   };
-  status(`Ready: ${info.variant} model, ${info.gestures.length} gestures, on ${info.adapter}.`, 0.5);
+  const kind = info.members > 1 ? `${info.variant} model (an ensemble of ${info.members})` : `${info.variant} model`;
+  status(`Ready: ${kind}, ${info.gestures.length} gestures, on ${info.adapter}.`, 0.5);
   if (params.get('autorun')) await runDataTrial($('trial').value);
   if (params.get('live')) await runLive($('trial').value);
 }

@@ -40,8 +40,9 @@ async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
     Session::new(ctx, &w).map_err(js)
 }
 
-/// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, the
-/// features split the weights were trained with, the sample and source rates.
+/// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, how
+/// many models it holds (an ensemble's members), the features split the weights were trained
+/// with, the sample and source rates.
 #[wasm_bindgen]
 pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let session = new_session(&name, &weights).await?;
@@ -50,6 +51,7 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
         "selection": session.ctx().selection,
         "gestures": session.meta.gestures,
         "variant": session.meta.model.variant.name(),
+        "members": session.meta.members,
         "features_split": session.meta.features_split,
         "trained_on": session.meta.trained_on,
         "sample_rate_hz": session.meta.sample_rate_hz,
