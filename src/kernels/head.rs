@@ -29,20 +29,27 @@ pub fn softmax_argmax(
     let [r, c] = f32_dims::<2>(op, logits)?;
     expect(op, probs, &[r, c])?;
     expect_u32(op, labels, &[r])?;
-    let spec = KernelSpec::<HeadParams>::new(&HEAD, "softmax_argmax", BINDINGS)
-        .with_u32("WG", ELEMENTWISE_WG);
-    let grid = grid_1d(rec.ctx(), groups(r, ELEMENTWISE_WG))?;
-    rec.dispatch(
-        &spec,
-        &HeadParams {
-            rows: dim(op, r)?,
-            cols: dim(op, c)?,
-            members: 1,
-        },
-        &[logits, probs, labels],
-        grid,
-        (4 * r * c) as u64,
-    )
+    let p = HeadParams {
+        rows: dim(op, r)?,
+        cols: dim(op, c)?,
+        members: 1,
+    };
+    per_row(rec, op, BINDINGS, &p, &[logits, probs, labels], 4 * r * c)
+}
+
+/// One thread per row of `p.rows`, as every entry of `head.wgsl` runs; `bytes` is the work's
+/// memory traffic, for the counters.
+fn per_row(
+    rec: &mut Recorder,
+    op: &'static str,
+    bindings: &'static [(u32, Binding)],
+    p: &HeadParams,
+    tensors: &[&Tensor],
+    bytes: usize,
+) -> Result<()> {
+    let spec = KernelSpec::<HeadParams>::new(&HEAD, op, bindings).with_u32("WG", ELEMENTWISE_WG);
+    let grid = grid_1d(rec.ctx(), groups(p.rows as usize, ELEMENTWISE_WG))?;
+    rec.dispatch(&spec, p, tensors, grid, bytes as u64)
 }
 
 /// `members [R, K * C]`, each row the K members' logits side by side, -> `out [R, C]`: the log
@@ -58,18 +65,10 @@ pub fn ensemble_logits(rec: &mut Recorder, members: &Tensor, k: usize, out: &Ten
         ));
     }
     expect(op, out, &[r, c])?;
-    let spec = KernelSpec::<HeadParams>::new(&HEAD, "ensemble_logits", &BINDINGS[..2]);
-    let spec = spec.with_u32("WG", ELEMENTWISE_WG);
-    let grid = grid_1d(rec.ctx(), groups(r, ELEMENTWISE_WG))?;
-    rec.dispatch(
-        &spec,
-        &HeadParams {
-            rows: dim(op, r)?,
-            cols: dim(op, c)?,
-            members: dim(op, k)?,
-        },
-        &[members, out],
-        grid,
-        (4 * r * width) as u64,
-    )
+    let p = HeadParams {
+        rows: dim(op, r)?,
+        cols: dim(op, c)?,
+        members: dim(op, k)?,
+    };
+    per_row(rec, op, &BINDINGS[..2], &p, &[members, out], 4 * r * width)
 }
