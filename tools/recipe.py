@@ -295,7 +295,7 @@ WINNER_10 = WINNER_9
 # The one candidate changes only inference: the incumbent as an ensemble of 3, each sample's
 # class probabilities the mean of 3 models trained alike from seeds 0, 1 and 2 (`members`; 3
 # times the work at inference, weights format 5). It is scored from the incumbent's own stage-10
-# runs, with no training, so both are judged on the same 9 trained models per stage: the
+# runs, with no training, so both are judged on the same 9 trained models (3 folds x 3 seeds): the
 # ensemble's criterion over one ensemble per fold, the incumbent's over the mean of its 3
 # single runs. Stage 3's protocol otherwise; ties go to the incumbent, the cheaper.
 STAGE_11 = (dataclasses.replace(WINNER_10, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_x3", members=3),)

@@ -89,9 +89,11 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   the validation users in, tests whether the earlier stages' features steered the choice; its
   fourth lowers the sample rate to 3.3 Hz (as Lea et al.'s ED-TCN runs at 2-3 Hz); its
   fifth drops the class weights of the cross entropy; its seventh widens the kernel to 10 s; its
-  eighth labels the skipped 10 Hz samples by the nearest sample taken; and its ninth gives the
+  eighth labels the skipped 10 Hz samples by the nearest sample taken; its ninth gives the
   arms their recorded rotation matrices in place of Euler angles, whose yaw wraps by 2 pi
-  hundreds of times in the training trials. Not tried: a bidirectional LSTM
+  hundreds of times in the training trials; its tenth, on 3 seeds per validation fold, keeps
+  the paper's batches and weight decay; and its eleventh averages the class probabilities of 3
+  models trained from consecutive seeds. Not tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
@@ -542,8 +544,8 @@ what a seed moves a validation fold: the incumbent's accuracy on C spans 68.6 to
 weights format 5), each sample's class probabilities the mean of 3 models trained alike from
 seeds 0, 1 and 2, 3 times the work at inference. It is scored from the incumbent's own stage-10
 runs, with no training, so both are judged on the same 9 trained models: the ensemble's
-criterion over one ensemble per fold, the incumbent's over the mean of its 3 single runs (its
-training time is the sum of its members'). Stage 3's protocol otherwise; ties go to the
+criterion over one ensemble per fold, the incumbent's over the mean of its 3 single runs (the
+incumbent's training time is the sum of its 3 seeds' runs, the ensemble's that of its members). Stage 3's protocol otherwise; ties go to the
 incumbent, the cheaper.""",
 }
 
