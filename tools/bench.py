@@ -118,12 +118,19 @@ def timed(f) -> float:
 def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, device_name: str, trial: str, log=print) -> dict:
     device = pick_device(device_name)
     torch.set_num_threads(os.cpu_count() or 1)
-    model, cfg = export.load(weights)
-    model.eval()
+    members, cfg = export.load_members(weights)
+    model = members[0].eval()
+    work = Path("runs/bench")
+    if len(members) > 1:
+        # One model against one model: an ensemble's members are alike and each costs the same,
+        # so its first stands for them (the engine's run of all of them costs as many times).
+        weights = work / "member0.safetensors"
+        provenance = {k: cfg[k] for k in ("trained_on", "features", "seed") if k in cfg}
+        export.save(model, weights, cfg["gestures"], cfg["normalisation"], provenance, export.sample_stride(cfg), export.upsample(cfg))
+        log(f"an ensemble of {len(members)}: benchmarking its member 0 alone ({weights})")
     torch.manual_seed(0)
     arms = {k: cfg["model"][k] for k in ("arm_inputs", "arm_dim") if k in cfg["model"]}
     frames_model = MRGNet(ModelConfig(input_mode="frames", num_classes=cfg["model"]["num_classes"], **arms)).eval()
-    work = Path("runs/bench")
     frames_weights = work / "frames_random.safetensors"
     export.save(frames_model, frames_weights, cfg["gestures"], cfg["normalisation"], {"trained_on": "random init (benchmark only)"})
     # The ONNX export and its check against PyTorch run on CPU, before the models move to the
