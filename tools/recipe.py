@@ -27,6 +27,8 @@ from .jigsaws import ARM_INPUTS
 from .model import ARM_LSTMS
 
 SCHEDULES = ("constant", "cosine")
+# "adam", as the paper; "rmsprop", as Lea et al.'s ED-TCN (Keras' RMSprop: rho 0.9, epsilon 1e-7).
+OPTIMIZERS = ("adam", "rmsprop")
 # How a model at a sample stride k labels the 10 Hz samples (recipe field `upsample`):
 # "hold", each takes the label of the last sample the model took at or before it; "nearest",
 # of the nearest one taken (ties to the later); "phases", the model runs k times, from offsets
@@ -48,6 +50,8 @@ class Recipe:
     weight_decay: float = 5e-4
     # "cosine": the rate falls from `lr` to 0 over the epochs (one step per epoch).
     schedule: str = "constant"
+    # OPTIMIZERS; `weight_decay` is an L2 term in either.
+    optimizer: str = "adam"
     # Largest gradient norm before a step (0: no clipping).
     clip_norm: float = 0.0
     # MS-TCN's truncated MSE over frame-to-frame log-probabilities (Farha & Gall, CVPR 2019):
@@ -91,6 +95,8 @@ class Recipe:
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
             raise ValueError(f"recipe {self.name}: schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"recipe {self.name}: optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError(f"recipe {self.name}: epochs and batch_size must be at least 1")
         if not (self.lr > 0 and self.weight_decay >= 0 and self.clip_norm >= 0 and self.smooth_weight >= 0 and self.smooth_tau > 0):
@@ -299,6 +305,19 @@ WINNER_10 = WINNER_9
 # ensemble's criterion over one ensemble per fold, the incumbent's over the mean of its 3
 # single runs. Stage 3's protocol otherwise; ties go to the incumbent, the cheaper.
 STAGE_11 = (dataclasses.replace(WINNER_10, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_x3", members=3),)
+WINNER_11 = STAGE_11[0]
+# Stage 12, declared after stage 11 chose the ensemble and after its LOUO row (one ensemble per
+# fold: 79.0% / edit 87.4 / F1@50 78.1, accuracy 5.0 short of the goal's 84), before any
+# stage-12 run. Lea et al.'s optimiser, RMSprop at Keras' defaults (rate 1e-3, rho 0.9), is the
+# one choice of their ED-TCN's training that no stage has tried (stage 6 tried their rate with
+# Adam, their 200 epochs and their two levels). The candidates change only the optimiser, with
+# its rate (the cosine schedule, clipping and weight decay stay): the ensemble of 3 so trained,
+# and one such model, which the ensemble is scored from and which runs as an entrant too.
+# Seeds 0 to 2 per fold, as stages 10 and 11; the incumbent's stage-11 runs are reused.
+STAGE_12 = (
+    dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_rmsprop", optimizer="rmsprop", lr=1e-3),
+    dataclasses.replace(WINNER_11, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_x3_rmsprop", optimizer="rmsprop", lr=1e-3),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -348,6 +367,7 @@ STAGES = (
     Stage(WINNER_8, STAGE_9, features="unseen"),
     Stage(WINNER_9, STAGE_10, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_10, STAGE_11, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_11, STAGE_12, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -362,7 +382,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

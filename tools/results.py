@@ -545,8 +545,16 @@ weights format 5), each sample's class probabilities the mean of 3 models traine
 seeds 0, 1 and 2, 3 times the work at inference. It is scored from the incumbent's own stage-10
 runs, with no training, so both are judged on the same 9 trained models: the ensemble's
 criterion over one ensemble per fold, the incumbent's over the mean of its 3 single runs (the
-incumbent's training time is the sum of its 3 seeds' runs, the ensemble's that of its members). Stage 3's protocol otherwise; ties go to the
-incumbent, the cheaper.""",
+incumbent's training time is the sum of its 3 seeds' runs, the ensemble's that of its
+members). Stage 3's protocol otherwise; ties go to the incumbent, the cheaper.""",
+    12: """Declared after stage 11 chose the ensemble and after its LOUO row (one ensemble per fold:
+79.0% / edit 87.4 / F1@50 78.1, accuracy 5.0 short of the goal's 84), before any stage-12 run.
+Lea et al.'s optimiser, RMSprop at Keras' defaults (rate 1e-3, rho 0.9), is the one choice of
+their ED-TCN's training that no stage had tried (stage 6 tried their rate with Adam, their 200
+epochs and their two levels). The candidates change only the optimiser, with its rate (the
+cosine schedule, clipping and weight decay stay): the ensemble of 3 so trained, and one such
+model, which the ensemble is scored from and which is an entrant too. Seeds 0 to 2 per fold, as
+in stages 10 and 11; the incumbent's stage-11 runs are reused.""",
 }
 
 

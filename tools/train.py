@@ -169,6 +169,13 @@ def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.T
 CHECKPOINT_EVERY = 5
 
 
+def optimizer(recipe: Recipe, params) -> torch.optim.Optimizer:
+    """The recipe's optimiser at its rate (the schedule sets each epoch's)."""
+    if recipe.optimizer == "rmsprop":
+        return torch.optim.RMSprop(params, lr=recipe.lr, alpha=0.9, eps=1e-7, weight_decay=recipe.weight_decay)
+    return torch.optim.Adam(params, lr=recipe.lr, weight_decay=recipe.weight_decay)
+
+
 def checkpoint_path(runs: Path, name: str) -> Path:
     return Path(runs) / "checkpoints" / f"{name}.pt"
 
@@ -228,7 +235,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     widths = {} if recipe.encoder is None else {"encoder": list(recipe.encoder), "decoder": list(recipe.decoder)}
     arms = {"arm_inputs": recipe.arm_inputs, "arm_dim": jigsaws.ARM_INPUTS[recipe.arm_inputs]}
     model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout, **widths, **arms)).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
+    opt = optimizer(recipe, model.parameters())
     weights = (class_weights(trials, cfg.num_classes) if recipe.class_weights else torch.ones(cfg.num_classes)).to(device)
     use_norm = norm if cfg.uses_kinematics else None
     epochs = recipe.epochs

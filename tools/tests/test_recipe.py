@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 9
+    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 10
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 11, whose incumbent is stage 10's winner.
+    # Without --stage, the last stage: stage 12, whose incumbent is stage 11's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[10].incumbent,) + STAGES[10].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[11].incumbent,) + STAGES[11].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "12", "--results", str(tmp_path)]) == 2
-    assert "no stage 12: the offline search has stages 1 to 11" in capsys.readouterr().err
+    assert main(["tune", "--stage", "13", "--results", str(tmp_path)]) == 2
+    assert "no stage 13: the offline search has stages 1 to 12" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 11" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 12" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -769,6 +769,31 @@ def test_stage_eleven_changes_only_how_many_models_predict():
     assert {k: v for k, v in ensemble.to_dict().items() if v != getattr(WINNER_10, k) and k != "name"} == {"members": 3}
     # Scored from the incumbent's stage-10 runs: one ensemble of seeds 0 to 2 per fold.
     assert training_twin(ensemble) is WINNER_10 and STAGES[10].seeds_of(ensemble) == (0,) and STAGES[10].seeds_of(WINNER_10) == (0, 1, 2)
+
+
+def test_stage_twelve_changes_only_the_optimiser_and_its_rate():
+    from tools.recipe import STAGE_12, WINNER_9, WINNER_11, training_twin
+    from tools.train import optimizer
+
+    single, ensemble = STAGE_12
+    assert STAGES[11].incumbent is WINNER_11 and STAGES[11].seeds == (0, 1, 2)
+    for c, base in ((single, WINNER_9), (ensemble, WINNER_11)):
+        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"optimizer": "rmsprop", "lr": 1e-3}
+    # The ensemble is scored from the single model's runs, one ensemble of seeds 0 to 2 a fold.
+    assert training_twin(ensemble) is single and STAGES[11].seeds_of(ensemble) == (0,) and STAGES[11].seeds_of(single) == (0, 1, 2)
+    w = [torch.nn.Parameter(torch.ones(2))]
+    opt = optimizer(single, w)
+    assert isinstance(opt, torch.optim.RMSprop) and opt.defaults["alpha"] == 0.9 and opt.defaults["eps"] == 1e-7
+    assert opt.defaults["lr"] == 1e-3 and opt.defaults["weight_decay"] == 5e-4
+    assert isinstance(optimizer(WINNER_9, w), torch.optim.Adam)
+    # It trains, and not as Adam does.
+    trials = synthetic_trials()
+    norm = jigsaws.normalisation(trials)
+    torch.set_num_threads(1)
+    got = [train_model(ModelConfig(**SMALL), trials, norm, 0, torch.device("cpu"), Recipe(name=o, optimizer=o, epochs=2), log=lambda _: None).model for o in ("adam", "rmsprop")]
+    assert not torch.equal(got[0].fc.weight, got[1].fc.weight)
+    with pytest.raises(ValueError, match="optimizer must be one of adam, rmsprop"):
+        Recipe(name="x", optimizer="sgd")
 
 
 def test_arm_inputs_by_hand(tmp_path):
