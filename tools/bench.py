@@ -109,6 +109,21 @@ def run_engine(engine: Path, args: list[str]) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def one_model(weights: Path, work: Path, log=print) -> tuple[MRGNet, dict, Path]:
+    """The model a benchmark runs, its config and the file the engine is to load: the file's
+    one model, or an ensemble's member 0 written alone to `work`. One model against one model:
+    an ensemble's members are alike and each costs the same (the engine's run of all of them
+    costs as many times)."""
+    members, cfg = export.load_members(weights)
+    if len(members) == 1:
+        return members[0].eval(), cfg, weights
+    alone = Path(work) / "member0.safetensors"
+    provenance = {k: cfg[k] for k in ("trained_on", "features", "seed") if k in cfg}
+    export.save(members[0], alone, cfg["gestures"], cfg["normalisation"], provenance, export.sample_stride(cfg), export.upsample(cfg))
+    log(f"an ensemble of {len(members)}: benchmarking its member 0 alone ({alone})")
+    return members[0].eval(), export.read_config(alone), alone
+
+
 def timed(f) -> float:
     start = time.perf_counter()
     f()
@@ -118,16 +133,8 @@ def timed(f) -> float:
 def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, device_name: str, trial: str, log=print) -> dict:
     device = pick_device(device_name)
     torch.set_num_threads(os.cpu_count() or 1)
-    members, cfg = export.load_members(weights)
-    model = members[0].eval()
     work = Path("runs/bench")
-    if len(members) > 1:
-        # One model against one model: an ensemble's members are alike and each costs the same,
-        # so its first stands for them (the engine's run of all of them costs as many times).
-        weights = work / "member0.safetensors"
-        provenance = {k: cfg[k] for k in ("trained_on", "features", "seed") if k in cfg}
-        export.save(model, weights, cfg["gestures"], cfg["normalisation"], provenance, export.sample_stride(cfg), export.upsample(cfg))
-        log(f"an ensemble of {len(members)}: benchmarking its member 0 alone ({weights})")
+    model, cfg, weights = one_model(weights, work, log)
     torch.manual_seed(0)
     arms = {k: cfg["model"][k] for k in ("arm_inputs", "arm_dim") if k in cfg["model"]}
     frames_model = MRGNet(ModelConfig(input_mode="frames", num_classes=cfg["model"]["num_classes"], **arms)).eval()

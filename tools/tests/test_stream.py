@@ -49,3 +49,23 @@ def test_stream_rounds_report_each_statistics_median():
     report = {"trial": "T", "samples": 9, "rounds": 3, "engine": {"adapter": "gpu"} | m, "pytorch": {"version": "v", "threads": 2} | m}
     table = stream_table(report)
     assert "medians of 3 alternating rounds" in table and "| engine | gpu | 2.00 | 20.00 | 40.00 | 50 | 5x |" in table
+
+
+def test_the_benchmark_runs_an_ensembles_member_0_alone(tmp_path):
+    from tools import export
+    from tools.bench import one_model
+
+    models = []
+    for s in range(2):
+        torch.manual_seed(s)
+        models.append(MRGNet(ModelConfig(**SMALL)).eval())
+    gestures = ["G1", "G2", "G3", "G4", "G5"]
+    export.save(models, tmp_path / "e.safetensors", gestures, None, {"features": "split_2"}, sample_stride=3, upsample="nearest")
+    m, cfg, path = one_model(tmp_path / "e.safetensors", tmp_path / "work", lambda _: None)
+    # The engine is given a file of member 0 alone, which reads as the ensemble's features and rates.
+    assert path == tmp_path / "work" / "member0.safetensors" and "members" not in cfg and cfg["features"] == "split_2"
+    assert export.sample_stride(cfg) == 3 and export.upsample(cfg) == "nearest"
+    torch.testing.assert_close(export.load(path)[0].state_dict(), models[0].state_dict(), rtol=0, atol=0)
+    # A single model's file is used as it is.
+    export.save(models[1], tmp_path / "one.safetensors", gestures, None)
+    assert one_model(tmp_path / "one.safetensors", tmp_path / "work", lambda _: None)[2] == tmp_path / "one.safetensors"
