@@ -419,12 +419,6 @@ impl WeightsMeta {
             }
             Some(_) => r.usize(&v, "members")?,
         };
-        if members > 1 && (model.causal || input_mode == InputMode::Frames) {
-            return Err(r.err(format!(
-                "an ensemble ({members} members) must be an offline model taking features; this one is {}",
-                if model.causal { "causal" } else { "in frames mode" }
-            )));
-        }
         if upsample == Upsample::Nearest && model.causal {
             return Err(r.err(
                 "upsample 'nearest' waits for the next sample, so it applies to offline models only; this one is causal"
@@ -533,6 +527,9 @@ impl WeightsMeta {
                 .and_then(|s| s.strip_prefix("split_"))
                 .and_then(|k| k.parse().ok()),
         };
+        if let Some(m) = meta.members_problem() {
+            return Err(r.err(m));
+        }
         // Ranges bound both terms, so these sums cannot overflow.
         if meta.left_first_column + 19 > meta.kin_columns
             || meta.right_first_column + 19 > meta.kin_columns
@@ -576,6 +573,22 @@ impl WeightsMeta {
             )));
         }
         Ok(meta)
+    }
+
+    /// What is wrong with `members` for this model, if anything: files hold one model or an
+    /// ensemble of offline features-mode models (checked at parse, and again by a session for
+    /// metadata built by hand).
+    pub fn members_problem(&self) -> Option<String> {
+        let m = &self.model;
+        match self.members {
+            0 => Some("0 members: a file holds one model, or an ensemble of offline models taking features".into()),
+            1 => None,
+            k if m.causal || m.input_mode == InputMode::Frames => Some(format!(
+                "an ensemble ({k} members) must be an offline model taking features; this one is {}",
+                if m.causal { "causal" } else { "in frames mode" }
+            )),
+            _ => None,
+        }
     }
 
     /// Rows of the 30 Hz source per sample (9 for the shipped offline model, 3 for the causal

@@ -60,7 +60,7 @@ impl<'a> TensorLoader<'a> {
     /// Tensor `name` (of the member loading), which must be float32 with `shape` and finite,
     /// read to the host.
     pub fn take(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
-        let name = &format!("{}{name}", self.prefix.borrow());
+        let name = &self.named(name);
         let file = &self.weights.file;
         match file.shape(name) {
             None => {
@@ -86,11 +86,12 @@ impl<'a> TensorLoader<'a> {
     /// [`TensorLoader::take`], uploaded as it is.
     pub fn upload(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
         let t = self.take(name, shape)?;
-        self.ctx.upload(
-            &format!("{}{name}", self.prefix.borrow()),
-            &t.shape,
-            &t.data,
-        )
+        self.ctx.upload(&self.named(name), &t.shape, &t.data)
+    }
+
+    /// `name` as the file names it for the member loading.
+    fn named(&self, name: &str) -> String {
+        format!("{}{name}", self.prefix.borrow())
     }
 
     /// Fail on any tensor of the file that no part took.

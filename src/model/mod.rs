@@ -105,15 +105,8 @@ impl Session {
     pub fn new(ctx: Context, weights: &Weights) -> Result<Session> {
         let meta = weights.meta.clone();
         // What `WeightsMeta::parse` refuses, checked again for metadata built by hand.
-        let ensemble_ok = meta.model.input_mode == InputMode::Features && !meta.model.causal;
-        if meta.members == 0 || (meta.members > 1 && !ensemble_ok) {
-            return Err(Error::file(
-                &weights.path,
-                format!(
-                    "{} members: a file holds one model, or an ensemble of offline models taking features",
-                    meta.members
-                ),
-            ));
+        if let Some(m) = meta.members_problem() {
+            return Err(Error::file(&weights.path, m));
         }
         let l = TensorLoader::new(&ctx, weights);
         let members = (0..meta.members)
