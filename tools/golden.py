@@ -108,7 +108,7 @@ def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> Non
     tensors["out.logits"] = logits
     tensors["out.labels"] = logits.argmax(dim=1).to(torch.float32)
     norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * cfg.arm_dim for a in ("left", "right") for s in ("mean", "std")}
-    export.save(models if len(models) > 1 else models[0], out / f"{name}.weights.safetensors", GESTURES, norm, {"golden_seed": seed})
+    export.save(models, out / f"{name}.weights.safetensors", GESTURES, norm, {"golden_seed": seed})
     save_file({k: v.float().contiguous().clone() for k, v in tensors.items()}, str(out / f"{name}.golden.safetensors"), metadata={"case": name, "T": str(t)})
 
 

@@ -365,6 +365,13 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
     }
 
 
+def same_scores(fresh: dict, recorded: dict) -> bool:
+    """Whether scores made again (`score`'s, per trial) are a record's: the same trials, and every
+    metric the record has the same."""
+    return set(fresh) == set(recorded) and all(
+        abs(fresh[n][k] - v) < 1e-9 for n, m in recorded.items() for k, v in m.items() if k in fresh[n])
+
+
 def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print) -> int:
     """Give the LOUO records written before segment counts were recorded their counts, from the
     fold weights the run wrote to runs/, scored again on the fold's test trials. Every metric the
@@ -391,10 +398,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
         fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg))
-        same = set(fresh) == set(rec["trials"]) and all(
-            abs(fresh[n][k] - v) < 1e-9 for n, m in rec["trials"].items() for k, v in m.items() if k in fresh[n]
-        )
-        if not same:
+        if not same_scores(fresh, rec["trials"]):
             log(f"  {f}: {weights} does not reproduce the record's scores; left as it is")
             continue
         for n, m in rec["trials"].items():
@@ -453,7 +457,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             if len(loaded) > 1:
                 provenance |= {"seed": seed, "member_seeds": seeds}
             models = [m for m, _ in loaded]
-            export.save(models if len(models) > 1 else models[0], weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
+            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
@@ -567,11 +571,10 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
         model.to(device)
         norm = weights_norm(model, cfg)
         as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample)
-        reproduces.append(set(as_twin) == set(rec["trials"]) and all(
-            abs(as_twin[n][k] - v) < 1e-9 for n, m in rec["trials"].items() for k, v in m.items() if k in as_twin[n]))
+        reproduces.append(same_scores(as_twin, rec["trials"]))
         models.append(model)
     # The members were trained on the same trials, so their normalisations are the same.
-    per_trial = score(models if len(models) > 1 else models[0], trials, norm, device, recipe.sample_stride, recipe.upsample)
+    per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample)
     first = twin_records[0]
     kept = {k: first.get(k) for k in ("device", "torch", "commit", "resumed", "skipped_trials")}
     if len(twin_records) == 1:
@@ -634,7 +637,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
         checkpoint.unlink(missing_ok=True)
         members.append(trained.model)
     seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}
-    export.save(members if len(members) > 1 else members[0], out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample)
+    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 
 
