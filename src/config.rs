@@ -9,8 +9,9 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
 /// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
-/// than `hold` (files without them: those), version 5 `members` (files without it: one model).
-pub const FORMAT_VERSION: u64 = 5;
+/// than `hold` (files without them: those), version 5 `members` (files without it: one model),
+/// version 6 `model.arm_inputs: matrix_centred`.
+pub const FORMAT_VERSION: u64 = 6;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -87,6 +88,10 @@ pub enum ArmInputs {
     Matrix,
     /// Position, linear velocity and gripper angle (7).
     NoRotation,
+    /// All 19, with the trial's mean pose (position and rotation matrix, over the rows the
+    /// trial's features give) subtracted: users hold the instruments differently. It needs the
+    /// whole trial, so offline models only.
+    MatrixCentred,
 }
 
 impl ArmInputs {
@@ -95,13 +100,14 @@ impl ArmInputs {
             ArmInputs::Euler => "euler",
             ArmInputs::Matrix => "matrix",
             ArmInputs::NoRotation => "no_rotation",
+            ArmInputs::MatrixCentred => "matrix_centred",
         }
     }
     /// How many inputs per arm.
     pub fn width(self) -> usize {
         match self {
             ArmInputs::Euler => 13,
-            ArmInputs::Matrix => 19,
+            ArmInputs::Matrix | ArmInputs::MatrixCentred => 19,
             ArmInputs::NoRotation => 7,
         }
     }
@@ -352,8 +358,9 @@ impl WeightsMeta {
                 return Err(r.err(format!("unknown input_mode '{}'", shown(other))));
             }
         };
-        // Version 3 made `bottleneck` possible, version 4 the other arm inputs and `nearest`;
-        // files written before an option existed lack it and read as its first value.
+        // Version 3 made `bottleneck` possible, version 4 the other arm inputs and `nearest`, 6
+        // `matrix_centred`; files written before an option existed lack it and read as its
+        // first value.
         let arm_lstm = r.choice(
             m,
             "arm_lstm",
@@ -372,8 +379,9 @@ impl WeightsMeta {
                 ("euler", ArmInputs::Euler, 1),
                 ("matrix", ArmInputs::Matrix, 4),
                 ("no_rotation", ArmInputs::NoRotation, 4),
+                ("matrix_centred", ArmInputs::MatrixCentred, 6),
             ],
-            "expected 'euler', 'matrix' or 'no_rotation'",
+            "expected 'euler', 'matrix', 'no_rotation' or 'matrix_centred'",
         )?;
         let upsample = r.choice(
             &v,
@@ -427,6 +435,12 @@ impl WeightsMeta {
         }
         if model.zero_delay && !model.causal {
             return Err(r.err("zero_delay applies to causal models only".into()));
+        }
+        if model.arm_inputs == ArmInputs::MatrixCentred && model.causal {
+            return Err(r.err(
+                "arm_inputs 'matrix_centred' subtracts the trial's mean pose, so it applies to offline models only; this one is causal"
+                    .into(),
+            ));
         }
         if model.encoder.len() != model.decoder.len() {
             return Err(r.err("encoder and decoder need the same number of levels".into()));

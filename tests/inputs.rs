@@ -159,7 +159,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7, newer than this engine reads (versions 1 to 5): update mrgnet"),
+        e.contains("version 7, newer than this engine reads (versions 1 to 6): update mrgnet"),
         "{e}"
     );
     // A version that is not a plain integer is refused too.
@@ -168,7 +168,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 5"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 6"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -195,6 +195,11 @@ fn bad_metadata_is_refused() {
             "arm_inputs",
             "matrix",
             "arm_inputs 'matrix' needs format version 4; this file is version 1",
+        ),
+        (
+            "arm_inputs",
+            "matrix_centred",
+            "arm_inputs 'matrix_centred' needs format version 6; this file is version 1",
         ),
     ] {
         let e = load_err(&edited(|_, m| {
@@ -238,6 +243,22 @@ fn bad_metadata_is_refused() {
     }));
     assert!(
         e.contains("arm_dim 13 does not match arm_inputs 'matrix', which has 19 per arm"),
+        "{e}"
+    );
+    // Centring takes the trial's mean pose, which a causal model does not have.
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"]
+            .replace("\"version\": 1", "\"version\": 6")
+            .replace("\"causal\": false", "\"causal\": true")
+            .replace("\"arm_dim\": 13", "\"arm_dim\": 19")
+            .replace(
+                "\"variant\": \"mrgnet\",",
+                "\"variant\": \"mrgnet\", \"arm_inputs\": \"matrix_centred\", \"zero_delay\": false,",
+            );
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.contains("arm_inputs 'matrix_centred' subtracts the trial's mean pose, so it applies to offline models only; this one is causal"),
         "{e}"
     );
     // NaN in a weight shows up when it is read (at session creation), naming the tensor.
@@ -489,7 +510,7 @@ fn kinematics_shorter_than_the_video_is_refused() {
     let (_, w) = session();
     let row = vec!["0.25"; 76].join(" ");
     let kin = parse_kinematics("k.txt", &format!("{row}\n{row}\n{row}\n"), 76).unwrap();
-    let e = model_inputs(&kin, &[0, 3], &w.meta)
+    let e = model_inputs(&kin, &[0, 3], &[0, 3], &w.meta)
         .unwrap_err()
         .to_string();
     assert!(
@@ -497,8 +518,58 @@ fn kinematics_shorter_than_the_video_is_refused() {
         "{e}"
     );
     let kin = parse_kinematics("k.txt", &format!("{}\n", vec!["0.25"; 70].join(" ")), 70).unwrap();
-    let e = model_inputs(&kin, &[0], &w.meta).unwrap_err().to_string();
+    let e = model_inputs(&kin, &[0], &[0], &w.meta)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("k.txt: 70 columns, the model expects 76"), "{e}");
+}
+
+#[test]
+fn a_centred_model_takes_the_trials_mean_pose_off() {
+    let mut w = Weights::load(&fixture(
+        "features_mrgnet_bottleneck_matrix.weights.safetensors",
+    ))
+    .unwrap();
+    // Row i holds i + column / 100: the mean pose over rows 0 to 5 is 2.5 + column / 100.
+    let text: String = (0..6)
+        .map(|i| {
+            let row: Vec<String> = (0..76)
+                .map(|c| format!("{}", i as f64 + c as f64 / 100.0))
+                .collect();
+            row.join(" ") + "\n"
+        })
+        .collect();
+    let kin = parse_kinematics("k.txt", &text, 76).unwrap();
+    let norm = w.meta.normalisation.clone().unwrap();
+    let z = |x: f64, j: usize| ((x - norm.left_mean[j] as f64) / norm.left_std[j] as f64) as f32;
+    let first = w.meta.left_first_column;
+    // Samples 0 and 3 of the 6 rows the trial's features give: the mean is over all 6.
+    let (plain, _) = model_inputs(&kin, &[0, 3], &[0, 1, 2, 3, 4, 5], &w.meta).unwrap();
+    w.meta.model.arm_inputs = mrgnet::config::ArmInputs::MatrixCentred;
+    let (centred, _) = model_inputs(&kin, &[0, 3], &[0, 1, 2, 3, 4, 5], &w.meta).unwrap();
+    for (s, i) in [0.0, 3.0].into_iter().enumerate() {
+        for j in 0..19 {
+            let raw = i + (first + j) as f64 / 100.0;
+            let want = if j < 12 {
+                raw - (2.5 + (first + j) as f64 / 100.0)
+            } else {
+                raw
+            };
+            assert!((plain[s * 19 + j] - z(raw, j)).abs() < 1e-6);
+            assert!(
+                (centred[s * 19 + j] - z(want, j)).abs() < 1e-6,
+                "sample {s}, input {j}"
+            );
+        }
+    }
+    // A row the mean needs past the kinematics' end is refused like a sample's.
+    let e = model_inputs(&kin, &[0], &[0, 6], &w.meta)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("k.txt: has 6 rows (frames), but sample frame 6 is needed"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -536,7 +607,7 @@ fn kinematics_past_the_range_of_f32_are_refused_by_line_or_frame() {
         76,
     )
     .unwrap();
-    let e = model_inputs(&kin, &[0, 1], &w.meta)
+    let e = model_inputs(&kin, &[0, 1], &[0, 1], &w.meta)
         .unwrap_err()
         .to_string();
     assert!(

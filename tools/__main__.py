@@ -1,4 +1,4 @@
-"""python -m tools {train, tune, evaluate, parity, bench, golden, results, diagnose, count-segments}."""
+"""python -m tools {train, tune, evaluate, parity, bench, golden, results, diagnose, count-segments, pose-offsets}."""
 
 from __future__ import annotations
 
@@ -82,6 +82,9 @@ def main(argv=None) -> int:
     c = sub.add_parser("count-segments", help="add segment counts to LOUO records written before they were recorded (scores the fold weights in runs/ again)")
     c.add_argument("--results", type=Path, default=Path("results"))
     c.add_argument("--runs", type=Path, default=Path("runs"))
+
+    o = sub.add_parser("pose-offsets", help="how far users' mean arm poses differ, against the spread within a user (a fold's training trials)")
+    o.add_argument("--split", type=int, default=1)
 
     a = p.parse_args(argv)
     try:
@@ -189,6 +192,14 @@ def run(a) -> int:
     if a.cmd == "count-segments":
         n = tr.add_segment_counts(a.results, a.runs, a.data, tr.pick_device(a.device), log=tr.log_stderr)
         tr.log_stderr(f"{n} records completed")
+        return 0
+    if a.cmd == "pose-offsets":
+        train, _, _ = jigsaws.load_fold(a.data, a.split, jigsaws.vocabulary(a.data), arm_inputs="matrix")
+        names = ["px", "py", "pz"] + [f"R{i}{j}" for i in range(1, 4) for j in range(1, 4)] + ["vx", "vy", "vz", "wx", "wy", "wz", "grip"]
+        print(f"split {a.split}'s training trials: std over users of the user means / mean std within a user")
+        for arm, ratio in jigsaws.pose_spread(train).items():
+            print(f"{arm:5s} " + " ".join(f"{n}={r:.2f}" for n, r in zip(names, ratio)))
+            print(f"      position {ratio[:3].mean():.2f}, rotation {ratio[3:12].mean():.2f}, velocities {ratio[12:18].mean():.3f}, gripper {ratio[18]:.2f} (means)")
         return 0
     if a.cmd == "results":
         from . import results

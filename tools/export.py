@@ -22,8 +22,9 @@ FORMAT = "mrgnet-weights"
 # as those). A file gets the lowest version that holds it, so engines that read only 2 still
 # read the paper's graph, and one that reads only 3 refuses a file it would read wrong. 5 added
 # `members`, an ensemble's: member i's tensors are named "member{i}." and the state_dict name.
-FORMAT_VERSION = 5
-READS = (1, 2, 3, 4, 5)
+# 6 added model.arm_inputs "matrix_centred", which the engine computes from the whole trial.
+FORMAT_VERSION = 6
+READS = (1, 2, 3, 4, 5, 6)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
 # The most members an ensemble's file may hold (the engine's range, docs/weights.md).
@@ -31,6 +32,8 @@ MAX_MEMBERS = 8
 
 
 def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1) -> int:
+    if cfg.arm_inputs == "matrix_centred":
+        return 6
     if members > 1:
         return 5
     if cfg.arm_inputs != "euler" or upsample != "hold":
@@ -42,6 +45,7 @@ ARM_INPUTS_TEXT = {
     "euler": "position(3) euler_zyx_roll_pitch_yaw(3) linear_velocity(3) rotational_velocity(3) gripper(1)",
     "matrix": "position(3) rotation_matrix_row_major(9) linear_velocity(3) rotational_velocity(3) gripper(1)",
     "no_rotation": "position(3) linear_velocity(3) gripper(1)",
+    "matrix_centred": "position(3) rotation_matrix_row_major(9) linear_velocity(3) rotational_velocity(3) gripper(1), position and rotation less their trial means",
 }
 
 
@@ -144,6 +148,8 @@ def read_config(path: Path) -> dict:
         raise ValueError(f"{path}: unknown upsample {cfg['upsample']!r} (expected 'hold' or 'nearest')")
     if cfg.get("upsample", "hold") != "hold" and cfg.get("model", {}).get("causal"):
         raise ValueError(f"{path}: upsample {cfg['upsample']!r} applies to offline models only; this one is causal")
+    if cfg.get("model", {}).get("arm_inputs") == "matrix_centred" and cfg["version"] < 6:
+        raise ValueError(f"{path}: arm_inputs 'matrix_centred' needs format version 6; this file is version {cfg['version']}")
     if "members" in cfg and cfg["version"] < 5:
         raise ValueError(f"{path}: 'members' needs format version 5; this file is version {cfg['version']}")
     k = cfg.get("members", 1)

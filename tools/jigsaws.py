@@ -23,8 +23,13 @@ SLAVE_RIGHT = 57
 # velocity (3), gripper angle (1). What a model takes of them, and how many values
 # (`ModelConfig.arm_inputs`): "euler", the paper's 13, the matrix replaced by 3 Euler angles;
 # "matrix", the 19 as recorded (the angles jump by 2 pi where yaw wraps, the matrix does not);
-# "no_rotation", position, linear velocity and gripper angle (7).
-ARM_INPUTS = {"euler": 13, "matrix": 19, "no_rotation": 7}
+# "no_rotation", position, linear velocity and gripper angle (7); "matrix_centred", the 19 with
+# the trial's mean pose (position and rotation matrix, over the samples read) subtracted, since
+# users hold the instruments differently: the spread of the users' mean rotation elements is
+# about that of the rotation within a user. Needing the whole trial, it serves offline models only.
+ARM_INPUTS = {"euler": 13, "matrix": 19, "no_rotation": 7, "matrix_centred": 19}
+# The pose variables "matrix_centred" centres: position (3) and rotation matrix (9).
+POSE = slice(0, 12)
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent.parent / "shared" / "jigsaws"
 
 
@@ -89,12 +94,17 @@ def rotation_to_euler(r: np.ndarray) -> np.ndarray:
 
 
 def arm_features(kin: np.ndarray, first_col: int, kind: str = "euler") -> np.ndarray:
-    """One arm's model inputs (ARM_INPUTS[kind] of them) from 76-column rows."""
+    """One arm's model inputs (ARM_INPUTS[kind] of them) from 76-column rows (for
+    "matrix_centred", every row the model takes of one trial)."""
     a = kin[:, first_col : first_col + 19]
     if kind == "euler":
         return np.concatenate([a[:, 0:3], rotation_to_euler(a[:, 3:12]), a[:, 12:15], a[:, 15:18], a[:, 18:19]], axis=1)
     if kind == "matrix":
         return a.copy()
+    if kind == "matrix_centred":
+        out = a.copy()
+        out[:, POSE] -= a[:, POSE].mean(axis=0)
+        return out
     if kind == "no_rotation":
         return np.concatenate([a[:, 0:3], a[:, 12:15], a[:, 18:19]], axis=1)
     raise ValueError(f"arm inputs must be one of {', '.join(ARM_INPUTS)}, got {kind!r}")
@@ -272,6 +282,22 @@ def normalisation(trials: list[Trial]) -> dict[str, list[float]]:
         stats[f"{arm}_mean"] = x.mean(axis=0).tolist()
         stats[f"{arm}_std"] = np.where(std > 1e-8, std, 1.0).tolist()
     return stats
+
+
+def pose_spread(trials: list[Trial]) -> dict[str, np.ndarray]:
+    """Per arm, for each of the 19 recorded variables, the std over users of each user's mean
+    over the given (training) trials, divided by the mean over users of the std within a user:
+    near or above 1 where a user's offset is as large as what changes within a user's trials."""
+    out = {}
+    for arm in ("left", "right"):
+        by_user: dict[str, list[np.ndarray]] = {}
+        for t in trials:
+            by_user.setdefault(t.name.rsplit("_", 1)[-1][:1], []).append(getattr(t, arm))
+        rows = [np.concatenate(v) for v in by_user.values()]
+        between = np.std([r.mean(axis=0) for r in rows], axis=0)
+        within = np.mean([r.std(axis=0) for r in rows], axis=0)
+        out[arm] = between / np.where(within > 1e-12, within, 1.0)
+    return out
 
 
 def features_split_of(config: dict) -> int | None:

@@ -74,6 +74,9 @@ class ModelConfig:
             raise ValueError(f"arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
         if ARM_INPUTS.get(self.arm_inputs) != self.arm_dim:
             raise ValueError(f"arm_inputs {self.arm_inputs!r} with arm_dim {self.arm_dim}: expected one of {', '.join(f'{k} ({v})' for k, v in ARM_INPUTS.items())}")
+        # Centring takes the trial's mean, which a causal model does not have when it decides.
+        if self.arm_inputs == "matrix_centred" and self.causal:
+            raise ValueError("arm_inputs 'matrix_centred' needs the whole trial: offline models only, not causal")
 
     @property
     def uses_video(self) -> bool:

@@ -488,7 +488,7 @@ pub fn assemble_trial(
 ) -> Result<Trial> {
     let (left, right) = match (meta.model.variant.uses_kinematics(), kin) {
         (true, Some(k)) => {
-            let (l, r) = model_inputs(k, &frames, meta)?;
+            let (l, r) = model_inputs(k, &frames, rows.as_deref().unwrap_or(&frames), meta)?;
             (Some(l), Some(r))
         }
         (true, None) => {

@@ -1,7 +1,8 @@
 //! JIGSAWS kinematics: 76 whitespace-separated columns per row, one row per 30 Hz video frame,
 //! plain `.txt` or gzip-compressed. Turned into the model's inputs per arm as the weights'
 //! metadata says (`model.arm_inputs`: the paper's 13, with the rotation matrix as ZYX Euler
-//! angles; the 19 as recorded; or 7 without rotation), then z-scored.
+//! angles; the 19 as recorded, or less the trial's mean pose; or 7 without rotation), then
+//! z-scored.
 
 use std::path::Path;
 
@@ -96,9 +97,45 @@ pub fn rotation_to_euler(r: &[f64]) -> [f64; 3] {
     ]
 }
 
+/// The pose variables of an arm's 19: position (3) and rotation matrix (9).
+pub const POSE: usize = 12;
+
+/// Each arm's pose to subtract, left then right (`matrix_centred`: the trial's mean).
+pub type ArmPoses = [[f64; POSE]; 2];
+
+/// What models other than `matrix_centred` subtract: nothing.
+pub const NO_POSE: ArmPoses = [[0.0; POSE]; 2];
+
+/// Each arm's mean pose over the rows at `frames` (all in range) for a `matrix_centred` model,
+/// as the training tool centres a trial; [`NO_POSE`] for the other kinds.
+pub fn mean_poses(kin: &Kinematics, frames: &[usize], meta: &WeightsMeta) -> ArmPoses {
+    if meta.model.arm_inputs != ArmInputs::MatrixCentred {
+        return NO_POSE;
+    }
+    let mut poses = NO_POSE;
+    for (pose, first) in poses
+        .iter_mut()
+        .zip([meta.left_first_column, meta.right_first_column])
+    {
+        for &f in frames {
+            for (p, x) in pose.iter_mut().zip(&kin.row(f)[first..first + POSE]) {
+                *p += x;
+            }
+        }
+        pose.iter_mut().for_each(|p| *p /= frames.len() as f64);
+    }
+    poses
+}
+
 /// One arm's raw inputs from a row (`kind.width()` of them), the arm's 19 variables starting
-/// at `first`, appended to `out`.
-pub fn arm_inputs(row: &[f64], first: usize, kind: ArmInputs, out: &mut Vec<f64>) {
+/// at `first`, appended to `out`; `pose` is what `matrix_centred` subtracts.
+pub fn arm_inputs(
+    row: &[f64],
+    first: usize,
+    kind: ArmInputs,
+    pose: &[f64; POSE],
+    out: &mut Vec<f64>,
+) {
     let a = &row[first..first + 19];
     match kind {
         ArmInputs::Euler => {
@@ -107,6 +144,10 @@ pub fn arm_inputs(row: &[f64], first: usize, kind: ArmInputs, out: &mut Vec<f64>
             out.extend(&a[12..19]);
         }
         ArmInputs::Matrix => out.extend(a),
+        ArmInputs::MatrixCentred => {
+            out.extend(a[..POSE].iter().zip(pose).map(|(x, p)| x - p));
+            out.extend(&a[POSE..]);
+        }
         ArmInputs::NoRotation => {
             out.extend(&a[0..3]);
             out.extend(&a[12..15]);
@@ -115,10 +156,13 @@ pub fn arm_inputs(row: &[f64], first: usize, kind: ArmInputs, out: &mut Vec<f64>
     }
 }
 
-/// `[T, arm_dim]` z-scored inputs of both arms at the given 30 Hz frame numbers.
+/// `[T, arm_dim]` z-scored inputs of both arms at the given 30 Hz frame numbers; a
+/// `matrix_centred` model's trial pose is the mean over the rows at `trial_rows` (every row of
+/// the trial's features, `frames` among them, as the training tool centres).
 pub fn model_inputs(
     kin: &Kinematics,
     frames: &[usize],
+    trial_rows: &[usize],
     meta: &WeightsMeta,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
     let norm = meta
@@ -134,13 +178,14 @@ pub fn model_inputs(
             ),
         ));
     }
-    if let Some(&f) = frames.iter().find(|&&f| f >= kin.len()) {
+    if let Some(&f) = frames.iter().chain(trial_rows).find(|&&f| f >= kin.len()) {
         return Err(Error::file(&kin.path, format!("has {} rows (frames), but sample frame {f} is needed: video and kinematics lengths do not match", kin.len())));
     }
+    let poses = mean_poses(kin, trial_rows, meta);
     let n = frames.len() * meta.model.arm_dim;
     let (mut left, mut right) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for &f in frames {
-        let (l, r) = row_inputs(kin.row(f), meta, norm)
+        let (l, r) = row_inputs(kin.row(f), meta, norm, &poses)
             .ok_or_else(|| Error::file(&kin.path, format!("frame {f}: {Z_OVERFLOW}")))?;
         left.extend(l);
         right.extend(r);
@@ -149,25 +194,36 @@ pub fn model_inputs(
 }
 
 /// Both arms' `arm_dim` z-scored inputs from one row of `meta.kin_columns` values (a live
-/// stream's row; `model_inputs` applies the same to every sample of a file); `None` if one
-/// overflows.
+/// stream's row, with [`NO_POSE`]; `model_inputs` applies the same to every sample of a file),
+/// `poses` subtracted as `arm_inputs` does; `None` if one overflows.
 pub fn row_inputs(
     row: &[f64],
     meta: &WeightsMeta,
     norm: &Normalisation,
+    poses: &ArmPoses,
 ) -> Option<(Vec<f32>, Vec<f32>)> {
     let kind = meta.model.arm_inputs;
-    let z = |first: usize, mean: &[f32], std: &[f32]| -> Vec<f32> {
+    let z = |first: usize, pose: &[f64; POSE], mean: &[f32], std: &[f32]| -> Vec<f32> {
         let mut x = Vec::with_capacity(kind.width());
-        arm_inputs(row, first, kind, &mut x);
+        arm_inputs(row, first, kind, pose, &mut x);
         x.iter()
             .zip(mean.iter().zip(std))
             .map(|(x, (m, s))| ((x - *m as f64) / *s as f64) as f32)
             .collect()
     };
     let (l, r) = (
-        z(meta.left_first_column, &norm.left_mean, &norm.left_std),
-        z(meta.right_first_column, &norm.right_mean, &norm.right_std),
+        z(
+            meta.left_first_column,
+            &poses[0],
+            &norm.left_mean,
+            &norm.left_std,
+        ),
+        z(
+            meta.right_first_column,
+            &poses[1],
+            &norm.right_mean,
+            &norm.right_std,
+        ),
     );
     // None where a value, finite as read, overflows f32 once z-scored ([`Z_OVERFLOW`]).
     l.iter().chain(&r).all(|x| x.is_finite()).then_some((l, r))
@@ -193,9 +249,10 @@ mod tests {
         // Column j holds j, but for an identity rotation (Euler angles 0) of the arm at 38.
         let mut row: Vec<f64> = (0..76).map(|j| j as f64).collect();
         row[41..50].copy_from_slice(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+        let pose: [f64; POSE] = std::array::from_fn(|j| j as f64);
         let got = |kind| {
             let mut x = Vec::new();
-            arm_inputs(&row, 38, kind, &mut x);
+            arm_inputs(&row, 38, kind, &pose, &mut x);
             x
         };
         let euler = [
@@ -207,7 +264,17 @@ mod tests {
             got(ArmInputs::NoRotation),
             [38.0, 39.0, 40.0, 50.0, 51.0, 52.0, 56.0]
         );
-        for kind in [ArmInputs::Euler, ArmInputs::Matrix, ArmInputs::NoRotation] {
+        // Only the centred kind takes the pose off, and only from the 12 pose variables.
+        let centred: Vec<f64> = (0..19)
+            .map(|j| row[38 + j] - if j < POSE { j as f64 } else { 0.0 })
+            .collect();
+        assert_eq!(got(ArmInputs::MatrixCentred), centred);
+        for kind in [
+            ArmInputs::Euler,
+            ArmInputs::Matrix,
+            ArmInputs::NoRotation,
+            ArmInputs::MatrixCentred,
+        ] {
             assert_eq!(got(kind).len(), kind.width());
         }
     }

@@ -6,7 +6,7 @@ use std::io::BufRead;
 
 use crate::config::WeightsMeta;
 use crate::error::{Error, Result};
-use crate::io::kinematics::{parse_value, row_inputs, Z_OVERFLOW};
+use crate::io::kinematics::{parse_value, row_inputs, NO_POSE, Z_OVERFLOW};
 
 /// One frame of a live stream: both arms' z-scored model inputs (for models that take
 /// kinematics) and the video features (for models that take video).
@@ -47,9 +47,11 @@ pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Res
     }
     let (row, feats) = vals.split_at(meta.kin_columns);
     let arms = match (&meta.normalisation, meta.model.variant.uses_kinematics()) {
-        (Some(norm), true) => {
-            Some(row_inputs(row, meta, norm).ok_or_else(|| Error::file(at(), Z_OVERFLOW))?)
-        }
+        // A live model is causal, and no causal model centres on the trial's pose (refused at
+        // load), so nothing is subtracted.
+        (Some(norm), true) => Some(
+            row_inputs(row, meta, norm, &NO_POSE).ok_or_else(|| Error::file(at(), Z_OVERFLOW))?,
+        ),
         _ => None,
     };
     let features = meta

@@ -827,6 +827,48 @@ def test_arm_inputs_by_hand(tmp_path):
     assert export.upsample(export.read_config(tmp_path / "h.safetensors")) == "hold"
 
 
+def test_centred_arm_inputs_take_the_trials_mean_pose_off(tmp_path):
+    import json
+
+    from safetensors.torch import save_file
+
+    from tools import export
+
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(5, 76))
+    c = jigsaws.arm_features(rows, jigsaws.SLAVE_RIGHT, "matrix_centred")
+    raw = rows[:, 57:76]
+    # Position and rotation lose their mean over the rows; velocities and gripper stay as read.
+    assert np.allclose(c[:, :12], raw[:, :12] - raw[:, :12].mean(axis=0)) and np.allclose(c[:, :12].mean(axis=0), 0)
+    assert np.array_equal(c[:, 12:], raw[:, 12:])
+    with pytest.raises(ValueError, match="offline models only"):
+        ModelConfig(arm_inputs="matrix_centred", arm_dim=19, causal=True)
+    # The engine centres too, from format 6 on; an older version with it is refused.
+    cfg = ModelConfig(arm_inputs="matrix_centred", arm_dim=19, **SMALL)
+    norm = {f"{a}_{s}": [0.0 if s == "mean" else 1.0] * 19 for a in ("left", "right") for s in ("mean", "std")}
+    export.save(MRGNet(cfg), tmp_path / "c.safetensors", ["G1", "G2", "G3", "G4", "G5"], norm)
+    assert export.read_config(tmp_path / "c.safetensors")["version"] == 6
+    meta = json.loads(export.metadata(cfg, ["G1", "G2", "G3", "G4", "G5"], norm)["mrgnet"])
+    meta["version"] = 5
+    path = tmp_path / "old.safetensors"
+    save_file({"x": torch.zeros(1)}, str(path), metadata={"mrgnet": json.dumps(meta)})
+    with pytest.raises(ValueError, match="'matrix_centred' needs format version 6"):
+        export.read_config(path)
+
+
+def test_pose_spread_sets_users_offsets_against_the_spread_within_a_user():
+    rng = np.random.default_rng(1)
+    trials = []
+    for user, offset in (("B", 0.0), ("C", 4.0)):
+        for k in range(2):
+            arm = rng.normal(size=(200, 19))
+            arm[:, 3] += offset  # R11: one user holds the instrument turned
+            trials.append(jigsaws.Trial(f"Suturing_{user}00{k}", np.arange(200), np.zeros((200, 1)), arm, arm, np.zeros(200, np.int64)))
+    ratio = jigsaws.pose_spread(trials)["left"]
+    # The two users' means lie 4 apart (std 2 over users) against a std of 1 within each.
+    assert abs(ratio[3] - 2.0) < 0.2 and (np.delete(ratio, 3) < 0.2).all()
+
+
 def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_path, monkeypatch):
     import json
 
