@@ -318,6 +318,26 @@ STAGE_12 = (
     dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_rmsprop", optimizer="rmsprop", lr=1e-3),
     dataclasses.replace(WINNER_11, name="smooth_cosine_mid_s3_unweighted_k33_nearest_matrix_x3_rmsprop", optimizer="rmsprop", lr=1e-3),
 )
+WINNER_12 = WINNER_11
+# Stage 13, declared after stage 12 kept its incumbent (criterion 85.9; the ensemble trained
+# with RMSprop 85.0) and before any stage-13 run; the LOUO rows seen were those seen at stage
+# 12. Two changes of the incumbent, each alone, each as one model and as the ensemble of 3
+# scored from its runs (as in stage 12). The arms' LSTMs back
+# beside their ED-TCNs, at the model's rate (the paper's place): stage 2 moved them to the
+# bottleneck at 10 Hz, where beside they jittered, and every row since has them there; at 3.3 Hz
+# with the smoothing term and kernel 33 that may no longer hold, and the LOUO rows with them
+# beside had the higher accuracy (81.4 against 76.1 at 10 Hz, stage 1's and 2's winners). And each
+# arm's pose centred on its trial's mean (`arm_inputs` "matrix_centred", weights format 6): over
+# fold 1's training trials the std over users of a user's mean rotation element is 1.1 to 1.2
+# times the std within a user (`python -m tools pose-offsets`), so a new user's grip shifts the
+# inputs about as much as the motion does. Seeds 0 to 2 per fold, as stages 10 to 12; the
+# incumbent's stage-11 runs are reused.
+STAGE_13 = (
+    dataclasses.replace(WINNER_9, name="smooth_cosine_s3_unweighted_k33_nearest_matrix", arm_lstm="parallel"),
+    dataclasses.replace(WINNER_9, name="smooth_cosine_mid_s3_unweighted_k33_nearest_centred", arm_inputs="matrix_centred"),
+    dataclasses.replace(WINNER_12, name="smooth_cosine_s3_unweighted_k33_nearest_matrix_x3", arm_lstm="parallel"),
+    dataclasses.replace(WINNER_12, name="smooth_cosine_mid_s3_unweighted_k33_nearest_centred_x3", arm_inputs="matrix_centred"),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -368,6 +388,7 @@ STAGES = (
     Stage(WINNER_9, STAGE_10, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_10, STAGE_11, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_11, STAGE_12, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_12, STAGE_13, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -382,7 +403,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 
