@@ -555,10 +555,10 @@ epochs and their two levels). The candidates change only the optimiser, with its
 cosine schedule, clipping and weight decay stay): the ensemble of 3 so trained, and one such
 model, which the ensemble is scored from and which is an entrant too. Seeds 0 to 2 per fold, as
 in stages 10 and 11; the incumbent's stage-11 runs are reused.""",
-    13: """Declared after stage 12 kept its incumbent (criterion 85.9; the ensemble trained with RMSprop
-85.0) and before any stage-13 run; the LOUO rows seen were those seen at stage 12. Two changes of the incumbent, each alone, each as one model and as
-the ensemble of 3 scored from its runs (as in stage 12). The arms' LSTMs back beside their
-ED-TCNs at the model's rate (`arm_lstm` parallel, the paper's place): stage 2 moved them to the
+    13: """Declared after stage 12 kept its incumbent (criterion 85.9; the ensemble trained with
+RMSprop 85.0) and before any stage-13 run; the LOUO rows seen were those seen at stage 12. Two
+changes of the incumbent, each alone, each as one model and as the ensemble of 3 scored from its
+runs (as in stage 12). The arms' LSTMs back beside their ED-TCNs at the model's rate (`arm_lstm` parallel, the paper's place): stage 2 moved them to the
 bottleneck at 10 Hz, where beside they jittered, and every choice since has them there; at
 3.3 Hz, with the smoothing term and kernel 33, that may no longer hold, and the LOUO rows with
 them beside had the higher accuracy (81.4 against 76.1 at 10 Hz, stage 1's and stage 2's
