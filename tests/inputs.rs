@@ -7,7 +7,8 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use common::{ctx, fixture};
-use mrgnet::io::features::read_features;
+use mrgnet::io::features::{read_features, Features};
+use mrgnet::io::jigsaws::trial_from_parts;
 use mrgnet::io::kinematics::{model_inputs, parse_kinematics};
 use mrgnet::model::{Inputs, Session, Video, Weights};
 use mrgnet::{Context, ContextOptions};
@@ -514,7 +515,7 @@ fn kinematics_shorter_than_the_video_is_refused() {
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("k.txt: has 3 rows (frames), but sample frame 3 is needed"),
+        e.contains("k.txt: has 3 rows (frames), but frame 3 is needed"),
         "{e}"
     );
     let kin = parse_kinematics("k.txt", &format!("{}\n", vec!["0.25"; 70].join(" ")), 70).unwrap();
@@ -530,8 +531,8 @@ fn a_centred_model_takes_the_trials_mean_pose_off() {
         "features_mrgnet_bottleneck_matrix.weights.safetensors",
     ))
     .unwrap();
-    // Row i holds i + column / 100: the mean pose over rows 0 to 5 is 2.5 + column / 100.
-    let text: String = (0..6)
+    // Row i holds i + column / 100: over rows 0, 3, ..., 15 the mean pose is 7.5 + column / 100.
+    let text: String = (0..18)
         .map(|i| {
             let row: Vec<String> = (0..76)
                 .map(|c| format!("{}", i as f64 + c as f64 / 100.0))
@@ -540,36 +541,70 @@ fn a_centred_model_takes_the_trials_mean_pose_off() {
         })
         .collect();
     let kin = parse_kinematics("k.txt", &text, 76).unwrap();
-    let norm = w.meta.normalisation.clone().unwrap();
-    let z = |x: f64, j: usize| ((x - norm.left_mean[j] as f64) / norm.left_std[j] as f64) as f32;
-    let first = w.meta.left_first_column;
-    // Samples 0 and 3 of the 6 rows the trial's features give: the mean is over all 6.
-    let (plain, _) = model_inputs(&kin, &[0, 3], &[0, 1, 2, 3, 4, 5], &w.meta).unwrap();
+    // Six feature rows at frames 0, 3, ..., 15; a model at a third of their rate takes rows 0
+    // and 3 (frames 0 and 9), and centres on all six, as the training tool does.
+    let feats = || Features {
+        path: "f.safetensors".into(),
+        t: 6,
+        dim: 128,
+        data: vec![0.5; 6 * 128],
+        frames: Some((0..6).map(|r| 3 * r).collect()),
+    };
+    w.meta.sample_rate_hz = w.meta.feature_rate_hz / 3.0;
+    let inputs = |meta: &mrgnet::config::WeightsMeta| {
+        let t = trial_from_parts("T", feats(), Some(&kin), None, meta).unwrap();
+        assert_eq!(t.frames, [0, 9]);
+        (t.inputs.left.unwrap(), t.inputs.right.unwrap())
+    };
+    let plain = inputs(&w.meta);
     w.meta.model.arm_inputs = mrgnet::config::ArmInputs::MatrixCentred;
-    let (centred, _) = model_inputs(&kin, &[0, 3], &[0, 1, 2, 3, 4, 5], &w.meta).unwrap();
-    for (s, i) in [0.0, 3.0].into_iter().enumerate() {
-        for j in 0..19 {
-            let raw = i + (first + j) as f64 / 100.0;
-            let want = if j < 12 {
-                raw - (2.5 + (first + j) as f64 / 100.0)
-            } else {
-                raw
-            };
-            assert!((plain[s * 19 + j] - z(raw, j)).abs() < 1e-6);
-            assert!(
-                (centred[s * 19 + j] - z(want, j)).abs() < 1e-6,
-                "sample {s}, input {j}"
-            );
+    let centred = inputs(&w.meta);
+    let norm = w.meta.normalisation.clone().unwrap();
+    let arms = [
+        (
+            w.meta.left_first_column,
+            &norm.left_mean,
+            &norm.left_std,
+            &plain.0,
+            &centred.0,
+        ),
+        (
+            w.meta.right_first_column,
+            &norm.right_mean,
+            &norm.right_std,
+            &plain.1,
+            &centred.1,
+        ),
+    ];
+    for (first, mean, std, plain, centred) in arms {
+        let z = |x: f64, j: usize| ((x - mean[j] as f64) / std[j] as f64) as f32;
+        for (s, frame) in [0.0, 9.0].into_iter().enumerate() {
+            for j in 0..19 {
+                let raw = frame + (first + j) as f64 / 100.0;
+                let pose = 7.5 + (first + j) as f64 / 100.0;
+                let want = if j < 12 { raw - pose } else { raw };
+                assert!((plain[s * 19 + j] - z(raw, j)).abs() < 1e-5);
+                assert!(
+                    (centred[s * 19 + j] - z(want, j)).abs() < 1e-5,
+                    "column {}, sample {s}: {} against {}",
+                    first + j,
+                    centred[s * 19 + j],
+                    z(want, j)
+                );
+            }
         }
     }
-    // A row the mean needs past the kinematics' end is refused like a sample's.
-    let e = model_inputs(&kin, &[0], &[0, 6], &w.meta)
+    // A row the mean needs past the kinematics' end is refused like a sample's; a model that
+    // does not centre needs only its samples.
+    let e = model_inputs(&kin, &[0], &[0, 18], &w.meta)
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("k.txt: has 6 rows (frames), but sample frame 6 is needed"),
+        e.contains("k.txt: has 18 rows (frames), but frame 18 is needed"),
         "{e}"
     );
+    w.meta.model.arm_inputs = mrgnet::config::ArmInputs::Matrix;
+    assert!(model_inputs(&kin, &[0], &[0, 18], &w.meta).is_ok());
 }
 
 #[test]

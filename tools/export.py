@@ -148,8 +148,11 @@ def read_config(path: Path) -> dict:
         raise ValueError(f"{path}: unknown upsample {cfg['upsample']!r} (expected 'hold' or 'nearest')")
     if cfg.get("upsample", "hold") != "hold" and cfg.get("model", {}).get("causal"):
         raise ValueError(f"{path}: upsample {cfg['upsample']!r} applies to offline models only; this one is causal")
-    if cfg.get("model", {}).get("arm_inputs") == "matrix_centred" and cfg["version"] < 6:
-        raise ValueError(f"{path}: arm_inputs 'matrix_centred' needs format version 6; this file is version {cfg['version']}")
+    if cfg.get("model", {}).get("arm_inputs") == "matrix_centred":
+        if cfg["version"] < 6:
+            raise ValueError(f"{path}: arm_inputs 'matrix_centred' needs format version 6; this file is version {cfg['version']}")
+        if cfg["model"].get("causal"):
+            raise ValueError(f"{path}: arm_inputs 'matrix_centred' takes the trial's mean pose: offline models only; this one is causal")
     if "members" in cfg and cfg["version"] < 5:
         raise ValueError(f"{path}: 'members' needs format version 5; this file is version {cfg['version']}")
     k = cfg.get("members", 1)

@@ -106,9 +106,9 @@ pub type ArmPoses = [[f64; POSE]; 2];
 /// What models other than `matrix_centred` subtract: nothing.
 pub const NO_POSE: ArmPoses = [[0.0; POSE]; 2];
 
-/// Each arm's mean pose over the rows at `frames` (all in range) for a `matrix_centred` model,
-/// as the training tool centres a trial; [`NO_POSE`] for the other kinds.
-pub fn mean_poses(kin: &Kinematics, frames: &[usize], meta: &WeightsMeta) -> ArmPoses {
+/// Each arm's mean pose over the rows at `trial_rows` (in range, at least one) for a
+/// `matrix_centred` model, as the training tool centres a trial; [`NO_POSE`] for the other kinds.
+fn mean_poses(kin: &Kinematics, trial_rows: &[usize], meta: &WeightsMeta) -> ArmPoses {
     if meta.model.arm_inputs != ArmInputs::MatrixCentred {
         return NO_POSE;
     }
@@ -117,12 +117,12 @@ pub fn mean_poses(kin: &Kinematics, frames: &[usize], meta: &WeightsMeta) -> Arm
         .iter_mut()
         .zip([meta.left_first_column, meta.right_first_column])
     {
-        for &f in frames {
+        for &f in trial_rows {
             for (p, x) in pose.iter_mut().zip(&kin.row(f)[first..first + POSE]) {
                 *p += x;
             }
         }
-        pose.iter_mut().for_each(|p| *p /= frames.len() as f64);
+        pose.iter_mut().for_each(|p| *p /= trial_rows.len() as f64);
     }
     poses
 }
@@ -157,8 +157,9 @@ pub fn arm_inputs(
 }
 
 /// `[T, arm_dim]` z-scored inputs of both arms at the given 30 Hz frame numbers; a
-/// `matrix_centred` model's trial pose is the mean over the rows at `trial_rows` (every row of
-/// the trial's features, `frames` among them, as the training tool centres).
+/// `matrix_centred` model's trial pose is the mean over the rows at `trial_rows`, every row the
+/// trial is read at (`frames` among them): a features file's rows, as the training tool
+/// centres, or without one, every feature-rate row from the start to the end of the inputs.
 pub fn model_inputs(
     kin: &Kinematics,
     frames: &[usize],
@@ -178,8 +179,16 @@ pub fn model_inputs(
             ),
         ));
     }
-    if let Some(&f) = frames.iter().chain(trial_rows).find(|&&f| f >= kin.len()) {
-        return Err(Error::file(&kin.path, format!("has {} rows (frames), but sample frame {f} is needed: video and kinematics lengths do not match", kin.len())));
+    // Only a centred model reads the rows between its samples.
+    let centred = meta.model.arm_inputs == ArmInputs::MatrixCentred;
+    let needed = if centred { trial_rows } else { &[] };
+    if let Some(&f) = frames.iter().chain(needed).find(|&&f| f >= kin.len()) {
+        return Err(Error::file(&kin.path, format!("has {} rows (frames), but frame {f} is needed: video and kinematics lengths do not match", kin.len())));
+    }
+    if centred && trial_rows.is_empty() {
+        return Err(Error::usage(
+            "arm_inputs 'matrix_centred': no rows of the trial to take its mean pose over",
+        ));
     }
     let poses = mean_poses(kin, trial_rows, meta);
     let n = frames.len() * meta.model.arm_dim;

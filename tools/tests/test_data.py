@@ -33,6 +33,21 @@ def test_fold_1_loads_aligned_modalities():
     assert t.frames[0] == 80 and vocab[t.labels[0]] == "G1"
 
 
+@needs_data
+def test_a_centred_trial_is_centred_over_every_feature_row_before_any_stride():
+    vocab = jigsaws.vocabulary(ROOT)
+    feats = jigsaws.load_features(ROOT, 1)
+    raw = jigsaws.load_trial(ROOT, "Suturing_B001", feats, vocab, arm_inputs="matrix")
+    t = jigsaws.load_trial(ROOT, "Suturing_B001", feats, vocab, arm_inputs="matrix_centred")
+    for arm in ("left", "right"):
+        c, r = getattr(t, arm), getattr(raw, arm)
+        assert np.allclose(c[:, :12].mean(axis=0), 0, atol=1e-9) and np.array_equal(c[:, 12:], r[:, 12:])
+        assert np.allclose(c[:, :12], r[:, :12] - r[:, :12].mean(axis=0))
+    # A model at a third of the rate takes every 3rd row of the trial so centred (what the
+    # engine reads: the mean over the features' rows, not over the rows taken).
+    assert np.array_equal(t.every(3).left, t.left[::3]) and not np.allclose(t.every(3).left[:, :12].mean(axis=0), 0, atol=1e-6)
+
+
 def test_euler_angles_of_known_rotations():
     c, s = np.cos(0.3), np.sin(0.3)
     rz = np.array([c, -s, 0, s, c, 0, 0, 0, 1.0])

@@ -872,19 +872,25 @@ def test_centred_arm_inputs_take_the_trials_mean_pose_off(tmp_path):
     save_file({"x": torch.zeros(1)}, str(path), metadata={"mrgnet": json.dumps(meta)})
     with pytest.raises(ValueError, match="'matrix_centred' needs format version 6"):
         export.read_config(path)
+    meta["version"], meta["model"]["causal"] = 6, True
+    save_file({"x": torch.zeros(1)}, str(path), metadata={"mrgnet": json.dumps(meta)})
+    with pytest.raises(ValueError, match="offline models only; this one is causal"):
+        export.read_config(path)
 
 
 def test_pose_spread_sets_users_offsets_against_the_spread_within_a_user():
     rng = np.random.default_rng(1)
     trials = []
-    for user, offset in (("B", 0.0), ("C", 4.0)):
-        for k in range(2):
-            arm = rng.normal(size=(200, 19))
-            arm[:, 3] += offset  # R11: one user holds the instrument turned
-            trials.append(jigsaws.Trial(f"Suturing_{user}00{k}", np.arange(200), np.zeros((200, 1)), arm, arm, np.zeros(200, np.int64)))
+    # R11: user C holds the instrument turned by 4 on average; each trial of a user by 2 more or less.
+    for user, offsets in (("B", (-2.0, 2.0)), ("C", (2.0, 6.0))):
+        for k, offset in enumerate(offsets):
+            arm = rng.normal(size=(2000, 19))
+            arm[:, 3] += offset
+            trials.append(jigsaws.Trial(f"Suturing_{user}00{k}", np.arange(2000), np.zeros((2000, 1)), arm, arm, np.zeros(2000, np.int64)))
     ratio = jigsaws.pose_spread(trials)["left"]
-    # The two users' means lie 4 apart (std 2 over users) against a std of 1 within each.
-    assert abs(ratio[3] - 2.0) < 0.2 and (np.delete(ratio, 3) < 0.2).all()
+    # Users' means 0 and 4: std 2 over users, against sqrt(1 + 4) within each (by trial it
+    # would be 2.8 against 1).
+    assert abs(ratio[3] - 2 / 5**0.5) < 0.05 and (np.delete(ratio, 3) < 0.1).all()
 
 
 def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_path, monkeypatch):
