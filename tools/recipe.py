@@ -338,6 +338,20 @@ STAGE_13 = (
     dataclasses.replace(WINNER_12, name="smooth_cosine_s3_unweighted_k33_nearest_matrix_x3", arm_lstm="parallel"),
     dataclasses.replace(WINNER_12, name="smooth_cosine_mid_s3_unweighted_k33_nearest_centred_x3", arm_inputs="matrix_centred"),
 )
+WINNER_13 = WINNER_12
+# Stage 14, declared after stage 13 kept its incumbent (criterion 85.9; the centred ensemble 84.1,
+# the ensemble with the LSTMs beside 82.1) and before any stage-14 run; the LOUO rows seen were
+# those seen at stage 12 (GCN-KV's folds 3 to 6 with stage 9's recipe ran meanwhile, unread). With the LSTMs beside, the ensemble had the best validation accuracy
+# of the stage (82.5 against the incumbent's 80.6, the mean over C, F, I) but lost in edit,
+# most on I (70.4 against 86.1), as the LSTMs beside lost edit on I at 10 Hz in stage 1 until
+# stage 1's dropout of 0.5 on their output (edit on I 58.0 to 69.9). The one candidate is stage
+# 13's with that dropout, as one model and as the ensemble of 3 scored from its runs: two
+# changes of the incumbent (the LSTMs' place and their dropout), one of stage 13's candidate.
+# Seeds 0 to 2 per fold; the incumbent's stage-11 runs are reused.
+STAGE_14 = (
+    dataclasses.replace(STAGE_13[0], name="smooth_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix", lstm_dropout=0.5),
+    dataclasses.replace(STAGE_13[2], name="smooth_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3", lstm_dropout=0.5),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -389,6 +403,7 @@ STAGES = (
     Stage(WINNER_10, STAGE_11, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_11, STAGE_12, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_12, STAGE_13, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_13, STAGE_14, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -403,7 +418,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

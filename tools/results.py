@@ -92,8 +92,11 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   eighth labels the skipped 10 Hz samples by the nearest sample taken; its ninth gives the
   arms their recorded rotation matrices in place of Euler angles, whose yaw wraps by 2 pi
   hundreds of times in the training trials; its tenth, on 3 seeds per validation fold, keeps
-  the paper's batches and weight decay; and its eleventh averages the class probabilities of 3
-  models trained from consecutive seeds. Not tried: a bidirectional LSTM
+  the paper's batches and weight decay; its eleventh averages the class probabilities of 3
+  models trained from consecutive seeds; its twelfth trains with Lea et al.'s optimiser,
+  RMSprop; and its thirteenth puts the arms' LSTMs back beside their ED-TCNs at 3.3 Hz, or
+  centres each arm's pose on its trial's mean, as users hold the instruments differently. Not
+  tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
@@ -567,6 +570,15 @@ format 6): over fold 1's training trials the std over users of a user's mean rot
 1.1 to 1.2 times the std within a user (`python -m tools pose-offsets`), so a new user's grip
 shifts the inputs about as much as the motion does. Seeds 0 to 2 per fold, as in stages 10 to
 12; the incumbent's stage-11 runs are reused.""",
+    14: """Declared after stage 13 kept its incumbent (criterion 85.9; the centred ensemble 84.1, the
+ensemble with the LSTMs beside 82.1) and before any stage-14 run; the LOUO rows seen were those
+seen at stage 12 (GCN-KV's folds 3 to 6 with stage 9's recipe ran meanwhile, unread). With the LSTMs beside, the ensemble had the best validation accuracy of the
+stage (82.5 against the incumbent's 80.6, the mean over C, F, I) but lost in edit, most on I
+(70.4 against 86.1), as the LSTMs beside lost edit on I at 10 Hz in stage 1 until stage 1's
+dropout of 0.5 on their output (edit on I 58.0 to 69.9). The one candidate is stage 13's with
+that dropout, as one model and as the ensemble of 3 scored from its runs: two changes of the
+incumbent (the LSTMs' place and their dropout), one of stage 13's candidate. Seeds 0 to 2 per
+fold; the incumbent's stage-11 runs are reused.""",
 }
 
 
