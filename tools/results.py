@@ -94,9 +94,10 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   hundreds of times in the training trials; its tenth, on 3 seeds per validation fold, keeps
   the paper's batches and weight decay; its eleventh averages the class probabilities of 3
   models trained from consecutive seeds; its twelfth trains with Lea et al.'s optimiser,
-  RMSprop; and its thirteenth puts the arms' LSTMs back beside their ED-TCNs at 3.3 Hz, or
-  centres each arm's pose on its trial's mean, as users hold the instruments differently. Not
-  tried: a bidirectional LSTM
+  RMSprop; its thirteenth puts the arms' LSTMs back beside their ED-TCNs at 3.3 Hz, or centres
+  each arm's pose on its trial's mean, as users hold the instruments differently; and its
+  fourteenth gives the LSTMs beside stage 1's dropout on their output. Not tried: a
+  bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
