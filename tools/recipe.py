@@ -352,6 +352,19 @@ STAGE_14 = (
     dataclasses.replace(STAGE_13[0], name="smooth_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix", lstm_dropout=0.5),
     dataclasses.replace(STAGE_13[2], name="smooth_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3", lstm_dropout=0.5),
 )
+WINNER_14 = WINNER_13
+# Stage 15, declared after stage 14 kept its incumbent (criterion 85.9; the candidate's ensemble
+# 84.0) and before any stage-15 run; the LOUO rows seen were those seen at stage 14 and GCN-KV's
+# folds 1 to 4 with stage 9's recipe. With stage 1's dropout the ensemble with the LSTMs beside
+# kept the accuracy (83.1 against the incumbent's 80.6, the mean over C, F, I) and gained edit
+# on I (75.3 against 70.4 without it), still short of the incumbent's (86.1). Stage 2 raised the
+# smoothing weight from 0.15 to 0.5 with the LSTMs beside at 10 Hz and gained edit on I (69.9 to
+# 76.4). The one candidate is stage 14's with that weight, as one model and as the ensemble of 3
+# scored from its runs. Seeds 0 to 2 per fold; the incumbent's stage-11 runs are reused.
+STAGE_15 = (
+    dataclasses.replace(STAGE_14[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix", smooth_weight=0.5),
+    dataclasses.replace(STAGE_14[1], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3", smooth_weight=0.5),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -404,6 +417,7 @@ STAGES = (
     Stage(WINNER_11, STAGE_12, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_12, STAGE_13, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_13, STAGE_14, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_14, STAGE_15, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -418,7 +432,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

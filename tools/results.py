@@ -96,8 +96,8 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   models trained from consecutive seeds; its twelfth trains with Lea et al.'s optimiser,
   RMSprop; its thirteenth puts the arms' LSTMs back beside their ED-TCNs at 3.3 Hz, or centres
   each arm's pose on its trial's mean, as users hold the instruments differently; and its
-  fourteenth gives the LSTMs beside stage 1's dropout on their output. Not tried: a
-  bidirectional LSTM
+  fourteenth gives the LSTMs beside stage 1's dropout on their output, and its fifteenth
+  stage 2's stronger smoothing too. Not tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
@@ -580,6 +580,14 @@ dropout of 0.5 on their output (edit on I 58.0 to 69.9). The one candidate is st
 that dropout, as one model and as the ensemble of 3 scored from its runs: two changes of the
 incumbent (the LSTMs' place and their dropout), one of stage 13's candidate. Seeds 0 to 2 per
 fold; the incumbent's stage-11 runs are reused.""",
+    15: """Declared after stage 14 kept its incumbent (criterion 85.9; the candidate's ensemble 84.0)
+and before any stage-15 run; the LOUO rows seen were those seen at stage 14 and GCN-KV's folds 1
+to 4 with stage 9's recipe. With stage 1's dropout the ensemble with the LSTMs beside kept the
+accuracy (83.1 against the incumbent's 80.6, the mean over C, F, I) and gained edit on I (75.3
+against 70.4 without it), still short of the incumbent's (86.1). Stage 2 raised the smoothing
+weight from 0.15 to 0.5 with the LSTMs beside at 10 Hz and gained edit on I (69.9 to 76.4). The
+one candidate is stage 14's with that weight, as one model and as the ensemble of 3 scored from
+its runs. Seeds 0 to 2 per fold; the incumbent's stage-11 runs are reused.""",
 }
 
 

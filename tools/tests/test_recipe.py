@@ -36,7 +36,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 12
+    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 13
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -288,9 +288,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 14, whose incumbent is stage 13's winner.
+    # Without --stage, the last stage: stage 15, whose incumbent is stage 14's winner.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[13].incumbent,) + STAGES[13].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[14].incumbent,) + STAGES[14].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -312,10 +312,10 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "15", "--results", str(tmp_path)]) == 2
-    assert "no stage 15: the offline search has stages 1 to 14" in capsys.readouterr().err
+    assert main(["tune", "--stage", "16", "--results", str(tmp_path)]) == 2
+    assert "no stage 16: the offline search has stages 1 to 15" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 14" in capsys.readouterr().err
+    assert "no stage 0: the offline search has stages 1 to 15" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
@@ -822,6 +822,16 @@ def test_stage_fourteen_gives_the_lstms_beside_stage_ones_dropout():
     for c, base in ((single, STAGE_13[0]), (ensemble, STAGE_13[2])):
         assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"lstm_dropout": 0.5}
     assert single.arm_lstm == "parallel" and ensemble.members == 3
+    assert training_twin(ensemble) is single and training_twin(single) is single
+
+
+def test_stage_fifteen_smooths_stage_fourteens_candidate_more():
+    from tools.recipe import STAGE_14, STAGE_15, WINNER_14, training_twin
+
+    assert STAGES[14].incumbent is WINNER_14 and STAGES[14].seeds == (0, 1, 2) and STAGES[14].features == "unseen"
+    single, ensemble = STAGE_15
+    for c, base in ((single, STAGE_14[0]), (ensemble, STAGE_14[1])):
+        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"smooth_weight": 0.5}
     assert training_twin(ensemble) is single and training_twin(single) is single
 
 
