@@ -50,9 +50,13 @@ pub const ARM_INPUTS: &[&str] = &[
     "features_tcn_kv_no_rotation",
 ];
 
-/// An ensemble of three (weights format 5): each member's intermediates and logits, and the
-/// ensemble's logits, the log of the members' mean probabilities.
-const ENSEMBLE: &str = "features_mrgnet_bottleneck_matrix_ensemble";
+/// Ensembles of three (weights format 5), with the LSTMs at the bottleneck and beside: each
+/// member's intermediates and logits, and the ensemble's logits, the log of the members' mean
+/// probabilities.
+const ENSEMBLES: &[&str] = &[
+    "features_mrgnet_bottleneck_matrix_ensemble",
+    "features_mrgnet_matrix_ensemble",
+];
 
 fn check(case: &str) {
     let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
@@ -136,7 +140,9 @@ fn golden_arm_inputs() {
 
 #[test]
 fn golden_ensemble() {
-    check(ENSEMBLE);
+    for case in ENSEMBLES {
+        check(case);
+    }
 }
 
 #[test]
@@ -178,7 +184,8 @@ fn one_inference_is_one_submit_and_one_read_back() {
 
 #[test]
 fn an_ensemble_is_one_submit_and_one_read_back_too() {
-    let weights = Weights::load(&fixture(&format!("{ENSEMBLE}.weights.safetensors"))).unwrap();
+    let weights =
+        Weights::load(&fixture(&format!("{}.weights.safetensors", ENSEMBLES[0]))).unwrap();
     assert_eq!(weights.meta.members, 3);
     let session =
         Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &weights).unwrap();

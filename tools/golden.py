@@ -53,10 +53,12 @@ def cases():
     yield "features_tcn_kv_no_rotation", ModelConfig(variant="tcn_kv", arm_inputs="no_rotation", arm_dim=7, **SMALL), 14, 21
     # An ensemble of the shipped model's kind (format 5).
     yield "features_mrgnet_bottleneck_matrix_ensemble", ModelConfig(arm_inputs="matrix", arm_dim=19, **mid), 15, 45
+    # And of stage 15's choice, the LSTMs beside their ED-TCNs.
+    yield "features_mrgnet_matrix_ensemble", ModelConfig(arm_inputs="matrix", arm_dim=19, **SMALL), 18, 45
 
 
 # Cases whose file is an ensemble (format 5), and how many members; member i is seeded seed + i.
-ENSEMBLES = {"features_mrgnet_bottleneck_matrix_ensemble": 3}
+ENSEMBLES = {"features_mrgnet_bottleneck_matrix_ensemble": 3, "features_mrgnet_matrix_ensemble": 3}
 
 
 def randomise_batchnorm(model: MRGNet, g: torch.Generator) -> None:
