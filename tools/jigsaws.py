@@ -33,6 +33,11 @@ POSE = slice(0, 12)
 DEFAULT_ROOT = Path(__file__).resolve().parent.parent.parent / "shared" / "jigsaws"
 
 
+def user_of(trial: str) -> str:
+    """`Suturing_C003` -> `C`."""
+    return trial.rsplit("_", 1)[-1][:1]
+
+
 class DataError(ValueError):
     """A data file is missing or malformed; the message names it."""
 
@@ -292,7 +297,7 @@ def pose_spread(trials: list[Trial]) -> dict[str, np.ndarray]:
     for arm in ("left", "right"):
         by_user: dict[str, list[np.ndarray]] = {}
         for t in trials:
-            by_user.setdefault(t.name.rsplit("_", 1)[-1][:1], []).append(getattr(t, arm))
+            by_user.setdefault(user_of(t.name), []).append(getattr(t, arm))
         rows = [np.concatenate(v) for v in by_user.values()]
         between = np.std([r.mean(axis=0) for r in rows], axis=0)
         within = np.mean([r.std(axis=0) for r in rows], axis=0)

@@ -457,11 +457,6 @@ TUNE_FOLDS = (1, 4, 7)
 USERS = "BCDEFGHI"  # LOUO split k leaves out the k-th
 
 
-def user_of(trial: str) -> str:
-    """`Suturing_C003` -> `C`."""
-    return trial.rsplit("_", 1)[-1][:1]
-
-
 def validation_user(split: int) -> str:
     return USERS[split % len(USERS)]
 

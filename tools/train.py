@@ -23,9 +23,10 @@ import torch
 import torch.nn.functional as F
 
 from . import export, jigsaws
+from .jigsaws import user_of
 from .metrics import METRICS, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
-from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, training_twin, unseen_features_split, user_of, validation_user
+from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, training_twin, unseen_features_split, validation_user
 
 IGNORE = -100
 

@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from tools import jigsaws
+from tools.jigsaws import user_of
 from tools.model import ModelConfig, MRGNet
-from tools.recipe import CANDIDATES, PAPER, RECIPES, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, user_of, validation_user
+from tools.recipe import CANDIDATES, PAPER, RECIPES, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, validation_user
 from tools.train import IGNORE, accumulate_batch, batch_tensors, row_name, split_validation, train_model
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
