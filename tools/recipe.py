@@ -341,13 +341,14 @@ STAGE_13 = (
 WINNER_13 = WINNER_12
 # Stage 14, declared after stage 13 kept its incumbent (criterion 85.9; the centred ensemble 84.1,
 # the ensemble with the LSTMs beside 82.1) and before any stage-14 run; the LOUO rows seen were
-# those seen at stage 12 (GCN-KV's folds 3 to 6 with stage 9's recipe ran meanwhile, unread). With the LSTMs beside, the ensemble had the best validation accuracy
-# of the stage (82.5 against the incumbent's 80.6, the mean over C, F, I) but lost in edit,
-# most on I (70.4 against 86.1), as the LSTMs beside lost edit on I at 10 Hz in stage 1 until
-# stage 1's dropout of 0.5 on their output (edit on I 58.0 to 69.9). The one candidate is stage
-# 13's with that dropout, as one model and as the ensemble of 3 scored from its runs: two
-# changes of the incumbent (the LSTMs' place and their dropout), one of stage 13's candidate.
-# Seeds 0 to 2 per fold; the incumbent's stage-11 runs are reused.
+# those seen at stage 12 (GCN-KV's folds 3 to 6 with stage 9's recipe ran meanwhile, unread). With
+# the LSTMs beside, the ensemble had the best validation accuracy of the stage (82.5 against the
+# incumbent's 80.6, the mean over C, F, I) but lost in edit, most on I (70.4 against 86.1), as the
+# LSTMs beside lost edit on I at 10 Hz in stage 1 until stage 1's dropout of 0.5 on their output
+# (edit on I 58.0 to 69.9). The one candidate is stage 13's with that dropout, as one model and as
+# the ensemble of 3 scored from its runs: two changes of the incumbent (the LSTMs' place and their
+# dropout), one of stage 13's candidate. Seeds 0 to 2 per fold; the incumbent's stage-11 runs are
+# reused.
 STAGE_14 = (
     dataclasses.replace(STAGE_13[0], name="smooth_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix", lstm_dropout=0.5),
     dataclasses.replace(STAGE_13[2], name="smooth_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3", lstm_dropout=0.5),

@@ -559,27 +559,29 @@ epochs and their two levels). The candidates change only the optimiser, with its
 cosine schedule, clipping and weight decay stay): the ensemble of 3 so trained, and one such
 model, which the ensemble is scored from and which is an entrant too. Seeds 0 to 2 per fold, as
 in stages 10 and 11; the incumbent's stage-11 runs are reused.""",
-    13: """Declared after stage 12 kept its incumbent (criterion 85.9; the ensemble trained with
-RMSprop 85.0) and before any stage-13 run; the LOUO rows seen were those seen at stage 12. Two
-changes of the incumbent, each alone, each as one model and as the ensemble of 3 scored from its
-runs (as in stage 12). The arms' LSTMs back beside their ED-TCNs at the model's rate (`arm_lstm` parallel, the paper's place): stage 2 moved them to the
-bottleneck at 10 Hz, where beside they jittered, and every choice since has them there; at
-3.3 Hz, with the smoothing term and kernel 33, that may no longer hold, and the LOUO rows with
-them beside had the higher accuracy (81.4 against 76.1 at 10 Hz, stage 1's and stage 2's
-winners). And each arm's pose centred on its trial's mean (`arm_inputs` matrix_centred, weights
-format 6): over fold 1's training trials the std over users of a user's mean rotation element is
-1.1 to 1.2 times the std within a user (`python -m tools pose-offsets`), so a new user's grip
-shifts the inputs about as much as the motion does. Seeds 0 to 2 per fold, as in stages 10 to
-12; the incumbent's stage-11 runs are reused.""",
+    13: """Declared after stage 12 kept its incumbent (criterion 85.9; the ensemble trained with RMSprop
+85.0) and before any stage-13 run; the LOUO rows seen were those seen at stage 12. Two changes
+of the incumbent, each alone, each as one model and as the ensemble of 3 scored from its runs
+(as in stage 12). The arms' LSTMs back beside their ED-TCNs at the model's rate (`arm_lstm`
+parallel, the paper's place): stage 2 moved them to the bottleneck at 10 Hz, where beside they
+jittered, and every choice since has them there; at 3.3 Hz, with the smoothing term and kernel
+33, that may no longer hold, and the LOUO rows with them beside had the higher accuracy (81.4
+against 76.1 at 10 Hz, stage 1's and stage 2's winners). And each arm's pose centred on its
+trial's mean (`arm_inputs` matrix_centred, weights format 6): over fold 1's training trials the
+std over users of a user's mean rotation element is 1.1 to 1.2 times the std within a user
+(`python -m tools pose-offsets`), so a new user's grip shifts the inputs about as much as the
+motion does. Seeds 0 to 2 per fold, as in stages 10 to 12; the incumbent's stage-11 runs are
+reused.""",
     14: """Declared after stage 13 kept its incumbent (criterion 85.9; the centred ensemble 84.1, the
 ensemble with the LSTMs beside 82.1) and before any stage-14 run; the LOUO rows seen were those
-seen at stage 12 (GCN-KV's folds 3 to 6 with stage 9's recipe ran meanwhile, unread). With the LSTMs beside, the ensemble had the best validation accuracy of the
-stage (82.5 against the incumbent's 80.6, the mean over C, F, I) but lost in edit, most on I
-(70.4 against 86.1), as the LSTMs beside lost edit on I at 10 Hz in stage 1 until stage 1's
-dropout of 0.5 on their output (edit on I 58.0 to 69.9). The one candidate is stage 13's with
-that dropout, as one model and as the ensemble of 3 scored from its runs: two changes of the
-incumbent (the LSTMs' place and their dropout), one of stage 13's candidate. Seeds 0 to 2 per
-fold; the incumbent's stage-11 runs are reused.""",
+seen at stage 12 (GCN-KV's folds 3 to 6 with stage 9's recipe ran meanwhile, unread). With the
+LSTMs beside, the ensemble had the best validation accuracy of the stage (82.5 against the
+incumbent's 80.6, the mean over C, F, I) but lost in edit, most on I (70.4 against 86.1), as the
+LSTMs beside lost edit on I at 10 Hz in stage 1 until stage 1's dropout of 0.5 on their output
+(edit on I 58.0 to 69.9). The one candidate is stage 13's with that dropout, as one model and as
+the ensemble of 3 scored from its runs: two changes of the incumbent (the LSTMs' place and their
+dropout), one of stage 13's candidate. Seeds 0 to 2 per fold; the incumbent's stage-11 runs are
+reused.""",
     15: """Declared after stage 14 kept its incumbent (criterion 85.9; the candidate's ensemble 84.0)
 and before any stage-15 run; the LOUO rows seen were those seen at stage 14 and GCN-KV's folds 1
 to 4 with stage 9's recipe. With stage 1's dropout the ensemble with the LSTMs beside kept the
