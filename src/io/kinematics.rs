@@ -106,12 +106,9 @@ pub type ArmPoses = [[f64; POSE]; 2];
 /// What models other than `matrix_centred` subtract: nothing.
 pub const NO_POSE: ArmPoses = [[0.0; POSE]; 2];
 
-/// Each arm's mean pose over the rows at `trial_rows` (in range, at least one) for a
-/// `matrix_centred` model, as the training tool centres a trial; [`NO_POSE`] for the other kinds.
+/// Each arm's mean pose over the rows at `trial_rows` (in range, at least one), what a
+/// `matrix_centred` model subtracts, as the training tool centres a trial.
 fn mean_poses(kin: &Kinematics, trial_rows: &[usize], meta: &WeightsMeta) -> ArmPoses {
-    if meta.model.arm_inputs != ArmInputs::MatrixCentred {
-        return NO_POSE;
-    }
     let mut poses = NO_POSE;
     for (pose, first) in poses
         .iter_mut()
@@ -185,12 +182,15 @@ pub fn model_inputs(
     if let Some(&f) = frames.iter().chain(needed).find(|&&f| f >= kin.len()) {
         return Err(Error::file(&kin.path, format!("has {} rows (frames), but frame {f} is needed: video and kinematics lengths do not match", kin.len())));
     }
-    if centred && trial_rows.is_empty() {
-        return Err(Error::usage(
-            "arm_inputs 'matrix_centred': no rows of the trial to take its mean pose over",
-        ));
-    }
-    let poses = mean_poses(kin, trial_rows, meta);
+    let poses = match (centred, trial_rows.is_empty()) {
+        (false, _) => NO_POSE,
+        (true, true) => {
+            return Err(Error::usage(
+                "arm_inputs 'matrix_centred': no rows of the trial to take its mean pose over",
+            ))
+        }
+        (true, false) => mean_poses(kin, trial_rows, meta),
+    };
     let n = frames.len() * meta.model.arm_dim;
     let (mut left, mut right) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for &f in frames {
