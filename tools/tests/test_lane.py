@@ -9,9 +9,10 @@ import pytest
 
 LANE = Path(__file__).resolve().parents[1] / "lane.sh"
 
-# Stands in for the venv's python: records its arguments, fails on `fail`, and writes a record
-# the way a fold does.
+# Stands in for the venv's python: answers the lane's start-up check (`-c`), records its
+# arguments, fails on `fail`, and writes a record the way a fold does.
 FAKE_PYTHON = """#!/usr/bin/env bash
+[ "$1" = -c ] && exit 0
 echo "$*" >> calls.txt
 case "$*" in *fail*) exit 3 ;; esac
 mkdir -p results/rows && echo "{}" > "results/rows/$(echo "$*" | tr -c 'a-z0-9\\n' _).json"
@@ -75,7 +76,7 @@ def test_a_killed_line_keeps_its_claim(repo: Path):
     queue.mkdir(parents=True)
     (queue / "pending.txt").write_text("train --splits 1\ntrain --splits 2\n")
     # The python the lane runs dies of a signal, as at a session's end.
-    (repo / ".venv" / "bin" / "python").write_text("#!/usr/bin/env bash\nkill -KILL $$\n")
+    (repo / ".venv" / "bin" / "python").write_text('#!/usr/bin/env bash\n[ "$1" = -c ] && exit 0\nkill -KILL $$\n')
     result = subprocess.run(["bash", str(repo / "tools" / "lane.sh"), "B"], cwd=repo, timeout=60)
     assert result.returncode >= 128
     assert (queue / "running-B.txt").read_text() == "train --splits 1\n"
@@ -103,3 +104,16 @@ def test_two_lanes_run_each_queued_line_once_as_written(repo: Path):
     assert calls == sorted(f"-m tools {line}" for line in lines)
     assert (queue / "pending.txt").read_text() == ""
     assert not (queue / "failed.txt").exists()
+
+
+def test_a_lane_without_its_venv_leaves_the_queue_alone(repo: Path):
+    queue = repo / "results" / "queue"
+    queue.mkdir(parents=True)
+    (queue / "pending.txt").write_text("train --splits 1\ntrain --splits 2\n")
+    # A fresh checkout: the venv is not set up yet.
+    shutil.rmtree(repo / ".venv")
+    result = subprocess.run(["bash", str(repo / "tools" / "lane.sh"), "A"], cwd=repo, timeout=60, capture_output=True, text=True)
+    assert result.returncode == 1 and "set up the venv" in result.stderr
+    assert (queue / "pending.txt").read_text() == "train --splits 1\ntrain --splits 2\n"
+    assert not (queue / "running-A.txt").exists() and not (queue / "failed.txt").exists()
+    assert git(repo, "log", "--format=%s").splitlines() == ["start"]
