@@ -236,6 +236,11 @@ class Trial:
         arm = (lambda a: None if a is None else a[pick])
         return Trial(self.name, self.frames[pick], self.video[pick], arm(self.left), arm(self.right), self.labels[pick])
 
+    def take(self, rows: np.ndarray) -> "Trial":
+        """The samples at `rows` (indices, in order; a row may repeat)."""
+        arm = (lambda a: None if a is None else a[rows])
+        return Trial(self.name, self.frames[rows], self.video[rows], arm(self.left), arm(self.right), self.labels[rows])
+
 
 def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str = "Suturing", arm_inputs: str = "euler") -> Trial:
     if name not in feats:

@@ -71,6 +71,11 @@ class Recipe:
     # With a sample stride k: each epoch takes every k-th sample of each training trial from
     # an offset drawn in [0, k), so every sample is trained on (inference starts at the first).
     random_phase: bool = False
+    # Each epoch, each training trial as if performed at another speed: samples
+    # `sample_stride * f` 10 Hz rows apart from a random offset, f drawn uniformly in
+    # [1 - time_stretch, 1 + time_stretch] (0: off). Users' mean trial lengths span 76 to 151 s.
+    # Training only: the inference graph and its inputs are unchanged.
+    time_stretch: float = 0.0
     # The model's spatial_dropout (0: its element-wise dropout of 0.2).
     spatial_dropout: float = 0.0
     # Cross entropy weighted by inverse class frequency (False: unweighted, as Lea et al.).
@@ -118,6 +123,10 @@ class Recipe:
             object.__setattr__(self, "decoder", tuple(self.decoder))
             if not (1 <= len(self.encoder) == len(self.decoder) <= 3 and all(w >= 1 for w in self.encoder + self.decoder)):
                 raise ValueError(f"recipe {self.name}: encoder and decoder need the same 1 to 3 levels of positive widths")
+        if not 0 <= self.time_stretch < 1:
+            raise ValueError(f"recipe {self.name}: time_stretch must be in [0, 1), got {self.time_stretch}")
+        if self.time_stretch and self.random_phase:
+            raise ValueError(f"recipe {self.name}: time_stretch draws each trial's offset itself; random_phase goes with it")
         if self.random_phase and self.sample_stride == 1:
             raise ValueError(f"recipe {self.name}: random_phase needs a sample_stride above 1")
         if not 1 <= self.sample_stride <= MAX_SAMPLE_STRIDE:
@@ -366,6 +375,19 @@ STAGE_15 = (
     dataclasses.replace(STAGE_14[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix", smooth_weight=0.5),
     dataclasses.replace(STAGE_14[1], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3", smooth_weight=0.5),
 )
+WINNER_15 = STAGE_15[1]
+# Stage 16, declared after stage 15 named its winner (criterion 87.0 against 85.9) and after that
+# winner's first LOUO folds (fold 1: the ensemble 82.2% / edit 83.5; fold 2's single models), before
+# any stage-16 run. The winner's validation accuracy is 84.0 (C, F, I), and the former choice lost
+# 2.1 points of accuracy from validation to LOUO; the LOUO goal is 84. Users differ in speed (mean
+# trial length 76 s for D, 151 s for G), so the one candidate trains each trial, each epoch, as
+# if performed at another speed (`time_stretch` 0.25: its samples 2.25 to 3.75 rows apart in
+# place of 3), as one model and as the ensemble of 3 scored from its runs. Training only: the
+# inference graph is the winner's. Seeds 0 to 2 per fold; the incumbent's stage-15 runs are reused.
+STAGE_16 = (
+    dataclasses.replace(STAGE_15[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_stretch25", time_stretch=0.25),
+    dataclasses.replace(WINNER_15, name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch25", time_stretch=0.25),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -419,6 +441,7 @@ STAGES = (
     Stage(WINNER_12, STAGE_13, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_13, STAGE_14, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_14, STAGE_15, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_15, STAGE_16, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -433,7 +456,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

@@ -221,12 +221,23 @@ class Trained:
     resumed: dict | None = None
 
 
+def stretched(trial: jigsaws.Trial, stride: int, amount: float, rng: np.random.Generator) -> jigsaws.Trial:
+    """`trial` as if performed at another speed: its samples `stride * f` rows apart, f drawn
+    uniformly in [1 - amount, 1 + amount], from an offset drawn in [0, that step) (within the
+    trial, so that one sample at least is taken)."""
+    t = len(trial.labels)
+    step = stride * rng.uniform(1 - amount, 1 + amount)
+    offset = rng.uniform(0, min(step, t))
+    rows = np.floor(offset + step * np.arange(int(np.ceil((t - offset) / step)))).astype(np.int64)
+    return trial.take(rows[rows < t])
+
+
 def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recipe = PAPER, log=print, checkpoint: Path | None = None, commit: str = "") -> Trained:
     """Train from `seed`, or go on from `checkpoint` if it holds this same run; `commit` (the
     code's) is kept in the checkpoint so that a record can name both parts' code. The recipe
     sets the model's `lstm_dropout`, `arm_lstm`, `spatial_dropout` and, if it names them,
     `kernel` and the ED-TCN widths (the checkpoint's key holds them in its recipe part), and
-    which samples it trains on (`sample_stride`, `random_phase`)."""
+    which samples it trains on (`sample_stride`, `random_phase`, `time_stretch`)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     # With a random phase each epoch draws its samples (below); the class weights and the
@@ -258,7 +269,9 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
             group["lr"] = recipe.lr_at(epoch - 1)
         model.train()
         order = rng.permutation(len(trials))
-        if recipe.random_phase:
+        if recipe.time_stretch:
+            trials = [stretched(t, recipe.sample_stride, recipe.time_stretch, rng) for t in full]
+        elif recipe.random_phase:
             phase = rng.integers(recipe.sample_stride, size=len(full))
             trials = [t.every(recipe.sample_stride, int(p)) for t, p in zip(full, phase)]
         total, frames = 0.0, 0

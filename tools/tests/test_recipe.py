@@ -985,3 +985,55 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
     with pytest.raises(ValueError, match="not this member's training"):
         tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+
+
+def test_stage_sixteen_stretches_stage_fifteens_winner_in_time():
+    from tools.recipe import STAGE_15, STAGE_16, WINNER_15, training_twin
+
+    assert STAGES[15].incumbent is WINNER_15 is STAGE_15[1] and STAGES[15].seeds == (0, 1, 2) and STAGES[15].features == "unseen"
+    single, ensemble = STAGE_16
+    for c, base in ((single, STAGE_15[0]), (ensemble, STAGE_15[1])):
+        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"time_stretch": 0.25}
+    assert training_twin(ensemble) is single and training_twin(single) is single
+
+
+def test_a_time_stretch_trains_each_trial_at_its_own_speed_and_repeats(monkeypatch):
+    import tools.train as tr
+
+    trials = synthetic_trials(t=60)
+    norm = jigsaws.normalisation(trials)
+    cfg = ModelConfig(**SMALL)
+    r = Recipe(name="ts", epochs=4, batch_size=2, sample_stride=3, time_stretch=0.25)
+    torch.set_num_threads(1)
+    seen = []
+    real = tr.accumulate_batch
+    monkeypatch.setattr(tr, "accumulate_batch", lambda model, batch, *a: seen.extend(t.frames // 3 for t in batch) or real(model, batch, *a))
+    a = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), r, log=lambda _: None).model
+    assert len(seen) == 16
+    for rows in seen:
+        gaps = np.diff(rows)
+        # One step, 2.25 to 3.75 rows, floored: every gap is the step's floor or ceiling, and
+        # the samples run to the trial's end.
+        assert gaps.min() >= 2 and gaps.max() <= 4 and gaps.max() - gaps.min() <= 1, gaps
+        assert 0 <= rows[0] < 4 and rows[-1] >= 60 - 4
+    # The trials' speeds differ over the epochs (their sample counts, 60 rows at 2.25 to 3.75).
+    assert len({len(rows) for rows in seen}) > 3 and all(16 <= len(rows) <= 27 for rows in seen)
+    b = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), r, log=lambda _: None).model
+    for (name, p), q in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(p, q), name
+    plain = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), dataclasses.replace(r, time_stretch=0.0), log=lambda _: None).model
+    assert not torch.equal(plain.fc.weight, a.fc.weight)
+
+
+def test_a_stretch_of_a_short_trial_keeps_a_sample():
+    from tools.train import stretched
+
+    one = synthetic_trials(n=1, t=4)[0].take(np.arange(1))
+    rng = np.random.default_rng(0)
+    assert len(one.labels) == 1 and all(len(stretched(one, 3, 0.5, rng).labels) == 1 for _ in range(50))
+
+
+@pytest.mark.parametrize("bad, message", [(dict(time_stretch=1.0), "time_stretch must be in"), (dict(time_stretch=-0.1), "time_stretch must be in"), (dict(time_stretch=0.2, sample_stride=3, random_phase=True), "random_phase goes with it")])
+def test_time_stretch_out_of_range_is_refused(bad, message):
+    with pytest.raises(ValueError, match=message):
+        Recipe(name="x", **bad)
