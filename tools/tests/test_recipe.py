@@ -37,7 +37,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 13
+    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 14
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -289,9 +289,9 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
-    # Without --stage, the last stage: stage 15, whose incumbent is stage 14's winner.
+    # Without --stage, the last stage.
     assert main(["tune", "--splits", "1", "--results", str(tmp_path)]) == 0
-    assert ran == [(r.name, 1, "unseen") for r in (STAGES[14].incumbent,) + STAGES[14].candidates]
+    assert ran == [(r.name, 1, "unseen") for r in (STAGES[-1].incumbent,) + STAGES[-1].candidates]
     ran.clear()
     # Records of stage 2's features are no runs of stage 3's: on them the halving would drop
     # smooth_cosine_mid after fold 1, but stage 3 runs it.
@@ -313,10 +313,11 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
     assert ran == [] and "smooth_cosine_mid split 4: dropped by successive halving" in capsys.readouterr().err
     assert main(["tune", "--stage", "3", "--recipes", "smooth", "--results", str(tmp_path)]) == 2
     assert "not an entrant of the offline search's stage 3: smooth; its entrants: smooth_cosine_lstmdrop_mid, smooth_cosine_lstmdrop," in capsys.readouterr().err
-    assert main(["tune", "--stage", "16", "--results", str(tmp_path)]) == 2
-    assert "no stage 16: the offline search has stages 1 to 15" in capsys.readouterr().err
+    n = len(STAGES)
+    assert main(["tune", "--stage", str(n + 1), "--results", str(tmp_path)]) == 2
+    assert f"no stage {n + 1}: the offline search has stages 1 to {n}" in capsys.readouterr().err
     assert main(["tune", "--stage", "0", "--results", str(tmp_path)]) == 2
-    assert "no stage 0: the offline search has stages 1 to 15" in capsys.readouterr().err
+    assert f"no stage 0: the offline search has stages 1 to {n}" in capsys.readouterr().err
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
