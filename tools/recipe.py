@@ -73,8 +73,9 @@ class Recipe:
     random_phase: bool = False
     # Each epoch, each training trial as if performed at another speed: samples
     # `sample_stride * f` 10 Hz rows apart from a random offset, f drawn uniformly in
-    # [1 - time_stretch, 1 + time_stretch] (0: off). Users' mean trial lengths span 76 to 151 s.
-    # Training only: the inference graph and its inputs are unchanged.
+    # [1 - time_stretch, 1 + time_stretch] (0: off). Users' mean trial lengths span 76 to 151 s
+    # (python -m tools.experiments.user_speed). Training only: the inference graph and its
+    # inputs are unchanged.
     time_stretch: float = 0.0
     # The model's spatial_dropout (0: its element-wise dropout of 0.2).
     spatial_dropout: float = 0.0
@@ -377,13 +378,14 @@ STAGE_15 = (
 )
 WINNER_15 = STAGE_15[1]
 # Stage 16, declared after stage 15 named its winner (criterion 87.0 against 85.9) and after that
-# winner's first LOUO folds (fold 1: the ensemble 82.2% / edit 83.5; fold 2's single models), before
-# any stage-16 run. The winner's validation accuracy is 84.0 (C, F, I), and the former choice lost
-# 2.1 points of accuracy from validation to LOUO; the LOUO goal is 84. Users differ in speed (mean
-# trial length 76 s for D, 151 s for G), so the one candidate trains each trial, each epoch, as
-# if performed at another speed (`time_stretch` 0.25: its samples 2.25 to 3.75 rows apart in
-# place of 3), as one model and as the ensemble of 3 scored from its runs. Training only: the
-# inference graph is the winner's. Seeds 0 to 2 per fold; the incumbent's stage-15 runs are reused.
+# winner's first LOUO folds (fold 1: the ensemble 82.2% / edit 83.5; fold 2's single models),
+# before any stage-16 run. The winner's validation accuracy is 84.0 (C, F, I), and the former
+# choice lost 2.1 points of accuracy from validation to LOUO; the LOUO goal is 84. Users differ in
+# speed (mean trial length 76 s for D, 151 s for G: python -m tools.experiments.user_speed), so the
+# one candidate trains each trial, each epoch, as if performed at another speed (`time_stretch`
+# 0.25: its samples 2.25 to 3.75 rows apart in place of 3), as one model and as the ensemble of 3
+# scored from its runs. Training only: the inference graph is the winner's. Seeds 0 to 2 per fold;
+# the incumbent's stage-15 runs are reused.
 STAGE_16 = (
     dataclasses.replace(STAGE_15[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_stretch25", time_stretch=0.25),
     dataclasses.replace(WINNER_15, name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch25", time_stretch=0.25),

@@ -592,12 +592,13 @@ one candidate is stage 14's with that weight, as one model and as the ensemble o
 its runs. Seeds 0 to 2 per fold; the incumbent's stage-11 runs are reused.""",
     16: """Declared after stage 15 named its winner (criterion 87.0 against 85.9) and after that
 winner's first LOUO folds (fold 1: the ensemble 82.2% / edit 83.5; fold 2's single models), before
-any stage-16 run. The winner's validation accuracy is 84.0 (C, F, I), and the former choice lost
-2.1 points of accuracy from validation to LOUO; the LOUO goal is 84. Users differ in speed (mean
-trial length 76 s for D, 151 s for G), so the one candidate trains each trial, each epoch, as if
-performed at another speed (`time_stretch` 0.25: its samples 2.25 to 3.75 rows apart in place of
-3), as one model and as the ensemble of 3 scored from its runs. Training only: the inference
-graph is the winner's. Seeds 0 to 2 per fold; the incumbent's stage-15 runs are reused.""",
+any stage-16 run. The winner's validation accuracy is 84.0 (C, F, I), and the former choice lost 2.1
+points of accuracy from validation to LOUO; the LOUO goal is 84. Users differ in speed (mean trial
+length 76 s for D, 151 s for G: `python -m tools.experiments.user_speed`), so the one candidate
+trains each trial, each epoch, as if performed at another speed (`time_stretch` 0.25: its samples
+2.25 to 3.75 rows apart in place of 3), as one model and as the ensemble of 3 scored from its runs.
+Training only: the inference graph is the winner's. Seeds 0 to 2 per fold; the incumbent's stage-15
+runs are reused.""",
 }
 
 
