@@ -96,8 +96,9 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   models trained from consecutive seeds; its twelfth trains with Lea et al.'s optimiser,
   RMSprop; its thirteenth puts the arms' LSTMs back beside their ED-TCNs at 3.3 Hz, or centres
   each arm's pose on its trial's mean, as users hold the instruments differently; and its
-  fourteenth gives the LSTMs beside stage 1's dropout on their output, and its fifteenth
-  stage 2's stronger smoothing too. Not tried: a bidirectional LSTM
+  fourteenth gives the LSTMs beside stage 1's dropout on their output, its fifteenth
+  stage 2's stronger smoothing too, and its sixteenth trains each trial at a speed drawn each
+  epoch, as users work at different speeds. Not tried: a bidirectional LSTM
   (it would make the model offline only) and smoothing the predictions afterwards, which the
   paper does not describe."""
 
