@@ -390,6 +390,18 @@ STAGE_16 = (
     dataclasses.replace(STAGE_15[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_stretch25", time_stretch=0.25),
     dataclasses.replace(WINNER_15, name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch25", time_stretch=0.25),
 )
+WINNER_16 = STAGE_16[1]
+# Stage 17, declared after stage 16 named its winner (criterion 88.9 against 87.0) and before any
+# stage-17 run or LOUO fold of that winner; the LOUO rows seen were those seen at stage 16 and
+# the stage-15 winner's folds 2 and 3. The stretch of 0.25 spans speeds 0.75 to 1.25 (a ratio of
+# 1.7), less than the users' mean trial lengths do (76 to 151 s, a ratio of 2.0). The one
+# candidate stretches by 0.4 (speeds 0.6 to 1.4; its samples 1.8 to 4.2 rows apart), as one model
+# and as the ensemble of 3 scored from its runs. Seeds 0 to 2 per fold; the incumbent's stage-16
+# runs are reused.
+STAGE_17 = (
+    dataclasses.replace(STAGE_16[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_stretch40", time_stretch=0.4),
+    dataclasses.replace(WINNER_16, name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch40", time_stretch=0.4),
+)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -444,6 +456,7 @@ STAGES = (
     Stage(WINNER_13, STAGE_14, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_14, STAGE_15, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_15, STAGE_16, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_16, STAGE_17, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -458,7 +471,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

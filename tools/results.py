@@ -600,6 +600,13 @@ trains each trial, each epoch, as if performed at another speed (`time_stretch` 
 2.25 to 3.75 rows apart in place of 3), as one model and as the ensemble of 3 scored from its runs.
 Training only: the inference graph is the winner's. Seeds 0 to 2 per fold; the incumbent's stage-15
 runs are reused.""",
+    17: """Declared after stage 16 named its winner (criterion 88.9 against 87.0) and before any
+stage-17 run or LOUO fold of that winner; the LOUO rows seen were those seen at stage 16 and the
+stage-15 winner's folds 2 and 3. The stretch of 0.25 spans speeds 0.75 to 1.25 (a ratio of 1.7),
+less than the users' mean trial lengths do (76 to 151 s, a ratio of 2.0). The one candidate
+stretches by 0.4 (speeds 0.6 to 1.4; its samples 1.8 to 4.2 rows apart), as one model and as the
+ensemble of 3 scored from its runs. Seeds 0 to 2 per fold; the incumbent's stage-16 runs are
+reused.""",
 }
 
 

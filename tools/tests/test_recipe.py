@@ -37,7 +37,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
 
 
 def test_stage_three_changes_the_features_and_runs_earlier_winners_again():
-    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * 14
+    assert [st.features for st in STAGES] == ["outer", "outer"] + ["unseen"] * (len(STAGES) - 2)
     assert STAGES[2].reentered == (WINNER_1,)
     # The split that tests the validation user: its CNN never saw them.
     assert [unseen_features_split(k) for k in (1, 4, 7, 8)] == [2, 5, 8, 1]
@@ -1038,3 +1038,13 @@ def test_a_stretch_of_a_short_trial_keeps_a_sample():
 def test_time_stretch_out_of_range_is_refused(bad, message):
     with pytest.raises(ValueError, match=message):
         Recipe(name="x", **bad)
+
+
+def test_stage_seventeen_stretches_further():
+    from tools.recipe import STAGE_16, STAGE_17, WINNER_16, training_twin
+
+    assert STAGES[16].incumbent is WINNER_16 is STAGE_16[1] and STAGES[16].seeds == (0, 1, 2) and STAGES[16].features == "unseen"
+    single, ensemble = STAGE_17
+    for c, base in ((single, STAGE_16[0]), (ensemble, STAGE_16[1])):
+        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"time_stretch": 0.4}
+    assert training_twin(ensemble) is single and training_twin(single) is single
