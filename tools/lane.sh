@@ -19,16 +19,16 @@ cd "$(dirname "$0")/.."
 lane=${1:?usage: tools/lane.sh LANE_NAME}
 dir=results/queue
 claim=$dir/running-$lane.txt
+# A fresh checkout has no venv yet: without this check every line would fail at once and the
+# whole queue would drain into failed.txt. It comes before anything is written.
+if ! .venv/bin/python -c 'import torch' > /dev/null 2>&1; then
+    echo "lane $lane: .venv/bin/python cannot import torch; set up the venv first (README)" >&2
+    exit 1
+fi
 mkdir -p runs "$dir"
 touch "$dir/pending.txt"
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
 log=runs/lane-$lane.log
-# A fresh checkout has no venv yet: without this check every line would fail at once and the
-# whole queue would drain into failed.txt.
-if ! .venv/bin/python -c 'import torch' > /dev/null 2>&1; then
-    echo "$(date -u +%FT%TZ) lane $lane: .venv/bin/python cannot import torch; set up the venv first (README)" | tee -a "$log" >&2
-    exit 1
-fi
 # The lanes' lock, held while a lane takes a line or commits.
 exec 9> runs/queue.lock
 

@@ -73,8 +73,8 @@ class Recipe:
     random_phase: bool = False
     # Each epoch, each training trial as if performed at another speed: samples
     # `sample_stride * f` 10 Hz rows apart from a random offset, f drawn uniformly in
-    # [1 - time_stretch, 1 + time_stretch] (0: off). Users' mean trial lengths span 76 to 151 s
-    # (python -m tools.experiments.user_speed). Training only: the inference graph and its
+    # [1 - time_stretch, 1 + time_stretch] (0: off). Users' mean trial lengths span 76 to 135 s
+    # over the trials the models use (python -m tools.experiments.user_speed). Training only: the inference graph and its
     # inputs are unchanged.
     time_stretch: float = 0.0
     # The model's spatial_dropout (0: its element-wise dropout of 0.2).
@@ -127,7 +127,7 @@ class Recipe:
         if not 0 <= self.time_stretch < 1:
             raise ValueError(f"recipe {self.name}: time_stretch must be in [0, 1), got {self.time_stretch}")
         if self.time_stretch and self.random_phase:
-            raise ValueError(f"recipe {self.name}: time_stretch draws each trial's offset itself; random_phase goes with it")
+            raise ValueError(f"recipe {self.name}: time_stretch draws each trial's offset itself; random_phase adds nothing to it; leave it False")
         if self.random_phase and self.sample_stride == 1:
             raise ValueError(f"recipe {self.name}: random_phase needs a sample_stride above 1")
         if not 1 <= self.sample_stride <= MAX_SAMPLE_STRIDE:
@@ -398,6 +398,9 @@ WINNER_16 = STAGE_16[1]
 # candidate stretches by 0.4 (speeds 0.6 to 1.4; its samples 1.8 to 4.2 rows apart), as one model
 # and as the ensemble of 3 scored from its runs. Seeds 0 to 2 per fold; the incumbent's stage-16
 # runs are reused.
+# Erratum, written after stages 16 and 17 were declared: the mean trial lengths above counted
+# Suturing_G001, which has no kinematics and is in no run; over the trials the models use, G's
+# mean is 113 s and the users span 76 s (D) to 135 s (I), a ratio of 1.8.
 STAGE_17 = (
     dataclasses.replace(STAGE_16[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_stretch40", time_stretch=0.4),
     dataclasses.replace(WINNER_16, name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch40", time_stretch=0.4),

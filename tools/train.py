@@ -228,7 +228,8 @@ def stretched(trial: jigsaws.Trial, stride: int, amount: float, rng: np.random.G
     t = len(trial.labels)
     step = stride * rng.uniform(1 - amount, 1 + amount)
     offset = rng.uniform(0, min(step, t))
-    rows = np.floor(offset + step * np.arange(int(np.ceil((t - offset) / step)))).astype(np.int64)
+    rows = np.floor(np.arange(offset, t, step)).astype(np.int64)
+    # Float steps can round the last row up to t.
     return trial.take(rows[rows < t])
 
 
@@ -240,8 +241,8 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     which samples it trains on (`sample_stride`, `random_phase`, `time_stretch`)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    # With a random phase each epoch draws its samples (below); the class weights and the
-    # checkpoint's key come from the trials from their first sample either way.
+    # With a random phase or a time stretch each epoch draws its samples (below); the class
+    # weights and the checkpoint's key come from the trials from their first sample either way.
     full = trials
     trials = [t.every(recipe.sample_stride) for t in trials]
     widths = {} if recipe.encoder is None else {"encoder": list(recipe.encoder), "decoder": list(recipe.decoder)}

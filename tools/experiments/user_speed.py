@@ -1,10 +1,11 @@
 """How fast each user performs the task: the length of each transcribed trial (first gesture's
-start to last gesture's end, 30 Hz frames) and each user's mean, the figures stage 16's text
-quotes (tools/recipe.py, `time_stretch`).
+first frame to last gesture's last frame, 30 Hz) and each user's mean over the trials the
+models use (those with kinematics), the figures the texts of stages 16 and 17 quote
+(tools/recipe.py, `time_stretch`).
 
     python -m tools.experiments.user_speed [--data ../shared/jigsaws]
 
-Reads only the transcriptions; instant.
+Reads only the transcriptions and which kinematics files exist; instant.
 """
 
 from __future__ import annotations
@@ -17,25 +18,36 @@ from .. import jigsaws
 FRAME_RATE = 30.0
 
 
-def trial_seconds(root: Path, task: str = "Suturing") -> dict[str, dict[str, float]]:
-    """Each user's trials and their transcribed length in seconds, users and trials in order."""
-    out: dict[str, dict[str, float]] = {}
+def trial_seconds(root: Path, task: str = "Suturing") -> tuple[dict[str, dict[str, float]], dict[str, float]]:
+    """Each user's trials with kinematics and their transcribed length in seconds (users and
+    trials in order), and the trials without kinematics, which no run trains or tests on."""
+    used: dict[str, dict[str, float]] = {}
+    skipped: dict[str, float] = {}
     for path in sorted((jigsaws.task_dir(root, task) / "transcriptions").glob(f"{task}_*.txt")):
         segs = jigsaws.read_transcription(path)
-        out.setdefault(jigsaws.user_of(path.stem), {})[path.stem] = (segs[-1][1] - segs[0][0]) / FRAME_RATE
-    if not out:
-        raise jigsaws.DataError(f"{jigsaws.task_dir(root, task) / 'transcriptions'}: no {task} transcriptions")
-    return out
+        seconds = (segs[-1][1] - segs[0][0] + 1) / FRAME_RATE
+        try:
+            jigsaws.kinematics_path(root, path.stem, task)
+        except jigsaws.DataError:
+            skipped[path.stem] = seconds
+            continue
+        used.setdefault(jigsaws.user_of(path.stem), {})[path.stem] = seconds
+    if not used:
+        raise jigsaws.DataError(f"{jigsaws.task_dir(root, task) / 'transcriptions'}: no {task} transcriptions of trials with kinematics")
+    return used, skipped
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", type=Path, default=jigsaws.DEFAULT_ROOT)
     args = p.parse_args(argv)
+    used, skipped = trial_seconds(args.data)
     print("user  trials  mean s  each trial, s")
-    for user, trials in trial_seconds(args.data).items():
+    for user, trials in used.items():
         each = list(trials.values())
         print(f"{user:>4}  {len(each):6d}  {sum(each) / len(each):6.0f}  {' '.join(f'{s:.0f}' for s in each)}")
+    if skipped:
+        print("left out (no kinematics): " + ", ".join(f"{n} ({s:.0f} s)" for n, s in skipped.items()))
     return 0
 
 

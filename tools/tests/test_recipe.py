@@ -140,14 +140,16 @@ def test_every_option_trains_and_repeats():
     assert mid.cfg.arm_lstm == "bottleneck" and mid.left.lstm is None and mid.left.tcn.mid_lstm is not None
 
 
-def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch):
+@pytest.mark.parametrize("drawn", [{}, {"sample_stride": 3, "time_stretch": 0.25}])
+def test_a_resumed_run_equals_an_unbroken_one(tmp_path, monkeypatch, drawn):
     import tools.train as tr
 
-    trials = synthetic_trials()
+    trials = synthetic_trials(t=48)
     norm = jigsaws.normalisation(trials)
     cfg = ModelConfig(**SMALL)
-    # Dropout and shuffling both draw random numbers, so both generators must be restored.
-    r = Recipe(name="r", epochs=4, batch_size=2, schedule="cosine", lstm_dropout=0.3)
+    # Dropout and shuffling both draw random numbers, so both generators must be restored (and
+    # a time stretch draws each trial's samples every epoch).
+    r = Recipe(name="r", epochs=4, batch_size=2, schedule="cosine", lstm_dropout=0.3, **drawn)
     monkeypatch.setattr(tr, "CHECKPOINT_EVERY", 2)
     torch.set_num_threads(1)
     whole = train_model(cfg, trials, norm, 5, torch.device("cpu"), r, log=lambda _: None).model
@@ -1006,11 +1008,18 @@ def test_a_time_stretch_trains_each_trial_at_its_own_speed_and_repeats(monkeypat
     cfg = ModelConfig(**SMALL)
     r = Recipe(name="ts", epochs=4, batch_size=2, sample_stride=3, time_stretch=0.25)
     torch.set_num_threads(1)
-    seen = []
+    seen, batches = [], []
     real = tr.accumulate_batch
-    monkeypatch.setattr(tr, "accumulate_batch", lambda model, batch, *a: seen.extend(t.frames // 3 for t in batch) or real(model, batch, *a))
+    monkeypatch.setattr(tr, "accumulate_batch", lambda model, batch, *a: seen.extend(t.frames // 3 for t in batch) or batches.extend(batch) or real(model, batch, *a))
     a = tr.train_model(cfg, trials, norm, 2, torch.device("cpu"), r, log=lambda _: None).model
     assert len(seen) == 16
+    # Every array of a stretched trial is taken at the same rows of the whole trial.
+    whole = {t.name: t for t in trials}
+    for t in batches:
+        rows = t.frames // 3
+        full = whole[t.name]
+        assert np.array_equal(t.labels, full.labels[rows]) and np.array_equal(t.video, full.video[rows])
+        assert np.array_equal(t.left, full.left[rows]) and np.array_equal(t.right, full.right[rows])
     for rows in seen:
         gaps = np.diff(rows)
         # One step, 2.25 to 3.75 rows, floored: every gap is the step's floor or ceiling, and
@@ -1034,8 +1043,8 @@ def test_a_stretch_of_a_short_trial_keeps_a_sample():
     assert len(one.labels) == 1 and all(len(stretched(one, 3, 0.5, rng).labels) == 1 for _ in range(50))
 
 
-@pytest.mark.parametrize("bad, message", [(dict(time_stretch=1.0), "time_stretch must be in"), (dict(time_stretch=-0.1), "time_stretch must be in"), (dict(time_stretch=0.2, sample_stride=3, random_phase=True), "random_phase goes with it")])
-def test_time_stretch_out_of_range_is_refused(bad, message):
+@pytest.mark.parametrize("bad, message", [(dict(time_stretch=1.0), "time_stretch must be in"), (dict(time_stretch=-0.1), "time_stretch must be in"), (dict(time_stretch=0.2, sample_stride=3, random_phase=True), "random_phase adds nothing to it")])
+def test_time_stretch_out_of_range_or_with_a_random_phase_is_refused(bad, message):
     with pytest.raises(ValueError, match=message):
         Recipe(name="x", **bad)
 

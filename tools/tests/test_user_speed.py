@@ -1,4 +1,5 @@
-"""tools/experiments/user_speed.py: trial lengths from the transcriptions, grouped by user."""
+"""tools/experiments/user_speed.py: trial lengths from the transcriptions, grouped by user, over
+the trials with kinematics."""
 
 import pytest
 
@@ -9,12 +10,18 @@ from tools.experiments.user_speed import trial_seconds
 def test_trial_lengths_run_from_the_first_gesture_to_the_last_per_user(tmp_path):
     d = tmp_path / "Suturing" / "transcriptions"
     d.mkdir(parents=True)
-    (d / "Suturing_B001.txt").write_text("30 89 G1\n90 329 G2\n")
-    (d / "Suturing_B002.txt").write_text("0 59 G1\n")
-    (d / "Suturing_D001.txt").write_text("60 959 G3\n")
-    got = trial_seconds(tmp_path)
-    assert list(got) == ["B", "D"] and list(got["B"]) == ["Suturing_B001", "Suturing_B002"]
-    assert got["B"] == pytest.approx({"Suturing_B001": 299 / 30, "Suturing_B002": 59 / 30}) and got["D"] == pytest.approx({"Suturing_D001": 899 / 30})
+    kin = tmp_path / "Suturing" / "kinematics" / "AllGestures"
+    kin.mkdir(parents=True)
+    for name, text in (("B001", "30 89 G1\n90 329 G2\n"), ("B002", "0 59 G1\n"), ("D001", "60 959 G3\n"), ("D002", "0 29 G1\n")):
+        (d / f"Suturing_{name}.txt").write_text(text)
+        if name != "D002":
+            (kin / f"Suturing_{name}.txt").write_text("")
+    used, skipped = trial_seconds(tmp_path)
+    assert list(used) == ["B", "D"] and list(used["B"]) == ["Suturing_B001", "Suturing_B002"]
+    # Frames are inclusive: 30 to 329 is 300 frames, 10 s.
+    assert used["B"] == pytest.approx({"Suturing_B001": 10.0, "Suturing_B002": 2.0}) and used["D"] == pytest.approx({"Suturing_D001": 30.0})
+    # A trial without kinematics is in no run: it is reported apart and not in its user's mean.
+    assert skipped == pytest.approx({"Suturing_D002": 1.0})
 
 
 def test_no_transcriptions_is_an_error_naming_the_folder(tmp_path):
