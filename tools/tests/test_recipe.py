@@ -990,13 +990,16 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
         tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
 
 
-def test_stage_sixteen_stretches_stage_fifteens_winner_in_time():
-    from tools.recipe import STAGE_15, STAGE_16, WINNER_15, training_twin
+@pytest.mark.parametrize("number, stretch", [(16, 0.25), (17, 0.4)])
+def test_stages_sixteen_and_seventeen_stretch_the_last_winner_in_time(number, stretch):
+    from tools import recipe
+    from tools.recipe import training_twin
 
-    assert STAGES[15].incumbent is WINNER_15 is STAGE_15[1] and STAGES[15].seeds == (0, 1, 2) and STAGES[15].features == "unseen"
-    single, ensemble = STAGE_16
-    for c, base in ((single, STAGE_15[0]), (ensemble, STAGE_15[1])):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"time_stretch": 0.25}
+    before, stage = getattr(recipe, f"STAGE_{number - 1}"), STAGES[number - 1]
+    assert stage.incumbent is getattr(recipe, f"WINNER_{number - 1}") is before[1] and stage.seeds == (0, 1, 2) and stage.features == "unseen"
+    single, ensemble = stage.candidates
+    for c, base in ((single, before[0]), (ensemble, before[1])):
+        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"time_stretch": stretch}
     assert training_twin(ensemble) is single and training_twin(single) is single
 
 
@@ -1047,13 +1050,3 @@ def test_a_stretch_of_a_short_trial_keeps_a_sample():
 def test_time_stretch_out_of_range_or_with_a_random_phase_is_refused(bad, message):
     with pytest.raises(ValueError, match=message):
         Recipe(name="x", **bad)
-
-
-def test_stage_seventeen_stretches_further():
-    from tools.recipe import STAGE_16, STAGE_17, WINNER_16, training_twin
-
-    assert STAGES[16].incumbent is WINNER_16 is STAGE_16[1] and STAGES[16].seeds == (0, 1, 2) and STAGES[16].features == "unseen"
-    single, ensemble = STAGE_17
-    for c, base in ((single, STAGE_16[0]), (ensemble, STAGE_16[1])):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"time_stretch": 0.4}
-    assert training_twin(ensemble) is single and training_twin(single) is single
