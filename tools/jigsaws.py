@@ -232,12 +232,10 @@ class Trial:
         at 1/stride of the rate takes it (what the engine reads from the same features)."""
         if stride == 1:
             return self
-        pick = slice(offset, None, stride)
-        arm = (lambda a: None if a is None else a[pick])
-        return Trial(self.name, self.frames[pick], self.video[pick], arm(self.left), arm(self.right), self.labels[pick])
+        return self.take(slice(offset, None, stride))
 
-    def take(self, rows: np.ndarray) -> "Trial":
-        """The samples at `rows` (indices, in order; a row may repeat)."""
+    def take(self, rows: np.ndarray | slice) -> "Trial":
+        """The samples at `rows` (indices in order, a row may repeat; or a slice)."""
         arm = (lambda a: None if a is None else a[rows])
         return Trial(self.name, self.frames[rows], self.video[rows], arm(self.left), arm(self.right), self.labels[rows])
 

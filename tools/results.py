@@ -454,6 +454,10 @@ entrants; a run skips folds already in `results/tuning/`, or `results/tuning-uns
 stage 3 on, and candidates the halving has dropped, and a fold cut off goes on from its last checkpoint in `runs/checkpoints/`, saved every 5 epochs)."""
 
 
+# Stages 16 and 17 quoted users' mean trial lengths over every transcribed trial.
+SPEED_ERRATUM = """ (Erratum, written after both stages were declared: those means counted
+Suturing_G001, which has no kinematics and is in no run; over the trials the models use, G's mean
+is 113 s and the users span 76 s, D, to 135 s, I, a ratio of 1.8.)"""
 STAGE_TEXT = {
     1: "Each candidate adds one idea to an earlier one (`tools/recipe.py`).",
     2: """Declared after stage 1 named its winner and before any stage-2 run, because that winner still
@@ -600,18 +604,14 @@ length 76 s for D, 151 s for G: `python -m tools.experiments.user_speed`), so th
 trains each trial, each epoch, as if performed at another speed (`time_stretch` 0.25: its samples
 2.25 to 3.75 rows apart in place of 3), as one model and as the ensemble of 3 scored from its runs.
 Training only: the inference graph is the winner's. Seeds 0 to 2 per fold; the incumbent's stage-15
-runs are reused. (Erratum, written after both stages were declared: those means counted
-Suturing_G001, which has no kinematics and is in no run; over the trials the models use, G's mean
-is 113 s and the users span 76 s, D, to 135 s, I, a ratio of 1.8.)""",
+runs are reused.""" + SPEED_ERRATUM,
     17: """Declared after stage 16 named its winner (criterion 88.9 against 87.0) and before any
 stage-17 run or LOUO fold of that winner; the LOUO rows seen were those seen at stage 16 and the
 stage-15 winner's folds 2 and 3. The stretch of 0.25 spans speeds 0.75 to 1.25 (a ratio of 1.7),
 less than the users' mean trial lengths do (76 to 151 s, a ratio of 2.0). The one candidate
 stretches by 0.4 (speeds 0.6 to 1.4; its samples 1.8 to 4.2 rows apart), as one model and as the
 ensemble of 3 scored from its runs. Seeds 0 to 2 per fold; the incumbent's stage-16 runs are
-reused. (Erratum, written after both stages were declared: those means counted
-Suturing_G001, which has no kinematics and is in no run; over the trials the models use, G's mean
-is 113 s and the users span 76 s, D, to 135 s, I, a ratio of 1.8.)""",
+reused.""" + SPEED_ERRATUM,
 }
 
 
