@@ -39,6 +39,8 @@ UPSAMPLES = ("hold", "nearest", "phases")
 MAX_SAMPLE_STRIDE = 10
 # An ensemble's members: each is a whole model's work at inference.
 MAX_MEMBERS = 8
+# The longest min_segment, in samples (30 s at 3.3 Hz, longer than almost every gesture).
+MAX_MIN_SEGMENT = 100
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,11 @@ class Recipe:
     # weights (`training_twin`). Ensemble seed s takes the members' seeds s * members to
     # s * members + members - 1, so that ensembles of one row share no member.
     members: int = 1
+    # Segments of the labels at the model's samples shorter than this many samples are
+    # relabelled, the shortest first, with the label of the neighbour that has more probability
+    # over them (`train.merge_short`; 0 and 1: off). Inference only, as `upsample` is (and before
+    # it): a recipe that differs from another only here is scored from that one's weights.
+    min_segment: int = 0
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -142,13 +149,18 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: members must be 1 to {MAX_MEMBERS}, got {self.members}")
         if self.members > 1 and self.upsample == "phases":
             raise ValueError(f"recipe {self.name}: members and upsample phases both average runs; take one")
+        if not 0 <= self.min_segment <= MAX_MIN_SEGMENT:
+            raise ValueError(f"recipe {self.name}: min_segment must be 0 to {MAX_MIN_SEGMENT} samples, got {self.min_segment}")
+        if self.min_segment and self.upsample == "phases":
+            raise ValueError(f"recipe {self.name}: min_segment merges one run's segments; upsample phases labels rows from several")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     def training(self) -> dict:
-        """The fields that decide the trained weights: all but the name, `upsample` and `members`."""
-        return {k: v for k, v in self.to_dict().items() if k not in ("name", "upsample", "members")}
+        """The fields that decide the trained weights: all but the name and the inference fields
+        (`upsample`, `members`, `min_segment`)."""
+        return {k: v for k, v in self.to_dict().items() if k not in ("name", "upsample", "members", "min_segment")}
 
     def member_seeds(self, seed: int) -> list[int]:
         """The seeds of ensemble seed `seed`'s members (`seed` itself for a single model)."""
@@ -405,6 +417,17 @@ STAGE_17 = (
     dataclasses.replace(STAGE_16[0], name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_stretch40", time_stretch=0.4),
     dataclasses.replace(WINNER_16, name="smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch40", time_stretch=0.4),
 )
+# Stage 18, declared while stage 17 runs (before its decision and before any stage-18 run); the
+# LOUO rows seen were those seen at stage 17 and the stage-16 winner's fold 1 (its ensemble
+# 82.9% / edit 76.5, 25.2 segments per trial against 20.4 true) and fold 2's single models. The
+# candidates change only inference, so they need no training: stage 17's winner (an ensemble of
+# 3) with `min_segment` 3 and 5 (segments shorter than 0.9 s and 1.5 s at 3.3 Hz merged into a
+# neighbour), scored from its ensemble's runs. Of the 793 gestures transcribed in the Suturing
+# trials, 9 last under 1 s and 29 under 1.5 s, so such a filter can lose few true segments.
+# Seeds 0 to 2 per fold; the incumbent's runs are reused. Its code (the candidates, made from
+# stage 17's winner) is written when stage 17 names that winner. If a candidate wins, the
+# weights format and the engine must carry `min_segment` before any LOUO fold or default
+# takes it (`train.no_file_for`).
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -480,14 +503,18 @@ RECIPES = {r.name: r for r in CANDIDATES}
 
 def training_twin(recipe: Recipe) -> Recipe:
     """The declared recipe whose weights `recipe` is scored from: for an ensemble, the declared
-    single model it averages (same training and `upsample`); for one that changes only
-    `upsample` of a declared recipe that holds labels, that one; else itself."""
+    single model it averages (same training and `upsample`, no `min_segment`); for a single
+    model with `min_segment`, the declared one without it (and its twin in turn); for one that
+    changes only `upsample` of a declared recipe that holds labels, that one; else itself."""
     if recipe.members > 1:
-        singles = [r for r in CANDIDATES if r.members == 1 and r.upsample == recipe.upsample and r.training() == recipe.training()]
+        singles = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
         if not singles:
             raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
         return singles[0]
-    twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.training() == recipe.training()]
+    if recipe.min_segment:
+        plain = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
+        return training_twin(plain[0]) if plain else recipe
+    twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.min_segment == 0 and r.training() == recipe.training()]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0
 

@@ -104,6 +104,26 @@ def nearest(labels: np.ndarray, stride: int, n: int) -> np.ndarray:
     return labels[np.minimum((np.arange(n) + stride // 2) // stride, len(labels) - 1)]
 
 
+def merge_short(labels: np.ndarray, probs: np.ndarray, min_len: int) -> np.ndarray:
+    """`labels` with every segment shorter than `min_len` samples relabelled (recipe field
+    `min_segment`): the shortest first (the earliest of equals), with the label of the
+    neighbour whose class has the larger sum of `probs` over the segment's samples (the left
+    one of equals); a trial's first and last segments have one neighbour. Each step leaves a
+    segment fewer, so it ends; one segment is left as it is, however short."""
+    out = np.array(labels, copy=True)
+    while True:
+        starts = np.flatnonzero(np.r_[True, out[1:] != out[:-1]])
+        ends = np.r_[starts[1:], len(out)]
+        lengths = ends - starts
+        short = np.flatnonzero(lengths < min_len)
+        if len(starts) < 2 or not len(short):
+            return out
+        i = short[np.argmin(lengths[short])]
+        s, e = starts[i], ends[i]
+        sides = ([out[s - 1]] if i > 0 else []) + ([out[e]] if i + 1 < len(starts) else [])
+        out[s:e] = sides[int(np.argmax([probs[s:e, c].sum() for c in sides]))]
+
+
 def phase_mean(probs: list[np.ndarray], k: int, n: int) -> np.ndarray:
     """Labels of `n` samples from the class probabilities of a model at stride `k` run from each
     phase: `probs[p][j]` is sample p + k j's (a trial shorter than k has fewer phases). Each
@@ -118,21 +138,27 @@ def phase_mean(probs: list[np.ndarray], k: int, n: int) -> np.ndarray:
     return ((sums[hi] - sums[lo]) / (hi - lo)[:, None]).argmax(axis=1)
 
 
-def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> np.ndarray:
+def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0) -> np.ndarray:
     """A label for every sample of `trial` from a model that takes every `stride`-th, the
     samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES). A list of models
-    is an ensemble (recipe field `members`): each sample's class probabilities are their mean."""
+    is an ensemble (recipe field `members`): each sample's class probabilities are their mean.
+    With `min_segment`, the labels of the samples taken go through `merge_short` first."""
     members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
     if upsample == "phases" and stride > 1:
         if len(members) > 1:
             raise ValueError("an ensemble is run from the first phase only (upsample hold or nearest)")
+        if min_segment:
+            raise ValueError("min_segment merges one run's segments; upsample phases labels rows from several")
         runs = [predict(members[0], trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
         return phase_mean([torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in runs], stride, n)
     if len(members) == 1:
-        labels, _ = predict(members[0], trial.every(stride), norm, device)
+        labels, logits = predict(members[0], trial.every(stride), norm, device)
+        probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy() if min_segment else None
     else:
-        labels, _ = predict_ensemble(members, trial.every(stride), norm, device)
+        labels, probs = predict_ensemble(members, trial.every(stride), norm, device)
+    if min_segment:
+        labels = merge_short(labels, probs, min_segment)
     return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
 
 
@@ -352,11 +378,11 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold") -> dict:
+def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0) -> dict:
     """Metrics per trial over all its 10 Hz samples, each trial run alone as the engine runs it
     (taking every `stride`-th sample; `predict_rows`; a list of models is an ensemble)."""
     kinematics = (model[0] if isinstance(model, list) else model).cfg.uses_kinematics
-    return {t.name: trial_metrics(predict_rows(model, t, norm if kinematics else None, device, stride, upsample), t.labels) for t in trials}
+    return {t.name: trial_metrics(predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment), t.labels) for t in trials}
 
 
 def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
@@ -364,7 +390,7 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
     commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
     trained = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=commit)
     model, train_s = trained.model, trained.seconds
-    per_trial = score(model, scored, norm, device, recipe.sample_stride, recipe.upsample)
+    per_trial = score(model, scored, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     return model, {
         "recipe": recipe.to_dict(),
         "seed": seed,
@@ -434,10 +460,18 @@ def write_record(out: Path, record: dict) -> None:
     os.replace(tmp, out)
 
 
+def no_file_for(recipe: Recipe) -> None:
+    """Refuse what the weights format cannot hold, before any training: a LOUO fold and a
+    default each get a file the engine runs, and the format has no field for `min_segment`."""
+    if recipe.min_segment:
+        raise ValueError(f"recipe {recipe.name}: min_segment is scored by the validation search only; the weights format (docs/weights.md) has no field for it, so no fold file or default can carry it")
+
+
 def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print, need_weights: bool = False) -> dict | None:
     """One LOUO fold: train, score the test user, write the record and the fold weights. A
     recipe that trains as another (`training_twin`) is scored from that one's fold weights,
     trained again where they are missing (`need_weights`; the record stays as it was)."""
+    no_file_for(recipe)
     if causal and recipe.upsample != "hold":
         raise ValueError(f"recipe {recipe.name}: upsample {recipe.upsample} waits for later samples, so it applies to offline models only")
     if causal and recipe.members > 1:
@@ -585,11 +619,11 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
         model, cfg = export.load(w)
         model.to(device)
         norm = weights_norm(model, cfg)
-        as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample)
+        as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample, twin.min_segment)
         reproduces.append(same_scores(as_twin, rec["trials"]))
         models.append(model)
     # The members were trained on the same trials, so their normalisations are the same.
-    per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample)
+    per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     first = twin_records[0]
     kept = {k: first.get(k) for k in ("device", "torch", "commit", "resumed", "skipped_trials")}
     if len(twin_records) == 1:
@@ -611,6 +645,7 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
     """A shipped default: the model trained on every trial with both modalities (an ensemble,
     `recipe.members`: each member so, from its seed, kept in `runs` as it finishes)."""
+    no_file_for(recipe)
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     if recipe.members > 1 and causal:

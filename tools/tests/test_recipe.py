@@ -663,6 +663,90 @@ def test_an_ensemble_averages_its_members_probabilities():
     assert Recipe(name="x", members=3).member_seeds(1) == [3, 4, 5] and PAPER.member_seeds(2) == [2]
 
 
+def one_hot_probs(labels, classes=4, p=0.7):
+    """Probabilities that favour each sample's label by `p` (the rest spread evenly)."""
+    out = np.full((len(labels), classes), (1 - p) / (classes - 1))
+    out[np.arange(len(labels)), labels] = p
+    return out
+
+
+def test_short_segments_take_the_likelier_neighbours_label():
+    from tools.train import merge_short
+
+    a = np.array([0, 0, 0, 1, 2, 2, 2])
+    probs = one_hot_probs(a)
+    # The neighbour whose class has more probability over the short segment wins...
+    probs[3, 2] = 0.25
+    assert merge_short(a, probs, 2).tolist() == [0, 0, 0, 2, 2, 2, 2]
+    probs[3, 0] = 0.3
+    assert merge_short(a, probs, 2).tolist() == [0, 0, 0, 0, 2, 2, 2]
+    # ...the left one of equals; the input is not changed.
+    probs[3, 0] = probs[3, 2]
+    assert merge_short(a, probs, 2).tolist() == [0, 0, 0, 0, 2, 2, 2] and a.tolist() == [0, 0, 0, 1, 2, 2, 2]
+    # Shortest first: the 1-sample segment joins its neighbour before the 2-sample ones are
+    # looked at; then the earlier of the two short ones, at the trial's start, joins the only
+    # neighbour it has, and the last one its left neighbour.
+    b = np.array([0, 0, 1, 3, 3, 2, 2, 2, 3, 3])
+    pb = one_hot_probs(b)
+    pb[2, 3] = 0.2  # the 1 goes right, to the 3s
+    assert merge_short(b, pb, 3).tolist() == [3, 3, 3, 3, 3, 2, 2, 2, 2, 2]
+    pb[2, 0] = 0.3  # now left, to the 0s; the 3s after them, with equal sums for 0 and 2, go left too
+    assert merge_short(b, pb, 3).tolist() == [0, 0, 0, 0, 0, 2, 2, 2, 2, 2]
+    # The trial's ends have one neighbour each; a segment that is the whole trial stays.
+    c = np.array([1, 0, 0, 0, 0, 2])
+    assert merge_short(c, one_hot_probs(c), 2).tolist() == [0] * 6
+    assert merge_short(np.array([1, 1]), one_hot_probs([1, 1]), 5).tolist() == [1, 1]
+    assert merge_short(np.array([0, 1]), one_hot_probs([0, 1]), 5).tolist() in ([0, 0], [1, 1])
+    # 0 and 1 leave the labels as they are.
+    rng = np.random.default_rng(0)
+    d = rng.integers(4, size=50)
+    assert merge_short(d, one_hot_probs(d), 0).tolist() == merge_short(d, one_hot_probs(d), 1).tolist() == d.tolist()
+    # On random labels: no short segment is left, and every label is one the input had nearby.
+    out = merge_short(d, rng.dirichlet(np.ones(4), size=50), 4)
+    starts = np.flatnonzero(np.r_[True, out[1:] != out[:-1]])
+    assert np.diff(np.r_[starts, 50]).min() >= 4 and set(out) <= set(d)
+
+
+def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
+    import tools.train as tr
+    from tools.recipe import STAGE_16, training_twin
+
+    t, cpu = synthetic_trials(t=48)[0], torch.device("cpu")
+    # Models whose logits flicker between classes (random small models all give one label):
+    # member m gives the logits of `flicker[m]`, 16 samples at stride 3.
+    rng = np.random.default_rng(1)
+    flicker = [rng.normal(size=(16, 5)) * 3 for _ in range(3)]
+    monkeypatch.setattr(tr, "predict", lambda m, trial, norm, device: (flicker[m].argmax(axis=1), flicker[m].astype(np.float32)))
+    softmax = [torch.softmax(torch.from_numpy(f.astype(np.float32)).double(), dim=1).numpy() for f in flicker]
+    # A single model's labels are merged on its own probabilities, before the upsampling...
+    merged = tr.merge_short(flicker[0].argmax(axis=1), softmax[0], 4)
+    assert not np.array_equal(merged, flicker[0].argmax(axis=1))
+    assert np.array_equal(tr.predict_rows(0, t, None, cpu, 3, "hold", 4), np.repeat(merged, 3)[:48])
+    assert np.array_equal(tr.predict_rows(0, t, None, cpu, 3, "hold"), np.repeat(flicker[0].argmax(axis=1), 3)[:48])
+    # ...an ensemble's on its members' mean.
+    mean = np.mean(softmax, axis=0)
+    assert np.array_equal(tr.predict_rows([0, 1, 2], t, None, cpu, 3, "nearest", 4), tr.nearest(tr.merge_short(mean.argmax(axis=1), mean, 4), 3, 48))
+    with pytest.raises(ValueError, match="min_segment merges"):
+        tr.predict_rows(0, t, None, cpu, 3, "phases", 4)
+    with pytest.raises(ValueError, match="min_segment must be 0 to 100"):
+        Recipe(name="x", min_segment=-1)
+    with pytest.raises(ValueError, match="min_segment merges"):
+        Recipe(name="x", sample_stride=3, upsample="phases", min_segment=3)
+    # Training does not see it: an ensemble or a single model with it is scored from the weights
+    # of the declared single model without it.
+    single, ensemble = STAGE_16
+    merged = dataclasses.replace(ensemble, name="m", min_segment=3)
+    assert merged.training() == ensemble.training() and training_twin(merged) is single
+    assert training_twin(dataclasses.replace(single, name="m1", min_segment=3)) is training_twin(single)
+    # Nothing can carry it to the engine yet: a LOUO fold or a default refuses it before training.
+    with pytest.raises(ValueError, match="no field for it"):
+        tr.no_file_for(merged)
+    for run in (lambda: tr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, recipe=merged),
+                lambda: tr.train_all_trials(None, None, 0, cpu, merged)):
+        with pytest.raises(ValueError, match="no field for it"):
+            run()
+
+
 def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_path, monkeypatch):
     import json
 
