@@ -10,8 +10,8 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
 /// than `hold` (files without them: those), version 5 `members` (files without it: one model),
-/// version 6 `model.arm_inputs: matrix_centred`.
-pub const FORMAT_VERSION: u64 = 6;
+/// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0).
+pub const FORMAT_VERSION: u64 = 7;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -179,6 +179,9 @@ pub struct WeightsMeta {
     /// How many models of this config, trained alike, the file holds (an ensemble; 1 for a
     /// single model): the prediction is the mean of their class probabilities.
     pub members: usize,
+    /// Segments of the labels shorter than this many samples are merged into the likelier
+    /// neighbour after the inference (`model::segments`; 0 or 1: none). Offline models only.
+    pub min_segment: usize,
     pub kin_columns: usize,
     pub left_first_column: usize,
     pub right_first_column: usize,
@@ -209,6 +212,7 @@ pub const RANGES: &[(&str, u64, u64)] = &[
     ("right_first_column", 0, 10_000),
     ("time_multiple", 2, 256),
     ("members", 1, 8),
+    ("min_segment", 0, 100),
 ];
 /// Encoder (and decoder) levels.
 pub const MAX_LEVELS: usize = 8;
@@ -427,6 +431,23 @@ impl WeightsMeta {
             }
             Some(_) => r.usize(&v, "members")?,
         };
+        // Version 7 added the merge of short segments: it needs the whole trial's labels, so
+        // offline models only.
+        let min_segment = match v.get("min_segment") {
+            None => 0,
+            Some(_) if version < 7 => {
+                return Err(r.err(format!(
+                    "'min_segment' needs format version 7; this file is version {version}"
+                )))
+            }
+            Some(_) => r.usize(&v, "min_segment")?,
+        };
+        if min_segment > 1 && model.causal {
+            return Err(r.err(
+                "min_segment relabels a segment after later samples have come, so it applies to offline models only; this one is causal"
+                    .into(),
+            ));
+        }
         if upsample == Upsample::Nearest && model.causal {
             return Err(r.err(
                 "upsample 'nearest' waits for the next sample, so it applies to offline models only; this one is causal"
@@ -527,6 +548,7 @@ impl WeightsMeta {
             },
             upsample,
             members,
+            min_segment,
             kin_columns: r.usize(kin, "columns_total")?,
             left_first_column: r.usize(kin, "left_first_column")?,
             right_first_column: r.usize(kin, "right_first_column")?,

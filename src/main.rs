@@ -502,8 +502,12 @@ fn demo_cmd(opts: &ContextOptions, a: &DemoArgs) -> Result<()> {
             1 => String::new(),
             k => format!(", an ensemble of {k}"),
         };
+        let merged = match s.meta.min_segment {
+            0 | 1 => String::new(),
+            k => format!(", segments under {k} samples merged"),
+        };
         println!(
-            "model: {} ({variant}{members}, trained on {on})",
+            "model: {} ({variant}{members}{merged}, trained on {on})",
             s.weights_path
         );
     }

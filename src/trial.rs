@@ -32,6 +32,8 @@ pub struct Outputs {
     pub logits: Vec<f32>,
     /// `[T, classes]`, softmax of the logits (an ensemble's: its members' mean).
     pub probs: Vec<f32>,
+    /// The argmax of `probs`, or with `min_segment` (weights format 7) those labels with
+    /// shorter segments merged into a neighbour (`model::segments`).
     pub labels: Vec<usize>,
     /// Filled by `Session::run_with_intermediates`: `u`, `s`, `k_left`, `k_right` or `k`,
     /// `gcn<i>`, named as in the training tool's golden vectors; an ensemble's member i's as

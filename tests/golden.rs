@@ -206,3 +206,30 @@ fn an_ensemble_is_one_submit_and_one_read_back_too() {
     let sum: f32 = out.probs[..10].iter().sum();
     assert!((sum - 1.0).abs() < 1e-5, "probabilities sum to {sum}");
 }
+
+/// A model with `min_segment` (weights format 7) merges its labels' short segments after the
+/// inference; its probabilities stay the model's. On a golden case whose labels change often.
+#[test]
+fn min_segment_merges_the_short_segments_of_the_labels() {
+    let case = "features_tcn_kv_nosplit";
+    let mut weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
+    let video = golden.f32("input.video").unwrap();
+    let inputs = Inputs {
+        t: video.shape[0],
+        video: Some(Video::Features(video.data)),
+        left: Some(golden.f32("input.left").unwrap().data),
+        right: Some(golden.f32("input.right").unwrap().data),
+    };
+    let run = |w: &Weights| {
+        let ctx = Context::new(&ContextOptions::from_env()).unwrap();
+        Session::new(ctx, w).unwrap().run(&inputs).unwrap()
+    };
+    let raw = run(&weights);
+    let want = mrgnet::model::segments::merge_short(&raw.labels, &raw.probs, raw.classes, 4);
+    assert_ne!(want, raw.labels, "{case}: no segment to merge");
+    weights.meta.min_segment = 4;
+    let merged = run(&weights);
+    assert_eq!(merged.labels, want);
+    assert_eq!(merged.probs, raw.probs);
+}

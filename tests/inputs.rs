@@ -156,11 +156,11 @@ fn bad_metadata_is_refused() {
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
-        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 7");
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 8");
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 7, newer than this engine reads (versions 1 to 6): update mrgnet"),
+        e.contains("version 8, newer than this engine reads (versions 1 to 7): update mrgnet"),
         "{e}"
     );
     // A version that is not a plain integer is refused too.
@@ -169,7 +169,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 6"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 7"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -956,4 +956,57 @@ fn live_lines_that_are_not_a_frame_name_their_line() {
     let e = read_line(&mut r, "stdin", 2, &mut buf).unwrap_err();
     assert!(e.to_string().contains("stdin:2: not UTF-8 text"), "{e}");
     assert!(!read_line(&mut r, "stdin", 3, &mut buf).unwrap());
+}
+
+#[test]
+fn min_segment_is_read_from_version_7_for_offline_models_only() {
+    let with = |field: &'static str, version: u32, causal: bool| {
+        move |_: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
+            let mut v = m["mrgnet"].replace(
+                "\"version\": 1",
+                &format!("\"min_segment\": {field}, \"version\": {version}"),
+            );
+            v = v.replace(
+                "\"variant\": \"mrgnet\",",
+                "\"variant\": \"mrgnet\", \"zero_delay\": false,",
+            );
+            if causal {
+                v = v.replace("\"causal\": false", "\"causal\": true");
+            }
+            m.insert("mrgnet".into(), v);
+        }
+    };
+    let w = Weights::from_bytes("w.safetensors", &edited(with("5", 7, false))).unwrap();
+    assert_eq!(w.meta.min_segment, 5);
+    let plain = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    assert_eq!(plain.meta.min_segment, 0);
+    for (field, version, causal, want) in [
+        (
+            "5",
+            6,
+            false,
+            "'min_segment' needs format version 7; this file is version 6",
+        ),
+        (
+            "101",
+            7,
+            false,
+            "'min_segment' must be an integer from 0 to 100, got 101",
+        ),
+        (
+            "2.5",
+            7,
+            false,
+            "'min_segment' must be an integer from 0 to 100, got 2.5",
+        ),
+        (
+            "5",
+            7,
+            true,
+            "so it applies to offline models only; this one is causal",
+        ),
+    ] {
+        let e = load_err(&edited(with(field, version, causal)));
+        assert!(e.contains(want), "{e}");
+    }
 }

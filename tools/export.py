@@ -22,16 +22,21 @@ FORMAT = "mrgnet-weights"
 # as those). A file gets the lowest version that holds it, so engines that read only 2 still
 # read the paper's graph, and one that reads only 3 refuses a file it would read wrong. 5 added
 # `members`, an ensemble's: member i's tensors are named "member{i}." and the state_dict name.
-# 6 added model.arm_inputs "matrix_centred", which the engine computes from the whole trial.
-FORMAT_VERSION = 6
-READS = (1, 2, 3, 4, 5, 6)
+# 6 added model.arm_inputs "matrix_centred", which the engine computes from the whole trial. 7
+# added `min_segment` (recipe field of that name), the merge of short segments after inference.
+FORMAT_VERSION = 7
+READS = (1, 2, 3, 4, 5, 6, 7)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
 # The most members an ensemble's file may hold (the engine's range, docs/weights.md).
 MAX_MEMBERS = 8
+# The longest min_segment the engine takes (docs/weights.md).
+MAX_MIN_SEGMENT = 100
 
 
-def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1) -> int:
+def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0) -> int:
+    if min_segment > 1:
+        return 7
     if cfg.arm_inputs == "matrix_centred":
         return 6
     if members > 1:
@@ -56,10 +61,10 @@ def sample_rate_hz(sample_stride: int) -> float | int:
     return int(rate) if rate.is_integer() else rate
 
 
-def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1) -> dict:
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1, min_segment: int = 0) -> dict:
     config = {
         "format": FORMAT,
-        "version": version_for(cfg, upsample, members),
+        "version": version_for(cfg, upsample, members, min_segment),
         "model": cfg.to_dict(),
         "gestures": gestures,
         # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
@@ -83,14 +88,18 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
         config["upsample"] = upsample
     if members > 1:
         config["members"] = members
+    if min_segment > 1:
+        # Segments shorter than this many samples merged into a neighbour (train.merge_short).
+        config["min_segment"] = min_segment
     if extra:
         config.update(extra)
     return {"mrgnet": json.dumps(config)}
 
 
-def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold") -> None:
+def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", min_segment: int = 0) -> None:
     """One model, or (a list of several) an ensemble of models of one config, whose prediction
-    is the mean of their class probabilities (format 5)."""
+    is the mean of their class probabilities (format 5); with `min_segment` above 1, whose
+    labels merge shorter segments into a neighbour (format 7)."""
     members = model if isinstance(model, list) else [model]
     cfg = members[0].cfg
     if len(gestures) != cfg.num_classes:
@@ -100,6 +109,8 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
         raise ValueError(f"upsample {upsample!r}: the engine labels skipped rows by 'hold' or 'nearest' only")
     if upsample != "hold" and cfg.causal:
         raise ValueError(f"upsample {upsample!r} waits for the next sample: offline models only")
+    if not 0 <= min_segment <= MAX_MIN_SEGMENT or (min_segment > 1 and cfg.causal):
+        raise ValueError(f"min_segment {min_segment}: 0 to {MAX_MIN_SEGMENT} samples, and above 1 for offline models only")
     if len(members) > 1:
         if any(m.cfg != cfg for m in members):
             raise ValueError("an ensemble's members must share one config")
@@ -115,7 +126,7 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
             if not k.endswith("num_batches_tracked"):
                 tensors[prefix + k] = v.detach().to(torch.float32).contiguous().cpu()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members)))
+    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members), min_segment))
     # safetensors creates the file private (0600); a weights file is for sharing, so it gets
     # the mode any new file gets under the user's umask.
     umask = os.umask(0)
@@ -160,12 +171,25 @@ def read_config(path: Path) -> dict:
         raise ValueError(f"{path}: 'members' must be an integer from 1 to {MAX_MEMBERS}, got {k!r}")
     if k > 1 and (cfg.get("model", {}).get("causal") or cfg.get("model", {}).get("input_mode") != "features"):
         raise ValueError(f"{path}: an ensemble ({k} members) must be an offline model taking features")
+    if "min_segment" in cfg:
+        if cfg["version"] < 7:
+            raise ValueError(f"{path}: 'min_segment' needs format version 7; this file is version {cfg['version']}")
+        n = cfg["min_segment"]
+        if type(n) is not int or not 0 <= n <= MAX_MIN_SEGMENT:
+            raise ValueError(f"{path}: 'min_segment' must be an integer from 0 to {MAX_MIN_SEGMENT}, got {n!r}")
+        if n > 1 and cfg.get("model", {}).get("causal"):
+            raise ValueError(f"{path}: min_segment relabels a segment after later samples have come: offline models only; this one is causal")
     return cfg
 
 
 def upsample(config: dict) -> str:
     """How a weights file's model labels the feature rows it skips (tools/recipe.py, UPSAMPLES)."""
     return config.get("upsample", "hold")
+
+
+def min_segment(config: dict) -> int:
+    """The shortest segment a weights file's model keeps, in samples (0: no merge)."""
+    return config.get("min_segment", 0)
 
 
 def load(path: Path) -> tuple[MRGNet, dict]:

@@ -12,12 +12,12 @@ import numpy as np
 
 from . import export
 from .metrics import trial_metrics
-from .train import held, nearest, pick_device, predict_ensemble, weights_norm, weights_test_trials
+from .train import held, merge_short, nearest, pick_device, predict_ensemble, weights_norm, weights_test_trials
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
     """The engine against PyTorch on fold `split`'s test trials (an ensemble's file: its
-    members' mean probabilities)."""
+    members' mean probabilities; a file with `min_segment`: the labels merged from them)."""
     members, cfg = export.load_members(weights)
     dev = pick_device(device)
     for m in members:
@@ -45,6 +45,8 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
             engine_labels = np.array([vocab.index(r["gesture"]) for r in rec])
             engine_probs = np.array([[float(r[f"p_{g}"]) for g in vocab] for r in rec])
             torch_labels, torch_probs = predict_ensemble(members, t, norm, dev)
+            if export.min_segment(cfg) > 1:
+                torch_labels = merge_short(torch_labels, torch_probs, export.min_segment(cfg))
             n = len(full.labels)
             if every_row:
                 pick = nearest(np.arange(len(torch_labels)), stride, n)

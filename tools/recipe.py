@@ -423,11 +423,12 @@ STAGE_17 = (
 # candidates change only inference, so they need no training: stage 17's winner (an ensemble of
 # 3) with `min_segment` 3 and 5 (segments shorter than 0.9 s and 1.5 s at 3.3 Hz merged into a
 # neighbour), scored from its ensemble's runs. Of the 793 gestures transcribed in the Suturing
-# trials, 9 last under 1 s and 29 under 1.5 s, so such a filter can lose few true segments.
+# trials, 9 last under 1 s and 29 under 1.5 s (python -m tools.experiments.user_speed), so such
+# a filter can lose few true segments.
 # Seeds 0 to 2 per fold; the incumbent's runs are reused. Its code (the candidates, made from
-# stage 17's winner) is written when stage 17 names that winner. If a candidate wins, the
-# weights format and the engine must carry `min_segment` before any LOUO fold or default
-# takes it (`train.no_file_for`).
+# stage 17's winner) is written when stage 17 names that winner. (When it was declared, the
+# weights format had no field for `min_segment`; format 7 and the engine's merge were added
+# after, before any stage-18 run.)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)

@@ -438,7 +438,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
             continue
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
-        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg))
+        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg))
         if not same_scores(fresh, rec["trials"]):
             log(f"  {f}: {weights} does not reproduce the record's scores; left as it is")
             continue
@@ -460,22 +460,16 @@ def write_record(out: Path, record: dict) -> None:
     os.replace(tmp, out)
 
 
-def no_file_for(recipe: Recipe) -> None:
-    """Refuse what the weights format cannot hold, before any training: a LOUO fold and a
-    default each get a file the engine runs, and the format has no field for `min_segment`."""
-    if recipe.min_segment:
-        raise ValueError(f"recipe {recipe.name}: min_segment is scored by the validation search only; the weights format (docs/weights.md) has no field for it, so no fold file or default can carry it")
-
-
 def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print, need_weights: bool = False) -> dict | None:
     """One LOUO fold: train, score the test user, write the record and the fold weights. A
     recipe that trains as another (`training_twin`) is scored from that one's fold weights,
     trained again where they are missing (`need_weights`; the record stays as it was)."""
-    no_file_for(recipe)
     if causal and recipe.upsample != "hold":
         raise ValueError(f"recipe {recipe.name}: upsample {recipe.upsample} waits for later samples, so it applies to offline models only")
     if causal and recipe.members > 1:
         raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
+    if causal and recipe.min_segment > 1:
+        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
@@ -506,7 +500,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             if len(loaded) > 1:
                 provenance |= {"seed": seed, "member_seeds": seeds}
             models = [m for m, _ in loaded]
-            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample)
+            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
@@ -525,7 +519,7 @@ def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, rec
     exists the run was made again for its weights: the record stays as it is (whether the
     weights reproduce it is checked where they are scored, `scored_from_twin`)."""
     model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint)
-    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample)
+    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     checkpoint.unlink(missing_ok=True)
     if out.exists():
         return json.loads(out.read_text()), False
@@ -645,11 +639,12 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
     """A shipped default: the model trained on every trial with both modalities (an ensemble,
     `recipe.members`: each member so, from its seed, kept in `runs` as it finishes)."""
-    no_file_for(recipe)
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     if recipe.members > 1 and causal:
         raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
+    if recipe.min_segment > 1 and causal:
+        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]
@@ -687,7 +682,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
         checkpoint.unlink(missing_ok=True)
         members.append(trained.model)
     seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}
-    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample)
+    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 
 

@@ -8,6 +8,7 @@
 mod graph;
 mod load;
 mod resnet;
+pub mod segments;
 pub mod stream;
 mod temporal;
 pub mod weights;
@@ -301,12 +302,18 @@ impl Session {
             let i = v.iter().position(|x| !x.is_finite())?;
             Some((name.to_string(), i / (v.len() / x.t).max(1)))
         });
-        let labels = back[2].iter().map(|v| v.to_bits() as usize).collect();
+        let labels: Vec<usize> = back[2].iter().map(|v| v.to_bits() as usize).collect();
         let probs = back.remove(1);
         let logits = back.remove(0);
+        let classes = self.meta.model.num_classes;
+        // The probabilities stay the model's; only the labels are merged.
+        let labels = match self.meta.min_segment {
+            0 | 1 => labels,
+            k => segments::merge_short(&labels, &probs, classes, k),
+        };
         let out = Outputs {
             t: x.t,
-            classes: self.meta.model.num_classes,
+            classes,
             logits,
             probs,
             labels,

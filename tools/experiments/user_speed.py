@@ -1,7 +1,8 @@
 """How fast each user performs the task: the length of each transcribed trial (first gesture's
 first frame to last gesture's last frame, 30 Hz) and each user's mean over the trials the
 models use (those with kinematics), the figures the texts of stages 16 and 17 quote
-(tools/recipe.py, `time_stretch`).
+(tools/recipe.py, `time_stretch`); and how many transcribed gestures are shorter than 1 s and
+1.5 s, the figures stage 18 quotes (`min_segment`).
 
     python -m tools.experiments.user_speed [--data ../shared/jigsaws]
 
@@ -37,6 +38,12 @@ def trial_seconds(root: Path, task: str = "Suturing") -> tuple[dict[str, dict[st
     return used, skipped
 
 
+def gesture_seconds(root: Path, task: str = "Suturing") -> list[float]:
+    """The length in seconds of every transcribed gesture, over all the task's transcriptions."""
+    return [(end - start + 1) / FRAME_RATE for path in sorted((jigsaws.task_dir(root, task) / "transcriptions").glob(f"{task}_*.txt"))
+            for start, end, _ in jigsaws.read_transcription(path)]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", type=Path, default=jigsaws.DEFAULT_ROOT)
@@ -48,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{user:>4}  {len(each):6d}  {sum(each) / len(each):6.0f}  {' '.join(f'{s:.0f}' for s in each)}")
     if skipped:
         print("left out (no kinematics): " + ", ".join(f"{n} ({s:.0f} s)" for n, s in skipped.items()))
+    lengths = gesture_seconds(args.data)
+    print(f"gestures transcribed (all trials): {len(lengths)}; " + ", ".join(f"{sum(s < limit for s in lengths)} shorter than {limit} s" for limit in (1.0, 1.5)))
     return 0
 
 

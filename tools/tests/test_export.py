@@ -122,6 +122,22 @@ def test_an_ensemble_round_trips_and_is_refused_where_the_engine_refuses_it(tmp_
         save_file(tensors, str(p), metadata={"mrgnet": json.dumps(meta)})
         with pytest.raises(ValueError, match=want):
             export.read_config(p)
+    # With min_segment (format 7), as the engine reads it: written above 1 only, offline only.
+    export.save(models, p, ["G1", "G2", "G3"], None, min_segment=5)
+    meta = export.read_config(p)
+    assert meta["version"] == 7 and meta["min_segment"] == export.min_segment(meta) == 5 and meta["members"] == 3
+    export.save(models, p, ["G1", "G2", "G3"], None, min_segment=1)
+    assert "min_segment" not in export.read_config(p) and export.min_segment(export.read_config(p)) == 0
+    with pytest.raises(ValueError, match="offline models only"):
+        export.save(MRGNet(ModelConfig(**(cfg.to_dict() | {"causal": True}))), p, ["G1", "G2", "G3"], None, min_segment=5)
+    with pytest.raises(ValueError, match="0 to 100 samples"):
+        export.save(models, p, ["G1", "G2", "G3"], None, min_segment=101)
+    merged = json.loads(export.metadata(cfg, ["G1", "G2", "G3"], None, members=3, min_segment=5)["mrgnet"])
+    causal = good | {"version": 7, "min_segment": 5, "members": 1, "model": good["model"] | {"causal": True}}
+    for meta, want in ((merged | {"version": 6}, "'min_segment' needs format version 7"), (merged | {"min_segment": 2.0}, "from 0 to 100, got 2.0"), (causal, "offline models only")):
+        save_file(tensors, str(p), metadata={"mrgnet": json.dumps(meta)})
+        with pytest.raises(ValueError, match=want):
+            export.read_config(p)
     gone = {k: v for k, v in tensors.items() if k != "member1.fc.bias"}
     save_file(gone, str(p), metadata={"mrgnet": json.dumps(good)})
     with pytest.raises(ValueError, match=r"member 1: missing tensors \['fc.bias'\]"):

@@ -738,12 +738,10 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     merged = dataclasses.replace(ensemble, name="m", min_segment=3)
     assert merged.training() == ensemble.training() and training_twin(merged) is single
     assert training_twin(dataclasses.replace(single, name="m1", min_segment=3)) is training_twin(single)
-    # Nothing can carry it to the engine yet: a LOUO fold or a default refuses it before training.
-    with pytest.raises(ValueError, match="no field for it"):
-        tr.no_file_for(merged)
-    for run in (lambda: tr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, recipe=merged),
-                lambda: tr.train_all_trials(None, None, 0, cpu, merged)):
-        with pytest.raises(ValueError, match="no field for it"):
+    # It needs the whole trial's labels: a causal row or default refuses it before training.
+    for run in (lambda: tr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, causal=True, recipe=dataclasses.replace(single, name="m1", upsample="hold", min_segment=3)),
+                lambda: tr.train_all_trials(None, None, 0, cpu, dataclasses.replace(single, name="m1", upsample="hold", min_segment=3), causal=True)):
+        with pytest.raises(ValueError, match="offline models only"):
             run()
 
 

@@ -4,7 +4,7 @@ the trials with kinematics."""
 import pytest
 
 from tools import jigsaws
-from tools.experiments.user_speed import trial_seconds
+from tools.experiments.user_speed import gesture_seconds, trial_seconds
 
 
 def test_trial_lengths_run_from_the_first_gesture_to_the_last_per_user(tmp_path):
@@ -22,6 +22,8 @@ def test_trial_lengths_run_from_the_first_gesture_to_the_last_per_user(tmp_path)
     assert used["B"] == pytest.approx({"Suturing_B001": 10.0, "Suturing_B002": 2.0}) and used["D"] == pytest.approx({"Suturing_D001": 30.0})
     # A trial without kinematics is in no run: it is reported apart and not in its user's mean.
     assert skipped == pytest.approx({"Suturing_D002": 1.0})
+    # Every gesture of every transcription, inclusive frames.
+    assert gesture_seconds(tmp_path) == pytest.approx([2.0, 8.0, 2.0, 30.0, 1.0])
 
 
 def test_no_transcriptions_is_an_error_naming_the_folder(tmp_path):
