@@ -230,9 +230,10 @@ def diagnose(root: Path, runs: Path, out_json: Path, docs: Path | None, device="
     for variant, files in weights.items():
         # The probes take apart the paper's arm branch (an ED-TCN beside an LSTM) at 10 Hz; a
         # model with the LSTM inside its ED-TCN has no such parts.
-        files = [f for f in files if (c := export.read_config(f[2]))["model"].get("arm_lstm", "parallel") == "parallel" and export.sample_stride(c) == 1]
+        # A file that merges short segments (min_segment) would be probed without its merge.
+        files = [f for f in files if (c := export.read_config(f[2]))["model"].get("arm_lstm", "parallel") == "parallel" and export.sample_stride(c) == 1 and export.min_segment(c) <= 1]
         if not files:
-            log(f"{variant}: skipped (its arm LSTM sits in the ED-TCN, or it runs below 10 Hz; the probes are of the paper's arm branch at 10 Hz)")
+            log(f"{variant}: skipped (its arm LSTM sits in the ED-TCN, it runs below 10 Hz, or it merges short segments; the probes are of the paper's arm branch at 10 Hz as trained)")
             continue
         rows = []
         for seed, split, path in files:

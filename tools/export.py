@@ -109,7 +109,7 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
         raise ValueError(f"upsample {upsample!r}: the engine labels skipped rows by 'hold' or 'nearest' only")
     if upsample != "hold" and cfg.causal:
         raise ValueError(f"upsample {upsample!r} waits for the next sample: offline models only")
-    if not 0 <= min_segment <= MAX_MIN_SEGMENT or (min_segment > 1 and cfg.causal):
+    if type(min_segment) is not int or not 0 <= min_segment <= MAX_MIN_SEGMENT or (min_segment > 1 and cfg.causal):
         raise ValueError(f"min_segment {min_segment}: 0 to {MAX_MIN_SEGMENT} samples, and above 1 for offline models only")
     if len(members) > 1:
         if any(m.cfg != cfg for m in members):

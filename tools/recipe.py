@@ -149,9 +149,9 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: members must be 1 to {MAX_MEMBERS}, got {self.members}")
         if self.members > 1 and self.upsample == "phases":
             raise ValueError(f"recipe {self.name}: members and upsample phases both average runs; take one")
-        if not 0 <= self.min_segment <= MAX_MIN_SEGMENT:
-            raise ValueError(f"recipe {self.name}: min_segment must be 0 to {MAX_MIN_SEGMENT} samples, got {self.min_segment}")
-        if self.min_segment and self.upsample == "phases":
+        if type(self.min_segment) is not int or not 0 <= self.min_segment <= MAX_MIN_SEGMENT:
+            raise ValueError(f"recipe {self.name}: min_segment must be an integer from 0 to {MAX_MIN_SEGMENT} samples, got {self.min_segment!r}")
+        if self.min_segment > 1 and self.upsample == "phases":
             raise ValueError(f"recipe {self.name}: min_segment merges one run's segments; upsample phases labels rows from several")
 
     def to_dict(self) -> dict:
@@ -455,6 +455,8 @@ class Stage:
         for r in (self.incumbent,) * bool(self.incumbent) + self.reentered + self.candidates:
             if r.members > 1 and self.zero_delay:
                 raise ValueError(f"recipe {r.name}: an ensemble is an offline model, not one for a zero-delay stage")
+            if r.min_segment > 1 and self.zero_delay:
+                raise ValueError(f"recipe {r.name}: min_segment waits for a segment's end, so it is offline, not for a zero-delay stage")
             if not self.seeds_of(r):
                 raise ValueError(f"recipe {r.name}: no ensemble of {r.members} members takes only the stage's seeds {self.seeds}")
 
@@ -512,9 +514,10 @@ def training_twin(recipe: Recipe) -> Recipe:
         if not singles:
             raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
         return singles[0]
-    if recipe.min_segment:
+    if recipe.min_segment > 1:
         plain = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
-        return training_twin(plain[0]) if plain else recipe
+        if plain:
+            return training_twin(plain[0])
     twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.min_segment == 0 and r.training() == recipe.training()]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0

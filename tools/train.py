@@ -148,16 +148,16 @@ def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict 
     if upsample == "phases" and stride > 1:
         if len(members) > 1:
             raise ValueError("an ensemble is run from the first phase only (upsample hold or nearest)")
-        if min_segment:
+        if min_segment > 1:
             raise ValueError("min_segment merges one run's segments; upsample phases labels rows from several")
         runs = [predict(members[0], trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
         return phase_mean([torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in runs], stride, n)
     if len(members) == 1:
         labels, logits = predict(members[0], trial.every(stride), norm, device)
-        probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy() if min_segment else None
+        probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy() if min_segment > 1 else None
     else:
         labels, probs = predict_ensemble(members, trial.every(stride), norm, device)
-    if min_segment:
+    if min_segment > 1:
         labels = merge_short(labels, probs, min_segment)
     return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
 
@@ -564,6 +564,8 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     are trained again where they were not kept (`need_weights`; the record stays as it was)."""
     if zero_delay and recipe.members > 1:
         raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
+    if zero_delay and recipe.min_segment > 1:
+        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
     out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
     # A validation run scored from another's weights keeps no file: the file is the trained one's.
     trained = training_twin(recipe) if recipe.members == 1 else recipe

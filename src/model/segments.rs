@@ -64,7 +64,8 @@ mod tests {
         out
     }
 
-    // The training tool's cases (tools/tests/test_recipe.py), so the two rules cannot drift.
+    // The training tool's cases (tools/tests/test_recipe.py): the two rules give the same labels
+    // on each, ties and order included.
     #[test]
     fn a_short_segment_takes_the_likelier_neighbours_label() {
         let a = [0, 0, 0, 1, 2, 2, 2];
@@ -92,6 +93,17 @@ mod tests {
             merge_short(&[1, 1], &favouring(&[1, 1], 4, 0.7), 4, 5),
             [1, 1]
         );
+        // The earliest of equally short segments goes first: the first, to its one neighbour.
+        assert_eq!(
+            merge_short(&[0, 1], &favouring(&[0, 1], 4, 0.7), 4, 5),
+            [1, 1]
+        );
+        // Where the order decides: latest first would send the 2 to the 1s.
+        let e = [0, 0, 0, 1, 2, 3, 3, 3];
+        let mut p = favouring(&e, 4, 0.7);
+        p[3 * 4 + 2] = 0.2;
+        p[4 * 4 + 1] = 0.2;
+        assert_eq!(merge_short(&e, &p, 4, 2), [0, 0, 0, 2, 2, 3, 3, 3]);
         assert_eq!(merge_short(&[], &[], 4, 5), Vec::<usize>::new());
     }
 

@@ -130,8 +130,9 @@ def test_an_ensemble_round_trips_and_is_refused_where_the_engine_refuses_it(tmp_
     assert "min_segment" not in export.read_config(p) and export.min_segment(export.read_config(p)) == 0
     with pytest.raises(ValueError, match="offline models only"):
         export.save(MRGNet(ModelConfig(**(cfg.to_dict() | {"causal": True}))), p, ["G1", "G2", "G3"], None, min_segment=5)
-    with pytest.raises(ValueError, match="0 to 100 samples"):
-        export.save(models, p, ["G1", "G2", "G3"], None, min_segment=101)
+    for bad in (101, 5.0):
+        with pytest.raises(ValueError, match="0 to 100 samples"):
+            export.save(models, p, ["G1", "G2", "G3"], None, min_segment=bad)
     merged = json.loads(export.metadata(cfg, ["G1", "G2", "G3"], None, members=3, min_segment=5)["mrgnet"])
     causal = good | {"version": 7, "min_segment": 5, "members": 1, "model": good["model"] | {"causal": True}}
     for meta, want in ((merged | {"version": 6}, "'min_segment' needs format version 7"), (merged | {"min_segment": 2.0}, "from 0 to 100, got 2.0"), (causal, "offline models only")):

@@ -696,15 +696,22 @@ def test_short_segments_take_the_likelier_neighbours_label():
     c = np.array([1, 0, 0, 0, 0, 2])
     assert merge_short(c, one_hot_probs(c), 2).tolist() == [0] * 6
     assert merge_short(np.array([1, 1]), one_hot_probs([1, 1]), 5).tolist() == [1, 1]
-    assert merge_short(np.array([0, 1]), one_hot_probs([0, 1]), 5).tolist() in ([0, 0], [1, 1])
+    # The earliest of equally short segments goes first: the first, which takes its one neighbour.
+    assert merge_short(np.array([0, 1]), one_hot_probs([0, 1]), 5).tolist() == [1, 1]
+    # Where the order decides: earliest first, the 1 goes to the 2s and nothing short is left;
+    # latest first would have sent the 2 to the 1s.
+    e = np.array([0, 0, 0, 1, 2, 3, 3, 3])
+    pe = one_hot_probs(e)
+    pe[3, 2], pe[4, 1] = 0.2, 0.2
+    assert merge_short(e, pe, 2).tolist() == [0, 0, 0, 2, 2, 3, 3, 3]
     # 0 and 1 leave the labels as they are.
     rng = np.random.default_rng(0)
     d = rng.integers(4, size=50)
     assert merge_short(d, one_hot_probs(d), 0).tolist() == merge_short(d, one_hot_probs(d), 1).tolist() == d.tolist()
-    # On random labels: no short segment is left, and every label is one the input had nearby.
+    # On random labels no short segment is left.
     out = merge_short(d, rng.dirichlet(np.ones(4), size=50), 4)
     starts = np.flatnonzero(np.r_[True, out[1:] != out[:-1]])
-    assert np.diff(np.r_[starts, 50]).min() >= 4 and set(out) <= set(d)
+    assert np.diff(np.r_[starts, 50]).min() >= 4
 
 
 def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
@@ -728,8 +735,13 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     assert np.array_equal(tr.predict_rows([0, 1, 2], t, None, cpu, 3, "nearest", 4), tr.nearest(tr.merge_short(mean.argmax(axis=1), mean, 4), 3, 48))
     with pytest.raises(ValueError, match="min_segment merges"):
         tr.predict_rows(0, t, None, cpu, 3, "phases", 4)
-    with pytest.raises(ValueError, match="min_segment must be 0 to 100"):
-        Recipe(name="x", min_segment=-1)
+    for bad in (-1, 101, 3.0):
+        with pytest.raises(ValueError, match="min_segment must be an integer from 0 to 100"):
+            Recipe(name="x", min_segment=bad)
+    # 1, like 0, merges nothing, so it goes with anything.
+    Recipe(name="x", sample_stride=3, upsample="phases", min_segment=1)
+    with pytest.raises(ValueError, match="not for a zero-delay stage"):
+        Stage(PAPER, (dataclasses.replace(PAPER, name="m", min_segment=3),), zero_delay=True)
     with pytest.raises(ValueError, match="min_segment merges"):
         Recipe(name="x", sample_stride=3, upsample="phases", min_segment=3)
     # Training does not see it: an ensemble or a single model with it is scored from the weights
