@@ -429,6 +429,8 @@ STAGE_17 = (
 # stage 17's winner) is written when stage 17 names that winner. (When it was declared, the
 # weights format had no field for `min_segment`; format 7 and the engine's merge were added
 # after, before any stage-18 run.)
+WINNER_17 = WINNER_16
+STAGE_18 = tuple(dataclasses.replace(WINNER_17, name=f"{WINNER_17.name}_min{k}", min_segment=k) for k in (3, 5))
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -486,6 +488,7 @@ STAGES = (
     Stage(WINNER_14, STAGE_15, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_15, STAGE_16, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_16, STAGE_17, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_17, STAGE_18, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -500,7 +503,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + ZERO_DELAY_1
 RECIPES = {r.name: r for r in CANDIDATES}
 
 

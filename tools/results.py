@@ -612,6 +612,19 @@ less than the users' mean trial lengths do (76 to 151 s, a ratio of 2.0). The on
 stretches by 0.4 (speeds 0.6 to 1.4; its samples 1.8 to 4.2 rows apart), as one model and as the
 ensemble of 3 scored from its runs. Seeds 0 to 2 per fold; the incumbent's stage-16 runs are
 reused.""" + SPEED_ERRATUM,
+    18: """Declared while stage 17 ran (before its decision and before any stage-18 run); the LOUO rows
+seen were those seen at stage 17, the stage-16 winner's fold 1 (its ensemble 82.9% / edit 76.5,
+25.2 segments per trial against 20.4 true) and its fold 2's single models. Both candidates change
+only inference, so they need no training: stage 17's winner with `min_segment` 3 and 5 (each
+segment of its labels shorter than 0.9 s or 1.5 s at 3.3 Hz merged into the neighbour with more
+probability over it, after the ensemble's mean and before the upsampling), scored from its
+members' runs. Of the 793 gestures transcribed in the Suturing trials, 9 last under 1 s and 29
+under 1.5 s (`python -m tools.experiments.user_speed`), so the merge can lose few true segments.
+Seeds 0 to 2 per fold; the incumbent's runs are reused. When it was declared the weights format
+had no field for `min_segment`; format 7 and the engine's merge came after, before any stage-18
+run. Seen after the declaration and before any stage-18 run: the engine's parity check of the
+merge, on the stage-16 winner's fold-1 ensemble with `min_segment` 5, printed test user B's
+scores with it.""",
 }
 
 
