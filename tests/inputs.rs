@@ -278,24 +278,34 @@ fn bad_metadata_is_refused() {
     assert!(s.contains("tensor 'fc.bias' has a non-finite value"), "{s}");
 }
 
+/// An edit of the golden metadata: `key` set to the JSON `value` at `version` (with
+/// `zero_delay`, which versions from 2 have), causal or not.
+fn with_key(
+    key: &'static str,
+    value: &'static str,
+    version: u32,
+    causal: bool,
+) -> impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>) {
+    move |_, m| {
+        let mut v = m["mrgnet"].replace(
+            "\"version\": 1",
+            &format!("\"{key}\": {value}, \"version\": {version}"),
+        );
+        v = v.replace(
+            "\"variant\": \"mrgnet\",",
+            "\"variant\": \"mrgnet\", \"zero_delay\": false,",
+        );
+        if causal {
+            v = v.replace("\"causal\": false", "\"causal\": true");
+        }
+        m.insert("mrgnet".into(), v);
+    }
+}
+
 #[test]
 fn an_ensemble_file_is_checked_member_by_member() {
-    let members = |k: &'static str, version: u32, causal: bool| {
-        move |_: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
-            let mut v = m["mrgnet"].replace(
-                "\"version\": 1",
-                &format!("\"members\": {k}, \"version\": {version}"),
-            );
-            v = v.replace(
-                "\"variant\": \"mrgnet\",",
-                "\"variant\": \"mrgnet\", \"zero_delay\": false,",
-            );
-            if causal {
-                v = v.replace("\"causal\": false", "\"causal\": true");
-            }
-            m.insert("mrgnet".into(), v);
-        }
-    };
+    let members =
+        |k: &'static str, version: u32, causal: bool| with_key("members", k, version, causal);
     for (k, version, causal, want) in [
         (
             "2",
@@ -961,20 +971,7 @@ fn live_lines_that_are_not_a_frame_name_their_line() {
 #[test]
 fn min_segment_is_read_from_version_7_for_offline_models_only() {
     let with = |field: &'static str, version: u32, causal: bool| {
-        move |_: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
-            let mut v = m["mrgnet"].replace(
-                "\"version\": 1",
-                &format!("\"min_segment\": {field}, \"version\": {version}"),
-            );
-            v = v.replace(
-                "\"variant\": \"mrgnet\",",
-                "\"variant\": \"mrgnet\", \"zero_delay\": false,",
-            );
-            if causal {
-                v = v.replace("\"causal\": false", "\"causal\": true");
-            }
-            m.insert("mrgnet".into(), v);
-        }
+        with_key("min_segment", field, version, causal)
     };
     let w = Weights::from_bytes("w.safetensors", &edited(with("5", 7, false))).unwrap();
     assert_eq!(w.meta.min_segment, 5);
