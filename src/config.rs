@@ -246,6 +246,24 @@ impl Reader<'_> {
     fn usize(&self, v: &Value, key: &str) -> Result<usize> {
         self.int(self.get(v, key)?, key)
     }
+    /// An optional integer that format version `since` added: `absent` where the file lacks
+    /// it, refused in a file of an older version.
+    fn usize_since(
+        &self,
+        v: &Value,
+        key: &str,
+        version: u64,
+        since: u64,
+        absent: usize,
+    ) -> Result<usize> {
+        match v.get(key) {
+            None => Ok(absent),
+            Some(_) if version < since => Err(self.err(format!(
+                "'{key}' needs format version {since}; this file is version {version}"
+            ))),
+            Some(x) => self.int(x, key),
+        }
+    }
     fn int(&self, x: &Value, key: &str) -> Result<usize> {
         let &(_, lo, hi) = RANGES
             .iter()
@@ -422,26 +440,10 @@ impl WeightsMeta {
         };
         // Version 5 added ensembles: offline features-mode models only, whose members' runs
         // are recorded one after another into one inference.
-        let members = match v.get("members") {
-            None => 1,
-            Some(_) if version < 5 => {
-                return Err(r.err(format!(
-                    "'members' needs format version 5; this file is version {version}"
-                )))
-            }
-            Some(_) => r.usize(&v, "members")?,
-        };
+        let members = r.usize_since(&v, "members", version, 5, 1)?;
         // Version 7 added the merge of short segments: it needs the whole trial's labels, so
         // offline models only.
-        let min_segment = match v.get("min_segment") {
-            None => 0,
-            Some(_) if version < 7 => {
-                return Err(r.err(format!(
-                    "'min_segment' needs format version 7; this file is version {version}"
-                )))
-            }
-            Some(_) => r.usize(&v, "min_segment")?,
-        };
+        let min_segment = r.usize_since(&v, "min_segment", version, 7, 0)?;
         if min_segment > 1 && model.causal {
             return Err(r.err(
                 "min_segment relabels a segment after later samples have come, so it applies to offline models only; this one is causal"

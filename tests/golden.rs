@@ -58,7 +58,8 @@ const ENSEMBLES: &[&str] = &[
     "features_mrgnet_matrix_ensemble",
 ];
 
-fn check(case: &str) {
+/// A golden case's weights and inputs (frames or features, as the case has them).
+fn golden_case(case: &str) -> (Weights, TensorFile, Inputs) {
     let weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
     let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
     let video = golden.f32("input.video").unwrap();
@@ -74,6 +75,11 @@ fn check(case: &str) {
         left: Some(golden.f32("input.left").unwrap().data),
         right: Some(golden.f32("input.right").unwrap().data),
     };
+    (weights, golden, inputs)
+}
+
+fn check(case: &str) {
+    let (weights, golden, inputs) = golden_case(case);
     let session =
         Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &weights).unwrap();
     let out = session.run_with_intermediates(&inputs).unwrap();
@@ -212,15 +218,7 @@ fn an_ensemble_is_one_submit_and_one_read_back_too() {
 #[test]
 fn min_segment_merges_the_short_segments_of_the_labels() {
     let case = "features_tcn_kv_nosplit";
-    let mut weights = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
-    let golden = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
-    let video = golden.f32("input.video").unwrap();
-    let inputs = Inputs {
-        t: video.shape[0],
-        video: Some(Video::Features(video.data)),
-        left: Some(golden.f32("input.left").unwrap().data),
-        right: Some(golden.f32("input.right").unwrap().data),
-    };
+    let (mut weights, _, inputs) = golden_case(case);
     let run = |w: &Weights| {
         let ctx = Context::new(&ContextOptions::from_env()).unwrap();
         Session::new(ctx, w).unwrap().run(&inputs).unwrap()

@@ -30,7 +30,8 @@ READS = (1, 2, 3, 4, 5, 6, 7)
 ENGINE_UPSAMPLES = ("hold", "nearest")
 # The most members an ensemble's file may hold (the engine's range, docs/weights.md).
 MAX_MEMBERS = 8
-# The longest min_segment the engine takes (docs/weights.md).
+# The longest min_segment the engine takes, in samples (docs/weights.md; 30 s at 3.3 Hz, longer
+# than almost every gesture).
 MAX_MIN_SEGMENT = 100
 
 

@@ -23,6 +23,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+# The engine's ranges: an ensemble's members (each a whole model's work at inference) and
+# min_segment.
+from .export import MAX_MEMBERS, MAX_MIN_SEGMENT
 from .jigsaws import ARM_INPUTS
 from .model import ARM_LSTMS
 
@@ -37,10 +40,6 @@ OPTIMIZERS = ("adam", "rmsprop")
 UPSAMPLES = ("hold", "nearest", "phases")
 # 10 Hz / 10 = 1 Hz, below which a gesture (about 5 s on average) spans a handful of samples.
 MAX_SAMPLE_STRIDE = 10
-# An ensemble's members: each is a whole model's work at inference.
-MAX_MEMBERS = 8
-# The longest min_segment, in samples (30 s at 3.3 Hz, longer than almost every gesture).
-MAX_MIN_SEGMENT = 100
 
 
 @dataclass(frozen=True)
@@ -512,15 +511,13 @@ def training_twin(recipe: Recipe) -> Recipe:
     single model it averages (same training and `upsample`, no `min_segment`); for a single
     model with `min_segment`, the declared one without it (and its twin in turn); for one that
     changes only `upsample` of a declared recipe that holds labels, that one; else itself."""
+    singles = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
     if recipe.members > 1:
-        singles = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
         if not singles:
             raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
         return singles[0]
-    if recipe.min_segment > 1:
-        plain = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
-        if plain:
-            return training_twin(plain[0])
+    if recipe.min_segment > 1 and singles:
+        return training_twin(singles[0])
     twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.min_segment == 0 and r.training() == recipe.training()]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0

@@ -460,16 +460,22 @@ def write_record(out: Path, record: dict) -> None:
     os.replace(tmp, out)
 
 
+def refuse_online(recipe: Recipe, online: bool) -> None:
+    """Refuse, for a causal or zero-delay model, what needs the whole trial: an ensemble (the
+    engine's ensembles are offline) and the merge of short segments."""
+    if online and recipe.members > 1:
+        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
+    if online and recipe.min_segment > 1:
+        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
+
+
 def run_fold(root: Path, split: int, variant: str, seed: int, device, results: Path, runs: Path, causal: bool = False, recipe: Recipe = PAPER, zero_delay: bool = False, log=print, need_weights: bool = False) -> dict | None:
     """One LOUO fold: train, score the test user, write the record and the fold weights. A
     recipe that trains as another (`training_twin`) is scored from that one's fold weights,
     trained again where they are missing (`need_weights`; the record stays as it was)."""
     if causal and recipe.upsample != "hold":
         raise ValueError(f"recipe {recipe.name}: upsample {recipe.upsample} waits for later samples, so it applies to offline models only")
-    if causal and recipe.members > 1:
-        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
-    if causal and recipe.min_segment > 1:
-        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
+    refuse_online(recipe, causal)
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
@@ -562,10 +568,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     ("unseen"; tools/recipe.py, stage 3). `zero_delay`: the model causal with zero delay. A
     recipe that trains as another (`training_twin`) is scored from that one's weights, which
     are trained again where they were not kept (`need_weights`; the record stays as it was)."""
-    if zero_delay and recipe.members > 1:
-        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
-    if zero_delay and recipe.min_segment > 1:
-        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
+    refuse_online(recipe, zero_delay)
     out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
     # A validation run scored from another's weights keeps no file: the file is the trained one's.
     trained = training_twin(recipe) if recipe.members == 1 else recipe
@@ -643,10 +646,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     `recipe.members`: each member so, from its seed, kept in `runs` as it finishes)."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
-    if recipe.members > 1 and causal:
-        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
-    if recipe.min_segment > 1 and causal:
-        raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
+    refuse_online(recipe, causal)
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]
