@@ -213,6 +213,28 @@ fn an_ensemble_is_one_submit_and_one_read_back_too() {
     assert!((sum - 1.0).abs() < 1e-5, "probabilities sum to {sum}");
 }
 
+/// The engine's merge of short segments gives the training tool's labels (`train.merge_short`)
+/// on random labels and probabilities, for every `min_segment` the fixture holds: hundreds of
+/// merges, their order and their ties to the left included.
+#[test]
+fn merge_short_matches_the_training_tool() {
+    let golden = TensorFile::open(&fixture("merge_short.golden.safetensors")).unwrap();
+    let as_labels = |v: &[f32]| v.iter().map(|&l| l as usize).collect::<Vec<_>>();
+    let labels = as_labels(&golden.f32("input.labels").unwrap().data);
+    let probs = golden.f32("input.probs").unwrap();
+    let classes = probs.shape[1];
+    let mut compared = 0;
+    for name in golden.names().filter_map(|n| n.strip_prefix("out.min")) {
+        let n: usize = name.parse().unwrap();
+        let want = as_labels(&golden.f32(&format!("out.min{n}")).unwrap().data);
+        assert_ne!(want, labels, "min_segment {n}: the fixture merges nothing");
+        let got = mrgnet::model::segments::merge_short(&labels, &probs.data, classes, n);
+        assert_eq!(got, want, "min_segment {n}");
+        compared += 1;
+    }
+    assert!(compared >= 3, "only {compared} min_segment values compared");
+}
+
 /// A model with `min_segment` (weights format 7) merges its labels' short segments after the
 /// inference; its probabilities stay the model's. On a golden case whose labels change often.
 #[test]

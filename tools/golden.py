@@ -9,6 +9,12 @@ z-scored), and `out.u`, `out.s`, `out.k_left`, `out.k_right` (or `out.k`), `out.
 multiple of 8, so the model's padding is exercised. An ensemble's case (`ENSEMBLES`) has each
 member's intermediates and logits as `out.member<i>.<name>`, and as `out.logits` the log of the
 members' mean class probabilities.
+
+`merge_short.golden.safetensors` holds no model: random labels in runs of 1 to 12 samples, mostly short,
+(`input.labels`, float32) with random class probabilities (`input.probs`, [T, classes]), and
+what the tool's `train.merge_short` makes of them for each `min_segment` in MERGES
+(`out.min<n>`), so that the engine's own rule (`model::segments::merge_short`) is held to the
+tool's on many merges, not only on the hand cases both test.
 """
 
 from __future__ import annotations
@@ -16,9 +22,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+import numpy as np
 from safetensors.torch import save_file
 
 from . import export
+from .train import merge_short
 from .model import VARIANTS, ModelConfig, MRGNet
 
 SMALL = dict(hidden=16, kernel=9, encoder=[8, 12, 16], decoder=[12, 16, 16], num_classes=10)
@@ -114,6 +122,25 @@ def write_case(out: Path, name: str, cfg: ModelConfig, seed: int, t: int) -> Non
     save_file({k: v.float().contiguous().clone() for k, v in tensors.items()}, str(out / f"{name}.golden.safetensors"), metadata={"case": name, "T": str(t)})
 
 
+MERGE_CASE = "merge_short"
+MERGES = (2, 3, 5, 8)
+
+
+def write_merge_case(out: Path, t: int = 600, classes: int = 10, seed: int = 19) -> None:
+    rng = np.random.default_rng(seed)
+    runs = np.minimum(rng.geometric(0.3, size=t), 12)
+    labels = np.repeat(rng.integers(0, classes, size=t), runs)[:t]
+    # float32 as the engine holds them; the tool sums them in float64, as the engine does.
+    probs = rng.dirichlet(np.ones(classes), size=t).astype(np.float32)
+    tensors = {"input.labels": labels.astype(np.float32), "input.probs": probs}
+    for n in MERGES:
+        merged = merge_short(labels, probs.astype(np.float64), n)
+        if (merged == labels).all():
+            raise ValueError(f"{MERGE_CASE}: min_segment {n} merges nothing")
+        tensors[f"out.min{n}"] = merged.astype(np.float32)
+    save_file({k: torch.from_numpy(v) for k, v in tensors.items()}, str(out / f"{MERGE_CASE}.golden.safetensors"), metadata={"case": MERGE_CASE, "T": str(t)})
+
+
 def write_all(out: Path, only: list[str] | None = None) -> None:
     """Every case, or those named in `only` (the other files stay as they are: cases written
     by an older format version keep testing that the engine still reads it)."""
@@ -123,5 +150,8 @@ def write_all(out: Path, only: list[str] | None = None) -> None:
             continue
         write_case(out, name, cfg, seed, t)
         print(f"wrote {name} (T={t})")
+    if not only or MERGE_CASE in only:
+        write_merge_case(out)
+        print(f"wrote {MERGE_CASE}")
     total = sum(p.stat().st_size for p in out.glob("*.safetensors"))
     print(f"{total / 1e6:.2f} MB in {out}")

@@ -714,6 +714,23 @@ def test_short_segments_take_the_likelier_neighbours_label():
     assert np.diff(np.r_[starts, 50]).min() >= 4
 
 
+def test_the_engines_merge_fixture_is_what_the_tool_merges_now(tmp_path):
+    """tests/golden.rs holds the engine's merge to tests/fixtures/merge_short.golden.safetensors;
+    this holds that file to the tool's rule as it is, so a change to either shows."""
+    from pathlib import Path
+
+    from safetensors.numpy import load_file
+
+    from tools.golden import MERGE_CASE, MERGES, write_merge_case
+
+    write_merge_case(tmp_path)
+    fresh = load_file(str(tmp_path / f"{MERGE_CASE}.golden.safetensors"))
+    kept = load_file(str(Path(__file__).resolve().parents[2] / "tests" / "fixtures" / f"{MERGE_CASE}.golden.safetensors"))
+    assert sorted(fresh) == sorted(kept) == sorted(["input.labels", "input.probs"] + [f"out.min{n}" for n in MERGES])
+    for name in fresh:
+        np.testing.assert_array_equal(fresh[name], kept[name], err_msg=name)
+
+
 def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
     import tools.train as tr
     from tools.recipe import STAGE_16, training_twin
