@@ -113,14 +113,15 @@ def one_model(weights: Path, work: Path, log=print) -> tuple[MRGNet, dict, Path]
     """The model a benchmark runs, its config and the file the engine is to load: the file's
     one model, or an ensemble's member 0 written alone to `work`. One model against one model:
     an ensemble's members are alike and each costs the same (the engine's run of all of them
-    costs as many times)."""
+    costs as many times). The copy leaves out `min_segment`: its merge runs on the CPU after the
+    read-back, negligible beside the inference, and the PyTorch side has no such step."""
     members, cfg = export.load_members(weights)
     if len(members) == 1:
         return members[0].eval(), cfg, weights
     alone = Path(work) / "member0.safetensors"
     provenance = {k: cfg[k] for k in ("trained_on", "features", "seed") if k in cfg}
     export.save(members[0], alone, cfg["gestures"], cfg["normalisation"], provenance, export.sample_stride(cfg), export.upsample(cfg))
-    log(f"an ensemble of {len(members)}: benchmarking its member 0 alone ({alone})")
+    log(f"an ensemble of {len(members)}: benchmarking its member 0 alone ({alone}" + (f", without min_segment {export.min_segment(cfg)})" if export.min_segment(cfg) > 1 else ")"))
     return members[0].eval(), export.read_config(alone), alone
 
 
