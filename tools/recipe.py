@@ -503,13 +503,19 @@ ZERO_DELAY_1 = (
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
 CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + ZERO_DELAY_1
-RECIPES = {r.name: r for r in CANDIDATES}
+# Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
+# winner's training and inference less the ensemble, a single model with `min_segment` 5, scored
+# from the single models' fold weights with no training. The variants' Table III ordering can
+# then be checked with the chosen merge on one seed's runs per variant, a third of what the
+# ensemble of 3 costs.
+ROWS = (dataclasses.replace(STAGE_16[0], name=f"{STAGE_16[0].name}_min5", min_segment=5),)
+RECIPES = {r.name: r for r in CANDIDATES + ROWS}
 
 
 def training_twin(recipe: Recipe) -> Recipe:
     """The declared recipe whose weights `recipe` is scored from: for an ensemble, the declared
     single model it averages (same training and `upsample`, no `min_segment`); for a single
-    model with `min_segment`, the declared one without it (and its twin in turn); for one that
+    model with `min_segment`, the declared one it merges the labels of (the same); for one that
     changes only `upsample` of a declared recipe that holds labels, that one; else itself."""
     singles = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
     if recipe.members > 1:
@@ -517,7 +523,7 @@ def training_twin(recipe: Recipe) -> Recipe:
             raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
         return singles[0]
     if recipe.min_segment > 1 and singles:
-        return training_twin(singles[0])
+        return singles[0]
     twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.min_segment == 0 and r.training() == recipe.training()]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0

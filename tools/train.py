@@ -657,15 +657,17 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
     members, seconds = [], 0.0
-    # An ensemble's members are its single twin's models, kept under that one's name and
-    # trained with its recipe, so that a single model trained on all trials (one lane each:
-    # `--all-trials` on that path) is a member, and a checkpoint of either run resumes in the other.
-    member = training_twin(recipe) if recipe.members > 1 else recipe
+    # An ensemble's members, or the one model of a single recipe with `min_segment`, are its
+    # single twin's models, kept under that one's name and trained with its recipe, so that a
+    # single model trained on all trials (one lane each: `--all-trials` on that path) is a
+    # member, and a checkpoint of either run resumes in the other.
+    member = training_twin(recipe) if recipe.members > 1 or recipe.min_segment > 1 else recipe
+    keep = member.name != recipe.name
     single = row_name(variant, causal, member, zero_delay)
     for s in recipe.member_seeds(seed):
         log(f"training {row} on {len(trials)} trials (features of split {features_split}; skipped {skipped}), seed {s}")
         kept = Path(runs) / f"all_trials_{single}_seed{s}.safetensors"
-        if recipe.members > 1 and kept.exists():
+        if keep and kept.exists():
             model, kcfg = export.load(kept)
             try:
                 same = Recipe(**kcfg["recipe"]).training() == recipe.training()
@@ -679,7 +681,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
         checkpoint = checkpoint_path(runs, f"all_trials_{single}_seed{s}")
         trained = train_model(cfg, trials, norm, s, device, member, log=log, checkpoint=checkpoint, commit=tool_commit())
         seconds += trained.seconds
-        if recipe.members > 1:
+        if keep:
             export.save(trained.model, kept, vocab, norm, provenance | {"seed": s, "recipe": member.to_dict()}, member.sample_stride, member.upsample)
         checkpoint.unlink(missing_ok=True)
         members.append(trained.model)

@@ -11,7 +11,7 @@ import torch
 from tools import jigsaws
 from tools.jigsaws import user_of
 from tools.model import ModelConfig, MRGNet
-from tools.recipe import CANDIDATES, PAPER, RECIPES, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, validation_user
+from tools.recipe import CANDIDATES, PAPER, RECIPES, ROWS, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, validation_user
 from tools.train import IGNORE, accumulate_batch, batch_tensors, row_name, split_validation, train_model
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
@@ -20,7 +20,7 @@ SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_d
 def test_paper_recipe_is_the_papers():
     assert (PAPER.epochs, PAPER.batch_size, PAPER.lr, PAPER.schedule) == (100, 8, 5e-3, "constant")
     assert PAPER.smooth_weight == PAPER.clip_norm == PAPER.lstm_dropout == 0
-    assert CANDIDATES[0] is PAPER and len(RECIPES) == len(CANDIDATES)
+    assert CANDIDATES[0] is PAPER and len(RECIPES) == len(CANDIDATES) + len(ROWS)
 
 
 def test_each_later_candidate_changes_one_thing_of_its_incumbent():
@@ -733,7 +733,7 @@ def test_the_engines_merge_fixture_is_what_the_tool_merges_now(tmp_path):
 
 def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
     import tools.train as tr
-    from tools.recipe import STAGE_16, training_twin
+    from tools.recipe import STAGE_16, WINNER_8, training_twin
 
     t, cpu = synthetic_trials(t=48)[0], torch.device("cpu")
     # Models whose logits flicker between classes (random small models all give one label):
@@ -766,7 +766,9 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     single, ensemble = STAGE_16
     merged = dataclasses.replace(ensemble, name="m", min_segment=3)
     assert merged.training() == ensemble.training() and training_twin(merged) is single
-    assert training_twin(dataclasses.replace(single, name="m1", min_segment=3)) is training_twin(single)
+    assert training_twin(dataclasses.replace(single, name="m1", min_segment=3)) is single
+    # A single model's twin is the one it merges, even where that one is scored from another's weights.
+    assert training_twin(dataclasses.replace(WINNER_8, name="m2", min_segment=3)) is WINNER_8 and training_twin(WINNER_8) is not WINNER_8
     # It needs the whole trial's labels: a causal row or default refuses it before training.
     for run in (lambda: tr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, causal=True, recipe=dataclasses.replace(single, name="m1", upsample="hold", min_segment=3)),
                 lambda: tr.train_all_trials(None, None, 0, cpu, dataclasses.replace(single, name="m1", upsample="hold", min_segment=3), causal=True)):
@@ -1095,10 +1097,27 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     # The members trained here are kept as the single model's, as a lane would have made them.
     kept = export.read_config(runs / f"all_trials_{row_name('mrgnet', False, WINNER_8)}_seed2.safetensors")
     assert kept["recipe"]["name"] == WINNER_8.name and kept["seed"] == 2 and "members" not in kept
+    # A single model with min_segment is the plain one trained alone, with the merge.
+    merging = dataclasses.replace(WINNER_8, name="m5", min_segment=5)
+    tr.train_all_trials(tmp_path, tmp_path / "m.safetensors", 1, cpu, merging, runs=runs, log=lambda _: None)
+    model, cfg = export.load(tmp_path / "m.safetensors")
+    assert trained == [1, 0, 2] and export.min_segment(cfg) == 5 and cfg["recipe"]["name"] == "m5"
+    torch.testing.assert_close(model.state_dict(), export.load(alone)[0].state_dict(), rtol=0, atol=0)
     # A file on a member's path trained otherwise is refused, not taken.
     tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
     with pytest.raises(ValueError, match="not this member's training"):
         tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+
+
+def test_the_rows_recipe_is_the_choice_less_the_ensemble_scored_from_the_single_models():
+    from tools.recipe import STAGE_16, WINNER_17, training_twin
+
+    (row,) = ROWS
+    assert row.members == 1 and row.min_segment == 5 == RECIPES[WINNER_17.name + "_min5"].min_segment
+    assert dataclasses.replace(row, name="x", min_segment=0) == dataclasses.replace(STAGE_16[0], name="x")
+    assert training_twin(row) is STAGE_16[0] and row.training() == RECIPES[WINNER_17.name + "_min5"].training()
+    # No stage compares it: it was declared after the last decision, for rows only.
+    assert all(row not in s.candidates + s.reentered + ((s.incumbent,) if s.incumbent else ()) for s in STAGES)
 
 
 @pytest.mark.parametrize("number, stretch", [(16, 0.25), (17, 0.4)])
