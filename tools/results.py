@@ -371,6 +371,78 @@ def recognition_lag(rec: dict | None) -> list[str]:
     return out
 
 
+CONFUSION_HEAD = """## Which gestures are confused
+
+Per row, frames (at 10 Hz) of each true gesture by the gesture predicted, over every test trial
+of the folds listed, labelled from the fold weights in runs/ as the row's records were scored
+(every trial's accuracy was checked against its record; commit {commit}). Recall is the share of
+a gesture's frames labelled as it, precision the share of the frames labelled as it that are it.
+Regenerate with `python -m tools.experiments.confusion`, which writes `results/confusion.json`."""
+
+
+def confusion_svg(r: dict) -> str:
+    """A row's confusion matrix as a standalone SVG: each cell the share of the true gesture's
+    frames (its row) given the predicted label (its column), darker for more."""
+    counts = np.asarray(r["counts"], dtype=float)
+    shares = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
+    g, cell, left, top = r["gestures"], 44, 70, 60
+    w, h = left + cell * len(g) + 20, top + cell * len(g) + 50
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="11">',
+           f'<rect width="{w}" height="{h}" fill="white"/>',
+           f'<text x="{left + cell * len(g) / 2}" y="16" text-anchor="middle" font-size="12">predicted</text>',
+           f'<text transform="translate(16 {top + cell * len(g) / 2}) rotate(-90)" text-anchor="middle" font-size="12">true gesture</text>']
+    for j, name in enumerate(g):
+        out.append(f'<text x="{left + cell * j + cell / 2}" y="{top - 8}" text-anchor="middle">{name}</text>')
+        out.append(f'<text x="{left - 8}" y="{top + cell * j + cell / 2 + 4}" text-anchor="end">{name}</text>')
+    for i in range(len(g)):
+        for j in range(len(g)):
+            v = shares[i, j]
+            # White to dark blue; text turns white on the dark cells.
+            c = tuple(int(255 - v * (255 - d)) for d in (8, 48, 107))
+            x, y = left + cell * j, top + cell * i
+            out.append(f'<rect x="{x}" y="{y}" width="{cell}" height="{cell}" fill="rgb{c}" stroke="#ccc"/>')
+            if counts[i].sum() and v >= 0.005:
+                out.append(f'<text x="{x + cell / 2}" y="{y + cell / 2 + 4}" text-anchor="middle" fill="{"white" if v > 0.5 else "black"}">{100 * v:.0f}</text>')
+    out.append(f'<text x="{left}" y="{h - 14}">% of the true gesture\'s frames; a row without frames is blank</text>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
+
+
+def confusion(rec: dict | None, docs: Path) -> list[str]:
+    """The confusion section from `tools.experiments.confusion`'s record, and its pictures."""
+    if not rec or not rec.get("rows"):
+        return []
+    commits = sorted({r["commit"] for r in rec["rows"].values()})
+    out = ["", CONFUSION_HEAD.format(commit=", ".join(commits))]
+    names = rec.get("names", {})
+    for row in sorted(rec["rows"], key=order_key):
+        r = rec["rows"][row]
+        counts = np.asarray(r["counts"], dtype=float)
+        folds = sorted({k for _, k in r["runs"]})
+        svg = f"img/confusion_{row.replace('@', '_')}.svg"
+        (docs / svg).parent.mkdir(parents=True, exist_ok=True)
+        (docs / svg).write_text(confusion_svg(r))
+        true_n, pred_n = counts.sum(axis=1), counts.sum(axis=0)
+        out += ["", f"### {row}", "",
+                f"Folds {', '.join(map(str, folds))}, {r['trials']} trials, {int(counts.sum())} frames; accuracy over the frames "
+                f"pooled {100 * np.trace(counts) / counts.sum():.1f}% (the table's is a mean over trials, then folds)."
+                + (f" **{len(r['mismatched_trials'])} trials differ from their records**: {', '.join(r['mismatched_trials'])}." if r["mismatched_trials"] else ""),
+                "", f"![Confusion matrix of {row}]({svg})", "",
+                "| gesture | | frames | recall | precision | most often taken for |", "|---|---|---:|---:|---:|---|"]
+        for i, gname in enumerate(r["gestures"]):
+            if not true_n[i] and not pred_n[i]:
+                out.append(f"| {gname} | {names.get(gname, '')} | 0 | — | — | — |")
+                continue
+            off = counts[i].copy()
+            off[i] = 0
+            j = int(np.argmax(off))
+            taken = f"{r['gestures'][j]} ({100 * off[j] / true_n[i]:.0f}%)" if off[j] else "—"
+            recall = f"{100 * counts[i, i] / true_n[i]:.0f}%" if true_n[i] else "—"
+            precision = f"{100 * counts[i, i] / pred_n[i]:.0f}%" if pred_n[i] else "never predicted"
+            out.append(f"| {gname} | {names.get(gname, '')} | {int(true_n[i])} ({100 * true_n[i] / counts.sum():.1f}%) | {recall} | {precision} | {taken} |")
+    return out
+
+
 def fold_spread(recs: list[dict]) -> str:
     """How far seeds of one fold spread: the median and largest range over the folds that have
     at least two seeds, for accuracy and edit; empty when no fold has two."""
@@ -1050,6 +1122,8 @@ def write(results: Path, out: Path) -> None:
     diag_path = Path(results) / "diagnosis.json"
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
     lines += diagnosis(diag, out.parent)
+    conf_path = Path(results) / "confusion.json"
+    lines += confusion(json.loads(conf_path.read_text()) if conf_path.is_file() else None, out.parent)
     discussion = DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED, in_use=in_use(runs, recipe), tuned_minutes=tuned_minutes(runs))
     lines += ["", discussion, "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
