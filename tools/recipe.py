@@ -40,6 +40,11 @@ OPTIMIZERS = ("adam", "rmsprop")
 UPSAMPLES = ("hold", "nearest", "phases")
 # 10 Hz / 10 = 1 Hz, below which a gesture (about 5 s on average) spans a handful of samples.
 MAX_SAMPLE_STRIDE = 10
+# A shift of 2 log-frequencies already turns a gesture 10 times rarer than another into one 10
+# times likelier; more is no longer a correction.
+MAX_PRIOR_ADJUST = 2.0
+# The fields that change only what is done with a trained model's outputs.
+INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust")
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,13 @@ class Recipe:
     # over them (`train.merge_short`; 0 and 1: off). Inference only, as `upsample` is (and before
     # it): a recipe that differs from another only here is scored from that one's weights.
     min_segment: int = 0
+    # Each model's logits less `prior_adjust` times the log of its training frames' class
+    # frequencies (add-one smoothed; Menon et al., "Long-tail learning via logit adjustment",
+    # ICLR 2021; 0: off), which favours the rarer gestures. Inference only, as `upsample` is: a
+    # recipe that differs from another only here is scored from that one's weights, and the
+    # shift is folded into each model's output bias (`train.adjust_priors`), so the engine runs
+    # it as any model.
+    prior_adjust: float = 0.0
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -152,14 +164,16 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: min_segment must be an integer from 0 to {MAX_MIN_SEGMENT} samples, got {self.min_segment!r}")
         if self.min_segment > 1 and self.upsample == "phases":
             raise ValueError(f"recipe {self.name}: min_segment merges one run's segments; upsample phases labels rows from several")
+        if not 0 <= self.prior_adjust <= MAX_PRIOR_ADJUST:
+            raise ValueError(f"recipe {self.name}: prior_adjust must be from 0 to {MAX_PRIOR_ADJUST}, got {self.prior_adjust!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     def training(self) -> dict:
         """The fields that decide the trained weights: all but the name and the inference fields
-        (`upsample`, `members`, `min_segment`)."""
-        return {k: v for k, v in self.to_dict().items() if k not in ("name", "upsample", "members", "min_segment")}
+        (`upsample`, `members`, `min_segment`, `prior_adjust`)."""
+        return {k: v for k, v in self.to_dict().items() if k not in ("name",) + INFERENCE_FIELDS}
 
     def member_seeds(self, seed: int) -> list[int]:
         """The seeds of ensemble seed `seed`'s members (`seed` itself for a single model)."""
@@ -430,6 +444,18 @@ STAGE_17 = (
 # after, before any stage-18 run.)
 WINNER_17 = WINNER_16
 STAGE_18 = tuple(dataclasses.replace(WINNER_17, name=f"{WINNER_17.name}_min{k}", min_segment=k) for k in (3, 5))
+# Stage 19, declared after stage 18 named its winner (criterion 89.4) and before any stage-19
+# scoring; the LOUO rows seen were those seen at stage 18, that winner's folds 1 to 3, the
+# stage-16 single model's folds 1 to 4 with and without the merge, and the confusion of that
+# winner's folds 1 to 3 (python -m tools.experiments.confusion): G9, 4.2% of the frames, is never
+# predicted, and the gestures recalled least (G9, G8, G2) are among the rarer ones. A prompt from
+# test users, said here as stage 18's was; the choice is still made on C, F and I alone. The
+# cross entropy has been unweighted since stage 5. Both candidates change only inference, so
+# they need no training: stage 18's winner with each member's logits less tau times the log of
+# its training frames' class frequencies (logit adjustment), tau 0.5 and 1, scored from its
+# members' runs. Seeds 0 to 2 per fold; the incumbent's runs are reused.
+WINNER_18 = STAGE_18[1]
+STAGE_19 = tuple(dataclasses.replace(WINNER_18, name=f"{WINNER_18.name}_prior{int(10 * t):02d}", prior_adjust=t) for t in (0.5, 1.0))
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -488,6 +514,7 @@ STAGES = (
     Stage(WINNER_15, STAGE_16, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_16, STAGE_17, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_17, STAGE_18, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_18, STAGE_19, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -502,7 +529,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + ZERO_DELAY_1
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's training and inference less the ensemble, a single model with `min_segment` 5, scored
 # from the single models' fold weights with no training. The variants' Table III ordering can
@@ -514,17 +541,19 @@ RECIPES = {r.name: r for r in CANDIDATES + ROWS}
 
 def training_twin(recipe: Recipe) -> Recipe:
     """The declared recipe whose weights `recipe` is scored from: for an ensemble, the declared
-    single model it averages (same training and `upsample`, no `min_segment`); for a single
-    model with `min_segment`, the declared one it merges the labels of (the same); for one that
-    changes only `upsample` of a declared recipe that holds labels, that one; else itself."""
-    singles = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.upsample == recipe.upsample and r.training() == recipe.training()]
+    single model it averages (same training and `upsample`, no `min_segment` or `prior_adjust`);
+    for a single model with `min_segment` or `prior_adjust`, the declared one whose labels it
+    merges or whose logits it adjusts (the same); for one that changes only `upsample` of a
+    declared recipe that holds labels, that one; else itself."""
+    plain = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.prior_adjust == 0 and r.training() == recipe.training()]
+    singles = [r for r in plain if r.upsample == recipe.upsample]
     if recipe.members > 1:
         if not singles:
             raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
         return singles[0]
-    if recipe.min_segment > 1 and singles:
+    if (recipe.min_segment > 1 or recipe.prior_adjust) and singles:
         return singles[0]
-    twins = [r for r in CANDIDATES if r.upsample == "hold" and r.members == 1 and r.min_segment == 0 and r.training() == recipe.training()]
+    twins = [r for r in plain if r.upsample == "hold"]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
 HALVING_MARGIN = 10.0
 

@@ -697,6 +697,17 @@ had no field for `min_segment`; format 7 and the engine's merge came after, befo
 run. Seen after the declaration and before any stage-18 run: the engine's parity check of the
 merge, on the stage-16 winner's fold-1 ensemble with `min_segment` 5, printed test user B's
 scores with it.""",
+    19: """Declared after stage 18 named its winner (criterion 89.4) and before any stage-19 scoring;
+the LOUO rows seen were those seen at stage 18, that winner's folds 1 to 3, the stage-16 single
+model's folds 1 to 4 with and without the merge, and the confusion of that winner's folds 1 to 3
+("Which gestures are confused", below): G9, 4.2% of the frames, is never predicted, and the
+gestures recalled least (G9, G8, G2) are among the rarer ones. That prompt came from test users,
+as stage 18's did; the choice is made on C, F and I alone. The cross entropy has been unweighted
+since stage 5. Both candidates change only inference, so they need no training: stage 18's winner
+with each member's logits less tau times the log of its training frames' class shares (add-one
+smoothed; logit adjustment, Menon et al., ICLR 2021), tau 0.5 and 1, scored from its members'
+runs; the shift is folded into each member's output bias, so the engine runs such a file as any
+other. Seeds 0 to 2 per fold; the incumbent's runs are reused.""",
 }
 
 

@@ -8,6 +8,7 @@ goes on from its last one (CHECKPOINT_EVERY) with the same result as an unbroken
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import os
@@ -79,6 +80,25 @@ def class_weights(trials: list[jigsaws.Trial], classes: int) -> torch.Tensor:
     counts = np.bincount(np.concatenate([t.labels for t in trials]), minlength=classes).astype(np.float64)
     w = np.where(counts > 0, counts.sum() / (np.count_nonzero(counts) * np.maximum(counts, 1)), 0.0)
     return torch.tensor(w, dtype=torch.float32)
+
+
+def class_prior(trials: list[jigsaws.Trial], classes: int) -> np.ndarray:
+    """Each class's share of the trials' frames, add-one smoothed so that a class absent from
+    them has a finite log (recipe field `prior_adjust`)."""
+    counts = np.bincount(np.concatenate([t.labels for t in trials]), minlength=classes).astype(np.float64)
+    return (counts + 1) / (counts.sum() + classes)
+
+
+def adjust_priors(models: list[MRGNet], prior: np.ndarray, tau: float) -> list[MRGNet]:
+    """Copies of `models` whose logits are less `tau` * log(prior): the shift folded into each
+    one's output bias, so a saved file carries it and the engine needs nothing new."""
+    out = []
+    for m in models:
+        m = copy.deepcopy(m)
+        with torch.no_grad():
+            m.fc.bias -= torch.from_numpy(tau * np.log(prior)).to(m.fc.bias)
+        out.append(m)
+    return out
 
 
 def predict(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device) -> tuple[np.ndarray, np.ndarray]:
@@ -497,7 +517,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
         if out.exists():
             record = json.loads(out.read_text())
         else:
-            record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed)
+            record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed, class_prior(train, len(vocab)))
             write_record(out, record)
         if own_file:
             loaded = [export.load(w) for w in twin_weights]
@@ -506,6 +526,10 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             if len(loaded) > 1:
                 provenance |= {"seed": seed, "member_seeds": seeds}
             models = [m for m, _ in loaded]
+            if recipe.prior_adjust:
+                prior = class_prior(train, len(vocab))
+                models = adjust_priors(models, prior, recipe.prior_adjust)
+                provenance |= {"class_prior": prior.tolist()}
             export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
@@ -593,7 +617,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
         # Run again for its weights only (`need_weights`), a record stays as it was.
         if out.exists():
             return json.loads(out.read_text())
-        record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, val, device, seed)
+        record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, val, device, seed, class_prior(train, len(vocab)))
         write_record(out, record)
         m = record["mean"]
         log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
@@ -608,11 +632,12 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     return record
 
 
-def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], weights: list[Path], trials: list[jigsaws.Trial], device, seed: int) -> dict:
+def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], weights: list[Path], trials: list[jigsaws.Trial], device, seed: int, prior: np.ndarray | None = None) -> dict:
     """The run fields of `recipe` at `seed` scored on `trials` from `weights`, written by runs of
     its training twin whose records are `twin_records` (one, or an ensemble's members, in
     order): the training fields are theirs. Whether each file reproduces its twin's record
-    (scored as the twin scores) is recorded too."""
+    (scored as the twin scores) is recorded too. `prior`: the training frames' class shares,
+    which a recipe with `prior_adjust` needs."""
     models, reproduces = [], []
     for rec, w in zip(twin_records, weights, strict=True):
         model, cfg = export.load(w)
@@ -621,6 +646,8 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
         as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample, twin.min_segment)
         reproduces.append(same_scores(as_twin, rec["trials"]))
         models.append(model)
+    if recipe.prior_adjust:
+        models = adjust_priors(models, prior, recipe.prior_adjust)
     # The members were trained on the same trials, so their normalisations are the same.
     per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     first = twin_records[0]
@@ -633,7 +660,8 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
                  "seconds_per_epoch": float(np.median([r["seconds_per_epoch"] for r in twin_records])),
                  "resumed": next((r["resumed"] for r in twin_records if r.get("resumed")), None)}
         weights_of = {"recipe": twin.name, "member_seeds": [r["seed"] for r in twin_records], "files": [w.name for w in weights], "reproduces_record": all(reproduces)}
-    return {"recipe": recipe.to_dict(), "seed": seed} | kept | {
+    adjusted = {"class_prior": prior.tolist()} if recipe.prior_adjust else {}
+    return {"recipe": recipe.to_dict(), "seed": seed} | kept | adjusted | {
         "weights_of": weights_of,
         "scoring_commit": tool_commit(),
         "trials": per_trial,
@@ -661,7 +689,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     # single twin's models, kept under that one's name and trained with its recipe, so that a
     # single model trained on all trials (one lane each: `--all-trials` on that path) is a
     # member, and a checkpoint of either run resumes in the other.
-    member = training_twin(recipe) if recipe.members > 1 or recipe.min_segment > 1 else recipe
+    member = training_twin(recipe) if recipe.members > 1 or recipe.min_segment > 1 or recipe.prior_adjust else recipe
     keep = member.name != recipe.name
     single = row_name(variant, causal, member, zero_delay)
     for s in recipe.member_seeds(seed):
@@ -686,6 +714,10 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
         checkpoint.unlink(missing_ok=True)
         members.append(trained.model)
     seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}
+    if recipe.prior_adjust:
+        prior = class_prior(trials, len(vocab))
+        members = adjust_priors(members, prior, recipe.prior_adjust)
+        seeds |= {"class_prior": prior.tolist()}
     export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 

@@ -853,6 +853,16 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
     members, cfg = export.load_members(runs / "mrgnet@x2_seed1_split1.safetensors")
     assert len(members) == 2 and cfg["members"] == 2 and cfg["version"] == 5 and cfg["member_seeds"] == [2, 3]
     assert export.upsample(cfg) == "nearest" and tr.score(members, trials[6:], cfg["normalisation"], cpu, 3, "nearest") == rec["trials"]
+    # With prior_adjust, from the same members: the record names the prior, and the row's file,
+    # its members' output biases shifted, scores as the record does with nothing else applied.
+    adjusted = dataclasses.replace(ensemble, name="x2p", prior_adjust=1.0)
+    arec = tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, recipe=adjusted, log=lambda _: None)
+    prior = tr.class_prior(trials[:6], 5)
+    assert arec["class_prior"] == pytest.approx(prior.tolist()) and arec["weights_of"]["member_seeds"] == [2, 3]
+    amembers, acfg = export.load_members(runs / "mrgnet@x2p_seed1_split1.safetensors")
+    assert acfg["class_prior"] == pytest.approx(prior.tolist())
+    torch.testing.assert_close(amembers[1].fc.bias, members[1].fc.bias - torch.from_numpy(np.log(prior)).float())
+    assert tr.score(amembers, trials[6:], acfg["normalisation"], cpu, 3, "nearest") == arec["trials"]
     with pytest.raises(ValueError, match="an ensemble is an offline model"):
         tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, causal=True, recipe=dataclasses.replace(ensemble, upsample="hold"), log=lambda _: None)
 
@@ -1103,10 +1113,55 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     model, cfg = export.load(tmp_path / "m.safetensors")
     assert trained == [1, 0, 2] and export.min_segment(cfg) == 5 and cfg["recipe"]["name"] == "m5"
     torch.testing.assert_close(model.state_dict(), export.load(alone)[0].state_dict(), rtol=0, atol=0)
+    # So is one with prior_adjust, its output bias shifted by the log of all trials' class shares.
+    adjusting = dataclasses.replace(WINNER_8, name="p5", prior_adjust=0.5)
+    tr.train_all_trials(tmp_path, tmp_path / "p.safetensors", 1, cpu, adjusting, runs=runs, log=lambda _: None)
+    model, cfg = export.load(tmp_path / "p.safetensors")
+    prior = tr.class_prior(list(trials.values()), 5)
+    assert trained == [1, 0, 2] and cfg["class_prior"] == pytest.approx(prior.tolist()) and "min_segment" not in cfg
+    plain = export.load(alone)[0].state_dict()
+    torch.testing.assert_close(model.fc.bias, plain["fc.bias"] - torch.from_numpy(0.5 * np.log(prior)).float())
+    assert all(torch.equal(v, plain[k]) for k, v in model.state_dict().items() if k != "fc.bias")
     # A file on a member's path trained otherwise is refused, not taken.
     tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
     with pytest.raises(ValueError, match="not this member's training"):
         tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+
+
+def test_stage_nineteen_adjusts_the_logits_of_stage_eighteens_winner_by_the_class_prior():
+    from tools.recipe import MAX_PRIOR_ADJUST, STAGE_16, STAGE_18, STAGE_19, WINNER_18, training_twin
+
+    stage = STAGES[18]
+    assert WINNER_18 is STAGE_18[1] and stage.incumbent is WINNER_18 and stage.candidates == STAGE_19 and stage.seeds == (0, 1, 2) and stage.features == "unseen"
+    assert [c.prior_adjust for c in STAGE_19] == [0.5, 1.0] and [c.name for c in STAGE_19] == [f"{WINNER_18.name}_prior05", f"{WINNER_18.name}_prior10"]
+    for c in STAGE_19:
+        # Inference only: the same training, scored from the same single models' runs.
+        assert c.training() == WINNER_18.training() and training_twin(c) is STAGE_16[0] and stage.seeds_of(c) == (0,)
+        assert dataclasses.replace(c, name="x", prior_adjust=0.0) == dataclasses.replace(WINNER_18, name="x")
+    assert training_twin(dataclasses.replace(STAGE_16[0], name="p", prior_adjust=0.5)) is STAGE_16[0]
+    for bad in (-0.1, MAX_PRIOR_ADJUST + 0.1):
+        with pytest.raises(ValueError, match="prior_adjust must be from 0"):
+            Recipe(name="x", prior_adjust=bad)
+
+
+def test_the_prior_adjustment_shifts_each_logit_by_the_log_of_its_class_share():
+    from tools.train import adjust_priors, class_prior
+
+    trials = synthetic_trials(n=2, t=8)
+    trials[1] = dataclasses.replace(trials[1], labels=np.zeros(8, dtype=np.int64))
+    # Classes 0..3 over 16 frames: 0 has 2 + 8, the others 2 each; class 4 none, so add-one.
+    prior = class_prior(trials, 5)
+    np.testing.assert_allclose(prior, np.array([11, 3, 3, 3, 1]) / 21)
+    torch.manual_seed(0)
+    model = MRGNet(ModelConfig(**SMALL)).eval()
+    (adjusted,) = adjust_priors([model], prior, 0.5)
+    t = trials[0]
+    with torch.no_grad():
+        args = (torch.from_numpy(t.video)[None], torch.randn(1, 8, 13), torch.randn(1, 8, 13))
+        before, after = model(*args), adjusted(*args)
+    torch.testing.assert_close(after - before, -0.5 * torch.from_numpy(np.log(prior)).float().expand_as(before))
+    # The model handed in is unchanged: its twin's record is scored from it as it was.
+    assert not torch.equal(model.fc.bias, adjusted.fc.bias)
 
 
 def test_the_rows_recipe_is_the_choice_less_the_ensemble_scored_from_the_single_models():
