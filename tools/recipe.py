@@ -456,6 +456,8 @@ STAGE_18 = tuple(dataclasses.replace(WINNER_17, name=f"{WINNER_17.name}_min{k}",
 # members' runs. Seeds 0 to 2 per fold; the incumbent's runs are reused.
 WINNER_18 = STAGE_18[1]
 STAGE_19 = tuple(dataclasses.replace(WINNER_18, name=f"{WINNER_18.name}_prior{int(10 * t):02d}", prior_adjust=t) for t in (0.5, 1.0))
+# Stage 19 kept its incumbent (criterion 89.4 against 88.7 for tau 0.5 and 86.2 for tau 1): its
+# winner is WINNER_18.
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -531,7 +533,7 @@ ZERO_DELAY_1 = (
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
 CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + ZERO_DELAY_1
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
-# winner's training and inference less the ensemble, a single model with `min_segment` 5, scored
+# winner's (stage 19's too) training and inference less the ensemble, a single model with `min_segment` 5, scored
 # from the single models' fold weights with no training. The variants' Table III ordering can
 # then be checked with the chosen merge on one seed's runs per variant, a third of what the
 # ensemble of 3 costs.

@@ -98,9 +98,10 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   each arm's pose on its trial's mean, as users hold the instruments differently; and its
   fourteenth gives the LSTMs beside stage 1's dropout on their output, its fifteenth
   stage 2's stronger smoothing too, and its sixteenth trains each trial at a speed drawn each
-  epoch, as users work at different speeds; its seventeenth draws from a wider range; and its
+  epoch, as users work at different speeds; its seventeenth draws from a wider range; its
   eighteenth merges the labels' segments shorter than 0.9 or 1.5 s into a neighbour after the
-  inference, which the paper does not describe. Not tried: a bidirectional LSTM (it would make
+  inference, which the paper does not describe; and its nineteenth shifts the logits towards
+  the rarer gestures by the log of their share of the training frames. Not tried: a bidirectional LSTM (it would make
   the model offline only)."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
