@@ -499,6 +499,15 @@ impl WeightsMeta {
                     .ok_or_else(|| r.err("'gestures' must hold strings".into()))
             })
             .collect::<Result<_>>()?;
+        // The count first: the checks below walk every name, and a header may list millions.
+        if gestures.len() != model.num_classes {
+            return Err(r.err(format!(
+                "{} gesture names for {} classes",
+                gestures.len(),
+                model.num_classes
+            )));
+        }
+        let mut seen = std::collections::HashSet::new();
         for (i, g) in gestures.iter().enumerate() {
             if g.is_empty() || g.chars().count() > MAX_GESTURE_NAME || !g.chars().all(gesture_char)
             {
@@ -509,16 +518,9 @@ impl WeightsMeta {
                     shown(g)
                 )));
             }
-            if gestures[..i].contains(g) {
+            if !seen.insert(g) {
                 return Err(r.err(format!("gesture '{g}' is listed twice")));
             }
-        }
-        if gestures.len() != model.num_classes {
-            return Err(r.err(format!(
-                "{} gesture names for {} classes",
-                gestures.len(),
-                model.num_classes
-            )));
         }
         let normalisation = match v.get("normalisation") {
             None | Some(Value::Null) => None,

@@ -644,6 +644,23 @@ fn bench_stage_reports_one_submit_and_one_read_back_per_inference() {
         !ok && stderr.contains("1000000000 is not in 1..=100000"),
         "{stderr}"
     );
+    // So are inputs beyond the input cap, which a wide model's features reach sooner.
+    let (ok, _, stderr) = mrgnet(&[
+        "bench",
+        "stage",
+        "--weights",
+        w.to_str().unwrap(),
+        "--stage",
+        "temporal",
+        "--t",
+        "100000",
+        "--max-input-mib",
+        "1",
+    ]);
+    assert!(
+        !ok && stderr.contains("makes 58 MiB of inputs, more than the input cap of 1 MiB"),
+        "{stderr}"
+    );
 }
 
 #[test]

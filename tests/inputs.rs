@@ -19,7 +19,15 @@ type Entry = (String, Dtype, Vec<usize>, Vec<u8>);
 
 /// The seed-0 golden weights, edited by `edit`, serialised again.
 fn edited(edit: impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>)) -> Vec<u8> {
-    let bytes = std::fs::read(fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    edited_case("features_mrgnet_seed0", edit)
+}
+
+/// Golden case `case`'s weights, edited by `edit`, serialised again.
+fn edited_case(
+    case: &str,
+    edit: impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>),
+) -> Vec<u8> {
+    let bytes = std::fs::read(fixture(&format!("{case}.weights.safetensors"))).unwrap();
     let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let mut entries: Vec<Entry> = st
@@ -105,6 +113,22 @@ fn missing_misshapen_and_unexpected_tensors_are_named() {
         x.3.truncate(20);
     }));
     assert!(e.contains("tensor 'fc.bias' must be float32"), "{e}");
+}
+
+/// A batch norm's variance below 0 would fold to NaN weights; it is refused, and named.
+#[test]
+fn a_negative_batch_norm_variance_is_named() {
+    let name = "resnet.layer1.0.bn2.running_var";
+    let e = load_err(&edited_case("frames_mrgnet", |entries, _| {
+        let (_, _, _, data) = entries.iter_mut().find(|(n, ..)| n == name).unwrap();
+        data[4..8].copy_from_slice(&(-1.0f32).to_le_bytes());
+    }));
+    assert!(
+        e.contains(&format!(
+            "tensor '{name}' holds -1 at channel 1: a variance must be 0 or more"
+        )),
+        "{e}"
+    );
 }
 
 #[test]
@@ -388,6 +412,23 @@ fn metadata_integers_outside_their_range_are_refused_by_name() {
             "{e}"
         );
     }
+    // A name listed twice, and a list whose length is not the class count: a header may list
+    // a million names, refused by its length before any name is looked at.
+    let gestures = |list: String| {
+        edited(move |_, m| {
+            let mut v: serde_json::Value = serde_json::from_str(&m["mrgnet"]).unwrap();
+            v["gestures"] = serde_json::from_str(&list).unwrap();
+            m.insert("mrgnet".into(), v.to_string());
+        })
+    };
+    let twice = r#"["G1","G2","G3","G4","G5","G6","G8","G9","G10","G1"]"#;
+    let e = load_err(&gestures(twice.into()));
+    assert!(e.contains("gesture 'G1' is listed twice"), "{e}");
+    let many = serde_json::to_string(&(0..1_000_000).map(|i| format!("g{i}")).collect::<Vec<_>>())
+        .unwrap();
+    // (Checked name by name against the ones before, as it was, this took minutes.)
+    let e = load_err(&gestures(many));
+    assert!(e.contains("1000000 gesture names for 10 classes"), "{e}");
     // The slowest sample rate allowed, and one below it.
     let rate = |hz: &str| {
         edited(|_, m| {

@@ -38,7 +38,7 @@ impl<'a> TensorLoader<'a> {
         }
     }
 
-    fn err(&self, m: String) -> Error {
+    pub(crate) fn err(&self, m: String) -> Error {
         Error::file(&self.weights.path, m)
     }
 

@@ -51,6 +51,13 @@ fn fold(
         g("running_mean")?,
         g("running_var")?,
     );
+    // A negative variance folds to NaN, which would surface only as non-finite outputs.
+    if let Some(c) = var.iter().position(|v| v.is_nan() || *v < 0.0) {
+        return Err(l.err(format!(
+            "tensor '{bn}.running_var' holds {} at channel {c}: a variance must be 0 or more",
+            var[c]
+        )));
+    }
     let per = cin * k * k;
     let mut weight = cw.data;
     let mut bias = vec![0.0; cout];
@@ -60,6 +67,11 @@ fn fold(
             .iter_mut()
             .for_each(|v| *v *= scale);
         bias[c] = beta[c] - mean[c] * scale;
+    }
+    if !weight.iter().chain(&bias).all(|v| v.is_finite()) {
+        return Err(l.err(format!(
+            "'{conv}.weight' folded with batch norm '{bn}' overflows float32"
+        )));
     }
     Ok(FoldedConv {
         conv: ConvW {

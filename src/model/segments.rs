@@ -3,39 +3,65 @@
 //! `train.merge_short`, which scored it on the validation users: it runs on the CPU after the
 //! one read-back, since it walks the segments one merge at a time.
 
+use std::collections::BTreeSet;
+
 /// `labels` (one per sample) with every segment shorter than `min_len` samples relabelled: the
 /// shortest first (the earliest of equals), with the label of the neighbour whose class has
 /// the larger sum of `probs` (`[T, classes]`) over the segment's samples (the left one of
 /// equals); a trial's first and last segments have one neighbour. Each step leaves a segment
 /// fewer, so it ends; one segment is left as it is, however short.
+///
+/// The segments are a linked list and the short ones an ordered set, so a trial whose labels
+/// flicker costs O(S log S) for S segments rather than a pass over the trial per merge.
 pub fn merge_short(labels: &[usize], probs: &[f32], classes: usize, min_len: usize) -> Vec<usize> {
-    let mut out = labels.to_vec();
-    loop {
-        // (start, end) of each segment.
-        let mut segments = Vec::new();
-        let mut start = 0;
-        for t in 1..=out.len() {
-            if t == out.len() || out[t] != out[start] {
-                segments.push((start, t));
-                start = t;
+    struct Segment {
+        label: usize,
+        start: usize,
+        end: usize,
+        prev: Option<usize>,
+        next: Option<usize>,
+    }
+    let mut segs: Vec<Segment> = Vec::new();
+    for (t, &label) in labels.iter().enumerate() {
+        let id = segs.len();
+        match segs.last_mut() {
+            Some(last) if last.label == label => last.end = t + 1,
+            Some(last) => {
+                last.next = Some(id);
+                segs.push(Segment {
+                    label,
+                    start: t,
+                    end: t + 1,
+                    prev: Some(id - 1),
+                    next: None,
+                });
             }
+            None => segs.push(Segment {
+                label,
+                start: t,
+                end: t + 1,
+                prev: None,
+                next: None,
+            }),
         }
-        if segments.len() < 2 {
-            return out;
-        }
+    }
+    let key = |s: &Segment, id: usize| (s.end - s.start, s.start, id);
+    let mut short: BTreeSet<(usize, usize, usize)> = segs
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.end - s.start < min_len)
+        .map(|(id, s)| key(s, id))
+        .collect();
+    let mut alive = segs.len();
+    while alive >= 2 {
         // The shortest short segment, the earliest of equals.
-        let Some((i, &(s, e))) = segments
-            .iter()
-            .enumerate()
-            .filter(|(_, (s, e))| e - s < min_len)
-            .min_by_key(|(i, (s, e))| (e - s, *i))
-        else {
-            return out;
+        let Some((_, _, i)) = short.pop_first() else {
+            break;
         };
+        let (s, e) = (segs[i].start, segs[i].end);
         let mass = |c: usize| -> f64 { (s..e).map(|t| f64::from(probs[t * classes + c])).sum() };
-        let left = (i > 0).then(|| out[s - 1]);
-        let right = (i + 1 < segments.len()).then(|| out[e]);
-        let to = match (left, right) {
+        let (left, right) = (segs[i].prev, segs[i].next);
+        let to = match (left.map(|l| segs[l].label), right.map(|r| segs[r].label)) {
             (Some(l), Some(r)) => {
                 if mass(r) > mass(l) {
                     r
@@ -43,12 +69,45 @@ pub fn merge_short(labels: &[usize], probs: &[f32], classes: usize, min_len: usi
                     l
                 }
             }
-            (Some(l), None) => l,
-            (None, Some(r)) => r,
-            (None, None) => unreachable!("two segments at least"),
+            (Some(c), None) | (None, Some(c)) => c,
+            // Two segments at least, so one neighbour at least.
+            (None, None) => break,
         };
-        out[s..e].fill(to);
+        // The segment takes its new label and joins every neighbour that has it.
+        let joined: Vec<usize> = [left, Some(i), right]
+            .into_iter()
+            .flatten()
+            .filter(|&j| j == i || segs[j].label == to)
+            .collect();
+        let (first, last) = (joined[0], joined[joined.len() - 1]);
+        for &j in &joined {
+            if j != i {
+                short.remove(&key(&segs[j], j));
+            }
+        }
+        let next = segs[last].next;
+        segs[first].label = to;
+        segs[first].end = segs[last].end;
+        segs[first].next = next;
+        if let Some(n) = next {
+            segs[n].prev = Some(first);
+        }
+        alive -= joined.len() - 1;
+        if segs[first].end - segs[first].start < min_len {
+            short.insert(key(&segs[first], first));
+        }
     }
+    let mut out = Vec::with_capacity(labels.len());
+    // Segment 0 is the trial's first and stays so: a join keeps its leftmost segment.
+    let mut at = (!segs.is_empty()).then_some(0);
+    while let Some(id) = at {
+        out.extend(std::iter::repeat_n(
+            segs[id].label,
+            segs[id].end - segs[id].start,
+        ));
+        at = segs[id].next;
+    }
+    out
 }
 
 #[cfg(test)]
@@ -114,15 +173,72 @@ mod tests {
         let probs: Vec<f32> = (0..800).map(|_| rng.uniform().abs()).collect();
         assert_eq!(merge_short(&labels, &probs, 4, 0), labels);
         assert_eq!(merge_short(&labels, &probs, 4, 1), labels);
-        let out = merge_short(&labels, &probs, 4, 5);
+        assert_no_segment_shorter(&merge_short(&labels, &probs, 4, 5), 5);
+    }
+
+    fn assert_no_segment_shorter(out: &[usize], min_len: usize) {
         let mut run = 1;
         for t in 1..=out.len() {
             if t == out.len() || out[t] != out[t - 1] {
-                assert!(run >= 5, "a segment of {run} samples ends at {t}");
+                assert!(run >= min_len, "a segment of {run} samples ends at {t}");
                 run = 1;
             } else {
                 run += 1;
             }
         }
+    }
+
+    /// The rule as written: find the segments again after every merge.
+    fn reference(labels: &[usize], probs: &[f32], classes: usize, min_len: usize) -> Vec<usize> {
+        let mut out = labels.to_vec();
+        loop {
+            let mut segments = Vec::new();
+            let mut start = 0;
+            for t in 1..=out.len() {
+                if t == out.len() || out[t] != out[start] {
+                    segments.push((start, t));
+                    start = t;
+                }
+            }
+            let short = segments
+                .iter()
+                .enumerate()
+                .filter(|(_, (s, e))| e - s < min_len)
+                .min_by_key(|(i, (s, e))| (e - s, *i));
+            let (Some((i, &(s, e))), true) = (short, segments.len() >= 2) else {
+                return out;
+            };
+            let mass =
+                |c: usize| -> f64 { (s..e).map(|t| f64::from(probs[t * classes + c])).sum() };
+            let to = match (i > 0, i + 1 < segments.len()) {
+                (true, true) if mass(out[e]) > mass(out[s - 1]) => out[e],
+                (true, _) => out[s - 1],
+                _ => out[e],
+            };
+            out[s..e].fill(to);
+        }
+    }
+
+    #[test]
+    fn the_linked_segments_merge_as_the_rule_does_and_a_flickering_trial_stays_cheap() {
+        let mut rng = crate::rng::Rng::new(11);
+        for case in 0..300 {
+            let (t, classes) = (1 + case % 60, 2 + case % 5);
+            let labels: Vec<usize> = (0..t)
+                .map(|_| (rng.next_u64() % classes as u64) as usize)
+                .collect();
+            let probs: Vec<f32> = (0..t * classes).map(|_| rng.uniform().abs()).collect();
+            let min_len = case % 9;
+            assert_eq!(
+                merge_short(&labels, &probs, classes, min_len),
+                reference(&labels, &probs, classes, min_len),
+                "case {case}: {labels:?}, min_len {min_len}"
+            );
+        }
+        // Half a million samples that change at every one: a pass over the trial per merge would
+        // take hours here.
+        let labels: Vec<usize> = (0..500_000).map(|t| t % 3).collect();
+        let probs: Vec<f32> = (0..labels.len() * 3).map(|_| rng.uniform().abs()).collect();
+        assert_no_segment_shorter(&merge_short(&labels, &probs, 3, 5), 5);
     }
 }

@@ -5,8 +5,9 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
+use mrgnet::config::WeightsMeta;
 use mrgnet::io::features::features_from_bytes;
-use mrgnet::io::jigsaws::trial_from_parts;
+use mrgnet::io::jigsaws::{trial_from_parts, Trial};
 use mrgnet::io::kinematics::{decode_text, parse_kinematics};
 use mrgnet::io::outputs::predictions_value;
 use mrgnet::io::transcription::parse_transcription;
@@ -38,6 +39,35 @@ async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
         .await
         .map_err(js)?;
     Session::new(ctx, &w).map_err(js)
+}
+
+/// A trial from the page's files, as `meta`'s model takes it: the kinematics are read only
+/// for a model that uses them, so a video-only model runs without any.
+fn trial_of(
+    trial: &str,
+    kinematics_name: &str,
+    kinematics: Vec<u8>,
+    features_name: &str,
+    features: &[u8],
+    transcription: Option<String>,
+    meta: &WeightsMeta,
+) -> Result<Trial, JsError> {
+    let feats = features_from_bytes(features_name, features, Some(trial)).map_err(js)?;
+    let kin = if meta.model.variant.uses_kinematics() {
+        let text = decode_text(kinematics_name, kinematics).map_err(js)?;
+        Some(parse_kinematics(kinematics_name, &text, meta.kin_columns).map_err(js)?)
+    } else {
+        None
+    };
+    let truth = match transcription {
+        Some(text) => {
+            let name = format!("{trial}.txt");
+            let segs = parse_transcription(&name, &text).map_err(js)?;
+            Some((name, segs))
+        }
+        None => None,
+    };
+    trial_from_parts(trial, feats, kin.as_ref(), truth, meta).map_err(js)
 }
 
 /// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, how
@@ -79,22 +109,15 @@ pub async fn run_trial(
         .with(|s| s.borrow().clone())
         .ok_or_else(|| JsError::new("load weights first"))?;
     let meta = &session.meta;
-    let feats = features_from_bytes(&features_name, &features, Some(&trial)).map_err(js)?;
-    let kin = if meta.model.variant.uses_kinematics() {
-        let text = decode_text(&kinematics_name, kinematics).map_err(js)?;
-        Some(parse_kinematics(&kinematics_name, &text, meta.kin_columns).map_err(js)?)
-    } else {
-        None
-    };
-    let truth = match transcription {
-        Some(text) => {
-            let name = format!("{trial}.txt");
-            let segs = parse_transcription(&name, &text).map_err(js)?;
-            Some((name, segs))
-        }
-        None => None,
-    };
-    let t = trial_from_parts(&trial, feats, kin.as_ref(), truth, meta).map_err(js)?;
+    let t = trial_of(
+        &trial,
+        &kinematics_name,
+        kinematics,
+        &features_name,
+        &features,
+        transcription,
+        meta,
+    )?;
     let p = predict_async(&session, &t).await.map_err(js)?;
     let adapter = session.ctx().adapter.label();
     let mut v = predictions_value(
@@ -162,17 +185,15 @@ pub fn live_start(
         .with(|s| s.borrow().clone())
         .ok_or_else(|| JsError::new("load live weights first"))?;
     let meta = &session.meta;
-    let feats = features_from_bytes(&features_name, &features, Some(&trial)).map_err(js)?;
-    let text = decode_text(&kinematics_name, kinematics).map_err(js)?;
-    let kin = parse_kinematics(&kinematics_name, &text, meta.kin_columns).map_err(js)?;
-    let truth = match transcription {
-        Some(text) => {
-            let name = format!("{trial}.txt");
-            Some((name.clone(), parse_transcription(&name, &text).map_err(js)?))
-        }
-        None => None,
-    };
-    let t = trial_from_parts(&trial, feats, Some(&kin), truth, meta).map_err(js)?;
+    let t = trial_of(
+        &trial,
+        &kinematics_name,
+        kinematics,
+        &features_name,
+        &features,
+        transcription,
+        meta,
+    )?;
     let samples = limit.unwrap_or(t.inputs.t).min(t.inputs.t);
     let info = serde_json::json!({
         "trial": trial,
