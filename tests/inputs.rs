@@ -115,7 +115,8 @@ fn missing_misshapen_and_unexpected_tensors_are_named() {
     assert!(e.contains("tensor 'fc.bias' must be float32"), "{e}");
 }
 
-/// A batch norm's variance below 0 would fold to NaN weights; it is refused, and named.
+/// A batch norm's variance below 0 would fold to NaN weights, and a huge scale to infinite
+/// ones; both are refused, and named.
 #[test]
 fn a_negative_batch_norm_variance_is_named() {
     let name = "resnet.layer1.0.bn2.running_var";
@@ -126,6 +127,23 @@ fn a_negative_batch_norm_variance_is_named() {
     assert!(
         e.contains(&format!(
             "tensor '{name}' holds -1 at channel 1: a variance must be 0 or more"
+        )),
+        "{e}"
+    );
+    // A scale past float32 once folded: a huge gamma over a variance of 0.
+    let bn = "resnet.layer1.0.bn2";
+    let e = load_err(&edited_case("frames_mrgnet", |entries, _| {
+        for (n, _, _, data) in entries.iter_mut() {
+            if *n == format!("{bn}.weight") {
+                data[..4].copy_from_slice(&3e38f32.to_le_bytes());
+            } else if *n == format!("{bn}.running_var") {
+                data[..4].copy_from_slice(&0f32.to_le_bytes());
+            }
+        }
+    }));
+    assert!(
+        e.contains(&format!(
+            "'resnet.layer1.0.conv2.weight' folded with batch norm '{bn}' overflows float32"
         )),
         "{e}"
     );

@@ -11,7 +11,8 @@ member's intermediates and logits as `out.member<i>.<name>`, and as `out.logits`
 members' mean class probabilities.
 
 `merge_short.golden.safetensors` holds no model: random labels in runs of 1 to 12 samples, mostly short,
-(`input.labels`, float32) with random class probabilities (`input.probs`, [T, classes]), and
+(`input.labels`, float32) with random class scores in quarters (`input.probs`, [T, classes],
+so that sums tie), and
 what the tool's `train.merge_short` makes of them for each `min_segment` in MERGES
 (`out.min<n>`), so that the engine's own rule (`model::segments::merge_short`) is held to the
 tool's on many merges, not only on the hand cases both test.
@@ -130,8 +131,9 @@ def write_merge_case(out: Path, t: int = 600, classes: int = 10, seed: int = 19)
     rng = np.random.default_rng(seed)
     runs = np.minimum(rng.geometric(0.3, size=t), 12)
     labels = np.repeat(rng.integers(0, classes, size=t), runs)[:t]
-    # float32 as the engine holds them; the tool sums them in float64, as the engine does.
-    probs = rng.dirichlet(np.ones(classes), size=t).astype(np.float32)
+    # Quarters, so that two neighbours' sums tie exactly in either language and the left one of
+    # equals is exercised; float32 as the engine holds them, summed in float64 by both.
+    probs = (rng.integers(0, 5, size=(t, classes)) / 4).astype(np.float32)
     tensors = {"input.labels": labels.astype(np.float32), "input.probs": probs}
     for n in MERGES:
         merged = merge_short(labels, probs.astype(np.float64), n)

@@ -447,8 +447,9 @@ STAGE_18 = tuple(dataclasses.replace(WINNER_17, name=f"{WINNER_17.name}_min{k}",
 # Stage 19, declared after stage 18 named its winner (criterion 89.4) and before any stage-19
 # scoring; the LOUO rows seen were those seen at stage 18, that winner's folds 1 to 3, the
 # stage-16 single model's folds 1 to 4 with and without the merge, and the confusion of that
-# winner's folds 1 to 3 (python -m tools.experiments.confusion): G9, 4.2% of the frames, is never
-# predicted, and the gestures recalled least (G9, G8, G2) are among the rarer ones. A prompt from
+# winner's folds 1 to 3 (python -m tools.experiments.confusion at edbba2c): G9, 4.2% of their
+# frames, is never predicted, and the gestures recalled least (G9, G8, G2) are among the rarer
+# ones (the page's confusion section has since taken in more folds). A prompt from
 # test users, said here as stage 18's was; the choice is still made on C, F and I alone. The
 # cross entropy has been unweighted since stage 5. Both candidates change only inference, so
 # they need no training: stage 18's winner with each member's logits less tau times the log of
@@ -557,6 +558,17 @@ def training_twin(recipe: Recipe) -> Recipe:
         return singles[0]
     twins = [r for r in plain if r.upsample == "hold"]
     return twins[0] if recipe.upsample != "hold" and twins else recipe
+
+
+def trained_as(recipe: Recipe) -> Recipe:
+    """The declared recipe whose runs wrote the weights `recipe` is scored from: its training
+    twin's, and that one's in turn (a single model with `min_segment` merges the labels of one
+    that may itself be scored from another's weights)."""
+    while (twin := training_twin(recipe)) is not recipe:
+        recipe = twin
+    return recipe
+
+
 HALVING_MARGIN = 10.0
 
 

@@ -701,8 +701,9 @@ scores with it.""",
     19: """Declared after stage 18 named its winner (criterion 89.4) and before any stage-19 scoring;
 the LOUO rows seen were those seen at stage 18, that winner's folds 1 to 3, the stage-16 single
 model's folds 1 to 4 with and without the merge, and the confusion of that winner's folds 1 to 3
-("Which gestures are confused", below): G9, 4.2% of the frames, is never predicted, and the
-gestures recalled least (G9, G8, G2) are among the rarer ones. That prompt came from test users,
+("Which gestures are confused", below, as drawn at commit edbba2c; it has since taken in more
+folds): G9, 4.2% of their frames, is never predicted, and the gestures recalled least (G9, G8,
+G2) are among the rarer ones. That prompt came from test users,
 as stage 18's did; the choice is made on C, F and I alone. The cross entropy has been unweighted
 since stage 5. Both candidates change only inference, so they need no training: stage 18's winner
 with each member's logits less tau times the log of its training frames' class shares (add-one

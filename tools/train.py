@@ -27,7 +27,7 @@ from . import export, jigsaws
 from .jigsaws import user_of
 from .metrics import METRICS, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
-from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, training_twin, unseen_features_split, validation_user
+from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, trained_as, training_twin, unseen_features_split, validation_user
 
 IGNORE = -100
 
@@ -75,9 +75,14 @@ def batch_tensors(trials: list[jigsaws.Trial], norm: dict | None, device) -> dic
     }
 
 
+def class_counts(trials: list[jigsaws.Trial], classes: int) -> np.ndarray:
+    """How many of the trials' frames each class labels."""
+    return np.bincount(np.concatenate([t.labels for t in trials]), minlength=classes).astype(np.float64)
+
+
 def class_weights(trials: list[jigsaws.Trial], classes: int) -> torch.Tensor:
     """Inverse frequency, normalised to mean 1 over the classes present (absent classes: 0)."""
-    counts = np.bincount(np.concatenate([t.labels for t in trials]), minlength=classes).astype(np.float64)
+    counts = class_counts(trials, classes)
     w = np.where(counts > 0, counts.sum() / (np.count_nonzero(counts) * np.maximum(counts, 1)), 0.0)
     return torch.tensor(w, dtype=torch.float32)
 
@@ -85,7 +90,7 @@ def class_weights(trials: list[jigsaws.Trial], classes: int) -> torch.Tensor:
 def class_prior(trials: list[jigsaws.Trial], classes: int) -> np.ndarray:
     """Each class's share of the trials' frames, add-one smoothed so that a class absent from
     them has a finite log (recipe field `prior_adjust`)."""
-    counts = np.bincount(np.concatenate([t.labels for t in trials]), minlength=classes).astype(np.float64)
+    counts = class_counts(trials, classes)
     return (counts + 1) / (counts.sum() + classes)
 
 
@@ -352,13 +357,25 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     return Trained(model, spent, resumed)
 
 
-def tool_commit() -> str:
-    """The repository's commit (with -dirty for local changes), so a record names its code."""
+# What a record's "-dirty" does not count: the records and the queue (which the lanes change
+# while they run) and the pages drawn from them, none of which changes a score.
+NOT_CODE = ("results", "docs")
+
+
+def tool_commit(repo: Path = Path(__file__).parent) -> str:
+    """The repository's commit (with -dirty for local changes to its code), so a record names
+    its code."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, timeout=10)
+
     try:
-        p = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=10)
+        head = git("describe", "--always")
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(top,exclude){d}" for d in NOT_CODE))
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
-    return p.stdout.strip() if p.returncode == 0 and p.stdout.strip() else "unknown"
+    if head.returncode or not head.stdout.strip() or changed.returncode:
+        return "unknown"
+    return head.stdout.strip() + ("-dirty" if changed.stdout.strip() else "")
 
 
 # Fold weights of a LOUO run, runs/<row>_seed<s>_split<k>.safetensors (not committed), where
@@ -514,10 +531,11 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
         seeds = recipe.member_seeds(seed)
         twin_records = [run_fold(root, split, variant, s, device, results, runs, causal, twin, zero_delay, log, need_weights=True) for s in seeds]
         twin_weights = [fold_weights_path(runs, row_name(variant, causal, twin, zero_delay), s, split) for s in seeds]
+        prior = class_prior(train, len(vocab))
         if out.exists():
             record = json.loads(out.read_text())
         else:
-            record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed, class_prior(train, len(vocab)))
+            record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed, prior)
             write_record(out, record)
         if own_file:
             loaded = [export.load(w) for w in twin_weights]
@@ -527,7 +545,6 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
                 provenance |= {"seed": seed, "member_seeds": seeds}
             models = [m for m, _ in loaded]
             if recipe.prior_adjust:
-                prior = class_prior(train, len(vocab))
                 models = adjust_priors(models, prior, recipe.prior_adjust)
                 provenance |= {"class_prior": prior.tolist()}
             export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
@@ -595,7 +612,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     refuse_online(recipe, zero_delay)
     out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
     # A validation run scored from another's weights keeps no file: the file is the trained one's.
-    trained = training_twin(recipe) if recipe.members == 1 else recipe
+    trained = trained_as(recipe) if recipe.members == 1 else recipe
     weights = validation_weights_path(runs, variant, trained, split, seed, features, zero_delay)
     if out.exists() and (not need_weights or weights.exists()):
         log(f"  {recipe.name} split {split}: done already ({out}), skipped")
@@ -613,7 +630,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     if twin.name != recipe.name:
         seeds = recipe.member_seeds(seed)
         twin_records = [tune_fold(root, split, variant, twin, s, device, results, runs, log, features, zero_delay, need_weights=True) for s in seeds]
-        twin_weights = [validation_weights_path(runs, variant, training_twin(twin), split, s, features, zero_delay) for s in seeds]
+        twin_weights = [validation_weights_path(runs, variant, trained_as(twin), split, s, features, zero_delay) for s in seeds]
         # Run again for its weights only (`need_weights`), a record stays as it was.
         if out.exists():
             return json.loads(out.read_text())
@@ -671,7 +688,9 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
 
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
     """A shipped default: the model trained on every trial with both modalities (an ensemble,
-    `recipe.members`: each member so, from its seed, kept in `runs` as it finishes)."""
+    `recipe.members`: each member so, from its seed). A recipe scored from a single twin (an
+    ensemble, or one with `min_segment` or `prior_adjust`) keeps each model it trains in `runs`
+    under the twin's name, and takes one already there."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     refuse_online(recipe, causal)
@@ -685,8 +704,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
     members, seconds = [], 0.0
-    # An ensemble's members, or the one model of a single recipe with `min_segment`, are its
-    # single twin's models, kept under that one's name and trained with its recipe, so that a
+    # An ensemble's members, or the one model of a single recipe with `min_segment` or
+    # `prior_adjust`, are its single twin's models, kept under that one's name and trained with its recipe, so that a
     # single model trained on all trials (one lane each: `--all-trials` on that path) is a
     # member, and a checkpoint of either run resumes in the other.
     member = training_twin(recipe) if recipe.members > 1 or recipe.min_segment > 1 or recipe.prior_adjust else recipe

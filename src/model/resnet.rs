@@ -51,8 +51,9 @@ fn fold(
         g("running_mean")?,
         g("running_var")?,
     );
-    // A negative variance folds to NaN, which would surface only as non-finite outputs.
-    if let Some(c) = var.iter().position(|v| v.is_nan() || *v < 0.0) {
+    // A negative variance folds to NaN, which would surface only as non-finite outputs (the
+    // loader has refused non-finite values already).
+    if let Some(c) = var.iter().position(|v| *v < 0.0) {
         return Err(l.err(format!(
             "tensor '{bn}.running_var' holds {} at channel {c}: a variance must be 0 or more",
             var[c]

@@ -227,7 +227,10 @@ mod tests {
             let labels: Vec<usize> = (0..t)
                 .map(|_| (rng.next_u64() % classes as u64) as usize)
                 .collect();
-            let probs: Vec<f32> = (0..t * classes).map(|_| rng.uniform().abs()).collect();
+            // Quarters, so that sums tie and the left one of equals is exercised.
+            let probs: Vec<f32> = (0..t * classes)
+                .map(|_| (rng.next_u64() % 5) as f32 / 4.0)
+                .collect();
             let min_len = case % 9;
             assert_eq!(
                 merge_short(&labels, &probs, classes, min_len),

@@ -722,13 +722,18 @@ def test_the_engines_merge_fixture_is_what_the_tool_merges_now(tmp_path):
     from safetensors.numpy import load_file
 
     from tools.golden import MERGE_CASE, MERGES, write_merge_case
+    from tools.train import merge_short
 
+    kept = load_file(str(Path(__file__).resolve().parents[2] / "tests" / "fixtures" / f"{MERGE_CASE}.golden.safetensors"))
+    assert sorted(kept) == sorted(["input.labels", "input.probs"] + [f"out.min{n}" for n in MERGES])
+    # The kept inputs, not fresh ones: NumPy's random streams may change between its versions.
+    labels, probs = kept["input.labels"].astype(np.int64), kept["input.probs"].astype(np.float64)
+    for n in MERGES:
+        np.testing.assert_array_equal(merge_short(labels, probs, n), kept[f"out.min{n}"], err_msg=f"min_segment {n}")
+    # The writer makes such a file, with ties of probability sums in it (quarters add exactly).
     write_merge_case(tmp_path)
     fresh = load_file(str(tmp_path / f"{MERGE_CASE}.golden.safetensors"))
-    kept = load_file(str(Path(__file__).resolve().parents[2] / "tests" / "fixtures" / f"{MERGE_CASE}.golden.safetensors"))
-    assert sorted(fresh) == sorted(kept) == sorted(["input.labels", "input.probs"] + [f"out.min{n}" for n in MERGES])
-    for name in fresh:
-        np.testing.assert_array_equal(fresh[name], kept[name], err_msg=name)
+    assert sorted(fresh) == sorted(kept) and np.all(fresh["input.probs"] * 4 == np.round(fresh["input.probs"] * 4))
 
 
 def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
@@ -767,8 +772,13 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     merged = dataclasses.replace(ensemble, name="m", min_segment=3)
     assert merged.training() == ensemble.training() and training_twin(merged) is single
     assert training_twin(dataclasses.replace(single, name="m1", min_segment=3)) is single
-    # A single model's twin is the one it merges, even where that one is scored from another's weights.
-    assert training_twin(dataclasses.replace(WINNER_8, name="m2", min_segment=3)) is WINNER_8 and training_twin(WINNER_8) is not WINNER_8
+    # A single model's twin is the one it merges, even where that one is scored from another's
+    # weights; the weights themselves are those of the runs at the end of that chain.
+    from tools.recipe import WINNER_7, trained_as
+
+    merging8 = dataclasses.replace(WINNER_8, name="m2", min_segment=3)
+    assert training_twin(merging8) is WINNER_8 and training_twin(WINNER_8) is WINNER_7
+    assert trained_as(merging8) is WINNER_7 and trained_as(single) is single and trained_as(WINNER_7) is WINNER_7
     # It needs the whole trial's labels: a causal row or default refuses it before training.
     for run in (lambda: tr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, causal=True, recipe=dataclasses.replace(single, name="m1", upsample="hold", min_segment=3)),
                 lambda: tr.train_all_trials(None, None, 0, cpu, dataclasses.replace(single, name="m1", upsample="hold", min_segment=3), causal=True)):
@@ -1154,6 +1164,7 @@ def test_the_prior_adjustment_shifts_each_logit_by_the_log_of_its_class_share():
     np.testing.assert_allclose(prior, np.array([11, 3, 3, 3, 1]) / 21)
     torch.manual_seed(0)
     model = MRGNet(ModelConfig(**SMALL)).eval()
+    bias = model.fc.bias.detach().clone()
     (adjusted,) = adjust_priors([model], prior, 0.5)
     t = trials[0]
     with torch.no_grad():
@@ -1161,7 +1172,35 @@ def test_the_prior_adjustment_shifts_each_logit_by_the_log_of_its_class_share():
         before, after = model(*args), adjusted(*args)
     torch.testing.assert_close(after - before, -0.5 * torch.from_numpy(np.log(prior)).float().expand_as(before))
     # The model handed in is unchanged: its twin's record is scored from it as it was.
-    assert not torch.equal(model.fc.bias, adjusted.fc.bias)
+    assert torch.equal(model.fc.bias, bias)
+
+
+def test_a_record_names_its_code_dirty_only_for_changes_to_code(tmp_path):
+    import subprocess
+
+    from tools.train import tool_commit
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    for d in ("tools", "results", "docs"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "f.txt").write_text("a")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
+    head = tool_commit(tmp_path)
+    assert head and not head.endswith("-dirty") and head != "unknown"
+    # The lanes' records and queue, and the pages drawn from them, change no score...
+    (tmp_path / "results" / "f.txt").write_text("b")
+    (tmp_path / "docs" / "f.txt").write_text("b")
+    assert tool_commit(tmp_path) == head
+    # ...the code does.
+    (tmp_path / "tools" / "f.txt").write_text("b")
+    assert tool_commit(tmp_path) == head + "-dirty"
+    # From a folder below the top, as the tool calls it, the same.
+    assert tool_commit(tmp_path / "tools") == head + "-dirty"
+    assert tool_commit(tmp_path.parent / "no-such-repo") == "unknown"
 
 
 def test_the_rows_recipe_is_the_choice_less_the_ensemble_scored_from_the_single_models():
@@ -1171,7 +1210,7 @@ def test_the_rows_recipe_is_the_choice_less_the_ensemble_scored_from_the_single_
     assert row.members == 1 and row.min_segment == 5 == RECIPES[WINNER_17.name + "_min5"].min_segment
     assert dataclasses.replace(row, name="x", min_segment=0) == dataclasses.replace(STAGE_16[0], name="x")
     assert training_twin(row) is STAGE_16[0] and row.training() == RECIPES[WINNER_17.name + "_min5"].training()
-    # No stage compares it: it was declared after the last decision, for rows only.
+    # No stage compares it: it was declared after stage 18's decision, for rows only.
     assert all(row not in s.candidates + s.reentered + ((s.incumbent,) if s.incumbent else ()) for s in STAGES)
 
 
