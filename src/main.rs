@@ -153,7 +153,8 @@ struct PredictArgs {
     #[arg(long)]
     transcription: Option<PathBuf>,
     /// 30 Hz frame of the first sample when the features carry no frame numbers (default: the
-    /// transcription's first frame, else 0).
+    /// transcription's first frame, else 0; rows placed so that run well past the
+    /// transcription's last frame are refused, as they most likely start earlier).
     #[arg(long)]
     start_frame: Option<usize>,
     /// Output folder (default out/<trial>).

@@ -1066,3 +1066,69 @@ fn min_segment_is_read_from_version_7_for_offline_models_only() {
         assert!(e.contains(want), "{e}");
     }
 }
+
+/// Features without frame numbers are placed from the transcription's first frame; rows that
+/// run on well past its last most likely start earlier, and are refused rather than read
+/// against the wrong kinematics and labels. One row past it is dropped, as rounding leaves.
+#[test]
+fn plain_features_that_run_past_the_transcription_are_refused() {
+    let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    let text: String = (0..300)
+        .map(|i| vec![format!("{}", i as f64 / 1000.0); 76].join(" ") + "\n")
+        .collect();
+    let kin = parse_kinematics("k.txt", &text, 76).unwrap();
+    let truth = || {
+        let text = "60 120 G1\n121 150 G2\n";
+        let segs = mrgnet::io::transcription::parse_transcription("T.txt", text).unwrap();
+        Some(("T.txt".to_string(), segs))
+    };
+    let feats = |t: usize| Features {
+        path: "f.npy".into(),
+        t,
+        dim: 128,
+        data: vec![0.5; t * 128],
+        frames: None,
+    };
+    // Frames 60, 63, ..., 150, and one row more (153).
+    for t in [31, 32] {
+        let trial = trial_from_parts("T", feats(t), Some(&kin), truth(), &w.meta).unwrap();
+        assert_eq!((trial.frames[0], trial.frames.len()), (60, 31));
+    }
+    let e = trial_from_parts("T", feats(61), Some(&kin), truth(), &w.meta)
+        .map(|_| ())
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        e.starts_with("f.npy: 61 rows without frame numbers, placed from the transcription's first frame 60 one every 3 frames, run 30 rows past its last frame 150"),
+        "{e}"
+    );
+    assert!(e.contains("--start-frame"), "{e}");
+    // On the command line, a first frame given is the user's word: the same rows from frame 90,
+    // up to the transcription's end.
+    let dir = std::env::temp_dir().join(format!("mrgnet-placed-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let data: Vec<u8> = vec![0.5f32; 61 * 128]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let view = TensorView::new(Dtype::F32, vec![61, 128], &data).unwrap();
+    let bytes = safetensors::serialize(vec![("x", view)], None).unwrap();
+    std::fs::write(dir.join("f.safetensors"), bytes).unwrap();
+    std::fs::write(dir.join("T.txt"), "60 120 G1\n121 150 G2\n").unwrap();
+    std::fs::write(dir.join("k.txt"), &text).unwrap();
+    let own = |start_frame| {
+        mrgnet::io::jigsaws::OwnFiles {
+            features: Some(dir.join("f.safetensors")),
+            transcription: Some(dir.join("T.txt")),
+            kinematics: Some(dir.join("k.txt")),
+            start_frame,
+            ..Default::default()
+        }
+        .load(&w.meta)
+    };
+    let e = own(None).map(|_| ()).expect_err("refused").to_string();
+    assert!(e.contains("run 30 rows past its last frame 150"), "{e}");
+    let t = own(Some(90)).unwrap();
+    assert_eq!((t.frames[0], t.frames.len()), (90, 21));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

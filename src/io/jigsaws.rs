@@ -295,7 +295,8 @@ impl OwnFiles {
             _ if !meta.model.variant.uses_video() => (None, None),
             (InputMode::Features, Some(p), _) => {
                 let feats = read_features(p, self.trial.as_deref())?;
-                let (video, fr, rows) = features_at_samples(feats, first, last, meta)?;
+                let placed = self.start_frame.is_some();
+                let (video, fr, rows) = features_at_samples(feats, first, placed, last, meta)?;
                 (Some(video), Some((fr, rows)))
             }
             (InputMode::Frames, _, Some(dir)) => {
@@ -365,10 +366,13 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
 /// one every feature stride from `first` (the model's feature rate), none past `last` (the
 /// transcription's end; rows past it are dropped) nor past `MAX_FRAME`, so the frame arithmetic
 /// cannot overflow. Where the model takes only some rows, also the frames of all of them, to
-/// score at.
+/// score at. Rows placed at the transcription's first frame by default (`first_given` false)
+/// that run on well past its last are refused: they most likely start before it, and would be
+/// read against the wrong kinematics and labels.
 fn features_at_samples(
     mut feats: Features,
     first: usize,
+    first_given: bool,
     last: Option<usize>,
     meta: &WeightsMeta,
 ) -> Result<(Video, Vec<usize>, Option<Vec<usize>>)> {
@@ -384,6 +388,20 @@ fn features_at_samples(
                     "{} rows from frame {first}, one every {step} frames, run past the largest \
                      frame number, {MAX_FRAME}",
                     feats.t
+                ),
+            ));
+        }
+        if let Some(e) = last.filter(|&e| !first_given && end > e as u64 + step as u64) {
+            return Err(Error::file(
+                &feats.path,
+                format!(
+                    "{} rows without frame numbers, placed from the transcription's first frame \
+                     {first} one every {step} frames, run {} rows past its last frame {e}: they \
+                     seem to start earlier (at the video's first frame?). Give their frame \
+                     numbers (a safetensors file with a '<trial>.frames' tensor beside them), or on the \
+                     command line the frame of the first row (--start-frame)",
+                    feats.t,
+                    (end - e as u64) / step as u64
                 ),
             ));
         }
@@ -464,7 +482,7 @@ pub fn trial_from_parts(
     let segs = truth.as_ref().map(|(_, s)| s);
     let first = segs.map_or(0, |s| s[0].start);
     let last = segs.map(|s| s[s.len() - 1].end);
-    let (video, frames, rows) = features_at_samples(feats, first, last, meta)?;
+    let (video, frames, rows) = features_at_samples(feats, first, false, last, meta)?;
     assemble_trial(
         trial.to_string(),
         (frames, rows),
