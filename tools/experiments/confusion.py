@@ -29,6 +29,7 @@ from ..diagnose import fold_weights
 from ..jigsaws import DataError
 from ..metrics import accuracy
 from ..train import predict_rows, tool_commit, weights_norm, weights_test_trials
+from . import write_record
 
 ROWS = ("mrgnet@smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch25_min5",)
 DEFINITIONS = "gestures_definitions.txt"
@@ -97,9 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         c = np.asarray(r["counts"])
         print(f"{row}: {r['trials']} trials, {c.sum()} frames, accuracy over frames {100 * np.trace(c) / c.sum():.1f}%"
               + (f"; {len(r['mismatched_trials'])} trials differ from the records" if r["mismatched_trials"] else ""))
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    a.json.write_text(json.dumps(record, indent=1) + "\n")
-    print(f"wrote {a.json}", file=sys.stderr)
+    write_record(a.json, record)
     return 0
 
 

@@ -23,7 +23,6 @@ A few seconds per fold on one CPU thread.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from .. import export
 from ..diagnose import fold_weights
 from ..metrics import segments
 from ..train import predict_rows, tool_commit, weights_norm, weights_test_trials
+from . import write_record
 
 ROWS = (
     "mrgnet_zero_delay@smooth_cosine_lstmdrop_k9",
@@ -124,9 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['lag_median']:.0f} / {r['lag_mean']:.1f} | {100 * r['missed']:.0f}% | {r['accuracy']:.1f} | "
             f"{r['best_shift']} | {r['accuracy_at_best_shift']:.1f} |"
         )
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    a.json.write_text(json.dumps(record, indent=1) + "\n")
-    print(f"wrote {a.json}", file=sys.stderr)
+    write_record(a.json, record)
     return 0
 
 
