@@ -928,12 +928,15 @@ and beside, as the incumbent."""
 
 IN_USE = """- **With the search's current choice, the gap is accuracy.** `{row}` ({folds} of 8 folds, {seeds}):
   edit {edit:.1f} against the paper's {paper_edit} ({gap_edit:+.1f}) and {segments} segments per
-  trial (predicted / true), but accuracy {acc:.1f} against {paper_acc} ({gap_acc:+.1f}).
+  trial (predicted / true), but accuracy {acc:.1f} against {paper_acc} ({gap_acc:+.1f}).{confused}
 """
+CONFUSED = """ Which
+  gestures it is lost on: "Which gestures are confused", above."""
 
 
-def in_use(runs: dict[str, list[dict]], recipe: str | None) -> str:
-    """The discussion's line on the tuned recipe's own row, once it has one."""
+def in_use(runs: dict[str, list[dict]], recipe: str | None, confused: set[str] = frozenset()) -> str:
+    """The discussion's line on the tuned recipe's own row, once it has one (pointing at its
+    confusion matrix where `confused`, the rows that have one, holds it)."""
     row = f"mrgnet@{recipe}"
     if recipe is None or row not in runs:
         return ""
@@ -941,9 +944,11 @@ def in_use(runs: dict[str, list[dict]], recipe: str | None) -> str:
     acc, edit = (float(np.mean(list(fold_means(recs, k).values()))) for k in ("accuracy", "edit"))
     paper_acc, paper_edit = PAPER["mrgnet"]
     seeds = len(by_seed(recs))
-    return IN_USE.format(row=row, folds=len({r["split"] for r in recs}), seeds=f"{seeds} seed{'s' if seeds > 1 else ''}", edit=edit,
+    members = recs[0].get("recipe", {}).get("members", 1)
+    seeds_s = f"{seeds} seed{'s' if seeds > 1 else ''}" + (f" of an ensemble of {members}" if members > 1 else "")
+    return IN_USE.format(row=row, folds=len({r["split"] for r in recs}), seeds=seeds_s, edit=edit,
                          paper_edit=paper_edit, gap_edit=round(edit, 1) - paper_edit, segments=segment_counts(recs), acc=acc,
-                         paper_acc=paper_acc, gap_acc=round(acc, 1) - paper_acc)
+                         paper_acc=paper_acc, gap_acc=round(acc, 1) - paper_acc, confused=CONFUSED if row in confused else "")
 
 
 def tuned_minutes(runs: dict[str, list[dict]]) -> str:
@@ -1136,8 +1141,9 @@ def write(results: Path, out: Path) -> None:
     diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
     lines += diagnosis(diag, out.parent)
     conf_path = Path(results) / "confusion.json"
-    lines += confusion(json.loads(conf_path.read_text()) if conf_path.is_file() else None, out.parent)
-    discussion = DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED, in_use=in_use(runs, recipe), tuned_minutes=tuned_minutes(runs))
+    conf = json.loads(conf_path.read_text()) if conf_path.is_file() else None
+    lines += confusion(conf, out.parent)
+    discussion = DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED, in_use=in_use(runs, recipe, set((conf or {}).get("rows", {}))), tuned_minutes=tuned_minutes(runs))
     lines += ["", discussion, "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

@@ -85,3 +85,14 @@ def test_the_page_gives_recall_precision_and_the_commonest_mistake(tmp_path):
     # A trial unlike its record is named on the page.
     rec["rows"]["mrgnet@x"]["mismatched_trials"] = ["seed 0 split 2 B"]
     assert "**1 trials differ from their records**: seed 0 split 2 B." in "\n".join(confusion(rec, tmp_path))
+
+
+def test_the_discussion_points_at_the_choices_confusion_once_it_has_one():
+    from tools.results import in_use
+
+    rec = {"split": 1, "seed": 0, "recipe": {"members": 3}, "mean": {"accuracy": 80.0, "edit": 85.0}, "trials": {}}
+    runs = {"mrgnet@x": [rec]}
+    line = in_use(runs, "x")
+    assert "(1 of 8 folds, 1 seed of an ensemble of 3)" in line and "Which gestures are confused" not in line
+    assert '"Which gestures are confused", above.' in in_use(runs, "x", {"mrgnet@x"})
+    assert in_use(runs, None) == in_use(runs, "y") == ""
