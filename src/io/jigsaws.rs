@@ -401,7 +401,7 @@ fn features_at_samples(
                      numbers (a safetensors file with a '<trial>.frames' tensor beside them), or on the \
                      command line the frame of the first row (--start-frame)",
                     feats.t,
-                    (end - e as u64) / step as u64
+                    (end - e as u64).div_ceil(step as u64)
                 ),
             ));
         }
@@ -577,11 +577,12 @@ mod tests {
             .join("tests/fixtures/features_mrgnet_seed0.weights.safetensors");
         let meta = Weights::load(&p).unwrap().meta;
         let dim = meta.model.feature_dim;
+        // Ten rows: one more than the transcription spans (frame 31), as rounding can leave.
         let feats = Features {
             path: "f.npy".into(),
-            t: 12,
+            t: 10,
             dim,
-            data: vec![0.5; 12 * dim],
+            data: vec![0.5; 10 * dim],
             frames: None,
         };
         let row = vec!["0.5"; 76].join(" ");
@@ -591,7 +592,7 @@ mod tests {
             crate::io::transcription::parse_transcription("t.txt", "4 20 G1\n21 30 G2\n").unwrap();
         let t =
             trial_from_parts("T", feats, Some(&kin), Some(("t.txt".into(), segs)), &meta).unwrap();
-        // From the first transcribed frame, every third, the rows past frame 30 dropped.
+        // From the first transcribed frame, every third, the row past frame 30 dropped.
         assert_eq!(t.frames, vec![4, 7, 10, 13, 16, 19, 22, 25, 28]);
         assert_eq!(t.inputs.t, 9);
         // A model at a third of the feature rate reads the same rows at 10 Hz and takes every
@@ -600,9 +601,9 @@ mod tests {
         slow.sample_rate_hz = slow.source_rate_hz / 9.0;
         let feats = Features {
             path: "f.npy".into(),
-            t: 12,
+            t: 10,
             dim,
-            data: (0..12 * dim).map(|x| x as f32).collect(),
+            data: (0..10 * dim).map(|x| x as f32).collect(),
             frames: None,
         };
         let segs =
