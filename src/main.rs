@@ -363,31 +363,26 @@ fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
     );
     let cfg = &s.meta.model;
     // The random inputs are made on the host first: held to the input cap, like a file's.
-    let floats = match a.stage.as_str() {
-        "resnet" => (batch as u64).saturating_mul((3 * cfg.image_size * cfg.image_size) as u64),
-        "temporal" => (t as u64).saturating_mul((cfg.feature_dim + 2 * cfg.arm_dim) as u64),
-        _ => 0,
+    let within_cap = |samples: usize, floats_each: usize| -> Result<()> {
+        let bytes = (samples as u64).saturating_mul(4 * floats_each as u64);
+        match mrgnet::io::read::over_cap(&format!("--stage {}'s random inputs", a.stage), bytes) {
+            Some(m) => Err(Error::usage(format!(
+                "{m}, or take a smaller --batch or --t"
+            ))),
+            None => Ok(()),
+        }
     };
-    let cap = mrgnet::io::read::max_input_bytes();
-    if floats.saturating_mul(4) > cap {
-        return Err(Error::usage(format!(
-            "--stage {} with these sizes makes {} MiB of inputs, more than the input cap of {} MiB; \
-             take a smaller --batch or --t, or raise the cap with --max-input-mib N or {}=N",
-            a.stage,
-            floats.saturating_mul(4) >> 20,
-            cap >> 20,
-            mrgnet::io::read::MAX_INPUT_ENV
-        )));
-    }
     let mut rng = mrgnet::rng::Rng::new(3);
     let run = match a.stage.as_str() {
         "resnet" => {
+            within_cap(batch, 3 * cfg.image_size * cfg.image_size)?;
             let frames = rng.vec(batch * 3 * cfg.image_size * cfg.image_size);
             mrgnet::bench::time_stage(s.ctx(), a.runs, || {
                 s.frame_features(&frames, batch).map(|_| ())
             })?
         }
         "temporal" => {
+            within_cap(t, cfg.feature_dim + 2 * cfg.arm_dim)?;
             let x = Inputs {
                 t,
                 video: Some(Video::Features(rng.vec(t * cfg.feature_dim))),

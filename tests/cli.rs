@@ -658,7 +658,9 @@ fn bench_stage_reports_one_submit_and_one_read_back_per_inference() {
         "1",
     ]);
     assert!(
-        !ok && stderr.contains("makes 58 MiB of inputs, more than the input cap of 1 MiB"),
+        !ok && stderr.contains(
+            "--stage temporal's random inputs take 58 MiB, more than the input cap of 1 MiB"
+        ),
         "{stderr}"
     );
 }

@@ -61,20 +61,12 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
 /// `[T, 3, size, size]` for the given frame numbers (indices into the sorted files).
 pub fn load_frames(dir: &Path, frames: &[usize], size: usize) -> Result<Vec<f32>> {
     let files = list_frames(dir)?;
-    let cap = crate::io::read::max_input_bytes();
     let bytes = (frames.len() as u64).saturating_mul((3 * size * size * 4) as u64);
-    if bytes > cap {
-        return Err(Error::file(
-            dir.display(),
-            format!(
-                "{} frames of 3x{size}x{size} take {} MiB, more than the input cap of {} MiB; raise it with --max-input-mib N or {}=N",
-                frames.len(),
-                bytes >> 20,
-                cap >> 20,
-                crate::io::read::MAX_INPUT_ENV
-            ),
-        ));
+    let what = format!("{} frames of 3x{size}x{size}", frames.len());
+    if let Some(m) = crate::io::read::over_cap(&what, bytes) {
+        return Err(Error::file(dir.display(), m));
     }
+    let cap = crate::io::read::max_input_bytes();
     let mut out = Vec::with_capacity(frames.len() * 3 * size * size);
     for &f in frames {
         let path = files.get(f).ok_or_else(|| {

@@ -41,6 +41,19 @@ pub fn max_input_bytes() -> u64 {
     }
 }
 
+/// Where `bytes` of input are about to be made (sized before anything is allocated): past the
+/// cap, why, saying how `what` compares with it and how to raise it.
+pub fn over_cap(what: &str, bytes: u64) -> Option<String> {
+    let cap = max_input_bytes();
+    (bytes > cap).then(|| {
+        format!(
+            "{what} take {} MiB, more than the input cap of {} MiB; raise it with --max-input-mib N or {MAX_INPUT_ENV}=N",
+            bytes >> 20,
+            cap >> 20
+        )
+    })
+}
+
 fn too_large(shown: &str, what: &str) -> Error {
     Error::file(
         shown,
