@@ -175,6 +175,12 @@ class Recipe:
         (`upsample`, `members`, `min_segment`, `prior_adjust`)."""
         return {k: v for k, v in self.to_dict().items() if k not in ("name",) + INFERENCE_FIELDS}
 
+    @property
+    def post_processed(self) -> bool:
+        """Whether its outputs are changed after the model's (`min_segment`, `prior_adjust`): it
+        is then scored from the weights of the declared single model without that."""
+        return self.min_segment > 1 or self.prior_adjust > 0
+
     def member_seeds(self, seed: int) -> list[int]:
         """The seeds of ensemble seed `seed`'s members (`seed` itself for a single model)."""
         return list(range(seed * self.members, (seed + 1) * self.members))
@@ -449,9 +455,9 @@ STAGE_18 = tuple(dataclasses.replace(WINNER_17, name=f"{WINNER_17.name}_min{k}",
 # stage-16 single model's folds 1 to 4 with and without the merge, and the confusion of that
 # winner's folds 1 to 3 (python -m tools.experiments.confusion at edbba2c): G9, 4.2% of their
 # frames, is never predicted, and the gestures recalled least (G9, G8, G2) are among the rarer
-# ones (the page's confusion section has since taken in more folds). A prompt from
-# test users, said here as stage 18's was; the choice is still made on C, F and I alone. The
-# cross entropy has been unweighted since stage 5. Both candidates change only inference, so
+# ones (the page's confusion section has since taken in more folds). A prompt from test users,
+# said here as stage 18's was; the choice is still made on C, F and I alone. The cross entropy
+# has been unweighted since stage 5. Both candidates change only inference, so
 # they need no training: stage 18's winner with each member's logits less tau times the log of
 # its training frames' class frequencies (logit adjustment), tau 0.5 and 1, scored from its
 # members' runs. Seeds 0 to 2 per fold; the incumbent's runs are reused.
@@ -534,10 +540,10 @@ ZERO_DELAY_1 = (
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
 CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + ZERO_DELAY_1
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
-# winner's (stage 19's too) training and inference less the ensemble, a single model with `min_segment` 5, scored
-# from the single models' fold weights with no training. The variants' Table III ordering can
-# then be checked with the chosen merge on one seed's runs per variant, a third of what the
-# ensemble of 3 costs.
+# winner's (stage 19's too) training and inference less the ensemble, a single model with
+# `min_segment` 5, scored from the single models' fold weights with no training. The variants'
+# Table III ordering can then be checked with the chosen merge on one seed's runs per variant,
+# a third of what the ensemble of 3 costs.
 ROWS = (dataclasses.replace(STAGE_16[0], name=f"{STAGE_16[0].name}_min5", min_segment=5),)
 RECIPES = {r.name: r for r in CANDIDATES + ROWS}
 
@@ -548,13 +554,13 @@ def training_twin(recipe: Recipe) -> Recipe:
     for a single model with `min_segment` or `prior_adjust`, the declared one whose labels it
     merges or whose logits it adjusts (the same); for one that changes only `upsample` of a
     declared recipe that holds labels, that one; else itself."""
-    plain = [r for r in CANDIDATES if r.members == 1 and r.min_segment == 0 and r.prior_adjust == 0 and r.training() == recipe.training()]
+    plain = [r for r in CANDIDATES if r.members == 1 and not r.post_processed and r.training() == recipe.training()]
     singles = [r for r in plain if r.upsample == recipe.upsample]
     if recipe.members > 1:
         if not singles:
             raise ValueError(f"recipe {recipe.name}: no declared single model trains as its members do")
         return singles[0]
-    if (recipe.min_segment > 1 or recipe.prior_adjust) and singles:
+    if recipe.post_processed and singles:
         return singles[0]
     twins = [r for r in plain if r.upsample == "hold"]
     return twins[0] if recipe.upsample != "hold" and twins else recipe

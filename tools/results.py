@@ -101,8 +101,8 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   epoch, as users work at different speeds; its seventeenth draws from a wider range; its
   eighteenth merges the labels' segments shorter than 0.9 or 1.5 s into a neighbour after the
   inference, which the paper does not describe; and its nineteenth shifts the logits towards
-  the rarer gestures by the log of their share of the training frames. Not tried: a bidirectional LSTM (it would make
-  the model offline only)."""
+  the rarer gestures by the log of their share of the training frames. Not tried: a
+  bidirectional LSTM (it would make the model offline only)."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
 
@@ -1059,6 +1059,12 @@ def rows_svg(runs: dict[str, list[dict]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def experiment_record(results: Path, name: str) -> dict | None:
+    """A record a probe or experiment wrote into results/ (None until it has run)."""
+    path = Path(results) / name
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
 def write(results: Path, out: Path) -> None:
     out = Path(out)
     runs = load(results)
@@ -1135,13 +1141,10 @@ def write(results: Path, out: Path) -> None:
     lines += paired(runs)
     lines += recipes(runs)
     lines += delay_cost(runs)
-    lag_path = Path(results) / "recognition_lag.json"
-    lines += recognition_lag(json.loads(lag_path.read_text()) if lag_path.is_file() else None)
-    diag_path = Path(results) / "diagnosis.json"
-    diag = json.loads(diag_path.read_text()) if diag_path.is_file() else None
+    lines += recognition_lag(experiment_record(results, "recognition_lag.json"))
+    diag = experiment_record(results, "diagnosis.json")
     lines += diagnosis(diag, out.parent)
-    conf_path = Path(results) / "confusion.json"
-    conf = json.loads(conf_path.read_text()) if conf_path.is_file() else None
+    conf = experiment_record(results, "confusion.json")
     lines += confusion(conf, out.parent)
     discussion = DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED, in_use=in_use(runs, recipe, set((conf or {}).get("rows", {}))), tuned_minutes=tuned_minutes(runs))
     lines += ["", discussion, "## Per fold"] + per_fold

@@ -407,8 +407,13 @@ def row_name(variant: str, causal: bool, recipe: Recipe = PAPER, zero_delay: boo
     return variant + timing + ("" if recipe.name == PAPER.name else f"@{recipe.name}")
 
 
+def record_path(results: Path, row: str, seed: int, split: int) -> Path:
+    """Where row `row`'s record of a LOUO fold and seed lives."""
+    return Path(results) / row / f"seed{seed}" / f"split_{split}.json"
+
+
 def result_path(results: Path, variant: str, seed: int, split: int, causal: bool, recipe: Recipe = PAPER, zero_delay: bool = False) -> Path:
-    return Path(results) / row_name(variant, causal, recipe, zero_delay) / f"seed{seed}" / f"split_{split}.json"
+    return record_path(results, row_name(variant, causal, recipe, zero_delay), seed, split)
 
 
 def device_name(device) -> str:
@@ -594,7 +599,7 @@ TUNING_DIRS = {tuning_dir(f, z) for f in ("outer", "unseen") for z in (False, Tr
 
 
 def tune_path(results: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer", zero_delay: bool = False) -> Path:
-    return Path(results) / tuning_dir(features, zero_delay) / f"{variant}@{recipe.name}" / f"seed{seed}" / f"split_{split}.json"
+    return record_path(Path(results) / tuning_dir(features, zero_delay), f"{variant}@{recipe.name}", seed, split)
 
 
 def validation_weights_path(runs: Path, variant: str, recipe: Recipe, split: int, seed: int, features: str = "outer", zero_delay: bool = False) -> Path:
@@ -704,11 +709,11 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
     members, seconds = [], 0.0
-    # An ensemble's members, or the one model of a single recipe with `min_segment` or
-    # `prior_adjust`, are its single twin's models, kept under that one's name and trained with its recipe, so that a
-    # single model trained on all trials (one lane each: `--all-trials` on that path) is a
-    # member, and a checkpoint of either run resumes in the other.
-    member = training_twin(recipe) if recipe.members > 1 or recipe.min_segment > 1 or recipe.prior_adjust else recipe
+    # An ensemble's members, or the one model of a post-processed single recipe, are its single
+    # twin's models, kept under that one's name and trained with its recipe, so that a single
+    # model trained on all trials (one lane each: `--all-trials` on that path) is a member, and
+    # a checkpoint of either run resumes in the other.
+    member = training_twin(recipe) if recipe.members > 1 or recipe.post_processed else recipe
     keep = member.name != recipe.name
     single = row_name(variant, causal, member, zero_delay)
     for s in recipe.member_seeds(seed):

@@ -28,16 +28,16 @@ from .. import export
 from ..diagnose import fold_weights
 from ..jigsaws import DataError
 from ..metrics import accuracy
-from ..train import predict_rows, tool_commit, weights_norm, weights_test_trials
+from ..train import predict_rows, record_path, tool_commit, weights_norm, weights_test_trials
 from . import write_record
 
 ROWS = ("mrgnet@smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch25_min5",)
 DEFINITIONS = "gestures_definitions.txt"
 
 
-def gesture_names(root: Path, task: str = "Suturing") -> dict[str, str]:
+def gesture_names(root: Path) -> dict[str, str]:
     """The dataset's names of its gestures ('G1': 'Reaching for needle with right hand'), from
-    its definitions file beside the task folder; none where the copy has no such file."""
+    its definitions file beside the task folders; none where the copy has no such file."""
     path = Path(root) / DEFINITIONS
     if not path.is_file():
         return {}
@@ -45,7 +45,7 @@ def gesture_names(root: Path, task: str = "Suturing") -> dict[str, str]:
 
 
 def recorded_accuracy(results: Path, row: str, seed: int, split: int) -> dict[str, float]:
-    path = Path(results) / row / f"seed{seed}" / f"split_{split}.json"
+    path = record_path(results, row, seed, split)
     if not path.is_file():
         raise DataError(f"{path}: no record for these fold weights; score the fold first (python -m tools train)")
     return {name: m["accuracy"] for name, m in json.loads(path.read_text())["trials"].items()}
