@@ -21,30 +21,18 @@ pub fn merge_short(labels: &[usize], probs: &[f32], classes: usize, min_len: usi
         prev: Option<usize>,
         next: Option<usize>,
     }
-    let mut segs: Vec<Segment> = Vec::new();
-    for (t, &label) in labels.iter().enumerate() {
-        let id = segs.len();
-        match segs.last_mut() {
-            Some(last) if last.label == label => last.end = t + 1,
-            Some(last) => {
-                last.next = Some(id);
-                segs.push(Segment {
-                    label,
-                    start: t,
-                    end: t + 1,
-                    prev: Some(id - 1),
-                    next: None,
-                });
-            }
-            None => segs.push(Segment {
-                label,
-                start: t,
-                end: t + 1,
-                prev: None,
-                next: None,
-            }),
-        }
-    }
+    let runs = crate::metrics::segments(labels);
+    let mut segs: Vec<Segment> = runs
+        .iter()
+        .enumerate()
+        .map(|(id, &(label, start, end))| Segment {
+            label,
+            start,
+            end,
+            prev: id.checked_sub(1),
+            next: (id + 1 < runs.len()).then_some(id + 1),
+        })
+        .collect();
     let key = |s: &Segment, id: usize| (s.end - s.start, s.start, id);
     let mut short: BTreeSet<(usize, usize, usize)> = segs
         .iter()
@@ -177,14 +165,12 @@ mod tests {
     }
 
     fn assert_no_segment_shorter(out: &[usize], min_len: usize) {
-        let mut run = 1;
-        for t in 1..=out.len() {
-            if t == out.len() || out[t] != out[t - 1] {
-                assert!(run >= min_len, "a segment of {run} samples ends at {t}");
-                run = 1;
-            } else {
-                run += 1;
-            }
+        for (_, s, e) in crate::metrics::segments(out) {
+            assert!(
+                e - s >= min_len,
+                "a segment of {} samples ends at {e}",
+                e - s
+            );
         }
     }
 
@@ -192,14 +178,10 @@ mod tests {
     fn reference(labels: &[usize], probs: &[f32], classes: usize, min_len: usize) -> Vec<usize> {
         let mut out = labels.to_vec();
         loop {
-            let mut segments = Vec::new();
-            let mut start = 0;
-            for t in 1..=out.len() {
-                if t == out.len() || out[t] != out[start] {
-                    segments.push((start, t));
-                    start = t;
-                }
-            }
+            let segments: Vec<(usize, usize)> = crate::metrics::segments(&out)
+                .into_iter()
+                .map(|(_, s, e)| (s, e))
+                .collect();
             let short = segments
                 .iter()
                 .enumerate()
