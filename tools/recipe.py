@@ -43,8 +43,10 @@ MAX_SAMPLE_STRIDE = 10
 # A shift of 2 log-frequencies already turns a gesture 10 times rarer than another into one 10
 # times likelier; more is no longer a correction.
 MAX_PRIOR_ADJUST = 2.0
+# The speeds a recipe's `speeds` may take: those `time_stretch` trains on at most (it is below 1).
+SPEED_RANGE = (0.5, 1.5)
 # The fields that change only what is done with a trained model's outputs.
-INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust")
+INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust", "speeds")
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,13 @@ class Recipe:
     # shift is folded into each model's output bias (`train.adjust_priors`), so the engine runs
     # it as any model.
     prior_adjust: float = 0.0
+    # Test-time speeds: each model also runs on the trial as if performed at each of these
+    # speeds (samples `sample_stride * f` 10 Hz rows apart from row 0, as `time_stretch` trains
+    # on), and each of the model's samples takes the mean class probabilities of every model and
+    # speed, each run's from its sample nearest in time (`train.speed_probs`); 1 is the model's
+    # own samples. Before `min_segment` and `upsample`. Inference only, as `upsample` is: a
+    # recipe that differs from another only here is scored from that one's weights.
+    speeds: tuple[float, ...] = (1.0,)
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -166,20 +175,28 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: min_segment merges one run's segments; upsample phases labels rows from several")
         if not 0 <= self.prior_adjust <= MAX_PRIOR_ADJUST:
             raise ValueError(f"recipe {self.name}: prior_adjust must be from 0 to {MAX_PRIOR_ADJUST}, got {self.prior_adjust!r}")
+        # A checkpoint's or record's JSON list reads as the tuple it was written from.
+        object.__setattr__(self, "speeds", tuple(float(f) for f in self.speeds))
+        lo, hi = SPEED_RANGE
+        if 1.0 not in self.speeds or list(self.speeds) != sorted(set(self.speeds)) or not all(lo <= f <= hi for f in self.speeds):
+            raise ValueError(f"recipe {self.name}: speeds must be increasing, distinct, from {lo} to {hi}, and hold 1; got {self.speeds!r}")
+        if len(self.speeds) > 1 and (self.sample_stride == 1 or self.upsample == "phases"):
+            raise ValueError(f"recipe {self.name}: speeds other than 1 need a sample_stride above 1, and upsample hold or nearest")
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        # Tuples as lists, as a record's or checkpoint's JSON reads them back.
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
     def training(self) -> dict:
         """The fields that decide the trained weights: all but the name and the inference fields
-        (`upsample`, `members`, `min_segment`, `prior_adjust`)."""
+        (`upsample`, `members`, `min_segment`, `prior_adjust`, `speeds`)."""
         return {k: v for k, v in self.to_dict().items() if k not in ("name",) + INFERENCE_FIELDS}
 
     @property
     def post_processed(self) -> bool:
-        """Whether its outputs are changed after the model's (`min_segment`, `prior_adjust`): it
-        is then scored from the weights of the declared single model without that."""
-        return self.min_segment > 1 or self.prior_adjust > 0
+        """Whether its outputs are changed after the model's (`min_segment`, `prior_adjust`,
+        `speeds`): it is then scored from the weights of the declared single model without that."""
+        return self.min_segment > 1 or self.prior_adjust > 0 or len(self.speeds) > 1
 
     def member_seeds(self, seed: int) -> list[int]:
         """The seeds of ensemble seed `seed`'s members (`seed` itself for a single model)."""
@@ -465,6 +482,20 @@ WINNER_18 = STAGE_18[1]
 STAGE_19 = tuple(dataclasses.replace(WINNER_18, name=f"{WINNER_18.name}_prior{int(10 * t):02d}", prior_adjust=t) for t in (0.5, 1.0))
 # Stage 19 kept its incumbent (criterion 89.4 against 88.7 for tau 0.5 and 86.2 for tau 1): its
 # winner is WINNER_18.
+WINNER_19 = WINNER_18
+# Stage 20, declared after stage 19 kept its incumbent and before any stage-20 scoring; the LOUO
+# rows seen were that incumbent's over all 8 folds (83.3% / edit 89.0 / F1@50 84.8; accuracy 0.7
+# short of the goal's 84, test user D, the fastest, at 67.6), its members' with and without the
+# merge, the confusion over its 8 folds, and GCN-KV's folds 1 to 3 with the stage-16 single
+# model's recipe. A prompt from test users, as stages 18 and 19 had; the choice is made on C, F
+# and I alone. The members are trained on each trial at speeds 0.75 to 1.25 (`time_stretch`),
+# and run at 1 alone. The one candidate changes only inference, so it needs no training: stage
+# 19's winner with each member also run at speeds 0.75 and 1.25 (its samples 2.25 and 3.75 rows
+# apart; test-time augmentation by the training's own stretch), each of its samples taking the
+# mean probabilities of the 9 runs, each run's from its sample nearest in time, before the merge
+# (`speeds`; 3 times the work at inference). Seeds 0 to 2 per fold; the incumbent's runs are
+# reused, and ties go to it, the cheaper.
+STAGE_20 = (dataclasses.replace(WINNER_19, name=f"{WINNER_19.name}_speeds3", speeds=(0.75, 1.0, 1.25)),)
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)
@@ -524,6 +555,7 @@ STAGES = (
     Stage(WINNER_16, STAGE_17, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_17, STAGE_18, features="unseen", seeds=(0, 1, 2)),
     Stage(WINNER_18, STAGE_19, features="unseen", seeds=(0, 1, 2)),
+    Stage(WINNER_19, STAGE_20, features="unseen", seeds=(0, 1, 2)),
 )
 # A second search, for the zero-delay model, declared before any of its runs (after stage 3 was
 # declared). Its incumbent is the recipe of the zero-delay default shipped then, stage 1's winner with the
@@ -538,7 +570,7 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + ZERO_DELAY_1
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with
 # `min_segment` 5, scored from the single models' fold weights with no training. The variants'

@@ -710,6 +710,19 @@ with each member's logits less tau times the log of its training frames' class s
 smoothed; logit adjustment, Menon et al., ICLR 2021), tau 0.5 and 1, scored from its members'
 runs; the shift is folded into each member's output bias, so the engine runs such a file as any
 other. Seeds 0 to 2 per fold; the incumbent's runs are reused.""",
+    20: """Declared after stage 19 kept its incumbent and before any stage-20 scoring; the LOUO rows
+seen were that incumbent's over all 8 folds (83.3% / edit 89.0 / F1@50 84.8: accuracy 0.7 short
+of the goal's 84, test user D, the fastest, at 67.6), its members' with and without the merge,
+the confusion over its 8 folds, and GCN-KV's folds 1 to 3 with the stage-16 single model's
+recipe. That prompt came from test users, as stages 18's and 19's did; the choice is made on C, F
+and I alone. The members are trained on each trial at speeds 0.75 to 1.25 (`time_stretch`) and
+run at 1 alone. The one candidate changes only inference, so it needs no training: stage 19's
+winner with each member also run at speeds 0.75 and 1.25 (its samples 2.25 and 3.75 rows apart;
+test-time augmentation by the training's own stretch), each of its samples taking the mean
+probabilities of the 9 runs, each run's from its sample nearest in time, before the merge
+(`speeds`; 3 times the work at inference). The engine does not run it yet: should it win, it
+ships once the engine does. Seeds 0 to 2 per fold; the incumbent's runs are reused, and ties go
+to it, the cheaper.""",
 }
 
 
@@ -794,7 +807,8 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
 
 def changes(recipe, base) -> str:
     """What `recipe` sets otherwise than `base`, as "field value" pairs."""
-    return ", ".join(f"{k} {v}" for k, v in recipe.to_dict().items() if k != "name" and v != getattr(base, k))
+    was = base.to_dict()
+    return ", ".join(f"{k} {getattr(recipe, k)}" for k, v in recipe.to_dict().items() if k != "name" and v != was[k])
 
 
 def stage_table(title: str, stage, runs: dict[str, list[dict]], text: str, labels: dict[str, str]) -> tuple[list[str], str | None]:

@@ -163,21 +163,54 @@ def phase_mean(probs: list[np.ndarray], k: int, n: int) -> np.ndarray:
     return ((sums[hi] - sums[lo]) / (hi - lo)[:, None]).argmax(axis=1)
 
 
-def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0) -> np.ndarray:
+def speed_rows(n: int, step: float) -> np.ndarray:
+    """The rows a model whose samples are `step` rows apart takes from a trial of `n` rows, from
+    row 0 (`time_stretch`'s rows, `stretched`, from offset 0)."""
+    rows = np.floor(np.arange(0.0, n, step)).astype(np.int64)
+    return rows[rows < n]
+
+
+def nearest_samples(taken: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """For each row in `at`, the index of the row in `taken` (increasing) nearest it, the later
+    of two as near (as `nearest` upsamples)."""
+    hi = np.minimum(np.searchsorted(taken, at, side="left"), len(taken) - 1)
+    lo = np.maximum(hi - 1, 0)
+    return np.where(np.abs(taken[hi] - at) <= np.abs(at - taken[lo]), hi, lo)
+
+
+def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int, speeds: tuple[float, ...]) -> np.ndarray:
+    """Class probabilities at every `stride`-th sample of `trial` (recipe field `speeds`): the
+    mean over each member run at each speed f, on the samples `stride * f` rows apart from row
+    0, of the probabilities of its sample nearest each (at f = 1, the sample itself)."""
+    own = np.arange(0, len(trial.labels), stride)
+    probs = []
+    for m in members:
+        for f in speeds:
+            rows = own if f == 1.0 else speed_rows(len(trial.labels), stride * f)
+            logits = predict(m, trial.take(rows), norm, device)[1]
+            probs.append(torch.softmax(torch.from_numpy(logits).double(), dim=1)[nearest_samples(rows, own)])
+    return torch.stack(probs).mean(dim=0).numpy()
+
+
+def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> np.ndarray:
     """A label for every sample of `trial` from a model that takes every `stride`-th, the
     samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES). A list of models
     is an ensemble (recipe field `members`): each sample's class probabilities are their mean.
-    With `min_segment`, the labels of the samples taken go through `merge_short` first."""
+    With `speeds`, that mean takes in each model's runs at those speeds (`speed_probs`). With
+    `min_segment`, the labels of the samples taken go through `merge_short` first."""
     members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
     if upsample == "phases" and stride > 1:
-        if len(members) > 1:
-            raise ValueError("an ensemble is run from the first phase only (upsample hold or nearest)")
+        if len(members) > 1 or len(speeds) > 1:
+            raise ValueError("an ensemble, or a model with speeds, is run from the first phase only (upsample hold or nearest)")
         if min_segment > 1:
             raise ValueError("min_segment merges one run's segments; upsample phases labels rows from several")
         runs = [predict(members[0], trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
         return phase_mean([torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in runs], stride, n)
-    if len(members) == 1:
+    if len(speeds) > 1:
+        probs = speed_probs(members, trial, norm, device, stride, speeds)
+        labels = probs.argmax(axis=1)
+    elif len(members) == 1:
         labels, logits = predict(members[0], trial.every(stride), norm, device)
         probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy() if min_segment > 1 else None
     else:
@@ -420,11 +453,11 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0) -> dict:
+def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict:
     """Metrics per trial over all its 10 Hz samples, each trial run alone as the engine runs it
     (taking every `stride`-th sample; `predict_rows`; a list of models is an ensemble)."""
     kinematics = (model[0] if isinstance(model, list) else model).cfg.uses_kinematics
-    return {t.name: trial_metrics(predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment), t.labels) for t in trials}
+    return {t.name: trial_metrics(predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment, speeds), t.labels) for t in trials}
 
 
 def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
@@ -522,8 +555,8 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
     # A row scored from its twin's weights gets its own file too, as the engine runs it (an
-    # ensemble's holds its members), but one the engine cannot run (phases) does not.
-    own_file = recipe.upsample != "phases"
+    # ensemble's holds its members), but one the engine cannot run (phases, speeds) does not.
+    own_file = recipe.upsample != "phases" and len(recipe.speeds) == 1
     if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or not own_file):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
@@ -671,7 +704,7 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
     if recipe.prior_adjust:
         models = adjust_priors(models, prior, recipe.prior_adjust)
     # The members were trained on the same trials, so their normalisations are the same.
-    per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment)
+    per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
     first = twin_records[0]
     kept = {k: first.get(k) for k in ("device", "torch", "commit", "resumed", "skipped_trials")}
     if len(twin_records) == 1:
@@ -698,6 +731,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     under the twin's name, and takes one already there."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
+    if len(recipe.speeds) > 1:
+        raise ValueError(f"recipe {recipe.name}: the engine runs no test-time speeds (recipe field speeds), so no shipped file has them")
     refuse_online(recipe, causal)
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)

@@ -29,7 +29,7 @@ def test_each_later_candidate_changes_one_thing_of_its_incumbent():
     assert second.incumbent is WINNER_1 and WINNER_2 in second.candidates and third.incumbent is WINNER_2
     for stage in (second, third):
         for c in stage.candidates:
-            changed = {k for k, v in c.to_dict().items() if v != getattr(stage.incumbent, k)}
+            changed = {k for k, v in c.to_dict().items() if v != stage.incumbent.to_dict()[k]}
             assert len(changed - {"name"}) == 1, c
     assert {c.arm_lstm for c in second.candidates} == {"parallel", "bottleneck"}
     assert {c.lstm_dropout for c in third.candidates} == {0.2, 0.0}
@@ -384,7 +384,7 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
     (stage,) = SEARCHES["zero-delay"]
     assert stage.incumbent is WINNER_1 and stage.zero_delay and stage.features == "unseen"
     for c in ZERO_DELAY_1:
-        assert c.kernel == 9 and {k for k, v in c.to_dict().items() if v != getattr(WINNER_1, k)} - {"name"} <= {"kernel", "arm_lstm"}
+        assert c.kernel == 9 and {k for k, v in c.to_dict().items() if v != WINNER_1.to_dict()[k]} - {"name"} <= {"kernel", "arm_lstm"}
     ran = []
     monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, features, zero_delay, **kw: ran.append((r.name, k, features, zero_delay)))
     assert main(["tune", "--search", "zero-delay", "--splits", "4", "--results", str(tmp_path)]) == 0
@@ -444,7 +444,7 @@ def test_stage_four_lowers_the_rate_and_keeps_the_kernels_span_in_seconds():
     assert fourth.incumbent is WINNER_3 and WINNER_3.name == "smooth_cosine_mid" and fourth.features == "unseen"
     span = 51 / 10  # seconds of the incumbent's kernel at 10 Hz
     for c in STAGE_4:
-        changed = {k for k, v in c.to_dict().items() if v != getattr(WINNER_3, k)}
+        changed = {k for k, v in c.to_dict().items() if v != WINNER_3.to_dict()[k]}
         assert changed == {"name", "sample_stride", "kernel"}, c
         assert c.kernel % 2 == 1 and abs(c.kernel * c.sample_stride / 10 - span) <= c.sample_stride / 10, c
     assert {c.sample_stride for c in STAGE_4} == {3, 5}
@@ -501,7 +501,7 @@ def test_stage_five_changes_one_thing_of_stage_fours_winner():
     from tools.recipe import STAGE_5, WINNER_4
 
     assert STAGES[4].incumbent is WINNER_4 and WINNER_4.name == "smooth_cosine_mid_s3" and STAGES[4].features == "unseen"
-    changed = [{k for k, v in c.to_dict().items() if v != getattr(WINNER_4, k)} - {"name"} for c in STAGE_5]
+    changed = [{k for k, v in c.to_dict().items() if v != WINNER_4.to_dict()[k]} - {"name"} for c in STAGE_5]
     assert changed == [{"random_phase"}, {"spatial_dropout"}, {"class_weights"}]
 
 
@@ -509,7 +509,7 @@ def test_stage_six_changes_one_thing_of_stage_fives_winner():
     from tools.recipe import STAGE_6, WINNER_5
 
     assert STAGES[5].incumbent is WINNER_5 and WINNER_5.name == "smooth_cosine_mid_s3_unweighted" and STAGES[5].features == "unseen"
-    changed = [{k for k, v in c.to_dict().items() if v != getattr(WINNER_5, k)} - {"name"} for c in STAGE_6]
+    changed = [{k for k, v in c.to_dict().items() if v != WINNER_5.to_dict()[k]} - {"name"} for c in STAGE_6]
     assert changed == [{"encoder", "decoder"}, {"epochs"}, {"lr"}]
     assert STAGE_6[0].encoder == (64, 96) and STAGE_6[0].decoder == (96, 64)
 
@@ -518,7 +518,7 @@ def test_stage_seven_changes_one_thing_of_the_incumbent_stage_six_kept():
     from tools.recipe import STAGE_7, WINNER_5
 
     assert STAGES[6].incumbent is WINNER_5 and STAGES[6].features == "unseen"
-    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_5, k) and k != "name"} for c in STAGE_7]
+    changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_5.to_dict()[k] and k != "name"} for c in STAGE_7]
     assert changed == [{"smooth_weight": 0.0}, {"kernel": 33}, {"lr": 2.5e-3}]
 
 
@@ -526,7 +526,7 @@ def test_stage_eight_changes_only_how_skipped_samples_are_labelled():
     from tools.recipe import STAGE_7, STAGE_8, WINNER_7, training_twin
 
     assert WINNER_7 is STAGE_7[1] and STAGES[7].incumbent is WINNER_7 and STAGES[7].features == "unseen"
-    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_7, k) and k != "name"} for c in STAGE_8]
+    changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_7.to_dict()[k] and k != "name"} for c in STAGE_8]
     assert changed == [{"upsample": "nearest"}, {"upsample": "phases"}]
     # Each is scored from the incumbent's weights; a recipe that trains otherwise is its own.
     assert [training_twin(c) for c in STAGE_8] == [WINNER_7, WINNER_7] and training_twin(WINNER_7) is WINNER_7
@@ -881,7 +881,7 @@ def test_stage_nine_changes_only_the_arms_inputs():
     from tools.recipe import STAGE_8, STAGE_9, WINNER_8, training_twin
 
     assert WINNER_8 is STAGE_8[0] and STAGES[8].incumbent is WINNER_8 and STAGES[8].features == "unseen"
-    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_8, k) and k != "name"} for c in STAGE_9]
+    changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_8.to_dict()[k] and k != "name"} for c in STAGE_9]
     assert changed == [{"arm_inputs": "matrix"}, {"arm_inputs": "no_rotation"}]
     # They train as no earlier recipe does, so each trains its own weights.
     assert [training_twin(c) for c in STAGE_9] == list(STAGE_9)
@@ -893,7 +893,7 @@ def test_stage_ten_changes_one_choice_of_the_papers_recipe():
     from tools.recipe import STAGE_9, STAGE_10, WINNER_9
 
     assert WINNER_9 is STAGE_9[0] and STAGES[9].incumbent is WINNER_9 and STAGES[9].features == "unseen"
-    changed = [{k: v for k, v in c.to_dict().items() if v != getattr(WINNER_9, k) and k != "name"} for c in STAGE_10]
+    changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_9.to_dict()[k] and k != "name"} for c in STAGE_10]
     assert changed == [{"batch_size": 1}, {"weight_decay": 0.0}]
     assert (PAPER.batch_size, PAPER.weight_decay) == (WINNER_9.batch_size, WINNER_9.weight_decay) == (8, 5e-4)
 
@@ -903,7 +903,7 @@ def test_stage_eleven_changes_only_how_many_models_predict():
 
     assert WINNER_10 is WINNER_9 and WINNER_10 not in STAGE_10 and STAGES[10].incumbent is WINNER_10
     (ensemble,) = STAGE_11
-    assert {k: v for k, v in ensemble.to_dict().items() if v != getattr(WINNER_10, k) and k != "name"} == {"members": 3}
+    assert {k: v for k, v in ensemble.to_dict().items() if v != WINNER_10.to_dict()[k] and k != "name"} == {"members": 3}
     # Scored from the incumbent's stage-10 runs: one ensemble of seeds 0 to 2 per fold.
     assert training_twin(ensemble) is WINNER_10 and STAGES[10].seeds_of(ensemble) == (0,) and STAGES[10].seeds_of(WINNER_10) == (0, 1, 2)
 
@@ -915,7 +915,7 @@ def test_stage_twelve_changes_only_the_optimiser_and_its_rate():
     single, ensemble = STAGE_12
     assert STAGES[11].incumbent is WINNER_11 and STAGES[11].seeds == (0, 1, 2)
     for c, base in ((single, WINNER_9), (ensemble, WINNER_11)):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"optimizer": "rmsprop", "lr": 1e-3}
+        assert {k: v for k, v in c.to_dict().items() if v != base.to_dict()[k] and k != "name"} == {"optimizer": "rmsprop", "lr": 1e-3}
     # The ensemble is scored from the single model's runs, one ensemble of seeds 0 to 2 a fold.
     assert training_twin(ensemble) is single and STAGES[11].seeds_of(ensemble) == (0,) and STAGES[11].seeds_of(single) == (0, 1, 2)
     w = [torch.nn.Parameter(torch.ones(2))]
@@ -944,7 +944,7 @@ def test_stage_thirteen_moves_the_arms_lstm_back_or_centres_the_arms_pose():
         (parallel_x3, WINNER_12, {"arm_lstm": "parallel"}),
         (centred_x3, WINNER_12, {"arm_inputs": "matrix_centred"}),
     ):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == change
+        assert {k: v for k, v in c.to_dict().items() if v != base.to_dict()[k] and k != "name"} == change
     # Each ensemble is scored from its single model's runs; the singles train their own.
     assert training_twin(parallel_x3) is parallel and training_twin(centred_x3) is centred
     assert training_twin(parallel) is parallel and training_twin(centred) is centred
@@ -957,7 +957,7 @@ def test_stage_fourteen_gives_the_lstms_beside_stage_ones_dropout():
     assert STAGES[13].incumbent is WINNER_13 and STAGES[13].seeds == (0, 1, 2) and STAGES[13].features == "unseen"
     single, ensemble = STAGE_14
     for c, base in ((single, STAGE_13[0]), (ensemble, STAGE_13[2])):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"lstm_dropout": 0.5}
+        assert {k: v for k, v in c.to_dict().items() if v != base.to_dict()[k] and k != "name"} == {"lstm_dropout": 0.5}
     assert single.arm_lstm == "parallel" and ensemble.members == 3
     assert training_twin(ensemble) is single and training_twin(single) is single
 
@@ -968,7 +968,7 @@ def test_stage_fifteen_smooths_stage_fourteens_candidate_more():
     assert STAGES[14].incumbent is WINNER_14 and STAGES[14].seeds == (0, 1, 2) and STAGES[14].features == "unseen"
     single, ensemble = STAGE_15
     for c, base in ((single, STAGE_14[0]), (ensemble, STAGE_14[1])):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"smooth_weight": 0.5}
+        assert {k: v for k, v in c.to_dict().items() if v != base.to_dict()[k] and k != "name"} == {"smooth_weight": 0.5}
     assert training_twin(ensemble) is single and training_twin(single) is single
 
 
@@ -1223,7 +1223,7 @@ def test_stages_sixteen_and_seventeen_stretch_the_last_winner_in_time(number, st
     assert stage.incumbent is getattr(recipe, f"WINNER_{number - 1}") is before[1] and stage.seeds == (0, 1, 2) and stage.features == "unseen"
     single, ensemble = stage.candidates
     for c, base in ((single, before[0]), (ensemble, before[1])):
-        assert {k: v for k, v in c.to_dict().items() if v != getattr(base, k) and k != "name"} == {"time_stretch": stretch}
+        assert {k: v for k, v in c.to_dict().items() if v != base.to_dict()[k] and k != "name"} == {"time_stretch": stretch}
     assert training_twin(ensemble) is single and training_twin(single) is single
 
 
@@ -1274,3 +1274,66 @@ def test_a_stretch_of_a_short_trial_keeps_a_sample():
 def test_time_stretch_out_of_range_or_with_a_random_phase_is_refused(bad, message):
     with pytest.raises(ValueError, match=message):
         Recipe(name="x", **bad)
+
+
+def test_stage_twenty_runs_stage_nineteens_winner_at_the_training_stretchs_ends_too():
+    from tools.recipe import STAGE_16, STAGE_20, WINNER_18, WINNER_19, training_twin
+
+    stage = STAGES[19]
+    assert WINNER_19 is WINNER_18 and stage.incumbent is WINNER_19 and stage.candidates == STAGE_20 and stage.seeds == (0, 1, 2) and stage.features == "unseen"
+    (c,) = STAGE_20
+    assert c.name == f"{WINNER_19.name}_speeds3" and c.speeds == (0.75, 1.0, 1.25) and c.speeds[0] == 1 - c.time_stretch
+    # Inference only: the same training, scored from the same single models' runs.
+    assert c.training() == WINNER_19.training() and training_twin(c) is STAGE_16[0] and stage.seeds_of(c) == (0,)
+    assert dataclasses.replace(c, name="x", speeds=(1.0,)) == dataclasses.replace(WINNER_19, name="x") and c.post_processed
+    # A record's JSON list reads back as the recipe it was written from.
+    assert Recipe(**(c.to_dict() | {"speeds": [0.75, 1, 1.25]})) == c
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [dict(speeds=()), dict(speeds=(0.75,)), dict(speeds=(1.25, 1.0)), dict(speeds=(1.0, 1.0)), dict(speeds=(0.4, 1.0)), dict(speeds=(1.0, 1.6)),
+     dict(speeds=(1.0, 1.25), sample_stride=1), dict(speeds=(1.0, 1.25), sample_stride=3, upsample="phases")],
+)
+def test_bad_speeds_are_refused(bad):
+    with pytest.raises(ValueError, match="speeds"):
+        Recipe(name="x", **bad)
+
+
+def test_a_speeds_rows_are_the_stretchs_from_row_zero_and_each_sample_takes_the_nearest():
+    from tools.train import nearest_samples, speed_rows
+
+    assert speed_rows(10, 2.25).tolist() == [0, 2, 4, 6, 9] and speed_rows(10, 3.0).tolist() == [0, 3, 6, 9]
+    assert speed_rows(10, 3.75).tolist() == [0, 3, 7] and speed_rows(1, 3.75).tolist() == [0]
+    taken = np.array([0, 3, 7])
+    # 5 is 2 from 3 and from 7: the later; 9 is past the last.
+    assert nearest_samples(taken, np.array([0, 1, 2, 5, 6, 9])).tolist() == [0, 0, 1, 2, 2, 2]
+
+
+def test_speeds_average_each_members_runs_at_each_speed_before_the_merge():
+    from tools.train import merge_short, nearest, predict, predict_ensemble, predict_rows, speed_probs
+
+    trials = synthetic_trials(t=48)
+    norm = jigsaws.normalisation(trials)
+    cpu, t = torch.device("cpu"), trials[0]
+    members = []
+    for seed in range(2):
+        torch.manual_seed(seed)
+        members.append(MRGNet(ModelConfig(**SMALL)))
+    # Speed 1 alone is the ensemble as it was.
+    assert np.array_equal(speed_probs(members, t, norm, cpu, 3, (1.0,)), predict_ensemble(members, t.every(3), norm, cpu)[1])
+    own = np.arange(0, 48, 3)
+    # By hand: at 0.75 the samples are rows 0, 2, 4, 6, 9, ... (2.25 apart); own sample 3 (row 9)
+    # takes row 9's, own sample 1 (row 3) row 4's (as near as 2, the later).
+    runs = []
+    for m in members:
+        for rows in (np.floor(np.arange(0, 48, 2.25)).astype(int), own, np.floor(np.arange(0, 48, 3.75)).astype(int)):
+            p = torch.softmax(torch.from_numpy(predict(m, t.take(rows), norm, cpu)[1]).double(), dim=1).numpy()
+            near = np.array([max(np.flatnonzero(np.abs(rows - r) == np.abs(rows - r).min())) for r in own])
+            runs.append(p[near])
+    mean = np.mean(runs, axis=0)
+    got = speed_probs(members, t, norm, cpu, 3, (0.75, 1.0, 1.25))
+    assert np.allclose(got, mean, atol=1e-12) and not np.allclose(got, speed_probs(members, t, norm, cpu, 3, (1.0,)))
+    assert np.array_equal(predict_rows(members, t, norm, cpu, 3, "nearest", 3, (0.75, 1.0, 1.25)), nearest(merge_short(mean.argmax(axis=1), mean, 3), 3, 48))
+    with pytest.raises(ValueError, match="first phase only"):
+        predict_rows(members[0], t, norm, cpu, 3, "phases", 0, (1.0, 1.25))
