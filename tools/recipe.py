@@ -496,6 +496,8 @@ WINNER_19 = WINNER_18
 # (`speeds`; 3 times the work at inference). Seeds 0 to 2 per fold; the incumbent's runs are
 # reused, and ties go to it, the cheaper.
 STAGE_20 = (dataclasses.replace(WINNER_19, name=f"{WINNER_19.name}_speeds3", speeds=(0.75, 1.0, 1.25)),)
+# Stage 20 chose its candidate (criterion 90.3 against 89.4; edit up on C and I, accuracy on F and I).
+WINNER_20 = STAGE_20[0]
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.
 STAGE_3_PROMPTED_BY = range(1, 7)

@@ -1277,10 +1277,10 @@ def test_time_stretch_out_of_range_or_with_a_random_phase_is_refused(bad, messag
 
 
 def test_stage_twenty_runs_stage_nineteens_winner_at_the_training_stretchs_ends_too():
-    from tools.recipe import STAGE_16, STAGE_20, WINNER_18, WINNER_19, training_twin
+    from tools.recipe import STAGE_16, STAGE_20, WINNER_18, WINNER_19, WINNER_20, training_twin
 
     stage = STAGES[19]
-    assert WINNER_19 is WINNER_18 and stage.incumbent is WINNER_19 and stage.candidates == STAGE_20 and stage.seeds == (0, 1, 2) and stage.features == "unseen"
+    assert WINNER_19 is WINNER_18 and WINNER_20 is STAGE_20[0] and stage.incumbent is WINNER_19 and stage.candidates == STAGE_20 and stage.seeds == (0, 1, 2) and stage.features == "unseen"
     (c,) = STAGE_20
     assert c.name == f"{WINNER_19.name}_speeds3" and c.speeds == (0.75, 1.0, 1.25) and c.speeds[0] == 1 - c.time_stretch
     # Inference only: the same training, scored from the same single models' runs.
