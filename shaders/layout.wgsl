@@ -1,6 +1,7 @@
 // Data movement: batched 2-D transpose ([B, R, C] -> [B, C, R], e.g. time-major [T, C] to the
-// channel-major [C, T] that temporal convolution reads) and column concatenation (copy
-// X[R, C_i] into Y[R, C_total] at a column offset; one dispatch per input).
+// channel-major [C, T] that temporal convolution reads), column concatenation (copy
+// X[R, C_i] into Y[R, C_total] at a column offset; one dispatch per input) and a gather of rows
+// (Y[r] = X[index[r]]: a run at another speed's outputs at the trial's own samples).
 //
 // Prepended by src/kernels/layout.rs: WG, and `struct Params` (LayoutParams).
 
@@ -35,4 +36,18 @@ fn concat_cols(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let r = idx / p.cols;
     let c = idx % p.cols;
     output[r * p.out_cols + p.col_offset + c] = input[idx];
+}
+
+@group(0) @binding(3) var<storage, read> index: array<u32>;
+
+// `p.rows` output rows of `p.cols`, each the input row (of `p.batch`) that `index` names; an
+// index past the input (which the host refuses) reads the last row rather than out of bounds.
+@compute @workgroup_size(WG)
+fn gather_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let idx = linear_id(gid, nwg);
+    if (idx >= p.rows * p.cols) {
+        return;
+    }
+    let src = min(index[idx / p.cols], p.batch - 1u);
+    output[idx] = input[src * p.cols + idx % p.cols];
 }

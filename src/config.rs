@@ -10,8 +10,15 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
 /// than `hold` (files without them: those), version 5 `members` (files without it: one model),
-/// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0).
-pub const FORMAT_VERSION: u64 = 7;
+/// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0),
+/// version 8 `speeds` (files without it: `[1]`).
+pub const FORMAT_VERSION: u64 = 8;
+
+/// At most this many speeds (`speeds`): each is a whole run of every member.
+pub const MAX_SPEEDS: usize = 5;
+/// The speeds a file may name: those its models can have been trained on (the training tool's
+/// `time_stretch` is below 1).
+pub const SPEED_RANGE: (f64, f64) = (0.5, 1.5);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
@@ -182,6 +189,11 @@ pub struct WeightsMeta {
     /// Segments of the labels shorter than this many samples are merged into the likelier
     /// neighbour after the inference (`model::segments`; 0 or 1: none). Offline models only.
     pub min_segment: usize,
+    /// The speeds each member runs at (`[1]`: its own samples only): at speed f its samples are
+    /// `f` times as far apart, and each of its own samples takes the mean probabilities of every
+    /// member's run at every speed, each run's from its sample nearest in time (`Trial`'s
+    /// speed runs). Offline models taking every k-th row (k > 1) of their inputs only.
+    pub speeds: Vec<f64>,
     pub kin_columns: usize,
     pub left_first_column: usize,
     pub right_first_column: usize,
@@ -444,6 +456,19 @@ impl WeightsMeta {
         // Version 7 added the merge of short segments: it needs the whole trial's labels, so
         // offline models only.
         let min_segment = r.usize_since(&v, "min_segment", version, 7, 0)?;
+        // Version 8 added test-time speeds.
+        let speeds = match v.get("speeds") {
+            None => vec![1.0],
+            Some(_) if version < 8 => {
+                return Err(r.err(format!(
+                    "'speeds' needs format version 8; this file is version {version}"
+                )))
+            }
+            Some(x) => x
+                .as_array()
+                .and_then(|a| a.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
+                .ok_or_else(|| r.err("'speeds' must be a list of numbers".into()))?,
+        };
         if min_segment > 1 && model.causal {
             return Err(r.err(
                 "min_segment relabels a segment after later samples have come, so it applies to offline models only; this one is causal"
@@ -553,6 +578,7 @@ impl WeightsMeta {
             upsample,
             members,
             min_segment,
+            speeds,
             kin_columns: r.usize(kin, "columns_total")?,
             left_first_column: r.usize(kin, "left_first_column")?,
             right_first_column: r.usize(kin, "right_first_column")?,
@@ -567,7 +593,7 @@ impl WeightsMeta {
                 .and_then(|s| s.strip_prefix("split_"))
                 .and_then(|k| k.parse().ok()),
         };
-        if let Some(m) = meta.members_problem() {
+        if let Some(m) = meta.members_problem().or_else(|| meta.speeds_problem()) {
             return Err(r.err(m));
         }
         // Ranges bound both terms, so these sums cannot overflow.
@@ -629,6 +655,59 @@ impl WeightsMeta {
             )),
             _ => None,
         }
+    }
+
+    /// What is wrong with `speeds` for this model, if anything (checked at parse, and again by
+    /// a session): 1 to [`MAX_SPEEDS`] increasing speeds in [`SPEED_RANGE`], one of them 1;
+    /// others only for an offline model taking features or kinematics at every k-th row, k > 1
+    /// (the rates are checked before this is asked).
+    pub fn speeds_problem(&self) -> Option<String> {
+        let s = &self.speeds;
+        let (lo, hi) = SPEED_RANGE;
+        let listed = format!("{s:?}");
+        if s.is_empty()
+            || s.len() > MAX_SPEEDS
+            || !s.contains(&1.0)
+            || s.windows(2).any(|w| w[1] <= w[0])
+            || s.iter().any(|f| !(lo..=hi).contains(f))
+        {
+            return Some(format!(
+                "'speeds' {listed}: 1 to {MAX_SPEEDS} increasing speeds from {lo} to {hi}, one of them 1"
+            ));
+        }
+        let m = &self.model;
+        if s.len() > 1 && (m.causal || m.input_mode == InputMode::Frames) {
+            return Some(format!(
+                "'speeds' {listed}: runs at other speeds need the whole trial's features, so an offline model taking features; this one is {}",
+                if m.causal { "causal" } else { "in frames mode" }
+            ));
+        }
+        if s.len() > 1 && self.sample_stride() == self.feature_stride() {
+            return Some(format!(
+                "'speeds' {listed}: this model takes every row of its inputs, so there are no rows between its samples to run at another speed from"
+            ));
+        }
+        None
+    }
+
+    /// The rows a run at `speed` takes of a trial's rows at `frames` (evenly spaced, as
+    /// `Features::at_stride` checks): from row 0, one every `speed` times the rows between the
+    /// model's samples, rounded down (the training tool's `speed_rows`, whose rows are at the
+    /// feature rate).
+    pub fn speed_rows(&self, frames: &[usize], speed: f64) -> Vec<usize> {
+        let apart = match frames {
+            [a, b, ..] if b > a => b - a,
+            _ => self.feature_stride(),
+        };
+        let step = (self.sample_stride() as f64 / apart as f64) * speed;
+        // Metadata built by hand may skip `speeds_problem`: no endless run for a speed of 0.
+        if !(step.is_finite() && step > 0.0) {
+            return Vec::new();
+        }
+        (0..)
+            .map(|j| (j as f64 * step).floor() as usize)
+            .take_while(|&r| r < frames.len())
+            .collect()
     }
 
     /// Rows of the 30 Hz source per sample (9 for the shipped offline model, 3 for the causal

@@ -383,11 +383,36 @@ fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
         }
         "temporal" => {
             within_cap(t, cfg.feature_dim + 2 * cfg.arm_dim)?;
-            let x = Inputs {
+            let mut random = |t: usize| Inputs {
                 t,
                 video: Some(Video::Features(rng.vec(t * cfg.feature_dim))),
                 left: Some(rng.vec(t * cfg.arm_dim)),
                 right: Some(rng.vec(t * cfg.arm_dim)),
+                speeds: Vec::new(),
+            };
+            // A model with speeds runs each at as many samples as a trial of t would give it.
+            let others: Vec<f64> = s
+                .meta
+                .speeds
+                .iter()
+                .copied()
+                .filter(|&f| f != 1.0)
+                .collect();
+            let runs = others
+                .iter()
+                .map(|&speed| {
+                    let n = ((t as f64 / speed).ceil() as usize).max(1);
+                    within_cap(n, cfg.feature_dim + 2 * cfg.arm_dim)?;
+                    Ok(mrgnet::model::SpeedRun {
+                        speed,
+                        nearest: (0..t).map(|i| i * n / t).collect(),
+                        inputs: random(n),
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let x = Inputs {
+                speeds: runs,
+                ..random(t)
             };
             mrgnet::bench::time_stage(s.ctx(), a.runs, || s.run(&x).map(|_| ()))?
         }
@@ -515,12 +540,16 @@ fn demo_cmd(opts: &ContextOptions, a: &DemoArgs) -> Result<()> {
             1 => String::new(),
             k => format!(", an ensemble of {k}"),
         };
+        let speeds = match &s.meta.speeds[..] {
+            [_] => String::new(),
+            all => format!(", run at speeds {all:?}"),
+        };
         let merged = match s.meta.min_segment {
             0 | 1 => String::new(),
             k => format!(", segments under {k} samples merged"),
         };
         println!(
-            "model: {} ({variant}{members}{merged}, trained on {on})",
+            "model: {} ({variant}{members}{speeds}{merged}, trained on {on})",
             s.weights_path
         );
     }

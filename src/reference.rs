@@ -380,6 +380,15 @@ pub fn concat_cols(parts: &[(&[f32], usize)], rows: usize) -> Vec<f32> {
     y
 }
 
+/// Rows `index` of `x [N, cols]`, in that order.
+pub fn gather_rows(x: &[f32], cols: usize, index: &[usize]) -> Vec<f32> {
+    index
+        .iter()
+        .flat_map(|&i| &x[i * cols..(i + 1) * cols])
+        .copied()
+        .collect()
+}
+
 /// An ensemble's logits `[rows, C]` from its `k` members' side by side, `[rows, k * C]`: the
 /// log of the members' mean softmax.
 pub fn ensemble_logits(x: &[f32], rows: usize, k: usize, c: usize) -> Vec<f32> {

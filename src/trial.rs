@@ -21,6 +21,20 @@ pub struct Inputs {
     /// `[T, arm_dim]` z-scored arm inputs (see `io::kinematics`).
     pub left: Option<Vec<f32>>,
     pub right: Option<Vec<f32>>,
+    /// The trial at each of the model's speeds other than 1 (weights format 8 `speeds`), in
+    /// their order; empty for a model without.
+    pub speeds: Vec<SpeedRun>,
+}
+
+/// The trial as if performed at another speed: the inputs at the rows a run at that speed
+/// takes (`WeightsMeta::speed_rows`), and for each of the trial's own samples, the index of
+/// this run's sample nearest it in time (the later of two as near).
+#[derive(Debug, Clone)]
+pub struct SpeedRun {
+    pub speed: f64,
+    /// Its samples' inputs; its own `speeds` are empty.
+    pub inputs: Inputs,
+    pub nearest: Vec<usize>,
 }
 
 /// What one inference returns.

@@ -75,6 +75,7 @@ fn a_second_inference_of_the_same_shape_creates_nothing() {
         video: Some(Video::Features(vec![0.1; t * cfg.feature_dim])),
         left: Some(vec![0.2; t * cfg.arm_dim]),
         right: Some(vec![-0.3; t * cfg.arm_dim]),
+        speeds: Vec::new(),
     };
     let c = s.ctx();
     let before = c.counters.snapshot();
@@ -94,6 +95,7 @@ fn a_second_inference_of_the_same_shape_creates_nothing() {
         video: Some(Video::Features(vec![0.1; 20 * cfg.feature_dim])),
         left: Some(vec![0.2; 20 * cfg.arm_dim]),
         right: Some(vec![-0.3; 20 * cfg.arm_dim]),
+        speeds: Vec::new(),
     };
     s.run(&shorter).unwrap();
     let before = c.counters.snapshot();

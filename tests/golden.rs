@@ -74,6 +74,7 @@ fn golden_case(case: &str) -> (Weights, TensorFile, Inputs) {
         video: Some(video),
         left: Some(golden.f32("input.left").unwrap().data),
         right: Some(golden.f32("input.right").unwrap().data),
+        speeds: Vec::new(),
     };
     (weights, golden, inputs)
 }
@@ -167,6 +168,7 @@ fn one_inference_is_one_submit_and_one_read_back() {
         video: Some(Video::Features(vec![0.5; t * 128])),
         left: Some(vec![0.1; t * 13]),
         right: Some(vec![-0.1; t * 13]),
+        speeds: Vec::new(),
     };
     session.run(&inputs).unwrap();
     let pipelines = session.ctx().pipeline_count();
@@ -201,6 +203,7 @@ fn an_ensemble_is_one_submit_and_one_read_back_too() {
         video: Some(Video::Features(vec![0.5; t * 128])),
         left: Some(vec![0.1; t * 19]),
         right: Some(vec![-0.1; t * 19]),
+        speeds: Vec::new(),
     };
     session.run(&inputs).unwrap();
     let before = session.ctx().counters.snapshot();
@@ -252,4 +255,104 @@ fn min_segment_merges_the_short_segments_of_the_labels() {
     let merged = run(&weights);
     assert_eq!(merged.labels, want);
     assert_eq!(merged.probs, raw.probs);
+}
+
+/// A model with `speeds` (weights format 8) runs every member on the trial and on each run at
+/// another speed, and each sample takes the mean probabilities of every run, a run at another
+/// speed's from the sample `nearest` names: as the same model run on each alone, the rows
+/// gathered and the probabilities averaged (to float rounding).
+#[test]
+fn speeds_average_the_runs_at_each_speed_at_the_nearest_samples() {
+    use mrgnet::model::SpeedRun;
+    let case = "features_mrgnet_seed0";
+    let (weights, _, inputs) = golden_case(case);
+    let ctx = || Context::new(&ContextOptions::from_env()).unwrap();
+    let plain = Session::new(ctx(), &weights).unwrap();
+    // A run at another speed: some rows of the trial, repeated or skipped, as a stretch takes.
+    let rows = |pick: &dyn Fn(usize) -> usize, t: usize| -> Inputs {
+        let take = |d: &Option<Vec<f32>>, per: usize| {
+            d.as_ref().map(|d| {
+                (0..t)
+                    .flat_map(|j| &d[pick(j) * per..(pick(j) + 1) * per])
+                    .copied()
+                    .collect()
+            })
+        };
+        let Some(Video::Features(f)) = &inputs.video else {
+            panic!("{case}: features")
+        };
+        let dim = f.len() / inputs.t;
+        Inputs {
+            t,
+            video: take(&Some(f.clone()), dim).map(Video::Features),
+            left: take(&inputs.left, 13),
+            right: take(&inputs.right, 13),
+            speeds: Vec::new(),
+        }
+    };
+    let n = inputs.t;
+    let slow = rows(&|j| j * 3 / 4, n * 4 / 3);
+    let fast = rows(&|j| (j * 5 / 4).min(n - 1), n * 4 / 5);
+    let nearest = |m: usize| (0..n).map(|i| (i * m / n).min(m - 1)).collect::<Vec<_>>();
+    let runs = [(0.75, slow), (1.25, fast)].map(|(speed, x)| SpeedRun {
+        speed,
+        nearest: nearest(x.t),
+        inputs: x,
+    });
+    let mut want = plain.run(&inputs).unwrap().probs;
+    let c = want.len() / n;
+    for r in &runs {
+        let p = plain.run(&r.inputs).unwrap().probs;
+        for (i, &j) in r.nearest.iter().enumerate() {
+            for k in 0..c {
+                want[i * c + k] += p[j * c + k];
+            }
+        }
+    }
+    want.iter_mut().for_each(|v| *v /= 3.0);
+    let (mut w, _, _) = golden_case(case);
+    w.meta.speeds = vec![0.75, 1.0, 1.25];
+    // Rows between the samples to run at other speeds from.
+    w.meta.sample_rate_hz = w.meta.feature_rate_hz / 3.0;
+    w.meta.source_rate_hz =
+        w.meta.feature_rate_hz * (w.meta.source_rate_hz / w.meta.feature_rate_hz).round();
+    let s = Session::new(ctx(), &w).unwrap();
+    let x = Inputs {
+        speeds: runs.to_vec(),
+        ..inputs.clone()
+    };
+    let got = s.run(&x).unwrap();
+    assert_close(&format!("{case} at 3 speeds"), &got.probs, &want, 1e-5);
+    let argmax = |p: &[f32]| {
+        p.chunks(c)
+            .map(|r| (0..c).fold(0, |b, k| if r[k] > r[b] { k } else { b }))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(got.labels, argmax(&got.probs));
+    assert!(
+        got.probs != plain.run(&inputs).unwrap().probs,
+        "{case}: the other speeds changed nothing"
+    );
+    // Runs missing, of other speeds, or pointing past their samples: clear errors.
+    let err = |x: &Inputs| s.run(x).unwrap_err().to_string();
+    assert!(
+        err(&inputs).contains("need runs at [0.75, 1.25], and have []"),
+        "{}",
+        err(&inputs)
+    );
+    let mut bad = x.clone();
+    bad.speeds[1].speed = 1.5;
+    assert!(err(&bad).contains("and have [0.75, 1.5]"), "{}", err(&bad));
+    let mut bad = x.clone();
+    bad.speeds[0].nearest[0] = bad.speeds[0].inputs.t;
+    assert!(
+        err(&bad).contains("the run at speed 0.75: it needs, for each of the trial's"),
+        "{}",
+        err(&bad)
+    );
+    assert!(plain
+        .run(&x)
+        .unwrap_err()
+        .to_string()
+        .contains("the model runs at speeds [1.0]"));
 }

@@ -198,11 +198,11 @@ fn bad_metadata_is_refused() {
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
-        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 8");
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 9");
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 8, newer than this engine reads (versions 1 to 7): update mrgnet"),
+        e.contains("version 9, newer than this engine reads (versions 1 to 8): update mrgnet"),
         "{e}"
     );
     // A version that is not a plain integer is refused too.
@@ -211,7 +211,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 7"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 8"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -506,6 +506,7 @@ fn weights_that_overflow_are_an_error_not_a_result() {
             video: Some(Video::Features(vec![0.5; 5 * 128])),
             left: Some(vec![0.5; 5 * 13]),
             right: Some(vec![0.5; 5 * 13]),
+            speeds: Vec::new(),
         })
         .unwrap_err()
         .to_string();
@@ -533,6 +534,7 @@ fn inputs_that_do_not_fit_the_model_are_refused() {
         video: Some(Video::Features(vec![0.1; t * 128])),
         left: Some(vec![0.1; t * 13]),
         right: Some(vec![0.1; t * 13]),
+        speeds: Vec::new(),
     };
     s.run(&ok(3)).unwrap();
     let e = s
@@ -541,6 +543,7 @@ fn inputs_that_do_not_fit_the_model_are_refused() {
             video: Some(Video::Features(vec![])),
             left: Some(vec![]),
             right: Some(vec![]),
+            speeds: Vec::new(),
         })
         .unwrap_err()
         .to_string();
@@ -890,6 +893,7 @@ fn a_folder_of_frames_runs_a_frames_mode_model() {
             video: Some(Video::Frames(frames)),
             left: Some(vec![0.0; 39]),
             right: Some(vec![0.0; 39]),
+            speeds: Vec::new(),
         })
         .unwrap();
     assert_eq!(out.labels.len(), 3);
@@ -1064,6 +1068,88 @@ fn min_segment_is_read_from_version_7_for_offline_models_only() {
     ] {
         let e = load_err(&edited(with(field, version, causal)));
         assert!(e.contains(want), "{e}");
+    }
+}
+
+#[test]
+fn speeds_are_read_from_version_8_for_offline_models_between_whose_samples_are_rows() {
+    // The fixture's model takes every row of its 10 Hz features; at 3.3 Hz it skips two.
+    let with = |field: &'static str, version: u32, causal: bool, slow: bool| {
+        let key = with_key("speeds", field, version, causal);
+        move |e: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
+            key(e, m);
+            if slow {
+                let v = m["mrgnet"].replace(
+                    "\"sample_rate_hz\": 10",
+                    "\"sample_rate_hz\": 3.3333333333333335, \"feature_rate_hz\": 10",
+                );
+                m.insert("mrgnet".into(), v);
+            }
+        }
+    };
+    let w = Weights::from_bytes(
+        "w.safetensors",
+        &edited(with("[0.75, 1, 1.25]", 8, false, true)),
+    )
+    .unwrap();
+    assert_eq!(w.meta.speeds, [0.75, 1.0, 1.25]);
+    let plain = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    assert_eq!(plain.meta.speeds, [1.0]);
+    for (field, version, causal, slow, want) in [
+        (
+            "[0.75, 1]",
+            7,
+            false,
+            true,
+            "'speeds' needs format version 8; this file is version 7",
+        ),
+        ("0.75", 8, false, true, "'speeds' must be a list of numbers"),
+        (
+            "[0.75, \"1\"]",
+            8,
+            false,
+            true,
+            "'speeds' must be a list of numbers",
+        ),
+        ("[0.75, 1.25]", 8, false, true, "one of them 1"),
+        (
+            "[1, 0.75]",
+            8,
+            false,
+            true,
+            "increasing speeds from 0.5 to 1.5",
+        ),
+        (
+            "[0.25, 1]",
+            8,
+            false,
+            true,
+            "increasing speeds from 0.5 to 1.5",
+        ),
+        (
+            "[0.6, 0.7, 0.8, 0.9, 1, 1.1]",
+            8,
+            false,
+            true,
+            "1 to 5 increasing speeds",
+        ),
+        (
+            "[0.75, 1]",
+            8,
+            true,
+            true,
+            "an offline model taking features; this one is causal",
+        ),
+        (
+            "[0.75, 1]",
+            8,
+            false,
+            false,
+            "this model takes every row of its inputs",
+        ),
+    ] {
+        let e = load_err(&edited(with(field, version, causal, slow)));
+        assert!(e.contains(want), "{field}: {e}");
     }
 }
 

@@ -635,6 +635,43 @@ fn layout_and_head_match_reference() {
     let want = reference::concat_cols(&[(&a, 64), (&bb, 64), (&c, 13)], rows);
     assert_close("concat", &read_all(rec, &[&out])[0], &want, 0.0);
 
+    // A gather of rows: repeats, skips, the last row; an index past the input reads the last.
+    for &(n, c, ref index) in &[
+        (9usize, 10usize, vec![0usize, 0, 2, 3, 5, 8, 8]),
+        (1, 3, vec![0]),
+        (300, 1, (0..1000).map(|i| i * 299 / 999).collect()),
+    ] {
+        let x = rng.vec(n * c);
+        let out = poisoned("gathered", &[index.len(), c]);
+        let idx: Vec<u32> = index.iter().map(|&i| i as u32).collect();
+        let mut rec = Recorder::new(ctx());
+        layout::gather_rows(
+            &mut rec,
+            &upload("x", &[n, c], &x),
+            &ctx().upload_u32("i", &[idx.len()], &idx).unwrap(),
+            &out,
+        )
+        .unwrap();
+        assert_close(
+            &format!("gather {n}x{c}"),
+            &read_all(rec, &[&out])[0],
+            &reference::gather_rows(&x, c, index),
+            0.0,
+        );
+    }
+    let out = poisoned("gathered", &[2, 4]);
+    let x = rng.vec(12);
+    let mut rec = Recorder::new(ctx());
+    let index = ctx().upload_u32("i", &[2], &[2, 3]).unwrap();
+    layout::gather_rows(&mut rec, &upload("x", &[3, 4], &x), &index, &out).unwrap();
+    let want = reference::gather_rows(&x, 4, &[2, 2]);
+    assert_close(
+        "gather past the input",
+        &read_all(rec, &[&out])[0],
+        &want,
+        0.0,
+    );
+
     for &(rows, c) in &[(1, 1), (1001, 10), (5, 17)] {
         let mut x = rng.vec_scaled(rows * c, 20.0);
         if c > 2 {

@@ -32,6 +32,7 @@ fn golden(case: &str) -> (Inputs, Vec<f32>, Vec<usize>) {
         video: Some(Video::Features(video.data)),
         left: Some(g.f32("input.left").unwrap().data),
         right: Some(g.f32("input.right").unwrap().data),
+        speeds: Vec::new(),
     };
     let labels = g.f32("out.labels").unwrap().data;
     let labels = labels.iter().map(|v| *v as usize).collect();
@@ -48,6 +49,7 @@ fn prefix(x: &Inputs, n: usize) -> Inputs {
         video: Some(Video::Features(f[..n * (f.len() / x.t)].to_vec())),
         left: cut(&x.left, 13),
         right: cut(&x.right, 13),
+        speeds: Vec::new(),
     }
 }
 
@@ -96,6 +98,7 @@ fn frames_mode_streams_resnet18_one_frame_at_a_time() {
         video: Some(Video::Frames(video.data)),
         left: Some(g.f32("input.left").unwrap().data),
         right: Some(g.f32("input.right").unwrap().data),
+        speeds: Vec::new(),
     };
     let finals = stream_trial(&s, &inputs).unwrap();
     let want = g.f32("out.logits").unwrap().data;
@@ -243,6 +246,7 @@ fn tile(x: &Inputs, k: usize) -> Inputs {
         video: Some(Video::Features(f.repeat(k))),
         left: rep(&x.left),
         right: rep(&x.right),
+        speeds: Vec::new(),
     }
 }
 

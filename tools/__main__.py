@@ -156,7 +156,7 @@ def run(a) -> int:
         rows = []
         print(f"{'trial':<16} {'accuracy':>8} {'edit':>6} {'F1@10':>6} {'F1@25':>6} {'F1@50':>6}")
         for t in test:
-            pred = tr.predict_rows(members, t, tr.weights_norm(members[0], cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg))
+            pred = tr.predict_rows(members, t, tr.weights_norm(members[0], cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
             m = trial_metrics(pred, t.labels)
             rows.append(m)
             print(f"{t.name:<16} {m['accuracy']:8.2f} {m['edit']:6.2f} {m['f1_10']:6.2f} {m['f1_25']:6.2f} {m['f1_50']:6.2f}")

@@ -113,15 +113,17 @@ def one_model(weights: Path, work: Path, log=print) -> tuple[MRGNet, dict, Path]
     """The model a benchmark runs, its config and the file the engine is to load: the file's
     one model, or an ensemble's member 0 written alone to `work`. One model against one model:
     an ensemble's members are alike and each costs the same (the engine's run of all of them
-    costs as many times). The copy leaves out `min_segment`: its merge runs on the CPU after the
-    read-back, negligible beside the inference, and the PyTorch side has no such step."""
+    costs as many times), as does each run at another speed (`speeds`), which the copy leaves
+    out too. It leaves out `min_segment`: its merge runs on the CPU after the read-back,
+    negligible beside the inference, and the PyTorch side has no such step."""
     members, cfg = export.load_members(weights)
-    if len(members) == 1:
+    if len(members) == 1 and len(export.speeds(cfg)) == 1:
         return members[0].eval(), cfg, weights
     alone = Path(work) / "member0.safetensors"
     provenance = {k: cfg[k] for k in ("trained_on", "features", "seed") if k in cfg}
     export.save(members[0], alone, cfg["gestures"], cfg["normalisation"], provenance, export.sample_stride(cfg), export.upsample(cfg))
-    log(f"an ensemble of {len(members)}: benchmarking its member 0 alone ({alone}" + (f", without min_segment {export.min_segment(cfg)})" if export.min_segment(cfg) > 1 else ")"))
+    left_out = [f"{len(members)} members" if len(members) > 1 else "", f"speeds {list(export.speeds(cfg))}" if len(export.speeds(cfg)) > 1 else "", f"min_segment {export.min_segment(cfg)}" if export.min_segment(cfg) > 1 else ""]
+    log(f"benchmarking one model at its own speed ({alone}), without the file's " + ", ".join(w for w in left_out if w))
     return members[0].eval(), export.read_config(alone), alone
 
 

@@ -24,8 +24,9 @@ FORMAT = "mrgnet-weights"
 # `members`, an ensemble's: member i's tensors are named "member{i}." and the state_dict name.
 # 6 added model.arm_inputs "matrix_centred", which the engine computes from the whole trial. 7
 # added `min_segment` (recipe field of that name), the merge of short segments after inference.
-FORMAT_VERSION = 7
-READS = (1, 2, 3, 4, 5, 6, 7)
+# 8 added `speeds` (recipe field of that name), each member also run at other speeds.
+FORMAT_VERSION = 8
+READS = (1, 2, 3, 4, 5, 6, 7, 8)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
 # The most members an ensemble's file may hold (the engine's range, docs/weights.md).
@@ -33,9 +34,14 @@ MAX_MEMBERS = 8
 # The longest min_segment the engine takes, in samples (docs/weights.md; 30 s at 3.3 Hz, longer
 # than almost every gesture).
 MAX_MIN_SEGMENT = 100
+# The most speeds a file may name, and their range (docs/weights.md, the engine's).
+MAX_SPEEDS = 5
+SPEED_RANGE = (0.5, 1.5)
 
 
-def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0) -> int:
+def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> int:
+    if len(speeds) > 1:
+        return 8
     if min_segment > 1:
         return 7
     if cfg.arm_inputs == "matrix_centred":
@@ -62,10 +68,10 @@ def sample_rate_hz(sample_stride: int) -> float | int:
     return int(rate) if rate.is_integer() else rate
 
 
-def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1, min_segment: int = 0) -> dict:
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict:
     config = {
         "format": FORMAT,
-        "version": version_for(cfg, upsample, members, min_segment),
+        "version": version_for(cfg, upsample, members, min_segment, speeds),
         "model": cfg.to_dict(),
         "gestures": gestures,
         # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
@@ -92,15 +98,19 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
     if min_segment > 1:
         # Segments shorter than this many samples merged into a neighbour (train.merge_short).
         config["min_segment"] = min_segment
+    if len(speeds) > 1:
+        # Each member also run at these speeds, their probabilities averaged (train.speed_probs).
+        config["speeds"] = list(speeds)
     if extra:
         config.update(extra)
     return {"mrgnet": json.dumps(config)}
 
 
-def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", min_segment: int = 0) -> None:
+def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> None:
     """One model, or (a list of several) an ensemble of models of one config, whose prediction
     is the mean of their class probabilities (format 5); with `min_segment` above 1, whose
-    labels merge shorter segments into a neighbour (format 7)."""
+    labels merge shorter segments into a neighbour (format 7); with `speeds`, each also run at
+    those speeds (format 8)."""
     members = model if isinstance(model, list) else [model]
     cfg = members[0].cfg
     if len(gestures) != cfg.num_classes:
@@ -112,6 +122,9 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
         raise ValueError(f"upsample {upsample!r} waits for the next sample: offline models only")
     if type(min_segment) is not int or not 0 <= min_segment <= MAX_MIN_SEGMENT or (min_segment > 1 and cfg.causal):
         raise ValueError(f"min_segment {min_segment}: 0 to {MAX_MIN_SEGMENT} samples, and above 1 for offline models only")
+    speeds = tuple(float(f) for f in speeds)
+    if problem := speeds_problem(speeds, cfg.causal, cfg.input_mode, sample_stride):
+        raise ValueError(problem)
     if len(members) > 1:
         if any(m.cfg != cfg for m in members):
             raise ValueError("an ensemble's members must share one config")
@@ -127,12 +140,23 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
             if not k.endswith("num_batches_tracked"):
                 tensors[prefix + k] = v.detach().to(torch.float32).contiguous().cpu()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members), min_segment))
+    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members), min_segment, speeds))
     # safetensors creates the file private (0600); a weights file is for sharing, so it gets
     # the mode any new file gets under the user's umask.
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(path, 0o666 & ~umask)
+
+
+def speeds_problem(speeds, causal: bool, input_mode: str, sample_stride: int) -> str | None:
+    """What the engine refuses in `speeds`, if anything (docs/weights.md)."""
+    lo, hi = SPEED_RANGE
+    numbers = isinstance(speeds, (list, tuple)) and all(type(f) in (int, float) for f in speeds)
+    if not (numbers and 1 <= len(speeds) <= MAX_SPEEDS and 1.0 in speeds and list(speeds) == sorted(set(speeds)) and all(lo <= f <= hi for f in speeds)):
+        return f"'speeds' {speeds!r}: 1 to {MAX_SPEEDS} increasing speeds from {lo} to {hi}, one of them 1"
+    if len(speeds) > 1 and (causal or input_mode != "features" or sample_stride == 1):
+        return f"'speeds' {list(speeds)}: other speeds are for offline models taking features at every k-th row, k above 1"
+    return None
 
 
 def read_config(path: Path) -> dict:
@@ -180,6 +204,12 @@ def read_config(path: Path) -> dict:
             raise ValueError(f"{path}: 'min_segment' must be an integer from 0 to {MAX_MIN_SEGMENT}, got {n!r}")
         if n > 1 and cfg.get("model", {}).get("causal"):
             raise ValueError(f"{path}: min_segment relabels a segment after later samples have come: offline models only; this one is causal")
+    if "speeds" in cfg:
+        if cfg["version"] < 8:
+            raise ValueError(f"{path}: 'speeds' needs format version 8; this file is version {cfg['version']}")
+        model = cfg.get("model", {})
+        if problem := speeds_problem(cfg["speeds"], model.get("causal"), model.get("input_mode"), sample_stride(cfg)):
+            raise ValueError(f"{path}: {problem}")
     return cfg
 
 
@@ -191,6 +221,11 @@ def upsample(config: dict) -> str:
 def min_segment(config: dict) -> int:
     """The shortest segment a weights file's model keeps, in samples (0: no merge)."""
     return config.get("min_segment", 0)
+
+
+def speeds(config: dict) -> tuple[float, ...]:
+    """The speeds a weights file's models run at ((1,): their own samples only)."""
+    return tuple(float(f) for f in config.get("speeds", (1.0,)))
 
 
 def load(path: Path) -> tuple[MRGNet, dict]:

@@ -12,12 +12,13 @@ import numpy as np
 
 from . import export
 from .metrics import trial_metrics
-from .train import held, merge_short, nearest, pick_device, predict_ensemble, weights_norm, weights_test_trials
+from .train import held, merge_short, nearest, pick_device, predict_ensemble, speed_probs, weights_norm, weights_test_trials
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:
     """The engine against PyTorch on fold `split`'s test trials (an ensemble's file: its
-    members' mean probabilities; a file with `min_segment`: the labels merged from them)."""
+    members' mean probabilities, with `speeds` over every member's run at each; a file with
+    `min_segment`: the labels merged from them)."""
     members, cfg = export.load_members(weights)
     dev = pick_device(device)
     for m in members:
@@ -44,7 +45,11 @@ def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "
                 rec = list(csv.DictReader(f))
             engine_labels = np.array([vocab.index(r["gesture"]) for r in rec])
             engine_probs = np.array([[float(r[f"p_{g}"]) for g in vocab] for r in rec])
-            torch_labels, torch_probs = predict_ensemble(members, t, norm, dev)
+            if len(export.speeds(cfg)) > 1:
+                torch_probs = speed_probs(members, full, norm, dev, stride, export.speeds(cfg))
+                torch_labels = torch_probs.argmax(axis=1)
+            else:
+                torch_labels, torch_probs = predict_ensemble(members, t, norm, dev)
             if export.min_segment(cfg) > 1:
                 torch_labels = merge_short(torch_labels, torch_probs, export.min_segment(cfg))
             n = len(full.labels)

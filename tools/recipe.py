@@ -497,6 +497,8 @@ WINNER_19 = WINNER_18
 # reused, and ties go to it, the cheaper.
 STAGE_20 = (dataclasses.replace(WINNER_19, name=f"{WINNER_19.name}_speeds3", speeds=(0.75, 1.0, 1.25)),)
 # Stage 20 chose its candidate (criterion 90.3 against 89.4; edit up on C and I, accuracy on F and I).
+# Weights format 8 and the engine's runs at other speeds came after the decision and after the
+# tool's LOUO scores of the winner.
 WINNER_20 = STAGE_20[0]
 FEATURES = ("outer", "unseen")
 # The LOUO folds of the stage-2 winner seen when stage 3 was declared.

@@ -722,7 +722,10 @@ test-time augmentation by the training's own stretch), each of its samples takin
 probabilities of the 9 runs, each run's from its sample nearest in time, before the merge
 (`speeds`; 3 times the work at inference). The engine does not run it yet: should it win, it
 ships once the engine does. Seeds 0 to 2 per fold; the incumbent's runs are reused, and ties go
-to it, the cheaper.""",
+to it, the cheaper. Written after the decision: weights format 8 and the engine's runs at other
+speeds came after it and after the tool's LOUO scores of its winner; on validation user C the
+engine's labels and probabilities equal the tool's (4815 of 4815 rows, largest probability
+difference 8.4e-7).""",
 }
 
 

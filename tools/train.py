@@ -513,7 +513,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
             continue
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
-        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg))
+        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
         if not same_scores(fresh, rec["trials"]):
             log(f"  {f}: {weights} does not reproduce the record's scores; left as it is")
             continue
@@ -555,8 +555,8 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
     # A row scored from its twin's weights gets its own file too, as the engine runs it (an
-    # ensemble's holds its members), but one the engine cannot run (phases, speeds) does not.
-    own_file = recipe.upsample != "phases" and len(recipe.speeds) == 1
+    # ensemble's holds its members), but one the engine cannot run (phases) does not.
+    own_file = recipe.upsample != "phases"
     if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or not own_file):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
@@ -585,7 +585,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             if recipe.prior_adjust:
                 models = adjust_priors(models, prior, recipe.prior_adjust)
                 provenance |= {"class_prior": prior.tolist()}
-            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
+            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
@@ -731,8 +731,6 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     under the twin's name, and takes one already there."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
-    if len(recipe.speeds) > 1:
-        raise ValueError(f"recipe {recipe.name}: the engine runs no test-time speeds (recipe field speeds), so no shipped file has them")
     refuse_online(recipe, causal)
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
@@ -777,7 +775,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
         prior = class_prior(trials, len(vocab))
         members = adjust_priors(members, prior, recipe.prior_adjust)
         seeds |= {"class_prior": prior.tolist()}
-    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment)
+    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 
 

@@ -296,7 +296,8 @@ async function main() {
       $(id).files = dt.files;
     }
   };
-  const parts = [info.members > 1 ? `an ensemble of ${info.members}` : '', info.min_segment > 1 ? `segments under ${info.min_segment} samples merged` : ''].filter(Boolean);
+  const speeds = info.speeds.length > 1 ? `run at speeds ${info.speeds.join(', ')}` : '';
+  const parts = [info.members > 1 ? `an ensemble of ${info.members}` : '', speeds, info.min_segment > 1 ? `segments under ${info.min_segment} samples merged` : ''].filter(Boolean);
   const kind = parts.length ? `${info.variant} model (${parts.join(', ')})` : `${info.variant} model`;
   status(`Ready: ${kind}, ${info.gestures.length} gestures, on ${info.adapter}.`, 0.5);
   if (params.get('autorun')) await runDataTrial($('trial').value);

@@ -357,6 +357,11 @@ impl<'a> Recorder<'a> {
             encoder.copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
             offset += t.bytes();
         }
+        // A browser reports errors after the submit returns: a scope around it, awaited once
+        // the read-back is mapped, so that work the device refused (a shader it could not
+        // compile) is an error rather than a read-back of buffers nothing wrote.
+        #[cfg(target_arch = "wasm32")]
+        let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
         submit_encoder(ctx, encoder, arena)?;
         drop(self);
         let (send, mapped) = oneshot();
@@ -368,6 +373,15 @@ impl<'a> Recorder<'a> {
         mapped
             .await
             .map_err(|e| Error::Gpu(format!("mapping the read-back buffer: {e}")))?;
+        #[cfg(target_arch = "wasm32")]
+        {
+            let refused = scope.pop().await;
+            // The first cause (a compile error, reported when the pipeline was made) if it came.
+            ctx.take_uncaptured()?;
+            if let Some(err) = refused {
+                return Err(Error::Gpu(err.to_string()));
+            }
+        }
         let view = staging
             .get_mapped_range(..total.max(4))
             .map_err(|e| Error::Gpu(e.to_string()))?;

@@ -263,6 +263,16 @@ impl Context {
         Ok(())
     }
 
+    /// [`Context::write`] for a u32 tensor.
+    pub fn write_u32(&self, t: &Tensor, data: &[u32]) -> Result<()> {
+        Self::check_len(t.name(), t.shape(), data.len())?;
+        t.expect_dtype("write", DType::U32)?;
+        self.queue
+            .write_buffer(&t.buffer, 0, bytemuck::cast_slice(data));
+        Counters::add(&self.counters.bytes_uploaded, t.bytes());
+        Ok(())
+    }
+
     /// Overwrite `data.len()` elements of `t` from element `offset` (a ring buffer's slot).
     pub fn write_at(&self, t: &Tensor, offset: usize, data: &[f32]) -> Result<()> {
         t.expect_dtype("write", DType::F32)?;

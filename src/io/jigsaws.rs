@@ -11,7 +11,7 @@ use crate::io::frames::{list_frames, load_frames};
 use crate::io::kinematics::{model_inputs, read_kinematics, Kinematics};
 use crate::io::transcription::{labels_at, read_transcription, Segment, MAX_FRAME};
 use crate::metrics::TrialMetrics;
-use crate::trial::{Inputs, Video};
+use crate::trial::{Inputs, SpeedRun, Video};
 
 pub const DEFAULT_TASK: &str = "Suturing";
 
@@ -296,14 +296,15 @@ impl OwnFiles {
             (InputMode::Features, Some(p), _) => {
                 let feats = read_features(p, self.trial.as_deref())?;
                 let placed = self.start_frame.is_some();
-                let (video, fr, rows) = features_at_samples(feats, first, placed, last, meta)?;
-                (Some(video), Some((fr, rows)))
+                let (video, fr, rows, at_speeds) =
+                    features_at_samples(feats, first, placed, last, meta)?;
+                (Some(video), Some((fr, rows, at_speeds)))
             }
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
                 let (fr, rows) = frames_at_samples(first, n, last, meta);
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
-                (Some(Video::Frames(frames)), Some((fr, rows)))
+                (Some(Video::Frames(frames)), Some((fr, rows, Vec::new())))
             }
             (InputMode::Features, None, _) => {
                 return Err(Error::usage("this model needs video features: --features"))
@@ -321,10 +322,13 @@ impl OwnFiles {
             None
         };
         // Without video, the kinematics set the sample frames.
-        let (frames, rows) = match (sample_frames, &kin) {
+        let (frames, rows, at_speeds) = match (sample_frames, &kin) {
             (Some(fr), _) => fr,
-            (None, Some(k)) => frames_at_samples(first, k.len(), last, meta),
-            (None, None) => (Vec::new(), None),
+            (None, Some(k)) => {
+                let (fr, rows) = frames_at_samples(first, k.len(), last, meta);
+                (fr, rows, Vec::new())
+            }
+            (None, None) => (Vec::new(), None, Vec::new()),
         };
         if frames.is_empty() {
             return Err(Error::usage(format!(
@@ -337,7 +341,7 @@ impl OwnFiles {
         assemble_trial(
             self.trial_name(),
             (frames, rows),
-            video,
+            video.map(|v| (v, at_speeds)),
             kin.as_ref(),
             truth,
             meta,
@@ -361,6 +365,10 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
         .collect()
 }
 
+/// The video at the model's samples, their frames, the frames of every row where it takes only
+/// some, and the video at each speed's rows (`other_speeds`).
+type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Vec<Vec<f32>>);
+
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
 /// takes, and the frames of their samples. Rows have their own frame numbers, or without them
 /// one every feature stride from `first` (the model's feature rate), none past `last` (the
@@ -368,14 +376,15 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
 /// cannot overflow. Where the model takes only some rows, also the frames of all of them, to
 /// score at. Rows placed at the transcription's first frame by default (`first_given` false)
 /// that run on well past its last are refused: they most likely start before it, and would be
-/// read against the wrong kinematics and labels.
+/// read against the wrong kinematics and labels. With speeds other than 1, the features at each
+/// one's rows too.
 fn features_at_samples(
     mut feats: Features,
     first: usize,
     first_given: bool,
     last: Option<usize>,
     meta: &WeightsMeta,
-) -> Result<(Video, Vec<usize>, Option<Vec<usize>>)> {
+) -> Result<SampledFeatures> {
     feats.expect_dim(meta.model.feature_dim)?;
     if feats.frames.is_none() {
         let step = meta.feature_stride();
@@ -417,10 +426,46 @@ fn features_at_samples(
         .frames
         .clone()
         .expect("frame numbers, given or placed");
+    // Every row's features, for the runs at other speeds, taken once `at_stride` has checked
+    // the rows' spacing.
+    let (path, dim) = (feats.path.clone(), feats.dim);
+    let full = (meta.speeds.len() > 1).then(|| feats.data.clone());
     let mut feats = feats.at_stride(meta.sample_stride())?;
     let fr = feats.frames.take().expect("at_stride keeps frame numbers");
+    let speeds = match &full {
+        Some(data) => other_speeds(meta)
+            .map(|f| {
+                meta.speed_rows(&all, f)
+                    .iter()
+                    .flat_map(|&i| &data[i * dim..(i + 1) * dim])
+                    .copied()
+                    .collect()
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+    // One row per sample (a trial of one row has nothing else to take).
+    let per_sample = all.len() > 1 && all.len() == fr.len();
     let rows = (all.len() != fr.len()).then_some(all);
-    Ok((Video::Features(feats.data), fr, rows))
+    if per_sample && meta.speeds.len() > 1 {
+        return Err(Error::file(
+            &path,
+            format!(
+                "the model also runs at speeds {:?}, from the rows between its samples, and these \
+                 features hold only a row per sample (one every {} frames; it takes features at \
+                 {} Hz)",
+                meta.speeds,
+                meta.sample_stride(),
+                meta.feature_rate_hz
+            ),
+        ));
+    }
+    Ok((Video::Features(feats.data), fr, rows, speeds))
+}
+
+/// The model's speeds other than 1, in order (`WeightsMeta::speeds`).
+fn other_speeds(meta: &WeightsMeta) -> impl Iterator<Item = f64> + '_ {
+    meta.speeds.iter().copied().filter(|&f| f != 1.0)
 }
 
 /// The frames of feature rows from `first` to `end` (exclusive), one every feature stride (the
@@ -482,11 +527,11 @@ pub fn trial_from_parts(
     let segs = truth.as_ref().map(|(_, s)| s);
     let first = segs.map_or(0, |s| s[0].start);
     let last = segs.map(|s| s[s.len() - 1].end);
-    let (video, frames, rows) = features_at_samples(feats, first, false, last, meta)?;
+    let (video, frames, rows, at_speeds) = features_at_samples(feats, first, false, last, meta)?;
     assemble_trial(
         trial.to_string(),
         (frames, rows),
-        Some(video),
+        Some((video, at_speeds)),
         kin,
         truth,
         meta,
@@ -495,27 +540,55 @@ pub fn trial_from_parts(
 
 /// What every way of reading a trial shares once its sample frames (and, for a model that takes
 /// only some rows of its features, the frames of all rows) are known: the arms' model inputs
-/// and the labels at those frames.
+/// and the labels at those frames; with speeds other than 1, the trial at each (its video at
+/// their rows beside the video, `features_at_samples`'s).
 pub fn assemble_trial(
     name: String,
     (frames, rows): (Vec<usize>, Option<Vec<usize>>),
-    video: Option<Video>,
+    video: Option<(Video, Vec<Vec<f32>>)>,
     kin: Option<&Kinematics>,
     truth: Option<(String, Vec<Segment>)>,
     meta: &WeightsMeta,
 ) -> Result<Trial> {
-    let (left, right) = match (meta.model.variant.uses_kinematics(), kin) {
+    let all = rows.as_deref().unwrap_or(&frames);
+    let arms = |at: &[usize]| match (meta.model.variant.uses_kinematics(), kin) {
         (true, Some(k)) => {
-            let (l, r) = model_inputs(k, &frames, rows.as_deref().unwrap_or(&frames), meta)?;
-            (Some(l), Some(r))
+            let (l, r) = model_inputs(k, at, all, meta)?;
+            Ok((Some(l), Some(r)))
         }
-        (true, None) => {
-            return Err(Error::usage(format!(
-                "'{name}': this model needs the robot's kinematics"
-            )))
-        }
-        (false, _) => (None, None),
+        (true, None) => Err(Error::usage(format!(
+            "'{name}': this model needs the robot's kinematics"
+        ))),
+        (false, _) => Ok((None, None)),
     };
+    let (left, right) = arms(&frames)?;
+    let (video, mut at_speeds) = match video {
+        Some((v, at)) => (Some(v), at.into_iter()),
+        None => (None, Vec::new().into_iter()),
+    };
+    // Rows between the samples, or a trial of one row: a model at its feature rate has no other
+    // speeds, and features with a row per sample are refused (`features_at_samples`).
+    let speeds = other_speeds(meta)
+        .map(|speed| {
+            let at: Vec<usize> = meta
+                .speed_rows(all, speed)
+                .iter()
+                .map(|&i| all[i])
+                .collect();
+            let (left, right) = arms(&at)?;
+            Ok(SpeedRun {
+                speed,
+                nearest: nearest_samples(&at, &frames),
+                inputs: Inputs {
+                    t: at.len(),
+                    video: at_speeds.next().map(Video::Features),
+                    left,
+                    right,
+                    speeds: Vec::new(),
+                },
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let rows = match rows {
         Some(rows) => Some(Rows {
             // Rows come from the first sample on, so each has one at or before it.
@@ -545,6 +618,7 @@ pub fn assemble_trial(
             video,
             left,
             right,
+            speeds,
         },
         frames,
         truth,
@@ -616,6 +690,75 @@ mod tests {
         };
         assert_eq!(v[dim], 3.0 * dim as f32);
         assert_eq!(t.rows.unwrap().sample_of_row.len(), 9);
+    }
+
+    #[test]
+    fn a_model_with_speeds_gets_the_trial_at_each_from_the_rows_between_its_samples() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/features_mrgnet_seed0.weights.safetensors");
+        let mut meta = Weights::load(&p).unwrap().meta;
+        meta.sample_rate_hz = meta.source_rate_hz / 9.0;
+        meta.speeds = vec![0.75, 1.0, 1.25];
+        let dim = meta.model.feature_dim;
+        // Ten rows at 10 Hz from frame 4; each row's features hold its row number.
+        let feats = Features {
+            path: "f.npy".into(),
+            t: 10,
+            dim,
+            data: (0..10 * dim).map(|x| (x / dim) as f32).collect(),
+            frames: None,
+        };
+        let rows: Vec<String> = (0..40)
+            .map(|f| vec![format!("{f}"); 76].join(" "))
+            .collect();
+        let kin = crate::io::kinematics::parse_kinematics("k.txt", &rows.join("\n"), 76).unwrap();
+        let segs =
+            crate::io::transcription::parse_transcription("t.txt", "4 20 G1\n21 31 G2\n").unwrap();
+        let t =
+            trial_from_parts("T", feats, Some(&kin), Some(("t.txt".into(), segs)), &meta).unwrap();
+        assert_eq!(t.frames, vec![4, 13, 22, 31]);
+        let speeds = &t.inputs.speeds;
+        assert_eq!(
+            speeds.iter().map(|r| r.speed).collect::<Vec<_>>(),
+            [0.75, 1.25]
+        );
+        // As the training tool's speed_rows: rows 0, 2, 4, 6, 9 (2.25 apart) and 0, 3, 7 (3.75).
+        let first = |r: &SpeedRun| match &r.inputs.video {
+            Some(Video::Features(v)) => {
+                v.chunks(dim).map(|row| row[0] as usize).collect::<Vec<_>>()
+            }
+            _ => panic!("features expected"),
+        };
+        assert_eq!(first(&speeds[0]), [0, 2, 4, 6, 9]);
+        // Rows read at their own rate: at 30 Hz, 6.75 rows apart (the same times, finer).
+        let at_30hz: Vec<usize> = (0..30).collect();
+        assert_eq!(meta.speed_rows(&at_30hz, 0.75), [0, 6, 13, 20, 27]);
+        assert_eq!(first(&speeds[1]), [0, 3, 7]);
+        // Own samples at rows 0, 3, 6, 9: row 3 is as near rows 2 and 4 (the later); 6 is row 6.
+        assert_eq!(speeds[0].nearest, [0, 2, 3, 4]);
+        assert_eq!(speeds[1].nearest, [0, 1, 2, 2]);
+        // The arms at each run's own frames (the kinematics' row is its frame number).
+        assert_eq!(speeds[1].inputs.t, 3);
+        assert_eq!(
+            speeds[1].inputs.left.as_ref().unwrap().len(),
+            3 * meta.model.arm_dim
+        );
+        // Features with a row per sample only leave nothing to run at another speed from.
+        let sparse = Features {
+            path: "s.safetensors".into(),
+            t: 4,
+            dim,
+            data: vec![0.5; 4 * dim],
+            frames: Some(vec![4, 13, 22, 31]),
+        };
+        let segs = crate::io::transcription::parse_transcription("t.txt", "4 31 G1\n").unwrap();
+        let err = trial_from_parts("T", sparse, Some(&kin), Some(("t.txt".into(), segs)), &meta)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("s.safetensors") && err.contains("only a row per sample"),
+            "{err}"
+        );
     }
 
     #[test]

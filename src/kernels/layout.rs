@@ -1,4 +1,5 @@
-//! Data movement (`shaders/layout.wgsl`): batched transpose and column concatenation.
+//! Data movement (`shaders/layout.wgsl`): batched transpose, column concatenation and a gather
+//! of rows.
 
 use super::{dim, expect, f32_dims, ELEMENTWISE_WG, LAYOUT};
 use crate::error::{Error, Result};
@@ -8,7 +9,8 @@ use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
     /// `shaders/layout.wgsl`'s parameters: transpose reads `batch`, `rows`, `cols`; concat
-    /// writes `rows x cols` into columns `col_offset..` of a `rows x out_cols` output.
+    /// writes `rows x cols` into columns `col_offset..` of a `rows x out_cols` output; the
+    /// gather writes `rows x cols` from an input of `batch` rows.
     pub struct LayoutParams { batch, rows, cols, out_cols, col_offset }
 }
 
@@ -105,3 +107,35 @@ pub fn concat_cols(rec: &mut Recorder, inputs: &[&Tensor], out: &Tensor) -> Resu
     }
     Ok(())
 }
+
+/// `out [R, C]`, row r the row `index[r]` of `input [N, C]` (`index` a u32 tensor `[R]`, each
+/// below N, which the caller checks: the shader reads row N - 1 for one that is not, never
+/// past the input).
+pub fn gather_rows(rec: &mut Recorder, input: &Tensor, index: &Tensor, out: &Tensor) -> Result<()> {
+    let op = "gather_rows";
+    let [n, c] = f32_dims::<2>(op, input)?;
+    let [r, _] = f32_dims::<2>(op, out)?;
+    expect(op, out, &[r, c])?;
+    super::expect_u32(op, index, &[r])?;
+    let spec = KernelSpec::<LayoutParams>::new(&LAYOUT, "gather_rows", GATHER_BINDINGS)
+        .with_u32("WG", ELEMENTWISE_WG);
+    let grid = grid_1d(rec.ctx(), groups(out.len(), ELEMENTWISE_WG))?;
+    rec.dispatch(
+        &spec,
+        &LayoutParams {
+            batch: dim(op, n)?,
+            rows: dim(op, r)?,
+            cols: dim(op, c)?,
+            ..Default::default()
+        },
+        &[input, out, index],
+        grid,
+        (8 * out.len() + 4 * r) as u64,
+    )
+}
+
+const GATHER_BINDINGS: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (2, Binding::ReadWrite),
+    (3, Binding::Read),
+];

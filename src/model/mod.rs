@@ -17,7 +17,7 @@ pub use crate::config::{InputMode, ModelConfig, Variant, WeightsMeta};
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Context, Recorder, Tensor};
 use crate::kernels::{head, layout, matmul};
-pub use crate::trial::{Inputs, Outputs, Video};
+pub use crate::trial::{Inputs, Outputs, SpeedRun, Video};
 pub use graph::variant_graph;
 pub use weights::Weights;
 
@@ -37,8 +37,9 @@ pub struct Session {
     id: u64,
     /// One model, or an ensemble's members (`meta.members`), all of `meta.model`'s config.
     members: Vec<Member>,
-    /// Each member's buffers (the first's also hold the inputs): members share names, so each
-    /// needs its own. An async lock: a run holds the pools across its read-back, and a second
+    /// Each member's buffers at each speed (`meta.speeds`; speed-major, and at each speed the
+    /// first member's also hold that run's inputs): runs share names, so each needs its own.
+    /// An async lock: a run holds the pools across its read-back, and a second
     /// run started meanwhile (a browser's event loop allows it) waits for it instead of
     /// deadlocking.
     pools: async_lock::Mutex<Vec<BufferPool>>,
@@ -106,7 +107,7 @@ impl Session {
     pub fn new(ctx: Context, weights: &Weights) -> Result<Session> {
         let meta = weights.meta.clone();
         // What `WeightsMeta::parse` refuses, checked again for metadata built by hand.
-        if let Some(m) = meta.members_problem() {
+        if let Some(m) = meta.members_problem().or_else(|| meta.speeds_problem()) {
             return Err(Error::file(&weights.path, m));
         }
         let l = TensorLoader::new(&ctx, weights);
@@ -117,7 +118,8 @@ impl Session {
             })
             .collect::<Result<Vec<_>>>()?;
         l.finish()?;
-        let pools = (0..members.len()).map(|_| BufferPool::default()).collect();
+        let runs = members.len() * meta.speeds.len();
+        let pools = (0..runs).map(|_| BufferPool::default()).collect();
         Ok(Session {
             ctx,
             meta,
@@ -158,7 +160,49 @@ impl Session {
         self.run_inner(inputs, false).await
     }
 
+    /// The trial's inputs, and its runs at the model's other speeds (`meta.speeds`), each with
+    /// the nearest of its samples to each of the trial's.
     fn check_inputs(&self, x: &Inputs) -> Result<()> {
+        self.check_run(x)?;
+        let others: Vec<f64> = self
+            .meta
+            .speeds
+            .iter()
+            .copied()
+            .filter(|&f| f != 1.0)
+            .collect();
+        let given: Vec<f64> = x.speeds.iter().map(|r| r.speed).collect();
+        if given != others {
+            return Err(Error::shape(
+                "inputs",
+                format!(
+                    "the model runs at speeds {:?}: the inputs need runs at {others:?}, and have {given:?}",
+                    self.meta.speeds
+                ),
+            ));
+        }
+        for run in &x.speeds {
+            let at = format!("the run at speed {}", run.speed);
+            if !run.inputs.speeds.is_empty() {
+                return Err(Error::shape("inputs", format!("{at} has runs of its own")));
+            }
+            self.check_run(&run.inputs)
+                .map_err(|e| Error::shape("inputs", format!("{at}: {e}")))?;
+            if run.nearest.len() != x.t || run.nearest.iter().any(|&i| i >= run.inputs.t) {
+                return Err(Error::shape(
+                    "inputs",
+                    format!(
+                        "{at}: it needs, for each of the trial's {} samples, one of its {} samples",
+                        x.t, run.inputs.t
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// One run's inputs: samples of each input the variant takes, of their sizes, finite.
+    fn check_run(&self, x: &Inputs) -> Result<()> {
         let cfg = &self.meta.model;
         if x.t == 0 {
             return Err(Error::shape("inputs", "the trial has no samples"));
@@ -266,42 +310,77 @@ impl Session {
     ) -> Result<(Outputs, Option<(String, usize)>)> {
         // Held until the read-back is done, so that two runs never share buffers.
         let mut pools = self.pools.lock().await;
-        let inputs = self.upload_inputs(&mut pools[0], x)?;
         let mut rec = Recorder::new(&self.ctx);
         let cfg = &self.meta.model;
-        let ensemble = self.members.len() > 1;
+        let several = self.members.len() * self.meta.speeds.len() > 1;
         let (mut keep, mut member_logits) = (Vec::new(), Vec::new());
-        // Every member recorded into the one encoder, each in its own buffers.
-        for (i, (m, pool)) in self.members.iter().zip(pools.iter_mut()).enumerate() {
-            let mut kept = Vec::new();
-            let nodes = m.encode_nodes(&mut rec, pool, &inputs, cfg, &mut kept)?;
-            let feat = m.encode_graph(&mut rec, pool, &nodes, &mut kept)?;
-            let logits = m.encode_logits(&mut rec, pool, &feat, cfg)?;
-            if ensemble {
-                kept.push(("logits".into(), logits.clone()));
-                keep.extend(kept.into_iter().map(|(n, t)| (format!("member{i}.{n}"), t)));
-            } else {
-                keep.extend(kept);
+        let runs = std::iter::once((x, None)).chain(x.speeds.iter().map(|r| (&r.inputs, Some(r))));
+        let per_run = pools.chunks_mut(self.members.len());
+        // Every member at every speed recorded into the one encoder, each in its own buffers;
+        // a run at another speed gives its logits at the trial's samples, gathered.
+        for (s, ((run, speed), pools)) in runs.zip(per_run).enumerate() {
+            let inputs = self.upload_inputs(&mut pools[0], run)?;
+            let nearest = match speed {
+                Some(r) => {
+                    let index: Vec<u32> = r.nearest.iter().map(|&i| i as u32).collect();
+                    let at = pools[0].get_u32(&self.ctx, "speed.nearest", &[x.t])?;
+                    self.ctx.write_u32(&at, &index)?;
+                    Some(at)
+                }
+                None => None,
+            };
+            for (i, (m, pool)) in self.members.iter().zip(pools.iter_mut()).enumerate() {
+                let mut kept = Vec::new();
+                let nodes = m.encode_nodes(&mut rec, pool, &inputs, cfg, &mut kept)?;
+                let feat = m.encode_graph(&mut rec, pool, &nodes, &mut kept)?;
+                let mut logits = m.encode_logits(&mut rec, pool, &feat, cfg)?;
+                if several {
+                    kept.push(("logits".into(), logits.clone()));
+                }
+                if let Some(index) = &nearest {
+                    let at = pool.get(&self.ctx, "speed.logits", &[x.t, cfg.num_classes])?;
+                    layout::gather_rows(&mut rec, &logits, index, &at)?;
+                    logits = at;
+                }
+                let prefix = match s {
+                    _ if !several => String::new(),
+                    0 => format!("member{i}."),
+                    _ => format!("member{i}.speed{s}."),
+                };
+                let t = run.t;
+                keep.extend(
+                    kept.into_iter()
+                        .map(|(n, k)| (format!("{prefix}{n}"), k, t)),
+                );
+                member_logits.push(logits);
             }
-            member_logits.push(logits);
         }
         let head = self.encode_head(&mut rec, &mut pools[0], &member_logits)?;
         let mut read: Vec<&Tensor> = vec![&head.logits, &head.probs, &head.labels];
         if keep_all {
-            read.extend(keep.iter().map(|(_, t)| t));
+            read.extend(keep.iter().map(|(_, k, _)| k));
         }
         let mut back = rec.finish_read_async(&read).await?;
         let kept: Vec<(String, Vec<f32>)> = keep
             .iter()
-            .map(|(n, _)| n.clone())
+            .map(|(n, _, _)| n.clone())
             .zip(back.drain(3..))
             .collect();
+        // Each with the samples of its run (a run at another speed has its own).
+        let samples = keep
+            .iter()
+            .take(kept.len())
+            .map(|(_, _, t)| *t)
+            .chain([x.t]);
         let in_order = kept.iter().map(|(n, v)| (n.as_str(), v.as_slice()));
         let first_bad = std::iter::once(("logits", back[0].as_slice()));
-        let first_bad = in_order.chain(first_bad).find_map(|(name, v)| {
-            let i = v.iter().position(|x| !x.is_finite())?;
-            Some((name.to_string(), i / (v.len() / x.t).max(1)))
-        });
+        let first_bad = in_order
+            .chain(first_bad)
+            .zip(samples)
+            .find_map(|((name, v), t)| {
+                let i = v.iter().position(|x| !x.is_finite())?;
+                Some((name.to_string(), i / (v.len() / t).max(1)))
+            });
         let labels: Vec<usize> = back[2].iter().map(|v| v.to_bits() as usize).collect();
         let probs = back.remove(1);
         let logits = back.remove(0);

@@ -28,10 +28,11 @@ from .. import export
 from ..diagnose import fold_weights
 from ..jigsaws import DataError
 from ..metrics import accuracy
+from ..recipe import WINNER_20
 from ..train import predict_rows, record_path, tool_commit, weights_norm, weights_test_trials
 from . import write_record
 
-ROWS = ("mrgnet@smooth05_cosine_lstmdrop_s3_unweighted_k33_nearest_matrix_x3_stretch25_min5",)
+ROWS = (f"mrgnet@{WINNER_20.name}",)
 DEFINITIONS = "gestures_definitions.txt"
 
 
@@ -62,7 +63,7 @@ def row_confusion(files: list[tuple[int, int, Path]], root: Path, results: Path,
             raise DataError(f"{path}: gestures {cfg['gestures']} differ from the row's other folds ({gestures})")
         recorded = recorded_accuracy(results, row, seed, split)
         for trial in weights_test_trials(root, split, cfg)[0]:
-            pred = predict_rows(members, trial, weights_norm(members[0], cfg), "cpu", export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg))
+            pred = predict_rows(members, trial, weights_norm(members[0], cfg), "cpu", export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
             true = np.asarray(trial.labels)
             np.add.at(counts, (true, pred), 1)
             trials += 1

@@ -77,7 +77,7 @@ def row_report(files: list[tuple[int, int, Path]], root: Path, log=print) -> dic
         model, cfg = export.load(path)
         for trial in weights_test_trials(root, split, cfg)[0]:
             # Lags in 10 Hz samples, whatever the model's rate.
-            pred = predict_rows(model, trial, weights_norm(model, cfg), "cpu", export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg))
+            pred = predict_rows(model, trial, weights_norm(model, cfg), "cpu", export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
             true = np.asarray(trial.labels)
             got, miss = change_lags(pred, true)
             lags += got

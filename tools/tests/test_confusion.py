@@ -12,9 +12,10 @@ from tools.results import confusion
 
 
 def config(gestures=("G1", "G2", "G3")) -> dict:
-    """What a stage-18 fold file says of its inference: every third sample, nearest, merged."""
+    """What a stage-20 fold file says of its inference: every third sample, nearest, merged, at
+    three speeds."""
     return {"gestures": list(gestures), "normalisation": {}, "source_rate_hz": SOURCE_RATE_HZ, "sample_rate_hz": SOURCE_RATE_HZ / FEATURE_FRAMES / 3,
-            "upsample": "nearest", "min_segment": 5}
+            "upsample": "nearest", "min_segment": 5, "speeds": [0.75, 1.0, 1.25]}
 
 
 def fake_fold(monkeypatch, trials, preds):
@@ -25,8 +26,8 @@ def fake_fold(monkeypatch, trials, preds):
     monkeypatch.setattr(conf, "weights_test_trials", lambda root, split, cfg: ([SimpleNamespace(name=n, labels=np.array(l)) for n, l in trials[split]], []))
     monkeypatch.setattr(conf, "weights_norm", lambda model, cfg: None)
 
-    def predict_rows(members, trial, norm, device, stride, upsample, min_segment):
-        calls.append((stride, upsample, min_segment))
+    def predict_rows(members, trial, norm, device, stride, upsample, min_segment, speeds):
+        calls.append((stride, upsample, min_segment, speeds))
         return np.array(preds[trial.name])
 
     monkeypatch.setattr(conf, "predict_rows", predict_rows)
@@ -50,7 +51,7 @@ def test_counts_add_up_over_folds_and_a_trial_unlike_its_record_is_named(tmp_pat
     assert r["runs"] == [[0, 1], [0, 2]] and r["trials"] == 2 and r["gestures"] == ["G1", "G2", "G3"]
     assert r["mismatched_trials"] == ["seed 0 split 2 B"]
     # The file's own inference: sample rate, upsampling and merge, as the export reads them.
-    assert calls == [(3, "nearest", 5)] * 2
+    assert calls == [(3, "nearest", 5, (0.75, 1.0, 1.25))] * 2
 
 
 def test_a_fold_without_its_record_or_with_other_gestures_is_refused(tmp_path, monkeypatch):

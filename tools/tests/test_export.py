@@ -143,3 +143,19 @@ def test_an_ensemble_round_trips_and_is_refused_where_the_engine_refuses_it(tmp_
     save_file(gone, str(p), metadata={"mrgnet": json.dumps(good)})
     with pytest.raises(ValueError, match=r"member 1: missing tensors \['fc.bias'\]"):
         export.load_members(p)
+
+
+def test_speeds_round_trip_in_format_8_and_are_refused_where_the_engine_refuses_them(tmp_path):
+    torch.manual_seed(0)
+    model = MRGNet(ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3))
+    norm = {k: [0.0] * 13 if "mean" in k else [1.0] * 13 for k in ("left_mean", "left_std", "right_mean", "right_std")}
+    path = tmp_path / "s.safetensors"
+    export.save(model, path, ["G1", "G2", "G3"], norm, sample_stride=3, upsample="nearest", speeds=(0.75, 1.0, 1.25))
+    cfg = export.read_config(path)
+    assert cfg["version"] == 8 and export.speeds(cfg) == (0.75, 1.0, 1.25)
+    export.save(model, path, ["G1", "G2", "G3"], norm, sample_stride=3)
+    plain = export.read_config(path)
+    assert "speeds" not in plain and plain["version"] < 8 and export.speeds(plain) == (1.0,)
+    for speeds, stride, match in (((1.0, 1.25), 1, "k above 1"), ((0.75,), 3, "one of them 1"), ((1.25, 1.0), 3, "increasing"), ((1.0, 2.0), 3, "from 0.5 to 1.5")):
+        with pytest.raises(ValueError, match=match):
+            export.save(model, path, ["G1", "G2", "G3"], norm, sample_stride=stride, speeds=speeds)

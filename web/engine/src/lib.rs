@@ -72,7 +72,8 @@ fn trial_of(
 
 /// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, how
 /// many models it holds (an ensemble's members), the shortest segment it keeps (`min_segment`,
-/// 0 for none), the features split the weights were trained with, the sample and source rates.
+/// 0 for none), the speeds each runs at (`speeds`), the features split the weights were trained
+/// with, the sample and source rates.
 #[wasm_bindgen]
 pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let session = new_session(&name, &weights).await?;
@@ -83,6 +84,7 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
         "variant": session.meta.model.variant.name(),
         "members": session.meta.members,
         "min_segment": session.meta.min_segment,
+        "speeds": session.meta.speeds,
         "features_split": session.meta.features_split,
         "trained_on": session.meta.trained_on,
         "sample_rate_hz": session.meta.sample_rate_hz,
