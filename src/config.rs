@@ -690,6 +690,11 @@ impl WeightsMeta {
         None
     }
 
+    /// The speeds other than 1, in order: those a trial is also run at.
+    pub fn other_speeds(&self) -> Vec<f64> {
+        self.speeds.iter().copied().filter(|&f| f != 1.0).collect()
+    }
+
     /// The rows a run at `speed` takes of a trial's rows at `frames` (evenly spaced, as
     /// `Features::at_stride` checks): from row 0, one every `speed` times the rows between the
     /// model's samples, rounded down (the training tool's `speed_rows`, whose rows are at the

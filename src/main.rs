@@ -391,16 +391,11 @@ fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
                 speeds: Vec::new(),
             };
             // A model with speeds runs each at as many samples as a trial of t would give it.
-            let others: Vec<f64> = s
+            let runs = s
                 .meta
-                .speeds
-                .iter()
-                .copied()
-                .filter(|&f| f != 1.0)
-                .collect();
-            let runs = others
-                .iter()
-                .map(|&speed| {
+                .other_speeds()
+                .into_iter()
+                .map(|speed| {
                     let n = ((t as f64 / speed).ceil() as usize).max(1);
                     within_cap(n, cfg.feature_dim + 2 * cfg.arm_dim)?;
                     Ok(mrgnet::model::SpeedRun {

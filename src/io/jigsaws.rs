@@ -366,7 +366,7 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
 }
 
 /// The video at the model's samples, their frames, the frames of every row where it takes only
-/// some, and the video at each speed's rows (`other_speeds`).
+/// some, and the video at each speed's rows (`WeightsMeta::other_speeds`).
 type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Vec<Vec<f32>>);
 
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
@@ -433,7 +433,9 @@ fn features_at_samples(
     let mut feats = feats.at_stride(meta.sample_stride())?;
     let fr = feats.frames.take().expect("at_stride keeps frame numbers");
     let speeds = match &full {
-        Some(data) => other_speeds(meta)
+        Some(data) => meta
+            .other_speeds()
+            .into_iter()
             .map(|f| {
                 meta.speed_rows(&all, f)
                     .iter()
@@ -461,11 +463,6 @@ fn features_at_samples(
         ));
     }
     Ok((Video::Features(feats.data), fr, rows, speeds))
-}
-
-/// The model's speeds other than 1, in order (`WeightsMeta::speeds`).
-fn other_speeds(meta: &WeightsMeta) -> impl Iterator<Item = f64> + '_ {
-    meta.speeds.iter().copied().filter(|&f| f != 1.0)
 }
 
 /// The frames of feature rows from `first` to `end` (exclusive), one every feature stride (the
@@ -568,7 +565,9 @@ pub fn assemble_trial(
     };
     // Rows between the samples, or a trial of one row: a model at its feature rate has no other
     // speeds, and features with a row per sample are refused (`features_at_samples`).
-    let speeds = other_speeds(meta)
+    let speeds = meta
+        .other_speeds()
+        .into_iter()
         .map(|speed| {
             let at: Vec<usize> = meta
                 .speed_rows(all, speed)

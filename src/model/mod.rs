@@ -164,13 +164,7 @@ impl Session {
     /// the nearest of its samples to each of the trial's.
     fn check_inputs(&self, x: &Inputs) -> Result<()> {
         self.check_run(x)?;
-        let others: Vec<f64> = self
-            .meta
-            .speeds
-            .iter()
-            .copied()
-            .filter(|&f| f != 1.0)
-            .collect();
+        let others = self.meta.other_speeds();
         let given: Vec<f64> = x.speeds.iter().map(|r| r.speed).collect();
         if given != others {
             return Err(Error::shape(
