@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-# The engine's ranges: an ensemble's members (each a whole model's work at inference) and
-# min_segment.
-from .export import MAX_MEMBERS, MAX_MIN_SEGMENT
+# The engine's ranges: an ensemble's members (each a whole model's work at inference),
+# min_segment and the speeds.
+from .export import MAX_MEMBERS, MAX_MIN_SEGMENT, SPEED_RANGE
 from .jigsaws import ARM_INPUTS
 from .model import ARM_LSTMS
 
@@ -43,8 +43,6 @@ MAX_SAMPLE_STRIDE = 10
 # A shift of 2 log-frequencies already turns a gesture 10 times rarer than another into one 10
 # times likelier; more is no longer a correction.
 MAX_PRIOR_ADJUST = 2.0
-# The speeds a recipe's `speeds` may take: those `time_stretch` trains on at most (it is below 1).
-SPEED_RANGE = (0.5, 1.5)
 # The fields that change only what is done with a trained model's outputs.
 INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust", "speeds")
 

@@ -255,18 +255,17 @@ impl Context {
 
     /// Overwrite all of `t` with `data` (queued before the next submit; no new buffer).
     pub fn write(&self, t: &Tensor, data: &[f32]) -> Result<()> {
-        Self::check_len(t.name(), t.shape(), data.len())?;
-        t.expect_dtype("write", DType::F32)?;
-        self.queue
-            .write_buffer(&t.buffer, 0, bytemuck::cast_slice(data));
-        Counters::add(&self.counters.bytes_uploaded, t.bytes());
-        Ok(())
+        self.write_all(t, DType::F32, data)
     }
 
     /// [`Context::write`] for a u32 tensor.
     pub fn write_u32(&self, t: &Tensor, data: &[u32]) -> Result<()> {
+        self.write_all(t, DType::U32, data)
+    }
+
+    fn write_all<T: bytemuck::Pod>(&self, t: &Tensor, dtype: DType, data: &[T]) -> Result<()> {
         Self::check_len(t.name(), t.shape(), data.len())?;
-        t.expect_dtype("write", DType::U32)?;
+        t.expect_dtype("write", dtype)?;
         self.queue
             .write_buffer(&t.buffer, 0, bytemuck::cast_slice(data));
         Counters::add(&self.counters.bytes_uploaded, t.bytes());

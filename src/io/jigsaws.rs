@@ -296,15 +296,15 @@ impl OwnFiles {
             (InputMode::Features, Some(p), _) => {
                 let feats = read_features(p, self.trial.as_deref())?;
                 let placed = self.start_frame.is_some();
-                let (video, fr, rows, at_speeds) =
+                let (video, fr, rows, every_row) =
                     features_at_samples(feats, first, placed, last, meta)?;
-                (Some(video), Some((fr, rows, at_speeds)))
+                (Some(video), Some((fr, rows, every_row)))
             }
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
                 let (fr, rows) = frames_at_samples(first, n, last, meta);
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
-                (Some(Video::Frames(frames)), Some((fr, rows, Vec::new())))
+                (Some(Video::Frames(frames)), Some((fr, rows, None)))
             }
             (InputMode::Features, None, _) => {
                 return Err(Error::usage("this model needs video features: --features"))
@@ -322,13 +322,13 @@ impl OwnFiles {
             None
         };
         // Without video, the kinematics set the sample frames.
-        let (frames, rows, at_speeds) = match (sample_frames, &kin) {
+        let (frames, rows, every_row) = match (sample_frames, &kin) {
             (Some(fr), _) => fr,
             (None, Some(k)) => {
                 let (fr, rows) = frames_at_samples(first, k.len(), last, meta);
-                (fr, rows, Vec::new())
+                (fr, rows, None)
             }
-            (None, None) => (Vec::new(), None, Vec::new()),
+            (None, None) => (Vec::new(), None, None),
         };
         if frames.is_empty() {
             return Err(Error::usage(format!(
@@ -341,7 +341,7 @@ impl OwnFiles {
         assemble_trial(
             self.trial_name(),
             (frames, rows),
-            video.map(|v| (v, at_speeds)),
+            video.map(|v| (v, every_row)),
             kin.as_ref(),
             truth,
             meta,
@@ -366,8 +366,8 @@ pub fn gesture_names(root: &Path) -> Vec<(String, String)> {
 }
 
 /// The video at the model's samples, their frames, the frames of every row where it takes only
-/// some, and the video at each speed's rows (`WeightsMeta::other_speeds`).
-type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Vec<Vec<f32>>);
+/// some, and for a model with speeds (`WeightsMeta::other_speeds`), every row's features.
+type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Option<Vec<f32>>);
 
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
 /// takes, and the frames of their samples. Rows have their own frame numbers, or without them
@@ -376,8 +376,8 @@ type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Vec<Vec<f32>>);
 /// cannot overflow. Where the model takes only some rows, also the frames of all of them, to
 /// score at. Rows placed at the transcription's first frame by default (`first_given` false)
 /// that run on well past its last are refused: they most likely start before it, and would be
-/// read against the wrong kinematics and labels. With speeds other than 1, the features at each
-/// one's rows too.
+/// read against the wrong kinematics and labels. With speeds other than 1, every row's features
+/// too, for the runs at those speeds (`assemble_trial`).
 fn features_at_samples(
     mut feats: Features,
     first: usize,
@@ -426,26 +426,11 @@ fn features_at_samples(
         .frames
         .clone()
         .expect("frame numbers, given or placed");
-    // Every row's features, for the runs at other speeds, taken once `at_stride` has checked
-    // the rows' spacing.
-    let (path, dim) = (feats.path.clone(), feats.dim);
-    let full = (meta.speeds.len() > 1).then(|| feats.data.clone());
+    // Every row's features, for the runs at other speeds.
+    let path = feats.path.clone();
+    let every_row = (meta.speeds.len() > 1).then(|| feats.data.clone());
     let mut feats = feats.at_stride(meta.sample_stride())?;
     let fr = feats.frames.take().expect("at_stride keeps frame numbers");
-    let speeds = match &full {
-        Some(data) => meta
-            .other_speeds()
-            .into_iter()
-            .map(|f| {
-                meta.speed_rows(&all, f)
-                    .iter()
-                    .flat_map(|&i| &data[i * dim..(i + 1) * dim])
-                    .copied()
-                    .collect()
-            })
-            .collect(),
-        None => Vec::new(),
-    };
     // One row per sample (a trial of one row has nothing else to take).
     let per_sample = all.len() > 1 && all.len() == fr.len();
     let rows = (all.len() != fr.len()).then_some(all);
@@ -462,7 +447,7 @@ fn features_at_samples(
             ),
         ));
     }
-    Ok((Video::Features(feats.data), fr, rows, speeds))
+    Ok((Video::Features(feats.data), fr, rows, every_row))
 }
 
 /// The frames of feature rows from `first` to `end` (exclusive), one every feature stride (the
@@ -524,11 +509,11 @@ pub fn trial_from_parts(
     let segs = truth.as_ref().map(|(_, s)| s);
     let first = segs.map_or(0, |s| s[0].start);
     let last = segs.map(|s| s[s.len() - 1].end);
-    let (video, frames, rows, at_speeds) = features_at_samples(feats, first, false, last, meta)?;
+    let (video, frames, rows, every_row) = features_at_samples(feats, first, false, last, meta)?;
     assemble_trial(
         trial.to_string(),
         (frames, rows),
-        Some((video, at_speeds)),
+        Some((video, every_row)),
         kin,
         truth,
         meta,
@@ -537,12 +522,12 @@ pub fn trial_from_parts(
 
 /// What every way of reading a trial shares once its sample frames (and, for a model that takes
 /// only some rows of its features, the frames of all rows) are known: the arms' model inputs
-/// and the labels at those frames; with speeds other than 1, the trial at each (its video at
-/// their rows beside the video, `features_at_samples`'s).
+/// and the labels at those frames; with speeds other than 1, the trial at each (its video from
+/// every row's features beside the video, `features_at_samples`'s).
 pub fn assemble_trial(
     name: String,
     (frames, rows): (Vec<usize>, Option<Vec<usize>>),
-    video: Option<(Video, Vec<Vec<f32>>)>,
+    video: Option<(Video, Option<Vec<f32>>)>,
     kin: Option<&Kinematics>,
     truth: Option<(String, Vec<Segment>)>,
     meta: &WeightsMeta,
@@ -559,28 +544,30 @@ pub fn assemble_trial(
         (false, _) => Ok((None, None)),
     };
     let (left, right) = arms(&frames)?;
-    let (video, mut at_speeds) = match video {
-        Some((v, at)) => (Some(v), at.into_iter()),
-        None => (None, Vec::new().into_iter()),
+    let (video, every_row) = match video {
+        Some((v, every_row)) => (Some(v), every_row),
+        None => (None, None),
     };
+    let dim = meta.model.feature_dim;
     // Rows between the samples, or a trial of one row: a model at its feature rate has no other
     // speeds, and features with a row per sample are refused (`features_at_samples`).
     let speeds = meta
         .other_speeds()
         .into_iter()
         .map(|speed| {
-            let at: Vec<usize> = meta
-                .speed_rows(all, speed)
-                .iter()
-                .map(|&i| all[i])
-                .collect();
+            let taken = meta.speed_rows(all, speed);
+            let at: Vec<usize> = taken.iter().map(|&i| all[i]).collect();
             let (left, right) = arms(&at)?;
+            let video = every_row.as_ref().map(|data| {
+                let rows = taken.iter().flat_map(|&i| &data[i * dim..(i + 1) * dim]);
+                Video::Features(rows.copied().collect())
+            });
             Ok(SpeedRun {
                 speed,
                 nearest: nearest_samples(&at, &frames),
                 inputs: Inputs {
                     t: at.len(),
-                    video: at_speeds.next().map(Video::Features),
+                    video,
                     left,
                     right,
                     speeds: Vec::new(),

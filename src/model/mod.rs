@@ -361,20 +361,15 @@ impl Session {
             .zip(back.drain(3..))
             .collect();
         // Each with the samples of its run (a run at another speed has its own).
-        let samples = keep
+        let in_order = kept
             .iter()
-            .take(kept.len())
-            .map(|(_, _, t)| *t)
-            .chain([x.t]);
-        let in_order = kept.iter().map(|(n, v)| (n.as_str(), v.as_slice()));
-        let first_bad = std::iter::once(("logits", back[0].as_slice()));
-        let first_bad = in_order
-            .chain(first_bad)
-            .zip(samples)
-            .find_map(|((name, v), t)| {
-                let i = v.iter().position(|x| !x.is_finite())?;
-                Some((name.to_string(), i / (v.len() / t).max(1)))
-            });
+            .zip(&keep)
+            .map(|((n, v), (_, _, t))| (n.as_str(), v.as_slice(), *t));
+        let first_bad = std::iter::once(("logits", back[0].as_slice(), x.t));
+        let first_bad = in_order.chain(first_bad).find_map(|(name, v, t)| {
+            let i = v.iter().position(|x| !x.is_finite())?;
+            Some((name.to_string(), i / (v.len() / t).max(1)))
+        });
         let labels: Vec<usize> = back[2].iter().map(|v| v.to_bits() as usize).collect();
         let probs = back.remove(1);
         let logits = back.remove(0);
