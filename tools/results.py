@@ -66,9 +66,14 @@ DISCUSSION = """## What explains the gap
   "1 threads"): about 20 minutes a fold each, against 14-15 for one process of two threads, so
   more folds an hour.{tuned_minutes} On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
   skips the folds already in `results/`.
-- **Reproducibility.** A rerun gives other numbers in the last digits, not the same ones: float
-  sums in another order (e.g. folds trained before and after the faster convolution backward)
-  start training on a different path. Records written since carry the tool's git commit.
+- **Reproducibility.** The same code, seed, thread count and torch version give the same
+  numbers: a row scored from fold weights that were trained again (where `runs/` was lost)
+  checks that they reproduce their record (`weights_of.reproduces_record` in it). Other code or
+  another torch does not: float sums in another order (e.g. folds trained before and after the
+  faster convolution backward) start training on a different path, and under torch 2.16.0
+  Pure-Kin's seed-0 folds 1-7 trained again did not reproduce their 2.15.0 records, so
+  `tools/requirements.txt` pins torch 2.15.0. Records carry the tool's git commit and torch
+  version.
 """
 CAUSE_UNPROBED = """`python -m tools diagnose` probes the fold weights for where the spurious segments enter; it
   has not been run on these results."""
