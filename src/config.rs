@@ -233,6 +233,9 @@ pub const MAX_LEVELS: usize = 8;
 pub const MIN_SAMPLE_RATE_HZ: f64 = 0.01;
 pub const MAX_SAMPLE_RATE_HZ: f64 = 1000.0;
 pub const MAX_SAMPLE_STRIDE: f64 = 1000.0;
+/// The smallest normalisation std: the training tool writes 1 in place of any at or below 1e-8
+/// (a variable that hardly moves), and this leaves room for that limit's rounding to f32.
+pub const MIN_STD: f32 = 1e-9;
 /// Gesture names: at most this many characters, each a letter, a digit or ASCII punctuation
 /// other than `,` and `"` (a name is a CSV column, a transcription field and a legend entry:
 /// no spaces, no separators, nothing invisible).
@@ -353,10 +356,13 @@ impl Reader<'_> {
                     .ok_or_else(|| self.err(format!("'{key}' must hold numbers")))
             })
             .collect::<Result<_>>()?;
-        if out.len() != n || out.iter().any(|x| !x.is_finite()) {
+        if out.len() != n {
+            return Err(self.err(format!("'{key}' must hold {n} numbers, has {}", out.len())));
+        }
+        if let Some(i) = out.iter().position(|x| !x.is_finite()) {
             return Err(self.err(format!(
-                "'{key}' must hold {n} finite numbers, has {}",
-                out.len()
+                "'{key}'[{i}] is {}: beyond the range of f32",
+                shown(&arr[i].to_string())
             )));
         }
         Ok(out)
@@ -369,6 +375,10 @@ impl WeightsMeta {
         let r = Reader { file };
         let v: Value =
             serde_json::from_str(json).map_err(|e| r.err(format!("not valid JSON: {e}")))?;
+        // serde_json keeps the last of a key given twice: which one the writer meant is unknown.
+        if let Some(twice) = crate::io::json::duplicate_key(json) {
+            return Err(r.err(twice));
+        }
         let format = r.str(&v, "format")?;
         let version = r.get(&v, "version")?.as_u64();
         let version = match version {
@@ -560,8 +570,11 @@ impl WeightsMeta {
             return Err(r.err("a kinematic model needs 'normalisation'".into()));
         }
         if let Some(n) = &normalisation {
-            if n.left_std.iter().chain(&n.right_std).any(|s| *s <= 0.0) {
-                return Err(r.err("normalisation std must be positive".into()));
+            // The training tool writes 1 for a variable of smaller spread; a smaller std would
+            // blow ordinary kinematic values up past f32, an error that would blame the
+            // kinematics file rather than these weights.
+            if n.left_std.iter().chain(&n.right_std).any(|s| *s < MIN_STD) {
+                return Err(r.err(format!("normalisation std must be at least {MIN_STD:e}")));
             }
         }
         let kin = r.get(&v, "kinematics")?;
@@ -616,7 +629,7 @@ impl WeightsMeta {
             && whole(stride);
         if !rates_ok {
             return Err(r.err(format!(
-                "sample_rate_hz {sample} and source_rate_hz {source}: the sample rate must be \
+                "sample_rate_hz {sample:?} and source_rate_hz {source:?}: the sample rate must be \
                  {MIN_SAMPLE_RATE_HZ} to {MAX_SAMPLE_RATE_HZ} Hz and the source rate a whole \
                  multiple of it, at most {MAX_SAMPLE_STRIDE} times"
             )));
@@ -626,7 +639,7 @@ impl WeightsMeta {
         if !(feature.is_finite() && per_row >= 1.0 && rows >= 1.0 && whole(per_row) && whole(rows))
         {
             return Err(r.err(format!(
-                "feature_rate_hz {feature}: it must lie from the sample rate ({sample} Hz) to the \
+                "feature_rate_hz {feature:?}: it must lie from the sample rate ({sample} Hz) to the \
                  source rate ({source} Hz), a whole multiple of the one and a whole divisor of \
                  the other"
             )));

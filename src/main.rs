@@ -183,10 +183,12 @@ struct EvalArgs {
     model: ModelArgs,
     #[command(flatten)]
     data: DataArgs,
-    /// The test trials of this LOUO fold, with the fold's features.
+    /// The test trials of this LOUO fold, with the features of the fold the weights were
+    /// trained with (their `features` entry; fold weights name their own), else this fold's.
     #[arg(long, conflicts_with = "all")]
     split: Option<usize>,
-    /// Every trial, each with the features of the fold that tests it.
+    /// Every trial, each with the features of the fold the weights were trained with, else of
+    /// the fold that tests it.
     #[arg(long)]
     all: bool,
     /// Also write the table as CSV (skipped trials included, with their reason).
@@ -564,6 +566,21 @@ fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
         return Err(Error::usage(
             "name a --trial of the data folder, or give --kinematics with --features or --frames",
         ));
+    }
+    // The data folder has its own transcription and frame numbers: ignoring the user's would
+    // score against a truth other than the one asked for.
+    let own_only = [
+        (a.transcription.is_some(), "--transcription"),
+        (a.start_frame.is_some(), "--start-frame"),
+    ];
+    if let Some((_, flag)) = own_only
+        .iter()
+        .find(|(given, _)| *given && files.is_empty())
+    {
+        return Err(Error::usage(format!(
+            "{flag} goes with your own files (--kinematics with --features or --frames); a \
+             --trial of the data folder is read with the folder's transcription and frame numbers"
+        )));
     }
     let out = a
         .out

@@ -52,13 +52,21 @@ impl Prediction {
         let meta = &session.meta;
         let metrics = trial.score(&outputs.labels)?;
         let (frames, outputs, truth, stride, rate_hz) = match (&trial.rows, meta.upsample) {
-            (Some(r), Upsample::Nearest) => (
-                r.frames.clone(),
-                at_rows(outputs, &r.sample_of_row),
-                r.truth.clone(),
-                meta.feature_stride(),
-                meta.feature_rate_hz,
-            ),
+            (Some(r), Upsample::Nearest) => {
+                // The rows' own step: features may come finer than the model's feature rate
+                // (any divisor of its sample stride), one row per 30 Hz frame, say.
+                let step = match r.frames[..] {
+                    [a, b, ..] => b - a,
+                    _ => meta.feature_stride(),
+                };
+                (
+                    r.frames.clone(),
+                    at_rows(outputs, &r.sample_of_row),
+                    r.truth.clone(),
+                    step,
+                    meta.source_rate_hz / step as f64,
+                )
+            }
             _ => (
                 trial.frames.clone(),
                 outputs,

@@ -266,6 +266,28 @@ fn predict_names_a_missing_kinematics_file() {
 }
 
 #[test]
+fn predict_refuses_a_transcription_or_start_frame_it_would_not_use() {
+    // A trial of the data folder is read with the folder's own: the user's would be ignored.
+    let w = root().join(GOLDEN_WEIGHTS);
+    for (flag, value) in [("--transcription", "/tmp/mine.txt"), ("--start-frame", "5")] {
+        let (ok, _, stderr) = mrgnet(&[
+            "predict",
+            "--weights",
+            w.to_str().unwrap(),
+            "--trial",
+            "Suturing_B001",
+            flag,
+            value,
+        ]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!("{flag} goes with your own files")),
+            "{stderr}"
+        );
+    }
+}
+
+#[test]
 fn eval_prints_a_table_for_a_fold() {
     if !has_data() {
         return;

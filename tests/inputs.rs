@@ -205,6 +205,39 @@ fn bad_metadata_is_refused() {
         e.contains("version 9, newer than this engine reads (versions 1 to 8): update mrgnet"),
         "{e}"
     );
+    // A setting given twice: which one the writer meant is unknown (serde_json keeps the last).
+    let e = load_err(&edited(|_, m| {
+        let v = m["mrgnet"].replace(
+            "\"sample_rate_hz\": 10",
+            "\"sample_rate_hz\": 10, \"sample_rate_hz\": 5",
+        );
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.starts_with("w.safetensors: metadata: key 'sample_rate_hz' is given twice"),
+        "{e}"
+    );
+    // Normalisation the training tool never writes: a std so small that ordinary kinematics
+    // would overflow (an error that would blame the kinematics file), a mean past f32.
+    for (key, value, want) in [
+        (
+            "left_std",
+            1e-12,
+            "metadata: normalisation std must be at least 1e-9",
+        ),
+        (
+            "left_mean",
+            1e300,
+            "metadata: 'left_mean'[0] is 1e+300: beyond the range of f32",
+        ),
+    ] {
+        let e = load_err(&edited(|_, m| {
+            let mut v: serde_json::Value = serde_json::from_str(&m["mrgnet"]).unwrap();
+            v["normalisation"][key][0] = value.into();
+            m.insert("mrgnet".into(), v.to_string());
+        }));
+        assert!(e.contains(want), "{e}");
+    }
     // A version that is not a plain integer is refused too.
     let e = load_err(&edited(|_, m| {
         let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 1.0");
@@ -1217,4 +1250,106 @@ fn plain_features_that_run_past_the_transcription_are_refused() {
     let t = own(Some(90)).unwrap();
     assert_eq!((t.frames[0], t.frames.len()), (90, 21));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `rows` kinematics rows of small values, as text, and parsed.
+fn small_kinematics(rows: usize) -> (String, mrgnet::io::kinematics::Kinematics) {
+    let text: String = (0..rows)
+        .map(|i| vec![format!("{}", i as f64 / 1000.0); 76].join(" ") + "\n")
+        .collect();
+    let kin = parse_kinematics("k.txt", &text, 76).unwrap();
+    (text, kin)
+}
+
+#[test]
+fn inputs_that_end_before_the_transcription_are_refused() {
+    let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    assert_eq!(w.meta.sample_stride(), 3);
+    let (text, kin) = small_kinematics(300);
+    let transcription = "60 120 G1\n121 150 G2\n";
+    let truth = || {
+        let segs = mrgnet::io::transcription::parse_transcription("T.txt", transcription).unwrap();
+        Some(("T.txt".to_string(), segs))
+    };
+    let feats = |t: usize| Features {
+        path: "f.npy".into(),
+        t,
+        dim: 128,
+        data: vec![0.5; t * 128],
+        frames: None,
+    };
+    // Rows from frame 60 one every 3: 30 end at 147, within a sample of the transcription's
+    // last frame (the release's own files end up to 3 frames early), and are kept.
+    let trial = trial_from_parts("T", feats(30), Some(&kin), truth(), &w.meta).unwrap();
+    assert_eq!(*trial.frames.last().unwrap(), 147);
+    // 29 end at 144, and would be scored as if the trial stopped there.
+    let e = trial_from_parts("T", feats(29), Some(&kin), truth(), &w.meta)
+        .map(|_| ())
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        e.starts_with("f.npy: its rows end at frame 144, 6 frames before the transcription's last frame (150)"),
+        "{e}"
+    );
+    // A kinematics-only model's samples come from the kinematics: those too short are named.
+    let pk = Weights::load(&fixture("features_pure_kin.weights.safetensors")).unwrap();
+    let dir = std::env::temp_dir().join(format!("mrgnet-short-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("T.txt"), transcription).unwrap();
+    let own = |rows: usize| {
+        let lines: Vec<&str> = text.lines().take(rows).collect();
+        std::fs::write(dir.join("k.txt"), lines.join("\n")).unwrap();
+        mrgnet::io::jigsaws::OwnFiles {
+            kinematics: Some(dir.join("k.txt")),
+            transcription: Some(dir.join("T.txt")),
+            ..Default::default()
+        }
+        .load(&pk.meta)
+    };
+    assert_eq!(*own(150).unwrap().frames.last().unwrap(), 147);
+    let e = own(100).map(|_| ()).expect_err("refused").to_string();
+    assert!(
+        e.starts_with(&format!(
+            "{}: its rows end at frame 99, 51 frames before the transcription's last frame (150)",
+            dir.join("k.txt").display()
+        )),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn rows_finer_than_the_feature_rate_are_reported_at_their_own_step() {
+    // A model at a third of its 10 Hz feature rate that gives every row the nearest sample's
+    // outputs, given features at 30 Hz (a divisor of its sample stride, so accepted).
+    let mut w = Weights::load(&fixture(
+        "features_mrgnet_bottleneck_matrix.weights.safetensors",
+    ))
+    .unwrap();
+    w.meta.sample_rate_hz = w.meta.feature_rate_hz / 3.0;
+    w.meta.upsample = mrgnet::config::Upsample::Nearest;
+    let (_, kin) = small_kinematics(200);
+    let feats = Features {
+        path: "f.safetensors".into(),
+        t: 90,
+        dim: 128,
+        data: vec![0.5; 90 * 128],
+        frames: Some((60..150).collect()),
+    };
+    let segs =
+        mrgnet::io::transcription::parse_transcription("T.txt", "60 120 G1\n121 149 G2\n").unwrap();
+    let trial = trial_from_parts(
+        "T",
+        feats,
+        Some(&kin),
+        Some(("T.txt".into(), segs)),
+        &w.meta,
+    )
+    .unwrap();
+    let _ = ctx();
+    let s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap();
+    let p = mrgnet::report::predict(&s, &trial).unwrap();
+    // One output per 30 Hz row, 1/30 s apart, the last standing for its own frame only.
+    assert_eq!((p.frames.len(), p.stride, p.rate_hz), (90, 1, 30.0));
+    assert_eq!(p.segments.last().unwrap().end, 149);
 }

@@ -123,7 +123,7 @@ def read_transcription(path: Path) -> list[tuple[int, int, str]]:
             parts = line.split()
             if not parts:
                 continue
-            if len(parts) < 3:
+            if len(parts) != 3:
                 raise DataError(f"{path}:{n}: expected 'start end gesture', got {line.strip()!r}")
             try:
                 s, e = int(parts[0]), int(parts[1])

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::config::{InputMode, Upsample, WeightsMeta};
-use crate::error::{Error, Result};
+use crate::error::{shown, Error, Result};
 use crate::io::features::{read_features, Features};
 use crate::io::frames::{list_frames, load_frames};
 use crate::io::kinematics::{model_inputs, read_kinematics, Kinematics};
@@ -126,12 +126,22 @@ impl Dataset {
     pub fn test_trials(&self, split: usize) -> Result<Vec<String>> {
         let p = self.dir().join(format!("splits/split_{split}/test.txt"));
         let text = crate::io::read::read_text(&p)?;
-        Ok(text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .map(String::from)
-            .collect())
+        let mut out: Vec<String> = Vec::new();
+        for (n, line) in text.lines().enumerate() {
+            let name = line.trim();
+            if name.is_empty() {
+                continue;
+            }
+            // Listed twice, a trial would count twice in the fold's mean.
+            if out.iter().any(|t| t == name) {
+                return Err(Error::file(
+                    format!("{}:{}", p.display(), n + 1),
+                    format!("trial '{}' is listed twice", shown(name)),
+                ));
+            }
+            out.push(name.to_string());
+        }
+        Ok(out)
     }
 
     /// Every trial with a transcription, sorted.
@@ -303,6 +313,8 @@ impl OwnFiles {
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
                 let (fr, rows) = frames_at_samples(first, n, last, meta);
+                let all = rows.as_deref().unwrap_or(&fr);
+                covers_transcription(&dir.display().to_string(), "its frames", all, last, meta)?;
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
                 (Some(Video::Frames(frames)), Some((fr, rows, None)))
             }
@@ -326,6 +338,8 @@ impl OwnFiles {
             (Some(fr), _) => fr,
             (None, Some(k)) => {
                 let (fr, rows) = frames_at_samples(first, k.len(), last, meta);
+                let all = rows.as_deref().unwrap_or(&fr);
+                covers_transcription(&k.path, "its rows", all, last, meta)?;
                 (fr, rows, None)
             }
             (None, None) => (Vec::new(), None, None),
@@ -426,6 +440,7 @@ fn features_at_samples(
         .frames
         .clone()
         .expect("frame numbers, given or placed");
+    covers_transcription(&feats.path, "its rows", &all, last, meta)?;
     // Every row's features, for the runs at other speeds.
     let path = feats.path.clone();
     let every_row = (meta.speeds.len() > 1).then(|| feats.data.clone());
@@ -448,6 +463,31 @@ fn features_at_samples(
         ));
     }
     Ok((Video::Features(feats.data), fr, rows, every_row))
+}
+
+/// Inputs whose rows (`frames`) end more than a sample's span before the transcription's last
+/// frame `last` would be scored on the start of the trial as if it were the whole: refused,
+/// naming the input (`path`). Within a sample's span, as the release's own files end (up to a
+/// 10 Hz step before their transcription's last frame), they are not.
+fn covers_transcription(
+    path: &str,
+    what: &str,
+    frames: &[usize],
+    last: Option<usize>,
+    meta: &WeightsMeta,
+) -> Result<()> {
+    match (frames.last(), last) {
+        (Some(&end), Some(e)) if e > end + meta.sample_stride() => Err(Error::file(
+            path,
+            format!(
+                "{what} end at frame {end}, {} frames before the transcription's last frame \
+                 ({e}): scores would cover only the start of the trial. Give inputs that span \
+                 the transcription, or a transcription that ends where they do",
+                e - end
+            ),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// The frames of feature rows from `first` to `end` (exclusive), one every feature stride (the
@@ -631,6 +671,34 @@ mod tests {
     }
 
     #[test]
+    fn a_trial_listed_twice_in_a_fold_is_refused() {
+        let d = scratch("split-twice");
+        let split = d.join("Suturing/splits/split_1");
+        std::fs::create_dir_all(d.join("Suturing/transcriptions")).unwrap();
+        std::fs::create_dir_all(&split).unwrap();
+        std::fs::write(split.join("test.txt"), "Suturing_B001\nSuturing_B002\n\n").unwrap();
+        let ds = Dataset::open(&d, "Suturing").unwrap();
+        assert_eq!(
+            ds.test_trials(1).unwrap(),
+            ["Suturing_B001", "Suturing_B002"]
+        );
+        std::fs::write(
+            split.join("test.txt"),
+            "Suturing_B001\nSuturing_B002\nSuturing_B001\n",
+        )
+        .unwrap();
+        let e = ds.test_trials(1).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{}:3: trial 'Suturing_B001' is listed twice",
+                split.join("test.txt").display()
+            )
+        );
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
     fn features_without_frame_numbers_are_placed_as_for_own_files() {
         // What a browser gives: a plain [T, D] tensor, the kinematics text and a transcription.
         let p = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -792,7 +860,8 @@ mod tests {
         let e = t.score(&[1, 1]).unwrap_err().to_string();
         assert!(e.contains("'T': 2 labels for 3 samples"), "{e}");
         assert_eq!(s.frames, (0..8).map(|i| 4 + 3 * i).collect::<Vec<_>>());
-        // The same 8 rows and transcription, for another model.
+        // The same 8 rows, for another model, with the transcription ending within a sample of
+        // the last (frame 25), as it must for a model at the rows' own rate.
         let again = |meta: &WeightsMeta| {
             let feats = Features {
                 path: "split.safetensors".into(),
@@ -802,7 +871,7 @@ mod tests {
                 frames: Some((0..8).map(|i| 4 + 3 * i).collect()),
             };
             let segs =
-                crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n")
+                crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 27 G2\n")
                     .unwrap();
             trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), meta).unwrap()
         };

@@ -5,6 +5,7 @@
 pub mod features;
 pub mod frames;
 pub mod jigsaws;
+pub mod json;
 pub mod kinematics;
 pub mod live;
 pub mod outputs;

@@ -106,9 +106,12 @@ pub fn prepare_file(path: &Path) -> Result<(OutputDir, String)> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
+    // `Path` drops a trailing separator ("out/x/" has the file name "x"), but a user who wrote
+    // one meant a folder.
+    let folder = path.to_string_lossy().ends_with(std::path::is_separator);
     let name = path
         .file_name()
-        .filter(|_| !path.is_dir())
+        .filter(|_| !folder && !path.is_dir())
         .ok_or_else(|| Error::usage(format!("{}: not a file name (a folder?)", path.display())))?;
     Ok((
         OutputDir::prepare(dir)?,
@@ -240,6 +243,23 @@ mod tests {
             .unwrap();
         assert_eq!(std::fs::read(d.join("a.txt")).unwrap(), b"new a");
         assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn an_output_file_written_as_a_folder_is_refused() {
+        let d = std::env::temp_dir().join(format!("mrgnet-out-slash-{}", std::process::id()));
+        let (_, name) = prepare_file(&d.join("x.png")).unwrap();
+        assert_eq!(name, "x.png");
+        let slash = format!("{}/new/", d.display());
+        let Err(e) = prepare_file(Path::new(&slash)) else {
+            panic!("refused")
+        };
+        assert_eq!(
+            e.to_string(),
+            format!("{slash}: not a file name (a folder?)")
+        );
+        assert!(!d.join("new").exists());
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -57,7 +57,16 @@ impl TensorFile {
                 format!("not a valid safetensors file (truncated or corrupt?): {e}"),
             )
         };
-        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
+        let (header_len, meta) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
+        // The crate reads the header as a map, so a tensor (or metadata entry) listed twice
+        // would load as whichever came last. The header is valid UTF-8 JSON by now.
+        let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap_or_default();
+        if let Some(twice) = crate::io::json::duplicate_key(header) {
+            return Err(Error::file(
+                path,
+                format!("not a valid safetensors file: in its header, {twice}"),
+            ));
+        }
         let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
         let mut tensors = HashMap::new();
         for (name, view) in st.iter() {
@@ -108,10 +117,11 @@ impl TensorFile {
                 .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
                 .collect(),
             other => {
+                let read = "float tensors are read as F32, F16 or BF16";
                 return Err(Error::file(
                     &self.path,
-                    format!("tensor '{name}' is {other:?}, expected a float type"),
-                ))
+                    format!("tensor '{name}' is {other:?}; {read}"),
+                ));
             }
         };
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
@@ -281,7 +291,43 @@ fn unquote(v: &str) -> Option<&str> {
 
 #[cfg(test)]
 mod tests {
-    use super::{f16_to_f32, npy_field, unquote};
+    use super::{f16_to_f32, npy_field, unquote, TensorFile};
+
+    /// A safetensors file of `header` and four bytes of data.
+    fn file(header: &str) -> Vec<u8> {
+        let mut b = (header.len() as u64).to_le_bytes().to_vec();
+        b.extend(header.as_bytes());
+        b.extend(1f32.to_le_bytes());
+        b
+    }
+
+    #[test]
+    fn a_tensor_listed_twice_is_refused() {
+        let entry = |dtype| format!(r#"{{"dtype":"{dtype}","shape":[1],"data_offsets":[0,4]}}"#);
+        let once = format!(r#"{{"a":{}}}"#, entry("F32"));
+        assert!(TensorFile::from_bytes("x.safetensors", &file(&once)).is_ok());
+        // The crate would keep the last, an I32 here.
+        let twice = format!(r#"{{"a":{},"a":{}}}"#, entry("F32"), entry("I32"));
+        let e = TensorFile::from_bytes("x.safetensors", &file(&twice))
+            .err()
+            .expect("refused")
+            .to_string();
+        let want =
+            "x.safetensors: not a valid safetensors file: in its header, key 'a' is given twice";
+        assert!(e.starts_with(want), "{e}");
+    }
+
+    #[test]
+    fn a_tensor_of_a_type_the_engine_does_not_read_names_the_types_it_does() {
+        let h = r#"{"a":{"dtype":"F64","shape":[],"data_offsets":[0,8]}}"#;
+        let mut b = file(h);
+        b.extend([0u8; 4]);
+        let file = TensorFile::from_bytes("x.safetensors", &b).unwrap();
+        assert_eq!(
+            file.f32("a").unwrap_err().to_string(),
+            "x.safetensors: tensor 'a' is F64; float tensors are read as F32, F16 or BF16"
+        );
+    }
 
     #[test]
     fn npy_header_fields_in_either_quote_and_spacing() {

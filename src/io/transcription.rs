@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::error::{shown, Error, Result};
 
 /// The largest frame number accepted anywhere (414 days at 30 Hz), so that frame arithmetic (a
 /// segment's end, a sample's frame) cannot overflow, even in a 32-bit usize (wasm32).
@@ -23,10 +23,10 @@ pub fn parse_transcription(path: &str, text: &str) -> Result<Vec<Segment>> {
         if parts.is_empty() {
             continue;
         }
-        if parts.len() < 3 {
+        if parts.len() != 3 {
             return Err(Error::file(
                 at(),
-                format!("expected 'start end gesture', got '{}'", line.trim()),
+                format!("expected 'start end gesture', got '{}'", shown(line.trim())),
             ));
         }
         let (Ok(start), Ok(end)) = (parts[0].parse::<usize>(), parts[1].parse::<usize>()) else {
@@ -34,7 +34,7 @@ pub fn parse_transcription(path: &str, text: &str) -> Result<Vec<Segment>> {
                 at(),
                 format!(
                     "frame numbers must be non-negative integers, got '{}'",
-                    line.trim()
+                    shown(line.trim())
                 ),
             ));
         };
@@ -101,7 +101,24 @@ pub fn labels_at(
                 .map(|i| &segs[i])
                 .filter(|s| f <= s.end)
                 .ok_or_else(|| {
-                    Error::file(path, format!("frame {f} lies in no transcribed segment"))
+                    // Where the frame falls, so that the gap can be found in the file.
+                    let place = match (i.checked_sub(1).map(|b| &segs[b]), segs.get(i)) {
+                        (Some(b), Some(a)) => format!(
+                            "between the segment ending at {} and the one starting at {}",
+                            b.end, a.start
+                        ),
+                        (Some(b), None) => {
+                            format!("after the last segment, which ends at {}", b.end)
+                        }
+                        (None, Some(a)) => {
+                            format!("before the first segment, which starts at {}", a.start)
+                        }
+                        (None, None) => "the transcription has no segments".into(),
+                    };
+                    Error::file(
+                        path,
+                        format!("frame {f} lies in no transcribed segment: {place}"),
+                    )
                 })?;
             gestures
                 .iter()
@@ -110,8 +127,10 @@ pub fn labels_at(
                     Error::file(
                         path,
                         format!(
-                            "gesture '{}' is not one of the model's {}",
-                            seg.gesture,
+                            "gesture '{}' (the segment from {} to {}) is not one of the model's {}",
+                            shown(&seg.gesture),
+                            seg.start,
+                            seg.end,
                             gestures.join(" ")
                         ),
                     )
@@ -181,10 +200,55 @@ mod tests {
         let back = segments_from_labels(&labels, &frames, &g, 3).unwrap();
         assert!(segments_from_labels(&labels, &[10, 13], &g, 3).is_err());
         assert_eq!(format_transcription(&back), "10 15 G1\n16 24 G2\n");
-        assert!(labels_at("t.txt", &segs, &[31], &g)
+        let e = labels_at("t.txt", &segs, &[31], &g)
             .unwrap_err()
-            .to_string()
-            .contains("frame 31 lies in no"));
+            .to_string();
+        assert!(
+            e.contains(
+                "frame 31 lies in no transcribed segment: after the last segment, which ends at 30"
+            ),
+            "{e}"
+        );
+        let gap = parse_transcription(
+            "t.txt",
+            "10 15 G1
+20 30 G2
+",
+        )
+        .unwrap();
+        let e = labels_at("t.txt", &gap, &[17], &g).unwrap_err().to_string();
+        assert!(
+            e.contains("between the segment ending at 15 and the one starting at 20"),
+            "{e}"
+        );
+        let e = labels_at("t.txt", &gap, &[3], &g).unwrap_err().to_string();
+        assert!(
+            e.contains("before the first segment, which starts at 10"),
+            "{e}"
+        );
+        // A field past the gesture is refused, and the line is shown escaped and cut short.
+        let e = parse_transcription(
+            "t.txt",
+            "10 15 G1
+16 30 G2 extra
+",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("t.txt:2:") && e.contains("got '16 30 G2 extra'"),
+            "{e}"
+        );
+        let long = format!("16 30 G2 \u{1b}[31m{}", "x".repeat(5000));
+        let e = parse_transcription("t.txt", &long).unwrap_err().to_string();
+        assert!(!e.contains('\u{1b}') && e.len() < 300, "{e}");
+        // The release's CRLF lines with a space before the line end are three fields.
+        assert_eq!(
+            parse_transcription("t.txt", "80 219 G1 \r\n")
+                .unwrap()
+                .len(),
+            1
+        );
         let e = parse_transcription("t.txt", "10 15 G1\n12 30 G2\n")
             .unwrap_err()
             .to_string();
@@ -215,7 +279,7 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            e.contains("gesture 'G7' is not one of the model's G1 G2"),
+            e.contains("gesture 'G7' (the segment from 0 to 9) is not one of the model's G1 G2"),
             "{e}"
         );
     }

@@ -80,6 +80,13 @@ def test_transcription_errors(tmp_path):
     p.write_text("10 x G1\n")
     with pytest.raises(jigsaws.DataError, match=r"t.txt:1: frame numbers"):
         jigsaws.read_transcription(p)
+    # A field past the gesture is refused, as the engine refuses it; the release's lines end
+    # with a space and CRLF, which are no field.
+    p.write_text("10 20 G1 extra\n")
+    with pytest.raises(jigsaws.DataError, match=r"t.txt:1: expected 'start end gesture'"):
+        jigsaws.read_transcription(p)
+    p.write_bytes(b"10 20 G1 \r\n")
+    assert jigsaws.read_transcription(p) == [(10, 20, "G1")]
 
 
 def test_missing_data_folder_says_what_is_expected(tmp_path):
