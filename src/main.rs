@@ -582,6 +582,12 @@ fn predict_cmd(opts: &ContextOptions, a: &PredictArgs) -> Result<()> {
              --trial of the data folder is read with the folder's transcription and frame numbers"
         )));
     }
+    if a.split.is_some() && !files.is_empty() {
+        return Err(Error::usage(
+            "--split picks the data folder's features for a --trial; with your own files, give \
+             the features file itself (--features split_<k>.safetensors --trial NAME)",
+        ));
+    }
     let out = a
         .out
         .clone()

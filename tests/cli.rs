@@ -285,6 +285,24 @@ fn predict_refuses_a_transcription_or_start_frame_it_would_not_use() {
             "{stderr}"
         );
     }
+    // And --split, which picks the data folder's features, beside a features file of one's own.
+    let f = root().join("tests/fixtures/features_mrgnet_seed0.golden.safetensors");
+    let (ok, _, stderr) = mrgnet(&[
+        "predict",
+        "--weights",
+        w.to_str().unwrap(),
+        "--features",
+        f.to_str().unwrap(),
+        "--trial",
+        "input.video",
+        "--split",
+        "2",
+    ]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("--split picks the data folder's features"),
+        "{stderr}"
+    );
 }
 
 #[test]

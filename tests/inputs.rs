@@ -1222,8 +1222,8 @@ fn plain_features_that_run_past_the_transcription_are_refused() {
         "{e}"
     );
     assert!(e.contains("--start-frame"), "{e}");
-    // On the command line, a first frame given is the user's word: the same rows from frame 90,
-    // up to the transcription's end.
+    // On the command line, a first frame given is the user's word: the same rows from frame 63,
+    // up to the transcription's end (but not from one that leaves its start unscored).
     let dir = std::env::temp_dir().join(format!("mrgnet-placed-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let data: Vec<u8> = vec![0.5f32; 61 * 128]
@@ -1247,8 +1247,13 @@ fn plain_features_that_run_past_the_transcription_are_refused() {
     };
     let e = own(None).map(|_| ()).expect_err("refused").to_string();
     assert!(e.contains("run 30 rows past its last frame 150"), "{e}");
-    let t = own(Some(90)).unwrap();
-    assert_eq!((t.frames[0], t.frames.len()), (90, 21));
+    let t = own(Some(63)).unwrap();
+    assert_eq!((t.frames[0], t.frames.len()), (63, 30));
+    let e = own(Some(90)).map(|_| ()).expect_err("refused").to_string();
+    assert!(
+        e.contains("f.safetensors: its rows start at frame 90, 30 frames after the transcription's first frame (60)"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -1291,6 +1296,21 @@ fn inputs_that_end_before_the_transcription_are_refused() {
         e.starts_with("f.npy: its rows end at frame 144, 6 frames before the transcription's last frame (150)"),
         "{e}"
     );
+    // Rows with frame numbers of their own that start later than the transcription, likewise;
+    // and a --start-frame, which places rows without them, is refused beside them.
+    let numbered = |from: usize| Features {
+        frames: Some((0..30).map(|i| from + 3 * i).collect()),
+        ..feats(30)
+    };
+    assert!(trial_from_parts("T", numbered(63), Some(&kin), truth(), &w.meta).is_ok());
+    let e = trial_from_parts("T", numbered(66), Some(&kin), truth(), &w.meta)
+        .map(|_| ())
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        e.starts_with("f.npy: its rows start at frame 66, 6 frames after the transcription's first frame (60)"),
+        "{e}"
+    );
     // A kinematics-only model's samples come from the kinematics: those too short are named.
     let pk = Weights::load(&fixture("features_pure_kin.weights.safetensors")).unwrap();
     let dir = std::env::temp_dir().join(format!("mrgnet-short-{}", std::process::id()));
@@ -1306,6 +1326,50 @@ fn inputs_that_end_before_the_transcription_are_refused() {
         }
         .load(&pk.meta)
     };
+    // A --start-frame beside features that carry their frame numbers would be ignored.
+    let data: Vec<u8> = vec![0.5f32; 30 * 128]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let frames: Vec<u8> = (0..30i32)
+        .flat_map(|i| (60 + 3 * i).to_le_bytes())
+        .collect();
+    let bytes = safetensors::serialize(
+        vec![
+            (
+                "T",
+                TensorView::new(Dtype::F32, vec![30, 128], &data).unwrap(),
+            ),
+            (
+                "T.frames",
+                TensorView::new(Dtype::I32, vec![30], &frames).unwrap(),
+            ),
+        ],
+        None,
+    )
+    .unwrap();
+    std::fs::write(dir.join("split.safetensors"), bytes).unwrap();
+    std::fs::write(dir.join("k.txt"), &text).unwrap();
+    let split = |start_frame| {
+        mrgnet::io::jigsaws::OwnFiles {
+            trial: Some("T".into()),
+            features: Some(dir.join("split.safetensors")),
+            kinematics: Some(dir.join("k.txt")),
+            transcription: Some(dir.join("T.txt")),
+            start_frame,
+            ..Default::default()
+        }
+        .load(&w.meta)
+    };
+    assert_eq!(split(None).unwrap().frames[0], 60);
+    let e = split(Some(60))
+        .map(|_| ())
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        e.contains("--start-frame places rows without frame numbers; "),
+        "{e}"
+    );
     assert_eq!(*own(150).unwrap().frames.last().unwrap(), 147);
     let e = own(100).map(|_| ()).expect_err("refused").to_string();
     assert!(

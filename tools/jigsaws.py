@@ -153,7 +153,12 @@ def read_split(root: Path, k: int, task: str = "Suturing") -> tuple[list[str], l
         p = d / name
         if not p.exists():
             raise DataError(f"{p}: missing LOUO fold file")
-        out.append([l.strip() for l in open(p) if l.strip()])
+        names = [l.strip() for l in open(p) if l.strip()]
+        # Listed twice, a trial would count twice in a fold's mean (the engine refuses it too).
+        if len(set(names)) != len(names):
+            twice = next(n for n in names if names.count(n) > 1)
+            raise DataError(f"{p}: trial {twice!r} is listed twice")
+        out.append(names)
     return out[0], out[1]
 
 

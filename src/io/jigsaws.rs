@@ -163,19 +163,18 @@ impl Dataset {
 
     /// The fold whose test set holds `trial`.
     pub fn split_of(&self, trial: &str) -> Result<usize> {
-        (1..=64)
-            .take_while(|k| self.dir().join(format!("splits/split_{k}")).is_dir())
-            .find(|&k| {
-                self.test_trials(k)
-                    .map(|t| t.iter().any(|n| n == trial))
-                    .unwrap_or(false)
-            })
-            .ok_or_else(|| {
-                Error::file(
-                    self.dir().join("splits").display(),
-                    format!("no fold has '{trial}' as a test trial"),
-                )
-            })
+        let folds = (1..=64).take_while(|k| self.dir().join(format!("splits/split_{k}")).is_dir());
+        // A fold's list that cannot be read (or lists a trial twice) is its error, not a sign
+        // that another fold tests the trial.
+        for k in folds {
+            if self.test_trials(k)?.iter().any(|n| n == trial) {
+                return Ok(k);
+            }
+        }
+        Err(Error::file(
+            self.dir().join("splits").display(),
+            format!("no fold has '{trial}' as a test trial"),
+        ))
     }
 
     /// The fold whose features `trial` runs with: `split` if given, else the one the weights
@@ -299,7 +298,8 @@ impl OwnFiles {
                 "--start-frame {first} is past the largest frame number, {MAX_FRAME}"
             )));
         }
-        let last = segs.as_ref().map(|s| s[s.len() - 1].end);
+        let span = segs.as_deref().map(transcribed_span);
+        let last = span.map(|(_, e)| e);
         let mode = meta.model.input_mode;
         let (video, sample_frames) = match (mode, &self.features, &self.frames_dir) {
             _ if !meta.model.variant.uses_video() => (None, None),
@@ -307,14 +307,14 @@ impl OwnFiles {
                 let feats = read_features(p, self.trial.as_deref())?;
                 let placed = self.start_frame.is_some();
                 let (video, fr, rows, every_row) =
-                    features_at_samples(feats, first, placed, last, meta)?;
+                    features_at_samples(feats, first, placed, span, meta)?;
                 (Some(video), Some((fr, rows, every_row)))
             }
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
                 let (fr, rows) = frames_at_samples(first, n, last, meta);
                 let all = rows.as_deref().unwrap_or(&fr);
-                covers_transcription(&dir.display().to_string(), "its frames", all, last, meta)?;
+                covers_transcription(&dir.display().to_string(), "its frames", all, span, meta)?;
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
                 (Some(Video::Frames(frames)), Some((fr, rows, None)))
             }
@@ -339,7 +339,7 @@ impl OwnFiles {
             (None, Some(k)) => {
                 let (fr, rows) = frames_at_samples(first, k.len(), last, meta);
                 let all = rows.as_deref().unwrap_or(&fr);
-                covers_transcription(&k.path, "its rows", all, last, meta)?;
+                covers_transcription(&k.path, "its rows", all, span, meta)?;
                 (fr, rows, None)
             }
             (None, None) => (Vec::new(), None, None),
@@ -385,21 +385,30 @@ type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Option<Vec<f32>>)
 
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
 /// takes, and the frames of their samples. Rows have their own frame numbers, or without them
-/// one every feature stride from `first` (the model's feature rate), none past `last` (the
-/// transcription's end; rows past it are dropped) nor past `MAX_FRAME`, so the frame arithmetic
-/// cannot overflow. Where the model takes only some rows, also the frames of all of them, to
-/// score at. Rows placed at the transcription's first frame by default (`first_given` false)
-/// that run on well past its last are refused: they most likely start before it, and would be
-/// read against the wrong kinematics and labels. With speeds other than 1, every row's features
-/// too, for the runs at those speeds (`assemble_trial`).
+/// one every feature stride from `first` (the model's feature rate; `first_given`: the user's
+/// --start-frame), none past the transcription's end (`span`, its first and last frames; rows
+/// past it are dropped) nor past `MAX_FRAME`, so the frame arithmetic cannot overflow. Where
+/// the model takes only some rows, also the frames of all of them, to score at. Rows placed at
+/// the transcription's first frame by default that run on well past its last are refused: they
+/// most likely start before it, and would be read against the wrong kinematics and labels; so
+/// are rows that leave part of the transcription uncovered (`covers_transcription`). With
+/// speeds other than 1, every row's features too, for the runs at those speeds
+/// (`assemble_trial`).
 fn features_at_samples(
     mut feats: Features,
     first: usize,
     first_given: bool,
-    last: Option<usize>,
+    span: Option<(usize, usize)>,
     meta: &WeightsMeta,
 ) -> Result<SampledFeatures> {
     feats.expect_dim(meta.model.feature_dim)?;
+    if first_given && feats.frames.is_some() {
+        return Err(Error::usage(format!(
+            "--start-frame places rows without frame numbers; {} carries its own (`.frames`)",
+            feats.path
+        )));
+    }
+    let last = span.map(|(_, e)| e);
     if feats.frames.is_none() {
         let step = meta.feature_stride();
         // In u64: in a 32-bit usize the product itself could overflow.
@@ -440,7 +449,7 @@ fn features_at_samples(
         .frames
         .clone()
         .expect("frame numbers, given or placed");
-    covers_transcription(&feats.path, "its rows", &all, last, meta)?;
+    covers_transcription(&feats.path, "its rows", &all, span, meta)?;
     // Every row's features, for the runs at other speeds.
     let path = feats.path.clone();
     let every_row = (meta.speeds.len() > 1).then(|| feats.data.clone());
@@ -465,28 +474,52 @@ fn features_at_samples(
     Ok((Video::Features(feats.data), fr, rows, every_row))
 }
 
-/// Inputs whose rows (`frames`) end more than a sample's span before the transcription's last
-/// frame `last` would be scored on the start of the trial as if it were the whole: refused,
-/// naming the input (`path`). Within a sample's span, as the release's own files end (up to a
-/// 10 Hz step before their transcription's last frame), they are not.
+/// The first and last transcribed frames of `segs` (parsed, so never empty).
+fn transcribed_span(segs: &[Segment]) -> (usize, usize) {
+    (segs[0].start, segs[segs.len() - 1].end)
+}
+
+/// Inputs whose rows (`frames`, evenly spaced) start after the transcription's first frame or
+/// end before its last by more than a row's step would be scored on part of the trial as if it
+/// were the whole: refused, naming the input (`path`). Within a step they are not: the
+/// release's own files end up to one 10 Hz step before their transcription's last frame.
 fn covers_transcription(
     path: &str,
     what: &str,
     frames: &[usize],
-    last: Option<usize>,
+    span: Option<(usize, usize)>,
     meta: &WeightsMeta,
 ) -> Result<()> {
-    match (frames.last(), last) {
-        (Some(&end), Some(e)) if e > end + meta.sample_stride() => Err(Error::file(
+    let (Some(&start), Some(&end), Some((first, last))) = (frames.first(), frames.last(), span)
+    else {
+        return Ok(());
+    };
+    let step = match frames {
+        [a, b, ..] => b - a,
+        _ => meta.feature_stride(),
+    };
+    let uncovered = if start.saturating_sub(first) > step {
+        Some(format!(
+            "start at frame {start}, {} frames after the transcription's first frame ({first})",
+            start - first
+        ))
+    } else if last.saturating_sub(end) > step {
+        Some(format!(
+            "end at frame {end}, {} frames before the transcription's last frame ({last})",
+            last - end
+        ))
+    } else {
+        None
+    };
+    match uncovered {
+        Some(where_) => Err(Error::file(
             path,
             format!(
-                "{what} end at frame {end}, {} frames before the transcription's last frame \
-                 ({e}): scores would cover only the start of the trial. Give inputs that span \
-                 the transcription, or a transcription that ends where they do",
-                e - end
+                "{what} {where_}: scores would cover only part of the trial. Give inputs that \
+                 span the transcription, or a transcription cut to the frames they cover"
             ),
         )),
-        _ => Ok(()),
+        None => Ok(()),
     }
 }
 
@@ -547,9 +580,9 @@ pub fn trial_from_parts(
 ) -> Result<Trial> {
     // Without frame numbers (a plain [T, D] tensor or .npy), as `OwnFiles::load` places them.
     let segs = truth.as_ref().map(|(_, s)| s);
-    let first = segs.map_or(0, |s| s[0].start);
-    let last = segs.map(|s| s[s.len() - 1].end);
-    let (video, frames, rows, every_row) = features_at_samples(feats, first, false, last, meta)?;
+    let span = segs.map(|s| transcribed_span(s));
+    let first = span.map_or(0, |(f, _)| f);
+    let (video, frames, rows, every_row) = features_at_samples(feats, first, false, span, meta)?;
     assemble_trial(
         trial.to_string(),
         (frames, rows),
@@ -687,14 +720,13 @@ mod tests {
             "Suturing_B001\nSuturing_B002\nSuturing_B001\n",
         )
         .unwrap();
-        let e = ds.test_trials(1).unwrap_err().to_string();
-        assert_eq!(
-            e,
-            format!(
-                "{}:3: trial 'Suturing_B001' is listed twice",
-                split.join("test.txt").display()
-            )
+        let want = format!(
+            "{}:3: trial 'Suturing_B001' is listed twice",
+            split.join("test.txt").display()
         );
+        assert_eq!(ds.test_trials(1).unwrap_err().to_string(), want);
+        // Looking for the fold that tests a trial reports it too, rather than "no fold".
+        assert_eq!(ds.split_of("Suturing_C001").unwrap_err().to_string(), want);
         std::fs::remove_dir_all(&d).unwrap();
     }
 
@@ -841,7 +873,7 @@ mod tests {
             frames: Some(frames),
         };
         let segs =
-            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 30 G2\n").unwrap();
+            crate::io::transcription::parse_transcription("t.txt", "4 12 G1\n13 27 G2\n").unwrap();
         let t = trial_from_parts("T", feats, None, Some(("t.txt".into(), segs)), &meta).unwrap();
         assert_eq!(t.frames, vec![4, 13, 22]);
         let Some(Video::Features(v)) = &t.inputs.video else {
@@ -860,8 +892,7 @@ mod tests {
         let e = t.score(&[1, 1]).unwrap_err().to_string();
         assert!(e.contains("'T': 2 labels for 3 samples"), "{e}");
         assert_eq!(s.frames, (0..8).map(|i| 4 + 3 * i).collect::<Vec<_>>());
-        // The same 8 rows, for another model, with the transcription ending within a sample of
-        // the last (frame 25), as it must for a model at the rows' own rate.
+        // The same 8 rows and transcription, for another model.
         let again = |meta: &WeightsMeta| {
             let feats = Features {
                 path: "split.safetensors".into(),

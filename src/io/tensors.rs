@@ -60,7 +60,8 @@ impl TensorFile {
         let (header_len, meta) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
         // The crate reads the header as a map, so a tensor (or metadata entry) listed twice
         // would load as whichever came last. The header is valid UTF-8 JSON by now.
-        let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap_or_default();
+        let header = std::str::from_utf8(&bytes[8..8 + header_len])
+            .map_err(|e| Error::file(path, format!("not a valid safetensors file: {e}")))?;
         if let Some(twice) = crate::io::json::duplicate_key(header) {
             return Err(Error::file(
                 path,

@@ -137,3 +137,14 @@ def test_segment_counts_are_added_only_where_the_fold_weights_reproduce_the_reco
     assert add_segment_counts(results, runs, ROOT, torch.device("cpu"), log=logs.append) == 0
     assert json.loads(bare.read_text())["trials"] == {n: {} for n in old} and json.loads(foreign.read_text())["trials"] == old
     assert any("do not all record" in m for m in logs) and any(str(foreign) in m and "left as it is" in m for m in logs)
+
+
+def test_a_trial_listed_twice_in_a_fold_is_refused(tmp_path):
+    d = tmp_path / "Suturing" / "splits" / "split_1"
+    d.mkdir(parents=True)
+    (d / "train.txt").write_text("Suturing_C001\nSuturing_D001\n")
+    (d / "test.txt").write_text("Suturing_B001\n\nSuturing_B002\n")
+    assert jigsaws.read_split(tmp_path, 1) == (["Suturing_C001", "Suturing_D001"], ["Suturing_B001", "Suturing_B002"])
+    (d / "test.txt").write_text("Suturing_B001\nSuturing_B002\nSuturing_B001\n")
+    with pytest.raises(jigsaws.DataError, match=r"test.txt: trial 'Suturing_B001' is listed twice"):
+        jigsaws.read_split(tmp_path, 1)
