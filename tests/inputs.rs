@@ -1189,25 +1189,39 @@ fn speeds_are_read_from_version_8_for_offline_models_between_whose_samples_are_r
 /// Features without frame numbers are placed from the transcription's first frame; rows that
 /// run on well past its last most likely start earlier, and are refused rather than read
 /// against the wrong kinematics and labels. One row past it is dropped, as rounding leaves.
-#[test]
-fn plain_features_that_run_past_the_transcription_are_refused() {
-    let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
-    let text: String = (0..300)
+/// `rows` kinematics rows of small values, as text, and parsed.
+fn small_kinematics(rows: usize) -> (String, mrgnet::io::kinematics::Kinematics) {
+    let text: String = (0..rows)
         .map(|i| vec![format!("{}", i as f64 / 1000.0); 76].join(" ") + "\n")
         .collect();
     let kin = parse_kinematics("k.txt", &text, 76).unwrap();
-    let truth = || {
-        let text = "60 120 G1\n121 150 G2\n";
-        let segs = mrgnet::io::transcription::parse_transcription("T.txt", text).unwrap();
-        Some(("T.txt".to_string(), segs))
-    };
-    let feats = |t: usize| Features {
+    (text, kin)
+}
+
+/// The transcription the placement tests read: frames 60 to 150.
+const FRAMES_60_TO_150: &str = "60 120 G1\n121 150 G2\n";
+
+fn transcribed_60_to_150() -> Option<(String, Vec<mrgnet::io::transcription::Segment>)> {
+    let segs = mrgnet::io::transcription::parse_transcription("T.txt", FRAMES_60_TO_150).unwrap();
+    Some(("T.txt".to_string(), segs))
+}
+
+/// `t` rows of features without frame numbers, as a plain .npy gives them.
+fn plain_features(t: usize) -> Features {
+    Features {
         path: "f.npy".into(),
         t,
         dim: 128,
         data: vec![0.5; t * 128],
         frames: None,
-    };
+    }
+}
+
+#[test]
+fn plain_features_that_run_past_the_transcription_are_refused() {
+    let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
+    let (text, kin) = small_kinematics(300);
+    let (truth, feats) = (transcribed_60_to_150, plain_features);
     // Frames 60, 63, ..., 150, and one row more (153).
     for t in [31, 32] {
         let trial = trial_from_parts("T", feats(t), Some(&kin), truth(), &w.meta).unwrap();
@@ -1233,7 +1247,7 @@ fn plain_features_that_run_past_the_transcription_are_refused() {
     let view = TensorView::new(Dtype::F32, vec![61, 128], &data).unwrap();
     let bytes = safetensors::serialize(vec![("x", view)], None).unwrap();
     std::fs::write(dir.join("f.safetensors"), bytes).unwrap();
-    std::fs::write(dir.join("T.txt"), "60 120 G1\n121 150 G2\n").unwrap();
+    std::fs::write(dir.join("T.txt"), FRAMES_60_TO_150).unwrap();
     std::fs::write(dir.join("k.txt"), &text).unwrap();
     let own = |start_frame| {
         mrgnet::io::jigsaws::OwnFiles {
@@ -1257,34 +1271,14 @@ fn plain_features_that_run_past_the_transcription_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// `rows` kinematics rows of small values, as text, and parsed.
-fn small_kinematics(rows: usize) -> (String, mrgnet::io::kinematics::Kinematics) {
-    let text: String = (0..rows)
-        .map(|i| vec![format!("{}", i as f64 / 1000.0); 76].join(" ") + "\n")
-        .collect();
-    let kin = parse_kinematics("k.txt", &text, 76).unwrap();
-    (text, kin)
-}
-
 #[test]
-fn inputs_that_end_before_the_transcription_are_refused() {
+fn inputs_that_leave_part_of_the_transcription_uncovered_are_refused() {
     let w = Weights::load(&fixture("features_mrgnet_seed0.weights.safetensors")).unwrap();
     assert_eq!(w.meta.sample_stride(), 3);
     let (text, kin) = small_kinematics(300);
-    let transcription = "60 120 G1\n121 150 G2\n";
-    let truth = || {
-        let segs = mrgnet::io::transcription::parse_transcription("T.txt", transcription).unwrap();
-        Some(("T.txt".to_string(), segs))
-    };
-    let feats = |t: usize| Features {
-        path: "f.npy".into(),
-        t,
-        dim: 128,
-        data: vec![0.5; t * 128],
-        frames: None,
-    };
-    // Rows from frame 60 one every 3: 30 end at 147, within a sample of the transcription's
-    // last frame (the release's own files end up to 3 frames early), and are kept.
+    let (truth, feats) = (transcribed_60_to_150, plain_features);
+    // Rows from frame 60 one every 3: 30 end at 147, within a row's step of the
+    // transcription's last frame (the release's own files end up to 3 frames early): kept.
     let trial = trial_from_parts("T", feats(30), Some(&kin), truth(), &w.meta).unwrap();
     assert_eq!(*trial.frames.last().unwrap(), 147);
     // 29 end at 144, and would be scored as if the trial stopped there.
@@ -1315,7 +1309,7 @@ fn inputs_that_end_before_the_transcription_are_refused() {
     let pk = Weights::load(&fixture("features_pure_kin.weights.safetensors")).unwrap();
     let dir = std::env::temp_dir().join(format!("mrgnet-short-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("T.txt"), transcription).unwrap();
+    std::fs::write(dir.join("T.txt"), FRAMES_60_TO_150).unwrap();
     let own = |rows: usize| {
         let lines: Vec<&str> = text.lines().take(rows).collect();
         std::fs::write(dir.join("k.txt"), lines.join("\n")).unwrap();
