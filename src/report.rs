@@ -53,12 +53,8 @@ impl Prediction {
         let metrics = trial.score(&outputs.labels)?;
         let (frames, outputs, truth, stride, rate_hz) = match (&trial.rows, meta.upsample) {
             (Some(r), Upsample::Nearest) => {
-                // The rows' own step: features may come finer than the model's feature rate
-                // (any divisor of its sample stride), one row per 30 Hz frame, say.
-                let step = match r.frames[..] {
-                    [a, b, ..] => b - a,
-                    _ => meta.feature_stride(),
-                };
+                // The rows' own step: one row per 30 Hz frame, say.
+                let step = crate::io::jigsaws::row_step(&r.frames, meta);
                 (
                     r.frames.clone(),
                     at_rows(outputs, &r.sample_of_row),

@@ -474,6 +474,15 @@ fn features_at_samples(
     Ok((Video::Features(feats.data), fr, rows, every_row))
 }
 
+/// The step between evenly spaced rows at `frames`, or for a single row the model's feature
+/// stride. Rows may come finer than the model's feature rate (any divisor of its sample stride).
+pub fn row_step(frames: &[usize], meta: &WeightsMeta) -> usize {
+    match frames {
+        [a, b, ..] => b - a,
+        _ => meta.feature_stride(),
+    }
+}
+
 /// The first and last transcribed frames of `segs` (parsed, so never empty).
 fn transcribed_span(segs: &[Segment]) -> (usize, usize) {
     (segs[0].start, segs[segs.len() - 1].end)
@@ -494,10 +503,7 @@ fn covers_transcription(
     else {
         return Ok(());
     };
-    let step = match frames {
-        [a, b, ..] => b - a,
-        _ => meta.feature_stride(),
-    };
+    let step = row_step(frames, meta);
     let uncovered = if start.saturating_sub(first) > step {
         Some(format!(
             "start at frame {start}, {} frames after the transcription's first frame ({first})",
