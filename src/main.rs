@@ -851,6 +851,13 @@ fn stream_stdin(s: &Session) -> Result<()> {
             write_final(&mut w, meta, stride, &fin, st.samples() - 1)?;
         }
     }
+    // A logger that died before its first frame must not look like a finished stream.
+    if frame == 0 {
+        return Err(Error::file(
+            "stdin",
+            format!("no frames before the end of input ({lines} lines, all blank)"),
+        ));
+    }
     // A delayed model's last, partial group.
     let last = st.samples().saturating_sub(1);
     for fin in st.finish(s)? {
