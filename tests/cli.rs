@@ -16,6 +16,15 @@ fn mrgnet(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// Runs mrgnet, which must fail with a message holding each of `says`.
+fn refused(args: &[&str], says: &[&str]) {
+    let (ok, _, stderr) = mrgnet(args);
+    assert!(!ok, "{args:?} did not fail");
+    for s in says {
+        assert!(stderr.contains(s), "missing '{s}' in:\n{stderr}");
+    }
+}
+
 #[test]
 fn info_lists_adapters_and_limits() {
     let (ok, stdout, stderr) = mrgnet(&["info"]);
@@ -32,12 +41,9 @@ fn info_lists_adapters_and_limits() {
 
 #[test]
 fn unknown_adapter_fails_with_the_list() {
-    let (ok, _, stderr) = mrgnet(&["info", "--adapter", "nonexistent-adapter"]);
-    assert!(!ok);
-    assert!(
-        stderr.contains("no adapter matches 'nonexistent-adapter'")
-            && stderr.contains("adapters found"),
-        "{stderr}"
+    refused(
+        &["info", "--adapter", "nonexistent-adapter"],
+        &["no adapter matches 'nonexistent-adapter'", "adapters found"],
     );
 }
 
@@ -105,11 +111,9 @@ fn demo_runs_the_shipped_model_on_a_real_trial() {
 
 #[test]
 fn demo_without_data_says_where_jigsaws_comes_from() {
-    let (ok, _, stderr) = mrgnet(&["demo", "--data", "/nonexistent/jigsaws"]);
-    assert!(!ok);
-    assert!(
-        stderr.contains("no JIGSAWS Suturing data here") && stderr.contains("official layout"),
-        "{stderr}"
+    refused(
+        &["demo", "--data", "/nonexistent/jigsaws"],
+        &["no JIGSAWS Suturing data here", "official layout"],
     );
 }
 
@@ -247,21 +251,19 @@ fn predict_kinematics_only_samples_the_transcribed_frames() {
 fn predict_names_a_missing_kinematics_file() {
     let w = root().join(GOLDEN_WEIGHTS);
     let f = root().join("tests/fixtures/features_mrgnet_seed0.golden.safetensors");
-    let (ok, _, stderr) = mrgnet(&[
-        "predict",
-        "--weights",
-        w.to_str().unwrap(),
-        "--features",
-        f.to_str().unwrap(),
-        "--trial",
-        "input.video",
-        "--kinematics",
-        "/nonexistent/k.txt",
-    ]);
-    assert!(!ok);
-    assert!(
-        stderr.contains("/nonexistent/k.txt: cannot read"),
-        "{stderr}"
+    refused(
+        &[
+            "predict",
+            "--weights",
+            w.to_str().unwrap(),
+            "--features",
+            f.to_str().unwrap(),
+            "--trial",
+            "input.video",
+            "--kinematics",
+            "/nonexistent/k.txt",
+        ],
+        &["/nonexistent/k.txt: cannot read"],
     );
 }
 
@@ -270,38 +272,34 @@ fn predict_refuses_a_transcription_or_start_frame_it_would_not_use() {
     // A trial of the data folder is read with the folder's own: the user's would be ignored.
     let w = root().join(GOLDEN_WEIGHTS);
     for (flag, value) in [("--transcription", "/tmp/mine.txt"), ("--start-frame", "5")] {
-        let (ok, _, stderr) = mrgnet(&[
-            "predict",
-            "--weights",
-            w.to_str().unwrap(),
-            "--trial",
-            "Suturing_B001",
-            flag,
-            value,
-        ]);
-        assert!(!ok);
-        assert!(
-            stderr.contains(&format!("{flag} goes with your own files")),
-            "{stderr}"
+        refused(
+            &[
+                "predict",
+                "--weights",
+                w.to_str().unwrap(),
+                "--trial",
+                "Suturing_B001",
+                flag,
+                value,
+            ],
+            &[format!("{flag} goes with your own files").as_str()],
         );
     }
     // And --split, which picks the data folder's features, beside a features file of one's own.
     let f = root().join("tests/fixtures/features_mrgnet_seed0.golden.safetensors");
-    let (ok, _, stderr) = mrgnet(&[
-        "predict",
-        "--weights",
-        w.to_str().unwrap(),
-        "--features",
-        f.to_str().unwrap(),
-        "--trial",
-        "input.video",
-        "--split",
-        "2",
-    ]);
-    assert!(!ok);
-    assert!(
-        stderr.contains("--split picks the data folder's features"),
-        "{stderr}"
+    refused(
+        &[
+            "predict",
+            "--weights",
+            w.to_str().unwrap(),
+            "--features",
+            f.to_str().unwrap(),
+            "--trial",
+            "input.video",
+            "--split",
+            "2",
+        ],
+        &["--split picks the data folder's features"],
     );
 }
 
@@ -632,24 +630,19 @@ fn outputs_are_checked_before_any_work() {
     std::fs::write(&file, "x").unwrap();
     let out = file.join("sub");
     let w = root().join(GOLDEN_WEIGHTS);
-    let (ok, _, stderr) = mrgnet(&[
-        "predict",
-        "--weights",
-        w.to_str().unwrap(),
-        "--kinematics",
-        "/nonexistent/k.txt",
-        "--features",
-        "/nonexistent/f.npy",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!ok);
-    assert!(
-        stderr.contains(&format!(
-            "{}: cannot create the output folder",
-            out.display()
-        )),
-        "{stderr}"
+    refused(
+        &[
+            "predict",
+            "--weights",
+            w.to_str().unwrap(),
+            "--kinematics",
+            "/nonexistent/k.txt",
+            "--features",
+            "/nonexistent/f.npy",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &[format!("{}: cannot create the output folder", out.display()).as_str()],
     );
     std::fs::remove_file(&file).ok();
 }
@@ -720,47 +713,40 @@ fn bench_stage_reports_one_submit_and_one_read_back_per_inference() {
 #[test]
 fn stream_refuses_models_that_see_ahead_and_options_live_input_cannot_use() {
     let w = root().join(GOLDEN_WEIGHTS);
-    let (ok, _, stderr) = mrgnet(&["stream", "--stdin", "--weights", w.to_str().unwrap()]);
-    assert!(!ok);
-    assert!(
-        stderr.contains("features_mrgnet_seed0.weights.safetensors: streaming needs a causal model, this is an offline model"),
-        "{stderr}"
-    );
+    refused(&["stream", "--stdin", "--weights", w.to_str().unwrap()], &["features_mrgnet_seed0.weights.safetensors: streaming needs a causal model, this is an offline model"]);
     let s = root().join(STREAM_WEIGHTS);
     for flag in [["--split", "2"], ["--speed", "4"]] {
-        let (ok, _, stderr) = mrgnet(&[
-            "stream",
-            "--stdin",
-            "--weights",
-            s.to_str().unwrap(),
-            flag[0],
-            flag[1],
-        ]);
-        assert!(!ok);
-        assert!(
-            stderr.contains(&format!("'{} <", flag[0])) && stderr.contains("cannot be used with"),
-            "{stderr}"
+        refused(
+            &[
+                "stream",
+                "--stdin",
+                "--weights",
+                s.to_str().unwrap(),
+                flag[0],
+                flag[1],
+            ],
+            &[format!("'{} <", flag[0]).as_str(), "cannot be used with"],
         );
     }
     // A speed so slow that a sample would wait past an hour (or past what a Duration holds),
     // refused before any data is read.
     for (speed, shown) in [("1e-300", "1.000e-300"), ("1e-5", "1.000e-5")] {
-        let (ok, _, stderr) = mrgnet(&[
-            "stream",
-            "--trial",
-            "Suturing_B001",
-            "--data",
-            "/nonexistent",
-            "--weights",
-            s.to_str().unwrap(),
-            "--speed",
-            speed,
-        ]);
-        assert!(!ok);
-        assert!(
-            stderr.contains(&format!("--speed {shown} replays a sample every"))
-                && stderr.contains("give a speed of at least 2.778e-5"),
-            "{stderr}"
+        refused(
+            &[
+                "stream",
+                "--trial",
+                "Suturing_B001",
+                "--data",
+                "/nonexistent",
+                "--weights",
+                s.to_str().unwrap(),
+                "--speed",
+                speed,
+            ],
+            &[
+                format!("--speed {shown} replays a sample every").as_str(),
+                "give a speed of at least 2.778e-5",
+            ],
         );
     }
 }
