@@ -441,10 +441,15 @@ impl WeightsMeta {
             variant,
             num_classes: r.usize(m, "num_classes")?,
             causal: r.bool(m, "causal")?,
-            zero_delay: if version >= 2 {
-                r.bool(m, "zero_delay")?
-            } else {
-                false
+            // Format 2 added it: an older file that holds it was not written by a tool that knew it.
+            zero_delay: match (version, m.get("zero_delay")) {
+                (2.., _) => r.bool(m, "zero_delay")?,
+                (_, None) => false,
+                (_, Some(_)) => {
+                    return Err(r.err(format!(
+                        "'zero_delay' needs format version 2; this file is version {version}"
+                    )))
+                }
             },
             arm_lstm,
             arm_inputs,

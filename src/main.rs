@@ -98,7 +98,8 @@ enum Command {
     /// goes) and prints each gesture change as it is recognised, with its sample, time and
     /// delay; --out writes the same files as predict. --stdin reads live frames from standard input: one 30 Hz kinematics row per
     /// line (76 numbers, as in the JIGSAWS files), followed for video models by that frame's
-    /// feature vector (features-mode models only); every 3rd frame is a sample, and each final
+    /// feature vector (features-mode models only); every k-th frame is a sample (k = 3 for a 10 Hz
+    /// model, 9 for one at 3.3 Hz), and each final
     /// label is written to standard output as one JSON line (sample, frame, time_s, gesture,
     /// label, probs, and delay: how many samples after its own it became final). A malformed line (wrong count of
     /// numbers, NaN or infinity, a value beyond f32, over 1 MiB) STOPS the stream with an error

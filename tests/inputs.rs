@@ -285,6 +285,17 @@ fn bad_metadata_is_refused() {
         }));
         assert!(e.contains(want), "{e}");
     }
+    // Nor zero delay, which version 2 added: read as an ordinary causal model, it would run
+    // another model than the one trained.
+    let e = load_err(&edited(|_, m| {
+        let with = "\"variant\": \"mrgnet\", \"zero_delay\": true,";
+        let v = m["mrgnet"].replace("\"variant\": \"mrgnet\",", with);
+        m.insert("mrgnet".into(), v);
+    }));
+    assert!(
+        e.contains("'zero_delay' needs format version 2; this file is version 1"),
+        "{e}"
+    );
     for (value, version, want) in [
         (
             "phases",

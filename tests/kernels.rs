@@ -459,18 +459,23 @@ fn run_lstm(
 fn lstm_matches_reference() {
     let mut rng = Rng::new(8);
     // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3 with a given state, odd H, and
-    // T = 1100, which spans several recurrent dispatches (steps_per_dispatch(64) = 227).
+    // T = 1100, which spans several recurrent dispatches (steps_per_dispatch(64) = 227), and
+    // H = 512 over 200 steps: 8 gate rows a thread, so 3 steps a dispatch (lavapipe stopped
+    // invocations short when the chunks were sized for one row a thread).
     for &(t, b, i, h, with_init) in &[
         (40, 1, 13, 64, false),
         (1, 3, 13, 64, true),
         (25, 3, 7, 5, true),
         (9, 2, 64, 130, false),
         (1100, 2, 13, 64, true),
+        (200, 1, 13, 512, false),
     ] {
         let x = rng.vec(t * b * i);
+        // Recurrent weights shrink with H so that wide layers' gates do not all saturate.
+        let scale = 0.4 * (64.0 / h as f32).sqrt().min(1.0);
         let (w_ih, w_hh, b_ih, b_hh) = (
             rng.vec_scaled(4 * h * i, 0.4),
-            rng.vec_scaled(4 * h * h, 0.4),
+            rng.vec_scaled(4 * h * h, scale),
             rng.vec(4 * h),
             rng.vec(4 * h),
         );
@@ -483,6 +488,52 @@ fn lstm_matches_reference() {
         assert_close(&format!("{what} h_n"), &got[1], &hn, TOL);
         assert_close(&format!("{what} c_n"), &got[2], &cn, TOL);
     }
+}
+
+#[test]
+fn lstm_dispatches_stay_within_the_iteration_budget() {
+    use lstm::{iterations_per_step, steps_per_dispatch, ITERATIONS_PER_DISPATCH};
+    for h in 1..=1024 {
+        let (steps, per_step) = (steps_per_dispatch(h), iterations_per_step(h));
+        if per_step <= ITERATIONS_PER_DISPATCH {
+            assert!(
+                steps * per_step <= ITERATIONS_PER_DISPATCH,
+                "H={h}: {steps} steps"
+            );
+        }
+    }
+    assert_eq!(steps_per_dispatch(64), 227);
+    assert_eq!(steps_per_dispatch(512), 3);
+    // A layer whose one step is over the budget is refused before anything is recorded.
+    let h = 1100;
+    let lw = LstmWeights::upload(
+        ctx(),
+        "wide",
+        1,
+        h,
+        &vec![0.0; 4 * h],
+        &vec![0.0; 4 * h * h],
+        &vec![0.0; 4 * h],
+        &vec![0.0; 4 * h],
+    )
+    .unwrap();
+    let mut rec = Recorder::new(ctx());
+    let e = lstm::lstm(
+        &mut rec,
+        &lw,
+        &upload("x", &[2, 1, 1], &[0.0; 2]),
+        None,
+        &poisoned("gates", &[2, 1, 4 * h]),
+        &poisoned("y", &[2, 1, h]),
+        &poisoned("hn", &[1, h]),
+        &poisoned("cn", &[1, h]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("an LSTM with hidden size 1100: one recurrent step is 19944 loop iterations"),
+        "{e}"
+    );
 }
 
 #[test]

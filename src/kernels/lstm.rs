@@ -30,10 +30,16 @@ pub const RECURRENT_WG: u32 = 256;
 /// ~2 s. A quarter of what lavapipe allowed leaves a margin.
 pub const ITERATIONS_PER_DISPATCH: usize = 16_384;
 
-/// Steps per recurrent dispatch for hidden size `h`: each step runs about `h + 8` iterations
-/// (the gate dot products plus the loops around them).
+/// Loop iterations one invocation runs per recurrent step for hidden size `h`: each of its
+/// `ceil(4h / RECURRENT_WG)` gate rows is a dot product of `h`, plus the loops around them.
+pub fn iterations_per_step(h: usize) -> usize {
+    (4 * h).div_ceil(RECURRENT_WG as usize) * (h + 8)
+}
+
+/// Steps per recurrent dispatch for hidden size `h`, so that no invocation runs past
+/// [`ITERATIONS_PER_DISPATCH`].
 pub fn steps_per_dispatch(h: usize) -> usize {
-    (ITERATIONS_PER_DISPATCH / (h + 8)).max(1)
+    (ITERATIONS_PER_DISPATCH / iterations_per_step(h)).max(1)
 }
 
 /// One layer's weights in PyTorch's layout, gates ordered i, f, g, o.
@@ -114,7 +120,19 @@ pub fn lstm(
         expect(op, h0, &[b, h])?;
         expect(op, c0, &[b, h])?;
     }
+    // Chunking cannot split a step: a wider layer would run past the budget in one step.
+    let per_step = iterations_per_step(h);
+    if per_step > ITERATIONS_PER_DISPATCH {
+        return Err(Error::shape(
+            op,
+            format!(
+                "an LSTM with hidden size {h}: one recurrent step is {per_step} loop iterations \
+                 of one invocation, over the {ITERATIONS_PER_DISPATCH} a dispatch may run"
+            ),
+        ));
+    }
     let limits = &rec.ctx().limits;
+    // `shaders/lstm.wgsl`'s workgroup arrays: gates (4 HID), h and c (HID each), as f32.
     let shared = (6 * h * 4) as u64;
     if shared > limits.max_compute_workgroup_storage_size as u64 {
         return Err(Error::TooLarge {
