@@ -387,7 +387,8 @@ type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Option<Vec<f32>>)
 /// takes, and the frames of their samples. Rows have their own frame numbers, or without them
 /// one every feature stride from `first` (the model's feature rate; `first_given`: the user's
 /// --start-frame), none past the transcription's end (`span`, its first and last frames; rows
-/// past it are dropped) nor past `MAX_FRAME`, so the frame arithmetic cannot overflow. Where
+/// outside it are dropped, whether numbered or placed) nor past
+/// `MAX_FRAME`, so the frame arithmetic cannot overflow. Where
 /// the model takes only some rows, also the frames of all of them, to score at. Rows placed at
 /// the transcription's first frame by default that run on well past its last are refused: they
 /// most likely start before it, and would be read against the wrong kinematics and labels; so
@@ -409,6 +410,7 @@ fn features_at_samples(
         )));
     }
     let last = span.map(|(_, e)| e);
+    let in_file = feats.t;
     if feats.frames.is_none() {
         let step = meta.feature_stride();
         // In u64: in a 32-bit usize the product itself could overflow.
@@ -444,6 +446,32 @@ fn features_at_samples(
         feats.data.truncate(fr.len() * feats.dim);
         feats.t = fr.len();
         feats.frames = Some(fr);
+    }
+    // Rows may come from a whole video of which only part is transcribed (with frame numbers,
+    // or placed by --start-frame): the rows outside it are dropped.
+    if let (Some((a, e)), Some(fr)) = (span, &mut feats.frames) {
+        let (lo, hi) = (
+            fr.partition_point(|&f| f < a),
+            fr.partition_point(|&f| f <= e),
+        );
+        if lo == hi {
+            let rows = match (fr.first(), fr.last()) {
+                (Some(s), Some(l)) => format!("frames {s} to {l}"),
+                _ => format!("from frame {first}"),
+            };
+            return Err(Error::file(
+                &feats.path,
+                format!(
+                    "none of its {in_file} rows ({rows}) lies within the transcription's \
+                     frames {a} to {e}"
+                ),
+            ));
+        }
+        fr.truncate(hi);
+        fr.drain(..lo);
+        feats.data.truncate(hi * feats.dim);
+        feats.data.drain(..lo * feats.dim);
+        feats.t = hi - lo;
     }
     let all = feats
         .frames
@@ -734,6 +762,56 @@ mod tests {
         // Looking for the fold that tests a trial reports it too, rather than "no fold".
         assert_eq!(ds.split_of("Suturing_C001").unwrap_err().to_string(), want);
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn rows_with_frame_numbers_outside_the_transcription_are_dropped() {
+        // A whole video's rows (frames 1, 4, ..., 58) of which frames 4 to 30 are transcribed.
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/features_mrgnet_seed0.weights.safetensors");
+        let meta = Weights::load(&p).unwrap().meta;
+        let dim = meta.model.feature_dim;
+        let feats = |frames: Vec<usize>| Features {
+            path: "f.safetensors".into(),
+            t: frames.len(),
+            dim,
+            data: (0..frames.len() * dim).map(|i| (i / dim) as f32).collect(),
+            frames: Some(frames),
+        };
+        let row = vec!["0.5"; 76].join(" ");
+        let kin = crate::io::kinematics::parse_kinematics("k.txt", &vec![row; 70].join("\n"), 76)
+            .unwrap();
+        let segs =
+            crate::io::transcription::parse_transcription("t.txt", "4 20 G1\n21 30 G2\n").unwrap();
+        let truth = || Some(("t.txt".into(), segs.clone()));
+        let whole: Vec<usize> = (0..20).map(|i| 1 + 3 * i).collect();
+        let t = trial_from_parts("T", feats(whole), Some(&kin), truth(), &meta).unwrap();
+        assert_eq!(t.frames, vec![4, 7, 10, 13, 16, 19, 22, 25, 28]);
+        // The first row kept is the video's second (frame 4), the last its ninth.
+        let Some(Video::Features(v)) = &t.inputs.video else {
+            panic!("features")
+        };
+        assert_eq!((v[0], v[v.len() - 1]), (1.0, 9.0));
+        // Rows placed by --start-frame before the transcription lose the same rows.
+        let mut placed = feats(vec![0; 20]);
+        placed.frames = None;
+        let span = Some(transcribed_span(&segs));
+        let (_, fr, _, _) = features_at_samples(placed.clone(), 1, true, span, &meta).unwrap();
+        assert_eq!(fr, t.frames);
+        // Rows that miss the transcription altogether are refused, naming the file.
+        let late: Vec<usize> = (40..50).collect();
+        let e = trial_from_parts("T", feats(late), Some(&kin), truth(), &meta).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "f.safetensors: none of its 10 rows (frames 40 to 49) lies within the \
+             transcription's frames 4 to 30"
+        );
+        let e = features_at_samples(placed, 40, true, span, &meta).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "f.safetensors: none of its 20 rows (from frame 40) lies within the \
+             transcription's frames 4 to 30"
+        );
     }
 
     #[test]
