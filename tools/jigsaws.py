@@ -68,12 +68,16 @@ def kinematics_path(root: Path, trial: str, task: str = "Suturing") -> Path:
 
 def read_kinematics(path: Path) -> np.ndarray:
     """All rows of a 76-column kinematics file (plain or gzip) as float64 ``[frames, 76]``."""
-    rows = []
+    rows, blank = [], None
     with _open_text(Path(path)) as f:
         for n, line in enumerate(f, 1):
             parts = line.split()
             if not parts:
+                blank = blank or n
                 continue
+            if blank:
+                # Row i is frame i: a gap would shift every row after it.
+                raise DataError(f"{path}:{blank}: a blank line before more rows: each row is a 30 Hz frame, so the rows after it would be read a frame off")
             if len(parts) != KIN_COLUMNS:
                 raise DataError(f"{path}:{n}: {len(parts)} columns, expected {KIN_COLUMNS}")
             try:

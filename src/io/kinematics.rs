@@ -31,17 +31,30 @@ impl Kinematics {
 
 pub use crate::io::read::{decode_text, read_text};
 
-/// Parse kinematics text; every row must have `columns` finite numbers.
+/// Parse kinematics text; every row must have `columns` finite numbers. Blank lines may only
+/// end the file: row i is frame i, so a gap would shift every row after it.
 pub fn parse_kinematics(path: &str, text: &str, columns: usize) -> Result<Kinematics> {
     let mut rows = Vec::new();
+    let mut blank = None;
     for (n, line) in text.lines().enumerate() {
         let at = || format!("{path}:{}", n + 1);
+        if line.trim().is_empty() {
+            blank = blank.or(Some(n + 1));
+            continue;
+        }
+        if let Some(b) = blank {
+            return Err(Error::file(
+                format!("{path}:{b}"),
+                "a blank line before more rows: each row is a 30 Hz frame, so the rows after \
+                 it would be read a frame off",
+            ));
+        }
         let before = rows.len();
         for tok in line.split_whitespace() {
             rows.push(parse_value(tok, at)?);
         }
         let got = rows.len() - before;
-        if got != 0 && got != columns {
+        if got != columns {
             return Err(Error::file(
                 at(),
                 format!("{got} columns, expected {columns} (JIGSAWS kinematics have 76)"),
@@ -315,5 +328,18 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("no kinematics rows"));
+        // Blank lines may end the file, but not stand between rows (nor before the first).
+        let kin = parse_kinematics("k.txt", &format!("{row}\n{row}\n\n \n"), 76).unwrap();
+        assert_eq!(kin.len(), 2);
+        for text in [format!("{row}\n\n  \n{row}\n"), format!("\n{row}\n")] {
+            let err = parse_kinematics("k.txt", &text, 76)
+                .unwrap_err()
+                .to_string();
+            let line = if text.starts_with('\n') { 1 } else { 2 };
+            assert!(
+                err.starts_with(&format!("k.txt:{line}: a blank line before more rows")),
+                "{err}"
+            );
+        }
     }
 }

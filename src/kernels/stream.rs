@@ -65,6 +65,13 @@ pub fn step_weight(rec: &mut Recorder, weight: &Tensor, name: &str) -> Result<St
     Ok(StepWeight { tensor, cin })
 }
 
+/// `conv_step` and `pool_step` index by `gid.x` alone, so their workgroups form one row, which
+/// `Recorder::dispatch` checks against the adapter's per-dimension limit (rather than folding
+/// it into a second dimension the shaders would not read).
+fn one_row(workgroups: u64) -> [u32; 3] {
+    [u32::try_from(workgroups).unwrap_or(u32::MAX), 1, 1]
+}
+
 /// Where a convolution step reads: `ring [ring_len, padded(cin)]` holds the source stream by
 /// `index % ring_len`; the convolution's input at `j` is source `j / up`; `newest` is the
 /// input index this step ends at.
@@ -141,7 +148,7 @@ pub fn conv_step(
         out_offset: dim(op, out_offset)?,
         ..Default::default()
     };
-    let grid = grid_1d(rec.ctx(), groups(cout, WG))?;
+    let grid = one_row(groups(cout, WG));
     rec.dispatch(
         &spec,
         &params,
@@ -191,6 +198,6 @@ pub fn pool_step(
         b: dim(op, b)?,
         ..Default::default()
     };
-    let grid = grid_1d(rec.ctx(), groups(channels, WG))?;
+    let grid = one_row(groups(channels, WG));
     rec.dispatch(&spec, &params, &[pair, out], grid, channels as u64)
 }

@@ -70,6 +70,12 @@ def test_kinematics_errors_name_file_and_line(tmp_path):
     p.write_text("")
     with pytest.raises(jigsaws.DataError, match="no kinematics rows"):
         jigsaws.read_kinematics(p)
+    # Blank lines may end the file, but a gap between rows would shift every row after it.
+    p.write_text(good + "\n" + good + "\n\n \n")
+    assert jigsaws.read_kinematics(p).shape == (2, 76)
+    p.write_text(good + "\n\n" + good + "\n")
+    with pytest.raises(jigsaws.DataError, match=r"n.txt:2: a blank line before more rows"):
+        jigsaws.read_kinematics(p)
 
 
 def test_transcription_errors(tmp_path):
