@@ -504,7 +504,8 @@ fn lstm_dispatches_stay_within_the_iteration_budget() {
     }
     assert_eq!(steps_per_dispatch(64), 227);
     assert_eq!(steps_per_dispatch(512), 3);
-    // A layer whose one step is over the budget is refused before anything is recorded.
+    // A layer whose one step is over the budget is refused before anything is recorded (on an
+    // adapter with the workgroup memory to hold its state; on others that is refused first).
     let h = 1100;
     let lw = LstmWeights::upload(
         ctx(),
@@ -530,10 +531,12 @@ fn lstm_dispatches_stay_within_the_iteration_budget() {
     )
     .unwrap_err()
     .to_string();
-    assert!(
-        e.contains("an LSTM with hidden size 1100: one recurrent step is 19944 loop iterations"),
-        "{e}"
-    );
+    let fits = 6 * h * 4 <= ctx().limits.max_compute_workgroup_storage_size as usize;
+    let want = match fits {
+        true => "an LSTM with hidden size 1100: one recurrent step is 19944 loop iterations",
+        false => "max_compute_workgroup_storage_size",
+    };
+    assert!(e.contains(want), "{e}");
 }
 
 #[test]

@@ -120,17 +120,6 @@ pub fn lstm(
         expect(op, h0, &[b, h])?;
         expect(op, c0, &[b, h])?;
     }
-    // Chunking cannot split a step: a wider layer would run past the budget in one step.
-    let per_step = iterations_per_step(h);
-    if per_step > ITERATIONS_PER_DISPATCH {
-        return Err(Error::shape(
-            op,
-            format!(
-                "an LSTM with hidden size {h}: one recurrent step is {per_step} loop iterations \
-                 of one invocation, over the {ITERATIONS_PER_DISPATCH} a dispatch may run"
-            ),
-        ));
-    }
     let limits = &rec.ctx().limits;
     // `shaders/lstm.wgsl`'s workgroup arrays: gates (4 HID), h and c (HID each), as f32.
     let shared = (6 * h * 4) as u64;
@@ -149,6 +138,17 @@ pub fn lstm(
             limit: limits.max_compute_workgroups_per_dimension as u64,
             limit_name: "max_compute_workgroups_per_dimension",
         });
+    }
+    // Chunking cannot split a step: a wider layer would run past the budget in one step.
+    let per_step = iterations_per_step(h);
+    if per_step > ITERATIONS_PER_DISPATCH {
+        return Err(Error::shape(
+            op,
+            format!(
+                "an LSTM with hidden size {h}: one recurrent step is {per_step} loop iterations \
+                 of one invocation, over the {ITERATIONS_PER_DISPATCH} a dispatch may run"
+            ),
+        ));
     }
     matmul::linear(
         rec,
