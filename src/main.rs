@@ -104,6 +104,8 @@ enum Command {
     /// label, probs, and delay: how many samples after its own it became final). A malformed line (wrong count of
     /// numbers, NaN or infinity, a value beyond f32, over 1 MiB) STOPS the stream with an error
     /// naming the line (exit code 1); every label recognised before it has already been written.
+    /// Blank lines are skipped (a logger's keep-alives), and an input with no frame at all is an
+    /// error.
     Stream(StreamArgs),
     /// Benchmarks on the chosen adapter.
     Bench {
@@ -153,9 +155,11 @@ struct PredictArgs {
     /// Ground truth (`start end G#`), for metrics and the ribbon's top band.
     #[arg(long)]
     transcription: Option<PathBuf>,
-    /// 30 Hz frame of the first sample when the features carry no frame numbers (default: the
-    /// transcription's first frame, else 0; rows placed so that run well past the
-    /// transcription's last frame are refused, as they most likely start earlier).
+    /// 30 Hz frame of the first row when the features carry no frame numbers, or of the first
+    /// frame or kinematics row taken without features (default: the transcription's first
+    /// frame, else 0). Rows before the transcription's first frame or past its last are dropped;
+    /// rows placed by default that run well past its last are refused, as they most likely
+    /// start earlier.
     #[arg(long)]
     start_frame: Option<usize>,
     /// Output folder (default out/<trial>).
@@ -854,9 +858,13 @@ fn stream_stdin(s: &Session) -> Result<()> {
     }
     // A logger that died before its first frame must not look like a finished stream.
     if frame == 0 {
+        let read = match lines {
+            0 => "no lines".to_string(),
+            n => format!("{n} lines, all blank"),
+        };
         return Err(Error::file(
             "stdin",
-            format!("no frames before the end of input ({lines} lines, all blank)"),
+            format!("no frames before the end of input ({read})"),
         ));
     }
     // A delayed model's last, partial group.

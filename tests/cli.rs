@@ -610,14 +610,14 @@ fn stream_from_stdin_gives_a_delayed_models_last_group_at_the_end_of_input() {
         .collect();
     assert_eq!(field("delay"), want, "{stdout}");
     // An input that ends before its first frame is an error, not an empty, finished stream.
-    for empty in ["", "\n  \n"] {
+    for (empty, read) in [("", "(no lines)"), ("\n  \n", "(2 lines, all blank)")] {
         let (ok, stdout, stderr) = stream_stdin_with(
             "tests/fixtures/features_mrgnet_causal.weights.safetensors",
             empty,
         );
         assert!(!ok && stdout.is_empty(), "{stdout}");
         assert!(
-            stderr.contains("stdin: no frames before the end of input"),
+            stderr.contains(&format!("stdin: no frames before the end of input {read}")),
             "{stderr}"
         );
     }

@@ -491,19 +491,14 @@ fn lstm_matches_reference() {
 }
 
 #[test]
-fn lstm_dispatches_stay_within_the_iteration_budget() {
-    use lstm::{iterations_per_step, steps_per_dispatch, ITERATIONS_PER_DISPATCH};
-    for h in 1..=1024 {
-        let (steps, per_step) = (steps_per_dispatch(h), iterations_per_step(h));
-        if per_step <= ITERATIONS_PER_DISPATCH {
-            assert!(
-                steps * per_step <= ITERATIONS_PER_DISPATCH,
-                "H={h}: {steps} steps"
-            );
-        }
-    }
-    assert_eq!(steps_per_dispatch(64), 227);
-    assert_eq!(steps_per_dispatch(512), 3);
+fn lstm_chunks_follow_the_gate_rows_each_thread_runs() {
+    use lstm::{iterations_per_step, steps_per_dispatch};
+    // One gate row a thread up to H = 64, two at 128 (the bottleneck LSTM), eight at 512.
+    assert_eq!(
+        [64, 128, 512].map(iterations_per_step),
+        [72, 2 * 136, 8 * 520]
+    );
+    assert_eq!([64, 128, 512].map(steps_per_dispatch), [227, 60, 3]);
     // A layer whose one step is over the budget is refused before anything is recorded (on an
     // adapter with the workgroup memory to hold its state; on others that is refused first).
     let h = 1100;

@@ -16,7 +16,8 @@ from .model import ModelConfig, MRGNet
 SOURCE_RATE_HZ = 30
 
 FORMAT = "mrgnet-weights"
-# 2 added model.zero_delay; a version-1 file is read as zero_delay false. 3 added
+# 2 added model.zero_delay; a version-1 file is read as zero_delay false (and refused if it
+# holds one). 3 added
 # model.arm_lstm "bottleneck"; a file without arm_lstm is read as "parallel". 4 added
 # model.arm_inputs other than "euler" and `upsample` other than "hold" (files without them read
 # as those). A file gets the lowest version that holds it, so engines that read only 2 still
@@ -173,7 +174,9 @@ def read_config(path: Path) -> dict:
     # `type is int`: JSON's true or 1.0 equal 1 in Python, but the engine refuses them.
     if cfg.get("format") != FORMAT or type(cfg.get("version")) is not int or cfg["version"] not in READS:
         raise ValueError(f"{path}: format {cfg.get('format')} v{cfg.get('version')}, expected {FORMAT} v{' or v'.join(map(str, READS))}")
-    # As the engine reads it: the bottleneck came with version 3.
+    # As the engine reads them: zero delay came with version 2, the bottleneck with version 3.
+    if "zero_delay" in cfg.get("model", {}) and cfg["version"] < 2:
+        raise ValueError(f"{path}: 'zero_delay' needs format version 2; this file is version {cfg['version']}")
     if cfg.get("model", {}).get("arm_lstm") == "bottleneck" and cfg["version"] < 3:
         raise ValueError(f"{path}: arm_lstm {cfg['model']['arm_lstm']!r} needs format version 3; this file is version {cfg['version']}")
     for what, value, default in (("arm_inputs", cfg.get("model", {}).get("arm_inputs", "euler"), "euler"), ("upsample", cfg.get("upsample", "hold"), "hold")):

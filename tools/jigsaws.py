@@ -254,6 +254,12 @@ def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str =
         raise DataError(f"trial {name}: not in this fold's features file")
     video, frames = feats[name]
     segs = read_transcription(transcription_path(root, name, task))
+    # As the engine reads them: rows outside the transcription (a whole video's, of which part is
+    # transcribed) are dropped; the release's rows all lie within it.
+    inside = (frames >= segs[0][0]) & (frames <= segs[-1][1])
+    if not inside.any():
+        raise DataError(f"trial {name}: none of its {len(frames)} feature rows (frames {int(frames[0])} to {int(frames[-1])}) lies within the transcription's frames {segs[0][0]} to {segs[-1][1]}")
+    video, frames = video[inside], frames[inside]
     labels = labels_at(segs, frames, vocab, str(transcription_path(root, name, task)))
     left = right = None
     try:

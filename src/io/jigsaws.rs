@@ -255,7 +255,8 @@ pub struct OwnFiles {
     pub frames_dir: Option<PathBuf>,
     /// `start end G#` lines.
     pub transcription: Option<PathBuf>,
-    /// The 30 Hz frame of the first sample when the features carry no frame numbers.
+    /// The 30 Hz frame of the first row when the features carry no frame numbers (and of the
+    /// first frame or kinematics row taken without features).
     pub start_frame: Option<usize>,
 }
 
@@ -279,10 +280,10 @@ impl OwnFiles {
             .unwrap_or_else(|| "trial".into())
     }
 
-    /// Align the files at the model's sample rate. Without frame numbers in the features,
-    /// samples start at `start_frame` (default: the transcription's first frame, else 0) and
-    /// stop at the transcription's last frame, as JIGSAWS annotates only part of each
-    /// recording.
+    /// Align the files at the model's sample rate. Without frame numbers in the features, rows
+    /// are placed from `start_frame` (default: the transcription's first frame, else 0); rows
+    /// before the transcription's first frame or past its last are dropped, as JIGSAWS
+    /// annotates only part of each recording.
     pub fn load(&self, meta: &WeightsMeta) -> Result<Trial> {
         let segs = self
             .transcription
@@ -312,7 +313,7 @@ impl OwnFiles {
             }
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
-                let (fr, rows) = frames_at_samples(first, n, last, meta);
+                let (fr, rows) = frames_at_samples(first_in_span(first, span, meta), n, last, meta);
                 let all = rows.as_deref().unwrap_or(&fr);
                 covers_transcription(&dir.display().to_string(), "its frames", all, span, meta)?;
                 let frames = load_frames(dir, &fr, meta.model.image_size)?;
@@ -337,7 +338,8 @@ impl OwnFiles {
         let (frames, rows, every_row) = match (sample_frames, &kin) {
             (Some(fr), _) => fr,
             (None, Some(k)) => {
-                let (fr, rows) = frames_at_samples(first, k.len(), last, meta);
+                let (fr, rows) =
+                    frames_at_samples(first_in_span(first, span, meta), k.len(), last, meta);
                 let all = rows.as_deref().unwrap_or(&fr);
                 covers_transcription(&k.path, "its rows", all, span, meta)?;
                 (fr, rows, None)
@@ -591,6 +593,18 @@ pub fn nearest_samples(samples: &[usize], rows: &[usize]) -> Vec<usize> {
 
 /// Sample frames from `first` to `end` (exclusive) at the model's rate, and where that is below
 /// its feature rate, the frames of every feature row too (to score at), none past `last`.
+/// The first of the frames `first`, `first + step`, ... (the model's feature stride) that is not
+/// before the transcription's first frame: frames and kinematics rows placed before it are
+/// dropped, as features' rows are (`features_at_samples`).
+fn first_in_span(first: usize, span: Option<(usize, usize)>, meta: &WeightsMeta) -> usize {
+    match span {
+        Some((a, _)) if first < a => {
+            first + (a - first).div_ceil(meta.feature_stride()) * meta.feature_stride()
+        }
+        _ => first,
+    }
+}
+
 fn frames_at_samples(
     first: usize,
     end: usize,
@@ -796,8 +810,12 @@ mod tests {
         let mut placed = feats(vec![0; 20]);
         placed.frames = None;
         let span = Some(transcribed_span(&segs));
-        let (_, fr, _, _) = features_at_samples(placed.clone(), 1, true, span, &meta).unwrap();
+        let (video, fr, _, _) = features_at_samples(placed.clone(), 1, true, span, &meta).unwrap();
         assert_eq!(fr, t.frames);
+        let Video::Features(v) = video else {
+            panic!("features")
+        };
+        assert_eq!((v[0], v[v.len() - 1]), (1.0, 9.0));
         // Rows that miss the transcription altogether are refused, naming the file.
         let late: Vec<usize> = (40..50).collect();
         let e = trial_from_parts("T", feats(late), Some(&kin), truth(), &meta).unwrap_err();
@@ -1057,6 +1075,15 @@ mod tests {
         let s = t.rows.as_ref().unwrap();
         assert_eq!(s.sample_of_row, [0, 0, 0, 1, 1, 1, 2, 2, 2]);
         assert_eq!(s.truth.as_ref().map(Vec::len), Some(9));
+        // Rows placed by --start-frame before the transcription are dropped, on the grid it set.
+        let early = OwnFiles {
+            start_frame: Some(2),
+            ..files.clone()
+        };
+        assert_eq!(
+            early.load(&meta).unwrap().frames,
+            vec![5, 8, 11, 14, 17, 20, 23, 26, 29]
+        );
         // --start-frame moves the first sample; without a transcription the rows set the end.
         let later = OwnFiles {
             kinematics: Some(kin),

@@ -34,6 +34,21 @@ def test_fold_1_loads_aligned_modalities():
 
 
 @needs_data
+def test_feature_rows_outside_the_transcription_are_dropped_as_the_engine_drops_them():
+    vocab = jigsaws.vocabulary(ROOT)
+    feats = jigsaws.load_features(ROOT, 1)
+    t = jigsaws.load_trial(ROOT, "Suturing_B001", feats, vocab)
+    video, frames = feats["Suturing_B001"]
+    # A whole video's rows: one before the transcription's first frame (80), two past its last.
+    wider = {"Suturing_B001": (np.concatenate([video[:1], video, video[:2]]), np.concatenate([[77], frames, frames[-1] + [3, 6]]))}
+    w = jigsaws.load_trial(ROOT, "Suturing_B001", wider, vocab)
+    assert np.array_equal(w.frames, t.frames) and np.array_equal(w.video, t.video) and np.array_equal(w.left, t.left)
+    late = {"Suturing_B001": (video[:2], np.array([900000, 900003]))}
+    with pytest.raises(jigsaws.DataError, match=r"none of its 2 feature rows \(frames 900000 to 900003\) lies within"):
+        jigsaws.load_trial(ROOT, "Suturing_B001", late, vocab)
+
+
+@needs_data
 def test_a_centred_trial_is_centred_over_every_feature_row_before_any_stride():
     vocab = jigsaws.vocabulary(ROOT)
     feats = jigsaws.load_features(ROOT, 1)

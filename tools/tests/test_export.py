@@ -49,6 +49,20 @@ def test_a_bottleneck_model_under_an_older_version_is_refused(tmp_path):
         export.read_config(p)
 
 
+def test_zero_delay_in_a_version_1_file_is_refused_as_the_engine_refuses_it(tmp_path):
+    import json
+
+    from safetensors.torch import load_file, save_file
+
+    cfg = ModelConfig(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3, causal=True, zero_delay=True)
+    p = tmp_path / "w.safetensors"
+    export.save(MRGNet(cfg), p, ["G1", "G2", "G3"], None)
+    meta = json.loads(export.metadata(cfg, ["G1", "G2", "G3"], None)["mrgnet"]) | {"version": 1}
+    save_file(load_file(str(p)), str(p), metadata={"mrgnet": json.dumps(meta)})
+    with pytest.raises(ValueError, match="'zero_delay' needs format version 2; this file is version 1"):
+        export.read_config(p)
+
+
 @pytest.mark.parametrize("version", [True, 1.0, "2"])
 def test_a_version_that_is_not_an_integer_is_refused_as_the_engine_refuses_it(tmp_path, version):
     import json
