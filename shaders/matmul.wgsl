@@ -2,8 +2,8 @@
 // B is W^T for a PyTorch Linear weight W[N, K] (TRANS_B) or a plain [K, N] matrix.
 //
 // main: tiled, a TM x TN output tile per workgroup. gemv: one invocation per output, for the
-// few-row products of a stream (M up to GEMV_MAX_ROWS, src/kernels/matmul.rs), where a 64-row tile would compute 64 rows to keep
-// one (on a software adapter, 4.8 ms for a 1 x 192 x 10 head).
+// few-row products of a stream (M up to GEMV_MAX_ROWS in src/kernels/matmul.rs), where a 64-row
+// tile would compute 64 rows to keep one (on a software adapter, 4.8 ms for a 1 x 192 x 10 head).
 //
 // Prepended by the Rust wrapper (src/kernels/matmul.rs): TM, TN, TK (tile sizes), WG_X, WG_Y
 // (workgroup shape), RM = TM / WG_Y and RN = TN / WG_X (outputs per thread), GEMV_WG, TRANS_B,

@@ -259,7 +259,8 @@ def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str =
     inside = (frames >= segs[0][0]) & (frames <= segs[-1][1])
     if not inside.any():
         raise DataError(f"trial {name}: none of its {len(frames)} feature rows (frames {int(frames[0])} to {int(frames[-1])}) lies within the transcription's frames {segs[0][0]} to {segs[-1][1]}")
-    video, frames = video[inside], frames[inside]
+    if not inside.all():
+        video, frames = video[inside], frames[inside]
     labels = labels_at(segs, frames, vocab, str(transcription_path(root, name, task)))
     left = right = None
     try:

@@ -388,10 +388,9 @@ type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Option<Vec<f32>>)
 /// Features checked against the model (their size, and their frame numbers' step), the rows it
 /// takes, and the frames of their samples. Rows have their own frame numbers, or without them
 /// one every feature stride from `first` (the model's feature rate; `first_given`: the user's
-/// --start-frame), none past the transcription's end (`span`, its first and last frames; rows
-/// outside it are dropped, whether numbered or placed) nor past
-/// `MAX_FRAME`, so the frame arithmetic cannot overflow. Where
-/// the model takes only some rows, also the frames of all of them, to score at. Rows placed at
+/// --start-frame), none outside the transcription (`span`, its first and last frames; rows
+/// outside it are dropped, whether numbered or placed) nor past `MAX_FRAME`, so the frame
+/// arithmetic cannot overflow. Where the model takes only some rows, also the frames of all of them, to score at. Rows placed at
 /// the transcription's first frame by default that run on well past its last are refused: they
 /// most likely start before it, and would be read against the wrong kinematics and labels; so
 /// are rows that leave part of the transcription uncovered (`covers_transcription`). With
@@ -591,8 +590,6 @@ pub fn nearest_samples(samples: &[usize], rows: &[usize]) -> Vec<usize> {
         .collect()
 }
 
-/// Sample frames from `first` to `end` (exclusive) at the model's rate, and where that is below
-/// its feature rate, the frames of every feature row too (to score at), none past `last`.
 /// The first of the frames `first`, `first + step`, ... (the model's feature stride) that is not
 /// before the transcription's first frame: frames and kinematics rows placed before it are
 /// dropped, as features' rows are (`features_at_samples`).
@@ -605,6 +602,8 @@ fn first_in_span(first: usize, span: Option<(usize, usize)>, meta: &WeightsMeta)
     }
 }
 
+/// Sample frames from `first` to `end` (exclusive) at the model's rate, and where that is below
+/// its feature rate, the frames of every feature row too (to score at), none past `last`.
 fn frames_at_samples(
     first: usize,
     end: usize,

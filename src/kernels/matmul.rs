@@ -8,8 +8,8 @@ use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 /// Products of at most this many rows take `gemv` (an invocation per output), the rest the
 /// tiled kernel: a zero-delay stream's head, LSTM input and graph messages have 1 to 3 rows (a
-/// delayed stream's group of 8 takes the tiled kernel), and a
-/// 1 x 192 x 10 head ran 4.8 ms tiled on a software adapter.
+/// delayed stream's group of 8 takes the tiled kernel), and a 1 x 192 x 10 head ran 4.8 ms
+/// tiled on a software adapter.
 pub const GEMV_MAX_ROWS: usize = 4;
 const GEMV_WG: u32 = 64;
 
