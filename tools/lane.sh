@@ -9,6 +9,8 @@
 # commits results/ (records and queue) and nothing else, so one fold per line keeps each fold.
 # A line cut off stays in the committed queue (taken lines leave it in the commit after its
 # own, or with the claim, whichever is committed first), so a clean clone runs it again.
+# Two lanes whose lines need the same run (ensembles scored from a member whose weights were
+# lost) do not both train it: the second waits for the first (`member_lock`, tools/train.py).
 # Edit the queue by hand only under the lanes' lock: flock runs/queue.lock $EDITOR ....
 #
 #   tools/lane.sh A &   tools/lane.sh B &

@@ -8,8 +8,10 @@ goes on from its last one (CHECKPOINT_EVERY) with the same result as an unbroken
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
+import fcntl
 import json
 import os
 import platform
@@ -603,14 +605,31 @@ def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, rec
     """`train_and_score`, keeping the weights; the record, and whether it is new. Where `out`
     exists the run was made again for its weights: the record stays as it is (whether the
     weights reproduce it is checked where they are scored, `scored_from_twin`)."""
-    model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint)
-    export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
-    checkpoint.unlink(missing_ok=True)
-    if out.exists():
-        return json.loads(out.read_text()), False
-    record = fields | run
-    write_record(out, record)
-    return record, True
+    with member_lock(checkpoint):
+        # Another lane finished this run while this one waited: its weights and record stand.
+        if weights.exists() and out.exists():
+            log(f"    {weights}: trained by another process while this one waited")
+            return json.loads(out.read_text()), False
+        model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint)
+        export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
+        checkpoint.unlink(missing_ok=True)
+        if out.exists():
+            return json.loads(out.read_text()), False
+        record = fields | run
+        write_record(out, record)
+        return record, True
+
+
+@contextlib.contextmanager
+def member_lock(checkpoint: Path):
+    """Held while one run trains. Two lanes can need the same run at once (two ensembles
+    scored from a member whose weights were lost): without it both would train it, into the
+    same checkpoint. The lock file stays; removing it could let a third process lock another."""
+    lock = checkpoint.with_suffix(".lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
 
 
 def split_validation(pool: list[jigsaws.Trial], split: int) -> tuple[list[jigsaws.Trial], list[jigsaws.Trial]]:

@@ -637,6 +637,37 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
     assert again["trials"] == nearest["trials"]
 
 
+def test_a_lane_that_needs_a_run_another_is_training_waits_and_takes_its_weights(tmp_path, monkeypatch):
+    import json
+    import threading
+
+    import tools.train as tr
+
+    checkpoint = tmp_path / "checkpoints" / "run.pt"
+    weights, out = tmp_path / "run.safetensors", tmp_path / "split_1.json"
+    held, record = threading.Event(), {"mean": {"accuracy": 1.0}}
+
+    def other_lane():
+        # Holds the run's lock, and finishes the run only after this lane has come to it.
+        with tr.member_lock(checkpoint):
+            held.set()
+            threading.Event().wait(0.2)
+            weights.write_bytes(b"weights")
+            out.write_text(json.dumps(record))
+
+    def train_again(*a, **kw):
+        raise AssertionError("trained a run that another lane was training")
+
+    monkeypatch.setattr(tr, "train_and_score", train_again)
+    lane = threading.Thread(target=other_lane)
+    lane.start()
+    held.wait()
+    said = []
+    got = tr.train_and_keep(None, [], [], None, 0, "cpu", PAPER, [], said.append, checkpoint, weights, [], {}, out, {})
+    lane.join()
+    assert got == (record, False) and said == [f"    {weights}: trained by another process while this one waited"]
+
+
 def test_an_ensemble_averages_its_members_probabilities():
     from tools.train import nearest, predict, predict_rows
 
