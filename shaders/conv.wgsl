@@ -4,6 +4,9 @@
 // Then + bias[co], + residual (same layout as the output), ReLU. NCHW, weights
 // [Cout, Cin, KH, KW] as PyTorch stores them. 1-D temporal convolution is the case H = 1;
 // causal padding is PW = KW - 1 with the output length given explicitly.
+// A dispatch sums the part k_begin..k_end of K (src/kernels/conv.rs splits a long K so that no
+// invocation runs past the loop iterations a driver allows): one after the first adds what the
+// one before it left in the output, and the last adds the bias and residual and applies ReLU.
 //
 // Prepended by src/kernels/conv.rs: TM, TN, TK, WG_X, WG_Y, RM, RN, HAS_BIAS, HAS_RESIDUAL, RELU,
 // and `struct Params` (ConvParams).
@@ -31,14 +34,14 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     for (var i = 0u; i < RM * RN; i++) {
         acc[i] = 0.0;
     }
-    for (var k0 = 0u; k0 < kdim; k0 += TK) {
+    for (var k0 = p.k_begin; k0 < p.k_end; k0 += TK) {
         for (var i = tid; i < TM * TK; i += WG_X * WG_Y) {
             let m = i / TK;
             let kk = i % TK;
             let gm = row0 + m;
             let gk = k0 + kk;
             var v = 0.0;
-            if (gm < p.cout && gk < kdim) {
+            if (gm < p.cout && gk < p.k_end) {
                 v = weight[gm * kdim + gk];
             }
             a_tile[kk * TM + m] = v;
@@ -50,7 +53,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             let gn = col0 + nn;
             let gk = k0 + kk;
             var v = 0.0;
-            if (gn < ncols && gk < kdim) {
+            if (gn < ncols && gk < p.k_end) {
                 let ci = gk / khw;
                 let r = gk % khw;
                 let ky = r / p.kw;
@@ -91,14 +94,19 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
                 let s = gn % spatial;
                 let idx = (b * p.cout + co) * spatial + s;
                 var v = acc[r * RN + c];
-                if (HAS_BIAS) {
-                    v += bias[co];
+                if (p.k_begin > 0u) {
+                    v += output[idx];
                 }
-                if (HAS_RESIDUAL) {
-                    v += residual[idx];
-                }
-                if (RELU) {
-                    v = max(v, 0.0);
+                if (p.k_end == kdim) {
+                    if (HAS_BIAS) {
+                        v += bias[co];
+                    }
+                    if (HAS_RESIDUAL) {
+                        v += residual[idx];
+                    }
+                    if (RELU) {
+                        v = max(v, 0.0);
+                    }
                 }
                 output[idx] = v;
             }

@@ -1,10 +1,11 @@
-// The classifier's tail, one thread per row (C, the number of gestures, is small):
-// - softmax_argmax: [R, C] logits x -> row softmax y (max-subtracted) and row argmax labels
-//   (first maximum wins, as torch.argmax);
-// - ensemble_logits: an ensemble's members' logits x [R, K * C] (member k of row r in columns
-//   k * C to k * C + C - 1; p.members = K) -> y [R, C], the log of the members' mean class
-//   probabilities, as a log-mean-exp of their log-softmaxes, which stays finite where a
-//   probability underflows to 0. Its softmax (softmax_argmax) is that mean.
+// The classifier's tail (C, the number of gestures, is small; src/kernels/head.rs refuses a C
+// whose loops would run past what a dispatch may):
+// - softmax_argmax, one thread per row: [R, C] logits x -> row softmax y (max-subtracted) and
+//   row argmax labels (first maximum wins, as torch.argmax);
+// - ensemble_logits, one thread per output: an ensemble's members' logits x [R, K * C] (member
+//   k of row r in columns k * C to k * C + C - 1; p.members = K) -> y [R, C], the log of the
+//   members' mean class probabilities, as a log-mean-exp of their log-softmaxes, which stays
+//   finite where a probability underflows to 0. Its softmax (softmax_argmax) is that mean.
 //
 // Prepended by src/kernels/head.rs: WG, and `struct Params` (HeadParams).
 
@@ -57,20 +58,20 @@ fn log_softmax(start: u32, c: u32) -> f32 {
 
 @compute @workgroup_size(WG)
 fn ensemble_logits(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let r = linear_id(gid, nwg);
-    if (r >= p.rows) {
+    let idx = linear_id(gid, nwg);
+    if (idx >= p.rows * p.cols) {
         return;
     }
+    let r = idx / p.cols;
+    let c = idx % p.cols;
     let base = r * p.members * p.cols;
-    for (var c = 0u; c < p.cols; c++) {
-        var top = log_softmax(base, c);
-        for (var k = 1u; k < p.members; k++) {
-            top = max(top, log_softmax(base + k * p.cols, c));
-        }
-        var sum = 0.0;
-        for (var k = 0u; k < p.members; k++) {
-            sum += exp(log_softmax(base + k * p.cols, c) - top);
-        }
-        y[r * p.cols + c] = top + log(sum / f32(p.members));
+    var top = log_softmax(base, c);
+    for (var k = 1u; k < p.members; k++) {
+        top = max(top, log_softmax(base + k * p.cols, c));
     }
+    var sum = 0.0;
+    for (var k = 0u; k < p.members; k++) {
+        sum += exp(log_softmax(base + k * p.cols, c) - top);
+    }
+    y[idx] = top + log(sum / f32(p.members));
 }

@@ -11,7 +11,9 @@
 //   layout [cout, k, cin_padded] (made by step_layout), ring rows of cin_padded, channels
 //   padded with zeros to a multiple of 4. On a 2-core software adapter this ran 2 to 2.3x
 //   faster than scalar loads, and a workgroup for all outputs, or a workgroup per output with
-//   its threads splitting the sum, slower than either.
+//   its threads splitting the sum, slower than either. A dispatch sums the taps k_begin..k_end
+//   (src/kernels/stream.rs splits a wide row's taps so that no invocation runs past the loop
+//   iterations a driver allows); one after the first adds to what the one before it left.
 // step_layout: W [cout, cin, k] (PyTorch's) -> [cout, k, cin_padded], the padding zeros.
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
 //   divide by the max over channels + 1e-5), in one workgroup.
@@ -37,7 +39,10 @@ fn conv_step(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let c4 = p.cin_padded / 4u;
     var acc = bias[o];
-    for (var k = 0u; k < p.k; k++) {
+    if (p.k_begin > 0u) {
+        acc = out[p.out_offset + o];
+    }
+    for (var k = p.k_begin; k < p.k_end; k++) {
         // j = newest + k - (k_size - 1), skipped while negative (before the stream began).
         if (p.newest + k + 1u < p.k) {
             continue;

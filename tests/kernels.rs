@@ -26,6 +26,8 @@ fn linear_and_matmul_match_reference() {
     let mut rng = Rng::new(1);
     // (M, K, N): tiny, awkward (not multiples of 64 / 16), and a few tiles in each direction;
     // up to GEMV_MAX_ROWS rows take the one-invocation-per-output kernel, beyond it the tiles.
+    // A K longer than one dispatch may sum takes several: 5 of gemv's, 5 of the tiles' (in one,
+    // lavapipe would end each invocation part way along K, a wrong answer with no NaN in it).
     for &(m, k, n) in &[
         (1, 1, 1),
         (1, 192, 10),
@@ -35,6 +37,8 @@ fn linear_and_matmul_match_reference() {
         (65, 70, 129),
         (130, 64, 256),
         (1000, 13, 256),
+        (2, 70_000, 3),
+        (70, 40_000, 65),
     ] {
         for &(bias, relu) in &[(true, false), (false, true)] {
             let x = rng.vec(m * k);
@@ -145,13 +149,15 @@ fn conv2d_full_size_stem_matches_reference() {
 #[test]
 fn conv1d_same_and_causal_match_reference() {
     let mut rng = Rng::new(4);
-    // (B, Cin, T, Cout, K): C = 13 kinematics, the ED-TCN's 51-tap kernels, T = 1, even K.
+    // (B, Cin, T, Cout, K): C = 13 kinematics, the ED-TCN's 51-tap kernels, T = 1, even K, and
+    // 2,048-channel features (I3D's) under 33 taps, whose K is summed over 8 dispatches.
     for &(b, cin, t, cout, k) in &[
         (1, 13, 37, 64, 51),
         (1, 64, 100, 96, 51),
         (3, 13, 1, 7, 51),
         (2, 128, 20, 64, 4),
         (1, 96, 8, 128, 3),
+        (1, 2048, 6, 5, 33),
     ] {
         for padding in [TemporalPadding::Same, TemporalPadding::Causal] {
             let g = ConvGeometry::temporal(b, cin, t, cout, k, padding).unwrap();
@@ -297,13 +303,17 @@ fn tcn_ops_match_reference() {
 fn stream_steps_match_reference() {
     let mut rng = Rng::new(11);
     // Kernel 1, 5 and 51; an encoder ring (up 1) and a decoder ring (up 2); outputs beyond one
-    // workgroup's threads; steps at the stream's start (taps before it are padding).
+    // workgroup's threads; steps at the stream's start (taps before it are padding); rows so
+    // wide that the taps take 5 dispatches (in one, lavapipe would end each invocation part way).
+    assert_eq!(stream::taps_per_dispatch(128), 481);
+    assert_eq!(stream::taps_per_dispatch(8192), 7);
     for &(cin, cout, k, up, newest, norm) in &[
         (13, 64, 51, 1, 0, true),
         (13, 64, 51, 1, 70, true),
         (96, 130, 5, 2, 3, true),
         (8, 3, 1, 1, 9, false),
         (64, 64, 51, 2, 200, true),
+        (8190, 5, 33, 1, 40, false),
     ] {
         let ring_len = stream::ring_slots(k, up) + 1;
         let ring = rng.vec(ring_len * cin);
@@ -383,6 +393,28 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
     .to_string();
     assert!(
         e.contains("ring 'ring' of 25 slots is too short for kernel 51"),
+        "{e}"
+    );
+    // A row whose one tap is over what a dispatch may run cannot be split by taps.
+    let cin = 65_532;
+    let w =
+        stream::step_weight(&mut rec, &upload("w", &[1, cin, 1], &vec![0.0; cin]), "w").unwrap();
+    let e = stream::conv_step(
+        &mut rec,
+        &upload("ring", &[2, cin], &vec![0.0; 2 * cin]),
+        stream::RingWindow { newest: 0, up: 1 },
+        &w,
+        &upload("b", &[1], &[0.0]),
+        false,
+        &poisoned("out", &[1]),
+        0,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains(
+            "over 65532 input channels, one tap: one invocation would run 16385 loop iterations"
+        ),
         "{e}"
     );
 }
@@ -528,7 +560,7 @@ fn lstm_chunks_follow_the_gate_rows_each_thread_runs() {
     .to_string();
     let fits = 6 * h * 4 <= ctx().limits.max_compute_workgroup_storage_size as usize;
     let want = match fits {
-        true => "an LSTM with hidden size 1100: one recurrent step is 19944 loop iterations",
+        true => "an LSTM with hidden size 1100, one recurrent step: one invocation would run 19944 loop iterations",
         false => "max_compute_workgroup_storage_size",
     };
     assert!(e.contains(want), "{e}");
@@ -738,8 +770,14 @@ fn layout_and_head_match_reference() {
     }
 
     // Logits 300 apart underflow a member's float32 probabilities to 0: the ensemble's logits
-    // must stay finite (assert_close fails on any that is not) and right.
-    for &(rows, k, c, scale) in &[(1, 1, 1, 1.0), (1001, 3, 10, 20.0), (5, 2, 17, 300.0)] {
+    // must stay finite (assert_close fails on any that is not) and right. 5 members of 74
+    // classes: a thread per row would run 111,000 loop iterations, which lavapipe cuts short.
+    for &(rows, k, c, scale) in &[
+        (1, 1, 1, 1.0),
+        (1001, 3, 10, 20.0),
+        (5, 2, 17, 300.0),
+        (2, 5, 74, 20.0),
+    ] {
         let x = rng.vec_scaled(rows * k * c, scale);
         let want = reference::ensemble_logits(&x, rows, k, c);
         let out = poisoned("ensemble", &[rows, c]);
@@ -764,6 +802,35 @@ fn layout_and_head_match_reference() {
     assert!(
         err.to_string()
             .contains("9 member columns for 2 members of 4 classes"),
+        "{err}"
+    );
+    // Heads whose invocations would run past what a dispatch may are refused, naming the size.
+    assert_eq!(head::softmax_iterations(5461), 16_385);
+    let c = 5461;
+    let err = head::softmax_argmax(
+        &mut rec,
+        &upload("logits", &[1, c], &vec![0.0; c]),
+        &poisoned("p", &[1, c]),
+        &poisoned_u32("l", &[1]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("a head of 5461 classes: one invocation would run 16385 loop iterations"),
+        "{err}"
+    );
+    assert_eq!(head::ensemble_iterations(3, 1364), 16_381);
+    let c = 1365;
+    let err = head::ensemble_logits(
+        &mut rec,
+        &upload("members", &[1, 3 * c], &vec![0.0; 3 * c]),
+        3,
+        &poisoned("e", &[1, c]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("an ensemble of 3 members of 1365 classes: one invocation would run 16393"),
         "{err}"
     );
 }

@@ -360,6 +360,14 @@ impl Context {
         format!("using adapter {}: {}", self.adapter.label(), self.selection)
     }
 
+    /// Which parameter arena bind groups are made on now: it changes when a recording outgrows
+    /// the arena, whose replacement drops every bind group made before. (A stream's warm-up
+    /// asks; in a browser there is none.)
+    #[cfg(not(target_arch = "wasm32"))]
+    pub(crate) fn params_generation(&self) -> u64 {
+        self.uniforms.lock().unwrap().generation
+    }
+
     /// A one-element tensor to bind where a kernel's optional input is switched off.
     pub(crate) fn unused(&self) -> &crate::gpu::Tensor {
         self.unused.get_or_init(|| {

@@ -38,7 +38,7 @@ impl From<u64> for Work {
 #[derive(Default)]
 pub(crate) struct UniformArena {
     buffer: Option<wgpu::Buffer>,
-    generation: u64,
+    pub(crate) generation: u64,
 }
 
 /// Bind groups by (kernel, arena generation, buffer ids), each with the liveness of its buffers:
@@ -50,7 +50,7 @@ pub(crate) struct BindGroupCache {
 }
 
 /// The largest parameter struct a kernel may declare (checked at compile time per kernel).
-const MAX_PARAMS_BYTES: usize = 64;
+const MAX_PARAMS_BYTES: usize = 80;
 
 /// Bytes per dispatch in the arena: the largest parameter struct, rounded up to the offset
 /// alignment dynamic offsets need.

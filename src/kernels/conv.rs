@@ -2,15 +2,16 @@
 //! stride, padding, dilation; fused bias, residual add and ReLU) and 1-D over time for the
 //! TCNs ('same' or causal padding), which is the 2-D kernel with H = 1.
 
-use super::{dim, expect, f32_dims, gemm_tile, CONV};
+use super::{dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
     /// `shaders/conv.wgsl`'s parameters: input, output and kernel sizes, stride, top/left
-    /// padding, dilation.
+    /// padding, dilation, and the part `k_begin..k_end` of K = Cin x KH x KW that this
+    /// dispatch sums.
     pub struct ConvParams {
-        batch, cin, h, w, cout, oh, ow, kh, kw, sh, sw, ph, pw, dh, dw,
+        batch, cin, h, w, cout, oh, ow, kh, kw, sh, sw, ph, pw, dh, dw, k_begin, k_end,
     }
 }
 
@@ -152,7 +153,7 @@ impl ConvGeometry {
             as u64
     }
 
-    fn params(&self, op: &'static str) -> Result<ConvParams> {
+    fn params(&self, op: &'static str, (begin, end): (usize, usize)) -> Result<ConvParams> {
         let d = |v| dim(op, v);
         Ok(ConvParams {
             batch: d(self.batch)?,
@@ -170,6 +171,8 @@ impl ConvGeometry {
             pw: d(self.pad[1])?,
             dh: d(self.dilation[0])?,
             dw: d(self.dilation[1])?,
+            k_begin: d(begin)?,
+            k_end: d(end)?,
         })
     }
 }
@@ -219,8 +222,11 @@ fn run(
         residual.unwrap_or(&unused),
         out,
     ];
-    let work = gemm_tile::work(g.cout, columns, g.cin * g.kh * g.kw);
-    rec.dispatch(&spec, &g.params(op)?, &buffers, grid, work)
+    for range in k_ranges(g.cin * g.kh * g.kw, gemm_tile::K_PER_DISPATCH) {
+        let work = gemm_tile::work(g.cout, columns, range.1 - range.0);
+        rec.dispatch(&spec, &g.params(op, range)?, &buffers, grid, work)?;
+    }
+    Ok(())
 }
 
 /// `out = relu?(conv2d(input, weight) + bias + residual)` with PyTorch layouts: input

@@ -1,7 +1,7 @@
 //! The classifier's tail (`shaders/head.wgsl`): row softmax and argmax, fused; an ensemble's
 //! logits from its members'.
 
-use super::{dim, expect, expect_u32, f32_dims, ELEMENTWISE_WG, HEAD};
+use super::{dim, expect, expect_u32, f32_dims, within_budget, ELEMENTWISE_WG, HEAD};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
@@ -17,6 +17,18 @@ const BINDINGS: &[(u32, Binding)] = &[
     (3, Binding::ReadWrite),
 ];
 
+/// Loop iterations of one `softmax_argmax` invocation (a row of `c` classes: its max, its sum,
+/// its outputs), each loop's final test counted.
+pub fn softmax_iterations(c: usize) -> usize {
+    3 * c + 2
+}
+
+/// Loop iterations of one `ensemble_logits` invocation (one class of a row): two passes over
+/// the `m` members, a log-softmax of `c` classes for each.
+pub fn ensemble_iterations(m: usize, c: usize) -> usize {
+    2 * m * (2 * c + 1) + 2 * m + 1
+}
+
 /// `logits [R, C]` -> `probs [R, C]` (softmax per row) and `labels [R]` (u32 argmax per row,
 /// first maximum on ties).
 pub fn softmax_argmax(
@@ -29,26 +41,36 @@ pub fn softmax_argmax(
     let [r, c] = f32_dims::<2>(op, logits)?;
     expect(op, probs, &[r, c])?;
     expect_u32(op, labels, &[r])?;
+    within_budget(op, softmax_iterations(c), &format!("a head of {c} classes"))?;
     let p = HeadParams {
         rows: dim(op, r)?,
         cols: dim(op, c)?,
         members: 1,
     };
-    per_row(rec, op, BINDINGS, &p, &[logits, probs, labels], 4 * r * c)
+    launch(
+        rec,
+        op,
+        BINDINGS,
+        &p,
+        r,
+        &[logits, probs, labels],
+        4 * r * c,
+    )
 }
 
-/// One thread per row of `p.rows`, as every entry of `head.wgsl` runs; `bytes` is the work's
-/// memory traffic, for the counters.
-fn per_row(
+/// `threads` invocations of `op`, one per row or per output; `bytes` is the work's memory
+/// traffic, for the counters.
+fn launch(
     rec: &mut Recorder,
     op: &'static str,
     bindings: &'static [(u32, Binding)],
     p: &HeadParams,
+    threads: usize,
     tensors: &[&Tensor],
     bytes: usize,
 ) -> Result<()> {
     let spec = KernelSpec::<HeadParams>::new(&HEAD, op, bindings).with_u32("WG", ELEMENTWISE_WG);
-    let grid = grid_1d(rec.ctx(), groups(p.rows as usize, ELEMENTWISE_WG))?;
+    let grid = grid_1d(rec.ctx(), groups(threads, ELEMENTWISE_WG))?;
     rec.dispatch(&spec, p, tensors, grid, bytes as u64)
 }
 
@@ -65,10 +87,23 @@ pub fn ensemble_logits(rec: &mut Recorder, members: &Tensor, k: usize, out: &Ten
         ));
     }
     expect(op, out, &[r, c])?;
+    within_budget(
+        op,
+        ensemble_iterations(k, c),
+        &format!("an ensemble of {k} members of {c} classes"),
+    )?;
     let p = HeadParams {
         rows: dim(op, r)?,
         cols: dim(op, c)?,
         members: dim(op, k)?,
     };
-    per_row(rec, op, &BINDINGS[..2], &p, &[members, out], 4 * r * width)
+    launch(
+        rec,
+        op,
+        &BINDINGS[..2],
+        &p,
+        r * c,
+        &[members, out],
+        4 * r * width,
+    )
 }

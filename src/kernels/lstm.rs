@@ -1,7 +1,7 @@
 //! A unidirectional LSTM layer over a whole sequence: the input projection for all steps as one
 //! matmul, then the recurrent steps in chunks, one dispatch per chunk (`shaders/lstm.wgsl`).
 
-use super::{dim, expect, f32_dims, matmul, LSTM};
+use super::{dim, expect, f32_dims, matmul, within_budget, ITERATIONS_PER_DISPATCH, LSTM};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Context, KernelSpec, Recorder, Tensor};
 
@@ -23,12 +23,6 @@ const BINDINGS: &[(u32, Binding)] = &[
 
 /// Threads of the recurrent workgroup (one workgroup per sequence in the batch).
 pub const RECURRENT_WG: u32 = 256;
-
-/// Loop iterations one invocation may run per dispatch. Drivers bound how long a single
-/// invocation runs: on lavapipe an invocation silently stopped after about 65,000 loop
-/// iterations (step 923 of a 64-unit LSTM), and Windows resets a GPU whose dispatch takes over
-/// ~2 s. A quarter of what lavapipe allowed leaves a margin.
-pub const ITERATIONS_PER_DISPATCH: usize = 16_384;
 
 /// Loop iterations one invocation runs per recurrent step for hidden size `h`: each of its
 /// `ceil(4h / RECURRENT_WG)` gate rows is a dot product of `h`, plus the loops around them.
@@ -140,16 +134,11 @@ pub fn lstm(
         });
     }
     // Chunking cannot split a step: a wider layer would run past the budget in one step.
-    let per_step = iterations_per_step(h);
-    if per_step > ITERATIONS_PER_DISPATCH {
-        return Err(Error::shape(
-            op,
-            format!(
-                "an LSTM with hidden size {h}: one recurrent step is {per_step} loop iterations \
-                 of one invocation, over the {ITERATIONS_PER_DISPATCH} a dispatch may run"
-            ),
-        ));
-    }
+    within_budget(
+        op,
+        iterations_per_step(h),
+        &format!("an LSTM with hidden size {h}, one recurrent step"),
+    )?;
     matmul::linear(
         rec,
         &x.reshaped(&[t * b, i])?,

@@ -1,7 +1,7 @@
 //! Matrix multiply with fused bias and ReLU (`shaders/matmul.wgsl`): PyTorch `Linear`
 //! (`y = x W^T + b`, W as `[out, in]`) and the plain `[K, N]` form.
 
-use super::{dim, expect, f32_dims, gemm_tile, MATMUL};
+use super::{dim, expect, f32_dims, gemm_tile, k_ranges, ITERATIONS_PER_DISPATCH, MATMUL};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
@@ -12,10 +12,13 @@ use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 /// tiled on a software adapter.
 pub const GEMV_MAX_ROWS: usize = 4;
 const GEMV_WG: u32 = 64;
+/// K per dispatch of `gemv`, whose loop runs once per k.
+const GEMV_K_PER_DISPATCH: usize = ITERATIONS_PER_DISPATCH;
 
 crate::kernel_params! {
-    /// `shaders/matmul.wgsl`'s parameters: `Y[m, n] = X[m, k] B`.
-    pub struct MatmulParams { m, n, k }
+    /// `shaders/matmul.wgsl`'s parameters: `Y[m, n] = X[m, k] B`, over the part
+    /// `k_begin..k_end` of K that this dispatch sums.
+    pub struct MatmulParams { m, n, k, k_begin, k_end }
 }
 
 const BINDINGS: &[(u32, Binding)] = &[
@@ -63,22 +66,37 @@ fn run(
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("RELU", relu);
     let unused = rec.ctx().unused().clone();
-    let params = MatmulParams {
-        m: dim(op, m)?,
-        n: dim(op, n)?,
-        k: dim(op, k)?,
-    };
     let buffers = [x, w, bias.unwrap_or(&unused), out];
-    if gemv {
-        let grid = grid_1d(rec.ctx(), groups(m * n, GEMV_WG))?;
-        return rec.dispatch(&spec, &params, &buffers, grid, 2 * (m * n * k) as u64);
+    let grid = if gemv {
+        grid_1d(rec.ctx(), groups(m * n, GEMV_WG))?
+    } else {
+        [
+            dim(op, (n as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
+            dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
+            1,
+        ]
+    };
+    let per = if gemv {
+        GEMV_K_PER_DISPATCH
+    } else {
+        gemm_tile::K_PER_DISPATCH
+    };
+    for (begin, end) in k_ranges(k, per) {
+        let params = MatmulParams {
+            m: dim(op, m)?,
+            n: dim(op, n)?,
+            k: dim(op, k)?,
+            k_begin: dim(op, begin)?,
+            k_end: dim(op, end)?,
+        };
+        let work = if gemv {
+            (2 * (m * n * (end - begin)) as u64).into()
+        } else {
+            gemm_tile::work(m, n, end - begin)
+        };
+        rec.dispatch(&spec, &params, &buffers, grid, work)?;
     }
-    let grid = [
-        dim(op, (n as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
-        dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
-        1,
-    ];
-    rec.dispatch(&spec, &params, &buffers, grid, gemm_tile::work(m, n, k))
+    Ok(())
 }
 
 /// `out[M, N] = x[M, K] W^T (+ bias) (ReLU)`, with `W` a `[N, K]` Linear weight.

@@ -40,6 +40,39 @@ pub static TCN: Shader = shader!("tcn");
 /// Threads per workgroup of the one-thread-per-element kernels.
 pub const ELEMENTWISE_WG: u32 = 256;
 
+/// Loop iterations one invocation may run per dispatch. Drivers bound how long a single
+/// invocation runs: lavapipe silently ends an invocation after 65,535 loop iterations, all its
+/// loops together, each loop's final test counted (a 1 x K x 1 product was right at K = 65,000
+/// and wrong at 65,600; the tiled one, 28 iterations per step of TK along K, right at K =
+/// 36,000 and wrong at 40,000), and Windows resets a GPU whose dispatch takes over ~2 s. A
+/// quarter of what lavapipe allows leaves a margin. Kernels whose loops grow with the input
+/// split their work into dispatches under it (the LSTM's steps, the GEMMs' K).
+pub const ITERATIONS_PER_DISPATCH: usize = 16_384;
+
+/// Refuse work whose invocations would each run `iterations` loop iterations, past what a
+/// dispatch may (a driver would end them part way, leaving wrong outputs); `what` names its
+/// size. For the kernels whose loops grow with a size no shipped model comes near.
+pub(crate) fn within_budget(op: &'static str, iterations: usize, what: &str) -> crate::Result<()> {
+    if iterations > ITERATIONS_PER_DISPATCH {
+        return Err(crate::Error::shape(
+            op,
+            format!(
+                "{what}: one invocation would run {iterations} loop iterations, over the \
+                 {ITERATIONS_PER_DISPATCH} a dispatch may run"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The `(begin, end)` ranges that split `k` into pieces of at most `per`; one empty range
+/// where `k` is 0, so that the output is still written.
+pub(crate) fn k_ranges(k: usize, per: usize) -> impl Iterator<Item = (usize, usize)> {
+    (0..k.max(1))
+        .step_by(per)
+        .map(move |begin| (begin, (begin + per).min(k)))
+}
+
 /// The register-blocked GEMM tiling shared by matmul and conv: a TM x TN output tile per
 /// workgroup of WG_X x WG_Y threads, each thread computing RM x RN outputs, stepping TK along K.
 pub(crate) mod gemm_tile {
@@ -51,6 +84,20 @@ pub(crate) mod gemm_tile {
     pub const RM: u32 = TM / WG_Y;
     pub const RN: u32 = TN / WG_X;
     const _: () = assert!(TM % WG_Y == 0 && TN % WG_X == 0);
+
+    /// Loop iterations of one invocation per step of TK along K, each loop's final test
+    /// counted: the step, its loads of the TM x TK and TN x TK tiles over the workgroup's
+    /// threads, and its TK rows of multiply-adds (the RM x RN loops inside have constant
+    /// bounds and are unrolled). 28 with these tiles, as measured on lavapipe.
+    pub const ITERATIONS_PER_K_STEP: usize =
+        (1 + (TM * TK / (WG_X * WG_Y) + 1) + (TN * TK / (WG_X * WG_Y) + 1) + (TK + 1)) as usize;
+
+    /// K per dispatch of the tiled kernels (a multiple of TK, so that no tile spans two):
+    /// a longer K is summed over several dispatches, each adding to what the last left.
+    pub const K_PER_DISPATCH: usize =
+        super::ITERATIONS_PER_DISPATCH / ITERATIONS_PER_K_STEP * TK as usize;
+    // The shipped models' longest K, ResNet-18's 512 x 3 x 3, takes one dispatch.
+    const _: () = assert!(K_PER_DISPATCH >= 512 * 3 * 3);
 
     /// FLOPs of an M x N x K GEMM: necessary, and executed over whole tiles.
     pub fn work(m: usize, n: usize, k: usize) -> crate::gpu::recorder::Work {
@@ -102,4 +149,19 @@ pub(crate) fn expect_u32(
 /// Convert a dimension to the u32 the shaders take, refusing what does not fit.
 pub(crate) fn dim(op: &'static str, v: usize) -> crate::Result<u32> {
     u32::try_from(v).map_err(|_| crate::Error::shape(op, format!("dimension {v} exceeds u32")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn k_splits_into_ranges_under_the_budget_and_an_empty_k_into_one() {
+        let ranges = |k, per| k_ranges(k, per).collect::<Vec<_>>();
+        assert_eq!(ranges(10, 4), [(0, 4), (4, 8), (8, 10)]);
+        assert_eq!(ranges(8, 4), [(0, 4), (4, 8)]);
+        assert_eq!(ranges(3, 4), [(0, 3)]);
+        assert_eq!(ranges(0, 4), [(0, 0)]);
+        assert_eq!(gemm_tile::K_PER_DISPATCH, 9360);
+    }
 }

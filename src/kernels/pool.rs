@@ -1,6 +1,6 @@
 //! 2-D max-pool and global average pool (`shaders/pool.wgsl`), NCHW.
 
-use super::{dim, expect, f32_dims, ELEMENTWISE_WG, POOL};
+use super::{dim, expect, f32_dims, within_budget, ELEMENTWISE_WG, POOL};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
@@ -39,6 +39,11 @@ pub fn max_pool2d(
         ));
     };
     expect(op, out, &[b, c, oh, ow])?;
+    within_budget(
+        op,
+        k * (k + 1) + 1,
+        &format!("a max-pool window of {k}x{k}"),
+    )?;
     let spec =
         KernelSpec::<PoolParams>::new(&POOL, "max_pool", BINDINGS).with_u32("WG", ELEMENTWISE_WG);
     let params = PoolParams {
@@ -66,6 +71,7 @@ pub fn global_avg_pool(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Resu
     let op = "global_avg_pool";
     let [b, c, h, w] = f32_dims::<4>(op, input)?;
     expect(op, out, &[b, c])?;
+    within_budget(op, h * w + 1, &format!("an average over a {h}x{w} plane"))?;
     let spec = KernelSpec::<PoolParams>::new(&POOL, "global_avg_pool", BINDINGS)
         .with_u32("WG", ELEMENTWISE_WG);
     let params = PoolParams {

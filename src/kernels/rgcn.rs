@@ -2,7 +2,7 @@
 //! small graphs that share one structure. The graph is data ([`RelGraph`]); MRG-Net's is
 //! [`RelGraph::mrg_net`].
 
-use super::{dim, expect, f32_dims, matmul, ELEMENTWISE_WG, RGCN};
+use super::{dim, expect, f32_dims, matmul, within_budget, ELEMENTWISE_WG, RGCN};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, Context, KernelSpec, Recorder, Tensor};
@@ -160,6 +160,7 @@ pub fn rgcn_basis(rec: &mut Recorder, bases: &Tensor, coeff: &Tensor, out: &Tens
         ));
     }
     expect(op, out, &[fin, r * fout])?;
+    within_budget(op, nb + 1, &format!("a weight composed of {nb} bases"))?;
     let spec = KernelSpec::<RgcnParams>::new(&RGCN, "basis", BASIS_BINDINGS)
         .with_u32("WG", ELEMENTWISE_WG)
         .with_bool("HAS_BIAS", false)

@@ -2,7 +2,7 @@
 //! convolution from a ring buffer of its recent inputs (and its channel normalisation), and the
 //! pooling of two consecutive outputs. `model::stream` drives them one sample at a time.
 
-use super::{dim, expect, f32_dims, STREAM};
+use super::{dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, STREAM};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
@@ -11,8 +11,11 @@ crate::kernel_params! {
     /// `shaders/stream.wgsl`'s parameters. conv_step: sizes (`cin_padded` the channels of a ring
     /// row), the input stream's newest index, the upsampling factor, the ring's length and where
     /// the output goes. step_layout: `cin`, `cin_padded`, `cout`, `k`. pool_step: `cout`
-    /// channels of the pair at offsets `a` and `b` into `out_offset`.
-    pub struct StreamParams { cin, cin_padded, cout, k, newest, up, ring_len, out_offset, a, b }
+    /// channels of the pair at offsets `a` and `b` into `out_offset`; `conv_step` sums the taps
+    /// `k_begin..k_end` ([`taps_per_dispatch`]).
+    pub struct StreamParams {
+        cin, cin_padded, cout, k, newest, up, ring_len, out_offset, a, b, k_begin, k_end,
+    }
 }
 
 /// Threads of a workgroup: outputs of `conv_step` (a 2-core software adapter ran 64 outputs
@@ -81,6 +84,19 @@ pub struct RingWindow {
     pub up: usize,
 }
 
+/// Loop iterations of one `conv_step` invocation per tap: a vec4 of the row at a time, each
+/// loop's final test counted.
+pub fn iterations_per_tap(cin: usize) -> usize {
+    padded(cin) / 4 + 2
+}
+
+/// Taps of a `conv_step` per dispatch, so that no invocation runs past
+/// [`ITERATIONS_PER_DISPATCH`] (shipped models take all their taps in one); a later dispatch
+/// adds to what the one before it left.
+pub fn taps_per_dispatch(cin: usize) -> usize {
+    (ITERATIONS_PER_DISPATCH / iterations_per_tap(cin)).max(1)
+}
+
 /// Slots a ring needs for a kernel of `k` taps reading each source value `up` times.
 pub fn ring_slots(k: usize, up: usize) -> usize {
     (k - 1).div_ceil(up) + 1
@@ -135,9 +151,15 @@ pub fn conv_step(
             ),
         ));
     }
+    // Taps split over dispatches cannot split a tap: a row this wide is over the budget alone.
+    within_budget(
+        op,
+        iterations_per_tap(cin),
+        &format!("a streaming convolution over {cin} input channels, one tap"),
+    )?;
     let spec =
         KernelSpec::<StreamParams>::new(&STREAM, "conv_step", CONV_BINDINGS).with_u32("WG", WG);
-    let params = StreamParams {
+    let mut params = StreamParams {
         cin: dim(op, cin)?,
         cin_padded: dim(op, cin_padded)?,
         cout: dim(op, cout)?,
@@ -149,13 +171,17 @@ pub fn conv_step(
         ..Default::default()
     };
     let grid = one_row(groups(cout, WG));
-    rec.dispatch(
-        &spec,
-        &params,
-        &[bias, out, ring, &weight.tensor],
-        grid,
-        (2 * cout * cin * k) as u64,
-    )?;
+    for (begin, end) in k_ranges(k, taps_per_dispatch(cin)) {
+        params.k_begin = dim(op, begin)?;
+        params.k_end = dim(op, end)?;
+        rec.dispatch(
+            &spec,
+            &params,
+            &[bias, out, ring, &weight.tensor],
+            grid,
+            (2 * cout * cin * (end - begin)) as u64,
+        )?;
+    }
     if norm {
         let spec =
             KernelSpec::<StreamParams>::new(&STREAM, "norm_step", NORM_BINDINGS).with_u32("WG", WG);

@@ -1,7 +1,7 @@
 //! The ED-TCN's small ops on `[B, C, T]` (`shaders/tcn.wgsl`): Lea's channel normalisation,
 //! max-pool over time (ceil mode), nearest upsampling over time to an explicit length.
 
-use super::{dim, expect, f32_dims, ELEMENTWISE_WG, TCN};
+use super::{dim, expect, f32_dims, within_budget, ELEMENTWISE_WG, TCN};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
@@ -23,6 +23,12 @@ pub fn channel_norm(rec: &mut Recorder, input: &Tensor, out: &Tensor) -> Result<
     let op = "channel_norm";
     let [b, c, t] = f32_dims::<3>(op, input)?;
     expect(op, out, &[b, c, t])?;
+    // Its two loops over the channels.
+    within_budget(
+        op,
+        2 * c + 2,
+        &format!("a channel normalisation over {c} channels"),
+    )?;
     let params = TcnParams {
         batch: dim(op, b)?,
         c: dim(op, c)?,
@@ -60,6 +66,7 @@ pub fn max_pool_time(
     }
     let t_out = t.div_ceil(factor);
     expect(op, out, &[b, c, t_out])?;
+    within_budget(op, factor + 1, &format!("a max-pool over time by {factor}"))?;
     let params = TcnParams {
         batch: dim(op, b)?,
         c: dim(op, c)?,

@@ -497,10 +497,20 @@ impl Stream {
             left: Some(&arm),
             right: Some(&arm),
         };
-        for _ in 0..pushes {
-            self.push(s, &zero)?;
+        // A push that outgrows the parameter arena replaces it, dropping the bind groups of
+        // the pushes before (the first's, at t = 0): then the cycle runs again, on an arena
+        // that fits every push now.
+        for _ in 0..2 {
+            let mut arena = None;
+            for _ in 0..pushes {
+                self.push(s, &zero)?;
+                arena.get_or_insert(s.ctx().params_generation());
+            }
+            self.reset();
+            if arena == Some(s.ctx().params_generation()) {
+                break;
+            }
         }
-        self.reset();
         Ok(())
     }
 
