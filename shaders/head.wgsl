@@ -2,10 +2,12 @@
 // whose loops would run past what a dispatch may):
 // - softmax_argmax, one thread per row: [R, C] logits x -> row softmax y (max-subtracted) and
 //   row argmax labels (first maximum wins, as torch.argmax);
-// - ensemble_logits, one thread per output: an ensemble's members' logits x [R, K * C] (member
-//   k of row r in columns k * C to k * C + C - 1; p.members = K) -> y [R, C], the log of the
-//   members' mean class probabilities, as a log-mean-exp of their log-softmaxes, which stays
-//   finite where a probability underflows to 0. Its softmax (softmax_argmax) is that mean.
+// - member_stats, one thread per (row, member), then ensemble_logits, one per output: an
+//   ensemble's members' logits x [R, K * C] (member k of row r in columns k * C to
+//   k * C + C - 1; p.members = K) -> stats [R, K, 2], each member's max and log of the sum of
+//   exps, -> y [R, C], the log of the members' mean class probabilities, as a log-mean-exp of
+//   their log-softmaxes, which stays finite where a probability underflows to 0. Its softmax
+//   (softmax_argmax) is that mean. The stats apart, no thread loops over C more than once.
 //
 // Prepended by src/kernels/head.rs: WG, and `struct Params` (HeadParams).
 
@@ -13,6 +15,7 @@
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
 @group(0) @binding(3) var<storage, read_write> labels: array<u32>;
+@group(0) @binding(4) var<storage, read_write> stats: array<f32>;
 
 fn linear_id(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WG;
@@ -43,8 +46,14 @@ fn softmax_argmax(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     }
 }
 
-// The log-softmax of class c of the C logits at `start` (one member's, one row).
-fn log_softmax(start: u32, c: u32) -> f32 {
+@compute @workgroup_size(WG)
+fn member_stats(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    // Member k of row r: its C logits start at (r * K + k) * C.
+    let idx = linear_id(gid, nwg);
+    if (idx >= p.rows * p.members) {
+        return;
+    }
+    let start = idx * p.cols;
     var m = x[start];
     for (var j = 1u; j < p.cols; j++) {
         m = max(m, x[start + j]);
@@ -53,7 +62,14 @@ fn log_softmax(start: u32, c: u32) -> f32 {
     for (var j = 0u; j < p.cols; j++) {
         sum += exp(x[start + j] - m);
     }
-    return x[start + c] - m - log(sum);
+    stats[2u * idx] = m;
+    stats[2u * idx + 1u] = log(sum);
+}
+
+// The log-softmax of class c of member k of row r.
+fn log_softmax(r: u32, k: u32, c: u32) -> f32 {
+    let idx = r * p.members + k;
+    return x[idx * p.cols + c] - stats[2u * idx] - stats[2u * idx + 1u];
 }
 
 @compute @workgroup_size(WG)
@@ -64,14 +80,13 @@ fn ensemble_logits(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     }
     let r = idx / p.cols;
     let c = idx % p.cols;
-    let base = r * p.members * p.cols;
-    var top = log_softmax(base, c);
+    var top = log_softmax(r, 0u, c);
     for (var k = 1u; k < p.members; k++) {
-        top = max(top, log_softmax(base + k * p.cols, c));
+        top = max(top, log_softmax(r, k, c));
     }
     var sum = 0.0;
     for (var k = 0u; k < p.members; k++) {
-        sum += exp(log_softmax(base + k * p.cols, c) - top);
+        sum += exp(log_softmax(r, k, c) - top);
     }
     y[idx] = top + log(sum / f32(p.members));
 }

@@ -61,7 +61,14 @@ fn linear_and_matmul_match_reference() {
             );
         }
     }
-    for &(m, k, n) in &[(3, 64, 128), (5, 17, 33), (67, 64, 192)] {
+    // The plain form's long K too: 2 dispatches of gemv's, 3 of the tiles'.
+    for &(m, k, n) in &[
+        (3, 64, 128),
+        (5, 17, 33),
+        (67, 64, 192),
+        (3, 20_000, 5),
+        (66, 20_000, 9),
+    ] {
         let a = rng.vec(m * k);
         let b = rng.vec(k * n);
         let want = reference::matmul(&a, m, k, &b, n, false, None, false);
@@ -137,6 +144,8 @@ fn conv2d_resnet_shapes_match_reference() {
     check_conv2d(&mut rng, [2, 16, 15, 17], 70, 3, 2, 1, false, true); // stride 2 on odd sizes
     check_conv2d(&mut rng, [3, 16, 15, 17], 32, 1, 2, 0, false, false); // 1x1/2 downsample
     check_conv2d(&mut rng, [1, 13, 1, 1], 5, 1, 1, 0, false, false); // a single pixel
+                                                                     // K = 1,100 x 3 x 3 over 2 dispatches: the residual and ReLU once, after the last.
+    check_conv2d(&mut rng, [1, 1100, 4, 5], 6, 3, 1, 1, true, true);
 }
 
 #[test]
@@ -396,7 +405,7 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
         "{e}"
     );
     // A row whose one tap is over what a dispatch may run cannot be split by taps.
-    let cin = 65_532;
+    let cin = 65_528;
     let w =
         stream::step_weight(&mut rec, &upload("w", &[1, cin, 1], &vec![0.0; cin]), "w").unwrap();
     let e = stream::conv_step(
@@ -413,10 +422,48 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
     .to_string();
     assert!(
         e.contains(
-            "over 65532 input channels, one tap: one invocation would run 16385 loop iterations"
+            "over 65528 input channels, one tap: one invocation would run 16385 loop iterations"
         ),
         "{e}"
     );
+}
+
+#[test]
+fn loops_past_what_a_dispatch_may_run_are_refused_naming_the_size() {
+    let mut rec = Recorder::new(ctx());
+    let says = |e: mrgnet::Error, what: &str| {
+        let e = e.to_string();
+        assert!(
+            e.contains(what) && e.contains("loop iterations, over the 16384 a dispatch may run"),
+            "{e}"
+        );
+    };
+    let wide = upload("x", &[1, 8192, 1], &vec![0.0; 8192]);
+    let e = tcn::channel_norm(&mut rec, &wide, &poisoned("y", &[1, 8192, 1])).unwrap_err();
+    says(
+        e,
+        "a channel normalisation over 8192 channels: one invocation would run 16386",
+    );
+    let long = upload("x", &[1, 1, 16_384], &vec![0.0; 16_384]);
+    let e = tcn::max_pool_time(&mut rec, &long, 16_384, 0, &poisoned("y", &[1, 1, 1])).unwrap_err();
+    says(e, "a max-pool over time by 16384");
+    let plane = upload("x", &[1, 1, 128, 128], &vec![0.0; 128 * 128]);
+    let e = pool::global_avg_pool(&mut rec, &plane, &poisoned("y", &[1, 1])).unwrap_err();
+    says(e, "an average over a 128x128 plane");
+    let e =
+        pool::max_pool2d(&mut rec, &plane, 128, 1, 0, &poisoned("y", &[1, 1, 1, 1])).unwrap_err();
+    says(
+        e,
+        "a max-pool window of 128x128: one invocation would run 16641",
+    );
+    let e = rgcn::rgcn_basis(
+        &mut rec,
+        &upload("bases", &[16_384, 1, 1], &vec![0.0; 16_384]),
+        &upload("coeff", &[1, 16_384], &vec![0.0; 16_384]),
+        &poisoned("w", &[1, 1]),
+    )
+    .unwrap_err();
+    says(e, "a weight composed of 16384 bases");
 }
 
 #[test]
@@ -770,19 +817,22 @@ fn layout_and_head_match_reference() {
     }
 
     // Logits 300 apart underflow a member's float32 probabilities to 0: the ensemble's logits
-    // must stay finite (assert_close fails on any that is not) and right. 5 members of 74
-    // classes: a thread per row would run 111,000 loop iterations, which lavapipe cuts short.
+    // must stay finite (assert_close fails on any that is not) and right. 8 members of 1000
+    // classes, the most a weights file may hold: a thread per row would run 32 million loop
+    // iterations, which lavapipe cuts short.
     for &(rows, k, c, scale) in &[
         (1, 1, 1, 1.0),
         (1001, 3, 10, 20.0),
         (5, 2, 17, 300.0),
-        (2, 5, 74, 20.0),
+        (2, 8, 1000, 20.0),
     ] {
         let x = rng.vec_scaled(rows * k * c, scale);
         let want = reference::ensemble_logits(&x, rows, k, c);
         let out = poisoned("ensemble", &[rows, c]);
+        let stats = poisoned("stats", &[rows, 2 * k]);
         let mut rec = Recorder::new(ctx());
-        head::ensemble_logits(&mut rec, &upload("members", &[rows, k * c], &x), k, &out).unwrap();
+        let members = upload("members", &[rows, k * c], &x);
+        head::ensemble_logits(&mut rec, &members, k, &stats, &out).unwrap();
         let got = &read_all(rec, &[&out])[0];
         assert_close(
             &format!("ensemble {rows}x{k}x{c}"),
@@ -796,6 +846,7 @@ fn layout_and_head_match_reference() {
         &mut rec,
         &upload("members", &[2, 9], &[0.0; 18]),
         2,
+        &poisoned("stats", &[2, 4]),
         &poisoned("e", &[2, 4]),
     )
     .unwrap_err();
@@ -819,18 +870,18 @@ fn layout_and_head_match_reference() {
         err.contains("a head of 5461 classes: one invocation would run 16385 loop iterations"),
         "{err}"
     );
-    assert_eq!(head::ensemble_iterations(3, 1364), 16_381);
-    let c = 1365;
+    let c = 8192;
     let err = head::ensemble_logits(
         &mut rec,
-        &upload("members", &[1, 3 * c], &vec![0.0; 3 * c]),
-        3,
+        &upload("members", &[1, 2 * c], &vec![0.0; 2 * c]),
+        2,
+        &poisoned("stats", &[1, 4]),
         &poisoned("e", &[1, c]),
     )
     .unwrap_err()
     .to_string();
     assert!(
-        err.contains("an ensemble of 3 members of 1365 classes: one invocation would run 16393"),
+        err.contains("an ensemble's members of 8192 classes: one invocation would run 16385"),
         "{err}"
     );
 }

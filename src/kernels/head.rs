@@ -16,6 +16,12 @@ const BINDINGS: &[(u32, Binding)] = &[
     (2, Binding::ReadWrite),
     (3, Binding::ReadWrite),
 ];
+const STATS_BINDINGS: &[(u32, Binding)] = &[(1, Binding::Read), (4, Binding::ReadWrite)];
+const ENSEMBLE_BINDINGS: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (2, Binding::ReadWrite),
+    (4, Binding::ReadWrite),
+];
 
 /// Loop iterations of one `softmax_argmax` invocation (a row of `c` classes: its max, its sum,
 /// its outputs), each loop's final test counted.
@@ -23,10 +29,10 @@ pub fn softmax_iterations(c: usize) -> usize {
     3 * c + 2
 }
 
-/// Loop iterations of one `ensemble_logits` invocation (one class of a row): two passes over
-/// the `m` members, a log-softmax of `c` classes for each.
-pub fn ensemble_iterations(m: usize, c: usize) -> usize {
-    2 * m * (2 * c + 1) + 2 * m + 1
+/// Loop iterations of one `member_stats` invocation (one member's `c` logits of a row: their
+/// max, their sum). `ensemble_logits` then loops over the members only.
+pub fn member_stats_iterations(c: usize) -> usize {
+    2 * c + 1
 }
 
 /// `logits [R, C]` -> `probs [R, C]` (softmax per row) and `labels [R]` (u32 argmax per row,
@@ -76,7 +82,14 @@ fn launch(
 
 /// `members [R, K * C]`, each row the K members' logits side by side, -> `out [R, C]`: the log
 /// of the members' mean class probabilities (an ensemble's logits: their softmax is that mean).
-pub fn ensemble_logits(rec: &mut Recorder, members: &Tensor, k: usize, out: &Tensor) -> Result<()> {
+/// `stats [R, 2K]` is scratch: each member's max and log-sum-exp per row.
+pub fn ensemble_logits(
+    rec: &mut Recorder,
+    members: &Tensor,
+    k: usize,
+    stats: &Tensor,
+    out: &Tensor,
+) -> Result<()> {
     let op = "ensemble_logits";
     let [r, width] = f32_dims::<2>(op, members)?;
     let c = out.shape().get(1).copied().unwrap_or(0);
@@ -87,10 +100,11 @@ pub fn ensemble_logits(rec: &mut Recorder, members: &Tensor, k: usize, out: &Ten
         ));
     }
     expect(op, out, &[r, c])?;
+    expect(op, stats, &[r, 2 * k])?;
     within_budget(
         op,
-        ensemble_iterations(k, c),
-        &format!("an ensemble of {k} members of {c} classes"),
+        member_stats_iterations(c),
+        &format!("an ensemble's members of {c} classes"),
     )?;
     let p = HeadParams {
         rows: dim(op, r)?,
@@ -99,11 +113,20 @@ pub fn ensemble_logits(rec: &mut Recorder, members: &Tensor, k: usize, out: &Ten
     };
     launch(
         rec,
+        "member_stats",
+        STATS_BINDINGS,
+        &p,
+        r * k,
+        &[members, stats],
+        4 * r * width,
+    )?;
+    launch(
+        rec,
         op,
-        &BINDINGS[..2],
+        ENSEMBLE_BINDINGS,
         &p,
         r * c,
-        &[members, out],
+        &[members, out, stats],
         4 * r * width,
     )
 }

@@ -12,8 +12,8 @@ use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 /// tiled on a software adapter.
 pub const GEMV_MAX_ROWS: usize = 4;
 const GEMV_WG: u32 = 64;
-/// K per dispatch of `gemv`, whose loop runs once per k.
-const GEMV_K_PER_DISPATCH: usize = ITERATIONS_PER_DISPATCH;
+/// K per dispatch of `gemv`, whose loop runs once per k and once more to end.
+const GEMV_K_PER_DISPATCH: usize = ITERATIONS_PER_DISPATCH - 1;
 
 crate::kernel_params! {
     /// `shaders/matmul.wgsl`'s parameters: `Y[m, n] = X[m, k] B`, over the part

@@ -88,9 +88,12 @@ pub(crate) mod gemm_tile {
     /// Loop iterations of one invocation per step of TK along K, each loop's final test
     /// counted: the step, its loads of the TM x TK and TN x TK tiles over the workgroup's
     /// threads, and its TK rows of multiply-adds (the RM x RN loops inside have constant
-    /// bounds and are unrolled). 28 with these tiles, as measured on lavapipe.
-    pub const ITERATIONS_PER_K_STEP: usize =
-        (1 + (TM * TK / (WG_X * WG_Y) + 1) + (TN * TK / (WG_X * WG_Y) + 1) + (TK + 1)) as usize;
+    /// bounds and are unrolled). 28 with these tiles, which fits lavapipe's cut (somewhere
+    /// between 26 and 29 per step: right at K = 36,000, wrong at 40,000).
+    pub const ITERATIONS_PER_K_STEP: usize = (1
+        + ((TM * TK).div_ceil(WG_X * WG_Y) + 1)
+        + ((TN * TK).div_ceil(WG_X * WG_Y) + 1)
+        + (TK + 1)) as usize;
 
     /// K per dispatch of the tiled kernels (a multiple of TK, so that no tile spans two):
     /// a longer K is summed over several dispatches, each adding to what the last left.

@@ -41,7 +41,7 @@ pub fn max_pool2d(
     expect(op, out, &[b, c, oh, ow])?;
     within_budget(
         op,
-        k * (k + 1) + 1,
+        (k + 1) * (k + 1),
         &format!("a max-pool window of {k}x{k}"),
     )?;
     let spec =

@@ -84,17 +84,17 @@ pub struct RingWindow {
     pub up: usize,
 }
 
-/// Loop iterations of one `conv_step` invocation per tap: a vec4 of the row at a time, each
-/// loop's final test counted.
-pub fn iterations_per_tap(cin: usize) -> usize {
-    padded(cin) / 4 + 2
+/// Loop iterations of one `conv_step` invocation over `taps` taps of `cin` channels: a vec4
+/// of the row at a time, each loop's final test counted.
+pub fn conv_step_iterations(cin: usize, taps: usize) -> usize {
+    taps * (padded(cin) / 4 + 2) + 1
 }
 
 /// Taps of a `conv_step` per dispatch, so that no invocation runs past
 /// [`ITERATIONS_PER_DISPATCH`] (shipped models take all their taps in one); a later dispatch
 /// adds to what the one before it left.
 pub fn taps_per_dispatch(cin: usize) -> usize {
-    (ITERATIONS_PER_DISPATCH / iterations_per_tap(cin)).max(1)
+    ((ITERATIONS_PER_DISPATCH - 1) / (padded(cin) / 4 + 2)).max(1)
 }
 
 /// Slots a ring needs for a kernel of `k` taps reading each source value `up` times.
@@ -154,7 +154,7 @@ pub fn conv_step(
     // Taps split over dispatches cannot split a tap: a row this wide is over the budget alone.
     within_budget(
         op,
-        iterations_per_tap(cin),
+        conv_step_iterations(cin, 1),
         &format!("a streaming convolution over {cin} input channels, one tap"),
     )?;
     let spec =

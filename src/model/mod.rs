@@ -440,7 +440,8 @@ impl Session {
                 let side = pool.get(ctx, "ensemble.members", &[t, all.len() * c])?;
                 layout::concat_cols(rec, &all.iter().collect::<Vec<_>>(), &side)?;
                 let logits = pool.get(ctx, "ensemble.logits", &[t, c])?;
-                head::ensemble_logits(rec, &side, all.len(), &logits)?;
+                let stats = pool.get(ctx, "ensemble.stats", &[t, 2 * all.len()])?;
+                head::ensemble_logits(rec, &side, all.len(), &stats, &logits)?;
                 logits
             }
         };

@@ -480,7 +480,9 @@ impl Stream {
 
     /// Pushes of zeros up to t = 2^(levels + 1) + group - 1, then a reset: every pipeline is
     /// compiled and every bind group made before the first real sample, whose latency then is
-    /// a sample's, not a compiler's. By then each level has run at every phase it has, and each
+    /// a sample's, not a compiler's (the cycle runs twice where it outgrew the parameter arena,
+    /// whose replacement drops the bind groups made before). By then each level has run at
+    /// every phase it has, and each
     /// LSTM (even one at the bottleneck, which steps every 2^levels samples, at a group's last
     /// sample for a delayed model) has taken its first step and read each copy of its state.
     #[cfg(not(target_arch = "wasm32"))]
@@ -501,13 +503,13 @@ impl Stream {
         // the pushes before (the first's, at t = 0): then the cycle runs again, on an arena
         // that fits every push now.
         for _ in 0..2 {
-            let mut arena = None;
+            let mut generation = None;
             for _ in 0..pushes {
                 self.push(s, &zero)?;
-                arena.get_or_insert(s.ctx().params_generation());
+                generation.get_or_insert_with(|| s.ctx().params_generation());
             }
             self.reset();
-            if arena == Some(s.ctx().params_generation()) {
+            if generation == Some(s.ctx().params_generation()) {
                 break;
             }
         }
