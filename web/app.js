@@ -3,7 +3,7 @@
 // next to the repository), weights=URL, trial=NAME, autorun=1 (runs that trial at once);
 // live_weights=URL (a causal model for live mode, zero-delay or delayed), live=1 (replays the trial live at
 // once), speed=N or max, live_samples=N (stop after N samples).
-import init, { load_weights, run_trial, load_live_weights, live_start, live_step } from './pkg/mrgnet_web.js';
+import init, { load_weights, run_trial, load_live_weights, live_start, live_step, max_input_mib } from './pkg/mrgnet_web.js';
 
 const params = new URLSearchParams(location.search);
 const DATA = (params.get('data') || '../../shared/jigsaws').replace(/\/$/, '');
@@ -123,17 +123,20 @@ function render(result, ms) {
     `<tr><td>${s.start}</td><td>${s.end}</td><td>${((s.end + 1 - s.start) / info.source_rate_hz).toFixed(1)}</td><td>${esc(s.gesture)} ${esc(descriptions[s.gesture] || '')}</td></tr>`).join('');
 }
 
-async function run(trial, kinName, kin, featName, feat, transcription) {
+// `trial` names the tensor of a split features file; null takes a one-tensor file whole and
+// names the trial after the kinematics file, as `mrgnet predict` does. `tr` is the
+// transcription: { name, bytes }, or null.
+async function run(trial, kinName, kin, featName, feat, tr) {
   if (busy) return;
   busy = true;
   document.querySelectorAll('button').forEach((b) => (b.disabled = true));
   try {
-    status(`Running ${trial} on ${info.adapter}…`, 0.9);
+    status(`Running ${trial ?? kinName} on ${info.adapter}…`, 0.9);
     const start = performance.now();
-    const result = await run_trial(trial, kinName, kin, featName, feat, transcription);
+    const result = await run_trial(trial ?? undefined, kinName, kin, featName, feat, tr?.name, tr?.bytes);
     const ms = performance.now() - start;
     render(result, ms);
-    status(`Done: ${trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
+    status(`Done: ${result.trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
   } catch (e) {
     fail(String(e.message || e));
   } finally {
@@ -177,7 +180,7 @@ async function runLive(name) {
     // The live model's features: of the split it was trained with, as for the offline model.
     const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name, liveInfo.features_split);
     const limit = Number(params.get('live_samples')) || undefined;
-    const trial = live_start(name, kinUrl, kin, featUrl, feat, tr ?? undefined, limit);
+    const trial = live_start(name, kinUrl, kin, featUrl, feat, tr?.name, tr?.bytes, limit);
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
     const labels = [], period = 1000 / (liveInfo.sample_rate_hz * speed), start = performance.now();
     const result = { trial: name, truth: trial.truth, gestures: trial.gestures, samples: [], adapter: info.adapter, metrics: null, segments: [] };
@@ -227,24 +230,37 @@ async function trialFiles(name, featuresSplit = info.features_split) {
   const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
   const kin = await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6);
   const feat = await fetchBytes(featUrl, 'features', 0.6, 0.85);
-  const tr = await fetchText(`${DATA}/Suturing/transcriptions/${name}.txt`);
+  const trUrl = `${DATA}/Suturing/transcriptions/${name}.txt`;
+  const text = await fetchText(trUrl);
+  const tr = text === null ? null : { name: trUrl, bytes: new TextEncoder().encode(text) };
   return { kinUrl, kin, featUrl, feat, tr };
 }
 
 async function runDataTrial(name) {
   try {
     const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name);
-    await run(name, kinUrl, kin, featUrl, feat, tr ?? undefined);
+    await run(name, kinUrl, kin, featUrl, feat, tr);
   } catch (e) {
     fail(String(e.message || e));
   }
 }
 
+// The user's own files. Each is checked against the engine's input cap before it is read
+// (a file past it would take the page's memory), and a file that cannot be read says so.
 async function runFiles() {
-  const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
-  if (!k || !f) return fail('choose a kinematics file and a features file');
-  const name = $('f-name').value.trim() || f.name.replace(/\.safetensors$/, '');
-  await run(name, k.name, new Uint8Array(await k.arrayBuffer()), f.name, new Uint8Array(await f.arrayBuffer()), t ? await t.text() : undefined);
+  if (busy) return;
+  try {
+    const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
+    if (!k || !f) return fail('choose a kinematics file and a features file');
+    const cap = max_input_mib();
+    const big = [k, f, t].find((file) => file && file.size > cap * 2 ** 20);
+    if (big) return fail(`${big.name}: ${(big.size / 2 ** 20).toFixed(0)} MiB, more than the ${cap} MiB the page reads; run the mrgnet CLI on inputs this large`);
+    const bytes = async (file) => new Uint8Array(await file.arrayBuffer());
+    const tr = t ? { name: t.name, bytes: await bytes(t) } : null;
+    await run($('f-name').value.trim() || null, k.name, await bytes(k), f.name, await bytes(f), tr);
+  } catch (e) {
+    fail(String(e.message || e));
+  }
 }
 
 let trials = [];

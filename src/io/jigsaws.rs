@@ -260,6 +260,16 @@ pub struct OwnFiles {
     pub start_frame: Option<usize>,
 }
 
+/// The trial a file is named after: its name without the folder, the last extension, and a
+/// `.txt` before it (`Suturing_B001.txt.gz` and `Suturing_B001.txt` are `Suturing_B001`).
+pub fn trial_named_after(file: &str) -> String {
+    let name = file.rsplit(['/', '\\']).next().unwrap_or(file);
+    let stem = Path::new(name)
+        .file_stem()
+        .map_or(name.into(), |s| s.to_string_lossy());
+    stem.trim_end_matches(".txt").to_string()
+}
+
 impl OwnFiles {
     /// True when no input file is given (the trial then comes from a data folder).
     pub fn is_empty(&self) -> bool {
@@ -275,8 +285,8 @@ impl OwnFiles {
             .into_iter()
             .flatten()
             .next()
-            .and_then(|p| p.file_stem())
-            .map(|s| s.to_string_lossy().trim_end_matches(".txt").to_string())
+            .and_then(|p| p.file_name())
+            .map(|s| trial_named_after(&s.to_string_lossy()))
             .unwrap_or_else(|| "trial".into())
     }
 
@@ -1035,6 +1045,10 @@ mod tests {
         };
         assert!(!f.is_empty());
         assert_eq!(f.trial_name(), "Suturing_B001");
+        // As a browser names them: no folder, or one of another system's.
+        assert_eq!(trial_named_after("Suturing_B001.txt"), "Suturing_B001");
+        assert_eq!(trial_named_after("C:\\data\\k.txt.gz"), "k");
+        assert_eq!(trial_named_after("feats.npy"), "feats");
         let named = OwnFiles {
             trial: Some("mine".into()),
             ..f

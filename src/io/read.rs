@@ -19,6 +19,12 @@ pub const DEFAULT_MAX_INPUT_MIB: u64 = 1024;
 pub const DEFAULT_MAX_INPUT_MIB: u64 = 256;
 pub const MAX_INPUT_ENV: &str = "MRGNET_MAX_INPUT_MIB";
 
+/// How a user past the cap goes on: a flag or variable in the CLI; a page cannot raise it.
+#[cfg(not(target_arch = "wasm32"))]
+const RAISE: &str = "raise it with --max-input-mib N or MRGNET_MAX_INPUT_MIB=N";
+#[cfg(target_arch = "wasm32")]
+const RAISE: &str = "the page cannot raise it: run the mrgnet CLI on inputs this large";
+
 /// 0: not set here, so the environment or the default decides.
 static MAX_INPUT_BYTES: AtomicU64 = AtomicU64::new(0);
 
@@ -47,7 +53,7 @@ pub fn over_cap(what: &str, bytes: u64) -> Option<String> {
     let cap = max_input_bytes();
     (bytes > cap).then(|| {
         format!(
-            "{what} take {} MiB, more than the input cap of {} MiB; raise it with --max-input-mib N or {MAX_INPUT_ENV}=N",
+            "{what} take {} MiB, more than the input cap of {} MiB; {RAISE}",
             bytes >> 20,
             cap >> 20
         )
@@ -58,10 +64,19 @@ fn too_large(shown: &str, what: &str) -> Error {
     Error::file(
         shown,
         format!(
-            "{what} is larger than the input cap of {} MiB; raise it with --max-input-mib N or {MAX_INPUT_ENV}=N",
+            "{what} is larger than the input cap of {} MiB; {RAISE}",
             max_input_bytes() >> 20
         ),
     )
+}
+
+/// Refuse `len` bytes already in memory past the cap, as [`read_file`] would have (a browser
+/// is handed a file's bytes whole).
+pub fn check_len(shown: &str, len: usize) -> Result<()> {
+    if len as u64 > max_input_bytes() {
+        return Err(too_large(shown, "the file"));
+    }
+    Ok(())
 }
 
 /// Everything `r` yields, up to the cap.
@@ -141,5 +156,17 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("f.gz: not a valid gzip file"), "{e}");
+    }
+
+    #[test]
+    fn bytes_in_memory_past_the_cap_are_refused_naming_the_file() {
+        let cap = max_input_bytes() as usize;
+        assert!(check_len("w.safetensors", cap).is_ok());
+        let e = check_len("w.safetensors", cap + 1).unwrap_err().to_string();
+        assert!(
+            e.starts_with("w.safetensors: the file is larger than the input cap of")
+                && e.ends_with("raise it with --max-input-mib N or MRGNET_MAX_INPUT_MIB=N"),
+            "{e}"
+        );
     }
 }

@@ -3,7 +3,7 @@
 // sample's label equals the native engine's and the logits agree within 1e-4. Then check that a
 // browser without WebGPU gets the explanation instead of a blank page.
 import { spawn, execFileSync } from 'node:child_process';
-import { mkdtempSync, readFileSync, mkdirSync, existsSync } from 'node:fs';
+import { mkdtempSync, readFileSync, mkdirSync, existsSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -69,6 +69,17 @@ try {
     check('the page shows accuracy, edit and the adapter', /accuracy/.test(shown) && /edit/.test(shown) && shown.includes(web.adapter), shown);
     mkdirSync(path.join(repo, 'out'), { recursive: true });
     await page.screenshot({ path: path.join(repo, 'out/web-demo.png'), fullPage: true });
+    // The user's own files: a features file that is not one is refused, naming it, on the page.
+    const own = mkdtempSync(path.join(tmpdir(), 'mrgnet-own-'));
+    writeFileSync(path.join(own, 'mine.safetensors'), 'not a safetensors file');
+    await page.click('details > summary');
+    await page.setInputFiles('#f-kin', path.join(parent, `shared/jigsaws/Suturing/kinematics/AllGestures/${trial}.txt.gz`));
+    await page.setInputFiles('#f-feat', path.join(own, 'mine.safetensors'));
+    await page.evaluate(() => { window.mrgnetError = undefined; });
+    await page.click('#run-files');
+    await page.waitForFunction(() => window.mrgnetError, null, { timeout: 60000 });
+    const said = await page.textContent('#status');
+    check('a bad features file of one\'s own is refused on the page, naming it', /mine\.safetensors/.test(said), said);
   }
   // Live mode: the shipped zero-delay causal model (both sides' default) streams the trial sample
   // by sample; its labels must be the native stream's (the first LIVE_SAMPLES samples:

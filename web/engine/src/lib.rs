@@ -7,9 +7,10 @@ use std::rc::Rc;
 
 use mrgnet::config::WeightsMeta;
 use mrgnet::io::features::features_from_bytes;
-use mrgnet::io::jigsaws::{trial_from_parts, Trial};
+use mrgnet::io::jigsaws::{trial_from_parts, trial_named_after, Trial};
 use mrgnet::io::kinematics::{decode_text, parse_kinematics};
 use mrgnet::io::outputs::predictions_value;
+use mrgnet::io::read::{check_len, max_input_bytes};
 use mrgnet::io::transcription::parse_transcription;
 use mrgnet::model::stream::{Sample, Stream};
 use mrgnet::model::{Session, Weights};
@@ -32,8 +33,16 @@ fn to_js(v: &serde_json::Value) -> Result<JsValue, JsError> {
         .map_err(|e| JsError::new(&e.to_string()))
 }
 
+/// The most MiB of one input file the page takes (the engine's input cap), for the page to
+/// check a file's size before reading it.
+#[wasm_bindgen]
+pub fn max_input_mib() -> f64 {
+    (max_input_bytes() >> 20) as f64
+}
+
 /// A session over `weights` (a training-tool safetensors file) on a device of its own.
 async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
+    check_len(name, weights.len()).map_err(js)?;
     let w = Weights::from_bytes(name, weights).map_err(js)?;
     let ctx = Context::new_async(&ContextOptions::default())
         .await
@@ -41,18 +50,23 @@ async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
     Session::new(ctx, &w).map_err(js)
 }
 
-/// A trial from the page's files, as `meta`'s model takes it: the kinematics are read only
-/// for a model that uses them, so a video-only model runs without any.
+/// A trial from the page's files, as `meta`'s model takes it, and its name. As in `mrgnet
+/// predict`: `trial`, where given, is the name and the tensor to take from a split features
+/// file; without it a features file of one tensor is taken whole, and the trial is named after
+/// the kinematics file. The kinematics are read only for a model that uses them, so a
+/// video-only model runs without any. Each file is refused past the input cap, and the
+/// transcription is read as the CLI reads it (gzip or text, UTF-8), errors naming its file.
 fn trial_of(
-    trial: &str,
-    kinematics_name: &str,
-    kinematics: Vec<u8>,
-    features_name: &str,
-    features: &[u8],
-    transcription: Option<String>,
+    trial: Option<&str>,
+    (kinematics_name, kinematics): (&str, Vec<u8>),
+    (features_name, features): (&str, &[u8]),
+    transcription: Option<(String, Vec<u8>)>,
     meta: &WeightsMeta,
-) -> Result<Trial, JsError> {
-    let feats = features_from_bytes(features_name, features, Some(trial)).map_err(js)?;
+) -> Result<(String, Trial), JsError> {
+    check_len(kinematics_name, kinematics.len()).map_err(js)?;
+    check_len(features_name, features.len()).map_err(js)?;
+    let name = trial.map_or_else(|| trial_named_after(kinematics_name), str::to_string);
+    let feats = features_from_bytes(features_name, features, trial).map_err(js)?;
     let kin = if meta.model.variant.uses_kinematics() {
         let text = decode_text(kinematics_name, kinematics).map_err(js)?;
         Some(parse_kinematics(kinematics_name, &text, meta.kin_columns).map_err(js)?)
@@ -60,14 +74,16 @@ fn trial_of(
         None
     };
     let truth = match transcription {
-        Some(text) => {
-            let name = format!("{trial}.txt");
-            let segs = parse_transcription(&name, &text).map_err(js)?;
-            Some((name, segs))
+        Some((file, bytes)) => {
+            check_len(&file, bytes.len()).map_err(js)?;
+            let text = decode_text(&file, bytes).map_err(js)?;
+            let segs = parse_transcription(&file, &text).map_err(js)?;
+            Some((file, segs))
         }
         None => None,
     };
-    trial_from_parts(trial, feats, kin.as_ref(), truth, meta).map_err(js)
+    let t = trial_from_parts(&name, feats, kin.as_ref(), truth, meta).map_err(js)?;
+    Ok((name, t))
 }
 
 /// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, how
@@ -94,30 +110,29 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
     to_js(&info)
 }
 
-/// Run one trial: a JIGSAWS kinematics file (text or gzip), a features file (split layout or
-/// one `[T, D]` tensor) and optionally the transcription text. Returns what `mrgnet predict`
-/// writes to predictions.json (with `metrics` when a transcription is given), plus `truth`.
-/// Runs that overlap take turns.
+/// Run one trial: a JIGSAWS kinematics file (text or gzip), a features file (split layout,
+/// with `trial` naming its tensor, or one `[T, D]` tensor) and optionally the transcription
+/// file. Returns what `mrgnet predict` writes to predictions.json (with `metrics` when a
+/// transcription is given), plus `truth`. Runs that overlap take turns.
 #[wasm_bindgen]
 pub async fn run_trial(
-    trial: String,
+    trial: Option<String>,
     kinematics_name: String,
     kinematics: Vec<u8>,
     features_name: String,
     features: Vec<u8>,
-    transcription: Option<String>,
+    transcription_name: Option<String>,
+    transcription: Option<Vec<u8>>,
 ) -> Result<JsValue, JsError> {
     let (session, weights_name) = SESSION
         .with(|s| s.borrow().clone())
         .ok_or_else(|| JsError::new("load weights first"))?;
     let meta = &session.meta;
-    let t = trial_of(
-        &trial,
-        &kinematics_name,
-        kinematics,
-        &features_name,
-        &features,
-        transcription,
+    let (trial, t) = trial_of(
+        trial.as_deref(),
+        (&kinematics_name, kinematics),
+        (&features_name, &features),
+        transcription_name.zip(transcription),
         meta,
     )?;
     let p = predict_async(&session, &t).await.map_err(js)?;
@@ -172,28 +187,29 @@ pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue
 }
 
 /// Prepare a live replay of one trial (the same files as `run_trial`), samples 0 to `limit`
-/// (all without one). Returns the sample count, the ground truth and the gestures.
+/// (all without one). Returns the trial's name, the sample count, the ground truth and the
+/// gestures.
 #[wasm_bindgen]
+#[allow(clippy::too_many_arguments)] // the page's files, each a name and its bytes
 pub fn live_start(
-    trial: String,
+    trial: Option<String>,
     kinematics_name: String,
     kinematics: Vec<u8>,
     features_name: String,
     features: Vec<u8>,
-    transcription: Option<String>,
+    transcription_name: Option<String>,
+    transcription: Option<Vec<u8>>,
     limit: Option<usize>,
 ) -> Result<JsValue, JsError> {
     let session = LIVE_SESSION
         .with(|s| s.borrow().clone())
         .ok_or_else(|| JsError::new("load live weights first"))?;
     let meta = &session.meta;
-    let t = trial_of(
-        &trial,
-        &kinematics_name,
-        kinematics,
-        &features_name,
-        &features,
-        transcription,
+    let (trial, t) = trial_of(
+        trial.as_deref(),
+        (&kinematics_name, kinematics),
+        (&features_name, &features),
+        transcription_name.zip(transcription),
         meta,
     )?;
     let samples = limit.unwrap_or(t.inputs.t).min(t.inputs.t);
