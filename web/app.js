@@ -230,9 +230,10 @@ async function trialFiles(name, featuresSplit = info.features_split) {
   const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
   const kin = await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6);
   const feat = await fetchBytes(featUrl, 'features', 0.6, 0.85);
+  // The transcription's bytes, decoded (and checked) by the engine as the CLI decodes them.
   const trUrl = `${DATA}/Suturing/transcriptions/${name}.txt`;
-  const text = await fetchText(trUrl);
-  const tr = text === null ? null : { name: trUrl, bytes: new TextEncoder().encode(text) };
+  const r = await fetch(trUrl);
+  const tr = r.ok ? { name: trUrl, bytes: new Uint8Array(await r.arrayBuffer()) } : null;
   return { kinUrl, kin, featUrl, feat, tr };
 }
 
@@ -254,8 +255,14 @@ async function runFiles() {
     if (!k || !f) return fail('choose a kinematics file and a features file');
     const cap = max_input_mib();
     const big = [k, f, t].find((file) => file && file.size > cap * 2 ** 20);
-    if (big) return fail(`${big.name}: ${(big.size / 2 ** 20).toFixed(0)} MiB, more than the ${cap} MiB the page reads; run the mrgnet CLI on inputs this large`);
-    const bytes = async (file) => new Uint8Array(await file.arrayBuffer());
+    if (big) return fail(`${big.name}: ${(big.size / 2 ** 20).toFixed(1)} MiB, more than the ${cap} MiB the page reads; run the mrgnet CLI on inputs this large`);
+    const bytes = async (file) => {
+      try {
+        return new Uint8Array(await file.arrayBuffer());
+      } catch (e) {
+        throw new Error(`${file.name}: cannot be read (${e.message || e})`);
+      }
+    };
     const tr = t ? { name: t.name, bytes: await bytes(t) } : null;
     await run($('f-name').value.trim() || null, k.name, await bytes(k), f.name, await bytes(f), tr);
   } catch (e) {

@@ -114,7 +114,11 @@ fn from_tensor_file(file: &TensorFile, trial: Option<&str>) -> Result<Features> 
         None => {
             return Err(Error::file(
                 &shown,
-                format!("holds {} tensors; name the trial (--trial)", names.len()),
+                format!(
+                    "holds {} tensors; name the trial to take (--trial, or the page's \
+                     Trial name)",
+                    names.len()
+                ),
             ))
         }
     };

@@ -5,6 +5,7 @@
 import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, mkdirSync, existsSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
+import { gzipSync } from 'node:zlib';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
@@ -31,6 +32,28 @@ if (!existsSync(path.join(parent, 'shared/jigsaws/Suturing'))) {
   process.exit(1);
 }
 if (!engine) { console.log('build the native engine first (cargo build)'); process.exit(1); }
+
+// A safetensors file of `rows` first rows of `names` (each [T, ...]) of `file`, renamed by `rename`.
+function firstRows(file, names, rows, rename) {
+  const b = readFileSync(file);
+  const n = Number(b.readBigUInt64LE(0));
+  const header = JSON.parse(b.subarray(8, 8 + n).toString('utf8'));
+  const size = { F16: 2, F32: 4, I32: 4, I64: 8 };
+  const out = {}, parts = [];
+  let offset = 0;
+  for (const name of names) {
+    const { dtype, shape, data_offsets: [from] } = header[name];
+    const bytes = Math.min(rows, shape[0]) * shape.slice(1).reduce((a, d) => a * d, 1) * size[dtype];
+    out[rename(name)] = { dtype, shape: [Math.min(rows, shape[0]), ...shape.slice(1)], data_offsets: [offset, offset + bytes] };
+    parts.push(b.subarray(8 + n + from, 8 + n + from + bytes));
+    offset += bytes;
+  }
+  let json = JSON.stringify(out);
+  json += ' '.repeat((8 - (json.length % 8)) % 8);
+  const len = Buffer.alloc(8);
+  len.writeBigUInt64LE(BigInt(json.length));
+  return Buffer.concat([len, Buffer.from(json), ...parts]);
+}
 
 // The native engine's answer for the same input.
 const out = mkdtempSync(path.join(tmpdir(), 'mrgnet-web-'));
@@ -69,12 +92,39 @@ try {
     check('the page shows accuracy, edit and the adapter', /accuracy/.test(shown) && /edit/.test(shown) && shown.includes(web.adapter), shown);
     mkdirSync(path.join(repo, 'out'), { recursive: true });
     await page.screenshot({ path: path.join(repo, 'out/web-demo.png'), fullPage: true });
-    // The user's own files: a features file that is not one is refused, naming it, on the page.
+    // The user's own files, read as `mrgnet predict` reads them: a features file of one tensor
+    // (the trial's first 150 rows, named otherwise), taken whole with no trial name given, the
+    // trial named after the kinematics file, a gzipped transcription cut to those rows. Then a
+    // features file that is not one is refused on the page, naming it.
+    const data = path.join(parent, 'shared/jigsaws/Suturing');
     const own = mkdtempSync(path.join(tmpdir(), 'mrgnet-own-'));
-    writeFileSync(path.join(own, 'mine.safetensors'), 'not a safetensors file');
+    const ownFeat = path.join(own, 'mine.safetensors'), ownTr = path.join(own, 'labels.txt.gz');
+    const feats = firstRows(path.join(data, 'features/split_1.safetensors'), [trial, `${trial}.frames`], 150, (n) => n.replace(trial, 'x'));
+    writeFileSync(ownFeat, feats);
+    const header = JSON.parse(feats.subarray(8, 8 + Number(feats.readBigUInt64LE(0))).toString('utf8'));
+    const lastFrame = feats.readInt32LE(8 + Number(feats.readBigUInt64LE(0)) + header['x.frames'].data_offsets[1] - 4);
+    const cut = readFileSync(path.join(data, `transcriptions/${trial}.txt`), 'utf8').trim().split('\n').map((l) => l.trim().split(/\s+/))
+      .filter(([start]) => Number(start) <= lastFrame).map(([start, end, g]) => `${start} ${Math.min(Number(end), lastFrame)} ${g}`);
+    writeFileSync(ownTr, gzipSync(cut.join('\n') + '\n'));
+    const ownKin = path.join(data, `kinematics/AllGestures/${trial}.txt.gz`);
+    const ownOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-own-out-'));
+    execFileSync(engine, ['predict', '--kinematics', ownKin, '--features', ownFeat, '--transcription', ownTr, '--out', ownOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+    const nativeOwn = JSON.parse(readFileSync(path.join(ownOut, 'predictions.json'), 'utf8'));
     await page.click('details > summary');
-    await page.setInputFiles('#f-kin', path.join(parent, `shared/jigsaws/Suturing/kinematics/AllGestures/${trial}.txt.gz`));
-    await page.setInputFiles('#f-feat', path.join(own, 'mine.safetensors'));
+    await page.setInputFiles('#f-kin', ownKin);
+    await page.setInputFiles('#f-feat', ownFeat);
+    await page.setInputFiles('#f-tr', ownTr);
+    await page.evaluate(() => { window.mrgnetResult = undefined; window.mrgnetError = undefined; });
+    await page.click('#run-files');
+    await page.waitForFunction(() => window.mrgnetResult || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    const mine = await page.evaluate(() => ({ result: window.mrgnetResult, error: window.mrgnetError }));
+    const ownSame = mine.result ? mine.result.samples.filter((s, i) => s.label === nativeOwn.samples[i]?.label).length : 0;
+    check('own files (one tensor, no trial name, a gzipped transcription) run as mrgnet predict runs them',
+      !!mine.result && mine.result.trial === trial && mine.result.samples.length === nativeOwn.samples.length && ownSame === nativeOwn.samples.length
+        && Math.abs(mine.result.metrics.accuracy - nativeOwn.metrics.accuracy) < 1e-9,
+      mine.error || `${mine.result?.trial}: ${ownSame}/${nativeOwn.samples.length} labels of ${mine.result?.samples.length}`);
+    writeFileSync(ownFeat, 'not a safetensors file');
+    await page.setInputFiles('#f-feat', ownFeat);
     await page.evaluate(() => { window.mrgnetError = undefined; });
     await page.click('#run-files');
     await page.waitForFunction(() => window.mrgnetError, null, { timeout: 60000 });
