@@ -267,7 +267,7 @@ pub fn trial_named_after(file: &str) -> String {
     let stem = Path::new(name)
         .file_stem()
         .map_or(name.into(), |s| s.to_string_lossy());
-    stem.trim_end_matches(".txt").to_string()
+    stem.strip_suffix(".txt").unwrap_or(&stem).to_string()
 }
 
 impl OwnFiles {

@@ -9,10 +9,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::error::{Error, Result};
 
-/// The cap when nothing sets one: far above any JIGSAWS file (weights ~27 MB, a fold's
-/// features ~11 MB, a trial's kinematics ~3 MB of text). A browser's is lower: a wasm32 module
-/// has 4 GiB in all, and parsed kinematics take about four times their text, so a small gzip
-/// inflating to the native cap would take the page down rather than fail.
+/// The cap when nothing sets one: far above any JIGSAWS file (the default weights ~54 MB, a
+/// fold's features ~11 MB, a trial's kinematics ~3 MB of text). A browser's is lower: a wasm32
+/// module has 4 GiB in all, and parsed kinematics take about four times their text, so a small
+/// gzip inflating to the native cap would take the page down rather than fail.
 #[cfg(not(target_arch = "wasm32"))]
 pub const DEFAULT_MAX_INPUT_MIB: u64 = 1024;
 #[cfg(target_arch = "wasm32")]
