@@ -400,12 +400,12 @@ type SampledFeatures = (Video, Vec<usize>, Option<Vec<usize>>, Option<Vec<f32>>)
 /// one every feature stride from `first` (the model's feature rate; `first_given`: the user's
 /// --start-frame), none outside the transcription (`span`, its first and last frames; rows
 /// outside it are dropped, whether numbered or placed) nor past `MAX_FRAME`, so the frame
-/// arithmetic cannot overflow. Where the model takes only some rows, also the frames of all of them, to score at. Rows placed at
-/// the transcription's first frame by default that run on well past its last are refused: they
-/// most likely start before it, and would be read against the wrong kinematics and labels; so
-/// are rows that leave part of the transcription uncovered (`covers_transcription`). With
-/// speeds other than 1, every row's features too, for the runs at those speeds
-/// (`assemble_trial`).
+/// arithmetic cannot overflow. Where the model takes only some rows, also the frames of all of
+/// them, to score at. Rows placed at the transcription's first frame by default that run on
+/// well past its last are refused: they most likely start before it, and would be read against
+/// the wrong kinematics and labels; so are rows that leave part of the transcription uncovered
+/// (`covers_transcription`). With speeds other than 1, every row's features too, for the runs
+/// at those speeds (`assemble_trial`).
 fn features_at_samples(
     mut feats: Features,
     first: usize,

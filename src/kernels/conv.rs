@@ -153,7 +153,8 @@ impl ConvGeometry {
             as u64
     }
 
-    fn params(&self, op: &'static str, (begin, end): (usize, usize)) -> Result<ConvParams> {
+    /// The parameters of the whole K; a dispatch sets its part (`k_begin..k_end`).
+    fn params(&self, op: &'static str) -> Result<ConvParams> {
         let d = |v| dim(op, v);
         Ok(ConvParams {
             batch: d(self.batch)?,
@@ -171,8 +172,8 @@ impl ConvGeometry {
             pw: d(self.pad[1])?,
             dh: d(self.dilation[0])?,
             dw: d(self.dilation[1])?,
-            k_begin: d(begin)?,
-            k_end: d(end)?,
+            k_begin: 0,
+            k_end: d(self.cin * self.kh * self.kw)?,
         })
     }
 }
@@ -222,9 +223,12 @@ fn run(
         residual.unwrap_or(&unused),
         out,
     ];
-    for range in k_ranges(g.cin * g.kh * g.kw, gemm_tile::K_PER_DISPATCH) {
-        let work = gemm_tile::work(g.cout, columns, range.1 - range.0);
-        rec.dispatch(&spec, &g.params(op, range)?, &buffers, grid, work)?;
+    let mut params = g.params(op)?;
+    for (begin, end) in k_ranges(g.cin * g.kh * g.kw, gemm_tile::K_PER_DISPATCH) {
+        params.k_begin = dim(op, begin)?;
+        params.k_end = dim(op, end)?;
+        let work = gemm_tile::work(g.cout, columns, end - begin);
+        rec.dispatch(&spec, &params, &buffers, grid, work)?;
     }
     Ok(())
 }

@@ -67,28 +67,28 @@ fn run(
         .with_bool("RELU", relu);
     let unused = rec.ctx().unused().clone();
     let buffers = [x, w, bias.unwrap_or(&unused), out];
-    let grid = if gemv {
-        grid_1d(rec.ctx(), groups(m * n, GEMV_WG))?
+    let (grid, per) = if gemv {
+        (
+            grid_1d(rec.ctx(), groups(m * n, GEMV_WG))?,
+            GEMV_K_PER_DISPATCH,
+        )
     } else {
-        [
+        let grid = [
             dim(op, (n as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
             dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
             1,
-        ]
+        ];
+        (grid, gemm_tile::K_PER_DISPATCH)
     };
-    let per = if gemv {
-        GEMV_K_PER_DISPATCH
-    } else {
-        gemm_tile::K_PER_DISPATCH
+    let mut params = MatmulParams {
+        m: dim(op, m)?,
+        n: dim(op, n)?,
+        k: dim(op, k)?,
+        ..Default::default()
     };
     for (begin, end) in k_ranges(k, per) {
-        let params = MatmulParams {
-            m: dim(op, m)?,
-            n: dim(op, n)?,
-            k: dim(op, k)?,
-            k_begin: dim(op, begin)?,
-            k_end: dim(op, end)?,
-        };
+        params.k_begin = dim(op, begin)?;
+        params.k_end = dim(op, end)?;
         let work = if gemv {
             (2 * (m * n * (end - begin)) as u64).into()
         } else {

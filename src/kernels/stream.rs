@@ -84,17 +84,23 @@ pub struct RingWindow {
     pub up: usize,
 }
 
-/// Loop iterations of one `conv_step` invocation over `taps` taps of `cin` channels: a vec4
-/// of the row at a time, each loop's final test counted.
+/// Loop iterations of one `conv_step` tap over `cin` channels: a vec4 of the row at a time,
+/// each loop's final test counted.
+fn iterations_per_tap(cin: usize) -> usize {
+    padded(cin) / 4 + 2
+}
+
+/// Loop iterations of one `conv_step` invocation over `taps` taps of `cin` channels (the taps'
+/// loop's final test the one more).
 pub fn conv_step_iterations(cin: usize, taps: usize) -> usize {
-    taps * (padded(cin) / 4 + 2) + 1
+    taps * iterations_per_tap(cin) + 1
 }
 
 /// Taps of a `conv_step` per dispatch, so that no invocation runs past
 /// [`ITERATIONS_PER_DISPATCH`] (shipped models take all their taps in one); a later dispatch
 /// adds to what the one before it left.
 pub fn taps_per_dispatch(cin: usize) -> usize {
-    ((ITERATIONS_PER_DISPATCH - 1) / (padded(cin) / 4 + 2)).max(1)
+    ((ITERATIONS_PER_DISPATCH - 1) / iterations_per_tap(cin)).max(1)
 }
 
 /// Slots a ring needs for a kernel of `k` taps reading each source value `up` times.

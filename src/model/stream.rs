@@ -482,9 +482,9 @@ impl Stream {
     /// compiled and every bind group made before the first real sample, whose latency then is
     /// a sample's, not a compiler's (the cycle runs twice where it outgrew the parameter arena,
     /// whose replacement drops the bind groups made before). By then each level has run at
-    /// every phase it has, and each
-    /// LSTM (even one at the bottleneck, which steps every 2^levels samples, at a group's last
-    /// sample for a delayed model) has taken its first step and read each copy of its state.
+    /// every phase it has, and each LSTM (even one at the bottleneck, which steps every
+    /// 2^levels samples, at a group's last sample for a delayed model) has taken its first step
+    /// and read each copy of its state.
     #[cfg(not(target_arch = "wasm32"))]
     fn warm_up(&mut self, s: &Session) -> Result<()> {
         let cfg = &s.meta.model;
