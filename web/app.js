@@ -1,6 +1,6 @@
 // The browser demo: fetch the weights, run trials with the wasm engine, draw the results.
 // Query parameters: data=URL of a JIGSAWS folder (default ../../shared/jigsaws, the data served
-// next to the repository), weights=URL, trial=NAME, autorun=1 (runs that trial at once);
+// next to the repository), weights=URL (or a weights file chosen on the page), trial=NAME, autorun=1 (runs that trial at once);
 // live_weights=URL (a causal model for live mode, zero-delay or delayed), live=1 (replays the trial live at
 // once), speed=N or max, live_samples=N (stop after N samples).
 import init, { load_weights, run_trial, load_live_weights, live_start, live_step, max_input_mib } from './pkg/mrgnet_web.js';
@@ -18,6 +18,7 @@ let busy = false;
 
 function status(text, fraction) {
   $('status').textContent = text;
+  $('status').classList.remove('error');
   if (fraction !== undefined) $('progress').value = fraction;
 }
 
@@ -25,6 +26,15 @@ function fail(text) {
   window.mrgnetError = text;
   status('Error: ' + text, 0);
   $('status').classList.add('error');
+}
+
+// What an exception says. A panic in the engine (a bug) ends as a WebAssembly trap, and the
+// module cannot be used after it: its message is in the console (the engine's panic hook).
+function errText(e) {
+  if (e instanceof WebAssembly.RuntimeError) {
+    return `the engine stopped on an internal error (${e.message}; the browser console has its message): reload the page`;
+  }
+  return String(e.message || e);
 }
 
 function noWebGpu(reason) {
@@ -124,21 +134,21 @@ function render(result, ms) {
 }
 
 // `trial` names the tensor of a split features file; null takes a one-tensor file whole and
-// names the trial after the kinematics file, as `mrgnet predict` does. `tr` is the
-// transcription: { name, bytes }, or null.
-async function run(trial, kinName, kin, featName, feat, tr) {
+// names the trial after the kinematics file, as `mrgnet predict` does. `kin` and `feat` are
+// { name, bytes }, or null where the model does without; `tr`, the transcription, likewise.
+async function run(trial, kin, feat, tr) {
   if (busy) return;
   busy = true;
   document.querySelectorAll('button').forEach((b) => (b.disabled = true));
   try {
-    status(`Running ${trial ?? kinName} on ${info.adapter}…`, 0.9);
+    status(`Running ${trial ?? (kin ?? feat).name} on ${info.adapter}…`, 0.9);
     const start = performance.now();
-    const result = await run_trial(trial ?? undefined, kinName, kin, featName, feat, tr?.name, tr?.bytes);
+    const result = await run_trial(trial ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes);
     const ms = performance.now() - start;
     render(result, ms);
     status(`Done: ${result.trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
   } catch (e) {
-    fail(String(e.message || e));
+    fail(errText(e));
   } finally {
     busy = false;
     document.querySelectorAll('button').forEach((b) => (b.disabled = false));
@@ -178,9 +188,9 @@ async function runLive(name) {
       liveState = 'loaded';
     }
     // The live model's features: of the split it was trained with, as for the offline model.
-    const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name, liveInfo.features_split);
+    const { kin, feat, tr } = await trialFiles(name, liveInfo.features_split);
     const limit = Number(params.get('live_samples')) || undefined;
-    const trial = live_start(name, kinUrl, kin, featUrl, feat, tr?.name, tr?.bytes, limit);
+    const trial = live_start(name, kin.name, kin.bytes, feat.name, feat.bytes, tr?.name, tr?.bytes, limit);
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
     const labels = [], period = 1000 / (liveInfo.sample_rate_hz * speed), start = performance.now();
     const result = { trial: name, truth: trial.truth, gestures: trial.gestures, samples: [], adapter: info.adapter, metrics: null, segments: [] };
@@ -213,7 +223,7 @@ async function runLive(name) {
     window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst };
     status(`Live replay of ${name} done: ${labels.length} labels, slowest push ${worst.toFixed(0)} ms.`, 1);
   } catch (e) {
-    fail(String(e.message || e));
+    fail(errText(e));
   } finally {
     busy = false;
     document.querySelectorAll('button').forEach((b) => (b.disabled = false));
@@ -228,45 +238,95 @@ async function trialFiles(name, featuresSplit = info.features_split) {
   const split = featuresSplit || entry.test_split;
   const kinUrl = `${DATA}/Suturing/kinematics/AllGestures/${name}.txt.gz`;
   const featUrl = `${DATA}/Suturing/features/split_${split}.safetensors`;
-  const kin = await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6);
-  const feat = await fetchBytes(featUrl, 'features', 0.6, 0.85);
+  const kin = { name: kinUrl, bytes: await fetchBytes(kinUrl, 'kinematics', 0.5, 0.6) };
+  const feat = { name: featUrl, bytes: await fetchBytes(featUrl, 'features', 0.6, 0.85) };
   // The transcription's bytes, decoded (and checked) by the engine as the CLI decodes them.
   const trUrl = `${DATA}/Suturing/transcriptions/${name}.txt`;
   const r = await fetch(trUrl);
   const tr = r.ok ? { name: trUrl, bytes: new Uint8Array(await r.arrayBuffer()) } : null;
-  return { kinUrl, kin, featUrl, feat, tr };
+  return { kin, feat, tr };
 }
 
 async function runDataTrial(name) {
   try {
-    const { kinUrl, kin, featUrl, feat, tr } = await trialFiles(name);
-    await run(name, kinUrl, kin, featUrl, feat, tr);
+    const { kin, feat, tr } = await trialFiles(name);
+    await run(name, kin, feat, tr);
   } catch (e) {
-    fail(String(e.message || e));
+    fail(errText(e));
   }
 }
 
-// The user's own files. Each is checked against the engine's input cap before it is read
-// (a file past it would take the page's memory), and a file that cannot be read says so.
+// A file of the user's: { name, bytes }, or null for none. It is checked against the engine's
+// input cap before it is read (a file past it would take the page's memory), and a file that
+// cannot be read says so.
+async function ownFile(file) {
+  if (!file) return null;
+  const cap = max_input_mib();
+  if (file.size > cap * 2 ** 20) throw new Error(`${file.name}: ${(file.size / 2 ** 20).toFixed(1)} MiB, more than the ${cap} MiB the page reads; run the mrgnet CLI on inputs this large`);
+  try {
+    return { name: file.name, bytes: new Uint8Array(await file.arrayBuffer()) };
+  } catch (e) {
+    throw new Error(`${file.name}: cannot be read (${e.message || e})`);
+  }
+}
+
+// The user's own files; only those the loaded model takes are needed (a video-only model runs
+// without kinematics, a kinematics-only one without features).
 async function runFiles() {
   if (busy) return;
   try {
     const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
-    if (!k || !f) return fail('choose a kinematics file and a features file');
-    const cap = max_input_mib();
-    const big = [k, f, t].find((file) => file && file.size > cap * 2 ** 20);
-    if (big) return fail(`${big.name}: ${(big.size / 2 ** 20).toFixed(1)} MiB, more than the ${cap} MiB the page reads; run the mrgnet CLI on inputs this large`);
-    const bytes = async (file) => {
-      try {
-        return new Uint8Array(await file.arrayBuffer());
-      } catch (e) {
-        throw new Error(`${file.name}: cannot be read (${e.message || e})`);
-      }
-    };
-    const tr = t ? { name: t.name, bytes: await bytes(t) } : null;
-    await run($('f-name').value.trim() || null, k.name, await bytes(k), f.name, await bytes(f), tr);
+    const missing = [info.uses_kinematics && !k && 'a kinematics file', info.uses_video && !f && 'a features file'].filter(Boolean);
+    if (missing.length) return fail(`this ${info.variant} model needs ${missing.join(' and ')}`);
+    const [kin, feat, tr] = [await ownFile(k), await ownFile(f), await ownFile(t)];
+    await run($('f-name').value.trim() || null, kin, feat, tr);
   } catch (e) {
-    fail(String(e.message || e));
+    fail(errText(e));
+  }
+}
+
+// What the page says of a loaded model, and which of the own-files inputs it takes.
+function describe(info, source) {
+  const speeds = info.speeds.length > 1 ? `run at speeds ${info.speeds.join(', ')}` : '';
+  const parts = [info.members > 1 ? `an ensemble of ${info.members}` : '', speeds, info.min_segment > 1 ? `segments under ${info.min_segment} samples merged` : ''].filter(Boolean);
+  const kind = parts.length ? `${info.variant} model (${parts.join(', ')})` : `${info.variant} model`;
+  $('model').textContent = `${kind}, ${info.sample_rate_hz.toFixed(1)} Hz, from ${source}`;
+  $('need-kin').textContent = info.uses_kinematics ? '' : ' (not used by this model)';
+  $('need-feat').textContent = info.uses_video ? '' : ' (optional for this model: without them the kinematics place the samples)';
+  return `Ready: ${kind}, ${info.gestures.length} gestures, on ${info.adapter}.`;
+}
+
+// A weights file of the user's (a training-tool .safetensors), in place of the page's model for
+// every run until the page is reloaded; where it is refused, the model before stays.
+async function loadOwnWeights(file) {
+  if (busy || !file) return;
+  busy = true;
+  document.querySelectorAll('button').forEach((b) => (b.disabled = true));
+  try {
+    const w = await ownFile(file);
+    status(`Uploading ${w.name} to the GPU…`, 0.3);
+    info = await load_weights(w.name, w.bytes);
+    window.mrgnetModel = info;
+    status(describe(info, w.name), 0.5);
+  } catch (e) {
+    fail(errText(e));
+  } finally {
+    busy = false;
+    document.querySelectorAll('button').forEach((b) => (b.disabled = false));
+    if (liveState === 'none') $('run-live').disabled = true;
+  }
+}
+
+// Whether a dropped file is a weights file rather than features (both are safetensors): the
+// training tool's files carry `mrgnet` metadata in their header.
+async function isWeights(file) {
+  try {
+    const n = Number(new DataView(await file.slice(0, 8).arrayBuffer()).getBigUint64(0, true));
+    if (n > 2 ** 24) return false;
+    const header = JSON.parse(await file.slice(8, 8 + n).text());
+    return typeof header.__metadata__?.mrgnet === 'string';
+  } catch {
+    return false;
   }
 }
 
@@ -306,25 +366,25 @@ async function main() {
     noLive(e);
   }
   $('run-files').onclick = runFiles;
+  $('f-weights').onchange = () => loadOwnWeights($('f-weights').files[0]);
   const drop = $('drop');
   drop.ondragover = (e) => { e.preventDefault(); drop.classList.add('over'); };
   drop.ondragleave = () => drop.classList.remove('over');
-  drop.ondrop = (e) => {
+  drop.ondrop = async (e) => {
     e.preventDefault();
     drop.classList.remove('over');
     for (const file of e.dataTransfer.files) {
-      const id = /safetensors|npy/i.test(file.name) ? 'f-feat' : /\.txt\.gz$|kinematics/i.test(file.name) || file.size > 200000 ? 'f-kin' : 'f-tr';
+      const weights = await isWeights(file);
+      const id = weights ? 'f-weights' : /safetensors|npy/i.test(file.name) ? 'f-feat' : /\.txt\.gz$|kinematics/i.test(file.name) || file.size > 200000 ? 'f-kin' : 'f-tr';
       const dt = new DataTransfer();
       dt.items.add(file);
       $(id).files = dt.files;
+      if (weights) await loadOwnWeights(file);
     }
   };
-  const speeds = info.speeds.length > 1 ? `run at speeds ${info.speeds.join(', ')}` : '';
-  const parts = [info.members > 1 ? `an ensemble of ${info.members}` : '', speeds, info.min_segment > 1 ? `segments under ${info.min_segment} samples merged` : ''].filter(Boolean);
-  const kind = parts.length ? `${info.variant} model (${parts.join(', ')})` : `${info.variant} model`;
-  status(`Ready: ${kind}, ${info.gestures.length} gestures, on ${info.adapter}.`, 0.5);
+  status(describe(info, WEIGHTS), 0.5);
   if (params.get('autorun')) await runDataTrial($('trial').value);
   if (params.get('live')) await runLive($('trial').value);
 }
 
-main().catch((e) => fail(String(e.message || e)));
+main().catch((e) => fail(errText(e)));

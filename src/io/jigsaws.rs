@@ -348,10 +348,7 @@ impl OwnFiles {
         let (frames, rows, every_row) = match (sample_frames, &kin) {
             (Some(fr), _) => fr,
             (None, Some(k)) => {
-                let (fr, rows) =
-                    frames_at_samples(first_in_span(first, span, meta), k.len(), last, meta);
-                let all = rows.as_deref().unwrap_or(&fr);
-                covers_transcription(&k.path, "its rows", all, span, meta)?;
+                let (fr, rows) = kinematics_samples(k, first, span, meta)?;
                 (fr, rows, None)
             }
             (None, None) => (Vec::new(), None, None),
@@ -648,6 +645,54 @@ pub fn trial_from_parts(
         truth,
         meta,
     )
+}
+
+/// A trial of a model without video from its kinematics alone (and optionally the
+/// transcription, named for errors), placed as `OwnFiles::load` places kinematics given without
+/// features: the first row at the transcription's first frame, else at frame 0. The browser's
+/// own files use it; a data folder's trial is placed by its features (`trial_from_parts`).
+pub fn trial_from_kinematics(
+    trial: &str,
+    kin: &Kinematics,
+    truth: Option<(String, Vec<Segment>)>,
+    meta: &WeightsMeta,
+) -> Result<Trial> {
+    if meta.model.variant.uses_video() {
+        return Err(Error::usage(format!(
+            "'{trial}': this model needs video features"
+        )));
+    }
+    let span = truth.as_ref().map(|(_, s)| transcribed_span(s));
+    let first = span.map_or(0, |(f, _)| f);
+    let samples = kinematics_samples(kin, first, span, meta)?;
+    if samples.0.is_empty() {
+        return Err(Error::file(
+            &kin.path,
+            format!("no samples: no rows from frame {first} on"),
+        ));
+    }
+    assemble_trial(trial.to_string(), samples, None, Some(kin), truth, meta)
+}
+
+/// The sample frames of kinematics rows placed one per 30 Hz frame from `first` (moved into the
+/// transcription's span), and the frames of every feature-rate row where the model takes fewer;
+/// rows that leave part of the transcription uncovered are refused, naming the file.
+fn kinematics_samples(
+    kin: &Kinematics,
+    first: usize,
+    span: Option<(usize, usize)>,
+    meta: &WeightsMeta,
+) -> Result<(Vec<usize>, Option<Vec<usize>>)> {
+    let last = span.map(|(_, e)| e);
+    let (fr, rows) = frames_at_samples(first_in_span(first, span, meta), kin.len(), last, meta);
+    covers_transcription(
+        &kin.path,
+        "its rows",
+        rows.as_deref().unwrap_or(&fr),
+        span,
+        meta,
+    )?;
+    Ok((fr, rows))
 }
 
 /// What every way of reading a trial shares once its sample frames (and, for a model that takes
@@ -1122,6 +1167,62 @@ mod tests {
             e.contains("needs the robot's kinematics: --kinematics"),
             "{e}"
         );
+        std::fs::remove_dir_all(d).ok();
+    }
+
+    #[test]
+    fn kinematics_alone_are_placed_as_own_files_without_features() {
+        let d = scratch("kin-alone");
+        // Rows that differ, so that a sample taken from the wrong row shows.
+        let text: String = (0..40)
+            .map(|i| vec![format!("{}", i as f64 / 100.0); 76].join(" ") + "\n")
+            .collect();
+        std::fs::write(d.join("k.txt"), &text).unwrap();
+        std::fs::write(d.join("t.txt"), "4 20 G1\n21 30 G2\n").unwrap();
+        let kin = crate::io::kinematics::parse_kinematics("k.txt", &text, 76).unwrap();
+        let segs = read_transcription(&d.join("t.txt")).unwrap();
+        let mut slow = pure_kin_meta();
+        slow.sample_rate_hz = slow.source_rate_hz / 9.0;
+        for meta in [pure_kin_meta(), slow] {
+            let files = OwnFiles {
+                kinematics: Some(d.join("k.txt")),
+                transcription: Some(d.join("t.txt")),
+                ..Default::default()
+            };
+            let want = files.load(&meta).unwrap();
+            let truth = Some(("t.txt".to_string(), segs.clone()));
+            let got = trial_from_kinematics("k", &kin, truth, &meta).unwrap();
+            assert_eq!(got.frames, want.frames);
+            assert_eq!(got.inputs.left, want.inputs.left);
+            assert_eq!(got.inputs.right, want.inputs.right);
+            assert_eq!(got.truth, want.truth);
+            let rows = |t: &Trial| t.rows.as_ref().map(|r| r.sample_of_row.clone());
+            assert_eq!(rows(&got), rows(&want));
+            // Without a transcription the first row is frame 0.
+            assert_eq!(
+                trial_from_kinematics("k", &kin, None, &meta)
+                    .unwrap()
+                    .frames[0],
+                0
+            );
+        }
+        // Kinematics that end before the transcription does are named.
+        let half: String = text.lines().take(20).map(|l| format!("{l}\n")).collect();
+        let short = crate::io::kinematics::parse_kinematics("short.txt", &half, 76).unwrap();
+        let truth = Some(("t.txt".to_string(), segs.clone()));
+        let e = trial_from_kinematics("k", &short, truth, &pure_kin_meta()).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("short.txt: its rows end at frame"),
+            "{e}"
+        );
+        // A model that takes video is refused without features.
+        let mut vis = pure_kin_meta();
+        vis.model.variant = crate::config::Variant::PureVis;
+        let e = trial_from_kinematics("k", &kin, None, &vis)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("'k': this model needs video features"), "{e}");
         std::fs::remove_dir_all(d).ok();
     }
 }

@@ -1,7 +1,8 @@
 // End-to-end test of the browser demo: serve the page on 127.0.0.1 (next to the data, as a user
 // would), run a real trial in headless Chromium on WebGPU (SwiftShader), and check that every
-// sample's label equals the native engine's and the logits agree within 1e-4. Then check that a
-// browser without WebGPU gets the explanation instead of a blank page.
+// sample's label equals the native engine's and the logits agree within 1e-4; run one's own
+// files and weights file as `mrgnet predict` runs them; replay trials live as the native stream.
+// Then check that a browser without WebGPU gets the explanation instead of a blank page.
 import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, mkdirSync, existsSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
@@ -130,6 +131,32 @@ try {
     await page.waitForFunction(() => window.mrgnetError, null, { timeout: 60000 });
     const said = await page.textContent('#status');
     check('a bad features file of one\'s own is refused on the page, naming it', /mine\.safetensors/.test(said), said);
+    // A weights file of one's own, chosen on the page: the kinematics-only test model runs the
+    // kinematics and the cut transcription with no features file, as `mrgnet predict` runs them.
+    // Then a frames-mode model is refused at load, naming its file, and the model before stays.
+    const pk = path.join(repo, 'tests/fixtures/features_pure_kin.weights.safetensors');
+    const pkOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-own-kin-'));
+    execFileSync(engine, ['predict', '--weights', pk, '--kinematics', ownKin, '--transcription', ownTr, '--out', pkOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+    const nativePk = JSON.parse(readFileSync(path.join(pkOut, 'predictions.json'), 'utf8'));
+    await page.evaluate(() => { window.mrgnetModel = undefined; window.mrgnetError = undefined; });
+    await page.setInputFiles('#f-weights', pk);
+    await page.waitForFunction(() => window.mrgnetModel || window.mrgnetError, null, { timeout: 60000 });
+    await page.setInputFiles('#f-feat', []);
+    await page.evaluate(() => { window.mrgnetResult = undefined; });
+    await page.click('#run-files');
+    await page.waitForFunction(() => window.mrgnetResult || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    const kinOnly = await page.evaluate(() => ({ result: window.mrgnetResult, error: window.mrgnetError }));
+    const pkSame = kinOnly.result ? kinOnly.result.samples.filter((s, i) => s.label === nativePk.samples[i]?.label).length : 0;
+    check('own weights (a kinematics-only model) run own kinematics without features, as mrgnet predict runs them',
+      !!kinOnly.result && kinOnly.result.samples.length === nativePk.samples.length && pkSame === nativePk.samples.length
+        && Math.abs(kinOnly.result.metrics.accuracy - nativePk.metrics.accuracy) < 1e-9,
+      kinOnly.error || `${pkSame}/${nativePk.samples.length} labels of ${kinOnly.result?.samples.length}`);
+    await page.evaluate(() => { window.mrgnetError = undefined; });
+    await page.setInputFiles('#f-weights', path.join(repo, 'tests/fixtures/frames_mrgnet.weights.safetensors'));
+    await page.waitForFunction(() => window.mrgnetError, null, { timeout: 60000 });
+    const refused = await page.textContent('#status'), kept = await page.textContent('#model');
+    check('a frames-mode weights file is refused at load, naming it, and the model before stays',
+      /frames_mrgnet\.weights\.safetensors: a frames-mode model/.test(refused) && /^pure_kin model/.test(kept), `${refused} | ${kept}`);
   }
   // Live mode: the shipped zero-delay causal model (both sides' default) streams the trial sample
   // by sample; its labels must be the native stream's (the first LIVE_SAMPLES samples:

@@ -5,9 +5,9 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
-use mrgnet::config::WeightsMeta;
+use mrgnet::config::{InputMode, WeightsMeta};
 use mrgnet::io::features::features_from_bytes;
-use mrgnet::io::jigsaws::{trial_from_parts, trial_named_after, Trial};
+use mrgnet::io::jigsaws::{trial_from_kinematics, trial_from_parts, trial_named_after, Trial};
 use mrgnet::io::kinematics::{decode_text, parse_kinematics};
 use mrgnet::io::outputs::predictions_value;
 use mrgnet::io::read::{check_len, max_input_bytes};
@@ -20,6 +20,13 @@ use wasm_bindgen::prelude::*;
 
 thread_local! {
     static SESSION: RefCell<Option<(Rc<Session>, String)>> = const { RefCell::new(None) };
+}
+
+/// A panic (a bug: bad input is an error, not a panic) stops the module for good; the hook puts
+/// its message in the console, where a report can quote it, and the page says to reload.
+#[wasm_bindgen(start)]
+fn start() {
+    console_error_panic_hook::set_once();
 }
 
 fn js(e: mrgnet::Error) -> JsError {
@@ -40,38 +47,60 @@ pub fn max_input_mib() -> f64 {
     (max_input_bytes() >> 20) as f64
 }
 
-/// A session over `weights` (a training-tool safetensors file) on a device of its own.
+/// A session over `weights` (a training-tool safetensors file) on a device of its own. A model
+/// that reads video frames is refused here, not at its first trial: the page gives features.
 async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
     check_len(name, weights.len()).map_err(js)?;
     let w = Weights::from_bytes(name, weights).map_err(js)?;
+    let m = &w.meta.model;
+    if m.input_mode == InputMode::Frames && m.variant.uses_video() {
+        return Err(JsError::new(&format!(
+            "{name}: a frames-mode model (it runs ResNet-18 on video frames); the page gives \
+             models video features. Run it with `mrgnet predict --frames DIR`"
+        )));
+    }
     let ctx = Context::new_async(&ContextOptions::default())
         .await
         .map_err(js)?;
     Session::new(ctx, &w).map_err(js)
 }
 
-/// A trial from the page's files, as `meta`'s model takes it, and its name. As in `mrgnet
-/// predict`: `trial`, where given, is the name and the tensor to take from a split features
-/// file; without it a features file of one tensor is taken whole, and the trial is named after
-/// the kinematics file. The kinematics are read only for a model that uses them, so a
-/// video-only model runs without any. Each file is refused past the input cap, and the
-/// transcription is read as the CLI reads it (gzip or text, UTF-8), errors naming its file.
+/// A trial from the page's files (each a name and its bytes), as `meta`'s model takes it, and
+/// its name. As in `mrgnet predict`: `trial`, where given, is the name and the tensor to take
+/// from a split features file; without it a features file of one tensor is taken whole, and
+/// the trial is named after the kinematics file (else the features file). Each model needs only
+/// its own inputs: the kinematics are read only for a model that uses them, and a model without
+/// video runs on kinematics alone, placed as `mrgnet predict --kinematics` places them; features
+/// given to it place the samples, as a data folder's trial. Each file is refused past the input
+/// cap, and the transcription is read as the CLI reads it (gzip or text, UTF-8), errors naming
+/// its file.
 fn trial_of(
     trial: Option<&str>,
-    (kinematics_name, kinematics): (&str, Vec<u8>),
-    (features_name, features): (&str, &[u8]),
+    kinematics: Option<(&str, Vec<u8>)>,
+    features: Option<(&str, &[u8])>,
     transcription: Option<(String, Vec<u8>)>,
     meta: &WeightsMeta,
 ) -> Result<(String, Trial), JsError> {
-    check_len(kinematics_name, kinematics.len()).map_err(js)?;
-    check_len(features_name, features.len()).map_err(js)?;
-    let name = trial.map_or_else(|| trial_named_after(kinematics_name), str::to_string);
-    let feats = features_from_bytes(features_name, features, trial).map_err(js)?;
-    let kin = if meta.model.variant.uses_kinematics() {
-        let text = decode_text(kinematics_name, kinematics).map_err(js)?;
-        Some(parse_kinematics(kinematics_name, &text, meta.kin_columns).map_err(js)?)
-    } else {
-        None
+    let variant = meta.model.variant;
+    let file = kinematics.as_ref().map(|k| k.0).or(features.map(|f| f.0));
+    let name = match (trial, file) {
+        (Some(t), _) => t.to_string(),
+        (None, Some(f)) => trial_named_after(f),
+        (None, None) => return Err(JsError::new("choose the trial's input files")),
+    };
+    let kin = match kinematics {
+        Some((file, bytes)) if variant.uses_kinematics() => {
+            check_len(file, bytes.len()).map_err(js)?;
+            let text = decode_text(file, bytes).map_err(js)?;
+            Some(parse_kinematics(file, &text, meta.kin_columns).map_err(js)?)
+        }
+        None if variant.uses_kinematics() => {
+            return Err(JsError::new(&format!(
+                "'{name}': this {} model needs the robot's kinematics: choose a kinematics file",
+                variant.name()
+            )))
+        }
+        _ => None,
     };
     let truth = match transcription {
         Some((file, bytes)) => {
@@ -82,14 +111,28 @@ fn trial_of(
         }
         None => None,
     };
-    let t = trial_from_parts(&name, feats, kin.as_ref(), truth, meta).map_err(js)?;
-    Ok((name, t))
+    let t = match (features, &kin) {
+        (Some((file, bytes)), _) => {
+            check_len(file, bytes.len()).map_err(js)?;
+            let feats = features_from_bytes(file, bytes, trial).map_err(js)?;
+            trial_from_parts(&name, feats, kin.as_ref(), truth, meta)
+        }
+        (None, Some(k)) if !variant.uses_video() => trial_from_kinematics(&name, k, truth, meta),
+        (None, _) => {
+            return Err(JsError::new(&format!(
+                "'{name}': this {} model needs video features: choose a features file",
+                variant.name()
+            )))
+        }
+    };
+    Ok((name, t.map_err(js)?))
 }
 
-/// Create the device and upload `weights`. Returns an object: adapter, gestures, variant, how
-/// many models it holds (an ensemble's members), the shortest segment it keeps (`min_segment`,
-/// 0 for none), the speeds each runs at (`speeds`), the features split the weights were trained
-/// with, the sample and source rates.
+/// Create the device and upload `weights`, in place of the model loaded before (which stays
+/// where this fails). Returns an object: adapter, gestures, variant, which inputs it takes
+/// (`uses_video`, `uses_kinematics`), how many models it holds (an ensemble's members), the
+/// shortest segment it keeps (`min_segment`, 0 for none), the speeds each runs at (`speeds`),
+/// the features split the weights were trained with, the sample and source rates.
 #[wasm_bindgen]
 pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let session = new_session(&name, &weights).await?;
@@ -98,6 +141,8 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
         "selection": session.ctx().selection,
         "gestures": session.meta.gestures,
         "variant": session.meta.model.variant.name(),
+        "uses_video": session.meta.model.variant.uses_video(),
+        "uses_kinematics": session.meta.model.variant.uses_kinematics(),
         "members": session.meta.members,
         "min_segment": session.meta.min_segment,
         "speeds": session.meta.speeds,
@@ -111,16 +156,16 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
 }
 
 /// Run one trial: a JIGSAWS kinematics file (text or gzip), a features file (split layout,
-/// with `trial` naming its tensor, or one `[T, D]` tensor) and optionally the transcription
-/// file. Returns what `mrgnet predict` writes to predictions.json (with `metrics` when a
-/// transcription is given), plus `truth`. Runs that overlap take turns.
+/// with `trial` naming its tensor, or one `[T, D]` tensor), each where the model takes it, and
+/// optionally the transcription file. Returns what `mrgnet predict` writes to predictions.json
+/// (with `metrics` when a transcription is given), plus `truth`. Runs that overlap take turns.
 #[wasm_bindgen]
 pub async fn run_trial(
     trial: Option<String>,
-    kinematics_name: String,
-    kinematics: Vec<u8>,
-    features_name: String,
-    features: Vec<u8>,
+    kinematics_name: Option<String>,
+    kinematics: Option<Vec<u8>>,
+    features_name: Option<String>,
+    features: Option<Vec<u8>>,
     transcription_name: Option<String>,
     transcription: Option<Vec<u8>>,
 ) -> Result<JsValue, JsError> {
@@ -130,8 +175,8 @@ pub async fn run_trial(
     let meta = &session.meta;
     let (trial, t) = trial_of(
         trial.as_deref(),
-        (&kinematics_name, kinematics),
-        (&features_name, &features),
+        kinematics_name.as_deref().zip(kinematics),
+        features_name.as_deref().zip(features.as_deref()),
         transcription_name.zip(transcription),
         meta,
     )?;
@@ -193,10 +238,10 @@ pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue
 #[allow(clippy::too_many_arguments)] // the page's files, each a name and its bytes
 pub fn live_start(
     trial: Option<String>,
-    kinematics_name: String,
-    kinematics: Vec<u8>,
-    features_name: String,
-    features: Vec<u8>,
+    kinematics_name: Option<String>,
+    kinematics: Option<Vec<u8>>,
+    features_name: Option<String>,
+    features: Option<Vec<u8>>,
     transcription_name: Option<String>,
     transcription: Option<Vec<u8>>,
     limit: Option<usize>,
@@ -207,8 +252,8 @@ pub fn live_start(
     let meta = &session.meta;
     let (trial, t) = trial_of(
         trial.as_deref(),
-        (&kinematics_name, kinematics),
-        (&features_name, &features),
+        kinematics_name.as_deref().zip(kinematics),
+        features_name.as_deref().zip(features.as_deref()),
         transcription_name.zip(transcription),
         meta,
     )?;
