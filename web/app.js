@@ -150,8 +150,7 @@ async function run(trial, kin, feat, tr) {
   } catch (e) {
     fail(errText(e));
   } finally {
-    busy = false;
-    document.querySelectorAll('button').forEach((b) => (b.disabled = false));
+    enableButtons();
   }
 }
 
@@ -161,16 +160,27 @@ let liveState = 'none';
 // What load_live_weights said of the live model (its variant, gestures, rate, features split).
 let liveInfo = null;
 
+const LIVE_BUTTONS = ['run-live', 'run-files-live'];
+
 function noLive(e) {
   liveState = 'none';
-  $('run-live').disabled = true;
-  $('run-live').title = `live mode needs a causal model: ${e.message || e}`;
+  for (const id of LIVE_BUTTONS) {
+    $(id).disabled = true;
+    $(id).title = `live mode needs a causal model: ${e.message || e}`;
+  }
+}
+
+// Buttons back on after a run, live ones only where there is a live model.
+function enableButtons() {
+  busy = false;
+  document.querySelectorAll('button').forEach((b) => (b.disabled = liveState === 'none' && LIVE_BUTTONS.includes(b.id)));
 }
 
 // Live mode: the trial's samples arrive at the live model's sample rate (10 Hz; or faster),
 // each pushed into the engine's stream; the prediction row of the ribbon grows as the labels
-// come back.
-async function runLive(name) {
+// come back. `source(liveInfo)` gives the trial's files: { trial (a name, or null as for own
+// files), kin, feat, tr }, each file { name, bytes } or null.
+async function runLive(source) {
   if (busy) return;
   busy = true;
   document.querySelectorAll('button').forEach((b) => (b.disabled = true));
@@ -187,10 +197,10 @@ async function runLive(name) {
       }
       liveState = 'loaded';
     }
-    // The live model's features: of the split it was trained with, as for the offline model.
-    const { kin, feat, tr } = await trialFiles(name, liveInfo.features_split);
+    const { trial: wanted, kin, feat, tr } = await source(liveInfo);
     const limit = Number(params.get('live_samples')) || undefined;
-    const trial = live_start(name, kin.name, kin.bytes, feat.name, feat.bytes, tr?.name, tr?.bytes, limit);
+    const trial = live_start(wanted ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes, limit);
+    const name = trial.trial;
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
     const labels = [], period = 1000 / (liveInfo.sample_rate_hz * speed), start = performance.now();
     const result = { trial: name, truth: trial.truth, gestures: trial.gestures, samples: [], adapter: info.adapter, metrics: null, segments: [] };
@@ -225,10 +235,14 @@ async function runLive(name) {
   } catch (e) {
     fail(errText(e));
   } finally {
-    busy = false;
-    document.querySelectorAll('button').forEach((b) => (b.disabled = false));
-    if (liveState === 'none') $('run-live').disabled = true;
+    enableButtons();
   }
+}
+
+// A data-folder trial's live replay: the live model's features are of the split it was trained
+// with, as for the offline model.
+function liveDataTrial(name) {
+  return runLive(async (li) => ({ trial: name, ...(await trialFiles(name, li.features_split)) }));
 }
 
 // A data-folder trial's kinematics, features (of the weights' fold, else the one testing it)
@@ -270,16 +284,21 @@ async function ownFile(file) {
   }
 }
 
-// The user's own files; only those the loaded model takes are needed (a video-only model runs
-// without kinematics, a kinematics-only one without features).
+// The user's own files, for a model that takes what `model` says it takes (`uses_kinematics`,
+// `uses_video`): only those are needed (a video-only model runs without kinematics, a
+// kinematics-only one without features).
+async function ownFiles(model) {
+  const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
+  const missing = [model.uses_kinematics && !k && 'a kinematics file', model.uses_video && !f && 'a features file'].filter(Boolean);
+  if (missing.length) throw new Error(`this ${model.variant} model needs ${missing.join(' and ')}`);
+  return { trial: $('f-name').value.trim() || null, kin: await ownFile(k), feat: await ownFile(f), tr: await ownFile(t) };
+}
+
 async function runFiles() {
   if (busy) return;
   try {
-    const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
-    const missing = [info.uses_kinematics && !k && 'a kinematics file', info.uses_video && !f && 'a features file'].filter(Boolean);
-    if (missing.length) return fail(`this ${info.variant} model needs ${missing.join(' and ')}`);
-    const [kin, feat, tr] = [await ownFile(k), await ownFile(f), await ownFile(t)];
-    await run($('f-name').value.trim() || null, kin, feat, tr);
+    const { trial, kin, feat, tr } = await ownFiles(info);
+    await run(trial, kin, feat, tr);
   } catch (e) {
     fail(errText(e));
   }
@@ -311,9 +330,32 @@ async function loadOwnWeights(file) {
   } catch (e) {
     fail(errText(e));
   } finally {
-    busy = false;
-    document.querySelectorAll('button').forEach((b) => (b.disabled = false));
-    if (liveState === 'none') $('run-live').disabled = true;
+    enableButtons();
+  }
+}
+
+// The input a dropped file goes to: weights by their header, other safetensors and .npy files
+// to features, and a text file, plain or gzipped, by its first line: a transcription's is
+// `start end G#`, a kinematics row 76 numbers.
+async function slotOf(file) {
+  if (await isWeights(file)) return 'f-weights';
+  if (/\.(safetensors|npy)$/i.test(file.name)) return 'f-feat';
+  try {
+    const magic = new Uint8Array(await file.slice(0, 2).arrayBuffer());
+    const gzip = magic[0] === 0x1f && magic[1] === 0x8b;
+    const reader = (gzip ? file.stream().pipeThrough(new DecompressionStream('gzip')) : file.stream()).getReader();
+    const text = new TextDecoder();
+    let head = '';
+    while (head.length < 65536 && !/\S.*\n/.test(head)) {
+      const { done, value } = await reader.read();
+      if (done) break;
+      head += text.decode(value, { stream: true });
+    }
+    reader.cancel();
+    const fields = head.trim().split('\n')[0].trim().split(/\s+/);
+    return fields.length === 3 && /^G\d+$/i.test(fields[2]) ? 'f-tr' : 'f-kin';
+  } catch {
+    return 'f-kin';
   }
 }
 
@@ -349,7 +391,7 @@ async function main() {
   const wanted = params.get('trial');
   if (wanted) $('trial').value = wanted;
   $('run-trial').onclick = () => runDataTrial($('trial').value);
-  $('run-live').onclick = () => runLive($('trial').value);
+  $('run-live').onclick = () => liveDataTrial($('trial').value);
   // A speed the menu lacks (speed=2) is added to it, rather than leaving it empty; one that is
   // not a positive number is ignored.
   const wantSpeed = params.get('speed');
@@ -366,6 +408,7 @@ async function main() {
     noLive(e);
   }
   $('run-files').onclick = runFiles;
+  $('run-files-live').onclick = () => runLive(ownFiles);
   $('f-weights').onchange = () => loadOwnWeights($('f-weights').files[0]);
   const drop = $('drop');
   drop.ondragover = (e) => { e.preventDefault(); drop.classList.add('over'); };
@@ -373,18 +416,19 @@ async function main() {
   drop.ondrop = async (e) => {
     e.preventDefault();
     drop.classList.remove('over');
-    for (const file of e.dataTransfer.files) {
-      const weights = await isWeights(file);
-      const id = weights ? 'f-weights' : /safetensors|npy/i.test(file.name) ? 'f-feat' : /\.txt\.gz$|kinematics/i.test(file.name) || file.size > 200000 ? 'f-kin' : 'f-tr';
+    // The list is read before the first await: the browser empties it once the handler yields.
+    for (const file of [...e.dataTransfer.files]) {
+      const id = await slotOf(file);
       const dt = new DataTransfer();
       dt.items.add(file);
       $(id).files = dt.files;
-      if (weights) await loadOwnWeights(file);
+      if (id === 'f-weights') await loadOwnWeights(file);
     }
+    window.mrgnetDropped = true;
   };
   status(describe(info, WEIGHTS), 0.5);
   if (params.get('autorun')) await runDataTrial($('trial').value);
-  if (params.get('live')) await runLive($('trial').value);
+  if (params.get('live')) await liveDataTrial($('trial').value);
 }
 
 main().catch((e) => fail(errText(e)));

@@ -6,7 +6,7 @@
 import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, mkdirSync, existsSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
-import { gzipSync } from 'node:zlib';
+import { gzipSync, gunzipSync } from 'node:zlib';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
@@ -157,6 +157,40 @@ try {
     const refused = await page.textContent('#status'), kept = await page.textContent('#model');
     check('a frames-mode weights file is refused at load, naming it, and the model before stays',
       /frames_mrgnet\.weights\.safetensors: a frames-mode model/.test(refused) && /^pure_kin model/.test(kept), `${refused} | ${kept}`);
+    // Live mode over one's own files: the shipped zero-delay model streams the cut trial, each
+    // label as `mrgnet predict` gives it with that model (a zero-delay stream is its offline run).
+    writeFileSync(ownFeat, feats);
+    const causal = path.join(repo, 'weights/mrgnet_suturing_causal_features.safetensors');
+    const liveOwnOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-own-live-'));
+    execFileSync(engine, ['predict', '--weights', causal, '--kinematics', ownKin, '--features', ownFeat, '--transcription', ownTr, '--out', liveOwnOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+    const nativeLiveOwn = JSON.parse(readFileSync(path.join(liveOwnOut, 'predictions.json'), 'utf8'));
+    await page.setInputFiles('#f-feat', ownFeat);
+    await page.selectOption('#speed', 'max');
+    await page.evaluate(() => { window.mrgnetLive = undefined; window.mrgnetError = undefined; });
+    await page.click('#run-files-live');
+    await page.waitForFunction(() => window.mrgnetLive || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    const lo = await page.evaluate(() => ({ live: window.mrgnetLive, error: window.mrgnetError }));
+    const loSame = lo.live ? lo.live.labels.filter((l, i) => l === nativeLiveOwn.samples[i]?.label).length : 0;
+    check('own files replay live, every label as mrgnet predict gives it with the live model',
+      !!lo.live && lo.live.trial === trial && lo.live.labels.length === nativeLiveOwn.samples.length && loSame === nativeLiveOwn.samples.length,
+      lo.error || `${lo.live?.trial}: ${loSame}/${nativeLiveOwn.samples.length} of ${lo.live?.labels.length}`);
+    // Dropped files go to their inputs by what they hold, not their names: a short plain
+    // kinematics file and a gzipped transcription, then a weights file (loaded at once).
+    const kinText = gunzipSync(readFileSync(ownKin)).toString().split('\n').slice(0, 40).join('\n');
+    const dropped = await page.evaluate(async ([kin, tr, w]) => {
+      window.mrgnetDropped = false;
+      window.mrgnetModel = undefined;
+      const dt = new DataTransfer();
+      dt.items.add(new File([kin], 'short.txt'));
+      dt.items.add(new File([new Uint8Array(tr)], 'labels.txt.gz'));
+      dt.items.add(new File([new Uint8Array(w)], 'mine.safetensors'));
+      document.getElementById('drop').dispatchEvent(new DragEvent('drop', { dataTransfer: dt, bubbles: true, cancelable: true }));
+      for (let i = 0; i < 600 && !window.mrgnetDropped; i++) await new Promise((r) => setTimeout(r, 100));
+      const slot = (id) => document.getElementById(id).files[0]?.name;
+      return { kin: slot('f-kin'), tr: slot('f-tr'), weights: slot('f-weights'), model: window.mrgnetModel?.variant };
+    }, [kinText, [...readFileSync(ownTr)], [...readFileSync(pk)]]);
+    await page.screenshot({ path: path.join(repo, 'out/web-own-files.png'), fullPage: true });
+    check('dropped files go to the input their contents say', dropped.kin === 'short.txt' && dropped.tr === 'labels.txt.gz' && dropped.weights === 'mine.safetensors' && dropped.model === 'pure_kin', JSON.stringify(dropped));
   }
   // Live mode: the shipped zero-delay causal model (both sides' default) streams the trial sample
   // by sample; its labels must be the native stream's (the first LIVE_SAMPLES samples:

@@ -214,8 +214,8 @@ thread_local! {
     static LIVE: RefCell<Option<Live>> = const { RefCell::new(None) };
 }
 
-/// Load the weights of a causal model for live mode (its own device). Returns the
-/// same object as `load_weights`.
+/// Load the weights of a causal model for live mode (its own device). Returns its variant, the
+/// inputs it takes, its gestures, sample rate and features split.
 #[wasm_bindgen]
 pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let session = new_session(&name, &weights).await?;
@@ -223,6 +223,8 @@ pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue
     session.stream().map_err(js)?;
     let info = serde_json::json!({
         "variant": session.meta.model.variant.name(),
+        "uses_video": session.meta.model.variant.uses_video(),
+        "uses_kinematics": session.meta.model.variant.uses_kinematics(),
         "gestures": session.meta.gestures,
         "sample_rate_hz": session.meta.sample_rate_hz,
         "features_split": session.meta.features_split,
