@@ -371,14 +371,7 @@ pub struct Replay {
 impl Replay {
     /// The finals as one trial's outputs, for [`Prediction::from_outputs`].
     pub fn outputs(&self, classes: usize) -> Outputs {
-        Outputs {
-            t: self.finals.len(),
-            classes,
-            logits: self.finals.iter().flat_map(|f| f.logits.clone()).collect(),
-            probs: self.finals.iter().flat_map(|f| f.probs.clone()).collect(),
-            labels: self.finals.iter().map(|f| f.label).collect(),
-            intermediates: Default::default(),
-        }
+        Outputs::from_finals(&self.finals, classes)
     }
 }
 

@@ -1,9 +1,9 @@
 // The browser demo: fetch the weights, run trials with the wasm engine, draw the results.
 // Query parameters: data=URL of a JIGSAWS folder (default ../../shared/jigsaws, the data served
 // next to the repository), weights=URL (or a weights file chosen on the page), trial=NAME, autorun=1 (runs that trial at once);
-// live_weights=URL (a causal model for live mode, zero-delay or delayed), live=1 (replays the trial live at
+// live_weights=URL (a causal model for live mode, zero-delay or delayed; or a file chosen on the page), live=1 (replays the trial live at
 // once), speed=N or max, live_samples=N (stop after N samples).
-import init, { load_weights, run_trial, load_live_weights, live_start, live_step, max_input_mib } from './pkg/mrgnet_web.js';
+import init, { load_weights, run_trial, load_live_weights, live_start, live_step, live_result, max_input_mib } from './pkg/mrgnet_web.js';
 
 const params = new URLSearchParams(location.search);
 const DATA = (params.get('data') || '../../shared/jigsaws').replace(/\/$/, '');
@@ -15,6 +15,8 @@ const $ = (id) => document.getElementById(id);
 let info = null;
 let descriptions = {};
 let busy = false;
+// Set once the engine has trapped: the module cannot run again, so nothing is enabled again.
+let dead = false;
 
 function status(text, fraction) {
   $('status').textContent = text;
@@ -32,9 +34,19 @@ function fail(text) {
 // module cannot be used after it: its message is in the console (the engine's panic hook).
 function errText(e) {
   if (e instanceof WebAssembly.RuntimeError) {
+    dead = true;
+    setControls(false);
     return `the engine stopped on an internal error (${e.message}; the browser console has its message): reload the page`;
   }
   return String(e.message || e);
+}
+
+// A trap inside an async export is thrown from the microtask that polls its future, not into
+// the promise the page awaits (which then never settles): it is caught here instead.
+for (const [event, error] of [['error', (ev) => ev.error], ['unhandledrejection', (ev) => ev.reason]]) {
+  window.addEventListener(event, (ev) => {
+    if (error(ev) instanceof WebAssembly.RuntimeError) fail(errText(error(ev)));
+  });
 }
 
 function noWebGpu(reason) {
@@ -120,82 +132,111 @@ function drawRibbon(result, rate) {
   g.fillText('time (s)', 8, y + 17);
 }
 
-function render(result, ms) {
-  window.mrgnetResult = result;
+// A run's result (run_trial's or live_result's) on the page; `how` ends the summary line.
+function render(result, title, how) {
   $('results').hidden = false;
-  $('title').textContent = result.trial;
+  $('title').textContent = title;
   const m = result.metrics;
   $('summary').innerHTML = (m ? `accuracy <b>${m.accuracy.toFixed(1)}%</b> · edit <b>${m.edit.toFixed(1)}</b> · F1@10/25/50 ${m.f1_10.toFixed(1)} / ${m.f1_25.toFixed(1)} / ${m.f1_50.toFixed(1)} · ` : '')
-    + `${result.samples.length} samples in ${(ms / 1000).toFixed(1)} s on ${esc(result.adapter)}`;
+    + `${result.samples.length} samples ${how} on ${esc(result.adapter)}`;
   drawRibbon(result, result.rate_hz);
-  $('legend').innerHTML = result.gestures.map((g, i) => `<span><i style="background:${PALETTE[i % PALETTE.length]}"></i>${esc(g)} ${esc(descriptions[g] || '')}</span>`).join('');
-  $('segments').querySelector('tbody').innerHTML = result.segments.map((s) =>
-    `<tr><td>${s.start}</td><td>${s.end}</td><td>${((s.end + 1 - s.start) / info.source_rate_hz).toFixed(1)}</td><td>${esc(s.gesture)} ${esc(descriptions[s.gesture] || '')}</td></tr>`).join('');
+  showLegend(result.gestures);
+  showSegments(result.segments, result.source_rate_hz);
+}
+
+function showLegend(gestures) {
+  $('legend').innerHTML = gestures.map((g, i) => `<span><i style="background:${PALETTE[i % PALETTE.length]}"></i>${esc(g)} ${esc(descriptions[g] || '')}</span>`).join('');
+}
+
+// `rate`: source frames per second (the segments' start and end are 30 Hz frame numbers).
+function showSegments(segments, rate) {
+  $('segments').querySelector('tbody').innerHTML = segments.map((s) =>
+    `<tr><td>${s.start}</td><td>${s.end}</td><td>${((s.end + 1 - s.start) / rate).toFixed(1)}</td><td>${esc(s.gesture)} ${esc(descriptions[s.gesture] || '')}</td></tr>`).join('');
+}
+
+// One run or load at a time: the buttons and file inputs are off while `task` runs (a drop
+// meanwhile is not taken), its error is shown, and they come back on after it.
+async function exclusive(task) {
+  if (busy || dead) return;
+  busy = true;
+  setControls(false);
+  try {
+    await task();
+  } catch (e) {
+    fail(errText(e));
+  } finally {
+    busy = false;
+    setControls(true);
+  }
 }
 
 // `trial` names the tensor of a split features file; null takes a one-tensor file whole and
 // names the trial after the kinematics file, as `mrgnet predict` does. `kin` and `feat` are
 // { name, bytes }, or null where the model does without; `tr`, the transcription, likewise.
 async function run(trial, kin, feat, tr) {
-  if (busy) return;
-  busy = true;
-  document.querySelectorAll('button').forEach((b) => (b.disabled = true));
-  try {
-    status(`Running ${trial ?? (kin ?? feat).name} on ${info.adapter}…`, 0.9);
-    const start = performance.now();
-    const result = await run_trial(trial ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes);
-    const ms = performance.now() - start;
-    render(result, ms);
-    status(`Done: ${result.trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
-  } catch (e) {
-    fail(errText(e));
-  } finally {
-    enableButtons();
-  }
+  status(`Running ${trial ?? (kin ?? feat)?.name ?? 'your files'} on ${info.adapter}…`, 0.9);
+  const start = performance.now();
+  const result = await run_trial(trial ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes);
+  const ms = performance.now() - start;
+  window.mrgnetResult = result;
+  render(result, result.trial, `in ${(ms / 1000).toFixed(1)} s`);
+  status(`Done: ${result.trial} in ${(ms / 1000).toFixed(1)} s.`, 1);
 }
 
 // Live mode's model: 'none' (no causal model to stream), 'available' (not fetched yet) or
 // 'loaded'.
 let liveState = 'none';
-// What load_live_weights said of the live model (its variant, gestures, rate, features split).
+// What load_live_weights said of the live model (its variant, gestures, rate, features split,
+// decision delay).
 let liveInfo = null;
 
 const LIVE_BUTTONS = ['run-live', 'run-files-live'];
+// The live buttons' own titles, given back when a live model comes after none.
+const LIVE_TITLES = Object.fromEntries(LIVE_BUTTONS.map((id) => [id, $(id).title]));
 
 function noLive(e) {
   liveState = 'none';
+  $('live-model').textContent = `none (${e.message || e})`;
   for (const id of LIVE_BUTTONS) {
     $(id).disabled = true;
     $(id).title = `live mode needs a causal model: ${e.message || e}`;
   }
 }
 
-// Buttons back on after a run, live ones only where there is a live model.
-function enableButtons() {
-  busy = false;
-  document.querySelectorAll('button').forEach((b) => (b.disabled = liveState === 'none' && LIVE_BUTTONS.includes(b.id)));
+// The live model is `li` (what load_live_weights said), from `source`.
+function liveLoaded(li, source) {
+  liveInfo = li;
+  liveState = 'loaded';
+  window.mrgnetLiveModel = li;
+  for (const id of LIVE_BUTTONS) $(id).title = LIVE_TITLES[id];
+  const delay = li.decision_delay ? `labels final ${li.decision_delay} samples late at most` : 'zero delay';
+  $('live-model').textContent = `${li.variant} causal model (${delay}), ${li.sample_rate_hz.toFixed(1)} Hz, from ${source}`;
+}
+
+// The buttons and file inputs off, or back on: the live buttons only where there is a live
+// model, and nothing once the engine has trapped.
+function setControls(on) {
+  document.querySelectorAll('button, input[type=file]').forEach((b) => (b.disabled = !on || dead || (liveState === 'none' && LIVE_BUTTONS.includes(b.id))));
 }
 
 // Live mode: the trial's samples arrive at the live model's sample rate (10 Hz; or faster),
 // each pushed into the engine's stream; the prediction row of the ribbon grows as the labels
 // come back. `source(liveInfo)` gives the trial's files: { trial (a name, or null as for own
 // files), kin, feat, tr }, each file { name, bytes } or null.
-async function runLive(source) {
-  if (busy) return;
-  busy = true;
-  document.querySelectorAll('button').forEach((b) => (b.disabled = true));
-  try {
+function runLive(source) {
+  return exclusive(async () => {
     if (liveState === 'none') throw new Error($('run-live').title || 'live mode needs a causal model');
     if (liveState === 'available') {
       const bytes = await fetchBytes(LIVE_WEIGHTS, 'the live model', 0, 0.5);
       status('Uploading the live model to the GPU…', 0.5);
+      let li;
       try {
-        liveInfo = await load_live_weights(LIVE_WEIGHTS, bytes);
+        li = await load_live_weights(LIVE_WEIGHTS, bytes);
       } catch (e) {
         noLive(e);
         throw e;
       }
-      liveState = 'loaded';
+      liveLoaded(li, LIVE_WEIGHTS);
     }
     const { trial: wanted, kin, feat, tr } = await source(liveInfo);
     const limit = Number(params.get('live_samples')) || undefined;
@@ -203,9 +244,13 @@ async function runLive(source) {
     const name = trial.trial;
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
     const labels = [], period = 1000 / (liveInfo.sample_rate_hz * speed), start = performance.now();
-    const result = { trial: name, truth: trial.truth, gestures: trial.gestures, samples: [], adapter: info.adapter, metrics: null, segments: [] };
+    // The ribbon so far: the samples not yet final are left blank.
+    const ribbon = () => drawRibbon({ truth: trial.truth, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) }, liveInfo.sample_rate_hz);
+    // What an earlier run left (its segments) goes: this run's come when the input ends.
     $('results').hidden = false;
     $('title').textContent = `${name} (live)`;
+    showLegend(trial.gestures);
+    showSegments([], 1);
     let worst = 0;
     for (let t = 0; t < trial.samples; t++) {
       // Sample t arrives t periods after the start, not earlier.
@@ -217,9 +262,8 @@ async function runLive(source) {
       const finals = await live_step();
       for (const f of finals) labels[f.sample] = f.label;
       worst = Math.max(worst, performance.now() - pushed);
-      result.samples = labels.map((label) => ({ label }));
       if (t % 5 === 0 || finals.length > 1 || t + 1 === trial.samples) {
-        drawRibbon({ ...result, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) }, liveInfo.sample_rate_hz);
+        ribbon();
         const g = trial.gestures[labels[labels.length - 1]] ?? '…';
         const behind = labels.length ? t + 1 - labels.length : 0;
         const when = behind ? ` (${behind} sample${behind > 1 ? 's' : ''} ago)` : '';
@@ -227,16 +271,16 @@ async function runLive(source) {
         status(`Live: ${name}, ${speed === Infinity ? 'as fast as possible' : speed + 'x real time'}…`, (t + 1) / trial.samples);
       }
     }
-    // The end of the input: the labels a delayed model still owes (none at zero delay).
+    // The end of the input: the labels a delayed model still owes (none at zero delay). Then
+    // the replay as a whole, its segments and metrics (none for one stopped early).
     for (const f of (await live_step()) ?? []) labels[f.sample] = f.label;
-    drawRibbon({ ...result, samples: labels.map((label) => ({ label })) }, liveInfo.sample_rate_hz);
-    window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst };
-    status(`Live replay of ${name} done: ${labels.length} labels, slowest push ${worst.toFixed(0)} ms.`, 1);
-  } catch (e) {
-    fail(errText(e));
-  } finally {
-    enableButtons();
-  }
+    const whole = live_result();
+    const how = `live in ${((performance.now() - start) / 1000).toFixed(1)} s, slowest push ${worst.toFixed(0)} ms,`;
+    if (whole) render(whole, `${name} (live)`, how);
+    else ribbon();
+    window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst, result: whole };
+    status(`Live replay of ${name} done: ${labels.length} labels, slowest push ${worst.toFixed(0)} ms${whole ? '' : ` (stopped after ${labels.length} of the trial's samples: no segments or metrics)`}.`, 1);
+  });
 }
 
 // A data-folder trial's live replay: the live model's features are of the split it was trained
@@ -261,13 +305,11 @@ async function trialFiles(name, featuresSplit = info.features_split) {
   return { kin, feat, tr };
 }
 
-async function runDataTrial(name) {
-  try {
+function runDataTrial(name) {
+  return exclusive(async () => {
     const { kin, feat, tr } = await trialFiles(name);
     await run(name, kin, feat, tr);
-  } catch (e) {
-    fail(errText(e));
-  }
+  });
 }
 
 // A file of the user's: { name, bytes }, or null for none. It is checked against the engine's
@@ -284,24 +326,19 @@ async function ownFile(file) {
   }
 }
 
-// The user's own files, for a model that takes what `model` says it takes (`uses_kinematics`,
-// `uses_video`): only those are needed (a video-only model runs without kinematics, a
-// kinematics-only one without features).
-async function ownFiles(model) {
+// The user's own files, as chosen: which of them `model` needs (`uses_kinematics`,
+// `uses_video`), the engine checks; a video-only model's trial is still named after the
+// kinematics file, and features place a kinematics-only model's samples.
+async function ownFiles() {
   const [k, f, t] = ['f-kin', 'f-feat', 'f-tr'].map((id) => $(id).files[0]);
-  const missing = [model.uses_kinematics && !k && 'a kinematics file', model.uses_video && !f && 'a features file'].filter(Boolean);
-  if (missing.length) throw new Error(`this ${model.variant} model needs ${missing.join(' and ')}`);
   return { trial: $('f-name').value.trim() || null, kin: await ownFile(k), feat: await ownFile(f), tr: await ownFile(t) };
 }
 
-async function runFiles() {
-  if (busy) return;
-  try {
-    const { trial, kin, feat, tr } = await ownFiles(info);
+function runFiles() {
+  return exclusive(async () => {
+    const { trial, kin, feat, tr } = await ownFiles();
     await run(trial, kin, feat, tr);
-  } catch (e) {
-    fail(errText(e));
-  }
+  });
 }
 
 // What the page says of a loaded model, and which of the own-files inputs it takes.
@@ -316,32 +353,54 @@ function describe(info, source) {
 }
 
 // A weights file of the user's (a training-tool .safetensors), in place of the page's model for
-// every run until the page is reloaded; where it is refused, the model before stays.
-async function loadOwnWeights(file) {
-  if (busy || !file) return;
-  busy = true;
-  document.querySelectorAll('button').forEach((b) => (b.disabled = true));
-  try {
-    const w = await ownFile(file);
-    status(`Uploading ${w.name} to the GPU…`, 0.3);
-    info = await load_weights(w.name, w.bytes);
+// every run until the page is reloaded; where it is refused, the model before stays and the
+// input is cleared (so that choosing the same file again, mended, loads it).
+function loadOwnWeights(file) {
+  if (!file) return;
+  return exclusive(async () => {
+    try {
+      const w = await ownFile(file);
+      status(`Uploading ${w.name} to the GPU…`, 0.3);
+      info = await load_weights(w.name, w.bytes);
+    } catch (e) {
+      $('f-weights').value = '';
+      throw e;
+    }
     window.mrgnetModel = info;
-    status(describe(info, w.name), 0.5);
-  } catch (e) {
-    fail(errText(e));
-  } finally {
-    enableButtons();
-  }
+    status(describe(info, file.name), 0.5);
+  });
 }
 
-// The input a dropped file goes to: weights by their header, other safetensors and .npy files
-// to features, and a text file, plain or gzipped, by its first line: a transcription's is
+// A causal weights file of the user's for live mode, in place of the live model for every live
+// run until the page is reloaded; where it is refused, the live model before stays.
+function loadOwnLiveWeights(file) {
+  if (!file) return;
+  return exclusive(async () => {
+    let li;
+    try {
+      const w = await ownFile(file);
+      status(`Uploading ${w.name} to the GPU (live model)…`, 0.3);
+      li = await load_live_weights(w.name, w.bytes);
+    } catch (e) {
+      $('f-live-weights').value = '';
+      throw e;
+    }
+    liveLoaded(li, file.name);
+    status(`Ready for live mode: ${$('live-model').textContent}.`, 0.5);
+  });
+}
+
+// The input a dropped file goes to, by what it holds, whatever its name: a safetensors file to
+// the (offline) weights where its header has the training tool's `mrgnet` metadata (a live
+// model is chosen in its own input: a causal model runs offline too), else to features, as an
+// .npy file; a text file, plain or gzipped, by its first line: a transcription's is
 // `start end G#`, a kinematics row 76 numbers.
 async function slotOf(file) {
-  if (await isWeights(file)) return 'f-weights';
-  if (/\.(safetensors|npy)$/i.test(file.name)) return 'f-feat';
+  const header = await safetensorsHeader(file);
+  if (header) return typeof header.__metadata__?.mrgnet === 'string' ? 'f-weights' : 'f-feat';
   try {
-    const magic = new Uint8Array(await file.slice(0, 2).arrayBuffer());
+    const magic = new Uint8Array(await file.slice(0, 6).arrayBuffer());
+    if (String.fromCharCode(...magic) === '\x93NUMPY') return 'f-feat';
     const gzip = magic[0] === 0x1f && magic[1] === 0x8b;
     const reader = (gzip ? file.stream().pipeThrough(new DecompressionStream('gzip')) : file.stream()).getReader();
     const text = new TextDecoder();
@@ -359,22 +418,24 @@ async function slotOf(file) {
   }
 }
 
-// Whether a dropped file is a weights file rather than features (both are safetensors): the
-// training tool's files carry `mrgnet` metadata in their header.
-async function isWeights(file) {
+// A safetensors file's header (its first 8 bytes are the JSON header's length), or null for a
+// file that is not one.
+async function safetensorsHeader(file) {
   try {
     const n = Number(new DataView(await file.slice(0, 8).arrayBuffer()).getBigUint64(0, true));
-    if (n > 2 ** 24) return false;
+    if (n < 2 || n > 2 ** 24 || 8 + n > file.size) return null;
     const header = JSON.parse(await file.slice(8, 8 + n).text());
-    return typeof header.__metadata__?.mrgnet === 'string';
+    return header && typeof header === 'object' && !Array.isArray(header) ? header : null;
   } catch {
-    return false;
+    return null;
   }
 }
 
 let trials = [];
 
 async function main() {
+  // Nothing to choose or click until the model is up and the handlers are set.
+  setControls(false);
   if (!navigator.gpu) return noWebGpu('navigator.gpu is missing (no WebGPU)');
   const adapter = await navigator.gpu.requestAdapter();
   if (!adapter) return noWebGpu('WebGPU is present but offered no adapter');
@@ -404,21 +465,31 @@ async function main() {
     const head = await fetch(LIVE_WEIGHTS, { method: 'HEAD' });
     if (!head.ok) throw new Error(`${LIVE_WEIGHTS} answered ${head.status}`);
     liveState = 'available';
+    $('live-model').textContent = `${LIVE_WEIGHTS} (fetched on the first live run)`;
   } catch (e) {
     noLive(e);
   }
   $('run-files').onclick = runFiles;
   $('run-files-live').onclick = () => runLive(ownFiles);
   $('f-weights').onchange = () => loadOwnWeights($('f-weights').files[0]);
+  $('f-live-weights').onchange = () => loadOwnLiveWeights($('f-live-weights').files[0]);
   const drop = $('drop');
-  drop.ondragover = (e) => { e.preventDefault(); drop.classList.add('over'); };
+  // While a run goes on (the file inputs are off), the zone takes no drop: the cursor says so.
+  drop.ondragover = (e) => {
+    e.preventDefault();
+    e.dataTransfer.dropEffect = busy || dead ? 'none' : 'copy';
+    if (!busy && !dead) drop.classList.add('over');
+  };
   drop.ondragleave = () => drop.classList.remove('over');
   drop.ondrop = async (e) => {
     e.preventDefault();
     drop.classList.remove('over');
+    if (busy || dead) return;
     // The list is read before the first await: the browser empties it once the handler yields.
     for (const file of [...e.dataTransfer.files]) {
       const id = await slotOf(file);
+      // A run started meanwhile (a click while the file was read) takes the rest of the drop.
+      if (busy || dead) return;
       const dt = new DataTransfer();
       dt.items.add(file);
       $(id).files = dt.files;
@@ -427,6 +498,7 @@ async function main() {
     window.mrgnetDropped = true;
   };
   status(describe(info, WEIGHTS), 0.5);
+  setControls(true);
   if (params.get('autorun')) await runDataTrial($('trial').value);
   if (params.get('live')) await liveDataTrial($('trial').value);
 }

@@ -64,6 +64,22 @@ pub struct Final {
     pub probs: Vec<f32>,
 }
 
+impl crate::trial::Outputs {
+    /// A stream's final labels, in sample order, as one trial's outputs (for
+    /// [`crate::report::Prediction::from_outputs`]: what an offline run of it would give, for a
+    /// zero-delay or delayed causal model alike).
+    pub fn from_finals(finals: &[Final], classes: usize) -> Self {
+        Self {
+            t: finals.len(),
+            classes,
+            logits: finals.iter().flat_map(|f| f.logits.clone()).collect(),
+            probs: finals.iter().flat_map(|f| f.probs.clone()).collect(),
+            labels: finals.iter().map(|f| f.label).collect(),
+            intermediates: Default::default(),
+        }
+    }
+}
+
 /// One convolution's ring of its source stream, `[slots, stride]`: rows of `stream::padded(cin)`,
 /// the padding zeros, never written.
 struct Ring {

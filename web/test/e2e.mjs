@@ -155,8 +155,15 @@ try {
     await page.setInputFiles('#f-weights', path.join(repo, 'tests/fixtures/frames_mrgnet.weights.safetensors'));
     await page.waitForFunction(() => window.mrgnetError, null, { timeout: 60000 });
     const refused = await page.textContent('#status'), kept = await page.textContent('#model');
-    check('a frames-mode weights file is refused at load, naming it, and the model before stays',
-      /frames_mrgnet\.weights\.safetensors: a frames-mode model/.test(refused) && /^pure_kin model/.test(kept), `${refused} | ${kept}`);
+    await page.evaluate(() => { window.mrgnetResult = undefined; window.mrgnetError = undefined; });
+    await page.click('#run-files');
+    await page.waitForFunction(() => window.mrgnetResult || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    const after = await page.evaluate(() => ({ result: window.mrgnetResult, error: window.mrgnetError }));
+    const keptSame = after.result ? after.result.samples.filter((s, i) => s.label === nativePk.samples[i]?.label).length : 0;
+    check('a frames-mode weights file is refused at load, naming it, and the model before still runs',
+      /frames_mrgnet\.weights\.safetensors: a frames-mode model/.test(refused) && /^pure_kin model/.test(kept) && !!after.result && keptSame === nativePk.samples.length
+        && after.result.samples.length === nativePk.samples.length,
+      `${refused} | ${kept} | ${after.error || `${keptSame}/${nativePk.samples.length} labels`}`);
     // Live mode over one's own files: the shipped zero-delay model streams the cut trial, each
     // label as `mrgnet predict` gives it with that model (a zero-delay stream is its offline run).
     writeFileSync(ownFeat, feats);
@@ -174,23 +181,68 @@ try {
     check('own files replay live, every label as mrgnet predict gives it with the live model',
       !!lo.live && lo.live.trial === trial && lo.live.labels.length === nativeLiveOwn.samples.length && loSame === nativeLiveOwn.samples.length,
       lo.error || `${lo.live?.trial}: ${loSame}/${nativeLiveOwn.samples.length} of ${lo.live?.labels.length}`);
-    // Dropped files go to their inputs by what they hold, not their names: a short plain
-    // kinematics file and a gzipped transcription, then a weights file (loaded at once).
+    const whole = lo.live?.result, shownSegs = await page.locator('#segments tbody tr').count();
+    check('a whole live replay ends with mrgnet predict\'s segments and metrics, shown',
+      !!whole && JSON.stringify(whole.segments) === JSON.stringify(nativeLiveOwn.segments) && Math.abs(whole.metrics.edit - nativeLiveOwn.metrics.edit) < 1e-9
+        && shownSegs === nativeLiveOwn.segments.length,
+      `${whole?.segments.length} segments (${shownSegs} shown) against ${nativeLiveOwn.segments.length}, edit ${whole?.metrics?.edit} against ${nativeLiveOwn.metrics.edit}`);
+    // A live model of one's own: an offline one is refused at load, naming its file; then the
+    // kinematics-only zero-delay test model streams own kinematics, each label as `mrgnet
+    // predict` gives it with that model.
+    await page.evaluate(() => { window.mrgnetError = undefined; });
+    await page.setInputFiles('#f-live-weights', pk);
+    await page.waitForFunction(() => window.mrgnetError, null, { timeout: 60000 });
+    const liveRefused = await page.textContent('#status');
+    const pkzd = path.join(repo, 'tests/fixtures/features_pure_kin_zero_delay.weights.safetensors');
+    const pkzdOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-own-live-kin-'));
+    execFileSync(engine, ['predict', '--weights', pkzd, '--kinematics', ownKin, '--transcription', ownTr, '--out', pkzdOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+    const nativePkzd = JSON.parse(readFileSync(path.join(pkzdOut, 'predictions.json'), 'utf8'));
+    await page.evaluate(() => { window.mrgnetLiveModel = undefined; window.mrgnetError = undefined; });
+    await page.setInputFiles('#f-live-weights', pkzd);
+    await page.waitForFunction(() => window.mrgnetLiveModel || window.mrgnetError, null, { timeout: 60000 });
+    await page.setInputFiles('#f-feat', []);
+    await page.evaluate(() => { window.mrgnetLive = undefined; window.mrgnetError = undefined; });
+    await page.click('#run-files-live');
+    await page.waitForFunction(() => window.mrgnetLive || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    const lk = await page.evaluate(() => ({ live: window.mrgnetLive, error: window.mrgnetError, shown: document.getElementById('live-model').textContent }));
+    const lkSame = lk.live ? lk.live.labels.filter((l, i) => l === nativePkzd.samples[i]?.label).length : 0;
+    check('an offline model is refused as the live model, naming it; a live model of one\'s own streams own files as mrgnet predict runs them',
+      /features_pure_kin\.weights\.safetensors: streaming needs a causal model/.test(liveRefused) && !!lk.live && /^pure_kin causal model \(zero delay\)/.test(lk.shown)
+        && lk.live.labels.length === nativePkzd.samples.length && lkSame === nativePkzd.samples.length,
+      `${liveRefused} | ${lk.error || `${lk.shown}: ${lkSame}/${nativePkzd.samples.length} of ${lk.live?.labels.length}`}`);
+    // Dropped files go to their inputs by what they hold, not their names (the inputs emptied
+    // first): a short plain kinematics file, a gzipped transcription and a features file, none
+    // named as their kind, then a weights file (loaded at once).
     const kinText = gunzipSync(readFileSync(ownKin)).toString().split('\n').slice(0, 40).join('\n');
-    const dropped = await page.evaluate(async ([kin, tr, w]) => {
+    const dropped = await page.evaluate(async ([kin, tr, feat, w]) => {
       window.mrgnetDropped = false;
       window.mrgnetModel = undefined;
+      for (const id of ['f-kin', 'f-feat', 'f-tr', 'f-weights']) document.getElementById(id).value = '';
       const dt = new DataTransfer();
-      dt.items.add(new File([kin], 'short.txt'));
-      dt.items.add(new File([new Uint8Array(tr)], 'labels.txt.gz'));
-      dt.items.add(new File([new Uint8Array(w)], 'mine.safetensors'));
+      dt.items.add(new File([kin], 'a.dat'));
+      dt.items.add(new File([new Uint8Array(tr)], 'b.dat'));
+      dt.items.add(new File([new Uint8Array(feat)], 'c.dat'));
+      dt.items.add(new File([new Uint8Array(w)], 'd.dat'));
       document.getElementById('drop').dispatchEvent(new DragEvent('drop', { dataTransfer: dt, bubbles: true, cancelable: true }));
       for (let i = 0; i < 600 && !window.mrgnetDropped; i++) await new Promise((r) => setTimeout(r, 100));
       const slot = (id) => document.getElementById(id).files[0]?.name;
-      return { kin: slot('f-kin'), tr: slot('f-tr'), weights: slot('f-weights'), model: window.mrgnetModel?.variant };
-    }, [kinText, [...readFileSync(ownTr)], [...readFileSync(pk)]]);
+      return { kin: slot('f-kin'), tr: slot('f-tr'), feat: slot('f-feat'), weights: slot('f-weights'), model: window.mrgnetModel?.variant };
+    }, [kinText, [...readFileSync(ownTr)], [...feats], [...readFileSync(pk)]]);
     await page.screenshot({ path: path.join(repo, 'out/web-own-files.png'), fullPage: true });
-    check('dropped files go to the input their contents say', dropped.kin === 'short.txt' && dropped.tr === 'labels.txt.gz' && dropped.weights === 'mine.safetensors' && dropped.model === 'pure_kin', JSON.stringify(dropped));
+    check('dropped files go to the input their contents say', dropped.kin === 'a.dat' && dropped.tr === 'b.dat' && dropped.feat === 'c.dat' && dropped.weights === 'd.dat' && dropped.model === 'pure_kin', JSON.stringify(dropped));
+    // Without a live model the live buttons are off, and stay off after a run.
+    const p5 = await browser.newPage();
+    p5.on('console', (m) => { if (m.type() === 'error') console.log('  page:', m.text()); });
+    await p5.goto(`${url}?weights=../tests/fixtures/features_pure_kin.weights.safetensors&live_weights=../missing.safetensors`);
+    await p5.waitForFunction(() => /^Ready/.test(document.getElementById('status').textContent) || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    await p5.click('details > summary');
+    await p5.setInputFiles('#f-kin', ownKin);
+    await p5.click('#run-files');
+    await p5.waitForFunction(() => window.mrgnetResult || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+    const off = await p5.evaluate(() => ({ error: window.mrgnetError, ran: !!window.mrgnetResult,
+      disabled: ['run-live', 'run-files-live', 'run-files'].map((id) => document.getElementById(id).disabled) }));
+    check('without a live model the live buttons stay off after a run', off.ran && off.disabled.join() === 'true,true,false', off.error || JSON.stringify(off.disabled));
+    await p5.close();
   }
   // Live mode: the shipped zero-delay causal model (both sides' default) streams the trial sample
   // by sample; its labels must be the native stream's (the first LIVE_SAMPLES samples:
@@ -210,6 +262,8 @@ try {
     const want = nativeLive.samples.slice(0, liveSamples).map((s) => s.label);
     const same = live.live.labels.filter((l, i) => l === want[i]).length;
     check('every live label is the native stream\'s', live.live.labels.length === liveSamples && same === liveSamples, `${same}/${liveSamples} of ${live.live.labels.length}`);
+    const stopped = await p3.textContent('#status');
+    if (liveSamples < nativeLive.samples.length) check('a replay stopped early says so, with no segments or metrics', live.live.result === null && /stopped after/.test(stopped), stopped);
     console.log(`     live: ${liveSamples} samples in ${((Date.now() - liveStart) / 1000).toFixed(0)} s, slowest push ${live.live.slowestMs.toFixed(0)} ms`);
     await p3.screenshot({ path: path.join(repo, 'out/web-live.png'), fullPage: true });
   }

@@ -12,9 +12,9 @@ use mrgnet::io::kinematics::{decode_text, parse_kinematics};
 use mrgnet::io::outputs::predictions_value;
 use mrgnet::io::read::{check_len, max_input_bytes};
 use mrgnet::io::transcription::parse_transcription;
-use mrgnet::model::stream::{Sample, Stream};
-use mrgnet::model::{Session, Weights};
-use mrgnet::report::predict_async;
+use mrgnet::model::stream::{Final, Sample, Stream};
+use mrgnet::model::{Outputs, Session, Weights};
+use mrgnet::report::{predict_async, Prediction};
 use mrgnet::{Context, ContextOptions};
 use wasm_bindgen::prelude::*;
 
@@ -73,13 +73,14 @@ async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
 /// video runs on kinematics alone, placed as `mrgnet predict --kinematics` places them; features
 /// given to it place the samples, as a data folder's trial. Each file is refused past the input
 /// cap, and the transcription is read as the CLI reads it (gzip or text, UTF-8), errors naming
-/// its file.
+/// its file. `model` says which model a missing input is missing for ("this", "the live").
 fn trial_of(
     trial: Option<&str>,
     kinematics: Option<(&str, Vec<u8>)>,
     features: Option<(&str, &[u8])>,
     transcription: Option<(String, Vec<u8>)>,
     meta: &WeightsMeta,
+    model: &str,
 ) -> Result<(String, Trial), JsError> {
     let variant = meta.model.variant;
     let file = kinematics.as_ref().map(|k| k.0).or(features.map(|f| f.0));
@@ -96,7 +97,7 @@ fn trial_of(
         }
         None if variant.uses_kinematics() => {
             return Err(JsError::new(&format!(
-                "'{name}': this {} model needs the robot's kinematics: choose a kinematics file",
+                "'{name}': {model} {} model needs the robot's kinematics: choose a kinematics file",
                 variant.name()
             )))
         }
@@ -120,7 +121,7 @@ fn trial_of(
         (None, Some(k)) if !variant.uses_video() => trial_from_kinematics(&name, k, truth, meta),
         (None, _) => {
             return Err(JsError::new(&format!(
-                "'{name}': this {} model needs video features: choose a features file",
+                "'{name}': {model} {} model needs video features: choose a features file",
                 variant.name()
             )))
         }
@@ -128,29 +129,35 @@ fn trial_of(
     Ok((name, t.map_err(js)?))
 }
 
+/// What the page is told of a loaded model, offline or live: its variant, which inputs it
+/// takes (`uses_video`, `uses_kinematics`), its gestures, sample rate and the features split
+/// the weights were trained with, and the source (30 Hz) rate.
+fn model_info(meta: &WeightsMeta) -> serde_json::Value {
+    serde_json::json!({
+        "variant": meta.model.variant.name(),
+        "uses_video": meta.model.variant.uses_video(),
+        "uses_kinematics": meta.model.variant.uses_kinematics(),
+        "gestures": meta.gestures,
+        "sample_rate_hz": meta.sample_rate_hz,
+        "source_rate_hz": meta.source_rate_hz,
+        "features_split": meta.features_split,
+    })
+}
+
 /// Create the device and upload `weights`, in place of the model loaded before (which stays
-/// where this fails). Returns an object: adapter, gestures, variant, which inputs it takes
-/// (`uses_video`, `uses_kinematics`), how many models it holds (an ensemble's members), the
-/// shortest segment it keeps (`min_segment`, 0 for none), the speeds each runs at (`speeds`),
-/// the features split the weights were trained with, the sample and source rates.
+/// where this fails). Returns `model_info`'s object and the adapter, how many models it holds
+/// (an ensemble's members), the shortest segment it keeps (`min_segment`, 0 for none), the
+/// speeds each runs at (`speeds`) and what it was trained on.
 #[wasm_bindgen]
 pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let session = new_session(&name, &weights).await?;
-    let info = serde_json::json!({
-        "adapter": session.ctx().adapter.label(),
-        "selection": session.ctx().selection,
-        "gestures": session.meta.gestures,
-        "variant": session.meta.model.variant.name(),
-        "uses_video": session.meta.model.variant.uses_video(),
-        "uses_kinematics": session.meta.model.variant.uses_kinematics(),
-        "members": session.meta.members,
-        "min_segment": session.meta.min_segment,
-        "speeds": session.meta.speeds,
-        "features_split": session.meta.features_split,
-        "trained_on": session.meta.trained_on,
-        "sample_rate_hz": session.meta.sample_rate_hz,
-        "source_rate_hz": session.meta.source_rate_hz,
-    });
+    let mut info = model_info(&session.meta);
+    info["adapter"] = session.ctx().adapter.label().into();
+    info["selection"] = session.ctx().selection.clone().into();
+    info["members"] = session.meta.members.into();
+    info["min_segment"] = session.meta.min_segment.into();
+    info["speeds"] = serde_json::json!(session.meta.speeds);
+    info["trained_on"] = serde_json::json!(session.meta.trained_on);
     SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
     to_js(&info)
 }
@@ -179,57 +186,69 @@ pub async fn run_trial(
         features_name.as_deref().zip(features.as_deref()),
         transcription_name.zip(transcription),
         meta,
+        "this",
     )?;
     let p = predict_async(&session, &t).await.map_err(js)?;
-    let adapter = session.ctx().adapter.label();
+    prediction_js(&session, &trial, &weights_name, &p)
+}
+
+/// What `mrgnet predict` writes to predictions.json, as the page takes it. The page draws the
+/// ground truth above the prediction: the per-row labels go too, and the rows' rate (every
+/// feature row for `upsample: nearest`, else the model's samples).
+fn prediction_js(
+    session: &Session,
+    trial: &str,
+    weights_name: &str,
+    p: &Prediction,
+) -> Result<JsValue, JsError> {
     let mut v = predictions_value(
-        &trial,
-        &weights_name,
-        &adapter,
+        trial,
+        weights_name,
+        &session.ctx().adapter.label(),
         &p.outputs,
         &p.frames,
-        &meta.gestures,
+        &session.meta.gestures,
         &p.segments,
         p.metrics.as_ref(),
     );
-    // The page draws the ground truth above the prediction: send the per-row labels too, and
-    // the rows' rate (every feature row for `upsample: nearest`, else the model's samples).
     v["truth"] = serde_json::json!(p.truth);
     v["rate_hz"] = serde_json::json!(p.rate_hz);
+    v["source_rate_hz"] = serde_json::json!(session.meta.source_rate_hz);
     to_js(&v)
 }
 
-/// A live replay: the session of a causal model, its stream, the trial's inputs.
+/// A live replay: the session of a causal model (and its file's name), its stream, the trial,
+/// how many of its samples are pushed, and the labels final so far.
 struct Live {
     /// Which replay this is: a step that ends after a new replay started gives its stream back
     /// only to its own.
     id: u32,
     session: Rc<Session>,
+    weights_name: String,
     stream: Option<Stream>,
-    inputs: mrgnet::trial::Inputs,
+    trial: Trial,
+    samples: usize,
+    finals: Vec<Final>,
 }
 
 thread_local! {
-    static LIVE_SESSION: RefCell<Option<Rc<Session>>> = const { RefCell::new(None) };
+    static LIVE_SESSION: RefCell<Option<(Rc<Session>, String)>> = const { RefCell::new(None) };
     static LIVE: RefCell<Option<Live>> = const { RefCell::new(None) };
 }
 
-/// Load the weights of a causal model for live mode (its own device). Returns its variant, the
-/// inputs it takes, its gestures, sample rate and features split.
+/// Load the weights of a causal model for live mode (its own device), in place of the live
+/// model before (which stays where this fails). Returns `model_info`'s object and the
+/// `decision_delay`: how many samples after its own a label waits for (0 at zero delay).
 #[wasm_bindgen]
 pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsError> {
     let session = new_session(&name, &weights).await?;
     // Refused here, not at the first sample, if the model cannot stream.
-    session.stream().map_err(js)?;
-    let info = serde_json::json!({
-        "variant": session.meta.model.variant.name(),
-        "uses_video": session.meta.model.variant.uses_video(),
-        "uses_kinematics": session.meta.model.variant.uses_kinematics(),
-        "gestures": session.meta.gestures,
-        "sample_rate_hz": session.meta.sample_rate_hz,
-        "features_split": session.meta.features_split,
-    });
-    LIVE_SESSION.with(|s| *s.borrow_mut() = Some(Rc::new(session)));
+    let stream = session.stream().map_err(js)?;
+    let mut info = model_info(&session.meta);
+    info["decision_delay"] = stream.decision_delay().into();
+    LIVE_SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
+    // A replay of the model before would hold its device until the next start.
+    LIVE.with(|l| *l.borrow_mut() = None);
     to_js(&info)
 }
 
@@ -248,7 +267,7 @@ pub fn live_start(
     transcription: Option<Vec<u8>>,
     limit: Option<usize>,
 ) -> Result<JsValue, JsError> {
-    let session = LIVE_SESSION
+    let (session, weights_name) = LIVE_SESSION
         .with(|s| s.borrow().clone())
         .ok_or_else(|| JsError::new("load live weights first"))?;
     let meta = &session.meta;
@@ -258,17 +277,15 @@ pub fn live_start(
         features_name.as_deref().zip(features.as_deref()),
         transcription_name.zip(transcription),
         meta,
+        "the live",
     )?;
     let samples = limit.unwrap_or(t.inputs.t).min(t.inputs.t);
     let info = serde_json::json!({
         "trial": trial,
         "samples": samples,
-        "frames": &t.frames[..samples],
         "truth": t.truth.as_ref().map(|v| &v[..samples]),
         "gestures": meta.gestures,
     });
-    let mut inputs = t.inputs;
-    inputs.t = samples;
     let stream = session.stream().map_err(js)?;
     LIVE.with(|l| {
         let mut l = l.borrow_mut();
@@ -276,8 +293,11 @@ pub fn live_start(
         *l = Some(Live {
             id,
             session,
+            weights_name,
             stream: Some(stream),
-            inputs,
+            trial: t,
+            samples,
+            finals: Vec::new(),
         })
     });
     to_js(&info)
@@ -299,18 +319,12 @@ pub async fn live_step() -> Result<JsValue, JsError> {
             .take()
             .ok_or_else(|| JsError::new("a live step is already running"))?;
         let t = stream.samples();
-        let x = &live.inputs;
-        let cfg = &live.session.meta.model;
-        let (a, d) = (cfg.arm_dim, cfg.feature_dim);
-        let part =
-            |v: &Option<Vec<f32>>, n: usize| v.as_ref().map(|v| v[t * n..(t + 1) * n].to_vec());
-        let video = match &x.video {
-            Some(mrgnet::trial::Video::Features(f)) if t < x.t => {
-                Some(f[t * d..(t + 1) * d].to_vec())
-            }
-            _ => None,
-        };
-        let sample = (t < x.t).then(|| (video, part(&x.left, a), part(&x.right, a)));
+        // Owned, so that no borrow of LIVE is held across the push's await.
+        let sample = (t < live.samples).then(|| {
+            let x = Sample::of(&live.trial.inputs, t);
+            let own = |v: Option<&[f32]>| v.map(<[f32]>::to_vec);
+            (own(x.video), own(x.left), own(x.right))
+        });
         Ok::<_, JsError>((live.id, live.session.clone(), stream, sample))
     })?;
     let finals = match &sample {
@@ -326,8 +340,8 @@ pub async fn live_step() -> Result<JsValue, JsError> {
             Some(stream.push_async(&session, &x).await)
         }
     };
-    let result = match finals {
-        None => Ok(JsValue::NULL),
+    let (result, finals) = match finals {
+        None => (Ok(JsValue::NULL), Vec::new()),
         Some(Ok(finals)) => {
             let v: Vec<_> = finals
                 .iter()
@@ -335,13 +349,40 @@ pub async fn live_step() -> Result<JsValue, JsError> {
                     |f| serde_json::json!({"sample": f.sample, "label": f.label, "probs": f.probs}),
                 )
                 .collect();
-            to_js(&serde_json::json!(v))
+            (to_js(&serde_json::json!(v)), finals)
         }
-        Some(Err(e)) => Err(js(e)),
+        Some(Err(e)) => (Err(js(e)), Vec::new()),
     };
     LIVE.with(|l| match l.borrow_mut().as_mut() {
-        Some(live) if live.id == id => live.stream = Some(stream),
+        Some(live) if live.id == id => {
+            live.stream = Some(stream);
+            live.finals.extend(finals);
+        }
         _ => {}
     });
     result
+}
+
+/// The live replay's result once its stream has ended (`live_step` gave null): what
+/// `run_trial` returns, from the stream's final labels (as `mrgnet stream --out` writes them),
+/// with the segments and, given a transcription, the metrics. Null for a replay stopped before
+/// the trial's end (`limit`): its segments and metrics would be of part of a trial.
+#[wasm_bindgen]
+pub fn live_result() -> Result<JsValue, JsError> {
+    LIVE.with(|l| {
+        let l = l.borrow();
+        let live = l
+            .as_ref()
+            .ok_or_else(|| JsError::new("start a live replay first"))?;
+        if !live.stream.as_ref().is_some_and(Stream::is_finished) {
+            return Err(JsError::new("the live replay has not ended yet"));
+        }
+        if live.samples < live.trial.inputs.t {
+            return Ok(JsValue::NULL);
+        }
+        let classes = live.session.meta.model.num_classes;
+        let outputs = Outputs::from_finals(&live.finals, classes);
+        let p = Prediction::from_outputs(&live.session, &live.trial, outputs).map_err(js)?;
+        prediction_js(&live.session, &live.trial.name, &live.weights_name, &p)
+    })
 }
