@@ -325,16 +325,16 @@ pub fn rgcn_layer(
     bias: Option<&[f32]>,
     relu: bool,
 ) -> Vec<f32> {
-    let n = graph.nodes;
-    let rf = graph.relations * fout;
+    let n = graph.nodes();
+    let rf = graph.relations() * fout;
     let mut out = vec![0.0; g * n * fout];
     for gg in 0..g {
         for i in 0..n {
             for o in 0..fout {
                 let mut acc = bias.map_or(0.0, |b| b[o] as f64);
-                for r in 0..graph.relations {
+                for r in 0..graph.relations() {
                     let nbrs: Vec<usize> = graph
-                        .edges
+                        .edges()
                         .iter()
                         .filter(|e| e.dst == i && e.rel == r)
                         .map(|e| e.src)

@@ -644,13 +644,13 @@ fn run_rgcn(
     bias: Option<&[f32]>,
     relu: bool,
 ) -> Vec<f32> {
-    let n = graph.nodes;
+    let n = graph.nodes();
     let gb = graph.upload(ctx()).unwrap();
     let tb = bias.map(|b| upload("bias", &[fout], b));
-    let msgs = poisoned("msgs", &[g * n, graph.relations * fout]);
+    let msgs = poisoned("msgs", &[g * n, graph.relations() * fout]);
     let out = poisoned("y", &[g, n, fout]);
     let mut rec = Recorder::new(ctx());
-    let tw = upload("w_all", &[fin, graph.relations * fout], w_all);
+    let tw = upload("w_all", &[fin, graph.relations() * fout], w_all);
     rgcn::rgcn_layer(
         &mut rec,
         &gb,
@@ -681,15 +681,15 @@ fn rgcn_matches_reference() {
         (RelGraph::mrg_net(), 1, 13, 7, 3),
         (other, 5, 9, 70, 1),
     ] {
-        let (bases, coeff) = (rng.vec(nb * fin * fout), rng.vec(graph.relations * nb));
-        let w_all = reference::rgcn_basis(&bases, &coeff, nb, fin, fout, graph.relations);
+        let (bases, coeff) = (rng.vec(nb * fin * fout), rng.vec(graph.relations() * nb));
+        let w_all = reference::rgcn_basis(&bases, &coeff, nb, fin, fout, graph.relations());
         // The basis kernel against its reference.
-        let out = poisoned("w_all", &[fin, graph.relations * fout]);
+        let out = poisoned("w_all", &[fin, graph.relations() * fout]);
         let mut rec = Recorder::new(ctx());
         rgcn::rgcn_basis(
             &mut rec,
             &upload("bases", &[nb, fin, fout], &bases),
-            &upload("coeff", &[graph.relations, nb], &coeff),
+            &upload("coeff", &[graph.relations(), nb], &coeff),
             &out,
         )
         .unwrap();
@@ -699,7 +699,7 @@ fn rgcn_matches_reference() {
             &w_all,
             TOL,
         );
-        let x = rng.vec(g * graph.nodes * fin);
+        let x = rng.vec(g * graph.nodes() * fin);
         let bias = rng.vec(fout);
         for relu in [false, true] {
             let want = reference::rgcn_layer(&graph, &x, g, fin, &w_all, fout, Some(&bias), relu);
@@ -707,7 +707,7 @@ fn rgcn_matches_reference() {
             assert_close(
                 &format!(
                     "rgcn {} nodes, G={g}, {fin}->{fout}, relu={relu}",
-                    graph.nodes
+                    graph.nodes()
                 ),
                 &got,
                 &want,

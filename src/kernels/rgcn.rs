@@ -34,12 +34,14 @@ pub struct Edge {
     pub rel: usize,
 }
 
-/// A relational graph: nodes `0..nodes`, relations `0..relations`, typed directed edges.
+/// A relational graph: nodes `0..nodes`, relations `0..relations`, typed directed edges. Its
+/// fields are private so that every graph is one [`RelGraph::new`] has checked: an edge outside
+/// the nodes would index past the CSR offsets ([`RelGraph::upload`]) and the node features.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RelGraph {
-    pub nodes: usize,
-    pub relations: usize,
-    pub edges: Vec<Edge>,
+    nodes: usize,
+    relations: usize,
+    edges: Vec<Edge>,
 }
 
 impl RelGraph {
@@ -65,6 +67,18 @@ impl RelGraph {
             relations,
             edges,
         })
+    }
+
+    pub fn nodes(&self) -> usize {
+        self.nodes
+    }
+
+    pub fn relations(&self) -> usize {
+        self.relations
+    }
+
+    pub fn edges(&self) -> &[Edge] {
+        &self.edges
     }
 
     /// MRG-Net's graph per time step: node 0 video, 1 left arm, 2 right arm; relation 0
@@ -136,9 +150,9 @@ impl RelGraph {
 /// A [`RelGraph`] uploaded for [`rgcn_layer`].
 #[derive(Debug, Clone)]
 pub struct GraphBuffers {
-    pub nodes: usize,
-    pub edge_count: usize,
-    pub relations: usize,
+    pub(crate) nodes: usize,
+    pub(crate) edge_count: usize,
+    pub(crate) relations: usize,
     offsets: Tensor,
     edges: Tensor,
 }
@@ -261,4 +275,41 @@ pub fn rgcn_layer(
         grid,
         flops,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn graphs_with_bad_edges_are_refused() {
+        let e = |src, dst, rel| Edge { src, dst, rel };
+        let err = |edges| RelGraph::new(3, 2, edges).unwrap_err().to_string();
+        for (bad, want) in [
+            (
+                e(0, 3, 0),
+                "edge 1 Edge { src: 0, dst: 3, rel: 0 } is outside 3 nodes and 2 relations",
+            ),
+            (
+                e(3, 0, 0),
+                "edge 1 Edge { src: 3, dst: 0, rel: 0 } is outside 3 nodes and 2 relations",
+            ),
+            (
+                e(0, 1, 2),
+                "edge 1 Edge { src: 0, dst: 1, rel: 2 } is outside 3 nodes and 2 relations",
+            ),
+            (
+                e(1, 2, 1),
+                "edge 1 Edge { src: 1, dst: 2, rel: 1 } is listed twice",
+            ),
+        ] {
+            let msg = err(vec![e(1, 2, 1), bad]);
+            assert!(msg.contains(want), "{msg}");
+        }
+        let g = RelGraph::new(3, 2, vec![e(0, 1, 0), e(2, 1, 0), e(1, 0, 1)]).unwrap();
+        assert_eq!((g.nodes(), g.relations(), g.edges().len()), (3, 2, 3));
+        // Two edges into node 1 through relation 0 share the message: half each.
+        assert_eq!(g.norms(), vec![0.5, 0.5, 1.0]);
+        assert_eq!(RelGraph::mrg_net().edges().len(), 6);
+    }
 }

@@ -14,8 +14,8 @@ pub fn variant_graph(v: Variant) -> Option<RelGraph> {
         Variant::MrgNet => Some(mrg),
         // GCN-KV: the same six edges, all in one relation (a plain GCN).
         Variant::GcnKv => {
-            let edges = mrg.edges.iter().map(|e| Edge { rel: 0, ..*e }).collect();
-            Some(RelGraph::new(mrg.nodes, 1, edges).expect("valid graph"))
+            let edges = mrg.edges().iter().map(|e| Edge { rel: 0, ..*e }).collect();
+            Some(RelGraph::new(mrg.nodes(), 1, edges).expect("valid graph"))
         }
         _ => None,
     }
@@ -38,7 +38,7 @@ impl Graph {
         let Some(graph) = variant_graph(cfg.variant) else {
             return Ok(None);
         };
-        let (ctx, h, r) = (l.ctx, cfg.hidden, graph.relations);
+        let (ctx, h, r) = (l.ctx, cfg.hidden, graph.relations());
         let mut rec = Recorder::new(ctx);
         let mut layers = Vec::new();
         for i in 0..cfg.gcn_layers {
