@@ -312,15 +312,18 @@ impl OwnFiles {
         let span = segs.as_deref().map(transcribed_span);
         let last = span.map(|(_, e)| e);
         let mode = meta.model.input_mode;
+        let uses_video = meta.model.variant.uses_video();
         let (video, sample_frames) = match (mode, &self.features, &self.frames_dir) {
-            _ if !meta.model.variant.uses_video() => (None, None),
+            // Features given place the samples of a model without video too, as a data
+            // folder's trial's do (`trial_from_parts`): the same files, the same samples.
             (InputMode::Features, Some(p), _) => {
                 let feats = read_features(p, self.trial.as_deref())?;
                 let placed = self.start_frame.is_some();
                 let (video, fr, rows, every_row) =
                     features_at_samples(feats, first, placed, span, meta)?;
-                (Some(video), Some((fr, rows, every_row)))
+                (uses_video.then_some(video), Some((fr, rows, every_row)))
             }
+            _ if !uses_video => (None, None),
             (InputMode::Frames, _, Some(dir)) => {
                 let n = list_frames(dir)?.len();
                 let (fr, rows) = frames_at_samples(first_in_span(first, span, meta), n, last, meta);
@@ -1167,6 +1170,68 @@ mod tests {
             e.contains("needs the robot's kinematics: --kinematics"),
             "{e}"
         );
+        std::fs::remove_dir_all(d).ok();
+    }
+
+    #[test]
+    fn features_place_a_kinematics_only_models_own_files_as_its_data_folder_trial() {
+        use safetensors::tensor::{Dtype, TensorView};
+        let d = scratch("kin-feats");
+        let meta = pure_kin_meta();
+        let dim = meta.model.feature_dim;
+        let text: String = (0..60)
+            .map(|i| vec![format!("{}", i as f64 / 100.0); 76].join(" ") + "\n")
+            .collect();
+        std::fs::write(d.join("k.txt"), &text).unwrap();
+        std::fs::write(d.join("t.txt"), "4 30 G1\n31 40 G2\n").unwrap();
+        // Rows from frame 2, every third: the first within the transcription is frame 5, one
+        // after its first frame (4), where the kinematics alone would start.
+        let data: Vec<u8> = vec![0.5f32; 16 * dim]
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        let frames: Vec<u8> = (0..16i32).flat_map(|i| (2 + 3 * i).to_le_bytes()).collect();
+        let bytes = safetensors::serialize(
+            vec![
+                (
+                    "T",
+                    TensorView::new(Dtype::F32, vec![16, dim], &data).unwrap(),
+                ),
+                (
+                    "T.frames",
+                    TensorView::new(Dtype::I32, vec![16], &frames).unwrap(),
+                ),
+            ],
+            None,
+        )
+        .unwrap();
+        std::fs::write(d.join("f.safetensors"), bytes).unwrap();
+        let files = OwnFiles {
+            trial: Some("T".into()),
+            kinematics: Some(d.join("k.txt")),
+            features: Some(d.join("f.safetensors")),
+            transcription: Some(d.join("t.txt")),
+            ..Default::default()
+        };
+        let got = files.load(&meta).unwrap();
+        let kin = read_kinematics(&d.join("k.txt"), meta.kin_columns).unwrap();
+        let truth = Some((
+            "t.txt".to_string(),
+            read_transcription(&d.join("t.txt")).unwrap(),
+        ));
+        let feats = read_features(&d.join("f.safetensors"), Some("T")).unwrap();
+        let want = trial_from_parts("T", feats, Some(&kin), truth, &meta).unwrap();
+        assert_eq!(got.frames, want.frames);
+        assert_eq!(got.frames[0], 5);
+        assert_eq!(got.inputs.left, want.inputs.left);
+        assert_eq!(got.truth, want.truth);
+        // The features are not the model's input: it takes no video.
+        assert!(got.inputs.video.is_none());
+        let alone = OwnFiles {
+            features: None,
+            ..files
+        };
+        assert_eq!(alone.load(&meta).unwrap().frames[0], 4);
         std::fs::remove_dir_all(d).ok();
     }
 
