@@ -237,6 +237,7 @@ try {
     await p5.waitForFunction(() => /^Ready/.test(document.getElementById('status').textContent) || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
     await p5.click('details > summary');
     await p5.setInputFiles('#f-kin', ownKin);
+    await p5.setInputFiles('#f-tr', ownTr);
     await p5.click('#run-files');
     await p5.waitForFunction(() => window.mrgnetResult || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
     const off = await p5.evaluate(() => ({ error: window.mrgnetError, ran: !!window.mrgnetResult,
