@@ -232,15 +232,21 @@ def fold_means(recs: list[dict], key: str) -> dict[int, float]:
     return {f: float(np.mean([r["mean"][key] for r in recs if r["split"] == f])) for f in folds}
 
 
-def compare(runs: dict[str, list[dict]], name: str, other: str):
+def compare(runs: dict[str, list[dict]], name: str, other: str, same_seeds: bool = False):
     """Row `name` against row `other` on the folds both have: those folds, the table cells
-    ("a vs b (diff)") for accuracy, edit and F1@50, and the differences of the printed figures."""
-    common = sorted({r["split"] for r in runs[name]} & {r["split"] for r in runs[other]})
+    ("a vs b (diff)") for accuracy, edit and F1@50, and the differences of the printed figures.
+    With `same_seeds`, each side keeps only the runs whose (seed, fold) the other has too."""
+    a_recs, b_recs = runs[name], runs[other]
+    if same_seeds:
+        both = {(r["seed"], r["split"]) for r in a_recs} & {(r["seed"], r["split"]) for r in b_recs}
+        a_recs = [r for r in a_recs if (r["seed"], r["split"]) in both]
+        b_recs = [r for r in b_recs if (r["seed"], r["split"]) in both]
+    common = sorted({r["split"] for r in a_recs} & {r["split"] for r in b_recs})
     cells, diff = [], {}
     if not common:
         return common, cells, diff
     for key in ("accuracy", "edit", "f1_50"):
-        mine, theirs = fold_means(runs[name], key), fold_means(runs[other], key)
+        mine, theirs = fold_means(a_recs, key), fold_means(b_recs, key)
         a, b = np.mean([mine[f] for f in common]), np.mean([theirs[f] for f in common])
         diff[key] = round(round(a, 1) - round(b, 1), 1)
         cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
@@ -255,39 +261,46 @@ def reference_row(name: str) -> str:
 
 PAIRED_HEAD = """## Each variant against MRG-Net on the same folds
 
-Each row against the MRG-Net row of the same recipe and delay setting, on the folds both have.
-The paper's Table III has MRG-Net above every ablation in accuracy and in edit; the lines under
+Each row against the MRG-Net row of the same recipe and delay setting, on the runs both have:
+the same seeds on the same folds, so an ablation run with one seed meets MRG-Net's run with that
+seed rather than the mean of its three (seed spread alone moves a row by a point or two; see
+above). The paper's Table III has MRG-Net above every ablation in accuracy and in edit; the lines under
 the table say whether that holds here, and by how much it fails where it does not (a tie in the
 printed figures counts as not above)."""
 
 
 def paired(runs: dict[str, list[dict]]) -> list[str]:
-    """Each other row against its MRG-Net row on the folds both have, so unfinished rows compare."""
+    """Each other row against its MRG-Net row on the seeds and folds both have, so unfinished rows
+    compare."""
     groups: dict[str, list] = {}
     for name in sorted(runs, key=order_key):
         ref = reference_row(name)
         if base_variant(name) not in ABLATIONS or ref not in runs:
             continue
-        common, cells, diff = compare(runs, name, ref)
+        common, cells, diff = compare(runs, name, ref, same_seeds=True)
         if not common:
             continue
-        groups.setdefault(ref, []).append((name, common, cells, diff))
+        seeds = sorted({r["seed"] for r in runs[name]} & {r["seed"] for r in runs[ref]})
+        groups.setdefault(ref, []).append((name, common, cells, diff, seeds))
     if not groups:
         return []
-    out = ["", PAIRED_HEAD, "", "| variant | against | folds | accuracy | edit | F1@50 |", "|---|---|---|---|---|---|"]
+    out = ["", PAIRED_HEAD, "", "| variant | against | seeds | folds | accuracy | edit | F1@50 |", "|---|---|---|---|---|---|---|"]
     for ref, rows in groups.items():
-        out += [f"| {name} | {ref} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |" for name, common, cells, _ in rows]
+        out += [
+            f"| {name} | {ref} | {', '.join(map(str, seeds))} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |"
+            for name, common, cells, _, seeds in rows
+        ]
     out.append("")
     for ref, rows in groups.items():
         ahead = []
-        for name, common, _, diff in rows:
+        for name, common, _, diff, _ in rows:
             parts = [f"ahead by {diff[key]:.1f} in {key}" if diff[key] > 0 else f"level in {key}" for key in ("accuracy", "edit") if diff[key] >= 0]
             if parts:
                 ahead.append(f"{name} is {' and '.join(parts)}" + (f" ({len(common)} of 8 folds)" if len(common) < 8 else ""))
         if ahead:
             out.append(f"- `{ref}`: Table III's ordering does not hold. " + "; ".join(ahead) + ".")
         else:
-            folds = min(len(c) for _, c, _, _ in rows)
+            folds = min(len(c) for _, c, _, _, _ in rows)
             which = "every ablation" if len(rows) == len(ABLATIONS) else f"the {len(rows)} of {len(ABLATIONS)} ablations run"
             out.append(f"- `{ref}`: above {which} here in accuracy and edit, as in Table III" + (f" (so far: at least {folds} of 8 folds)." if folds < 8 else "."))
     return out

@@ -41,7 +41,9 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     assert rows[3] == "| mrgnet | 1 | 1 | 84.0 ± 0.0 | 58.0 ± 0.0 | 50.0 ± 0.0 |"
     assert "seeds span" not in text  # seed 1 lacks fold 2, so the seed means are not compared
     assert "accuracy has median 4.0 points over 1 fold (largest 4.0, fold 1)" in text  # fold 1 has both seeds
-    assert rows[4].startswith("| pure_kin | mrgnet | 1 | 80.0 vs 82.0")  # the paired comparison follows
+    # The paired comparison follows, on the runs both have: MRG-Net's seed 0 alone on fold 1 (80),
+    # not the mean of its two seeds there (82).
+    assert rows[4].startswith("| pure_kin | mrgnet | 0 | 1 | 80.0 vs 80.0 (+0.0) | 60.0 vs 50.0 (+10.0) |")
     assert "--variant mrgnet --splits 1-8 --seeds 0,1` (100 epochs; folds done: 1, 2)" in text
     assert "| 1 | 1 (B) | 84.0 | 58.0 | 50.0 | 50.0 | 50.0 | 10 min |" in text
     assert "| 0 | 2 (C) | 90.0 | 70.0 |" in text
@@ -128,7 +130,7 @@ def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
     results.write(tmp_path / "results", out)
     text = out.read_text()
     # Folds 2 and 3 only: MRG-Net's fold 1 does not count against Pure-Kin.
-    assert "| pure_kin | mrgnet | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in text
+    assert "| pure_kin | mrgnet | 0 | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in text
     assert "- `mrgnet`: Table III's ordering does not hold. pure_kin is ahead by 5.0 in accuracy and ahead by 15.0 in edit (2 of 8 folds)." in text
 
 
@@ -144,8 +146,8 @@ def test_each_recipe_and_delay_setting_compares_with_its_own_mrgnet_row(tmp_path
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
     text = out.read_text()
-    assert "| gcn_kv@smooth_cosine | mrgnet@smooth_cosine | 1 | 86.0 vs 88.0 (-2.0) | 86.0 vs 86.0 (+0.0) |" in text
-    assert "| gcn_kv | mrgnet | 1 | 81.0 vs 80.0 (+1.0) |" in text
+    assert "| gcn_kv@smooth_cosine | mrgnet@smooth_cosine | 0 | 1 | 86.0 vs 88.0 (-2.0) | 86.0 vs 86.0 (+0.0) |" in text
+    assert "| gcn_kv | mrgnet | 0 | 1 | 81.0 vs 80.0 (+1.0) |" in text
     assert "| pure_kin_causal@smooth_cosine |" not in text.split("## Each variant against")[1].split("##")[0]
     assert "- `mrgnet@smooth_cosine`: Table III's ordering does not hold. gcn_kv@smooth_cosine is level in edit (1 of 8 folds)." in text
     # Once MRG-Net is ahead of the ablations in both, the page says the ordering holds, and of how many.
@@ -169,7 +171,7 @@ def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
     results.write(tmp_path / "results", out)
     section = out.read_text().split("## Each variant against")[1].split("\n## ")[0]
     rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| variant")]
-    assert rows == ["| pure_kin_causal | mrgnet_causal | 1 | 78.0 vs 78.0 (+0.0) | 47.0 vs 48.0 (-1.0) | 50.0 vs 50.0 (+0.0) |"]
+    assert rows == ["| pure_kin_causal | mrgnet_causal | 0 | 1 | 78.0 vs 78.0 (+0.0) | 47.0 vs 48.0 (-1.0) | 50.0 vs 50.0 (+0.0) |"]
     assert "- `mrgnet_causal`: Table III's ordering does not hold. pure_kin_causal is level in accuracy (1 of 8 folds)." in section
 
 
