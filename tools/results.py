@@ -462,27 +462,36 @@ def confusion(rec: dict | None, docs: Path) -> list[str]:
     return out
 
 
-def fold_spread(recs: list[dict]) -> str:
-    """How far seeds of one fold spread: the median and largest range over the folds that have
-    at least two seeds, for accuracy and edit; empty when no fold has two."""
+def fold_spread(recs: list[dict]) -> list[str]:
+    """How far seeds of one fold spread: for accuracy and edit, the median and largest range over
+    the folds that have at least two seeds; empty when no fold has two."""
     folds: dict[int, list[dict]] = {}
     for r in recs:
         folds.setdefault(r["split"], []).append(r)
     folds = {k: v for k, v in folds.items() if len(v) >= 2}
     if not folds:
-        return ""
-    parts = []
+        return []
+    cells = []
     for k in ("accuracy", "edit"):
         spread = {f: max(r["mean"][k] for r in v) - min(r["mean"][k] for r in v) for f, v in folds.items()}
         worst = max(spread, key=spread.get)
-        parts.append(f"{k} has median {np.median(list(spread.values())):.1f} points over {len(spread)} fold{'s' * (len(spread) != 1)} "
+        cells.append(f"{np.median(list(spread.values())):.1f} over {len(spread)} fold{'s' * (len(spread) != 1)} "
                      f"(largest {spread[worst]:.1f}, fold {worst})")
-    return " and its ".join(parts)
+    return cells
+
+
+SPREAD_HEAD = """### How far seeds spread
+
+Per row with two seeds or more: the range of its seeds' means (only once every seed has the same
+folds, since a seed still running has fewer), and within one fold the range of the seeds' scores,
+its median over the folds with two seeds or more and the largest. A validation run is one seed on
+one fold, so a difference between recipes within a row's within-fold ranges may be the seed's
+alone."""
 
 
 def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
-    out, spans = [], []
+    out, spreads = [], []
     for name in sorted(runs, key=order_key):
         seed_recs = by_seed(runs[name])
         if len(seed_recs) < 2:
@@ -495,18 +504,14 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
             # Rounded as printed, so the stated spread is the difference of the printed means.
             for k, m in seed_means.items():
                 m.append(round(float(np.mean(vals[k])), 1))
-        # Seed means are comparable only over the same folds; a seed still running has fewer.
         if len({tuple(r["split"] for r in recs) for recs in seed_recs.values()}) == 1:
-            ranges = [f"{k} {min(m):.1f} to {max(m):.1f} ({max(m) - min(m):.1f} points)" for k, m in seed_means.items()]
-            spans.append(f"Over the same folds, {name}'s seeds span {' and '.join(ranges)}.")
-        within = fold_spread(runs[name])
-        if within:
-            spans.append(f"Within one fold, the range of {name}'s seeds in a fold's {within}. "
-                         "A validation run is one seed on one fold, so a difference between recipes "
-                         "within those ranges may be the seed's alone.")
+            across = [f"{min(m):.1f} to {max(m):.1f} ({max(m) - min(m):.1f})" for m in seed_means.values()]
+        else:
+            across = ["—", "—"]
+        within = fold_spread(runs[name]) or ["—", "—"]
+        spreads.append(f"| {name} | {len(seed_recs)} | " + " | ".join(across + within) + " |")
     if not out:
         return []
-    tail = ["", " ".join(spans)] if spans else []
     return [
         "",
         "## Each seed on its own",
@@ -515,7 +520,13 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
         "",
         "| variant | seed | folds | accuracy | edit | F1@50 |",
         "|---|---:|---|---|---|---|",
-    ] + out + tail
+    ] + out + [
+        "",
+        SPREAD_HEAD,
+        "",
+        "| variant | seeds | seed means: accuracy | seed means: edit | within a fold: accuracy | within a fold: edit |",
+        "|---|---:|---|---|---|---|",
+    ] + spreads
 
 
 TUNING_HEAD = """## Choosing a recipe on validation users

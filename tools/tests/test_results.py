@@ -39,11 +39,11 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     # Each seed on its own: seed 0 over folds 1 and 2, seed 1 over fold 1; one-seed rows have none.
     assert rows[2] == "| mrgnet | 0 | 1, 2 | 85.0 ± 5.0 | 60.0 ± 10.0 | 50.0 ± 0.0 |"
     assert rows[3] == "| mrgnet | 1 | 1 | 84.0 ± 0.0 | 58.0 ± 0.0 | 50.0 ± 0.0 |"
-    assert "seeds span" not in text  # seed 1 lacks fold 2, so the seed means are not compared
-    assert "accuracy has median 4.0 points over 1 fold (largest 4.0, fold 1)" in text  # fold 1 has both seeds
+    # Seed 1 lacks fold 2, so the seed means are not compared; fold 1 has both seeds.
+    assert "| mrgnet | 2 | — | — | 4.0 over 1 fold (largest 4.0, fold 1) | 8.0 over 1 fold (largest 8.0, fold 1) |" in text
     # The paired comparison follows, on the runs both have: MRG-Net's seed 0 alone on fold 1 (80),
     # not the mean of its two seeds there (82).
-    assert rows[4].startswith("| pure_kin | mrgnet | 0 | 1 | 80.0 vs 80.0 (+0.0) | 60.0 vs 50.0 (+10.0) |")
+    assert rows[5].startswith("| pure_kin | mrgnet | 0 | 1 | 80.0 vs 80.0 (+0.0) | 60.0 vs 50.0 (+10.0) |")
     assert "--variant mrgnet --splits 1-8 --seeds 0,1` (100 epochs; folds done: 1, 2)" in text
     assert "| 1 | 1 (B) | 84.0 | 58.0 | 50.0 | 50.0 | 50.0 | 10 min |" in text
     assert "| 0 | 2 (C) | 90.0 | 70.0 |" in text
@@ -79,10 +79,9 @@ def test_seed_spread_is_stated_once_every_seed_has_the_same_folds(tmp_path):
     results.write(tmp_path / "results", out)
     # Seed means: 85.0 / 60.0 and 83.0 / 57.0.
     text = out.read_text()
-    assert "mrgnet's seeds span accuracy 83.0 to 85.0 (2.0 points) and edit 57.0 to 60.0 (3.0 points)." in text
     # Within a fold: accuracy ranges 4 and 8, edit 8 and 14.
-    assert ("Within one fold, the range of mrgnet's seeds in a fold's accuracy has median 6.0 points over 2 folds (largest 8.0, fold 2) "
-            "and its edit has median 11.0 points over 2 folds (largest 14.0, fold 2).") in text
+    assert ("| mrgnet | 2 | 83.0 to 85.0 (2.0) | 57.0 to 60.0 (3.0) | 6.0 over 2 folds (largest 8.0, fold 2) "
+            "| 11.0 over 2 folds (largest 14.0, fold 2) |") in text
 
 
 def test_figure_caption_reads_its_numbers_from_the_fold_record(tmp_path):
