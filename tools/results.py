@@ -61,8 +61,8 @@ DISCUSSION = """## What explains the gap
   paper-as-written rows stay as they are, as the honest baseline; a tuned recipe gets its own rows.
 - **Compute.** On the 2-core CPU machine an MRG-Net fold took 17-53 minutes with the stock
   convolution backward, depending on what else ran, and about 15 with the faster one
-  (docs/model.md; each fold's time is in "Per fold", below), so the whole table (6 variants x 8 folds, 3 seeds for MRG-Net) is more than a
-  day of CPU. Later folds ran as two training processes of one thread each (the records say
+  (docs/model.md; each fold's time is in "Per fold", below), so the paper-recipe rows alone (6 variants x 8 folds, 3 seeds
+  for MRG-Net) are more than a day of CPU. Later folds ran as two training processes of one thread each (the records say
   "1 threads"): about 20 minutes a fold each, against 14-15 for one process of two threads, so
   more folds an hour.{tuned_minutes} On a GPU it is minutes: the same commands with `--device cuda` fill it, and a run
   skips the folds already in `results/`.
@@ -89,25 +89,8 @@ CAUSE_PROBED = """The probes ("Where the spurious segments come from", above) sh
   ("Choosing a recipe on validation users", above) tried a smoothing loss, a decaying rate with
   clipping (Adam at 5e-3 for 100 epochs without a schedule is high for full-trial batches),
   dropout on the LSTM and half the epochs, on validation users only; its winner gets its own
-  rows, and the paper-as-written rows stay as the baseline. Its second stage moves the arm LSTM
-  to the ED-TCN's bottleneck rate (an inference-graph change); its third, on features no CNN saw
-  the validation users in, tests whether the earlier stages' features steered the choice; its
-  fourth lowers the sample rate to 3.3 Hz (as Lea et al.'s ED-TCN runs at 2-3 Hz); its
-  fifth drops the class weights of the cross entropy; its seventh widens the kernel to 10 s; its
-  eighth labels the skipped 10 Hz samples by the nearest sample taken; its ninth gives the
-  arms their recorded rotation matrices in place of Euler angles, whose yaw wraps by 2 pi
-  hundreds of times in the training trials; its tenth, on 3 seeds per validation fold, keeps
-  the paper's batches and weight decay; its eleventh averages the class probabilities of 3
-  models trained from consecutive seeds; its twelfth trains with Lea et al.'s optimiser,
-  RMSprop; its thirteenth puts the arms' LSTMs back beside their ED-TCNs at 3.3 Hz, or centres
-  each arm's pose on its trial's mean, as users hold the instruments differently; and its
-  fourteenth gives the LSTMs beside stage 1's dropout on their output, its fifteenth
-  stage 2's stronger smoothing too, and its sixteenth trains each trial at a speed drawn each
-  epoch, as users work at different speeds; its seventeenth draws from a wider range; its
-  eighteenth merges the labels' segments shorter than 0.9 or 1.5 s into a neighbour after the
-  inference, which the paper does not describe; and its nineteenth shifts the logits towards
-  the rarer gestures by the log of their share of the training frames. Not tried: a
-  bidirectional LSTM (it would make the model offline only)."""
+  rows, and the paper-as-written rows stay as the baseline; what each later stage tried is in "The
+  stages at a glance", above. Not tried: a bidirectional LSTM (it would make the model offline only)."""
 
 DIAGNOSIS_HEAD = """## Where the spurious segments come from
 
@@ -280,14 +263,19 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
         common, cells, diff = compare(runs, name, ref, same_seeds=True)
         if not common:
             continue
-        seeds = sorted({r["seed"] for r in runs[name]} & {r["seed"] for r in runs[ref]})
+        both = {(r["seed"], r["split"]) for r in runs[name]} & {(r["seed"], r["split"]) for r in runs[ref]}
+        # A seed that has run fewer of the folds says which.
+        seeds = []
+        for seed in sorted({sd for sd, _ in both}):
+            its = sorted(k for sd, k in both if sd == seed)
+            seeds.append(str(seed) if its == common else f"{seed} (fold{'s' * (len(its) != 1)} {', '.join(map(str, its))})")
         groups.setdefault(ref, []).append((name, common, cells, diff, seeds))
     if not groups:
         return []
     out = ["", PAIRED_HEAD, "", "| variant | against | seeds | folds | accuracy | edit | F1@50 |", "|---|---|---|---|---|---|---|"]
     for ref, rows in groups.items():
         out += [
-            f"| {name} | {ref} | {', '.join(map(str, seeds))} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |"
+            f"| {name} | {ref} | {', '.join(seeds)} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |"
             for name, common, cells, _, seeds in rows
         ]
     out.append("")
@@ -749,8 +737,8 @@ run at 1 alone. The one candidate changes only inference, so it needs no trainin
 winner with each member also run at speeds 0.75 and 1.25 (its samples 2.25 and 3.75 rows apart;
 test-time augmentation by the training's own stretch), each of its samples taking the mean
 probabilities of the 9 runs, each run's from its sample nearest in time, before the merge
-(`speeds`; 3 times the work at inference). The engine does not run it yet: should it win, it
-ships once the engine does. Seeds 0 to 2 per fold; the incumbent's runs are reused, and ties go
+(`speeds`; 3 times the work at inference). When the stage was declared the engine did not run
+it: should it win, it would ship once the engine did. Seeds 0 to 2 per fold; the incumbent's runs are reused, and ties go
 to it, the cheaper. Written after the decision: weights format 8 and the engine's runs at other
 speeds came after it and after the tool's LOUO scores of its winner; on validation user C the
 engine's labels and probabilities equal the tool's (4815 of 4815 rows, largest probability
@@ -893,11 +881,30 @@ def stage_table(title: str, stage, runs: dict[str, list[dict]], text: str, label
     return lines + ["", verdict], winner
 
 
+# The stages declared after, and in answer to, LOUO (test-user) scores, with what prompted each, as
+# its text says; within each the choice is still made on the validation users alone.
+LOUO_PROMPTED = {
+    3: "the stage-2 winner's first LOUO folds",
+    6: "the stage-5 winner's LOUO accuracy, short of the goal's 84",
+    8: "the stage-7 winner's LOUO accuracy, 76.8",
+    10: "the stage-7 and stage-9 winners losing on the LOUO test users what they had gained on the validation users",
+    11: "one LOUO fold of its candidate, run as a check of the engine's ensemble path",
+    12: "the stage-11 ensemble's LOUO accuracy, 5.0 short of the goal's 84",
+    13: "the higher LOUO accuracy of the LSTMs beside their ED-TCNs at 10 Hz",
+    16: "the former choice losing 2.1 points of accuracy from validation to LOUO",
+    18: "the stage-16 winner's over-segmentation on LOUO fold 1",
+    19: "the gestures the incumbent confused over its LOUO folds",
+    20: "the incumbent's LOUO accuracy, 0.7 short of the goal's 84",
+}
+PROMPTED_LABEL = "*Prompted by test users' scores: {what}. The choice among its entrants is made on the validation users alone.*"
+
+
 def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str | None]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped. Also
     returns the search's current choice, the last decided stage's winner (None before one)."""
     from .recipe import HALVING_MARGIN, SEARCHES, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
+    from .recipe import PAPER as PAPER_RECIPE
 
     recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}
     (zd_stage,) = SEARCHES["zero-delay"]
@@ -914,6 +921,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
                                     clean=", ".join(TEST_USER[k] for k in clean),
                                     prompted=prompted)]
     standing = None  # the winner of the last stage decided
+    glance = []  # one row per stage judged, for the overview above the stages
     for number, stage in enumerate(STAGES, 1):
         incumbent = stage.incumbent
         if incumbent and incumbent.name != standing:
@@ -928,6 +936,8 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
         if number == 3:
             text = text.format(gaps=validation_against_test(recs["outer"], louo, (stage.reentered[0], incumbent)),
                                prompted=prompted)
+        if number in LOUO_PROMPTED:
+            text = PROMPTED_LABEL.format(what=LOUO_PROMPTED[number]) + "\n\n" + text
         labels = {}
         if incumbent:
             labels[incumbent.name] = f"the incumbent, stage {number - 1}'s winner" + (", run again" if stage.features != STAGES[number - 2].features else "")
@@ -935,9 +945,20 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
             labels[c.name] = f"{changes(c, incumbent)}: stage {next(i for i, st in enumerate(STAGES, 1) if c in st.candidates)}'s winner, run again"
         table, winner = stage_table(f"Stage {number}", stage, runs, text, labels)
         lines += table
+        tried = "; ".join(changes(c, incumbent or PAPER_RECIPE) or "the paper's recipe" for c in stage.candidates)
+        if winner is None:
+            decision = "not decided yet"
+        elif incumbent and winner == incumbent.name:
+            decision = f"kept the incumbent ({criterion(runs[winner]):.1f})"
+        else:
+            won = next(c for c in entrants(stage) if c.name == winner)
+            decision = f"{changes(won, incumbent or PAPER_RECIPE) or 'the paper recipe'} ({criterion(runs[winner]):.1f})"
+        glance.append(f"| {number} | {tried} | {decision} | {LOUO_PROMPTED.get(number, 'no')} |")
         if winner is None:
             break
         standing = winner
+    lines[2:2] = ["", GLANCE_HEAD, "", "| stage | candidates (each one's change from the incumbent) | decision (criterion) | prompted by test users' scores |",
+                  "|---:|---|---|---|"] + glance
     if standing:
         once = "" if f"mrgnet@{standing}" in louo else " (once run)"
         lines += ["", f"The search's current choice is `{standing}`: its LOUO rows are the `@{standing}` rows of the table above{once}."]
@@ -947,9 +968,15 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
                                    {zd_stage.incumbent.name: "the incumbent, the zero-delay default's recipe when the search was declared"})
     lines += ["", ZERO_DELAY_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), vals=", ".join(validation_user(k) for k in TUNE_FOLDS))] + table
     if zd_winner:
-        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows are `mrgnet_zero_delay@{zd_winner}` and `mrgnet_causal@{zd_winner}` in the table above (once run)."]
+        once = "" if f"mrgnet_zero_delay@{zd_winner}" in louo else " (once run)"
+        lines += ["", f"The zero-delay search's current choice is `{zd_winner}`: its LOUO rows are `mrgnet_zero_delay@{zd_winner}` and `mrgnet_causal@{zd_winner}` in the table above{once}."]
     return lines, standing
 
+
+GLANCE_HEAD = """### The stages at a glance
+
+Each stage's candidates, as their change from the incumbent, and its decision with the winner's
+criterion; the stages below give each entrant's scores, and why each stage was declared."""
 
 ZERO_DELAY_HEAD = """## Choosing a zero-delay recipe on validation users
 
@@ -1013,23 +1040,32 @@ def tuned_minutes(runs: dict[str, list[dict]]) -> str:
 
     devices = ", ".join(sorted({r["device"] for r in recs}))
     if len(by_stride) == 1:
-        return f" Folds of the tuned MRG-Net rows took {span(recs)} minutes each ({devices})."
+        return f" Folds of the tuned MRG-Net rows took {span(recs)} minutes each ({devices}; an ensemble's fold adds its members' training)."
     (k0, rs0), *rest = sorted(by_stride.items())
     parts = f"{span(rs0)} minutes each at {10 / k0:.3g} Hz" + "".join(f" and {span(rs)} at {10 / k:.3g} Hz" for k, rs in rest)
-    return f" Folds of the tuned MRG-Net rows took {parts} ({devices})."
+    return f" Folds of the tuned MRG-Net rows took {parts} ({devices}; an ensemble's fold adds its members' training)."
 
 
-def segment_counts(recs: list[dict]) -> str:
-    """Predicted and true segments per trial, over the runs whose records count them (records
-    written before the counts were have none: `python -m tools count-segments` adds them from
-    the fold weights, where those still exist)."""
+def segment_means(recs: list[dict]) -> tuple[float, float, int, int] | None:
+    """Predicted and true segments per trial over the runs whose records count them, with how
+    many runs do and how many were scored (records written before the counts were have none:
+    `python -m tools count-segments` adds them from the fold weights, where those still exist)."""
     scored = [r for r in recs if r["trials"]]
     counted = [r for r in scored if all("segments" in m for m in r["trials"].values())]
     if not counted:
-        return "—"
+        return None
     trials = [m for r in counted for m in r["trials"].values()]
-    cell = f"{np.mean([m['segments'] for m in trials]):.1f} / {np.mean([m['true_segments'] for m in trials]):.1f}"
-    return cell if len(counted) == len(scored) else f"{cell} ({len(counted)} of {len(scored)} runs)"
+    return float(np.mean([m["segments"] for m in trials])), float(np.mean([m["true_segments"] for m in trials])), len(counted), len(scored)
+
+
+def segment_counts(recs: list[dict]) -> str:
+    """`segment_means` as a table cell."""
+    means = segment_means(recs)
+    if means is None:
+        return "—"
+    pred, true, counted, scored = means
+    cell = f"{pred:.1f} / {true:.1f}"
+    return cell if counted == scored else f"{cell} ({counted} of {scored} runs)"
 
 
 def recipe_figure(runs: dict[str, list[dict]], docs: Path, paper_run: dict | None) -> list[str]:
@@ -1051,6 +1087,83 @@ def recipe_figure(runs: dict[str, list[dict]], docs: Path, paper_run: dict | Non
 ROWS_SVG = "img/louo_rows.svg"
 # The goal issue #14 sets for MRG-Net's LOUO accuracy and edit score.
 GOAL = (84.0, 85.0)
+# The rest of issue #14's goal: F1@50 and the predicted segments' distance from the truth, over
+# at least this many folds and seeds.
+GOAL_F1, GOAL_SEGMENTS, GOAL_FOLDS, GOAL_SEEDS = 75.0, 0.25, 8, 3
+NAMES = {"mrgnet": "MRG-Net", "pure_kin": "Pure-Kin", "pure_vis": "Pure-Vis", "tcn_kv": "TCN-KV", "tcn_kv_nosplit": "TCN-KV-nosplit", "gcn_kv": "GCN-KV"}
+
+
+def summary(runs: dict[str, list[dict]], recipe: str | None) -> list[str]:
+    """The page's answer in three paragraphs: the search's current choice against the goal
+    (with what a seed alone moves it), how it was chosen, and Table III with it."""
+    from .recipe import STAGES, TUNE_FOLDS, validation_user
+
+    row = f"mrgnet@{recipe}"
+    if recipe is None or row not in runs:
+        return []
+    recs = runs[row]
+    means = {k: round(float(np.mean(list(fold_means(recs, k).values()))), 1) for k in ("accuracy", "edit", "f1_50")}
+    folds, seeds = len({r["split"] for r in recs}), by_seed(recs)
+    checks = []
+    for key, goal, label in (("accuracy", GOAL[0], "accuracy"), ("edit", GOAL[1], "edit"), ("f1_50", GOAL_F1, "F1@50")):
+        margin = round(means[key] - goal, 1)
+        checks.append(f"{label} {means[key]:.1f} ({'meets' if margin >= 0 else 'misses'} ≥ {goal:.0f} by {abs(margin):.1f})")
+    seg = segment_means(recs)
+    if seg:
+        off = seg[0] / seg[1] - 1
+        checks.append(f"{seg[0]:.1f} segments per trial against {seg[1]:.1f} true ({off:+.0%}; the goal: within ±{GOAL_SEGMENTS:.0%})")
+    enough = folds >= GOAL_FOLDS and len(seeds) >= GOAL_SEEDS
+    met = enough and all("misses" not in c for c in checks[:3]) and seg is not None and abs(seg[0] / seg[1] - 1) <= GOAL_SEGMENTS
+    verdict = ("It meets every part of the goal." if met else
+               "The goal is not met." if enough else
+               f"Not judged yet: the goal asks for {GOAL_FOLDS} folds and {GOAL_SEEDS} seeds.")
+    # Seeds are comparable only over the same folds.
+    caveat, spread = "", ""
+    if len(seeds) > 1 and len({tuple(r["split"] for r in v) for v in seeds.values()}) == 1:
+        per = {s: {k: round(float(np.mean([r["mean"][k] for r in v])), 1) for k in ("accuracy", "edit")} for s, v in seeds.items()}
+        below = [f"seed {s} alone reaches {m[k]:.1f} {k}" for s, m in per.items() for k, goal in zip(("accuracy", "edit"), GOAL) if m[k] < goal]
+        caveat = (f" Its {len(seeds)} seeds' means span accuracy {min(m['accuracy'] for m in per.values()):.1f} to "
+                  f"{max(m['accuracy'] for m in per.values()):.1f} and edit {min(m['edit'] for m in per.values()):.1f} to "
+                  f"{max(m['edit'] for m in per.values()):.1f}" + (f", and {', '.join(below)}, below the goal: a margin that small is within what a seed moves the row." if below else "."))
+        spread = " MRG-Net's own seeds span " + " and ".join(
+            f"{max(m[k] for m in per.values()) - min(m[k] for m in per.values()):.1f} points in {k}" for k in ("accuracy", "edit")) + \
+            ": a gap smaller than that may be the seed's alone."
+    choice = (f"**The chosen recipe**, `{recipe}` (the validation search's current choice): MRG-Net over {folds} of 8 folds "
+              f"and {len(seeds)} seed{'s' * (len(seeds) != 1)} reaches " + ", ".join(checks) + f". {verdict}{caveat}")
+    prompted = sorted(LOUO_PROMPTED)
+    seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
+    how = (f"**How it was chosen.** On validation users only ({', '.join(validation_user(k) for k in TUNE_FOLDS)}, in outer folds "
+           f"{', '.join(map(str, TUNE_FOLDS))}), in {len(STAGES)} stages, each declared before its runs "
+           "(\"Choosing a recipe on validation users\", below). This is the cheaper design, and it did not keep the test users "
+           "out of sight: LOUO rows were run between stages, and stages "
+           f"{', '.join(map(str, prompted[:-1]))} and {prompted[-1]} were declared in answer to test users' scores (each says what "
+           f"prompted it); the validation users are also the test users of LOUO folds {', '.join(map(str, seen))}. Each stage's choice was made on the "
+           "validation users alone, but the LOUO figures of the chosen recipe are not those of users unseen by every choice: "
+           "read them as optimistic.")
+    against, missing = [], []
+    for abl in ABLATIONS:
+        name = f"{abl}@{recipe}"
+        if name not in runs:
+            missing.append(NAMES[abl])
+            continue
+        common, _, diff = compare(runs, name, row, same_seeds=True)
+        if not common:
+            missing.append(NAMES[abl])
+            continue
+        used = sorted({r["seed"] for r in runs[name]} & set(seeds))
+        parts = [f"{'ahead by' if diff[k] > 0 else 'behind by' if diff[k] < 0 else 'level'}{f' {abs(diff[k]):.1f}' if diff[k] else ''} in {k}" for k in ("accuracy", "edit")]
+        against.append(f"{NAMES[abl]} is {' and '.join(parts)} (seed{'s' * (len(used) != 1)} {', '.join(map(str, used))}, "
+                       f"{len(common)} of 8 folds)")
+    if against:
+        beaten = [a for a in against if "ahead" in a or "level" in a]
+        table3 = (f"**Table III with this recipe** (each ablation against MRG-Net on the same seeds and folds, \"Each variant "
+                  "against MRG-Net\", below): " + "; ".join(against) + ". "
+                  + ("So the paper's ordering, MRG-Net above every ablation, does not hold here." if beaten else
+                     "MRG-Net is above each of them, as in the paper.")
+                  + spread + (f" Not run with this recipe yet: {', '.join(missing)}." if missing else ""))
+    else:
+        table3 = f"**Table III with this recipe**: no ablation has run with it yet ({', '.join(missing)})."
+    return ["", "## Summary", "", choice, "", how, "", table3]
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 
 
@@ -1134,6 +1247,11 @@ def write(results: Path, out: Path) -> None:
         "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | segments per trial, predicted / true | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
         "|---|---:|---:|---|---|---|---|---|---|---|---|---|",
     ]
+    tuning_lines, recipe = tuning(results, runs)
+    top = summary(runs, recipe)
+    if top:
+        # The answer first; the table and its notes after it.
+        lines[3:3] = top + ["", "## Every row", ""]
     commands, per_fold = [], []
     for name in sorted(runs, key=order_key):
         recs = runs[name]
@@ -1181,7 +1299,6 @@ def write(results: Path, out: Path) -> None:
         b001 = fig_run["trials"]["Suturing_B001"]
         lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
     lines += recipe_figure(runs, out.parent, fig_run)
-    tuning_lines, recipe = tuning(results, runs)
     lines += tuning_lines
     lines += per_seed(runs)
     lines += paired(runs)

@@ -335,7 +335,7 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     # The discussion quotes the row of the recipe in use, and the tuned folds' training times.
     assert ("- **With the search's current choice, the gap is accuracy.** `mrgnet@smooth_cosine_lstmdrop_mid` (2 of 8 folds, 1 seed):\n"
             "  edit 80.0 against the paper's 89.3 (-9.3) and — segments per\n  trial (predicted / true), but accuracy 65.0 against 87.9 (-22.9).") in text
-    assert "Folds of the tuned MRG-Net rows took 10 minutes each (cpu (x86_64, 2 threads))." in text
+    assert "Folds of the tuned MRG-Net rows took 10 minutes each (cpu (x86_64, 2 threads); an ensemble's fold adds its members' training)." in text
     assert "after the stage-2 winner's LOUO folds 1-6 had been seen, so no fold is clean for stage\n3's choice." in text
     assert "The search's current choice is `smooth_cosine_lstmdrop_mid`" in text
     # Every entrant on unseen features, on all three folds: the best wins and is in use.
@@ -345,6 +345,11 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
     assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The search's current choice is `smooth_cosine_mid`" in text
     assert "With the search's current choice" not in text  # it has no LOUO row yet
+    # The overview has a row per stage judged, and a stage prompted by test users says so.
+    assert "| 3 | lstm_dropout 0.2; lstm_dropout 0.0 | lstm_dropout 0.0 (81.0) | the stage-2 winner's first LOUO folds |" in text
+    assert "| 2 | smooth_weight 0.5; arm_lstm bottleneck | arm_lstm bottleneck (87.5) | no |" in text
+    assert "*Prompted by test users' scores: the stage-2 winner's first LOUO folds. The choice among its entrants" in text
+    assert text.count("*Prompted by test users' scores") == 1
 
 
 def test_the_zero_delay_search_has_its_own_section_records_and_winner(tmp_path):
@@ -383,8 +388,8 @@ def test_the_recognition_lag_record_gets_its_section(tmp_path):
 def test_tuned_fold_times_are_given_per_sample_rate_where_they_differ():
     rec = lambda stride, s: {"recipe": {"sample_stride": stride}, "train_seconds": s, "device": "cpu"}
     assert results.tuned_minutes({"mrgnet@a": [rec(1, 1200), rec(1, 2400)], "mrgnet@b": [rec(3, 300)], "pure_kin@a": [rec(5, 60)]}) == (
-        " Folds of the tuned MRG-Net rows took 20-40 minutes each at 10 Hz and 5 at 3.33 Hz (cpu).")
-    assert results.tuned_minutes({"mrgnet@a": [rec(1, 600)]}) == " Folds of the tuned MRG-Net rows took 10 minutes each (cpu)."
+        " Folds of the tuned MRG-Net rows took 20-40 minutes each at 10 Hz and 5 at 3.33 Hz (cpu; an ensemble's fold adds its members' training).")
+    assert results.tuned_minutes({"mrgnet@a": [rec(1, 600)]}) == " Folds of the tuned MRG-Net rows took 10 minutes each (cpu; an ensemble's fold adds its members' training)."
 
 
 def test_a_stage_with_several_seeds_counts_a_fold_once_all_have_run():
@@ -405,3 +410,28 @@ def test_a_stage_with_several_seeds_counts_a_fold_once_all_have_run():
     assert runs[0]["mean"]["accuracy"] == 80.0 and criterion(runs) == 85.0
     # A one-seed stage counts seed 0 alone.
     assert [r["mean"]["accuracy"] for r in protocol_runs(recs, [stage.incumbent])[name]] == [70.0, 50.0]
+
+
+def test_summary_judges_the_chosen_recipe_against_the_goal_and_table_three_on_matched_seeds():
+    chosen = "smooth_cosine"
+    trials = {"Suturing_B001": {"accuracy": 85.0, "edit": 88.0, "segments": 21, "true_segments": 20}}
+    mrg = [record(f"mrgnet@{chosen}", s, k, 84.0 + s, 88.0, trials=trials) | {"mean": {"accuracy": 83.0 + s, "edit": 88.0, "f1_50": 80.0}}
+           for s in range(3) for k in range(1, 9)]
+    tcn = [record(f"tcn_kv@{chosen}", 0, k, 0, 0) | {"mean": {"accuracy": 84.0, "edit": 87.0, "f1_50": 80.0}} for k in range(1, 9)]
+    runs = {f"mrgnet@{chosen}": mrg, f"tcn_kv@{chosen}": tcn, "pure_kin": [record("pure_kin", 0, 1, 80.0, 60.0)]}
+    text = "\n".join(results.summary(runs, chosen))
+    # Seed means 83, 84, 85: the row's 84.0 meets the goal, but seed 0 alone does not.
+    assert "MRG-Net over 8 of 8 folds and 3 seeds reaches accuracy 84.0 (meets ≥ 84 by 0.0), edit 88.0 (meets ≥ 85 by 3.0)" in text
+    assert "21.0 segments per trial against 20.0 true (+5%; the goal: within ±25%). It meets every part of the goal." in text
+    assert "seed 0 alone reaches 83.0 accuracy, below the goal" in text
+    assert "stages 3, 6, 8, 10, 11, 12, 13, 16, 18, 19 and 20 were declared in answer to test users' scores" in text
+    assert "test users of LOUO folds 2, 5, 8" in text
+    # TCN-KV's seed 0 against MRG-Net's seed 0 (83.0), not its three seeds' mean (84.0).
+    assert "TCN-KV is ahead by 1.0 in accuracy and behind by 1.0 in edit (seed 0, 8 of 8 folds)" in text
+    assert "does not hold here. MRG-Net's own seeds span 2.0 points in accuracy and 0.0 points in edit" in text
+    # Pure-Kin has rows, but none with the chosen recipe.
+    assert "Not run with this recipe yet: Pure-Kin, Pure-Vis, TCN-KV-nosplit, GCN-KV." in text
+    # Fewer seeds than the goal asks for: not judged.
+    one_seed = {f"mrgnet@{chosen}": [r for r in mrg if r["seed"] == 0]}
+    assert "Not judged yet: the goal asks for 8 folds and 3 seeds." in "\n".join(results.summary(one_seed, chosen))
+    assert results.summary(runs, None) == [] and results.summary(runs, "other") == []
