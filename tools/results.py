@@ -1243,6 +1243,9 @@ def write(results: Path, out: Path) -> None:
         "Segments per trial are the mean over every test trial of the runs whose records count them",
         "(\"k of n runs\" where some do not); a row none of whose records do shows —, and for those the",
         "diagnosis below counts them from the fold weights of that time (as mean ± std over folds).",
+        "An ensemble row's training wall time is its members' (rows scored from the same members share",
+        "it); inference, and so running each member at several speeds, is not counted. The row of the",
+        "search's current choice is marked (chosen).",
         "",
         "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | segments per trial, predicted / true | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
         "|---|---:|---:|---|---|---|---|---|---|---|---|---|",
@@ -1273,7 +1276,8 @@ def write(results: Path, out: Path) -> None:
         folds_per_seed = [len(v) for v in seed_recs.values()]  # one record per seed and split
         # A seed still running covers fewer folds; say so rather than count it as a full seed.
         seeds_s = str(len(seeds)) if len(set(folds_per_seed)) == 1 else f"{len(seeds)} (folds per seed: {', '.join(map(str, folds_per_seed))})"
-        lines.append(f"| {name} | {seeds_s} | {len(folds)} of 8 | {cells} | {segment_counts(recs)} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
+        mark = " **(chosen)**" if recipe and name == f"mrgnet@{recipe}" else ""
+        lines.append(f"| {name}{mark} | {seeds_s} | {len(folds)} of 8 | {cells} | {segment_counts(recs)} | {paper_s} | {gap_s} | {spe:.1f}, {wall:.0f} min, {devices} |")
         flags = " --causal" if "_causal" in name else " --zero-delay" if "_zero_delay" in name else ""
         flags += f" --recipe {name.split('@')[1]}" if "@" in name else ""
         commands.append(

@@ -337,6 +337,7 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
             "  edit 80.0 against the paper's 89.3 (-9.3) and — segments per\n  trial (predicted / true), but accuracy 65.0 against 87.9 (-22.9).") in text
     assert "Folds of the tuned MRG-Net rows took 10 minutes each (cpu (x86_64, 2 threads); an ensemble's fold adds its members' training)." in text
     assert "after the stage-2 winner's LOUO folds 1-6 had been seen, so no fold is clean for stage\n3's choice." in text
+    assert f"| mrgnet@{w2} **(chosen)** | 1 | 2 of 8 |" in text and f"| mrgnet@{w1} | 1 |" in text
     assert "The search's current choice is `smooth_cosine_lstmdrop_mid`" in text
     # Every entrant on unseen features, on all three folds: the best wins and is in use.
     write_tuning(root, [tuning_record(n, k, 80.0 + 2 * (n == "smooth_cosine_mid"), 80.0) for n in (w2, w1, "smooth_cosine_lstmdrop02_mid", "smooth_cosine_mid") for k in (1, 4, 7)], kind="tuning-unseen")
@@ -344,7 +345,7 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     text = out.read_text()
     assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
     assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The search's current choice is `smooth_cosine_mid`" in text
-    assert "With the search's current choice" not in text  # it has no LOUO row yet
+    assert "With the search's current choice" not in text and "**(chosen)**" not in text  # it has no LOUO row yet
     # The overview has a row per stage judged, and a stage prompted by test users says so.
     assert "| 3 | lstm_dropout 0.2; lstm_dropout 0.0 | lstm_dropout 0.0 (81.0) | the stage-2 winner's first LOUO folds |" in text
     assert "| 2 | smooth_weight 0.5; arm_lstm bottleneck | arm_lstm bottleneck (87.5) | no |" in text
