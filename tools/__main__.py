@@ -73,6 +73,7 @@ def main(argv=None) -> int:
     r = sub.add_parser("results", help="rebuild docs/results.md from results/")
     r.add_argument("--results", type=Path, default=Path("results"))
     r.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    r.add_argument("--readme", type=Path, default=Path("README.md"), help="whose generated block gets the headline rows and the summary")
 
     d = sub.add_parser("diagnose", help="probe the LOUO fold weights in runs/ for what causes spurious segments")
     d.add_argument("--runs", type=Path, default=Path("runs"))
@@ -204,7 +205,11 @@ def run(a) -> int:
     if a.cmd == "results":
         from . import results
 
-        results.write(a.results, a.out)
+        try:
+            results.write(a.results, a.out, a.readme)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         return 0
     return 1
 

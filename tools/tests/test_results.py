@@ -436,3 +436,28 @@ def test_summary_judges_the_chosen_recipe_against_the_goal_and_table_three_on_ma
     one_seed = {f"mrgnet@{chosen}": [r for r in mrg if r["seed"] == 0]}
     assert "Not judged yet: the goal asks for 8 folds and 3 seeds." in "\n".join(results.summary(one_seed, chosen))
     assert results.summary(runs, None) == [] and results.summary(runs, "other") == []
+
+
+def test_the_readme_block_is_rewritten_between_its_markers_and_nowhere_else(tmp_path):
+    chosen = "smooth_cosine"
+    trials = {"Suturing_B001": {"accuracy": 85.0, "edit": 88.0, "segments": 21, "true_segments": 20}}
+    runs = {f"mrgnet@{chosen}": [record(f"mrgnet@{chosen}", s, k, 84.0, 88.0, trials=trials) for s in range(2) for k in (1, 2)],
+            "mrgnet": [record("mrgnet", 0, 1, 80.0, 50.0)]}
+    rows = results.headline(runs, chosen, None)
+    assert rows[2] == "| MRG-Net, the paper's recipe as written | 1 x 1 | 80.0 | 50.0 | 50.0 | — | 87.9 / 89.3 |"
+    assert rows[3].startswith("| **MRG-Net, the chosen recipe** (the offline default's recipe) | 2 x 2 | 84.0 | 88.0 | 50.0 | 21.0 (20.0) |")
+    assert rows[4].startswith("| MRG-Net, the chosen recipe, ensemble seed 0 | 1 x 2 |")
+    assert "| Pure-Kin, the chosen recipe | not run yet | | | | | 82.6 / 86.6 |" in rows
+    assert not any("zero delay" in r for r in rows)  # no zero-delay choice given
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\nbefore\n{results.README_BEGIN}\nold\n{results.README_END}\nafter\n")
+    results.update_readme(readme, ["new", "lines"])
+    results.update_readme(readme, ["new", "lines"])  # again: the same file
+    assert readme.read_text() == f"# x\n\nbefore\n{results.README_BEGIN}\nnew\nlines\n{results.README_END}\nafter\n"
+    readme.write_text("no markers\n")
+    try:
+        results.update_readme(readme, ["new"])
+        raise AssertionError("a README without markers was accepted")
+    except ValueError as e:
+        assert str(readme) in str(e) and results.README_END in str(e)
+    assert readme.read_text() == "no markers\n"
