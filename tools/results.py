@@ -215,15 +215,28 @@ def fold_means(recs: list[dict], key: str) -> dict[int, float]:
     return {f: float(np.mean([r["mean"][key] for r in recs if r["split"] == f])) for f in folds}
 
 
+def matched(runs: dict[str, list[dict]], name: str, other: str) -> tuple[list[dict], list[dict]]:
+    """The records of rows `name` and `other` whose (seed, fold) both have."""
+    both = {(r["seed"], r["split"]) for r in runs[name]} & {(r["seed"], r["split"]) for r in runs[other]}
+    return [r for r in runs[name] if (r["seed"], r["split"]) in both], [r for r in runs[other] if (r["seed"], r["split"]) in both]
+
+
+def folds_ahead(runs: dict[str, list[dict]], name: str, other: str) -> tuple[int, int, int]:
+    """On how many of the matched folds row `name` scores above `other` in accuracy and in edit,
+    and of how many (a mean over folds can hide one fold that decides it)."""
+    a_recs, b_recs = matched(runs, name, other)
+    counts = []
+    for key in ("accuracy", "edit"):
+        mine, theirs = fold_means(a_recs, key), fold_means(b_recs, key)
+        counts.append(sum(mine[f] > theirs[f] for f in mine))
+    return counts[0], counts[1], len({r["split"] for r in a_recs})
+
+
 def compare(runs: dict[str, list[dict]], name: str, other: str, same_seeds: bool = False):
     """Row `name` against row `other` on the folds both have: those folds, the table cells
     ("a vs b (diff)") for accuracy, edit and F1@50, and the differences of the printed figures.
     With `same_seeds`, each side keeps only the runs whose (seed, fold) the other has too."""
-    a_recs, b_recs = runs[name], runs[other]
-    if same_seeds:
-        both = {(r["seed"], r["split"]) for r in a_recs} & {(r["seed"], r["split"]) for r in b_recs}
-        a_recs = [r for r in a_recs if (r["seed"], r["split"]) in both]
-        b_recs = [r for r in b_recs if (r["seed"], r["split"]) in both]
+    a_recs, b_recs = matched(runs, name, other) if same_seeds else (runs[name], runs[other])
     common = sorted({r["split"] for r in a_recs} & {r["split"] for r in b_recs})
     cells, diff = [], {}
     if not common:
@@ -247,7 +260,8 @@ PAIRED_HEAD = """## Each variant against MRG-Net on the same folds
 Each row against the MRG-Net row of the same recipe and delay setting, on the runs both have:
 the same seeds on the same folds, so an ablation run with one seed meets MRG-Net's run with that
 seed rather than the mean of its three (seed spread alone moves a row by a point or two; see
-above). The paper's Table III has MRG-Net above every ablation in accuracy and in edit; the lines under
+above); the last column counts the folds on which the row scores above MRG-Net, since a mean
+over 8 folds can turn on one. The paper's Table III has MRG-Net above every ablation in accuracy and in edit; the lines under
 the table say whether that holds here, and by how much it fails where it does not (a tie in the
 printed figures counts as not above)."""
 
@@ -269,10 +283,12 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
         for seed in sorted({sd for sd, _ in both}):
             its = sorted(k for sd, k in both if sd == seed)
             seeds.append(str(seed) if its == common else f"{seed} (fold{'s' * (len(its) != 1)} {', '.join(map(str, its))})")
-        groups.setdefault(ref, []).append((name, common, cells, diff, seeds))
+        acc_ahead, edit_ahead, n = folds_ahead(runs, name, ref)
+        groups.setdefault(ref, []).append((name, common, cells + [f"{acc_ahead} of {n} / {edit_ahead} of {n}"], diff, seeds))
     if not groups:
         return []
-    out = ["", PAIRED_HEAD, "", "| variant | against | seeds | folds | accuracy | edit | F1@50 |", "|---|---|---|---|---|---|---|"]
+    out = ["", PAIRED_HEAD, "", "| variant | against | seeds | folds | accuracy | edit | F1@50 | folds ahead: accuracy / edit |",
+           "|---|---|---|---|---|---|---|---|"]
     for ref, rows in groups.items():
         out += [
             f"| {name} | {ref} | {', '.join(seeds)} | {', '.join(map(str, common))} | " + " | ".join(cells) + " |"
@@ -1154,8 +1170,9 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
             continue
         used = sorted({r["seed"] for r in runs[name]} & set(seeds))
         parts = [f"{'ahead by' if diff[k] > 0 else 'behind by' if diff[k] < 0 else 'level'}{f' {abs(diff[k]):.1f}' if diff[k] else ''} in {k}" for k in ("accuracy", "edit")]
+        acc_ahead, edit_ahead, n = folds_ahead(runs, name, row)
         against.append(f"{NAMES[abl]} is {' and '.join(parts)} (seed{'s' * (len(used) != 1)} {', '.join(map(str, used))}, "
-                       f"{len(common)} of 8 folds)")
+                       f"{len(common)} of 8 folds; above MRG-Net on {acc_ahead} of {n} folds in accuracy and {edit_ahead} in edit)")
     if against:
         beaten = [a for a in against if "ahead" in a or "level" in a]
         table3 = (f"**Table III with this recipe** (each ablation against MRG-Net on the same seeds and folds, \"Each variant "

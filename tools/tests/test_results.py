@@ -129,7 +129,8 @@ def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
     results.write(tmp_path / "results", out)
     text = out.read_text()
     # Folds 2 and 3 only: MRG-Net's fold 1 does not count against Pure-Kin.
-    assert "| pure_kin | mrgnet | 0 | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) |" in text
+    # Pure-Kin is above on fold 3 only in accuracy (85 < 90, 75 > 60), on both in edit.
+    assert "| pure_kin | mrgnet | 0 | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) | 1 of 2 / 2 of 2 |" in text
     assert "- `mrgnet`: Table III's ordering does not hold. pure_kin is ahead by 5.0 in accuracy and ahead by 15.0 in edit (2 of 8 folds)." in text
 
 
@@ -170,7 +171,7 @@ def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
     results.write(tmp_path / "results", out)
     section = out.read_text().split("## Each variant against")[1].split("\n## ")[0]
     rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| variant")]
-    assert rows == ["| pure_kin_causal | mrgnet_causal | 0 | 1 | 78.0 vs 78.0 (+0.0) | 47.0 vs 48.0 (-1.0) | 50.0 vs 50.0 (+0.0) |"]
+    assert rows == ["| pure_kin_causal | mrgnet_causal | 0 | 1 | 78.0 vs 78.0 (+0.0) | 47.0 vs 48.0 (-1.0) | 50.0 vs 50.0 (+0.0) | 0 of 1 / 0 of 1 |"]
     assert "- `mrgnet_causal`: Table III's ordering does not hold. pure_kin_causal is level in accuracy (1 of 8 folds)." in section
 
 
@@ -428,7 +429,8 @@ def test_summary_judges_the_chosen_recipe_against_the_goal_and_table_three_on_ma
     assert "stages 3, 6, 8, 10, 11, 12, 13, 16, 18, 19 and 20 were declared in answer to test users' scores" in text
     assert "test users of LOUO folds 2, 5, 8" in text
     # TCN-KV's seed 0 against MRG-Net's seed 0 (83.0), not its three seeds' mean (84.0).
-    assert "TCN-KV is ahead by 1.0 in accuracy and behind by 1.0 in edit (seed 0, 8 of 8 folds)" in text
+    assert ("TCN-KV is ahead by 1.0 in accuracy and behind by 1.0 in edit (seed 0, 8 of 8 folds; "
+            "above MRG-Net on 8 of 8 folds in accuracy and 0 in edit)") in text
     assert "does not hold here. MRG-Net's own seeds span 2.0 points in accuracy and 0.0 points in edit" in text
     # Pure-Kin has rows, but none with the chosen recipe.
     assert "Not run with this recipe yet: Pure-Kin, Pure-Vis, TCN-KV-nosplit, GCN-KV." in text
