@@ -915,6 +915,13 @@ LOUO_PROMPTED = {
 PROMPTED_LABEL = "*Prompted by test users' scores: {what}. The choice among its entrants is made on the validation users alone.*"
 
 
+def validation_test_folds() -> list[int]:
+    """The outer folds whose test user was a validation user of the search."""
+    from .recipe import TUNE_FOLDS, validation_user
+
+    return sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
+
+
 def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str | None, str | None]:
     """The validation search, stage by stage: each entrant's scores per fold, its criterion, its
     state, and the stage's winner once every entrant has run all folds or been dropped. Also
@@ -928,8 +935,7 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
     zd_recs = tuning_records(results, zd_stage.features, zero_delay=True)
     if not any(recs.values()) and not zd_recs:
         return [], None, None
-    # The outer folds whose test user was a validation user of the search.
-    seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
+    seen = validation_test_folds()
     clean = sorted(k for k in TEST_USER if k not in seen)
     prompted = f"{STAGE_3_PROMPTED_BY[0]}-{STAGE_3_PROMPTED_BY[-1]}"
     lines = ["", TUNING_HEAD.format(folds=", ".join(map(str, TUNE_FOLDS)), tests=", ".join(TEST_USER[k] for k in TUNE_FOLDS),
@@ -1122,17 +1128,18 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     recs = runs[row]
     means = {k: round(float(np.mean(list(fold_means(recs, k).values()))), 1) for k in ("accuracy", "edit", "f1_50")}
     folds, seeds = len({r["split"] for r in recs}), by_seed(recs)
-    checks = []
+    checks, met = [], []
     for key, goal, label in (("accuracy", GOAL[0], "accuracy"), ("edit", GOAL[1], "edit"), ("f1_50", GOAL_F1, "F1@50")):
         margin = round(means[key] - goal, 1)
+        met.append(margin >= 0)
         checks.append(f"{label} {means[key]:.1f} ({'meets' if margin >= 0 else 'misses'} ≥ {goal:.0f} by {abs(margin):.1f})")
     seg = segment_means(recs)
+    # A row whose records do not count segments cannot be said to meet that part.
+    met.append(seg is not None and abs(seg[0] / seg[1] - 1) <= GOAL_SEGMENTS)
     if seg:
-        off = seg[0] / seg[1] - 1
-        checks.append(f"{seg[0]:.1f} segments per trial against {seg[1]:.1f} true ({off:+.0%}; the goal: within ±{GOAL_SEGMENTS:.0%})")
+        checks.append(f"{seg[0]:.1f} segments per trial against {seg[1]:.1f} true ({seg[0] / seg[1] - 1:+.0%}; the goal: within ±{GOAL_SEGMENTS:.0%})")
     enough = folds >= GOAL_FOLDS and len(seeds) >= GOAL_SEEDS
-    met = enough and all("misses" not in c for c in checks[:3]) and seg is not None and abs(seg[0] / seg[1] - 1) <= GOAL_SEGMENTS
-    verdict = ("It meets every part of the goal." if met else
+    verdict = ("It meets every part of the goal." if enough and all(met) else
                "The goal is not met." if enough else
                f"Not judged yet: the goal asks for {GOAL_FOLDS} folds and {GOAL_SEEDS} seeds.")
     # Seeds are comparable only over the same folds.
@@ -1149,7 +1156,7 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     choice = (f"**The chosen recipe**, `{recipe}` (the validation search's current choice): MRG-Net over {folds} of 8 folds "
               f"and {len(seeds)} seed{'s' * (len(seeds) != 1)} reaches " + ", ".join(checks) + f". {verdict}{caveat}")
     prompted = sorted(LOUO_PROMPTED)
-    seen = sorted(k for k, u in TEST_USER.items() if u in {validation_user(j) for j in TUNE_FOLDS})
+    seen = validation_test_folds()
     how = (f"**How it was chosen.** On validation users only ({', '.join(validation_user(k) for k in TUNE_FOLDS)}, in outer folds "
            f"{', '.join(map(str, TUNE_FOLDS))}), in {len(STAGES)} stages, each declared before its runs "
            f"(\"Choosing a recipe on validation users\", {where}). This is the cheaper design, and it did not keep the test users "
@@ -1158,7 +1165,7 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
            f"prompted it); the validation users are also the test users of LOUO folds {', '.join(map(str, seen))}. Each stage's choice was made on the "
            "validation users alone, but the LOUO figures of the chosen recipe are not those of users unseen by every choice: "
            "read them as optimistic.")
-    against, missing = [], []
+    against, missing, beaten = [], [], False
     for abl in ABLATIONS:
         name = f"{abl}@{recipe}"
         if name not in runs:
@@ -1171,10 +1178,10 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
         used = sorted({r["seed"] for r in runs[name]} & set(seeds))
         parts = [f"{'ahead by' if diff[k] > 0 else 'behind by' if diff[k] < 0 else 'level'}{f' {abs(diff[k]):.1f}' if diff[k] else ''} in {k}" for k in ("accuracy", "edit")]
         acc_ahead, edit_ahead, n = folds_ahead(runs, name, row)
+        beaten |= diff["accuracy"] >= 0 or diff["edit"] >= 0
         against.append(f"{NAMES[abl]} is {' and '.join(parts)} (seed{'s' * (len(used) != 1)} {', '.join(map(str, used))}, "
                        f"{len(common)} of 8 folds; above MRG-Net on {acc_ahead} of {n} folds in accuracy and {edit_ahead} in edit)")
     if against:
-        beaten = [a for a in against if "ahead" in a or "level" in a]
         table3 = (f"**Table III with this recipe** (each ablation against MRG-Net on the same seeds and folds, \"Each variant "
                   f"against MRG-Net\", {where}): " + "; ".join(against) + ". "
                   + ("So the paper's ordering, MRG-Net above every ablation, does not hold here." if beaten else
@@ -1183,6 +1190,8 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     else:
         table3 = f"**Table III with this recipe**: no ablation has run with it yet ({', '.join(missing)})."
     return ["", "## Summary", "", choice, "", how, "", table3]
+
+
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 
 
