@@ -277,7 +277,7 @@ def paired(runs: dict[str, list[dict]]) -> list[str]:
         common, cells, diff = compare(runs, name, ref, same_seeds=True)
         if not common:
             continue
-        both = {(r["seed"], r["split"]) for r in runs[name]} & {(r["seed"], r["split"]) for r in runs[ref]}
+        both = {(r["seed"], r["split"]) for r in matched(runs, name, ref)[0]}
         # A seed that has run fewer of the folds says which.
         seeds = []
         for seed in sorted({sd for sd, _ in both}):
@@ -493,6 +493,15 @@ one fold, so a difference between recipes within a row's within-fold ranges may 
 alone."""
 
 
+def seed_means(seeds: dict[int, list[dict]]) -> dict[int, dict[str, float]]:
+    """Each seed's mean accuracy and edit, rounded as printed (so a stated spread is the
+    difference of printed means); empty unless every seed has the same folds, since a seed still
+    running has fewer and seeds compare only over the same folds."""
+    if len({tuple(r["split"] for r in v) for v in seeds.values()}) != 1:
+        return {}
+    return {s: {k: round(float(np.mean([r["mean"][k] for r in v])), 1) for k in ("accuracy", "edit")} for s, v in seeds.items()}
+
+
 def per_seed(runs: dict[str, list[dict]]) -> list[str]:
     """Each seed of a multi-seed row on its own, so the spread between seeds shows."""
     out, spreads = [], []
@@ -500,16 +509,14 @@ def per_seed(runs: dict[str, list[dict]]) -> list[str]:
         seed_recs = by_seed(runs[name])
         if len(seed_recs) < 2:
             continue
-        seed_means = {"accuracy": [], "edit": []}
         for s, recs in seed_recs.items():
             vals = {k: [r["mean"][k] for r in recs] for k in ("accuracy", "edit", "f1_50")}
             cells = " | ".join(fmt(v) for v in vals.values())
             out.append(f"| {name} | {s} | {', '.join(str(r['split']) for r in recs)} | {cells} |")
-            # Rounded as printed, so the stated spread is the difference of the printed means.
-            for k, m in seed_means.items():
-                m.append(round(float(np.mean(vals[k])), 1))
-        if len({tuple(r["split"] for r in recs) for recs in seed_recs.values()}) == 1:
-            across = [f"{min(m):.1f} to {max(m):.1f} ({max(m) - min(m):.1f})" for m in seed_means.values()]
+        means = seed_means(seed_recs)
+        if means:
+            spans = [[m[k] for m in means.values()] for k in ("accuracy", "edit")]
+            across = [f"{min(v):.1f} to {max(v):.1f} ({max(v) - min(v):.1f})" for v in spans]
         else:
             across = ["—", "—"]
         within = fold_spread(runs[name]) or ["—", "—"]
@@ -1142,10 +1149,9 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     verdict = ("It meets every part of the goal." if enough and all(met) else
                "The goal is not met." if enough else
                f"Not judged yet: the goal asks for {GOAL_FOLDS} folds and {GOAL_SEEDS} seeds.")
-    # Seeds are comparable only over the same folds.
     caveat, spread = "", ""
-    if len(seeds) > 1 and len({tuple(r["split"] for r in v) for v in seeds.values()}) == 1:
-        per = {s: {k: round(float(np.mean([r["mean"][k] for r in v])), 1) for k in ("accuracy", "edit")} for s, v in seeds.items()}
+    per = seed_means(seeds)
+    if len(per) > 1:
         below = [f"seed {s} alone reaches {m[k]:.1f} {k}" for s, m in per.items() for k, goal in zip(("accuracy", "edit"), GOAL) if m[k] < goal]
         caveat = (f" Its {len(seeds)} seeds' means span accuracy {min(m['accuracy'] for m in per.values()):.1f} to "
                   f"{max(m['accuracy'] for m in per.values()):.1f} and edit {min(m['edit'] for m in per.values()):.1f} to "
