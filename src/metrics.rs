@@ -1,5 +1,5 @@
 //! Frame accuracy, edit score and segmental F1@k, defined exactly as in `tools/metrics.py` and
-//! tested on the same hand-made sequences.
+//! tested on the same cases (`tests/fixtures/metrics_cases.json`).
 
 /// Runs of equal labels as (label, start, end exclusive).
 pub fn segments(seq: &[usize]) -> Vec<(usize, usize, usize)> {
@@ -43,16 +43,18 @@ pub fn edit_score(pred: &[usize], truth: &[usize]) -> f64 {
     (1.0 - levenshtein(&p, &t) as f64 / p.len().max(t.len()) as f64) * 100.0
 }
 
-/// Segmental F1 at IoU `overlap`: each predicted segment in order is matched to the unused true
-/// segment of its label with the highest IoU; TP when that IoU >= overlap.
+/// Segmental F1 at IoU `overlap`, in %, as Lea et al. and MS-TCN define it: each predicted
+/// segment in order takes the true segment of its label with the highest IoU among all of them
+/// (the first on a tie); a true positive when that IoU >= overlap and that true segment is not
+/// matched yet, else a false positive. Unmatched true segments are false negatives.
 pub fn f1_at(pred: &[usize], truth: &[usize], overlap: f64) -> f64 {
     let (ps, ts) = (segments(pred), segments(truth));
-    let mut used = vec![false; ts.len()];
+    let mut hit = vec![false; ts.len()];
     let (mut tp, mut fp) = (0usize, 0usize);
     for &(label, s, e) in &ps {
         let mut best: Option<(usize, f64)> = None;
         for (j, &(tl, ts_, te)) in ts.iter().enumerate() {
-            if tl != label || used[j] {
+            if tl != label {
                 continue;
             }
             let inter = e.min(te) as f64 - s.max(ts_) as f64;
@@ -66,14 +68,14 @@ pub fn f1_at(pred: &[usize], truth: &[usize], overlap: f64) -> f64 {
             }
         }
         match best {
-            Some((j, iou)) if iou >= overlap => {
+            Some((j, iou)) if iou >= overlap && !hit[j] => {
                 tp += 1;
-                used[j] = true;
+                hit[j] = true;
             }
             _ => fp += 1,
         }
     }
-    let fn_ = ts.len() - used.iter().filter(|u| **u).count();
+    let fn_ = ts.len() - hit.iter().filter(|u| **u).count();
     if tp == 0 {
         return 0.0;
     }
@@ -177,5 +179,46 @@ mod tests {
         let truth = rep(&[(0, 10)]);
         let pred = rep(&[(0, 5), (1, 1), (0, 4)]);
         assert!((f1_at(&pred, &truth, 0.1) - 50.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn f1_takes_the_best_true_segment_even_if_matched() {
+        // The audit's case (tools/tests/test_metrics.py): tp 1, fp 3, fn 2 at 0.1.
+        let letters = |s: &str| s.bytes().map(usize::from).collect::<Vec<_>>();
+        let f1 = f1_at(&letters("AAAAAABAAAAAAC"), &letters("AAAAAAAAAABBAA"), 0.1);
+        assert!((f1 - 200.0 / 7.0).abs() < 1e-12, "{f1}");
+    }
+
+    #[test]
+    fn metrics_match_the_shared_cases() {
+        // Written by `python -m tools golden --only metrics_cases`: hand-made cases and random
+        // ones, F1 from a plain reference of the standard rule.
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/metrics_cases.json"
+        );
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let cases = doc["cases"].as_array().unwrap();
+        assert!(cases.len() > 3000);
+        for c in cases {
+            let seq = |k: &str| -> Vec<usize> {
+                c[k].as_str().unwrap().bytes().map(usize::from).collect()
+            };
+            let (truth, pred) = (seq("truth"), seq("pred"));
+            let m = TrialMetrics::compute(&pred, &truth).unwrap();
+            let want = ["accuracy", "edit", "f1_10", "f1_25", "f1_50"];
+            for (got, key) in m.as_array().iter().zip(want) {
+                let w = c[key].as_f64().unwrap();
+                assert!(
+                    (got - w).abs() < 1e-9,
+                    "{truth:?} {pred:?} {key}: {got} vs {w}"
+                );
+            }
+            assert_eq!(
+                segments(&pred).len() as u64,
+                c["segments"].as_u64().unwrap()
+            );
+        }
     }
 }

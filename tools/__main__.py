@@ -1,4 +1,4 @@
-"""python -m tools {train, tune, evaluate, parity, bench, golden, results, diagnose, count-segments, pose-offsets}."""
+"""python -m tools {train, tune, evaluate, rescore, recipe, parity, bench, golden, results, diagnose, count-segments, pose-offsets}."""
 
 from __future__ import annotations
 
@@ -37,6 +37,8 @@ def main(argv=None) -> int:
     t.add_argument("--results", type=Path, default=Path("results"))
     t.add_argument("--runs", type=Path, default=Path("runs"), help="where fold weights go (not committed)")
     t.add_argument("--all-trials", type=Path, metavar="OUT", help="instead of LOUO: train on every trial and write the default weights to OUT")
+    t.add_argument("--threads", type=int, default=1, help="torch's thread count (default 1: every record so far; another count gives other numbers)")
+    t.add_argument("--allow-dirty", action="store_true", help="write records from a tree whose tracked code has uncommitted changes (the page marks their rows)")
 
     u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
     u.add_argument("--variant", default="mrgnet")
@@ -47,6 +49,16 @@ def main(argv=None) -> int:
     u.add_argument("--seeds", default="0")
     u.add_argument("--results", type=Path, default=Path("results"))
     u.add_argument("--runs", type=Path, default=Path("runs"), help="where checkpoints go (not committed)")
+    u.add_argument("--threads", type=int, default=1, help="torch's thread count (default 1)")
+    u.add_argument("--allow-dirty", action="store_true", help="write records from a tree whose tracked code has uncommitted changes (the page marks them)")
+
+    s = sub.add_parser("rescore", help="score records again from the predictions they keep and the data's transcriptions")
+    s.add_argument("records", type=Path, nargs="+", help="record files (results/<row>/seed<s>/split_<k>.json)")
+
+    rc = sub.add_parser("recipe", help="a recipe's settings")
+    rc_sub = rc.add_subparsers(dest="recipe_cmd", required=True)
+    rs = rc_sub.add_parser("show", help="print a recipe's resolved settings, and the recipe its weights train as")
+    rs.add_argument("name", choices=list(RECIPES), metavar="NAME")
 
     e = sub.add_parser("evaluate", help="metrics of a weights file on a fold's test trials")
     e.add_argument("weights", type=Path)
@@ -90,13 +102,26 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     try:
         return run(a)
-    except jigsaws.DataError as err:
+    except ValueError as err:  # the tool's own refusals (bad data, a dirty tree, a bad option)
         print(f"error: {err}", file=sys.stderr)
         return 2
 
 
 def run(a) -> int:
+    if a.cmd == "rescore":
+        from . import predictions
+
+        return predictions.main(a.records, a.data)
+    if a.cmd == "recipe":
+        from .recipe import show
+
+        print(show(a.name))
+        return 0
     from . import train as tr
+
+    if a.cmd in ("train", "tune"):
+        tr.set_threads(a.threads)
+        tr.ALLOW_DIRTY = tr.ALLOW_DIRTY or a.allow_dirty
 
     if a.cmd == "train":
         from .recipe import get

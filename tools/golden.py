@@ -20,6 +20,7 @@ tool's on many merges, not only on the hand cases both test.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import torch
@@ -27,6 +28,7 @@ import numpy as np
 from safetensors.torch import save_file
 
 from . import export
+from .metrics import trial_metrics
 from .train import merge_short
 from .model import VARIANTS, ModelConfig, MRGNet
 
@@ -143,6 +145,74 @@ def write_merge_case(out: Path, t: int = 600, classes: int = 10, seed: int = 19)
     save_file({k: torch.from_numpy(v) for k, v in tensors.items()}, str(out / f"{MERGE_CASE}.golden.safetensors"), metadata={"case": MERGE_CASE, "T": str(t)})
 
 
+METRICS_CASE = "metrics_cases"
+# Hand-made cases, as letters, one per position. The first is the audit's: the old rule (match
+# among unused true segments only) gives F1@10 57.1 where the standard rule gives 28.6.
+METRIC_HAND_CASES = [
+    ("AAAAAAAAAABBAA", "AAAAAABAAAAAAC"),
+    ("AAAAAAAAAABBBBBBBBBB", "AAAAAAAAAAAAAABBBBBB"),
+    ("AAAAAAAAAA", "AAAAABAAAA"),
+    ("AAAABBBBAAAA", "AAAAAAAAAAAA"),
+    ("AAAABBBBAAAA", "BBBBAAAABBBB"),
+    ("AABBCCAABBCC", "AABBCCAABBCC"),
+    ("AAAAAAAABBBBAAAAAAAA", "AAAABAAAAAAAAAAAAAAA"),
+    ("A", "B"),
+    ("A", "A"),
+]
+
+
+def f1_reference(pred, true, overlap: float) -> float:
+    """The standard segmental F1, written as the published evaluation code computes it, apart
+    from tools/metrics.py: a row of IoUs against every true segment, zero where the labels
+    differ, its argmax (the first on a tie); a hit when it reaches `overlap` and that true
+    segment has no hit yet."""
+    def runs(seq):
+        seq = np.asarray(list(seq))
+        edges = np.flatnonzero(seq[1:] != seq[:-1]) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [len(seq)]])
+        return seq[starts], starts, ends
+
+    pl, ps, pe = runs(pred)
+    tl, ts, te = runs(true)
+    hits = np.zeros(len(tl), bool)
+    tp = fp = 0
+    for j in range(len(pl)):
+        inter = np.minimum(pe[j], te) - np.maximum(ps[j], ts)
+        union = np.maximum(pe[j], te) - np.minimum(ps[j], ts)
+        iou = inter / union * (tl == pl[j])
+        idx = int(np.argmax(iou))
+        if iou[idx] >= overlap and not hits[idx]:
+            tp += 1
+            hits[idx] = True
+        else:
+            fp += 1
+    fn = len(tl) - hits.sum()
+    precision = tp / (tp + fp)
+    recall = tp / (tp + fn)
+    return float(2 * precision * recall / (precision + recall) * 100) if tp else 0.0
+
+
+def write_metrics_cases(out: Path, n: int = 3000, seed: int = 41) -> None:
+    """tests/fixtures/metrics_cases.json: each case's truth and prediction (a letter per
+    position) and every metric `trial_metrics` gives, with F1 from `f1_reference`; both
+    languages' tests check their metrics against it. Random cases are short, over few labels,
+    with many short runs, so that segments overlap several others of their label."""
+    rng = np.random.default_rng(seed)
+    pairs = list(METRIC_HAND_CASES)
+    for _ in range(n):
+        t = int(rng.integers(1, 40))
+        k = int(rng.integers(1, 5))
+        pairs.append(tuple("".join("ABCD"[int(x)] for x in np.repeat(rng.integers(0, k, size=t), np.minimum(rng.geometric(0.35, size=t), 8))[:t]) for _ in range(2)))
+    cases = []
+    for true, pred in pairs:
+        m = trial_metrics(list(pred), list(true))
+        m |= {f"f1_{int(o * 100)}": f1_reference(pred, true, o) for o in (0.10, 0.25, 0.50)}
+        cases.append({"truth": true, "pred": pred} | m)
+    doc = {"about": "Metric cases for tools/metrics.py and src/metrics.rs: F1 from a plain reference of the standard rule (tools/golden.py f1_reference); python -m tools golden --only metrics_cases writes it.", "hand_made": len(METRIC_HAND_CASES), "cases": cases}
+    (out / f"{METRICS_CASE}.json").write_text(json.dumps(doc, separators=(",", ":")) + "\n")
+
+
 def write_all(out: Path, only: list[str] | None = None) -> None:
     """Every case, or those named in `only` (the other files stay as they are: cases written
     by an older format version keep testing that the engine still reads it)."""
@@ -155,5 +225,8 @@ def write_all(out: Path, only: list[str] | None = None) -> None:
     if not only or MERGE_CASE in only:
         write_merge_case(out)
         print(f"wrote {MERGE_CASE}")
+    if not only or METRICS_CASE in only:
+        write_metrics_cases(out)
+        print(f"wrote {METRICS_CASE}")
     total = sum(p.stat().st_size for p in out.glob("*.safetensors"))
     print(f"{total / 1e6:.2f} MB in {out}")

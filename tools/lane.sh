@@ -5,10 +5,10 @@
 # a lane's claim (results/queue/running-<lane>.txt) stays until its line has finished, so a
 # line cut off is run again by the next lane of that name (done folds are skipped, and a fold
 # cut off goes on from its checkpoint where runs/ survived). A line that fails moves to
-# failed.txt with its exit status; the log is runs/lane-<lane>.log. After each line the lane
-# commits results/ (records and queue) and nothing else, so one fold per line keeps each fold.
-# A line cut off stays in the committed queue (taken lines leave it in the commit after its
-# own, or with the claim, whichever is committed first), so a clean clone runs it again.
+# failed.txt with its exit status; the log is runs/lane-<lane>.log. The lane commits results/
+# (records and queue) and nothing else, once a row's lines have all finished and when the
+# queue is empty: one commit per row, not per record. A line whose records were not committed
+# stays in the committed queue, so a clean clone runs it again.
 # Two lanes whose lines need the same run (ensembles scored from a member whose weights were
 # lost) do not both train it: the second waits for the first (`member_lock`, tools/train.py).
 # Edit the queue by hand only under the lanes' lock: flock runs/queue.lock $EDITOR ....
@@ -34,6 +34,23 @@ log=runs/lane-$lane.log
 # The lanes' lock, held while a lane takes a line or commits.
 exec 9> runs/queue.lock
 
+# A queue line's row: the line without its folds and seeds.
+row_of() { sed -E 's/[[:space:]]+--(splits|seeds)[[:space:]]+[^[:space:]]+//g' <<< "$1"; }
+
+# Commit results/ (records and queue) and nothing else, under the lock. Nothing staged: another
+# lane's commit took it. A commit that fails (another git command holding the index) leaves the
+# records in the tree for the next commit; say so rather than stop the lane.
+commit_results() {
+    git add -A results
+    if ! git diff --cached --quiet -- results; then
+        local what=results
+        if git diff --cached --quiet -- results ":(exclude)$dir"; then what=queue; fi
+        if ! git commit -q -m "$what: $1 (lane $lane)" -- results >> "$log" 2>&1; then
+            echo "$(date -u +%FT%TZ) commit failed after: $1" >> "$dir/failed.txt"
+        fi
+    fi
+}
+
 while true; do
     if [ ! -s "$claim" ]; then
         # Take the head line under the lock, so two lanes never take the same one.
@@ -46,7 +63,13 @@ while true; do
             mv "$dir/pending.tmp" "$dir/pending.txt"
         fi
         flock -u 9
-        [ -n "$line" ] || { echo "$(date -u +%FT%TZ) lane $lane: queue empty" >> "$log"; exit 0; }
+        if [ -z "$line" ]; then
+            echo "$(date -u +%FT%TZ) lane $lane: queue empty" >> "$log"
+            flock 9
+            commit_results "the queue's stop"
+            flock -u 9
+            exit 0
+        fi
     fi
     line=$(cat "$claim")
     echo "$(date -u +%FT%TZ) lane $lane: $line" >> "$log"
@@ -60,17 +83,12 @@ while true; do
     fi
     flock 9
     rm -f "$claim"
-    git add -A results
-    # Nothing staged: another lane's commit took this line's queue change. A line that recorded
-    # nothing (a fold done already, a candidate the halving dropped, a failure) changes only the
-    # queue, and its commit says so. A commit that fails (another git command holding the index)
-    # leaves the record in the tree for the next line's commit; say so rather than stop the lane.
-    if ! git diff --cached --quiet -- results; then
-        what=results
-        if git diff --cached --quiet -- results ":(exclude)$dir"; then what=queue; fi
-        if ! git commit -q -m "$what: $line (lane $lane)" -- results >> "$log" 2>&1; then
-            echo "$(date -u +%FT%TZ) commit failed after: $line" >> "$dir/failed.txt"
-        fi
-    fi
+    # Records are committed in batches: once no line of this one's row (the line less its
+    # --splits and --seeds) is queued or claimed by any lane, and when the queue is empty, not
+    # after every line. A session that ends first leaves them in the tree, for its own commit.
+    row=$(row_of "$line")
+    # (set -f: no glob; find lists the claims.)
+    left=$(find "$dir" -maxdepth 1 -name 'running-*.txt' -exec cat {} + | cat "$dir/pending.txt" - | grep -v '^[[:space:]]*\(#.*\)\?$' | while IFS= read -r l; do row_of "$l"; done | grep -cxF -- "$row")
+    if [ "$left" -eq 0 ]; then commit_results "$row finished"; fi
     flock -u 9
 done

@@ -1,5 +1,6 @@
 """Frame accuracy, edit score and segmental F1@k, per trial. The engine computes the same
-(src/metrics.rs) and both are tested on the same hand-made sequences."""
+(src/metrics.rs); both are tested on the cases of tests/fixtures/metrics_cases.json (hand-made
+ones where F1 rules differ, and random ones scored by a plain reference of the standard rule)."""
 
 from __future__ import annotations
 
@@ -43,27 +44,29 @@ def edit_score(pred, true) -> float:
 
 
 def f1_at(pred, true, overlap: float) -> float:
-    """Segmental F1 at IoU threshold `overlap` (0.1, 0.25, 0.5), in %. Each predicted segment, in
-    order, is matched to the unused true segment of the same label with the highest IoU; a
-    true positive when that IoU >= overlap, else a false positive."""
+    """Segmental F1 at IoU threshold `overlap` (0.1, 0.25, 0.5), in %, as Lea et al. and MS-TCN
+    define it: each predicted segment, in order, takes the true segment of its label with the
+    highest IoU among all of them (the first on a tie); a true positive when that IoU >= overlap
+    and that true segment is not matched yet, else a false positive. Unmatched true segments are
+    false negatives."""
     ps, ts = segments(pred), segments(true)
-    used = [False] * len(ts)
+    hit = [False] * len(ts)
     tp = fp = 0
     for label, s, e in ps:
         best, best_iou = -1, 0.0
         for j, (tl, ts_, te) in enumerate(ts):
-            if tl != label or used[j]:
+            if tl != label:
                 continue
             inter = min(e, te) - max(s, ts_)
             iou = inter / (max(e, te) - min(s, ts_)) if inter > 0 else 0.0
             if iou > best_iou:
                 best, best_iou = j, iou
-        if best >= 0 and best_iou >= overlap:
+        if best >= 0 and best_iou >= overlap and not hit[best]:
             tp += 1
-            used[best] = True
+            hit[best] = True
         else:
             fp += 1
-    fn = len(ts) - sum(used)
+    fn = len(ts) - sum(hit)
     if tp == 0:
         return 0.0
     precision, recall = tp / (tp + fp), tp / (tp + fn)
@@ -85,6 +88,10 @@ def trial_metrics(pred, true) -> dict[str, float]:
 
 
 METRICS = ("accuracy", "edit", "f1_10", "f1_25", "f1_50")
+# A record's "metrics": the rules its scores follow. Records without it score F1 by the old
+# rule (a predicted segment matched among the unused true segments only), which inflates F1@10
+# and F1@25; `python -m tools rescore` scores any record with predictions by this one.
+METRICS_VERSION = "f1-standard"
 
 
 def mean_std(rows: list[dict]) -> dict[str, tuple[float, float]]:

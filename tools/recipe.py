@@ -671,3 +671,23 @@ def smoothing_loss(logits: torch.Tensor, lengths: torch.Tensor, tau: float, redu
 def smoothing_pairs(lengths: torch.Tensor, classes: int) -> int:
     """How many terms `smoothing_loss` averages over."""
     return int((lengths - 1).clamp(min=0).sum()) * classes
+
+
+def show(name: str) -> str:
+    """`python -m tools recipe show NAME`: every setting of the recipe, resolved (no chain of
+    WINNER definitions to walk), those that differ from the paper's marked, where it was
+    declared, and the recipe whose runs train its weights."""
+    recipe = RECIPES[name]
+    where = [f"{search} search, stage {i}" for search, stages in SEARCHES.items() for i, st in enumerate(stages, 1) if any(c.name == name for c in st.candidates)]
+    if not where and any(r.name == name for r in ROWS):
+        where = ["a LOUO row no stage compares (ROWS)"]
+    lines = [f"recipe {name}", f"  declared in: {', '.join(where) or 'the paper'}"]
+    paper = PAPER.to_dict()
+    for k, v in recipe.to_dict().items():
+        if k == "name":
+            continue
+        lines.append(f"  {k:<16} {v!r}" + (f"   (paper: {paper[k]!r})" if v != paper[k] else ""))
+    twin = trained_as(recipe)
+    if twin.name != name:
+        lines.append(f"  weights: trained as {twin.name}" + (f", members of seeds s*{recipe.members} to s*{recipe.members}+{recipe.members - 1} for ensemble seed s" if recipe.members > 1 else ""))
+    return "\n".join(lines)

@@ -12,6 +12,7 @@ import contextlib
 import copy
 import dataclasses
 import fcntl
+import functools
 import json
 import os
 import platform
@@ -25,9 +26,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from . import export, jigsaws
+from . import export, jigsaws, pin, predictions
 from .jigsaws import user_of
-from .metrics import METRICS, mean_std, trial_metrics
+from .metrics import METRICS, METRICS_VERSION, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
 from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, trained_as, training_twin, unseen_features_split, validation_user
 
@@ -305,6 +306,9 @@ class Trained:
     seconds: float
     # None, or the epoch it went on after and the commit of the code that began it.
     resumed: dict | None = None
+    # Each epoch's mean training loss, from this run's first epoch (a resumed run's are after
+    # its checkpoint).
+    losses: list[float] = dataclasses.field(default_factory=list)
 
 
 def stretched(trial: jigsaws.Trial, stride: int, amount: float, rng: np.random.Generator) -> jigsaws.Trial:
@@ -339,7 +343,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     use_norm = norm if cfg.uses_kinematics else None
     epochs = recipe.epochs
     key = {"config": cfg.to_dict(), "recipe": recipe.to_dict(), "seed": seed, "trials": [t.name for t in trials]}
-    first, spent, resumed = 1, 0.0, None
+    first, spent, resumed, losses = 1, 0.0, None, []
     state = load_checkpoint(checkpoint, key, log)
     if state is not None:
         model.load_state_dict(state["model"])
@@ -373,6 +377,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
             total += batch_loss * n
             frames += n
         spent += time.perf_counter() - start
+        losses.append(total / frames)
         if epoch == 1 or epoch % 10 == 0 or epoch == epochs:
             log(f"    epoch {epoch:3d}/{epochs}  loss {total / frames:.4f}  {time.perf_counter() - start:.1f} s/epoch")
         if checkpoint is not None and epoch % CHECKPOINT_EVERY == 0 and epoch < epochs:
@@ -389,7 +394,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
                     "torch_rng": torch.get_rng_state(),
                 },
             )
-    return Trained(model, spent, resumed)
+    return Trained(model, spent, resumed, losses)
 
 
 # What a record's "-dirty" does not count: the records and the queue (which the lanes change
@@ -397,9 +402,20 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
 NOT_CODE = ("results", "docs")
 
 
-def tool_commit(repo: Path = Path(__file__).parent) -> str:
+def tool_commit(repo: Path | None = None) -> str:
     """The repository's commit (with -dirty for local changes to its code), so a record names
-    its code."""
+    its code. The tool's own is taken once per process: the code it runs is what it loaded
+    first, whatever the checkout does meanwhile (a lane trains for minutes while the tree is
+    edited)."""
+    return loaded_commit() if repo is None else describe(repo)
+
+
+@functools.cache
+def loaded_commit() -> str:
+    return describe(Path(__file__).parent)
+
+
+def describe(repo: Path) -> str:
     def git(*args):
         return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, timeout=10)
 
@@ -411,6 +427,25 @@ def tool_commit(repo: Path = Path(__file__).parent) -> str:
     if head.returncode or not head.stdout.strip() or changed.returncode:
         return "unknown"
     return head.stdout.strip() + ("-dirty" if changed.stdout.strip() else "")
+
+
+# `--allow-dirty`: write records from a tree with uncommitted changes to tracked code.
+ALLOW_DIRTY = False
+
+
+def refuse_dirty() -> None:
+    """Before any training: a record must name committed code (the page marks rows with
+    records written otherwise, `--allow-dirty`)."""
+    commit = tool_commit()
+    if commit.endswith("-dirty") and not ALLOW_DIRTY:
+        raise ValueError(f"the tree has uncommitted changes to tracked code ({commit}): commit them first, so that the record names its code, or pass --allow-dirty (the page then marks the row)")
+
+
+def set_threads(n: int) -> None:
+    """Training's thread count (tools/pin.py): every record so far ran at 1."""
+    if n < 1:
+        raise ValueError(f"--threads must be at least 1, got {n}")
+    torch.set_num_threads(n)
 
 
 # Fold weights of a LOUO run, runs/<row>_seed<s>_split<k>.safetensors (not committed), where
@@ -455,32 +490,51 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict:
-    """Metrics per trial over all its 10 Hz samples, each trial run alone as the engine runs it
+def labelled(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict[str, np.ndarray]:
+    """Each trial's labels at all its 10 Hz samples, each trial run alone as the engine runs it
     (taking every `stride`-th sample; `predict_rows`; a list of models is an ensemble)."""
     kinematics = (model[0] if isinstance(model, list) else model).cfg.uses_kinematics
-    return {t.name: trial_metrics(predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment, speeds), t.labels) for t in trials}
+    return {t.name: predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment, speeds) for t in trials}
 
 
-def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None) -> tuple[MRGNet, dict]:
-    """Train on `train`, score `scored`: the model and the fields every run record has."""
+def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict:
+    """Metrics per trial over all its 10 Hz samples (`labelled`)."""
+    labels = labelled(model, trials, norm, device, stride, upsample, min_segment, speeds)
+    return {t.name: trial_metrics(labels[t.name], t.labels) for t in trials}
+
+
+def scored_fields(labels: dict[str, np.ndarray], trials: list[jigsaws.Trial], vocab: list[str] | None) -> dict:
+    """A record's scores and what they were computed from: per-trial metrics, their means, and
+    each trial's predictions (`predictions.encode`), so that `python -m tools rescore` can
+    compute every metric again from the record and the transcriptions alone."""
+    per_trial = {t.name: trial_metrics(labels[t.name], t.labels) for t in trials}
+    return {
+        "metrics": METRICS_VERSION,
+        "trials": per_trial,
+        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
+        "predictions": {t.name: predictions.encode(labels[t.name], t.frames, vocab or [str(i) for i in range(1 + max(int(labels[t.name].max()), int(t.labels.max())))]) for t in trials},
+    }
+
+
+def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path | None = None, vocab: list[str] | None = None) -> tuple[MRGNet, dict]:
+    """Train on `train`, score `scored`: the model and the fields every run record has
+    (predictions name the gestures of `vocab`, or give their indices without it)."""
     commit = tool_commit()  # the code that trains, even if the checkout moves on meanwhile
     trained = train_model(cfg, train, norm, seed, device, recipe, log=log, checkpoint=checkpoint, commit=commit)
     model, train_s = trained.model, trained.seconds
-    per_trial = score(model, scored, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment)
+    labels = labelled(model, scored, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment)
     return model, {
         "recipe": recipe.to_dict(),
         "seed": seed,
         "device": device_name(device),
         "torch": torch.__version__,
+        "cpu_pin": pin.settings(),
         "commit": commit,
         "resumed": trained.resumed,
         "train_seconds": round(train_s, 1),
         "seconds_per_epoch": round(train_s / recipe.epochs, 2),
         "skipped_trials": skipped,
-        "trials": per_trial,
-        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
-    }
+    } | scored_fields(labels, scored, vocab)
 
 
 def same_scores(fresh: dict, recorded: dict) -> bool:
@@ -553,6 +607,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     if causal and recipe.upsample != "hold":
         raise ValueError(f"recipe {recipe.name}: upsample {recipe.upsample} waits for later samples, so it applies to offline models only")
     refuse_online(recipe, causal)
+    refuse_dirty()
     out = result_path(results, variant, seed, split, causal, recipe, zero_delay)
     weights = fold_weights_path(runs, out.parent.parent.name, seed, split)
     twin = training_twin(recipe)
@@ -610,7 +665,7 @@ def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, rec
         if weights.exists() and out.exists():
             log(f"    {weights}: trained by another process while this one waited")
             return json.loads(out.read_text()), False
-        model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint)
+        model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, vocab=vocab)
         export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
         checkpoint.unlink(missing_ok=True)
         if out.exists():
@@ -667,6 +722,7 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
     recipe that trains as another (`training_twin`) is scored from that one's weights, which
     are trained again where they were not kept (`need_weights`; the record stays as it was)."""
     refuse_online(recipe, zero_delay)
+    refuse_dirty()
     out = tune_path(results, variant, recipe, split, seed, features, zero_delay)
     # A validation run scored from another's weights keeps no file: the file is the trained one's.
     trained = trained_as(recipe) if recipe.members == 1 else recipe
@@ -723,9 +779,9 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
     if recipe.prior_adjust:
         models = adjust_priors(models, prior, recipe.prior_adjust)
     # The members were trained on the same trials, so their normalisations are the same.
-    per_trial = score(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
+    labels = labelled(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
     first = twin_records[0]
-    kept = {k: first.get(k) for k in ("device", "torch", "commit", "resumed", "skipped_trials")}
+    kept = {k: first.get(k) for k in ("device", "torch", "cpu_pin", "commit", "resumed", "skipped_trials")}
     if len(twin_records) == 1:
         kept |= {k: first.get(k) for k in ("train_seconds", "seconds_per_epoch")}
         weights_of = {"recipe": twin.name, "file": weights[0].name, "reproduces_record": reproduces[0]}
@@ -738,9 +794,7 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
     return {"recipe": recipe.to_dict(), "seed": seed} | kept | adjusted | {
         "weights_of": weights_of,
         "scoring_commit": tool_commit(),
-        "trials": per_trial,
-        "mean": {k: v[0] for k, v in mean_std(list(per_trial.values())).items()},
-    }
+    } | scored_fields(labels, trials, cfg["gestures"])
 
 
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:

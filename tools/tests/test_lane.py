@@ -1,5 +1,5 @@
 """tools/lane.sh, the training lane: a line is claimed before it runs and released only after,
-comments are skipped, failures are kept, and each finished line commits results/ alone."""
+comments are skipped, failures are kept, and each finished row commits results/ alone."""
 
 import shutil
 import subprocess
@@ -49,7 +49,7 @@ def run_lane(repo: Path, name: str = "A") -> None:
 def test_lane_runs_the_queue_in_order_and_commits_only_results(repo: Path):
     queue = repo / "results" / "queue"
     queue.mkdir(parents=True)
-    (queue / "pending.txt").write_text("# a comment\ntrain --splits 1\n\ntune fail --splits 4\ntrain --splits 2\n")
+    (queue / "pending.txt").write_text("# a comment\ntrain --splits 1\n\ntune fail --splits 4\ntrain --splits 2 --seeds 0\n")
     # A claim left by a lane cut off: its line runs before the queue's.
     (queue / "running-A.txt").write_text("train --splits 9\n")
     # The user's own change, staged: a lane's commit must leave it out.
@@ -58,16 +58,19 @@ def test_lane_runs_the_queue_in_order_and_commits_only_results(repo: Path):
     run_lane(repo)
 
     calls = (repo / "calls.txt").read_text().splitlines()
-    assert calls == ["-m tools train --splits 9", "-m tools train --splits 1", "-m tools tune fail --splits 4", "-m tools train --splits 2"]
+    assert calls == ["-m tools train --splits 9", "-m tools train --splits 1", "-m tools tune fail --splits 4", "-m tools train --splits 2 --seeds 0"]
     assert not (queue / "running-A.txt").exists()
     assert (queue / "pending.txt").read_text() == "# a comment\n\n"
     failed = (queue / "failed.txt").read_text()
     assert "exit 3: tune fail --splits 4" in failed and "splits 2" not in failed
-    # One commit per line, holding results/ only: the user's edit stays uncommitted.
+    # One commit per finished row (the lines less their folds and seeds), holding results/
+    # only: "tune fail" finished first (with the records of the train lines done so far), then
+    # "train". The user's edit stays uncommitted.
     log = git(repo, "log", "--format=%s").splitlines()
-    assert log[:4] == [f"{'queue' if 'fail' in c else 'results'}: {c[len('-m tools '):]} (lane A)" for c in reversed(calls)]
+    assert log == ["results: train finished (lane A)", "results: tune fail finished (lane A)", "start"]
+    assert git(repo, "show", "--stat", "--format=", "HEAD").count("rows/") == 1
     assert git(repo, "status", "--porcelain", "--", "notes.txt").startswith("M ")
-    assert "notes.txt" not in git(repo, "log", "--name-only", "--format=", "-4")
+    assert "notes.txt" not in git(repo, "log", "--name-only", "--format=", "-2")
     assert git(repo, "status", "--porcelain", "--", "results") == ""
 
 

@@ -336,7 +336,7 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
     checkpoints = []
 
-    def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint):
+    def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         checkpoints.append(checkpoint.name)
         return None, {"recipe": {}, "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0, "scored": sorted(t.name for t in val)}
 
@@ -391,11 +391,12 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
     assert ran == [(r.name, 4, "unseen", True) for r in (WINNER_1,) + ZERO_DELAY_1]
     # tune_fold itself: a causal zero-delay model, its own records and checkpoints.
     monkeypatch.undo()
+    monkeypatch.setattr(tr, "ALLOW_DIRTY", True)  # undone with the rest (conftest.py)
     seen = {}
     monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(), [], []))
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
 
-    def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint):
+    def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         seen.update(cfg=cfg, checkpoint=checkpoint)
         return None, {"recipe": recipe.to_dict(), "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0}
 
@@ -607,10 +608,10 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
     real = tr.train_and_score
     trained = []
 
-    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         # The full-size model would take minutes; a small one, one epoch, the same path.
         trained.append(recipe.name)
-        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
     monkeypatch.setattr(tr, "train_and_score", small)
     torch.set_num_threads(1)
@@ -839,9 +840,9 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
     real, trained = tr.train_and_score, []
 
-    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         trained.append((recipe.name, seed))
-        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
     monkeypatch.setattr(tr, "train_and_score", small)
     torch.set_num_threads(1)
@@ -880,8 +881,8 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
     real = tr.train_and_score
 
-    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
-        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
     monkeypatch.setattr(tr, "train_and_score", small)
     torch.set_num_threads(1)
@@ -1093,9 +1094,9 @@ def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_p
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
     real, trained = tr.train_and_score, []
 
-    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint):
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         trained.append(recipe.name)
-        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint)
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
     monkeypatch.setattr(tr, "train_and_score", small)
     torch.set_num_threads(1)

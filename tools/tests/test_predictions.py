@@ -1,0 +1,139 @@
+"""Records keep their predictions, `rescore` scores them again from the transcriptions alone,
+training refuses uncommitted code, and the CPU pin holds losses to committed values."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tools import jigsaws, pin, predictions
+from tools.metrics import METRICS_VERSION, segments, trial_metrics
+
+FIXTURES = Path(__file__).parents[2] / "tests" / "fixtures"
+
+
+def write_data(root: Path, trial: str, segs: list[tuple[int, int, str]]) -> None:
+    d = root / "Suturing" / "transcriptions"
+    d.mkdir(parents=True, exist_ok=True)
+    (d / f"{trial}.txt").write_text("".join(f"{a} {b} {g}\n" for a, b, g in segs))
+
+
+def test_predictions_round_trip_and_rescore(tmp_path):
+    vocab = ["G1", "G2", "G3"]
+    frames = 30 + 3 * np.arange(40)
+    truth_segs = [(30, 80, "G1"), (81, 120, "G3"), (121, 200, "G2")]
+    write_data(tmp_path, "Suturing_B001", truth_segs)
+    truth = jigsaws.labels_at(truth_segs, frames, vocab, "t")
+    rng = np.random.default_rng(0)
+    labels = np.where(rng.random(40) < 0.2, rng.integers(0, 3, 40), truth)
+    enc = predictions.encode(labels, frames, vocab)
+    assert enc["frames"] == {"first": 30, "step": 3, "count": 40}
+    got_frames, got = predictions.decode(enc, "x")
+    assert (got_frames == frames).all() and got == [vocab[i] for i in labels]
+    # Irregular frames are kept as a list.
+    odd = np.r_[frames[:10], frames[11:]]
+    assert predictions.encode(labels[:39], odd, vocab)["frames"] == odd.tolist()
+    rec = {"trials": {"Suturing_B001": trial_metrics(labels, truth)}, "predictions": {"Suturing_B001": enc}, "metrics": METRICS_VERSION}
+    path = tmp_path / "split_1.json"
+    path.write_text(json.dumps(rec))
+    rows = predictions.rescore(path, tmp_path)
+    assert len(rows) == 1 and rows[0]["same"]
+    assert predictions.main([path], tmp_path) == 0
+    # A changed score is found.
+    rec["trials"]["Suturing_B001"]["edit"] += 1
+    path.write_text(json.dumps(rec))
+    assert not predictions.rescore(path, tmp_path)[0]["same"] and predictions.main([path], tmp_path) == 1
+
+
+@pytest.mark.parametrize("bad, says", [
+    ({"frames": {"first": 0, "step": 0, "count": 3}, "segments": [["G1", 0, 0]]}, "step"),
+    ({"frames": [0, 3, 6], "segments": [["G1", 0, 3]]}, "cover 2 of 3"),
+    ({"frames": [0, 3, 6], "segments": [["G1", 0, 4], ["G2", 6, 6]]}, "does not end"),
+    ({"frames": [0, 3, 6], "segments": [["G1", 3, 6]]}, "does not begin"),
+    ({"frames": [0, 3, 6], "segments": [["G1", 0]]}, "segment 0"),
+    ({"frames": [6, 3], "segments": [["G1", 6, 3]]}, "increasing"),
+])
+def test_bad_predictions_are_named(bad, says):
+    with pytest.raises(ValueError, match=says):
+        predictions.decode(bad, "rec: predictions of X")
+
+
+def test_a_record_without_predictions_says_so(tmp_path):
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps({"trials": {"Suturing_B001": {}}}))
+    with pytest.raises(ValueError, match="keeps no predictions"):
+        predictions.rescore(path, tmp_path)
+    assert predictions.main([path], tmp_path) == 2
+
+
+def test_a_run_record_keeps_predictions_that_rescore(tmp_path):
+    from tools.model import ModelConfig
+    from tools.recipe import Recipe
+    from tools.tests.test_recipe import SMALL, synthetic_trials
+    from tools.train import train_and_score, write_record
+
+    trials = synthetic_trials()
+    vocab = ["G1", "G2", "G3", "G4"]
+    # Each trial's truth as a transcription, so that rescore reads it back.
+    for t in trials:
+        segs = [(int(t.frames[s]), int(t.frames[e - 1]) + 2, vocab[g]) for g, s, e in segments(t.labels.tolist())]
+        write_data(tmp_path, t.name, segs)
+    torch.set_num_threads(1)
+    _, rec = train_and_score(ModelConfig(**SMALL), trials[:3], trials[3:], jigsaws.normalisation(trials), 0, torch.device("cpu"), Recipe(name="tiny", epochs=1, batch_size=2), [], lambda _: None, vocab=vocab)
+    assert rec["metrics"] == METRICS_VERSION and set(rec["predictions"]) == {trials[3].name}
+    assert pin.pinned(rec["cpu_pin"]) and rec["cpu_pin"]["threads"] == 1
+    write_record(tmp_path / "r.json", rec)
+    assert all(r["same"] for r in predictions.rescore(tmp_path / "r.json", tmp_path))
+
+
+def test_training_refuses_uncommitted_code(monkeypatch):
+    import tools.train as tr
+
+    monkeypatch.setattr(tr, "ALLOW_DIRTY", False)
+    monkeypatch.setattr(tr, "tool_commit", lambda: "abc1234-dirty")
+    with pytest.raises(ValueError, match="uncommitted changes"):
+        tr.run_fold(Path("nowhere"), 1, "mrgnet", 0, "cpu", Path("r"), Path("runs"))
+    with pytest.raises(ValueError, match="uncommitted changes"):
+        tr.tune_fold(Path("nowhere"), 1, "mrgnet", tr.PAPER, 0, "cpu", Path("r"))
+    monkeypatch.setattr(tr, "ALLOW_DIRTY", True)
+    tr.refuse_dirty()
+    monkeypatch.setattr(tr, "ALLOW_DIRTY", False)
+    monkeypatch.setattr(tr, "tool_commit", lambda: "abc1234")
+    tr.refuse_dirty()
+
+
+PINNED = FIXTURES / "pinned_losses.json"
+
+
+def pinned_run() -> list[float]:
+    """A small model of the full one's widths on random trials, a few epochs: enough vector work
+    that another kernel path rounds differently."""
+    from tools.model import ModelConfig
+    from tools.recipe import Recipe
+    from tools.train import train_model
+
+    rng = np.random.default_rng(5)
+    trials = [jigsaws.Trial(f"Suturing_{'BCDE'[i]}00{i}", np.arange(96) * 3, rng.standard_normal((96, 128)).astype(np.float32),
+                            rng.standard_normal((96, 19)), rng.standard_normal((96, 19)), rng.integers(0, 10, 96)) for i in range(4)]
+    recipe = Recipe(name="pin", epochs=3, batch_size=2, schedule="cosine", clip_norm=1.0, smooth_weight=0.5, lstm_dropout=0.5, kernel=33, arm_inputs="matrix")
+    return train_model(ModelConfig(num_classes=10), trials, jigsaws.normalisation(trials), 0, torch.device("cpu"), recipe, log=lambda _: None).losses
+
+
+def test_the_pin_holds_training_to_committed_losses():
+    """With the CPU pin (AVX2 kernels) and one thread, under the torch every record used, the
+    losses are bit for bit those committed (`python -m tools.tests.test_predictions` writes them).
+    A machine or torch that breaks the pin fails here, before any record is trained on it."""
+    want = json.loads(PINNED.read_text())
+    assert pin.pinned(pin.settings() | {"threads": 1}), pin.settings()
+    if torch.__version__.split("+")[0] != want["torch"]:
+        pytest.fail(f"torch {torch.__version__}: the committed losses are torch {want['torch']}'s (tools/requirements.txt pins it)")
+    torch.set_num_threads(1)
+    assert pinned_run() == want["losses"]
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(1)
+    PINNED.write_text(json.dumps({"torch": torch.__version__.split("+")[0], "cpu_pin": pin.settings(), "losses": pinned_run()}, indent=1) + "\n")
+    print(f"wrote {PINNED}")
