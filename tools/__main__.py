@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     t.add_argument("--all-trials", type=Path, metavar="OUT", help="instead of LOUO: train on every trial and write the default weights to OUT")
     t.add_argument("--threads", type=int, default=1, help="torch's thread count (default 1: every record so far; another count gives other numbers)")
     t.add_argument("--allow-dirty", action="store_true", help="write records from a tree whose tracked code has uncommitted changes (the page marks their rows)")
+    t.add_argument("--renew", action="store_true", help="make records that keep no predictions again: score the fold's weights (trained again where runs/ lost them) and replace the record if they reproduce its accuracy, edit and segment counts")
 
     u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
     u.add_argument("--variant", default="mrgnet")
@@ -122,6 +123,8 @@ def run(a) -> int:
     if a.cmd in ("train", "tune"):
         tr.set_threads(a.threads)
         tr.ALLOW_DIRTY = tr.ALLOW_DIRTY or a.allow_dirty
+    if a.cmd == "train":
+        tr.RENEW = a.renew
 
     if a.cmd == "train":
         from .recipe import get

@@ -34,8 +34,9 @@ log=runs/lane-$lane.log
 # The lanes' lock, held while a lane takes a line or commits.
 exec 9> runs/queue.lock
 
-# A queue line's row: the line without its folds and seeds.
-row_of() { sed -E 's/[[:space:]]+--(splits|seeds)[[:space:]]+[^[:space:]]+//g' <<< "$1"; }
+# A queue line's row: the line without its folds (a row of the page is a variant, recipe and
+# seeds over its folds).
+row_of() { sed -E 's/[[:space:]]+--splits[[:space:]]+[^[:space:]]+//g' <<< "$1"; }
 
 # Commit results/ (records and queue) and nothing else, under the lock. Nothing staged: another
 # lane's commit took it. A commit that fails (another git command holding the index) leaves the
@@ -84,7 +85,7 @@ while true; do
     flock 9
     rm -f "$claim"
     # Records are committed in batches: once no line of this one's row (the line less its
-    # --splits and --seeds) is queued or claimed by any lane, and when the queue is empty, not
+    # --splits) is queued or claimed by any lane, and when the queue is empty, not
     # after every line. A session that ends first leaves them in the tree, for its own commit.
     row=$(row_of "$line")
     # (set -f: no glob; find lists the claims.)

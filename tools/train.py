@@ -441,6 +441,32 @@ def refuse_dirty() -> None:
         raise ValueError(f"the tree has uncommitted changes to tracked code ({commit}): commit them first, so that the record names its code, or pass --allow-dirty (the page then marks the row)")
 
 
+# `--renew`: a LOUO record written before records kept predictions is made again from its
+# fold's weights, trained again where runs/ lost them (training is deterministic under the pin),
+# and replaced if those reproduce it (`renewed`).
+RENEW = False
+# What a renewed record must reproduce, per trial. F1 is not among them: the record's was
+# scored by the old rule, and the renewed record's is the standard one.
+REPRODUCED = ("accuracy", "edit", "segments", "true_segments")
+
+
+def needs_renewal(out: Path) -> bool:
+    return RENEW and out.exists() and "predictions" not in json.loads(out.read_text())
+
+
+def renewed(old: dict, new: dict) -> dict | None:
+    """`old` with the scores, predictions and pin of `new` (scored again from weights of the
+    same run), if `new` reproduces every `REPRODUCED` metric of every trial of `old`; the F1
+    values `old` had are kept under `renewed`. None if not reproduced."""
+    same = set(old["trials"]) == set(new["trials"]) and all(
+        abs(new["trials"][n][k] - m[k]) < 1e-9 for n, m in old["trials"].items() for k in REPRODUCED if k in m)
+    if not same:
+        return None
+    before = {n: {k: m[k] for k in ("f1_10", "f1_25", "f1_50") if k in m} for n, m in old["trials"].items()}
+    return old | {k: new[k] for k in ("metrics", "trials", "mean", "predictions")} | {
+        "renewed": {"commit": tool_commit(), "cpu_pin": new.get("cpu_pin") or pin.settings(), "reproduces": [k for k in REPRODUCED], "f1_before": before}}
+
+
 def set_threads(n: int) -> None:
     """Training's thread count (tools/pin.py): every record so far ran at 1."""
     if n < 1:
@@ -614,7 +640,7 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
     # A row scored from its twin's weights gets its own file too, as the engine runs it (an
     # ensemble's holds its members), but one the engine cannot run (phases) does not.
     own_file = recipe.upsample != "phases"
-    if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or not own_file):
+    if out.exists() and (not need_weights or weights.exists()) and (twin.name == recipe.name or weights.exists() or not own_file) and not needs_renewal(out):
         log(f"  split {split}: done already ({out}), skipped")
         return json.loads(out.read_text())
     vocab = jigsaws.vocabulary(root)
@@ -627,11 +653,11 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
         twin_records = [run_fold(root, split, variant, s, device, results, runs, causal, twin, zero_delay, log, need_weights=True) for s in seeds]
         twin_weights = [fold_weights_path(runs, row_name(variant, causal, twin, zero_delay), s, split) for s in seeds]
         prior = class_prior(train, len(vocab))
-        if out.exists():
+        if out.exists() and not needs_renewal(out):
             record = json.loads(out.read_text())
         else:
             record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed, prior)
-            write_record(out, record)
+            record = keep_or_renew(out, record, log)
         if own_file:
             loaded = [export.load(w) for w in twin_weights]
             cfg = loaded[0][1]
@@ -659,20 +685,44 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
 def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, recipe: Recipe, skipped: list[str], log, checkpoint: Path, weights: Path, vocab: list[str], provenance: dict, out: Path, fields: dict) -> tuple[dict, bool]:
     """`train_and_score`, keeping the weights; the record, and whether it is new. Where `out`
     exists the run was made again for its weights: the record stays as it is (whether the
-    weights reproduce it is checked where they are scored, `scored_from_twin`)."""
+    weights reproduce it is checked where they are scored, `scored_from_twin`), or is renewed
+    (`--renew`, `keep_or_renew`)."""
     with member_lock(checkpoint):
         # Another lane finished this run while this one waited: its weights and record stand.
-        if weights.exists() and out.exists():
+        if weights.exists() and out.exists() and not needs_renewal(out):
             log(f"    {weights}: trained by another process while this one waited")
             return json.loads(out.read_text()), False
-        model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, vocab=vocab)
-        export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
-        checkpoint.unlink(missing_ok=True)
+        if weights.exists() and needs_renewal(out):
+            # Kept weights of a record to renew: scored, not trained again.
+            model = export.load(weights)[0].to(device)
+            run = {"cpu_pin": pin.settings()} | scored_fields(labelled(model, scored, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment), scored, vocab)
+        else:
+            model, run = train_and_score(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, vocab=vocab)
+            export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
+            checkpoint.unlink(missing_ok=True)
         if out.exists():
-            return json.loads(out.read_text()), False
+            return keep_or_renew(out, fields | run, log), False
         record = fields | run
         write_record(out, record)
         return record, True
+
+
+def keep_or_renew(out: Path, record: dict, log) -> dict:
+    """Write `record` to `out`, or where `out` holds a record to renew (`needs_renewal`), that
+    one renewed from it; one that `record` does not reproduce is left as it is, and said so."""
+    if not out.exists():
+        write_record(out, record)
+        return record
+    old = json.loads(out.read_text())
+    if not needs_renewal(out):
+        return old
+    new = renewed(old, record)
+    if new is None:
+        log(f"    {out}: scored again, it does not reproduce the record's {', '.join(REPRODUCED)}; left as it is")
+        return old
+    write_record(out, new)
+    log(f"    {out}: renewed (predictions kept, F1 by the standard rule)")
+    return new
 
 
 @contextlib.contextmanager

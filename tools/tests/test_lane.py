@@ -63,14 +63,13 @@ def test_lane_runs_the_queue_in_order_and_commits_only_results(repo: Path):
     assert (queue / "pending.txt").read_text() == "# a comment\n\n"
     failed = (queue / "failed.txt").read_text()
     assert "exit 3: tune fail --splits 4" in failed and "splits 2" not in failed
-    # One commit per finished row (the lines less their folds and seeds), holding results/
-    # only: "tune fail" finished first (with the records of the train lines done so far), then
-    # "train". The user's edit stays uncommitted.
+    # One commit per finished row (the lines less their folds), holding results/ only: a
+    # failed line's row commits the queue alone. The user's edit stays uncommitted.
     log = git(repo, "log", "--format=%s").splitlines()
-    assert log == ["results: train finished (lane A)", "results: tune fail finished (lane A)", "start"]
+    assert log == ["results: train --seeds 0 finished (lane A)", "queue: tune fail finished (lane A)", "results: train finished (lane A)", "start"]
     assert git(repo, "show", "--stat", "--format=", "HEAD").count("rows/") == 1
     assert git(repo, "status", "--porcelain", "--", "notes.txt").startswith("M ")
-    assert "notes.txt" not in git(repo, "log", "--name-only", "--format=", "-2")
+    assert "notes.txt" not in git(repo, "log", "--name-only", "--format=", "-3")
     assert git(repo, "status", "--porcelain", "--", "results") == ""
 
 

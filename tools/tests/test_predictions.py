@@ -137,3 +137,51 @@ if __name__ == "__main__":
     torch.set_num_threads(1)
     PINNED.write_text(json.dumps({"torch": torch.__version__.split("+")[0], "cpu_pin": pin.settings(), "losses": pinned_run()}, indent=1) + "\n")
     print(f"wrote {PINNED}")
+
+
+def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatch):
+    import dataclasses
+
+    import tools.train as tr
+    from tools.model import ModelConfig
+    from tools.tests.test_recipe import SMALL, synthetic_trials
+
+    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (synthetic_trials(n=6, t=24)[:4], synthetic_trials(n=6, t=24)[4:], []))
+    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real, trained = tr.train_and_score, []
+
+    def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
+        trained.append(seed)
+        return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
+
+    monkeypatch.setattr(tr, "train_and_score", small)
+    torch.set_num_threads(1)
+    results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
+    first = tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    out = tr.result_path(results, "mrgnet", 0, 1, False)
+    weights = tr.fold_weights_path(runs, "mrgnet", 0, 1)
+    # As an old record: no predictions, F1 by another rule; runs/ lost.
+    old = json.loads(json.dumps({k: v for k, v in first.items() if k not in ("predictions", "metrics")}))
+    for m in old["trials"].values():
+        m["f1_10"] = 1.5
+    out.write_text(json.dumps(old))
+    weights.unlink()
+    # Without --renew it stands.
+    assert tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None) == old and trained == [0]
+    monkeypatch.setattr(tr, "RENEW", True)
+    new = tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    assert trained == [0, 0] and weights.exists()
+    assert new["predictions"] == first["predictions"] and new["trials"] == first["trials"] and new["metrics"] == METRICS_VERSION
+    assert all(v["f1_10"] == 1.5 for v in new["renewed"]["f1_before"].values())
+    assert json.loads(out.read_text()) == new and new["train_seconds"] == first["train_seconds"]
+    # Renewed once is done: no third run.
+    tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    assert trained == [0, 0]
+    # A record the weights do not reproduce is left as it is (the kept weights are scored, not
+    # trained again).
+    bad = dict(old, trials={n: dict(m, accuracy=m["accuracy"] - 1) for n, m in old["trials"].items()})
+    out.write_text(json.dumps(bad))
+    logs = []
+    tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=logs.append)
+    assert json.loads(out.read_text()) == bad and trained == [0, 0]
+    assert any("does not reproduce" in line for line in logs)
