@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import rows
 from .metrics import METRICS
 
 PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I and III)
@@ -140,9 +141,9 @@ def diagnosis(d: dict | None, docs: Path) -> list[str]:
             f"| {name} | {', '.join(map(str, v['seeds']))} | {', '.join(map(str, v['folds']))} | {v['trials']} | "
             f"{pm(v['as_trained']['segments'])} / {v['segments_true'][0]:.1f} | {cells} |"
         )
-        rows = [("as trained", "—", v["as_trained"])]
-        rows += [(PART_NAMES[part], w, m) for part, by_w in v["smoothed"].items() for w, m in by_w.items()]
-        for what, w, m in rows:
+        probe_rows = [("as trained", "—", v["as_trained"])]
+        probe_rows += [(PART_NAMES[part], w, m) for part, by_w in v["smoothed"].items() for w, m in by_w.items()]
+        for what, w, m in probe_rows:
             probes.append(f"| {name} | {what} | {w} | {pm(m['accuracy'])} | {pm(m['edit'])} | {pm(m['f1_50'])} | {m['segments'][0]:.1f} |")
     if probes:
         lines += [PROBE_HEAD.format(window=d["window"])] + probes
@@ -1133,13 +1134,14 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     if recipe is None or row not in runs:
         return []
     recs = runs[row]
-    means = {k: round(float(np.mean(list(fold_means(recs, k).values()))), 1) for k in ("accuracy", "edit", "f1_50")}
+    # Unrounded: a mean of 83.95 misses a goal of 84, though it prints as 84.0.
+    means = {k: float(np.mean(list(fold_means(recs, k).values()))) for k in ("accuracy", "edit", "f1_50")}
     folds, seeds = len({r["split"] for r in recs}), by_seed(recs)
     checks, met = [], []
     for key, goal, label in (("accuracy", GOAL[0], "accuracy"), ("edit", GOAL[1], "edit"), ("f1_50", GOAL_F1, "F1@50")):
-        margin = round(means[key] - goal, 1)
+        margin = means[key] - goal
         met.append(margin >= 0)
-        checks.append(f"{label} {means[key]:.1f} ({'meets' if margin >= 0 else 'misses'} ≥ {goal:.0f} by {abs(margin):.1f})")
+        checks.append(f"{label} {means[key]:.2f} ({'meets' if margin >= 0 else 'misses'} ≥ {goal:.0f} by {abs(margin):.2f})")
     seg = segment_means(recs)
     # A row whose records do not count segments cannot be said to meet that part.
     met.append(seg is not None and abs(seg[0] / seg[1] - 1) <= GOAL_SEGMENTS)
@@ -1266,18 +1268,19 @@ def headline(runs: dict[str, list[dict]], recipe: str | None, zd_recipe: str | N
     """The README's table of the rows a visitor asks about first, each beside the paper's figures
     for its variant: the paper's recipe as written, the chosen recipe (and its seed 0, which the
     ablations run), the ablations with it, and the streaming models."""
-    rows = [("MRG-Net, the paper's recipe as written", "mrgnet", None)]
+    wanted = [("MRG-Net, the paper's recipe as written", "mrgnet", None)]
     if recipe:
-        rows.append(("**MRG-Net, the chosen recipe** (the offline default's recipe)", f"mrgnet@{recipe}", None))
+        wanted.append(("**MRG-Net, the chosen recipe** (the offline default's recipe)", f"mrgnet@{recipe}", None))
         if len(by_seed(runs.get(f"mrgnet@{recipe}", []))) > 1:
-            rows.append(("MRG-Net, the chosen recipe, ensemble seed 0", f"mrgnet@{recipe}", 0))
-        rows += [(f"{NAMES[a]}, the chosen recipe", f"{a}@{recipe}", None) for a in ABLATIONS]
+            wanted.append(("MRG-Net, the chosen recipe, ensemble seed 0", f"mrgnet@{recipe}", 0))
+        wanted += [(f"{NAMES[a]}, the chosen recipe", f"{a}@{recipe}", None) for a in ABLATIONS]
     if zd_recipe:
-        rows += [("MRG-Net, zero delay (the streaming default's recipe)", f"mrgnet_zero_delay@{zd_recipe}", None),
+        wanted += [("MRG-Net, zero delay (the streaming default's recipe)", f"mrgnet_zero_delay@{zd_recipe}", None),
                  ("MRG-Net, causal (decision delay up to 7 samples)", f"mrgnet_causal@{zd_recipe}", None)]
     out = ["| leave-one-user-out, Suturing | seeds x folds | accuracy | edit | F1@50 | segments per trial (true) | the paper: accuracy / edit |",
            "|---|---|---:|---:|---:|---|---|"]
-    for label, name, seed in rows:
+    marked = False
+    for label, name, seed in wanted:
         paper = PAPER.get(base_variant(name), (None, None))
         paper_s = f"{paper[0]} / {paper[1]}" if paper[0] is not None else "—"
         recs = [r for r in runs.get(name, []) if seed is None or r["seed"] == seed]
@@ -1288,9 +1291,14 @@ def headline(runs: dict[str, list[dict]], recipe: str | None, zd_recipe: str | N
         folds = sorted({r["split"] for r in recs})
         same = len({tuple(r["split"] for r in v) for v in seeds.values()}) == 1
         size = f"{len(seeds)} x {len(folds)}" if same else f"{len(seeds)} seeds, {len(folds)} folds"
-        cells = " | ".join(f"{np.mean(list(fold_means(recs, k).values())):.1f}" for k in ("accuracy", "edit", "f1_50"))
+        old_f1 = rows.provenance(recs)["f1_rule"] != "standard"
+        marked |= old_f1
+        cells = " | ".join(f"{np.mean(list(fold_means(recs, k).values())):.1f}" + ("†" if k == "f1_50" and old_f1 else "") for k in ("accuracy", "edit", "f1_50"))
         seg = segment_means(recs)
         out.append(f"| {label} | {size} | {cells} | {f'{seg[0]:.1f} ({seg[1]:.1f})' if seg else '—'} | {paper_s} |")
+    if marked:
+        out += ["", "† F1 by the project's old rule, which inflates it: these records were written before records kept their "
+                "predictions, so it cannot be scored again by the standard rule until the row is renewed (`--renew`, docs/results.md)."]
     return out
 
 
@@ -1305,18 +1313,52 @@ def update_readme(readme: Path, block: list[str]) -> None:
     readme.write_text(head + README_BEGIN + "\n" + "\n".join(block) + "\n" + README_END + tail)
 
 
+def appendix_path(out: Path) -> Path:
+    """Where the page's appendix goes: beside it, `results-appendix.md` for `results.md`."""
+    return Path(out).with_name(Path(out).stem + "-appendix.md")
+
+
+PROTOCOL = """## The protocol
+
+Leave-one-user-out on JIGSAWS Suturing, as the paper: 8 folds, each testing one user (B to I) and
+training on the other seven (`../shared/jigsaws/Suturing/splits`), with Lea's 128-d video features
+of that fold (a CNN trained without its test user). 38 trials: `Suturing_G001` has no kinematics
+in this copy and is left out of every row. Metrics are per trial at every 10 Hz feature row,
+averaged over a fold's test trials and over the seeds run on that fold, then mean ± std over folds
+(population std): frame accuracy, the segmental edit score, and segmental F1 at IoU 0.10, 0.25 and
+0.50 by the rule of Lea et al. and MS-TCN (each predicted segment takes the true segment of its
+label with the highest IoU; a hit if that reaches the threshold and is not matched yet). An
+ensemble seed is one ensemble of 3 models per fold: ensemble seeds 0, 1 and 2 are member seeds 0-2,
+3-5 and 6-8.
+
+**Its known optimism.** The recipes were chosen on validation users C, F and I (in outer folds 1,
+4 and 7), who are also the test users of folds 2, 5 and 8, and several stages of the offline search
+were declared after test users' scores were seen (the appendix says which). So the all-fold
+figures of searched recipes are optimistic. The clean columns average only folds {clean}, whose
+test users no choice ever saw.
+
+**What can be checked.** A record made by the current tool keeps each test trial's predicted
+labels (`predictions`: segments with their 30 Hz frames), and `python -m tools rescore RECORD`
+computes every metric again from them and the data's transcriptions alone. Records written before
+that keep no predictions and score F1 by an older rule (a predicted segment matched among the
+unused true segments only, which inflates F1@10 and F1@25); the *records* column says so, and
+`python -m tools train ... --renew` makes them again where their weights reproduce them. Training
+is pinned to PyTorch's AVX2 kernels and one thread (`tools/pin.py`): a record trained again gives
+the same scores on any x86-64 CPU with AVX2, under the same torch (2.15.0, `tools/requirements.txt`).
+A record written from a tree with uncommitted changes to its code says so, and so does its row."""
+
+
 def write(results: Path, out: Path, readme: Path | None = None) -> None:
-    """docs/results.md from the records, and the README's generated block where `readme` is given."""
+    """docs/results.md (the table, the figure, the protocol, how to reproduce each row), its
+    appendix (the search, the studies, per-fold tables), results/summary.json, and the README's
+    generated block where `readme` is given."""
     out = Path(out)
+    appendix = appendix_path(out)
     runs = load(results)
     untranscribed = ", ".join(f"`{name}`" for name, (acc, _) in PAPER.items() if acc is None)
     lines = [
-        "# LOUO results on JIGSAWS Suturing",
+        "## Every row in detail",
         "",
-        "Generated by `python -m tools results` from `results/<variant>/seed<s>/split_<k>.json`.",
-        "Metrics are per trial, averaged over a fold's test trials and over the seeds run on that fold,",
-        "then mean ± std over folds (population std). 38 trials: Suturing_G001 has no kinematics in",
-        "this copy and is left out of every row.",
         "The gap is ours minus the paper's, in points; it compares means over different fold sets",
         f"while a row has fewer than 8 folds. The {untranscribed} row shows no paper figures: they were",
         "not transcribed from the paper when this tool was written, and none is guessed. `_causal` and",
@@ -1326,22 +1368,18 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
         "(\"k of n runs\" where some do not); a row none of whose records do shows —, and for those the",
         "diagnosis below counts them from the fold weights of that time (as mean ± std over folds).",
         "An ensemble row's training wall time is its members' (rows scored from the same members share",
-        "it); inference, and so running each member at several speeds, is not counted. The row of the",
-        "search's current choice is marked (chosen).",
+        "it); inference, and so running each member at several speeds, is not counted.",
         "",
         "| variant | seeds | folds | accuracy | edit | F1@10 | F1@25 | F1@50 | segments per trial, predicted / true | paper acc / edit | gap acc / edit | s/epoch, training wall time, device |",
         "|---|---:|---:|---|---|---|---|---|---|---|---|---|",
     ]
     tuning_lines, recipe, zd_recipe = tuning(results, runs)
-    top = summary(runs, recipe)
     if readme is not None:
         # The summary's paragraphs without its heading.
-        update_readme(Path(readme), headline(runs, recipe, zd_recipe) + summary(runs, recipe, "in [docs/results.md](docs/results.md)")[2:])
-    if top:
-        # The answer first; the table and its notes after it.
-        lines[3:3] = top + ["", "## Every row", ""]
+        update_readme(Path(readme), headline(runs, recipe, zd_recipe) + summary(runs, recipe, "in [the appendix](docs/results-appendix.md)")[2:])
     commands, per_fold = [], []
-    for name in sorted(runs, key=order_key):
+    order = sorted(runs, key=order_key)
+    for name in order:
         recs = runs[name]
         seed_recs = by_seed(recs)
         seeds = list(seed_recs)
@@ -1373,32 +1411,51 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
         for r in recs:
             vals = " | ".join(f"{r['mean'][k]:.1f}" for k in METRICS)
             per_fold.append(f"| {r['seed']} | {r['split']} ({TEST_USER.get(r['split'], '?')}) | {vals} | {r['train_seconds'] / 60:.0f} min |")
+    facts = [rows.row(name, runs[name]) for name in order]
+    Path(results).mkdir(parents=True, exist_ok=True)
+    (Path(results) / "summary.json").write_text(json.dumps({"about": "One object per LOUO row of docs/results.md, written by python -m tools results; clean: the folds whose test users were never validation users.", "clean_folds": rows.clean_folds(), "rows": facts}, indent=1) + "\n")
+    page = ["# LOUO results on JIGSAWS Suturing", "",
+            "Generated by `python -m tools results` from the fold records in `results/<row>/seed<s>/split_<k>.json`, as",
+            "`results/summary.json` (one object per row) is. The search that chose the recipes, the studies and",
+            f"the per-fold tables are in [the appendix]({appendix.name})."]
+    page += summary(runs, recipe, f"in [the appendix]({appendix.name})")
+    page += ["", "## Every row", "",
+             f"Mean ± std over the folds a row has run, and the same means over its clean folds ({', '.join(map(str, rows.clean_folds()))}: test users",
+             "never seen by a search; see the protocol). *records* says what of the row cannot be checked from its records.", ""]
+    page += rows.table(facts, recipe)
     if runs:
         svg = out.parent / ROWS_SVG
         svg.parent.mkdir(parents=True, exist_ok=True)
         svg.write_text(rows_svg(runs))
-        lines += ["", f"![Mean accuracy against mean edit score of every row above, the paper's figures and the goal]({ROWS_SVG})",
-                  "", "Every row above as a point (mean accuracy against mean edit over the folds it has run, the "
-                  "lines ± one std over folds), squares for the paper's figures, and the goal of issue #14 "
-                  f"(accuracy ≥ {GOAL[0]:.0f}, edit ≥ {GOAL[1]:.0f}) shaded; drawn by "
-                  f"`python -m tools results` into `docs/{ROWS_SVG}`."]
-    lines += ["", "Commands that reproduce each row (a run skips folds already done; a fold cut off goes on from its checkpoint, saved every 5 epochs in `runs/checkpoints/`):", ""] + commands
+        page += ["", f"![Mean accuracy against mean edit score of every row above, the paper's figures and the goal]({ROWS_SVG})",
+                 "", "Every row above as a point (mean accuracy against mean edit over the folds it has run, the "
+                 "lines ± one std over folds), squares for the paper's figures, and the goal of issue #14 "
+                 f"(accuracy ≥ {GOAL[0]:.0f}, edit ≥ {GOAL[1]:.0f}) shaded; drawn by "
+                 f"`python -m tools results` into `docs/{ROWS_SVG}`."]
+    page += ["", PROTOCOL.format(clean=", ".join(map(str, rows.clean_folds())))]
+    page += ["", "## How to reproduce each row", "",
+             "`python -m tools recipe show NAME` prints a recipe's settings. A run skips folds already done; a fold cut",
+             "off goes on from its checkpoint, saved every 5 epochs in `runs/checkpoints/`. Each record names its",
+             "commit; `python -m tools rescore results/<row>/seed<s>/split_<k>.json` scores it again.", ""] + commands
+    extra = [f"# Appendix to the LOUO results", "", f"The search, the studies and the per-fold tables behind [the results page]({out.name}),",
+             "generated with it by `python -m tools results`.", ""] + lines
     fig_run = next((r for r in runs.get("mrgnet", []) if r["seed"] == 0 and r["split"] == 1), None)
     if (out.parent / FIGURE_PNG).exists() and fig_run and "Suturing_B001" in fig_run["trials"]:
         b001 = fig_run["trials"]["Suturing_B001"]
-        lines += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
-    lines += recipe_figure(runs, out.parent, fig_run)
-    lines += tuning_lines
-    lines += per_seed(runs)
-    lines += paired(runs)
-    lines += recipes(runs)
-    lines += delay_cost(runs)
-    lines += recognition_lag(experiment_record(results, "recognition_lag.json"))
+        extra += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
+    extra += recipe_figure(runs, out.parent, fig_run)
+    extra += tuning_lines
+    extra += per_seed(runs)
+    extra += paired(runs)
+    extra += recipes(runs)
+    extra += delay_cost(runs)
+    extra += recognition_lag(experiment_record(results, "recognition_lag.json"))
     diag = experiment_record(results, "diagnosis.json")
-    lines += diagnosis(diag, out.parent)
+    extra += diagnosis(diag, out.parent)
     conf = experiment_record(results, "confusion.json")
-    lines += confusion(conf, out.parent)
+    extra += confusion(conf, out.parent)
     discussion = DISCUSSION.format(cause=CAUSE_PROBED if diag else CAUSE_UNPROBED, in_use=in_use(runs, recipe, set((conf or {}).get("rows", {}))), tuned_minutes=tuned_minutes(runs))
-    lines += ["", discussion, "## Per fold"] + per_fold
+    extra += ["", discussion, "## Per fold"] + per_fold
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
+    out.write_text("\n".join(page) + "\n")
+    appendix.write_text("\n".join(extra) + "\n")

@@ -178,9 +178,9 @@ def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monke
     assert d["figure"] == {"variant": "mrgnet", "seed": 0, "split": 1, "trial": "Suturing_B001", "window": 21, "png": diagnose.FIGURE_PNG}
     assert read_png(tmp_path / "docs" / diagnose.FIGURE_PNG).shape[1] == 1200 + 20
 
-    out = tmp_path / "docs" / "results.md"
+    out = tmp_path / "docs" / "results.md"  # the section is in its appendix
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = results.appendix_path(out).read_text()
     mrg = d["variants"]["mrgnet"]
     assert f"| mrgnet | 0 | 1, 2 | 3 | {mrg['as_trained']['segments'][0]:.1f} ± {mrg['as_trained']['segments'][1]:.1f} / {mrg['segments_true'][0]:.1f} |" in text
     assert "| pure_vis | 0 | 1 | 2 |" in text and "| — | — |" in text
@@ -196,8 +196,8 @@ def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monke
 
 def test_results_page_without_a_diagnosis_says_so(tmp_path):
     (tmp_path / "results").mkdir()
-    out = tmp_path / "docs" / "results.md"
+    out = tmp_path / "docs" / "results.md"  # the section is in its appendix
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = results.appendix_path(out).read_text()
     assert "## Where the spurious segments come from" not in text
     assert "it has not been run on these results" in " ".join(text.split())

@@ -12,6 +12,11 @@ def record(variant, seed, split, acc, edit, device="cpu (x86_64, 2 threads)", tr
             "train_seconds": 600.0, "seconds_per_epoch": 6.0, "trials": trials or {}, "mean": mean}
 
 
+def page(out):
+    """The results page and its appendix, as one text."""
+    return out.read_text() + results.appendix_path(out).read_text()
+
+
 def write_records(root, recs):
     for r in recs:
         p = root / r["variant"] / f"seed{r['seed']}" / f"split_{r['split']}.json"
@@ -29,7 +34,7 @@ def test_table_means_gaps_and_per_fold_rows(tmp_path):
     (tmp_path / "results" / "bench").mkdir()  # other result kinds are ignored
     out = tmp_path / "docs" / "results.md"
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     rows = [line for line in text.splitlines() if line.startswith("| mrgnet") or line.startswith("| pure_kin")]
     # MRG-Net first (the paper's model), then the ablations in their run order. Seeds average
     # within fold 1 (82 / 54) before the mean over folds, so its two seeds weigh as one fold.
@@ -64,7 +69,7 @@ def test_segment_counts_are_over_the_runs_that_count_them(tmp_path):
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    table = out.read_text().split("| variant | seeds | folds |")[1].split("\n\n")[0].splitlines()  # the main table
+    table = page(out).split("| variant | seeds | folds |")[1].split("\n\n")[0].splitlines()  # the main table
     rows = {line.split(" | ")[0]: line for line in table if line.startswith("| mrgnet |") or line.startswith("| pure_kin |")}
     assert "| 25.0 / 19.0 (1 of 2 runs) |" in rows["| mrgnet"]
     assert "| 25.0 / 19.0 |" in rows["| pure_kin"]
@@ -78,7 +83,7 @@ def test_seed_spread_is_stated_once_every_seed_has_the_same_folds(tmp_path):
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
     # Seed means: 85.0 / 60.0 and 83.0 / 57.0.
-    text = out.read_text()
+    text = page(out)
     # Within a fold: accuracy ranges 4 and 8, edit 8 and 14.
     assert ("| mrgnet | 2 | 83.0 to 85.0 (2.0) | 57.0 to 60.0 (3.0) | 6.0 over 2 folds (largest 8.0, fold 2) "
             "| 11.0 over 2 folds (largest 14.0, fold 2) |") in text
@@ -90,7 +95,7 @@ def test_figure_caption_reads_its_numbers_from_the_fold_record(tmp_path):
     (out.parent / "img").mkdir(parents=True)
     (out.parent / results.FIGURE_PNG).write_bytes(b"png")
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     assert f"]({results.FIGURE_PNG})" in text
     assert "79.6% accuracy and edit 30.4 (the fold's mean edit: 43.3)" in text
 
@@ -105,16 +110,16 @@ def test_recipe_figure_needs_its_picture_and_every_record_it_cites(tmp_path):
     (out.parent / results.RECIPE_FIGURE_PNG).write_bytes(b"png")
     (out.parent / results.FIGURE_PNG).write_bytes(b"png")
     results.write(tmp_path / "results", out)
-    assert results.RECIPE_FIGURE_PNG not in out.read_text()  # the stage-2 record is missing
+    assert results.RECIPE_FIGURE_PNG not in page(out)  # the stage-2 record is missing
     write_records(tmp_path / "results", [record("mrgnet@smooth_cosine_lstmdrop_mid", 0, 1, 85.0, 80.0, trials={"Suturing_B001": {"accuracy": 90.0, "edit": 85.54}})])
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     assert f"]({results.RECIPE_FIGURE_PNG})" in text
     assert "B001 77.0% / edit 43.3 and 90.0% / edit 85.5 (the paper's recipe, picture\nabove: 79.6% / edit 30.4)" in text
     assert '--model "stage 2 winner=runs/mrgnet@smooth_cosine_lstmdrop_mid_seed0_split1.safetensors"' in text
     (out.parent / results.FIGURE_PNG).unlink()  # the caption points to it
     results.write(tmp_path / "results", out)
-    assert results.RECIPE_FIGURE_PNG not in out.read_text()
+    assert results.RECIPE_FIGURE_PNG not in page(out)
 
 
 def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
@@ -127,7 +132,7 @@ def test_variants_compare_with_mrgnet_on_common_folds(tmp_path):
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     # Folds 2 and 3 only: MRG-Net's fold 1 does not count against Pure-Kin.
     # Pure-Kin is above on fold 3 only in accuracy (85 < 90, 75 > 60), on both in edit.
     assert "| pure_kin | mrgnet | 0 | 2, 3 | 80.0 vs 75.0 (+5.0) | 70.0 vs 55.0 (+15.0) | 50.0 vs 50.0 (+0.0) | 1 of 2 / 2 of 2 |" in text
@@ -145,7 +150,7 @@ def test_each_recipe_and_delay_setting_compares_with_its_own_mrgnet_row(tmp_path
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     assert "| gcn_kv@smooth_cosine | mrgnet@smooth_cosine | 0 | 1 | 86.0 vs 88.0 (-2.0) | 86.0 vs 86.0 (+0.0) |" in text
     assert "| gcn_kv | mrgnet | 0 | 1 | 81.0 vs 80.0 (+1.0) |" in text
     assert "| pure_kin_causal@smooth_cosine |" not in text.split("## Each variant against")[1].split("##")[0]
@@ -153,7 +158,7 @@ def test_each_recipe_and_delay_setting_compares_with_its_own_mrgnet_row(tmp_path
     # Once MRG-Net is ahead of the ablations in both, the page says the ordering holds, and of how many.
     write_records(tmp_path / "results", [record("gcn_kv@smooth_cosine", 0, 1, 86.0, 85.0)])
     results.write(tmp_path / "results", out)
-    assert "- `mrgnet@smooth_cosine`: above the 2 of 5 ablations run here in accuracy and edit, as in Table III (so far: at least 1 of 8 folds)." in out.read_text()
+    assert "- `mrgnet@smooth_cosine`: above the 2 of 5 ablations run here in accuracy and edit, as in Table III (so far: at least 1 of 8 folds)." in page(out)
 
 
 def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
@@ -169,7 +174,7 @@ def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    section = out.read_text().split("## Each variant against")[1].split("\n## ")[0]
+    section = page(out).split("## Each variant against")[1].split("\n## ")[0]
     rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| variant")]
     assert rows == ["| pure_kin_causal | mrgnet_causal | 0 | 1 | 78.0 vs 78.0 (+0.0) | 47.0 vs 48.0 (-1.0) | 50.0 vs 50.0 (+0.0) | 0 of 1 / 0 of 1 |"]
     assert "- `mrgnet_causal`: Table III's ordering does not hold. pure_kin_causal is level in accuracy (1 of 8 folds)." in section
@@ -196,7 +201,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     write_tuning(root, [tuning_record("paper", 1, 80.0, 50.0), tuning_record("smooth", 1, 85.0, 55.0), tuning_record("smooth_cosine", 1, 88.0, 84.0)])
     out = tmp_path / "results.md"
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     # Criterion (acc + edit) / 2: smooth 70 trails 86 by 16 > 10, dropped; the paper is the reference.
     assert "| `smooth` | smooth_weight 0.15 | 1 (C): 85.0 / 55.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
     assert "| `paper` | the paper's recipe | 1 (C): 80.0 / 50.0 / 50.0 | 65.0 over 1 fold |" in text
@@ -210,7 +215,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     recs = [tuning_record(n, k, 88.0 + (n == "smooth_cosine_50ep"), 84.0) for n in ("smooth_cosine", "smooth_cosine_lstmdrop", "smooth_cosine_50ep") for k in (1, 4, 7)]
     write_tuning(root, recs)
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "**Stage 1 winner: `smooth_cosine_50ep`** (criterion 86.5)" in text
     assert "is 0.50 points behind over the same folds." in text  # the runner-up's 86.0
     assert "rows of the table above (once run)." in text  # no LOUO row of it yet
@@ -220,7 +225,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     # candidate changes from it.
     write_tuning(root, [tuning_record("smooth_cosine_lstmdrop", k, 90.0, 84.0) for k in (1, 4, 7)])
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "| `smooth_cosine_lstmdrop_mid` | arm_lstm bottleneck | not run yet | — | — |" in text
     assert "Stage 2 has not finished: no winner yet." in text and "The search's current choice is `smooth_cosine_lstmdrop`" in text
     assert "(mean edit 84.0 against the goal's 85; 84.0 on user C)" in text
@@ -233,12 +238,12 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
     p.parent.mkdir(parents=True)
     p.write_text(json.dumps(extra))
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "| `smooth05_cosine_lstmdrop` | smooth_weight 0.5 | 1 (C): 80.0 / 60.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
     assert "Stage 2 has not finished" in text
     write_tuning(root, [tuning_record("smooth_cosine_lstmdrop_mid", 7, 90.0, 88.0)])
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`** (criterion 89.0)" in text
     assert "The search's current choice is `smooth_cosine_lstmdrop_mid`" in text
 
@@ -263,14 +268,14 @@ def test_halving_drops_for_good_and_a_stage_without_candidates_has_no_winner(tmp
     write_tuning(root, [tuning_record("smooth", 1, 80.0, 60.0), tuning_record("smooth_cosine", 1, 90.0, 74.0),
                         tuning_record("smooth_cosine", 4, 70.0, 60.0), tuning_record("smooth_cosine", 7, 70.0, 60.0)])
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "| `smooth` | smooth_weight 0.15 | 1 (C): 80.0 / 60.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
     # The paper leading by more than the margin drops every candidate.
     from tools.recipe import STAGE_1
 
     write_tuning(tmp_path / "r2", [tuning_record("paper", 1, 95.0, 95.0)] + [tuning_record(c.name, 1, 60.0, 60.0) for c in STAGE_1[1:]])
     results.write(tmp_path / "r2", out)
-    assert "Stage 1: every candidate was dropped; no winner." in out.read_text()
+    assert "Stage 1: every candidate was dropped; no winner." in page(out)
 
 
 def test_zero_delay_is_compared_with_its_causal_twin_on_common_folds(tmp_path):
@@ -285,7 +290,7 @@ def test_zero_delay_is_compared_with_its_causal_twin_on_common_folds(tmp_path):
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     assert "## What zero decision delay costs" in text
     assert (f"| {zd} vs {causal} | 1, 2 | 79.0 vs 80.2 (-1.2) | 68.0 vs 70.0 (-2.0) | 50.0 vs 50.0 (+0.0) "
             "| over the budget by 0.2 so far (2 of 8 folds) |") in text
@@ -305,7 +310,7 @@ def test_recipe_rows_are_compared_with_their_variants_other_rows_on_common_folds
     ])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    section = out.read_text().split("## Recipes against each other on the same folds")[1].split("\n## ")[0]
+    section = page(out).split("## Recipes against each other on the same folds")[1].split("\n## ")[0]
     rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| row")]
     assert rows == [
         "| mrgnet@a | mrgnet | 1 | 78.0 vs 80.0 (-2.0) | 80.0 vs 50.0 (+30.0) | 50.0 vs 50.0 (+0.0) |",
@@ -325,7 +330,7 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     # Fold 8 (user I) was not seen when stage 3 was declared: not quoted as what prompted it.
     write_records(root, [record(f"mrgnet@{w2}", 0, 2, 70.0, 80.0), record(f"mrgnet@{w1}", 0, 2, 90.0, 95.0), record(f"mrgnet@{w2}", 0, 8, 60.0, 80.0)])
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "**Stage 2 winner: `smooth_cosine_lstmdrop_mid`**" in text and "Stage 3 has not finished" in text
     # Outer-feature records of stage 3's entrants are not stage 3's runs.
     assert f"| `{w2}` | the incumbent, stage 2's winner, run again | not run yet | — | — |" in text
@@ -343,7 +348,7 @@ def test_stage_three_is_judged_on_unseen_features_only_and_quotes_the_validation
     # Every entrant on unseen features, on all three folds: the best wins and is in use.
     write_tuning(root, [tuning_record(n, k, 80.0 + 2 * (n == "smooth_cosine_mid"), 80.0) for n in (w2, w1, "smooth_cosine_lstmdrop02_mid", "smooth_cosine_mid") for k in (1, 4, 7)], kind="tuning-unseen")
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "| `smooth_cosine_mid` | lstm_dropout 0.0 | 1 (C): 82.0 / 80.0 / 50.0; 4 (F): 82.0 / 80.0 / 50.0; 7 (I): 82.0 / 80.0 / 50.0 | 81.0 over 3 folds |" in text
     assert "**Stage 3 winner: `smooth_cosine_mid`** (criterion 81.0)" in text and "The search's current choice is `smooth_cosine_mid`" in text
     assert "With the search's current choice" not in text and "**(chosen)**" not in text  # it has no LOUO row yet
@@ -360,14 +365,14 @@ def test_the_zero_delay_search_has_its_own_section_records_and_winner(tmp_path):
     # A record of the offline search is no run of the zero-delay one.
     write_tuning(root, [tuning_record("smooth_cosine_lstmdrop", k, 99.0, 99.0) for k in (1, 4, 7)], kind="tuning-unseen")
     results.write(root, out)
-    section = out.read_text().split("## Choosing a zero-delay recipe on validation users")[1].split("\n## ")[0]
+    section = page(out).split("## Choosing a zero-delay recipe on validation users")[1].split("\n## ")[0]
     assert "| `smooth_cosine_lstmdrop` | the incumbent, the zero-delay default's recipe when the search was declared | not run yet | — | — |" in section
     assert "| `smooth_cosine_lstmdrop_mid_k9` | arm_lstm bottleneck, kernel 9 | not run yet | — | — |" in section
     assert "Zero-delay search, stage 1 has not finished: no winner yet." in section
     write_tuning(root, [tuning_record(n, k, 80.0 + (n == "smooth_cosine_lstmdrop_k9"), 70.0) for n in ("smooth_cosine_lstmdrop", "smooth_cosine_lstmdrop_mid_k9", "smooth_cosine_lstmdrop_k9") for k in (1, 4, 7)],
                  kind="tuning-unseen-zero-delay")
     results.write(root, out)
-    text = out.read_text()
+    text = page(out)
     assert "**Zero-delay search, stage 1 winner: `smooth_cosine_lstmdrop_k9`** (criterion 75.5)." in text
     assert "The zero-delay search's current choice is `smooth_cosine_lstmdrop_k9`" in text
     assert "tuning-unseen-zero-delay" not in [line.split(" | ")[0].strip("| ") for line in text.splitlines() if line.startswith("| ")]
@@ -377,12 +382,12 @@ def test_the_recognition_lag_record_gets_its_section(tmp_path):
     write_records(tmp_path / "results", [record("pure_kin_zero_delay@k9", 0, 1, 80.0, 70.0)])
     out = tmp_path / "results.md"
     results.write(tmp_path / "results", out)
-    assert "## How late the online models recognise" not in out.read_text()
+    assert "## How late the online models recognise" not in page(out)
     row = {"folds": [1, 2], "trials": 10, "changes": 180, "lag_median": 2.0, "lag_mean": 3.25, "missed": 0.06,
            "accuracy": 74.8, "best_shift": 1, "accuracy_at_best_shift": 75.3}
     (tmp_path / "results" / "recognition_lag.json").write_text(json.dumps({"commit": "abc1234", "max_shift": 30, "rows": {"pure_kin_zero_delay@k9": row}}))
     results.write(tmp_path / "results", out)
-    text = out.read_text()
+    text = page(out)
     assert "commit abc1234" in text and "for the k in 0..30" in text
     assert "| pure_kin_zero_delay@k9 | 1, 2 | 10 | 180 | 2 / 3.2 | 6% | 74.8 | 1 | 75.3 (+0.5) |" in text
 
@@ -423,7 +428,7 @@ def test_summary_judges_the_chosen_recipe_against_the_goal_and_table_three_on_ma
     runs = {f"mrgnet@{chosen}": mrg, f"tcn_kv@{chosen}": tcn, "pure_kin": [record("pure_kin", 0, 1, 80.0, 60.0)]}
     text = "\n".join(results.summary(runs, chosen))
     # Seed means 83, 84, 85: the row's 84.0 meets the goal, but seed 0 alone does not.
-    assert "MRG-Net over 8 of 8 folds and 3 seeds reaches accuracy 84.0 (meets ≥ 84 by 0.0), edit 88.0 (meets ≥ 85 by 3.0)" in text
+    assert "MRG-Net over 8 of 8 folds and 3 seeds reaches accuracy 84.00 (meets ≥ 84 by 0.00), edit 88.00 (meets ≥ 85 by 3.00)" in text
     assert "21.0 segments per trial against 20.0 true (+5%; the goal: within ±25%). It meets every part of the goal." in text
     assert "seed 0 alone reaches 83.0 accuracy, below the goal" in text
     assert "stages 3, 6, 8, 10, 11, 12, 13, 16, 18, 19 and 20 were declared in answer to test users' scores" in text
@@ -445,8 +450,12 @@ def test_the_readme_block_is_rewritten_between_its_markers_and_nowhere_else(tmp_
     trials = {"Suturing_B001": {"accuracy": 85.0, "edit": 88.0, "segments": 21, "true_segments": 20}}
     runs = {f"mrgnet@{chosen}": [record(f"mrgnet@{chosen}", s, k, 84.0, 88.0, trials=trials) for s in range(2) for k in (1, 2)],
             "mrgnet": [record("mrgnet", 0, 1, 80.0, 50.0)]}
+    for r in runs[f"mrgnet@{chosen}"]:
+        r["metrics"] = "f1-standard"
     rows = results.headline(runs, chosen, None)
-    assert rows[2] == "| MRG-Net, the paper's recipe as written | 1 x 1 | 80.0 | 50.0 | 50.0 | — | 87.9 / 89.3 |"
+    # The paper-recipe row's records score F1 by the old rule: marked, and said so below.
+    assert rows[2] == "| MRG-Net, the paper's recipe as written | 1 x 1 | 80.0 | 50.0 | 50.0† | — | 87.9 / 89.3 |"
+    assert rows[-1].startswith("† F1 by the project's old rule")
     assert rows[3].startswith("| **MRG-Net, the chosen recipe** (the offline default's recipe) | 2 x 2 | 84.0 | 88.0 | 50.0 | 21.0 (20.0) |")
     assert rows[4].startswith("| MRG-Net, the chosen recipe, ensemble seed 0 | 1 x 2 |")
     assert "| Pure-Kin, the chosen recipe | not run yet | | | | | 82.6 / 86.6 |" in rows
@@ -463,3 +472,56 @@ def test_the_readme_block_is_rewritten_between_its_markers_and_nowhere_else(tmp_
     except ValueError as e:
         assert str(readme) in str(e) and results.README_END in str(e)
     assert readme.read_text() == "no markers\n"
+
+
+def test_the_goal_is_judged_on_unrounded_means():
+    chosen = "smooth_cosine"
+    trials = {"Suturing_B001": {"accuracy": 85.0, "edit": 88.0, "segments": 21, "true_segments": 20}}
+    # 83.95 prints as 84.0 at one decimal, and misses 84.
+    mrg = [record(f"mrgnet@{chosen}", s, k, 0, 0, trials=trials) | {"mean": {"accuracy": 83.95, "edit": 88.0, "f1_50": 80.0}}
+           for s in range(3) for k in range(1, 9)]
+    text = "\n".join(results.summary({f"mrgnet@{chosen}": mrg}, chosen))
+    assert "accuracy 83.95 (misses ≥ 84 by 0.05)" in text and "The goal is not met." in text
+
+
+def test_summary_json_and_the_page_mark_what_cannot_be_checked(tmp_path):
+    from tools.metrics import METRICS_VERSION
+
+    trials = {"Suturing_B001": {"accuracy": 80.0, "edit": 50.0, "segments": 30, "true_segments": 20}}
+    checked = {"metrics": METRICS_VERSION, "predictions": {"Suturing_B001": {}}, "commit": "abc1234"}
+    recs = [record("mrgnet", 0, k, 70.0 + k, 60.0, trials=trials) | checked for k in range(1, 9)]
+    recs += [record("pure_kin", 0, k, 70.0, 60.0, trials=trials) | {"commit": "abc-dirty" if k == 1 else "abc"} for k in (1, 2)]
+    recs += [record("mrgnet_zero_delay@smooth_cosine_lstmdrop_k9", 0, 1, 70.0, 60.0, trials=trials) | {"recipe": {"sample_stride": 1}}]
+    recs += [record("mrgnet_causal@smooth_cosine_lstmdrop_k9", 0, 1, 70.0, 60.0, trials=trials) | {"recipe": {"sample_stride": 1}}]
+    write_records(tmp_path / "results", recs)
+    out = tmp_path / "docs" / "results.md"
+    results.write(tmp_path / "results", out)
+    doc = json.loads((tmp_path / "results" / "summary.json").read_text())
+    rows = {r["row"]: r for r in doc["rows"]}
+    keys = {"row", "variant", "recipe", "inputs", "online", "delay_s", "seeds", "folds", "accuracy", "edit", "f1_10", "f1_25", "f1_50",
+            "segments_per_trial", "true_segments_per_trial", "clean"}
+    assert all(keys <= set(r) for r in rows.values()) and doc["clean_folds"] == [1, 3, 4, 6, 7]
+    m = rows["mrgnet"]
+    assert m["inputs"] == "features+kinematics" and not m["online"] and m["delay_s"] is None and m["folds"] == list(range(1, 9))
+    assert m["accuracy"] == 74.5 and m["segments_per_trial"] == 30.0 and m["true_segments_per_trial"] == 20.0
+    # The clean folds alone: 1, 3, 4, 6, 7 (71, 73, 74, 76, 77).
+    assert m["clean"]["count"] == 5 and m["clean"]["accuracy"] == 74.2 and m["clean"]["folds"] == [1, 3, 4, 6, 7]
+    assert m["f1_rule"] == "standard" and m["with_predictions"] == 8 and m["from_uncommitted_code"] == 0
+    assert rows["pure_kin"]["inputs"] == "kinematics" and rows["pure_kin"]["f1_rule"] == "old" and rows["pure_kin"]["from_uncommitted_code"] == 1
+    assert rows["mrgnet_zero_delay@smooth_cosine_lstmdrop_k9"]["delay_s"] == 0.0 and rows["mrgnet_causal@smooth_cosine_lstmdrop_k9"]["delay_s"] == 0.7
+    assert rows["mrgnet_causal@smooth_cosine_lstmdrop_k9"]["online"]
+    text = out.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("| `mrgnet` |"))
+    assert line.endswith("| 5 of 5 | 74.2 / 60.0 / 50.0 | checkable |")
+    kin = next(ln for ln in text.splitlines() if ln.startswith("| `pure_kin` |"))
+    assert kin.endswith("| no predictions kept; F1 by the old rule; 1 of 2 records from uncommitted code |")
+    # The page is for a reader; the search log and per-fold tables are in the appendix.
+    assert "## Per fold" not in text and "## Per fold" in results.appendix_path(out).read_text()
+    assert "## The protocol" in text and "## How to reproduce each row" in text
+
+
+def test_the_real_page_stays_short():
+    from pathlib import Path
+
+    page_path = Path(__file__).parents[2] / "docs" / "results.md"
+    assert len(page_path.read_text().splitlines()) <= 300
