@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
     g.add_argument("--only", help="comma-separated case names (default: all)")
 
-    r = sub.add_parser("results", help="rebuild docs/results.md from results/")
+    r = sub.add_parser("results", help="rebuild docs/results.md, docs/results-appendix.md and results/summary.json from results/")
     r.add_argument("--results", type=Path, default=Path("results"))
     r.add_argument("--out", type=Path, default=Path("docs/results.md"))
     r.add_argument("--readme", type=Path, default=Path("README.md"), help="whose generated block gets the headline rows and the summary")
@@ -169,7 +169,7 @@ def run(a) -> int:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
                         if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing, stage)):
-                            tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results.md), skipped")
+                            tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results-appendix.md), skipped")
                             continue
                     tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features, zero_delay=stage.zero_delay)
         return 0

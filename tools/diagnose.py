@@ -13,7 +13,7 @@ test trials, and measures per variant:
   controls, the arm ED-TCNs, the video ED-TCN and the logits themselves. If smoothing only the
   LSTMs does what smoothing the logits does, the label flips enter through the LSTMs.
 
-It writes results/diagnosis.json, which `python -m tools results` renders into docs/results.md,
+It writes results/diagnosis.json, which `python -m tools results` renders into docs/results-appendix.md,
 and a picture of one trial (truth, as trained, LSTMs smoothed).
 """
 

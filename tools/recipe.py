@@ -4,7 +4,7 @@ validation searches compare (where each arm's LSTM sits, `arm_lstm`, and the ED-
 
 `paper` is the recipe as the paper states it (Adam 5e-3, 100 epochs, batch 8, no schedule).
 The other named recipes are the candidates compared on validation users (`python -m tools
-tune`, protocol in docs/results.md); they were declared here before any of them was run.
+tune`, protocol in docs/results-appendix.md); they were declared here before any of them was run.
 
 Selection, on validation users only: the criterion is the mean of validation accuracy and edit
 score over the protocol's folds; the highest wins, ties to the cheaper recipe. Successive
@@ -612,7 +612,7 @@ def trained_as(recipe: Recipe) -> Recipe:
 HALVING_MARGIN = 10.0
 
 
-# The validation protocol (docs/results.md), fixed before any candidate ran: outer folds 1, 4
+# The validation protocol (docs/results-appendix.md), fixed before any candidate ran: outer folds 1, 4
 # and 7 (test users B, E, H); in each, the user after the test user (C, F, I) is the
 # validation user and the other six train. The test user's trials are neither trained on nor scored.
 TUNE_FOLDS = (1, 4, 7)

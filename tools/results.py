@@ -1,4 +1,4 @@
-"""docs/results.md from the per-fold JSON files under results/."""
+"""docs/results.md, its appendix and results/summary.json from the per-fold JSON files under results/."""
 
 from __future__ import annotations
 
