@@ -3,7 +3,7 @@
 
 use serde_json::Value;
 
-use crate::error::{shown, Error, Result};
+use crate::error::{brief, shown, Error, Result};
 
 pub const FORMAT: &str = "mrgnet-weights";
 /// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
@@ -236,6 +236,9 @@ pub const MAX_SAMPLE_STRIDE: f64 = 1000.0;
 /// The smallest normalisation std: the training tool writes 1 in place of any at or below 1e-8
 /// (a variable that hardly moves), and this leaves room for that limit's rounding to f32.
 pub const MIN_STD: f32 = 1e-9;
+/// The largest |mean| / std of a normalised variable. Trained weights have single figures (the
+/// shipped files: at most 5.7); a mean a million stds from 0 is a broken file.
+pub const MAX_MEAN_IN_STDS: f32 = 1e6;
 /// Gesture names: at most this many characters, each a letter, a digit or ASCII punctuation
 /// other than `,` and `"` (a name is a CSV column, a transcription field and a legend entry:
 /// no spaces, no separators, nothing invisible).
@@ -581,6 +584,25 @@ impl WeightsMeta {
             if n.left_std.iter().chain(&n.right_std).any(|s| *s < MIN_STD) {
                 return Err(r.err(format!("normalisation std must be at least {MIN_STD:e}")));
             }
+            // A mean far more stds from 0 than any variable's z-scores every ordinary value, 0
+            // among them, past what a model was trained on (or past f32): the error would blame
+            // every input rather than these weights.
+            for (side, mean, std) in [
+                ("left", &n.left_mean, &n.left_std),
+                ("right", &n.right_mean, &n.right_std),
+            ] {
+                if let Some(i) =
+                    (0..mean.len()).find(|&i| (mean[i] / std[i]).abs() > MAX_MEAN_IN_STDS)
+                {
+                    return Err(r.err(format!(
+                        "normalisation {side}_mean[{i}] {:e} is {:e} of its std {:e} from 0: at most {MAX_MEAN_IN_STDS:e} \
+                         (these weights would z-score every kinematic value past any the model was trained on)",
+                        mean[i],
+                        (mean[i] / std[i]).abs(),
+                        std[i]
+                    )));
+                }
+            }
         }
         let kin = r.get(&v, "kinematics")?;
         let meta = WeightsMeta {
@@ -611,7 +633,7 @@ impl WeightsMeta {
                 .and_then(|s| s.strip_prefix("split_"))
                 .and_then(|k| k.parse().ok()),
         };
-        if let Some(m) = meta.members_problem().or_else(|| meta.speeds_problem()) {
+        if let Some(m) = meta.members_problem() {
             return Err(r.err(m));
         }
         // Ranges bound both terms, so these sums cannot overflow.
@@ -649,6 +671,10 @@ impl WeightsMeta {
                  the other"
             )));
         }
+        // After the rates: whether a speed can run depends on the rows between samples.
+        if let Some(m) = meta.speeds_problem() {
+            return Err(r.err(m));
+        }
         let levels = meta.model.encoder.len();
         if meta.time_multiple != 1 << levels {
             return Err(r.err(format!(
@@ -682,7 +708,7 @@ impl WeightsMeta {
     pub fn speeds_problem(&self) -> Option<String> {
         let s = &self.speeds;
         let (lo, hi) = SPEED_RANGE;
-        let listed = format!("{s:?}");
+        let listed = brief(s);
         if s.is_empty()
             || s.len() > MAX_SPEEDS
             || !s.contains(&1.0)

@@ -40,6 +40,17 @@ pub enum Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// A list as an error message quotes it: whole when short, else its first values and its length,
+/// so that a file with a million entries does not give a megabyte of message.
+pub fn brief<T: std::fmt::Debug>(list: &[T]) -> String {
+    const SHOWN: usize = 5;
+    if list.len() <= SHOWN {
+        return format!("{list:?}");
+    }
+    let head: Vec<String> = list[..SHOWN].iter().map(|x| format!("{x:?}")).collect();
+    format!("[{}, ...] ({} values)", head.join(", "), list.len())
+}
+
 /// `s` as it can be shown in a message: control and invisible characters escaped, long text cut.
 pub fn shown(s: &str) -> String {
     const MAX: usize = 60;

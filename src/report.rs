@@ -16,6 +16,14 @@ use crate::metrics::{mean_std, TrialMetrics, METRIC_NAMES};
 use crate::model::stream::{Final, Sample};
 use crate::model::{Outputs, Session};
 
+/// The files [`Prediction::write`] writes in its folder.
+pub const PREDICTION_FILES: [&str; 4] = [
+    "predictions.csv",
+    "predictions.json",
+    "transcription.txt",
+    "ribbon.png",
+];
+
 pub struct Prediction {
     pub trial: String,
     /// The 30 Hz frame of each row: the model's samples, or every feature row for a model that
@@ -85,8 +93,7 @@ impl Prediction {
         })
     }
 
-    /// predictions.csv, predictions.json, transcription.txt and ribbon.png in `dir` (prepared
-    /// before the inference), all four or none.
+    /// [`PREDICTION_FILES`] in `dir` (prepared before the inference), all four or none.
     pub fn write(
         &self,
         session: &Session,
@@ -133,15 +140,16 @@ impl Prediction {
             descriptions,
             sample_rate_hz: self.rate_hz,
         };
-        let png = ribbon.png(&dir.path.join("ribbon.png").display().to_string())?;
+        let png = ribbon.png(&dir.path.join(PREDICTION_FILES[3]).display().to_string())?;
+        let [csv_name, json_name, transcription_name, ribbon_name] = PREDICTION_FILES;
         dir.write_all(&[
-            ("predictions.csv", csv.into_bytes()),
-            ("predictions.json", json.into_bytes()),
+            (csv_name, csv.into_bytes()),
+            (json_name, json.into_bytes()),
             (
-                "transcription.txt",
+                transcription_name,
                 format_transcription(&self.segments).into_bytes(),
             ),
-            ("ribbon.png", png),
+            (ribbon_name, png),
         ])
     }
 }

@@ -80,6 +80,13 @@ const EXTREMES: &[&str] = &[
     "null",
 ];
 
+/// The longest error message a case may give: it quotes at most a few values of its input.
+const MAX_ERROR_BYTES: usize = 2000;
+
+fn cut(e: &str) -> String {
+    e.chars().take(300).collect()
+}
+
 #[derive(Default)]
 struct Tally {
     cases: usize,
@@ -119,7 +126,10 @@ impl Tally {
             Ok(Err(e)) => {
                 self.errors += 1;
                 if !e.contains(name) {
-                    defect(format!("error does not name {name}: {e}"));
+                    defect(format!("error does not name {name}: {}", cut(&e)));
+                }
+                if e.len() > MAX_ERROR_BYTES {
+                    defect(format!("an error of {} bytes: {}", e.len(), cut(&e)));
                 }
             }
             Ok(Ok(())) => {}
@@ -150,7 +160,7 @@ fn below(rng: &mut Rng, n: usize) -> usize {
 /// Flip 1 to 8 random bits, biased to the first `hot` bytes (a header) half the time.
 fn flip_bits(rng: &mut Rng, mut b: Vec<u8>, hot: usize) -> Vec<u8> {
     for _ in 0..1 + below(rng, 8) {
-        let range = if rng.next_u64() % 2 == 0 {
+        let range = if rng.next_u64().is_multiple_of(2) {
             hot.min(b.len())
         } else {
             b.len()
@@ -324,6 +334,7 @@ fn every_parser_survives_mutated_inputs() {
     // Weights: the safetensors layer, then the metadata's JSON, then (a sample) the session.
     let name = "fuzz.weights.safetensors";
     let valid = fixture("features_mrgnet_seed0.weights.safetensors");
+    let valid_weights = valid.clone();
     let mut parsed_ok = Vec::new();
     let before = t.cases;
     for (what, b) in safetensors_mutations(&mut rng, &valid, 900) {
@@ -425,6 +436,67 @@ fn every_parser_survives_mutated_inputs() {
                     .map_err(|e| e.to_string())
             });
         }
+    }
+    // Every list of the metadata at lengths from none to a million, in a file of the newest
+    // format (so that every list is read): an error names the file and quotes a few values.
+    let mut lists = vec![("", "speeds".to_string()), ("", "gestures".to_string())];
+    lists.extend(
+        fields
+            .iter()
+            .filter(|(s, k)| doc[*s].get(k).or(doc.get(k)).is_some_and(|v| v.is_array()))
+            .map(|(s, k)| (*s, k.clone())),
+    );
+    for n in ["left_mean", "left_std", "right_mean", "right_std"] {
+        lists.push(("normalisation", n.to_string()));
+    }
+    for (section, key) in &lists {
+        for len in [0usize, 1, 9, 1000, 1_000_000] {
+            let mut d = doc.clone();
+            d["version"] = serde_json::json!(8);
+            d["model"]["zero_delay"] = serde_json::json!(false);
+            let slot = if section.is_empty() {
+                &mut d
+            } else {
+                &mut d[*section]
+            };
+            let one = if key == "gestures" {
+                serde_json::json!("G1")
+            } else {
+                serde_json::json!(1.0)
+            };
+            slot[key.as_str()] = serde_json::Value::Array(vec![one; len]);
+            let mut m = meta.clone();
+            m.insert("mrgnet".into(), d.to_string());
+            let b = serialize(&entries, &m);
+            t.case(
+                "weights",
+                name,
+                &format!("{section}.{key}: a list of {len}"),
+                || {
+                    Weights::from_bytes(name, &b)
+                        .map(|_| ())
+                        .map_err(|e| e.to_string())
+                },
+            );
+        }
+    }
+    // Normalisation far from anything trained, though each value is within f32 and every std
+    // above the smallest: refused at load, naming the file and the field.
+    for (mean, std) in [(1e30, 1e-9), (1e7, 1.0), (-2e6, 1.0), (1.0, 1e-9)] {
+        let mut d = doc.clone();
+        let arm = d["model"]["arm_dim"].as_u64().unwrap() as usize;
+        d["normalisation"]["right_mean"] = serde_json::json!(vec![mean; arm]);
+        d["normalisation"]["right_std"] = serde_json::json!(vec![std; arm]);
+        let mut m = meta.clone();
+        m.insert("mrgnet".into(), d.to_string());
+        let b = serialize(&entries, &m);
+        let e = Weights::from_bytes(name, &b).err().map(|e| e.to_string());
+        assert!(
+            e.as_ref()
+                .is_some_and(|e| e.contains(name) && e.contains("right_mean[0]")),
+            "normalisation mean {mean:e}, std {std:e}: {e:?}"
+        );
+        t.cases += 1;
     }
     // Files that parse go on to a session (which takes and checks every tensor); sessions
     // are costly on a software adapter, so a sample of them.
@@ -558,6 +630,50 @@ fn every_parser_survives_mutated_inputs() {
     );
     per_target.push(("kinematics (text, gzip)", t.cases - before));
 
+    // Live lines (`stream --stdin`), cut anywhere: a frame cut off by the end of input is an
+    // error naming its line, never a frame.
+    let w = Weights::from_bytes("fuzz.weights.safetensors", &valid_weights).unwrap();
+    let cols = mrgnet::io::live::columns(&w.meta);
+    let line = (0..cols)
+        .map(|i| format!("{}.25", i % 7))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let text = format!("{line}\n{line}\n\n{line}\n");
+    let before = t.cases;
+    for cut_at in line_cuts(&mut rng, text.as_bytes())
+        .into_iter()
+        .chain(0..text.len())
+    {
+        let b = &text.as_bytes()[..cut_at];
+        let whole = b.is_empty()
+            || b.ends_with(b"\n")
+            || b.rsplit(|&c| c == b'\n')
+                .next()
+                .unwrap()
+                .iter()
+                .all(u8::is_ascii_whitespace);
+        let mut frames = 0;
+        let mut failed = false;
+        t.case("live lines", "stdin", "cut", || {
+            let mut r = std::io::Cursor::new(b);
+            let (mut n, mut buf) = (0, String::new());
+            let result = (|| -> mrgnet::Result<()> {
+                while mrgnet::io::live::read_line(&mut r, "stdin", n + 1, &mut buf)? {
+                    n += 1;
+                    if !buf.trim().is_empty() {
+                        mrgnet::io::live::parse_line("stdin", n, &buf, &w.meta)?;
+                        frames += 1;
+                    }
+                }
+                Ok(())
+            })();
+            failed = result.is_err();
+            result.map_err(|e| e.to_string())
+        });
+        assert_eq!(failed, !whole, "cut at {cut_at} ({frames} frames read)");
+    }
+    per_target.push(("live lines", t.cases - before));
+
     // Transcriptions, then the labels at sample frames.
     let name = "fuzz.transcription.txt";
     let text = "4 20 G1\n21 40 G2\n41 60 G3\n61 90 G1\n";
@@ -627,7 +743,7 @@ fn half_bits(x: f32) -> u16 {
 
 fn npy_with_header(dict: &str, body: &[u8]) -> Vec<u8> {
     let mut h = dict.trim_end().to_string();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');

@@ -952,7 +952,7 @@ fn npy_features_are_read_and_checked() {
     std::fs::create_dir_all(&dir).unwrap();
     let npy_with = |header: &str, body: &[u8]| {
         let mut header = header.to_string();
-        while (10 + header.len() + 1) % 64 != 0 {
+        while !(10 + header.len() + 1).is_multiple_of(64) {
             header.push(' ');
         }
         header.push('\n');

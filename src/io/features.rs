@@ -49,7 +49,7 @@ impl Features {
         let uneven = f
             .windows(2)
             .position(|w| w[1].checked_sub(w[0]) != Some(step));
-        if let Some(i) = uneven.or((step == 0 || stride % step != 0).then_some(0)) {
+        if let Some(i) = uneven.or((step == 0 || !stride.is_multiple_of(step)).then_some(0)) {
             return Err(Error::file(
                 &self.path,
                 format!(

@@ -66,8 +66,9 @@ pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Res
 /// cap keeps input without newlines from growing memory without bound.
 pub const MAX_LINE_BYTES: usize = 1 << 20;
 
-/// Read line `n` (1-based) of `source` into `buf`, without its line ending. `Ok(false)` at the
-/// end of input; an error for a line longer than [`MAX_LINE_BYTES`] or not UTF-8.
+/// Read line `n` (1-based) of `source` into `buf`, without its line ending (and line 1 without
+/// a UTF-8 byte order mark). `Ok(false)` at the end of input; an error for a line longer than
+/// [`MAX_LINE_BYTES`], not UTF-8, or cut off by the end of input (no newline after it).
 pub fn read_line(r: &mut impl BufRead, source: &str, n: usize, buf: &mut String) -> Result<bool> {
     let at = format!("{source}:{n}");
     let mut bytes = Vec::new();
@@ -88,6 +89,18 @@ pub fn read_line(r: &mut impl BufRead, source: &str, n: usize, buf: &mut String)
             at,
             format!("line longer than {} MiB", MAX_LINE_BYTES >> 20),
         ));
+    } else if !bytes.iter().all(u8::is_ascii_whitespace) {
+        // The input ended inside a line: a producer killed mid-write leaves its last number
+        // cut, which would read as another value.
+        return Err(Error::file(
+            at,
+            "the input ends inside this line (no newline after it): a frame cut off, not taken",
+        ));
+    }
+    // A UTF-8 byte order mark, as some editors write, before the first line (the file
+    // readers strip it too).
+    if n == 1 && bytes.starts_with(b"\xEF\xBB\xBF") {
+        bytes.drain(..3);
     }
     *buf = String::from_utf8(bytes).map_err(|_| Error::file(at, "not UTF-8 text"))?;
     Ok(true)

@@ -10,11 +10,20 @@ use crate::io::transcription::Segment;
 use crate::metrics::TrialMetrics;
 use crate::trial::Outputs;
 
-/// An output folder, created and checked writable before any work is done for it.
-#[derive(Debug, Clone)]
+/// An output folder, created and checked writable before any work is done for it, and held
+/// by this run alone ([`OutputDir::prepare`]) until it is dropped.
+#[derive(Debug)]
 pub struct OutputDir {
     pub path: PathBuf,
+    /// The lock that keeps a second run out (none for a single file's folder).
+    lock: Option<std::fs::File>,
+    /// Whether this run created the folder: one it created and wrote nothing in goes again.
+    created: bool,
+    written: std::cell::Cell<bool>,
 }
+
+/// The lock file in an output folder: held (an OS file lock) while a run writes there.
+pub const LOCK_FILE: &str = ".mrgnet.lock";
 
 /// `name` beside its final place, hidden, unique to this process.
 fn temporary(path: &Path) -> PathBuf {
@@ -26,17 +35,53 @@ fn temporary(path: &Path) -> PathBuf {
 }
 
 impl OutputDir {
-    /// Create `path` if needed and check a file can be written there.
+    /// Create `path` if needed, check a file can be written there, and lock it: a second run
+    /// into the same folder is refused while this one holds it, so that the folder never holds
+    /// one run's files beside another's. A folder this run created is removed again if it is
+    /// dropped before anything was written (a run that failed leaves no empty folder).
     pub fn prepare(path: &Path) -> Result<OutputDir> {
+        let mut dir = Self::unlocked(path)?;
+        let lock_path = path.join(LOCK_FILE);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .map_err(|e| Error::io(lock_path.display(), "create the lock file", &e))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(Error::usage(format!(
+                    "{}: another mrgnet run is writing its files in this folder; wait for it to \
+                     end, or give another output folder",
+                    path.display()
+                )))
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(Error::io(lock_path.display(), "lock", &e))
+            }
+        }
+        dir.lock = Some(file);
+        Ok(dir)
+    }
+
+    /// Created and checked writable, not locked: the folder of a single file, which
+    /// [`OutputDir::write_all`] replaces whole.
+    fn unlocked(path: &Path) -> Result<OutputDir> {
+        let created = !path.exists();
         std::fs::create_dir_all(path)
             .map_err(|e| Error::io(path.display(), "create the output folder", &e))?;
+        let dir = OutputDir {
+            path: path.to_path_buf(),
+            lock: None,
+            created,
+            written: std::cell::Cell::new(false),
+        };
         let probe = temporary(&path.join("probe"));
         std::fs::write(&probe, b"")
             .map_err(|e| Error::io(path.display(), "write in the output folder", &e))?;
         std::fs::remove_file(&probe).map_err(|e| Error::io(probe.display(), "remove", &e))?;
-        Ok(OutputDir {
-            path: path.to_path_buf(),
-        })
+        Ok(dir)
     }
 
     /// Write every file under a temporary name first, then put them in place: when anything
@@ -95,8 +140,90 @@ impl OutputDir {
             }
         }
         remove(&olds);
+        self.written.set(true);
         Ok(finals)
     }
+}
+
+impl Drop for OutputDir {
+    fn drop(&mut self) {
+        if self.created && !self.written.get() {
+            if self.lock.take().is_some() {
+                let _ = std::fs::remove_file(self.path.join(LOCK_FILE));
+            }
+            // Only an empty folder goes: remove_dir refuses any other.
+            let _ = std::fs::remove_dir(&self.path);
+        }
+    }
+}
+
+/// What a run reads, for [`check_outputs`]: a file, or a folder all of whose files are inputs.
+pub enum Read<'a> {
+    File(&'a Path),
+    Folder(&'a Path),
+}
+
+/// `path` as it will be when written: the longest part that exists resolved (symlinks, `..`),
+/// the rest appended with its own `.` and `..` applied.
+pub fn resolved(path: &Path) -> PathBuf {
+    let abs = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(path)
+    };
+    let mut existing = abs.clone();
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        match (existing.file_name(), existing.parent()) {
+            (Some(name), Some(parent)) => {
+                rest.push(name.to_os_string());
+                existing = parent.to_path_buf();
+            }
+            // `..` at the end of a path that does not exist: resolve its parent, then step up.
+            (None, Some(parent)) => {
+                rest.push("..".into());
+                existing = parent.to_path_buf();
+            }
+            _ => break,
+        }
+    }
+    let mut out = std::fs::canonicalize(&existing).unwrap_or(existing);
+    for part in rest.iter().rev() {
+        match part.to_str() {
+            Some("..") => {
+                out.pop();
+            }
+            Some(".") => {}
+            _ => out.push(part),
+        }
+    }
+    out
+}
+
+/// Refuse, before any work, an output file that is, or lies inside a folder that is, something
+/// the run reads: with symlinks and `..` resolved, a prediction must never replace its own
+/// ground truth or its weights.
+pub fn check_outputs(outputs: &[PathBuf], reads: &[Read]) -> Result<()> {
+    for out in outputs {
+        let o = resolved(out);
+        for r in reads {
+            let (input, inside) = match r {
+                Read::File(p) => (resolved(p), false),
+                Read::Folder(p) => (resolved(p), true),
+            };
+            if o == input || (inside && o.starts_with(&input)) {
+                let what = match r {
+                    Read::File(p) => format!("{}, an input of this run", p.display()),
+                    Read::Folder(p) => format!("inside {}, which this run reads", p.display()),
+                };
+                return Err(Error::usage(format!(
+                    "{}: an output would be written over {what}; give another output path",
+                    out.display()
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The folder `path` will be written in, prepared, and the file's name; the file itself is
@@ -114,7 +241,7 @@ pub fn prepare_file(path: &Path) -> Result<(OutputDir, String)> {
         .filter(|_| !folder && !path.is_dir())
         .ok_or_else(|| Error::usage(format!("{}: not a file name (a folder?)", path.display())))?;
     Ok((
-        OutputDir::prepare(dir)?,
+        OutputDir::unlocked(dir)?,
         name.to_string_lossy().into_owned(),
     ))
 }
@@ -212,10 +339,7 @@ mod tests {
             .to_string();
         assert!(e.contains("b.txt/x: cannot write"), "{e}");
         assert_eq!(std::fs::read(d.join("a.txt")).unwrap(), b"old a");
-        let left: Vec<_> = std::fs::read_dir(&d)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
+        let left = listed(&d);
         assert_eq!(left.len(), 2, "temporaries removed: {left:?}");
         std::fs::remove_dir_all(&d).unwrap();
     }
@@ -232,25 +356,25 @@ mod tests {
             .to_string();
         assert!(e.contains("b.png: is a folder"), "{e}");
         assert_eq!(std::fs::read(d.join("a.txt")).unwrap(), b"old a");
-        assert_eq!(
-            std::fs::read_dir(&d).unwrap().count(),
-            2,
-            "nothing left beside"
-        );
+        assert_eq!(listed(&d).len(), 2, "nothing left beside");
         // A run that succeeds replaces the files and leaves nothing beside them.
         std::fs::remove_dir(d.join("b.png")).unwrap();
         out.write_all(&[("a.txt", b"new a".to_vec()), ("b.png", b"new".to_vec())])
             .unwrap();
         assert_eq!(std::fs::read(d.join("a.txt")).unwrap(), b"new a");
-        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2);
+        assert_eq!(listed(&d).len(), 2);
         std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn an_output_file_written_as_a_folder_is_refused() {
         let d = std::env::temp_dir().join(format!("mrgnet-out-slash-{}", std::process::id()));
-        let (_, name) = prepare_file(&d.join("x.png")).unwrap();
+        let (dir, name) = prepare_file(&d.join("x.png")).unwrap();
         assert_eq!(name, "x.png");
+        assert!(d.is_dir());
+        // Dropped with nothing written, the folder it created goes again.
+        drop(dir);
+        assert!(!d.exists());
         let slash = format!("{}/new/", d.display());
         let Err(e) = prepare_file(Path::new(&slash)) else {
             panic!("refused")
@@ -260,6 +384,65 @@ mod tests {
             format!("{slash}: not a file name (a folder?)")
         );
         assert!(!d.join("new").exists());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// The files of a folder but its lock.
+    fn listed(d: &Path) -> Vec<std::ffi::OsString> {
+        std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .filter(|n| n != LOCK_FILE)
+            .collect()
+    }
+
+    #[test]
+    fn a_second_run_into_a_held_folder_is_refused() {
+        let d = std::env::temp_dir().join(format!("mrgnet-out-lock-{}", std::process::id()));
+        let first = OutputDir::prepare(&d).unwrap();
+        let e = OutputDir::prepare(&d).unwrap_err().to_string();
+        assert!(e.contains("another mrgnet run is writing"), "{e}");
+        first.write_all(&[("a.txt", b"a".to_vec())]).unwrap();
+        drop(first);
+        // Written in, the folder stays; free again, it can be taken.
+        let again = OutputDir::prepare(&d).unwrap();
+        drop(again);
+        assert_eq!(listed(&d).len(), 1);
+        std::fs::remove_dir_all(&d).unwrap();
+        // A folder the run created and wrote nothing in goes when the run fails.
+        drop(OutputDir::prepare(&d).unwrap());
+        assert!(!d.exists());
+    }
+
+    #[test]
+    fn outputs_over_inputs_are_refused_through_links_and_dots() {
+        let d = std::env::temp_dir().join(format!("mrgnet-out-guard-{}", std::process::id()));
+        std::fs::create_dir_all(d.join("data/sub")).unwrap();
+        let truth = d.join("data/sub/transcription.txt");
+        std::fs::write(&truth, "0 9 G1\n").unwrap();
+        let weights = d.join("w.safetensors");
+        std::fs::write(&weights, "x").unwrap();
+        let reads = [Read::File(&truth), Read::File(&weights)];
+        let refused = |out: PathBuf| check_outputs(&[out], &reads).is_err();
+        assert!(refused(truth.clone()));
+        assert!(refused(d.join("data/sub/../sub/./transcription.txt")));
+        assert!(refused(d.join("new/../w.safetensors")));
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(d.join("data"), d.join("link")).unwrap();
+            assert!(refused(d.join("link/sub/transcription.txt")));
+            std::os::unix::fs::symlink(&weights, d.join("w2")).unwrap();
+            assert!(refused(d.join("w2")));
+        }
+        assert!(!refused(d.join("data/sub/predictions.csv")));
+        assert!(!refused(d.join("new/transcription.txt")));
+        // Anything inside a folder that is read is refused.
+        let folder = [Read::Folder(&d.join("data"))];
+        let e = check_outputs(&[d.join("data/new/x.png")], &folder)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("which this run reads"), "{e}");
+        assert!(check_outputs(&[d.join("x.png")], &folder).is_ok());
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -83,7 +83,7 @@ pub(crate) mod gemm_tile {
     pub const WG_Y: u32 = 16;
     pub const RM: u32 = TM / WG_Y;
     pub const RN: u32 = TN / WG_X;
-    const _: () = assert!(TM % WG_Y == 0 && TN % WG_X == 0);
+    const _: () = assert!(TM.is_multiple_of(WG_Y) && TN.is_multiple_of(WG_X));
 
     /// Loop iterations of one invocation per step of TK along K, each loop's final test
     /// counted: the step, its loads of the TM x TK and TN x TK tiles over the workgroup's

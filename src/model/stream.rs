@@ -365,7 +365,7 @@ impl TcnState {
         let levels = net.enc.len();
         for (m, (conv, w_step)) in net.dec.iter().zip(&w.dec).enumerate() {
             let shift = levels - 1 - m;
-            if t % (1 << shift) != 0 {
+            if !t.is_multiple_of(1 << shift) {
                 continue;
             }
             let j = t >> shift;

@@ -1,0 +1,177 @@
+//! `mrgnet bench`: kernels, one stage of the model (for tools/bench.py), and a stream.
+
+use std::time::Instant;
+
+use mrgnet::io::jigsaws::Dataset;
+use mrgnet::model::{Inputs, Video};
+use mrgnet::report::{predict, quantile};
+use mrgnet::{Context, ContextOptions, Error, Result};
+
+use crate::args::{BenchStreamArgs, StageArgs};
+use crate::common::session;
+
+pub fn bench_kernels(opts: &ContextOptions, runs: usize) -> Result<()> {
+    let ctx = Context::new(opts)?;
+    note!("{}", ctx.describe());
+    let rows = mrgnet::bench::bench_kernels(&ctx, runs, |f| note!("  timing {f} ..."))?;
+    say!(
+        "adapter: {} ({:?})",
+        ctx.adapter.info.name,
+        ctx.adapter.info.backend
+    );
+    say!(
+        "{:<16} {:<36} {:>10} {:>10} {:>18} {:>9}",
+        "kernel",
+        "shape",
+        "MFLOP",
+        "median ms",
+        "min..max ms",
+        "GFLOP/s"
+    );
+    for r in &rows {
+        let spread = format!("{:.2}..{:.2}", r.min_ms, r.max_ms);
+        say!(
+            "{:<16} {:<36} {:>10.1} {:>10.2} {:>18} {:>9.3}",
+            r.family,
+            r.shape,
+            r.flops as f64 / 1e6,
+            r.median_ms,
+            spread,
+            r.gflops()
+        );
+    }
+    Ok(())
+}
+
+pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
+    let (s, batch, t, trial) = (
+        session(opts, &a.model.weights, "--weights")?,
+        a.batch as usize,
+        a.t as usize,
+        &a.trial,
+    );
+    let cfg = &s.meta.model;
+    // The random inputs are made on the host first: held to the input cap, like a file's.
+    let within_cap = |samples: usize, floats_each: usize| -> Result<()> {
+        let bytes = (samples as u64).saturating_mul(4 * floats_each as u64);
+        match mrgnet::io::read::over_cap(&format!("--stage {}'s random inputs", a.stage), bytes) {
+            Some(m) => Err(Error::usage(format!(
+                "{m}, or take a smaller --batch or --t"
+            ))),
+            None => Ok(()),
+        }
+    };
+    let mut rng = mrgnet::rng::Rng::new(3);
+    let run = match a.stage.as_str() {
+        "resnet" => {
+            within_cap(batch, 3 * cfg.image_size * cfg.image_size)?;
+            let frames = rng.vec(batch * 3 * cfg.image_size * cfg.image_size);
+            mrgnet::bench::time_stage(s.ctx(), a.runs, || {
+                s.frame_features(&frames, batch).map(|_| ())
+            })?
+        }
+        "temporal" => {
+            within_cap(t, cfg.feature_dim + 2 * cfg.arm_dim)?;
+            let mut random = |t: usize| Inputs {
+                t,
+                video: Some(Video::Features(rng.vec(t * cfg.feature_dim))),
+                left: Some(rng.vec(t * cfg.arm_dim)),
+                right: Some(rng.vec(t * cfg.arm_dim)),
+                speeds: Vec::new(),
+            };
+            // A model with speeds runs each at as many samples as a trial of t would give it.
+            let runs = s
+                .meta
+                .other_speeds()
+                .into_iter()
+                .map(|speed| {
+                    let n = ((t as f64 / speed).ceil() as usize).max(1);
+                    within_cap(n, cfg.feature_dim + 2 * cfg.arm_dim)?;
+                    Ok(mrgnet::model::SpeedRun {
+                        speed,
+                        nearest: (0..t).map(|i| i * n / t).collect(),
+                        inputs: random(n),
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let x = Inputs {
+                speeds: runs,
+                ..random(t)
+            };
+            mrgnet::bench::time_stage(s.ctx(), a.runs, || s.run(&x).map(|_| ()))?
+        }
+        "trial" => {
+            let ds = Dataset::open(&a.data.data, &a.data.task)?;
+            let k = ds.features_split(&s.meta, trial, None)?;
+            mrgnet::bench::time_stage(s.ctx(), a.runs, || {
+                predict(&s, &ds.load_trial(trial, k, &s.meta)?).map(|_| ())
+            })?
+        }
+        other => {
+            return Err(Error::usage(format!(
+                "unknown stage '{other}': resnet, temporal or trial"
+            )))
+        }
+    };
+    let c = run.counters;
+    let v = serde_json::json!({
+        "stage": a.stage, "batch": batch, "t": t, "trial": trial,
+        "adapter": s.ctx().adapter.label(),
+        "times_ms": run.times_ms,
+        "counters": {
+            "dispatches": c.dispatches, "submits": c.submits, "read_backs": c.read_backs,
+            "bytes_uploaded": c.bytes_uploaded, "bytes_read_back": c.bytes_read_back,
+            "flops_necessary": c.flops, "flops_executed": c.flops_executed, "peak_gpu_bytes": c.peak_bytes,
+        },
+    });
+    say!("{v}");
+    Ok(())
+}
+
+pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
+    let s = session(opts, &a.weights, "--weights")?;
+    let ds = Dataset::open(&a.data.data, &a.data.task)?;
+    let k = ds.features_split(&s.meta, &a.trial, None)?;
+    let trial = ds.load_trial(&a.trial, k, &s.meta)?;
+    let before = s.ctx().counters.snapshot();
+    let start = Instant::now();
+    let r = mrgnet::report::replay(&s, &trial, None, |_, _, _| {})?;
+    let secs = start.elapsed().as_secs_f64();
+    let c = s.ctx().counters.snapshot().since(&before);
+    let n = r.latency_ms.len();
+    let lat = &r.latency_ms;
+    let v = serde_json::json!({
+        "trial": a.trial, "samples": n, "adapter": s.ctx().adapter.label(),
+        "weights": s.weights_path,
+        "latency_ms": {"p50": quantile(lat, 0.5), "p99": quantile(lat, 0.99), "max": quantile(lat, 1.0)},
+        "samples_per_s": n as f64 / secs,
+        "per_sample": {
+            "dispatches": c.dispatches as f64 / n as f64, "submits": c.submits as f64 / n as f64,
+            "bytes_read_back": c.bytes_read_back as f64 / n as f64, "flops": c.flops as f64 / n as f64,
+        },
+    });
+    if a.json {
+        say!("{v}");
+        return Ok(());
+    }
+    say!(
+        "stream over {} ({n} samples) on {}",
+        a.trial,
+        s.ctx().adapter.label()
+    );
+    say!(
+        "  latency per sample: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        quantile(lat, 0.5),
+        quantile(lat, 0.99),
+        quantile(lat, 1.0)
+    );
+    say!(
+        "  {:.0} samples/s ({:.1}x the model's rate, what a live trial needs); per sample {:.1} dispatches, {:.0} KFLOP, {} bytes read back",
+        n as f64 / secs,
+        n as f64 / secs / s.meta.sample_rate_hz,
+        c.dispatches as f64 / n as f64,
+        c.flops as f64 / n as f64 / 1e3,
+        c.bytes_read_back / n as u64
+    );
+    Ok(())
+}

@@ -1,0 +1,137 @@
+//! What several commands share: the session of a weights file, printing a prediction, the
+//! files a prediction writes and what they must not overwrite.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use mrgnet::io::jigsaws::{gesture_names, Trial};
+use mrgnet::io::outputs::{check_outputs, OutputDir, Read};
+use mrgnet::metrics::TrialMetrics;
+use mrgnet::model::{Session, Weights};
+use mrgnet::report::{predict, Prediction, PREDICTION_FILES};
+use mrgnet::{Context, ContextOptions, Error, Result};
+
+use crate::args::{Cli, DEFAULT_STREAM_WEIGHTS, DEFAULT_WEIGHTS};
+
+pub fn options(cli: &Cli) -> ContextOptions {
+    let clean = |v: &Option<String>| v.clone().filter(|s| !s.trim().is_empty());
+    ContextOptions {
+        adapter: clean(&cli.adapter),
+        backend: clean(&cli.backend),
+        max_storage_binding: None,
+    }
+}
+
+/// The weights file `weights`, loaded and checked; `flag` is the option that names it, for the
+/// hint when it is missing.
+pub fn load_weights(weights: &Path, flag: &str) -> Result<Weights> {
+    Weights::load(weights).map_err(|e| match e {
+        Error::Io {
+            path,
+            action,
+            kind: std::io::ErrorKind::NotFound,
+            message,
+        } => Error::usage(if weights == Path::new(DEFAULT_STREAM_WEIGHTS) {
+            // The usual hint would point to the offline default, which cannot stream.
+            format!(
+                "{path}: cannot {action}: {message}. Pass {flag} FILE with a causal model \
+                 (a zero-delay causal model gives each label at once), or train this one with `python -m tools train --all-trials \
+                 {DEFAULT_STREAM_WEIGHTS} --zero-delay`"
+            )
+        } else {
+            format!(
+                "{path}: cannot {action}: {message}. Pass {flag} FILE, or train weights with \
+                 `python -m tools train --all-trials OUT` (the default model ships in \
+                 {DEFAULT_WEIGHTS})"
+            )
+        }),
+        other => other,
+    })
+}
+
+/// A session of `weights`; `flag` is the option that names the file, for the hint when it is
+/// missing.
+pub fn session(opts: &ContextOptions, weights: &Path, flag: &str) -> Result<Session> {
+    session_of(opts, &load_weights(weights, flag)?)
+}
+
+pub fn session_of(opts: &ContextOptions, w: &Weights) -> Result<Session> {
+    let ctx = Context::new(opts)?;
+    note!("{}", ctx.describe());
+    Session::new(ctx, w)
+}
+
+pub fn print_prediction(p: &Prediction, gestures_desc: &[(String, String)], rate: f64) {
+    let rows = match p.outputs.t == p.samples {
+        true => String::new(),
+        false => format!(" (predictions at {} feature rows)", p.outputs.t),
+    };
+    say!(
+        "{}: {} samples{rows}, {} segments recognised",
+        p.trial,
+        p.samples,
+        p.segments.len()
+    );
+    say!("  {:>7} {:>7} {:>8}  gesture", "start", "end", "seconds");
+    for s in &p.segments {
+        let desc = gestures_desc
+            .iter()
+            .find(|(c, _)| *c == s.gesture)
+            .map(|(_, d)| d.as_str())
+            .unwrap_or("");
+        say!(
+            "  {:>7} {:>7} {:>8.1}  {} {}",
+            s.start,
+            s.end,
+            (s.end + 1 - s.start) as f64 / rate,
+            s.gesture,
+            desc
+        );
+    }
+    if let Some(m) = &p.metrics {
+        say!("  {}", metrics_line(m));
+    }
+}
+
+/// A trial's metrics as `predict` and `compare` print them.
+pub fn metrics_line(m: &TrialMetrics) -> String {
+    format!(
+        "accuracy {:.2}%  edit {:.2}  F1@10 {:.2}  F1@25 {:.2}  F1@50 {:.2}",
+        m.accuracy, m.edit, m.f1_10, m.f1_25, m.f1_50
+    )
+}
+
+pub fn run_and_write(s: &Session, trial: &Trial, root: &Path, out: &OutputDir) -> Result<()> {
+    let start = Instant::now();
+    let p = predict(s, trial)?;
+    let secs = start.elapsed().as_secs_f64();
+    let desc = gesture_names(root);
+    print_prediction(&p, &desc, s.meta.source_rate_hz);
+    let files = p.write(s, out, &desc)?;
+    say!("  inference {secs:.2} s on {}", s.ctx().adapter.label());
+    for f in files {
+        say!("  wrote {}", f.display());
+    }
+    Ok(())
+}
+
+pub fn progress(done: usize, total: usize, what: &str) {
+    let width = 30;
+    let filled = done * width / total.max(1);
+    note_part!(
+        "\r[{}{}] {done}/{total} {what:<20}",
+        "#".repeat(filled),
+        " ".repeat(width - filled)
+    );
+    if done == total {
+        note!("");
+    }
+}
+
+/// The output folder of a prediction, refused before any work if one of its files would be
+/// written over something the run reads, then prepared and locked.
+pub fn prediction_dir(out: &Path, reads: &[Read]) -> Result<OutputDir> {
+    let files: Vec<PathBuf> = PREDICTION_FILES.iter().map(|f| out.join(f)).collect();
+    check_outputs(&files, reads)?;
+    OutputDir::prepare(out)
+}

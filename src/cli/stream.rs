@@ -1,0 +1,215 @@
+//! `mrgnet stream`: a causal model one sample at a time, over a replayed trial or live lines.
+
+use std::io::Write;
+
+use mrgnet::io::jigsaws::{gesture_names, Dataset};
+use mrgnet::io::outputs::Read;
+use mrgnet::model::{InputMode, Session};
+use mrgnet::report::{quantile, Prediction};
+use mrgnet::{ContextOptions, Error, Result};
+
+use crate::args::StreamArgs;
+use crate::common::{prediction_dir, session};
+
+pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
+    if !(a.speed.is_finite() && a.speed > 0.0) {
+        return Err(Error::usage(format!(
+            "--speed must be a finite number above 0, got {}",
+            a.speed
+        )));
+    }
+    let reads = [Read::File(&a.weights), Read::Folder(&a.data.data)];
+    let out = a
+        .out
+        .as_deref()
+        .map(|o| prediction_dir(o, &reads))
+        .transpose()?;
+    let s = session(opts, &a.weights, "--weights")?;
+    if a.stdin {
+        return stream_stdin(&s);
+    }
+    let name = a
+        .trial
+        .as_deref()
+        .expect("clap requires --trial without --stdin");
+    let rate = s.meta.sample_rate_hz;
+    let period = match a.fast {
+        true => None,
+        false => Some(sample_period(rate, a.speed)?),
+    };
+    let ds = Dataset::open(&a.data.data, &a.data.task)?;
+    let k = ds.features_split(&s.meta, name, a.split)?;
+    let trial = ds.load_trial(name, k, &s.meta)?;
+    let pace = if a.fast {
+        "as fast as possible".to_string()
+    } else {
+        format!("{}x real time", a.speed)
+    };
+    say!(
+        "streaming {name}: {} samples at {rate} Hz, {pace}, on {}",
+        trial.inputs.t,
+        s.ctx().adapter.label()
+    );
+    let desc = gesture_names(&a.data.data);
+    let name_of = |g: &str| {
+        desc.iter()
+            .find(|(c, _)| c == g)
+            .map(|(_, d)| d.clone())
+            .unwrap_or_default()
+    };
+    say!(
+        "  {:>7} {:>8}  {:<36} {:>14}",
+        "sample",
+        "time",
+        "gesture recognised",
+        "delay"
+    );
+    let mut last = None;
+    let mut delay = 0;
+    let replay = mrgnet::report::replay(&s, &trial, period, |f, d, ms| {
+        delay = delay.max(d);
+        if last != Some(f.label) {
+            last = Some(f.label);
+            let g = &s.meta.gestures[f.label];
+            let label = format!("{g} {}", name_of(g));
+            say!(
+                "  {:>7} {:>7.1}s  {label:<36.36} {:>3} + {ms:>5.1} ms",
+                f.sample,
+                trial.frames[f.sample] as f64 / s.meta.source_rate_hz,
+                d
+            );
+        }
+    })?;
+    let p = Prediction::from_outputs(&s, &trial, replay.outputs(s.meta.model.num_classes))?;
+    let lat = &replay.latency_ms;
+    say_part!(
+        "done: {} samples, {} segments",
+        p.outputs.t,
+        p.segments.len()
+    );
+    if let Some(m) = &p.metrics {
+        say_part!(
+            "; accuracy {:.2}%  edit {:.2}  F1@50 {:.2}",
+            m.accuracy,
+            m.edit,
+            m.f1_50
+        );
+    }
+    say!(
+        "\n  decision delay {delay} samples; latency per sample p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        quantile(lat, 0.5),
+        quantile(lat, 0.99),
+        quantile(lat, 1.0)
+    );
+    if let Some(dir) = &out {
+        for f in p.write(&s, dir, &desc)? {
+            say!("  wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+/// The wait between samples replayed at `speed` times real time, at most an hour.
+fn sample_period(rate_hz: f64, speed: f64) -> Result<std::time::Duration> {
+    let secs = 1.0 / (rate_hz * speed);
+    match std::time::Duration::try_from_secs_f64(secs) {
+        Ok(p) if secs <= 3600.0 => Ok(p),
+        _ => Err(Error::usage(format!(
+            "--speed {speed:.3e} replays a sample every {secs:.3e} s ({rate_hz} Hz samples); give \
+             a speed of at least {:.3e}, or --fast",
+            1.0 / (3600.0 * rate_hz)
+        ))),
+    }
+}
+
+/// Live frames from standard input, one JSON line per final label on standard output.
+fn stream_stdin(s: &Session) -> Result<()> {
+    let meta = &s.meta;
+    if meta.model.variant.uses_video() && meta.model.input_mode == InputMode::Frames {
+        return Err(Error::usage(format!(
+            "{}: a frames-mode model takes images, and --stdin reads feature vectors; stream it \
+             with --trial, or give a features-mode model",
+            s.weights_path
+        )));
+    }
+    let mut st = s.stream()?;
+    let stride = meta.sample_stride();
+    let stdout = std::io::stdout();
+    let mut w = stdout.lock();
+    note!(
+        "reading frames from standard input: {} numbers per line, one sample every {stride} lines",
+        mrgnet::io::live::columns(meta)
+    );
+    if st.decision_delay() > 0 {
+        note!(
+            "a causal model with decision delay up to {} samples: labels come {} at a time, the \
+             last group's at the end of input",
+            st.decision_delay(),
+            st.decision_delay() + 1
+        );
+    }
+    let (mut frame, mut lines) = (0usize, 0usize);
+    let (mut input, mut line) = (std::io::stdin().lock(), String::new());
+    while mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line)? {
+        lines += 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f = mrgnet::io::live::parse_line("stdin", lines, &line, meta)?;
+        let this = frame;
+        frame += 1;
+        if this % stride != 0 {
+            continue;
+        }
+        let sample = mrgnet::model::stream::Sample {
+            video: f.features.as_deref(),
+            left: f.arms.as_ref().map(|a| &a.0[..]),
+            right: f.arms.as_ref().map(|a| &a.1[..]),
+        };
+        for fin in st.push(s, &sample)? {
+            write_final(&mut w, meta, stride, &fin, st.samples() - 1)?;
+        }
+    }
+    // A logger that died before its first frame must not look like a finished stream.
+    if frame == 0 {
+        let read = match lines {
+            0 => "no lines".to_string(),
+            n => format!("{n} lines, all blank"),
+        };
+        return Err(Error::file(
+            "stdin",
+            format!("no frames before the end of input ({read})"),
+        ));
+    }
+    // A delayed model's last, partial group.
+    let last = st.samples().saturating_sub(1);
+    for fin in st.finish(s)? {
+        write_final(&mut w, meta, stride, &fin, last)?;
+    }
+    note!("end of input: {} frames, {} samples", frame, st.samples());
+    Ok(())
+}
+
+/// One final label as a JSON line, flushed at once: a live reader sees it as it is made.
+/// `newest` is the last sample pushed when it became final; `delay` says how many samples
+/// later than its own that was.
+fn write_final(
+    w: &mut impl Write,
+    meta: &mrgnet::config::WeightsMeta,
+    stride: usize,
+    fin: &mrgnet::model::stream::Final,
+    newest: usize,
+) -> Result<()> {
+    let v = serde_json::json!({
+        "sample": fin.sample,
+        "delay": newest - fin.sample,
+        "frame": fin.sample * stride,
+        "time_s": (fin.sample * stride) as f64 / meta.source_rate_hz,
+        "gesture": meta.gestures[fin.label],
+        "label": fin.label,
+        "probs": fin.probs,
+    });
+    writeln!(w, "{v}")
+        .and_then(|_| w.flush())
+        .map_err(|e| Error::io("stdout", "write", &e))
+}
