@@ -113,3 +113,130 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         }
     }
 }
+
+// conv1d_cpu: the family for software adapters (src/kernels/mod.rs, `KernelFamily::Cpu`), for
+// 1-D convolutions (H = 1, KH = 1): no workgroup memory, no barriers; each invocation computes
+// 8 output channels x 8 consecutive positions of one batch row in 16 named vec4 accumulators,
+// walking k as (input channel, tap) with counters, so that nothing is divided per element and
+// neighbouring positions read neighbouring inputs. An 8 x 8 workgroup covers 64 channels x 64
+// positions; the grid's x is batch x the row's blocks of 64 positions.
+@compute @workgroup_size(8, 8)
+fn conv1d_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let kdim = p.cin * p.kw;
+    let blocks = (p.ow + 63u) / 64u;
+    let b = wid.x / blocks;
+    let ox0 = (wid.x % blocks) * 64u + lid.x * 8u;
+    let co0 = wid.y * 64u + lid.y * 8u;
+    if (co0 >= p.cout || ox0 >= p.ow || b >= p.batch) {
+        return;
+    }
+    let lc = p.cout - 1u;
+    let w0 = min(co0 + 0u, lc) * kdim;
+    let w1 = min(co0 + 1u, lc) * kdim;
+    let w2 = min(co0 + 2u, lc) * kdim;
+    let w3 = min(co0 + 3u, lc) * kdim;
+    let w4 = min(co0 + 4u, lc) * kdim;
+    let w5 = min(co0 + 5u, lc) * kdim;
+    let w6 = min(co0 + 6u, lc) * kdim;
+    let w7 = min(co0 + 7u, lc) * kdim;
+    var a0l = vec4<f32>(0.0);
+    var a0h = vec4<f32>(0.0);
+    var a1l = vec4<f32>(0.0);
+    var a1h = vec4<f32>(0.0);
+    var a2l = vec4<f32>(0.0);
+    var a2h = vec4<f32>(0.0);
+    var a3l = vec4<f32>(0.0);
+    var a3h = vec4<f32>(0.0);
+    var a4l = vec4<f32>(0.0);
+    var a4h = vec4<f32>(0.0);
+    var a5l = vec4<f32>(0.0);
+    var a5h = vec4<f32>(0.0);
+    var a6l = vec4<f32>(0.0);
+    var a6h = vec4<f32>(0.0);
+    var a7l = vec4<f32>(0.0);
+    var a7h = vec4<f32>(0.0);
+    let s = i32(p.sw);
+    var ci = p.k_begin / p.kw;
+    var kx = p.k_begin % p.kw;
+    for (var k = p.k_begin; k < p.k_end; k++) {
+        let base = (b * p.cin + ci) * p.w;
+        let i0 = i32(ox0 * p.sw + kx * p.dw) - i32(p.pw);
+        let lo = vec4<f32>(tap(base, i0), tap(base, i0 + s), tap(base, i0 + 2 * s), tap(base, i0 + 3 * s));
+        let hi = vec4<f32>(tap(base, i0 + 4 * s), tap(base, i0 + 5 * s), tap(base, i0 + 6 * s), tap(base, i0 + 7 * s));
+        let v0 = vec4<f32>(weight[w0 + k]);
+        a0l = fma(v0, lo, a0l);
+        a0h = fma(v0, hi, a0h);
+        let v1 = vec4<f32>(weight[w1 + k]);
+        a1l = fma(v1, lo, a1l);
+        a1h = fma(v1, hi, a1h);
+        let v2 = vec4<f32>(weight[w2 + k]);
+        a2l = fma(v2, lo, a2l);
+        a2h = fma(v2, hi, a2h);
+        let v3 = vec4<f32>(weight[w3 + k]);
+        a3l = fma(v3, lo, a3l);
+        a3h = fma(v3, hi, a3h);
+        let v4 = vec4<f32>(weight[w4 + k]);
+        a4l = fma(v4, lo, a4l);
+        a4h = fma(v4, hi, a4h);
+        let v5 = vec4<f32>(weight[w5 + k]);
+        a5l = fma(v5, lo, a5l);
+        a5h = fma(v5, hi, a5h);
+        let v6 = vec4<f32>(weight[w6 + k]);
+        a6l = fma(v6, lo, a6l);
+        a6h = fma(v6, hi, a6h);
+        let v7 = vec4<f32>(weight[w7 + k]);
+        a7l = fma(v7, lo, a7l);
+        a7h = fma(v7, hi, a7h);
+        kx += 1u;
+        if (kx == p.kw) {
+            kx = 0u;
+            ci += 1u;
+        }
+    }
+    put8(b, co0 + 0u, ox0, a0l, a0h, kdim);
+    put8(b, co0 + 1u, ox0, a1l, a1h, kdim);
+    put8(b, co0 + 2u, ox0, a2l, a2h, kdim);
+    put8(b, co0 + 3u, ox0, a3l, a3h, kdim);
+    put8(b, co0 + 4u, ox0, a4l, a4h, kdim);
+    put8(b, co0 + 5u, ox0, a5l, a5h, kdim);
+    put8(b, co0 + 6u, ox0, a6l, a6h, kdim);
+    put8(b, co0 + 7u, ox0, a7l, a7h, kdim);
+}
+
+// Input row `base`'s value at position `i`, zero outside it (the padding).
+fn tap(base: u32, i: i32) -> f32 {
+    if (i >= 0 && i < i32(p.w)) {
+        return input[base + u32(i)];
+    }
+    return 0.0;
+}
+
+// Channel `co`'s 8 outputs from position `ox0` of batch row `b`, those inside it, with the
+// same epilogue as `main`.
+fn put8(b: u32, co: u32, ox0: u32, lo: vec4<f32>, hi: vec4<f32>, kdim: u32) {
+    if (co >= p.cout) {
+        return;
+    }
+    for (var c = 0u; c < 8u; c++) {
+        let ox = ox0 + c;
+        if (ox < p.ow) {
+            let idx = (b * p.cout + co) * p.ow + ox;
+            var v = select(hi[c & 3u], lo[c & 3u], c < 4u);
+            if (p.k_begin > 0u) {
+                v += output[idx];
+            }
+            if (p.k_end == kdim) {
+                if (HAS_BIAS) {
+                    v += bias[co];
+                }
+                if (HAS_RESIDUAL) {
+                    v += residual[idx];
+                }
+                if (RELU) {
+                    v = max(v, 0.0);
+                }
+            }
+            output[idx] = v;
+        }
+    }
+}

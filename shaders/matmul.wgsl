@@ -130,3 +130,110 @@ fn gemv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     y[idx] = finish(acc, idx, n);
 }
+
+// main_cpu: the family for software adapters (src/kernels/mod.rs, `KernelFamily::Cpu`), where a
+// workgroup runs as SIMD lanes on one CPU thread, so that a barrier is a switch between
+// coroutines and a dynamically indexed private array may live in memory. No workgroup memory,
+// no barriers: each invocation computes 8 rows x 8 consecutive columns in 16 named vec4
+// accumulators, an 8 x 8 workgroup the same 64 x 64 block of outputs as `main`'s. Rows and
+// columns past an edge read the last one's (in bounds) and are not written.
+@compute @workgroup_size(8, 8)
+fn main_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let row0 = wid.y * 64u + lid.y * 8u;
+    let col0 = wid.x * 64u + lid.x * 8u;
+    if (row0 >= p.m || col0 >= p.n) {
+        return;
+    }
+    let lm = p.m - 1u;
+    let ln = p.n - 1u;
+    let x0 = min(row0 + 0u, lm) * p.k;
+    let x1 = min(row0 + 1u, lm) * p.k;
+    let x2 = min(row0 + 2u, lm) * p.k;
+    let x3 = min(row0 + 3u, lm) * p.k;
+    let x4 = min(row0 + 4u, lm) * p.k;
+    let x5 = min(row0 + 5u, lm) * p.k;
+    let x6 = min(row0 + 6u, lm) * p.k;
+    let x7 = min(row0 + 7u, lm) * p.k;
+    let c0 = select(min(col0 + 0u, ln), min(col0 + 0u, ln) * p.k, TRANS_B);
+    let c1 = select(min(col0 + 1u, ln), min(col0 + 1u, ln) * p.k, TRANS_B);
+    let c2 = select(min(col0 + 2u, ln), min(col0 + 2u, ln) * p.k, TRANS_B);
+    let c3 = select(min(col0 + 3u, ln), min(col0 + 3u, ln) * p.k, TRANS_B);
+    let c4 = select(min(col0 + 4u, ln), min(col0 + 4u, ln) * p.k, TRANS_B);
+    let c5 = select(min(col0 + 5u, ln), min(col0 + 5u, ln) * p.k, TRANS_B);
+    let c6 = select(min(col0 + 6u, ln), min(col0 + 6u, ln) * p.k, TRANS_B);
+    let c7 = select(min(col0 + 7u, ln), min(col0 + 7u, ln) * p.k, TRANS_B);
+    var a0l = vec4<f32>(0.0);
+    var a0h = vec4<f32>(0.0);
+    var a1l = vec4<f32>(0.0);
+    var a1h = vec4<f32>(0.0);
+    var a2l = vec4<f32>(0.0);
+    var a2h = vec4<f32>(0.0);
+    var a3l = vec4<f32>(0.0);
+    var a3h = vec4<f32>(0.0);
+    var a4l = vec4<f32>(0.0);
+    var a4h = vec4<f32>(0.0);
+    var a5l = vec4<f32>(0.0);
+    var a5h = vec4<f32>(0.0);
+    var a6l = vec4<f32>(0.0);
+    var a6h = vec4<f32>(0.0);
+    var a7l = vec4<f32>(0.0);
+    var a7h = vec4<f32>(0.0);
+    for (var k = p.k_begin; k < p.k_end; k++) {
+        var bl: vec4<f32>;
+        var bh: vec4<f32>;
+        if (TRANS_B) {
+            bl = vec4<f32>(w[c0 + k], w[c1 + k], w[c2 + k], w[c3 + k]);
+            bh = vec4<f32>(w[c4 + k], w[c5 + k], w[c6 + k], w[c7 + k]);
+        } else {
+            let kn = k * p.n;
+            bl = vec4<f32>(w[kn + c0], w[kn + c1], w[kn + c2], w[kn + c3]);
+            bh = vec4<f32>(w[kn + c4], w[kn + c5], w[kn + c6], w[kn + c7]);
+        }
+        let v0 = vec4<f32>(x[x0 + k]);
+        a0l = fma(v0, bl, a0l);
+        a0h = fma(v0, bh, a0h);
+        let v1 = vec4<f32>(x[x1 + k]);
+        a1l = fma(v1, bl, a1l);
+        a1h = fma(v1, bh, a1h);
+        let v2 = vec4<f32>(x[x2 + k]);
+        a2l = fma(v2, bl, a2l);
+        a2h = fma(v2, bh, a2h);
+        let v3 = vec4<f32>(x[x3 + k]);
+        a3l = fma(v3, bl, a3l);
+        a3h = fma(v3, bh, a3h);
+        let v4 = vec4<f32>(x[x4 + k]);
+        a4l = fma(v4, bl, a4l);
+        a4h = fma(v4, bh, a4h);
+        let v5 = vec4<f32>(x[x5 + k]);
+        a5l = fma(v5, bl, a5l);
+        a5h = fma(v5, bh, a5h);
+        let v6 = vec4<f32>(x[x6 + k]);
+        a6l = fma(v6, bl, a6l);
+        a6h = fma(v6, bh, a6h);
+        let v7 = vec4<f32>(x[x7 + k]);
+        a7l = fma(v7, bl, a7l);
+        a7h = fma(v7, bh, a7h);
+    }
+    store8(row0 + 0u, col0, a0l, a0h);
+    store8(row0 + 1u, col0, a1l, a1h);
+    store8(row0 + 2u, col0, a2l, a2h);
+    store8(row0 + 3u, col0, a3l, a3h);
+    store8(row0 + 4u, col0, a4l, a4h);
+    store8(row0 + 5u, col0, a5l, a5h);
+    store8(row0 + 6u, col0, a6l, a6h);
+    store8(row0 + 7u, col0, a7l, a7h);
+}
+
+// Row `row`'s 8 outputs from column `col0`, those inside the matrix.
+fn store8(row: u32, col0: u32, lo: vec4<f32>, hi: vec4<f32>) {
+    if (row >= p.m) {
+        return;
+    }
+    for (var c = 0u; c < 8u; c++) {
+        let n = col0 + c;
+        if (n < p.n) {
+            let idx = row * p.n + n;
+            y[idx] = finish(select(hi[c & 3u], lo[c & 3u], c < 4u), idx, n);
+        }
+    }
+}

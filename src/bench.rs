@@ -1,5 +1,6 @@
-//! Kernel micro-benchmarks: one representative MRG-Net-sized shape per kernel family, timed
-//! on the current adapter. Medians over several runs (this machine's timings swing), with the
+//! Kernel micro-benchmarks: one representative MRG-Net-sized shape per kernel, timed on the
+//! current adapter with each kernel family (`KernelFamily`), the families alternating run by
+//! run so that a slow phase of a noisy machine hits both. Medians over several runs, with the
 //! FLOPs taken from the kernels' own counters.
 
 use std::time::Instant;
@@ -12,10 +13,12 @@ use crate::kernels::rgcn::{self, RelGraph};
 use crate::kernels::{head, matmul, pool, tcn};
 use crate::rng::Rng;
 
-/// One row of the benchmark table.
+/// One row of the benchmark table: a kernel on one family's device.
 #[derive(Debug, Clone)]
 pub struct BenchRow {
+    /// `gpu` or `cpu` (`KernelFamily::name`).
     pub family: &'static str,
+    pub kernel: &'static str,
     pub shape: String,
     pub flops: u64,
     pub median_ms: f64,
@@ -32,7 +35,7 @@ impl BenchRow {
 type RecordFn = Box<dyn Fn(&mut Recorder) -> Result<()>>;
 
 struct Setup {
-    family: &'static str,
+    kernel: &'static str,
     shape: String,
     run: RecordFn,
 }
@@ -54,7 +57,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("y", &[m, n])?,
     );
     v.push(Setup {
-        family: "linear",
+        kernel: "linear",
         shape: format!("{m}x{k} * {k}x{n}"),
         run: Box::new(move |r| matmul::linear(r, &x, &w, Some(&b), true, &y)),
     });
@@ -66,7 +69,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("y", &g.output_shape())?,
     );
     v.push(Setup {
-        family: "conv2d",
+        kernel: "conv2d",
         shape: "64->64 3x3/1 on 28x28".into(),
         run: Box::new(move |r| conv::conv2d(r, &g, &x, &w, None, None, true, &y)),
     });
@@ -79,9 +82,24 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("y", &[1, 96, t])?,
     );
     v.push(Setup {
-        family: "conv1d",
+        kernel: "conv1d",
         shape: format!("64->96 k51 same, T={t}"),
         run: Box::new(move |r| conv::conv1d(r, TemporalPadding::Same, &x, &w, Some(&b), false, &y)),
+    });
+
+    // The shipped offline model's first video convolution: 128 features, 64 channels, 33 taps,
+    // Suturing_B001's 618 samples at 3.3 Hz.
+    let t = 618;
+    let (x, w, b, y) = (
+        rand_tensor(ctx, &mut rng, "x", &[1, 128, t])?,
+        rand_tensor(ctx, &mut rng, "w", &[64, 128, 33])?,
+        rand_tensor(ctx, &mut rng, "b", &[64])?,
+        ctx.zeros("y", &[1, 64, t])?,
+    );
+    v.push(Setup {
+        kernel: "conv1d",
+        shape: format!("128->64 k33 same, T={t}"),
+        run: Box::new(move |r| conv::conv1d(r, TemporalPadding::Same, &x, &w, Some(&b), true, &y)),
     });
 
     let (x, y) = (
@@ -89,7 +107,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("y", &[1, 64, 56, 56])?,
     );
     v.push(Setup {
-        family: "max_pool2d",
+        kernel: "max_pool2d",
         shape: "64x112x112 3x3/2".into(),
         run: Box::new(move |r| pool::max_pool2d(r, &x, 3, 2, 1, &y)),
     });
@@ -100,7 +118,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("y", &[1, 128, t])?,
     );
     v.push(Setup {
-        family: "channel_norm",
+        kernel: "channel_norm",
         shape: format!("128 x T={t}"),
         run: Box::new(move |r| tcn::channel_norm(r, &x, &y)),
     });
@@ -124,7 +142,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("cn", &[1, hid])?,
     );
     v.push(Setup {
-        family: "lstm",
+        kernel: "lstm",
         shape: format!("13->{hid}, T={t}"),
         run: Box::new(move |r| lstm::lstm(r, &lw, &x, None, &gates, &y, &hn, &cn)),
     });
@@ -143,7 +161,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros("y", &[t, 3, f])?,
     );
     v.push(Setup {
-        family: "rgcn",
+        kernel: "rgcn",
         shape: format!("{t} graphs x 3 nodes, {f}->{f}, R=3"),
         run: Box::new(move |r| {
             rgcn::rgcn_basis(r, &bases, &coeff, &w_all)?;
@@ -158,46 +176,56 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
         ctx.zeros_u32("l", &[rows])?,
     );
     v.push(Setup {
-        family: "softmax_argmax",
+        kernel: "softmax_argmax",
         shape: format!("{rows}x{c}"),
         run: Box::new(move |r| head::softmax_argmax(r, &x, &p, &l)),
     });
     Ok(v)
 }
 
-/// Time every family `runs` times after one warm-up run (which also compiles the pipelines).
-/// `progress` is told each family as it starts.
+/// Time every kernel `runs` times on each of `ctxs` (one per kernel family), after one
+/// warm-up run each (which also compiles the pipelines), the devices taking turns run by run.
+/// `progress` is told each kernel as it starts. Rows come kernel by kernel, in `ctxs`' order.
 pub fn bench_kernels(
-    ctx: &Context,
+    ctxs: &[&Context],
     runs: usize,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<BenchRow>> {
+    let per_ctx = ctxs.iter().map(|c| setups(c)).collect::<Result<Vec<_>>>()?;
     let mut rows = Vec::new();
-    for s in setups(ctx)? {
-        progress(s.family);
-        let mut rec = Recorder::new(ctx);
-        (s.run)(&mut rec)?;
-        rec.submit()?;
-        let mut times = Vec::with_capacity(runs);
-        let mut flops = 0;
-        for _ in 0..runs.max(1) {
-            let before = ctx.counters.snapshot();
-            let start = Instant::now();
+    for i in 0..per_ctx.first().map_or(0, Vec::len) {
+        progress(&format!("{} {}", per_ctx[0][i].kernel, per_ctx[0][i].shape));
+        for (ctx, s) in ctxs.iter().zip(&per_ctx) {
             let mut rec = Recorder::new(ctx);
-            (s.run)(&mut rec)?;
+            (s[i].run)(&mut rec)?;
             rec.submit()?;
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            flops = ctx.counters.snapshot().since(&before).flops;
         }
-        times.sort_by(f64::total_cmp);
-        rows.push(BenchRow {
-            family: s.family,
-            shape: s.shape,
-            flops,
-            median_ms: times[times.len() / 2],
-            min_ms: times[0],
-            max_ms: times[times.len() - 1],
-        });
+        let mut times = vec![Vec::with_capacity(runs); ctxs.len()];
+        let mut flops = vec![0; ctxs.len()];
+        for _ in 0..runs.max(1) {
+            for (j, (ctx, s)) in ctxs.iter().zip(&per_ctx).enumerate() {
+                let before = ctx.counters.snapshot();
+                let start = Instant::now();
+                let mut rec = Recorder::new(ctx);
+                (s[i].run)(&mut rec)?;
+                rec.submit()?;
+                times[j].push(start.elapsed().as_secs_f64() * 1e3);
+                flops[j] = ctx.counters.snapshot().since(&before).flops;
+            }
+        }
+        for (j, ctx) in ctxs.iter().enumerate() {
+            let t = &mut times[j];
+            t.sort_by(f64::total_cmp);
+            rows.push(BenchRow {
+                family: ctx.kernels.name(),
+                kernel: per_ctx[j][i].kernel,
+                shape: per_ctx[j][i].shape.clone(),
+                flops: flops[j],
+                median_ms: t[t.len() / 2],
+                min_ms: t[0],
+                max_ms: t[t.len() - 1],
+            });
+        }
     }
     Ok(rows)
 }

@@ -14,6 +14,7 @@ fn opts(adapter: Option<&str>, backend: Option<&str>) -> ContextOptions {
         adapter: adapter.map(Into::into),
         backend: backend.map(Into::into),
         max_storage_binding: None,
+        kernels: None,
     }
 }
 

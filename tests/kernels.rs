@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_close, ctx, poisoned, poisoned_u32, TOL};
+use common::{assert_close, ctx, families, poisoned, poisoned_u32, TOL};
 use mrgnet::kernels::conv::{self, ConvGeometry, TemporalPadding};
 use mrgnet::kernels::lstm::{self, LstmWeights};
 use mrgnet::kernels::rgcn::{self, Edge, RelGraph};
@@ -23,6 +23,16 @@ fn read_all(rec: Recorder, outs: &[&Tensor]) -> Vec<Vec<f32>> {
 
 #[test]
 fn linear_and_matmul_match_reference() {
+    for c in families() {
+        linear_and_matmul_on(c);
+    }
+}
+
+/// On one kernel family's device (the GPU family's tiles, or the CPU family's 8 x 8 blocks).
+fn linear_and_matmul_on(c: &'static mrgnet::Context) {
+    let family = c.kernels.name();
+    let upload = |name: &str, shape: &[usize], data: &[f32]| c.upload(name, shape, data).unwrap();
+    let poisoned = |name: &str, shape: &[usize]| c.filled(name, shape, f32::NAN).unwrap();
     let mut rng = Rng::new(1);
     // (M, K, N): tiny, awkward (not multiples of 64 / 16), and a few tiles in each direction;
     // up to GEMV_MAX_ROWS rows take the one-invocation-per-output kernel, beyond it the tiles.
@@ -51,10 +61,10 @@ fn linear_and_matmul_match_reference() {
                 upload("b", &[n], &b),
             );
             let out = poisoned("y", &[m, n]);
-            let mut rec = Recorder::new(ctx());
+            let mut rec = Recorder::new(c);
             matmul::linear(&mut rec, &tx, &tw, bias.then_some(&tb), relu, &out).unwrap();
             assert_close(
-                &format!("linear {m}x{k}x{n} bias={bias} relu={relu}"),
+                &format!("{family}: linear {m}x{k}x{n} bias={bias} relu={relu}"),
                 &read_all(rec, &[&out])[0],
                 &want,
                 TOL,
@@ -73,7 +83,7 @@ fn linear_and_matmul_match_reference() {
         let b = rng.vec(k * n);
         let want = reference::matmul(&a, m, k, &b, n, false, None, false);
         let out = poisoned("y", &[m, n]);
-        let mut rec = Recorder::new(ctx());
+        let mut rec = Recorder::new(c);
         matmul::matmul(
             &mut rec,
             &upload("a", &[m, k], &a),
@@ -84,7 +94,7 @@ fn linear_and_matmul_match_reference() {
         )
         .unwrap();
         assert_close(
-            &format!("matmul {m}x{k}x{n}"),
+            &format!("{family}: matmul {m}x{k}x{n}"),
             &read_all(rec, &[&out])[0],
             &want,
             TOL,
@@ -157,6 +167,15 @@ fn conv2d_full_size_stem_matches_reference() {
 
 #[test]
 fn conv1d_same_and_causal_match_reference() {
+    for c in families() {
+        conv1d_on(c);
+    }
+}
+
+fn conv1d_on(c: &'static mrgnet::Context) {
+    let family = c.kernels.name();
+    let upload = |name: &str, shape: &[usize], data: &[f32]| c.upload(name, shape, data).unwrap();
+    let poisoned = |name: &str, shape: &[usize]| c.filled(name, shape, f32::NAN).unwrap();
     let mut rng = Rng::new(4);
     // (B, Cin, T, Cout, K): C = 13 kinematics, the ED-TCN's 51-tap kernels, T = 1, even K, and
     // 2,048-channel features (I3D's) under 33 taps, whose K is summed over 8 dispatches.
@@ -167,6 +186,7 @@ fn conv1d_same_and_causal_match_reference() {
         (2, 128, 20, 64, 4),
         (1, 96, 8, 128, 3),
         (1, 2048, 6, 5, 33),
+        (3, 19, 150, 70, 33),
     ] {
         for padding in [TemporalPadding::Same, TemporalPadding::Causal] {
             let g = ConvGeometry::temporal(b, cin, t, cout, k, padding).unwrap();
@@ -175,7 +195,7 @@ fn conv1d_same_and_causal_match_reference() {
             let bias = rng.vec(cout);
             let want = reference::conv(&g, &x, &w, Some(&bias), None, true);
             let out = poisoned("y", &[b, cout, t]);
-            let mut rec = Recorder::new(ctx());
+            let mut rec = Recorder::new(c);
             let (tx, tw, tb) = (
                 upload("x", &[b, cin, t], &x),
                 upload("w", &[cout, cin, k], &w),
@@ -183,7 +203,7 @@ fn conv1d_same_and_causal_match_reference() {
             );
             conv::conv1d(&mut rec, padding, &tx, &tw, Some(&tb), true, &out).unwrap();
             assert_close(
-                &format!("conv1d {b}x{cin}x{t} -> {cout} k{k} {padding:?}"),
+                &format!("{family}: conv1d {b}x{cin}x{t} -> {cout} k{k} {padding:?}"),
                 &read_all(rec, &[&out])[0],
                 &want,
                 TOL,

@@ -241,9 +241,17 @@ pub struct BenchStreamArgs {
 #[derive(Subcommand)]
 pub enum BenchWhat {
     /// GFLOP/s of each kernel family on one MRG-Net-sized shape (median of --runs).
+    ///
+    /// Each kernel runs with both kernel families (gpu: tiled through workgroup memory; cpu:
+    /// register-blocked, for software adapters), alternating run by run, unless
+    /// MRGNET_KERNELS names one.
     Kernels {
         #[arg(long, default_value_t = 5)]
         runs: usize,
+        /// One JSON object per row: family, kernel, shape, median_ms, min_ms, max_ms, mflop,
+        /// gflops.
+        #[arg(long)]
+        json: bool,
     },
     /// Time one stage of the model and print JSON (tools/bench.py calls this, alternating the
     /// engine with PyTorch and ONNX Runtime).

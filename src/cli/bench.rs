@@ -10,17 +10,43 @@ use mrgnet::{Context, ContextOptions, Error, Result};
 use crate::args::{BenchStreamArgs, StageArgs};
 use crate::common::session;
 
-pub fn bench_kernels(opts: &ContextOptions, runs: usize) -> Result<()> {
-    let ctx = Context::new(opts)?;
-    note!("{}", ctx.describe());
-    let rows = mrgnet::bench::bench_kernels(&ctx, runs, |f| note!("  timing {f} ..."))?;
+pub fn bench_kernels(opts: &ContextOptions, runs: usize, json: bool) -> Result<()> {
+    // One device per kernel family on the same adapter, unless one is forced.
+    let families: Vec<&str> = match &opts.kernels {
+        Some(f) => vec![f.as_str()],
+        None => vec!["gpu", "cpu"],
+    };
+    let ctxs = families
+        .iter()
+        .map(|f| {
+            Context::new(&ContextOptions {
+                kernels: Some(f.to_string()),
+                ..opts.clone()
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    note!("{}", ctxs[0].describe());
+    let refs: Vec<&Context> = ctxs.iter().collect();
+    let rows = mrgnet::bench::bench_kernels(&refs, runs, |f| note!("  timing {f} ..."))?;
+    if json {
+        for r in &rows {
+            let v = serde_json::json!({
+                "family": r.family, "kernel": r.kernel, "shape": r.shape,
+                "median_ms": r.median_ms, "min_ms": r.min_ms, "max_ms": r.max_ms,
+                "mflop": r.flops as f64 / 1e6, "gflops": r.gflops(),
+            });
+            say!("{v}");
+        }
+        return Ok(());
+    }
     say!(
         "adapter: {} ({:?})",
-        ctx.adapter.info.name,
-        ctx.adapter.info.backend
+        ctxs[0].adapter.info.name,
+        ctxs[0].adapter.info.backend
     );
     say!(
-        "{:<16} {:<36} {:>10} {:>10} {:>18} {:>9}",
+        "{:<6} {:<16} {:<30} {:>10} {:>10} {:>18} {:>9}",
+        "family",
         "kernel",
         "shape",
         "MFLOP",
@@ -31,8 +57,9 @@ pub fn bench_kernels(opts: &ContextOptions, runs: usize) -> Result<()> {
     for r in &rows {
         let spread = format!("{:.2}..{:.2}", r.min_ms, r.max_ms);
         say!(
-            "{:<16} {:<36} {:>10.1} {:>10.2} {:>18} {:>9.3}",
+            "{:<6} {:<16} {:<30} {:>10.1} {:>10.2} {:>18} {:>9.3}",
             r.family,
+            r.kernel,
             r.shape,
             r.flops as f64 / 1e6,
             r.median_ms,

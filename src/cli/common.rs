@@ -19,6 +19,9 @@ pub fn options(cli: &Cli) -> ContextOptions {
         adapter: clean(&cli.adapter),
         backend: clean(&cli.backend),
         max_storage_binding: None,
+        kernels: std::env::var(mrgnet::gpu::context::KERNELS_ENV)
+            .ok()
+            .filter(|v| !v.trim().is_empty()),
     }
 }
 

@@ -24,8 +24,8 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Info => info::info(&opts),
         Command::Bench {
-            what: BenchWhat::Kernels { runs },
-        } => bench::bench_kernels(&opts, *runs),
+            what: BenchWhat::Kernels { runs, json },
+        } => bench::bench_kernels(&opts, *runs, *json),
         Command::Bench {
             what: BenchWhat::Stage(a),
         } => bench::bench_stage(&opts, a),

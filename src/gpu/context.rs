@@ -19,16 +19,66 @@ pub struct ContextOptions {
     /// Lower the storage-binding limit below the adapter's (tests use it to reach the limit
     /// without allocating hundreds of MiB).
     pub max_storage_binding: Option<u64>,
+    /// The kernel family, `gpu` or `cpu` (`MRGNET_KERNELS`); unset, the adapter's
+    /// ([`KernelFamily::for_adapter`]).
+    pub kernels: Option<String>,
+}
+
+/// `MRGNET_KERNELS`: force a kernel family.
+pub const KERNELS_ENV: &str = "MRGNET_KERNELS";
+
+/// Which family of kernels the GEMM-shaped work (linear, 1-D convolution) takes: `Gpu`, tiled
+/// through workgroup memory with barriers, for GPUs; `Cpu`, register-blocked with no workgroup
+/// memory or barrier, for software adapters, which run a workgroup as SIMD lanes on one CPU
+/// thread (docs/performance.md, "Why a software adapter wants other kernels").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelFamily {
+    Gpu,
+    Cpu,
+}
+
+impl KernelFamily {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "gpu" => Ok(KernelFamily::Gpu),
+            "cpu" => Ok(KernelFamily::Cpu),
+            other => Err(Error::usage(format!(
+                "{KERNELS_ENV} '{}': gpu or cpu",
+                crate::error::shown(other)
+            ))),
+        }
+    }
+
+    /// The family an adapter wants: `Cpu` for a software adapter (its device type, or a
+    /// browser's SwiftShader, which may report none), else `Gpu`.
+    pub fn for_adapter(info: &wgpu::AdapterInfo) -> Self {
+        let software = info.device_type == wgpu::DeviceType::Cpu
+            || info.name.to_ascii_lowercase().contains("swiftshader");
+        if software {
+            KernelFamily::Cpu
+        } else {
+            KernelFamily::Gpu
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelFamily::Gpu => "gpu",
+            KernelFamily::Cpu => "cpu",
+        }
+    }
 }
 
 impl ContextOptions {
-    /// Options from `MRGNET_ADAPTER` and `MRGNET_BACKEND`; empty values count as unset.
+    /// Options from `MRGNET_ADAPTER`, `MRGNET_BACKEND` and `MRGNET_KERNELS`; empty values
+    /// count as unset.
     pub fn from_env() -> Self {
         let get = |k: &str| std::env::var(k).ok().filter(|v| !v.trim().is_empty());
         ContextOptions {
             adapter: get("MRGNET_ADAPTER"),
             backend: get("MRGNET_BACKEND"),
             max_storage_binding: None,
+            kernels: get(KERNELS_ENV),
         }
     }
 }
@@ -177,6 +227,8 @@ pub struct Context {
     pub limits: wgpu::Limits,
     /// Why this adapter was taken, in one sentence, for the log.
     pub selection: String,
+    /// The kernels the GEMM-shaped work takes on this adapter.
+    pub kernels: KernelFamily,
     pub counters: Counters,
     pub(crate) pipelines: Mutex<HashMap<PipelineKey, Arc<Kernel>>>,
     /// Every recorder's parameters, one slot per dispatch (see `gpu::recorder`).
@@ -317,6 +369,10 @@ impl Context {
             info: adapter.get_info(),
             limits: adapter.limits(),
         };
+        let kernels = match &opts.kernels {
+            Some(name) => KernelFamily::parse(name)?,
+            None => KernelFamily::for_adapter(&summary.info),
+        };
         let mut limits = summary.limits.clone();
         if let Some(cap) = opts.max_storage_binding {
             limits.max_storage_buffer_binding_size =
@@ -345,6 +401,7 @@ impl Context {
             adapter: summary,
             limits,
             selection,
+            kernels,
             counters: Counters::default(),
             pipelines: Mutex::new(HashMap::new()),
             uniforms: Mutex::new(UniformArena::default()),
@@ -355,9 +412,14 @@ impl Context {
         })
     }
 
-    /// "Using adapter X (backend, type): reason" for the log.
+    /// "Using adapter X (backend, type): reason; F kernels" for the log.
     pub fn describe(&self) -> String {
-        format!("using adapter {}: {}", self.adapter.label(), self.selection)
+        format!(
+            "using adapter {}: {}; {} kernels",
+            self.adapter.label(),
+            self.selection,
+            self.kernels.name()
+        )
     }
 
     /// Which parameter arena bind groups are made on now: it changes when a recording outgrows

@@ -9,7 +9,7 @@ pub mod pool;
 pub mod recorder;
 pub mod tensor;
 
-pub use context::{AdapterSummary, Context, ContextOptions, Counters};
+pub use context::{AdapterSummary, Context, ContextOptions, Counters, KernelFamily};
 pub use pipeline::{Binding, KernelParams, KernelSpec, Shader};
 pub use pool::BufferPool;
 pub use recorder::Recorder;

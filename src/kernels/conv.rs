@@ -2,8 +2,9 @@
 //! stride, padding, dilation; fused bias, residual add and ReLU) and 1-D over time for the
 //! TCNs ('same' or causal padding), which is the 2-D kernel with H = 1.
 
-use super::{dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
+use super::{cpu_block, dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
 use crate::error::{Error, Result};
+use crate::gpu::context::KernelFamily;
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
@@ -205,16 +206,35 @@ fn run(
             ));
         }
     }
-    let spec = gemm_tile::apply(KernelSpec::<ConvParams>::new(&CONV, "main", BINDINGS))
+    // The software adapters' family takes the 1-D convolutions (the ED-TCNs'); ResNet-18's
+    // 2-D ones keep the tiled kernel.
+    let cpu = rec.ctx().kernels == KernelFamily::Cpu && g.h == 1 && g.kh == 1 && g.out[0] == 1;
+    let entry = if cpu { "conv1d_cpu" } else { "main" };
+    let spec = gemm_tile::apply(KernelSpec::<ConvParams>::new(&CONV, entry, BINDINGS))
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("HAS_RESIDUAL", residual.is_some())
         .with_bool("RELU", relu);
     let columns = g.batch * g.out[0] * g.out[1];
-    let grid = [
-        dim(op, (columns as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
-        dim(op, (g.cout as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
-        1,
-    ];
+    let block = cpu_block::BLOCK as u64;
+    let grid = if cpu {
+        // Blocks of 64 positions within each batch row, so that a block never spans two.
+        [
+            dim(op, g.batch * (g.out[1] as u64).div_ceil(block) as usize)?,
+            dim(op, (g.cout as u64).div_ceil(block) as usize)?,
+            1,
+        ]
+    } else {
+        [
+            dim(op, (columns as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
+            dim(op, (g.cout as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
+            1,
+        ]
+    };
+    let per = if cpu {
+        cpu_block::K_PER_DISPATCH
+    } else {
+        gemm_tile::K_PER_DISPATCH
+    };
     let unused = rec.ctx().unused().clone();
     let buffers = [
         input,
@@ -224,10 +244,18 @@ fn run(
         out,
     ];
     let mut params = g.params(op)?;
-    for (begin, end) in k_ranges(g.cin * g.kh * g.kw, gemm_tile::K_PER_DISPATCH) {
+    for (begin, end) in k_ranges(g.cin * g.kh * g.kw, per) {
         params.k_begin = dim(op, begin)?;
         params.k_end = dim(op, end)?;
-        let work = gemm_tile::work(g.cout, columns, end - begin);
+        let work = if cpu {
+            // Blocks of 8 positions within each batch row.
+            let mut w = cpu_block::work(g.cout, g.out[1], end - begin);
+            w.necessary *= g.batch as u64;
+            w.executed *= g.batch as u64;
+            w
+        } else {
+            gemm_tile::work(g.cout, columns, end - begin)
+        };
         rec.dispatch(&spec, &params, &buffers, grid, work)?;
     }
     Ok(())

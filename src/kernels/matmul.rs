@@ -1,8 +1,11 @@
 //! Matrix multiply with fused bias and ReLU (`shaders/matmul.wgsl`): PyTorch `Linear`
 //! (`y = x W^T + b`, W as `[out, in]`) and the plain `[K, N]` form.
 
-use super::{dim, expect, f32_dims, gemm_tile, k_ranges, ITERATIONS_PER_DISPATCH, MATMUL};
+use super::{
+    cpu_block, dim, expect, f32_dims, gemm_tile, k_ranges, ITERATIONS_PER_DISPATCH, MATMUL,
+};
 use crate::error::{Error, Result};
+use crate::gpu::context::KernelFamily;
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
@@ -58,8 +61,13 @@ fn run(
     }
     expect(op, out, &[m, n])?;
     let gemv = m <= GEMV_MAX_ROWS;
-    let spec =
-        KernelSpec::<MatmulParams>::new(&MATMUL, if gemv { "gemv" } else { "main" }, BINDINGS);
+    let cpu = !gemv && rec.ctx().kernels == KernelFamily::Cpu;
+    let entry = match (gemv, cpu) {
+        (true, _) => "gemv",
+        (false, true) => "main_cpu",
+        (false, false) => "main",
+    };
+    let spec = KernelSpec::<MatmulParams>::new(&MATMUL, entry, BINDINGS);
     let spec = gemm_tile::apply(spec)
         .with_u32("GEMV_WG", GEMV_WG)
         .with_bool("TRANS_B", trans_b)
@@ -78,7 +86,12 @@ fn run(
             dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
             1,
         ];
-        (grid, gemm_tile::K_PER_DISPATCH)
+        let per = if cpu {
+            cpu_block::K_PER_DISPATCH
+        } else {
+            gemm_tile::K_PER_DISPATCH
+        };
+        (grid, per)
     };
     let mut params = MatmulParams {
         m: dim(op, m)?,
@@ -91,6 +104,8 @@ fn run(
         params.k_end = dim(op, end)?;
         let work = if gemv {
             (2 * (m * n * (end - begin)) as u64).into()
+        } else if cpu {
+            cpu_block::work(m, n, end - begin)
         } else {
             gemm_tile::work(m, n, end - begin)
         };

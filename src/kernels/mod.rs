@@ -124,6 +124,29 @@ pub(crate) mod gemm_tile {
     }
 }
 
+/// The register-blocked family for software adapters (`KernelFamily::Cpu`): `main_cpu` in
+/// matmul.wgsl and `conv1d_cpu` in conv.wgsl. Each invocation computes an 8 x 8 block of
+/// outputs in named registers, an 8 x 8 workgroup the same 64 x 64 block as a GPU tile, so the
+/// grid is the same; one loop iteration per k.
+pub(crate) mod cpu_block {
+    /// Outputs per invocation along each side.
+    pub const B: u64 = 8;
+    /// Outputs per workgroup along each side: the GPU tile's, so the grids agree.
+    pub const BLOCK: u32 = super::gemm_tile::TM;
+
+    /// K per dispatch: one loop iteration per k, less a margin for the 8 rows of 8 stores.
+    pub const K_PER_DISPATCH: usize = super::ITERATIONS_PER_DISPATCH - 128;
+
+    /// FLOPs of an M x N x K GEMM: necessary, and executed over whole 8 x 8 blocks.
+    pub fn work(m: usize, n: usize, k: usize) -> crate::gpu::recorder::Work {
+        let up = |v: usize| (v as u64).div_ceil(B) * B;
+        crate::gpu::recorder::Work {
+            necessary: 2 * (m * n * k) as u64,
+            executed: 2 * up(m) * up(n) * k as u64,
+        }
+    }
+}
+
 /// Check a tensor is f32 with exactly `shape`.
 pub(crate) fn expect(op: &'static str, t: &crate::Tensor, shape: &[usize]) -> crate::Result<()> {
     t.expect_dtype(op, DType::F32)?;

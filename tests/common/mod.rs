@@ -33,6 +33,22 @@ pub fn ctx() -> &'static Context {
 }
 
 /// An output tensor filled with NaN, so any element the kernel does not write fails the test.
+/// A device of each kernel family (`KernelFamily`), on the adapter `ctx` takes: the families'
+/// kernels are tested against the same references on the same shapes.
+pub fn families() -> [&'static Context; 2] {
+    static CTX: [OnceLock<Context>; 2] = [OnceLock::new(), OnceLock::new()];
+    ["gpu", "cpu"].map(|f| {
+        let i = usize::from(f == "cpu");
+        CTX[i].get_or_init(|| {
+            Context::new(&ContextOptions {
+                kernels: Some(f.into()),
+                ..ContextOptions::from_env()
+            })
+            .expect("an adapter (install mesa-vulkan-drivers)")
+        })
+    })
+}
+
 pub fn poisoned(name: &str, shape: &[usize]) -> Tensor {
     ctx().filled(name, shape, f32::NAN).unwrap()
 }
