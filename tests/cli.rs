@@ -368,10 +368,15 @@ fn compare_draws_each_model_under_the_truth_with_predicts_metrics() {
         &format!("paper graph={}", a.display()),
         "--model",
         b.to_str().unwrap(),
+        "--model",
+        &format!("again={}", a.display()),
         "--out",
         png.to_str().unwrap(),
     ]);
     assert!(ok, "{stderr}");
+    // Three models, one device (the process's device counter, and one adapter line).
+    assert!(stderr.contains("3 models on 1 device(s)"), "{stderr}");
+    assert_eq!(stderr.matches("using adapter").count(), 1, "{stderr}");
     // Each model's metrics are predict's for the same weights and trial.
     for (name, w) in [
         ("paper graph", &a),
@@ -385,10 +390,10 @@ fn compare_draws_each_model_under_the_truth_with_predicts_metrics() {
             "{name}: '{metrics}' not in\n{stdout}"
         );
     }
-    // Ground truth and two models: one band more than predict's ribbon.
+    // Ground truth and three models: two bands more than predict's ribbon.
     let single = image::open(dir.join("paper_graph/ribbon.png")).unwrap();
-    let both = image::open(&png).expect("a readable PNG");
-    assert_eq!(both.height(), single.height() + 54);
+    let all = image::open(&png).expect("a readable PNG");
+    assert_eq!(all.height(), single.height() + 2 * 54);
     // A model that cannot be read is named, and no picture is written.
     let png2 = dir.join("none.png");
     let (ok, _, stderr) = mrgnet(&[

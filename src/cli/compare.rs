@@ -5,10 +5,11 @@ use std::path::{Path, PathBuf};
 use mrgnet::io::jigsaws::{gesture_names, Dataset};
 use mrgnet::io::outputs::{check_outputs, prepare_file, Read};
 use mrgnet::report::{comparison_png, predict, Compared};
-use mrgnet::{ContextOptions, Result};
+use mrgnet::model::Session;
+use mrgnet::{Context, ContextOptions, Result};
 
 use crate::args::CompareArgs;
-use crate::common::{load_weights, metrics_line, session_of};
+use crate::common::{load_weights, metrics_line};
 
 /// `NAME=WEIGHTS`, or `WEIGHTS` named by its file stem: an existing file's path is never
 /// split, nor one whose part before the first `=` looks like a folder.
@@ -47,9 +48,12 @@ pub fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
         let k = ds.features_split(&w.meta, &a.trial, None)?;
         loaded.push((name, w, k));
     }
+    // One device for every model: each session holds its weights and buffers over a clone.
+    let ctx = Context::new(opts)?;
+    note!("{}", ctx.describe());
     let mut models = Vec::new();
     for (name, w, k) in loaded {
-        let s = session_of(opts, &w)?;
+        let s = Session::new(ctx.clone(), &w)?;
         let p = predict(&s, &ds.load_trial(&a.trial, k, &s.meta)?)?;
         match &p.metrics {
             Some(m) => say!("{name}: {} segments, {}", p.segments.len(), metrics_line(m)),
@@ -65,5 +69,10 @@ pub fn compare_cmd(opts: &ContextOptions, a: &CompareArgs) -> Result<()> {
     let png = comparison_png(&models, &desc, &shown)?;
     dir.write_all(&[(&file, png)])?;
     say!("wrote {shown}");
+    note!(
+        "{} models on {} device(s)",
+        a.models.len(),
+        mrgnet::gpu::context::devices_created()
+    );
     Ok(())
 }

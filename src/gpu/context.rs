@@ -218,8 +218,29 @@ impl CounterSnapshot {
     }
 }
 
-/// The device, its queue, and the caches that live as long as it does.
-pub struct Context {
+/// A device: a cheap, cloned handle. Sessions over clones of one context share its device, its
+/// queue, its pipeline cache and its counters (`compare`'s models, the web page's offline and
+/// live models), as a model server would hold one device for many models.
+#[derive(Clone)]
+pub struct Context(Arc<Device>);
+
+impl std::ops::Deref for Context {
+    type Target = Device;
+    fn deref(&self) -> &Device {
+        &self.0
+    }
+}
+
+/// Devices this process has created, for the checks that models share one.
+static DEVICES_CREATED: AtomicU64 = AtomicU64::new(0);
+
+/// How many devices (`Context::new`) this process has created.
+pub fn devices_created() -> u64 {
+    DEVICES_CREATED.load(Ordering::Relaxed)
+}
+
+/// What a [`Context`] holds: the device, its queue, and the caches that live as long as it does.
+pub struct Device {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub adapter: AdapterSummary,
@@ -395,7 +416,8 @@ impl Context {
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             sink.lock().unwrap().push(e.to_string());
         }));
-        Ok(Context {
+        DEVICES_CREATED.fetch_add(1, Ordering::Relaxed);
+        Ok(Context(Arc::new(Device {
             device,
             queue,
             adapter: summary,
@@ -409,7 +431,7 @@ impl Context {
             staging: Mutex::new(Vec::new()),
             uncaptured,
             unused: std::sync::OnceLock::new(),
-        })
+        })))
     }
 
     /// "Using adapter X (backend, type): reason; F kernels" for the log.

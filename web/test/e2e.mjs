@@ -181,6 +181,9 @@ try {
     check('own files replay live, every label as mrgnet predict gives it with the live model',
       !!lo.live && lo.live.trial === trial && lo.live.labels.length === nativeLiveOwn.samples.length && loSame === nativeLiveOwn.samples.length,
       lo.error || `${lo.live?.trial}: ${loSame}/${nativeLiveOwn.samples.length} of ${lo.live?.labels.length}`);
+    // The offline and the live model share the page's one device.
+    const devices = await page.evaluate(() => window.mrgnetLiveModel?.devices);
+    check('the offline and the live model share one device', devices === 1, `${devices} devices created`);
     const whole = lo.live?.result, shownSegs = await page.locator('#segments tbody tr').count();
     check('a whole live replay ends with mrgnet predict\'s segments and metrics, shown',
       !!whole && JSON.stringify(whole.segments) === JSON.stringify(nativeLiveOwn.segments) && Math.abs(whole.metrics.edit - nativeLiveOwn.metrics.edit) < 1e-9

@@ -47,7 +47,7 @@ pub fn max_input_mib() -> f64 {
     (max_input_bytes() >> 20) as f64
 }
 
-/// A session over `weights` (a training-tool safetensors file) on a device of its own. A model
+/// A session over `weights` (a training-tool safetensors file) on the page's device. A model
 /// that reads video frames is refused here, not at its first trial: the page gives features.
 async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
     check_len(name, weights.len()).map_err(js)?;
@@ -59,10 +59,24 @@ async fn new_session(name: &str, weights: &[u8]) -> Result<Session, JsError> {
              models video features. Run it with `mrgnet predict --frames DIR`"
         )));
     }
+    Session::new(device().await?, &w).map_err(js)
+}
+
+thread_local! {
+    /// The page's one device, shared by the offline and the live model.
+    static DEVICE: RefCell<Option<Context>> = const { RefCell::new(None) };
+}
+
+/// The page's device, created by the first model that loads.
+async fn device() -> Result<Context, JsError> {
+    if let Some(ctx) = DEVICE.with(|d| d.borrow().clone()) {
+        return Ok(ctx);
+    }
     let ctx = Context::new_async(&ContextOptions::default())
         .await
         .map_err(js)?;
-    Session::new(ctx, &w).map_err(js)
+    // Another load may have made one meanwhile: keep the first, so there is only ever one.
+    Ok(DEVICE.with(|d| d.borrow_mut().get_or_insert(ctx).clone()))
 }
 
 /// A trial from the page's files (each a name and its bytes), as `meta`'s model takes it, and
@@ -158,6 +172,7 @@ pub async fn load_weights(name: String, weights: Vec<u8>) -> Result<JsValue, JsE
     info["min_segment"] = session.meta.min_segment.into();
     info["speeds"] = serde_json::json!(session.meta.speeds);
     info["trained_on"] = serde_json::json!(session.meta.trained_on);
+    info["devices"] = mrgnet::gpu::context::devices_created().into();
     SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
     to_js(&info)
 }
@@ -246,6 +261,7 @@ pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue
     let stream = session.stream().map_err(js)?;
     let mut info = model_info(&session.meta);
     info["decision_delay"] = stream.decision_delay().into();
+    info["devices"] = mrgnet::gpu::context::devices_created().into();
     LIVE_SESSION.with(|s| *s.borrow_mut() = Some((Rc::new(session), name)));
     // A replay of the model before would hold its device until the next start.
     LIVE.with(|l| *l.borrow_mut() = None);
