@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use mrgnet::io::jigsaws::{gesture_names, Dataset};
 use mrgnet::io::outputs::{check_outputs, prepare_file, Read};
-use mrgnet::report::{comparison_png, predict, Compared};
 use mrgnet::model::Session;
+use mrgnet::report::{comparison_png, predict, Compared};
 use mrgnet::{Context, ContextOptions, Result};
 
 use crate::args::CompareArgs;
