@@ -222,6 +222,10 @@ fn a_second_run_into_a_folder_another_is_writing_is_refused() {
 }
 
 fn stream_stdin(input: &[u8]) -> (bool, String, String) {
+    stream_stdin_args(&[], input)
+}
+
+fn stream_stdin_args(extra: &[&str], input: &[u8]) -> (bool, String, String) {
     use std::io::Write;
     let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
         .args([
@@ -230,6 +234,7 @@ fn stream_stdin(input: &[u8]) -> (bool, String, String) {
             "--weights",
             s(&root().join(LIVE_WEIGHTS)),
         ])
+        .args(extra)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -399,4 +404,40 @@ fn a_failed_run_leaves_no_empty_output_folder() {
     );
     assert!(!d.exists(), "{} was left", d.display());
     std::fs::remove_dir_all(d.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_100_hz_logger_gives_the_labels_of_its_30_hz_replay() {
+    for bad in ["0", "-5", "inf", "1e9"] {
+        let (ok, _, stderr) = stream_stdin_args(&[&format!("--input-rate={bad}")], b"");
+        assert!(
+            !ok && stderr.contains("--input-rate must be a number of Hz"),
+            "{bad}: {stderr}"
+        );
+    }
+    refused(
+        &["stream", "--trial", "Suturing_C001", "--input-rate", "100"],
+        &["cannot be used with '--input-rate"],
+    );
+    if !has_data() {
+        return;
+    }
+    let k = data().join("Suturing/kinematics/AllGestures/Suturing_C001.txt.gz");
+    let text = mrgnet::io::read::read_text(&k).unwrap();
+    let rows: Vec<&str> = text.lines().take(600).collect();
+    let at_30 = rows.join("\n") + "\n";
+    // The same motion logged at 100 Hz: each line holds the 30 Hz row nearest its time.
+    let n = rows.len() * 100 / 30;
+    let at_100: String = (0..n)
+        .map(|i| rows[((i as f64 * 0.3).round() as usize).min(rows.len() - 1)].to_string() + "\n")
+        .collect();
+    let (ok, want, stderr) = stream_stdin(at_30.as_bytes());
+    assert!(ok, "{stderr}");
+    let (ok, got, stderr) = stream_stdin_args(&["--input-rate", "100"], at_100.as_bytes());
+    assert!(ok, "{stderr}");
+    assert!(want.lines().count() >= 190, "{want}");
+    assert_eq!(
+        got, want,
+        "a 100 Hz replay's labels differ from the 30 Hz one's"
+    );
 }

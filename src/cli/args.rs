@@ -218,6 +218,10 @@ pub struct StreamArgs {
     /// Replay as fast as the adapter goes.
     #[arg(long, conflicts_with = "stdin")]
     pub fast: bool,
+    /// The rate of the lines `--stdin` reads, in Hz (a dVRK logs at 100): each model sample takes
+    /// the line nearest its time. Default: the model's source rate (30 Hz for JIGSAWS).
+    #[arg(long, conflicts_with = "trial", value_name = "HZ")]
+    pub input_rate: Option<f64>,
     /// Also write predictions.csv, predictions.json, transcription.txt and ribbon.png here.
     #[arg(long, conflicts_with = "stdin")]
     pub out: Option<PathBuf>,

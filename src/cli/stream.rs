@@ -26,7 +26,7 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
         .transpose()?;
     let s = session(opts, &a.weights, "--weights")?;
     if a.stdin {
-        return stream_stdin(&s);
+        return stream_stdin(&s, a.input_rate);
     }
     let name = a
         .trial
@@ -122,9 +122,20 @@ fn sample_period(rate_hz: f64, speed: f64) -> Result<std::time::Duration> {
     }
 }
 
-/// Live frames from standard input, one JSON line per final label on standard output.
-fn stream_stdin(s: &Session) -> Result<()> {
+/// The input rates `--input-rate` takes: a logger of a few lines a second to one of 10 kHz.
+const MIN_INPUT_RATE_HZ: f64 = 0.1;
+const MAX_INPUT_RATE_HZ: f64 = 10_000.0;
+
+/// Live frames from standard input (lines at `input_rate` Hz, the model's source rate by
+/// default), one JSON line per final label on standard output.
+fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
     let meta = &s.meta;
+    let rate = input_rate.unwrap_or(meta.source_rate_hz);
+    if !(rate.is_finite() && (MIN_INPUT_RATE_HZ..=MAX_INPUT_RATE_HZ).contains(&rate)) {
+        return Err(Error::usage(format!(
+            "--input-rate must be a number of Hz from {MIN_INPUT_RATE_HZ} to {MAX_INPUT_RATE_HZ}, got {rate}"
+        )));
+    }
     if meta.model.variant.uses_video() && meta.model.input_mode == InputMode::Frames {
         return Err(Error::usage(format!(
             "{}: a frames-mode model takes images, and --stdin reads feature vectors; stream it \
@@ -137,8 +148,11 @@ fn stream_stdin(s: &Session) -> Result<()> {
     let stdout = std::io::stdout();
     let mut w = stdout.lock();
     note!(
-        "reading frames from standard input: {} numbers per line, one sample every {stride} lines",
-        mrgnet::io::live::columns(meta)
+        "reading frames from standard input: {} numbers per line at {rate} Hz, one sample every \
+         {:.3} lines (the model samples at {} Hz)",
+        mrgnet::io::live::columns(meta),
+        rate / meta.sample_rate_hz,
+        meta.sample_rate_hz
     );
     if st.decision_delay() > 0 {
         note!(
@@ -148,7 +162,12 @@ fn stream_stdin(s: &Session) -> Result<()> {
             st.decision_delay() + 1
         );
     }
-    let (mut frame, mut lines) = (0usize, 0usize);
+    // Line i (of those with numbers) is at i / rate; sample j, at j * stride / source rate,
+    // takes the line nearest it, the later of two as near. At the source rate that is every
+    // stride-th line.
+    let per_line = rate / meta.source_rate_hz * stride as f64;
+    let nearest_line = |j: usize| (j as f64 * per_line + 0.5).floor() as usize;
+    let (mut frame, mut lines, mut next) = (0usize, 0usize, 0usize);
     let (mut input, mut line) = (std::io::stdin().lock(), String::new());
     while mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line)? {
         lines += 1;
@@ -158,16 +177,16 @@ fn stream_stdin(s: &Session) -> Result<()> {
         let f = mrgnet::io::live::parse_line("stdin", lines, &line, meta)?;
         let this = frame;
         frame += 1;
-        if this % stride != 0 {
-            continue;
-        }
-        let sample = mrgnet::model::stream::Sample {
-            video: f.features.as_deref(),
-            left: f.arms.as_ref().map(|a| &a.0[..]),
-            right: f.arms.as_ref().map(|a| &a.1[..]),
-        };
-        for fin in st.push(s, &sample)? {
-            write_final(&mut w, meta, stride, &fin, st.samples() - 1)?;
+        while nearest_line(next) == this {
+            next += 1;
+            let sample = mrgnet::model::stream::Sample {
+                video: f.features.as_deref(),
+                left: f.arms.as_ref().map(|a| &a.0[..]),
+                right: f.arms.as_ref().map(|a| &a.1[..]),
+            };
+            for fin in st.push(s, &sample)? {
+                write_final(&mut w, meta, stride, &fin, st.samples() - 1)?;
+            }
         }
     }
     // A logger that died before its first frame must not look like a finished stream.
