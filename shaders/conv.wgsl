@@ -18,6 +18,27 @@
 @group(0) @binding(4) var<storage, read> residual: array<f32>;
 @group(0) @binding(5) var<storage, read_write> output: array<f32>;
 
+// Output `idx` (channel co) from this dispatch's partial sum: added to the earlier dispatches'
+// sum, then, in the last, the bias, the residual and the ReLU.
+fn finish(partial: f32, idx: u32, co: u32, kdim: u32) -> f32 {
+    var v = partial;
+    if (p.k_begin > 0u) {
+        v += output[idx];
+    }
+    if (p.k_end == kdim) {
+        if (HAS_BIAS) {
+            v += bias[co];
+        }
+        if (HAS_RESIDUAL) {
+            v += residual[idx];
+        }
+        if (RELU) {
+            v = max(v, 0.0);
+        }
+    }
+    return v;
+}
+
 var<workgroup> a_tile: array<f32, TK * TM>; // weights [k][co]
 var<workgroup> b_tile: array<f32, TK * TN>; // input patches [k][n]
 
@@ -93,22 +114,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
                 let b = gn / spatial;
                 let s = gn % spatial;
                 let idx = (b * p.cout + co) * spatial + s;
-                var v = acc[r * RN + c];
-                if (p.k_begin > 0u) {
-                    v += output[idx];
-                }
-                if (p.k_end == kdim) {
-                    if (HAS_BIAS) {
-                        v += bias[co];
-                    }
-                    if (HAS_RESIDUAL) {
-                        v += residual[idx];
-                    }
-                    if (RELU) {
-                        v = max(v, 0.0);
-                    }
-                }
-                output[idx] = v;
+                output[idx] = finish(acc[r * RN + c], idx, co, kdim);
             }
         }
     }
@@ -211,8 +217,7 @@ fn tap(base: u32, i: i32) -> f32 {
     return 0.0;
 }
 
-// Channel `co`'s 8 outputs from position `ox0` of batch row `b`, those inside it, with the
-// same epilogue as `main`.
+// Channel `co`'s 8 outputs from position `ox0` of batch row `b`, those inside it.
 fn put8(b: u32, co: u32, ox0: u32, lo: vec4<f32>, hi: vec4<f32>, kdim: u32) {
     if (co >= p.cout) {
         return;
@@ -221,22 +226,7 @@ fn put8(b: u32, co: u32, ox0: u32, lo: vec4<f32>, hi: vec4<f32>, kdim: u32) {
         let ox = ox0 + c;
         if (ox < p.ow) {
             let idx = (b * p.cout + co) * p.ow + ox;
-            var v = select(hi[c & 3u], lo[c & 3u], c < 4u);
-            if (p.k_begin > 0u) {
-                v += output[idx];
-            }
-            if (p.k_end == kdim) {
-                if (HAS_BIAS) {
-                    v += bias[co];
-                }
-                if (HAS_RESIDUAL) {
-                    v += residual[idx];
-                }
-                if (RELU) {
-                    v = max(v, 0.0);
-                }
-            }
-            output[idx] = v;
+            output[idx] = finish(select(hi[c & 3u], lo[c & 3u], c < 4u), idx, co, kdim);
         }
     }
 }
