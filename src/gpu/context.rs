@@ -50,10 +50,12 @@ impl KernelFamily {
     }
 
     /// The family an adapter wants: `Cpu` for a software adapter (its device type, or a
-    /// browser's SwiftShader, which may report none), else `Gpu`.
+    /// browser's SwiftShader, which may report another type but names itself), else `Gpu`.
     pub fn for_adapter(info: &wgpu::AdapterInfo) -> Self {
-        let software = info.device_type == wgpu::DeviceType::Cpu
-            || info.name.to_ascii_lowercase().contains("swiftshader");
+        let named = [&info.name, &info.driver, &info.driver_info]
+            .iter()
+            .any(|s| s.to_ascii_lowercase().contains("swiftshader"));
+        let software = info.device_type == wgpu::DeviceType::Cpu || named;
         if software {
             KernelFamily::Cpu
         } else {
