@@ -441,3 +441,26 @@ fn a_100_hz_logger_gives_the_labels_of_its_30_hz_replay() {
         "a 100 Hz replay's labels differ from the 30 Hz one's"
     );
 }
+
+#[test]
+fn a_kernel_family_that_does_not_exist_is_refused() {
+    let o = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+        .arg("info")
+        .env("MRGNET_KERNELS", "tpu")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && stderr.contains("MRGNET_KERNELS 'tpu': gpu or cpu"),
+        "{stderr}"
+    );
+    for family in ["gpu", "cpu"] {
+        let o = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+            .arg("info")
+            .env("MRGNET_KERNELS", family)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(stdout.contains(&format!("; {family} kernels")), "{stdout}");
+    }
+}
