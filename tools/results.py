@@ -1345,7 +1345,8 @@ unused true segments only, which inflates F1@10 and F1@25); the *records* column
 `python -m tools train ... --renew` makes them again where their weights reproduce them. Training
 is pinned to PyTorch's AVX2 kernels and one thread (`tools/pin.py`): a record trained again gives
 the same scores on any x86-64 CPU with AVX2, under the same torch (2.15.0, `tools/requirements.txt`).
-A record written from a tree with uncommitted changes to its code says so, and so does its row."""
+A record written from a tree with uncommitted changes to its code says so, and so does its row;
+a renewed record counts as committed code's, which trained it again and reproduced it."""
 
 
 def write(results: Path, out: Path, readme: Path | None = None) -> None:

@@ -45,9 +45,13 @@ def segment_means(recs: list[dict]) -> tuple[float, float] | None:
 
 
 def dirty(rec: dict) -> bool:
-    """Whether a record was written by code with uncommitted changes (training or scoring)."""
-    return any(str(rec.get(k) or "").endswith("-dirty") for k in ("commit", "scoring_commit")) or \
-        str((rec.get("renewed") or {}).get("commit", "")).endswith("-dirty")
+    """Whether a record was written by code with uncommitted changes (training or scoring). A
+    renewed record (`train --renew`) is judged by its renewal: committed code trained its runs
+    again where their weights were lost and reproduced its scores."""
+    renewed = rec.get("renewed")
+    if renewed:
+        return str(renewed.get("commit", "")).endswith("-dirty")
+    return any(str(rec.get(k) or "").endswith("-dirty") for k in ("commit", "scoring_commit"))
 
 
 def provenance(recs: list[dict]) -> dict:

@@ -491,6 +491,8 @@ def test_summary_json_and_the_page_mark_what_cannot_be_checked(tmp_path):
     checked = {"metrics": METRICS_VERSION, "predictions": {"Suturing_B001": {}}, "commit": "abc1234"}
     recs = [record("mrgnet", 0, k, 70.0 + k, 60.0, trials=trials) | checked for k in range(1, 9)]
     recs += [record("pure_kin", 0, k, 70.0, 60.0, trials=trials) | {"commit": "abc-dirty" if k == 1 else "abc"} for k in (1, 2)]
+    # Renewed by committed code, a record written from a dirty tree counts as committed code's.
+    recs += [record("pure_kin", 0, 3, 70.0, 60.0, trials=trials) | {"commit": "abc-dirty", "renewed": {"commit": "def"}}]
     recs += [record("mrgnet_zero_delay@smooth_cosine_lstmdrop_k9", 0, 1, 70.0, 60.0, trials=trials) | {"recipe": {"sample_stride": 1}}]
     recs += [record("mrgnet_causal@smooth_cosine_lstmdrop_k9", 0, 1, 70.0, 60.0, trials=trials) | {"recipe": {"sample_stride": 1}}]
     write_records(tmp_path / "results", recs)
@@ -514,7 +516,7 @@ def test_summary_json_and_the_page_mark_what_cannot_be_checked(tmp_path):
     line = next(ln for ln in text.splitlines() if ln.startswith("| `mrgnet` |"))
     assert line.endswith("| 5 of 5 | 74.2 / 60.0 / 50.0 | checkable |")
     kin = next(ln for ln in text.splitlines() if ln.startswith("| `pure_kin` |"))
-    assert kin.endswith("| no predictions kept; F1 by the old rule; 1 of 2 records from uncommitted code |")
+    assert kin.endswith("| no predictions kept; F1 by the old rule; 1 of 3 records from uncommitted code |")
     # The page is for a reader; the search log and per-fold tables are in the appendix.
     assert "## Per fold" not in text and "## Per fold" in results.appendix_path(out).read_text()
     assert "## The protocol" in text and "## How to reproduce each row" in text
