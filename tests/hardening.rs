@@ -464,3 +464,65 @@ fn a_kernel_family_that_does_not_exist_is_refused() {
         assert!(stdout.contains(&format!("; {family} kernels")), "{stdout}");
     }
 }
+
+#[test]
+fn a_bad_live_line_first_gives_the_labels_a_delayed_model_holds() {
+    use std::io::Write;
+    let w = root().join("tests/fixtures/features_mrgnet_causal.weights.safetensors");
+    let line = (0..76 + 128)
+        .map(|i| format!("0.{}", i % 10))
+        .collect::<Vec<_>>()
+        .join(" ");
+    // 10 frames (samples 0, 3, 6 and 9 of a 10 Hz model: half a group of 8), then a bad line.
+    let input = format!("{}x\n", format!("{line}\n").repeat(10));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+        .args(["stream", "--stdin", "--weights", s(&w)])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
+    let o = child.wait_with_output().unwrap();
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(!o.status.success() && err.contains("stdin:11"), "{err}");
+    assert_eq!(
+        out.lines().count(),
+        4,
+        "the held group's labels first:\n{out}"
+    );
+}
+
+#[test]
+fn a_live_stream_whose_reader_leaves_ends_cleanly() {
+    use std::io::Write;
+    let line = (0..76)
+        .map(|i| format!("0.{i}"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+        .args([
+            "stream",
+            "--stdin",
+            "--weights",
+            s(&root().join(LIVE_WEIGHTS)),
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let _ = child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(format!("{line}\n").repeat(300).as_bytes());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && !err.contains("panicked"), "{err}");
+    assert!(err.contains("standard output closed"), "{err}");
+}

@@ -36,7 +36,7 @@ exec 9> runs/queue.lock
 
 # A queue line's row: the line without its folds (a row of the page is a variant, recipe and
 # seeds over its folds).
-row_of() { sed -E 's/[[:space:]]+--splits[[:space:]]+[^[:space:]]+//g' <<< "$1"; }
+row_of() { sed -E 's/[[:space:]]+--splits([[:space:]]+|=)[^[:space:]]+//g' <<< "$1"; }
 
 # Commit results/ (records and queue) and nothing else, under the lock. Nothing staged: another
 # lane's commit took it. A commit that fails (another git command holding the index) leaves the
@@ -89,7 +89,8 @@ while true; do
     # after every line. A session that ends first leaves them in the tree, for its own commit.
     row=$(row_of "$line")
     # (set -f: no glob; find lists the claims.)
-    left=$(find "$dir" -maxdepth 1 -name 'running-*.txt' -exec cat {} + | cat "$dir/pending.txt" - | grep -v '^[[:space:]]*\(#.*\)\?$' | while IFS= read -r l; do row_of "$l"; done | grep -cxF -- "$row")
+    # (An echo between: a hand-edited queue may lack its last newline.)
+    left=$( { cat "$dir/pending.txt"; echo; find "$dir" -maxdepth 1 -name 'running-*.txt' -exec cat {} +; } | grep -v '^[[:space:]]*\(#.*\)\?$' | while IFS= read -r l; do row_of "$l"; done | grep -cxF -- "$row")
     if [ "$left" -eq 0 ]; then commit_results "$row finished"; fi
     flock -u 9
 done

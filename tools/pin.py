@@ -28,5 +28,6 @@ def settings() -> dict:
 
 
 def pinned(s: dict | None) -> bool:
-    """Whether a record's `cpu_pin` is the pin (AVX2 kernels, or a CPU without AVX-512)."""
-    return bool(s) and all(s.get(k) == v for k, v in PIN.items()) and s.get("capability") in ("AVX2", "DEFAULT")
+    """Whether a record's `cpu_pin` is the pin: the variables set, and torch on AVX2 kernels (a
+    CPU without AVX2 takes other kernels, which round differently)."""
+    return bool(s) and all(s.get(k) == v for k, v in PIN.items()) and s.get("capability") == "AVX2"

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import rows
-from .metrics import METRICS
+from .metrics import METRICS, METRICS_VERSION
 
 PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I and III)
     "mrgnet": (87.9, 89.3),
@@ -1138,10 +1138,13 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     means = {k: float(np.mean(list(fold_means(recs, k).values()))) for k in ("accuracy", "edit", "f1_50")}
     folds, seeds = len({r["split"] for r in recs}), by_seed(recs)
     checks, met = [], []
+    # F1 of records written before the standard rule is the old rule's: said where it counts.
+    old = sum(r.get("metrics") != METRICS_VERSION for r in recs)
+    old_rule = f"; by the old F1 rule in {old} of its {len(recs)} records" if old else ""
     for key, goal, label in (("accuracy", GOAL[0], "accuracy"), ("edit", GOAL[1], "edit"), ("f1_50", GOAL_F1, "F1@50")):
         margin = means[key] - goal
         met.append(margin >= 0)
-        checks.append(f"{label} {means[key]:.2f} ({'meets' if margin >= 0 else 'misses'} ≥ {goal:.0f} by {abs(margin):.2f})")
+        checks.append(f"{label} {means[key]:.2f} ({'meets' if margin >= 0 else 'misses'} ≥ {goal:.0f} by {abs(margin):.2f}{old_rule if key == 'f1_50' else ''})")
     seg = segment_means(recs)
     # A row whose records do not count segments cannot be said to meet that part.
     met.append(seg is not None and abs(seg[0] / seg[1] - 1) <= GOAL_SEGMENTS)
@@ -1297,8 +1300,8 @@ def headline(runs: dict[str, list[dict]], recipe: str | None, zd_recipe: str | N
         seg = segment_means(recs)
         out.append(f"| {label} | {size} | {cells} | {f'{seg[0]:.1f} ({seg[1]:.1f})' if seg else '—'} | {paper_s} |")
     if marked:
-        out += ["", "† F1 by the project's old rule, which inflates it: these records were written before records kept their "
-                "predictions, so it cannot be scored again by the standard rule until the row is renewed (`--renew`, docs/results.md)."]
+        out += ["", "† F1 by the project's old rule in some or all of the row's records, written before records kept their "
+                "predictions: they cannot be scored again by the standard rule until they are renewed (`--renew`, docs/results.md)."]
     return out
 
 
@@ -1346,7 +1349,7 @@ unused true segments only, which inflates F1@10 and F1@25); the *records* column
 is pinned to PyTorch's AVX2 kernels and one thread (`tools/pin.py`): a record trained again gives
 the same scores on any x86-64 CPU with AVX2, under the same torch (2.15.0, `tools/requirements.txt`).
 A record written from a tree with uncommitted changes to its code says so, and so does its row;
-a renewed record counts as committed code's, which trained it again and reproduced it."""
+a record renewed with its runs trained again counts as committed code's, which reproduced it."""
 
 
 def write(results: Path, out: Path, readme: Path | None = None) -> None:

@@ -45,13 +45,17 @@ def segment_means(recs: list[dict]) -> tuple[float, float] | None:
 
 
 def dirty(rec: dict) -> bool:
-    """Whether a record was written by code with uncommitted changes (training or scoring). A
-    renewed record (`train --renew`) is judged by its renewal: committed code trained its runs
-    again where their weights were lost and reproduced its scores."""
+    """Whether a record was written by code with uncommitted changes (training or scoring), or
+    names no commit. A record renewed (`train --renew`) with its runs trained again is judged by
+    its renewal alone: committed code trained it again and reproduced its scores. Renewals that
+    predate the `retrained` field (2026-12-24) all trained again (runs/ held no weights)."""
+    named = lambda c: str(c or "")  # noqa: E731
+    own = any(named(rec.get(k)).endswith("-dirty") or named(rec.get(k)) == "unknown" for k in ("commit", "scoring_commit"))
     renewed = rec.get("renewed")
     if renewed:
-        return str(renewed.get("commit", "")).endswith("-dirty")
-    return any(str(rec.get(k) or "").endswith("-dirty") for k in ("commit", "scoring_commit"))
+        again = named(renewed.get("commit")).endswith("-dirty")
+        return again if renewed.get("retrained", True) else (again or own)
+    return own
 
 
 def provenance(recs: list[dict]) -> dict:

@@ -437,6 +437,8 @@ def refuse_dirty() -> None:
     """Before any training: a record must name committed code (the page marks rows with
     records written otherwise, `--allow-dirty`)."""
     commit = tool_commit()
+    if commit == "unknown" and not ALLOW_DIRTY:
+        raise ValueError("the tool's commit cannot be read (no git, or not a checkout): a record must name its code; pass --allow-dirty to write it anyway (the page then marks the row)")
     if commit.endswith("-dirty") and not ALLOW_DIRTY:
         raise ValueError(f"the tree has uncommitted changes to tracked code ({commit}): commit them first, so that the record names its code, or pass --allow-dirty (the page then marks the row)")
 
@@ -454,17 +456,19 @@ def needs_renewal(out: Path) -> bool:
     return RENEW and out.exists() and "predictions" not in json.loads(out.read_text())
 
 
-def renewed(old: dict, new: dict) -> dict | None:
+def renewed(old: dict, new: dict, retrained: bool) -> dict | None:
     """`old` with the scores, predictions and pin of `new` (scored again from weights of the
-    same run), if `new` reproduces every `REPRODUCED` metric of every trial of `old`; the F1
+    same run, `retrained` where they were trained again rather than kept), if `new` reproduces
+    every `REPRODUCED` metric that every trial of `old` has, accuracy and edit at least; the F1
     values `old` had are kept under `renewed`. None if not reproduced."""
-    same = set(old["trials"]) == set(new["trials"]) and all(
-        abs(new["trials"][n][k] - m[k]) < 1e-9 for n, m in old["trials"].items() for k in REPRODUCED if k in m)
+    compared = [k for k in REPRODUCED if all(k in m for m in old["trials"].values())]
+    same = bool(old["trials"]) and {"accuracy", "edit"} <= set(compared) and set(old["trials"]) == set(new["trials"]) and all(
+        abs(new["trials"][n][k] - m[k]) < 1e-9 for n, m in old["trials"].items() for k in compared)
     if not same:
         return None
     before = {n: {k: m[k] for k in ("f1_10", "f1_25", "f1_50") if k in m} for n, m in old["trials"].items()}
     return old | {k: new[k] for k in ("metrics", "trials", "mean", "predictions")} | {
-        "renewed": {"commit": tool_commit(), "cpu_pin": new.get("cpu_pin") or pin.settings(), "reproduces": [k for k in REPRODUCED], "f1_before": before}}
+        "renewed": {"commit": tool_commit(), "cpu_pin": new.get("cpu_pin") or pin.settings(), "retrained": retrained, "reproduces": compared, "f1_before": before}}
 
 
 def set_threads(n: int) -> None:
@@ -563,11 +567,14 @@ def train_and_score(cfg: ModelConfig, train, scored, norm, seed: int, device, re
     } | scored_fields(labels, scored, vocab)
 
 
-def same_scores(fresh: dict, recorded: dict) -> bool:
-    """Whether scores made again (`score`'s, per trial) are a record's: the same trials, and every
-    metric the record has the same."""
+def same_scores(fresh: dict, record: dict) -> bool:
+    """Whether scores made again (`score`'s, per trial) are `record`'s: the same trials, and every
+    metric the record has the same; F1 only where the record scored it by the current rule (an
+    older record's F1 follows another)."""
+    recorded = record["trials"]
+    skip = () if record.get("metrics") == METRICS_VERSION else ("f1_10", "f1_25", "f1_50")
     return set(fresh) == set(recorded) and all(
-        abs(fresh[n][k] - v) < 1e-9 for n, m in recorded.items() for k, v in m.items() if k in fresh[n])
+        abs(fresh[n][k] - v) < 1e-9 for n, m in recorded.items() for k, v in m.items() if k in fresh[n] and k not in skip)
 
 
 def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print) -> int:
@@ -596,7 +603,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
         fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
-        if not same_scores(fresh, rec["trials"]):
+        if not same_scores(fresh, rec):
             log(f"  {f}: {weights} does not reproduce the record's scores; left as it is")
             continue
         for n, m in rec["trials"].items():
@@ -657,7 +664,9 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             record = json.loads(out.read_text())
         else:
             record = fields | scored_from_twin(recipe, twin, twin_records, twin_weights, test, device, seed, prior)
-            record = keep_or_renew(out, record, log)
+            # Its runs were trained again where every member's renewal says so.
+            retrained = all((r.get("renewed") or {}).get("retrained", False) for r in twin_records)
+            record = keep_or_renew(out, record, log, retrained)
         if own_file:
             loaded = [export.load(w) for w in twin_weights]
             cfg = loaded[0][1]
@@ -692,7 +701,8 @@ def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, rec
         if weights.exists() and out.exists() and not needs_renewal(out):
             log(f"    {weights}: trained by another process while this one waited")
             return json.loads(out.read_text()), False
-        if weights.exists() and needs_renewal(out):
+        retrained = not (weights.exists() and needs_renewal(out))
+        if not retrained:
             # Kept weights of a record to renew: scored, not trained again.
             model = export.load(weights)[0].to(device)
             run = {"cpu_pin": pin.settings()} | scored_fields(labelled(model, scored, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment), scored, vocab)
@@ -701,22 +711,23 @@ def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, rec
             export.save(model, weights, vocab, norm, provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment)
             checkpoint.unlink(missing_ok=True)
         if out.exists():
-            return keep_or_renew(out, fields | run, log), False
+            return keep_or_renew(out, fields | run, log, retrained), False
         record = fields | run
         write_record(out, record)
         return record, True
 
 
-def keep_or_renew(out: Path, record: dict, log) -> dict:
+def keep_or_renew(out: Path, record: dict, log, retrained: bool) -> dict:
     """Write `record` to `out`, or where `out` holds a record to renew (`needs_renewal`), that
-    one renewed from it; one that `record` does not reproduce is left as it is, and said so."""
+    one renewed from it (`retrained`: whether its runs were trained again, not kept); one that
+    `record` does not reproduce is left as it is, and said so."""
     if not out.exists():
         write_record(out, record)
         return record
     old = json.loads(out.read_text())
     if not needs_renewal(out):
         return old
-    new = renewed(old, record)
+    new = renewed(old, record, retrained)
     if new is None:
         log(f"    {out}: scored again, it does not reproduce the record's {', '.join(REPRODUCED)}; left as it is")
         return old
@@ -824,7 +835,7 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
         model.to(device)
         norm = weights_norm(model, cfg)
         as_twin = score(model, trials, norm, device, twin.sample_stride, twin.upsample, twin.min_segment)
-        reproduces.append(same_scores(as_twin, rec["trials"]))
+        reproduces.append(same_scores(as_twin, rec))
         models.append(model)
     if recipe.prior_adjust:
         models = adjust_priors(models, prior, recipe.prior_adjust)

@@ -169,12 +169,31 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
     let nearest_line = |j: usize| (j as f64 * per_line + 0.5).floor() as usize;
     let (mut frame, mut lines, mut next) = (0usize, 0usize, 0usize);
     let (mut input, mut line) = (std::io::stdin().lock(), String::new());
-    while mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line)? {
+    // A bad line ends the input: the labels a delayed model still holds are given as at the
+    // end of input, then the error. A reader that closed standard output ends the stream.
+    let mut failed = None;
+    loop {
+        let got = mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line).and_then(
+            |more| {
+                if !more || line.trim().is_empty() {
+                    return Ok(more.then_some(None));
+                }
+                mrgnet::io::live::parse_line("stdin", lines + 1, &line, meta).map(|f| Some(Some(f)))
+            },
+        );
+        let f = match got {
+            Ok(None) => break,
+            Ok(Some(None)) => {
+                lines += 1;
+                continue;
+            }
+            Ok(Some(Some(f))) => f,
+            Err(e) => {
+                failed = Some(e);
+                break;
+            }
+        };
         lines += 1;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f = mrgnet::io::live::parse_line("stdin", lines, &line, meta)?;
         let this = frame;
         frame += 1;
         while nearest_line(next) == this {
@@ -185,12 +204,18 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
                 right: f.arms.as_ref().map(|a| &a.1[..]),
             };
             for fin in st.push(s, &sample)? {
-                write_final(&mut w, meta, stride, &fin, st.samples() - 1)?;
+                if !write_final(&mut w, meta, stride, &fin, st.samples() - 1)? {
+                    note!("standard output closed: the stream ends after {frame} frames");
+                    return Ok(());
+                }
             }
         }
     }
     // A logger that died before its first frame must not look like a finished stream.
     if frame == 0 {
+        if let Some(e) = failed {
+            return Err(e);
+        }
         let read = match lines {
             0 => "no lines".to_string(),
             n => format!("{n} lines, all blank"),
@@ -203,7 +228,12 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
     // A delayed model's last, partial group.
     let last = st.samples().saturating_sub(1);
     for fin in st.finish(s)? {
-        write_final(&mut w, meta, stride, &fin, last)?;
+        if !write_final(&mut w, meta, stride, &fin, last)? {
+            return Ok(());
+        }
+    }
+    if let Some(e) = failed {
+        return Err(e);
     }
     note!("end of input: {} frames, {} samples", frame, st.samples());
     Ok(())
@@ -211,14 +241,14 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
 
 /// One final label as a JSON line, flushed at once: a live reader sees it as it is made.
 /// `newest` is the last sample pushed when it became final; `delay` says how many samples
-/// later than its own that was.
+/// later than its own that was. `false` where the reader has closed standard output.
 fn write_final(
     w: &mut impl Write,
     meta: &mrgnet::config::WeightsMeta,
     stride: usize,
     fin: &mrgnet::model::stream::Final,
     newest: usize,
-) -> Result<()> {
+) -> Result<bool> {
     let v = serde_json::json!({
         "sample": fin.sample,
         "delay": newest - fin.sample,
@@ -228,7 +258,9 @@ fn write_final(
         "label": fin.label,
         "probs": fin.probs,
     });
-    writeln!(w, "{v}")
-        .and_then(|_| w.flush())
-        .map_err(|e| Error::io("stdout", "write", &e))
+    match writeln!(w, "{v}").and_then(|_| w.flush()) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(false),
+        Err(e) => Err(Error::io("stdout", "write", &e)),
+    }
 }

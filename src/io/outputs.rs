@@ -37,32 +37,43 @@ fn temporary(path: &Path) -> PathBuf {
 impl OutputDir {
     /// Create `path` if needed, check a file can be written there, and lock it: a second run
     /// into the same folder is refused while this one holds it, so that the folder never holds
-    /// one run's files beside another's. A folder this run created is removed again if it is
-    /// dropped before anything was written (a run that failed leaves no empty folder).
+    /// one run's files beside another's. The folder, where this run created it (not the
+    /// parents it needed), is removed again if it is dropped before anything was written (a run
+    /// that failed leaves no empty output folder).
     pub fn prepare(path: &Path) -> Result<OutputDir> {
         let mut dir = Self::unlocked(path)?;
         let lock_path = path.join(LOCK_FILE);
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&lock_path)
-            .map_err(|e| Error::io(lock_path.display(), "create the lock file", &e))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                return Err(Error::usage(format!(
-                    "{}: another mrgnet run is writing its files in this folder; wait for it to \
-                     end, or give another output folder",
-                    path.display()
-                )))
+        // A run that gave the folder up unlinks its lock file: a lock taken on that file after
+        // it went is no lock, so take the one at the path until they are the same file.
+        for _ in 0..8 {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&lock_path)
+                .map_err(|e| Error::io(lock_path.display(), "create the lock file", &e))?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    return Err(Error::usage(format!(
+                        "{}: another mrgnet run is writing its files in this folder; wait for \
+                         it to end, or give another output folder",
+                        path.display()
+                    )))
+                }
+                Err(std::fs::TryLockError::Error(e)) => {
+                    return Err(Error::io(lock_path.display(), "lock", &e))
+                }
             }
-            Err(std::fs::TryLockError::Error(e)) => {
-                return Err(Error::io(lock_path.display(), "lock", &e))
+            if still_at(&file, &lock_path) {
+                dir.lock = Some(file);
+                return Ok(dir);
             }
         }
-        dir.lock = Some(file);
-        Ok(dir)
+        Err(Error::usage(format!(
+            "{}: its lock file keeps being replaced; another mrgnet run is taking this folder",
+            path.display()
+        )))
     }
 
     /// Created and checked writable, not locked: the folder of a single file, which
@@ -148,13 +159,32 @@ impl OutputDir {
 impl Drop for OutputDir {
     fn drop(&mut self) {
         if self.created && !self.written.get() {
-            if self.lock.take().is_some() {
+            // Unlinked while still held, so that no other run locks it in between; one that
+            // opened it before finds it gone (`still_at`) and takes a new one.
+            if self.lock.is_some() {
                 let _ = std::fs::remove_file(self.path.join(LOCK_FILE));
             }
+            self.lock = None;
             // Only an empty folder goes: remove_dir refuses any other.
             let _ = std::fs::remove_dir(&self.path);
         }
     }
+}
+
+/// Whether the open `file` is still the file at `path` (not unlinked, not replaced).
+#[cfg(unix)]
+fn still_at(file: &std::fs::File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (file.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+/// Elsewhere a file that is open cannot be unlinked, so it is still there.
+#[cfg(not(unix))]
+fn still_at(_: &std::fs::File, path: &Path) -> bool {
+    path.exists()
 }
 
 /// What a run reads, for [`check_outputs`]: a file, or a folder all of whose files are inputs.

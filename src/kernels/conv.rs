@@ -208,7 +208,11 @@ fn run(
     }
     // The software adapters' family takes the 1-D convolutions (the ED-TCNs'); ResNet-18's
     // 2-D ones keep the tiled kernel.
-    let cpu = rec.ctx().kernels == KernelFamily::Cpu && g.h == 1 && g.kh == 1 && g.out[0] == 1;
+    let cpu = rec.ctx().kernels == KernelFamily::Cpu
+        && g.h == 1
+        && g.kh == 1
+        && g.pad[0] == 0
+        && g.out[0] == 1;
     let entry = if cpu { "conv1d_cpu" } else { "main" };
     let spec = gemm_tile::apply(KernelSpec::<ConvParams>::new(&CONV, entry, BINDINGS))
         .with_bool("HAS_BIAS", bias.is_some())

@@ -32,7 +32,6 @@ pub fn ctx() -> &'static Context {
     })
 }
 
-/// An output tensor filled with NaN, so any element the kernel does not write fails the test.
 /// A device of each kernel family (`KernelFamily`), on the adapter `ctx` takes: the families'
 /// kernels are tested against the same references on the same shapes.
 pub fn families() -> [&'static Context; 2] {
@@ -49,6 +48,7 @@ pub fn families() -> [&'static Context; 2] {
     })
 }
 
+/// An output tensor filled with NaN, so any element the kernel does not write fails the test.
 pub fn poisoned(name: &str, shape: &[usize]) -> Tensor {
     ctx().filled(name, shape, f32::NAN).unwrap()
 }

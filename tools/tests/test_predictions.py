@@ -173,6 +173,7 @@ def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatc
     assert trained == [0, 0] and weights.exists()
     assert new["predictions"] == first["predictions"] and new["trials"] == first["trials"] and new["metrics"] == METRICS_VERSION
     assert all(v["f1_10"] == 1.5 for v in new["renewed"]["f1_before"].values())
+    assert new["renewed"]["retrained"] and new["renewed"]["reproduces"] == ["accuracy", "edit", "segments", "true_segments"]
     assert json.loads(out.read_text()) == new and new["train_seconds"] == first["train_seconds"]
     # Renewed once is done: no third run.
     tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
@@ -185,3 +186,7 @@ def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatc
     tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=logs.append)
     assert json.loads(out.read_text()) == bad and trained == [0, 0]
     assert any("does not reproduce" in line for line in logs)
+    # One the kept weights do reproduce is renewed from them, and says it was not trained again.
+    out.write_text(json.dumps(old))
+    kept = tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    assert trained == [0, 0] and kept["renewed"]["retrained"] is False and kept["predictions"] == first["predictions"]

@@ -493,6 +493,8 @@ def test_summary_json_and_the_page_mark_what_cannot_be_checked(tmp_path):
     recs += [record("pure_kin", 0, k, 70.0, 60.0, trials=trials) | {"commit": "abc-dirty" if k == 1 else "abc"} for k in (1, 2)]
     # Renewed by committed code, a record written from a dirty tree counts as committed code's.
     recs += [record("pure_kin", 0, 3, 70.0, 60.0, trials=trials) | {"commit": "abc-dirty", "renewed": {"commit": "def"}}]
+    # Renewed from kept weights, it stays the dirty code's.
+    recs += [record("pure_kin", 0, 4, 70.0, 60.0, trials=trials) | {"commit": "abc-dirty", "renewed": {"commit": "def", "retrained": False}}]
     recs += [record("mrgnet_zero_delay@smooth_cosine_lstmdrop_k9", 0, 1, 70.0, 60.0, trials=trials) | {"recipe": {"sample_stride": 1}}]
     recs += [record("mrgnet_causal@smooth_cosine_lstmdrop_k9", 0, 1, 70.0, 60.0, trials=trials) | {"recipe": {"sample_stride": 1}}]
     write_records(tmp_path / "results", recs)
@@ -509,14 +511,14 @@ def test_summary_json_and_the_page_mark_what_cannot_be_checked(tmp_path):
     # The clean folds alone: 1, 3, 4, 6, 7 (71, 73, 74, 76, 77).
     assert m["clean"]["count"] == 5 and m["clean"]["accuracy"] == 74.2 and m["clean"]["folds"] == [1, 3, 4, 6, 7]
     assert m["f1_rule"] == "standard" and m["with_predictions"] == 8 and m["from_uncommitted_code"] == 0
-    assert rows["pure_kin"]["inputs"] == "kinematics" and rows["pure_kin"]["f1_rule"] == "old" and rows["pure_kin"]["from_uncommitted_code"] == 1
+    assert rows["pure_kin"]["inputs"] == "kinematics" and rows["pure_kin"]["f1_rule"] == "old" and rows["pure_kin"]["from_uncommitted_code"] == 2
     assert rows["mrgnet_zero_delay@smooth_cosine_lstmdrop_k9"]["delay_s"] == 0.0 and rows["mrgnet_causal@smooth_cosine_lstmdrop_k9"]["delay_s"] == 0.7
     assert rows["mrgnet_causal@smooth_cosine_lstmdrop_k9"]["online"]
     text = out.read_text()
     line = next(ln for ln in text.splitlines() if ln.startswith("| `mrgnet` |"))
     assert line.endswith("| 5 of 5 | 74.2 / 60.0 / 50.0 | checkable |")
     kin = next(ln for ln in text.splitlines() if ln.startswith("| `pure_kin` |"))
-    assert kin.endswith("| no predictions kept; F1 by the old rule; 1 of 3 records from uncommitted code |")
+    assert kin.endswith("| no predictions kept; F1 by the old rule; 2 of 4 records from uncommitted code |")
     # The page is for a reader; the search log and per-fold tables are in the appendix.
     assert "## Per fold" not in text and "## Per fold" in results.appendix_path(out).read_text()
     assert "## The protocol" in text and "## How to reproduce each row" in text
