@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import rows
+from .rows import TEST_USER, base_variant, fold_means
 from .metrics import METRICS, METRICS_VERSION
 
 PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I and III)
@@ -19,7 +20,6 @@ PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I 
     "tcn_kv_nosplit": (None, None),
 }
 # LOUO split k leaves out the k-th user.
-TEST_USER = dict(enumerate("BCDEFGHI", 1))
 # Table order: the paper's model first, then the ablations in the order they are run.
 ORDER = ("mrgnet", "pure_kin", "pure_vis", "tcn_kv", "tcn_kv_nosplit", "gcn_kv")
 ABLATIONS = ORDER[1:]
@@ -192,11 +192,6 @@ def load(results: Path) -> dict[str, list[dict]]:
     return out
 
 
-def base_variant(name: str) -> str:
-    """`mrgnet_causal@smooth_cosine` -> `mrgnet`."""
-    return name.split("@")[0].replace("_causal", "").replace("_zero_delay", "")
-
-
 def order_key(name: str):
     base = base_variant(name)
     return (ORDER.index(base) if base in ORDER else len(ORDER), name)
@@ -208,12 +203,6 @@ def by_seed(recs: list[dict]) -> dict[int, list[dict]]:
     for r in recs:
         out.setdefault(r["seed"], []).append(r)
     return out
-
-
-def fold_means(recs: list[dict], key: str) -> dict[int, float]:
-    """A metric per fold, averaged over the seeds run on it."""
-    folds = sorted({r["split"] for r in recs})
-    return {f: float(np.mean([r["mean"][key] for r in recs if r["split"] == f])) for f in folds}
 
 
 def matched(runs: dict[str, list[dict]], name: str, other: str) -> tuple[list[dict], list[dict]]:
