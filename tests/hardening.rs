@@ -226,14 +226,13 @@ fn stream_stdin(input: &[u8]) -> (bool, String, String) {
 }
 
 fn stream_stdin_args(extra: &[&str], input: &[u8]) -> (bool, String, String) {
+    stream_stdin_with(&root().join(LIVE_WEIGHTS), extra, input)
+}
+
+fn stream_stdin_with(weights: &Path, extra: &[&str], input: &[u8]) -> (bool, String, String) {
     use std::io::Write;
     let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-        .args([
-            "stream",
-            "--stdin",
-            "--weights",
-            s(&root().join(LIVE_WEIGHTS)),
-        ])
+        .args(["stream", "--stdin", "--weights", s(weights)])
         .args(extra)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -467,7 +466,6 @@ fn a_kernel_family_that_does_not_exist_is_refused() {
 
 #[test]
 fn a_bad_live_line_first_gives_the_labels_a_delayed_model_holds() {
-    use std::io::Write;
     let w = root().join("tests/fixtures/features_mrgnet_causal.weights.safetensors");
     let line = (0..76 + 128)
         .map(|i| format!("0.{}", i % 10))
@@ -475,20 +473,8 @@ fn a_bad_live_line_first_gives_the_labels_a_delayed_model_holds() {
         .join(" ");
     // 10 frames (samples 0, 3, 6 and 9 of a 10 Hz model: half a group of 8), then a bad line.
     let input = format!("{}x\n", format!("{line}\n").repeat(10));
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-        .args(["stream", "--stdin", "--weights", s(&w)])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
-    let o = child.wait_with_output().unwrap();
-    let (out, err) = (
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr),
-    );
-    assert!(!o.status.success() && err.contains("stdin:11"), "{err}");
+    let (ok, out, err) = stream_stdin_with(&w, &[], input.as_bytes());
+    assert!(!ok && err.contains("stdin:11"), "{err}");
     assert_eq!(
         out.lines().count(),
         4,

@@ -16,18 +16,7 @@ pub fn stdout(args: Arguments, newline: bool) {
     if CLOSED.load(Ordering::Relaxed) {
         return;
     }
-    let mut out = std::io::stdout().lock();
-    let r = out
-        .write_fmt(args)
-        .and_then(|_| {
-            if newline {
-                out.write_all(b"\n")
-            } else {
-                Ok(())
-            }
-        })
-        .and_then(|_| out.flush());
-    if let Err(e) = r {
+    if let Err(e) = write(&mut std::io::stdout().lock(), args, newline) {
         CLOSED.store(true, Ordering::Relaxed);
         if e.kind() != std::io::ErrorKind::BrokenPipe {
             FAILED
@@ -39,17 +28,15 @@ pub fn stdout(args: Arguments, newline: bool) {
 }
 
 pub fn stderr(args: Arguments, newline: bool) {
-    let mut err = std::io::stderr().lock();
-    let _ = err
-        .write_fmt(args)
-        .and_then(|_| {
-            if newline {
-                err.write_all(b"\n")
-            } else {
-                Ok(())
-            }
-        })
-        .and_then(|_| err.flush());
+    let _ = write(&mut std::io::stderr().lock(), args, newline);
+}
+
+fn write(w: &mut impl Write, args: Arguments, newline: bool) -> std::io::Result<()> {
+    w.write_fmt(args)?;
+    if newline {
+        w.write_all(b"\n")?;
+    }
+    w.flush()
 }
 
 /// A write to standard output that failed for another reason than its reader leaving.

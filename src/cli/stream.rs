@@ -173,27 +173,24 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
     // end of input, then the error. A reader that closed standard output ends the stream.
     let mut failed = None;
     loop {
-        let got = mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line).and_then(
-            |more| {
-                if !more || line.trim().is_empty() {
-                    return Ok(more.then_some(None));
-                }
-                mrgnet::io::live::parse_line("stdin", lines + 1, &line, meta).map(|f| Some(Some(f)))
-            },
-        );
-        let f = match got {
-            Ok(None) => break,
-            Ok(Some(None)) => {
-                lines += 1;
-                continue;
+        match mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line) {
+            Ok(true) => lines += 1,
+            Ok(false) => break,
+            Err(e) => {
+                failed = Some(e);
+                break;
             }
-            Ok(Some(Some(f))) => f,
+        }
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f = match mrgnet::io::live::parse_line("stdin", lines, &line, meta) {
+            Ok(f) => f,
             Err(e) => {
                 failed = Some(e);
                 break;
             }
         };
-        lines += 1;
         let this = frame;
         frame += 1;
         while nearest_line(next) == this {
