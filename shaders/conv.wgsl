@@ -120,22 +120,28 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     }
 }
 
-// conv1d_cpu: the family for software adapters (src/kernels/mod.rs, `KernelFamily::Cpu`), for
-// 1-D convolutions (H = 1, KH = 1): no workgroup memory, no barriers; each invocation computes
-// 8 output channels x 8 consecutive positions of one batch row in 16 named vec4 accumulators,
-// walking k as (input channel, tap) with counters, so that nothing is divided per element and
-// neighbouring positions read neighbouring inputs. An 8 x 8 workgroup covers 64 channels x 64
-// positions; the grid's x is batch x the row's blocks of 64 positions.
-@compute @workgroup_size(8, 8)
-fn conv1d_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let kdim = p.cin * p.kw;
-    let blocks = (p.ow + 63u) / 64u;
-    let b = wid.x / blocks;
-    let ox0 = (wid.x % blocks) * 64u + lid.x * 8u;
-    let co0 = wid.y * 64u + lid.y * 8u;
+// conv_cpu: the family for software adapters (src/kernels/mod.rs, `KernelFamily::Cpu`): no
+// workgroup memory, no barriers. A software adapter runs each invocation as one SIMD lane and
+// pays for every load per lane, so each invocation computes 16 output channels x 16 consecutive
+// positions of one output row, in 16 named 4 x 4 blocks (m<channels><positions>): per k, 16
+// weights and 16 inputs feed 256 multiply-adds. k walks (input channel, kernel row, tap) with
+// counters, so nothing is divided per element; inside the input row the 16 inputs are read
+// without the padding checks. On lavapipe the 1-D case ran 1.4-1.6x an 8 x 8 block (whose 16
+// loads fed 64 multiply-adds), and 8 x 16 or 16 x 8 between the two. A 2 x 8 workgroup covers
+// 32 channels x 128 positions; the grid's x is the output rows (batch x OH) x each row's blocks.
+@compute @workgroup_size(8, 2)
+fn conv_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let kdim = p.cin * p.kh * p.kw;
+    let blocks = (p.ow + 127u) / 128u;
+    let row = wid.x / blocks;
+    let b = row / p.oh;
+    let oy = row % p.oh;
+    let ox0 = (wid.x % blocks) * 128u + lid.x * 16u;
+    let co0 = wid.y * 32u + lid.y * 16u;
     if (co0 >= p.cout || ox0 >= p.ow || b >= p.batch) {
         return;
     }
+    // Rows past the last channel read the last one's weights; their outputs are not stored.
     let lc = p.cout - 1u;
     let w0 = min(co0 + 0u, lc) * kdim;
     let w1 = min(co0 + 1u, lc) * kdim;
@@ -145,68 +151,74 @@ fn conv1d_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
     let w5 = min(co0 + 5u, lc) * kdim;
     let w6 = min(co0 + 6u, lc) * kdim;
     let w7 = min(co0 + 7u, lc) * kdim;
-    var a0l = vec4<f32>(0.0);
-    var a0h = vec4<f32>(0.0);
-    var a1l = vec4<f32>(0.0);
-    var a1h = vec4<f32>(0.0);
-    var a2l = vec4<f32>(0.0);
-    var a2h = vec4<f32>(0.0);
-    var a3l = vec4<f32>(0.0);
-    var a3h = vec4<f32>(0.0);
-    var a4l = vec4<f32>(0.0);
-    var a4h = vec4<f32>(0.0);
-    var a5l = vec4<f32>(0.0);
-    var a5h = vec4<f32>(0.0);
-    var a6l = vec4<f32>(0.0);
-    var a6h = vec4<f32>(0.0);
-    var a7l = vec4<f32>(0.0);
-    var a7h = vec4<f32>(0.0);
+    let w8 = min(co0 + 8u, lc) * kdim;
+    let w9 = min(co0 + 9u, lc) * kdim;
+    let w10 = min(co0 + 10u, lc) * kdim;
+    let w11 = min(co0 + 11u, lc) * kdim;
+    let w12 = min(co0 + 12u, lc) * kdim;
+    let w13 = min(co0 + 13u, lc) * kdim;
+    let w14 = min(co0 + 14u, lc) * kdim;
+    let w15 = min(co0 + 15u, lc) * kdim;
+    var m00 = mat4x4<f32>(); var m01 = mat4x4<f32>(); var m02 = mat4x4<f32>(); var m03 = mat4x4<f32>();
+    var m10 = mat4x4<f32>(); var m11 = mat4x4<f32>(); var m12 = mat4x4<f32>(); var m13 = mat4x4<f32>();
+    var m20 = mat4x4<f32>(); var m21 = mat4x4<f32>(); var m22 = mat4x4<f32>(); var m23 = mat4x4<f32>();
+    var m30 = mat4x4<f32>(); var m31 = mat4x4<f32>(); var m32 = mat4x4<f32>(); var m33 = mat4x4<f32>();
     let s = i32(p.sw);
-    var ci = p.k_begin / p.kw;
+    let khw = p.kh * p.kw;
+    var ci = p.k_begin / khw;
+    var ky = (p.k_begin % khw) / p.kw;
     var kx = p.k_begin % p.kw;
     for (var k = p.k_begin; k < p.k_end; k++) {
-        let base = (b * p.cin + ci) * p.w;
+        let iy = i32(oy * p.sh + ky * p.dh) - i32(p.ph);
+        let base = ((b * p.cin + ci) * p.h + u32(max(iy, 0))) * p.w;
         let i0 = i32(ox0 * p.sw + kx * p.dw) - i32(p.pw);
-        let lo = vec4<f32>(tap(base, i0), tap(base, i0 + s), tap(base, i0 + 2 * s), tap(base, i0 + 3 * s));
-        let hi = vec4<f32>(tap(base, i0 + 4 * s), tap(base, i0 + 5 * s), tap(base, i0 + 6 * s), tap(base, i0 + 7 * s));
-        let v0 = vec4<f32>(weight[w0 + k]);
-        a0l = fma(v0, lo, a0l);
-        a0h = fma(v0, hi, a0h);
-        let v1 = vec4<f32>(weight[w1 + k]);
-        a1l = fma(v1, lo, a1l);
-        a1h = fma(v1, hi, a1h);
-        let v2 = vec4<f32>(weight[w2 + k]);
-        a2l = fma(v2, lo, a2l);
-        a2h = fma(v2, hi, a2h);
-        let v3 = vec4<f32>(weight[w3 + k]);
-        a3l = fma(v3, lo, a3l);
-        a3h = fma(v3, hi, a3h);
-        let v4 = vec4<f32>(weight[w4 + k]);
-        a4l = fma(v4, lo, a4l);
-        a4h = fma(v4, hi, a4h);
-        let v5 = vec4<f32>(weight[w5 + k]);
-        a5l = fma(v5, lo, a5l);
-        a5h = fma(v5, hi, a5h);
-        let v6 = vec4<f32>(weight[w6 + k]);
-        a6l = fma(v6, lo, a6l);
-        a6h = fma(v6, hi, a6h);
-        let v7 = vec4<f32>(weight[w7 + k]);
-        a7l = fma(v7, lo, a7l);
-        a7h = fma(v7, hi, a7h);
+        var x0 = vec4<f32>(0.0);
+        var x1 = vec4<f32>(0.0);
+        var x2 = vec4<f32>(0.0);
+        var x3 = vec4<f32>(0.0);
+        if (iy < 0 || iy >= i32(p.h)) {
+            // A padding row: its inputs stay zero.
+        } else if (i0 >= 0 && i0 + 15 * s < i32(p.w)) {
+            let u = base + u32(i0);
+            let us = p.sw;
+            x0 = vec4<f32>(input[u], input[u + us], input[u + 2u * us], input[u + 3u * us]);
+            x1 = vec4<f32>(input[u + 4u * us], input[u + 5u * us], input[u + 6u * us], input[u + 7u * us]);
+            x2 = vec4<f32>(input[u + 8u * us], input[u + 9u * us], input[u + 10u * us], input[u + 11u * us]);
+            x3 = vec4<f32>(input[u + 12u * us], input[u + 13u * us], input[u + 14u * us], input[u + 15u * us]);
+        } else {
+            x0 = vec4<f32>(tap(base, i0), tap(base, i0 + s), tap(base, i0 + 2 * s), tap(base, i0 + 3 * s));
+            x1 = vec4<f32>(tap(base, i0 + 4 * s), tap(base, i0 + 5 * s), tap(base, i0 + 6 * s), tap(base, i0 + 7 * s));
+            x2 = vec4<f32>(tap(base, i0 + 8 * s), tap(base, i0 + 9 * s), tap(base, i0 + 10 * s), tap(base, i0 + 11 * s));
+            x3 = vec4<f32>(tap(base, i0 + 12 * s), tap(base, i0 + 13 * s), tap(base, i0 + 14 * s), tap(base, i0 + 15 * s));
+        }
+        let v0 = vec4<f32>(weight[w0 + k], weight[w1 + k], weight[w2 + k], weight[w3 + k]);
+        let v1 = vec4<f32>(weight[w4 + k], weight[w5 + k], weight[w6 + k], weight[w7 + k]);
+        let v2 = vec4<f32>(weight[w8 + k], weight[w9 + k], weight[w10 + k], weight[w11 + k]);
+        let v3 = vec4<f32>(weight[w12 + k], weight[w13 + k], weight[w14 + k], weight[w15 + k]);
+        m00 = outer_add(m00, v0, x0); m01 = outer_add(m01, v0, x1); m02 = outer_add(m02, v0, x2); m03 = outer_add(m03, v0, x3);
+        m10 = outer_add(m10, v1, x0); m11 = outer_add(m11, v1, x1); m12 = outer_add(m12, v1, x2); m13 = outer_add(m13, v1, x3);
+        m20 = outer_add(m20, v2, x0); m21 = outer_add(m21, v2, x1); m22 = outer_add(m22, v2, x2); m23 = outer_add(m23, v2, x3);
+        m30 = outer_add(m30, v3, x0); m31 = outer_add(m31, v3, x1); m32 = outer_add(m32, v3, x2); m33 = outer_add(m33, v3, x3);
         kx += 1u;
         if (kx == p.kw) {
             kx = 0u;
-            ci += 1u;
+            ky += 1u;
+            if (ky == p.kh) {
+                ky = 0u;
+                ci += 1u;
+            }
         }
     }
-    put8(b, co0 + 0u, ox0, a0l, a0h, kdim);
-    put8(b, co0 + 1u, ox0, a1l, a1h, kdim);
-    put8(b, co0 + 2u, ox0, a2l, a2h, kdim);
-    put8(b, co0 + 3u, ox0, a3l, a3h, kdim);
-    put8(b, co0 + 4u, ox0, a4l, a4h, kdim);
-    put8(b, co0 + 5u, ox0, a5l, a5h, kdim);
-    put8(b, co0 + 6u, ox0, a6l, a6h, kdim);
-    put8(b, co0 + 7u, ox0, a7l, a7h, kdim);
+    let o = b * p.oh + oy;
+    put4x4(o, co0, ox0, m00); put4x4(o, co0, ox0 + 4u, m01); put4x4(o, co0, ox0 + 8u, m02); put4x4(o, co0, ox0 + 12u, m03);
+    put4x4(o, co0 + 4u, ox0, m10); put4x4(o, co0 + 4u, ox0 + 4u, m11); put4x4(o, co0 + 4u, ox0 + 8u, m12); put4x4(o, co0 + 4u, ox0 + 12u, m13);
+    put4x4(o, co0 + 8u, ox0, m20); put4x4(o, co0 + 8u, ox0 + 4u, m21); put4x4(o, co0 + 8u, ox0 + 8u, m22); put4x4(o, co0 + 8u, ox0 + 12u, m23);
+    put4x4(o, co0 + 12u, ox0, m30); put4x4(o, co0 + 12u, ox0 + 4u, m31); put4x4(o, co0 + 12u, ox0 + 8u, m32); put4x4(o, co0 + 12u, ox0 + 12u, m33);
+}
+
+// m + the outer product of channels `v` and positions `x`: column j holds position j.
+fn outer_add(m: mat4x4<f32>, v: vec4<f32>, x: vec4<f32>) -> mat4x4<f32> {
+    return mat4x4<f32>(fma(v, vec4<f32>(x.x), m[0]), fma(v, vec4<f32>(x.y), m[1]), fma(v, vec4<f32>(x.z), m[2]), fma(v, vec4<f32>(x.w), m[3]));
 }
 
 // Input row `base`'s value at position `i`, zero outside it (the padding).
@@ -217,16 +229,20 @@ fn tap(base: u32, i: i32) -> f32 {
     return 0.0;
 }
 
-// Channel `co`'s 8 outputs from position `ox0` of batch row `b`, those inside it.
-fn put8(b: u32, co: u32, ox0: u32, lo: vec4<f32>, hi: vec4<f32>, kdim: u32) {
-    if (co >= p.cout) {
-        return;
-    }
-    for (var c = 0u; c < 8u; c++) {
-        let ox = ox0 + c;
-        if (ox < p.ow) {
-            let idx = (b * p.cout + co) * p.ow + ox;
-            output[idx] = finish(select(hi[c & 3u], lo[c & 3u], c < 4u), idx, co, kdim);
+// The block of channels co0.. x positions ox0.. of output row `o` (batch x OH + oy), those
+// inside the output.
+fn put4x4(o: u32, co0: u32, ox0: u32, m: mat4x4<f32>) {
+    let kdim = p.cin * p.kh * p.kw;
+    let b = o / p.oh;
+    let oy = o % p.oh;
+    for (var j = 0u; j < 4u; j++) {
+        let ox = ox0 + j;
+        for (var r = 0u; r < 4u; r++) {
+            let co = co0 + r;
+            if (co < p.cout && ox < p.ow) {
+                let idx = ((b * p.cout + co) * p.oh + oy) * p.ow + ox;
+                output[idx] = finish(m[j][r], idx, co, kdim);
+            }
         }
     }
 }

@@ -103,6 +103,7 @@ fn linear_and_matmul_on(c: &'static mrgnet::Context) {
 }
 
 fn check_conv2d(
+    c: &'static mrgnet::Context,
     rng: &mut Rng,
     input: [usize; 4],
     cout: usize,
@@ -120,13 +121,13 @@ fn check_conv2d(
     let res = rng.vec(out_len);
     let want = reference::conv(&g, &x, &w, Some(&b), residual.then_some(&res[..]), relu);
     let (tx, tw, tb, tr) = (
-        upload("x", &g.input_shape(), &x),
-        upload("w", &g.weight_shape(), &w),
-        upload("b", &[cout], &b),
-        upload("res", &g.output_shape(), &res),
+        c.upload("x", &g.input_shape(), &x).unwrap(),
+        c.upload("w", &g.weight_shape(), &w).unwrap(),
+        c.upload("b", &[cout], &b).unwrap(),
+        c.upload("res", &g.output_shape(), &res).unwrap(),
     );
-    let out = poisoned("y", &g.output_shape());
-    let mut rec = Recorder::new(ctx());
+    let out = c.filled("y", &g.output_shape(), f32::NAN).unwrap();
+    let mut rec = Recorder::new(c);
     conv::conv2d(
         &mut rec,
         &g,
@@ -139,7 +140,10 @@ fn check_conv2d(
     )
     .unwrap();
     assert_close(
-        &format!("conv2d {input:?} -> {cout} k{k}/{stride} pad {pad}"),
+        &format!(
+            "{}: conv2d {input:?} -> {cout} k{k}/{stride} pad {pad}",
+            c.kernels.name()
+        ),
         &read_all(rec, &[&out])[0],
         &want,
         TOL,
@@ -148,21 +152,27 @@ fn check_conv2d(
 
 #[test]
 fn conv2d_resnet_shapes_match_reference() {
-    let mut rng = Rng::new(2);
-    check_conv2d(&mut rng, [3, 3, 33, 31], 8, 7, 2, 3, false, true); // stem, batch 3, odd sizes
-    check_conv2d(&mut rng, [1, 16, 9, 9], 16, 3, 1, 1, true, true); // basic block, fused residual
-    check_conv2d(&mut rng, [2, 16, 15, 17], 70, 3, 2, 1, false, true); // stride 2 on odd sizes
-    check_conv2d(&mut rng, [3, 16, 15, 17], 32, 1, 2, 0, false, false); // 1x1/2 downsample
-    check_conv2d(&mut rng, [1, 13, 1, 1], 5, 1, 1, 0, false, false); // a single pixel
-                                                                     // K = 1,100 x 3 x 3 over 2 dispatches: the residual and ReLU once, after the last.
-    check_conv2d(&mut rng, [1, 1100, 4, 5], 6, 3, 1, 1, true, true);
+    for c in families() {
+        let mut rng = Rng::new(2);
+        check_conv2d(c, &mut rng, [3, 3, 33, 31], 8, 7, 2, 3, false, true); // stem, batch 3, odd sizes
+        check_conv2d(c, &mut rng, [1, 16, 9, 9], 16, 3, 1, 1, true, true); // basic block, fused residual
+        check_conv2d(c, &mut rng, [2, 16, 15, 17], 70, 3, 2, 1, false, true); // stride 2 on odd sizes
+        check_conv2d(c, &mut rng, [3, 16, 15, 17], 32, 1, 2, 0, false, false); // 1x1/2 downsample
+        check_conv2d(c, &mut rng, [1, 13, 1, 1], 5, 1, 1, 0, false, false); // a single pixel
+                                                                            // K = 1,100 x 3 x 3 over 2 dispatches: the residual and ReLU once, after the last.
+        check_conv2d(c, &mut rng, [1, 1100, 4, 5], 6, 3, 1, 1, true, true);
+        // Rows wider than a block of 128 positions, with padding on both sides.
+        check_conv2d(c, &mut rng, [1, 5, 3, 150], 20, 3, 1, 1, false, false);
+    }
 }
 
 #[test]
 fn conv2d_full_size_stem_matches_reference() {
     // The one full-size check: ResNet-18's 7x7/2 stem on a 224x224 frame.
-    let mut rng = Rng::new(3);
-    check_conv2d(&mut rng, [1, 3, 224, 224], 64, 7, 2, 3, false, true);
+    for c in families() {
+        let mut rng = Rng::new(3);
+        check_conv2d(c, &mut rng, [1, 3, 224, 224], 64, 7, 2, 3, false, true);
+    }
 }
 
 #[test]

@@ -284,4 +284,8 @@ pub struct StageArgs {
     pub trial: String,
     #[arg(long, default_value_t = 3)]
     pub runs: usize,
+    /// After the timed runs, one more with every dispatch submitted and timed alone: the time
+    /// per kernel goes into the JSON (`profile`) and a table to stderr. Serialised, so slower.
+    #[arg(long)]
+    pub profile: bool,
 }

@@ -2,6 +2,8 @@
 
 use std::time::Instant;
 
+use mrgnet::bench::StageRun;
+use mrgnet::gpu::KernelTime;
 use mrgnet::io::jigsaws::Dataset;
 use mrgnet::model::{Inputs, Video};
 use mrgnet::report::{predict, quantile};
@@ -89,13 +91,22 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
         }
     };
     let mut rng = mrgnet::rng::Rng::new(3);
-    let run = match a.stage.as_str() {
+    let profile = a.profile;
+    let timed = |f: &mut dyn FnMut() -> Result<()>| -> Result<(StageRun, Vec<KernelTime>)> {
+        let run = mrgnet::bench::time_stage(s.ctx(), a.runs, &mut *f)?;
+        if !profile {
+            return Ok((run, Vec::new()));
+        }
+        s.ctx().start_profile();
+        let done = f();
+        let kernels = s.ctx().take_profile();
+        done.map(|()| (run, kernels))
+    };
+    let (run, kernels) = match a.stage.as_str() {
         "resnet" => {
             within_cap(batch, 3 * cfg.image_size * cfg.image_size)?;
             let frames = rng.vec(batch * 3 * cfg.image_size * cfg.image_size);
-            mrgnet::bench::time_stage(s.ctx(), a.runs, || {
-                s.frame_features(&frames, batch).map(|_| ())
-            })?
+            timed(&mut || s.frame_features(&frames, batch).map(|_| ()))?
         }
         "temporal" => {
             within_cap(t, cfg.feature_dim + 2 * cfg.arm_dim)?;
@@ -125,14 +136,12 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
                 speeds: runs,
                 ..random(t)
             };
-            mrgnet::bench::time_stage(s.ctx(), a.runs, || s.run(&x).map(|_| ()))?
+            timed(&mut || s.run(&x).map(|_| ()))?
         }
         "trial" => {
             let ds = Dataset::open(&a.data.data, &a.data.task)?;
             let k = ds.features_split(&s.meta, trial, None)?;
-            mrgnet::bench::time_stage(s.ctx(), a.runs, || {
-                predict(&s, &ds.load_trial(trial, k, &s.meta)?).map(|_| ())
-            })?
+            timed(&mut || predict(&s, &ds.load_trial(trial, k, &s.meta)?).map(|_| ()))?
         }
         other => {
             return Err(Error::usage(format!(
@@ -141,6 +150,13 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
         }
     };
     let c = run.counters;
+    if profile {
+        profile_table(&kernels);
+    }
+    let profile_json: Vec<_> = kernels
+        .iter()
+        .map(|k| serde_json::json!({"kernel": k.kernel, "dispatches": k.dispatches, "ms": k.ms, "gflops": k.gflops()}))
+        .collect();
     let v = serde_json::json!({
         "stage": a.stage, "batch": batch, "t": t, "trial": trial,
         "adapter": s.ctx().adapter.label(),
@@ -151,8 +167,36 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
             "flops_necessary": c.flops, "flops_executed": c.flops_executed, "peak_gpu_bytes": c.peak_bytes,
         },
     });
+    let mut v = v;
+    if profile {
+        v["profile"] = serde_json::Value::Array(profile_json);
+    }
     say!("{v}");
     Ok(())
+}
+
+/// The profiled run's kernels, slowest first, with their share of its dispatch time.
+fn profile_table(kernels: &[KernelTime]) {
+    let total: f64 = kernels.iter().map(|k| k.ms).sum();
+    note!("profiled run: {total:.1} ms in dispatches, each submitted alone");
+    note!(
+        "{:<28} {:>10} {:>10} {:>7} {:>9}",
+        "kernel",
+        "dispatches",
+        "ms",
+        "share",
+        "GFLOP/s"
+    );
+    for k in kernels {
+        note!(
+            "{:<28} {:>10} {:>10.2} {:>6.1}% {:>9.3}",
+            k.kernel,
+            k.dispatches,
+            k.ms,
+            100.0 * k.ms / total.max(1e-9),
+            k.gflops()
+        );
+    }
 }
 
 pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {

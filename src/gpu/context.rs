@@ -264,6 +264,8 @@ pub struct Device {
     /// Bound in place of an optional input a specialisation does not read (no bias, no
     /// residual, no initial state): layouts stay fixed per kernel.
     pub(crate) unused: std::sync::OnceLock<crate::gpu::Tensor>,
+    /// Per-kernel times while profiling (`Context::start_profile`).
+    pub(crate) profile: crate::gpu::profile::Profile,
 }
 
 fn rank(t: wgpu::DeviceType) -> u8 {
@@ -433,6 +435,7 @@ impl Context {
             staging: Mutex::new(Vec::new()),
             uncaptured,
             unused: std::sync::OnceLock::new(),
+            profile: Default::default(),
         })))
     }
 

@@ -138,6 +138,8 @@ pub struct Kernel {
     pub(crate) layout: wgpu::BindGroupLayout,
     /// Distinguishes kernels in the bind group cache.
     pub(crate) id: u64,
+    /// `shader::entry`, for profiles.
+    pub(crate) name: String,
 }
 
 impl Context {
@@ -218,6 +220,7 @@ impl Context {
             pipeline,
             layout: bgl,
             id: crate::gpu::tensor::next_id(),
+            name: format!("{}::{}", spec.shader.name, spec.entry),
         });
         // Another thread may have compiled the same spec meanwhile; keep the first.
         let mut cache = self.pipelines.lock().unwrap();

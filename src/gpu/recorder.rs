@@ -65,6 +65,8 @@ enum Op {
         buffers: Vec<(u32, Tensor)>,
         slot: u32,
         grid: [u32; 3],
+        /// Necessary FLOPs, for profiles.
+        flops: u64,
     },
     Copy {
         src: Tensor,
@@ -163,6 +165,7 @@ impl<'a> Recorder<'a> {
             buffers,
             slot,
             grid,
+            flops: work.necessary,
         });
         let c = &self.ctx.counters;
         Counters::add(&c.dispatches, 1);
@@ -262,27 +265,69 @@ impl<'a> Recorder<'a> {
         bg
     }
 
+    /// The parameters written, and the bind group cache purged of dead entries and of older
+    /// arenas' ones: what encoding needs. The arena's lock is held until the submit.
+    fn prepare(
+        &self,
+    ) -> (
+        (wgpu::Buffer, u64),
+        MutexGuard<'a, UniformArena>,
+        MutexGuard<'a, BindGroupCache>,
+    ) {
+        let (buffer, generation, guard) = self.write_params();
+        let mut cache = self.ctx.bind_groups.lock().unwrap();
+        cache.entries.retain(|key, (_, alive)| {
+            key[1] == generation && alive.iter().all(|w| w.strong_count() > 0)
+        });
+        ((buffer, generation), guard, cache)
+    }
+
     /// Everything recorded, in one encoder: one compute pass per run of dispatches between
     /// copies. Returns the arena's lock, to hold until the submit.
     fn encode(&self, encoder: &mut wgpu::CommandEncoder) -> MutexGuard<'a, UniformArena> {
-        let ctx = self.ctx;
-        let (buffer, generation, guard) = self.write_params();
-        let arena = (buffer, generation);
-        let mut cache = ctx.bind_groups.lock().unwrap();
-        cache.entries.retain(|key, (_, alive)| {
-            key[1] == arena.1 && alive.iter().all(|w| w.strong_count() > 0)
-        });
-        let slot_bytes = slot_size(ctx);
-        let mut pass: Option<wgpu::ComputePass<'_>> = None;
+        let (arena, guard, mut cache) = self.prepare();
+        self.encode_ops(encoder, &self.ops, &arena, &mut cache);
+        guard
+    }
+
+    /// While the context profiles: every op in its own submit, each dispatch timed to the end
+    /// of its work. Returns the arena's lock, for the submit of what follows (the read-back).
+    #[cfg(not(target_arch = "wasm32"))]
+    fn run_profiled(&self) -> Result<MutexGuard<'a, UniformArena>> {
+        let (arena, guard, mut cache) = self.prepare();
         for op in &self.ops {
+            let mut encoder = self.new_encoder();
+            self.encode_ops(&mut encoder, std::slice::from_ref(op), &arena, &mut cache);
+            let start = std::time::Instant::now();
+            submit_then(self.ctx, encoder, || ())?;
+            if let Op::Dispatch { kernel, flops, .. } = op {
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                self.ctx.profile.add(&kernel.name, ms, *flops);
+            }
+        }
+        Ok(guard)
+    }
+
+    /// `ops` into `encoder`: one compute pass per run of dispatches between copies.
+    fn encode_ops(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        ops: &[Op],
+        arena: &(wgpu::Buffer, u64),
+        cache: &mut BindGroupCache,
+    ) {
+        let slot_bytes = slot_size(self.ctx);
+        let mut pass: Option<wgpu::ComputePass<'_>> = None;
+        for op in ops {
             match op {
                 Op::Dispatch {
                     kernel,
                     buffers,
                     slot,
                     grid,
+                    ..
                 } => {
-                    let bg = self.bind_group(&mut cache, kernel, &arena, buffers);
+                    let bg = self.bind_group(cache, kernel, arena, buffers);
                     let p = pass.get_or_insert_with(|| {
                         encoder
                             .begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -312,7 +357,6 @@ impl<'a> Recorder<'a> {
             }
         }
         drop(pass);
-        guard
     }
 
     fn new_encoder(&self) -> wgpu::CommandEncoder {
@@ -326,8 +370,21 @@ impl<'a> Recorder<'a> {
     /// Submit without reading anything back.
     pub fn submit(self) -> Result<()> {
         let mut encoder = self.new_encoder();
-        let arena = self.encode(&mut encoder);
+        let arena = self.encode_or_profile(&mut encoder)?;
         submit_encoder(self.ctx, encoder, arena)
+    }
+
+    /// Everything recorded into `encoder`, or, while the context profiles, run op by op
+    /// before it (the encoder is then left for what follows).
+    fn encode_or_profile(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<MutexGuard<'a, UniformArena>> {
+        #[cfg(not(target_arch = "wasm32"))]
+        if self.ctx.profile.on() {
+            return self.run_profiled();
+        }
+        Ok(self.encode(encoder))
     }
 
     /// Submit and read `outputs` back as raw 32-bit words in f32 (u32 tensors: use `to_bits`).
@@ -351,7 +408,7 @@ impl<'a> Recorder<'a> {
         }
         let staging = take_staging(ctx, total.max(4));
         let mut encoder = self.new_encoder();
-        let arena = self.encode(&mut encoder);
+        let arena = self.encode_or_profile(&mut encoder)?;
         let mut offset = 0;
         for t in outputs {
             encoder.copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
@@ -408,10 +465,15 @@ fn submit_encoder(
     encoder: wgpu::CommandEncoder,
     arena: MutexGuard<'_, UniformArena>,
 ) -> Result<()> {
+    submit_then(ctx, encoder, || drop(arena))
+}
+
+/// Submit `encoder`, run `queued` once it is queued, then wait for the device (native).
+fn submit_then(ctx: &Context, encoder: wgpu::CommandEncoder, queued: impl FnOnce()) -> Result<()> {
     #[cfg(not(target_arch = "wasm32"))]
     let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
     ctx.queue.submit([encoder.finish()]);
-    drop(arena);
+    queued();
     Counters::add(&ctx.counters.submits, 1);
     #[cfg(not(target_arch = "wasm32"))]
     {

@@ -2,9 +2,10 @@
 //! stride, padding, dilation; fused bias, residual add and ReLU) and 1-D over time for the
 //! TCNs ('same' or causal padding), which is the 2-D kernel with H = 1.
 
-use super::{cpu_block, dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
+use super::{dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
 use crate::error::{Error, Result};
 use crate::gpu::context::KernelFamily;
+use crate::gpu::recorder::Work;
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
@@ -15,6 +16,15 @@ crate::kernel_params! {
         batch, cin, h, w, cout, oh, ow, kh, kw, sh, sw, ph, pw, dh, dw, k_begin, k_end,
     }
 }
+
+/// `conv_cpu`: outputs per invocation along each side (channels, positions), and what a
+/// 8 x 2 workgroup covers.
+const CPU_BLOCK: usize = 16;
+const CPU_CHANNELS: usize = 2 * CPU_BLOCK;
+const CPU_POSITIONS: usize = 8 * CPU_BLOCK;
+/// K per `conv_cpu` dispatch: one loop iteration per k, less a margin for the 16 stores of
+/// 4 x 4 outputs.
+const CPU_K_PER_DISPATCH: usize = super::ITERATIONS_PER_DISPATCH - 512;
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -206,25 +216,19 @@ fn run(
             ));
         }
     }
-    // The software adapters' family takes the 1-D convolutions (the ED-TCNs'); ResNet-18's
-    // 2-D ones keep the tiled kernel.
-    let cpu = rec.ctx().kernels == KernelFamily::Cpu
-        && g.h == 1
-        && g.kh == 1
-        && g.pad[0] == 0
-        && g.out[0] == 1;
-    let entry = if cpu { "conv1d_cpu" } else { "main" };
+    // The software adapters' family takes every convolution.
+    let cpu = rec.ctx().kernels == KernelFamily::Cpu;
+    let entry = if cpu { "conv_cpu" } else { "main" };
     let spec = gemm_tile::apply(KernelSpec::<ConvParams>::new(&CONV, entry, BINDINGS))
         .with_bool("HAS_BIAS", bias.is_some())
         .with_bool("HAS_RESIDUAL", residual.is_some())
         .with_bool("RELU", relu);
     let columns = g.batch * g.out[0] * g.out[1];
-    let block = cpu_block::BLOCK as u64;
     let grid = if cpu {
-        // Blocks of 64 positions within each batch row, so that a block never spans two.
+        // Blocks of positions within each output row, so that a block never spans two.
         [
-            dim(op, g.batch * (g.out[1] as u64).div_ceil(block) as usize)?,
-            dim(op, (g.cout as u64).div_ceil(block) as usize)?,
+            dim(op, g.batch * g.out[0] * g.out[1].div_ceil(CPU_POSITIONS))?,
+            dim(op, g.cout.div_ceil(CPU_CHANNELS))?,
             1,
         ]
     } else {
@@ -235,7 +239,7 @@ fn run(
         ]
     };
     let per = if cpu {
-        cpu_block::K_PER_DISPATCH
+        CPU_K_PER_DISPATCH
     } else {
         gemm_tile::K_PER_DISPATCH
     };
@@ -252,11 +256,13 @@ fn run(
         params.k_begin = dim(op, begin)?;
         params.k_end = dim(op, end)?;
         let work = if cpu {
-            // Blocks of 8 positions within each batch row.
-            let mut w = cpu_block::work(g.cout, g.out[1], end - begin);
-            w.necessary *= g.batch as u64;
-            w.executed *= g.batch as u64;
-            w
+            // Whole 16 x 16 blocks within each output row.
+            let up = |v: usize| v.div_ceil(CPU_BLOCK) * CPU_BLOCK;
+            let rows = g.batch * g.out[0];
+            Work {
+                necessary: 2 * (rows * g.cout * g.out[1] * (end - begin)) as u64,
+                executed: 2 * (rows * up(g.cout) * up(g.out[1]) * (end - begin)) as u64,
+            }
         } else {
             gemm_tile::work(g.cout, columns, end - begin)
         };

@@ -125,15 +125,12 @@ pub(crate) mod gemm_tile {
 }
 
 /// The register-blocked family for software adapters (`KernelFamily::Cpu`): `main_cpu` in
-/// matmul.wgsl and `conv1d_cpu` in conv.wgsl. Each invocation computes an 8 x 8 block of
-/// outputs in named registers, an 8 x 8 workgroup the same 64 x 64 block as a GPU tile, so the
-/// grid is the same; one loop iteration per k.
+/// matmul.wgsl computes an 8 x 8 block of outputs per invocation in named registers, an 8 x 8
+/// workgroup the same 64 x 64 block as a GPU tile, so the grid is the same; one loop iteration
+/// per k. (`conv_cpu` blocks 16 x 16, see src/kernels/conv.rs.)
 pub(crate) mod cpu_block {
     /// Outputs per invocation along each side.
     pub const B: u64 = 8;
-    /// Outputs per workgroup along each side: the GPU tile's, so the grids agree.
-    pub const BLOCK: u32 = super::gemm_tile::TM;
-
     /// K per dispatch: one loop iteration per k, less a margin for the 8 rows of 8 stores.
     pub const K_PER_DISPATCH: usize = super::ITERATIONS_PER_DISPATCH - 128;
 
