@@ -533,6 +533,7 @@ fn average_matches_reference() {
 
 #[allow(clippy::type_complexity)]
 fn run_lstm(
+    c: &'static mrgnet::Context,
     t: usize,
     b: usize,
     i: usize,
@@ -541,19 +542,24 @@ fn run_lstm(
     w: (&[f32], &[f32], &[f32], &[f32]),
     init: Option<(&[f32], &[f32])>,
 ) -> Vec<Vec<f32>> {
-    let lw = LstmWeights::upload(ctx(), "lstm", i, h, w.0, w.1, w.2, w.3).unwrap();
-    let init_t = init.map(|(h0, c0)| (upload("h0", &[b, h], h0), upload("c0", &[b, h], c0)));
+    let lw = LstmWeights::upload(c, "lstm", i, h, w.0, w.1, w.2, w.3).unwrap();
+    let init_t = init.map(|(h0, c0)| {
+        (
+            c.upload("h0", &[b, h], h0).unwrap(),
+            c.upload("c0", &[b, h], c0).unwrap(),
+        )
+    });
     let (gates, y, hn, cn) = (
-        poisoned("gates", &[t, b, 4 * h]),
-        poisoned("y", &[t, b, h]),
-        poisoned("hn", &[b, h]),
-        poisoned("cn", &[b, h]),
+        c.filled("gates", &[t, b, 4 * h], f32::NAN).unwrap(),
+        c.filled("y", &[t, b, h], f32::NAN).unwrap(),
+        c.filled("hn", &[b, h], f32::NAN).unwrap(),
+        c.filled("cn", &[b, h], f32::NAN).unwrap(),
     );
-    let mut rec = Recorder::new(ctx());
+    let mut rec = Recorder::new(c);
     lstm::lstm(
         &mut rec,
         &lw,
-        &upload("x", &[t, b, i], x),
+        &c.upload("x", &[t, b, i], x).unwrap(),
         init_t.as_ref().map(|(a, c)| (a, c)),
         &gates,
         &y,
@@ -568,7 +574,8 @@ fn run_lstm(
 fn lstm_matches_reference() {
     let mut rng = Rng::new(8);
     // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3 with a given state, odd H, and
-    // T = 1100, which spans several recurrent dispatches (steps_per_dispatch(64) = 227), and
+    // T = 1100, which spans several recurrent dispatches (steps_per_dispatch(64) = 227; 102 on
+    // the software adapters' main_cpu, for H a multiple of 4), and
     // H = 512 over 200 steps: 8 gate rows a thread, so 3 steps a dispatch (lavapipe stopped
     // invocations short when the chunks were sized for one row a thread).
     for &(t, b, i, h, with_init) in &[
@@ -591,11 +598,13 @@ fn lstm_matches_reference() {
         let (h0, c0) = (rng.vec(b * h), rng.vec(b * h));
         let init = with_init.then_some((&h0[..], &c0[..]));
         let (y, hn, cn) = reference::lstm(&x, t, b, i, h, &w_ih, &w_hh, &b_ih, &b_hh, init);
-        let got = run_lstm(t, b, i, h, &x, (&w_ih, &w_hh, &b_ih, &b_hh), init);
-        let what = format!("lstm T={t} B={b} I={i} H={h}");
-        assert_close(&format!("{what} y"), &got[0], &y, TOL);
-        assert_close(&format!("{what} h_n"), &got[1], &hn, TOL);
-        assert_close(&format!("{what} c_n"), &got[2], &cn, TOL);
+        for c in families() {
+            let got = run_lstm(c, t, b, i, h, &x, (&w_ih, &w_hh, &b_ih, &b_hh), init);
+            let what = format!("{}: lstm T={t} B={b} I={i} H={h}", c.kernels.name());
+            assert_close(&format!("{what} y"), &got[0], &y, TOL);
+            assert_close(&format!("{what} h_n"), &got[1], &hn, TOL);
+            assert_close(&format!("{what} c_n"), &got[2], &cn, TOL);
+        }
     }
 }
 
@@ -608,6 +617,8 @@ fn lstm_chunks_follow_the_gate_rows_each_thread_runs() {
         [72, 2 * 136, 8 * 520]
     );
     assert_eq!([64, 128, 512].map(steps_per_dispatch), [227, 60, 3]);
+    // main_cpu: 8 lanes, 8 units each at H = 64, each a loop over 16 vec4s (and 4 more).
+    assert_eq!(lstm::cpu_iterations_per_step(64), 160);
     // A layer whose one step is over the budget is refused before anything is recorded (on an
     // adapter with the workgroup memory to hold its state; on others that is refused first).
     let h = 1100;
@@ -646,22 +657,33 @@ fn lstm_chunks_follow_the_gate_rows_each_thread_runs() {
 #[test]
 fn lstm_hand_computed_on_gpu() {
     // i = f = o = sigmoid(0) = 0.5, g = tanh(ln(3)/2) = 0.5: c = 0.25, h = 0.5 tanh(0.25).
+    // H = 4 takes the software adapters' main_cpu there, H = 1 the tiled kernel everywhere.
     let g_pre = (3.0f32).ln() / 2.0;
-    let got = run_lstm(
-        1,
-        1,
-        1,
-        1,
-        &[1.0],
-        (&[0.0, 0.0, g_pre, 0.0], &[0.0; 4], &[0.0; 4], &[0.0; 4]),
-        None,
-    );
-    assert!((got[2][0] - 0.25).abs() < 1e-6, "c = {}", got[2][0]);
-    assert!(
-        (got[1][0] - 0.5 * 0.25f32.tanh()).abs() < 1e-6,
-        "h = {}",
-        got[1][0]
-    );
+    for c in families() {
+        for h in [1, 4] {
+            let mut w_ih = vec![0.0; 4 * h];
+            w_ih[2 * h..3 * h].fill(g_pre);
+            let z = vec![0.0; 4 * h];
+            let got = run_lstm(
+                c,
+                1,
+                1,
+                1,
+                h,
+                &[1.0],
+                (&w_ih, &vec![0.0; 4 * h * h], &z, &z),
+                None,
+            );
+            for j in 0..h {
+                assert!((got[2][j] - 0.25).abs() < 1e-6, "c = {}", got[2][j]);
+                assert!(
+                    (got[1][j] - 0.5 * 0.25f32.tanh()).abs() < 1e-6,
+                    "h = {}",
+                    got[1][j]
+                );
+            }
+        }
+    }
 }
 
 fn run_rgcn(

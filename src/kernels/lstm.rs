@@ -3,7 +3,7 @@
 
 use super::{dim, expect, f32_dims, matmul, within_budget, ITERATIONS_PER_DISPATCH, LSTM};
 use crate::error::{Error, Result};
-use crate::gpu::{Binding, Context, KernelSpec, Recorder, Tensor};
+use crate::gpu::{Binding, Context, KernelFamily, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
     /// `shaders/lstm.wgsl`'s parameters: the steps of this chunk, the batch, and the chunk's
@@ -21,8 +21,28 @@ const BINDINGS: &[(u32, Binding)] = &[
     (7, Binding::ReadWrite),
 ];
 
+/// `main_cpu`'s: the re-laid recurrent weights (binding 8) in place of `w_hh` (2).
+const CPU_BINDINGS: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (8, Binding::Read),
+    (3, Binding::Read),
+    (4, Binding::Read),
+    (5, Binding::ReadWrite),
+    (6, Binding::ReadWrite),
+    (7, Binding::ReadWrite),
+];
+
 /// Threads of the recurrent workgroup (one workgroup per sequence in the batch).
 pub const RECURRENT_WG: u32 = 256;
+
+/// Lanes of `main_cpu`'s workgroup: one SIMD group of a software adapter (8 f32 in 256 bits).
+pub const CPU_WG: u32 = 8;
+
+/// Loop iterations one `main_cpu` lane runs per step for hidden size `h`: its units, each a
+/// loop over `h / 4` vec4s of h.
+pub fn cpu_iterations_per_step(h: usize) -> usize {
+    h.div_ceil(CPU_WG as usize) * (h / 4 + 4)
+}
 
 /// Loop iterations one invocation runs per recurrent step for hidden size `h`: each of its
 /// `ceil(4h / RECURRENT_WG)` gate rows is a dot product of `h`, plus the loops around them.
@@ -47,6 +67,9 @@ pub struct LstmWeights {
     pub w_hh: Tensor,
     /// `[4H]`: `b_ih + b_hh`, summed once at upload since both are added to every step.
     pub bias: Tensor,
+    /// On a software adapter (`KernelFamily::Cpu`) with H a multiple of 4: `w_hh` re-laid as
+    /// `[H (unit), H (k), 4 (gate)]`, so that one vec4 load gives a unit's four gate weights.
+    pub w_units: Option<Tensor>,
 }
 
 impl LstmWeights {
@@ -71,12 +94,40 @@ impl LstmWeights {
             }
         }
         let bias: Vec<f32> = b_ih.iter().zip(b_hh).map(|(a, b)| a + b).collect();
+        let w_units = if ctx.kernels == KernelFamily::Cpu && hidden % 4 == 0 {
+            if w_hh.len() != g * hidden {
+                return Err(Error::shape(
+                    "lstm",
+                    format!(
+                        "{name}.weight_hh has {} values, expected {}",
+                        w_hh.len(),
+                        g * hidden
+                    ),
+                ));
+            }
+            let mut units = vec![0.0; g * hidden];
+            for j in 0..hidden {
+                for k in 0..hidden {
+                    for gate in 0..4 {
+                        units[(j * hidden + k) * 4 + gate] = w_hh[(gate * hidden + j) * hidden + k];
+                    }
+                }
+            }
+            Some(ctx.upload(
+                &format!("{name}.weight_hh_units"),
+                &[hidden, hidden, 4],
+                &units,
+            )?)
+        } else {
+            None
+        };
         Ok(LstmWeights {
             input,
             hidden,
             w_ih: ctx.upload(&format!("{name}.weight_ih"), &[g, input], w_ih)?,
             w_hh: ctx.upload(&format!("{name}.weight_hh"), &[g, hidden], w_hh)?,
             bias: ctx.upload(&format!("{name}.bias"), &[g], &bias)?,
+            w_units,
         })
     }
 }
@@ -147,13 +198,25 @@ pub fn lstm(
         false,
         &gates.reshaped(&[t * b, 4 * h])?,
     )?;
-    let spec = KernelSpec::<LstmParams>::new(&LSTM, "main", BINDINGS)
-        .with_u32("HID", dim(op, h)?)
-        .with_u32("WG", RECURRENT_WG)
-        .with_bool("HAS_INIT", init.is_some());
     let unused = rec.ctx().unused().clone();
     let (h0, c0) = init.unwrap_or((&unused, &unused));
-    let chunk = steps_per_dispatch(h);
+    let (spec, chunk, recurrent) = match &w.w_units {
+        Some(units) => (
+            KernelSpec::<LstmParams>::new(&LSTM, "main_cpu", CPU_BINDINGS),
+            (ITERATIONS_PER_DISPATCH / cpu_iterations_per_step(h)).max(1),
+            units,
+        ),
+        None => (
+            KernelSpec::<LstmParams>::new(&LSTM, "main", BINDINGS),
+            steps_per_dispatch(h),
+            &w.w_hh,
+        ),
+    };
+    let spec = spec
+        .with_u32("HID", dim(op, h)?)
+        .with_u32("WG", RECURRENT_WG)
+        .with_u32("CPU_WG", CPU_WG)
+        .with_bool("HAS_INIT", init.is_some());
     for t0 in (0..t).step_by(chunk) {
         let steps = chunk.min(t - t0);
         let flops = (steps * b * (2 * 4 * h * h + 10 * h)) as u64;
@@ -165,7 +228,7 @@ pub fn lstm(
         rec.dispatch(
             &spec,
             &params,
-            &[gates, &w.w_hh, h0, c0, y, h_n, c_n],
+            &[gates, recurrent, h0, c0, y, h_n, c_n],
             [b as u32, 1, 1],
             flops,
         )?;
