@@ -94,7 +94,7 @@ impl LstmWeights {
             }
         }
         let bias: Vec<f32> = b_ih.iter().zip(b_hh).map(|(a, b)| a + b).collect();
-        let w_units = if ctx.kernels == KernelFamily::Cpu && hidden % 4 == 0 {
+        let w_units = if ctx.kernels == KernelFamily::Cpu && hidden.is_multiple_of(4) {
             if w_hh.len() != g * hidden {
                 return Err(Error::shape(
                     "lstm",
