@@ -674,13 +674,9 @@ fn lstm_hand_computed_on_gpu() {
                 (&w_ih, &vec![0.0; 4 * h * h], &z, &z),
                 None,
             );
-            for j in 0..h {
-                assert!((got[2][j] - 0.25).abs() < 1e-6, "c = {}", got[2][j]);
-                assert!(
-                    (got[1][j] - 0.5 * 0.25f32.tanh()).abs() < 1e-6,
-                    "h = {}",
-                    got[1][j]
-                );
+            for (c_j, h_j) in got[2].iter().zip(&got[1]) {
+                assert!((c_j - 0.25).abs() < 1e-6, "c = {c_j}");
+                assert!((h_j - 0.5 * 0.25f32.tanh()).abs() < 1e-6, "h = {h_j}");
             }
         }
     }
