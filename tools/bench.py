@@ -82,21 +82,31 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-30))
 
 
-def check_onnx(tg, resnet, ort_t, ort_r, log) -> dict:
-    """ONNX Runtime must agree with PyTorch before its timings mean anything."""
+def check_onnx_member(tg, sess, log) -> dict:
+    """One exported temporal graph against PyTorch, at two lengths."""
     out = {}
     with torch.inference_mode():
         for t in (37, 1000):
             x = temporal_inputs(t, 7, "cpu", tg.m.cfg.arm_dim)
             ref = tg(*x).numpy()
-            got = ort_t.run(None, {k: v.numpy() for k, v in zip(["video", "left", "right", "mask"], x)})[0]
+            got = sess.run(None, {k: v.numpy() for k, v in zip(["video", "left", "right", "mask"], x)})[0]
             out[f"temporal_T{t}"] = rel_err(got[:, :t], ref[:, :t])
-        fr = torch.randn(3, 3, 224, 224)
-        out["resnet_b3"] = rel_err(ort_r.run(None, {"frames": fr.numpy()})[0], resnet(fr).numpy())
-    log("ONNX Runtime vs PyTorch, relative error: " + ", ".join(f"{k} {v:.1e}" for k, v in out.items()))
     bad = {k: v for k, v in out.items() if v > 1e-4}
     if bad:
         raise SystemExit(f"ONNX export disagrees with PyTorch: {bad}")
+    log("ONNX Runtime vs PyTorch, relative error: " + ", ".join(f"{k} {v:.1e}" for k, v in out.items()))
+    return out
+
+
+def check_onnx(tg, resnet, ort_t, ort_r, log) -> dict:
+    """ONNX Runtime must agree with PyTorch before its timings mean anything."""
+    out = check_onnx_member(tg, ort_t, log)
+    with torch.inference_mode():
+        fr = torch.randn(3, 3, 224, 224)
+        out["resnet_b3"] = rel_err(ort_r.run(None, {"frames": fr.numpy()})[0], resnet(fr).numpy())
+    log(f"ONNX Runtime vs PyTorch, ResNet-18 batch 3: relative error {out['resnet_b3']:.1e}")
+    if out["resnet_b3"] > 1e-4:
+        raise SystemExit(f"ONNX export disagrees with PyTorch: resnet_b3 {out['resnet_b3']:.1e}")
     return out
 
 

@@ -181,26 +181,28 @@ def nearest_samples(taken: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.where(np.abs(taken[hi] - at) <= np.abs(at - taken[lo]), hi, lo)
 
 
-def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int, speeds: tuple[float, ...]) -> np.ndarray:
+def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int, speeds: tuple[float, ...], run=predict) -> np.ndarray:
     """Class probabilities at every `stride`-th sample of `trial` (recipe field `speeds`): the
     mean over each member run at each speed f, on the samples `stride * f` rows apart from row
-    0, of the probabilities of its sample nearest each (at f = 1, the sample itself)."""
+    0, of the probabilities of its sample nearest each (at f = 1, the sample itself). `run`
+    runs one member on one trial, as `predict` (tools/bench.py passes ONNX Runtime's)."""
     own = np.arange(0, len(trial.labels), stride)
     probs = []
     for m in members:
         for f in speeds:
             rows = own if f == 1.0 else speed_rows(len(trial.labels), stride * f)
-            logits = predict(m, trial.take(rows), norm, device)[1]
+            logits = run(m, trial.take(rows), norm, device)[1]
             probs.append(torch.softmax(torch.from_numpy(logits).double(), dim=1)[nearest_samples(rows, own)])
     return torch.stack(probs).mean(dim=0).numpy()
 
 
-def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> np.ndarray:
+def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), run=predict) -> np.ndarray:
     """A label for every sample of `trial` from a model that takes every `stride`-th, the
     samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES). A list of models
     is an ensemble (recipe field `members`): each sample's class probabilities are their mean.
     With `speeds`, that mean takes in each model's runs at those speeds (`speed_probs`). With
-    `min_segment`, the labels of the samples taken go through `merge_short` first."""
+    `min_segment`, the labels of the samples taken go through `merge_short` first. `run` runs
+    one member on one trial (`predict`, or another runtime's, as in tools/bench.py)."""
     members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
     if upsample == "phases" and stride > 1:
@@ -208,24 +210,24 @@ def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict 
             raise ValueError("an ensemble, or a model with speeds, is run from the first phase only (upsample hold or nearest)")
         if min_segment > 1:
             raise ValueError("min_segment merges one run's segments; upsample phases labels rows from several")
-        runs = [predict(members[0], trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
+        runs = [run(members[0], trial.every(stride, p), norm, device)[1] for p in range(min(stride, n))]
         return phase_mean([torch.softmax(torch.from_numpy(lg).double(), dim=1).numpy() for lg in runs], stride, n)
     if len(speeds) > 1:
-        probs = speed_probs(members, trial, norm, device, stride, speeds)
+        probs = speed_probs(members, trial, norm, device, stride, speeds, run)
         labels = probs.argmax(axis=1)
     elif len(members) == 1:
-        labels, logits = predict(members[0], trial.every(stride), norm, device)
+        labels, logits = run(members[0], trial.every(stride), norm, device)
         probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy() if min_segment > 1 else None
     else:
-        labels, probs = predict_ensemble(members, trial.every(stride), norm, device)
+        labels, probs = predict_ensemble(members, trial.every(stride), norm, device, run)
     if min_segment > 1:
         labels = merge_short(labels, probs, min_segment)
     return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
 
 
-def predict_ensemble(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device) -> tuple[np.ndarray, np.ndarray]:
+def predict_ensemble(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, run=predict) -> tuple[np.ndarray, np.ndarray]:
     """Labels and class probabilities of one trial from an ensemble: the members' mean."""
-    probs = [torch.softmax(torch.from_numpy(predict(m, trial, norm, device)[1]).double(), dim=1) for m in members]
+    probs = [torch.softmax(torch.from_numpy(run(m, trial, norm, device)[1]).double(), dim=1) for m in members]
     mean = torch.stack(probs).mean(dim=0)
     return mean.argmax(dim=1).numpy(), mean.numpy()
 

@@ -69,3 +69,33 @@ def test_the_benchmark_runs_an_ensembles_member_0_alone(tmp_path):
     # A single model's file is used as it is.
     export.save(models[1], tmp_path / "one.safetensors", gestures, None)
     assert one_model(tmp_path / "one.safetensors", tmp_path / "work", lambda _: None)[2] == tmp_path / "one.safetensors"
+
+
+def test_the_whole_trial_benchmark_runs_each_member_at_each_speed_through_the_runner_it_is_given():
+    from tools import jigsaws
+    from tools.bench_trial import trial_table
+    from tools.tests.test_recipe import synthetic_trials
+    from tools.train import predict, predict_rows
+
+    trials = synthetic_trials(t=40)
+    norm = jigsaws.normalisation(trials)
+    members = []
+    for s in range(2):
+        torch.manual_seed(s)
+        members.append(MRGNet(ModelConfig(**dict(SMALL, feature_dim=trials[0].video.shape[1]))).eval())
+    calls = []
+
+    def run(model, trial, n, device):
+        calls.append((members.index(model), len(trial.labels)))
+        return predict(model, trial, n, device)
+
+    args = (members, trials[0], norm, "cpu", 3, "nearest", 3, (0.75, 1.0))
+    # ONNX Runtime's runner stands in for PyTorch's forward, and the rest of the pipeline is the same.
+    assert (predict_rows(*args, run=run) == predict_rows(*args)).all()
+    assert sorted(calls) == [(0, 14), (0, 18), (1, 14), (1, 18)]
+    row = {"weights": "weights/x.safetensors", "members": 2, "speeds": [0.75, 1.0], "trial": "B001",
+           "counters": {"cpu": {"dispatches": 5, "submits": 1, "read_backs": 1, "flops_necessary": 2e9, "flops_executed": 2e9, "peak_gpu_bytes": 1e6}}}
+    for k, v in {"engine_gpu": 40.0, "engine_cpu": 10.0, "pytorch": 5.0, "onnxruntime": 4.0}.items():
+        row[k] = {"median_ms": v}
+    table = trial_table({"engine_adapter": "lavapipe", "pytorch": "2", "onnxruntime": "1", "rounds": 3, "rows": [row]})
+    assert "| `x.safetensors` (2 x 2 runs), B001 | 40.0 | 10.0 | 5.0 | 4.0 | 4.0x | 2.00x | 2.50x |" in table
