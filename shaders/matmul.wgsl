@@ -133,14 +133,18 @@ fn gemv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
 
 // main_cpu: the family for software adapters (src/kernels/mod.rs, `KernelFamily::Cpu`), where a
 // workgroup runs as SIMD lanes on one CPU thread, so that a barrier is a switch between
-// coroutines and a dynamically indexed private array may live in memory. No workgroup memory,
-// no barriers: each invocation computes 8 rows x 8 consecutive columns in 16 named vec4
-// accumulators, an 8 x 8 workgroup the same 64 x 64 block of outputs as `main`'s. Rows and
-// columns past an edge read the last one's (in bounds) and are not written.
-@compute @workgroup_size(8, 8)
+// coroutines and every load is paid per lane. No workgroup memory, no barriers: each invocation
+// computes 16 rows x 16 consecutive columns in 16 named 4 x 4 blocks (m<rows><columns>, column
+// j of a block holding column j), so that per k, 16 loads of X and 16 of B feed 256
+// multiply-adds. An 8 x 1 workgroup covers 16 rows x 128 columns: its 8 lanes (one SIMD group of
+// a 256-bit adapter) read the same rows of X. On lavapipe, at 256 x 256 x 256, it ran 25 GFLOP/s,
+// against 13 for a 2 x 8 or 8 x 2 workgroup of the same blocks, 11-17 for 4 x 2, and 8.4 for
+// the 8 x 8 blocks of 8 x 8 outputs this kernel had before. Rows and columns past an edge read
+// the last one's (in bounds) and are not written.
+@compute @workgroup_size(8, 1)
 fn main_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let row0 = wid.y * 64u + lid.y * 8u;
-    let col0 = wid.x * 64u + lid.x * 8u;
+    let row0 = wid.y * 16u + lid.y * 16u;
+    let col0 = wid.x * 128u + lid.x * 16u;
     if (row0 >= p.m || col0 >= p.n) {
         return;
     }
@@ -154,86 +158,82 @@ fn main_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id)
     let x5 = min(row0 + 5u, lm) * p.k;
     let x6 = min(row0 + 6u, lm) * p.k;
     let x7 = min(row0 + 7u, lm) * p.k;
-    let c0 = select(min(col0 + 0u, ln), min(col0 + 0u, ln) * p.k, TRANS_B);
-    let c1 = select(min(col0 + 1u, ln), min(col0 + 1u, ln) * p.k, TRANS_B);
-    let c2 = select(min(col0 + 2u, ln), min(col0 + 2u, ln) * p.k, TRANS_B);
-    let c3 = select(min(col0 + 3u, ln), min(col0 + 3u, ln) * p.k, TRANS_B);
-    let c4 = select(min(col0 + 4u, ln), min(col0 + 4u, ln) * p.k, TRANS_B);
-    let c5 = select(min(col0 + 5u, ln), min(col0 + 5u, ln) * p.k, TRANS_B);
-    let c6 = select(min(col0 + 6u, ln), min(col0 + 6u, ln) * p.k, TRANS_B);
-    let c7 = select(min(col0 + 7u, ln), min(col0 + 7u, ln) * p.k, TRANS_B);
-    var a0l = vec4<f32>(0.0);
-    var a0h = vec4<f32>(0.0);
-    var a1l = vec4<f32>(0.0);
-    var a1h = vec4<f32>(0.0);
-    var a2l = vec4<f32>(0.0);
-    var a2h = vec4<f32>(0.0);
-    var a3l = vec4<f32>(0.0);
-    var a3h = vec4<f32>(0.0);
-    var a4l = vec4<f32>(0.0);
-    var a4h = vec4<f32>(0.0);
-    var a5l = vec4<f32>(0.0);
-    var a5h = vec4<f32>(0.0);
-    var a6l = vec4<f32>(0.0);
-    var a6h = vec4<f32>(0.0);
-    var a7l = vec4<f32>(0.0);
-    var a7h = vec4<f32>(0.0);
+    let x8 = min(row0 + 8u, lm) * p.k;
+    let x9 = min(row0 + 9u, lm) * p.k;
+    let x10 = min(row0 + 10u, lm) * p.k;
+    let x11 = min(row0 + 11u, lm) * p.k;
+    let x12 = min(row0 + 12u, lm) * p.k;
+    let x13 = min(row0 + 13u, lm) * p.k;
+    let x14 = min(row0 + 14u, lm) * p.k;
+    let x15 = min(row0 + 15u, lm) * p.k;
+    let c0 = col_base(min(col0 + 0u, ln));
+    let c1 = col_base(min(col0 + 1u, ln));
+    let c2 = col_base(min(col0 + 2u, ln));
+    let c3 = col_base(min(col0 + 3u, ln));
+    let c4 = col_base(min(col0 + 4u, ln));
+    let c5 = col_base(min(col0 + 5u, ln));
+    let c6 = col_base(min(col0 + 6u, ln));
+    let c7 = col_base(min(col0 + 7u, ln));
+    let c8 = col_base(min(col0 + 8u, ln));
+    let c9 = col_base(min(col0 + 9u, ln));
+    let c10 = col_base(min(col0 + 10u, ln));
+    let c11 = col_base(min(col0 + 11u, ln));
+    let c12 = col_base(min(col0 + 12u, ln));
+    let c13 = col_base(min(col0 + 13u, ln));
+    let c14 = col_base(min(col0 + 14u, ln));
+    let c15 = col_base(min(col0 + 15u, ln));
+    var m00 = mat4x4<f32>(); var m01 = mat4x4<f32>(); var m02 = mat4x4<f32>(); var m03 = mat4x4<f32>();
+    var m10 = mat4x4<f32>(); var m11 = mat4x4<f32>(); var m12 = mat4x4<f32>(); var m13 = mat4x4<f32>();
+    var m20 = mat4x4<f32>(); var m21 = mat4x4<f32>(); var m22 = mat4x4<f32>(); var m23 = mat4x4<f32>();
+    var m30 = mat4x4<f32>(); var m31 = mat4x4<f32>(); var m32 = mat4x4<f32>(); var m33 = mat4x4<f32>();
     for (var k = p.k_begin; k < p.k_end; k++) {
-        var bl: vec4<f32>;
-        var bh: vec4<f32>;
-        if (TRANS_B) {
-            bl = vec4<f32>(w[c0 + k], w[c1 + k], w[c2 + k], w[c3 + k]);
-            bh = vec4<f32>(w[c4 + k], w[c5 + k], w[c6 + k], w[c7 + k]);
-        } else {
-            let kn = k * p.n;
-            bl = vec4<f32>(w[kn + c0], w[kn + c1], w[kn + c2], w[kn + c3]);
-            bh = vec4<f32>(w[kn + c4], w[kn + c5], w[kn + c6], w[kn + c7]);
-        }
-        let v0 = vec4<f32>(x[x0 + k]);
-        a0l = fma(v0, bl, a0l);
-        a0h = fma(v0, bh, a0h);
-        let v1 = vec4<f32>(x[x1 + k]);
-        a1l = fma(v1, bl, a1l);
-        a1h = fma(v1, bh, a1h);
-        let v2 = vec4<f32>(x[x2 + k]);
-        a2l = fma(v2, bl, a2l);
-        a2h = fma(v2, bh, a2h);
-        let v3 = vec4<f32>(x[x3 + k]);
-        a3l = fma(v3, bl, a3l);
-        a3h = fma(v3, bh, a3h);
-        let v4 = vec4<f32>(x[x4 + k]);
-        a4l = fma(v4, bl, a4l);
-        a4h = fma(v4, bh, a4h);
-        let v5 = vec4<f32>(x[x5 + k]);
-        a5l = fma(v5, bl, a5l);
-        a5h = fma(v5, bh, a5h);
-        let v6 = vec4<f32>(x[x6 + k]);
-        a6l = fma(v6, bl, a6l);
-        a6h = fma(v6, bh, a6h);
-        let v7 = vec4<f32>(x[x7 + k]);
-        a7l = fma(v7, bl, a7l);
-        a7h = fma(v7, bh, a7h);
+        let a0 = vec4<f32>(x[x0 + k], x[x1 + k], x[x2 + k], x[x3 + k]);
+        let a1 = vec4<f32>(x[x4 + k], x[x5 + k], x[x6 + k], x[x7 + k]);
+        let a2 = vec4<f32>(x[x8 + k], x[x9 + k], x[x10 + k], x[x11 + k]);
+        let a3 = vec4<f32>(x[x12 + k], x[x13 + k], x[x14 + k], x[x15 + k]);
+        let b0 = vec4<f32>(b_at(c0, k), b_at(c1, k), b_at(c2, k), b_at(c3, k));
+        let b1 = vec4<f32>(b_at(c4, k), b_at(c5, k), b_at(c6, k), b_at(c7, k));
+        let b2 = vec4<f32>(b_at(c8, k), b_at(c9, k), b_at(c10, k), b_at(c11, k));
+        let b3 = vec4<f32>(b_at(c12, k), b_at(c13, k), b_at(c14, k), b_at(c15, k));
+        m00 = outer_add(m00, a0, b0); m01 = outer_add(m01, a0, b1); m02 = outer_add(m02, a0, b2); m03 = outer_add(m03, a0, b3);
+        m10 = outer_add(m10, a1, b0); m11 = outer_add(m11, a1, b1); m12 = outer_add(m12, a1, b2); m13 = outer_add(m13, a1, b3);
+        m20 = outer_add(m20, a2, b0); m21 = outer_add(m21, a2, b1); m22 = outer_add(m22, a2, b2); m23 = outer_add(m23, a2, b3);
+        m30 = outer_add(m30, a3, b0); m31 = outer_add(m31, a3, b1); m32 = outer_add(m32, a3, b2); m33 = outer_add(m33, a3, b3);
     }
-    store8(row0 + 0u, col0, a0l, a0h);
-    store8(row0 + 1u, col0, a1l, a1h);
-    store8(row0 + 2u, col0, a2l, a2h);
-    store8(row0 + 3u, col0, a3l, a3h);
-    store8(row0 + 4u, col0, a4l, a4h);
-    store8(row0 + 5u, col0, a5l, a5h);
-    store8(row0 + 6u, col0, a6l, a6h);
-    store8(row0 + 7u, col0, a7l, a7h);
+    store4x4(row0, col0, m00); store4x4(row0, col0 + 4u, m01); store4x4(row0, col0 + 8u, m02); store4x4(row0, col0 + 12u, m03);
+    store4x4(row0 + 4u, col0, m10); store4x4(row0 + 4u, col0 + 4u, m11); store4x4(row0 + 4u, col0 + 8u, m12); store4x4(row0 + 4u, col0 + 12u, m13);
+    store4x4(row0 + 8u, col0, m20); store4x4(row0 + 8u, col0 + 4u, m21); store4x4(row0 + 8u, col0 + 8u, m22); store4x4(row0 + 8u, col0 + 12u, m23);
+    store4x4(row0 + 12u, col0, m30); store4x4(row0 + 12u, col0 + 4u, m31); store4x4(row0 + 12u, col0 + 8u, m32); store4x4(row0 + 12u, col0 + 12u, m33);
 }
 
-// Row `row`'s 8 outputs from column `col0`, those inside the matrix.
-fn store8(row: u32, col0: u32, lo: vec4<f32>, hi: vec4<f32>) {
-    if (row >= p.m) {
-        return;
+// Where column n of B starts: row n of W (W^T, stride K) or element n of B's first row.
+fn col_base(n: u32) -> u32 {
+    return select(n, n * p.k, TRANS_B);
+}
+
+// B[k, n] for the column starting at `base`.
+fn b_at(base: u32, k: u32) -> f32 {
+    if (TRANS_B) {
+        return w[base + k];
     }
-    for (var c = 0u; c < 8u; c++) {
-        let n = col0 + c;
-        if (n < p.n) {
-            let idx = row * p.n + n;
-            y[idx] = finish(select(hi[c & 3u], lo[c & 3u], c < 4u), idx, n);
+    return w[k * p.n + base];
+}
+
+// m + the outer product of rows `a` and columns `b`: column j holds column j.
+fn outer_add(m: mat4x4<f32>, a: vec4<f32>, b: vec4<f32>) -> mat4x4<f32> {
+    return mat4x4<f32>(fma(a, vec4<f32>(b.x), m[0]), fma(a, vec4<f32>(b.y), m[1]), fma(a, vec4<f32>(b.z), m[2]), fma(a, vec4<f32>(b.w), m[3]));
+}
+
+// The block of rows row0.. x columns col0.., those inside the matrix.
+fn store4x4(row0: u32, col0: u32, m: mat4x4<f32>) {
+    for (var j = 0u; j < 4u; j++) {
+        let n = col0 + j;
+        for (var r = 0u; r < 4u; r++) {
+            let row = row0 + r;
+            if (row < p.m && n < p.n) {
+                let idx = row * p.n + n;
+                y[idx] = finish(m[j][r], idx, n);
+            }
         }
     }
 }

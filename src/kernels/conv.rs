@@ -2,10 +2,9 @@
 //! stride, padding, dilation; fused bias, residual add and ReLU) and 1-D over time for the
 //! TCNs ('same' or causal padding), which is the 2-D kernel with H = 1.
 
-use super::{dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
+use super::{cpu_block, dim, expect, f32_dims, gemm_tile, k_ranges, CONV};
 use crate::error::{Error, Result};
 use crate::gpu::context::KernelFamily;
-use crate::gpu::recorder::Work;
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
@@ -17,14 +16,9 @@ crate::kernel_params! {
     }
 }
 
-/// `conv_cpu`: outputs per invocation along each side (channels, positions), and what a
-/// 8 x 2 workgroup covers.
-const CPU_BLOCK: usize = 16;
-const CPU_CHANNELS: usize = 2 * CPU_BLOCK;
-const CPU_POSITIONS: usize = 8 * CPU_BLOCK;
-/// K per `conv_cpu` dispatch: one loop iteration per k, less a margin for the 16 stores of
-/// 4 x 4 outputs.
-const CPU_K_PER_DISPATCH: usize = super::ITERATIONS_PER_DISPATCH - 512;
+/// What `conv_cpu`'s 8 x 2 workgroup of 16 x 16 blocks covers: channels, positions of a row.
+const CPU_CHANNELS: usize = 2 * cpu_block::B;
+const CPU_POSITIONS: usize = 8 * cpu_block::B;
 
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
@@ -239,7 +233,7 @@ fn run(
         ]
     };
     let per = if cpu {
-        CPU_K_PER_DISPATCH
+        cpu_block::K_PER_DISPATCH
     } else {
         gemm_tile::K_PER_DISPATCH
     };
@@ -257,12 +251,7 @@ fn run(
         params.k_end = dim(op, end)?;
         let work = if cpu {
             // Whole 16 x 16 blocks within each output row.
-            let up = |v: usize| v.div_ceil(CPU_BLOCK) * CPU_BLOCK;
-            let rows = g.batch * g.out[0];
-            Work {
-                necessary: 2 * (rows * g.cout * g.out[1] * (end - begin)) as u64,
-                executed: 2 * (rows * up(g.cout) * up(g.out[1]) * (end - begin)) as u64,
-            }
+            cpu_block::work(g.batch * g.out[0], g.cout, g.out[1], end - begin)
         } else {
             gemm_tile::work(g.cout, columns, end - begin)
         };

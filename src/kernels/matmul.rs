@@ -81,11 +81,12 @@ fn run(
             GEMV_K_PER_DISPATCH,
         )
     } else {
-        let grid = [
-            dim(op, (n as u64).div_ceil(gemm_tile::TN as u64) as usize)?,
-            dim(op, (m as u64).div_ceil(gemm_tile::TM as u64) as usize)?,
-            1,
-        ];
+        // main_cpu: a workgroup of 8 x 1 blocks covers 128 columns x 16 rows.
+        let (cols, rows) = match cpu {
+            true => (8 * cpu_block::B, cpu_block::B),
+            false => (gemm_tile::TN as usize, gemm_tile::TM as usize),
+        };
+        let grid = [dim(op, n.div_ceil(cols))?, dim(op, m.div_ceil(rows))?, 1];
         let per = if cpu {
             cpu_block::K_PER_DISPATCH
         } else {
@@ -105,7 +106,7 @@ fn run(
         let work = if gemv {
             (2 * (m * n * (end - begin)) as u64).into()
         } else if cpu {
-            cpu_block::work(m, n, end - begin)
+            cpu_block::work(1, m, n, end - begin)
         } else {
             gemm_tile::work(m, n, end - begin)
         };

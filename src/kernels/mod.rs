@@ -125,21 +125,21 @@ pub(crate) mod gemm_tile {
 }
 
 /// The register-blocked family for software adapters (`KernelFamily::Cpu`): `main_cpu` in
-/// matmul.wgsl computes an 8 x 8 block of outputs per invocation in named registers, an 8 x 8
-/// workgroup the same 64 x 64 block as a GPU tile, so the grid is the same; one loop iteration
-/// per k. (`conv_cpu` blocks 16 x 16, see src/kernels/conv.rs.)
+/// matmul.wgsl and `conv_cpu` in conv.wgsl compute a 16 x 16 block of outputs per invocation in
+/// 16 named 4 x 4 blocks, with one loop iteration per k.
 pub(crate) mod cpu_block {
     /// Outputs per invocation along each side.
-    pub const B: u64 = 8;
-    /// K per dispatch: one loop iteration per k, less a margin for the 8 rows of 8 stores.
-    pub const K_PER_DISPATCH: usize = super::ITERATIONS_PER_DISPATCH - 128;
+    pub const B: usize = 16;
 
-    /// FLOPs of an M x N x K GEMM: necessary, and executed over whole 8 x 8 blocks.
-    pub fn work(m: usize, n: usize, k: usize) -> crate::gpu::recorder::Work {
-        let up = |v: usize| (v as u64).div_ceil(B) * B;
+    /// K per dispatch: one loop iteration per k, less a margin for the 16 stores of 4 x 4.
+    pub const K_PER_DISPATCH: usize = super::ITERATIONS_PER_DISPATCH - 512;
+
+    /// FLOPs of `rows` independent M x N x K GEMMs: necessary, and executed over whole blocks.
+    pub fn work(rows: usize, m: usize, n: usize, k: usize) -> crate::gpu::recorder::Work {
+        let up = |v: usize| (v as u64).div_ceil(B as u64) * B as u64;
         crate::gpu::recorder::Work {
-            necessary: 2 * (m * n * k) as u64,
-            executed: 2 * up(m) * up(n) * k as u64,
+            necessary: 2 * (rows * m * n * k) as u64,
+            executed: 2 * rows as u64 * up(m) * up(n) * k as u64,
         }
     }
 }
