@@ -60,6 +60,10 @@ step "engine tests"
 cargo test
 step "training tool tests"
 .venv/bin/python -m pytest -q tools/tests
+step "python package (python/): lints, build, install, tests"
+(cd python && cargo fmt --check && cargo clippy -- -D warnings)
+.venv/bin/pip install -q ./python
+.venv/bin/python -m pytest -q python/tests
 step "browser demo"
 web/build.sh
 node web/test/e2e.mjs

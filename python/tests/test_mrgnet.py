@@ -1,0 +1,157 @@
+"""The package against the CLI on a real trial, streams against offline runs, and bad arrays.
+
+Needs the package installed (`pip install ./python`), the CLI built (target/release or
+target/debug, or MRGNET_CLI) and the JIGSAWS data beside the checkout (or MRGNET_DATA); with
+CI=true a missing one fails instead of skipping."""
+
+import json
+import os
+import subprocess
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mrgnet
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = Path(os.environ.get("MRGNET_DATA", ROOT.parent / "shared" / "jigsaws"))
+OFFLINE = ROOT / "weights" / "mrgnet_suturing_features.safetensors"
+LIVE = ROOT / "weights" / "mrgnet_suturing_causal_features.safetensors"
+TRIAL = "Suturing_B001"
+
+
+def need(ok: bool, why: str):
+    if not ok:
+        if os.environ.get("CI") == "true":
+            pytest.fail(why)
+        pytest.skip(why)
+
+
+def cli() -> Path:
+    for p in [os.environ.get("MRGNET_CLI"), ROOT / "target/release/mrgnet", ROOT / "target/debug/mrgnet"]:
+        if p and Path(p).is_file():
+            return Path(p)
+    need(False, "build the CLI first (cargo build)")
+
+
+@pytest.fixture(scope="module")
+def engine():
+    return mrgnet.Engine()
+
+
+@pytest.fixture(scope="module")
+def offline(engine):
+    return engine.load(OFFLINE)
+
+
+@pytest.fixture(scope="module")
+def live(engine):
+    return engine.load(LIVE)
+
+
+@pytest.fixture(scope="module")
+def trial():
+    need((DATA / "Suturing").is_dir(), f"no JIGSAWS data at {DATA}")
+    return mrgnet.jigsaws.load_trial(DATA, TRIAL)
+
+
+def test_the_engine_names_its_adapter_and_models_share_its_device(engine, offline, live):
+    assert "using adapter" in engine.adapter and engine.kernels in ("gpu", "cpu")
+    before = mrgnet._mrgnet.Engine.devices_created()
+    engine.load(LIVE)
+    assert mrgnet._mrgnet.Engine.devices_created() == before
+    assert offline.info["members"] == 3 and offline.info["inputs"] == "features+kinematics" and not offline.info["live"]
+    assert live.info["live"] and len(live.info["gestures"]) == live.info["classes"]
+
+
+@pytest.mark.parametrize("which", ["offline", "live"])
+def test_predict_on_a_real_trial_is_the_clis_predictions_json(which, request, trial, tmp_path):
+    model = request.getfixturevalue(which)
+    weights = OFFLINE if which == "offline" else LIVE
+    out = tmp_path / "cli"
+    subprocess.run([str(cli()), "predict", "--weights", str(weights), "--trial", TRIAL, "--data", str(DATA), "--out", str(out)],
+                   check=True, capture_output=True, env=dict(os.environ))
+    want = json.loads((out / "predictions.json").read_text())
+    p = model.predict(trial)
+    samples = want["samples"]
+    assert p.labels.tolist() == [s["label"] for s in samples]
+    assert p.rows.tolist() == [s["frame"] for s in samples]
+    assert p.gestures == [s["gesture"] for s in samples]
+    np.testing.assert_allclose(p.probabilities, np.array([s["probs"] for s in samples]), rtol=0, atol=1e-6)
+    assert [list(s) for s in p.segments] == [[g["start"], g["end"], g["gesture"]] for g in want["segments"]]
+    assert p.metrics == pytest.approx(want["metrics"], abs=1e-12)
+    assert mrgnet.metrics(p.labels, p.labels)["accuracy"] == 100.0
+
+
+def test_arrays_in_any_float_layout_give_the_trials_prediction(offline, trial):
+    whole = offline.predict(trial)
+    # The data folder's trial starts at its transcription; arrays are placed from frame 0.
+    kin, feats = trial.kinematics, trial.features
+    a = offline.predict(kinematics=kin, features=feats)
+    b = offline.predict(kinematics=np.asfortranarray(kin.astype(np.float32)), features=feats.astype(np.float64)[:, :])
+    c = offline.predict(kinematics=kin[::-1][::-1], features=np.ascontiguousarray(feats[::1]).tolist())
+    for other in (b, c):
+        assert other.labels.tolist() == a.labels.tolist()
+        np.testing.assert_allclose(other.probabilities, a.probabilities, rtol=0, atol=1e-6)
+    assert len(whole.labels) > 0 and a.metrics is None
+
+
+def test_a_stream_gives_the_offline_run_of_the_live_model(live, trial):
+    p = live.predict(kinematics=trial.kinematics, features=np.repeat(trial.features, 1, axis=0))
+    st = live.stream()
+    stride_f = live.info["feature_stride"]
+    finals = []
+    # One 30 Hz frame a push: its kinematics row and the features row that covers it.
+    n = min(len(trial.kinematics), len(trial.features) * stride_f)
+    for i in range(n):
+        finals += st.push(trial.kinematics[i], trial.features[i // stride_f])
+    finals += st.finish()
+    labels = [f["label"] for f in sorted(finals, key=lambda f: f["sample"])]
+    assert len(labels) == st.samples
+    assert labels == p.labels[: len(labels)].tolist()
+
+
+@pytest.mark.parametrize("bad, says", [
+    (np.zeros((10, 76), dtype=np.complex64), "not a real number type"),
+    (np.array([["a"] * 76] * 3), "not a real number type"),
+    (np.zeros((10, 75)), "expected [N, 76]"),
+    (np.zeros((0, 76)), "no rows"),
+    (np.full((4, 76), np.nan), "row 0, column 0 is nan"),
+    ("not an array", "not a real number type"),
+])
+def test_bad_arrays_raise_a_clear_value_error(offline, trial, bad, says):
+    with pytest.raises(ValueError, match=None) as e:
+        offline.predict(kinematics=bad, features=trial.features)
+    assert says in str(e.value) and "kinematics" in str(e.value)
+
+
+def test_engine_errors_are_python_exceptions_naming_what_is_wrong(engine, offline, trial):
+    with pytest.raises(FileNotFoundError, match="no_such.safetensors"):
+        engine.load("no_such.safetensors")
+    with pytest.raises(ValueError, match="video features"):
+        offline.predict(kinematics=trial.kinematics)
+    with pytest.raises(ValueError, match=r"features: shape \(50, 12\), expected \[N, 128\]"):
+        offline.predict(kinematics=trial.kinematics, features=np.zeros((50, 12), np.float32))
+    with pytest.raises(ValueError, match="same length|equally long"):
+        mrgnet.metrics([0, 1], [0])
+    with pytest.raises(ValueError, match="non-negative integer"):
+        mrgnet.metrics([0.5], [0])
+    with pytest.raises(ValueError, match="Suturing_Z999"):
+        mrgnet.jigsaws.load_trial(DATA, "Suturing_Z999")
+    with pytest.raises(FileNotFoundError, match="split_99"):
+        mrgnet.jigsaws.load_trial(DATA, TRIAL, split=99)
+    with pytest.raises(FileNotFoundError, match="no such folder"):
+        mrgnet.jigsaws.load_trial(DATA / "nowhere", TRIAL)
+
+
+def test_threads_run_models_at_once_and_agree(offline, live, trial):
+    want = {"offline": offline.predict(trial).labels.tolist(), "live": live.predict(trial).labels.tolist()}
+    got = {}
+    ts = [threading.Thread(target=lambda k=k, m=m: got.__setitem__(k, m.predict(trial).labels.tolist())) for k, m in (("offline", offline), ("live", live))]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert got == want
