@@ -62,7 +62,7 @@ step "training tool tests"
 .venv/bin/python -m pytest -q tools/tests
 step "python package (python/): lints, build, install, tests"
 (cd python && cargo fmt --check && cargo clippy -- -D warnings)
-.venv/bin/pip install -q ./python
+.venv/bin/pip install -q ./python -r python/requirements-examples.txt
 .venv/bin/python -m pytest -q python/tests
 step "browser demo"
 web/build.sh

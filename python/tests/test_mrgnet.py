@@ -155,3 +155,12 @@ def test_threads_run_models_at_once_and_agree(offline, live, trial):
     for t in ts:
         t.join()
     assert got == want
+
+
+def test_the_example_runs_as_a_script(tmp_path, trial):
+    if os.environ.get("CI") != "true":
+        pytest.importorskip("matplotlib")
+    script = ROOT / "python" / "examples" / "recognise_a_trial.py"
+    out = subprocess.run([os.sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, env=dict(os.environ, MRGNET_DATA=str(DATA)))
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "ribbon.png").stat().st_size > 10_000 and "labels streamed" in out.stdout
