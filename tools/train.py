@@ -181,11 +181,12 @@ def nearest_samples(taken: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.where(np.abs(taken[hi] - at) <= np.abs(at - taken[lo]), hi, lo)
 
 
-def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int, speeds: tuple[float, ...], run=predict) -> np.ndarray:
+def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int, speeds: tuple[float, ...], run=None) -> np.ndarray:
     """Class probabilities at every `stride`-th sample of `trial` (recipe field `speeds`): the
     mean over each member run at each speed f, on the samples `stride * f` rows apart from row
     0, of the probabilities of its sample nearest each (at f = 1, the sample itself). `run`
     runs one member on one trial, as `predict` (tools/bench.py passes ONNX Runtime's)."""
+    run = run or predict
     own = np.arange(0, len(trial.labels), stride)
     probs = []
     for m in members:
@@ -196,13 +197,14 @@ def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, 
     return torch.stack(probs).mean(dim=0).numpy()
 
 
-def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), run=predict) -> np.ndarray:
+def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), run=None) -> np.ndarray:
     """A label for every sample of `trial` from a model that takes every `stride`-th, the
     samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES). A list of models
     is an ensemble (recipe field `members`): each sample's class probabilities are their mean.
     With `speeds`, that mean takes in each model's runs at those speeds (`speed_probs`). With
     `min_segment`, the labels of the samples taken go through `merge_short` first. `run` runs
     one member on one trial (`predict`, or another runtime's, as in tools/bench.py)."""
+    run = run or predict
     members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
     if upsample == "phases" and stride > 1:
@@ -225,8 +227,9 @@ def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict 
     return nearest(labels, stride, n) if upsample == "nearest" else held(labels, stride, n)
 
 
-def predict_ensemble(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, run=predict) -> tuple[np.ndarray, np.ndarray]:
+def predict_ensemble(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, run=None) -> tuple[np.ndarray, np.ndarray]:
     """Labels and class probabilities of one trial from an ensemble: the members' mean."""
+    run = run or predict
     probs = [torch.softmax(torch.from_numpy(run(m, trial, norm, device)[1]).double(), dim=1) for m in members]
     mean = torch.stack(probs).mean(dim=0)
     return mean.argmax(dim=1).numpy(), mean.numpy()
