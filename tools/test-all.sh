@@ -54,6 +54,9 @@ for target in x86_64-pc-windows-msvc aarch64-apple-darwin; do
     rustup target add "$target"
     cargo check --quiet --lib --target "$target"
 done
+# The library without the command line's dependencies, as web/engine and python/ take it.
+step "the library alone (no default features: no clap)"
+cargo check --quiet --lib --no-default-features
 step "the adapters this machine offers"
 cargo run --quiet -- info
 step "engine tests"
