@@ -270,7 +270,7 @@ def table(report: dict) -> str:
 
 class TorchStream:
     """PyTorch stepping a zero-delay causal model one sample at a time, its state carried over:
-    the engine's scheme (src/model/stream.rs), the honest anchor for its per-sample latency.
+    the engine's scheme (src/model/stream/), the honest anchor for its per-sample latency.
     Each convolution keeps the last K inputs of its level, each encoder level its previous
     output, each LSTM its (h, c) (one at an ED-TCN's bottleneck steps with its deepest
     pooling); a push runs only the levels due at that sample."""

@@ -136,7 +136,7 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: lstm_dropout must be in [0, 1), got {self.lstm_dropout}")
         if self.arm_lstm not in ARM_LSTMS:
             raise ValueError(f"recipe {self.name}: arm_lstm must be one of {', '.join(ARM_LSTMS)}, got {self.arm_lstm!r}")
-        # The engine takes kernels up to 1025 (src/config.rs).
+        # The engine takes kernels up to 1025 (src/config/mod.rs).
         if self.kernel is not None and not 2 <= self.kernel <= 1025:
             raise ValueError(f"recipe {self.name}: kernel must be None or 2 to 1025, got {self.kernel}")
         if not 0 <= self.spatial_dropout < 1:

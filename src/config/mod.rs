@@ -1,0 +1,334 @@
+//! The weights' metadata (docs/weights.md): model config, gesture names, kinematic columns and
+//! normalisation. A leaf: the model and the readers of input files both depend on it. The
+//! types and their rules are here; `parse` reads and checks them from a file's JSON.
+
+use crate::error::brief;
+
+pub const FORMAT: &str = "mrgnet-weights";
+/// The newest version this engine reads; version 2 added `model.zero_delay` (version 1 files
+/// are read as `zero_delay: false`), version 3 `model.arm_lstm: bottleneck` (files without the
+/// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
+/// than `hold` (files without them: those), version 5 `members` (files without it: one model),
+/// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0),
+/// version 8 `speeds` (files without it: `[1]`).
+pub const FORMAT_VERSION: u64 = 8;
+
+/// At most this many speeds (`speeds`): each is a whole run of every member.
+pub const MAX_SPEEDS: usize = 5;
+/// The speeds a file may name: those its models can have been trained on (the training tool's
+/// `time_stretch` is below 1).
+pub const SPEED_RANGE: (f64, f64) = (0.5, 1.5);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    MrgNet,
+    GcnKv,
+    TcnKv,
+    TcnKvNoSplit,
+    PureKin,
+    PureVis,
+}
+
+impl Variant {
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "mrgnet" => Variant::MrgNet,
+            "gcn_kv" => Variant::GcnKv,
+            "tcn_kv" => Variant::TcnKv,
+            "tcn_kv_nosplit" => Variant::TcnKvNoSplit,
+            "pure_kin" => Variant::PureKin,
+            "pure_vis" => Variant::PureVis,
+            _ => return None,
+        })
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::MrgNet => "mrgnet",
+            Variant::GcnKv => "gcn_kv",
+            Variant::TcnKv => "tcn_kv",
+            Variant::TcnKvNoSplit => "tcn_kv_nosplit",
+            Variant::PureKin => "pure_kin",
+            Variant::PureVis => "pure_vis",
+        }
+    }
+    pub fn uses_video(self) -> bool {
+        self != Variant::PureKin
+    }
+    pub fn uses_kinematics(self) -> bool {
+        self != Variant::PureVis
+    }
+    /// Relations of the graph network (0: no graph).
+    pub fn relations(self) -> usize {
+        match self {
+            Variant::MrgNet => 3,
+            Variant::GcnKv => 1,
+            _ => 0,
+        }
+    }
+    /// Node vectors concatenated before the linear head.
+    pub fn head_nodes(self) -> usize {
+        match self {
+            Variant::PureVis => 1,
+            Variant::PureKin | Variant::TcnKvNoSplit => 2,
+            _ => 3,
+        }
+    }
+}
+
+/// Where each arm's LSTM sits (docs/model.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmLstm {
+    /// The paper's: beside the arm's ED-TCN at the full rate, the two outputs averaged.
+    Parallel,
+    /// Inside the arm's ED-TCN, between encoder and decoder, at the bottleneck's rate.
+    Bottleneck,
+}
+
+/// What each arm's branch takes of the arm's 19 recorded variables (position 3, rotation
+/// matrix 9, linear velocity 3, rotational velocity 3, gripper angle 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmInputs {
+    /// The paper's 13: the matrix replaced by ZYX Euler angles.
+    Euler,
+    /// All 19 as recorded.
+    Matrix,
+    /// Position, linear velocity and gripper angle (7).
+    NoRotation,
+    /// All 19, with the trial's mean pose (position and rotation matrix, over the rows the
+    /// trial's features give) subtracted: users hold the instruments differently. It needs the
+    /// whole trial, so offline models only.
+    MatrixCentred,
+}
+
+impl ArmInputs {
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmInputs::Euler => "euler",
+            ArmInputs::Matrix => "matrix",
+            ArmInputs::NoRotation => "no_rotation",
+            ArmInputs::MatrixCentred => "matrix_centred",
+        }
+    }
+    /// How many inputs per arm.
+    pub fn width(self) -> usize {
+        match self {
+            ArmInputs::Euler => 13,
+            ArmInputs::Matrix | ArmInputs::MatrixCentred => 19,
+            ArmInputs::NoRotation => 7,
+        }
+    }
+}
+
+/// How a model below its features' rate labels the feature rows it skips (docs/weights.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Upsample {
+    /// Each row takes the label of the last sample at or before it.
+    Hold,
+    /// Each row takes the nearest sample's outputs (the later of two as near), and predictions
+    /// are given at every row.
+    Nearest,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputMode {
+    Features,
+    Frames,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelConfig {
+    pub variant: Variant,
+    pub num_classes: usize,
+    pub causal: bool,
+    /// Causal only: each pooling window ends at its own step, so no output waits for a later
+    /// input (docs/model.md).
+    pub zero_delay: bool,
+    pub arm_lstm: ArmLstm,
+    pub arm_inputs: ArmInputs,
+    pub input_mode: InputMode,
+    pub feature_dim: usize,
+    pub arm_dim: usize,
+    pub hidden: usize,
+    pub kernel: usize,
+    pub encoder: Vec<usize>,
+    pub decoder: Vec<usize>,
+    pub gcn_layers: usize,
+    pub num_bases: usize,
+    pub resnet_width: usize,
+    pub image_size: usize,
+}
+
+/// Per-arm z-scoring of the kinematic inputs (`arm_dim` of each), from the training data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalisation {
+    pub left_mean: Vec<f32>,
+    pub left_std: Vec<f32>,
+    pub right_mean: Vec<f32>,
+    pub right_std: Vec<f32>,
+}
+
+/// Everything in the `mrgnet` metadata entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightsMeta {
+    pub model: ModelConfig,
+    pub gestures: Vec<String>,
+    pub normalisation: Option<Normalisation>,
+    /// One sample every `source_rate / sample_rate` rows (3 for 30 Hz -> 10 Hz).
+    pub sample_rate_hz: f64,
+    pub source_rate_hz: f64,
+    /// The rate of the feature rows the model was trained from (10 Hz in JIGSAWS), a whole
+    /// multiple of `sample_rate_hz`: the model takes every (feature / sample rate)-th row.
+    /// Rows without frame numbers are read at this rate, and metrics are taken at it. Files
+    /// without it are read as features at the sample rate.
+    pub feature_rate_hz: f64,
+    pub upsample: Upsample,
+    /// How many models of this config, trained alike, the file holds (an ensemble; 1 for a
+    /// single model): the prediction is the mean of their class probabilities.
+    pub members: usize,
+    /// Segments of the labels shorter than this many samples are merged into the likelier
+    /// neighbour after the inference (`model::segments`; 0 or 1: none). Offline models only.
+    pub min_segment: usize,
+    /// The speeds each member runs at (`[1]`: its own samples only): at speed f its samples are
+    /// `f` times as far apart, and each of its own samples takes the mean probabilities of every
+    /// member's run at every speed, each run's from its sample nearest in time (`Trial`'s
+    /// speed runs). Offline models taking every k-th row (k > 1) of their inputs only.
+    pub speeds: Vec<f64>,
+    pub kin_columns: usize,
+    pub left_first_column: usize,
+    pub right_first_column: usize,
+    pub time_multiple: usize,
+    pub trained_on: Option<String>,
+    /// The LOUO fold whose features the model was trained with (`"features": "split_1"`).
+    pub features_split: Option<usize>,
+}
+
+/// The range each integer of the metadata must lie in (docs/weights.md lists the same): wide
+/// enough for any sensible model, narrow enough that no size arithmetic can overflow and no
+/// run can be asked to do absurd work.
+pub const RANGES: &[(&str, u64, u64)] = &[
+    ("version", 1, FORMAT_VERSION),
+    ("num_classes", 1, 1000),
+    ("feature_dim", 1, 65_536),
+    ("arm_dim", 7, 19),
+    ("hidden", 1, 4096),
+    ("kernel", 1, 1025),
+    ("encoder", 1, 4096),
+    ("decoder", 1, 4096),
+    ("gcn_layers", 0, 16),
+    ("num_bases", 1, 64),
+    ("resnet_width", 1, 512),
+    ("image_size", 16, 1024),
+    ("columns_total", 19, 10_000),
+    ("left_first_column", 0, 10_000),
+    ("right_first_column", 0, 10_000),
+    ("time_multiple", 2, 256),
+    ("members", 1, 8),
+    ("min_segment", 0, 100),
+];
+/// Encoder (and decoder) levels.
+pub const MAX_LEVELS: usize = 8;
+/// The smallest and largest sample rates (below the smallest, times and tick marks run past
+/// what any recording needs), and the largest ratio of source rate to sample rate.
+pub const MIN_SAMPLE_RATE_HZ: f64 = 0.01;
+pub const MAX_SAMPLE_RATE_HZ: f64 = 1000.0;
+pub const MAX_SAMPLE_STRIDE: f64 = 1000.0;
+/// The smallest normalisation std: the training tool writes 1 in place of any at or below 1e-8
+/// (a variable that hardly moves), and this leaves room for that limit's rounding to f32.
+pub const MIN_STD: f32 = 1e-9;
+/// The largest |mean| / std of a normalised variable. Trained weights have single figures (the
+/// shipped files: at most 5.7); a mean a million stds from 0 is a broken file.
+pub const MAX_MEAN_IN_STDS: f32 = 1e6;
+/// Gesture names: at most this many characters, each a letter, a digit or ASCII punctuation
+/// other than `,` and `"` (a name is a CSV column, a transcription field and a legend entry:
+/// no spaces, no separators, nothing invisible).
+pub const MAX_GESTURE_NAME: usize = 32;
+
+mod parse;
+
+impl WeightsMeta {
+    /// What is wrong with `members` for this model, if anything: files hold one model or an
+    /// ensemble of offline features-mode models (checked at parse, and again by a session for
+    /// metadata built by hand).
+    pub fn members_problem(&self) -> Option<String> {
+        let m = &self.model;
+        match self.members {
+            0 => Some("0 members: a file holds one model, or an ensemble of offline models taking features".into()),
+            1 => None,
+            k if m.causal || m.input_mode == InputMode::Frames => Some(format!(
+                "an ensemble ({k} members) must be an offline model taking features; this one is {}",
+                if m.causal { "causal" } else { "in frames mode" }
+            )),
+            _ => None,
+        }
+    }
+
+    /// What is wrong with `speeds` for this model, if anything (checked at parse, and again by
+    /// a session): 1 to [`MAX_SPEEDS`] increasing speeds in [`SPEED_RANGE`], one of them 1;
+    /// others only for an offline model taking features or kinematics at every k-th row, k > 1
+    /// (the rates are checked before this is asked).
+    pub fn speeds_problem(&self) -> Option<String> {
+        let s = &self.speeds;
+        let (lo, hi) = SPEED_RANGE;
+        let listed = brief(s);
+        if s.is_empty()
+            || s.len() > MAX_SPEEDS
+            || !s.contains(&1.0)
+            || s.windows(2).any(|w| w[1] <= w[0])
+            || s.iter().any(|f| !(lo..=hi).contains(f))
+        {
+            return Some(format!(
+                "'speeds' {listed}: 1 to {MAX_SPEEDS} increasing speeds from {lo} to {hi}, one of them 1"
+            ));
+        }
+        let m = &self.model;
+        if s.len() > 1 && (m.causal || m.input_mode == InputMode::Frames) {
+            return Some(format!(
+                "'speeds' {listed}: runs at other speeds need the whole trial's features, so an offline model taking features; this one is {}",
+                if m.causal { "causal" } else { "in frames mode" }
+            ));
+        }
+        if s.len() > 1 && self.sample_stride() == self.feature_stride() {
+            return Some(format!(
+                "'speeds' {listed}: this model takes every row of its inputs, so there are no rows between its samples to run at another speed from"
+            ));
+        }
+        None
+    }
+
+    /// The speeds other than 1, in order: those a trial is also run at.
+    pub fn other_speeds(&self) -> Vec<f64> {
+        self.speeds.iter().copied().filter(|&f| f != 1.0).collect()
+    }
+
+    /// The rows a run at `speed` takes of a trial's rows at `frames` (evenly spaced, as
+    /// `Features::at_stride` checks): from row 0, one every `speed` times the rows between the
+    /// model's samples, rounded down (the training tool's `speed_rows`, whose rows are at the
+    /// feature rate).
+    pub fn speed_rows(&self, frames: &[usize], speed: f64) -> Vec<usize> {
+        let apart = match frames {
+            [a, b, ..] if b > a => b - a,
+            _ => self.feature_stride(),
+        };
+        let step = (self.sample_stride() as f64 / apart as f64) * speed;
+        // Metadata built by hand may skip `speeds_problem`: no endless run for a speed of 0.
+        if !(step.is_finite() && step > 0.0) {
+            return Vec::new();
+        }
+        (0..)
+            .map(|j| (j as f64 * step).floor() as usize)
+            .take_while(|&r| r < frames.len())
+            .collect()
+    }
+
+    /// Rows of the 30 Hz source per sample (9 for the shipped offline model, 3 for the causal
+    /// one); a whole number from 1 to [`MAX_SAMPLE_STRIDE`], checked at load.
+    pub fn sample_stride(&self) -> usize {
+        (self.source_rate_hz / self.sample_rate_hz).round() as usize
+    }
+
+    /// Rows of the source per feature row (3 for 10 Hz features of 30 Hz video); it divides
+    /// [`WeightsMeta::sample_stride`], checked at load.
+    pub fn feature_stride(&self) -> usize {
+        (self.source_rate_hz / self.feature_rate_hz).round() as usize
+    }
+}
