@@ -17,8 +17,10 @@ fn upload(name: &str, shape: &[usize], data: &[f32]) -> Tensor {
     ctx().upload(name, shape, data).unwrap()
 }
 
+/// The f32 outputs read back (u32 ones: `read_u32`).
 fn read_all(rec: Recorder, outs: &[&Tensor]) -> Vec<Vec<f32>> {
-    rec.finish_read(outs).unwrap()
+    let back = rec.finish_read(outs).unwrap();
+    back.into_iter().map(|d| d.into_f32().unwrap()).collect()
 }
 
 #[test]
@@ -858,9 +860,10 @@ fn layout_and_head_match_reference() {
         let (probs, labels) = (poisoned("p", &[rows, c]), poisoned_u32("l", &[rows]));
         let mut rec = Recorder::new(ctx());
         head::softmax_argmax(&mut rec, &upload("logits", &[rows, c], &x), &probs, &labels).unwrap();
-        let got = read_all(rec, &[&probs, &labels]);
-        assert_close(&format!("softmax {rows}x{c}"), &got[0], &want_p, TOL);
-        let got_l: Vec<u32> = got[1].iter().map(|v| v.to_bits()).collect();
+        let mut got = rec.finish_read(&[&probs, &labels]).unwrap();
+        let got_l = got.pop().unwrap().into_u32().unwrap();
+        let got_p = got.pop().unwrap().into_f32().unwrap();
+        assert_close(&format!("softmax {rows}x{c}"), &got_p, &want_p, TOL);
         assert_eq!(got_l, want_l, "argmax {rows}x{c}");
     }
 
@@ -961,4 +964,18 @@ fn recorders_on_several_threads_keep_their_own_parameters() {
             });
         }
     });
+}
+
+#[test]
+fn read_backs_come_in_each_tensors_element_type() {
+    let c = ctx();
+    let (f, u) = (
+        c.upload("f", &[3], &[1.5, -2.0, 0.25]).unwrap(),
+        c.upload_u32("u", &[2], &[7, u32::MAX]).unwrap(),
+    );
+    let mut back = Recorder::new(c).finish_read(&[&f, &u]).unwrap();
+    assert_eq!(back[1], mrgnet::gpu::HostData::U32(vec![7, u32::MAX]));
+    let e = back.pop().unwrap().into_f32().unwrap_err().to_string();
+    assert!(e.contains("a u32 tensor read as f32"), "{e}");
+    assert_eq!(back.pop().unwrap().into_f32().unwrap(), [1.5, -2.0, 0.25]);
 }

@@ -14,5 +14,5 @@ pub use context::{AdapterSummary, Context, ContextOptions, Counters, KernelFamil
 pub use pipeline::{Binding, KernelParams, KernelSpec, Shader};
 pub use pool::BufferPool;
 pub use profile::KernelTime;
-pub use recorder::Recorder;
+pub use recorder::{HostData, Recorder};
 pub use tensor::Tensor;

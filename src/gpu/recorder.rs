@@ -15,7 +15,33 @@ use std::task::{Poll, Waker};
 use crate::error::{Error, Result};
 use crate::gpu::context::{Context, Counters};
 use crate::gpu::pipeline::{Kernel, KernelParams, KernelSpec};
-use crate::gpu::tensor::{Allocation, Tensor};
+use crate::gpu::tensor::{Allocation, DType, Tensor};
+/// One tensor read back, in its element type ([`Tensor::dtype`]): labels come back as the u32
+/// they are, not as bits inside f32s.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HostData {
+    F32(Vec<f32>),
+    U32(Vec<u32>),
+}
+
+impl HostData {
+    /// The values of an f32 tensor; an error for a u32 one.
+    pub fn into_f32(self) -> Result<Vec<f32>> {
+        match self {
+            HostData::F32(v) => Ok(v),
+            HostData::U32(_) => Err(Error::shape("read-back", "a u32 tensor read as f32")),
+        }
+    }
+
+    /// The values of a u32 tensor; an error for an f32 one.
+    pub fn into_u32(self) -> Result<Vec<u32>> {
+        match self {
+            HostData::U32(v) => Ok(v),
+            HostData::F32(_) => Err(Error::shape("read-back", "an f32 tensor read as u32")),
+        }
+    }
+}
+
 /// FLOPs of one dispatch: what the operation needs, and what the kernel executes (more where
 /// tiles run past the edge of a matrix).
 #[derive(Debug, Clone, Copy)]
@@ -387,15 +413,15 @@ impl<'a> Recorder<'a> {
         Ok(self.encode(encoder))
     }
 
-    /// Submit and read `outputs` back as raw 32-bit words in f32 (u32 tensors: use `to_bits`).
+    /// Submit and read `outputs` back, each in its element type.
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn finish_read(self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
+    pub fn finish_read(self, outputs: &[&Tensor]) -> Result<Vec<HostData>> {
         pollster::block_on(self.finish_read_async(outputs))
     }
 
     /// [`Recorder::finish_read`] as a future: the only way in a browser, where mapping a buffer
     /// completes on the event loop.
-    pub async fn finish_read_async(self, outputs: &[&Tensor]) -> Result<Vec<Vec<f32>>> {
+    pub async fn finish_read_async(self, outputs: &[&Tensor]) -> Result<Vec<HostData>> {
         let ctx = self.ctx;
         let total: u64 = outputs.iter().map(|t| t.bytes()).sum();
         if total > ctx.limits.max_buffer_size {
@@ -442,11 +468,15 @@ impl<'a> Recorder<'a> {
         let view = staging
             .get_mapped_range(..total.max(4))
             .map_err(|e| Error::Gpu(e.to_string()))?;
-        let all: &[f32] = bytemuck::cast_slice(&view);
+        let all: &[u32] = bytemuck::cast_slice(&view);
         let mut out = Vec::with_capacity(outputs.len());
         let mut at = 0;
         for t in outputs {
-            out.push(all[at..at + t.len()].to_vec());
+            let words = &all[at..at + t.len()];
+            out.push(match t.dtype() {
+                DType::F32 => HostData::F32(bytemuck::cast_slice(words).to_vec()),
+                DType::U32 => HostData::U32(words.to_vec()),
+            });
             at += t.len();
         }
         drop(view);

@@ -292,7 +292,7 @@ impl Context {
         Ok(())
     }
 
-    /// Read one tensor back (one submit, one map). For many outputs use
+    /// Read one f32 tensor back (one submit, one map). For many outputs use
     /// [`crate::gpu::Recorder::finish_read`], which reads them all at once.
     #[cfg(not(target_arch = "wasm32"))]
     pub fn read(&self, t: &Tensor) -> Result<Vec<f32>> {
@@ -302,6 +302,6 @@ impl Context {
     /// [`Context::read`] as a future (browsers).
     pub async fn read_async(&self, t: &Tensor) -> Result<Vec<f32>> {
         let rec = crate::gpu::Recorder::new(self);
-        Ok(rec.finish_read_async(&[t]).await?.remove(0))
+        rec.finish_read_async(&[t]).await?.remove(0).into_f32()
     }
 }

@@ -354,25 +354,26 @@ impl Session {
         if keep_all {
             read.extend(keep.iter().map(|(_, k, _)| k));
         }
-        let mut back = rec.finish_read_async(&read).await?;
+        let mut back = rec.finish_read_async(&read).await?.into_iter();
+        let mut next = || back.next().expect("one read-back per tensor read");
+        let (logits, probs, labels) = (next().into_f32()?, next().into_f32()?, next().into_u32()?);
         let kept: Vec<(String, Vec<f32>)> = keep
             .iter()
             .map(|(n, _, _)| n.clone())
-            .zip(back.drain(3..))
-            .collect();
+            .zip(back)
+            .map(|(n, v)| Ok((n, v.into_f32()?)))
+            .collect::<Result<_>>()?;
         // Each with the samples of its run (a run at another speed has its own).
         let in_order = kept
             .iter()
             .zip(&keep)
             .map(|((n, v), (_, _, t))| (n.as_str(), v.as_slice(), *t));
-        let first_bad = std::iter::once(("logits", back[0].as_slice(), x.t));
+        let first_bad = std::iter::once(("logits", logits.as_slice(), x.t));
         let first_bad = in_order.chain(first_bad).find_map(|(name, v, t)| {
             let i = v.iter().position(|x| !x.is_finite())?;
             Some((name.to_string(), i / (v.len() / t).max(1)))
         });
-        let labels: Vec<usize> = back[2].iter().map(|v| v.to_bits() as usize).collect();
-        let probs = back.remove(1);
-        let logits = back.remove(0);
+        let labels: Vec<usize> = labels.into_iter().map(|l| l as usize).collect();
         let classes = self.meta.model.num_classes;
         // The probabilities stay the model's; only the labels are merged.
         let labels = match self.meta.min_segment {

@@ -435,11 +435,15 @@ impl Stream {
         let probs = self.pool.get(ctx, "stream.probs", &[g, c])?;
         let labels = self.pool.get_u32(ctx, "stream.labels", &[g])?;
         head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;
-        let back = rec.finish_read_async(&[&logits, &probs, &labels]).await?;
+        let mut back = rec.finish_read_async(&[&logits, &probs, &labels]).await?;
+        let labels = back.pop().expect("three read-backs").into_u32()?;
+        let probs = back.pop().expect("three read-backs").into_f32()?;
+        let logits = back.pop().expect("three read-backs").into_f32()?;
         let mut out = Vec::with_capacity(end - first);
         for (row, sample) in (first..end).enumerate() {
-            let logits = back[0][row * c..(row + 1) * c].to_vec();
-            let probs = back[1][row * c..(row + 1) * c].to_vec();
+            let label = labels[row] as usize;
+            let probs = probs[row * c..(row + 1) * c].to_vec();
+            let logits = logits[row * c..(row + 1) * c].to_vec();
             if !logits.iter().chain(&probs).all(|v| v.is_finite()) {
                 return Err(Error::file(
                     &s.weights_path,
@@ -450,7 +454,7 @@ impl Stream {
             }
             out.push(Final {
                 sample,
-                label: back[2][row].to_bits() as usize,
+                label,
                 logits,
                 probs,
             });
