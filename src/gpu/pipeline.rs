@@ -138,7 +138,8 @@ pub struct Kernel {
     pub(crate) layout: wgpu::BindGroupLayout,
     /// Distinguishes kernels in the bind group cache.
     pub(crate) id: u64,
-    /// `shader::entry`, for profiles.
+    /// `shader::entry`, for profiles (native only).
+    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
     pub(crate) name: String,
 }
 

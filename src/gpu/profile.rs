@@ -27,6 +27,8 @@ impl KernelTime {
 #[derive(Default)]
 pub(crate) struct Profile(Mutex<Option<BTreeMap<String, KernelTime>>>);
 
+// Profiled runs are native only (a browser's submits do not wait).
+#[cfg_attr(target_arch = "wasm32", allow(dead_code))]
 impl Profile {
     pub(crate) fn on(&self) -> bool {
         self.0.lock().unwrap().is_some()
