@@ -91,7 +91,8 @@ enum Op {
         buffers: Vec<(u32, Tensor)>,
         slot: u32,
         grid: [u32; 3],
-        /// Necessary FLOPs, for profiles.
+        /// Necessary FLOPs, for profiles (native only).
+        #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
         flops: u64,
     },
     Copy {
