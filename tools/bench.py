@@ -246,6 +246,11 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
         "onnx_vs_pytorch_rel_err": onnx_check,
         "stages": results,
     }
+    return write_report(report, out_json, table, log)
+
+
+def write_report(report: dict, out_json: Path, table, log) -> dict:
+    """`report` as JSON at `out_json`, and its `table` in the log."""
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(report, indent=1) + "\n")
     log("")

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from . import export, jigsaws
-from .bench import TemporalGraph, check_onnx_member, ort_session, timed
+from .bench import TemporalGraph, check_onnx_member, ort_session, timed, write_report
 from .train import batch_tensors, predict_rows
 
 FAMILIES = ("gpu", "cpu")
@@ -103,12 +103,7 @@ def bench_trial(weights: list[Path], root: Path, engine: Path, out_json: Path, r
         "rounds": rounds,
         "rows": rows,
     }
-    out_json.parent.mkdir(parents=True, exist_ok=True)
-    out_json.write_text(json.dumps(report, indent=1) + "\n")
-    log("")
-    log(trial_table(report))
-    log(f"wrote {out_json}")
-    return report
+    return write_report(report, out_json, trial_table, log)
 
 
 def trial_table(report: dict) -> str:

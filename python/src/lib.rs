@@ -244,25 +244,11 @@ fn trial_of_arrays(
     kin: Option<Kinematics>,
     feats: Option<Features>,
 ) -> mrgnet::Result<Trial> {
+    // The kinematics' columns and the features' size are checked where they become the
+    // model's inputs.
     let v = meta.model.variant;
-    if v.uses_kinematics() {
-        if let Some(k) = &kin {
-            if k.columns != meta.kin_columns {
-                return Err(Error::file(
-                    &k.path,
-                    format!(
-                        "{} columns, the model takes {}",
-                        k.columns, meta.kin_columns
-                    ),
-                ));
-            }
-        }
-    }
     match feats {
-        Some(f) => {
-            f.expect_dim(meta.model.feature_dim)?;
-            trial_from_parts(name, f, kin.as_ref(), None, meta)
-        }
+        Some(f) => trial_from_parts(name, f, kin.as_ref(), None, meta),
         None if v.uses_video() => Err(Error::usage(format!(
             "'{name}': this model needs video features (features=[T, {}])",
             meta.model.feature_dim
