@@ -55,8 +55,9 @@ for target in x86_64-pc-windows-msvc aarch64-apple-darwin; do
     cargo check --quiet --lib --target "$target"
 done
 # The library without the command line's dependencies, as web/engine and python/ take it.
-step "the library alone (no default features: no clap)"
+step "the library alone (no default features: no clap), and its documentation without warnings"
 cargo check --quiet --lib --no-default-features
+RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps --lib
 step "the adapters this machine offers"
 cargo run --quiet -- info
 step "engine tests"

@@ -1,6 +1,6 @@
 //! The training tool's weights file: the safetensors tensors and the `mrgnet` metadata, parsed
 //! and checked. Which tensors a config needs is said once, by the model as it loads them
-//! ([`super::load::TensorLoader`]).
+//! (`TensorLoader`, in `model/load.rs`).
 
 use std::path::Path;
 
