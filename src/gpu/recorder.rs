@@ -398,7 +398,7 @@ impl<'a> Recorder<'a> {
     pub fn submit(self) -> Result<()> {
         let mut encoder = self.new_encoder();
         let arena = self.encode_or_profile(&mut encoder)?;
-        submit_encoder(self.ctx, encoder, arena)
+        submit_encoder(self.ctx, encoder, arena).map(|_| ())
     }
 
     /// Everything recorded into `encoder`, or, while the context profiles, run op by op
@@ -446,14 +446,15 @@ impl<'a> Recorder<'a> {
         // compile) is an error rather than a read-back of buffers nothing wrote.
         #[cfg(target_arch = "wasm32")]
         let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        submit_encoder(ctx, encoder, arena)?;
+        let index = submit_encoder(ctx, encoder, arena)?;
         drop(self);
         let (send, mapped) = oneshot();
         staging.map_async(wgpu::MapMode::Read, ..total.max(4), send);
+        // Our submission is done (native): this poll runs the mapping's callback.
         #[cfg(not(target_arch = "wasm32"))]
-        ctx.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(e.to_string()))?;
+        wait_for(ctx, &index)?;
+        #[cfg(target_arch = "wasm32")]
+        let _ = index;
         mapped
             .await
             .map_err(|e| Error::Gpu(format!("mapping the read-back buffer: {e}")))?;
@@ -490,20 +491,25 @@ impl<'a> Recorder<'a> {
 }
 
 /// Submit `encoder`, releasing the arena's lock (held since its parameters were written) once
-/// the submit is queued, then wait for the device (native).
+/// the submit is queued, then wait for this submission (native).
 fn submit_encoder(
     ctx: &Context,
     encoder: wgpu::CommandEncoder,
     arena: MutexGuard<'_, UniformArena>,
-) -> Result<()> {
+) -> Result<wgpu::SubmissionIndex> {
     submit_then(ctx, encoder, || drop(arena))
 }
 
-/// Submit `encoder`, run `queued` once it is queued, then wait for the device (native).
-fn submit_then(ctx: &Context, encoder: wgpu::CommandEncoder, queued: impl FnOnce()) -> Result<()> {
+/// Submit `encoder`, run `queued` once it is queued, then wait for this submission alone
+/// (native): another thread's later work on the same device is not waited for.
+fn submit_then(
+    ctx: &Context,
+    encoder: wgpu::CommandEncoder,
+    queued: impl FnOnce(),
+) -> Result<wgpu::SubmissionIndex> {
     #[cfg(not(target_arch = "wasm32"))]
     let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
-    ctx.queue.submit([encoder.finish()]);
+    let index = ctx.queue.submit([encoder.finish()]);
     queued();
     Counters::add(&ctx.counters.submits, 1);
     #[cfg(not(target_arch = "wasm32"))]
@@ -511,11 +517,22 @@ fn submit_then(ctx: &Context, encoder: wgpu::CommandEncoder, queued: impl FnOnce
         if let Some(err) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(err.to_string()));
         }
-        ctx.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(e.to_string()))?;
+        wait_for(ctx, &index)?;
     }
-    ctx.take_uncaptured()
+    ctx.take_uncaptured()?;
+    Ok(index)
+}
+
+/// Block until submission `index` has run (and run the callbacks it completes).
+#[cfg(not(target_arch = "wasm32"))]
+fn wait_for(ctx: &Context, index: &wgpu::SubmissionIndex) -> Result<()> {
+    ctx.device
+        .poll(wgpu::PollType::Wait {
+            submission_index: Some(index.clone()),
+            timeout: None,
+        })
+        .map(|_| ())
+        .map_err(|e| Error::Gpu(e.to_string()))
 }
 
 /// Read-back buffers kept for reuse: a few, the largest.
