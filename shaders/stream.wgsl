@@ -103,3 +103,59 @@ fn pool_step(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     out[p.out_offset + c] = max(pair[p.a + c], pair[p.b + c]);
 }
+
+// conv_step_cpu and norm_step_cpu: the family for software adapters (`KernelFamily::Cpu`).
+// conv_step_cpu: each invocation computes 4 consecutive outputs, so that one vec4 of the ring
+// feeds four dot products (conv_step reads it once per output). norm_step_cpu: one invocation
+// takes the max over the step's outputs, then scales them, with no barrier (norm_step's tree
+// reduction meets at log2(WG) + 1 of them).
+@compute @workgroup_size(WG)
+fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let o0 = gid.x * 4u;
+    if (o0 >= p.cout) {
+        return;
+    }
+    let c4 = p.cin_padded / 4u;
+    let last = p.cout - 1u;
+    let o1 = min(o0 + 1u, last);
+    let o2 = min(o0 + 2u, last);
+    let o3 = min(o0 + 3u, last);
+    var acc = vec4<f32>(bias[o0], bias[o1], bias[o2], bias[o3]);
+    if (p.k_begin > 0u) {
+        acc = vec4<f32>(out[p.out_offset + o0], out[p.out_offset + o1], out[p.out_offset + o2], out[p.out_offset + o3]);
+    }
+    for (var k = p.k_begin; k < p.k_end; k++) {
+        // As conv_step: taps before the stream began are skipped.
+        if (p.newest + k + 1u < p.k) {
+            continue;
+        }
+        let j = p.newest + k + 1u - p.k;
+        let row = ((j / p.up) % p.ring_len) * c4;
+        let w0 = (o0 * p.k + k) * c4;
+        let w1 = (o1 * p.k + k) * c4;
+        let w2 = (o2 * p.k + k) * c4;
+        let w3 = (o3 * p.k + k) * c4;
+        for (var i = 0u; i < c4; i++) {
+            let r = ring[row + i];
+            acc += vec4<f32>(dot(step_w[w0 + i], r), dot(step_w[w1 + i], r), dot(step_w[w2 + i], r), dot(step_w[w3 + i], r));
+        }
+    }
+    for (var q = 0u; q < 4u; q++) {
+        if (o0 + q < p.cout) {
+            out[p.out_offset + o0 + q] = acc[q];
+        }
+    }
+}
+
+@compute @workgroup_size(1)
+fn norm_step_cpu() {
+    var m = 0.0;
+    for (var o = 0u; o < p.cout; o++) {
+        m = max(m, out[p.out_offset + o]);
+    }
+    let inv = 1.0 / (m + 1e-5);
+    for (var o = 0u; o < p.cout; o++) {
+        let at = p.out_offset + o;
+        out[at] = max(out[at], 0.0) * inv;
+    }
+}

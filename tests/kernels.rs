@@ -356,46 +356,49 @@ fn stream_steps_match_reference() {
         (64, 64, 51, 2, 200, true),
         (8190, 5, 33, 1, 40, false),
     ] {
-        let ring_len = stream::ring_slots(k, up) + 1;
-        let ring = rng.vec(ring_len * cin);
-        let w = rng.vec_scaled(cout * cin * k, 0.2);
-        let b = rng.vec(cout);
-        let out = poisoned("out", &[2 * cout + 3]);
-        let mut rec = Recorder::new(ctx());
-        let window = stream::RingWindow { newest, up };
-        // The GPU's ring has rows padded to a multiple of 4 (zeros), and the step reads the
-        // weights in its own layout, made on the GPU from PyTorch's.
-        let row = stream::padded(cin);
-        let mut padded_ring = vec![0.0; ring_len * row];
-        for (slot, values) in ring.chunks(cin).enumerate() {
-            padded_ring[slot * row..slot * row + cin].copy_from_slice(values);
+        for c in families() {
+            let family = c.kernels.name();
+            let ring_len = stream::ring_slots(k, up) + 1;
+            let ring = rng.vec(ring_len * cin);
+            let w = rng.vec_scaled(cout * cin * k, 0.2);
+            let b = rng.vec(cout);
+            let out = c.filled("out", &[2 * cout + 3], f32::NAN).unwrap();
+            let mut rec = Recorder::new(c);
+            let window = stream::RingWindow { newest, up };
+            // The GPU's ring has rows padded to a multiple of 4 (zeros), and the step reads the
+            // weights in its own layout, made on the GPU from PyTorch's.
+            let row = stream::padded(cin);
+            let mut padded_ring = vec![0.0; ring_len * row];
+            for (slot, values) in ring.chunks(cin).enumerate() {
+                padded_ring[slot * row..slot * row + cin].copy_from_slice(values);
+            }
+            let (tr, tw, tb) = (
+                c.upload("ring", &[ring_len, row], &padded_ring).unwrap(),
+                c.upload("w", &[cout, cin, k], &w).unwrap(),
+                c.upload("b", &[cout], &b).unwrap(),
+            );
+            let step_w = stream::step_weight(&mut rec, &tw, "w_step").unwrap();
+            stream::conv_step(&mut rec, &tr, window, &step_w, &tb, norm, &out, cout + 3).unwrap();
+            let [got, got_w]: [Vec<f32>; 2] =
+                read_all(rec, &[&out, &step_w.tensor]).try_into().unwrap();
+            assert_close(
+                &format!("{family}: step_layout {cout}x{cin}x{k}"),
+                &got_w,
+                &reference::step_layout(&w, cout, cin, k, row),
+                0.0,
+            );
+            assert!(
+                got[..cout + 3].iter().all(|v| v.is_nan()),
+                "wrote outside its place"
+            );
+            let want = reference::conv_step(&ring, ring_len, cin, &w, &b, k, newest, up, norm);
+            assert_close(
+                &format!("{family}: conv_step {cin}->{cout} k{k} up{up} at {newest}"),
+                &got[cout + 3..],
+                &want,
+                TOL,
+            );
         }
-        let (tr, tw, tb) = (
-            upload("ring", &[ring_len, row], &padded_ring),
-            upload("w", &[cout, cin, k], &w),
-            upload("b", &[cout], &b),
-        );
-        let step_w = stream::step_weight(&mut rec, &tw, "w_step").unwrap();
-        stream::conv_step(&mut rec, &tr, window, &step_w, &tb, norm, &out, cout + 3).unwrap();
-        let [got, got_w]: [Vec<f32>; 2] =
-            read_all(rec, &[&out, &step_w.tensor]).try_into().unwrap();
-        assert_close(
-            &format!("step_layout {cout}x{cin}x{k}"),
-            &got_w,
-            &reference::step_layout(&w, cout, cin, k, row),
-            0.0,
-        );
-        assert!(
-            got[..cout + 3].iter().all(|v| v.is_nan()),
-            "wrote outside its place"
-        );
-        let want = reference::conv_step(&ring, ring_len, cin, &w, &b, k, newest, up, norm);
-        assert_close(
-            &format!("conv_step {cin}->{cout} k{k} up{up} at {newest}"),
-            &got[cout + 3..],
-            &want,
-            TOL,
-        );
     }
     let pair = rng.vec(2 * 70);
     let out = poisoned("pooled", &[3 * 70]);

@@ -5,7 +5,7 @@
 use super::{dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, STREAM};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
-use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
+use crate::gpu::{Binding, KernelFamily, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
     /// `shaders/stream.wgsl`'s parameters. conv_step: sizes (`cin_padded` the channels of a ring
@@ -163,8 +163,14 @@ pub fn conv_step(
         conv_step_iterations(cin, 1),
         &format!("a streaming convolution over {cin} input channels, one tap"),
     )?;
+    // The software adapters' family: 4 outputs an invocation, and a norm without barriers.
+    let cpu = rec.ctx().kernels == KernelFamily::Cpu;
+    let (conv_entry, norm_entry, per_invocation) = match cpu {
+        true => ("conv_step_cpu", "norm_step_cpu", 4),
+        false => ("conv_step", "norm_step", 1),
+    };
     let spec =
-        KernelSpec::<StreamParams>::new(&STREAM, "conv_step", CONV_BINDINGS).with_u32("WG", WG);
+        KernelSpec::<StreamParams>::new(&STREAM, conv_entry, CONV_BINDINGS).with_u32("WG", WG);
     let mut params = StreamParams {
         cin: dim(op, cin)?,
         cin_padded: dim(op, cin_padded)?,
@@ -176,7 +182,7 @@ pub fn conv_step(
         out_offset: dim(op, out_offset)?,
         ..Default::default()
     };
-    let grid = one_row(groups(cout, WG));
+    let grid = one_row(groups(cout.div_ceil(per_invocation), WG));
     for (begin, end) in k_ranges(k, taps_per_dispatch(cin)) {
         params.k_begin = dim(op, begin)?;
         params.k_end = dim(op, end)?;
@@ -190,7 +196,7 @@ pub fn conv_step(
     }
     if norm {
         let spec =
-            KernelSpec::<StreamParams>::new(&STREAM, "norm_step", NORM_BINDINGS).with_u32("WG", WG);
+            KernelSpec::<StreamParams>::new(&STREAM, norm_entry, NORM_BINDINGS).with_u32("WG", WG);
         rec.dispatch(&spec, &params, &[out], [1, 1, 1], 3 * cout as u64)?;
     }
     Ok(())
