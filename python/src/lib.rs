@@ -387,68 +387,42 @@ impl LiveStream {
             state.1
         };
         let at = || format!("push {}", frame + 1);
-        let arms = match (
-            meta.model.variant.uses_kinematics(),
-            &kinematics,
-            &meta.normalisation,
-        ) {
-            (true, None, _) => {
+        let v = meta.model.variant;
+        // The frame's numbers as a `--stdin` line holds them, read by the same code.
+        let mut vals = match &kinematics {
+            Some(k) => k
+                .as_slice()
+                .map_err(|e| PyValueError::new_err(e.to_string()))?
+                .to_vec(),
+            None if v.uses_kinematics() => {
                 return Err(PyValueError::new_err(format!(
                     "{}: this model needs kinematics",
                     at()
                 )))
             }
-            (true, Some(k), Some(norm)) => {
-                let row = k
-                    .as_slice()
-                    .map_err(|e| PyValueError::new_err(e.to_string()))?;
-                if row.len() != meta.kin_columns {
-                    return Err(PyValueError::new_err(format!(
-                        "{}: {} kinematic values, expected {}",
-                        at(),
-                        row.len(),
-                        meta.kin_columns
-                    )));
-                }
-                let pose = mrgnet::io::kinematics::NO_POSE;
-                Some(
-                    mrgnet::io::kinematics::row_inputs(row, meta, norm, &pose).ok_or_else(
-                        || {
-                            PyValueError::new_err(format!(
-                                "{}: {}",
-                                at(),
-                                mrgnet::io::kinematics::Z_OVERFLOW
-                            ))
-                        },
-                    )?,
-                )
-            }
-            _ => None,
+            // A line's kinematic columns, which this model does not read.
+            None => vec![0.0; meta.kin_columns],
         };
-        let video = match (meta.model.variant.uses_video(), &features) {
-            (true, None) => {
+        match &features {
+            // A model without video takes none: given ones are not read.
+            Some(_) if !v.uses_video() => {}
+            Some(f) => vals.extend(
+                f.as_slice()
+                    .map_err(|e| PyValueError::new_err(e.to_string()))?
+                    .iter()
+                    .map(|&x| x as f64),
+            ),
+            None if v.uses_video() => {
                 return Err(PyValueError::new_err(format!(
                     "{}: this model needs a features row of {}",
                     at(),
                     meta.model.feature_dim
                 )))
             }
-            (true, Some(f)) => {
-                let v = f
-                    .as_slice()
-                    .map_err(|e| PyValueError::new_err(e.to_string()))?;
-                if v.len() != meta.model.feature_dim {
-                    return Err(PyValueError::new_err(format!(
-                        "{}: {} features, expected {}",
-                        at(),
-                        v.len(),
-                        meta.model.feature_dim
-                    )));
-                }
-                Some(v.to_vec())
-            }
-            _ => None,
-        };
+            None => {}
+        }
+        let f = mrgnet::io::live::frame_of(&vals, at, meta).py()?;
+        let (video, arms) = (f.features, f.arms);
         let stride = meta.sample_stride();
         let fin = py
             .detach(|| {

@@ -25,11 +25,17 @@ pub fn columns(meta: &WeightsMeta) -> usize {
 /// Parse line `n` (1-based) of `source`.
 pub fn parse_line(source: &str, n: usize, line: &str, meta: &WeightsMeta) -> Result<LiveFrame> {
     let at = || format!("{source}:{n}");
-    let want = columns(meta);
-    let mut vals = Vec::with_capacity(want);
+    let mut vals = Vec::with_capacity(columns(meta));
     for tok in line.split_whitespace() {
         vals.push(parse_value(tok, at)?);
     }
+    frame_of(&vals, at, meta)
+}
+
+/// One frame from its numbers, as a line holds them: the kinematics row, then for a video
+/// model its features. `at` names the frame in errors.
+pub fn frame_of(vals: &[f64], at: impl Fn() -> String, meta: &WeightsMeta) -> Result<LiveFrame> {
+    let want = columns(meta);
     if vals.len() != want {
         let video = if meta.model.variant.uses_video() {
             format!(" and {} video features", meta.model.feature_dim)
