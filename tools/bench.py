@@ -44,25 +44,28 @@ class TemporalGraph(torch.nn.Module):
         return m.fc(h.reshape(video.shape[0], video.shape[1], -1))
 
 
-def temporal_inputs(t: int, seed: int, device, arm_dim: int = 13):
+def temporal_inputs(t: int, seed: int, device, arm_dim: int = 13, feature_dim: int = 128):
     g = torch.Generator().manual_seed(seed)
     t8 = -(-t // TIME_MULTIPLE) * TIME_MULTIPLE
-    x = [torch.randn(1, t8, d, generator=g).to(device) for d in (128, arm_dim, arm_dim)]
+    x = [torch.randn(1, t8, d, generator=g).to(device) for d in (feature_dim, arm_dim, arm_dim)]
     mask = (torch.arange(t8) < t).float().view(1, 1, t8).to(device)
     for v in x:
         v[:, t:] = 0
     return (*x, mask)
 
 
+def export_temporal(tg: "TemporalGraph", path: Path) -> None:
+    """The temporal + graph part as ONNX with T dynamic. Distinct example tensors (the exporter
+    has merged aliased inputs before) of a length that is not the benchmark's."""
+    ex = temporal_inputs(104, 1, "cpu", tg.m.cfg.arm_dim, tg.m.cfg.feature_dim)
+    torch.onnx.export(tg, ex, str(path), input_names=["video", "left", "right", "mask"], output_names=["logits"],
+                      dynamic_axes={"video": {1: "T"}, "left": {1: "T"}, "right": {1: "T"}, "mask": {2: "T"}, "logits": {1: "T"}}, dynamo=False)
+
+
 def export_onnx(model: MRGNet, frames_model: MRGNet, out: Path, log) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
-    tg = TemporalGraph(model).eval()
     tpath, rpath = out / "temporal.onnx", out / "resnet18.onnx"
-    # Distinct example tensors (the exporter has merged aliased inputs before) of a length that
-    # is not the benchmark's, with T marked dynamic.
-    ex = temporal_inputs(104, 1, "cpu", model.cfg.arm_dim)
-    torch.onnx.export(tg, ex, str(tpath), input_names=["video", "left", "right", "mask"], output_names=["logits"],
-                      dynamic_axes={"video": {1: "T"}, "left": {1: "T"}, "right": {1: "T"}, "mask": {2: "T"}, "logits": {1: "T"}}, dynamo=False)
+    export_temporal(TemporalGraph(model).eval(), tpath)
     frames = torch.randn(2, 3, 224, 224)
     torch.onnx.export(frames_model.resnet.eval(), (frames,), str(rpath), input_names=["frames"], output_names=["u"],
                       dynamic_axes={"frames": {0: "N"}, "u": {0: "N"}}, dynamo=False)
@@ -110,12 +113,13 @@ def check_onnx(tg, resnet, ort_t, ort_r, log) -> dict:
     return out
 
 
-def run_engine(engine: Path, args: list[str]) -> dict:
-    env = dict(os.environ)
+def run_engine(engine: Path, args: list[str], family: str | None = None) -> dict:
+    """One `mrgnet bench stage` run's JSON; with `family`, that kernel family forced."""
+    env = dict(os.environ) | ({"MRGNET_KERNELS": family} if family else {})
     env.setdefault("XDG_RUNTIME_DIR", "/tmp")
     p = subprocess.run([str(engine), "bench", "stage", "--runs", "1", *args], capture_output=True, text=True, env=env)
     if p.returncode != 0:
-        raise SystemExit(f"engine failed: {p.stderr.strip()}")
+        raise SystemExit(f"engine{f' ({family} kernels)' if family else ''} failed: {p.stderr.strip()}")
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
@@ -232,10 +236,7 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
             times["pytorch"].append(timed(tf))
             times["onnxruntime"].append(timed(of))
             log(f"  round {r + 1}/{rounds}: " + ", ".join(f"{k} {v[-1]:.0f} ms" for k, v in times.items()))
-        row = {"stage": name, "counters": counters}
-        for k, v in times.items():
-            row[k] = {"median_ms": statistics.median(v), "min_ms": min(v), "max_ms": max(v), "runs": v}
-        results.append(row)
+        results.append({"stage": name, "counters": counters} | spreads(times))
     report = {
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
@@ -247,6 +248,11 @@ def bench(weights: Path, root: Path, engine: Path, out_json: Path, rounds: int, 
         "stages": results,
     }
     return write_report(report, out_json, table, log)
+
+
+def spreads(times: dict[str, list[float]]) -> dict:
+    """Each contestant's median, min and max over the rounds, with every run."""
+    return {k: {"median_ms": statistics.median(v), "min_ms": min(v), "max_ms": max(v), "runs": v} for k, v in times.items()}
 
 
 def write_report(report: dict, out_json: Path, table, log) -> dict:

@@ -5,11 +5,8 @@ short-segment merge and the upsampling to every row, reading the trial from the 
 (PyTorch and ONNX Runtime through the training tool's `predict_rows`, ONNX Runtime running
 each member's ONNX export in place of PyTorch's forward)."""
 
-import json
 import os
 import platform
-import statistics
-import subprocess
 import time
 from pathlib import Path
 
@@ -17,20 +14,11 @@ import numpy as np
 import torch
 
 from . import export, jigsaws
-from .bench import TemporalGraph, check_onnx_member, ort_session, timed, write_report
+from .bench import TemporalGraph, check_onnx_member, export_temporal, ort_session, run_engine, spreads, timed, write_report
 from .train import batch_tensors, predict_rows
 
 FAMILIES = ("gpu", "cpu")
 DEFAULTS = (Path("weights/mrgnet_suturing_features.safetensors"), Path("weights/mrgnet_suturing_causal_features.safetensors"))
-
-
-def engine_trial(engine: Path, weights: Path, root: Path, trial: str, family: str) -> dict:
-    env = dict(os.environ, MRGNET_KERNELS=family)
-    env.setdefault("XDG_RUNTIME_DIR", "/tmp")
-    p = subprocess.run([str(engine), "bench", "stage", "--runs", "1", "--stage", "trial", "--weights", str(weights), "--trial", trial, "--data", str(root)], capture_output=True, text=True, env=env)
-    if p.returncode != 0:
-        raise SystemExit(f"engine ({family} kernels) failed on {weights}: {p.stderr.strip()}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
 
 
 def ort_runner(members: list, work: Path, log):
@@ -40,9 +28,7 @@ def ort_runner(members: list, work: Path, log):
     for i, m in enumerate(members):
         path = work / f"member{i}.onnx"
         tg = TemporalGraph(m.eval()).eval()
-        ex = tuple(torch.zeros(1, 104, d) for d in (m.cfg.feature_dim, m.cfg.arm_dim, m.cfg.arm_dim)) + (torch.ones(1, 1, 104),)
-        torch.onnx.export(tg, ex, str(path), input_names=["video", "left", "right", "mask"], output_names=["logits"],
-                          dynamic_axes={"video": {1: "T"}, "left": {1: "T"}, "right": {1: "T"}, "mask": {2: "T"}, "logits": {1: "T"}}, dynamo=False)
+        export_temporal(tg, path)
         sessions[id(m)] = ort_session(path)
         check_onnx_member(tg, sessions[id(m)], log)
 
@@ -82,18 +68,15 @@ def bench_trial(weights: list[Path], root: Path, engine: Path, out_json: Path, r
         counters = {}
         for r in range(rounds):
             for fam in FAMILIES:
-                e = engine_trial(engine, w, root, trial, fam)
+                e = run_engine(engine, ["--stage", "trial", "--weights", str(w), "--trial", trial, "--data", str(root)], fam)
                 times[f"engine_{fam}"].append(e["times_ms"][0])
                 counters[fam] = e["counters"]
                 adapter = e["adapter"]
             times["pytorch"].append(timed(torch_f))
             times["onnxruntime"].append(timed(ort_f))
             log(f"  round {r + 1}/{rounds}: " + ", ".join(f"{k} {v[-1]:.0f} ms" for k, v in times.items()))
-        row = {"weights": str(w), "members": len(members), "speeds": list(speeds), "min_segment": merge, "trial": trial,
-               "pytorch_vs_onnxruntime_labels_same": same, "counters": counters}
-        for k, v in times.items():
-            row[k] = {"median_ms": statistics.median(v), "min_ms": min(v), "max_ms": max(v), "runs": v}
-        rows.append(row)
+        rows.append({"weights": str(w), "members": len(members), "speeds": list(speeds), "min_segment": merge, "trial": trial,
+                     "pytorch_vs_onnxruntime_labels_same": same, "counters": counters} | spreads(times))
     report = {
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
