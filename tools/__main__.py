@@ -43,7 +43,7 @@ def main(argv=None) -> int:
 
     u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
     u.add_argument("--variant", default="mrgnet")
-    u.add_argument("--search", default="offline", choices=list(SEARCHES), help="the offline model's search, or the zero-delay model's (what `mrgnet stream` runs)")
+    u.add_argument("--search", default="offline", choices=list(SEARCHES), help="the offline model's search, the zero-delay model's, or a live model's (live-kin, live-mrgnet: docs/results-appendix.md)")
     u.add_argument("--stage", type=int, help="the stage of the search whose protocol and entrants to run (default: its last)")
     u.add_argument("--recipes", default="all", help="comma-separated names, or all (the stage's entrants)")
     u.add_argument("--splits", default=",".join(map(str, TUNE_FOLDS)), help="outer folds (default: the protocol's)")
@@ -162,10 +162,10 @@ def run(a) -> int:
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
                 for r in recipes:
-                    # The declared protocol (MRG-Net, the stage's seeds), applied before each run rather
+                    # The declared protocol (the stage's variant and seeds), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
-                    if a.variant == "mrgnet" and seed in stage.seeds_of(r) and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
+                    if a.variant == stage.variant and seed in stage.seeds_of(r) and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue

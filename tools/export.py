@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from .delay import MAX_FILTER_SAMPLES, MAX_HOLD_MARGIN, NO_DELAY, delay_seconds
 from .jigsaws import FEATURE_FRAMES
 from .model import ModelConfig, MRGNet
 
@@ -25,11 +26,14 @@ FORMAT = "mrgnet-weights"
 # `members`, an ensemble's: member i's tensors are named "member{i}." and the state_dict name.
 # 6 added model.arm_inputs "matrix_centred", which the engine computes from the whole trial. 7
 # added `min_segment` (recipe field of that name), the merge of short segments after inference.
-# 8 added `speeds` (recipe field of that name), each member also run at other speeds.
-FORMAT_VERSION = 8
-READS = (1, 2, 3, 4, 5, 6, 7, 8)
+# 8 added `speeds` (recipe field of that name), each member also run at other speeds. 9 added
+# `delays`, a live model's delay filters (tools/delay.py), one per latency it offers.
+FORMAT_VERSION = 9
+READS = (1, 2, 3, 4, 5, 6, 7, 8, 9)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
+# The most delay filters a file may hold (the engine's range, docs/weights.md).
+MAX_DELAYS = 8
 # The most members an ensemble's file may hold (the engine's range, docs/weights.md).
 MAX_MEMBERS = 8
 # The longest min_segment the engine takes, in samples (docs/weights.md; 30 s at 3.3 Hz, longer
@@ -40,7 +44,9 @@ MAX_SPEEDS = 5
 SPEED_RANGE = (0.5, 1.5)
 
 
-def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> int:
+def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delays: tuple = ()) -> int:
+    if delays:
+        return 9
     if len(speeds) > 1:
         return 8
     if min_segment > 1:
@@ -69,10 +75,10 @@ def sample_rate_hz(sample_stride: int) -> float | int:
     return int(rate) if rate.is_integer() else rate
 
 
-def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict:
+def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delays: tuple = ()) -> dict:
     config = {
         "format": FORMAT,
-        "version": version_for(cfg, upsample, members, min_segment, speeds),
+        "version": version_for(cfg, upsample, members, min_segment, speeds, delays),
         "model": cfg.to_dict(),
         "gestures": gestures,
         # A model at 1/sample_stride of the features' 10 Hz takes every sample_stride-th.
@@ -102,16 +108,21 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
     if len(speeds) > 1:
         # Each member also run at these speeds, their probabilities averaged (train.speed_probs).
         config["speeds"] = list(speeds)
+    if delays:
+        # A live model's delay filters (tools/delay.py), by increasing look-ahead: the engine's
+        # `--delay SECONDS` takes the longest whose delay is within it, the first by default.
+        config["delays"] = [{"seconds": delay_seconds(d[0], sample_stride), "lookahead": d[0], "window": d[1], "margin": d[2]} for d in delays]
     if extra:
         config.update(extra)
     return {"mrgnet": json.dumps(config)}
 
 
-def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> None:
+def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: dict | None, extra: dict | None = None, sample_stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delays: tuple = ()) -> None:
     """One model, or (a list of several) an ensemble of models of one config, whose prediction
     is the mean of their class probabilities (format 5); with `min_segment` above 1, whose
     labels merge shorter segments into a neighbour (format 7); with `speeds`, each also run at
-    those speeds (format 8)."""
+    those speeds (format 8); with `delays` (look-ahead, window, margin each), a live model's
+    delay filters (format 9)."""
     members = model if isinstance(model, list) else [model]
     cfg = members[0].cfg
     if len(gestures) != cfg.num_classes:
@@ -125,6 +136,9 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
         raise ValueError(f"min_segment {min_segment}: 0 to {MAX_MIN_SEGMENT} samples, and above 1 for offline models only")
     speeds = tuple(float(f) for f in speeds)
     if problem := speeds_problem(speeds, cfg.causal, cfg.input_mode, sample_stride):
+        raise ValueError(problem)
+    delays = tuple((int(d[0]), int(d[1]), float(d[2])) for d in delays)
+    if problem := delays_problem([{"lookahead": d[0], "window": d[1], "margin": d[2]} for d in delays], cfg.causal, len(members), upsample):
         raise ValueError(problem)
     if len(members) > 1:
         if any(m.cfg != cfg for m in members):
@@ -141,7 +155,7 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
             if not k.endswith("num_batches_tracked"):
                 tensors[prefix + k] = v.detach().to(torch.float32).contiguous().cpu()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members), min_segment, speeds))
+    save_file(tensors, str(path), metadata=metadata(cfg, gestures, norm, extra, sample_stride, upsample, len(members), min_segment, speeds, delays))
     # safetensors creates the file private (0600); a weights file is for sharing, so it gets
     # the mode any new file gets under the user's umask.
     umask = os.umask(0)
@@ -157,6 +171,23 @@ def speeds_problem(speeds, causal: bool, input_mode: str, sample_stride: int) ->
         return f"'speeds' {speeds!r}: 1 to {MAX_SPEEDS} increasing speeds from {lo} to {hi}, one of them 1"
     if len(speeds) > 1 and (causal or input_mode != "features" or sample_stride == 1):
         return f"'speeds' {list(speeds)}: other speeds are for offline models taking features at every k-th row, k above 1"
+    return None
+
+
+def delays_problem(delays, causal: bool, members: int, upsample: str) -> str | None:
+    """What the engine refuses in `delays` (docs/weights.md), if anything."""
+    if not delays:
+        return None
+    if not causal or members > 1 or upsample != "hold":
+        return "'delays': a delay filter is for a live model (causal, one model, upsample hold)"
+    if not isinstance(delays, list) or len(delays) > MAX_DELAYS:
+        return f"'delays': a list of 1 to {MAX_DELAYS} filters"
+    ok = lambda d: isinstance(d, dict) and all(type(d.get(k)) is int and 0 <= d[k] <= MAX_FILTER_SAMPLES for k in ("lookahead", "window")) \
+        and type(d.get("margin")) in (int, float) and 0 <= d["margin"] <= MAX_HOLD_MARGIN
+    if not all(ok(d) for d in delays):
+        return f"'delays': each a lookahead and window of 0 to {MAX_FILTER_SAMPLES} samples and a margin from 0 to {MAX_HOLD_MARGIN}"
+    if [d["lookahead"] for d in delays] != sorted({d["lookahead"] for d in delays}):
+        return "'delays': look-aheads increasing, each once"
     return None
 
 
@@ -213,7 +244,19 @@ def read_config(path: Path) -> dict:
         model = cfg.get("model", {})
         if problem := speeds_problem(cfg["speeds"], model.get("causal"), model.get("input_mode"), sample_stride(cfg)):
             raise ValueError(f"{path}: {problem}")
+    if "delays" in cfg:
+        if cfg["version"] < 9:
+            raise ValueError(f"{path}: 'delays' needs format version 9; this file is version {cfg['version']}")
+        if problem := delays_problem(cfg["delays"], cfg.get("model", {}).get("causal"), k, upsample(cfg)):
+            raise ValueError(f"{path}: {problem}")
     return cfg
+
+
+def delay(config: dict) -> tuple[int, int, float]:
+    """The first (the shortest) delay filter of a weights file's live model: look-ahead,
+    window, margin (NO_DELAY where it has none)."""
+    d = config.get("delays")
+    return (d[0]["lookahead"], d[0]["window"], float(d[0]["margin"])) if d else NO_DELAY
 
 
 def upsample(config: dict) -> str:

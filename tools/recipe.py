@@ -25,6 +25,7 @@ import torch.nn.functional as F
 
 # The engine's ranges: an ensemble's members (each a whole model's work at inference),
 # min_segment and the speeds.
+from .delay import MAX_FILTER_SAMPLES, MAX_HOLD_MARGIN, NO_DELAY
 from .export import MAX_MEMBERS, MAX_MIN_SEGMENT, SPEED_RANGE
 from .jigsaws import ARM_INPUTS
 from .model import ARM_LSTMS
@@ -44,7 +45,8 @@ MAX_SAMPLE_STRIDE = 10
 # times likelier; more is no longer a correction.
 MAX_PRIOR_ADJUST = 2.0
 # The fields that change only what is done with a trained model's outputs.
-INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust", "speeds")
+INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust", "speeds", "lookahead", "hold_window", "hold_margin")
+
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,15 @@ class Recipe:
     # own samples. Before `min_segment` and `upsample`. Inference only, as `upsample` is: a
     # recipe that differs from another only here is scored from that one's weights.
     speeds: tuple[float, ...] = (1.0,)
+    # The delay filter of a live model (tools/delay.py): each sample's label is decided from the
+    # mean class probabilities of the `hold_window` samples before it, itself and the
+    # `lookahead` after it (the delay, in the model's samples: the label is final that many
+    # samples late), and it changes from the label before only where the new class's mean
+    # beats the old one's by more than `hold_margin`. All 0: argmax, as the model gives it.
+    # Inference only, as `upsample` is (and before it).
+    lookahead: int = 0
+    hold_window: int = 0
+    hold_margin: float = 0.0
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -180,6 +191,13 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: speeds must be increasing, distinct, from {lo} to {hi}, and hold 1; got {self.speeds!r}")
         if len(self.speeds) > 1 and (self.sample_stride == 1 or self.upsample == "phases"):
             raise ValueError(f"recipe {self.name}: speeds other than 1 need a sample_stride above 1, and upsample hold or nearest")
+        for k in ("lookahead", "hold_window"):
+            if type(getattr(self, k)) is not int or not 0 <= getattr(self, k) <= MAX_FILTER_SAMPLES:
+                raise ValueError(f"recipe {self.name}: {k} must be an integer from 0 to {MAX_FILTER_SAMPLES} samples, got {getattr(self, k)!r}")
+        if not 0 <= self.hold_margin <= MAX_HOLD_MARGIN:
+            raise ValueError(f"recipe {self.name}: hold_margin must be from 0 to {MAX_HOLD_MARGIN}, got {self.hold_margin!r}")
+        if self.delay_filtered and (self.upsample != "hold" or self.members > 1 or self.min_segment > 1 or len(self.speeds) > 1):
+            raise ValueError(f"recipe {self.name}: the delay filter is for a live model: one model, upsample hold, no min_segment or speeds")
 
     def to_dict(self) -> dict:
         # Tuples as lists, as a record's or checkpoint's JSON reads them back.
@@ -191,10 +209,21 @@ class Recipe:
         return {k: v for k, v in self.to_dict().items() if k not in ("name",) + INFERENCE_FIELDS}
 
     @property
+    def delay(self) -> tuple[int, int, float]:
+        """Its delay filter: look-ahead, window, margin (NO_DELAY: none)."""
+        return (self.lookahead, self.hold_window, float(self.hold_margin))
+
+    @property
+    def delay_filtered(self) -> bool:
+        """Whether its labels go through the delay filter (any of its fields set)."""
+        return self.delay != NO_DELAY
+
+    @property
     def post_processed(self) -> bool:
         """Whether its outputs are changed after the model's (`min_segment`, `prior_adjust`,
-        `speeds`): it is then scored from the weights of the declared single model without that."""
-        return self.min_segment > 1 or self.prior_adjust > 0 or len(self.speeds) > 1
+        `speeds`, the delay filter): it is then scored from the weights of the declared single
+        model without that."""
+        return self.min_segment > 1 or self.prior_adjust > 0 or len(self.speeds) > 1 or self.delay_filtered
 
     def member_seeds(self, seed: int) -> list[int]:
         """The seeds of ensemble seed `seed`'s members (`seed` itself for a single model)."""
@@ -517,6 +546,8 @@ class Stage:
     zero_delay: bool = False
     # The seeds each entrant runs on each fold; the criterion takes their mean (from stage 10).
     seeds: tuple[int, ...] = (0,)
+    # The variant whose runs the protocol counts.
+    variant: str = "mrgnet"
 
     def __post_init__(self):
         if self.features not in FEATURES:
@@ -571,8 +602,69 @@ ZERO_DELAY_1 = (
     dataclasses.replace(WINNER_2, name="smooth_cosine_lstmdrop_mid_k9", kernel=9),
     dataclasses.replace(WINNER_1, name="smooth_cosine_lstmdrop_k9", kernel=9),
 )
-SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),)}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1
+# The live search (issue #42), declared whole on 2026-12-24 before any of its runs, for two live
+# models: Pure-Kin (kinematics only: what a robot's logger has) and MRG-Net, each its own search
+# ("live-kin", "live-mrgnet"), both causal with zero delay, the delay spent by the delay filter
+# (tools/delay.py) on the zero-delay model's probabilities. Protocol of the zero-delay search:
+# outer folds 1, 4, 7, validation users C, F, I, unseen features, criterion the mean of
+# validation accuracy and edit, successive halving with HALVING_MARGIN; seed 0 only (a third of
+# the cost of 3 seeds; the rows are 3 seeds x 8 folds).
+# Stage 1, training: the offline recipe's components made causal, the 3.3 Hz sampling, the
+# stretch augmentation, matrix inputs, unweighted loss and smoothing 0.5 (its labels held, not
+# nearest, which waits for the next sample), with the zero-delay search's kernel 9 and with 17
+# (kernel size is the component the issue names; 33 is the offline one, 9 the zero-delay one).
+# MRG-Net's incumbent is the zero-delay default's recipe, whose validation runs exist; Pure-Kin
+# has none run (its 10 Hz runs cost 3 times a candidate's), so its stage has no incumbent.
+# Ensembles are not tried: the engine's stream runs one model, and 3 would triple a push's
+# cost against the 10 ms p99 budget. Merging is tried as the filter's window and margin.
+# Stages 2 to 5, filters (no training, from stage 1's winner's validation weights), one per
+# latency budget in LIVE_BUDGETS: the look-ahead is the longest within the budget, and the
+# entrants are every window in LIVE_WINDOWS_S (seconds before the sample, in the model's
+# samples) x margin in LIVE_MARGINS, the first (no window, no margin) the incumbent; ties go to
+# the earlier entrant (shorter window, then smaller margin). Each stage is added here once
+# stage 1 has its winner (`live_filter_stage`), the grid as declared now.
+# The LOUO rows run after every stage is decided: stage 1's winner, seeds 0 to 2 on all 8 folds,
+# and each budget's chosen filter scored from those weights (no training).
+LIVE_TRAIN = (
+    dataclasses.replace(STAGE_16[0], name="live_s3_k9", kernel=9, upsample="hold"),
+    dataclasses.replace(STAGE_16[0], name="live_s3_k17", kernel=17, upsample="hold"),
+)
+LIVE_BUDGETS = (0.0, 0.5, 1.0, 2.0)
+LIVE_WINDOWS_S = (0.0, 1.0, 2.0, 4.0)
+LIVE_MARGINS = (0.0, 0.1, 0.2, 0.4)
+
+
+def live_filters(model: Recipe, budget_s: float) -> tuple[Recipe, ...]:
+    """The filter stage's entrants for `model` (a live training recipe) at a latency budget:
+    the declared grid, in the declared order."""
+    from .delay import lookahead_within
+
+    ahead = lookahead_within(budget_s, model.sample_stride)
+    out = []
+    for w in LIVE_WINDOWS_S:
+        for m in LIVE_MARGINS:
+            window = round(w * 10 / model.sample_stride)
+            if (ahead, window, m) == NO_DELAY:
+                out.append(model)
+                continue
+            name = f"{model.name}_d{budget_s:g}_w{w:g}_m{m:g}".replace(".", "")
+            out.append(dataclasses.replace(model, name=name, lookahead=ahead, hold_window=window, hold_margin=m))
+    return tuple(out)
+
+
+def live_filter_stage(model: Recipe, budget_s: float, variant: str) -> Stage:
+    entrants = live_filters(model, budget_s)
+    return Stage(entrants[0], entrants[1:], features="unseen", zero_delay=True, variant=variant)
+
+
+LIVE_STAGES = {
+    "pure_kin": (Stage(None, LIVE_TRAIN, features="unseen", zero_delay=True, variant="pure_kin"),),
+    "mrgnet": (Stage(ZERO_DELAY_1[1], LIVE_TRAIN, features="unseen", zero_delay=True, variant="mrgnet"),),
+}
+SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),),
+            "live-kin": LIVE_STAGES["pure_kin"], "live-mrgnet": LIVE_STAGES["mrgnet"]}
+LIVE_FILTERS = tuple(r for st in SEARCHES["live-kin"][1:] + SEARCHES["live-mrgnet"][1:] for r in st.candidates)
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with
 # `min_segment` 5, scored from the single models' fold weights with no training. The variants'

@@ -793,7 +793,7 @@ def tuning_records(results: Path, features: str = "outer", zero_delay: bool = Fa
 
 
 def protocol_runs(recs: dict[str, list[dict]], entrants, stage=None) -> dict[str, list[dict]]:
-    """Each entrant's runs that the protocol counts: MRG-Net, one per fold, in the protocol's
+    """Each entrant's runs that the protocol counts: the stage's variant (MRG-Net), one per fold, in the protocol's
     order of folds. A stage with several seeds (`Stage.seeds_of`; none: seed 0) counts a fold
     once each of them has run, as one run whose scores are their means (training time: their sum)."""
     from .recipe import TUNE_FOLDS
@@ -810,7 +810,7 @@ def protocol_runs(recs: dict[str, list[dict]], entrants, stage=None) -> dict[str
         seeds = stage.seeds_of(c) if stage else (0,)
         by_fold = {}
         for r in recs.get(c.name, []):
-            if r["variant"] == "mrgnet" and r["seed"] in seeds and r["split"] in TUNE_FOLDS:
+            if r["variant"] == (stage.variant if stage else "mrgnet") and r["seed"] in seeds and r["split"] in TUNE_FOLDS:
                 by_fold.setdefault(r["split"], {})[r["seed"]] = r
         out[c.name] = [fold([by_fold[k][s] for s in seeds]) for k in TUNE_FOLDS if len(by_fold.get(k, {})) == len(seeds)]
     return out

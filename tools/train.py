@@ -30,7 +30,8 @@ from . import export, jigsaws, pin, predictions
 from .jigsaws import user_of
 from .metrics import METRICS, METRICS_VERSION, mean_std, trial_metrics
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
-from .recipe import PAPER, Recipe, smoothing_loss, smoothing_pairs, trained_as, training_twin, unseen_features_split, validation_user
+from .delay import delay_filter
+from .recipe import NO_DELAY, PAPER, Recipe, smoothing_loss, smoothing_pairs, trained_as, training_twin, unseen_features_split, validation_user
 
 IGNORE = -100
 
@@ -197,16 +198,23 @@ def speed_probs(members: list[MRGNet], trial: jigsaws.Trial, norm: dict | None, 
     return torch.stack(probs).mean(dim=0).numpy()
 
 
-def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), run=None) -> np.ndarray:
+def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), run=None, delay: tuple[int, int, float] = NO_DELAY) -> np.ndarray:
     """A label for every sample of `trial` from a model that takes every `stride`-th, the
     samples it skips labelled as `upsample` says (tools/recipe.py, UPSAMPLES). A list of models
     is an ensemble (recipe field `members`): each sample's class probabilities are their mean.
     With `speeds`, that mean takes in each model's runs at those speeds (`speed_probs`). With
-    `min_segment`, the labels of the samples taken go through `merge_short` first. `run` runs
-    one member on one trial (`predict`, or another runtime's, as in tools/bench.py)."""
+    `min_segment`, the labels of the samples taken go through `merge_short` first; with `delay`
+    (look-ahead, window, margin), through the delay filter (tools/delay.py). `run` runs one
+    member on one trial (`predict`, or another runtime's, as in tools/bench.py)."""
     run = run or predict
     members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
+    if delay != NO_DELAY:
+        if len(members) > 1 or upsample != "hold" or min_segment > 1 or len(speeds) > 1:
+            raise ValueError("the delay filter is for a live model: one model, upsample hold, no min_segment or speeds")
+        logits = run(members[0], trial.every(stride), norm, device)[1]
+        probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy()
+        return held(delay_filter(probs, *delay), stride, n)
     if upsample == "phases" and stride > 1:
         if len(members) > 1 or len(speeds) > 1:
             raise ValueError("an ensemble, or a model with speeds, is run from the first phase only (upsample hold or nearest)")
@@ -525,16 +533,16 @@ def device_name(device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
 
 
-def labelled(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict[str, np.ndarray]:
+def labelled(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delay: tuple[int, int, float] = NO_DELAY) -> dict[str, np.ndarray]:
     """Each trial's labels at all its 10 Hz samples, each trial run alone as the engine runs it
     (taking every `stride`-th sample; `predict_rows`; a list of models is an ensemble)."""
     kinematics = (model[0] if isinstance(model, list) else model).cfg.uses_kinematics
-    return {t.name: predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment, speeds) for t in trials}
+    return {t.name: predict_rows(model, t, norm if kinematics else None, device, stride, upsample, min_segment, speeds, delay=delay) for t in trials}
 
 
-def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,)) -> dict:
+def score(model: MRGNet | list[MRGNet], trials: list[jigsaws.Trial], norm: dict | None, device, stride: int = 1, upsample: str = "hold", min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delay: tuple[int, int, float] = NO_DELAY) -> dict:
     """Metrics per trial over all its 10 Hz samples (`labelled`)."""
-    labels = labelled(model, trials, norm, device, stride, upsample, min_segment, speeds)
+    labels = labelled(model, trials, norm, device, stride, upsample, min_segment, speeds, delay)
     return {t.name: trial_metrics(labels[t.name], t.labels) for t in trials}
 
 
@@ -607,7 +615,7 @@ def add_segment_counts(results: Path, runs: Path, root: Path, device, log=print)
             continue
         model.to(device)
         test, _ = weights_test_trials(root, rec["split"], cfg)
-        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
+        fresh = score(model, test, weights_norm(model, cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg), export.delay(cfg))
         if not same_scores(fresh, rec):
             log(f"  {f}: {weights} does not reproduce the record's scores; left as it is")
             continue
@@ -845,7 +853,7 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
     if recipe.prior_adjust:
         models = adjust_priors(models, prior, recipe.prior_adjust)
     # The members were trained on the same trials, so their normalisations are the same.
-    labels = labelled(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
+    labels = labelled(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds, recipe.delay)
     first = twin_records[0]
     kept = {k: first.get(k) for k in ("device", "torch", "cpu_pin", "commit", "resumed", "skipped_trials")}
     if len(twin_records) == 1:

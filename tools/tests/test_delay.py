@@ -1,0 +1,72 @@
+"""The delay filter: its rule by hand, that no label depends on a probability later than its
+look-ahead, and the live search's declared grid."""
+
+import numpy as np
+import pytest
+
+from tools import export
+from tools.delay import NO_DELAY, delay_filter, delay_seconds, lookahead_within
+from tools.recipe import LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, SEARCHES, Recipe, live_filters, training_twin
+
+
+def test_no_filter_is_the_argmax():
+    p = np.random.default_rng(0).dirichlet(np.ones(5), size=200)
+    assert (delay_filter(p, *NO_DELAY) == p.argmax(axis=1)).all()
+
+
+def test_the_rule_by_hand():
+    # Two classes; class 1 leads at samples 2 and 5 only, by 0.2 and 0.6.
+    p = np.array([[0.9, 0.1], [0.8, 0.2], [0.4, 0.6], [0.9, 0.1], [0.7, 0.3], [0.2, 0.8], [0.1, 0.9]])
+    assert delay_filter(p, 0, 0, 0.0).tolist() == [0, 0, 1, 0, 0, 1, 1]
+    # A margin of 0.3 keeps class 0 through sample 2's doubt (0.6 - 0.4 = 0.2), not sample 5's.
+    assert delay_filter(p, 0, 0, 0.3).tolist() == [0, 0, 0, 0, 0, 1, 1]
+    # A look-ahead of 1: sample 1's mean is (0.6, 0.4) with sample 2's, sample 4's (0.45, 0.55).
+    assert delay_filter(p, 1, 0, 0.0).tolist() == [0, 0, 0, 0, 1, 1, 1]
+    # A window of 1 sample before: sample 2's mean is (0.6, 0.4), sample 5's (0.45, 0.55).
+    assert delay_filter(p, 0, 1, 0.0).tolist() == [0, 0, 0, 0, 0, 1, 1]
+
+
+@pytest.mark.parametrize("ahead,window,margin", [(0, 0, 0.0), (1, 0, 0.1), (3, 6, 0.2), (6, 13, 0.4)])
+def test_no_label_depends_on_a_probability_past_its_look_ahead(ahead, window, margin):
+    rng = np.random.default_rng(ahead + window)
+    p = rng.dirichlet(np.ones(4) * 0.3, size=300)
+    base = delay_filter(p, ahead, window, margin)
+    for t in (0, 17, 150, 298):
+        q = p.copy()
+        q[t + ahead + 1:] = rng.dirichlet(np.ones(4) * 0.3, size=len(q) - t - ahead - 1) if t + ahead + 1 < len(q) else q[t + ahead + 1:]
+        assert (delay_filter(q, ahead, window, margin)[:t + 1] == base[:t + 1]).all()
+
+
+def test_budgets_in_samples():
+    assert [lookahead_within(b, 3) for b in LIVE_BUDGETS] == [0, 1, 3, 6]
+    assert [lookahead_within(b, 1) for b in LIVE_BUDGETS] == [0, 5, 10, 20]
+    assert delay_seconds(3, 3) == pytest.approx(0.9) and delay_seconds(6, 3) <= 2.0
+
+
+def test_the_live_searches_are_declared_whole():
+    for name, variant in (("live-kin", "pure_kin"), ("live-mrgnet", "mrgnet")):
+        (first, *_) = SEARCHES[name]
+        assert first.variant == variant and first.zero_delay and first.features == "unseen"
+        assert first.candidates == LIVE_TRAIN
+    for model in LIVE_TRAIN:
+        assert model.upsample == "hold" and not model.delay_filtered
+        for b in LIVE_BUDGETS:
+            grid = live_filters(model, b)
+            assert len(grid) == len(LIVE_WINDOWS_S) * len(LIVE_MARGINS) and len({r.name for r in grid}) == len(grid)
+            assert all(r.lookahead == lookahead_within(b, model.sample_stride) for r in grid)
+            # Every filter is scored from the model's weights, with no training.
+            assert all(training_twin(r) is model for r in grid[1:] if r.delay_filtered)
+            assert (grid[0] is model) == (b == 0)
+
+
+@pytest.mark.parametrize("bad", [dict(lookahead=-1), dict(hold_window=61), dict(hold_margin=1.5), dict(lookahead=2, upsample="nearest", sample_stride=3), dict(lookahead=1, members=3)])
+def test_bad_filters_are_refused(bad):
+    with pytest.raises(ValueError):
+        Recipe(name="bad", **bad)
+
+
+def test_a_weights_files_delays_are_checked():
+    assert export.delays_problem([{"lookahead": 0, "window": 3, "margin": 0.1}, {"lookahead": 3, "window": 3, "margin": 0.2}], True, 1, "hold") is None
+    assert "live model" in export.delays_problem([{"lookahead": 0, "window": 0, "margin": 0}], False, 1, "hold")
+    assert "increasing" in export.delays_problem([{"lookahead": 3, "window": 0, "margin": 0}, {"lookahead": 1, "window": 0, "margin": 0}], True, 1, "hold")
+    assert "margin" in export.delays_problem([{"lookahead": 0, "window": 0, "margin": 2}], True, 1, "hold")
