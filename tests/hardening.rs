@@ -385,6 +385,31 @@ fn options_that_would_be_ignored_or_are_not_numbers_are_refused() {
 }
 
 #[test]
+fn a_delay_the_model_does_not_offer_is_refused_before_any_line_is_read() {
+    let line = vec!["0.5"; 76].join(" ") + "\n";
+    for (delay, says) in [
+        (
+            "-1",
+            "a delay must be a number of seconds, 0 or more; got -1",
+        ),
+        ("NaN", "a delay must be a number of seconds"),
+        ("1", "offers no delay filter (its weights have no 'delays')"),
+    ] {
+        let (ok, out, stderr) = stream_stdin_args(&[&format!("--delay={delay}")], line.as_bytes());
+        assert!(!ok && stderr.contains(says), "{delay}: {stderr}");
+        assert!(out.is_empty(), "{delay}: {out}");
+    }
+    // A budget of 0 is what a model without filters does.
+    let (ok, out, stderr) = stream_stdin_args(&["--delay", "0"], line.repeat(3).as_bytes());
+    assert!(ok && out.lines().count() == 1, "{stderr}");
+    let (ok, _, stderr) = mrgnet(&["stream", "--stdin", "--delay", "abc"]);
+    assert!(
+        !ok && stderr.contains("invalid value 'abc' for '--delay <SECONDS>'"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_failed_run_leaves_no_empty_output_folder() {
     let d = scratch("empty").join("new");
     refused(

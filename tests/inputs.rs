@@ -198,11 +198,11 @@ fn bad_metadata_is_refused() {
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
-        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 9");
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 10");
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 9, newer than this engine reads (versions 1 to 8): update mrgnet"),
+        e.contains("version 10, newer than this engine reads (versions 1 to 9): update mrgnet"),
         "{e}"
     );
     // A setting given twice: which one the writer meant is unknown (serde_json keeps the last).
@@ -244,7 +244,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 8"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 9"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -1193,6 +1193,76 @@ fn speeds_are_read_from_version_8_for_offline_models_between_whose_samples_are_r
         ),
     ] {
         let e = load_err(&edited(with(field, version, causal, slow)));
+        assert!(e.contains(want), "{field}: {e}");
+    }
+}
+
+#[test]
+fn delays_are_read_from_version_9_for_causal_models_and_checked() {
+    // The fixture's model samples at 10 Hz: a look-ahead of 3 samples is 0.3 s.
+    let ok = r#"[{"seconds": 0, "lookahead": 0, "window": 3, "margin": 0.1}, {"seconds": 0.3, "lookahead": 3, "window": 3, "margin": 0.2}]"#;
+    let w = Weights::from_bytes("w.safetensors", &edited(with_key("delays", ok, 9, true))).unwrap();
+    assert_eq!(w.meta.delays.len(), 2);
+    assert_eq!(
+        (
+            w.meta.delays[1].lookahead,
+            w.meta.delays[1].window,
+            w.meta.delays[1].margin
+        ),
+        (3, 3, 0.2)
+    );
+    for (field, version, causal, want) in [
+        (
+            ok,
+            8,
+            true,
+            "'delays' needs format version 9; this file is version 8",
+        ),
+        (
+            ok,
+            9,
+            false,
+            "a delay filter is for a live model (causal, one model, upsample hold)",
+        ),
+        ("{}", 9, true, "'delays' must be a list of filters"),
+        (
+            r#"[{"seconds": 0, "lookahead": 0.5, "window": 0, "margin": 0}]"#,
+            9,
+            true,
+            "'delays' 0: expected",
+        ),
+        (
+            r#"[{"seconds": 0, "lookahead": 0, "window": 0}]"#,
+            9,
+            true,
+            "'delays' 0: expected",
+        ),
+        (
+            r#"[{"seconds": 0, "lookahead": 0, "window": 61, "margin": 0}]"#,
+            9,
+            true,
+            "at most 60 samples",
+        ),
+        (
+            r#"[{"seconds": 0, "lookahead": 0, "window": 0, "margin": 1.5}]"#,
+            9,
+            true,
+            "margin 1.5 is not from 0 to 1",
+        ),
+        (
+            r#"[{"seconds": 1, "lookahead": 3, "window": 0, "margin": 0}]"#,
+            9,
+            true,
+            "but a look-ahead of 3 samples at 10 Hz is 0.3 s",
+        ),
+        (
+            r#"[{"seconds": 0.3, "lookahead": 3, "window": 0, "margin": 0}, {"seconds": 0.1, "lookahead": 1, "window": 0, "margin": 0}]"#,
+            9,
+            true,
+            "look-aheads must increase",
+        ),
+    ] {
+        let e = load_err(&edited(with_key("delays", field, version, causal)));
         assert!(e.contains(want), "{field}: {e}");
     }
 }

@@ -6,8 +6,10 @@ use clap::{Args, Parser, Subcommand};
 use mrgnet::io::jigsaws::DEFAULT_TASK;
 
 pub const DEFAULT_WEIGHTS: &str = "weights/mrgnet_suturing_features.safetensors";
-/// The zero-delay causal model `stream` runs by default.
+/// The zero-delay causal model `stream` runs by default: MRG-Net, kinematics and video features.
 pub const DEFAULT_STREAM_WEIGHTS: &str = "weights/mrgnet_suturing_causal_features.safetensors";
+/// The live model `stream --stdin` runs for lines of kinematics only.
+pub const DEFAULT_KIN_STREAM_WEIGHTS: &str = "weights/pure_kin_suturing_live.safetensors";
 pub const DEFAULT_DATA: &str = "../shared/jigsaws";
 pub const DEFAULT_TRIAL: &str = "Suturing_B001";
 
@@ -198,9 +200,19 @@ pub struct EvalArgs {
 #[derive(Args)]
 pub struct StreamArgs {
     /// Weights of a causal model (`python -m tools train --all-trials OUT --zero-delay`, or
-    /// `--causal` for one whose labels come a group at a time).
-    #[arg(long, default_value = DEFAULT_STREAM_WEIGHTS)]
-    pub weights: PathBuf,
+    /// `--causal` for one whose labels come a group at a time). Default: with --stdin, the
+    /// first line's length picks one of the shipped live models: 76 numbers (a robot's
+    /// kinematics) weights/pure_kin_suturing_live.safetensors, 76 + 128 (kinematics, then the
+    /// frame's video features) weights/mrgnet_suturing_causal_features.safetensors; with
+    /// --trial, the latter.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// The latency budget, in seconds: each label is final at most this long after its
+    /// sample, and waits that long to be right (the longest delay filter the model offers
+    /// within it; the stream's first note lists those it offers). Default: the model's first
+    /// (for the shipped live models, 0: each label as its sample comes).
+    #[arg(long, value_name = "SECONDS")]
+    pub delay: Option<f64>,
     #[command(flatten)]
     pub data: DataArgs,
     /// A trial of the data folder to replay.
@@ -230,7 +242,8 @@ pub struct StreamArgs {
 #[derive(Args)]
 pub struct BenchStreamArgs {
     /// Weights of a causal model (for a delayed one, p50 is the pushes that only step the
-    /// encoders, p99 and max the pushes that end a group).
+    /// encoders, p99 and max the pushes that end a group). Every delay filter it offers is
+    /// measured, one replay each.
     #[arg(long, default_value = DEFAULT_STREAM_WEIGHTS)]
     pub weights: PathBuf,
     #[command(flatten)]

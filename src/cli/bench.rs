@@ -200,49 +200,88 @@ fn profile_table(kernels: &[KernelTime]) {
 }
 
 pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
-    let s = session(opts, &a.weights, "--weights")?;
+    let mut s = session(opts, &a.weights, "--weights")?;
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
     let k = ds.features_split(&s.meta, &a.trial, None)?;
     let trial = ds.load_trial(&a.trial, k, &s.meta)?;
-    let before = s.ctx().counters.snapshot();
-    let start = Instant::now();
-    let r = mrgnet::report::replay(&s, &trial, None, |_, _, _| {})?;
-    let secs = start.elapsed().as_secs_f64();
-    let c = s.ctx().counters.snapshot().since(&before);
-    let n = r.latency_ms.len();
-    let lat = &r.latency_ms;
-    let v = serde_json::json!({
-        "trial": a.trial, "samples": n, "adapter": s.ctx().adapter.label(),
-        "weights": s.weights_path,
-        "latency_ms": {"p50": quantile(lat, 0.5), "p99": quantile(lat, 0.99), "max": quantile(lat, 1.0)},
-        "samples_per_s": n as f64 / secs,
-        "per_sample": {
-            "dispatches": c.dispatches as f64 / n as f64, "submits": c.submits as f64 / n as f64,
-            "bytes_read_back": c.bytes_read_back as f64 / n as f64, "flops": c.flops as f64 / n as f64,
-        },
-    });
+    // One replay per delay filter the model offers (or the one without), in order.
+    let delays: Vec<Option<f64>> = match s.meta.delays.is_empty() {
+        true => vec![None],
+        false => s.meta.delays.iter().map(|f| Some(f.seconds)).collect(),
+    };
+    let mut rows = Vec::new();
+    for d in delays {
+        if let Some(d) = d {
+            s.set_delay(d)?;
+        }
+        rows.push(replay_row(&s, &trial)?);
+    }
+    let first = rows[0].clone();
     if a.json {
+        let mut v = first;
+        v["trial"] = a.trial.clone().into();
+        v["adapter"] = s.ctx().adapter.label().into();
+        v["weights"] = s.weights_path.clone().into();
+        v["by_delay"] = rows.into();
         say!("{v}");
         return Ok(());
     }
+    let n = first["samples"].as_u64().unwrap_or(0);
     say!(
         "stream over {} ({n} samples) on {}",
         a.trial,
         s.ctx().adapter.label()
     );
-    say!(
-        "  latency per sample: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        quantile(lat, 0.5),
-        quantile(lat, 0.99),
-        quantile(lat, 1.0)
-    );
+    let ms = |r: &serde_json::Value, k: &str, q: &str| r[k][q].as_f64().unwrap_or(f64::NAN);
+    for r in &rows {
+        say!(
+            "  delay {:.2} s: push p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; label's age at release p99 {:.0} ms",
+            r["delay_s"].as_f64().unwrap_or(0.0),
+            ms(r, "latency_ms", "p50"),
+            ms(r, "latency_ms", "p99"),
+            ms(r, "latency_ms", "max"),
+            ms(r, "age_ms", "p99"),
+        );
+    }
+    let per = &first["per_sample"];
     say!(
         "  {:.0} samples/s ({:.1}x the model's rate, what a live trial needs); per sample {:.1} dispatches, {:.0} KFLOP, {} bytes read back",
-        n as f64 / secs,
-        n as f64 / secs / s.meta.sample_rate_hz,
-        c.dispatches as f64 / n as f64,
-        c.flops as f64 / n as f64 / 1e3,
-        c.bytes_read_back / n as u64
+        first["samples_per_s"].as_f64().unwrap_or(0.0),
+        first["samples_per_s"].as_f64().unwrap_or(0.0) / s.meta.sample_rate_hz,
+        per["dispatches"].as_f64().unwrap_or(0.0),
+        per["flops"].as_f64().unwrap_or(0.0) / 1e3,
+        per["bytes_read_back"].as_f64().unwrap_or(0.0) as u64
     );
     Ok(())
+}
+
+/// One replay of `trial` with the session's delay filter: the push times, each label's age
+/// when released (its delay, plus the push that released it) and the work per sample.
+fn replay_row(
+    s: &mrgnet::model::Session,
+    trial: &mrgnet::io::jigsaws::Trial,
+) -> Result<serde_json::Value> {
+    let before = s.ctx().counters.snapshot();
+    let start = Instant::now();
+    let rate = s.meta.sample_rate_hz;
+    let mut age = Vec::new();
+    let r = mrgnet::report::replay(s, trial, None, |_, d, ms| {
+        age.push(d as f64 * 1e3 / rate + ms)
+    })?;
+    let secs = start.elapsed().as_secs_f64();
+    let c = s.ctx().counters.snapshot().since(&before);
+    let n = r.latency_ms.len();
+    let lat = &r.latency_ms;
+    Ok(serde_json::json!({
+        "samples": n,
+        "delay_s": s.delay().map_or(0.0, |f| f.seconds),
+        "lookahead": s.delay().map_or(0, |f| f.lookahead),
+        "latency_ms": {"p50": quantile(lat, 0.5), "p99": quantile(lat, 0.99), "max": quantile(lat, 1.0)},
+        "age_ms": {"p50": quantile(&age, 0.5), "p99": quantile(&age, 0.99), "max": quantile(&age, 1.0)},
+        "samples_per_s": n as f64 / secs,
+        "per_sample": {
+            "dispatches": c.dispatches as f64 / n as f64, "submits": c.submits as f64 / n as f64,
+            "bytes_read_back": c.bytes_read_back as f64 / n as f64, "flops": c.flops as f64 / n as f64,
+        },
+    }))
 }

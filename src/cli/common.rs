@@ -11,7 +11,7 @@ use mrgnet::model::{Session, Weights};
 use mrgnet::report::{predict, Prediction, PREDICTION_FILES};
 use mrgnet::{Context, ContextOptions, Error, Result};
 
-use crate::args::{Cli, DEFAULT_STREAM_WEIGHTS, DEFAULT_WEIGHTS};
+use crate::args::{Cli, DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS, DEFAULT_WEIGHTS};
 
 pub fn options(cli: &Cli) -> ContextOptions {
     let clean = |v: &Option<String>| v.clone().filter(|s| !s.trim().is_empty());
@@ -34,12 +34,16 @@ pub fn load_weights(weights: &Path, flag: &str) -> Result<Weights> {
             action,
             kind: std::io::ErrorKind::NotFound,
             message,
-        } => Error::usage(if weights == Path::new(DEFAULT_STREAM_WEIGHTS) {
+        } => Error::usage(if [DEFAULT_STREAM_WEIGHTS, DEFAULT_KIN_STREAM_WEIGHTS]
+            .iter()
+            .any(|d| weights == Path::new(d))
+        {
             // The usual hint would point to the offline default, which cannot stream.
             format!(
                 "{path}: cannot {action}: {message}. Pass {flag} FILE with a causal model \
                  (a zero-delay causal model gives each label at once), or train this one with `python -m tools train --all-trials \
-                 {DEFAULT_STREAM_WEIGHTS} --zero-delay`"
+                 {} --zero-delay` (weights/README.md gives each shipped model's command)",
+                weights.display()
             )
         } else {
             format!(

@@ -1,6 +1,7 @@
 //! `mrgnet stream`: a causal model one sample at a time, over a replayed trial or live lines.
 
-use std::io::Write;
+use std::io::{BufRead, Read as _, Write};
+use std::path::{Path, PathBuf};
 
 use mrgnet::io::jigsaws::{gesture_names, Dataset};
 use mrgnet::io::outputs::Read;
@@ -8,8 +9,8 @@ use mrgnet::model::{InputMode, Session};
 use mrgnet::report::{quantile, Prediction};
 use mrgnet::{ContextOptions, Error, Result};
 
-use crate::args::StreamArgs;
-use crate::common::{prediction_dir, session};
+use crate::args::{StreamArgs, DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS};
+use crate::common::{load_weights, prediction_dir, session};
 
 pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
     if !(a.speed.is_finite() && a.speed > 0.0) {
@@ -18,15 +19,27 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
             a.speed
         )));
     }
-    let reads = [Read::File(&a.weights), Read::Folder(&a.data.data)];
+    if a.stdin {
+        let (weights, input) = live_input(a.weights.as_deref())?;
+        let mut s = session(opts, &weights, "--weights")?;
+        if let Some(d) = a.delay {
+            s.set_delay(d)?;
+        }
+        return stream_stdin(&s, a.input_rate, input);
+    }
+    let weights = a
+        .weights
+        .clone()
+        .unwrap_or_else(|| DEFAULT_STREAM_WEIGHTS.into());
+    let reads = [Read::File(&weights), Read::Folder(&a.data.data)];
     let out = a
         .out
         .as_deref()
         .map(|o| prediction_dir(o, &reads))
         .transpose()?;
-    let s = session(opts, &a.weights, "--weights")?;
-    if a.stdin {
-        return stream_stdin(&s, a.input_rate);
+    let mut s = session(opts, &weights, "--weights")?;
+    if let Some(d) = a.delay {
+        s.set_delay(d)?;
     }
     let name = a
         .trial
@@ -126,9 +139,54 @@ fn sample_period(rate_hz: f64, speed: f64) -> Result<std::time::Duration> {
 const MIN_INPUT_RATE_HZ: f64 = 0.1;
 const MAX_INPUT_RATE_HZ: f64 = 10_000.0;
 
-/// Live frames from standard input (lines at `input_rate` Hz, the model's source rate by
-/// default), one JSON line per final label on standard output.
-fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
+/// Standard input, and the weights to stream it with: `weights`, or where none were given the
+/// shipped live model whose line holds as many numbers as the first line does (the lines read
+/// to find it are read again by the stream).
+fn live_input(weights: Option<&Path>) -> Result<(PathBuf, Box<dyn BufRead>)> {
+    let mut stdin = std::io::stdin().lock();
+    if let Some(w) = weights {
+        return Ok((w.to_path_buf(), Box::new(stdin)));
+    }
+    let (mut seen, mut line, mut n) = (String::new(), String::new(), 0);
+    let count = loop {
+        n += 1;
+        if !mrgnet::io::live::read_line(&mut stdin, "stdin", n, &mut line)? {
+            break None;
+        }
+        seen.push_str(&line);
+        seen.push('\n');
+        if !line.trim().is_empty() {
+            break Some(line.split_whitespace().count());
+        }
+    };
+    let replayed = Box::new(std::io::Cursor::new(seen.into_bytes()).chain(stdin));
+    let defaults = [DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS];
+    let Some(count) = count else {
+        // No frames: the stream says so, whichever model it is.
+        return Ok((DEFAULT_KIN_STREAM_WEIGHTS.into(), replayed));
+    };
+    let mut takes = Vec::new();
+    for d in defaults {
+        let meta = load_weights(Path::new(d), "--weights")?.meta;
+        let want = mrgnet::io::live::columns(&meta);
+        if want == count {
+            note!("{count} numbers per line: streaming with {d}");
+            return Ok((d.into(), replayed));
+        }
+        takes.push(format!("{want} ({d})"));
+    }
+    Err(Error::file(
+        format!("stdin:{n}"),
+        format!(
+            "{count} numbers; the shipped live models take {}; pass --weights for another model",
+            takes.join(" or ")
+        ),
+    ))
+}
+
+/// Live frames from `input` (lines at `input_rate` Hz, the model's source rate by default),
+/// one JSON line per final label on standard output.
+fn stream_stdin(s: &Session, input_rate: Option<f64>, mut input: impl BufRead) -> Result<()> {
     let meta = &s.meta;
     let rate = input_rate.unwrap_or(meta.source_rate_hz);
     if !(rate.is_finite() && (MIN_INPUT_RATE_HZ..=MAX_INPUT_RATE_HZ).contains(&rate)) {
@@ -154,12 +212,33 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
         rate / meta.sample_rate_hz,
         meta.sample_rate_hz
     );
-    if st.decision_delay() > 0 {
+    let filter = s.delay().map_or(0, |f| f.lookahead);
+    if st.decision_delay() > filter {
+        let group = st.decision_delay() - filter + 1;
         note!(
-            "a causal model with decision delay up to {} samples: labels come {} at a time, the \
-             last group's at the end of input",
-            st.decision_delay(),
-            st.decision_delay() + 1
+            "a causal model with decision delay up to {} samples: labels come {group} at a time, \
+             the last group's at the end of input",
+            group - 1
+        );
+    }
+    if let Some(f) = s.delay() {
+        let offered: Vec<String> = meta
+            .delays
+            .iter()
+            .map(|d| format!("{}", d.seconds))
+            .collect();
+        note!(
+            "the model offers delays of {} s (--delay SECONDS)",
+            offered.join(", ")
+        );
+        note!(
+            "delay {} s: each label final {} samples after its own (mean of {} before to {} after, \
+             margin {}), the last ones' at the end of input",
+            f.seconds,
+            f.lookahead,
+            f.window,
+            f.lookahead,
+            f.margin
         );
     }
     // Line i (of those with numbers) is at i / rate; sample j, at j * stride / source rate,
@@ -168,7 +247,7 @@ fn stream_stdin(s: &Session, input_rate: Option<f64>) -> Result<()> {
     let per_line = rate / meta.source_rate_hz * stride as f64;
     let nearest_line = |j: usize| (j as f64 * per_line + 0.5).floor() as usize;
     let (mut frame, mut lines, mut next) = (0usize, 0usize, 0usize);
-    let (mut input, mut line) = (std::io::stdin().lock(), String::new());
+    let mut line = String::new();
     // A bad line ends the input: the labels a delayed model still holds are given as at the
     // end of input, then the error. A reader that closed standard output ends the stream.
     let mut failed = None;
@@ -249,6 +328,7 @@ fn write_final(
     let v = serde_json::json!({
         "sample": fin.sample,
         "delay": newest - fin.sample,
+        "delay_s": ((newest - fin.sample) * stride) as f64 / meta.source_rate_hz,
         "frame": fin.sample * stride,
         "time_s": (fin.sample * stride) as f64 / meta.source_rate_hz,
         "gesture": meta.gestures[fin.label],

@@ -10,8 +10,26 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
 /// than `hold` (files without them: those), version 5 `members` (files without it: one model),
 /// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0),
-/// version 8 `speeds` (files without it: `[1]`).
-pub const FORMAT_VERSION: u64 = 8;
+/// version 8 `speeds` (files without it: `[1]`), version 9 `delays` (files without it: none).
+pub const FORMAT_VERSION: u64 = 9;
+
+/// The longest look-ahead and window a delay filter may have, in the model's samples (18 s at
+/// 3.3 Hz).
+pub const MAX_FILTER_SAMPLES: usize = 60;
+/// The most delay filters a file may offer.
+pub const MAX_DELAYS: usize = 8;
+/// The largest margin of a delay filter (a difference of probabilities).
+pub const MAX_MARGIN: f64 = 1.0;
+
+/// One delay filter a live model offers (`model::delay`): its labels are final `lookahead`
+/// samples late, `seconds` at the model's rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DelayFilter {
+    pub seconds: f64,
+    pub lookahead: usize,
+    pub window: usize,
+    pub margin: f64,
+}
 
 /// At most this many speeds (`speeds`): each is a whole run of every member.
 pub const MAX_SPEEDS: usize = 5;
@@ -193,6 +211,9 @@ pub struct WeightsMeta {
     /// member's run at every speed, each run's from its sample nearest in time (`Trial`'s
     /// speed runs). Offline models taking every k-th row (k > 1) of their inputs only.
     pub speeds: Vec<f64>,
+    /// A live model's delay filters, by increasing look-ahead (empty: labels as the model gives
+    /// them). A session takes the first unless told another ([`WeightsMeta::delay_within`]).
+    pub delays: Vec<DelayFilter>,
     pub kin_columns: usize,
     pub left_first_column: usize,
     pub right_first_column: usize,
@@ -293,6 +314,83 @@ impl WeightsMeta {
             ));
         }
         None
+    }
+
+    /// What is wrong with `delays` for this model, if anything (checked at parse, and again by
+    /// a session): at most [`MAX_DELAYS`] filters of a causal single model whose labels are held,
+    /// look-aheads increasing, each look-ahead and window at most [`MAX_FILTER_SAMPLES`], each
+    /// margin in [0, [`MAX_MARGIN`]], each `seconds` its look-ahead at the model's rate.
+    pub fn delays_problem(&self) -> Option<String> {
+        let d = &self.delays;
+        if d.is_empty() {
+            return None;
+        }
+        if !self.model.causal || self.members > 1 || self.upsample != Upsample::Hold {
+            return Some(
+                "'delays': a delay filter is for a live model (causal, one model, upsample hold)"
+                    .into(),
+            );
+        }
+        if d.len() > MAX_DELAYS {
+            return Some(format!(
+                "'delays': {} filters, at most {MAX_DELAYS}",
+                d.len()
+            ));
+        }
+        for (i, f) in d.iter().enumerate() {
+            if f.lookahead > MAX_FILTER_SAMPLES || f.window > MAX_FILTER_SAMPLES {
+                return Some(format!(
+                    "'delays' {i}: lookahead and window at most {MAX_FILTER_SAMPLES} samples"
+                ));
+            }
+            if !(0.0..=MAX_MARGIN).contains(&f.margin) {
+                return Some(format!(
+                    "'delays' {i}: margin {} is not from 0 to {MAX_MARGIN}",
+                    f.margin
+                ));
+            }
+            let at_rate = f.lookahead as f64 / self.sample_rate_hz;
+            if (f.seconds - at_rate).abs() > 1e-6 * at_rate.max(1.0) {
+                return Some(format!(
+                    "'delays' {i}: {} s, but a look-ahead of {} samples at {} Hz is {at_rate} s",
+                    f.seconds, f.lookahead, self.sample_rate_hz
+                ));
+            }
+        }
+        if d.windows(2).any(|w| w[1].lookahead <= w[0].lookahead) {
+            return Some("'delays': look-aheads must increase, each once".into());
+        }
+        None
+    }
+
+    /// The delay filter for a latency budget of `seconds`: the longest the model offers whose
+    /// delay is within it; with no budget, the first. `None` for a model without filters asked
+    /// for no budget or a budget of 0 (its labels are final as they come).
+    pub fn delay_within(&self, seconds: Option<f64>) -> Result<Option<DelayFilter>, String> {
+        let offered = || {
+            self.delays
+                .iter()
+                .map(|f| format!("{}", f.seconds))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        match (seconds, self.delays.first()) {
+            (Some(s), _) if !(s.is_finite() && s >= 0.0) => Err(format!("a delay must be a number of seconds, 0 or more; got {s}")),
+            (None, first) => Ok(first.copied()),
+            (Some(0.0), None) => Ok(None),
+            (Some(s), None) => Err(format!(
+                "a delay of {s} s: this model offers no delay filter (its weights have no 'delays'); its labels are final as they come, after {} samples",
+                if self.model.causal && !self.model.zero_delay { (1usize << self.model.encoder.len()) - 1 } else { 0 }
+            )),
+            (Some(s), Some(_)) => self
+                .delays
+                .iter()
+                .rev()
+                .find(|f| f.seconds <= s + 1e-9)
+                .copied()
+                .map(Some)
+                .ok_or_else(|| format!("a delay of {s} s is shorter than any this model offers ({} s)", offered())),
+        }
     }
 
     /// The speeds other than 1, in order: those a trial is also run at.

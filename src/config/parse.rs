@@ -249,6 +249,32 @@ impl WeightsMeta {
                 .and_then(|a| a.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
                 .ok_or_else(|| r.err("'speeds' must be a list of numbers".into()))?,
         };
+        // Version 9 added a live model's delay filters.
+        let delays = match v.get("delays") {
+            None => Vec::new(),
+            Some(_) if version < 9 => {
+                return Err(r.err(format!(
+                    "'delays' needs format version 9; this file is version {version}"
+                )))
+            }
+            Some(x) => x
+                .as_array()
+                .ok_or_else(|| r.err("'delays' must be a list of filters".into()))?
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    let bad = || r.err(format!("'delays' {i}: expected {{\"seconds\", \"lookahead\", \"window\", \"margin\"}}, numbers, lookahead and window whole"));
+                    let num = |k: &str| f.get(k).and_then(Value::as_f64).ok_or_else(bad);
+                    let whole = |k: &str| f.get(k).and_then(Value::as_u64).map(|n| n as usize).ok_or_else(bad);
+                    Ok(crate::config::DelayFilter {
+                        seconds: num("seconds")?,
+                        lookahead: whole("lookahead")?,
+                        window: whole("window")?,
+                        margin: num("margin")?,
+                    })
+                })
+                .collect::<crate::error::Result<Vec<_>>>()?,
+        };
         if min_segment > 1 && model.causal {
             return Err(r.err(
                 "min_segment relabels a segment after later samples have come, so it applies to offline models only; this one is causal"
@@ -381,6 +407,7 @@ impl WeightsMeta {
             members,
             min_segment,
             speeds,
+            delays,
             kin_columns: r.usize(kin, "columns_total")?,
             left_first_column: r.usize(kin, "left_first_column")?,
             right_first_column: r.usize(kin, "right_first_column")?,
@@ -434,6 +461,9 @@ impl WeightsMeta {
             )));
         }
         // After the rates: whether a speed can run depends on the rows between samples.
+        if let Some(m) = meta.delays_problem() {
+            return Err(r.err(m));
+        }
         if let Some(m) = meta.speeds_problem() {
             return Err(r.err(m));
         }

@@ -5,6 +5,7 @@
 //! `load` takes the weights' tensors as the parts below need them; `temporal` holds the ED-TCNs
 //! and LSTMs, `resnet` the frames-mode ResNet-18, `graph` the relational graph network.
 
+pub mod delay;
 mod graph;
 mod load;
 mod resnet;
@@ -13,7 +14,7 @@ pub mod stream;
 mod temporal;
 pub mod weights;
 
-pub use crate::config::{InputMode, ModelConfig, Variant, WeightsMeta};
+pub use crate::config::{DelayFilter, InputMode, ModelConfig, Variant, WeightsMeta};
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Context, Recorder, Tensor};
 use crate::kernels::{head, layout, matmul};
@@ -45,6 +46,9 @@ pub struct Session {
     pools: async_lock::Mutex<Vec<BufferPool>>,
     /// What every stream of this session reads, made by the first.
     step_weights: std::sync::OnceLock<stream::StepWeights>,
+    /// The delay filter its runs and streams label with (`meta.delays`' first unless
+    /// [`Session::set_delay`] picked another; none for a model without).
+    delay: Option<DelayFilter>,
 }
 
 /// One trained model's parts on the GPU.
@@ -107,7 +111,11 @@ impl Session {
     pub fn new(ctx: Context, weights: &Weights) -> Result<Session> {
         let meta = weights.meta.clone();
         // What `WeightsMeta::parse` refuses, checked again for metadata built by hand.
-        if let Some(m) = meta.members_problem().or_else(|| meta.speeds_problem()) {
+        if let Some(m) = meta
+            .members_problem()
+            .or_else(|| meta.speeds_problem())
+            .or_else(|| meta.delays_problem())
+        {
             return Err(Error::file(&weights.path, m));
         }
         let l = TensorLoader::new(&ctx, weights);
@@ -119,6 +127,9 @@ impl Session {
             .collect::<Result<Vec<_>>>()?;
         l.finish()?;
         let runs = members.len() * meta.speeds.len();
+        let delay = meta
+            .delay_within(None)
+            .map_err(|m| Error::file(&weights.path, m))?;
         let pools = (0..runs).map(|_| BufferPool::default()).collect();
         Ok(Session {
             ctx,
@@ -128,7 +139,23 @@ impl Session {
             members,
             pools: async_lock::Mutex::new(pools),
             step_weights: std::sync::OnceLock::new(),
+            delay,
         })
+    }
+
+    /// Label with the delay filter for a latency budget of `seconds`: the longest the model
+    /// offers within it (`WeightsMeta::delay_within`). Streams made after it take it too.
+    pub fn set_delay(&mut self, seconds: f64) -> Result<()> {
+        self.delay = self
+            .meta
+            .delay_within(Some(seconds))
+            .map_err(|m| Error::usage(format!("{}: {m}", self.weights_path)))?;
+        Ok(())
+    }
+
+    /// The delay filter this session labels with, if any.
+    pub fn delay(&self) -> Option<&DelayFilter> {
+        self.delay.as_ref()
     }
 
     /// The model of a session that holds one (a stream's: ensembles are offline, refused by
@@ -376,9 +403,10 @@ impl Session {
         let labels: Vec<usize> = labels.into_iter().map(|l| l as usize).collect();
         let classes = self.meta.model.num_classes;
         // The probabilities stay the model's; only the labels are merged.
-        let labels = match self.meta.min_segment {
-            0 | 1 => labels,
-            k => segments::merge_short(&labels, &probs, classes, k),
+        let labels = match (self.meta.min_segment, &self.delay) {
+            (k @ 2.., _) => segments::merge_short(&labels, &probs, classes, k),
+            (_, Some(f)) => f.labels(&probs, classes),
+            _ => labels,
         };
         let out = Outputs {
             t: x.t,

@@ -20,6 +20,7 @@ use crate::config::InputMode;
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Recorder};
 use crate::kernels::{elementwise, head, layout, matmul};
+use crate::model::delay::Delayed;
 use crate::model::Session;
 
 mod state;
@@ -95,6 +96,8 @@ pub struct Stream {
     video: Option<TcnState>,
     arms: Vec<ArmState>,
     pool: BufferPool,
+    /// The session's delay filter, holding each final until the samples it reads have come.
+    delayed: Option<Delayed>,
 }
 
 impl Session {
@@ -159,6 +162,7 @@ impl Session {
             video,
             arms,
             pool: BufferPool::default(),
+            delayed: self.delay().map(|f| Delayed::new(*f, cfg.num_classes)),
         };
         st.warm_up(self)?;
         Ok(st)
@@ -171,10 +175,10 @@ impl Stream {
         self.t
     }
 
-    /// The most samples after sample t that its label waits for: 0 at zero delay, else the
-    /// rest of its group (7 with three levels).
+    /// The most samples after sample t that its label waits for: the rest of its group at
+    /// most (0 at zero delay, 7 with three levels), plus the delay filter's look-ahead.
     pub fn decision_delay(&self) -> usize {
-        self.group - 1
+        self.group - 1 + self.delayed.as_ref().map_or(0, |d| d.filter().lookahead)
     }
 
     /// Whether [`Stream::finish`] has been called since the stream began or was last reset.
@@ -231,6 +235,9 @@ impl Stream {
     pub fn reset(&mut self) {
         self.t = 0;
         self.finished = false;
+        if let Some(d) = &mut self.delayed {
+            d.reset();
+        }
     }
 
     fn check(&self, s: &Session, x: &Sample) -> Result<()> {
@@ -335,9 +342,19 @@ impl Stream {
         // The steps are recorded: the state on the GPU is a sample on whether or not the
         // read-back below succeeds, so the count is too.
         self.t += 1;
-        match first {
-            Some(first) => self.finals(s, rec, first, t + 1).await,
-            None => rec.submit().map(|_| Vec::new()),
+        let finals = match first {
+            Some(first) => self.finals(s, rec, first, t + 1).await?,
+            None => rec.submit().map(|_| Vec::new())?,
+        };
+        Ok(self.filtered(finals))
+    }
+
+    /// The model's finals through the delay filter, if the session has one: those it has
+    /// decided.
+    fn filtered(&mut self, finals: Vec<Final>) -> Vec<Final> {
+        match &mut self.delayed {
+            Some(d) => finals.into_iter().filter_map(|f| d.push(f)).collect(),
+            None => finals,
         }
     }
 
@@ -358,9 +375,20 @@ impl Stream {
         let (t, g) = (self.t, self.group);
         let owed = !self.finished && t % g != 0;
         self.finished = true;
-        if !owed {
-            return Ok(Vec::new());
+        let mut out = match owed {
+            true => self.finish_group(s, t).await?,
+            false => Vec::new(),
+        };
+        out = self.filtered(out);
+        if let Some(d) = &mut self.delayed {
+            out.extend(d.finish());
         }
+        Ok(out)
+    }
+
+    /// The last, partial group of a delayed model.
+    async fn finish_group(&mut self, s: &Session, t: usize) -> Result<Vec<Final>> {
+        let g = self.group;
         let steps = s.step_weights.get().expect("made by Session::stream");
         let mut rec = Recorder::new(&s.ctx);
         if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)

@@ -1,0 +1,200 @@
+//! The delay filter of a live model (weights format 9, `delays`): how a latency budget is spent
+//! on labels that hold still. The training tool runs the same rule (tools/delay.py).
+//!
+//! Sample j's label is decided from the mean class probabilities of samples j - window to
+//! j + lookahead (fewer at the ends): the label before it is kept unless the class with the
+//! largest mean beats the kept one's by more than `margin`. Nothing after sample
+//! j + lookahead is read, so the label is final `lookahead` samples late, in the whole-trial run
+//! and in the stream alike ([`Delayed`]).
+
+use std::collections::VecDeque;
+
+pub use crate::config::DelayFilter;
+use crate::model::stream::Final;
+
+impl DelayFilter {
+    /// The label of a sample whose window's mean probabilities are `mean`, after `kept`.
+    fn decide(&self, kept: Option<usize>, mean: &[f64]) -> usize {
+        let best = argmax(mean);
+        match kept {
+            Some(k) if best != k && mean[best] <= mean[k] + self.margin => k,
+            _ => best,
+        }
+    }
+
+    /// The labels of a whole trial whose class probabilities are `probs` `[t, classes]`.
+    pub fn labels(&self, probs: &[f32], classes: usize) -> Vec<usize> {
+        let t = probs.len() / classes.max(1);
+        let mut kept = None;
+        (0..t)
+            .map(|j| {
+                let (lo, hi) = (
+                    j.saturating_sub(self.window),
+                    (j + self.lookahead).min(t - 1),
+                );
+                let rows = (lo..=hi).map(|i| &probs[i * classes..(i + 1) * classes]);
+                let label = self.decide(kept, &mean(rows, classes));
+                kept = Some(label);
+                label
+            })
+            .collect()
+    }
+}
+
+fn argmax(v: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate() {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+fn mean<'a>(rows: impl Iterator<Item = &'a [f32]>, classes: usize) -> Vec<f64> {
+    let mut sum = vec![0.0f64; classes];
+    let mut n = 0usize;
+    for r in rows {
+        for (s, &p) in sum.iter_mut().zip(r) {
+            *s += p as f64;
+        }
+        n += 1;
+    }
+    sum.iter().map(|s| s / n.max(1) as f64).collect()
+}
+
+/// A stream's delay filter: takes the model's finals in sample order and gives each back,
+/// relabelled, once the `lookahead` samples after it have come (the rest at [`Delayed::finish`]).
+/// It keeps only the `window + lookahead + 1` samples a decision reads.
+#[derive(Debug, Clone)]
+pub struct Delayed {
+    filter: DelayFilter,
+    classes: usize,
+    /// Samples `first..first + held.len()`.
+    held: VecDeque<Final>,
+    first: usize,
+    /// The next sample to decide.
+    next: usize,
+    kept: Option<usize>,
+}
+
+impl Delayed {
+    pub fn new(filter: DelayFilter, classes: usize) -> Self {
+        Delayed {
+            filter,
+            classes,
+            held: VecDeque::new(),
+            first: 0,
+            next: 0,
+            kept: None,
+        }
+    }
+
+    pub fn filter(&self) -> &DelayFilter {
+        &self.filter
+    }
+
+    /// Take the model's final for the next sample; give back the sample decided by it, if any.
+    pub fn push(&mut self, f: Final) -> Option<Final> {
+        debug_assert_eq!(f.sample, self.first + self.held.len());
+        self.held.push_back(f);
+        let newest = self.first + self.held.len() - 1;
+        (newest >= self.next + self.filter.lookahead).then(|| self.decide(newest))
+    }
+
+    /// The input has ended: every sample not yet decided, decided from what came.
+    pub fn finish(&mut self) -> Vec<Final> {
+        let Some(newest) = (self.first + self.held.len()).checked_sub(1) else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        while self.next <= newest {
+            out.push(self.decide(newest));
+        }
+        out
+    }
+
+    /// Decide sample `next` from the samples up to `newest`, and drop those no later decision reads.
+    fn decide(&mut self, newest: usize) -> Final {
+        let j = self.next;
+        let lo = j.saturating_sub(self.filter.window);
+        let hi = (j + self.filter.lookahead).min(newest);
+        let rows = (lo..=hi).map(|i| &self.held[i - self.first].probs[..]);
+        let label = self.filter.decide(self.kept, &mean(rows, self.classes));
+        self.kept = Some(label);
+        let mut out = self.held[j - self.first].clone();
+        out.label = label;
+        self.next += 1;
+        while self.first + self.filter.window < self.next {
+            self.held.pop_front();
+            self.first += 1;
+        }
+        out
+    }
+
+    pub fn reset(&mut self) {
+        *self = Delayed::new(self.filter, self.classes);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // tools/tests/test_delay.py's hand-worked case: the tool and the engine agree on it.
+    const P: [[f32; 2]; 7] = [
+        [0.9, 0.1],
+        [0.8, 0.2],
+        [0.4, 0.6],
+        [0.9, 0.1],
+        [0.7, 0.3],
+        [0.2, 0.8],
+        [0.1, 0.9],
+    ];
+
+    fn f(lookahead: usize, window: usize, margin: f64) -> DelayFilter {
+        DelayFilter {
+            seconds: 0.0,
+            lookahead,
+            window,
+            margin,
+        }
+    }
+
+    #[test]
+    fn the_rule_by_hand() {
+        let p: Vec<f32> = P.iter().flatten().copied().collect();
+        assert_eq!(f(0, 0, 0.0).labels(&p, 2), [0, 0, 1, 0, 0, 1, 1]);
+        assert_eq!(f(0, 0, 0.3).labels(&p, 2), [0, 0, 0, 0, 0, 1, 1]);
+        assert_eq!(f(1, 0, 0.0).labels(&p, 2), [0, 0, 0, 0, 1, 1, 1]);
+        assert_eq!(f(0, 1, 0.0).labels(&p, 2), [0, 0, 0, 0, 0, 1, 1]);
+    }
+
+    #[test]
+    fn the_stream_gives_the_trials_labels_each_lookahead_late() {
+        let mut rng = crate::rng::Rng::new(7);
+        let classes = 5;
+        let p: Vec<f32> = (0..300 * classes).map(|_| rng.uniform()).collect();
+        for filt in [f(0, 0, 0.0), f(1, 0, 0.1), f(3, 6, 0.2), f(6, 13, 0.05)] {
+            let want = filt.labels(&p, classes);
+            let mut d = Delayed::new(filt, classes);
+            let mut got = Vec::new();
+            for j in 0..300 {
+                let probs = p[j * classes..(j + 1) * classes].to_vec();
+                let fin = Final {
+                    sample: j,
+                    label: 0,
+                    logits: probs.clone(),
+                    probs,
+                };
+                if let Some(out) = d.push(fin) {
+                    assert_eq!(out.sample + filt.lookahead, j, "released as soon as final");
+                    got.push(out.label);
+                }
+            }
+            got.extend(d.finish().iter().map(|o| o.label));
+            assert_eq!(got, want, "{filt:?}");
+            assert!(d.held.len() <= filt.window + filt.lookahead + 1);
+        }
+    }
+}

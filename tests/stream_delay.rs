@@ -1,0 +1,150 @@
+//! A latency budget (`Session::set_delay`, weights format 9 `delays`): the stream with a delay
+//! filter gives the whole-trial run's labels with that filter, each released its look-ahead
+//! late, and no label moves when input after its delay changes.
+
+mod common;
+
+use common::{fixture, session};
+use mrgnet::io::tensors::TensorFile;
+use mrgnet::model::stream::{stream_trial, Sample};
+use mrgnet::model::{DelayFilter, Inputs, Session, Video, Weights};
+use mrgnet::{Context, ContextOptions};
+
+/// The golden inputs of `case`.
+fn inputs(case: &str) -> Inputs {
+    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
+    Inputs {
+        t: g.f32("input.video").unwrap().shape[0],
+        video: Some(Video::Features(g.f32("input.video").unwrap().data)),
+        left: Some(g.f32("input.left").unwrap().data),
+        right: Some(g.f32("input.right").unwrap().data),
+        speeds: Vec::new(),
+    }
+}
+
+/// Filters as (look-ahead, window, margin) at the fixture's rate.
+fn filters(rate: f64, fs: &[(usize, usize, f64)]) -> Vec<DelayFilter> {
+    fs.iter()
+        .map(|&(lookahead, window, margin)| DelayFilter {
+            seconds: lookahead as f64 / rate,
+            lookahead,
+            window,
+            margin,
+        })
+        .collect()
+}
+
+/// A session over `case`'s weights offering `fs`.
+fn with_delays(case: &str, fs: &[(usize, usize, f64)]) -> Session {
+    let mut w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    w.meta.delays = filters(w.meta.sample_rate_hz, fs);
+    Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
+}
+
+// Fixtures whose random weights' labels change often (13, 15 and 5 segments), so that a filter
+// has labels to change.
+const CASES: &[&str] = &[
+    "features_pure_kin_zero_delay",
+    "features_tcn_kv_zero_delay",
+    "features_mrgnet_bottleneck_zero_delay",
+];
+// Margins small enough for random weights' flickering labels to be changed by them.
+const FILTERS: &[(usize, usize, f64)] = &[(0, 3, 0.01), (2, 0, 0.0), (5, 4, 0.02)];
+
+#[test]
+fn a_delayed_stream_is_the_whole_trial_run_with_that_delay_each_label_its_lookahead_late() {
+    for case in CASES {
+        let mut s = with_delays(case, FILTERS);
+        let x = inputs(case);
+        let raw = session(case).run(&x).unwrap().labels;
+        let mut changed = 0;
+        for f in filters(s.meta.sample_rate_hz, FILTERS) {
+            s.set_delay(f.seconds).unwrap();
+            assert_eq!(s.delay(), Some(&f));
+            let offline = s.run(&x).unwrap();
+            assert_eq!(offline.labels, f.labels(&offline.probs, offline.classes));
+            changed += usize::from(offline.labels != raw);
+            let mut st = s.stream().unwrap();
+            assert_eq!(st.decision_delay(), f.lookahead);
+            let mut labels = Vec::new();
+            for t in 0..x.t {
+                let out = st.push(&s, &Sample::of(&x, t)).unwrap();
+                match t.checked_sub(f.lookahead) {
+                    Some(j) => assert_eq!(out.iter().map(|o| o.sample).collect::<Vec<_>>(), [j]),
+                    None => assert!(out.is_empty(), "{case} {f:?}: sample {t} released early"),
+                }
+                labels.extend(out.iter().map(|o| o.label));
+            }
+            let rest = st.finish(&s).unwrap();
+            assert_eq!(rest.len(), f.lookahead.min(x.t));
+            labels.extend(rest.iter().map(|o| o.label));
+            assert_eq!(labels, offline.labels, "{case} {f:?}: stream against run");
+            let whole: Vec<usize> = stream_trial(&s, &x)
+                .unwrap()
+                .iter()
+                .map(|o| o.label)
+                .collect();
+            assert_eq!(whole, offline.labels);
+        }
+        assert!(
+            changed > 0,
+            "{case}: no filter changed a label; the test shows nothing"
+        );
+    }
+}
+
+#[test]
+fn no_label_moves_when_input_after_its_delay_changes() {
+    for case in CASES {
+        let mut s = with_delays(case, FILTERS);
+        let x = inputs(case);
+        for f in filters(s.meta.sample_rate_hz, FILTERS) {
+            s.set_delay(f.seconds).unwrap();
+            let base = s.run(&x).unwrap().labels;
+            for t in [0, x.t / 3, x.t / 2] {
+                let cut = t + f.lookahead + 1;
+                if cut >= x.t {
+                    continue;
+                }
+                let mut y = x.clone();
+                let flip = |v: &mut Vec<f32>| {
+                    let n = v.len() / x.t;
+                    v[cut * n..].iter_mut().for_each(|e| *e = -*e * 3.0 + 1.0)
+                };
+                if let Some(Video::Features(v)) = &mut y.video {
+                    flip(v);
+                }
+                flip(y.left.as_mut().unwrap());
+                flip(y.right.as_mut().unwrap());
+                let moved = s.run(&y).unwrap().labels;
+                assert_eq!(
+                    moved[..=t],
+                    base[..=t],
+                    "{case} {f:?}: a label up to {t} moved"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
+    let mut s = with_delays("features_pure_kin_zero_delay", FILTERS);
+    let rate = s.meta.sample_rate_hz;
+    assert_eq!(s.delay().unwrap().lookahead, 0, "the first by default");
+    s.set_delay(4.0 / rate).unwrap();
+    assert_eq!(s.delay().unwrap().lookahead, 2);
+    s.set_delay(100.0).unwrap();
+    assert_eq!(s.delay().unwrap().lookahead, 5);
+    for bad in [-1.0, f64::NAN, f64::INFINITY] {
+        let e = s.set_delay(bad).unwrap_err().to_string();
+        assert!(e.contains("a delay must be a number of seconds"), "{e}");
+    }
+    let mut late = with_delays("features_pure_kin_zero_delay", &[(2, 0, 0.0)]);
+    let e = late.set_delay(0.0).unwrap_err().to_string();
+    assert!(e.contains("shorter than any this model offers"), "{e}");
+    let mut plain = session("features_pure_kin_zero_delay");
+    plain.set_delay(0.0).unwrap();
+    let e = plain.set_delay(1.0).unwrap_err().to_string();
+    assert!(e.contains("offers no delay filter"), "{e}");
+}
