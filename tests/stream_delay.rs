@@ -148,3 +148,32 @@ fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
     let e = plain.set_delay(1.0).unwrap_err().to_string();
     assert!(e.contains("offers no delay filter"), "{e}");
 }
+
+#[test]
+fn a_stream_takes_its_own_budget_whatever_the_sessions() {
+    let case = "features_tcn_kv_zero_delay";
+    let x = inputs(case);
+    let mut s = with_delays(case, FILTERS);
+    let rate = s.meta.sample_rate_hz;
+    let mut st = s.stream_with_delay(5.0 / rate).unwrap();
+    assert_eq!(st.decision_delay(), 5);
+    assert_eq!(
+        s.delay().unwrap().lookahead,
+        0,
+        "the session's own is unchanged"
+    );
+    let mut labels = Vec::new();
+    for t in 0..x.t {
+        labels.extend(
+            st.push(&s, &Sample::of(&x, t))
+                .unwrap()
+                .iter()
+                .map(|o| o.label),
+        );
+    }
+    labels.extend(st.finish(&s).unwrap().iter().map(|o| o.label));
+    s.set_delay(5.0 / rate).unwrap();
+    assert_eq!(labels, s.run(&x).unwrap().labels);
+    let e = s.stream_with_delay(-0.5).err().unwrap().to_string();
+    assert!(e.contains("a delay must be a number of seconds"), "{e}");
+}

@@ -10,6 +10,7 @@ import numpy as np
 from . import rows
 from .rows import TEST_USER, base_variant, fold_means
 from .metrics import METRICS, METRICS_VERSION
+from .live_results import live_rows, live_search
 
 PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I and III)
     "mrgnet": (87.9, 89.3),
@@ -1341,6 +1342,12 @@ A record written from a tree with uncommitted changes to its code says so, and s
 a record renewed with its runs trained again counts as committed code's, which reproduced it."""
 
 
+def live_ceiling(recipe: str | None) -> dict[str, str]:
+    """The offline row each live model's figure draws as its ceiling: the search's choice, and
+    Pure-Kin's row with it."""
+    return {} if recipe is None else {"mrgnet": f"mrgnet@{recipe}", "pure_kin": f"pure_kin@{recipe}"}
+
+
 def write(results: Path, out: Path, readme: Path | None = None) -> None:
     """docs/results.md (the table, the figure, the protocol, how to reproduce each row), its
     appendix (the search, the studies, per-fold tables), results/summary.json, and the README's
@@ -1367,6 +1374,7 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
         "|---|---:|---:|---|---|---|---|---|---|---|---|---|",
     ]
     tuning_lines, recipe, zd_recipe = tuning(results, runs)
+    live_lines, live_chosen, live_trained = live_search(results)
     if readme is not None:
         # The summary's paragraphs without its heading.
         update_readme(Path(readme), headline(runs, recipe, zd_recipe) + summary(runs, recipe, "in [the appendix](docs/results-appendix.md)")[2:])
@@ -1425,6 +1433,7 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
                  "lines ± one std over folds), squares for the paper's figures, and the goal of issue #14 "
                  f"(accuracy ≥ {GOAL[0]:.0f}, edit ≥ {GOAL[1]:.0f}) shaded; drawn by "
                  f"`python -m tools results` into `docs/{ROWS_SVG}`."]
+    page += live_rows(runs, live_chosen, live_trained, live_ceiling(recipe), out.parent)
     page += ["", PROTOCOL.format(clean=", ".join(map(str, rows.clean_folds())))]
     page += ["", "## How to reproduce each row", "",
              "`python -m tools recipe show NAME` prints a recipe's settings. A run skips folds already done; a fold cut",
@@ -1438,6 +1447,7 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
         extra += ["", FIGURE.format(png=FIGURE_PNG, acc=b001["accuracy"], edit=b001["edit"], fold_edit=fig_run["mean"]["edit"])]
     extra += recipe_figure(runs, out.parent, fig_run)
     extra += tuning_lines
+    extra += live_lines
     extra += per_seed(runs)
     extra += paired(runs)
     extra += recipes(runs)

@@ -69,8 +69,11 @@ class Engine:
         """The kernel family in use: "gpu", or "cpu" on a software adapter."""
         return self._engine.kernels
 
-    def load(self, path) -> "Model":
-        return Model(self._engine.load(str(path)))
+    def load(self, path, delay: float | None = None) -> "Model":
+        """A weights file on this engine's device. For a live model, `delay` is the latency
+        budget in seconds its predictions and streams take (the longest delay filter within
+        it; `info["delays"]` lists them); default: its first."""
+        return Model(self._engine.load(str(path), None if delay is None else float(delay)))
 
     def __repr__(self) -> str:
         return f"mrgnet.Engine({self.adapter!r})"
@@ -97,9 +100,16 @@ class Model:
         feat = None if features is None else _as_matrix("features", features, np.float32, info["feature_dim"])
         return self._m.predict_arrays(kin, feat)
 
-    def stream(self) -> "Stream":
-        """A live stream: push one 30 Hz frame at a time (`mrgnet stream --stdin`)."""
-        return Stream(self, self._m.stream())
+    @property
+    def delay(self) -> float | None:
+        """The delay, in seconds, of the filter its predictions and streams take (None: none)."""
+        return self._m.delay
+
+    def stream(self, delay: float | None = None) -> "Stream":
+        """A live stream: push one 30 Hz frame at a time (`mrgnet stream --stdin`). `delay`: a
+        latency budget in seconds for this stream (default: the model's): each label is final
+        at most that long after its frame."""
+        return Stream(self, self._m.stream(None if delay is None else float(delay)))
 
     def __repr__(self) -> str:
         i = self.info

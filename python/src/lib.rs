@@ -94,13 +94,20 @@ impl Engine {
         mrgnet::gpu::context::devices_created()
     }
 
-    /// A weights file written by the training tool, on this engine's device.
-    fn load(&self, py: Python<'_>, path: &str) -> PyResult<Model> {
+    /// A weights file written by the training tool, on this engine's device; a live model's
+    /// runs and streams take the delay filter for a budget of `delay` seconds (default: its
+    /// first).
+    #[pyo3(signature = (path, delay=None))]
+    fn load(&self, py: Python<'_>, path: &str, delay: Option<f64>) -> PyResult<Model> {
         let ctx = self.ctx.clone();
         let session = py
             .detach(|| {
                 let w = Weights::load(Path::new(path))?;
-                Session::new(ctx, &w)
+                let mut s = Session::new(ctx, &w)?;
+                if let Some(d) = delay {
+                    s.set_delay(d)?;
+                }
+                Ok::<_, Error>(s)
             })
             .py()?;
         Ok(Model {
@@ -142,6 +149,9 @@ fn info_json(meta: &WeightsMeta, path: &str) -> String {
         "causal": meta.model.causal,
         "zero_delay": meta.model.zero_delay,
         "live": meta.model.causal,
+        "delays": meta.delays.iter().map(|f| serde_json::json!({
+            "seconds": f.seconds, "lookahead": f.lookahead, "window": f.window, "margin": f.margin,
+        })).collect::<Vec<_>>(),
     })
     .to_string()
 }
@@ -151,6 +161,13 @@ impl Model {
     #[getter]
     fn info_json(&self) -> String {
         info_json(&self.session.meta, &self.session.weights_path)
+    }
+
+    /// The delay, in seconds, of the filter this model's runs take (None: labels as the model
+    /// gives them).
+    #[getter]
+    fn delay(&self) -> Option<f64> {
+        self.session.delay().map(|f| f.seconds)
     }
 
     /// A trial of a JIGSAWS data folder, read and placed as `mrgnet predict --trial` does.
@@ -225,10 +242,17 @@ impl Model {
         Ok(Prediction::from_engine(&self.session, p))
     }
 
-    /// A live stream over this model (`mrgnet stream --stdin`'s).
-    fn stream(&self, py: Python<'_>) -> PyResult<LiveStream> {
+    /// A live stream over this model (`mrgnet stream --stdin`'s), with the model's delay
+    /// filter or the one for a budget of `delay` seconds.
+    #[pyo3(signature = (delay=None))]
+    fn stream(&self, py: Python<'_>, delay: Option<f64>) -> PyResult<LiveStream> {
         let s = self.session.clone();
-        let st = py.detach(|| s.stream()).py()?;
+        let st = py
+            .detach(|| match delay {
+                Some(d) => s.stream_with_delay(d),
+                None => s.stream(),
+            })
+            .py()?;
         Ok(LiveStream {
             session: self.session.clone(),
             state: Mutex::new((st, 0)),

@@ -169,6 +169,21 @@ impl Session {
     }
 }
 
+impl Session {
+    /// A new stream whose delay filter is the one for a latency budget of `seconds`
+    /// (`WeightsMeta::delay_within`), whatever the session's: streams of one model with other
+    /// budgets.
+    pub fn stream_with_delay(&self, seconds: f64) -> Result<Stream> {
+        let f = self
+            .meta
+            .delay_within(Some(seconds))
+            .map_err(|m| Error::usage(format!("{}: {m}", self.weights_path)))?;
+        let mut st = self.stream()?;
+        st.delayed = f.map(|f| Delayed::new(f, self.meta.model.num_classes));
+        Ok(st)
+    }
+}
+
 impl Stream {
     /// Samples pushed since the stream began or was last reset.
     pub fn samples(&self) -> usize {

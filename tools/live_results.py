@@ -1,0 +1,175 @@
+"""The live models' part of docs/results.md and its appendix (issue #42): the live searches stage
+by stage (validation users), and the LOUO rows of each live model at each latency budget, as a
+table and a figure of accuracy and edit against delay with the offline rows as the ceiling."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .rows import clean_folds, fold_means, segment_means
+
+LIVE_SVG = "img/live_delay.svg"
+NAMES = {"pure_kin": "Pure-Kin (kinematics only)", "mrgnet": "MRG-Net (kinematics and video features)"}
+SEARCH_OF = {"pure_kin": "live-kin", "mrgnet": "live-mrgnet"}
+
+SEARCH_HEAD = """## Choosing the live models on validation users
+
+The live models (issue #42) are causal with zero delay, and a latency budget is spent by the
+delay filter on their probabilities (`tools/delay.py`, docs/weights.md `delays`): the label of a
+sample is decided from the mean probabilities of a window before it to a look-ahead after it, and
+changes only where the new class beats the kept one by a margin. Two searches, one per live model
+(`live-kin`: Pure-Kin, what a robot's logger has; `live-mrgnet`: MRG-Net with video features),
+were declared whole in `tools/recipe.py` before any of their runs, after the offline search and
+without a look at any LOUO score of a live recipe: stage 1 trains, stages 2 to 5 choose a filter
+for each budget ({budgets} s) from stage 1's winner's validation weights, with no training. Protocol of
+the zero-delay search (outer folds {folds}, validation users {vals}, unseen features, the mean of
+validation accuracy and edit, successive halving by {margin:g} points), seed 0. The LOUO rows run
+only after every stage is decided. Reproduce: `python -m tools tune --search live-kin --stage N
+--variant pure_kin` (and `live-mrgnet`, `--variant mrgnet`)."""
+
+STAGE_1_TEXT = """Training: the offline recipe's components made causal (3.3 Hz sampling, the stretch
+augmentation, rotation-matrix inputs, the unweighted loss and smoothing weight 0.5; labels held,
+not nearest, which waits for the next sample) with the zero-delay search's kernel of 9 and with
+17. Ensembles are not tried: the stream runs one model, and three would triple a push against
+the 10 ms p99 budget. {incumbent}"""
+
+FILTER_TEXT = """A budget of {budget:g} s: look-ahead {ahead} samples ({delay:g} s at {rate:.2f} Hz), every window in
+{windows} s before the sample and every margin in {margins}; no training. Ties go to the earlier entrant."""
+
+
+def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str]]:
+    """The appendix's section, each live model's chosen filter recipe per budget (where
+    decided), and each one's stage-1 winner."""
+    from .recipe import HALVING_MARGIN, LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES, TUNE_FOLDS, entrants, trained_as, validation_user
+    from .delay import delay_seconds, lookahead_within
+    from .results import protocol_runs, stage_table, tuning_records
+
+    recs = tuning_records(results, "unseen", zero_delay=True)
+    lines = ["", SEARCH_HEAD.format(budgets=", ".join(f"{b:g}" for b in LIVE_BUDGETS), folds=", ".join(map(str, TUNE_FOLDS)),
+                                    vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN)]
+    chosen, trained = {}, {}
+    for variant, search in SEARCH_OF.items():
+        stages = SEARCHES[search]
+        first = stages[0]
+        incumbent = (f"The incumbent is the zero-delay default's recipe, `{first.incumbent.name}` (10 Hz, kernel 9), whose validation runs exist."
+                     if first.incumbent else "No incumbent: Pure-Kin has no zero-delay validation runs, and at 10 Hz they cost 3 times a candidate's.")
+        labels = {first.incumbent.name: "the incumbent, the zero-delay default's recipe"} if first.incumbent else {}
+        table, winner = stage_table(f"{NAMES[variant]}: stage 1", first, protocol_runs(recs, entrants(first), first), STAGE_1_TEXT.format(incumbent=incumbent), labels)
+        lines += table
+        if winner is None:
+            continue
+        trained[variant] = winner
+        chosen[variant] = {}
+        for stage, budget in zip(stages[1:], LIVE_BUDGETS):
+            model = trained_as(stage.incumbent)
+            ahead = lookahead_within(budget, model.sample_stride)
+            text = FILTER_TEXT.format(budget=budget, ahead=ahead, delay=delay_seconds(ahead, model.sample_stride), rate=10 / model.sample_stride,
+                                      windows=", ".join(f"{w:g}" for w in LIVE_WINDOWS_S), margins=", ".join(f"{m:g}" for m in LIVE_MARGINS))
+            table, best = stage_table(f"{NAMES[variant]}: budget {budget:g} s", stage, protocol_runs(recs, entrants(stage), stage), text,
+                                      {stage.incumbent.name: "no window, no margin: the look-ahead's mean alone" if ahead else "the model's own labels"})
+            lines += table
+            if best is not None:
+                chosen[variant][budget] = best
+        if len(stages) == 1:
+            lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/recipe.py, `live_filter_stage`)."]
+    return lines, chosen, trained
+
+
+ROWS_HEAD = """## Live recognition: what a latency budget buys
+
+Each live model streams (`mrgnet stream`) with a latency budget (`--delay SECONDS`): a label is
+final at most that long after its sample. Rows: the LOUO runs of the live search's choice (stage
+1's winner, seeds 0 to 2 on every fold), each budget's chosen delay filter scored from the same
+weights (no training), over all 8 folds and over the clean folds ({clean}) side by side. Segments per
+trial are predicted / true. The offline rows are the ceiling: what the whole trial gives."""
+
+
+def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path) -> list[str]:
+    """The page's section: the table and the figure (written into `docs`), once any row has run."""
+    from .delay import delay_seconds
+    from .recipe import get
+
+    clean = clean_folds()
+    table, points = [], {}
+    for variant, budgets in chosen.items():
+        for budget, name in sorted(budgets.items()):
+            row = f"{variant}_zero_delay@{name}"
+            recs = runs.get(row)
+            if not recs:
+                table.append(f"| {NAMES[variant]} | {budget:g} s | `{name}` | not run yet | | | |")
+                continue
+            r = get(name)
+            delay = delay_seconds(r.lookahead, r.sample_stride)
+            folds = sorted({x["split"] for x in recs})
+            means = {k: fold_means(recs, k) for k in ("accuracy", "edit", "f1_50")}
+            every = {k: float(np.mean(list(v.values()))) for k, v in means.items()}
+            on_clean = {k: float(np.mean([v[f] for f in clean if f in v])) if any(f in v for f in clean) else float("nan") for k, v in means.items()}
+            seg = segment_means(recs)
+            seeds = len({x["seed"] for x in recs})
+            table.append(f"| {NAMES[variant]} | {budget:g} s | `{name}` ({delay:g} s) | {len(folds)} of 8, {seeds} seed{'s' if seeds > 1 else ''} | "
+                         f"{every['accuracy']:.1f} / {every['edit']:.1f} / {every['f1_50']:.1f} | {on_clean['accuracy']:.1f} / {on_clean['edit']:.1f} / {on_clean['f1_50']:.1f} | "
+                         + (f"{seg[0]:.1f} / {seg[1]:.1f}" if seg else "—") + " |")
+            points.setdefault(variant, []).append((delay, every["accuracy"], every["edit"], len(folds)))
+    if not table:
+        return []
+    lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
+             "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
+             "|---|---:|---|---|---|---|---|"] + table
+    for variant, name in trained.items():
+        lines.append(f"\n{NAMES[variant]}'s weights: `{variant}_zero_delay@{name}` (the budget-0 row without a filter, if chosen, is that row itself).")
+    if points:
+        roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
+                for v, c in ceiling.items() if c in runs}
+        svg = docs / LIVE_SVG
+        svg.parent.mkdir(parents=True, exist_ok=True)
+        svg.write_text(delay_svg(points, roof))
+        lines += ["", f"![Accuracy and edit score against the delay of each live model, the offline rows as the ceiling]({LIVE_SVG})", "",
+                  "Accuracy (solid) and edit (dashed) over all 8 folds against the delay each budget's filter has, "
+                  "for each live model, with its offline row as a dotted ceiling; drawn by `python -m tools results` "
+                  f"into `docs/{LIVE_SVG}`."]
+    return lines
+
+
+COLOURS = {"pure_kin": "#d62728", "mrgnet": "#1f77b4"}
+
+
+def delay_svg(points: dict[str, list[tuple[float, float, float, int]]], roof: dict[str, tuple[float, float, str]]) -> str:
+    """Accuracy and edit against delay, one colour per live model, its offline row dotted."""
+    ys = [y for ps in points.values() for p in ps for y in p[1:3]] + [y for r in roof.values() for y in r[:2]]
+    x1 = max(2.0, max(p[0] for ps in points.values() for p in ps))
+    y0, y1 = 5 * np.floor(min(ys) / 5 - 0.5), min(100.0, 5 * np.ceil(max(ys) / 5 + 0.5))
+    w, h, left, top, pw, ph = 900, 420, 60, 20, 520, 340
+    X = lambda v: left + v / x1 * pw  # noqa: E731
+    Y = lambda v: top + ph - (v - y0) / (y1 - y0) * ph  # noqa: E731
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{w}" height="{h}" fill="white"/>']
+    for v in np.arange(0, x1 + 1e-9, 0.5):
+        out.append(f'<line x1="{X(v):.1f}" y1="{top}" x2="{X(v):.1f}" y2="{top + ph}" stroke="#ddd"/>')
+        out.append(f'<text x="{X(v):.1f}" y="{top + ph + 16}" text-anchor="middle">{v:g}</text>')
+    for v in np.arange(y0, y1 + 0.1, 5):
+        out.append(f'<line x1="{left}" y1="{Y(v):.1f}" x2="{left + pw}" y2="{Y(v):.1f}" stroke="#ddd"/>')
+        out.append(f'<text x="{left - 6}" y="{Y(v) + 4:.1f}" text-anchor="end">{v:.0f}</text>')
+    out.append(f'<text x="{left + pw / 2}" y="{top + ph + 36}" text-anchor="middle">delay: how long after its sample a label is final (s)</text>')
+    out.append(f'<text transform="translate(16 {top + ph / 2}) rotate(-90)" text-anchor="middle">mean over the 8 folds</text>')
+    lx, ly = left + pw + 24, top + 10
+    for variant, ps in points.items():
+        c = COLOURS.get(variant, "#444")
+        ps = sorted(ps)
+        for k, dash in ((1, ""), (2, ' stroke-dasharray="6 4"')):
+            path = " ".join(f"{X(p[0]):.1f},{Y(p[k]):.1f}" for p in ps)
+            out.append(f'<polyline points="{path}" fill="none" stroke="{c}" stroke-width="2"{dash}/>')
+            out += [f'<circle cx="{X(p[0]):.1f}" cy="{Y(p[k]):.1f}" r="3.5" fill="{c}"/>' for p in ps]
+        if variant in roof:
+            acc, edit, _ = roof[variant]
+            for v in (acc, edit):
+                out.append(f'<line x1="{left}" y1="{Y(v):.1f}" x2="{left + pw}" y2="{Y(v):.1f}" stroke="{c}" stroke-dasharray="1 3" stroke-width="2"/>')
+        out.append(f'<text x="{lx}" y="{ly}" fill="{c}" font-weight="bold">{NAMES[variant]}</text>')
+        out.append(f'<text x="{lx}" y="{ly + 16}">accuracy — edit - - (folds: {", ".join(str(p[3]) for p in ps)})</text>')
+        if variant in roof:
+            out.append(f'<text x="{lx}" y="{ly + 32}">offline ceiling ···: {roof[variant][0]:.1f} / {roof[variant][1]:.1f}</text>')
+            out.append(f'<text x="{lx}" y="{ly + 48}" font-size="10">{roof[variant][2]}</text>')
+        ly += 80
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
