@@ -77,6 +77,20 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     return lines, chosen, trained
 
 
+def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, float], ...]:
+    """The delay filters the live search chose for `variant`, one per budget, for a shipped
+    file: `recipe` must be its stage-1 winner, and every filter stage decided."""
+    from .recipe import LIVE_BUDGETS, get
+
+    _, chosen, trained = live_search(results)
+    if trained.get(variant) != recipe.name:
+        raise ValueError(f"recipe {recipe.name}: the live search's stage 1 chose {trained.get(variant) or 'nothing yet'} for {variant}")
+    picks = chosen.get(variant, {})
+    if set(picks) != set(LIVE_BUDGETS):
+        raise ValueError(f"the live search has decided the filters of budgets {sorted(picks)} of {list(LIVE_BUDGETS)} for {variant}")
+    return tuple(get(picks[b]).delay for b in LIVE_BUDGETS)
+
+
 ROWS_HEAD = """## Live recognition: what a latency budget buys
 
 Each live model streams (`mrgnet stream`) with a latency budget (`--delay SECONDS`): a label is

@@ -661,9 +661,14 @@ LIVE_STAGES = {
     "pure_kin": (Stage(None, LIVE_TRAIN, features="unseen", zero_delay=True, variant="pure_kin"),),
     "mrgnet": (Stage(ZERO_DELAY_1[1], LIVE_TRAIN, features="unseen", zero_delay=True, variant="mrgnet"),),
 }
+# Stage 1 chose live_s3_k9 for both (2026-12-24; criterion 79.1 against 75.8 for Pure-Kin, 79.9
+# against 75.3 and the incumbent's 71.5 for MRG-Net): its filter stages, the grid as declared.
+LIVE_WINNER_1 = LIVE_TRAIN[0]
+LIVE_STAGES = {v: st + tuple(live_filter_stage(LIVE_WINNER_1, b, v) for b in LIVE_BUDGETS) for v, st in LIVE_STAGES.items()}
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),),
             "live-kin": LIVE_STAGES["pure_kin"], "live-mrgnet": LIVE_STAGES["mrgnet"]}
-LIVE_FILTERS = tuple(r for st in SEARCHES["live-kin"][1:] + SEARCHES["live-mrgnet"][1:] for r in st.candidates)
+# Each filter once: both live models' stages may hold the same recipes.
+LIVE_FILTERS = tuple({r.name: r for st in SEARCHES["live-kin"][1:] + SEARCHES["live-mrgnet"][1:] for r in st.candidates}.values())
 CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with

@@ -690,7 +690,8 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
             if recipe.prior_adjust:
                 models = adjust_priors(models, prior, recipe.prior_adjust)
                 provenance |= {"class_prior": prior.tolist()}
-            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
+            export.save(models, weights, cfg["gestures"], cfg["normalisation"], provenance, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds,
+                        (recipe.delay,) if recipe.delay_filtered else ())
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
@@ -871,11 +872,12 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
     } | scored_fields(labels, trials, cfg["gestures"])
 
 
-def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print) -> None:
+def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print, delays: tuple = ()) -> None:
     """A shipped default: the model trained on every trial with both modalities (an ensemble,
     `recipe.members`: each member so, from its seed). A recipe scored from a single twin (an
     ensemble, or one with `min_segment` or `prior_adjust`) keeps each model it trains in `runs`
-    under the twin's name, and takes one already there."""
+    under the twin's name, and takes one already there. `delays`: a live model's delay filters
+    (look-ahead, window, margin each), written into the file."""
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     refuse_online(recipe, causal)
@@ -922,7 +924,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
         prior = class_prior(trials, len(vocab))
         members = adjust_priors(members, prior, recipe.prior_adjust)
         seeds |= {"class_prior": prior.tolist()}
-    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds)
+    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds, delays)
     log(f"wrote {out} ({seconds:.0f} s of training)")
 
 

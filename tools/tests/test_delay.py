@@ -70,3 +70,14 @@ def test_a_weights_files_delays_are_checked():
     assert "live model" in export.delays_problem([{"lookahead": 0, "window": 0, "margin": 0}], False, 1, "hold")
     assert "increasing" in export.delays_problem([{"lookahead": 3, "window": 0, "margin": 0}, {"lookahead": 1, "window": 0, "margin": 0}], True, 1, "hold")
     assert "margin" in export.delays_problem([{"lookahead": 0, "window": 0, "margin": 2}], True, 1, "hold")
+
+
+def test_the_filter_stages_take_stage_ones_winner_and_the_declared_grid():
+    from tools.recipe import LIVE_WINNER_1
+
+    for name in ("live-kin", "live-mrgnet"):
+        first, *filters = SEARCHES[name]
+        assert LIVE_WINNER_1 in first.candidates and len(filters) == len(LIVE_BUDGETS)
+        for stage, budget in zip(filters, LIVE_BUDGETS):
+            assert (stage.incumbent,) + stage.candidates == live_filters(LIVE_WINNER_1, budget)
+            assert stage.variant == first.variant and stage.zero_delay and stage.features == "unseen"
