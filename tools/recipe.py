@@ -668,7 +668,7 @@ LIVE_STAGES = {v: st + tuple(live_filter_stage(LIVE_WINNER_1, b, v) for b in LIV
 SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, features="unseen", zero_delay=True),),
             "live-kin": LIVE_STAGES["pure_kin"], "live-mrgnet": LIVE_STAGES["mrgnet"]}
 # Each filter once: both live models' stages may hold the same recipes.
-LIVE_FILTERS = tuple({r.name: r for st in SEARCHES["live-kin"][1:] + SEARCHES["live-mrgnet"][1:] for r in st.candidates}.values())
+LIVE_FILTERS = tuple({r.name: r for st in SEARCHES["live-kin"][1:] + SEARCHES["live-mrgnet"][1:] for r in (st.incumbent,) + st.candidates if r.delay_filtered}.values())
 CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with

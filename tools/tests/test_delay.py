@@ -6,7 +6,7 @@ import pytest
 
 from tools import export
 from tools.delay import NO_DELAY, delay_filter, delay_seconds, lookahead_within
-from tools.recipe import LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, SEARCHES, Recipe, live_filters, training_twin
+from tools.recipe import LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, RECIPES, SEARCHES, Recipe, live_filters, training_twin
 
 
 def test_no_filter_is_the_argmax():
@@ -81,3 +81,5 @@ def test_the_filter_stages_take_stage_ones_winner_and_the_declared_grid():
         for stage, budget in zip(filters, LIVE_BUDGETS):
             assert (stage.incumbent,) + stage.candidates == live_filters(LIVE_WINNER_1, budget)
             assert stage.variant == first.variant and stage.zero_delay and stage.features == "unseen"
+            # Every entrant can be named on the command line (`tune --recipes`, `train --recipe`).
+            assert all(RECIPES[r.name] is r for r in (stage.incumbent,) + stage.candidates)
