@@ -775,7 +775,8 @@ def show(name: str) -> str:
     WINNER definitions to walk), those that differ from the paper's marked, where it was
     declared, and the recipe whose runs train its weights."""
     recipe = RECIPES[name]
-    where = [f"{search} search, stage {i}" for search, stages in SEARCHES.items() for i, st in enumerate(stages, 1) if any(c.name == name for c in st.candidates)]
+    where = [f"{search} search, stage {i}" for search, stages in SEARCHES.items() for i, st in enumerate(stages, 1)
+             if any(c.name == name for c in st.candidates) or (st.incumbent and st.incumbent.name == name and search.startswith("live") and recipe.delay_filtered)]
     if not where and any(r.name == name for r in ROWS):
         where = ["a LOUO row no stage compares (ROWS)"]
     lines = [f"recipe {name}", f"  declared in: {', '.join(where) or 'the paper'}"]

@@ -82,4 +82,4 @@ def test_the_filter_stages_take_stage_ones_winner_and_the_declared_grid():
             assert (stage.incumbent,) + stage.candidates == live_filters(LIVE_WINNER_1, budget)
             assert stage.variant == first.variant and stage.zero_delay and stage.features == "unseen"
             # Every entrant can be named on the command line (`tune --recipes`, `train --recipe`).
-            assert all(RECIPES[r.name] is r for r in (stage.incumbent,) + stage.candidates)
+            assert all(RECIPES[r.name] == r for r in (stage.incumbent,) + stage.candidates)
