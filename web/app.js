@@ -1,14 +1,21 @@
 // The browser demo: fetch the weights, run trials with the wasm engine, draw the results.
 // Query parameters: data=URL of a JIGSAWS folder (default ../../shared/jigsaws, the data served
 // next to the repository), weights=URL (or a weights file chosen on the page), trial=NAME, autorun=1 (runs that trial at once);
-// live_weights=URL (a causal model for live mode, zero-delay or delayed; or a file chosen on the page), live=1 (replays the trial live at
-// once), speed=N or max, live_samples=N (stop after N samples).
+// live_weights=URL (a causal model for live mode, zero-delay or delayed; or a file chosen on the page), live_kin_weights=URL
+// (the kinematics-only live model), live_model=mrgnet or kin (which live model Live takes), delay=SECONDS (the latency budget),
+// live=1 (replays the trial live at once), speed=N or max, live_samples=N (stop after N samples).
 import init, { load_weights, run_trial, load_live_weights, live_start, live_step, live_result, max_input_mib } from './pkg/mrgnet_web.js';
 
 const params = new URLSearchParams(location.search);
 const DATA = (params.get('data') || '../../shared/jigsaws').replace(/\/$/, '');
 const WEIGHTS = params.get('weights') || '../weights/mrgnet_suturing_features.safetensors';
-const LIVE_WEIGHTS = params.get('live_weights') || '../weights/mrgnet_suturing_causal_features.safetensors';
+// The live models the page offers: MRG-Net (kinematics and video features) and Pure-Kin (a
+// robot's kinematics only).
+const LIVE_MODELS = {
+  mrgnet: params.get('live_weights') || '../weights/mrgnet_suturing_causal_features.safetensors',
+  kin: params.get('live_kin_weights') || '../weights/pure_kin_suturing_live.safetensors',
+};
+let liveWeights = LIVE_MODELS.mrgnet;
 const PALETTE = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22', '#17becf',
   '#aec7e8', '#ffbb78', '#98df8a', '#ff9896', '#c5b0d5', '#c49c94'];
 const $ = (id) => document.getElementById(id);
@@ -100,11 +107,14 @@ async function fetchText(url) {
 }
 
 // `rate`: the model's samples per second, for the time axis.
-function drawRibbon(result, rate) {
+// `live`, during a live replay: { pushed, delay_s }, the samples pushed so far (those not yet
+// final drawn hatched: each waits out the delay) and the delay, named on the prediction's row.
+function drawRibbon(result, rate, live) {
   const c = $('ribbon');
   const rows = [];
   if (result.truth) rows.push(['Ground truth', result.truth]);
-  rows.push(['Prediction', result.samples.map((s) => s.label)]);
+  const prediction = live && live.delay_s ? `Prediction, ${live.delay_s.toFixed(1)} s` : 'Prediction';
+  rows.push([prediction, result.samples.map((s) => s.label)]);
   c.height = 30 + rows.length * 52;
   const g = c.getContext('2d');
   g.fillStyle = '#fff';
@@ -114,10 +124,12 @@ function drawRibbon(result, rate) {
   rows.forEach(([name, labels], r) => {
     const y = 8 + r * 52;
     g.fillStyle = '#222';
-    g.fillText(name, 8, y + 27);
+    g.fillText(name, 8, y + 27, left - 12);
     for (let px = 0; px < width; px++) {
-      const l = labels[Math.floor(px * n / width)];
-      g.fillStyle = l === undefined ? '#eee' : PALETTE[l % PALETTE.length];
+      const i = Math.floor(px * n / width), l = labels[i];
+      // A sample pushed whose label waits for the delay: grey stripes.
+      const waiting = live && l === undefined && i < live.pushed && r === rows.length - 1;
+      g.fillStyle = l === undefined ? (waiting ? (px % 4 < 2 ? '#bbb' : '#ddd') : '#eee') : PALETTE[l % PALETTE.length];
       g.fillRect(left + px, y, 1, 42);
     }
   });
@@ -213,10 +225,26 @@ function liveLoaded(li, source) {
   $('live-model').textContent = `${li.variant} causal model (${delay}), ${li.sample_rate_hz.toFixed(1)} Hz, from ${source}`;
 }
 
+// Live mode's model, one of LIVE_MODELS, in place of the one before (a file of one's own
+// included). It is fetched on its first use; here, only whether it is there.
+async function chooseLive(which) {
+  liveWeights = LIVE_MODELS[which];
+  liveInfo = null;
+  try {
+    const head = await fetch(liveWeights, { method: 'HEAD' });
+    if (!head.ok) throw new Error(`${liveWeights} answered ${head.status}`);
+    liveState = 'available';
+    for (const id of LIVE_BUTTONS) $(id).title = LIVE_TITLES[id];
+    $('live-model').textContent = `${liveWeights} (fetched on the first live run)`;
+  } catch (e) {
+    noLive(e);
+  }
+}
+
 // The buttons and file inputs off, or back on: the live buttons only where there is a live
 // model, and nothing once the engine has trapped.
 function setControls(on) {
-  document.querySelectorAll('button, input[type=file]').forEach((b) => (b.disabled = !on || dead || (liveState === 'none' && LIVE_BUTTONS.includes(b.id))));
+  document.querySelectorAll('button, input[type=file], select').forEach((b) => (b.disabled = !on || dead || (liveState === 'none' && LIVE_BUTTONS.includes(b.id))));
 }
 
 // Live mode: the trial's samples arrive at the live model's sample rate (10 Hz; or faster),
@@ -227,25 +255,27 @@ function runLive(source) {
   return exclusive(async () => {
     if (liveState === 'none') throw new Error($('run-live').title || 'live mode needs a causal model');
     if (liveState === 'available') {
-      const bytes = await fetchBytes(LIVE_WEIGHTS, 'the live model', 0, 0.5);
+      const bytes = await fetchBytes(liveWeights, 'the live model', 0, 0.5);
       status('Uploading the live model to the GPU…', 0.5);
       let li;
       try {
-        li = await load_live_weights(LIVE_WEIGHTS, bytes);
+        li = await load_live_weights(liveWeights, bytes);
       } catch (e) {
         noLive(e);
         throw e;
       }
-      liveLoaded(li, LIVE_WEIGHTS);
+      liveLoaded(li, liveWeights);
     }
     const { trial: wanted, kin, feat, tr } = await source(liveInfo);
     const limit = Number(params.get('live_samples')) || undefined;
-    const trial = live_start(wanted ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes, limit);
+    const trial = live_start(wanted ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes, limit, Number($('delay').value));
     const name = trial.trial;
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
     const labels = [], period = 1000 / (liveInfo.sample_rate_hz * speed), start = performance.now();
     // The ribbon so far: the samples not yet final are left blank.
-    const ribbon = () => drawRibbon({ truth: trial.truth, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) }, liveInfo.sample_rate_hz);
+    let pushed = 0;
+    const ribbon = () => drawRibbon({ truth: trial.truth, samples: Array.from({ length: trial.samples }, (_, i) => ({ label: labels[i] })) }, liveInfo.sample_rate_hz,
+      { pushed, delay_s: trial.delay_s });
     // What an earlier run left (its segments) goes: this run's come when the input ends.
     $('results').hidden = false;
     $('title').textContent = `${name} (live)`;
@@ -259,15 +289,18 @@ function runLive(source) {
       const pushed = performance.now();
       // A delayed model's labels come a group at a time, drawn as they come; the summary names
       // the newest final label and how many samples ago it was.
+      const began = performance.now();
       const finals = await live_step();
+      pushed = t + 1;
       for (const f of finals) labels[f.sample] = f.label;
-      worst = Math.max(worst, performance.now() - pushed);
+      worst = Math.max(worst, performance.now() - began);
       if (t % 5 === 0 || finals.length > 1 || t + 1 === trial.samples) {
         ribbon();
         const g = trial.gestures[labels[labels.length - 1]] ?? '…';
         const behind = labels.length ? t + 1 - labels.length : 0;
         const when = behind ? ` (${behind} sample${behind > 1 ? 's' : ''} ago)` : '';
-        $('summary').innerHTML = `sample ${t + 1} of ${trial.samples} · now <b>${esc(g)} ${esc(descriptions[g] || '')}</b>${when} · slowest push ${worst.toFixed(0)} ms`;
+        const delay = trial.delay_s ? ` · delay ${trial.delay_s.toFixed(1)} s` : '';
+        $('summary').innerHTML = `sample ${t + 1} of ${trial.samples} · now <b>${esc(g)} ${esc(descriptions[g] || '')}</b>${when}${delay} · slowest push ${worst.toFixed(0)} ms`;
         status(`Live: ${name}, ${speed === Infinity ? 'as fast as possible' : speed + 'x real time'}…`, (t + 1) / trial.samples);
       }
     }
@@ -278,7 +311,7 @@ function runLive(source) {
     const how = `live in ${((performance.now() - start) / 1000).toFixed(1)} s, slowest push ${worst.toFixed(0)} ms,`;
     if (whole) render(whole, `${name} (live)`, how);
     else ribbon();
-    window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst, result: whole };
+    window.mrgnetLive = { trial: name, labels, adapter: info.adapter, slowestMs: worst, result: whole, delay_s: trial.delay_s, lookahead: trial.lookahead };
     status(`Live replay of ${name} done: ${labels.length} labels, slowest push ${worst.toFixed(0)} ms${whole ? '' : ` (stopped after ${labels.length} of the trial's samples: no segments or metrics)`}.`, 1);
   });
 }
@@ -460,15 +493,14 @@ async function main() {
     if (![...$('speed').options].some((o) => o.value === wantSpeed)) $('speed').add(new Option(`${wantSpeed}x`, wantSpeed));
     $('speed').value = wantSpeed;
   }
-  // Live mode's model (5 MB) is fetched on its first use; here, only whether it is there.
-  try {
-    const head = await fetch(LIVE_WEIGHTS, { method: 'HEAD' });
-    if (!head.ok) throw new Error(`${LIVE_WEIGHTS} answered ${head.status}`);
-    liveState = 'available';
-    $('live-model').textContent = `${LIVE_WEIGHTS} (fetched on the first live run)`;
-  } catch (e) {
-    noLive(e);
+  const wantDelay = params.get('delay');
+  if (wantDelay && Number(wantDelay) >= 0) {
+    if (![...$('delay').options].some((o) => Number(o.value) === Number(wantDelay))) $('delay').add(new Option(`${wantDelay} s`, wantDelay));
+    $('delay').value = [...$('delay').options].find((o) => Number(o.value) === Number(wantDelay)).value;
   }
+  if (params.get('live_model') in LIVE_MODELS) $('live-choice').value = params.get('live_model');
+  await chooseLive($('live-choice').value);
+  $('live-choice').onchange = () => exclusive(() => chooseLive($('live-choice').value));
   $('run-files').onclick = runFiles;
   $('run-files-live').onclick = () => runLive(ownFiles);
   $('f-weights').onchange = () => loadOwnWeights($('f-weights').files[0]);

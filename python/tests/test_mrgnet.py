@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("MRGNET_DATA", ROOT.parent / "shared" / "jigsaws"))
 OFFLINE = ROOT / "weights" / "mrgnet_suturing_features.safetensors"
 LIVE = ROOT / "weights" / "mrgnet_suturing_causal_features.safetensors"
+KIN_LIVE = ROOT / "weights" / "pure_kin_suturing_live.safetensors"
 TRIAL = "Suturing_B001"
 
 
@@ -111,6 +112,30 @@ def test_a_stream_gives_the_offline_run_of_the_live_model(live, trial):
     labels = [f["label"] for f in sorted(finals, key=lambda f: f["sample"])]
     assert len(labels) == st.samples
     assert labels == p.labels[: len(labels)].tolist()
+
+
+def test_a_stream_with_a_latency_budget_is_the_models_run_with_it(engine, trial):
+    # The kinematics-only live model: its runs at a budget of 1 s, whether the model or the
+    # stream is given it, and its labels each a look-ahead late.
+    at_1 = engine.load(KIN_LIVE, delay=1)
+    plain = engine.load(KIN_LIVE)
+    delays = at_1.info["delays"]
+    assert delays[0]["seconds"] == 0 and plain.delay == 0 and 0 < at_1.delay <= 1
+    ahead = max(d["lookahead"] for d in delays if d["seconds"] <= 1)
+    want = at_1.predict(kinematics=trial.kinematics).labels.tolist()
+    assert want != plain.predict(kinematics=trial.kinematics).labels.tolist()
+    for st in (at_1.stream(), plain.stream(delay=1)):
+        finals = []
+        for row in trial.kinematics:
+            out = st.push(row)
+            assert all(st.samples - 1 - f["sample"] == ahead for f in out)
+            finals += out
+        finals += st.finish()
+        assert [f["label"] for f in finals] == want[: len(finals)] and len(finals) == st.samples
+    with pytest.raises(ValueError, match="a delay must be a number of seconds"):
+        plain.stream(delay=-1)
+    with pytest.raises(ValueError, match="offers no delay filter"):
+        engine.load(OFFLINE, delay=1)
 
 
 @pytest.mark.parametrize("bad, says", [

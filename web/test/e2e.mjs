@@ -287,6 +287,25 @@ try {
   const sameDelayed = dl.live ? wantDelayed.filter((l, i) => l === dl.live.labels[i]).length : 0;
   const ended = dl.live ? dl.live.labels.slice(40).filter((l) => l !== undefined).length : 0;
   check('a delayed model streams live, 8 labels at a time, as the native stream', !!dl.live && dl.live.labels.length === 43 && sameDelayed === 40 && ended === 3, dl.error || `${sameDelayed}/40 of ${dl.live?.labels.length}, ${ended} of 3 at the end`);
+  // The kinematics-only live model, chosen on the page, with a latency budget of 1 s: its labels
+  // come its look-ahead late and are the native stream's with the same budget (those of the
+  // replay's last look-ahead samples, decided at its early end, excepted), and the ribbon names
+  // the delay.
+  const kinModel = 'weights/pure_kin_suturing_live.safetensors';
+  const kinOut = mkdtempSync(path.join(tmpdir(), 'mrgnet-live-kin-'));
+  execFileSync(engine, ['stream', '--trial', trial, '--fast', '--weights', kinModel, '--delay', '1', '--data', path.join(parent, 'shared/jigsaws'), '--out', kinOut], { cwd: repo, stdio: ['ignore', 'ignore', 'inherit'] });
+  const nativeKin = JSON.parse(readFileSync(path.join(kinOut, 'predictions.json'), 'utf8'));
+  const p6 = await browser.newPage({ viewport: { width: 1300, height: 1000 } });
+  p6.on('console', (m) => { if (m.type() === 'error') console.log('  page:', m.text()); });
+  await p6.goto(`${url}?trial=${trial}&live=1&speed=max&live_samples=120&live_model=kin&delay=1`);
+  await p6.waitForFunction(() => window.mrgnetLive || window.mrgnetError, null, { timeout: 5 * 60 * 1000 });
+  const kl = await p6.evaluate(() => ({ live: window.mrgnetLive, error: window.mrgnetError, shown: document.getElementById('live-model').textContent }));
+  const decided = kl.live ? 120 - kl.live.lookahead : 0;
+  const sameKin = kl.live ? nativeKin.samples.slice(0, decided).filter((s, i) => s.label === kl.live.labels[i]).length : 0;
+  check('the kinematics-only live model streams with a 1 s budget as mrgnet stream --delay 1',
+    !!kl.live && /^pure_kin causal model/.test(kl.shown) && kl.live.delay_s > 0 && kl.live.delay_s <= 1 && kl.live.lookahead > 0 && sameKin === decided && kl.live.labels.length === 120,
+    kl.error || `${kl.shown}: delay ${kl.live?.delay_s} s, ${sameKin}/${decided} of ${kl.live?.labels.length}`);
+  await p6.screenshot({ path: path.join(repo, 'out/web-live-kin-delay.png'), fullPage: true });
   await browser.close();
 
   const plain = await chromium.launch({ executablePath: chromiumPath, headless: true, args: baseArgs });

@@ -155,6 +155,9 @@ fn model_info(meta: &WeightsMeta) -> serde_json::Value {
         "sample_rate_hz": meta.sample_rate_hz,
         "source_rate_hz": meta.source_rate_hz,
         "features_split": meta.features_split,
+        "delays": meta.delays.iter().map(|f| serde_json::json!({
+            "seconds": f.seconds, "lookahead": f.lookahead, "window": f.window, "margin": f.margin,
+        })).collect::<Vec<_>>(),
     })
 }
 
@@ -269,8 +272,9 @@ pub async fn load_live_weights(name: String, weights: Vec<u8>) -> Result<JsValue
 }
 
 /// Prepare a live replay of one trial (the same files as `run_trial`), samples 0 to `limit`
-/// (all without one). Returns the trial's name, the sample count, the ground truth and the
-/// gestures.
+/// (all without one), with a latency budget of `delay` seconds (the model's first filter
+/// without one). Returns the trial's name, the sample count, the ground truth, the gestures,
+/// and the delay taken (`delay_s`, `lookahead` in samples: how long a label waits).
 #[wasm_bindgen]
 #[allow(clippy::too_many_arguments)] // the page's files, each a name and its bytes
 pub fn live_start(
@@ -282,6 +286,7 @@ pub fn live_start(
     transcription_name: Option<String>,
     transcription: Option<Vec<u8>>,
     limit: Option<usize>,
+    delay: Option<f64>,
 ) -> Result<JsValue, JsError> {
     let (session, weights_name) = LIVE_SESSION
         .with(|s| s.borrow().clone())
@@ -296,13 +301,23 @@ pub fn live_start(
         "the live",
     )?;
     let samples = limit.unwrap_or(t.inputs.t).min(t.inputs.t);
+    let stream = match delay {
+        Some(d) => session.stream_with_delay(d),
+        None => session.stream(),
+    }
+    .map_err(js)?;
+    let filter = match delay {
+        Some(d) => meta.delay_within(Some(d)).map_err(|e| JsError::new(&e))?,
+        None => session.delay().copied(),
+    };
     let info = serde_json::json!({
         "trial": trial,
         "samples": samples,
         "truth": t.truth.as_ref().map(|v| &v[..samples]),
         "gestures": meta.gestures,
+        "delay_s": filter.map_or(0.0, |f| f.seconds),
+        "lookahead": filter.map_or(0, |f| f.lookahead),
     });
-    let stream = session.stream().map_err(js)?;
     LIVE.with(|l| {
         let mut l = l.borrow_mut();
         let id = l.as_ref().map_or(0, |old| old.id.wrapping_add(1));
