@@ -393,15 +393,29 @@ fn a_delay_the_model_does_not_offer_is_refused_before_any_line_is_read() {
             "a delay must be a number of seconds, 0 or more; got -1",
         ),
         ("NaN", "a delay must be a number of seconds"),
-        ("1", "offers no delay filter (its weights have no 'delays')"),
     ] {
         let (ok, out, stderr) = stream_stdin_args(&[&format!("--delay={delay}")], line.as_bytes());
         assert!(!ok && stderr.contains(says), "{delay}: {stderr}");
         assert!(out.is_empty(), "{delay}: {out}");
+        // Without --weights too, before the first line (none comes) is awaited.
+        let (ok, _, stderr) = mrgnet(&["stream", "--stdin", &format!("--delay={delay}")]);
+        assert!(!ok && stderr.contains(says), "{delay}: {stderr}");
     }
-    // A budget of 0 is what a model without filters does.
-    let (ok, out, stderr) = stream_stdin_args(&["--delay", "0"], line.repeat(3).as_bytes());
+    // A zero-delay model without filters meets any budget with its own labels, and says so.
+    let (ok, out, stderr) = stream_stdin_args(&["--delay", "1"], line.repeat(3).as_bytes());
     assert!(ok && out.lines().count() == 1, "{stderr}");
+    assert!(
+        stderr.contains("no delay filter to spend --delay 1 on"),
+        "{stderr}"
+    );
+    // A model that labels 8 at a time cannot meet a budget under its 7 samples (0.7 s).
+    let grouped = root().join("tests/fixtures/features_mrgnet_causal.weights.safetensors");
+    let (ok, out, stderr) = stream_stdin_with(&grouped, &["--delay", "0.5"], b"");
+    assert!(!ok && out.is_empty(), "{out}");
+    assert!(
+        stderr.contains("its labels come up to 0.7 s after their samples"),
+        "{stderr}"
+    );
     let (ok, _, stderr) = mrgnet(&["stream", "--stdin", "--delay", "abc"]);
     assert!(
         !ok && stderr.contains("invalid value 'abc' for '--delay <SECONDS>'"),
@@ -464,6 +478,69 @@ fn a_100_hz_logger_gives_the_labels_of_its_30_hz_replay() {
         got, want,
         "a 100 Hz replay's labels differ from the 30 Hz one's"
     );
+    // The shipped kinematics-only live model, with a latency budget of 1 s.
+    let kin = root().join("weights/pure_kin_suturing_live.safetensors");
+    let (ok, want, stderr) = stream_stdin_with(&kin, &["--delay", "1"], at_30.as_bytes());
+    assert!(ok && stderr.contains("delay 0.9 s"), "{stderr}");
+    let (ok, got, stderr) = stream_stdin_with(
+        &kin,
+        &["--delay", "1", "--input-rate", "100"],
+        at_100.as_bytes(),
+    );
+    assert!(ok, "{stderr}");
+    assert!(want.lines().count() >= 60, "{want}");
+    assert_eq!(got, want, "the kinematics model at 100 Hz, a budget of 1 s");
+}
+
+#[test]
+fn without_weights_the_first_lines_length_picks_the_shipped_live_model() {
+    let run = |input: &[u8]| {
+        use std::io::Write;
+        let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+            .args(["stream", "--stdin"])
+            .current_dir(root())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let _ = child.stdin.take().unwrap().write_all(input);
+        let o = child.wait_with_output().unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let line = |n: usize| vec!["0.25"; n].join(" ") + "\n";
+    // A blank line first: it is read to find the model, and read again by the stream.
+    let kin = format!("\n{}", line(76).repeat(9));
+    let (ok, out, stderr) = run(kin.as_bytes());
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains(
+            "76 numbers per line: streaming with weights/pure_kin_suturing_live.safetensors"
+        ),
+        "{stderr}"
+    );
+    assert_eq!(
+        out.lines().count(),
+        1,
+        "9 lines at 30 Hz are one 3.3 Hz sample: {out}"
+    );
+    let (ok, _, stderr) = run(line(76 + 128).repeat(3).as_bytes());
+    assert!(ok, "{stderr}");
+    assert!(stderr.contains("204 numbers per line: streaming with weights/mrgnet_suturing_causal_features.safetensors"), "{stderr}");
+    let (ok, out, stderr) = run(line(50).as_bytes());
+    assert!(!ok && out.is_empty());
+    assert!(
+        stderr.contains("stdin:1: 50 numbers; the shipped live models take 76 (weights/pure_kin_suturing_live.safetensors) or 204 (weights/mrgnet_suturing_causal_features.safetensors)"),
+        "{stderr}"
+    );
+    // A bad second line is named by its own number, the first having been read twice.
+    let (ok, out, stderr) = run(format!("{}0.5 x\n", line(76)).as_bytes());
+    assert!(!ok && out.is_empty(), "{out}");
+    assert!(stderr.contains("stdin:2:"), "{stderr}");
 }
 
 #[test]

@@ -1198,71 +1198,90 @@ fn speeds_are_read_from_version_8_for_offline_models_between_whose_samples_are_r
 }
 
 #[test]
-fn delays_are_read_from_version_9_for_causal_models_and_checked() {
+fn delays_are_read_from_version_9_for_zero_delay_models_and_checked() {
     // The fixture's model samples at 10 Hz: a look-ahead of 3 samples is 0.3 s.
     let ok = r#"[{"seconds": 0, "lookahead": 0, "window": 3, "margin": 0.1}, {"seconds": 0.3, "lookahead": 3, "window": 3, "margin": 0.2}]"#;
-    let w = Weights::from_bytes("w.safetensors", &edited(with_key("delays", ok, 9, true))).unwrap();
-    assert_eq!(w.meta.delays.len(), 2);
-    assert_eq!(
-        (
-            w.meta.delays[1].lookahead,
-            w.meta.delays[1].window,
-            w.meta.delays[1].margin
-        ),
-        (3, 3, 0.2)
-    );
-    for (field, version, causal, want) in [
+    // A zero-delay causal model (`with_key` makes a causal one that labels 8 at a time).
+    let live = |field: &'static str, version: u32| {
+        let key = with_key("delays", field, version, true);
+        move |e: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
+            key(e, m);
+            let v = m["mrgnet"].replace("\"zero_delay\": false", "\"zero_delay\": true");
+            m.insert("mrgnet".into(), v);
+        }
+    };
+    let w = Weights::from_bytes("w.safetensors", &edited(live(ok, 9))).unwrap();
+    let d = &w.meta.delays;
+    assert_eq!(d.len(), 2);
+    assert_eq!((d[1].lookahead, d[1].window, d[1].margin), (3, 3, 0.2));
+    // Offline, and causal labelling 8 at a time: refused.
+    for causal in [false, true] {
+        let e = load_err(&edited(with_key("delays", ok, 9, causal)));
+        assert!(
+            e.contains("a delay filter is for a live model (causal with zero delay"),
+            "{e}"
+        );
+    }
+    let nine = (0..9)
+        .map(|k| {
+            format!(
+                r#"{{"seconds": {}, "lookahead": {k}, "window": 0, "margin": 0}}"#,
+                k as f64 / 10.0
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let nine: &'static str = Box::leak(format!("[{nine}]").into_boxed_str());
+    for (field, version, want) in [
         (
             ok,
             8,
-            true,
             "'delays' needs format version 9; this file is version 8",
         ),
-        (
-            ok,
-            9,
-            false,
-            "a delay filter is for a live model (causal, one model, upsample hold)",
-        ),
-        ("{}", 9, true, "'delays' must be a list of filters"),
+        (nine, 9, "'delays': 9 filters, at most 8"),
+        ("{}", 9, "'delays' must be a list of filters"),
         (
             r#"[{"seconds": 0, "lookahead": 0.5, "window": 0, "margin": 0}]"#,
             9,
-            true,
             "'delays' 0: expected",
         ),
         (
             r#"[{"seconds": 0, "lookahead": 0, "window": 0}]"#,
             9,
-            true,
             "'delays' 0: expected",
         ),
         (
             r#"[{"seconds": 0, "lookahead": 0, "window": 61, "margin": 0}]"#,
             9,
-            true,
+            "at most 60 samples",
+        ),
+        (
+            r#"[{"seconds": 6.1, "lookahead": 61, "window": 0, "margin": 0}]"#,
+            9,
             "at most 60 samples",
         ),
         (
             r#"[{"seconds": 0, "lookahead": 0, "window": 0, "margin": 1.5}]"#,
             9,
-            true,
             "margin 1.5 is not from 0 to 1",
+        ),
+        (
+            r#"[{"seconds": 0, "lookahead": 0, "window": 0, "margin": -0.1}]"#,
+            9,
+            "margin -0.1 is not from 0 to 1",
         ),
         (
             r#"[{"seconds": 1, "lookahead": 3, "window": 0, "margin": 0}]"#,
             9,
-            true,
             "but a look-ahead of 3 samples at 10 Hz is 0.3 s",
         ),
         (
             r#"[{"seconds": 0.3, "lookahead": 3, "window": 0, "margin": 0}, {"seconds": 0.1, "lookahead": 1, "window": 0, "margin": 0}]"#,
             9,
-            true,
             "look-aheads must increase",
         ),
     ] {
-        let e = load_err(&edited(with_key("delays", field, version, causal)));
+        let e = load_err(&edited(live(field, version)));
         assert!(e.contains(want), "{field}: {e}");
     }
 }

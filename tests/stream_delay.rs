@@ -143,10 +143,23 @@ fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
     let mut late = with_delays("features_pure_kin_zero_delay", &[(2, 0, 0.0)]);
     let e = late.set_delay(0.0).unwrap_err().to_string();
     assert!(e.contains("shorter than any this model offers"), "{e}");
+    // A zero-delay model without filters meets any budget with its own labels.
     let mut plain = session("features_pure_kin_zero_delay");
-    plain.set_delay(0.0).unwrap();
-    let e = plain.set_delay(1.0).unwrap_err().to_string();
-    assert!(e.contains("offers no delay filter"), "{e}");
+    plain.set_delay(1.0).unwrap();
+    assert!(plain.delay().is_none());
+    // One that labels 8 at a time waits up to 7 samples (0.7 s at 10 Hz) on its own.
+    let mut grouped = session("features_mrgnet_causal");
+    grouped.set_delay(0.7).unwrap();
+    let e = grouped.set_delay(0.5).unwrap_err().to_string();
+    assert!(
+        e.contains("its labels come up to 0.7 s after their samples"),
+        "{e}"
+    );
+    let e = session("features_mrgnet_seed0")
+        .set_delay(0.0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("a latency budget is for a live model"), "{e}");
 }
 
 #[test]

@@ -138,7 +138,7 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
     if problem := speeds_problem(speeds, cfg.causal, cfg.input_mode, sample_stride):
         raise ValueError(problem)
     delays = tuple((int(d[0]), int(d[1]), float(d[2])) for d in delays)
-    if problem := delays_problem([{"lookahead": d[0], "window": d[1], "margin": d[2]} for d in delays], cfg.causal, len(members), upsample):
+    if problem := delays_problem([{"lookahead": d[0], "window": d[1], "margin": d[2]} for d in delays], cfg.causal and cfg.zero_delay, len(members), upsample):
         raise ValueError(problem)
     if len(members) > 1:
         if any(m.cfg != cfg for m in members):
@@ -174,12 +174,13 @@ def speeds_problem(speeds, causal: bool, input_mode: str, sample_stride: int) ->
     return None
 
 
-def delays_problem(delays, causal: bool, members: int, upsample: str) -> str | None:
-    """What the engine refuses in `delays` (docs/weights.md), if anything."""
+def delays_problem(delays, zero_delay: bool, members: int, upsample: str, stride: int | None = None) -> str | None:
+    """What the engine refuses in `delays` (docs/weights.md), if anything; with `stride`, each
+    filter's `seconds` is checked against its look-ahead at that sample stride too."""
     if not delays:
         return None
-    if not causal or members > 1 or upsample != "hold":
-        return "'delays': a delay filter is for a live model (causal, one model, upsample hold)"
+    if not zero_delay or members > 1 or upsample != "hold":
+        return "'delays': a delay filter is for a live model (causal with zero delay, one model, upsample hold)"
     if not isinstance(delays, list) or len(delays) > MAX_DELAYS:
         return f"'delays': a list of 1 to {MAX_DELAYS} filters"
     ok = lambda d: isinstance(d, dict) and all(type(d.get(k)) is int and 0 <= d[k] <= MAX_FILTER_SAMPLES for k in ("lookahead", "window")) \
@@ -188,6 +189,11 @@ def delays_problem(delays, causal: bool, members: int, upsample: str) -> str | N
         return f"'delays': each a lookahead and window of 0 to {MAX_FILTER_SAMPLES} samples and a margin from 0 to {MAX_HOLD_MARGIN}"
     if [d["lookahead"] for d in delays] != sorted({d["lookahead"] for d in delays}):
         return "'delays': look-aheads increasing, each once"
+    if stride is not None:
+        for i, d in enumerate(delays):
+            want = delay_seconds(d["lookahead"], stride)
+            if type(d.get("seconds")) not in (int, float) or abs(d["seconds"] - want) > 1e-6 * max(want, 1.0):
+                return f"'delays' {i}: seconds {d.get('seconds')!r}, but a look-ahead of {d['lookahead']} samples is {want} s"
     return None
 
 
@@ -247,7 +253,8 @@ def read_config(path: Path) -> dict:
     if "delays" in cfg:
         if cfg["version"] < 9:
             raise ValueError(f"{path}: 'delays' needs format version 9; this file is version {cfg['version']}")
-        if problem := delays_problem(cfg["delays"], cfg.get("model", {}).get("causal"), k, upsample(cfg)):
+        model = cfg.get("model", {})
+        if problem := delays_problem(cfg["delays"], bool(model.get("causal") and model.get("zero_delay")), k, upsample(cfg), sample_stride(cfg)):
             raise ValueError(f"{path}: {problem}")
     return cfg
 

@@ -286,7 +286,6 @@ function runLive(source) {
       // Sample t arrives t periods after the start, not earlier.
       const wait = start + t * period - performance.now();
       if (wait > 0) await new Promise((r) => setTimeout(r, wait));
-      const pushed = performance.now();
       // A delayed model's labels come a group at a time, drawn as they come; the summary names
       // the newest final label and how many samples ago it was.
       const began = performance.now();

@@ -117,6 +117,7 @@ def test_a_stream_gives_the_offline_run_of_the_live_model(live, trial):
 def test_a_stream_with_a_latency_budget_is_the_models_run_with_it(engine, trial):
     # The kinematics-only live model: its runs at a budget of 1 s, whether the model or the
     # stream is given it, and its labels each a look-ahead late.
+    need(KIN_LIVE.is_file(), f"no {KIN_LIVE}")
     at_1 = engine.load(KIN_LIVE, delay=1)
     plain = engine.load(KIN_LIVE)
     delays = at_1.info["delays"]
@@ -134,7 +135,7 @@ def test_a_stream_with_a_latency_budget_is_the_models_run_with_it(engine, trial)
         assert [f["label"] for f in finals] == want[: len(finals)] and len(finals) == st.samples
     with pytest.raises(ValueError, match="a delay must be a number of seconds"):
         plain.stream(delay=-1)
-    with pytest.raises(ValueError, match="offers no delay filter"):
+    with pytest.raises(ValueError, match="a latency budget is for a live model"):
         engine.load(OFFLINE, delay=1)
 
 

@@ -19,12 +19,19 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
             a.speed
         )));
     }
+    // A budget no model takes is refused before a line is read (one the model does not offer,
+    // once it is loaded).
+    if let Some(d) = a.delay {
+        if !(d.is_finite() && d >= 0.0) {
+            return Err(Error::usage(format!(
+                "--delay: a delay must be a number of seconds, 0 or more; got {d}"
+            )));
+        }
+    }
     if a.stdin {
         let (weights, input) = live_input(a.weights.as_deref())?;
         let mut s = session(opts, &weights, "--weights")?;
-        if let Some(d) = a.delay {
-            s.set_delay(d)?;
-        }
+        budget(&mut s, a.delay)?;
         return stream_stdin(&s, a.input_rate, input);
     }
     let weights = a
@@ -38,9 +45,7 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
         .map(|o| prediction_dir(o, &reads))
         .transpose()?;
     let mut s = session(opts, &weights, "--weights")?;
-    if let Some(d) = a.delay {
-        s.set_delay(d)?;
-    }
+    budget(&mut s, a.delay)?;
     let name = a
         .trial
         .as_deref()
@@ -139,6 +144,20 @@ fn sample_period(rate_hz: f64, speed: f64) -> Result<std::time::Duration> {
 const MIN_INPUT_RATE_HZ: f64 = 0.1;
 const MAX_INPUT_RATE_HZ: f64 = 10_000.0;
 
+/// Take the delay filter for `--delay`, saying so where the model has none to spend it on.
+fn budget(s: &mut Session, delay: Option<f64>) -> Result<()> {
+    if let Some(d) = delay {
+        s.set_delay(d)?;
+        if s.delay().is_none() {
+            note!(
+                "{}: no delay filter to spend --delay {d} on: its labels come as the model gives them, within the budget",
+                s.weights_path
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Standard input, and the weights to stream it with: `weights`, or where none were given the
 /// shipped live model whose line holds as many numbers as the first line does (the lines read
 /// to find it are read again by the stream).
@@ -165,9 +184,16 @@ fn live_input(weights: Option<&Path>) -> Result<(PathBuf, Box<dyn BufRead>)> {
         // No frames: the stream says so, whichever model it is.
         return Ok((DEFAULT_KIN_STREAM_WEIGHTS.into(), replayed));
     };
+    // A shipped file that is missing is passed over: the other may still take the line.
     let mut takes = Vec::new();
     for d in defaults {
-        let meta = load_weights(Path::new(d), "--weights")?.meta;
+        let meta = match load_weights(Path::new(d), "--weights") {
+            Ok(w) => w.meta,
+            Err(e) => {
+                takes.push(format!("none from {d} ({e})"));
+                continue;
+            }
+        };
         let want = mrgnet::io::live::columns(&meta);
         if want == count {
             note!("{count} numbers per line: streaming with {d}");

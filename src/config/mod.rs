@@ -317,17 +317,22 @@ impl WeightsMeta {
     }
 
     /// What is wrong with `delays` for this model, if anything (checked at parse, and again by
-    /// a session): at most [`MAX_DELAYS`] filters of a causal single model whose labels are held,
-    /// look-aheads increasing, each look-ahead and window at most [`MAX_FILTER_SAMPLES`], each
-    /// margin in [0, [`MAX_MARGIN`]], each `seconds` its look-ahead at the model's rate.
+    /// a session): at most [`MAX_DELAYS`] filters of a zero-delay causal single model whose
+    /// labels are held, look-aheads increasing, each look-ahead and window at most
+    /// [`MAX_FILTER_SAMPLES`], each margin in [0, [`MAX_MARGIN`]], each `seconds` its look-ahead
+    /// at the model's rate.
     pub fn delays_problem(&self) -> Option<String> {
         let d = &self.delays;
         if d.is_empty() {
             return None;
         }
-        if !self.model.causal || self.members > 1 || self.upsample != Upsample::Hold {
+        if !(self.model.causal && self.model.zero_delay)
+            || self.members > 1
+            || self.upsample != Upsample::Hold
+        {
             return Some(
-                "'delays': a delay filter is for a live model (causal, one model, upsample hold)"
+                "'delays': a delay filter is for a live model (causal with zero delay, one model, \
+                 upsample hold)"
                     .into(),
             );
         }
@@ -365,31 +370,51 @@ impl WeightsMeta {
 
     /// The delay filter for a latency budget of `seconds`: the longest the model offers whose
     /// delay is within it; with no budget, the first. `None` for a model without filters asked
-    /// for no budget or a budget of 0 (its labels are final as they come).
+    /// for no budget, or for a budget its labels meet as they come (any at zero delay; a causal
+    /// model that labels a group of 2^levels samples at a time waits up to 2^levels - 1).
     pub fn delay_within(&self, seconds: Option<f64>) -> Result<Option<DelayFilter>, String> {
-        let offered = || {
-            self.delays
-                .iter()
-                .map(|f| format!("{}", f.seconds))
-                .collect::<Vec<_>>()
-                .join(", ")
+        let m = &self.model;
+        let own = match (m.causal, m.zero_delay) {
+            (true, false) => ((1usize << m.encoder.len()) - 1) as f64 / self.sample_rate_hz,
+            _ => 0.0,
         };
-        match (seconds, self.delays.first()) {
-            (Some(s), _) if !(s.is_finite() && s >= 0.0) => Err(format!("a delay must be a number of seconds, 0 or more; got {s}")),
-            (None, first) => Ok(first.copied()),
-            (Some(0.0), None) => Ok(None),
-            (Some(s), None) => Err(format!(
-                "a delay of {s} s: this model offers no delay filter (its weights have no 'delays'); its labels are final as they come, after {} samples",
-                if self.model.causal && !self.model.zero_delay { (1usize << self.model.encoder.len()) - 1 } else { 0 }
-            )),
-            (Some(s), Some(_)) => self
-                .delays
-                .iter()
-                .rev()
-                .find(|f| f.seconds <= s + 1e-9)
-                .copied()
-                .map(Some)
-                .ok_or_else(|| format!("a delay of {s} s is shorter than any this model offers ({} s)", offered())),
+        let Some(s) = seconds else {
+            return Ok(self.delays.first().copied());
+        };
+        if !(s.is_finite() && s >= 0.0) {
+            return Err(format!(
+                "a delay must be a number of seconds, 0 or more; got {s}"
+            ));
+        }
+        if !m.causal {
+            return Err(
+                "a latency budget is for a live model; this is an offline model, whose \
+                        labels wait for the whole trial"
+                    .into(),
+            );
+        }
+        if self.delays.is_empty() {
+            return match s + 1e-9 >= own {
+                true => Ok(None),
+                false => Err(format!(
+                    "a delay of {s} s: this model offers no delay filter (its weights have no \
+                     'delays'), and its labels come up to {own} s after their samples"
+                )),
+            };
+        }
+        match self.delays.iter().rev().find(|f| f.seconds <= s + 1e-9) {
+            Some(f) => Ok(Some(*f)),
+            None => {
+                let offered: Vec<String> = self
+                    .delays
+                    .iter()
+                    .map(|f| format!("{}", f.seconds))
+                    .collect();
+                Err(format!(
+                    "a delay of {s} s is shorter than any this model offers ({} s)",
+                    offered.join(", ")
+                ))
+            }
         }
     }
 

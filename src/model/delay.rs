@@ -10,9 +10,16 @@
 use std::collections::VecDeque;
 
 pub use crate::config::DelayFilter;
+use crate::error::{Error, Result};
 use crate::model::stream::Final;
 
 impl DelayFilter {
+    /// Whether it changes nothing (no look-ahead, window or margin): the model's own labels
+    /// stand, as the training tool leaves them.
+    pub fn is_identity(&self) -> bool {
+        self.lookahead == 0 && self.window == 0 && self.margin == 0.0
+    }
+
     /// The label of a sample whose window's mean probabilities are `mean`, after `kept`.
     fn decide(&self, kept: Option<usize>, mean: &[f64]) -> usize {
         let best = argmax(mean);
@@ -95,11 +102,20 @@ impl Delayed {
     }
 
     /// Take the model's final for the next sample; give back the sample decided by it, if any.
-    pub fn push(&mut self, f: Final) -> Option<Final> {
-        debug_assert_eq!(f.sample, self.first + self.held.len());
+    /// A final out of turn (a stream that lost samples to an error) is refused: the windows
+    /// would be of other samples.
+    pub fn push(&mut self, f: Final) -> Result<Option<Final>> {
+        let want = self.first + self.held.len();
+        if f.sample != want {
+            return Err(Error::usage(format!(
+                "the stream's delay filter expected sample {want}, got {} (samples were lost to \
+                 an earlier error): reset the stream",
+                f.sample
+            )));
+        }
         self.held.push_back(f);
-        let newest = self.first + self.held.len() - 1;
-        (newest >= self.next + self.filter.lookahead).then(|| self.decide(newest))
+        let newest = want;
+        Ok((newest >= self.next + self.filter.lookahead).then(|| self.decide(newest)))
     }
 
     /// The input has ended: every sample not yet decided, decided from what came.
@@ -187,14 +203,31 @@ mod tests {
                     logits: probs.clone(),
                     probs,
                 };
-                if let Some(out) = d.push(fin) {
+                if let Some(out) = d.push(fin).unwrap() {
                     assert_eq!(out.sample + filt.lookahead, j, "released as soon as final");
                     got.push(out.label);
                 }
+                assert!(d.held.len() <= filt.window + filt.lookahead + 1);
             }
             got.extend(d.finish().iter().map(|o| o.label));
             assert_eq!(got, want, "{filt:?}");
-            assert!(d.held.len() <= filt.window + filt.lookahead + 1);
+            assert!(d.finish().is_empty(), "a second finish gives nothing");
         }
+    }
+
+    #[test]
+    fn a_final_out_of_turn_is_refused() {
+        let mut d = Delayed::new(f(2, 1, 0.0), 2);
+        let fin = |sample| Final {
+            sample,
+            label: 0,
+            logits: vec![0.0, 0.0],
+            probs: vec![0.5, 0.5],
+        };
+        assert!(d.push(fin(0)).unwrap().is_none());
+        let e = d.push(fin(2)).unwrap_err().to_string();
+        assert!(e.contains("expected sample 1, got 2"), "{e}");
+        d.reset();
+        assert!(d.push(fin(0)).unwrap().is_none());
     }
 }

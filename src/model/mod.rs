@@ -405,7 +405,7 @@ impl Session {
         // The probabilities stay the model's; only the labels are merged.
         let labels = match (self.meta.min_segment, &self.delay) {
             (k @ 2.., _) => segments::merge_short(&labels, &probs, classes, k),
-            (_, Some(f)) => f.labels(&probs, classes),
+            (_, Some(f)) if !f.is_identity() => f.labels(&probs, classes),
             _ => labels,
         };
         let out = Outputs {

@@ -31,10 +31,18 @@ def test_no_label_depends_on_a_probability_past_its_look_ahead(ahead, window, ma
     rng = np.random.default_rng(ahead + window)
     p = rng.dirichlet(np.ones(4) * 0.3, size=300)
     base = delay_filter(p, ahead, window, margin)
-    for t in (0, 17, 150, 298):
+    moved = 0
+    for t in (0, 17, 150, 250):
+        # Everything after t + ahead changes: no label up to t may move.
         q = p.copy()
-        q[t + ahead + 1:] = rng.dirichlet(np.ones(4) * 0.3, size=len(q) - t - ahead - 1) if t + ahead + 1 < len(q) else q[t + ahead + 1:]
+        q[t + ahead + 1:] = rng.dirichlet(np.ones(4) * 0.3, size=len(q) - t - ahead - 1)
         assert (delay_filter(q, ahead, window, margin)[:t + 1] == base[:t + 1]).all()
+        # Sample t + ahead itself is read: one class made certain from there on can move label t.
+        for c in range(4):
+            r = p.copy()
+            r[t + ahead:] = np.eye(4)[c]
+            moved += delay_filter(r, ahead, window, margin)[t] != base[t]
+    assert moved > 0, "no label moved with the sample its look-ahead reads: the test shows nothing"
 
 
 def test_budgets_in_samples():
@@ -67,6 +75,9 @@ def test_bad_filters_are_refused(bad):
 
 def test_a_weights_files_delays_are_checked():
     assert export.delays_problem([{"lookahead": 0, "window": 3, "margin": 0.1}, {"lookahead": 3, "window": 3, "margin": 0.2}], True, 1, "hold") is None
+    ok = [{"seconds": 0.0, "lookahead": 0, "window": 0, "margin": 0}, {"seconds": 0.9, "lookahead": 3, "window": 0, "margin": 0}]
+    assert export.delays_problem(ok, True, 1, "hold", stride=3) is None
+    assert "is 0.9 s" in export.delays_problem([ok[0], ok[1] | {"seconds": 1.0}], True, 1, "hold", stride=3)
     assert "live model" in export.delays_problem([{"lookahead": 0, "window": 0, "margin": 0}], False, 1, "hold")
     assert "increasing" in export.delays_problem([{"lookahead": 3, "window": 0, "margin": 0}, {"lookahead": 1, "window": 0, "margin": 0}], True, 1, "hold")
     assert "margin" in export.delays_problem([{"lookahead": 0, "window": 0, "margin": 2}], True, 1, "hold")

@@ -162,7 +162,10 @@ impl Session {
             video,
             arms,
             pool: BufferPool::default(),
-            delayed: self.delay().map(|f| Delayed::new(*f, cfg.num_classes)),
+            delayed: self
+                .delay()
+                .filter(|f| !f.is_identity())
+                .map(|f| Delayed::new(*f, cfg.num_classes)),
         };
         st.warm_up(self)?;
         Ok(st)
@@ -179,7 +182,9 @@ impl Session {
             .delay_within(Some(seconds))
             .map_err(|m| Error::usage(format!("{}: {m}", self.weights_path)))?;
         let mut st = self.stream()?;
-        st.delayed = f.map(|f| Delayed::new(f, self.meta.model.num_classes));
+        st.delayed = f
+            .filter(|f| !f.is_identity())
+            .map(|f| Delayed::new(f, self.meta.model.num_classes));
         Ok(st)
     }
 }
@@ -361,15 +366,18 @@ impl Stream {
             Some(first) => self.finals(s, rec, first, t + 1).await?,
             None => rec.submit().map(|_| Vec::new())?,
         };
-        Ok(self.filtered(finals))
+        self.filtered(finals)
     }
 
     /// The model's finals through the delay filter, if the session has one: those it has
     /// decided.
-    fn filtered(&mut self, finals: Vec<Final>) -> Vec<Final> {
+    fn filtered(&mut self, finals: Vec<Final>) -> Result<Vec<Final>> {
         match &mut self.delayed {
-            Some(d) => finals.into_iter().filter_map(|f| d.push(f)).collect(),
-            None => finals,
+            Some(d) => finals
+                .into_iter()
+                .filter_map(|f| d.push(f).transpose())
+                .collect(),
+            None => Ok(finals),
         }
     }
 
@@ -394,7 +402,7 @@ impl Stream {
             true => self.finish_group(s, t).await?,
             false => Vec::new(),
         };
-        out = self.filtered(out);
+        out = self.filtered(out)?;
         if let Some(d) = &mut self.delayed {
             out.extend(d.finish());
         }
