@@ -480,6 +480,39 @@ fn every_parser_survives_mutated_inputs() {
             );
         }
     }
+    // A live model's delay filters (version 9, a zero-delay model): lists from none to a
+    // million, and each field of a filter at every extreme value.
+    let live = |delays: serde_json::Value| {
+        let mut d = doc.clone();
+        d["version"] = serde_json::json!(9);
+        d["model"]["causal"] = serde_json::json!(true);
+        d["model"]["zero_delay"] = serde_json::json!(true);
+        d["delays"] = delays;
+        let mut m = meta.clone();
+        m.insert("mrgnet".into(), d.to_string());
+        serialize(&entries, &m)
+    };
+    let filter = serde_json::json!({"seconds": 0.0, "lookahead": 0, "window": 0, "margin": 0.0});
+    for len in [0usize, 1, 9, 1000, 1_000_000] {
+        let b = live(serde_json::Value::Array(vec![filter.clone(); len]));
+        t.case("weights", name, &format!("delays: a list of {len}"), || {
+            Weights::from_bytes(name, &b)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        });
+    }
+    for key in ["seconds", "lookahead", "window", "margin"] {
+        for x in EXTREMES {
+            let mut f = filter.clone();
+            f[key] = serde_json::from_str(x).unwrap_or(serde_json::Value::String(x.to_string()));
+            let b = live(serde_json::json!([f]));
+            t.case("weights", name, &format!("delays[0].{key} = {x}"), || {
+                Weights::from_bytes(name, &b)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            });
+        }
+    }
     // Normalisation far from anything trained, though each value is within f32 and every std
     // above the smallest: refused at load, naming the file and the field.
     for (mean, std) in [(1e30, 1e-9), (1e7, 1.0), (-2e6, 1.0), (1.0, 1e-9)] {

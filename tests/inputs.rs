@@ -72,6 +72,15 @@ fn truncated_and_corrupt_weights_are_refused() {
     );
     let e = load_err(b"this is not a weights file at all");
     assert!(e.contains("not a valid safetensors file"), "{e}");
+    // A header far larger than any weights file's is refused before it is parsed.
+    let n = 20usize << 20;
+    let mut big = (n as u64).to_le_bytes().to_vec();
+    big.resize(8 + n, b' ');
+    let e = load_err(&big);
+    assert!(
+        e.contains("a safetensors header of 20 MiB, more than any weights file's (at most 18 MiB)"),
+        "{e}"
+    );
     let e = Weights::load(&PathBuf::from("no/such/weights.safetensors"))
         .err()
         .unwrap()

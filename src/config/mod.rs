@@ -13,6 +13,10 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// version 8 `speeds` (files without it: `[1]`), version 9 `delays` (files without it: none).
 pub const FORMAT_VERSION: u64 = 9;
 
+/// The largest `mrgnet` metadata entry read, in bytes: a model's is a few kilobytes, and a
+/// list of a million numbers or names (up to 12 MB) is still read, to be refused by name.
+pub const MAX_METADATA_BYTES: usize = 16 << 20;
+
 /// The longest look-ahead and window a delay filter may have, in the model's samples (18 s at
 /// 3.3 Hz).
 pub const MAX_FILTER_SAMPLES: usize = 60;

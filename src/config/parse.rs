@@ -138,6 +138,15 @@ impl WeightsMeta {
     /// Parse and check the JSON of the `mrgnet` metadata entry of `file`.
     pub fn parse(file: &str, json: &str) -> Result<WeightsMeta> {
         let r = Reader { file };
+        // Parsing builds the whole document: a list of a million objects would take gigabytes
+        // before any of its checks could refuse it.
+        if json.len() > MAX_METADATA_BYTES {
+            return Err(r.err(format!(
+                "{} MiB of JSON, more than any model's needs (at most {} MiB)",
+                json.len() >> 20,
+                MAX_METADATA_BYTES >> 20
+            )));
+        }
         let v: Value =
             serde_json::from_str(json).map_err(|e| r.err(format!("not valid JSON: {e}")))?;
         // serde_json keeps the last of a key given twice: which one the writer meant is unknown.

@@ -44,6 +44,10 @@ pub(crate) fn f16_to_f32(h: u16) -> f32 {
     f32::from_bits(bits)
 }
 
+/// The largest safetensors header read: the tensors' entries (a few kilobytes) and the
+/// metadata, which is at most `config::MAX_METADATA_BYTES`.
+pub const MAX_HEADER_BYTES: usize = crate::config::MAX_METADATA_BYTES + (2 << 20);
+
 impl TensorFile {
     pub fn open(path: &Path) -> Result<TensorFile> {
         let shown = path.display().to_string();
@@ -57,6 +61,24 @@ impl TensorFile {
                 format!("not a valid safetensors file (truncated or corrupt?): {e}"),
             )
         };
+        // The header is parsed whole, its metadata strings with it: one far larger than any
+        // weights file's is refused before that parse allocates several times its size.
+        if let Some(n) = bytes
+            .get(..8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        {
+            // One past the file's end is the crate's to refuse as truncated or corrupt.
+            if n > MAX_HEADER_BYTES as u64 && n <= bytes.len() as u64 {
+                return Err(Error::file(
+                    path,
+                    format!(
+                        "a safetensors header of {} MiB, more than any weights file's (at most {} MiB)",
+                        n >> 20,
+                        MAX_HEADER_BYTES >> 20
+                    ),
+                ));
+            }
+        }
         let (header_len, meta) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
         // The crate reads the header as a map, so a tensor (or metadata entry) listed twice
         // would load as whichever came last. The header is valid UTF-8 JSON by now.
