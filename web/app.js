@@ -268,7 +268,7 @@ function runLive(source) {
     }
     const { trial: wanted, kin, feat, tr } = await source(liveInfo);
     const limit = Number(params.get('live_samples')) || undefined;
-    const trial = live_start(wanted ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes, limit, Number($('delay').value));
+    const trial = live_start(wanted ?? undefined, kin?.name, kin?.bytes, feat?.name, feat?.bytes, tr?.name, tr?.bytes, limit, $('delay').value === '' ? undefined : Number($('delay').value));
     const name = trial.trial;
     const speed = $('speed').value === 'max' ? Infinity : Number($('speed').value);
     const labels = [], period = 1000 / (liveInfo.sample_rate_hz * speed), start = performance.now();
@@ -493,9 +493,10 @@ async function main() {
     $('speed').value = wantSpeed;
   }
   const wantDelay = params.get('delay');
-  if (wantDelay && Number(wantDelay) >= 0) {
-    if (![...$('delay').options].some((o) => Number(o.value) === Number(wantDelay))) $('delay').add(new Option(`${wantDelay} s`, wantDelay));
-    $('delay').value = [...$('delay').options].find((o) => Number(o.value) === Number(wantDelay)).value;
+  if (wantDelay !== null && wantDelay !== '' && Number(wantDelay) >= 0) {
+    const same = (o) => o.value !== '' && Number(o.value) === Number(wantDelay);
+    if (![...$('delay').options].some(same)) $('delay').add(new Option(`${wantDelay} s`, wantDelay));
+    $('delay').value = [...$('delay').options].find(same).value;
   }
   if (params.get('live_model') in LIVE_MODELS) $('live-choice').value = params.get('live_model');
   await chooseLive($('live-choice').value);
