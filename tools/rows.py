@@ -79,10 +79,11 @@ def stats(recs: list[dict]) -> dict:
 
 
 def delay_s(name: str, recs: list[dict]) -> float | None:
-    """How long after a sample its label is final: 0 for zero-delay rows, at most the causal
-    delay for causal ones, None offline."""
+    """How long after a sample its label is final: for zero-delay rows their delay filter's
+    look-ahead (0 without one), at most the causal delay for causal ones, None offline."""
     if "_zero_delay" in name:
-        return 0.0
+        r = recs[0].get("recipe", {})
+        return (r.get("lookahead", 0) or 0) * (r.get("sample_stride", 1) or 1) / FEATURE_RATE_HZ
     if "_causal" in name:
         stride = recs[0].get("recipe", {}).get("sample_stride", 1) or 1
         return CAUSAL_DELAY_SAMPLES * stride / FEATURE_RATE_HZ
