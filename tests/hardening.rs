@@ -539,7 +539,10 @@ fn without_weights_the_first_lines_length_picks_the_shipped_live_model() {
     );
     // A bad second line is named by its own number, the first having been read twice.
     let (ok, out, stderr) = run(format!("{}0.5 x\n", line(76)).as_bytes());
-    assert!(!ok && out.is_empty(), "{out}");
+    assert!(
+        !ok && out.lines().count() == 1,
+        "the first line's label, then the error: {out}"
+    );
     assert!(stderr.contains("stdin:2:"), "{stderr}");
 }
 

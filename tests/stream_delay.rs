@@ -190,3 +190,50 @@ fn a_stream_takes_its_own_budget_whatever_the_sessions() {
     let e = s.stream_with_delay(-0.5).err().unwrap().to_string();
     assert!(e.contains("a delay must be a number of seconds"), "{e}");
 }
+
+/// Whether the JIGSAWS data is beside the checkout (with CI set, it must be).
+fn has_data() -> Option<std::path::PathBuf> {
+    let data = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/jigsaws");
+    let ok = data.join("Suturing/transcriptions").is_dir();
+    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
+    assert!(
+        ok || !ci,
+        "CI is set but there is no JIGSAWS data at {}",
+        data.display()
+    );
+    ok.then_some(data)
+}
+
+#[test]
+fn the_shipped_live_models_stream_a_real_trial_as_their_whole_trial_run_at_every_delay() {
+    let Some(data) = has_data() else { return };
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let ds = mrgnet::io::jigsaws::Dataset::open(&data, "Suturing").unwrap();
+    for file in [
+        "weights/pure_kin_suturing_live.safetensors",
+        "weights/mrgnet_suturing_causal_features.safetensors",
+    ] {
+        let w = Weights::load(&root.join(file)).unwrap();
+        let mut s = Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap();
+        assert_eq!(s.meta.delays.len(), 4, "{file}: its four budgets");
+        let k = ds.features_split(&s.meta, "Suturing_C001", None).unwrap();
+        let trial = ds.load_trial("Suturing_C001", k, &s.meta).unwrap();
+        let mut before: Option<Vec<usize>> = None;
+        for f in s.meta.delays.clone() {
+            s.set_delay(f.seconds).unwrap();
+            let offline = s.run(&trial.inputs).unwrap().labels;
+            let streamed: Vec<usize> = stream_trial(&s, &trial.inputs)
+                .unwrap()
+                .iter()
+                .map(|o| o.label)
+                .collect();
+            assert_eq!(streamed, offline, "{file} at {} s", f.seconds);
+            assert_ne!(
+                before.as_ref(),
+                Some(&offline),
+                "{file}: a budget that changes nothing"
+            );
+            before = Some(offline);
+        }
+    }
+}
