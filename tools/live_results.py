@@ -95,9 +95,10 @@ ROWS_HEAD = """## Live recognition: what a latency budget buys
 
 Each live model streams (`mrgnet stream`) with a latency budget (`--delay SECONDS`): a label is
 final at most that long after its sample. Rows: the LOUO runs of the live search's choice (stage
-1's winner, seeds 0 to 2 on every fold), each budget's chosen delay filter scored from the same
-weights (no training), over all 8 folds and over the clean folds ({clean}) side by side. Segments per
-trial are predicted / true. The offline rows are the ceiling: what the whole trial gives."""
+1's winner, seeds 0 to 2 on every fold; "no filter": its own labels), each budget's chosen delay
+filter scored from the same weights (no training), over all 8 folds and over the clean folds
+({clean}) side by side. Segments per trial are predicted / true. The offline rows are the ceiling:
+what the whole trial gives."""
 
 
 def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path) -> list[str]:
@@ -108,11 +109,14 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     clean = clean_folds()
     table, points = [], {}
     for variant, budgets in chosen.items():
-        for budget, name in sorted(budgets.items()):
+        # The model's own labels first: what the filters are measured against.
+        own = [(None, trained[variant])] if variant in trained else []
+        for budget, name in own + sorted(budgets.items()):
             row = f"{variant}_zero_delay@{name}"
             recs = runs.get(row)
+            shown = "no filter" if budget is None else f"{budget:g} s"
             if not recs:
-                table.append(f"| {NAMES[variant]} | {budget:g} s | `{name}` | not run yet | | | |")
+                table.append(f"| {NAMES[variant]} | {shown} | `{name}` | not run yet | | | |")
                 continue
             r = get(name)
             delay = delay_seconds(r.lookahead, r.sample_stride)
@@ -122,17 +126,16 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
             on_clean = {k: float(np.mean([v[f] for f in clean if f in v])) if any(f in v for f in clean) else float("nan") for k, v in means.items()}
             seg = segment_means(recs)
             seeds = len({x["seed"] for x in recs})
-            table.append(f"| {NAMES[variant]} | {budget:g} s | `{name}` ({delay:g} s) | {len(folds)} of 8, {seeds} seed{'s' if seeds > 1 else ''} | "
+            table.append(f"| {NAMES[variant]} | {shown} | `{name}` ({delay:g} s) | {len(folds)} of 8, {seeds} seed{'s' if seeds > 1 else ''} | "
                          f"{every['accuracy']:.1f} / {every['edit']:.1f} / {every['f1_50']:.1f} | {on_clean['accuracy']:.1f} / {on_clean['edit']:.1f} / {on_clean['f1_50']:.1f} | "
                          + (f"{seg[0]:.1f} / {seg[1]:.1f}" if seg else "—") + " |")
-            points.setdefault(variant, []).append((delay, every["accuracy"], every["edit"], len(folds)))
+            if budget is not None:
+                points.setdefault(variant, []).append((delay, every["accuracy"], every["edit"], len(folds)))
     if not table:
         return []
     lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
              "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
              "|---|---:|---|---|---|---|---|"] + table
-    for variant, name in trained.items():
-        lines.append(f"\n{NAMES[variant]}'s weights: `{variant}_zero_delay@{name}` (the budget-0 row without a filter, if chosen, is that row itself).")
     if points:
         roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
                 for v, c in ceiling.items() if c in runs}

@@ -529,3 +529,25 @@ def test_the_real_page_stays_short():
 
     page_path = Path(__file__).parents[2] / "docs" / "results.md"
     assert len(page_path.read_text().splitlines()) <= 300
+
+
+def test_the_live_rows_take_each_budgets_filter_and_draw_delay_against_scores(tmp_path):
+    from tools.live_results import LIVE_SVG, live_rows
+    from tools.recipe import get
+
+    def live(row, recipe, split, acc, edit):
+        r = record(row, 0, split, acc, edit)
+        r["recipe"] = get(recipe).to_dict()
+        return r
+
+    runs = {"pure_kin_zero_delay@live_s3_k9": [live("x", "live_s3_k9", k, 70.0, 60.0) for k in range(1, 9)],
+            "pure_kin_zero_delay@live_s3_k9_d1_w0_m02": [live("x", "live_s3_k9_d1_w0_m02", k, 80.0 + k % 2, 82.0) for k in range(1, 9)],
+            "pure_kin@chosen": [record("pure_kin", 0, k, 85.0, 88.0) for k in range(1, 9)]}
+    chosen = {"pure_kin": {1.0: "live_s3_k9_d1_w0_m02", 2.0: "live_s3_k9_d2_w0_m02"}}
+    lines = "\n".join(live_rows(runs, chosen, {"pure_kin": "live_s3_k9"}, {"pure_kin": "pure_kin@chosen"}, tmp_path))
+    assert "| Pure-Kin (kinematics only) | no filter | `live_s3_k9` (0 s) | 8 of 8, 1 seed | 70.0 / 60.0 / 50.0 |" in lines
+    # Clean folds 1, 3, 4, 6, 7: accuracy 81, 81, 80, 80, 81.
+    assert "| 1 s | `live_s3_k9_d1_w0_m02` (0.9 s) | 8 of 8, 1 seed | 80.5 / 82.0 / 50.0 | 80.6 / 82.0 / 50.0 |" in lines
+    assert "| 2 s | `live_s3_k9_d2_w0_m02` | not run yet |" in lines
+    svg = (tmp_path / LIVE_SVG).read_text()
+    assert svg.startswith("<svg") and "offline ceiling" in svg and "85.0 / 88.0" in svg
