@@ -222,7 +222,8 @@ function liveLoaded(li, source) {
   window.mrgnetLiveModel = li;
   for (const id of LIVE_BUTTONS) $(id).title = LIVE_TITLES[id];
   const delay = li.decision_delay ? `labels final ${li.decision_delay} samples late at most` : 'zero delay';
-  $('live-model').textContent = `${li.variant} causal model (${delay}), ${li.sample_rate_hz.toFixed(1)} Hz, from ${source}`;
+  const offers = li.delays?.length ? `, labels final within ${li.delays.map((d) => d.seconds).join(', ')} s` : '';
+  $('live-model').textContent = `${li.variant} causal model (${delay}), ${li.sample_rate_hz.toFixed(1)} Hz${offers}, from ${source}`;
 }
 
 // Live mode's model, one of LIVE_MODELS, in place of the one before (a file of one's own
