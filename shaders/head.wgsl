@@ -11,7 +11,7 @@
 //
 // Prepended by src/kernels/head.rs: WG, and `struct Params` (HeadParams).
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
 @group(0) @binding(3) var<storage, read_write> labels: array<u32>;

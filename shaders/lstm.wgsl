@@ -8,7 +8,7 @@
 // Prepended by src/kernels/lstm.rs: HID (hidden size), WG and CPU_WG (threads), HAS_INIT, and
 // `struct Params` (LstmParams: steps in this chunk, batch, t0 the chunk's first step).
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gx: array<f32>;    // [T, B, 4H]
 @group(0) @binding(2) var<storage, read> w_hh: array<f32>;  // [4H, H]
 @group(0) @binding(3) var<storage, read> h0: array<f32>;    // [B, H]

@@ -13,7 +13,7 @@
 // (workgroup shape), RM = TM / WG_Y and RN = TN / WG_X (outputs per thread), GEMV_WG, TRANS_B,
 // HAS_BIAS, RELU, and `struct Params` (MatmulParams).
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> w: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;

@@ -8,7 +8,7 @@
 //
 // Prepended by src/kernels/rgcn.rs: WG, HAS_BIAS, RELU, and `struct Params` (RgcnParams).
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(1) @binding(0) var<uniform> p: Params;
 
 fn linear_id(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WG;

@@ -21,7 +21,7 @@
 //
 // Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> pair: array<f32>;         // pool_step: [2, C]
 @group(0) @binding(2) var<storage, read> weight: array<f32>;       // step_layout: [cout, cin, k]
 @group(0) @binding(3) var<storage, read> bias: array<f32>;         // [cout]

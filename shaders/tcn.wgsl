@@ -6,7 +6,7 @@
 //
 // Prepended by src/kernels/tcn.rs: WG, and `struct Params` (TcnParams).
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> input: array<f32>;
 @group(0) @binding(2) var<storage, read_write> output: array<f32>;
 

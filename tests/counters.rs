@@ -103,3 +103,33 @@ fn a_second_inference_of_the_same_shape_creates_nothing() {
     let d = c.counters.snapshot().since(&before);
     assert_eq!((d.buffers_created, d.bind_groups_created), (0, 0));
 }
+
+#[test]
+fn a_recording_that_outgrows_the_parameter_blocks_drops_no_cached_bind_group() {
+    // A device of its own, so that no other test's recorders share its parameter blocks.
+    let c = Context::new(&ContextOptions::from_env()).unwrap();
+    let a = c.upload("a", &[64], &vec![1.0; 64]).unwrap();
+    let b = c.upload("b", &[64], &vec![3.0; 64]).unwrap();
+    let out = c.zeros("out", &[64]).unwrap();
+    let small = |c: &Context| {
+        let mut rec = Recorder::new(c);
+        mrgnet::kernels::elementwise::average(&mut rec, &a, &b, &out).unwrap();
+        rec.finish_read(&[&out]).unwrap()
+    };
+    small(&c);
+    // Far more dispatches than a first block holds: a bigger block is made for them.
+    let before = c.counters.snapshot();
+    let mut rec = Recorder::new(&c);
+    for _ in 0..400 {
+        mrgnet::kernels::elementwise::average(&mut rec, &a, &b, &out).unwrap();
+    }
+    rec.submit().unwrap();
+    let grew = c.counters.snapshot().since(&before);
+    assert_eq!(grew.buffers_created, 1, "one bigger parameter block");
+    // The first recording again: its storage bind group is still cached, and a free block
+    // fits its parameters.
+    let before = c.counters.snapshot();
+    assert_eq!(small(&c)[0].clone().into_f32().unwrap(), vec![2.0; 64]);
+    let d = c.counters.snapshot().since(&before);
+    assert_eq!((d.bind_groups_created, d.buffers_created), (0, 0));
+}

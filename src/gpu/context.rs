@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
 use crate::gpu::pipeline::{Kernel, PipelineKey};
-use crate::gpu::recorder::{BindGroupCache, UniformArena};
+use crate::gpu::recorder::{new_params_layout, BindGroupCache, ParamBlock};
 
 /// How the user wants the adapter chosen. Empty fields mean "pick the best one".
 #[derive(Debug, Clone, Default)]
@@ -151,7 +151,7 @@ pub struct Counters {
     pub flops: AtomicU64,
     /// Work including what tiling pads (GEMM tiles past the matrix edge).
     pub flops_executed: AtomicU64,
-    /// GPU buffers (tensors, uniform arena, read-back staging) and bind groups created: a
+    /// GPU buffers (tensors, parameter blocks, read-back staging) and bind groups created: a
     /// repeated inference of one shape creates none.
     pub buffers_created: AtomicU64,
     pub bind_groups_created: AtomicU64,
@@ -254,8 +254,11 @@ pub struct Device {
     pub kernels: KernelFamily,
     pub counters: Counters,
     pub(crate) pipelines: Mutex<HashMap<PipelineKey, Arc<Kernel>>>,
-    /// Every recorder's parameters, one slot per dispatch (see `gpu::recorder`).
-    pub(crate) uniforms: Mutex<UniformArena>,
+    /// Parameter blocks not in use: a recorder leases one from encoding to its submit (see
+    /// `gpu::recorder`), so recorders on other threads take others meanwhile.
+    pub(crate) params: Mutex<Vec<ParamBlock>>,
+    /// The layout of every kernel's parameters (bind group 1: one uniform at a dynamic offset).
+    pub(crate) params_layout: wgpu::BindGroupLayout,
     pub(crate) bind_groups: Mutex<BindGroupCache>,
     /// Read-back buffers not in use, reused by the next read-back that fits.
     pub(crate) staging: Mutex<Vec<wgpu::Buffer>>,
@@ -421,6 +424,7 @@ impl Context {
             sink.lock().unwrap().push(e.to_string());
         }));
         DEVICES_CREATED.fetch_add(1, Ordering::Relaxed);
+        let params_layout = new_params_layout(&device);
         Ok(Context(Arc::new(Device {
             device,
             queue,
@@ -430,7 +434,8 @@ impl Context {
             kernels,
             counters: Counters::default(),
             pipelines: Mutex::new(HashMap::new()),
-            uniforms: Mutex::new(UniformArena::default()),
+            params: Mutex::new(Vec::new()),
+            params_layout,
             bind_groups: Mutex::new(BindGroupCache::default()),
             staging: Mutex::new(Vec::new()),
             uncaptured,
@@ -447,14 +452,6 @@ impl Context {
             self.selection,
             self.kernels.name()
         )
-    }
-
-    /// Which parameter arena bind groups are made on now: it changes when a recording outgrows
-    /// the arena, whose replacement drops every bind group made before. (A stream's warm-up
-    /// asks; in a browser there is none.)
-    #[cfg(not(target_arch = "wasm32"))]
-    pub(crate) fn params_generation(&self) -> u64 {
-        self.uniforms.lock().unwrap().generation
     }
 
     /// A one-element tensor to bind where a kernel's optional input is switched off.

@@ -130,8 +130,8 @@ impl<P: KernelParams> KernelSpec<P> {
     }
 }
 
-/// A compiled pipeline and its bind group layout (binding 0: the parameters, at a dynamic
-/// offset into the context's uniform arena).
+/// A compiled pipeline and its storage buffers' bind group layout (group 0; the parameters are
+/// group 1, the context's `params_layout`, at a dynamic offset into a parameter block).
 #[derive(Debug)]
 pub struct Kernel {
     pub(crate) pipeline: wgpu::ComputePipeline,
@@ -160,19 +160,10 @@ impl Context {
                 label: Some(spec.shader.name),
                 source: wgpu::ShaderSource::Wgsl(spec.source().into()),
             });
-        let mut entries = vec![wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: true,
-                // WGSL rounds a uniform struct up to 16 bytes.
-                min_binding_size: wgpu::BufferSize::new(
-                    (std::mem::size_of::<P>() as u64).next_multiple_of(16),
-                ),
-            },
-            count: None,
-        }];
+        // The storage buffers are group 0; the parameters are group 1, every kernel's in the
+        // context's one layout (`Context::params_layout`), so that a recorder's parameter
+        // block binds the same way for all of them.
+        let mut entries = Vec::new();
         for &(binding, b) in spec.bindings {
             entries.push(wgpu::BindGroupLayoutEntry {
                 binding,
@@ -197,7 +188,7 @@ impl Context {
             .device
             .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some(spec.entry),
-                bind_group_layouts: &[Some(&bgl)],
+                bind_group_layouts: &[Some(&bgl), Some(&self.params_layout)],
                 immediate_size: 0,
             });
         let pipeline = self

@@ -2,9 +2,12 @@
 //! and one compute pass (split only around buffer copies), submits once and reads every
 //! requested output back through one staging buffer and one map.
 //!
-//! Parameters of all dispatches go into one uniform buffer owned by the context (the arena),
-//! one slot each, bound at a dynamic offset; bind groups are cached by (kernel, buffers), so a
-//! repeated inference over pooled buffers creates no GPU objects at all.
+//! Parameters of all dispatches go into one uniform buffer, one slot each, bound at a dynamic
+//! offset in bind group 1: a parameter block the recorder leases from the context from encoding
+//! to its submit, so recorders on other threads lease others and no lock is held meanwhile.
+//! The storage buffers are bind group 0, cached by (kernel, buffers), so a repeated inference
+//! over pooled buffers creates no GPU objects at all, and a block that grows (a bigger one
+//! replacing it) drops none of them.
 
 use std::collections::HashMap;
 use std::future::Future;
@@ -59,15 +62,36 @@ impl From<u64> for Work {
     }
 }
 
-/// The context's uniform buffer: grown (doubling) when a recorder needs more slots; each
-/// growth starts a new generation, and bind groups of older ones are dropped.
-#[derive(Default)]
-pub(crate) struct UniformArena {
-    buffer: Option<wgpu::Buffer>,
-    pub(crate) generation: u64,
+/// A uniform buffer of parameter slots and its bind group (the context's `params_layout`).
+pub(crate) struct ParamBlock {
+    buffer: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
 }
 
-/// Bind groups by (kernel, arena generation, buffer ids), each with the liveness of its buffers:
+/// Parameter blocks kept for reuse: as many as recorders ran at once, a few.
+const PARAM_BLOCKS_KEPT: usize = 8;
+
+/// Every kernel's parameter layout: one uniform, at a dynamic offset, of up to one slot.
+pub(crate) fn new_params_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("params"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: true,
+                // WGSL rounds a uniform struct up to 16 bytes.
+                min_binding_size: wgpu::BufferSize::new(
+                    (MAX_PARAMS_BYTES as u64).next_multiple_of(16),
+                ),
+            },
+            count: None,
+        }],
+    })
+}
+
+/// Bind groups by (kernel, buffer ids), each with the liveness of its buffers:
 /// an entry whose tensor was dropped everywhere is evicted at the next encode, so the cache
 /// never keeps a freed tensor's memory alive for long.
 #[derive(Default)]
@@ -78,7 +102,7 @@ pub(crate) struct BindGroupCache {
 /// The largest parameter struct a kernel may declare (checked at compile time per kernel).
 const MAX_PARAMS_BYTES: usize = 80;
 
-/// Bytes per dispatch in the arena: the largest parameter struct, rounded up to the offset
+/// Bytes per dispatch in a parameter block: the largest parameter struct, rounded up to the offset
 /// alignment dynamic offsets need.
 fn slot_size(ctx: &Context) -> u64 {
     (MAX_PARAMS_BYTES as u64)
@@ -222,59 +246,65 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
-    /// The arena buffer holding this recorder's parameters (written for the next submit), its
-    /// generation, and the arena's lock, which the caller holds until its submit: another
-    /// recorder's write in between would land before this submit too and overwrite these
-    /// parameters.
-    fn write_params(&self) -> (wgpu::Buffer, u64, MutexGuard<'a, UniformArena>) {
+    /// A parameter block that holds this recorder's parameters, written for the next submit:
+    /// the smallest free one that fits, or a new one. It is the recorder's until its submit,
+    /// then goes back (`give_back_params`): a queue write lands before the next submit and
+    /// after every earlier one, so a later recorder's parameters in the same block never reach
+    /// this recorder's commands.
+    fn write_params(&self) -> ParamBlock {
         let ctx = self.ctx;
-        let mut arena = ctx.uniforms.lock().unwrap();
         let need = (self.params.len() as u64).max(slot_size(ctx));
-        let fits = arena.buffer.as_ref().is_some_and(|b| b.size() >= need);
-        if !fits {
-            let size = need.next_power_of_two().max(16 * slot_size(ctx));
-            arena.buffer = Some(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        let taken = {
+            let mut free = ctx.params.lock().unwrap();
+            let best = (0..free.len())
+                .filter(|&i| free[i].buffer.size() >= need)
+                .min_by_key(|&i| free[i].buffer.size());
+            best.map(|i| free.swap_remove(i))
+        };
+        let block = taken.unwrap_or_else(|| {
+            let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("params"),
-                size,
+                size: need.next_power_of_two().max(16 * slot_size(ctx)),
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
-            }));
-            arena.generation += 1;
+            });
+            let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("params"),
+                layout: &ctx.params_layout,
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &buffer,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(slot_size(ctx)),
+                    }),
+                }],
+            });
             Counters::add(&ctx.counters.buffers_created, 1);
-        }
-        let buffer = arena.buffer.clone().expect("created above");
+            Counters::add(&ctx.counters.bind_groups_created, 1);
+            ParamBlock { buffer, bind_group }
+        });
         if !self.params.is_empty() {
-            // Queue writes land before the next submit and after every earlier one, so each
-            // recorder's commands read its own parameters.
-            ctx.queue.write_buffer(&buffer, 0, &self.params);
+            ctx.queue.write_buffer(&block.buffer, 0, &self.params);
             Counters::add(&ctx.counters.bytes_uploaded, self.params.len() as u64);
         }
-        let generation = arena.generation;
-        (buffer, generation, arena)
+        block
     }
 
-    /// The cached bind group of one dispatch, created on first use.
+    /// The cached storage bind group of one dispatch, created on first use.
     fn bind_group(
         &self,
         cache: &mut BindGroupCache,
         kernel: &Kernel,
-        arena: &(wgpu::Buffer, u64),
         buffers: &[(u32, Tensor)],
     ) -> wgpu::BindGroup {
-        let mut key = vec![kernel.id, arena.1];
+        let mut key = vec![kernel.id];
         key.extend(buffers.iter().map(|(_, t)| t.buffer_id()));
         if let Some((bg, _)) = cache.entries.get(&key) {
             return bg.clone();
         }
         let ctx = self.ctx;
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                buffer: &arena.0,
-                offset: 0,
-                size: wgpu::BufferSize::new(slot_size(ctx)),
-            }),
-        }];
+        let mut entries = Vec::with_capacity(buffers.len());
         for (binding, t) in buffers {
             entries.push(wgpu::BindGroupEntry {
                 binding: *binding,
@@ -292,39 +322,33 @@ impl<'a> Recorder<'a> {
         bg
     }
 
-    /// The parameters written, and the bind group cache purged of dead entries and of older
-    /// arenas' ones: what encoding needs. The arena's lock is held until the submit.
-    fn prepare(
-        &self,
-    ) -> (
-        (wgpu::Buffer, u64),
-        MutexGuard<'a, UniformArena>,
-        MutexGuard<'a, BindGroupCache>,
-    ) {
-        let (buffer, generation, guard) = self.write_params();
+    /// The parameters written into a leased block, and the bind group cache purged of dead
+    /// entries: what encoding needs. The cache's lock is held while encoding only.
+    fn prepare(&self) -> (ParamBlock, MutexGuard<'a, BindGroupCache>) {
+        let block = self.write_params();
         let mut cache = self.ctx.bind_groups.lock().unwrap();
-        cache.entries.retain(|key, (_, alive)| {
-            key[1] == generation && alive.iter().all(|w| w.strong_count() > 0)
-        });
-        ((buffer, generation), guard, cache)
+        cache
+            .entries
+            .retain(|_, (_, alive)| alive.iter().all(|w| w.strong_count() > 0));
+        (block, cache)
     }
 
     /// Everything recorded, in one encoder: one compute pass per run of dispatches between
-    /// copies. Returns the arena's lock, to hold until the submit.
-    fn encode(&self, encoder: &mut wgpu::CommandEncoder) -> MutexGuard<'a, UniformArena> {
-        let (arena, guard, mut cache) = self.prepare();
-        self.encode_ops(encoder, &self.ops, &arena, &mut cache);
-        guard
+    /// copies. Returns the parameter block, to give back after the submit.
+    fn encode(&self, encoder: &mut wgpu::CommandEncoder) -> ParamBlock {
+        let (block, mut cache) = self.prepare();
+        self.encode_ops(encoder, &self.ops, &block, &mut cache);
+        block
     }
 
     /// While the context profiles: every op in its own submit, each dispatch timed to the end
-    /// of its work. Returns the arena's lock, for the submit of what follows (the read-back).
+    /// of its work. Returns the parameter block, for the submit of what follows (the read-back).
     #[cfg(not(target_arch = "wasm32"))]
-    fn run_profiled(&self) -> Result<MutexGuard<'a, UniformArena>> {
-        let (arena, guard, mut cache) = self.prepare();
+    fn run_profiled(&self) -> Result<ParamBlock> {
+        let (block, mut cache) = self.prepare();
         for op in &self.ops {
             let mut encoder = self.new_encoder();
-            self.encode_ops(&mut encoder, std::slice::from_ref(op), &arena, &mut cache);
+            self.encode_ops(&mut encoder, std::slice::from_ref(op), &block, &mut cache);
             let start = std::time::Instant::now();
             submit_then(self.ctx, encoder, || ())?;
             if let Op::Dispatch { kernel, flops, .. } = op {
@@ -332,7 +356,7 @@ impl<'a> Recorder<'a> {
                 self.ctx.profile.add(&kernel.name, ms, *flops);
             }
         }
-        Ok(guard)
+        Ok(block)
     }
 
     /// `ops` into `encoder`: one compute pass per run of dispatches between copies.
@@ -340,7 +364,7 @@ impl<'a> Recorder<'a> {
         &self,
         encoder: &mut wgpu::CommandEncoder,
         ops: &[Op],
-        arena: &(wgpu::Buffer, u64),
+        block: &ParamBlock,
         cache: &mut BindGroupCache,
     ) {
         let slot_bytes = slot_size(self.ctx);
@@ -354,7 +378,7 @@ impl<'a> Recorder<'a> {
                     grid,
                     ..
                 } => {
-                    let bg = self.bind_group(cache, kernel, arena, buffers);
+                    let bg = self.bind_group(cache, kernel, buffers);
                     let p = pass.get_or_insert_with(|| {
                         encoder
                             .begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -364,7 +388,8 @@ impl<'a> Recorder<'a> {
                             .forget_lifetime()
                     });
                     p.set_pipeline(&kernel.pipeline);
-                    p.set_bind_group(0, &bg, &[(*slot as u64 * slot_bytes) as u32]);
+                    p.set_bind_group(0, &bg, &[]);
+                    p.set_bind_group(1, &block.bind_group, &[(*slot as u64 * slot_bytes) as u32]);
                     p.dispatch_workgroups(grid[0], grid[1], grid[2]);
                 }
                 Op::Copy {
@@ -397,16 +422,13 @@ impl<'a> Recorder<'a> {
     /// Submit without reading anything back.
     pub fn submit(self) -> Result<()> {
         let mut encoder = self.new_encoder();
-        let arena = self.encode_or_profile(&mut encoder)?;
-        submit_encoder(self.ctx, encoder, arena).map(|_| ())
+        let block = self.encode_or_profile(&mut encoder)?;
+        submit_encoder(self.ctx, encoder, block).map(|_| ())
     }
 
     /// Everything recorded into `encoder`, or, while the context profiles, run op by op
     /// before it (the encoder is then left for what follows).
-    fn encode_or_profile(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-    ) -> Result<MutexGuard<'a, UniformArena>> {
+    fn encode_or_profile(&self, encoder: &mut wgpu::CommandEncoder) -> Result<ParamBlock> {
         #[cfg(not(target_arch = "wasm32"))]
         if self.ctx.profile.on() {
             return self.run_profiled();
@@ -435,7 +457,7 @@ impl<'a> Recorder<'a> {
         }
         let staging = take_staging(ctx, total.max(4));
         let mut encoder = self.new_encoder();
-        let arena = self.encode_or_profile(&mut encoder)?;
+        let block = self.encode_or_profile(&mut encoder)?;
         let mut offset = 0;
         for t in outputs {
             encoder.copy_buffer_to_buffer(&t.buffer, 0, &staging, offset, t.bytes());
@@ -446,7 +468,7 @@ impl<'a> Recorder<'a> {
         // compile) is an error rather than a read-back of buffers nothing wrote.
         #[cfg(target_arch = "wasm32")]
         let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let index = submit_encoder(ctx, encoder, arena)?;
+        let index = submit_encoder(ctx, encoder, block)?;
         drop(self);
         let (send, mapped) = oneshot();
         staging.map_async(wgpu::MapMode::Read, ..total.max(4), send);
@@ -490,14 +512,26 @@ impl<'a> Recorder<'a> {
     }
 }
 
-/// Submit `encoder`, releasing the arena's lock (held since its parameters were written) once
-/// the submit is queued, then wait for this submission (native).
+/// Submit `encoder`, giving its parameter block back once the submit is queued (a later
+/// recorder's writes to it land after this submission), then wait for this submission
+/// (native).
 fn submit_encoder(
     ctx: &Context,
     encoder: wgpu::CommandEncoder,
-    arena: MutexGuard<'_, UniformArena>,
+    block: ParamBlock,
 ) -> Result<wgpu::SubmissionIndex> {
-    submit_then(ctx, encoder, || drop(arena))
+    submit_then(ctx, encoder, || give_back_params(ctx, block))
+}
+
+fn give_back_params(ctx: &Context, block: ParamBlock) {
+    let mut free = ctx.params.lock().unwrap();
+    free.push(block);
+    if free.len() > PARAM_BLOCKS_KEPT {
+        let smallest = (0..free.len())
+            .min_by_key(|&i| free[i].buffer.size())
+            .expect("more than kept");
+        free.swap_remove(smallest);
+    }
 }
 
 /// Submit `encoder`, run `queued` once it is queued, then wait for this submission alone

@@ -208,8 +208,8 @@ impl Stream {
 
     /// Pushes of zeros up to t = 2^(levels + 1) + group - 1, then a reset: every pipeline is
     /// compiled and every bind group made before the first real sample, whose latency then is
-    /// a sample's, not a compiler's (the cycle runs twice where it outgrew the parameter arena,
-    /// whose replacement drops the bind groups made before). By then each level has run at
+    /// a sample's, not a compiler's (a parameter block that grows drops no storage bind group,
+    /// so one cycle is enough). By then each level has run at
     /// every phase it has, and each LSTM (even one at the bottleneck, which steps every
     /// 2^levels samples, at a group's last sample for a delayed model) has taken its first step
     /// and read each copy of its state.
@@ -227,20 +227,10 @@ impl Stream {
             left: Some(&arm),
             right: Some(&arm),
         };
-        // A push that outgrows the parameter arena replaces it, dropping the bind groups of
-        // the pushes before (the first's, at t = 0): then the cycle runs again, on an arena
-        // that fits every push now.
-        for _ in 0..2 {
-            let mut generation = None;
-            for _ in 0..pushes {
-                self.push(s, &zero)?;
-                generation.get_or_insert_with(|| s.ctx().params_generation());
-            }
-            self.reset();
-            if generation == Some(s.ctx().params_generation()) {
-                break;
-            }
+        for _ in 0..pushes {
+            self.push(s, &zero)?;
         }
+        self.reset();
         Ok(())
     }
 
