@@ -6,8 +6,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
+use crate::gpu::params::{new_params_layout, ParamBlock};
 use crate::gpu::pipeline::{Kernel, PipelineKey};
-use crate::gpu::recorder::{new_params_layout, BindGroupCache, ParamBlock};
+use crate::gpu::recorder::BindGroupCache;
 
 /// How the user wants the adapter chosen. Empty fields mean "pick the best one".
 #[derive(Debug, Clone, Default)]

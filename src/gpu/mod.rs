@@ -4,6 +4,7 @@
 //! piece of work into one encoder with a single read-back ([`recorder`]).
 
 pub mod context;
+mod params;
 pub mod pipeline;
 pub mod pool;
 pub mod profile;

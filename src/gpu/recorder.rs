@@ -17,6 +17,7 @@ use std::task::{Poll, Waker};
 
 use crate::error::{Error, Result};
 use crate::gpu::context::{Context, Counters};
+use crate::gpu::params::{self, slot_size, ParamBlock, MAX_PARAMS_BYTES};
 use crate::gpu::pipeline::{Kernel, KernelParams, KernelSpec};
 use crate::gpu::tensor::{Allocation, DType, Tensor};
 /// One tensor read back, in its element type ([`Tensor::dtype`]): labels come back as the u32
@@ -62,51 +63,12 @@ impl From<u64> for Work {
     }
 }
 
-/// A uniform buffer of parameter slots and its bind group (the context's `params_layout`).
-pub(crate) struct ParamBlock {
-    buffer: wgpu::Buffer,
-    bind_group: wgpu::BindGroup,
-}
-
-/// Parameter blocks kept for reuse: as many as recorders ran at once, a few.
-const PARAM_BLOCKS_KEPT: usize = 8;
-
-/// Every kernel's parameter layout: one uniform, at a dynamic offset, of up to one slot.
-pub(crate) fn new_params_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
-    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some("params"),
-        entries: &[wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: true,
-                // WGSL rounds a uniform struct up to 16 bytes.
-                min_binding_size: wgpu::BufferSize::new(
-                    (MAX_PARAMS_BYTES as u64).next_multiple_of(16),
-                ),
-            },
-            count: None,
-        }],
-    })
-}
-
 /// Bind groups by (kernel, buffer ids), each with the liveness of its buffers:
 /// an entry whose tensor was dropped everywhere is evicted at the next encode, so the cache
 /// never keeps a freed tensor's memory alive for long.
 #[derive(Default)]
 pub(crate) struct BindGroupCache {
     entries: HashMap<Vec<u64>, (wgpu::BindGroup, Vec<Weak<Allocation>>)>,
-}
-
-/// The largest parameter struct a kernel may declare (checked at compile time per kernel).
-const MAX_PARAMS_BYTES: usize = 80;
-
-/// Bytes per dispatch in a parameter block: the largest parameter struct, rounded up to the offset
-/// alignment dynamic offsets need.
-fn slot_size(ctx: &Context) -> u64 {
-    (MAX_PARAMS_BYTES as u64)
-        .next_multiple_of(ctx.limits.min_uniform_buffer_offset_alignment.max(16) as u64)
 }
 
 enum Op {
@@ -246,49 +208,10 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
-    /// A parameter block that holds this recorder's parameters, written for the next submit:
-    /// the smallest free one that fits, or a new one. It is the recorder's until its submit,
-    /// then goes back (`give_back_params`): a queue write lands before the next submit and
-    /// after every earlier one, so a later recorder's parameters in the same block never reach
-    /// this recorder's commands.
+    /// A parameter block holding this recorder's parameters (`params::lease`), the recorder's
+    /// until its submit.
     fn write_params(&self) -> ParamBlock {
-        let ctx = self.ctx;
-        let need = (self.params.len() as u64).max(slot_size(ctx));
-        let taken = {
-            let mut free = ctx.params.lock().unwrap();
-            let best = (0..free.len())
-                .filter(|&i| free[i].buffer.size() >= need)
-                .min_by_key(|&i| free[i].buffer.size());
-            best.map(|i| free.swap_remove(i))
-        };
-        let block = taken.unwrap_or_else(|| {
-            let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("params"),
-                size: need.next_power_of_two().max(16 * slot_size(ctx)),
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("params"),
-                layout: &ctx.params_layout,
-                entries: &[wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &buffer,
-                        offset: 0,
-                        size: wgpu::BufferSize::new(slot_size(ctx)),
-                    }),
-                }],
-            });
-            Counters::add(&ctx.counters.buffers_created, 1);
-            Counters::add(&ctx.counters.bind_groups_created, 1);
-            ParamBlock { buffer, bind_group }
-        });
-        if !self.params.is_empty() {
-            ctx.queue.write_buffer(&block.buffer, 0, &self.params);
-            Counters::add(&ctx.counters.bytes_uploaded, self.params.len() as u64);
-        }
-        block
+        params::lease(self.ctx, &self.params)
     }
 
     /// The cached storage bind group of one dispatch, created on first use.
@@ -520,18 +443,7 @@ fn submit_encoder(
     encoder: wgpu::CommandEncoder,
     block: ParamBlock,
 ) -> Result<wgpu::SubmissionIndex> {
-    submit_then(ctx, encoder, || give_back_params(ctx, block))
-}
-
-fn give_back_params(ctx: &Context, block: ParamBlock) {
-    let mut free = ctx.params.lock().unwrap();
-    free.push(block);
-    if free.len() > PARAM_BLOCKS_KEPT {
-        let smallest = (0..free.len())
-            .min_by_key(|&i| free[i].buffer.size())
-            .expect("more than kept");
-        free.swap_remove(smallest);
-    }
+    submit_then(ctx, encoder, || params::give_back(ctx, block))
 }
 
 /// Submit `encoder`, run `queued` once it is queued, then wait for this submission alone
