@@ -136,6 +136,7 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
              "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
              "|---|---:|---|---|---|---|---|"] + table
+    lines += against_goal(runs, chosen)
     if points:
         roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
                 for v, c in ceiling.items() if c in runs}
@@ -150,6 +151,34 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
 
 
 COLOURS = {"pure_kin": "#d62728", "mrgnet": "#1f77b4"}
+# Issue #42's goal at a delay of at most 1 s (accuracy, edit), and at 0 s the most segments per
+# trial.
+GOALS = {"pure_kin": (80.0, 80.0), "mrgnet": (82.0, 82.0)}
+GOAL_DELAY_S, GOAL_SEGMENTS = 1.0, 25.0
+
+
+def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]]) -> list[str]:
+    """One sentence per live model: its best row within the goal's delay against the goal,
+    unrounded, and its segments per trial at 0 s."""
+    out = []
+    for variant, budgets in chosen.items():
+        within = [(b, n) for b, n in budgets.items() if b <= GOAL_DELAY_S and f"{variant}_zero_delay@{n}" in runs]
+        if not within:
+            continue
+        def means(n):
+            recs = runs[f"{variant}_zero_delay@{n}"]
+            return tuple(float(np.mean(list(fold_means(recs, k).values()))) for k in ("accuracy", "edit"))
+        b, n = max(within, key=lambda x: sum(means(x[1])))
+        acc, edit = means(n)
+        ga, ge = GOALS[variant]
+        verdict = "meets it" if acc >= ga and edit >= ge else f"misses it by {max(0.0, ga - acc):.2f} / {max(0.0, ge - edit):.2f}"
+        line = f"- {NAMES[variant]}: within {GOAL_DELAY_S:g} s the best row ({b:g} s) reaches {acc:.2f} / {edit:.2f} against the goal of {ga:g} / {ge:g}: it {verdict}."
+        zero = budgets.get(0.0)
+        seg = segment_means(runs.get(f"{variant}_zero_delay@{zero}", [])) if zero else None
+        if seg:
+            line += f" At 0 s it gives {seg[0]:.1f} segments per trial (true {seg[1]:.1f}; the goal: at most {GOAL_SEGMENTS:g}): {'met' if seg[0] <= GOAL_SEGMENTS else 'missed'}."
+        out.append(line)
+    return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 
 def delay_svg(points: dict[str, list[tuple[float, float, float, int]]], roof: dict[str, tuple[float, float, str]]) -> str:
@@ -157,7 +186,7 @@ def delay_svg(points: dict[str, list[tuple[float, float, float, int]]], roof: di
     ys = [y for ps in points.values() for p in ps for y in p[1:3]] + [y for r in roof.values() for y in r[:2]]
     x1 = max(2.0, max(p[0] for ps in points.values() for p in ps))
     y0, y1 = 5 * np.floor(min(ys) / 5 - 0.5), min(100.0, 5 * np.ceil(max(ys) / 5 + 0.5))
-    w, h, left, top, pw, ph = 900, 420, 60, 20, 520, 340
+    w, h, left, top, pw, ph = 1180, 420, 60, 20, 520, 340
     X = lambda v: left + v / x1 * pw  # noqa: E731
     Y = lambda v: top + ph - (v - y0) / (y1 - y0) * ph  # noqa: E731
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',

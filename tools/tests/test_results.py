@@ -549,5 +549,6 @@ def test_the_live_rows_take_each_budgets_filter_and_draw_delay_against_scores(tm
     # Clean folds 1, 3, 4, 6, 7: accuracy 81, 81, 80, 80, 81.
     assert "| 1 s | `live_s3_k9_d1_w0_m02` (0.9 s) | 8 of 8, 1 seed | 80.5 / 82.0 / 50.0 | 80.6 / 82.0 / 50.0 |" in lines
     assert "| 2 s | `live_s3_k9_d2_w0_m02` | not run yet |" in lines
+    assert "within 1 s the best row (1 s) reaches 80.50 / 82.00 against the goal of 80 / 80: it meets it." in lines
     svg = (tmp_path / LIVE_SVG).read_text()
     assert svg.startswith("<svg") and "offline ceiling" in svg and "85.0 / 88.0" in svg
