@@ -230,10 +230,17 @@ fn stream_stdin_args(extra: &[&str], input: &[u8]) -> (bool, String, String) {
 }
 
 fn stream_stdin_with(weights: &Path, extra: &[&str], input: &[u8]) -> (bool, String, String) {
+    let args = [&["--weights", s(weights)], extra].concat();
+    stream_stdin_in_root(&args, input)
+}
+
+/// `mrgnet stream --stdin ARGS` run from the checkout's root, `input` on its standard input.
+fn stream_stdin_in_root(args: &[&str], input: &[u8]) -> (bool, String, String) {
     use std::io::Write;
     let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-        .args(["stream", "--stdin", "--weights", s(weights)])
-        .args(extra)
+        .args(["stream", "--stdin"])
+        .args(args)
+        .current_dir(root())
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -494,24 +501,7 @@ fn a_100_hz_logger_gives_the_labels_of_its_30_hz_replay() {
 
 #[test]
 fn without_weights_the_first_lines_length_picks_the_shipped_live_model() {
-    let run = |input: &[u8]| {
-        use std::io::Write;
-        let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-            .args(["stream", "--stdin"])
-            .current_dir(root())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let _ = child.stdin.take().unwrap().write_all(input);
-        let o = child.wait_with_output().unwrap();
-        (
-            o.status.success(),
-            String::from_utf8_lossy(&o.stdout).into_owned(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
-    };
+    let run = |input: &[u8]| stream_stdin_in_root(&[], input);
     let line = |n: usize| vec!["0.25"; n].join(" ") + "\n";
     // A blank line first: it is read to find the model, and read again by the stream.
     let kin = format!("\n{}", line(76).repeat(9));

@@ -59,10 +59,14 @@ pub fn load_weights(weights: &Path, flag: &str) -> Result<Weights> {
 /// A session of `weights`; `flag` is the option that names the file, for the hint when it is
 /// missing.
 pub fn session(opts: &ContextOptions, weights: &Path, flag: &str) -> Result<Session> {
-    let w = load_weights(weights, flag)?;
+    session_of(opts, &load_weights(weights, flag)?)
+}
+
+/// A session of weights already loaded, on a new device.
+pub fn session_of(opts: &ContextOptions, w: &Weights) -> Result<Session> {
     let ctx = Context::new(opts)?;
     note!("{}", ctx.describe());
-    Session::new(ctx, &w)
+    Session::new(ctx, w)
 }
 
 pub fn print_prediction(p: &Prediction, gestures_desc: &[(String, String)], rate: f64) {

@@ -1,16 +1,16 @@
 //! `mrgnet stream`: a causal model one sample at a time, over a replayed trial or live lines.
 
 use std::io::{BufRead, Read as _, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mrgnet::io::jigsaws::{gesture_names, Dataset};
 use mrgnet::io::outputs::Read;
-use mrgnet::model::{InputMode, Session};
+use mrgnet::model::{InputMode, Session, Weights};
 use mrgnet::report::{quantile, Prediction};
 use mrgnet::{ContextOptions, Error, Result};
 
 use crate::args::{StreamArgs, DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS};
-use crate::common::{load_weights, prediction_dir, session};
+use crate::common::{load_weights, prediction_dir, session, session_of};
 
 pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
     if !(a.speed.is_finite() && a.speed > 0.0) {
@@ -21,16 +21,12 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
     }
     // A budget no model takes is refused before a line is read (one the model does not offer,
     // once it is loaded).
-    if let Some(d) = a.delay {
-        if !(d.is_finite() && d >= 0.0) {
-            return Err(Error::usage(format!(
-                "--delay: a delay must be a number of seconds, 0 or more; got {d}"
-            )));
-        }
+    if let Some(m) = a.delay.and_then(mrgnet::config::budget_problem) {
+        return Err(Error::usage(format!("--delay: {m}")));
     }
     if a.stdin {
         let (weights, input) = live_input(a.weights.as_deref())?;
-        let mut s = session(opts, &weights, "--weights")?;
+        let mut s = session_of(opts, &weights)?;
         budget(&mut s, a.delay)?;
         return stream_stdin(&s, a.input_rate, input);
     }
@@ -158,13 +154,13 @@ fn budget(s: &mut Session, delay: Option<f64>) -> Result<()> {
     Ok(())
 }
 
-/// Standard input, and the weights to stream it with: `weights`, or where none were given the
-/// shipped live model whose line holds as many numbers as the first line does (the lines read
-/// to find it are read again by the stream).
-fn live_input(weights: Option<&Path>) -> Result<(PathBuf, Box<dyn BufRead>)> {
+/// Standard input, and the weights to stream it with, loaded: `weights`, or where none were
+/// given the shipped live model whose line holds as many numbers as the first line does (the
+/// lines read to find it are read again by the stream).
+fn live_input(weights: Option<&Path>) -> Result<(Weights, Box<dyn BufRead>)> {
     let mut stdin = std::io::stdin().lock();
     if let Some(w) = weights {
-        return Ok((w.to_path_buf(), Box::new(stdin)));
+        return Ok((load_weights(w, "--weights")?, Box::new(stdin)));
     }
     let (mut seen, mut line, mut n) = (String::new(), String::new(), 0);
     let count = loop {
@@ -182,22 +178,25 @@ fn live_input(weights: Option<&Path>) -> Result<(PathBuf, Box<dyn BufRead>)> {
     let defaults = [DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS];
     let Some(count) = count else {
         // No frames: the stream says so, whichever model it is.
-        return Ok((DEFAULT_KIN_STREAM_WEIGHTS.into(), replayed));
+        return Ok((
+            load_weights(Path::new(DEFAULT_KIN_STREAM_WEIGHTS), "--weights")?,
+            replayed,
+        ));
     };
     // A shipped file that is missing is passed over: the other may still take the line.
     let mut takes = Vec::new();
     for d in defaults {
-        let meta = match load_weights(Path::new(d), "--weights") {
-            Ok(w) => w.meta,
+        let w = match load_weights(Path::new(d), "--weights") {
+            Ok(w) => w,
             Err(e) => {
                 takes.push(format!("none from {d} ({e})"));
                 continue;
             }
         };
-        let want = mrgnet::io::live::columns(&meta);
+        let want = mrgnet::io::live::columns(&w.meta);
         if want == count {
             note!("{count} numbers per line: streaming with {d}");
-            return Ok((d.into(), replayed));
+            return Ok((w, replayed));
         }
         takes.push(format!("{want} ({d})"));
     }

@@ -25,6 +25,12 @@ pub const MAX_DELAYS: usize = 8;
 /// The largest margin of a delay filter (a difference of probabilities).
 pub const MAX_MARGIN: f64 = 1.0;
 
+/// What is wrong with a latency budget of `seconds` whatever the model, if anything.
+pub fn budget_problem(seconds: f64) -> Option<String> {
+    (!(seconds.is_finite() && seconds >= 0.0))
+        .then(|| format!("a delay must be a number of seconds, 0 or more; got {seconds}"))
+}
+
 /// One delay filter a live model offers (`model::delay`): its labels are final `lookahead`
 /// samples late, `seconds` at the model's rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -385,10 +391,8 @@ impl WeightsMeta {
         let Some(s) = seconds else {
             return Ok(self.delays.first().copied());
         };
-        if !(s.is_finite() && s >= 0.0) {
-            return Err(format!(
-                "a delay must be a number of seconds, 0 or more; got {s}"
-            ));
+        if let Some(m) = budget_problem(s) {
+            return Err(m);
         }
         if !m.causal {
             return Err(

@@ -201,6 +201,11 @@ impl Stream {
         self.group - 1 + self.delayed.as_ref().map_or(0, |d| d.filter().lookahead)
     }
 
+    /// The delay filter this stream labels with (none for a filter that changes nothing).
+    pub fn delay_filter(&self) -> Option<&crate::model::DelayFilter> {
+        self.delayed.as_ref().map(|d| d.filter())
+    }
+
     /// Whether [`Stream::finish`] has been called since the stream began or was last reset.
     pub fn is_finished(&self) -> bool {
         self.finished

@@ -306,10 +306,7 @@ pub fn live_start(
         None => session.stream(),
     }
     .map_err(js)?;
-    let filter = match delay {
-        Some(d) => meta.delay_within(Some(d)).map_err(|e| JsError::new(&e))?,
-        None => session.delay().copied(),
-    };
+    let filter = stream.delay_filter().copied();
     let info = serde_json::json!({
         "trial": trial,
         "samples": samples,
