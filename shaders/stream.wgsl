@@ -1,6 +1,13 @@
-// One step of a causal ED-TCN level, for streaming: one new output of a temporal convolution
-// from a ring buffer of its recent inputs, its channel normalisation, and the pooling of two
-// consecutive outputs.
+// One step of a causal ED-TCN level, for a batch of streams: one new output of a temporal
+// convolution from a ring buffer of its recent inputs, its channel normalisation, the pooling
+// of two consecutive outputs, and the rows a step leaves as they were.
+//
+// Every step kernel but step_layout takes one row of workgroups per stream of the batch (y is
+// the stream) and reads that stream's place in this step from `table[p.site + stream]`:
+// (taken, newest or a, out_offset, b). A stream whose `taken` is 0 does not take this step at
+// this tick (its level is not due, or it was not pushed) and nothing of it is written, so
+// streams at any phase share one dispatch per step. Each stream's ring, pair and output
+// occupy their own block of `ring_len * cin_padded`, `pair_batch` and `out_batch` values.
 //
 // conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
 //   j_k = newest - (K - 1) + k the input stream's index under tap k (taps before the stream's
@@ -16,8 +23,10 @@
 //   iterations a driver allows); one after the first adds to what the one before it left.
 // step_layout: W [cout, cin, k] (PyTorch's) -> [cout, k, cin_padded], the padding zeros.
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
-//   divide by the max over channels + 1e-5), in one workgroup.
+//   divide by the max over channels + 1e-5), in one workgroup per stream.
 // pool_step: out[out_offset + c] = max(pair[a + c], pair[b + c]).
+// keep_rows: out[c] = pair[c] for the streams that do not take the step (an LSTM's state,
+//   which a batched step rewrites for every stream, carried over for those it did not step).
 //
 // Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
 
@@ -28,33 +37,38 @@
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
 @group(0) @binding(5) var<storage, read> ring: array<vec4<f32>>;   // [ring_len, cin_padded / 4]
 @group(0) @binding(6) var<storage, read> step_w: array<vec4<f32>>; // [cout, k, cin_padded / 4]
+@group(0) @binding(7) var<storage, read> table: array<vec4<u32>>;  // [sites x streams]
 
 var<workgroup> red: array<f32, WG>;
 
 @compute @workgroup_size(WG)
 fn conv_step(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = gid.x;
-    if (o >= p.cout) {
+    let e = table[p.site + gid.y];
+    if (o >= p.cout || e.x == 0u) {
         return;
     }
+    let newest = e.y;
+    let at = gid.y * p.out_batch + e.z;
     let c4 = p.cin_padded / 4u;
+    let base = gid.y * p.ring_len * c4;
     var acc = bias[o];
     if (p.k_begin > 0u) {
-        acc = out[p.out_offset + o];
+        acc = out[at + o];
     }
     for (var k = p.k_begin; k < p.k_end; k++) {
         // j = newest + k - (k_size - 1), skipped while negative (before the stream began).
-        if (p.newest + k + 1u < p.k) {
+        if (newest + k + 1u < p.k) {
             continue;
         }
-        let j = p.newest + k + 1u - p.k;
-        let row = ((j / p.up) % p.ring_len) * c4;
+        let j = newest + k + 1u - p.k;
+        let row = base + ((j / p.up) % p.ring_len) * c4;
         let w0 = (o * p.k + k) * c4;
         for (var i = 0u; i < c4; i++) {
             acc += dot(step_w[w0 + i], ring[row + i]);
         }
     }
-    out[p.out_offset + o] = acc;
+    out[at + o] = acc;
 }
 
 @compute @workgroup_size(WG)
@@ -74,11 +88,15 @@ fn step_layout(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
 }
 
 @compute @workgroup_size(WG)
-fn norm_step(@builtin(local_invocation_id) lid: vec3<u32>) {
+fn norm_step(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let tid = lid.x;
+    // A stream that does not take the step reads its block but writes nothing: the barriers
+    // stay in uniform control flow.
+    let e = table[p.site + wid.y];
+    let at0 = wid.y * p.out_batch + e.z;
     var m = 0.0;
     for (var o = tid; o < p.cout; o += WG) {
-        m = max(m, out[p.out_offset + o]);
+        m = max(m, out[at0 + o]);
     }
     red[tid] = m;
     workgroupBarrier();
@@ -89,8 +107,11 @@ fn norm_step(@builtin(local_invocation_id) lid: vec3<u32>) {
         workgroupBarrier();
     }
     let inv = 1.0 / (red[0] + 1e-5);
+    if (e.x == 0u) {
+        return;
+    }
     for (var o = tid; o < p.cout; o += WG) {
-        let at = p.out_offset + o;
+        let at = at0 + o;
         out[at] = max(out[at], 0.0) * inv;
     }
 }
@@ -98,10 +119,23 @@ fn norm_step(@builtin(local_invocation_id) lid: vec3<u32>) {
 @compute @workgroup_size(WG)
 fn pool_step(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
-    if (c >= p.cout) {
+    let e = table[p.site + gid.y];
+    if (c >= p.cout || e.x == 0u) {
         return;
     }
-    out[p.out_offset + c] = max(pair[p.a + c], pair[p.b + c]);
+    let src = gid.y * p.pair_batch;
+    out[gid.y * p.out_batch + e.z + c] = max(pair[src + e.y + c], pair[src + e.w + c]);
+}
+
+@compute @workgroup_size(WG)
+fn keep_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let c = gid.x;
+    let e = table[p.site + gid.y];
+    if (c >= p.cout || e.x != 0u) {
+        return;
+    }
+    let at = gid.y * p.out_batch + c;
+    out[at] = pair[at];
 }
 
 // conv_step_cpu and norm_step_cpu: the family for software adapters (`KernelFamily::Cpu`).
@@ -112,25 +146,29 @@ fn pool_step(@builtin(global_invocation_id) gid: vec3<u32>) {
 @compute @workgroup_size(WG)
 fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o0 = gid.x * 4u;
-    if (o0 >= p.cout) {
+    let e = table[p.site + gid.y];
+    if (o0 >= p.cout || e.x == 0u) {
         return;
     }
+    let newest = e.y;
+    let at = gid.y * p.out_batch + e.z;
     let c4 = p.cin_padded / 4u;
+    let base = gid.y * p.ring_len * c4;
     let last = p.cout - 1u;
     let o1 = min(o0 + 1u, last);
     let o2 = min(o0 + 2u, last);
     let o3 = min(o0 + 3u, last);
     var acc = vec4<f32>(bias[o0], bias[o1], bias[o2], bias[o3]);
     if (p.k_begin > 0u) {
-        acc = vec4<f32>(out[p.out_offset + o0], out[p.out_offset + o1], out[p.out_offset + o2], out[p.out_offset + o3]);
+        acc = vec4<f32>(out[at + o0], out[at + o1], out[at + o2], out[at + o3]);
     }
     for (var k = p.k_begin; k < p.k_end; k++) {
         // As conv_step: taps before the stream began are skipped.
-        if (p.newest + k + 1u < p.k) {
+        if (newest + k + 1u < p.k) {
             continue;
         }
-        let j = p.newest + k + 1u - p.k;
-        let row = ((j / p.up) % p.ring_len) * c4;
+        let j = newest + k + 1u - p.k;
+        let row = base + ((j / p.up) % p.ring_len) * c4;
         let w0 = (o0 * p.k + k) * c4;
         let w1 = (o1 * p.k + k) * c4;
         let w2 = (o2 * p.k + k) * c4;
@@ -142,20 +180,25 @@ fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var q = 0u; q < 4u; q++) {
         if (o0 + q < p.cout) {
-            out[p.out_offset + o0 + q] = acc[q];
+            out[at + o0 + q] = acc[q];
         }
     }
 }
 
 @compute @workgroup_size(1)
-fn norm_step_cpu() {
+fn norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let e = table[p.site + gid.y];
+    if (e.x == 0u) {
+        return;
+    }
+    let at0 = gid.y * p.out_batch + e.z;
     var m = 0.0;
     for (var o = 0u; o < p.cout; o++) {
-        m = max(m, out[p.out_offset + o]);
+        m = max(m, out[at0 + o]);
     }
     let inv = 1.0 / (m + 1e-5);
     for (var o = 0u; o < p.cout; o++) {
-        let at = p.out_offset + o;
+        let at = at0 + o;
         out[at] = max(out[at], 0.0) * inv;
     }
 }

@@ -346,8 +346,11 @@ fn stream_steps_match_reference() {
     // Kernel 1, 5 and 51; an encoder ring (up 1) and a decoder ring (up 2); outputs beyond one
     // workgroup's threads; steps at the stream's start (taps before it are padding); rows so
     // wide that the taps take 5 dispatches (in one, lavapipe would end each invocation part way).
+    // A batch of three streams: the first at `newest`, the second not taking the step (its
+    // block must stay poisoned), the third 5 inputs later and writing elsewhere in its block.
     assert_eq!(stream::taps_per_dispatch(128), 481);
     assert_eq!(stream::taps_per_dispatch(8192), 7);
+    const B: usize = 3;
     for &(cin, cout, k, up, newest, norm) in &[
         (13, 64, 51, 1, 0, true),
         (13, 64, 51, 1, 70, true),
@@ -359,26 +362,39 @@ fn stream_steps_match_reference() {
         for c in families() {
             let family = c.kernels.name();
             let ring_len = stream::ring_slots(k, up) + 1;
-            let ring = rng.vec(ring_len * cin);
+            let rings: Vec<Vec<f32>> = (0..B).map(|_| rng.vec(ring_len * cin)).collect();
             let w = rng.vec_scaled(cout * cin * k, 0.2);
             let b = rng.vec(cout);
-            let out = c.filled("out", &[2 * cout + 3], f32::NAN).unwrap();
+            let block = 2 * cout + 3;
+            let out = c.filled("out", &[B, block], f32::NAN).unwrap();
             let mut rec = Recorder::new(c);
-            let window = stream::RingWindow { newest, up };
             // The GPU's ring has rows padded to a multiple of 4 (zeros), and the step reads the
             // weights in its own layout, made on the GPU from PyTorch's.
             let row = stream::padded(cin);
-            let mut padded_ring = vec![0.0; ring_len * row];
-            for (slot, values) in ring.chunks(cin).enumerate() {
-                padded_ring[slot * row..slot * row + cin].copy_from_slice(values);
+            let mut padded_ring = vec![0.0; B * ring_len * row];
+            for (s, ring) in rings.iter().enumerate() {
+                for (slot, values) in ring.chunks(cin).enumerate() {
+                    let at = (s * ring_len + slot) * row;
+                    padded_ring[at..at + cin].copy_from_slice(values);
+                }
             }
             let (tr, tw, tb) = (
-                c.upload("ring", &[ring_len, row], &padded_ring).unwrap(),
+                c.upload("ring", &[B, ring_len, row], &padded_ring).unwrap(),
                 c.upload("w", &[cout, cin, k], &w).unwrap(),
                 c.upload("b", &[cout], &b).unwrap(),
             );
             let step_w = stream::step_weight(&mut rec, &tw, "w_step").unwrap();
-            stream::conv_step(&mut rec, &tr, window, &step_w, &tb, norm, &out, cout + 3).unwrap();
+            let mut table = stream::StepTable::new(c, "table", B, 1).unwrap();
+            let places = [
+                Some(stream::Place::conv(newest, cout + 3)),
+                None,
+                Some(stream::Place::conv(newest + 5, 0)),
+            ];
+            stream::conv_step(
+                &mut rec, &mut table, &tr, up, &step_w, &tb, norm, &out, &places,
+            )
+            .unwrap();
+            table.upload(c).unwrap();
             let [got, got_w]: [Vec<f32>; 2] =
                 read_all(rec, &[&out, &step_w.tensor]).try_into().unwrap();
             assert_close(
@@ -387,51 +403,80 @@ fn stream_steps_match_reference() {
                 &reference::step_layout(&w, cout, cin, k, row),
                 0.0,
             );
+            let (first, second, third) = (&got[..block], &got[block..2 * block], &got[2 * block..]);
             assert!(
-                got[..cout + 3].iter().all(|v| v.is_nan()),
-                "wrote outside its place"
+                first[..cout + 3]
+                    .iter()
+                    .chain(second)
+                    .chain(&third[cout..])
+                    .all(|v| v.is_nan()),
+                "wrote outside its place, or for a stream that does not take the step"
             );
-            let want = reference::conv_step(&ring, ring_len, cin, &w, &b, k, newest, up, norm);
-            assert_close(
-                &format!("{family}: conv_step {cin}->{cout} k{k} up{up} at {newest}"),
-                &got[cout + 3..],
-                &want,
-                TOL,
-            );
+            for (name, got, ring, newest) in [
+                ("first", &first[cout + 3..], &rings[0], newest),
+                ("third", &third[..cout], &rings[2], newest + 5),
+            ] {
+                let want = reference::conv_step(ring, ring_len, cin, &w, &b, k, newest, up, norm);
+                assert_close(
+                    &format!(
+                        "{family}: conv_step {cin}->{cout} k{k} up{up} at {newest}, {name} stream"
+                    ),
+                    got,
+                    &want,
+                    TOL,
+                );
+            }
         }
     }
-    let pair = rng.vec(2 * 70);
-    let out = poisoned("pooled", &[3 * 70]);
+    // Pooling in a batch of two, the second stream not taking it; then the rows a step leaves:
+    // the first stream's kept, the second's not.
+    let pair = rng.vec(2 * 2 * 70);
+    let out = poisoned("pooled", &[2, 3 * 70]);
     let mut rec = Recorder::new(ctx());
+    let mut table = stream::StepTable::new(ctx(), "table", 2, 2).unwrap();
+    let pair_t = upload("pair", &[2, 140], &pair);
     stream::pool_step(
         &mut rec,
-        &upload("pair", &[2, 70], &pair),
-        70,
-        0,
+        &mut table,
+        &pair_t,
         70,
         &out,
-        140,
+        &[Some(stream::Place::pool(70, 0, 140)), None],
     )
     .unwrap();
-    let got = read_all(rec, &[&out]).remove(0);
+    let kept = poisoned("kept", &[2, 140]);
+    let site = table
+        .step("test", &[None, Some(stream::Place::default())])
+        .unwrap();
+    stream::keep_rows(&mut rec, &table, site, &pair_t, &kept).unwrap();
+    table.upload(ctx()).unwrap();
+    let [got, got_kept]: [Vec<f32>; 2] = read_all(rec, &[&out, &kept]).try_into().unwrap();
     let want: Vec<f32> = (0..70).map(|c| pair[c].max(pair[70 + c])).collect();
-    assert!(got[..140].iter().all(|v| v.is_nan()));
-    assert_close("pool_step", &got[140..], &want, 0.0);
+    assert!(got[..140].iter().chain(&got[210..]).all(|v| v.is_nan()));
+    assert_close("pool_step", &got[140..210], &want, 0.0);
+    assert_close("keep_rows", &got_kept[..140], &pair[..140], 0.0);
+    assert!(
+        got_kept[140..].iter().all(|v| v.is_nan()),
+        "kept a stream that took the step"
+    );
 }
 
 #[test]
 fn a_ring_too_short_for_its_kernel_is_refused() {
     let mut rec = Recorder::new(ctx());
     let w = stream::step_weight(&mut rec, &upload("w", &[2, 4, 51], &[0.0; 408]), "w").unwrap();
+    let mut table = stream::StepTable::new(ctx(), "table", 1, 2).unwrap();
+    let at = [Some(stream::Place::conv(0, 0))];
     let e = stream::conv_step(
         &mut rec,
-        &upload("ring", &[25, 4], &[0.0; 100]),
-        stream::RingWindow { newest: 0, up: 1 },
+        &mut table,
+        &upload("ring", &[1, 25, 4], &[0.0; 100]),
+        1,
         &w,
         &upload("b", &[2], &[0.0; 2]),
         true,
-        &poisoned("out", &[2]),
-        0,
+        &poisoned("out", &[1, 2]),
+        &at,
     )
     .unwrap_err()
     .to_string();
@@ -445,13 +490,14 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
         stream::step_weight(&mut rec, &upload("w", &[1, cin, 1], &vec![0.0; cin]), "w").unwrap();
     let e = stream::conv_step(
         &mut rec,
-        &upload("ring", &[2, cin], &vec![0.0; 2 * cin]),
-        stream::RingWindow { newest: 0, up: 1 },
+        &mut table,
+        &upload("ring", &[1, 2, cin], &vec![0.0; 2 * cin]),
+        1,
         &w,
         &upload("b", &[1], &[0.0]),
         false,
-        &poisoned("out", &[1]),
-        0,
+        &poisoned("out", &[1, 1]),
+        &at,
     )
     .unwrap_err()
     .to_string();

@@ -274,7 +274,22 @@ impl Context {
 
     /// Overwrite `data.len()` elements of `t` from element `offset` (a ring buffer's slot).
     pub fn write_at(&self, t: &Tensor, offset: usize, data: &[f32]) -> Result<()> {
-        t.expect_dtype("write", DType::F32)?;
+        self.write_part(t, DType::F32, offset, data)
+    }
+
+    /// [`Context::write_at`] for a u32 tensor.
+    pub fn write_u32_at(&self, t: &Tensor, offset: usize, data: &[u32]) -> Result<()> {
+        self.write_part(t, DType::U32, offset, data)
+    }
+
+    fn write_part<T: bytemuck::Pod>(
+        &self,
+        t: &Tensor,
+        dtype: DType,
+        offset: usize,
+        data: &[T],
+    ) -> Result<()> {
+        t.expect_dtype("write", dtype)?;
         if offset + data.len() > t.len() {
             return Err(Error::shape(
                 "write",

@@ -16,17 +16,14 @@
 //! delayed model), its dispatches are bounded, and it reads back only the labels that became
 //! final.
 
-use crate::config::InputMode;
 use crate::error::{Error, Result};
-use crate::gpu::{BufferPool, Recorder};
-use crate::kernels::{elementwise, head, layout, matmul};
-use crate::model::delay::Delayed;
 use crate::model::Session;
 
+mod batch;
 mod state;
 
+use batch::Batch;
 pub(crate) use state::StepWeights;
-use state::{ArmState, BesideLstm, LstmState, TcnState};
 
 /// One sample pushed into a stream, at the model's sample rate, inputs as in
 /// [`crate::trial::Inputs`]: the video feature vector `[feature_dim]` (or frame `[3, S, S]`),
@@ -84,20 +81,19 @@ impl crate::trial::Outputs {
 }
 
 /// A streaming recognition over one [`Session`]: its state on the GPU, the count of samples.
+/// (A batch of one: [`Streams`] advances several in one tick.)
 pub struct Stream {
-    /// Which session's weights this state belongs to.
-    session: u64,
-    t: usize,
-    /// Samples whose labels a push makes final together: 1 at zero delay, else 2^levels (the
-    /// bottleneck's period).
-    group: usize,
-    /// Set by [`Stream::finish`]: the input has ended, and pushes are refused until a reset.
-    finished: bool,
-    video: Option<TcnState>,
-    arms: Vec<ArmState>,
-    pool: BufferPool,
-    /// The session's delay filter, holding each final until the samples it reads have come.
-    delayed: Option<Delayed>,
+    batch: Batch,
+}
+
+/// Several streams over one [`Session`], advanced together: a tick pushes the next sample of
+/// any of them and costs about one stream's push in dispatches and submits, since each step is
+/// one dispatch for every stream that takes it. Each stream has its own state, count, reset
+/// and end, so streams join (a reset) and leave (a finish) while others run. A stream gives
+/// exactly what it gives alone. Zero-delay models only: a delayed one makes labels final in
+/// groups, and its streams run one at a time.
+pub struct Streams {
+    batch: Batch,
 }
 
 impl Session {
@@ -105,203 +101,67 @@ impl Session {
     /// sees about 35 s ahead. A zero-delay one returns each sample's label at its push, a
     /// delayed one a group's at the group's last sample ([`Stream::decision_delay`]).
     pub fn stream(&self) -> Result<Stream> {
-        let cfg = &self.meta.model;
-        if !cfg.causal {
-            return Err(Error::usage(format!(
-                "{}: streaming needs a causal model, this is an offline model (its 'same' \
-                 convolutions see into the future); train one with `python -m tools train \
-                 --causal --zero-delay`",
-                self.weights_path
-            )));
-        }
-        if self.step_weights.get().is_none() {
-            // Two threads may both build them: one set is kept, the other dropped.
-            let _ = self.step_weights.set(StepWeights::new(self)?);
-        }
-        let ctx = &self.ctx;
-        let group = if cfg.zero_delay {
-            1
-        } else {
-            1 << cfg.encoder.len()
-        };
-        let video = match &self.only().video_tcn {
-            Some(net) => Some(TcnState::new(
-                ctx,
-                "stream.video",
-                net,
-                cfg.feature_dim,
-                cfg.kernel,
-                group,
-            )?),
-            None => None,
-        };
-        let mut arms = Vec::new();
-        for (name, arm) in &self.only().arms {
-            let n = |s: &str| format!("stream.{name}.{s}");
-            let lstm = match &arm.lstm {
-                Some(w) => Some(BesideLstm {
-                    state: LstmState::new(ctx, &n("lstm"), arm.input, w.hidden)?,
-                    rows: match group {
-                        1 => None,
-                        _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
-                    },
-                    k: ctx.zeros(&n("k"), &[group, cfg.hidden])?,
-                }),
-                None => None,
-            };
-            arms.push(ArmState {
-                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel, group)?,
-                lstm,
-            });
-        }
-        let mut st = Stream {
-            session: self.id,
-            t: 0,
-            group,
-            finished: false,
-            video,
-            arms,
-            pool: BufferPool::default(),
-            delayed: self
-                .delay()
-                .filter(|f| !f.is_identity())
-                .map(|f| Delayed::new(*f, cfg.num_classes)),
-        };
-        st.warm_up(self)?;
-        Ok(st)
+        Ok(Stream {
+            batch: Batch::new(self, 1, self.delay().copied())?,
+        })
     }
-}
 
-impl Session {
     /// A new stream whose delay filter is the one for a latency budget of `seconds`
     /// (`WeightsMeta::delay_within`), whatever the session's: streams of one model with other
     /// budgets.
     pub fn stream_with_delay(&self, seconds: f64) -> Result<Stream> {
-        let f = self
-            .meta
+        Ok(Stream {
+            batch: Batch::new(self, 1, self.delay_for(seconds)?)?,
+        })
+    }
+
+    /// `n` streams over this session's weights in one batch ([`Streams`]), labelling through
+    /// the session's delay filter; a zero-delay causal model.
+    pub fn streams(&self, n: usize) -> Result<Streams> {
+        Ok(Streams {
+            batch: Batch::new(self, n, self.delay().copied())?,
+        })
+    }
+
+    /// [`Session::streams`] with the delay filter for a latency budget of `seconds`.
+    pub fn streams_with_delay(&self, n: usize, seconds: f64) -> Result<Streams> {
+        Ok(Streams {
+            batch: Batch::new(self, n, self.delay_for(seconds)?)?,
+        })
+    }
+
+    fn delay_for(&self, seconds: f64) -> Result<Option<crate::model::DelayFilter>> {
+        self.meta
             .delay_within(Some(seconds))
-            .map_err(|m| Error::usage(format!("{}: {m}", self.weights_path)))?;
-        let mut st = self.stream()?;
-        st.delayed = f
-            .filter(|f| !f.is_identity())
-            .map(|f| Delayed::new(f, self.meta.model.num_classes));
-        Ok(st)
+            .map_err(|m| Error::usage(format!("{}: {m}", self.weights_path)))
     }
 }
 
 impl Stream {
     /// Samples pushed since the stream began or was last reset.
     pub fn samples(&self) -> usize {
-        self.t
+        self.batch.samples(0).expect("stream 0")
     }
 
     /// The most samples after sample t that its label waits for: the rest of its group at
     /// most (0 at zero delay, 7 with three levels), plus the delay filter's look-ahead.
     pub fn decision_delay(&self) -> usize {
-        self.group - 1 + self.delayed.as_ref().map_or(0, |d| d.filter().lookahead)
+        self.batch.group - 1 + self.delay_filter().map_or(0, |f| f.lookahead)
     }
 
     /// The delay filter this stream labels with (none for a filter that changes nothing).
     pub fn delay_filter(&self) -> Option<&crate::model::DelayFilter> {
-        self.delayed.as_ref().map(|d| d.filter())
+        self.batch.delay_filter()
     }
 
     /// Whether [`Stream::finish`] has been called since the stream began or was last reset.
     pub fn is_finished(&self) -> bool {
-        self.finished
+        self.batch.is_finished(0).expect("stream 0")
     }
 
-    /// Pushes of zeros up to t = 2^(levels + 1) + group - 1, then a reset: every pipeline is
-    /// compiled and every bind group made before the first real sample, whose latency then is
-    /// a sample's, not a compiler's (a parameter block that grows drops no storage bind group,
-    /// so one cycle is enough). By then each level has run at
-    /// every phase it has, and each LSTM (even one at the bottleneck, which steps every
-    /// 2^levels samples, at a group's last sample for a delayed model) has taken its first step
-    /// and read each copy of its state.
-    #[cfg(not(target_arch = "wasm32"))]
-    fn warm_up(&mut self, s: &Session) -> Result<()> {
-        let cfg = &s.meta.model;
-        let pushes = (2 << cfg.encoder.len()) + self.group;
-        let n = match cfg.input_mode {
-            InputMode::Features => cfg.feature_dim,
-            InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
-        };
-        let (video, arm) = (vec![0.0; n], vec![0.0; cfg.arm_dim]);
-        let zero = Sample {
-            video: Some(&video),
-            left: Some(&arm),
-            right: Some(&arm),
-        };
-        for _ in 0..pushes {
-            self.push(s, &zero)?;
-        }
-        self.reset();
-        Ok(())
-    }
-
-    /// In a browser the pipelines compile on the first pushes instead.
-    #[cfg(target_arch = "wasm32")]
-    fn warm_up(&mut self, _: &Session) -> Result<()> {
-        Ok(())
-    }
-
-    /// Start again at sample 0, as if the stream were new (the rings' old contents are never
-    /// read: a step reads only what was written since).
+    /// Start again at sample 0, as if the stream were new.
     pub fn reset(&mut self) {
-        self.t = 0;
-        self.finished = false;
-        if let Some(d) = &mut self.delayed {
-            d.reset();
-        }
-    }
-
-    fn check(&self, s: &Session, x: &Sample) -> Result<()> {
-        let cfg = &s.meta.model;
-        self.check_session(s)?;
-        if self.finished {
-            return Err(Error::usage(format!(
-                "sample {}: the stream has finished (its input ended); reset it to start again",
-                self.t
-            )));
-        }
-        let want = |what: &str, v: Option<&[f32]>, n: usize| -> Result<()> {
-            match v {
-                None => Err(Error::usage(format!(
-                    "sample {}: variant {} needs {what}",
-                    self.t,
-                    cfg.variant.name()
-                ))),
-                Some(v) if v.len() != n => Err(Error::usage(format!(
-                    "sample {}: {what} has {} values, expected {n}",
-                    self.t,
-                    v.len()
-                ))),
-                Some(v) if v.iter().any(|x| !x.is_finite()) => Err(Error::usage(format!(
-                    "sample {}: {what} contains NaN or infinity",
-                    self.t
-                ))),
-                Some(_) => Ok(()),
-            }
-        };
-        if cfg.variant.uses_video() {
-            let n = match cfg.input_mode {
-                InputMode::Features => cfg.feature_dim,
-                InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
-            };
-            want("video", x.video, n)?;
-        }
-        if cfg.variant.uses_kinematics() {
-            want("left-arm kinematics", x.left, cfg.arm_dim)?;
-            want("right-arm kinematics", x.right, cfg.arm_dim)?;
-        }
-        Ok(())
-    }
-
-    fn check_session(&self, s: &Session) -> Result<()> {
-        if self.session != s.id {
-            return Err(Error::usage("this stream belongs to another session"));
-        }
-        Ok(())
+        self.batch.reset(0).expect("stream 0")
     }
 
     /// Push the next sample (blocking; native only).
@@ -314,74 +174,16 @@ impl Stream {
     /// read-back of the labels that became final, if any. Returns those samples: the new one at
     /// zero delay; for a delayed model its group's, at the group's last sample, else none.
     pub async fn push_async(&mut self, s: &Session, x: &Sample<'_>) -> Result<Vec<Final>> {
-        self.check(s, x)?;
-        let (ctx, cfg, t) = (&s.ctx, &s.meta.model, self.t);
-        let steps = s.step_weights.get().expect("made by Session::stream");
-        let (delayed, g) = (self.group > 1, self.group);
-        // The samples this push makes final: t itself, or at the end of a group all of it.
-        let first = match delayed {
-            false => Some(t),
-            true => ((t + 1) % g == 0).then(|| t + 1 - g),
-        };
-        let mut rec = Recorder::new(ctx);
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
-        {
-            let v = x.video.expect("checked");
-            match (&s.only().resnet, cfg.input_mode) {
-                (Some(resnet), InputMode::Frames) => {
-                    let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
-                    let r = &state.enc_rings[0];
-                    rec.copy_into(&u, &r.buf, r.row(t))?;
-                }
-                _ => state.input(ctx, t, v)?,
-            }
-            state.encode(&mut rec, net, w, t, delayed)?;
-        }
-        for (((name, arm), state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
-            let input = match (*name, x.left, x.right) {
-                ("k", Some(l), Some(r)) => [l, r].concat(),
-                ("k_left", Some(l), _) => l.to_vec(),
-                (_, _, Some(r)) => r.to_vec(),
-                _ => return Err(Error::usage(format!("no kinematics for branch {name}"))),
-            };
-            state.tcn.input(ctx, t, &input)?;
-            state.tcn.encode(&mut rec, &arm.tcn, w, t, delayed)?;
-            if let (Some(beside), Some(lstm_w)) = (&state.lstm, &arm.lstm) {
-                ctx.write(&beside.state.x, &input)?;
-                beside.state.step(&mut rec, lstm_w, t)?;
-                if let Some(rows) = &beside.rows {
-                    rec.copy_into(&beside.state.y, rows, (t % g) * lstm_w.hidden)?;
-                }
-            }
-        }
-        // The steps are recorded: the state on the GPU is a sample on whether or not the
-        // read-back below succeeds, so the count is too.
-        self.t += 1;
-        let finals = match first {
-            Some(first) => self.finals(s, rec, first, t + 1).await?,
-            None => rec.submit().map(|_| Vec::new())?,
-        };
-        self.filtered(finals)
-    }
-
-    /// The model's finals through the delay filter, if the session has one: those it has
-    /// decided.
-    fn filtered(&mut self, finals: Vec<Final>) -> Result<Vec<Final>> {
-        match &mut self.delayed {
-            Some(d) => finals
-                .into_iter()
-                .filter_map(|f| d.push(f).transpose())
-                .collect(),
-            None => Ok(finals),
-        }
+        let mut out = self.batch.tick(s, &[(0, *x)]).await?;
+        Ok(out.pop().map(|(_, f)| f).unwrap_or_default())
     }
 
     /// The input has ended: the labels a delayed model still owes, those of the last group
-    /// if the input ended part way through it (none at zero delay). The offline model runs
-    /// each level at its real length, pooling a level's last output alone where the length is
-    /// odd; this does the same, so the stream's labels are [`Session::run`]'s on the samples
-    /// pushed. Pushes are refused after it until a [`Stream::reset`]; a second call returns
-    /// nothing.
+    /// if the input ended part way through it (none at zero delay), and what the delay filter
+    /// holds. The offline model runs each level at its real length, pooling a level's last
+    /// output alone where the length is odd; this does the same, so the stream's labels are
+    /// [`Session::run`]'s on the samples pushed. Pushes are refused after it until a
+    /// [`Stream::reset`]; a second call returns nothing.
     #[cfg(not(target_arch = "wasm32"))]
     pub fn finish(&mut self, s: &Session) -> Result<Vec<Final>> {
         pollster::block_on(self.finish_async(s))
@@ -389,123 +191,82 @@ impl Stream {
 
     /// [`Stream::finish`] as a future.
     pub async fn finish_async(&mut self, s: &Session) -> Result<Vec<Final>> {
-        self.check_session(s)?;
-        let (t, g) = (self.t, self.group);
-        let owed = !self.finished && t % g != 0;
-        self.finished = true;
-        let mut out = match owed {
-            true => self.finish_group(s, t).await?,
-            false => Vec::new(),
-        };
-        out = self.filtered(out)?;
-        if let Some(d) = &mut self.delayed {
-            out.extend(d.finish());
-        }
-        Ok(out)
+        self.batch.finish(s, 0).await
+    }
+}
+
+impl Streams {
+    /// Streams in the batch.
+    pub fn len(&self) -> usize {
+        self.batch.len()
     }
 
-    /// The last, partial group of a delayed model.
-    async fn finish_group(&mut self, s: &Session, t: usize) -> Result<Vec<Final>> {
-        let g = self.group;
-        let steps = s.step_weights.get().expect("made by Session::stream");
-        let mut rec = Recorder::new(&s.ctx);
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
-        {
-            state.encode_rest(&mut rec, net, w, t)?;
-        }
-        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
-            state.tcn.encode_rest(&mut rec, &arm.1.tcn, w, t)?;
-        }
-        self.finals(s, rec, t - t % g, t).await
+    /// A batch is never empty ([`Session::streams`] refuses 0).
+    pub fn is_empty(&self) -> bool {
+        false
     }
 
-    /// Record the decoder steps of samples `first..end` (one group at most), the fusion and
-    /// the head over the group's rows, read them back and return those samples'. A group cut
-    /// short by the end of the input leaves its other rows as they were: they are computed
-    /// and read back (each row on its own, so they touch no other) but not returned.
-    async fn finals(
+    /// Samples pushed into stream `b` since it began or was last reset.
+    pub fn samples(&self, b: usize) -> Result<usize> {
+        self.batch.samples(b)
+    }
+
+    /// Whether stream `b` has finished since it began or was last reset.
+    pub fn is_finished(&self, b: usize) -> Result<bool> {
+        self.batch.is_finished(b)
+    }
+
+    /// The delay filter the streams label with (none for a filter that changes nothing).
+    pub fn delay_filter(&self) -> Option<&crate::model::DelayFilter> {
+        self.batch.delay_filter()
+    }
+
+    /// The most samples after sample t that its label waits for: the delay filter's look-ahead.
+    pub fn decision_delay(&self) -> usize {
+        self.delay_filter().map_or(0, |f| f.lookahead)
+    }
+
+    /// Label every stream through the filter for a latency budget of `seconds` from now on
+    /// (each stream's filter starts empty: call it between trials).
+    pub fn set_delay(&mut self, s: &Session, seconds: f64) -> Result<()> {
+        self.batch.check_session(s)?;
+        let f = s.delay_for(seconds)?;
+        self.batch.set_delay(f, s.meta.model.num_classes);
+        Ok(())
+    }
+
+    /// Stream `b` starts again at sample 0 (a new stream joins in its place).
+    pub fn reset(&mut self, b: usize) -> Result<()> {
+        self.batch.reset(b)
+    }
+
+    /// Push the next sample of each stream named (each at most once; the others wait): one
+    /// submit and one read-back for all. Returns, for each stream pushed in order, the samples
+    /// whose labels became final. A bad sample is refused, naming its stream, before any
+    /// stream advances.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn push(
         &mut self,
         s: &Session,
-        mut rec: Recorder<'_>,
-        first: usize,
-        end: usize,
-    ) -> Result<Vec<Final>> {
-        let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
-        let steps = s.step_weights.get().expect("made by Session::stream");
-        let mut nodes = Vec::new();
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
-        {
-            for t in first..end {
-                state.decode(&mut rec, net, w, t, t - first)?;
-            }
-            nodes.push(state.out.clone());
-        }
-        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
-            for t in first..end {
-                state.tcn.decode(&mut rec, &arm.1.tcn, w, t, t - first)?;
-            }
-            match &state.lstm {
-                Some(beside) => {
-                    let y = match &beside.rows {
-                        Some(rows) => rows.clone(),
-                        None => beside.state.y.reshaped(&[1, cfg.hidden])?,
-                    };
-                    elementwise::average(&mut rec, &state.tcn.out, &y, &beside.k)?;
-                    nodes.push(beside.k.clone());
-                }
-                None => nodes.push(state.tcn.out.clone()),
-            }
-        }
-        let h = cfg.hidden;
-        let feat = if nodes.len() == 1 {
-            nodes[0].clone()
-        } else {
-            let cat = self.pool.get(ctx, "stream.nodes", &[g, nodes.len() * h])?;
-            layout::concat_cols(&mut rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
-            cat
-        };
-        let feat = match &s.only().graph {
-            Some(graph) => graph.encode(&mut rec, &mut self.pool, &feat, &mut Vec::new())?,
-            None => feat,
-        };
-        let c = cfg.num_classes;
-        let logits = self.pool.get(ctx, "stream.logits", &[g, c])?;
-        matmul::linear(
-            &mut rec,
-            &feat,
-            &s.only().fc_w,
-            Some(&s.only().fc_b),
-            false,
-            &logits,
-        )?;
-        let probs = self.pool.get(ctx, "stream.probs", &[g, c])?;
-        let labels = self.pool.get_u32(ctx, "stream.labels", &[g])?;
-        head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;
-        let mut back = rec.finish_read_async(&[&logits, &probs, &labels]).await?;
-        let labels = back.pop().expect("three read-backs").into_u32()?;
-        let probs = back.pop().expect("three read-backs").into_f32()?;
-        let logits = back.pop().expect("three read-backs").into_f32()?;
-        let mut out = Vec::with_capacity(end - first);
-        for (row, sample) in (first..end).enumerate() {
-            let label = labels[row] as usize;
-            let probs = probs[row * c..(row + 1) * c].to_vec();
-            let logits = logits[row * c..(row + 1) * c].to_vec();
-            if !logits.iter().chain(&probs).all(|v| v.is_finite()) {
-                return Err(Error::file(
-                    &s.weights_path,
-                    format!(
-                        "the model's outputs at sample {sample} are not finite (NaN or infinity)"
-                    ),
-                ));
-            }
-            out.push(Final {
-                sample,
-                label,
-                logits,
-                probs,
-            });
-        }
-        Ok(out)
+        samples: &[(usize, Sample)],
+    ) -> Result<Vec<(usize, Vec<Final>)>> {
+        pollster::block_on(self.push_async(s, samples))
+    }
+
+    /// [`Streams::push`] as a future.
+    pub async fn push_async(
+        &mut self,
+        s: &Session,
+        samples: &[(usize, Sample<'_>)],
+    ) -> Result<Vec<(usize, Vec<Final>)>> {
+        self.batch.tick(s, samples).await
+    }
+
+    /// Stream `b`'s input has ended: the labels its delay filter still holds. Its pushes are
+    /// refused until a reset; the others run on.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn finish(&mut self, s: &Session, b: usize) -> Result<Vec<Final>> {
+        pollster::block_on(self.batch.finish(s, b))
     }
 }
 

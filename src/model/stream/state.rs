@@ -1,15 +1,19 @@
-//! A stream's state on the GPU: each convolution's ring of its source, an ED-TCN's steps
-//! and levels, the LSTMs' h and c, and the weights in the layout a step reads.
+//! A batch of streams' state on the GPU: each convolution's ring of its source, an ED-TCN's
+//! steps and levels, the LSTMs' h and c, each with a block per stream, and the weights in the
+//! layout a step reads. A step takes a place per stream ([`Place`]; none for a stream that does
+//! not take it at this tick) and records one dispatch for all of them.
+
+use std::cell::Cell;
 
 use crate::error::Result;
 use crate::gpu::{Context, Recorder, Tensor};
 use crate::kernels::lstm::{self, LstmWeights};
-use crate::kernels::stream::{self, RingWindow, StepWeight};
+use crate::kernels::stream::{self, Place, StepTable, StepWeight};
 use crate::model::temporal::{ConvW, Tcn};
 use crate::model::Session;
 
-/// One convolution's ring of its source stream, `[slots, stride]`: rows of `stream::padded(cin)`,
-/// the padding zeros, never written.
+/// One convolution's ring of its source stream, `[streams, slots, stride]`: rows of
+/// `stream::padded(cin)`, the padding zeros, never written.
 pub(super) struct Ring {
     pub(super) buf: Tensor,
     pub(super) slots: usize,
@@ -17,10 +21,25 @@ pub(super) struct Ring {
 }
 
 impl Ring {
-    /// Where the source value of index `i` starts.
+    /// Where the source value of index `i` starts in a stream's block.
     pub(super) fn row(&self, i: usize) -> usize {
         (i % self.slots) * self.stride
     }
+
+    /// Where the source value of index `i` of stream `b` starts.
+    pub(super) fn at(&self, b: usize, i: usize) -> usize {
+        b * self.slots * self.stride + self.row(i)
+    }
+}
+
+/// The places of the streams whose index (`Some(n)`) says they take a step, none if no stream
+/// does.
+fn places(
+    ns: &[Option<usize>],
+    place: impl Fn(usize) -> Option<Place>,
+) -> Option<Vec<Option<Place>>> {
+    let p: Vec<Option<Place>> = ns.iter().map(|n| n.and_then(&place)).collect();
+    p.iter().any(Option::is_some).then_some(p)
 }
 
 /// One ED-TCN's convolution weights in the layout a step reads (a copy: the session keeps
@@ -69,43 +88,81 @@ impl StepWeights {
 }
 
 /// One LSTM's streaming state: its input at this step, h and c twice (a step reads one copy and
-/// writes the other), its gates and output.
+/// writes the other), its gates and output, a row of each per stream.
 pub(super) struct LstmState {
-    /// `[1, 1, I]`
+    /// `[1, streams, I]`, the LSTM's time-major layout; `[streams, I]` as [`LstmState::rows`].
     pub(super) x: Tensor,
     pub(super) h: [Tensor; 2],
     pub(super) c: [Tensor; 2],
     pub(super) gates: Tensor,
-    /// `[1, 1, H]`
+    /// `[1, streams, H]`
     pub(super) y: Tensor,
+    /// Batched steps taken: the next reads copy `steps % 2`.
+    steps: Cell<usize>,
 }
 
 impl LstmState {
-    pub(super) fn new(ctx: &Context, name: &str, input: usize, hidden: usize) -> Result<LstmState> {
+    pub(super) fn new(
+        ctx: &Context,
+        name: &str,
+        streams: usize,
+        input: usize,
+        hidden: usize,
+    ) -> Result<LstmState> {
         let z = |s: &str, shape: &[usize]| ctx.zeros(&format!("{name}.{s}"), shape);
         Ok(LstmState {
-            x: z("x", &[1, 1, input])?,
-            h: [z("h0", &[1, hidden])?, z("h1", &[1, hidden])?],
-            c: [z("c0", &[1, hidden])?, z("c1", &[1, hidden])?],
-            gates: z("gates", &[1, 1, 4 * hidden])?,
-            y: z("y", &[1, 1, hidden])?,
+            x: z("x", &[1, streams, input])?,
+            h: [z("h0", &[streams, hidden])?, z("h1", &[streams, hidden])?],
+            c: [z("c0", &[streams, hidden])?, z("c1", &[streams, hidden])?],
+            gates: z("gates", &[1, streams, 4 * hidden])?,
+            y: z("y", &[1, streams, hidden])?,
+            steps: Cell::new(0),
         })
     }
 
-    /// Step `n` from the state step n - 1 left (zeros at step 0).
-    pub(super) fn step(&self, rec: &mut Recorder, w: &LstmWeights, n: usize) -> Result<()> {
+    /// `t` (`x` or `y`) as `[streams, width]`, a row per stream, for the steps that read or
+    /// write a stream's row.
+    pub(super) fn rows(t: &Tensor) -> Result<Tensor> {
+        let (b, w) = (t.shape()[1], t.shape()[2]);
+        t.reshaped(&[b, w])
+    }
+
+    /// Stream `b` starts again: its h and c are zeros (both copies, whichever the next step
+    /// reads).
+    pub(super) fn zero(&self, ctx: &Context, b: usize) -> Result<()> {
+        let n = self.h[0].shape()[1];
+        let zeros = vec![0.0; n];
+        for t in self.h.iter().chain(&self.c) {
+            ctx.write_at(t, b * n, &zeros)?;
+        }
+        Ok(())
+    }
+
+    /// One step of the streams that take step `site` of the table, from the state their last
+    /// step left (zeros after [`LstmState::zero`]); the others' h and c are carried over.
+    pub(super) fn step(
+        &self,
+        rec: &mut Recorder,
+        table: &StepTable,
+        site: u32,
+        w: &LstmWeights,
+    ) -> Result<()> {
+        let n = self.steps.get();
         let (read, write) = (n % 2, (n + 1) % 2);
-        let init = (n > 0).then(|| (&self.h[read], &self.c[read]));
         lstm::lstm(
             rec,
             w,
             &self.x,
-            init,
+            Some((&self.h[read], &self.c[read])),
             &self.gates,
             &self.y,
             &self.h[write],
             &self.c[write],
-        )
+        )?;
+        stream::keep_rows(rec, table, site, &self.h[read], &self.h[write])?;
+        stream::keep_rows(rec, table, site, &self.c[read], &self.c[write])?;
+        self.steps.set(n + 1);
+        Ok(())
     }
 }
 
@@ -113,11 +170,11 @@ impl LstmState {
 /// encoder level, the bottleneck LSTM's state if it has one, the branch's output.
 pub(super) struct TcnState {
     pub(super) enc_rings: Vec<Ring>,
-    /// `[2, width]`: the outputs at even and odd level steps.
+    /// `[streams, 2, width]`: the outputs at even and odd level steps.
     pub(super) enc_pairs: Vec<Tensor>,
     pub(super) mid: Option<LstmState>,
     pub(super) dec_rings: Vec<Ring>,
-    /// `[group, hidden]`: the branch's output, a row per sample a push makes final.
+    /// `[streams, group * hidden]`: the branch's output, a row per sample a tick makes final.
     pub(super) out: Tensor,
 }
 
@@ -125,9 +182,9 @@ pub(super) struct TcnState {
 pub(super) struct BesideLstm {
     pub(super) state: LstmState,
     /// `[group, hidden]`: a delayed model's outputs of the group so far, by `t % group` (none
-    /// at zero delay, where the average reads the step's output).
+    /// at zero delay, where the average reads the step's output; a delayed model streams alone).
     pub(super) rows: Option<Tensor>,
-    /// `[group, hidden]`: the average of the ED-TCN's output and the LSTM's.
+    /// `[streams * group, hidden]`: the average of the ED-TCN's output and the LSTM's.
     pub(super) k: Tensor,
 }
 
@@ -137,10 +194,16 @@ pub(super) struct ArmState {
     pub(super) lstm: Option<BesideLstm>,
 }
 
-pub(super) fn ring(ctx: &Context, name: &str, slots: usize, c: usize) -> Result<Ring> {
+pub(super) fn ring(
+    ctx: &Context,
+    name: &str,
+    streams: usize,
+    slots: usize,
+    c: usize,
+) -> Result<Ring> {
     let stride = stream::padded(c);
     Ok(Ring {
-        buf: ctx.zeros(name, &[slots, stride])?,
+        buf: ctx.zeros(name, &[streams, slots, stride])?,
         slots,
         stride,
     })
@@ -153,7 +216,7 @@ impl TcnState {
         net: &Tcn,
         cin: usize,
         k: usize,
-        group: usize,
+        (streams, group): (usize, usize),
     ) -> Result<TcnState> {
         let (mut enc_rings, mut enc_pairs, mut dec_rings) = (Vec::new(), Vec::new(), Vec::new());
         let mut c = cin;
@@ -161,20 +224,28 @@ impl TcnState {
             enc_rings.push(ring(
                 ctx,
                 &format!("{name}.enc{i}.ring"),
+                streams,
                 stream::ring_slots(k, 1),
                 c,
             )?);
             c = conv.bias.len();
-            enc_pairs.push(ctx.zeros(&format!("{name}.enc{i}.pair"), &[2, c])?);
+            enc_pairs.push(ctx.zeros(&format!("{name}.enc{i}.pair"), &[streams, 2 * c])?);
         }
         let mid = match &net.mid {
-            Some(w) => Some(LstmState::new(ctx, &format!("{name}.mid"), c, w.hidden)?),
+            Some(w) => Some(LstmState::new(
+                ctx,
+                &format!("{name}.mid"),
+                streams,
+                c,
+                w.hidden,
+            )?),
             None => None,
         };
         for (i, conv) in net.dec.iter().enumerate() {
             dec_rings.push(ring(
                 ctx,
                 &format!("{name}.dec{i}.ring"),
+                streams,
                 stream::ring_slots(k, 2),
                 c,
             )?);
@@ -185,110 +256,160 @@ impl TcnState {
             enc_pairs,
             mid,
             dec_rings,
-            out: ctx.zeros(&format!("{name}.out"), &[group, c])?,
+            out: ctx.zeros(&format!("{name}.out"), &[streams, group * c])?,
         })
     }
 
-    /// The encoder steps of sample `t` (its input already in the first ring's slot). Level l's
-    /// step n reads pooled step n of level l - 1, so it runs as soon as that is made: a
-    /// zero-delay model pools (2i - 1, 2i) at the even step, so level l runs when 2^l divides
-    /// t; a delayed one pools (2i, 2i + 1) at the odd step, so level l runs when 2^l divides
-    /// t + 1. The deepest level's pooled step goes through the bottleneck LSTM, if any, into
-    /// the decoder's first ring.
+    /// Steps a tick of this ED-TCN may take at most (each level's convolution and pooling,
+    /// the bottleneck LSTM's, the decoder's for `group` samples, or the end of a group's).
+    pub(super) fn steps_per_tick(net: &Tcn, group: usize) -> usize {
+        let levels = net.enc.len();
+        (2 + group) * levels + 2
+    }
+
+    /// Stream `b` starts again (its rings need nothing: a step reads only what was written
+    /// since).
+    pub(super) fn zero(&self, ctx: &Context, b: usize) -> Result<()> {
+        match &self.mid {
+            Some(m) => m.zero(ctx, b),
+            None => Ok(()),
+        }
+    }
+
+    /// The encoder steps of each stream's sample `ts[b]` (none for a stream not pushed; its
+    /// input already in the first ring's slot). Level l's step n reads pooled step n of level
+    /// l - 1, so it runs as soon as that is made: a zero-delay model pools (2i - 1, 2i) at the
+    /// even step, so level l runs when 2^l divides t; a delayed one pools (2i, 2i + 1) at the
+    /// odd step, so level l runs when 2^l divides t + 1. The deepest level's pooled step goes
+    /// through the bottleneck LSTM, if any, into the decoder's first ring. A step is recorded
+    /// once for the streams that take it, and not at all where none does.
     pub(super) fn encode(
         &self,
         rec: &mut Recorder,
-        net: &Tcn,
-        w: &TcnSteps,
-        t: usize,
+        table: &mut StepTable,
+        (net, w): (&Tcn, &TcnSteps),
+        ts: &[Option<usize>],
         delayed: bool,
     ) -> Result<()> {
         for (l, (conv, w_step)) in net.enc.iter().zip(&w.enc).enumerate() {
-            let phase = if delayed { t + 1 } else { t };
-            if phase % (1 << l) != 0 {
-                break;
-            }
-            let n = t >> l;
             let c = conv.bias.len();
-            self.enc_step(rec, conv, w_step, l, n)?;
-            match (delayed, n % 2) {
-                // Pooled step i = max(y[2i - 1], y[2i]) (y[0] alone at i = 0).
-                (false, 0) => self.pooled(rec, net, l, if n == 0 { 0 } else { c }, 0, n / 2)?,
-                // Pooled step i = max(y[2i], y[2i + 1]).
-                (true, 1) => self.pooled(rec, net, l, 0, c, n / 2)?,
-                _ => {}
+            let phase = |t: usize| if delayed { t + 1 } else { t };
+            let ns: Vec<Option<usize>> = (ts.iter())
+                .map(|t| t.filter(|&t| phase(t) % (1 << l) == 0).map(|t| t >> l))
+                .collect();
+            let Some(steps) = places(&ns, |n| Some(Place::conv(n, (n % 2) * c))) else {
+                break;
+            };
+            self.enc_step(rec, table, (conv, w_step), l, &steps)?;
+            let pooled = places(&ns, |n| {
+                match (delayed, n % 2) {
+                    // Pooled step i = max(y[2i - 1], y[2i]) (y[0] alone at i = 0).
+                    (false, 0) => Some((if n == 0 { 0 } else { c }, 0, n / 2)),
+                    // Pooled step i = max(y[2i], y[2i + 1]).
+                    (true, 1) => Some((0, c, n / 2)),
+                    _ => None,
+                }
+                .map(|(a, b, i)| Place::pool(a, b, i))
+            });
+            if let Some(p) = pooled {
+                self.pooled(rec, table, net, l, &p)?;
             }
         }
         Ok(())
     }
 
-    /// Step `n` of encoder level `l`, into its pair's row `n % 2`.
+    /// Step of encoder level `l` at each stream's place, into its pair's row `n % 2`.
     pub(super) fn enc_step(
         &self,
         rec: &mut Recorder,
-        conv: &ConvW,
-        w: &StepWeight,
+        table: &mut StepTable,
+        (conv, w): (&ConvW, &StepWeight),
         l: usize,
-        n: usize,
+        steps: &[Option<Place>],
     ) -> Result<()> {
-        let window = RingWindow { newest: n, up: 1 };
         let (ring, pair) = (&self.enc_rings[l].buf, &self.enc_pairs[l]);
-        let at = (n % 2) * conv.bias.len();
-        stream::conv_step(rec, ring, window, w, &conv.bias, true, pair, at)
+        stream::conv_step(rec, table, ring, 1, w, &conv.bias, true, pair, steps)
     }
 
-    /// Pooled step `i` of encoder level `l`, the max of its pair's rows at offsets `a` and `b`,
-    /// into the next level's ring, or at the deepest level through the bottleneck LSTM (if
-    /// any) into the decoder's first ring.
+    /// Pooled steps of encoder level `l`, for each stream the max of its pair's rows at
+    /// offsets `a` and `b` (its place's `newest` and `b`), into the next level's ring at pooled
+    /// index `out` (the place's, an index, not an offset), or at the deepest level through the
+    /// bottleneck LSTM (if any) into the decoder's first ring.
     pub(super) fn pooled(
         &self,
         rec: &mut Recorder,
+        table: &mut StepTable,
         net: &Tcn,
         l: usize,
-        a: usize,
-        b: usize,
-        i: usize,
+        at: &[Option<Place>],
     ) -> Result<()> {
         let (pair, c) = (&self.enc_pairs[l], net.enc[l].bias.len());
         let target = match self.enc_rings.get(l + 1) {
             Some(r) => r,
             None => &self.dec_rings[0],
         };
+        let into = |p: &Place| Place::pool(p.newest, p.b, target.row(p.out));
         match (&self.mid, &net.mid, l + 1 == net.enc.len()) {
             (Some(state), Some(lstm_w), true) => {
-                stream::pool_step(rec, pair, a, b, c, &state.x, 0)?;
-                state.step(rec, lstm_w, i)?;
-                rec.copy_into(&state.y, &target.buf, target.row(i))
+                let x: Vec<_> = at
+                    .iter()
+                    .map(|p| p.map(|p| Place::pool(p.newest, p.b, 0)))
+                    .collect();
+                let x_rows = LstmState::rows(&state.x)?;
+                stream::pool_step(rec, table, pair, c, &x_rows, &x)?;
+                let site = table.last_step();
+                state.step(rec, table, site, lstm_w)?;
+                // The new h of each stream that stepped, into its place in the ring.
+                let y: Vec<_> = at
+                    .iter()
+                    .map(|p| p.map(|p| Place::pool(0, 0, target.row(p.out))))
+                    .collect();
+                let y_rows = LstmState::rows(&state.y)?;
+                stream::pool_step(rec, table, &y_rows, lstm_w.hidden, &target.buf, &y)
             }
-            _ => stream::pool_step(rec, pair, a, b, c, &target.buf, target.row(i)),
+            _ => {
+                let p: Vec<_> = at.iter().map(|p| p.as_ref().map(into)).collect();
+                stream::pool_step(rec, table, pair, c, &target.buf, &p)
+            }
         }
     }
 
-    /// The decoder steps sample `t`'s output needs, once its bottleneck step is in the
-    /// decoder's first ring: level m runs when 2^(levels - 1 - m) divides t; the last writes
-    /// row `row` of the branch's output.
+    /// The decoder steps each stream's sample needs (`at[b]`: the sample and its row in the
+    /// tick's output), once its bottleneck step is in the decoder's first ring: level m runs
+    /// when 2^(levels - 1 - m) divides t; the last writes the sample's row of the branch's
+    /// output.
     pub(super) fn decode(
         &self,
         rec: &mut Recorder,
-        net: &Tcn,
-        w: &TcnSteps,
-        t: usize,
-        row: usize,
+        table: &mut StepTable,
+        (net, w): (&Tcn, &TcnSteps),
+        at: &[Option<(usize, usize)>],
     ) -> Result<()> {
         let levels = net.enc.len();
         for (m, (conv, w_step)) in net.dec.iter().zip(&w.dec).enumerate() {
             let shift = levels - 1 - m;
-            if !t.is_multiple_of(1 << shift) {
+            let c = conv.bias.len();
+            let steps: Vec<Option<Place>> = (at.iter())
+                .map(|a| {
+                    a.filter(|&(t, _)| t.is_multiple_of(1 << shift))
+                        .map(|(t, row)| {
+                            let j = t >> shift;
+                            match self.dec_rings.get(m + 1) {
+                                Some(next) => Place::conv(j, next.row(j)),
+                                None => Place::conv(j, row * c),
+                            }
+                        })
+                })
+                .collect();
+            if steps.iter().all(Option::is_none) {
                 continue;
             }
-            let j = t >> shift;
-            let window = RingWindow { newest: j, up: 2 };
             let ring = &self.dec_rings[m].buf;
-            let (out, at) = match self.dec_rings.get(m + 1) {
-                Some(next) => (&next.buf, next.row(j)),
-                None => (&self.out, row * conv.bias.len()),
+            let out = match self.dec_rings.get(m + 1) {
+                Some(next) => &next.buf,
+                None => &self.out,
             };
-            stream::conv_step(rec, ring, window, w_step, &conv.bias, true, out, at)?;
+            stream::conv_step(rec, table, ring, 2, w_step, &conv.bias, true, out, &steps)?;
         }
         Ok(())
     }
@@ -296,12 +417,13 @@ impl TcnState {
     /// The steps a delayed model still owes when its input ends after `t` samples, part way
     /// through a group: at each level, the step whose input the last pooled step of the level
     /// before made, and the level's last pooled step, over one output where its length is odd
-    /// (the offline model's ceil-mode pooling, `Tcn::encode`).
+    /// (the offline model's ceil-mode pooling, `Tcn::encode`). A delayed model streams alone:
+    /// stream 0 of a batch of one.
     pub(super) fn encode_rest(
         &self,
         rec: &mut Recorder,
-        net: &Tcn,
-        w: &TcnSteps,
+        table: &mut StepTable,
+        (net, w): (&Tcn, &TcnSteps),
         t: usize,
     ) -> Result<()> {
         for (l, (conv, w_step)) in net.enc.iter().zip(&w.enc).enumerate() {
@@ -309,21 +431,22 @@ impl TcnState {
             let (ran, len) = (t >> l, t.div_ceil(1 << l));
             let c = conv.bias.len();
             if ran < len {
-                self.enc_step(rec, conv, w_step, l, ran)?;
+                let p = [Some(Place::conv(ran, (ran % 2) * c))];
+                self.enc_step(rec, table, (conv, w_step), l, &p)?;
             }
             // Pooled steps the pushes made (at odd steps), and the ones the next level reads.
             if ran / 2 < len.div_ceil(2) {
                 let i = len.div_ceil(2) - 1;
                 let b = if 2 * i + 1 < len { c } else { 0 };
-                self.pooled(rec, net, l, 0, b, i)?;
+                self.pooled(rec, table, net, l, &[Some(Place::pool(0, b, i))])?;
             }
         }
         Ok(())
     }
 
-    /// Write sample `t`'s input into the first ring.
-    pub(super) fn input(&self, ctx: &Context, t: usize, x: &[f32]) -> Result<()> {
+    /// Write stream `b`'s sample `t`'s input into the first ring.
+    pub(super) fn input(&self, ctx: &Context, b: usize, t: usize, x: &[f32]) -> Result<()> {
         let r = &self.enc_rings[0];
-        ctx.write_at(&r.buf, r.row(t), x)
+        ctx.write_at(&r.buf, r.at(b, t), x)
     }
 }

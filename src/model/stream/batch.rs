@@ -1,0 +1,526 @@
+//! A batch of streams over one session: the state of each on the GPU, a block per stream, and
+//! the tick that advances any of them by one sample with one dispatch per step for all (one
+//! submit, one read-back). A [`super::Stream`] is a batch of one; [`super::Streams`] holds
+//! several.
+
+use super::state::{ArmState, BesideLstm, LstmState, TcnState};
+use super::{Final, Sample};
+use crate::config::InputMode;
+use crate::error::{Error, Result};
+use crate::gpu::{BufferPool, Recorder};
+use crate::kernels::stream::{Place, StepTable};
+use crate::kernels::{elementwise, head, layout, matmul};
+use crate::model::delay::{DelayFilter, Delayed};
+use crate::model::Session;
+
+/// One stream of a batch: its count of samples and its delay filter.
+struct Slot {
+    t: usize,
+    /// Set by a finish: the input has ended, and pushes are refused until a reset.
+    finished: bool,
+    delayed: Option<Delayed>,
+}
+
+pub(super) struct Batch {
+    /// Which session's weights this state belongs to.
+    session: u64,
+    /// Samples whose labels a tick makes final together per stream: 1 at zero delay, else
+    /// 2^levels (the bottleneck's period; such a model streams alone).
+    pub(super) group: usize,
+    video: Option<TcnState>,
+    arms: Vec<ArmState>,
+    pool: BufferPool,
+    table: StepTable,
+    slots: Vec<Slot>,
+}
+
+/// The finals of one tick: for each stream pushed (in push order), the samples whose labels
+/// became final.
+pub(super) type Ticked = Vec<(usize, Vec<Final>)>;
+
+impl Batch {
+    /// A batch of `streams` new streams over `s`'s weights, labelling through `delay`.
+    pub(super) fn new(s: &Session, streams: usize, delay: Option<DelayFilter>) -> Result<Batch> {
+        let cfg = &s.meta.model;
+        if !cfg.causal {
+            return Err(Error::usage(format!(
+                "{}: streaming needs a causal model, this is an offline model (its 'same' \
+                 convolutions see into the future); train one with `python -m tools train \
+                 --causal --zero-delay`",
+                s.weights_path
+            )));
+        }
+        let group = if cfg.zero_delay {
+            1
+        } else {
+            1 << cfg.encoder.len()
+        };
+        if streams == 0 || (streams > 1 && group > 1) {
+            return Err(Error::usage(match streams {
+                0 => "a batch of streams needs at least one stream".to_string(),
+                _ => format!(
+                    "{}: batched streams need a zero-delay model; this causal model makes \
+                     labels final in groups of {group}, so its streams run one at a time \
+                     (Session::stream)",
+                    s.weights_path
+                ),
+            }));
+        }
+        if s.step_weights.get().is_none() {
+            // Two threads may both build them: one set is kept, the other dropped.
+            let _ = s.step_weights.set(super::StepWeights::new(s)?);
+        }
+        let ctx = &s.ctx;
+        let at = (streams, group);
+        let mut steps = 0;
+        let video = match &s.only().video_tcn {
+            Some(net) => {
+                steps += TcnState::steps_per_tick(net, group);
+                let n = cfg.feature_dim;
+                Some(TcnState::new(ctx, "stream.video", net, n, cfg.kernel, at)?)
+            }
+            None => None,
+        };
+        let mut arms = Vec::new();
+        for (name, arm) in &s.only().arms {
+            let n = |s: &str| format!("stream.{name}.{s}");
+            steps += TcnState::steps_per_tick(&arm.tcn, group) + 1;
+            let lstm = match &arm.lstm {
+                Some(w) => Some(BesideLstm {
+                    state: LstmState::new(ctx, &n("lstm"), streams, arm.input, w.hidden)?,
+                    rows: match group {
+                        1 => None,
+                        _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
+                    },
+                    k: ctx.zeros(&n("k"), &[streams * group, cfg.hidden])?,
+                }),
+                None => None,
+            };
+            arms.push(ArmState {
+                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel, at)?,
+                lstm,
+            });
+        }
+        let slots = (0..streams)
+            .map(|_| Slot {
+                t: 0,
+                finished: false,
+                delayed: delay
+                    .filter(|f| !f.is_identity())
+                    .map(|f| Delayed::new(f, cfg.num_classes)),
+            })
+            .collect();
+        let mut batch = Batch {
+            session: s.id,
+            group,
+            video,
+            arms,
+            pool: BufferPool::default(),
+            table: StepTable::new(ctx, "stream.table", streams, steps)?,
+            slots,
+        };
+        batch.warm_up(s)?;
+        Ok(batch)
+    }
+
+    pub(super) fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub(super) fn samples(&self, b: usize) -> Result<usize> {
+        Ok(self.slot(b)?.t)
+    }
+
+    pub(super) fn is_finished(&self, b: usize) -> Result<bool> {
+        Ok(self.slot(b)?.finished)
+    }
+
+    /// The delay filter the streams label with (none for a filter that changes nothing).
+    pub(super) fn delay_filter(&self) -> Option<&DelayFilter> {
+        self.slots[0].delayed.as_ref().map(|d| d.filter())
+    }
+
+    /// Label every stream through `f` from now on.
+    pub(super) fn set_delay(&mut self, f: Option<DelayFilter>, classes: usize) {
+        for slot in &mut self.slots {
+            slot.delayed = f
+                .filter(|f| !f.is_identity())
+                .map(|f| Delayed::new(f, classes));
+        }
+    }
+
+    fn slot(&self, b: usize) -> Result<&Slot> {
+        self.slots.get(b).ok_or_else(|| {
+            Error::usage(format!(
+                "stream {b}: the batch has {} streams",
+                self.slots.len()
+            ))
+        })
+    }
+
+    /// Stream `b` starts again at sample 0, as if it were new (the rings' old contents are
+    /// never read: a step reads only what was written since; its LSTMs' state is zeroed at its
+    /// next push).
+    pub(super) fn reset(&mut self, b: usize) -> Result<()> {
+        self.slot(b)?;
+        let slot = &mut self.slots[b];
+        slot.t = 0;
+        slot.finished = false;
+        if let Some(d) = &mut slot.delayed {
+            d.reset();
+        }
+        Ok(())
+    }
+
+    /// Ticks of zeros on every stream up to t = 2^(levels + 1) + group - 1 (and, in a batch,
+    /// one with stream 0 left out), then a reset: every pipeline is compiled and every bind
+    /// group made before the first real sample, whose latency then is a sample's, not a
+    /// compiler's. By then each level has run at every phase it has, each LSTM (even one at
+    /// the bottleneck, which steps every 2^levels samples, at a group's last sample for a
+    /// delayed model) has taken its first step and read each copy of its state, and a step
+    /// that some stream leaves has kept that stream's rows.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn warm_up(&mut self, s: &Session) -> Result<()> {
+        let cfg = &s.meta.model;
+        let ticks = (2 << cfg.encoder.len()) + self.group;
+        let n = match cfg.input_mode {
+            InputMode::Features => cfg.feature_dim,
+            InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
+        };
+        let (video, arm) = (vec![0.0; n], vec![0.0; cfg.arm_dim]);
+        let zero = Sample {
+            video: Some(&video),
+            left: Some(&arm),
+            right: Some(&arm),
+        };
+        let all: Vec<(usize, Sample)> = (0..self.len()).map(|b| (b, zero)).collect();
+        for _ in 0..ticks {
+            pollster::block_on(self.tick(s, &all))?;
+        }
+        if self.len() > 1 {
+            pollster::block_on(self.tick(s, &all[1..]))?;
+        }
+        for b in 0..self.len() {
+            self.reset(b)?;
+        }
+        Ok(())
+    }
+
+    /// In a browser the pipelines compile on the first pushes instead.
+    #[cfg(target_arch = "wasm32")]
+    fn warm_up(&mut self, _: &Session) -> Result<()> {
+        Ok(())
+    }
+
+    pub(super) fn check_session(&self, s: &Session) -> Result<()> {
+        if self.session != s.id {
+            return Err(Error::usage("this stream belongs to another session"));
+        }
+        Ok(())
+    }
+
+    /// Where a message about stream `b` starts: its sample, and which stream in a batch.
+    fn at(&self, b: usize) -> String {
+        let t = self.slots[b].t;
+        match self.len() {
+            1 => format!("sample {t}"),
+            _ => format!("stream {b}, sample {t}"),
+        }
+    }
+
+    fn check(&self, s: &Session, b: usize, x: &Sample) -> Result<()> {
+        let cfg = &s.meta.model;
+        if self.slot(b)?.finished {
+            return Err(Error::usage(format!(
+                "{}: the stream has finished (its input ended); reset it to start again",
+                self.at(b)
+            )));
+        }
+        let want = |what: &str, v: Option<&[f32]>, n: usize| -> Result<()> {
+            let problem = match v {
+                None => format!("variant {} needs {what}", cfg.variant.name()),
+                Some(v) if v.len() != n => format!("{what} has {} values, expected {n}", v.len()),
+                Some(v) if v.iter().any(|x| !x.is_finite()) => {
+                    format!("{what} contains NaN or infinity")
+                }
+                Some(_) => return Ok(()),
+            };
+            Err(Error::usage(format!("{}: {problem}", self.at(b))))
+        };
+        if cfg.variant.uses_video() {
+            let n = match cfg.input_mode {
+                InputMode::Features => cfg.feature_dim,
+                InputMode::Frames => 3 * cfg.image_size * cfg.image_size,
+            };
+            want("video", x.video, n)?;
+        }
+        if cfg.variant.uses_kinematics() {
+            want("left-arm kinematics", x.left, cfg.arm_dim)?;
+            want("right-arm kinematics", x.right, cfg.arm_dim)?;
+        }
+        Ok(())
+    }
+
+    /// Push each stream's next sample (each stream at most once): one submit (plus one per
+    /// ResNet-18 frame in frames mode) and one read-back of the labels that became final, for
+    /// every stream pushed. Every sample is checked before anything is recorded, so a bad one
+    /// advances no stream.
+    pub(super) async fn tick(
+        &mut self,
+        s: &Session,
+        pushes: &[(usize, Sample<'_>)],
+    ) -> Result<Ticked> {
+        self.check_session(s)?;
+        let mut ts: Vec<Option<usize>> = vec![None; self.len()];
+        for (b, x) in pushes {
+            self.check(s, *b, x)?;
+            if ts[*b].replace(self.slots[*b].t).is_some() {
+                return Err(Error::usage(format!(
+                    "stream {b} is pushed twice in one tick"
+                )));
+            }
+        }
+        let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
+        let steps = s.step_weights.get().expect("made by Batch::new");
+        // A stream that starts again starts its LSTMs from zeros.
+        for (b, _) in pushes.iter().filter(|(b, _)| self.slots[*b].t == 0) {
+            self.zero(ctx, *b)?;
+        }
+        let mut rec = Recorder::new(ctx);
+        self.table.clear();
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
+        {
+            for (b, x) in pushes {
+                let (v, t) = (x.video.expect("checked"), self.slots[*b].t);
+                match (&s.only().resnet, cfg.input_mode) {
+                    (Some(resnet), InputMode::Frames) => {
+                        let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
+                        let r = &state.enc_rings[0];
+                        rec.copy_into(&u, &r.buf, r.at(*b, t))?;
+                    }
+                    _ => state.input(ctx, *b, t, v)?,
+                }
+            }
+            state.encode(&mut rec, &mut self.table, (net, w), &ts, g > 1)?;
+        }
+        for (((name, arm), state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
+            for (b, x) in pushes {
+                let input = match (*name, x.left, x.right) {
+                    ("k", Some(l), Some(r)) => [l, r].concat(),
+                    ("k_left", Some(l), _) => l.to_vec(),
+                    (_, _, Some(r)) => r.to_vec(),
+                    _ => return Err(Error::usage(format!("no kinematics for branch {name}"))),
+                };
+                let t = self.slots[*b].t;
+                state.tcn.input(ctx, *b, t, &input)?;
+                if let Some(beside) = &state.lstm {
+                    ctx.write_at(&beside.state.x, b * arm.input, &input)?;
+                }
+            }
+            state
+                .tcn
+                .encode(&mut rec, &mut self.table, (&arm.tcn, w), &ts, g > 1)?;
+            if let (Some(beside), Some(lstm_w)) = (&state.lstm, &arm.lstm) {
+                let taken: Vec<_> = ts.iter().map(|t| t.map(|_| Place::default())).collect();
+                let site = self.table.step("lstm", &taken)?;
+                beside.state.step(&mut rec, &self.table, site, lstm_w)?;
+                if let Some(rows) = &beside.rows {
+                    let t = ts[0].expect("a delayed model streams alone");
+                    rec.copy_into(&beside.state.y, rows, (t % g) * lstm_w.hidden)?;
+                }
+            }
+        }
+        // The steps are recorded: the state on the GPU is a sample on whether or not the
+        // read-back below succeeds, so the counts are too.
+        for (b, _) in pushes {
+            self.slots[*b].t += 1;
+        }
+        // The samples this tick makes final per stream: t itself, or at the end of a group
+        // all of it.
+        let spans: Vec<Option<(usize, usize)>> = (ts.iter())
+            .map(|t| t.and_then(|t| (g == 1 || (t + 1) % g == 0).then(|| (t + 1 - g, t + 1))))
+            .collect();
+        let mut finals = match spans.iter().any(Option::is_some) {
+            true => self.finals(s, rec, &spans).await?,
+            false => {
+                self.table.upload(ctx)?;
+                rec.submit()?;
+                vec![Vec::new(); self.len()]
+            }
+        };
+        let mut out = Vec::with_capacity(pushes.len());
+        for (b, _) in pushes {
+            let got = std::mem::take(&mut finals[*b]);
+            out.push((*b, self.filtered(*b, got)?));
+        }
+        Ok(out)
+    }
+
+    fn zero(&self, ctx: &crate::gpu::Context, b: usize) -> Result<()> {
+        if let Some(v) = &self.video {
+            v.zero(ctx, b)?;
+        }
+        for arm in &self.arms {
+            arm.tcn.zero(ctx, b)?;
+            if let Some(beside) = &arm.lstm {
+                beside.state.zero(ctx, b)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Stream `b`'s finals through its delay filter, if it has one: those it has decided.
+    fn filtered(&mut self, b: usize, finals: Vec<Final>) -> Result<Vec<Final>> {
+        match &mut self.slots[b].delayed {
+            Some(d) => finals
+                .into_iter()
+                .filter_map(|f| d.push(f).transpose())
+                .collect(),
+            None => Ok(finals),
+        }
+    }
+
+    /// Stream `b`'s input has ended: the labels it still owes (a delayed model's last,
+    /// partial group, and what its delay filter holds).
+    pub(super) async fn finish(&mut self, s: &Session, b: usize) -> Result<Vec<Final>> {
+        self.check_session(s)?;
+        let (t, g, finished) = (self.slot(b)?.t, self.group, self.slots[b].finished);
+        self.slots[b].finished = true;
+        let mut out = match !finished && t % g != 0 {
+            true => self.finish_group(s, t).await?,
+            false => Vec::new(),
+        };
+        out = self.filtered(b, out)?;
+        if let Some(d) = &mut self.slots[b].delayed {
+            out.extend(d.finish());
+        }
+        Ok(out)
+    }
+
+    /// The last, partial group of a delayed model (which streams alone).
+    async fn finish_group(&mut self, s: &Session, t: usize) -> Result<Vec<Final>> {
+        let g = self.group;
+        let steps = s.step_weights.get().expect("made by Batch::new");
+        let mut rec = Recorder::new(&s.ctx);
+        self.table.clear();
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
+        {
+            state.encode_rest(&mut rec, &mut self.table, (net, w), t)?;
+        }
+        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
+            state
+                .tcn
+                .encode_rest(&mut rec, &mut self.table, (&arm.1.tcn, w), t)?;
+        }
+        let mut finals = self.finals(s, rec, &[Some((t - t % g, t))]).await?;
+        Ok(finals.remove(0))
+    }
+
+    /// Record the decoder steps of each stream's samples `first..end` (one group at most), the
+    /// fusion and the head over every stream's rows, read them back and return each stream's
+    /// samples. Rows of a stream with no span, or of a group cut short by the end of the input,
+    /// are computed and read back (each row on its own, so they touch no other) but not
+    /// returned.
+    async fn finals(
+        &mut self,
+        s: &Session,
+        mut rec: Recorder<'_>,
+        spans: &[Option<(usize, usize)>],
+    ) -> Result<Vec<Vec<Final>>> {
+        let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
+        let steps = s.step_weights.get().expect("made by Batch::new");
+        let (h, rows) = (cfg.hidden, self.len() * g);
+        let at = |d: usize| -> Vec<Option<(usize, usize)>> {
+            (spans.iter())
+                .map(|sp| sp.and_then(|(first, end)| (first + d < end).then_some((first + d, d))))
+                .collect()
+        };
+        let mut nodes = Vec::new();
+        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
+        {
+            for d in 0..g {
+                state.decode(&mut rec, &mut self.table, (net, w), &at(d))?;
+            }
+            nodes.push(state.out.reshaped(&[rows, h])?);
+        }
+        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
+            for d in 0..g {
+                state
+                    .tcn
+                    .decode(&mut rec, &mut self.table, (&arm.1.tcn, w), &at(d))?;
+            }
+            let out = state.tcn.out.reshaped(&[rows, h])?;
+            match &state.lstm {
+                Some(beside) => {
+                    let y = match &beside.rows {
+                        Some(rows) => rows.clone(),
+                        None => LstmState::rows(&beside.state.y)?,
+                    };
+                    elementwise::average(&mut rec, &out, &y, &beside.k)?;
+                    nodes.push(beside.k.clone());
+                }
+                None => nodes.push(out),
+            }
+        }
+        let feat = if nodes.len() == 1 {
+            nodes[0].clone()
+        } else {
+            let cat = self
+                .pool
+                .get(ctx, "stream.nodes", &[rows, nodes.len() * h])?;
+            layout::concat_cols(&mut rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
+            cat
+        };
+        let feat = match &s.only().graph {
+            Some(graph) => graph.encode(&mut rec, &mut self.pool, &feat, &mut Vec::new())?,
+            None => feat,
+        };
+        let c = cfg.num_classes;
+        let logits = self.pool.get(ctx, "stream.logits", &[rows, c])?;
+        matmul::linear(
+            &mut rec,
+            &feat,
+            &s.only().fc_w,
+            Some(&s.only().fc_b),
+            false,
+            &logits,
+        )?;
+        let probs = self.pool.get(ctx, "stream.probs", &[rows, c])?;
+        let labels = self.pool.get_u32(ctx, "stream.labels", &[rows])?;
+        head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;
+        self.table.upload(ctx)?;
+        let mut back = rec.finish_read_async(&[&logits, &probs, &labels]).await?;
+        let labels = back.pop().expect("three read-backs").into_u32()?;
+        let probs = back.pop().expect("three read-backs").into_f32()?;
+        let logits = back.pop().expect("three read-backs").into_f32()?;
+        let mut out = vec![Vec::new(); self.len()];
+        for (b, span) in spans.iter().enumerate() {
+            let Some((first, end)) = *span else { continue };
+            for (d, sample) in (first..end).enumerate() {
+                let row = b * g + d;
+                let probs = probs[row * c..(row + 1) * c].to_vec();
+                let logits = logits[row * c..(row + 1) * c].to_vec();
+                if !logits.iter().chain(&probs).all(|v| v.is_finite()) {
+                    return Err(Error::file(
+                        &s.weights_path,
+                        format!(
+                            "{}the model's outputs at sample {sample} are not finite (NaN or \
+                             infinity)",
+                            match self.len() {
+                                1 => String::new(),
+                                _ => format!("stream {b}: "),
+                            }
+                        ),
+                    ));
+                }
+                out[b].push(Final {
+                    sample,
+                    label: labels[row] as usize,
+                    logits,
+                    probs,
+                });
+            }
+        }
+        Ok(out)
+    }
+}
