@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{assert_close, fixture, session};
+use common::{assert_close, fixture, golden, session};
 use mrgnet::io::tensors::TensorFile;
 use mrgnet::model::stream::{stream_trial, Sample};
 use mrgnet::model::{Inputs, Video};
@@ -22,22 +22,6 @@ const ZERO_DELAY: &[&str] = &[
     "features_tcn_kv_nosplit_bottleneck_zero_delay",
     "features_mrgnet_bottleneck_2levels_zero_delay",
 ];
-
-/// The golden inputs, and PyTorch's logits and labels for them.
-fn golden(case: &str) -> (Inputs, Vec<f32>, Vec<usize>) {
-    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
-    let video = g.f32("input.video").unwrap();
-    let inputs = Inputs {
-        t: video.shape[0],
-        video: Some(Video::Features(video.data)),
-        left: Some(g.f32("input.left").unwrap().data),
-        right: Some(g.f32("input.right").unwrap().data),
-        speeds: Vec::new(),
-    };
-    let labels = g.f32("out.labels").unwrap().data;
-    let labels = labels.iter().map(|v| *v as usize).collect();
-    (inputs, g.f32("out.logits").unwrap().data, labels)
-}
 
 fn prefix(x: &Inputs, n: usize) -> Inputs {
     let cut = |v: &Option<Vec<f32>>, per: usize| v.as_ref().map(|v| v[..n * per].to_vec());

@@ -22,6 +22,25 @@ pub fn session(case: &str) -> Session {
     Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
 }
 
+/// Golden case `case`'s inputs (features and both arms), and PyTorch's logits and labels for
+/// them.
+pub fn golden(case: &str) -> (mrgnet::model::Inputs, Vec<f32>, Vec<usize>) {
+    use mrgnet::model::{Inputs, Video};
+    let g = mrgnet::io::tensors::TensorFile::open(&fixture(&format!("{case}.golden.safetensors")))
+        .unwrap();
+    let video = g.f32("input.video").unwrap();
+    let inputs = Inputs {
+        t: video.shape[0],
+        video: Some(Video::Features(video.data)),
+        left: Some(g.f32("input.left").unwrap().data),
+        right: Some(g.f32("input.right").unwrap().data),
+        speeds: Vec::new(),
+    };
+    let labels = g.f32("out.labels").unwrap().data;
+    let labels = labels.iter().map(|v| *v as usize).collect();
+    (inputs, g.f32("out.logits").unwrap().data, labels)
+}
+
 pub fn ctx() -> &'static Context {
     static CTX: OnceLock<Context> = OnceLock::new();
     CTX.get_or_init(|| {
