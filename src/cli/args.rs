@@ -216,26 +216,31 @@ pub struct StreamArgs {
     #[command(flatten)]
     pub data: DataArgs,
     /// A trial of the data folder to replay.
-    #[arg(long, required_unless_present = "stdin", conflicts_with = "stdin")]
+    #[arg(long, required_unless_present_any = ["stdin", "inputs"], conflicts_with_all = ["stdin", "inputs"])]
     pub trial: Option<String>,
     /// Features of which LOUO fold (default: the weights' own, else the fold testing the trial).
-    #[arg(long, conflicts_with = "stdin")]
+    #[arg(long, conflicts_with_all = ["stdin", "inputs"])]
     pub split: Option<usize>,
     /// Read live frames from standard input instead of replaying a trial.
     #[arg(long)]
     pub stdin: bool,
+    /// Read live frames from this file or named pipe too (repeatable): each input is a stream
+    /// of its own (stdin stream 0, then these in order), all batched over one session; each
+    /// JSON line names its `stream`. Several inputs need a zero-delay model.
+    #[arg(long = "input", value_name = "PATH")]
+    pub inputs: Vec<std::path::PathBuf>,
     /// Replay this many times faster than real time (live input comes at its own pace).
-    #[arg(long, default_value_t = 1.0, conflicts_with_all = ["fast", "stdin"])]
+    #[arg(long, default_value_t = 1.0, conflicts_with_all = ["fast", "stdin", "inputs"])]
     pub speed: f64,
     /// Replay as fast as the adapter goes.
-    #[arg(long, conflicts_with = "stdin")]
+    #[arg(long, conflicts_with_all = ["stdin", "inputs"])]
     pub fast: bool,
-    /// The rate of the lines `--stdin` reads, in Hz (a dVRK logs at 100): each model sample takes
+    /// The rate of the lines live inputs (`--stdin`, `--input`) give, in Hz (a dVRK logs at 100): each model sample takes
     /// the line nearest its time. Default: the model's source rate (30 Hz for JIGSAWS).
     #[arg(long, conflicts_with = "trial", value_name = "HZ")]
     pub input_rate: Option<f64>,
     /// Also write predictions.csv, predictions.json, transcription.txt and ribbon.png here.
-    #[arg(long, conflicts_with = "stdin")]
+    #[arg(long, conflicts_with_all = ["stdin", "inputs"])]
     pub out: Option<PathBuf>,
 }
 
@@ -250,9 +255,17 @@ pub struct BenchStreamArgs {
     pub data: DataArgs,
     #[arg(long, default_value = DEFAULT_TRIAL)]
     pub trial: String,
-    /// Print the figures as one JSON object.
+    /// Print the figures as one JSON object (with --streams, one per stream count and way).
     #[arg(long)]
     pub json: bool,
+    /// Instead of one stream per delay: this many streams at once over one session, each
+    /// replaying the trial, batched (one tick a step's dispatch for all) and as separate streams
+    /// pushed one after the other; per-tick p50/p99 and aggregate samples per second of each.
+    #[arg(long, value_name = "COUNTS")]
+    pub streams: Option<String>,
+    /// Rounds of --streams, the two ways alternating which goes first.
+    #[arg(long, default_value_t = 3, requires = "streams", value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub rounds: u64,
 }
 
 #[derive(Subcommand)]

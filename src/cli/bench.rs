@@ -204,6 +204,9 @@ pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
     let ds = Dataset::open(&a.data.data, &a.data.task)?;
     let k = ds.features_split(&s.meta, &a.trial, None)?;
     let trial = ds.load_trial(&a.trial, k, &s.meta)?;
+    if let Some(list) = &a.streams {
+        return bench_many(&s, &trial, a, &crate::bench_streams::parse_counts(list)?);
+    }
     // One replay per delay filter the model offers (or the one without), in order.
     let delays: Vec<Option<f64>> = match s.meta.delays.is_empty() {
         true => vec![None],
@@ -252,6 +255,67 @@ pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
         per["flops"].as_f64().unwrap_or(0.0) / 1e3,
         per["bytes_read_back"].as_f64().unwrap_or(0.0) as u64
     );
+    Ok(())
+}
+
+/// `bench stream --streams`: a line (or JSON object) per stream count and way.
+fn bench_many(
+    s: &mrgnet::model::Session,
+    trial: &mrgnet::io::jigsaws::Trial,
+    a: &BenchStreamArgs,
+    counts: &[usize],
+) -> Result<()> {
+    note!(
+        "{} streams over {} ({} samples each) on {}",
+        counts
+            .iter()
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        a.trial,
+        trial.inputs.t,
+        s.ctx().adapter.label()
+    );
+    let rows = crate::bench_streams::bench(s, trial, counts, a.rounds as usize)?;
+    if !a.json {
+        say!(
+            "{:>7} {:>9} {:>11} {:>9} {:>8} {:>8} {:>10} {:>10}",
+            "streams",
+            "way",
+            "dispatches",
+            "submits",
+            "p50 ms",
+            "p99 ms",
+            "samples/s",
+            "Hz each"
+        );
+    }
+    for mut r in rows {
+        if a.json {
+            r["trial"] = a.trial.clone().into();
+            r["adapter"] = s.ctx().adapter.label().into();
+            r["weights"] = s.weights_path.clone().into();
+            r["model_hz"] = s.meta.sample_rate_hz.into();
+            say!("{r}");
+            continue;
+        }
+        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+        say!(
+            "{:>7} {:>9} {:>11.1} {:>9.1} {:>8.2} {:>8.2} {:>10.0} {:>10.1}",
+            r["streams"].as_u64().unwrap_or(0),
+            if r["batched"] == true {
+                "batched"
+            } else {
+                "separate"
+            },
+            f("dispatches_per_tick"),
+            f("submits_per_tick"),
+            f("p50_ms"),
+            f("p99_ms"),
+            f("samples_per_s"),
+            f("per_stream_hz")
+        );
+    }
     Ok(())
 }
 

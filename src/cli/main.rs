@@ -8,10 +8,12 @@ use clap::Parser;
 mod out;
 mod args;
 mod bench;
+mod bench_streams;
 mod common;
 mod compare;
 mod eval;
 mod info;
+mod live;
 mod predict;
 mod stream;
 

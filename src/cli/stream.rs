@@ -1,16 +1,13 @@
 //! `mrgnet stream`: a causal model one sample at a time, over a replayed trial or live lines.
 
-use std::io::{BufRead, Read as _, Write};
-use std::path::Path;
-
 use mrgnet::io::jigsaws::{gesture_names, Dataset};
 use mrgnet::io::outputs::Read;
-use mrgnet::model::{InputMode, Session, Weights};
+use mrgnet::model::Session;
 use mrgnet::report::{quantile, Prediction};
 use mrgnet::{ContextOptions, Error, Result};
 
-use crate::args::{StreamArgs, DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS};
-use crate::common::{load_weights, prediction_dir, session, session_of};
+use crate::args::{StreamArgs, DEFAULT_STREAM_WEIGHTS};
+use crate::common::{prediction_dir, session, session_of};
 
 pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
     if !(a.speed.is_finite() && a.speed > 0.0) {
@@ -24,11 +21,12 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
     if let Some(m) = a.delay.and_then(mrgnet::config::budget_problem) {
         return Err(Error::usage(format!("--delay: {m}")));
     }
-    if a.stdin {
-        let (weights, input) = live_input(a.weights.as_deref())?;
+    if a.stdin || !a.inputs.is_empty() {
+        let mut inputs = crate::live::open_inputs(a.stdin, &a.inputs)?;
+        let weights = crate::live::pick_weights(a.weights.as_deref(), &mut inputs[0])?;
         let mut s = session_of(opts, &weights)?;
         budget(&mut s, a.delay)?;
-        return stream_stdin(&s, a.input_rate, input);
+        return crate::live::stream_live(&s, a.input_rate, inputs);
     }
     let weights = a
         .weights
@@ -136,10 +134,6 @@ fn sample_period(rate_hz: f64, speed: f64) -> Result<std::time::Duration> {
     }
 }
 
-/// The input rates `--input-rate` takes: a logger of a few lines a second to one of 10 kHz.
-const MIN_INPUT_RATE_HZ: f64 = 0.1;
-const MAX_INPUT_RATE_HZ: f64 = 10_000.0;
-
 /// Take the delay filter for `--delay`, saying so where the model has none to spend it on.
 fn budget(s: &mut Session, delay: Option<f64>) -> Result<()> {
     if let Some(d) = delay {
@@ -152,217 +146,4 @@ fn budget(s: &mut Session, delay: Option<f64>) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Standard input, and the weights to stream it with, loaded: `weights`, or where none were
-/// given the shipped live model whose line holds as many numbers as the first line does (the
-/// lines read to find it are read again by the stream).
-fn live_input(weights: Option<&Path>) -> Result<(Weights, Box<dyn BufRead>)> {
-    let mut stdin = std::io::stdin().lock();
-    if let Some(w) = weights {
-        return Ok((load_weights(w, "--weights")?, Box::new(stdin)));
-    }
-    let (mut seen, mut line, mut n) = (String::new(), String::new(), 0);
-    let count = loop {
-        n += 1;
-        if !mrgnet::io::live::read_line(&mut stdin, "stdin", n, &mut line)? {
-            break None;
-        }
-        seen.push_str(&line);
-        seen.push('\n');
-        if !line.trim().is_empty() {
-            break Some(line.split_whitespace().count());
-        }
-    };
-    let replayed = Box::new(std::io::Cursor::new(seen.into_bytes()).chain(stdin));
-    let defaults = [DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS];
-    let Some(count) = count else {
-        // No frames: the stream says so, whichever model it is.
-        return Ok((
-            load_weights(Path::new(DEFAULT_KIN_STREAM_WEIGHTS), "--weights")?,
-            replayed,
-        ));
-    };
-    // A shipped file that is missing is passed over: the other may still take the line.
-    let mut takes = Vec::new();
-    for d in defaults {
-        let w = match load_weights(Path::new(d), "--weights") {
-            Ok(w) => w,
-            Err(e) => {
-                takes.push(format!("none from {d} ({e})"));
-                continue;
-            }
-        };
-        let want = mrgnet::io::live::columns(&w.meta);
-        if want == count {
-            note!("{count} numbers per line: streaming with {d}");
-            return Ok((w, replayed));
-        }
-        takes.push(format!("{want} ({d})"));
-    }
-    Err(Error::file(
-        format!("stdin:{n}"),
-        format!(
-            "{count} numbers; the shipped live models take {}; pass --weights for another model",
-            takes.join(" or ")
-        ),
-    ))
-}
-
-/// Live frames from `input` (lines at `input_rate` Hz, the model's source rate by default),
-/// one JSON line per final label on standard output.
-fn stream_stdin(s: &Session, input_rate: Option<f64>, mut input: impl BufRead) -> Result<()> {
-    let meta = &s.meta;
-    let rate = input_rate.unwrap_or(meta.source_rate_hz);
-    if !(rate.is_finite() && (MIN_INPUT_RATE_HZ..=MAX_INPUT_RATE_HZ).contains(&rate)) {
-        return Err(Error::usage(format!(
-            "--input-rate must be a number of Hz from {MIN_INPUT_RATE_HZ} to {MAX_INPUT_RATE_HZ}, got {rate}"
-        )));
-    }
-    if meta.model.variant.uses_video() && meta.model.input_mode == InputMode::Frames {
-        return Err(Error::usage(format!(
-            "{}: a frames-mode model takes images, and --stdin reads feature vectors; stream it \
-             with --trial, or give a features-mode model",
-            s.weights_path
-        )));
-    }
-    let mut st = s.stream()?;
-    let stride = meta.sample_stride();
-    let stdout = std::io::stdout();
-    let mut w = stdout.lock();
-    note!(
-        "reading frames from standard input: {} numbers per line at {rate} Hz, one sample every \
-         {:.3} lines (the model samples at {} Hz)",
-        mrgnet::io::live::columns(meta),
-        rate / meta.sample_rate_hz,
-        meta.sample_rate_hz
-    );
-    let filter = s.delay().map_or(0, |f| f.lookahead);
-    if st.decision_delay() > filter {
-        let group = st.decision_delay() - filter + 1;
-        note!(
-            "a causal model with decision delay up to {} samples: labels come {group} at a time, \
-             the last group's at the end of input",
-            group - 1
-        );
-    }
-    if let Some(f) = s.delay() {
-        let offered: Vec<String> = meta
-            .delays
-            .iter()
-            .map(|d| format!("{}", d.seconds))
-            .collect();
-        note!(
-            "the model offers delays of {} s (--delay SECONDS)",
-            offered.join(", ")
-        );
-        note!(
-            "delay {} s: each label final {} samples after its own (mean of {} before to {} after, \
-             margin {}), the last ones' at the end of input",
-            f.seconds,
-            f.lookahead,
-            f.window,
-            f.lookahead,
-            f.margin
-        );
-    }
-    // Line i (of those with numbers) is at i / rate; sample j, at j * stride / source rate,
-    // takes the line nearest it, the later of two as near. At the source rate that is every
-    // stride-th line.
-    let per_line = rate / meta.source_rate_hz * stride as f64;
-    let nearest_line = |j: usize| (j as f64 * per_line + 0.5).floor() as usize;
-    let (mut frame, mut lines, mut next) = (0usize, 0usize, 0usize);
-    let mut line = String::new();
-    // A bad line ends the input: the labels a delayed model still holds are given as at the
-    // end of input, then the error. A reader that closed standard output ends the stream.
-    let mut failed = None;
-    loop {
-        match mrgnet::io::live::read_line(&mut input, "stdin", lines + 1, &mut line) {
-            Ok(true) => lines += 1,
-            Ok(false) => break,
-            Err(e) => {
-                failed = Some(e);
-                break;
-            }
-        }
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f = match mrgnet::io::live::parse_line("stdin", lines, &line, meta) {
-            Ok(f) => f,
-            Err(e) => {
-                failed = Some(e);
-                break;
-            }
-        };
-        let this = frame;
-        frame += 1;
-        while nearest_line(next) == this {
-            next += 1;
-            let sample = mrgnet::model::stream::Sample {
-                video: f.features.as_deref(),
-                left: f.arms.as_ref().map(|a| &a.0[..]),
-                right: f.arms.as_ref().map(|a| &a.1[..]),
-            };
-            for fin in st.push(s, &sample)? {
-                if !write_final(&mut w, meta, stride, &fin, st.samples() - 1)? {
-                    note!("standard output closed: the stream ends after {frame} frames");
-                    return Ok(());
-                }
-            }
-        }
-    }
-    // A logger that died before its first frame must not look like a finished stream.
-    if frame == 0 {
-        if let Some(e) = failed {
-            return Err(e);
-        }
-        let read = match lines {
-            0 => "no lines".to_string(),
-            n => format!("{n} lines, all blank"),
-        };
-        return Err(Error::file(
-            "stdin",
-            format!("no frames before the end of input ({read})"),
-        ));
-    }
-    // A delayed model's last, partial group.
-    let last = st.samples().saturating_sub(1);
-    for fin in st.finish(s)? {
-        if !write_final(&mut w, meta, stride, &fin, last)? {
-            return Ok(());
-        }
-    }
-    if let Some(e) = failed {
-        return Err(e);
-    }
-    note!("end of input: {} frames, {} samples", frame, st.samples());
-    Ok(())
-}
-
-/// One final label as a JSON line, flushed at once: a live reader sees it as it is made.
-/// `newest` is the last sample pushed when it became final; `delay` says how many samples
-/// later than its own that was. `false` where the reader has closed standard output.
-fn write_final(
-    w: &mut impl Write,
-    meta: &mrgnet::config::WeightsMeta,
-    stride: usize,
-    fin: &mrgnet::model::stream::Final,
-    newest: usize,
-) -> Result<bool> {
-    let v = serde_json::json!({
-        "sample": fin.sample,
-        "delay": newest - fin.sample,
-        "delay_s": ((newest - fin.sample) * stride) as f64 / meta.source_rate_hz,
-        "frame": fin.sample * stride,
-        "time_s": (fin.sample * stride) as f64 / meta.source_rate_hz,
-        "gesture": meta.gestures[fin.label],
-        "label": fin.label,
-        "probs": fin.probs,
-    });
-    match writeln!(w, "{v}").and_then(|_| w.flush()) {
-        Ok(()) => Ok(true),
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(false),
-        Err(e) => Err(Error::io("stdout", "write", &e)),
-    }
 }

@@ -16,6 +16,16 @@ pub fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// The JIGSAWS data folder beside the checkout, and whether it is there (under CI, with `CI`
+/// set, it must be).
+pub fn jigsaws() -> Option<PathBuf> {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/jigsaws");
+    let ok = d.join("Suturing/transcriptions").is_dir();
+    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
+    assert!(ok || !ci, "CI is set but there is no JIGSAWS data");
+    ok.then_some(d)
+}
+
 /// A session, on a device of its own, over the fixture weights of golden case `case`.
 pub fn session(case: &str) -> Session {
     let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
