@@ -20,7 +20,7 @@ import numpy as np
 from . import _mrgnet, jigsaws
 from .jigsaws import Trial
 
-__all__ = ["Engine", "Model", "Prediction", "Stream", "Trial", "jigsaws", "metrics"]
+__all__ = ["Engine", "Model", "Prediction", "Stream", "Streams", "Trial", "jigsaws", "metrics"]
 
 Prediction = _mrgnet.Prediction
 
@@ -111,6 +111,14 @@ class Model:
         at most that long after its frame."""
         return Stream(self, self._m.stream(None if delay is None else float(delay)))
 
+    def streams(self, n: int, delay: float | None = None) -> "Streams":
+        """`n` live streams in one batch (several robots, or an archive replayed at once): a
+        push takes a frame for each and advances them all together, for about one stream's
+        GPU work. Each stream gives exactly what `stream()` would. A zero-delay live model."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n: a number of streams, 1 or more, got {n!r}")
+        return Streams(self, self._m.streams(int(n), None if delay is None else float(delay)))
+
     def __repr__(self) -> str:
         i = self.info
         return f"mrgnet.Model({i['weights']!r}: {i['variant']}, {i['inputs']}, {i['sample_rate_hz']:g} Hz, {i['members']} member(s))"
@@ -137,6 +145,49 @@ class Stream:
 
     @property
     def samples(self) -> int:
+        return self._s.samples
+
+
+class Streams:
+    """Live streams in one batch: each push takes a frame for every stream (None for one that
+    has none this time); each stream has its own end (`finish(i)`) and restart (`reset(i)`)."""
+
+    def __init__(self, model: Model, inner):
+        self._model, self._s = model, inner
+
+    def __len__(self) -> int:
+        return len(self._s)
+
+    def _rows(self, name: str, rows, dtype, columns: int) -> list:
+        if rows is None:
+            return [None] * len(self)
+        if isinstance(rows, np.ndarray) and rows.ndim == 2:
+            rows = list(rows)
+        rows = list(rows)
+        if len(rows) != len(self):
+            raise ValueError(f"{name}: {len(rows)} rows for {len(self)} streams (None for a stream without a frame)")
+        return [None if r is None else _as_row(f"{name}[{i}]", r, dtype, columns) for i, r in enumerate(rows)]
+
+    def push(self, kinematics_rows=None, features_rows=None) -> list[list[dict]]:
+        """One 30 Hz frame for each stream: `kinematics_rows[i]` (the file's 76 columns) and,
+        for a video model, `features_rows[i]`; an [n, 76] array or a list, None for a stream
+        without a frame. Returns, for each stream, the labels that became final."""
+        info = self._model.info
+        kin = self._rows("kinematics_rows", kinematics_rows, np.float64, info["kinematics_columns"])
+        feat = None if features_rows is None else self._rows("features_rows", features_rows, np.float32, info["feature_dim"])
+        return self._s.push(kin, feat)
+
+    def finish(self, i: int) -> list[dict]:
+        """Stream `i`'s input has ended: the labels its delay filter still holds."""
+        return self._s.finish(int(i))
+
+    def reset(self, i: int) -> None:
+        """Stream `i` starts again, as a new stream (another trial or robot in its place)."""
+        self._s.reset(int(i))
+
+    @property
+    def samples(self) -> list[int]:
+        """Samples each stream has had (at the model's rate)."""
         return self._s.samples
 
 

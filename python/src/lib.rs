@@ -5,7 +5,7 @@
 //! so a prediction here is the CLI's. The GPU work runs with the interpreter released.
 
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use mrgnet::config::WeightsMeta;
 use mrgnet::io::features::{read_features, Features};
@@ -13,16 +13,17 @@ use mrgnet::io::jigsaws::{trial_from_kinematics, trial_from_parts, Dataset, Tria
 use mrgnet::io::kinematics::{read_kinematics, Kinematics};
 use mrgnet::io::transcription::read_transcription;
 use mrgnet::metrics::TrialMetrics;
-use mrgnet::model::stream::{Final, Sample, Stream as EngineStream};
 use mrgnet::model::{Session, Weights};
 use mrgnet::report::{predict, Prediction as EnginePrediction};
 use mrgnet::{Context, ContextOptions, Error};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{
     PyFileNotFoundError, PyOSError, PyPermissionError, PyRuntimeError, PyValueError,
 };
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
+use pyo3::types::PyDict;
+
+mod live;
 
 /// The engine's error as the Python exception a user expects, with its message (which names
 /// the file, tensor or row).
@@ -45,7 +46,7 @@ fn py_err(e: Error) -> PyErr {
     }
 }
 
-trait OrPy<T> {
+pub(crate) trait OrPy<T> {
     fn py(self) -> PyResult<T>;
 }
 
@@ -245,18 +246,14 @@ impl Model {
     /// A live stream over this model (`mrgnet stream --stdin`'s), with the model's delay
     /// filter or the one for a budget of `delay` seconds.
     #[pyo3(signature = (delay=None))]
-    fn stream(&self, py: Python<'_>, delay: Option<f64>) -> PyResult<LiveStream> {
-        let s = self.session.clone();
-        let st = py
-            .detach(|| match delay {
-                Some(d) => s.stream_with_delay(d),
-                None => s.stream(),
-            })
-            .py()?;
-        Ok(LiveStream {
-            session: self.session.clone(),
-            state: Mutex::new((st, 0)),
-        })
+    fn stream(&self, py: Python<'_>, delay: Option<f64>) -> PyResult<live::LiveStream> {
+        live::LiveStream::new(py, &self.session, delay)
+    }
+
+    /// `n` live streams in one batch (`Session::streams`): a push takes a frame for each.
+    #[pyo3(signature = (n, delay=None))]
+    fn streams(&self, py: Python<'_>, n: usize, delay: Option<f64>) -> PyResult<live::LiveStreams> {
+        live::LiveStreams::new(py, &self.session, n, delay)
     }
 }
 
@@ -366,124 +363,6 @@ impl Prediction {
     }
 }
 
-/// A live stream: one 30 Hz frame a push, sampled at the model's rate as `--stdin` samples.
-#[pyclass(frozen, module = "mrgnet._mrgnet")]
-struct LiveStream {
-    session: Arc<Session>,
-    /// The engine's stream and the frames pushed so far.
-    state: Mutex<(EngineStream, usize)>,
-}
-
-fn finals<'py>(py: Python<'py>, s: &Session, f: &[Final]) -> PyResult<Bound<'py, PyList>> {
-    let stride = s.meta.sample_stride();
-    let out = PyList::empty(py);
-    for fin in f {
-        let d = PyDict::new(py);
-        d.set_item("sample", fin.sample)?;
-        d.set_item("frame", fin.sample * stride)?;
-        d.set_item(
-            "time_s",
-            (fin.sample * stride) as f64 / s.meta.source_rate_hz,
-        )?;
-        d.set_item("label", fin.label)?;
-        d.set_item("gesture", &s.meta.gestures[fin.label])?;
-        d.set_item("probs", PyArray1::from_slice(py, &fin.probs))?;
-        out.append(d)?;
-    }
-    Ok(out)
-}
-
-#[pymethods]
-impl LiveStream {
-    /// One frame's kinematics row (float64, the file's columns) and, for a video model, its
-    /// features (float32); the labels that became final, as dicts.
-    #[pyo3(signature = (kinematics, features=None))]
-    fn push<'py>(
-        &self,
-        py: Python<'py>,
-        kinematics: Option<PyReadonlyArray1<'py, f64>>,
-        features: Option<PyReadonlyArray1<'py, f32>>,
-    ) -> PyResult<Bound<'py, PyList>> {
-        let s = &self.session;
-        let meta = &s.meta;
-        let frame = {
-            let state = self.state.lock().unwrap();
-            state.1
-        };
-        let at = || format!("push {}", frame + 1);
-        let v = meta.model.variant;
-        // The frame's numbers as a `--stdin` line holds them, read by the same code.
-        let mut vals = match &kinematics {
-            Some(k) => k
-                .as_slice()
-                .map_err(|e| PyValueError::new_err(e.to_string()))?
-                .to_vec(),
-            None if v.uses_kinematics() => {
-                return Err(PyValueError::new_err(format!(
-                    "{}: this model needs kinematics",
-                    at()
-                )))
-            }
-            // A line's kinematic columns, which this model does not read.
-            None => vec![0.0; meta.kin_columns],
-        };
-        match &features {
-            // A model without video takes none: given ones are not read.
-            Some(_) if !v.uses_video() => {}
-            Some(f) => vals.extend(
-                f.as_slice()
-                    .map_err(|e| PyValueError::new_err(e.to_string()))?
-                    .iter()
-                    .map(|&x| x as f64),
-            ),
-            None if v.uses_video() => {
-                return Err(PyValueError::new_err(format!(
-                    "{}: this model needs a features row of {}",
-                    at(),
-                    meta.model.feature_dim
-                )))
-            }
-            None => {}
-        }
-        let f = mrgnet::io::live::frame_of(&vals, at, meta).py()?;
-        let (video, arms) = (f.features, f.arms);
-        let stride = meta.sample_stride();
-        let fin = py
-            .detach(|| {
-                let mut state = self.state.lock().unwrap();
-                let (st, frames) = &mut *state;
-                let this = *frames;
-                *frames += 1;
-                if this % stride != 0 {
-                    return Ok(Vec::new());
-                }
-                st.push(
-                    s,
-                    &Sample {
-                        video: video.as_deref(),
-                        left: arms.as_ref().map(|a| &a.0[..]),
-                        right: arms.as_ref().map(|a| &a.1[..]),
-                    },
-                )
-            })
-            .py()?;
-        finals(py, s, &fin)
-    }
-
-    /// The end of input: the labels a delayed model still holds.
-    fn finish<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
-        let s = &self.session;
-        let fin = py.detach(|| self.state.lock().unwrap().0.finish(s)).py()?;
-        finals(py, s, &fin)
-    }
-
-    /// Samples pushed so far (at the model's rate).
-    #[getter]
-    fn samples(&self) -> usize {
-        self.state.lock().unwrap().0.samples()
-    }
-}
-
 /// The metrics of labels against ground truth, as `mrgnet eval` computes them.
 #[pyfunction]
 fn metrics<'py>(
@@ -561,7 +440,8 @@ fn _mrgnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Engine>()?;
     m.add_class::<Model>()?;
     m.add_class::<Prediction>()?;
-    m.add_class::<LiveStream>()?;
+    m.add_class::<live::LiveStream>()?;
+    m.add_class::<live::LiveStreams>()?;
     m.add_function(wrap_pyfunction!(metrics, m)?)?;
     m.add_function(wrap_pyfunction!(read_trial, m)?)?;
     Ok(())

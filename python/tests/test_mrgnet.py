@@ -139,6 +139,57 @@ def test_a_stream_with_a_latency_budget_is_the_models_run_with_it(engine, trial)
         engine.load(OFFLINE, delay=1)
 
 
+def test_streams_in_a_batch_each_give_what_a_stream_alone_gives(engine, trial):
+    # Three robots on the kinematics-only live model at a budget of 1 s: the second joins 40
+    # frames late and plays the trial backwards, the third leaves half way and starts again.
+    need(KIN_LIVE.is_file(), f"no {KIN_LIVE}")
+    model = engine.load(KIN_LIVE, delay=1)
+    kin = trial.kinematics[:600]
+    back = kin[::-1]
+    batch = model.streams(3)
+    assert len(batch) == 3
+    got = [[], [], []]
+    for i in range(len(kin) + 40):
+        rows = [kin[i] if i < len(kin) else None, back[i - 40] if 40 <= i < len(kin) + 40 else None, None]
+        if i < 300:
+            rows[2] = kin[i]
+        elif i == 300:
+            got[2] += batch.finish(2)
+            batch.reset(2)
+        out = batch.push(rows)
+        assert len(out) == 3
+        for s, finals in enumerate(out):
+            got[s] += finals
+    for s in range(3):
+        got[s] += batch.finish(s)
+
+    def alone(rows):
+        st = model.stream()
+        out = []
+        for r in rows:
+            out += st.push(r)
+        return out + st.finish()
+
+    def same(a, b):
+        assert [f["sample"] for f in a] == [f["sample"] for f in b]
+        assert [f["label"] for f in a] == [f["label"] for f in b]
+        np.testing.assert_array_equal(np.array([f["probs"] for f in a]), np.array([f["probs"] for f in b]))
+
+    same(got[0], alone(kin))
+    same(got[1], alone(back))
+    same(got[2], alone(kin[:300]))
+    assert batch.samples == [len(got[0]), len(got[1]), 0]
+    with pytest.raises(ValueError, match="2 rows for 3 streams"):
+        batch.push([kin[0], kin[1]])
+    with pytest.raises(ValueError, match=r"kinematics_rows\[1\]: shape"):
+        batch.push([kin[0], kin[0][:5], None])
+    with pytest.raises(IndexError, match="stream 3: the batch has 3 streams"):
+        batch.reset(3)
+    with pytest.raises(ValueError, match="n: a number of streams"):
+        model.streams(0)
+
+
+
 @pytest.mark.parametrize("bad, says", [
     (np.zeros((10, 76), dtype=np.complex64), "not a real number type"),
     (np.array([["a"] * 76] * 3), "not a real number type"),

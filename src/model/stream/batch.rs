@@ -271,6 +271,9 @@ impl Batch {
         pushes: &[(usize, Sample<'_>)],
     ) -> Result<Ticked> {
         self.check_session(s)?;
+        if pushes.is_empty() {
+            return Ok(Vec::new());
+        }
         let mut ts: Vec<Option<usize>> = vec![None; self.len()];
         for (b, x) in pushes {
             self.check(s, *b, x)?;
