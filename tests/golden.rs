@@ -216,6 +216,45 @@ fn an_ensemble_is_one_submit_and_one_read_back_too() {
     assert!((sum - 1.0).abs() < 1e-5, "probabilities sum to {sum}");
 }
 
+/// An ensemble's members lease the same intermediates, one after another in the one submit:
+/// its run holds about one member's, where reading every member's intermediates back keeps
+/// each of the three alive to the end.
+#[test]
+fn an_ensembles_members_share_their_intermediates() {
+    let weights =
+        Weights::load(&fixture(&format!("{}.weights.safetensors", ENSEMBLES[0]))).unwrap();
+    let t = 200;
+    let inputs = Inputs {
+        t,
+        video: Some(Video::Features(vec![0.5; t * 128])),
+        left: Some(vec![0.1; t * 19]),
+        right: Some(vec![-0.1; t * 19]),
+        speeds: Vec::new(),
+    };
+    let grown = |keep_all: bool| {
+        let ctx = Context::new(&ContextOptions::from_env()).unwrap();
+        let session = Session::new(ctx.clone(), &weights).unwrap();
+        let live = || {
+            ctx.counters
+                .live_bytes
+                .load(std::sync::atomic::Ordering::Relaxed)
+        };
+        let before = live();
+        let out = match keep_all {
+            false => session.run(&inputs),
+            true => session.run_with_intermediates(&inputs),
+        };
+        (live() - before, out.unwrap())
+    };
+    let ((shared, a), (apart, b)) = (grown(false), grown(true));
+    assert_eq!(a.labels, b.labels);
+    assert_eq!(a.probs, b.probs, "the same arithmetic either way");
+    assert!(
+        shared * 2 < apart,
+        "a run keeps {shared} bytes of intermediates, one that reads each member's back {apart}"
+    );
+}
+
 /// The engine's merge of short segments gives the training tool's labels (`train.merge_short`)
 /// on random labels and probabilities, for every `min_segment` the fixture holds: hundreds of
 /// merges, their order and their ties to the left included.

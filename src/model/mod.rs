@@ -38,12 +38,10 @@ pub struct Session {
     id: u64,
     /// One model, or an ensemble's members (`meta.members`), all of `meta.model`'s config.
     members: Vec<Member>,
-    /// Each member's buffers at each speed (`meta.speeds`; speed-major, and at each speed the
-    /// first member's also hold that run's inputs): runs share names, so each needs its own.
-    /// An async lock: a run holds the pools across its read-back, and a second
-    /// run started meanwhile (a browser's event loop allows it) waits for it instead of
-    /// deadlocking.
-    pools: async_lock::Mutex<Vec<BufferPool>>,
+    /// The buffers of its runs ([`Pools`]). An async lock: a run holds the pools across its
+    /// read-back, and a second run started meanwhile (a browser's event loop allows it) waits
+    /// for it instead of deadlocking.
+    pools: async_lock::Mutex<Pools>,
     /// What every stream of this session reads, made by the first.
     step_weights: std::sync::OnceLock<stream::StepWeights>,
     /// The delay filter its runs and streams label with (`meta.delays`' first unless
@@ -67,6 +65,19 @@ struct Head {
     logits: Tensor,
     probs: Tensor,
     labels: Tensor,
+}
+
+/// A session's buffers, leased by how long they live. An intermediate lives while its member
+/// runs, so every member at every speed leases the same `work` buffers (one set per trial
+/// length: a speed's run has its own), the members one after another in the one submit; only
+/// each member's logits, which the ensemble's head reads at the end, have names of their own.
+/// A run's inputs are written before the submit, so each speed's live in `inputs` until it. With
+/// intermediates read back (`Session::run_with_intermediates`) every one lives to the end, so
+/// each member at each speed then has its own pool in `kept`.
+struct Pools {
+    inputs: Vec<BufferPool>,
+    work: BufferPool,
+    kept: Vec<BufferPool>,
 }
 
 impl Member {
@@ -130,7 +141,12 @@ impl Session {
         let delay = meta
             .delay_within(None)
             .map_err(|m| Error::file(&weights.path, m))?;
-        let pools = (0..runs).map(|_| BufferPool::default()).collect();
+        let speeds = meta.speeds.len();
+        let pools = Pools {
+            inputs: (0..speeds).map(|_| BufferPool::default()).collect(),
+            work: BufferPool::with_shapes(speeds),
+            kept: (0..runs).map(|_| BufferPool::default()).collect(),
+        };
         Ok(Session {
             ctx,
             meta,
@@ -293,7 +309,7 @@ impl Session {
             )));
         }
         let mut pools = pollster::block_on(self.pools.lock());
-        let u = net.features(&self.ctx, &mut pools[0], frames, t, &self.meta.model)?;
+        let u = net.features(&self.ctx, &mut pools.inputs[0], frames, t, &self.meta.model)?;
         self.ctx.read(&u)
     }
 
@@ -336,30 +352,40 @@ impl Session {
         let several = self.members.len() * self.meta.speeds.len() > 1;
         let (mut keep, mut member_logits) = (Vec::new(), Vec::new());
         let runs = std::iter::once((x, None)).chain(x.speeds.iter().map(|r| (&r.inputs, Some(r))));
-        let per_run = pools.chunks_mut(self.members.len());
-        // Every member at every speed recorded into the one encoder, each in its own buffers;
-        // a run at another speed gives its logits at the trial's samples, gathered.
-        for (s, ((run, speed), pools)) in runs.zip(per_run).enumerate() {
-            let inputs = self.upload_inputs(&mut pools[0], run)?;
+        let Pools {
+            inputs,
+            work,
+            kept: apart,
+        } = &mut *pools;
+        // Every member at every speed recorded into the one encoder; a run at another speed
+        // gives its logits at the trial's samples, gathered.
+        for (s, ((run, speed), input_pool)) in runs.zip(inputs.iter_mut()).enumerate() {
+            let inputs = self.upload_inputs(input_pool, run)?;
             let nearest = match speed {
                 Some(r) => {
                     let index: Vec<u32> = r.nearest.iter().map(|&i| i as u32).collect();
-                    let at = pools[0].get_u32(&self.ctx, "speed.nearest", &[x.t])?;
+                    let at = input_pool.get_u32(&self.ctx, "speed.nearest", &[x.t])?;
                     self.ctx.write_u32(&at, &index)?;
                     Some(at)
                 }
                 None => None,
             };
-            for (i, (m, pool)) in self.members.iter().zip(pools.iter_mut()).enumerate() {
+            for (i, m) in self.members.iter().enumerate() {
+                let pool = match keep_all {
+                    true => &mut apart[s * self.members.len() + i],
+                    false => &mut *work,
+                };
                 let mut kept = Vec::new();
                 let nodes = m.encode_nodes(&mut rec, pool, &inputs, cfg, &mut kept)?;
                 let feat = m.encode_graph(&mut rec, pool, &nodes, &mut kept)?;
-                let mut logits = m.encode_logits(&mut rec, pool, &feat, cfg)?;
+                let own = format!("logits.{s}.{i}");
+                let mut logits = m.encode_logits(&mut rec, pool, &feat, cfg, &own)?;
                 if several {
                     kept.push(("logits".into(), logits.clone()));
                 }
                 if let Some(index) = &nearest {
-                    let at = pool.get(&self.ctx, "speed.logits", &[x.t, cfg.num_classes])?;
+                    let name = format!("speed.logits.{s}.{i}");
+                    let at = pool.get(&self.ctx, &name, &[x.t, cfg.num_classes])?;
                     layout::gather_rows(&mut rec, &logits, index, &at)?;
                     logits = at;
                 }
@@ -376,7 +402,7 @@ impl Session {
                 member_logits.push(logits);
             }
         }
-        let head = self.encode_head(&mut rec, &mut pools[0], &member_logits)?;
+        let head = self.encode_head(&mut rec, &mut pools.work, &member_logits)?;
         let mut read: Vec<&Tensor> = vec![&head.logits, &head.probs, &head.labels];
         if keep_all {
             read.extend(keep.iter().map(|(_, k, _)| k));
@@ -439,12 +465,7 @@ impl Session {
         };
         let mut arms = Vec::new();
         for (name, _) in &first.arms {
-            let data = match (*name, &x.left, &x.right) {
-                ("k", Some(l), Some(r)) => side_by_side(l, r, cfg.arm_dim),
-                ("k_left", Some(l), _) => l.clone(),
-                ("k_right", _, Some(r)) => r.clone(),
-                _ => return Err(Error::usage(format!("no kinematics for branch {name}"))),
-            };
+            let data = arm_input(name, x.left.as_deref(), x.right.as_deref(), cfg.arm_dim)?;
             let input = pool.get(ctx, &format!("input.{name}"), &[t, data.len() / t])?;
             ctx.write(&input, &data)?;
             arms.push(input);
@@ -539,15 +560,16 @@ impl Member {
         }
     }
 
-    /// The linear head's logits `[T, C]`.
+    /// The linear head's logits `[T, C]`, in the pool's buffer `name`.
     fn encode_logits(
         &self,
         rec: &mut Recorder,
         pool: &mut BufferPool,
         feat: &Tensor,
         cfg: &ModelConfig,
+        name: &str,
     ) -> Result<Tensor> {
-        let logits = pool.get(rec.ctx(), "logits", &[feat.shape()[0], cfg.num_classes])?;
+        let logits = pool.get(rec.ctx(), name, &[feat.shape()[0], cfg.num_classes])?;
         matmul::linear(rec, feat, &self.fc_w, Some(&self.fc_b), false, &logits)?;
         Ok(logits)
     }
@@ -559,10 +581,23 @@ struct NodeInputs {
     arms: Vec<Tensor>,
 }
 
-/// `[T, a]` and `[T, a]` -> `[T, 2a]`, row by row: `tcn_kv_nosplit`'s one branch input.
-fn side_by_side(l: &[f32], r: &[f32], a: usize) -> Vec<f32> {
-    l.chunks(a)
-        .zip(r.chunks(a))
-        .flat_map(|(x, y)| x.iter().chain(y).copied())
-        .collect()
+/// An arm branch's input from the arms' rows (`[T, a]` each; one row for a stream's sample):
+/// both side by side, row by row, for `tcn_kv_nosplit`'s one branch (`k`), or one arm's. The
+/// whole-trial run and the stream both take their branches' inputs from here.
+pub(crate) fn arm_input(
+    branch: &str,
+    left: Option<&[f32]>,
+    right: Option<&[f32]>,
+    a: usize,
+) -> Result<Vec<f32>> {
+    match (branch, left, right) {
+        ("k", Some(l), Some(r)) => Ok(l
+            .chunks(a)
+            .zip(r.chunks(a))
+            .flat_map(|(x, y)| x.iter().chain(y).copied())
+            .collect()),
+        ("k_left", Some(l), _) => Ok(l.to_vec()),
+        ("k_right", _, Some(r)) => Ok(r.to_vec()),
+        _ => Err(Error::usage(format!("no kinematics for branch {branch}"))),
+    }
 }

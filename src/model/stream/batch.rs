@@ -8,10 +8,10 @@ use super::{Final, Sample};
 use crate::config::InputMode;
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Recorder};
+use crate::kernels::elementwise;
 use crate::kernels::stream::{Place, StepTable};
-use crate::kernels::{elementwise, head, layout, matmul};
 use crate::model::delay::{DelayFilter, Delayed};
-use crate::model::Session;
+use crate::model::{arm_input, Session};
 
 /// One stream of a batch: its count of samples and its delay filter.
 struct Slot {
@@ -308,12 +308,7 @@ impl Batch {
         }
         for (((name, arm), state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
             for (b, x) in pushes {
-                let input = match (*name, x.left, x.right) {
-                    ("k", Some(l), Some(r)) => [l, r].concat(),
-                    ("k_left", Some(l), _) => l.to_vec(),
-                    (_, _, Some(r)) => r.to_vec(),
-                    _ => return Err(Error::usage(format!("no kinematics for branch {name}"))),
-                };
+                let input = arm_input(name, x.left, x.right, cfg.arm_dim)?;
                 let t = self.slots[*b].t;
                 state.tcn.input(ctx, *b, t, &input)?;
                 if let Some(beside) = &state.lstm {
@@ -420,7 +415,7 @@ impl Batch {
     }
 
     /// Record the decoder steps of each stream's samples `first..end` (one group at most), the
-    /// fusion and the head over every stream's rows, read them back and return each stream's
+    /// fusion (the graph and the head are the whole-trial run's own) over every stream's rows, read them back and return each stream's
     /// samples. Rows of a stream with no span, or of a group cut short by the end of the input,
     /// are computed and read back (each row on its own, so they touch no other) but not
     /// returned.
@@ -465,34 +460,15 @@ impl Batch {
                 None => nodes.push(out),
             }
         }
-        let feat = if nodes.len() == 1 {
-            nodes[0].clone()
-        } else {
-            let cat = self
-                .pool
-                .get(ctx, "stream.nodes", &[rows, nodes.len() * h])?;
-            layout::concat_cols(&mut rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
-            cat
-        };
-        let feat = match &s.only().graph {
-            Some(graph) => graph.encode(&mut rec, &mut self.pool, &feat, &mut Vec::new())?,
-            None => feat,
-        };
+        // The tail is the whole-trial run's, on a row per stream and sample.
+        let member = s.only();
+        let feat = member.encode_graph(&mut rec, &mut self.pool, &nodes, &mut Vec::new())?;
+        let logits = member.encode_logits(&mut rec, &mut self.pool, &feat, cfg, "logits")?;
+        let head = s.encode_head(&mut rec, &mut self.pool, &[logits])?;
         let c = cfg.num_classes;
-        let logits = self.pool.get(ctx, "stream.logits", &[rows, c])?;
-        matmul::linear(
-            &mut rec,
-            &feat,
-            &s.only().fc_w,
-            Some(&s.only().fc_b),
-            false,
-            &logits,
-        )?;
-        let probs = self.pool.get(ctx, "stream.probs", &[rows, c])?;
-        let labels = self.pool.get_u32(ctx, "stream.labels", &[rows])?;
-        head::softmax_argmax(&mut rec, &logits, &probs, &labels)?;
         self.table.upload(ctx)?;
-        let mut back = rec.finish_read_async(&[&logits, &probs, &labels]).await?;
+        let read = [&head.logits, &head.probs, &head.labels];
+        let mut back = rec.finish_read_async(&read).await?;
         let labels = back.pop().expect("three read-backs").into_u32()?;
         let probs = back.pop().expect("three read-backs").into_f32()?;
         let logits = back.pop().expect("three read-backs").into_f32()?;
