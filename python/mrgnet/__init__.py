@@ -45,6 +45,19 @@ def _as_matrix(name: str, a, dtype, columns: int) -> np.ndarray:
     return out
 
 
+def _as_frames(a) -> np.ndarray:
+    """`a` as C-contiguous [N, height, width, 3] uint8 RGB frames, or a ValueError."""
+    try:
+        arr = np.asarray(a)
+    except Exception as e:  # noqa: BLE001 (whatever NumPy raises, say which argument)
+        raise ValueError(f"frames: not an array ({e})") from e
+    if arr.dtype != np.uint8:
+        raise ValueError(f"frames: dtype {arr.dtype}, expected uint8 RGB (as a video decoder gives)")
+    if arr.ndim != 4 or arr.shape[3] != 3 or 0 in arr.shape:
+        raise ValueError(f"frames: shape {arr.shape}, expected [N, height, width, 3] with N, height, width > 0")
+    return np.ascontiguousarray(arr)
+
+
 def _as_row(name: str, a, dtype, columns: int) -> np.ndarray:
     arr = _as_matrix(name, np.asarray(a).reshape(1, -1) if np.ndim(a) == 1 else a, dtype, columns)
     if arr.shape[0] != 1:
@@ -86,17 +99,23 @@ class Model:
         self._m = inner
         self.info: dict = json.loads(inner.info_json)
 
-    def predict(self, trial: Trial | None = None, *, kinematics=None, features=None) -> Prediction:
+    def predict(self, trial: Trial | None = None, *, kinematics=None, features=None, frames=None) -> Prediction:
         """Labels for a whole trial: a `Trial` of a data folder, or arrays (kinematics [N, 76]
-        at 30 Hz, the file's columns; features [T', feature_dim] at the features' rate)."""
+        at 30 Hz, the file's columns; features [T', feature_dim] at the features' rate; for a
+        frames-mode model, frames [N, height, width, 3] uint8 RGB at 30 Hz, as a video decoder
+        gives them, resized and normalised as `mrgnet predict --frames` does its files)."""
         if trial is not None:
-            if kinematics is not None or features is not None:
+            if kinematics is not None or features is not None or frames is not None:
                 raise ValueError("give a trial or arrays, not both")
             if not isinstance(trial, Trial):
                 raise ValueError(f"trial: a mrgnet.jigsaws.Trial, not {type(trial).__name__}")
             return self._m.predict_trial(str(trial.data_dir), trial.task, trial.name, trial.split)
         info = self.info
         kin = None if kinematics is None else _as_matrix("kinematics", kinematics, np.float64, info["kinematics_columns"])
+        if frames is not None:
+            if features is not None:
+                raise ValueError("give features or frames, not both")
+            return self._m.predict_frames(_as_frames(frames), kin)
         feat = None if features is None else _as_matrix("features", features, np.float32, info["feature_dim"])
         return self._m.predict_arrays(kin, feat)
 

@@ -9,14 +9,16 @@ use std::sync::Arc;
 
 use mrgnet::config::WeightsMeta;
 use mrgnet::io::features::{read_features, Features};
-use mrgnet::io::jigsaws::{trial_from_kinematics, trial_from_parts, Dataset, Trial};
+use mrgnet::io::jigsaws::{
+    trial_from_kinematics, trial_from_parts, trial_from_rgb_frames, Dataset, Trial,
+};
 use mrgnet::io::kinematics::{read_kinematics, Kinematics};
 use mrgnet::io::transcription::read_transcription;
 use mrgnet::metrics::TrialMetrics;
 use mrgnet::model::{Session, Weights};
 use mrgnet::report::{predict, Prediction as EnginePrediction};
 use mrgnet::{Context, ContextOptions, Error};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray4, PyUntypedArrayMethods};
 use pyo3::exceptions::{
     PyFileNotFoundError, PyOSError, PyPermissionError, PyRuntimeError, PyValueError,
 };
@@ -143,6 +145,7 @@ fn info_json(meta: &WeightsMeta, path: &str) -> String {
         "sample_stride": meta.sample_stride(),
         "feature_stride": meta.feature_stride(),
         "feature_dim": meta.model.feature_dim,
+        "image_size": meta.model.image_size,
         "kinematics_columns": meta.kin_columns,
         "members": meta.members,
         "speeds": meta.speeds,
@@ -193,6 +196,40 @@ impl Model {
         Ok(Prediction::from_engine(&self.session, p))
     }
 
+    /// A frames-mode model's video as frames in memory, `[N, height, width, 3]` RGB bytes, one
+    /// per 30 Hz frame (what a video decoder gives), each resized and normalised as `mrgnet
+    /// predict --frames DIR` does its files'; kinematics `[N, columns]` float64 alongside.
+    #[pyo3(signature = (frames, kinematics=None, name="arrays".to_string()))]
+    fn predict_frames(
+        &self,
+        py: Python<'_>,
+        frames: PyReadonlyArray4<'_, u8>,
+        kinematics: Option<PyReadonlyArray2<'_, f64>>,
+        name: String,
+    ) -> PyResult<Prediction> {
+        let shape = frames.shape();
+        let (n, h, w) = (shape[0], shape[1], shape[2]);
+        let rgb = frames
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?
+            .to_vec();
+        let kin = kinematics_of(kinematics)?;
+        let s = self.session.clone();
+        let p = py
+            .detach(|| {
+                if s.meta.model.input_mode != mrgnet::model::InputMode::Frames {
+                    return Err(Error::usage(format!(
+                        "frames: {} is a features-mode model; give features=[T, {}]",
+                        s.weights_path, s.meta.model.feature_dim
+                    )));
+                }
+                let trial = trial_from_rgb_frames(&name, &rgb, (n, h, w), kin.as_ref(), &s.meta)?;
+                predict(&s, &trial)
+            })
+            .py()?;
+        Ok(Prediction::from_engine(&self.session, p))
+    }
+
     /// Arrays: kinematics `[N, columns]` float64, one row per 30 Hz frame; features
     /// `[T', dim]` float32 at the features' rate. Placed as `mrgnet predict`'s own files.
     #[pyo3(signature = (kinematics=None, features=None, name="arrays".to_string()))]
@@ -203,20 +240,7 @@ impl Model {
         features: Option<PyReadonlyArray2<'_, f32>>,
         name: String,
     ) -> PyResult<Prediction> {
-        let kin = match kinematics {
-            Some(k) => {
-                let columns = k.shape()[1];
-                let rows = k
-                    .as_slice()
-                    .map_err(|e| PyValueError::new_err(e.to_string()))?;
-                Some(Kinematics {
-                    path: "kinematics".into(),
-                    columns,
-                    rows: rows.to_vec(),
-                })
-            }
-            None => None,
-        };
+        let kin = kinematics_of(kinematics)?;
         let feats = match features {
             Some(f) => {
                 let (t, dim) = (f.shape()[0], f.shape()[1]);
@@ -255,6 +279,20 @@ impl Model {
     fn streams(&self, py: Python<'_>, n: usize, delay: Option<f64>) -> PyResult<live::LiveStreams> {
         live::LiveStreams::new(py, &self.session, n, delay)
     }
+}
+
+/// The package's kinematics array as the engine's `Kinematics` (one row per 30 Hz frame).
+fn kinematics_of(k: Option<PyReadonlyArray2<'_, f64>>) -> PyResult<Option<Kinematics>> {
+    let Some(k) = k else { return Ok(None) };
+    let columns = k.shape()[1];
+    let rows = k
+        .as_slice()
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(Some(Kinematics {
+        path: "kinematics".into(),
+        columns,
+        rows: rows.to_vec(),
+    }))
 }
 
 /// A trial from arrays, as the CLI places a user's own files: features without frame numbers

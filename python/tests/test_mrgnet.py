@@ -21,6 +21,7 @@ OFFLINE = ROOT / "weights" / "mrgnet_suturing_features.safetensors"
 LIVE = ROOT / "weights" / "mrgnet_suturing_causal_features.safetensors"
 KIN_LIVE = ROOT / "weights" / "pure_kin_suturing_live.safetensors"
 TRIAL = "Suturing_B001"
+FRAMES = ROOT / "tests" / "fixtures" / "frames_mrgnet.weights.safetensors"
 
 
 def need(ok: bool, why: str):
@@ -241,3 +242,39 @@ def test_the_example_runs_as_a_script(tmp_path, trial):
     out = subprocess.run([os.sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, env=dict(os.environ, MRGNET_DATA=str(DATA)))
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "ribbon.png").stat().st_size > 10_000 and "labels streamed" in out.stdout
+
+
+def test_frames_in_memory_give_the_clis_prediction_from_a_folder_of_them(engine, tmp_path):
+    # A frames-mode model (the fixture's small ResNet-18 MRG-Net): 24 random 30 Hz frames of
+    # 40 x 52 pixels as PNG files for `mrgnet predict --frames`, the same as a uint8 array.
+    import matplotlib.pyplot as plt
+
+    model = engine.load(FRAMES)
+    assert model.info["input_mode"] == "frames"
+    rng = np.random.default_rng(5)
+    rgb = rng.integers(0, 256, size=(24, 40, 52, 3), dtype=np.uint8)
+    kin = rng.normal(size=(24, model.info["kinematics_columns"]))
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, f in enumerate(rgb):
+        plt.imsave(frames / f"frame_{i:03d}.png", f)
+    np.savetxt(tmp_path / "k.txt", kin, fmt="%.17g")
+    out = tmp_path / "out"
+    run = subprocess.run([str(cli()), "predict", "--weights", str(FRAMES), "--frames", str(frames), "--kinematics", str(tmp_path / "k.txt"), "--out", str(out)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    want = json.loads((out / "predictions.json").read_text())
+    p = model.predict(frames=rgb, kinematics=kin)
+    got = model.predict(frames=np.asfortranarray(rgb), kinematics=np.asfortranarray(kin))
+    samples = want["samples"]
+    assert p.labels.tolist() == [s["label"] for s in samples]
+    np.testing.assert_allclose(p.probabilities, np.array([s["probs"] for s in samples]), rtol=0, atol=1e-6)
+    assert got.labels.tolist() == p.labels.tolist()
+    with pytest.raises(ValueError, match="frames: dtype float32, expected uint8 RGB"):
+        model.predict(frames=rgb.astype(np.float32), kinematics=kin)
+    with pytest.raises(ValueError, match=r"frames: shape \(24, 40, 52\)"):
+        model.predict(frames=rgb[..., 0], kinematics=kin)
+    with pytest.raises(ValueError, match="give features or frames, not both"):
+        model.predict(frames=rgb, features=np.zeros((8, 128)))
+    with pytest.raises(ValueError, match="is a features-mode model"):
+        engine.load(OFFLINE).predict(frames=rgb, kinematics=kin)

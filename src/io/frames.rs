@@ -86,19 +86,52 @@ pub fn load_frames(dir: &Path, frames: &[usize], size: usize) -> Result<Vec<f32>
         limits.max_alloc = Some(cap);
         reader.limits(limits);
         let img = reader.decode().map_err(bad)?;
-        let rgb = img
-            .resize_exact(
-                size as u32,
-                size as u32,
-                image::imageops::FilterType::Triangle,
-            )
-            .to_rgb8();
-        for c in 0..3 {
-            out.extend(
-                rgb.pixels()
-                    .map(|p| (p[c] as f32 / 255.0 - MEAN[c]) / STD[c]),
-            );
-        }
+        normalised(&img, size, &mut out);
+    }
+    Ok(out)
+}
+
+/// One image as the model takes it: resized to `size` x `size` (bilinear), scaled to [0, 1],
+/// normalised with the ImageNet mean and std, channels first; appended to `out`.
+fn normalised(img: &image::DynamicImage, size: usize, out: &mut Vec<f32>) {
+    let rgb = img
+        .resize_exact(
+            size as u32,
+            size as u32,
+            image::imageops::FilterType::Triangle,
+        )
+        .to_rgb8();
+    for c in 0..3 {
+        out.extend(
+            rgb.pixels()
+                .map(|p| (p[c] as f32 / 255.0 - MEAN[c]) / STD[c]),
+        );
+    }
+}
+
+/// Frames in memory, `[N, height, width, 3]` RGB bytes (what a video decoder gives), as
+/// [`load_frames`] takes a folder's: `[T, 3, size, size]` for the given frame numbers.
+pub fn rgb_frames(
+    rgb: &[u8],
+    (n, height, width): (usize, usize, usize),
+    frames: &[usize],
+    size: usize,
+) -> Result<Vec<f32>> {
+    let per = height * width * 3;
+    if height == 0 || width == 0 || rgb.len() != n * per {
+        return Err(Error::usage(format!(
+            "frames: {} bytes for {n} frames of {height}x{width}x3",
+            rgb.len()
+        )));
+    }
+    let mut out = Vec::with_capacity(frames.len() * 3 * size * size);
+    for &f in frames {
+        let bytes = rgb.get(f * per..(f + 1) * per).ok_or_else(|| {
+            Error::usage(format!("frames: {n} frames, sample frame {f} is needed"))
+        })?;
+        let img = image::RgbImage::from_raw(width as u32, height as u32, bytes.to_vec())
+            .ok_or_else(|| Error::usage(format!("frames: frame {f} is not {height}x{width}x3")))?;
+        normalised(&image::DynamicImage::ImageRgb8(img), size, &mut out);
     }
     Ok(out)
 }

@@ -24,7 +24,7 @@ mod tests;
 pub use own::{trial_named_after, OwnFiles};
 pub use place::{
     assemble_trial, holding_samples, nearest_samples, row_step, trial_from_kinematics,
-    trial_from_parts,
+    trial_from_parts, trial_from_rgb_frames,
 };
 
 pub const DEFAULT_TASK: &str = "Suturing";

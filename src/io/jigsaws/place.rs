@@ -254,6 +254,31 @@ pub(super) fn frames_at_samples(
     (samples, (every > 1).then_some(rows))
 }
 
+/// A frames-mode trial from frames in memory (`[N, height, width, 3]` RGB bytes, one per 30 Hz
+/// frame from frame 0) and kinematics when the model takes them, placed as
+/// [`super::OwnFiles::load`] places a folder of frames with no transcription.
+pub fn trial_from_rgb_frames(
+    trial: &str,
+    rgb: &[u8],
+    shape: (usize, usize, usize),
+    kin: Option<&Kinematics>,
+    meta: &WeightsMeta,
+) -> Result<Trial> {
+    let (fr, rows) = frames_at_samples(0, shape.0, None, meta);
+    if fr.is_empty() {
+        return Err(Error::usage("frames: no frames"));
+    }
+    let frames = crate::io::frames::rgb_frames(rgb, shape, &fr, meta.model.image_size)?;
+    assemble_trial(
+        trial.to_string(),
+        (fr, rows),
+        Some((Video::Frames(frames), None)),
+        kin,
+        None,
+        meta,
+    )
+}
+
 /// A trial from what was read: features (with their frame numbers), kinematics when the model
 /// takes them, and optionally the transcription (named for errors). Native and browser share it.
 pub fn trial_from_parts(
