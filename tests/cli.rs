@@ -1,5 +1,7 @@
 //! The `mrgnet` binary as a user runs it.
 
+mod common;
+
 use std::process::Command;
 
 fn mrgnet(args: &[&str]) -> (bool, String, String) {
@@ -516,23 +518,9 @@ fn stream_stdin(input: &str) -> (bool, String, String) {
 }
 
 fn stream_stdin_with(weights: &str, input: &str) -> (bool, String, String) {
-    use std::io::Write;
     let w = root().join(weights);
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-        .args(["stream", "--stdin", "--weights", w.to_str().unwrap()])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // A stream that stops at a bad line closes its input early: the rest may not go in.
-    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
-    let o = child.wait_with_output().unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    let args = ["stream", "--stdin", "--weights", w.to_str().unwrap()];
+    common::mrgnet_with_input(&args, input.as_bytes())
 }
 
 #[test]

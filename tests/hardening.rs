@@ -3,6 +3,8 @@
 //! metadata errors blamed on the wrong field, unbounded messages, late checks, options that
 //! would be ignored.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
@@ -236,23 +238,7 @@ fn stream_stdin_with(weights: &Path, extra: &[&str], input: &[u8]) -> (bool, Str
 
 /// `mrgnet stream --stdin ARGS` run from the checkout's root, `input` on its standard input.
 fn stream_stdin_in_root(args: &[&str], input: &[u8]) -> (bool, String, String) {
-    use std::io::Write;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-        .args(["stream", "--stdin"])
-        .args(args)
-        .current_dir(root())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let _ = child.stdin.take().unwrap().write_all(input);
-    let o = child.wait_with_output().unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stdout).into(),
-        String::from_utf8_lossy(&o.stderr).into(),
-    )
+    common::mrgnet_with_input(&[&["stream", "--stdin"], args].concat(), input)
 }
 
 #[test]

@@ -4,9 +4,7 @@
 
 mod common;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 
 const KIN_LIVE: &str = "weights/pure_kin_suturing_live.safetensors";
 
@@ -14,24 +12,9 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// `mrgnet stream --stdin ARGS` from the checkout's root, `input` on standard input.
+/// `mrgnet stream ARGS` from the checkout's root, `input` on standard input.
 fn stream(args: &[&str], input: &str) -> (bool, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
-        .args(["stream"])
-        .args(args)
-        .current_dir(root())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
-    let o = child.wait_with_output().unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    common::mrgnet_with_input(&[&["stream"], args].concat(), input.as_bytes())
 }
 
 /// Each stream's JSON lines, without their `stream` tag, by stream.

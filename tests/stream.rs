@@ -5,23 +5,10 @@
 
 mod common;
 
-use common::{assert_close, fixture, golden, session};
+use common::{assert_close, fixture, golden, session, ZERO_DELAY};
 use mrgnet::io::tensors::TensorFile;
 use mrgnet::model::stream::{stream_trial, Sample};
 use mrgnet::model::{Inputs, Video};
-
-const ZERO_DELAY: &[&str] = &[
-    "features_mrgnet_zero_delay",
-    "features_gcn_kv_zero_delay",
-    "features_tcn_kv_zero_delay",
-    "features_tcn_kv_nosplit_zero_delay",
-    "features_pure_kin_zero_delay",
-    "features_pure_vis_zero_delay",
-    // The arm LSTM at the bottleneck steps once every 8 samples.
-    "features_mrgnet_bottleneck_zero_delay",
-    "features_tcn_kv_nosplit_bottleneck_zero_delay",
-    "features_mrgnet_bottleneck_2levels_zero_delay",
-];
 
 fn prefix(x: &Inputs, n: usize) -> Inputs {
     let cut = |v: &Option<Vec<f32>>, per: usize| v.as_ref().map(|v| v[..n * per].to_vec());

@@ -4,23 +4,9 @@
 
 mod common;
 
-use common::{golden, session};
+use common::{golden, session, ZERO_DELAY};
 use mrgnet::model::stream::{Final, Sample};
 use mrgnet::model::{Inputs, Video};
-
-/// Every zero-delay variant of the fixtures, the bottleneck LSTMs' (which step once every
-/// 2^levels samples, at each stream's own phase) among them.
-const ZERO_DELAY: &[&str] = &[
-    "features_mrgnet_zero_delay",
-    "features_gcn_kv_zero_delay",
-    "features_tcn_kv_zero_delay",
-    "features_tcn_kv_nosplit_zero_delay",
-    "features_pure_kin_zero_delay",
-    "features_pure_vis_zero_delay",
-    "features_mrgnet_bottleneck_zero_delay",
-    "features_tcn_kv_nosplit_bottleneck_zero_delay",
-    "features_mrgnet_bottleneck_2levels_zero_delay",
-];
 
 /// `x` in reverse time order: another trial of the same shape.
 fn reversed(x: &Inputs) -> Inputs {

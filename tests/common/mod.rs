@@ -26,6 +26,43 @@ pub fn jigsaws() -> Option<PathBuf> {
     ok.then_some(d)
 }
 
+/// `mrgnet ARGS` run from the checkout's root with `input` on its standard input: whether it
+/// succeeded, its standard output and its standard error. A run that stops reading early (a
+/// stream at a bad line) closes its input: the rest may not go in.
+pub fn mrgnet_with_input(args: &[&str], input: &[u8]) -> (bool, String, String) {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _ = child.stdin.take().unwrap().write_all(input);
+    let o = child.wait_with_output().unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Every zero-delay variant of the fixtures, the bottleneck LSTMs' (which step once every
+/// 2^levels samples) among them.
+pub const ZERO_DELAY: &[&str] = &[
+    "features_mrgnet_zero_delay",
+    "features_gcn_kv_zero_delay",
+    "features_tcn_kv_zero_delay",
+    "features_tcn_kv_nosplit_zero_delay",
+    "features_pure_kin_zero_delay",
+    "features_pure_vis_zero_delay",
+    "features_mrgnet_bottleneck_zero_delay",
+    "features_tcn_kv_nosplit_bottleneck_zero_delay",
+    "features_mrgnet_bottleneck_2levels_zero_delay",
+];
+
 /// A session, on a device of its own, over the fixture weights of golden case `case`.
 pub fn session(case: &str) -> Session {
     let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
