@@ -245,24 +245,9 @@ impl Session {
             return Err(Error::shape("inputs", "the trial has no samples"));
         }
         let check = |what: &str, data: Option<&Vec<f32>>, per: usize| -> Result<()> {
-            match data {
-                None => Err(Error::shape(
-                    "inputs",
-                    format!("variant {} needs {what}", cfg.variant.name()),
-                )),
-                Some(d) if d.len() != x.t * per => Err(Error::shape(
-                    "inputs",
-                    format!(
-                        "{what} has {} values, expected {} samples x {per}",
-                        d.len(),
-                        x.t
-                    ),
-                )),
-                Some(d) if d.iter().any(|v| !v.is_finite()) => Err(Error::shape(
-                    "inputs",
-                    format!("{what} contains NaN or infinity"),
-                )),
-                Some(_) => Ok(()),
+            match input_problem(cfg, what, data.map(|d| &d[..]), x.t, per) {
+                Some(m) => Err(Error::shape("inputs", m)),
+                None => Ok(()),
             }
         };
         if cfg.variant.uses_video() {
@@ -579,6 +564,33 @@ impl Member {
 struct NodeInputs {
     video: Option<Tensor>,
     arms: Vec<Tensor>,
+}
+
+/// What is wrong with an input the variant takes, if anything: missing, not `rows` rows of
+/// `per` values, or not finite. A trial's run (`rows` its samples) and a stream's sample (one
+/// row) check their inputs with it.
+pub(crate) fn input_problem(
+    cfg: &ModelConfig,
+    what: &str,
+    data: Option<&[f32]>,
+    rows: usize,
+    per: usize,
+) -> Option<String> {
+    let expected = match rows {
+        1 => format!("{per}"),
+        _ => format!("{rows} samples x {per}"),
+    };
+    match data {
+        None => Some(format!("variant {} needs {what}", cfg.variant.name())),
+        Some(d) if d.len() != rows * per => Some(format!(
+            "{what} has {} values, expected {expected}",
+            d.len()
+        )),
+        Some(d) if d.iter().any(|v| !v.is_finite()) => {
+            Some(format!("{what} contains NaN or infinity"))
+        }
+        Some(_) => None,
+    }
 }
 
 /// An arm branch's input from the arms' rows (`[T, a]` each; one row for a stream's sample):

@@ -11,7 +11,7 @@ use crate::gpu::{BufferPool, Recorder};
 use crate::kernels::elementwise;
 use crate::kernels::stream::{Place, StepTable};
 use crate::model::delay::{DelayFilter, Delayed};
-use crate::model::{arm_input, Session};
+use crate::model::{arm_input, input_problem, Session};
 
 /// One stream of a batch: its count of samples and its delay filter.
 struct Slot {
@@ -237,15 +237,10 @@ impl Batch {
             )));
         }
         let want = |what: &str, v: Option<&[f32]>, n: usize| -> Result<()> {
-            let problem = match v {
-                None => format!("variant {} needs {what}", cfg.variant.name()),
-                Some(v) if v.len() != n => format!("{what} has {} values, expected {n}", v.len()),
-                Some(v) if v.iter().any(|x| !x.is_finite()) => {
-                    format!("{what} contains NaN or infinity")
-                }
-                Some(_) => return Ok(()),
-            };
-            Err(Error::usage(format!("{}: {problem}", self.at(b))))
+            match input_problem(cfg, what, v, 1, n) {
+                Some(problem) => Err(Error::usage(format!("{}: {problem}", self.at(b)))),
+                None => Ok(()),
+            }
         };
         if cfg.variant.uses_video() {
             let n = match cfg.input_mode {
