@@ -1,10 +1,11 @@
 //! Batched streams (`Session::streams`): streams that join, pause and leave while others run,
 //! each giving exactly what it gives alone, for a tick's dispatches and submits about one
-//! stream's push; and the refusals of what a batch cannot take.
+//! stream's push (frames mode too); and the refusals of what a batch cannot take.
 
 mod common;
 
-use common::{golden, session, ZERO_DELAY};
+use common::{fixture, golden, session, ZERO_DELAY};
+use mrgnet::io::tensors::TensorFile;
 use mrgnet::model::stream::{Final, Sample};
 use mrgnet::model::{Inputs, Video};
 
@@ -14,12 +15,12 @@ fn reversed(x: &Inputs) -> Inputs {
         let n = v.len() / x.t;
         v.chunks(n).rev().flatten().copied().collect()
     };
-    let Some(Video::Features(f)) = &x.video else {
-        panic!("features")
-    };
     Inputs {
         t: x.t,
-        video: Some(Video::Features(rev(f))),
+        video: x.video.as_ref().map(|v| match v {
+            Video::Features(f) => Video::Features(rev(f)),
+            Video::Frames(f) => Video::Frames(rev(f)),
+        }),
         left: x.left.as_deref().map(rev),
         right: x.right.as_deref().map(rev),
         speeds: Vec::new(),
@@ -109,6 +110,36 @@ fn a_stream_in_a_batch_gives_exactly_what_it_gives_alone() {
             }
         }
     }
+}
+
+#[test]
+fn frames_mode_streams_in_a_batch_each_give_what_they_give_alone() {
+    // Each frame goes through ResNet-18 on its own; two streams' frames in one tick must not
+    // share its output.
+    let case = "frames_mrgnet_zero_delay";
+    let s = session(case);
+    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
+    let video = g.f32("input.video").unwrap();
+    let a = Inputs {
+        t: video.shape[0],
+        video: Some(Video::Frames(video.data)),
+        left: Some(g.f32("input.left").unwrap().data),
+        right: Some(g.f32("input.right").unwrap().data),
+        speeds: Vec::new(),
+    };
+    let b = reversed(&a);
+    let mut streams = s.streams(2).unwrap();
+    let mut got = [Vec::new(), Vec::new()];
+    for t in 0..a.t {
+        let ticked = streams
+            .push(&s, &[(0, Sample::of(&a, t)), (1, Sample::of(&b, t))])
+            .unwrap();
+        for (i, f) in ticked {
+            got[i].extend(f);
+        }
+    }
+    assert_eq!(got[0], alone(&s, &a, a.t));
+    assert_eq!(got[1], alone(&s, &b, a.t));
 }
 
 #[test]

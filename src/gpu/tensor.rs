@@ -73,6 +73,21 @@ impl Tensor {
     pub(crate) fn liveness(&self) -> Weak<Allocation> {
         Arc::downgrade(&self._alloc)
     }
+    /// Elements the buffer holds (a view may use fewer).
+    pub(crate) fn capacity(&self) -> usize {
+        (self._alloc.bytes / 4) as usize
+    }
+
+    /// The buffer's first elements viewed with `shape`, which must fit it: a pooled buffer
+    /// reused by a shorter run. Kernels read only what their parameters say (none reads an
+    /// array's length), so the rest of the buffer is never touched.
+    pub(crate) fn view(&self, shape: &[usize]) -> Option<Tensor> {
+        (shape.iter().product::<usize>() <= self.capacity()).then(|| Tensor {
+            shape: shape.to_vec(),
+            ..self.clone()
+        })
+    }
+
     /// The same buffer viewed with another shape of the same size.
     pub fn reshaped(&self, shape: &[usize]) -> Result<Tensor> {
         if shape.iter().product::<usize>() != self.len() {

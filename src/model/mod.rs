@@ -71,9 +71,10 @@ struct Head {
 }
 
 /// A session's buffers, leased by how long they live. An intermediate lives while its member
-/// runs, so every member at every speed leases the same `work` buffers (one set per trial
-/// length: a speed's run has its own), the members one after another in the one submit; only
-/// each member's logits, which the ensemble's head reads at the end, have names of their own.
+/// runs, so every member at every speed leases the same `work` buffers (each sized for the
+/// longest run, viewed at each run's length), the members one after another in the one
+/// submit; only each member's logits, which the ensemble's head reads at the end, have names
+/// of their own.
 /// A run's inputs are written before the submit, so each speed's live in `inputs` until it. With
 /// intermediates read back (`Session::run_with_intermediates`) every one lives to the end, so
 /// each member at each speed then has its own pool in `kept`.
@@ -147,7 +148,7 @@ impl Session {
         let speeds = meta.speeds.len();
         let pools = Pools {
             inputs: (0..speeds).map(|_| BufferPool::default()).collect(),
-            work: BufferPool::with_shapes(speeds),
+            work: BufferPool::default(),
             kept: (0..runs).map(|_| BufferPool::default()).collect(),
         };
         Ok(Session {

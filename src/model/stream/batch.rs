@@ -292,9 +292,12 @@ impl Batch {
                 let (v, t) = (x.video.expect("checked"), self.slots[*b].t);
                 match (&s.only().resnet, cfg.input_mode) {
                     (Some(resnet), InputMode::Frames) => {
+                        // Into the ring at once: the next stream's frame reuses `u`.
                         let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
                         let r = &state.enc_rings[0];
-                        rec.copy_into(&u, &r.buf, r.at(*b, t))?;
+                        let mut copy = Recorder::new(ctx);
+                        copy.copy_into(&u, &r.buf, r.at(*b, t))?;
+                        copy.submit()?;
                     }
                     _ => state.input(ctx, *b, t, v)?,
                 }
