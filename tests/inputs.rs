@@ -13,41 +13,13 @@ use mrgnet::io::kinematics::{model_inputs, parse_kinematics};
 use mrgnet::model::{Inputs, Session, Video, Weights};
 use mrgnet::{Context, ContextOptions};
 use safetensors::tensor::TensorView;
-use safetensors::{Dtype, SafeTensors};
+use safetensors::Dtype;
 
-type Entry = (String, Dtype, Vec<usize>, Vec<u8>);
+use common::Entry;
 
 /// The seed-0 golden weights, edited by `edit`, serialised again.
 fn edited(edit: impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>)) -> Vec<u8> {
-    edited_case("features_mrgnet_seed0", edit)
-}
-
-/// Golden case `case`'s weights, edited by `edit`, serialised again.
-fn edited_case(
-    case: &str,
-    edit: impl FnOnce(&mut Vec<Entry>, &mut HashMap<String, String>),
-) -> Vec<u8> {
-    let bytes = std::fs::read(fixture(&format!("{case}.weights.safetensors"))).unwrap();
-    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let mut entries: Vec<Entry> = st
-        .iter()
-        .map(|(n, v)| {
-            (
-                n.to_string(),
-                v.dtype(),
-                v.shape().to_vec(),
-                v.data().to_vec(),
-            )
-        })
-        .collect();
-    let mut metadata = meta.metadata().clone().unwrap();
-    edit(&mut entries, &mut metadata);
-    let views: Vec<(String, TensorView)> = entries
-        .iter()
-        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
-        .collect();
-    safetensors::serialize(views, Some(metadata)).unwrap()
+    common::edited_case("features_mrgnet_seed0", edit)
 }
 
 /// The error of loading `bytes` as weights: the metadata is checked when the file is read,
@@ -129,7 +101,7 @@ fn missing_misshapen_and_unexpected_tensors_are_named() {
 #[test]
 fn a_negative_batch_norm_variance_is_named() {
     let name = "resnet.layer1.0.bn2.running_var";
-    let e = load_err(&edited_case("frames_mrgnet", |entries, _| {
+    let e = load_err(&common::edited_case("frames_mrgnet", |entries, _| {
         let (_, _, _, data) = entries.iter_mut().find(|(n, ..)| n == name).unwrap();
         data[4..8].copy_from_slice(&(-1.0f32).to_le_bytes());
     }));
@@ -141,7 +113,7 @@ fn a_negative_batch_norm_variance_is_named() {
     );
     // A scale past float32 once folded: a huge gamma over a variance of 0.
     let bn = "resnet.layer1.0.bn2";
-    let e = load_err(&edited_case("frames_mrgnet", |entries, _| {
+    let e = load_err(&common::edited_case("frames_mrgnet", |entries, _| {
         for (n, _, _, data) in entries.iter_mut() {
             if *n == format!("{bn}.weight") {
                 data[..4].copy_from_slice(&3e38f32.to_le_bytes());

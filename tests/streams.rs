@@ -82,6 +82,8 @@ fn a_stream_in_a_batch_gives_exactly_what_it_gives_alone() {
                 _ => {}
             }
             let ticked = streams.push(&s, &pushes).unwrap();
+            let ticked: Vec<(usize, Vec<Final>)> =
+                ticked.into_iter().map(|(b, f)| (b, f.unwrap())).collect();
             let order: Vec<usize> = ticked.iter().map(|(b, _)| *b).collect();
             let pushed: Vec<usize> = pushes.iter().map(|(b, _)| *b).collect();
             assert_eq!(
@@ -135,7 +137,7 @@ fn frames_mode_streams_in_a_batch_each_give_what_they_give_alone() {
             .push(&s, &[(0, Sample::of(&a, t)), (1, Sample::of(&b, t))])
             .unwrap();
         for (i, f) in ticked {
-            got[i].extend(f);
+            got[i].extend(f.unwrap());
         }
     }
     assert_eq!(got[0], alone(&s, &a, a.t));
@@ -215,7 +217,57 @@ fn a_bad_sample_advances_no_stream_and_names_its_stream() {
     );
     // The others go on, and a good tick after all that is a stream's first sample.
     let got = streams.push(&s, &[(0, x)]).unwrap();
-    assert_eq!(got[0].1, alone(&s, &a, 1));
+    assert_eq!(*got[0].1.as_ref().unwrap(), alone(&s, &a, 1));
+}
+
+#[test]
+fn a_stream_whose_outputs_overflow_ends_alone_and_the_others_get_their_labels() {
+    // The arm LSTMs' input weights scaled by 1e30: ordinary inputs saturate their gates (the
+    // outputs stay finite), inputs of 1e10 overflow float32 in them.
+    let case = "features_pure_kin_zero_delay";
+    let bytes = common::edited_case(case, |entries, _| {
+        for e in entries
+            .iter_mut()
+            .filter(|e| e.0.ends_with("lstm.weight_ih_l0"))
+        {
+            for c in e.3.chunks_mut(4) {
+                let v = f32::from_le_bytes(c.try_into().unwrap()) * 1e30;
+                c.copy_from_slice(&v.to_le_bytes());
+            }
+        }
+    });
+    let w = mrgnet::model::Weights::from_bytes("big.safetensors", &bytes).unwrap();
+    let ctx = mrgnet::Context::new(&mrgnet::ContextOptions::from_env()).unwrap();
+    let s = mrgnet::model::Session::new(ctx, &w).unwrap();
+    let (a, _, _) = golden(case);
+    let mut streams = s.streams(2).unwrap();
+    let huge = [1e10f32; 13];
+    let wild = Sample {
+        left: Some(&huge),
+        right: Some(&huge),
+        ..Sample::of(&a, 0)
+    };
+    let got = streams
+        .push(&s, &[(0, Sample::of(&a, 0)), (1, wild)])
+        .unwrap();
+    assert_eq!(*got[0].1.as_ref().unwrap(), alone(&s, &a, 1));
+    let e = got[1].1.as_ref().unwrap_err().to_string();
+    assert!(
+        e.contains("stream 1: the model's outputs at sample 0 are not finite"),
+        "{e}"
+    );
+    // It is finished until a reset; the other goes on.
+    assert!(streams.is_finished(1).unwrap());
+    let again = streams.push(&s, &[(1, Sample::of(&a, 1))]).unwrap_err();
+    assert!(again
+        .to_string()
+        .contains("stream 1, sample 1: the stream has finished"));
+    streams.reset(1).unwrap();
+    let got = streams
+        .push(&s, &[(0, Sample::of(&a, 1)), (1, Sample::of(&a, 0))])
+        .unwrap();
+    assert_eq!(*got[0].1.as_ref().unwrap(), alone(&s, &a, 2)[1..]);
+    assert_eq!(*got[1].1.as_ref().unwrap(), alone(&s, &a, 1));
 }
 
 #[test]

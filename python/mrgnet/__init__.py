@@ -190,7 +190,9 @@ class Streams:
     def push(self, kinematics_rows=None, features_rows=None) -> list[list[dict]]:
         """One 30 Hz frame for each stream: `kinematics_rows[i]` (the file's 76 columns) and,
         for a video model, `features_rows[i]`; an [n, 76] array or a list, None for a stream
-        without a frame. Returns, for each stream, the labels that became final."""
+        without a frame. Returns, for each stream, the labels that became final. A frame for a
+        finished stream is refused (ValueError) before any stream advances; a stream whose
+        model outputs overflow raises ValueError naming it, and has then ended (reset it)."""
         info = self._model.info
         kin = self._rows("kinematics_rows", kinematics_rows, np.float64, info["kinematics_columns"])
         feat = None if features_rows is None else self._rows("features_rows", features_rows, np.float32, info["feature_dim"])

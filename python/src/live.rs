@@ -76,6 +76,13 @@ fn frame(
     frame_of(&vals, || at.to_string(), meta).py()
 }
 
+/// A push into a finished stream (its input ended, or its outputs were not finite).
+fn finished(at: &str) -> mrgnet::Error {
+    mrgnet::Error::usage(format!(
+        "{at}: the stream has finished; reset it to start again"
+    ))
+}
+
 fn sample(f: &LiveFrame) -> Sample<'_> {
     Sample {
         video: f.features.as_deref(),
@@ -131,6 +138,10 @@ impl LiveStream {
             .detach(|| {
                 let mut state = self.state.lock().unwrap();
                 let (st, frames) = &mut *state;
+                // A finished stream takes no frame, due or not: its sampling stays as it was.
+                if st.is_finished() {
+                    return Err(finished(&format!("push {}", *frames + 1)));
+                }
                 let this = *frames;
                 *frames += 1;
                 match this % stride {
@@ -228,11 +239,18 @@ impl LiveStreams {
             .detach(|| {
                 let mut state = self.state.lock().unwrap();
                 let (st, counts) = &mut *state;
+                // A finished stream takes no frame, due or not: refused before any advances.
+                for (i, _) in &frames {
+                    if st.is_finished(*i)? {
+                        return Err(finished(&format!("stream {i}, push {}", counts[*i] + 1)));
+                    }
+                }
                 // Each stream takes every stride-th of its frames.
                 let due: Vec<(usize, Sample)> = (frames.iter())
                     .filter(|(i, _)| counts[*i] % stride == 0)
                     .map(|(i, f)| (*i, sample(f)))
                     .collect();
+                // Past the checks every stream advances, one whose outputs fail included.
                 let out = st.push(s, &due)?;
                 for (i, _) in &frames {
                     counts[*i] += 1;
@@ -243,7 +261,8 @@ impl LiveStreams {
         let out = PyList::empty(py);
         let mut by_stream: Vec<Vec<Final>> = vec![Vec::new(); n];
         for (i, f) in ticked {
-            by_stream[i] = f;
+            // A stream whose outputs were not finite has ended; the error names it.
+            by_stream[i] = f.py()?;
         }
         for f in &by_stream {
             out.append(finals(py, s, f)?)?;

@@ -156,6 +156,9 @@ def test_streams_in_a_batch_each_give_what_a_stream_alone_gives(engine, trial):
             rows[2] = kin[i]
         elif i == 300:
             got[2] += batch.finish(2)
+            # A frame for a finished stream is refused, and no stream advances.
+            with pytest.raises(ValueError, match="stream 2, push 301: the stream has finished"):
+                batch.push([kin[i], None, kin[i]])
             batch.reset(2)
         out = batch.push(rows)
         assert len(out) == 3

@@ -56,7 +56,9 @@ fn replay(s: &Session, trial: &Trial, n: usize, batched: bool) -> Result<Run> {
         match &mut batch {
             Some(b) => {
                 let all: Vec<(usize, Sample)> = (0..n).map(|i| (i, sample)).collect();
-                b.push(s, &all)?;
+                for (_, finals) in b.push(s, &all)? {
+                    finals?;
+                }
             }
             None => {
                 for st in &mut alone {

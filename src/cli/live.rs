@@ -23,30 +23,49 @@ use crate::common::load_weights;
 const MIN_INPUT_RATE_HZ: f64 = 0.1;
 const MAX_INPUT_RATE_HZ: f64 = 10_000.0;
 
-/// One live input: its name in messages (`stdin` or the path) and its lines.
+/// One live input: its name in messages (`stdin` or the path), its file if it has one, and its
+/// lines once open.
 pub struct Input {
     name: String,
-    lines: Box<dyn BufRead + Send>,
+    path: Option<PathBuf>,
+    lines: Option<Box<dyn BufRead + Send>>,
 }
 
-/// Standard input (if `stdin`), then each path, opened in order: stream 0, 1, ... (a named
-/// pipe's open waits for its writer).
-pub fn open_inputs(stdin: bool, paths: &[PathBuf]) -> Result<Vec<Input>> {
+impl Input {
+    /// Its lines, the file opened on first use (a named pipe's open waits for its writer, so
+    /// each input opens in its own reader: one writer feeding several pipes in turn cannot
+    /// block the others).
+    fn lines(&mut self) -> Result<&mut Box<dyn BufRead + Send>> {
+        if self.lines.is_none() {
+            let p = self
+                .path
+                .as_ref()
+                .expect("an input without lines has a path");
+            let f = std::fs::File::open(p).map_err(|e| Error::io(p.display(), "open", &e))?;
+            self.lines = Some(Box::new(BufReader::new(f)));
+        }
+        Ok(self.lines.as_mut().expect("opened"))
+    }
+}
+
+/// Standard input (if `stdin`), then each path: stream 0, 1, ...
+pub fn open_inputs(stdin: bool, paths: &[PathBuf]) -> Vec<Input> {
     let mut inputs = Vec::new();
     if stdin {
         inputs.push(Input {
             name: "stdin".into(),
-            lines: Box::new(BufReader::new(std::io::stdin())),
+            path: None,
+            lines: Some(Box::new(BufReader::new(std::io::stdin()))),
         });
     }
     for p in paths {
-        let f = std::fs::File::open(p).map_err(|e| Error::io(p.display(), "open", &e))?;
         inputs.push(Input {
             name: p.display().to_string(),
-            lines: Box::new(BufReader::new(f)),
+            path: Some(p.clone()),
+            lines: None,
         });
     }
-    Ok(inputs)
+    inputs
 }
 
 /// The weights to stream with, loaded: `weights`, or where none were given the shipped live
@@ -57,9 +76,10 @@ pub fn pick_weights(weights: Option<&Path>, first: &mut Input) -> Result<Weights
         return load_weights(w, "--weights");
     }
     let (mut seen, mut line, mut n) = (String::new(), String::new(), 0);
+    let name = first.name.clone();
     let count = loop {
         n += 1;
-        if !read_line(&mut first.lines, &first.name, n, &mut line)? {
+        if !read_line(first.lines()?, &name, n, &mut line)? {
             break None;
         }
         seen.push_str(&line);
@@ -68,8 +88,10 @@ pub fn pick_weights(weights: Option<&Path>, first: &mut Input) -> Result<Weights
             break Some(line.split_whitespace().count());
         }
     };
-    let rest = std::mem::replace(&mut first.lines, Box::new(std::io::empty()));
-    first.lines = Box::new(std::io::Cursor::new(seen.into_bytes()).chain(rest));
+    let rest = first.lines.take().expect("opened above");
+    first.lines = Some(Box::new(
+        std::io::Cursor::new(seen.into_bytes()).chain(rest),
+    ));
     let defaults = [DEFAULT_KIN_STREAM_WEIGHTS, DEFAULT_STREAM_WEIGHTS];
     let Some(count) = count else {
         // No frames: the stream says so, whichever model it is.
@@ -123,8 +145,13 @@ fn read_input(i: usize, mut input: Input, meta: &WeightsMeta, rate: f64, tx: mps
     let nearest_line = |j: usize| (j as f64 * per_line + 0.5).floor() as usize;
     let (mut frames, mut lines, mut next) = (0usize, 0usize, 0usize);
     let mut line = String::new();
+    let name = input.name.clone();
     let failed = loop {
-        match read_line(&mut input.lines, &input.name, lines + 1, &mut line) {
+        let source = match input.lines() {
+            Ok(l) => l,
+            Err(e) => break Some(e),
+        };
+        match read_line(source, &name, lines + 1, &mut line) {
             Ok(true) => lines += 1,
             Ok(false) => break None,
             Err(e) => break Some(e),
@@ -132,7 +159,7 @@ fn read_input(i: usize, mut input: Input, meta: &WeightsMeta, rate: f64, tx: mps
         if line.trim().is_empty() {
             continue;
         }
-        let f = match parse_line(&input.name, lines, &line, meta) {
+        let f = match parse_line(&name, lines, &line, meta) {
             Ok(f) => f,
             Err(e) => break Some(e),
         };
@@ -190,6 +217,13 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
     let mut queued: Vec<VecDeque<LiveFrame>> = vec![VecDeque::new(); n];
     let mut ended: Vec<Option<Ended>> = (0..n).map(|_| None).collect();
     let (mut done, mut errors) = (vec![false; n], Vec::new());
+    // Several inputs: each failure is said as it comes (the run's error is the first).
+    let fail = |errors: &mut Vec<Error>, i: usize, e: Error| {
+        if n > 1 {
+            note!("stream {i} ({}) ended: {e}", names[i]);
+        }
+        errors.push(e);
+    };
     let keep =
         |m: Msg, queued: &mut Vec<VecDeque<LiveFrame>>, ended: &mut Vec<Option<Ended>>| match m {
             Msg::Sample(i, f) => queued[i].push_back(f),
@@ -217,7 +251,10 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
         while let Ok(m) = rx.try_recv() {
             keep(m, &mut queued, &mut ended);
         }
-        // One tick: the next sample of each stream that has one.
+        // One tick: the next sample of each stream that has one (an ended one's are dropped).
+        for i in (0..n).filter(|&i| done[i]) {
+            queued[i].clear();
+        }
         let frames: Vec<(usize, LiveFrame)> = (0..n)
             .filter_map(|i| queued[i].pop_front().map(|f| (i, f)))
             .collect();
@@ -233,9 +270,19 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
                 })
                 .collect();
             for (i, finals) in streams.push(s, &pushes)? {
-                let newest = streams.samples(i)? - 1;
-                if !write_finals(&mut w, meta, i, &finals, newest)? {
-                    return Ok(());
+                match finals {
+                    Ok(finals) => {
+                        let newest = streams.samples(i)? - 1;
+                        if !write_finals(&mut w, meta, i, &finals, newest)? {
+                            return first(errors);
+                        }
+                    }
+                    // Its outputs were not finite: it ends here, the others go on.
+                    Err(e) => {
+                        fail(&mut errors, i, e);
+                        done[i] = true;
+                        queued[i].clear();
+                    }
                 }
             }
         }
@@ -248,7 +295,7 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
             done[i] = true;
             if e.frames == 0 {
                 // A logger that died before its first frame must not look like a finished stream.
-                errors.push(e.failed.unwrap_or_else(|| {
+                let e = e.failed.unwrap_or_else(|| {
                     let read = match e.lines {
                         0 => "no lines".to_string(),
                         n => format!("{n} lines, all blank"),
@@ -257,17 +304,18 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
                         &names[i],
                         format!("no frames before the end of input ({read})"),
                     )
-                }));
+                });
+                fail(&mut errors, i, e);
                 continue;
             }
             // A delayed model's last, partial group, and what the delay filter holds.
             let last = streams.samples(i)?.saturating_sub(1);
             let finals = streams.finish(s, i)?;
             if !write_finals(&mut w, meta, i, &finals, last)? {
-                return Ok(());
+                return first(errors);
             }
             match e.failed {
-                Some(err) => errors.push(err),
+                Some(err) => fail(&mut errors, i, err),
                 None => note!(
                     "end of {}: {} frames, {} samples",
                     names[i],
@@ -277,6 +325,11 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
             }
         }
     }
+    first(errors)
+}
+
+/// The run's end: the first input's error, if any (each was noted as it came).
+fn first(errors: Vec<Error>) -> Result<()> {
     match errors.into_iter().next() {
         Some(e) => Err(e),
         None => Ok(()),

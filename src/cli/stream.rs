@@ -22,7 +22,7 @@ pub fn stream_cmd(opts: &ContextOptions, a: &StreamArgs) -> Result<()> {
         return Err(Error::usage(format!("--delay: {m}")));
     }
     if a.stdin || !a.inputs.is_empty() {
-        let mut inputs = crate::live::open_inputs(a.stdin, &a.inputs)?;
+        let mut inputs = crate::live::open_inputs(a.stdin, &a.inputs);
         let weights = crate::live::pick_weights(a.weights.as_deref(), &mut inputs[0])?;
         let mut s = session_of(opts, &weights)?;
         budget(&mut s, a.delay)?;

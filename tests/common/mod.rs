@@ -63,6 +63,40 @@ pub const ZERO_DELAY: &[&str] = &[
     "features_mrgnet_bottleneck_2levels_zero_delay",
 ];
 
+/// A safetensors entry as `edited_case` hands it to an edit: name, dtype, shape, bytes.
+pub type Entry = (String, safetensors::Dtype, Vec<usize>, Vec<u8>);
+
+/// Golden case `case`'s weights, edited by `edit` (the tensors and the metadata), serialised
+/// again.
+pub fn edited_case(
+    case: &str,
+    edit: impl FnOnce(&mut Vec<Entry>, &mut std::collections::HashMap<String, String>),
+) -> Vec<u8> {
+    use safetensors::tensor::TensorView;
+    use safetensors::SafeTensors;
+    let bytes = std::fs::read(fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let mut entries: Vec<Entry> = st
+        .iter()
+        .map(|(n, v)| {
+            (
+                n.to_string(),
+                v.dtype(),
+                v.shape().to_vec(),
+                v.data().to_vec(),
+            )
+        })
+        .collect();
+    let mut metadata = meta.metadata().clone().unwrap();
+    edit(&mut entries, &mut metadata);
+    let views: Vec<(String, TensorView)> = entries
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
+        .collect();
+    safetensors::serialize(views, Some(metadata)).unwrap()
+}
+
 /// A session, on a device of its own, over the fixture weights of golden case `case`.
 pub fn session(case: &str) -> Session {
     let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();

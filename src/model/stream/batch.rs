@@ -35,8 +35,9 @@ pub(super) struct Batch {
 }
 
 /// The finals of one tick: for each stream pushed (in push order), the samples whose labels
-/// became final.
-pub(super) type Ticked = Vec<(usize, Vec<Final>)>;
+/// became final, or the error that ended that stream (its outputs were not finite: it is
+/// finished, and a reset starts it again) while the others go on.
+pub type Ticked = Vec<(usize, Result<Vec<Final>>)>;
 
 impl Batch {
     /// A batch of `streams` new streams over `s`'s weights, labelling through `delay`.
@@ -341,13 +342,17 @@ impl Batch {
             false => {
                 self.table.upload(ctx)?;
                 rec.submit()?;
-                vec![Vec::new(); self.len()]
+                (0..self.len()).map(|_| Ok(Vec::new())).collect()
             }
         };
         let mut out = Vec::with_capacity(pushes.len());
         for (b, _) in pushes {
-            let got = std::mem::take(&mut finals[*b]);
-            out.push((*b, self.filtered(*b, got)?));
+            let got = std::mem::replace(&mut finals[*b], Ok(Vec::new()));
+            let got = got.and_then(|f| self.filtered(*b, f));
+            if got.is_err() {
+                self.slots[*b].finished = true;
+            }
+            out.push((*b, got));
         }
         Ok(out)
     }
@@ -409,20 +414,20 @@ impl Batch {
                 .encode_rest(&mut rec, &mut self.table, (&arm.1.tcn, w), t)?;
         }
         let mut finals = self.finals(s, rec, &[Some((t - t % g, t))]).await?;
-        Ok(finals.remove(0))
+        finals.remove(0)
     }
 
     /// Record the decoder steps of each stream's samples `first..end` (one group at most), the
     /// fusion (the graph and the head are the whole-trial run's own) over every stream's rows, read them back and return each stream's
-    /// samples. Rows of a stream with no span, or of a group cut short by the end of the input,
-    /// are computed and read back (each row on its own, so they touch no other) but not
-    /// returned.
+    /// samples, or for a stream whose outputs are not finite the error naming the sample (the
+    /// others' rows touch none of its). Rows of a stream with no span, or of a group cut short by
+    /// the end of the input, are computed and read back but not returned.
     async fn finals(
         &mut self,
         s: &Session,
         mut rec: Recorder<'_>,
         spans: &[Option<(usize, usize)>],
-    ) -> Result<Vec<Vec<Final>>> {
+    ) -> Result<Vec<Result<Vec<Final>>>> {
         let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
         let steps = s.step_weights.get().expect("made by Batch::new");
         let (h, rows) = (cfg.hidden, self.len() * g);
@@ -470,34 +475,39 @@ impl Batch {
         let labels = back.pop().expect("three read-backs").into_u32()?;
         let probs = back.pop().expect("three read-backs").into_f32()?;
         let logits = back.pop().expect("three read-backs").into_f32()?;
-        let mut out = vec![Vec::new(); self.len()];
-        for (b, span) in spans.iter().enumerate() {
-            let Some((first, end)) = *span else { continue };
+        let stream_rows = |b: usize, first: usize, end: usize| -> Result<Vec<Final>> {
+            let mut out = Vec::with_capacity(end - first);
             for (d, sample) in (first..end).enumerate() {
                 let row = b * g + d;
                 let probs = probs[row * c..(row + 1) * c].to_vec();
                 let logits = logits[row * c..(row + 1) * c].to_vec();
                 if !logits.iter().chain(&probs).all(|v| v.is_finite()) {
+                    let which = match self.len() {
+                        1 => String::new(),
+                        _ => format!("stream {b}: "),
+                    };
                     return Err(Error::file(
                         &s.weights_path,
                         format!(
-                            "{}the model's outputs at sample {sample} are not finite (NaN or \
-                             infinity)",
-                            match self.len() {
-                                1 => String::new(),
-                                _ => format!("stream {b}: "),
-                            }
+                            "{which}the model's outputs at sample {sample} are not finite (NaN or \
+                             infinity)"
                         ),
                     ));
                 }
-                out[b].push(Final {
+                out.push(Final {
                     sample,
                     label: labels[row] as usize,
                     logits,
                     probs,
                 });
             }
-        }
-        Ok(out)
+            Ok(out)
+        };
+        Ok((spans.iter().enumerate())
+            .map(|(b, span)| match *span {
+                Some((first, end)) => stream_rows(b, first, end),
+                None => Ok(Vec::new()),
+            })
+            .collect())
     }
 }

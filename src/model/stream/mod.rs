@@ -23,6 +23,7 @@ mod batch;
 mod state;
 
 use batch::Batch;
+pub use batch::Ticked;
 pub(crate) use state::StepWeights;
 
 /// One sample pushed into a stream, at the model's sample rate, inputs as in
@@ -175,7 +176,7 @@ impl Stream {
     /// zero delay; for a delayed model its group's, at the group's last sample, else none.
     pub async fn push_async(&mut self, s: &Session, x: &Sample<'_>) -> Result<Vec<Final>> {
         let mut out = self.batch.tick(s, &[(0, *x)]).await?;
-        Ok(out.pop().map(|(_, f)| f).unwrap_or_default())
+        out.pop().map_or(Ok(Vec::new()), |(_, f)| f)
     }
 
     /// The input has ended: the labels a delayed model still owes, those of the last group
@@ -221,9 +222,10 @@ impl Streams {
         self.batch.delay_filter()
     }
 
-    /// The most samples after sample t that its label waits for: the delay filter's look-ahead.
+    /// The most samples after sample t that its label waits for: the delay filter's look-ahead
+    /// (and for a delayed model, which streams in a batch of one, the rest of its group).
     pub fn decision_delay(&self) -> usize {
-        self.delay_filter().map_or(0, |f| f.lookahead)
+        self.batch.group - 1 + self.delay_filter().map_or(0, |f| f.lookahead)
     }
 
     /// Label every stream through the filter for a latency budget of `seconds` from now on
@@ -242,14 +244,11 @@ impl Streams {
 
     /// Push the next sample of each stream named (each at most once; the others wait): one
     /// submit and one read-back for all. Returns, for each stream pushed in order, the samples
-    /// whose labels became final. A bad sample is refused, naming its stream, before any
-    /// stream advances.
+    /// whose labels became final, or the error that ended that stream alone (its outputs were
+    /// not finite: it is finished until a reset) while the others' come as usual. A bad sample
+    /// is refused, naming its stream, before any stream advances (the outer error).
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn push(
-        &mut self,
-        s: &Session,
-        samples: &[(usize, Sample)],
-    ) -> Result<Vec<(usize, Vec<Final>)>> {
+    pub fn push(&mut self, s: &Session, samples: &[(usize, Sample)]) -> Result<Ticked> {
         pollster::block_on(self.push_async(s, samples))
     }
 
@@ -258,7 +257,7 @@ impl Streams {
         &mut self,
         s: &Session,
         samples: &[(usize, Sample<'_>)],
-    ) -> Result<Vec<(usize, Vec<Final>)>> {
+    ) -> Result<Ticked> {
         self.batch.tick(s, samples).await
     }
 
