@@ -247,6 +247,18 @@ def test_the_example_runs_as_a_script(tmp_path, trial):
     assert (tmp_path / "ribbon.png").stat().st_size > 10_000 and "labels streamed" in out.stdout
 
 
+def test_the_readmes_example_runs(tmp_path, trial):
+    # The package README's example, as a reader would paste it, run from the checkout's root.
+    text = (ROOT / "python" / "README.md").read_text()
+    block = text[text.index("    import mrgnet\n"):text.index("A longer, notebook-style")]
+    code = "\n".join(line[4:] for line in block.splitlines())
+    script = tmp_path / "readme_example.py"
+    script.write_text(code)
+    out = subprocess.run([os.sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "robot 1" in out.stdout
+
+
 def test_frames_in_memory_give_the_clis_prediction_from_a_folder_of_them(engine, tmp_path):
     # A frames-mode model (the fixture's small ResNet-18 MRG-Net): 24 random 30 Hz frames of
     # 40 x 52 pixels as PNG files for `mrgnet predict --frames`, the same as a uint8 array.
