@@ -393,6 +393,15 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
 }
 
+/// A live line's frame (`io::live`) as the sample a stream takes.
+pub fn live_sample(f: &crate::io::live::LiveFrame) -> crate::model::stream::Sample<'_> {
+    crate::model::stream::Sample {
+        video: f.features.as_deref(),
+        left: f.arms.as_ref().map(|a| &a.0[..]),
+        right: f.arms.as_ref().map(|a| &a.1[..]),
+    }
+}
+
 /// Replay `trial` through a fresh stream, one sample each `period` (real time divided by the
 /// speed; `None`: as fast as the adapter goes). `each(final, delay, latency_ms)` sees every
 /// label as it becomes final, `delay` samples after its own.

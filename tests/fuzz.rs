@@ -16,6 +16,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use common::{parts, serialize};
 use mrgnet::io::features::features_from_bytes;
 use mrgnet::io::kinematics::{decode_text, parse_kinematics};
 use mrgnet::io::tensors::npy_from_bytes;
@@ -23,8 +24,7 @@ use mrgnet::io::transcription::{labels_at, parse_transcription};
 use mrgnet::model::{Session, Weights};
 use mrgnet::rng::Rng;
 use mrgnet::{Context, ContextOptions};
-use safetensors::tensor::TensorView;
-use safetensors::{Dtype, SafeTensors};
+use safetensors::Dtype;
 
 /// Counts live heap bytes and their peak, so each case's allocation can be bounded.
 struct Counting;
@@ -232,33 +232,6 @@ fn gzip(b: &[u8]) -> Vec<u8> {
     let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
     gz.write_all(b).unwrap();
     gz.finish().unwrap()
-}
-
-type Entry = (String, Dtype, Vec<usize>, Vec<u8>);
-
-fn parts(bytes: &[u8]) -> (Vec<Entry>, HashMap<String, String>) {
-    let (_, meta) = SafeTensors::read_metadata(bytes).unwrap();
-    let st = SafeTensors::deserialize(bytes).unwrap();
-    let entries = st
-        .iter()
-        .map(|(n, v)| {
-            (
-                n.to_string(),
-                v.dtype(),
-                v.shape().to_vec(),
-                v.data().to_vec(),
-            )
-        })
-        .collect();
-    (entries, meta.metadata().clone().unwrap_or_default())
-}
-
-fn serialize(entries: &[Entry], meta: &HashMap<String, String>) -> Vec<u8> {
-    let views: Vec<(String, TensorView)> = entries
-        .iter()
-        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
-        .collect();
-    safetensors::serialize(views, Some(meta.clone())).unwrap()
 }
 
 /// The header of a safetensors file as text, and where its data starts.

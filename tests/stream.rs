@@ -5,8 +5,7 @@
 
 mod common;
 
-use common::{assert_close, fixture, golden, session, ZERO_DELAY};
-use mrgnet::io::tensors::TensorFile;
+use common::{assert_close, golden, session, ZERO_DELAY};
 use mrgnet::model::stream::{stream_trial, Sample};
 use mrgnet::model::{Inputs, Video};
 
@@ -62,17 +61,8 @@ fn streaming_a_trial_is_the_offline_result_for_every_variant() {
 fn frames_mode_streams_resnet18_one_frame_at_a_time() {
     let case = "frames_mrgnet_zero_delay";
     let s = session(case);
-    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
-    let video = g.f32("input.video").unwrap();
-    let inputs = Inputs {
-        t: video.shape[0],
-        video: Some(Video::Frames(video.data)),
-        left: Some(g.f32("input.left").unwrap().data),
-        right: Some(g.f32("input.right").unwrap().data),
-        speeds: Vec::new(),
-    };
+    let (inputs, want, _) = golden(case);
     let finals = stream_trial(&s, &inputs).unwrap();
-    let want = g.f32("out.logits").unwrap().data;
     assert_close("frames stream vs PyTorch", &logits_of(&finals), &want, 1e-4);
     let offline = s.run(&inputs).unwrap();
     let labels: Vec<usize> = finals.iter().map(|f| f.label).collect();

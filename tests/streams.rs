@@ -4,8 +4,7 @@
 
 mod common;
 
-use common::{fixture, golden, session, ZERO_DELAY};
-use mrgnet::io::tensors::TensorFile;
+use common::{golden, session, ZERO_DELAY};
 use mrgnet::model::stream::{Final, Sample};
 use mrgnet::model::{Inputs, Video};
 
@@ -120,15 +119,7 @@ fn frames_mode_streams_in_a_batch_each_give_what_they_give_alone() {
     // share its output.
     let case = "frames_mrgnet_zero_delay";
     let s = session(case);
-    let g = TensorFile::open(&fixture(&format!("{case}.golden.safetensors"))).unwrap();
-    let video = g.f32("input.video").unwrap();
-    let a = Inputs {
-        t: video.shape[0],
-        video: Some(Video::Frames(video.data)),
-        left: Some(g.f32("input.left").unwrap().data),
-        right: Some(g.f32("input.right").unwrap().data),
-        speeds: Vec::new(),
-    };
+    let (a, _, _) = golden(case);
     let b = reversed(&a);
     let mut streams = s.streams(2).unwrap();
     let mut got = [Vec::new(), Vec::new()];

@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex};
 use mrgnet::io::live::{frame_of, LiveFrame};
 use mrgnet::model::stream::{Final, Sample, Stream, Streams};
 use mrgnet::model::Session;
+use mrgnet::report::live_sample;
 use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::{PyIndexError, PyValueError};
 use pyo3::prelude::*;
@@ -83,14 +84,6 @@ fn finished(at: &str) -> mrgnet::Error {
     ))
 }
 
-fn sample(f: &LiveFrame) -> Sample<'_> {
-    Sample {
-        video: f.features.as_deref(),
-        left: f.arms.as_ref().map(|a| &a.0[..]),
-        right: f.arms.as_ref().map(|a| &a.1[..]),
-    }
-}
-
 /// A live stream: one 30 Hz frame a push, sampled at the model's rate as `--stdin` samples.
 #[pyclass(frozen, module = "mrgnet._mrgnet")]
 pub struct LiveStream {
@@ -145,7 +138,7 @@ impl LiveStream {
                 let this = *frames;
                 *frames += 1;
                 match this % stride {
-                    0 => st.push(s, &sample(&f)),
+                    0 => st.push(s, &live_sample(&f)),
                     _ => Ok(Vec::new()),
                 }
             })
@@ -248,7 +241,7 @@ impl LiveStreams {
                 // Each stream takes every stride-th of its frames.
                 let due: Vec<(usize, Sample)> = (frames.iter())
                     .filter(|(i, _)| counts[*i] % stride == 0)
-                    .map(|(i, f)| (*i, sample(f)))
+                    .map(|(i, f)| (*i, live_sample(f)))
                     .collect();
                 // Past the checks every stream advances, one whose outputs fail included.
                 let out = st.push(s, &due)?;

@@ -260,14 +260,7 @@ pub fn stream_live(s: &Session, input_rate: Option<f64>, inputs: Vec<Input>) -> 
             .collect();
         if !frames.is_empty() {
             let pushes: Vec<(usize, Sample)> = (frames.iter())
-                .map(|(i, f)| {
-                    let sample = Sample {
-                        video: f.features.as_deref(),
-                        left: f.arms.as_ref().map(|a| &a.0[..]),
-                        right: f.arms.as_ref().map(|a| &a.1[..]),
-                    };
-                    (*i, sample)
-                })
+                .map(|(i, f)| (*i, mrgnet::report::live_sample(f)))
                 .collect();
             for (i, finals) in streams.push(s, &pushes)? {
                 match finals {

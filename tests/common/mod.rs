@@ -63,21 +63,15 @@ pub const ZERO_DELAY: &[&str] = &[
     "features_mrgnet_bottleneck_2levels_zero_delay",
 ];
 
-/// A safetensors entry as `edited_case` hands it to an edit: name, dtype, shape, bytes.
+/// A safetensors entry as `parts` gives it: name, dtype, shape, bytes.
 pub type Entry = (String, safetensors::Dtype, Vec<usize>, Vec<u8>);
 
-/// Golden case `case`'s weights, edited by `edit` (the tensors and the metadata), serialised
-/// again.
-pub fn edited_case(
-    case: &str,
-    edit: impl FnOnce(&mut Vec<Entry>, &mut std::collections::HashMap<String, String>),
-) -> Vec<u8> {
-    use safetensors::tensor::TensorView;
+/// A safetensors file's entries and metadata.
+pub fn parts(bytes: &[u8]) -> (Vec<Entry>, std::collections::HashMap<String, String>) {
     use safetensors::SafeTensors;
-    let bytes = std::fs::read(fixture(&format!("{case}.weights.safetensors"))).unwrap();
-    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let mut entries: Vec<Entry> = st
+    let (_, meta) = SafeTensors::read_metadata(bytes).unwrap();
+    let st = SafeTensors::deserialize(bytes).unwrap();
+    let entries = st
         .iter()
         .map(|(n, v)| {
             (
@@ -88,23 +82,33 @@ pub fn edited_case(
             )
         })
         .collect();
-    let mut metadata = meta.metadata().clone().unwrap();
-    edit(&mut entries, &mut metadata);
+    (entries, meta.metadata().clone().unwrap_or_default())
+}
+
+/// Entries and metadata as a safetensors file.
+pub fn serialize(entries: &[Entry], meta: &std::collections::HashMap<String, String>) -> Vec<u8> {
+    use safetensors::tensor::TensorView;
     let views: Vec<(String, TensorView)> = entries
         .iter()
         .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
         .collect();
-    safetensors::serialize(views, Some(metadata)).unwrap()
+    safetensors::serialize(views, Some(meta.clone())).unwrap()
 }
 
-/// A session, on a device of its own, over the fixture weights of golden case `case`.
-pub fn session(case: &str) -> Session {
-    let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
-    Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
+/// Golden case `case`'s weights, edited by `edit` (the tensors and the metadata), serialised
+/// again.
+pub fn edited_case(
+    case: &str,
+    edit: impl FnOnce(&mut Vec<Entry>, &mut std::collections::HashMap<String, String>),
+) -> Vec<u8> {
+    let bytes = std::fs::read(fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    let (mut entries, mut metadata) = parts(&bytes);
+    edit(&mut entries, &mut metadata);
+    serialize(&entries, &metadata)
 }
 
-/// Golden case `case`'s inputs (features and both arms), and PyTorch's logits and labels for
-/// them.
+/// Golden case `case`'s inputs (video features, or frames for a `frames_` case, and both
+/// arms), and PyTorch's logits and labels for them.
 pub fn golden(case: &str) -> (mrgnet::model::Inputs, Vec<f32>, Vec<usize>) {
     use mrgnet::model::{Inputs, Video};
     let g = mrgnet::io::tensors::TensorFile::open(&fixture(&format!("{case}.golden.safetensors")))
@@ -112,7 +116,10 @@ pub fn golden(case: &str) -> (mrgnet::model::Inputs, Vec<f32>, Vec<usize>) {
     let video = g.f32("input.video").unwrap();
     let inputs = Inputs {
         t: video.shape[0],
-        video: Some(Video::Features(video.data)),
+        video: Some(match case.starts_with("frames_") {
+            true => Video::Frames(video.data),
+            false => Video::Features(video.data),
+        }),
         left: Some(g.f32("input.left").unwrap().data),
         right: Some(g.f32("input.right").unwrap().data),
         speeds: Vec::new(),
@@ -120,6 +127,12 @@ pub fn golden(case: &str) -> (mrgnet::model::Inputs, Vec<f32>, Vec<usize>) {
     let labels = g.f32("out.labels").unwrap().data;
     let labels = labels.iter().map(|v| *v as usize).collect();
     (inputs, g.f32("out.logits").unwrap().data, labels)
+}
+
+/// A session, on a device of its own, over the fixture weights of golden case `case`.
+pub fn session(case: &str) -> Session {
+    let w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
+    Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
 }
 
 pub fn ctx() -> &'static Context {
