@@ -21,6 +21,9 @@ VARIANTS = ("mrgnet", "gcn_kv", "tcn_kv", "tcn_kv_nosplit", "pure_kin", "pure_vi
 MRG_EDGES = ((0, 1, 0), (0, 2, 0), (1, 0, 1), (2, 0, 1), (1, 2, 2), (2, 1, 2))
 # ED-TCN pools 3 times by 2: inputs are padded to a multiple of 8.
 TIME_MULTIPLE = 8
+# The longest bounded look-ahead (`ModelConfig.future`), in the model's samples: the delay filter's
+# range (tools/delay.py, MAX_FILTER_SAMPLES), 18 s at 3.3 Hz.
+MAX_FUTURE = 60
 # Where each arm's LSTM sits. "parallel" (the paper): beside the arm's ED-TCN at the full rate,
 # the two outputs averaged. "bottleneck" (Liu & Jiang, MICCAI 2018): inside the ED-TCN, between
 # encoder and decoder, at 1/8 of the rate; the ED-TCN's output is the branch's.
@@ -57,6 +60,12 @@ class ModelConfig:
     arm_lstm: str = "parallel"
     resnet_width: int = 64  # channels of ResNet-18's first stage (torchvision: 64)
     image_size: int = 224
+    # A bounded look-ahead (Goldbraikh et al., "Bounded Future MS-TCN++", 2022): the output at
+    # step t labels the sample `future` steps before it, so a label has seen that many samples
+    # after its own, and is final that many samples late. Zero-delay causal models only: the
+    # network is unchanged; training pairs output t with label t - future (`train.shifted`), and
+    # the last `future` samples of a trial take the last output. Set by the recipe.
+    future: int = 0
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -77,6 +86,10 @@ class ModelConfig:
         # Centring takes the trial's mean, which a causal model does not have when it decides.
         if self.arm_inputs == "matrix_centred" and self.causal:
             raise ValueError("arm_inputs 'matrix_centred' needs the whole trial: offline models only, not causal")
+        if type(self.future) is not int or not 0 <= self.future <= MAX_FUTURE:
+            raise ValueError(f"future must be an integer from 0 to {MAX_FUTURE} samples, got {self.future!r}")
+        if self.future and not self.zero_delay:
+            raise ValueError("future is a zero-delay causal model's look-ahead: an offline model sees the whole trial, and a delayed one waits already")
 
     @property
     def uses_video(self) -> bool:
@@ -98,7 +111,11 @@ class ModelConfig:
         return ()
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        # `future` only where set: files and keys written before it read the same.
+        d = dataclasses.asdict(self)
+        if not self.future:
+            del d["future"]
+        return d
 
 
 def channel_norm(x: torch.Tensor) -> torch.Tensor:

@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from .delay import MAX_FILTER_SAMPLES, MAX_HOLD_MARGIN, NO_DELAY
 from .export import MAX_MEMBERS, MAX_MIN_SEGMENT, SPEED_RANGE
 from .jigsaws import ARM_INPUTS
-from .model import ARM_LSTMS
+from .model import ARM_LSTMS, MAX_FUTURE
 
 SCHEDULES = ("constant", "cosine")
 # "adam", as the paper; "rmsprop", as Lea et al.'s ED-TCN (Keras' RMSprop: rho 0.9, epsilon 1e-7).
@@ -133,6 +133,11 @@ class Recipe:
     lookahead: int = 0
     hold_window: int = 0
     hold_margin: float = 0.0
+    # A bounded look-ahead inside the model (`ModelConfig.future`): output t is trained on the
+    # label of the sample `future` model samples before it, so a label sees that many samples
+    # after its own and is final that many samples late (before the delay filter's own
+    # look-ahead). Zero-delay models only. Training, unlike the filter's fields.
+    future: int = 0
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -194,14 +199,17 @@ class Recipe:
         for k in ("lookahead", "hold_window"):
             if type(getattr(self, k)) is not int or not 0 <= getattr(self, k) <= MAX_FILTER_SAMPLES:
                 raise ValueError(f"recipe {self.name}: {k} must be an integer from 0 to {MAX_FILTER_SAMPLES} samples, got {getattr(self, k)!r}")
+        if type(self.future) is not int or not 0 <= self.future <= MAX_FUTURE:
+            raise ValueError(f"recipe {self.name}: future must be an integer from 0 to {MAX_FUTURE} samples, got {self.future!r}")
         if not 0 <= self.hold_margin <= MAX_HOLD_MARGIN:
             raise ValueError(f"recipe {self.name}: hold_margin must be from 0 to {MAX_HOLD_MARGIN}, got {self.hold_margin!r}")
         if self.delay_filtered and (self.upsample != "hold" or self.members > 1 or self.min_segment > 1 or len(self.speeds) > 1):
             raise ValueError(f"recipe {self.name}: the delay filter is for a live model: one model, upsample hold, no min_segment or speeds")
 
     def to_dict(self) -> dict:
-        # Tuples as lists, as a record's or checkpoint's JSON reads them back.
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        # Tuples as lists, as a record's or checkpoint's JSON reads them back; `future` only
+        # where set, so records and keys written before it read the same.
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items() if k != "future" or self.future}
 
     def training(self) -> dict:
         """The fields that decide the trained weights: all but the name and the inference fields
@@ -669,7 +677,33 @@ SEARCHES = {"offline": STAGES, "zero-delay": (Stage(WINNER_1, ZERO_DELAY_1, feat
             "live-kin": LIVE_STAGES["pure_kin"], "live-mrgnet": LIVE_STAGES["mrgnet"]}
 # Each filter once: both live models' stages may hold the same recipes.
 LIVE_FILTERS = tuple({r.name: r for st in SEARCHES["live-kin"][1:] + SEARCHES["live-mrgnet"][1:] for r in (st.incumbent,) + st.candidates if r.delay_filtered}.values())
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS
+# A second live search (issue #42), declared on 2026-12-24 before any of its runs, and after the
+# first live search's LOUO rows had been seen: they missed the issue's goals at 1 s (Pure-Kin
+# 76.7 / 79.7 against 80 / 80, MRG-Net 76.2 / 81.8 against 82 / 82), which prompted it. The
+# page reports it as a search that came after test scores were seen.
+# The idea: a look-ahead inside the model (recipe field `future`; Bounded-Future MS-TCN++,
+# Goldbraikh et al. 2022), where the first search spent the budget outside it, on the
+# probabilities of a model that had seen nothing after the sample. The goals' budget only, 1 s:
+# `future` 3 (0.9 s at 3.3 Hz), the first search's stage-1 winner otherwise. One stage per live
+# model, the first search's protocol (outer folds 1, 4, 7, validation users C, F, I, unseen
+# features, the mean of validation accuracy and edit, successive halving by HALVING_MARGIN,
+# seed 0). The incumbent is the first search's choice at 1 s for that model (its validation
+# runs exist); the candidates are the look-ahead model with its own labels and with each of the
+# first search's margins (0.1, 0.2, 0.4) at no further look-ahead or window (a margin adds no
+# delay), those scored from its weights. Ties go to the incumbent. The LOUO rows (seeds 0 to 2
+# on all 8 folds) run only for a winning candidate, after both stages are decided.
+AHEAD_FUTURE = 3
+AHEAD_TRAIN = dataclasses.replace(LIVE_WINNER_1, name=f"{LIVE_WINNER_1.name}_f{AHEAD_FUTURE}", future=AHEAD_FUTURE)
+AHEAD_CANDIDATES = (AHEAD_TRAIN,) + tuple(
+    dataclasses.replace(AHEAD_TRAIN, name=f"{AHEAD_TRAIN.name}_m{m:g}".replace(".", ""), hold_margin=m) for m in LIVE_MARGINS if m
+)
+# The first search's choices at 1 s (docs/results-appendix.md).
+AHEAD_INCUMBENTS = {"pure_kin": "live_s3_k9_d1_w0_m02", "mrgnet": "live_s3_k9_d1_w0_m04"}
+SEARCHES |= {
+    name: (Stage(next(r for r in LIVE_FILTERS if r.name == AHEAD_INCUMBENTS[v]), AHEAD_CANDIDATES, features="unseen", zero_delay=True, variant=v),)
+    for name, v in (("live-ahead-kin", "pure_kin"), ("live-ahead-mrgnet", "mrgnet"))
+}
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with
 # `min_segment` 5, scored from the single models' fold weights with no training. The variants'
@@ -784,7 +818,8 @@ def show(name: str) -> str:
     for k, v in recipe.to_dict().items():
         if k == "name":
             continue
-        lines.append(f"  {k:<16} {v!r}" + (f"   (paper: {paper[k]!r})" if v != paper[k] else ""))
+        was = paper.get(k, getattr(PAPER, k))
+        lines.append(f"  {k:<16} {v!r}" + (f"   (paper: {was!r})" if v != was else ""))
     twin = trained_as(recipe)
     if twin.name != name:
         lines.append(f"  weights: trained as {twin.name}" + (f", members of seeds s*{recipe.members} to s*{recipe.members}+{recipe.members - 1} for ensemble seed s" if recipe.members > 1 else ""))

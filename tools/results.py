@@ -842,7 +842,7 @@ def halving(runs: dict[str, list[dict]]) -> set[str]:
 def changes(recipe, base) -> str:
     """What `recipe` sets otherwise than `base`, as "field value" pairs."""
     was = base.to_dict()
-    return ", ".join(f"{k} {getattr(recipe, k)}" for k, v in recipe.to_dict().items() if k != "name" and v != was[k])
+    return ", ".join(f"{k} {getattr(recipe, k)}" for k, v in recipe.to_dict().items() if k != "name" and v != was.get(k, getattr(base, k)))
 
 
 def stage_table(title: str, stage, runs: dict[str, list[dict]], text: str, labels: dict[str, str]) -> tuple[list[str], str | None]:

@@ -118,6 +118,9 @@ def predict(model: MRGNet, trial: jigsaws.Trial, norm: dict | None, device) -> t
     with torch.inference_mode():
         logits = model(b["video"][:, :t], None if norm is None else b["left"][:, :t], None if norm is None else b["right"][:, :t])
     logits = logits[0].float().cpu().numpy()
+    if model.cfg.future:
+        # Sample j's label is the output `future` steps later; the last ones take the last.
+        logits = logits[np.minimum(np.arange(t) + model.cfg.future, t - 1)]
     return logits.argmax(axis=1), logits
 
 
@@ -248,20 +251,34 @@ def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.T
     the smoothing term, mean over its neighbouring pairs) trial by trial, adding up gradients.
     The same gradient as one padded batch, without computing the padding, which adds about half
     to a random batch of 8: about 1.2x faster on one CPU thread (docs/model.md). Returns the loss."""
+    future = model.cfg.future
     lengths = torch.tensor([len(t.labels) for t in batch])
-    labels = torch.from_numpy(np.concatenate([t.labels for t in batch]))
+    # With a look-ahead, the labels that are targets: all but each trial's last `future`.
+    labels = torch.from_numpy(np.concatenate([t.labels[: max(len(t.labels) - future, 0)] for t in batch]))
     ce_denominator = float(weights.cpu()[labels].sum())
     pairs = smoothing_pairs(lengths, weights.numel())
     total = 0.0
     for trial in batch:
         b = batch_tensors([trial], norm, device)
         logits = model(b["video"], b["left"], b["right"], b["lengths"])
-        loss = F.cross_entropy(logits.flatten(0, 1), b["labels"].flatten(), weight=weights, ignore_index=IGNORE, reduction="sum") / ce_denominator
+        loss = F.cross_entropy(logits.flatten(0, 1), shifted(b["labels"], b["lengths"], future).flatten(), weight=weights, ignore_index=IGNORE, reduction="sum") / ce_denominator
         if recipe.smooth_weight and pairs:
             loss = loss + recipe.smooth_weight * smoothing_loss(logits, b["lengths"], recipe.smooth_tau, reduction="sum") / pairs
         loss.backward()
         total += float(loss.detach())
     return total
+
+
+def shifted(labels: torch.Tensor, lengths: torch.Tensor, future: int) -> torch.Tensor:
+    """The targets of a model with a look-ahead of `future` steps (`ModelConfig.future`):
+    output t is trained on label t - future, the first `future` outputs and the padding past
+    each trial's length on none."""
+    if not future:
+        return labels
+    out = torch.full_like(labels, IGNORE)
+    out[:, future:] = labels[:, :-future]
+    out[torch.arange(labels.shape[1], device=labels.device)[None, :] >= lengths[:, None]] = IGNORE
+    return out
 
 
 # A run saves its state every CHECKPOINT_EVERY epochs, so a run cut off (a session's end) goes on
@@ -350,7 +367,7 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     trials = [t.every(recipe.sample_stride) for t in trials]
     widths = {} if recipe.encoder is None else {"encoder": list(recipe.encoder), "decoder": list(recipe.decoder)}
     arms = {"arm_inputs": recipe.arm_inputs, "arm_dim": jigsaws.ARM_INPUTS[recipe.arm_inputs]}
-    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout, **widths, **arms)).to(device)
+    model = MRGNet(dataclasses.replace(cfg, lstm_dropout=recipe.lstm_dropout, arm_lstm=recipe.arm_lstm, kernel=recipe.kernel or cfg.kernel, spatial_dropout=recipe.spatial_dropout, future=recipe.future, **widths, **arms)).to(device)
     opt = optimizer(recipe, model.parameters())
     weights = (class_weights(trials, cfg.num_classes) if recipe.class_weights else torch.ones(cfg.num_classes)).to(device)
     use_norm = norm if cfg.uses_kinematics else None
