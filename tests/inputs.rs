@@ -179,11 +179,11 @@ fn bad_metadata_is_refused() {
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
-        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 10");
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 11");
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 10, newer than this engine reads (versions 1 to 9): update mrgnet"),
+        e.contains("version 11, newer than this engine reads (versions 1 to 10): update mrgnet"),
         "{e}"
     );
     // A setting given twice: which one the writer meant is unknown (serde_json keeps the last).
@@ -225,7 +225,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 9"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 10"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -1264,6 +1264,53 @@ fn delays_are_read_from_version_9_for_zero_delay_models_and_checked() {
     ] {
         let e = load_err(&edited(live(field, version)));
         assert!(e.contains(want), "{field}: {e}");
+    }
+}
+
+#[test]
+fn a_look_ahead_is_read_from_version_10_for_zero_delay_models_and_checked() {
+    // `model.future` beside the model's other fields, with the file's version and timing.
+    let model = |future: &'static str, version: u32, timing: &'static str| {
+        move |_: &mut Vec<Entry>, m: &mut HashMap<String, String>| {
+            let v = m["mrgnet"]
+                .replace("\"version\": 1", &format!("\"version\": {version}"))
+                .replace("\"causal\": false", timing)
+                .replace(
+                    "\"variant\": \"mrgnet\",",
+                    &format!("\"variant\": \"mrgnet\", \"future\": {future},"),
+                );
+            m.insert("mrgnet".into(), v);
+        }
+    };
+    const LIVE: &str = "\"causal\": true, \"zero_delay\": true";
+    let w = Weights::from_bytes("w.safetensors", &edited(model("3", 10, LIVE))).unwrap();
+    assert_eq!(w.meta.model.future, 3);
+    let w = Weights::from_bytes("w.safetensors", &edited(model("0", 10, LIVE))).unwrap();
+    assert_eq!(w.meta.model.future, 0);
+    for (future, version, timing, want) in [
+        (
+            "3",
+            9,
+            LIVE,
+            "'future' needs format version 10; this file is version 9",
+        ),
+        ("61", 10, LIVE, "future"),
+        ("1.5", 10, LIVE, "future"),
+        (
+            "3",
+            10,
+            "\"causal\": false, \"zero_delay\": false",
+            "future 3 is a zero-delay model's look-ahead; this model is offline",
+        ),
+        (
+            "3",
+            10,
+            "\"causal\": true, \"zero_delay\": false",
+            "this model is causal with a delay of its own",
+        ),
+    ] {
+        let e = load_err(&edited(model(future, version, timing)));
+        assert!(e.contains(want), "{future} v{version} {timing}: {e}");
     }
 }
 

@@ -6,6 +6,7 @@ mod common;
 
 use common::{fixture, session};
 use mrgnet::io::tensors::TensorFile;
+use mrgnet::model::delay::look_ahead;
 use mrgnet::model::stream::{stream_trial, Sample};
 use mrgnet::model::{DelayFilter, Inputs, Session, Video, Weights};
 use mrgnet::{Context, ContextOptions};
@@ -22,11 +23,12 @@ fn inputs(case: &str) -> Inputs {
     }
 }
 
-/// Filters as (look-ahead, window, margin) at the fixture's rate.
-fn filters(rate: f64, fs: &[(usize, usize, f64)]) -> Vec<DelayFilter> {
+/// Filters as (look-ahead, window, margin) at the fixture's rate, after a model's look-ahead
+/// of `future` samples.
+fn filters(rate: f64, future: usize, fs: &[(usize, usize, f64)]) -> Vec<DelayFilter> {
     fs.iter()
         .map(|&(lookahead, window, margin)| DelayFilter {
-            seconds: lookahead as f64 / rate,
+            seconds: (future + lookahead) as f64 / rate,
             lookahead,
             window,
             margin,
@@ -34,12 +36,18 @@ fn filters(rate: f64, fs: &[(usize, usize, f64)]) -> Vec<DelayFilter> {
         .collect()
 }
 
-/// A session over `case`'s weights offering `fs`.
-fn with_delays(case: &str, fs: &[(usize, usize, f64)]) -> Session {
+/// A session over `case`'s weights offering `fs`, read as a model with a look-ahead of
+/// `future` samples (`model.future`: the network is the same, its outputs label earlier
+/// samples).
+fn with_delays(case: &str, future: usize, fs: &[(usize, usize, f64)]) -> Session {
     let mut w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
-    w.meta.delays = filters(w.meta.sample_rate_hz, fs);
+    w.meta.model.future = future;
+    w.meta.delays = filters(w.meta.sample_rate_hz, future, fs);
     Session::new(Context::new(&ContextOptions::from_env()).unwrap(), &w).unwrap()
 }
+
+// The model's own look-ahead: none, and 2 samples (before each filter's).
+const FUTURES: &[usize] = &[0, 2];
 
 // Fixtures whose random weights' labels change often (13, 15 and 5 segments), so that a filter
 // has labels to change.
@@ -54,82 +62,107 @@ const FILTERS: &[(usize, usize, f64)] = &[(0, 3, 0.01), (2, 0, 0.0), (5, 4, 0.02
 #[test]
 fn a_delayed_stream_is_the_whole_trial_run_with_that_delay_each_label_its_lookahead_late() {
     for case in CASES {
-        let mut s = with_delays(case, FILTERS);
-        let x = inputs(case);
-        let raw = session(case).run(&x).unwrap().labels;
-        let mut changed = 0;
-        for f in filters(s.meta.sample_rate_hz, FILTERS) {
-            s.set_delay(f.seconds).unwrap();
-            assert_eq!(s.delay(), Some(&f));
-            let offline = s.run(&x).unwrap();
-            assert_eq!(offline.labels, f.labels(&offline.probs, offline.classes));
-            changed += usize::from(offline.labels != raw);
-            let mut st = s.stream().unwrap();
-            assert_eq!(st.decision_delay(), f.lookahead);
-            let mut labels = Vec::new();
-            for t in 0..x.t {
-                let out = st.push(&s, &Sample::of(&x, t)).unwrap();
-                match t.checked_sub(f.lookahead) {
-                    Some(j) => assert_eq!(out.iter().map(|o| o.sample).collect::<Vec<_>>(), [j]),
-                    None => assert!(out.is_empty(), "{case} {f:?}: sample {t} released early"),
+        for &future in FUTURES {
+            let mut s = with_delays(case, future, FILTERS);
+            let x = inputs(case);
+            let raw = session(case).run(&x).unwrap();
+            // The look-ahead alone: sample j takes output j + future, the last the last.
+            let mut ahead = with_delays(case, future, &[]);
+            ahead
+                .set_delay(future as f64 / s.meta.sample_rate_hz)
+                .unwrap();
+            let own = ahead.run(&x).unwrap();
+            assert_eq!(own.probs, look_ahead(&raw.probs, raw.classes, future));
+            assert_eq!(own.logits, look_ahead(&raw.logits, raw.classes, future));
+            assert_eq!(own.labels, look_ahead(&raw.labels, 1, future));
+            let mut changed = 0;
+            for f in filters(s.meta.sample_rate_hz, future, FILTERS) {
+                s.set_delay(f.seconds).unwrap();
+                assert_eq!(s.delay(), Some(&f));
+                let offline = s.run(&x).unwrap();
+                assert_eq!(offline.probs, own.probs);
+                assert_eq!(offline.labels, f.labels(&offline.probs, offline.classes));
+                changed += usize::from(offline.labels != own.labels);
+                let mut st = s.stream().unwrap();
+                let delay = future + f.lookahead;
+                assert_eq!(st.decision_delay(), delay);
+                let mut labels = Vec::new();
+                for t in 0..x.t {
+                    let out = st.push(&s, &Sample::of(&x, t)).unwrap();
+                    match t.checked_sub(delay) {
+                        Some(j) => {
+                            assert_eq!(out.iter().map(|o| o.sample).collect::<Vec<_>>(), [j])
+                        }
+                        None => assert!(out.is_empty(), "{case} {f:?}: sample {t} released early"),
+                    }
+                    labels.extend(out.iter().map(|o| o.label));
                 }
-                labels.extend(out.iter().map(|o| o.label));
+                let rest = st.finish(&s).unwrap();
+                assert_eq!(rest.len(), delay.min(x.t));
+                labels.extend(rest.iter().map(|o| o.label));
+                assert_eq!(
+                    labels, offline.labels,
+                    "{case} {future} {f:?}: stream against run"
+                );
+                let whole: Vec<usize> = stream_trial(&s, &x)
+                    .unwrap()
+                    .iter()
+                    .map(|o| o.label)
+                    .collect();
+                assert_eq!(whole, offline.labels);
             }
-            let rest = st.finish(&s).unwrap();
-            assert_eq!(rest.len(), f.lookahead.min(x.t));
-            labels.extend(rest.iter().map(|o| o.label));
-            assert_eq!(labels, offline.labels, "{case} {f:?}: stream against run");
-            let whole: Vec<usize> = stream_trial(&s, &x)
-                .unwrap()
-                .iter()
-                .map(|o| o.label)
-                .collect();
-            assert_eq!(whole, offline.labels);
+            assert!(
+                changed > 0,
+                "{case}: no filter changed a label; the test shows nothing"
+            );
         }
-        assert!(
-            changed > 0,
-            "{case}: no filter changed a label; the test shows nothing"
-        );
     }
 }
 
 #[test]
 fn no_label_moves_when_input_after_its_delay_changes() {
+    let mut later_moved = [0usize; 2];
     for case in CASES {
-        let mut s = with_delays(case, FILTERS);
-        let x = inputs(case);
-        for f in filters(s.meta.sample_rate_hz, FILTERS) {
-            s.set_delay(f.seconds).unwrap();
-            let base = s.run(&x).unwrap().labels;
-            for t in [0, x.t / 3, x.t / 2] {
-                let cut = t + f.lookahead + 1;
-                if cut >= x.t {
-                    continue;
+        for &future in FUTURES {
+            let mut s = with_delays(case, future, FILTERS);
+            let x = inputs(case);
+            for f in filters(s.meta.sample_rate_hz, future, FILTERS) {
+                s.set_delay(f.seconds).unwrap();
+                let base = s.run(&x).unwrap().labels;
+                for t in [0, x.t / 3, x.t / 2] {
+                    let cut = t + future + f.lookahead + 1;
+                    if cut >= x.t {
+                        continue;
+                    }
+                    let mut y = x.clone();
+                    let flip = |v: &mut Vec<f32>| {
+                        let n = v.len() / x.t;
+                        v[cut * n..].iter_mut().for_each(|e| *e = -*e * 3.0 + 1.0)
+                    };
+                    if let Some(Video::Features(v)) = &mut y.video {
+                        flip(v);
+                    }
+                    flip(y.left.as_mut().unwrap());
+                    flip(y.right.as_mut().unwrap());
+                    let moved = s.run(&y).unwrap().labels;
+                    assert_eq!(
+                        moved[..=t],
+                        base[..=t],
+                        "{case} {future} {f:?}: a label up to {t} moved"
+                    );
+                    later_moved[future.min(1)] += usize::from(moved[t + 1..] != base[t + 1..]);
                 }
-                let mut y = x.clone();
-                let flip = |v: &mut Vec<f32>| {
-                    let n = v.len() / x.t;
-                    v[cut * n..].iter_mut().for_each(|e| *e = -*e * 3.0 + 1.0)
-                };
-                if let Some(Video::Features(v)) = &mut y.video {
-                    flip(v);
-                }
-                flip(y.left.as_mut().unwrap());
-                flip(y.right.as_mut().unwrap());
-                let moved = s.run(&y).unwrap().labels;
-                assert_eq!(
-                    moved[..=t],
-                    base[..=t],
-                    "{case} {f:?}: a label up to {t} moved"
-                );
             }
         }
     }
+    // The changed input does move labels after t, with and without a look-ahead: the test
+    // can fail.
+    assert!(later_moved.iter().all(|&n| n > 0), "{later_moved:?}");
 }
 
 #[test]
 fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
-    let mut s = with_delays("features_pure_kin_zero_delay", FILTERS);
+    let mut s = with_delays("features_pure_kin_zero_delay", 0, FILTERS);
     let rate = s.meta.sample_rate_hz;
     assert_eq!(s.delay().unwrap().lookahead, 0, "the first by default");
     s.set_delay(4.0 / rate).unwrap();
@@ -140,7 +173,7 @@ fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
         let e = s.set_delay(bad).unwrap_err().to_string();
         assert!(e.contains("a delay must be a number of seconds"), "{e}");
     }
-    let mut late = with_delays("features_pure_kin_zero_delay", &[(2, 0, 0.0)]);
+    let mut late = with_delays("features_pure_kin_zero_delay", 0, &[(2, 0, 0.0)]);
     let e = late.set_delay(0.0).unwrap_err().to_string();
     assert!(e.contains("shorter than any this model offers"), "{e}");
     // A zero-delay model without filters meets any budget with its own labels.
@@ -155,6 +188,18 @@ fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
         e.contains("its labels come up to 0.7 s after their samples"),
         "{e}"
     );
+    // A model with a look-ahead of 2 samples waits that long on its own, with or without
+    // filters, whose delays count it.
+    let mut ahead = with_delays("features_pure_kin_zero_delay", 2, &[]);
+    ahead.set_delay(2.0 / rate).unwrap();
+    let e = ahead.set_delay(1.0 / rate).unwrap_err().to_string();
+    assert!(e.contains("its labels come up to"), "{e}");
+    let mut both = with_delays("features_pure_kin_zero_delay", 2, FILTERS);
+    assert_eq!(both.delay().unwrap().seconds, 2.0 / rate);
+    both.set_delay(4.0 / rate).unwrap();
+    assert_eq!(both.delay().unwrap().lookahead, 2);
+    let e = both.set_delay(1.0 / rate).unwrap_err().to_string();
+    assert!(e.contains("shorter than any this model offers"), "{e}");
     let e = session("features_mrgnet_seed0")
         .set_delay(0.0)
         .unwrap_err()
@@ -166,7 +211,7 @@ fn a_budget_takes_the_longest_filter_within_it_and_bad_budgets_are_refused() {
 fn a_stream_takes_its_own_budget_whatever_the_sessions() {
     let case = "features_tcn_kv_zero_delay";
     let x = inputs(case);
-    let mut s = with_delays(case, FILTERS);
+    let mut s = with_delays(case, 0, FILTERS);
     let rate = s.meta.sample_rate_hz;
     let mut st = s.stream_with_delay(5.0 / rate).unwrap();
     assert_eq!(st.decision_delay(), 5);

@@ -27,9 +27,10 @@ FORMAT = "mrgnet-weights"
 # 6 added model.arm_inputs "matrix_centred", which the engine computes from the whole trial. 7
 # added `min_segment` (recipe field of that name), the merge of short segments after inference.
 # 8 added `speeds` (recipe field of that name), each member also run at other speeds. 9 added
-# `delays`, a live model's delay filters (tools/delay.py), one per latency it offers.
-FORMAT_VERSION = 9
-READS = (1, 2, 3, 4, 5, 6, 7, 8, 9)
+# `delays`, a live model's delay filters (tools/delay.py), one per latency it offers. 10 added
+# model.future, a zero-delay model's look-ahead (ModelConfig.future).
+FORMAT_VERSION = 10
+READS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
 # The most delay filters a file may hold (the engine's range, docs/weights.md).
@@ -45,6 +46,8 @@ SPEED_RANGE = (0.5, 1.5)
 
 
 def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delays: tuple = ()) -> int:
+    if cfg.future:
+        return 10
     if delays:
         return 9
     if len(speeds) > 1:
@@ -111,7 +114,8 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
     if delays:
         # A live model's delay filters (tools/delay.py), by increasing look-ahead: the engine's
         # `--delay SECONDS` takes the longest whose delay is within it, the first by default.
-        config["delays"] = [{"seconds": delay_seconds(d[0], sample_stride), "lookahead": d[0], "window": d[1], "margin": d[2]} for d in delays]
+        # A filter's delay counts the model's own look-ahead, which comes first.
+        config["delays"] = [{"seconds": delay_seconds(cfg.future + d[0], sample_stride), "lookahead": d[0], "window": d[1], "margin": d[2]} for d in delays]
     if extra:
         config.update(extra)
     return {"mrgnet": json.dumps(config)}
@@ -174,9 +178,10 @@ def speeds_problem(speeds, causal: bool, input_mode: str, sample_stride: int) ->
     return None
 
 
-def delays_problem(delays, zero_delay: bool, members: int, upsample: str, stride: int | None = None) -> str | None:
+def delays_problem(delays, zero_delay: bool, members: int, upsample: str, stride: int | None = None, future: int = 0) -> str | None:
     """What the engine refuses in `delays` (docs/weights.md), if anything; with `stride`, each
-    filter's `seconds` is checked against its look-ahead at that sample stride too."""
+    filter's `seconds` is checked against its look-ahead (after the model's `future`) at that
+    sample stride too."""
     if not delays:
         return None
     if not zero_delay or members > 1 or upsample != "hold":
@@ -191,9 +196,9 @@ def delays_problem(delays, zero_delay: bool, members: int, upsample: str, stride
         return "'delays': look-aheads increasing, each once"
     if stride is not None:
         for i, d in enumerate(delays):
-            want = delay_seconds(d["lookahead"], stride)
+            want = delay_seconds(future + d["lookahead"], stride)
             if type(d.get("seconds")) not in (int, float) or abs(d["seconds"] - want) > 1e-6 * max(want, 1.0):
-                return f"'delays' {i}: seconds {d.get('seconds')!r}, but a look-ahead of {d['lookahead']} samples is {want} s"
+                return f"'delays' {i}: seconds {d.get('seconds')!r}, but a look-ahead of {future + d['lookahead']} samples is {want} s"
     return None
 
 
@@ -250,11 +255,13 @@ def read_config(path: Path) -> dict:
         model = cfg.get("model", {})
         if problem := speeds_problem(cfg["speeds"], model.get("causal"), model.get("input_mode"), sample_stride(cfg)):
             raise ValueError(f"{path}: {problem}")
+    if "future" in cfg.get("model", {}) and cfg["version"] < 10:
+        raise ValueError(f"{path}: 'future' needs format version 10; this file is version {cfg['version']}")
     if "delays" in cfg:
         if cfg["version"] < 9:
             raise ValueError(f"{path}: 'delays' needs format version 9; this file is version {cfg['version']}")
         model = cfg.get("model", {})
-        if problem := delays_problem(cfg["delays"], bool(model.get("causal") and model.get("zero_delay")), k, upsample(cfg), sample_stride(cfg)):
+        if problem := delays_problem(cfg["delays"], bool(model.get("causal") and model.get("zero_delay")), k, upsample(cfg), sample_stride(cfg), model.get("future", 0)):
             raise ValueError(f"{path}: {problem}")
     return cfg
 

@@ -10,8 +10,9 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// field: `parallel`), version 4 `model.arm_inputs` other than `euler` and `upsample` other
 /// than `hold` (files without them: those), version 5 `members` (files without it: one model),
 /// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0),
-/// version 8 `speeds` (files without it: `[1]`), version 9 `delays` (files without it: none).
-pub const FORMAT_VERSION: u64 = 9;
+/// version 8 `speeds` (files without it: `[1]`), version 9 `delays` (files without it: none),
+/// version 10 `model.future` (files without it: 0).
+pub const FORMAT_VERSION: u64 = 10;
 
 /// The largest `mrgnet` metadata entry read, in bytes: a model's is a few kilobytes, and a
 /// list of a million numbers or names (up to 12 MB) is still read, to be refused by name.
@@ -184,6 +185,10 @@ pub struct ModelConfig {
     pub num_bases: usize,
     pub resnet_width: usize,
     pub image_size: usize,
+    /// A zero-delay model's look-ahead (version 10; 0 without it): its output at sample t is
+    /// the label of sample t - future, so sample j takes output j + future (the last `future`
+    /// samples of a trial the last output), and its labels are final that many samples late.
+    pub future: usize,
 }
 
 /// Per-arm z-scoring of the kinematic inputs (`arm_dim` of each), from the training data.
@@ -255,6 +260,7 @@ pub const RANGES: &[(&str, u64, u64)] = &[
     ("time_multiple", 2, 256),
     ("members", 1, 8),
     ("min_segment", 0, 100),
+    ("future", 0, MAX_FILTER_SAMPLES as u64),
 ];
 /// Encoder (and decoder) levels.
 pub const MAX_LEVELS: usize = 8;
@@ -364,11 +370,14 @@ impl WeightsMeta {
                     f.margin
                 ));
             }
-            let at_rate = f.lookahead as f64 / self.sample_rate_hz;
+            // The model's own look-ahead comes before the filter's.
+            let ahead = f.lookahead + self.model.future;
+            let at_rate = ahead as f64 / self.sample_rate_hz;
             if (f.seconds - at_rate).abs() > 1e-6 * at_rate.max(1.0) {
                 return Some(format!(
-                    "'delays' {i}: {} s, but a look-ahead of {} samples at {} Hz is {at_rate} s",
-                    f.seconds, f.lookahead, self.sample_rate_hz
+                    "'delays' {i}: {} s, but a look-ahead of {ahead} samples at {} Hz is \
+                     {at_rate} s (the filter's {} after the model's future {})",
+                    f.seconds, self.sample_rate_hz, f.lookahead, self.model.future
                 ));
             }
         }
@@ -386,7 +395,7 @@ impl WeightsMeta {
         let m = &self.model;
         let own = match (m.causal, m.zero_delay) {
             (true, false) => ((1usize << m.encoder.len()) - 1) as f64 / self.sample_rate_hz,
-            _ => 0.0,
+            _ => m.future as f64 / self.sample_rate_hz,
         };
         let Some(s) = seconds else {
             return Ok(self.delays.first().copied());

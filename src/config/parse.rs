@@ -238,6 +238,7 @@ impl WeightsMeta {
             num_bases: r.usize(m, "num_bases")?,
             resnet_width: r.usize(m, "resnet_width")?,
             image_size: r.usize(m, "image_size")?,
+            future: r.usize_since(m, "future", version, 10, 0)?,
         };
         // Version 5 added ensembles: offline features-mode models only, whose members' runs
         // are recorded one after another into one inference.
@@ -298,6 +299,17 @@ impl WeightsMeta {
         }
         if model.zero_delay && !model.causal {
             return Err(r.err("zero_delay applies to causal models only".into()));
+        }
+        if model.future > 0 && !model.zero_delay {
+            return Err(r.err(format!(
+                "future {} is a zero-delay model's look-ahead; this model is {}",
+                model.future,
+                if model.causal {
+                    "causal with a delay of its own"
+                } else {
+                    "offline"
+                }
+            )));
         }
         if model.arm_inputs == ArmInputs::MatrixCentred && model.causal {
             return Err(r.err(

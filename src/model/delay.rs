@@ -48,6 +48,21 @@ impl DelayFilter {
     }
 }
 
+/// The rows `[t, width]` of a model's outputs as the samples of a model with a look-ahead of
+/// `future` take them: row j is output j + future, the last `future` rows the last output.
+pub fn look_ahead<T: Copy>(rows: &[T], width: usize, future: usize) -> Vec<T> {
+    let t = rows.len() / width.max(1);
+    if future == 0 || t == 0 {
+        return rows.to_vec();
+    }
+    (0..t)
+        .flat_map(|j| {
+            let i = (j + future).min(t - 1);
+            rows[i * width..(i + 1) * width].iter().copied()
+        })
+        .collect()
+}
+
 fn argmax(v: &[f64]) -> usize {
     let mut best = 0;
     for (i, &x) in v.iter().enumerate() {
@@ -153,6 +168,55 @@ impl Delayed {
     }
 }
 
+/// A stream's look-ahead inside the model (`model.future`): takes the model's finals in order
+/// and gives back each sample's once the output that labels it has come, `future` samples
+/// later ([`look_ahead`]'s rows, one at a time); at the end, the last samples from the last output.
+#[derive(Debug, Clone)]
+pub struct Ahead {
+    future: usize,
+    /// The model's outputs so far, and the newest.
+    outputs: usize,
+    last: Option<Final>,
+}
+
+impl Ahead {
+    pub fn new(future: usize) -> Self {
+        Ahead {
+            future,
+            outputs: 0,
+            last: None,
+        }
+    }
+
+    /// Take the model's output at the next sample; give back the sample it labels, if any.
+    pub fn push(&mut self, f: Final) -> Option<Final> {
+        self.outputs = f.sample + 1;
+        let labels = f.sample.checked_sub(self.future).map(|sample| Final {
+            sample,
+            ..f.clone()
+        });
+        self.last = Some(f);
+        labels
+    }
+
+    /// The input has ended: the samples no later output labels, each from the last.
+    pub fn finish(&mut self) -> Vec<Final> {
+        let Some(last) = self.last.take() else {
+            return Vec::new();
+        };
+        (self.outputs.saturating_sub(self.future)..self.outputs)
+            .map(|sample| Final {
+                sample,
+                ..last.clone()
+            })
+            .collect()
+    }
+
+    pub fn reset(&mut self) {
+        *self = Ahead::new(self.future);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,6 +277,41 @@ mod tests {
             assert_eq!(got, want, "{filt:?}");
             assert!(d.finish().is_empty(), "a second finish gives nothing");
         }
+    }
+
+    #[test]
+    fn the_look_ahead_streams_the_trials_rows_each_future_late() {
+        let mut rng = crate::rng::Rng::new(11);
+        for (t, future) in [(40, 0), (40, 1), (40, 4), (3, 5), (1, 2)] {
+            let p: Vec<f32> = (0..t * 2).map(|_| rng.uniform()).collect();
+            let want = look_ahead(&p, 2, future);
+            let mut a = Ahead::new(future);
+            let mut got = Vec::new();
+            for j in 0..t {
+                let out = a.push(Final {
+                    sample: j,
+                    label: j,
+                    logits: p[j * 2..j * 2 + 2].to_vec(),
+                    probs: p[j * 2..j * 2 + 2].to_vec(),
+                });
+                assert_eq!(out.as_ref().map(|o| o.sample), j.checked_sub(future));
+                got.extend(out);
+            }
+            got.extend(a.finish());
+            assert_eq!(
+                got.iter().map(|o| o.sample).collect::<Vec<_>>(),
+                (0..t).collect::<Vec<_>>()
+            );
+            assert_eq!(
+                got.iter().flat_map(|o| o.probs.clone()).collect::<Vec<_>>(),
+                want,
+                "{t} {future}"
+            );
+            let labels: Vec<usize> = got.iter().map(|o| o.label).collect();
+            assert_eq!(labels, look_ahead(&(0..t).collect::<Vec<_>>(), 1, future));
+            assert!(a.finish().is_empty(), "a second finish gives nothing");
+        }
+        assert_eq!(look_ahead(&[1, 2, 3, 4, 5, 6], 2, 1), [3, 4, 5, 6, 5, 6]);
     }
 
     #[test]

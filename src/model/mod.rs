@@ -339,8 +339,17 @@ impl Session {
             let i = v.iter().position(|x| !x.is_finite())?;
             Some((name.to_string(), i / (v.len() / t).max(1)))
         });
-        let labels: Vec<usize> = labels.into_iter().map(|l| l as usize).collect();
         let classes = self.meta.model.num_classes;
+        // A model with a look-ahead labels sample j from its output j + future.
+        let future = self.meta.model.future;
+        let (logits, probs) = (
+            delay::look_ahead(&logits, classes, future),
+            delay::look_ahead(&probs, classes, future),
+        );
+        let labels: Vec<usize> = delay::look_ahead(&labels, 1, future)
+            .into_iter()
+            .map(|l| l as usize)
+            .collect();
         // The probabilities stay the model's; only the labels are merged.
         let labels = match (self.meta.min_segment, &self.delay) {
             (k @ 2.., _) => segments::merge_short(&labels, &probs, classes, k),

@@ -100,3 +100,21 @@ def test_the_look_ahead_search_is_declared_whole():
     # A margin adds no delay, and is scored from the look-ahead model's weights.
     assert all(r.lookahead == 0 and r.hold_window == 0 for r in AHEAD_CANDIDATES)
     assert all(trained_as(r) is AHEAD_TRAIN for r in AHEAD_CANDIDATES) and training_twin(AHEAD_TRAIN) is AHEAD_TRAIN
+
+
+def test_a_look_ahead_model_is_written_in_format_10_its_filters_delays_counting_it(tmp_path):
+    from tools import export
+
+    m = model(3)
+    path = tmp_path / "ahead.safetensors"
+    export.save(m, path, [f"G{i}" for i in range(5)], NORM, sample_stride=3, delays=((0, 0, 0.2), (1, 0, 0.1)))
+    cfg = export.read_config(path)
+    assert cfg["version"] == 10 and cfg["model"]["future"] == 3
+    assert [d["seconds"] for d in cfg["delays"]] == [pytest.approx(0.9), pytest.approx(1.2)]
+    members, _ = export.load_members(path)
+    assert members[0].cfg.future == 3
+    # Without a look-ahead, a file is what it was.
+    export.save(model(0), path, [f"G{i}" for i in range(5)], NORM, sample_stride=3, delays=((0, 0, 0.2),))
+    cfg = export.read_config(path)
+    assert cfg["version"] == 9 and "future" not in cfg["model"] and cfg["delays"][0]["seconds"] == 0
+    assert "is 0.9 s" in export.delays_problem([{"seconds": 0, "lookahead": 0, "window": 0, "margin": 0}], True, 1, "hold", stride=3, future=3)

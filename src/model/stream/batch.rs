@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Recorder};
 use crate::kernels::elementwise;
 use crate::kernels::stream::{Place, StepTable};
-use crate::model::delay::{DelayFilter, Delayed};
+use crate::model::delay::{Ahead, DelayFilter, Delayed};
 use crate::model::{arm_input, input_problem, Session};
 
 /// One stream of a batch: its count of samples and its delay filter.
@@ -18,6 +18,8 @@ struct Slot {
     t: usize,
     /// Set by a finish: the input has ended, and pushes are refused until a reset.
     finished: bool,
+    /// The model's look-ahead (`model.future`), before the delay filter.
+    ahead: Option<Ahead>,
     delayed: Option<Delayed>,
 }
 
@@ -27,6 +29,8 @@ pub(super) struct Batch {
     /// Samples whose labels a tick makes final together per stream: 1 at zero delay, else
     /// 2^levels (the bottleneck's period; such a model streams alone).
     pub(super) group: usize,
+    /// The model's look-ahead (`model.future`): a label is final that many samples late.
+    pub(super) future: usize,
     video: Option<TcnState>,
     arms: Vec<ArmState>,
     pool: BufferPool,
@@ -106,6 +110,7 @@ impl Batch {
             .map(|_| Slot {
                 t: 0,
                 finished: false,
+                ahead: (cfg.future > 0).then(|| Ahead::new(cfg.future)),
                 delayed: delay
                     .filter(|f| !f.is_identity())
                     .map(|f| Delayed::new(f, cfg.num_classes)),
@@ -114,6 +119,7 @@ impl Batch {
         let mut batch = Batch {
             session: s.id,
             group,
+            future: cfg.future,
             video,
             arms,
             pool: BufferPool::default(),
@@ -167,6 +173,9 @@ impl Batch {
         let slot = &mut self.slots[b];
         slot.t = 0;
         slot.finished = false;
+        if let Some(a) = &mut slot.ahead {
+            a.reset();
+        }
         if let Some(d) = &mut slot.delayed {
             d.reset();
         }
@@ -370,8 +379,17 @@ impl Batch {
         Ok(())
     }
 
-    /// Stream `b`'s finals through its delay filter, if it has one: those it has decided.
+    /// Stream `b`'s finals through the model's look-ahead and its delay filter, if it has
+    /// them: those decided.
     fn filtered(&mut self, b: usize, finals: Vec<Final>) -> Result<Vec<Final>> {
+        let finals = match &mut self.slots[b].ahead {
+            Some(a) => finals.into_iter().filter_map(|f| a.push(f)).collect(),
+            None => finals,
+        };
+        self.delay_filtered(b, finals)
+    }
+
+    fn delay_filtered(&mut self, b: usize, finals: Vec<Final>) -> Result<Vec<Final>> {
         match &mut self.slots[b].delayed {
             Some(d) => finals
                 .into_iter()
@@ -392,6 +410,10 @@ impl Batch {
             false => Vec::new(),
         };
         out = self.filtered(b, out)?;
+        if let Some(a) = &mut self.slots[b].ahead {
+            let rest = a.finish();
+            out.extend(self.delay_filtered(b, rest)?);
+        }
         if let Some(d) = &mut self.slots[b].delayed {
             out.extend(d.finish());
         }

@@ -1,7 +1,8 @@
 //! Online recognition: a [`Stream`] takes one sample at a time (the video feature vector or
 //! frame and both arms' kinematics at that time) and returns the samples whose labels became
 //! final, equal to what [`Session::run`] gives for them. A zero-delay causal model's output at
-//! t depends on no later input, so every push returns its own sample's label. A causal model
+//! t depends on no later input, so every push returns its own sample's label (one with a
+//! look-ahead, `model.future` = L, trained to label sample t - L at t: that sample's). A causal model
 //! without zero delay pools each level's steps (2i, 2i + 1), so its bottleneck step g waits for
 //! sample 8g + 7 (with three levels): a push that completes a group of 8 returns the group's 8
 //! labels, the others none, and [`Stream::finish`] returns the last, partial group's when the
@@ -99,8 +100,8 @@ pub struct Streams {
 
 impl Session {
     /// A new stream over this session's weights. The model must be causal: a 'same' ED-TCN
-    /// sees about 35 s ahead. A zero-delay one returns each sample's label at its push, a
-    /// delayed one a group's at the group's last sample ([`Stream::decision_delay`]).
+    /// sees about 35 s ahead. A zero-delay one returns each sample's label at its push (one
+    /// with a look-ahead, `future` pushes later), a delayed one a group's at the group's last sample ([`Stream::decision_delay`]).
     pub fn stream(&self) -> Result<Stream> {
         Ok(Stream {
             batch: Batch::new(self, 1, self.delay().copied())?,
@@ -145,9 +146,10 @@ impl Stream {
     }
 
     /// The most samples after sample t that its label waits for: the rest of its group at
-    /// most (0 at zero delay, 7 with three levels), plus the delay filter's look-ahead.
+    /// most (0 at zero delay, 7 with three levels), plus the model's look-ahead
+    /// (`model.future`) and the delay filter's.
     pub fn decision_delay(&self) -> usize {
-        self.batch.group - 1 + self.delay_filter().map_or(0, |f| f.lookahead)
+        self.batch.group - 1 + self.batch.future + self.delay_filter().map_or(0, |f| f.lookahead)
     }
 
     /// The delay filter this stream labels with (none for a filter that changes nothing).
@@ -222,10 +224,11 @@ impl Streams {
         self.batch.delay_filter()
     }
 
-    /// The most samples after sample t that its label waits for: the delay filter's look-ahead
-    /// (and for a delayed model, which streams in a batch of one, the rest of its group).
+    /// The most samples after sample t that its label waits for: the model's look-ahead
+    /// (`model.future`) and the delay filter's (and for a delayed model, which streams in a
+    /// batch of one, the rest of its group).
     pub fn decision_delay(&self) -> usize {
-        self.batch.group - 1 + self.delay_filter().map_or(0, |f| f.lookahead)
+        self.batch.group - 1 + self.batch.future + self.delay_filter().map_or(0, |f| f.lookahead)
     }
 
     /// Label every stream through the filter for a latency budget of `seconds` from now on
