@@ -39,6 +39,37 @@ FILTER_TEXT = """A budget of {budget:g} s: look-ahead {ahead} samples ({delay:g}
 {windows} s before the sample and every margin in {margins}; no training. Ties go to the earlier entrant."""
 
 
+AHEAD_TEXT = """Declared after the first live search's LOUO rows had been seen (they missed issue #42's
+goals at 1 s), which prompted it: its decisions are still made on validation users only, but it
+came after test scores were seen. The first search spent the budget outside the model, on the
+probabilities of a model that had seen nothing after the sample; this one tries a look-ahead
+inside it (recipe field `future`, weights format 10 `model.future`; Bounded-Future MS-TCN++,
+Goldbraikh et al. 2022): the model is trained to give at sample t the label of sample t - {future},
+so it has seen {delay:g} s after each sample it labels. The goals' budget only, 1 s. The
+incumbent is the first search's choice at 1 s; the candidates are the look-ahead model with its
+own labels and with the first search's margins (no further look-ahead or window), those scored
+from its weights. The first search's protocol; ties go to the incumbent. LOUO rows run only for
+a winning candidate. Reproduce: `python -m tools tune --search {search} --variant {variant}`."""
+
+
+def ahead_search(recs: list[dict]) -> list[str]:
+    """The appendix's section on the second live search (`live-ahead-*`, tools/recipe.py)."""
+    from .delay import delay_seconds
+    from .recipe import AHEAD_TRAIN, SEARCHES, entrants
+    from .results import protocol_runs, stage_table
+
+    lines = ["", "## A second live search: a look-ahead inside the model"]
+    for variant, search in (("pure_kin", "live-ahead-kin"), ("mrgnet", "live-ahead-mrgnet")):
+        (stage,) = SEARCHES[search]
+        text = AHEAD_TEXT.format(future=AHEAD_TRAIN.future, delay=delay_seconds(AHEAD_TRAIN.future, AHEAD_TRAIN.sample_stride), search=search, variant=variant)
+        table, winner = stage_table(f"{NAMES[variant]}: the look-ahead at 1 s", stage, protocol_runs(recs, entrants(stage), stage), text,
+                                    {stage.incumbent.name: "the incumbent, the first live search's choice at 1 s"})
+        lines += table
+        if winner == stage.incumbent.name:
+            lines += ["", f"The incumbent stays: no LOUO row of a look-ahead model for {NAMES[variant]}."]
+    return lines
+
+
 def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str]]:
     """The appendix's section, each live model's chosen filter recipe per budget (where
     decided), and each one's stage-1 winner."""
@@ -74,7 +105,7 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
                 chosen[variant][budget] = best
         if len(stages) == 1:
             lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/recipe.py, `live_filter_stage`)."]
-    return lines, chosen, trained
+    return lines + ahead_search(recs), chosen, trained
 
 
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, float], ...]:
