@@ -209,6 +209,9 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
         if seg:
             line += f" At 0 s it gives {seg[0]:.1f} segments per trial (true {seg[1]:.1f}; the goal: at most {GOAL_SEGMENTS:g}): {'met' if seg[0] <= GOAL_SEGMENTS else 'missed'}."
         out.append(line)
+    if out:
+        out.append("- A second search, declared after these rows were seen, tried a look-ahead inside the model at 1 s "
+                   "(\"A second live search\", in [the appendix](results-appendix.md)); on validation users it lost to these filters for both models.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 
