@@ -171,7 +171,7 @@ impl<'a> Recorder<'a> {
         let buffers = buffers
             .iter()
             .zip(spec.bindings)
-            .map(|(t, &(binding, _))| (binding, (*t).clone()))
+            .map(|(t, &(binding, _))| (binding, t.unleased()))
             .collect();
         self.ops.push(Op::Dispatch {
             kernel,
@@ -201,8 +201,8 @@ impl<'a> Recorder<'a> {
             ));
         }
         self.ops.push(Op::Copy {
-            src: src.clone(),
-            dst: dst.clone(),
+            src: src.unleased(),
+            dst: dst.unleased(),
             dst_offset: offset as u64 * 4,
         });
         Ok(())

@@ -43,6 +43,9 @@ pub struct Tensor {
     shape: Vec<usize>,
     dtype: DType,
     name: Arc<str>,
+    /// A buffer leased from a pool ([`crate::gpu::BufferPool::lease`]) goes back to it when
+    /// the lease's last handle is dropped.
+    lease: Option<Arc<crate::gpu::pool::Lease>>,
 }
 
 impl Tensor {
@@ -86,6 +89,30 @@ impl Tensor {
             shape: shape.to_vec(),
             ..self.clone()
         })
+    }
+
+    /// The buffer `name`d and viewed with `shape` under `lease`, which it keeps (every clone
+    /// and view of it does).
+    pub(crate) fn leased(
+        &self,
+        name: &str,
+        shape: &[usize],
+        lease: Arc<crate::gpu::pool::Lease>,
+    ) -> Option<Tensor> {
+        let mut t = self.view(shape)?;
+        t.name = name.into();
+        t.lease = Some(lease);
+        Some(t)
+    }
+
+    /// The same buffer without its lease: what a recorded op holds, so that a buffer goes back
+    /// to its pool once the code that encodes drops its last handle, and a later op of the
+    /// same recording may take it (ops run in the order they were recorded).
+    pub(crate) fn unleased(&self) -> Tensor {
+        Tensor {
+            lease: None,
+            ..self.clone()
+        }
     }
 
     /// The same buffer viewed with another shape of the same size.
@@ -219,6 +246,7 @@ impl Context {
             shape: shape.to_vec(),
             dtype,
             name: name.into(),
+            lease: None,
         })
     }
 

@@ -80,9 +80,9 @@ impl Graph {
         let mut cur = feat.reshaped(&[t, n, h])?;
         for (i, layer) in self.layers.iter().enumerate() {
             let rels = self.buffers.relations;
-            let msgs = pool.get(ctx, "gcn.messages", &[n * t, rels * h])?;
+            let msgs = pool.lease(ctx, "gcn.messages", &[n * t, rels * h])?;
             let name = format!("gcn{i}");
-            let out = pool.get(ctx, &name, &[t, n, h])?;
+            let out = pool.lease(ctx, &name, &[t, n, h])?;
             let bias = Some(&layer.bias);
             rgcn::rgcn_layer(
                 rec,

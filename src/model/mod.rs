@@ -222,6 +222,7 @@ impl Session {
             )));
         }
         let mut pools = pollster::block_on(self.pools.lock());
+        pools.inputs[0].begin();
         let u = net.features(&self.ctx, &mut pools.inputs[0], frames, t, &self.meta.model)?;
         self.ctx.read(&u)
     }
@@ -270,6 +271,10 @@ impl Session {
             work,
             kept: apart,
         } = &mut *pools;
+        for p in inputs.iter_mut().chain(apart.iter_mut()) {
+            p.begin();
+        }
+        work.begin();
         // Every member at every speed recorded into the one encoder; a run at another speed
         // gives its logits at the trial's samples, gathered.
         for (s, ((run, speed), input_pool)) in runs.zip(inputs.iter_mut()).enumerate() {
@@ -298,7 +303,7 @@ impl Session {
                 }
                 if let Some(index) = &nearest {
                     let name = format!("speed.logits.{s}.{i}");
-                    let at = pool.get(&self.ctx, &name, &[x.t, cfg.num_classes])?;
+                    let at = pool.lease(&self.ctx, &name, &[x.t, cfg.num_classes])?;
                     layout::gather_rows(&mut rec, &logits, index, &at)?;
                     logits = at;
                 }
@@ -307,11 +312,14 @@ impl Session {
                     0 => format!("member{i}."),
                     _ => format!("member{i}.speed{s}."),
                 };
+                // Kept to the end only to be read back: otherwise their leases end here.
                 let t = run.t;
-                keep.extend(
-                    kept.into_iter()
-                        .map(|(n, k)| (format!("{prefix}{n}"), k, t)),
-                );
+                if keep_all {
+                    keep.extend(
+                        kept.into_iter()
+                            .map(|(n, k)| (format!("{prefix}{n}"), k, t)),
+                    );
+                }
                 member_logits.push(logits);
             }
         }
@@ -381,16 +389,16 @@ impl Session {
         let logits = match member_logits {
             [one] => one.clone(),
             all => {
-                let side = pool.get(ctx, "ensemble.members", &[t, all.len() * c])?;
+                let side = pool.lease(ctx, "ensemble.members", &[t, all.len() * c])?;
                 layout::concat_cols(rec, &all.iter().collect::<Vec<_>>(), &side)?;
-                let logits = pool.get(ctx, "ensemble.logits", &[t, c])?;
-                let stats = pool.get(ctx, "ensemble.stats", &[t, 2 * all.len()])?;
+                let logits = pool.lease(ctx, "ensemble.logits", &[t, c])?;
+                let stats = pool.lease(ctx, "ensemble.stats", &[t, 2 * all.len()])?;
                 head::ensemble_logits(rec, &side, all.len(), &stats, &logits)?;
                 logits
             }
         };
-        let probs = pool.get(ctx, "probs", &[t, c])?;
-        let labels = pool.get_u32(ctx, "labels", &[t])?;
+        let probs = pool.lease(ctx, "probs", &[t, c])?;
+        let labels = pool.lease_u32(ctx, "labels", &[t])?;
         head::softmax_argmax(rec, &logits, &probs, &labels)?;
         Ok(Head {
             logits,
@@ -439,7 +447,7 @@ impl Member {
         let feat = if nodes.len() == 1 {
             nodes[0].clone()
         } else {
-            let cat = pool.get(rec.ctx(), "nodes", &[t, nodes.len() * h])?;
+            let cat = pool.lease(rec.ctx(), "nodes", &[t, nodes.len() * h])?;
             layout::concat_cols(rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
             cat
         };
@@ -463,7 +471,7 @@ impl Member {
         cfg: &ModelConfig,
         name: &str,
     ) -> Result<Tensor> {
-        let logits = pool.get(rec.ctx(), name, &[feat.shape()[0], cfg.num_classes])?;
+        let logits = pool.lease(rec.ctx(), name, &[feat.shape()[0], cfg.num_classes])?;
         matmul::linear(rec, feat, &self.fc_w, Some(&self.fc_b), false, &logits)?;
         Ok(logits)
     }

@@ -151,7 +151,7 @@ impl ResNet {
         let s = cfg.image_size;
         let frame_len = 3 * s * s;
         let chunk = Self::chunk(ctx, cfg);
-        let u = pool.get(ctx, "resnet.u", &[t, cfg.feature_dim])?;
+        let u = pool.lease(ctx, "resnet.u", &[t, cfg.feature_dim])?;
         for start in (0..t).step_by(chunk) {
             let n = chunk.min(t - start);
             let input = pool.get(ctx, "resnet.input", &[n, 3, s, s])?;
@@ -171,7 +171,7 @@ impl ResNet {
                 pool::max_pool_out(hh, 3, 2, 1).unwrap_or(1),
                 pool::max_pool_out(ww, 3, 2, 1).unwrap_or(1),
             );
-            let pooled = pool.get(ctx, "resnet.maxpool", &[b, c, ph, pw])?;
+            let pooled = pool.lease(ctx, "resnet.maxpool", &[b, c, ph, pw])?;
             pool::max_pool2d(&mut rec, &h, 3, 2, 1, &pooled)?;
             h = pooled;
             for (i, blk) in self.blocks.iter().enumerate() {
@@ -192,9 +192,9 @@ impl ResNet {
                 )?;
             }
             let [b, c, _, _] = h.dims::<4>("resnet")?;
-            let gap = pool.get(ctx, "resnet.gap", &[b, c])?;
+            let gap = pool.lease(ctx, "resnet.gap", &[b, c])?;
             pool::global_avg_pool(&mut rec, &h, &gap)?;
-            let fc = pool.get(ctx, "resnet.fc", &[n, cfg.feature_dim])?;
+            let fc = pool.lease(ctx, "resnet.fc", &[n, cfg.feature_dim])?;
             matmul::linear(&mut rec, &gap, &self.fc_w, Some(&self.fc_b), false, &fc)?;
             rec.copy_into(&fc, &u, start * cfg.feature_dim)?;
             rec.submit()?;
@@ -214,7 +214,7 @@ fn folded(
     relu: bool,
 ) -> Result<Tensor> {
     let g = ConvGeometry::conv2d(x.dims::<4>("resnet")?, f.cout, [f.k, f.k], f.stride, f.pad)?;
-    let out = pool.get(rec.ctx(), name, &g.output_shape())?;
+    let out = pool.lease(rec.ctx(), name, &g.output_shape())?;
     conv::conv2d(
         rec,
         &g,

@@ -58,10 +58,10 @@ fn sequence_lstm(
 ) -> Result<Tensor> {
     let ctx = rec.ctx();
     let (t, h) = (x.dims::<3>("lstm")?[0], w.hidden);
-    let gates = pool.get(ctx, &format!("{name}.gates"), &[t, 1, 4 * h])?;
-    let y = pool.get(ctx, &format!("{name}.y"), &[t, 1, h])?;
-    let hn = pool.get(ctx, &format!("{name}.h_n"), &[1, h])?;
-    let cn = pool.get(ctx, &format!("{name}.c_n"), &[1, h])?;
+    let gates = pool.lease(ctx, &format!("{name}.gates"), &[t, 1, 4 * h])?;
+    let y = pool.lease(ctx, &format!("{name}.y"), &[t, 1, h])?;
+    let hn = pool.lease(ctx, &format!("{name}.h_n"), &[1, h])?;
+    let cn = pool.lease(ctx, &format!("{name}.c_n"), &[1, h])?;
     lstm::lstm(rec, w, x, None, &gates, &y, &hn, &cn)?;
     Ok(y)
 }
@@ -110,10 +110,10 @@ impl Tcn {
     ) -> Result<Tensor> {
         let ctx = rec.ctx();
         let [t, c] = x_tc.dims::<2>("ed-tcn")?;
-        let x_ct = pool.get(ctx, &format!("{name}.in_ct"), &[1, c, t])?;
+        let x_ct = pool.lease(ctx, &format!("{name}.in_ct"), &[1, c, t])?;
         layout::transpose(rec, &x_tc.reshaped(&[1, t, c])?, &x_ct)?;
         let y = self.encode(rec, pool, name, &x_ct, cfg)?;
-        let out = pool.get(ctx, &format!("{name}.out_tc"), &[1, t, cfg.hidden])?;
+        let out = pool.lease(ctx, &format!("{name}.out_tc"), &[1, t, cfg.hidden])?;
         layout::transpose(rec, &y, &out)?;
         out.reshaped(&[t, cfg.hidden])
     }
@@ -143,11 +143,11 @@ impl Tcn {
         let mut h = x.clone();
         for (i, c) in self.enc.iter().enumerate() {
             let w = c.bias.len();
-            let y = pool.get(ctx, &format!("{name}.enc{i}.conv"), &[1, w, lens[i]])?;
+            let y = pool.lease(ctx, &format!("{name}.enc{i}.conv"), &[1, w, lens[i]])?;
             conv::conv1d(rec, padding, &h, &c.weight, Some(&c.bias), false, &y)?;
-            let n = pool.get(ctx, &format!("{name}.enc{i}.norm"), &[1, w, lens[i]])?;
+            let n = pool.lease(ctx, &format!("{name}.enc{i}.norm"), &[1, w, lens[i]])?;
             tcn::channel_norm(rec, &y, &n)?;
-            let p = pool.get(ctx, &format!("{name}.enc{i}.pool"), &[1, w, lens[i + 1]])?;
+            let p = pool.lease(ctx, &format!("{name}.enc{i}.pool"), &[1, w, lens[i + 1]])?;
             tcn::max_pool_time(rec, &n, 2, shift, &p)?;
             h = p;
         }
@@ -158,12 +158,12 @@ impl Tcn {
         for (i, c) in self.dec.iter().enumerate() {
             let len = lens[levels - 1 - i];
             let cin = h.shape()[1];
-            let up = pool.get(ctx, &format!("{name}.dec{i}.up"), &[1, cin, len])?;
+            let up = pool.lease(ctx, &format!("{name}.dec{i}.up"), &[1, cin, len])?;
             tcn::upsample_time(rec, &h, 2, &up)?;
             let w = c.bias.len();
-            let y = pool.get(ctx, &format!("{name}.dec{i}.conv"), &[1, w, len])?;
+            let y = pool.lease(ctx, &format!("{name}.dec{i}.conv"), &[1, w, len])?;
             conv::conv1d(rec, padding, &up, &c.weight, Some(&c.bias), false, &y)?;
-            let n = pool.get(ctx, &format!("{name}.dec{i}.norm"), &[1, w, len])?;
+            let n = pool.lease(ctx, &format!("{name}.dec{i}.norm"), &[1, w, len])?;
             tcn::channel_norm(rec, &y, &n)?;
             h = n;
         }
@@ -182,7 +182,7 @@ impl Tcn {
     ) -> Result<Tensor> {
         let ctx = rec.ctx();
         let [_, c, len] = h.dims::<3>("bottleneck lstm")?;
-        let x = pool.get(ctx, &format!("{name}.mid.x"), &[1, len, c])?;
+        let x = pool.lease(ctx, &format!("{name}.mid.x"), &[1, len, c])?;
         layout::transpose(rec, h, &x)?;
         let y = sequence_lstm(
             rec,
@@ -191,7 +191,7 @@ impl Tcn {
             w,
             &x.reshaped(&[len, 1, c])?,
         )?;
-        let out = pool.get(ctx, &format!("{name}.mid.out"), &[1, c, len])?;
+        let out = pool.lease(ctx, &format!("{name}.mid.out"), &[1, c, len])?;
         layout::transpose(rec, &y.reshaped(&[1, len, c])?, &out)?;
         Ok(out)
     }
@@ -237,7 +237,7 @@ impl Arm {
             w,
             &x_tc.reshaped(&[t, 1, c])?,
         )?;
-        let k = pool.get(ctx, &format!("{name}.k"), &[t, h])?;
+        let k = pool.lease(ctx, &format!("{name}.k"), &[t, h])?;
         elementwise::average(rec, &tcn_out, &y, &k)?;
         Ok(k)
     }

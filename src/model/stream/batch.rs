@@ -290,6 +290,9 @@ impl Batch {
         }
         let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
         let steps = s.step_weights.get().expect("made by Batch::new");
+        self.pool.begin();
+        // An earlier tick whose recording failed submitted none of its LSTM steps.
+        self.settle_lstms(false);
         // A stream that starts again starts its LSTMs from zeros.
         for (b, _) in pushes.iter().filter(|(b, _)| self.slots[*b].t == 0) {
             self.zero(ctx, *b)?;
@@ -350,6 +353,7 @@ impl Batch {
             true => self.finals(s, rec, &spans).await?,
             false => {
                 self.table.upload(ctx)?;
+                self.settle_lstms(true);
                 rec.submit()?;
                 (0..self.len()).map(|_| Ok(Vec::new())).collect()
             }
@@ -364,6 +368,23 @@ impl Batch {
             out.push((*b, got));
         }
         Ok(out)
+    }
+
+    /// Every LSTM's steps recorded since the last settle: submitted, or given up.
+    fn settle_lstms(&self, submitted: bool) {
+        for l in self.lstms() {
+            l.settle(submitted);
+        }
+    }
+
+    fn lstms(&self) -> impl Iterator<Item = &LstmState> {
+        let tcns = self.video.iter().chain(self.arms.iter().map(|a| &a.tcn));
+        let mids = tcns.filter_map(|t| t.mid.as_ref());
+        mids.chain(
+            self.arms
+                .iter()
+                .filter_map(|a| a.lstm.as_ref().map(|b| &b.state)),
+        )
     }
 
     fn zero(&self, ctx: &crate::gpu::Context, b: usize) -> Result<()> {
@@ -424,6 +445,7 @@ impl Batch {
     async fn finish_group(&mut self, s: &Session, t: usize) -> Result<Vec<Final>> {
         let g = self.group;
         let steps = s.step_weights.get().expect("made by Batch::new");
+        self.pool.begin();
         let mut rec = Recorder::new(&s.ctx);
         self.table.clear();
         if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
@@ -492,6 +514,7 @@ impl Batch {
         let head = s.encode_head(&mut rec, &mut self.pool, &[logits])?;
         let c = cfg.num_classes;
         self.table.upload(ctx)?;
+        self.settle_lstms(true);
         let read = [&head.logits, &head.probs, &head.labels];
         let mut back = rec.finish_read_async(&read).await?;
         let labels = back.pop().expect("three read-backs").into_u32()?;

@@ -97,8 +97,11 @@ pub(super) struct LstmState {
     pub(super) gates: Tensor,
     /// `[1, streams, H]`
     pub(super) y: Tensor,
-    /// Batched steps taken: the next reads copy `steps % 2`.
+    /// Batched steps submitted, and recorded since (not yet submitted): the next reads copy
+    /// `(steps + pending) % 2`. A recording that fails before its submit is
+    /// [`LstmState::settle`]d away, so the next step reads the copy the GPU last wrote.
     steps: Cell<usize>,
+    pending: Cell<usize>,
 }
 
 impl LstmState {
@@ -117,6 +120,7 @@ impl LstmState {
             gates: z("gates", &[1, streams, 4 * hidden])?,
             y: z("y", &[1, streams, hidden])?,
             steps: Cell::new(0),
+            pending: Cell::new(0),
         })
     }
 
@@ -147,7 +151,7 @@ impl LstmState {
         site: u32,
         w: &LstmWeights,
     ) -> Result<()> {
-        let n = self.steps.get();
+        let n = self.steps.get() + self.pending.get();
         let (read, write) = (n % 2, (n + 1) % 2);
         lstm::lstm(
             rec,
@@ -161,8 +165,22 @@ impl LstmState {
         )?;
         stream::keep_rows(rec, table, site, &self.h[read], &self.h[write])?;
         stream::keep_rows(rec, table, site, &self.c[read], &self.c[write])?;
-        self.steps.set(n + 1);
+        self.pending.set(self.pending.get() + 1);
         Ok(())
+    }
+
+    /// The steps recorded since the last settle are submitted (`submitted`), or were never.
+    pub(super) fn settle(&self, submitted: bool) {
+        if submitted {
+            self.steps.set(self.steps.get() + self.pending.get());
+        }
+        self.pending.set(0);
+    }
+
+    /// Which copy of h and c the next step reads.
+    #[cfg(test)]
+    pub(super) fn reads(&self) -> usize {
+        (self.steps.get() + self.pending.get()) % 2
     }
 }
 
@@ -448,5 +466,52 @@ impl TcnState {
     pub(super) fn input(&self, ctx: &Context, b: usize, t: usize, x: &[f32]) -> Result<()> {
         let r = &self.enc_rings[0];
         ctx.write_at(&r.buf, r.at(b, t), x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::ContextOptions;
+
+    #[test]
+    fn a_recorded_step_that_is_never_submitted_does_not_turn_the_copies() {
+        let Ok(ctx) = Context::new(&ContextOptions::from_env()) else {
+            return;
+        };
+        let (i, h) = (3, 4);
+        let z = |n: usize| vec![0.0; n];
+        let w = LstmWeights::upload(
+            &ctx,
+            "w",
+            i,
+            h,
+            &z(4 * h * i),
+            &z(4 * h * h),
+            &z(4 * h),
+            &z(4 * h),
+        )
+        .unwrap();
+        let state = LstmState::new(&ctx, "l", 1, i, h).unwrap();
+        let mut table = StepTable::new(&ctx, "t", 1, 1).unwrap();
+        let step = |table: &mut StepTable| {
+            table.clear();
+            let site = table.step("lstm", &[Some(Place::default())]).unwrap();
+            let mut rec = Recorder::new(&ctx);
+            state.step(&mut rec, table, site, &w).unwrap();
+        };
+        step(&mut table);
+        assert_eq!(state.reads(), 1, "the next step reads what this one writes");
+        state.settle(false);
+        assert_eq!(
+            state.reads(),
+            0,
+            "not submitted: the copy the GPU last wrote"
+        );
+        step(&mut table);
+        state.settle(true);
+        step(&mut table);
+        state.settle(false);
+        assert_eq!(state.reads(), 1);
     }
 }
