@@ -232,15 +232,14 @@ impl Session {
     /// every intermediate read back, which costs nothing unless the outputs are bad.
     async fn run_inner(&self, x: &Inputs, keep_all: bool) -> Result<Outputs> {
         self.check_inputs(x)?;
-        let (out, first) = self.infer(x, keep_all).await?;
-        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
-        if finite(&out.logits) && finite(&out.probs) {
+        let (out, finite, first) = self.infer(x, keep_all).await?;
+        if finite {
             return Ok(out);
         }
         let first = if keep_all {
             first
         } else {
-            self.infer(x, true).await?.1
+            self.infer(x, true).await?.2
         };
         let (name, sample) = first.unwrap_or(("logits".into(), 0));
         Err(Error::file(
@@ -252,13 +251,14 @@ impl Session {
         ))
     }
 
-    /// The inference itself, and the first of what it read back (intermediates with
+    /// The inference itself, whether the model's outputs are finite (every row, before a
+    /// look-ahead drops the first), and the first of what it read back (intermediates with
     /// `keep_all`, in graph order, then the logits) holding a non-finite value, with its sample.
     async fn infer(
         &self,
         x: &Inputs,
         keep_all: bool,
-    ) -> Result<(Outputs, Option<(String, usize)>)> {
+    ) -> Result<(Outputs, bool, Option<(String, usize)>)> {
         // Held until the read-back is done, so that two runs never share buffers.
         let mut pools = self.pools.lock().await;
         let mut rec = Recorder::new(&self.ctx);
@@ -347,6 +347,7 @@ impl Session {
             let i = v.iter().position(|x| !x.is_finite())?;
             Some((name.to_string(), i / (v.len() / t).max(1)))
         });
+        let finite = logits.iter().chain(&probs).all(|v| v.is_finite());
         let classes = self.meta.model.num_classes;
         // A model with a look-ahead labels sample j from its output j + future.
         let future = self.meta.model.future;
@@ -372,7 +373,7 @@ impl Session {
             labels,
             intermediates: kept.into_iter().collect(),
         };
-        Ok((out, first_bad))
+        Ok((out, finite, first_bad))
     }
 
     /// The head's outputs from each member's logits `[T, C]`: softmax and argmax per sample;

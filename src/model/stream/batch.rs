@@ -446,6 +446,7 @@ impl Batch {
         let g = self.group;
         let steps = s.step_weights.get().expect("made by Batch::new");
         self.pool.begin();
+        self.settle_lstms(false);
         let mut rec = Recorder::new(&s.ctx);
         self.table.clear();
         if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
