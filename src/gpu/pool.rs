@@ -94,12 +94,6 @@ impl BufferPool {
         self.lease_typed(ctx, name, shape, DType::U32)
     }
 
-    /// Bytes of the buffers made for leases, free or not.
-    pub fn leasable_bytes(&self) -> u64 {
-        let l = lock(&self.leasable);
-        l.buffers.iter().map(|(t, _)| t.capacity() as u64 * 4).sum()
-    }
-
     fn get_typed(
         &mut self,
         ctx: &Context,
@@ -191,6 +185,12 @@ mod tests {
     use super::*;
     use crate::gpu::ContextOptions;
 
+    /// Bytes of the buffers made for leases, free or not.
+    fn leasable_bytes(pool: &BufferPool) -> u64 {
+        let l = lock(&pool.leasable);
+        l.buffers.iter().map(|(t, _)| t.capacity() as u64 * 4).sum()
+    }
+
     #[test]
     fn a_buffer_is_free_once_its_last_handle_goes_and_a_run_replays_the_last() {
         let Ok(ctx) = Context::new(&ContextOptions::from_env()) else {
@@ -222,7 +222,7 @@ mod tests {
         let held = pool.lease(&ctx, "f", &[90]).unwrap();
         let big = pool.lease(&ctx, "big", &[500]).unwrap();
         assert!(![ia, ib, ic].contains(&big.buffer_id()));
-        assert_eq!(pool.leasable_bytes(), (100 + 500 + 10) * 4);
+        assert_eq!(leasable_bytes(&pool), (100 + 500 + 10) * 4);
         drop((held, big));
         // A run that asks as the last did gets its buffers, whatever a best fit would take.
         let run = |pool: &mut BufferPool| {

@@ -174,23 +174,17 @@ impl Delayed {
 #[derive(Debug, Clone)]
 pub struct Ahead {
     future: usize,
-    /// The model's outputs so far, and the newest.
-    outputs: usize,
+    /// The model's newest output (its `sample` the count of outputs less one).
     last: Option<Final>,
 }
 
 impl Ahead {
     pub fn new(future: usize) -> Self {
-        Ahead {
-            future,
-            outputs: 0,
-            last: None,
-        }
+        Ahead { future, last: None }
     }
 
     /// Take the model's output at the next sample; give back the sample it labels, if any.
     pub fn push(&mut self, f: Final) -> Option<Final> {
-        self.outputs = f.sample + 1;
         let labels = f.sample.checked_sub(self.future).map(|sample| Final {
             sample,
             ..f.clone()
@@ -204,7 +198,8 @@ impl Ahead {
         let Some(last) = self.last.take() else {
             return Vec::new();
         };
-        (self.outputs.saturating_sub(self.future)..self.outputs)
+        let outputs = last.sample + 1;
+        (outputs.saturating_sub(self.future)..outputs)
             .map(|sample| Final {
                 sample,
                 ..last.clone()

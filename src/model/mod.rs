@@ -350,15 +350,15 @@ impl Session {
         let finite = logits.iter().chain(&probs).all(|v| v.is_finite());
         let classes = self.meta.model.num_classes;
         // A model with a look-ahead labels sample j from its output j + future.
-        let future = self.meta.model.future;
-        let (logits, probs) = (
-            delay::look_ahead(&logits, classes, future),
-            delay::look_ahead(&probs, classes, future),
-        );
-        let labels: Vec<usize> = delay::look_ahead(&labels, 1, future)
-            .into_iter()
-            .map(|l| l as usize)
-            .collect();
+        let (logits, probs, labels) = match self.meta.model.future {
+            0 => (logits, probs, labels),
+            f => (
+                delay::look_ahead(&logits, classes, f),
+                delay::look_ahead(&probs, classes, f),
+                delay::look_ahead(&labels, 1, f),
+            ),
+        };
+        let labels: Vec<usize> = labels.into_iter().map(|l| l as usize).collect();
         // The probabilities stay the model's; only the labels are merged.
         let labels = match (self.meta.min_segment, &self.delay) {
             (k @ 2.., _) => segments::merge_short(&labels, &probs, classes, k),
