@@ -52,27 +52,30 @@ from its weights. The first search's protocol; ties go to the incumbent. LOUO ro
 a winning candidate. Reproduce: `python -m tools tune --search {search} --variant {variant}`."""
 
 
-def ahead_search(recs: list[dict]) -> list[str]:
-    """The appendix's section on the second live search (`live-ahead-*`, tools/recipe.py)."""
+def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
+    """The appendix's section on the second live search (`live-ahead-*`, tools/recipe.py), and
+    each live model's winner there, once decided."""
     from .delay import delay_seconds
     from .recipe import AHEAD_TRAIN, SEARCHES, entrants
     from .results import protocol_runs, stage_table
 
-    lines = ["", "## A second live search: a look-ahead inside the model"]
+    lines, winners = ["", "## A second live search: a look-ahead inside the model"], {}
     for variant, search in (("pure_kin", "live-ahead-kin"), ("mrgnet", "live-ahead-mrgnet")):
         (stage,) = SEARCHES[search]
         text = AHEAD_TEXT.format(future=AHEAD_TRAIN.future, delay=delay_seconds(AHEAD_TRAIN.future, AHEAD_TRAIN.sample_stride), search=search, variant=variant)
         table, winner = stage_table(f"{NAMES[variant]}: the look-ahead at 1 s", stage, protocol_runs(recs, entrants(stage), stage), text,
                                     {stage.incumbent.name: "the incumbent, the first live search's choice at 1 s"})
         lines += table
+        if winner is not None:
+            winners[variant] = winner
         if winner == stage.incumbent.name:
             lines += ["", f"The incumbent stays: no LOUO row of a look-ahead model for {NAMES[variant]}."]
-    return lines
+    return lines, winners
 
 
-def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str]]:
+def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str], dict[str, str]]:
     """The appendix's section, each live model's chosen filter recipe per budget (where
-    decided), and each one's stage-1 winner."""
+    decided), each one's stage-1 winner, and each one's winner of the second search."""
     from .recipe import HALVING_MARGIN, LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES, TUNE_FOLDS, entrants, trained_as, validation_user
     from .delay import delay_seconds, lookahead_within
     from .results import protocol_runs, stage_table, tuning_records
@@ -105,7 +108,8 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
                 chosen[variant][budget] = best
         if len(stages) == 1:
             lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/recipe.py, `live_filter_stage`)."]
-    return lines + ahead_search(recs), chosen, trained
+    ahead_lines, ahead = ahead_search(recs)
+    return lines + ahead_lines, chosen, trained, ahead
 
 
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, float], ...]:
@@ -113,7 +117,7 @@ def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, 
     file: `recipe` must be its stage-1 winner, and every filter stage decided."""
     from .recipe import LIVE_BUDGETS, get
 
-    _, chosen, trained = live_search(results)
+    _, chosen, trained, _ = live_search(results)
     if trained.get(variant) != recipe.name:
         raise ValueError(f"recipe {recipe.name}: the live search's stage 1 chose {trained.get(variant) or 'nothing yet'} for {variant}")
     picks = chosen.get(variant, {})
@@ -132,8 +136,9 @@ filter scored from the same weights (no training), over all 8 folds and over the
 what the whole trial gives."""
 
 
-def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path) -> list[str]:
-    """The page's section: the table and the figure (written into `docs`), once any row has run."""
+def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path, ahead: dict[str, str] | None = None) -> list[str]:
+    """The page's section: the table and the figure (written into `docs`), once any row has run;
+    `ahead`, each live model's winner of the second search (`live_search`)."""
     from .delay import delay_seconds
     from .recipe import get
 
@@ -167,7 +172,7 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
              "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
              "|---|---:|---|---|---|---|---|"] + table
-    lines += against_goal(runs, chosen)
+    lines += against_goal(runs, chosen, ahead or {})
     if points:
         roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
                 for v, c in ceiling.items() if c in runs}
@@ -188,9 +193,9 @@ GOALS = {"pure_kin": (80.0, 80.0), "mrgnet": (82.0, 82.0)}
 GOAL_DELAY_S, GOAL_SEGMENTS = 1.0, 25.0
 
 
-def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]]) -> list[str]:
+def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str]) -> list[str]:
     """One sentence per live model: its best row within the goal's delay against the goal,
-    unrounded, and its segments per trial at 0 s."""
+    unrounded, and its segments per trial at 0 s; then what the second search chose."""
     out = []
     for variant, budgets in chosen.items():
         within = [(b, n) for b, n in budgets.items() if b <= GOAL_DELAY_S and f"{variant}_zero_delay@{n}" in runs]
@@ -209,9 +214,13 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
         if seg:
             line += f" At 0 s it gives {seg[0]:.1f} segments per trial (true {seg[1]:.1f}; the goal: at most {GOAL_SEGMENTS:g}): {'met' if seg[0] <= GOAL_SEGMENTS else 'missed'}."
         out.append(line)
-    if out:
+    if out and ahead:
+        from .recipe import AHEAD_CANDIDATES
+
+        looked = {r.name for r in AHEAD_CANDIDATES}
+        said = "; ".join(f"for {NAMES[v]}, " + (f"its `{w}` won" if w in looked else "the first search's filter stayed") for v, w in ahead.items())
         out.append("- A second search, declared after these rows were seen, tried a look-ahead inside the model at 1 s "
-                   "(\"A second live search\", in [the appendix](results-appendix.md)); on validation users it lost to these filters for both models.")
+                   f"(\"A second live search\", in [the appendix](results-appendix.md)). On validation users: {said}.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 

@@ -550,5 +550,10 @@ def test_the_live_rows_take_each_budgets_filter_and_draw_delay_against_scores(tm
     assert "| 1 s | `live_s3_k9_d1_w0_m02` (0.9 s) | 8 of 8, 1 seed | 80.5 / 82.0 / 50.0 | 80.6 / 82.0 / 50.0 |" in lines
     assert "| 2 s | `live_s3_k9_d2_w0_m02` | not run yet |" in lines
     assert "within 1 s the best row (1 s) reaches 80.50 / 82.00 against the goal of 80 / 80: it meets it." in lines
+    assert "A second search" not in lines, "no verdict before the second search has one"
+    ahead = "\n".join(live_rows(runs, chosen, {"pure_kin": "live_s3_k9"}, {"pure_kin": "pure_kin@chosen"}, tmp_path, {"pure_kin": "live_s3_k9_d1_w0_m02"}))
+    assert "On validation users: for Pure-Kin (kinematics only), the first search's filter stayed." in ahead
+    ahead = "\n".join(live_rows(runs, chosen, {"pure_kin": "live_s3_k9"}, {"pure_kin": "pure_kin@chosen"}, tmp_path, {"pure_kin": "live_s3_k9_f3_m01"}))
+    assert "for Pure-Kin (kinematics only), its `live_s3_k9_f3_m01` won." in ahead
     svg = (tmp_path / LIVE_SVG).read_text()
     assert svg.startswith("<svg") and "offline ceiling" in svg and "85.0 / 88.0" in svg
