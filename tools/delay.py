@@ -7,7 +7,9 @@ j + lookahead (fewer at a trial's ends): the label before it is kept unless the 
 largest mean beats the kept one's by more than `margin`. q_j needs no sample after
 j + lookahead, so the label of sample j is final once sample j + lookahead has come: the delay
 is the look-ahead. The window averages flicker away, at the cost of lag; the margin keeps a
-label through a brief doubt."""
+label through a brief doubt. A negative window -a (a up to the look-ahead) starts the mean a
+samples after j: a causal model's labels lag its input, so a later output may say more about
+sample j than its own (format 11)."""
 
 from __future__ import annotations
 
@@ -26,7 +28,11 @@ def delay_filter(probs: np.ndarray, lookahead: int, window: int, margin: float) 
     n = len(probs)
     sums = np.concatenate([np.zeros((1, probs.shape[1])), np.cumsum(probs, axis=0)])
     j = np.arange(n)
-    lo, hi = np.maximum(j - window, 0), np.minimum(j + lookahead + 1, n)
+    if window < -lookahead:
+        raise ValueError(f"a window of {window} starts the mean past the look-ahead of {lookahead}")
+    hi = np.minimum(j + lookahead + 1, n)
+    # A mean that starts after the sample starts at the last one at a trial's end.
+    lo = np.clip(j - window, 0, hi - 1)
     means = (sums[hi] - sums[lo]) / (hi - lo)[:, None]
     best = means.argmax(axis=1)
     out = np.empty(n, dtype=np.int64)

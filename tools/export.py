@@ -29,8 +29,8 @@ FORMAT = "mrgnet-weights"
 # 8 added `speeds` (recipe field of that name), each member also run at other speeds. 9 added
 # `delays`, a live model's delay filters (tools/delay.py), one per latency it offers. 10 added
 # model.future, a zero-delay model's look-ahead (ModelConfig.future).
-FORMAT_VERSION = 10
-READS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
+FORMAT_VERSION = 11
+READS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
 # What the engine does with the rows a model below its features' rate skips (tools/recipe.py).
 ENGINE_UPSAMPLES = ("hold", "nearest")
 # The most delay filters a file may hold (the engine's range, docs/weights.md).
@@ -46,6 +46,9 @@ SPEED_RANGE = (0.5, 1.5)
 
 
 def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delays: tuple = ()) -> int:
+    # 11 added a window that starts after the sample (negative).
+    if any(d[1] < 0 for d in delays):
+        return 11
     if cfg.future:
         return 10
     if delays:
@@ -188,10 +191,10 @@ def delays_problem(delays, zero_delay: bool, members: int, upsample: str, stride
         return "'delays': a delay filter is for a live model (causal with zero delay, one model, upsample hold)"
     if not isinstance(delays, list) or len(delays) > MAX_DELAYS:
         return f"'delays': a list of 1 to {MAX_DELAYS} filters"
-    ok = lambda d: isinstance(d, dict) and all(type(d.get(k)) is int and 0 <= d[k] <= MAX_FILTER_SAMPLES for k in ("lookahead", "window")) \
-        and type(d.get("margin")) in (int, float) and 0 <= d["margin"] <= MAX_HOLD_MARGIN
+    ok = lambda d: isinstance(d, dict) and all(type(d.get(k)) is int for k in ("lookahead", "window")) and 0 <= d["lookahead"] <= MAX_FILTER_SAMPLES \
+        and -d["lookahead"] <= d["window"] <= MAX_FILTER_SAMPLES and type(d.get("margin")) in (int, float) and 0 <= d["margin"] <= MAX_HOLD_MARGIN
     if not all(ok(d) for d in delays):
-        return f"'delays': each a lookahead and window of 0 to {MAX_FILTER_SAMPLES} samples and a margin from 0 to {MAX_HOLD_MARGIN}"
+        return f"'delays': each a lookahead of 0 to {MAX_FILTER_SAMPLES} samples, a window from minus the lookahead to {MAX_FILTER_SAMPLES} and a margin from 0 to {MAX_HOLD_MARGIN}"
     if [d["lookahead"] for d in delays] != sorted({d["lookahead"] for d in delays}):
         return "'delays': look-aheads increasing, each once"
     if stride is not None:
@@ -257,6 +260,8 @@ def read_config(path: Path) -> dict:
             raise ValueError(f"{path}: {problem}")
     if "future" in cfg.get("model", {}) and cfg["version"] < 10:
         raise ValueError(f"{path}: 'future' needs format version 10; this file is version {cfg['version']}")
+    if any(isinstance(d, dict) and type(d.get("window")) is int and d["window"] < 0 for d in cfg.get("delays") or []) and cfg["version"] < 11:
+        raise ValueError(f"{path}: a negative 'window' in 'delays' needs format version 11; this file is version {cfg['version']}")
     if "delays" in cfg:
         if cfg["version"] < 9:
             raise ValueError(f"{path}: 'delays' needs format version 9; this file is version {cfg['version']}")

@@ -128,7 +128,9 @@ class Recipe:
     # mean class probabilities of the `hold_window` samples before it, itself and the
     # `lookahead` after it (the delay, in the model's samples: the label is final that many
     # samples late), and it changes from the label before only where the new class's mean
-    # beats the old one's by more than `hold_margin`. All 0: argmax, as the model gives it.
+    # beats the old one's by more than `hold_margin`. A negative `hold_window` -a (a up to the
+    # look-ahead) starts the mean a samples after the sample: a causal model's labels lag.
+    # All 0: argmax, as the model gives it.
     # Inference only, as `upsample` is (and before it).
     lookahead: int = 0
     hold_window: int = 0
@@ -196,9 +198,10 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: speeds must be increasing, distinct, from {lo} to {hi}, and hold 1; got {self.speeds!r}")
         if len(self.speeds) > 1 and (self.sample_stride == 1 or self.upsample == "phases"):
             raise ValueError(f"recipe {self.name}: speeds other than 1 need a sample_stride above 1, and upsample hold or nearest")
-        for k in ("lookahead", "hold_window"):
-            if type(getattr(self, k)) is not int or not 0 <= getattr(self, k) <= MAX_FILTER_SAMPLES:
-                raise ValueError(f"recipe {self.name}: {k} must be an integer from 0 to {MAX_FILTER_SAMPLES} samples, got {getattr(self, k)!r}")
+        if type(self.lookahead) is not int or not 0 <= self.lookahead <= MAX_FILTER_SAMPLES:
+            raise ValueError(f"recipe {self.name}: lookahead must be an integer from 0 to {MAX_FILTER_SAMPLES} samples, got {self.lookahead!r}")
+        if type(self.hold_window) is not int or not -self.lookahead <= self.hold_window <= MAX_FILTER_SAMPLES:
+            raise ValueError(f"recipe {self.name}: hold_window must be an integer from -lookahead ({-self.lookahead}) to {MAX_FILTER_SAMPLES} samples, got {self.hold_window!r}")
         if type(self.future) is not int or not 0 <= self.future <= MAX_FUTURE:
             raise ValueError(f"recipe {self.name}: future must be an integer from 0 to {MAX_FUTURE} samples, got {self.future!r}")
         if not 0 <= self.hold_margin <= MAX_HOLD_MARGIN:
@@ -703,7 +706,60 @@ SEARCHES |= {
     name: (Stage(next(r for r in LIVE_FILTERS if r.name == AHEAD_INCUMBENTS[v]), AHEAD_CANDIDATES, features="unseen", zero_delay=True, variant=v),)
     for name, v in (("live-ahead-kin", "pure_kin"), ("live-ahead-mrgnet", "mrgnet"))
 }
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES
+# A third live search (issue #42), declared on 2026-12-24 before any of its runs, after both
+# earlier searches' results and the first one's LOUO rows had been seen. It was prompted by a
+# look at the first search's validation weights (seed 0, folds 1, 4, 7), read at every output
+# shift from 0 to 5 samples: the zero-delay model's labels are most accurate 1 to 2 samples
+# after their own (Pure-Kin C / F / I at shift 1: 85.1 / 81.1 / 80.5, against 84.3 / 76.5 /
+# 80.1 at 0). The page reports it as a search that came after test scores were seen.
+# Stages 1 to 3, filters (no training, from the first search's stage-1 weights), one per budget
+# that has a look-ahead, 0.5, 1 and 2 s: the incumbent is the first search's choice at that
+# budget (LIVE_3_INCUMBENTS); the candidates start the filter's mean after the sample (a
+# negative `hold_window`: samples j + a to j + lookahead, a = 1, 2, 3 within the look-ahead),
+# each with every margin of LIVE_MARGINS. Ties go to the incumbent, then to the earlier entrant.
+# Stages 4 to 7, Pure-Kin only, one per budget of LIVE_BUDGETS: the incumbent is that budget's
+# winner (stages 1 to 3, at 0 s the first search's choice), the candidate the same filter on
+# the mean class probabilities of an ensemble of 3 (member seeds 0, 1, 2, trained as stage 1's
+# winner). Added once stages 1 to 3 are decided (`live_ensemble_stage`). MRG-Net's ensemble is
+# not tried: a push of 3 of its members would cost about what 3 to 4 separate streams do, whose
+# tick p99 was 14.8 ms (docs/performance.md), past the issue's 10 ms; Pure-Kin's 4 took 9.2 ms.
+# Protocol of the first search: outer folds 1, 4, 7, validation users C, F, I, unseen features,
+# criterion the mean of validation accuracy and edit, successive halving by HALVING_MARGIN,
+# seed 0 (the ensemble's seed 0: members 0 to 2). The LOUO rows run after every stage is
+# decided, for each budget whose choice changed: 3 seeds x 8 folds (an ensemble's seeds 0 to 2,
+# members 0 to 8).
+LIVE_3_INCUMBENTS = {
+    "pure_kin": {0.0: "live_s3_k9_d0_w0_m02", 0.5: "live_s3_k9_d05_w0_m02", 1.0: "live_s3_k9_d1_w0_m02", 2.0: "live_s3_k9_d2_w0_m02"},
+    "mrgnet": {0.0: "live_s3_k9_d0_w0_m02", 0.5: "live_s3_k9_d05_w0_m04", 1.0: "live_s3_k9_d1_w0_m04", 2.0: "live_s3_k9_d2_w1_m01"},
+}
+LIVE_3_STARTS = (1, 2, 3)
+
+
+def live_late_filters(model: Recipe, budget_s: float) -> tuple[Recipe, ...]:
+    """The third search's filter candidates for `model` at a latency budget, in the declared
+    order: the mean from a samples after the sample to the look-ahead, every margin."""
+    from .delay import lookahead_within
+
+    ahead = lookahead_within(budget_s, model.sample_stride)
+    return tuple(
+        dataclasses.replace(model, name=f"{model.name}_d{budget_s:g}_a{a}_m{m:g}".replace(".", ""), lookahead=ahead, hold_window=-a, hold_margin=m)
+        for a in LIVE_3_STARTS if a <= ahead for m in LIVE_MARGINS
+    )
+
+
+def live_ensemble(single: Recipe, members: int = 3) -> Recipe:
+    """`single` (a filtered live recipe) on the mean probabilities of an ensemble."""
+    return dataclasses.replace(single, name=f"{single.name}_x{members}", members=members)
+
+
+LIVE_3 = {
+    v: tuple(Stage(next(r for r in LIVE_FILTERS if r.name == LIVE_3_INCUMBENTS[v][b]), live_late_filters(LIVE_WINNER_1, b), features="unseen", zero_delay=True, variant=v)
+             for b in LIVE_BUDGETS if b > 0)
+    for v in ("pure_kin", "mrgnet")
+}
+SEARCHES |= {"live-3-kin": LIVE_3["pure_kin"], "live-3-mrgnet": LIVE_3["mrgnet"]}
+LIVE_3_FILTERS = tuple({r.name: r for st in LIVE_3["pure_kin"] + LIVE_3["mrgnet"] for r in st.candidates}.values())
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES + LIVE_3_FILTERS
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with
 # `min_segment` 5, scored from the single models' fold weights with no training. The variants'

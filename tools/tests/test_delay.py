@@ -6,7 +6,7 @@ import pytest
 
 from tools import export
 from tools.delay import NO_DELAY, delay_filter, delay_seconds, lookahead_within
-from tools.recipe import LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, RECIPES, SEARCHES, Recipe, live_filters, training_twin
+from tools.recipe import LIVE_3_INCUMBENTS, LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, LIVE_WINNER_1, RECIPES, SEARCHES, Recipe, live_filters, live_late_filters, training_twin
 
 
 def test_no_filter_is_the_argmax():
@@ -24,9 +24,17 @@ def test_the_rule_by_hand():
     assert delay_filter(p, 1, 0, 0.0).tolist() == [0, 0, 0, 0, 1, 1, 1]
     # A window of 1 sample before: sample 2's mean is (0.6, 0.4), sample 5's (0.45, 0.55).
     assert delay_filter(p, 0, 1, 0.0).tolist() == [0, 0, 0, 0, 0, 1, 1]
+    # A mean from 1 sample after to the look-ahead of 1: sample j takes sample j + 1's
+    # probabilities (the last sample its own).
+    assert delay_filter(p, 1, -1, 0.0).tolist() == [0, 1, 0, 0, 1, 1, 1]
+    # From 1 after to 2 after: sample 0's mean is (0.65, 0.35), sample 3's (0.45, 0.55); the last
+    # two start at the last sample.
+    assert delay_filter(p, 2, -1, 0.0).tolist() == [0, 0, 0, 1, 1, 1, 1]
+    with pytest.raises(ValueError, match="past the look-ahead"):
+        delay_filter(p, 1, -2, 0.0)
 
 
-@pytest.mark.parametrize("ahead,window,margin", [(0, 0, 0.0), (1, 0, 0.1), (3, 6, 0.2), (6, 13, 0.4)])
+@pytest.mark.parametrize("ahead,window,margin", [(0, 0, 0.0), (1, 0, 0.1), (3, 6, 0.2), (6, 13, 0.4), (1, -1, 0.0), (3, -2, 0.2), (6, -3, 0.1)])
 def test_no_label_depends_on_a_probability_past_its_look_ahead(ahead, window, margin):
     rng = np.random.default_rng(ahead + window)
     p = rng.dirichlet(np.ones(4) * 0.3, size=300)
@@ -67,7 +75,7 @@ def test_the_live_searches_are_declared_whole():
             assert (grid[0] is model) == (b == 0)
 
 
-@pytest.mark.parametrize("bad", [dict(lookahead=-1), dict(hold_window=61), dict(hold_margin=1.5), dict(lookahead=2, upsample="nearest", sample_stride=3), dict(lookahead=1, members=3)])
+@pytest.mark.parametrize("bad", [dict(lookahead=-1), dict(hold_window=61), dict(hold_margin=1.5), dict(lookahead=1, hold_window=-2), dict(hold_window=-1), dict(lookahead=2, upsample="nearest", sample_stride=3), dict(lookahead=1, members=3)])
 def test_bad_filters_are_refused(bad):
     with pytest.raises(ValueError):
         Recipe(name="bad", **bad)
@@ -75,6 +83,8 @@ def test_bad_filters_are_refused(bad):
 
 def test_a_weights_files_delays_are_checked():
     assert export.delays_problem([{"lookahead": 0, "window": 3, "margin": 0.1}, {"lookahead": 3, "window": 3, "margin": 0.2}], True, 1, "hold") is None
+    assert export.delays_problem([{"lookahead": 3, "window": -3, "margin": 0.1}], True, 1, "hold") is None
+    assert "minus the lookahead" in export.delays_problem([{"lookahead": 3, "window": -4, "margin": 0.1}], True, 1, "hold")
     ok = [{"seconds": 0.0, "lookahead": 0, "window": 0, "margin": 0}, {"seconds": 0.9, "lookahead": 3, "window": 0, "margin": 0}]
     assert export.delays_problem(ok, True, 1, "hold", stride=3) is None
     assert "is 0.9 s" in export.delays_problem([ok[0], ok[1] | {"seconds": 1.0}], True, 1, "hold", stride=3)
@@ -94,3 +104,16 @@ def test_the_filter_stages_take_stage_ones_winner_and_the_declared_grid():
             assert stage.variant == first.variant and stage.zero_delay and stage.features == "unseen"
             # Every entrant can be named on the command line (`tune --recipes`, `train --recipe`).
             assert all(RECIPES[r.name] == r for r in (stage.incumbent,) + stage.candidates)
+
+
+def test_the_third_live_search_is_declared_whole():
+    for name, variant in (("live-3-kin", "pure_kin"), ("live-3-mrgnet", "mrgnet")):
+        stages = SEARCHES[name]
+        assert [st.incumbent.name for st in stages] == [LIVE_3_INCUMBENTS[variant][b] for b in (0.5, 1.0, 2.0)]
+        for st, b, n in zip(stages, (0.5, 1.0, 2.0), (1, 3, 3), strict=True):
+            assert st.variant == variant and st.zero_delay and st.features == "unseen"
+            # Starts 1 to 3 samples after, within the look-ahead, each with every margin.
+            assert len(st.candidates) == n * len(LIVE_MARGINS) == len({r.name for r in st.candidates})
+            assert {(r.lookahead, r.hold_window) for r in st.candidates} == {(lookahead_within(b, 3), -a) for a in range(1, n + 1)}
+            assert all(training_twin(r) is LIVE_WINNER_1 and RECIPES[r.name] == r for r in st.candidates)
+    assert live_late_filters(LIVE_WINNER_1, 0.0) == ()
