@@ -179,11 +179,11 @@ fn bad_metadata_is_refused() {
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
-        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 11");
+        let v = m["mrgnet"].replace("\"version\": 1", "\"version\": 12");
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 11, newer than this engine reads (versions 1 to 10): update mrgnet"),
+        e.contains("version 12, newer than this engine reads (versions 1 to 11): update mrgnet"),
         "{e}"
     );
     // A setting given twice: which one the writer meant is unknown (serde_json keeps the last).
@@ -225,7 +225,7 @@ fn bad_metadata_is_refused() {
         m.insert("mrgnet".into(), v);
     }));
     assert!(
-        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 10"),
+        e.contains("version 1.0; this engine reads 'mrgnet-weights' versions 1 to 11"),
         "{e}"
     );
     let e = load_err(&edited(|_, m| {
@@ -1195,6 +1195,10 @@ fn delays_are_read_from_version_9_for_zero_delay_models_and_checked() {
     let d = &w.meta.delays;
     assert_eq!(d.len(), 2);
     assert_eq!((d[1].lookahead, d[1].window, d[1].margin), (3, 3, 0.2));
+    // From version 11, a mean that starts after the sample.
+    let late = r#"[{"seconds": 0.3, "lookahead": 3, "window": -3, "margin": 0.2}]"#;
+    let w = Weights::from_bytes("w.safetensors", &edited(live(late, 11))).unwrap();
+    assert_eq!(w.meta.delays[0].window, -3);
     // Offline, and causal labelling 8 at a time: refused.
     for causal in [false, true] {
         let e = load_err(&edited(with_key("delays", ok, 9, causal)));
@@ -1260,6 +1264,21 @@ fn delays_are_read_from_version_9_for_zero_delay_models_and_checked() {
             r#"[{"seconds": 0.3, "lookahead": 3, "window": 0, "margin": 0}, {"seconds": 0.1, "lookahead": 1, "window": 0, "margin": 0}]"#,
             9,
             "look-aheads must increase",
+        ),
+        (
+            late,
+            10,
+            "'delays' 0: a negative window needs format version 11; this file is version 10",
+        ),
+        (
+            r#"[{"seconds": 0.3, "lookahead": 3, "window": -4, "margin": 0}]"#,
+            11,
+            "window -4 starts the mean after the look-ahead of 3 samples",
+        ),
+        (
+            r#"[{"seconds": 0, "lookahead": 0, "window": 2.5, "margin": 0}]"#,
+            11,
+            "'delays' 0: expected",
         ),
     ] {
         let e = load_err(&edited(live(field, version)));

@@ -25,7 +25,7 @@ fn inputs(case: &str) -> Inputs {
 
 /// Filters as (look-ahead, window, margin) at the fixture's rate, after a model's look-ahead
 /// of `future` samples.
-fn filters(rate: f64, future: usize, fs: &[(usize, usize, f64)]) -> Vec<DelayFilter> {
+fn filters(rate: f64, future: usize, fs: &[(usize, isize, f64)]) -> Vec<DelayFilter> {
     fs.iter()
         .map(|&(lookahead, window, margin)| DelayFilter {
             seconds: (future + lookahead) as f64 / rate,
@@ -39,7 +39,7 @@ fn filters(rate: f64, future: usize, fs: &[(usize, usize, f64)]) -> Vec<DelayFil
 /// A session over `case`'s weights offering `fs`, read as a model with a look-ahead of
 /// `future` samples (`model.future`: the network is the same, its outputs label earlier
 /// samples).
-fn with_delays(case: &str, future: usize, fs: &[(usize, usize, f64)]) -> Session {
+fn with_delays(case: &str, future: usize, fs: &[(usize, isize, f64)]) -> Session {
     let mut w = Weights::load(&fixture(&format!("{case}.weights.safetensors"))).unwrap();
     w.meta.model.future = future;
     w.meta.delays = filters(w.meta.sample_rate_hz, future, fs);
@@ -56,8 +56,9 @@ const CASES: &[&str] = &[
     "features_tcn_kv_zero_delay",
     "features_mrgnet_bottleneck_zero_delay",
 ];
-// Margins small enough for random weights' flickering labels to be changed by them.
-const FILTERS: &[(usize, usize, f64)] = &[(0, 3, 0.01), (2, 0, 0.0), (5, 4, 0.02)];
+// Margins small enough for random weights' flickering labels to be changed by them; the
+// second reads output j + 2 alone (a window of -2: the mean starts after the sample).
+const FILTERS: &[(usize, isize, f64)] = &[(0, 3, 0.01), (2, -2, 0.0), (5, 4, 0.02)];
 
 #[test]
 fn a_delayed_stream_is_the_whole_trial_run_with_that_delay_each_label_its_lookahead_late() {

@@ -206,8 +206,8 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: future must be an integer from 0 to {MAX_FUTURE} samples, got {self.future!r}")
         if not 0 <= self.hold_margin <= MAX_HOLD_MARGIN:
             raise ValueError(f"recipe {self.name}: hold_margin must be from 0 to {MAX_HOLD_MARGIN}, got {self.hold_margin!r}")
-        if self.delay_filtered and (self.upsample != "hold" or self.members > 1 or self.min_segment > 1 or len(self.speeds) > 1):
-            raise ValueError(f"recipe {self.name}: the delay filter is for a live model: one model, upsample hold, no min_segment or speeds")
+        if self.delay_filtered and (self.upsample != "hold" or self.min_segment > 1 or len(self.speeds) > 1):
+            raise ValueError(f"recipe {self.name}: the delay filter is for a live model: upsample hold, no min_segment or speeds")
 
     def to_dict(self) -> dict:
         # Tuples as lists, as a record's or checkpoint's JSON reads them back; `future` only
@@ -564,8 +564,6 @@ class Stage:
         if self.features not in FEATURES:
             raise ValueError(f"stage features must be one of {', '.join(FEATURES)}, got {self.features!r}")
         for r in (self.incumbent,) * bool(self.incumbent) + self.reentered + self.candidates:
-            if r.members > 1 and self.zero_delay:
-                raise ValueError(f"recipe {r.name}: an ensemble is an offline model, not one for a zero-delay stage")
             if r.min_segment > 1 and self.zero_delay:
                 raise ValueError(f"recipe {r.name}: min_segment waits for a segment's end, so it is offline, not for a zero-delay stage")
             if not self.seeds_of(r):
@@ -757,9 +755,25 @@ LIVE_3 = {
              for b in LIVE_BUDGETS if b > 0)
     for v in ("pure_kin", "mrgnet")
 }
-SEARCHES |= {"live-3-kin": LIVE_3["pure_kin"], "live-3-mrgnet": LIVE_3["mrgnet"]}
 LIVE_3_FILTERS = tuple({r.name: r for st in LIVE_3["pure_kin"] + LIVE_3["mrgnet"] for r in st.candidates}.values())
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES + LIVE_3_FILTERS
+
+
+def live_ensemble_stage(single: Recipe) -> Stage:
+    return Stage(single, (live_ensemble(single),), features="unseen", zero_delay=True, variant="pure_kin", seeds=(0, 1, 2))
+
+
+# Stages 1 to 3 chose for Pure-Kin (2026-12-24, docs/results-appendix.md): at 0.5 s and 1 s the
+# mean from the sample after (criterion 82.9 against 82.4, 84.0 against 83.9), at 2 s the
+# incumbent: its ensemble stages, as declared, with one change made before any of their runs:
+# the incumbent's criterion is its mean over seeds 0, 1 and 2, the ensemble's members, as the
+# offline search's ensemble stages had it (`Stage.seeds`), not seed 0's alone, which would have
+# set the ensemble against one of its members.
+LIVE_3_CHOSEN_KIN = {0.0: "live_s3_k9_d0_w0_m02", 0.5: "live_s3_k9_d05_a1_m02", 1.0: "live_s3_k9_d1_a1_m02", 2.0: "live_s3_k9_d2_w0_m02"}
+_FILTERS = {r.name: r for r in LIVE_FILTERS + LIVE_3_FILTERS}
+LIVE_3["pure_kin"] += tuple(live_ensemble_stage(_FILTERS[LIVE_3_CHOSEN_KIN[b]]) for b in LIVE_BUDGETS)
+LIVE_3_ENSEMBLES = tuple(st.candidates[0] for st in LIVE_3["pure_kin"][3:])
+SEARCHES |= {"live-3-kin": LIVE_3["pure_kin"], "live-3-mrgnet": LIVE_3["mrgnet"]}
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES + LIVE_3_FILTERS + LIVE_3_ENSEMBLES
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with
 # `min_segment` 5, scored from the single models' fold weights with no training. The variants'

@@ -213,10 +213,13 @@ def predict_rows(model: MRGNet | list[MRGNet], trial: jigsaws.Trial, norm: dict 
     members = model if isinstance(model, list) else [model]
     n = len(trial.labels)
     if delay != NO_DELAY:
-        if len(members) > 1 or upsample != "hold" or min_segment > 1 or len(speeds) > 1:
-            raise ValueError("the delay filter is for a live model: one model, upsample hold, no min_segment or speeds")
-        logits = run(members[0], trial.every(stride), norm, device)[1]
-        probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy()
+        if upsample != "hold" or min_segment > 1 or len(speeds) > 1:
+            raise ValueError("the delay filter is for a live model: upsample hold, no min_segment or speeds")
+        if len(members) > 1:
+            probs = predict_ensemble(members, trial.every(stride), norm, device, run)[1]
+        else:
+            logits = run(members[0], trial.every(stride), norm, device)[1]
+            probs = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy()
         return held(delay_filter(probs, *delay), stride, n)
     if upsample == "phases" and stride > 1:
         if len(members) > 1 or len(speeds) > 1:
@@ -655,10 +658,8 @@ def write_record(out: Path, record: dict) -> None:
 
 
 def refuse_online(recipe: Recipe, online: bool) -> None:
-    """Refuse, for a causal or zero-delay model, what needs the whole trial: an ensemble (the
-    engine's ensembles are offline) and the merge of short segments."""
-    if online and recipe.members > 1:
-        raise ValueError(f"recipe {recipe.name}: an ensemble is an offline model")
+    """Refuse, for a causal or zero-delay model, what needs the whole trial: the merge of short
+    segments. (An ensemble's mean of causal models' probabilities is causal too.)"""
     if online and recipe.min_segment > 1:
         raise ValueError(f"recipe {recipe.name}: min_segment relabels a segment after later samples have come, so it applies to offline models only")
 
@@ -898,6 +899,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     refuse_online(recipe, causal)
+    if causal and recipe.members > 1:
+        raise ValueError(f"recipe {recipe.name}: the engine's stream runs one model, so a live ensemble is scored (LOUO and validation) but not shipped")
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]

@@ -11,8 +11,9 @@ pub const FORMAT: &str = "mrgnet-weights";
 /// than `hold` (files without them: those), version 5 `members` (files without it: one model),
 /// version 6 `model.arm_inputs: matrix_centred`, version 7 `min_segment` (files without it: 0),
 /// version 8 `speeds` (files without it: `[1]`), version 9 `delays` (files without it: none),
-/// version 10 `model.future` (files without it: 0).
-pub const FORMAT_VERSION: u64 = 10;
+/// version 10 `model.future` (files without it: 0), version 11 a delay filter's negative
+/// `window` (a mean that starts after the sample).
+pub const FORMAT_VERSION: u64 = 11;
 
 /// The largest `mrgnet` metadata entry read, in bytes: a model's is a few kilobytes, and a
 /// list of a million numbers or names (up to 12 MB) is still read, to be refused by name.
@@ -38,7 +39,9 @@ pub fn budget_problem(seconds: f64) -> Option<String> {
 pub struct DelayFilter {
     pub seconds: f64,
     pub lookahead: usize,
-    pub window: usize,
+    /// Samples before the sample that its mean starts at; negative (format 11, at least minus
+    /// the look-ahead): that many after it.
+    pub window: isize,
     pub margin: f64,
 }
 
@@ -359,9 +362,15 @@ impl WeightsMeta {
             ));
         }
         for (i, f) in d.iter().enumerate() {
-            if f.lookahead > MAX_FILTER_SAMPLES || f.window > MAX_FILTER_SAMPLES {
+            if f.lookahead > MAX_FILTER_SAMPLES || f.window > MAX_FILTER_SAMPLES as isize {
                 return Some(format!(
                     "'delays' {i}: lookahead and window at most {MAX_FILTER_SAMPLES} samples"
+                ));
+            }
+            if f.window < -(f.lookahead as isize) {
+                return Some(format!(
+                    "'delays' {i}: window {} starts the mean after the look-ahead of {} samples",
+                    f.window, f.lookahead
                 ));
             }
             if !(0.0..=MAX_MARGIN).contains(&f.margin) {

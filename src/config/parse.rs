@@ -276,10 +276,18 @@ impl WeightsMeta {
                     let bad = || r.err(format!("'delays' {i}: expected {{\"seconds\", \"lookahead\", \"window\", \"margin\"}}, numbers, lookahead and window whole"));
                     let num = |k: &str| f.get(k).and_then(Value::as_f64).ok_or_else(bad);
                     let whole = |k: &str| f.get(k).and_then(Value::as_u64).map(|n| n as usize).ok_or_else(bad);
+                    // Version 11 added a window that starts after the sample (negative).
+                    let window = match f.get("window").and_then(Value::as_i64) {
+                        Some(w) if w < 0 && version < 11 => {
+                            return Err(r.err(format!("'delays' {i}: a negative window needs format version 11; this file is version {version}")))
+                        }
+                        Some(w) if w.unsigned_abs() <= 1 << 20 => w as isize,
+                        _ => return Err(bad()),
+                    };
                     Ok(crate::config::DelayFilter {
                         seconds: num("seconds")?,
                         lookahead: whole("lookahead")?,
-                        window: whole("window")?,
+                        window,
                         margin: num("margin")?,
                     })
                 })

@@ -2,7 +2,8 @@
 //! on labels that hold still. The training tool runs the same rule (tools/delay.py).
 //!
 //! Sample j's label is decided from the mean class probabilities of samples j - window to
-//! j + lookahead (fewer at the ends): the label before it is kept unless the class with the
+//! j + lookahead (fewer at the ends; a negative window, format 11, starts the mean after j, as a
+//! causal model's labels lag its input): the label before it is kept unless the class with the
 //! largest mean beats the kept one's by more than `margin`. Nothing after sample
 //! j + lookahead is read, so the label is final `lookahead` samples late, in the whole-trial run
 //! and in the stream alike ([`Delayed`]).
@@ -20,6 +21,17 @@ impl DelayFilter {
         self.lookahead == 0 && self.window == 0 && self.margin == 0.0
     }
 
+    /// The first sample sample `j`'s mean reads, when the last is `hi`: `window` before it (a
+    /// negative window: after it), within the trial and never past `hi`.
+    fn start(&self, j: usize, hi: usize) -> usize {
+        (j as isize - self.window).clamp(0, hi as isize) as usize
+    }
+
+    /// How many samples before a sample its decision reads (none for a window that starts after).
+    fn behind(&self) -> usize {
+        self.window.max(0) as usize
+    }
+
     /// The label of a sample whose window's mean probabilities are `mean`, after `kept`.
     fn decide(&self, kept: Option<usize>, mean: &[f64]) -> usize {
         let best = argmax(mean);
@@ -35,10 +47,8 @@ impl DelayFilter {
         let mut kept = None;
         (0..t)
             .map(|j| {
-                let (lo, hi) = (
-                    j.saturating_sub(self.window),
-                    (j + self.lookahead).min(t - 1),
-                );
+                let hi = (j + self.lookahead).min(t - 1);
+                let lo = self.start(j, hi);
                 let rows = (lo..=hi).map(|i| &probs[i * classes..(i + 1) * classes]);
                 let label = self.decide(kept, &mean(rows, classes));
                 kept = Some(label);
@@ -87,7 +97,8 @@ fn mean<'a>(rows: impl Iterator<Item = &'a [f32]>, classes: usize) -> Vec<f64> {
 
 /// A stream's delay filter: takes the model's finals in sample order and gives each back,
 /// relabelled, once the `lookahead` samples after it have come (the rest at [`Delayed::finish`]).
-/// It keeps only the `window + lookahead + 1` samples a decision reads.
+/// It keeps only the samples a decision reads, and the sample decided: at most
+/// `max(window, 0) + lookahead + 1`.
 #[derive(Debug, Clone)]
 pub struct Delayed {
     filter: DelayFilter,
@@ -148,15 +159,15 @@ impl Delayed {
     /// Decide sample `next` from the samples up to `newest`, and drop those no later decision reads.
     fn decide(&mut self, newest: usize) -> Final {
         let j = self.next;
-        let lo = j.saturating_sub(self.filter.window);
         let hi = (j + self.filter.lookahead).min(newest);
+        let lo = self.filter.start(j, hi);
         let rows = (lo..=hi).map(|i| &self.held[i - self.first].probs[..]);
         let label = self.filter.decide(self.kept, &mean(rows, self.classes));
         self.kept = Some(label);
         let mut out = self.held[j - self.first].clone();
         out.label = label;
         self.next += 1;
-        while self.first + self.filter.window < self.next {
+        while self.first + self.filter.behind() < self.next {
             self.held.pop_front();
             self.first += 1;
         }
@@ -227,7 +238,7 @@ mod tests {
         [0.1, 0.9],
     ];
 
-    fn f(lookahead: usize, window: usize, margin: f64) -> DelayFilter {
+    fn f(lookahead: usize, window: isize, margin: f64) -> DelayFilter {
         DelayFilter {
             seconds: 0.0,
             lookahead,
@@ -243,6 +254,9 @@ mod tests {
         assert_eq!(f(0, 0, 0.3).labels(&p, 2), [0, 0, 0, 0, 0, 1, 1]);
         assert_eq!(f(1, 0, 0.0).labels(&p, 2), [0, 0, 0, 0, 1, 1, 1]);
         assert_eq!(f(0, 1, 0.0).labels(&p, 2), [0, 0, 0, 0, 0, 1, 1]);
+        // A mean that starts after the sample (tools/tests/test_delay.py's too).
+        assert_eq!(f(1, -1, 0.0).labels(&p, 2), [0, 1, 0, 0, 1, 1, 1]);
+        assert_eq!(f(2, -1, 0.0).labels(&p, 2), [0, 0, 0, 1, 1, 1, 1]);
     }
 
     #[test]
@@ -250,7 +264,15 @@ mod tests {
         let mut rng = crate::rng::Rng::new(7);
         let classes = 5;
         let p: Vec<f32> = (0..300 * classes).map(|_| rng.uniform()).collect();
-        for filt in [f(0, 0, 0.0), f(1, 0, 0.1), f(3, 6, 0.2), f(6, 13, 0.05)] {
+        for filt in [
+            f(0, 0, 0.0),
+            f(1, 0, 0.1),
+            f(3, 6, 0.2),
+            f(6, 13, 0.05),
+            f(1, -1, 0.0),
+            f(3, -2, 0.1),
+            f(6, -6, 0.2),
+        ] {
             let want = filt.labels(&p, classes);
             let mut d = Delayed::new(filt, classes);
             let mut got = Vec::new();
@@ -266,7 +288,7 @@ mod tests {
                     assert_eq!(out.sample + filt.lookahead, j, "released as soon as final");
                     got.push(out.label);
                 }
-                assert!(d.held.len() <= filt.window + filt.lookahead + 1);
+                assert!(d.held.len() <= filt.behind() + filt.lookahead + 1);
             }
             got.extend(d.finish().iter().map(|o| o.label));
             assert_eq!(got, want, "{filt:?}");

@@ -75,7 +75,7 @@ def test_the_live_searches_are_declared_whole():
             assert (grid[0] is model) == (b == 0)
 
 
-@pytest.mark.parametrize("bad", [dict(lookahead=-1), dict(hold_window=61), dict(hold_margin=1.5), dict(lookahead=1, hold_window=-2), dict(hold_window=-1), dict(lookahead=2, upsample="nearest", sample_stride=3), dict(lookahead=1, members=3)])
+@pytest.mark.parametrize("bad", [dict(lookahead=-1), dict(hold_window=61), dict(hold_margin=1.5), dict(lookahead=1, hold_window=-2), dict(hold_window=-1), dict(lookahead=2, upsample="nearest", sample_stride=3), dict(lookahead=1, min_segment=5)])
 def test_bad_filters_are_refused(bad):
     with pytest.raises(ValueError):
         Recipe(name="bad", **bad)
@@ -108,7 +108,7 @@ def test_the_filter_stages_take_stage_ones_winner_and_the_declared_grid():
 
 def test_the_third_live_search_is_declared_whole():
     for name, variant in (("live-3-kin", "pure_kin"), ("live-3-mrgnet", "mrgnet")):
-        stages = SEARCHES[name]
+        stages = SEARCHES[name][:3]
         assert [st.incumbent.name for st in stages] == [LIVE_3_INCUMBENTS[variant][b] for b in (0.5, 1.0, 2.0)]
         for st, b, n in zip(stages, (0.5, 1.0, 2.0), (1, 3, 3), strict=True):
             assert st.variant == variant and st.zero_delay and st.features == "unseen"
@@ -117,3 +117,16 @@ def test_the_third_live_search_is_declared_whole():
             assert {(r.lookahead, r.hold_window) for r in st.candidates} == {(lookahead_within(b, 3), -a) for a in range(1, n + 1)}
             assert all(training_twin(r) is LIVE_WINNER_1 and RECIPES[r.name] == r for r in st.candidates)
     assert live_late_filters(LIVE_WINNER_1, 0.0) == ()
+
+
+def test_the_third_searchs_ensembles_take_each_budgets_choice():
+    from tools.recipe import LIVE_3_CHOSEN_KIN, training_twin
+
+    stages = SEARCHES["live-3-kin"][3:]
+    assert len(stages) == len(LIVE_BUDGETS) and not SEARCHES["live-3-mrgnet"][3:]
+    for st, b in zip(stages, LIVE_BUDGETS, strict=True):
+        (x3,) = st.candidates
+        assert st.incumbent.name == LIVE_3_CHOSEN_KIN[b] and st.seeds == (0, 1, 2) and st.variant == "pure_kin"
+        # The same filter on the mean of members 0 to 2, each trained as stage 1's winner.
+        assert x3.delay == st.incumbent.delay and x3.members == 3 and training_twin(x3) is LIVE_WINNER_1
+        assert st.seeds_of(x3) == (0,) and st.seeds_of(st.incumbent) == (0, 1, 2)

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from tools import jigsaws
+from tools.delay import delay_filter
 from tools.jigsaws import user_of
 from tools.model import ModelConfig, MRGNet
 from tools.recipe import CANDIDATES, PAPER, RECIPES, ROWS, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, validation_user
@@ -865,9 +866,7 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
     tr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
     assert tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
     assert json.loads(single.read_text())["mark"] == 1
-    with pytest.raises(ValueError, match="an ensemble is an offline model"):
-        tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **(kw | {"zero_delay": True}))
-    with pytest.raises(ValueError, match="an ensemble is an offline model"):
+    with pytest.raises(ValueError, match="a live ensemble is scored"):
         tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, dataclasses.replace(ensemble, upsample="hold"), causal=True)
 
 
@@ -905,8 +904,15 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
     assert acfg["class_prior"] == pytest.approx(prior.tolist())
     torch.testing.assert_close(amembers[1].fc.bias, members[1].fc.bias - torch.from_numpy(np.log(prior)).float())
     assert tr.score(amembers, trials[6:], acfg["normalisation"], cpu, 3, "nearest") == arec["trials"]
-    with pytest.raises(ValueError, match="an ensemble is an offline model"):
-        tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, causal=True, recipe=dataclasses.replace(ensemble, upsample="hold"), log=lambda _: None)
+    # A causal ensemble with a delay filter: the members' mean probabilities, filtered.
+    live = dataclasses.replace(ensemble, name="x2d", upsample="hold", lookahead=2, hold_window=-1, hold_margin=0.1)
+    members = [export.load(runs / f"mrgnet@{WINNER_7.name}_seed{s}_split1.safetensors")[0] for s in (2, 3)]
+    want = {}
+    for t in trials[6:]:
+        probs = np.mean([torch.softmax(torch.from_numpy(tr.predict(m, t.every(3), cfg["normalisation"], cpu)[1]).double(), dim=1).numpy() for m in members], axis=0)
+        want[t.name] = tr.held(delay_filter(probs, 2, -1, 0.1), 3, len(t.labels))
+    got = tr.labelled(members, trials[6:], cfg["normalisation"], cpu, 3, "hold", delay=live.delay)
+    assert all((got[k] == want[k]).all() for k in want)
 
 
 def test_stage_nine_changes_only_the_arms_inputs():
