@@ -52,6 +52,49 @@ from its weights. The first search's protocol; ties go to the incumbent. LOUO ro
 a winning candidate. Reproduce: `python -m tools tune --search {search} --variant {variant}`."""
 
 
+THIRD_TEXT = """Declared after both earlier searches' results and the first one's LOUO rows had been
+seen; prompted by a look at the first search's validation weights read at later outputs (the
+zero-delay model's labels are most accurate 1 to 2 samples after their own, as a causal model
+lags its input), so it came after test scores were seen. Stages 1 to 3, one per budget with a
+look-ahead, start the filter's mean after the sample (a negative window, weights format 11): the
+mean of samples j + a to j + look-ahead, a = {starts}, with every margin in {margins}; the
+incumbent is the first search's choice at that budget; no training. Stages 4 to 7, Pure-Kin
+only, set each budget's choice against the same filter on an ensemble of 3 (members of seeds 0,
+1, 2, trained as the first search's stage-1 winner; the incumbent's criterion the mean of those
+seeds). MRG-Net's ensemble is not tried: 3 of its members would push past the 10 ms p99 budget.
+The first search's protocol; ties go to the incumbent. A budget's LOUO row runs where its
+choice changed, after every stage is decided. Reproduce: `python -m tools tune --search
+live-3-kin --stage N --variant pure_kin` (stages 4 to 7 with `--seeds 0,1,2`), and `live-3-mrgnet`
+with `--variant mrgnet`."""
+
+
+def third_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]]]:
+    """The appendix's section on the third live search (`live-3-*`, tools/recipe.py), and each
+    live model's choice per budget there, where decided (an ensemble stage's over its filter
+    stage's)."""
+    from .recipe import LIVE_3_STARTS, LIVE_BUDGETS, LIVE_MARGINS, SEARCHES, entrants
+    from .results import protocol_runs, stage_table
+
+    lines = ["", "## A third live search: a mean that starts after the sample, and ensembles",
+             "", THIRD_TEXT.format(starts=", ".join(map(str, LIVE_3_STARTS)), margins=", ".join(f"{m:g}" for m in LIVE_MARGINS))]
+    chosen: dict[str, dict[float, str]] = {}
+    for variant, search in (("pure_kin", "live-3-kin"), ("mrgnet", "live-3-mrgnet")):
+        stages = SEARCHES[search]
+        filters = [b for b in LIVE_BUDGETS if b > 0]
+        for i, stage in enumerate(stages):
+            ensemble = i >= len(filters)
+            budget = LIVE_BUDGETS[i - len(filters)] if ensemble else filters[i]
+            title = f"{NAMES[variant]}: " + (f"an ensemble of 3 at {budget:g} s" if ensemble else f"the mean from after the sample at {budget:g} s")
+            label = "the budget's choice so far" + (", seeds 0 to 2" if ensemble else ", the first search's")
+            text = ("The same filter on the mean class probabilities of 3 members, against the mean of the single models' criteria over the members' seeds."
+                    if ensemble else f"Look-ahead {stage.incumbent.lookahead} samples; the candidates' names give the budget (`d`), the start after the sample (`a`) and the margin (`m`).")
+            table, winner = stage_table(title, stage, protocol_runs(recs, entrants(stage), stage), text, {stage.incumbent.name: label})
+            lines += table
+            if winner is not None:
+                chosen.setdefault(variant, {})[budget] = winner
+    return lines, chosen
+
+
 def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
     """The appendix's section on the second live search (`live-ahead-*`, tools/recipe.py), and
     each live model's winner there, once decided."""
@@ -109,7 +152,11 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
         if len(stages) == 1:
             lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/recipe.py, `live_filter_stage`)."]
     ahead_lines, ahead = ahead_search(recs)
-    return lines + ahead_lines, chosen, trained, ahead
+    third_lines, third = third_search(recs)
+    # The latest decision at each budget stands (the second search changed none).
+    for variant, picks in third.items():
+        chosen.setdefault(variant, {}).update(picks)
+    return lines + ahead_lines + third_lines, chosen, trained, ahead
 
 
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, float], ...]:
