@@ -116,9 +116,10 @@ def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
     return lines, winners
 
 
-def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str], dict[str, str]]:
+def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str], dict[str, str], dict[str, dict[float, str]]]:
     """The appendix's section, each live model's chosen filter recipe per budget (where
-    decided), each one's stage-1 winner, and each one's winner of the second search."""
+    decided: the latest search's choice), each one's stage-1 winner, each one's winner of the
+    second search, and the first search's choices that the third replaced."""
     from .recipe import HALVING_MARGIN, LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES, TUNE_FOLDS, entrants, trained_as, validation_user
     from .delay import delay_seconds, lookahead_within
     from .results import protocol_runs, stage_table, tuning_records
@@ -154,9 +155,12 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     ahead_lines, ahead = ahead_search(recs)
     third_lines, third = third_search(recs)
     # The latest decision at each budget stands (the second search changed none).
+    replaced: dict[str, dict[float, str]] = {}
     for variant, picks in third.items():
-        chosen.setdefault(variant, {}).update(picks)
-    return lines + ahead_lines + third_lines, chosen, trained, ahead
+        mine = chosen.setdefault(variant, {})
+        replaced[variant] = {b: mine[b] for b, n in picks.items() if b in mine and mine[b] != n}
+        mine.update(picks)
+    return lines + ahead_lines + third_lines, chosen, trained, ahead, replaced
 
 
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, float], ...]:
@@ -164,7 +168,7 @@ def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, 
     file: `recipe` must be its stage-1 winner, and every filter stage decided."""
     from .recipe import LIVE_BUDGETS, get
 
-    _, chosen, trained, _ = live_search(results)
+    _, chosen, trained, _, _ = live_search(results)
     if trained.get(variant) != recipe.name:
         raise ValueError(f"recipe {recipe.name}: the live search's stage 1 chose {trained.get(variant) or 'nothing yet'} for {variant}")
     picks = chosen.get(variant, {})
@@ -177,15 +181,18 @@ ROWS_HEAD = """## Live recognition: what a latency budget buys
 
 Each live model streams (`mrgnet stream`) with a latency budget (`--delay SECONDS`): a label is
 final at most that long after its sample. Rows: the LOUO runs of the live search's choice (stage
-1's winner, seeds 0 to 2 on every fold; "no filter": its own labels), each budget's chosen delay
-filter scored from the same weights (no training), over all 8 folds and over the clean folds
+1's winner, seeds 0 to 2 on every fold; "no filter": its own labels), each budget's latest
+chosen delay filter scored from the same weights (no training; the first search's choices that a
+later search replaced follow, marked), over all 8 folds and over the clean folds
 ({clean}) side by side. Segments per trial are predicted / true. The offline rows are the ceiling:
 what the whole trial gives."""
 
 
-def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path, ahead: dict[str, str] | None = None) -> list[str]:
+def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path, ahead: dict[str, str] | None = None,
+              replaced: dict[str, dict[float, str]] | None = None) -> list[str]:
     """The page's section: the table and the figure (written into `docs`), once any row has run;
-    `ahead`, each live model's winner of the second search (`live_search`)."""
+    `ahead`, each live model's winner of the second search, and `replaced`, the first search's
+    choices the third replaced (`live_search`): their rows follow the choices that replaced them."""
     from .delay import delay_seconds
     from .recipe import get
 
@@ -193,11 +200,13 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     table, points = [], {}
     for variant, budgets in chosen.items():
         # The model's own labels first: what the filters are measured against.
-        own = [(None, trained[variant])] if variant in trained else []
-        for budget, name in own + sorted(budgets.items()):
+        own = [(None, trained[variant], False)] if variant in trained else []
+        earlier = (replaced or {}).get(variant, {})
+        listed = [x for b, n in sorted(budgets.items()) for x in [(b, n, False)] + ([(b, earlier[b], True)] if b in earlier else [])]
+        for budget, name, superseded in own + listed:
             row = f"{variant}_zero_delay@{name}"
             recs = runs.get(row)
-            shown = "no filter" if budget is None else f"{budget:g} s"
+            shown = "no filter" if budget is None else f"{budget:g} s" + (" (first search)" if superseded else "")
             if not recs:
                 table.append(f"| {NAMES[variant]} | {shown} | `{name}` | not run yet | | | |")
                 continue
@@ -212,14 +221,14 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
             table.append(f"| {NAMES[variant]} | {shown} | `{name}` ({delay:g} s) | {len(folds)} of 8, {seeds} seed{'s' if seeds > 1 else ''} | "
                          f"{every['accuracy']:.1f} / {every['edit']:.1f} / {every['f1_50']:.1f} | {on_clean['accuracy']:.1f} / {on_clean['edit']:.1f} / {on_clean['f1_50']:.1f} | "
                          + (f"{seg[0]:.1f} / {seg[1]:.1f}" if seg else "—") + " |")
-            if budget is not None:
+            if budget is not None and not superseded:
                 points.setdefault(variant, []).append((delay, every["accuracy"], every["edit"], len(folds)))
     if not table:
         return []
     lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
              "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
              "|---|---:|---|---|---|---|---|"] + table
-    lines += against_goal(runs, chosen, ahead or {})
+    lines += against_goal(runs, chosen, ahead or {}, replaced or {})
     if points:
         roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
                 for v, c in ceiling.items() if c in runs}
@@ -240,9 +249,9 @@ GOALS = {"pure_kin": (80.0, 80.0), "mrgnet": (82.0, 82.0)}
 GOAL_DELAY_S, GOAL_SEGMENTS = 1.0, 25.0
 
 
-def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str]) -> list[str]:
+def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str], replaced: dict[str, dict[float, str]] | None = None) -> list[str]:
     """One sentence per live model: its best row within the goal's delay against the goal,
-    unrounded, and its segments per trial at 0 s; then what the second search chose."""
+    unrounded, and its segments per trial at 0 s; then what the second and third searches chose."""
     out = []
     for variant, budgets in chosen.items():
         within = [(b, n) for b, n in budgets.items() if b <= GOAL_DELAY_S and f"{variant}_zero_delay@{n}" in runs]
@@ -268,6 +277,11 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
         said = "; ".join(f"for {NAMES[v]}, " + (f"its `{w}` won" if w in looked else "the first search's filter stayed") for v, w in ahead.items())
         out.append("- A second search, declared after these rows were seen, tried a look-ahead inside the model at 1 s "
                    f"(\"A second live search\", in [the appendix](results-appendix.md)). On validation users: {said}.")
+    if out and replaced:
+        said = "; ".join(f"for {NAMES[v]}, " + (", ".join(f"`{chosen[v][b]}` at {b:g} s" for b in sorted(r)) if r else "no change") for v, r in replaced.items())
+        out.append("- A third search, declared after the first search's rows were seen, started the filter's mean after the sample and tried an ensemble "
+                   f"(\"A third live search\", in [the appendix](results-appendix.md)). On validation users it chose {said}; "
+                   "the rows marked \"first search\" are the choices it replaced.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 

@@ -1378,7 +1378,7 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
         "|---|---:|---:|---|---|---|---|---|---|---|---|---|",
     ]
     tuning_lines, recipe, zd_recipe = tuning(results, runs)
-    live_lines, live_chosen, live_trained, live_ahead = live_search(results)
+    live_lines, live_chosen, live_trained, live_ahead, live_replaced = live_search(results)
     if readme is not None:
         # The summary's paragraphs without its heading.
         update_readme(Path(readme), headline(runs, recipe, zd_recipe, live_chosen) + summary(runs, recipe, "in [the appendix](docs/results-appendix.md)")[2:])
@@ -1437,7 +1437,7 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
                  "lines ± one std over folds), squares for the paper's figures, and the goal of issue #14 "
                  f"(accuracy ≥ {GOAL[0]:.0f}, edit ≥ {GOAL[1]:.0f}) shaded; drawn by "
                  f"`python -m tools results` into `docs/{ROWS_SVG}`."]
-    page += live_rows(runs, live_chosen, live_trained, live_ceiling(recipe), out.parent, live_ahead)
+    page += live_rows(runs, live_chosen, live_trained, live_ceiling(recipe), out.parent, live_ahead, live_replaced)
     page += ["", PROTOCOL.format(clean=", ".join(map(str, rows.clean_folds())))]
     page += ["", "## How to reproduce each row", "",
              "`python -m tools recipe show NAME` prints a recipe's settings. A run skips folds already done; a fold cut",
