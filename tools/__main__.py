@@ -175,6 +175,12 @@ def run(a) -> int:
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
                 for r in recipes:
+                    # An ensemble runs at its ensemble seeds only (`Stage.seeds_of`): at another
+                    # of the stage's seeds (those of its members) it would train members no
+                    # criterion counts.
+                    if a.variant == stage.variant and r.members > 1 and seed in stage.seeds and seed not in stage.seeds_of(r):
+                        tr.log_stderr(f"  {r.name} split {k}: seed {seed} is not one the stage counts for it ({', '.join(map(str, stage.seeds_of(r)))}), skipped")
+                        continue
                     # The declared protocol (the stage's variant and seeds), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.

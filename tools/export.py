@@ -150,8 +150,8 @@ def save(model: MRGNet | list[MRGNet], path: Path, gestures: list[str], norm: di
     if len(members) > 1:
         if any(m.cfg != cfg for m in members):
             raise ValueError("an ensemble's members must share one config")
-        if cfg.causal or cfg.input_mode != "features":
-            raise ValueError("an ensemble must be an offline model taking features")
+        if (cfg.causal and not cfg.zero_delay) or cfg.input_mode != "features":
+            raise ValueError("an ensemble must be an offline or zero-delay model taking features")
         if not 2 <= len(members) <= MAX_MEMBERS:
             raise ValueError(f"an ensemble has 2 to {MAX_MEMBERS} members, not {len(members)}")
     tensors = {}
@@ -187,8 +187,8 @@ def delays_problem(delays, zero_delay: bool, members: int, upsample: str, stride
     sample stride too."""
     if not delays:
         return None
-    if not zero_delay or members > 1 or upsample != "hold":
-        return "'delays': a delay filter is for a live model (causal with zero delay, one model, upsample hold)"
+    if not zero_delay or upsample != "hold":
+        return "'delays': a delay filter is for a live model (causal with zero delay, upsample hold)"
     if not isinstance(delays, list) or len(delays) > MAX_DELAYS:
         return f"'delays': a list of 1 to {MAX_DELAYS} filters"
     ok = lambda d: isinstance(d, dict) and all(type(d.get(k)) is int for k in ("lookahead", "window")) and 0 <= d["lookahead"] <= MAX_FILTER_SAMPLES \
@@ -242,8 +242,9 @@ def read_config(path: Path) -> dict:
     k = cfg.get("members", 1)
     if type(k) is not int or not 1 <= k <= MAX_MEMBERS:
         raise ValueError(f"{path}: 'members' must be an integer from 1 to {MAX_MEMBERS}, got {k!r}")
-    if k > 1 and (cfg.get("model", {}).get("causal") or cfg.get("model", {}).get("input_mode") != "features"):
-        raise ValueError(f"{path}: an ensemble ({k} members) must be an offline model taking features")
+    model = cfg.get("model", {})
+    if k > 1 and ((model.get("causal") and not model.get("zero_delay")) or model.get("input_mode") != "features"):
+        raise ValueError(f"{path}: an ensemble ({k} members) must be an offline or zero-delay model taking features")
     if "min_segment" in cfg:
         if cfg["version"] < 7:
             raise ValueError(f"{path}: 'min_segment' needs format version 7; this file is version {cfg['version']}")

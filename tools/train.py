@@ -899,8 +899,8 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     if recipe.upsample == "phases" or (causal and recipe.upsample != "hold"):
         raise ValueError(f"recipe {recipe.name}: the engine runs upsample {recipe.upsample} only for offline models, and never phases")
     refuse_online(recipe, causal)
-    if causal and recipe.members > 1:
-        raise ValueError(f"recipe {recipe.name}: the engine's stream runs one model, so a live ensemble is scored (LOUO and validation) but not shipped")
+    if causal and not zero_delay and recipe.members > 1:
+        raise ValueError(f"recipe {recipe.name}: an ensemble must be an offline or zero-delay model (the engine's)")
     vocab = jigsaws.vocabulary(root)
     feats = jigsaws.load_features(root, features_split)
     trials = [jigsaws.load_trial(root, n, feats, vocab, arm_inputs=recipe.arm_inputs) for n in sorted(feats)]

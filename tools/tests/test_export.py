@@ -127,7 +127,7 @@ def test_an_ensemble_round_trips_and_is_refused_where_the_engine_refuses_it(tmp_
     assert len(export.load_members(tmp_path / "one.safetensors")[0]) == 1
     with pytest.raises(ValueError, match="share one config"):
         export.save([models[0], MRGNet(ModelConfig(hidden=8, kernel=3, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3))], p, ["G1", "G2", "G3"], None)
-    with pytest.raises(ValueError, match="offline model taking features"):
+    with pytest.raises(ValueError, match="offline or zero-delay model taking features"):
         export.save([MRGNet(ModelConfig(**(cfg.to_dict() | {"causal": True})))] * 2, p, ["G1", "G2", "G3"], None)
     # Metadata the engine refuses: members in an older version, out of range; a member's tensor gone.
     tensors = load_file(str(p))

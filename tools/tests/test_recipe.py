@@ -281,6 +281,14 @@ def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
     assert main(["tune", "--stage", "1", "--recipes", "smooth", "--splits", "4", "--seeds", "1", "--results", str(tmp_path)]) == 0
     assert main(["tune", "--stage", "1", "--recipes", "smooth", "--splits", "4", "--variant", "pure_kin", "--results", str(tmp_path)]) == 0
     assert ran == [("smooth", 4), ("smooth", 4)]
+    # An ensemble stage's seeds are its members': the ensemble runs at its own seed 0 only.
+    ran.clear()
+    from tools.recipe import SEARCHES
+
+    stage = SEARCHES["live-3-kin"][5]
+    assert main(["tune", "--search", "live-3-kin", "--stage", "6", "--variant", "pure_kin", "--splits", "1", "--seeds", "0,1,2", "--results", str(tmp_path)]) == 0
+    assert ran == [(stage.incumbent.name, 1), (stage.candidates[0].name, 1), (stage.incumbent.name, 1), (stage.incumbent.name, 1)]
+    assert "seed 1 is not one the stage counts for it (0), skipped" in capsys.readouterr().err
 
 
 def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, capsys):
@@ -866,7 +874,7 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
     tr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
     assert tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
     assert json.loads(single.read_text())["mark"] == 1
-    with pytest.raises(ValueError, match="a live ensemble is scored"):
+    with pytest.raises(ValueError, match="an ensemble must be an offline or zero-delay model"):
         tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, dataclasses.replace(ensemble, upsample="hold"), causal=True)
 
 
