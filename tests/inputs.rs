@@ -390,7 +390,8 @@ fn an_ensemble_file_is_checked_member_by_member() {
             "2",
             5,
             true,
-            "an ensemble (2 members) must be an offline model taking features; this one is causal",
+            "an ensemble (2 members) must be an offline or zero-delay model taking features; this \
+             one is causal with a decision delay",
         ),
     ] {
         let e = load_err(&edited(members(k, version, causal)));

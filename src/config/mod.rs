@@ -292,11 +292,13 @@ impl WeightsMeta {
     pub fn members_problem(&self) -> Option<String> {
         let m = &self.model;
         match self.members {
-            0 => Some("0 members: a file holds one model, or an ensemble of offline models taking features".into()),
+            0 => Some("0 members: a file holds one model, or an ensemble of models taking features".into()),
             1 => None,
-            k if m.causal || m.input_mode == InputMode::Frames => Some(format!(
-                "an ensemble ({k} members) must be an offline model taking features; this one is {}",
-                if m.causal { "causal" } else { "in frames mode" }
+            // A live ensemble streams its members side by side; a delayed causal one would
+            // make its groups final together, which no stream of one needs.
+            k if (m.causal && !m.zero_delay) || m.input_mode == InputMode::Frames => Some(format!(
+                "an ensemble ({k} members) must be an offline or zero-delay model taking features; this one is {}",
+                if m.causal { "causal with a decision delay" } else { "in frames mode" }
             )),
             _ => None,
         }
@@ -345,13 +347,10 @@ impl WeightsMeta {
         if d.is_empty() {
             return None;
         }
-        if !(self.model.causal && self.model.zero_delay)
-            || self.members > 1
-            || self.upsample != Upsample::Hold
-        {
+        if !(self.model.causal && self.model.zero_delay) || self.upsample != Upsample::Hold {
             return Some(
-                "'delays': a delay filter is for a live model (causal with zero delay, one model, \
-                 upsample hold)"
+                "'delays': a delay filter is for a live model (causal with zero delay, upsample \
+                 hold)"
                     .into(),
             );
         }

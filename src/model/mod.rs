@@ -46,7 +46,7 @@ pub struct Session {
     /// for it instead of deadlocking.
     pools: async_lock::Mutex<Pools>,
     /// What every stream of this session reads, made by the first.
-    step_weights: std::sync::OnceLock<stream::StepWeights>,
+    step_weights: std::sync::OnceLock<Vec<stream::StepWeights>>,
     /// The delay filter its runs and streams label with (`meta.delays`' first unless
     /// [`Session::set_delay`] picked another; none for a model without).
     delay: Option<DelayFilter>,
@@ -178,10 +178,15 @@ impl Session {
         self.delay.as_ref()
     }
 
-    /// The model of a session that holds one (a stream's: ensembles are offline, refused by
-    /// streams before this is asked for).
+    /// The model of a session that holds one (an ensemble's first member: all share the
+    /// config).
     pub(crate) fn only(&self) -> &Member {
         &self.members[0]
+    }
+
+    /// Its model, or an ensemble's members.
+    pub(crate) fn members(&self) -> &[Member] {
+        &self.members
     }
 
     pub fn ctx(&self) -> &Context {

@@ -1,7 +1,8 @@
 //! A batch of streams over one session: the state of each on the GPU, a block per stream, and
 //! the tick that advances any of them by one sample with one dispatch per step for all (one
 //! submit, one read-back). A [`super::Stream`] is a batch of one; [`super::Streams`] holds
-//! several.
+//! several. An ensemble's members each keep their own state and step one after another in the
+//! same submit; the whole-trial run's head averages their probabilities.
 
 use super::state::{ArmState, BesideLstm, LstmState, TcnState};
 use super::{Final, Sample};
@@ -23,6 +24,21 @@ struct Slot {
     delayed: Option<Delayed>,
 }
 
+/// One member's state: its video ED-TCN's and each arm's.
+struct MemberState {
+    video: Option<TcnState>,
+    arms: Vec<ArmState>,
+}
+
+/// Where member `i`'s stream buffers are named: `stream.` for one model, `stream.m{i}.` for an
+/// ensemble's.
+pub(super) fn member_prefix(s: &Session, i: usize) -> String {
+    match s.members().len() {
+        1 => "stream.".into(),
+        _ => format!("stream.m{i}."),
+    }
+}
+
 pub(super) struct Batch {
     /// Which session's weights this state belongs to.
     session: u64,
@@ -31,8 +47,7 @@ pub(super) struct Batch {
     pub(super) group: usize,
     /// The model's look-ahead (`model.future`): a label is final that many samples late.
     pub(super) future: usize,
-    video: Option<TcnState>,
-    arms: Vec<ArmState>,
+    members: Vec<MemberState>,
     pool: BufferPool,
     table: StepTable,
     slots: Vec<Slot>,
@@ -78,33 +93,39 @@ impl Batch {
         let ctx = &s.ctx;
         let at = (streams, group);
         let mut steps = 0;
-        let video = match &s.only().video_tcn {
-            Some(net) => {
-                steps += TcnState::steps_per_tick(net, group);
-                let n = cfg.feature_dim;
-                Some(TcnState::new(ctx, "stream.video", net, n, cfg.kernel, at)?)
-            }
-            None => None,
-        };
-        let mut arms = Vec::new();
-        for (name, arm) in &s.only().arms {
-            let n = |s: &str| format!("stream.{name}.{s}");
-            steps += TcnState::steps_per_tick(&arm.tcn, group) + 1;
-            let lstm = match &arm.lstm {
-                Some(w) => Some(BesideLstm {
-                    state: LstmState::new(ctx, &n("lstm"), streams, arm.input, w.hidden)?,
-                    rows: match group {
-                        1 => None,
-                        _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
-                    },
-                    k: ctx.zeros(&n("k"), &[streams * group, cfg.hidden])?,
-                }),
+        let mut members = Vec::new();
+        for (i, member) in s.members().iter().enumerate() {
+            let prefix = member_prefix(s, i);
+            let video = match &member.video_tcn {
+                Some(net) => {
+                    steps += TcnState::steps_per_tick(net, group);
+                    let n = cfg.feature_dim;
+                    let name = format!("{prefix}video");
+                    Some(TcnState::new(ctx, &name, net, n, cfg.kernel, at)?)
+                }
                 None => None,
             };
-            arms.push(ArmState {
-                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel, at)?,
-                lstm,
-            });
+            let mut arms = Vec::new();
+            for (name, arm) in &member.arms {
+                let n = |s: &str| format!("{prefix}{name}.{s}");
+                steps += TcnState::steps_per_tick(&arm.tcn, group) + 1;
+                let lstm = match &arm.lstm {
+                    Some(w) => Some(BesideLstm {
+                        state: LstmState::new(ctx, &n("lstm"), streams, arm.input, w.hidden)?,
+                        rows: match group {
+                            1 => None,
+                            _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
+                        },
+                        k: ctx.zeros(&n("k"), &[streams * group, cfg.hidden])?,
+                    }),
+                    None => None,
+                };
+                arms.push(ArmState {
+                    tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel, at)?,
+                    lstm,
+                });
+            }
+            members.push(MemberState { video, arms });
         }
         let slots = (0..streams)
             .map(|_| Slot {
@@ -120,8 +141,7 @@ impl Batch {
             session: s.id,
             group,
             future: cfg.future,
-            video,
-            arms,
+            members,
             pool: BufferPool::default(),
             table: StepTable::new(ctx, "stream.table", streams, steps)?,
             slots,
@@ -299,43 +319,46 @@ impl Batch {
         }
         let mut rec = Recorder::new(ctx);
         self.table.clear();
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
-        {
-            for (b, x) in pushes {
-                let (v, t) = (x.video.expect("checked"), self.slots[*b].t);
-                match (&s.only().resnet, cfg.input_mode) {
-                    (Some(resnet), InputMode::Frames) => {
-                        // Into the ring at once: the next stream's frame reuses `u`.
-                        let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
-                        let r = &state.enc_rings[0];
-                        let mut copy = Recorder::new(ctx);
-                        copy.copy_into(&u, &r.buf, r.at(*b, t))?;
-                        copy.submit()?;
+        for ((member, mine), steps) in s.members().iter().zip(&self.members).zip(steps) {
+            if let (Some(state), Some(net), Some(w)) =
+                (&mine.video, &member.video_tcn, &steps.video)
+            {
+                for (b, x) in pushes {
+                    let (v, t) = (x.video.expect("checked"), self.slots[*b].t);
+                    match (&member.resnet, cfg.input_mode) {
+                        (Some(resnet), InputMode::Frames) => {
+                            // Into the ring at once: the next stream's frame reuses `u`.
+                            let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
+                            let r = &state.enc_rings[0];
+                            let mut copy = Recorder::new(ctx);
+                            copy.copy_into(&u, &r.buf, r.at(*b, t))?;
+                            copy.submit()?;
+                        }
+                        _ => state.input(ctx, *b, t, v)?,
                     }
-                    _ => state.input(ctx, *b, t, v)?,
                 }
+                state.encode(&mut rec, &mut self.table, (net, w), &ts, g > 1)?;
             }
-            state.encode(&mut rec, &mut self.table, (net, w), &ts, g > 1)?;
-        }
-        for (((name, arm), state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
-            for (b, x) in pushes {
-                let input = arm_input(name, x.left, x.right, cfg.arm_dim)?;
-                let t = self.slots[*b].t;
-                state.tcn.input(ctx, *b, t, &input)?;
-                if let Some(beside) = &state.lstm {
-                    ctx.write_at(&beside.state.x, b * arm.input, &input)?;
+            for (((name, arm), state), w) in member.arms.iter().zip(&mine.arms).zip(&steps.arms) {
+                for (b, x) in pushes {
+                    let input = arm_input(name, x.left, x.right, cfg.arm_dim)?;
+                    let t = self.slots[*b].t;
+                    state.tcn.input(ctx, *b, t, &input)?;
+                    if let Some(beside) = &state.lstm {
+                        ctx.write_at(&beside.state.x, b * arm.input, &input)?;
+                    }
                 }
-            }
-            state
-                .tcn
-                .encode(&mut rec, &mut self.table, (&arm.tcn, w), &ts, g > 1)?;
-            if let (Some(beside), Some(lstm_w)) = (&state.lstm, &arm.lstm) {
-                let taken: Vec<_> = ts.iter().map(|t| t.map(|_| Place::default())).collect();
-                let site = self.table.step("lstm", &taken)?;
-                beside.state.step(&mut rec, &self.table, site, lstm_w)?;
-                if let Some(rows) = &beside.rows {
-                    let t = ts[0].expect("a delayed model streams alone");
-                    rec.copy_into(&beside.state.y, rows, (t % g) * lstm_w.hidden)?;
+                state
+                    .tcn
+                    .encode(&mut rec, &mut self.table, (&arm.tcn, w), &ts, g > 1)?;
+                if let (Some(beside), Some(lstm_w)) = (&state.lstm, &arm.lstm) {
+                    let taken: Vec<_> = ts.iter().map(|t| t.map(|_| Place::default())).collect();
+                    let site = self.table.step("lstm", &taken)?;
+                    beside.state.step(&mut rec, &self.table, site, lstm_w)?;
+                    if let Some(rows) = &beside.rows {
+                        let t = ts[0].expect("a delayed model streams alone");
+                        rec.copy_into(&beside.state.y, rows, (t % g) * lstm_w.hidden)?;
+                    }
                 }
             }
         }
@@ -378,23 +401,27 @@ impl Batch {
     }
 
     fn lstms(&self) -> impl Iterator<Item = &LstmState> {
-        let tcns = self.video.iter().chain(self.arms.iter().map(|a| &a.tcn));
-        let mids = tcns.filter_map(|t| t.mid.as_ref());
-        mids.chain(
-            self.arms
-                .iter()
-                .filter_map(|a| a.lstm.as_ref().map(|b| &b.state)),
-        )
+        self.members.iter().flat_map(|m| {
+            let tcns = m.video.iter().chain(m.arms.iter().map(|a| &a.tcn));
+            let mids = tcns.filter_map(|t| t.mid.as_ref());
+            mids.chain(
+                m.arms
+                    .iter()
+                    .filter_map(|a| a.lstm.as_ref().map(|b| &b.state)),
+            )
+        })
     }
 
     fn zero(&self, ctx: &crate::gpu::Context, b: usize) -> Result<()> {
-        if let Some(v) = &self.video {
-            v.zero(ctx, b)?;
-        }
-        for arm in &self.arms {
-            arm.tcn.zero(ctx, b)?;
-            if let Some(beside) = &arm.lstm {
-                beside.state.zero(ctx, b)?;
+        for m in &self.members {
+            if let Some(v) = &m.video {
+                v.zero(ctx, b)?;
+            }
+            for arm in &m.arms {
+                arm.tcn.zero(ctx, b)?;
+                if let Some(beside) = &arm.lstm {
+                    beside.state.zero(ctx, b)?;
+                }
             }
         }
         Ok(())
@@ -449,14 +476,17 @@ impl Batch {
         self.settle_lstms(false);
         let mut rec = Recorder::new(&s.ctx);
         self.table.clear();
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
-        {
-            state.encode_rest(&mut rec, &mut self.table, (net, w), t)?;
-        }
-        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
-            state
-                .tcn
-                .encode_rest(&mut rec, &mut self.table, (&arm.1.tcn, w), t)?;
+        for ((member, mine), steps) in s.members().iter().zip(&self.members).zip(steps) {
+            if let (Some(state), Some(net), Some(w)) =
+                (&mine.video, &member.video_tcn, &steps.video)
+            {
+                state.encode_rest(&mut rec, &mut self.table, (net, w), t)?;
+            }
+            for ((arm, state), w) in member.arms.iter().zip(&mine.arms).zip(&steps.arms) {
+                state
+                    .tcn
+                    .encode_rest(&mut rec, &mut self.table, (&arm.1.tcn, w), t)?;
+            }
         }
         let mut finals = self.finals(s, rec, &[Some((t - t % g, t))]).await?;
         finals.remove(0)
@@ -481,38 +511,42 @@ impl Batch {
                 .map(|sp| sp.and_then(|(first, end)| (first + d < end).then_some((first + d, d))))
                 .collect()
         };
-        let mut nodes = Vec::new();
-        if let (Some(state), Some(net), Some(w)) = (&self.video, &s.only().video_tcn, &steps.video)
-        {
-            for d in 0..g {
-                state.decode(&mut rec, &mut self.table, (net, w), &at(d))?;
-            }
-            nodes.push(state.out.reshaped(&[rows, h])?);
-        }
-        for ((arm, state), w) in s.only().arms.iter().zip(&self.arms).zip(&steps.arms) {
-            for d in 0..g {
-                state
-                    .tcn
-                    .decode(&mut rec, &mut self.table, (&arm.1.tcn, w), &at(d))?;
-            }
-            let out = state.tcn.out.reshaped(&[rows, h])?;
-            match &state.lstm {
-                Some(beside) => {
-                    let y = match &beside.rows {
-                        Some(rows) => rows.clone(),
-                        None => LstmState::rows(&beside.state.y)?,
-                    };
-                    elementwise::average(&mut rec, &out, &y, &beside.k)?;
-                    nodes.push(beside.k.clone());
+        let mut all = Vec::with_capacity(self.members.len());
+        for ((member, mine), steps) in s.members().iter().zip(&self.members).zip(steps) {
+            let mut nodes = Vec::new();
+            if let (Some(state), Some(net), Some(w)) =
+                (&mine.video, &member.video_tcn, &steps.video)
+            {
+                for d in 0..g {
+                    state.decode(&mut rec, &mut self.table, (net, w), &at(d))?;
                 }
-                None => nodes.push(out),
+                nodes.push(state.out.reshaped(&[rows, h])?);
             }
+            for ((arm, state), w) in member.arms.iter().zip(&mine.arms).zip(&steps.arms) {
+                for d in 0..g {
+                    state
+                        .tcn
+                        .decode(&mut rec, &mut self.table, (&arm.1.tcn, w), &at(d))?;
+                }
+                let out = state.tcn.out.reshaped(&[rows, h])?;
+                match &state.lstm {
+                    Some(beside) => {
+                        let y = match &beside.rows {
+                            Some(rows) => rows.clone(),
+                            None => LstmState::rows(&beside.state.y)?,
+                        };
+                        elementwise::average(&mut rec, &out, &y, &beside.k)?;
+                        nodes.push(beside.k.clone());
+                    }
+                    None => nodes.push(out),
+                }
+            }
+            // The tail is the whole-trial run's, on a row per stream and sample.
+            let feat = member.encode_graph(&mut rec, &mut self.pool, &nodes, &mut Vec::new())?;
+            all.push(member.encode_logits(&mut rec, &mut self.pool, &feat, cfg, "logits")?);
         }
-        // The tail is the whole-trial run's, on a row per stream and sample.
-        let member = s.only();
-        let feat = member.encode_graph(&mut rec, &mut self.pool, &nodes, &mut Vec::new())?;
-        let logits = member.encode_logits(&mut rec, &mut self.pool, &feat, cfg, "logits")?;
-        let head = s.encode_head(&mut rec, &mut self.pool, &[logits])?;
+        // An ensemble's head: the log of its members' mean probabilities, as in the run.
+        let head = s.encode_head(&mut rec, &mut self.pool, &all)?;
         let c = cfg.num_classes;
         self.table.upload(ctx)?;
         self.settle_lstms(true);

@@ -73,17 +73,26 @@ pub(crate) struct StepWeights {
 }
 
 impl StepWeights {
-    pub(super) fn new(s: &Session) -> Result<StepWeights> {
+    /// Each member's step weights (an ensemble's members step one after another).
+    pub(super) fn new(s: &Session) -> Result<Vec<StepWeights>> {
         let mut rec = Recorder::new(&s.ctx);
-        let video = match &s.only().video_tcn {
-            Some(net) => Some(TcnSteps::new(&mut rec, "stream.video", net)?),
-            None => None,
-        };
-        let arms = (s.only().arms.iter())
-            .map(|(name, arm)| TcnSteps::new(&mut rec, &format!("stream.{name}.tcn"), &arm.tcn))
+        let out = (s.members().iter().enumerate())
+            .map(|(i, m)| {
+                let at = super::batch::member_prefix(s, i);
+                let video = match &m.video_tcn {
+                    Some(net) => Some(TcnSteps::new(&mut rec, &format!("{at}video"), net)?),
+                    None => None,
+                };
+                let arms = (m.arms.iter())
+                    .map(|(name, arm)| {
+                        TcnSteps::new(&mut rec, &format!("{at}{name}.tcn"), &arm.tcn)
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                Ok(StepWeights { video, arms })
+            })
             .collect::<Result<Vec<_>>>()?;
         rec.submit()?;
-        Ok(StepWeights { video, arms })
+        Ok(out)
     }
 }
 
