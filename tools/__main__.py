@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     t.add_argument("--results", type=Path, default=Path("results"))
     t.add_argument("--runs", type=Path, default=Path("runs"), help="where fold weights go (not committed)")
     t.add_argument("--all-trials", type=Path, metavar="OUT", help="instead of LOUO: train on every trial and write the default weights to OUT")
-    t.add_argument("--live-delays", action="store_true", help="with --all-trials and --zero-delay: write the delay filters the live search chose for the variant, one per latency budget (docs/results-appendix.md)")
+    t.add_argument("--live-delays", action="store_true", help="with --all-trials and --zero-delay: write the delay filters the live searches chose for the variant, one per latency budget, into an ensemble where the choices average one (docs/results-appendix.md)")
     t.add_argument("--threads", type=int, default=1, help="torch's thread count (default 1: every record so far; another count gives other numbers)")
     t.add_argument("--allow-dirty", action="store_true", help="write records from a tree whose tracked code has uncommitted changes (the page marks their rows)")
     t.add_argument("--renew", action="store_true", help="make records that keep no predictions again: score the fold's weights (trained again where runs/ lost them) and replace the record if they reproduce its accuracy, edit and segment counts")
@@ -142,11 +142,16 @@ def run(a) -> int:
             if a.live_delays:
                 from .live_results import chosen_delays
 
+                from .recipe import live_ensemble
+
                 try:
-                    delays = chosen_delays(a.results, a.variant, recipe)
+                    delays, members = chosen_delays(a.results, a.variant, recipe)
                 except ValueError as err:
                     print(f"error: {err}", file=sys.stderr)
                     return 2
+                # Choices that average an ensemble's members ship that ensemble (seed s: its members' seeds).
+                if members > 1:
+                    recipe = live_ensemble(recipe, members)
             tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, causal, a.zero_delay, runs=a.runs, log=tr.log_stderr, delays=delays)
             return 0
         for seed in parse_splits(a.seeds):

@@ -163,9 +163,11 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     return lines + ahead_lines + third_lines, chosen, trained, ahead, replaced
 
 
-def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, float], ...]:
-    """The delay filters the live search chose for `variant`, one per budget, for a shipped
-    file: `recipe` must be its stage-1 winner, and every filter stage decided."""
+def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[tuple[int, int, float], ...], int]:
+    """The delay filters the live searches chose for `variant`, one per budget, for a shipped
+    file, and how many members the choices average (one file holds one ensemble, so every
+    budget's choice must have the same): `recipe` must be the first search's stage-1 winner,
+    and every budget decided."""
     from .recipe import LIVE_BUDGETS, get
 
     _, chosen, trained, _, _ = live_search(results)
@@ -174,7 +176,10 @@ def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[int, int, 
     picks = chosen.get(variant, {})
     if set(picks) != set(LIVE_BUDGETS):
         raise ValueError(f"the live search has decided the filters of budgets {sorted(picks)} of {list(LIVE_BUDGETS)} for {variant}")
-    return tuple(get(picks[b]).delay for b in LIVE_BUDGETS)
+    members = {get(picks[b]).members for b in LIVE_BUDGETS}
+    if len(members) > 1:
+        raise ValueError(f"the budgets' choices for {variant} average different numbers of members ({sorted(members)}): one file holds one ensemble")
+    return tuple(get(picks[b]).delay for b in LIVE_BUDGETS), members.pop()
 
 
 ROWS_HEAD = """## Live recognition: what a latency budget buys

@@ -746,7 +746,7 @@ def live_late_filters(model: Recipe, budget_s: float) -> tuple[Recipe, ...]:
 
 
 def live_ensemble(single: Recipe, members: int = 3) -> Recipe:
-    """`single` (a filtered live recipe) on the mean probabilities of an ensemble."""
+    """`single` (a live recipe, its filter or none) on the mean probabilities of an ensemble."""
     return dataclasses.replace(single, name=f"{single.name}_x{members}", members=members)
 
 

@@ -130,3 +130,24 @@ def test_the_third_searchs_ensembles_take_each_budgets_choice():
         # The same filter on the mean of members 0 to 2, each trained as stage 1's winner.
         assert x3.delay == st.incumbent.delay and x3.members == 3 and training_twin(x3) is LIVE_WINNER_1
         assert st.seeds_of(x3) == (0,) and st.seeds_of(st.incumbent) == (0, 1, 2)
+
+
+def test_a_shipped_live_file_takes_each_budgets_choice_and_its_members(monkeypatch):
+    from pathlib import Path
+
+    from tools import live_results
+    from tools.recipe import LIVE_3_CHOSEN_KIN, get
+
+    # The committed records' decisions: Pure-Kin an ensemble of 3 at every budget, MRG-Net one model.
+    results = Path(__file__).parents[2] / "results"
+    delays, members = live_results.chosen_delays(results, "pure_kin", LIVE_WINNER_1)
+    assert members == 3 and delays == tuple(get(LIVE_3_CHOSEN_KIN[b]).delay for b in LIVE_BUDGETS)
+    delays, members = live_results.chosen_delays(results, "mrgnet", LIVE_WINNER_1)
+    assert members == 1 and delays[2] == get("live_s3_k9_d1_a2_m04").delay
+    with pytest.raises(ValueError, match="stage 1 chose live_s3_k9"):
+        live_results.chosen_delays(results, "mrgnet", LIVE_TRAIN[1])
+    # Choices that average different numbers of members make no one file.
+    mixed = {"pure_kin": {0.0: "live_s3_k9_d0_w0_m02_x3", 0.5: "live_s3_k9_d05_a1_m02", 1.0: "live_s3_k9_d1_a1_m02_x3", 2.0: "live_s3_k9_d2_w0_m02_x3"}}
+    monkeypatch.setattr(live_results, "live_search", lambda r: ([], mixed, {"pure_kin": "live_s3_k9"}, {}, {}))
+    with pytest.raises(ValueError, match="different numbers of members"):
+        live_results.chosen_delays(results, "pure_kin", LIVE_WINNER_1)
