@@ -84,10 +84,10 @@ def third_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str
         for i, stage in enumerate(stages):
             ensemble = i >= len(filters)
             budget = LIVE_BUDGETS[i - len(filters)] if ensemble else filters[i]
-            title = f"{NAMES[variant]}: " + (f"an ensemble of 3 at {budget:g} s" if ensemble else f"the mean from after the sample at {budget:g} s")
+            title = f"{NAMES[variant]}: budget {budget:g} s, " + ("an ensemble of 3" if ensemble else "a mean from after the sample")
             label = "the budget's choice so far" + (", seeds 0 to 2" if ensemble else ", the first search's")
             text = ("The same filter on the mean class probabilities of 3 members, against the mean of the single models' criteria over the members' seeds."
-                    if ensemble else f"Look-ahead {stage.incumbent.lookahead} samples; the candidates' names give the budget (`d`), the start after the sample (`a`) and the margin (`m`).")
+                    if ensemble else f"Look-ahead {stage.incumbent.lookahead} sample{'s' if stage.incumbent.lookahead > 1 else ''}; the candidates' names give the budget (`d`), the start after the sample (`a`) and the margin (`m`).")
             table, winner = stage_table(title, stage, protocol_runs(recs, entrants(stage), stage), text, {stage.incumbent.name: label})
             lines += table
             if winner is not None:
