@@ -49,8 +49,8 @@ fn with_delays(bytes: &[u8], delays: Vec<DelayFilter>) -> Session {
 }
 
 /// The case's model scaled by each of `ks`: one file per member, and the ensemble of them.
-fn files(ks: &[f32]) -> (Vec<Vec<u8>>, Vec<u8>) {
-    let bytes = std::fs::read(common::fixture(&format!("{CASE}.weights.safetensors"))).unwrap();
+fn files(case: &str, ks: &[f32]) -> (Vec<Vec<u8>>, Vec<u8>) {
+    let bytes = std::fs::read(common::fixture(&format!("{case}.weights.safetensors"))).unwrap();
     let (entries, mut meta) = parts(&bytes);
     let singles = ks
         .iter()
@@ -70,8 +70,15 @@ fn files(ks: &[f32]) -> (Vec<Vec<u8>>, Vec<u8>) {
 
 #[test]
 fn a_live_ensembles_run_is_its_members_mean_and_its_stream_the_run() {
-    let (singles, ensemble) = files(&[1.0, 0.8, 1.15]);
-    let (x, _, _) = golden(CASE);
+    // Kinematics only, and MRG-Net with video and the arms' LSTMs at the bottleneck.
+    for case in [CASE, "features_mrgnet_bottleneck_zero_delay"] {
+        ensemble_streams(case);
+    }
+}
+
+fn ensemble_streams(case: &str) {
+    let (singles, ensemble) = files(case, &[1.0, 0.8, 1.15]);
+    let (x, _, _) = golden(case);
     let s = load(&ensemble);
     let out = s.run(&x).unwrap();
     let c = out.classes;
@@ -99,7 +106,7 @@ fn a_live_ensembles_run_is_its_members_mean_and_its_stream_the_run() {
     }
     assert_eq!(finals.len(), x.t);
     let labels: Vec<usize> = finals.iter().map(|f| f.label).collect();
-    assert_eq!(labels, out.labels);
+    assert_eq!(labels, out.labels, "{case}");
     let probs: Vec<f32> = finals.iter().flat_map(|f| f.probs.clone()).collect();
     assert_close("ensemble stream vs run", &probs, &out.probs, 1e-5);
     // With a delay filter whose mean starts after the sample: the run's filtered labels.
@@ -121,7 +128,7 @@ fn a_live_ensembles_run_is_its_members_mean_and_its_stream_the_run() {
         .iter()
         .map(|f| f.label)
         .collect();
-    assert_eq!(labels, want);
+    assert_eq!(labels, want, "{case}");
     // Two streams batched over it: each gives what it gives alone.
     let mut two = s.streams(2).unwrap();
     let mut got = [Vec::new(), Vec::new()];
@@ -133,13 +140,13 @@ fn a_live_ensembles_run_is_its_members_mean_and_its_stream_the_run() {
     }
     for (b, g) in got.iter_mut().enumerate() {
         g.extend(two.finish(&s, b).unwrap().into_iter().map(|f| f.label));
-        assert_eq!(g, &want, "stream {b} of 2");
+        assert_eq!(g, &want, "{case}: stream {b} of 2");
     }
 }
 
-#[test]
-fn an_ensemble_of_delayed_causal_models_is_refused() {
-    let bytes = edited_case("features_mrgnet_causal", |e, m| {
+/// The error of reading `case`'s model as an ensemble of two copies, at `version`.
+fn ensemble_err(case: &str, version: u64) -> String {
+    let bytes = edited_case(case, |e, m| {
         let mut all: Vec<Entry> = Vec::new();
         for i in 0..2 {
             all.extend(
@@ -149,17 +156,37 @@ fn an_ensemble_of_delayed_causal_models_is_refused() {
         }
         *e = all;
         with(m, "members", 2.into());
-        // A file of version 2 on says whether it has zero delay.
         let mut v: serde_json::Value = serde_json::from_str(&m["mrgnet"]).unwrap();
-        v["model"]["zero_delay"] = false.into();
+        // A file of version 2 on says whether it has zero delay.
+        if v["model"].get("zero_delay").is_none() {
+            v["model"]["zero_delay"] = false.into();
+        }
+        v["version"] = version.into();
         m.insert("mrgnet".into(), v.to_string());
     });
-    let e = Weights::from_bytes("w.safetensors", &bytes)
+    Weights::from_bytes("w.safetensors", &bytes)
         .err()
         .expect("refused")
-        .to_string();
+        .to_string()
+}
+
+#[test]
+fn ensembles_of_delayed_or_frames_mode_models_and_older_live_ensembles_are_refused() {
+    let e = ensemble_err("features_mrgnet_causal", 11);
     assert!(
         e.contains("must be an offline or zero-delay model taking features; this one is causal with a decision delay"),
+        "{e}"
+    );
+    let e = ensemble_err("frames_mrgnet_zero_delay", 11);
+    assert!(
+        e.contains("zero-delay model taking features; this one is in frames mode"),
+        "{e}"
+    );
+    let e = ensemble_err(CASE, 10);
+    assert!(
+        e.contains(
+            "'members' 2 of a zero-delay model needs format version 11; this file is version 10"
+        ),
         "{e}"
     );
 }

@@ -46,8 +46,8 @@ SPEED_RANGE = (0.5, 1.5)
 
 
 def version_for(cfg: ModelConfig, upsample: str = "hold", members: int = 1, min_segment: int = 0, speeds: tuple[float, ...] = (1.0,), delays: tuple = ()) -> int:
-    # 11 added a window that starts after the sample (negative).
-    if any(d[1] < 0 for d in delays):
+    # 11 added a window that starts after the sample (negative), and zero-delay ensembles.
+    if any(d[1] < 0 for d in delays) or (members > 1 and cfg.causal):
         return 11
     if cfg.future:
         return 10
@@ -245,6 +245,8 @@ def read_config(path: Path) -> dict:
     model = cfg.get("model", {})
     if k > 1 and ((model.get("causal") and not model.get("zero_delay")) or model.get("input_mode") != "features"):
         raise ValueError(f"{path}: an ensemble ({k} members) must be an offline or zero-delay model taking features")
+    if k > 1 and model.get("causal") and model.get("zero_delay") and cfg["version"] < 11:
+        raise ValueError(f"{path}: 'members' {k} of a zero-delay model needs format version 11; this file is version {cfg['version']}")
     if "min_segment" in cfg:
         if cfg["version"] < 7:
             raise ValueError(f"{path}: 'min_segment' needs format version 7; this file is version {cfg['version']}")

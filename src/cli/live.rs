@@ -361,12 +361,15 @@ fn describe(s: &Session, rate: f64, names: &[String]) {
             "the model offers delays of {} s (--delay SECONDS)",
             offered.join(", ")
         );
+        let from = match f.window {
+            w if w < 0 => format!("{} after", -w),
+            w => format!("{w} before"),
+        };
         note!(
-            "delay {} s: each label final {} samples after its own (mean of {} before to {} after, \
+            "delay {} s: each label final {} samples after its own (mean of {from} to {} after, \
              margin {}), the last ones' at the end of input",
             f.seconds,
             f.lookahead,
-            f.window,
             f.lookahead,
             f.margin
         );

@@ -287,8 +287,8 @@ mod parse;
 
 impl WeightsMeta {
     /// What is wrong with `members` for this model, if anything: files hold one model or an
-    /// ensemble of offline features-mode models (checked at parse, and again by a session for
-    /// metadata built by hand).
+    /// ensemble of features-mode models, offline or causal with zero delay (checked at parse,
+    /// and again by a session for metadata built by hand).
     pub fn members_problem(&self) -> Option<String> {
         let m = &self.model;
         match self.members {
@@ -298,7 +298,7 @@ impl WeightsMeta {
             // make its groups final together, which no stream of one needs.
             k if (m.causal && !m.zero_delay) || m.input_mode == InputMode::Frames => Some(format!(
                 "an ensemble ({k} members) must be an offline or zero-delay model taking features; this one is {}",
-                if m.causal { "causal with a decision delay" } else { "in frames mode" }
+                if m.input_mode == InputMode::Frames { "in frames mode" } else { "causal with a decision delay" }
             )),
             _ => None,
         }
@@ -338,8 +338,8 @@ impl WeightsMeta {
     }
 
     /// What is wrong with `delays` for this model, if anything (checked at parse, and again by
-    /// a session): at most [`MAX_DELAYS`] filters of a zero-delay causal single model whose
-    /// labels are held, look-aheads increasing, each look-ahead and window at most
+    /// a session): at most [`MAX_DELAYS`] filters of a zero-delay causal model (or ensemble)
+    /// whose labels are held, look-aheads increasing, each look-ahead and window at most
     /// [`MAX_FILTER_SAMPLES`], each margin in [0, [`MAX_MARGIN`]], each `seconds` its look-ahead
     /// at the model's rate.
     pub fn delays_problem(&self) -> Option<String> {

@@ -240,9 +240,15 @@ impl WeightsMeta {
             image_size: r.usize(m, "image_size")?,
             future: r.usize_since(m, "future", version, 10, 0)?,
         };
-        // Version 5 added ensembles: offline features-mode models only, whose members' runs
-        // are recorded one after another into one inference.
+        // Version 5 added ensembles of offline features-mode models, whose members' runs are
+        // recorded one after another into one inference; version 11 those of zero-delay ones,
+        // whose members also stream side by side.
         let members = r.usize_since(&v, "members", version, 5, 1)?;
+        if members > 1 && model.causal && model.zero_delay && version < 11 {
+            return Err(r.err(format!(
+                "'members' {members} of a zero-delay model needs format version 11; this file is version {version}"
+            )));
+        }
         // Version 7 added the merge of short segments: it needs the whole trial's labels, so
         // offline models only.
         let min_segment = r.usize_since(&v, "min_segment", version, 7, 0)?;

@@ -27,7 +27,7 @@ def test_the_rule_by_hand():
     # A mean from 1 sample after to the look-ahead of 1: sample j takes sample j + 1's
     # probabilities (the last sample its own).
     assert delay_filter(p, 1, -1, 0.0).tolist() == [0, 1, 0, 0, 1, 1, 1]
-    # From 1 after to 2 after: sample 0's mean is (0.65, 0.35), sample 3's (0.45, 0.55); the last
+    # From 1 after to 2 after: sample 0's mean is (0.6, 0.4), sample 3's (0.45, 0.55); the last
     # two start at the last sample.
     assert delay_filter(p, 2, -1, 0.0).tolist() == [0, 0, 0, 1, 1, 1, 1]
     with pytest.raises(ValueError, match="past the look-ahead"):

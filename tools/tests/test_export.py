@@ -129,6 +129,11 @@ def test_an_ensemble_round_trips_and_is_refused_where_the_engine_refuses_it(tmp_
         export.save([models[0], MRGNet(ModelConfig(hidden=8, kernel=3, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=3))], p, ["G1", "G2", "G3"], None)
     with pytest.raises(ValueError, match="offline or zero-delay model taking features"):
         export.save([MRGNet(ModelConfig(**(cfg.to_dict() | {"causal": True})))] * 2, p, ["G1", "G2", "G3"], None)
+    # A zero-delay ensemble is version 11 (an older engine refuses it as not offline), and reads back.
+    live = ModelConfig(**(cfg.to_dict() | {"causal": True, "zero_delay": True}))
+    export.save([MRGNet(live), MRGNet(live)], tmp_path / "live.safetensors", ["G1", "G2", "G3"], None)
+    back, lcfg = export.load_members(tmp_path / "live.safetensors")
+    assert lcfg["version"] == 11 and len(back) == 2
     # Metadata the engine refuses: members in an older version, out of range; a member's tensor gone.
     tensors = load_file(str(p))
     good = json.loads(export.metadata(cfg, ["G1", "G2", "G3"], None, members=3)["mrgnet"])

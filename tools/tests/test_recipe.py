@@ -912,7 +912,7 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
     assert acfg["class_prior"] == pytest.approx(prior.tolist())
     torch.testing.assert_close(amembers[1].fc.bias, members[1].fc.bias - torch.from_numpy(np.log(prior)).float())
     assert tr.score(amembers, trials[6:], acfg["normalisation"], cpu, 3, "nearest") == arec["trials"]
-    # A causal ensemble with a delay filter: the members' mean probabilities, filtered.
+    # An ensemble with a delay filter: the members' mean probabilities, then the filter.
     live = dataclasses.replace(ensemble, name="x2d", upsample="hold", lookahead=2, hold_window=-1, hold_margin=0.1)
     members = [export.load(runs / f"mrgnet@{WINNER_7.name}_seed{s}_split1.safetensors")[0] for s in (2, 3)]
     want = {}
