@@ -4,7 +4,7 @@
 //! several. An ensemble's members each keep their own state and step one after another in the
 //! same submit; the whole-trial run's head averages their probabilities.
 
-use super::state::{ArmState, BesideLstm, LstmState, TcnState};
+use super::state::{each, LstmState, MemberState};
 use super::{Final, Sample};
 use crate::config::InputMode;
 use crate::error::{Error, Result};
@@ -22,21 +22,6 @@ struct Slot {
     /// The model's look-ahead (`model.future`), before the delay filter.
     ahead: Option<Ahead>,
     delayed: Option<Delayed>,
-}
-
-/// One member's state: its video ED-TCN's and each arm's.
-struct MemberState {
-    video: Option<TcnState>,
-    arms: Vec<ArmState>,
-}
-
-/// Where member `i`'s stream buffers are named: `stream.` for one model, `stream.m{i}.` for an
-/// ensemble's.
-pub(super) fn member_prefix(s: &Session, i: usize) -> String {
-    match s.members().len() {
-        1 => "stream.".into(),
-        _ => format!("stream.m{i}."),
-    }
 }
 
 pub(super) struct Batch {
@@ -91,41 +76,11 @@ impl Batch {
             let _ = s.step_weights.set(super::StepWeights::new(s)?);
         }
         let ctx = &s.ctx;
-        let at = (streams, group);
-        let mut steps = 0;
-        let mut members = Vec::new();
-        for (i, member) in s.members().iter().enumerate() {
-            let prefix = member_prefix(s, i);
-            let video = match &member.video_tcn {
-                Some(net) => {
-                    steps += TcnState::steps_per_tick(net, group);
-                    let n = cfg.feature_dim;
-                    let name = format!("{prefix}video");
-                    Some(TcnState::new(ctx, &name, net, n, cfg.kernel, at)?)
-                }
-                None => None,
-            };
-            let mut arms = Vec::new();
-            for (name, arm) in &member.arms {
-                let n = |s: &str| format!("{prefix}{name}.{s}");
-                steps += TcnState::steps_per_tick(&arm.tcn, group) + 1;
-                let lstm = match &arm.lstm {
-                    Some(w) => Some(BesideLstm {
-                        state: LstmState::new(ctx, &n("lstm"), streams, arm.input, w.hidden)?,
-                        rows: match group {
-                            1 => None,
-                            _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
-                        },
-                        k: ctx.zeros(&n("k"), &[streams * group, cfg.hidden])?,
-                    }),
-                    None => None,
-                };
-                arms.push(ArmState {
-                    tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel, at)?,
-                    lstm,
-                });
-            }
-            members.push(MemberState { video, arms });
+        let (mut members, mut steps) = (Vec::new(), 0);
+        for i in 0..s.members().len() {
+            let (state, n) = MemberState::new(s, i, streams, group)?;
+            members.push(state);
+            steps += n;
         }
         let slots = (0..streams)
             .map(|_| Slot {
@@ -309,7 +264,6 @@ impl Batch {
             }
         }
         let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
-        let steps = s.step_weights.get().expect("made by Batch::new");
         self.pool.begin();
         // An earlier tick whose recording failed submitted none of its LSTM steps.
         self.settle_lstms(false);
@@ -319,7 +273,7 @@ impl Batch {
         }
         let mut rec = Recorder::new(ctx);
         self.table.clear();
-        for ((member, mine), steps) in s.members().iter().zip(&self.members).zip(steps) {
+        for (member, mine, steps) in each(s, &self.members) {
             if let (Some(state), Some(net), Some(w)) =
                 (&mine.video, &member.video_tcn, &steps.video)
             {
@@ -471,12 +425,11 @@ impl Batch {
     /// The last, partial group of a delayed model (which streams alone).
     async fn finish_group(&mut self, s: &Session, t: usize) -> Result<Vec<Final>> {
         let g = self.group;
-        let steps = s.step_weights.get().expect("made by Batch::new");
         self.pool.begin();
         self.settle_lstms(false);
         let mut rec = Recorder::new(&s.ctx);
         self.table.clear();
-        for ((member, mine), steps) in s.members().iter().zip(&self.members).zip(steps) {
+        for (member, mine, steps) in each(s, &self.members) {
             if let (Some(state), Some(net), Some(w)) =
                 (&mine.video, &member.video_tcn, &steps.video)
             {
@@ -504,7 +457,6 @@ impl Batch {
         spans: &[Option<(usize, usize)>],
     ) -> Result<Vec<Result<Vec<Final>>>> {
         let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
-        let steps = s.step_weights.get().expect("made by Batch::new");
         let (h, rows) = (cfg.hidden, self.len() * g);
         let at = |d: usize| -> Vec<Option<(usize, usize)>> {
             (spans.iter())
@@ -512,7 +464,7 @@ impl Batch {
                 .collect()
         };
         let mut all = Vec::with_capacity(self.members.len());
-        for ((member, mine), steps) in s.members().iter().zip(&self.members).zip(steps) {
+        for (member, mine, steps) in each(s, &self.members) {
             let mut nodes = Vec::new();
             if let (Some(state), Some(net), Some(w)) =
                 (&mine.video, &member.video_tcn, &steps.video)

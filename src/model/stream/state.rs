@@ -78,7 +78,7 @@ impl StepWeights {
         let mut rec = Recorder::new(&s.ctx);
         let out = (s.members().iter().enumerate())
             .map(|(i, m)| {
-                let at = super::batch::member_prefix(s, i);
+                let at = member_prefix(s, i);
                 let video = match &m.video_tcn {
                     Some(net) => Some(TcnSteps::new(&mut rec, &format!("{at}video"), net)?),
                     None => None,
@@ -475,6 +475,75 @@ impl TcnState {
     pub(super) fn input(&self, ctx: &Context, b: usize, t: usize, x: &[f32]) -> Result<()> {
         let r = &self.enc_rings[0];
         ctx.write_at(&r.buf, r.at(b, t), x)
+    }
+}
+
+/// One member's state: its video ED-TCN's and each arm's.
+pub(super) struct MemberState {
+    pub(super) video: Option<TcnState>,
+    pub(super) arms: Vec<ArmState>,
+}
+
+impl MemberState {
+    /// Member `i`'s state for `streams` streams labelled `group` at a time, and the steps a
+    /// tick records for it at most.
+    pub(super) fn new(
+        s: &Session,
+        i: usize,
+        streams: usize,
+        group: usize,
+    ) -> Result<(MemberState, usize)> {
+        let (ctx, cfg, member) = (&s.ctx, &s.meta.model, &s.members()[i]);
+        let (prefix, at) = (member_prefix(s, i), (streams, group));
+        let mut steps = 0;
+        let video = match &member.video_tcn {
+            Some(net) => {
+                steps += TcnState::steps_per_tick(net, group);
+                let n = cfg.feature_dim;
+                let name = format!("{prefix}video");
+                Some(TcnState::new(ctx, &name, net, n, cfg.kernel, at)?)
+            }
+            None => None,
+        };
+        let mut arms = Vec::new();
+        for (name, arm) in &member.arms {
+            let n = |s: &str| format!("{prefix}{name}.{s}");
+            steps += TcnState::steps_per_tick(&arm.tcn, group) + 1;
+            let lstm = match &arm.lstm {
+                Some(w) => Some(BesideLstm {
+                    state: LstmState::new(ctx, &n("lstm"), streams, arm.input, w.hidden)?,
+                    rows: match group {
+                        1 => None,
+                        _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
+                    },
+                    k: ctx.zeros(&n("k"), &[streams * group, cfg.hidden])?,
+                }),
+                None => None,
+            };
+            arms.push(ArmState {
+                tcn: TcnState::new(ctx, &n("tcn"), &arm.tcn, arm.input, cfg.kernel, at)?,
+                lstm,
+            });
+        }
+        Ok((MemberState { video, arms }, steps))
+    }
+}
+
+/// Each member of `s`, with its state in `mine` and its step weights (made by the batch's `new`).
+pub(super) fn each<'a>(
+    s: &'a Session,
+    mine: &'a [MemberState],
+) -> impl Iterator<Item = (&'a crate::model::Member, &'a MemberState, &'a StepWeights)> {
+    let steps = s.step_weights.get().expect("made by Batch::new");
+    (s.members().iter().zip(mine).zip(steps)).map(|((m, st), w)| (m, st, w))
+}
+
+/// Where member `i`'s stream buffers are named: `stream.` for one model, `stream.m{i}.` for an
+/// ensemble's.
+pub(super) fn member_prefix(s: &Session, i: usize) -> String {
+    match s.members().len() {
+        1 => "stream.".into(),
+        _ => format!("stream.m{i}."),
     }
 }
 
