@@ -5,14 +5,12 @@
 // gx[t, b, :] = x[t, b, :] W_ih^T + b_ih + b_hh is computed before, for all steps at once, by
 // the matmul kernel. Gate order is PyTorch's: i, f, g, o.
 //
-// Prepended by src/kernels/lstm.rs: HID (hidden size), WG and CPU_WG (threads), HAS_INIT, and
+// Prepended by src/kernels/lstm.rs: HID (hidden size), WG and CPU_WG (threads), and
 // `struct Params` (LstmParams: steps in this chunk, batch, t0 the chunk's first step).
 
 @group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gx: array<f32>;    // [T, B, 4H]
 @group(0) @binding(2) var<storage, read> w_hh: array<f32>;  // [4H, H]
-@group(0) @binding(3) var<storage, read> h0: array<f32>;    // [B, H]
-@group(0) @binding(4) var<storage, read> c0: array<f32>;    // [B, H]
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;   // [T, B, H]
 @group(0) @binding(6) var<storage, read_write> h_n: array<f32>; // [B, H]
 @group(0) @binding(7) var<storage, read_write> c_n: array<f32>; // [B, H]
@@ -40,9 +38,6 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         if (p.t0 > 0u) {
             h[j] = y[((p.t0 - 1u) * p.batch + b) * HID + j];
             c[j] = c_n[b * HID + j];
-        } else if (HAS_INIT) {
-            h[j] = h0[b * HID + j];
-            c[j] = c0[b * HID + j];
         } else {
             h[j] = 0.0;
             c[j] = 0.0;
@@ -104,9 +99,6 @@ fn main_cpu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id)
         if (p.t0 > 0u) {
             hv = y[((p.t0 - 1u) * p.batch + b) * HID + j];
             cv = c_n[b * HID + j];
-        } else if (HAS_INIT) {
-            hv = h0[b * HID + j];
-            cv = c0[b * HID + j];
         }
         h4[first + j / 4u][j % 4u] = hv;
         c_own[j] = cv;

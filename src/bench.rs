@@ -144,7 +144,7 @@ fn setups(ctx: &Context) -> Result<Vec<Setup>> {
     v.push(Setup {
         kernel: "lstm",
         shape: format!("13->{hid}, T={t}"),
-        run: Box::new(move |r| lstm::lstm(r, &lw, &x, None, &gates, &y, &hn, &cn)),
+        run: Box::new(move |r| lstm::lstm(r, &lw, &x, &gates, &y, &hn, &cn)),
     });
 
     let (t, f) = (1000, 64);

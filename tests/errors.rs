@@ -158,7 +158,6 @@ fn lstm_too_large_for_workgroup_memory_is_refused() {
         &mut rec,
         &w,
         &z("x", &[1, 1, 1]),
-        None,
         &z("g", &[1, 1, 4 * h]),
         &z("y", &[1, 1, h]),
         &z("h", &[1, h]),

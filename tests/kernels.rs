@@ -383,17 +383,14 @@ fn stream_steps_match_reference() {
                 c.upload("w", &[cout, cin, k], &w).unwrap(),
                 c.upload("b", &[cout], &b).unwrap(),
             );
-            let step_w = stream::step_weight(&mut rec, &tw, "w_step").unwrap();
-            let mut table = stream::StepTable::new(c, "table", B, 1).unwrap();
+            let step_w = stream::step_weight(&mut rec, &[(&tw, &tb)], "w_step").unwrap();
+            let mut table = stream::StepTable::new(c, "table", (B, 1), 1).unwrap();
             let places = [
                 Some(stream::Place::conv(newest, cout + 3)),
                 None,
                 Some(stream::Place::conv(newest + 5, 0)),
             ];
-            stream::conv_step(
-                &mut rec, &mut table, &tr, up, &step_w, &tb, norm, &out, &places,
-            )
-            .unwrap();
+            stream::conv_step(&mut rec, &mut table, &tr, up, &step_w, norm, &out, &places).unwrap();
             table.upload(c).unwrap();
             let [got, got_w]: [Vec<f32>; 2] =
                 read_all(rec, &[&out, &step_w.tensor]).try_into().unwrap();
@@ -428,12 +425,11 @@ fn stream_steps_match_reference() {
             }
         }
     }
-    // Pooling in a batch of two, the second stream not taking it; then the rows a step leaves:
-    // the first stream's kept, the second's not.
+    // Pooling in a batch of two, the second stream not taking it.
     let pair = rng.vec(2 * 2 * 70);
     let out = poisoned("pooled", &[2, 3 * 70]);
     let mut rec = Recorder::new(ctx());
-    let mut table = stream::StepTable::new(ctx(), "table", 2, 2).unwrap();
+    let mut table = stream::StepTable::new(ctx(), "table", (2, 1), 1).unwrap();
     let pair_t = upload("pair", &[2, 140], &pair);
     stream::pool_step(
         &mut rec,
@@ -444,28 +440,160 @@ fn stream_steps_match_reference() {
         &[Some(stream::Place::pool(70, 0, 140)), None],
     )
     .unwrap();
-    let kept = poisoned("kept", &[2, 140]);
-    let site = table
-        .step("test", &[None, Some(stream::Place::default())])
-        .unwrap();
-    stream::keep_rows(&mut rec, &table, site, &pair_t, &kept).unwrap();
     table.upload(ctx()).unwrap();
-    let [got, got_kept]: [Vec<f32>; 2] = read_all(rec, &[&out, &kept]).try_into().unwrap();
+    let got = read_all(rec, &[&out]).remove(0);
     let want: Vec<f32> = (0..70).map(|c| pair[c].max(pair[70 + c])).collect();
     assert!(got[..140].iter().chain(&got[210..]).all(|v| v.is_nan()));
     assert_close("pool_step", &got[140..210], &want, 0.0);
-    assert_close("keep_rows", &got_kept[..140], &pair[..140], 0.0);
-    assert!(
-        got_kept[140..].iter().all(|v| v.is_nan()),
-        "kept a stream that took the step"
-    );
+}
+
+#[test]
+fn stream_steps_of_an_ensemble_read_each_members_weights() {
+    // Three members of two streams: rows member-major (row = member * 2 + stream), the second
+    // stream not taking the step. Each taken row is its member's convolution.
+    let mut rng = Rng::new(12);
+    let (members, streams, cin, cout, k) = (3, 2, 13, 10, 9);
+    let ring_len = stream::ring_slots(k, 1);
+    let row = stream::padded(cin);
+    for c in families() {
+        let family = c.kernels.name();
+        let rows = members * streams;
+        let rings: Vec<Vec<f32>> = (0..rows).map(|_| rng.vec(ring_len * cin)).collect();
+        let mut padded_ring = vec![0.0; rows * ring_len * row];
+        for (r, ring) in rings.iter().enumerate() {
+            for (slot, values) in ring.chunks(cin).enumerate() {
+                let at = (r * ring_len + slot) * row;
+                padded_ring[at..at + cin].copy_from_slice(values);
+            }
+        }
+        let ws: Vec<(Vec<f32>, Vec<f32>)> = (0..members)
+            .map(|_| (rng.vec_scaled(cout * cin * k, 0.2), rng.vec(cout)))
+            .collect();
+        let tensors: Vec<_> = (ws.iter())
+            .map(|(w, b)| {
+                (
+                    c.upload("w", &[cout, cin, k], w).unwrap(),
+                    c.upload("b", &[cout], b).unwrap(),
+                )
+            })
+            .collect();
+        let pairs: Vec<_> = tensors.iter().map(|(w, b)| (w, b)).collect();
+        let mut rec = Recorder::new(c);
+        let step_w = stream::step_weight(&mut rec, &pairs, "w_step").unwrap();
+        let ring = c
+            .upload("ring", &[rows, ring_len, row], &padded_ring)
+            .unwrap();
+        let out = c.filled("out", &[rows, cout], f32::NAN).unwrap();
+        let mut table = stream::StepTable::new(c, "table", (streams, members), 1).unwrap();
+        let places = [Some(stream::Place::conv(12, 0)), None];
+        stream::conv_step(&mut rec, &mut table, &ring, 1, &step_w, true, &out, &places).unwrap();
+        table.upload(c).unwrap();
+        let got = read_all(rec, &[&out]).remove(0);
+        for (m, (w, b)) in ws.iter().enumerate() {
+            let (taken, left) = (m * streams, m * streams + 1);
+            let want = reference::conv_step(&rings[taken], ring_len, cin, w, b, k, 12, 1, true);
+            assert_close(
+                &format!("{family}: conv_step of member {m}"),
+                &got[taken * cout..(taken + 1) * cout],
+                &want,
+                TOL,
+            );
+            assert!(
+                got[left * cout..(left + 1) * cout]
+                    .iter()
+                    .all(|v| v.is_nan()),
+                "{family}: member {m}'s row of a stream that does not take the step was written"
+            );
+        }
+    }
+}
+
+#[test]
+fn stream_lstm_steps_match_reference() {
+    // (members, streams, I, H): the arms' LSTM (19 -> 64) of an ensemble of 3 in a batch of
+    // 2, the second stream not taking the step (its h and c carried over, its y untouched);
+    // a bottleneck LSTM (128 -> 128) of one model; an odd hidden size over several workgroups.
+    let mut rng = Rng::new(13);
+    for &(members, streams, i, h) in &[(3, 2, 19, 64), (1, 1, 128, 128), (2, 3, 7, 37)] {
+        let rows = members * streams;
+        let ws: Vec<[Vec<f32>; 4]> = (0..members)
+            .map(|_| {
+                [
+                    rng.vec_scaled(4 * h * i, 0.4),
+                    rng.vec_scaled(4 * h * h, 0.3),
+                    rng.vec(4 * h),
+                    rng.vec(4 * h),
+                ]
+            })
+            .collect();
+        let (x, hc) = (rng.vec(rows * i), rng.vec(rows * 2 * h));
+        for c in families() {
+            let family = c.kernels.name();
+            let lws: Vec<LstmWeights> = (ws.iter())
+                .map(|w| LstmWeights::upload(c, "lstm", i, h, &w[0], &w[1], &w[2], &w[3]).unwrap())
+                .collect();
+            let mut rec = Recorder::new(c);
+            let step_w = stream::step_lstm(&mut rec, &lws.iter().collect::<Vec<_>>(), "w").unwrap();
+            let (tx, t_in) = (
+                c.upload("x", &[rows, i], &x).unwrap(),
+                c.upload("hc_in", &[rows, 2 * h], &hc).unwrap(),
+            );
+            let t_out = c.filled("hc_out", &[rows, 2 * h], f32::NAN).unwrap();
+            let y = c.filled("y", &[rows, h], f32::NAN).unwrap();
+            let mut table = stream::StepTable::new(c, "table", (streams, members), 1).unwrap();
+            let places: Vec<_> = (0..streams)
+                .map(|b| (b != 1).then(stream::Place::default))
+                .collect();
+            let site = table.step("lstm", &places).unwrap();
+            stream::lstm_step(&mut rec, &table, site, &step_w, &tx, &t_in, &t_out, &y).unwrap();
+            table.upload(c).unwrap();
+            let [got_hc, got_y]: [Vec<f32>; 2] = read_all(rec, &[&t_out, &y]).try_into().unwrap();
+            for r in 0..rows {
+                let (m, b) = (r / streams, r % streams);
+                let (hc_r, got_hc_r) = (
+                    &hc[r * 2 * h..(r + 1) * 2 * h],
+                    &got_hc[r * 2 * h..(r + 1) * 2 * h],
+                );
+                let got_y_r = &got_y[r * h..(r + 1) * h];
+                let what = format!("{family}: lstm_step I={i} H={h}, member {m} stream {b}");
+                if b == 1 {
+                    assert_close(&format!("{what} (left) h, c"), got_hc_r, hc_r, 0.0);
+                    assert!(
+                        got_y_r.iter().all(|v| v.is_nan()),
+                        "{what}: y of a row left"
+                    );
+                    continue;
+                }
+                let w = &ws[m];
+                let (want_y, hn, cn) = reference::lstm(
+                    &x[r * i..(r + 1) * i],
+                    1,
+                    1,
+                    i,
+                    h,
+                    &w[0],
+                    &w[1],
+                    &w[2],
+                    &w[3],
+                    Some((&hc_r[..h], &hc_r[h..])),
+                );
+                assert_close(&format!("{what} y"), got_y_r, &want_y, TOL);
+                assert_close(&format!("{what} h"), &got_hc_r[..h], &hn, TOL);
+                assert_close(&format!("{what} c"), &got_hc_r[h..], &cn, TOL);
+            }
+        }
+    }
 }
 
 #[test]
 fn a_ring_too_short_for_its_kernel_is_refused() {
     let mut rec = Recorder::new(ctx());
-    let w = stream::step_weight(&mut rec, &upload("w", &[2, 4, 51], &[0.0; 408]), "w").unwrap();
-    let mut table = stream::StepTable::new(ctx(), "table", 1, 2).unwrap();
+    let (w, b) = (
+        upload("w", &[2, 4, 51], &[0.0; 408]),
+        upload("b", &[2], &[0.0; 2]),
+    );
+    let w = stream::step_weight(&mut rec, &[(&w, &b)], "w").unwrap();
+    let mut table = stream::StepTable::new(ctx(), "table", (1, 1), 2).unwrap();
     let at = [Some(stream::Place::conv(0, 0))];
     let e = stream::conv_step(
         &mut rec,
@@ -473,7 +601,6 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
         &upload("ring", &[1, 25, 4], &[0.0; 100]),
         1,
         &w,
-        &upload("b", &[2], &[0.0; 2]),
         true,
         &poisoned("out", &[1, 2]),
         &at,
@@ -486,15 +613,17 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
     );
     // A row whose one tap is over what a dispatch may run cannot be split by taps.
     let cin = 65_528;
-    let w =
-        stream::step_weight(&mut rec, &upload("w", &[1, cin, 1], &vec![0.0; cin]), "w").unwrap();
+    let (w, b) = (
+        upload("w", &[1, cin, 1], &vec![0.0; cin]),
+        upload("b", &[1], &[0.0]),
+    );
+    let w = stream::step_weight(&mut rec, &[(&w, &b)], "w").unwrap();
     let e = stream::conv_step(
         &mut rec,
         &mut table,
         &upload("ring", &[1, 2, cin], &vec![0.0; 2 * cin]),
         1,
         &w,
-        &upload("b", &[1], &[0.0]),
         false,
         &poisoned("out", &[1, 1]),
         &at,
@@ -591,15 +720,8 @@ fn run_lstm(
     h: usize,
     x: &[f32],
     w: (&[f32], &[f32], &[f32], &[f32]),
-    init: Option<(&[f32], &[f32])>,
 ) -> Vec<Vec<f32>> {
     let lw = LstmWeights::upload(c, "lstm", i, h, w.0, w.1, w.2, w.3).unwrap();
-    let init_t = init.map(|(h0, c0)| {
-        (
-            c.upload("h0", &[b, h], h0).unwrap(),
-            c.upload("c0", &[b, h], c0).unwrap(),
-        )
-    });
     let (gates, y, hn, cn) = (
         c.filled("gates", &[t, b, 4 * h], f32::NAN).unwrap(),
         c.filled("y", &[t, b, h], f32::NAN).unwrap(),
@@ -611,7 +733,6 @@ fn run_lstm(
         &mut rec,
         &lw,
         &c.upload("x", &[t, b, i], x).unwrap(),
-        init_t.as_ref().map(|(a, c)| (a, c)),
         &gates,
         &y,
         &hn,
@@ -624,18 +745,18 @@ fn run_lstm(
 #[test]
 fn lstm_matches_reference() {
     let mut rng = Rng::new(8);
-    // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3 with a given state, odd H, and
+    // (T, B, I, H): the per-arm LSTM (13 -> 64), T = 1, batch 3, odd H, and
     // T = 1100, which spans several recurrent dispatches (steps_per_dispatch(64) = 227; 102 on
     // the software adapters' main_cpu, for H a multiple of 4), and
     // H = 512 over 200 steps: 8 gate rows a thread, so 3 steps a dispatch (lavapipe stopped
     // invocations short when the chunks were sized for one row a thread).
-    for &(t, b, i, h, with_init) in &[
-        (40, 1, 13, 64, false),
-        (1, 3, 13, 64, true),
-        (25, 3, 7, 5, true),
-        (9, 2, 64, 130, false),
-        (1100, 2, 13, 64, true),
-        (200, 1, 13, 512, false),
+    for &(t, b, i, h) in &[
+        (40, 1, 13, 64),
+        (1, 3, 13, 64),
+        (25, 3, 7, 5),
+        (9, 2, 64, 130),
+        (1100, 2, 13, 64),
+        (200, 1, 13, 512),
     ] {
         let x = rng.vec(t * b * i);
         // Recurrent weights shrink with H so that wide layers' gates do not all saturate.
@@ -646,11 +767,9 @@ fn lstm_matches_reference() {
             rng.vec(4 * h),
             rng.vec(4 * h),
         );
-        let (h0, c0) = (rng.vec(b * h), rng.vec(b * h));
-        let init = with_init.then_some((&h0[..], &c0[..]));
-        let (y, hn, cn) = reference::lstm(&x, t, b, i, h, &w_ih, &w_hh, &b_ih, &b_hh, init);
+        let (y, hn, cn) = reference::lstm(&x, t, b, i, h, &w_ih, &w_hh, &b_ih, &b_hh, None);
         for c in families() {
-            let got = run_lstm(c, t, b, i, h, &x, (&w_ih, &w_hh, &b_ih, &b_hh), init);
+            let got = run_lstm(c, t, b, i, h, &x, (&w_ih, &w_hh, &b_ih, &b_hh));
             let what = format!("{}: lstm T={t} B={b} I={i} H={h}", c.kernels.name());
             assert_close(&format!("{what} y"), &got[0], &y, TOL);
             assert_close(&format!("{what} h_n"), &got[1], &hn, TOL);
@@ -689,7 +808,6 @@ fn lstm_chunks_follow_the_gate_rows_each_thread_runs() {
         &mut rec,
         &lw,
         &upload("x", &[2, 1, 1], &[0.0; 2]),
-        None,
         &poisoned("gates", &[2, 1, 4 * h]),
         &poisoned("y", &[2, 1, h]),
         &poisoned("hn", &[1, h]),
@@ -723,7 +841,6 @@ fn lstm_hand_computed_on_gpu() {
                 h,
                 &[1.0],
                 (&w_ih, &vec![0.0; 4 * h * h], &z, &z),
-                None,
             );
             for (c_j, h_j) in got[2].iter().zip(&got[1]) {
                 assert!((c_j - 0.25).abs() < 1e-6, "c = {c_j}");

@@ -1,6 +1,6 @@
 //! A live ensemble (a zero-delay model's `members` above 1): its whole-trial run is the mean of
 //! its members' probabilities, and its stream, alone or batched, with or without a delay
-//! filter, gives the run's labels, one submit per push.
+//! filter, gives the run's labels, one submit per push, its members stepping together.
 
 mod common;
 
@@ -98,12 +98,29 @@ fn ensemble_streams(case: &str) {
     // Streamed alone, the run's labels and probabilities, one submit and read-back a push.
     let mut st = s.stream().unwrap();
     let mut finals = Vec::new();
+    let mut dispatches = 0;
     for t in 0..x.t {
         let before = s.ctx().counters.snapshot();
         finals.extend(st.push(&s, &Sample::of(&x, t)).unwrap());
         let d = s.ctx().counters.snapshot().since(&before);
         assert_eq!((d.submits, d.read_backs), (1, 1), "sample {t}");
+        dispatches += d.dispatches;
     }
+    // The members step together, one dispatch per step for all: only each member's graph and
+    // head, and the ensemble's, are its own.
+    let one = load(&singles[0]);
+    let mut alone = one.stream().unwrap();
+    let before = one.ctx().counters.snapshot();
+    for t in 0..x.t {
+        alone.push(&one, &Sample::of(&x, t)).unwrap();
+    }
+    let single = one.ctx().counters.snapshot().since(&before).dispatches;
+    // 3 members one after another took over 3 times one model's dispatches; together, 1.4
+    // (kinematics only) and 1.5 times.
+    assert!(
+        dispatches < 2 * single,
+        "{case}: {dispatches} dispatches, one member's {single}"
+    );
     assert_eq!(finals.len(), x.t);
     let labels: Vec<usize> = finals.iter().map(|f| f.label).collect();
     assert_eq!(labels, out.labels, "{case}");

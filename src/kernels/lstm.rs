@@ -14,8 +14,6 @@ crate::kernel_params! {
 const BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
     (2, Binding::Read),
-    (3, Binding::Read),
-    (4, Binding::Read),
     (5, Binding::ReadWrite),
     (6, Binding::ReadWrite),
     (7, Binding::ReadWrite),
@@ -25,8 +23,6 @@ const BINDINGS: &[(u32, Binding)] = &[
 const CPU_BINDINGS: &[(u32, Binding)] = &[
     (1, Binding::Read),
     (8, Binding::Read),
-    (3, Binding::Read),
-    (4, Binding::Read),
     (5, Binding::ReadWrite),
     (6, Binding::ReadWrite),
     (7, Binding::ReadWrite),
@@ -132,13 +128,13 @@ impl LstmWeights {
     }
 }
 
-/// Run the layer on `x [T, B, I]` from `init = (h0, c0)` (`[B, H]` each) or zeros.
+/// Run the layer on `x [T, B, I]` from zeros (a stream's single steps are
+/// [`super::stream::lstm_step`]).
 /// `gates [T, B, 4H]` is scratch; outputs: `y [T, B, H]`, final `h_n`, `c_n` `[B, H]`.
 pub fn lstm(
     rec: &mut Recorder,
     w: &LstmWeights,
     x: &Tensor,
-    init: Option<(&Tensor, &Tensor)>,
     gates: &Tensor,
     y: &Tensor,
     h_n: &Tensor,
@@ -161,10 +157,6 @@ pub fn lstm(
     expect(op, y, &[t, b, h])?;
     expect(op, h_n, &[b, h])?;
     expect(op, c_n, &[b, h])?;
-    if let Some((h0, c0)) = init {
-        expect(op, h0, &[b, h])?;
-        expect(op, c0, &[b, h])?;
-    }
     let limits = &rec.ctx().limits;
     // `shaders/lstm.wgsl`'s workgroup arrays: gates (4 HID), h and c (HID each), as f32.
     let shared = (6 * h * 4) as u64;
@@ -198,8 +190,6 @@ pub fn lstm(
         false,
         &gates.reshaped(&[t * b, 4 * h])?,
     )?;
-    let unused = rec.ctx().unused().clone();
-    let (h0, c0) = init.unwrap_or((&unused, &unused));
     let (spec, chunk, recurrent) = match &w.w_units {
         Some(units) => (
             KernelSpec::<LstmParams>::new(&LSTM, "main_cpu", CPU_BINDINGS),
@@ -215,8 +205,7 @@ pub fn lstm(
     let spec = spec
         .with_u32("HID", dim(op, h)?)
         .with_u32("WG", RECURRENT_WG)
-        .with_u32("CPU_WG", CPU_WG)
-        .with_bool("HAS_INIT", init.is_some());
+        .with_u32("CPU_WG", CPU_WG);
     for t0 in (0..t).step_by(chunk) {
         let steps = chunk.min(t - t0);
         let flops = (steps * b * (2 * 4 * h * h + 10 * h)) as u64;
@@ -228,7 +217,7 @@ pub fn lstm(
         rec.dispatch(
             &spec,
             &params,
-            &[gates, recurrent, h0, c0, y, h_n, c_n],
+            &[gates, recurrent, y, h_n, c_n],
             [b as u32, 1, 1],
             flops,
         )?;

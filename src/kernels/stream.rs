@@ -1,10 +1,13 @@
 //! Streaming steps of a causal ED-TCN for a batch of streams (`shaders/stream.wgsl`): one new
 //! output of a temporal convolution from a ring buffer of its recent inputs (and its channel
-//! normalisation), the pooling of two consecutive outputs, and the rows a batched step leaves.
-//! Each dispatch serves every stream of the batch; a [`StepTable`] says, per stream, whether it
-//! takes the step at this tick and where it reads and writes, so streams at different phases
-//! share dispatches. `model::stream` drives them one tick at a time.
+//! normalisation), the pooling of two consecutive outputs, and one LSTM step. Each dispatch
+//! serves every row of the batch, a row being one stream of one ensemble member (member-major:
+//! row = member * streams + stream), each member's weights a block of one stacked buffer; a
+//! [`StepTable`] says, per row, whether it takes the step at this tick and where it reads and
+//! writes, so streams at different phases, and all the members, share dispatches.
+//! `model::stream` drives them one tick at a time.
 
+use super::lstm::LstmWeights;
 use super::{dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, STREAM};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
@@ -12,13 +15,14 @@ use crate::gpu::{Binding, KernelFamily, KernelSpec, Recorder, Tensor};
 
 crate::kernel_params! {
     /// `shaders/stream.wgsl`'s parameters. conv_step: sizes (`cin_padded` the channels of a ring
-    /// row), the upsampling factor and the ring's length (per stream); it sums the taps
-    /// `k_begin..k_end` ([`taps_per_dispatch`]). step_layout: `cin`, `cin_padded`, `cout`, `k`.
-    /// pool_step and keep_rows: `cout` channels. All but step_layout: the step's first entry in
-    /// the table (`site`), and the values per stream of its output (`out_batch`) and of the
-    /// pair it pools (`pair_batch`).
+    /// row), the upsampling factor and the ring's length (per row); it sums the taps
+    /// `k_begin..k_end` ([`taps_per_dispatch`]). step_layout: `cin`, `cin_padded`, `cout`, `k`,
+    /// and `base`, where the member's block starts. pool_step: `cout` channels. lstm_step and
+    /// lstm_step_layout: `cin` inputs, `cout` hidden units (and `base`). All but the layouts:
+    /// the step's first entry in the table (`site`), and the values per row of its output
+    /// (`out_batch`) and of the pair it pools (`pair_batch`).
     pub struct StreamParams {
-        cin, cin_padded, cout, k, up, ring_len, k_begin, k_end, site, out_batch, pair_batch,
+        cin, cin_padded, cout, k, up, ring_len, k_begin, k_end, site, out_batch, pair_batch, base,
     }
 }
 
@@ -42,11 +46,25 @@ const POOL_BINDINGS: &[(u32, Binding)] = &[
     (7, Binding::Read),
 ];
 const NORM_BINDINGS: &[(u32, Binding)] = &[(4, Binding::ReadWrite), (7, Binding::Read)];
+const LSTM_LAYOUT_BINDINGS: &[(u32, Binding)] = &[
+    (3, Binding::Read),
+    (4, Binding::ReadWrite),
+    (8, Binding::Read),
+    (9, Binding::Read),
+];
+const LSTM_BINDINGS: &[(u32, Binding)] = &[
+    (4, Binding::ReadWrite),
+    (7, Binding::Read),
+    (10, Binding::Read),
+    (11, Binding::Read),
+    (12, Binding::Read),
+    (13, Binding::ReadWrite),
+];
 
 /// One stream's place in one step: for a convolution the input index it ends at (`newest`) and
-/// where in the stream's block of the output it writes (`out`); for a pooling the pair's two
+/// where in the row's block of the output it writes (`out`); for a pooling the pair's two
 /// offsets (`a` in `newest`'s place, and `b`) and `out`. A stream that does not take the step
-/// has none.
+/// has none. Every member's row of the stream takes the same place.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Place {
     pub newest: usize,
@@ -66,27 +84,30 @@ impl Place {
     }
 }
 
-/// The places of one tick's steps, one entry per step and stream: built on the host while the
+/// The places of one tick's steps, one entry per step and row: built on the host while the
 /// tick is recorded, uploaded once before its submit ([`StepTable::upload`]), read by every
 /// step's dispatch at the step's own entries. Its capacity is fixed when it is made, since the
 /// dispatches recorded bind its buffer.
 pub struct StepTable {
     tensor: Tensor,
     streams: usize,
+    members: usize,
     entries: Vec<u32>,
 }
 
 impl StepTable {
-    /// A table for `streams` streams and up to `steps` steps a tick.
+    /// A table for `streams` streams of `members` members each and up to `steps` steps a tick.
     pub fn new(
         ctx: &crate::gpu::Context,
         name: &str,
-        streams: usize,
+        (streams, members): (usize, usize),
         steps: usize,
     ) -> Result<Self> {
+        let rows = streams.max(1) * members.max(1);
         Ok(StepTable {
-            tensor: ctx.zeros_u32(name, &[steps.max(1) * streams.max(1), 4])?,
+            tensor: ctx.zeros_u32(name, &[steps.max(1) * rows, 4])?,
             streams: streams.max(1),
+            members: members.max(1),
             entries: Vec::new(),
         })
     }
@@ -96,16 +117,26 @@ impl StepTable {
         self.streams
     }
 
+    /// Members, whose weights the steps read stacked.
+    pub fn members(&self) -> usize {
+        self.members
+    }
+
+    /// Rows of the batch: every member's row of every stream.
+    pub fn rows(&self) -> usize {
+        self.streams * self.members
+    }
+
     /// Forget the last tick's steps.
     pub fn clear(&mut self) {
         self.entries.clear();
     }
 
-    /// Add a step with a place per stream (none for a stream that does not take it); returns
-    /// its first entry.
+    /// Add a step with a place per stream (none for a stream that does not take it), which
+    /// each member's row of the stream takes; returns its first entry.
     pub fn step(&mut self, op: &'static str, places: &[Option<Place>]) -> Result<u32> {
         if places.len() != self.streams
-            || self.entries.len() / 4 + self.streams > self.tensor.len() / 4
+            || self.entries.len() / 4 + self.rows() > self.tensor.len() / 4
         {
             return Err(Error::shape(
                 op,
@@ -120,26 +151,34 @@ impl StepTable {
             ));
         }
         let first = dim(op, self.entries.len() / 4)?;
-        for place in places {
-            let e = match place {
-                Some(p) => [1, dim(op, p.newest)?, dim(op, p.out)?, dim(op, p.b)?],
-                None => [0; 4],
-            };
-            self.entries.extend_from_slice(&e);
+        for m in 0..self.members {
+            for place in places {
+                // A taken entry names the row's member + 1 (0 is not taken).
+                let e = match place {
+                    Some(p) => [
+                        dim(op, m + 1)?,
+                        dim(op, p.newest)?,
+                        dim(op, p.out)?,
+                        dim(op, p.b)?,
+                    ],
+                    None => [0; 4],
+                };
+                self.entries.extend_from_slice(&e);
+            }
         }
         Ok(first)
     }
 
     /// The first entry of the step added last (0 before any).
     pub fn last_step(&self) -> u32 {
-        ((self.entries.len() / 4).saturating_sub(self.streams)) as u32
+        ((self.entries.len() / 4).saturating_sub(self.rows())) as u32
     }
 
-    /// Whether every stream takes the step whose first entry is `site`.
-    fn all_taken(&self, site: u32) -> bool {
+    /// Rows that take the step whose first entry is `site`.
+    fn taken(&self, site: u32) -> usize {
         let at = site as usize * 4;
-        (self.entries.get(at..at + 4 * self.streams))
-            .is_some_and(|e| e.chunks(4).all(|e| e[0] == 1))
+        (self.entries.get(at..at + 4 * self.rows()))
+            .map_or(0, |e| e.chunks(4).filter(|e| e[0] != 0).count())
     }
 
     /// Queue this tick's entries for the device (before the tick's submit).
@@ -151,14 +190,14 @@ impl StepTable {
     }
 }
 
-/// The values per stream of a batched tensor whose first dimension is the batch.
-fn per_stream(op: &'static str, t: &Tensor, streams: usize) -> Result<usize> {
+/// The values per row of a batched tensor whose first dimension is the batch's rows.
+fn per_row(op: &'static str, t: &Tensor, rows: usize) -> Result<usize> {
     match t.shape().first() {
-        Some(&b) if b == streams => Ok(t.len() / streams),
+        Some(&b) if b == rows => Ok(t.len() / rows),
         _ => Err(Error::shape(
             op,
             format!(
-                "'{}' {:?} is not a batch of {streams} streams",
+                "'{}' {:?} is not a batch of {rows} rows",
                 t.name(),
                 t.shape()
             ),
@@ -183,32 +222,110 @@ pub fn padded(c: usize) -> usize {
     c.next_multiple_of(4)
 }
 
-/// A convolution's weights as [`conv_step`] reads them: `[Cout, K, padded(Cin)]`.
+/// A convolution's weights as [`conv_step`] reads them, every member's stacked:
+/// `[members, Cout, K, padded(Cin)]`, and its biases `[members, Cout]`.
 pub struct StepWeight {
     pub tensor: Tensor,
+    pub bias: Tensor,
     /// The real input channels (the rest of a row is padding).
     pub cin: usize,
 }
 
-/// A convolution's `weight [Cout, Cin, K]` (PyTorch's layout) in step layout, made on the GPU
-/// (done once, when a stream starts).
-pub fn step_weight(rec: &mut Recorder, weight: &Tensor, name: &str) -> Result<StepWeight> {
+/// The same convolution of each member, `(weight [Cout, Cin, K]` in PyTorch's layout`, bias
+/// [Cout])`, in step layout, made on the GPU (done once, when a session's first stream
+/// starts).
+pub fn step_weight(
+    rec: &mut Recorder,
+    convs: &[(&Tensor, &Tensor)],
+    name: &str,
+) -> Result<StepWeight> {
     let op = "step_layout";
-    let [cout, cin, k] = f32_dims::<3>(op, weight)?;
+    let Some(&(first, _)) = convs.first() else {
+        return Err(Error::shape(
+            op,
+            format!("'{name}' stacks no member's weights"),
+        ));
+    };
+    let [cout, cin, k] = f32_dims::<3>(op, first)?;
     let cin_padded = padded(cin);
-    let tensor = rec.ctx().zeros(name, &[cout, k, cin_padded])?;
+    let members = convs.len();
+    let tensor = rec.ctx().zeros(name, &[members, cout, k, cin_padded])?;
+    let bias = rec.ctx().zeros(&format!("{name}.bias"), &[members, cout])?;
     let spec =
         KernelSpec::<StreamParams>::new(&STREAM, "step_layout", LAYOUT_BINDINGS).with_u32("WG", WG);
-    let params = StreamParams {
-        cin: dim(op, cin)?,
-        cin_padded: dim(op, cin_padded)?,
-        cout: dim(op, cout)?,
-        k: dim(op, k)?,
-        ..Default::default()
+    let block = cout * k * cin_padded;
+    for (m, (weight, b)) in convs.iter().enumerate() {
+        expect(op, weight, &[cout, cin, k])?;
+        expect(op, b, &[cout])?;
+        let params = StreamParams {
+            cin: dim(op, cin)?,
+            cin_padded: dim(op, cin_padded)?,
+            cout: dim(op, cout)?,
+            k: dim(op, k)?,
+            base: dim(op, m * block)?,
+            ..Default::default()
+        };
+        let grid = grid_1d(rec.ctx(), groups(block, WG))?;
+        rec.dispatch(&spec, &params, &[weight, &tensor], grid, 0)?;
+        rec.copy_into(b, &bias, m * cout)?;
+    }
+    Ok(StepWeight { tensor, bias, cin })
+}
+
+/// An LSTM's weights as [`lstm_step`] reads them, every member's stacked: for member m and
+/// unit j, `[I + H + 1]` vec4s of its four gates' weights, W_ih's columns, W_hh's, then the
+/// bias.
+pub struct StepLstm {
+    pub tensor: Tensor,
+    pub input: usize,
+    pub hidden: usize,
+}
+
+/// Loop iterations of one `lstm_step` invocation: a vec4 per input and per hidden unit, and
+/// each loop's final test.
+pub fn lstm_step_iterations(input: usize, hidden: usize) -> usize {
+    input + hidden + 2
+}
+
+/// The same LSTM of each member in [`lstm_step`]'s layout, made on the GPU (once, when a
+/// session's first stream starts).
+pub fn step_lstm(rec: &mut Recorder, lstms: &[&LstmWeights], name: &str) -> Result<StepLstm> {
+    let op = "lstm_step_layout";
+    let Some(first) = lstms.first() else {
+        return Err(Error::shape(
+            op,
+            format!("'{name}' stacks no member's weights"),
+        ));
     };
-    let grid = grid_1d(rec.ctx(), groups(tensor.len(), WG))?;
-    rec.dispatch(&spec, &params, &[weight, &tensor], grid, 0)?;
-    Ok(StepWeight { tensor, cin })
+    let (i, h) = (first.input, first.hidden);
+    let block = h * (i + h + 1) * 4;
+    let tensor = rec.ctx().zeros(name, &[lstms.len(), h, i + h + 1, 4])?;
+    let spec =
+        KernelSpec::<StreamParams>::new(&STREAM, op, LSTM_LAYOUT_BINDINGS).with_u32("WG", WG);
+    for (m, w) in lstms.iter().enumerate() {
+        expect(op, &w.w_ih, &[4 * h, i])?;
+        expect(op, &w.w_hh, &[4 * h, h])?;
+        expect(op, &w.bias, &[4 * h])?;
+        let params = StreamParams {
+            cin: dim(op, i)?,
+            cout: dim(op, h)?,
+            base: dim(op, m * block)?,
+            ..Default::default()
+        };
+        let grid = grid_1d(rec.ctx(), groups(block, WG))?;
+        rec.dispatch(
+            &spec,
+            &params,
+            &[&w.bias, &tensor, &w.w_ih, &w.w_hh],
+            grid,
+            0,
+        )?;
+    }
+    Ok(StepLstm {
+        tensor,
+        input: i,
+        hidden: h,
+    })
 }
 
 /// `conv_step` and `pool_step` index outputs by `gid.x` and streams by `gid.y`, so their
@@ -243,12 +360,11 @@ pub fn ring_slots(k: usize, up: usize) -> usize {
     (k - 1).div_ceil(up) + 1
 }
 
-/// For each stream that takes the step, `out[out..out + Cout] = norm?(conv over the window
-/// ending at newest)` in its block of `out`, reading its block of `ring [streams, ring_len,
+/// For each row that takes the step, `out[out..out + Cout] = norm?(conv over the window
+/// ending at newest)` in its block of `out`, reading its block of `ring [rows, ring_len,
 /// padded(cin)]` (the source stream by `index % ring_len`; the convolution's input at `j` is
-/// source `j / up`), with `weight` (PyTorch's `[Cout, Cin, K]` in step layout), `bias [Cout]`:
-/// PyTorch's causal `Conv1d` at one output step; with `norm`, Lea's channel normalisation of it
-/// after.
+/// source `j / up`), with its member's `weight` and bias ([`step_weight`]): PyTorch's causal
+/// `Conv1d` at one output step; with `norm`, Lea's channel normalisation of it after.
 #[allow(clippy::too_many_arguments)]
 pub fn conv_step(
     rec: &mut Recorder,
@@ -256,18 +372,18 @@ pub fn conv_step(
     ring: &Tensor,
     up: usize,
     weight: &StepWeight,
-    bias: &Tensor,
     norm: bool,
     out: &Tensor,
     places: &[Option<Place>],
 ) -> Result<()> {
     let op = "conv_step";
-    let [streams, ring_len, row] = f32_dims::<3>(op, ring)?;
-    let [cout, k, cin_padded] = f32_dims::<3>(op, &weight.tensor)?;
+    let [rows, ring_len, row] = f32_dims::<3>(op, ring)?;
+    let [members, cout, k, cin_padded] = f32_dims::<4>(op, &weight.tensor)?;
     let cin = weight.cin;
-    expect(op, bias, &[cout])?;
-    let out_batch = per_stream(op, out, streams)?;
-    if streams != table.streams()
+    expect(op, &weight.bias, &[members, cout])?;
+    let out_batch = per_row(op, out, rows)?;
+    if rows != table.rows()
+        || members != table.members()
         || row != cin_padded
         || cin_padded != padded(cin)
         || up == 0
@@ -276,7 +392,7 @@ pub fn conv_step(
         return Err(Error::shape(
             op,
             format!(
-                "ring '{}' {:?} (rows of {} for {cin} input channels), weight '{}' {:?}, up {up}, into '{}' {:?} at {:?}, {} streams in the table",
+                "ring '{}' {:?} (rows of {} for {cin} input channels), weight '{}' {:?}, up {up}, into '{}' {:?} at {:?}, {} rows of {} members in the table",
                 ring.name(),
                 ring.shape(),
                 padded(cin),
@@ -285,7 +401,8 @@ pub fn conv_step(
                 out.name(),
                 out.shape(),
                 places.iter().flatten().map(|p| p.out).collect::<Vec<_>>(),
-                table.streams()
+                table.rows(),
+                table.members()
             ),
         ));
     }
@@ -306,7 +423,7 @@ pub fn conv_step(
         &format!("a streaming convolution over {cin} input channels, one tap"),
     )?;
     let site = table.step(op, places)?;
-    let taken = places.iter().flatten().count() as u64;
+    let taken = (members * places.iter().flatten().count()) as u64;
     // The software adapters' family: 4 outputs an invocation, and a norm without barriers.
     let cpu = rec.ctx().kernels == KernelFamily::Cpu;
     let (conv_entry, norm_entry, per_invocation) = match cpu {
@@ -326,14 +443,14 @@ pub fn conv_step(
         out_batch: dim(op, out_batch)?,
         ..Default::default()
     };
-    let grid = one_row(groups(cout.div_ceil(per_invocation), WG), streams);
+    let grid = one_row(groups(cout.div_ceil(per_invocation), WG), rows);
     for (begin, end) in k_ranges(k, taps_per_dispatch(cin)) {
         params.k_begin = dim(op, begin)?;
         params.k_end = dim(op, end)?;
         rec.dispatch(
             &spec,
             &params,
-            &[bias, out, ring, &weight.tensor, &table.tensor],
+            &[&weight.bias, out, ring, &weight.tensor, &table.tensor],
             grid,
             taken * (2 * cout * cin * (end - begin)) as u64,
         )?;
@@ -341,7 +458,7 @@ pub fn conv_step(
     if norm {
         let spec =
             KernelSpec::<StreamParams>::new(&STREAM, norm_entry, NORM_BINDINGS).with_u32("WG", WG);
-        let grid = [1, one_row(1, streams)[1], 1];
+        let grid = [1, one_row(1, rows)[1], 1];
         rec.dispatch(
             &spec,
             &params,
@@ -353,8 +470,8 @@ pub fn conv_step(
     Ok(())
 }
 
-/// For each stream that takes the step, `out[out + c] = max(pair[a + c], pair[b + c])` for
-/// `c < channels` in its blocks of `pair` and `out` (both `[streams, ...]`): the max-pool over
+/// For each row that takes the step, `out[out + c] = max(pair[a + c], pair[b + c])` for
+/// `c < channels` in its blocks of `pair` and `out` (both `[rows, ...]`): the max-pool over
 /// two consecutive outputs kept in `pair` (or, with `a = b`, a row copied into place).
 pub fn pool_step(
     rec: &mut Recorder,
@@ -367,11 +484,8 @@ pub fn pool_step(
     let op = "pool_step";
     pair.expect_dtype(op, crate::gpu::tensor::DType::F32)?;
     out.expect_dtype(op, crate::gpu::tensor::DType::F32)?;
-    let streams = table.streams();
-    let (pair_batch, out_batch) = (
-        per_stream(op, pair, streams)?,
-        per_stream(op, out, streams)?,
-    );
+    let rows = table.rows();
+    let (pair_batch, out_batch) = (per_row(op, pair, rows)?, per_row(op, out, rows)?);
     if let Some(i) = overflow(places, |p| p.newest.max(p.b) + channels, pair_batch).or(overflow(
         places,
         |p| p.out + channels,
@@ -402,8 +516,8 @@ pub fn pool_step(
         pair_batch: dim(op, pair_batch)?,
         ..Default::default()
     };
-    let grid = one_row(groups(channels, WG), streams);
-    let taken = places.iter().flatten().count() as u64;
+    let grid = one_row(groups(channels, WG), rows);
+    let taken = (table.members() * places.iter().flatten().count()) as u64;
     rec.dispatch(
         &spec,
         &params,
@@ -413,47 +527,47 @@ pub fn pool_step(
     )
 }
 
-/// `dst = src` in the blocks of the streams that do not take step `site` (an entry
-/// [`StepTable::step`] returned): after a batched LSTM step, which writes every stream's new
-/// state, the old state of those it should not have stepped. Nothing where every stream took it.
-pub fn keep_rows(
+/// One LSTM step for each row that takes step `site` of the table (an entry
+/// [`StepTable::step`] returned): from its input `x [rows, I]` and its `[h, c]` in
+/// `hc_in [rows, 2H]`, its new `[h, c]` into `hc_out` and h into `y [rows, H]`, with its
+/// member's weights ([`step_lstm`]). A row that does not take it has its h and c copied from
+/// `hc_in` to `hc_out` (a step reads one copy of the state and writes the other), and its `y`
+/// left.
+#[allow(clippy::too_many_arguments)]
+pub fn lstm_step(
     rec: &mut Recorder,
     table: &StepTable,
     site: u32,
-    src: &Tensor,
-    dst: &Tensor,
+    w: &StepLstm,
+    x: &Tensor,
+    hc_in: &Tensor,
+    hc_out: &Tensor,
+    y: &Tensor,
 ) -> Result<()> {
-    let op = "keep_rows";
-    let streams = table.streams();
-    let n = per_stream(op, dst, streams)?;
-    if src.shape() != dst.shape() || src.dtype() != dst.dtype() {
-        return Err(Error::shape(
-            op,
-            format!(
-                "'{}' {:?} into '{}' {:?}",
-                src.name(),
-                src.shape(),
-                dst.name(),
-                dst.shape()
-            ),
-        ));
-    }
-    if table.all_taken(site) {
-        return Ok(());
-    }
-    let spec =
-        KernelSpec::<StreamParams>::new(&STREAM, "keep_rows", POOL_BINDINGS).with_u32("WG", WG);
+    let op = "lstm_step";
+    let (rows, i, h) = (table.rows(), w.input, w.hidden);
+    expect(op, &w.tensor, &[table.members(), h, i + h + 1, 4])?;
+    expect(op, x, &[rows, i])?;
+    expect(op, hc_in, &[rows, 2 * h])?;
+    expect(op, hc_out, &[rows, 2 * h])?;
+    expect(op, y, &[rows, h])?;
+    within_budget(
+        op,
+        lstm_step_iterations(i, h),
+        &format!("a streaming LSTM step of {i} inputs and {h} units"),
+    )?;
+    let spec = KernelSpec::<StreamParams>::new(&STREAM, op, LSTM_BINDINGS).with_u32("WG", WG);
     let params = StreamParams {
-        cout: dim(op, n)?,
+        cin: dim(op, i)?,
+        cout: dim(op, h)?,
         site,
-        out_batch: dim(op, n)?,
         ..Default::default()
     };
     rec.dispatch(
         &spec,
         &params,
-        &[src, dst, &table.tensor],
-        one_row(groups(n, WG), streams),
-        0,
+        &[y, &table.tensor, x, &w.tensor, hc_in, hc_out],
+        one_row(groups(h, WG), rows),
+        (table.taken(site) * (2 * 4 * h * (i + h) + 10 * h)) as u64,
     )
 }

@@ -46,7 +46,7 @@ pub struct Session {
     /// for it instead of deadlocking.
     pools: async_lock::Mutex<Pools>,
     /// What every stream of this session reads, made by the first.
-    step_weights: std::sync::OnceLock<Vec<stream::StepWeights>>,
+    step_weights: std::sync::OnceLock<stream::StepWeights>,
     /// The delay filter its runs and streams label with (`meta.delays`' first unless
     /// [`Session::set_delay`] picked another; none for a model without).
     delay: Option<DelayFilter>,
@@ -300,7 +300,8 @@ impl Session {
                 };
                 let mut kept = Vec::new();
                 let nodes = m.encode_nodes(&mut rec, pool, &inputs, cfg, &mut kept)?;
-                let feat = m.encode_graph(&mut rec, pool, &nodes, &mut kept)?;
+                let feat = concat_nodes(&mut rec, pool, &nodes)?;
+                let feat = m.encode_graph(&mut rec, pool, &feat, nodes.len(), &mut kept)?;
                 let own = format!("logits.{s}.{i}");
                 let mut logits = m.encode_logits(&mut rec, pool, &feat, cfg, &own)?;
                 if several {
@@ -440,31 +441,23 @@ impl Member {
         Ok(nodes)
     }
 
-    /// The nodes side by side `[T, nodes * hidden]`, through the graph network if the variant
-    /// has one.
+    /// The `nodes` nodes side by side, `feat [T, nodes * hidden]` ([`concat_nodes`]), through
+    /// the graph network if the variant has one.
     fn encode_graph(
         &self,
         rec: &mut Recorder,
         pool: &mut BufferPool,
-        nodes: &[Tensor],
+        feat: &Tensor,
+        nodes: usize,
         keep: &mut Vec<(String, Tensor)>,
     ) -> Result<Tensor> {
-        let [t, h] = nodes[0].dims::<2>("nodes")?;
-        let feat = if nodes.len() == 1 {
-            nodes[0].clone()
-        } else {
-            let cat = pool.lease(rec.ctx(), "nodes", &[t, nodes.len() * h])?;
-            layout::concat_cols(rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
-            cat
-        };
         match &self.graph {
-            Some(g) if g.nodes() != nodes.len() => Err(Error::usage(format!(
-                "the graph has {} nodes, the model computed {}",
+            Some(g) if g.nodes() != nodes => Err(Error::usage(format!(
+                "the graph has {} nodes, the model computed {nodes}",
                 g.nodes(),
-                nodes.len()
             ))),
-            Some(g) => g.encode(rec, pool, &feat, keep),
-            None => Ok(feat),
+            Some(g) => g.encode(rec, pool, feat, keep),
+            None => Ok(feat.clone()),
         }
     }
 
@@ -481,4 +474,15 @@ impl Member {
         matmul::linear(rec, feat, &self.fc_w, Some(&self.fc_b), false, &logits)?;
         Ok(logits)
     }
+}
+
+/// A member's nodes `[T, hidden]` side by side, `[T, nodes * hidden]` (the one node itself).
+fn concat_nodes(rec: &mut Recorder, pool: &mut BufferPool, nodes: &[Tensor]) -> Result<Tensor> {
+    let [t, h] = nodes[0].dims::<2>("nodes")?;
+    if nodes.len() == 1 {
+        return Ok(nodes[0].clone());
+    }
+    let cat = pool.lease(rec.ctx(), "nodes", &[t, nodes.len() * h])?;
+    layout::concat_cols(rec, &nodes.iter().collect::<Vec<_>>(), &cat)?;
+    Ok(cat)
 }

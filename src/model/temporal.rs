@@ -62,7 +62,7 @@ fn sequence_lstm(
     let y = pool.lease(ctx, &format!("{name}.y"), &[t, 1, h])?;
     let hn = pool.lease(ctx, &format!("{name}.h_n"), &[1, h])?;
     let cn = pool.lease(ctx, &format!("{name}.c_n"), &[1, h])?;
-    lstm::lstm(rec, w, x, None, &gates, &y, &hn, &cn)?;
+    lstm::lstm(rec, w, x, &gates, &y, &hn, &cn)?;
     Ok(y)
 }
 

@@ -1,16 +1,18 @@
-//! A batch of streams over one session: the state of each on the GPU, a block per stream, and
-//! the tick that advances any of them by one sample with one dispatch per step for all (one
-//! submit, one read-back). A [`super::Stream`] is a batch of one; [`super::Streams`] holds
-//! several. An ensemble's members each keep their own state and step one after another in the
-//! same submit; the whole-trial run's head averages their probabilities.
+//! A batch of streams over one session: the state of each on the GPU, a block per row (a
+//! stream of one ensemble member), and the tick that advances any of them by one sample with
+//! one dispatch per step for all (one submit, one read-back). A [`super::Stream`] is a batch of
+//! one; [`super::Streams`] holds several. An ensemble's members step together, as a batch's
+//! streams do, each row reading its member's block of the stacked weights; each member's graph
+//! and linear head then take its rows, and the whole-trial run's head averages their
+//! probabilities.
 
-use super::state::{each, LstmState, MemberState};
+use super::state::{BatchState, LstmState};
 use super::{Final, Sample};
 use crate::config::InputMode;
 use crate::error::{Error, Result};
-use crate::gpu::{BufferPool, Recorder};
-use crate::kernels::elementwise;
+use crate::gpu::{BufferPool, Recorder, Tensor};
 use crate::kernels::stream::{Place, StepTable};
+use crate::kernels::{elementwise, layout};
 use crate::model::delay::{Ahead, DelayFilter, Delayed};
 use crate::model::{arm_input, input_problem, Session};
 
@@ -32,7 +34,13 @@ pub(super) struct Batch {
     pub(super) group: usize,
     /// The model's look-ahead (`model.future`): a label is final that many samples late.
     pub(super) future: usize,
-    members: Vec<MemberState>,
+    state: BatchState,
+    /// Members of the session's model (1 for one model): rows `m * streams..(m + 1) *
+    /// streams` of the state are member m's.
+    members: usize,
+    /// For an ensemble, each member's rows of the tick's outputs (`[streams * group]`), which
+    /// its graph and head take.
+    member_rows: Vec<Tensor>,
     pool: BufferPool,
     table: StepTable,
     slots: Vec<Slot>,
@@ -76,12 +84,18 @@ impl Batch {
             let _ = s.step_weights.set(super::StepWeights::new(s)?);
         }
         let ctx = &s.ctx;
-        let (mut members, mut steps) = (Vec::new(), 0);
-        for i in 0..s.members().len() {
-            let (state, n) = MemberState::new(s, i, streams, group)?;
-            members.push(state);
-            steps += n;
-        }
+        let members = s.members().len();
+        let (state, steps) = BatchState::new(s, streams, group)?;
+        let n = streams * group;
+        let member_rows = match members {
+            1 => Vec::new(),
+            _ => (0..members)
+                .map(|m| {
+                    let rows: Vec<u32> = (m * n..(m + 1) * n).map(|r| r as u32).collect();
+                    ctx.upload_u32(&format!("stream.m{m}.rows"), &[n], &rows)
+                })
+                .collect::<Result<_>>()?,
+        };
         let slots = (0..streams)
             .map(|_| Slot {
                 t: 0,
@@ -96,9 +110,11 @@ impl Batch {
             session: s.id,
             group,
             future: cfg.future,
+            state,
             members,
+            member_rows,
             pool: BufferPool::default(),
-            table: StepTable::new(ctx, "stream.table", streams, steps)?,
+            table: StepTable::new(ctx, "stream.table", (streams, members), steps)?,
             slots,
         };
         batch.warm_up(s)?;
@@ -273,46 +289,51 @@ impl Batch {
         }
         let mut rec = Recorder::new(ctx);
         self.table.clear();
-        for (member, mine, steps) in each(s, &self.members) {
-            if let (Some(state), Some(net), Some(w)) =
-                (&mine.video, &member.video_tcn, &steps.video)
-            {
-                for (b, x) in pushes {
-                    let (v, t) = (x.video.expect("checked"), self.slots[*b].t);
-                    match (&member.resnet, cfg.input_mode) {
-                        (Some(resnet), InputMode::Frames) => {
-                            // Into the ring at once: the next stream's frame reuses `u`.
+        let steps = s.step_weights.get().expect("made by Batch::new");
+        let st = &self.state;
+        let member = &s.members()[0];
+        if let (Some(state), Some(net), Some(w)) = (&st.video, &member.video_tcn, &steps.video) {
+            for (b, x) in pushes {
+                let (v, t) = (x.video.expect("checked"), self.slots[*b].t);
+                match cfg.input_mode {
+                    InputMode::Frames => {
+                        // Each member's own ResNet-18, into its row of the ring at once: the
+                        // next frame reuses `u`.
+                        for (m, mm) in s.members().iter().enumerate() {
+                            let resnet = mm.resnet.as_ref().expect("frames mode has a ResNet-18");
                             let u = resnet.features(ctx, &mut self.pool, v, 1, cfg)?;
                             let r = &state.enc_rings[0];
                             let mut copy = Recorder::new(ctx);
-                            copy.copy_into(&u, &r.buf, r.at(*b, t))?;
+                            copy.copy_into(&u, &r.buf, r.at(m * self.len() + b, t))?;
                             copy.submit()?;
                         }
-                        _ => state.input(ctx, *b, t, v)?,
                     }
+                    InputMode::Features => state.input(ctx, &self.rows_of(*b), t, v)?,
                 }
-                state.encode(&mut rec, &mut self.table, (net, w), &ts, g > 1)?;
             }
-            for (((name, arm), state), w) in member.arms.iter().zip(&mine.arms).zip(&steps.arms) {
-                for (b, x) in pushes {
-                    let input = arm_input(name, x.left, x.right, cfg.arm_dim)?;
-                    let t = self.slots[*b].t;
-                    state.tcn.input(ctx, *b, t, &input)?;
-                    if let Some(beside) = &state.lstm {
-                        ctx.write_at(&beside.state.x, b * arm.input, &input)?;
+            state.encode(&mut rec, &mut self.table, (net, w), &ts, g > 1)?;
+        }
+        for (((name, arm), state), w) in member.arms.iter().zip(&st.arms).zip(&steps.arms) {
+            for (b, x) in pushes {
+                let input = arm_input(name, x.left, x.right, cfg.arm_dim)?;
+                let (t, rows) = (self.slots[*b].t, self.rows_of(*b));
+                state.tcn.input(ctx, &rows, t, &input)?;
+                if let Some(beside) = &state.lstm {
+                    for r in rows {
+                        ctx.write_at(&beside.state.x, r * arm.input, &input)?;
                     }
                 }
-                state
-                    .tcn
-                    .encode(&mut rec, &mut self.table, (&arm.tcn, w), &ts, g > 1)?;
-                if let (Some(beside), Some(lstm_w)) = (&state.lstm, &arm.lstm) {
-                    let taken: Vec<_> = ts.iter().map(|t| t.map(|_| Place::default())).collect();
-                    let site = self.table.step("lstm", &taken)?;
-                    beside.state.step(&mut rec, &self.table, site, lstm_w)?;
-                    if let Some(rows) = &beside.rows {
-                        let t = ts[0].expect("a delayed model streams alone");
-                        rec.copy_into(&beside.state.y, rows, (t % g) * lstm_w.hidden)?;
-                    }
+            }
+            state
+                .tcn
+                .encode(&mut rec, &mut self.table, (&arm.tcn, &w.tcn), &ts, g > 1)?;
+            if let (Some(beside), Some(lstm_w)) = (&state.lstm, &w.lstm) {
+                let taken: Vec<_> = ts.iter().map(|t| t.map(|_| Place::default())).collect();
+                let site = self.table.step("lstm", &taken)?;
+                beside.state.step(&mut rec, &self.table, site, lstm_w)?;
+                if let Some(rows) = &beside.rows {
+                    let t = ts[0].expect("a delayed model streams alone");
+                    rec.copy_into(&beside.state.y, rows, (t % g) * lstm_w.hidden)?;
                 }
             }
         }
@@ -355,27 +376,30 @@ impl Batch {
     }
 
     fn lstms(&self) -> impl Iterator<Item = &LstmState> {
-        self.members.iter().flat_map(|m| {
-            let tcns = m.video.iter().chain(m.arms.iter().map(|a| &a.tcn));
-            let mids = tcns.filter_map(|t| t.mid.as_ref());
-            mids.chain(
-                m.arms
-                    .iter()
-                    .filter_map(|a| a.lstm.as_ref().map(|b| &b.state)),
-            )
-        })
+        let st = &self.state;
+        let tcns = st.video.iter().chain(st.arms.iter().map(|a| &a.tcn));
+        let mids = tcns.filter_map(|t| t.mid.as_ref());
+        mids.chain(
+            st.arms
+                .iter()
+                .filter_map(|a| a.lstm.as_ref().map(|b| &b.state)),
+        )
+    }
+
+    /// Stream `b`'s row of each member.
+    fn rows_of(&self, b: usize) -> Vec<usize> {
+        (0..self.members).map(|m| m * self.len() + b).collect()
     }
 
     fn zero(&self, ctx: &crate::gpu::Context, b: usize) -> Result<()> {
-        for m in &self.members {
-            if let Some(v) = &m.video {
-                v.zero(ctx, b)?;
-            }
-            for arm in &m.arms {
-                arm.tcn.zero(ctx, b)?;
-                if let Some(beside) = &arm.lstm {
-                    beside.state.zero(ctx, b)?;
-                }
+        let (st, rows) = (&self.state, self.rows_of(b));
+        if let Some(v) = &st.video {
+            v.zero(ctx, &rows)?;
+        }
+        for arm in &st.arms {
+            arm.tcn.zero(ctx, &rows)?;
+            if let Some(beside) = &arm.lstm {
+                beside.state.zero(ctx, &rows)?;
             }
         }
         Ok(())
@@ -429,17 +453,18 @@ impl Batch {
         self.settle_lstms(false);
         let mut rec = Recorder::new(&s.ctx);
         self.table.clear();
-        for (member, mine, steps) in each(s, &self.members) {
-            if let (Some(state), Some(net), Some(w)) =
-                (&mine.video, &member.video_tcn, &steps.video)
-            {
-                state.encode_rest(&mut rec, &mut self.table, (net, w), t)?;
-            }
-            for ((arm, state), w) in member.arms.iter().zip(&mine.arms).zip(&steps.arms) {
-                state
-                    .tcn
-                    .encode_rest(&mut rec, &mut self.table, (&arm.1.tcn, w), t)?;
-            }
+        let (steps, st) = (
+            s.step_weights.get().expect("made by Batch::new"),
+            &self.state,
+        );
+        let member = &s.members()[0];
+        if let (Some(state), Some(net), Some(w)) = (&st.video, &member.video_tcn, &steps.video) {
+            state.encode_rest(&mut rec, &mut self.table, (net, w), t)?;
+        }
+        for ((arm, state), w) in member.arms.iter().zip(&st.arms).zip(&steps.arms) {
+            state
+                .tcn
+                .encode_rest(&mut rec, &mut self.table, (&arm.1.tcn, &w.tcn), t)?;
         }
         let mut finals = self.finals(s, rec, &[Some((t - t % g, t))]).await?;
         finals.remove(0)
@@ -457,45 +482,66 @@ impl Batch {
         spans: &[Option<(usize, usize)>],
     ) -> Result<Vec<Result<Vec<Final>>>> {
         let (ctx, cfg, g) = (&s.ctx, &s.meta.model, self.group);
-        let (h, rows) = (cfg.hidden, self.len() * g);
+        let (h, rows) = (cfg.hidden, self.members * self.len() * g);
         let at = |d: usize| -> Vec<Option<(usize, usize)>> {
             (spans.iter())
                 .map(|sp| sp.and_then(|(first, end)| (first + d < end).then_some((first + d, d))))
                 .collect()
         };
-        let mut all = Vec::with_capacity(self.members.len());
-        for (member, mine, steps) in each(s, &self.members) {
-            let mut nodes = Vec::new();
-            if let (Some(state), Some(net), Some(w)) =
-                (&mine.video, &member.video_tcn, &steps.video)
-            {
-                for d in 0..g {
-                    state.decode(&mut rec, &mut self.table, (net, w), &at(d))?;
-                }
-                nodes.push(state.out.reshaped(&[rows, h])?);
+        let (steps, st) = (
+            s.step_weights.get().expect("made by Batch::new"),
+            &self.state,
+        );
+        let member = &s.members()[0];
+        let mut nodes = Vec::new();
+        if let (Some(state), Some(net), Some(w)) = (&st.video, &member.video_tcn, &steps.video) {
+            for d in 0..g {
+                state.decode(&mut rec, &mut self.table, (net, w), &at(d))?;
             }
-            for ((arm, state), w) in member.arms.iter().zip(&mine.arms).zip(&steps.arms) {
-                for d in 0..g {
-                    state
-                        .tcn
-                        .decode(&mut rec, &mut self.table, (&arm.1.tcn, w), &at(d))?;
-                }
-                let out = state.tcn.out.reshaped(&[rows, h])?;
-                match &state.lstm {
-                    Some(beside) => {
-                        let y = match &beside.rows {
-                            Some(rows) => rows.clone(),
-                            None => LstmState::rows(&beside.state.y)?,
-                        };
-                        elementwise::average(&mut rec, &out, &y, &beside.k)?;
-                        nodes.push(beside.k.clone());
-                    }
-                    None => nodes.push(out),
-                }
+            nodes.push(state.out.reshaped(&[rows, h])?);
+        }
+        for ((arm, state), w) in member.arms.iter().zip(&st.arms).zip(&steps.arms) {
+            for d in 0..g {
+                state
+                    .tcn
+                    .decode(&mut rec, &mut self.table, (&arm.1.tcn, &w.tcn), &at(d))?;
             }
-            // The tail is the whole-trial run's, on a row per stream and sample.
-            let feat = member.encode_graph(&mut rec, &mut self.pool, &nodes, &mut Vec::new())?;
-            all.push(member.encode_logits(&mut rec, &mut self.pool, &feat, cfg, "logits")?);
+            let out = state.tcn.out.reshaped(&[rows, h])?;
+            match &state.lstm {
+                Some(beside) => {
+                    let y = match &beside.rows {
+                        Some(rows) => rows.clone(),
+                        None => beside.state.y.clone(),
+                    };
+                    elementwise::average(&mut rec, &out, &y, &beside.k)?;
+                    nodes.push(beside.k.clone());
+                }
+                None => nodes.push(out),
+            }
+        }
+        // The tail is the whole-trial run's, each member's on its rows.
+        let feat = crate::model::concat_nodes(&mut rec, &mut self.pool, &nodes)?;
+        let mut all = Vec::with_capacity(self.members);
+        for (m, member) in s.members().iter().enumerate() {
+            let mine = match self.member_rows.get(m) {
+                Some(index) => {
+                    let n = index.len();
+                    let out = self
+                        .pool
+                        .lease(ctx, "stream.member.nodes", &[n, feat.shape()[1]])?;
+                    layout::gather_rows(&mut rec, &feat, index, &out)?;
+                    out
+                }
+                None => feat.clone(),
+            };
+            let f = member.encode_graph(
+                &mut rec,
+                &mut self.pool,
+                &mine,
+                nodes.len(),
+                &mut Vec::new(),
+            )?;
+            all.push(member.encode_logits(&mut rec, &mut self.pool, &f, cfg, "logits")?);
         }
         // An ensemble's head: the log of its members' mean probabilities, as in the run.
         let head = s.encode_head(&mut rec, &mut self.pool, &all)?;

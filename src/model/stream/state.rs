@@ -1,18 +1,19 @@
 //! A batch of streams' state on the GPU: each convolution's ring of its source, an ED-TCN's
-//! steps and levels, the LSTMs' h and c, each with a block per stream, and the weights in the
-//! layout a step reads. A step takes a place per stream ([`Place`]; none for a stream that does
-//! not take it at this tick) and records one dispatch for all of them.
+//! steps and levels, the LSTMs' h and c, each with a block per row (a row is one stream of one
+//! ensemble member, member-major: row = member * streams + stream), and every member's weights
+//! stacked in the layout a step reads. A step takes a place per stream ([`Place`]; none for a
+//! stream that does not take it at this tick), which each member's row of it takes, and
+//! records one dispatch for all of them.
 
 use std::cell::Cell;
 
 use crate::error::Result;
 use crate::gpu::{Context, Recorder, Tensor};
-use crate::kernels::lstm::{self, LstmWeights};
-use crate::kernels::stream::{self, Place, StepTable, StepWeight};
-use crate::model::temporal::{ConvW, Tcn};
+use crate::kernels::stream::{self, Place, StepLstm, StepTable, StepWeight};
+use crate::model::temporal::Tcn;
 use crate::model::Session;
 
-/// One convolution's ring of its source stream, `[streams, slots, stride]`: rows of
+/// One convolution's ring of its source stream, `[rows, slots, stride]`: rows of
 /// `stream::padded(cin)`, the padding zeros, never written.
 pub(super) struct Ring {
     pub(super) buf: Tensor,
@@ -26,9 +27,9 @@ impl Ring {
         (i % self.slots) * self.stride
     }
 
-    /// Where the source value of index `i` of stream `b` starts.
-    pub(super) fn at(&self, b: usize, i: usize) -> usize {
-        b * self.slots * self.stride + self.row(i)
+    /// Where the source value of index `i` of row `r` starts.
+    pub(super) fn at(&self, r: usize, i: usize) -> usize {
+        r * self.slots * self.stride + self.row(i)
     }
 }
 
@@ -42,69 +43,100 @@ fn places(
     p.iter().any(Option::is_some).then_some(p)
 }
 
-/// One ED-TCN's convolution weights in the layout a step reads (a copy: the session keeps
-/// PyTorch's, which its offline kernels read).
+/// One ED-TCN's weights in the layout a step reads, every member's stacked (a copy: the session
+/// keeps PyTorch's, which its offline kernels read).
 pub(super) struct TcnSteps {
     pub(super) enc: Vec<StepWeight>,
+    pub(super) mid: Option<StepLstm>,
     pub(super) dec: Vec<StepWeight>,
 }
 
 impl TcnSteps {
-    pub(super) fn new(rec: &mut Recorder, name: &str, net: &Tcn) -> Result<TcnSteps> {
-        let mut steps = |part: &str, convs: &[ConvW]| -> Result<Vec<StepWeight>> {
-            (convs.iter().enumerate())
-                .map(|(i, c)| {
-                    stream::step_weight(rec, &c.weight, &format!("{name}.{part}{i}.step_weight"))
+    /// The ED-TCN `nets` (one per member, the same shapes) as one stack.
+    fn new(rec: &mut Recorder, name: &str, nets: &[&Tcn]) -> Result<TcnSteps> {
+        let convs = |rec: &mut Recorder, part: &str| -> Result<Vec<StepWeight>> {
+            let levels = match part {
+                "enc" => nets[0].enc.len(),
+                _ => nets[0].dec.len(),
+            };
+            (0..levels)
+                .map(|l| {
+                    let each: Vec<_> = (nets.iter())
+                        .map(|n| {
+                            let c = if part == "enc" { &n.enc[l] } else { &n.dec[l] };
+                            (&c.weight, &c.bias)
+                        })
+                        .collect();
+                    stream::step_weight(rec, &each, &format!("{name}.{part}{l}.step_weight"))
                 })
                 .collect()
         };
+        let mid: Option<Vec<_>> = nets.iter().map(|n| n.mid.as_ref()).collect();
         Ok(TcnSteps {
-            enc: steps("enc", &net.enc)?,
-            dec: steps("dec", &net.dec)?,
+            enc: convs(rec, "enc")?,
+            mid: match mid {
+                Some(w) => Some(stream::step_lstm(rec, &w, &format!("{name}.mid.step"))?),
+                None => None,
+            },
+            dec: convs(rec, "dec")?,
         })
     }
 }
 
-/// The step-layout weights of a session's ED-TCNs (video, then each arm's), made on its first
-/// stream and shared by every stream after: they are most of a stream's memory.
+/// An arm's ED-TCN and its LSTM beside it (if any), in step layout.
+pub(super) struct ArmSteps {
+    pub(super) tcn: TcnSteps,
+    pub(super) lstm: Option<StepLstm>,
+}
+
+/// The step-layout weights of a session's ED-TCNs and LSTMs (video, then each arm's), every
+/// member's stacked, made on its first stream and shared by every stream after: they are most
+/// of a stream's memory.
 pub(crate) struct StepWeights {
     pub(super) video: Option<TcnSteps>,
-    pub(super) arms: Vec<TcnSteps>,
+    pub(super) arms: Vec<ArmSteps>,
 }
 
 impl StepWeights {
-    /// Each member's step weights (an ensemble's members step one after another).
-    pub(super) fn new(s: &Session) -> Result<Vec<StepWeights>> {
+    pub(super) fn new(s: &Session) -> Result<StepWeights> {
         let mut rec = Recorder::new(&s.ctx);
-        let out = (s.members().iter().enumerate())
-            .map(|(i, m)| {
-                let at = member_prefix(s, i);
-                let video = match &m.video_tcn {
-                    Some(net) => Some(TcnSteps::new(&mut rec, &format!("{at}video"), net)?),
-                    None => None,
-                };
-                let arms = (m.arms.iter())
-                    .map(|(name, arm)| {
-                        TcnSteps::new(&mut rec, &format!("{at}{name}.tcn"), &arm.tcn)
-                    })
-                    .collect::<Result<Vec<_>>>()?;
-                Ok(StepWeights { video, arms })
+        let members = s.members();
+        let videos: Option<Vec<&Tcn>> = members.iter().map(|m| m.video_tcn.as_ref()).collect();
+        let video = match videos {
+            Some(nets) => Some(TcnSteps::new(&mut rec, "stream.video", &nets)?),
+            None => None,
+        };
+        let arms = (members[0].arms.iter().enumerate())
+            .map(|(a, (name, _))| {
+                let nets: Vec<&Tcn> = members.iter().map(|m| &m.arms[a].1.tcn).collect();
+                let lstms: Option<Vec<_>> =
+                    members.iter().map(|m| m.arms[a].1.lstm.as_ref()).collect();
+                Ok(ArmSteps {
+                    tcn: TcnSteps::new(&mut rec, &format!("stream.{name}.tcn"), &nets)?,
+                    lstm: match lstms {
+                        Some(w) => Some(stream::step_lstm(
+                            &mut rec,
+                            &w,
+                            &format!("stream.{name}.lstm.step"),
+                        )?),
+                        None => None,
+                    },
+                })
             })
             .collect::<Result<Vec<_>>>()?;
         rec.submit()?;
-        Ok(out)
+        Ok(StepWeights { video, arms })
     }
 }
 
-/// One LSTM's streaming state: its input at this step, h and c twice (a step reads one copy and
-/// writes the other), its gates and output, a row of each per stream.
+/// One LSTM's streaming state: its input at this step, `[h, c]` twice (a step reads one copy and
+/// writes the other), and its output, a row of each per row of the batch.
 pub(super) struct LstmState {
-    /// `[1, streams, I]`, the LSTM's time-major layout; `[streams, I]` as [`LstmState::rows`].
+    /// `[rows, I]`
     pub(super) x: Tensor,
-    pub(super) h: [Tensor; 2],
-    pub(super) c: [Tensor; 2],
-    pub(super) gates: Tensor,
-    /// `[1, streams, H]`
+    /// `[rows, 2H]`: h, then c.
+    pub(super) hc: [Tensor; 2],
+    /// `[rows, H]`
     pub(super) y: Tensor,
     /// Batched steps submitted, and recorded since (not yet submitted): the next reads copy
     /// `(steps + pending) % 2`. A recording that fails before its submit is
@@ -117,63 +149,48 @@ impl LstmState {
     pub(super) fn new(
         ctx: &Context,
         name: &str,
-        streams: usize,
+        rows: usize,
         input: usize,
         hidden: usize,
     ) -> Result<LstmState> {
         let z = |s: &str, shape: &[usize]| ctx.zeros(&format!("{name}.{s}"), shape);
         Ok(LstmState {
-            x: z("x", &[1, streams, input])?,
-            h: [z("h0", &[streams, hidden])?, z("h1", &[streams, hidden])?],
-            c: [z("c0", &[streams, hidden])?, z("c1", &[streams, hidden])?],
-            gates: z("gates", &[1, streams, 4 * hidden])?,
-            y: z("y", &[1, streams, hidden])?,
+            x: z("x", &[rows, input])?,
+            hc: [
+                z("hc0", &[rows, 2 * hidden])?,
+                z("hc1", &[rows, 2 * hidden])?,
+            ],
+            y: z("y", &[rows, hidden])?,
             steps: Cell::new(0),
             pending: Cell::new(0),
         })
     }
 
-    /// `t` (`x` or `y`) as `[streams, width]`, a row per stream, for the steps that read or
-    /// write a stream's row.
-    pub(super) fn rows(t: &Tensor) -> Result<Tensor> {
-        let (b, w) = (t.shape()[1], t.shape()[2]);
-        t.reshaped(&[b, w])
-    }
-
-    /// Stream `b` starts again: its h and c are zeros (both copies, whichever the next step
+    /// Rows `rows` start again: their h and c are zeros (both copies, whichever the next step
     /// reads).
-    pub(super) fn zero(&self, ctx: &Context, b: usize) -> Result<()> {
-        let n = self.h[0].shape()[1];
+    pub(super) fn zero(&self, ctx: &Context, rows: &[usize]) -> Result<()> {
+        let n = self.hc[0].shape()[1];
         let zeros = vec![0.0; n];
-        for t in self.h.iter().chain(&self.c) {
-            ctx.write_at(t, b * n, &zeros)?;
+        for &r in rows {
+            for t in &self.hc {
+                ctx.write_at(t, r * n, &zeros)?;
+            }
         }
         Ok(())
     }
 
-    /// One step of the streams that take step `site` of the table, from the state their last
+    /// One step of the rows that take step `site` of the table, from the state their last
     /// step left (zeros after [`LstmState::zero`]); the others' h and c are carried over.
     pub(super) fn step(
         &self,
         rec: &mut Recorder,
         table: &StepTable,
         site: u32,
-        w: &LstmWeights,
+        w: &StepLstm,
     ) -> Result<()> {
         let n = self.steps.get() + self.pending.get();
-        let (read, write) = (n % 2, (n + 1) % 2);
-        lstm::lstm(
-            rec,
-            w,
-            &self.x,
-            Some((&self.h[read], &self.c[read])),
-            &self.gates,
-            &self.y,
-            &self.h[write],
-            &self.c[write],
-        )?;
-        stream::keep_rows(rec, table, site, &self.h[read], &self.h[write])?;
-        stream::keep_rows(rec, table, site, &self.c[read], &self.c[write])?;
+        let (read, write) = (&self.hc[n % 2], &self.hc[(n + 1) % 2]);
+        stream::lstm_step(rec, table, site, w, &self.x, read, write, &self.y)?;
         self.pending.set(self.pending.get() + 1);
         Ok(())
     }
@@ -197,11 +214,11 @@ impl LstmState {
 /// encoder level, the bottleneck LSTM's state if it has one, the branch's output.
 pub(super) struct TcnState {
     pub(super) enc_rings: Vec<Ring>,
-    /// `[streams, 2, width]`: the outputs at even and odd level steps.
+    /// `[rows, 2, width]`: the outputs at even and odd level steps.
     pub(super) enc_pairs: Vec<Tensor>,
     pub(super) mid: Option<LstmState>,
     pub(super) dec_rings: Vec<Ring>,
-    /// `[streams, group * hidden]`: the branch's output, a row per sample a tick makes final.
+    /// `[rows, group * hidden]`: the branch's output, a row per sample a tick makes final.
     pub(super) out: Tensor,
 }
 
@@ -211,7 +228,7 @@ pub(super) struct BesideLstm {
     /// `[group, hidden]`: a delayed model's outputs of the group so far, by `t % group` (none
     /// at zero delay, where the average reads the step's output; a delayed model streams alone).
     pub(super) rows: Option<Tensor>,
-    /// `[streams * group, hidden]`: the average of the ED-TCN's output and the LSTM's.
+    /// `[rows * group, hidden]`: the average of the ED-TCN's output and the LSTM's.
     pub(super) k: Tensor,
 }
 
@@ -221,16 +238,10 @@ pub(super) struct ArmState {
     pub(super) lstm: Option<BesideLstm>,
 }
 
-pub(super) fn ring(
-    ctx: &Context,
-    name: &str,
-    streams: usize,
-    slots: usize,
-    c: usize,
-) -> Result<Ring> {
+pub(super) fn ring(ctx: &Context, name: &str, rows: usize, slots: usize, c: usize) -> Result<Ring> {
     let stride = stream::padded(c);
     Ok(Ring {
-        buf: ctx.zeros(name, &[streams, slots, stride])?,
+        buf: ctx.zeros(name, &[rows, slots, stride])?,
         slots,
         stride,
     })
@@ -243,7 +254,7 @@ impl TcnState {
         net: &Tcn,
         cin: usize,
         k: usize,
-        (streams, group): (usize, usize),
+        (rows, group): (usize, usize),
     ) -> Result<TcnState> {
         let (mut enc_rings, mut enc_pairs, mut dec_rings) = (Vec::new(), Vec::new(), Vec::new());
         let mut c = cin;
@@ -251,18 +262,18 @@ impl TcnState {
             enc_rings.push(ring(
                 ctx,
                 &format!("{name}.enc{i}.ring"),
-                streams,
+                rows,
                 stream::ring_slots(k, 1),
                 c,
             )?);
             c = conv.bias.len();
-            enc_pairs.push(ctx.zeros(&format!("{name}.enc{i}.pair"), &[streams, 2 * c])?);
+            enc_pairs.push(ctx.zeros(&format!("{name}.enc{i}.pair"), &[rows, 2 * c])?);
         }
         let mid = match &net.mid {
             Some(w) => Some(LstmState::new(
                 ctx,
                 &format!("{name}.mid"),
-                streams,
+                rows,
                 c,
                 w.hidden,
             )?),
@@ -272,7 +283,7 @@ impl TcnState {
             dec_rings.push(ring(
                 ctx,
                 &format!("{name}.dec{i}.ring"),
-                streams,
+                rows,
                 stream::ring_slots(k, 2),
                 c,
             )?);
@@ -283,7 +294,7 @@ impl TcnState {
             enc_pairs,
             mid,
             dec_rings,
-            out: ctx.zeros(&format!("{name}.out"), &[streams, group * c])?,
+            out: ctx.zeros(&format!("{name}.out"), &[rows, group * c])?,
         })
     }
 
@@ -294,11 +305,11 @@ impl TcnState {
         (2 + group) * levels + 2
     }
 
-    /// Stream `b` starts again (its rings need nothing: a step reads only what was written
+    /// Rows `rows` start again (their rings need nothing: a step reads only what was written
     /// since).
-    pub(super) fn zero(&self, ctx: &Context, b: usize) -> Result<()> {
+    pub(super) fn zero(&self, ctx: &Context, rows: &[usize]) -> Result<()> {
         match &self.mid {
-            Some(m) => m.zero(ctx, b),
+            Some(m) => m.zero(ctx, rows),
             None => Ok(()),
         }
     }
@@ -327,7 +338,7 @@ impl TcnState {
             let Some(steps) = places(&ns, |n| Some(Place::conv(n, (n % 2) * c))) else {
                 break;
             };
-            self.enc_step(rec, table, (conv, w_step), l, &steps)?;
+            self.enc_step(rec, table, w_step, l, &steps)?;
             let pooled = places(&ns, |n| {
                 match (delayed, n % 2) {
                     // Pooled step i = max(y[2i - 1], y[2i]) (y[0] alone at i = 0).
@@ -339,7 +350,7 @@ impl TcnState {
                 .map(|(a, b, i)| Place::pool(a, b, i))
             });
             if let Some(p) = pooled {
-                self.pooled(rec, table, net, l, &p)?;
+                self.pooled(rec, table, (net, w), l, &p)?;
             }
         }
         Ok(())
@@ -350,12 +361,12 @@ impl TcnState {
         &self,
         rec: &mut Recorder,
         table: &mut StepTable,
-        (conv, w): (&ConvW, &StepWeight),
+        w: &StepWeight,
         l: usize,
         steps: &[Option<Place>],
     ) -> Result<()> {
         let (ring, pair) = (&self.enc_rings[l].buf, &self.enc_pairs[l]);
-        stream::conv_step(rec, table, ring, 1, w, &conv.bias, true, pair, steps)
+        stream::conv_step(rec, table, ring, 1, w, true, pair, steps)
     }
 
     /// Pooled steps of encoder level `l`, for each stream the max of its pair's rows at
@@ -366,7 +377,7 @@ impl TcnState {
         &self,
         rec: &mut Recorder,
         table: &mut StepTable,
-        net: &Tcn,
+        (net, w): (&Tcn, &TcnSteps),
         l: usize,
         at: &[Option<Place>],
     ) -> Result<()> {
@@ -376,14 +387,13 @@ impl TcnState {
             None => &self.dec_rings[0],
         };
         let into = |p: &Place| Place::pool(p.newest, p.b, target.row(p.out));
-        match (&self.mid, &net.mid, l + 1 == net.enc.len()) {
+        match (&self.mid, &w.mid, l + 1 == net.enc.len()) {
             (Some(state), Some(lstm_w), true) => {
                 let x: Vec<_> = at
                     .iter()
                     .map(|p| p.map(|p| Place::pool(p.newest, p.b, 0)))
                     .collect();
-                let x_rows = LstmState::rows(&state.x)?;
-                stream::pool_step(rec, table, pair, c, &x_rows, &x)?;
+                stream::pool_step(rec, table, pair, c, &state.x, &x)?;
                 let site = table.last_step();
                 state.step(rec, table, site, lstm_w)?;
                 // The new h of each stream that stepped, into its place in the ring.
@@ -391,8 +401,7 @@ impl TcnState {
                     .iter()
                     .map(|p| p.map(|p| Place::pool(0, 0, target.row(p.out))))
                     .collect();
-                let y_rows = LstmState::rows(&state.y)?;
-                stream::pool_step(rec, table, &y_rows, lstm_w.hidden, &target.buf, &y)
+                stream::pool_step(rec, table, &state.y, lstm_w.hidden, &target.buf, &y)
             }
             _ => {
                 let p: Vec<_> = at.iter().map(|p| p.as_ref().map(into)).collect();
@@ -436,7 +445,7 @@ impl TcnState {
                 Some(next) => &next.buf,
                 None => &self.out,
             };
-            stream::conv_step(rec, table, ring, 2, w_step, &conv.bias, true, out, &steps)?;
+            stream::conv_step(rec, table, ring, 2, w_step, true, out, &steps)?;
         }
         Ok(())
     }
@@ -459,64 +468,63 @@ impl TcnState {
             let c = conv.bias.len();
             if ran < len {
                 let p = [Some(Place::conv(ran, (ran % 2) * c))];
-                self.enc_step(rec, table, (conv, w_step), l, &p)?;
+                self.enc_step(rec, table, w_step, l, &p)?;
             }
             // Pooled steps the pushes made (at odd steps), and the ones the next level reads.
             if ran / 2 < len.div_ceil(2) {
                 let i = len.div_ceil(2) - 1;
                 let b = if 2 * i + 1 < len { c } else { 0 };
-                self.pooled(rec, table, net, l, &[Some(Place::pool(0, b, i))])?;
+                self.pooled(rec, table, (net, w), l, &[Some(Place::pool(0, b, i))])?;
             }
         }
         Ok(())
     }
 
-    /// Write stream `b`'s sample `t`'s input into the first ring.
-    pub(super) fn input(&self, ctx: &Context, b: usize, t: usize, x: &[f32]) -> Result<()> {
+    /// Write sample `t`'s input into the first ring at each of `rows` (a stream's row of
+    /// each member).
+    pub(super) fn input(&self, ctx: &Context, rows: &[usize], t: usize, x: &[f32]) -> Result<()> {
         let r = &self.enc_rings[0];
-        ctx.write_at(&r.buf, r.at(b, t), x)
+        for &row in rows {
+            ctx.write_at(&r.buf, r.at(row, t), x)?;
+        }
+        Ok(())
     }
 }
 
-/// One member's state: its video ED-TCN's and each arm's.
-pub(super) struct MemberState {
+/// A batch's state: its video ED-TCN's and each arm's, with a row per member and stream.
+pub(super) struct BatchState {
     pub(super) video: Option<TcnState>,
     pub(super) arms: Vec<ArmState>,
 }
 
-impl MemberState {
-    /// Member `i`'s state for `streams` streams labelled `group` at a time, and the steps a
-    /// tick records for it at most.
-    pub(super) fn new(
-        s: &Session,
-        i: usize,
-        streams: usize,
-        group: usize,
-    ) -> Result<(MemberState, usize)> {
-        let (ctx, cfg, member) = (&s.ctx, &s.meta.model, &s.members()[i]);
-        let (prefix, at) = (member_prefix(s, i), (streams, group));
+impl BatchState {
+    /// The state of `s`'s members for `streams` streams labelled `group` at a time, and the
+    /// steps a tick records at most (each for every row).
+    pub(super) fn new(s: &Session, streams: usize, group: usize) -> Result<(BatchState, usize)> {
+        let (ctx, cfg, member) = (&s.ctx, &s.meta.model, &s.members()[0]);
+        let rows = streams * s.members().len();
+        let at = (rows, group);
         let mut steps = 0;
         let video = match &member.video_tcn {
             Some(net) => {
                 steps += TcnState::steps_per_tick(net, group);
                 let n = cfg.feature_dim;
-                let name = format!("{prefix}video");
-                Some(TcnState::new(ctx, &name, net, n, cfg.kernel, at)?)
+                Some(TcnState::new(ctx, "stream.video", net, n, cfg.kernel, at)?)
             }
             None => None,
         };
         let mut arms = Vec::new();
         for (name, arm) in &member.arms {
-            let n = |s: &str| format!("{prefix}{name}.{s}");
+            let n = |s: &str| format!("stream.{name}.{s}");
             steps += TcnState::steps_per_tick(&arm.tcn, group) + 1;
             let lstm = match &arm.lstm {
                 Some(w) => Some(BesideLstm {
-                    state: LstmState::new(ctx, &n("lstm"), streams, arm.input, w.hidden)?,
+                    state: LstmState::new(ctx, &n("lstm"), rows, arm.input, w.hidden)?,
                     rows: match group {
                         1 => None,
                         _ => Some(ctx.zeros(&n("lstm.rows"), &[group, w.hidden])?),
                     },
-                    k: ctx.zeros(&n("k"), &[streams * group, cfg.hidden])?,
+                    k: ctx.zeros(&n("k"), &[rows * group, cfg.hidden])?,
                 }),
                 None => None,
             };
@@ -525,25 +533,7 @@ impl MemberState {
                 lstm,
             });
         }
-        Ok((MemberState { video, arms }, steps))
-    }
-}
-
-/// Each member of `s`, with its state in `mine` and its step weights (made by the batch's `new`).
-pub(super) fn each<'a>(
-    s: &'a Session,
-    mine: &'a [MemberState],
-) -> impl Iterator<Item = (&'a crate::model::Member, &'a MemberState, &'a StepWeights)> {
-    let steps = s.step_weights.get().expect("made by Batch::new");
-    (s.members().iter().zip(mine).zip(steps)).map(|((m, st), w)| (m, st, w))
-}
-
-/// Where member `i`'s stream buffers are named: `stream.` for one model, `stream.m{i}.` for an
-/// ensemble's.
-pub(super) fn member_prefix(s: &Session, i: usize) -> String {
-    match s.members().len() {
-        1 => "stream.".into(),
-        _ => format!("stream.m{i}."),
+        Ok((BatchState { video, arms }, steps))
     }
 }
 
@@ -551,6 +541,7 @@ pub(super) fn member_prefix(s: &Session, i: usize) -> String {
 mod tests {
     use super::*;
     use crate::gpu::ContextOptions;
+    use crate::kernels::lstm::LstmWeights;
 
     #[test]
     fn a_recorded_step_that_is_never_submitted_does_not_turn_the_copies() {
@@ -570,8 +561,11 @@ mod tests {
             &z(4 * h),
         )
         .unwrap();
+        let mut rec = Recorder::new(&ctx);
+        let w = stream::step_lstm(&mut rec, &[&w], "w.step").unwrap();
+        rec.submit().unwrap();
         let state = LstmState::new(&ctx, "l", 1, i, h).unwrap();
-        let mut table = StepTable::new(&ctx, "t", 1, 1).unwrap();
+        let mut table = StepTable::new(&ctx, "t", (1, 1), 1).unwrap();
         let step = |table: &mut StepTable| {
             table.clear();
             let site = table.step("lstm", &[Some(Place::default())]).unwrap();
