@@ -95,6 +95,50 @@ def third_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str
     return lines, chosen
 
 
+FOURTH_TEXT = """Declared after the third search's LOUO rows had been seen (Pure-Kin's ensemble of 3
+missed 80 accuracy at 1 s by 0.72; MRG-Net missed 82 / 82), so it came after test scores were
+seen. It was prompted by the engine's change that steps an ensemble's members together, one
+dispatch per step for all: the third search left MRG-Net's ensemble out only for its push's
+p99. Stages 1 to 4, MRG-Net, one per budget: the budget's choice against the same filter on an
+ensemble of 3 (members of seeds 0, 1, 2; the incumbent's criterion the mean of those seeds).
+Stages 5 to 8, Pure-Kin: the third search's ensemble of 3 against the same filter on an ensemble
+of 5 (members of seeds 0 to 4). The first search's protocol; one candidate a stage, which wins
+only with a higher criterion. One file holds one ensemble, so a model's member count is the one
+that wins more of its four budgets (a tie keeps the incumbent's), each budget with its filter;
+a count is shipped only if its push meets the 10 ms p99 budget. LOUO rows run for a model whose
+count changed, after every stage is decided. Reproduce: `python -m tools tune --search
+live-4-mrgnet --stage N --variant mrgnet --seeds 0,1,2`, `python -m tools tune --search live-4-kin
+--stage N --variant pure_kin --seeds 0,1,2,3,4`."""
+
+
+def fourth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]]]:
+    """The appendix's section on the fourth live search (`live-4-*`, tools/recipe.py), and each
+    live model's choice per budget once all four of its stages are decided: the member count
+    that won more budgets (a tie keeps the incumbent's), each budget with its own filter."""
+    from .recipe import LIVE_BUDGETS, SEARCHES, entrants
+    from .results import protocol_runs, stage_table
+
+    lines = ["", "## A fourth live search: ensembles once members step together", "", FOURTH_TEXT]
+    chosen: dict[str, dict[float, str]] = {}
+    for variant, search in (("mrgnet", "live-4-mrgnet"), ("pure_kin", "live-4-kin")):
+        stages, wins = SEARCHES[search], []
+        for stage, budget in zip(stages, LIVE_BUDGETS):
+            cand = stage.candidates[0]
+            title = f"{NAMES[variant]}: budget {budget:g} s, an ensemble of {cand.members}"
+            text = (f"The same filter on the mean class probabilities of {cand.members} members, against the budget's choice"
+                    + (" (the mean of its criteria over the members' seeds)." if stage.incumbent.members == 1 else f" ({stage.incumbent.members} members, seeds 0 to {stage.incumbent.members - 1})."))
+            table, winner = stage_table(title, stage, protocol_runs(recs, entrants(stage), stage), text, {stage.incumbent.name: "the budget's choice so far"})
+            lines += table
+            if winner is not None:
+                wins.append((budget, stage, winner == cand.name))
+        if len(wins) == len(stages):
+            more = 2 * sum(w for _, _, w in wins) > len(wins)
+            count = stages[0].candidates[0].members if more else stages[0].incumbent.members
+            chosen[variant] = {b: (st.candidates[0] if more else st.incumbent).name for b, st, _ in wins}
+            lines += ["", f"{NAMES[variant]}: the ensemble won {sum(w for _, _, w in wins)} of {len(wins)} budgets, so the choice at every budget has {count} member{'s' if count > 1 else ''}."]
+    return lines, chosen
+
+
 def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
     """The appendix's section on the second live search (`live-ahead-*`, tools/recipe.py), and
     each live model's winner there, once decided."""
@@ -154,13 +198,19 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
             lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/recipe.py, `live_filter_stage`)."]
     ahead_lines, ahead = ahead_search(recs)
     third_lines, third = third_search(recs)
-    # The latest decision at each budget stands (the second search changed none).
+    fourth_lines, fourth = fourth_search(recs)
+    # The latest decision at each budget stands (the second search changed none); `replaced`
+    # keeps the first search's choices that a later one replaced.
     replaced: dict[str, dict[float, str]] = {}
-    for variant, picks in third.items():
-        mine = chosen.setdefault(variant, {})
-        replaced[variant] = {b: mine[b] for b, n in picks.items() if b in mine and mine[b] != n}
-        mine.update(picks)
-    return lines + ahead_lines + third_lines, chosen, trained, ahead, replaced
+    for picks_of in (third, fourth):
+        for variant, picks in picks_of.items():
+            mine = chosen.setdefault(variant, {})
+            first = replaced.setdefault(variant, {})
+            for b, n in picks.items():
+                if b in mine and mine[b] != n and b not in first:
+                    first[b] = mine[b]
+            mine.update(picks)
+    return lines + ahead_lines + third_lines + fourth_lines, chosen, trained, ahead, replaced
 
 
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[tuple[int, int, float], ...], int]:

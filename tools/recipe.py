@@ -758,8 +758,10 @@ LIVE_3 = {
 LIVE_3_FILTERS = tuple({r.name: r for st in LIVE_3["pure_kin"] + LIVE_3["mrgnet"] for r in st.candidates}.values())
 
 
-def live_ensemble_stage(single: Recipe) -> Stage:
-    return Stage(single, (live_ensemble(single),), features="unseen", zero_delay=True, variant="pure_kin", seeds=(0, 1, 2))
+def live_ensemble_stage(single: Recipe, members: int = 3, variant: str = "pure_kin") -> Stage:
+    """`single` (a recipe, or an ensemble's) against the same filter on an ensemble of `members`
+    whose members' seeds are 0 to members - 1: the stage's seeds."""
+    return Stage(single, (live_ensemble(single, members),), features="unseen", zero_delay=True, variant=variant, seeds=tuple(range(members)))
 
 
 # Stages 1 to 3 chose for Pure-Kin (2026-12-24, docs/results-appendix.md): at 0.5 s and 1 s the
@@ -773,7 +775,48 @@ _FILTERS = {r.name: r for r in LIVE_FILTERS + LIVE_3_FILTERS}
 LIVE_3["pure_kin"] += tuple(live_ensemble_stage(_FILTERS[LIVE_3_CHOSEN_KIN[b]]) for b in LIVE_BUDGETS)
 LIVE_3_ENSEMBLES = tuple(st.candidates[0] for st in LIVE_3["pure_kin"][3:])
 SEARCHES |= {"live-3-kin": LIVE_3["pure_kin"], "live-3-mrgnet": LIVE_3["mrgnet"]}
-CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES + LIVE_3_FILTERS + LIVE_3_ENSEMBLES
+# A fourth live search (issue #42), declared on 2026-12-25 before any of its runs, after the third
+# search's LOUO rows had been seen (Pure-Kin's ensemble of 3 missed 80 accuracy at 1 s by 0.72;
+# MRG-Net missed 82 / 82). It was prompted by the engine's change that steps an ensemble's
+# members together, one dispatch per step for all (`model::stream::batch`): the third search left
+# MRG-Net's ensemble out only because 3 of its members stepped one after another would pass the
+# 10 ms p99 budget. The page reports it as a search that came after test scores were seen.
+# Stages 1 to 4, MRG-Net, one per budget of LIVE_BUDGETS: the incumbent is that budget's current
+# choice (the third search's at 0.5, 1 and 2 s, the first search's at 0 s), the candidate the same
+# filter on an ensemble of 3 (member seeds 0 to 2, trained as the first search's stage-1 winner);
+# the stage's seeds are 0 to 2, so the incumbent's criterion is its mean over the members' seeds.
+# Stages 5 to 8, Pure-Kin, one per budget: the incumbent is the third search's choice (an ensemble
+# of 3, scored at its ensemble seed 0: members 0 to 2), the candidate the same filter on an
+# ensemble of 5 (members 0 to 4). The first search's protocol: outer folds 1, 4, 7, validation
+# users C, F, I, unseen features, criterion the mean of validation accuracy and edit; each stage
+# has one candidate, which wins only with a higher criterion (ties go to the incumbent).
+# One shipped file holds one ensemble, so a model's member count is the count that wins more of
+# its four budgets (a tie keeps the incumbent's), at every budget with that budget's filter.
+# A count is shipped only if its push meets the 10 ms p99 budget (`mrgnet bench stream`,
+# medians of alternating rounds, on an ensemble of that many members of this model); else the
+# model keeps its incumbent's. The LOUO rows of a model whose count changed run after every stage
+# is decided: 3 ensemble seeds x 8 folds (members 0 to 3 * members - 1).
+LIVE_4_INCUMBENTS = {
+    "mrgnet": {0.0: "live_s3_k9_d0_w0_m02", 0.5: "live_s3_k9_d05_a1_m04", 1.0: "live_s3_k9_d1_a2_m04", 2.0: "live_s3_k9_d2_a1_m04"},
+    "pure_kin": {b: f"{LIVE_3_CHOSEN_KIN[b]}_x3" for b in LIVE_BUDGETS},
+}
+_CHOSEN = {r.name: r for r in LIVE_FILTERS + LIVE_3_FILTERS + LIVE_3_ENSEMBLES}
+
+
+def _live_4_stage(variant: str, budget: float, members: int) -> Stage:
+    """The fourth search's stage of `variant` at `budget`: its choice against its filter on an
+    ensemble of `members` (a recipe declared before, such as MRG-Net's ensemble of 3 at 0 s,
+    which is Pure-Kin's of the third search, is that one)."""
+    incumbent = _CHOSEN[LIVE_4_INCUMBENTS[variant][budget]]
+    single = _FILTERS[LIVE_3_CHOSEN_KIN[budget]] if variant == "pure_kin" else incumbent
+    candidate = live_ensemble(single, members)
+    return Stage(incumbent, (_CHOSEN.get(candidate.name, candidate),), features="unseen", zero_delay=True, variant=variant, seeds=tuple(range(members)))
+
+
+LIVE_4 = {"mrgnet": tuple(_live_4_stage("mrgnet", b, 3) for b in LIVE_BUDGETS), "pure_kin": tuple(_live_4_stage("pure_kin", b, 5) for b in LIVE_BUDGETS)}
+LIVE_4_ENSEMBLES = tuple(st.candidates[0] for v in ("mrgnet", "pure_kin") for st in LIVE_4[v] if st.candidates[0].name not in _CHOSEN)
+SEARCHES |= {"live-4-mrgnet": LIVE_4["mrgnet"], "live-4-kin": LIVE_4["pure_kin"]}
+CANDIDATES = STAGE_1 + STAGE_2 + STAGE_3 + STAGE_4 + STAGE_5 + STAGE_6 + STAGE_7 + STAGE_8 + STAGE_9 + STAGE_10 + STAGE_11 + STAGE_12 + STAGE_13 + STAGE_14 + STAGE_15 + STAGE_16 + STAGE_17 + STAGE_18 + STAGE_19 + STAGE_20 + ZERO_DELAY_1 + LIVE_TRAIN + LIVE_FILTERS + AHEAD_CANDIDATES + LIVE_3_FILTERS + LIVE_3_ENSEMBLES + LIVE_4_ENSEMBLES
 # Recipes for LOUO rows that no stage compares, declared after stage 18 named its winner: that
 # winner's (stage 19's too) training and inference less the ensemble, a single model with
 # `min_segment` 5, scored from the single models' fold weights with no training. The variants'

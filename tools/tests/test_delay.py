@@ -151,3 +151,45 @@ def test_a_shipped_live_file_takes_each_budgets_choice_and_its_members(monkeypat
     monkeypatch.setattr(live_results, "live_search", lambda r: ([], mixed, {"pure_kin": "live_s3_k9"}, {}, {}))
     with pytest.raises(ValueError, match="different numbers of members"):
         live_results.chosen_delays(results, "pure_kin", LIVE_WINNER_1)
+
+
+def test_the_fourth_live_search_sets_each_choice_against_its_filter_on_more_members():
+    from tools.recipe import LIVE_3_CHOSEN_KIN, LIVE_4, LIVE_4_INCUMBENTS, LIVE_BUDGETS, get
+
+    for variant, members in (("mrgnet", 3), ("pure_kin", 5)):
+        for stage, budget in zip(LIVE_4[variant], LIVE_BUDGETS):
+            (cand,) = stage.candidates
+            assert stage.incumbent.name == LIVE_4_INCUMBENTS[variant][budget] and stage.variant == variant
+            assert cand.members == members and stage.seeds == tuple(range(members))
+            # The same training and filter: only the member count differs.
+            single = get(LIVE_3_CHOSEN_KIN[budget]) if variant == "pure_kin" else stage.incumbent
+            changed = {k for k, v in cand.to_dict().items() if v != single.to_dict()[k]}
+            assert changed == {"name", "members"}, cand
+            # Each entrant is scored at ensemble seed 0 (or, a single model, its members' seeds).
+            assert stage.seeds_of(cand) == (0,)
+
+
+def test_the_fourth_search_ships_the_member_count_that_wins_more_budgets(monkeypatch):
+    from tools import live_results
+    from tools import results as res
+    from tools.recipe import LIVE_4
+
+    def decide(winners: set[str], undecided: str = ""):
+        def table(title, stage, runs, text, labels):
+            cand = stage.candidates[0].name
+            if cand == undecided:
+                return [], None
+            return [], cand if cand in winners else stage.incumbent.name
+        monkeypatch.setattr(res, "stage_table", table)
+        monkeypatch.setattr(res, "protocol_runs", lambda recs, competing, stage: {})
+        return live_results.fourth_search([])[1]
+
+    mrg = [st.candidates[0].name for st in LIVE_4["mrgnet"]]
+    kin = [st.candidates[0].name for st in LIVE_4["pure_kin"]]
+    # MRG-Net's ensemble wins 3 of 4 budgets: every budget takes it, even the one it lost.
+    # Pure-Kin's ensemble of 5 wins 2 of 4: a tie keeps the incumbent's 3 at every budget.
+    chosen = decide(set(mrg[1:]) | set(kin[:2]))
+    assert chosen["mrgnet"] == dict(zip(LIVE_BUDGETS, mrg))
+    assert chosen["pure_kin"] == {b: st.incumbent.name for b, st in zip(LIVE_BUDGETS, LIVE_4["pure_kin"])}
+    # A model with a stage undecided has no choice yet.
+    assert "mrgnet" not in decide(set(mrg), undecided=mrg[2])

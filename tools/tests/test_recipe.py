@@ -1383,3 +1383,4 @@ def test_speeds_average_each_members_runs_at_each_speed_before_the_merge():
     assert np.array_equal(predict_rows(members, t, norm, cpu, 3, "nearest", 3, (0.75, 1.0, 1.25)), nearest(merge_short(mean.argmax(axis=1), mean, 3), 3, 48))
     with pytest.raises(ValueError, match="first phase only"):
         predict_rows(members[0], t, norm, cpu, 3, "phases", 0, (1.0, 1.25))
+
