@@ -1,15 +1,14 @@
 // One step of a causal ED-TCN level, for a batch of streams: one new output of a temporal
 // convolution from a ring buffer of its recent inputs, its channel normalisation, the pooling
-// of two consecutive outputs, and one LSTM step.
+// of two consecutive outputs (an LSTM's step is shaders/lstm_step.wgsl's).
 //
 // Every step kernel but the layouts takes one row of workgroups per row of the batch (y is the
 // row) and reads that row's place in this step from `table[p.site + row]`: (taken, newest or a,
 // out_offset, b). A row is one stream of one ensemble member (row = member * streams + stream;
 // a single model has one member), and `taken` is 0 where the row does not take this step at
 // this tick (its level is not due, or its stream was not pushed), else its member + 1, whose
-// block of the stacked weights it reads. A row that does not take the step writes nothing (an
-// LSTM's carries its state over), so streams at any phase, and every member, share one
-// dispatch per step. Each row's ring, pair and output occupy their own block of
+// block of the stacked weights it reads. A row that does not take the step writes nothing, so
+// streams at any phase, and every member, share one dispatch per step. Each row's ring, pair and output occupy their own block of
 // `ring_len * cin_padded`, `pair_batch` and `out_batch` values.
 //
 // conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
@@ -30,14 +29,6 @@
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
 //   divide by the max over channels + 1e-5), in one workgroup per stream.
 // pool_step: out[out_offset + c] = max(pair[a + c], pair[b + c]).
-// lstm_step: one step of a one-layer LSTM (PyTorch's gates i, f, g, o) per row that takes it,
-//   from the row's input x_in[row] (cin values) and its h and c in hc_in[row] ([h, c], cout
-//   each) into hc_out[row] and y (out[row * cout ..]); a row that does not take it copies its
-//   h and c over (the state is double buffered: a step reads one copy and writes the other).
-//   One invocation per hidden unit and row, without barriers: it reads its unit's four gate
-//   weights as one vec4 per input (lstm_w, the member's [cout, cin + cout + 1] of vec4s: W_ih's
-//   columns, W_hh's, then b_ih + b_hh, laid out by lstm_step_layout at `base`), so the gates
-//   never leave its registers (a software adapter pays for every barrier and workgroup load).
 //
 // Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
 
@@ -49,12 +40,6 @@
 @group(0) @binding(5) var<storage, read> ring: array<vec4<f32>>;   // [ring_len, cin_padded / 4]
 @group(0) @binding(6) var<storage, read> step_w: array<vec4<f32>>; // [cout, k, cin_padded / 4]
 @group(0) @binding(7) var<storage, read> table: array<vec4<u32>>;  // [sites x rows]
-@group(0) @binding(8) var<storage, read> w_ih: array<f32>;         // lstm_step_layout: [4H, I]
-@group(0) @binding(9) var<storage, read> w_hh: array<f32>;         // lstm_step_layout: [4H, H]
-@group(0) @binding(10) var<storage, read> x_in: array<f32>;        // lstm_step: [rows, I]
-@group(0) @binding(11) var<storage, read> lstm_w: array<vec4<f32>>; // [members, H, I + H + 1]
-@group(0) @binding(12) var<storage, read> hc_in: array<f32>;       // [rows, 2H]
-@group(0) @binding(13) var<storage, read_write> hc_out: array<f32>; // [rows, 2H]
 
 var<workgroup> red: array<f32, WG>;
 
@@ -213,69 +198,4 @@ fn norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
         let at = at0 + o;
         out[at] = max(out[at], 0.0) * inv;
     }
-}
-
-fn sigmoid(x: f32) -> f32 {
-    return 1.0 / (1.0 + exp(-x));
-}
-
-// tanh from exp(-2|x|), which cannot overflow (some drivers' tanh gives NaN for large |x|), as
-// shaders/lstm.wgsl's.
-fn tanh_stable(x: f32) -> f32 {
-    let e = exp(-2.0 * abs(x));
-    return sign(x) * (1.0 - e) / (1.0 + e);
-}
-
-// lstm_step_layout: one member's W_ih [4H, I], W_hh [4H, H] and bias [4H] (b_ih + b_hh) ->
-// out[base + ((j * (I + H + 1) + col) * 4 + gate)], the gate weights of unit j side by side.
-@compute @workgroup_size(WG)
-fn lstm_step_layout(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * WG;
-    let cols = p.cin + p.cout + 1u;
-    if (idx >= p.cout * cols * 4u) {
-        return;
-    }
-    let gate = idx % 4u;
-    let col = (idx / 4u) % cols;
-    let r = gate * p.cout + idx / (4u * cols);
-    var v = bias[r];
-    if (col < p.cin) {
-        v = w_ih[r * p.cin + col];
-    } else if (col < p.cin + p.cout) {
-        v = w_hh[r * p.cout + col - p.cin];
-    }
-    out[p.base + idx] = v;
-}
-
-@compute @workgroup_size(WG)
-fn lstm_step(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = gid.x;
-    let row = gid.y;
-    let h = p.cout;
-    if (j >= h) {
-        return;
-    }
-    let e = table[p.site + row];
-    let hc = row * 2u * h;
-    if (e.x == 0u) {
-        hc_out[hc + j] = hc_in[hc + j];
-        hc_out[hc + h + j] = hc_in[hc + h + j];
-        return;
-    }
-    let cols = p.cin + h + 1u;
-    let w0 = ((e.x - 1u) * h + j) * cols;
-    var acc = lstm_w[w0 + cols - 1u];
-    let x0 = row * p.cin;
-    for (var i = 0u; i < p.cin; i++) {
-        acc = fma(lstm_w[w0 + i], vec4<f32>(x_in[x0 + i]), acc);
-    }
-    let wh = w0 + p.cin;
-    for (var k = 0u; k < h; k++) {
-        acc = fma(lstm_w[wh + k], vec4<f32>(hc_in[hc + k]), acc);
-    }
-    let cn = sigmoid(acc.y) * hc_in[hc + h + j] + sigmoid(acc.x) * tanh_stable(acc.z);
-    let hn = sigmoid(acc.w) * tanh_stable(cn);
-    hc_out[hc + j] = hn;
-    hc_out[hc + h + j] = cn;
-    out[row * h + j] = hn;
 }

@@ -31,6 +31,7 @@ pub static ELEMENTWISE: Shader = shader!("elementwise");
 pub static HEAD: Shader = shader!("head");
 pub static LAYOUT: Shader = shader!("layout");
 pub static LSTM: Shader = shader!("lstm");
+pub static LSTM_STEP: Shader = shader!("lstm_step");
 pub static MATMUL: Shader = shader!("matmul");
 pub static POOL: Shader = shader!("pool");
 pub static RGCN: Shader = shader!("rgcn");

@@ -1,6 +1,7 @@
 //! Streaming steps of a causal ED-TCN for a batch of streams (`shaders/stream.wgsl`): one new
 //! output of a temporal convolution from a ring buffer of its recent inputs (and its channel
-//! normalisation), the pooling of two consecutive outputs, and one LSTM step. Each dispatch
+//! normalisation), the pooling of two consecutive outputs, and one LSTM step
+//! (`shaders/lstm_step.wgsl`). Each dispatch
 //! serves every row of the batch, a row being one stream of one ensemble member (member-major:
 //! row = member * streams + stream), each member's weights a block of one stacked buffer; a
 //! [`StepTable`] says, per row, whether it takes the step at this tick and where it reads and
@@ -8,7 +9,9 @@
 //! `model::stream` drives them one tick at a time.
 
 use super::lstm::LstmWeights;
-use super::{dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, STREAM};
+use super::{
+    dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, LSTM_STEP, STREAM,
+};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelFamily, KernelSpec, Recorder, Tensor};
@@ -17,8 +20,9 @@ crate::kernel_params! {
     /// `shaders/stream.wgsl`'s parameters. conv_step: sizes (`cin_padded` the channels of a ring
     /// row), the upsampling factor and the ring's length (per row); it sums the taps
     /// `k_begin..k_end` ([`taps_per_dispatch`]). step_layout: `cin`, `cin_padded`, `cout`, `k`,
-    /// and `base`, where the member's block starts. pool_step: `cout` channels. lstm_step and
-    /// lstm_step_layout: `cin` inputs, `cout` hidden units (and `base`). All but the layouts:
+    /// and `base`, where the member's block starts. pool_step: `cout` channels. The LSTM's
+    /// kernels (`shaders/lstm_step.wgsl`, whose sizes are constants): `site`, and `base` for
+    /// the layout. All but the layouts:
     /// the step's first entry in the table (`site`), and the values per row of its output
     /// (`out_batch`) and of the pair it pools (`pair_batch`).
     pub struct StreamParams {
@@ -47,19 +51,32 @@ const POOL_BINDINGS: &[(u32, Binding)] = &[
 ];
 const NORM_BINDINGS: &[(u32, Binding)] = &[(4, Binding::ReadWrite), (7, Binding::Read)];
 const LSTM_LAYOUT_BINDINGS: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (2, Binding::Read),
     (3, Binding::Read),
     (4, Binding::ReadWrite),
-    (8, Binding::Read),
-    (9, Binding::Read),
 ];
 const LSTM_BINDINGS: &[(u32, Binding)] = &[
     (4, Binding::ReadWrite),
+    (5, Binding::Read),
+    (6, Binding::Read),
     (7, Binding::Read),
-    (10, Binding::Read),
-    (11, Binding::Read),
-    (12, Binding::Read),
-    (13, Binding::ReadWrite),
+    (8, Binding::Read),
+    (9, Binding::ReadWrite),
 ];
+
+/// `shaders/lstm_step.wgsl`'s kernel `op` for `input` inputs and `hidden` units, which are its
+/// constants: loops bounded by parameters ran the step 90 times slower on lavapipe.
+fn lstm_spec(op: &'static str, input: usize, hidden: usize) -> Result<KernelSpec<StreamParams>> {
+    let bindings = match op {
+        "lstm_step" => LSTM_BINDINGS,
+        _ => LSTM_LAYOUT_BINDINGS,
+    };
+    Ok(KernelSpec::<StreamParams>::new(&LSTM_STEP, op, bindings)
+        .with_u32("WG", WG)
+        .with_u32("IN", dim(op, input)?)
+        .with_u32("HID", dim(op, hidden)?))
+}
 
 /// One stream's place in one step: for a convolution the input index it ends at (`newest`) and
 /// where in the row's block of the output it writes (`out`); for a pooling the pair's two
@@ -300,15 +317,12 @@ pub fn step_lstm(rec: &mut Recorder, lstms: &[&LstmWeights], name: &str) -> Resu
     let (i, h) = (first.input, first.hidden);
     let block = h * (i + h + 1) * 4;
     let tensor = rec.ctx().zeros(name, &[lstms.len(), h, i + h + 1, 4])?;
-    let spec =
-        KernelSpec::<StreamParams>::new(&STREAM, op, LSTM_LAYOUT_BINDINGS).with_u32("WG", WG);
+    let spec = lstm_spec(op, i, h)?;
     for (m, w) in lstms.iter().enumerate() {
         expect(op, &w.w_ih, &[4 * h, i])?;
         expect(op, &w.w_hh, &[4 * h, h])?;
         expect(op, &w.bias, &[4 * h])?;
         let params = StreamParams {
-            cin: dim(op, i)?,
-            cout: dim(op, h)?,
             base: dim(op, m * block)?,
             ..Default::default()
         };
@@ -316,7 +330,7 @@ pub fn step_lstm(rec: &mut Recorder, lstms: &[&LstmWeights], name: &str) -> Resu
         rec.dispatch(
             &spec,
             &params,
-            &[&w.bias, &tensor, &w.w_ih, &w.w_hh],
+            &[&w.w_ih, &w.w_hh, &w.bias, &tensor],
             grid,
             0,
         )?;
@@ -556,10 +570,8 @@ pub fn lstm_step(
         lstm_step_iterations(i, h),
         &format!("a streaming LSTM step of {i} inputs and {h} units"),
     )?;
-    let spec = KernelSpec::<StreamParams>::new(&STREAM, op, LSTM_BINDINGS).with_u32("WG", WG);
+    let spec = lstm_spec(op, i, h)?;
     let params = StreamParams {
-        cin: dim(op, i)?,
-        cout: dim(op, h)?,
         site,
         ..Default::default()
     };
