@@ -182,6 +182,69 @@ fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+// conv_norm_step_cpu: conv_step_cpu and its channel norm in one dispatch, for a step whose
+// outputs fit one workgroup (cout <= 4 WG) and whose taps one dispatch sums: each invocation's
+// 4 outputs go to workgroup memory, one barrier, then every invocation takes the max over all
+// of them and writes its own scaled. A separate norm dispatch cost a software adapter more than
+// the barrier. A row that does not take the step computes but writes nothing, so that the
+// barrier stays in uniform control flow.
+var<workgroup> outs: array<vec4<f32>, WG>;
+
+@compute @workgroup_size(WG)
+fn conv_norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let o0 = lid.x * 4u;
+    let e = table[p.site + gid.y];
+    let live = o0 < p.cout;
+    let at = gid.y * p.out_batch + e.z;
+    var acc = vec4<f32>(0.0);
+    if (live && e.x != 0u) {
+        let newest = e.y;
+        let c4 = p.cin_padded / 4u;
+        let base = gid.y * p.ring_len * c4;
+        let last = p.cout - 1u;
+        let o1 = min(o0 + 1u, last);
+        let o2 = min(o0 + 2u, last);
+        let o3 = min(o0 + 3u, last);
+        let m = e.x - 1u;
+        let wm = m * p.cout * p.k * c4;
+        let bm = m * p.cout;
+        acc = vec4<f32>(bias[bm + o0], bias[bm + o1], bias[bm + o2], bias[bm + o3]);
+        for (var k = 0u; k < p.k; k++) {
+            if (newest + k + 1u < p.k) {
+                continue;
+            }
+            let j = newest + k + 1u - p.k;
+            let row = base + ((j / p.up) % p.ring_len) * c4;
+            let w0 = wm + (o0 * p.k + k) * c4;
+            let w1 = wm + (o1 * p.k + k) * c4;
+            let w2 = wm + (o2 * p.k + k) * c4;
+            let w3 = wm + (o3 * p.k + k) * c4;
+            for (var i = 0u; i < c4; i++) {
+                let r = ring[row + i];
+                acc += vec4<f32>(dot(step_w[w0 + i], r), dot(step_w[w1 + i], r), dot(step_w[w2 + i], r), dot(step_w[w3 + i], r));
+            }
+        }
+    }
+    // ReLU first: the max is over non-negative values (and the padding lanes' zeros).
+    acc = max(acc, vec4<f32>(0.0));
+    outs[lid.x] = acc;
+    workgroupBarrier();
+    if (!live || e.x == 0u) {
+        return;
+    }
+    var mx = 0.0;
+    for (var q = 0u; q < (p.cout + 3u) / 4u; q++) {
+        let v = outs[q];
+        mx = max(mx, max(max(v.x, v.y), max(v.z, v.w)));
+    }
+    let inv = 1.0 / (mx + 1e-5);
+    for (var q = 0u; q < 4u; q++) {
+        if (o0 + q < p.cout) {
+            out[at + o0 + q] = acc[q] * inv;
+        }
+    }
+}
+
 @compute @workgroup_size(1)
 fn norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     let e = table[p.site + gid.y];

@@ -458,6 +458,20 @@ pub fn conv_step(
         ..Default::default()
     };
     let grid = one_row(groups(cout.div_ceil(per_invocation), WG), rows);
+    // On a software adapter, a norm over outputs that one workgroup computes, with every tap in
+    // one dispatch, is fused into the convolution: a dispatch costs it more than a barrier.
+    if cpu && norm && cout <= 4 * WG as usize && k <= taps_per_dispatch(cin) {
+        let spec = KernelSpec::<StreamParams>::new(&STREAM, "conv_norm_step_cpu", CONV_BINDINGS)
+            .with_u32("WG", WG);
+        params.k_end = params.k;
+        return rec.dispatch(
+            &spec,
+            &params,
+            &[&weight.bias, out, ring, &weight.tensor, &table.tensor],
+            grid,
+            taken * (2 * cout * cin * k + 3 * cout) as u64,
+        );
+    }
     for (begin, end) in k_ranges(k, taps_per_dispatch(cin)) {
         params.k_begin = dim(op, begin)?;
         params.k_end = dim(op, end)?;
