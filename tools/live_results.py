@@ -160,10 +160,14 @@ def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
     return lines, winners
 
 
-def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str], dict[str, str], dict[str, dict[float, str]]]:
+Earlier = dict[str, dict[float, list[tuple[str, str]]]]
+
+
+def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], dict[str, str], dict[str, str], Earlier, dict[str, dict[str, dict[float, str]]]]:
     """The appendix's section, each live model's chosen filter recipe per budget (where
     decided: the latest search's choice), each one's stage-1 winner, each one's winner of the
-    second search, and the first search's choices that the third replaced."""
+    second search, the earlier choices that a later search replaced at each budget (newest
+    first, each with the search that made it), and the third and fourth searches' picks."""
     from .recipe import HALVING_MARGIN, LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES, TUNE_FOLDS, entrants, trained_as, validation_user
     from .delay import delay_seconds, lookahead_within
     from .results import protocol_runs, stage_table, tuning_records
@@ -199,18 +203,39 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     ahead_lines, ahead = ahead_search(recs)
     third_lines, third = third_search(recs)
     fourth_lines, fourth = fourth_search(recs)
-    # The latest decision at each budget stands (the second search changed none); `replaced`
-    # keeps the first search's choices that a later one replaced.
-    replaced: dict[str, dict[float, str]] = {}
-    for picks_of in (third, fourth):
+    # The latest decision at each budget stands (the second search changed none); `earlier`
+    # keeps the choices a later search replaced, newest first.
+    earlier: Earlier = {}
+    made_by = {v: {b: "first search" for b in picks} for v, picks in chosen.items()}
+    for search, picks_of in (("third search", third), ("fourth search", fourth)):
         for variant, picks in picks_of.items():
-            mine = chosen.setdefault(variant, {})
-            first = replaced.setdefault(variant, {})
+            mine, by = chosen.setdefault(variant, {}), made_by.setdefault(variant, {})
             for b, n in picks.items():
-                if b in mine and mine[b] != n and b not in first:
-                    first[b] = mine[b]
-            mine.update(picks)
-    return lines + ahead_lines + third_lines + fourth_lines, chosen, trained, ahead, replaced
+                if b in mine and mine[b] != n:
+                    earlier.setdefault(variant, {}).setdefault(b, []).insert(0, (by[b], mine[b]))
+                mine[b], by[b] = n, search
+    return lines + ahead_lines + third_lines + fourth_lines, chosen, trained, ahead, earlier, {"third": third, "fourth": fourth}
+
+
+def complete(recs: list[dict]) -> bool:
+    """Whether a live row has run as declared: 3 seeds, each on all 8 folds."""
+    seeds: dict[int, set[int]] = {}
+    for r in recs:
+        seeds.setdefault(r["seed"], set()).add(r["split"])
+    return len(seeds) >= 3 and all(len(f) == 8 for f in seeds.values())
+
+
+def shipped(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], earlier: Earlier) -> dict[str, dict[float, str]]:
+    """Each live model's row per budget that the README and the goal quote: the latest choice
+    once its LOUO row is complete, until then the newest earlier choice whose row is (the
+    shipped file changes only once its row exists)."""
+    out: dict[str, dict[float, str]] = {}
+    for variant, budgets in chosen.items():
+        for b, n in budgets.items():
+            names = [n] + [e for _, e in earlier.get(variant, {}).get(b, [])]
+            done = [m for m in names if complete(runs.get(f"{variant}_zero_delay@{m}", []))]
+            out.setdefault(variant, {})[b] = done[0] if done else n
+    return out
 
 
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[tuple[int, int, float], ...], int]:
@@ -220,7 +245,7 @@ def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[tuple[int,
     and every budget decided."""
     from .recipe import LIVE_BUDGETS, get
 
-    _, chosen, trained, _, _ = live_search(results)
+    _, chosen, trained, _, _, _ = live_search(results)
     if trained.get(variant) != recipe.name:
         raise ValueError(f"recipe {recipe.name}: the live search's stage 1 chose {trained.get(variant) or 'nothing yet'} for {variant}")
     picks = chosen.get(variant, {})
@@ -237,31 +262,35 @@ ROWS_HEAD = """## Live recognition: what a latency budget buys
 Each live model streams (`mrgnet stream`) with a latency budget (`--delay SECONDS`): a label is
 final at most that long after its sample. Rows: the LOUO runs of the live search's choice (stage
 1's winner, seeds 0 to 2 on every fold; "no filter": its own labels), each budget's latest
-chosen delay filter scored from the same weights (no training; the first search's choices that a
-later search replaced follow, marked), over all 8 folds and over the clean folds
+chosen delay filter scored from the same weights (no training; an ensemble's row, 3 ensemble
+seeds of its own members; the earlier choices that a later search replaced follow, marked with
+the search that made them), over all 8 folds and over the clean folds
 ({clean}) side by side. Segments per trial are predicted / true. The offline rows are the ceiling:
 what the whole trial gives."""
 
 
 def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path, ahead: dict[str, str] | None = None,
-              replaced: dict[str, dict[float, str]] | None = None) -> list[str]:
+              earlier: Earlier | None = None, picks: dict[str, dict[str, dict[float, str]]] | None = None) -> list[str]:
     """The page's section: the table and the figure (written into `docs`), once any row has run;
-    `ahead`, each live model's winner of the second search, and `replaced`, the first search's
-    choices the third replaced (`live_search`): their rows follow the choices that replaced them."""
+    `ahead`, each live model's winner of the second search, `earlier`, the choices later searches
+    replaced (`live_search`): their rows follow the choice that replaced them, marked with the
+    search that made them; `picks`, the third and fourth searches' choices. The figure and the
+    goal take each budget's `shipped` row."""
     from .delay import delay_seconds
     from .recipe import get
 
     clean = clean_folds()
     table, points = [], {}
+    quoted = shipped(runs, chosen, earlier or {})
     for variant, budgets in chosen.items():
         # The model's own labels first: what the filters are measured against.
-        own = [(None, trained[variant], False)] if variant in trained else []
-        earlier = (replaced or {}).get(variant, {})
-        listed = [x for b, n in sorted(budgets.items()) for x in [(b, n, False)] + ([(b, earlier[b], True)] if b in earlier else [])]
-        for budget, name, superseded in own + listed:
+        own = [(None, trained[variant], "")] if variant in trained else []
+        before = (earlier or {}).get(variant, {})
+        listed = [x for b, n in sorted(budgets.items()) for x in [(b, n, "")] + [(b, e, by) for by, e in before.get(b, [])]]
+        for budget, name, by in own + listed:
             row = f"{variant}_zero_delay@{name}"
             recs = runs.get(row)
-            shown = "no filter" if budget is None else f"{budget:g} s" + (" (first search)" if superseded else "")
+            shown = "no filter" if budget is None else f"{budget:g} s" + (f" ({by})" if by else "")
             if not recs:
                 table.append(f"| {NAMES[variant]} | {shown} | `{name}` | not run yet | | | |")
                 continue
@@ -276,14 +305,14 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
             table.append(f"| {NAMES[variant]} | {shown} | `{name}` ({delay:g} s) | {len(folds)} of 8, {seeds} seed{'s' if seeds > 1 else ''} | "
                          f"{every['accuracy']:.1f} / {every['edit']:.1f} / {every['f1_50']:.1f} | {on_clean['accuracy']:.1f} / {on_clean['edit']:.1f} / {on_clean['f1_50']:.1f} | "
                          + (f"{seg[0]:.1f} / {seg[1]:.1f}" if seg else "—") + " |")
-            if budget is not None and not superseded:
+            if budget is not None and quoted[variant][budget] == name:
                 points.setdefault(variant, []).append((delay, every["accuracy"], every["edit"], len(folds)))
     if not table:
         return []
     lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
              "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
              "|---|---:|---|---|---|---|---|"] + table
-    lines += against_goal(runs, chosen, ahead or {}, replaced or {})
+    lines += against_goal(runs, quoted, ahead or {}, picks or {})
     if points:
         roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
                 for v, c in ceiling.items() if c in runs}
@@ -304,9 +333,10 @@ GOALS = {"pure_kin": (80.0, 80.0), "mrgnet": (82.0, 82.0)}
 GOAL_DELAY_S, GOAL_SEGMENTS = 1.0, 25.0
 
 
-def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str], replaced: dict[str, dict[float, str]] | None = None) -> list[str]:
+def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str], picks: dict[str, dict[str, dict[float, str]]] | None = None) -> list[str]:
     """One sentence per live model: its best row within the goal's delay against the goal,
-    unrounded, and its segments per trial at 0 s; then what the second and third searches chose."""
+    unrounded, and its segments per trial at 0 s (`chosen`: the rows quoted, `shipped`); then
+    what the second, third and fourth searches chose."""
     out = []
     for variant, budgets in chosen.items():
         within = [(b, n) for b, n in budgets.items() if b <= GOAL_DELAY_S and f"{variant}_zero_delay@{n}" in runs]
@@ -332,11 +362,14 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
         said = "; ".join(f"for {NAMES[v]}, " + (f"its `{w}` won" if w in looked else "the first search's filter stayed") for v, w in ahead.items())
         out.append("- A second search, declared after these rows were seen, tried a look-ahead inside the model at 1 s "
                    f"(\"A second live search\", in [the appendix](results-appendix.md)). On validation users: {said}.")
-    if out and replaced:
-        said = "; ".join(f"for {NAMES[v]}, " + (", ".join(f"`{chosen[v][b]}` at {b:g} s" for b in sorted(r)) if r else "no change") for v, r in replaced.items())
+    said = lambda found: "; ".join(f"for {NAMES[v]}, " + ", ".join(f"`{n}` at {b:g} s" for b, n in sorted(r.items())) for v, r in found.items())  # noqa: E731
+    if out and (picks or {}).get("third"):
         out.append("- A third search, declared after the first search's rows were seen, started the filter's mean after the sample and tried an ensemble "
-                   f"(\"A third live search\", in [the appendix](results-appendix.md)). On validation users it chose {said}; "
-                   "the rows marked \"first search\" are the choices it replaced.")
+                   f"(\"A third live search\", in [the appendix](results-appendix.md)). On validation users it chose {said(picks['third'])}.")
+    if out and (picks or {}).get("fourth"):
+        out.append("- A fourth search, declared after the third search's rows were seen, tried ensembles once an ensemble's members step together "
+                   f"(\"A fourth live search\", in [the appendix](results-appendix.md)). On validation users it chose {said(picks['fourth'])}; "
+                   "a row marked with a search is the choice a later one replaced, and the sentences above quote each budget's newest row that has run all 8 folds with 3 seeds.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 

@@ -138,17 +138,18 @@ def test_a_shipped_live_file_takes_each_budgets_choice_and_its_members(monkeypat
     from tools import live_results
     from tools.recipe import LIVE_3_CHOSEN_KIN, get
 
-    # The committed records' decisions: Pure-Kin an ensemble of 3 at every budget, MRG-Net one model.
+    # The committed records' decisions: an ensemble of 3 at every budget for both (MRG-Net's from
+    # the fourth search, with the third's filters).
     results = Path(__file__).parents[2] / "results"
     delays, members = live_results.chosen_delays(results, "pure_kin", LIVE_WINNER_1)
     assert members == 3 and delays == tuple(get(LIVE_3_CHOSEN_KIN[b]).delay for b in LIVE_BUDGETS)
     delays, members = live_results.chosen_delays(results, "mrgnet", LIVE_WINNER_1)
-    assert members == 1 and delays[2] == get("live_s3_k9_d1_a2_m04").delay
+    assert members == 3 and delays[2] == get("live_s3_k9_d1_a2_m04").delay
     with pytest.raises(ValueError, match="stage 1 chose live_s3_k9"):
         live_results.chosen_delays(results, "mrgnet", LIVE_TRAIN[1])
     # Choices that average different numbers of members make no one file.
     mixed = {"pure_kin": {0.0: "live_s3_k9_d0_w0_m02_x3", 0.5: "live_s3_k9_d05_a1_m02", 1.0: "live_s3_k9_d1_a1_m02_x3", 2.0: "live_s3_k9_d2_w0_m02_x3"}}
-    monkeypatch.setattr(live_results, "live_search", lambda r: ([], mixed, {"pure_kin": "live_s3_k9"}, {}, {}))
+    monkeypatch.setattr(live_results, "live_search", lambda r: ([], mixed, {"pure_kin": "live_s3_k9"}, {}, {}, {}))
     with pytest.raises(ValueError, match="different numbers of members"):
         live_results.chosen_delays(results, "pure_kin", LIVE_WINNER_1)
 
@@ -193,3 +194,23 @@ def test_the_fourth_search_ships_the_member_count_that_wins_more_budgets(monkeyp
     assert chosen["pure_kin"] == {b: st.incumbent.name for b, st in zip(LIVE_BUDGETS, LIVE_4["pure_kin"])}
     # A model with a stage undecided has no choice yet.
     assert "mrgnet" not in decide(set(mrg), undecided=mrg[2])
+
+
+def test_the_rows_quoted_are_the_newest_that_have_run_whole():
+    from tools import live_results
+
+    def row(seeds, folds=range(1, 9)):
+        return [{"seed": s, "split": k} for s in seeds for k in folds]
+
+    chosen = {"mrgnet": {1.0: "new"}}
+    earlier = {"mrgnet": {1.0: [("third search", "mid"), ("first search", "old")]}}
+    # The newest choice has not run: the newest earlier one that ran whole is quoted.
+    runs = {"mrgnet_zero_delay@mid": row((0, 1, 2)), "mrgnet_zero_delay@old": row((0, 1, 2))}
+    assert live_results.shipped(runs, chosen, earlier) == {"mrgnet": {1.0: "mid"}}
+    # A row part way (two seeds, or a seed short of a fold) is not yet quoted.
+    runs["mrgnet_zero_delay@new"] = row((0, 1))
+    assert live_results.shipped(runs, chosen, earlier)["mrgnet"][1.0] == "mid"
+    runs["mrgnet_zero_delay@new"] = row((0, 1)) + row((2,), range(1, 8))
+    assert live_results.shipped(runs, chosen, earlier)["mrgnet"][1.0] == "mid"
+    runs["mrgnet_zero_delay@new"] = row((0, 1, 2))
+    assert live_results.shipped(runs, chosen, earlier)["mrgnet"][1.0] == "new"
