@@ -559,11 +559,17 @@ def test_the_live_rows_take_each_budgets_filter_and_draw_delay_against_scores(tm
     # verdict and the figure take the latest choice only.
     later = {"pure_kin": {1.0: "live_s3_k9_d1_a1_m02", 2.0: "live_s3_k9_d2_w0_m02"}}
     runs["pure_kin_zero_delay@live_s3_k9_d1_a1_m02"] = [live("x", "live_s3_k9_d1_a1_m02", k, 79.0, 81.0) for k in range(1, 9)]
-    third = "\n".join(live_rows(runs, later, {"pure_kin": "live_s3_k9"}, {"pure_kin": "pure_kin@chosen"}, tmp_path, None, {"pure_kin": {1.0: "live_s3_k9_d1_w0_m02"}}))
+    earlier = {"pure_kin": {1.0: [("first search", "live_s3_k9_d1_w0_m02")]}}
+    third = "\n".join(live_rows(runs, later, {"pure_kin": "live_s3_k9"}, {"pure_kin": "pure_kin@chosen"}, tmp_path, None, earlier, {"third": {"pure_kin": {1.0: "live_s3_k9_d1_a1_m02"}}}))
     assert "| 1 s | `live_s3_k9_d1_a1_m02` (0.9 s) | 8 of 8, 1 seed | 79.0 / 81.0 / 50.0 |" in third
     assert third.index("`live_s3_k9_d1_a1_m02`") < third.index("| 1 s (first search) | `live_s3_k9_d1_w0_m02` (0.9 s) | 8 of 8, 1 seed | 80.5 / 82.0 / 50.0 |")
     assert "reaches 79.00 / 81.00 against the goal of 80 / 80: it misses it by 1.00 / 0.00." in third
-    assert "it chose for Pure-Kin (kinematics only), `live_s3_k9_d1_a1_m02` at 1 s; the rows marked" in third
+    assert "it chose for Pure-Kin (kinematics only), `live_s3_k9_d1_a1_m02` at 1 s." in third
     assert "folds: 8)" in (tmp_path / LIVE_SVG).read_text(), "one point: the latest choice's"
     svg = (tmp_path / LIVE_SVG).read_text()
     assert svg.startswith("<svg") and "offline ceiling" in svg and "85.0 / 88.0" in svg
+    # Once the replaced choice's row is whole (3 seeds on 8 folds) and the newest one's is not,
+    # the verdict and the figure quote the replaced one until the newest has run.
+    runs["pure_kin_zero_delay@live_s3_k9_d1_w0_m02"] = [live("x", "live_s3_k9_d1_w0_m02", k, 80.0 + k % 2, 82.0) | {"seed": s} for s in range(3) for k in range(1, 9)]
+    whole = "\n".join(live_rows(runs, later, {"pure_kin": "live_s3_k9"}, {"pure_kin": "pure_kin@chosen"}, tmp_path, None, earlier))
+    assert "within 1 s the best row (1 s) reaches 80.50 / 82.00 against the goal of 80 / 80: it meets it." in whole
