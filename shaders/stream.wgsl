@@ -137,6 +137,43 @@ fn pool_step(@builtin(global_invocation_id) gid: vec3<u32>) {
 // feeds four dot products (conv_step reads it once per output). norm_step_cpu: one invocation
 // takes the max over the step's outputs, then scales them, with no barrier (norm_step's tree
 // reduction meets at log2(WG) + 1 of them).
+
+// Outputs o0..o0 + 3 of row `y`'s step at entry `e` (clamped to the last output): `acc` plus the
+// taps k_begin..k_end of the row's member's weights. As conv_step, taps before the stream began
+// are skipped.
+fn taps4(y: u32, e: vec4<u32>, o0: u32, acc0: vec4<f32>) -> vec4<f32> {
+    let newest = e.y;
+    let c4 = p.cin_padded / 4u;
+    let base = y * p.ring_len * c4;
+    let last = p.cout - 1u;
+    let wm = (e.x - 1u) * p.cout * p.k * c4;
+    let w0 = wm + o0 * p.k * c4;
+    let w1 = wm + min(o0 + 1u, last) * p.k * c4;
+    let w2 = wm + min(o0 + 2u, last) * p.k * c4;
+    let w3 = wm + min(o0 + 3u, last) * p.k * c4;
+    var acc = acc0;
+    for (var k = p.k_begin; k < p.k_end; k++) {
+        if (newest + k + 1u < p.k) {
+            continue;
+        }
+        let j = newest + k + 1u - p.k;
+        let row = base + ((j / p.up) % p.ring_len) * c4;
+        let kc = k * c4;
+        for (var i = 0u; i < c4; i++) {
+            let r = ring[row + i];
+            acc += vec4<f32>(dot(step_w[w0 + kc + i], r), dot(step_w[w1 + kc + i], r), dot(step_w[w2 + kc + i], r), dot(step_w[w3 + kc + i], r));
+        }
+    }
+    return acc;
+}
+
+// The biases of outputs o0..o0 + 3 (clamped to the last) of member m.
+fn bias4(m: u32, o0: u32) -> vec4<f32> {
+    let b = m * p.cout;
+    let last = p.cout - 1u;
+    return vec4<f32>(bias[b + o0], bias[b + min(o0 + 1u, last)], bias[b + min(o0 + 2u, last)], bias[b + min(o0 + 3u, last)]);
+}
+
 @compute @workgroup_size(WG)
 fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o0 = gid.x * 4u;
@@ -144,37 +181,13 @@ fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (o0 >= p.cout || e.x == 0u) {
         return;
     }
-    let newest = e.y;
     let at = gid.y * p.out_batch + e.z;
-    let c4 = p.cin_padded / 4u;
-    let base = gid.y * p.ring_len * c4;
-    let last = p.cout - 1u;
-    let o1 = min(o0 + 1u, last);
-    let o2 = min(o0 + 2u, last);
-    let o3 = min(o0 + 3u, last);
-    let m = e.x - 1u;
-    let wm = m * p.cout * p.k * c4;
-    let bm = m * p.cout;
-    var acc = vec4<f32>(bias[bm + o0], bias[bm + o1], bias[bm + o2], bias[bm + o3]);
+    var acc = bias4(e.x - 1u, o0);
     if (p.k_begin > 0u) {
-        acc = vec4<f32>(out[at + o0], out[at + o1], out[at + o2], out[at + o3]);
+        let last = p.cout - 1u;
+        acc = vec4<f32>(out[at + o0], out[at + min(o0 + 1u, last)], out[at + min(o0 + 2u, last)], out[at + min(o0 + 3u, last)]);
     }
-    for (var k = p.k_begin; k < p.k_end; k++) {
-        // As conv_step: taps before the stream began are skipped.
-        if (newest + k + 1u < p.k) {
-            continue;
-        }
-        let j = newest + k + 1u - p.k;
-        let row = base + ((j / p.up) % p.ring_len) * c4;
-        let w0 = wm + (o0 * p.k + k) * c4;
-        let w1 = wm + (o1 * p.k + k) * c4;
-        let w2 = wm + (o2 * p.k + k) * c4;
-        let w3 = wm + (o3 * p.k + k) * c4;
-        for (var i = 0u; i < c4; i++) {
-            let r = ring[row + i];
-            acc += vec4<f32>(dot(step_w[w0 + i], r), dot(step_w[w1 + i], r), dot(step_w[w2 + i], r), dot(step_w[w3 + i], r));
-        }
-    }
+    acc = taps4(gid.y, e, o0, acc);
     for (var q = 0u; q < 4u; q++) {
         if (o0 + q < p.cout) {
             out[at + o0 + q] = acc[q];
@@ -198,32 +211,7 @@ fn conv_norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(lo
     let at = gid.y * p.out_batch + e.z;
     var acc = vec4<f32>(0.0);
     if (live && e.x != 0u) {
-        let newest = e.y;
-        let c4 = p.cin_padded / 4u;
-        let base = gid.y * p.ring_len * c4;
-        let last = p.cout - 1u;
-        let o1 = min(o0 + 1u, last);
-        let o2 = min(o0 + 2u, last);
-        let o3 = min(o0 + 3u, last);
-        let m = e.x - 1u;
-        let wm = m * p.cout * p.k * c4;
-        let bm = m * p.cout;
-        acc = vec4<f32>(bias[bm + o0], bias[bm + o1], bias[bm + o2], bias[bm + o3]);
-        for (var k = 0u; k < p.k; k++) {
-            if (newest + k + 1u < p.k) {
-                continue;
-            }
-            let j = newest + k + 1u - p.k;
-            let row = base + ((j / p.up) % p.ring_len) * c4;
-            let w0 = wm + (o0 * p.k + k) * c4;
-            let w1 = wm + (o1 * p.k + k) * c4;
-            let w2 = wm + (o2 * p.k + k) * c4;
-            let w3 = wm + (o3 * p.k + k) * c4;
-            for (var i = 0u; i < c4; i++) {
-                let r = ring[row + i];
-                acc += vec4<f32>(dot(step_w[w0 + i], r), dot(step_w[w1 + i], r), dot(step_w[w2 + i], r), dot(step_w[w3 + i], r));
-            }
-        }
+        acc = taps4(gid.y, e, o0, bias4(e.x - 1u, o0));
     }
     // ReLU first: the max is over non-negative values (and the padding lanes' zeros).
     acc = max(acc, vec4<f32>(0.0));
