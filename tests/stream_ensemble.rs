@@ -115,8 +115,8 @@ fn ensemble_streams(case: &str) {
         alone.push(&one, &Sample::of(&x, t)).unwrap();
     }
     let single = one.ctx().counters.snapshot().since(&before).dispatches;
-    // 3 members one after another took over 3 times one model's dispatches; together, 1.4
-    // (kinematics only) and 1.5 times.
+    // 3 members one after another took over 3 times one model's dispatches; together, 1.6
+    // (kinematics only) and 1.8 times.
     assert!(
         dispatches < 2 * single,
         "{case}: {dispatches} dispatches, one member's {single}"
