@@ -99,10 +99,10 @@ FOURTH_TEXT = """Declared after the third search's LOUO rows had been seen (Pure
 missed 80 accuracy at 1 s by 0.72; MRG-Net missed 82 / 82), so it came after test scores were
 seen. It was prompted by the engine's change that steps an ensemble's members together, one
 dispatch per step for all: the third search left MRG-Net's ensemble out only for its push's
-p99. Stages 1 to 4, MRG-Net, one per budget: the budget's choice against the same filter on an
+p99. `live-4-mrgnet`, one stage per budget: the budget's choice against the same filter on an
 ensemble of 3 (members of seeds 0, 1, 2; the incumbent's criterion the mean of those seeds).
-Stages 5 to 8, Pure-Kin: the third search's ensemble of 3 against the same filter on an ensemble
-of 5 (members of seeds 0 to 4). The first search's protocol; one candidate a stage, which wins
+`live-4-kin`, one stage per budget: the third search's ensemble of 3 against the same filter on
+an ensemble of 5 (members of seeds 0 to 4). The first search's protocol; one candidate a stage, which wins
 only with a higher criterion. One file holds one ensemble, so a model's member count is the one
 that wins more of its four budgets (a tie keeps the incumbent's), each budget with its filter;
 a count is shipped only if its push meets the 10 ms p99 budget. LOUO rows run for a model whose

@@ -781,11 +781,11 @@ SEARCHES |= {"live-3-kin": LIVE_3["pure_kin"], "live-3-mrgnet": LIVE_3["mrgnet"]
 # members together, one dispatch per step for all (`model::stream::batch`): the third search left
 # MRG-Net's ensemble out only because 3 of its members stepped one after another would pass the
 # 10 ms p99 budget. The page reports it as a search that came after test scores were seen.
-# Stages 1 to 4, MRG-Net, one per budget of LIVE_BUDGETS: the incumbent is that budget's current
+# `live-4-mrgnet`, one stage per budget of LIVE_BUDGETS: the incumbent is that budget's current
 # choice (the third search's at 0.5, 1 and 2 s, the first search's at 0 s), the candidate the same
 # filter on an ensemble of 3 (member seeds 0 to 2, trained as the first search's stage-1 winner);
 # the stage's seeds are 0 to 2, so the incumbent's criterion is its mean over the members' seeds.
-# Stages 5 to 8, Pure-Kin, one per budget: the incumbent is the third search's choice (an ensemble
+# `live-4-kin`, one stage per budget: the incumbent is the third search's choice (an ensemble
 # of 3, scored at its ensemble seed 0: members 0 to 2), the candidate the same filter on an
 # ensemble of 5 (members 0 to 4). The first search's protocol: outer folds 1, 4, 7, validation
 # users C, F, I, unseen features, criterion the mean of validation accuracy and edit; each stage
