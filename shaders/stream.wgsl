@@ -1,15 +1,14 @@
 // One step of a causal ED-TCN level, for a batch of streams: one new output of a temporal
 // convolution from a ring buffer of its recent inputs, its channel normalisation, the pooling
-// of two consecutive outputs, and one LSTM step.
+// of two consecutive outputs (an LSTM's step is shaders/lstm_step.wgsl's).
 //
 // Every step kernel but the layouts takes one row of workgroups per row of the batch (y is the
 // row) and reads that row's place in this step from `table[p.site + row]`: (taken, newest or a,
 // out_offset, b). A row is one stream of one ensemble member (row = member * streams + stream;
 // a single model has one member), and `taken` is 0 where the row does not take this step at
 // this tick (its level is not due, or its stream was not pushed), else its member + 1, whose
-// block of the stacked weights it reads. A row that does not take the step writes nothing (an
-// LSTM's carries its state over), so streams at any phase, and every member, share one
-// dispatch per step. Each row's ring, pair and output occupy their own block of
+// block of the stacked weights it reads. A row that does not take the step writes nothing, so
+// streams at any phase, and every member, share one dispatch per step. Each row's ring, pair and output occupy their own block of
 // `ring_len * cin_padded`, `pair_batch` and `out_batch` values.
 //
 // conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
@@ -30,14 +29,6 @@
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
 //   divide by the max over channels + 1e-5), in one workgroup per stream.
 // pool_step: out[out_offset + c] = max(pair[a + c], pair[b + c]).
-// lstm_step: one step of a one-layer LSTM (PyTorch's gates i, f, g, o) per row that takes it,
-//   from the row's input x_in[row] (cin values) and its h and c in hc_in[row] ([h, c], cout
-//   each) into hc_out[row] and y (out[row * cout ..]); a row that does not take it copies its
-//   h and c over (the state is double buffered: a step reads one copy and writes the other).
-//   One invocation per hidden unit and row, without barriers: it reads its unit's four gate
-//   weights as one vec4 per input (lstm_w, the member's [cout, cin + cout + 1] of vec4s: W_ih's
-//   columns, W_hh's, then b_ih + b_hh, laid out by lstm_step_layout at `base`), so the gates
-//   never leave its registers (a software adapter pays for every barrier and workgroup load).
 //
 // Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
 
@@ -49,12 +40,6 @@
 @group(0) @binding(5) var<storage, read> ring: array<vec4<f32>>;   // [ring_len, cin_padded / 4]
 @group(0) @binding(6) var<storage, read> step_w: array<vec4<f32>>; // [cout, k, cin_padded / 4]
 @group(0) @binding(7) var<storage, read> table: array<vec4<u32>>;  // [sites x rows]
-@group(0) @binding(8) var<storage, read> w_ih: array<f32>;         // lstm_step_layout: [4H, I]
-@group(0) @binding(9) var<storage, read> w_hh: array<f32>;         // lstm_step_layout: [4H, H]
-@group(0) @binding(10) var<storage, read> x_in: array<f32>;        // lstm_step: [rows, I]
-@group(0) @binding(11) var<storage, read> lstm_w: array<vec4<f32>>; // [members, H, I + H + 1]
-@group(0) @binding(12) var<storage, read> hc_in: array<f32>;       // [rows, 2H]
-@group(0) @binding(13) var<storage, read_write> hc_out: array<f32>; // [rows, 2H]
 
 var<workgroup> red: array<f32, WG>;
 
@@ -152,6 +137,43 @@ fn pool_step(@builtin(global_invocation_id) gid: vec3<u32>) {
 // feeds four dot products (conv_step reads it once per output). norm_step_cpu: one invocation
 // takes the max over the step's outputs, then scales them, with no barrier (norm_step's tree
 // reduction meets at log2(WG) + 1 of them).
+
+// Outputs o0..o0 + 3 of row `y`'s step at entry `e` (clamped to the last output): `acc` plus the
+// taps k_begin..k_end of the row's member's weights. As conv_step, taps before the stream began
+// are skipped.
+fn taps4(y: u32, e: vec4<u32>, o0: u32, acc0: vec4<f32>) -> vec4<f32> {
+    let newest = e.y;
+    let c4 = p.cin_padded / 4u;
+    let base = y * p.ring_len * c4;
+    let last = p.cout - 1u;
+    let wm = (e.x - 1u) * p.cout * p.k * c4;
+    let w0 = wm + o0 * p.k * c4;
+    let w1 = wm + min(o0 + 1u, last) * p.k * c4;
+    let w2 = wm + min(o0 + 2u, last) * p.k * c4;
+    let w3 = wm + min(o0 + 3u, last) * p.k * c4;
+    var acc = acc0;
+    for (var k = p.k_begin; k < p.k_end; k++) {
+        if (newest + k + 1u < p.k) {
+            continue;
+        }
+        let j = newest + k + 1u - p.k;
+        let row = base + ((j / p.up) % p.ring_len) * c4;
+        let kc = k * c4;
+        for (var i = 0u; i < c4; i++) {
+            let r = ring[row + i];
+            acc += vec4<f32>(dot(step_w[w0 + kc + i], r), dot(step_w[w1 + kc + i], r), dot(step_w[w2 + kc + i], r), dot(step_w[w3 + kc + i], r));
+        }
+    }
+    return acc;
+}
+
+// The biases of outputs o0..o0 + 3 (clamped to the last) of member m.
+fn bias4(m: u32, o0: u32) -> vec4<f32> {
+    let b = m * p.cout;
+    let last = p.cout - 1u;
+    return vec4<f32>(bias[b + o0], bias[b + min(o0 + 1u, last)], bias[b + min(o0 + 2u, last)], bias[b + min(o0 + 3u, last)]);
+}
+
 @compute @workgroup_size(WG)
 fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o0 = gid.x * 4u;
@@ -159,40 +181,54 @@ fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (o0 >= p.cout || e.x == 0u) {
         return;
     }
-    let newest = e.y;
     let at = gid.y * p.out_batch + e.z;
-    let c4 = p.cin_padded / 4u;
-    let base = gid.y * p.ring_len * c4;
-    let last = p.cout - 1u;
-    let o1 = min(o0 + 1u, last);
-    let o2 = min(o0 + 2u, last);
-    let o3 = min(o0 + 3u, last);
-    let m = e.x - 1u;
-    let wm = m * p.cout * p.k * c4;
-    let bm = m * p.cout;
-    var acc = vec4<f32>(bias[bm + o0], bias[bm + o1], bias[bm + o2], bias[bm + o3]);
+    var acc = bias4(e.x - 1u, o0);
     if (p.k_begin > 0u) {
-        acc = vec4<f32>(out[at + o0], out[at + o1], out[at + o2], out[at + o3]);
+        let last = p.cout - 1u;
+        acc = vec4<f32>(out[at + o0], out[at + min(o0 + 1u, last)], out[at + min(o0 + 2u, last)], out[at + min(o0 + 3u, last)]);
     }
-    for (var k = p.k_begin; k < p.k_end; k++) {
-        // As conv_step: taps before the stream began are skipped.
-        if (newest + k + 1u < p.k) {
-            continue;
-        }
-        let j = newest + k + 1u - p.k;
-        let row = base + ((j / p.up) % p.ring_len) * c4;
-        let w0 = wm + (o0 * p.k + k) * c4;
-        let w1 = wm + (o1 * p.k + k) * c4;
-        let w2 = wm + (o2 * p.k + k) * c4;
-        let w3 = wm + (o3 * p.k + k) * c4;
-        for (var i = 0u; i < c4; i++) {
-            let r = ring[row + i];
-            acc += vec4<f32>(dot(step_w[w0 + i], r), dot(step_w[w1 + i], r), dot(step_w[w2 + i], r), dot(step_w[w3 + i], r));
-        }
-    }
+    acc = taps4(gid.y, e, o0, acc);
     for (var q = 0u; q < 4u; q++) {
         if (o0 + q < p.cout) {
             out[at + o0 + q] = acc[q];
+        }
+    }
+}
+
+// conv_norm_step_cpu: conv_step_cpu and its channel norm in one dispatch, for a step whose
+// outputs fit one workgroup (cout <= 4 WG) and whose taps one dispatch sums: each invocation's
+// 4 outputs go to workgroup memory, one barrier, then every invocation takes the max over all
+// of them and writes its own scaled. A separate norm dispatch cost a software adapter more than
+// the barrier. A row that does not take the step computes but writes nothing, so that the
+// barrier stays in uniform control flow.
+var<workgroup> outs: array<vec4<f32>, WG>;
+
+@compute @workgroup_size(WG)
+fn conv_norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let o0 = lid.x * 4u;
+    let e = table[p.site + gid.y];
+    let live = o0 < p.cout;
+    let at = gid.y * p.out_batch + e.z;
+    var acc = vec4<f32>(0.0);
+    if (live && e.x != 0u) {
+        acc = taps4(gid.y, e, o0, bias4(e.x - 1u, o0));
+    }
+    // ReLU first: the max is over non-negative values (and the padding lanes' zeros).
+    acc = max(acc, vec4<f32>(0.0));
+    outs[lid.x] = acc;
+    workgroupBarrier();
+    if (!live || e.x == 0u) {
+        return;
+    }
+    var mx = 0.0;
+    for (var q = 0u; q < (p.cout + 3u) / 4u; q++) {
+        let v = outs[q];
+        mx = max(mx, max(max(v.x, v.y), max(v.z, v.w)));
+    }
+    let inv = 1.0 / (mx + 1e-5);
+    for (var q = 0u; q < 4u; q++) {
+        if (o0 + q < p.cout) {
+            out[at + o0 + q] = acc[q] * inv;
         }
     }
 }
@@ -213,69 +249,4 @@ fn norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
         let at = at0 + o;
         out[at] = max(out[at], 0.0) * inv;
     }
-}
-
-fn sigmoid(x: f32) -> f32 {
-    return 1.0 / (1.0 + exp(-x));
-}
-
-// tanh from exp(-2|x|), which cannot overflow (some drivers' tanh gives NaN for large |x|), as
-// shaders/lstm.wgsl's.
-fn tanh_stable(x: f32) -> f32 {
-    let e = exp(-2.0 * abs(x));
-    return sign(x) * (1.0 - e) / (1.0 + e);
-}
-
-// lstm_step_layout: one member's W_ih [4H, I], W_hh [4H, H] and bias [4H] (b_ih + b_hh) ->
-// out[base + ((j * (I + H + 1) + col) * 4 + gate)], the gate weights of unit j side by side.
-@compute @workgroup_size(WG)
-fn lstm_step_layout(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * WG;
-    let cols = p.cin + p.cout + 1u;
-    if (idx >= p.cout * cols * 4u) {
-        return;
-    }
-    let gate = idx % 4u;
-    let col = (idx / 4u) % cols;
-    let r = gate * p.cout + idx / (4u * cols);
-    var v = bias[r];
-    if (col < p.cin) {
-        v = w_ih[r * p.cin + col];
-    } else if (col < p.cin + p.cout) {
-        v = w_hh[r * p.cout + col - p.cin];
-    }
-    out[p.base + idx] = v;
-}
-
-@compute @workgroup_size(WG)
-fn lstm_step(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = gid.x;
-    let row = gid.y;
-    let h = p.cout;
-    if (j >= h) {
-        return;
-    }
-    let e = table[p.site + row];
-    let hc = row * 2u * h;
-    if (e.x == 0u) {
-        hc_out[hc + j] = hc_in[hc + j];
-        hc_out[hc + h + j] = hc_in[hc + h + j];
-        return;
-    }
-    let cols = p.cin + h + 1u;
-    let w0 = ((e.x - 1u) * h + j) * cols;
-    var acc = lstm_w[w0 + cols - 1u];
-    let x0 = row * p.cin;
-    for (var i = 0u; i < p.cin; i++) {
-        acc = fma(lstm_w[w0 + i], vec4<f32>(x_in[x0 + i]), acc);
-    }
-    let wh = w0 + p.cin;
-    for (var k = 0u; k < h; k++) {
-        acc = fma(lstm_w[wh + k], vec4<f32>(hc_in[hc + k]), acc);
-    }
-    let cn = sigmoid(acc.y) * hc_in[hc + h + j] + sigmoid(acc.x) * tanh_stable(acc.z);
-    let hn = sigmoid(acc.w) * tanh_stable(cn);
-    hc_out[hc + j] = hn;
-    hc_out[hc + h + j] = cn;
-    out[row * h + j] = hn;
 }
