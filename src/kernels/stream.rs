@@ -1,12 +1,11 @@
 //! Streaming steps of a causal ED-TCN for a batch of streams (`shaders/stream.wgsl`): one new
 //! output of a temporal convolution from a ring buffer of its recent inputs (and its channel
 //! normalisation), the pooling of two consecutive outputs, and one LSTM step
-//! (`shaders/lstm_step.wgsl`). Each dispatch
-//! serves every row of the batch, a row being one stream of one ensemble member (member-major:
-//! row = member * streams + stream), each member's weights a block of one stacked buffer; a
-//! [`StepTable`] says, per row, whether it takes the step at this tick and where it reads and
-//! writes, so streams at different phases, and all the members, share dispatches.
-//! `model::stream` drives them one tick at a time.
+//! (`shaders/lstm_step.wgsl`). Each dispatch serves every row of the batch, a row being one
+//! stream of one ensemble member (member-major: row = member * streams + stream), each member's
+//! weights a block of one stacked buffer; a [`StepTable`] says, per row, whether it takes the
+//! step at this tick and where it reads and writes, so streams at different phases, and all the
+//! members, share dispatches. `model::stream` drives them one tick at a time.
 
 use super::lstm::LstmWeights;
 use super::{
@@ -22,9 +21,8 @@ crate::kernel_params! {
     /// `k_begin..k_end` ([`taps_per_dispatch`]). step_layout: `cin`, `cin_padded`, `cout`, `k`,
     /// and `base`, where the member's block starts. pool_step: `cout` channels. The LSTM's
     /// kernels (`shaders/lstm_step.wgsl`, whose sizes are constants): `site`, and `base` for
-    /// the layout. All but the layouts:
-    /// the step's first entry in the table (`site`), and the values per row of its output
-    /// (`out_batch`) and of the pair it pools (`pair_batch`).
+    /// the layout. All but the layouts: the step's first entry in the table (`site`), and the
+    /// values per row of its output (`out_batch`) and of the pair it pools (`pair_batch`).
     pub struct StreamParams {
         cin, cin_padded, cout, k, up, ring_len, k_begin, k_end, site, out_batch, pair_batch, base,
     }
@@ -67,11 +65,12 @@ const LSTM_BINDINGS: &[(u32, Binding)] = &[
 
 /// `shaders/lstm_step.wgsl`'s kernel `op` for `input` inputs and `hidden` units, which are its
 /// constants: loops bounded by parameters ran the step 90 times slower on lavapipe.
-fn lstm_spec(op: &'static str, input: usize, hidden: usize) -> Result<KernelSpec<StreamParams>> {
-    let bindings = match op {
-        "lstm_step" => LSTM_BINDINGS,
-        _ => LSTM_LAYOUT_BINDINGS,
-    };
+fn lstm_spec(
+    op: &'static str,
+    bindings: &'static [(u32, Binding)],
+    input: usize,
+    hidden: usize,
+) -> Result<KernelSpec<StreamParams>> {
     Ok(KernelSpec::<StreamParams>::new(&LSTM_STEP, op, bindings)
         .with_u32("WG", WG)
         .with_u32("IN", dim(op, input)?)
@@ -127,11 +126,6 @@ impl StepTable {
             members: members.max(1),
             entries: Vec::new(),
         })
-    }
-
-    /// Streams of the batch.
-    pub fn streams(&self) -> usize {
-        self.streams
     }
 
     /// Members, whose weights the steps read stacked.
@@ -271,6 +265,7 @@ pub fn step_weight(
     let spec =
         KernelSpec::<StreamParams>::new(&STREAM, "step_layout", LAYOUT_BINDINGS).with_u32("WG", WG);
     let block = cout * k * cin_padded;
+    let grid = grid_1d(rec.ctx(), groups(block, WG))?;
     for (m, (weight, b)) in convs.iter().enumerate() {
         expect(op, weight, &[cout, cin, k])?;
         expect(op, b, &[cout])?;
@@ -282,7 +277,6 @@ pub fn step_weight(
             base: dim(op, m * block)?,
             ..Default::default()
         };
-        let grid = grid_1d(rec.ctx(), groups(block, WG))?;
         rec.dispatch(&spec, &params, &[weight, &tensor], grid, 0)?;
         rec.copy_into(b, &bias, m * cout)?;
     }
@@ -317,7 +311,8 @@ pub fn step_lstm(rec: &mut Recorder, lstms: &[&LstmWeights], name: &str) -> Resu
     let (i, h) = (first.input, first.hidden);
     let block = h * (i + h + 1) * 4;
     let tensor = rec.ctx().zeros(name, &[lstms.len(), h, i + h + 1, 4])?;
-    let spec = lstm_spec(op, i, h)?;
+    let spec = lstm_spec(op, LSTM_LAYOUT_BINDINGS, i, h)?;
+    let grid = grid_1d(rec.ctx(), groups(block, WG))?;
     for (m, w) in lstms.iter().enumerate() {
         expect(op, &w.w_ih, &[4 * h, i])?;
         expect(op, &w.w_hh, &[4 * h, h])?;
@@ -326,7 +321,6 @@ pub fn step_lstm(rec: &mut Recorder, lstms: &[&LstmWeights], name: &str) -> Resu
             base: dim(op, m * block)?,
             ..Default::default()
         };
-        let grid = grid_1d(rec.ctx(), groups(block, WG))?;
         rec.dispatch(
             &spec,
             &params,
@@ -437,7 +431,7 @@ pub fn conv_step(
         &format!("a streaming convolution over {cin} input channels, one tap"),
     )?;
     let site = table.step(op, places)?;
-    let taken = (members * places.iter().flatten().count()) as u64;
+    let taken = table.taken(site) as u64;
     // The software adapters' family: 4 outputs an invocation, and a norm without barriers.
     let cpu = rec.ctx().kernels == KernelFamily::Cpu;
     let (conv_entry, norm_entry, per_invocation) = match cpu {
@@ -545,7 +539,7 @@ pub fn pool_step(
         ..Default::default()
     };
     let grid = one_row(groups(channels, WG), rows);
-    let taken = (table.members() * places.iter().flatten().count()) as u64;
+    let taken = table.taken(site) as u64;
     rec.dispatch(
         &spec,
         &params,
@@ -584,7 +578,7 @@ pub fn lstm_step(
         lstm_step_iterations(i, h),
         &format!("a streaming LSTM step of {i} inputs and {h} units"),
     )?;
-    let spec = lstm_spec(op, i, h)?;
+    let spec = lstm_spec(op, LSTM_BINDINGS, i, h)?;
     let params = StreamParams {
         site,
         ..Default::default()

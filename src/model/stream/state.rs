@@ -10,7 +10,7 @@ use std::cell::Cell;
 use crate::error::Result;
 use crate::gpu::{Context, Recorder, Tensor};
 use crate::kernels::stream::{self, Place, StepLstm, StepTable, StepWeight};
-use crate::model::temporal::Tcn;
+use crate::model::temporal::{ConvW, Tcn};
 use crate::model::Session;
 
 /// One convolution's ring of its source stream, `[rows, slots, stride]`: rows of
@@ -54,31 +54,25 @@ pub(super) struct TcnSteps {
 impl TcnSteps {
     /// The ED-TCN `nets` (one per member, the same shapes) as one stack.
     fn new(rec: &mut Recorder, name: &str, nets: &[&Tcn]) -> Result<TcnSteps> {
-        let convs = |rec: &mut Recorder, part: &str| -> Result<Vec<StepWeight>> {
-            let levels = match part {
-                "enc" => nets[0].enc.len(),
-                _ => nets[0].dec.len(),
-            };
-            (0..levels)
+        // Level l of each member's `part` (its encoder's or its decoder's convolutions).
+        let convs = |rec: &mut Recorder, part: &str, of: fn(&Tcn) -> &[ConvW]| {
+            (0..of(nets[0]).len())
                 .map(|l| {
                     let each: Vec<_> = (nets.iter())
-                        .map(|n| {
-                            let c = if part == "enc" { &n.enc[l] } else { &n.dec[l] };
-                            (&c.weight, &c.bias)
-                        })
+                        .map(|n| (&of(n)[l].weight, &of(n)[l].bias))
                         .collect();
                     stream::step_weight(rec, &each, &format!("{name}.{part}{l}.step_weight"))
                 })
-                .collect()
+                .collect::<Result<Vec<StepWeight>>>()
         };
         let mid: Option<Vec<_>> = nets.iter().map(|n| n.mid.as_ref()).collect();
         Ok(TcnSteps {
-            enc: convs(rec, "enc")?,
+            enc: convs(rec, "enc", |n| &n.enc)?,
             mid: match mid {
                 Some(w) => Some(stream::step_lstm(rec, &w, &format!("{name}.mid.step"))?),
                 None => None,
             },
-            dec: convs(rec, "dec")?,
+            dec: convs(rec, "dec", |n| &n.dec)?,
         })
     }
 }
