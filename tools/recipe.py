@@ -758,10 +758,8 @@ LIVE_3 = {
 LIVE_3_FILTERS = tuple({r.name: r for st in LIVE_3["pure_kin"] + LIVE_3["mrgnet"] for r in st.candidates}.values())
 
 
-def live_ensemble_stage(single: Recipe, members: int = 3, variant: str = "pure_kin") -> Stage:
-    """`single` (a recipe, or an ensemble's) against the same filter on an ensemble of `members`
-    whose members' seeds are 0 to members - 1: the stage's seeds."""
-    return Stage(single, (live_ensemble(single, members),), features="unseen", zero_delay=True, variant=variant, seeds=tuple(range(members)))
+def live_ensemble_stage(single: Recipe) -> Stage:
+    return Stage(single, (live_ensemble(single),), features="unseen", zero_delay=True, variant="pure_kin", seeds=(0, 1, 2))
 
 
 # Stages 1 to 3 chose for Pure-Kin (2026-12-24, docs/results-appendix.md): at 0.5 s and 1 s the
