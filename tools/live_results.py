@@ -102,9 +102,9 @@ dispatch per step for all: the third search left MRG-Net's ensemble out only for
 p99. `live-4-mrgnet`, one stage per budget: the budget's choice against the same filter on an
 ensemble of 3 (members of seeds 0, 1, 2; the incumbent's criterion the mean of those seeds).
 `live-4-kin`, one stage per budget: the third search's ensemble of 3 against the same filter on
-an ensemble of 5 (members of seeds 0 to 4). The first search's protocol; one candidate a stage, which wins
-only with a higher criterion. One file holds one ensemble, so a model's member count is the one
-that wins more of its four budgets (a tie keeps the incumbent's), each budget with its filter;
+an ensemble of 5 (members of seeds 0 to 4). The first search's protocol; one candidate a stage,
+which wins only with a higher criterion. One file holds one ensemble, so a model's member count
+is the one that wins more of its four budgets (a tie keeps the incumbent's), each budget with its filter;
 a count is shipped only if its push meets the 10 ms p99 budget. LOUO rows run for a model whose
 count changed, after every stage is decided. Reproduce: `python -m tools tune --search
 live-4-mrgnet --stage N --variant mrgnet --seeds 0,1,2`, `python -m tools tune --search live-4-kin
@@ -132,10 +132,11 @@ def fourth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, st
             if winner is not None:
                 wins.append((budget, stage, winner == cand.name))
         if len(wins) == len(stages):
-            more = 2 * sum(w for _, _, w in wins) > len(wins)
+            won = sum(w for _, _, w in wins)
+            more = 2 * won > len(wins)
             count = stages[0].candidates[0].members if more else stages[0].incumbent.members
             chosen[variant] = {b: (st.candidates[0] if more else st.incumbent).name for b, st, _ in wins}
-            lines += ["", f"{NAMES[variant]}: the ensemble won {sum(w for _, _, w in wins)} of {len(wins)} budgets, so the choice at every budget has {count} member{'s' if count > 1 else ''}."]
+            lines += ["", f"{NAMES[variant]}: the ensemble won {won} of {len(wins)} budgets, so the choice at every budget has {count} member{'s' if count > 1 else ''}."]
     return lines, chosen
 
 
