@@ -8,14 +8,14 @@
 // a single model has one member), and `taken` is 0 where the row does not take this step at
 // this tick (its level is not due, or its stream was not pushed), else its member + 1, whose
 // block of the stacked weights it reads. A row that does not take the step writes nothing, so
-// streams at any phase, and every member, share one dispatch per step. Each row's ring, pair and output occupy their own block of
-// `ring_len * cin_padded`, `pair_batch` and `out_batch` values.
+// streams at any phase, and every member, share one dispatch per step. Each row's ring, pair
+// and output occupy their own block of `ring_len * cin_padded`, `pair_batch` and `out_batch`
+// values.
 //
 // conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
 //   j_k = newest - (K - 1) + k the input stream's index under tap k, W and bias the row's
-//   member's (taps before the stream's
-//   start are the causal zero padding). The ring holds the *source* stream at slots
-//   (index mod ring_len); `up` = 2 reads each source value twice (the decoder's nearest
+//   member's (taps before the stream's start are the causal zero padding). The ring holds the
+//   *source* stream at slots (index mod ring_len); `up` = 2 reads each source value twice (the decoder's nearest
 //   upsampling): in[j] = source[j / up]. One invocation per output, in workgroups of WG, so
 //   that a step's outputs spread over a device's cores, each reading vec4s: the weights in step
 //   layout [cout, k, cin_padded] (made by step_layout), ring rows of cin_padded, channels
