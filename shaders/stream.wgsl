@@ -15,8 +15,8 @@
 // conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
 //   j_k = newest - (K - 1) + k the input stream's index under tap k, W and bias the row's
 //   member's (taps before the stream's start are the causal zero padding). The ring holds the
-//   *source* stream at slots (index mod ring_len); `up` = 2 reads each source value twice (the decoder's nearest
-//   upsampling): in[j] = source[j / up]. One invocation per output, in workgroups of WG, so
+//   *source* stream at slots (index mod ring_len); `up` = 2 reads each source value twice
+//   (the decoder's nearest upsampling): in[j] = source[j / up]. One invocation per output, in workgroups of WG, so
 //   that a step's outputs spread over a device's cores, each reading vec4s: the weights in step
 //   layout [cout, k, cin_padded] (made by step_layout), ring rows of cin_padded, channels
 //   padded with zeros to a multiple of 4. On a 2-core software adapter this ran 2 to 2.3x
