@@ -6,7 +6,8 @@
 // the matmul kernel. Gate order is PyTorch's: i, f, g, o.
 //
 // Prepended by src/kernels/lstm.rs: HID (hidden size), WG and CPU_WG (threads), and
-// `struct Params` (LstmParams: steps in this chunk, batch, t0 the chunk's first step).
+// `struct Params` (LstmParams: steps in this chunk, batch, t0 the chunk's first step); the gate
+// activations are shaders/gates.wgsl's.
 
 @group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gx: array<f32>;    // [T, B, 4H]
@@ -19,16 +20,6 @@
 var<workgroup> gates: array<f32, 4 * HID>;
 var<workgroup> h: array<f32, HID>;
 var<workgroup> c: array<f32, HID>;
-
-fn sigmoid(x: f32) -> f32 {
-    return 1.0 / (1.0 + exp(-x));
-}
-
-// tanh from exp(-2|x|), which cannot overflow (some drivers' tanh gives NaN for large |x|).
-fn tanh_stable(x: f32) -> f32 {
-    let e = exp(-2.0 * abs(x));
-    return sign(x) * (1.0 - e) / (1.0 + e);
-}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {

@@ -15,7 +15,7 @@
 // out[base + ((j * (IN + HID + 1) + col) * 4 + gate)], the gate weights of unit j side by side.
 //
 // Prepended by src/kernels/stream.rs: WG, IN, HID and `struct Params` (StreamParams: `site`,
-// `base`).
+// `base`); the gate activations are shaders/gates.wgsl's.
 
 @group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> w_ih: array<f32>;           // lstm_step_layout: [4H, I]
@@ -27,17 +27,6 @@
 @group(0) @binding(7) var<storage, read> lstm_w: array<vec4<f32>>;   // [members, H, I + H + 1]
 @group(0) @binding(8) var<storage, read> hc_in: array<f32>;          // [rows, 2H]
 @group(0) @binding(9) var<storage, read_write> hc_out: array<f32>;   // [rows, 2H]
-
-fn sigmoid(x: f32) -> f32 {
-    return 1.0 / (1.0 + exp(-x));
-}
-
-// tanh from exp(-2|x|), which cannot overflow (some drivers' tanh gives NaN for large |x|), as
-// shaders/lstm.wgsl's.
-fn tanh_stable(x: f32) -> f32 {
-    let e = exp(-2.0 * abs(x));
-    return sign(x) * (1.0 - e) / (1.0 + e);
-}
 
 @compute @workgroup_size(WG)
 fn lstm_step_layout(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

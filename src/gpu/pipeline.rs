@@ -11,7 +11,7 @@ use std::sync::Arc;
 use crate::error::Result;
 use crate::gpu::context::Context;
 
-/// One `.wgsl` file under `shaders/`.
+/// One `.wgsl` file under `shaders/` (after a file of functions it shares, where it has one).
 #[derive(Debug)]
 pub struct Shader {
     pub name: &'static str,

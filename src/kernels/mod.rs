@@ -24,14 +24,24 @@ macro_rules! shader {
             source: include_str!(concat!("../../shaders/", $name, ".wgsl")),
         }
     };
+    // A kernel whose functions another file shares: that file comes first.
+    ($name:literal after $shared:literal) => {
+        Shader {
+            name: $name,
+            source: concat!(
+                include_str!(concat!("../../shaders/", $shared, ".wgsl")),
+                include_str!(concat!("../../shaders/", $name, ".wgsl"))
+            ),
+        }
+    };
 }
 
 pub static CONV: Shader = shader!("conv");
 pub static ELEMENTWISE: Shader = shader!("elementwise");
 pub static HEAD: Shader = shader!("head");
 pub static LAYOUT: Shader = shader!("layout");
-pub static LSTM: Shader = shader!("lstm");
-pub static LSTM_STEP: Shader = shader!("lstm_step");
+pub static LSTM: Shader = shader!("lstm" after "gates");
+pub static LSTM_STEP: Shader = shader!("lstm_step" after "gates");
 pub static MATMUL: Shader = shader!("matmul");
 pub static POOL: Shader = shader!("pool");
 pub static RGCN: Shader = shader!("rgcn");
