@@ -14,8 +14,8 @@
 // lstm_step_layout: one member's W_ih [4H, I], W_hh [4H, H] and bias [4H] (b_ih + b_hh) ->
 // out[base + ((j * (IN + HID + 1) + col) * 4 + gate)], the gate weights of unit j side by side.
 //
-// Prepended by src/kernels/stream.rs: WG, IN, HID and `struct Params` (StreamParams: `site`,
-// `base`); the gate activations are shaders/gates.wgsl's.
+// Prepended by src/kernels/lstm_step.rs: WG, IN, HID and `struct Params` (LstmStepParams:
+// `site`, `base`); the gate activations are shaders/gates.wgsl's.
 
 @group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> w_ih: array<f32>;           // lstm_step_layout: [4H, I]

@@ -12,7 +12,7 @@
 // and output occupy their own block of `ring_len * cin_padded`, `pair_batch` and `out_batch`
 // values.
 //
-// conv_step: out[out_offset + o] = bias[o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
+// conv_step: out[out_offset + o] = bias[m, o] + sum_k sum_i W[o, i, k] * in[j_k, i] with
 //   j_k = newest - (K - 1) + k the input stream's index under tap k, W and bias the row's
 //   member's (taps before the stream's start are the causal zero padding). The ring holds the
 //   *source* stream at slots (index mod ring_len); `up` = 2 reads each source value twice
@@ -27,7 +27,7 @@
 // step_layout: W [cout, cin, k] (PyTorch's) -> [cout, k, cin_padded], the padding zeros, at
 //   `base` (a member's block of the stacked weights).
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
-//   divide by the max over channels + 1e-5), in one workgroup per stream.
+//   divide by the max over channels + 1e-5), in one workgroup per row.
 // pool_step: out[out_offset + c] = max(pair[a + c], pair[b + c]).
 //
 // Prepended by src/kernels/stream.rs: WG and `struct Params` (StreamParams).
@@ -35,10 +35,10 @@
 @group(1) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> pair: array<f32>;         // pool_step: [2, C]
 @group(0) @binding(2) var<storage, read> weight: array<f32>;       // step_layout: [cout, cin, k]
-@group(0) @binding(3) var<storage, read> bias: array<f32>;         // [cout]
+@group(0) @binding(3) var<storage, read> bias: array<f32>;         // [members, cout]
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
 @group(0) @binding(5) var<storage, read> ring: array<vec4<f32>>;   // [ring_len, cin_padded / 4]
-@group(0) @binding(6) var<storage, read> step_w: array<vec4<f32>>; // [cout, k, cin_padded / 4]
+@group(0) @binding(6) var<storage, read> step_w: array<vec4<f32>>; // [members, cout, k, cin_padded / 4]
 @group(0) @binding(7) var<storage, read> table: array<vec4<u32>>;  // [sites x rows]
 
 var<workgroup> red: array<f32, WG>;
@@ -213,7 +213,8 @@ fn conv_norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(lo
     if (live && e.x != 0u) {
         acc = taps4(gid.y, e, o0, bias4(e.x - 1u, o0));
     }
-    // ReLU first: the max is over non-negative values (and the padding lanes' zeros).
+    // ReLU first: the max is over non-negative values (lanes past cout hold copies of the
+    // last output, and invocations past them zeros).
     acc = max(acc, vec4<f32>(0.0));
     outs[lid.x] = acc;
     workgroupBarrier();

@@ -8,7 +8,7 @@ use common::{assert_close, ctx, families, poisoned, poisoned_u32, TOL};
 use mrgnet::kernels::conv::{self, ConvGeometry, TemporalPadding};
 use mrgnet::kernels::lstm::{self, LstmWeights};
 use mrgnet::kernels::rgcn::{self, Edge, RelGraph};
-use mrgnet::kernels::{elementwise, head, layout, matmul, pool, stream, tcn};
+use mrgnet::kernels::{elementwise, head, layout, lstm_step, matmul, pool, stream, tcn};
 use mrgnet::reference;
 use mrgnet::rng::Rng;
 use mrgnet::{Recorder, Tensor};
@@ -350,6 +350,13 @@ fn stream_steps_match_reference() {
     // block must stay poisoned), the third 5 inputs later and writing elsewhere in its block.
     assert_eq!(stream::taps_per_dispatch(128), 481);
     assert_eq!(stream::taps_per_dispatch(8192), 7);
+    // A software adapter fuses the norm only where the taps and the max over the outputs fit one
+    // invocation's budget: at 128 channels and outputs, 480 taps do (16,359 iterations), 481
+    // do not (16,393), though 481 taps alone fit one dispatch.
+    assert!(stream::conv_norm_fuses(128, 128, 480));
+    assert!(!stream::conv_norm_fuses(128, 128, 481));
+    assert!(!stream::conv_norm_fuses(128, 129, 9));
+    assert!(stream::conv_norm_fuses(128, 128, 9));
     const B: usize = 3;
     for &(cin, cout, k, up, newest, norm) in &[
         (13, 64, 51, 1, 0, true),
@@ -449,10 +456,11 @@ fn stream_steps_match_reference() {
 
 #[test]
 fn stream_steps_of_an_ensemble_read_each_members_weights() {
-    // Three members of two streams: rows member-major (row = member * 2 + stream), the second
-    // stream not taking the step. Each taken row is its member's convolution.
+    // Three members of three streams: rows member-major (row = member * 3 + stream), the second
+    // stream not taking the step, the third at another place, near its start (taps before it
+    // are padding). Each taken row is its member's convolution at its stream's place.
     let mut rng = Rng::new(12);
-    let (members, streams, cin, cout, k) = (3, 2, 13, 10, 9);
+    let (members, streams, cin, cout, k) = (3, 3, 13, 10, 9);
     let ring_len = stream::ring_slots(k, 1);
     let row = stream::padded(cin);
     for c in families() {
@@ -485,25 +493,28 @@ fn stream_steps_of_an_ensemble_read_each_members_weights() {
             .unwrap();
         let out = c.filled("out", &[rows, cout], f32::NAN).unwrap();
         let mut table = stream::StepTable::new(c, "table", (streams, members), 1).unwrap();
-        let places = [Some(stream::Place::conv(12, 0)), None];
+        let newest = [Some(12), None, Some(4)];
+        let places = newest.map(|n| n.map(|n| stream::Place::conv(n, 0)));
         stream::conv_step(&mut rec, &mut table, &ring, 1, &step_w, true, &out, &places).unwrap();
         table.upload(c).unwrap();
         let got = read_all(rec, &[&out]).remove(0);
         for (m, (w, b)) in ws.iter().enumerate() {
-            let (taken, left) = (m * streams, m * streams + 1);
-            let want = reference::conv_step(&rings[taken], ring_len, cin, w, b, k, 12, 1, true);
-            assert_close(
-                &format!("{family}: conv_step of member {m}"),
-                &got[taken * cout..(taken + 1) * cout],
-                &want,
-                TOL,
-            );
-            assert!(
-                got[left * cout..(left + 1) * cout]
-                    .iter()
-                    .all(|v| v.is_nan()),
-                "{family}: member {m}'s row of a stream that does not take the step was written"
-            );
+            for (s, n) in newest.iter().enumerate() {
+                let r = m * streams + s;
+                let got = &got[r * cout..(r + 1) * cout];
+                match n {
+                    Some(n) => {
+                        let want =
+                            reference::conv_step(&rings[r], ring_len, cin, w, b, k, *n, 1, true);
+                        let what = format!("{family}: conv_step of member {m}, stream {s}");
+                        assert_close(&what, got, &want, TOL);
+                    }
+                    None => assert!(
+                        got.iter().all(|v| v.is_nan()),
+                        "{family}: member {m}'s row of a stream that does not take the step was written"
+                    ),
+                }
+            }
         }
     }
 }
@@ -533,7 +544,8 @@ fn stream_lstm_steps_match_reference() {
                 .map(|w| LstmWeights::upload(c, "lstm", i, h, &w[0], &w[1], &w[2], &w[3]).unwrap())
                 .collect();
             let mut rec = Recorder::new(c);
-            let step_w = stream::step_lstm(&mut rec, &lws.iter().collect::<Vec<_>>(), "w").unwrap();
+            let step_w =
+                lstm_step::step_lstm(&mut rec, &lws.iter().collect::<Vec<_>>(), "w").unwrap();
             let (tx, t_in) = (
                 c.upload("x", &[rows, i], &x).unwrap(),
                 c.upload("hc_in", &[rows, 2 * h], &hc).unwrap(),
@@ -545,7 +557,7 @@ fn stream_lstm_steps_match_reference() {
                 .map(|b| (b != 1).then(stream::Place::default))
                 .collect();
             let site = table.step("lstm", &places).unwrap();
-            stream::lstm_step(&mut rec, &table, site, &step_w, &tx, &t_in, &t_out, &y).unwrap();
+            lstm_step::lstm_step(&mut rec, &table, site, &step_w, &tx, &t_in, &t_out, &y).unwrap();
             table.upload(c).unwrap();
             let [got_hc, got_y]: [Vec<f32>; 2] = read_all(rec, &[&t_out, &y]).try_into().unwrap();
             for r in 0..rows {
@@ -612,7 +624,7 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
         "{e}"
     );
     // A row whose one tap is over what a dispatch may run cannot be split by taps.
-    let cin = 65_528;
+    let cin = 65_508;
     let (w, b) = (
         upload("w", &[1, cin, 1], &vec![0.0; cin]),
         upload("b", &[1], &[0.0]),
@@ -632,7 +644,7 @@ fn a_ring_too_short_for_its_kernel_is_refused() {
     .to_string();
     assert!(
         e.contains(
-            "over 65528 input channels, one tap: one invocation would run 16385 loop iterations"
+            "over 65508 input channels, one tap: one invocation would run 16385 loop iterations"
         ),
         "{e}"
     );

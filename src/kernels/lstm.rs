@@ -129,7 +129,7 @@ impl LstmWeights {
 }
 
 /// Run the layer on `x [T, B, I]` from zeros (a stream's single steps are
-/// [`super::stream::lstm_step`]).
+/// [`super::lstm_step::lstm_step`]).
 /// `gates [T, B, 4H]` is scratch; outputs: `y [T, B, H]`, final `h_n`, `c_n` `[B, H]`.
 pub fn lstm(
     rec: &mut Recorder,

@@ -8,6 +8,7 @@ pub mod elementwise;
 pub mod head;
 pub mod layout;
 pub mod lstm;
+pub mod lstm_step;
 pub mod matmul;
 pub mod pool;
 pub mod rgcn;

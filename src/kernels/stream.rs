@@ -1,16 +1,13 @@
 //! Streaming steps of a causal ED-TCN for a batch of streams (`shaders/stream.wgsl`): one new
 //! output of a temporal convolution from a ring buffer of its recent inputs (and its channel
-//! normalisation), the pooling of two consecutive outputs, and one LSTM step
-//! (`shaders/lstm_step.wgsl`). Each dispatch serves every row of the batch, a row being one
+//! normalisation) and the pooling of two consecutive outputs (an LSTM's step is
+//! `kernels/lstm_step.rs`'s). Each dispatch serves every row of the batch, a row being one
 //! stream of one ensemble member (member-major: row = member * streams + stream), each member's
 //! weights a block of one stacked buffer; a [`StepTable`] says, per row, whether it takes the
 //! step at this tick and where it reads and writes, so streams at different phases, and all the
 //! members, share dispatches. `model::stream` drives them one tick at a time.
 
-use super::lstm::LstmWeights;
-use super::{
-    dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, LSTM_STEP, STREAM,
-};
+use super::{dim, expect, f32_dims, k_ranges, within_budget, ITERATIONS_PER_DISPATCH, STREAM};
 use crate::error::{Error, Result};
 use crate::gpu::recorder::{grid_1d, groups};
 use crate::gpu::{Binding, KernelFamily, KernelSpec, Recorder, Tensor};
@@ -19,9 +16,8 @@ crate::kernel_params! {
     /// `shaders/stream.wgsl`'s parameters. conv_step: sizes (`cin_padded` the channels of a ring
     /// row), the upsampling factor and the ring's length (per row); it sums the taps
     /// `k_begin..k_end` ([`taps_per_dispatch`]). step_layout: `cin`, `cin_padded`, `cout`, `k`,
-    /// and `base`, where the member's block starts. pool_step: `cout` channels. The LSTM's
-    /// kernels (`shaders/lstm_step.wgsl`, whose sizes are constants): `site`, and `base` for
-    /// the layout. All but the layouts: the step's first entry in the table (`site`), and the
+    /// and `base`, where the member's block starts. pool_step: `cout` channels. All but the
+    /// layout: the step's first entry in the table (`site`), and the
     /// values per row of its output (`out_batch`) and of the pair it pools (`pair_batch`).
     pub struct StreamParams {
         cin, cin_padded, cout, k, up, ring_len, k_begin, k_end, site, out_batch, pair_batch, base,
@@ -48,35 +44,6 @@ const POOL_BINDINGS: &[(u32, Binding)] = &[
     (7, Binding::Read),
 ];
 const NORM_BINDINGS: &[(u32, Binding)] = &[(4, Binding::ReadWrite), (7, Binding::Read)];
-const LSTM_LAYOUT_BINDINGS: &[(u32, Binding)] = &[
-    (1, Binding::Read),
-    (2, Binding::Read),
-    (3, Binding::Read),
-    (4, Binding::ReadWrite),
-];
-const LSTM_BINDINGS: &[(u32, Binding)] = &[
-    (4, Binding::ReadWrite),
-    (5, Binding::Read),
-    (6, Binding::Read),
-    (7, Binding::Read),
-    (8, Binding::Read),
-    (9, Binding::ReadWrite),
-];
-
-/// `shaders/lstm_step.wgsl`'s kernel `op` for `input` inputs and `hidden` units, which are its
-/// constants: loops bounded by parameters ran the step 90 times slower on lavapipe.
-fn lstm_spec(
-    op: &'static str,
-    bindings: &'static [(u32, Binding)],
-    input: usize,
-    hidden: usize,
-) -> Result<KernelSpec<StreamParams>> {
-    Ok(KernelSpec::<StreamParams>::new(&LSTM_STEP, op, bindings)
-        .with_u32("WG", WG)
-        .with_u32("IN", dim(op, input)?)
-        .with_u32("HID", dim(op, hidden)?))
-}
-
 /// One stream's place in one step: for a convolution the input index it ends at (`newest`) and
 /// where in the row's block of the output it writes (`out`); for a pooling the pair's two
 /// offsets (`a` in `newest`'s place, and `b`) and `out`. A stream that does not take the step
@@ -186,10 +153,15 @@ impl StepTable {
     }
 
     /// Rows that take the step whose first entry is `site`.
-    fn taken(&self, site: u32) -> usize {
+    pub(crate) fn taken(&self, site: u32) -> usize {
         let at = site as usize * 4;
         (self.entries.get(at..at + 4 * self.rows()))
             .map_or(0, |e| e.chunks(4).filter(|e| e[0] != 0).count())
+    }
+
+    /// The table on the device, which every step's dispatch binds.
+    pub(crate) fn tensor(&self) -> &Tensor {
+        &self.tensor
     }
 
     /// Queue this tick's entries for the device (before the tick's submit).
@@ -283,63 +255,10 @@ pub fn step_weight(
     Ok(StepWeight { tensor, bias, cin })
 }
 
-/// An LSTM's weights as [`lstm_step`] reads them, every member's stacked: for member m and
-/// unit j, `[I + H + 1]` vec4s of its four gates' weights, W_ih's columns, W_hh's, then the
-/// bias.
-pub struct StepLstm {
-    pub tensor: Tensor,
-    pub input: usize,
-    pub hidden: usize,
-}
-
-/// Loop iterations of one `lstm_step` invocation: a vec4 per input and per hidden unit, and
-/// each loop's final test.
-pub fn lstm_step_iterations(input: usize, hidden: usize) -> usize {
-    input + hidden + 2
-}
-
-/// The same LSTM of each member in [`lstm_step`]'s layout, made on the GPU (once, when a
-/// session's first stream starts).
-pub fn step_lstm(rec: &mut Recorder, lstms: &[&LstmWeights], name: &str) -> Result<StepLstm> {
-    let op = "lstm_step_layout";
-    let Some(first) = lstms.first() else {
-        return Err(Error::shape(
-            op,
-            format!("'{name}' stacks no member's weights"),
-        ));
-    };
-    let (i, h) = (first.input, first.hidden);
-    let block = h * (i + h + 1) * 4;
-    let tensor = rec.ctx().zeros(name, &[lstms.len(), h, i + h + 1, 4])?;
-    let spec = lstm_spec(op, LSTM_LAYOUT_BINDINGS, i, h)?;
-    let grid = grid_1d(rec.ctx(), groups(block, WG))?;
-    for (m, w) in lstms.iter().enumerate() {
-        expect(op, &w.w_ih, &[4 * h, i])?;
-        expect(op, &w.w_hh, &[4 * h, h])?;
-        expect(op, &w.bias, &[4 * h])?;
-        let params = StreamParams {
-            base: dim(op, m * block)?,
-            ..Default::default()
-        };
-        rec.dispatch(
-            &spec,
-            &params,
-            &[&w.w_ih, &w.w_hh, &w.bias, &tensor],
-            grid,
-            0,
-        )?;
-    }
-    Ok(StepLstm {
-        tensor,
-        input: i,
-        hidden: h,
-    })
-}
-
-/// `conv_step` and `pool_step` index outputs by `gid.x` and streams by `gid.y`, so their
-/// workgroups form one row per stream, which `Recorder::dispatch` checks against the adapter's
+/// `conv_step` and `pool_step` index outputs by `gid.x` and rows by `gid.y`, so their
+/// workgroups form one row of the grid per batch row, which `Recorder::dispatch` checks against the adapter's
 /// per-dimension limit (rather than folding it into a dimension the shaders would not read).
-fn one_row(workgroups: u64, streams: usize) -> [u32; 3] {
+pub(crate) fn one_row(workgroups: u64, streams: usize) -> [u32; 3] {
     let fit = |n: u64| u32::try_from(n).unwrap_or(u32::MAX);
     [fit(workgroups), fit(streams as u64), 1]
 }
@@ -350,17 +269,31 @@ fn iterations_per_tap(cin: usize) -> usize {
     padded(cin) / 4 + 2
 }
 
-/// Loop iterations of one `conv_step` invocation over `taps` taps of `cin` channels (the taps'
-/// loop's final test the one more).
+/// Loop iterations of a `conv_step_cpu` invocation's write of its 4 outputs, the final test
+/// counted.
+const WRITE_ITERATIONS: usize = 5;
+
+/// Loop iterations of one `conv_step` invocation over `taps` taps of `cin` channels: the taps'
+/// loop (its final test the one more) and the write of its outputs.
 pub fn conv_step_iterations(cin: usize, taps: usize) -> usize {
-    taps * iterations_per_tap(cin) + 1
+    taps * iterations_per_tap(cin) + 1 + WRITE_ITERATIONS
 }
 
 /// Taps of a `conv_step` per dispatch, so that no invocation runs past
 /// [`ITERATIONS_PER_DISPATCH`] (shipped models take all their taps in one); a later dispatch
 /// adds to what the one before it left.
 pub fn taps_per_dispatch(cin: usize) -> usize {
-    ((ITERATIONS_PER_DISPATCH - 1) / iterations_per_tap(cin)).max(1)
+    ((ITERATIONS_PER_DISPATCH - 1 - WRITE_ITERATIONS) / iterations_per_tap(cin)).max(1)
+}
+
+/// Whether a software adapter's convolution step over `cin` channels, `k` taps and `cout`
+/// outputs takes its channel norm in the same dispatch (`conv_norm_step_cpu`): its outputs fit
+/// one workgroup, and its taps and the max over its outputs (a loop over `cout / 4` vec4s) fit
+/// one invocation's budget.
+pub fn conv_norm_fuses(cin: usize, cout: usize, k: usize) -> bool {
+    // The max's loop, its final test counted.
+    let max_loop = cout.div_ceil(4) + 1;
+    cout <= 4 * WG as usize && conv_step_iterations(cin, k) + max_loop <= ITERATIONS_PER_DISPATCH
 }
 
 /// Slots a ring needs for a kernel of `k` taps reading each source value `up` times.
@@ -454,7 +387,7 @@ pub fn conv_step(
     let grid = one_row(groups(cout.div_ceil(per_invocation), WG), rows);
     // On a software adapter, a norm over outputs that one workgroup computes, with every tap in
     // one dispatch, is fused into the convolution: a dispatch costs it more than a barrier.
-    if cpu && norm && cout <= 4 * WG as usize && k <= taps_per_dispatch(cin) {
+    if cpu && norm && conv_norm_fuses(cin, cout, k) {
         let spec = KernelSpec::<StreamParams>::new(&STREAM, "conv_norm_step_cpu", CONV_BINDINGS)
             .with_u32("WG", WG);
         params.k_end = params.k;
@@ -546,48 +479,5 @@ pub fn pool_step(
         &[pair, out, &table.tensor],
         grid,
         taken * channels as u64,
-    )
-}
-
-/// One LSTM step for each row that takes step `site` of the table (an entry
-/// [`StepTable::step`] returned): from its input `x [rows, I]` and its `[h, c]` in
-/// `hc_in [rows, 2H]`, its new `[h, c]` into `hc_out` and h into `y [rows, H]`, with its
-/// member's weights ([`step_lstm`]). A row that does not take it has its h and c copied from
-/// `hc_in` to `hc_out` (a step reads one copy of the state and writes the other), and its `y`
-/// left.
-#[allow(clippy::too_many_arguments)]
-pub fn lstm_step(
-    rec: &mut Recorder,
-    table: &StepTable,
-    site: u32,
-    w: &StepLstm,
-    x: &Tensor,
-    hc_in: &Tensor,
-    hc_out: &Tensor,
-    y: &Tensor,
-) -> Result<()> {
-    let op = "lstm_step";
-    let (rows, i, h) = (table.rows(), w.input, w.hidden);
-    expect(op, &w.tensor, &[table.members(), h, i + h + 1, 4])?;
-    expect(op, x, &[rows, i])?;
-    expect(op, hc_in, &[rows, 2 * h])?;
-    expect(op, hc_out, &[rows, 2 * h])?;
-    expect(op, y, &[rows, h])?;
-    within_budget(
-        op,
-        lstm_step_iterations(i, h),
-        &format!("a streaming LSTM step of {i} inputs and {h} units"),
-    )?;
-    let spec = lstm_spec(op, LSTM_BINDINGS, i, h)?;
-    let params = StreamParams {
-        site,
-        ..Default::default()
-    };
-    rec.dispatch(
-        &spec,
-        &params,
-        &[y, &table.tensor, x, &w.tensor, hc_in, hc_out],
-        one_row(groups(h, WG), rows),
-        (table.taken(site) * (2 * 4 * h * (i + h) + 10 * h)) as u64,
     )
 }

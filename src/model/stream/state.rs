@@ -9,7 +9,8 @@ use std::cell::Cell;
 
 use crate::error::Result;
 use crate::gpu::{Context, Recorder, Tensor};
-use crate::kernels::stream::{self, Place, StepLstm, StepTable, StepWeight};
+use crate::kernels::lstm_step::{self, StepLstm};
+use crate::kernels::stream::{self, Place, StepTable, StepWeight};
 use crate::model::temporal::{ConvW, Tcn};
 use crate::model::Session;
 
@@ -69,7 +70,7 @@ impl TcnSteps {
         Ok(TcnSteps {
             enc: convs(rec, "enc", |n| &n.enc)?,
             mid: match mid {
-                Some(w) => Some(stream::step_lstm(rec, &w, &format!("{name}.mid.step"))?),
+                Some(w) => Some(lstm_step::step_lstm(rec, &w, &format!("{name}.mid.step"))?),
                 None => None,
             },
             dec: convs(rec, "dec", |n| &n.dec)?,
@@ -108,7 +109,7 @@ impl StepWeights {
                 Ok(ArmSteps {
                     tcn: TcnSteps::new(&mut rec, &format!("stream.{name}.tcn"), &nets)?,
                     lstm: match lstms {
-                        Some(w) => Some(stream::step_lstm(
+                        Some(w) => Some(lstm_step::step_lstm(
                             &mut rec,
                             &w,
                             &format!("stream.{name}.lstm.step"),
@@ -184,7 +185,7 @@ impl LstmState {
     ) -> Result<()> {
         let n = self.steps.get() + self.pending.get();
         let (read, write) = (&self.hc[n % 2], &self.hc[(n + 1) % 2]);
-        stream::lstm_step(rec, table, site, w, &self.x, read, write, &self.y)?;
+        lstm_step::lstm_step(rec, table, site, w, &self.x, read, write, &self.y)?;
         self.pending.set(self.pending.get() + 1);
         Ok(())
     }
@@ -556,7 +557,7 @@ mod tests {
         )
         .unwrap();
         let mut rec = Recorder::new(&ctx);
-        let w = stream::step_lstm(&mut rec, &[&w], "w.step").unwrap();
+        let w = lstm_step::step_lstm(&mut rec, &[&w], "w.step").unwrap();
         rec.submit().unwrap();
         let state = LstmState::new(&ctx, "l", 1, i, h).unwrap();
         let mut table = StepTable::new(&ctx, "t", (1, 1), 1).unwrap();
