@@ -918,34 +918,40 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     member = training_twin(recipe) if recipe.members > 1 or recipe.post_processed else recipe
     keep = member.name != recipe.name
     single = row_name(variant, causal, member, zero_delay)
-    for s in recipe.member_seeds(seed):
-        log(f"training {row} on {len(trials)} trials (features of split {features_split}; skipped {skipped}), seed {s}")
-        kept = Path(runs) / f"all_trials_{single}_seed{s}.safetensors"
-        if keep and kept.exists():
-            model, kcfg = export.load(kept)
-            try:
-                same = Recipe(**kcfg["recipe"]).training() == recipe.training()
-            except (KeyError, TypeError, ValueError):
-                same = False
-            if not (same and kcfg.get("seed") == s and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]):
-                raise ValueError(f"{kept}: not this member's training (seed {s}, recipe {recipe.name}'s fields, {provenance['trained_on']}); move it away")
-            members.append(model)
-            log(f"  seed {s}: trained already ({kept})")
-            continue
-        checkpoint = checkpoint_path(runs, f"all_trials_{single}_seed{s}")
-        trained = train_model(cfg, trials, norm, s, device, member, log=log, checkpoint=checkpoint, commit=tool_commit())
-        seconds += trained.seconds
-        if keep:
-            export.save(trained.model, kept, vocab, norm, provenance | {"seed": s, "recipe": member.to_dict()}, member.sample_stride, member.upsample)
-        checkpoint.unlink(missing_ok=True)
-        members.append(trained.model)
-    seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}
-    if recipe.prior_adjust:
-        prior = class_prior(trials, len(vocab))
-        members = adjust_priors(members, prior, recipe.prior_adjust)
-        seeds |= {"class_prior": prior.tolist()}
-    export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds, delays)
-    log(f"wrote {out} ({seconds:.0f} s of training)")
+    # Each member's run is locked (`member_lock`) until the file is written, so a lane that needs
+    # a member another lane is training alone, on the member's path, waits for it and takes it.
+    # The locks are taken in seed order, and a single model's run holds one: no two lanes wait
+    # on each other.
+    with contextlib.ExitStack() as locks:
+        for s in recipe.member_seeds(seed):
+            log(f"training {row} on {len(trials)} trials (features of split {features_split}; skipped {skipped}), seed {s}")
+            kept = Path(runs) / f"all_trials_{single}_seed{s}.safetensors"
+            checkpoint = checkpoint_path(runs, f"all_trials_{single}_seed{s}")
+            locks.enter_context(member_lock(checkpoint))
+            if keep and kept.exists():
+                model, kcfg = export.load(kept)
+                try:
+                    same = Recipe(**kcfg["recipe"]).training() == recipe.training()
+                except (KeyError, TypeError, ValueError):
+                    same = False
+                if not (same and kcfg.get("seed") == s and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]):
+                    raise ValueError(f"{kept}: not this member's training (seed {s}, recipe {recipe.name}'s fields, {provenance['trained_on']}); move it away")
+                members.append(model)
+                log(f"  seed {s}: trained already ({kept})")
+                continue
+            trained = train_model(cfg, trials, norm, s, device, member, log=log, checkpoint=checkpoint, commit=tool_commit())
+            seconds += trained.seconds
+            if keep:
+                export.save(trained.model, kept, vocab, norm, provenance | {"seed": s, "recipe": member.to_dict()}, member.sample_stride, member.upsample)
+            checkpoint.unlink(missing_ok=True)
+            members.append(trained.model)
+        seeds = {"seed": seed} if recipe.members == 1 else {"seed": seed, "member_seeds": recipe.member_seeds(seed)}
+        if recipe.prior_adjust:
+            prior = class_prior(trials, len(vocab))
+            members = adjust_priors(members, prior, recipe.prior_adjust)
+            seeds |= {"class_prior": prior.tolist()}
+        export.save(members, out, vocab, norm, provenance | seeds, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds, delays)
+        log(f"wrote {out} ({seconds:.0f} s of training)")
 
 
 def log_stderr(msg: str) -> None:

@@ -1133,12 +1133,11 @@ def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_p
         tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, causal=True, recipe=STAGE_8[0], log=lambda _: None)
 
 
-def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_ones(tmp_path, monkeypatch):
+def small_all_trials(monkeypatch, trials: dict) -> list:
+    """`train_all_trials` on synthetic `trials` with a small model trained one epoch; the seeds
+    it trains, in order."""
     import tools.train as tr
-    from tools import export
-    from tools.recipe import WINNER_8
 
-    trials = {t.name: t for t in synthetic_trials(n=6, t=48)}
     monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
     monkeypatch.setattr(tr.jigsaws, "load_features", lambda root, split: dict.fromkeys(trials))
     monkeypatch.setattr(tr.jigsaws, "load_trial", lambda root, name, feats, vocab, **kw: trials[name])
@@ -1150,6 +1149,16 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
 
     monkeypatch.setattr(tr, "train_model", small)
     torch.set_num_threads(1)
+    return trained
+
+
+def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_ones(tmp_path, monkeypatch):
+    import tools.train as tr
+    from tools import export
+    from tools.recipe import WINNER_8
+
+    trials = {t.name: t for t in synthetic_trials(n=6, t=48)}
+    trained = small_all_trials(monkeypatch, trials)
     cpu, runs = torch.device("cpu"), tmp_path / "runs"
     ensemble = dataclasses.replace(WINNER_8, name="x3", members=3)
     # Seed 1 trained alone, as a lane would, on the member's path.
@@ -1182,6 +1191,46 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
     with pytest.raises(ValueError, match="not this member's training"):
         tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+
+
+def test_an_ensemble_default_waits_for_a_member_another_lane_trains_alone(tmp_path, monkeypatch):
+    import threading
+
+    import tools.train as tr
+    from tools import export
+    from tools.recipe import WINNER_8
+
+    trials = {t.name: t for t in synthetic_trials(n=6, t=48)}
+    trained = small_all_trials(monkeypatch, trials)
+    cpu, runs = torch.device("cpu"), tmp_path / "runs"
+    ensemble = dataclasses.replace(WINNER_8, name="x3", members=3)
+    name = f"all_trials_{row_name('mrgnet', False, WINNER_8)}_seed1"
+    alone = runs / f"{name}.safetensors"
+    # Another lane trains seed 1 alone on the member's path, holding its run's lock; the ensemble
+    # comes to seed 1 meanwhile, waits, and takes that lane's file rather than train it again.
+    tr.train_all_trials(tmp_path, tmp_path / "seed1.safetensors", 1, cpu, WINNER_8, runs=runs, log=lambda _: None)
+    held, at_seed1 = threading.Event(), threading.Event()
+
+    def other_lane():
+        with tr.member_lock(tr.checkpoint_path(runs, name)):
+            held.set()
+            # Finishes only once the ensemble has come to seed 1 (and a moment more).
+            at_seed1.wait(60)
+            threading.Event().wait(0.3)
+            (tmp_path / "seed1.safetensors").rename(alone)
+
+    def log(msg):
+        if msg.endswith("seed 1"):
+            at_seed1.set()
+
+    lane = threading.Thread(target=other_lane)
+    lane.start()
+    held.wait()
+    tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=log)
+    lane.join()
+    assert trained == [1, 0, 2]
+    members, _ = export.load_members(tmp_path / "e.safetensors")
+    torch.testing.assert_close(members[1].state_dict(), export.load(alone)[0].state_dict(), rtol=0, atol=0)
 
 
 def test_stage_nineteen_adjusts_the_logits_of_stage_eighteens_winner_by_the_class_prior():
