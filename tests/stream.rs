@@ -153,16 +153,18 @@ fn bounded_work(case: &str) {
         flops += d.flops;
         most_dispatches = most_dispatches.max(d.dispatches);
     }
-    // The model's per-sample cost, not a recomputed window.
+    // The model's per-sample cost, not a recomputed window (a little under the run's: the
+    // stream's tail computes the graph's messages along its edges only, the run every node's
+    // under every relation).
     let ratio = flops as f64 / offline.flops as f64;
     assert!(
-        (0.95..1.10).contains(&ratio),
+        (0.90..1.10).contains(&ratio),
         "{case}: streamed / offline FLOPs = {ratio:.3}"
     );
     // Where every level is due (t a multiple of 8): per ED-TCN branch 6 convolution steps,
-    // each with its normalisation, and 3 pools; 15 for the rest (LSTM steps, averages,
-    // concatenation, graph, head).
-    let bound = 3 * (6 * 2 + 3) + 15;
+    // each with its normalisation, and 3 pools; 7 for the rest (2 LSTM steps and 2 averages,
+    // the concatenation, the graph and head in one, the softmax).
+    let bound = 3 * (6 * 2 + 3) + 7;
     assert!(
         most_dispatches <= bound,
         "{case}: {most_dispatches} dispatches in one push, expected at most {bound}"

@@ -106,8 +106,8 @@ fn ensemble_streams(case: &str) {
         assert_eq!((d.submits, d.read_backs), (1, 1), "sample {t}");
         dispatches += d.dispatches;
     }
-    // The members step together, one dispatch per step for all: only each member's graph and
-    // head, and the ensemble's, are its own.
+    // The members step together, one dispatch per step for all, their graphs and heads too:
+    // only the ensemble's head (its two dispatches a push) is its own.
     let one = load(&singles[0]);
     let mut alone = one.stream().unwrap();
     let before = one.ctx().counters.snapshot();
@@ -115,11 +115,12 @@ fn ensemble_streams(case: &str) {
         alone.push(&one, &Sample::of(&x, t)).unwrap();
     }
     let single = one.ctx().counters.snapshot().since(&before).dispatches;
-    // 3 members one after another took over 3 times one model's dispatches; together, 1.6
-    // (kinematics only) and 1.8 times.
+    // 3 members one after another took over 3 times one model's dispatches; stepping together
+    // with a graph and head each, 1.6 (kinematics only) and 1.8 times.
     assert!(
-        dispatches < 2 * single,
-        "{case}: {dispatches} dispatches, one member's {single}"
+        dispatches <= single + 2 * x.t as u64,
+        "{case}: {dispatches} dispatches, one member's {single}, {} pushes",
+        x.t
     );
     assert_eq!(finals.len(), x.t);
     let labels: Vec<usize> = finals.iter().map(|f| f.label).collect();

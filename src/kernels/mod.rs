@@ -5,6 +5,7 @@
 
 pub mod conv;
 pub mod elementwise;
+pub mod graph_step;
 pub mod head;
 pub mod layout;
 pub mod lstm;
@@ -39,6 +40,7 @@ macro_rules! shader {
 
 pub static CONV: Shader = shader!("conv");
 pub static ELEMENTWISE: Shader = shader!("elementwise");
+pub static GRAPH_STEP: Shader = shader!("graph_step");
 pub static HEAD: Shader = shader!("head");
 pub static LAYOUT: Shader = shader!("layout");
 pub static LSTM: Shader = shader!("lstm" after "gates");

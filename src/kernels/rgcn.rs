@@ -157,6 +157,18 @@ pub struct GraphBuffers {
     edges: Tensor,
 }
 
+impl GraphBuffers {
+    /// CSR offsets of the edges by destination, `[nodes + 1]`.
+    pub(crate) fn offsets(&self) -> &Tensor {
+        &self.offsets
+    }
+
+    /// The edges by destination, `[E, 3]`: source, relation, and the norm's bits.
+    pub(crate) fn edges(&self) -> &Tensor {
+        &self.edges
+    }
+}
+
 /// Build every relation's weight from the bases: `bases [B, F_in, F_out]`, `coeff [R, B]` ->
 /// `out [F_in, R * F_out]` with `out[k, r*F_out + o] = W_r[k, o] = sum_b coeff[r, b] bases[b, k, o]`.
 pub fn rgcn_basis(rec: &mut Recorder, bases: &Tensor, coeff: &Tensor, out: &Tensor) -> Result<()> {

@@ -64,6 +64,16 @@ impl Graph {
         self.buffers.nodes
     }
 
+    /// The graph on the device, as the stream's tail reads it.
+    pub(crate) fn buffers(&self) -> &GraphBuffers {
+        &self.buffers
+    }
+
+    /// Each layer's `w_all [hidden, relations * hidden]` and bias `[hidden]`.
+    pub(crate) fn layers(&self) -> Vec<(&Tensor, &Tensor)> {
+        self.layers.iter().map(|l| (&l.w_all, &l.bias)).collect()
+    }
+
     /// Every layer (ReLU after each) on the node features `[T, nodes * hidden]` -> the same
     /// shape; `keep` gets each layer's output as `gcn<i>`.
     pub fn encode(

@@ -18,7 +18,7 @@ pub mod weights;
 pub use crate::config::{DelayFilter, InputMode, ModelConfig, Variant, WeightsMeta};
 use crate::error::{Error, Result};
 use crate::gpu::{BufferPool, Context, Recorder, Tensor};
-use crate::kernels::{head, layout, matmul};
+use crate::kernels::{graph_step, head, layout, matmul};
 pub use crate::trial::{Inputs, Outputs, SpeedRun, Video};
 pub use graph::variant_graph;
 use inputs::NodeInputs;
@@ -390,17 +390,35 @@ impl Session {
         pool: &mut BufferPool,
         member_logits: &[Tensor],
     ) -> Result<Head> {
-        let ctx = rec.ctx();
-        let t = member_logits[0].shape()[0];
-        let c = self.meta.model.num_classes;
-        let logits = match member_logits {
+        let side = match member_logits {
             [one] => one.clone(),
             all => {
-                let side = pool.lease(ctx, "ensemble.members", &[t, all.len() * c])?;
+                let (t, c) = (all[0].shape()[0], self.meta.model.num_classes);
+                let side = pool.lease(rec.ctx(), "ensemble.members", &[t, all.len() * c])?;
                 layout::concat_cols(rec, &all.iter().collect::<Vec<_>>(), &side)?;
+                side
+            }
+        };
+        self.encode_head_side(rec, pool, &side, member_logits.len())
+    }
+
+    /// The head of `members` members' logits side by side, `side [T, members * C]`.
+    fn encode_head_side(
+        &self,
+        rec: &mut Recorder,
+        pool: &mut BufferPool,
+        side: &Tensor,
+        members: usize,
+    ) -> Result<Head> {
+        let ctx = rec.ctx();
+        let t = side.shape()[0];
+        let c = self.meta.model.num_classes;
+        let logits = match members {
+            1 => side.clone(),
+            _ => {
                 let logits = pool.lease(ctx, "ensemble.logits", &[t, c])?;
-                let stats = pool.lease(ctx, "ensemble.stats", &[t, 2 * all.len()])?;
-                head::ensemble_logits(rec, &side, all.len(), &stats, &logits)?;
+                let stats = pool.lease(ctx, "ensemble.stats", &[t, 2 * members])?;
+                head::ensemble_logits(rec, side, members, &stats, &logits)?;
                 logits
             }
         };
@@ -412,6 +430,30 @@ impl Session {
             probs,
             labels,
         })
+    }
+
+    /// Every member's graph and head stacked for the stream's tail (`kernels::graph_step`).
+    pub(crate) fn step_tail(&self, rec: &mut Recorder) -> Result<graph_step::StepTail> {
+        let members = self.members();
+        let tails: Vec<_> = (members.iter())
+            .map(|m| graph_step::MemberTail {
+                layers: m.graph.as_ref().map_or_else(Vec::new, |g| g.layers()),
+                fc_w: &m.fc_w,
+                fc_b: &m.fc_b,
+            })
+            .collect();
+        let graph = members[0].graph.as_ref();
+        let nodes = match graph {
+            Some(g) => g.nodes(),
+            None => members[0].arms.len() + usize::from(members[0].video_tcn.is_some()),
+        };
+        graph_step::step_tail(
+            rec,
+            graph.map(|g| g.buffers()),
+            nodes,
+            &tails,
+            "stream.tail",
+        )
     }
 }
 

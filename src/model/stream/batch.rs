@@ -10,9 +10,9 @@ use super::state::{BatchState, LstmState};
 use super::{Final, Sample};
 use crate::config::InputMode;
 use crate::error::{Error, Result};
-use crate::gpu::{BufferPool, Recorder, Tensor};
+use crate::gpu::{BufferPool, Recorder};
 use crate::kernels::stream::{Place, StepTable};
-use crate::kernels::{elementwise, layout};
+use crate::kernels::{elementwise, graph_step};
 use crate::model::delay::{Ahead, DelayFilter, Delayed};
 use crate::model::{arm_input, input_problem, Session};
 
@@ -38,9 +38,6 @@ pub(super) struct Batch {
     /// Members of the session's model (1 for one model): rows `m * streams..(m + 1) *
     /// streams` of the state are member m's.
     members: usize,
-    /// For an ensemble, each member's rows of the tick's outputs (`[streams * group]`), which
-    /// its graph and head take.
-    member_rows: Vec<Tensor>,
     pool: BufferPool,
     table: StepTable,
     slots: Vec<Slot>,
@@ -86,16 +83,6 @@ impl Batch {
         let ctx = &s.ctx;
         let members = s.members().len();
         let (state, steps) = BatchState::new(s, streams, group)?;
-        let n = streams * group;
-        let member_rows = match members {
-            1 => Vec::new(),
-            _ => (0..members)
-                .map(|m| {
-                    let rows: Vec<u32> = (m * n..(m + 1) * n).map(|r| r as u32).collect();
-                    ctx.upload_u32(&format!("stream.m{m}.rows"), &[n], &rows)
-                })
-                .collect::<Result<_>>()?,
-        };
         let slots = (0..streams)
             .map(|_| Slot {
                 t: 0,
@@ -112,7 +99,6 @@ impl Batch {
             future: cfg.future,
             state,
             members,
-            member_rows,
             pool: BufferPool::default(),
             table: StepTable::new(ctx, "stream.table", (streams, members), steps)?,
             slots,
@@ -519,33 +505,13 @@ impl Batch {
                 None => nodes.push(out),
             }
         }
-        // The tail is the whole-trial run's, each member's on its rows.
+        // The tail: every member's graph and head on its rows in one dispatch, then the
+        // ensemble's head, as in the whole-trial run.
         let feat = crate::model::concat_nodes(&mut rec, &mut self.pool, &nodes)?;
-        let mut all = Vec::with_capacity(self.members);
-        for (m, member) in s.members().iter().enumerate() {
-            let mine = match self.member_rows.get(m) {
-                Some(index) => {
-                    let n = index.len();
-                    let out = self
-                        .pool
-                        .lease(ctx, "stream.member.nodes", &[n, feat.shape()[1]])?;
-                    layout::gather_rows(&mut rec, &feat, index, &out)?;
-                    out
-                }
-                None => feat.clone(),
-            };
-            let f = member.encode_graph(
-                &mut rec,
-                &mut self.pool,
-                &mine,
-                nodes.len(),
-                &mut Vec::new(),
-            )?;
-            all.push(member.encode_logits(&mut rec, &mut self.pool, &f, cfg, "logits")?);
-        }
-        // An ensemble's head: the log of its members' mean probabilities, as in the run.
-        let head = s.encode_head(&mut rec, &mut self.pool, &all)?;
-        let c = cfg.num_classes;
+        let (members, c) = (self.members, cfg.num_classes);
+        let side = (self.pool).lease(ctx, "stream.logits", &[rows / members, members * c])?;
+        graph_step::graph_head_step(&mut rec, &steps.tail, &feat, &side)?;
+        let head = s.encode_head_side(&mut rec, &mut self.pool, &side, members)?;
         self.table.upload(ctx)?;
         self.settle_lstms(true);
         let read = [&head.logits, &head.probs, &head.labels];

@@ -9,6 +9,7 @@ use std::cell::Cell;
 
 use crate::error::Result;
 use crate::gpu::{Context, Recorder, Tensor};
+use crate::kernels::graph_step::StepTail;
 use crate::kernels::lstm_step::{self, StepLstm};
 use crate::kernels::stream::{self, Place, StepTable, StepWeight};
 use crate::model::temporal::{ConvW, Tcn};
@@ -84,12 +85,13 @@ pub(super) struct ArmSteps {
     pub(super) lstm: Option<StepLstm>,
 }
 
-/// The step-layout weights of a session's ED-TCNs and LSTMs (video, then each arm's), every
-/// member's stacked, made on its first stream and shared by every stream after: they are most
+/// The step-layout weights of a session's ED-TCNs and LSTMs (video, then each arm's) and its
+/// tail (graph and head), every member's stacked, made on its first stream and shared by every stream after: they are most
 /// of a stream's memory.
 pub(crate) struct StepWeights {
     pub(super) video: Option<TcnSteps>,
     pub(super) arms: Vec<ArmSteps>,
+    pub(super) tail: StepTail,
 }
 
 impl StepWeights {
@@ -119,8 +121,9 @@ impl StepWeights {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
+        let tail = s.step_tail(&mut rec)?;
         rec.submit()?;
-        Ok(StepWeights { video, arms })
+        Ok(StepWeights { video, arms, tail })
     }
 }
 
