@@ -226,16 +226,33 @@ def complete(recs: list[dict]) -> bool:
     return len(seeds) >= 3 and all(len(f) == 8 for f in seeds.values())
 
 
-def shipped(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], earlier: Earlier) -> dict[str, dict[float, str]]:
+# The shipped live files: the rows quoted for a model are those of its file's member count.
+LIVE_FILES = {"pure_kin": "pure_kin_suturing_live.safetensors", "mrgnet": "mrgnet_suturing_causal_features.safetensors"}
+
+
+def shipped_members(weights: Path) -> dict[str, int]:
+    """The members of each shipped live file in `weights` (those present)."""
+    from . import export
+
+    return {v: int(export.read_config(weights / f).get("members", 1)) for v, f in LIVE_FILES.items() if (weights / f).exists()}
+
+
+def shipped(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], earlier: Earlier, members: dict[str, int] | None = None) -> dict[str, dict[float, str]]:
     """Each live model's row per budget that the README and the goal quote: the latest choice
     once its LOUO row is complete, until then the newest earlier choice whose row is (the
-    shipped file changes only once its row exists)."""
+    shipped file changes only once its row exists); with `members`, the shipped files' member
+    counts, only choices of the model's count (a choice its file did not take, for its push's
+    time, is not what it ships)."""
+    from .recipe import get
+
     out: dict[str, dict[float, str]] = {}
     for variant, budgets in chosen.items():
+        count = (members or {}).get(variant)
         for b, n in budgets.items():
             names = [n] + [e for _, e in earlier.get(variant, {}).get(b, [])]
+            names = [m for m in names if count is None or get(m).members == count] or names
             done = [m for m in names if complete(runs.get(f"{variant}_zero_delay@{m}", []))]
-            out.setdefault(variant, {})[b] = done[0] if done else n
+            out.setdefault(variant, {})[b] = done[0] if done else names[0]
     return out
 
 
@@ -271,18 +288,18 @@ what the whole trial gives."""
 
 
 def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], trained: dict[str, str], ceiling: dict[str, str], docs: Path, ahead: dict[str, str] | None = None,
-              earlier: Earlier | None = None, picks: dict[str, dict[str, dict[float, str]]] | None = None) -> list[str]:
+              earlier: Earlier | None = None, picks: dict[str, dict[str, dict[float, str]]] | None = None, members: dict[str, int] | None = None) -> list[str]:
     """The page's section: the table and the figure (written into `docs`), once any row has run;
     `ahead`, each live model's winner of the second search, `earlier`, the choices later searches
     replaced (`live_search`): their rows follow the choice that replaced them, marked with the
     search that made them; `picks`, the third and fourth searches' choices. The figure and the
-    goal take each budget's `shipped` row."""
+    goal take each budget's `shipped` row (`members`: the shipped files' member counts)."""
     from .delay import delay_seconds
     from .recipe import get
 
     clean = clean_folds()
     table, points = [], {}
-    quoted = shipped(runs, chosen, earlier or {})
+    quoted = shipped(runs, chosen, earlier or {}, members)
     for variant, budgets in chosen.items():
         # The model's own labels first: what the filters are measured against.
         own = [(None, trained[variant], "")] if variant in trained else []
@@ -313,7 +330,7 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     lines = ["", ROWS_HEAD.format(clean=", ".join(map(str, clean))), "",
              "| live model | budget | filter chosen (its delay) | folds, seeds | all 8 folds: accuracy / edit / F1@50 | clean folds: accuracy / edit / F1@50 | segments per trial |",
              "|---|---:|---|---|---|---|---|"] + table
-    lines += against_goal(runs, quoted, ahead or {}, picks or {})
+    lines += against_goal(runs, quoted, ahead or {}, picks or {}, chosen)
     if points:
         roof = {v: (float(np.mean(list(fold_means(runs[c], "accuracy").values()))), float(np.mean(list(fold_means(runs[c], "edit").values()))), c)
                 for v, c in ceiling.items() if c in runs}
@@ -334,10 +351,12 @@ GOALS = {"pure_kin": (80.0, 80.0), "mrgnet": (82.0, 82.0)}
 GOAL_DELAY_S, GOAL_SEGMENTS = 1.0, 25.0
 
 
-def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str], picks: dict[str, dict[str, dict[float, str]]] | None = None) -> list[str]:
+def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ahead: dict[str, str], picks: dict[str, dict[str, dict[float, str]]] | None = None,
+                 latest: dict[str, dict[float, str]] | None = None) -> list[str]:
     """One sentence per live model: its best row within the goal's delay against the goal,
-    unrounded, and its segments per trial at 0 s (`chosen`: the rows quoted, `shipped`); then
-    what the second, third and fourth searches chose."""
+    unrounded, and its segments per trial at 0 s (`chosen`: the rows quoted, `shipped`), and
+    where a budget's latest choice (`latest`) has a complete row its shipped file does not take,
+    that row; then what the second, third and fourth searches chose."""
     out = []
     for variant, budgets in chosen.items():
         within = [(b, n) for b, n in budgets.items() if b <= GOAL_DELAY_S and f"{variant}_zero_delay@{n}" in runs]
@@ -355,6 +374,15 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
         seg = segment_means(runs.get(f"{variant}_zero_delay@{zero}", [])) if zero else None
         if seg:
             line += f" At 0 s it gives {seg[0]:.1f} segments per trial (true {seg[1]:.1f}; the goal: at most {GOAL_SEGMENTS:g}): {'met' if seg[0] <= GOAL_SEGMENTS else 'missed'}."
+        held = [(b, m) for b, m in (latest or {}).get(variant, {}).items() if b <= GOAL_DELAY_S and m != budgets.get(b) and complete(runs.get(f"{variant}_zero_delay@{m}", []))]
+        if held:
+            b, m = max(held, key=lambda x: sum(means(x[1])))
+            from .recipe import get
+
+            shipped_as = get(budgets[b]).members
+            line += (f" The latest choice within {GOAL_DELAY_S:g} s, `{m}` ({b:g} s), reaches {means(m)[0]:.2f} / {means(m)[1]:.2f} over its complete row, "
+                     f"but the shipped file is not that model ({shipped_as} member{'s' if shipped_as > 1 else ''} against its {get(m).members}; weights/README.md says why): "
+                     "the figures above are the shipped file's.")
         out.append(line)
     if out and ahead:
         from .recipe import AHEAD_CANDIDATES

@@ -10,7 +10,7 @@ import numpy as np
 from . import rows
 from .rows import TEST_USER, base_variant, fold_means
 from .metrics import METRICS, METRICS_VERSION
-from .live_results import live_rows, live_search, shipped
+from .live_results import live_rows, live_search, shipped, shipped_members
 
 PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I and III)
     "mrgnet": (87.9, 89.3),
@@ -1379,9 +1379,10 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
     ]
     tuning_lines, recipe, zd_recipe = tuning(results, runs)
     live_lines, live_chosen, live_trained, live_ahead, live_earlier, live_picks = live_search(results)
+    members = shipped_members(Path(results).parent / "weights")
     if readme is not None:
         # The summary's paragraphs without its heading; the live rows the shipped files have.
-        update_readme(Path(readme), headline(runs, recipe, zd_recipe, shipped(runs, live_chosen, live_earlier)) + summary(runs, recipe, "in [the appendix](docs/results-appendix.md)")[2:])
+        update_readme(Path(readme), headline(runs, recipe, zd_recipe, shipped(runs, live_chosen, live_earlier, members)) + summary(runs, recipe, "in [the appendix](docs/results-appendix.md)")[2:])
     commands, per_fold = [], []
     order = sorted(runs, key=order_key)
     for name in order:
@@ -1437,7 +1438,7 @@ def write(results: Path, out: Path, readme: Path | None = None) -> None:
                  "lines ± one std over folds), squares for the paper's figures, and the goal of issue #14 "
                  f"(accuracy ≥ {GOAL[0]:.0f}, edit ≥ {GOAL[1]:.0f}) shaded; drawn by "
                  f"`python -m tools results` into `docs/{ROWS_SVG}`."]
-    page += live_rows(runs, live_chosen, live_trained, live_ceiling(recipe), out.parent, live_ahead, live_earlier, live_picks)
+    page += live_rows(runs, live_chosen, live_trained, live_ceiling(recipe), out.parent, live_ahead, live_earlier, live_picks, members)
     page += ["", PROTOCOL.format(clean=", ".join(map(str, rows.clean_folds())))]
     page += ["", "## How to reproduce each row", "",
              "`python -m tools recipe show NAME` prints a recipe's settings. A run skips folds already done; a fold cut",

@@ -1,6 +1,8 @@
 """The delay filter: its rule by hand, that no label depends on a probability later than its
 look-ahead, and the live search's declared grid."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -214,3 +216,31 @@ def test_the_rows_quoted_are_the_newest_that_have_run_whole():
     assert live_results.shipped(runs, chosen, earlier)["mrgnet"][1.0] == "mid"
     runs["mrgnet_zero_delay@new"] = row((0, 1, 2))
     assert live_results.shipped(runs, chosen, earlier)["mrgnet"][1.0] == "new"
+
+
+def test_the_rows_quoted_are_those_of_the_shipped_files_member_count(tmp_path):
+    from tools import live_results
+
+    def row(seeds):
+        return [{"seed": s, "split": k} for s in seeds for k in range(1, 9)]
+
+    # The fourth search's ensemble of 3 at 1 s, whole, against the third search's single model.
+    chosen = {"mrgnet": {1.0: "live_s3_k9_d1_a2_m04_x3"}}
+    earlier = {"mrgnet": {1.0: [("third search", "live_s3_k9_d1_a2_m04")]}}
+    runs = {f"mrgnet_zero_delay@{n}": row((0, 1, 2)) for n in ("live_s3_k9_d1_a2_m04_x3", "live_s3_k9_d1_a2_m04")}
+    assert live_results.shipped(runs, chosen, earlier)["mrgnet"][1.0] == "live_s3_k9_d1_a2_m04_x3"
+    # A shipped file of one model quotes the single model's row, and the goal says the ensemble's.
+    quoted = live_results.shipped(runs, chosen, earlier, {"mrgnet": 1})
+    assert quoted["mrgnet"][1.0] == "live_s3_k9_d1_a2_m04"
+    assert live_results.shipped(runs, chosen, earlier, {"mrgnet": 3}) == {"mrgnet": {1.0: "live_s3_k9_d1_a2_m04_x3"}}
+    for r, (acc, edit) in (("live_s3_k9_d1_a2_m04_x3", (80.0, 85.0)), ("live_s3_k9_d1_a2_m04", (77.0, 81.0))):
+        for x in runs[f"mrgnet_zero_delay@{r}"]:
+            x["mean"] = {"accuracy": acc, "edit": edit}
+    said = " ".join(live_results.against_goal(runs, quoted, {}, {}, chosen))
+    assert "the best row (1 s) reaches 77.00 / 81.00" in said, said
+    assert "The latest choice within 1 s, `live_s3_k9_d1_a2_m04_x3` (1 s), reaches 80.00 / 85.00" in said, said
+    assert "(1 member against its 3;" in said, said
+    # The files' member counts, read from their headers; a missing file says nothing.
+    assert live_results.shipped_members(tmp_path) == {}
+    weights = Path(__file__).resolve().parents[2] / "weights"
+    assert live_results.shipped_members(weights) == {"pure_kin": 3, "mrgnet": 1}
