@@ -84,11 +84,18 @@ pub fn step_tail(
     let m = members.len();
     let fc_w = ctx.zeros(&format!("{name}.fc_w"), &[m, classes, nh])?;
     let fc_b = ctx.zeros(&format!("{name}.fc_b"), &[m, classes])?;
-    let w_all = ctx.zeros(
-        &format!("{name}.w_all"),
-        &[m, layers.max(1), hidden, rels.max(1) * hidden],
-    )?;
-    let bias = ctx.zeros(&format!("{name}.bias"), &[m, layers.max(1), hidden])?;
+    // A variant without a graph has no layers to stack.
+    let layer_w = match graph {
+        Some(g) => Some((
+            g.clone(),
+            ctx.zeros(
+                &format!("{name}.w_all"),
+                &[m, layers, hidden, rels * hidden],
+            )?,
+            ctx.zeros(&format!("{name}.bias"), &[m, layers, hidden])?,
+        )),
+        None => None,
+    };
     for (i, t) in members.iter().enumerate() {
         expect(op, t.fc_w, &[classes, nh])?;
         expect(op, t.fc_b, &[classes])?;
@@ -104,15 +111,16 @@ pub fn step_tail(
             ));
         }
         for (l, (w, b)) in t.layers.iter().enumerate() {
+            let (_, w_all, bias) = layer_w.as_ref().expect("layers only with a graph");
             expect(op, w, &[hidden, rels * hidden])?;
             expect(op, b, &[hidden])?;
             let at = i * layers + l;
-            rec.copy_into(w, &w_all, at * hidden * rels * hidden)?;
-            rec.copy_into(b, &bias, at * hidden)?;
+            rec.copy_into(w, w_all, at * hidden * rels * hidden)?;
+            rec.copy_into(b, bias, at * hidden)?;
         }
     }
     Ok(StepTail {
-        graph: graph.map(|g| (g.clone(), w_all, bias)),
+        graph: layer_w,
         fc_w,
         fc_b,
         layers,
