@@ -242,7 +242,7 @@ def shipped(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ea
     once its LOUO row is complete, until then the newest earlier choice whose row is (the
     shipped file changes only once its row exists); with `members`, the shipped files' member
     counts, only choices of the model's count (a choice its file did not take, for its push's
-    time, is not what it ships)."""
+    time, is not what it ships), or every choice where none has that count."""
     from .recipe import get
 
     out: dict[str, dict[float, str]] = {}
@@ -398,7 +398,8 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
     if out and (picks or {}).get("fourth"):
         out.append("- A fourth search, declared after the third search's rows were seen, tried ensembles once an ensemble's members step together "
                    f"(\"A fourth live search\", in [the appendix](results-appendix.md)). On validation users it chose {said(picks['fourth'])}; "
-                   "a row marked with a search is the choice a later one replaced, and the sentences above quote each budget's newest row that has run all 8 folds with 3 seeds.")
+                   "a row marked with a search is the choice a later one replaced, and the sentences above quote each budget's newest row that has run all 8 folds with 3 seeds "
+                   "and has the shipped file's members.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 

@@ -132,12 +132,12 @@ pub fn step_tail(
 }
 
 /// Loop iterations of one invocation: the load, each layer's outputs (each over its node's
-/// edges, at most all of them, each over H inputs) and the head's, every loop's final test
+/// edges, `max_in` at most, each over H inputs) and the head's, every loop's final test
 /// counted.
-fn iterations(t: &StepTail, edges: usize) -> usize {
+fn iterations(t: &StepTail, max_in: usize) -> usize {
     let per = |n: usize| n.div_ceil(WG as usize) + 1;
     let nh = t.nodes * t.hidden;
-    per(nh) + t.layers * (per(nh) * (edges * (t.hidden + 1) + 1) + 1) + per(t.classes) * (nh + 1)
+    per(nh) + t.layers * (per(nh) * (max_in * (t.hidden + 1) + 1) + 1) + per(t.classes) * (nh + 1)
 }
 
 /// The tail of every row of `feat [members * per_member, N * H]` (rows member-major), each with
@@ -165,12 +165,37 @@ pub fn graph_head_step(
     }
     let per_member = rows / t.members;
     expect(op, out, &[per_member, t.members * t.classes])?;
-    let edges = t.graph.as_ref().map_or(0, |(g, _, _)| g.edge_count);
+    let (edges, max_in) = t
+        .graph
+        .as_ref()
+        .map_or((0, 0), |(g, _, _)| (g.edge_count, g.max_in));
     within_budget(
         op,
-        iterations(t, edges),
+        iterations(t, max_in),
         &format!("a graph of {} nodes of {}", t.nodes, t.hidden),
     )?;
+    let limits = &rec.ctx().limits;
+    // `shaders/graph_step.wgsl`'s workgroup array: two copies of a row's nodes, as f32.
+    let shared = (2 * nh * 4) as u64;
+    if shared > limits.max_compute_workgroup_storage_size as u64 {
+        return Err(Error::TooLarge {
+            what: format!(
+                "a graph and head over {} nodes of {} (a row's nodes live in workgroup memory)",
+                t.nodes, t.hidden
+            ),
+            size: shared,
+            limit: limits.max_compute_workgroup_storage_size as u64,
+            limit_name: "max_compute_workgroup_storage_size",
+        });
+    }
+    if rows as u64 > limits.max_compute_workgroups_per_dimension as u64 {
+        return Err(Error::TooLarge {
+            what: format!("a stream's tail over {rows} rows"),
+            size: rows as u64,
+            limit: limits.max_compute_workgroups_per_dimension as u64,
+            limit_name: "max_compute_workgroups_per_dimension",
+        });
+    }
     let rels = t.graph.as_ref().map_or(1, |(g, _, _)| g.relations);
     let entry = if t.graph.is_some() {
         "graph_head_step"

@@ -141,6 +141,11 @@ impl RelGraph {
             nodes: self.nodes,
             edge_count: self.edges.len(),
             relations: self.relations,
+            max_in: offsets
+                .windows(2)
+                .map(|w| (w[1] - w[0]) as usize)
+                .max()
+                .unwrap_or(0),
             offsets: ctx.upload_u32("graph.offsets", &[offsets.len()], &offsets)?,
             edges: ctx.upload_u32("graph.edges", &[packed.len()], &packed)?,
         })
@@ -153,6 +158,8 @@ pub struct GraphBuffers {
     pub(crate) nodes: usize,
     pub(crate) edge_count: usize,
     pub(crate) relations: usize,
+    /// The most edges into one node.
+    pub(crate) max_in: usize,
     offsets: Tensor,
     edges: Tensor,
 }
