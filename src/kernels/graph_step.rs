@@ -5,7 +5,7 @@
 //! dispatches most of the cost on a software adapter.
 
 use super::rgcn::GraphBuffers;
-use super::{dim, expect, f32_dims, within_budget, GRAPH_STEP};
+use super::{dim, expect, f32_dims, within_budget, within_workgroup_memory, GRAPH_STEP};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, KernelSpec, Recorder, Tensor};
 
@@ -174,28 +174,16 @@ pub fn graph_head_step(
         iterations(t, max_in),
         &format!("a graph of {} nodes of {}", t.nodes, t.hidden),
     )?;
-    let limits = &rec.ctx().limits;
-    // `shaders/graph_step.wgsl`'s workgroup array: two copies of a row's nodes, as f32.
-    let shared = (2 * nh * 4) as u64;
-    if shared > limits.max_compute_workgroup_storage_size as u64 {
-        return Err(Error::TooLarge {
-            what: format!(
-                "a graph and head over {} nodes of {} (a row's nodes live in workgroup memory)",
-                t.nodes, t.hidden
-            ),
-            size: shared,
-            limit: limits.max_compute_workgroup_storage_size as u64,
-            limit_name: "max_compute_workgroup_storage_size",
-        });
-    }
-    if rows as u64 > limits.max_compute_workgroups_per_dimension as u64 {
-        return Err(Error::TooLarge {
-            what: format!("a stream's tail over {rows} rows"),
-            size: rows as u64,
-            limit: limits.max_compute_workgroups_per_dimension as u64,
-            limit_name: "max_compute_workgroups_per_dimension",
-        });
-    }
+    // `shaders/graph_step.wgsl`'s workgroup array: two copies of a row's nodes, as f32 (the
+    // rows, one workgroup each, `Recorder::dispatch` checks against the grid's limit).
+    within_workgroup_memory(
+        rec.ctx(),
+        (2 * nh * 4) as u64,
+        &format!(
+            "a graph and head over {} nodes of {} (a row's nodes live in workgroup memory)",
+            t.nodes, t.hidden
+        ),
+    )?;
     let rels = t.graph.as_ref().map_or(1, |(g, _, _)| g.relations);
     let entry = if t.graph.is_some() {
         "graph_head_step"

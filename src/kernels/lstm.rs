@@ -1,7 +1,10 @@
 //! A unidirectional LSTM layer over a whole sequence: the input projection for all steps as one
 //! matmul, then the recurrent steps in chunks, one dispatch per chunk (`shaders/lstm.wgsl`).
 
-use super::{dim, expect, f32_dims, matmul, within_budget, ITERATIONS_PER_DISPATCH, LSTM};
+use super::{
+    dim, expect, f32_dims, matmul, within_budget, within_workgroup_memory, ITERATIONS_PER_DISPATCH,
+    LSTM,
+};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Context, KernelFamily, KernelSpec, Recorder, Tensor};
 
@@ -159,15 +162,11 @@ pub fn lstm(
     expect(op, c_n, &[b, h])?;
     let limits = &rec.ctx().limits;
     // `shaders/lstm.wgsl`'s workgroup arrays: gates (4 HID), h and c (HID each), as f32.
-    let shared = (6 * h * 4) as u64;
-    if shared > limits.max_compute_workgroup_storage_size as u64 {
-        return Err(Error::TooLarge {
-            what: format!("an LSTM with hidden size {h} (its state lives in workgroup memory)"),
-            size: shared,
-            limit: limits.max_compute_workgroup_storage_size as u64,
-            limit_name: "max_compute_workgroup_storage_size",
-        });
-    }
+    within_workgroup_memory(
+        rec.ctx(),
+        (6 * h * 4) as u64,
+        &format!("an LSTM with hidden size {h} (its state lives in workgroup memory)"),
+    )?;
     if b as u64 > limits.max_compute_workgroups_per_dimension as u64 {
         return Err(Error::TooLarge {
             what: format!("an LSTM batch of {b}"),

@@ -63,6 +63,25 @@ pub const ELEMENTWISE_WG: u32 = 256;
 /// split their work into dispatches under it (the LSTM's steps, the GEMMs' K).
 pub const ITERATIONS_PER_DISPATCH: usize = 16_384;
 
+/// Refuse a kernel whose workgroup arrays, `bytes` of them, are over the device's workgroup
+/// memory; `what` names the size that makes them.
+pub(crate) fn within_workgroup_memory(
+    ctx: &crate::gpu::Context,
+    bytes: u64,
+    what: &str,
+) -> crate::Result<()> {
+    let limit = ctx.limits.max_compute_workgroup_storage_size as u64;
+    match bytes > limit {
+        true => Err(crate::Error::TooLarge {
+            what: what.to_string(),
+            size: bytes,
+            limit,
+            limit_name: "max_compute_workgroup_storage_size",
+        }),
+        false => Ok(()),
+    }
+}
+
 /// Refuse work whose invocations would each run `iterations` loop iterations, past what a
 /// dispatch may (a driver would end them part way, leaving wrong outputs); `what` names its
 /// size. For the kernels whose loops grow with a size no shipped model comes near.
