@@ -442,18 +442,9 @@ impl Session {
                 fc_b: &m.fc_b,
             })
             .collect();
-        let graph = members[0].graph.as_ref();
-        let nodes = match graph {
-            Some(g) => g.nodes(),
-            None => members[0].arms.len() + usize::from(members[0].video_tcn.is_some()),
-        };
-        graph_step::step_tail(
-            rec,
-            graph.map(|g| g.buffers()),
-            nodes,
-            &tails,
-            "stream.tail",
-        )
+        let graph = members[0].graph.as_ref().map(|g| g.buffers());
+        let nodes = self.meta.model.variant.head_nodes();
+        graph_step::step_tail(rec, graph, nodes, &tails, "stream.tail")
     }
 }
 

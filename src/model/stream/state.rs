@@ -86,8 +86,8 @@ pub(super) struct ArmSteps {
 }
 
 /// The step-layout weights of a session's ED-TCNs and LSTMs (video, then each arm's) and its
-/// tail (graph and head), every member's stacked, made on its first stream and shared by every stream after: they are most
-/// of a stream's memory.
+/// tail (graph and head), every member's stacked, made on its first stream and shared by every
+/// stream after: they are most of a stream's memory.
 pub(crate) struct StepWeights {
     pub(super) video: Option<TcnSteps>,
     pub(super) arms: Vec<ArmSteps>,
