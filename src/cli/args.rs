@@ -266,6 +266,10 @@ pub struct BenchStreamArgs {
     /// Rounds of --streams, the two ways alternating which goes first.
     #[arg(long, default_value_t = 3, requires = "streams", value_parser = clap::value_parser!(u64).range(1..=100))]
     pub rounds: u64,
+    /// After the timed replays, one more at the first delay with every dispatch submitted and
+    /// timed alone: the time per kernel goes into the JSON (`profile`) and a table to stderr.
+    #[arg(long, conflicts_with = "streams")]
+    pub profile: bool,
 }
 
 #[derive(Subcommand)]

@@ -153,10 +153,6 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
     if profile {
         profile_table(&kernels);
     }
-    let profile_json: Vec<_> = kernels
-        .iter()
-        .map(|k| serde_json::json!({"kernel": k.kernel, "dispatches": k.dispatches, "ms": k.ms, "gflops": k.gflops()}))
-        .collect();
     let v = serde_json::json!({
         "stage": a.stage, "batch": batch, "t": t, "trial": trial,
         "adapter": s.ctx().adapter.label(),
@@ -169,10 +165,34 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
     });
     let mut v = v;
     if profile {
-        v["profile"] = serde_json::Value::Array(profile_json);
+        v["profile"] = profile_json(&kernels).into();
     }
     say!("{v}");
     Ok(())
+}
+
+fn profile_json(kernels: &[KernelTime]) -> Vec<serde_json::Value> {
+    kernels
+        .iter()
+        .map(|k| serde_json::json!({"kernel": k.kernel, "dispatches": k.dispatches, "ms": k.ms, "gflops": k.gflops()}))
+        .collect()
+}
+
+/// `bench stream --profile`: one more replay at the model's first delay, every dispatch
+/// submitted and timed alone; its table goes to stderr.
+fn profile_replay(
+    s: &mut mrgnet::model::Session,
+    trial: &mrgnet::io::jigsaws::Trial,
+) -> Result<Vec<KernelTime>> {
+    if let Some(first) = s.meta.delays.first().map(|f| f.seconds) {
+        s.set_delay(first)?;
+    }
+    s.ctx().start_profile();
+    let done = mrgnet::report::replay(s, trial, None, |_, _, _| ());
+    let kernels = s.ctx().take_profile();
+    done?;
+    profile_table(&kernels);
+    Ok(kernels)
 }
 
 /// The profiled run's kernels, slowest first, with their share of its dispatch time.
@@ -207,6 +227,9 @@ pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
     if let Some(list) = &a.streams {
         return bench_many(&s, &trial, a, &crate::bench_streams::parse_counts(list)?);
     }
+    // The session's first stream lays out its weights for stepping, once: made here, so that
+    // no replay's counters or first push hold that work.
+    s.stream()?;
     // One replay per delay filter the model offers (or the one without), in order.
     let delays: Vec<Option<f64>> = match s.meta.delays.is_empty() {
         true => vec![None],
@@ -219,9 +242,16 @@ pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
         }
         rows.push(replay_row(&s, &trial)?);
     }
+    let kernels = match a.profile {
+        true => profile_replay(&mut s, &trial)?,
+        false => Vec::new(),
+    };
     let first = rows[0].clone();
     if a.json {
         let mut v = first;
+        if a.profile {
+            v["profile"] = profile_json(&kernels).into();
+        }
         v["trial"] = a.trial.clone().into();
         v["adapter"] = s.ctx().adapter.label().into();
         v["weights"] = s.weights_path.clone().into();
