@@ -161,7 +161,7 @@ def run(a) -> int:
         return 0
     if a.cmd == "tune":
         from .recipe import PAPER, entrants, get, stage_named
-        from .results import halving, protocol_runs, tuning_records
+        from .results_search import halving, protocol_runs, tuning_records
 
         device = tr.pick_device(a.device)
         try:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .results_search import protocol_runs, stage_table, tuning_records
 from .rows import clean_folds, fold_means, segment_means
 
 LIVE_SVG = "img/live_delay.svg"
@@ -73,8 +74,6 @@ def third_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str
     live model's choice per budget there, where decided (an ensemble stage's over its filter
     stage's)."""
     from .recipe import LIVE_3_STARTS, LIVE_BUDGETS, LIVE_MARGINS, SEARCHES, entrants
-    from .results import protocol_runs, stage_table
-
     lines = ["", "## A third live search: a mean that starts after the sample, and ensembles",
              "", THIRD_TEXT.format(starts=", ".join(map(str, LIVE_3_STARTS)), margins=", ".join(f"{m:g}" for m in LIVE_MARGINS))]
     chosen: dict[str, dict[float, str]] = {}
@@ -116,8 +115,6 @@ def fourth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, st
     live model's choice per budget once all four of its stages are decided: the member count
     that won more budgets (a tie keeps the incumbent's), each budget with its own filter."""
     from .recipe import LIVE_BUDGETS, SEARCHES, entrants
-    from .results import protocol_runs, stage_table
-
     lines = ["", "## A fourth live search: ensembles once members step together", "", FOURTH_TEXT]
     chosen: dict[str, dict[float, str]] = {}
     for variant, search in (("mrgnet", "live-4-mrgnet"), ("pure_kin", "live-4-kin")):
@@ -145,8 +142,6 @@ def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
     each live model's winner there, once decided."""
     from .delay import delay_seconds
     from .recipe import AHEAD_TRAIN, SEARCHES, entrants
-    from .results import protocol_runs, stage_table
-
     lines, winners = ["", "## A second live search: a look-ahead inside the model"], {}
     for variant, search in (("pure_kin", "live-ahead-kin"), ("mrgnet", "live-ahead-mrgnet")):
         (stage,) = SEARCHES[search]
@@ -171,8 +166,6 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     first, each with the search that made it), and the third and fourth searches' picks."""
     from .recipe import HALVING_MARGIN, LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES, TUNE_FOLDS, entrants, trained_as, validation_user
     from .delay import delay_seconds, lookahead_within
-    from .results import protocol_runs, stage_table, tuning_records
-
     recs = tuning_records(results, "unseen", zero_delay=True)
     lines = ["", SEARCH_HEAD.format(budgets=", ".join(f"{b:g}" for b in LIVE_BUDGETS), folds=", ".join(map(str, TUNE_FOLDS)),
                                     vals=", ".join(validation_user(k) for k in TUNE_FOLDS), margin=HALVING_MARGIN)]

@@ -134,3 +134,89 @@ def table(rows: list[dict], chosen: str | None) -> list[str]:
         out.append(f"| {name} | {len(r['seeds'])} x {len(r['folds'])} | " + " | ".join(cell(r, k) for k in METRICS) +
                    f" | {seg} | {c['count']} of {len(clean_folds())} | {clean} | {marks(r) or 'checkable'} |")
     return out
+
+
+PAPER = {  # JIGSAWS Suturing LOUO, accuracy / edit (Long et al. 2021, Tables I and III)
+    "mrgnet": (87.9, 89.3),
+    "gcn_kv": (86.8, 87.4),
+    "tcn_kv": (86.2, 86.1),
+    "pure_kin": (82.6, 86.6),
+    "pure_vis": (81.7, 86.5),
+    "tcn_kv_nosplit": (None, None),
+}
+
+# LOUO split k leaves out the k-th user.
+# Table order: the paper's model first, then the ablations in the order they are run.
+ORDER = ("mrgnet", "pure_kin", "pure_vis", "tcn_kv", "tcn_kv_nosplit", "gcn_kv")
+
+ABLATIONS = ORDER[1:]
+
+
+def pm(v, digits: int = 1) -> str:
+    return f"{v[0]:.{digits}f} ± {v[1]:.{digits}f}"
+
+
+def fmt(vals) -> str:
+    return f"{np.mean(vals):.1f} ± {np.std(vals):.1f}"
+
+
+def order_key(name: str):
+    base = base_variant(name)
+    return (ORDER.index(base) if base in ORDER else len(ORDER), name)
+
+
+def by_seed(recs: list[dict]) -> dict[int, list[dict]]:
+    """A row's records per seed, seeds in order (records come sorted by seed, then split)."""
+    out = {}
+    for r in recs:
+        out.setdefault(r["seed"], []).append(r)
+    return out
+
+
+def matched(runs: dict[str, list[dict]], name: str, other: str) -> tuple[list[dict], list[dict]]:
+    """The records of rows `name` and `other` whose (seed, fold) both have."""
+    both = {(r["seed"], r["split"]) for r in runs[name]} & {(r["seed"], r["split"]) for r in runs[other]}
+    return [r for r in runs[name] if (r["seed"], r["split"]) in both], [r for r in runs[other] if (r["seed"], r["split"]) in both]
+
+
+def folds_ahead(runs: dict[str, list[dict]], name: str, other: str) -> tuple[int, int, int]:
+    """On how many of the matched folds row `name` scores above `other` in accuracy and in edit,
+    and of how many (a mean over folds can hide one fold that decides it)."""
+    a_recs, b_recs = matched(runs, name, other)
+    counts = []
+    for key in ("accuracy", "edit"):
+        mine, theirs = fold_means(a_recs, key), fold_means(b_recs, key)
+        counts.append(sum(mine[f] > theirs[f] for f in mine))
+    return counts[0], counts[1], len({r["split"] for r in a_recs})
+
+
+def compare(runs: dict[str, list[dict]], name: str, other: str, same_seeds: bool = False):
+    """Row `name` against row `other` on the folds both have: those folds, the table cells
+    ("a vs b (diff)") for accuracy, edit and F1@50, and the differences of the printed figures.
+    With `same_seeds`, each side keeps only the runs whose (seed, fold) the other has too."""
+    a_recs, b_recs = matched(runs, name, other) if same_seeds else (runs[name], runs[other])
+    common = sorted({r["split"] for r in a_recs} & {r["split"] for r in b_recs})
+    cells, diff = [], {}
+    if not common:
+        return common, cells, diff
+    for key in ("accuracy", "edit", "f1_50"):
+        mine, theirs = fold_means(a_recs, key), fold_means(b_recs, key)
+        a, b = np.mean([mine[f] for f in common]), np.mean([theirs[f] for f in common])
+        diff[key] = round(round(a, 1) - round(b, 1), 1)
+        cells.append(f"{a:.1f} vs {b:.1f} ({diff[key]:+.1f})")
+    return common, cells, diff
+
+
+def reference_row(name: str) -> str:
+    """The MRG-Net row another row is compared with: the same delay setting and recipe
+    (`pure_kin_causal@smooth_cosine` -> `mrgnet_causal@smooth_cosine`)."""
+    return "mrgnet" + name[len(base_variant(name)):]
+
+
+def seed_means(seeds: dict[int, list[dict]]) -> dict[int, dict[str, float]]:
+    """Each seed's mean accuracy and edit, rounded as printed (so a stated spread is the
+    difference of printed means); empty unless every seed has the same folds, since a seed still
+    running has fewer and seeds compare only over the same folds."""
+    if len({tuple(r["split"] for r in v) for v in seeds.values()}) != 1:
+        return {}
+    return {s: {k: round(float(np.mean([r["mean"][k] for r in v])), 1) for k in ("accuracy", "edit")} for s, v in seeds.items()}

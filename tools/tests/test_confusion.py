@@ -8,7 +8,7 @@ import pytest
 import tools.experiments.confusion as conf
 from tools.export import FEATURE_FRAMES, SOURCE_RATE_HZ
 from tools.jigsaws import DataError
-from tools.results import confusion
+from tools.results_studies import confusion
 
 
 def config(gestures=("G1", "G2", "G3")) -> dict:

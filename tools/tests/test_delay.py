@@ -174,7 +174,6 @@ def test_the_fourth_live_search_sets_each_choice_against_its_filter_on_more_memb
 
 def test_the_fourth_search_ships_the_member_count_that_wins_more_budgets(monkeypatch):
     from tools import live_results
-    from tools import results as res
     from tools.recipe import LIVE_4
 
     def decide(winners: set[str], undecided: str = ""):
@@ -183,8 +182,8 @@ def test_the_fourth_search_ships_the_member_count_that_wins_more_budgets(monkeyp
             if cand == undecided:
                 return [], None
             return [], cand if cand in winners else stage.incumbent.name
-        monkeypatch.setattr(res, "stage_table", table)
-        monkeypatch.setattr(res, "protocol_runs", lambda recs, competing, stage: {})
+        monkeypatch.setattr(live_results, "stage_table", table)
+        monkeypatch.setattr(live_results, "protocol_runs", lambda recs, competing, stage: {})
         return live_results.fourth_search([])[1]
 
     mrg = [st.candidates[0].name for st in LIVE_4["mrgnet"]]

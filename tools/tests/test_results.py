@@ -4,6 +4,7 @@ import json
 
 from tools import results
 from tools.metrics import METRICS
+from tools.rows import reference_row
 
 
 def record(variant, seed, split, acc, edit, device="cpu (x86_64, 2 threads)", trials=None):
@@ -162,9 +163,9 @@ def test_each_recipe_and_delay_setting_compares_with_its_own_mrgnet_row(tmp_path
 
 
 def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
-    assert results.reference_row("tcn_kv_nosplit") == "mrgnet"
-    assert results.reference_row("gcn_kv_causal@smooth_cosine") == "mrgnet_causal@smooth_cosine"
-    assert results.reference_row("pure_kin_zero_delay@smooth_cosine") == "mrgnet_zero_delay@smooth_cosine"
+    assert reference_row("tcn_kv_nosplit") == "mrgnet"
+    assert reference_row("gcn_kv_causal@smooth_cosine") == "mrgnet_causal@smooth_cosine"
+    assert reference_row("pure_kin_zero_delay@smooth_cosine") == "mrgnet_zero_delay@smooth_cosine"
     write_records(tmp_path / "results", [
         record("mrgnet", 0, 1, 80.0, 50.0),
         record("mrgnet_causal", 0, 1, 78.0, 48.0),  # MRG-Net rows are references, never ablations
@@ -249,7 +250,7 @@ def test_tuning_drops_trailing_candidates_and_names_the_winner_only_when_done(tm
 
 
 def test_halving_compares_entrants_over_the_same_folds():
-    from tools.results import halving
+    from tools.results_search import halving
 
     def runs(*crits):
         return [{"split": k, "mean": {"accuracy": c, "edit": c}} for k, c in zip((1, 4, 7), crits)]
@@ -401,7 +402,7 @@ def test_tuned_fold_times_are_given_per_sample_rate_where_they_differ():
 
 def test_a_stage_with_several_seeds_counts_a_fold_once_all_have_run():
     from tools.recipe import STAGES
-    from tools.results import criterion, protocol_runs
+    from tools.results_search import criterion, protocol_runs
 
     def val(seed, split, acc):
         return {"variant": "mrgnet", "seed": seed, "split": split, "validation_user": "CFI"[(split - 1) // 3], "train_seconds": 60.0,
