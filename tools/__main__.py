@@ -120,13 +120,15 @@ def run(a) -> int:
 
         print(show(a.name))
         return 0
+    from . import fold_runs as fr
+    from . import inference as inf
     from . import train as tr
 
     if a.cmd in ("train", "tune"):
         tr.set_threads(a.threads)
-        tr.ALLOW_DIRTY = tr.ALLOW_DIRTY or a.allow_dirty
+        fr.ALLOW_DIRTY = fr.ALLOW_DIRTY or a.allow_dirty
     if a.cmd == "train":
-        tr.RENEW = a.renew
+        fr.RENEW = a.renew
 
     if a.cmd == "train":
         from .recipe import get
@@ -152,12 +154,12 @@ def run(a) -> int:
                 # Choices that average an ensemble's members ship that ensemble (seed s: its members' seeds).
                 if members > 1:
                     recipe = live_ensemble(recipe, members)
-            tr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, causal, a.zero_delay, runs=a.runs, log=tr.log_stderr, delays=delays)
+            fr.train_all_trials(a.data, a.all_trials, parse_splits(a.seeds)[0], device, recipe, a.variant, causal, a.zero_delay, runs=a.runs, log=tr.log_stderr, delays=delays)
             return 0
         for seed in parse_splits(a.seeds):
             for k in parse_splits(a.splits):
-                tr.log_stderr(f"{tr.row_name(a.variant, causal, recipe, a.zero_delay)} seed {seed} split {k} on {device}")
-                tr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, causal, recipe, a.zero_delay, log=tr.log_stderr)
+                tr.log_stderr(f"{fr.row_name(a.variant, causal, recipe, a.zero_delay)} seed {seed} split {k} on {device}")
+                fr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, causal, recipe, a.zero_delay, log=tr.log_stderr)
         return 0
     if a.cmd == "tune":
         from .recipe import PAPER, entrants, get, stage_named
@@ -189,14 +191,14 @@ def run(a) -> int:
                     # The declared protocol (the stage's variant and seeds), applied before each run rather
                     # than by hand: the paper's recipe on the first fold only, no fold for a
                     # candidate the halving has dropped. A fold done already says so itself.
-                    if a.variant == stage.variant and seed in stage.seeds_of(r) and not tr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
+                    if a.variant == stage.variant and seed in stage.seeds_of(r) and not fr.tune_path(a.results, a.variant, r, k, seed, stage.features, stage.zero_delay).exists():
                         if r is PAPER and k != TUNE_FOLDS[0]:
                             tr.log_stderr(f"  {r.name} split {k}: the paper's recipe is the reference on fold {TUNE_FOLDS[0]} only, skipped")
                             continue
                         if r.name in halving(protocol_runs(tuning_records(a.results, stage.features, stage.zero_delay), competing, stage)):
                             tr.log_stderr(f"  {r.name} split {k}: dropped by successive halving (docs/results-appendix.md), skipped")
                             continue
-                    tr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features, zero_delay=stage.zero_delay)
+                    fr.tune_fold(a.data, k, a.variant, r, seed, device, a.results, a.runs, log=tr.log_stderr, features=stage.features, zero_delay=stage.zero_delay)
         return 0
     if a.cmd == "evaluate":
         from . import export
@@ -206,11 +208,11 @@ def run(a) -> int:
         members, cfg = export.load_members(a.weights)
         for m in members:
             m.to(device)
-        test, skipped = tr.weights_test_trials(a.data, a.split, cfg)
+        test, skipped = fr.weights_test_trials(a.data, a.split, cfg)
         rows = []
         print(f"{'trial':<16} {'accuracy':>8} {'edit':>6} {'F1@10':>6} {'F1@25':>6} {'F1@50':>6}")
         for t in test:
-            pred = tr.predict_rows(members, t, tr.weights_norm(members[0], cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
+            pred = inf.predict_rows(members, t, fr.weights_norm(members[0], cfg), device, export.sample_stride(cfg), export.upsample(cfg), export.min_segment(cfg), export.speeds(cfg))
             m = trial_metrics(pred, t.labels)
             rows.append(m)
             print(f"{t.name:<16} {m['accuracy']:8.2f} {m['edit']:6.2f} {m['f1_10']:6.2f} {m['f1_25']:6.2f} {m['f1_50']:6.2f}")
@@ -250,7 +252,7 @@ def run(a) -> int:
         diagnose.diagnose(a.data, a.runs, a.json, a.docs, tr.pick_device(a.device), log=tr.log_stderr)
         return 0
     if a.cmd == "count-segments":
-        n = tr.add_segment_counts(a.results, a.runs, a.data, tr.pick_device(a.device), log=tr.log_stderr)
+        n = fr.add_segment_counts(a.results, a.runs, a.data, tr.pick_device(a.device), log=tr.log_stderr)
         tr.log_stderr(f"{n} records completed")
         return 0
     if a.cmd == "pose-offsets":

@@ -23,7 +23,8 @@ import torch.nn.functional as F
 
 from . import export, jigsaws
 from .model import TIME_MULTIPLE, ModelConfig, MRGNet
-from .train import batch_tensors, pick_device, predict
+from .inference import predict
+from .train import batch_tensors, pick_device
 
 
 class TemporalGraph(torch.nn.Module):

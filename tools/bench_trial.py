@@ -15,7 +15,8 @@ import torch
 
 from . import export, jigsaws
 from .bench import TemporalGraph, check_onnx_member, export_temporal, ort_session, run_engine, spreads, timed, write_report
-from .train import batch_tensors, predict_rows
+from .inference import predict_rows
+from .train import batch_tensors
 
 FAMILIES = ("gpu", "cpu")
 DEFAULTS = (Path("weights/mrgnet_suturing_features.safetensors"), Path("weights/mrgnet_suturing_causal_features.safetensors"))

@@ -32,7 +32,8 @@ import torch.nn.functional as F
 from . import export, jigsaws
 from .metrics import segments, trial_metrics
 from .model import ArmBranch, MRGNet
-from .train import FOLD_WEIGHTS, predict, tool_commit, weights_norm, weights_test_trials
+from .fold_runs import FOLD_WEIGHTS, tool_commit, weights_norm, weights_test_trials
+from .inference import predict
 
 # Moving-average windows in samples (10 Hz) for the LSTM probe; the controls and the picture use
 # WINDOW.

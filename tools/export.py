@@ -109,10 +109,10 @@ def metadata(cfg: ModelConfig, gestures: list[str], norm: dict | None, extra: di
     if members > 1:
         config["members"] = members
     if min_segment > 1:
-        # Segments shorter than this many samples merged into a neighbour (train.merge_short).
+        # Segments shorter than this many samples merged into a neighbour (inference.merge_short).
         config["min_segment"] = min_segment
     if len(speeds) > 1:
-        # Each member also run at these speeds, their probabilities averaged (train.speed_probs).
+        # Each member also run at these speeds, their probabilities averaged (inference.speed_probs).
         config["speeds"] = list(speeds)
     if delays:
         # A live model's delay filters (tools/delay.py), by increasing look-ahead: the engine's

@@ -13,7 +13,7 @@ members' mean class probabilities.
 `merge_short.golden.safetensors` holds no model: random labels in runs of 1 to 12 samples, mostly short,
 (`input.labels`, float32) with random class scores in quarters (`input.probs`, [T, classes],
 so that sums tie), and
-what the tool's `train.merge_short` makes of them for each `min_segment` in MERGES
+what the tool's `inference.merge_short` makes of them for each `min_segment` in MERGES
 (`out.min<n>`), so that the engine's own rule (`model::segments::merge_short`) is held to the
 tool's on many merges, not only on the hand cases both test.
 """
@@ -29,7 +29,7 @@ from safetensors.torch import save_file
 
 from . import export
 from .metrics import trial_metrics
-from .train import merge_short
+from .inference import merge_short
 from .model import VARIANTS, ModelConfig, MRGNet
 
 SMALL = dict(hidden=16, kernel=9, encoder=[8, 12, 16], decoder=[12, 16, 16], num_classes=10)

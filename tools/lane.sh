@@ -10,7 +10,7 @@
 # queue is empty: one commit per row, not per record. A line whose records were not committed
 # stays in the committed queue, so a clean clone runs it again.
 # Two lanes whose lines need the same run (ensembles scored from a member whose weights were
-# lost) do not both train it: the second waits for the first (`member_lock`, tools/train.py).
+# lost) do not both train it: the second waits for the first (`member_lock`, tools/fold_runs.py).
 # Edit the queue by hand only under the lanes' lock: flock runs/queue.lock $EDITOR ....
 #
 #   tools/lane.sh A &   tools/lane.sh B &

@@ -12,7 +12,9 @@ import numpy as np
 
 from . import export
 from .metrics import trial_metrics
-from .train import held, merge_short, nearest, pick_device, predict_ensemble, speed_probs, weights_norm, weights_test_trials
+from .fold_runs import weights_norm, weights_test_trials
+from .inference import held, merge_short, nearest, predict_ensemble, speed_probs
+from .train import pick_device
 
 
 def compare(weights: Path, root: Path, split: int, engine: Path, device: str = "cpu", log=print) -> dict:

@@ -107,7 +107,7 @@ class Recipe:
     members: int = 1
     # Segments of the labels at the model's samples shorter than this many samples are
     # relabelled, the shortest first, with the label of the neighbour that has more probability
-    # over them (`train.merge_short`; 0 and 1: off). Inference only, as `upsample` is (and before
+    # over them (`inference.merge_short`; 0 and 1: off). Inference only, as `upsample` is (and before
     # it): a recipe that differs from another only here is scored from that one's weights.
     min_segment: int = 0
     # Each model's logits less `prior_adjust` times the log of its training frames' class
@@ -120,7 +120,7 @@ class Recipe:
     # Test-time speeds: each model also runs on the trial as if performed at each of these
     # speeds (samples `sample_stride * f` 10 Hz rows apart from row 0, as `time_stretch` trains
     # on), and each of the model's samples takes the mean class probabilities of every model and
-    # speed, each run's from its sample nearest in time (`train.speed_probs`); 1 is the model's
+    # speed, each run's from its sample nearest in time (`inference.speed_probs`); 1 is the model's
     # own samples. Before `min_segment` and `upsample`. Inference only, as `upsample` is: a
     # recipe that differs from another only here is scored from that one's weights.
     speeds: tuple[float, ...] = (1.0,)

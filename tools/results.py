@@ -96,7 +96,7 @@ def load(results: Path) -> dict[str, list[dict]]:
     by seed and split; `tuning/` and `tuning-unseen/` hold validation runs, not rows."""
     out = {}
     root = Path(results)
-    from .train import TUNING_DIRS
+    from .fold_runs import TUNING_DIRS
 
     for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in TUNING_DIRS) if root.is_dir() else []:
         recs = [json.loads(f.read_text()) for f in sorted(vdir.glob("seed*/split_*.json"))]

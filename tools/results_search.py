@@ -263,7 +263,7 @@ def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[di
 def tuning_records(results: Path, features: str = "outer", zero_delay: bool = False) -> dict[str, list[dict]]:
     """The validation runs of one kind (results/tuning, tuning-unseen, tuning-unseen-zero-delay),
     by recipe name."""
-    from .train import tuning_dir
+    from .fold_runs import tuning_dir
 
     root = Path(results) / tuning_dir(features, zero_delay)
     recs = {}

@@ -29,7 +29,8 @@ from ..diagnose import fold_weights
 from ..jigsaws import DataError
 from ..metrics import accuracy
 from ..recipe import WINNER_20
-from ..train import predict_rows, record_path, tool_commit, weights_norm, weights_test_trials
+from ..fold_runs import record_path, tool_commit, weights_norm, weights_test_trials
+from ..inference import predict_rows
 from . import write_record
 
 ROWS = (f"mrgnet@{WINNER_20.name}",)

@@ -31,7 +31,8 @@ import numpy as np
 from .. import export
 from ..diagnose import fold_weights
 from ..metrics import segments
-from ..train import predict_rows, tool_commit, weights_norm, weights_test_trials
+from ..fold_runs import tool_commit, weights_norm, weights_test_trials
+from ..inference import predict_rows
 from . import write_record
 
 ROWS = (

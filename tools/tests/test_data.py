@@ -123,7 +123,7 @@ def test_segment_counts_are_added_only_where_the_fold_weights_reproduce_the_reco
 
     from tools import export
     from tools.model import ModelConfig, MRGNet
-    from tools.train import add_segment_counts, fold_weights_path, score, write_record
+    from tools.fold_runs import add_segment_counts, fold_weights_path, score, write_record
 
     vocab = jigsaws.vocabulary(ROOT)
     _, test, _ = jigsaws.load_fold(ROOT, 1, vocab)

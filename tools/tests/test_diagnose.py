@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from tools import diagnose, export, jigsaws, results, train
+from tools import diagnose, export, fold_runs, jigsaws, results
 from tools.metrics import segments, trial_metrics
 from tools.model import ModelConfig, MRGNet
-from tools.train import arm_inputs, batch_tensors, predict
+from tools.inference import predict
+from tools.train import arm_inputs, batch_tensors
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 NORM = {f"{arm}_{s}": [v] * 13 for arm in ("left", "right") for s, v in (("mean", 0.1), ("std", 2.0))}
@@ -164,10 +165,10 @@ def test_summary_weighs_every_fold_once():
 def test_diagnose_end_to_end_and_its_section_of_the_results_page(tmp_path, monkeypatch):
     runs, vocab = tmp_path / "runs", ["G1", "G2", "G3", "G4", "G5"]
     for name, split in (("mrgnet", 1), ("mrgnet", 2), ("pure_vis", 1), ("pure_kin", 2)):
-        export.save(model(name), train.fold_weights_path(runs, name, 0, split), vocab, NORM, {"features": f"split_{split}"})
+        export.save(model(name), fold_runs.fold_weights_path(runs, name, 0, split), vocab, NORM, {"features": f"split_{split}"})
     # A model with the LSTM in its ED-TCN has none of the parts probed: left out, said so.
     mid = MRGNet(ModelConfig(arm_lstm="bottleneck", **SMALL)).eval()
-    export.save(mid, train.fold_weights_path(runs, "mrgnet@mid", 0, 1), vocab, NORM, {"features": "split_1"})
+    export.save(mid, fold_runs.fold_weights_path(runs, "mrgnet@mid", 0, 1), vocab, NORM, {"features": "split_1"})
     folds = {1: [trial(seed=1, name="Suturing_B001"), trial(seed=2)], 2: [trial(seed=3)]}
     monkeypatch.setattr(diagnose, "weights_test_trials", lambda root, split, cfg: (folds[split], []))
     logs = []

@@ -9,6 +9,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+import tools.inference as inf
 import tools.train as tr
 from tools.jigsaws import Trial
 from tools.model import MAX_FUTURE, ModelConfig, MRGNet
@@ -55,8 +56,8 @@ def test_sample_j_takes_output_j_plus_future_and_the_last_the_last():
     plain, ahead = model(0), model(4)
     ahead.load_state_dict(plain.state_dict())
     x = trial(30)
-    _, lp = tr.predict(plain, x, NORM, "cpu")
-    labels, la = tr.predict(ahead, x, NORM, "cpu")
+    _, lp = inf.predict(plain, x, NORM, "cpu")
+    labels, la = inf.predict(ahead, x, NORM, "cpu")
     np.testing.assert_array_equal(la[:26], lp[4:])
     np.testing.assert_array_equal(la[26:], np.repeat(lp[-1:], 4, axis=0))
     np.testing.assert_array_equal(labels, la.argmax(axis=1))
@@ -64,11 +65,11 @@ def test_sample_j_takes_output_j_plus_future_and_the_last_the_last():
 
 def test_no_label_reads_input_after_its_look_ahead():
     m, x = model(2), trial(33)
-    base = tr.predict(m, x, NORM, "cpu")[1]
+    base = inf.predict(m, x, NORM, "cpu")[1]
     for j in (0, 5, 17, 28):
         y = dataclasses.replace(x, left=x.left.copy(), video=x.video.copy())
         y.left[j + 3 :] += 4
-        moved = tr.predict(m, y, NORM, "cpu")[1]
+        moved = inf.predict(m, y, NORM, "cpu")[1]
         np.testing.assert_array_equal(moved[: j + 1], base[: j + 1])
         assert not np.allclose(moved[j + 1 : 30], base[j + 1 : 30])
 

@@ -72,7 +72,7 @@ def test_a_run_record_keeps_predictions_that_rescore(tmp_path):
     from tools.model import ModelConfig
     from tools.recipe import Recipe
     from tools.tests.test_recipe import SMALL, synthetic_trials
-    from tools.train import train_and_score, write_record
+    from tools.fold_runs import train_and_score, write_record
 
     trials = synthetic_trials()
     vocab = ["G1", "G2", "G3", "G4"]
@@ -89,19 +89,19 @@ def test_a_run_record_keeps_predictions_that_rescore(tmp_path):
 
 
 def test_training_refuses_uncommitted_code(monkeypatch):
-    import tools.train as tr
+    import tools.fold_runs as fr
 
-    monkeypatch.setattr(tr, "ALLOW_DIRTY", False)
-    monkeypatch.setattr(tr, "tool_commit", lambda: "abc1234-dirty")
+    monkeypatch.setattr(fr, "ALLOW_DIRTY", False)
+    monkeypatch.setattr(fr, "tool_commit", lambda: "abc1234-dirty")
     with pytest.raises(ValueError, match="uncommitted changes"):
-        tr.run_fold(Path("nowhere"), 1, "mrgnet", 0, "cpu", Path("r"), Path("runs"))
+        fr.run_fold(Path("nowhere"), 1, "mrgnet", 0, "cpu", Path("r"), Path("runs"))
     with pytest.raises(ValueError, match="uncommitted changes"):
-        tr.tune_fold(Path("nowhere"), 1, "mrgnet", tr.PAPER, 0, "cpu", Path("r"))
-    monkeypatch.setattr(tr, "ALLOW_DIRTY", True)
-    tr.refuse_dirty()
-    monkeypatch.setattr(tr, "ALLOW_DIRTY", False)
-    monkeypatch.setattr(tr, "tool_commit", lambda: "abc1234")
-    tr.refuse_dirty()
+        fr.tune_fold(Path("nowhere"), 1, "mrgnet", fr.PAPER, 0, "cpu", Path("r"))
+    monkeypatch.setattr(fr, "ALLOW_DIRTY", True)
+    fr.refuse_dirty()
+    monkeypatch.setattr(fr, "ALLOW_DIRTY", False)
+    monkeypatch.setattr(fr, "tool_commit", lambda: "abc1234")
+    fr.refuse_dirty()
 
 
 PINNED = FIXTURES / "pinned_losses.json"
@@ -142,24 +142,24 @@ if __name__ == "__main__":
 def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatch):
     import dataclasses
 
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.model import ModelConfig
     from tools.tests.test_recipe import SMALL, synthetic_trials
 
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (synthetic_trials(n=6, t=24)[:4], synthetic_trials(n=6, t=24)[4:], []))
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
-    real, trained = tr.train_and_score, []
+    monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (synthetic_trials(n=6, t=24)[:4], synthetic_trials(n=6, t=24)[4:], []))
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real, trained = fr.train_and_score, []
 
     def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         trained.append(seed)
         return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
-    monkeypatch.setattr(tr, "train_and_score", small)
+    monkeypatch.setattr(fr, "train_and_score", small)
     torch.set_num_threads(1)
     results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
-    first = tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
-    out = tr.result_path(results, "mrgnet", 0, 1, False)
-    weights = tr.fold_weights_path(runs, "mrgnet", 0, 1)
+    first = fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    out = fr.result_path(results, "mrgnet", 0, 1, False)
+    weights = fr.fold_weights_path(runs, "mrgnet", 0, 1)
     # As an old record: no predictions, F1 by another rule; runs/ lost.
     old = json.loads(json.dumps({k: v for k, v in first.items() if k not in ("predictions", "metrics")}))
     for m in old["trials"].values():
@@ -167,26 +167,26 @@ def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatc
     out.write_text(json.dumps(old))
     weights.unlink()
     # Without --renew it stands.
-    assert tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None) == old and trained == [0]
-    monkeypatch.setattr(tr, "RENEW", True)
-    new = tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    assert fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None) == old and trained == [0]
+    monkeypatch.setattr(fr, "RENEW", True)
+    new = fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
     assert trained == [0, 0] and weights.exists()
     assert new["predictions"] == first["predictions"] and new["trials"] == first["trials"] and new["metrics"] == METRICS_VERSION
     assert all(v["f1_10"] == 1.5 for v in new["renewed"]["f1_before"].values())
     assert new["renewed"]["retrained"] and new["renewed"]["reproduces"] == ["accuracy", "edit", "segments", "true_segments"]
     assert json.loads(out.read_text()) == new and new["train_seconds"] == first["train_seconds"]
     # Renewed once is done: no third run.
-    tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
     assert trained == [0, 0]
     # A record the weights do not reproduce is left as it is (the kept weights are scored, not
     # trained again).
     bad = dict(old, trials={n: dict(m, accuracy=m["accuracy"] - 1) for n, m in old["trials"].items()})
     out.write_text(json.dumps(bad))
     logs = []
-    tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=logs.append)
+    fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=logs.append)
     assert json.loads(out.read_text()) == bad and trained == [0, 0]
     assert any("does not reproduce" in line for line in logs)
     # One the kept weights do reproduce is renewed from them, and says it was not trained again.
     out.write_text(json.dumps(old))
-    kept = tr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
+    kept = fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
     assert trained == [0, 0] and kept["renewed"]["retrained"] is False and kept["predictions"] == first["predictions"]

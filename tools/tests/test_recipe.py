@@ -13,7 +13,8 @@ from tools.delay import delay_filter
 from tools.jigsaws import user_of
 from tools.model import ModelConfig, MRGNet
 from tools.recipe import CANDIDATES, PAPER, RECIPES, ROWS, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, validation_user
-from tools.train import IGNORE, accumulate_batch, batch_tensors, row_name, split_validation, train_model
+from tools.fold_runs import row_name, split_validation
+from tools.train import IGNORE, accumulate_batch, batch_tensors, train_model
 
 SMALL = dict(hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5)
 
@@ -240,7 +241,7 @@ def test_trial_by_trial_gradient_is_the_padded_batchs():
 
 
 def test_a_run_record_names_its_recipe_code_and_scores(tmp_path):
-    from tools.train import train_and_score, write_record
+    from tools.fold_runs import train_and_score, write_record
 
     trials = synthetic_trials()
     norm = jigsaws.normalisation(trials)
@@ -255,7 +256,7 @@ def test_a_run_record_names_its_recipe_code_and_scores(tmp_path):
 def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
     import json
 
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.__main__ import main
 
     def record(name, split, acc, edit):
@@ -268,7 +269,7 @@ def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
     record("smooth", 1, 80.0, 60.0)
     record("smooth_cosine", 1, 88.0, 84.0)
     ran = []
-    monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, **kw: ran.append((r.name, k)))
+    monkeypatch.setattr(fr, "tune_fold", lambda root, k, variant, r, *args, **kw: ran.append((r.name, k)))
     assert main(["tune", "--stage", "1", "--recipes", "smooth,smooth_cosine", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [("smooth_cosine", 4)]
     assert "smooth split 4: dropped by successive halving" in capsys.readouterr().err
@@ -292,11 +293,11 @@ def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
 
 
 def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, capsys):
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.__main__ import main
 
     ran = []
-    monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, features, **kw: ran.append((r.name, k, features)))
+    monkeypatch.setattr(fr, "tune_fold", lambda root, k, variant, r, *args, features, **kw: ran.append((r.name, k, features)))
     assert main(["tune", "--stage", "3", "--splits", "1", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 1, "unseen") for r in (WINNER_2, WINNER_1) + STAGES[2].candidates]
     ran.clear()
@@ -332,7 +333,7 @@ def test_tune_runs_a_stages_entrants_with_its_features(tmp_path, monkeypatch, ca
 
 
 def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_path, monkeypatch):
-    import tools.train as tr
+    import tools.fold_runs as fr
 
     asked = []
     pool = synthetic_trials()  # users B, C, D, E: outer split 1 tests B, C validates
@@ -341,22 +342,22 @@ def test_unseen_features_come_from_the_split_that_tests_the_validation_user(tmp_
         asked.append((split, features_split))
         return pool, [], []
 
-    monkeypatch.setattr(tr.jigsaws, "load_fold", load_fold)
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
+    monkeypatch.setattr(fr.jigsaws, "load_fold", load_fold)
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
     checkpoints = []
 
     def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         checkpoints.append(checkpoint.name)
         return None, {"recipe": {}, "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0, "scored": sorted(t.name for t in val)}
 
-    monkeypatch.setattr(tr, "train_and_score", train_and_score)
+    monkeypatch.setattr(fr, "train_and_score", train_and_score)
     saved = []
-    monkeypatch.setattr(tr.export, "save", lambda model, path, *a, **kw: saved.append(path.name))
-    rec = tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen")
+    monkeypatch.setattr(fr.export, "save", lambda model, path, *a, **kw: saved.append(path.name))
+    rec = fr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen")
     assert asked == [(1, 2)] and rec["features"] == "split_2" and rec["validation_user"] == "C"
     assert rec["scored"] == [t.name for t in pool if user_of(t.name) == "C"]
     assert (tmp_path / "results" / "tuning-unseen" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
-    tr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None)
+    fr.tune_fold(tmp_path, 1, "mrgnet", WINNER_2, 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None)
     assert asked[-1] == (1, 1) and (tmp_path / "results" / "tuning" / f"mrgnet@{WINNER_2.name}" / "seed0" / "split_1.json").is_file()
     # The checkpoint names of stages 1 and 2 are the ones their cut-off runs left.
     assert checkpoints == [f"tuning-unseen_mrgnet@{WINNER_2.name}_seed0_split1.pt", f"tuning_mrgnet@{WINNER_2.name}_seed0_split1.pt"]
@@ -386,7 +387,7 @@ def test_a_recipes_kernel_sets_the_models_and_old_checkpoint_keys_still_match(tm
 
 
 def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_path, monkeypatch):
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.__main__ import main
     from tools.recipe import SEARCHES, ZERO_DELAY_1
 
@@ -395,23 +396,23 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
     for c in ZERO_DELAY_1:
         assert c.kernel == 9 and {k for k, v in c.to_dict().items() if v != WINNER_1.to_dict()[k]} - {"name"} <= {"kernel", "arm_lstm"}
     ran = []
-    monkeypatch.setattr(tr, "tune_fold", lambda root, k, variant, r, *args, features, zero_delay, **kw: ran.append((r.name, k, features, zero_delay)))
+    monkeypatch.setattr(fr, "tune_fold", lambda root, k, variant, r, *args, features, zero_delay, **kw: ran.append((r.name, k, features, zero_delay)))
     assert main(["tune", "--search", "zero-delay", "--splits", "4", "--results", str(tmp_path)]) == 0
     assert ran == [(r.name, 4, "unseen", True) for r in (WINNER_1,) + ZERO_DELAY_1]
     # tune_fold itself: a causal zero-delay model, its own records and checkpoints.
     monkeypatch.undo()
-    monkeypatch.setattr(tr, "ALLOW_DIRTY", True)  # undone with the rest (conftest.py)
+    monkeypatch.setattr(fr, "ALLOW_DIRTY", True)  # undone with the rest (conftest.py)
     seen = {}
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(), [], []))
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
+    monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(), [], []))
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4"])
 
     def train_and_score(cfg, train, val, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         seen.update(cfg=cfg, checkpoint=checkpoint)
         return None, {"recipe": recipe.to_dict(), "mean": {"accuracy": 1.0, "edit": 2.0, "f1_50": 3.0}, "train_seconds": 1.0}
 
-    monkeypatch.setattr(tr, "train_and_score", train_and_score)
-    monkeypatch.setattr(tr.export, "save", lambda *a, **kw: None)
-    rec = tr.tune_fold(tmp_path, 1, "mrgnet", ZERO_DELAY_1[0], 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen", zero_delay=True)
+    monkeypatch.setattr(fr, "train_and_score", train_and_score)
+    monkeypatch.setattr(fr.export, "save", lambda *a, **kw: None)
+    rec = fr.tune_fold(tmp_path, 1, "mrgnet", ZERO_DELAY_1[0], 0, "cpu", tmp_path / "results", tmp_path / "runs", log=lambda _: None, features="unseen", zero_delay=True)
     assert seen["cfg"].causal and seen["cfg"].zero_delay and rec["zero_delay"] and rec["features"] == "split_2"
     assert seen["checkpoint"].name.startswith("tuning-unseen-zero-delay_mrgnet@smooth_cosine_lstmdrop_mid_k9")
     assert (tmp_path / "results" / "tuning-unseen-zero-delay" / "mrgnet@smooth_cosine_lstmdrop_mid_k9" / "seed0" / "split_1.json").is_file()
@@ -419,7 +420,8 @@ def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_p
 
 def test_a_sample_stride_trains_on_every_kth_sample_and_scores_every_sample():
     from tools.metrics import trial_metrics
-    from tools.train import predict, predict_rows, score
+    from tools.fold_runs import score
+    from tools.inference import predict, predict_rows
 
     trials = synthetic_trials(t=48)
     norm = jigsaws.normalisation(trials)
@@ -550,7 +552,7 @@ def test_stage_eight_changes_only_how_skipped_samples_are_labelled():
 
 
 def test_skipped_samples_by_hand():
-    from tools.train import held, nearest, phase_mean
+    from tools.inference import held, nearest, phase_mean
 
     labels = np.array([4, 5, 6])
     assert held(labels, 3, 8).tolist() == [4, 4, 4, 5, 5, 5, 6, 6]
@@ -571,7 +573,7 @@ def test_skipped_samples_by_hand():
 
 
 def test_phases_run_the_model_from_every_offset():
-    from tools.train import phase_mean, predict, predict_rows
+    from tools.inference import phase_mean, predict, predict_rows
 
     trials = synthetic_trials(t=48)
     norm = jigsaws.normalisation(trials)
@@ -609,12 +611,12 @@ def test_a_recipes_widths_set_the_models_levels_and_resume_from_a_checkpoint(tmp
 def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, monkeypatch):
     import json
 
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.recipe import STAGE_8, WINNER_7
 
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
-    real = tr.train_and_score
+    monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real = fr.train_and_score
     trained = []
 
     def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
@@ -622,28 +624,28 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
         trained.append(recipe.name)
         return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
-    monkeypatch.setattr(tr, "train_and_score", small)
+    monkeypatch.setattr(fr, "train_and_score", small)
     torch.set_num_threads(1)
     args = (tmp_path, 1, "mrgnet")
     kw = dict(results=tmp_path / "results", runs=tmp_path / "runs", log=lambda _: None, features="unseen")
     cpu = torch.device("cpu")
-    nearest = tr.tune_fold(*args, STAGE_8[0], 0, cpu, **kw)
+    nearest = fr.tune_fold(*args, STAGE_8[0], 0, cpu, **kw)
     # The twin trained first, with its own record and kept weights; the candidate trained nothing.
     assert trained == [WINNER_7.name]
-    twin = json.loads(tr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text())
-    assert tr.validation_weights_path(kw["runs"], "mrgnet", WINNER_7, 1, 0, "unseen").is_file()
+    twin = json.loads(fr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text())
+    assert fr.validation_weights_path(kw["runs"], "mrgnet", WINNER_7, 1, 0, "unseen").is_file()
     assert nearest["weights_of"] == {"recipe": WINNER_7.name, "file": f"tuning-unseen_mrgnet@{WINNER_7.name}_seed0_split1.safetensors", "reproduces_record": True}
     assert nearest["recipe"]["upsample"] == "nearest" and nearest["train_seconds"] == twin["train_seconds"]
     assert sorted(nearest["trials"]) == sorted(twin["trials"]) and nearest["validation_user"] == "C"
     # The second candidate loads the same weights.
-    tr.tune_fold(*args, STAGE_8[1], 0, cpu, **kw)
+    fr.tune_fold(*args, STAGE_8[1], 0, cpu, **kw)
     assert trained == [WINNER_7.name]
     # Weights that were not kept are trained again (the same seed), and the twin's record stays.
-    tr.validation_weights_path(kw["runs"], "mrgnet", WINNER_7, 1, 0, "unseen").unlink()
-    tr.tune_path(kw["results"], "mrgnet", STAGE_8[0], 1, 0, "unseen").unlink()
-    again = tr.tune_fold(*args, STAGE_8[0], 0, cpu, **kw)
+    fr.validation_weights_path(kw["runs"], "mrgnet", WINNER_7, 1, 0, "unseen").unlink()
+    fr.tune_path(kw["results"], "mrgnet", STAGE_8[0], 1, 0, "unseen").unlink()
+    again = fr.tune_fold(*args, STAGE_8[0], 0, cpu, **kw)
     assert trained == [WINNER_7.name] * 2 and again["weights_of"]["reproduces_record"]
-    assert json.loads(tr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text()) == twin
+    assert json.loads(fr.tune_path(kw["results"], "mrgnet", WINNER_7, 1, 0, "unseen").read_text()) == twin
     assert again["trials"] == nearest["trials"]
 
 
@@ -651,7 +653,7 @@ def test_a_lane_that_needs_a_run_another_is_training_waits_and_takes_its_weights
     import json
     import threading
 
-    import tools.train as tr
+    import tools.fold_runs as fr
 
     checkpoint = tmp_path / "checkpoints" / "run.pt"
     weights, out = tmp_path / "run.safetensors", tmp_path / "split_1.json"
@@ -659,7 +661,7 @@ def test_a_lane_that_needs_a_run_another_is_training_waits_and_takes_its_weights
 
     def other_lane():
         # Holds the run's lock, and finishes the run only after this lane has come to it.
-        with tr.member_lock(checkpoint):
+        with fr.member_lock(checkpoint):
             held.set()
             threading.Event().wait(0.2)
             weights.write_bytes(b"weights")
@@ -668,18 +670,18 @@ def test_a_lane_that_needs_a_run_another_is_training_waits_and_takes_its_weights
     def train_again(*a, **kw):
         raise AssertionError("trained a run that another lane was training")
 
-    monkeypatch.setattr(tr, "train_and_score", train_again)
+    monkeypatch.setattr(fr, "train_and_score", train_again)
     lane = threading.Thread(target=other_lane)
     lane.start()
     held.wait()
     said = []
-    got = tr.train_and_keep(None, [], [], None, 0, "cpu", PAPER, [], said.append, checkpoint, weights, [], {}, out, {})
+    got = fr.train_and_keep(None, [], [], None, 0, "cpu", PAPER, [], said.append, checkpoint, weights, [], {}, out, {})
     lane.join()
     assert got == (record, False) and said == [f"    {weights}: trained by another process while this one waited"]
 
 
 def test_an_ensemble_averages_its_members_probabilities():
-    from tools.train import nearest, predict, predict_rows
+    from tools.inference import nearest, predict, predict_rows
 
     trials = synthetic_trials(t=48)
     norm = jigsaws.normalisation(trials)
@@ -712,7 +714,7 @@ def one_hot_probs(labels, classes=4, p=0.7):
 
 
 def test_short_segments_take_the_likelier_neighbours_label():
-    from tools.train import merge_short
+    from tools.inference import merge_short
 
     a = np.array([0, 0, 0, 1, 2, 2, 2])
     probs = one_hot_probs(a)
@@ -763,7 +765,7 @@ def test_the_engines_merge_fixture_is_what_the_tool_merges_now(tmp_path):
     from safetensors.numpy import load_file
 
     from tools.golden import MERGE_CASE, MERGES, write_merge_case
-    from tools.train import merge_short
+    from tools.inference import merge_short
 
     kept = load_file(str(Path(__file__).resolve().parents[2] / "tests" / "fixtures" / f"{MERGE_CASE}.golden.safetensors"))
     assert sorted(kept) == sorted(["input.labels", "input.probs"] + [f"out.min{n}" for n in MERGES])
@@ -778,7 +780,8 @@ def test_the_engines_merge_fixture_is_what_the_tool_merges_now(tmp_path):
 
 
 def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
-    import tools.train as tr
+    import tools.fold_runs as fr
+    import tools.inference as inf
     from tools.recipe import STAGE_16, WINNER_8, training_twin
 
     t, cpu = synthetic_trials(t=48)[0], torch.device("cpu")
@@ -786,18 +789,18 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     # member m gives the logits of `flicker[m]`, 16 samples at stride 3.
     rng = np.random.default_rng(1)
     flicker = [rng.normal(size=(16, 5)) * 3 for _ in range(3)]
-    monkeypatch.setattr(tr, "predict", lambda m, trial, norm, device: (flicker[m].argmax(axis=1), flicker[m].astype(np.float32)))
+    monkeypatch.setattr(inf, "predict", lambda m, trial, norm, device: (flicker[m].argmax(axis=1), flicker[m].astype(np.float32)))
     softmax = [torch.softmax(torch.from_numpy(f.astype(np.float32)).double(), dim=1).numpy() for f in flicker]
     # A single model's labels are merged on its own probabilities, before the upsampling...
-    merged = tr.merge_short(flicker[0].argmax(axis=1), softmax[0], 4)
+    merged = inf.merge_short(flicker[0].argmax(axis=1), softmax[0], 4)
     assert not np.array_equal(merged, flicker[0].argmax(axis=1))
-    assert np.array_equal(tr.predict_rows(0, t, None, cpu, 3, "hold", 4), np.repeat(merged, 3)[:48])
-    assert np.array_equal(tr.predict_rows(0, t, None, cpu, 3, "hold"), np.repeat(flicker[0].argmax(axis=1), 3)[:48])
+    assert np.array_equal(inf.predict_rows(0, t, None, cpu, 3, "hold", 4), np.repeat(merged, 3)[:48])
+    assert np.array_equal(inf.predict_rows(0, t, None, cpu, 3, "hold"), np.repeat(flicker[0].argmax(axis=1), 3)[:48])
     # ...an ensemble's on its members' mean.
     mean = np.mean(softmax, axis=0)
-    assert np.array_equal(tr.predict_rows([0, 1, 2], t, None, cpu, 3, "nearest", 4), tr.nearest(tr.merge_short(mean.argmax(axis=1), mean, 4), 3, 48))
+    assert np.array_equal(inf.predict_rows([0, 1, 2], t, None, cpu, 3, "nearest", 4), inf.nearest(inf.merge_short(mean.argmax(axis=1), mean, 4), 3, 48))
     with pytest.raises(ValueError, match="min_segment merges"):
-        tr.predict_rows(0, t, None, cpu, 3, "phases", 4)
+        inf.predict_rows(0, t, None, cpu, 3, "phases", 4)
     for bad in (-1, 101, 3.0):
         with pytest.raises(ValueError, match="min_segment must be an integer from 0 to 100"):
             Recipe(name="x", min_segment=bad)
@@ -821,8 +824,8 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     assert training_twin(merging8) is WINNER_8 and training_twin(WINNER_8) is WINNER_7
     assert trained_as(merging8) is WINNER_7 and trained_as(single) is single and trained_as(WINNER_7) is WINNER_7
     # It needs the whole trial's labels: a causal row or default refuses it before training.
-    for run in (lambda: tr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, causal=True, recipe=dataclasses.replace(single, name="m1", upsample="hold", min_segment=3)),
-                lambda: tr.train_all_trials(None, None, 0, cpu, dataclasses.replace(single, name="m1", upsample="hold", min_segment=3), causal=True)):
+    for run in (lambda: fr.run_fold(None, 1, "mrgnet", 0, cpu, None, None, causal=True, recipe=dataclasses.replace(single, name="m1", upsample="hold", min_segment=3)),
+                lambda: fr.train_all_trials(None, None, 0, cpu, dataclasses.replace(single, name="m1", upsample="hold", min_segment=3), causal=True)):
         with pytest.raises(ValueError, match="offline models only"):
             run()
 
@@ -830,7 +833,7 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
 def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_path, monkeypatch):
     import json
 
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.recipe import STAGE_10, WINNER_7, WINNER_8, training_twin
 
     # An ensemble of stage 8's winner, which is itself scored from stage 7's weights.
@@ -845,81 +848,83 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
         Stage(WINNER_8, (ensemble,), features="unseen")
     assert all(r.members == 1 for r in STAGE_10)
 
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
-    real, trained = tr.train_and_score, []
+    monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real, trained = fr.train_and_score, []
 
     def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         trained.append((recipe.name, seed))
         return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
-    monkeypatch.setattr(tr, "train_and_score", small)
+    monkeypatch.setattr(fr, "train_and_score", small)
     torch.set_num_threads(1)
     results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
     kw = dict(results=results, runs=runs, log=lambda _: None, features="unseen")
-    rec = tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)
+    rec = fr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)
     assert trained == [(WINNER_7.name, s) for s in range(3)]
-    singles = [json.loads(tr.tune_path(results, "mrgnet", WINNER_8, 1, s, "unseen").read_text()) for s in range(3)]
+    singles = [json.loads(fr.tune_path(results, "mrgnet", WINNER_8, 1, s, "unseen").read_text()) for s in range(3)]
     assert rec["seed"] == 0 and rec["weights_of"]["member_seeds"] == [0, 1, 2] and rec["weights_of"]["reproduces_record"]
     assert rec["train_seconds"] == round(sum(r["train_seconds"] for r in singles), 1) and rec["recipe"]["members"] == 3
     # The members' weights, loaded again, give the record's scores; they differ from each member's.
-    loaded = [tr.export.load(runs / "validation" / f) for f in rec["weights_of"]["files"]]
+    loaded = [fr.export.load(runs / "validation" / f) for f in rec["weights_of"]["files"]]
     val = [t for t in synthetic_trials(n=8, t=48) if user_of(t.name) == "C"]
-    assert tr.score([m for m, _ in loaded], val, loaded[0][1]["normalisation"], cpu, 3, "nearest") == rec["trials"]
+    assert fr.score([m for m, _ in loaded], val, loaded[0][1]["normalisation"], cpu, 3, "nearest") == rec["trials"]
     assert any(r["trials"] != rec["trials"] for r in singles)
     # Scored again: nothing trains again, and the members' own records stay as they were (a
     # mark in one must survive), although they are scored from another's weights.
-    single = tr.tune_path(results, "mrgnet", WINNER_8, 1, 1, "unseen")
+    single = fr.tune_path(results, "mrgnet", WINNER_8, 1, 1, "unseen")
     single.write_text(json.dumps(json.loads(single.read_text()) | {"mark": 1}))
-    tr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
-    assert tr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
+    fr.tune_path(results, "mrgnet", ensemble, 1, 0, "unseen").unlink()
+    assert fr.tune_fold(tmp_path, 1, "mrgnet", ensemble, 0, cpu, **kw)["trials"] == rec["trials"] and len(trained) == 3
     assert json.loads(single.read_text())["mark"] == 1
     with pytest.raises(ValueError, match="an ensemble must be an offline or zero-delay model"):
-        tr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, dataclasses.replace(ensemble, upsample="hold"), causal=True)
+        fr.train_all_trials(tmp_path, tmp_path / "w.safetensors", 0, cpu, dataclasses.replace(ensemble, upsample="hold"), causal=True)
 
 
 def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch):
+    import tools.fold_runs as fr
+    import tools.inference as inf
     import tools.train as tr
     from tools import export
     from tools.recipe import WINNER_7, WINNER_8
 
     trials = synthetic_trials(n=8, t=48)
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
-    real = tr.train_and_score
+    monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real = fr.train_and_score
 
     def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
-    monkeypatch.setattr(tr, "train_and_score", small)
+    monkeypatch.setattr(fr, "train_and_score", small)
     torch.set_num_threads(1)
     ensemble = dataclasses.replace(WINNER_8, name="x2", members=2)
     results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
     # Ensemble seed 1: members of seeds 2 and 3.
-    rec = tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, recipe=ensemble, log=lambda _: None)
+    rec = fr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, recipe=ensemble, log=lambda _: None)
     assert rec["seed"] == 1 and rec["weights_of"]["member_seeds"] == [2, 3] and rec["weights_of"]["reproduces_record"]
     assert [f.name for f in sorted(runs.glob(f"mrgnet@{WINNER_7.name}_seed*"))] == [f"mrgnet@{WINNER_7.name}_seed{s}_split1.safetensors" for s in (2, 3)]
     members, cfg = export.load_members(runs / "mrgnet@x2_seed1_split1.safetensors")
     assert len(members) == 2 and cfg["members"] == 2 and cfg["version"] == 5 and cfg["member_seeds"] == [2, 3]
-    assert export.upsample(cfg) == "nearest" and tr.score(members, trials[6:], cfg["normalisation"], cpu, 3, "nearest") == rec["trials"]
+    assert export.upsample(cfg) == "nearest" and fr.score(members, trials[6:], cfg["normalisation"], cpu, 3, "nearest") == rec["trials"]
     # With prior_adjust, from the same members: the record names the prior, and the row's file,
     # its members' output biases shifted, scores as the record does with nothing else applied.
     adjusted = dataclasses.replace(ensemble, name="x2p", prior_adjust=1.0)
-    arec = tr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, recipe=adjusted, log=lambda _: None)
+    arec = fr.run_fold(tmp_path, 1, "mrgnet", 1, cpu, results, runs, recipe=adjusted, log=lambda _: None)
     prior = tr.class_prior(trials[:6], 5)
     assert arec["class_prior"] == pytest.approx(prior.tolist()) and arec["weights_of"]["member_seeds"] == [2, 3]
     amembers, acfg = export.load_members(runs / "mrgnet@x2p_seed1_split1.safetensors")
     assert acfg["class_prior"] == pytest.approx(prior.tolist())
     torch.testing.assert_close(amembers[1].fc.bias, members[1].fc.bias - torch.from_numpy(np.log(prior)).float())
-    assert tr.score(amembers, trials[6:], acfg["normalisation"], cpu, 3, "nearest") == arec["trials"]
+    assert fr.score(amembers, trials[6:], acfg["normalisation"], cpu, 3, "nearest") == arec["trials"]
     # An ensemble with a delay filter: the members' mean probabilities, then the filter.
     live = dataclasses.replace(ensemble, name="x2d", upsample="hold", lookahead=2, hold_window=-1, hold_margin=0.1)
     members = [export.load(runs / f"mrgnet@{WINNER_7.name}_seed{s}_split1.safetensors")[0] for s in (2, 3)]
     want = {}
     for t in trials[6:]:
-        probs = np.mean([torch.softmax(torch.from_numpy(tr.predict(m, t.every(3), cfg["normalisation"], cpu)[1]).double(), dim=1).numpy() for m in members], axis=0)
-        want[t.name] = tr.held(delay_filter(probs, 2, -1, 0.1), 3, len(t.labels))
-    got = tr.labelled(members, trials[6:], cfg["normalisation"], cpu, 3, "hold", delay=live.delay)
+        probs = np.mean([torch.softmax(torch.from_numpy(inf.predict(m, t.every(3), cfg["normalisation"], cpu)[1]).double(), dim=1).numpy() for m in members], axis=0)
+        want[t.name] = inf.held(delay_filter(probs, 2, -1, 0.1), 3, len(t.labels))
+    got = fr.labelled(members, trials[6:], cfg["normalisation"], cpu, 3, "hold", delay=live.delay)
     assert all((got[k] == want[k]).all() for k in want)
 
 
@@ -1100,23 +1105,23 @@ def test_pose_spread_sets_users_offsets_against_the_spread_within_a_user():
 def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_path, monkeypatch):
     import json
 
-    import tools.train as tr
+    import tools.fold_runs as fr
     from tools.recipe import STAGE_8, WINNER_7
 
     trials = synthetic_trials(n=8, t=48)
-    monkeypatch.setattr(tr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
-    real, trained = tr.train_and_score, []
+    monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real, trained = fr.train_and_score, []
 
     def small(cfg, train, scored, norm, seed, device, recipe, skipped, log, checkpoint, **kw):
         trained.append(recipe.name)
         return real(ModelConfig(**SMALL), train, scored, norm, seed, device, dataclasses.replace(recipe, epochs=1), skipped, log, checkpoint, **kw)
 
-    monkeypatch.setattr(tr, "train_and_score", small)
+    monkeypatch.setattr(fr, "train_and_score", small)
     torch.set_num_threads(1)
     results, runs, cpu = tmp_path / "results", tmp_path / "runs", torch.device("cpu")
-    rec = tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None)
-    twin = json.loads(tr.result_path(results, "tcn_kv", 0, 1, False, WINNER_7).read_text())
+    rec = fr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None)
+    twin = json.loads(fr.result_path(results, "tcn_kv", 0, 1, False, WINNER_7).read_text())
     assert trained == [WINNER_7.name] and rec["weights_of"]["reproduces_record"]
     assert rec["weights_of"]["file"] == f"tcn_kv@{WINNER_7.name}_seed0_split1.safetensors" and (runs / rec["weights_of"]["file"]).is_file()
     assert rec["variant"] == "tcn_kv" and rec["recipe"]["upsample"] == "nearest" and sorted(rec["trials"]) == sorted(twin["trials"])
@@ -1127,32 +1132,34 @@ def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_p
     assert export.upsample(export.read_config(own)) == "nearest" and export.read_config(own)["recipe"]["name"] == STAGE_8[0].name
     # Done already: nothing trains or is scored again; a missing file of its own is written again.
     own.unlink()
-    assert tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None) == rec and trained == [WINNER_7.name]
+    assert fr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, recipe=STAGE_8[0], log=lambda _: None) == rec and trained == [WINNER_7.name]
     assert own.is_file()
     with pytest.raises(ValueError, match="offline models only"):
-        tr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, causal=True, recipe=STAGE_8[0], log=lambda _: None)
+        fr.run_fold(tmp_path, 1, "tcn_kv", 0, cpu, results, runs, causal=True, recipe=STAGE_8[0], log=lambda _: None)
 
 
 def small_all_trials(monkeypatch, trials: dict) -> list:
     """`train_all_trials` on synthetic `trials` with a small model trained one epoch; the seeds
     it trains, in order."""
-    import tools.train as tr
+    import tools.fold_runs as fr
 
-    monkeypatch.setattr(tr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
-    monkeypatch.setattr(tr.jigsaws, "load_features", lambda root, split: dict.fromkeys(trials))
-    monkeypatch.setattr(tr.jigsaws, "load_trial", lambda root, name, feats, vocab, **kw: trials[name])
-    real, trained = tr.train_model, []
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    monkeypatch.setattr(fr.jigsaws, "load_features", lambda root, split: dict.fromkeys(trials))
+    monkeypatch.setattr(fr.jigsaws, "load_trial", lambda root, name, feats, vocab, **kw: trials[name])
+    real, trained = fr.train_model, []
 
     def small(cfg, trials, norm, seed, device, recipe, **kw):
         trained.append(seed)
         return real(ModelConfig(**SMALL), trials, norm, seed, device, dataclasses.replace(recipe, epochs=1), **kw)
 
-    monkeypatch.setattr(tr, "train_model", small)
+    # The name the all-trials run calls (fold_runs' own).
+    monkeypatch.setattr(fr, "train_model", small)
     torch.set_num_threads(1)
     return trained
 
 
 def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_ones(tmp_path, monkeypatch):
+    import tools.fold_runs as fr
     import tools.train as tr
     from tools import export
     from tools.recipe import WINNER_8
@@ -1163,8 +1170,8 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     ensemble = dataclasses.replace(WINNER_8, name="x3", members=3)
     # Seed 1 trained alone, as a lane would, on the member's path.
     alone = runs / f"all_trials_{row_name('mrgnet', False, WINNER_8)}_seed1.safetensors"
-    tr.train_all_trials(tmp_path, alone, 1, cpu, WINNER_8, runs=runs, log=lambda _: None)
-    tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+    fr.train_all_trials(tmp_path, alone, 1, cpu, WINNER_8, runs=runs, log=lambda _: None)
+    fr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
     assert trained == [1, 0, 2]
     members, cfg = export.load_members(tmp_path / "e.safetensors")
     assert len(members) == 3 and cfg["member_seeds"] == [0, 1, 2] and cfg["recipe"]["members"] == 3
@@ -1174,13 +1181,13 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     assert kept["recipe"]["name"] == WINNER_8.name and kept["seed"] == 2 and "members" not in kept
     # A single model with min_segment is the plain one trained alone, with the merge.
     merging = dataclasses.replace(WINNER_8, name="m5", min_segment=5)
-    tr.train_all_trials(tmp_path, tmp_path / "m.safetensors", 1, cpu, merging, runs=runs, log=lambda _: None)
+    fr.train_all_trials(tmp_path, tmp_path / "m.safetensors", 1, cpu, merging, runs=runs, log=lambda _: None)
     model, cfg = export.load(tmp_path / "m.safetensors")
     assert trained == [1, 0, 2] and export.min_segment(cfg) == 5 and cfg["recipe"]["name"] == "m5"
     torch.testing.assert_close(model.state_dict(), export.load(alone)[0].state_dict(), rtol=0, atol=0)
     # So is one with prior_adjust, its output bias shifted by the log of all trials' class shares.
     adjusting = dataclasses.replace(WINNER_8, name="p5", prior_adjust=0.5)
-    tr.train_all_trials(tmp_path, tmp_path / "p.safetensors", 1, cpu, adjusting, runs=runs, log=lambda _: None)
+    fr.train_all_trials(tmp_path, tmp_path / "p.safetensors", 1, cpu, adjusting, runs=runs, log=lambda _: None)
     model, cfg = export.load(tmp_path / "p.safetensors")
     prior = tr.class_prior(list(trials.values()), 5)
     assert trained == [1, 0, 2] and cfg["class_prior"] == pytest.approx(prior.tolist()) and "min_segment" not in cfg
@@ -1188,14 +1195,15 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     torch.testing.assert_close(model.fc.bias, plain["fc.bias"] - torch.from_numpy(0.5 * np.log(prior)).float())
     assert all(torch.equal(v, plain[k]) for k, v in model.state_dict().items() if k != "fc.bias")
     # A file on a member's path trained otherwise is refused, not taken.
-    tr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
+    fr.train_all_trials(tmp_path, alone, 1, cpu, dataclasses.replace(WINNER_8, lr=1e-3), runs=runs, log=lambda _: None)
     with pytest.raises(ValueError, match="not this member's training"):
-        tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
+        fr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=lambda _: None)
 
 
 def test_an_ensemble_default_waits_for_a_member_another_lane_trains_alone(tmp_path, monkeypatch):
     import threading
 
+    import tools.fold_runs as fr
     import tools.train as tr
     from tools import export
     from tools.recipe import WINNER_8
@@ -1208,11 +1216,11 @@ def test_an_ensemble_default_waits_for_a_member_another_lane_trains_alone(tmp_pa
     alone = runs / f"{name}.safetensors"
     # Another lane trains seed 1 alone on the member's path, holding its run's lock; the ensemble
     # comes to seed 1 meanwhile, waits, and takes that lane's file rather than train it again.
-    tr.train_all_trials(tmp_path, tmp_path / "seed1.safetensors", 1, cpu, WINNER_8, runs=runs, log=lambda _: None)
+    fr.train_all_trials(tmp_path, tmp_path / "seed1.safetensors", 1, cpu, WINNER_8, runs=runs, log=lambda _: None)
     held, at_seed1 = threading.Event(), threading.Event()
 
     def other_lane():
-        with tr.member_lock(tr.checkpoint_path(runs, name)):
+        with fr.member_lock(tr.checkpoint_path(runs, name)):
             held.set()
             # Finishes only once the ensemble has come to seed 1 (and a moment more).
             at_seed1.wait(60)
@@ -1226,7 +1234,7 @@ def test_an_ensemble_default_waits_for_a_member_another_lane_trains_alone(tmp_pa
     lane = threading.Thread(target=other_lane)
     lane.start()
     held.wait()
-    tr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=log)
+    fr.train_all_trials(tmp_path, tmp_path / "e.safetensors", 0, cpu, ensemble, runs=runs, log=log)
     lane.join()
     assert trained == [1, 0, 2]
     members, _ = export.load_members(tmp_path / "e.safetensors")
@@ -1273,7 +1281,7 @@ def test_the_prior_adjustment_shifts_each_logit_by_the_log_of_its_class_share():
 def test_a_record_names_its_code_dirty_only_for_changes_to_code(tmp_path):
     import subprocess
 
-    from tools.train import tool_commit
+    from tools.fold_runs import tool_commit
 
     def git(*args):
         subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
@@ -1396,7 +1404,7 @@ def test_bad_speeds_are_refused(bad):
 
 
 def test_a_speeds_rows_are_the_stretchs_from_row_zero_and_each_sample_takes_the_nearest():
-    from tools.train import nearest_samples, speed_rows
+    from tools.inference import nearest_samples, speed_rows
 
     assert speed_rows(10, 2.25).tolist() == [0, 2, 4, 6, 9] and speed_rows(10, 3.0).tolist() == [0, 3, 6, 9]
     assert speed_rows(10, 3.75).tolist() == [0, 3, 7] and speed_rows(1, 3.75).tolist() == [0]
@@ -1406,7 +1414,7 @@ def test_a_speeds_rows_are_the_stretchs_from_row_zero_and_each_sample_takes_the_
 
 
 def test_speeds_average_each_members_runs_at_each_speed_before_the_merge():
-    from tools.train import merge_short, nearest, predict, predict_ensemble, predict_rows, speed_probs
+    from tools.inference import merge_short, nearest, predict, predict_ensemble, predict_rows, speed_probs
 
     trials = synthetic_trials(t=48)
     norm = jigsaws.normalisation(trials)

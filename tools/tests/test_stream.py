@@ -75,7 +75,7 @@ def test_the_whole_trial_benchmark_runs_each_member_at_each_speed_through_the_ru
     from tools import jigsaws
     from tools.bench_trial import trial_table
     from tools.tests.test_recipe import synthetic_trials
-    from tools.train import predict, predict_rows
+    from tools.inference import predict, predict_rows
 
     trials = synthetic_trials(t=40)
     norm = jigsaws.normalisation(trials)
