@@ -7,7 +7,9 @@ import sys
 from pathlib import Path
 
 from . import jigsaws
-from .recipe import RECIPES, SEARCHES, TUNE_FOLDS
+from .recipe import TUNE_FOLDS
+from .recipe_index import RECIPES
+from .search_live import SEARCHES
 
 
 def parse_splits(s: str) -> list[int]:
@@ -116,7 +118,7 @@ def run(a) -> int:
 
         return predictions.main(a.records, a.data)
     if a.cmd == "recipe":
-        from .recipe import show
+        from .recipe_index import show
 
         print(show(a.name))
         return 0
@@ -131,7 +133,7 @@ def run(a) -> int:
         fr.RENEW = a.renew
 
     if a.cmd == "train":
-        from .recipe import get
+        from .recipe_index import get
 
         device = tr.pick_device(a.device)
         recipe = get(a.recipe)
@@ -144,7 +146,7 @@ def run(a) -> int:
             if a.live_delays:
                 from .live_results import chosen_delays
 
-                from .recipe import live_ensemble
+                from .search_live import live_ensemble
 
                 try:
                     delays, members = chosen_delays(a.results, a.variant, recipe)
@@ -162,7 +164,8 @@ def run(a) -> int:
                 fr.run_fold(a.data, k, a.variant, seed, device, a.results, a.runs, causal, recipe, a.zero_delay, log=tr.log_stderr)
         return 0
     if a.cmd == "tune":
-        from .recipe import PAPER, entrants, get, stage_named
+        from .recipe import PAPER, entrants
+        from .recipe_index import get, stage_named
         from .results_search import halving, protocol_runs, tuning_records
 
         device = tr.pick_device(a.device)

@@ -24,7 +24,8 @@ from . import export, jigsaws, pin, predictions
 from .jigsaws import user_of
 from .metrics import METRICS, METRICS_VERSION, mean_std, trial_metrics
 from .model import ModelConfig, MRGNet
-from .recipe import NO_DELAY, PAPER, Recipe, trained_as, training_twin, unseen_features_split, validation_user
+from .recipe import NO_DELAY, PAPER, Recipe, unseen_features_split, validation_user
+from .recipe_index import trained_as, training_twin
 from .inference import predict_rows
 from .train import adjust_priors, checkpoint_path, class_prior, train_model
 
@@ -405,7 +406,7 @@ def validation_weights_path(runs: Path, variant: str, recipe: Recipe, split: int
 def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, device, results: Path, runs: Path = Path("runs"), log=print, features: str = "outer", zero_delay: bool = False, need_weights: bool = False) -> dict:
     """Train `recipe` without fold `split`'s test user and its validation user; score the latter.
     `features`: the outer fold's ("outer") or those of the split that tests the validation user
-    ("unseen"; tools/recipe.py, stage 3). `zero_delay`: the model causal with zero delay. A
+    ("unseen"; tools/search_offline.py, stage 3). `zero_delay`: the model causal with zero delay. A
     recipe that trains as another (`training_twin`) is scored from that one's weights, which
     are trained again where they were not kept (`need_weights`; the record stays as it was)."""
     refuse_online(recipe, zero_delay)

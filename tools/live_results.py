@@ -22,7 +22,7 @@ delay filter on their probabilities (`tools/delay.py`, docs/weights.md `delays`)
 sample is decided from the mean probabilities of a window before it to a look-ahead after it, and
 changes only where the new class beats the kept one by a margin. Two searches, one per live model
 (`live-kin`: Pure-Kin, what a robot's logger has; `live-mrgnet`: MRG-Net with video features),
-were declared whole in `tools/recipe.py` before any of their runs, after the offline search and
+were declared whole in `tools/search_live.py` before any of their runs, after the offline search and
 without a look at any LOUO score of a live recipe: stage 1 trains, stages 2 to 5 choose a filter
 for each budget ({budgets} s) from stage 1's winner's validation weights, with no training. Protocol of
 the zero-delay search (outer folds {folds}, validation users {vals}, unseen features, the mean of
@@ -70,10 +70,11 @@ with `--variant mrgnet`."""
 
 
 def third_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]]]:
-    """The appendix's section on the third live search (`live-3-*`, tools/recipe.py), and each
+    """The appendix's section on the third live search (`live-3-*`, tools/search_live.py), and each
     live model's choice per budget there, where decided (an ensemble stage's over its filter
     stage's)."""
-    from .recipe import LIVE_3_STARTS, LIVE_BUDGETS, LIVE_MARGINS, SEARCHES, entrants
+    from .recipe import entrants
+    from .search_live import LIVE_3_STARTS, LIVE_BUDGETS, LIVE_MARGINS, SEARCHES
     lines = ["", "## A third live search: a mean that starts after the sample, and ensembles",
              "", THIRD_TEXT.format(starts=", ".join(map(str, LIVE_3_STARTS)), margins=", ".join(f"{m:g}" for m in LIVE_MARGINS))]
     chosen: dict[str, dict[float, str]] = {}
@@ -111,10 +112,11 @@ live-4-mrgnet --stage N --variant mrgnet --seeds 0,1,2`, `python -m tools tune -
 
 
 def fourth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]]]:
-    """The appendix's section on the fourth live search (`live-4-*`, tools/recipe.py), and each
+    """The appendix's section on the fourth live search (`live-4-*`, tools/search_live.py), and each
     live model's choice per budget once all four of its stages are decided: the member count
     that won more budgets (a tie keeps the incumbent's), each budget with its own filter."""
-    from .recipe import LIVE_BUDGETS, SEARCHES, entrants
+    from .recipe import entrants
+    from .search_live import LIVE_BUDGETS, SEARCHES
     lines = ["", "## A fourth live search: ensembles once members step together", "", FOURTH_TEXT]
     chosen: dict[str, dict[float, str]] = {}
     for variant, search in (("mrgnet", "live-4-mrgnet"), ("pure_kin", "live-4-kin")):
@@ -138,10 +140,11 @@ def fourth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, st
 
 
 def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
-    """The appendix's section on the second live search (`live-ahead-*`, tools/recipe.py), and
+    """The appendix's section on the second live search (`live-ahead-*`, tools/search_live.py), and
     each live model's winner there, once decided."""
     from .delay import delay_seconds
-    from .recipe import AHEAD_TRAIN, SEARCHES, entrants
+    from .recipe import entrants
+    from .search_live import AHEAD_TRAIN, SEARCHES
     lines, winners = ["", "## A second live search: a look-ahead inside the model"], {}
     for variant, search in (("pure_kin", "live-ahead-kin"), ("mrgnet", "live-ahead-mrgnet")):
         (stage,) = SEARCHES[search]
@@ -164,7 +167,9 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     decided: the latest search's choice), each one's stage-1 winner, each one's winner of the
     second search, the earlier choices that a later search replaced at each budget (newest
     first, each with the search that made it), and the third and fourth searches' picks."""
-    from .recipe import HALVING_MARGIN, LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES, TUNE_FOLDS, entrants, trained_as, validation_user
+    from .recipe import HALVING_MARGIN, TUNE_FOLDS, entrants, validation_user
+    from .recipe_index import trained_as
+    from .search_live import LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES
     from .delay import delay_seconds, lookahead_within
     recs = tuning_records(results, "unseen", zero_delay=True)
     lines = ["", SEARCH_HEAD.format(budgets=", ".join(f"{b:g}" for b in LIVE_BUDGETS), folds=", ".join(map(str, TUNE_FOLDS)),
@@ -193,7 +198,7 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
             if best is not None:
                 chosen[variant][budget] = best
         if len(stages) == 1:
-            lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/recipe.py, `live_filter_stage`)."]
+            lines += ["", f"{NAMES[variant]}'s filter stages are declared once stage 1 has its winner (tools/search_live.py, `live_filter_stage`)."]
     ahead_lines, ahead = ahead_search(recs)
     third_lines, third = third_search(recs)
     fourth_lines, fourth = fourth_search(recs)
@@ -236,7 +241,7 @@ def shipped(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ea
     shipped file changes only once its row exists); with `members`, the shipped files' member
     counts, only choices of the model's count (a choice its file did not take, for its push's
     time, is not what it ships), or every choice where none has that count."""
-    from .recipe import get
+    from .recipe_index import get
 
     out: dict[str, dict[float, str]] = {}
     for variant, budgets in chosen.items():
@@ -254,7 +259,8 @@ def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[tuple[int,
     file, and how many members the choices average (one file holds one ensemble, so every
     budget's choice must have the same): `recipe` must be the first search's stage-1 winner,
     and every budget decided."""
-    from .recipe import LIVE_BUDGETS, get
+    from .recipe_index import get
+    from .search_live import LIVE_BUDGETS
 
     _, chosen, trained, _, _, _ = live_search(results)
     if trained.get(variant) != recipe.name:
@@ -288,7 +294,7 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     search that made them; `picks`, the third and fourth searches' choices. The figure and the
     goal take each budget's `shipped` row (`members`: the shipped files' member counts)."""
     from .delay import delay_seconds
-    from .recipe import get
+    from .recipe_index import get
 
     clean = clean_folds()
     table, points = [], {}
@@ -370,7 +376,7 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
         held = [(b, m) for b, m in (latest or {}).get(variant, {}).items() if b <= GOAL_DELAY_S and m != budgets.get(b) and complete(runs.get(f"{variant}_zero_delay@{m}", []))]
         if held:
             b, m = max(held, key=lambda x: sum(means(x[1])))
-            from .recipe import get
+            from .recipe_index import get
 
             shipped_as = get(budgets[b]).members
             line += (f" The latest choice within {GOAL_DELAY_S:g} s, `{m}` ({b:g} s), reaches {means(m)[0]:.2f} / {means(m)[1]:.2f} over its complete row, "
@@ -378,7 +384,7 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
                      "the figures above are the shipped file's.")
         out.append(line)
     if out and ahead:
-        from .recipe import AHEAD_CANDIDATES
+        from .search_live import AHEAD_CANDIDATES
 
         looked = {r.name for r in AHEAD_CANDIDATES}
         said = "; ".join(f"for {NAMES[v]}, " + (f"its `{w}` won" if w in looked else "the first search's filter stayed") for v, w in ahead.items())

@@ -203,7 +203,8 @@ def summary(runs: dict[str, list[dict]], recipe: str | None, where: str = "below
     """The page's answer in three paragraphs: the search's current choice against the goal
     (with what a seed alone moves it), how it was chosen, and Table III with it. `where` says
     where the page's sections are from the text's place ("below", or the page's path)."""
-    from .recipe import STAGES, TUNE_FOLDS, validation_user
+    from .recipe import TUNE_FOLDS, validation_user
+    from .search_offline import STAGES
 
     row = f"mrgnet@{recipe}"
     if recipe is None or row not in runs:

@@ -14,7 +14,7 @@ from .rows import TEST_USER
 TUNING_HEAD = """## Choosing a recipe on validation users
 
 The recipe as the paper states it over-segments (the rows above). Candidate recipes, declared in
-`tools/recipe.py` before any was run, are compared on **validation users only**: in outer folds
+`tools/search_offline.py` before any was run, are compared on **validation users only**: in outer folds
 {folds} (test users {tests}), the user after the test user ({vals}) is held out and scored, the
 other six train; the test user's trials are neither trained on nor scored. The criterion, fixed in
 advance: the mean of validation accuracy and edit over the folds; ties go to the cheaper recipe.
@@ -43,7 +43,7 @@ Suturing_G001, which has no kinematics and is in no run; over the trials the mod
 is 113 s and the users span 76 s, D, to 135 s, I, a ratio of 1.8.)"""
 
 STAGE_TEXT = {
-    1: "Each candidate adds one idea to an earlier one (`tools/recipe.py`).",
+    1: "Each candidate adds one idea to an earlier one (`tools/search_offline.py`).",
     2: """Declared after stage 1 named its winner and before any stage-2 run, because that winner still
 over-segments on validation users (mean edit {edit:.1f} against the goal's 85; {low_edit:.1f} on user {low_user}). Each
 candidate changes one thing of stage 1's winner, the incumbent, whose stage-1 runs are reused
@@ -244,7 +244,8 @@ def validation_against_test(recs: dict[str, list[dict]], louo: dict[str, list[di
     """Each recipe's accuracy on a validation user (seed 0, outer-fold features) beside its LOUO
     accuracy on the same user as a test user (seed 0), on the LOUO folds seen when stage 3 was
     declared, where both records exist."""
-    from .recipe import STAGE_3_PROMPTED_BY, TUNE_FOLDS, USERS, validation_user
+    from .recipe import TUNE_FOLDS, USERS, validation_user
+    from .search_offline import STAGE_3_PROMPTED_BY
 
     parts = []
     for r in recipes:
@@ -405,7 +406,9 @@ def tuning(results: Path, louo: dict[str, list[dict]]) -> tuple[list[str], str |
     state, and the stage's winner once every entrant has run all folds or been dropped. Also
     returns the search's current choice, the last decided stage's winner, and the zero-delay
     search's (None before one)."""
-    from .recipe import HALVING_MARGIN, SEARCHES, STAGE_3_PROMPTED_BY, STAGES, TUNE_FOLDS, entrants, validation_user
+    from .recipe import HALVING_MARGIN, TUNE_FOLDS, entrants, validation_user
+    from .search_live import SEARCHES
+    from .search_offline import STAGE_3_PROMPTED_BY, STAGES
     from .recipe import PAPER as PAPER_RECIPE
 
     recs = {features: tuning_records(results, features) for features in {st.features for st in STAGES}}

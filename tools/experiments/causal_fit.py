@@ -30,7 +30,8 @@ import torch
 
 from .. import jigsaws
 from ..model import ModelConfig
-from ..recipe import PAPER, get
+from ..recipe import PAPER
+from ..recipe_index import get
 from ..train import train_model
 
 EPOCHS = 60

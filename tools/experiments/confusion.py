@@ -28,7 +28,7 @@ from .. import export
 from ..diagnose import fold_weights
 from ..jigsaws import DataError
 from ..metrics import accuracy
-from ..recipe import WINNER_20
+from ..search_offline import WINNER_20
 from ..fold_runs import record_path, tool_commit, weights_norm, weights_test_trials
 from ..inference import predict_rows
 from . import write_record

@@ -8,7 +8,9 @@ import pytest
 
 from tools import export
 from tools.delay import NO_DELAY, delay_filter, delay_seconds, lookahead_within
-from tools.recipe import LIVE_3_INCUMBENTS, LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, LIVE_WINNER_1, RECIPES, SEARCHES, Recipe, live_filters, live_late_filters, training_twin
+from tools.recipe import Recipe
+from tools.recipe_index import RECIPES, training_twin
+from tools.search_live import LIVE_3_INCUMBENTS, LIVE_BUDGETS, LIVE_MARGINS, LIVE_TRAIN, LIVE_WINDOWS_S, LIVE_WINNER_1, SEARCHES, live_filters, live_late_filters
 
 
 def test_no_filter_is_the_argmax():
@@ -96,7 +98,7 @@ def test_a_weights_files_delays_are_checked():
 
 
 def test_the_filter_stages_take_stage_ones_winner_and_the_declared_grid():
-    from tools.recipe import LIVE_WINNER_1
+    from tools.search_live import LIVE_WINNER_1
 
     for name in ("live-kin", "live-mrgnet"):
         first, *filters = SEARCHES[name]
@@ -122,7 +124,8 @@ def test_the_third_live_search_is_declared_whole():
 
 
 def test_the_third_searchs_ensembles_take_each_budgets_choice():
-    from tools.recipe import LIVE_3_CHOSEN_KIN, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_live import LIVE_3_CHOSEN_KIN
 
     stages = SEARCHES["live-3-kin"][3:]
     assert len(stages) == len(LIVE_BUDGETS) and not SEARCHES["live-3-mrgnet"][3:]
@@ -138,7 +141,8 @@ def test_a_shipped_live_file_takes_each_budgets_choice_and_its_members(monkeypat
     from pathlib import Path
 
     from tools import live_results
-    from tools.recipe import LIVE_3_CHOSEN_KIN, get
+    from tools.recipe_index import get
+    from tools.search_live import LIVE_3_CHOSEN_KIN
 
     # The committed records' decisions: an ensemble of 3 at every budget for both (MRG-Net's from
     # the fourth search, with the third's filters).
@@ -157,7 +161,8 @@ def test_a_shipped_live_file_takes_each_budgets_choice_and_its_members(monkeypat
 
 
 def test_the_fourth_live_search_sets_each_choice_against_its_filter_on_more_members():
-    from tools.recipe import LIVE_3_CHOSEN_KIN, LIVE_4, LIVE_4_INCUMBENTS, LIVE_BUDGETS, get
+    from tools.recipe_index import get
+    from tools.search_live import LIVE_3_CHOSEN_KIN, LIVE_4, LIVE_4_INCUMBENTS, LIVE_BUDGETS
 
     for variant, members in (("mrgnet", 3), ("pure_kin", 5)):
         for stage, budget in zip(LIVE_4[variant], LIVE_BUDGETS):
@@ -174,7 +179,7 @@ def test_the_fourth_live_search_sets_each_choice_against_its_filter_on_more_memb
 
 def test_the_fourth_search_ships_the_member_count_that_wins_more_budgets(monkeypatch):
     from tools import live_results
-    from tools.recipe import LIVE_4
+    from tools.search_live import LIVE_4
 
     def decide(winners: set[str], undecided: str = ""):
         def table(title, stage, runs, text, labels):

@@ -13,7 +13,9 @@ import tools.inference as inf
 import tools.train as tr
 from tools.jigsaws import Trial
 from tools.model import MAX_FUTURE, ModelConfig, MRGNet
-from tools.recipe import AHEAD_CANDIDATES, AHEAD_INCUMBENTS, AHEAD_TRAIN, LIVE_WINNER_1, SEARCHES, Recipe, trained_as, training_twin
+from tools.recipe import Recipe
+from tools.recipe_index import trained_as, training_twin
+from tools.search_live import AHEAD_CANDIDATES, AHEAD_INCUMBENTS, AHEAD_TRAIN, LIVE_WINNER_1, SEARCHES
 
 SMALL = dict(variant="pure_kin", hidden=8, kernel=5, encoder=[4, 6, 8], decoder=[6, 8, 8], feature_dim=12, num_classes=5, arm_inputs="matrix", arm_dim=19)
 NORM = {"left_mean": [0.0] * 19, "left_std": [1.0] * 19, "right_mean": [0.0] * 19, "right_std": [1.0] * 19}

@@ -12,7 +12,9 @@ from tools import jigsaws
 from tools.delay import delay_filter
 from tools.jigsaws import user_of
 from tools.model import ModelConfig, MRGNet
-from tools.recipe import CANDIDATES, PAPER, RECIPES, ROWS, STAGES, WINNER_1, WINNER_2, Recipe, Stage, get, smoothing_loss, unseen_features_split, validation_user
+from tools.recipe import PAPER, Recipe, Stage, smoothing_loss, unseen_features_split, validation_user
+from tools.recipe_index import CANDIDATES, RECIPES, ROWS, get
+from tools.search_offline import STAGES, WINNER_1, WINNER_2
 from tools.fold_runs import row_name, split_validation
 from tools.train import IGNORE, accumulate_batch, batch_tensors, train_model
 
@@ -284,7 +286,7 @@ def test_tune_skips_a_candidate_halving_dropped(tmp_path, monkeypatch, capsys):
     assert ran == [("smooth", 4), ("smooth", 4)]
     # An ensemble stage's seeds are its members': the ensemble runs at its own seed 0 only.
     ran.clear()
-    from tools.recipe import SEARCHES
+    from tools.search_live import SEARCHES
 
     stage = SEARCHES["live-3-kin"][5]
     assert main(["tune", "--search", "live-3-kin", "--stage", "6", "--variant", "pure_kin", "--splits", "1", "--seeds", "0,1,2", "--results", str(tmp_path)]) == 0
@@ -389,7 +391,8 @@ def test_a_recipes_kernel_sets_the_models_and_old_checkpoint_keys_still_match(tm
 def test_the_zero_delay_search_trains_zero_delay_models_on_unseen_features(tmp_path, monkeypatch):
     import tools.fold_runs as fr
     from tools.__main__ import main
-    from tools.recipe import SEARCHES, ZERO_DELAY_1
+    from tools.search_live import SEARCHES
+    from tools.search_offline import ZERO_DELAY_1
 
     (stage,) = SEARCHES["zero-delay"]
     assert stage.incumbent is WINNER_1 and stage.zero_delay and stage.features == "unseen"
@@ -450,7 +453,7 @@ def test_a_sample_stride_out_of_range_is_refused(stride):
 
 
 def test_stage_four_lowers_the_rate_and_keeps_the_kernels_span_in_seconds():
-    from tools.recipe import STAGE_4, WINNER_3
+    from tools.search_offline import STAGE_4, WINNER_3
 
     fourth = STAGES[3]
     assert fourth.incumbent is WINNER_3 and WINNER_3.name == "smooth_cosine_mid" and fourth.features == "unseen"
@@ -510,7 +513,7 @@ def test_lea_options_out_of_range_are_refused(bad, message):
 
 
 def test_stage_five_changes_one_thing_of_stage_fours_winner():
-    from tools.recipe import STAGE_5, WINNER_4
+    from tools.search_offline import STAGE_5, WINNER_4
 
     assert STAGES[4].incumbent is WINNER_4 and WINNER_4.name == "smooth_cosine_mid_s3" and STAGES[4].features == "unseen"
     changed = [{k for k, v in c.to_dict().items() if v != WINNER_4.to_dict()[k]} - {"name"} for c in STAGE_5]
@@ -518,7 +521,7 @@ def test_stage_five_changes_one_thing_of_stage_fours_winner():
 
 
 def test_stage_six_changes_one_thing_of_stage_fives_winner():
-    from tools.recipe import STAGE_6, WINNER_5
+    from tools.search_offline import STAGE_6, WINNER_5
 
     assert STAGES[5].incumbent is WINNER_5 and WINNER_5.name == "smooth_cosine_mid_s3_unweighted" and STAGES[5].features == "unseen"
     changed = [{k for k, v in c.to_dict().items() if v != WINNER_5.to_dict()[k]} - {"name"} for c in STAGE_6]
@@ -527,7 +530,7 @@ def test_stage_six_changes_one_thing_of_stage_fives_winner():
 
 
 def test_stage_seven_changes_one_thing_of_the_incumbent_stage_six_kept():
-    from tools.recipe import STAGE_7, WINNER_5
+    from tools.search_offline import STAGE_7, WINNER_5
 
     assert STAGES[6].incumbent is WINNER_5 and STAGES[6].features == "unseen"
     changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_5.to_dict()[k] and k != "name"} for c in STAGE_7]
@@ -535,7 +538,8 @@ def test_stage_seven_changes_one_thing_of_the_incumbent_stage_six_kept():
 
 
 def test_stage_eight_changes_only_how_skipped_samples_are_labelled():
-    from tools.recipe import STAGE_7, STAGE_8, WINNER_7, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_7, STAGE_8, WINNER_7
 
     assert WINNER_7 is STAGE_7[1] and STAGES[7].incumbent is WINNER_7 and STAGES[7].features == "unseen"
     changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_7.to_dict()[k] and k != "name"} for c in STAGE_8]
@@ -612,7 +616,7 @@ def test_a_recipe_that_trains_as_another_is_scored_from_its_weights(tmp_path, mo
     import json
 
     import tools.fold_runs as fr
-    from tools.recipe import STAGE_8, WINNER_7
+    from tools.search_offline import STAGE_8, WINNER_7
 
     monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, features_split=None, **kw: (synthetic_trials(n=8, t=48), [], []))
     monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
@@ -782,7 +786,8 @@ def test_the_engines_merge_fixture_is_what_the_tool_merges_now(tmp_path):
 def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeypatch):
     import tools.fold_runs as fr
     import tools.inference as inf
-    from tools.recipe import STAGE_16, WINNER_8, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_16, WINNER_8
 
     t, cpu = synthetic_trials(t=48)[0], torch.device("cpu")
     # Models whose logits flicker between classes (random small models all give one label):
@@ -818,7 +823,8 @@ def test_min_segment_is_an_inference_field_scored_from_its_twins_weights(monkeyp
     assert training_twin(dataclasses.replace(single, name="m1", min_segment=3)) is single
     # A single model's twin is the one it merges, even where that one is scored from another's
     # weights; the weights themselves are those of the runs at the end of that chain.
-    from tools.recipe import WINNER_7, trained_as
+    from tools.recipe_index import trained_as
+    from tools.search_offline import WINNER_7
 
     merging8 = dataclasses.replace(WINNER_8, name="m2", min_segment=3)
     assert training_twin(merging8) is WINNER_8 and training_twin(WINNER_8) is WINNER_7
@@ -834,7 +840,8 @@ def test_an_ensemble_is_scored_from_its_members_runs_on_the_stages_seeds(tmp_pat
     import json
 
     import tools.fold_runs as fr
-    from tools.recipe import STAGE_10, WINNER_7, WINNER_8, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_10, WINNER_7, WINNER_8
 
     # An ensemble of stage 8's winner, which is itself scored from stage 7's weights.
     ensemble = dataclasses.replace(WINNER_8, name="x3", members=3)
@@ -886,7 +893,7 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
     import tools.inference as inf
     import tools.train as tr
     from tools import export
-    from tools.recipe import WINNER_7, WINNER_8
+    from tools.search_offline import WINNER_7, WINNER_8
 
     trials = synthetic_trials(n=8, t=48)
     monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
@@ -929,7 +936,8 @@ def test_an_ensembles_louo_row_gets_a_file_of_its_members(tmp_path, monkeypatch)
 
 
 def test_stage_nine_changes_only_the_arms_inputs():
-    from tools.recipe import STAGE_8, STAGE_9, WINNER_8, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_8, STAGE_9, WINNER_8
 
     assert WINNER_8 is STAGE_8[0] and STAGES[8].incumbent is WINNER_8 and STAGES[8].features == "unseen"
     changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_8.to_dict()[k] and k != "name"} for c in STAGE_9]
@@ -941,7 +949,7 @@ def test_stage_nine_changes_only_the_arms_inputs():
 
 
 def test_stage_ten_changes_one_choice_of_the_papers_recipe():
-    from tools.recipe import STAGE_9, STAGE_10, WINNER_9
+    from tools.search_offline import STAGE_9, STAGE_10, WINNER_9
 
     assert WINNER_9 is STAGE_9[0] and STAGES[9].incumbent is WINNER_9 and STAGES[9].features == "unseen"
     changed = [{k: v for k, v in c.to_dict().items() if v != WINNER_9.to_dict()[k] and k != "name"} for c in STAGE_10]
@@ -950,7 +958,8 @@ def test_stage_ten_changes_one_choice_of_the_papers_recipe():
 
 
 def test_stage_eleven_changes_only_how_many_models_predict():
-    from tools.recipe import STAGE_10, STAGE_11, WINNER_10, WINNER_9, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_10, STAGE_11, WINNER_10, WINNER_9
 
     assert WINNER_10 is WINNER_9 and WINNER_10 not in STAGE_10 and STAGES[10].incumbent is WINNER_10
     (ensemble,) = STAGE_11
@@ -960,7 +969,8 @@ def test_stage_eleven_changes_only_how_many_models_predict():
 
 
 def test_stage_twelve_changes_only_the_optimiser_and_its_rate():
-    from tools.recipe import STAGE_12, WINNER_9, WINNER_11, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_12, WINNER_9, WINNER_11
     from tools.train import optimizer
 
     single, ensemble = STAGE_12
@@ -985,7 +995,8 @@ def test_stage_twelve_changes_only_the_optimiser_and_its_rate():
 
 
 def test_stage_thirteen_moves_the_arms_lstm_back_or_centres_the_arms_pose():
-    from tools.recipe import STAGE_13, WINNER_9, WINNER_12, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_13, WINNER_9, WINNER_12
 
     assert STAGES[12].incumbent is WINNER_12 and STAGES[12].seeds == (0, 1, 2) and STAGES[12].features == "unseen"
     parallel, centred, parallel_x3, centred_x3 = STAGE_13
@@ -1003,7 +1014,8 @@ def test_stage_thirteen_moves_the_arms_lstm_back_or_centres_the_arms_pose():
 
 
 def test_stage_fourteen_gives_the_lstms_beside_stage_ones_dropout():
-    from tools.recipe import STAGE_13, STAGE_14, WINNER_13, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_13, STAGE_14, WINNER_13
 
     assert STAGES[13].incumbent is WINNER_13 and STAGES[13].seeds == (0, 1, 2) and STAGES[13].features == "unseen"
     single, ensemble = STAGE_14
@@ -1014,7 +1026,8 @@ def test_stage_fourteen_gives_the_lstms_beside_stage_ones_dropout():
 
 
 def test_stage_fifteen_smooths_stage_fourteens_candidate_more():
-    from tools.recipe import STAGE_14, STAGE_15, WINNER_14, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_14, STAGE_15, WINNER_14
 
     assert STAGES[14].incumbent is WINNER_14 and STAGES[14].seeds == (0, 1, 2) and STAGES[14].features == "unseen"
     single, ensemble = STAGE_15
@@ -1106,7 +1119,7 @@ def test_a_louo_row_that_trains_as_another_is_scored_from_its_fold_weights(tmp_p
     import json
 
     import tools.fold_runs as fr
-    from tools.recipe import STAGE_8, WINNER_7
+    from tools.search_offline import STAGE_8, WINNER_7
 
     trials = synthetic_trials(n=8, t=48)
     monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (trials[:6], trials[6:], []))
@@ -1162,7 +1175,7 @@ def test_an_ensemble_default_reuses_members_trained_alone_and_refuses_foreign_on
     import tools.fold_runs as fr
     import tools.train as tr
     from tools import export
-    from tools.recipe import WINNER_8
+    from tools.search_offline import WINNER_8
 
     trials = {t.name: t for t in synthetic_trials(n=6, t=48)}
     trained = small_all_trials(monkeypatch, trials)
@@ -1206,7 +1219,7 @@ def test_an_ensemble_default_waits_for_a_member_another_lane_trains_alone(tmp_pa
     import tools.fold_runs as fr
     import tools.train as tr
     from tools import export
-    from tools.recipe import WINNER_8
+    from tools.search_offline import WINNER_8
 
     trials = {t.name: t for t in synthetic_trials(n=6, t=48)}
     trained = small_all_trials(monkeypatch, trials)
@@ -1242,7 +1255,9 @@ def test_an_ensemble_default_waits_for_a_member_another_lane_trains_alone(tmp_pa
 
 
 def test_stage_nineteen_adjusts_the_logits_of_stage_eighteens_winner_by_the_class_prior():
-    from tools.recipe import MAX_PRIOR_ADJUST, STAGE_16, STAGE_18, STAGE_19, WINNER_18, training_twin
+    from tools.recipe import MAX_PRIOR_ADJUST
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_16, STAGE_18, STAGE_19, WINNER_18
 
     stage = STAGES[18]
     assert WINNER_18 is STAGE_18[1] and stage.incumbent is WINNER_18 and stage.candidates == STAGE_19 and stage.seeds == (0, 1, 2) and stage.features == "unseen"
@@ -1307,7 +1322,8 @@ def test_a_record_names_its_code_dirty_only_for_changes_to_code(tmp_path):
 
 
 def test_the_rows_recipe_is_the_choice_less_the_ensemble_scored_from_the_single_models():
-    from tools.recipe import STAGE_16, WINNER_17, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_16, WINNER_17
 
     (row,) = ROWS
     assert row.members == 1 and row.min_segment == 5 == RECIPES[WINNER_17.name + "_min5"].min_segment
@@ -1319,11 +1335,11 @@ def test_the_rows_recipe_is_the_choice_less_the_ensemble_scored_from_the_single_
 
 @pytest.mark.parametrize("number, stretch", [(16, 0.25), (17, 0.4)])
 def test_stages_sixteen_and_seventeen_stretch_the_last_winner_in_time(number, stretch):
-    from tools import recipe
-    from tools.recipe import training_twin
+    from tools import search_offline
+    from tools.recipe_index import training_twin
 
-    before, stage = getattr(recipe, f"STAGE_{number - 1}"), STAGES[number - 1]
-    assert stage.incumbent is getattr(recipe, f"WINNER_{number - 1}") is before[1] and stage.seeds == (0, 1, 2) and stage.features == "unseen"
+    before, stage = getattr(search_offline, f"STAGE_{number - 1}"), STAGES[number - 1]
+    assert stage.incumbent is getattr(search_offline, f"WINNER_{number - 1}") is before[1] and stage.seeds == (0, 1, 2) and stage.features == "unseen"
     single, ensemble = stage.candidates
     for c, base in ((single, before[0]), (ensemble, before[1])):
         assert {k: v for k, v in c.to_dict().items() if v != base.to_dict()[k] and k != "name"} == {"time_stretch": stretch}
@@ -1380,7 +1396,8 @@ def test_time_stretch_out_of_range_or_with_a_random_phase_is_refused(bad, messag
 
 
 def test_stage_twenty_runs_stage_nineteens_winner_at_the_training_stretchs_ends_too():
-    from tools.recipe import STAGE_16, STAGE_20, WINNER_18, WINNER_19, WINNER_20, training_twin
+    from tools.recipe_index import training_twin
+    from tools.search_offline import STAGE_16, STAGE_20, WINNER_18, WINNER_19, WINNER_20
 
     stage = STAGES[19]
     assert WINNER_19 is WINNER_18 and WINNER_20 is STAGE_20[0] and stage.incumbent is WINNER_19 and stage.candidates == STAGE_20 and stage.seeds == (0, 1, 2) and stage.features == "unseen"

@@ -182,7 +182,8 @@ def test_rows_pair_with_the_mrgnet_row_of_their_delay_and_recipe(tmp_path):
 
 
 def tuning_record(recipe, split, acc, edit):
-    from tools.recipe import RECIPES, validation_user
+    from tools.recipe import validation_user
+    from tools.recipe_index import RECIPES
 
     mean = {k: 50.0 for k in METRICS} | {"accuracy": acc, "edit": edit}
     return {"recipe": RECIPES[recipe].to_dict(), "variant": "mrgnet", "split": split, "validation_user": validation_user(split), "seed": 0,
@@ -272,7 +273,7 @@ def test_halving_drops_for_good_and_a_stage_without_candidates_has_no_winner(tmp
     text = page(out)
     assert "| `smooth` | smooth_weight 0.15 | 1 (C): 80.0 / 60.0 / 50.0 | 70.0 over 1 fold (dropped) |" in text
     # The paper leading by more than the margin drops every candidate.
-    from tools.recipe import STAGE_1
+    from tools.search_offline import STAGE_1
 
     write_tuning(tmp_path / "r2", [tuning_record("paper", 1, 95.0, 95.0)] + [tuning_record(c.name, 1, 60.0, 60.0) for c in STAGE_1[1:]])
     results.write(tmp_path / "r2", out)
@@ -401,7 +402,7 @@ def test_tuned_fold_times_are_given_per_sample_rate_where_they_differ():
 
 
 def test_a_stage_with_several_seeds_counts_a_fold_once_all_have_run():
-    from tools.recipe import STAGES
+    from tools.search_offline import STAGES
     from tools.results_search import criterion, protocol_runs
 
     def val(seed, split, acc):
@@ -534,7 +535,7 @@ def test_the_real_page_stays_short():
 
 def test_the_live_rows_take_each_budgets_filter_and_draw_delay_against_scores(tmp_path):
     from tools.live_results import LIVE_SVG, live_rows
-    from tools.recipe import get
+    from tools.recipe_index import get
 
     def live(row, recipe, split, acc, edit):
         r = record(row, 0, split, acc, edit)
