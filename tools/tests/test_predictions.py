@@ -71,7 +71,7 @@ def test_a_record_without_predictions_says_so(tmp_path):
 def test_a_run_record_keeps_predictions_that_rescore(tmp_path):
     from tools.model import ModelConfig
     from tools.recipe import Recipe
-    from tools.tests.test_recipe import SMALL, synthetic_trials
+    from tools.tests.synthetic import SMALL, synthetic_trials
     from tools.fold_runs import train_and_score, write_record
 
     trials = synthetic_trials()
@@ -144,7 +144,7 @@ def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatc
 
     import tools.fold_runs as fr
     from tools.model import ModelConfig
-    from tools.tests.test_recipe import SMALL, synthetic_trials
+    from tools.tests.synthetic import SMALL, synthetic_trials
 
     monkeypatch.setattr(fr.jigsaws, "load_fold", lambda root, split, vocab, **kw: (synthetic_trials(n=6, t=24)[:4], synthetic_trials(n=6, t=24)[4:], []))
     monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])

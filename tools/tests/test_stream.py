@@ -74,7 +74,7 @@ def test_the_benchmark_runs_an_ensembles_member_0_alone(tmp_path):
 def test_the_whole_trial_benchmark_runs_each_member_at_each_speed_through_the_runner_it_is_given():
     from tools import jigsaws
     from tools.bench_trial import trial_table
-    from tools.tests.test_recipe import synthetic_trials
+    from tools.tests.synthetic import synthetic_trials
     from tools.inference import predict, predict_rows
 
     trials = synthetic_trials(t=40)
