@@ -43,6 +43,7 @@ def main(argv=None) -> int:
     t.add_argument("--threads", type=int, default=1, help="torch's thread count (default 1: every record so far; another count gives other numbers)")
     t.add_argument("--allow-dirty", action="store_true", help="write records from a tree whose tracked code has uncommitted changes (the page marks their rows)")
     t.add_argument("--renew", action="store_true", help="make records that keep no predictions again: score the fold's weights (trained again where runs/ lost them) and replace the record if they reproduce its accuracy, edit and segment counts")
+    t.add_argument("--replace", action="store_true", help="with --renew: where the fold, trained again, does not reproduce the record (written by code whose numerics have changed since), write the new record in its place, the old one's provenance and scores kept under `replaced`")
 
     u = sub.add_parser("tune", help="compare recipes on validation users (never the test user); one JSON per run")
     u.add_argument("--variant", default="mrgnet")
@@ -130,7 +131,10 @@ def run(a) -> int:
         tr.set_threads(a.threads)
         fr.ALLOW_DIRTY = fr.ALLOW_DIRTY or a.allow_dirty
     if a.cmd == "train":
-        fr.RENEW = a.renew
+        if a.replace and not a.renew:
+            print("error: --replace replaces records that --renew makes again: give both", file=sys.stderr)
+            return 2
+        fr.RENEW, fr.REPLACE = a.renew, a.replace
 
     if a.cmd == "train":
         from .recipe_index import get

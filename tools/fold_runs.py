@@ -80,6 +80,11 @@ def refuse_dirty() -> None:
 # fold's weights, trained again where runs/ lost them (training is deterministic under the pin),
 # and replaced if those reproduce it (`renewed`).
 RENEW = False
+# `--replace`, with `--renew`: where the fold, trained again by committed code, does not
+# reproduce its record (one written by code whose numerics have changed since), the new record
+# takes its place, the old one's provenance and scores kept under `replaced` (git history keeps
+# the whole of it). Never from kept weights, whose training is not known.
+REPLACE = False
 
 
 # What a renewed record must reproduce, per trial. F1 is not among them: the record's was
@@ -347,7 +352,8 @@ def train_and_keep(cfg: ModelConfig, train, scored, norm, seed: int, device, rec
 def keep_or_renew(out: Path, record: dict, log, retrained: bool) -> dict:
     """Write `record` to `out`, or where `out` holds a record to renew (`needs_renewal`), that
     one renewed from it (`retrained`: whether its runs were trained again, not kept); one that
-    `record` does not reproduce is left as it is, and said so."""
+    `record` does not reproduce is left as it is, and said so, or with `REPLACE` and runs
+    trained again, replaced by `record`."""
     if not out.exists():
         write_record(out, record)
         return record
@@ -355,6 +361,11 @@ def keep_or_renew(out: Path, record: dict, log, retrained: bool) -> dict:
     if not needs_renewal(out):
         return old
     new = renewed(old, record, retrained)
+    if new is None and REPLACE and retrained:
+        new = record | {"replaced": {k: old.get(k) for k in ("commit", "device", "torch", "train_seconds", "mean")} | {"why": f"trained again, it did not reproduce the record's {', '.join(REPRODUCED)}"}}
+        write_record(out, new)
+        log(f"    {out}: trained again, it does not reproduce the record; replaced (--replace), the old one's scores kept under `replaced`")
+        return new
     if new is None:
         log(f"    {out}: scored again, it does not reproduce the record's {', '.join(REPRODUCED)}; left as it is")
         return old

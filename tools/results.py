@@ -380,7 +380,8 @@ def headline(runs: dict[str, list[dict]], recipe: str | None, zd_recipe: str | N
         out.append(f"| {label} | {size} | {cells} | {f'{seg[0]:.1f} ({seg[1]:.1f})' if seg else '—'} | {paper_s} |")
     if marked:
         out += ["", "† F1 by the project's old rule in some or all of the row's records, written before records kept their "
-                "predictions: they cannot be scored again by the standard rule until they are renewed (`--renew`, docs/results.md)."]
+                "predictions: they cannot be scored again by the standard rule until they are renewed or, where the code that trained "
+                "them no longer reproduces them, trained again in their place (`--renew`, `--replace`; docs/results.md)."]
     return out
 
 
@@ -423,7 +424,11 @@ labels (`predictions`: segments with their 30 Hz frames), and `python -m tools r
 computes every metric again from them and the data's transcriptions alone. Records written before
 that keep no predictions and score F1 by an older rule (a predicted segment matched among the
 unused true segments only, which inflates F1@10 and F1@25); the *records* column says so, and
-`python -m tools train ... --renew` makes them again where their weights reproduce them. Training
+`python -m tools train ... --renew` makes them again where their weights reproduce them. Some
+were trained by code whose numerics have changed since (the paper recipe's rows of 2026-12-13
+and 14: trained again, folds 1 and 2 of seeds 0 and 1 gave other scores); `--renew --replace`
+trains those again and writes the new record in place of the old, whose scores it keeps under
+`replaced`, and the *records* column counts them. Training
 is pinned to PyTorch's AVX2 kernels and one thread (`tools/pin.py`): a record trained again gives
 the same scores on any x86-64 CPU with AVX2, under the same torch (2.15.0, `tools/requirements.txt`).
 A record written from a tree with uncommitted changes to its code says so, and so does its row;

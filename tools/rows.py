@@ -66,6 +66,7 @@ def provenance(recs: list[dict]) -> dict:
         "with_predictions": sum("predictions" in r for r in recs),
         "f1_rule": "standard" if standard == n else "old" if standard == 0 else "mixed",
         "from_uncommitted_code": sum(dirty(r) for r in recs),
+        "replaced": sum("replaced" in r for r in recs),
     }
 
 
@@ -115,6 +116,8 @@ def marks(p: dict) -> str:
         notes.append("F1 by the old rule" if p["f1_rule"] == "old" else "F1 by the old rule in some records")
     if p["from_uncommitted_code"]:
         notes.append(f"{p['from_uncommitted_code']} of {p['records']} records from uncommitted code")
+    if p.get("replaced"):
+        notes.append(f"{p['replaced']} of {p['records']} records trained again in place of ones that did not reproduce (`replaced`)")
     return "; ".join(notes)
 
 

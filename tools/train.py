@@ -281,7 +281,9 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
 
 
 def set_threads(n: int) -> None:
-    """Training's thread count (tools/pin.py): every record so far ran at 1."""
+    """Training's thread count (tools/pin.py): the records ran at 1, but for the paper recipe's
+    rows trained first (seed 0 of each variant, and MRG-Net's seed 1 on fold 7), at 2 (each
+    record's device field says so)."""
     if n < 1:
         raise ValueError(f"--threads must be at least 1, got {n}")
     torch.set_num_threads(n)

@@ -460,3 +460,10 @@ def test_a_record_names_its_code_dirty_only_for_changes_to_code(tmp_path):
     # From a folder below the top, as the tool calls it, the same.
     assert tool_commit(tmp_path / "tools") == head + "-dirty"
     assert tool_commit(tmp_path.parent / "no-such-repo") == "unknown"
+
+
+def test_replace_needs_renew(capsys):
+    from tools.__main__ import main
+
+    assert main(["train", "--replace", "--splits", "1"]) == 2
+    assert "--replace replaces records that --renew makes again" in capsys.readouterr().err

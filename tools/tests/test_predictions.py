@@ -190,3 +190,18 @@ def test_renew_makes_an_old_record_again_only_if_reproduced(tmp_path, monkeypatc
     out.write_text(json.dumps(old))
     kept = fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None)
     assert trained == [0, 0] and kept["renewed"]["retrained"] is False and kept["predictions"] == first["predictions"]
+    # With --replace, one that kept weights do not reproduce still stands: their training is not known.
+    monkeypatch.setattr(fr, "REPLACE", True)
+    out.write_text(json.dumps(bad))
+    assert fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=lambda _: None) == bad and trained == [0, 0]
+    # Trained again by committed code and still not reproduced, it is replaced, the old scores kept.
+    weights.unlink()
+    logs = []
+    replaced = fr.run_fold(tmp_path, 1, "mrgnet", 0, cpu, results, runs, log=logs.append)
+    assert trained == [0, 0, 0] and json.loads(out.read_text()) == replaced and any("replaced" in line for line in logs)
+    assert replaced["trials"] == first["trials"] and replaced["predictions"] == first["predictions"] and "renewed" not in replaced
+    assert replaced["replaced"]["mean"] == bad["mean"] and "did not reproduce" in replaced["replaced"]["why"]
+    from tools import rows
+
+    assert rows.provenance([replaced, first])["replaced"] == 1
+    assert "1 of 2 records trained again" in rows.marks(rows.provenance([replaced, first]))
