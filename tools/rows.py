@@ -116,7 +116,7 @@ def marks(p: dict) -> str:
         notes.append("F1 by the old rule" if p["f1_rule"] == "old" else "F1 by the old rule in some records")
     if p["from_uncommitted_code"]:
         notes.append(f"{p['from_uncommitted_code']} of {p['records']} records from uncommitted code")
-    if p.get("replaced"):
+    if p["replaced"]:
         notes.append(f"{p['replaced']} of {p['records']} records trained again in place of ones that did not reproduce (`replaced`)")
     return "; ".join(notes)
 

@@ -97,10 +97,7 @@ pub fn bench_stage(opts: &ContextOptions, a: &StageArgs) -> Result<()> {
         if !profile {
             return Ok((run, Vec::new()));
         }
-        s.ctx().start_profile();
-        let done = f();
-        let kernels = s.ctx().take_profile();
-        done.map(|()| (run, kernels))
+        s.ctx().profiled(f).map(|((), kernels)| (run, kernels))
     };
     let (run, kernels) = match a.stage.as_str() {
         "resnet" => {
@@ -187,10 +184,9 @@ fn profile_replay(
     if let Some(first) = s.meta.delays.first().map(|f| f.seconds) {
         s.set_delay(first)?;
     }
-    s.ctx().start_profile();
-    let done = mrgnet::report::replay(s, trial, None, |_, _, _| ());
-    let kernels = s.ctx().take_profile();
-    done?;
+    let (_, kernels) = s
+        .ctx()
+        .profiled(|| mrgnet::report::replay(s, trial, None, |_, _, _| ()))?;
     profile_table(&kernels);
     Ok(kernels)
 }

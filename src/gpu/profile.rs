@@ -62,4 +62,16 @@ impl crate::gpu::Context {
         v.sort_by(|a, b| b.ms.total_cmp(&a.ms));
         v
     }
+
+    /// `f` run with every dispatch timed alone: its value and the kernels' times, the slowest
+    /// first. Profiling is off again after it, whether or not `f` failed.
+    pub fn profiled<T, E>(
+        &self,
+        f: impl FnOnce() -> std::result::Result<T, E>,
+    ) -> std::result::Result<(T, Vec<KernelTime>), E> {
+        self.start_profile();
+        let done = f();
+        let kernels = self.take_profile();
+        done.map(|v| (v, kernels))
+    }
 }
