@@ -250,6 +250,7 @@ pub fn bench_stream(opts: &ContextOptions, a: &BenchStreamArgs) -> Result<()> {
         }
         v["trial"] = a.trial.clone().into();
         v["adapter"] = s.ctx().adapter.label().into();
+        v["lp_num_threads"] = crate::common::software_threads();
         v["weights"] = s.weights_path.clone().into();
         v["by_delay"] = rows.into();
         say!("{v}");
@@ -320,6 +321,7 @@ fn bench_many(
         if a.json {
             r["trial"] = a.trial.clone().into();
             r["adapter"] = s.ctx().adapter.label().into();
+            r["lp_num_threads"] = crate::common::software_threads();
             r["weights"] = s.weights_path.clone().into();
             r["model_hz"] = s.meta.sample_rate_hz.into();
             say!("{r}");

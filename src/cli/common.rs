@@ -25,6 +25,30 @@ pub fn options(cli: &Cli) -> ContextOptions {
     }
 }
 
+/// Mesa's software Vulkan (lavapipe) hands each dispatch to a pool of worker threads and waits
+/// for them; a stream's tick is about 20 small dispatches, so those wake-ups are most of its
+/// time. Run on the submitting thread (`LP_NUM_THREADS=0`), a push took half as long at p50
+/// and p99 (docs/performance.md), while a whole trial's large dispatches gain a little from the
+/// pool. So the stream commands ask for it, unless the user set the variable. Hardware drivers
+/// do not read it. It must be set before the driver loads, while the process has one thread.
+pub fn inline_software_compute() {
+    if std::env::var_os(SOFTWARE_THREADS_ENV).is_none() {
+        std::env::set_var(SOFTWARE_THREADS_ENV, "0");
+    }
+}
+
+/// The variable that sets lavapipe's (and llvmpipe's) worker threads.
+pub const SOFTWARE_THREADS_ENV: &str = "LP_NUM_THREADS";
+
+/// Its value as a stream benchmark ran (null when unset), for the JSON, so that figures say
+/// how the software adapter ran.
+pub fn software_threads() -> serde_json::Value {
+    match std::env::var(SOFTWARE_THREADS_ENV) {
+        Ok(v) => v.into(),
+        Err(_) => serde_json::Value::Null,
+    }
+}
+
 /// The weights file `weights`, loaded and checked; `flag` is the option that names it, for the
 /// hint when it is missing.
 pub fn load_weights(weights: &Path, flag: &str) -> Result<Weights> {

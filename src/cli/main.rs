@@ -21,6 +21,15 @@ use args::{BenchWhat, Cli, Command};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Command::Stream(_)
+            | Command::Bench {
+                what: BenchWhat::Stream(_)
+            }
+    ) {
+        common::inline_software_compute();
+    }
     mrgnet::io::read::set_max_input_mib(cli.max_input_mib);
     let opts = common::options(&cli);
     let result = match &cli.command {

@@ -30,9 +30,25 @@ pub fn jigsaws() -> Option<PathBuf> {
 /// succeeded, its standard output and its standard error. A run that stops reading early (a
 /// stream at a bad line) closes its input: the rest may not go in.
 pub fn mrgnet_with_input(args: &[&str], input: &[u8]) -> (bool, String, String) {
+    mrgnet_with_env(args, input, &[])
+}
+
+/// `mrgnet_with_input` with environment variables set (`Some`) or removed (`None`) first.
+pub fn mrgnet_with_env(
+    args: &[&str],
+    input: &[u8],
+    env: &[(&str, Option<&str>)],
+) -> (bool, String, String) {
     use std::io::Write;
     use std::process::{Command, Stdio};
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mrgnet"))
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mrgnet"));
+    for (k, v) in env {
+        match v {
+            Some(v) => cmd.env(k, v),
+            None => cmd.env_remove(k),
+        };
+    }
+    let mut child = cmd
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .stdin(Stdio::piped())
