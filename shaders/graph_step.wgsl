@@ -8,6 +8,10 @@
 //   x_i <- relu(bias[m, l] + sum over edges j -r-> i of norm * x_j W[m, l, r]) (CSR by
 //   destination, as rgcn.wgsl's aggregate); then logits = fc_w[m] x + fc_b[m] into
 //   out[t, m * C ..][.. C], the members' logits side by side, as the ensemble's head reads them.
+// graph_head_step4: the same, for H a multiple of 4 (the shipped models'), each invocation
+//   computing 4 consecutive outputs of a node, whose weights are one vec4 (w_all4, the same
+//   buffer), so that one load of x feeds four multiply-adds; each output's sums run in the same
+//   order as graph_head_step's, so the two agree exactly.
 // head_step: the head alone, for a variant without a graph.
 // One workgroup per row, x in workgroup memory (two copies: a layer reads one and writes the
 // other), a barrier after each layer. The sizes are constants: loops bounded by parameters ran
@@ -25,6 +29,7 @@
 @group(0) @binding(6) var<storage, read> fc_w: array<f32>;       // [members, C, NODES * H]
 @group(0) @binding(7) var<storage, read> fc_b: array<f32>;       // [members, C]
 @group(0) @binding(8) var<storage, read_write> out: array<f32>;  // [per_member, members * C]
+@group(0) @binding(9) var<storage, read> w_all4: array<vec4<f32>>; // w_all, for graph_head_step4
 
 const NH: u32 = NODES * H;
 
@@ -71,6 +76,47 @@ fn graph_head_step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
                 acc = fma(bitcast<f32>(edges[3u * e + 2u]), msg, acc);
             }
             x[nxt + q] = max(acc, 0.0);
+        }
+        workgroupBarrier();
+        cur = nxt;
+    }
+    head(row, cur, tid);
+}
+
+const H4: u32 = H / 4u;
+
+@compute @workgroup_size(WG)
+fn graph_head_step4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row = wid.x;
+    let tid = lid.x;
+    let m = row / p.per_member;
+    for (var k = tid; k < NH; k += WG) {
+        x[k] = feat[row * NH + k];
+    }
+    workgroupBarrier();
+    var cur = 0u;
+    for (var l = 0u; l < LAYERS; l++) {
+        let nxt = NH - cur;
+        let wl = (m * LAYERS + l) * H;
+        for (var q = tid; q < NODES * H4; q += WG) {
+            let i = q / H4;
+            let o = (q % H4) * 4u;
+            var acc = vec4<f32>(g_bias[wl + o], g_bias[wl + o + 1u], g_bias[wl + o + 2u], g_bias[wl + o + 3u]);
+            for (var e = offsets[i]; e < offsets[i + 1u]; e++) {
+                let src = cur + edges[3u * e] * H;
+                let col = (edges[3u * e + 1u] * H + o) / 4u;
+                var msg = vec4<f32>(0.0);
+                for (var k = 0u; k < H; k++) {
+                    msg = fma(vec4<f32>(x[src + k]), w_all4[(wl + k) * RELS * H4 + col], msg);
+                }
+                acc = fma(vec4<f32>(bitcast<f32>(edges[3u * e + 2u])), msg, acc);
+            }
+            let v = max(acc, vec4<f32>(0.0));
+            let at = nxt + i * H + o;
+            x[at] = v.x;
+            x[at + 1u] = v.y;
+            x[at + 2u] = v.z;
+            x[at + 3u] = v.w;
         }
         workgroupBarrier();
         cur = nxt;

@@ -28,6 +28,17 @@ const BINDINGS: &[(u32, Binding)] = &[
     (7, Binding::Read),
     (8, Binding::ReadWrite),
 ];
+/// `graph_head_step4`'s: the layers' weights as vec4s (binding 9) in place of floats.
+const BINDINGS4: &[(u32, Binding)] = &[
+    (1, Binding::Read),
+    (9, Binding::Read),
+    (3, Binding::Read),
+    (4, Binding::Read),
+    (5, Binding::Read),
+    (6, Binding::Read),
+    (7, Binding::Read),
+    (8, Binding::ReadWrite),
+];
 
 /// One member's tail: its graph's layers (`w_all [H, R * H]`, as `rgcn_basis` makes it, and
 /// bias `[H]`; none for a variant without a graph) and its head (`fc_w [C, N * H]`, `fc_b [C]`).
@@ -185,12 +196,15 @@ pub fn graph_head_step(
         ),
     )?;
     let rels = t.graph.as_ref().map_or(1, |(g, _, _)| g.relations);
-    let entry = if t.graph.is_some() {
-        "graph_head_step"
-    } else {
-        "head_step"
+    // A hidden size that is a multiple of 4 (the shipped models') takes 4 outputs an
+    // invocation, with the weights as vec4s: on a 2-core software adapter the tail's dispatch
+    // took less than half the time (docs/performance.md).
+    let (entry, bindings) = match (&t.graph, t.hidden % 4) {
+        (None, _) => ("head_step", BINDINGS),
+        (Some(_), 0) => ("graph_head_step4", BINDINGS4),
+        (Some(_), _) => ("graph_head_step", BINDINGS),
     };
-    let spec = KernelSpec::<GraphStepParams>::new(&GRAPH_STEP, entry, BINDINGS)
+    let spec = KernelSpec::<GraphStepParams>::new(&GRAPH_STEP, entry, bindings)
         .with_u32("WG", WG)
         .with_u32("H", dim(op, t.hidden)?)
         .with_u32("NODES", dim(op, t.nodes)?)
