@@ -35,6 +35,14 @@ const NH: u32 = NODES * H;
 
 var<workgroup> x: array<f32, 2u * NH>;
 
+// The row's nodes into x[0 ..][.. NH], for the whole workgroup (a barrier after).
+fn load(row: u32, tid: u32) {
+    for (var k = tid; k < NH; k += WG) {
+        x[k] = feat[row * NH + k];
+    }
+    workgroupBarrier();
+}
+
 // The row's logits from x[at ..][.. NH].
 fn head(row: u32, at: u32, tid: u32) {
     let m = row / p.per_member;
@@ -54,10 +62,7 @@ fn graph_head_step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     let row = wid.x;
     let tid = lid.x;
     let m = row / p.per_member;
-    for (var k = tid; k < NH; k += WG) {
-        x[k] = feat[row * NH + k];
-    }
-    workgroupBarrier();
+    load(row, tid);
     var cur = 0u;
     for (var l = 0u; l < LAYERS; l++) {
         let nxt = NH - cur;
@@ -90,10 +95,7 @@ fn graph_head_step4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoca
     let row = wid.x;
     let tid = lid.x;
     let m = row / p.per_member;
-    for (var k = tid; k < NH; k += WG) {
-        x[k] = feat[row * NH + k];
-    }
-    workgroupBarrier();
+    load(row, tid);
     var cur = 0u;
     for (var l = 0u; l < LAYERS; l++) {
         let nxt = NH - cur;
@@ -127,9 +129,6 @@ fn graph_head_step4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoca
 @compute @workgroup_size(WG)
 fn head_step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let row = wid.x;
-    for (var k = lid.x; k < NH; k += WG) {
-        x[k] = feat[row * NH + k];
-    }
-    workgroupBarrier();
+    load(row, lid.x);
     head(row, 0u, lid.x);
 }
