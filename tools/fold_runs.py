@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import export, jigsaws, pin, predictions
+from . import distill, export, jigsaws, pin, predictions
 from .jigsaws import user_of
 from .metrics import METRICS, METRICS_VERSION, mean_std, trial_metrics
 from .model import ModelConfig, MRGNet
@@ -313,6 +313,12 @@ def run_fold(root: Path, split: int, variant: str, seed: int, device, results: P
         m = record["mean"]
         log(f"  split {split}: accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
+    if recipe.distill_weight:
+        teacher, t_variant = distill.teacher_of(recipe, variant)
+        t_record = run_fold(root, split, t_variant, distill.TEACHER_SEED, device, results, runs, False, teacher, False, log, need_weights=True)
+        t_weights = fold_weights_path(runs, row_name(t_variant, False, teacher), distill.TEACHER_SEED, split)
+        train = distill.taught(train, t_weights, vocab, device)
+        fields |= distill.provenance(teacher, t_variant, t_weights, t_record)
     norm = jigsaws.normalisation(train)
     log(f"  split {split}: {len(train)} training, {len(test)} test trials (no kinematics, skipped: {skipped or 'none'}), recipe {recipe.name}")
     checkpoint = checkpoint_path(runs, f"{out.parent.parent.name}_seed{seed}_split{split}")
@@ -451,6 +457,12 @@ def tune_fold(root: Path, split: int, variant: str, recipe: Recipe, seed: int, d
         m = record["mean"]
         log(f"  {recipe.name} split {split}: validation accuracy {m['accuracy']:.1f}  edit {m['edit']:.1f}  F1@50 {m['f1_50']:.1f}  (scored from {', '.join(str(w) for w in twin_weights)})")
         return record
+    if recipe.distill_weight:
+        teacher, t_variant = distill.teacher_of(recipe, variant)
+        t_record = tune_fold(root, split, t_variant, teacher, distill.TEACHER_SEED, device, results, runs, log, features, need_weights=True)
+        t_weights = validation_weights_path(runs, t_variant, teacher, split, distill.TEACHER_SEED, features)
+        train = distill.taught(train, t_weights, vocab, device)
+        fields |= distill.provenance(teacher, t_variant, t_weights, t_record)
     norm = jigsaws.normalisation(train)
     log(f"  {recipe.name} split {split}: {len(train)} training trials, validation user {val_user} ({len(val)} trials), features of split {features_split}")
     checkpoint = checkpoint_path(runs, f"{tuning_dir(features, zero_delay)}_{variant}@{recipe.name}_seed{seed}_split{split}")
@@ -516,6 +528,15 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     cfg = ModelConfig(variant=variant, num_classes=len(vocab), causal=causal, zero_delay=zero_delay)
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
+    if recipe.distill_weight:
+        # The teacher trained on the same trials, kept in `runs` for every member and budget.
+        teacher, t_variant = distill.teacher_of(recipe, variant)
+        t_weights = Path(runs) / f"all_trials_teacher_{row_name(t_variant, False, teacher)}_seed{distill.TEACHER_SEED}.safetensors"
+        with member_lock(t_weights):
+            if not t_weights.exists():
+                train_all_trials(root, t_weights, distill.TEACHER_SEED, device, teacher, t_variant, features_split=features_split, runs=runs, log=log)
+        trials = distill.taught(trials, t_weights, vocab, device)
+        provenance |= distill.provenance(teacher, t_variant, t_weights)
     members, seconds = [], 0.0
     # An ensemble's members, or the one model of a post-processed single recipe, are its single
     # twin's models, kept under that one's name and trained with its recipe, so that a single

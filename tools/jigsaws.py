@@ -231,6 +231,9 @@ class Trial:
     left: np.ndarray | None  # [T, ARM_INPUTS[kind]] raw (not normalised) arm inputs
     right: np.ndarray | None
     labels: np.ndarray  # [T] indices into the vocabulary
+    # [T, classes] an offline teacher's logits at every sample, for a distilled recipe's
+    # training (tools/distill.py); None otherwise.
+    teacher: np.ndarray | None = None
 
     @property
     def has_kinematics(self) -> bool:
@@ -245,8 +248,8 @@ class Trial:
 
     def take(self, rows: np.ndarray | slice) -> "Trial":
         """The samples at `rows` (indices in order, a row may repeat; or a slice)."""
-        arm = (lambda a: None if a is None else a[rows])
-        return Trial(self.name, self.frames[rows], self.video[rows], arm(self.left), arm(self.right), self.labels[rows])
+        part = (lambda a: None if a is None else a[rows])
+        return Trial(self.name, self.frames[rows], self.video[rows], part(self.left), part(self.right), self.labels[rows], part(self.teacher))
 
 
 def load_trial(root: Path, name: str, feats: dict, vocab: list[str], task: str = "Suturing", arm_inputs: str = "euler") -> Trial:

@@ -139,6 +139,51 @@ def fourth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, st
     return lines, chosen
 
 
+FIFTH_TEXT = """Declared after the fourth search's LOUO rows had been seen (Pure-Kin's ensemble of 3 misses
+80 accuracy at 1 s by 0.72), so it came after test scores were seen. The idea: distillation from
+an offline teacher, which sees the samples after each one that the causal student cannot
+(recipe field `distill_weight`, `tools/distill.py`: the loss is half the labels' cross entropy
+and half T^2 times the KL divergence from the teacher's probabilities at T = 2, at every
+training sample). The teacher is the offline search's single model (`{teacher}`), seed 0,
+trained on the student's own training trials: Pure-Kin's own (`kd_kin`) or MRG-Net's
+(`kd_mrgnet`, kinematics and video features; the student never sees video). `live-5-kin`, one
+stage per budget: the fourth search's choice against the same filter on an ensemble of 3
+distilled members (seeds 0 to 2), one per teacher. The first search's protocol; a candidate wins
+only with a higher criterion. One file holds one ensemble, so the shipped training is the one
+whose entrants win more of the four budgets (ties to the incumbent's, then the earlier
+teacher's). MRG-Net's live model is not tried: it is 5.2 points short at 1 s, more than
+distillation is expected to give. LOUO rows run for a changed training after every stage is
+decided. Reproduce: `python -m tools tune --search live-5-kin --stage N --variant pure_kin
+--seeds 0`."""
+
+
+def fifth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]]]:
+    """The appendix's section on the fifth live search (`live-5-kin`, tools/search_live.py), and
+    Pure-Kin's choice per budget once all four of its stages are decided: the training whose
+    entrants won more budgets (ties to the incumbent's, then the earlier teacher's), each budget
+    with its own filter."""
+    from .recipe import entrants
+    from .search_live import LIVE_5_TEACHER, LIVE_5_TRAIN, LIVE_BUDGETS, SEARCHES
+    lines = ["", "## A fifth live search: a causal student of an offline teacher", "", FIFTH_TEXT.format(teacher=LIVE_5_TEACHER.name)]
+    stages, winners = SEARCHES["live-5-kin"], []
+    for stage, budget in zip(stages, LIVE_BUDGETS):
+        text = f"The budget's filter on an ensemble of {stage.candidates[0].members} distilled members, one candidate per teacher."
+        table, winner = stage_table(f"{NAMES['pure_kin']}: budget {budget:g} s, distilled", stage, protocol_runs(recs, entrants(stage), stage), text,
+                                    {stage.incumbent.name: "the budget's choice so far"})
+        lines += table
+        if winner is not None:
+            winners.append((budget, stage, winner))
+    if len(winners) < len(stages):
+        return lines, {}
+    # Entrant i of every stage trains as training i: the incumbent's, then each teacher's.
+    wins = [sum(w == st.incumbent.name if i == 0 else w == st.candidates[i - 1].name for _, st, w in winners) for i in range(len(LIVE_5_TRAIN) + 1)]
+    best = max(range(len(wins)), key=lambda i: (wins[i], -i))
+    pick = {b: (st.incumbent if best == 0 else st.candidates[best - 1]).name for b, st, _ in winners}
+    said = "the incumbent's training stays" if best == 0 else f"the training of `{LIVE_5_TRAIN[best - 1].name}` is chosen"
+    lines += ["", f"{NAMES['pure_kin']}: the entrants won {', '.join(f'{n} of {len(winners)}' for n in wins)} budgets (the incumbent's training, then each teacher's), so {said}."]
+    return lines, ({"pure_kin": pick} if best else {})
+
+
 def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
     """The appendix's section on the second live search (`live-ahead-*`, tools/search_live.py), and
     each live model's winner there, once decided."""
@@ -166,7 +211,7 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     """The appendix's section, each live model's chosen filter recipe per budget (where
     decided: the latest search's choice), each one's stage-1 winner, each one's winner of the
     second search, the earlier choices that a later search replaced at each budget (newest
-    first, each with the search that made it), and the third and fourth searches' picks."""
+    first, each with the search that made it), and the third, fourth and fifth searches' picks."""
     from .recipe import HALVING_MARGIN, TUNE_FOLDS, entrants, validation_user
     from .recipe_index import trained_as
     from .search_live import LIVE_BUDGETS, LIVE_MARGINS, LIVE_WINDOWS_S, SEARCHES
@@ -202,18 +247,19 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     ahead_lines, ahead = ahead_search(recs)
     third_lines, third = third_search(recs)
     fourth_lines, fourth = fourth_search(recs)
+    fifth_lines, fifth = fifth_search(recs)
     # The latest decision at each budget stands (the second search changed none); `earlier`
     # keeps the choices a later search replaced, newest first.
     earlier: Earlier = {}
     made_by = {v: {b: "first search" for b in picks} for v, picks in chosen.items()}
-    for search, picks_of in (("third search", third), ("fourth search", fourth)):
+    for search, picks_of in (("third search", third), ("fourth search", fourth), ("fifth search", fifth)):
         for variant, picks in picks_of.items():
             mine, by = chosen.setdefault(variant, {}), made_by.setdefault(variant, {})
             for b, n in picks.items():
                 if b in mine and mine[b] != n:
                     earlier.setdefault(variant, {}).setdefault(b, []).insert(0, (by[b], mine[b]))
                 mine[b], by[b] = n, search
-    return lines + ahead_lines + third_lines + fourth_lines, chosen, trained, ahead, earlier, {"third": third, "fourth": fourth}
+    return lines + ahead_lines + third_lines + fourth_lines + fifth_lines, chosen, trained, ahead, earlier, {"third": third, "fourth": fourth, "fifth": fifth}
 
 
 def complete(recs: list[dict]) -> bool:
@@ -355,7 +401,7 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
     """One sentence per live model: its best row within the goal's delay against the goal,
     unrounded, and its segments per trial at 0 s (`chosen`: the rows quoted, `shipped`), and
     where a budget's latest choice (`latest`) has a complete row its shipped file does not take,
-    that row; then what the second, third and fourth searches chose."""
+    that row; then what the second to fifth searches chose."""
     out = []
     for variant, budgets in chosen.items():
         within = [(b, n) for b, n in budgets.items() if b <= GOAL_DELAY_S and f"{variant}_zero_delay@{n}" in runs]
@@ -399,6 +445,9 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
                    f"(\"A fourth live search\", in [the appendix](results-appendix.md)). On validation users it chose {said(picks['fourth'])}; "
                    "a row marked with a search is the choice a later one replaced, and the sentences above quote each budget's newest row that has run all 8 folds with 3 seeds "
                    "and has the shipped file's members.")
+    if out and (picks or {}).get("fifth"):
+        out.append("- A fifth search, declared after the fourth search's rows were seen, distilled an offline teacher into the causal Pure-Kin "
+                   f"(\"A fifth live search\", in [the appendix](results-appendix.md)). On validation users it chose {said(picks['fifth'])}.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 

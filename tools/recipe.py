@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from .delay import MAX_FILTER_SAMPLES, MAX_HOLD_MARGIN, NO_DELAY
 from .export import MAX_MEMBERS, MAX_MIN_SEGMENT, SPEED_RANGE
 from .jigsaws import ARM_INPUTS
-from .model import ARM_LSTMS, MAX_FUTURE
+from .model import ARM_LSTMS, MAX_FUTURE, VARIANTS
 
 SCHEDULES = ("constant", "cosine")
 # "adam", as the paper; "rmsprop", as Lea et al.'s ED-TCN (Keras' RMSprop: rho 0.9, epsilon 1e-7).
@@ -46,6 +46,8 @@ MAX_SAMPLE_STRIDE = 10
 # times likelier; more is no longer a correction.
 MAX_PRIOR_ADJUST = 2.0
 # The fields that change only what is done with a trained model's outputs.
+# A distilled recipe's fields (`Recipe.distill_weight`).
+DISTILL_FIELDS = ("distill_weight", "distill_temperature", "teacher", "teacher_variant")
 INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust", "speeds", "lookahead", "hold_window", "hold_margin")
 
 
@@ -141,6 +143,17 @@ class Recipe:
     # after its own and is final that many samples late (before the delay filter's own
     # look-ahead). Zero-delay models only. Training, unlike the filter's fields.
     future: int = 0
+    # Distillation from an offline teacher (tools/distill.py; Hinton et al., 2015): the loss is
+    # (1 - distill_weight) times the labels' cross entropy plus distill_weight times T^2 times
+    # the KL divergence of the model's class probabilities from the teacher's, both at
+    # temperature T (`distill_temperature`), at every training sample. The teacher is the
+    # declared offline recipe `teacher` of `teacher_variant` (empty: the student's), seed 0,
+    # trained on the student's training trials, so that it sees the samples after each one
+    # that a causal student cannot. 0: off. Training, unlike the filter's fields.
+    distill_weight: float = 0.0
+    distill_temperature: float = 2.0
+    teacher: str = ""
+    teacher_variant: str = ""
 
     def __post_init__(self):
         if self.schedule not in SCHEDULES:
@@ -207,13 +220,23 @@ class Recipe:
             raise ValueError(f"recipe {self.name}: future must be an integer from 0 to {MAX_FUTURE} samples, got {self.future!r}")
         if not 0 <= self.hold_margin <= MAX_HOLD_MARGIN:
             raise ValueError(f"recipe {self.name}: hold_margin must be from 0 to {MAX_HOLD_MARGIN}, got {self.hold_margin!r}")
+        if not 0 <= self.distill_weight < 1 or not self.distill_temperature > 0:
+            raise ValueError(f"recipe {self.name}: distill_weight must be in [0, 1) and distill_temperature positive, got {self.distill_weight!r}, {self.distill_temperature!r}")
+        if bool(self.distill_weight) != bool(self.teacher) or (self.teacher_variant and not self.teacher):
+            raise ValueError(f"recipe {self.name}: a teacher (and teacher_variant) goes with a distill_weight above 0, and one with none")
+        if self.teacher_variant and self.teacher_variant not in VARIANTS:
+            raise ValueError(f"recipe {self.name}: teacher_variant must be one of {', '.join(VARIANTS)}, got {self.teacher_variant!r}")
+        if self.distill_weight and self.future:
+            raise ValueError(f"recipe {self.name}: distillation matches each output with its own sample's teacher; a look-ahead (future) shifts them apart")
         if self.delay_filtered and (self.upsample != "hold" or self.min_segment > 1 or len(self.speeds) > 1):
             raise ValueError(f"recipe {self.name}: the delay filter is for a live model: upsample hold, no min_segment or speeds")
 
     def to_dict(self) -> dict:
-        # Tuples as lists, as a record's or checkpoint's JSON reads them back; `future` only
-        # where set, so records and keys written before it read the same.
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items() if k != "future" or self.future}
+        # Tuples as lists, as a record's or checkpoint's JSON reads them back; `future` and
+        # the distillation's fields only where set, so records and keys written before them
+        # read the same.
+        later = {"future": self.future} | dict.fromkeys(DISTILL_FIELDS, self.distill_weight)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items() if later.get(k, True)}
 
     def training(self) -> dict:
         """The fields that decide the trained weights: all but the name and the inference fields

@@ -214,3 +214,49 @@ def _live_4_stage(variant: str, budget: float, members: int) -> Stage:
 LIVE_4 = {"mrgnet": tuple(_live_4_stage("mrgnet", b, 3) for b in LIVE_BUDGETS), "pure_kin": tuple(_live_4_stage("pure_kin", b, 5) for b in LIVE_BUDGETS)}
 LIVE_4_ENSEMBLES = tuple(st.candidates[0] for v in ("mrgnet", "pure_kin") for st in LIVE_4[v] if st.candidates[0].name not in _CHOSEN)
 SEARCHES |= {"live-4-mrgnet": LIVE_4["mrgnet"], "live-4-kin": LIVE_4["pure_kin"]}
+# A fifth live search (issue #42), declared on 2026-12-25 before any of its runs, after the fourth
+# search's LOUO rows had been seen (Pure-Kin's ensemble of 3 misses 80 accuracy at 1 s by 0.72,
+# 79.28 / 82.05 against 80 / 80), which prompted it. The page reports it as a search that came
+# after test scores were seen.
+# The idea: distillation from an offline teacher (recipe field `distill_weight`, tools/distill.py),
+# which sees the samples after each one that the causal student cannot, as streaming speech
+# recognisers learn from full-context ones. The teacher is the offline search's single model
+# (STAGE_16[0], what the shipped offline ensemble's members train as), seed 0, trained on the
+# student's own training trials; two teachers: Pure-Kin's own (kinematics), and MRG-Net's
+# (kinematics and video features: the student never sees video, only what the teacher made of
+# it). One weight and temperature, Hinton et al.'s usual ones: distill_weight 0.5, T 2. The
+# student is the first search's stage-1 winner otherwise.
+# `live-5-kin`, one stage per budget of LIVE_BUDGETS: the incumbent is the fourth search's
+# choice at that budget (the third search's ensemble of 3 with its filter); the candidates the
+# same filter on an ensemble of 3 distilled members (seeds 0 to 2), one per teacher. The first
+# search's protocol: outer folds 1, 4, 7, validation users C, F, I, unseen features, criterion
+# the mean of validation accuracy and edit, successive halving by HALVING_MARGIN; a candidate
+# wins only with a higher criterion (ties go to the incumbent, then to the earlier candidate).
+# One file holds one ensemble, so the shipped training is the one whose entrants win more of the
+# four budgets (ties to the incumbent's, then the earlier teacher's), each budget with its
+# filter. The LOUO rows of a changed training run after every stage is decided: 3 ensemble seeds
+# x 8 folds (members 0 to 8), each fold's teacher the offline row's seed-0 fold run.
+# MRG-Net's live model is not tried: its shipped single model is 5.2 points short of 82 accuracy
+# at 1 s, and its ensemble of 3, whose push is past the 10 ms p99 budget, 2.3; a gain of that
+# size is not what distillation is expected to give, and the lanes' hours go to Pure-Kin.
+LIVE_5_TEACHER = STAGE_16[0]
+LIVE_5_TRAIN = tuple(
+    dataclasses.replace(LIVE_WINNER_1, name=f"{LIVE_WINNER_1.name}_kd_{tag}", distill_weight=0.5, distill_temperature=2.0, teacher=LIVE_5_TEACHER.name, teacher_variant=variant)
+    for tag, variant in (("kin", ""), ("mrgnet", "mrgnet"))
+)
+
+
+def _live_5_candidate(student: Recipe, chosen: Recipe) -> Recipe:
+    """`chosen`'s filter and ensemble (a recipe of LIVE_WINNER_1's training) on `student`'s."""
+    suffix = chosen.name.removeprefix(LIVE_WINNER_1.name)
+    return dataclasses.replace(student, name=student.name + suffix, lookahead=chosen.lookahead, hold_window=chosen.hold_window, hold_margin=chosen.hold_margin, members=chosen.members)
+
+
+def _live_5_stage(budget: float) -> Stage:
+    incumbent = _CHOSEN[LIVE_4_INCUMBENTS["pure_kin"][budget]]
+    return Stage(incumbent, tuple(_live_5_candidate(s, incumbent) for s in LIVE_5_TRAIN), features="unseen", zero_delay=True, variant="pure_kin", seeds=(0, 1, 2))
+
+
+LIVE_5 = tuple(_live_5_stage(b) for b in LIVE_BUDGETS)
+LIVE_5_ENSEMBLES = tuple(c for st in LIVE_5 for c in st.candidates)
+SEARCHES |= {"live-5-kin": LIVE_5}

@@ -100,8 +100,9 @@ def adjust_priors(models: list[MRGNet], prior: np.ndarray, tau: float) -> list[M
 
 
 def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.Tensor, recipe: Recipe, norm: dict | None, device) -> float:
-    """Backpropagate the batch's loss (cross entropy with the given class weights, mean over its frames, plus
-    the smoothing term, mean over its neighbouring pairs) trial by trial, adding up gradients.
+    """Backpropagate the batch's loss (cross entropy with the given class weights, mean over its frames,
+    with a teacher mixed with `distill_loss`'s mean over them as the recipe's `distill_weight`
+    says, plus the smoothing term, mean over its neighbouring pairs) trial by trial, adding up gradients.
     The same gradient as one padded batch, without computing the padding, which adds about half
     to a random batch of 8: about 1.2x faster on one CPU thread (docs/model.md). Returns the loss."""
     future = model.cfg.future
@@ -110,16 +111,32 @@ def accumulate_batch(model: MRGNet, batch: list[jigsaws.Trial], weights: torch.T
     labels = torch.from_numpy(np.concatenate([t.labels[: max(len(t.labels) - future, 0)] for t in batch]))
     ce_denominator = float(weights.cpu()[labels].sum())
     pairs = smoothing_pairs(lengths, weights.numel())
+    alpha = recipe.distill_weight
     total = 0.0
     for trial in batch:
         b = batch_tensors([trial], norm, device)
         logits = model(b["video"], b["left"], b["right"], b["lengths"])
         loss = F.cross_entropy(logits.flatten(0, 1), shifted(b["labels"], b["lengths"], future).flatten(), weight=weights, ignore_index=IGNORE, reduction="sum") / ce_denominator
+        if alpha:
+            loss = (1 - alpha) * loss + alpha * distill_loss(logits[0, : len(trial.labels)], trial, recipe.distill_temperature, device) / len(labels)
         if recipe.smooth_weight and pairs:
             loss = loss + recipe.smooth_weight * smoothing_loss(logits, b["lengths"], recipe.smooth_tau, reduction="sum") / pairs
         loss.backward()
         total += float(loss.detach())
     return total
+
+
+def distill_loss(logits: torch.Tensor, trial: jigsaws.Trial, temperature: float, device) -> torch.Tensor:
+    """T^2 times the KL divergence of the model's class probabilities from the teacher's, both
+    at temperature T, summed over the trial's samples (`Recipe.distill_weight`); logits [T, C].
+    T^2 keeps the gradient's scale as T changes (Hinton et al., 2015)."""
+    if trial.teacher is None:
+        raise ValueError(f"trial {trial.name}: a distilled recipe trains on trials that carry their teacher's logits (tools/distill.py); this one has none")
+    teacher = torch.from_numpy(np.ascontiguousarray(trial.teacher, dtype=np.float32)).to(device)
+    if teacher.shape != logits.shape or not torch.isfinite(teacher).all():
+        raise ValueError(f"trial {trial.name}: the teacher's logits (shape {tuple(teacher.shape)}) must be finite, one row per model output (shape {tuple(logits.shape)})")
+    t = temperature
+    return F.kl_div(F.log_softmax(logits / t, dim=1), F.log_softmax(teacher / t, dim=1), log_target=True, reduction="sum") * t * t
 
 
 def shifted(labels: torch.Tensor, lengths: torch.Tensor, future: int) -> torch.Tensor:
