@@ -45,9 +45,9 @@ MAX_SAMPLE_STRIDE = 10
 # A shift of 2 log-frequencies already turns a gesture 10 times rarer than another into one 10
 # times likelier; more is no longer a correction.
 MAX_PRIOR_ADJUST = 2.0
-# The fields that change only what is done with a trained model's outputs.
 # A distilled recipe's fields (`Recipe.distill_weight`).
 DISTILL_FIELDS = ("distill_weight", "distill_temperature", "teacher", "teacher_variant")
+# The fields that change only what is done with a trained model's outputs.
 INFERENCE_FIELDS = ("upsample", "members", "min_segment", "prior_adjust", "speeds", "lookahead", "hold_window", "hold_margin")
 
 
