@@ -7,6 +7,7 @@ look from the part of it before each sample."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +63,11 @@ def taught(trials: list[jigsaws.Trial], weights: Path, vocab: list[str], device)
 
 
 def provenance(teacher: Recipe, variant: str, weights: Path, record: dict | None = None) -> dict:
-    """What a distilled run's record and weights say of their teacher (and of its run's
-    record, where it has one: its code and its scores on the users it was scored on)."""
+    """What a distilled run's record and weights say of their teacher: its file and that file's
+    hash, and of its run's record, where it has one, the code and the scores on the users it
+    was scored on (a file trained again for its weights may not reproduce them: the hash says
+    which file it was)."""
     scored = {} if record is None else {"commit": record.get("commit"), "mean": record.get("mean")}
-    return {"teacher": {"recipe": teacher.name, "variant": variant, "seed": TEACHER_SEED, "file": weights.name} | scored}
+    # The file's hash names the weights used, also where they were trained again after the record.
+    digest = hashlib.sha256(weights.read_bytes()).hexdigest()
+    return {"teacher": {"recipe": teacher.name, "variant": variant, "seed": TEACHER_SEED, "file": weights.name, "sha256": digest} | scored}

@@ -493,6 +493,8 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
     labels = labelled(models, trials, norm, device, recipe.sample_stride, recipe.upsample, recipe.min_segment, recipe.speeds, recipe.delay)
     first = twin_records[0]
     kept = {k: first.get(k) for k in ("device", "torch", "cpu_pin", "commit", "resumed", "skipped_trials")}
+    # A distilled ensemble's members share their teacher (distill.TEACHER_SEED).
+    kept |= {"teacher": first["teacher"]} if "teacher" in first else {}
     if len(twin_records) == 1:
         kept |= {k: first.get(k) for k in ("train_seconds", "seconds_per_epoch")}
         weights_of = {"recipe": twin.name, "file": weights[0].name, "reproduces_record": reproduces[0]}
@@ -506,6 +508,19 @@ def scored_from_twin(recipe: Recipe, twin: Recipe, twin_records: list[dict], wei
         "weights_of": weights_of,
         "scoring_commit": tool_commit(),
     } | scored_fields(labels, trials, cfg["gestures"])
+
+
+def kept_model(path: Path, recipe: Recipe, seed: int, provenance: dict) -> MRGNet:
+    """The all-trials model kept at `path`, refused unless it is `recipe`'s training at `seed`
+    on the trials and features `provenance` names."""
+    model, kcfg = export.load(path)
+    try:
+        same = Recipe(**kcfg["recipe"]).training() == recipe.training()
+    except (KeyError, TypeError, ValueError):
+        same = False
+    if not (same and kcfg.get("seed") == seed and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]):
+        raise ValueError(f"{path}: not this member's training (seed {seed}, recipe {recipe.name}'s fields, {provenance['trained_on']}, features {provenance['features']}); move it away")
+    return model
 
 
 def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = PAPER, variant: str = "mrgnet", causal: bool = False, zero_delay: bool = False, features_split: int = 1, runs: Path = Path("runs"), log=print, delays: tuple = ()) -> None:
@@ -529,11 +544,14 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
     row = row_name(variant, causal, recipe, zero_delay)
     provenance = {"trained_on": f"all {len(trials)} trials with kinematics", "features": f"split_{features_split}", "epochs": recipe.epochs, "recipe": recipe.to_dict()}
     if recipe.distill_weight:
-        # The teacher trained on the same trials, kept in `runs` for every member and budget.
+        # The teacher trained on the same trials, kept in `runs` for every member and budget
+        # where an offline ensemble keeps its member of that seed (the same run).
         teacher, t_variant = distill.teacher_of(recipe, variant)
-        t_weights = Path(runs) / f"all_trials_teacher_{row_name(t_variant, False, teacher)}_seed{distill.TEACHER_SEED}.safetensors"
+        t_weights = Path(runs) / f"all_trials_{row_name(t_variant, False, teacher)}_seed{distill.TEACHER_SEED}.safetensors"
         with member_lock(t_weights):
-            if not t_weights.exists():
+            if t_weights.exists():
+                kept_model(t_weights, teacher, distill.TEACHER_SEED, provenance)
+            else:
                 train_all_trials(root, t_weights, distill.TEACHER_SEED, device, teacher, t_variant, features_split=features_split, runs=runs, log=log)
         trials = distill.taught(trials, t_weights, vocab, device)
         provenance |= distill.provenance(teacher, t_variant, t_weights)
@@ -556,13 +574,7 @@ def train_all_trials(root: Path, out: Path, seed: int, device, recipe: Recipe = 
             checkpoint = checkpoint_path(runs, f"all_trials_{single}_seed{s}")
             locks.enter_context(member_lock(checkpoint))
             if keep and kept.exists():
-                model, kcfg = export.load(kept)
-                try:
-                    same = Recipe(**kcfg["recipe"]).training() == recipe.training()
-                except (KeyError, TypeError, ValueError):
-                    same = False
-                if not (same and kcfg.get("seed") == s and kcfg.get("features") == provenance["features"] and kcfg.get("trained_on") == provenance["trained_on"]):
-                    raise ValueError(f"{kept}: not this member's training (seed {s}, recipe {recipe.name}'s fields, {provenance['trained_on']}); move it away")
+                model = kept_model(kept, recipe, s, provenance)
                 members.append(model)
                 log(f"  seed {s}: trained already ({kept})")
                 continue

@@ -157,11 +157,11 @@ decided. Reproduce: `python -m tools tune --search live-5-kin --stage N --varian
 --seeds 0`."""
 
 
-def fifth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]]]:
-    """The appendix's section on the fifth live search (`live-5-kin`, tools/search_live.py), and
-    Pure-Kin's choice per budget once all four of its stages are decided: the training whose
-    entrants won more budgets (ties to the incumbent's, then the earlier teacher's), each budget
-    with its own filter."""
+def fifth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str]], bool]:
+    """The appendix's section on the fifth live search (`live-5-kin`, tools/search_live.py),
+    Pure-Kin's choice per budget where it changed, once all four of its stages are decided (the
+    training whose entrants won more budgets, ties to the incumbent's, then the earlier
+    teacher's, each budget with its own filter), and whether they are."""
     from .recipe import entrants
     from .search_live import LIVE_5_TEACHER, LIVE_5_TRAIN, LIVE_BUDGETS, SEARCHES
     lines = ["", "## A fifth live search: a causal student of an offline teacher", "", FIFTH_TEXT.format(teacher=LIVE_5_TEACHER.name)]
@@ -174,14 +174,14 @@ def fifth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str
         if winner is not None:
             winners.append((budget, stage, winner))
     if len(winners) < len(stages):
-        return lines, {}
+        return lines, {}, False
     # Entrant i of every stage trains as training i: the incumbent's, then each teacher's.
     wins = [sum(w == st.incumbent.name if i == 0 else w == st.candidates[i - 1].name for _, st, w in winners) for i in range(len(LIVE_5_TRAIN) + 1)]
     best = max(range(len(wins)), key=lambda i: (wins[i], -i))
     pick = {b: (st.incumbent if best == 0 else st.candidates[best - 1]).name for b, st, _ in winners}
     said = "the incumbent's training stays" if best == 0 else f"the training of `{LIVE_5_TRAIN[best - 1].name}` is chosen"
     lines += ["", f"{NAMES['pure_kin']}: the entrants won {', '.join(f'{n} of {len(winners)}' for n in wins)} budgets (the incumbent's training, then each teacher's), so {said}."]
-    return lines, ({"pure_kin": pick} if best else {})
+    return lines, ({"pure_kin": pick} if best else {}), True
 
 
 def ahead_search(recs: list[dict]) -> tuple[list[str], dict[str, str]]:
@@ -247,7 +247,7 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
     ahead_lines, ahead = ahead_search(recs)
     third_lines, third = third_search(recs)
     fourth_lines, fourth = fourth_search(recs)
-    fifth_lines, fifth = fifth_search(recs)
+    fifth_lines, fifth, fifth_decided = fifth_search(recs)
     # The latest decision at each budget stands (the second search changed none); `earlier`
     # keeps the choices a later search replaced, newest first.
     earlier: Earlier = {}
@@ -259,7 +259,7 @@ def live_search(results: Path) -> tuple[list[str], dict[str, dict[float, str]], 
                 if b in mine and mine[b] != n:
                     earlier.setdefault(variant, {}).setdefault(b, []).insert(0, (by[b], mine[b]))
                 mine[b], by[b] = n, search
-    return lines + ahead_lines + third_lines + fourth_lines + fifth_lines, chosen, trained, ahead, earlier, {"third": third, "fourth": fourth, "fifth": fifth}
+    return lines + ahead_lines + third_lines + fourth_lines + fifth_lines, chosen, trained, ahead, earlier, {"third": third, "fourth": fourth, "fifth": fifth} | ({"fifth_stayed": {"pure_kin": {}}} if fifth_decided and not fifth else {})
 
 
 def complete(recs: list[dict]) -> bool:
@@ -303,17 +303,21 @@ def shipped(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], ea
 def chosen_delays(results: Path, variant: str, recipe) -> tuple[tuple[tuple[int, int, float], ...], int]:
     """The delay filters the live searches chose for `variant`, one per budget, for a shipped
     file, and how many members the choices average (one file holds one ensemble, so every
-    budget's choice must have the same): `recipe` must be the first search's stage-1 winner,
-    and every budget decided."""
-    from .recipe_index import get
+    budget's choice must have the same): `recipe` must be the training every budget's choice
+    trains as (the first search's stage-1 winner, or a later search's, such as a distilled
+    one), and every budget decided."""
+    from .recipe_index import get, trained_as
     from .search_live import LIVE_BUDGETS
 
     _, chosen, trained, _, _, _ = live_search(results)
-    if trained.get(variant) != recipe.name:
-        raise ValueError(f"recipe {recipe.name}: the live search's stage 1 chose {trained.get(variant) or 'nothing yet'} for {variant}")
+    if variant not in trained:
+        raise ValueError(f"recipe {recipe.name}: the live search's stage 1 chose nothing yet for {variant}")
     picks = chosen.get(variant, {})
     if set(picks) != set(LIVE_BUDGETS):
         raise ValueError(f"the live search has decided the filters of budgets {sorted(picks)} of {list(LIVE_BUDGETS)} for {variant}")
+    trainings = sorted({trained_as(get(picks[b])).name for b in LIVE_BUDGETS})
+    if trainings != [recipe.name]:
+        raise ValueError(f"recipe {recipe.name}: the live searches' choices for {variant} train as {', '.join(trainings)}")
     members = {get(picks[b]).members for b in LIVE_BUDGETS}
     if len(members) > 1:
         raise ValueError(f"the budgets' choices for {variant} average different numbers of members ({sorted(members)}): one file holds one ensemble")
@@ -337,7 +341,7 @@ def live_rows(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]], 
     """The page's section: the table and the figure (written into `docs`), once any row has run;
     `ahead`, each live model's winner of the second search, `earlier`, the choices later searches
     replaced (`live_search`): their rows follow the choice that replaced them, marked with the
-    search that made them; `picks`, the third and fourth searches' choices. The figure and the
+    search that made them; `picks`, the third to fifth searches' choices. The figure and the
     goal take each budget's `shipped` row (`members`: the shipped files' member counts)."""
     from .delay import delay_seconds
     from .recipe_index import get
@@ -448,6 +452,9 @@ def against_goal(runs: dict[str, list[dict]], chosen: dict[str, dict[float, str]
     if out and (picks or {}).get("fifth"):
         out.append("- A fifth search, declared after the fourth search's rows were seen, distilled an offline teacher into the causal Pure-Kin "
                    f"(\"A fifth live search\", in [the appendix](results-appendix.md)). On validation users it chose {said(picks['fifth'])}.")
+    elif out and "fifth_stayed" in (picks or {}):
+        out.append("- A fifth search, declared after the fourth search's rows were seen, distilled an offline teacher into the causal Pure-Kin "
+                   "(\"A fifth live search\", in [the appendix](results-appendix.md)). On validation users the incumbent's training stayed at every budget.")
     return (["", "Against issue #42's goal (all 8 folds, accuracy / edit):", ""] + out) if out else []
 
 

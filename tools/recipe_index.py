@@ -70,13 +70,15 @@ def show(name: str) -> str:
              if any(c.name == name for c in st.candidates) or (st.incumbent and st.incumbent.name == name and search.startswith("live") and recipe.delay_filtered)]
     if not where and any(r.name == name for r in ROWS):
         where = ["a LOUO row no stage compares (ROWS)"]
+    if not where and any(r.name == name for r in LIVE_5_TRAIN):
+        where = ["live-5-kin search, the training of its candidates"]
     lines = [f"recipe {name}", f"  declared in: {', '.join(where) or 'the paper'}"]
     paper = PAPER.to_dict()
     for k, v in recipe.to_dict().items():
         if k == "name":
             continue
         was = paper.get(k, getattr(PAPER, k))
-        lines.append(f"  {k:<16} {v!r}" + (f"   (paper: {was!r})" if v != was else ""))
+        lines.append(f"  {k:<19} {v!r}" + (f"   (paper: {was!r})" if v != was else ""))
     twin = trained_as(recipe)
     if twin.name != name:
         lines.append(f"  weights: trained as {twin.name}" + (f", members of seeds s*{recipe.members} to s*{recipe.members}+{recipe.members - 1} for ensemble seed s" if recipe.members > 1 else ""))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import os
 import sys
 import time
@@ -139,6 +140,17 @@ def distill_loss(logits: torch.Tensor, trial: jigsaws.Trial, temperature: float,
     return F.kl_div(F.log_softmax(logits / t, dim=1), F.log_softmax(teacher / t, dim=1), log_target=True, reduction="sum") * t * t
 
 
+def teacher_fingerprint(trials: list[jigsaws.Trial]) -> str:
+    """A hash of the trials' teacher logits, in order."""
+    h = hashlib.sha256()
+    for t in trials:
+        if t.teacher is None:
+            raise ValueError(f"trial {t.name}: a distilled recipe trains on trials that carry their teacher's logits (tools/distill.py); this one has none")
+        h.update(t.name.encode())
+        h.update(np.ascontiguousarray(t.teacher, dtype=np.float32).tobytes())
+    return h.hexdigest()
+
+
 def shifted(labels: torch.Tensor, lengths: torch.Tensor, future: int) -> torch.Tensor:
     """The targets of a model with a look-ahead of `future` steps (`ModelConfig.future`):
     output t is trained on label t - future, the first `future` outputs and the padding past
@@ -243,6 +255,10 @@ def train_model(cfg: ModelConfig, trials, norm, seed: int, device, recipe: Recip
     use_norm = norm if cfg.uses_kinematics else None
     epochs = recipe.epochs
     key = {"config": cfg.to_dict(), "recipe": recipe.to_dict(), "seed": seed, "trials": [t.name for t in trials]}
+    if recipe.distill_weight:
+        # A checkpoint resumes only with the same teacher's logits (a teacher trained again
+        # elsewhere could give others).
+        key["teacher"] = teacher_fingerprint(full)
     first, spent, resumed, losses = 1, 0.0, None, []
     state = load_checkpoint(checkpoint, key, log)
     if state is not None:

@@ -151,7 +151,7 @@ def test_a_shipped_live_file_takes_each_budgets_choice_and_its_members(monkeypat
     assert members == 3 and delays == tuple(get(LIVE_3_CHOSEN_KIN[b]).delay for b in LIVE_BUDGETS)
     delays, members = live_results.chosen_delays(results, "mrgnet", LIVE_WINNER_1)
     assert members == 3 and delays[2] == get("live_s3_k9_d1_a2_m04").delay
-    with pytest.raises(ValueError, match="stage 1 chose live_s3_k9"):
+    with pytest.raises(ValueError, match="choices for mrgnet train as live_s3_k9"):
         live_results.chosen_delays(results, "mrgnet", LIVE_TRAIN[1])
     # Choices that average different numbers of members make no one file.
     mixed = {"pure_kin": {0.0: "live_s3_k9_d0_w0_m02_x3", 0.5: "live_s3_k9_d05_a1_m02", 1.0: "live_s3_k9_d1_a1_m02_x3", 2.0: "live_s3_k9_d2_w0_m02_x3"}}

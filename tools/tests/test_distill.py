@@ -1,6 +1,7 @@
 """Distillation from an offline teacher (recipe field `distill_weight`, tools/distill.py)."""
 
 import dataclasses
+import hashlib
 import json
 
 import numpy as np
@@ -142,10 +143,18 @@ def test_a_distilled_validation_run_trains_its_teacher_first_and_learns_from_it(
     t_rec = json.loads(fr.tune_path(kw["results"], "mrgnet", LIVE_5_TEACHER, 1, 0, "unseen").read_text())
     t_weights = fr.validation_weights_path(kw["runs"], "mrgnet", LIVE_5_TEACHER, 1, 0, "unseen")
     assert t_weights.is_file() and t_rec["training_users"] == rec["training_users"]
-    assert rec["teacher"] == {"recipe": LIVE_5_TEACHER.name, "variant": "mrgnet", "seed": 0, "file": t_weights.name, "commit": t_rec["commit"], "mean": t_rec["mean"]}
+    assert rec["teacher"] == {"recipe": LIVE_5_TEACHER.name, "variant": "mrgnet", "seed": 0, "file": t_weights.name, "commit": t_rec["commit"], "mean": t_rec["mean"],
+                              "sha256": hashlib.sha256(t_weights.read_bytes()).hexdigest()}
     assert rec["recipe"]["distill_weight"] == 0.5 and rec["zero_delay"]
     # Another student of the same fold takes the same teacher, trained once.
     fr.tune_fold(tmp_path, 1, "pure_kin", student, 3, torch.device("cpu"), zero_delay=True, **kw)
+    assert [name for name, *_ in trained].count(LIVE_5_TEACHER.name) == 1
+    # An ensemble of the distilled members says whose teacher they learnt from.
+    from tools.search_live import LIVE_5
+
+    x3 = LIVE_5[0].candidates[1]
+    ens = fr.tune_fold(tmp_path, 1, "pure_kin", x3, 0, torch.device("cpu"), zero_delay=True, **kw)
+    assert ens["teacher"] == rec["teacher"] and ens["weights_of"]["member_seeds"] == [0, 1, 2]
     assert [name for name, *_ in trained].count(LIVE_5_TEACHER.name) == 1
 
 
@@ -175,7 +184,9 @@ def test_the_fifth_search_ships_the_training_that_wins_more_budgets(monkeypatch)
             return [], winner_of(stage)
         monkeypatch.setattr(live_results, "stage_table", table)
         monkeypatch.setattr(live_results, "protocol_runs", lambda recs, competing, stage: {})
-        return live_results.fifth_search([])
+        lines, chosen, decided = live_results.fifth_search([])
+        assert decided == any("budgets (the incumbent's training" in x for x in lines)
+        return lines, chosen
 
     kin = {b: st.candidates[0].name for b, st in zip(LIVE_BUDGETS, LIVE_5)}
     mrg = {b: st.candidates[1].name for b, st in zip(LIVE_BUDGETS, LIVE_5)}
@@ -191,3 +202,77 @@ def test_the_fifth_search_ships_the_training_that_wins_more_budgets(monkeypatch)
     assert decide(lambda st: {"mrg": st.candidates[1].name, "kin": st.candidates[0].name}[next(order)])[1] == {"pure_kin": kin}
     # A stage undecided: no choice yet.
     assert decide(lambda st: None)[1] == {}
+
+
+def test_a_shipped_live_file_takes_the_training_the_choices_train_as(monkeypatch):
+    from pathlib import Path
+
+    from tools import live_results
+    from tools.recipe_index import get
+    from tools.search_live import LIVE_5, LIVE_5_TRAIN, LIVE_BUDGETS, LIVE_WINNER_1
+
+    kd = {b: st.candidates[1].name for b, st in zip(LIVE_BUDGETS, LIVE_5)}
+    monkeypatch.setattr(live_results, "live_search", lambda r: ([], {"pure_kin": kd}, {"pure_kin": "live_s3_k9"}, {}, {}, {}))
+    delays, members = live_results.chosen_delays(Path("results"), "pure_kin", LIVE_5_TRAIN[1])
+    assert members == 3 and delays == tuple(get(kd[b]).delay for b in LIVE_BUDGETS)
+    # The members were distilled: the undistilled training would ship other weights under its filters.
+    with pytest.raises(ValueError, match="choices for pure_kin train as live_s3_k9_kd_mrgnet"):
+        live_results.chosen_delays(Path("results"), "pure_kin", LIVE_WINNER_1)
+    # Budgets of two trainings make no one file.
+    monkeypatch.setattr(live_results, "live_search", lambda r: ([], {"pure_kin": kd | {0.0: LIVE_5[0].incumbent.name}}, {"pure_kin": "live_s3_k9"}, {}, {}, {}))
+    with pytest.raises(ValueError, match="train as live_s3_k9, live_s3_k9_kd_mrgnet"):
+        live_results.chosen_delays(Path("results"), "pure_kin", LIVE_5_TRAIN[1])
+
+
+def test_an_all_trials_student_takes_its_teacher_where_an_offline_ensemble_keeps_that_member(tmp_path, monkeypatch):
+    import tools.fold_runs as fr
+    from tools.search_live import LIVE_5_TEACHER, LIVE_5_TRAIN
+
+    trials = matrix_trials()
+    feats = {t.name: t for t in trials}
+    monkeypatch.setattr(fr.jigsaws, "load_features", lambda root, split: feats)
+    monkeypatch.setattr(fr.jigsaws, "load_trial", lambda root, name, feats, vocab, arm_inputs: feats[name])
+    monkeypatch.setattr(fr.jigsaws, "vocabulary", lambda root: ["G1", "G2", "G3", "G4", "G5"])
+    real = fr.train_model
+    trained = []
+
+    def small(cfg, trials, norm, seed, device, recipe, **kw):
+        trained.append((recipe.name, cfg.variant, all(t.teacher is not None for t in trials)))
+        return real(ModelConfig(**SMALL | dict(variant=cfg.variant, causal=cfg.causal, zero_delay=cfg.zero_delay)), trials, norm, seed, device, dataclasses.replace(recipe, epochs=1), **kw)
+
+    monkeypatch.setattr(fr, "train_model", small)
+    torch.set_num_threads(1)
+    runs = tmp_path / "runs"
+    fr.train_all_trials(tmp_path, tmp_path / "live.safetensors", 0, "cpu", LIVE_5_TRAIN[0], "pure_kin", True, True, runs=runs, log=lambda _: None)
+    teacher = runs / f"all_trials_pure_kin@{LIVE_5_TEACHER.name}_seed0.safetensors"
+    assert trained == [(LIVE_5_TEACHER.name, "pure_kin", False), (LIVE_5_TRAIN[0].name, "pure_kin", True)] and teacher.is_file()
+    from tools import export
+
+    assert export.read_config(tmp_path / "live.safetensors")["teacher"]["file"] == teacher.name
+    # A second student takes it; one of another training in its place is refused.
+    fr.train_all_trials(tmp_path, tmp_path / "live2.safetensors", 1, "cpu", LIVE_5_TRAIN[0], "pure_kin", True, True, runs=runs, log=lambda _: None)
+    assert [n for n, *_ in trained].count(LIVE_5_TEACHER.name) == 1
+    fr.train_all_trials(tmp_path, teacher, 0, "cpu", dataclasses.replace(LIVE_5_TEACHER, name="other", epochs=2), "pure_kin", runs=runs, log=lambda _: None)
+    with pytest.raises(ValueError, match="not this member's training"):
+        fr.train_all_trials(tmp_path, tmp_path / "live3.safetensors", 0, "cpu", LIVE_5_TRAIN[0], "pure_kin", True, True, runs=runs, log=lambda _: None)
+
+
+def test_a_checkpoint_resumes_only_with_the_same_teachers_logits(tmp_path):
+    from tools.train import train_model
+
+    torch.set_num_threads(1)
+    trials = matrix_trials(4, 24)
+    norm = jigsaws.normalisation(trials)
+    taught = [dataclasses.replace(t, teacher=np.zeros((24, 5), np.float32)) for t in trials]
+    kd = Recipe(name="kd", epochs=6, distill_weight=0.5, teacher="paper", sample_stride=3, time_stretch=0.25, arm_inputs="matrix")
+    cfg = ModelConfig(**SMALL)
+    checkpoint = tmp_path / "run.pt"
+    said = []
+    unbroken = train_model(cfg, taught, norm, 0, "cpu", kd, log=said.append, checkpoint=checkpoint)
+    assert checkpoint.is_file()  # after epoch 5
+    again = train_model(cfg, taught, norm, 0, "cpu", kd, log=said.append, checkpoint=checkpoint)
+    assert any("resumed" in s for s in said) and again.losses == unbroken.losses[5:]
+    other = [dataclasses.replace(t, teacher=np.ones((24, 5), np.float32) * np.arange(5)) for t in trials]
+    said.clear()
+    train_model(cfg, other, norm, 0, "cpu", kd, log=said.append, checkpoint=checkpoint)
+    assert any("of another run" in s for s in said)
