@@ -12,6 +12,8 @@ import subprocess
 import time
 from pathlib import Path
 
+from .bench import write_report
+
 DEFAULTS = (Path("weights/mrgnet_suturing_causal_features.safetensors"), Path("weights/pure_kin_suturing_live.safetensors"))
 BUDGET_MS = 10.0
 
@@ -57,11 +59,7 @@ def bench_live(weights: list[Path], root: Path, engine: Path, out_json: Path, ro
         "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores",
         "adapter": adapter, "trial": trial, "rounds": rounds, "budget_p99_ms": BUDGET_MS, "rows": rows,
     }
-    out_json.parent.mkdir(parents=True, exist_ok=True)
-    out_json.write_text(json.dumps(report, indent=1) + "\n")
-    log(live_table(report))
-    log(f"wrote {out_json}")
-    return report
+    return write_report(report, out_json, live_table, log)
 
 
 def live_table(report: dict) -> str:
