@@ -18,27 +18,23 @@ crate::kernel_params! {
 /// Threads of a row's workgroup: a hidden unit each (64 in the shipped models).
 pub const WG: u32 = 64;
 
-const BINDINGS: &[(u32, Binding)] = &[
-    (1, Binding::Read),
-    (2, Binding::Read),
-    (3, Binding::Read),
-    (4, Binding::Read),
-    (5, Binding::Read),
-    (6, Binding::Read),
-    (7, Binding::Read),
-    (8, Binding::ReadWrite),
-];
-/// `graph_head_step4`'s: the layers' weights as vec4s (binding 9) in place of floats.
-const BINDINGS4: &[(u32, Binding)] = &[
-    (1, Binding::Read),
-    (9, Binding::Read),
-    (3, Binding::Read),
-    (4, Binding::Read),
-    (5, Binding::Read),
-    (6, Binding::Read),
-    (7, Binding::Read),
-    (8, Binding::ReadWrite),
-];
+/// The kernels' bindings, the layers' weights at `weights`: floats (binding 2), or as vec4s
+/// (binding 9) for `graph_head_step4`.
+const fn bindings(weights: u32) -> [(u32, Binding); 8] {
+    use Binding::{Read, ReadWrite};
+    [
+        (1, Read),
+        (weights, Read),
+        (3, Read),
+        (4, Read),
+        (5, Read),
+        (6, Read),
+        (7, Read),
+        (8, ReadWrite),
+    ]
+}
+const BINDINGS: &[(u32, Binding)] = &bindings(2);
+const BINDINGS4: &[(u32, Binding)] = &bindings(9);
 
 /// One member's tail: its graph's layers (`w_all [H, R * H]`, as `rgcn_basis` makes it, and
 /// bias `[H]`; none for a variant without a graph) and its head (`fc_w [C, N * H]`, `fc_b [C]`).
