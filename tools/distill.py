@@ -43,7 +43,7 @@ def teacher_logits(model, trial: jigsaws.Trial, norm: dict | None, device, strid
     n = len(trial.labels)
     out = None
     for phase in range(min(stride, n)):
-        _, logits = predict(model, trial.every(stride, phase) if stride > 1 else trial, norm, device)
+        _, logits = predict(model, trial.every(stride, phase), norm, device)
         if out is None:
             # NaN until a phase fills it: a sample no phase took would fail the loss, not train on noise.
             out = np.full((n, logits.shape[1]), np.nan, np.float32)
@@ -53,11 +53,13 @@ def teacher_logits(model, trial: jigsaws.Trial, norm: dict | None, device, strid
 
 def taught(trials: list[jigsaws.Trial], weights: Path, vocab: list[str], device) -> list[jigsaws.Trial]:
     """`trials`, each carrying the logits at its every sample of the teacher in `weights`."""
+    from .fold_runs import weights_norm  # fold_runs calls this module
+
     model, cfg = export.load(weights)
     if list(cfg["gestures"]) != list(vocab):
         raise ValueError(f"{weights}: the teacher's gestures {cfg['gestures']} are not the student's {vocab}")
     model.to(device)
-    norm = cfg["normalisation"] if model.cfg.uses_kinematics else None
+    norm = weights_norm(model, cfg)
     stride = export.sample_stride(cfg)
     return [dataclasses.replace(t, teacher=teacher_logits(model, t, norm, device, stride)) for t in trials]
 

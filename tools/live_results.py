@@ -176,9 +176,9 @@ def fifth_search(recs: list[dict]) -> tuple[list[str], dict[str, dict[float, str
     if len(winners) < len(stages):
         return lines, {}, False
     # Entrant i of every stage trains as training i: the incumbent's, then each teacher's.
-    wins = [sum(w == st.incumbent.name if i == 0 else w == st.candidates[i - 1].name for _, st, w in winners) for i in range(len(LIVE_5_TRAIN) + 1)]
+    wins = [sum(w == entrants(st)[i].name for _, st, w in winners) for i in range(len(LIVE_5_TRAIN) + 1)]
     best = max(range(len(wins)), key=lambda i: (wins[i], -i))
-    pick = {b: (st.incumbent if best == 0 else st.candidates[best - 1]).name for b, st, _ in winners}
+    pick = {b: entrants(st)[best].name for b, st, _ in winners}
     said = "the incumbent's training stays" if best == 0 else f"the training of `{LIVE_5_TRAIN[best - 1].name}` is chosen"
     lines += ["", f"{NAMES['pure_kin']}: the entrants won {', '.join(f'{n} of {len(winners)}' for n in wins)} budgets (the incumbent's training, then each teacher's), so {said}."]
     return lines, ({"pure_kin": pick} if best else {}), True

@@ -131,9 +131,7 @@ def distill_loss(logits: torch.Tensor, trial: jigsaws.Trial, temperature: float,
     """T^2 times the KL divergence of the model's class probabilities from the teacher's, both
     at temperature T, summed over the trial's samples (`Recipe.distill_weight`); logits [T, C].
     T^2 keeps the gradient's scale as T changes (Hinton et al., 2015)."""
-    if trial.teacher is None:
-        raise ValueError(f"trial {trial.name}: a distilled recipe trains on trials that carry their teacher's logits (tools/distill.py); this one has none")
-    teacher = torch.from_numpy(np.ascontiguousarray(trial.teacher, dtype=np.float32)).to(device)
+    teacher = torch.from_numpy(teacher_rows(trial)).to(device)
     if teacher.shape != logits.shape or not torch.isfinite(teacher).all():
         raise ValueError(f"trial {trial.name}: the teacher's logits (shape {tuple(teacher.shape)}) must be finite, one row per model output (shape {tuple(logits.shape)})")
     t = temperature
@@ -144,11 +142,16 @@ def teacher_fingerprint(trials: list[jigsaws.Trial]) -> str:
     """A hash of the trials' teacher logits, in order."""
     h = hashlib.sha256()
     for t in trials:
-        if t.teacher is None:
-            raise ValueError(f"trial {t.name}: a distilled recipe trains on trials that carry their teacher's logits (tools/distill.py); this one has none")
         h.update(t.name.encode())
-        h.update(np.ascontiguousarray(t.teacher, dtype=np.float32).tobytes())
+        h.update(teacher_rows(t).tobytes())
     return h.hexdigest()
+
+
+def teacher_rows(trial: jigsaws.Trial) -> np.ndarray:
+    """The teacher's logits the trial carries, as contiguous float32; refused where it has none."""
+    if trial.teacher is None:
+        raise ValueError(f"trial {trial.name}: a distilled recipe trains on trials that carry their teacher's logits (tools/distill.py); this one has none")
+    return np.ascontiguousarray(trial.teacher, dtype=np.float32)
 
 
 def shifted(labels: torch.Tensor, lengths: torch.Tensor, future: int) -> torch.Tensor:
