@@ -23,7 +23,8 @@
 //   faster than scalar loads, and a workgroup for all outputs, or a workgroup per output with
 //   its threads splitting the sum, slower than either. A dispatch sums the taps k_begin..k_end
 //   (src/kernels/stream.rs splits a wide row's taps so that no invocation runs past the loop
-//   iterations a driver allows); one after the first adds to what the one before it left.
+//   iterations a driver allows, and a zero-delay stream a deep step's over two pushes,
+//   src/model/stream/spread.rs); one from k_begin > 0 adds to what the one before it left.
 // step_layout: W [cout, cin, k] (PyTorch's) -> [cout, k, cin_padded], the padding zeros, at
 //   `base` (a member's block of the stacked weights).
 // norm_step: Lea's channel normalisation of out[out_offset ..][.. cout] in place (ReLU, then
@@ -196,7 +197,7 @@ fn conv_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // conv_norm_step_cpu: conv_step_cpu and its channel norm in one dispatch, for a step whose
-// outputs fit one workgroup (cout <= 4 WG) and whose taps one dispatch sums: each invocation's
+// outputs fit one workgroup (cout <= 4 WG) and whose remaining taps one dispatch sums: each invocation's
 // 4 outputs go to workgroup memory, one barrier, then every invocation takes the max over all
 // of them and writes its own scaled. A separate norm dispatch cost a software adapter more than
 // the barrier. A row that does not take the step computes but writes nothing, so that the
@@ -211,7 +212,14 @@ fn conv_norm_step_cpu(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(lo
     let at = gid.y * p.out_batch + e.z;
     var acc = vec4<f32>(0.0);
     if (live && e.x != 0u) {
-        acc = taps4(gid.y, e, o0, bias4(e.x - 1u, o0));
+        // Taps from k_begin > 0 add to the sum an earlier dispatch left (a zero-delay
+        // stream's deep step, its older taps summed at the pushes before: model::stream).
+        var acc0 = bias4(e.x - 1u, o0);
+        if (p.k_begin > 0u) {
+            let last = p.cout - 1u;
+            acc0 = vec4<f32>(out[at + o0], out[at + min(o0 + 1u, last)], out[at + min(o0 + 2u, last)], out[at + min(o0 + 3u, last)]);
+        }
+        acc = taps4(gid.y, e, o0, acc0);
     }
     // ReLU first: the max is over non-negative values (lanes past cout hold copies of the
     // last output, and invocations past them zeros).

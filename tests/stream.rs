@@ -132,7 +132,7 @@ fn bounded_work(case: &str) {
     let offline = ctx.counters.snapshot().since(&before);
     let mut st = s.stream().unwrap();
     let classes = s.meta.model.num_classes as u64;
-    let (mut flops, mut most_dispatches) = (0, 0);
+    let (mut flops, mut most_dispatches, mut per_push) = (0, 0, Vec::new());
     for t in 0..inputs.t {
         let x = Sample::of(&inputs, t);
         let before = ctx.counters.snapshot();
@@ -151,7 +151,26 @@ fn bounded_work(case: &str) {
             "{case} sample {t}"
         );
         flops += d.flops;
+        per_push.push(d.flops);
         most_dispatches = most_dispatches.max(d.dispatches);
+    }
+    // The first push takes every level's step whole (no push came before to sum its older
+    // taps; a step's FLOPs count every tap). Later, a step due every 4th push or less often
+    // leaves its due push the newest tap only: a push where every level is due does less than
+    // the first, and no push, with the shares it sums for the next steps, does more.
+    for (t, &f) in per_push.iter().enumerate().skip(1) {
+        assert!(
+            f <= per_push[0],
+            "{case}: push {t} took {f} FLOPs, the first {}",
+            per_push[0]
+        );
+        if t % 4 == 0 {
+            assert!(
+                f < per_push[0],
+                "{case}: push {t}, every level due, took {f} FLOPs, the first {}",
+                per_push[0]
+            );
+        }
     }
     // The model's per-sample cost, not a recomputed window (a little under the run's: the
     // stream's tail computes the graph's messages along its edges only, the run every node's

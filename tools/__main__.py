@@ -84,6 +84,7 @@ def main(argv=None) -> int:
     b.add_argument("--stream-weights", type=Path, help="a zero-delay causal model (default: a full-size one with random weights)")
     b.add_argument("--shipped", nargs="*", type=Path, metavar="WEIGHTS", help="instead: the whole-trial table of shipped weights files as a user runs them (default: the offline and the live default), the engine with each kernel family")
     b.add_argument("--live", nargs="*", type=Path, metavar="WEIGHTS", help="instead: each live model's push latency at every delay it offers (mrgnet bench stream), lavapipe's compute inline and on its worker pool, alternating (default: the two shipped live models)")
+    b.add_argument("--before", type=Path, metavar="ENGINE", help="with --live: alternate this build of the engine (another commit's) with --engine, both inline, in place of the two settings")
 
     g = sub.add_parser("golden", help="write golden test vectors for the engine under tests/fixtures")
     g.add_argument("--out", type=Path, default=Path("tests/fixtures"))
@@ -247,7 +248,7 @@ def run(a) -> int:
             from . import bench_live
 
             out = a.json if a.json != Path("results/bench/latest.json") else Path("results/bench/live-latest.json")
-            bench_live.bench_live(a.live or list(bench_live.DEFAULTS), a.data, a.engine, out, a.rounds, a.trial)
+            bench_live.bench_live(a.live or list(bench_live.DEFAULTS), a.data, a.engine, out, a.rounds, a.trial, before=a.before)
             return 0
         if a.stream:
             out = a.json if a.json != Path("results/bench/latest.json") else Path("results/bench/stream-latest.json")

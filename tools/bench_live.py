@@ -2,7 +2,8 @@
 --json` on each weights file, with the software adapter's compute on the submitting thread
 (`LP_NUM_THREADS=0`, what the stream commands choose) and on the driver's pool of one worker a
 core (its default), in alternating rounds; medians over the rounds. A hardware driver ignores
-the variable, so there the two settings measure the same thing twice."""
+the variable, so there the two settings measure the same thing twice. With `before` (another
+build of the engine), the rounds alternate the two builds instead, both inline."""
 
 import json
 import os
@@ -22,6 +23,14 @@ def settings() -> dict[str, str]:
     return {"inline": "0", "pool": str(os.cpu_count() or 1)}
 
 
+def ways(engine: Path, before: Path | None) -> dict[str, tuple[Path, str]]:
+    """What the rounds alternate, each an engine and its LP_NUM_THREADS: lavapipe's compute
+    inline and on its pool, or with `before` this build and that one, both inline."""
+    if before is None:
+        return {name: (engine, threads) for name, threads in settings().items()}
+    return {"now": (engine, "0"), "before": (before, "0")}
+
+
 def run_stream(engine: Path, weights: Path, root: Path, trial: str, threads: str) -> dict:
     env = dict(os.environ, LP_NUM_THREADS=threads)
     env.setdefault("XDG_RUNTIME_DIR", "/tmp")
@@ -31,15 +40,16 @@ def run_stream(engine: Path, weights: Path, root: Path, trial: str, threads: str
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def bench_live(weights: list[Path], root: Path, engine: Path, out_json: Path, rounds: int, trial: str, log=print) -> dict:
-    runs = {(str(w), s): [] for w in weights for s in settings()}
+def bench_live(weights: list[Path], root: Path, engine: Path, out_json: Path, rounds: int, trial: str, log=print, before: Path | None = None) -> dict:
+    way = ways(engine, before)
+    runs = {(str(w), s): [] for w in weights for s in way}
     adapter = None
     for r in range(rounds):
-        # Which setting goes first alternates, so a slow phase of the machine hits both.
-        order = list(settings().items())[:: 1 if r % 2 == 0 else -1]
-        for name, threads in order:
+        # Which way goes first alternates, so a slow phase of the machine hits both.
+        order = list(way.items())[:: 1 if r % 2 == 0 else -1]
+        for name, (build, threads) in order:
             for w in weights:
-                v = run_stream(engine, w, root, trial, threads)
+                v = run_stream(build, w, root, trial, threads)
                 adapter = v["adapter"]
                 runs[(str(w), name)].append(v)
                 p99 = " / ".join(f"{d['latency_ms']['p99']:.1f}" for d in v["by_delay"])
@@ -49,7 +59,7 @@ def bench_live(weights: list[Path], root: Path, engine: Path, out_json: Path, ro
         delays = [d["delay_s"] for d in vs[0]["by_delay"]]
         med = lambda key, q, i: statistics.median(v["by_delay"][i][key][q] for v in vs)
         rows.append({
-            "weights": w, "setting": name, "lp_num_threads": settings()[name],
+            "weights": w, "setting": name, "engine": str(way[name][0]), "lp_num_threads": way[name][1],
             "dispatches_per_push": vs[0]["per_sample"]["dispatches"],
             "by_delay": [{"delay_s": d, "p50_ms": med("latency_ms", "p50", i), "p99_ms": med("latency_ms", "p99", i), "age_p99_ms": med("age_ms", "p99", i)} for i, d in enumerate(delays)],
             "runs": vs,
@@ -64,12 +74,13 @@ def bench_live(weights: list[Path], root: Path, engine: Path, out_json: Path, ro
 
 def live_table(report: dict) -> str:
     lines = [f"{report['adapter']}, {report['trial']}; medians of {report['rounds']} alternating rounds", "",
-             "| weights | lavapipe's compute | dispatches per push | push p50 ms | push p99 ms, each delay | within the 10 ms p99 |", "|---|---|---:|---:|---|---|"]
+             "| weights | engine, lavapipe's compute | dispatches per push | push p50 ms | push p99 ms, each delay | within the 10 ms p99 |", "|---|---|---:|---:|---|---|"]
     for r in report["rows"]:
         d = r["by_delay"]
         p50 = f"{min(x['p50_ms'] for x in d):.2f}-{max(x['p50_ms'] for x in d):.2f}"
         p99 = " / ".join(f"{x['p99_ms']:.1f}" for x in d)
         ok = "yes" if all(x["p99_ms"] <= report["budget_p99_ms"] for x in d) else "no"
-        how = "inline (`LP_NUM_THREADS=0`)" if r["setting"] == "inline" else f"pool of {r['lp_num_threads']} (the driver's default)"
+        how = {"inline": "inline (`LP_NUM_THREADS=0`)", "now": "this build, inline", "before": f"`{r.get('engine')}`, inline"}.get(
+            r["setting"], f"pool of {r['lp_num_threads']} (the driver's default)")
         lines.append(f"| `{Path(r['weights']).name}` | {how} | {r['dispatches_per_push']:.1f} | {p50} | {p99} | {ok} |")
     return "\n".join(lines)

@@ -214,6 +214,13 @@ pub struct StepWeight {
     pub cin: usize,
 }
 
+impl StepWeight {
+    /// The kernel's taps.
+    pub fn taps(&self) -> usize {
+        self.tensor.shape().get(2).copied().unwrap_or(0)
+    }
+}
+
 /// The same convolution of each member, `(weight [Cout, Cin, K]` in PyTorch's layout`, bias
 /// [Cout])`, in step layout, made on the GPU (done once, when a session's first stream
 /// starts).
@@ -317,6 +324,34 @@ pub fn conv_step(
     out: &Tensor,
     places: &[Option<Place>],
 ) -> Result<()> {
+    conv_step_taps(
+        rec,
+        table,
+        ring,
+        up,
+        weight,
+        (0..weight.taps(), norm),
+        out,
+        places,
+    )
+}
+
+/// [`conv_step`] over the taps `taps` only (tap k of the window ending at `newest` reads input
+/// `newest - (K - 1) + k`): from tap 0 the sum starts at the bias, from a later one it adds to
+/// what `out` holds, as an earlier call over the taps before left it, in the same order, so a
+/// step split over calls is the whole step's sum to the bit. `norm` applies Lea's channel
+/// normalisation after, and needs the range to end at the last tap.
+#[allow(clippy::too_many_arguments)]
+pub fn conv_step_taps(
+    rec: &mut Recorder,
+    table: &mut StepTable,
+    ring: &Tensor,
+    up: usize,
+    weight: &StepWeight,
+    (taps, norm): (std::ops::Range<usize>, bool),
+    out: &Tensor,
+    places: &[Option<Place>],
+) -> Result<()> {
     let op = "conv_step";
     let [rows, ring_len, row] = f32_dims::<3>(op, ring)?;
     let [members, cout, k, cin_padded] = f32_dims::<4>(op, &weight.tensor)?;
@@ -357,6 +392,15 @@ pub fn conv_step(
             ),
         ));
     }
+    if taps.start >= taps.end || taps.end > k || (norm && taps.end != k) {
+        return Err(Error::shape(
+            op,
+            format!(
+                "taps {taps:?} of a kernel of {k}{}",
+                if norm { ", normalised after" } else { "" }
+            ),
+        ));
+    }
     // Taps split over dispatches cannot split a tap: a row this wide is over the budget alone.
     within_budget(
         op,
@@ -387,19 +431,22 @@ pub fn conv_step(
     let grid = one_row(groups(cout.div_ceil(per_invocation), WG), rows);
     // On a software adapter, a norm over outputs that one workgroup computes, with every tap in
     // one dispatch, is fused into the convolution: a dispatch costs it more than a barrier.
-    if cpu && norm && conv_norm_fuses(cin, cout, k) {
+    let n = taps.len();
+    if cpu && norm && conv_norm_fuses(cin, cout, n) {
         let spec = KernelSpec::<StreamParams>::new(&STREAM, "conv_norm_step_cpu", CONV_BINDINGS)
             .with_u32("WG", WG);
+        params.k_begin = dim(op, taps.start)?;
         params.k_end = params.k;
         return rec.dispatch(
             &spec,
             &params,
             &[&weight.bias, out, ring, &weight.tensor, &table.tensor],
             grid,
-            taken * (2 * cout * cin * k + 3 * cout) as u64,
+            taken * (2 * cout * cin * n + 3 * cout) as u64,
         );
     }
-    for (begin, end) in k_ranges(k, taps_per_dispatch(cin)) {
+    for (begin, end) in k_ranges(n, taps_per_dispatch(cin)) {
+        let (begin, end) = (taps.start + begin, taps.start + end);
         params.k_begin = dim(op, begin)?;
         params.k_end = dim(op, end)?;
         rec.dispatch(

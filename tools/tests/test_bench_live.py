@@ -32,3 +32,23 @@ echo '{{"adapter": "stand-in", "per_sample": {{"dispatches": 20}}, "by_delay": [
     assert rows["pool"]["by_delay"][0]["p99_ms"] == 14
     table = bench_live.live_table(json.loads(out.read_text()))
     assert "| 7.0 | yes |" in table and "| 14.0 | no |" in table
+
+
+def test_with_a_build_before_the_rounds_alternate_the_two_builds_inline(tmp_path):
+    calls = tmp_path / "calls"
+    engines = []
+    for name, p99 in (("now", 3), ("before", 9)):
+        e = tmp_path / name
+        e.write_text(f"""#!/bin/sh
+echo "{name} $LP_NUM_THREADS" >> {calls}
+echo '{{"adapter": "stand-in", "per_sample": {{"dispatches": 20}}, "by_delay": [{{"delay_s": 0, "latency_ms": {{"p50": 1, "p99": {p99}}}, "age_ms": {{"p99": {p99}}}}}]}}'
+""")
+        e.chmod(e.stat().st_mode | stat.S_IEXEC)
+        engines.append(e)
+    out = tmp_path / "live.json"
+    r = bench_live.bench_live([tmp_path / "w.safetensors"], tmp_path, engines[0], out, 2, "Suturing_B001", log=lambda *_: None, before=engines[1])
+    assert calls.read_text().split() == ["now", "0", "before", "0", "before", "0", "now", "0"]
+    rows = {x["setting"]: x for x in r["rows"]}
+    assert (rows["now"]["by_delay"][0]["p99_ms"], rows["before"]["by_delay"][0]["p99_ms"]) == (3, 9)
+    table = bench_live.live_table(json.loads(out.read_text()))
+    assert "| this build, inline | 20.0 | 1.00-1.00 | 3.0 | yes |" in table and "| 9.0 | yes |" in table

@@ -482,15 +482,19 @@ impl Batch {
         let mut nodes = Vec::new();
         if let (Some(state), Some(net), Some(w)) = (&st.video, &member.video_tcn, &steps.video) {
             for d in 0..g {
-                state.decode(&mut rec, &mut self.table, (net, w), &at(d))?;
+                state.decode(&mut rec, &mut self.table, (net, w), &at(d), g == 1)?;
             }
             nodes.push(state.out.reshaped(&[rows, h])?);
         }
         for ((arm, state), w) in member.arms.iter().zip(&st.arms).zip(&steps.arms) {
             for d in 0..g {
-                state
-                    .tcn
-                    .decode(&mut rec, &mut self.table, (&arm.1.tcn, &w.tcn), &at(d))?;
+                state.tcn.decode(
+                    &mut rec,
+                    &mut self.table,
+                    (&arm.1.tcn, &w.tcn),
+                    &at(d),
+                    g == 1,
+                )?;
             }
             let out = state.tcn.out.reshaped(&[rows, h])?;
             match &state.lstm {

@@ -21,6 +21,8 @@ use crate::error::{Error, Result};
 use crate::model::Session;
 
 mod batch;
+mod lstm_state;
+mod spread;
 mod state;
 
 use batch::Batch;

@@ -5,8 +5,6 @@
 //! stream that does not take it at this tick), which each member's row of it takes, and
 //! records one dispatch for all of them.
 
-use std::cell::Cell;
-
 use crate::error::Result;
 use crate::gpu::{Context, Recorder, Tensor};
 use crate::kernels::graph_step::StepTail;
@@ -14,6 +12,9 @@ use crate::kernels::lstm_step::{self, StepLstm};
 use crate::kernels::stream::{self, Place, StepTable, StepWeight};
 use crate::model::temporal::{ConvW, Tcn};
 use crate::model::Session;
+
+pub(super) use super::lstm_state::LstmState;
+use super::spread;
 
 /// One convolution's ring of its source stream, `[rows, slots, stride]`: rows of
 /// `stream::padded(cin)`, the padding zeros, never written.
@@ -127,87 +128,6 @@ impl StepWeights {
     }
 }
 
-/// One LSTM's streaming state: its input at this step, `[h, c]` twice (a step reads one copy and
-/// writes the other), and its output, a row of each per row of the batch.
-pub(super) struct LstmState {
-    /// `[rows, I]`
-    pub(super) x: Tensor,
-    /// `[rows, 2H]`: h, then c.
-    pub(super) hc: [Tensor; 2],
-    /// `[rows, H]`
-    pub(super) y: Tensor,
-    /// Batched steps submitted, and recorded since (not yet submitted): the next reads copy
-    /// `(steps + pending) % 2`. A recording that fails before its submit is
-    /// [`LstmState::settle`]d away, so the next step reads the copy the GPU last wrote.
-    steps: Cell<usize>,
-    pending: Cell<usize>,
-}
-
-impl LstmState {
-    pub(super) fn new(
-        ctx: &Context,
-        name: &str,
-        rows: usize,
-        input: usize,
-        hidden: usize,
-    ) -> Result<LstmState> {
-        let z = |s: &str, shape: &[usize]| ctx.zeros(&format!("{name}.{s}"), shape);
-        Ok(LstmState {
-            x: z("x", &[rows, input])?,
-            hc: [
-                z("hc0", &[rows, 2 * hidden])?,
-                z("hc1", &[rows, 2 * hidden])?,
-            ],
-            y: z("y", &[rows, hidden])?,
-            steps: Cell::new(0),
-            pending: Cell::new(0),
-        })
-    }
-
-    /// Rows `rows` start again: their h and c are zeros (both copies, whichever the next step
-    /// reads).
-    pub(super) fn zero(&self, ctx: &Context, rows: &[usize]) -> Result<()> {
-        let n = self.hc[0].shape()[1];
-        let zeros = vec![0.0; n];
-        for &r in rows {
-            for t in &self.hc {
-                ctx.write_at(t, r * n, &zeros)?;
-            }
-        }
-        Ok(())
-    }
-
-    /// One step of the rows that take step `site` of the table, from the state their last
-    /// step left (zeros after [`LstmState::zero`]); the others' h and c are carried over.
-    pub(super) fn step(
-        &self,
-        rec: &mut Recorder,
-        table: &StepTable,
-        site: u32,
-        w: &StepLstm,
-    ) -> Result<()> {
-        let n = self.steps.get() + self.pending.get();
-        let (read, write) = (&self.hc[n % 2], &self.hc[(n + 1) % 2]);
-        lstm_step::lstm_step(rec, table, site, w, &self.x, read, write, &self.y)?;
-        self.pending.set(self.pending.get() + 1);
-        Ok(())
-    }
-
-    /// The steps recorded since the last settle are submitted (`submitted`), or were never.
-    pub(super) fn settle(&self, submitted: bool) {
-        if submitted {
-            self.steps.set(self.steps.get() + self.pending.get());
-        }
-        self.pending.set(0);
-    }
-
-    /// Which copy of h and c the next step reads.
-    #[cfg(test)]
-    pub(super) fn reads(&self) -> usize {
-        (self.steps.get() + self.pending.get()) % 2
-    }
-}
-
 /// The streaming state of one ED-TCN: a ring per convolution, the last two outputs of each
 /// encoder level, the bottleneck LSTM's state if it has one, the branch's output.
 pub(super) struct TcnState {
@@ -278,11 +198,13 @@ impl TcnState {
             None => None,
         };
         for (i, conv) in net.dec.iter().enumerate() {
+            // A slot more than the window: a zero-delay stream sums the next value into it
+            // while the window still reads the rest (`decode`).
             dec_rings.push(ring(
                 ctx,
                 &format!("{name}.dec{i}.ring"),
                 rows,
-                stream::ring_slots(k, 2),
+                stream::ring_slots(k, 2) + 1,
                 c,
             )?);
             c = conv.bias.len();
@@ -297,10 +219,18 @@ impl TcnState {
     }
 
     /// Steps a tick of this ED-TCN may take at most (each level's convolution and pooling,
-    /// the bottleneck LSTM's, the decoder's for `group` samples, or the end of a group's).
+    /// the bottleneck LSTM's, the decoder's for `group` samples, or the end of a group's; at
+    /// zero delay, a convolution's groups of streams at different phases, `spread::groups`).
     pub(super) fn steps_per_tick(net: &Tcn, group: usize) -> usize {
         let levels = net.enc.len();
-        (2 + group) * levels + 2
+        match group {
+            1 => {
+                let enc: usize = (0..levels).map(|l| spread::most_groups(1 << l) + 1).sum();
+                let dec: usize = (0..levels).map(|l| spread::most_groups(1 << l)).sum();
+                enc + dec + 2
+            }
+            _ => (2 + group) * levels + 2,
+        }
     }
 
     /// Rows `rows` start again (their rings need nothing: a step reads only what was written
@@ -315,10 +245,11 @@ impl TcnState {
     /// The encoder steps of each stream's sample `ts[b]` (none for a stream not pushed; its
     /// input already in the first ring's slot). Level l's step n reads pooled step n of level
     /// l - 1, so it runs as soon as that is made: a zero-delay model pools (2i - 1, 2i) at the
-    /// even step, so level l runs when 2^l divides t; a delayed one pools (2i, 2i + 1) at the
-    /// odd step, so level l runs when 2^l divides t + 1. The deepest level's pooled step goes
-    /// through the bottleneck LSTM, if any, into the decoder's first ring. A step is recorded
-    /// once for the streams that take it, and not at all where none does.
+    /// even step, so level l's step is due when 2^l divides t, its older taps summed at the
+    /// pushes before where it is deep (`spread`); a delayed one pools (2i, 2i + 1) at the odd step, so level l
+    /// runs whole when 2^l divides t + 1. The deepest level's pooled step goes through the
+    /// bottleneck LSTM, if any, into the decoder's first ring. A step is recorded once for the
+    /// streams that take the same taps of it, and not at all where none does.
     pub(super) fn encode(
         &self,
         rec: &mut Recorder,
@@ -328,43 +259,58 @@ impl TcnState {
         delayed: bool,
     ) -> Result<()> {
         for (l, (conv, w_step)) in net.enc.iter().zip(&w.enc).enumerate() {
-            let c = conv.bias.len();
-            let phase = |t: usize| if delayed { t + 1 } else { t };
-            let ns: Vec<Option<usize>> = (ts.iter())
-                .map(|t| t.filter(|&t| phase(t) % (1 << l) == 0).map(|t| t >> l))
-                .collect();
-            let Some(steps) = places(&ns, |n| Some(Place::conv(n, (n % 2) * c))) else {
-                break;
-            };
-            self.enc_step(rec, table, w_step, l, &steps)?;
-            let pooled = places(&ns, |n| {
-                match (delayed, n % 2) {
-                    // Pooled step i = max(y[2i - 1], y[2i]) (y[0] alone at i = 0).
-                    (false, 0) => Some((if n == 0 { 0 } else { c }, 0, n / 2)),
-                    // Pooled step i = max(y[2i], y[2i + 1]).
-                    (true, 1) => Some((0, c, n / 2)),
-                    _ => None,
+            let (c, k) = (conv.bias.len(), w_step.taps());
+            let groups = match delayed {
+                true => {
+                    let ns = (ts.iter())
+                        .map(|t| t.filter(|&t| (t + 1) % (1 << l) == 0).map(|t| t >> l))
+                        .collect();
+                    vec![(0..k, true, ns)]
                 }
-                .map(|(a, b, i)| Place::pool(a, b, i))
-            });
-            if let Some(p) = pooled {
-                self.pooled(rec, table, (net, w), l, &p)?;
+                false => {
+                    let at = spread::share_push(1 << l, spread::Side::Encoder);
+                    spread::groups(ts, 1 << l, k, at)
+                }
+            };
+            for (taps, due, ns) in groups {
+                let Some(steps) = places(&ns, |n| Some(Place::conv(n, (n % 2) * c))) else {
+                    continue;
+                };
+                self.enc_step(rec, table, w_step, l, (taps, due), &steps)?;
+                if !due {
+                    continue;
+                }
+                let pooled = places(&ns, |n| {
+                    match (delayed, n % 2) {
+                        // Pooled step i = max(y[2i - 1], y[2i]) (y[0] alone at i = 0).
+                        (false, 0) => Some((if n == 0 { 0 } else { c }, 0, n / 2)),
+                        // Pooled step i = max(y[2i], y[2i + 1]).
+                        (true, 1) => Some((0, c, n / 2)),
+                        _ => None,
+                    }
+                    .map(|(a, b, i)| Place::pool(a, b, i))
+                });
+                if let Some(p) = pooled {
+                    self.pooled(rec, table, (net, w), l, &p)?;
+                }
             }
         }
         Ok(())
     }
 
-    /// Step of encoder level `l` at each stream's place, into its pair's row `n % 2`.
+    /// The taps `taps` of encoder level `l`'s step at each stream's place, into its pair's row
+    /// `n % 2`, normalised after where `due`.
     pub(super) fn enc_step(
         &self,
         rec: &mut Recorder,
         table: &mut StepTable,
         w: &StepWeight,
         l: usize,
+        taps: (std::ops::Range<usize>, bool),
         steps: &[Option<Place>],
     ) -> Result<()> {
         let (ring, pair) = (&self.enc_rings[l].buf, &self.enc_pairs[l]);
-        stream::conv_step(rec, table, ring, 1, w, true, pair, steps)
+        stream::conv_step_taps(rec, table, ring, 1, w, taps, pair, steps)
     }
 
     /// Pooled steps of encoder level `l`, for each stream the max of its pair's rows at
@@ -409,41 +355,55 @@ impl TcnState {
     }
 
     /// The decoder steps each stream's sample needs (`at[b]`: the sample and its row in the
-    /// tick's output), once its bottleneck step is in the decoder's first ring: level m runs
-    /// when 2^(levels - 1 - m) divides t; the last writes the sample's row of the branch's
-    /// output.
+    /// tick's output), once its bottleneck step is in the decoder's first ring: level m's step
+    /// is due when 2^(levels - 1 - m) divides t, and with `spread` (zero delay) a deep level's
+    /// older taps are summed at a push before (`spread`), into the next ring's slot for it (a slot
+    /// more than the window, which the next level no longer reads); the last level writes the
+    /// sample's row of the branch's output.
     pub(super) fn decode(
         &self,
         rec: &mut Recorder,
         table: &mut StepTable,
         (net, w): (&Tcn, &TcnSteps),
         at: &[Option<(usize, usize)>],
+        spread: bool,
     ) -> Result<()> {
         let levels = net.enc.len();
+        let ts: Vec<Option<usize>> = at.iter().map(|a| a.map(|(t, _)| t)).collect();
         for (m, (conv, w_step)) in net.dec.iter().zip(&w.dec).enumerate() {
-            let shift = levels - 1 - m;
-            let c = conv.bias.len();
-            let steps: Vec<Option<Place>> = (at.iter())
-                .map(|a| {
-                    a.filter(|&(t, _)| t.is_multiple_of(1 << shift))
-                        .map(|(t, row)| {
-                            let j = t >> shift;
-                            match self.dec_rings.get(m + 1) {
-                                Some(next) => Place::conv(j, next.row(j)),
-                                None => Place::conv(j, row * c),
-                            }
-                        })
-                })
-                .collect();
-            if steps.iter().all(Option::is_none) {
-                continue;
-            }
+            let (period, c, k) = (1 << (levels - 1 - m), conv.bias.len(), w_step.taps());
+            let groups = match spread {
+                true => {
+                    let at = spread::share_push(period, spread::Side::Decoder);
+                    spread::groups(&ts, period, k, at)
+                }
+                false => {
+                    let ns = (ts.iter())
+                        .map(|t| t.filter(|t| t.is_multiple_of(period)).map(|t| t / period))
+                        .collect();
+                    vec![(0..k, true, ns)]
+                }
+            };
             let ring = &self.dec_rings[m].buf;
             let out = match self.dec_rings.get(m + 1) {
                 Some(next) => &next.buf,
                 None => &self.out,
             };
-            stream::conv_step(rec, table, ring, 2, w_step, true, out, &steps)?;
+            for (taps, due, ns) in groups {
+                let steps: Vec<Option<Place>> = (ns.iter().zip(at))
+                    .map(|(n, a)| {
+                        let (j, (_, row)) = (n.as_ref()?, a.as_ref()?);
+                        Some(match self.dec_rings.get(m + 1) {
+                            Some(next) => Place::conv(*j, next.row(*j)),
+                            None => Place::conv(*j, row * c),
+                        })
+                    })
+                    .collect();
+                if steps.iter().all(Option::is_none) {
+                    continue;
+                }
+                stream::conv_step_taps(rec, table, ring, 2, w_step, (taps, due), out, &steps)?;
+            }
         }
         Ok(())
     }
@@ -466,7 +426,7 @@ impl TcnState {
             let c = conv.bias.len();
             if ran < len {
                 let p = [Some(Place::conv(ran, (ran % 2) * c))];
-                self.enc_step(rec, table, w_step, l, &p)?;
+                self.enc_step(rec, table, w_step, l, (0..w_step.taps(), true), &p)?;
             }
             // Pooled steps the pushes made (at odd steps), and the ones the next level reads.
             if ran / 2 < len.div_ceil(2) {
@@ -532,56 +492,5 @@ impl BatchState {
             });
         }
         Ok((BatchState { video, arms }, steps))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::gpu::ContextOptions;
-    use crate::kernels::lstm::LstmWeights;
-
-    #[test]
-    fn a_recorded_step_that_is_never_submitted_does_not_turn_the_copies() {
-        let Ok(ctx) = Context::new(&ContextOptions::from_env()) else {
-            return;
-        };
-        let (i, h) = (3, 4);
-        let z = |n: usize| vec![0.0; n];
-        let w = LstmWeights::upload(
-            &ctx,
-            "w",
-            i,
-            h,
-            &z(4 * h * i),
-            &z(4 * h * h),
-            &z(4 * h),
-            &z(4 * h),
-        )
-        .unwrap();
-        let mut rec = Recorder::new(&ctx);
-        let w = lstm_step::step_lstm(&mut rec, &[&w], "w.step").unwrap();
-        rec.submit().unwrap();
-        let state = LstmState::new(&ctx, "l", 1, i, h).unwrap();
-        let mut table = StepTable::new(&ctx, "t", (1, 1), 1).unwrap();
-        let step = |table: &mut StepTable| {
-            table.clear();
-            let site = table.step("lstm", &[Some(Place::default())]).unwrap();
-            let mut rec = Recorder::new(&ctx);
-            state.step(&mut rec, table, site, &w).unwrap();
-        };
-        step(&mut table);
-        assert_eq!(state.reads(), 1, "the next step reads what this one writes");
-        state.settle(false);
-        assert_eq!(
-            state.reads(),
-            0,
-            "not submitted: the copy the GPU last wrote"
-        );
-        step(&mut table);
-        state.settle(true);
-        step(&mut table);
-        state.settle(false);
-        assert_eq!(state.reads(), 1);
     }
 }
