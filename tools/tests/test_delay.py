@@ -248,4 +248,4 @@ def test_the_rows_quoted_are_those_of_the_shipped_files_member_count(tmp_path):
     assert live_results.shipped_members(tmp_path) == {}
     # The committed files: shipping another member count changes this, and the page with it.
     weights = Path(__file__).resolve().parents[2] / "weights"
-    assert live_results.shipped_members(weights) == {"pure_kin": 3, "mrgnet": 1}
+    assert live_results.shipped_members(weights) == {"pure_kin": 3, "mrgnet": 3}
