@@ -198,13 +198,11 @@ impl TcnState {
             None => None,
         };
         for (i, conv) in net.dec.iter().enumerate() {
-            // A slot more than the window: a zero-delay stream sums the next value into it
-            // while the window still reads the rest (`decode`).
             dec_rings.push(ring(
                 ctx,
                 &format!("{name}.dec{i}.ring"),
                 rows,
-                stream::ring_slots(k, 2) + 1,
+                stream::ring_slots(k, 2),
                 c,
             )?);
             c = conv.bias.len();
@@ -219,13 +217,24 @@ impl TcnState {
     }
 
     /// Steps a tick of this ED-TCN may take at most (each level's convolution and pooling,
-    /// the bottleneck LSTM's, the decoder's for `group` samples, or the end of a group's; at
-    /// zero delay, a convolution's groups of streams at different phases, `spread::groups`).
+    /// the bottleneck LSTM's, the decoder's for `group` samples, or the end of a group's). At
+    /// zero delay a spread level's streams at different phases take up to 3 groups of its
+    /// convolution (`spread::most_groups`), two of them due (a step 0 and a later one), each
+    /// pooling; at the deepest level a pooling through the bottleneck LSTM takes two entries.
     pub(super) fn steps_per_tick(net: &Tcn, group: usize) -> usize {
         let levels = net.enc.len();
         match group {
             1 => {
-                let enc: usize = (0..levels).map(|l| spread::most_groups(1 << l) + 1).sum();
+                let enc: usize = (0..levels)
+                    .map(|l| {
+                        let convs = spread::most_groups(1 << l);
+                        let per_pool = match (l + 1 == levels, &net.mid) {
+                            (true, Some(_)) => 2,
+                            _ => 1,
+                        };
+                        convs + convs.min(2) * per_pool
+                    })
+                    .sum();
                 let dec: usize = (0..levels).map(|l| spread::most_groups(1 << l)).sum();
                 enc + dec + 2
             }
@@ -357,9 +366,9 @@ impl TcnState {
     /// The decoder steps each stream's sample needs (`at[b]`: the sample and its row in the
     /// tick's output), once its bottleneck step is in the decoder's first ring: level m's step
     /// is due when 2^(levels - 1 - m) divides t, and with `spread` (zero delay) a deep level's
-    /// older taps are summed at a push before (`spread`), into the next ring's slot for it (a slot
-    /// more than the window, which the next level no longer reads); the last level writes the
-    /// sample's row of the branch's output.
+    /// older taps are summed at a push before (`spread`), into the next ring's slot for it
+    /// (whose value before, the next level's window has left by then); the last level writes
+    /// the sample's row of the branch's output.
     pub(super) fn decode(
         &self,
         rec: &mut Recorder,
