@@ -132,7 +132,7 @@ fn bounded_work(case: &str) {
     let offline = ctx.counters.snapshot().since(&before);
     let mut st = s.stream().unwrap();
     let classes = s.meta.model.num_classes as u64;
-    let (mut flops, mut most_dispatches, mut per_push) = (0, 0, Vec::new());
+    let (mut most_dispatches, mut per_push) = (0, Vec::new());
     for t in 0..inputs.t {
         let x = Sample::of(&inputs, t);
         let before = ctx.counters.snapshot();
@@ -150,7 +150,6 @@ fn bounded_work(case: &str) {
             (0, 0),
             "{case} sample {t}"
         );
-        flops += d.flops;
         per_push.push(d.flops);
         most_dispatches = most_dispatches.max(d.dispatches);
     }
@@ -175,6 +174,7 @@ fn bounded_work(case: &str) {
     // The model's per-sample cost, not a recomputed window (a little under the run's: the
     // stream's tail computes the graph's messages along its edges only, the run every node's
     // under every relation).
+    let flops: u64 = per_push.iter().sum();
     let ratio = flops as f64 / offline.flops as f64;
     assert!(
         (0.90..1.10).contains(&ratio),

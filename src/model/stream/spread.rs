@@ -54,8 +54,9 @@ pub(super) fn share(
 }
 
 /// The streams pushed at this tick (`ts[b]`: stream b's sample, None if not pushed), grouped
-/// by what they record of a step due every `period`-th push (one dispatch a group): each
-/// group's taps, whether its step is due, and per stream its step (None outside the group).
+/// by what they record of a step due every `period`-th push (one dispatch a group; none is
+/// empty): each group's taps, whether its step is due, and per stream its step (None outside
+/// the group). With `at` None, each step whole at its due push.
 pub(super) type Group = (Range<usize>, bool, Vec<Option<usize>>);
 
 pub(super) fn groups(
@@ -149,6 +150,9 @@ mod tests {
         assert_eq!(share(3, 4, 9, dec), Some((1, 0..8, false)));
         assert_eq!(share(4, 4, 9, enc), Some((1, 8..9, true)));
         assert_eq!(share(6, 2, 9, None), Some((3, 0..9, true)));
+        // Not spread (a delayed model's decoder): each step whole at its due push.
+        assert_eq!(share(4, 4, 9, None), Some((1, 0..9, true)));
+        assert_eq!(share(5, 4, 9, None), None);
         assert_eq!(share(5, 2, 9, None), None);
     }
 

@@ -363,7 +363,7 @@ impl TcnState {
         }
     }
 
-    /// The decoder steps each stream's sample needs (`at[b]`: the sample and its row in the
+    /// The decoder steps each stream's sample needs (`rows[b]`: the sample and its row in the
     /// tick's output), once its bottleneck step is in the decoder's first ring: level m's step
     /// is due when 2^(levels - 1 - m) divides t, and with `spread` (zero delay) a deep level's
     /// older taps are summed at a push before (`spread`), into the next ring's slot for it
@@ -374,32 +374,24 @@ impl TcnState {
         rec: &mut Recorder,
         table: &mut StepTable,
         (net, w): (&Tcn, &TcnSteps),
-        at: &[Option<(usize, usize)>],
+        rows: &[Option<(usize, usize)>],
         spread: bool,
     ) -> Result<()> {
         let levels = net.enc.len();
-        let ts: Vec<Option<usize>> = at.iter().map(|a| a.map(|(t, _)| t)).collect();
+        let ts: Vec<Option<usize>> = rows.iter().map(|a| a.map(|(t, _)| t)).collect();
         for (m, (conv, w_step)) in net.dec.iter().zip(&w.dec).enumerate() {
             let (period, c, k) = (1 << (levels - 1 - m), conv.bias.len(), w_step.taps());
-            let groups = match spread {
-                true => {
-                    let at = spread::share_push(period, spread::Side::Decoder);
-                    spread::groups(&ts, period, k, at)
-                }
-                false => {
-                    let ns = (ts.iter())
-                        .map(|t| t.filter(|t| t.is_multiple_of(period)).map(|t| t / period))
-                        .collect();
-                    vec![(0..k, true, ns)]
-                }
-            };
+            // Not spread, a share never comes: each step whole at its due push.
+            let at = spread
+                .then(|| spread::share_push(period, spread::Side::Decoder))
+                .flatten();
             let ring = &self.dec_rings[m].buf;
             let out = match self.dec_rings.get(m + 1) {
                 Some(next) => &next.buf,
                 None => &self.out,
             };
-            for (taps, due, ns) in groups {
-                let steps: Vec<Option<Place>> = (ns.iter().zip(at))
+            for (taps, due, ns) in spread::groups(&ts, period, k, at) {
+                let steps: Vec<Option<Place>> = (ns.iter().zip(rows))
                     .map(|(n, a)| {
                         let (j, (_, row)) = (n.as_ref()?, a.as_ref()?);
                         Some(match self.dec_rings.get(m + 1) {
@@ -408,9 +400,6 @@ impl TcnState {
                         })
                     })
                     .collect();
-                if steps.iter().all(Option::is_none) {
-                    continue;
-                }
                 stream::conv_step_taps(rec, table, ring, 2, w_step, (taps, due), out, &steps)?;
             }
         }
